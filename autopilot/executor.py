@@ -1,0 +1,434 @@
+"""Mission executor: runs a :class:`~autopilot.mission.Mission` item by item.
+
+Theory of operation
+-------------------
+This follows ArduPilot's ``AP_Mission`` and ``ModeAuto``: the executor keeps
+two cursors. The *nav* cursor is the navigation command being flown (a
+waypoint, a loiter, RTL, a delay); each has a *start* (it becomes the active
+target) and a *verify* (is it done?). The *do* cursor walks the DO and
+CONDITION items that follow the active nav item, up to the next nav item:
+DO items run at once, a CONDITION item blocks the DO items after it until it
+is satisfied, while the vehicle keeps driving. When a nav item completes, the
+DO items still pending before the next nav item are run (their conditions
+belonged to the finished leg) and the search for the next nav item follows
+DO_JUMPs, each with its own repeat counter (-1 repeats forever).
+
+Item 0 is home and is never executed. An item the executor does not know is
+skipped with a warning, never a crash. The executor knows nothing of modes,
+the tracker or the vehicle's frame: it reads the pose and returns a
+:class:`NavDirective` (a leg to drive, or a point to hold) plus events.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from autopilot.geodesy import LocalFrame
+from autopilot.mission import MavCmd, Mission, MissionItem
+from autopilot.tracker import Pose2D
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DriveTo:
+    """Drive the leg from origin to destination (local NED, m)."""
+
+    seq: int
+    origin_n_m: float
+    origin_e_m: float
+    dest_n_m: float
+    dest_e_m: float
+    speed_mps: float
+    accept_radius_m: float
+    stop_at_end: bool
+    next_bearing_rad: float | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class HoldAt:
+    """Stay stopped (at the given point, if any)."""
+
+    seq: int
+    n_m: float
+    e_m: float
+
+
+NavDirective = DriveTo | HoldAt
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExecutorEvent:
+    """Something a ground station is told: ``kind`` is one of the class constants."""
+
+    REACHED = "reached"
+    STARTED = "started"
+    SKIPPED = "skipped"
+    SPEED = "speed"
+    HOME = "home"
+    COMPLETE = "complete"
+    JUMP = "jump"
+
+    kind: str
+    seq: int
+    text: str
+    value: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ExecutorConfig:
+    """Defaults the mission items may override (WP_RADIUS and WP_SPEED in the parameters)."""
+
+    accept_radius_m: float = 2.0
+    speed_mps: float = 2.0
+    lookahead_m: float = 0.3
+
+
+@dataclass(slots=True)
+class _NavState:
+    seq: int
+    item: MissionItem
+    target_n_m: float
+    target_e_m: float
+    origin_n_m: float
+    origin_e_m: float
+    arrived_at_s: float | None = None
+    started_at_s: float = 0.0
+
+
+@dataclass(slots=True)
+class _Condition:
+    seq: int
+    item: MissionItem
+    started_at_s: float
+
+
+@dataclass
+class MissionExecutor:
+    """Steps a mission; call :meth:`start`, then :meth:`update` every control cycle."""
+
+    mission: Mission
+    frame: LocalFrame
+    config: ExecutorConfig = field(default_factory=ExecutorConfig)
+    home_n_m: float = 0.0
+    home_e_m: float = 0.0
+    speed_mps: float = field(init=False)
+    finished: bool = field(init=False, default=False)
+    _nav: _NavState | None = field(init=False, default=None)
+    _do_seq: int = field(init=False, default=0)
+    _condition: _Condition | None = field(init=False, default=None)
+    _jumps_done: dict[int, int] = field(init=False, default_factory=dict)
+    _events: list[ExecutorEvent] = field(init=False, default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.speed_mps = self.config.speed_mps
+
+    # -- public -----------------------------------------------------------------
+
+    @property
+    def current_seq(self) -> int:
+        """The active nav item's index (0 before the start or when there is none)."""
+        return self._nav.seq if self._nav else 0
+
+    def start(self, now: float, pose: Pose2D, seq: int = 1) -> None:
+        """(Re)start at item ``seq`` (1 = the beginning: DO_JUMP counters are reset)."""
+        if seq <= 1:
+            self._jumps_done.clear()
+            self.speed_mps = self.config.speed_mps
+        self.finished = False
+        self._nav = None
+        self._condition = None
+        self._advance_from(max(seq, 1), now, pose, pose.n_m, pose.e_m)
+
+    def take_events(self) -> list[ExecutorEvent]:
+        events, self._events = self._events, []
+        return events
+
+    def update(self, now: float, pose: Pose2D) -> NavDirective:
+        """Verify the active item, run due DO items and return what to drive."""
+        nav = self._nav
+        if nav is not None:
+            self._run_do_items(now, pose)
+            if self._verify(nav, now, pose):
+                self._complete(nav)
+                self._run_pending_do_items(now, pose)
+                self._advance_from(self._do_seq, now, pose, nav.target_n_m, nav.target_e_m)
+        return self.directive(pose)
+
+    def directive(self, pose: Pose2D) -> NavDirective:
+        nav = self._nav
+        if nav is None:
+            return HoldAt(seq=len(self.mission.items), n_m=pose.n_m, e_m=pose.e_m)
+        cmd = nav.item.command
+        if nav.arrived_at_s is not None or cmd == MavCmd.NAV_DELAY:
+            return HoldAt(seq=nav.seq, n_m=nav.target_n_m, e_m=nav.target_e_m)
+        next_bearing: float | None = None
+        stop = True
+        if cmd == MavCmd.NAV_WAYPOINT and nav.item.param1 <= 0.0:
+            following = self._peek_next_nav(nav.seq + 1)
+            if following is not None:
+                stop = False
+                next_bearing = math.atan2(
+                    following[1] - nav.target_e_m, following[0] - nav.target_n_m
+                )
+        return DriveTo(
+            seq=nav.seq,
+            origin_n_m=nav.origin_n_m,
+            origin_e_m=nav.origin_e_m,
+            dest_n_m=nav.target_n_m,
+            dest_e_m=nav.target_e_m,
+            speed_mps=self.speed_mps,
+            accept_radius_m=self._accept_radius(nav.item),
+            stop_at_end=stop,
+            next_bearing_rad=next_bearing,
+        )
+
+    # -- navigation items ---------------------------------------------------------
+
+    def _accept_radius(self, item: MissionItem) -> float:
+        if item.command == MavCmd.NAV_WAYPOINT and item.param2 > 0.0:
+            return float(item.param2)
+        return self.config.accept_radius_m
+
+    def _target_of(self, item: MissionItem, pose: Pose2D) -> tuple[float, float]:
+        if item.command == MavCmd.NAV_RETURN_TO_LAUNCH:
+            return self.home_n_m, self.home_e_m
+        if item.command == MavCmd.NAV_DELAY:
+            return pose.n_m, pose.e_m
+        n, e, _ = self.frame.to_ned(item.x, item.y, 0.0)
+        return n, e
+
+    def _advance_from(
+        self, seq: int, now: float, pose: Pose2D, origin_n: float, origin_e: float
+    ) -> None:
+        """Find the next nav item at or after ``seq`` (following jumps) and start it."""
+        items = self.mission.items
+        guard = 0
+        while seq < len(items):
+            guard += 1
+            if guard > 10 * len(items) + 100:
+                # Only a DO_JUMP loop with no nav item in it can get here.
+                self._events.append(
+                    ExecutorEvent(kind=ExecutorEvent.SKIPPED, seq=seq, text="jump loop, stopped")
+                )
+                break
+            item = items[seq]
+            if item.command == MavCmd.DO_JUMP:
+                seq = self._follow_jump(seq, item)
+                continue
+            if not item.is_nav:
+                self._run_do_item(seq, item, now, pose)
+                seq += 1
+                continue
+            if item.command not in _NAV_SUPPORTED:
+                self._events.append(
+                    ExecutorEvent(
+                        kind=ExecutorEvent.SKIPPED,
+                        seq=seq,
+                        text=f"Mission: {seq} skipped unsupported command {item.command}",
+                    )
+                )
+                seq += 1
+                continue
+            target_n, target_e = self._target_of(item, pose)
+            self._nav = _NavState(
+                seq=seq,
+                item=item,
+                target_n_m=target_n,
+                target_e_m=target_e,
+                origin_n_m=origin_n,
+                origin_e_m=origin_e,
+                started_at_s=now,
+            )
+            self._do_seq = seq + 1
+            self._condition = None
+            self._events.append(
+                ExecutorEvent(kind=ExecutorEvent.STARTED, seq=seq, text=f"Mission: {seq} started")
+            )
+            return
+        self._nav = None
+        self.finished = True
+        self._events.append(
+            ExecutorEvent(kind=ExecutorEvent.COMPLETE, seq=len(items), text="Mission complete")
+        )
+
+    def _follow_jump(self, seq: int, item: MissionItem) -> int:
+        target = int(item.param1)
+        repeats = int(item.param2)
+        done = self._jumps_done.get(seq, 0)
+        if target <= 0 or target >= len(self.mission.items):
+            self._events.append(
+                ExecutorEvent(
+                    kind=ExecutorEvent.SKIPPED, seq=seq, text=f"Mission: {seq} bad jump target"
+                )
+            )
+            return seq + 1
+        if repeats < 0 or done < repeats:
+            self._jumps_done[seq] = done + 1
+            self._events.append(
+                ExecutorEvent(
+                    kind=ExecutorEvent.JUMP,
+                    seq=seq,
+                    text=f"Mission: jump to {target}",
+                    value=(target,),
+                )
+            )
+            return target
+        return seq + 1
+
+    def _peek_next_nav(self, seq: int) -> tuple[float, float] | None:
+        """Where the next positional nav item is, following jumps without using them up."""
+        items = self.mission.items
+        jumps = dict(self._jumps_done)
+        for _ in range(len(items) + 1):
+            if seq >= len(items):
+                return None
+            item = items[seq]
+            if item.command == MavCmd.DO_JUMP:
+                target, repeats = int(item.param1), int(item.param2)
+                done = jumps.get(seq, 0)
+                if 0 < target < len(items) and (repeats < 0 or done < repeats):
+                    jumps[seq] = done + 1
+                    seq = target
+                else:
+                    seq += 1
+                continue
+            if item.is_nav:
+                if item.command == MavCmd.NAV_WAYPOINT:
+                    n, e, _ = self.frame.to_ned(item.x, item.y, 0.0)
+                    return n, e
+                return None
+            seq += 1
+        return None
+
+    def _verify(self, nav: _NavState, now: float, pose: Pose2D) -> bool:
+        item = nav.item
+        cmd = item.command
+        if cmd == MavCmd.NAV_DELAY:
+            return now - nav.started_at_s >= max(item.param1, 0.0)
+        if nav.arrived_at_s is None:
+            if not self._arrived(nav, pose):
+                return False
+            nav.arrived_at_s = now
+            self._events.append(
+                ExecutorEvent(
+                    kind=ExecutorEvent.REACHED, seq=nav.seq, text=f"Reached waypoint #{nav.seq}"
+                )
+            )
+        waited = now - nav.arrived_at_s
+        if cmd in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
+            return waited >= max(item.param1, 0.0)
+        # RTL is done on arrival; NAV_LOITER_UNLIM holds for ever.
+        return cmd == MavCmd.NAV_RETURN_TO_LAUNCH
+
+    def _arrived(self, nav: _NavState, pose: Pose2D) -> bool:
+        radius = self._accept_radius(nav.item)
+        tn, te = nav.target_n_m, nav.target_e_m
+        if math.hypot(tn - pose.n_m, te - pose.e_m) <= radius:
+            return True
+        # The look-ahead point settles exactly on a stop point even when the centre,
+        # h behind it, stays outside a small acceptance radius.
+        h = self.config.lookahead_m
+        hn = pose.n_m + h * math.cos(pose.yaw_rad)
+        he = pose.e_m + h * math.sin(pose.yaw_rad)
+        if math.hypot(tn - hn, te - he) <= radius:
+            return True
+        # Passed the finish line through the destination, square to the leg.
+        dn, de = tn - nav.origin_n_m, te - nav.origin_e_m
+        length = math.hypot(dn, de)
+        if length < 1e-6:
+            return False
+        along = ((pose.n_m - nav.origin_n_m) * dn + (pose.e_m - nav.origin_e_m) * de) / length
+        return along >= length
+
+    def _complete(self, nav: _NavState) -> None:
+        if nav.item.command == MavCmd.NAV_DELAY:
+            self._events.append(
+                ExecutorEvent(
+                    kind=ExecutorEvent.REACHED, seq=nav.seq, text=f"Delay #{nav.seq} done"
+                )
+            )
+
+    # -- do and condition items ---------------------------------------------------
+
+    def _run_do_items(self, now: float, pose: Pose2D) -> None:
+        items = self.mission.items
+        while self._do_seq < len(items):
+            if self._condition is not None:
+                if not self._condition_met(self._condition, now, pose):
+                    return
+                self._condition = None
+            item = items[self._do_seq]
+            if item.is_nav or item.command == MavCmd.DO_JUMP:
+                return
+            if item.command in _CONDITIONS:
+                self._condition = _Condition(seq=self._do_seq, item=item, started_at_s=now)
+            else:
+                self._run_do_item(self._do_seq, item, now, pose)
+            self._do_seq += 1
+
+    def _run_pending_do_items(self, now: float, pose: Pose2D) -> None:
+        items = self.mission.items
+        self._condition = None
+        while self._do_seq < len(items):
+            item = items[self._do_seq]
+            if item.is_nav or item.command == MavCmd.DO_JUMP:
+                return
+            if item.command not in _CONDITIONS:
+                self._run_do_item(self._do_seq, item, now, pose)
+            self._do_seq += 1
+
+    def _condition_met(self, cond: _Condition, now: float, pose: Pose2D) -> bool:
+        item = cond.item
+        if item.command == MavCmd.CONDITION_DELAY:
+            return now - cond.started_at_s >= max(item.param1, 0.0)
+        if item.command == MavCmd.CONDITION_DISTANCE and self._nav is not None:
+            dist = math.hypot(self._nav.target_n_m - pose.n_m, self._nav.target_e_m - pose.e_m)
+            return dist <= max(item.param1, 0.0)
+        return True
+
+    def _run_do_item(self, seq: int, item: MissionItem, now: float, pose: Pose2D) -> None:
+        cmd = item.command
+        if cmd in _CONDITIONS:
+            return
+        if cmd == MavCmd.DO_CHANGE_SPEED:
+            speed = item.param2
+            if math.isfinite(speed) and speed > 0.0:
+                self.speed_mps = float(speed)
+                self._events.append(
+                    ExecutorEvent(
+                        kind=ExecutorEvent.SPEED,
+                        seq=seq,
+                        text=f"Mission: speed {speed:.1f} m/s",
+                        value=(float(speed),),
+                    )
+                )
+            return
+        if cmd == MavCmd.DO_SET_HOME:
+            if item.param1 == 1.0:
+                n, e = pose.n_m, pose.e_m
+            else:
+                n, e, _ = self.frame.to_ned(item.x, item.y, 0.0)
+            self.home_n_m, self.home_e_m = n, e
+            self._events.append(
+                ExecutorEvent(kind=ExecutorEvent.HOME, seq=seq, text="Home set", value=(n, e))
+            )
+            return
+        self._events.append(
+            ExecutorEvent(
+                kind=ExecutorEvent.SKIPPED,
+                seq=seq,
+                text=f"Mission: {seq} skipped unsupported command {cmd}",
+            )
+        )
+
+
+_NAV_SUPPORTED = frozenset(
+    {
+        MavCmd.NAV_WAYPOINT,
+        MavCmd.NAV_LOITER_UNLIM,
+        MavCmd.NAV_LOITER_TIME,
+        MavCmd.NAV_RETURN_TO_LAUNCH,
+        MavCmd.NAV_DELAY,
+    }
+)
+_CONDITIONS = frozenset({MavCmd.CONDITION_DELAY, MavCmd.CONDITION_DISTANCE})

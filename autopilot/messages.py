@@ -1,0 +1,91 @@
+"""Typed records that cross the core's boundary: sensor samples in, actuator setpoints out.
+
+Every record is small, frozen and timestamped; units and frames are in the
+field names. Body axes are forward-right-down, the local frame is NED, yaw is
+from north, clockwise. Times are monotonic seconds on the vehicle's clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+
+class GpsFixType(IntEnum):
+    """GPS_FIX_TYPE values of MAVLink."""
+
+    NO_GPS = 0
+    NO_FIX = 1
+    FIX_2D = 2
+    FIX_3D = 3
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GpsSample:
+    """One GPS solution, as the receiver reports it.
+
+    ``time_s`` is when the board received it; the solution itself is older by
+    the receiver's latency, which the receiver does not report.
+    """
+
+    time_s: float
+    fix_type: GpsFixType
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_n_mps: float
+    vel_e_mps: float
+    hdop: float
+    satellites: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ImuSample:
+    """Body-frame rates and specific force (rad/s, m/s²) and magnetic field (gauss)."""
+
+    time_s: float
+    gyro_x_radps: float
+    gyro_y_radps: float
+    gyro_z_radps: float
+    accel_x_mps2: float
+    accel_y_mps2: float
+    accel_z_mps2: float
+    mag_x_ga: float
+    mag_y_ga: float
+    mag_z_ga: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WheelSample:
+    """Cumulative distance rolled by each wheel since start-up (m, forward positive)."""
+
+    time_s: float
+    left_m: float
+    right_m: float
+
+
+SensorSample = GpsSample | ImuSample | WheelSample
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WheelCommand:
+    """Differential drive: each side's speed as a fraction of its maximum, in [-1, 1]."""
+
+    time_s: float
+    left_norm: float
+    right_norm: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ThrottleSteeringCommand:
+    """Ackermann: throttle and steering as fractions of their maxima, in [-1, 1].
+
+    Positive steering turns right (clockwise yaw), as a positive yaw rate does.
+    """
+
+    time_s: float
+    throttle_norm: float
+    steering_norm: float
+
+
+ActuatorSetpoint = WheelCommand | ThrottleSteeringCommand

@@ -1,0 +1,217 @@
+"""Mission items and the mission list.
+
+Theory of operation
+-------------------
+A mission is an immutable tuple of :class:`MissionItem`, numbered by their
+position. As in ArduPilot, item 0 is the home slot: whatever is stored there
+only describes home and is never executed. Items carry MAVLink's own numbers
+for commands and frames so that the wire services, the file importers and the
+executor speak one vocabulary; the scaled integers of the wire (degE7, mm) do
+not live here: for the global frames ``x``/``y`` are latitude and longitude in
+degrees and ``z`` is altitude in metres.
+
+This module owns validation (:func:`validate_item`): anything stored in a
+:class:`Mission` has finite numbers, a supported frame and coordinates that
+are on the Earth. Commands the executor does not know are kept (so that a
+download returns what was uploaded) and skipped at run time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+
+class MavCmd(IntEnum):
+    """The MAV_CMD numbers this autopilot knows (values of MAVLink common.xml)."""
+
+    NAV_WAYPOINT = 16
+    NAV_LOITER_UNLIM = 17
+    NAV_LOITER_TURNS = 18
+    NAV_LOITER_TIME = 19
+    NAV_RETURN_TO_LAUNCH = 20
+    NAV_DELAY = 93
+    CONDITION_DELAY = 112
+    CONDITION_DISTANCE = 114
+    CONDITION_YAW = 115
+    DO_SET_MODE = 176
+    DO_JUMP = 177
+    DO_CHANGE_SPEED = 178
+    DO_SET_HOME = 179
+    DO_SET_RELAY = 181
+    DO_SET_SERVO = 183
+
+
+class MavFrame(IntEnum):
+    """MAV_FRAME numbers accepted for mission items."""
+
+    GLOBAL = 0
+    MISSION = 2
+    GLOBAL_RELATIVE_ALT = 3
+    GLOBAL_INT = 5
+    GLOBAL_RELATIVE_ALT_INT = 6
+    GLOBAL_TERRAIN_ALT = 10
+    GLOBAL_TERRAIN_ALT_INT = 11
+
+
+GLOBAL_FRAMES = frozenset(
+    {
+        MavFrame.GLOBAL,
+        MavFrame.GLOBAL_RELATIVE_ALT,
+        MavFrame.GLOBAL_INT,
+        MavFrame.GLOBAL_RELATIVE_ALT_INT,
+        MavFrame.GLOBAL_TERRAIN_ALT,
+        MavFrame.GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+
+#: Commands below this number are navigation commands (MAVLink's own split).
+NAV_CMD_LAST = 95
+#: Commands that need a position from x/y (besides DO_SET_HOME with p1 == 0).
+POSITION_COMMANDS = frozenset(
+    {
+        MavCmd.NAV_WAYPOINT,
+        MavCmd.NAV_LOITER_UNLIM,
+        MavCmd.NAV_LOITER_TURNS,
+        MavCmd.NAV_LOITER_TIME,
+    }
+)
+
+
+class MissionError(ValueError):
+    """A mission item or list that cannot be stored; the message says which and why."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionItem:
+    """One mission item, as MAVLink's MISSION_ITEM_INT describes it.
+
+    Attributes
+    ----------
+    command : int
+        MAV_CMD number.
+    frame : int
+        MAV_FRAME number.
+    param1, param2, param3, param4 : float
+        Command parameters, in the units MAVLink defines for ``command``.
+    x, y : float
+        Latitude and longitude in degrees for the global frames; raw values
+        in frame 2 (MISSION).
+    z : float
+        Altitude in metres (kept and returned unchanged; a rover ignores it).
+    autocontinue : bool
+        Go on to the next item when this one completes.
+    """
+
+    command: int
+    frame: int = MavFrame.GLOBAL_RELATIVE_ALT
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    autocontinue: bool = True
+
+    @property
+    def is_nav(self) -> bool:
+        return self.command <= NAV_CMD_LAST
+
+    @property
+    def has_position(self) -> bool:
+        if self.command in POSITION_COMMANDS:
+            return True
+        return self.command == MavCmd.DO_SET_HOME and self.param1 == 0
+
+
+def validate_item(item: MissionItem, index: int) -> None:
+    """Raise :class:`MissionError` naming ``index`` if ``item`` cannot be stored."""
+    values = (item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z)
+    # NaN parameters are MAVLink's "no change" marker for some commands
+    # (e.g. DO_SET_HOME p4 yaw); only infinities are never meaningful.
+    if any(math.isinf(v) for v in values):
+        raise MissionError(f"item {index}: infinite value")
+    try:
+        frame = MavFrame(item.frame)
+    except ValueError:
+        raise MissionError(f"item {index}: unsupported frame {item.frame}") from None
+    if not 0 <= item.command <= 65535:
+        raise MissionError(f"item {index}: command {item.command} out of range")
+    if item.has_position or (frame in GLOBAL_FRAMES and index == 0):
+        if frame not in GLOBAL_FRAMES:
+            raise MissionError(f"item {index}: command {item.command} needs a global frame")
+        if math.isnan(item.x) or math.isnan(item.y) or math.isnan(item.z):
+            raise MissionError(f"item {index}: position is not a number")
+        if not -90.0 <= item.x <= 90.0:
+            raise MissionError(f"item {index}: latitude {item.x} out of range")
+        if not -180.0 <= item.y <= 180.0:
+            raise MissionError(f"item {index}: longitude {item.y} out of range")
+        if item.command in POSITION_COMMANDS and item.x == 0.0 and item.y == 0.0:
+            raise MissionError(f"item {index}: position 0,0 is not a waypoint")
+    if item.command == MavCmd.DO_JUMP:
+        target = item.param1
+        if math.isnan(target) or target != int(target) or not target >= 1:
+            raise MissionError(f"item {index}: DO_JUMP target {target} is not an item")
+        if math.isnan(item.param2) or item.param2 != int(item.param2) or item.param2 < -1:
+            raise MissionError(f"item {index}: DO_JUMP repeat count {item.param2} is invalid")
+    if (
+        item.command in POSITION_COMMANDS
+        and item.command != MavCmd.NAV_LOITER_UNLIM
+        and (math.isnan(item.param1) or item.param1 < 0)
+    ):
+        raise MissionError(f"item {index}: negative or missing time {item.param1}")
+
+
+@dataclass(frozen=True, slots=True)
+class Mission:
+    """A validated mission: ``items[0]`` is home, ``items[1:]`` are executed.
+
+    An empty mission (no items at all) is the cleared state.
+    """
+
+    items: tuple[MissionItem, ...] = ()
+
+    @classmethod
+    def from_items(cls, items: Iterable[MissionItem]) -> Mission:
+        """Validate every item and the DO_JUMP targets; raise :class:`MissionError`."""
+        listed = tuple(items)
+        for index, item in enumerate(listed):
+            validate_item(item, index)
+        for index, item in enumerate(listed):
+            if item.command == MavCmd.DO_JUMP and int(item.param1) >= len(listed):
+                raise MissionError(
+                    f"item {index}: DO_JUMP target {int(item.param1)} is past the last item"
+                )
+        return cls(listed)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    @property
+    def home(self) -> MissionItem | None:
+        return self.items[0] if self.items else None
+
+    def with_home(self, home: MissionItem) -> Mission:
+        """The same mission with ``home`` in slot 0 (added if the list was empty)."""
+        rest: Sequence[MissionItem] = self.items[1:] if self.items else ()
+        return Mission.from_items((home, *rest))
+
+    def has_nav_items(self) -> bool:
+        return any(item.is_nav for item in self.items[1:])
+
+
+def home_item(lat_deg: float, lon_deg: float, alt_m: float) -> MissionItem:
+    """The home slot as ArduPilot stores it: a NAV_WAYPOINT in the GLOBAL frame."""
+    return MissionItem(
+        command=MavCmd.NAV_WAYPOINT, frame=MavFrame.GLOBAL, x=lat_deg, y=lon_deg, z=alt_m
+    )
+
+
+def renumbered_jump(item: MissionItem, offset: int) -> MissionItem:
+    """A DO_JUMP with its target moved by ``offset`` (for lists without a home slot)."""
+    if item.command != MavCmd.DO_JUMP:
+        return item
+    return replace(item, param1=item.param1 + offset)

@@ -1,0 +1,201 @@
+"""Parameters: one declarative table per component, and a store that checks every set.
+
+Theory of operation
+-------------------
+A :class:`ParamSpec` states a parameter once: name (ArduPilot's where the
+meaning matches, at most 16 characters), type, default, units, range and
+description. Components declare a tuple of specs; :class:`ParameterStore`
+holds the values of a fixed list of specs (the list never changes after start,
+as ground stations require) and refuses a value that is not a number, out of
+range, or not representable in the parameter's type. Integer types are
+rounded to their type on set, as ArduPilot does for C-cast encoded values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class ParamType(StrEnum):
+    INT8 = "INT8"
+    INT16 = "INT16"
+    INT32 = "INT32"
+    REAL32 = "REAL32"
+
+
+_INT_LIMITS = {
+    ParamType.INT8: (-(2**7), 2**7 - 1),
+    ParamType.INT16: (-(2**15), 2**15 - 1),
+    ParamType.INT32: (-(2**31), 2**31 - 1),
+}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ParamSpec:
+    name: str
+    type: ParamType
+    default: float
+    units: str
+    min: float
+    max: float
+    description: str
+
+    def __post_init__(self) -> None:
+        if not 0 < len(self.name) <= 16 or not self.name.isascii():
+            raise ValueError(f"parameter name {self.name!r} must be 1-16 ASCII characters")
+        if not self.min <= self.default <= self.max:
+            raise ValueError(f"{self.name}: default {self.default} outside its range")
+
+
+class ParameterError(ValueError):
+    """A set that was refused; the message says why (the value is left unchanged)."""
+
+
+class ParameterStore:
+    """The values of a fixed list of parameters, in declaration order."""
+
+    def __init__(self, tables: Iterable[Iterable[ParamSpec]]) -> None:
+        self._specs: dict[str, ParamSpec] = {}
+        for table in tables:
+            for spec in table:
+                if spec.name in self._specs:
+                    raise ValueError(f"parameter {spec.name} declared twice")
+                self._specs[spec.name] = spec
+        self._values = {name: float(spec.default) for name, spec in self._specs.items()}
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._specs
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    @property
+    def specs(self) -> tuple[ParamSpec, ...]:
+        return tuple(self._specs.values())
+
+    def spec(self, name: str) -> ParamSpec:
+        try:
+            return self._specs[name]
+        except KeyError:
+            raise ParameterError(f"unknown parameter {name}") from None
+
+    def coerce(self, name: str, value: float) -> float:
+        """``value`` as ``name`` would store it, or :class:`ParameterError`."""
+        spec = self.spec(name)
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise ParameterError(f"{name}: {value!r} is not a number")
+        if not math.isfinite(value):
+            raise ParameterError(f"{name}: {value} is not a finite number")
+        stored = float(value)
+        if spec.type in _INT_LIMITS:
+            stored = float(round(stored))
+            low, high = _INT_LIMITS[spec.type]
+            if not low <= stored <= high:
+                raise ParameterError(f"{name}: {value} does not fit {spec.type}")
+        if not spec.min <= stored <= spec.max:
+            raise ParameterError(
+                f"{name}: {value} out of range [{spec.min:g}, {spec.max:g}] {spec.units}".rstrip()
+            )
+        return stored
+
+    def set(self, name: str, value: float) -> float:
+        """Store ``value`` (rounded to the type) and return what was stored."""
+        stored = self.coerce(name, value)
+        self._values[name] = stored
+        return stored
+
+    def update(self, values: Mapping[str, float]) -> None:
+        """Set several at once: all are checked before any is stored."""
+        checked = {name: self.coerce(name, value) for name, value in values.items()}
+        self._values.update(checked)
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self._values)
+
+
+NAV_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="WP_RADIUS",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="m",
+        min=0.1,
+        max=100.0,
+        description="Distance from a waypoint at which it counts as reached.",
+    ),
+    ParamSpec(
+        name="WP_SPEED",
+        type=ParamType.REAL32,
+        default=0.0,
+        units="m/s",
+        min=0.0,
+        max=20.0,
+        description="Speed in AUTO, RTL and GUIDED; 0 uses CRUISE_SPEED.",
+    ),
+    ParamSpec(
+        name="CRUISE_SPEED",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="m/s",
+        min=0.1,
+        max=20.0,
+        description="Target speed when WP_SPEED is 0.",
+    ),
+)
+
+TRACKER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="TRK_LOOKAHEAD",
+        type=ParamType.REAL32,
+        default=0.3,
+        units="m",
+        min=0.01,
+        max=5.0,
+        description="h: distance of the controlled look-ahead point ahead of the vehicle.",
+    ),
+    ParamSpec(
+        name="TRK_GAIN",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="1/s",
+        min=0.05,
+        max=20.0,
+        description="K: convergence rate of the look-ahead point onto the reference.",
+    ),
+    ParamSpec(
+        name="TRK_ACCEL",
+        type=ParamType.REAL32,
+        default=1.0,
+        units="m/s/s",
+        min=0.05,
+        max=10.0,
+        description="Acceleration and braking limit of the moving reference.",
+    ),
+    ParamSpec(
+        name="TRK_TURN_SPEED",
+        type=ParamType.REAL32,
+        default=0.5,
+        units="m/s",
+        min=0.05,
+        max=5.0,
+        description="Ackermann: least speed kept while turning at full lock.",
+    ),
+    ParamSpec(
+        name="TRK_REVERSE",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=1,
+        description="Ackermann: 1 allows backing up to reach a point inside the turning circle.",
+    ),
+)
+
+ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = (NAV_PARAMS, TRACKER_PARAMS)
+
+
+def default_store() -> ParameterStore:
+    return ParameterStore(ALL_TABLES)

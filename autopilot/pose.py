@@ -1,0 +1,109 @@
+"""Pose from the sensors: a complementary filter over GPS, gyro, compass and odometry.
+
+Theory of operation
+-------------------
+This is the seed report's fallback ("at least a complementary filter"), the
+pose source until a full EKF is selected. Between GPS fixes the pose is dead
+reckoned: yaw integrates the gyro, position integrates the wheel odometry's
+travelled distance along the mid-step yaw. Each compass sample pulls yaw
+towards the magnetic heading by a fixed fraction, and each GPS fix pulls the
+position towards the fix by a fixed fraction: low-pass for the absolute
+sensors, high-pass for the relative ones.
+
+The origin of the local frame is fixed by the caller (home). Samples with
+non-finite values, or GPS without a 3D fix, are counted and ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.angles import wrap_pi
+from autopilot.geodesy import LocalFrame
+from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.tracker import Pose2D
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ComplementaryConfig:
+    """Blend fractions per sample: 0 ignores the absolute sensor, 1 trusts it alone."""
+
+    gps_gain: float = 0.1
+    compass_gain: float = 0.05
+
+
+class ComplementaryPose:
+    """Dead reckoning corrected by GPS and compass."""
+
+    def __init__(self, frame: LocalFrame, config: ComplementaryConfig | None = None) -> None:
+        self.frame = frame
+        self.config = config or ComplementaryConfig()
+        self.n_m = 0.0
+        self.e_m = 0.0
+        self.yaw_rad = 0.0
+        self.speed_mps = 0.0
+        self.position_valid = False
+        self.yaw_valid = False
+        self.rejected = 0
+        self.last_gps: GpsSample | None = None
+        self._last_imu_s: float | None = None
+        self._last_wheels: WheelSample | None = None
+
+    @property
+    def pose(self) -> Pose2D:
+        return Pose2D(n_m=self.n_m, e_m=self.e_m, yaw_rad=self.yaw_rad, speed_mps=self.speed_mps)
+
+    def handle(self, sample: SensorSample) -> None:
+        if isinstance(sample, ImuSample):
+            self.handle_imu(sample)
+        elif isinstance(sample, WheelSample):
+            self.handle_wheels(sample)
+        else:
+            self.handle_gps(sample)
+
+    def handle_imu(self, s: ImuSample) -> None:
+        if not all(math.isfinite(v) for v in (s.time_s, s.gyro_z_radps, s.mag_x_ga, s.mag_y_ga)):
+            self.rejected += 1
+            return
+        mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
+        if self._last_imu_s is not None and s.time_s > self._last_imu_s:
+            self.yaw_rad = wrap_pi(self.yaw_rad + s.gyro_z_radps * (s.time_s - self._last_imu_s))
+        self._last_imu_s = s.time_s
+        if not self.yaw_valid:
+            self.yaw_rad = mag_yaw
+            self.yaw_valid = True
+        else:
+            err = wrap_pi(mag_yaw - self.yaw_rad)
+            self.yaw_rad = wrap_pi(self.yaw_rad + self.config.compass_gain * err)
+
+    def handle_wheels(self, s: WheelSample) -> None:
+        if not all(math.isfinite(v) for v in (s.time_s, s.left_m, s.right_m)):
+            self.rejected += 1
+            return
+        last = self._last_wheels
+        self._last_wheels = s
+        if last is None or s.time_s <= last.time_s:
+            return
+        dist = 0.5 * ((s.left_m - last.left_m) + (s.right_m - last.right_m))
+        self.speed_mps = dist / (s.time_s - last.time_s)
+        self.n_m += dist * math.cos(self.yaw_rad)
+        self.e_m += dist * math.sin(self.yaw_rad)
+
+    def handle_gps(self, s: GpsSample) -> None:
+        values = (s.lat_deg, s.lon_deg, s.alt_m)
+        if s.fix_type < GpsFixType.FIX_3D or not all(math.isfinite(v) for v in values):
+            self.rejected += 1
+            return
+        if not (-90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
+            self.rejected += 1
+            return
+        self.last_gps = s
+        n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+        if not self.position_valid:
+            self.n_m, self.e_m = n, e
+            self.position_valid = True
+            return
+        k = self.config.gps_gain
+        self.n_m += k * (n - self.n_m)
+        self.e_m += k * (e - self.e_m)

@@ -1,0 +1,104 @@
+"""Durable replacement of small files (missions, parameters, other stored state).
+
+Theory of operation
+-------------------
+A rover can lose power at any moment, so a stored file must always hold
+either its old content or its new content, never a mix or nothing.
+:func:`atomic_write_text` writes the new content to a temporary file in the
+same directory (``os.replace`` is atomic only within one file system), makes
+it durable with ``fsync``, renames it over the target, then ``fsync``\\ s the
+directory so that the rename itself survives a power cut.
+
+Invariants: the target is never opened for writing; on any exception the
+temporary file is removed and the target is exactly as it was; the bytes
+written are the UTF-8 encoding of the text with no newline translation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import stat
+from pathlib import Path
+
+__all__ = ["atomic_write_text"]
+
+_TEMP_SUFFIX = ".tmp"
+_CREATE_ATTEMPTS = 16
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Replace the content of ``path`` with ``text`` (UTF-8), atomically and durably.
+
+    Raises whatever the encoding or the file system raises (``UnicodeEncodeError``,
+    ``OSError``); in that case ``path`` still holds its previous content (or still
+    does not exist) and no temporary file is left behind.
+    """
+    # Encoding first: text that cannot be stored must fail before the disk is touched.
+    data = text.encode("utf-8")
+    fd, temp_path = _create_temp(path)
+    try:
+        try:
+            stream = os.fdopen(fd, "wb")
+        except BaseException:
+            os.close(fd)
+            raise
+        with stream:
+            stream.write(data)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temp_path, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temp_path)
+        raise
+    _fsync_directory(path.parent)
+
+
+def _create_temp(path: Path) -> tuple[int, str]:
+    """Create a new, empty temporary file next to ``path``; return its fd and name."""
+    directory = path.parent
+    # A leading dot and a suffix of its own keep the temporary file out of
+    # globs such as "*.plan" that other tools may run over the directory.
+    prefix = f".{path.name}."
+    mode = _mode_to_keep(path)
+    for _ in range(_CREATE_ATTEMPTS):
+        candidate = directory / f"{prefix}{secrets.token_hex(6)}{_TEMP_SUFFIX}"
+        try:
+            # os.open rather than tempfile.mkstemp: mkstemp forces mode 0600,
+            # which would silently tighten the permissions of every file we store.
+            fd = os.open(candidate, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+        except FileExistsError:
+            continue
+        if mode is not None:
+            try:
+                os.fchmod(fd, mode)
+            except BaseException:
+                os.close(fd)
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(candidate)
+                raise
+        return fd, str(candidate)
+    raise FileExistsError(f"no free temporary name for {path} after {_CREATE_ATTEMPTS} tries")
+
+
+def _mode_to_keep(path: Path) -> int | None:
+    """The permission bits of an existing ``path``, so a replacement keeps them."""
+    if not hasattr(os, "fchmod"):
+        return None
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except FileNotFoundError:
+        return None
+
+
+def _fsync_directory(directory: Path) -> None:
+    # Windows cannot open a directory; its rename durability is the OS's business.
+    if os.name == "nt":
+        return
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

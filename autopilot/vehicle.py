@@ -1,0 +1,335 @@
+"""The vehicle: modes, arming, mission execution, tracking and mixing in one pure step.
+
+Theory of operation
+-------------------
+:class:`Vehicle` owns the state a ground station sees (mode, armed, home, the
+mission) and runs one control cycle per :meth:`step`: the sensor samples that
+arrived since the last cycle update the pose; the active mode turns the pose
+(and the mission, or a guided target, or the sticks) into a
+:class:`~autopilot.modes.ModeCommand`; a nav directive becomes a leg for the
+tracker, whose speed and yaw-rate command the frame's mixer turns into the
+actuator setpoint for the board. Disarmed, the setpoint is always "stopped".
+
+Changing mode or arming goes through :meth:`set_mode` and :meth:`arm`, which
+refuse with a reason (``PreArm: …`` for arming, as ArduPilot words it) and
+leave the state unchanged on refusal. Messages for the pilot are queued as
+:class:`StatusText` and taken by the caller. Nothing here reads a clock:
+``now`` comes in with every call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from enum import IntEnum
+
+from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
+from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.messages import ActuatorSetpoint, GpsFixType, SensorSample
+from autopilot.mission import Mission
+from autopilot.modes import (
+    ManualInput,
+    Mode,
+    ModeCommand,
+    ModeNumber,
+    make_modes,
+)
+from autopilot.parameters import ParameterStore, default_store
+from autopilot.pose import ComplementaryPose
+from autopilot.tracker import Leg, LookAheadTracker, Pose2D, TrackerConfig, TrackerOutput
+from autopilot.vehicle_model import Ackermann, VehicleModel
+
+
+class Severity(IntEnum):
+    """MAV_SEVERITY values."""
+
+    EMERGENCY = 0
+    ALERT = 1
+    CRITICAL = 2
+    ERROR = 3
+    WARNING = 4
+    NOTICE = 5
+    INFO = 6
+    DEBUG = 7
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StatusText:
+    time_s: float
+    severity: Severity
+    text: str
+
+
+class ArmingRefusedError(Exception):
+    """Arming was refused; the message is the ``PreArm: …`` text for the pilot."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehicleOutput:
+    """One control cycle's result."""
+
+    time_s: float
+    setpoint: ActuatorSetpoint
+    speed_cmd_mps: float
+    yaw_rate_cmd_radps: float
+    nav: TrackerOutput | None
+    mode: ModeNumber
+    armed: bool
+
+
+class Vehicle:
+    """The autopilot's vehicle state machine around the pure control pipeline."""
+
+    def __init__(
+        self,
+        model: VehicleModel,
+        home: GeoPoint,
+        params: ParameterStore | None = None,
+        mission: Mission | None = None,
+    ) -> None:
+        self.model = model
+        self.params = params or default_store()
+        self.frame = LocalFrame(home)
+        self.pose_filter = ComplementaryPose(self.frame)
+        self.tracker = LookAheadTracker(model, self.tracker_config())
+        self._modes = make_modes()
+        self._mode: Mode = self._modes[ModeNumber.HOLD]
+        self.armed = False
+        self._home_ne = (0.0, 0.0)
+        self._mission = Mission()
+        self._executor: MissionExecutor | None = None
+        self._guided_target: tuple[float, float] | None = None
+        self._manual: ManualInput | None = None
+        self._directive: DriveTo | HoldAt | None = None
+        self._texts: list[StatusText] = []
+        self._last_step_s: float | None = None
+        self.mission_complete = False
+        self.reached: list[int] = []
+        if mission is not None:
+            self.set_mission(mission)
+
+    # -- what modes read (ModeContext) ---------------------------------------------
+
+    @property
+    def pose(self) -> Pose2D:
+        return self.pose_filter.pose
+
+    @property
+    def position_valid(self) -> bool:
+        return self.pose_filter.position_valid and self.pose_filter.yaw_valid
+
+    @property
+    def executor(self) -> MissionExecutor | None:
+        return self._executor
+
+    @property
+    def home_ne_m(self) -> tuple[float, float]:
+        return self._home_ne
+
+    @property
+    def nav_speed_mps(self) -> float:
+        if self._mode.number == ModeNumber.AUTO and self._executor is not None:
+            return self._executor.speed_mps
+        return self._default_speed()
+
+    @property
+    def accept_radius_m(self) -> float:
+        return self.params["WP_RADIUS"]
+
+    @property
+    def guided_target_ne_m(self) -> tuple[float, float] | None:
+        return self._guided_target
+
+    @property
+    def manual_input(self) -> ManualInput | None:
+        return self._manual
+
+    # -- state -----------------------------------------------------------------
+
+    @property
+    def mode(self) -> ModeNumber:
+        return self._mode.number
+
+    @property
+    def mission(self) -> Mission:
+        return self._mission
+
+    def tracker_config(self) -> TrackerConfig:
+        p = self.params
+        return TrackerConfig(
+            lookahead_m=p["TRK_LOOKAHEAD"],
+            gain_per_s=p["TRK_GAIN"],
+            accel_max_mps2=p["TRK_ACCEL"],
+            turn_speed_mps=p["TRK_TURN_SPEED"],
+            allow_reverse=bool(p["TRK_REVERSE"]),
+        )
+
+    def _default_speed(self) -> float:
+        wp_speed = self.params["WP_SPEED"]
+        return wp_speed if wp_speed > 0.0 else self.params["CRUISE_SPEED"]
+
+    def take_status_texts(self) -> list[StatusText]:
+        texts, self._texts = self._texts, []
+        return texts
+
+    def _say(self, now: float, severity: Severity, text: str) -> None:
+        self._texts.append(StatusText(time_s=now, severity=severity, text=text))
+
+    # -- commands ----------------------------------------------------------------
+
+    def set_mission(self, mission: Mission) -> None:
+        """Replace the mission; AUTO restarts it from the first item."""
+        self._mission = mission
+        self._executor = MissionExecutor(
+            mission=mission,
+            frame=self.frame,
+            config=ExecutorConfig(
+                accept_radius_m=self.params["WP_RADIUS"],
+                speed_mps=self._default_speed(),
+                lookahead_m=self.params["TRK_LOOKAHEAD"],
+            ),
+            home_n_m=self._home_ne[0],
+            home_e_m=self._home_ne[1],
+        )
+        self.mission_complete = False
+        self._directive = None
+
+    def set_mode(self, number: ModeNumber, now: float) -> None:
+        """Switch mode or raise :class:`ModeRefusedError` (the old mode stays in force)."""
+        new = self._modes[number]
+        if new is self._mode:
+            return
+        new.enter(self, now)
+        self._mode.exit(self, now)
+        self._mode = new
+        self._directive = None
+        self.tracker.clear()
+        if number == ModeNumber.AUTO and self._executor is not None:
+            self.mission_complete = False
+            self._executor.start(now, self.pose)
+            self._drain_executor_events(now)
+
+    def arm(self, now: float, force: bool = False) -> None:
+        """Arm, or raise :class:`ArmingRefusedError` with the ``PreArm:`` reason."""
+        if self.armed:
+            return
+        if not force:
+            reason = self.prearm_failure()
+            if reason is not None:
+                raise ArmingRefusedError(f"PreArm: {reason}")
+        self.armed = True
+        self._say(now, Severity.INFO, "Arming motors")
+
+    def disarm(self, now: float) -> None:
+        if self.armed:
+            self.armed = False
+            self._say(now, Severity.INFO, "Disarming motors")
+
+    def prearm_failure(self) -> str | None:
+        """The first failing arming check, or ``None`` when all pass."""
+        if not self._mode.allows_arming:
+            return f"Mode {self._mode.number.name} does not allow arming"
+        gps = self.pose_filter.last_gps
+        if gps is None or gps.fix_type < GpsFixType.FIX_3D:
+            return "GPS: no 3D fix"
+        if not self.position_valid:
+            return "Position estimate not ready"
+        if self._mode.number == ModeNumber.AUTO and not self._mission.has_nav_items():
+            return "Mission has no navigation items"
+        return None
+
+    def set_guided_target(self, n_m: float, e_m: float) -> None:
+        if not (math.isfinite(n_m) and math.isfinite(e_m)):
+            raise ValueError("guided target must be finite")
+        self._guided_target = (n_m, e_m)
+
+    def set_manual_input(self, sticks: ManualInput) -> None:
+        self._manual = sticks
+
+    # -- the control cycle -------------------------------------------------------
+
+    def handle_samples(self, samples: Iterable[SensorSample]) -> None:
+        for sample in samples:
+            self.pose_filter.handle(sample)
+
+    def step(self, now: float) -> VehicleOutput:
+        dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
+        self._last_step_s = now
+        if not self.armed:
+            # Nothing moves, and nothing progresses: the leg restarts when armed.
+            self._directive = None
+            self.tracker.clear()
+            return self._output(now, 0.0, 0.0, None)
+        command: ModeCommand = self._mode.update(self, now)
+        self._drain_executor_events(now)
+        if self.mission_complete and self._mode.number == ModeNumber.AUTO:
+            self.set_mode(ModeNumber.HOLD, now)
+            command = self._mode.update(self, now)
+        v, w = 0.0, 0.0
+        nav: TrackerOutput | None = None
+        if command.manual is not None:
+            v, w = self._manual_to_command(command.manual)
+        elif isinstance(command.directive, DriveTo):
+            directive = command.directive
+            if directive != self._directive or self.tracker.leg is None:
+                self._directive = directive
+                self.tracker.set_leg(
+                    Leg(
+                        origin_n_m=directive.origin_n_m,
+                        origin_e_m=directive.origin_e_m,
+                        dest_n_m=directive.dest_n_m,
+                        dest_e_m=directive.dest_e_m,
+                        speed_mps=directive.speed_mps,
+                        stop_at_end=directive.stop_at_end,
+                        next_bearing_rad=directive.next_bearing_rad,
+                    ),
+                    self.pose,
+                )
+            if dt > 0.0:
+                nav = self.tracker.update(self.pose, dt)
+                v, w = nav.speed_mps, nav.yaw_rate_radps
+        else:
+            self._directive = command.directive
+            self.tracker.clear()
+        return self._output(now, v, w, nav)
+
+    def _output(self, now: float, v: float, w: float, nav: TrackerOutput | None) -> VehicleOutput:
+        return VehicleOutput(
+            time_s=now,
+            setpoint=self.model.mix(v, w, now),
+            speed_cmd_mps=v,
+            yaw_rate_cmd_radps=w,
+            nav=nav,
+            mode=self._mode.number,
+            armed=self.armed,
+        )
+
+    def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
+        throttle = max(-1.0, min(1.0, sticks.throttle_norm))
+        steering = max(-1.0, min(1.0, sticks.steering_norm))
+        if not (math.isfinite(throttle) and math.isfinite(steering)):
+            return 0.0, 0.0
+        model = self.model
+        v = throttle * model.speed_max_mps
+        if isinstance(model, Ackermann):
+            return v, v * math.tan(steering * model.steer_max_rad) / model.wheelbase_m
+        return v, steering * model.turn_rate_max_radps
+
+    def _drain_executor_events(self, now: float) -> None:
+        if self._executor is None:
+            return
+        for event in self._executor.take_events():
+            if event.kind == ExecutorEvent.REACHED:
+                self.reached.append(event.seq)
+                self._say(now, Severity.INFO, event.text)
+            elif event.kind == ExecutorEvent.COMPLETE:
+                self.mission_complete = True
+                self._say(now, Severity.INFO, event.text)
+            elif event.kind == ExecutorEvent.HOME:
+                self._home_ne = (event.value[0], event.value[1])
+                self._say(now, Severity.INFO, event.text)
+            elif event.kind == ExecutorEvent.SKIPPED:
+                self._say(now, Severity.WARNING, event.text)
+            elif event.kind in (ExecutorEvent.SPEED, ExecutorEvent.JUMP):
+                self._say(now, Severity.INFO, event.text)

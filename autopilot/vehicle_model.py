@@ -1,0 +1,197 @@
+"""Vehicle models: the geometry and limits of a differential-drive or Ackermann frame.
+
+Theory of operation
+-------------------
+Both frames are commanded by a body speed ``v`` (m/s, forward positive) and a
+yaw rate ``ω`` (rad/s, clockwise positive). Each model owns three things:
+
+- ``saturate(v, ω)``: the command brought within the frame's limits. For a
+  differential drive both are scaled by one factor, so the commanded path
+  curvature ω/v (the direction of travel) is kept exactly; for Ackermann the
+  curvature itself is limited by the minimum turning radius, and speed is then
+  scaled, never reversed.
+- ``mix(v, ω, now)``: the normalised actuator setpoint the board applies
+  (left/right wheels, or throttle/steering).
+- the footprint (length × width) for collision and clearance checks.
+
+The models are pure data plus arithmetic; the simulator uses the same
+geometry for its physics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+
+from autopilot.messages import ThrottleSteeringCommand, WheelCommand
+
+
+class FrameKind(StrEnum):
+    DIFFERENTIAL = "differential"
+    ACKERMANN = "ackermann"
+
+
+def _check_positive(**values: float) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"{name} must be a positive number, got {value}")
+
+
+def _clamp(x: float, limit: float) -> float:
+    return max(-limit, min(limit, x))
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class DifferentialDrive:
+    """Two driven wheels on one axle, turning by speed difference.
+
+    Attributes
+    ----------
+    track_width_m : float
+        Distance between the wheels' contact points.
+    wheel_speed_max_mps : float
+        Top speed of one wheel; ``mix`` normalises by it.
+    speed_max_mps : float
+        Limit on the body speed.
+    turn_rate_max_radps : float
+        Limit on the yaw rate.
+    length_m, width_m : float
+        Footprint for collisions, centred on the axle midpoint.
+    """
+
+    track_width_m: float = 0.40
+    wheel_speed_max_mps: float = 3.0
+    speed_max_mps: float = 2.5
+    turn_rate_max_radps: float = 3.0
+    length_m: float = 0.50
+    width_m: float = 0.45
+
+    kind = FrameKind.DIFFERENTIAL
+
+    def __post_init__(self) -> None:
+        _check_positive(
+            track_width_m=self.track_width_m,
+            wheel_speed_max_mps=self.wheel_speed_max_mps,
+            speed_max_mps=self.speed_max_mps,
+            turn_rate_max_radps=self.turn_rate_max_radps,
+            length_m=self.length_m,
+            width_m=self.width_m,
+        )
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return 0.0
+
+    def saturate(self, v_mps: float, w_radps: float) -> tuple[float, float]:
+        """Scale ``(v, ω)`` by one factor so every limit holds; curvature is unchanged."""
+        half = 0.5 * self.track_width_m
+        wheel = abs(v_mps) + abs(w_radps) * half
+        scale = 1.0
+        if abs(v_mps) > self.speed_max_mps:
+            scale = self.speed_max_mps / abs(v_mps)
+        if abs(w_radps) * scale > self.turn_rate_max_radps:
+            scale = self.turn_rate_max_radps / abs(w_radps)
+        if wheel * scale > self.wheel_speed_max_mps:
+            scale = self.wheel_speed_max_mps / wheel
+        return v_mps * scale, w_radps * scale
+
+    def wheel_speeds(self, v_mps: float, w_radps: float) -> tuple[float, float]:
+        """Left and right wheel speeds (m/s) for a body command (ω clockwise positive)."""
+        half = 0.5 * self.track_width_m
+        return v_mps + w_radps * half, v_mps - w_radps * half
+
+    def mix(self, v_mps: float, w_radps: float, now: float) -> WheelCommand:
+        left, right = self.wheel_speeds(*self.saturate(v_mps, w_radps))
+        top = self.wheel_speed_max_mps
+        return WheelCommand(
+            time_s=now, left_norm=_clamp(left / top, 1.0), right_norm=_clamp(right / top, 1.0)
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ackermann:
+    """A car-like frame: rear-axle drive, front-wheel steering (kinematic bicycle).
+
+    Attributes
+    ----------
+    wheelbase_m : float
+        Front to rear axle, L.
+    track_width_m : float
+        Rear wheel spacing (for the wheel encoders).
+    steer_max_rad : float
+        Largest front-wheel angle δ.
+    steer_rate_max_radps : float
+        How fast the steering servo turns.
+    speed_max_mps : float
+        Top speed; ``mix`` normalises throttle by it.
+    turn_rate_max_radps : float
+        Limit on the yaw rate.
+    length_m, width_m : float
+        Footprint, centred on the rear axle's midpoint plus half a wheelbase.
+    """
+
+    wheelbase_m: float = 0.50
+    track_width_m: float = 0.40
+    steer_max_rad: float = math.radians(30.0)
+    steer_rate_max_radps: float = math.radians(180.0)
+    speed_max_mps: float = 3.0
+    turn_rate_max_radps: float = 2.5
+    length_m: float = 0.70
+    width_m: float = 0.45
+
+    kind = FrameKind.ACKERMANN
+
+    def __post_init__(self) -> None:
+        _check_positive(
+            wheelbase_m=self.wheelbase_m,
+            track_width_m=self.track_width_m,
+            steer_max_rad=self.steer_max_rad,
+            steer_rate_max_radps=self.steer_rate_max_radps,
+            speed_max_mps=self.speed_max_mps,
+            turn_rate_max_radps=self.turn_rate_max_radps,
+            length_m=self.length_m,
+            width_m=self.width_m,
+        )
+        if self.steer_max_rad >= math.radians(80.0):
+            raise ValueError("steer_max_rad must be below 80 degrees")
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return self.wheelbase_m / math.tan(self.steer_max_rad)
+
+    @property
+    def curvature_max_per_m(self) -> float:
+        return math.tan(self.steer_max_rad) / self.wheelbase_m
+
+    def saturate(self, v_mps: float, w_radps: float) -> tuple[float, float]:
+        """Limit curvature to the minimum radius, then scale both to the speed and rate limits.
+
+        The sign of ``v`` (forward or reverse) is never changed. At ``v == 0``
+        the frame cannot turn, so ω is zero too.
+        """
+        if v_mps == 0.0:
+            return 0.0, 0.0
+        kappa = _clamp(w_radps / v_mps, self.curvature_max_per_m)
+        v = _clamp(v_mps, self.speed_max_mps)
+        if abs(v * kappa) > self.turn_rate_max_radps:
+            v = math.copysign(self.turn_rate_max_radps / abs(kappa), v)
+        return v, v * kappa
+
+    def steering_angle(self, v_mps: float, w_radps: float) -> float:
+        """Front-wheel angle δ = atan(ω·L / v) of a saturated command (0 when stopped)."""
+        if v_mps == 0.0:
+            return 0.0
+        return math.atan(w_radps * self.wheelbase_m / v_mps)
+
+    def mix(self, v_mps: float, w_radps: float, now: float) -> ThrottleSteeringCommand:
+        v, w = self.saturate(v_mps, w_radps)
+        delta = self.steering_angle(v, w)
+        return ThrottleSteeringCommand(
+            time_s=now,
+            throttle_norm=_clamp(v / self.speed_max_mps, 1.0),
+            steering_norm=_clamp(delta / self.steer_max_rad, 1.0),
+        )
+
+
+VehicleModel = DifferentialDrive | Ackermann

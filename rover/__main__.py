@@ -1,0 +1,3 @@
+from rover.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,37 @@
+"""Entry point of the ``rover`` console script.
+
+Each subcommand lives in its own module with a ``register(subparsers)``
+function that adds its parser and sets ``func`` to a callable taking the parsed
+arguments and returning the process exit code.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from rover import seed_cmd, sim_cmd
+from rover.errors import UsageError
+
+Register = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
+COMMANDS: tuple[Register, ...] = (sim_cmd.register, seed_cmd.register)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rover", description=__doc__.splitlines()[0])
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for register in COMMANDS:
+        register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return func(args)
+    except UsageError as exc:
+        print(f"rover {args.command}: error: {exc}", file=sys.stderr)
+        return 2

@@ -1,0 +1,84 @@
+"""``rover sim``: a headless lockstep run of a scenario, with a report.
+
+Writes ``metrics.json``, ``track.csv`` and ``report.png`` into the output
+directory and prints where they went. The wall time measured here covers the
+simulation loop only (loading and report writing excluded), which is what
+``realtime_factor`` divides by.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from rover.errors import UsageError
+from sitl.report import compute_metrics, write_metrics, write_report_png, write_track_csv
+from sitl.runner import LockstepRun
+from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.scenarios import bundled
+
+DEFAULT_SCENARIO = "default"
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    names = ", ".join(bundled())
+    p = subparsers.add_parser(
+        "sim",
+        help="run a mission in a simulated world, headless, and write a report",
+        description=f"Run SCENARIO (a .toml file or a bundled name: {names}) in lockstep.",
+    )
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default=DEFAULT_SCENARIO,
+        help=f"scenario file or bundled name (default: {DEFAULT_SCENARIO})",
+    )
+    p.add_argument("--out", type=Path, help="output directory (default: ./sim-out/NAME)")
+    p.add_argument("--seed", type=int, help="override the scenario's random seed")
+    p.add_argument("--no-plot", action="store_true", help="skip report.png")
+    p.set_defaults(func=run)
+
+
+def resolve_scenario(name_or_path: str) -> Scenario:
+    path = Path(name_or_path)
+    if not path.exists():
+        known = bundled()
+        if name_or_path not in known:
+            choices = ", ".join(known)
+            raise UsageError(f"no scenario file {name_or_path!r} and no bundled one ({choices})")
+        path = known[name_or_path]
+    try:
+        return load_scenario(path)
+    except ScenarioError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = resolve_scenario(args.scenario)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UsageError("--seed must be a non-negative integer")
+        from dataclasses import replace
+
+        scenario = replace(scenario, seed=args.seed)
+    out: Path = args.out or Path("sim-out") / scenario.name
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {out}: {exc}") from None
+
+    sim = LockstepRun(scenario)
+    start = time.perf_counter()
+    log = sim.run()
+    wall_s = time.perf_counter() - start
+
+    metrics = compute_metrics(log, wall_s=wall_s)
+    write_metrics(out / "metrics.json", metrics)
+    write_track_csv(out / "track.csv", log)
+    if not args.no_plot:
+        write_report_png(out / "report.png", log, scenario.name, scenario.world)
+    print(json.dumps(metrics, indent=None))
+    print(f"report: {out.resolve()}")
+    return 0 if metrics["completed"] and metrics["collisions"] == 0 else 1

@@ -1,0 +1,102 @@
+"""The simulated board: what the real board does, driven by the simulated world.
+
+Theory of operation
+-------------------
+The board latches the companion's actuator setpoints, stops the motors by
+itself when none has arrived for ``watchdog_s`` (0.5 s, whatever the
+companion does), moves the vehicle through the physics, and reports sensor
+samples. The world's obstacles are solid: a step that would bring the
+footprint into contact is undone and counted as a collision (one per contact,
+not one per step in contact). The board never sees the autopilot's state.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopilot.geodesy import LocalFrame
+from autopilot.messages import ActuatorSetpoint, SensorSample
+from autopilot.vehicle_model import Ackermann, VehicleModel
+from sitl.physics import Kinematics, PhysicsConfig, TruthState
+from sitl.sensors import SensorProfile, SensorSuite
+from sitl.world import Footprint, World
+
+#: Clearances beyond this are not resolved (metrics report at most this).
+CLEARANCE_HORIZON_M = 50.0
+
+
+class SimulatedBoard:
+    def __init__(
+        self,
+        model: VehicleModel,
+        world: World,
+        frame: LocalFrame,
+        profile: SensorProfile,
+        rng: np.random.Generator,
+        *,
+        physics: PhysicsConfig | None = None,
+        start_yaw_rad: float = 0.0,
+        watchdog_s: float = 0.5,
+    ) -> None:
+        self.model = model
+        self.world = world
+        self.kinematics = Kinematics(model, physics or PhysicsConfig(), rng, yaw_rad=start_yaw_rad)
+        self.sensors = SensorSuite(profile, frame, rng, frame.origin.alt_m)
+        offset = 0.5 * model.wheelbase_m if isinstance(model, Ackermann) else 0.0
+        self.footprint = Footprint(
+            length_m=model.length_m, width_m=model.width_m, forward_offset_m=offset
+        )
+        self.watchdog_s = watchdog_s
+        self._last_command_s: float | None = None
+        self.collisions = 0
+        self._in_contact = False
+        self.watchdog_trips = 0
+        self._watchdog_tripped = False
+        #: Footprint-to-obstacle distance after the last step (inf in an empty world).
+        self.last_clearance_m = math.inf
+
+    @property
+    def time_s(self) -> float:
+        return self.kinematics.time_s
+
+    def truth(self) -> TruthState:
+        return self.kinematics.truth()
+
+    def apply(self, setpoint: ActuatorSetpoint) -> None:
+        self.kinematics.apply(setpoint)
+        self._last_command_s = self.kinematics.time_s
+        self._watchdog_tripped = False
+
+    def advance(self, dt_s: float) -> None:
+        """Move the world on by ``dt_s``."""
+        k = self.kinematics
+        last = self._last_command_s
+        if (last is None or k.time_s - last > self.watchdog_s) and not self._watchdog_tripped:
+            self._watchdog_tripped = True
+            if last is not None:
+                self.watchdog_trips += 1
+            k.apply(None)
+        before = (k.n_m, k.e_m, k.yaw_rad)
+        k.step(dt_s)
+        if self.world.empty:
+            return
+        clearance = self.clearance()
+        self.last_clearance_m = clearance
+        if clearance <= 0.0:
+            if not self._in_contact:
+                self.collisions += 1
+            self._in_contact = True
+            k.undo_motion(*before)
+        else:
+            self._in_contact = False
+
+    def clearance(self) -> float:
+        k = self.kinematics
+        if self.world.empty:
+            return math.inf
+        return self.world.clearance(self.footprint, k.n_m, k.e_m, k.yaw_rad, CLEARANCE_HORIZON_M)
+
+    def samples(self) -> list[SensorSample]:
+        return self.sensors.samples(self.kinematics.truth())

@@ -1,0 +1,29 @@
+"""Cheap scalar draws from a seeded generator, for the simulator's inner loop.
+
+Drawing one scalar at a time from numpy costs microseconds; the simulator
+needs a dozen per step. :class:`NormalStream` draws standard normals in blocks
+and hands them out as Python floats, with the same seeded reproducibility.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class NormalStream:
+    def __init__(self, rng: np.random.Generator, block: int = 8192) -> None:
+        self.rng = rng
+        self._block = block
+        self._values: list[float] = []
+        self._index = 0
+
+    def normal(self, sigma: float) -> float:
+        """One N(0, sigma²) draw (0.0 without drawing when sigma is 0)."""
+        if sigma <= 0.0:
+            return 0.0
+        if self._index >= len(self._values):
+            self._values = self.rng.standard_normal(self._block).tolist()
+            self._index = 0
+        value = self._values[self._index]
+        self._index += 1
+        return sigma * value

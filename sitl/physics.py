@@ -1,0 +1,178 @@
+"""Ground-truth kinematics of the two frames, with actuator lag and wheel slip.
+
+Theory of operation
+-------------------
+The truth state is the pose of the vehicle's reference point (the axle
+midpoint of a differential drive, the rear-axle midpoint of an Ackermann
+frame) plus the actuator states: the wheels' ground speeds, or the drive speed
+and the front-wheel angle. Setpoints are normalised ([-1, 1]) exactly as the
+board receives them. Each actuator follows its setpoint with a first-order lag
+(time constant ``actuator_tau_s``); the steering servo is also rate limited.
+Slip makes a wheel roll further than the ground moves (the encoders count the
+wheel, not the ground), with a mean fraction and a seeded random part.
+
+``step`` integrates with the heading at mid-step, which is exact for constant
+speed and turn rate to second order. Everything here is plain floats: this is
+the simulator's inner loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopilot.messages import ActuatorSetpoint, ThrottleSteeringCommand, WheelCommand
+from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
+from sitl.noise import NormalStream
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TruthState:
+    """Where the vehicle really is: NED metres, yaw (rad, clockwise from north), speeds."""
+
+    time_s: float
+    n_m: float
+    e_m: float
+    yaw_rad: float
+    speed_mps: float
+    yaw_rate_radps: float
+    accel_fwd_mps2: float
+    left_wheel_m: float
+    right_wheel_m: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PhysicsConfig:
+    """Actuator and ground behaviour.
+
+    Attributes
+    ----------
+    actuator_tau_s : float
+        First-order lag of the drive (and the steering servo before its rate limit).
+    slip_mean : float
+        Mean fraction by which wheels over-rotate relative to the ground.
+    slip_std : float
+        Standard deviation of the random part of slip, per wheel, per step.
+    """
+
+    actuator_tau_s: float = 0.1
+    slip_mean: float = 0.0
+    slip_std: float = 0.0
+
+
+class Kinematics:
+    """Integrates one frame's motion from normalised actuator setpoints."""
+
+    def __init__(
+        self,
+        model: VehicleModel,
+        config: PhysicsConfig,
+        rng: np.random.Generator,
+        *,
+        n_m: float = 0.0,
+        e_m: float = 0.0,
+        yaw_rad: float = 0.0,
+    ) -> None:
+        self.model = model
+        self.config = config
+        self._noise = NormalStream(rng)
+        self.time_s = 0.0
+        self.n_m = n_m
+        self.e_m = e_m
+        self.yaw_rad = yaw_rad
+        self._a = 0.0  # left wheel speed, or drive speed (m/s)
+        self._b = 0.0  # right wheel speed (m/s), or front-wheel angle (rad)
+        self._cmd_a = 0.0
+        self._cmd_b = 0.0
+        self.speed_mps = 0.0
+        self.yaw_rate_radps = 0.0
+        self.accel_fwd_mps2 = 0.0
+        self.left_wheel_m = 0.0
+        self.right_wheel_m = 0.0
+
+    def apply(self, setpoint: ActuatorSetpoint | None) -> None:
+        """Latch a setpoint (``None`` = motors off: the board's watchdog or a disarm)."""
+        model = self.model
+        if setpoint is None:
+            self._cmd_a = 0.0
+            self._cmd_b = self._b if isinstance(model, Ackermann) else 0.0
+        elif isinstance(model, DifferentialDrive) and isinstance(setpoint, WheelCommand):
+            top = model.wheel_speed_max_mps
+            self._cmd_a = _unit(setpoint.left_norm) * top
+            self._cmd_b = _unit(setpoint.right_norm) * top
+        elif isinstance(model, Ackermann) and isinstance(setpoint, ThrottleSteeringCommand):
+            self._cmd_a = _unit(setpoint.throttle_norm) * model.speed_max_mps
+            self._cmd_b = _unit(setpoint.steering_norm) * model.steer_max_rad
+        else:
+            raise TypeError(f"{type(setpoint).__name__} does not drive a {model.kind} frame")
+
+    def step(self, dt_s: float) -> None:
+        model = self.model
+        cfg = self.config
+        alpha = 1.0 - math.exp(-dt_s / cfg.actuator_tau_s)
+        old_speed = self.speed_mps
+        slip_l = slip_r = cfg.slip_mean
+        if cfg.slip_std > 0.0:
+            slip_l += abs(self._noise.normal(cfg.slip_std))
+            slip_r += abs(self._noise.normal(cfg.slip_std))
+        if isinstance(model, DifferentialDrive):
+            self._a += (self._cmd_a - self._a) * alpha
+            self._b += (self._cmd_b - self._b) * alpha
+            wheel_l, wheel_r = self._a, self._b
+            ground_l = wheel_l / (1.0 + slip_l)
+            ground_r = wheel_r / (1.0 + slip_r)
+            v = 0.5 * (ground_l + ground_r)
+            w = (ground_l - ground_r) / model.track_width_m
+        else:
+            self._a += (self._cmd_a - self._a) * alpha
+            target = self._b + (self._cmd_b - self._b) * alpha
+            max_step = model.steer_rate_max_radps * dt_s
+            self._b += max(-max_step, min(max_step, target - self._b))
+            v_wheels = self._a
+            ground = v_wheels / (1.0 + 0.5 * (slip_l + slip_r))
+            v = ground
+            w = ground * math.tan(self._b) / model.wheelbase_m
+            half = 0.5 * model.track_width_m
+            wheel_l = v_wheels + w * half * (1.0 + 0.5 * (slip_l + slip_r))
+            wheel_r = v_wheels - w * half * (1.0 + 0.5 * (slip_l + slip_r))
+        heading = self.yaw_rad + 0.5 * w * dt_s
+        self.n_m += v * math.cos(heading) * dt_s
+        self.e_m += v * math.sin(heading) * dt_s
+        self.yaw_rad = (self.yaw_rad + w * dt_s + math.pi) % (2.0 * math.pi) - math.pi
+        self.left_wheel_m += wheel_l * dt_s
+        self.right_wheel_m += wheel_r * dt_s
+        self.speed_mps = v
+        self.yaw_rate_radps = w
+        self.accel_fwd_mps2 = (v - old_speed) / dt_s
+        self.time_s += dt_s
+
+    def undo_motion(self, n_m: float, e_m: float, yaw_rad: float) -> None:
+        """Put the vehicle back where it was and stop it (it hit something)."""
+        self.n_m, self.e_m, self.yaw_rad = n_m, e_m, yaw_rad
+        self.speed_mps = 0.0
+        self.yaw_rate_radps = 0.0
+        self._a = 0.0
+        if isinstance(self.model, DifferentialDrive):
+            self._b = 0.0
+
+    def truth(self) -> TruthState:
+        return TruthState(
+            time_s=self.time_s,
+            n_m=self.n_m,
+            e_m=self.e_m,
+            yaw_rad=self.yaw_rad,
+            speed_mps=self.speed_mps,
+            yaw_rate_radps=self.yaw_rate_radps,
+            accel_fwd_mps2=self.accel_fwd_mps2,
+            left_wheel_m=self.left_wheel_m,
+            right_wheel_m=self.right_wheel_m,
+        )
+
+
+def _unit(x: float) -> float:
+    """A normalised setpoint clamped to [-1, 1]; NaN is treated as 0 (motors off)."""
+    if not math.isfinite(x):
+        return 0.0
+    return max(-1.0, min(1.0, x))

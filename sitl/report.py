@@ -1,0 +1,158 @@
+"""Run reports: the metrics file, the per-cycle CSV and the report figure.
+
+Theory of operation
+-------------------
+Everything here is computed from a finished :class:`~sitl.runner.RunLog`,
+after the simulation loop (it never slows the loop down). The metrics are the
+contract of ``rover sim`` (``docs/scenarios.md`` defines each); figures that
+do not exist for a run (an estimator that was not used, clearance in an
+empty world) are ``null``, never a made-up number.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.modes import ModeNumber
+from autopilot.storage import atomic_write_text
+from sitl.runner import LOG_COLUMNS, RunLog
+
+
+def _rms(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return None
+    return float(np.sqrt(np.mean(finite * finite)))
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def compute_metrics(log: RunLog, *, wall_s: float | None) -> dict[str, Any]:
+    """The metrics of ``rover sim`` (see docs/scenarios.md for each key)."""
+    n, e = log["true_n_m"], log["true_e_m"]
+    armed = log["armed"] > 0.5
+    path_length = float(np.sum(np.hypot(np.diff(n), np.diff(e)))) if n.size > 1 else 0.0
+    xtrack = log["xtrack_m"][armed]
+    xtrack_abs = np.abs(xtrack[np.isfinite(xtrack)])
+    yaw_diff = log["est_yaw_rad"][armed] - log["true_yaw_rad"][armed]
+    heading_err = (yaw_diff + np.pi) % (2.0 * np.pi) - np.pi
+    pose_err = np.hypot(log["est_n_m"] - n, log["est_e_m"] - e)[armed]
+    clearance = log["clearance_m"]
+    min_clearance = float(np.min(clearance)) if clearance.size else math.inf
+    auto = log["mode"] == float(ModeNumber.AUTO)
+    stopped = armed & auto & (np.abs(log["true_speed_mps"]) < 0.05)
+    dt = float(np.median(np.diff(log["time_s"]))) if log["time_s"].size > 1 else 0.0
+    heading_rms = _rms(heading_err)
+    return {
+        "completed": bool(log.completed),
+        "collisions": int(log.collisions),
+        "waypoints_reached": int(log.waypoints_reached),
+        "duration_s": round(log.duration_s, 3),
+        "wall_s": None if wall_s is None else round(wall_s, 4),
+        "realtime_factor": (
+            None if not wall_s or wall_s <= 0.0 else round(log.duration_s / wall_s, 1)
+        ),
+        "xtrack_rms_m": _rms(xtrack),
+        "xtrack_max_m": float(np.max(xtrack_abs)) if xtrack_abs.size else None,
+        "path_length_m": round(path_length, 3),
+        "min_clearance_m": _finite_or_none(min_clearance),
+        "gps_pos_rmse_m": _rms(log.gps_errors_m),
+        "ekf_pos_rmse_m": None,
+        "pose_pos_rmse_m": _rms(pose_err),
+        "pose_source": "complementary",
+        "heading_rmse_deg": None if heading_rms is None else math.degrees(heading_rms),
+        "time_stopped_s": round(float(np.count_nonzero(stopped)) * dt, 3),
+    }
+
+
+def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
+    atomic_write_text(path, json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+
+
+def track_csv(log: RunLog) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    header = [c.replace("_rad", "_deg") if c.endswith("yaw_rad") else c for c in LOG_COLUMNS]
+    writer.writerow(header)
+    table = np.column_stack([log[c] for c in LOG_COLUMNS])
+    yaw_cols = [i for i, c in enumerate(LOG_COLUMNS) if c.endswith("yaw_rad")]
+    table[:, yaw_cols] = np.degrees(table[:, yaw_cols])
+    for row in table:
+        writer.writerow(["" if not math.isfinite(v) else f"{v:.6g}" for v in row])
+    return buffer.getvalue()
+
+
+def write_track_csv(path: Path, log: RunLog) -> None:
+    atomic_write_text(path, track_csv(log))
+
+
+def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
+    """Planned vs driven path over the obstacles, cross-track error, speed and turn rate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import Polygon as PolygonPatch
+
+    t = log["time_s"]
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9))
+    ax = axes[0][0]
+    for circle in world.circles:
+        ax.add_patch(CirclePatch((circle.e_m, circle.n_m), circle.radius_m, color="0.6"))
+    for poly in world.polygons:
+        ax.add_patch(PolygonPatch([(p[1], p[0]) for p in poly.points], color="0.6"))
+    planned = log.planned_ne_m
+    ax.plot(planned[:, 1], planned[:, 0], "o--", color="tab:blue", label="planned", ms=4)
+    ax.plot(log["true_e_m"], log["true_n_m"], color="tab:red", lw=1.2, label="driven (truth)")
+    ax.plot(log["est_e_m"], log["est_n_m"], color="tab:green", lw=0.6, alpha=0.7, label="estimate")
+    ax.set_xlabel("east [m]")
+    ax.set_ylabel("north [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True)
+
+    ax = axes[0][1]
+    ax.plot(t, log["xtrack_m"], color="tab:purple", lw=0.8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("cross-track error [m]")
+    ax.set_title("Cross-track error (positive: right of the leg)")
+    ax.grid(True)
+
+    ax = axes[1][0]
+    ax.plot(t, log["speed_cmd_mps"], label="commanded", lw=0.8)
+    ax.plot(t, log["true_speed_mps"], label="actual", lw=0.8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("speed [m/s]")
+    ax.set_title("Speed")
+    ax.legend(fontsize=8)
+    ax.grid(True)
+
+    ax = axes[1][1]
+    ax.plot(t, np.degrees(log["yaw_rate_cmd_radps"]), label="commanded", lw=0.8)
+    ax.plot(t, np.degrees(log["true_yaw_rate_radps"]), label="actual", lw=0.8)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("turn rate [deg/s]")
+    ax.set_title("Turn rate")
+    ax.legend(fontsize=8)
+    ax.grid(True)
+
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    try:
+        fig.savefig(tmp, dpi=110)
+        tmp.replace(path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,186 @@
+"""The lockstep runner: autopilot and simulated board stepped together on simulated time.
+
+Theory of operation
+-------------------
+One control cycle per step of ``1 / control_rate_hz`` simulated seconds: the
+board reports the samples due, the vehicle takes them and computes its
+setpoint, the board applies it and the physics advance. Nothing waits for the
+wall clock, so a run goes as fast as the CPU allows and is exactly repeatable
+for a given scenario and seed. A scripted operator arms the vehicle and
+switches to AUTO once the arming checks pass, as a pilot would; the run ends
+a second after the mission completes (the vehicle has stopped) or at the
+scenario's time limit.
+
+Every cycle is logged into plain lists; :class:`RunLog` turns them into
+arrays for the metrics, the CSV and the plots after the loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.mission import Mission
+from autopilot.modes import ModeNumber, ModeRefusedError
+from autopilot.parameters import default_store
+from autopilot.vehicle import ArmingRefusedError, Vehicle
+from sitl.board import SimulatedBoard
+from sitl.scenario import Scenario
+
+ARM_AFTER_S = 0.5
+ARM_GIVE_UP_S = 20.0
+SETTLE_AFTER_COMPLETE_S = 1.0
+
+#: Columns of the per-cycle log, in order (also the CSV header).
+LOG_COLUMNS = (
+    "time_s",
+    "true_n_m",
+    "true_e_m",
+    "true_yaw_rad",
+    "true_speed_mps",
+    "true_yaw_rate_radps",
+    "est_n_m",
+    "est_e_m",
+    "est_yaw_rad",
+    "speed_cmd_mps",
+    "yaw_rate_cmd_radps",
+    "xtrack_m",
+    "mode",
+    "armed",
+    "clearance_m",
+)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RunLog:
+    """What happened, cycle by cycle (``columns`` maps a name of LOG_COLUMNS to its array)."""
+
+    columns: dict[str, NDArray[np.float64]]
+    completed: bool
+    collisions: int
+    waypoints_reached: int
+    gps_errors_m: NDArray[np.float64]
+    planned_ne_m: NDArray[np.float64]
+    status_texts: tuple[str, ...]
+    duration_s: float
+
+    def __getitem__(self, name: str) -> NDArray[np.float64]:
+        return self.columns[name]
+
+
+def build_vehicle(scenario: Scenario) -> Vehicle:
+    params = default_store()
+    params.update(scenario.params)
+    if scenario.speed_mps is not None:
+        params.set("WP_SPEED", scenario.speed_mps)
+    return Vehicle(scenario.model, scenario.home, params, scenario.mission)
+
+
+def build_board(scenario: Scenario, vehicle: Vehicle) -> SimulatedBoard:
+    rng = np.random.default_rng(scenario.seed)
+    return SimulatedBoard(
+        scenario.model,
+        scenario.world,
+        vehicle.frame,
+        scenario.profile,
+        rng,
+        physics=scenario.physics,
+        start_yaw_rad=scenario.start_heading_rad,
+    )
+
+
+def planned_path(vehicle: Vehicle, mission: Mission) -> NDArray[np.float64]:
+    """Home followed by every positional nav item, in NED metres."""
+    points = [(0.0, 0.0)]
+    for item in mission.items[1:]:
+        if item.is_nav and item.has_position:
+            n, e, _ = vehicle.frame.to_ned(item.x, item.y, 0.0)
+            points.append((n, e))
+        elif item.command == 20:  # NAV_RETURN_TO_LAUNCH
+            points.append((0.0, 0.0))
+    return np.array(points, dtype=float)
+
+
+class LockstepRun:
+    """One scenario, ready to :meth:`run`."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        self.vehicle = build_vehicle(scenario)
+        self.board = build_board(scenario, self.vehicle)
+
+    def run(self) -> RunLog:
+        scenario = self.scenario
+        vehicle, board = self.vehicle, self.board
+        dt = 1.0 / scenario.control_rate_hz
+        steps = math.ceil(scenario.time_limit_s / dt)
+        rows: list[tuple[float, ...]] = []
+        append = rows.append
+        texts: list[str] = []
+        started = False
+        done_at: float | None = None
+        now = 0.0
+        for k in range(steps + 1):
+            now = k * dt
+            vehicle.handle_samples(board.samples())
+            if not started and now >= ARM_AFTER_S:
+                started = self._try_start(now, texts)
+                if not started and now >= ARM_GIVE_UP_S:
+                    break
+            out = vehicle.step(now)
+            board.apply(out.setpoint)
+            for text in vehicle.take_status_texts():
+                texts.append(f"{text.time_s:9.2f} {text.text}")
+            truth = board.truth()
+            pose = vehicle.pose_filter
+            nav = out.nav
+            append(
+                (
+                    now,
+                    truth.n_m,
+                    truth.e_m,
+                    truth.yaw_rad,
+                    truth.speed_mps,
+                    truth.yaw_rate_radps,
+                    pose.n_m,
+                    pose.e_m,
+                    pose.yaw_rad,
+                    out.speed_cmd_mps,
+                    out.yaw_rate_cmd_radps,
+                    nav.xtrack_m if nav is not None else math.nan,
+                    float(out.mode),
+                    1.0 if out.armed else 0.0,
+                    board.last_clearance_m,
+                )
+            )
+            if vehicle.mission_complete and done_at is None:
+                done_at = now
+            if done_at is not None and now - done_at >= SETTLE_AFTER_COMPLETE_S:
+                break
+            board.advance(dt)
+        table = np.array(rows, dtype=float).reshape(-1, len(LOG_COLUMNS))
+        columns = {name: table[:, i] for i, name in enumerate(LOG_COLUMNS)}
+        return RunLog(
+            columns=columns,
+            completed=vehicle.mission_complete,
+            collisions=board.collisions,
+            waypoints_reached=len(vehicle.reached),
+            gps_errors_m=np.array(board.sensors.gps_errors_m, dtype=float),
+            planned_ne_m=planned_path(vehicle, scenario.mission),
+            status_texts=tuple(texts),
+            duration_s=now,
+        )
+
+    def _try_start(self, now: float, texts: list[str]) -> bool:
+        vehicle = self.vehicle
+        try:
+            vehicle.set_mode(ModeNumber.AUTO, now)
+            vehicle.arm(now)
+        except (ModeRefusedError, ArmingRefusedError) as exc:
+            if int(now * 10) % 20 == 0:
+                texts.append(f"{now:9.2f} waiting: {exc}")
+            return False
+        return True

@@ -1,0 +1,334 @@
+"""Scenario files: where, what vehicle, which mission, which world, which sensors.
+
+Theory of operation
+-------------------
+A scenario is a TOML file (schema in ``docs/scenarios.md``). Loading checks
+every key against the schema: a key the schema does not know, a value of the
+wrong type or out of range, or a mission file that does not load is a
+:class:`ScenarioError` naming the file, the table and the key. The result is a
+frozen :class:`Scenario` with everything resolved (the mission parsed, the
+vehicle model built, paths made absolute), so a run never fails half-way on
+bad input.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from autopilot.geodesy import GeoPoint
+from autopilot.mission import Mission, MissionError
+from autopilot.mission_files import read_mission_file
+from autopilot.parameters import ParameterError, default_store
+from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind, VehicleModel
+from sitl.physics import PhysicsConfig
+from sitl.sensors import PROFILES, SensorProfile
+from sitl.world import Circle, Polygon, World
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file and the key."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Scenario:
+    name: str
+    path: Path | None
+    home: GeoPoint
+    model: VehicleModel
+    physics: PhysicsConfig
+    start_heading_rad: float
+    mission: Mission
+    mission_path: Path
+    world: World
+    profile: SensorProfile
+    seed: int
+    time_limit_s: float
+    speed_mps: float | None
+    control_rate_hz: float
+    params: Mapping[str, float]
+
+
+_SCHEMA: dict[str, frozenset[str]] = {
+    "home": frozenset({"lat", "lon", "alt"}),
+    "vehicle": frozenset(
+        {
+            "frame",
+            "heading_deg",
+            "track_width_m",
+            "wheel_speed_max_mps",
+            "speed_max_mps",
+            "turn_rate_max_degps",
+            "wheelbase_m",
+            "steer_max_deg",
+            "steer_rate_max_degps",
+            "length_m",
+            "width_m",
+            "actuator_tau_s",
+            "slip_mean",
+            "slip_std",
+        }
+    ),
+    "mission": frozenset({"file"}),
+    "world": frozenset({"obstacles", "polygons"}),
+    "sensors": frozenset({"profile"}),
+    "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
+    "params": frozenset(),  # any parameter name; checked against the parameter tables
+}
+_TOP_LEVEL_STRINGS = frozenset({"name", "description"})
+_DIFF_ONLY = frozenset({"wheel_speed_max_mps"})
+_ACK_ONLY = frozenset({"wheelbase_m", "steer_max_deg", "steer_rate_max_degps"})
+
+
+class _Reader:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, where: str, message: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {where}: {message}")
+
+    def number(
+        self,
+        table: Mapping[str, Any],
+        section: str,
+        key: str,
+        *,
+        default: float | None = None,
+        check: Callable[[float], bool] = math.isfinite,
+        rule: str = "a finite number",
+    ) -> float:
+        if key not in table:
+            if default is None:
+                raise self.fail(f"[{section}] {key}", "is required")
+            return default
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(f"[{section}] {key}", f"must be a number, got {value!r}")
+        if not math.isfinite(value) or not check(float(value)):
+            raise self.fail(f"[{section}] {key}", f"must be {rule}, got {value!r}")
+        return float(value)
+
+    def positive(
+        self, table: Mapping[str, Any], section: str, key: str, default: float | None = None
+    ) -> float:
+        return self.number(
+            table, section, key, default=default, check=lambda v: v > 0.0, rule="positive"
+        )
+
+    def table(self, data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
+        if key not in data:
+            if required:
+                raise self.fail(f"[{key}]", "table is required")
+            return {}
+        value = data[key]
+        if not isinstance(value, dict):
+            raise self.fail(f"[{key}]", "must be a table")
+        unknown = sorted(set(value) - _SCHEMA[key]) if _SCHEMA[key] else []
+        if unknown:
+            allowed = ", ".join(sorted(_SCHEMA[key]))
+            raise self.fail(f"[{key}]", f"unknown key {unknown[0]!r} (allowed: {allowed})")
+        return value
+
+
+def load_scenario(path: Path) -> Scenario:
+    """Read and check a scenario file; raise :class:`ScenarioError` on any problem."""
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{source}: cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    return parse_scenario(data, source, path.parent, path)
+
+
+def parse_scenario(
+    data: Mapping[str, Any], source: str, base_dir: Path, path: Path | None = None
+) -> Scenario:
+    r = _Reader(source)
+    unknown = sorted(set(data) - set(_SCHEMA) - _TOP_LEVEL_STRINGS)
+    if unknown:
+        raise r.fail(f"[{unknown[0]}]", "unknown table or key")
+    for key in _TOP_LEVEL_STRINGS & set(data):
+        if not isinstance(data[key], str):
+            raise r.fail(key, "must be a string")
+
+    home_t = r.table(data, "home", required=True)
+    lat = r.number(home_t, "home", "lat", check=lambda v: -90.0 <= v <= 90.0, rule="in [-90, 90]")
+    lon = r.number(
+        home_t, "home", "lon", check=lambda v: -180.0 <= v <= 180.0, rule="in [-180, 180]"
+    )
+    alt = r.number(home_t, "home", "alt", default=0.0)
+    home = GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=alt)
+
+    vehicle_t = r.table(data, "vehicle", required=True)
+    model = _vehicle_model(r, vehicle_t)
+    physics = PhysicsConfig(
+        actuator_tau_s=r.positive(vehicle_t, "vehicle", "actuator_tau_s", 0.1),
+        slip_mean=r.number(
+            vehicle_t,
+            "vehicle",
+            "slip_mean",
+            default=0.0,
+            check=lambda v: 0.0 <= v < 1.0,
+            rule="in [0, 1)",
+        ),
+        slip_std=r.number(
+            vehicle_t,
+            "vehicle",
+            "slip_std",
+            default=0.0,
+            check=lambda v: 0.0 <= v < 1.0,
+            rule="in [0, 1)",
+        ),
+    )
+    heading = math.radians(r.number(vehicle_t, "vehicle", "heading_deg", default=0.0))
+
+    mission_t = r.table(data, "mission", required=True)
+    file_value = mission_t.get("file")
+    if not isinstance(file_value, str) or not file_value:
+        raise r.fail("[mission] file", "must name a .plan or .waypoints file")
+    mission_path = (base_dir / file_value).resolve()
+    try:
+        mission = read_mission_file(mission_path)
+    except MissionError as exc:
+        raise r.fail("[mission] file", str(exc)) from None
+    if not mission.has_nav_items():
+        raise r.fail("[mission] file", f"{file_value} has no navigation items")
+
+    world = _world(r, r.table(data, "world", required=False))
+
+    sensors_t = r.table(data, "sensors", required=False)
+    profile_name = sensors_t.get("profile", "ideal")
+    if profile_name not in PROFILES:
+        raise r.fail(
+            "[sensors] profile",
+            f"must be one of {', '.join(sorted(PROFILES))}, got {profile_name!r}",
+        )
+
+    run_t = r.table(data, "run", required=False)
+    seed = run_t.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise r.fail("[run] seed", f"must be a non-negative integer, got {seed!r}")
+    time_limit = r.positive(run_t, "run", "time_limit_s", 600.0)
+    speed = r.positive(run_t, "run", "speed_mps") if "speed_mps" in run_t else None
+    rate = r.number(
+        run_t,
+        "run",
+        "control_rate_hz",
+        default=50.0,
+        check=lambda v: 5.0 <= v <= 1000.0,
+        rule="in [5, 1000]",
+    )
+
+    params = _params(r, r.table(data, "params", required=False))
+    name = data.get("name", path.stem if path is not None else "scenario")
+    return Scenario(
+        name=str(name),
+        path=path,
+        home=home,
+        model=model,
+        physics=physics,
+        start_heading_rad=heading,
+        mission=mission,
+        mission_path=mission_path,
+        world=world,
+        profile=PROFILES[profile_name],
+        seed=seed,
+        time_limit_s=time_limit,
+        speed_mps=speed,
+        control_rate_hz=rate,
+        params=params,
+    )
+
+
+def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
+    frame = t.get("frame")
+    kinds = [k.value for k in FrameKind]
+    if frame not in kinds:
+        raise r.fail("[vehicle] frame", f"must be one of {', '.join(kinds)}, got {frame!r}")
+    wrong = _ACK_ONLY if frame == FrameKind.DIFFERENTIAL else _DIFF_ONLY
+    misplaced = sorted(wrong & set(t))
+    if misplaced:
+        raise r.fail(f"[vehicle] {misplaced[0]}", f"does not apply to a {frame} frame")
+    kwargs: dict[str, float] = {}
+    for key in (
+        "track_width_m",
+        "speed_max_mps",
+        "length_m",
+        "width_m",
+        "wheel_speed_max_mps",
+        "wheelbase_m",
+    ):
+        if key in t:
+            kwargs[key] = r.positive(t, "vehicle", key)
+    for key, field in (
+        ("turn_rate_max_degps", "turn_rate_max_radps"),
+        ("steer_max_deg", "steer_max_rad"),
+        ("steer_rate_max_degps", "steer_rate_max_radps"),
+    ):
+        if key in t:
+            kwargs[field] = math.radians(r.positive(t, "vehicle", key))
+    try:
+        if frame == FrameKind.DIFFERENTIAL:
+            return DifferentialDrive(**kwargs)
+        return Ackermann(**kwargs)
+    except ValueError as exc:
+        raise r.fail("[vehicle]", str(exc)) from None
+
+
+def _world(r: _Reader, t: Mapping[str, Any]) -> World:
+    circles: list[Circle] = []
+    polygons: list[Polygon] = []
+    obstacles = t.get("obstacles", [])
+    if not isinstance(obstacles, list):
+        raise r.fail("[world] obstacles", "must be a list of {n, e, radius} tables")
+    for i, ob in enumerate(obstacles):
+        where = f"[world] obstacles[{i}]"
+        if not isinstance(ob, dict) or set(ob) != {"n", "e", "radius"}:
+            raise r.fail(where, "must be a table with exactly n, e and radius")
+        circles.append(
+            Circle(
+                n_m=r.number(ob, where, "n"),
+                e_m=r.number(ob, where, "e"),
+                radius_m=r.positive(ob, where, "radius"),
+            )
+        )
+    polys = t.get("polygons", [])
+    if not isinstance(polys, list):
+        raise r.fail("[world] polygons", "must be a list of {points = [[n, e], ...]} tables")
+    for i, poly in enumerate(polys):
+        where = f"[world] polygons[{i}]"
+        if not isinstance(poly, dict) or set(poly) != {"points"}:
+            raise r.fail(where, "must be a table with exactly points")
+        points = poly["points"]
+        ok = isinstance(points, list) and all(
+            isinstance(p, list)
+            and len(p) == 2
+            and all(isinstance(c, int | float) and not isinstance(c, bool) for c in p)
+            for p in points
+        )
+        if not ok:
+            raise r.fail(where, "points must be a list of [n, e] number pairs")
+        try:
+            polygons.append(Polygon(tuple((float(p[0]), float(p[1])) for p in points)))
+        except ValueError as exc:
+            raise r.fail(where, str(exc)) from None
+    return World(circles, polygons)
+
+
+def _params(r: _Reader, t: Mapping[str, Any]) -> dict[str, float]:
+    store = default_store()
+    checked: dict[str, float] = {}
+    for name, value in t.items():
+        try:
+            checked[name] = store.coerce(name, value)
+        except ParameterError as exc:
+            raise r.fail(f"[params] {name}", str(exc)) from None
+    return checked
