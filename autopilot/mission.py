@@ -81,7 +81,16 @@ POSITION_COMMANDS = frozenset(
 
 
 class MissionError(ValueError):
-    """A mission item or list that cannot be stored; the message says which and why."""
+    """A mission item or list that cannot be stored; the message says which and why.
+
+    ``index`` is the offending item's position in the list (``None`` when the
+    fault is not one item's) and ``detail`` the reason without the position.
+    """
+
+    def __init__(self, detail: str, index: int | None = None) -> None:
+        super().__init__(detail if index is None else f"item {index}: {detail}")
+        self.detail = detail
+        self.index = index
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -133,36 +142,36 @@ def validate_item(item: MissionItem, index: int) -> None:
     # NaN parameters are MAVLink's "no change" marker for some commands
     # (e.g. DO_SET_HOME p4 yaw); only infinities are never meaningful.
     if any(math.isinf(v) for v in values):
-        raise MissionError(f"item {index}: infinite value")
+        raise MissionError("infinite value", index)
     try:
         frame = MavFrame(item.frame)
     except ValueError:
-        raise MissionError(f"item {index}: unsupported frame {item.frame}") from None
+        raise MissionError(f"unsupported frame {item.frame}", index) from None
     if not 0 <= item.command <= 65535:
-        raise MissionError(f"item {index}: command {item.command} out of range")
+        raise MissionError(f"command {item.command} out of range", index)
     if item.has_position or (frame in GLOBAL_FRAMES and index == 0):
         if frame not in GLOBAL_FRAMES:
-            raise MissionError(f"item {index}: command {item.command} needs a global frame")
+            raise MissionError(f"command {item.command} needs a global frame", index)
         if math.isnan(item.x) or math.isnan(item.y) or math.isnan(item.z):
-            raise MissionError(f"item {index}: position is not a number")
+            raise MissionError("position is not a number", index)
         if not -90.0 <= item.x <= 90.0:
-            raise MissionError(f"item {index}: latitude {item.x} out of range")
+            raise MissionError(f"latitude {item.x} out of range", index)
         if not -180.0 <= item.y <= 180.0:
-            raise MissionError(f"item {index}: longitude {item.y} out of range")
-        if item.command in POSITION_COMMANDS and item.x == 0.0 and item.y == 0.0:
-            raise MissionError(f"item {index}: position 0,0 is not a waypoint")
+            raise MissionError(f"longitude {item.y} out of range", index)
+        if index > 0 and item.command in POSITION_COMMANDS and item.x == 0.0 and item.y == 0.0:
+            raise MissionError("position 0,0 is not a waypoint", index)
     if item.command == MavCmd.DO_JUMP:
         target = item.param1
         if math.isnan(target) or target != int(target) or not target >= 1:
-            raise MissionError(f"item {index}: DO_JUMP target {target} is not an item")
+            raise MissionError(f"DO_JUMP target {target} is not an item", index)
         if math.isnan(item.param2) or item.param2 != int(item.param2) or item.param2 < -1:
-            raise MissionError(f"item {index}: DO_JUMP repeat count {item.param2} is invalid")
+            raise MissionError(f"DO_JUMP repeat count {item.param2} is invalid", index)
     if (
         item.command in POSITION_COMMANDS
         and item.command != MavCmd.NAV_LOITER_UNLIM
         and (math.isnan(item.param1) or item.param1 < 0)
     ):
-        raise MissionError(f"item {index}: negative or missing time {item.param1}")
+        raise MissionError(f"negative or missing time {item.param1}", index)
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,9 +191,8 @@ class Mission:
             validate_item(item, index)
         for index, item in enumerate(listed):
             if item.command == MavCmd.DO_JUMP and int(item.param1) >= len(listed):
-                raise MissionError(
-                    f"item {index}: DO_JUMP target {int(item.param1)} is past the last item"
-                )
+                target = int(item.param1)
+                raise MissionError(f"DO_JUMP target {target} is past the last item", index)
         return cls(listed)
 
     def __len__(self) -> int:

@@ -113,8 +113,6 @@ _WPL_FLOAT = re.compile(
     r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
     re.IGNORECASE,
 )
-# mission.py reports the item at fault as "item N: ..."; it is mapped back to a line.
-_ITEM_PREFIX = re.compile(r"item (\d+): (.*)", re.DOTALL)
 _MAX_SHOWN = 40
 
 
@@ -168,14 +166,6 @@ def _parsing(parse: Callable[[str], Mission], text: str, source: str) -> Mission
         # A fault raised while handling a lower-level error (JSON, MissionError)
         # carries it as its context; keep it as the cause for tracebacks.
         raise MissionFileError(source, fault.detail, fault.line, fault.item) from fault.__context__
-
-
-def _split_item_error(error: MissionError) -> tuple[int | None, str]:
-    """The item index a :class:`MissionError` names, and the rest of its message."""
-    match = _ITEM_PREFIX.fullmatch(str(error))
-    if match is None:
-        return None, str(error)
-    return int(match.group(1)), match.group(2)
 
 
 def _shown(value: str) -> str:
@@ -301,7 +291,7 @@ def _parse_plan(text: str) -> Mission:
         try:
             validate_item(item, index)
         except MissionError as exc:
-            _fail(_split_item_error(exc)[1], item=index)
+            _fail(exc.detail, item=index)
 
     if "plannedHomePosition" in mission:
         home = _planned_home(mission["plannedHomePosition"])
@@ -318,7 +308,7 @@ def _parse_plan(text: str) -> Mission:
     try:
         return Mission.from_items((home, *items))
     except MissionError as exc:
-        at, detail = _split_item_error(exc)
+        at, detail = exc.index, exc.detail
         if at == 0:
             detail = f"{home_origin}: {detail}"
         _fail(detail, item=at)
@@ -490,7 +480,7 @@ def _parse_wpl(text: str) -> Mission:
     try:
         return Mission.from_items(items)
     except MissionError as exc:
-        index, _ = _split_item_error(exc)
+        index = exc.index
         _fail(str(exc), line=None if index is None else index + 2)
 
 
@@ -637,7 +627,7 @@ def write_mission_file(path: Path, mission: Mission) -> None:
     try:
         text = formatter(mission)
     except MissionError as exc:
-        index, detail = _split_item_error(exc)
+        index, detail = exc.index, exc.detail
         raise MissionFileError(source, detail, item=index) from exc
     try:
         atomic_write_text(path, text)
