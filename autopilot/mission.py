@@ -158,7 +158,7 @@ def validate_item(item: MissionItem, index: int) -> None:
             raise MissionError(f"latitude {item.x} out of range", index)
         if not -180.0 <= item.y <= 180.0:
             raise MissionError(f"longitude {item.y} out of range", index)
-        if index > 0 and item.command in POSITION_COMMANDS and item.x == 0.0 and item.y == 0.0:
+        if index > 0 and item.has_position and item.x == 0.0 and item.y == 0.0:
             raise MissionError("position 0,0 is not a waypoint", index)
     if item.command == MavCmd.DO_JUMP:
         target = item.param1

@@ -49,6 +49,7 @@ class ComplementaryPose:
         self.last_gps: GpsSample | None = None
         self._last_imu_s: float | None = None
         self._last_wheels: WheelSample | None = None
+        self._yaw_at_last_wheels_rad = 0.0
 
     @property
     def pose(self) -> Pose2D:
@@ -71,7 +72,7 @@ class ComplementaryPose:
             self.yaw_rad = wrap_pi(self.yaw_rad + s.gyro_z_radps * (s.time_s - self._last_imu_s))
         self._last_imu_s = s.time_s
         if not self.yaw_valid:
-            self.yaw_rad = mag_yaw
+            self.yaw_rad = wrap_pi(mag_yaw)
             self.yaw_valid = True
         else:
             err = wrap_pi(mag_yaw - self.yaw_rad)
@@ -82,13 +83,17 @@ class ComplementaryPose:
             self.rejected += 1
             return
         last = self._last_wheels
+        yaw_before = self._yaw_at_last_wheels_rad
         self._last_wheels = s
+        self._yaw_at_last_wheels_rad = self.yaw_rad
         if last is None or s.time_s <= last.time_s:
             return
         dist = 0.5 * ((s.left_m - last.left_m) + (s.right_m - last.right_m))
         self.speed_mps = dist / (s.time_s - last.time_s)
-        self.n_m += dist * math.cos(self.yaw_rad)
-        self.e_m += dist * math.sin(self.yaw_rad)
+        # Along the mid-step yaw, the chord of an arc: the end yaw would skew every step.
+        heading = yaw_before + 0.5 * wrap_pi(self.yaw_rad - yaw_before)
+        self.n_m += dist * math.cos(heading)
+        self.e_m += dist * math.sin(heading)
 
     def handle_gps(self, s: GpsSample) -> None:
         values = (s.lat_deg, s.lon_deg, s.alt_m)

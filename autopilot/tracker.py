@@ -102,8 +102,8 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
-        if not 0.0 <= self.error_free_m < self.error_stop_m:
-            raise ValueError("need 0 <= error_free_m < error_stop_m")
+        if not (0.0 <= self.error_free_m < self.error_stop_m and math.isfinite(self.error_stop_m)):
+            raise ValueError("need 0 <= error_free_m < error_stop_m, both finite")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -150,6 +150,8 @@ class LookAheadTracker:
         for value in (leg.origin_n_m, leg.origin_e_m, leg.dest_n_m, leg.dest_e_m, leg.speed_mps):
             if not math.isfinite(value):
                 raise ValueError("leg coordinates and speed must be finite")
+        if leg.next_bearing_rad is not None and not math.isfinite(leg.next_bearing_rad):
+            raise ValueError("the next leg's bearing must be finite")
         dn = leg.dest_n_m - leg.origin_n_m
         de = leg.dest_e_m - leg.origin_e_m
         length = math.hypot(dn, de)
@@ -217,6 +219,12 @@ class LookAheadTracker:
         ue = ve_ref - k * ee
         v = c * un + s * ue
         w = (-s * un + c * ue) / h
+        # Dead astern of the centre the law asks for pure reverse and no turn: an unstable
+        # equilibrium that a frame which does not reverse here would sit in forever. Turn
+        # towards the side the reference is on (right when it is exactly astern).
+        behind = c * (ref_n - pose.n_m) + s * (ref_e - pose.e_m) < 0.0
+        if behind and v < 0.0 and abs(w) * h <= 1e-6 * -v:
+            w = math.copysign(-v / h, w)
 
         v, w, maneuvering = self._shape(pose, ref_n, ref_e, v, w, err, ref_speed)
         v, w = self.model.saturate(v, w)

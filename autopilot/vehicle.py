@@ -105,6 +105,7 @@ class Vehicle:
         self._texts: list[StatusText] = []
         self._last_step_s: float | None = None
         self.mission_complete = False
+        self._restart_mission = False
         self.reached: list[int] = []
         if mission is not None:
             self.set_mission(mission)
@@ -179,7 +180,7 @@ class Vehicle:
     # -- commands ----------------------------------------------------------------
 
     def set_mission(self, mission: Mission) -> None:
-        """Replace the mission; AUTO restarts it from the first item."""
+        """Replace the mission; AUTO restarts it from the first item at the next step."""
         self._mission = mission
         self._executor = MissionExecutor(
             mission=mission,
@@ -194,6 +195,8 @@ class Vehicle:
         )
         self.mission_complete = False
         self._directive = None
+        # A new executor has not started; in AUTO the next step starts it (no ``now`` here).
+        self._restart_mission = self._mode.number == ModeNumber.AUTO
 
     def set_mode(self, number: ModeNumber, now: float) -> None:
         """Switch mode or raise :class:`ModeRefusedError` (the old mode stays in force)."""
@@ -205,7 +208,15 @@ class Vehicle:
         self._mode = new
         self._directive = None
         self.tracker.clear()
-        if number == ModeNumber.AUTO and self._executor is not None:
+        if number == ModeNumber.GUIDED:
+            # As ArduPilot: entering GUIDED stops until a new target arrives.
+            self._guided_target = None
+        if number == ModeNumber.AUTO:
+            self._start_mission(now)
+
+    def _start_mission(self, now: float) -> None:
+        self._restart_mission = False
+        if self._executor is not None:
             self.mission_complete = False
             self._executor.start(now, self.pose)
             self._drain_executor_events(now)
@@ -261,6 +272,8 @@ class Vehicle:
             self._directive = None
             self.tracker.clear()
             return self._output(now, 0.0, 0.0, None)
+        if self._restart_mission and self._mode.number == ModeNumber.AUTO:
+            self._start_mission(now)
         command: ModeCommand = self._mode.update(self, now)
         self._drain_executor_events(now)
         if self.mission_complete and self._mode.number == ModeNumber.AUTO:
@@ -306,10 +319,11 @@ class Vehicle:
         )
 
     def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
+        # Checked before clamping: min/max would turn NaN into a full stick.
+        if not (math.isfinite(sticks.throttle_norm) and math.isfinite(sticks.steering_norm)):
+            return 0.0, 0.0
         throttle = max(-1.0, min(1.0, sticks.throttle_norm))
         steering = max(-1.0, min(1.0, sticks.steering_norm))
-        if not (math.isfinite(throttle) and math.isfinite(steering)):
-            return 0.0, 0.0
         model = self.model
         v = throttle * model.speed_max_mps
         if isinstance(model, Ackermann):

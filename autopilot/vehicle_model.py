@@ -84,7 +84,12 @@ class DifferentialDrive:
         return 0.0
 
     def saturate(self, v_mps: float, w_radps: float) -> tuple[float, float]:
-        """Scale ``(v, ω)`` by one factor so every limit holds; curvature is unchanged."""
+        """Scale ``(v, ω)`` by one factor so every limit holds; curvature is unchanged.
+
+        A non-finite command is no command: it saturates to a stop.
+        """
+        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
+            return 0.0, 0.0
         half = 0.5 * self.track_width_m
         wheel = abs(v_mps) + abs(w_radps) * half
         scale = 1.0
@@ -168,9 +173,9 @@ class Ackermann:
         """Limit curvature to the minimum radius, then scale both to the speed and rate limits.
 
         The sign of ``v`` (forward or reverse) is never changed. At ``v == 0``
-        the frame cannot turn, so ω is zero too.
+        the frame cannot turn, so ω is zero too; a non-finite command is a stop.
         """
-        if v_mps == 0.0:
+        if v_mps == 0.0 or not (math.isfinite(v_mps) and math.isfinite(w_radps)):
             return 0.0, 0.0
         kappa = _clamp(w_radps / v_mps, self.curvature_max_per_m)
         v = _clamp(v_mps, self.speed_max_mps)

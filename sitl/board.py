@@ -7,7 +7,10 @@ itself when none has arrived for ``watchdog_s`` (0.5 s, whatever the
 companion does), moves the vehicle through the physics, and reports sensor
 samples. The world's obstacles are solid: a step that would bring the
 footprint into contact is undone and counted as a collision (one per contact,
-not one per step in contact). The board never sees the autopilot's state.
+not one per step in contact). A vehicle that keeps pushing against an obstacle
+creeps up to it again after every undone step; that is still the same contact,
+which ends only once the vehicle is ``CONTACT_RELEASE_M`` further from the
+obstacles than where it was stopped. The board never sees the autopilot's state.
 """
 
 from __future__ import annotations
@@ -18,13 +21,15 @@ import numpy as np
 
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import ActuatorSetpoint, SensorSample
-from autopilot.vehicle_model import Ackermann, VehicleModel
+from autopilot.vehicle_model import VehicleModel
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import SensorProfile, SensorSuite
 from sitl.world import Footprint, World
 
 #: Clearances beyond this are not resolved (metrics report at most this).
 CLEARANCE_HORIZON_M = 50.0
+#: How much further away than where a contact stopped it the vehicle must get to end it.
+CONTACT_RELEASE_M = 0.05
 
 
 class SimulatedBoard:
@@ -44,18 +49,18 @@ class SimulatedBoard:
         self.world = world
         self.kinematics = Kinematics(model, physics or PhysicsConfig(), rng, yaw_rad=start_yaw_rad)
         self.sensors = SensorSuite(profile, frame, rng, frame.origin.alt_m)
-        offset = 0.5 * model.wheelbase_m if isinstance(model, Ackermann) else 0.0
-        self.footprint = Footprint(
-            length_m=model.length_m, width_m=model.width_m, forward_offset_m=offset
-        )
+        self.footprint = Footprint.of(model)
         self.watchdog_s = watchdog_s
         self._last_command_s: float | None = None
         self.collisions = 0
         self._in_contact = False
+        self._release_above_m = 0.0
         self.watchdog_trips = 0
         self._watchdog_tripped = False
-        #: Footprint-to-obstacle distance after the last step (inf in an empty world).
+        #: Footprint-to-obstacle distance after the last step (inf in an empty world;
+        #: zero or negative when that step made contact and was undone).
         self.last_clearance_m = math.inf
+        self._clearance_here_m = self.clearance()
 
     @property
     def time_s(self) -> float:
@@ -87,10 +92,13 @@ class SimulatedBoard:
         if clearance <= 0.0:
             if not self._in_contact:
                 self.collisions += 1
-            self._in_contact = True
+                self._in_contact = True
+                self._release_above_m = self._clearance_here_m + CONTACT_RELEASE_M
             k.undo_motion(*before)
         else:
-            self._in_contact = False
+            self._clearance_here_m = clearance
+            if clearance > self._release_above_m:
+                self._in_contact = False
 
     def clearance(self) -> float:
         k = self.kinematics

@@ -93,9 +93,13 @@ class Kinematics:
         self.right_wheel_m = 0.0
 
     def apply(self, setpoint: ActuatorSetpoint | None) -> None:
-        """Latch a setpoint (``None`` = motors off: the board's watchdog or a disarm)."""
+        """Latch a setpoint (``None`` = motors off: the board's watchdog or a disarm).
+
+        A setpoint with any non-finite value is corrupt as a whole and also
+        turns the motors off (half of it would drive the vehicle in a circle).
+        """
         model = self.model
-        if setpoint is None:
+        if setpoint is None or not _finite(setpoint):
             self._cmd_a = 0.0
             self._cmd_b = self._b if isinstance(model, Ackermann) else 0.0
         elif isinstance(model, DifferentialDrive) and isinstance(setpoint, WheelCommand):
@@ -171,8 +175,12 @@ class Kinematics:
         )
 
 
+def _finite(setpoint: ActuatorSetpoint) -> bool:
+    if isinstance(setpoint, WheelCommand):
+        return math.isfinite(setpoint.left_norm) and math.isfinite(setpoint.right_norm)
+    return math.isfinite(setpoint.throttle_norm) and math.isfinite(setpoint.steering_norm)
+
+
 def _unit(x: float) -> float:
-    """A normalised setpoint clamped to [-1, 1]; NaN is treated as 0 (motors off)."""
-    if not math.isfinite(x):
-        return 0.0
+    """A normalised setpoint clamped to [-1, 1]."""
     return max(-1.0, min(1.0, x))

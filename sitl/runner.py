@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.mission import Mission
+from autopilot.mission import MavCmd, Mission
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import default_store
 from autopilot.vehicle import ArmingRefusedError, Vehicle
@@ -34,7 +34,8 @@ ARM_AFTER_S = 0.5
 ARM_GIVE_UP_S = 20.0
 SETTLE_AFTER_COMPLETE_S = 1.0
 
-#: Columns of the per-cycle log, in order (also the CSV header).
+#: Columns of the per-cycle log, in order (also the CSV header, where the yaw columns
+#: are in degrees and named ``*_yaw_deg``).
 LOG_COLUMNS = (
     "time_s",
     "true_n_m",
@@ -99,9 +100,15 @@ def planned_path(vehicle: Vehicle, mission: Mission) -> NDArray[np.float64]:
         if item.is_nav and item.has_position:
             n, e, _ = vehicle.frame.to_ned(item.x, item.y, 0.0)
             points.append((n, e))
-        elif item.command == 20:  # NAV_RETURN_TO_LAUNCH
+        elif item.command == MavCmd.NAV_RETURN_TO_LAUNCH:
             points.append((0.0, 0.0))
     return np.array(points, dtype=float)
+
+
+def _is_waypoint(mission: Mission, seq: int) -> bool:
+    """A reached item that is a place (a waypoint, a loiter point or home), not a delay."""
+    item = mission.items[seq]
+    return item.has_position or item.command == MavCmd.NAV_RETURN_TO_LAUNCH
 
 
 class LockstepRun:
@@ -167,7 +174,9 @@ class LockstepRun:
             columns=columns,
             completed=vehicle.mission_complete,
             collisions=board.collisions,
-            waypoints_reached=len(vehicle.reached),
+            waypoints_reached=sum(
+                1 for seq in vehicle.reached if _is_waypoint(vehicle.mission, seq)
+            ),
             gps_errors_m=np.array(board.sensors.gps_errors_m, dtype=float),
             planned_ne_m=planned_path(vehicle, scenario.mission),
             status_texts=tuple(texts),

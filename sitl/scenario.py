@@ -27,7 +27,7 @@ from autopilot.parameters import ParameterError, default_store
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind, VehicleModel
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
-from sitl.world import Circle, Polygon, World
+from sitl.world import Circle, Footprint, Polygon, World
 
 
 class ScenarioError(ValueError):
@@ -100,24 +100,51 @@ class _Reader:
         default: float | None = None,
         check: Callable[[float], bool] = math.isfinite,
         rule: str = "a finite number",
+        place: str | None = None,
     ) -> float:
+        """``table[key]`` checked; errors name ``place`` (default ``[section] key``)."""
+        where = place or f"[{section}] {key}"
         if key not in table:
             if default is None:
-                raise self.fail(f"[{section}] {key}", "is required")
+                raise self.fail(where, "is required")
             return default
         value = table[key]
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(f"[{section}] {key}", f"must be a number, got {value!r}")
+            raise self.fail(where, f"must be a number, got {value!r}")
         if not math.isfinite(value) or not check(float(value)):
-            raise self.fail(f"[{section}] {key}", f"must be {rule}, got {value!r}")
+            raise self.fail(where, f"must be {rule}, got {value!r}")
         return float(value)
 
     def positive(
-        self, table: Mapping[str, Any], section: str, key: str, default: float | None = None
+        self,
+        table: Mapping[str, Any],
+        section: str,
+        key: str,
+        default: float | None = None,
+        place: str | None = None,
     ) -> float:
         return self.number(
-            table, section, key, default=default, check=lambda v: v > 0.0, rule="positive"
+            table,
+            section,
+            key,
+            default=default,
+            check=lambda v: v > 0.0,
+            rule="positive",
+            place=place,
         )
+
+    def entry(self, value: object, where: str, keys: frozenset[str]) -> dict[str, Any]:
+        """One inline table of a list, with exactly ``keys``."""
+        allowed = ", ".join(sorted(keys))
+        if not isinstance(value, dict):
+            raise self.fail(where, f"must be a table with the keys {allowed}")
+        unknown = sorted(set(value) - keys)
+        if unknown:
+            raise self.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
+        missing = sorted(keys - set(value))
+        if missing:
+            raise self.fail(f"{where}.{missing[0]}", "is required")
+        return value
 
     def table(self, data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
         if key not in data:
@@ -203,10 +230,12 @@ def parse_scenario(
         raise r.fail("[mission] file", f"{file_value} has no navigation items")
 
     world = _world(r, r.table(data, "world", required=False))
+    if world.clearance(Footprint.of(model), 0.0, 0.0, heading, 1.0) <= 0.0:
+        raise r.fail("[world]", "the vehicle starts at home inside an obstacle")
 
     sensors_t = r.table(data, "sensors", required=False)
     profile_name = sensors_t.get("profile", "ideal")
-    if profile_name not in PROFILES:
+    if not isinstance(profile_name, str) or profile_name not in PROFILES:
         raise r.fail(
             "[sensors] profile",
             f"must be one of {', '.join(sorted(PROFILES))}, got {profile_name!r}",
@@ -218,6 +247,12 @@ def parse_scenario(
         raise r.fail("[run] seed", f"must be a non-negative integer, got {seed!r}")
     time_limit = r.positive(run_t, "run", "time_limit_s", 600.0)
     speed = r.positive(run_t, "run", "speed_mps") if "speed_mps" in run_t else None
+    if speed is not None:
+        # The runner sets WP_SPEED from it: refuse here what that parameter would refuse.
+        try:
+            default_store().coerce("WP_SPEED", speed)
+        except ParameterError as exc:
+            raise r.fail("[run] speed_mps", str(exc)) from None
     rate = r.number(
         run_t,
         "run",
@@ -256,7 +291,7 @@ def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
     wrong = _ACK_ONLY if frame == FrameKind.DIFFERENTIAL else _DIFF_ONLY
     misplaced = sorted(wrong & set(t))
     if misplaced:
-        raise r.fail(f"[vehicle] {misplaced[0]}", f"does not apply to a {frame} frame")
+        raise r.fail(f"[vehicle] {misplaced[0]}", f"does not apply to the {frame} frame")
     kwargs: dict[str, float] = {}
     for key in (
         "track_width_m",
@@ -270,11 +305,15 @@ def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
             kwargs[key] = r.positive(t, "vehicle", key)
     for key, field in (
         ("turn_rate_max_degps", "turn_rate_max_radps"),
-        ("steer_max_deg", "steer_max_rad"),
         ("steer_rate_max_degps", "steer_rate_max_radps"),
     ):
         if key in t:
             kwargs[field] = math.radians(r.positive(t, "vehicle", key))
+    if "steer_max_deg" in t:
+        steer_max = r.number(
+            t, "vehicle", "steer_max_deg", check=lambda v: 0.0 < v < 80.0, rule="in (0, 80)"
+        )
+        kwargs["steer_max_rad"] = math.radians(steer_max)
     try:
         if frame == FrameKind.DIFFERENTIAL:
             return DifferentialDrive(**kwargs)
@@ -289,25 +328,22 @@ def _world(r: _Reader, t: Mapping[str, Any]) -> World:
     obstacles = t.get("obstacles", [])
     if not isinstance(obstacles, list):
         raise r.fail("[world] obstacles", "must be a list of {n, e, radius} tables")
-    for i, ob in enumerate(obstacles):
+    for i, raw in enumerate(obstacles):
         where = f"[world] obstacles[{i}]"
-        if not isinstance(ob, dict) or set(ob) != {"n", "e", "radius"}:
-            raise r.fail(where, "must be a table with exactly n, e and radius")
+        ob = r.entry(raw, where, frozenset({"n", "e", "radius"}))
         circles.append(
             Circle(
-                n_m=r.number(ob, where, "n"),
-                e_m=r.number(ob, where, "e"),
-                radius_m=r.positive(ob, where, "radius"),
+                n_m=r.number(ob, "world", "n", place=f"{where}.n"),
+                e_m=r.number(ob, "world", "e", place=f"{where}.e"),
+                radius_m=r.positive(ob, "world", "radius", place=f"{where}.radius"),
             )
         )
     polys = t.get("polygons", [])
     if not isinstance(polys, list):
         raise r.fail("[world] polygons", "must be a list of {points = [[n, e], ...]} tables")
-    for i, poly in enumerate(polys):
+    for i, raw in enumerate(polys):
         where = f"[world] polygons[{i}]"
-        if not isinstance(poly, dict) or set(poly) != {"points"}:
-            raise r.fail(where, "must be a table with exactly points")
-        points = poly["points"]
+        points = r.entry(raw, where, frozenset({"points"}))["points"]
         ok = isinstance(points, list) and all(
             isinstance(p, list)
             and len(p) == 2

@@ -100,11 +100,21 @@ class SensorSuite:
         self.gps_errors_m: list[float] = []
 
     def set_gps_enabled(self, enabled: bool) -> None:
-        """Simulate a GPS outage (no fixes at all while disabled)."""
+        """Simulate a GPS outage (no fixes at all while disabled).
+
+        Fixes still in the receiver's latency when the outage starts are lost too.
+        """
         self._gps_enabled = enabled
+        if not enabled:
+            self._gps_queue.clear()
 
     def samples(self, truth: TruthState) -> list[SensorSample]:
-        """Every sample due at ``truth.time_s``, oldest first."""
+        """Every sample due at ``truth.time_s``.
+
+        The IMU's and the encoders' samples of this instant come first, then any
+        GPS fix whose delivery time has come (stamped with that time, which with
+        a control rate that does not divide the GPS period can be a little older).
+        """
         now = truth.time_s
         out: list[SensorSample] = []
         p = self.profile

@@ -15,6 +15,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
+from autopilot.vehicle_model import Ackermann, VehicleModel
+
 Point = tuple[float, float]
 
 
@@ -92,6 +94,12 @@ class Footprint:
     length_m: float
     width_m: float
     forward_offset_m: float = 0.0
+
+    @classmethod
+    def of(cls, model: VehicleModel) -> Footprint:
+        """The footprint of a frame around its reference point (rear axle for Ackermann)."""
+        offset = 0.5 * model.wheelbase_m if isinstance(model, Ackermann) else 0.0
+        return cls(length_m=model.length_m, width_m=model.width_m, forward_offset_m=offset)
 
     @property
     def half_diagonal_m(self) -> float:

@@ -1,0 +1,270 @@
+"""Tests of autopilot.parameters: the declarative tables and the checking store."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autopilot.parameters import (
+    ALL_TABLES,
+    NAV_PARAMS,
+    TRACKER_PARAMS,
+    ParameterError,
+    ParameterStore,
+    ParamSpec,
+    ParamType,
+    default_store,
+)
+
+PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=300)
+
+ALL_SPECS = [spec for table in ALL_TABLES for spec in table]
+INT_LIMITS = {
+    ParamType.INT8: (-(2**7), 2**7 - 1),
+    ParamType.INT16: (-(2**15), 2**15 - 1),
+    ParamType.INT32: (-(2**31), 2**31 - 1),
+}
+
+
+def _spec(name: str, type_: ParamType, default: float, low: float, high: float) -> ParamSpec:
+    return ParamSpec(
+        name=name, type=type_, default=default, units="", min=low, max=high, description="test"
+    )
+
+
+# A table that exercises each type, with ranges wider than the types themselves.
+WIDE = (
+    _spec("T_INT8", ParamType.INT8, 0, -1000, 1000),
+    _spec("T_INT16", ParamType.INT16, -3, -100_000, 100_000),
+    _spec("T_INT32", ParamType.INT32, 7, -1e12, 1e12),
+    _spec("T_REAL", ParamType.REAL32, 0.5, -10.0, 10.0),
+)
+
+
+# -- the tables ----------------------------------------------------------------------
+
+
+def test_tables_hold_the_expected_parameters() -> None:
+    assert ALL_TABLES == (NAV_PARAMS, TRACKER_PARAMS)
+    names = [spec.name for spec in ALL_SPECS]
+    for name in ("WP_RADIUS", "WP_SPEED", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_REVERSE"):
+        assert name in names
+
+
+def test_no_duplicate_names_across_all_tables() -> None:
+    names = [spec.name for spec in ALL_SPECS]
+    assert len(names) == len(set(names))
+
+
+@pytest.mark.parametrize("spec", ALL_SPECS, ids=lambda s: s.name)
+def test_every_spec_is_well_formed(spec: ParamSpec) -> None:
+    assert 0 < len(spec.name) <= 16  # MAVLink's param_id is char[16]
+    assert spec.name.isascii() and spec.name == spec.name.upper()
+    assert spec.min <= spec.default <= spec.max
+    assert all(math.isfinite(x) for x in (spec.min, spec.default, spec.max))
+    assert spec.description
+    if spec.type in INT_LIMITS:
+        low, high = INT_LIMITS[spec.type]
+        assert float(spec.default).is_integer()
+        assert low <= spec.min and spec.max <= high
+    # The default passes the store's own check unchanged.
+    assert default_store().coerce(spec.name, spec.default) == spec.default
+
+
+def test_default_store_holds_every_default_in_declaration_order() -> None:
+    store = default_store()
+    assert [spec.name for spec in store.specs] == [spec.name for spec in ALL_SPECS]
+    assert store.as_dict() == {spec.name: float(spec.default) for spec in ALL_SPECS}
+    assert all(isinstance(v, float) for v in store.as_dict().values())
+
+
+# -- ParamSpec -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["", "A" * 17, "WP_RADIUS_TOO_LONG", "WP_RADIÜS"])
+def test_spec_rejects_bad_names(name: str) -> None:
+    with pytest.raises(ValueError, match="1-16 ASCII"):
+        _spec(name, ParamType.REAL32, 0.0, 0.0, 1.0)
+
+
+def test_spec_accepts_a_16_character_name() -> None:
+    assert _spec("A" * 16, ParamType.REAL32, 0.0, 0.0, 1.0).name == "A" * 16
+
+
+@pytest.mark.parametrize(("default", "low", "high"), [(2.0, 0.0, 1.0), (-0.1, 0.0, 1.0)])
+def test_spec_rejects_a_default_outside_its_range(default: float, low: float, high: float) -> None:
+    with pytest.raises(ValueError, match="default"):
+        _spec("X", ParamType.REAL32, default, low, high)
+
+
+def test_store_rejects_a_name_declared_twice() -> None:
+    a = _spec("SAME", ParamType.REAL32, 0.0, 0.0, 1.0)
+    b = _spec("SAME", ParamType.INT8, 1, 0, 1)
+    with pytest.raises(ValueError, match="twice"):
+        ParameterStore([(a,), (b,)])
+    with pytest.raises(ValueError, match="twice"):
+        ParameterStore([(*NAV_PARAMS, NAV_PARAMS[0])])
+
+
+# -- ParameterStore.set ---------------------------------------------------------------------
+
+
+def test_set_stores_and_returns_the_value() -> None:
+    store = default_store()
+    assert store.set("WP_RADIUS", 5) == 5.0
+    assert store["WP_RADIUS"] == 5.0
+    assert isinstance(store["WP_RADIUS"], float)
+    assert store.set("WP_RADIUS", 0.1) == 0.1  # both ends of the range are allowed
+    assert store.set("WP_RADIUS", 100.0) == 100.0
+
+
+@pytest.mark.parametrize("name", ["NOPE", "wp_radius", "", "WP_RADIUS "])
+def test_unknown_names_are_refused(name: str) -> None:
+    store = default_store()
+    before = store.as_dict()
+    with pytest.raises(ParameterError, match="unknown"):
+        store.set(name, 1.0)
+    with pytest.raises(ParameterError, match="unknown"):
+        store.spec(name)
+    assert name not in store
+    assert store.as_dict() == before
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("name", ["WP_RADIUS", "TRK_REVERSE"])
+def test_non_finite_values_are_refused(name: str, bad: float) -> None:
+    store = default_store()
+    before = store[name]
+    with pytest.raises(ParameterError, match="finite"):
+        store.set(name, bad)
+    assert store[name] == before
+
+
+@pytest.mark.parametrize(
+    ("name", "bad"),
+    [
+        ("WP_RADIUS", 0.0999),
+        ("WP_RADIUS", 100.0001),
+        ("WP_RADIUS", -5.0),
+        ("WP_SPEED", -0.001),
+        ("CRUISE_SPEED", 1e9),
+        ("TRK_REVERSE", 2),
+        ("TRK_REVERSE", -1),
+        ("TRK_REVERSE", 1.6),  # rounds to 2
+    ],
+)
+def test_out_of_range_values_are_refused_and_the_value_kept(name: str, bad: float) -> None:
+    store = default_store()
+    store.set(name, store.spec(name).max)  # something other than the default
+    kept = store[name]
+    with pytest.raises(ParameterError, match="range"):
+        store.set(name, bad)
+    assert store[name] == kept
+
+
+@pytest.mark.parametrize("bad", [True, False, "1", None, b"\x01", [1.0], 1j])
+def test_non_numbers_and_bools_are_refused(bad: Any) -> None:
+    store = default_store()
+    for name in ("TRK_REVERSE", "WP_RADIUS"):
+        before = store[name]
+        with pytest.raises(ParameterError, match="not a number"):
+            store.set(name, bad)
+        assert store[name] == before
+
+
+@pytest.mark.parametrize(
+    ("value", "stored"), [(0.6, 1.0), (0.4, 0.0), (0.99, 1.0), (1.49, 1.0), (-0.4, 0.0), (1, 1.0)]
+)
+def test_integer_types_are_rounded(value: float, stored: float) -> None:
+    store = default_store()
+    assert store.set("TRK_REVERSE", value) == stored
+    assert store["TRK_REVERSE"] == stored
+
+
+def test_each_integer_type_refuses_what_it_cannot_hold() -> None:
+    store = ParameterStore([WIDE])
+    assert store.set("T_INT8", 127) == 127.0
+    assert store.set("T_INT8", -128.4) == -128.0
+    for name, too_big in (("T_INT8", 128), ("T_INT16", 32768), ("T_INT32", 2**31)):
+        before = store[name]
+        with pytest.raises(ParameterError, match="does not fit"):
+            store.set(name, too_big)
+        assert store[name] == before
+    assert store.set("T_INT16", -32768) == -32768.0
+    assert store.set("T_INT32", 2**31 - 1) == float(2**31 - 1)
+    assert store.set("T_REAL", 0.123) == 0.123  # reals are not rounded
+
+
+@PROPERTY
+@given(
+    name=st.sampled_from([spec.name for spec in (*ALL_SPECS, *WIDE)]),
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.integers(min_value=-(2**40), max_value=2**40),
+        st.floats(min_value=-300.0, max_value=300.0),
+    ),
+)
+def test_a_set_either_stores_a_valid_value_or_changes_nothing(name: str, value: float) -> None:
+    store = ParameterStore([*ALL_TABLES, WIDE])
+    spec = store.spec(name)
+    before = store.as_dict()
+    try:
+        stored = store.set(name, value)
+    except ParameterError:
+        assert store.as_dict() == before
+        return
+    assert store[name] == stored
+    assert spec.min <= stored <= spec.max
+    if spec.type in INT_LIMITS:
+        assert stored.is_integer() and abs(stored - value) <= 0.5
+    else:
+        assert stored == value
+    assert {k: v for k, v in store.as_dict().items() if k != name} == {
+        k: v for k, v in before.items() if k != name
+    }
+
+
+def test_coerce_does_not_store() -> None:
+    store = default_store()
+    assert store.coerce("TRK_REVERSE", 0.7) == 1.0
+    assert store.coerce("WP_RADIUS", 3.0) == 3.0
+    assert store["WP_RADIUS"] == 2.0
+
+
+# -- ParameterStore.update -------------------------------------------------------------------
+
+
+def test_update_sets_all_of_them() -> None:
+    store = default_store()
+    store.update({"WP_RADIUS": 3, "TRK_REVERSE": 0.2, "TRK_GAIN": 4.5})
+    assert (store["WP_RADIUS"], store["TRK_REVERSE"], store["TRK_GAIN"]) == (3.0, 0.0, 4.5)
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"WP_RADIUS": 3.0, "WP_SPEED": -1.0},
+        {"WP_SPEED": -1.0, "WP_RADIUS": 3.0},
+        {"WP_RADIUS": 3.0, "NOPE": 1.0},
+        {"WP_RADIUS": 3.0, "TRK_GAIN": math.nan},
+        {"WP_RADIUS": 3.0, "TRK_REVERSE": True},
+    ],
+)
+def test_update_is_all_or_nothing(bad: dict[str, float]) -> None:
+    store = default_store()
+    before = store.as_dict()
+    with pytest.raises(ParameterError):
+        store.update(bad)
+    assert store.as_dict() == before
+
+
+def test_as_dict_is_a_copy() -> None:
+    store = default_store()
+    values = store.as_dict()
+    values["WP_RADIUS"] = 99.0
+    assert store["WP_RADIUS"] == 2.0
+    assert "WP_RADIUS" in store and 42 not in store

@@ -1,0 +1,526 @@
+"""Tests of the scenario loader (:mod:`sitl.scenario`) and the bundled scenarios."""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
+from autopilot.mission_files import format_plan, format_wpl, read_mission_file
+from autopilot.vehicle_model import Ackermann, DifferentialDrive
+from sitl.physics import PhysicsConfig
+from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.scenarios import SCENARIO_DIR, bundled
+from sitl.sensors import PROFILES
+
+HOME = "[home]\nlat = 40.95585\nlon = -76.8845\nalt = 140.0\n"
+VEHICLE = '[vehicle]\nframe = "differential"\n'
+MISSION = '[mission]\nfile = "mission.plan"\n'
+
+
+def scenario_text(
+    *,
+    top: str = "",
+    home: str = HOME,
+    vehicle: str = VEHICLE,
+    mission: str = MISSION,
+    extra: str = "",
+) -> str:
+    return top + home + vehicle + mission + extra
+
+
+def write(tmp_path: Path, text: str, *, mission: str | None = "square_50m.plan") -> Path:
+    """``text`` as ``tmp_path/scenario.toml``, with a bundled mission copied as mission.plan."""
+    if mission is not None:
+        shutil.copy(SCENARIO_DIR / mission, tmp_path / "mission.plan")
+    path = tmp_path / "scenario.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def load(tmp_path: Path, text: str) -> Scenario:
+    return load_scenario(write(tmp_path, text))
+
+
+def error_of(tmp_path: Path, text: str) -> str:
+    path = write(tmp_path, text)
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: "), message  # every error names the file
+    assert "\n" not in message
+    return message
+
+
+def assert_mentions(message: str, *fragments: str) -> None:
+    for fragment in fragments:
+        assert fragment in message, f"{fragment!r} not in {message!r}"
+
+
+# ---------------------------------------------------------------------------
+# Bundled scenarios
+
+
+def test_the_bundled_scenarios_are_the_expected_ones() -> None:
+    assert set(bundled()) == {
+        "default",
+        "park_ackermann",
+        "route_1km",
+        "route_1km_ackermann",
+        "square_ideal",
+    }
+
+
+@pytest.mark.parametrize("name", sorted(bundled()))
+def test_every_bundled_scenario_loads(name: str) -> None:
+    path = bundled()[name]
+    scenario = load_scenario(path)
+    assert scenario.name == name == path.stem
+    assert scenario.path == path
+    assert scenario.mission.has_nav_items()
+    assert scenario.mission_path.is_file()
+    assert scenario.mission_path.parent == SCENARIO_DIR
+    assert scenario.profile in PROFILES.values()
+    assert scenario.time_limit_s > 0.0
+    assert scenario.control_rate_hz == 50.0
+    expected_model = Ackermann if "ackermann" in name else DifferentialDrive
+    assert isinstance(scenario.model, expected_model)
+
+
+def test_bundled_route_1km_contents() -> None:
+    s = load_scenario(bundled()["route_1km"])
+    nav = [item for item in s.mission.items[1:] if item.is_nav]
+    assert len(nav) == 20
+    assert (s.seed, s.time_limit_s, s.speed_mps) == (7, 1200.0, 2.0)
+    assert s.profile.name == "consumer"
+    assert len(s.world.circles) == 3 and len(s.world.polygons) == 1
+    assert s.home.lat_deg == 40.95585 and s.home.alt_m == 140.0
+
+
+def test_bundled_square_ideal_contents() -> None:
+    s = load_scenario(bundled()["square_ideal"])
+    assert s.profile.name == "ideal"
+    assert s.world.empty
+    assert s.speed_mps == 2.0
+    assert s.start_heading_rad == 0.0
+
+
+# ---------------------------------------------------------------------------
+# What a full scenario resolves to
+
+
+def test_every_key_is_read(tmp_path: Path) -> None:
+    text = scenario_text(
+        top='name = "full"\ndescription = "all the keys"\n',
+        vehicle=(
+            '[vehicle]\nframe = "ackermann"\nheading_deg = 90\ntrack_width_m = 0.5\n'
+            "speed_max_mps = 4.0\nturn_rate_max_degps = 90.0\nwheelbase_m = 0.6\n"
+            "steer_max_deg = 25.0\nsteer_rate_max_degps = 120.0\nlength_m = 0.8\n"
+            "width_m = 0.5\nactuator_tau_s = 0.2\nslip_mean = 0.01\nslip_std = 0.02\n"
+        ),
+        extra=(
+            "[world]\nobstacles = [{ n = 1.0, e = -2, radius = 0.5 }]\n"
+            "polygons = [{ points = [[5, 5], [6, 5], [6, 6]] }]\n"
+            '[sensors]\nprofile = "consumer"\n'
+            "[run]\nseed = 42\ntime_limit_s = 30\nspeed_mps = 1.5\ncontrol_rate_hz = 20\n"
+            "[params]\nWP_RADIUS = 1.5\nTRK_REVERSE = 0\n"
+        ),
+    )
+    s = load(tmp_path, text)
+    assert s.name == "full"
+    assert s.path == tmp_path / "scenario.toml"
+    assert s.model == Ackermann(
+        track_width_m=0.5,
+        speed_max_mps=4.0,
+        turn_rate_max_radps=math.radians(90.0),
+        wheelbase_m=0.6,
+        steer_max_rad=math.radians(25.0),
+        steer_rate_max_radps=math.radians(120.0),
+        length_m=0.8,
+        width_m=0.5,
+    )
+    assert s.physics == PhysicsConfig(actuator_tau_s=0.2, slip_mean=0.01, slip_std=0.02)
+    assert s.start_heading_rad == pytest.approx(math.pi / 2)
+    assert s.mission_path == (tmp_path / "mission.plan").resolve()
+    assert s.world.circles[0].e_m == -2.0 and s.world.circles[0].radius_m == 0.5
+    assert s.world.polygons[0].points == ((5.0, 5.0), (6.0, 5.0), (6.0, 6.0))
+    assert s.profile is PROFILES["consumer"]
+    assert (s.seed, s.time_limit_s, s.speed_mps, s.control_rate_hz) == (42, 30.0, 1.5, 20.0)
+    assert dict(s.params) == {"WP_RADIUS": 1.5, "TRK_REVERSE": 0.0}
+
+
+def test_defaults(tmp_path: Path) -> None:
+    s = load(tmp_path, scenario_text())
+    assert s.name == "scenario"  # the file's stem
+    assert s.model == DifferentialDrive()
+    assert s.physics == PhysicsConfig()
+    assert s.profile is PROFILES["ideal"]
+    assert (s.seed, s.time_limit_s, s.speed_mps, s.control_rate_hz) == (0, 600.0, None, 50.0)
+    assert s.world.empty
+    assert dict(s.params) == {}
+
+
+def test_the_mission_is_found_beside_the_scenario_not_in_the_cwd(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path / "sub")
+    s = load(tmp_path, scenario_text())
+    assert s.mission_path == (tmp_path / "mission.plan").resolve()
+
+
+def test_a_waypoints_mission(tmp_path: Path) -> None:
+    shutil.copy(SCENARIO_DIR / "route_1km.waypoints", tmp_path / "route.waypoints")
+    s = load(tmp_path, scenario_text(mission='[mission]\nfile = "route.waypoints"\n'))
+    assert s.mission == read_mission_file(SCENARIO_DIR / "route_1km.waypoints")
+
+
+# ---------------------------------------------------------------------------
+# Errors: tables and keys
+
+
+def test_unknown_table(tmp_path: Path) -> None:
+    message = error_of(tmp_path, scenario_text(extra="[weather]\nwind_mps = 3.0\n"))
+    assert_mentions(message, "[weather]", "unknown")
+
+
+ALLOWED = {
+    "home": "alt, lat, lon",
+    "vehicle": (
+        "actuator_tau_s, frame, heading_deg, length_m, slip_mean, slip_std, speed_max_mps, "
+        "steer_max_deg, steer_rate_max_degps, track_width_m, turn_rate_max_degps, "
+        "wheel_speed_max_mps, wheelbase_m, width_m"
+    ),
+    "mission": "file",
+    "world": "obstacles, polygons",
+    "sensors": "profile",
+    "run": "control_rate_hz, seed, speed_mps, time_limit_s",
+}
+
+
+@pytest.mark.parametrize("table", sorted(ALLOWED))
+def test_unknown_key_in_each_table(tmp_path: Path, table: str) -> None:
+    parts = {"home": HOME, "vehicle": VEHICLE, "mission": MISSION}
+    if table in parts:
+        parts[table] += "colour = 3\n"
+        extra = ""
+    else:
+        extra = f"[{table}]\ncolour = 3\n"
+    text = scenario_text(
+        home=parts["home"], vehicle=parts["vehicle"], mission=parts["mission"], extra=extra
+    )
+    message = error_of(tmp_path, text)
+    assert_mentions(message, f"[{table}]", "'colour'", f"(allowed: {ALLOWED[table]})")
+
+
+@pytest.mark.parametrize(
+    ("entry", "fragments"),
+    [
+        ("obstacles = [{ n = 1, e = 2, r = 1 }]", ("[world] obstacles[0]", "'r'", "e, n, radius")),
+        (
+            "obstacles = [{ n = 1, e = 2, radius = 1 }, { n = 1, radius = 1 }]",
+            ("[world] obstacles[1].e", "required"),
+        ),
+        ("obstacles = [[1, 2, 3]]", ("[world] obstacles[0]", "e, n, radius")),
+        ("obstacles = { n = 1, e = 2, radius = 1 }", ("[world] obstacles", "list")),
+        (
+            "polygons = [{ points = [[0, 0], [1, 0], [1, 1]], height = 2 }]",
+            ("[world] polygons[0]", "'height'", "(allowed: points)"),
+        ),
+        ("polygons = [{}]", ("[world] polygons[0].points", "required")),
+        ("polygons = 3", ("[world] polygons", "list")),
+    ],
+)
+def test_bad_world_entries(tmp_path: Path, entry: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(extra=f"[world]\n{entry}\n"))
+    assert_mentions(message, *fragments)
+
+
+@pytest.mark.parametrize("table", ["home", "vehicle", "mission"])
+def test_required_tables(tmp_path: Path, table: str) -> None:
+    parts = {"home": HOME, "vehicle": VEHICLE, "mission": MISSION}
+    parts[table] = ""
+    message = error_of(tmp_path, scenario_text(**parts))
+    assert_mentions(message, f"[{table}]", "required")
+
+
+@pytest.mark.parametrize(
+    ("text", "fragments"),
+    [
+        (scenario_text(home="[home]\nlon = 1.0\n"), ("[home] lat", "required")),
+        (scenario_text(home="[home]\nlat = 1.0\n"), ("[home] lon", "required")),
+        (scenario_text(mission="[mission]\n"), ("[mission] file", ".plan or .waypoints")),
+        (scenario_text(mission="[mission]\nfile = 3\n"), ("[mission] file",)),
+        (scenario_text(mission='[mission]\nfile = ""\n'), ("[mission] file",)),
+        (scenario_text(vehicle="[vehicle]\n"), ("[vehicle] frame", "None")),
+        ("home = 3\n" + VEHICLE + MISSION, ("[home]", "must be a table")),
+        (scenario_text(top="name = 3\n"), ("name", "must be a string")),
+        (scenario_text(top="description = false\n"), ("description", "must be a string")),
+    ],
+    ids=["lat", "lon", "file", "file-int", "file-empty", "frame", "home-value", "name", "desc"],
+)
+def test_missing_or_mistyped_keys(tmp_path: Path, text: str, fragments: tuple[str, ...]) -> None:
+    assert_mentions(error_of(tmp_path, text), *fragments)
+
+
+# ---------------------------------------------------------------------------
+# Errors: values
+
+
+@pytest.mark.parametrize("frame", ['"tank"', '"Differential"', "1", "true"])
+def test_bad_frame(tmp_path: Path, frame: str) -> None:
+    message = error_of(tmp_path, scenario_text(vehicle=f"[vehicle]\nframe = {frame}\n"))
+    assert_mentions(message, "[vehicle] frame", "differential, ackermann")
+
+
+@pytest.mark.parametrize(
+    ("home", "fragments"),
+    [
+        ("lat = 91.0\nlon = 0.0", ("[home] lat", "[-90, 90]", "91.0")),
+        ("lat = -90.5\nlon = 0.0", ("[home] lat", "[-90, 90]")),
+        ("lat = 0.0\nlon = 180.5", ("[home] lon", "[-180, 180]")),
+        ("lat = nan\nlon = 0.0", ("[home] lat",)),
+        ("lat = 0.0\nlon = 0.0\nalt = inf", ("[home] alt", "finite")),
+    ],
+)
+def test_home_out_of_range(tmp_path: Path, home: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(home=f"[home]\n{home}\n"))
+    assert_mentions(message, *fragments)
+
+
+@pytest.mark.parametrize(
+    ("text", "fragments"),
+    [
+        (scenario_text(home='[home]\nlat = "40.9"\nlon = 0.0\n'), ("[home] lat", "'40.9'")),
+        (scenario_text(home="[home]\nlat = true\nlon = 0.0\n"), ("[home] lat", "True")),
+        (scenario_text(vehicle=VEHICLE + 'track_width_m = "wide"\n'), ("[vehicle] track_width_m",)),
+        (scenario_text(vehicle=VEHICLE + "heading_deg = [90]\n"), ("[vehicle] heading_deg",)),
+        (scenario_text(extra="[run]\ntime_limit_s = true\n"), ("[run] time_limit_s",)),
+        (scenario_text(extra='[run]\nspeed_mps = "fast"\n'), ("[run] speed_mps",)),
+        (
+            scenario_text(extra='[world]\nobstacles = [{ n = "a", e = 0, radius = 1 }]\n'),
+            ("[world] obstacles[0].n", "'a'"),
+        ),
+        (
+            scenario_text(extra="[world]\nobstacles = [{ n = 0, e = 0, radius = false }]\n"),
+            ("[world] obstacles[0].radius",),
+        ),
+    ],
+)
+def test_non_number_values(tmp_path: Path, text: str, fragments: tuple[str, ...]) -> None:
+    assert_mentions(error_of(tmp_path, text), "must be a number", *fragments)
+
+
+@pytest.mark.parametrize(
+    ("vehicle", "fragments"),
+    [
+        ("length_m = -0.5", ("[vehicle] length_m", "positive")),
+        ("track_width_m = 0", ("[vehicle] track_width_m", "positive")),
+        ("actuator_tau_s = 0.0", ("[vehicle] actuator_tau_s", "positive")),
+        ("turn_rate_max_degps = -10", ("[vehicle] turn_rate_max_degps", "positive")),
+        ("slip_mean = 1.0", ("[vehicle] slip_mean", "[0, 1)")),
+        ("slip_std = -0.1", ("[vehicle] slip_std", "[0, 1)")),
+        ("heading_deg = inf", ("[vehicle] heading_deg", "finite")),
+    ],
+)
+def test_bad_vehicle_values(tmp_path: Path, vehicle: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(vehicle=f"{VEHICLE}{vehicle}\n"))
+    assert_mentions(message, *fragments)
+
+
+@pytest.mark.parametrize("radius", ["-1.0", "0"])
+def test_negative_radius(tmp_path: Path, radius: str) -> None:
+    text = scenario_text(extra=f"[world]\nobstacles = [{{ n = 5, e = 0, radius = {radius} }}]\n")
+    assert_mentions(error_of(tmp_path, text), "[world] obstacles[0].radius", "positive")
+
+
+@pytest.mark.parametrize(
+    "points",
+    [
+        "[[0, 0], [1, 0], [1]]",
+        "[[0, 0], [1, 0], [1, 1, 1]]",
+        '[[0, 0], [1, "a"], [1, 1]]',
+        "[[0, 0], [1, 0], [true, 1]]",
+        '"square"',
+        "[0, 1, 2]",
+        "[[0, 0], [1, 0]]",
+        "[]",
+        "[[0, 0], [1, 0], [nan, 1]]",
+    ],
+)
+def test_malformed_polygon_points(tmp_path: Path, points: str) -> None:
+    text = scenario_text(
+        extra="[world]\npolygons = [{ points = [[0, 0], [1, 0], [0, 1]] }, "
+        f"{{ points = {points} }}]\n"
+    )
+    assert_mentions(error_of(tmp_path, text), "[world] polygons[1]")
+
+
+@pytest.mark.parametrize(
+    ("frame", "key"),
+    [
+        ("differential", "wheelbase_m"),
+        ("differential", "steer_max_deg"),
+        ("differential", "steer_rate_max_degps"),
+        ("ackermann", "wheel_speed_max_mps"),
+    ],
+)
+def test_key_of_the_other_frame(tmp_path: Path, frame: str, key: str) -> None:
+    vehicle = f'[vehicle]\nframe = "{frame}"\n{key} = 0.5\n'
+    message = error_of(tmp_path, scenario_text(vehicle=vehicle))
+    assert_mentions(message, f"[vehicle] {key}", f"does not apply to the {frame} frame")
+
+
+@pytest.mark.parametrize("steer", ["80.0", "85", "0"])
+def test_ackermann_steering_limit(tmp_path: Path, steer: str) -> None:
+    vehicle = f'[vehicle]\nframe = "ackermann"\nsteer_max_deg = {steer}\n'
+    message = error_of(tmp_path, scenario_text(vehicle=vehicle))
+    assert_mentions(message, "[vehicle] steer_max_deg", "(0, 80)")
+
+
+@pytest.mark.parametrize("profile", ['"fancy"', '"Consumer"', "3", '["consumer"]'])
+def test_unknown_sensor_profile(tmp_path: Path, profile: str) -> None:
+    text = scenario_text(extra=f"[sensors]\nprofile = {profile}\n")
+    assert_mentions(error_of(tmp_path, text), "[sensors] profile", "consumer, ideal")
+
+
+@pytest.mark.parametrize("seed", ["-1", "1.5", '"7"', "true", "[1]"])
+def test_bad_seed(tmp_path: Path, seed: str) -> None:
+    text = scenario_text(extra=f"[run]\nseed = {seed}\n")
+    assert_mentions(error_of(tmp_path, text), "[run] seed", "non-negative integer")
+
+
+@pytest.mark.parametrize(
+    ("run", "fragments"),
+    [
+        ("time_limit_s = 0", ("[run] time_limit_s", "positive")),
+        ("speed_mps = -1", ("[run] speed_mps", "positive")),
+        # The runner would set WP_SPEED from it, whose range ends at 20 m/s.
+        ("speed_mps = 50.0", ("[run] speed_mps", "out of range")),
+        ("control_rate_hz = 2", ("[run] control_rate_hz", "[5, 1000]")),
+        ("control_rate_hz = 5000", ("[run] control_rate_hz", "[5, 1000]")),
+    ],
+)
+def test_bad_run_values(tmp_path: Path, run: str, fragments: tuple[str, ...]) -> None:
+    assert_mentions(error_of(tmp_path, scenario_text(extra=f"[run]\n{run}\n")), *fragments)
+
+
+# ---------------------------------------------------------------------------
+# Errors: the mission file
+
+
+def test_mission_file_missing(tmp_path: Path) -> None:
+    text = scenario_text(mission='[mission]\nfile = "nowhere.plan"\n')
+    message = error_of(tmp_path, text)
+    assert_mentions(message, "[mission] file", "nowhere.plan", "cannot read")
+
+
+def test_mission_file_is_a_directory(tmp_path: Path) -> None:
+    (tmp_path / "missions").mkdir()
+    message = error_of(tmp_path, scenario_text(mission='[mission]\nfile = "missions"\n'))
+    assert_mentions(message, "[mission] file", "cannot read")
+
+
+@pytest.mark.parametrize(
+    ("name", "content", "problem"),
+    [
+        ("broken.plan", '{"fileType": "Plan", "version": ', "not JSON"),
+        ("broken.plan", '{"fileType": "Mission"}', "fileType"),
+        ("broken.waypoints", "QGC WPL 110\n0\t1\t0\t16\n", "line 2"),
+        ("broken.waypoints", "QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t95.0\t0\t0\t1\n", "latitude"),
+        ("notes.md", "# my mission\n", "not a mission file"),
+    ],
+)
+def test_mission_file_broken(tmp_path: Path, name: str, content: str, problem: str) -> None:
+    (tmp_path / name).write_text(content, encoding="utf-8")
+    message = error_of(tmp_path, scenario_text(mission=f'[mission]\nfile = "{name}"\n'))
+    assert_mentions(message, "[mission] file", name, problem)
+
+
+def no_nav_mission() -> Mission:
+    return Mission.from_items(
+        [
+            home_item(40.95585, -76.8845, 140.0),
+            MissionItem(command=MavCmd.DO_CHANGE_SPEED, frame=MavFrame.MISSION, param2=3.0),
+        ]
+    )
+
+
+@pytest.mark.parametrize("suffix", [".plan", ".waypoints"])
+def test_mission_with_no_nav_items(tmp_path: Path, suffix: str) -> None:
+    mission = no_nav_mission()
+    text = format_plan(mission) if suffix == ".plan" else format_wpl(mission)
+    (tmp_path / f"speed{suffix}").write_text(text, encoding="utf-8")
+    message = error_of(tmp_path, scenario_text(mission=f'[mission]\nfile = "speed{suffix}"\n'))
+    assert_mentions(message, "[mission] file", f"speed{suffix}", "no navigation items")
+
+
+def test_mission_with_only_home(tmp_path: Path) -> None:
+    (tmp_path / "home.waypoints").write_text(
+        format_wpl(Mission.from_items([home_item(40.9, -76.8, 1.0)])), encoding="utf-8"
+    )
+    message = error_of(tmp_path, scenario_text(mission='[mission]\nfile = "home.waypoints"\n'))
+    assert_mentions(message, "no navigation items")
+
+
+# ---------------------------------------------------------------------------
+# Errors: parameters
+
+
+@pytest.mark.parametrize(
+    ("params", "fragments"),
+    [
+        ("NOT_A_PARAM = 1", ("[params] NOT_A_PARAM", "unknown parameter")),
+        ("WP_RADIUS = 500.0", ("[params] WP_RADIUS", "out of range")),
+        ("WP_RADIUS = 0.0", ("[params] WP_RADIUS", "out of range")),
+        ('WP_SPEED = "fast"', ("[params] WP_SPEED", "not a number")),
+        ("WP_SPEED = true", ("[params] WP_SPEED", "not a number")),
+        ("TRK_REVERSE = 2", ("[params] TRK_REVERSE", "out of range")),
+        ("TRK_GAIN = nan", ("[params] TRK_GAIN", "finite")),
+    ],
+)
+def test_bad_params(tmp_path: Path, params: str, fragments: tuple[str, ...]) -> None:
+    assert_mentions(error_of(tmp_path, scenario_text(extra=f"[params]\n{params}\n")), *fragments)
+
+
+# ---------------------------------------------------------------------------
+# Errors: the scenario file itself
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "[home\nlat = 1\n",
+        HOME + "lat = 2.0\n" + VEHICLE + MISSION,  # a key given twice
+        "this is not toml",
+    ],
+    ids=["bracket", "duplicate", "prose"],
+)
+def test_invalid_toml(tmp_path: Path, text: str) -> None:
+    assert_mentions(error_of(tmp_path, text), "not valid TOML")
+
+
+def test_unreadable_scenario_files(tmp_path: Path) -> None:
+    missing = tmp_path / "missing.toml"
+    with pytest.raises(ScenarioError, match=r"missing\.toml: cannot read"):
+        load_scenario(missing)
+    latin1 = tmp_path / "latin1.toml"
+    latin1.write_bytes(scenario_text(top='name = "caf\xe9"\n').encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: cannot read"):
+        load_scenario(latin1)
+
+
+@pytest.mark.parametrize(
+    "world",
+    [
+        "[world]\nobstacles = [{ n = 0.2, e = 0.0, radius = 0.5 }]\n",
+        "[world]\npolygons = [{ points = [[-1, -1], [1, -1], [1, 1], [-1, 1]] }]\n",
+    ],
+    ids=["circle", "polygon"],
+)
+def test_a_start_inside_an_obstacle_is_refused(tmp_path: Path, world: str) -> None:
+    with pytest.raises(ScenarioError, match=r"\[world\]: the vehicle starts at home inside"):
+        load(tmp_path, scenario_text(extra=world))
