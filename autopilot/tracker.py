@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 from autopilot.vehicle_model import Ackermann, VehicleModel
 
@@ -66,6 +67,29 @@ class Leg:
     speed_mps: float
     stop_at_end: bool = True
     next_bearing_rad: float | None = None
+
+    @property
+    def length_m(self) -> float:
+        return math.hypot(self.dest_n_m - self.origin_n_m, self.dest_e_m - self.origin_e_m)
+
+    def offsets(self, n_m: float, e_m: float) -> tuple[float, float]:
+        """Cross-track (positive right of the leg) and along-track distance of a point (m).
+
+        A leg of zero length has no direction: both are 0.
+        """
+        length = self.length_m
+        if length <= 1e-9:
+            return 0.0, 0.0
+        ux = (self.dest_n_m - self.origin_n_m) / length
+        uy = (self.dest_e_m - self.origin_e_m) / length
+        return _offsets(ux, uy, self.origin_n_m, self.origin_e_m, n_m, e_m)
+
+
+def _offsets(
+    ux: float, uy: float, origin_n_m: float, origin_e_m: float, n_m: float, e_m: float
+) -> tuple[float, float]:
+    rn, re = n_m - origin_n_m, e_m - origin_e_m
+    return ux * re - uy * rn, ux * rn + uy * re
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -125,6 +149,16 @@ class TrackerOutput:
     target_bearing_rad: float
     leg_bearing_rad: float
     maneuvering: bool
+
+
+class Tracker(Protocol):
+    """What the vehicle needs of a leg tracker (the look-ahead law, or a baseline)."""
+
+    @property
+    def leg(self) -> Leg | None: ...
+    def set_leg(self, leg: Leg, pose: Pose2D) -> None: ...
+    def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput: ...
+    def clear(self) -> None: ...
 
 
 class LookAheadTracker:
@@ -234,13 +268,12 @@ class LookAheadTracker:
 
         self._s_m = min(self._length_m, self._s_m + ref_speed * dt_s)
 
-        rn = pose.n_m - leg.origin_n_m
-        re = pose.e_m - leg.origin_e_m
+        xtrack, along = _offsets(ux, uy, leg.origin_n_m, leg.origin_e_m, pose.n_m, pose.e_m)
         return TrackerOutput(
             speed_mps=v,
             yaw_rate_radps=w,
-            xtrack_m=ux * re - uy * rn,
-            along_m=ux * rn + uy * re,
+            xtrack_m=xtrack,
+            along_m=along,
             wp_dist_m=math.hypot(leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m),
             ref_n_m=ref_n,
             ref_e_m=ref_e,

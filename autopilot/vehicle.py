@@ -37,7 +37,14 @@ from autopilot.modes import (
 )
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryPose
-from autopilot.tracker import Leg, LookAheadTracker, Pose2D, TrackerConfig, TrackerOutput
+from autopilot.tracker import (
+    Leg,
+    LookAheadTracker,
+    Pose2D,
+    Tracker,
+    TrackerConfig,
+    TrackerOutput,
+)
 from autopilot.vehicle_model import Ackermann, VehicleModel
 
 
@@ -92,7 +99,7 @@ class Vehicle:
         self.params = params or default_store()
         self.frame = LocalFrame(home)
         self.pose_filter = ComplementaryPose(self.frame)
-        self.tracker = LookAheadTracker(model, self.tracker_config())
+        self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
         self._modes = make_modes()
         self._mode: Mode = self._modes[ModeNumber.HOLD]
         self.armed = False

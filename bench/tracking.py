@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from autopilot.tracker import Leg, LookAheadTracker, Pose2D, TrackerOutput
+from autopilot.tracker import LookAheadTracker, Pose2D, TrackerConfig, TrackerOutput
 from autopilot.vehicle_model import Ackermann, VehicleModel
 from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, load_scenario
@@ -33,8 +33,10 @@ TARGET_RMS_M = 0.02
 class PurePursuit(LookAheadTracker):
     """Pure pursuit on the leg; speed handling inherited from the look-ahead tracker."""
 
-    def __init__(self, model: VehicleModel, lookahead_m: float = 2.0) -> None:
-        super().__init__(model)
+    def __init__(
+        self, model: VehicleModel, config: TrackerConfig, lookahead_m: float = 2.0
+    ) -> None:
+        super().__init__(model, config)
         self.lookahead_m = lookahead_m
 
     def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput:
@@ -70,43 +72,15 @@ class Figures:
     completed: bool
 
 
-class _Recorder:
-    """Wraps a tracker to record (xtrack, along, leg length) at every update."""
-
-    def __init__(self, inner: LookAheadTracker) -> None:
-        self.inner = inner
-        self.samples: list[tuple[float, float, float]] = []
-
-    @property
-    def leg(self) -> Leg | None:
-        return self.inner.leg
-
-    def set_leg(self, leg: Leg, pose: Pose2D) -> None:
-        self.inner.set_leg(leg, pose)
-
-    def clear(self) -> None:
-        self.inner.clear()
-
-    def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput:
-        out = self.inner.update(pose, dt_s)
-        leg = self.inner.leg
-        assert leg is not None
-        length = math.hypot(leg.dest_n_m - leg.origin_n_m, leg.dest_e_m - leg.origin_e_m)
-        self.samples.append((out.xtrack_m, out.along_m, length))
-        return out
-
-
 def drive(scenario: Scenario, baseline: bool) -> Figures:
     sim = LockstepRun(scenario)
     vehicle = sim.vehicle
-    inner = PurePursuit(vehicle.model) if baseline else vehicle.tracker
     if baseline:
-        inner.config = vehicle.tracker.config
-    recorder = _Recorder(inner)
-    vehicle.tracker = recorder  # type: ignore[assignment]
+        vehicle.tracker = PurePursuit(vehicle.model, vehicle.tracker_config())
     log = sim.run()
-    data = np.array(recorder.samples)
-    xt, along, length = data[:, 0], data[:, 1], data[:, 2]
+    # The true position against the active leg, as the runner logs it.
+    on_leg = np.isfinite(log["xtrack_m"])
+    xt, along, length = (log[c][on_leg] for c in ("xtrack_m", "along_m", "leg_length_m"))
     straight = xt[(along > SETTLE_M) & (along < length - END_M)]
     return Figures(
         straight_rms_m=float(np.sqrt(np.mean(straight**2))),

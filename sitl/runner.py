@@ -49,6 +49,8 @@ LOG_COLUMNS = (
     "speed_cmd_mps",
     "yaw_rate_cmd_radps",
     "xtrack_m",
+    "along_m",
+    "leg_length_m",
     "mode",
     "armed",
     "clearance_m",
@@ -143,7 +145,12 @@ class LockstepRun:
                 texts.append(f"{text.time_s:9.2f} {text.text}")
             truth = board.truth()
             pose = vehicle.pose_filter
-            nav = out.nav
+            leg = vehicle.tracker.leg if out.nav is not None else None
+            if leg is None:
+                xtrack = along = length = math.nan
+            else:
+                xtrack, along = leg.offsets(truth.n_m, truth.e_m)
+                length = leg.length_m
             append(
                 (
                     now,
@@ -157,7 +164,9 @@ class LockstepRun:
                     pose.yaw_rad,
                     out.speed_cmd_mps,
                     out.yaw_rate_cmd_radps,
-                    nav.xtrack_m if nav is not None else math.nan,
+                    xtrack,
+                    along,
+                    length,
                     float(out.mode),
                     1.0 if out.armed else 0.0,
                     board.last_clearance_m,

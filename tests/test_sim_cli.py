@@ -46,6 +46,8 @@ TRACK_COLUMNS = [
     "speed_cmd_mps",
     "yaw_rate_cmd_radps",
     "xtrack_m",
+    "along_m",
+    "leg_length_m",
     "mode",
     "armed",
     "clearance_m",

@@ -519,3 +519,18 @@ def test_tracker_config_defaults_match_the_parameter_table() -> None:
     assert config.turn_speed_mps == pytest.approx(params["TRK_TURN_SPEED"])
     assert config.allow_reverse is bool(params["TRK_REVERSE"])
     assert TrackerConfig(error_free_m=0.0, error_stop_m=0.1).error_free_m == 0.0
+
+
+def test_leg_offsets_match_the_tracker_outputs() -> None:
+    # The runner measures the true position with Leg.offsets; it must agree with the
+    # tracker's own xtrack/along for the same point.
+    leg = Leg(origin_n_m=1.0, origin_e_m=2.0, dest_n_m=11.0, dest_e_m=12.0, speed_mps=1.0)
+    tracker = LookAheadTracker(DifferentialDrive())
+    pose = Pose2D(n_m=4.0, e_m=7.0, yaw_rad=0.3)
+    tracker.set_leg(leg, pose)
+    out = tracker.update(pose, 0.02)
+    assert leg.offsets(pose.n_m, pose.e_m) == pytest.approx((out.xtrack_m, out.along_m))
+    assert leg.offsets(4.0, 7.0)[0] > 0.0  # right of a north-east leg
+    assert leg.length_m == pytest.approx(math.hypot(10.0, 10.0))
+    point = Leg(origin_n_m=1.0, origin_e_m=1.0, dest_n_m=1.0, dest_e_m=1.0, speed_mps=1.0)
+    assert point.offsets(5.0, 5.0) == (0.0, 0.0)
