@@ -93,6 +93,8 @@ class _NavState:
     origin_e_m: float
     arrived_at_s: float | None = None
     started_at_s: float = 0.0
+    #: The leg to drive, built once per item (and again if the speed changes).
+    drive: DriveTo | None = None
 
 
 @dataclass(slots=True)
@@ -161,6 +163,12 @@ class MissionExecutor:
         cmd = nav.item.command
         if nav.arrived_at_s is not None or cmd == MavCmd.NAV_DELAY:
             return HoldAt(seq=nav.seq, n_m=nav.target_n_m, e_m=nav.target_e_m)
+        if nav.drive is None or nav.drive.speed_mps != self.speed_mps:
+            nav.drive = self._drive_to(nav)
+        return nav.drive
+
+    def _drive_to(self, nav: _NavState) -> DriveTo:
+        cmd = nav.item.command
         next_bearing: float | None = None
         stop = True
         if cmd == MavCmd.NAV_WAYPOINT and nav.item.param1 <= 0.0:
