@@ -42,12 +42,16 @@ class ParamSpec:
     min: float
     max: float
     description: str
+    #: For enumerations: the allowed values and their meanings.
+    values: tuple[tuple[float, str], ...] = ()
 
     def __post_init__(self) -> None:
         if not 0 < len(self.name) <= 16 or not self.name.isascii():
             raise ValueError(f"parameter name {self.name!r} must be 1-16 ASCII characters")
         if not self.min <= self.default <= self.max:
             raise ValueError(f"{self.name}: default {self.default} outside its range")
+        if self.values and self.default not in {v for v, _ in self.values}:
+            raise ValueError(f"{self.name}: default {self.default} is not one of its values")
 
 
 class ParameterError(ValueError):
@@ -99,6 +103,9 @@ class ParameterStore:
             raise ParameterError(
                 f"{name}: {value} out of range [{spec.min:g}, {spec.max:g}] {spec.units}".rstrip()
             )
+        if spec.values and stored not in {v for v, _ in spec.values}:
+            allowed = ", ".join(f"{v:g} ({meaning})" for v, meaning in spec.values)
+            raise ParameterError(f"{name}: {value} is not one of {allowed}")
         return stored
 
     def set(self, name: str, value: float) -> float:
@@ -194,7 +201,103 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
     ),
 )
 
-ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = (NAV_PARAMS, TRACKER_PARAMS)
+
+def _real(name: str, default: float, units: str, low: float, high: float, text: str) -> ParamSpec:
+    return ParamSpec(
+        name=name,
+        type=ParamType.REAL32,
+        default=default,
+        units=units,
+        min=low,
+        max=high,
+        description=text,
+    )
+
+
+ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="AHRS_EKF_TYPE",
+        type=ParamType.INT8,
+        default=3,
+        units="",
+        min=0,
+        max=3,
+        description="Pose estimator the vehicle steers on.",
+        values=((0, "complementary filter"), (3, "EKF")),
+    ),
+    _real("EK3_POSNE_M_NSE", 0.7, "m", 0.1, 10.0, "GPS horizontal position noise (1 sigma)."),
+    _real("EK3_VELNE_M_NSE", 0.3, "m/s", 0.05, 5.0, "GPS horizontal velocity noise (1 sigma)."),
+    _real("EK3_YAW_M_NSE", 0.05, "rad", 0.01, 1.0, "Compass heading noise (1 sigma)."),
+    _real("EK3_WENC_VERR", 0.1, "m/s", 0.01, 1.0, "Wheel encoder speed noise (1 sigma)."),
+    _real("EK3_GYRO_P_NSE", 0.01, "rad/s", 0.0001, 0.1, "Gyro noise in the prediction."),
+    _real("EK3_ACC_P_NSE", 0.5, "m/s/s", 0.01, 5.0, "Forward acceleration process noise."),
+    _real("EK3_GBIAS_P_NSE", 0.0005, "rad/s/s", 0.0, 0.01, "Gyro bias random walk."),
+    ParamSpec(
+        name="EK3_POS_I_GATE",
+        type=ParamType.INT16,
+        default=500,
+        units="",
+        min=100,
+        max=1000,
+        description="GPS position innovation gate in hundredths of a standard deviation.",
+    ),
+    ParamSpec(
+        name="EK3_VEL_I_GATE",
+        type=ParamType.INT16,
+        default=500,
+        units="",
+        min=100,
+        max=1000,
+        description="Velocity (GPS, wheel) innovation gate in hundredths of a standard deviation.",
+    ),
+    ParamSpec(
+        name="EK3_YAW_I_GATE",
+        type=ParamType.INT16,
+        default=300,
+        units="",
+        min=100,
+        max=1000,
+        description="Compass heading innovation gate in hundredths of a standard deviation.",
+    ),
+    ParamSpec(
+        name="EK3_TAU_OUTPUT",
+        type=ParamType.INT16,
+        default=100,
+        units="cs",
+        min=0,
+        max=500,
+        description="Time constant with which position corrections reach the output (0: at once).",
+    ),
+    ParamSpec(
+        name="EK3_SRC1_YAW",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=1,
+        max=2,
+        description="Heading source: compass, or GPS course (aligned once moving).",
+        values=((1, "compass"), (2, "GPS course")),
+    ),
+    ParamSpec(
+        name="GPS_DELAY_MS",
+        type=ParamType.INT16,
+        default=100,
+        units="ms",
+        min=0,
+        max=500,
+        description="How old a GPS solution is when it arrives.",
+    ),
+    _real(
+        "FS_DR_TIMEOUT",
+        15.0,
+        "s",
+        1.0,
+        300.0,
+        "Dead reckoning without GPS for this long stops the vehicle (HOLD).",
+    ),
+)
+
+ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = (NAV_PARAMS, TRACKER_PARAMS, ESTIMATOR_PARAMS)
 
 
 def default_store() -> ParameterStore:

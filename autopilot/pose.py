@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 from autopilot.angles import wrap_pi
+from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from autopilot.tracker import Pose2D
@@ -54,6 +55,36 @@ class ComplementaryPose:
     @property
     def pose(self) -> Pose2D:
         return Pose2D(n_m=self.n_m, e_m=self.e_m, yaw_rad=self.yaw_rad, speed_mps=self.speed_mps)
+
+    def health(self, now: float) -> EstimatorHealth:
+        """No innovations to test: valid inputs are trusted, recent GPS is required."""
+        since_gps = self.gps_age_s(now)
+        valid = self.position_valid and self.yaw_valid
+        return EstimatorHealth(
+            initialized=valid,
+            attitude_ok=self.yaw_valid,
+            velocity_ok=valid,
+            pos_rel_ok=valid,
+            pos_abs_ok=valid and since_gps < 1.0,
+            compass_ok=self.yaw_valid,
+            time_since_gps_s=since_gps,
+        )
+
+    def gps_age_s(self, now: float) -> float:
+        gps = self.last_gps
+        return math.inf if gps is None else now - gps.time_s
+
+    def take_events(self) -> list[EstimatorEvent]:
+        return []
+
+    def note_time(self, now: float) -> None:
+        return None
+
+    def reset_pose(self, n_m: float, e_m: float, yaw_rad: float) -> None:
+        if not all(math.isfinite(v) for v in (n_m, e_m, yaw_rad)):
+            raise ValueError("pose must be finite")
+        self.n_m, self.e_m, self.yaw_rad = n_m, e_m, wrap_pi(yaw_rad)
+        self.position_valid = self.yaw_valid = True
 
     def handle(self, sample: SensorSample) -> None:
         if isinstance(sample, ImuSample):

@@ -174,6 +174,8 @@ class LookAheadTracker:
         self._s_m = 0.0
         self._ref_speed_mps = 0.0
         self._maneuver_dir = 0
+        self._leg_bearing = 0.0
+        self._end_speed_mps = 0.0
 
     @property
     def leg(self) -> Leg | None:
@@ -202,22 +204,26 @@ class LookAheadTracker:
         # Carry the current speed over so a pass-through corner does not restart from rest.
         self._ref_speed_mps = min(max(pose.speed_mps, 0.0), abs(leg.speed_mps))
         self._maneuver_dir = 0
+        self._leg_bearing = math.atan2(self._uy, self._ux)
+        self._end_speed_mps = self._corner_speed(leg)
+
+    def _corner_speed(self, leg: Leg) -> float:
+        """The reference's speed at the end of the leg: 0 at a stop, slower for a sharper turn."""
+        target = abs(leg.speed_mps)
+        if leg.stop_at_end:
+            return 0.0
+        if leg.next_bearing_rad is None:
+            return target
+        turn = abs((leg.next_bearing_rad - self._leg_bearing + math.pi) % (2 * math.pi) - math.pi)
+        return target * max(0.25, 0.5 * (1.0 + math.cos(turn)))
 
     def clear(self) -> None:
         self._leg = None
 
     def _reference_speed_limit(self, leg: Leg, remaining_m: float) -> float:
-        a = self.config.accel_max_mps2
-        target = abs(leg.speed_mps)
-        if leg.stop_at_end:
-            end_speed = 0.0
-        elif leg.next_bearing_rad is None:
-            end_speed = target
-        else:
-            leg_bearing = math.atan2(self._uy, self._ux)
-            turn = abs((leg.next_bearing_rad - leg_bearing + math.pi) % (2 * math.pi) - math.pi)
-            end_speed = target * max(0.25, 0.5 * (1.0 + math.cos(turn)))
-        return min(target, math.sqrt(end_speed * end_speed + 2.0 * a * remaining_m))
+        end = self._end_speed_mps
+        braking = math.sqrt(end * end + 2.0 * self.config.accel_max_mps2 * max(remaining_m, 0.0))
+        return min(abs(leg.speed_mps), braking)
 
     def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput:
         """Advance the reference by ``dt_s`` and return the command for ``pose``."""
@@ -278,7 +284,7 @@ class LookAheadTracker:
             ref_n_m=ref_n,
             ref_e_m=ref_e,
             target_bearing_rad=math.atan2(ref_e - pose.e_m, ref_n - pose.n_m),
-            leg_bearing_rad=math.atan2(uy, ux),
+            leg_bearing_rad=self._leg_bearing,
             maneuvering=maneuvering,
         )
 

@@ -24,6 +24,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum
 
+from autopilot.ekf import Ekf, EkfConfig
+from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import ActuatorSetpoint, GpsFixType, SensorSample
@@ -98,7 +100,8 @@ class Vehicle:
         self.model = model
         self.params = params or default_store()
         self.frame = LocalFrame(home)
-        self.pose_filter = ComplementaryPose(self.frame)
+        self.estimator: PoseEstimator = self.make_estimator()
+        self._failsafe_dr = False
         self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
         self._modes = make_modes()
         self._mode: Mode = self._modes[ModeNumber.HOLD]
@@ -121,11 +124,15 @@ class Vehicle:
 
     @property
     def pose(self) -> Pose2D:
-        return self.pose_filter.pose
+        return self.estimator.pose
 
     @property
     def position_valid(self) -> bool:
-        return self.pose_filter.position_valid and self.pose_filter.yaw_valid
+        est = self.estimator
+        if not (est.position_valid and est.yaw_valid):
+            return False
+        # Dead reckoning is trusted only for so long (FS_DR_TIMEOUT).
+        return est.gps_age_s(self._last_step_s or 0.0) <= self.params["FS_DR_TIMEOUT"]
 
     @property
     def executor(self) -> MissionExecutor | None:
@@ -162,6 +169,30 @@ class Vehicle:
     @property
     def mission(self) -> Mission:
         return self._mission
+
+    def make_estimator(self) -> PoseEstimator:
+        """The estimator ``AHRS_EKF_TYPE`` selects, configured from the parameters."""
+        p = self.params
+        if p["AHRS_EKF_TYPE"] == 0:
+            return ComplementaryPose(self.frame)
+        return Ekf(
+            self.frame,
+            EkfConfig(
+                gps_pos_noise_m=p["EK3_POSNE_M_NSE"],
+                gps_vel_noise_mps=p["EK3_VELNE_M_NSE"],
+                yaw_noise_rad=p["EK3_YAW_M_NSE"],
+                wheel_speed_noise_mps=p["EK3_WENC_VERR"],
+                gyro_noise_radps=p["EK3_GYRO_P_NSE"],
+                accel_noise_mps2=p["EK3_ACC_P_NSE"],
+                gyro_bias_walk_radps2=p["EK3_GBIAS_P_NSE"],
+                pos_gate=p["EK3_POS_I_GATE"] / 100.0,
+                vel_gate=p["EK3_VEL_I_GATE"] / 100.0,
+                yaw_gate=p["EK3_YAW_I_GATE"] / 100.0,
+                gps_delay_s=p["GPS_DELAY_MS"] / 1000.0,
+                tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
+                use_compass=p["EK3_SRC1_YAW"] == 1,
+            ),
+        )
 
     def tracker_config(self) -> TrackerConfig:
         p = self.params
@@ -248,11 +279,14 @@ class Vehicle:
         """The first failing arming check, or ``None`` when all pass."""
         if not self._mode.allows_arming:
             return f"Mode {self._mode.number.name} does not allow arming"
-        gps = self.pose_filter.last_gps
+        gps = self.estimator.last_gps
         if gps is None or gps.fix_type < GpsFixType.FIX_3D:
             return "GPS: no 3D fix"
         if not self.position_valid:
             return "Position estimate not ready"
+        problem = self.estimator.health(self._last_step_s or 0.0).problem()
+        if problem is not None:
+            return problem
         if self._mode.number == ModeNumber.AUTO and not self._mission.has_nav_items():
             return "Mission has no navigation items"
         return None
@@ -269,11 +303,12 @@ class Vehicle:
 
     def handle_samples(self, samples: Iterable[SensorSample]) -> None:
         for sample in samples:
-            self.pose_filter.handle(sample)
+            self.estimator.handle(sample)
 
     def step(self, now: float) -> VehicleOutput:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
         self._last_step_s = now
+        self._estimator_checks(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.
             self._directive = None
@@ -324,6 +359,23 @@ class Vehicle:
             mode=self._mode.number,
             armed=self.armed,
         )
+
+    def _estimator_checks(self, now: float) -> None:
+        """Announce the estimator's events; HOLD when the position can no longer be trusted."""
+        est = self.estimator
+        est.note_time(now)
+        for event in est.take_events():
+            self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
+        valid = self.position_valid
+        if valid:
+            self._failsafe_dr = False
+            return
+        if self._failsafe_dr or not self._mode.requires_position:
+            return
+        self._failsafe_dr = True
+        since = est.health(now).time_since_gps_s
+        self._say(now, Severity.CRITICAL, f"Failsafe: no GPS for {since:.0f} s, HOLD")
+        self.set_mode(ModeNumber.HOLD, now)
 
     def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
         # Checked before clamping: min/max would turn NaN into a full stick.

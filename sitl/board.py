@@ -107,4 +107,5 @@ class SimulatedBoard:
         return self.world.clearance(self.footprint, k.n_m, k.e_m, k.yaw_rad, CLEARANCE_HORIZON_M)
 
     def samples(self) -> list[SensorSample]:
-        return self.sensors.samples(self.kinematics.truth())
+        """The samples due now."""
+        return self.sensors.samples(self.kinematics)

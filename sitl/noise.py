@@ -27,3 +27,14 @@ class NormalStream:
         value = self._values[self._index]
         self._index += 1
         return sigma * value
+
+    def standard(self, count: int) -> list[float]:
+        """``count`` N(0, 1) draws at once (the same stream as :meth:`normal`)."""
+        end = self._index + count
+        if end > len(self._values):
+            rest = self._values[self._index :]
+            self._values = rest + self.rng.standard_normal(self._block).tolist()
+            self._index, end = 0, count
+        values = self._values[self._index : end]
+        self._index = end
+        return values

@@ -20,12 +20,37 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from autopilot.messages import ActuatorSetpoint, ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.noise import NormalStream
+
+
+class Truth(Protocol):
+    """Read-only view of the truth: a :class:`TruthState` snapshot, or the live
+    :class:`Kinematics` (which the inner loop reads directly rather than copy)."""
+
+    @property
+    def time_s(self) -> float: ...
+    @property
+    def n_m(self) -> float: ...
+    @property
+    def e_m(self) -> float: ...
+    @property
+    def yaw_rad(self) -> float: ...
+    @property
+    def speed_mps(self) -> float: ...
+    @property
+    def yaw_rate_radps(self) -> float: ...
+    @property
+    def accel_fwd_mps2(self) -> float: ...
+    @property
+    def left_wheel_m(self) -> float: ...
+    @property
+    def right_wheel_m(self) -> float: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -53,6 +53,7 @@ def compute_metrics(log: RunLog, *, wall_s: float | None) -> dict[str, Any]:
     stopped = armed & auto & (np.abs(log["true_speed_mps"]) < 0.05)
     dt = float(np.median(np.diff(log["time_s"]))) if log["time_s"].size > 1 else 0.0
     heading_rms = _rms(heading_err)
+    pose_rmse = _rms(pose_err)
     return {
         "completed": bool(log.completed),
         "collisions": int(log.collisions),
@@ -67,9 +68,9 @@ def compute_metrics(log: RunLog, *, wall_s: float | None) -> dict[str, Any]:
         "path_length_m": round(path_length, 3),
         "min_clearance_m": _finite_or_none(min_clearance),
         "gps_pos_rmse_m": _rms(log.gps_errors_m),
-        "ekf_pos_rmse_m": None,
-        "pose_pos_rmse_m": _rms(pose_err),
-        "pose_source": "complementary",
+        "ekf_pos_rmse_m": pose_rmse if log.pose_source == "ekf" else None,
+        "pose_pos_rmse_m": pose_rmse,
+        "pose_source": log.pose_source,
         "heading_rmse_deg": None if heading_rms is None else math.degrees(heading_rms),
         "time_stopped_s": round(float(np.count_nonzero(stopped)) * dt, 3),
     }

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.ekf import Ekf
 from autopilot.mission import MavCmd, Mission
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import default_store
@@ -69,6 +70,7 @@ class RunLog:
     planned_ne_m: NDArray[np.float64]
     status_texts: tuple[str, ...]
     duration_s: float
+    pose_source: str
 
     def __getitem__(self, name: str) -> NDArray[np.float64]:
         return self.columns[name]
@@ -76,6 +78,8 @@ class RunLog:
 
 def build_vehicle(scenario: Scenario) -> Vehicle:
     params = default_store()
+    # A user configures the receiver's known latency; by default the profile's.
+    params.set("GPS_DELAY_MS", round(scenario.profile.gps_latency_s * 1000.0))
     params.update(scenario.params)
     if scenario.speed_mps is not None:
         params.set("WP_SPEED", scenario.speed_mps)
@@ -143,8 +147,8 @@ class LockstepRun:
             board.apply(out.setpoint)
             for text in vehicle.take_status_texts():
                 texts.append(f"{text.time_s:9.2f} {text.text}")
-            truth = board.truth()
-            pose = vehicle.pose_filter
+            truth = board.kinematics  # read in place: a snapshot per cycle costs time
+            pose = vehicle.estimator.pose
             leg = vehicle.tracker.leg if out.nav is not None else None
             if leg is None:
                 xtrack = along = length = math.nan
@@ -190,6 +194,7 @@ class LockstepRun:
             planned_ne_m=planned_path(vehicle, scenario.mission),
             status_texts=tuple(texts),
             duration_s=now,
+            pose_source="ekf" if isinstance(vehicle.estimator, Ekf) else "complementary",
         )
 
     def _try_start(self, now: float, texts: list[str]) -> bool:

@@ -23,9 +23,10 @@ import numpy as np
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.noise import NormalStream
-from sitl.physics import TruthState
+from sitl.physics import Truth
 
 GRAVITY_MPS2 = 9.80665
+_ZEROS_10 = [0.0] * 10
 #: Horizontal and vertical magnetic field (gauss): mid-latitude magnitudes.
 FIELD_H_GA = 0.20
 FIELD_Z_GA = 0.45
@@ -83,8 +84,11 @@ class SensorSuite:
         self.profile = profile
         self.frame = frame
         self._noise_stream = NormalStream(rng)
-        self._alt_m = alt_m
         p = profile
+        self._bias_walk = p.gyro_bias_walk_radps_per_rts / math.sqrt(p.imu_rate_hz)
+        sigmas = (self._bias_walk, p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga)
+        self._imu_noisy = any(v > 0.0 for v in sigmas)
+        self._alt_m = alt_m
         self._gyro_bias = float(rng.normal(0.0, p.gyro_bias_radps)) if p.gyro_bias_radps else 0.0
         angle = float(rng.uniform(0.0, 2.0 * math.pi))
         self._mag_offset = (p.mag_offset_ga * math.cos(angle), p.mag_offset_ga * math.sin(angle))
@@ -108,7 +112,7 @@ class SensorSuite:
         if not enabled:
             self._gps_queue.clear()
 
-    def samples(self, truth: TruthState) -> list[SensorSample]:
+    def samples(self, truth: Truth) -> list[SensorSample]:
         """Every sample due at ``truth.time_s``.
 
         The IMU's and the encoders' samples of this instant come first, then any
@@ -139,7 +143,7 @@ class SensorSuite:
     def _noise(self, sigma: float) -> float:
         return self._noise_stream.normal(sigma)
 
-    def _gps(self, truth: TruthState) -> GpsSample:
+    def _gps(self, truth: Truth) -> GpsSample:
         p = self.profile
         dt = truth.time_s - self._last_gps_s
         self._last_gps_s = truth.time_s
@@ -164,30 +168,28 @@ class SensorSuite:
             satellites=12,
         )
 
-    def _imu(self, truth: TruthState) -> ImuSample:
+    def _imu(self, truth: Truth) -> ImuSample:
         p = self.profile
-        if p.gyro_bias_walk_radps_per_rts > 0.0:
-            self._gyro_bias += self._noise(
-                p.gyro_bias_walk_radps_per_rts / math.sqrt(p.imu_rate_hz)
-            )
+        # One draw of all ten at once: this runs at the control rate.
+        d = self._noise_stream.standard(10) if self._imu_noisy else _ZEROS_10
+        self._gyro_bias += self._bias_walk * d[0]
         c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
         # North-pointing field seen in body axes (forward, right, down).
-        mag_x = FIELD_H_GA * c + self._mag_offset[0] + self._noise(p.mag_noise_ga)
-        mag_y = -FIELD_H_GA * s + self._mag_offset[1] + self._noise(p.mag_noise_ga)
+        g, a, m = p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga
         return ImuSample(
             time_s=truth.time_s,
-            gyro_x_radps=self._noise(p.gyro_noise_radps),
-            gyro_y_radps=self._noise(p.gyro_noise_radps),
-            gyro_z_radps=truth.yaw_rate_radps + self._gyro_bias + self._noise(p.gyro_noise_radps),
-            accel_x_mps2=truth.accel_fwd_mps2 + self._noise(p.accel_noise_mps2),
-            accel_y_mps2=truth.speed_mps * truth.yaw_rate_radps + self._noise(p.accel_noise_mps2),
-            accel_z_mps2=-GRAVITY_MPS2 + self._noise(p.accel_noise_mps2),
-            mag_x_ga=mag_x,
-            mag_y_ga=mag_y,
-            mag_z_ga=FIELD_Z_GA + self._noise(p.mag_noise_ga),
+            gyro_x_radps=g * d[1],
+            gyro_y_radps=g * d[2],
+            gyro_z_radps=truth.yaw_rate_radps + self._gyro_bias + g * d[3],
+            accel_x_mps2=truth.accel_fwd_mps2 + a * d[4],
+            accel_y_mps2=truth.speed_mps * truth.yaw_rate_radps + a * d[5],
+            accel_z_mps2=-GRAVITY_MPS2 + a * d[6],
+            mag_x_ga=FIELD_H_GA * c + self._mag_offset[0] + m * d[7],
+            mag_y_ga=-FIELD_H_GA * s + self._mag_offset[1] + m * d[8],
+            mag_z_ga=FIELD_Z_GA + m * d[9],
         )
 
-    def _wheels(self, truth: TruthState) -> WheelSample:
+    def _wheels(self, truth: Truth) -> WheelSample:
         ticks = self.profile.wheel_ticks_per_m
         left, right = truth.left_wheel_m, truth.right_wheel_m
         if ticks > 0.0:

@@ -88,8 +88,7 @@ def vehicle(
 
 
 def teleport(v: Vehicle, n: float, e: float, yaw: float = 0.0) -> None:
-    f = v.pose_filter
-    f.n_m, f.e_m, f.yaw_rad = n, e, yaw
+    v.estimator.reset_pose(n, e, yaw)
 
 
 def stopped(out: VehicleOutput) -> bool:
@@ -187,13 +186,12 @@ def test_auto_is_refused_without_nav_items(m: Mission | None) -> None:
 
 
 def test_refused_mode_change_keeps_the_old_mode_working() -> None:
-    v = vehicle(m=mission(wp(20.0, 0.0)))
+    v = vehicle(m=Mission.from_items([HOME]))  # a mission with nothing to drive
     v.set_mode(ModeNumber.GUIDED, 0.0)
     v.set_guided_target(10.0, 0.0)
     v.arm(0.0)
     v.step(0.0)
-    v.pose_filter.position_valid = False  # the estimate is lost
-    with pytest.raises(ModeRefusedError):
+    with pytest.raises(ModeRefusedError, match="navigation items"):
         v.set_mode(ModeNumber.AUTO, 0.1)
     assert v.mode == ModeNumber.GUIDED
     assert v.step(0.12).speed_cmd_mps > 0.0
@@ -294,6 +292,7 @@ def test_disarmed_is_stopped_and_the_mission_does_not_advance(frame: str) -> Non
         assert stopped(v.step(0.02 * k))
     assert v.reached == []
     assert v.executor is not None and v.executor.current_seq == 1
+    v.handle_samples([gps(2.0, 10.0, 0.0)])  # arming needs a current fix
     v.arm(2.0)
     v.step(2.0)
     assert v.reached == [1]
@@ -354,6 +353,7 @@ def test_mission_completion_switches_auto_to_hold(frame: str) -> None:
     said = v.take_status_texts()
     assert [t.text for t in said] == [
         "Arming motors",
+        "EKF: origin set, position aligned",
         "Reached waypoint #1",
         "Reached waypoint #2",
         "Mission complete",

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from autopilot.parameters import (
     ALL_TABLES,
+    ESTIMATOR_PARAMS,
     NAV_PARAMS,
     TRACKER_PARAMS,
     ParameterError,
@@ -49,7 +50,7 @@ WIDE = (
 
 
 def test_tables_hold_the_expected_parameters() -> None:
-    assert ALL_TABLES == (NAV_PARAMS, TRACKER_PARAMS)
+    assert ALL_TABLES == (NAV_PARAMS, TRACKER_PARAMS, ESTIMATOR_PARAMS)
     names = [spec.name for spec in ALL_SPECS]
     for name in ("WP_RADIUS", "WP_SPEED", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_REVERSE"):
         assert name in names

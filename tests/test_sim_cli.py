@@ -152,8 +152,10 @@ def test_square_ideal_metrics(square: SimResult) -> None:
     assert m["xtrack_rms_m"] <= m["xtrack_max_m"] < 3.0
     assert m["min_clearance_m"] is None  # no obstacles: no clearance to report
     assert m["gps_pos_rmse_m"] < 1e-6
-    assert m["ekf_pos_rmse_m"] is None
-    assert m["heading_rmse_deg"] < 1e-6
+    # Perfect sensors: the EKF (the default pose source) is all but exact.
+    assert m["pose_source"] == "ekf"
+    assert m["ekf_pos_rmse_m"] == m["pose_pos_rmse_m"] < 0.05
+    assert m["heading_rmse_deg"] < 0.05
     for key, value in m.items():
         assert value is None or isinstance(value, bool | int | float | str), key
         if isinstance(value, float):
