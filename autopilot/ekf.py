@@ -145,6 +145,8 @@ _Past = tuple[float, float, float, float, float]
 class Ekf:
     """The rover EKF; feed it samples with :meth:`handle`, read :attr:`pose`."""
 
+    name = "ekf"
+
     def __init__(self, frame: LocalFrame, config: EkfConfig | None = None) -> None:
         self.frame = frame
         self.config = config or EkfConfig()
@@ -198,6 +200,9 @@ class Ekf:
     def gps_age_s(self, now: float) -> float:
         """Time since a GPS position was last fused (inf before the first)."""
         return now - self._last_gps_fused_s
+
+    def test_ratios(self) -> tuple[float, float, float]:
+        return self.pos_test_ratio, self.vel_test_ratio, self.yaw_test_ratio
 
     def take_events(self) -> list[EstimatorEvent]:
         events, self._events = self._events, []

@@ -100,6 +100,9 @@ class EstimatorEvent:
 class PoseEstimator(Protocol):
     """The interface the vehicle, the runner and telemetry use."""
 
+    #: What it is, for reports: "ekf", "complementary" or "seed".
+    name: str
+
     @property
     def pose(self) -> Pose2D: ...
     @property
@@ -116,3 +119,6 @@ class PoseEstimator(Protocol):
     def reset_pose(self, n_m: float, e_m: float, yaw_rad: float) -> None: ...
     def note_time(self, now: float) -> None: ...
     def gps_age_s(self, now: float) -> float: ...
+    def test_ratios(self) -> tuple[float, float, float]:
+        """The last (position, velocity, heading) innovation test ratios; NaN if none."""
+        ...

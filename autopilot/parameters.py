@@ -295,6 +295,19 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         300.0,
         "Dead reckoning without GPS for this long stops the vehicle (HOLD).",
     ),
+    ParamSpec(
+        name="SEED_HDG_KF",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description="With AHRS_EKF_TYPE 0: heading from the seed's angle/bias Kalman filter.",
+        values=((0, "compass blend"), (1, "angle/bias Kalman filter")),
+    ),
+    _real("SEED_Q_ANGLE", 0.001, "deg*deg/s", 0.0, 10.0, "Seed filter: angle process noise."),
+    _real("SEED_Q_BIAS", 0.0001, "deg*deg/s^3", 0.0, 10.0, "Seed filter: bias process noise."),
+    _real("SEED_R_MEASURE", 0.11, "deg*deg", 1e-6, 1000.0, "Seed filter: compass noise."),
 )
 
 ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = (NAV_PARAMS, TRACKER_PARAMS, ESTIMATOR_PARAMS)

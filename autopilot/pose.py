@@ -10,6 +10,9 @@ towards the magnetic heading by a fixed fraction, and each GPS fix pulls the
 position towards the fix by a fixed fraction: low-pass for the absolute
 sensors, high-pass for the relative ones.
 
+Optionally (``SEED_HDG_KF``) the heading comes from the seed report's
+angle/bias Kalman filter instead (:mod:`autopilot.seed_kalman`).
+
 The origin of the local frame is fixed by the caller (home). Samples with
 non-finite values, or GPS without a 3D fix, are counted and ignored.
 """
@@ -23,15 +26,22 @@ from autopilot.angles import wrap_pi
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.seed_kalman import AngleBiasConfig, AngleBiasKalman
 from autopilot.tracker import Pose2D
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ComplementaryConfig:
-    """Blend fractions per sample: 0 ignores the absolute sensor, 1 trusts it alone."""
+    """Blend fractions per sample: 0 ignores the absolute sensor, 1 trusts it alone.
+
+    ``heading_filter`` replaces the fixed compass blend with the seed report's
+    two-state angle/bias Kalman filter (gyro rate in, compass heading as the
+    measurement), which also learns the gyro bias.
+    """
 
     gps_gain: float = 0.1
     compass_gain: float = 0.05
+    heading_filter: AngleBiasConfig | None = None
 
 
 class ComplementaryPose:
@@ -50,6 +60,9 @@ class ComplementaryPose:
         self.last_gps: GpsSample | None = None
         self._last_imu_s: float | None = None
         self._last_wheels: WheelSample | None = None
+        hf = self.config.heading_filter
+        self._heading_kf = None if hf is None else AngleBiasKalman(hf, wrap=True)
+        self.name = "complementary" if hf is None else "seed"
         self._yaw_at_last_wheels_rad = 0.0
 
     @property
@@ -73,6 +86,9 @@ class ComplementaryPose:
     def gps_age_s(self, now: float) -> float:
         gps = self.last_gps
         return math.inf if gps is None else now - gps.time_s
+
+    def test_ratios(self) -> tuple[float, float, float]:
+        return math.nan, math.nan, math.nan  # it tests no innovations
 
     def take_events(self) -> list[EstimatorEvent]:
         return []
@@ -99,6 +115,10 @@ class ComplementaryPose:
             self.rejected += 1
             return
         mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
+        kf = self._heading_kf
+        if kf is not None:
+            self._filter_heading(kf, s, mag_yaw)
+            return
         if self._last_imu_s is not None and s.time_s > self._last_imu_s:
             self.yaw_rad = wrap_pi(self.yaw_rad + s.gyro_z_radps * (s.time_s - self._last_imu_s))
         self._last_imu_s = s.time_s
@@ -108,6 +128,19 @@ class ComplementaryPose:
         else:
             err = wrap_pi(mag_yaw - self.yaw_rad)
             self.yaw_rad = wrap_pi(self.yaw_rad + self.config.compass_gain * err)
+
+    def _filter_heading(self, kf: AngleBiasKalman, s: ImuSample, mag_yaw: float) -> None:
+        """The seed's filter works in degrees, as the report's Arduino code does."""
+        last = self._last_imu_s
+        self._last_imu_s = s.time_s
+        if not self.yaw_valid or last is None or s.time_s <= last:
+            if not self.yaw_valid:
+                kf.set_angle(math.degrees(mag_yaw))
+                self.yaw_rad = wrap_pi(mag_yaw)
+                self.yaw_valid = True
+            return
+        angle = kf.update(math.degrees(mag_yaw), math.degrees(s.gyro_z_radps), s.time_s - last)
+        self.yaw_rad = wrap_pi(math.radians(angle))
 
     def handle_wheels(self, s: WheelSample) -> None:
         if not all(math.isfinite(v) for v in (s.time_s, s.left_m, s.right_m)):

@@ -38,7 +38,8 @@ from autopilot.modes import (
     make_modes,
 )
 from autopilot.parameters import ParameterStore, default_store
-from autopilot.pose import ComplementaryPose
+from autopilot.pose import ComplementaryConfig, ComplementaryPose
+from autopilot.seed_kalman import AngleBiasConfig
 from autopilot.tracker import (
     Leg,
     LookAheadTracker,
@@ -174,7 +175,11 @@ class Vehicle:
         """The estimator ``AHRS_EKF_TYPE`` selects, configured from the parameters."""
         p = self.params
         if p["AHRS_EKF_TYPE"] == 0:
-            return ComplementaryPose(self.frame)
+            seed = AngleBiasConfig(
+                q_angle=p["SEED_Q_ANGLE"], q_bias=p["SEED_Q_BIAS"], r_measure=p["SEED_R_MEASURE"]
+            )
+            config = ComplementaryConfig(heading_filter=seed if p["SEED_HDG_KF"] else None)
+            return ComplementaryPose(self.frame, config)
         return Ekf(
             self.frame,
             EkfConfig(

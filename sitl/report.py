@@ -98,7 +98,8 @@ def write_track_csv(path: Path, log: RunLog) -> None:
 
 
 def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
-    """Planned vs driven path over the obstacles, cross-track error, speed and turn rate."""
+    """Planned vs driven path over the obstacles, cross-track error, speed and turn rate,
+    and the estimator: its error against the truth and its innovation test ratios."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -107,7 +108,7 @@ def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
     from matplotlib.patches import Polygon as PolygonPatch
 
     t = log["time_s"]
-    fig, axes = plt.subplots(2, 2, figsize=(13, 9))
+    fig, axes = plt.subplots(3, 2, figsize=(13, 13))
     ax = axes[0][0]
     for circle in world.circles:
         ax.add_patch(CirclePatch((circle.e_m, circle.n_m), circle.radius_m, color="0.6"))
@@ -146,6 +147,34 @@ def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("turn rate [deg/s]")
     ax.set_title("Turn rate")
+    ax.legend(fontsize=8)
+    ax.grid(True)
+
+    ax = axes[2][0]
+    pos_err = np.hypot(log["est_n_m"] - log["true_n_m"], log["est_e_m"] - log["true_e_m"])
+    yaw_err = (log["est_yaw_rad"] - log["true_yaw_rad"] + np.pi) % (2.0 * np.pi) - np.pi
+    ax.plot(t, pos_err, lw=0.8, label=f"position ({log.pose_source}) [m]")
+    ax.plot(t, np.degrees(np.abs(yaw_err)), lw=0.8, label="heading [deg]")
+    if log.gps_errors_m.size:
+        gps_rms = float(np.sqrt(np.mean(log.gps_errors_m**2)))
+        ax.axhline(gps_rms, color="0.4", ls="--", lw=0.8, label=f"raw GPS RMS {gps_rms:.2f} m")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("error")
+    ax.set_title("Estimate against truth")
+    ax.legend(fontsize=8)
+    ax.grid(True)
+
+    ax = axes[2][1]
+    for column, label in (
+        ("pos_test_ratio", "GPS position"),
+        ("vel_test_ratio", "GPS velocity"),
+        ("yaw_test_ratio", "compass"),
+    ):
+        ax.plot(t, log[column], lw=0.8, label=label)
+    ax.axhline(1.0, color="tab:red", ls="--", lw=0.8, label="rejected above")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("test ratio")
+    ax.set_title("Innovation test ratios")
     ax.legend(fontsize=8)
     ax.grid(True)
 

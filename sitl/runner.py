@@ -11,6 +11,7 @@ switches to AUTO once the arming checks pass, as a pilot would; the run ends
 a second after the mission completes (the vehicle has stopped) or at the
 scenario's time limit.
 
+GPS outages listed in the scenario switch the simulated receiver off and on.
 Every cycle is logged into plain lists; :class:`RunLog` turns them into
 arrays for the metrics, the CSV and the plots after the loop.
 """
@@ -23,7 +24,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.ekf import Ekf
 from autopilot.mission import MavCmd, Mission
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import default_store
@@ -52,9 +52,13 @@ LOG_COLUMNS = (
     "xtrack_m",
     "along_m",
     "leg_length_m",
+    "est_xtrack_m",
     "mode",
     "armed",
     "clearance_m",
+    "pos_test_ratio",
+    "vel_test_ratio",
+    "yaw_test_ratio",
 )
 
 
@@ -136,8 +140,16 @@ class LockstepRun:
         started = False
         done_at: float | None = None
         now = 0.0
+        outages = list(scenario.gps_outages)
+        gps_on = True
         for k in range(steps + 1):
             now = k * dt
+            if outages:
+                lost = any(start <= now < start + length for start, length in outages)
+                if lost == gps_on:
+                    gps_on = not lost
+                    board.sensors.set_gps_enabled(gps_on)
+                    texts.append(f"{now:9.2f} simulated GPS {'on' if gps_on else 'off'}")
             vehicle.handle_samples(board.samples())
             if not started and now >= ARM_AFTER_S:
                 started = self._try_start(now, texts)
@@ -148,7 +160,8 @@ class LockstepRun:
             for text in vehicle.take_status_texts():
                 texts.append(f"{text.time_s:9.2f} {text.text}")
             truth = board.kinematics  # read in place: a snapshot per cycle costs time
-            pose = vehicle.estimator.pose
+            estimator = vehicle.estimator
+            pose = estimator.pose
             leg = vehicle.tracker.leg if out.nav is not None else None
             if leg is None:
                 xtrack = along = length = math.nan
@@ -171,9 +184,11 @@ class LockstepRun:
                     xtrack,
                     along,
                     length,
+                    out.nav.xtrack_m if out.nav is not None else math.nan,
                     float(out.mode),
                     1.0 if out.armed else 0.0,
                     board.last_clearance_m,
+                    *estimator.test_ratios(),
                 )
             )
             if vehicle.mission_complete and done_at is None:
@@ -194,7 +209,7 @@ class LockstepRun:
             planned_ne_m=planned_path(vehicle, scenario.mission),
             status_texts=tuple(texts),
             duration_s=now,
-            pose_source="ekf" if isinstance(vehicle.estimator, Ekf) else "complementary",
+            pose_source=vehicle.estimator.name,
         )
 
     def _try_start(self, now: float, texts: list[str]) -> bool:

@@ -46,6 +46,8 @@ class Scenario:
     mission_path: Path
     world: World
     profile: SensorProfile
+    #: (start, duration) of each GPS outage, seconds of simulated time.
+    gps_outages: tuple[tuple[float, float], ...]
     seed: int
     time_limit_s: float
     speed_mps: float | None
@@ -75,7 +77,7 @@ _SCHEMA: dict[str, frozenset[str]] = {
     ),
     "mission": frozenset({"file"}),
     "world": frozenset({"obstacles", "polygons"}),
-    "sensors": frozenset({"profile"}),
+    "sensors": frozenset({"profile", "gps_outages"}),
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
     "params": frozenset(),  # any parameter name; checked against the parameter tables
 }
@@ -240,6 +242,7 @@ def parse_scenario(
             "[sensors] profile",
             f"must be one of {', '.join(sorted(PROFILES))}, got {profile_name!r}",
         )
+    outages = _gps_outages(r, sensors_t.get("gps_outages", []))
 
     run_t = r.table(data, "run", required=False)
     seed = run_t.get("seed", 0)
@@ -275,6 +278,7 @@ def parse_scenario(
         mission_path=mission_path,
         world=world,
         profile=PROFILES[profile_name],
+        gps_outages=outages,
         seed=seed,
         time_limit_s=time_limit,
         speed_mps=speed,
@@ -320,6 +324,26 @@ def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
         return Ackermann(**kwargs)
     except ValueError as exc:
         raise r.fail("[vehicle]", str(exc)) from None
+
+
+def _gps_outages(r: _Reader, raw: object) -> tuple[tuple[float, float], ...]:
+    if not isinstance(raw, list):
+        raise r.fail("[sensors] gps_outages", "must be a list of {start_s, duration_s} tables")
+    outages: list[tuple[float, float]] = []
+    for i, item in enumerate(raw):
+        where = f"[sensors] gps_outages[{i}]"
+        entry = r.entry(item, where, frozenset({"start_s", "duration_s"}))
+        start = r.number(
+            entry,
+            "sensors",
+            "start_s",
+            check=lambda v: v >= 0.0,
+            rule="non-negative",
+            place=f"{where}.start_s",
+        )
+        duration = r.positive(entry, "sensors", "duration_s", place=f"{where}.duration_s")
+        outages.append((start, duration))
+    return tuple(sorted(outages))
 
 
 def _world(r: _Reader, t: Mapping[str, Any]) -> World:

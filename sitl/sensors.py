@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,24 +54,29 @@ class SensorProfile:
     wheel_ticks_per_m: float = 0.0  # 0: no quantisation
 
 
+_CONSUMER = SensorProfile(
+    name="consumer",
+    gps_rate_hz=5.0,
+    gps_latency_s=0.1,
+    gps_noise_m=0.7,
+    gps_drift_m=0.5,
+    gps_drift_tau_s=120.0,
+    gps_vel_noise_mps=0.1,
+    gyro_noise_radps=0.003,
+    gyro_bias_radps=0.005,
+    gyro_bias_walk_radps_per_rts=0.0002,
+    accel_noise_mps2=0.05,
+    mag_noise_ga=0.003,
+    mag_offset_ga=0.004,
+    wheel_ticks_per_m=500.0,
+)
+
 PROFILES: dict[str, SensorProfile] = {
     "ideal": SensorProfile(name="ideal"),
-    "consumer": SensorProfile(
-        name="consumer",
-        gps_rate_hz=5.0,
-        gps_latency_s=0.1,
-        gps_noise_m=0.7,
-        gps_drift_m=0.5,
-        gps_drift_tau_s=120.0,
-        gps_vel_noise_mps=0.1,
-        gyro_noise_radps=0.003,
-        gyro_bias_radps=0.005,
-        gyro_bias_walk_radps_per_rts=0.0002,
-        accel_noise_mps2=0.05,
-        mag_noise_ga=0.003,
-        mag_offset_ga=0.004,
-        wheel_ticks_per_m=500.0,
-    ),
+    "consumer": _CONSUMER,
+    # The same kit with white GPS noise only: the slow drift, which no other sensor
+    # can observe, is left out so that what filtering gains shows by itself.
+    "consumer_white": replace(_CONSUMER, name="consumer_white", gps_drift_m=0.0),
 }
 
 

@@ -196,7 +196,7 @@ ALLOWED = {
     ),
     "mission": "file",
     "world": "obstacles, polygons",
-    "sensors": "profile",
+    "sensors": "gps_outages, profile",
     "run": "control_rate_hz, seed, speed_mps, time_limit_s",
 }
 
@@ -384,7 +384,9 @@ def test_ackermann_steering_limit(tmp_path: Path, steer: str) -> None:
 @pytest.mark.parametrize("profile", ['"fancy"', '"Consumer"', "3", '["consumer"]'])
 def test_unknown_sensor_profile(tmp_path: Path, profile: str) -> None:
     text = scenario_text(extra=f"[sensors]\nprofile = {profile}\n")
-    assert_mentions(error_of(tmp_path, text), "[sensors] profile", "consumer, ideal")
+    assert_mentions(
+        error_of(tmp_path, text), "[sensors] profile", "consumer, consumer_white, ideal"
+    )
 
 
 @pytest.mark.parametrize("seed", ["-1", "1.5", '"7"', "true", "[1]"])
@@ -524,3 +526,22 @@ def test_unreadable_scenario_files(tmp_path: Path) -> None:
 def test_a_start_inside_an_obstacle_is_refused(tmp_path: Path, world: str) -> None:
     with pytest.raises(ScenarioError, match=r"\[world\]: the vehicle starts at home inside"):
         load(tmp_path, scenario_text(extra=world))
+
+
+def test_gps_outages_are_read_and_checked(tmp_path: Path) -> None:
+    s = load(
+        tmp_path,
+        scenario_text(
+            extra="[sensors]\ngps_outages = [{ start_s = 30, duration_s = 5 }, "
+            "{ start_s = 2, duration_s = 1.5 }]\n"
+        ),
+    )
+    assert s.gps_outages == ((2.0, 1.5), (30.0, 5.0))  # sorted by start
+    for bad, message in (
+        ("gps_outages = 3", "must be a list"),
+        ("gps_outages = [{ start_s = -1, duration_s = 5 }]", r"gps_outages\[0\]\.start_s"),
+        ("gps_outages = [{ start_s = 1, duration_s = 0 }]", r"gps_outages\[0\]\.duration_s"),
+        ("gps_outages = [{ start_s = 1 }]", "duration_s"),
+    ):
+        with pytest.raises(ScenarioError, match=message):
+            load(tmp_path, scenario_text(extra=f"[sensors]\n{bad}\n"))

@@ -48,9 +48,13 @@ TRACK_COLUMNS = [
     "xtrack_m",
     "along_m",
     "leg_length_m",
+    "est_xtrack_m",
     "mode",
     "armed",
     "clearance_m",
+    "pos_test_ratio",
+    "vel_test_ratio",
+    "yaw_test_ratio",
 ]
 CONTROL_DT_S = 0.02  # the bundled scenarios run at the default 50 Hz
 MODE_AUTO, MODE_HOLD = 10, 4
@@ -198,8 +202,8 @@ def test_square_ideal_track_csv(square: SimResult) -> None:
 
 def test_square_ideal_report_png(square: SimResult) -> None:
     data = (square.out / "report.png").read_bytes()
-    assert png_size(data) == (13 * 110, 9 * 110)
-    assert len(data) > 20_000  # four plots, not a blank canvas
+    assert png_size(data) == (13 * 110, 13 * 110)
+    assert len(data) > 20_000  # six plots, not a blank canvas
     assert not list(square.out.glob("*.tmp*"))
 
 

@@ -1,0 +1,116 @@
+"""Estimation figures: the EKF against raw GPS and the complementary filter, side by side.
+
+Run: ``python -m bench.estimation``. Every bundled consumer-profile scenario
+is driven twice per estimator: with the ``consumer`` profile and with its
+white-noise variant ``consumer_white`` (no GPS drift). Printed, per run:
+
+- position RMSE of the pose the vehicle steered on, of raw GPS, and their
+  ratio (targets: ≤ 0.5 on the white-noise variant; ≤ 1 with the drift, a
+  slow GPS bias being unobservable without another absolute reference);
+- heading RMSE (target ≤ 2°);
+- the straight-leg cross-track RMS of the true position and the estimate's
+  lateral error on the same samples, and their ratio (target ≤ 1.2: the
+  tracker should add almost nothing to the estimate's error).
+
+Then a 10 s GPS outage at 2 m/s on a straight leg and across a corner, with
+the position error when GPS comes back (target ≤ 1.5 m), and the estimators'
+cost per control cycle (target for the EKF < 60 µs).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from bench import estimator_cost
+from sitl.runner import LockstepRun, RunLog
+from sitl.scenario import Scenario, load_scenario
+from sitl.scenarios import bundled
+from sitl.sensors import PROFILES
+
+SCENARIOS = ("default", "park_ackermann", "route_1km", "route_1km_ackermann")
+ESTIMATORS = {"ekf": {"AHRS_EKF_TYPE": 3.0}, "complementary": {"AHRS_EKF_TYPE": 0.0}}
+SETTLE_M = 10.0
+END_M = 5.0
+
+
+def rms(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(finite**2))) if finite.size else float("nan")
+
+
+def run(scenario: Scenario) -> RunLog:
+    return LockstepRun(scenario).run()
+
+
+def figures(log: RunLog) -> dict[str, float]:
+    armed = log["armed"] > 0.5
+    err = np.hypot(log["est_n_m"] - log["true_n_m"], log["est_e_m"] - log["true_e_m"])[armed]
+    yaw = (log["est_yaw_rad"] - log["true_yaw_rad"] + np.pi) % (2 * np.pi) - np.pi
+    along, length = log["along_m"], log["leg_length_m"]
+    straight = armed & (along > SETTLE_M) & (along < length - END_M)
+    xtrack = log["xtrack_m"][straight]
+    lateral = (log["xtrack_m"] - log["est_xtrack_m"])[straight]
+    pos, gps = rms(err), rms(log.gps_errors_m)
+    return {
+        "pos": pos,
+        "gps": gps,
+        "ratio": pos / gps,
+        "heading": float(np.degrees(rms(yaw[armed]))),
+        "xtrack": rms(xtrack),
+        "lateral": rms(lateral),
+        "completed": float(log.completed),
+    }
+
+
+def with_params(scenario: Scenario, params: dict[str, float]) -> Scenario:
+    return replace(scenario, params={**scenario.params, **params})
+
+
+def outage_error(scenario: Scenario, start_s: float) -> tuple[float, float]:
+    """Error (m) of the output pose at the end of a 10 s outage, and the true speed then."""
+    log = run(replace(scenario, gps_outages=((start_s, 10.0),)))
+    i = int(np.searchsorted(log["time_s"], start_s + 10.0)) - 1
+    err = float(
+        np.hypot(log["est_n_m"][i] - log["true_n_m"][i], log["est_e_m"][i] - log["true_e_m"][i])
+    )
+    return err, float(log["true_speed_mps"][i])
+
+
+def main() -> None:
+    print("position and heading (armed cycles); cross-track and lateral error on straight legs")
+    header = (
+        f"{'scenario':<21}{'profile':<16}{'estimator':<14}{'pose RMSE':>10}{'GPS RMSE':>10}"
+        f"{'ratio':>7}{'heading':>9}{'xtrack':>8}{'lateral':>8}{'x/lat':>7}"
+    )
+    print(header)
+    for name in SCENARIOS:
+        base = load_scenario(bundled()[name])
+        for profile in ("consumer_white", "consumer"):
+            for est, params in ESTIMATORS.items():
+                f = figures(run(with_params(replace(base, profile=PROFILES[profile]), params)))
+                print(
+                    f"{name:<21}{profile:<16}{est:<14}{f['pos']:>8.3f} m{f['gps']:>8.3f} m"
+                    f"{f['ratio']:>7.2f}{f['heading']:>7.2f} °{f['xtrack']:>6.3f} m"
+                    f"{f['lateral']:>6.3f} m{f['xtrack'] / f['lateral']:>7.2f}"
+                    + ("" if f["completed"] else "  (did not complete)")
+                )
+    print(
+        "targets: ratio <= 0.5 (consumer_white) and <= 1 (consumer); heading <= 2 °; x/lat <= 1.2"
+    )
+    print()
+    base = load_scenario(bundled()["route_1km"])
+    for label, start in (("straight leg", 5.0), ("across a corner", 20.0)):
+        for est, params in ESTIMATORS.items():
+            err, speed = outage_error(with_params(base, params), start)
+            print(
+                f"10 s GPS outage, {label:<16} {est:<14} error at the end {err:5.2f} m "
+                f"(at {speed:.1f} m/s; target <= 1.5 m)"
+            )
+    print()
+    estimator_cost.main()
+
+
+if __name__ == "__main__":
+    main()
