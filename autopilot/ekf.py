@@ -43,9 +43,13 @@ absorbs every position correction and decays with time constant
 ``EK3_TAU_OUTPUT``, so that a correction (a GPS fix after dead reckoning, a
 reset) moves the output smoothly instead of making the tracker lurch.
 
-Bad samples (NaN, infinities, a GPS without a 3D fix, a saturated gyro)
-are counted in ``rejected`` and never reach the state; a step whose result is
-not finite is undone. The filter never returns NaN.
+Bad samples (a NaN or infinity in any field, a GPS without a 3D fix, a
+GPS timestamp far ahead of the IMU's clock) are counted in ``rejected`` and
+never reach the state. A saturated gyro is used clamped to its range with its
+noise inflated; an acceleration beyond the accelerometer's range is dropped.
+When every speed measurement has been rejected for ``SPEED_RESET_S`` the
+speed itself is wrong and is reset to the measured one. A step whose result
+is not finite is undone. The filter never returns NaN.
 """
 
 from __future__ import annotations
@@ -75,6 +79,13 @@ GLITCH_RESET_S = 3.0
 GPS_RECENT_S = 1.0
 #: Gyro readings beyond this are saturated (a MEMS gyro's ±2000 °/s range).
 GYRO_RANGE_RADPS = math.radians(2000.0)
+#: Forward acceleration beyond this (a MEMS accelerometer's ±16 g) is not a reading.
+ACCEL_RANGE_MPS2 = 16.0 * 9.80665
+#: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault
+#: (accepted, it would hold off every GPS-age check until the clock caught up).
+MAX_FUTURE_S = 10.0
+#: Speed measurements rejected for this long mean the speed state is wrong: reset it.
+SPEED_RESET_S = 1.0
 HISTORY_S = 1.0
 STUCK_COMPASS_TURN_RAD = math.radians(10.0)
 
@@ -182,7 +193,10 @@ class Ekf:
         self.vel_test_ratio = 0.0
         self.yaw_test_ratio = 0.0
         self.gyro_saturated = 0
+        self.accel_saturated = 0
         self.updates = 0
+        self._mag_fresh = False
+        self._speed_rejected_since_s: float | None = None
         self._pose: Pose2D | None = None  # the output pose, built when first asked for
 
     # -- the estimator interface ------------------------------------------------
@@ -215,7 +229,7 @@ class Ekf:
             attitude_ok=self.yaw_valid and self.yaw_test_ratio < 1.0,
             velocity_ok=self.initialized and since_gps < 5.0 * GPS_RECENT_S,
             pos_rel_ok=self.initialized,
-            pos_abs_ok=self.initialized and since_gps < GPS_RECENT_S,
+            pos_abs_ok=self.initialized and since_gps <= GPS_RECENT_S,
             gps_glitch=self._glitch_since_s is not None,
             compass_ok=self.config.use_compass and not self.compass_stuck,
             pos_test_ratio=self.pos_test_ratio,
@@ -247,10 +261,27 @@ class Ekf:
     # -- prediction -------------------------------------------------------------
 
     def handle_imu(self, s: ImuSample) -> None:
-        isfinite = math.isfinite
-        if not (isfinite(s.time_s) and isfinite(s.gyro_z_radps) and isfinite(s.accel_x_mps2)):
+        # Every field, used or not: a sample with a broken field is not trusted at all.
+        if not math.isfinite(
+            s.time_s
+            + s.gyro_x_radps
+            + s.gyro_y_radps
+            + s.gyro_z_radps
+            + s.accel_x_mps2
+            + s.accel_y_mps2
+            + s.accel_z_mps2
+            + s.mag_x_ga
+            + s.mag_y_ga
+            + s.mag_z_ga
+        ):
             self.rejected += 1
             return
+        accel = s.accel_x_mps2
+        if abs(accel) > ACCEL_RANGE_MPS2:
+            # Beyond any MEMS accelerometer's range: no information, only noise.
+            self.accel_saturated += 1
+            self.rejected += 1
+            accel = 0.0
         gyro = s.gyro_z_radps
         saturated = abs(gyro) >= GYRO_RANGE_RADPS
         if saturated:
@@ -260,9 +291,8 @@ class Ekf:
         last = self._last_imu_s
         self._last_imu_s = s.time_s
         self._now_s = max(self._now_s, s.time_s)
-        mag_ok = math.isfinite(s.mag_x_ga) and math.isfinite(s.mag_y_ga)
-        if mag_ok and (s.mag_x_ga != 0.0 or s.mag_y_ga != 0.0):
-            self._observe_compass(s, gyro, last)
+        if s.mag_x_ga != 0.0 or s.mag_y_ga != 0.0:
+            self._observe_compass(s, gyro - float(self.x[BIAS]), last)
         if not self.initialized:
             # The heading may come after the first fix: start from that fix if it is fresh.
             fix = self.last_gps
@@ -271,7 +301,7 @@ class Ekf:
                 self._initialise(fix, n, e)
             return
         if last is not None and 0.0 < s.time_s - last <= 0.5:
-            self._predict(s.time_s - last, gyro, s.accel_x_mps2, saturated)
+            self._predict(s.time_s - last, gyro, accel, saturated)
         # Without GPS, compass and wheels are still fused at the epoch rate.
         if s.time_s + 1e-9 >= self._next_epoch_s:
             self._fuse_epoch(s.time_s, None)
@@ -353,7 +383,8 @@ class Ekf:
 
     def _fuse_epoch(self, now: float, gps: tuple[GpsSample, float, float] | None) -> None:
         """Fuse every fresh measurement in one gated update (see the module docstring)."""
-        self._next_epoch_s = now + EPOCH_S
+        # While fixes come, they start the epochs; the timer only covers their absence.
+        self._next_epoch_s = now + (1.5 * EPOCH_S if gps is not None else EPOCH_S)
         self._predict_covariance()
         cfg = self.config
         _, _, yaw0, v0, _, scale0 = self.x.tolist()
@@ -370,7 +401,10 @@ class Ekf:
             vel_var = cfg.gps_vel_noise_mps**2
             rows.append(("vel", [(YAW, -past_v * sn), (V, c)], fix.vel_n_mps - past_v * c, vel_var))
             rows.append(("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var))
-        if cfg.use_compass and not self.compass_stuck and self._mag_yaw is not None:
+        if cfg.use_compass and not self.compass_stuck and self._mag_fresh:
+            assert self._mag_yaw is not None
+            # Each reading once: fusing it twice would claim twice its information.
+            self._mag_fresh = False
             rows.append(("yaw", [(YAW, 1.0)], wrap_pi(self._mag_yaw - yaw0), cfg.yaw_noise_rad**2))
         wheel = self._wheel_speed()
         if wheel is not None:
@@ -417,6 +451,7 @@ class Ekf:
             self._apply(y, H, R)
         elif keep:
             self._apply(y[keep], H[keep], R[np.ix_(keep, keep)])
+        self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
             self.pos_test_ratio = ratios["pos"]
         if "vel" in ratios:
@@ -428,6 +463,37 @@ class Ekf:
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
+
+    def _check_speed(
+        self, now: float, ratios: dict[str, float], fix: GpsSample | None, wheel: float | None
+    ) -> None:
+        """Reset the speed when every speed measurement has been rejected for too long."""
+        tested = [ratios[k] for k in ("vel", "wheel") if k in ratios]
+        if not tested:
+            return
+        if min(tested) < 1.0:
+            self._speed_rejected_since_s = None
+            return
+        if self._speed_rejected_since_s is None:
+            self._speed_rejected_since_s = now
+            return
+        if now - self._speed_rejected_since_s < SPEED_RESET_S:
+            return
+        if fix is not None:
+            speed = math.hypot(fix.vel_n_mps, fix.vel_e_mps)
+        elif wheel is not None:
+            speed = wheel / (1.0 + float(self.x[SCALE]))
+        else:
+            return
+        self._set_speed(speed)
+        self._speed_rejected_since_s = None
+        self._say(f"EKF: speed reset to {speed:.1f} m/s", warning=True)
+
+    def _set_speed(self, speed: float) -> None:
+        self.x[V] = speed
+        self.P[V, :] = self.P[:, V] = 0.0
+        self.P[V, V] = self.config.gps_vel_noise_mps**2
+        self._pose = None
 
     def _apply(self, y: Vector, H: Matrix, R: Matrix) -> None:
         """One filterpy (Joseph form) update with residual y; every position correction
@@ -463,6 +529,7 @@ class Ekf:
                 self._say("EKF: compass reading again")
         self._last_mag = reading
         self._mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
+        self._mag_fresh = True
 
     def handle_wheels(self, s: WheelSample) -> None:
         if not all(math.isfinite(v) for v in (s.time_s, s.left_m, s.right_m)):
@@ -484,8 +551,11 @@ class Ekf:
         return 0.5 * ((last.left_m - ref.left_m) + (last.right_m - ref.right_m)) / dt
 
     def handle_gps(self, s: GpsSample) -> None:
-        values = (s.time_s, s.lat_deg, s.lon_deg, s.alt_m, s.vel_n_mps, s.vel_e_mps)
+        values = (s.time_s, s.lat_deg, s.lon_deg, s.alt_m, s.vel_n_mps, s.vel_e_mps, s.hdop)
         if s.fix_type < GpsFixType.FIX_3D or not all(math.isfinite(v) for v in values):
+            self.rejected += 1
+            return
+        if self.initialized and s.time_s > self._now_s + MAX_FUTURE_S:
             self.rejected += 1
             return
         if not (-90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
@@ -510,12 +580,13 @@ class Ekf:
             speed = math.hypot(s.vel_n_mps, s.vel_e_mps)
             yaw = math.atan2(s.vel_e_mps, s.vel_n_mps) if speed > 1.0 else 0.0
             self.yaw_valid = speed > 1.0
-        self.x[:] = 0.0
-        self.x[N], self.x[E], self.x[YAW] = n, e, wrap_pi(yaw)
-        self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if self.yaw_valid else 0.0
-        self.P = np.diag([cfg.gps_pos_noise_m**2, cfg.gps_pos_noise_m**2, 0.04, 0.25, 1e-4, 2.5e-3])
         if cfg.use_compass:
             self.yaw_valid = True
+        self.x[:] = 0.0
+        self.x[N], self.x[E], self.x[YAW] = n, e, wrap_pi(yaw)
+        # Moving already: start at the GPS speed (only forward driving is assumed).
+        self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if self.yaw_valid else 0.0
+        self.P = np.diag([cfg.gps_pos_noise_m**2, cfg.gps_pos_noise_m**2, 0.04, 0.25, 1e-4, 2.5e-3])
         self.initialized = True
         self.position_valid = True
         self._pose = None
@@ -546,7 +617,7 @@ class Ekf:
     def _gps_rejected(self, now: float, dn: float, de: float) -> None:
         if self._glitch_since_s is None:
             self._glitch_since_s = now
-            self._say(f"EKF: GPS glitch, {math.hypot(dn, de):.0f} m jump rejected", warning=True)
+            self._say(f"EKF: GPS glitch, {math.hypot(dn, de):.3g} m jump rejected", warning=True)
             return
         if now - self._glitch_since_s < GLITCH_RESET_S:
             return
@@ -563,7 +634,10 @@ class Ekf:
         self._glitch_since_s = None
         self.pos_test_ratio = 0.0
         self._last_gps_fused_s = now
-        self._say(f"EKF: position reset to GPS ({math.hypot(dn, de):.0f} m)", warning=True)
+        fix = self.last_gps
+        if fix is not None:
+            self._set_speed(math.hypot(fix.vel_n_mps, fix.vel_e_mps))
+        self._say(f"EKF: position reset to GPS ({math.hypot(dn, de):.3g} m)", warning=True)
 
     def _state_at(self, t: float) -> _Past:
         """The predicted state at time ``t`` (the newest one not after it)."""

@@ -115,6 +115,8 @@ class Vehicle:
         self._directive: DriveTo | HoldAt | None = None
         self._texts: list[StatusText] = []
         self._last_step_s: float | None = None
+        #: The latest ``now`` any call brought: what "current" means for the checks.
+        self._now_s = 0.0
         self.mission_complete = False
         self._restart_mission = False
         self.reached: list[int] = []
@@ -133,7 +135,7 @@ class Vehicle:
         if not (est.position_valid and est.yaw_valid):
             return False
         # Dead reckoning is trusted only for so long (FS_DR_TIMEOUT).
-        return est.gps_age_s(self._last_step_s or 0.0) <= self.params["FS_DR_TIMEOUT"]
+        return est.gps_age_s(self._now_s) <= self.params["FS_DR_TIMEOUT"]
 
     @property
     def executor(self) -> MissionExecutor | None:
@@ -243,6 +245,7 @@ class Vehicle:
 
     def set_mode(self, number: ModeNumber, now: float) -> None:
         """Switch mode or raise :class:`ModeRefusedError` (the old mode stays in force)."""
+        self._now_s = max(self._now_s, now)
         new = self._modes[number]
         if new is self._mode:
             return
@@ -268,6 +271,7 @@ class Vehicle:
         """Arm, or raise :class:`ArmingRefusedError` with the ``PreArm:`` reason."""
         if self.armed:
             return
+        self._now_s = max(self._now_s, now)
         if not force:
             reason = self.prearm_failure()
             if reason is not None:
@@ -287,11 +291,12 @@ class Vehicle:
         gps = self.estimator.last_gps
         if gps is None or gps.fix_type < GpsFixType.FIX_3D:
             return "GPS: no 3D fix"
-        if not self.position_valid:
-            return "Position estimate not ready"
-        problem = self.estimator.health(self._last_step_s or 0.0).problem()
+        # The estimator's own reason first: it says what is missing.
+        problem = self.estimator.health(self._now_s).problem()
         if problem is not None:
             return problem
+        if not self.position_valid:
+            return "Position estimate not ready"
         if self._mode.number == ModeNumber.AUTO and not self._mission.has_nav_items():
             return "Mission has no navigation items"
         return None
@@ -313,6 +318,7 @@ class Vehicle:
     def step(self, now: float) -> VehicleOutput:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
         self._last_step_s = now
+        self._now_s = max(self._now_s, now)
         self._estimator_checks(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.

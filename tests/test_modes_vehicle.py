@@ -224,7 +224,7 @@ def test_arming_refused_without_a_position_estimate() -> None:
     v.handle_samples([gps(0.0)])  # no compass: no heading
     with pytest.raises(ArmingRefusedError) as info:
         v.arm(0.0)
-    assert str(info.value) == "PreArm: Position estimate not ready"
+    assert str(info.value) == "PreArm: EKF not initialised"  # it waits for a heading
     assert not v.armed
 
 
@@ -270,6 +270,7 @@ def test_status_texts_are_taken_once() -> None:
     assert texts(v) == ["Arming motors"]
     assert v.take_status_texts() == []
     v.disarm(1.0)
+    v.handle_samples([gps(2.0)])  # arming needs a current fix
     v.arm(2.0)
     assert texts(v) == ["Disarming motors", "Arming motors"]
     assert texts(v) == []

@@ -1,0 +1,911 @@
+"""The EKF (:mod:`autopilot.ekf`): alignment, accuracy on simulated sensor streams, GPS
+latency, glitches and resets, GPS loss, and bad input.
+
+The streams come from the simulator's own sensor models (:class:`sitl.sensors.SensorSuite`)
+driven by its kinematics at constant wheel setpoints, so the truth is known at every
+sample. Everything is seeded; nothing reads a clock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from numpy.typing import NDArray
+
+from autopilot.angles import wrap_pi
+from autopilot.ekf import GLITCH_RESET_S, GPS_RECENT_S, GYRO_RANGE_RADPS, Ekf, EkfConfig
+from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.messages import (
+    GpsFixType,
+    GpsSample,
+    ImuSample,
+    SensorSample,
+    WheelCommand,
+    WheelSample,
+)
+from autopilot.vehicle_model import DifferentialDrive
+from sitl.physics import Kinematics, PhysicsConfig, TruthState
+from sitl.sensors import FIELD_H_GA, FIELD_Z_GA, PROFILES, SensorProfile, SensorSuite
+
+ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
+FRAME = LocalFrame(ORIGIN)
+MODEL = DifferentialDrive()
+DT_S = 0.02  # the IMU and wheel rate of the profiles, and the control rate
+CONSUMER = PROFILES["consumer"]
+NO_DRIFT = dataclasses.replace(CONSUMER, gps_drift_m=0.0)
+PROFILE_BY_NAME = {"consumer": CONSUMER, "no_drift": NO_DRIFT}
+#: Wheel speeds (m/s, left and right) of the test drives; left faster turns right.
+PATHS = {
+    "straight": (2.0, 2.0),
+    "circle": (2.04, 1.96),  # 0.2 rad/s at 2 m/s: a 10 m radius
+    "gentle_turn": (2.02, 1.98),  # 0.1 rad/s
+}
+SETTLE_S = 10.0  # accuracy is measured after the filter has settled
+
+Floats = NDArray[np.float64]
+
+
+# -- simulated drives --------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Tick:
+    """One control cycle of a simulated drive: the truth and the samples due then."""
+
+    truth: TruthState
+    samples: tuple[SensorSample, ...]
+    gyro_bias_radps: float  # the simulated gyro's true bias at this instant
+
+
+#: A drive: (start time s, left m/s, right m/s) segments, in time order.
+Segments = tuple[tuple[float, float, float], ...]
+
+
+@cache
+def drive(
+    profile: SensorProfile,
+    seed: int,
+    duration_s: float,
+    segments: Segments,
+    *,
+    yaw_rad: float = 0.0,
+    gps_off: tuple[float, float] | None = None,
+) -> tuple[Tick, ...]:
+    """The samples of a simulated drive at constant wheel setpoints per segment."""
+    rng = np.random.default_rng(seed)
+    k = Kinematics(MODEL, PhysicsConfig(), rng, yaw_rad=yaw_rad)
+    suite = SensorSuite(profile, FRAME, rng, ORIGIN.alt_m)
+    top = MODEL.wheel_speed_max_mps
+    ticks: list[Tick] = []
+    for _ in range(round(duration_s / DT_S)):
+        now = k.time_s
+        _, left, right = [s for s in segments if s[0] <= now + 1e-9][-1]
+        k.apply(WheelCommand(time_s=now, left_norm=left / top, right_norm=right / top))
+        if gps_off is not None:
+            suite.set_gps_enabled(not gps_off[0] <= now < gps_off[1])
+        samples = tuple(suite.samples(k))
+        ticks.append(Tick(truth=k.truth(), samples=samples, gyro_bias_radps=suite._gyro_bias))
+        k.step(DT_S)
+    return tuple(ticks)
+
+
+def steady(path: str) -> Segments:
+    left, right = PATHS[path]
+    return ((0.0, left, right),)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Fix:
+    """What handling one GPS sample did."""
+
+    time_s: float
+    pos_test_ratio: float
+    moved_m: float  # how far the state's position moved while handling it
+    glitch: bool
+    true_n_m: float
+    true_e_m: float
+    gps_n_m: float
+    gps_e_m: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Trace:
+    """The EKF fed with a drive, cycle by cycle (columns as named)."""
+
+    time_s: Floats
+    truth: Floats  # n, e, yaw, speed
+    pose: Floats  # the output pose: n, e, yaw, speed
+    state: Floats  # the state: n, e, yaw, bias
+    true_bias: Floats
+    health: tuple[EstimatorHealth, ...]
+    events: tuple[EstimatorEvent, ...]
+    fixes: tuple[Fix, ...]
+    ekf: Ekf
+
+    def at(self, t: float) -> int:
+        """Index of the first cycle at or after ``t``."""
+        return int(np.searchsorted(self.time_s, t - 1e-9))
+
+    def pos_err(self) -> Floats:
+        return np.hypot(self.pose[:, 0] - self.truth[:, 0], self.pose[:, 1] - self.truth[:, 1])
+
+    def yaw_err(self) -> Floats:
+        return (self.pose[:, 2] - self.truth[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+
+    def texts(self, word: str) -> list[EstimatorEvent]:
+        return [e for e in self.events if word.lower() in e.text.lower()]
+
+
+Transform = Callable[[SensorSample], SensorSample]
+
+
+def run(
+    ticks: Sequence[Tick], config: EkfConfig | None = None, transform: Transform | None = None
+) -> Trace:
+    ekf = Ekf(FRAME, config)
+    times, truth, pose, state, bias = [], [], [], [], []
+    health: list[EstimatorHealth] = []
+    events: list[EstimatorEvent] = []
+    fixes: list[Fix] = []
+    for tick in ticks:
+        now = tick.truth.time_s
+        for sample in tick.samples:
+            s = sample if transform is None else transform(sample)
+            if isinstance(s, GpsSample):
+                n0, e0 = float(ekf.x[0]), float(ekf.x[1])
+                ekf.handle(s)
+                gps_n, gps_e, _ = FRAME.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+                fixes.append(
+                    Fix(
+                        time_s=s.time_s,
+                        pos_test_ratio=ekf.pos_test_ratio,
+                        moved_m=math.hypot(float(ekf.x[0]) - n0, float(ekf.x[1]) - e0),
+                        glitch=ekf.health(now).gps_glitch,
+                        true_n_m=tick.truth.n_m,
+                        true_e_m=tick.truth.e_m,
+                        gps_n_m=gps_n,
+                        gps_e_m=gps_e,
+                    )
+                )
+            else:
+                ekf.handle(s)
+        ekf.note_time(now)
+        events.extend(ekf.take_events())
+        p = ekf.pose
+        t = tick.truth
+        times.append(now)
+        truth.append((t.n_m, t.e_m, t.yaw_rad, t.speed_mps))
+        pose.append((p.n_m, p.e_m, p.yaw_rad, p.speed_mps))
+        state.append(tuple(float(v) for v in ekf.x[[0, 1, 2, 4]]))
+        bias.append(tick.gyro_bias_radps)
+        health.append(ekf.health(now))
+    return Trace(
+        time_s=np.array(times),
+        truth=np.array(truth),
+        pose=np.array(pose),
+        state=np.array(state),
+        true_bias=np.array(bias),
+        health=tuple(health),
+        events=tuple(events),
+        fixes=tuple(fixes),
+        ekf=ekf,
+    )
+
+
+def rms(x: Floats) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def gps_rmse(fixes: Sequence[Fix], after_s: float) -> float:
+    """Raw GPS error against the truth when each fix arrives (what a filterless rover sees)."""
+    errors = [
+        math.hypot(f.gps_n_m - f.true_n_m, f.gps_e_m - f.true_e_m)
+        for f in fixes
+        if f.time_s >= after_s
+    ]
+    return rms(np.array(errors))
+
+
+def offset_gps(start_s: float, end_s: float, dn_m: float, de_m: float = 0.0) -> Transform:
+    """A transform moving every GPS fix received in [start_s, end_s) by (dn_m, de_m)."""
+
+    def transform(s: SensorSample) -> SensorSample:
+        if not isinstance(s, GpsSample) or not start_s <= s.time_s < end_s:
+            return s
+        n, e, d = FRAME.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+        lat, lon, alt = FRAME.to_geodetic(n + dn_m, e + de_m, d)
+        return dataclasses.replace(s, lat_deg=lat, lon_deg=lon, alt_m=alt)
+
+    return transform
+
+
+def max_step_m(trace: Trace, after_s: float) -> float:
+    """The largest change of the output position from one cycle to the next."""
+    i = trace.at(after_s)
+    return float(np.max(np.hypot(np.diff(trace.pose[i:, 0]), np.diff(trace.pose[i:, 1]))))
+
+
+def deviation_m(trace: Trace, reference: Trace) -> float:
+    """The largest distance between the output positions of two runs of the same drive."""
+    return float(np.max(np.hypot(*(trace.pose[:, :2] - reference.pose[:, :2]).T)))
+
+
+# -- hand-made samples -------------------------------------------------------------------
+
+
+def imu(
+    t: float, yaw_rad: float = 0.0, gyro_radps: float = 0.0, accel_mps2: float = 0.0
+) -> ImuSample:
+    """An IMU sample whose compass reads heading ``yaw_rad``."""
+    return ImuSample(
+        time_s=t,
+        gyro_x_radps=0.0,
+        gyro_y_radps=0.0,
+        gyro_z_radps=gyro_radps,
+        accel_x_mps2=accel_mps2,
+        accel_y_mps2=0.0,
+        accel_z_mps2=-9.80665,
+        mag_x_ga=FIELD_H_GA * math.cos(yaw_rad),
+        mag_y_ga=-FIELD_H_GA * math.sin(yaw_rad),
+        mag_z_ga=FIELD_Z_GA,
+    )
+
+
+def gps(
+    t: float,
+    n_m: float = 0.0,
+    e_m: float = 0.0,
+    vel_n_mps: float = 0.0,
+    vel_e_mps: float = 0.0,
+    fix: GpsFixType = GpsFixType.FIX_3D,
+) -> GpsSample:
+    lat, lon, alt = FRAME.to_geodetic(n_m, e_m, 0.0)
+    return GpsSample(
+        time_s=t,
+        fix_type=fix,
+        lat_deg=lat,
+        lon_deg=lon,
+        alt_m=alt,
+        vel_n_mps=vel_n_mps,
+        vel_e_mps=vel_e_mps,
+        hdop=0.8,
+        satellites=12,
+    )
+
+
+def feed(ekf: Ekf, samples: Sequence[SensorSample]) -> None:
+    for s in samples:
+        ekf.handle(s)
+
+
+def pose_finite(ekf: Ekf) -> bool:
+    p = ekf.pose
+    return all(math.isfinite(v) for v in (p.n_m, p.e_m, p.yaw_rad, p.speed_mps))
+
+
+# -- origin and alignment ----------------------------------------------------------------
+
+
+def test_initialises_from_the_first_fix_then_the_compass_within_a_second() -> None:
+    ekf = Ekf(FRAME)
+    ekf.handle(gps(0.0, 12.0, -7.0))
+    assert not ekf.initialized  # no heading yet
+    assert not ekf.health(0.0).initialized
+    ekf.handle(imu(0.6, yaw_rad=1.2))
+    assert ekf.initialized and ekf.position_valid and ekf.yaw_valid
+    pose = ekf.pose
+    assert pose.n_m == pytest.approx(12.0, abs=1e-6)
+    assert pose.e_m == pytest.approx(-7.0, abs=1e-6)
+    assert pose.yaw_rad == pytest.approx(1.2, abs=1e-9)
+    assert [e.text for e in ekf.take_events()] == ["EKF: origin set, position aligned"]
+
+
+def test_initialises_from_the_compass_then_the_first_fix() -> None:
+    ekf = Ekf(FRAME)
+    ekf.handle(imu(0.0, yaw_rad=-2.5))
+    assert not ekf.initialized  # no position yet
+    ekf.handle(gps(0.3, -4.0, 9.0))
+    assert ekf.initialized
+    pose = ekf.pose
+    assert (pose.n_m, pose.e_m) == pytest.approx((-4.0, 9.0), abs=1e-6)
+    assert pose.yaw_rad == pytest.approx(-2.5, abs=1e-9)
+    health = ekf.health(0.3)
+    assert health.initialized and health.attitude_ok and health.pos_abs_ok
+    assert health.problem() is None
+
+
+def test_a_fix_older_than_a_second_is_not_the_origin() -> None:
+    ekf = Ekf(FRAME)
+    ekf.handle(gps(0.0, 30.0, 0.0))
+    ekf.handle(imu(1.5, yaw_rad=0.4))
+    assert not ekf.initialized
+    ekf.handle(gps(1.6, 31.0, 0.0))  # the next fix is fresh: it is the origin
+    assert ekf.initialized
+    assert (ekf.pose.n_m, ekf.pose.e_m) == pytest.approx((31.0, 0.0), abs=1e-6)
+
+
+def test_initialised_while_moving_the_speed_starts_at_the_gps_speed() -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0, yaw_rad=0.0), gps(0.1, 0.0, 0.0, vel_n_mps=2.0)])
+    assert ekf.initialized
+    assert ekf.pose.speed_mps == pytest.approx(2.0)
+
+
+def test_initialised_while_moving_on_gps_course_the_speed_is_the_gps_speed() -> None:
+    """The same with GPS course as heading source, where it works (the control)."""
+    ekf = Ekf(FRAME, EkfConfig(use_compass=False))
+    feed(ekf, [imu(0.0, yaw_rad=0.0), gps(0.1, 0.0, 0.0, vel_n_mps=2.0)])
+    assert ekf.yaw_valid
+    assert ekf.pose.speed_mps == pytest.approx(2.0)
+
+
+def test_gps_alone_never_initialises_a_compass_heading_ekf() -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [gps(0.2 * i, 0.0, 0.0) for i in range(20)])
+    assert not ekf.initialized
+    assert ekf.health(4.0).problem() == "EKF not initialised"
+
+
+def test_gps_course_heading_is_aligned_only_above_1_mps() -> None:
+    """EK3_SRC1_YAW = GPS course: a compass pointing the wrong way is not used."""
+    ekf = Ekf(FRAME, EkfConfig(use_compass=False))
+    course = math.radians(60.0)
+    c, s = math.cos(course), math.sin(course)
+    n = e = 0.0
+    t = 0.0
+    valid_at: list[tuple[float, bool]] = []
+    for speed in (0.0, 0.3, 0.6, 0.9, 0.99, 1.0, 1.05, 1.5, 2.0):
+        for _ in range(10):  # 0.2 s of IMU at 50 Hz, the compass reading north
+            t += DT_S
+            n += speed * c * DT_S
+            e += speed * s * DT_S
+            ekf.handle(imu(t, yaw_rad=0.0))
+        ekf.handle(gps(t, n, e, speed * c, speed * s))
+        valid_at.append((speed, ekf.yaw_valid))
+        if speed == 1.05:
+            # Aligned from this very fix's course.
+            assert ekf.pose.yaw_rad == pytest.approx(course, abs=1e-9)
+    assert ekf.initialized
+    assert valid_at == [(v, v > 1.0) for v, _ in valid_at]
+    assert [e.text for e in ekf.take_events()] == [
+        "EKF: origin set, position aligned",
+        "EKF: heading aligned from GPS course",
+    ]
+    assert not ekf.health(t).compass_ok  # the compass is not a source
+    assert abs(wrap_pi(ekf.pose.yaw_rad - course)) < math.radians(3.0)
+
+
+def test_gps_course_alignment_on_a_simulated_drive() -> None:
+    """Slow (0.6 m/s) for 4 s heading east, then 2 m/s: aligned once over 1 m/s, then
+    the heading follows the truth."""
+    ticks = drive(CONSUMER, 5, 30.0, ((0.0, 0.6, 0.6), (4.0, 2.0, 2.0)), yaw_rad=math.radians(90.0))
+    trace = run(ticks, EkfConfig(use_compass=False))
+    aligned = [h.attitude_ok for h in trace.health]
+    first = aligned.index(True)
+    assert trace.time_s[first] > 4.0  # not while slow
+    assert all(aligned[first:])
+    assert trace.ekf.last_gps is not None
+    err = np.degrees(trace.yaw_err()[first:])
+    assert float(np.max(np.abs(err[:5]))) < 10.0  # the course, not the initial guess of 0
+    assert rms(err[trace.at(10.0) - first :]) < 3.0
+    assert len(trace.texts("aligned from GPS course")) == 1
+
+
+# -- accuracy on simulated streams ------------------------------------------------------------
+
+
+@cache
+def accuracy_trace(profile: str, path: str, seed: int = 1) -> Trace:
+    return run(drive(PROFILE_BY_NAME[profile], seed, 60.0, steady(path)))
+
+
+def settled(trace: Trace) -> slice:
+    return slice(trace.at(SETTLE_S), None)
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_position_well_below_raw_gps_without_drift(path: str) -> None:
+    trace = accuracy_trace("no_drift", path)
+    ekf_rmse = rms(trace.pos_err()[settled(trace)])
+    raw_rmse = gps_rmse(trace.fixes, SETTLE_S)
+    print(f"no drift, {path}: EKF {ekf_rmse:.3f} m, raw GPS {raw_rmse:.3f} m")
+    assert raw_rmse > 0.8  # the stream really is noisy
+    assert ekf_rmse <= 0.6 * raw_rmse
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_position_no_worse_than_raw_gps_with_drift(path: str) -> None:
+    """The drift is slow and only GPS sees position: it cannot be filtered out, only
+    the white part of the noise can."""
+    trace = accuracy_trace("consumer", path)
+    ekf_rmse = rms(trace.pos_err()[settled(trace)])
+    raw_rmse = gps_rmse(trace.fixes, SETTLE_S)
+    print(f"drift, {path}: EKF {ekf_rmse:.3f} m, raw GPS {raw_rmse:.3f} m")
+    assert ekf_rmse <= raw_rmse
+
+
+@pytest.mark.parametrize("profile", ["consumer", "no_drift"])
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_heading_rmse_below_2_degrees(profile: str, path: str) -> None:
+    trace = accuracy_trace(profile, path)
+    heading_rmse = math.degrees(rms(trace.yaw_err()[settled(trace)]))
+    print(f"{profile}, {path}: heading RMSE {heading_rmse:.2f} deg")
+    assert heading_rmse <= 2.0
+    # A noisy compass that changes every sample is never taken for a stuck one.
+    assert not trace.ekf.compass_stuck
+    assert all(h.compass_ok for h in trace.health[settled(trace)])
+
+
+def test_settled_health_on_a_normal_drive() -> None:
+    trace = accuracy_trace("consumer", "circle")
+    for h in trace.health[settled(trace)]:
+        assert h.problem() is None
+        assert h.pos_test_ratio < 1.0
+        assert h.time_since_gps_s < GPS_RECENT_S
+    assert trace.texts("glitch") == [] and trace.texts("lost") == []
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_gyro_bias_estimate_converges(path: str) -> None:
+    trace = accuracy_trace("no_drift", path, seed=3)
+    true_bias = trace.true_bias
+    assert abs(true_bias[0]) > 0.008  # this seed's bias is large enough to see
+    error = np.abs(trace.state[:, 3] - true_bias)
+    assert error[0] == pytest.approx(abs(true_bias[0]), rel=0.05)  # starts at 0
+    late = error[trace.at(30.0) :]
+    print(f"{path}: bias {true_bias[0]:.4f} rad/s, mean error after 30 s {np.mean(late):.4f}")
+    assert float(np.mean(late)) < 0.2 * abs(true_bias[0])
+    assert float(np.max(late)) < 0.4 * abs(true_bias[0])
+
+
+def test_each_gps_fix_is_one_fusion_epoch() -> None:
+    """The docstring: an epoch per GPS fix, or every EPOCH_S *when none comes*."""
+    ticks = drive(CONSUMER, 1, 12.0, steady("straight"))
+    ekf = Ekf(FRAME)
+    fixes = 0
+    updates_at_2_s = None
+    for tick in ticks:
+        if tick.truth.time_s >= 2.0 and updates_at_2_s is None:
+            updates_at_2_s = ekf.updates
+        for s in tick.samples:
+            ekf.handle(s)
+            fixes += isinstance(s, GpsSample) and updates_at_2_s is not None
+    assert updates_at_2_s is not None
+    assert ekf.updates - updates_at_2_s == fixes
+
+
+# -- GPS latency ---------------------------------------------------------------------------
+
+
+def test_gps_delay_compensation_reduces_the_error_when_moving() -> None:
+    """At 2 m/s a 0.1 s old fix is 0.2 m behind: taken against the present state it
+    drags the estimate back along the track."""
+    ticks = drive(NO_DRIFT, 1, 40.0, steady("straight"))  # due north
+    with_delay = run(ticks, EkfConfig(gps_delay_s=NO_DRIFT.gps_latency_s))
+    without = run(ticks, EkfConfig(gps_delay_s=0.0))
+    after = with_delay.at(SETTLE_S)
+    rmse_with = rms(with_delay.pos_err()[after:])
+    rmse_without = rms(without.pos_err()[after:])
+    lag_with = float(np.mean(with_delay.pose[after:, 0] - with_delay.truth[after:, 0]))
+    lag_without = float(np.mean(without.pose[after:, 0] - without.truth[after:, 0]))
+    print(
+        f"latency: RMSE {rmse_with:.3f} m with GPS_DELAY 0.1 s, {rmse_without:.3f} m without; "
+        f"mean along-track error {lag_with:+.3f} m vs {lag_without:+.3f} m"
+    )
+    assert rmse_with < rmse_without
+    assert abs(lag_with) < 0.08
+    assert lag_without < -0.12  # behind the truth
+
+
+# -- GPS glitches and resets ----------------------------------------------------------------
+
+
+def test_a_single_100_m_jump_is_rejected_then_cleared() -> None:
+    ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
+    trace = run(ticks, transform=offset_gps(20.0, 20.1, 100.0))
+    glitched = [f for f in trace.fixes if 20.0 <= f.time_s < 20.1]
+    assert len(glitched) == 1
+    bad = glitched[0]
+    assert bad.pos_test_ratio >= 1.0
+    assert bad.moved_m < 0.05
+    assert bad.glitch
+    after = [f for f in trace.fixes if f.time_s >= 20.1]
+    assert not after[0].glitch and after[0].pos_test_ratio < 1.0
+    announced = trace.texts("glitch,")
+    assert len(announced) == 1 and announced[0].warning
+    jump = re.search(r"(\d+) m jump rejected", announced[0].text)
+    assert jump is not None and 95 <= int(jump.group(1)) <= 105
+    assert len(trace.texts("glitch cleared")) == 1
+    assert trace.texts("reset") == []
+    assert deviation_m(trace, run(ticks)) < 0.05  # as if the bad fix had never come
+    assert max_step_m(trace, 1.0) < 0.5
+
+
+def test_two_seconds_of_100_m_jumps_are_rejected_without_a_reset() -> None:
+    ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
+    trace = run(ticks, transform=offset_gps(20.0, 22.0, 100.0))
+    glitched = [f for f in trace.fixes if 20.0 <= f.time_s < 22.0]
+    assert len(glitched) == 10
+    assert all(f.pos_test_ratio >= 1.0 for f in glitched)
+    assert all(f.moved_m < 0.05 for f in glitched)
+    assert all(f.glitch for f in glitched)
+    assert all(h.gps_glitch for h in trace.health[trace.at(20.1) : trace.at(22.0)])
+    assert not any(h.gps_glitch for h in trace.health[trace.at(22.2) :])
+    assert len(trace.texts("glitch,")) == 1
+    assert len(trace.texts("glitch cleared")) == 1
+    assert trace.texts("reset") == []
+    assert deviation_m(trace, run(ticks)) < 0.3  # two seconds of dead reckoning
+    assert max_step_m(trace, 1.0) < 0.5
+
+
+@pytest.mark.parametrize("path", ["straight", "gentle_turn"])
+def test_a_persistent_20_m_offset_is_accepted_with_a_reset(path: str) -> None:
+    ticks = drive(CONSUMER, 2, 36.0, steady(path))
+    trace = run(ticks, transform=offset_gps(20.0, math.inf, 16.0, 12.0))
+    shifted = [f for f in trace.fixes if f.time_s >= 20.0]
+    rejected = [f for f in shifted if f.pos_test_ratio >= 1.0]
+    assert rejected and all(f.glitch for f in rejected)
+    resets = trace.texts("reset")
+    assert len(resets) == 1 and resets[0].warning
+    assert len(trace.texts("glitch,")) == 1
+    reset_s = resets[0].time_s
+    assert GLITCH_RESET_S <= reset_s - rejected[0].time_s <= GLITCH_RESET_S + 0.25
+    assert reset_s - 20.0 >= GLITCH_RESET_S
+    # The state jumps to the offset position at once...
+    i = trace.at(reset_s)
+    offset_truth_n = trace.truth[i, 0] + 16.0
+    offset_truth_e = trace.truth[i, 1] + 12.0
+    state_off = math.hypot(trace.state[i, 0] - offset_truth_n, trace.state[i, 1] - offset_truth_e)
+    assert state_off < 2.0
+    before = math.hypot(
+        trace.state[i - 1, 0] - trace.truth[i - 1, 0], trace.state[i - 1, 1] - trace.truth[i - 1, 1]
+    )
+    assert before < 2.0
+    # ...while the output pose gets there smoothly, in a few EK3_TAU_OUTPUT.
+    step = max_step_m(trace, 1.0)
+    print(f"{path}: largest output step around the 20 m reset {step:.3f} m")
+    assert step < 0.5
+    assert trace.pos_err()[i] < 2.0  # the output has not jumped yet
+    end = trace.at(reset_s + 6.0)
+    assert (
+        math.hypot(
+            trace.pose[end, 0] - trace.truth[end, 0] - 16.0,
+            trace.pose[end, 1] - trace.truth[end, 1] - 12.0,
+        )
+        < 1.5
+    )
+    assert not trace.health[end].gps_glitch and trace.health[end].pos_abs_ok
+
+
+def test_without_output_smoothing_a_reset_jumps() -> None:
+    """EK3_TAU_OUTPUT = 0: the control for the smoothing test above."""
+    ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
+    trace = run(ticks, EkfConfig(tau_output_s=0.0), offset_gps(20.0, math.inf, 16.0, 12.0))
+    assert len(trace.texts("reset")) == 1
+    assert max_step_m(trace, 1.0) > 15.0
+
+
+# -- GPS loss --------------------------------------------------------------------------------
+
+OUTAGE = (30.0, 40.0)
+
+
+@cache
+def outage_trace(path: str, seed: int = 0) -> Trace:
+    return run(drive(CONSUMER, seed, 50.0, steady(path), gps_off=OUTAGE))
+
+
+@pytest.mark.parametrize("path", ["straight", "gentle_turn"])
+def test_dead_reckoning_through_a_10_s_outage(path: str) -> None:
+    trace = outage_trace(path)
+    start, end = OUTAGE
+    last_fix = max(f.time_s for f in trace.fixes if f.time_s < start)
+    i_end = trace.at(end) - 1
+    end_error = float(trace.pos_err()[i_end])
+    print(f"{path}: position error after 10 s without GPS {end_error:.2f} m")
+    assert end_error <= 1.5
+    # The uncertainty grows all through the outage, and says so. A compass update may
+    # shave a hair off it (heading and position errors are correlated), never more.
+    var = np.array([h.pos_var_m2 for h in trace.health[trace.at(start) : i_end + 1]])
+    assert np.all(np.diff(var) >= -1e-3 * var[:-1])
+    assert var[-1] > 2.0 * var[0]
+    assert var[-1] > 2.0 * var[0]
+    for i in range(trace.at(start), i_end + 1):
+        h = trace.health[i]
+        assert h.pos_rel_ok
+        assert h.pos_abs_ok == (trace.time_s[i] - last_fix < GPS_RECENT_S)
+    assert not trace.health[trace.at(start + 1.0)].pos_abs_ok
+    lost = trace.texts("GPS lost")
+    assert len(lost) == 1 and lost[0].warning
+    assert last_fix + GPS_RECENT_S <= lost[0].time_s <= last_fix + GPS_RECENT_S + DT_S + 1e-9
+
+
+@pytest.mark.parametrize("path", ["straight", "gentle_turn"])
+def test_gps_return_reconverges_smoothly(path: str) -> None:
+    trace = outage_trace(path)
+    start, end = OUTAGE
+    back = trace.texts("fused again")
+    assert len(back) == 1 and end <= back[0].time_s <= end + 0.4
+    assert max_step_m(trace, start) < 0.5
+    after = trace.at(end + 5.0)
+    assert rms(trace.pos_err()[after:]) < 0.8
+    assert all(h.pos_abs_ok and h.problem() is None for h in trace.health[after:])
+
+
+# -- bad input -------------------------------------------------------------------------------
+
+WARM_UP_TICKS = 150  # 3 s of driving
+FOLLOW_UP_TICKS = 30  # the 0.6 s after the bad sample: two epochs, three fixes
+
+
+def warmed_up() -> tuple[Ekf, tuple[Tick, ...]]:
+    ticks = drive(CONSUMER, 7, (WARM_UP_TICKS + FOLLOW_UP_TICKS) * DT_S, steady("circle"))
+    ekf = Ekf(FRAME)
+    for tick in ticks[:WARM_UP_TICKS]:
+        feed(ekf, tick.samples)
+    assert ekf.initialized
+    return ekf, ticks[WARM_UP_TICKS:]
+
+
+def first_of(kind: type[SensorSample], ticks: Sequence[Tick]) -> SensorSample:
+    return next(s for t in ticks for s in t.samples if isinstance(s, kind))
+
+
+def with_field(s: SensorSample, name: str, value: float) -> SensorSample:
+    values: dict[str, Any] = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+    values[name] = value
+    return type(s)(**values)
+
+
+def same_state(a: Ekf, b: Ekf) -> bool:
+    return bool(np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P)) and a.pose == b.pose
+
+
+def float_fields(kind: type[SensorSample]) -> list[str]:
+    return [f.name for f in dataclasses.fields(kind) if f.type in ("float", float)]
+
+
+def bad_field_cases() -> list[object]:
+    cases: list[object] = []
+    for kind in (ImuSample, GpsSample, WheelSample):
+        for name in float_fields(kind):
+            for value in (math.nan, math.inf, -math.inf):
+                cases.append(pytest.param(kind, name, value, id=f"{kind.__name__}-{name}-{value}"))
+    return cases
+
+
+@pytest.mark.parametrize(("kind", "field", "value"), bad_field_cases())
+def test_a_non_finite_field_rejects_the_sample(
+    kind: type[SensorSample], field: str, value: float
+) -> None:
+    """The bad sample is counted and leaves no trace: the filter that saw it ends exactly
+    where its twin, which did not, ends after the same good samples."""
+    ekf, follow = warmed_up()
+    twin, _ = warmed_up()
+    bad = with_field(first_of(kind, follow), field, value)
+    rejected = ekf.rejected
+    ekf.handle(bad)
+    assert ekf.rejected == rejected + 1
+    assert same_state(ekf, twin)
+    for tick in follow:
+        feed(ekf, tick.samples)
+        feed(twin, tick.samples)
+    assert same_state(ekf, twin)
+    assert pose_finite(ekf)
+
+
+@pytest.mark.parametrize("kind", [ImuSample, GpsSample])
+def test_a_finite_but_wrong_sample_does_change_the_state(kind: type[SensorSample]) -> None:
+    """The control for the test above: the comparison does see a sample that counts."""
+    ekf, follow = warmed_up()
+    twin, _ = warmed_up()
+    good = first_of(kind, follow)
+    if isinstance(good, ImuSample):
+        wrong: SensorSample = dataclasses.replace(good, gyro_z_radps=good.gyro_z_radps + 0.3)
+    else:
+        wrong = offset_gps(0.0, math.inf, 3.0)(good)
+    rejected = ekf.rejected
+    ekf.handle(wrong)
+    assert ekf.rejected == rejected
+    for tick in follow:
+        feed(ekf, tick.samples)
+        feed(twin, tick.samples)
+    assert not same_state(ekf, twin)
+
+
+@pytest.mark.parametrize("fix", [GpsFixType.NO_GPS, GpsFixType.NO_FIX, GpsFixType.FIX_2D])
+def test_gps_without_a_3d_fix_is_ignored(fix: GpsFixType) -> None:
+    fresh = Ekf(FRAME)
+    feed(fresh, [imu(0.0), gps(0.1, 5.0, 5.0, fix=fix)])
+    assert not fresh.initialized and fresh.last_gps is None and fresh.rejected == 1
+    ekf, follow = warmed_up()
+    twin, _ = warmed_up()
+    good = first_of(GpsSample, follow)
+    assert isinstance(good, GpsSample)
+    last = ekf.last_gps
+    ekf.handle(offset_gps(0.0, math.inf, 30.0)(dataclasses.replace(good, fix_type=fix)))
+    assert ekf.rejected == twin.rejected + 1
+    assert ekf.last_gps is last
+    assert same_state(ekf, twin)
+
+
+@pytest.mark.parametrize("lat_lon", [(91.0, 0.0), (-90.5, 0.0), (0.0, 180.5), (0.0, -181.0)])
+def test_gps_outside_the_globe_is_rejected(lat_lon: tuple[float, float]) -> None:
+    ekf, _ = warmed_up()
+    twin, _ = warmed_up()
+    assert ekf.last_gps is not None
+    lat, lon = lat_lon
+    ekf.handle(dataclasses.replace(ekf.last_gps, lat_deg=lat, lon_deg=lon))
+    assert ekf.rejected == twin.rejected + 1
+    assert same_state(ekf, twin)
+
+
+@pytest.mark.parametrize(
+    "gyro", [GYRO_RANGE_RADPS, -GYRO_RANGE_RADPS, math.radians(2500.0), -1e30, 1e308]
+)
+def test_a_saturated_gyro_is_counted_and_the_state_stays_finite(gyro: float) -> None:
+    ekf, follow = warmed_up()
+    t0 = follow[0].truth.time_s
+    saturated = ekf.gyro_saturated
+    for i in range(100):
+        ekf.handle(imu(t0 + i * DT_S, gyro_radps=gyro, accel_mps2=0.0))
+    assert ekf.gyro_saturated == saturated + 100
+    assert bool(np.all(np.isfinite(ekf.x))) and bool(np.all(np.isfinite(ekf.P)))
+    assert pose_finite(ekf)
+    assert math.isfinite(ekf.health(t0 + 2.0).yaw_var_rad2)
+
+
+def test_a_gyro_just_inside_its_range_is_not_saturated() -> None:
+    ekf, follow = warmed_up()
+    ekf.handle(imu(follow[0].truth.time_s, gyro_radps=math.radians(1999.0)))
+    assert ekf.gyro_saturated == 0
+
+
+def spin_in_place(
+    ekf: Ekf, t0: float, duration_s: float, rate_radps: float, compass: Callable[[float], float]
+) -> float:
+    """Turn on the spot at ``rate_radps`` with the compass reading ``compass(t)``; GPS
+    stays put at 5 Hz. Returns the end time."""
+    t = t0
+    for i in range(1, round(duration_s / DT_S) + 1):
+        t = t0 + i * DT_S
+        ekf.handle(imu(t, yaw_rad=compass(t), gyro_radps=rate_radps))
+        if i % 10 == 0:
+            ekf.handle(gps(t))
+        ekf.note_time(t)
+    return t
+
+
+def test_a_stuck_compass_is_detected_and_no_longer_fused() -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0), gps(0.0)])
+    ekf.take_events()
+    turned_10_deg_s = math.radians(10.0) / 0.5
+    t = spin_in_place(ekf, 0.0, 0.3, 0.5, lambda t: 0.0)
+    assert not ekf.compass_stuck  # 8.6 degrees so far
+    t = spin_in_place(ekf, t, 2.7, 0.5, lambda t: 0.0)
+    assert ekf.compass_stuck
+    assert not ekf.health(t).compass_ok
+    stuck = [e for e in ekf.take_events() if "stuck" in e.text]
+    assert len(stuck) == 1 and stuck[0].warning
+    assert turned_10_deg_s < stuck[0].time_s < turned_10_deg_s + 0.1
+    # The heading follows the gyro (1.5 rad turned), not the compass (still 0).
+    assert abs(wrap_pi(ekf.pose.yaw_rad - 1.5)) < 0.15
+    assert pose_finite(ekf)
+
+
+def test_a_compass_that_reads_again_is_used_again() -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0), gps(0.0)])
+    t = spin_in_place(ekf, 0.0, 1.0, 0.5, lambda t: 0.0)
+    assert ekf.compass_stuck
+    t = spin_in_place(ekf, t, 5.0, 0.0, lambda t: 0.5 + 1e-6 * t)  # alive again, at 0.5 rad
+    assert not ekf.compass_stuck and ekf.health(t).compass_ok
+    assert any("compass reading again" in e.text for e in ekf.take_events())
+    assert abs(wrap_pi(ekf.pose.yaw_rad - 0.5)) < 0.05
+
+
+def test_a_steady_compass_on_a_vehicle_that_does_not_turn_is_not_stuck() -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0), gps(0.0)])
+    t = spin_in_place(ekf, 0.0, 20.0, 0.0, lambda t: 0.0)
+    assert not ekf.compass_stuck and ekf.health(t).compass_ok
+
+
+def test_one_absurd_accelerometer_sample_does_not_derail_the_filter() -> None:
+    """1000 m/s² (about 100 g, beyond any MEMS accelerometer's range) in one sample."""
+    ticks = drive(CONSUMER, 0, 20.0, steady("straight"))
+
+    spiked: list[float] = []
+
+    def spike(s: SensorSample) -> SensorSample:
+        if isinstance(s, ImuSample) and s.time_s >= 10.0 - 1e-6 and not spiked:
+            spiked.append(s.time_s)
+            return dataclasses.replace(s, accel_x_mps2=1000.0)
+        return s
+
+    trace = run(ticks, transform=spike)
+    assert len(spiked) == 1
+    after = trace.at(15.0)
+    assert float(np.max(np.abs(trace.pose[after:, 3] - trace.truth[after:, 3]))) < 0.5
+    assert float(np.max(trace.pos_err()[after:])) < 2.0
+
+
+# -- arbitrary input never makes the pose non-finite ----------------------------------------
+
+ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
+SMALL_TIME = st.floats(min_value=0.0, max_value=3.0)
+
+
+def around(low: float, high: float) -> st.SearchStrategy[float]:
+    """Mostly plausible values, sometimes anything at all."""
+    return st.one_of(st.floats(min_value=low, max_value=high), ANY_FLOAT)
+
+
+SAMPLES = st.one_of(
+    st.builds(
+        GpsSample,
+        time_s=around(0.0, 3.0),
+        fix_type=st.sampled_from(GpsFixType),
+        lat_deg=around(ORIGIN.lat_deg - 1e-3, ORIGIN.lat_deg + 1e-3),
+        lon_deg=around(ORIGIN.lon_deg - 1e-3, ORIGIN.lon_deg + 1e-3),
+        alt_m=around(100.0, 200.0),
+        vel_n_mps=around(-5.0, 5.0),
+        vel_e_mps=around(-5.0, 5.0),
+        hdop=around(0.5, 5.0),
+        satellites=st.integers(0, 40),
+    ),
+    st.builds(
+        ImuSample,
+        time_s=around(0.0, 3.0),
+        gyro_x_radps=ANY_FLOAT,
+        gyro_y_radps=ANY_FLOAT,
+        gyro_z_radps=around(-50.0, 50.0),
+        accel_x_mps2=around(-20.0, 20.0),
+        accel_y_mps2=ANY_FLOAT,
+        accel_z_mps2=ANY_FLOAT,
+        mag_x_ga=around(-0.3, 0.3),
+        mag_y_ga=around(-0.3, 0.3),
+        mag_z_ga=ANY_FLOAT,
+    ),
+    st.builds(
+        WheelSample,
+        time_s=around(0.0, 3.0),
+        left_m=around(-10.0, 10.0),
+        right_m=around(-10.0, 10.0),
+    ),
+)
+
+
+@settings(
+    derandomize=True,
+    database=None,
+    deadline=None,
+    max_examples=400,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(st.lists(SAMPLES, max_size=40))
+def test_arbitrary_samples_never_make_the_pose_non_finite(samples: list[SensorSample]) -> None:
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0), gps(0.0)])
+    assert ekf.initialized
+    with np.errstate(all="ignore"):
+        for s in samples:
+            ekf.handle(s)
+            now = s.time_s if math.isfinite(s.time_s) else 0.0
+            ekf.note_time(now)
+            ekf.take_events()
+            assert pose_finite(ekf), s
+            assert bool(np.all(np.isfinite(ekf.x))), s
+            ekf.health(now)
