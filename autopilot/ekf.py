@@ -401,11 +401,11 @@ class Ekf:
             vel_var = cfg.gps_vel_noise_mps**2
             rows.append(("vel", [(YAW, -past_v * sn), (V, c)], fix.vel_n_mps - past_v * c, vel_var))
             rows.append(("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var))
-        if cfg.use_compass and not self.compass_stuck and self._mag_fresh:
-            assert self._mag_yaw is not None
+        mag_yaw = self._mag_yaw
+        if cfg.use_compass and not self.compass_stuck and self._mag_fresh and mag_yaw is not None:
             # Each reading once: fusing it twice would claim twice its information.
             self._mag_fresh = False
-            rows.append(("yaw", [(YAW, 1.0)], wrap_pi(self._mag_yaw - yaw0), cfg.yaw_noise_rad**2))
+            rows.append(("yaw", [(YAW, 1.0)], wrap_pi(mag_yaw - yaw0), cfg.yaw_noise_rad**2))
         wheel = self._wheel_speed()
         if wheel is not None:
             rows.append(

@@ -384,7 +384,7 @@ class Vehicle:
         if self._failsafe_dr or not self._mode.requires_position:
             return
         self._failsafe_dr = True
-        since = est.health(now).time_since_gps_s
+        since = est.gps_age_s(now)
         self._say(now, Severity.CRITICAL, f"Failsafe: no GPS for {since:.0f} s, HOLD")
         self.set_mode(ModeNumber.HOLD, now)
 
