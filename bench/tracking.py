@@ -2,7 +2,9 @@
 
 Run: ``python -m bench.tracking``. Both trackers drive the same 50 m square
 (``square_ideal``) on the same simulated vehicle, for each frame, through the
-whole stack (executor, mixer, board, physics). "Straight-leg" cross-track is
+whole stack (executor, mixer, board, physics), steering once on the
+complementary filter (exact with ideal sensors, so the law is seen alone) and
+once on the EKF (the default). "Straight-leg" cross-track is
 taken where the vehicle is more than ``SETTLE_M`` past a leg's start and more
 than ``END_M`` before its end, i.e. with the corner transients left out; the
 whole-run RMS is printed too. Target: straight-leg RMS ≤ 0.02 m for both frames.
@@ -102,22 +104,26 @@ def main() -> None:
         f"to {END_M:g} m before the end"
     )
     print(
-        f"{'frame':<13}{'tracker':<15}{'straight RMS':>13}{'straight max':>13}"
+        f"{'frame':<13}{'pose from':<15}{'tracker':<15}{'straight RMS':>13}{'straight max':>13}"
         f"{'run RMS':>10}{'time':>8}  done  vs target"
     )
+    # The complementary filter is exact on ideal sensors, so it shows the law alone;
+    # the EKF (the default) adds its own millimetres.
+    sources = {"complementary": 0.0, "ekf": 3.0}
     for name, model in frames.items():
-        scenario = replace(base, model=model)
-        ours = drive(scenario, baseline=False)
-        pp = drive(scenario, baseline=True)
-        for label, f in (("look-ahead", ours), ("pure pursuit", pp)):
-            print(
-                f"{name:<13}{label:<15}{f.straight_rms_m * 1000:>10.2f} mm"
-                f"{f.straight_max_m * 1000:>10.2f} mm{f.run_rms_m:>8.3f} m"
-                f"{f.duration_s:>7.1f}s  {'yes' if f.completed else 'NO ':<4}"
-                f"  {f.straight_rms_m / TARGET_RMS_M:.3f}"
-            )
-        ratio = pp.straight_rms_m / max(ours.straight_rms_m, 1e-12)
-        print(f"{'':<13}pure pursuit / look-ahead straight-leg RMS: {ratio:.1f}x")
+        for source, ekf_type in sources.items():
+            scenario = replace(base, model=model, params={**base.params, "AHRS_EKF_TYPE": ekf_type})
+            ours = drive(scenario, baseline=False)
+            pp = drive(scenario, baseline=True)
+            for label, f in (("look-ahead", ours), ("pure pursuit", pp)):
+                print(
+                    f"{name:<13}{source:<15}{label:<15}{f.straight_rms_m * 1000:>10.2f} mm"
+                    f"{f.straight_max_m * 1000:>10.2f} mm{f.run_rms_m:>8.3f} m"
+                    f"{f.duration_s:>7.1f}s  {'yes' if f.completed else 'NO ':<4}"
+                    f"  {f.straight_rms_m / TARGET_RMS_M:.3f}"
+                )
+            ratio = pp.straight_rms_m / max(ours.straight_rms_m, 1e-12)
+            print(f"{'':<28}pure pursuit / look-ahead straight-leg RMS: {ratio:.1f}x")
 
 
 if __name__ == "__main__":
