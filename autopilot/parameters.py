@@ -310,7 +310,13 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _real("SEED_R_MEASURE", 0.11, "deg*deg", 1e-6, 1000.0, "Seed filter: compass noise."),
 )
 
-ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = (NAV_PARAMS, TRACKER_PARAMS, ESTIMATOR_PARAMS)
+#: Every table with the title of its section in the parameter reference.
+SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
+    ("Navigation", NAV_PARAMS),
+    ("Tracker", TRACKER_PARAMS),
+    ("Estimation", ESTIMATOR_PARAMS),
+)
+ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)
 
 
 def default_store() -> ParameterStore:
