@@ -66,7 +66,14 @@ from numpy.typing import NDArray
 from autopilot.angles import wrap_pi
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import LocalFrame
-from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.messages import (
+    GpsSample,
+    ImuSample,
+    SensorSample,
+    WheelSample,
+    is_finite,
+    usable_fix,
+)
 from autopilot.tracker import Pose2D
 
 N, E, YAW, V, BIAS, SCALE = range(6)
@@ -262,18 +269,7 @@ class Ekf:
 
     def handle_imu(self, s: ImuSample) -> None:
         # Every field, used or not: a sample with a broken field is not trusted at all.
-        if not math.isfinite(
-            s.time_s
-            + s.gyro_x_radps
-            + s.gyro_y_radps
-            + s.gyro_z_radps
-            + s.accel_x_mps2
-            + s.accel_y_mps2
-            + s.accel_z_mps2
-            + s.mag_x_ga
-            + s.mag_y_ga
-            + s.mag_z_ga
-        ):
+        if not is_finite(s):
             self.rejected += 1
             return
         accel = s.accel_x_mps2
@@ -532,7 +528,7 @@ class Ekf:
         self._mag_fresh = True
 
     def handle_wheels(self, s: WheelSample) -> None:
-        if not all(math.isfinite(v) for v in (s.time_s, s.left_m, s.right_m)):
+        if not is_finite(s):
             self.rejected += 1
             return
         if self._wheel_ref is None or s.time_s < self._wheel_ref.time_s:
@@ -551,14 +547,7 @@ class Ekf:
         return 0.5 * ((last.left_m - ref.left_m) + (last.right_m - ref.right_m)) / dt
 
     def handle_gps(self, s: GpsSample) -> None:
-        values = (s.time_s, s.lat_deg, s.lon_deg, s.alt_m, s.vel_n_mps, s.vel_e_mps, s.hdop)
-        if s.fix_type < GpsFixType.FIX_3D or not all(math.isfinite(v) for v in values):
-            self.rejected += 1
-            return
-        if self.initialized and s.time_s > self._now_s + MAX_FUTURE_S:
-            self.rejected += 1
-            return
-        if not (-90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
+        if not usable_fix(s) or (self.initialized and s.time_s > self._now_s + MAX_FUTURE_S):
             self.rejected += 1
             return
         self.last_gps = s

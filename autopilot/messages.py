@@ -7,6 +7,7 @@ from north, clockwise. Times are monotonic seconds on the vehicle's clock.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -65,6 +66,48 @@ class WheelSample:
 
 
 SensorSample = GpsSample | ImuSample | WheelSample
+
+
+def is_finite(sample: SensorSample) -> bool:
+    """Every number in the sample is finite (a sum is NaN or infinite if any term is)."""
+    if isinstance(sample, ImuSample):
+        total = (
+            sample.time_s
+            + sample.gyro_x_radps
+            + sample.gyro_y_radps
+            + sample.gyro_z_radps
+            + sample.accel_x_mps2
+            + sample.accel_y_mps2
+            + sample.accel_z_mps2
+            + sample.mag_x_ga
+            + sample.mag_y_ga
+            + sample.mag_z_ga
+        )
+    elif isinstance(sample, WheelSample):
+        total = sample.time_s + sample.left_m + sample.right_m
+    else:
+        total = (
+            sample.time_s
+            + sample.lat_deg
+            + sample.lon_deg
+            + sample.alt_m
+            + sample.vel_n_mps
+            + sample.vel_e_mps
+            + sample.hdop
+        )
+    # NaN propagates and opposite infinities give NaN; terms so huge that their sum
+    # overflows are refused too, which is safe (no sensor reports them).
+    return math.isfinite(total)
+
+
+def usable_fix(fix: GpsSample) -> bool:
+    """A 3D fix with finite numbers and a position on the Earth."""
+    return (
+        fix.fix_type >= GpsFixType.FIX_3D
+        and is_finite(fix)
+        and -90.0 <= fix.lat_deg <= 90.0
+        and -180.0 <= fix.lon_deg <= 180.0
+    )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -25,7 +25,14 @@ from dataclasses import dataclass
 from autopilot.angles import wrap_pi
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import LocalFrame
-from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.messages import (
+    GpsSample,
+    ImuSample,
+    SensorSample,
+    WheelSample,
+    is_finite,
+    usable_fix,
+)
 from autopilot.seed_kalman import AngleBiasConfig, AngleBiasKalman
 from autopilot.tracker import Pose2D
 
@@ -111,7 +118,7 @@ class ComplementaryPose:
             self.handle_gps(sample)
 
     def handle_imu(self, s: ImuSample) -> None:
-        if not all(math.isfinite(v) for v in (s.time_s, s.gyro_z_radps, s.mag_x_ga, s.mag_y_ga)):
+        if not is_finite(s):
             self.rejected += 1
             return
         mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
@@ -143,7 +150,7 @@ class ComplementaryPose:
         self.yaw_rad = wrap_pi(math.radians(angle))
 
     def handle_wheels(self, s: WheelSample) -> None:
-        if not all(math.isfinite(v) for v in (s.time_s, s.left_m, s.right_m)):
+        if not is_finite(s):
             self.rejected += 1
             return
         last = self._last_wheels
@@ -160,11 +167,7 @@ class ComplementaryPose:
         self.e_m += dist * math.sin(heading)
 
     def handle_gps(self, s: GpsSample) -> None:
-        values = (s.lat_deg, s.lon_deg, s.alt_m)
-        if s.fix_type < GpsFixType.FIX_3D or not all(math.isfinite(v) for v in values):
-            self.rejected += 1
-            return
-        if not (-90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
+        if not usable_fix(s):
             self.rejected += 1
             return
         self.last_gps = s

@@ -406,3 +406,17 @@ def test_first_compass_heading_due_south_is_in_range() -> None:
     f.handle(replace(imu(0.0), mag_x_ga=-FIELD_GA, mag_y_ga=-0.0))  # atan2(+0.0, -x) is +π
     assert -math.pi <= f.yaw_rad < math.pi
     assert abs(f.yaw_rad) == pytest.approx(math.pi)
+
+
+@pytest.mark.parametrize(
+    "field",
+    ["gyro_x_radps", "gyro_y_radps", "accel_x_mps2", "accel_y_mps2", "accel_z_mps2", "mag_z_ga"],
+)
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_a_broken_field_it_does_not_use_still_rejects_the_sample(field: str, value: float) -> None:
+    # A sample with any broken number is not trusted, whichever estimator reads it.
+    f = ready_filter()
+    before = state(f)
+    f.handle(replace(imu(1.0, yaw=0.5, rate=0.3), **{field: value}))
+    assert f.rejected == 1
+    assert state(f) == before
