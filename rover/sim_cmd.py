@@ -1,6 +1,6 @@
 """``rover sim``: a headless lockstep run of a scenario, with a report.
 
-Writes ``metrics.json``, ``track.csv`` and ``report.png`` into the output
+Writes ``metrics.json``, ``track.csv``, ``status.txt`` and ``report.png`` into the output
 directory and prints where they went. The wall time measured here covers the
 simulation loop only (loading and report writing excluded), which is what
 ``realtime_factor`` divides by.
@@ -14,7 +14,13 @@ import time
 from pathlib import Path
 
 from rover.errors import UsageError
-from sitl.report import compute_metrics, write_metrics, write_report_png, write_track_csv
+from sitl.report import (
+    compute_metrics,
+    write_metrics,
+    write_report_png,
+    write_status_texts,
+    write_track_csv,
+)
 from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.scenarios import bundled
@@ -77,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = compute_metrics(log, wall_s=wall_s)
     write_metrics(out / "metrics.json", metrics)
     write_track_csv(out / "track.csv", log)
+    write_status_texts(out / "status.txt", log)
     if not args.no_plot:
         write_report_png(out / "report.png", log, scenario.name, scenario.world)
     print(json.dumps(metrics, indent=None))

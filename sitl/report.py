@@ -97,6 +97,11 @@ def write_track_csv(path: Path, log: RunLog) -> None:
     atomic_write_text(path, track_csv(log))
 
 
+def write_status_texts(path: Path, log: RunLog) -> None:
+    """What the vehicle told its pilot, one message a line with its time (s)."""
+    atomic_write_text(path, "".join(f"{line}\n" for line in log.status_texts))
+
+
 def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
     """Planned vs driven path over the obstacles, cross-track error, speed and turn rate,
     and the estimator: its error against the truth and its innovation test ratios."""

@@ -374,3 +374,13 @@ def test_route_1km_completes(capsys: pytest.CaptureFixture[str], tmp_path: Path)
     # Consumer GPS, as measured against the truth at delivery (latency included).
     assert 0.7 < m["gps_pos_rmse_m"] < 1.8
     assert m["heading_rmse_deg"] < 5.0
+
+
+def test_status_texts_are_written(square: SimResult) -> None:
+    lines = (square.out / "status.txt").read_text(encoding="utf-8").splitlines()
+    texts = [line.split(maxsplit=1)[1] for line in lines]
+    assert texts[-1] == "Mission complete"
+    assert texts.count("Arming motors") == 1
+    assert sum(t.startswith("Reached waypoint") for t in texts) == 4
+    times = [float(line.split(maxsplit=1)[0]) for line in lines]
+    assert times == sorted(times)
