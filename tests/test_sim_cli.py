@@ -138,7 +138,8 @@ def square(tmp_path_factory: pytest.TempPathFactory) -> SimResult:
 
 def test_square_ideal_succeeds(square: SimResult) -> None:
     assert square.code == 0
-    assert {p.name for p in square.out.iterdir()} == {"metrics.json", "track.csv", "report.png"}
+    written = {p.name for p in square.out.iterdir()}
+    assert written == {"metrics.json", "track.csv", "status.txt", "report.png"}
 
 
 def test_square_ideal_metrics(square: SimResult) -> None:
