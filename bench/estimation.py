@@ -13,8 +13,9 @@ white-noise variant ``consumer_white`` (no GPS drift). Printed, per run:
   tracker should add almost nothing to the estimate's error).
 
 Then a 10 s GPS outage at 2 m/s on a straight leg and across a corner, with
-the position error when GPS comes back (target ≤ 1.5 m), and the estimators'
-cost per control cycle (target for the EKF < 60 µs).
+the position error as it starts (what the GPS drift left) and when GPS comes
+back (target ≤ 1.5 m), and the estimators' cost per control cycle (target for
+the EKF < 60 µs).
 """
 
 from __future__ import annotations
@@ -68,14 +69,19 @@ def with_params(scenario: Scenario, params: dict[str, float]) -> Scenario:
     return replace(scenario, params={**scenario.params, **params})
 
 
-def outage_error(scenario: Scenario, start_s: float) -> tuple[float, float]:
-    """Error (m) of the output pose at the end of a 10 s outage, and the true speed then."""
+def outage_error(scenario: Scenario, start_s: float) -> tuple[float, float, float]:
+    """Error (m) of the output pose as a 10 s outage starts and as it ends, and the
+    true speed at the end."""
     log = run(replace(scenario, gps_outages=((start_s, 10.0),)))
+    i0 = int(np.searchsorted(log["time_s"], start_s))
+    before = float(
+        np.hypot(log["est_n_m"][i0] - log["true_n_m"][i0], log["est_e_m"][i0] - log["true_e_m"][i0])
+    )
     i = int(np.searchsorted(log["time_s"], start_s + 10.0)) - 1
     err = float(
         np.hypot(log["est_n_m"][i] - log["true_n_m"][i], log["est_e_m"][i] - log["true_e_m"][i])
     )
-    return err, float(log["true_speed_mps"][i])
+    return before, err, float(log["true_speed_mps"][i])
 
 
 def main() -> None:
@@ -103,10 +109,10 @@ def main() -> None:
     base = load_scenario(bundled()["route_1km"])
     for label, start in (("straight leg", 5.0), ("across a corner", 20.0)):
         for est, params in ESTIMATORS.items():
-            err, speed = outage_error(with_params(base, params), start)
+            before, err, speed = outage_error(with_params(base, params), start)
             print(
-                f"10 s GPS outage, {label:<16} {est:<14} error at the end {err:5.2f} m "
-                f"(at {speed:.1f} m/s; target <= 1.5 m)"
+                f"10 s GPS outage, {label:<16} {est:<14} error {before:5.2f} m as it starts, "
+                f"{err:5.2f} m at the end (at {speed:.1f} m/s; target <= 1.5 m)"
             )
     print()
     estimator_cost.main()
