@@ -1,0 +1,338 @@
+"""The MAVLink parameter protocol over a :class:`ParameterStore`, sans-IO.
+
+Theory of operation
+-------------------
+This service owns the wire side of parameters and nothing else: the store owns the
+values and checks every set; the runner owns links, clocks and files. It answers:
+
+- PARAM_REQUEST_LIST: every parameter once, in index order, on the link that asked.
+  Each link has its own stream, paced at most ``burst`` PARAM_VALUEs per
+  ``interval_s``: the first burst is due at once, the next ``interval_s`` after a burst
+  went out (``next_deadline`` says when; ``messages_to_send(now)`` emits what is due,
+  so ``on_timer`` has nothing to do). A new LIST on a link restarts that link's stream
+  from index 0 (QGroundControl repeats LIST every 5 s until the first reply).
+- PARAM_REQUEST_READ by name (index -1) or by index: one PARAM_VALUE, with the real
+  index, on the link that asked.
+- PARAM_SET: the store gets the value, and a PARAM_VALUE with whatever the store holds
+  afterwards goes to every link (``Outgoing.to`` None), changed, unchanged or refused,
+  as ArduPilot does: without the echo QGroundControl reports "Parameter write failed"
+  and MAVProxy retries. The incoming ``param_type`` is ignored; each parameter has one
+  type.
+- FILE_TRANSFER_PROTOCOL: a NAK "FileNotFound" for every request (``@PARAM/param.pck``
+  included), so QGroundControl and MAVProxy fall back to the list at once instead of
+  waiting for an FTP timeout. FTP replies (ACK, NAK) are never answered.
+
+Invariants: ``param_count`` is always N, the number of parameters, fixed at
+construction, and indices are 0...N-1 (ground stations never finish loading if the
+count changes or an index is missing). Encoding is ArduPilot's C-cast: ``param_value``
+is the float32 nearest the stored number (integers exact up to 2**24), ``param_type``
+the parameter's own MAV_PARAM_TYPE. Names match exactly (ArduPilot's are upper case);
+trailing NULs are stripped.
+
+A PARAM_SET value arrives as a float32, so a REAL32 value typed as 0.1 arrives as
+0.100000001490116... and would fail a range whose bound is 0.1. The service therefore
+passes the store the shortest decimal that has the same float32 (0.1): what the user
+typed, whose float32 is exactly what was sent. Integer types are rounded by the store.
+
+Unknown names and indices get no PARAM_VALUE (the protocol says nothing is sent), but
+a STATUSTEXT warning on the link that asked, as does a refused value (the store's
+reason, cut to STATUSTEXT's 50 characters). Frames addressed to another system or
+component are ignored and counted apart from refusals (:class:`ParamStats`).
+
+The service never saves: a set that changes a value raises a flag that the runner
+polls with :meth:`ParamService.take_changed` and then persists the store (see
+``mavlink_bridge.param_file``). It must never import pymavlink or do I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+
+from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, ParamType
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    FileTransferProtocol,
+    ParamRequestList,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    Statustext,
+)
+from mavlink_bridge.service import Outgoing, addressed_to_us
+
+__all__ = ["MAV_PARAM_TYPE", "ParamService", "ParamStats"]
+
+#: ParamType to MAV_PARAM_TYPE (MAVLink's enum values, checked against pymavlink in tests).
+MAV_PARAM_TYPE: dict[ParamType, int] = {
+    ParamType.INT8: 2,
+    ParamType.INT16: 4,
+    ParamType.INT32: 6,
+    ParamType.REAL32: 9,
+}
+
+_MAV_SEVERITY_WARNING = 4
+_STATUSTEXT_LEN = 50
+_MAX_PARAMS = 0xFFFF  # param_count is a uint16
+
+# MAVLink FTP (https://mavlink.io/en/services/ftp.html): the payload starts with
+# seq_number, session, opcode, size, req_opcode, burst_complete, padding, offset.
+_FTP_PAYLOAD_LEN = 251
+_FTP_HEADER = struct.Struct("<HBBBBBBI")
+_FTP_ACK = 128
+_FTP_NAK = 129
+_FTP_ERR_FILE_NOT_FOUND = 10
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ParamStats:
+    """Counters since the service was made (a snapshot).
+
+    ``lists``: PARAM_REQUEST_LISTs accepted (restarts included). ``reads``: READs
+    answered. ``sets``: SETs whose value the store took (changed or not). ``refused``:
+    SETs whose value the store refused. ``unknown``: READs and SETs naming no parameter
+    (name or index). ``ftp_naks``: FTP requests NAKed. ``not_for_us``: frames of these
+    messages addressed to another system or component, ignored.
+    """
+
+    lists: int
+    reads: int
+    sets: int
+    refused: int
+    unknown: int
+    ftp_naks: int
+    not_for_us: int
+
+
+@dataclass(slots=True)
+class _Stream:
+    """One link's PARAM_REQUEST_LIST in progress."""
+
+    next_index: int
+    due_s: float
+
+
+def _float32(value: float) -> float:
+    """The float32 nearest ``value`` (what a C cast to float gives)."""
+    result: float = struct.unpack("<f", struct.pack("<f", value))[0]
+    return result
+
+
+def _typed_value(value: float) -> float:
+    """The shortest decimal whose float32 is the float32 of ``value`` (0.1, not 0.1000000015).
+
+    Values that are not finite float32 numbers are returned unchanged for the store to
+    refuse.
+    """
+    if not math.isfinite(value):
+        return value
+    try:
+        target = _float32(value)
+    except OverflowError:
+        return value
+    for digits in range(1, 10):  # 9 significant digits always round-trip a float32
+        candidate = float(f"{target:.{digits}g}")
+        if _float32(candidate) == target:
+            return candidate
+    return target
+
+
+def _ascii(text: str) -> str:
+    """``text`` as STATUSTEXT can carry it: printable ASCII, at most 50 characters."""
+    printable = "".join(c if " " <= c <= "~" else "?" for c in text)
+    return printable[:_STATUSTEXT_LEN]
+
+
+class ParamService:
+    """Serves ``store`` as the parameters of ``system_id``/``component_id``.
+
+    ``burst`` PARAM_VALUEs at most per ``interval_s`` seconds on each link while a list
+    is being sent. The store's list of parameters must not change afterwards.
+    """
+
+    def __init__(
+        self,
+        store: ParameterStore,
+        system_id: int = 1,
+        component_id: int = 1,
+        *,
+        burst: int = 10,
+        interval_s: float = 0.01,
+    ) -> None:
+        specs = store.specs
+        if not specs:
+            # Old QGroundControl waits for parameters before it downloads the mission.
+            raise ValueError("a vehicle must expose at least one parameter")
+        if len(specs) > _MAX_PARAMS:
+            raise ValueError(f"{len(specs)} parameters do not fit param_count (uint16)")
+        unsupported = sorted({spec.type for spec in specs} - MAV_PARAM_TYPE.keys())
+        if unsupported:
+            raise ValueError(f"no MAV_PARAM_TYPE for {unsupported}")
+        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
+            raise ValueError(f"bad ids {system_id}/{component_id}")
+        if burst < 1:
+            raise ValueError(f"burst must be at least 1, not {burst}")
+        if not (math.isfinite(interval_s) and interval_s > 0):
+            raise ValueError(f"interval_s must be positive, not {interval_s}")
+        self._store = store
+        self._specs: tuple[ParamSpec, ...] = specs
+        self._index = {spec.name: i for i, spec in enumerate(specs)}
+        self._system_id = system_id
+        self._component_id = component_id
+        self._burst = burst
+        self._interval_s = interval_s
+        self._outbox: list[Outgoing] = []
+        self._streams: dict[str, _Stream] = {}
+        self._changed = False
+        self._lists = 0
+        self._reads = 0
+        self._sets = 0
+        self._refused = 0
+        self._unknown = 0
+        self._ftp_naks = 0
+        self._not_for_us = 0
+
+    @property
+    def param_count(self) -> int:
+        return len(self._specs)
+
+    @property
+    def stats(self) -> ParamStats:
+        return ParamStats(
+            lists=self._lists,
+            reads=self._reads,
+            sets=self._sets,
+            refused=self._refused,
+            unknown=self._unknown,
+            ftp_naks=self._ftp_naks,
+            not_for_us=self._not_for_us,
+        )
+
+    def take_changed(self) -> bool:
+        """True if a PARAM_SET changed a value since the last call (then save the store)."""
+        changed, self._changed = self._changed, False
+        return changed
+
+    # -- the Service protocol -------------------------------------------------------
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        message = frame.message
+        if isinstance(message, ParamRequestList):
+            if self._for_us(message.target_system, message.target_component):
+                self.handle_param_request_list(link, now)
+        elif isinstance(message, ParamRequestRead):
+            if self._for_us(message.target_system, message.target_component):
+                self.handle_param_request_read(message, link)
+        elif isinstance(message, ParamSet):
+            if self._for_us(message.target_system, message.target_component):
+                self.handle_param_set(message, link)
+        elif isinstance(message, FileTransferProtocol) and self._for_us(
+            message.target_system, message.target_component
+        ):
+            self.handle_file_transfer_protocol(message, frame, link)
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        out, self._outbox = self._outbox, []
+        count = len(self._specs)
+        for link, stream in list(self._streams.items()):
+            if stream.due_s > now:
+                continue
+            end = min(stream.next_index + self._burst, count)
+            out.extend(
+                Outgoing(message=self._param_value(i), to=link)
+                for i in range(stream.next_index, end)
+            )
+            if end == count:
+                del self._streams[link]
+            else:
+                stream.next_index = end
+                stream.due_s = now + self._interval_s
+        return out
+
+    def next_deadline(self) -> float | None:
+        return min((stream.due_s for stream in self._streams.values()), default=None)
+
+    def on_timer(self, now: float) -> None:
+        """Nothing to do: ``messages_to_send(now)`` sends the bursts that are due."""
+
+    # -- handlers -------------------------------------------------------------------
+
+    def handle_param_request_list(self, link: str, now: float) -> None:
+        self._lists += 1
+        self._streams[link] = _Stream(next_index=0, due_s=now)
+
+    def handle_param_request_read(self, message: ParamRequestRead, link: str) -> None:
+        if message.param_index == -1:
+            name = message.param_id.split("\x00", 1)[0]
+            index = self._index.get(name)
+            label = name
+        else:
+            in_range = 0 <= message.param_index < len(self._specs)
+            index = message.param_index if in_range else None
+            label = f"index {message.param_index}"
+        if index is None:
+            self._unknown += 1
+            self._warn(f"Unknown parameter {label}", link)
+            return
+        self._reads += 1
+        self._outbox.append(Outgoing(message=self._param_value(index), to=link))
+
+    def handle_param_set(self, message: ParamSet, link: str) -> None:
+        name = message.param_id.split("\x00", 1)[0]
+        index = self._index.get(name)
+        if index is None:
+            self._unknown += 1
+            self._warn(f"Unknown parameter {name}", link)
+            return
+        before = self._store[name]
+        try:
+            stored = self._store.set(name, _typed_value(message.param_value))
+        except ParameterError as error:
+            self._refused += 1
+            self._warn(str(error), link)
+        else:
+            self._sets += 1
+            if stored != before:
+                self._changed = True
+        self._outbox.append(Outgoing(message=self._param_value(index), to=None))
+
+    def handle_file_transfer_protocol(
+        self, message: FileTransferProtocol, frame: Frame, link: str
+    ) -> None:
+        request = bytes(message.payload[: _FTP_HEADER.size]).ljust(_FTP_HEADER.size, b"\x00")
+        seq, session, opcode, *_ = _FTP_HEADER.unpack(request)
+        if opcode in (_FTP_ACK, _FTP_NAK):
+            return  # a reply, not a request: answering it could start a loop
+        self._ftp_naks += 1
+        header = _FTP_HEADER.pack((seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
+        payload = (header + bytes([_FTP_ERR_FILE_NOT_FOUND])).ljust(_FTP_PAYLOAD_LEN, b"\x00")
+        reply = FileTransferProtocol(
+            target_network=0,
+            target_system=frame.src_system,
+            target_component=frame.src_component,
+            payload=tuple(payload),
+        )
+        self._outbox.append(Outgoing(message=reply, to=link))
+
+    # -- helpers --------------------------------------------------------------------
+
+    def _for_us(self, target_system: int, target_component: int) -> bool:
+        if addressed_to_us(target_system, target_component, self._system_id, self._component_id):
+            return True
+        self._not_for_us += 1
+        return False
+
+    def _param_value(self, index: int) -> ParamValue:
+        spec = self._specs[index]
+        return ParamValue(
+            param_id=spec.name,
+            param_value=_float32(self._store[spec.name]),
+            param_type=MAV_PARAM_TYPE[spec.type],
+            param_count=len(self._specs),
+            param_index=index,
+        )
+
+    def _warn(self, text: str, link: str) -> None:
+        message = Statustext(severity=_MAV_SEVERITY_WARNING, text=_ascii(text))
+        self._outbox.append(Outgoing(message=message, to=link))

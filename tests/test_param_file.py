@@ -1,0 +1,113 @@
+"""Parameter files: round trips, warnings for what cannot be applied, atomic saves."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from pathlib import Path
+
+import pytest
+
+from autopilot.parameters import ParameterStore, ParamType, default_store
+from mavlink_bridge.param_file import format_params, load_params, save_params
+
+
+def changed_store() -> ParameterStore:
+    store = default_store()
+    store.update({"WP_RADIUS": 3.25, "TRK_LOOKAHEAD": 0.3, "TRK_REVERSE": 0, "EK3_POS_I_GATE": 250})
+    return store
+
+
+def test_save_then_load_round_trips(tmp_path: Path) -> None:
+    path = tmp_path / "params.json"
+    saved = changed_store()
+    save_params(path, saved)
+    loaded = default_store()
+    assert load_params(path, loaded) == []
+    assert loaded.as_dict() == saved.as_dict()
+
+
+def test_the_file_is_complete_sorted_and_typed(tmp_path: Path) -> None:
+    path = tmp_path / "params.json"
+    store = changed_store()
+    save_params(path, store)
+    text = path.read_text(encoding="utf-8")
+    assert text == format_params(store)
+    data = json.loads(text)
+    assert list(data) == sorted(s.name for s in store.specs)
+    assert data["TRK_REVERSE"] == 0 and isinstance(data["TRK_REVERSE"], int)
+    assert isinstance(data["EK3_POS_I_GATE"], int)
+    assert data["TRK_LOOKAHEAD"] == 0.3  # shortest repr, diffable
+    for spec in store.specs:
+        assert isinstance(data[spec.name], float if spec.type is ParamType.REAL32 else int)
+
+
+def test_a_missing_file_loads_nothing(tmp_path: Path) -> None:
+    store = default_store()
+    assert load_params(tmp_path / "absent.json", store) == []
+    assert store.as_dict() == default_store().as_dict()
+
+
+def test_unknown_names_and_refused_values_warn_and_the_rest_loads(tmp_path: Path) -> None:
+    path = tmp_path / "params.json"
+    path.write_text(
+        '{"WP_RADIUS": 9.0, "OLD_RETIRED": 1, "TRK_TURN_SPEED": 1e6, "CRUISE_SPEED": "fast",'
+        ' "TRK_REVERSE": true, "AHRS_EKF_TYPE": 2, "WP_SPEED": NaN, "TRK_ACCEL": 1e400,'
+        ' "EK3_POS_I_GATE": 10000000000000000000000000000000000000000000000000000000000000000'
+        "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
+        "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
+        "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
+        '00000000, "GPS_DELAY_MS": 150.4, "TRK_GAIN": 3.0, "WP_RADIUS": 4.5}',
+        encoding="utf-8",
+    )
+    store = default_store()
+    warnings = load_params(path, store)
+    expected = default_store()
+    expected.update({"WP_RADIUS": 4.5, "GPS_DELAY_MS": 150, "TRK_GAIN": 3.0})
+    assert store.as_dict() == expected.as_dict()
+    assert len(warnings) == 9
+    assert all(w.startswith(f"{path}: ") for w in warnings)
+    joined = "\n".join(warnings)
+    for fragment in (
+        "WP_RADIUS appears more than once",
+        "unknown parameter OLD_RETIRED",
+        "TRK_TURN_SPEED: 1000000.0 out of range",
+        "CRUISE_SPEED = 'fast' is not a number",
+        "TRK_REVERSE = True is not a number",
+        "AHRS_EKF_TYPE: 2 is not one of",
+        "WP_SPEED: nan is not a finite number",
+        "TRK_ACCEL: inf is not a finite number",
+        "EK3_POS_I_GATE is too large",
+    ):
+        assert fragment in joined
+
+
+@pytest.mark.parametrize("text", ["{not json", '["WP_RADIUS", 3]', "", '{"WP_RADIUS": 3', "\udcff"])
+def test_a_corrupt_file_raises_naming_the_file(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "params.json"
+    path.write_bytes(text.encode("utf-8", errors="surrogateescape"))
+    store = default_store()
+    with pytest.raises(ValueError, match=re.escape(str(path))):
+        load_params(path, store)
+    assert store.as_dict() == default_store().as_dict()
+
+
+def test_an_unreadable_path_raises_naming_the_file(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="cannot read parameter file"):
+        load_params(tmp_path, default_store())  # a directory
+
+
+def test_a_failed_save_leaves_the_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "params.json"
+    save_params(path, default_store())
+    old = path.read_bytes()
+
+    def fail(src: object, dst: object) -> None:
+        raise OSError("disk pulled")
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(OSError, match="disk pulled"):
+        save_params(path, changed_store())
+    assert path.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["params.json"]
