@@ -84,13 +84,17 @@ class MissionError(ValueError):
     """A mission item or list that cannot be stored; the message says which and why.
 
     ``index`` is the offending item's position in the list (``None`` when the
-    fault is not one item's) and ``detail`` the reason without the position.
+    fault is not one item's), ``detail`` the reason without the position, and
+    ``field`` what is at fault: ``"frame"``, ``"command"``, ``"position"``,
+    ``"param1"`` … ``"param4"``, or ``None`` (wire protocols map it to their
+    result codes without reading the words).
     """
 
-    def __init__(self, detail: str, index: int | None = None) -> None:
+    def __init__(self, detail: str, index: int | None = None, field: str | None = None) -> None:
         super().__init__(detail if index is None else f"item {index}: {detail}")
         self.detail = detail
         self.index = index
+        self.field = field
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -146,32 +150,32 @@ def validate_item(item: MissionItem, index: int) -> None:
     try:
         frame = MavFrame(item.frame)
     except ValueError:
-        raise MissionError(f"unsupported frame {item.frame}", index) from None
+        raise MissionError(f"unsupported frame {item.frame}", index, "frame") from None
     if not 0 <= item.command <= 65535:
-        raise MissionError(f"command {item.command} out of range", index)
+        raise MissionError(f"command {item.command} out of range", index, "command")
     if item.has_position or (frame in GLOBAL_FRAMES and index == 0):
         if frame not in GLOBAL_FRAMES:
-            raise MissionError(f"command {item.command} needs a global frame", index)
+            raise MissionError(f"command {item.command} needs a global frame", index, "frame")
         if math.isnan(item.x) or math.isnan(item.y) or math.isnan(item.z):
-            raise MissionError("position is not a number", index)
+            raise MissionError("position is not a number", index, "position")
         if not -90.0 <= item.x <= 90.0:
-            raise MissionError(f"latitude {item.x} out of range", index)
+            raise MissionError(f"latitude {item.x} out of range", index, "position")
         if not -180.0 <= item.y <= 180.0:
-            raise MissionError(f"longitude {item.y} out of range", index)
+            raise MissionError(f"longitude {item.y} out of range", index, "position")
         if index > 0 and item.has_position and item.x == 0.0 and item.y == 0.0:
-            raise MissionError("position 0,0 is not a waypoint", index)
+            raise MissionError("position 0,0 is not a waypoint", index, "position")
     if item.command == MavCmd.DO_JUMP:
         target = item.param1
         if math.isnan(target) or target != int(target) or not target >= 1:
-            raise MissionError(f"DO_JUMP target {target} is not an item", index)
+            raise MissionError(f"DO_JUMP target {target} is not an item", index, "param1")
         if math.isnan(item.param2) or item.param2 != int(item.param2) or item.param2 < -1:
-            raise MissionError(f"DO_JUMP repeat count {item.param2} is invalid", index)
+            raise MissionError(f"DO_JUMP repeat count {item.param2} is invalid", index, "param2")
     if (
         item.command in POSITION_COMMANDS
         and item.command != MavCmd.NAV_LOITER_UNLIM
         and (math.isnan(item.param1) or item.param1 < 0)
     ):
-        raise MissionError(f"negative or missing time {item.param1}", index)
+        raise MissionError(f"negative or missing time {item.param1}", index, "param1")
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,7 +196,8 @@ class Mission:
         for index, item in enumerate(listed):
             if item.command == MavCmd.DO_JUMP and int(item.param1) >= len(listed):
                 target = int(item.param1)
-                raise MissionError(f"DO_JUMP target {target} is past the last item", index)
+                detail = f"DO_JUMP target {target} is past the last item"
+                raise MissionError(detail, index, "param1")
         return cls(listed)
 
     def __len__(self) -> int:

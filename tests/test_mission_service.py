@@ -1,0 +1,829 @@
+"""The mission protocol: golden message sequences on in-memory frames, no clock.
+
+Time is only ever the ``now`` the test passes; a loss is a frame not delivered and
+``now`` jumped to ``next_deadline()``. pymavlink is used here only as the independent
+reference for enum values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import pytest
+from hypothesis import event, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from autopilot.mission import Mission, MissionItem, home_item
+from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.messages import (
+    Heartbeat,
+    Message,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    MissionWritePartialList,
+    Statustext,
+)
+from mavlink_bridge.messages import MissionItem as MissionItemMsg
+from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
+from mavlink_bridge.mission_service import (
+    MAX_RETRIES,
+    RETRY_S,
+    MissionResult,
+    MissionService,
+    item_from_wire,
+    item_to_wire,
+)
+from mavlink_bridge.service import Outgoing, Service
+
+WARNING = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Peer:
+    link: str
+    system: int
+    component: int
+
+
+QGC = Peer("udp:qgc", 255, 190)
+MAVSDK = Peer("udp:mavsdk", 245, 190)
+MAVPROXY = Peer("udp:mavproxy", 255, 230)
+
+# An old mission, to check that failed uploads keep it.
+OLD = Mission.from_items(
+    [home_item(47.0, 8.0, 400.0), MissionItem(command=16, frame=3, x=47.001, y=8.001)]
+)
+
+
+def send(service: MissionService, peer: Peer, message: Message, now: float = 0.0) -> list[Outgoing]:
+    service.receive(
+        Frame(src_system=peer.system, src_component=peer.component, message=message, signed=False),
+        peer.link,
+        now,
+    )
+    return service.messages_to_send(now)
+
+
+def timer(service: MissionService, now: float) -> list[Outgoing]:
+    service.on_timer(now)
+    return service.messages_to_send(now)
+
+
+def count(n: int, mission_type: int = 0, system: int = 1) -> MissionCount:
+    return MissionCount(
+        target_system=system, target_component=1, count=n, mission_type=mission_type
+    )
+
+
+def item_int(
+    seq: int,
+    lat_e7: int,
+    lon_e7: int,
+    *,
+    frame: int = 3,
+    command: int = 16,
+    mission_type: int = 0,
+    current: int = 0,
+    z: float = 10.0,
+    param1: float = 0.0,
+) -> MissionItemIntMsg:
+    return MissionItemIntMsg(
+        target_system=1,
+        target_component=1,
+        seq=seq,
+        frame=frame,
+        command=command,
+        current=current,
+        autocontinue=1,
+        param1=param1,
+        param2=0.0,
+        param3=0.0,
+        param4=0.0,
+        x=lat_e7,
+        y=lon_e7,
+        z=z,
+        mission_type=mission_type,
+    )
+
+
+def item_float(
+    seq: int, lat: float, lon: float, *, current: int = 0, frame: int = 3, command: int = 16
+) -> MissionItemMsg:
+    return MissionItemMsg(
+        target_system=1,
+        target_component=1,
+        seq=seq,
+        frame=frame,
+        command=command,
+        current=current,
+        autocontinue=1,
+        param1=0.0,
+        param2=0.0,
+        param3=0.0,
+        param4=0.0,
+        x=lat,
+        y=lon,
+        z=5.0,
+    )
+
+
+def request(peer: Peer, seq: int, mission_type: int = 0) -> Outgoing:
+    message = MissionRequestInt(
+        target_system=peer.system,
+        target_component=peer.component,
+        seq=seq,
+        mission_type=mission_type,
+    )
+    return Outgoing(message=message, to=peer.link)
+
+
+def ack(peer: Peer, result: int, mission_type: int = 0) -> Outgoing:
+    message = MissionAck(
+        target_system=peer.system,
+        target_component=peer.component,
+        type=result,
+        mission_type=mission_type,
+    )
+    return Outgoing(message=message, to=peer.link)
+
+
+def acks(out: list[Outgoing]) -> list[int]:
+    return [o.message.type for o in out if isinstance(o.message, MissionAck)]
+
+
+# QGC-APM's plan: its home as seq 0 (frame 0, current=1), then waypoints in frame 3,
+# all inside MISSION_ITEM_INT with x/y in degE7.
+QGC_PLAN = [
+    item_int(0, 473977418, 85455938, frame=0, current=1, z=488.0),
+    item_int(1, 473980000, 85460000),
+    item_int(2, 473985000, 85470000, z=15.5),
+]
+
+
+def upload(
+    service: MissionService,
+    peer: Peer,
+    items: Sequence[MissionItemIntMsg | MissionItemMsg],
+    mission_type: int = 0,
+) -> None:
+    """A loss-free upload, checked message by message."""
+    assert send(service, peer, count(len(items), mission_type)) == [request(peer, 0, mission_type)]
+    for seq, item in enumerate(items[:-1]):
+        assert send(service, peer, item) == [request(peer, seq + 1, mission_type)]
+    assert send(service, peer, items[-1]) == [ack(peer, 0, mission_type)]
+
+
+def test_is_a_service() -> None:
+    service: Service = MissionService()
+    assert service.next_deadline() is None
+    assert service.messages_to_send(0.0) == []
+
+
+def test_result_numbers_are_pymavlinks() -> None:
+    for result in MissionResult:
+        assert result == getattr(mav, f"MAV_MISSION_{result.name}")
+
+
+# ---------------------------------------------------------------------------------------
+# Upload
+
+
+def test_upload_qgc_frames_0_and_3_in_mission_item_int_are_deg_e7() -> None:
+    service = MissionService(missions={0: OLD})
+    upload(service, QGC, QGC_PLAN)
+    items = service.current(0).items
+    assert items == (
+        MissionItem(command=16, frame=0, x=473977418 / 1e7, y=85455938 / 1e7, z=488.0),
+        MissionItem(command=16, frame=3, x=47.398, y=8.546, z=10.0),
+        MissionItem(command=16, frame=3, x=47.3985, y=8.547, z=15.5),
+    )
+    assert service.take_committed() == [0]
+    assert service.take_committed() == []
+    assert service.next_deadline() is None
+    assert service.stats.uploads == 1
+
+
+def test_upload_mavsdk_frames_6_and_2() -> None:
+    service = MissionService()
+    plan = [
+        item_int(0, 0, 0, frame=6, z=0.0),
+        item_int(1, -337000000, 1511000000, frame=6, z=3.0),
+        # DO_CHANGE_SPEED in frame 2: x/y are raw integers, not degrees.
+        replace(item_int(2, 5, 7, frame=2, command=178, param1=1.0), param2=2.5),
+    ]
+    upload(service, MAVSDK, plan)
+    items = service.current(0).items
+    assert (items[1].frame, items[1].x, items[1].y, items[1].z) == (6, -33.7, 151.1, 3.0)
+    assert (items[2].frame, items[2].command, items[2].x, items[2].y) == (2, 178, 5.0, 7.0)
+    assert items[2].param2 == 2.5
+
+
+def test_upload_legacy_mission_item_float_degrees() -> None:
+    service = MissionService()
+    plan = [item_float(0, 47.5, 8.25, frame=0), item_float(1, -33.75, 151.5)]
+    upload(service, MAVPROXY, plan)
+    items = service.current(0).items
+    assert [(i.frame, i.x, i.y, i.z) for i in items] == [
+        (0, 47.5, 8.25, 5.0),
+        (3, -33.75, 151.5, 5.0),
+    ]
+
+
+def test_lost_item_is_re_requested_after_one_second_not_before() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(3), now=10.0) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0], now=10.2) == [request(QGC, 1)]
+    # Item 1 is lost.
+    assert service.next_deadline() == pytest.approx(10.2 + RETRY_S)
+    deadline = service.next_deadline()
+    assert deadline is not None
+    assert timer(service, math.nextafter(deadline, -math.inf)) == []
+    assert timer(service, deadline) == [request(QGC, 1)]
+    assert service.next_deadline() == deadline + RETRY_S
+    assert send(service, QGC, QGC_PLAN[1], now=deadline + 0.1) == [request(QGC, 2)]
+    assert send(service, QGC, QGC_PLAN[2], now=deadline + 0.2) == [ack(QGC, 0)]
+    assert len(service.current(0)) == 3
+    assert service.stats.re_requests == 1
+
+
+def test_five_losses_cancel_with_15_and_statustext_and_keep_the_old_mission() -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    now = 0.0
+    for _ in range(MAX_RETRIES):
+        deadline = service.next_deadline()
+        assert deadline == now + RETRY_S
+        now = deadline
+        assert timer(service, now) == [request(QGC, 1)]
+    deadline = service.next_deadline()
+    assert deadline is not None
+    out = timer(service, deadline)
+    assert out == [
+        ack(QGC, 15),
+        Outgoing(
+            message=Statustext(severity=WARNING, text="Mission upload timed out at item 1"),
+            to=QGC.link,
+        ),
+    ]
+    assert service.next_deadline() is None
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    # The late item belongs to no upload now.
+    assert send(service, QGC, QGC_PLAN[1], now=deadline + 1) == []
+    assert service.stats.cancelled == 1
+    assert service.stats.re_requests == MAX_RETRIES
+
+
+def test_wrong_seq_is_dropped_and_the_expected_item_re_requested() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    assert send(service, QGC, QGC_PLAN[2]) == [request(QGC, 1)]  # skipped ahead
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]  # a duplicate
+    assert send(service, QGC, replace(QGC_PLAN[1], mission_type=1)) == [request(QGC, 1)]
+    assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
+    assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
+    assert len(service.current(0)) == 3
+    assert service.stats.dropped_items == 3
+
+
+def test_unsupported_frame_is_refused_with_2_and_the_old_mission_kept() -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    out = send(service, QGC, replace(QGC_PLAN[1], frame=7))
+    assert out[0] == ack(QGC, 2)
+    assert isinstance(out[1].message, Statustext)
+    assert out[1].message.text == "Mission item 1: unsupported frame 7"
+    assert len(out) == 2
+    assert service.next_deadline() is None
+    assert send(service, QGC, QGC_PLAN[2]) == []
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+
+
+def test_bad_latitude_is_refused_with_5_and_the_old_mission_kept() -> None:
+    service = MissionService(missions={0: OLD})
+    plan = [*QGC_PLAN[:2], item_int(2, 950000000, 85470000)]
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, plan[0]) == [request(QGC, 1)]
+    assert send(service, QGC, plan[1]) == [request(QGC, 2)]
+    out = send(service, QGC, plan[2])
+    assert out == [
+        ack(QGC, 5),
+        Outgoing(
+            message=Statustext(severity=WARNING, text="Mission item 2: latitude 95.0 out of range"),
+            to=QGC.link,
+        ),
+    ]
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    assert service.stats.rejected == 1
+
+
+@pytest.mark.parametrize(
+    ("bad", "result"),
+    [
+        (item_int(2, 0, 0, frame=2, command=177, param1=9.0), MissionResult.INVALID_PARAM1),
+        (item_int(2, 0, 0, frame=2, command=177, param1=0.0), MissionResult.INVALID_PARAM1),
+        (
+            replace(item_int(2, 0, 0, frame=2, command=177, param1=1.0), param2=-2.0),
+            MissionResult.INVALID_PARAM2,
+        ),
+        (item_int(2, 473980000, 85460000, param1=-1.0), MissionResult.INVALID_PARAM1),
+        (item_int(2, 473980000, 85460000, frame=2), MissionResult.UNSUPPORTED_FRAME),
+        (item_int(2, 0, 0), MissionResult.INVALID),
+        (replace(item_int(2, 473980000, 85460000), z=math.inf), MissionResult.INVALID),
+    ],
+)
+def test_validation_errors_map_to_ack_codes(bad: MissionItemIntMsg, result: int) -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    send(service, QGC, QGC_PLAN[0])
+    send(service, QGC, QGC_PLAN[1])
+    assert acks(send(service, QGC, bad)) == [result]
+    assert service.current(0) == OLD
+
+
+def test_count_zero_clears() -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, count(0)) == [ack(QGC, 0)]
+    assert service.current(0) == Mission()
+    assert service.take_committed() == [0]
+    assert service.next_deadline() is None
+
+
+def test_second_count_from_the_same_sender_restarts() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
+    assert send(service, QGC, count(2)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    assert send(service, QGC, QGC_PLAN[1]) == [ack(QGC, 0)]
+    assert len(service.current(0)) == 2
+
+
+def test_another_sender_is_denied_and_the_first_upload_completes() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    assert send(service, MAVSDK, count(2, mission_type=1)) == [ack(MAVSDK, 14, 1)]
+    assert send(service, MAVSDK, QGC_PLAN[1]) == []  # not the uploader's
+    assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
+    assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
+    assert len(service.current(0)) == 3
+    assert service.stats.denied == 1
+    # Now the other one may upload.
+    upload(service, MAVSDK, QGC_PLAN[:2])
+    assert len(service.current(0)) == 2
+
+
+FENCE = [
+    item_int(0, 473970000, 85450000, frame=5, command=5001, mission_type=1, param1=3.0),
+    item_int(1, 473990000, 85450000, frame=5, command=5001, mission_type=1, param1=3.0),
+    item_int(2, 473990000, 85480000, frame=5, command=5001, mission_type=1, param1=3.0),
+]
+RALLY = [item_int(0, 473975000, 85460000, frame=6, command=5100, mission_type=2)]
+
+
+def test_fence_and_rally_are_stored_apart_with_their_types_echoed() -> None:
+    service = MissionService(missions={0: OLD})
+    upload(service, QGC, FENCE, mission_type=1)
+    upload(service, QGC, RALLY, mission_type=2)
+    assert service.current(0) == OLD
+    assert [i.command for i in service.current(1).items] == [5001] * 3
+    assert service.current(1).items[1].x == 47.399
+    assert [i.command for i in service.current(2).items] == [5100]
+    assert service.take_committed() == [1, 2]
+    assert send(
+        service, QGC, MissionRequestList(target_system=1, target_component=1, mission_type=2)
+    ) == [
+        Outgoing(
+            message=MissionCount(target_system=255, target_component=190, count=1, mission_type=2),
+            to=QGC.link,
+        )
+    ]
+    assert send(
+        service, QGC, MissionClearAll(target_system=1, target_component=1, mission_type=1)
+    ) == [ack(QGC, 0, 1)]
+    assert service.current(1) == Mission()
+    assert len(service.current(2)) == 1
+    assert service.current(0) == OLD
+
+
+def test_an_unknown_plan_type_is_unsupported() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(2, mission_type=3)) == [ack(QGC, 3, 3)]
+    list_ = MissionRequestList(target_system=1, target_component=1, mission_type=7)
+    assert send(service, QGC, list_) == [ack(QGC, 3, 7)]
+    assert service.next_deadline() is None
+
+
+# ---------------------------------------------------------------------------------------
+# Download
+
+
+def request_int(seq: int, mission_type: int = 0) -> MissionRequestInt:
+    return MissionRequestInt(
+        target_system=1, target_component=1, seq=seq, mission_type=mission_type
+    )
+
+
+def test_download_returns_the_upload_field_by_field() -> None:
+    service = MissionService()
+    plan = [*QGC_PLAN, item_int(3, -1, 1799999999, frame=11, z=-2.25)]
+    upload(service, QGC, plan)
+    list_ = MissionRequestList(target_system=1, target_component=1)
+    assert send(service, MAVSDK, list_) == [
+        Outgoing(
+            message=MissionCount(target_system=245, target_component=190, count=4), to=MAVSDK.link
+        )
+    ]
+    for sent in plan:
+        # current_seq defaults to 0: home is current, as QGC uploaded it.
+        expected = replace(sent, target_system=245, target_component=190)
+        assert send(service, MAVSDK, request_int(sent.seq)) == [
+            Outgoing(message=expected, to=MAVSDK.link)
+        ]
+    # The ground station's final ACK is taken silently and leaves nothing pending.
+    assert send(service, MAVSDK, MissionAck(target_system=1, target_component=1, type=0)) == []
+    assert service.next_deadline() is None
+
+
+def test_pipelined_requests_are_each_answered_legacy_requests_too() -> None:
+    service = MissionService()
+    plan = [*QGC_PLAN, item_int(3, 473986000, 85471000), item_int(4, 473987000, 85472000)]
+    upload(service, QGC, plan)
+    for seq in range(5):
+        legacy = MissionRequest(target_system=1, target_component=1, seq=seq)
+        message = legacy if seq % 2 else request_int(seq)
+        service.receive(
+            Frame(src_system=255, src_component=230, message=message, signed=False),
+            MAVPROXY.link,
+            0.0,
+        )
+    out = service.messages_to_send(0.0)
+    assert [o.to for o in out] == [MAVPROXY.link] * 5
+    assert [o.message for o in out] == [
+        replace(p, target_system=255, target_component=230) for p in plan
+    ]
+    assert service.stats.items_sent == 5
+
+
+def test_out_of_range_request_gets_ack_1() -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, request_int(2)) == [ack(QGC, 1)]
+    assert send(service, QGC, request_int(0, mission_type=2)) == [ack(QGC, 1, 2)]
+    assert service.stats.out_of_range == 2
+
+
+def test_home_callable_answers_seq_0_and_keeps_a_home_slot() -> None:
+    home = home_item(-35.3632621, 149.1652374, 584.0)
+    service = MissionService(home=lambda: home)
+    list_ = MissionRequestList(target_system=1, target_component=1)
+    out = send(service, QGC, list_)
+    assert isinstance(out[0].message, MissionCount)
+    assert out[0].message.count == 1
+    (reply,) = send(service, QGC, request_int(0))
+    assert reply.message == MissionItemIntMsg(
+        target_system=255,
+        target_component=190,
+        seq=0,
+        frame=0,
+        command=16,
+        current=1,
+        autocontinue=1,
+        param1=0.0,
+        param2=0.0,
+        param3=0.0,
+        param4=0.0,
+        x=-353632621,
+        y=1491652374,
+        z=584.0,
+        mission_type=0,
+    )
+    # The fence has no home slot.
+    assert send(service, QGC, request_int(0, mission_type=1)) == [ack(QGC, 1, 1)]
+
+
+def test_current_seq_marks_the_active_item() -> None:
+    service = MissionService(missions={0: OLD})
+    service.current_seq = 1
+    (home,) = send(service, QGC, request_int(0))
+    (active,) = send(service, QGC, request_int(1))
+    assert isinstance(home.message, MissionItemIntMsg)
+    assert isinstance(active.message, MissionItemIntMsg)
+    assert (home.message.current, active.message.current) == (0, 1)
+    service.current_seq = lambda: 0
+    (home,) = send(service, QGC, request_int(0))
+    assert isinstance(home.message, MissionItemIntMsg)
+    assert home.message.current == 1
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    frame=st.sampled_from([0, 3, 5, 6, 10, 11, 2]),
+    x=st.integers(-(2**31), 2**31 - 1),
+    y=st.integers(-(2**31), 2**31 - 1),
+)
+def test_deg_e7_round_trip_is_exact(frame: int, x: int, y: int) -> None:
+    sent = item_int(4, x, y, frame=frame, mission_type=1)
+    back = item_to_wire(
+        item_from_wire(sent),
+        seq=4,
+        mission_type=1,
+        current=False,
+        target_system=1,
+        target_component=1,
+    )
+    assert back == sent
+
+
+# ---------------------------------------------------------------------------------------
+# Clear, set current, partial list, guided goto, addressing
+
+
+def test_clear_all() -> None:
+    service = MissionService(
+        missions={
+            0: OLD,
+            2: Mission.from_items([MissionItem(command=5100, frame=6, x=47.0, y=8.0)]),
+        }
+    )
+    clear = MissionClearAll(target_system=1, target_component=1)
+    assert send(service, QGC, clear) == [ack(QGC, 0)]
+    assert service.current(0) == Mission()
+    assert len(service.current(2)) == 1
+    assert service.take_committed() == [0]
+    assert send(service, QGC, replace(clear, mission_type=255)) == [ack(QGC, 0, 255)]
+    assert service.current(2) == Mission()
+    assert service.take_committed() == [0, 1, 2]
+
+
+def test_set_current_is_recorded_without_a_reply() -> None:
+    service = MissionService(missions={0: OLD})
+    message = MissionSetCurrent(target_system=1, target_component=1, seq=1)
+    assert send(service, QGC, message) == []
+    assert service.take_set_current() == [1]
+    assert service.take_set_current() == []
+
+
+def test_partial_list_is_unsupported() -> None:
+    service = MissionService(missions={0: OLD})
+    message = MissionWritePartialList(
+        target_system=1, target_component=1, start_index=1, end_index=1, mission_type=1
+    )
+    assert send(service, QGC, message) == [ack(QGC, 3, 1)]
+    assert service.current(0) == OLD
+
+
+def test_guided_goto_mission_item_current_2() -> None:
+    service = MissionService(missions={0: OLD})
+    goto = item_float(0, -35.25, 149.125, current=2)
+    assert send(service, QGC, goto) == [ack(QGC, 0)]
+    assert service.take_guided_targets() == [
+        MissionItem(command=16, frame=3, x=-35.25, y=149.125, z=5.0)
+    ]
+    assert service.take_guided_targets() == []
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    # Off the Earth: refused, no target.
+    assert send(service, QGC, item_float(0, 95.0, 149.125, current=2)) == [ack(QGC, 5)]
+    assert send(service, QGC, item_float(0, 45.0, 9.0, current=2, frame=2)) == [ack(QGC, 2)]
+    assert service.take_guided_targets() == []
+
+
+def test_guided_goto_during_an_upload_leaves_the_upload_alone() -> None:
+    service = MissionService()
+    assert send(service, QGC, count(2)) == [request(QGC, 0)]
+    assert send(service, QGC, item_float(0, 45.0, 9.0, current=2)) == [ack(QGC, 0)]
+    assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    assert send(service, QGC, QGC_PLAN[1]) == [ack(QGC, 0)]
+    assert len(service.take_guided_targets()) == 1
+
+
+def test_frames_for_another_system_are_ignored() -> None:
+    service = MissionService(missions={0: OLD})
+    messages: list[Message] = [
+        count(0, system=2),
+        MissionClearAll(target_system=2, target_component=1),
+        MissionRequestList(target_system=2, target_component=0),
+        MissionRequestInt(target_system=2, target_component=1, seq=0),
+        replace(item_float(0, 45.0, 9.0, current=2), target_system=2),
+        MissionSetCurrent(target_system=2, target_component=1, seq=1),
+        MissionClearAll(target_system=1, target_component=2),
+    ]
+    for message in messages:
+        assert send(service, QGC, message) == []
+    assert service.current(0) == OLD
+    assert service.take_set_current() == []
+    assert service.take_guided_targets() == []
+    assert service.stats.not_for_us == len(messages)
+    assert (
+        send(
+            service,
+            QGC,
+            Heartbeat(
+                type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+            ),
+        )
+        == []
+    )
+
+
+def test_a_lost_final_ack_is_repeated_without_a_second_commit() -> None:
+    service = MissionService()
+    upload(service, MAVSDK, QGC_PLAN)
+    assert service.take_committed() == [0]
+    assert send(service, MAVSDK, QGC_PLAN[2]) == [ack(MAVSDK, 0)]
+    assert service.take_committed() == []
+    assert service.stats.uploads == 1
+
+
+def test_the_uploaders_cancel_ends_the_upload() -> None:
+    service = MissionService(missions={0: OLD})
+    assert send(service, MAVSDK, count(3)) == [request(MAVSDK, 0)]
+    cancel = MissionAck(target_system=1, target_component=1, type=15)
+    assert send(service, MAVSDK, cancel) == []
+    assert service.next_deadline() is None
+    assert service.current(0) == OLD
+    assert send(service, QGC, count(0)) == [ack(QGC, 0)]
+
+
+# ---------------------------------------------------------------------------------------
+# Arbitrary message sequences
+
+
+@dataclass(frozen=True, slots=True)
+class Send:
+    peer: Peer
+    message: Message
+
+
+@dataclass(frozen=True, slots=True)
+class Wait:
+    dt_s: float  # negative: jump to next_deadline()
+
+
+PEERS = st.sampled_from([QGC, MAVSDK])
+TYPES = st.integers(0, 2)
+SEQS = st.integers(0, 21)
+
+_items = st.builds(
+    lambda seq, t, frame, lat, command, p1, legacy, current: (
+        item_float(seq, lat / 1e7, 8.5, current=current, frame=frame, command=command)
+        if legacy
+        else item_int(
+            seq,
+            lat,
+            85000000,
+            frame=frame,
+            command=command,
+            mission_type=t,
+            current=current,
+            param1=p1,
+        )
+    ),
+    SEQS,
+    TYPES,
+    st.sampled_from([0, 2, 3, 5, 6, 7, 10, 11]),
+    st.sampled_from([473977418, 0, 950000000, -337000000]),
+    st.sampled_from([16, 178, 177, 5001]),
+    st.sampled_from([0.0, 1.0, 2.0, -1.0]),
+    st.booleans(),
+    st.sampled_from([0, 0, 0, 1, 2, 3]),
+)
+_messages = st.one_of(
+    st.builds(lambda n, t: count(n, t), st.integers(0, 20), TYPES),
+    _items,
+    _items,
+    _items,
+    st.builds(lambda s, t: request_int(s, t), SEQS, TYPES),
+    st.builds(lambda s: MissionRequest(target_system=1, target_component=1, seq=s), SEQS),
+    st.builds(
+        lambda t: MissionRequestList(target_system=1, target_component=1, mission_type=t), TYPES
+    ),
+    st.builds(
+        lambda t: MissionClearAll(target_system=1, target_component=1, mission_type=t), TYPES
+    ),
+    st.builds(
+        lambda r, t: MissionAck(target_system=1, target_component=1, type=r, mission_type=t),
+        st.sampled_from([0, 15]),
+        TYPES,
+    ),
+    st.builds(lambda s: MissionSetCurrent(target_system=1, target_component=1, seq=s), SEQS),
+    st.builds(
+        lambda t: MissionWritePartialList(
+            target_system=1, target_component=1, start_index=0, end_index=1, mission_type=t
+        ),
+        TYPES,
+    ),
+)
+_actions = st.one_of(
+    st.builds(Send, PEERS, _messages),
+    st.builds(Wait, st.sampled_from([-1.0, -1.0, 0.3, 2.5])),
+)
+
+
+@st.composite
+def _upload_script(draw: st.DrawFn) -> list[Send | Wait]:
+    """A whole upload in order, mostly valid, so that interleavings reach commits."""
+    peer = draw(PEERS)
+    t = draw(TYPES)
+    n = draw(st.integers(1, 4))
+    script: list[Send | Wait] = [Send(peer, count(n, t))]
+    for seq in range(n):
+        frame = draw(st.sampled_from([3, 3, 6, 0, 2, 7]))
+        lat_e7 = draw(st.sampled_from([473977418 + seq, 473980000 - seq, 950000000]))
+        script.append(Send(peer, item_int(seq, lat_e7, 85000000, frame=frame, mission_type=t)))
+    return script
+
+
+def _flatten(chunks: list[list[Send | Wait]]) -> list[Send | Wait]:
+    return [action for chunk in chunks for action in chunk]
+
+
+_sequences = st.lists(
+    st.one_of(_actions.map(lambda action: [action]), _upload_script()), max_size=30
+).map(_flatten)
+
+_TYPED = (
+    MissionCount,
+    MissionRequestInt,
+    MissionRequest,
+    MissionRequestList,
+    MissionClearAll,
+    MissionWritePartialList,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(_sequences)
+def test_arbitrary_sequences_never_raise_and_commit_only_whole_uploads(
+    actions: list[Send | Wait],
+) -> None:
+    service = MissionService(missions={0: OLD})
+    codec = Codec(1, 1)
+    links = {QGC.link: QGC, MAVSDK.link: MAVSDK}
+    last_count: dict[Peer, tuple[int, int]] = {}
+    sent: dict[Peer, dict[int, list[MissionItem]]] = {QGC: {}, MAVSDK: {}}
+    now = 0.0
+    for action in actions:
+        before = {t: service.current(t) for t in range(3)}
+        if isinstance(action, Wait):
+            deadline = service.next_deadline()
+            if action.dt_s < 0 and deadline is not None:
+                now = max(now, deadline)
+            else:
+                now += abs(action.dt_s)
+            out = timer(service, now)
+        else:
+            message = action.message
+            if isinstance(message, MissionCount):
+                last_count[action.peer] = (message.mission_type, message.count)
+                sent[action.peer] = {}
+            elif isinstance(message, MissionItemIntMsg | MissionItemMsg) and message.frame != 7:
+                sent[action.peer].setdefault(message.seq, []).append(item_from_wire(message))
+            out = send(service, action.peer, message, now)
+            if isinstance(message, _TYPED):
+                # Every reply to a typed request echoes its plan type.
+                for o in out:
+                    if isinstance(o.message, MissionAck | MissionCount | MissionItemIntMsg):
+                        assert o.message.mission_type == message.mission_type
+        for o in out:
+            codec.encode(o.message)  # everything sent fits the wire
+            assert o.to in links
+            if isinstance(o.message, MissionAck):
+                assert o.message.type != MissionResult.INVALID_SEQUENCE
+        for t in range(3):
+            after = service.current(t)
+            assert Mission.from_items(after.items) == after
+            if after == before[t]:
+                continue
+            committers = [
+                links[o.to]
+                for o in out
+                if isinstance(o.message, MissionAck)
+                and o.message.type == 0
+                and o.message.mission_type in (t, 255)
+                and o.to is not None
+            ]
+            assert committers, "a plan changed without ACK 0"
+            if after == Mission():
+                continue
+            peer = committers[0]
+            assert last_count[peer] == (t, len(after))
+            for seq, item in enumerate(after.items):
+                assert item in sent[peer][seq]
+            event("a non-empty plan committed")
+        assert set(service.take_committed()) <= {0, 1, 2}
