@@ -21,6 +21,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
+from samples import gps_fix, level_imu
 
 from autopilot.angles import wrap_pi
 from autopilot.ekf import GLITCH_RESET_S, GPS_RECENT_S, GYRO_RANGE_RADPS, Ekf, EkfConfig
@@ -36,7 +37,7 @@ from autopilot.messages import (
 )
 from autopilot.vehicle_model import DifferentialDrive
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
-from sitl.sensors import FIELD_H_GA, FIELD_Z_GA, PROFILES, SensorProfile, SensorSuite
+from sitl.sensors import PROFILES, SensorProfile, SensorSuite
 
 ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(ORIGIN)
@@ -248,18 +249,7 @@ def imu(
     t: float, yaw_rad: float = 0.0, gyro_radps: float = 0.0, accel_mps2: float = 0.0
 ) -> ImuSample:
     """An IMU sample whose compass reads heading ``yaw_rad``."""
-    return ImuSample(
-        time_s=t,
-        gyro_x_radps=0.0,
-        gyro_y_radps=0.0,
-        gyro_z_radps=gyro_radps,
-        accel_x_mps2=accel_mps2,
-        accel_y_mps2=0.0,
-        accel_z_mps2=-9.80665,
-        mag_x_ga=FIELD_H_GA * math.cos(yaw_rad),
-        mag_y_ga=-FIELD_H_GA * math.sin(yaw_rad),
-        mag_z_ga=FIELD_Z_GA,
-    )
+    return level_imu(t, yaw_rad, gyro_radps, accel_mps2)
 
 
 def gps(
@@ -270,18 +260,7 @@ def gps(
     vel_e_mps: float = 0.0,
     fix: GpsFixType = GpsFixType.FIX_3D,
 ) -> GpsSample:
-    lat, lon, alt = FRAME.to_geodetic(n_m, e_m, 0.0)
-    return GpsSample(
-        time_s=t,
-        fix_type=fix,
-        lat_deg=lat,
-        lon_deg=lon,
-        alt_m=alt,
-        vel_n_mps=vel_n_mps,
-        vel_e_mps=vel_e_mps,
-        hdop=0.8,
-        satellites=12,
-    )
+    return gps_fix(FRAME, t, n_m, e_m, vel_n_mps=vel_n_mps, vel_e_mps=vel_e_mps, fix=fix)
 
 
 def feed(ekf: Ekf, samples: Sequence[SensorSample]) -> None:

@@ -9,22 +9,21 @@ try to arm at any cycle. Simulated time only.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from samples import gps_fix, level_imu
 
 from autopilot.ekf import GPS_RECENT_S, Ekf
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample
+from autopilot.messages import GpsSample, ImuSample, SensorSample
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryPose
 from autopilot.vehicle import ArmingRefusedError, Severity, StatusText, Vehicle, VehicleOutput
 from sitl.runner import LockstepRun, build_vehicle
 from sitl.scenario import Scenario, load_scenario
-from sitl.sensors import FIELD_H_GA, FIELD_Z_GA
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "sitl" / "scenarios"
 SCENARIO = load_scenario(SCENARIOS / "default.toml")
@@ -185,33 +184,11 @@ def test_arming_checks_the_estimator_at_the_time_of_the_request() -> None:
 
 
 def gps_at(v: Vehicle, t: float, n_m: float = 0.0, e_m: float = 0.0) -> GpsSample:
-    lat, lon, alt = v.frame.to_geodetic(n_m, e_m, 0.0)
-    return GpsSample(
-        time_s=t,
-        fix_type=GpsFixType.FIX_3D,
-        lat_deg=lat,
-        lon_deg=lon,
-        alt_m=alt,
-        vel_n_mps=0.0,
-        vel_e_mps=0.0,
-        hdop=0.8,
-        satellites=12,
-    )
+    return gps_fix(v.frame, t, n_m, e_m)
 
 
 def compass_at(t: float, yaw_rad: float = 0.0) -> ImuSample:
-    return ImuSample(
-        time_s=t,
-        gyro_x_radps=0.0,
-        gyro_y_radps=0.0,
-        gyro_z_radps=0.0,
-        accel_x_mps2=0.0,
-        accel_y_mps2=0.0,
-        accel_z_mps2=-9.80665,
-        mag_x_ga=FIELD_H_GA * math.cos(yaw_rad),
-        mag_y_ga=-FIELD_H_GA * math.sin(yaw_rad),
-        mag_z_ga=FIELD_Z_GA,
-    )
+    return level_imu(t, yaw_rad)
 
 
 # -- the dead-reckoning failsafe -----------------------------------------------------------------

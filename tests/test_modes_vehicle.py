@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from samples import gps_fix, level_imu
 
 from autopilot.executor import DriveTo, HoldAt
 from autopilot.geodesy import GeoPoint, LocalFrame
@@ -48,33 +49,11 @@ def mission(*items: MissionItem) -> Mission:
 
 
 def gps(t: float, n: float = 0.0, e: float = 0.0, fix: GpsFixType = GpsFixType.FIX_3D) -> GpsSample:
-    lat, lon, alt = FRAME.to_geodetic(n, e, 0.0)
-    return GpsSample(
-        time_s=t,
-        fix_type=fix,
-        lat_deg=lat,
-        lon_deg=lon,
-        alt_m=alt,
-        vel_n_mps=0.0,
-        vel_e_mps=0.0,
-        hdop=0.6,
-        satellites=12,
-    )
+    return gps_fix(FRAME, t, n, e, fix=fix)
 
 
 def compass(t: float, yaw: float = 0.0) -> ImuSample:
-    return ImuSample(
-        time_s=t,
-        gyro_x_radps=0.0,
-        gyro_y_radps=0.0,
-        gyro_z_radps=0.0,
-        accel_x_mps2=0.0,
-        accel_y_mps2=0.0,
-        accel_z_mps2=-9.81,
-        mag_x_ga=0.2 * math.cos(yaw),
-        mag_y_ga=-0.2 * math.sin(yaw),
-        mag_z_ga=0.45,
-    )
+    return level_imu(t, yaw)
 
 
 def vehicle(

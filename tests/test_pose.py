@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from samples import gps_fix, level_imu
 
 from autopilot.angles import wrap_pi
 from autopilot.geodesy import GeoPoint, LocalFrame
@@ -24,42 +25,19 @@ from autopilot.messages import (
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.physics import Kinematics, PhysicsConfig
-from sitl.sensors import PROFILES, SensorSuite
+from sitl.sensors import FIELD_H_GA, PROFILES, SensorSuite
 
 ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(ORIGIN)
-FIELD_GA = 0.2
 
 
 def gps(t: float, n: float = 0.0, e: float = 0.0, fix: GpsFixType = GpsFixType.FIX_3D) -> GpsSample:
-    lat, lon, alt = FRAME.to_geodetic(n, e, 0.0)
-    return GpsSample(
-        time_s=t,
-        fix_type=fix,
-        lat_deg=lat,
-        lon_deg=lon,
-        alt_m=alt,
-        vel_n_mps=0.0,
-        vel_e_mps=0.0,
-        hdop=0.6,
-        satellites=12,
-    )
+    return gps_fix(FRAME, t, n, e, fix=fix)
 
 
 def imu(t: float, yaw: float = 0.0, rate: float = 0.0) -> ImuSample:
     """A level IMU whose compass reads heading ``yaw`` (the filter's convention)."""
-    return ImuSample(
-        time_s=t,
-        gyro_x_radps=0.0,
-        gyro_y_radps=0.0,
-        gyro_z_radps=rate,
-        accel_x_mps2=0.0,
-        accel_y_mps2=0.0,
-        accel_z_mps2=-9.81,
-        mag_x_ga=FIELD_GA * math.cos(yaw),
-        mag_y_ga=-FIELD_GA * math.sin(yaw),
-        mag_z_ga=0.45,
-    )
+    return level_imu(t, yaw, rate)
 
 
 def wheels(t: float, left: float, right: float) -> WheelSample:
@@ -403,7 +381,7 @@ def test_dead_reckoning_across_the_wrap_heads_south() -> None:
 
 def test_first_compass_heading_due_south_is_in_range() -> None:
     f = ComplementaryPose(FRAME)
-    f.handle(replace(imu(0.0), mag_x_ga=-FIELD_GA, mag_y_ga=-0.0))  # atan2(+0.0, -x) is +π
+    f.handle(replace(imu(0.0), mag_x_ga=-FIELD_H_GA, mag_y_ga=-0.0))  # atan2(+0.0, -x) is +π
     assert -math.pi <= f.yaw_rad < math.pi
     assert abs(f.yaw_rad) == pytest.approx(math.pi)
 
