@@ -79,13 +79,15 @@ class Frame:
     """One decoded frame: who sent it and what it says.
 
     ``signed`` means the frame carried a MAVLink 2 signature block; the codec does not
-    verify signatures, so it is no proof of who sent it.
+    verify signatures, so it is no proof of who sent it. ``raw`` is the frame exactly as
+    it arrived (header to checksum or signature), for a router to forward unchanged.
     """
 
     src_system: int
     src_component: int
     message: Message
     signed: bool
+    raw: bytes = b""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -372,6 +374,7 @@ class Codec:
                 src_component=_int(decoded.get_srcComponent()),
                 message=layout.build(**values),
                 signed=signed,
+                raw=bytes(candidate),
             )
         )
         self._frames += 1

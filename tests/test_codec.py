@@ -474,8 +474,9 @@ def test_a_flipped_payload_byte_is_counted_in_bad_crc() -> None:
     assert not {0xFD, 0xFE} & set(frame[1:])  # so the count below is exact
     frame[12] ^= 0x10
     rx = Codec(1, 1)
-    assert rx.parse(bytes(frame) + tx.encode(HEARTBEAT)) == [
-        Frame(src_system=1, src_component=1, message=HEARTBEAT, signed=False)
+    good = tx.encode(HEARTBEAT)
+    assert rx.parse(bytes(frame) + good) == [
+        Frame(src_system=1, src_component=1, message=HEARTBEAT, signed=False, raw=good)
     ]
     assert rx.stats == Stats(frames=1, bad_crc=1, unknown=0, v1=0, bytes=2 * len(frame))
 
@@ -580,3 +581,12 @@ def test_only_the_codec_and_its_generator_import_pymavlink() -> None:
         if path not in allowed and _imports_pymavlink(path)
     ]
     assert offenders == []
+
+
+def test_raw_is_the_frame_as_it_arrived_for_forwarding() -> None:
+    tx = Codec(7, 3)
+    sent = tx.encode(Statustext(severity=4, text="forward me"))
+    (frame,) = Codec(1, 1).parse(b"\x00noise" + sent + FLUSH)
+    assert frame.raw == sent
+    (again,) = Codec(1, 1).parse(frame.raw + FLUSH)
+    assert again.message == frame.message and again.src_system == 7
