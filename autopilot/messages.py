@@ -68,6 +68,21 @@ class WheelSample:
 SensorSample = GpsSample | ImuSample | WheelSample
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatterySample:
+    """The main battery as the board measures it: pack voltage (V), current drawn (A).
+
+    ``remaining_pct`` is the board's estimate of the charge left (0-100), or ``None``
+    when it cannot tell; ``consumed_mah`` the charge drawn since start-up.
+    """
+
+    time_s: float
+    voltage_v: float
+    current_a: float
+    consumed_mah: float
+    remaining_pct: float | None
+
+
 def is_finite(sample: SensorSample) -> bool:
     """Every number in the sample is finite (a sum is NaN or infinite if any term is)."""
     if isinstance(sample, ImuSample):
