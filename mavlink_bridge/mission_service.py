@@ -316,7 +316,9 @@ class MissionService:
     """Serves the mission, fence and rally plans of ``system_id``/``component_id``.
 
     ``missions`` are the plans to start from (missing types start empty); ``home``
-    gives the home item sent as seq 0 of the mission. The runner sets
+    gives the home item sent as seq 0 of the mission. ``validators`` check a complete
+    list of a plan type beyond what every list must satisfy (the vehicle's fence
+    geometry, say) and raise :class:`MissionError` to refuse it. The runner sets
     ``current_seq`` (an int, or a callable such as ``lambda: executor.current_seq``)
     to the active mission item.
     """
@@ -328,6 +330,7 @@ class MissionService:
         *,
         missions: dict[int, Mission] | None = None,
         home: Callable[[], MissionItem] | None = None,
+        validators: dict[int, Callable[[Mission], None]] | None = None,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -338,6 +341,7 @@ class MissionService:
         self._system_id = system_id
         self._component_id = component_id
         self._home = home
+        self._validators = dict(validators or {})
         self._missions: dict[int, Mission] = {t: given.get(t, Mission()) for t in PLAN_TYPES}
         self.current_seq: int | Callable[[], int] = 0
         self._outbox: list[Outgoing] = []
@@ -525,6 +529,9 @@ class MissionService:
         self._upload = None
         try:
             mission = Mission.from_items(upload.items)
+            check = self._validators.get(upload.mission_type)
+            if check is not None:
+                check(mission)
         except MissionError as error:
             self._reject(upload, error, message.seq)
             return

@@ -20,8 +20,15 @@ import math
 import numpy as np
 
 from autopilot.geodesy import LocalFrame
-from autopilot.messages import ActuatorSetpoint, SensorSample
+from autopilot.messages import (
+    ActuatorSetpoint,
+    BatterySample,
+    SensorSample,
+    ThrottleSteeringCommand,
+    WheelCommand,
+)
 from autopilot.vehicle_model import VehicleModel
+from sitl.battery import SimulatedBattery
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import SensorProfile, SensorSuite
 from sitl.world import Footprint, World
@@ -61,6 +68,8 @@ class SimulatedBoard:
         #: zero or negative when that step made contact and was undone).
         self.last_clearance_m = math.inf
         self._clearance_here_m = self.clearance()
+        self.battery = SimulatedBattery()
+        self._effort = 0.0
 
     @property
     def time_s(self) -> float:
@@ -71,6 +80,7 @@ class SimulatedBoard:
 
     def apply(self, setpoint: ActuatorSetpoint) -> None:
         self.kinematics.apply(setpoint)
+        self._effort = _effort(setpoint)
         self._last_command_s = self.kinematics.time_s
         self._watchdog_tripped = False
 
@@ -83,6 +93,8 @@ class SimulatedBoard:
             if last is not None:
                 self.watchdog_trips += 1
             k.apply(None)
+            self._effort = 0.0
+        self.battery.drain(self._effort, dt_s)
         before = (k.n_m, k.e_m, k.yaw_rad)
         k.step(dt_s)
         if self.world.empty:
@@ -109,3 +121,15 @@ class SimulatedBoard:
     def samples(self) -> list[SensorSample]:
         """The samples due now."""
         return self.sensors.samples(self.kinematics)
+
+    def battery_sample(self) -> BatterySample | None:
+        """The battery measurement, when one is due."""
+        return self.battery.sample(self.kinematics.time_s)
+
+
+def _effort(setpoint: ActuatorSetpoint) -> float:
+    if isinstance(setpoint, WheelCommand):
+        return max(abs(setpoint.left_norm), abs(setpoint.right_norm))
+    if isinstance(setpoint, ThrottleSteeringCommand):
+        return abs(setpoint.throttle_norm)
+    return 0.0

@@ -16,7 +16,7 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.mission import Mission, MissionItem, home_item
+from autopilot.mission import Mission, MissionError, MissionItem, home_item
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
     Heartbeat,
@@ -419,6 +419,24 @@ def test_fence_and_rally_are_stored_apart_with_their_types_echoed() -> None:
     assert service.current(1) == Mission()
     assert len(service.current(2)) == 1
     assert service.current(0) == OLD
+
+
+def test_a_validator_refuses_a_plan_with_its_ack_code_and_keeps_the_old_one() -> None:
+    def no_small_fences(plan: Mission) -> None:
+        if len(plan) < 4:
+            raise MissionError("polygon needs 4 vertices here", 0, "param1")
+
+    service = MissionService(validators={1: no_small_fences})
+    assert send(service, QGC, count(3, 1)) == [request(QGC, 0, 1)]
+    send(service, QGC, FENCE[0])
+    send(service, QGC, FENCE[1])
+    out = send(service, QGC, FENCE[2])
+    assert out[0] == ack(QGC, 6, 1)  # INVALID_PARAM1
+    assert isinstance(out[1].message, Statustext) and "4 vertices" in out[1].message.text
+    assert service.current(1) == Mission()
+    assert service.take_committed() == []
+    upload(service, QGC, RALLY, mission_type=2)  # other plan types are not checked
+    assert service.take_committed() == [2]
 
 
 def test_an_unknown_plan_type_is_unsupported() -> None:
