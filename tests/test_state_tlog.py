@@ -1,0 +1,123 @@
+"""The state directory and the telemetry log: what survives a restart, what tools read."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
+from autopilot.parameters import default_store
+from mavlink_bridge.codec import Codec
+from mavlink_bridge.messages import Heartbeat, Statustext
+from mavlink_bridge.state_dir import StateDir, StateError
+from mavlink_bridge.tlog import TlogWriter, read_tlog
+from sitl.battery import BatteryConfig, SimulatedBattery
+
+MISSION = Mission.from_items(
+    [
+        home_item(40.0, -76.0, 100.0),
+        MissionItem(
+            command=MavCmd.NAV_WAYPOINT, frame=MavFrame.GLOBAL_RELATIVE_ALT, x=40.0001, y=-76.0
+        ),
+    ]
+)
+FENCE = Mission.from_items(
+    [
+        MissionItem(command=5003, frame=MavFrame.GLOBAL, param1=50.0, x=40.0, y=-76.0),
+    ]
+)
+
+
+def test_plans_and_params_round_trip_through_the_state_directory(tmp_path: Path) -> None:
+    state = StateDir(tmp_path / "state")
+    assert state.load_plans() == {0: Mission(), 1: Mission(), 2: Mission()}
+    state.save_plan(0, MISSION)
+    state.save_plan(1, FENCE)
+    store = default_store()
+    store.set("WP_RADIUS", 3.5)
+    state.save_params(store)
+
+    again = StateDir(tmp_path / "state")
+    assert again.load_plans() == {0: MISSION, 1: FENCE, 2: Mission()}
+    fresh = default_store()
+    assert again.load_params(fresh) == []
+    assert fresh["WP_RADIUS"] == 3.5
+
+
+def test_an_unreadable_stored_plan_is_an_error_naming_it_not_an_empty_mission(
+    tmp_path: Path,
+) -> None:
+    state = StateDir(tmp_path)
+    state.plan_file(0).write_text("QGC WPL 110\n0\t1\t0\t16\tbroken\n")
+    with pytest.raises(StateError, match="stored mission unreadable"):
+        state.load_plans()
+
+
+def test_a_state_directory_that_cannot_be_made_is_a_clear_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    with pytest.raises(StateError, match="cannot use state directory"):
+        StateDir(blocker / "state")
+
+
+def test_tlog_records_read_back_exactly(tmp_path: Path) -> None:
+    codec = Codec(1, 1)
+    frames = [
+        codec.encode(
+            Heartbeat(
+                type=10, autopilot=3, base_mode=1, custom_mode=4, system_status=3, mavlink_version=3
+            )
+        ),
+        codec.encode(Statustext(severity=6, text="hello")),
+    ]
+    writer = TlogWriter(tmp_path / "logs" / "a.tlog")
+    writer.write(1_700_000_000_000_000, frames[0])
+    writer.write(1_700_000_000_500_000, frames[1])
+    writer.close()
+    assert read_tlog(tmp_path / "logs" / "a.tlog") == [
+        (1_700_000_000_000_000, frames[0]),
+        (1_700_000_000_500_000, frames[1]),
+    ]
+
+
+@pytest.mark.skipif(shutil.which("mavlogdump.py") is None, reason="pymavlink tools not on PATH")
+def test_mavlogdump_reads_the_tlog(tmp_path: Path) -> None:
+    codec = Codec(1, 1)
+    path = tmp_path / "run.tlog"
+    writer = TlogWriter(path)
+    for i in range(3):
+        writer.write(
+            1_700_000_000_000_000 + i * 1_000_000,
+            codec.encode(Statustext(severity=6, text=f"t{i}")),
+        )
+    writer.close()
+    env = {**os.environ, "MAVLINK20": "1"}
+    result = subprocess.run(
+        [sys.executable, shutil.which("mavlogdump.py") or "", "--types", "STATUSTEXT", str(path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=True,
+    )
+    lines = [line for line in result.stdout.splitlines() if "STATUSTEXT" in line]
+    assert len(lines) == 3 and "t2" in lines[2]
+
+
+def test_the_battery_drains_with_effort_and_reports_at_its_period() -> None:
+    battery = SimulatedBattery(BatteryConfig(capacity_mah=1000.0, period_s=0.5))
+    first = battery.sample(0.0)
+    assert first is not None and first.remaining_pct == 100.0
+    assert battery.sample(0.2) is None
+    for _ in range(360):
+        battery.drain(1.0, 1.0)  # 6 minutes at full effort, 12.4 A
+    later = battery.sample(0.5)
+    assert later is not None
+    assert later.consumed_mah == pytest.approx(12.4 * 360 / 3.6)
+    assert later.remaining_pct == 0.0
+    assert later.voltage_v < first.voltage_v
