@@ -1,0 +1,960 @@
+"""MAVLink links: UDP, TCP and serial ports turned into named channels of bytes.
+
+Theory of operation
+-------------------
+This module and the asyncio runner are the only code of the vehicle that touches
+sockets and serial ports. It knows nothing of MAVLink: it moves bytes. A *link* is one
+opened URL (:func:`parse_url` reads pymavlink's syntax and MAVSDK's); a *channel* is
+one peer on a link, the unit the runner parses, routes and answers on:
+
+- ``udpout:H:P``: one channel named like the link, present from the start. ``send``
+  goes to H:P; datagrams arriving on the socket from anywhere are delivered on it
+  (QGroundControl replies to the source port). The socket is not connected, so an ICMP
+  port-unreachable (nobody listening yet) neither closes it nor stops the sending.
+- ``udpin:H:P`` (``udp:``): binds; one channel per remote address, named
+  ``udpin:0.0.0.0:14550<127.0.0.1:53211``, made when the peer's first datagram
+  arrives; replies go to that address. At most ``max_udp_peers`` (16): the least
+  recently heard is dropped when a new one arrives.
+- ``tcpin:H:P``: a server; one channel per connection (``tcpin:0.0.0.0:5760<...``),
+  removed on disconnect.
+- ``tcp:H:P``: a client; one channel, named like the link, while connected. A failed
+  or dropped connection is retried every ``retry_period_s`` until :meth:`close` (a
+  ground station may start later).
+- ``serial:DEV:BAUD``: pyserial, non-blocking, read through ``loop.add_reader`` (POSIX);
+  one channel named like the link. A read or write error or an end of file (the device
+  unplugged) removes the channel, and the device is reopened every ``retry_period_s``.
+
+``on_data(channel, data)`` is called from the event loop for every datagram or chunk,
+``on_channel(channel, up)`` when a channel appears (True, always before its first
+data) or disappears (False). An exception raised by either is logged and counted,
+never allowed to close a link.
+
+``send`` never blocks and never raises: each channel has a send buffer (the
+transport's, or our own for serial), and a send that would take it past
+``max_buffer_bytes`` is dropped and counted; so is a send on a channel that is gone or
+closing. A peer that stops reading therefore costs dropped frames, never a stalled
+vehicle. UDP sockets are non-blocking datagram endpoints; TCP servers set SO_REUSEADDR
+(a restart must not wait for TIME_WAIT). UDP servers do not: on Linux SO_REUSEADDR
+lets two processes bind the same UDP port and share its datagrams at random, and
+"port in use" is the error a user needs to see.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import errno
+import logging
+import os
+import re
+import socket
+from collections import OrderedDict
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any, Literal, cast
+
+import serial
+
+__all__ = [
+    "DEFAULT_BAUD",
+    "ChannelStats",
+    "LinkHub",
+    "LinkKind",
+    "LinkUrl",
+    "parse_url",
+]
+
+_log = logging.getLogger(__name__)
+
+LinkKind = Literal["udpout", "udpin", "tcpin", "tcp", "serial"]
+
+DEFAULT_BAUD = 115200
+"""The baud rate of a serial URL that names none."""
+
+MAX_UDP_PEERS = 16
+CONNECT_TIMEOUT_S = 5.0
+"""How long a TCP client waits for one connection attempt before retrying."""
+_READ_SIZE = 4096
+
+_SCHEMES: dict[str, LinkKind] = {
+    "udpout": "udpout",
+    "udpin": "udpin",
+    "udp": "udpin",  # pymavlink: udp: listens
+    "tcpin": "tcpin",
+    "tcp": "tcp",
+    "tcpout": "tcp",  # MAVSDK 2
+    "serial": "serial",
+}
+_LISTENING: frozenset[LinkKind] = frozenset({"udpin", "tcpin"})
+_HOST = re.compile(r"[A-Za-z0-9._%:\-]*")
+_ACCEPTED = (
+    "accepted forms: udpout:HOST:PORT, udpin:HOST:PORT (or udp:), tcpin:HOST:PORT, "
+    "tcp:HOST:PORT, serial:DEVICE:BAUD, a device path /dev/X, /dev/X:BAUD or /dev/X,BAUD, "
+    "and MAVSDK's udpin://HOST:PORT, udpout://, tcpin://, tcp://, serial:///dev/X:BAUD "
+    f"(a serial port without a baud runs at {DEFAULT_BAUD}; IPv6 hosts go in brackets)"
+)
+
+
+# ---------------------------------------------------------------------------------------
+# URLs
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkUrl:
+    """Where a link goes: host and port for UDP and TCP, device and baud for serial.
+
+    ``str()`` gives the canonical pymavlink form, which :func:`parse_url` reads back to
+    an equal record: ``udpout:127.0.0.1:14550``, ``serial:/dev/ttyACM0:115200`` (a
+    device whose name contains ``:`` is written ``serial:DEVICE,BAUD``). Port 0, "any
+    free port", is allowed only for the listening kinds, udpin and tcpin.
+    """
+
+    kind: LinkKind
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 0
+
+    def __post_init__(self) -> None:
+        problem = _problem(self)
+        if problem is not None:
+            raise ValueError(f"bad LinkUrl {self!r}: {problem}")
+
+    def __str__(self) -> str:
+        if self.kind == "serial":
+            separator = "," if ":" in self.device else ":"
+            return f"serial:{self.device}{separator}{self.baud}"
+        return f"{self.kind}:{_format_host(self.host)}:{self.port}"
+
+
+def _format_host(host: str) -> str:
+    return f"[{host}]" if ":" in host else host
+
+
+def _problem(url: LinkUrl) -> str | None:
+    """What is wrong with a LinkUrl built by hand, or None."""
+    if url.kind not in _SCHEMES.values():
+        return f"unknown kind {url.kind!r}"
+    if url.kind == "serial":
+        if not url.device:
+            return "a serial link needs a device"
+        if url.baud <= 0:
+            return f"the baud rate must be positive, not {url.baud}"
+        return None
+    if not url.host:
+        return f"a {url.kind} link needs a host"
+    if not _HOST.fullmatch(url.host):
+        return f"{url.host!r} is not a host name or address"
+    low = 0 if url.kind in _LISTENING else 1
+    if not low <= url.port <= 65535:
+        return f"port {url.port} is outside {low}..65535"
+    return None
+
+
+def parse_url(text: str) -> LinkUrl:
+    """Read a link URL in pymavlink's syntax (and MAVSDK's); ValueError says what is wrong.
+
+    ``udpout:H:P``, ``udpin:H:P``, ``udp:H:P`` (= udpin), ``tcpin:H:P`` (server),
+    ``tcp:H:P`` (client), ``serial:DEV:BAUD``, a bare device path ``/dev/ttyACM0``,
+    ``/dev/ttyACM0:57600`` or ``/dev/ttyACM0,57600``, and the same with ``://`` after the
+    scheme. An empty host means every interface for udpin and tcpin (``udpin::14550``,
+    ``udpin://:14540``); port 0 there means any free port.
+    """
+
+    def bad(problem: str) -> ValueError:
+        return ValueError(f"bad link URL {text!r}: {problem}; {_ACCEPTED}")
+
+    if not isinstance(text, str):
+        raise TypeError(f"a link URL is a str, not {text!r}")
+    stripped = text.strip()
+    if not stripped:
+        raise bad("it is empty")
+    kind: LinkKind
+    if stripped.startswith("/"):
+        kind, rest = "serial", stripped
+    else:
+        match = re.fullmatch(r"([A-Za-z][A-Za-z0-9]*):(?://)?(.*)", stripped, re.DOTALL)
+        if match is None:
+            raise bad("it has no scheme (such as udpout:) and is not a device path")
+        scheme = match[1].lower()
+        found = _SCHEMES.get(scheme)
+        if found is None:
+            raise bad(f"unknown scheme {scheme!r}")
+        kind, rest = found, match[2]
+    if kind == "serial":
+        device, baud = _split_serial(rest, bad)
+        return LinkUrl(kind=kind, device=device, baud=baud)
+    host, port = _split_host_port(rest, kind, bad)
+    return LinkUrl(kind=kind, host=host, port=port)
+
+
+def _split_serial(rest: str, bad: Callable[[str], ValueError]) -> tuple[str, int]:
+    # A comma wins over a colon, so that a udev by-path name (which contains colons)
+    # can be given a baud: /dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0,57600.
+    if "," in rest:
+        device, baud_text = rest.rsplit(",", 1)
+    elif ":" in rest:
+        device, baud_text = rest.rsplit(":", 1)
+    else:
+        device, baud_text = rest, str(DEFAULT_BAUD)
+    if not device:
+        raise bad("the serial device is missing")
+    if not baud_text:
+        raise bad("the baud rate after the device is missing")
+    if not baud_text.isascii() or not baud_text.isdigit():
+        raise bad(
+            f"the baud rate {baud_text!r} is not a whole number "
+            "(write DEVICE,BAUD for a device whose name contains ':')"
+        )
+    baud = int(baud_text)
+    if baud == 0:
+        raise bad("the baud rate must be positive")
+    return device, baud
+
+
+def _split_host_port(
+    rest: str, kind: LinkKind, bad: Callable[[str], ValueError]
+) -> tuple[str, int]:
+    bracketed = re.fullmatch(r"\[([^\]]*)\](?::(.*))?", rest, re.DOTALL)
+    if bracketed is not None:
+        host, port_text = bracketed[1], bracketed[2]
+        if port_text is None:
+            raise bad("the port is missing (HOST:PORT)")
+    elif ":" not in rest:
+        raise bad("the port is missing (HOST:PORT)")
+    else:
+        host, port_text = rest.rsplit(":", 1)
+        if ":" in host:
+            raise bad(f"{host!r} has a colon: write an IPv6 address in brackets, [::1]:PORT")
+    if not host:
+        if kind not in _LISTENING:
+            raise bad(f"a {kind} link needs a host to send to")
+        host = "0.0.0.0"
+    if not _HOST.fullmatch(host):
+        raise bad(f"{host!r} is not a host name or address")
+    if not port_text:
+        raise bad("the port is missing (HOST:PORT)")
+    if not port_text.isascii() or not port_text.isdigit():
+        raise bad(f"the port {port_text!r} is not a number")
+    port = int(port_text)
+    if kind in _LISTENING:
+        if port > 65535:
+            raise bad(f"port {port} is outside 0..65535 (0 means any free port)")
+    elif not 1 <= port <= 65535:
+        raise bad(f"port {port} is outside 1..65535")
+    return host, port
+
+
+# ---------------------------------------------------------------------------------------
+# Channels
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ChannelStats:
+    """Counters of one current channel since it appeared (a snapshot).
+
+    ``bytes_out``/``sends`` count what was accepted into the send buffer;
+    ``sends_dropped``/``bytes_dropped`` what was refused (buffer full, channel closing,
+    or a write error); ``buffered_bytes`` what is waiting in the buffer now.
+    """
+
+    link: str
+    bytes_in: int
+    chunks_in: int
+    bytes_out: int
+    sends: int
+    sends_dropped: int
+    bytes_dropped: int
+    buffered_bytes: int
+
+
+class _Channel:
+    """One peer: where ``send`` writes, with its counters."""
+
+    def __init__(self, name: str, link: str) -> None:
+        self.name = name
+        self.link = link
+        self.bytes_in = 0
+        self.chunks_in = 0
+        self.bytes_out = 0
+        self.sends = 0
+        self.sends_dropped = 0
+        self.bytes_dropped = 0
+
+    def buffered_bytes(self) -> int:
+        raise NotImplementedError
+
+    def closing(self) -> bool:
+        raise NotImplementedError
+
+    def write(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def send(self, data: bytes, limit_bytes: int) -> bool:
+        if self.closing() or self.buffered_bytes() + len(data) > limit_bytes:
+            return self._drop(data)
+        try:
+            self.write(data)
+        except Exception:  # send() must never raise; the link reports its own failure
+            _log.debug("send on %s failed", self.name, exc_info=True)
+            return self._drop(data)
+        self.sends += 1
+        self.bytes_out += len(data)
+        return True
+
+    def _drop(self, data: bytes) -> bool:
+        self.sends_dropped += 1
+        self.bytes_dropped += len(data)
+        return False
+
+    def snapshot(self) -> ChannelStats:
+        return ChannelStats(
+            link=self.link,
+            bytes_in=self.bytes_in,
+            chunks_in=self.chunks_in,
+            bytes_out=self.bytes_out,
+            sends=self.sends,
+            sends_dropped=self.sends_dropped,
+            bytes_dropped=self.bytes_dropped,
+            buffered_bytes=self.buffered_bytes(),
+        )
+
+
+class _DatagramChannel(_Channel):
+    def __init__(
+        self, name: str, link: str, transport: asyncio.DatagramTransport, address: Any
+    ) -> None:
+        super().__init__(name, link)
+        self._transport = transport
+        self._address = address
+
+    def buffered_bytes(self) -> int:
+        # asyncio's datagram transports have it, though DatagramTransport does not declare it.
+        buffered: object = cast(Any, self._transport).get_write_buffer_size()
+        return buffered if isinstance(buffered, int) else 0
+
+    def closing(self) -> bool:
+        return self._transport.is_closing()
+
+    def write(self, data: bytes) -> None:
+        self._transport.sendto(data, self._address)
+
+    def close(self) -> None:
+        # The socket is the link's, shared by every peer.
+        return None
+
+
+class _StreamChannel(_Channel):
+    def __init__(self, name: str, link: str, transport: asyncio.Transport) -> None:
+        super().__init__(name, link)
+        self.transport = transport
+
+    def buffered_bytes(self) -> int:
+        return self.transport.get_write_buffer_size()
+
+    def closing(self) -> bool:
+        return self.transport.is_closing()
+
+    def write(self, data: bytes) -> None:
+        self.transport.write(data)
+
+    def close(self) -> None:
+        # Flush what is queued, unless the peer is not reading: then drop it now.
+        if self.transport.get_write_buffer_size():
+            self.transport.abort()
+        else:
+            self.transport.close()
+
+
+class _SerialChannel(_Channel):
+    """A serial port's fd written without blocking; what the driver refuses waits here."""
+
+    def __init__(self, name: str, port: Any, on_error: Callable[[], None]) -> None:
+        super().__init__(name, name)
+        self.port = port
+        self.fd: int = port.fileno()
+        self._on_error = on_error
+        self._buffer = bytearray()
+        self._closed = False
+        self._loop = asyncio.get_running_loop()
+
+    def buffered_bytes(self) -> int:
+        return len(self._buffer)
+
+    def closing(self) -> bool:
+        return self._closed
+
+    def write(self, data: bytes) -> None:
+        if self._buffer:
+            self._buffer += data
+            return
+        try:
+            written = os.write(self.fd, data)
+        except (BlockingIOError, InterruptedError):
+            written = 0
+        except OSError:
+            # Not from inside send(): the runner would see on_channel re-entrantly.
+            self._loop.call_soon(self._on_error)
+            raise
+        if written < len(data):
+            self._buffer += data[written:]
+            self._loop.add_writer(self.fd, self._writable)
+
+    def _writable(self) -> None:
+        try:
+            written = os.write(self.fd, self._buffer)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._on_error()
+            return
+        del self._buffer[:written]
+        if not self._buffer:
+            self._loop.remove_writer(self.fd)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._loop.remove_reader(self.fd)
+        self._loop.remove_writer(self.fd)
+        self._buffer.clear()
+        with contextlib.suppress(Exception):
+            self.port.close()
+
+
+# ---------------------------------------------------------------------------------------
+# Links
+
+
+def _address(sockname: Any) -> tuple[str, int]:
+    return str(sockname[0]), int(sockname[1])
+
+
+def _peer_name(link: str, peer: Any) -> str:
+    host, port = _address(peer)
+    return f"{link}<{_format_host(host)}:{port}"
+
+
+class _Link:
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        self.hub = hub
+        self.url = url
+        self.name = str(url)
+        self.failed_attempts = 0
+
+    async def start(self) -> None:
+        raise NotImplementedError
+
+    def local_address(self) -> tuple[str, int]:
+        raise ValueError(f"{self.name} has no socket address")
+
+    async def close(self) -> None:
+        raise NotImplementedError
+
+
+class _DatagramProtocol(asyncio.DatagramProtocol):
+    def __init__(self, on_datagram: Callable[[bytes, Any], None]) -> None:
+        self._on_datagram = on_datagram
+        self.errors = 0
+        self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self._on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable and the like: the peer may come up later; keep going.
+        self.errors += 1
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.closed.done():
+            self.closed.set_result(None)
+
+
+async def _wait_closed(futures: Iterable[asyncio.Future[None]]) -> None:
+    pending = [f for f in futures if not f.done()]
+    if pending:
+        await asyncio.wait(pending, timeout=1.0)
+
+
+class _UdpLink(_Link):
+    """udpout and udpin share a socket per link; they differ in who the peers are."""
+
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._transport: asyncio.DatagramTransport | None = None
+        self._protocol: _DatagramProtocol | None = None
+
+    def local_address(self) -> tuple[str, int]:
+        assert self._transport is not None
+        return _address(self._transport.get_extra_info("sockname"))
+
+    async def _bind(self, local: tuple[str, int], family: int, broadcast: bool) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            transport, protocol = await loop.create_datagram_endpoint(
+                lambda: _DatagramProtocol(self.on_datagram),
+                local_addr=local,
+                family=family,
+                allow_broadcast=broadcast or None,
+            )
+        except OSError as error:
+            raise _open_error(self.url, error) from error
+        self._transport = transport
+        self._protocol = protocol
+
+    def on_datagram(self, data: bytes, addr: Any) -> None:
+        raise NotImplementedError
+
+    async def close(self) -> None:
+        if self._transport is not None and self._protocol is not None:
+            self._transport.close()
+            await _wait_closed([self._protocol.closed])
+
+
+class _UdpOutLink(_UdpLink):
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._channel: _DatagramChannel | None = None
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            infos = await loop.getaddrinfo(self.url.host, self.url.port, type=socket.SOCK_DGRAM)
+        except OSError as error:
+            raise _open_error(self.url, error) from error
+        family, _, _, _, destination = infos[0]
+        local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
+        # Broadcast allowed: users send udpout to a subnet's broadcast address on Wi-Fi.
+        await self._bind(local, family, broadcast=True)
+        assert self._transport is not None
+        self._channel = _DatagramChannel(self.name, self.name, self._transport, destination)
+        self.hub._add_channel(self._channel)
+
+    def on_datagram(self, data: bytes, addr: Any) -> None:
+        if self._channel is not None:
+            self.hub._deliver(self._channel, data)
+
+    async def close(self) -> None:
+        if self._channel is not None:
+            self.hub._remove_channel(self._channel)
+        await super().close()
+
+
+class _UdpInLink(_UdpLink):
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._peers: OrderedDict[Any, _DatagramChannel] = OrderedDict()
+
+    async def start(self) -> None:
+        family = socket.AF_INET6 if ":" in self.url.host else socket.AF_INET
+        await self._bind((self.url.host, self.url.port), family, broadcast=False)
+        _, port = self.local_address()
+        self.name = f"udpin:{_format_host(self.url.host)}:{port}"
+
+    def on_datagram(self, data: bytes, addr: Any) -> None:
+        channel = self._peers.get(addr)
+        if channel is None:
+            assert self._transport is not None
+            if len(self._peers) >= self.hub._max_udp_peers:
+                _, oldest = self._peers.popitem(last=False)
+                self.hub._remove_channel(oldest)
+            channel = _DatagramChannel(
+                _peer_name(self.name, addr), self.name, self._transport, addr
+            )
+            self._peers[addr] = channel
+            self.hub._add_channel(channel)
+        else:
+            self._peers.move_to_end(addr)
+        self.hub._deliver(channel, data)
+
+    async def close(self) -> None:
+        while self._peers:
+            _, channel = self._peers.popitem(last=False)
+            self.hub._remove_channel(channel)
+        await super().close()
+
+
+class _StreamProtocol(asyncio.Protocol):
+    """One TCP connection as one channel."""
+
+    def __init__(
+        self,
+        hub: LinkHub,
+        link: str,
+        channel_name: Callable[[Any], str],
+        on_lost: Callable[[_StreamProtocol], None],
+    ) -> None:
+        self._hub = hub
+        self._link = link
+        self._channel_name = channel_name
+        self._on_lost = on_lost
+        self.channel: _StreamChannel | None = None
+        self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        stream = cast(asyncio.Transport, transport)
+        name = self._channel_name(stream.get_extra_info("peername"))
+        self.channel = _StreamChannel(name, self._link, stream)
+        self._hub._add_channel(self.channel)
+
+    def data_received(self, data: bytes) -> None:
+        if self.channel is not None:
+            self._hub._deliver(self.channel, data)
+
+    def eof_received(self) -> bool | None:
+        return None  # the peer closed: close our side too
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self.channel is not None:
+            self._hub._remove_channel(self.channel)
+        if not self.closed.done():
+            self.closed.set_result(None)
+        self._on_lost(self)
+
+
+class _TcpServerLink(_Link):
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._server: asyncio.Server | None = None
+        self._connections: set[_StreamProtocol] = set()
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            self._server = await loop.create_server(
+                self._protocol, self.url.host, self.url.port, reuse_address=True
+            )
+        except OSError as error:
+            raise _open_error(self.url, error) from error
+        _, port = self.local_address()
+        self.name = f"tcpin:{_format_host(self.url.host)}:{port}"
+
+    def _protocol(self) -> _StreamProtocol:
+        protocol = _StreamProtocol(
+            self.hub, self.name, lambda peer: _peer_name(self.name, peer), self._lost
+        )
+        self._connections.add(protocol)
+        return protocol
+
+    def _lost(self, protocol: _StreamProtocol) -> None:
+        self._connections.discard(protocol)
+
+    def local_address(self) -> tuple[str, int]:
+        assert self._server is not None
+        return _address(self._server.sockets[0].getsockname())
+
+    async def close(self) -> None:
+        if self._server is not None:
+            self._server.close()
+        connections = list(self._connections)
+        for protocol in connections:
+            if protocol.channel is not None:
+                self.hub._remove_channel(protocol.channel)
+                protocol.channel.close()
+        await _wait_closed(p.closed for p in connections)
+        if self._server is not None:
+            await self._server.wait_closed()
+
+
+class _TcpClientLink(_Link):
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._task: asyncio.Task[None] | None = None
+        self._protocol: _StreamProtocol | None = None
+
+    async def start(self) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._run(), name=self.name)
+
+    async def _run(self) -> None:
+        while True:
+            try:
+                await self._connect_once()
+            except (OSError, TimeoutError):
+                self.failed_attempts += 1
+            await asyncio.sleep(self.hub._retry_period_s)
+
+    async def _connect_once(self) -> None:
+        """Connect, and return when the connection is lost (OSError if it fails)."""
+        loop = asyncio.get_running_loop()
+        lost: asyncio.Future[None] = loop.create_future()
+
+        def on_lost(_: _StreamProtocol) -> None:
+            if not lost.done():
+                lost.set_result(None)
+
+        _, protocol = await asyncio.wait_for(
+            loop.create_connection(
+                lambda: _StreamProtocol(self.hub, self.name, lambda _: self.name, on_lost),
+                self.url.host,
+                self.url.port,
+            ),
+            CONNECT_TIMEOUT_S,
+        )
+        self._protocol = protocol
+        try:
+            await lost
+        finally:
+            self._protocol = None
+
+    def local_address(self) -> tuple[str, int]:
+        if self._protocol is None or self._protocol.channel is None:
+            raise ValueError(f"{self.name} is not connected")
+        return _address(self._protocol.channel.transport.get_extra_info("sockname"))
+
+    async def close(self) -> None:
+        protocol = self._protocol  # taken first: the task forgets it when cancelled
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._task
+        if protocol is not None and protocol.channel is not None:
+            self.hub._remove_channel(protocol.channel)
+            protocol.channel.close()
+            await _wait_closed([protocol.closed])
+
+
+class _SerialLink(_Link):
+    def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
+        super().__init__(hub, url)
+        self._channel: _SerialChannel | None = None
+        self._reopen: asyncio.Task[None] | None = None
+        self._closed = False
+
+    async def start(self) -> None:
+        try:
+            self._open()
+        except (OSError, ValueError) as error:
+            raise _open_error(self.url, error) from error
+
+    def _open(self) -> None:
+        # timeout=0: pyserial never blocks; we read and write the fd ourselves.
+        port = serial.Serial(
+            port=self.url.device, baudrate=self.url.baud, timeout=0, write_timeout=0
+        )
+        try:
+            channel = _SerialChannel(self.name, port, self._lost)
+            os.set_blocking(channel.fd, False)
+            asyncio.get_running_loop().add_reader(channel.fd, self._readable)
+        except BaseException:
+            port.close()
+            raise
+        self._channel = channel
+        self.hub._add_channel(channel)
+
+    def _readable(self) -> None:
+        channel = self._channel
+        if channel is None:
+            return
+        try:
+            data = os.read(channel.fd, _READ_SIZE)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._lost()
+            return
+        if not data:
+            self._lost()
+            return
+        self.hub._deliver(channel, data)
+
+    def _lost(self) -> None:
+        """The device failed or went away: report it and reopen it until close()."""
+        channel, self._channel = self._channel, None
+        if channel is None:
+            return
+        self.hub._remove_channel(channel)
+        channel.close()
+        if not self._closed:
+            self._reopen = asyncio.get_running_loop().create_task(self._reopen_loop())
+
+    async def _reopen_loop(self) -> None:
+        while not self._closed:
+            await asyncio.sleep(self.hub._retry_period_s)
+            try:
+                self._open()
+            except (OSError, ValueError):
+                self.failed_attempts += 1
+            else:
+                return
+
+    async def close(self) -> None:
+        self._closed = True
+        if self._reopen is not None:
+            self._reopen.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._reopen
+        channel, self._channel = self._channel, None
+        if channel is not None:
+            self.hub._remove_channel(channel)
+            channel.close()
+
+
+def _open_error(url: LinkUrl, error: BaseException) -> OSError:
+    number = error.errno if isinstance(error, OSError) else None
+    reason = error.strerror if isinstance(error, OSError) and error.strerror else str(error)
+    if isinstance(error, OSError) and error.errno == errno.EADDRINUSE:
+        reason = f"{reason} (is another program, or another vehicle, using this port?)"
+    result = OSError(f"cannot open {url}: {reason}")
+    result.errno = number
+    return result
+
+
+_LINKS: dict[LinkKind, type[_Link]] = {
+    "udpout": _UdpOutLink,
+    "udpin": _UdpInLink,
+    "tcpin": _TcpServerLink,
+    "tcp": _TcpClientLink,
+    "serial": _SerialLink,
+}
+
+
+# ---------------------------------------------------------------------------------------
+# The hub
+
+
+class LinkHub:
+    """Opens links and turns them into named channels of bytes (see the module doc).
+
+    Make it and call every method from inside the running event loop. ``retry_period_s``
+    paces the reconnection of TCP clients and serial ports; ``max_udp_peers`` caps the
+    channels of each udpin link.
+    """
+
+    def __init__(
+        self,
+        on_data: Callable[[str, bytes], None],
+        on_channel: Callable[[str, bool], None] | None = None,
+        *,
+        max_buffer_bytes: int = 256 * 1024,
+        retry_period_s: float = 1.0,
+        max_udp_peers: int = MAX_UDP_PEERS,
+    ) -> None:
+        if not max_buffer_bytes > 0:
+            raise ValueError(f"max_buffer_bytes must be positive, not {max_buffer_bytes!r}")
+        if not retry_period_s > 0:
+            raise ValueError(f"retry_period_s must be positive, not {retry_period_s!r}")
+        if not max_udp_peers > 0:
+            raise ValueError(f"max_udp_peers must be positive, not {max_udp_peers!r}")
+        self._on_data = on_data
+        self._on_channel = on_channel
+        self._max_buffer_bytes = max_buffer_bytes
+        self._retry_period_s = retry_period_s
+        self._max_udp_peers = max_udp_peers
+        self._links: dict[str, _Link] = {}
+        self._channels: dict[str, _Channel] = {}
+        self._closed = False
+        self._unknown_channel_sends = 0
+        self._callback_errors = 0
+
+    async def open(self, url: LinkUrl) -> str:
+        """Open a link; return its name (with the bound port if ``url`` asked for port 0).
+
+        Raises OSError naming the URL and the reason (port in use, no such device, host
+        not found) and ValueError if the same link is already open. A TCP client returns
+        at once and connects in the background.
+        """
+        if self._closed:
+            raise RuntimeError("the link hub is closed")
+        if not isinstance(url, LinkUrl):
+            raise TypeError(f"open takes a LinkUrl (see parse_url), not {url!r}")
+        if str(url) in self._links:
+            raise ValueError(f"{url} is already open")
+        link = _LINKS[url.kind](self, url)
+        await link.start()
+        self._links[link.name] = link
+        return link.name
+
+    def send(self, channel: str, data: bytes) -> bool:
+        """Queue ``data`` on ``channel``; never blocks or raises.
+
+        False, and counted, if the channel is gone, closing, or its send buffer would go
+        past ``max_buffer_bytes``.
+        """
+        found = self._channels.get(channel)
+        if found is None:
+            self._unknown_channel_sends += 1
+            return False
+        return found.send(data, self._max_buffer_bytes)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        """The channels that can send now, oldest first."""
+        return tuple(name for name, channel in self._channels.items() if not channel.closing())
+
+    @property
+    def links(self) -> tuple[str, ...]:
+        return tuple(self._links)
+
+    def local_address(self, link_name: str) -> tuple[str, int]:
+        """The bound (host, port) of a UDP or TCP link; KeyError for an unknown link."""
+        return self._links[link_name].local_address()
+
+    def failed_attempts(self, link_name: str) -> int:
+        """Failed (re)connection attempts of a TCP client or serial link; 0 for others."""
+        return self._links[link_name].failed_attempts
+
+    def stats(self) -> dict[str, ChannelStats]:
+        """Counters of the current channels."""
+        return {name: channel.snapshot() for name, channel in self._channels.items()}
+
+    @property
+    def unknown_channel_sends(self) -> int:
+        """Sends refused because their channel was gone (or never existed)."""
+        return self._unknown_channel_sends
+
+    @property
+    def callback_errors(self) -> int:
+        """Exceptions raised by on_data or on_channel (logged, then ignored)."""
+        return self._callback_errors
+
+    async def close(self) -> None:
+        """Close every link; each channel is reported gone. The hub cannot be reopened."""
+        if self._closed:
+            return
+        self._closed = True
+        links = list(self._links.values())
+        self._links.clear()
+        for link in links:
+            await link.close()
+        for channel in list(self._channels.values()):
+            self._remove_channel(channel)
+
+    # -- For the links --------------------------------------------------------------------
+
+    def _add_channel(self, channel: _Channel) -> None:
+        old = self._channels.get(channel.name)
+        if old is not None:
+            self._remove_channel(old)
+        self._channels[channel.name] = channel
+        self._notify(channel.name, True)
+
+    def _remove_channel(self, channel: _Channel) -> None:
+        # By identity: a late connection_lost of an old connection must not remove the
+        # new one that took its name (a TCP client that reconnected).
+        if self._channels.get(channel.name) is channel:
+            del self._channels[channel.name]
+            self._notify(channel.name, False)
+
+    def _deliver(self, channel: _Channel, data: bytes) -> None:
+        if self._channels.get(channel.name) is not channel:
+            return
+        channel.bytes_in += len(data)
+        channel.chunks_in += 1
+        try:
+            self._on_data(channel.name, data)
+        except Exception:
+            self._callback_errors += 1
+            _log.exception("on_data(%r) raised", channel.name)
+
+    def _notify(self, name: str, up: bool) -> None:
+        if self._on_channel is None:
+            return
+        try:
+            self._on_channel(name, up)
+        except Exception:
+            self._callback_errors += 1
+            _log.exception("on_channel(%r, %r) raised", name, up)

@@ -1,0 +1,99 @@
+"""STATUSTEXT out: a line of text for the pilot, in one message or in MAVLink 2 chunks.
+
+Theory of operation
+-------------------
+STATUSTEXT carries at most 50 characters. MAVLink 2 added ``id`` and ``chunk_seq``
+so that a longer text can travel as several messages: every chunk of one text shares
+a non-zero ``id``, ``chunk_seq`` counts 0, 1, 2, ... and a receiver (MAVProxy,
+QGroundControl) joins them, recognising the last chunk as the one shorter than 50
+characters (a NUL in the field ends it). ``id`` 0 means "the only chunk, show it
+now". So:
+
+- a text of up to 50 characters is one message with ``id`` 0, ``chunk_seq`` 0;
+- a longer one is cut into 50-character chunks that share ``chunk_id`` (1...65535,
+  which the caller increments per text: :class:`StatusTextSender` does);
+- a text whose length is an exact multiple of 50 ends with a full chunk and nothing
+  after it: no empty terminating chunk is sent. A receiver then cannot tell that
+  the last chunk was the last and shows the text when its reassembly times out
+  (MAVProxy does), which is why texts are best kept off exact multiples of 50.
+
+Text is made safe for the wire first: every character outside printable ASCII
+(space to ``~``: control characters, NUL, tab, newline, anything non-ASCII) becomes
+``?``, and the whole is cut at :data:`MAX_TEXT_CHARS` (200, four chunks: a message
+for a pilot, not a log; receivers that keep a few pending texts per sender are not
+flooded). Everything here is pure; nothing is sent.
+"""
+
+from __future__ import annotations
+
+from mavlink_bridge.messages import Statustext
+
+__all__ = [
+    "CHUNK_CHARS",
+    "MAX_TEXT_CHARS",
+    "StatusTextSender",
+    "ascii_safe",
+    "statustext_messages",
+]
+
+CHUNK_CHARS = 50
+"""Characters in one STATUSTEXT (its ``text`` field, char[50])."""
+MAX_TEXT_CHARS = 200
+"""Longest text sent; the rest is cut off. Four chunks."""
+MAX_CHUNK_ID = 0xFFFF  # id is a uint16; 0 is reserved for "not chunked"
+MAX_SEVERITY = 7  # MAV_SEVERITY: 0 EMERGENCY ... 7 DEBUG
+
+
+def ascii_safe(text: str) -> str:
+    """``text`` with every character outside printable ASCII (space to ``~``) as ``?``."""
+    return "".join(c if " " <= c <= "~" else "?" for c in text)
+
+
+def statustext_messages(severity: int, text: str, chunk_id: int) -> list[Statustext]:
+    """The STATUSTEXT messages that carry ``text`` (see the module doc).
+
+    ``severity`` is a MAV_SEVERITY (0 EMERGENCY ... 7 DEBUG); ``chunk_id`` (1...65535)
+    is used only if the text needs more than one message. Raises ``ValueError`` for a
+    severity or chunk id out of range (a programming error, not bad input from a link).
+    """
+    if not 0 <= severity <= MAX_SEVERITY:
+        raise ValueError(f"severity must be 0...{MAX_SEVERITY}, not {severity!r}")
+    if not 1 <= chunk_id <= MAX_CHUNK_ID:
+        raise ValueError(f"chunk_id must be 1...{MAX_CHUNK_ID}, not {chunk_id!r}")
+    safe = ascii_safe(text[:MAX_TEXT_CHARS])
+    if len(safe) <= CHUNK_CHARS:
+        return [Statustext(severity=severity, text=safe, id=0, chunk_seq=0)]
+    return [
+        Statustext(
+            severity=severity,
+            text=safe[start : start + CHUNK_CHARS],
+            id=chunk_id,
+            chunk_seq=seq,
+        )
+        for seq, start in enumerate(range(0, len(safe), CHUNK_CHARS))
+    ]
+
+
+class StatusTextSender:
+    """Builds STATUSTEXTs and owns the chunk id counter.
+
+    The id advances only when a text is chunked (a single message carries id 0), and
+    wraps from 65535 to 1, so consecutive chunked texts never share an id.
+    """
+
+    def __init__(self, first_chunk_id: int = 1) -> None:
+        if not 1 <= first_chunk_id <= MAX_CHUNK_ID:
+            raise ValueError(f"first_chunk_id must be 1...{MAX_CHUNK_ID}, not {first_chunk_id}")
+        self._next_id = first_chunk_id
+
+    @property
+    def next_chunk_id(self) -> int:
+        """The id the next chunked text will carry."""
+        return self._next_id
+
+    def messages(self, severity: int, text: str) -> list[Statustext]:
+        """The messages for ``text`` at ``severity`` (MAV_SEVERITY 0...7)."""
+        out = statustext_messages(severity, text, self._next_id)
+        if out[0].id != 0:
+            self._next_id = self._next_id % MAX_CHUNK_ID + 1
+        return out

@@ -1,0 +1,1105 @@
+"""Telemetry out (sans-IO): the vehicle's state streamed to every ground-station link.
+
+Theory of operation
+-------------------
+The runner hands in a :class:`TelemetrySnapshot` (SI units, the estimate, GPS, home,
+battery, sensor health, navigation, mission progress, EKF health) every control cycle
+with :meth:`TelemetryService.update`. The service owns only *when* each message goes
+to which link and *how* the snapshot is scaled into MAVLink's integers; it never
+changes vehicle state, reads no clock (time is ``now``, monotonic seconds) and does
+no I/O.
+
+Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`:
+SYS_STATUS 1 Hz, GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 10, GPS_RAW_INT 2,
+VFR_HUD 4, HOME_POSITION 1, BATTERY_STATUS 1, EXTENDED_SYS_STATE 1, NAV_CONTROLLER_OUTPUT
+4, MISSION_CURRENT 1, EKF_STATUS_REPORT 2, SYSTEM_TIME 1). A link starts at the defaults
+when it is added, or when any frame first arrives on it; only ground-station links
+should be fed in (the io-board link is not one). AUTOPILOT_VERSION is never streamed,
+only requested. Rates change per link, never for the others:
+
+- SET_MESSAGE_INTERVAL (:meth:`~TelemetryService.set_message_interval`, called by the
+  command service): -1 off, 0 back to the default, > 0 an interval in microseconds.
+- REQUEST_DATA_STREAM (handled here, no ACK, as ArduPilot): ArduPilot's SRn_ stream
+  groups (:data:`STREAM_GROUPS`): 0 ALL, 1 RAW_SENSORS, 2 EXTENDED_STATUS (SYS_STATUS,
+  MISSION_CURRENT, GPS_RAW_INT, NAV_CONTROLLER_OUTPUT), 3 RC_CHANNELS, 6 POSITION
+  (GLOBAL_POSITION_INT, LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE), 11 EXTRA2 (VFR_HUD),
+  12 EXTRA3 (SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT). RAW_SENSORS and
+  RC_CHANNELS hold nothing we stream to a ground station; HOME_POSITION and
+  EXTENDED_SYS_STATE belong to no group, as in ArduPilot Rover. start_stop 0 or a rate
+  of 0 stops the group; start_stop other than 0/1 is ignored, as ArduPilot does.
+
+Whichever came last wins. Every rate is capped at :data:`MAX_RATE_HZ` (50 Hz). A
+changed rate restarts that stream: one copy at once, then on the new grid; asking
+again for the rate already in force changes nothing (QGroundControl and MAVProxy
+repeat their stream requests).
+
+Scheduling. Each (link, message) stream has a fixed grid ``start + n * period``; a
+message is due when ``now`` reaches its grid point. ``messages_to_send(now)`` sends each
+due message once and moves the stream to the first grid point after ``now``: a late
+call gives one copy, never a burst of catch-up copies, and the rate does not drift
+with the caller's jitter. Messages are built from the snapshot at most once per
+snapshot and shared, as the same frozen record, by every link they go to. When
+nothing is due the call returns at once; it runs at 50 Hz with several links.
+
+Conditional messages are skipped (their grid moves on) while they would say nothing
+true: GLOBAL_POSITION_INT and LOCAL_POSITION_NED without a position (QGroundControl
+then places the vehicle from GPS_RAW_INT, and a 0/0 position is never sent),
+HOME_POSITION before a home exists, NAV_CONTROLLER_OUTPUT outside autonomous modes
+(``snapshot.nav`` None), BATTERY_STATUS without a battery measurement. Nothing is sent
+before the first snapshot.
+
+Requests. :meth:`~TelemetryService.request_message` (REQUEST_MESSAGE,
+GET_HOME_POSITION, REQUEST_AUTOPILOT_CAPABILITIES) builds the message at once and
+queues it for the requesting link only; the command service ACKs with the returned
+MAV_RESULT: 0, 3 for a message we do not send, 4 when it cannot be built now (no home,
+no position, no snapshot yet). :meth:`~TelemetryService.send_now` queues a broadcast
+(``Outgoing.to`` None) built from the latest snapshot at the next
+``messages_to_send``: HOME_POSITION after DO_SET_HOME, MISSION_CURRENT after a
+set-current (hand in the new snapshot first). A new or moved home is broadcast at once
+by ``update`` itself. A queued copy replaces the periodic one due in the same call.
+
+Fields (``*_for`` functions, ArduPilot Rover's conventions). Every scaled integer is
+clamped into its C type (and its documented range: headings 0...35999 cdeg, latitudes
+within +-90 deg), and NaN becomes the field's "unknown" value (UINT16_MAX for eph, vel,
+cog and hdg, -1 for current and battery_remaining, 255 satellites) or 0 where it has
+none; float fields take 0 for NaN and are clamped to float32's range. So
+``Codec.encode`` accepts whatever the service builds, whatever the snapshot holds.
+MISSION_CURRENT carries ``mission_id`` only once the installed dialect has the field
+(pymavlink 2.4.50's has not): :class:`MissionProgress` keeps it meanwhile.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from autopilot.estimator import EstimatorHealth
+from autopilot.geodesy import GeoPoint
+from autopilot.messages import BatterySample, GpsSample
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    Attitude,
+    AutopilotVersion,
+    BatteryStatus,
+    EkfStatusReport,
+    ExtendedSysState,
+    GlobalPositionInt,
+    GpsRawInt,
+    HomePosition,
+    LocalPositionNed,
+    Message,
+    MissionCurrent,
+    NavControllerOutput,
+    RequestDataStream,
+    SysStatus,
+    SystemTime,
+    VfrHud,
+)
+from mavlink_bridge.service import Outgoing, addressed_to_us
+
+__all__ = [
+    "CAPABILITIES",
+    "DEFAULT_RATES_HZ",
+    "MAX_RATE_HZ",
+    "SENSOR_ABSENT",
+    "SENSOR_OK",
+    "STREAM_GROUPS",
+    "EkfSnapshot",
+    "Identity",
+    "MissionProgress",
+    "NavSnapshot",
+    "SensorHealth",
+    "SensorState",
+    "TelemetryService",
+    "TelemetrySnapshot",
+    "TelemetryStats",
+    "custom_version",
+    "ekf_snapshot",
+    "flight_sw_version",
+    "sys_status_sensor_bits",
+]
+
+# MAV_RESULT
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+# MAV_PROTOCOL_CAPABILITY
+CAP_MISSION_INT = 4
+CAP_COMMAND_INT = 8
+CAP_SET_POSITION_TARGET_LOCAL_NED = 128
+CAP_SET_POSITION_TARGET_GLOBAL_INT = 256
+CAP_MAVLINK2 = 8192
+CAP_MISSION_FENCE = 16384
+CAP_MISSION_RALLY = 32768
+CAP_PARAM_ENCODE_C_CAST = 131072
+
+CAPABILITIES = (
+    CAP_MAVLINK2
+    | CAP_MISSION_INT
+    | CAP_COMMAND_INT
+    | CAP_PARAM_ENCODE_C_CAST
+    | CAP_MISSION_FENCE
+    | CAP_MISSION_RALLY
+    | CAP_SET_POSITION_TARGET_GLOBAL_INT
+    | CAP_SET_POSITION_TARGET_LOCAL_NED
+)
+"""What this product implements (MAVLINK_VEHICLE.md section 4); never FTP (32)."""
+
+# MAV_SYS_STATUS_SENSOR
+SENSOR_3D_GYRO = 1
+SENSOR_3D_ACCEL = 2
+SENSOR_3D_MAG = 4
+SENSOR_GPS = 32
+SENSOR_AHRS = 2097152
+SENSOR_BATTERY = 33554432
+SENSOR_PROXIMITY = 67108864
+SENSOR_PREARM_CHECK = 268435456
+
+# EKF_STATUS_FLAGS
+EKF_ATTITUDE = 1
+EKF_VELOCITY_HORIZ = 2
+EKF_VELOCITY_VERT = 4
+EKF_POS_HORIZ_REL = 8
+EKF_POS_HORIZ_ABS = 16
+EKF_POS_VERT_ABS = 32
+EKF_UNINITIALIZED = 1024
+EKF_GPS_GLITCHING = 32768
+
+MAV_BATTERY_FUNCTION_ALL = 1
+MAV_BATTERY_TYPE_LIPO = 1
+MAV_LANDED_STATE_UNDEFINED = 0
+MISSION_STATE_UNKNOWN = 0
+MISSION_STATE_COMPLETE = 5
+
+MAX_RATE_HZ = 50.0
+"""No stream goes faster, whatever a ground station asks."""
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    SysStatus.MSG_ID: 1.0,
+    GlobalPositionInt.MSG_ID: 5.0,
+    LocalPositionNed.MSG_ID: 5.0,
+    Attitude.MSG_ID: 10.0,
+    GpsRawInt.MSG_ID: 2.0,
+    VfrHud.MSG_ID: 4.0,
+    HomePosition.MSG_ID: 1.0,
+    BatteryStatus.MSG_ID: 1.0,
+    ExtendedSysState.MSG_ID: 1.0,
+    NavControllerOutput.MSG_ID: 4.0,
+    MissionCurrent.MSG_ID: 1.0,
+    EkfStatusReport.MSG_ID: 2.0,
+    SystemTime.MSG_ID: 1.0,
+}
+"""Every streamed message and its default rate on a new link, in sending order."""
+
+_EXTENDED_STATUS = (
+    SysStatus.MSG_ID,
+    MissionCurrent.MSG_ID,
+    GpsRawInt.MSG_ID,
+    NavControllerOutput.MSG_ID,
+)
+_POSITION = (GlobalPositionInt.MSG_ID, LocalPositionNed.MSG_ID)
+_EXTRA1 = (Attitude.MSG_ID,)
+_EXTRA2 = (VfrHud.MSG_ID,)
+_EXTRA3 = (SystemTime.MSG_ID, BatteryStatus.MSG_ID, EkfStatusReport.MSG_ID)
+
+STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    0: _EXTENDED_STATUS + _POSITION + _EXTRA1 + _EXTRA2 + _EXTRA3,  # MAV_DATA_STREAM_ALL
+    1: (),  # RAW_SENSORS: RAW_IMU, SCALED_PRESSURE in ArduPilot; none streamed here
+    2: _EXTENDED_STATUS,
+    3: (),  # RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS in ArduPilot; none streamed here
+    6: _POSITION,
+    10: _EXTRA1,
+    11: _EXTRA2,
+    12: _EXTRA3,
+}
+"""REQUEST_DATA_STREAM stream id to the messages it sets, after ArduPilot Rover's groups."""
+
+_SLACK_S = 1e-9
+"""A grid point counts as reached this early, so float rounding of ``start + n * period``
+never pushes a message that is due exactly now to the caller's next step."""
+
+_FLT_MAX = 3.4028234663852886e38
+_INT16_MAX = 0x7FFF
+_UINT16_MAX = 0xFFFF
+_INT32_MAX = 0x7FFF_FFFF
+_UINT32_MAX = 0xFFFF_FFFF
+_UINT64_MAX = 0xFFFF_FFFF_FFFF_FFFF
+
+
+# ---------------------------------------------------------------------------------------
+# What the runner hands in.
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorState:
+    """One subsystem as SYS_STATUS reports it: fitted, in use, working."""
+
+    present: bool = False
+    enabled: bool = False
+    healthy: bool = False
+
+
+SENSOR_ABSENT = SensorState()
+SENSOR_OK = SensorState(present=True, enabled=True, healthy=True)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorHealth:
+    """The SYS_STATUS sensor bits (see :func:`sys_status_sensor_bits`).
+
+    ``ahrs`` is the estimator (``EstimatorHealth.healthy``); ``proximity`` the sonar
+    ring; ``prearm_ok`` whether the arming checks pass now (QGroundControl's "Ready To
+    Fly", MAVSDK's ``is_armable``).
+    """
+
+    gyro: SensorState = SENSOR_ABSENT
+    accel: SensorState = SENSOR_ABSENT
+    mag: SensorState = SENSOR_ABSENT
+    gps: SensorState = SENSOR_ABSENT
+    ahrs: SensorState = SENSOR_ABSENT
+    battery: SensorState = SENSOR_ABSENT
+    proximity: SensorState = SENSOR_ABSENT
+    prearm_ok: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NavSnapshot:
+    """What the navigator is doing, in autonomous modes (NAV_CONTROLLER_OUTPUT).
+
+    Bearings clockwise from north; ``xtrack_m`` the cross-track error;
+    ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error).
+    """
+
+    nav_bearing_rad: float
+    target_bearing_rad: float
+    wp_dist_m: float
+    xtrack_m: float
+    speed_error_mps: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionProgress:
+    """MISSION_CURRENT: the active item, the item count (home excluded), MISSION_STATE.
+
+    ``mission_state``: 0 UNKNOWN, 1 NO_MISSION, 2 NOT_STARTED, 3 ACTIVE, 4 PAUSED,
+    5 COMPLETE (MAVSDK takes 5 as finished). ``mission_mode`` 1 while AUTO runs the
+    mission. ``mission_id`` is kept for when the dialect carries it (see the module doc).
+    """
+
+    seq: int = 0
+    total: int = 0
+    mission_state: int = MISSION_STATE_UNKNOWN
+    mission_mode: int = 0
+    mission_id: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EkfSnapshot:
+    """EKF_STATUS_REPORT: EKF_STATUS_FLAGS bits and innovation test ratios (>= 1: rejected)."""
+
+    flags: int = EKF_UNINITIALIZED
+    velocity_ratio: float = 0.0
+    pos_horiz_ratio: float = 0.0
+    pos_vert_ratio: float = 0.0
+    compass_ratio: float = 0.0
+    terrain_ratio: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TelemetrySnapshot:
+    """The vehicle as telemetry reports it this control cycle, in SI units.
+
+    The estimate: ``lat_deg``/``lon_deg``/``alt_amsl_m``/``relative_alt_m`` (NaN with no
+    position; ``position_valid`` says whether there is one), the local NED position
+    ``n_m``/``e_m``/``d_m`` and velocity ``vn_mps``/``ve_mps``/``vd_mps``, heading
+    ``yaw_rad`` clockwise from north and its rate. ``throttle_pct`` -100...100
+    (negative in reverse). ``gps`` the latest fix, ``home`` the home position (altitude
+    AMSL, as the mission's home item), ``battery`` the latest measurement, ``nav`` the
+    navigator (None outside autonomous modes). ``armed`` is in none of these messages
+    (the HEARTBEAT carries it); it keeps the snapshot a whole picture of the vehicle.
+    """
+
+    time_boot_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    relative_alt_m: float
+    position_valid: bool
+    n_m: float
+    e_m: float
+    d_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    yaw_rad: float
+    yaw_rate_radps: float
+    ground_speed_mps: float
+    throttle_pct: float
+    gps: GpsSample | None = None
+    home: GeoPoint | None = None
+    battery: BatterySample | None = None
+    sensors: SensorHealth = SensorHealth()
+    nav: NavSnapshot | None = None
+    mission: MissionProgress = MissionProgress()
+    ekf: EkfSnapshot = EkfSnapshot()
+    armed: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Identity:
+    """What AUTOPILOT_VERSION announces (MAVLINK_VEHICLE.md section 4).
+
+    ``flight_sw_version`` from :func:`flight_sw_version`; ``flight_custom_version`` 8
+    bytes (a git hash, :func:`custom_version`); ``uid`` stable across boots.
+    """
+
+    capabilities: int
+    flight_sw_version: int
+    flight_custom_version: tuple[int, ...]
+    board_version: int
+    vendor_id: int
+    product_id: int
+    uid: int
+
+    def __post_init__(self) -> None:
+        limits = {
+            "capabilities": _UINT64_MAX,
+            "flight_sw_version": _UINT32_MAX,
+            "board_version": _UINT32_MAX,
+            "vendor_id": _UINT16_MAX,
+            "product_id": _UINT16_MAX,
+            "uid": _UINT64_MAX,
+        }
+        for name, limit in limits.items():
+            value = getattr(self, name)
+            if not isinstance(value, int) or not 0 <= value <= limit:
+                raise ValueError(f"{name} must be an integer 0...{limit}, not {value!r}")
+        custom = self.flight_custom_version
+        if len(custom) != 8 or not all(isinstance(b, int) and 0 <= b <= 255 for b in custom):
+            raise ValueError(f"flight_custom_version must be 8 bytes, not {custom!r}")
+
+
+def flight_sw_version(major: int, minor: int, patch: int, type_: int = 0) -> int:
+    """``major<<24 | minor<<16 | patch<<8 | type``; type 0 DEV ... 255 OFFICIAL.
+
+    Use DEV (0): QGroundControl warns "not latest stable" only for OFFICIAL.
+    """
+    parts = {"major": major, "minor": minor, "patch": patch, "type_": type_}
+    for name, value in parts.items():
+        if not 0 <= value <= 255:
+            raise ValueError(f"{name} must be 0...255, not {value!r}")
+    return major << 24 | minor << 16 | patch << 8 | type_
+
+
+def custom_version(text: str) -> tuple[int, ...]:
+    """The first 8 ASCII characters of ``text`` (a git hash) as bytes, NUL-padded."""
+    raw = text.encode("ascii", errors="replace")[:8]
+    return tuple(raw.ljust(8, b"\x00"))
+
+
+def sys_status_sensor_bits(sensors: SensorHealth) -> tuple[int, int, int]:
+    """SYS_STATUS ``onboard_control_sensors_`` (present, enabled, health).
+
+    Each subsystem sets its MAV_SYS_STATUS_SENSOR bit in the masks it qualifies for;
+    PREARM_CHECK is present and enabled always, healthy when ``prearm_ok``
+    (QGroundControl shows "Ready To Fly" only with it in both enabled and health).
+    """
+    present = enabled = health = 0
+    for state, bit in (
+        (sensors.gyro, SENSOR_3D_GYRO),
+        (sensors.accel, SENSOR_3D_ACCEL),
+        (sensors.mag, SENSOR_3D_MAG),
+        (sensors.gps, SENSOR_GPS),
+        (sensors.ahrs, SENSOR_AHRS),
+        (sensors.battery, SENSOR_BATTERY),
+        (sensors.proximity, SENSOR_PROXIMITY),
+    ):
+        if state.present:
+            present |= bit
+        if state.enabled:
+            enabled |= bit
+        if state.healthy:
+            health |= bit
+    present |= SENSOR_PREARM_CHECK
+    enabled |= SENSOR_PREARM_CHECK
+    if sensors.prearm_ok:
+        health |= SENSOR_PREARM_CHECK
+    return present, enabled, health
+
+
+def ekf_snapshot(health: EstimatorHealth) -> EkfSnapshot:
+    """EKF_STATUS_REPORT's flags and ratios from the estimator's health.
+
+    Flags: ATTITUDE (1) with the heading, VELOCITY_HORIZ (2) with the velocity,
+    POS_HORIZ_REL (8) and POS_HORIZ_ABS (16) with the positions, UNINITIALIZED (1024)
+    before the first pose, GPS_GLITCHING (32768) while GPS is rejected. A ground rover's
+    vertical state is the ground's: VELOCITY_VERT (4) goes with the horizontal velocity
+    and POS_VERT_ABS (32) with the absolute position (its height comes from GPS).
+    Ratios: velocity, horizontal position and compass from the last innovation tests
+    (NaN, no test yet, becomes 0); the filter has no vertical or terrain states (0).
+    """
+    flags = 0
+    if health.attitude_ok:
+        flags |= EKF_ATTITUDE
+    if health.velocity_ok:
+        flags |= EKF_VELOCITY_HORIZ | EKF_VELOCITY_VERT
+    if health.pos_rel_ok:
+        flags |= EKF_POS_HORIZ_REL
+    if health.pos_abs_ok:
+        flags |= EKF_POS_HORIZ_ABS | EKF_POS_VERT_ABS
+    if not health.initialized:
+        flags |= EKF_UNINITIALIZED
+    if health.gps_glitch:
+        flags |= EKF_GPS_GLITCHING
+    return EkfSnapshot(
+        flags=flags,
+        velocity_ratio=_f32(health.vel_test_ratio),
+        pos_horiz_ratio=_f32(health.pos_test_ratio),
+        pos_vert_ratio=0.0,
+        compass_ratio=_f32(health.yaw_test_ratio),
+        terrain_ratio=0.0,
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Scaling: every value fits its field, NaN becomes the field's "unknown".
+
+
+def _clamp_int(value: float, lo: int, hi: int, unknown: int) -> int:
+    """``value`` rounded and clamped into lo...hi; NaN gives ``unknown``."""
+    if not isinstance(value, int) and math.isnan(value):  # isnan() overflows on huge ints
+        return unknown
+    if value <= lo:
+        return lo
+    if value >= hi:
+        return hi
+    return round(value)
+
+
+def _f32(value: float) -> float:
+    """A float field's value: NaN is 0, anything beyond float32 is float32's largest."""
+    if math.isnan(value):
+        return 0.0
+    return max(-_FLT_MAX, min(_FLT_MAX, value))
+
+
+def _time_boot_ms(time_s: float) -> int:
+    """uint32 milliseconds since boot, wrapping as MAVLink's time_boot_ms does."""
+    if not (math.isfinite(time_s) and time_s >= 0.0):
+        return 0
+    return round(time_s * 1000.0) % (_UINT32_MAX + 1)
+
+
+def _time_us(time_s: float) -> int:
+    if not (math.isfinite(time_s) and time_s >= 0.0):
+        return 0
+    return min(round(time_s * 1e6), _UINT64_MAX)
+
+
+def _deg_e7(deg: float, limit_deg: float) -> int:
+    limit = round(limit_deg * 1e7)
+    return _clamp_int(deg * 1e7, -limit, limit, 0)
+
+
+def _mm(m: float) -> int:
+    return _clamp_int(m * 1000.0, -_INT32_MAX - 1, _INT32_MAX, 0)
+
+
+def _cm_s_int16(mps: float) -> int:
+    return _clamp_int(mps * 100.0, -_INT16_MAX - 1, _INT16_MAX, 0)
+
+
+def _cdeg(rad: float) -> int:
+    """A heading in centidegrees 0...35999; UINT16_MAX when unknown."""
+    if not math.isfinite(rad):
+        return _UINT16_MAX
+    return round(_degrees_360(rad) * 100.0) % 36000
+
+
+def _deg_360(rad: float) -> int:
+    """A heading in whole degrees 0...359; 0 when unknown (the field has no "unknown")."""
+    if not math.isfinite(rad):
+        return 0
+    return round(_degrees_360(rad)) % 360
+
+
+def _degrees_360(rad: float) -> float:
+    # Wrap before converting: degrees() of a huge finite angle overflows to infinity.
+    return math.degrees(math.remainder(rad, math.tau)) % 360.0
+
+
+def _wrap_pi(rad: float) -> float:
+    """An angle in -pi...pi, as ATTITUDE reports yaw; 0 when unknown."""
+    if not math.isfinite(rad):
+        return 0.0
+    return math.remainder(rad, math.tau)
+
+
+def _has_position(s: TelemetrySnapshot) -> bool:
+    """A position worth drawing on a map: valid, on the Earth, and not 0/0."""
+    if not (s.position_valid and -90.0 <= s.lat_deg <= 90.0 and -180.0 <= s.lon_deg <= 180.0):
+        return False  # also refuses NaN, which fails every comparison
+    return (_deg_e7(s.lat_deg, 90.0), _deg_e7(s.lon_deg, 180.0)) != (0, 0)
+
+
+# ---------------------------------------------------------------------------------------
+# Messages from a snapshot (None: nothing true to say now).
+
+
+def sys_status_for(s: TelemetrySnapshot) -> SysStatus:
+    """SYS_STATUS: sensor bits, battery voltage (mV), current (cA), charge left (%)."""
+    present, enabled, health = sys_status_sensor_bits(s.sensors)
+    battery = s.battery
+    if battery is None:
+        voltage_mv, current_ca, remaining = _UINT16_MAX, -1, -1
+    else:
+        voltage_mv = _clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
+        current_ca = _clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1)
+        remaining = _remaining_pct(battery)
+    return SysStatus(
+        onboard_control_sensors_present=present,
+        onboard_control_sensors_enabled=enabled,
+        onboard_control_sensors_health=health,
+        load=0,
+        voltage_battery=voltage_mv,
+        current_battery=current_ca,
+        battery_remaining=remaining,
+        drop_rate_comm=0,
+        errors_comm=0,
+        errors_count1=0,
+        errors_count2=0,
+        errors_count3=0,
+        errors_count4=0,
+    )
+
+
+def _remaining_pct(battery: BatterySample) -> int:
+    if battery.remaining_pct is None:
+        return -1
+    return _clamp_int(battery.remaining_pct, 0, 100, -1)
+
+
+def global_position_int_for(s: TelemetrySnapshot) -> GlobalPositionInt | None:
+    """GLOBAL_POSITION_INT (degE7, mm, cm/s, cdeg); None without a position."""
+    if not _has_position(s):
+        return None
+    return GlobalPositionInt(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        lat=_deg_e7(s.lat_deg, 90.0),
+        lon=_deg_e7(s.lon_deg, 180.0),
+        alt=_mm(s.alt_amsl_m),
+        relative_alt=_mm(s.relative_alt_m),
+        vx=_cm_s_int16(s.vn_mps),
+        vy=_cm_s_int16(s.ve_mps),
+        vz=_cm_s_int16(s.vd_mps),
+        hdg=_cdeg(s.yaw_rad),
+    )
+
+
+def local_position_ned_for(s: TelemetrySnapshot) -> LocalPositionNed | None:
+    """LOCAL_POSITION_NED from the EKF origin; None without a position."""
+    if not (s.position_valid and math.isfinite(s.n_m) and math.isfinite(s.e_m)):
+        return None
+    return LocalPositionNed(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        x=_f32(s.n_m),
+        y=_f32(s.e_m),
+        z=_f32(s.d_m),
+        vx=_f32(s.vn_mps),
+        vy=_f32(s.ve_mps),
+        vz=_f32(s.vd_mps),
+    )
+
+
+def attitude_for(s: TelemetrySnapshot) -> Attitude:
+    """ATTITUDE: a level rover, yaw in -pi...pi, yaw rate."""
+    return Attitude(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        roll=0.0,
+        pitch=0.0,
+        yaw=_wrap_pi(s.yaw_rad),
+        rollspeed=0.0,
+        pitchspeed=0.0,
+        yawspeed=_f32(s.yaw_rate_radps),
+    )
+
+
+def gps_raw_int_for(s: TelemetrySnapshot) -> GpsRawInt:
+    """GPS_RAW_INT from the latest fix; fix_type 0 NO_GPS and "unknown"s without one.
+
+    eph = HDOP x 100, epv unknown, vel and cog from the fix's velocity.
+    """
+    gps = s.gps
+    time_usec = _time_us(s.time_boot_s)
+    if gps is None:
+        return GpsRawInt(
+            time_usec=time_usec,
+            fix_type=0,
+            lat=0,
+            lon=0,
+            alt=0,
+            eph=_UINT16_MAX,
+            epv=_UINT16_MAX,
+            vel=_UINT16_MAX,
+            cog=_UINT16_MAX,
+            satellites_visible=255,
+        )
+    speed_mps = math.hypot(gps.vel_n_mps, gps.vel_e_mps)
+    course = math.atan2(gps.vel_e_mps, gps.vel_n_mps) if math.isfinite(speed_mps) else math.nan
+    return GpsRawInt(
+        time_usec=time_usec,
+        fix_type=_clamp_int(int(gps.fix_type), 0, 255, 0),
+        lat=_deg_e7(gps.lat_deg, 90.0),
+        lon=_deg_e7(gps.lon_deg, 180.0),
+        alt=_mm(gps.alt_m),
+        eph=_clamp_int(gps.hdop * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
+        epv=_UINT16_MAX,
+        vel=_clamp_int(speed_mps * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
+        cog=_cdeg(course),
+        satellites_visible=255 if gps.satellites < 0 else min(gps.satellites, 254),
+    )
+
+
+def vfr_hud_for(s: TelemetrySnapshot) -> VfrHud:
+    """VFR_HUD: ground speed (also as airspeed: no airspeed sensor), heading 0...359,
+    throttle 0...100 % (its magnitude in reverse), altitude AMSL, climb rate."""
+    speed = _f32(s.ground_speed_mps)
+    return VfrHud(
+        airspeed=speed,
+        groundspeed=speed,
+        heading=_deg_360(s.yaw_rad),
+        throttle=_clamp_int(abs(s.throttle_pct), 0, 100, 0),
+        alt=_f32(s.alt_amsl_m),
+        climb=_f32(-s.vd_mps),
+    )
+
+
+def home_position_for(s: TelemetrySnapshot) -> HomePosition | None:
+    """HOME_POSITION; None before a home exists.
+
+    x/y/z are 0: the local frame's origin is home (DESIGN.md). The approach vector is
+    unused (0) and q the identity.
+    """
+    home = s.home
+    if home is None:
+        return None
+    return HomePosition(
+        latitude=_deg_e7(home.lat_deg, 90.0),
+        longitude=_deg_e7(home.lon_deg, 180.0),
+        altitude=_mm(home.alt_m),
+        x=0.0,
+        y=0.0,
+        z=0.0,
+        q=(1.0, 0.0, 0.0, 0.0),
+        approach_x=0.0,
+        approach_y=0.0,
+        approach_z=0.0,
+        time_usec=_time_us(s.time_boot_s),
+    )
+
+
+def battery_status_for(s: TelemetrySnapshot) -> BatteryStatus | None:
+    """BATTERY_STATUS of battery 0 (function ALL, type LIPO); None without a measurement.
+
+    voltages[0] is the pack voltage in mV, the other cells UINT16_MAX (not measured);
+    temperature INT16_MAX (unknown); energy_consumed -1 (unknown).
+    """
+    battery = s.battery
+    if battery is None:
+        return None
+    voltage_mv = _clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
+    return BatteryStatus(
+        id=0,
+        battery_function=MAV_BATTERY_FUNCTION_ALL,
+        type=MAV_BATTERY_TYPE_LIPO,
+        temperature=_INT16_MAX,
+        voltages=(voltage_mv,) + (_UINT16_MAX,) * 9,
+        current_battery=_clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1),
+        current_consumed=_clamp_int(battery.consumed_mah, -1, _INT32_MAX, -1),
+        energy_consumed=-1,
+        battery_remaining=_remaining_pct(battery),
+    )
+
+
+def extended_sys_state_for(s: TelemetrySnapshot) -> ExtendedSysState:
+    """EXTENDED_SYS_STATE: landed_state UNDEFINED, as ArduPilot Rover (section 5)."""
+    return ExtendedSysState(vtol_state=0, landed_state=MAV_LANDED_STATE_UNDEFINED)
+
+
+def nav_controller_output_for(s: TelemetrySnapshot) -> NavControllerOutput | None:
+    """NAV_CONTROLLER_OUTPUT as ArduPilot Rover; None outside autonomous modes.
+
+    Bearings in whole degrees 0...359 (ArduPilot's 0...360 bearings), wp_dist in metres
+    clamped to uint16 (0 when unknown), aspd_error the speed error.
+    """
+    nav = s.nav
+    if nav is None:
+        return None
+    return NavControllerOutput(
+        nav_roll=0.0,
+        nav_pitch=0.0,
+        nav_bearing=_deg_360(nav.nav_bearing_rad),
+        target_bearing=_deg_360(nav.target_bearing_rad),
+        wp_dist=_clamp_int(nav.wp_dist_m, 0, _UINT16_MAX, 0),
+        alt_error=0.0,
+        aspd_error=_f32(nav.speed_error_mps),
+        xtrack_error=_f32(nav.xtrack_m),
+    )
+
+
+def mission_current_for(s: TelemetrySnapshot) -> MissionCurrent:
+    """MISSION_CURRENT: seq, total (home excluded), mission_state, mission_mode."""
+    mission = s.mission
+    state = mission.mission_state
+    return MissionCurrent(
+        seq=_clamp_int(mission.seq, 0, _UINT16_MAX, 0),
+        total=_clamp_int(mission.total, 0, _UINT16_MAX, 0),
+        mission_state=state if 0 <= state <= MISSION_STATE_COMPLETE else MISSION_STATE_UNKNOWN,
+        mission_mode=_clamp_int(mission.mission_mode, 0, 255, 0),
+    )
+
+
+def ekf_status_report_for(s: TelemetrySnapshot) -> EkfStatusReport:
+    """EKF_STATUS_REPORT: flags and test ratios (MAVProxy: red from 1, orange from 0.5)."""
+    ekf = s.ekf
+    return EkfStatusReport(
+        flags=ekf.flags & _UINT16_MAX,
+        velocity_variance=_f32(ekf.velocity_ratio),
+        pos_horiz_variance=_f32(ekf.pos_horiz_ratio),
+        pos_vert_variance=_f32(ekf.pos_vert_ratio),
+        compass_variance=_f32(ekf.compass_ratio),
+        terrain_alt_variance=_f32(ekf.terrain_ratio),
+    )
+
+
+def system_time_for(s: TelemetrySnapshot) -> SystemTime:
+    """SYSTEM_TIME: boot time only; the core has no wall clock (time_unix_usec 0)."""
+    return SystemTime(time_unix_usec=0, time_boot_ms=_time_boot_ms(s.time_boot_s))
+
+
+def autopilot_version_for(identity: Identity) -> AutopilotVersion:
+    """AUTOPILOT_VERSION from the identity; middleware and OS versions 0."""
+    return AutopilotVersion(
+        capabilities=identity.capabilities,
+        flight_sw_version=identity.flight_sw_version,
+        middleware_sw_version=0,
+        os_sw_version=0,
+        board_version=identity.board_version,
+        flight_custom_version=identity.flight_custom_version,
+        middleware_custom_version=(0,) * 8,
+        os_custom_version=(0,) * 8,
+        vendor_id=identity.vendor_id,
+        product_id=identity.product_id,
+        uid=identity.uid,
+    )
+
+
+_BUILDERS: dict[int, Callable[[TelemetrySnapshot], Message | None]] = {
+    SysStatus.MSG_ID: sys_status_for,
+    GlobalPositionInt.MSG_ID: global_position_int_for,
+    LocalPositionNed.MSG_ID: local_position_ned_for,
+    Attitude.MSG_ID: attitude_for,
+    GpsRawInt.MSG_ID: gps_raw_int_for,
+    VfrHud.MSG_ID: vfr_hud_for,
+    HomePosition.MSG_ID: home_position_for,
+    BatteryStatus.MSG_ID: battery_status_for,
+    ExtendedSysState.MSG_ID: extended_sys_state_for,
+    NavControllerOutput.MSG_ID: nav_controller_output_for,
+    MissionCurrent.MSG_ID: mission_current_for,
+    EkfStatusReport.MSG_ID: ekf_status_report_for,
+    SystemTime.MSG_ID: system_time_for,
+}
+
+
+# ---------------------------------------------------------------------------------------
+# The service.
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TelemetryStats:
+    """Counters since the service was made (a snapshot).
+
+    ``sent``: streamed messages returned (one per link). ``requested``: request_message
+    calls accepted. ``broadcasts``: send_now and home-change copies returned.
+    ``data_stream_requests``: REQUEST_DATA_STREAMs applied. ``refused``: intervals,
+    requests and send_now calls refused (unknown message, nonsense interval, nothing to
+    send), and REQUEST_DATA_STREAMs with an unknown stream id or start_stop.
+    ``not_for_us``: REQUEST_DATA_STREAMs addressed to another system or component.
+    """
+
+    sent: int
+    requested: int
+    broadcasts: int
+    data_stream_requests: int
+    refused: int
+    not_for_us: int
+
+
+@dataclass(slots=True)
+class _Stream:
+    """One message on one link: the grid ``start_s + n * period_s`` (period None: off)."""
+
+    period_s: float | None
+    start_s: float
+    n: int
+    due_s: float
+
+
+def _new_stream(period_s: float | None, now: float) -> _Stream:
+    return _Stream(
+        period_s=period_s, start_s=now, n=0, due_s=now if period_s is not None else math.inf
+    )
+
+
+class TelemetryService:
+    """Streams :class:`TelemetrySnapshot`s to ground-station links (see the module doc).
+
+    ``now`` is the time of construction: requests made before any other call with a
+    time (:meth:`set_message_interval` on a new link) start from it.
+    """
+
+    def __init__(
+        self, identity: Identity, now: float, *, system_id: int = 1, component_id: int = 1
+    ) -> None:
+        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
+            raise ValueError(f"bad ids {system_id}/{component_id}")
+        self._system_id = system_id
+        self._component_id = component_id
+        self._autopilot_version = autopilot_version_for(identity)
+        self._now_s = now
+        self._snapshot: TelemetrySnapshot | None = None
+        self._built: dict[int, Message | None] = {}
+        self._home: GeoPoint | None = None
+        self._links: dict[str, dict[int, _Stream]] = {}
+        self._requests: list[Outgoing] = []
+        self._broadcast: dict[int, None] = {}  # an ordered set of message ids
+        self._next_due_s = math.inf
+        self._sent = 0
+        self._requested = 0
+        self._broadcasts = 0
+        self._data_stream_requests = 0
+        self._refused = 0
+        self._not_for_us = 0
+
+    @property
+    def stats(self) -> TelemetryStats:
+        return TelemetryStats(
+            sent=self._sent,
+            requested=self._requested,
+            broadcasts=self._broadcasts,
+            data_stream_requests=self._data_stream_requests,
+            refused=self._refused,
+            not_for_us=self._not_for_us,
+        )
+
+    @property
+    def links(self) -> tuple[str, ...]:
+        return tuple(self._links)
+
+    # -- Links ------------------------------------------------------------------------
+
+    def add_link(self, link: str, now: float) -> None:
+        """Stream to ``link`` at the default rates, from ``now``; a known link is kept."""
+        self._now_s = now
+        if link in self._links:
+            return
+        self._links[link] = {
+            msg_id: _new_stream(1.0 / rate_hz, now) for msg_id, rate_hz in DEFAULT_RATES_HZ.items()
+        }
+        self._next_due_s = min(self._next_due_s, now)
+
+    def remove_link(self, link: str) -> None:
+        """Stop everything for ``link``, requested copies included."""
+        if self._links.pop(link, None) is None:
+            return
+        self._requests = [o for o in self._requests if o.to != link]
+        self._refresh_deadline()
+
+    # -- State in ---------------------------------------------------------------------
+
+    def update(self, snapshot: TelemetrySnapshot, now: float) -> None:
+        """The vehicle's state this cycle; a new or moved home is broadcast at once."""
+        self._now_s = now
+        self._snapshot = snapshot
+        self._built.clear()
+        if snapshot.home is not None and snapshot.home != self._home:
+            self._broadcast[HomePosition.MSG_ID] = None
+        self._home = snapshot.home
+
+    # -- Rates and requests (the command service's 511, 512, 410, 520) -----------------
+
+    def set_message_interval(
+        self, message_id: int, interval_us: float, link: str, *, now: float | None = None
+    ) -> int:
+        """SET_MESSAGE_INTERVAL for ``link`` only; returns the MAV_RESULT to ACK.
+
+        -1 stops the message, 0 restores its default, > 0 is the interval in
+        microseconds (no faster than MAX_RATE_HZ). 3 UNSUPPORTED for a message we do not
+        stream (AUTOPILOT_VERSION included: only on request), 2 DENIED for NaN, infinity
+        or a negative interval other than -1. An unknown link is added first.
+        """
+        default_hz = DEFAULT_RATES_HZ.get(message_id)
+        if default_hz is None:
+            self._refused += 1
+            return MAV_RESULT_UNSUPPORTED
+        if interval_us == -1:
+            period_s: float | None = None
+        elif interval_us == 0:
+            period_s = 1.0 / default_hz
+        elif interval_us > 0 and math.isfinite(interval_us):
+            period_s = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
+        else:
+            self._refused += 1
+            return MAV_RESULT_DENIED
+        self._set_period(link, message_id, period_s, self._now_s if now is None else now)
+        return MAV_RESULT_ACCEPTED
+
+    def interval_us(self, message_id: int, link: str) -> int:
+        """MESSAGE_INTERVAL's value for ``link``: -1 off, 0 not streamed, else µs."""
+        stream = self._links.get(link, {}).get(message_id)
+        if stream is None:
+            return 0
+        if stream.period_s is None:
+            return -1
+        return round(stream.period_s * 1e6)
+
+    def request_message(self, message_id: int, link: str) -> int:
+        """REQUEST_MESSAGE: queue one copy for ``link``; returns the MAV_RESULT to ACK.
+
+        0 and the message goes out with the next ``messages_to_send``; 3 UNSUPPORTED for
+        a message we do not send; 4 FAILED when it cannot be built now (HOME_POSITION
+        before a home, GLOBAL_POSITION_INT without a position, anything before the
+        first snapshot but AUTOPILOT_VERSION). An unknown link is added first.
+        """
+        if message_id == AutopilotVersion.MSG_ID:
+            message: Message | None = self._autopilot_version
+        elif message_id in _BUILDERS:
+            message = self._build(message_id)
+        else:
+            self._refused += 1
+            return MAV_RESULT_UNSUPPORTED
+        if message is None:
+            self._refused += 1
+            return MAV_RESULT_FAILED
+        self.add_link(link, self._now_s)
+        self._requests.append(Outgoing(message=message, to=link))
+        self._requested += 1
+        return MAV_RESULT_ACCEPTED
+
+    def send_now(self, message_id: int) -> None:
+        """Broadcast ``message_id`` with the next ``messages_to_send``, built then.
+
+        Hand in the snapshot that holds the change first (:meth:`update`). Unknown
+        messages are counted as refused; one that cannot be built then is not sent.
+        """
+        if message_id != AutopilotVersion.MSG_ID and message_id not in _BUILDERS:
+            self._refused += 1
+            return
+        self._broadcast[message_id] = None
+
+    # -- Service ----------------------------------------------------------------------
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        self._now_s = now
+        self.add_link(link, now)
+        if isinstance(frame.message, RequestDataStream):
+            self.handle_request_data_stream(frame.message, link, now)
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        self._now_s = now
+        horizon_s = now + _SLACK_S
+        if horizon_s < self._next_due_s and not self._requests and not self._broadcast:
+            return []
+        out, self._requests = self._requests, []
+        queued = {(o.to, type(o.message).MSG_ID) for o in out}
+        for msg_id in self._broadcast:
+            message = self._build_any(msg_id)
+            if message is not None:
+                out.append(Outgoing(message=message, to=None))
+                queued.add((None, msg_id))
+                self._broadcasts += 1
+        self._broadcast.clear()
+        next_due_s = math.inf
+        for link, streams in self._links.items():
+            for msg_id, stream in streams.items():
+                if stream.due_s <= horizon_s:
+                    _advance(stream, now)
+                    if (None, msg_id) not in queued and (link, msg_id) not in queued:
+                        message = self._build(msg_id)
+                        if message is not None:
+                            out.append(Outgoing(message=message, to=link))
+                            self._sent += 1
+                next_due_s = min(next_due_s, stream.due_s)
+        self._next_due_s = next_due_s
+        return out
+
+    def next_deadline(self) -> float | None:
+        """When a message is next due (the last time seen if copies are queued)."""
+        if self._requests or self._broadcast:
+            return self._now_s
+        return None if math.isinf(self._next_due_s) else self._next_due_s
+
+    def on_timer(self, now: float) -> None:
+        # messages_to_send checks the grid itself, so a late or missed timer loses
+        # nothing; there is nothing else to time out.
+        return None
+
+    def handle_request_data_stream(self, message: RequestDataStream, link: str, now: float) -> None:
+        if not addressed_to_us(
+            message.target_system, message.target_component, self._system_id, self._component_id
+        ):
+            self._not_for_us += 1
+            return
+        members = STREAM_GROUPS.get(message.req_stream_id)
+        if members is None or message.start_stop not in (0, 1):
+            self._refused += 1
+            return
+        rate_hz = min(float(message.req_message_rate), MAX_RATE_HZ) if message.start_stop else 0.0
+        period_s = 1.0 / rate_hz if rate_hz > 0 else None
+        for msg_id in members:
+            self._set_period(link, msg_id, period_s, now)
+        self._data_stream_requests += 1
+
+    # -- Internals --------------------------------------------------------------------
+
+    def _set_period(self, link: str, msg_id: int, period_s: float | None, now: float) -> None:
+        self.add_link(link, now)
+        streams = self._links[link]
+        if streams[msg_id].period_s == period_s:
+            return  # the rate in force: keep the grid (ground stations repeat requests)
+        streams[msg_id] = _new_stream(period_s, now)
+        self._refresh_deadline()
+
+    def _refresh_deadline(self) -> None:
+        self._next_due_s = min(
+            (s.due_s for streams in self._links.values() for s in streams.values()),
+            default=math.inf,
+        )
+
+    def _build(self, msg_id: int) -> Message | None:
+        """The message from the current snapshot, built once per snapshot."""
+        if msg_id in self._built:
+            return self._built[msg_id]
+        snapshot = self._snapshot
+        message = None if snapshot is None else _BUILDERS[msg_id](snapshot)
+        self._built[msg_id] = message
+        return message
+
+    def _build_any(self, msg_id: int) -> Message | None:
+        if msg_id == AutopilotVersion.MSG_ID:
+            return self._autopilot_version
+        return self._build(msg_id)
+
+
+def _advance(stream: _Stream, now: float) -> None:
+    """Move a due stream to its first grid point after ``now`` (one copy, never a burst)."""
+    period_s = stream.period_s
+    if period_s is None:
+        stream.due_s = math.inf
+        return
+    n = math.floor((now + _SLACK_S - stream.start_s) / period_s) + 1
+    stream.n = max(stream.n + 1, n)
+    stream.due_s = stream.start_s + stream.n * period_s

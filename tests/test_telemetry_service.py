@@ -1,0 +1,1216 @@
+"""Tests of mavlink_bridge.telemetry_service: rates per link, requests, fields, clamping.
+
+Golden message sequences in simulated time: ``now`` steps at 50 Hz (the control rate)
+or jumps; nothing sleeps or reads a clock. Expected field values are written out by
+hand from the snapshot (degE7, mm, cm/s, cdeg), not computed with the module's own
+functions, and encoded frames are read back by pymavlink as a ground station reads
+them. pymavlink is also the reference for the enum values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from autopilot.estimator import EstimatorHealth
+from autopilot.geodesy import GeoPoint
+from autopilot.messages import BatterySample, GpsFixType, GpsSample
+from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.messages import (
+    Attitude,
+    AutopilotVersion,
+    BatteryStatus,
+    EkfStatusReport,
+    ExtendedSysState,
+    GlobalPositionInt,
+    GpsRawInt,
+    Heartbeat,
+    HomePosition,
+    LocalPositionNed,
+    Message,
+    MissionCurrent,
+    NavControllerOutput,
+    RequestDataStream,
+    SysStatus,
+    SystemTime,
+    VfrHud,
+)
+from mavlink_bridge.service import Outgoing, Service
+from mavlink_bridge.telemetry_service import (
+    CAPABILITIES,
+    DEFAULT_RATES_HZ,
+    SENSOR_ABSENT,
+    SENSOR_OK,
+    STREAM_GROUPS,
+    EkfSnapshot,
+    Identity,
+    MissionProgress,
+    NavSnapshot,
+    SensorHealth,
+    SensorState,
+    TelemetryService,
+    TelemetrySnapshot,
+    custom_version,
+    ekf_snapshot,
+    flight_sw_version,
+    sys_status_sensor_bits,
+)
+
+QGC = "udp:qgc"
+MAVSDK = "udp:mavsdk"
+RADIO = "serial:radio"
+LINKS = (QGC, MAVSDK, RADIO)
+STEP_S = 1.0 / 50.0
+FLT_MAX = float(np.finfo(np.float32).max)
+
+IDENTITY = Identity(
+    capabilities=CAPABILITIES,
+    flight_sw_version=flight_sw_version(4, 5, 7),
+    flight_custom_version=custom_version("52aafa0d"),
+    board_version=0,
+    vendor_id=0x1209,
+    product_id=0x5740,
+    uid=0x1234_5678_9ABC_DEF0,
+)
+
+ALL_SENSORS = SensorHealth(
+    gyro=SENSOR_OK,
+    accel=SENSOR_OK,
+    mag=SENSOR_OK,
+    gps=SENSOR_OK,
+    ahrs=SENSOR_OK,
+    battery=SENSOR_OK,
+    proximity=SENSOR_ABSENT,
+    prearm_ok=True,
+)
+
+HOME = GeoPoint(lat_deg=47.397742, lon_deg=8.545594, alt_m=487.25)
+
+BASE = TelemetrySnapshot(
+    time_boot_s=12.345,
+    lat_deg=47.3977419,
+    lon_deg=8.5455938,
+    alt_amsl_m=488.5,
+    relative_alt_m=1.25,
+    position_valid=True,
+    n_m=10.0,
+    e_m=-5.0,
+    d_m=-1.25,
+    vn_mps=1.5,
+    ve_mps=-0.25,
+    vd_mps=0.05,
+    yaw_rad=-0.5,
+    yaw_rate_radps=0.1,
+    ground_speed_mps=1.52,
+    throttle_pct=-35.4,
+    gps=GpsSample(
+        time_s=12.3,
+        fix_type=GpsFixType.FIX_3D,
+        lat_deg=47.3977420,
+        lon_deg=8.5455940,
+        alt_m=488.6,
+        vel_n_mps=1.5,
+        vel_e_mps=-0.25,
+        hdop=0.8,
+        satellites=12,
+    ),
+    home=HOME,
+    battery=BatterySample(
+        time_s=12.3, voltage_v=12.345, current_a=3.217, consumed_mah=523.6, remaining_pct=71.6
+    ),
+    sensors=ALL_SENSORS,
+    nav=NavSnapshot(
+        nav_bearing_rad=math.radians(90.4),
+        target_bearing_rad=math.radians(-10.0),
+        wp_dist_m=123.6,
+        xtrack_m=-0.75,
+        speed_error_mps=0.2,
+    ),
+    mission=MissionProgress(seq=3, total=7, mission_state=3, mission_mode=1),
+    ekf=EkfSnapshot(flags=63, velocity_ratio=0.1, pos_horiz_ratio=0.2, compass_ratio=0.3),
+    armed=True,
+)
+
+NAMES = {
+    "SYS_STATUS",
+    "GLOBAL_POSITION_INT",
+    "LOCAL_POSITION_NED",
+    "ATTITUDE",
+    "GPS_RAW_INT",
+    "VFR_HUD",
+    "HOME_POSITION",
+    "BATTERY_STATUS",
+    "EXTENDED_SYS_STATE",
+    "NAV_CONTROLLER_OUTPUT",
+    "MISSION_CURRENT",
+    "EKF_STATUS_REPORT",
+    "SYSTEM_TIME",
+}
+
+# Over 10 s, by hand from the rates of the brief (Hz x 10 s).
+DEFAULT_COUNTS_10S = {
+    "SYS_STATUS": 10,
+    "GLOBAL_POSITION_INT": 50,
+    "LOCAL_POSITION_NED": 50,
+    "ATTITUDE": 100,
+    "GPS_RAW_INT": 20,
+    "VFR_HUD": 40,
+    "HOME_POSITION": 10,
+    "BATTERY_STATUS": 10,
+    "EXTENDED_SYS_STATE": 10,
+    "NAV_CONTROLLER_OUTPUT": 40,
+    "MISSION_CURRENT": 10,
+    "EKF_STATUS_REPORT": 20,
+    "SYSTEM_TIME": 10,
+}
+
+
+def snap(t: float = BASE.time_boot_s, **changes: Any) -> TelemetrySnapshot:
+    return dataclasses.replace(BASE, time_boot_s=t, **changes)
+
+
+def frame(message: Message, system: int = 255, component: int = 190) -> Frame:
+    return Frame(src_system=system, src_component=component, message=message, signed=False)
+
+
+def make(
+    links: tuple[str, ...] = LINKS, now: float = 0.0, snapshot: TelemetrySnapshot | None = BASE
+) -> TelemetryService:
+    service = TelemetryService(IDENTITY, now)
+    for link in links:
+        service.add_link(link, now)
+    if snapshot is not None:
+        service.update(snapshot, now)
+    return service
+
+
+def received(out: list[Outgoing], link: str) -> list[Message]:
+    """What ``link`` gets: copies addressed to it and broadcasts."""
+    return [o.message for o in out if o.to in (link, None)]
+
+
+def run(
+    service: TelemetryService,
+    start: float,
+    seconds: float,
+    snapshot: TelemetrySnapshot | None = BASE,
+) -> list[tuple[float, list[Outgoing]]]:
+    """Step ``now`` at 50 Hz over [start, start + seconds), updating and sending each step."""
+    steps = []
+    for k in range(round(seconds / STEP_S)):
+        now = start + k * STEP_S
+        if snapshot is not None:
+            service.update(dataclasses.replace(snapshot, time_boot_s=now), now)
+        steps.append((now, service.messages_to_send(now)))
+    return steps
+
+
+def counts(steps: list[tuple[float, list[Outgoing]]], link: str) -> Counter[str]:
+    return Counter(m.NAME for _, out in steps for m in received(out, link))
+
+
+def rds(stream_id: int, rate_hz: int, start_stop: int = 1, target: int = 1) -> RequestDataStream:
+    return RequestDataStream(
+        target_system=target,
+        target_component=0,
+        req_stream_id=stream_id,
+        req_message_rate=rate_hz,
+        start_stop=start_stop,
+    )
+
+
+def test_is_a_service() -> None:
+    service: Service = TelemetryService(IDENTITY, 0.0)
+    assert service.next_deadline() is None
+    assert service.messages_to_send(0.0) == []
+
+
+def test_enum_values_are_pymavlinks() -> None:
+    assert CAPABILITIES == (
+        mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    )
+    assert not CAPABILITIES & mav.MAV_PROTOCOL_CAPABILITY_FTP
+    assert set(STREAM_GROUPS) == {
+        mav.MAV_DATA_STREAM_ALL,
+        mav.MAV_DATA_STREAM_RAW_SENSORS,
+        mav.MAV_DATA_STREAM_EXTENDED_STATUS,
+        mav.MAV_DATA_STREAM_RC_CHANNELS,
+        mav.MAV_DATA_STREAM_POSITION,
+        mav.MAV_DATA_STREAM_EXTRA1,
+        mav.MAV_DATA_STREAM_EXTRA2,
+        mav.MAV_DATA_STREAM_EXTRA3,
+    }
+    assert {mav.mavlink_map[i].msgname for i in DEFAULT_RATES_HZ} == NAMES
+
+
+# -- Rates --------------------------------------------------------------------------------
+
+
+def test_default_rates_on_every_link_over_ten_seconds() -> None:
+    service = make(snapshot=None)
+    steps = run(service, 0.0, 10.0)
+    for link in LINKS:
+        assert counts(steps, link) == DEFAULT_COUNTS_10S
+    # Streamed copies are addressed per link; only the first home is a broadcast.
+    assert [o.message.NAME for _, out in steps for o in out if o.to is None] == ["HOME_POSITION"]
+    assert service.stats.sent == 3 * sum(DEFAULT_COUNTS_10S.values()) - 3
+    assert service.stats.broadcasts == 1
+
+
+def test_a_caller_stepping_on_the_grid_sends_exactly_on_it() -> None:
+    # k * 0.02 and n * 0.2 differ in the last bit for some k: never a step late for that.
+    service = make(snapshot=None)
+    steps = run(service, 0.0, 10.0)
+    sent_at = {
+        name: [k for k, (_, out) in enumerate(steps) if name in {o.message.NAME for o in out}]
+        for name in ("ATTITUDE", "GLOBAL_POSITION_INT", "VFR_HUD", "SYS_STATUS")
+    }
+    assert sent_at == {
+        "ATTITUDE": list(range(0, 500, 5)),
+        "GLOBAL_POSITION_INT": list(range(0, 500, 10)),
+        "VFR_HUD": [math.ceil(i * 12.5) for i in range(40)],  # 0.25 s: steps 0, 13, 25, 38 ...
+        "SYS_STATUS": list(range(0, 500, 50)),
+    }
+
+
+def test_first_step_sends_everything_once_in_table_order() -> None:
+    service = make(links=(QGC,), snapshot=None)
+    service.update(snap(t=0.0, home=None), 0.0)
+    out = service.messages_to_send(0.0)
+    assert [o.to for o in out] == [QGC] * 12
+    assert [o.message.NAME for o in out] == [
+        "SYS_STATUS",
+        "GLOBAL_POSITION_INT",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE",
+        "GPS_RAW_INT",
+        "VFR_HUD",
+        "BATTERY_STATUS",
+        "EXTENDED_SYS_STATE",
+        "NAV_CONTROLLER_OUTPUT",
+        "MISSION_CURRENT",
+        "EKF_STATUS_REPORT",
+        "SYSTEM_TIME",
+    ]
+
+
+def test_the_same_record_is_shared_by_every_link() -> None:
+    service = make()
+    out = service.messages_to_send(0.0)
+    by_name: dict[str, list[Message]] = {}
+    for o in out:
+        if o.to is not None:
+            by_name.setdefault(o.message.NAME, []).append(o.message)
+    assert set(by_name) == NAMES - {"HOME_POSITION"}  # home went out once, as a broadcast
+    for messages in by_name.values():
+        assert len(messages) == 3
+        assert messages[0] is messages[1] is messages[2]
+    # Built once per snapshot: the next ATTITUDE, same snapshot, is the same record.
+    first = by_name["ATTITUDE"][0]
+    assert received(service.messages_to_send(0.1), QGC)[0] is first
+    service.update(snap(t=0.2), 0.2)
+    (again,) = [m for m in received(service.messages_to_send(0.2), QGC) if m.NAME == "ATTITUDE"]
+    assert again is not first
+
+
+def test_nothing_between_grid_points_and_next_deadline_is_the_earliest() -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    assert service.next_deadline() == pytest.approx(0.1)  # ATTITUDE, 10 Hz
+    assert service.messages_to_send(0.099) == []
+    assert [m.NAME for m in received(service.messages_to_send(0.1), QGC)] == ["ATTITUDE"]
+    assert service.next_deadline() == pytest.approx(0.2)
+    assert sorted(m.NAME for m in received(service.messages_to_send(0.2), QGC)) == [
+        "ATTITUDE",
+        "GLOBAL_POSITION_INT",
+        "LOCAL_POSITION_NED",
+    ]
+
+
+def test_a_late_call_sends_each_due_message_once_and_keeps_the_grid() -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    late = service.messages_to_send(5.05)  # 5 s without a call
+    for link in LINKS:
+        assert Counter(m.NAME for m in received(late, link)) == {name: 1 for name in NAMES}
+    assert service.messages_to_send(5.05) == []
+    assert service.next_deadline() == pytest.approx(5.1)
+    steps = run(service, 5.06, 0.94)  # 5.06 ... 5.98
+    assert counts(steps, QGC)["SYS_STATUS"] == 0
+    assert "SYS_STATUS" in {m.NAME for m in received(service.messages_to_send(6.0), QGC)}
+
+
+def test_a_new_link_starts_at_the_default_rates() -> None:
+    service = make(links=(QGC,))
+    run(service, 0.0, 3.3)
+    service.add_link(MAVSDK, 3.3)
+    steps = run(service, 3.3, 10.0)
+    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S
+    assert service.links == (QGC, MAVSDK)
+
+
+def test_adding_a_known_link_changes_nothing() -> None:
+    service = make(links=(QGC,))
+    service.messages_to_send(0.0)
+    service.add_link(QGC, 0.05)
+    assert service.messages_to_send(0.05) == []
+
+
+def test_a_removed_link_gets_nothing_not_even_what_it_requested() -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    assert service.request_message(AutopilotVersion.MSG_ID, MAVSDK) == 0
+    service.remove_link(MAVSDK)
+    steps = run(service, 0.02, 3.0)
+    assert all(o.to != MAVSDK for _, out in steps for o in out)
+    assert counts(steps, QGC)["ATTITUDE"] == 30
+    service.remove_link(QGC)
+    service.remove_link(RADIO)
+    service.remove_link(RADIO)  # unknown: nothing happens
+    assert service.next_deadline() is None
+    assert service.messages_to_send(10.0) == []
+
+
+def test_a_frame_on_an_unknown_link_registers_it() -> None:
+    service = make(links=(), snapshot=None)
+    assert service.next_deadline() is None
+    heartbeat = Heartbeat(
+        type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+    )
+    service.receive(frame(heartbeat), QGC, 2.0)
+    assert service.links == (QGC,)
+    assert service.next_deadline() == 2.0
+    steps = run(service, 2.0, 10.0)
+    assert counts(steps, QGC) == DEFAULT_COUNTS_10S
+    assert service.links == (QGC,)
+
+
+# -- SET_MESSAGE_INTERVAL -------------------------------------------------------------------
+
+
+def test_set_message_interval_changes_only_that_link() -> None:
+    service = make()
+    assert service.set_message_interval(Attitude.MSG_ID, 1_000_000, MAVSDK) == 0
+    assert service.set_message_interval(ExtendedSysState.MSG_ID, 200_000.0, MAVSDK) == 0
+    assert service.interval_us(Attitude.MSG_ID, MAVSDK) == 1_000_000
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 100_000
+    steps = run(service, 0.0, 10.0)
+    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {
+        "ATTITUDE": 10,
+        "EXTENDED_SYS_STATE": 50,
+    }
+    assert counts(steps, QGC) == DEFAULT_COUNTS_10S
+    assert counts(steps, RADIO) == DEFAULT_COUNTS_10S
+
+
+def test_interval_minus_one_stops_and_zero_restores_the_default() -> None:
+    service = make()
+    assert service.set_message_interval(GlobalPositionInt.MSG_ID, -1, QGC) == 0
+    assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == -1
+    steps = run(service, 0.0, 2.0)
+    assert counts(steps, QGC)["GLOBAL_POSITION_INT"] == 0
+    assert counts(steps, MAVSDK)["GLOBAL_POSITION_INT"] == 10
+    assert service.set_message_interval(GlobalPositionInt.MSG_ID, 0, QGC, now=2.0) == 0
+    assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == 200_000
+    assert counts(run(service, 2.0, 2.0), QGC)["GLOBAL_POSITION_INT"] == 10
+
+
+def test_a_changed_interval_restarts_the_stream_at_once_an_unchanged_one_does_not() -> None:
+    service = make(links=(QGC,))
+    service.messages_to_send(0.0)
+
+    def sys_status_at(now: float) -> int:
+        return [m.NAME for m in received(service.messages_to_send(now), QGC)].count("SYS_STATUS")
+
+    assert service.set_message_interval(SysStatus.MSG_ID, 500_000, QGC, now=0.3) == 0
+    assert sys_status_at(0.3) == 1  # at once, off the old 1 Hz grid
+    assert service.set_message_interval(SysStatus.MSG_ID, 500_000, QGC, now=0.5) == 0
+    assert sys_status_at(0.5) == 0  # the same rate again: the grid is kept
+    assert sys_status_at(0.79) == 0
+    assert sys_status_at(0.8) == 1
+
+
+def test_interval_is_capped_at_fifty_hertz() -> None:
+    service = make(links=(QGC,))
+    assert service.set_message_interval(Attitude.MSG_ID, 1, QGC) == 0
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 20_000
+    assert counts(run(service, 0.0, 10.0), QGC)["ATTITUDE"] == 500
+
+
+@pytest.mark.parametrize(
+    "message_id", [Heartbeat.MSG_ID, AutopilotVersion.MSG_ID, 253, 435, 99_999, -1]
+)
+def test_interval_for_a_message_we_do_not_stream_is_unsupported(message_id: int) -> None:
+    service = make()
+    assert service.set_message_interval(message_id, 1_000_000, QGC) == 3
+    assert service.stats.refused == 1
+
+
+@pytest.mark.parametrize("interval_us", [math.nan, math.inf, -math.inf, -2, -0.5, -1e9])
+def test_nonsense_interval_is_denied_and_changes_nothing(interval_us: float) -> None:
+    service = make(links=(QGC,))
+    assert service.set_message_interval(Attitude.MSG_ID, interval_us, QGC) == 2
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 100_000
+    assert service.stats.refused == 1
+
+
+def test_interval_on_an_unknown_link_adds_it() -> None:
+    service = make(links=(QGC,))
+    assert service.set_message_interval(Attitude.MSG_ID, 500_000, MAVSDK, now=1.0) == 0
+    assert service.links == (QGC, MAVSDK)
+    assert counts(run(service, 1.0, 10.0), MAVSDK) == DEFAULT_COUNTS_10S | {"ATTITUDE": 20}
+
+
+# -- REQUEST_DATA_STREAM --------------------------------------------------------------------
+
+# By hand from ArduPilot Rover's SRn_ groups (Rover/GCS_Mavlink.cpp).
+GROUP_NAMES: dict[int, set[str]] = {
+    1: set(),
+    2: {"SYS_STATUS", "MISSION_CURRENT", "GPS_RAW_INT", "NAV_CONTROLLER_OUTPUT"},
+    3: set(),
+    6: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"},
+    10: {"ATTITUDE"},
+    11: {"VFR_HUD"},
+    12: {"SYSTEM_TIME", "BATTERY_STATUS", "EKF_STATUS_REPORT"},
+}
+GROUP_NAMES[0] = set().union(*GROUP_NAMES.values())
+
+
+@pytest.mark.parametrize("stream_id", sorted(GROUP_NAMES))
+@pytest.mark.parametrize(("rate_hz", "start_stop"), [(0, 1), (4, 0), (0, 0)])
+def test_request_data_stream_stops_its_group_on_its_link(
+    stream_id: int, rate_hz: int, start_stop: int
+) -> None:
+    service = make()
+    service.receive(frame(rds(stream_id, rate_hz, start_stop)), QGC, 0.0)
+    steps = run(service, 0.0, 2.0)
+    assert set(counts(steps, QGC)) == NAMES - GROUP_NAMES[stream_id]
+    assert set(counts(steps, MAVSDK)) == NAMES
+    assert service.stats.data_stream_requests == 1
+
+
+def test_mavproxy_all_streams_at_four_hertz() -> None:
+    service = make()
+    service.receive(frame(rds(0, 4), system=255, component=230), RADIO, 0.0)
+    steps = run(service, 0.0, 10.0)
+    expected = dict.fromkeys(GROUP_NAMES[0], 40)
+    assert counts(steps, RADIO) == DEFAULT_COUNTS_10S | expected
+    assert counts(steps, QGC) == DEFAULT_COUNTS_10S
+    # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still at their default.
+    assert counts(steps, RADIO)["HOME_POSITION"] == 10
+
+
+def test_qgc_apm_stream_requests_then_a_group_restarted() -> None:
+    service = make(links=(QGC,))
+    for stream_id, rate_hz in [(1, 2), (2, 2), (3, 2), (6, 3), (10, 10), (11, 10), (12, 3)]:
+        service.receive(frame(rds(stream_id, rate_hz)), QGC, 0.0)
+    got = counts(run(service, 0.0, 10.0), QGC)
+    assert got == DEFAULT_COUNTS_10S | {
+        "SYS_STATUS": 20,
+        "MISSION_CURRENT": 20,
+        "GPS_RAW_INT": 20,
+        "NAV_CONTROLLER_OUTPUT": 20,
+        "GLOBAL_POSITION_INT": 30,
+        "LOCAL_POSITION_NED": 30,
+        "ATTITUDE": 100,
+        "VFR_HUD": 100,
+        "SYSTEM_TIME": 30,
+        "BATTERY_STATUS": 30,
+        "EKF_STATUS_REPORT": 30,
+    }
+    service.receive(frame(rds(10, 0, start_stop=0)), QGC, 10.0)
+    assert counts(run(service, 10.0, 1.0), QGC)["ATTITUDE"] == 0
+    service.receive(frame(rds(10, 2)), QGC, 11.0)
+    assert counts(run(service, 11.0, 1.0), QGC)["ATTITUDE"] == 2
+
+
+def test_request_data_stream_rate_is_capped() -> None:
+    service = make(links=(QGC,))
+    service.receive(frame(rds(10, 65535)), QGC, 0.0)
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 20_000
+    assert counts(run(service, 0.0, 1.0), QGC)["ATTITUDE"] == 50
+
+
+def test_request_data_stream_for_someone_else_or_unknown_is_ignored_and_counted() -> None:
+    service = make(links=(QGC,))
+    service.receive(frame(rds(0, 0, start_stop=0, target=2)), QGC, 0.0)
+    service.receive(frame(rds(4, 0, start_stop=0)), QGC, 0.0)  # RAW_CONTROLLER: not mapped
+    service.receive(frame(rds(10, 0, start_stop=2)), QGC, 0.0)  # neither start nor stop
+    assert counts(run(service, 0.0, 10.0), QGC) == DEFAULT_COUNTS_10S
+    stats = service.stats
+    assert (stats.not_for_us, stats.refused, stats.data_stream_requests) == (1, 2, 0)
+
+
+def test_request_data_stream_registers_the_link_it_came_on() -> None:
+    service = make(links=(QGC,))
+    service.receive(frame(rds(6, 0, start_stop=0)), MAVSDK, 0.0)
+    steps = run(service, 0.0, 1.0)
+    assert set(counts(steps, MAVSDK)) == NAMES - GROUP_NAMES[6]
+    assert set(counts(steps, QGC)) == NAMES
+
+
+# -- REQUEST_MESSAGE and send_now -------------------------------------------------------------
+
+
+def test_request_message_autopilot_version_goes_to_the_requester_only() -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    assert service.request_message(AutopilotVersion.MSG_ID, MAVSDK) == 0
+    assert service.next_deadline() == 0.0
+    out = service.messages_to_send(0.01)
+    assert out == [
+        Outgoing(
+            message=AutopilotVersion(
+                capabilities=8192 | 4 | 8 | 131072 | 16384 | 32768 | 256 | 128,
+                flight_sw_version=0x04050700,
+                middleware_sw_version=0,
+                os_sw_version=0,
+                board_version=0,
+                flight_custom_version=tuple(b"52aafa0d"),
+                middleware_custom_version=(0,) * 8,
+                os_custom_version=(0,) * 8,
+                vendor_id=0x1209,
+                product_id=0x5740,
+                uid=0x1234_5678_9ABC_DEF0,
+            ),
+            to=MAVSDK,
+        )
+    ]
+    assert service.messages_to_send(0.01) == []
+    assert service.stats.requested == 1
+
+
+def test_autopilot_version_can_be_requested_before_any_snapshot() -> None:
+    service = make(snapshot=None)
+    assert service.request_message(AutopilotVersion.MSG_ID, QGC) == 0
+    assert service.request_message(SysStatus.MSG_ID, QGC) == 4
+    out = service.messages_to_send(0.0)
+    assert [(o.message.NAME, o.to) for o in out] == [("AUTOPILOT_VERSION", QGC)]
+
+
+def test_a_requested_copy_replaces_the_periodic_one_of_that_link_only() -> None:
+    service = make(links=(QGC, MAVSDK))
+    assert service.request_message(SysStatus.MSG_ID, QGC) == 0
+    out = service.messages_to_send(0.0)
+    assert out[0] == Outgoing(message=out[0].message, to=QGC)
+    assert [m.NAME for m in received(out, QGC)].count("SYS_STATUS") == 1
+    assert [m.NAME for m in received(out, MAVSDK)].count("SYS_STATUS") == 1
+    # The stream stays on its grid: next SYS_STATUS at 1.0.
+    assert counts(run(service, 0.02, 1.0), QGC)["SYS_STATUS"] == 1
+
+
+@pytest.mark.parametrize("message_id", [Heartbeat.MSG_ID, 435, 395, 280, 259, 99_999])
+def test_request_for_a_message_we_do_not_send_is_unsupported(message_id: int) -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    assert service.request_message(message_id, QGC) == 3
+    assert service.messages_to_send(0.01) == []
+    assert service.stats.refused == 1
+
+
+def test_request_of_what_cannot_be_built_now_fails() -> None:
+    service = make(links=(QGC,), snapshot=snap(home=None, nav=None, position_valid=False))
+    service.messages_to_send(0.0)
+    for message_id in (HomePosition.MSG_ID, GlobalPositionInt.MSG_ID, NavControllerOutput.MSG_ID):
+        assert service.request_message(message_id, QGC) == 4
+    assert service.messages_to_send(0.01) == []
+    assert service.request_message(GpsRawInt.MSG_ID, QGC) == 0
+    assert [m.NAME for m in received(service.messages_to_send(0.01), QGC)] == ["GPS_RAW_INT"]
+
+
+def test_request_on_an_unknown_link_adds_it() -> None:
+    service = make(links=(QGC,))
+    service.messages_to_send(0.0)
+    assert service.request_message(HomePosition.MSG_ID, MAVSDK) == 0
+    out = service.messages_to_send(0.0)
+    assert out[0].to == MAVSDK and isinstance(out[0].message, HomePosition)
+    assert service.links == (QGC, MAVSDK)
+
+
+def test_send_now_broadcasts_once_from_the_latest_snapshot() -> None:
+    service = make(links=(QGC, MAVSDK))
+    service.messages_to_send(0.0)
+    service.send_now(MissionCurrent.MSG_ID)
+    service.update(snap(t=0.3, mission=MissionProgress(seq=4, total=7, mission_state=3)), 0.3)
+    out = service.messages_to_send(0.3)
+    assert [o for o in out if o.message.NAME == "MISSION_CURRENT"] == [
+        Outgoing(message=MissionCurrent(seq=4, total=7, mission_state=3, mission_mode=0), to=None)
+    ]
+    assert out[0].to is None  # queued copies go before the streams
+    service.send_now(MissionCurrent.MSG_ID)
+    service.send_now(MissionCurrent.MSG_ID)  # queued once
+    out = service.messages_to_send(1.0)  # the periodic one is due too: replaced
+    assert [(o.message.NAME, o.to) for o in out if o.message.NAME == "MISSION_CURRENT"] == [
+        ("MISSION_CURRENT", None)
+    ]
+    service.send_now(Heartbeat.MSG_ID)
+    assert service.stats.refused == 1
+
+
+# -- HOME_POSITION and positions ----------------------------------------------------------------
+
+
+def test_home_position_absent_until_a_home_exists_then_sent_at_once() -> None:
+    service = make(snapshot=None)
+    no_home = snap(home=None)
+    steps = run(service, 0.0, 3.0, no_home)
+    assert all(counts(steps, link)["HOME_POSITION"] == 0 for link in LINKS)
+    assert service.request_message(HomePosition.MSG_ID, QGC) == 4
+    service.update(snap(t=3.01), 3.01)  # off the grid
+    out = service.messages_to_send(3.01)
+    homes = [o for o in out if isinstance(o.message, HomePosition)]
+    assert homes == [
+        Outgoing(
+            message=HomePosition(
+                latitude=473977420,
+                longitude=85455940,
+                altitude=487250,
+                x=0.0,
+                y=0.0,
+                z=0.0,
+                q=(1.0, 0.0, 0.0, 0.0),
+                approach_x=0.0,
+                approach_y=0.0,
+                approach_z=0.0,
+                time_usec=3_010_000,
+            ),
+            to=None,
+        )
+    ]
+    steps = run(service, 3.02, 3.0)  # then 1 Hz on each link, on its grid: at 4, 5 and 6 s
+    assert [counts(steps, link)["HOME_POSITION"] for link in LINKS] == [3, 3, 3]
+    assert [t for t, out in steps if any(isinstance(o.message, HomePosition) for o in out)] == [
+        pytest.approx(4.0),
+        pytest.approx(5.0),
+        pytest.approx(6.0),
+    ]
+
+
+def test_a_moved_home_is_broadcast_at_once_an_unchanged_one_is_not() -> None:
+    service = make()
+    service.messages_to_send(0.0)
+    service.update(snap(t=0.5), 0.5)
+    assert "HOME_POSITION" not in {m.NAME for m in received(service.messages_to_send(0.5), QGC)}
+    moved = GeoPoint(lat_deg=47.4, lon_deg=8.55, alt_m=490.0)
+    service.update(snap(t=0.55, home=moved), 0.55)
+    out = service.messages_to_send(0.55)
+    assert [(o.message, o.to) for o in out] == [
+        (dataclasses.replace(_home(out), latitude=474000000, longitude=85500000), None)
+    ]
+    assert _home(out).altitude == 490000
+
+
+def _home(out: list[Outgoing]) -> HomePosition:
+    (home,) = [o.message for o in out if isinstance(o.message, HomePosition)]
+    return home
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"position_valid": False},
+        {"lat_deg": 0.0, "lon_deg": 0.0},
+        {"lat_deg": 1e-9, "lon_deg": -1e-9},  # 0/0 once in degE7
+        {"lat_deg": math.nan},
+        {"lon_deg": math.inf},
+        {"lat_deg": 91.0},
+    ],
+)
+def test_no_global_position_without_a_position(changes: dict[str, Any]) -> None:
+    service = make(snapshot=None)
+    steps = run(service, 0.0, 2.0, snap(**changes))
+    got = counts(steps, QGC)
+    assert got["GLOBAL_POSITION_INT"] == 0
+    assert got["GPS_RAW_INT"] == 4  # QGroundControl places the vehicle from this instead
+    if "position_valid" in changes:
+        assert got["LOCAL_POSITION_NED"] == 0
+
+
+def test_nav_controller_output_only_in_autonomous_modes_battery_only_when_measured() -> None:
+    service = make(snapshot=None)
+    got = counts(run(service, 0.0, 2.0, snap(nav=None, battery=None)), QGC)
+    assert (got["NAV_CONTROLLER_OUTPUT"], got["BATTERY_STATUS"], got["SYS_STATUS"]) == (0, 0, 2)
+    assert counts(run(service, 2.0, 1.0), QGC)["NAV_CONTROLLER_OUTPUT"] == 4
+
+
+def test_nothing_before_the_first_snapshot() -> None:
+    service = make(snapshot=None)
+    assert service.messages_to_send(0.0) == []
+    assert service.next_deadline() == pytest.approx(0.1)
+
+
+# -- Fields -----------------------------------------------------------------------------------
+
+
+def sent_by_name(snapshot: TelemetrySnapshot) -> dict[str, Message]:
+    service = make(links=(QGC,), snapshot=snapshot)
+    return {o.message.NAME: o.message for o in service.messages_to_send(0.0)}
+
+
+def test_fields_are_scaled_as_ardupilot_rover_sends_them() -> None:
+    got = sent_by_name(BASE)
+    assert got == {
+        "GLOBAL_POSITION_INT": GlobalPositionInt(
+            time_boot_ms=12345,
+            lat=473977419,
+            lon=85455938,
+            alt=488500,
+            relative_alt=1250,
+            vx=150,
+            vy=-25,
+            vz=5,
+            hdg=33135,  # -0.5 rad = 331.352 deg
+        ),
+        "LOCAL_POSITION_NED": LocalPositionNed(
+            time_boot_ms=12345, x=10.0, y=-5.0, z=-1.25, vx=1.5, vy=-0.25, vz=0.05
+        ),
+        "ATTITUDE": Attitude(
+            time_boot_ms=12345,
+            roll=0.0,
+            pitch=0.0,
+            yaw=-0.5,
+            rollspeed=0.0,
+            pitchspeed=0.0,
+            yawspeed=0.1,
+        ),
+        "GPS_RAW_INT": GpsRawInt(
+            time_usec=12_345_000,
+            fix_type=3,
+            lat=473977420,
+            lon=85455940,
+            alt=488600,
+            eph=80,
+            epv=65535,
+            vel=152,  # |(1.5, -0.25)| = 1.5207 m/s
+            cog=35054,  # atan2(-0.25, 1.5) = -9.4623 deg
+            satellites_visible=12,
+        ),
+        "VFR_HUD": VfrHud(
+            airspeed=1.52, groundspeed=1.52, heading=331, throttle=35, alt=488.5, climb=-0.05
+        ),
+        "SYS_STATUS": SysStatus(
+            onboard_control_sensors_present=1 | 2 | 4 | 32 | 2097152 | 33554432 | 268435456,
+            onboard_control_sensors_enabled=1 | 2 | 4 | 32 | 2097152 | 33554432 | 268435456,
+            onboard_control_sensors_health=1 | 2 | 4 | 32 | 2097152 | 33554432 | 268435456,
+            load=0,
+            voltage_battery=12345,
+            current_battery=322,
+            battery_remaining=72,
+            drop_rate_comm=0,
+            errors_comm=0,
+            errors_count1=0,
+            errors_count2=0,
+            errors_count3=0,
+            errors_count4=0,
+        ),
+        "HOME_POSITION": HomePosition(
+            latitude=473977420,
+            longitude=85455940,
+            altitude=487250,
+            x=0.0,
+            y=0.0,
+            z=0.0,
+            q=(1.0, 0.0, 0.0, 0.0),
+            approach_x=0.0,
+            approach_y=0.0,
+            approach_z=0.0,
+            time_usec=12_345_000,
+        ),
+        "BATTERY_STATUS": BatteryStatus(
+            id=0,
+            battery_function=1,
+            type=1,
+            temperature=32767,
+            voltages=(12345,) + (65535,) * 9,
+            current_battery=322,
+            current_consumed=524,
+            energy_consumed=-1,
+            battery_remaining=72,
+        ),
+        "EXTENDED_SYS_STATE": ExtendedSysState(vtol_state=0, landed_state=0),
+        "NAV_CONTROLLER_OUTPUT": NavControllerOutput(
+            nav_roll=0.0,
+            nav_pitch=0.0,
+            nav_bearing=90,
+            target_bearing=350,
+            wp_dist=124,
+            alt_error=0.0,
+            aspd_error=0.2,
+            xtrack_error=-0.75,
+        ),
+        "MISSION_CURRENT": MissionCurrent(seq=3, total=7, mission_state=3, mission_mode=1),
+        "EKF_STATUS_REPORT": EkfStatusReport(
+            flags=63,
+            velocity_variance=0.1,
+            pos_horiz_variance=0.2,
+            pos_vert_variance=0.0,
+            compass_variance=0.3,
+            terrain_alt_variance=0.0,
+        ),
+        "SYSTEM_TIME": SystemTime(time_unix_usec=0, time_boot_ms=12345),
+    }
+
+
+def test_a_ground_station_decodes_what_was_meant() -> None:
+    codec = Codec(1, 1)
+    parser = mav.MAVLink(None)
+    decoded = {}
+    for message in sent_by_name(BASE).values():
+        (m,) = parser.parse_buffer(codec.encode(message))
+        assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)
+        decoded[m.get_type()] = m
+    assert set(decoded) == NAMES
+    gpi = decoded["GLOBAL_POSITION_INT"]
+    assert (gpi.lat / 1e7, gpi.lon / 1e7) == (47.3977419, 8.5455938)
+    assert (gpi.alt / 1000, gpi.relative_alt / 1000, gpi.hdg / 100) == (488.5, 1.25, 331.35)
+    status = decoded["SYS_STATUS"]
+    for bit in (
+        mav.MAV_SYS_STATUS_SENSOR_3D_GYRO,
+        mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL,
+        mav.MAV_SYS_STATUS_SENSOR_3D_MAG,
+        mav.MAV_SYS_STATUS_SENSOR_GPS,
+        mav.MAV_SYS_STATUS_AHRS,
+        mav.MAV_SYS_STATUS_SENSOR_BATTERY,
+        mav.MAV_SYS_STATUS_PREARM_CHECK,
+    ):
+        assert status.onboard_control_sensors_present & bit
+        assert status.onboard_control_sensors_health & bit
+    assert not status.onboard_control_sensors_present & mav.MAV_SYS_STATUS_SENSOR_PROXIMITY
+    assert decoded["GPS_RAW_INT"].fix_type == mav.GPS_FIX_TYPE_3D_FIX
+    assert decoded["EXTENDED_SYS_STATE"].landed_state == mav.MAV_LANDED_STATE_UNDEFINED
+    assert decoded["MISSION_CURRENT"].mission_state == mav.MISSION_STATE_ACTIVE
+    assert decoded["BATTERY_STATUS"].battery_function == mav.MAV_BATTERY_FUNCTION_ALL
+    assert decoded["BATTERY_STATUS"].type == mav.MAV_BATTERY_TYPE_LIPO
+    assert decoded["EKF_STATUS_REPORT"].flags == (
+        mav.EKF_ATTITUDE
+        | mav.EKF_VELOCITY_HORIZ
+        | mav.EKF_VELOCITY_VERT
+        | mav.EKF_POS_HORIZ_REL
+        | mav.EKF_POS_HORIZ_ABS
+        | mav.EKF_POS_VERT_ABS
+    )
+
+
+def test_unknown_values_without_gps_battery_or_numbers() -> None:
+    nan = math.nan
+    snapshot = snap(
+        gps=None,
+        battery=None,
+        yaw_rad=nan,
+        yaw_rate_radps=nan,
+        ground_speed_mps=nan,
+        throttle_pct=nan,
+        alt_amsl_m=nan,
+        relative_alt_m=nan,
+        vn_mps=nan,
+        ve_mps=nan,
+        vd_mps=nan,
+        d_m=nan,
+        nav=NavSnapshot(
+            nav_bearing_rad=nan,
+            target_bearing_rad=nan,
+            wp_dist_m=nan,
+            xtrack_m=nan,
+            speed_error_mps=nan,
+        ),
+    )
+    got = sent_by_name(snapshot)
+    assert got["GPS_RAW_INT"] == GpsRawInt(
+        time_usec=12_345_000,
+        fix_type=0,
+        lat=0,
+        lon=0,
+        alt=0,
+        eph=65535,
+        epv=65535,
+        vel=65535,
+        cog=65535,
+        satellites_visible=255,
+    )
+    gpi = got["GLOBAL_POSITION_INT"]
+    assert isinstance(gpi, GlobalPositionInt)
+    assert (gpi.alt, gpi.relative_alt, gpi.vx, gpi.vy, gpi.vz, gpi.hdg) == (0, 0, 0, 0, 0, 65535)
+    status = got["SYS_STATUS"]
+    assert isinstance(status, SysStatus)
+    assert (status.voltage_battery, status.current_battery, status.battery_remaining) == (
+        65535,
+        -1,
+        -1,
+    )
+    assert "BATTERY_STATUS" not in got
+    assert got["VFR_HUD"] == VfrHud(
+        airspeed=0.0, groundspeed=0.0, heading=0, throttle=0, alt=0.0, climb=0.0
+    )
+    assert got["NAV_CONTROLLER_OUTPUT"] == NavControllerOutput(
+        nav_roll=0.0,
+        nav_pitch=0.0,
+        nav_bearing=0,
+        target_bearing=0,
+        wp_dist=0,
+        alt_error=0.0,
+        aspd_error=0.0,
+        xtrack_error=0.0,
+    )
+    attitude = got["ATTITUDE"]
+    assert isinstance(attitude, Attitude)
+    assert (attitude.yaw, attitude.yawspeed) == (0.0, 0.0)
+
+
+def test_huge_values_are_clamped_to_their_fields() -> None:
+    huge = 1e40
+    assert BASE.gps is not None and BASE.nav is not None
+    snapshot = snap(
+        t=5e9,  # past uint32 milliseconds: wraps
+        alt_amsl_m=huge,
+        relative_alt_m=-huge,
+        vn_mps=huge,
+        ve_mps=-huge,
+        yaw_rad=1e6,
+        yaw_rate_radps=huge,
+        ground_speed_mps=-huge,
+        throttle_pct=-250.0,
+        n_m=huge,
+        gps=dataclasses.replace(
+            BASE.gps, hdop=1e9, vel_n_mps=1e9, satellites=1000, alt_m=-huge, lat_deg=1e3
+        ),
+        battery=BatterySample(
+            time_s=0.0, voltage_v=1e6, current_a=-50.0, consumed_mah=1e12, remaining_pct=250.0
+        ),
+        nav=dataclasses.replace(BASE.nav, wp_dist_m=1e7, xtrack_m=-huge),
+        mission=MissionProgress(seq=70_000, total=-5, mission_state=9, mission_mode=300),
+        ekf=EkfSnapshot(flags=0x1_0001, velocity_ratio=math.inf, compass_ratio=-math.inf),
+    )
+    got = sent_by_name(snapshot)
+    gpi = got["GLOBAL_POSITION_INT"]
+    assert isinstance(gpi, GlobalPositionInt)
+    assert gpi.time_boot_ms == 5_000_000_000_000 % 2**32
+    assert (gpi.alt, gpi.relative_alt, gpi.vx, gpi.vy) == (2**31 - 1, -(2**31), 32767, -32768)
+    assert 0 <= gpi.hdg <= 35999
+    gps = got["GPS_RAW_INT"]
+    assert isinstance(gps, GpsRawInt)
+    assert (gps.lat, gps.alt, gps.eph, gps.vel, gps.satellites_visible) == (
+        900_000_000,
+        -(2**31),
+        65534,
+        65534,
+        254,
+    )
+    hud = got["VFR_HUD"]
+    assert isinstance(hud, VfrHud)
+    assert (hud.throttle, hud.alt, hud.groundspeed) == (100, FLT_MAX, -FLT_MAX)
+    battery = got["BATTERY_STATUS"]
+    assert isinstance(battery, BatteryStatus)
+    assert (battery.voltages[0], battery.current_battery, battery.current_consumed) == (
+        65534,
+        -1,
+        2**31 - 1,
+    )
+    assert battery.battery_remaining == 100
+    nav = got["NAV_CONTROLLER_OUTPUT"]
+    assert isinstance(nav, NavControllerOutput)
+    assert nav.wp_dist == 65535
+    assert got["MISSION_CURRENT"] == MissionCurrent(
+        seq=65535, total=0, mission_state=0, mission_mode=255
+    )
+    ekf = got["EKF_STATUS_REPORT"]
+    assert isinstance(ekf, EkfStatusReport)
+    assert (ekf.flags, ekf.velocity_variance) == (1, FLT_MAX)
+    codec = Codec(1, 1)
+    for message in got.values():
+        codec.encode(message)
+
+
+_ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from(
+    [1e40, -1e40, 1e300, -1e300, 2.0**31, -(2.0**31), 0.0, -0.0, 1e-300]
+)
+_ANY_INT = st.integers(min_value=-(10**400), max_value=10**400)
+
+
+@st.composite
+def snapshots(draw: st.DrawFn) -> TelemetrySnapshot:
+    def f() -> float:
+        return draw(_ANY_FLOAT)
+
+    gps = GpsSample(
+        time_s=f(),
+        fix_type=draw(st.sampled_from(GpsFixType)),
+        lat_deg=f(),
+        lon_deg=f(),
+        alt_m=f(),
+        vel_n_mps=f(),
+        vel_e_mps=f(),
+        hdop=f(),
+        satellites=draw(_ANY_INT),
+    )
+    battery = BatterySample(
+        time_s=f(),
+        voltage_v=f(),
+        current_a=f(),
+        consumed_mah=f(),
+        remaining_pct=draw(st.none() | _ANY_FLOAT),
+    )
+    home = GeoPoint(
+        lat_deg=draw(st.floats(-90, 90)),
+        lon_deg=draw(st.floats(-180, 180)),
+        alt_m=draw(st.floats(-1e300, 1e300)),
+    )
+    nav = NavSnapshot(
+        nav_bearing_rad=f(),
+        target_bearing_rad=f(),
+        wp_dist_m=f(),
+        xtrack_m=f(),
+        speed_error_mps=f(),
+    )
+    return TelemetrySnapshot(
+        time_boot_s=f(),
+        lat_deg=f(),
+        lon_deg=f(),
+        alt_amsl_m=f(),
+        relative_alt_m=f(),
+        position_valid=draw(st.booleans()),
+        n_m=f(),
+        e_m=f(),
+        d_m=f(),
+        vn_mps=f(),
+        ve_mps=f(),
+        vd_mps=f(),
+        yaw_rad=f(),
+        yaw_rate_radps=f(),
+        ground_speed_mps=f(),
+        throttle_pct=f(),
+        gps=gps,
+        home=home,
+        battery=battery,
+        nav=nav,
+        mission=MissionProgress(
+            seq=draw(_ANY_INT),
+            total=draw(_ANY_INT),
+            mission_state=draw(_ANY_INT),
+            mission_mode=draw(_ANY_INT),
+            mission_id=draw(_ANY_INT),
+        ),
+        ekf=EkfSnapshot(
+            flags=draw(st.integers(0, 2**40)),
+            velocity_ratio=f(),
+            pos_horiz_ratio=f(),
+            pos_vert_ratio=f(),
+            compass_ratio=f(),
+            terrain_ratio=f(),
+        ),
+    )
+
+
+@settings(max_examples=300)
+@given(snapshots())
+def test_whatever_the_snapshot_holds_every_message_encodes(snapshot: TelemetrySnapshot) -> None:
+    service = make(links=(QGC,), snapshot=snapshot)
+    for message_id in DEFAULT_RATES_HZ:
+        service.request_message(message_id, QGC)
+    out = service.messages_to_send(0.0)
+    codec = Codec(1, 1)
+    parser = Codec(255, 190)
+    for o in out:
+        message = o.message
+        (decoded,) = parser.parse(codec.encode(message))
+        assert decoded.message.NAME == message.NAME
+        if isinstance(message, GlobalPositionInt):
+            assert 0 <= message.hdg <= 35999 or message.hdg == 65535
+            assert (message.lat, message.lon) != (0, 0)
+        if isinstance(message, GpsRawInt):
+            assert 0 <= message.cog <= 35999 or message.cog == 65535
+        if isinstance(message, VfrHud):
+            assert 0 <= message.heading <= 359 and 0 <= message.throttle <= 100
+
+
+# -- Sensor bits, EKF flags, identity ---------------------------------------------------------
+
+
+def test_sys_status_bits() -> None:
+    assert sys_status_sensor_bits(SensorHealth()) == (268435456, 268435456, 0)
+    assert sys_status_sensor_bits(SensorHealth(prearm_ok=True)) == (
+        268435456,
+        268435456,
+        268435456,
+    )
+    sensors = SensorHealth(
+        gyro=SENSOR_OK,
+        accel=SENSOR_OK,
+        mag=SensorState(present=True, enabled=False, healthy=False),
+        gps=SensorState(present=True, enabled=True, healthy=False),
+        ahrs=SensorState(present=True, enabled=True, healthy=False),
+        battery=SENSOR_OK,
+        proximity=SENSOR_OK,
+    )
+    assert sys_status_sensor_bits(sensors) == (
+        1 | 2 | 4 | 32 | 2097152 | 33554432 | 67108864 | 268435456,
+        1 | 2 | 32 | 2097152 | 33554432 | 67108864 | 268435456,
+        1 | 2 | 33554432 | 67108864,
+    )
+    status = sent_by_name(snap(sensors=sensors))["SYS_STATUS"]
+    assert isinstance(status, SysStatus)
+    assert status.onboard_control_sensors_health == 1 | 2 | 33554432 | 67108864
+
+
+def test_ekf_snapshot_from_estimator_health() -> None:
+    assert ekf_snapshot(EstimatorHealth()) == EkfSnapshot(flags=1024)
+    good = EstimatorHealth(
+        initialized=True,
+        attitude_ok=True,
+        velocity_ok=True,
+        pos_rel_ok=True,
+        pos_abs_ok=True,
+        compass_ok=True,
+        pos_test_ratio=0.25,
+        vel_test_ratio=0.5,
+        yaw_test_ratio=math.nan,
+    )
+    assert ekf_snapshot(good) == EkfSnapshot(
+        flags=1 | 2 | 4 | 8 | 16 | 32,
+        velocity_ratio=0.5,
+        pos_horiz_ratio=0.25,
+        compass_ratio=0.0,
+    )
+    glitch = dataclasses.replace(good, pos_abs_ok=False, gps_glitch=True, pos_test_ratio=3.0)
+    assert ekf_snapshot(glitch) == EkfSnapshot(
+        flags=1 | 2 | 4 | 8 | 32768, velocity_ratio=0.5, pos_horiz_ratio=3.0
+    )
+
+
+def test_flight_sw_version_and_custom_version() -> None:
+    assert flight_sw_version(4, 5, 7) == 0x04050700
+    assert flight_sw_version(4, 6, 0, 255) == 0x040600FF
+    for bad in [(256, 0, 0), (4, -1, 0), (4, 0, 0, 256)]:
+        with pytest.raises(ValueError):
+            flight_sw_version(*bad)
+    assert custom_version("52aafa0d9c") == (53, 50, 97, 97, 102, 97, 48, 100)
+    assert custom_version("ab") == (97, 98, 0, 0, 0, 0, 0, 0)
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"flight_custom_version": (0,) * 7},
+        {"flight_custom_version": (256,) + (0,) * 7},
+        {"vendor_id": 70_000},
+        {"uid": -1},
+        {"capabilities": 2**64},
+    ],
+)
+def test_identity_refuses_what_does_not_fit(changes: dict[str, Any]) -> None:
+    with pytest.raises(ValueError):
+        dataclasses.replace(IDENTITY, **changes)
