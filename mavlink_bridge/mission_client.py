@@ -1,0 +1,544 @@
+"""The ground-station side of the MAVLink mission protocol: upload and download, sans-IO.
+
+Theory of operation
+-------------------
+Each transfer is one object with the :class:`~mavlink_bridge.service.Service` shape
+(``receive``, ``messages_to_send``, ``next_deadline``, ``on_timer``) that ends
+``done``, with ``result`` (the :class:`~autopilot.mission.Mission` moved) or ``error``
+(one line saying why). It talks to one vehicle component, ``target_system`` /
+``target_component``: frames from anyone else, frames addressed to another ground
+station, and replies for another plan type are ignored and counted (``ignored``), so a
+transfer can share a link with other vehicles and other ground stations. Wire items go
+through :func:`~mavlink_bridge.mission_service.item_to_wire` and
+:func:`~mavlink_bridge.mission_service.item_from_wire`, the vehicle's own conversion.
+
+Upload (:class:`MissionUploader`), as QGroundControl's ``PlanManager`` does it: send
+MISSION_COUNT; answer every MISSION_REQUEST_INT (and legacy MISSION_REQUEST) for a seq
+below the count with that item as MISSION_ITEM_INT, repeats included (a repeat is the
+vehicle recovering a loss, its own retries bound it); finish on MISSION_ACK. ACCEPTED
+after the last item was asked for is success; ACCEPTED earlier ("did not request all
+items") and every error code are failures. Without a reply for ``timeout_s`` (1.5 s,
+QGroundControl's ack timeout) the last message is sent again: the COUNT before the
+first request, afterwards the last item sent (the vehicle drops a stale item and asks
+again, or repeats its final ACK if that was lost). After ``max_tries`` sends without a
+reply the upload fails and the vehicle is told with ACK 15 (OPERATION_CANCELLED), so
+it does not wait on its own timeout.
+
+Download (:class:`MissionDownloader`): MISSION_REQUEST_LIST, then one
+MISSION_REQUEST_INT at a time, strictly in order (seq 0 first: for a mission that is
+home, ArduPilot's convention, so the result's item 0 is home); an item with another
+seq is a stale duplicate and ignored. Every request is repeated after ``timeout_s``
+without its answer, at most ``max_tries`` sends each. The complete list goes through
+:meth:`Mission.from_items`; then the final MISSION_ACK goes out (ACCEPTED, or the code
+of the fault when the list cannot be stored) and the transfer is done. A MISSION_ACK
+with an error from the vehicle ends it as failed.
+
+A refusal is named by its MAV_MISSION_RESULT and, when the vehicle says why in a
+STATUSTEXT (warning or worse) just before or after its ACK (within
+``STATUSTEXT_GRACE_S``: ours sends it right after), by that text too; the transfer is
+``done`` once the text came or the grace ran out.
+
+Nothing here reads a clock or touches a socket: time is ``now``; the shell sends what
+``messages_to_send`` returns on the link the vehicle was last heard on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.mission import Mission, MissionError, MissionItem
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    Message,
+    MissionAck,
+    MissionCount,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
+    Statustext,
+)
+from mavlink_bridge.messages import MissionItem as MissionItemMsg
+from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
+from mavlink_bridge.mission_service import MissionResult, item_from_wire, item_to_wire
+from mavlink_bridge.service import Outgoing, addressed_to_us
+
+__all__ = [
+    "MAX_TRIES",
+    "PLAN_NAMES",
+    "STATUSTEXT_GRACE_S",
+    "TIMEOUT_S",
+    "MissionDownloader",
+    "MissionUploader",
+    "Progress",
+    "result_name",
+]
+
+#: Seconds without a reply before the last message is sent again (QGroundControl's).
+TIMEOUT_S = 1.5
+#: Sends of one message without progress before the transfer fails (QGroundControl's).
+MAX_TRIES = 5
+#: MAV_MISSION_TYPE names, as the commands print them.
+PLAN_NAMES = {0: "mission", 1: "fence", 2: "rally"}
+
+# Every MAV_MISSION_RESULT (MissionResult lists only the ones the vehicle sends).
+_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "ERROR",
+    2: "UNSUPPORTED_FRAME",
+    3: "UNSUPPORTED",
+    4: "NO_SPACE",
+    5: "INVALID",
+    6: "INVALID_PARAM1",
+    7: "INVALID_PARAM2",
+    8: "INVALID_PARAM3",
+    9: "INVALID_PARAM4",
+    10: "INVALID_PARAM5_X",
+    11: "INVALID_PARAM6_Y",
+    12: "INVALID_PARAM7",
+    13: "INVALID_SEQUENCE",
+    14: "DENIED",
+    15: "OPERATION_CANCELLED",
+}
+_GCS_SYSTEM = 255
+_GCS_COMPONENT = 190
+_MAV_SEVERITY_WARNING = 4
+
+#: How long a refusal waits for the STATUSTEXT that says why (and how old one may be).
+STATUSTEXT_GRACE_S = 0.25
+
+_Reply = (
+    MissionRequestInt
+    | MissionRequest
+    | MissionAck
+    | MissionCount
+    | MissionItemIntMsg
+    | MissionItemMsg
+)
+_REPLIES = (
+    MissionRequestInt,
+    MissionRequest,
+    MissionAck,
+    MissionCount,
+    MissionItemIntMsg,
+    MissionItemMsg,
+)
+
+
+def result_name(code: int) -> str:
+    """The MAV_MISSION_RESULT name of ``code`` (``"result 42"`` for an unknown one)."""
+    return _RESULT_NAMES.get(code, f"result {code}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Progress:
+    """Items moved so far out of ``total`` (``None`` until a download learns the count)."""
+
+    items: int
+    total: int | None
+
+
+def _printable(text: str) -> str:
+    return "".join(c if " " <= c <= "~" else "?" for c in text).strip()
+
+
+def _check_ids(
+    target_system: int, target_component: int, system_id: int, component_id: int
+) -> None:
+    if not 1 <= target_system <= 255 or not 0 <= target_component <= 255:
+        raise ValueError(f"bad target {target_system}/{target_component}")
+    if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
+        raise ValueError(f"bad own ids {system_id}/{component_id}")
+
+
+def _check_timing(timeout_s: float, max_tries: int) -> None:
+    if not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise ValueError(f"timeout_s must be positive, not {timeout_s!r}")
+    if max_tries < 1:
+        raise ValueError(f"max_tries must be at least 1, not {max_tries!r}")
+
+
+class _Transfer:
+    """What both directions share: the peer filter, the outbox, the retry clock, the end."""
+
+    def __init__(
+        self,
+        mission_type: int,
+        target_system: int,
+        target_component: int,
+        now: float,
+        *,
+        system_id: int,
+        component_id: int,
+        timeout_s: float,
+        max_tries: int,
+        link: str | None,
+    ) -> None:
+        _check_ids(target_system, target_component, system_id, component_id)
+        _check_timing(timeout_s, max_tries)
+        if mission_type not in PLAN_NAMES:
+            raise ValueError(f"unknown plan type {mission_type!r}")
+        self.mission_type = mission_type
+        self.target_system = target_system
+        self.target_component = target_component
+        self._system_id = system_id
+        self._component_id = component_id
+        self._timeout_s = timeout_s
+        self._max_tries = max_tries
+        self._outbox: list[Outgoing] = []
+        self._link = link
+        self._last: Message | None = None
+        self._tries = 0
+        self._due_s: float | None = now + timeout_s
+        self._done = False
+        self._error: str | None = None
+        self._refused: str | None = None  # a refusal waiting for its STATUSTEXT
+        self._statustext: tuple[str, float] | None = None
+        self._ignored = 0
+
+    # -- what the shell reads ---------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @property
+    def error(self) -> str | None:
+        """Why the transfer failed (one line), or None."""
+        return self._error
+
+    @property
+    def ignored(self) -> int:
+        """Frames ignored: other senders, other addressees, other plan types, bad replies."""
+        return self._ignored
+
+    # -- the Service protocol ---------------------------------------------------------
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        if self._done:
+            return
+        message = frame.message
+        if isinstance(message, Statustext):
+            if self._from_target(frame):
+                self.handle_statustext(message, now)
+            return
+        if not isinstance(message, _REPLIES):
+            return  # telemetry and heartbeats: not part of the transfer
+        if not self._from_target(frame):
+            self._ignored += 1
+            return
+        if (
+            not addressed_to_us(
+                message.target_system,
+                message.target_component,
+                self._system_id,
+                self._component_id,
+            )
+            or message.mission_type != self.mission_type
+            or self._refused is not None
+        ):
+            self._ignored += 1
+            return
+        self._link = link
+        if not self._handle(message, now):
+            self._ignored += 1
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        out, self._outbox = self._outbox, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        return None if self._done else self._due_s
+
+    def on_timer(self, now: float) -> None:
+        due = self._due_s
+        if self._done or due is None or now < due:
+            return
+        if self._refused is not None:
+            self._finish(self._refused)  # no STATUSTEXT came to explain it
+        elif self._tries >= self._max_tries or self._last is None:
+            self._give_up(now)
+        else:
+            self._tries += 1
+            self._due_s = now + self._timeout_s
+            self._outbox.append(Outgoing(message=self._last, to=self._link))
+
+    def handle_statustext(self, message: Statustext, now: float) -> None:
+        if message.severity > _MAV_SEVERITY_WARNING:
+            return
+        text = _printable(message.text)
+        if self._refused is not None:
+            self._finish(f"{self._refused} ({text})")
+        else:
+            self._statustext = (text, now)
+
+    # -- for the two directions -------------------------------------------------------
+
+    def _handle(self, message: _Reply, now: float) -> bool:
+        """Handle a reply of the transfer; False if it was not one that fits (ignored)."""
+        raise NotImplementedError
+
+    def _give_up(self, now: float) -> None:
+        raise NotImplementedError
+
+    def _from_target(self, frame: Frame) -> bool:
+        return frame.src_system == self.target_system and (
+            self.target_component == 0 or frame.src_component == self.target_component
+        )
+
+    def _send(self, message: Message, now: float) -> None:
+        """Send ``message`` in answer to progress: the one to repeat on timeout, tries anew."""
+        self._last = message
+        self._tries = 1
+        self._due_s = now + self._timeout_s
+        self._outbox.append(Outgoing(message=message, to=self._link))
+
+    def _ack(self, result: int) -> None:
+        ack = MissionAck(
+            target_system=self.target_system,
+            target_component=self.target_component,
+            type=result,
+            mission_type=self.mission_type,
+        )
+        self._outbox.append(Outgoing(message=ack, to=self._link))
+
+    def _finish(self, error: str | None) -> None:
+        self._done = True
+        self._error = error
+        self._due_s = None
+
+    def _refuse(self, what: str, code: int, now: float) -> None:
+        """Fail with ``code``'s name and the vehicle's reason (a STATUSTEXT) if it gives one.
+
+        The vehicle may send its STATUSTEXT just before the ACK or just after it (ours
+        sends it after): one seen up to ``STATUSTEXT_GRACE_S`` before counts, else one
+        is waited for that long.
+        """
+        error = f"{what}: {result_name(code)}"
+        seen = self._statustext
+        if seen is not None and now - seen[1] <= STATUSTEXT_GRACE_S:
+            self._finish(f"{error} ({seen[0]})")
+            return
+        self._refused = error
+        self._due_s = now + STATUSTEXT_GRACE_S
+
+
+class MissionUploader(_Transfer):
+    """Uploads ``mission`` as plan ``mission_type`` (0 mission, 1 fence, 2 rally).
+
+    The MISSION_COUNT is queued at once (``now``). ``system_id``/``component_id`` are
+    ours (replies addressed elsewhere are ignored); the defaults are QGroundControl's.
+    Messages go on ``link`` (None: every link) until the vehicle is heard, then on the
+    link it was last heard on.
+    """
+
+    def __init__(
+        self,
+        mission: Mission,
+        mission_type: int,
+        target_system: int,
+        target_component: int,
+        now: float,
+        *,
+        system_id: int = _GCS_SYSTEM,
+        component_id: int = _GCS_COMPONENT,
+        timeout_s: float = TIMEOUT_S,
+        max_tries: int = MAX_TRIES,
+        link: str | None = None,
+    ) -> None:
+        super().__init__(
+            mission_type,
+            target_system,
+            target_component,
+            now,
+            system_id=system_id,
+            component_id=component_id,
+            timeout_s=timeout_s,
+            max_tries=max_tries,
+            link=link,
+        )
+        self._mission = mission
+        self._highest_sent = -1
+        self._result: Mission | None = None
+        count = MissionCount(
+            target_system=target_system,
+            target_component=target_component,
+            count=len(mission),
+            mission_type=mission_type,
+        )
+        self._send(count, now)
+
+    @property
+    def result(self) -> Mission | None:
+        """The mission uploaded, once the vehicle accepted it."""
+        return self._result
+
+    @property
+    def progress(self) -> Progress:
+        total = len(self._mission)
+        items = total if self._result is not None else self._highest_sent + 1
+        return Progress(items=items, total=total)
+
+    def _handle(self, message: _Reply, now: float) -> bool:
+        if isinstance(message, MissionRequestInt | MissionRequest):
+            return self.handle_mission_request(message, now)
+        if isinstance(message, MissionAck):
+            return self.handle_mission_ack(message, now)
+        return False
+
+    def handle_mission_request(
+        self, message: MissionRequestInt | MissionRequest, now: float
+    ) -> bool:
+        seq = message.seq
+        if not 0 <= seq < len(self._mission):
+            return False
+        self._highest_sent = max(self._highest_sent, seq)
+        item = item_to_wire(
+            self._mission.items[seq],
+            seq=seq,
+            mission_type=self.mission_type,
+            current=False,
+            target_system=self.target_system,
+            target_component=self.target_component,
+        )
+        self._send(item, now)  # repeats too: the vehicle is alive, it just lost one
+        return True
+
+    def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
+        if message.type != MissionResult.ACCEPTED:
+            self._refuse("vehicle refused the upload", message.type, now)
+            return True
+        if self._highest_sent + 1 < len(self._mission):
+            sent = self._highest_sent + 1
+            self._finish(
+                f"vehicle acknowledged after requesting {sent} of {len(self._mission)} items"
+            )
+            return True
+        self._result = self._mission
+        self._finish(None)
+        return True
+
+    def _give_up(self, now: float) -> None:
+        if self._highest_sent < 0:
+            what = "no reply to MISSION_COUNT"
+        else:
+            what = f"no reply after item {self._highest_sent}"
+        self._ack(MissionResult.OPERATION_CANCELLED)
+        self._finish(f"{what} after {self._max_tries} tries")
+
+
+class MissionDownloader(_Transfer):
+    """Downloads plan ``mission_type`` (0 mission, 1 fence, 2 rally) into ``result``.
+
+    MISSION_REQUEST_LIST is queued at once (``now``). Ids as for :class:`MissionUploader`.
+    """
+
+    def __init__(
+        self,
+        mission_type: int,
+        target_system: int,
+        target_component: int,
+        now: float,
+        *,
+        system_id: int = _GCS_SYSTEM,
+        component_id: int = _GCS_COMPONENT,
+        timeout_s: float = TIMEOUT_S,
+        max_tries: int = MAX_TRIES,
+        link: str | None = None,
+    ) -> None:
+        super().__init__(
+            mission_type,
+            target_system,
+            target_component,
+            now,
+            system_id=system_id,
+            component_id=component_id,
+            timeout_s=timeout_s,
+            max_tries=max_tries,
+            link=link,
+        )
+        self._count: int | None = None
+        self._items: list[MissionItem] = []
+        self._result: Mission | None = None
+        request = MissionRequestList(
+            target_system=target_system,
+            target_component=target_component,
+            mission_type=mission_type,
+        )
+        self._send(request, now)
+
+    @property
+    def result(self) -> Mission | None:
+        """The mission downloaded (item 0 is home for a mission), once complete."""
+        return self._result
+
+    @property
+    def progress(self) -> Progress:
+        return Progress(items=len(self._items), total=self._count)
+
+    def _handle(self, message: _Reply, now: float) -> bool:
+        if isinstance(message, MissionCount):
+            return self.handle_mission_count(message, now)
+        if isinstance(message, MissionItemIntMsg | MissionItemMsg):
+            return self.handle_mission_item(message, now)
+        if isinstance(message, MissionAck):
+            return self.handle_mission_ack(message, now)
+        return False
+
+    def handle_mission_count(self, message: MissionCount, now: float) -> bool:
+        if self._count is not None:
+            # The answer to a repeated REQUEST_LIST: harmless if it agrees.
+            return message.count == self._count
+        self._count = message.count
+        self._request_next(now)
+        return True
+
+    def handle_mission_item(self, message: MissionItemIntMsg | MissionItemMsg, now: float) -> bool:
+        count = self._count
+        if count is None or message.seq != len(self._items):
+            return False  # before the count, or a stale duplicate of an earlier request
+        try:
+            item = item_from_wire(message)
+        except MissionError as error:
+            self._ack(MissionResult.UNSUPPORTED_FRAME)
+            self._finish(f"vehicle sent an unreadable item: {error}")
+            return True
+        self._items.append(item)
+        self._request_next(now)
+        return True
+
+    def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
+        if message.type == MissionResult.ACCEPTED:
+            return False  # no ACCEPTED belongs in a download
+        self._refuse("vehicle refused the download", message.type, now)
+        return True
+
+    def _request_next(self, now: float) -> None:
+        count = self._count
+        assert count is not None
+        seq = len(self._items)
+        if seq < count:
+            request = MissionRequestInt(
+                target_system=self.target_system,
+                target_component=self.target_component,
+                seq=seq,
+                mission_type=self.mission_type,
+            )
+            self._send(request, now)
+            return
+        try:
+            mission = Mission.from_items(self._items)
+        except MissionError as error:
+            self._ack(MissionResult.INVALID)
+            self._finish(f"vehicle sent a list that cannot be stored: {error}")
+            return
+        self._ack(MissionResult.ACCEPTED)
+        self._result = mission
+        self._finish(None)
+
+    def _give_up(self, now: float) -> None:
+        if self._count is None:
+            what = "no reply to MISSION_REQUEST_LIST"
+        else:
+            what = f"no item {len(self._items)} of {self._count}"
+        self._finish(f"{what} after {self._max_tries} tries")

@@ -1,0 +1,264 @@
+"""The small asyncio shell of the ground-station commands (``rover mission``, ``rover monitor``).
+
+Theory of operation
+-------------------
+:class:`ClientShell` is the only part of those commands that touches sockets or the
+clock. It opens one link URL with :class:`~mavlink_bridge.links.LinkHub`, speaks as a
+ground station (system 255, component 190 like QGroundControl, unless told otherwise),
+and sends a GCS HEARTBEAT (type 6, autopilot 8) on every channel at 1 Hz, so that a
+vehicle listening with udpin learns where we are and counts us as its operator.
+
+It drives one sans-IO *machine* at a time, anything with the
+:class:`~mavlink_bridge.service.Service` shape (the mission transfers, the monitor's
+view, :class:`VehicleWaiter`): bytes from a channel go through that channel's
+:class:`~mavlink_bridge.codec.Codec` (one per channel: a parse buffer and a sequence
+number belong to a link), each frame to ``machine.receive``; after every wake-up the
+machine's ``on_timer`` runs if its deadline has come and what ``messages_to_send``
+returns is encoded and sent, on the channel it names or on every channel. The loop
+sleeps until the earliest of the machine's deadline, the next heartbeat and the run's
+own time limit, or until data arrives. Time is ``time.monotonic()``, read here only.
+Frames that arrive while no machine runs are dropped.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Protocol
+
+from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.links import LinkHub, LinkUrl
+from mavlink_bridge.messages import Heartbeat, Message
+from mavlink_bridge.monitor import is_vehicle_heartbeat
+from mavlink_bridge.service import Outgoing
+
+__all__ = [
+    "GCS_COMPONENT",
+    "GCS_HEARTBEAT",
+    "GCS_SYSTEM",
+    "HEARTBEAT_PERIOD_S",
+    "ClientShell",
+    "Machine",
+    "VehicleId",
+    "VehicleWaiter",
+]
+
+GCS_SYSTEM = 255
+GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGroundControl
+HEARTBEAT_PERIOD_S = 1.0
+GCS_HEARTBEAT = Heartbeat(
+    type=6,  # MAV_TYPE_GCS
+    autopilot=8,  # MAV_AUTOPILOT_INVALID: not a vehicle
+    base_mode=0,
+    custom_mode=0,
+    system_status=4,  # MAV_STATE_ACTIVE
+    mavlink_version=3,
+)
+_AUTOPILOT_COMPONENT = 1
+
+
+class Machine(Protocol):
+    """What the shell drives: the Service shape."""
+
+    def receive(self, frame: Frame, link: str, now: float) -> None: ...
+    def messages_to_send(self, now: float) -> list[Outgoing]: ...
+    def next_deadline(self) -> float | None: ...
+    def on_timer(self, now: float) -> None: ...
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class VehicleId:
+    """A vehicle's autopilot as its heartbeat announced it, and the channel it came on."""
+
+    system: int
+    component: int
+    heartbeat: Heartbeat
+    channel: str
+
+
+class VehicleWaiter:
+    """Done at the first vehicle HEARTBEAT from component 1 (of ``sysid`` if given)."""
+
+    def __init__(self, sysid: int | None = None) -> None:
+        self._sysid = sysid
+        self.found: VehicleId | None = None
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        message = frame.message
+        if (
+            self.found is None
+            and isinstance(message, Heartbeat)
+            and frame.src_component == _AUTOPILOT_COMPONENT
+            and frame.src_system != 0
+            and (self._sysid is None or frame.src_system == self._sysid)
+            and is_vehicle_heartbeat(message)
+        ):
+            self.found = VehicleId(
+                system=frame.src_system,
+                component=frame.src_component,
+                heartbeat=message,
+                channel=link,
+            )
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        return []
+
+    def next_deadline(self) -> float | None:
+        return None
+
+    def on_timer(self, now: float) -> None:
+        return None
+
+
+class ClientShell:
+    """One ground-station connection: ``async with ClientShell(url) as shell: ...``.
+
+    ``clock`` is for tests of the shell itself; the commands use the default.
+    """
+
+    def __init__(
+        self,
+        url: LinkUrl,
+        *,
+        source_system: int = GCS_SYSTEM,
+        source_component: int = GCS_COMPONENT,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
+            raise ValueError(f"bad source ids {source_system}/{source_component}")
+        self._url = url
+        self._source_system = source_system
+        self._source_component = source_component
+        self._clock = clock
+        self._hub: LinkHub | None = None
+        self._codecs: dict[str, Codec] = {}
+        self._machine: Machine | None = None
+        self._wakeup = asyncio.Event()
+        self._heartbeat_due_s = clock()
+        self.frames_in = 0
+        self.frames_out = 0
+        self.send_failures = 0
+
+    async def __aenter__(self) -> ClientShell:
+        """Open the link; OSError (naming the URL) if it cannot be opened."""
+        hub = LinkHub(self._on_data, self._on_channel)
+        try:
+            await hub.open(self._url)
+        except BaseException:
+            await hub.close()
+            raise
+        self._hub = hub
+        self._heartbeat_due_s = self._clock()
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        hub, self._hub = self._hub, None
+        if hub is not None:
+            await hub.close()
+
+    @property
+    def source_system(self) -> int:
+        return self._source_system
+
+    @property
+    def source_component(self) -> int:
+        return self._source_component
+
+    def now(self) -> float:
+        return self._clock()
+
+    async def wait_for_vehicle(self, sysid: int | None, timeout_s: float) -> VehicleId | None:
+        """The first vehicle heard (``sysid``'s, if given) within ``timeout_s``, else None."""
+        waiter = VehicleWaiter(sysid)
+        await self.run(waiter, until=lambda: waiter.found is not None, timeout_s=timeout_s)
+        return waiter.found
+
+    async def run(
+        self, machine: Machine, *, until: Callable[[], bool], timeout_s: float | None = None
+    ) -> bool:
+        """Drive ``machine`` until ``until()`` (True) or ``timeout_s`` have passed (False)."""
+        if self._hub is None:
+            raise RuntimeError("the shell is not open (use it with async with)")
+        self._machine = machine
+        end_s = None if timeout_s is None else self._clock() + timeout_s
+        try:
+            while True:
+                now = self._clock()
+                self._step(machine, now)
+                if until():
+                    return True
+                if end_s is not None and now >= end_s:
+                    return False
+                wake = [self._heartbeat_due_s, machine.next_deadline(), end_s]
+                delay_s = min(w for w in wake if w is not None) - self._clock()
+                self._wakeup.clear()
+                if delay_s > 0:
+                    with contextlib.suppress(TimeoutError):
+                        await asyncio.wait_for(self._wakeup.wait(), delay_s)
+                else:
+                    await asyncio.sleep(0)  # let the links deliver what is waiting
+        finally:
+            self._machine = None
+
+    # -- inside -----------------------------------------------------------------------
+
+    def _step(self, machine: Machine, now: float) -> None:
+        if now >= self._heartbeat_due_s:
+            self._send(Outgoing(message=GCS_HEARTBEAT), now)
+            following = self._heartbeat_due_s + HEARTBEAT_PERIOD_S
+            self._heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+        deadline = machine.next_deadline()
+        if deadline is not None and now >= deadline:
+            machine.on_timer(now)
+        for outgoing in machine.messages_to_send(now):
+            self._send(outgoing, now)
+
+    def _send(self, outgoing: Outgoing, now: float) -> None:
+        hub = self._hub
+        if hub is None:
+            return
+        channels = hub.channels if outgoing.to is None else (outgoing.to,)
+        for channel in channels:
+            if not self._encode_and_send(hub, channel, outgoing.message):
+                self.send_failures += 1
+
+    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> bool:
+        try:
+            data = self._codec(channel).encode(message)
+        except ValueError:
+            return False
+        self.frames_out += 1
+        return hub.send(channel, data)
+
+    def _codec(self, channel: str) -> Codec:
+        codec = self._codecs.get(channel)
+        if codec is None:
+            codec = Codec(self._source_system, self._source_component)
+            self._codecs[channel] = codec
+        return codec
+
+    def _on_data(self, channel: str, data: bytes) -> None:
+        frames = self._codec(channel).parse(data)
+        self.frames_in += len(frames)
+        machine = self._machine
+        if machine is not None:
+            now = self._clock()
+            for frame in frames:
+                machine.receive(frame, channel, now)
+        self._wakeup.set()
+
+    def _on_channel(self, channel: str, up: bool) -> None:
+        if not up:
+            self._codecs.pop(channel, None)
+        elif self._hub is not None:
+            # A new peer (udpin, tcp reconnect) hears who we are at once.
+            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)
