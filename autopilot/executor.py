@@ -131,9 +131,13 @@ class MissionExecutor:
         """The active nav item's index (0 before the start or when there is none)."""
         return self._nav.seq if self._nav else 0
 
-    def start(self, now: float, pose: Pose2D, seq: int = 1) -> None:
-        """(Re)start at item ``seq`` (1 = the beginning: DO_JUMP counters are reset)."""
-        if seq <= 1:
+    def start(self, now: float, pose: Pose2D, seq: int = 1, *, resume: bool = False) -> None:
+        """(Re)start at item ``seq`` (1 = the beginning: DO_JUMP counters are reset).
+
+        ``resume`` continues a mission already under way at ``seq``: the DO_JUMP
+        counters and the speed are kept even when ``seq`` is 1.
+        """
+        if seq <= 1 and not resume:
             self._jumps_done.clear()
             self.speed_mps = self.config.speed_mps
         self.finished = False

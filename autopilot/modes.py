@@ -16,6 +16,7 @@ the vehicle's :class:`ModeContext` and returns a :class:`ModeCommand`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
@@ -68,6 +69,8 @@ class ModeContext(Protocol):
     def accept_radius_m(self) -> float: ...
     @property
     def guided_target_ne_m(self) -> tuple[float, float] | None: ...
+    @property
+    def guided_velocity_ne_mps(self) -> tuple[float, float] | None: ...
     @property
     def manual_input(self) -> ManualInput | None: ...
 
@@ -161,28 +164,76 @@ class RtlMode(Mode):
 
 
 class GuidedMode(Mode):
-    """Drive to the latest guided target and stop there; hold when there is none."""
+    """Drive to the latest guided target and stop there, or along the guided velocity.
+
+    With neither (or a velocity of about zero) it holds. A velocity becomes a leg
+    from the pose along the velocity, ``VELOCITY_LEG_S`` of travel long (at least
+    ``VELOCITY_LEG_MIN_M``) and not stopping at its end; it is laid again from the
+    pose when the velocity changes or the vehicle is half way along it.
+    """
 
     number = ModeNumber.GUIDED
     requires_position = True
+    VELOCITY_LEG_S = 10.0
+    VELOCITY_LEG_MIN_M = 10.0
+    STOPPED_MPS = 1e-3
 
     def __init__(self) -> None:
         self._origin: Pose2D | None = None
         self._target: tuple[float, float] | None = None
+        self._velocity: tuple[float, float] | None = None
 
     def enter(self, ctx: ModeContext, now: float) -> None:
         super().enter(ctx, now)
         self._origin = None
         self._target = None
+        self._velocity = None
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        velocity = ctx.guided_velocity_ne_mps
+        if velocity is not None:
+            return self._along(ctx, velocity)
+        self._velocity = None
         target = ctx.guided_target_ne_m
         if target is None:
+            self._target = None
             return ModeCommand(directive=HoldAt(seq=0, n_m=ctx.pose.n_m, e_m=ctx.pose.e_m))
         if target != self._target or self._origin is None:
             self._target = target
             self._origin = ctx.pose
         return ModeCommand(directive=_goto(ctx, 0, self._origin, target[0], target[1]))
+
+    def _along(self, ctx: ModeContext, velocity: tuple[float, float]) -> ModeCommand:
+        pose = ctx.pose
+        self._target = None
+        vn, ve = velocity
+        speed = math.hypot(vn, ve)
+        if speed < self.STOPPED_MPS:
+            self._velocity = None
+            return ModeCommand(directive=HoldAt(seq=0, n_m=pose.n_m, e_m=pose.e_m))
+        length = max(self.VELOCITY_LEG_S * speed, self.VELOCITY_LEG_MIN_M)
+        un, ue = vn / speed, ve / speed
+        origin = self._origin
+        if (
+            velocity != self._velocity
+            or origin is None
+            or (pose.n_m - origin.n_m) * un + (pose.e_m - origin.e_m) * ue > 0.5 * length
+        ):
+            self._velocity = velocity
+            self._origin = origin = pose
+        return ModeCommand(
+            directive=DriveTo(
+                seq=0,
+                origin_n_m=origin.n_m,
+                origin_e_m=origin.e_m,
+                dest_n_m=origin.n_m + length * un,
+                dest_e_m=origin.e_m + length * ue,
+                speed_mps=speed,
+                accept_radius_m=ctx.accept_radius_m,
+                stop_at_end=False,
+                next_bearing_rad=math.atan2(ue, un),
+            )
+        )
 
 
 def make_modes() -> dict[ModeNumber, Mode]:

@@ -122,6 +122,10 @@ class ParameterStore:
     def as_dict(self) -> dict[str, float]:
         return dict(self._values)
 
+    def reset_to_defaults(self) -> None:
+        """Every parameter back to its declared default (PREFLIGHT_STORAGE's reset)."""
+        self._values = {name: float(spec.default) for name, spec in self._specs.items()}
+
 
 NAV_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
@@ -150,6 +154,20 @@ NAV_PARAMS: tuple[ParamSpec, ...] = (
         min=0.1,
         max=20.0,
         description="Target speed when WP_SPEED is 0.",
+    ),
+    ParamSpec(
+        name="MIS_RESTART",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "Where AUTO starts a mission it has run before: at the item it was on when it "
+            "left AUTO, or from the first item. A completed or new mission always starts "
+            "from the first item; an item chosen with MISSION_SET_CURRENT is always used."
+        ),
+        values=((0, "resume"), (1, "restart")),
     ),
 )
 
@@ -310,11 +328,115 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _real("SEED_R_MEASURE", 0.11, "deg*deg", 1e-6, 1000.0, "Seed filter: compass noise."),
 )
 
+#: Failsafes, with ArduPilot Rover's names and values (there is no SmartRTL mode here).
+FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="FS_ACTION",
+        type=ParamType.INT8,
+        default=2,
+        units="",
+        min=0,
+        max=4,
+        description=(
+            "What a GCS failsafe does. RTL falls back to HOLD without a position "
+            "estimate; there is no SmartRTL, so 3 acts as RTL and 4 as HOLD."
+        ),
+        values=(
+            (0, "nothing"),
+            (1, "RTL"),
+            (2, "HOLD"),
+            (3, "SmartRTL or RTL (acts as RTL)"),
+            (4, "SmartRTL or HOLD (acts as HOLD)"),
+        ),
+    ),
+    ParamSpec(
+        name="FS_GCS_ENABLE",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=2,
+        description=(
+            "GCS failsafe: while armed, FS_ACTION once no heartbeat has come from "
+            "SYSID_MYGCS for FS_GCS_TIMEOUT (never before the first one)."
+        ),
+        values=((0, "disabled"), (1, "enabled"), (2, "enabled, but continue in AUTO")),
+    ),
+    _real("FS_GCS_TIMEOUT", 5.0, "s", 2.0, 120.0, "Heartbeat silence that is a GCS failsafe."),
+    ParamSpec(
+        name="SYSID_MYGCS",
+        type=ParamType.INT16,
+        default=255,
+        units="",
+        min=1,
+        max=255,
+        description="System id of the ground station whose heartbeats the GCS failsafe watches.",
+    ),
+    _real(
+        "FS_BOARD_TIMEOUT",
+        1.0,
+        "s",
+        0.1,
+        10.0,
+        "No sensor sample from the board for this long is a failsafe: HOLD while armed.",
+    ),
+    _real(
+        "GUID_TIMEOUT",
+        1.0,
+        "s",
+        0.1,
+        10.0,
+        "A streamed GUIDED position or velocity not refreshed for this long stops the vehicle.",
+    ),
+)
+
+FENCE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="FENCE_ENABLE",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description="Check the uploaded fence: a breach while armed takes FENCE_ACTION.",
+        values=((0, "disabled"), (1, "enabled")),
+    ),
+    ParamSpec(
+        name="FENCE_ACTION",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=4,
+        description=(
+            "What a fence breach does (arming is refused outside the fence whatever it is). "
+            "There is no SmartRTL, so 3 acts as 1 and 4 as 2."
+        ),
+        values=(
+            (0, "report only"),
+            (1, "RTL or HOLD"),
+            (2, "HOLD"),
+            (3, "SmartRTL or RTL or HOLD (acts as RTL or HOLD)"),
+            (4, "SmartRTL or HOLD (acts as HOLD)"),
+        ),
+    ),
+    _real(
+        "FENCE_MARGIN",
+        2.0,
+        "m",
+        0.0,
+        10.0,
+        "Coming this close to leaving an inclusion zone or entering an exclusion zone is a breach.",
+    ),
+)
+
 #: Every table with the title of its section in the parameter reference.
 SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Navigation", NAV_PARAMS),
     ("Tracker", TRACKER_PARAMS),
     ("Estimation", ESTIMATOR_PARAMS),
+    ("Failsafes", FAILSAFE_PARAMS),
+    ("Fence", FENCE_PARAMS),
 )
 ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)
 

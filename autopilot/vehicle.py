@@ -1,20 +1,53 @@
-"""The vehicle: modes, arming, mission execution, tracking and mixing in one pure step.
+"""The vehicle: modes, arming, failsafes, the mission, tracking and mixing in one pure step.
 
 Theory of operation
 -------------------
 :class:`Vehicle` owns the state a ground station sees (mode, armed, home, the
-mission) and runs one control cycle per :meth:`step`: the sensor samples that
-arrived since the last cycle update the pose; the active mode turns the pose
-(and the mission, or a guided target, or the sticks) into a
+mission and where it stands, the fence, the failsafes) and runs one control
+cycle per :meth:`step`: the sensor samples that arrived since the last cycle
+update the pose; the failsafes are checked; the active mode turns the pose
+(and the mission, or a guided target or velocity, or the sticks) into a
 :class:`~autopilot.modes.ModeCommand`; a nav directive becomes a leg for the
 tracker, whose speed and yaw-rate command the frame's mixer turns into the
 actuator setpoint for the board. Disarmed, the setpoint is always "stopped".
 
-Changing mode or arming goes through :meth:`set_mode` and :meth:`arm`, which
-refuse with a reason (``PreArm: …`` for arming, as ArduPilot words it) and
-leave the state unchanged on refusal. Messages for the pilot are queued as
-:class:`StatusText` and taken by the caller. Nothing here reads a clock:
-``now`` comes in with every call.
+Commands. Changing mode or arming goes through :meth:`set_mode` and
+:meth:`arm`, which refuse with :class:`~autopilot.modes.ModeRefusedError` or
+:class:`ArmingRefusedError` (``PreArm: …``, as ArduPilot words it). The other
+commands a ground station sends (home, speed, the current mission item,
+mission start, guided targets) refuse with :class:`CommandRefusedError`. The
+message of each is the reason for the pilot, and a refusal leaves the state
+unchanged.
+
+Mission. AUTO starts the mission at the item chosen with
+:meth:`set_mission_current` if there is one; otherwise a mission AUTO has run
+before resumes at the item it was on (MIS_RESTART 0, ArduPilot's default) or
+restarts (MIS_RESTART 1); a completed or new mission starts from item 1.
+:attr:`mission_state` is MAVLink's MISSION_STATE, :meth:`take_reached` the
+items reached since the last call (each once, for MISSION_ITEM_REACHED).
+
+Failsafes, checked at every :meth:`step`. Each acts once per event, announced
+by one CRITICAL STATUSTEXT naming what it did, and its end by an INFO one (the
+dead-reckoning failsafe's end is the estimator's own "fused again"); none
+restores the mode it changed, and none disarms:
+
+- GCS (FS_GCS_ENABLE): while armed, once a heartbeat from SYSID_MYGCS has been
+  heard (:meth:`note_gcs_heartbeat`) and none for longer than FS_GCS_TIMEOUT:
+  FS_ACTION (RTL falls back to HOLD without a position; value 2 of
+  FS_GCS_ENABLE leaves AUTO running). It lasts until a heartbeat comes back.
+- Board link: no sensor sample for longer than FS_BOARD_TIMEOUT: HOLD if armed
+  (only reported if not). Arming needs a live board.
+- Dead reckoning: no GPS for longer than FS_DR_TIMEOUT in a mode that needs a
+  position: HOLD.
+- Fence (FENCE_ENABLE): the breach is tracked armed or not, as ArduPilot does;
+  one that starts while armed takes FENCE_ACTION, and arming is refused while
+  the vehicle is outside. A breach ends FENCE_CLEAR_M inside the boundary, so
+  a vehicle stopped on it does not breach again at every wobble of the estimate.
+- Guided watchdog: a streamed guided target or velocity not refreshed within
+  GUID_TIMEOUT stops the vehicle (a WARNING; not a failsafe).
+
+Messages for the pilot are queued as :class:`StatusText` and taken by the
+caller. Nothing here reads a clock: ``now`` comes in with every call.
 """
 
 from __future__ import annotations
@@ -27,14 +60,16 @@ from enum import IntEnum
 from autopilot.ekf import Ekf, EkfConfig
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
+from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import ActuatorSetpoint, GpsFixType, SensorSample
-from autopilot.mission import Mission
+from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.modes import (
     ManualInput,
     Mode,
     ModeCommand,
     ModeNumber,
+    ModeRefusedError,
     make_modes,
 )
 from autopilot.parameters import ParameterStore, default_store
@@ -50,6 +85,11 @@ from autopilot.tracker import (
 )
 from autopilot.vehicle_model import Ackermann, VehicleModel
 
+#: Home may be moved at most this far from the EKF origin (ArduPilot's 50 km).
+HOME_MAX_DISTANCE_M = 50_000.0
+#: A fence breach clears only this far (m) inside the FENCE_MARGIN boundary.
+FENCE_CLEAR_M = 1.0
+
 
 class Severity(IntEnum):
     """MAV_SEVERITY values."""
@@ -64,6 +104,34 @@ class Severity(IntEnum):
     DEBUG = 7
 
 
+class MissionState(IntEnum):
+    """MAVLink's MISSION_STATE, as MISSION_CURRENT reports it."""
+
+    NO_MISSION = 1
+    NOT_STARTED = 2
+    ACTIVE = 3
+    PAUSED = 4
+    COMPLETE = 5
+
+
+class FailsafeAction(IntEnum):
+    """FS_ACTION and FENCE_ACTION values (ArduPilot Rover's; SmartRTL falls back)."""
+
+    NONE = 0
+    RTL = 1
+    HOLD = 2
+    SMARTRTL_OR_RTL = 3
+    SMARTRTL_OR_HOLD = 4
+
+
+class GcsFailsafe(IntEnum):
+    """FS_GCS_ENABLE values."""
+
+    DISABLED = 0
+    ENABLED = 1
+    CONTINUE_AUTO = 2
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StatusText:
     time_s: float
@@ -73,6 +141,10 @@ class StatusText:
 
 class ArmingRefusedError(Exception):
     """Arming was refused; the message is the ``PreArm: …`` text for the pilot."""
+
+
+class CommandRefusedError(ValueError):
+    """A command was refused (bad value, wrong mode); the message says why, for the pilot."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -102,24 +174,49 @@ class Vehicle:
         self.params = params or default_store()
         self.frame = LocalFrame(home)
         self.estimator: PoseEstimator = self.make_estimator()
-        self._failsafe_dr = False
         self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
         self._modes = make_modes()
         self._mode: Mode = self._modes[ModeNumber.HOLD]
         self.armed = False
         self._home_ne = (0.0, 0.0)
-        self._mission = Mission()
-        self._executor: MissionExecutor | None = None
-        self._guided_target: tuple[float, float] | None = None
+        self._home_geo = self.frame.origin
+        self._home_changed = False
         self._manual: ManualInput | None = None
         self._directive: DriveTo | HoldAt | None = None
         self._texts: list[StatusText] = []
         self._last_step_s: float | None = None
         #: The latest ``now`` any call brought: what "current" means for the checks.
         self._now_s = 0.0
+        # Mission.
+        self._mission = Mission()
+        self._executor: MissionExecutor | None = None
         self.mission_complete = False
+        self._mission_started = False
         self._restart_mission = False
+        self._start_seq: int | None = None
+        self._last_nav_seq = 0
+        #: Every item reached, in order, since start-up (the runner's log).
         self.reached: list[int] = []
+        self._reached_new: list[int] = []
+        # Speeds a DO_CHANGE_SPEED command set outside a mission item.
+        self._speed_override_mps: float | None = None
+        self._auto_speed_saved_mps: float | None = None
+        # GUIDED.
+        self._guided_target: tuple[float, float] | None = None
+        self._guided_velocity: tuple[float, float] | None = None
+        self._guided_stream_s: float | None = None
+        # Failsafes.
+        self._failsafe_dr = False
+        self._last_sample_s: float | None = None
+        self._board_lost = False
+        self._gcs_heard_s: dict[int, float] = {}
+        self._gcs_failsafe = False
+        #: GCS heartbeats refused (a system id outside 1-255, or a time that is not finite).
+        self.ignored_gcs_heartbeats = 0
+        # Fence.
+        self._fence: Fence | None = None
+        self._fence_breach: str | None = None
+        self._fence_announced = False
         if mission is not None:
             self.set_mission(mission)
 
@@ -149,6 +246,8 @@ class Vehicle:
     def nav_speed_mps(self) -> float:
         if self._mode.number == ModeNumber.AUTO and self._executor is not None:
             return self._executor.speed_mps
+        if self._speed_override_mps is not None:
+            return self._speed_override_mps
         return self._default_speed()
 
     @property
@@ -158,6 +257,11 @@ class Vehicle:
     @property
     def guided_target_ne_m(self) -> tuple[float, float] | None:
         return self._guided_target
+
+    @property
+    def guided_velocity_ne_mps(self) -> tuple[float, float] | None:
+        """The guided velocity (north, east), already limited to the vehicle's top speed."""
+        return self._guided_velocity
 
     @property
     def manual_input(self) -> ManualInput | None:
@@ -171,7 +275,93 @@ class Vehicle:
 
     @property
     def mission(self) -> Mission:
+        """The mission as it was set (item 0 as uploaded: :attr:`home_item` is home)."""
         return self._mission
+
+    @property
+    def home_position(self) -> GeoPoint:
+        """Home as a geodetic point (at the EKF origin's altitude: a rover is on the ground)."""
+        return self._home_geo
+
+    @property
+    def home_item(self) -> MissionItem:
+        """Home as mission item 0 reports it (ArduPilot's form of the home slot).
+
+        The mission protocol sends this as seq 0, whatever the uploaded item 0 was:
+        an uploaded home only fills the slot, as in ArduPilot, and never moves home.
+        """
+        home = self.home_position
+        return home_item(home.lat_deg, home.lon_deg, home.alt_m)
+
+    def take_home_changed(self) -> bool:
+        """Whether home moved since the last call (re-send HOME_POSITION when it did)."""
+        changed, self._home_changed = self._home_changed, False
+        return changed
+
+    @property
+    def mission_state(self) -> MissionState:
+        """MISSION_STATE: PAUSED is a mission started and not finished while not in AUTO."""
+        if len(self._mission.items) <= 1:
+            return MissionState.NO_MISSION
+        if self.mission_complete:
+            return MissionState.COMPLETE
+        if not self._mission_started:
+            return MissionState.NOT_STARTED
+        if self._mode.number == ModeNumber.AUTO:
+            return MissionState.ACTIVE
+        return MissionState.PAUSED
+
+    @property
+    def mission_current_seq(self) -> int:
+        """The item the executor is on in AUTO, else the one AUTO will start at.
+
+        0 with no mission; after completion the last item run (as ArduPilot reports
+        it, although AUTO would start again from 1).
+        """
+        count = len(self._mission.items)
+        if count <= 1:
+            return 0
+        ex = self._executor
+        running = ex.current_seq if ex is not None else 0
+        if self._mode.number == ModeNumber.AUTO and self._mission_started and running > 0:
+            return running
+        if self._start_seq is not None:
+            return self._start_seq
+        if self.mission_complete:
+            return self._last_nav_seq if self._last_nav_seq > 0 else count - 1
+        if self._mission_started and self.params["MIS_RESTART"] == 0 and running > 0:
+            return running
+        return 1
+
+    def take_reached(self) -> list[int]:
+        """Items reached since the last call, in order, each reach once (the last one too)."""
+        reached, self._reached_new = self._reached_new, []
+        return reached
+
+    @property
+    def fence(self) -> Fence | None:
+        return self._fence
+
+    @property
+    def fence_breach(self) -> str | None:
+        """Why the vehicle is outside the fence (FENCE_ENABLE on), or ``None``."""
+        return self._fence_breach if self.params["FENCE_ENABLE"] else None
+
+    @property
+    def active_failsafes(self) -> tuple[str, ...]:
+        """The failsafes active now, among "board", "gcs", "position" and "fence"."""
+        active = (
+            ("board", self._board_lost),
+            ("gcs", self._gcs_failsafe),
+            ("position", self._failsafe_dr),
+            ("fence", self.fence_breach is not None),
+        )
+        return tuple(name for name, on in active if on)
+
+    @property
+    def failsafe_active(self) -> bool:
+        """Any failsafe active now (the heartbeat's system_status 5)."""
+        return bool(self.active_failsafes)
 
     def make_estimator(self) -> PoseEstimator:
         """The estimator ``AHRS_EKF_TYPE`` selects, configured from the parameters."""
@@ -211,6 +401,47 @@ class Vehicle:
             allow_reverse=bool(p["TRK_REVERSE"]),
         )
 
+    def executor_config(self) -> ExecutorConfig:
+        return ExecutorConfig(
+            accept_radius_m=self.params["WP_RADIUS"],
+            speed_mps=self._default_speed(),
+            lookahead_m=self.params["TRK_LOOKAHEAD"],
+        )
+
+    @property
+    def now_s(self) -> float:
+        """The latest ``now`` any call brought (what the arming checks call "now")."""
+        return self._now_s
+
+    def apply_params(self, now: float) -> None:
+        """Take up parameter changes that are otherwise read only when things are built.
+
+        The tracker's settings (TRK_*) and the mission's (WP_RADIUS, the default speed
+        from WP_SPEED/CRUISE_SPEED, unless a speed item or command set another) apply
+        from the next cycle. The estimator (AHRS_EKF_TYPE, EK3_*, GPS_DELAY_MS) is
+        chosen when the vehicle is built and stays: a reboot applies those. Everything
+        else (failsafes, fence, FS_DR_TIMEOUT, MIS_RESTART) is read when used.
+        """
+        self._note_time(now)
+        config = self.tracker_config()
+        tracker = self.tracker
+        if not (isinstance(tracker, LookAheadTracker) and tracker.config == config):
+            self.tracker = LookAheadTracker(self.model, config)
+            self._directive = None
+        ex = self._executor
+        if ex is None:
+            return
+        new = self.executor_config()
+        old = ex.config
+        if new == old:
+            return
+        ex.config = new
+        if ex.speed_mps == old.speed_mps:
+            ex.speed_mps = new.speed_mps
+        if self._auto_speed_saved_mps == old.speed_mps:
+            self._auto_speed_saved_mps = new.speed_mps
+        self._directive = None
+
     def _default_speed(self) -> float:
         wp_speed = self.params["WP_SPEED"]
         return wp_speed if wp_speed > 0.0 else self.params["CRUISE_SPEED"]
@@ -222,56 +453,195 @@ class Vehicle:
     def _say(self, now: float, severity: Severity, text: str) -> None:
         self._texts.append(StatusText(time_s=now, severity=severity, text=text))
 
-    # -- commands ----------------------------------------------------------------
+    def _note_time(self, now: float) -> None:
+        if math.isfinite(now):
+            self._now_s = max(self._now_s, now)
+
+    # -- mission commands ----------------------------------------------------------
 
     def set_mission(self, mission: Mission) -> None:
         """Replace the mission; AUTO restarts it from the first item at the next step."""
         self._mission = mission
         self._executor = MissionExecutor(
-            mission=mission,
+            mission=self._mission,
             frame=self.frame,
-            config=ExecutorConfig(
-                accept_radius_m=self.params["WP_RADIUS"],
-                speed_mps=self._default_speed(),
-                lookahead_m=self.params["TRK_LOOKAHEAD"],
-            ),
+            config=self.executor_config(),
             home_n_m=self._home_ne[0],
             home_e_m=self._home_ne[1],
         )
         self.mission_complete = False
+        self._mission_started = False
+        self._start_seq = None
+        self._last_nav_seq = 0
+        self._auto_speed_saved_mps = None
         self._directive = None
         # A new executor has not started; in AUTO the next step starts it (no ``now`` here).
         self._restart_mission = self._mode.number == ModeNumber.AUTO
 
+    def set_mission_current(self, seq: int, now: float) -> None:
+        """Go to item ``seq`` now in AUTO; otherwise make it where AUTO starts.
+
+        Refused (:class:`CommandRefusedError`) for item 0 (home) or past the end.
+        """
+        self._note_time(now)
+        self._check_seq(seq)
+        ex = self._executor
+        if self._mode.number == ModeNumber.AUTO and ex is not None:
+            self._restart_mission = False
+            self.mission_complete = False
+            self._mission_started = True
+            self._auto_speed_saved_mps = None
+            ex.start(now, self.pose, seq)
+            self._directive = None
+            self.tracker.clear()
+            self._drain_executor_events(now)
+            return
+        self._start_seq = seq
+        self.mission_complete = False
+
+    def _check_seq(self, seq: int) -> None:
+        count = len(self._mission.items)
+        if isinstance(seq, bool) or not isinstance(seq, int):
+            raise CommandRefusedError(f"Mission item {seq!r} is not a whole number")
+        if count <= 1:
+            raise CommandRefusedError("No mission")
+        if not 1 <= seq < count:
+            raise CommandRefusedError(f"Mission has no item {seq} (items 1 to {count - 1})")
+
+    def start_mission(self, now: float, first_seq: int | None = None) -> None:
+        """MISSION_START: AUTO, at ``first_seq`` or where AUTO starts; arming is unchanged.
+
+        Already in AUTO, only a ``first_seq`` changes anything (a jump there). Raises
+        :class:`CommandRefusedError` for a bad item and
+        :class:`~autopilot.modes.ModeRefusedError` when AUTO cannot be entered.
+        """
+        self._note_time(now)
+        if first_seq is not None:
+            self._check_seq(first_seq)
+        if self._mode.number == ModeNumber.AUTO:
+            if first_seq is not None:
+                self.set_mission_current(first_seq, now)
+            return
+        before = self._start_seq
+        if first_seq is not None:
+            self._start_seq = first_seq
+        try:
+            self.set_mode(ModeNumber.AUTO, now)
+        except ModeRefusedError:
+            self._start_seq = before
+            raise
+
+    def set_speed(self, speed_mps: float, now: float) -> None:
+        """DO_CHANGE_SPEED outside a mission: the speed of AUTO, RTL or GUIDED.
+
+        In AUTO it is the mission's speed until a mission item changes it or AUTO is
+        left (the mission's own speed comes back); in RTL and GUIDED it lasts until
+        the mode changes. A GUIDED velocity sets its own speed. Refused for a speed
+        that is not a positive number up to the vehicle's top speed, and in MANUAL
+        and HOLD.
+        """
+        self._note_time(now)
+        if not (isinstance(speed_mps, int | float) and math.isfinite(speed_mps)):
+            raise CommandRefusedError(f"Speed {speed_mps} is not a number")
+        if speed_mps <= 0.0:
+            raise CommandRefusedError(f"Speed {speed_mps:g} m/s is not positive")
+        top = self.model.speed_max_mps
+        if speed_mps > top:
+            raise CommandRefusedError(f"Speed {speed_mps:g} m/s is above the top {top:g} m/s")
+        mode = self._mode.number
+        ex = self._executor
+        if mode == ModeNumber.AUTO and ex is not None:
+            if self._auto_speed_saved_mps is None:
+                self._auto_speed_saved_mps = ex.speed_mps
+            ex.speed_mps = float(speed_mps)
+        elif mode in (ModeNumber.RTL, ModeNumber.GUIDED):
+            self._speed_override_mps = float(speed_mps)
+        else:
+            raise CommandRefusedError(f"{mode.name} has no speed to change")
+
+    # -- home ------------------------------------------------------------------------
+
+    def set_home_ne(self, n_m: float, e_m: float, now: float) -> None:
+        """Move home (RTL goes there, :attr:`home_item` reports it); the EKF origin stays."""
+        self._note_time(now)
+        if not (math.isfinite(n_m) and math.isfinite(e_m)):
+            raise CommandRefusedError("Home position is not a number")
+        if math.hypot(n_m, e_m) > HOME_MAX_DISTANCE_M:
+            raise CommandRefusedError("Home is too far from the EKF origin")
+        self._move_home(float(n_m), float(e_m))
+
+    def set_home_to_current(self, now: float) -> None:
+        """DO_SET_HOME with param1 = 1: home where the vehicle is (needs a position)."""
+        self._note_time(now)
+        if not self.position_valid:
+            raise CommandRefusedError("Home needs a position estimate")
+        pose = self.pose
+        self.set_home_ne(pose.n_m, pose.e_m, now)
+
+    def _move_home(self, n_m: float, e_m: float) -> None:
+        self._home_ne = (n_m, e_m)
+        lat, lon, _ = self.frame.to_geodetic(n_m, e_m, 0.0)
+        self._home_geo = GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=self.frame.origin.alt_m)
+        self._home_changed = True
+        ex = self._executor
+        if ex is not None:
+            ex.home_n_m, ex.home_e_m = n_m, e_m
+
+    # -- modes and arming ----------------------------------------------------------
+
     def set_mode(self, number: ModeNumber, now: float) -> None:
         """Switch mode or raise :class:`ModeRefusedError` (the old mode stays in force)."""
-        self._now_s = max(self._now_s, now)
+        self._note_time(now)
         new = self._modes[number]
         if new is self._mode:
             return
         new.enter(self, now)
-        self._mode.exit(self, now)
+        old = self._mode
+        old.exit(self, now)
         self._mode = new
         self._directive = None
         self.tracker.clear()
+        # A commanded speed belongs to the mode it was given in.
+        self._speed_override_mps = None
+        ex = self._executor
+        if old.number == ModeNumber.AUTO and ex is not None:
+            if self._auto_speed_saved_mps is not None:
+                ex.speed_mps = self._auto_speed_saved_mps
+            self._auto_speed_saved_mps = None
         if number == ModeNumber.GUIDED:
             # As ArduPilot: entering GUIDED stops until a new target arrives.
             self._guided_target = None
+            self._guided_velocity = None
+            self._guided_stream_s = None
         if number == ModeNumber.AUTO:
             self._start_mission(now)
 
     def _start_mission(self, now: float) -> None:
+        """Start or resume the mission on entering AUTO (see the module docstring)."""
         self._restart_mission = False
-        if self._executor is not None:
-            self.mission_complete = False
-            self._executor.start(now, self.pose)
-            self._drain_executor_events(now)
+        ex = self._executor
+        if ex is None:
+            return
+        chosen, self._start_seq = self._start_seq, None
+        resume = False
+        if chosen is not None:
+            seq = chosen
+        elif self.mission_complete or not self._mission_started or self.params["MIS_RESTART"]:
+            seq = 1  # a new or finished mission, or MIS_RESTART 1: from the beginning
+        else:
+            seq = max(ex.current_seq, 1)
+            resume = True
+        self.mission_complete = False
+        self._mission_started = True
+        self._auto_speed_saved_mps = None
+        ex.start(now, self.pose, seq, resume=resume)
+        self._drain_executor_events(now)
 
     def arm(self, now: float, force: bool = False) -> None:
         """Arm, or raise :class:`ArmingRefusedError` with the ``PreArm:`` reason."""
         if self.armed:
             return
-        self._now_s = max(self._now_s, now)
+        self._note_time(now)
         if not force:
             reason = self.prearm_failure()
             if reason is not None:
@@ -286,6 +656,11 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         """The first failing arming check, or ``None`` when all pass."""
+        last_sample = self._last_sample_s
+        if last_sample is None:
+            return "Board not connected"
+        if self._now_s - last_sample > self.params["FS_BOARD_TIMEOUT"]:
+            return "Board link lost"
         if not self._mode.allows_arming:
             return f"Mode {self._mode.number.name} does not allow arming"
         gps = self.estimator.last_gps
@@ -299,27 +674,97 @@ class Vehicle:
             return "Position estimate not ready"
         if self._mode.number == ModeNumber.AUTO and not self._mission.has_nav_items():
             return "Mission has no navigation items"
+        fence = self._fence
+        if self.params["FENCE_ENABLE"] and fence is not None:
+            pose = self.pose
+            reason = fence.breach(pose.n_m, pose.e_m, self.params["FENCE_MARGIN"])
+            if reason is not None:
+                return f"Fence breached: {reason}"
         return None
 
-    def set_guided_target(self, n_m: float, e_m: float) -> None:
+    # -- GUIDED -----------------------------------------------------------------------
+
+    def set_guided_target(
+        self, n_m: float, e_m: float, now: float, *, streamed: bool = False
+    ) -> None:
+        """Drive to (n_m, e_m) and stop there; only in GUIDED.
+
+        A DO_REPOSITION target (``streamed=False``) stands until replaced; a streamed
+        one (SET_POSITION_TARGET_*) must be refreshed within GUID_TIMEOUT.
+        """
+        self._note_time(now)
         if not (math.isfinite(n_m) and math.isfinite(e_m)):
-            raise ValueError("guided target must be finite")
-        self._guided_target = (n_m, e_m)
+            raise CommandRefusedError("Guided target is not a number")
+        self._check_guided()
+        self._guided_target = (float(n_m), float(e_m))
+        self._guided_velocity = None
+        self._guided_stream_s = now if streamed else None
+
+    def set_guided_velocity(self, vn_mps: float, ve_mps: float, now: float) -> None:
+        """Drive along (vn, ve), at most at the top speed; only in GUIDED, always streamed."""
+        self._note_time(now)
+        if not (math.isfinite(vn_mps) and math.isfinite(ve_mps)):
+            raise CommandRefusedError("Guided velocity is not a number")
+        self._check_guided()
+        speed = math.hypot(vn_mps, ve_mps)
+        top = self.model.speed_max_mps
+        scale = top / speed if speed > top else 1.0
+        self._guided_velocity = (float(vn_mps) * scale, float(ve_mps) * scale)
+        self._guided_target = None
+        self._guided_stream_s = now
+
+    def _check_guided(self) -> None:
+        if self._mode.number != ModeNumber.GUIDED:
+            raise CommandRefusedError(f"Guided setpoints need GUIDED, not {self._mode.number.name}")
 
     def set_manual_input(self, sticks: ManualInput) -> None:
         self._manual = sticks
 
+    # -- fence and ground station ------------------------------------------------------
+
+    def set_fence(self, plan: Mission) -> Fence:
+        """Use the fence a plan describes (an empty plan: none); raises MissionError."""
+        fence = Fence.from_mission(plan, self.frame)
+        self._fence = fence if plan.items else None
+        self._fence_breach = None
+        self._fence_announced = False
+        return fence
+
+    def note_gcs_heartbeat(self, sysid: int, now: float) -> None:
+        """A ground station's heartbeat (the GCS failsafe watches SYSID_MYGCS's)."""
+        if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
+            self.ignored_gcs_heartbeats += 1
+            return
+        if not math.isfinite(now):
+            self.ignored_gcs_heartbeats += 1
+            return
+        self._gcs_heard_s[sysid] = max(now, self._gcs_heard_s.get(sysid, now))
+
     # -- the control cycle -------------------------------------------------------
 
-    def handle_samples(self, samples: Iterable[SensorSample]) -> None:
+    def handle_samples(self, samples: Iterable[SensorSample], now: float | None = None) -> None:
+        """Feed the estimator; any sample also proves the board link alive.
+
+        The link is alive as of ``now`` when given, else of the newest sample's time.
+        """
+        latest: float | None = None
         for sample in samples:
             self.estimator.handle(sample)
+            t = sample.time_s if now is None else now
+            if math.isfinite(t) and (latest is None or t > latest):
+                latest = t
+        if latest is not None and (self._last_sample_s is None or latest > self._last_sample_s):
+            self._last_sample_s = latest
 
     def step(self, now: float) -> VehicleOutput:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
         self._last_step_s = now
-        self._now_s = max(self._now_s, now)
+        self._note_time(now)
+        self._board_checks(now)
         self._estimator_checks(now)
+        self._gcs_checks(now)
+        self._fence_checks(now)
+        self._guided_watchdog(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.
             self._directive = None
@@ -371,6 +816,110 @@ class Vehicle:
             armed=self.armed,
         )
 
+    # -- failsafes -----------------------------------------------------------------------
+
+    def _failsafe_action(self, action: int, now: float) -> str | None:
+        """Take FS_ACTION / FENCE_ACTION ``action``; the name of the mode it led to."""
+        if action in (FailsafeAction.RTL, FailsafeAction.SMARTRTL_OR_RTL):
+            try:
+                self.set_mode(ModeNumber.RTL, now)
+            except ModeRefusedError:
+                pass  # no position: HOLD instead, as ArduPilot
+            else:
+                return ModeNumber.RTL.name
+        if action == FailsafeAction.NONE:
+            return None
+        self.set_mode(ModeNumber.HOLD, now)
+        return ModeNumber.HOLD.name
+
+    def _board_checks(self, now: float) -> None:
+        """No sensor sample for FS_BOARD_TIMEOUT: say so, and HOLD when armed."""
+        last = self._last_sample_s
+        if last is None:
+            return  # never connected: the arming check says so
+        lost = now - last > self.params["FS_BOARD_TIMEOUT"]
+        if lost and not self._board_lost:
+            self._board_lost = True
+            if self.armed:
+                self.set_mode(ModeNumber.HOLD, now)
+                self._say(now, Severity.CRITICAL, "Failsafe: board link lost, HOLD")
+            else:
+                self._say(now, Severity.CRITICAL, "Failsafe: board link lost")
+        elif not lost and self._board_lost:
+            self._board_lost = False
+            self._say(now, Severity.INFO, "Failsafe cleared: board link restored")
+
+    def _gcs_checks(self, now: float) -> None:
+        """ArduPilot Rover's GCS failsafe (see the module docstring)."""
+        enabled = int(self.params["FS_GCS_ENABLE"])
+        last = self._gcs_heard_s.get(int(self.params["SYSID_MYGCS"]))
+        lost = (
+            enabled != GcsFailsafe.DISABLED
+            and last is not None
+            and now - last > self.params["FS_GCS_TIMEOUT"]
+        )
+        if self._gcs_failsafe:
+            if not lost:
+                self._gcs_failsafe = False
+                self._say(now, Severity.INFO, "Failsafe cleared: GCS heartbeat restored")
+            return
+        if not (lost and self.armed):
+            return
+        self._gcs_failsafe = True
+        if enabled == GcsFailsafe.CONTINUE_AUTO and self._mode.number == ModeNumber.AUTO:
+            self._say(now, Severity.CRITICAL, "Failsafe: GCS heartbeat lost, continuing AUTO")
+            return
+        action = self._failsafe_action(int(self.params["FS_ACTION"]), now)
+        text = "Failsafe: GCS heartbeat lost"
+        self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
+
+    def _fence_checks(self, now: float) -> None:
+        """A new breach while armed: FENCE_ACTION; the breach is kept while disarmed too."""
+        fence = self._fence
+        if not self.params["FENCE_ENABLE"] or fence is None:
+            self._fence_breach = None
+            self._fence_announced = False
+            return
+        if not self.position_valid:
+            return  # where we are is unknown: the last verdict stands
+        pose = self.pose
+        margin = self.params["FENCE_MARGIN"]
+        reason = fence.breach(pose.n_m, pose.e_m, margin)
+        # Hysteresis: a vehicle stopped on the line must not breach again at every
+        # wobble of the estimate. A breach clears only once well back inside.
+        if (
+            reason is None
+            and self._fence_breach is not None
+            and fence.breach(pose.n_m, pose.e_m, margin + FENCE_CLEAR_M) is not None
+        ):
+            return
+        if reason is None:
+            if self._fence_breach is not None and self._fence_announced:
+                self._say(now, Severity.INFO, "Fence breach cleared")
+            self._fence_breach = None
+            self._fence_announced = False
+            return
+        new = self._fence_breach is None
+        self._fence_breach = reason
+        if not (new and self.armed):
+            return
+        self._fence_announced = True
+        action = self._failsafe_action(int(self.params["FENCE_ACTION"]), now)
+        text = f"Fence breach: {reason}"
+        self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
+
+    def _guided_watchdog(self, now: float) -> None:
+        """A streamed guided setpoint older than GUID_TIMEOUT: stop until the next one."""
+        since = self._guided_stream_s
+        if since is None or self._mode.number != ModeNumber.GUIDED:
+            return
+        if now - since <= self.params["GUID_TIMEOUT"]:
+            return
+        self._guided_target = None
+        self._guided_velocity = None
+        self._guided_stream_s = None
+        self._say(now, Severity.WARNING, "Guided setpoint timeout, stopping")
+
     def _estimator_checks(self, now: float) -> None:
         """Announce the estimator's events; HOLD when the position can no longer be trusted."""
         est = self.estimator
@@ -404,16 +953,24 @@ class Vehicle:
         if self._executor is None:
             return
         for event in self._executor.take_events():
-            if event.kind == ExecutorEvent.REACHED:
+            if event.kind == ExecutorEvent.STARTED:
+                self._last_nav_seq = event.seq
+            elif event.kind == ExecutorEvent.REACHED:
                 self.reached.append(event.seq)
+                self._reached_new.append(event.seq)
                 self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.COMPLETE:
                 self.mission_complete = True
+                self._mission_started = False
                 self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.HOME:
-                self._home_ne = (event.value[0], event.value[1])
+                self._move_home(event.value[0], event.value[1])
                 self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.SKIPPED:
                 self._say(now, Severity.WARNING, event.text)
-            elif event.kind in (ExecutorEvent.SPEED, ExecutorEvent.JUMP):
+            elif event.kind == ExecutorEvent.SPEED:
+                # A mission item owns the speed now: leaving AUTO does not undo it.
+                self._auto_speed_saved_mps = None
+                self._say(now, Severity.INFO, event.text)
+            elif event.kind == ExecutorEvent.JUMP:
                 self._say(now, Severity.INFO, event.text)

@@ -11,11 +11,17 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from rover import seed_cmd, sim_cmd
+from rover import mission_cmd, monitor_cmd, seed_cmd, sim_cmd, sitl_cmd
 from rover.errors import UsageError
 
 Register = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
-COMMANDS: tuple[Register, ...] = (sim_cmd.register, seed_cmd.register)
+COMMANDS: tuple[Register, ...] = (
+    sitl_cmd.register,
+    sim_cmd.register,
+    seed_cmd.register,
+    mission_cmd.register,
+    monitor_cmd.register,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

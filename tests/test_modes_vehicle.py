@@ -167,7 +167,7 @@ def test_auto_is_refused_without_nav_items(m: Mission | None) -> None:
 def test_refused_mode_change_keeps_the_old_mode_working() -> None:
     v = vehicle(m=Mission.from_items([HOME]))  # a mission with nothing to drive
     v.set_mode(ModeNumber.GUIDED, 0.0)
-    v.set_guided_target(10.0, 0.0)
+    v.set_guided_target(10.0, 0.0, 0.0)
     v.arm(0.0)
     v.step(0.0)
     with pytest.raises(ModeRefusedError, match="navigation items"):
@@ -285,7 +285,7 @@ def test_disarmed_ignores_sticks_and_guided_targets(frame: str) -> None:
     v.set_manual_input(ManualInput(time_s=0.0, throttle_norm=1.0, steering_norm=1.0))
     assert stopped(v.step(0.0)) and stopped(v.step(0.02))
     v.set_mode(ModeNumber.GUIDED, 0.04)
-    v.set_guided_target(30.0, 30.0)
+    v.set_guided_target(30.0, 30.0, 0.04)
     assert stopped(v.step(0.04)) and stopped(v.step(0.06))
 
 
@@ -352,6 +352,7 @@ def test_auto_again_after_completion_restarts_the_mission() -> None:
     v.step(0.02)
     assert v.mode == ModeNumber.HOLD
     teleport(v, 0.0, 0.0)
+    v.handle_samples([compass(1.0)])  # the board is still there
     v.set_mode(ModeNumber.AUTO, 1.0)
     assert not v.mission_complete
     assert v.executor is not None and v.executor.current_seq == 1
@@ -452,7 +453,7 @@ def test_guided_drives_to_the_target_and_stops(frame: str) -> None:
     v.arm(loop.now)
     out = loop.run(2.0)
     assert loop.distance_to(0.0, 0.0) < 0.05  # no target yet: holding
-    v.set_guided_target(15.0, -8.0)
+    v.set_guided_target(15.0, -8.0, loop.now)
     loop.run(3.0)
     assert loop.board.truth().speed_mps > 0.5  # on its way
     out = loop.run(30.0)
@@ -469,7 +470,7 @@ def test_rtl_drives_home_and_stops(frame: str) -> None:
     loop.run(0.1)
     v.set_mode(ModeNumber.GUIDED, loop.now)
     v.arm(loop.now)
-    v.set_guided_target(12.0, 9.0)
+    v.set_guided_target(12.0, 9.0, loop.now)
     loop.run(25.0)
     assert loop.distance_to(12.0, 9.0) < 0.5
     v.set_mode(ModeNumber.RTL, loop.now)
@@ -485,11 +486,11 @@ def test_guided_goes_to_a_new_target() -> None:
     v = vehicle()
     v.set_mode(ModeNumber.GUIDED, 0.0)
     v.arm(0.0)
-    v.set_guided_target(10.0, 0.0)
+    v.set_guided_target(10.0, 0.0, 0.0)
     v.step(0.0)
     assert v.tracker.leg is not None and v.tracker.leg.dest_n_m == 10.0
     teleport(v, 3.0, 0.0)
-    v.set_guided_target(-4.0, 6.0)
+    v.set_guided_target(-4.0, 6.0, 0.02)
     v.step(0.02)
     leg = v.tracker.leg
     assert leg is not None
@@ -501,7 +502,7 @@ def test_guided_goes_to_a_new_target() -> None:
 def test_entering_guided_forgets_the_old_target() -> None:
     v = vehicle()
     v.set_mode(ModeNumber.GUIDED, 0.0)
-    v.set_guided_target(10.0, 0.0)
+    v.set_guided_target(10.0, 0.0, 0.0)
     v.set_mode(ModeNumber.HOLD, 1.0)
     v.set_mode(ModeNumber.GUIDED, 2.0)
     assert v.guided_target_ne_m is None  # holds until a new target, as ArduPilot
@@ -509,9 +510,10 @@ def test_entering_guided_forgets_the_old_target() -> None:
 
 def test_guided_target_must_be_finite() -> None:
     v = vehicle()
+    v.set_mode(ModeNumber.GUIDED, 0.0)
     for bad in ((math.nan, 0.0), (0.0, math.inf)):
         with pytest.raises(ValueError):
-            v.set_guided_target(*bad)
+            v.set_guided_target(*bad, 0.0)
     assert v.guided_target_ne_m is None
 
 

@@ -12,6 +12,8 @@ from hypothesis import strategies as st
 from autopilot.parameters import (
     ALL_TABLES,
     ESTIMATOR_PARAMS,
+    FAILSAFE_PARAMS,
+    FENCE_PARAMS,
     NAV_PARAMS,
     TRACKER_PARAMS,
     ParameterError,
@@ -50,10 +52,43 @@ WIDE = (
 
 
 def test_tables_hold_the_expected_parameters() -> None:
-    assert ALL_TABLES == (NAV_PARAMS, TRACKER_PARAMS, ESTIMATOR_PARAMS)
+    assert ALL_TABLES == (
+        NAV_PARAMS,
+        TRACKER_PARAMS,
+        ESTIMATOR_PARAMS,
+        FAILSAFE_PARAMS,
+        FENCE_PARAMS,
+    )
     names = [spec.name for spec in ALL_SPECS]
     for name in ("WP_RADIUS", "WP_SPEED", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_REVERSE"):
         assert name in names
+    for name in ("FS_ACTION", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS", "FENCE_ACTION"):
+        assert name in names
+
+
+def test_failsafe_and_fence_parameters_are_ardupilot_rovers() -> None:
+    store = default_store()
+    # ArduPilot Rover's defaults (Rover/Parameters.cpp, AC_Fence.cpp, AP_Mission.cpp).
+    expected = {
+        "FS_ACTION": 2,
+        "FS_GCS_ENABLE": 0,
+        "FS_GCS_TIMEOUT": 5.0,
+        "SYSID_MYGCS": 255,
+        "FENCE_ENABLE": 0,
+        "FENCE_ACTION": 1,
+        "FENCE_MARGIN": 2.0,
+        "MIS_RESTART": 0,
+        "GUID_TIMEOUT": 1.0,
+        "FS_BOARD_TIMEOUT": 1.0,
+    }
+    assert {name: store[name] for name in expected} == expected
+    assert [v for v, _ in store.spec("FS_ACTION").values] == [0, 1, 2, 3, 4]
+    assert [v for v, _ in store.spec("FENCE_ACTION").values] == [0, 1, 2, 3, 4]
+    assert [v for v, _ in store.spec("FS_GCS_ENABLE").values] == [0, 1, 2]
+    with pytest.raises(ParameterError):
+        store.set("GUID_TIMEOUT", 0.05)  # below the 0.1 s floor
+    with pytest.raises(ParameterError):
+        store.set("FS_ACTION", 5)  # Terminate: not offered
 
 
 def test_no_duplicate_names_across_all_tables() -> None:
@@ -269,3 +304,11 @@ def test_as_dict_is_a_copy() -> None:
     values["WP_RADIUS"] = 99.0
     assert store["WP_RADIUS"] == 2.0
     assert "WP_RADIUS" in store and 42 not in store
+
+
+def test_reset_to_defaults() -> None:
+    store = default_store()
+    store.update({"WP_RADIUS": 7.5, "FS_ACTION": 1, "FENCE_ENABLE": 1})
+    store.reset_to_defaults()
+    assert store.as_dict() == default_store().as_dict()
+    assert [spec.name for spec in store.specs] == [spec.name for spec in ALL_SPECS]

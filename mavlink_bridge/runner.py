@@ -1,0 +1,190 @@
+"""The real-time runner: the shell on asyncio, real links, a fixed-rate control loop.
+
+Theory of operation
+-------------------
+This module and ``mavlink_bridge.links`` are the only code of the vehicle that touches
+the event loop, sockets and the clock. The runner opens the links, feeds whatever bytes
+arrive straight into the :class:`~mavlink_bridge.shell.Shell` (so a command is answered
+as soon as it arrives, not at the next cycle), runs the control cycle on a fixed grid
+of ``1 / control_rate_hz`` seconds, and wakes between cycles when a service has a
+deadline (parameter bursts, retries).
+
+The vehicle's clock is the event loop's monotonic clock since start, multiplied by
+``speedup``: at ``--speedup 10`` the simulated world, the vehicle and every protocol
+timer run ten times faster than the wall clock, and the ground stations see it so (a
+1 Hz heartbeat arrives ten times a second). The grid is absolute: a cycle that starts
+late does not move the next one, and after falling behind by more than
+``MAX_BEHIND_CYCLES`` the grid is re-based instead of running a burst of catch-up
+cycles (counted as overruns). Every cycle records how late it started
+(:class:`LoopStats`): the benchmark of the loop's rate and jitter reads it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from mavlink_bridge.links import LinkHub, LinkUrl
+from mavlink_bridge.shell import Shell
+
+MAX_BEHIND_CYCLES = 5
+
+
+@dataclass(slots=True)
+class LoopStats:
+    """How the control loop kept time (wall-clock seconds)."""
+
+    cycles: int = 0
+    overruns: int = 0
+    lateness_s: list[float] = field(default_factory=list)
+    started_s: float = 0.0
+    stopped_s: float = 0.0
+
+    def rate_hz(self) -> float:
+        span = self.stopped_s - self.started_s
+        return self.cycles / span if span > 0 else 0.0
+
+    def percentile_ms(self, q: float) -> float:
+        if not self.lateness_s:
+            return 0.0
+        ordered = sorted(self.lateness_s)
+        index = min(len(ordered) - 1, max(0, round(q / 100.0 * (len(ordered) - 1))))
+        return ordered[index] * 1000.0
+
+
+class RealtimeRunner:
+    def __init__(
+        self,
+        shell: Shell,
+        urls: Sequence[LinkUrl],
+        *,
+        control_rate_hz: float,
+        speedup: float = 1.0,
+        advance: Callable[[float], None] | None = None,
+        log: Callable[[str], None] = print,
+    ) -> None:
+        if not control_rate_hz > 0:
+            raise ValueError(f"control rate must be positive, not {control_rate_hz}")
+        if not speedup > 0:
+            raise ValueError(f"speedup must be positive, not {speedup}")
+        self.shell = shell
+        self.urls = tuple(urls)
+        self.dt_s = 1.0 / control_rate_hz
+        self.speedup = speedup
+        self._advance = advance
+        self._log = log
+        self.stats = LoopStats()
+        self.link_names: list[str] = []
+        self._t0 = 0.0
+        self._wall0_us = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.hub: LinkHub | None = None
+        shell.attach(self.send, self.unix_time_us)
+
+    def send(self, link: str, data: bytes) -> bool:
+        return self.hub.send(link, data) if self.hub is not None else False
+
+    def now(self) -> float:
+        """The vehicle's time: seconds since start, times the speed-up."""
+        assert self._loop is not None
+        return (self._loop.time() - self._t0) * self.speedup
+
+    def unix_time_us(self, now: float) -> int:
+        return self._wall0_us + round(now / self.speedup * 1e6)
+
+    async def open(self) -> list[str]:
+        """Open every link (``OSError`` with the URL if one cannot be opened)."""
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self._t0 = loop.time()
+        self._wall0_us = round(time.time() * 1e6)
+        hub = LinkHub(self._on_data, self._on_channel)
+        self.hub = hub
+        for url in self.urls:
+            try:
+                self.link_names.append(await hub.open(url))
+            except OSError as exc:
+                await hub.close()
+                raise OSError(f"cannot open {url}: {exc.strerror or exc}") from exc
+        return self.link_names
+
+    def _on_data(self, channel: str, data: bytes) -> None:
+        self.shell.data_in(channel, data, self.now())
+
+    def _on_channel(self, channel: str, up: bool) -> None:
+        if up:
+            self.shell.link_up(channel, self.now())
+        else:
+            self.shell.link_down(channel)
+
+    async def run(self, stop: asyncio.Event | None = None, duration_s: float | None = None) -> None:
+        """Run until ``stop`` is set or ``duration_s`` of vehicle time have passed."""
+        if self.hub is None:
+            await self.open()
+        assert self._loop is not None and self.hub is not None
+        loop = self._loop
+        stop = stop or asyncio.Event()
+        shell = self.shell
+        hub = self.hub
+        for channel in hub.channels:
+            shell.link_up(channel, self.now())
+        dt_wall = self.dt_s / self.speedup
+        grid0 = loop.time()
+        # The vehicle's clock starts with the first cycle, as the simulated board's does.
+        self._t0 = grid0
+        k = 0
+        stats = self.stats
+        stats.started_s = grid0
+        try:
+            while not stop.is_set():
+                target = grid0 + k * dt_wall
+                now_sim = k * self.dt_s
+                if duration_s is not None and now_sim > duration_s:
+                    break
+                await self._wait_until(target, stop)
+                if stop.is_set():
+                    break
+                late = loop.time() - target
+                if late > MAX_BEHIND_CYCLES * dt_wall:
+                    # Far behind: skip the missed cycles' wall time (the vehicle's clock
+                    # keeps counting cycles, so it runs slow for a moment, never jumps).
+                    stats.overruns += 1
+                    grid0 = loop.time() - k * dt_wall
+                    self._t0 = grid0
+                    late = 0.0
+                stats.lateness_s.append(late)
+                shell.cycle(now_sim)
+                if self._advance is not None:
+                    self._advance(self.dt_s)
+                stats.cycles += 1
+                k += 1
+        finally:
+            stats.stopped_s = loop.time()
+            await hub.close()
+            shell.close()
+
+    async def _wait_until(self, target: float, stop: asyncio.Event) -> None:
+        """Sleep until ``target`` (wall), serving the shell's deadlines on the way."""
+        assert self._loop is not None
+        loop = self._loop
+        while True:
+            wake = target
+            deadline = self.shell.next_deadline()
+            if deadline is not None:
+                wake = min(wake, self._t0 + deadline / self.speedup)
+            delay = wake - loop.time()
+            if delay > 0:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), delay)
+                if stop.is_set():
+                    return
+            if wake >= target:
+                return
+            now = self.now()
+            self.shell.timer(now)
+            after = self.shell.next_deadline()
+            if after is not None and after <= now:
+                return  # a deadline that does not move: leave it to the cycle

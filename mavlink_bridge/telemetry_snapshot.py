@@ -1,0 +1,131 @@
+"""The vehicle's state as a telemetry snapshot: the one translation from core to telemetry.
+
+:class:`SnapshotBuilder` reads the :class:`~autopilot.vehicle.Vehicle`, its last control
+output, and the board's samples as they pass, and fills a
+:class:`~mavlink_bridge.telemetry_service.TelemetrySnapshot` in SI units. Health follows
+what really arrives: the IMU (gyro, accelerometer, compass) and the GPS are present once
+they have reported, and healthy while they keep reporting (a sensor silent for
+``STALE_S`` is unhealthy); the AHRS is the estimator's own verdict; PREARM_CHECK is
+healthy exactly when the arming checks pass, so "Ready To Fly" in QGroundControl and
+``is_armable`` in MAVSDK mean what arming would do.
+"""
+
+from __future__ import annotations
+
+import math
+
+from autopilot.geodesy import GeoPoint
+from autopilot.messages import BatterySample, GpsFixType, GpsSample, ImuSample, SensorSample
+from autopilot.modes import ModeNumber
+from autopilot.vehicle import Vehicle, VehicleOutput
+from mavlink_bridge.telemetry_service import (
+    SENSOR_ABSENT,
+    SENSOR_OK,
+    MissionProgress,
+    NavSnapshot,
+    SensorHealth,
+    SensorState,
+    TelemetrySnapshot,
+    ekf_snapshot,
+)
+
+#: A sensor that has not reported for this long is reported unhealthy.
+STALE_S = 1.0
+_AUTONOMOUS = frozenset({ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.GUIDED})
+_PRESENT_UNHEALTHY = SensorState(present=True, enabled=True, healthy=False)
+
+
+def _state(last_s: float | None, now: float, ok: bool = True) -> SensorState:
+    if last_s is None:
+        return SENSOR_ABSENT
+    return SENSOR_OK if ok and now - last_s <= STALE_S else _PRESENT_UNHEALTHY
+
+
+class SnapshotBuilder:
+    def __init__(self) -> None:
+        self._imu_s: float | None = None
+        self._gps_s: float | None = None
+        self._yaw_rate_radps = 0.0
+        self._battery: BatterySample | None = None
+
+    def note_samples(self, samples: list[SensorSample], battery: BatterySample | None) -> None:
+        for sample in samples:
+            if isinstance(sample, ImuSample):
+                self._imu_s = sample.time_s
+                if math.isfinite(sample.gyro_z_radps):
+                    self._yaw_rate_radps = sample.gyro_z_radps
+            elif isinstance(sample, GpsSample):
+                self._gps_s = sample.time_s
+        if battery is not None:
+            self._battery = battery
+
+    @property
+    def battery(self) -> BatterySample | None:
+        return self._battery
+
+    def snapshot(
+        self, vehicle: Vehicle, output: VehicleOutput, home: GeoPoint, now: float
+    ) -> TelemetrySnapshot:
+        estimator = vehicle.estimator
+        pose = vehicle.pose
+        valid = vehicle.position_valid
+        health = estimator.health(now)
+        if valid:
+            lat, lon, alt = vehicle.frame.to_geodetic(pose.n_m, pose.e_m, 0.0)
+        else:
+            lat = lon = alt = math.nan
+        gps = estimator.last_gps
+        fix_ok = gps is not None and gps.fix_type >= GpsFixType.FIX_3D
+        model = vehicle.model
+        throttle = 100.0 * output.speed_cmd_mps / model.speed_max_mps
+        nav = None
+        if output.nav is not None and output.mode in _AUTONOMOUS:
+            nav = NavSnapshot(
+                nav_bearing_rad=output.nav.leg_bearing_rad,
+                target_bearing_rad=output.nav.target_bearing_rad,
+                wp_dist_m=output.nav.wp_dist_m,
+                xtrack_m=output.nav.xtrack_m,
+                speed_error_mps=output.speed_cmd_mps - pose.speed_mps,
+            )
+        mission = vehicle.mission
+        imu = _state(self._imu_s, now)
+        battery = self._battery
+        return TelemetrySnapshot(
+            time_boot_s=now,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            relative_alt_m=alt - home.alt_m,
+            position_valid=valid,
+            n_m=pose.n_m,
+            e_m=pose.e_m,
+            d_m=0.0,
+            vn_mps=pose.speed_mps * math.cos(pose.yaw_rad),
+            ve_mps=pose.speed_mps * math.sin(pose.yaw_rad),
+            vd_mps=0.0,
+            yaw_rad=pose.yaw_rad,
+            yaw_rate_radps=self._yaw_rate_radps,
+            ground_speed_mps=abs(pose.speed_mps),
+            throttle_pct=max(-100.0, min(100.0, throttle)),
+            gps=gps,
+            home=home,
+            battery=battery,
+            sensors=SensorHealth(
+                gyro=imu,
+                accel=imu,
+                mag=imu,
+                gps=_state(self._gps_s, now, fix_ok),
+                ahrs=SensorState(present=True, enabled=True, healthy=health.healthy),
+                battery=SENSOR_ABSENT if battery is None else _state(battery.time_s, now),
+                prearm_ok=vehicle.armed or vehicle.prearm_failure() is None,
+            ),
+            nav=nav,
+            mission=MissionProgress(
+                seq=vehicle.mission_current_seq,
+                total=max(0, len(mission) - 1),
+                mission_state=vehicle.mission_state,
+                mission_mode=1 if output.mode == ModeNumber.AUTO else 0,
+            ),
+            ekf=ekf_snapshot(health),
+            armed=output.armed,
+        )

@@ -1,0 +1,404 @@
+"""The vehicle as ground stations see it: the autopilot behind the MAVLink services.
+
+Theory of operation
+-------------------
+A :class:`VehicleNode` composes the pure :class:`~autopilot.vehicle.Vehicle` with the
+sans-IO services (heartbeat, parameters, mission protocol, commands, telemetry) and is
+itself sans-IO, with the same shape: frames in with :meth:`receive`, one control cycle
+per :meth:`control_step`, messages out with :meth:`messages_to_send`, one deadline.
+It is the only place that knows both sides, so every translation between them lives
+here:
+
+- commands reach the vehicle through :class:`VehicleCommands`, the command service's
+  :class:`~mavlink_bridge.command_service.CommandTarget` over the vehicle (geodetic
+  positions become NED metres here, refusals become MAV_RESULT codes and texts);
+- a committed mission becomes the vehicle's mission, a committed fence its fence
+  (checked before the final ACK through the mission service's validator, so a fence
+  the vehicle cannot use is refused on the wire, not accepted and then ignored);
+- every cycle the vehicle's state becomes the heartbeat's identity state and the
+  telemetry snapshot; its texts become STATUSTEXTs, its reached items
+  MISSION_ITEM_REACHED;
+- ground-station heartbeats feed the GCS failsafe.
+
+Replies leave in a fixed order: command ACKs first (a REQUEST_MESSAGE's ACK must come
+before the message), then the mission and parameter protocols, telemetry, heartbeat,
+and the node's own texts. The heartbeat's identity state is refreshed before every
+batch, so a mode change or an arming made by a command is announced in the same
+batch as its ACK (QGroundControl watches for it for about 1.3 s).
+
+Persistence is the shell's: :meth:`take_persistence` says what changed since it was
+last asked (parameters, plan types), and the shell writes it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from autopilot.fence import Fence
+from autopilot.geodesy import GeoPoint
+from autopilot.messages import BatterySample, SensorSample
+from autopilot.mission import Mission, MissionError
+from autopilot.modes import ModeNumber, ModeRefusedError
+from autopilot.parameters import ParameterStore
+from autopilot.vehicle import ArmingRefusedError, Severity, Vehicle, VehicleOutput
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.command_service import CommandService, Outcome, PositionTarget
+from mavlink_bridge.heartbeat_service import (
+    MAV_TYPE_GCS,
+    HeartbeatService,
+    VehicleIdentityState,
+)
+from mavlink_bridge.messages import Heartbeat, MissionItemReached
+from mavlink_bridge.mission_service import MissionService
+from mavlink_bridge.param_service import ParamService
+from mavlink_bridge.service import Outgoing
+from mavlink_bridge.statustext import StatusTextSender
+from mavlink_bridge.telemetry_service import (
+    Identity,
+    TelemetryService,
+)
+from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MSG_ID_HOME_POSITION = 242
+MSG_ID_MISSION_CURRENT = 42
+
+_MODES = {int(mode): mode for mode in ModeNumber}
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Persistence:
+    params: bool
+    plans: tuple[int, ...]
+
+
+class VehicleNode:
+    """One vehicle (``system_id``, component 1) serving any number of links."""
+
+    component_id = 1
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        now: float,
+        *,
+        identity: Identity,
+        plans: dict[int, Mission] | None = None,
+        system_id: int = 1,
+    ) -> None:
+        self.vehicle = vehicle
+        self.system_id = system_id
+        stored = dict(plans or {})
+        self.heartbeat = HeartbeatService(self._identity_state(), now)
+        self.params_service = ParamService(vehicle.params, system_id, self.component_id)
+        self.missions = MissionService(
+            system_id,
+            self.component_id,
+            missions=stored,
+            home=lambda: vehicle.home_item,
+            validators={1: self._check_fence},
+        )
+        self.missions.current_seq = lambda: vehicle.mission_current_seq
+        self.telemetry = TelemetryService(
+            identity, now, system_id=system_id, component_id=self.component_id
+        )
+        self.commands = CommandService(
+            VehicleCommands(self), system_id=system_id, component_id=self.component_id
+        )
+        self._texts = StatusTextSender()
+        self._outbox: list[Outgoing] = []
+        self._snapshots = SnapshotBuilder()
+        self._output: VehicleOutput | None = None
+        self._params_changed = False
+        self._plans_changed: list[int] = []
+        self._reboot = False
+        if stored.get(0):
+            vehicle.set_mission(stored[0])
+        if stored.get(1):
+            try:
+                vehicle.set_fence(stored[1])
+            except MissionError as exc:
+                self.announce_error(f"Stored fence not used: {exc}")
+
+    # -- what the shell reads -------------------------------------------------------
+
+    @property
+    def params(self) -> ParameterStore:
+        return self.vehicle.params
+
+    def plan(self, mission_type: int) -> Mission:
+        return self.missions.current(mission_type)
+
+    def take_persistence(self) -> tuple[bool, tuple[int, ...]]:
+        """(parameters changed, plan types replaced) since the last call."""
+        params, self._params_changed = self._params_changed, False
+        plans, self._plans_changed = tuple(self._plans_changed), []
+        return params, plans
+
+    def take_reboot(self) -> bool:
+        """True once after a reboot was commanded (and acknowledged)."""
+        reboot, self._reboot = self._reboot, False
+        return reboot
+
+    def announce_error(self, text: str) -> None:
+        self._say(Severity.ERROR, text)
+
+    # -- links ------------------------------------------------------------------------
+
+    def add_link(self, link: str, now: float) -> None:
+        self.telemetry.add_link(link, now)
+
+    def remove_link(self, link: str) -> None:
+        self.telemetry.remove_link(link)
+
+    # -- the Service shape ------------------------------------------------------------
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        message = frame.message
+        if isinstance(message, Heartbeat) and message.type == MAV_TYPE_GCS:
+            self.vehicle.note_gcs_heartbeat(frame.src_system, now)
+        for service in self._services():
+            service.receive(frame, link, now)
+        self._apply_protocol_results(now)
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        self.heartbeat.update(self._identity_state(), now)
+        out: list[Outgoing] = []
+        for service in self._services():
+            out.extend(service.messages_to_send(now))
+        out.extend(self._outbox)
+        self._outbox = []
+        return out
+
+    def next_deadline(self) -> float | None:
+        deadlines = [d for s in self._services() if (d := s.next_deadline()) is not None]
+        return min(deadlines, default=None)
+
+    def on_timer(self, now: float) -> None:
+        for service in self._services():
+            service.on_timer(now)
+
+    def _services(
+        self,
+    ) -> tuple[CommandService, MissionService, ParamService, TelemetryService, HeartbeatService]:
+        return (self.commands, self.missions, self.params_service, self.telemetry, self.heartbeat)
+
+    # -- the control cycle ------------------------------------------------------------
+
+    def control_step(
+        self, now: float, samples: list[SensorSample], battery: BatterySample | None
+    ) -> VehicleOutput:
+        vehicle = self.vehicle
+        vehicle.handle_samples(samples)
+        self._snapshots.note_samples(samples, battery)
+        output = vehicle.step(now)
+        self._output = output
+        for seq in vehicle.take_reached():
+            self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
+        for text in vehicle.take_status_texts():
+            self._say(text.severity, text.text)
+        if vehicle.take_home_changed():
+            self.telemetry.send_now(MSG_ID_HOME_POSITION)
+        snapshot = self._snapshots.snapshot(vehicle, output, self.home_geo(), now)
+        self.telemetry.update(snapshot, now)
+        return output
+
+    def _apply_protocol_results(self, now: float) -> None:
+        vehicle = self.vehicle
+        if self.params_service.take_changed():
+            self._params_changed = True
+            vehicle.apply_params(now)
+        for mission_type in self.missions.take_committed():
+            self._plans_changed.append(mission_type)
+            plan = self.missions.current(mission_type)
+            if mission_type == 0:
+                vehicle.set_mission(plan)
+            elif mission_type == 1:
+                vehicle.set_fence(plan)  # checked by _check_fence before the ACK
+        for item in self.missions.take_guided_targets():
+            outcome = VehicleCommands(self).reposition(item.x, item.y, None, now)
+            if outcome.text:
+                self._say(Severity(outcome.severity), outcome.text)
+        for seq in self.missions.take_set_current():
+            outcome = VehicleCommands(self).set_mission_current(seq, now)
+            if outcome.text:
+                self._say(Severity(outcome.severity), outcome.text)
+
+    # -- helpers ----------------------------------------------------------------------
+
+    def _identity_state(self) -> VehicleIdentityState:
+        vehicle = self.vehicle
+        return VehicleIdentityState(
+            mode=vehicle.mode,
+            armed=vehicle.armed,
+            failsafe=vehicle.failsafe_active,
+            initialising=not vehicle.estimator.health(vehicle.now_s).initialized,
+        )
+
+    def home_geo(self) -> GeoPoint:
+        return self.vehicle.home_position
+
+    def _check_fence(self, plan: Mission) -> None:
+        Fence.from_mission(plan, self.vehicle.frame)
+
+    def _say(self, severity: int, text: str) -> None:
+        for message in self._texts.messages(int(severity), text):
+            self._outbox.append(Outgoing(message=message))
+
+    def request_reboot(self) -> None:
+        self._reboot = True
+
+
+class VehicleCommands:
+    """The command service's view of the vehicle (see ``CommandTarget``)."""
+
+    def __init__(self, node: VehicleNode) -> None:
+        self._node = node
+        self._vehicle = node.vehicle
+
+    def arm(self, force: bool, now: float) -> Outcome:
+        try:
+            self._vehicle.arm(now, force=force)
+        except ArmingRefusedError as exc:
+            return Outcome(result=MAV_RESULT_FAILED, text=str(exc), severity=Severity.CRITICAL)
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def disarm(self, force: bool, now: float) -> Outcome:
+        self._vehicle.disarm(now)
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def set_mode(self, custom_mode: int, now: float) -> Outcome:
+        mode = _MODES.get(custom_mode)
+        if mode is None:
+            return _failed(f"Mode {custom_mode} is not supported")
+        try:
+            self._vehicle.set_mode(mode, now)
+        except ModeRefusedError as exc:
+            return _failed(f"Mode change to {mode.name} failed: {exc}")
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def mission_start(self, first_seq: int, last_seq: int, now: float) -> Outcome:
+        try:
+            self._vehicle.start_mission(now, first_seq or None)
+        except (ModeRefusedError, ValueError) as exc:
+            return _failed(f"Mission start failed: {exc}")
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def return_to_launch(self, now: float) -> Outcome:
+        return self.set_mode(int(ModeNumber.RTL), now)
+
+    def reposition(
+        self, lat_deg: float, lon_deg: float, speed_mps: float | None, now: float
+    ) -> Outcome:
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg)):
+            return Outcome(result=MAV_RESULT_DENIED)
+        vehicle = self._vehicle
+        if vehicle.mode != ModeNumber.GUIDED:
+            outcome = self.set_mode(int(ModeNumber.GUIDED), now)
+            if outcome.result != MAV_RESULT_ACCEPTED:
+                return outcome
+        n_m, e_m, _ = vehicle.frame.to_ned(lat_deg, lon_deg, vehicle.frame.origin.alt_m)
+        try:
+            vehicle.set_guided_target(n_m, e_m, now)
+            if speed_mps is not None:
+                vehicle.set_speed(speed_mps, now)
+        except (ValueError, ModeRefusedError) as exc:
+            return _failed(f"Reposition refused: {exc}")
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def position_target(self, target: PositionTarget, now: float) -> None:
+        vehicle = self._vehicle
+        if vehicle.mode != ModeNumber.GUIDED:
+            return
+        pose = vehicle.pose
+        target = target.resolved(n_m=pose.n_m, e_m=pose.e_m, yaw_rad=pose.yaw_rad)
+        try:
+            if target.lat_deg is not None and target.lon_deg is not None:
+                n_m, e_m, _ = vehicle.frame.to_ned(
+                    target.lat_deg, target.lon_deg, vehicle.frame.origin.alt_m
+                )
+                vehicle.set_guided_target(n_m, e_m, now, streamed=True)
+            elif target.n_m is not None and target.e_m is not None:
+                vehicle.set_guided_target(target.n_m, target.e_m, now, streamed=True)
+            elif target.vn_mps is not None and target.ve_mps is not None:
+                vehicle.set_guided_velocity(target.vn_mps, target.ve_mps, now)
+        except (ValueError, ModeRefusedError):
+            return
+
+    def change_speed(self, speed_mps: float, now: float) -> Outcome:
+        try:
+            self._vehicle.set_speed(speed_mps, now)
+        except ValueError as exc:
+            return _failed(f"Speed change refused: {exc}")
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def set_home(
+        self, lat_deg: float | None, lon_deg: float | None, alt_m: float | None, now: float
+    ) -> Outcome:
+        vehicle = self._vehicle
+        if lat_deg is None or lon_deg is None:
+            if not vehicle.position_valid:
+                return _failed("Home not set: no position")
+            pose = vehicle.pose
+            n_m, e_m = pose.n_m, pose.e_m
+        else:
+            if not (-90.0 <= lat_deg <= 90.0 and -180.0 <= lon_deg <= 180.0):
+                return Outcome(result=MAV_RESULT_DENIED)
+            n_m, e_m, _ = vehicle.frame.to_ned(lat_deg, lon_deg, vehicle.frame.origin.alt_m)
+        try:
+            vehicle.set_home_ne(n_m, e_m, now)
+        except ValueError as exc:
+            return _failed(f"Home not set: {exc}")
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def set_mission_current(self, seq: int, now: float) -> Outcome:
+        try:
+            self._vehicle.set_mission_current(seq, now)
+        except ValueError as exc:
+            return _failed(f"Mission current not set: {exc}")
+        self._node.telemetry.send_now(MSG_ID_MISSION_CURRENT)
+        return Outcome(result=MAV_RESULT_ACCEPTED)
+
+    def request_message(self, message_id: int, link: str, now: float) -> int:
+        return self._node.telemetry.request_message(message_id, link)
+
+    def set_message_interval(
+        self, message_id: int, interval_us: float, link: str, now: float
+    ) -> int:
+        return self._node.telemetry.set_message_interval(message_id, interval_us, link, now=now)
+
+    def preflight_storage(self, param_action: int, mission_action: int, now: float) -> Outcome:
+        node = self._node
+        if param_action == 1:  # write: parameters are saved on every change anyway
+            node._params_changed = True
+            return Outcome(result=MAV_RESULT_ACCEPTED)
+        if param_action == 2:  # reset to defaults
+            if self._vehicle.armed:
+                return _failed("Disarm before resetting parameters")
+            node.params.reset_to_defaults()
+            node._params_changed = True
+            self._vehicle.apply_params(now)
+            return Outcome(
+                result=MAV_RESULT_ACCEPTED, text="All parameters reset", severity=Severity.INFO
+            )
+        if param_action == 0 and mission_action in (0, -1):
+            return Outcome(result=MAV_RESULT_ACCEPTED)  # what is in use is what is stored
+        return Outcome(result=MAV_RESULT_UNSUPPORTED)
+
+    def reboot(self, autopilot_action: int, now: float) -> Outcome:
+        if autopilot_action != 1:
+            return Outcome(result=MAV_RESULT_UNSUPPORTED)
+        if self._vehicle.armed:
+            return _failed("Disarm before rebooting")
+        self._node.request_reboot()
+        return Outcome(result=MAV_RESULT_ACCEPTED, text="Rebooting", severity=Severity.INFO)
+
+
+def _failed(text: str) -> Outcome:
+    return Outcome(result=MAV_RESULT_FAILED, text=text, severity=Severity.WARNING)

@@ -1,0 +1,190 @@
+"""The MAVLink SITL: a scenario's simulated rover behind the vehicle node.
+
+Theory of operation
+-------------------
+:func:`build_node` makes what ``rover sitl`` serves, from a scenario and a state
+directory: the vehicle with its parameters (the scenario's, then the user's stored
+ones on top, so a PARAM_SET survives a restart), its stored plans (or, when no mission
+was ever stored, the scenario's, so a demo has something to fly), and the simulated
+board in the scenario's world.
+
+:class:`LockstepSitl` runs that node through the same :class:`~mavlink_bridge.shell.
+Shell` as the real-time runner, but on simulated time and with in-memory links: a test
+or a benchmark connects :class:`Peer` ground stations, sends them messages, steps the
+world by whole control cycles and reads the replies. Nothing waits for the wall clock,
+so a whole mission runs in a fraction of its duration and exactly repeatably.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TypeVar
+
+from autopilot.mission import Mission
+from autopilot.vehicle import Vehicle
+from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.messages import Message
+from mavlink_bridge.shell import Shell
+from mavlink_bridge.state_dir import StateDir
+from mavlink_bridge.telemetry_service import CAPABILITIES, Identity, flight_sw_version
+from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.vehicle_node import VehicleNode
+from sitl.board import SimulatedBoard
+from sitl.runner import build_board, build_vehicle
+from sitl.scenario import Scenario
+
+M = TypeVar("M", bound=Message)
+
+#: What AUTOPILOT_VERSION announces: ArduPilot Rover 4.5.0, release type DEV (0), so
+#: QGroundControl picks its Rover 4.5 metadata and shows no "not latest stable" warning.
+ROVER_VERSION = (4, 5, 0)
+CUSTOM_VERSION = b"rover\x00\x00\x00"
+
+
+def identity_for(system_id: int, state: StateDir | None) -> Identity:
+    """The vehicle's AUTOPILOT_VERSION; ``uid`` stable per state directory and system id."""
+    where = str(state.path.resolve()) if state is not None else "memory"
+    return Identity(
+        capabilities=CAPABILITIES,
+        flight_sw_version=flight_sw_version(*ROVER_VERSION),
+        flight_custom_version=tuple(CUSTOM_VERSION),
+        board_version=0,
+        vendor_id=0,
+        product_id=0,
+        uid=(zlib.crc32(where.encode()) << 8) | system_id,
+    )
+
+
+@dataclass(slots=True)
+class Startup:
+    """What :func:`build_node` made, and what the user should be told about it."""
+
+    node: VehicleNode
+    board: SimulatedBoard
+    notes: list[str] = field(default_factory=list)
+
+
+def build_vehicle_with_state(
+    scenario: Scenario, state: StateDir | None, notes: list[str]
+) -> tuple[Vehicle, dict[int, Mission]]:
+    vehicle = build_vehicle(scenario)
+    plans: dict[int, Mission] = {0: scenario.mission}
+    if state is not None:
+        for warning in state.load_params(vehicle.params):
+            notes.append(f"params.json: {warning}")
+        vehicle.apply_params(0.0)
+        stored = state.load_plans()
+        if state.plan_file(0).exists():
+            plans = stored
+        else:
+            plans = {**stored, 0: scenario.mission}
+            if len(scenario.mission):
+                notes.append(
+                    f"no stored mission: loaded the scenario's ({len(scenario.mission)} items)"
+                )
+    return vehicle, plans
+
+
+def build_node(
+    scenario: Scenario, state: StateDir | None, *, system_id: int = 1, now: float = 0.0
+) -> Startup:
+    notes: list[str] = []
+    vehicle, plans = build_vehicle_with_state(scenario, state, notes)
+    node = VehicleNode(
+        vehicle, now, identity=identity_for(system_id, state), plans=plans, system_id=system_id
+    )
+    board = build_board(scenario, vehicle)
+    return Startup(node=node, board=board, notes=notes)
+
+
+@dataclass(slots=True)
+class Peer:
+    """An in-memory ground station on link ``name`` of a :class:`LockstepSitl`."""
+
+    name: str
+    codec: Codec
+    sitl: LockstepSitl
+    received: list[Frame] = field(default_factory=list)
+
+    def send(self, message: Message) -> None:
+        self.sitl.shell.data_in(self.name, self.codec.encode(message), self.sitl.now)
+
+    def take(self) -> list[Frame]:
+        frames, self.received = self.received, []
+        return frames
+
+    def of_type(self, kind: type[M]) -> list[M]:
+        """The messages of ``kind`` received and not yet taken."""
+        return [f.message for f in self.received if isinstance(f.message, kind)]
+
+
+class LockstepSitl:
+    """A scenario's SITL stepped on simulated time, with in-memory ground stations."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        state_path: Path | None = None,
+        *,
+        system_id: int = 1,
+        tlog: bool = False,
+    ) -> None:
+        self.scenario = scenario
+        self.state = StateDir(state_path) if state_path is not None else None
+        startup = build_node(scenario, self.state, system_id=system_id)
+        self.notes = startup.notes
+        self.board = startup.board
+        writer = None
+        if tlog and self.state is not None:
+            writer = TlogWriter(self.state.logs / "lockstep.tlog")
+        self.dt_s = 1.0 / scenario.control_rate_hz
+        self.now = 0.0
+        self._cycles = 0
+        self._peers: dict[str, Peer] = {}
+        self.shell = Shell(startup.node, self.board, self._deliver, state=self.state, tlog=writer)
+
+    @property
+    def node(self) -> VehicleNode:
+        return self.shell.node
+
+    @property
+    def vehicle(self) -> Vehicle:
+        return self.shell.node.vehicle
+
+    def connect(self, name: str, system_id: int = 255, component_id: int = 190) -> Peer:
+        peer = Peer(name=name, codec=Codec(system_id, component_id), sitl=self)
+        self._peers[name] = peer
+        self.shell.link_up(name, self.now)
+        return peer
+
+    def disconnect(self, name: str) -> None:
+        self._peers.pop(name, None)
+        self.shell.link_down(name)
+
+    def _deliver(self, link: str, data: bytes) -> bool:
+        peer = self._peers.get(link)
+        if peer is None:
+            return False
+        peer.received.extend(peer.codec.parse(data))
+        return True
+
+    def step(self, seconds: float) -> None:
+        """Advance the world by ``seconds`` (whole control cycles), serving deadlines."""
+        end = self._cycles + max(1, round(seconds / self.dt_s))
+        while self._cycles < end:
+            cycle_time = self._cycles * self.dt_s
+            while True:
+                deadline = self.shell.next_deadline()
+                if deadline is None or deadline >= cycle_time or deadline < self.now:
+                    break
+                self.now = deadline
+                self.shell.timer(deadline)
+            self.now = cycle_time
+            self.shell.cycle(cycle_time)
+            self.board.advance(self.dt_s)
+            self._cycles += 1
+
+    def close(self) -> None:
+        self.shell.close()

@@ -1,0 +1,465 @@
+"""Failsafes: GCS heartbeat loss, board link loss, the guided setpoint watchdog and dead
+reckoning, with their status texts and arming checks. Simulated time only: a loss is a
+message not delivered while ``now`` moves on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from samples import gps_fix, level_imu
+
+from autopilot.executor import DriveTo, HoldAt
+from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.messages import SensorSample
+from autopilot.mission import MavCmd, Mission, MissionItem, home_item
+from autopilot.modes import ModeNumber
+from autopilot.parameters import default_store
+from autopilot.vehicle import (
+    ArmingRefusedError,
+    CommandRefusedError,
+    Severity,
+    StatusText,
+    Vehicle,
+    VehicleOutput,
+)
+from autopilot.vehicle_model import DifferentialDrive
+from sitl.board import SimulatedBoard
+from sitl.sensors import PROFILES
+from sitl.world import World
+
+ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
+FRAME = LocalFrame(ORIGIN)
+MODEL = DifferentialDrive()
+GCS = 255
+DT = 0.1
+
+
+def wp(n: float, e: float) -> MissionItem:
+    lat, lon, _ = FRAME.to_geodetic(n, e, 0.0)
+    return MissionItem(command=MavCmd.NAV_WAYPOINT, x=lat, y=lon)
+
+
+MISSION = Mission.from_items(
+    (home_item(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0), wp(50.0, 0.0), wp(50.0, 50.0))
+)
+
+
+class Bench:
+    """A vehicle that stands still, fed a compass sample and a GPS fix every cycle.
+
+    ``board`` and ``gps`` switch the samples off; ``gcs_every_s`` sends SYSID_MYGCS's
+    heartbeats (None: none). Each cycle's (time, output) is kept in ``log``.
+    """
+
+    def __init__(self, m: Mission | None = MISSION, /, **params: float) -> None:
+        store = default_store()
+        for name, value in params.items():
+            store.set(name, value)
+        self.vehicle = Vehicle(MODEL, ORIGIN, store, m)
+        self.now = 0.0
+        self.board = True
+        self.gps = True
+        self.gcs_every_s: float | None = None
+        self.gcs_sysid = GCS
+        self.texts: list[StatusText] = []
+        self.log: list[tuple[float, VehicleOutput]] = []
+        self._cycle = 0
+        self._feed()
+        self.vehicle.step(0.0)
+
+    def _feed(self) -> None:
+        t = self.now
+        if self.board:
+            samples: list[SensorSample] = [level_imu(t)]
+            if self.gps:
+                samples.append(gps_fix(FRAME, t))
+            self.vehicle.handle_samples(samples)
+        every = self.gcs_every_s
+        if every is not None and self._cycle % max(1, round(every / DT)) == 0:
+            self.vehicle.note_gcs_heartbeat(self.gcs_sysid, t)
+
+    def run_until(self, t: float) -> None:
+        while self.now < t - 1e-9:
+            self._cycle += 1
+            self.now = round(self._cycle * DT, 9)
+            self._feed()
+            out = self.vehicle.step(self.now)
+            self.log.append((self.now, out))
+            self.texts.extend(self.vehicle.take_status_texts())
+
+    def modes(self, start: float, end: float) -> set[ModeNumber]:
+        return {out.mode for t, out in self.log if start <= t < end}
+
+    def said(self, words: str) -> list[StatusText]:
+        return [t for t in self.texts if words in t.text]
+
+    def start(self, mode: ModeNumber = ModeNumber.AUTO) -> None:
+        self.vehicle.set_mode(mode, self.now)
+        self.vehicle.arm(self.now)
+
+
+# -- GCS heartbeat loss --------------------------------------------------------------------------
+
+
+def heard_once_at_1s(**params: float) -> Bench:
+    """Armed in AUTO, GCS failsafe on, one heartbeat at 1 s and then silence."""
+    b = Bench(**{"FS_GCS_ENABLE": 1, **params})
+    b.start()
+    b.run_until(1.0)
+    b.vehicle.note_gcs_heartbeat(GCS, 1.0)
+    return b
+
+
+def test_gcs_failsafe_fires_once_at_the_timeout() -> None:
+    b = heard_once_at_1s()
+    b.run_until(20.0)
+    deadline = 1.0 + 5.0  # FS_GCS_TIMEOUT's default
+    assert b.modes(0.0, deadline + 1e-6) == {ModeNumber.AUTO}
+    assert b.modes(deadline + DT, 20.0) == {ModeNumber.HOLD}  # FS_ACTION's default
+    said = b.said("GCS")
+    assert [(t.severity, t.text) for t in said] == [
+        (Severity.CRITICAL, "Failsafe: GCS heartbeat lost, HOLD")
+    ]
+    assert deadline < said[0].time_s <= deadline + DT + 1e-9
+    assert b.vehicle.failsafe_active
+    assert b.vehicle.active_failsafes == ("gcs",)
+    assert b.vehicle.armed  # a failsafe does not disarm
+
+
+def test_no_gcs_failsafe_before_a_heartbeat_was_ever_heard() -> None:
+    b = Bench(FS_GCS_ENABLE=1)
+    b.start()
+    b.run_until(60.0)
+    assert b.modes(0.0, 60.0) == {ModeNumber.AUTO}
+    assert b.said("Failsafe") == []
+    assert not b.vehicle.failsafe_active
+
+
+def test_no_gcs_failsafe_when_disabled() -> None:
+    b = heard_once_at_1s(FS_GCS_ENABLE=0)
+    b.run_until(20.0)
+    assert b.modes(0.0, 20.0) == {ModeNumber.AUTO}
+    assert b.said("Failsafe") == []
+
+
+def test_no_gcs_failsafe_while_disarmed_and_at_once_when_armed() -> None:
+    b = Bench(FS_GCS_ENABLE=1)
+    b.vehicle.set_mode(ModeNumber.AUTO, 0.0)
+    b.vehicle.note_gcs_heartbeat(GCS, 0.0)
+    b.run_until(10.0)
+    assert b.modes(0.0, 10.0) == {ModeNumber.AUTO}
+    assert b.said("Failsafe") == []
+    assert not b.vehicle.failsafe_active
+    b.vehicle.arm(b.now)
+    b.run_until(10.0 + DT)
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert len(b.said("GCS heartbeat lost")) == 1
+
+
+def test_only_sysid_mygcs_heartbeats_count() -> None:
+    b = heard_once_at_1s()
+    b.gcs_every_s = 1.0
+    b.gcs_sysid = 200  # another ground station keeps talking
+    b.run_until(20.0)
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert len(b.said("GCS heartbeat lost")) == 1
+    watched = Bench(FS_GCS_ENABLE=1, SYSID_MYGCS=200)
+    watched.start()
+    watched.gcs_every_s = 1.0
+    watched.gcs_sysid = 200
+    watched.run_until(20.0)
+    assert watched.modes(0.0, 20.0) == {ModeNumber.AUTO}
+    assert watched.said("Failsafe") == []
+
+
+def test_heartbeats_keep_the_gcs_failsafe_off() -> None:
+    b = Bench(FS_GCS_ENABLE=1, FS_GCS_TIMEOUT=2.0)
+    b.start()
+    b.gcs_every_s = 1.0
+    b.run_until(30.0)
+    assert b.modes(0.0, 30.0) == {ModeNumber.AUTO}
+    assert b.said("Failsafe") == []
+
+
+@pytest.mark.parametrize(
+    ("action", "mode", "text"),
+    [
+        (0, ModeNumber.AUTO, "Failsafe: GCS heartbeat lost"),
+        (1, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),
+        (2, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),
+        (3, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),  # no SmartRTL: RTL
+        (4, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),  # no SmartRTL: HOLD
+    ],
+)
+def test_fs_action(action: int, mode: ModeNumber, text: str) -> None:
+    b = heard_once_at_1s(FS_ACTION=action)
+    b.run_until(10.0)
+    assert b.vehicle.mode == mode
+    assert [t.text for t in b.said("GCS")] == [text]
+    assert b.vehicle.failsafe_active  # even when it only reports
+
+
+def test_rtl_without_a_position_falls_back_to_hold() -> None:
+    b = Bench(FS_GCS_ENABLE=1, FS_ACTION=1, FS_DR_TIMEOUT=1.0)
+    b.start(ModeNumber.MANUAL)  # a mode that needs no position
+    b.run_until(1.0)
+    b.vehicle.note_gcs_heartbeat(GCS, 1.0)
+    b.gps = False  # the position goes stale a second later
+    b.run_until(10.0)
+    assert not b.vehicle.position_valid
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert [t.text for t in b.said("GCS")] == ["Failsafe: GCS heartbeat lost, HOLD"]
+
+
+def test_gcs_failsafe_clears_when_heartbeats_return_and_keeps_the_mode() -> None:
+    b = heard_once_at_1s(FS_ACTION=1)
+    b.run_until(10.0)
+    assert b.vehicle.mode == ModeNumber.RTL
+    b.vehicle.note_gcs_heartbeat(GCS, b.now)
+    b.gcs_every_s = 1.0
+    b.run_until(15.0)
+    assert b.vehicle.mode == ModeNumber.RTL  # not restored to AUTO
+    assert not b.vehicle.failsafe_active
+    cleared = b.said("restored")
+    assert [(t.severity, t.text) for t in cleared] == [
+        (Severity.INFO, "Failsafe cleared: GCS heartbeat restored")
+    ]
+    assert cleared[0].time_s == pytest.approx(10.0 + DT)  # the next cycle
+    # A second loss is a second failsafe.
+    b.gcs_every_s = None
+    b.vehicle.set_mode(ModeNumber.AUTO, b.now)
+    b.run_until(30.0)
+    assert b.vehicle.mode == ModeNumber.RTL
+    assert len(b.said("GCS heartbeat lost")) == 2
+
+
+def test_fs_gcs_enable_2_continues_in_auto_only() -> None:
+    b = heard_once_at_1s(FS_GCS_ENABLE=2)
+    b.run_until(20.0)
+    assert b.modes(0.0, 20.0) == {ModeNumber.AUTO}
+    assert [(t.severity, t.text) for t in b.said("GCS")] == [
+        (Severity.CRITICAL, "Failsafe: GCS heartbeat lost, continuing AUTO")
+    ]
+    assert b.vehicle.failsafe_active
+    guided = Bench(FS_GCS_ENABLE=2)
+    guided.start(ModeNumber.GUIDED)
+    guided.vehicle.note_gcs_heartbeat(GCS, 0.0)
+    guided.run_until(10.0)
+    assert guided.vehicle.mode == ModeNumber.HOLD
+
+
+def test_bad_gcs_heartbeats_are_counted_and_ignored() -> None:
+    b = Bench(FS_GCS_ENABLE=1)
+    b.start()
+    v = b.vehicle
+    for sysid, t in ((0, 1.0), (256, 1.0), (-3, 1.0), (GCS, math.nan), (GCS, math.inf)):
+        v.note_gcs_heartbeat(sysid, t)
+    assert v.ignored_gcs_heartbeats == 5
+    b.run_until(20.0)  # none of them counts as "heard"
+    assert b.said("Failsafe") == []
+
+
+# -- board link loss -------------------------------------------------------------------------------
+
+
+def test_board_link_loss_holds_once_and_clears() -> None:
+    b = Bench()
+    b.start()
+    b.run_until(2.0)
+    b.board = False  # the last samples arrived at 2.0
+    b.run_until(5.0)
+    deadline = 2.0 + 1.0  # FS_BOARD_TIMEOUT's default
+    assert b.modes(0.0, deadline + 1e-6) == {ModeNumber.AUTO}
+    assert b.modes(deadline + DT, 5.0) == {ModeNumber.HOLD}
+    lost = b.said("board link lost")
+    assert [(t.severity, t.text) for t in lost] == [
+        (Severity.CRITICAL, "Failsafe: board link lost, HOLD")
+    ]
+    assert deadline < lost[0].time_s <= deadline + DT + 1e-9
+    assert b.vehicle.active_failsafes[0] == "board"
+    b.board = True
+    b.run_until(6.0)
+    assert [t.text for t in b.said("board link restored")] == [
+        "Failsafe cleared: board link restored"
+    ]
+    assert b.vehicle.mode == ModeNumber.HOLD  # not restored
+    assert not b.vehicle.failsafe_active
+
+
+def test_board_link_loss_while_disarmed_is_reported_without_a_mode_change() -> None:
+    b = Bench()
+    b.vehicle.set_mode(ModeNumber.AUTO, 0.0)
+    b.run_until(1.0)
+    b.board = False
+    b.run_until(3.0)
+    assert b.vehicle.mode == ModeNumber.AUTO
+    assert [t.text for t in b.said("board")] == ["Failsafe: board link lost"]
+    assert b.vehicle.failsafe_active
+
+
+def test_arming_needs_a_live_board() -> None:
+    v = Vehicle(MODEL, ORIGIN)
+    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Board not connected$"):
+        v.arm(0.0)
+    b = Bench()
+    b.run_until(1.0)
+    b.vehicle.arm(b.now)
+    b.vehicle.disarm(b.now)
+    b.board = False
+    b.run_until(2.0)
+    b.vehicle.arm(b.now)  # a second without samples: not lost yet
+    b.vehicle.disarm(b.now)
+    b.run_until(2.5)
+    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Board link lost$"):
+        b.vehicle.arm(b.now)
+    # Checked at the time of the request, before the next cycle notices anything.
+    late = Bench()
+    late.run_until(1.0)
+    with pytest.raises(ArmingRefusedError, match="Board link lost"):
+        late.vehicle.arm(3.0)
+    b.board = True
+    b.run_until(3.0)
+    b.vehicle.arm(b.now)
+    assert b.vehicle.armed
+
+
+def test_the_board_link_time_can_be_given() -> None:
+    v = Vehicle(MODEL, ORIGIN)
+    v.handle_samples([gps_fix(FRAME, 0.0), level_imu(0.0)])
+    v.handle_samples([level_imu(0.0)], now=5.0)  # stamped by the board, received at 5.0
+    v.step(5.5)
+    assert not v.failsafe_active
+    v.handle_samples([], now=7.0)  # nothing arrived: the link is not proven alive
+    v.step(7.0)
+    assert v.active_failsafes == ("board",)
+
+
+# -- the guided watchdog --------------------------------------------------------------------------
+
+
+def guided(streamed: bool) -> Bench:
+    b = Bench(None)
+    b.start(ModeNumber.GUIDED)
+    b.vehicle.set_guided_target(30.0, 0.0, b.now, streamed=streamed)
+    return b
+
+
+def test_a_streamed_target_not_refreshed_stops_the_vehicle() -> None:
+    b = guided(streamed=True)
+    v = b.vehicle
+    for k in range(1, 21):  # refreshed every 0.5 s for 10 s
+        b.run_until(0.5 * k)
+        v.set_guided_target(30.0, 0.0, b.now, streamed=True)
+    assert isinstance(v._directive, DriveTo)
+    assert b.said("timeout") == []
+    b.run_until(10.0 + 1.0)  # GUID_TIMEOUT's default: still within it
+    assert v.guided_target_ne_m == (30.0, 0.0)
+    b.run_until(13.0)
+    assert v.guided_target_ne_m is None
+    assert isinstance(v._directive, HoldAt)
+    assert all(out.speed_cmd_mps == 0.0 for t, out in b.log if t > 11.0 + DT)
+    said = b.said("timeout")
+    assert [(t.severity, t.text) for t in said] == [
+        (Severity.WARNING, "Guided setpoint timeout, stopping")
+    ]
+    assert 11.0 < said[0].time_s <= 11.0 + DT + 1e-9
+    assert v.mode == ModeNumber.GUIDED and not v.failsafe_active
+    v.set_guided_target(0.0, 30.0, b.now, streamed=True)  # a new setpoint: going again
+    b.run_until(13.5)
+    assert isinstance(v._directive, DriveTo) and v._directive.dest_e_m == 30.0
+
+
+def test_a_reposition_target_needs_no_refresh() -> None:
+    b = guided(streamed=False)
+    b.run_until(30.0)
+    assert b.vehicle.guided_target_ne_m == (30.0, 0.0)
+    assert b.said("timeout") == []
+
+
+def test_a_streamed_velocity_not_refreshed_stops_the_vehicle() -> None:
+    b = Bench(None, GUID_TIMEOUT=0.5)
+    v = b.vehicle
+    b.start(ModeNumber.GUIDED)
+    v.set_guided_velocity(1.0, 0.0, b.now)
+    b.run_until(0.5)
+    assert v.guided_velocity_ne_mps == (1.0, 0.0)
+    b.run_until(1.0)
+    assert v.guided_velocity_ne_mps is None
+    assert len(b.said("Guided setpoint timeout")) == 1
+
+
+def test_guided_setpoints_are_refused_outside_guided_and_when_not_finite() -> None:
+    b = Bench(None)
+    v = b.vehicle
+    with pytest.raises(CommandRefusedError, match="GUIDED"):
+        v.set_guided_target(1.0, 1.0, 0.0)
+    with pytest.raises(CommandRefusedError, match="GUIDED"):
+        v.set_guided_velocity(1.0, 0.0, 0.0)
+    v.set_mode(ModeNumber.GUIDED, 0.0)
+    for bad in ((math.nan, 0.0), (0.0, -math.inf)):
+        with pytest.raises(CommandRefusedError):
+            v.set_guided_velocity(*bad, 0.0)
+    assert v.guided_velocity_ne_mps is None and v.guided_target_ne_m is None
+
+
+def test_guided_velocity_drives_along_it_closed_loop() -> None:
+    v = Vehicle(MODEL, ORIGIN)
+    board = SimulatedBoard(MODEL, World(), v.frame, PROFILES["ideal"], np.random.default_rng(3))
+    now, dt = 0.0, 0.02
+    velocity = (0.6, 0.8)  # 1 m/s, bearing 53°
+    for k in range(round(40.0 / dt)):
+        v.handle_samples(board.samples())
+        if k == 10:
+            v.set_mode(ModeNumber.GUIDED, now)
+            v.arm(now)
+        if k > 10 and k % 5 == 0:  # streamed at 10 Hz
+            v.set_guided_velocity(*velocity, now)
+        board.apply(v.step(now).setpoint)
+        board.advance(dt)
+        now += dt
+    truth = board.truth()
+    # 40 m along: several legs laid one after the other, no stop in between.
+    along = truth.n_m * 0.6 + truth.e_m * 0.8
+    across = -truth.n_m * 0.8 + truth.e_m * 0.6
+    assert 33.0 < along < 40.0
+    assert abs(across) < 0.5
+    assert truth.speed_mps == pytest.approx(1.0, abs=0.05)
+    assert math.atan2(truth.e_m, truth.n_m) == pytest.approx(math.atan2(0.8, 0.6), abs=0.05)
+
+
+def test_guided_velocity_is_limited_to_the_top_speed() -> None:
+    b = Bench(None)
+    v = b.vehicle
+    b.start(ModeNumber.GUIDED)
+    v.set_guided_velocity(0.0, -10.0, b.now)
+    vn, ve = v.guided_velocity_ne_mps or (0.0, 0.0)
+    assert (vn, ve) == pytest.approx((0.0, -MODEL.speed_max_mps))
+    b.run_until(0.2)
+    directive = v._directive
+    assert isinstance(directive, DriveTo) and not directive.stop_at_end
+    assert directive.speed_mps == pytest.approx(MODEL.speed_max_mps)
+    assert directive.dest_e_m < -10.0 and directive.dest_n_m == pytest.approx(0.0, abs=0.05)
+    v.set_guided_velocity(0.0, 0.0, b.now)  # stand still
+    b.run_until(0.4)
+    assert isinstance(v._directive, HoldAt)
+
+
+# -- dead reckoning ------------------------------------------------------------------------------
+
+
+def test_dead_reckoning_failsafe_still_holds_and_counts_as_a_failsafe() -> None:
+    b = Bench(FS_DR_TIMEOUT=3.0)
+    b.start()
+    b.run_until(2.0)
+    b.gps = False  # the compass keeps the board link alive
+    b.run_until(8.0)
+    assert b.modes(0.0, 2.0 + 3.0 - DT) == {ModeNumber.AUTO}
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert [t.text for t in b.said("Failsafe")] == ["Failsafe: no GPS for 3 s, HOLD"]
+    assert b.vehicle.active_failsafes == ("position",)
+    b.gps = True
+    b.run_until(10.0)
+    assert not b.vehicle.failsafe_active

@@ -1,0 +1,339 @@
+"""The whole vehicle over MAVLink in lockstep: a ground station's view, in simulated time.
+
+Every test drives the real node (vehicle, services, shell, simulated board) through
+in-memory links, with the messages a ground station sends, and checks the messages it
+gets back. No sockets, no wall clock: ``sitl.step`` advances the world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import TypeVar
+
+import pytest
+
+from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
+from autopilot.modes import ModeNumber
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    AutopilotVersion,
+    CommandAck,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    Message,
+    MissionAck,
+    MissionCount,
+    MissionCurrent,
+    MissionItemReached,
+    ParamSet,
+    ParamValue,
+    Statustext,
+    SysStatus,
+)
+from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.tlog import read_tlog
+from sitl.mavlink_sitl import LockstepSitl, Peer
+from sitl.scenario import Scenario, load_scenario
+from sitl.scenarios import bundled
+
+GCS_HEARTBEAT = Heartbeat(
+    type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+)
+PREARM_CHECK = 268435456
+
+
+def scenario(name: str = "square_ideal") -> Scenario:
+    return load_scenario(bundled()[name])
+
+
+def command(cmd: int, *params: float, confirmation: int = 0) -> CommandLong:
+    p = (*params, *([0.0] * (7 - len(params))))
+    return CommandLong(
+        target_system=1,
+        target_component=1,
+        command=cmd,
+        confirmation=confirmation,
+        param1=p[0],
+        param2=p[1],
+        param3=p[2],
+        param4=p[3],
+        param5=p[4],
+        param6=p[5],
+        param7=p[6],
+    )
+
+
+M = TypeVar("M", bound=Message)
+
+
+def messages(frames: list[Frame], kind: type[M]) -> list[M]:
+    return [f.message for f in frames if isinstance(f.message, kind)]
+
+
+def acks(frames: list[Frame]) -> list[tuple[int, int]]:
+    return [(m.command, m.result) for m in messages(frames, CommandAck)]
+
+
+def transfer(sitl: LockstepSitl, peer: Peer, client: MissionUploader | MissionDownloader) -> None:
+    """Shuttle a sans-IO mission client through ``peer`` until it is done."""
+    for _ in range(2000):
+        for out in client.messages_to_send(sitl.now):
+            peer.send(out.message)
+        for frame in peer.take():
+            client.receive(frame, peer.name, sitl.now)
+        for out in client.messages_to_send(sitl.now):
+            peer.send(out.message)
+        if client.done:
+            return
+        sitl.step(0.02)
+        deadline = client.next_deadline()
+        if deadline is not None and deadline <= sitl.now:
+            client.on_timer(sitl.now)
+    raise AssertionError("transfer did not finish")
+
+
+def ready(sitl: LockstepSitl, peer: Peer, limit_s: float = 30.0) -> None:
+    """Step until the vehicle would arm (SYS_STATUS says PREARM_CHECK healthy)."""
+    for _ in range(round(limit_s / 0.5)):
+        sitl.step(0.5)
+        peer.send(GCS_HEARTBEAT)
+        status = peer.of_type(SysStatus)
+        if status and status[-1].onboard_control_sensors_health & PREARM_CHECK:
+            peer.take()
+            return
+    raise AssertionError("vehicle never became ready to arm")
+
+
+@pytest.fixture
+def sitl(tmp_path: Path) -> LockstepSitl:
+    return LockstepSitl(scenario(), tmp_path / "state", tlog=True)
+
+
+def test_a_ground_station_sees_an_ardupilot_rover_in_hold(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    sitl.step(1.0)
+    beats = qgc.of_type(Heartbeat)
+    assert beats, "no heartbeat within the first second"
+    first = beats[0]
+    assert (first.type, first.autopilot) == (10, 3)
+    assert first.base_mode & 1
+    assert all(f.src_system == 1 and f.src_component == 1 for f in qgc.received)
+    assert qgc.received[0].raw[0] == 0xFD  # MAVLink 2 from the first byte
+    sitl.step(5.0)
+    last = qgc.of_type(Heartbeat)[-1]
+    assert last.custom_mode == ModeNumber.HOLD
+    assert qgc.of_type(GlobalPositionInt), "no position after 6 s on ideal sensors"
+
+
+def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    qgc.send(command(400, 1.0))
+    frames = qgc.take()
+    assert acks(frames) == [(400, 0)]
+    # The arming shows in a heartbeat in the same batch as the ACK.
+    assert any(m.base_mode & 128 for m in messages(frames, Heartbeat))
+    qgc.send(command(300))
+    frames = qgc.take()
+    assert acks(frames) == [(300, 0)]
+    assert messages(frames, Heartbeat)[-1].custom_mode == ModeNumber.AUTO
+    reached: list[int] = []
+    for _ in range(300):
+        sitl.step(1.0)
+        qgc.send(GCS_HEARTBEAT)
+        frames = qgc.take()
+        reached += [m.seq for m in messages(frames, MissionItemReached)]
+        current = messages(frames, MissionCurrent)
+        if current and current[-1].mission_state == 5:
+            break
+    else:
+        raise AssertionError("mission never completed")
+    nav_items = len(sitl.vehicle.mission) - 1
+    assert reached == list(range(1, nav_items + 1))
+    assert sitl.vehicle.mode == ModeNumber.HOLD
+
+
+def test_arming_too_early_is_refused_with_a_prearm_text(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    qgc.send(command(400, 1.0))
+    frames = qgc.take()
+    assert acks(frames) == [(400, 4)]
+    texts = messages(frames, Statustext)
+    assert texts and texts[0].text.startswith("PreArm:") and texts[0].severity == 2
+    assert not sitl.vehicle.armed
+
+
+def test_autopilot_version_answers_request_message_after_its_ack(sitl: LockstepSitl) -> None:
+    mavsdk = sitl.connect("mavsdk", 245, 190)
+    sitl.step(0.1)
+    mavsdk.take()
+    mavsdk.send(command(512, 148.0))
+    frames = mavsdk.take()
+    kinds = [
+        type(f.message) for f in frames if isinstance(f.message, CommandAck | AutopilotVersion)
+    ]
+    assert kinds == [CommandAck, AutopilotVersion]
+    ack = messages(frames, CommandAck)[0]
+    assert (ack.target_system, ack.target_component, ack.result) == (245, 190, 0)
+    version = messages(frames, AutopilotVersion)[0]
+    caps = version.capabilities
+    assert caps & 4 and caps & 8 and caps & 8192 and caps & 131072
+    assert not caps & 32  # no MAVLink FTP
+    assert version.flight_sw_version >> 24 == 4
+
+
+def test_an_unknown_command_is_unsupported_at_once(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    qgc.send(command(241))  # calibration
+    assert acks(qgc.take()) == [(241, 3)]
+
+
+def test_uploads_and_parameters_survive_a_restart_and_a_bad_upload_changes_nothing(
+    tmp_path: Path,
+) -> None:
+    state = tmp_path / "state"
+    sitl = LockstepSitl(scenario(), state)
+    qgc = sitl.connect("qgc")
+    sitl.step(0.1)
+    home = sitl.node.home_geo()
+    plan = Mission.from_items(
+        [
+            MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
+            MissionItem(
+                command=16,
+                frame=MavFrame.GLOBAL_RELATIVE_ALT,
+                x=home.lat_deg + 1e-4,
+                y=home.lon_deg,
+            ),
+        ]
+    )
+    uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
+    transfer(sitl, qgc, uploader)
+    assert uploader.error is None
+    qgc.send(
+        ParamSet(
+            target_system=1, target_component=1, param_id="WP_RADIUS", param_value=3.5, param_type=9
+        )
+    )
+    echo = messages(qgc.take(), ParamValue)
+    assert echo and echo[-1].param_value == 3.5
+    sitl.step(0.1)
+    stored = (state / "mission.waypoints").read_text()
+
+    # A bad upload: an unsupported frame, refused with ACK 2; the stored mission stays.
+    qgc.send(MissionCount(target_system=1, target_component=1, count=2, mission_type=0))
+    bad = replace(plan.items[1], frame=99)
+    from mavlink_bridge.mission_service import item_to_wire
+
+    qgc.send(
+        item_to_wire(
+            plan.items[0], seq=0, mission_type=0, current=False, target_system=1, target_component=1
+        )
+    )
+    qgc.send(
+        replace(
+            item_to_wire(
+                bad, seq=1, mission_type=0, current=False, target_system=1, target_component=1
+            )
+        )
+    )
+    results = [m.type for m in messages(qgc.take(), MissionAck)]
+    assert results == [2]
+    sitl.step(0.1)
+    assert (state / "mission.waypoints").read_text() == stored
+    sitl.close()
+
+    again = LockstepSitl(scenario(), state)
+    assert again.vehicle.params["WP_RADIUS"] == 3.5
+    assert again.node.plan(0) == plan
+    assert again.vehicle.mission == plan
+    peer = again.connect("qgc")
+    downloader = MissionDownloader(0, 1, 1, again.now)
+    transfer(again, peer, downloader)
+    assert downloader.result is not None
+    assert downloader.result.items[1] == plan.items[1]
+
+
+def test_a_second_ground_station_sees_the_first_ones_heartbeats(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc", 255, 190)
+    mavproxy = sitl.connect("mavproxy", 255, 230)
+    mavproxy.send(GCS_HEARTBEAT)  # routers forward to links where someone was heard
+    qgc.send(GCS_HEARTBEAT)
+    forwarded = [f for f in mavproxy.take() if f.src_component == 190]
+    assert [type(f.message) for f in forwarded] == [Heartbeat]
+
+
+def test_malformed_bytes_are_counted_and_the_vehicle_keeps_answering(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    good = qgc.codec.encode(command(241))
+    corrupted = bytearray(good)
+    corrupted[-1] ^= 0xFF
+    sitl.shell.data_in("qgc", bytes(corrupted) + b"\xfd\x09garbage" + bytes(300), sitl.now)
+    qgc.send(command(241))
+    assert acks(qgc.take()) == [(241, 3)]
+    assert sitl.shell.codec_stats("qgc").bad_crc >= 1
+
+
+def test_gcs_heartbeat_loss_triggers_the_failsafe_when_enabled(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    qgc.send(
+        ParamSet(
+            target_system=1,
+            target_component=1,
+            param_id="FS_GCS_ENABLE",
+            param_value=1.0,
+            param_type=2,
+        )
+    )
+    ready(sitl, qgc)
+    qgc.send(command(400, 1.0))
+    qgc.send(command(300))
+    assert sitl.vehicle.mode is ModeNumber.AUTO
+    qgc.take()
+    sitl.step(6.0)  # no heartbeats from the ground station any more
+    texts = [m.text for m in qgc.of_type(Statustext)]
+    assert any("GCS" in t for t in texts), texts
+    assert sitl.vehicle.mode.name == "HOLD"  # (mypy narrowed the mode above)
+    assert qgc.of_type(Heartbeat)[-1].system_status == 5
+
+
+def test_every_frame_in_and_out_is_in_the_tlog(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    qgc.send(GCS_HEARTBEAT)
+    sitl.step(1.0)
+    sent = len(qgc.received)
+    sitl.close()
+    assert sitl.state is not None
+    records = read_tlog(sitl.state.logs / "lockstep.tlog")
+    assert len(records) == sent + 1
+    stamps = [stamp for stamp, _ in records]
+    assert stamps == sorted(stamps)
+
+
+def test_a_fence_the_vehicle_cannot_use_is_refused_on_the_wire(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    home = sitl.node.home_geo()
+    two_vertices = Mission.from_items(
+        [
+            MissionItem(
+                command=MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                frame=0,
+                param1=2.0,
+                x=home.lat_deg,
+                y=home.lon_deg,
+            ),
+            MissionItem(
+                command=MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                frame=0,
+                param1=2.0,
+                x=home.lat_deg + 1e-3,
+                y=home.lon_deg,
+            ),
+        ]
+    )
+    uploader = MissionUploader(two_vertices, 1, 1, 1, sitl.now)
+    transfer(sitl, qgc, uploader)
+    assert uploader.error is not None
+    assert sitl.node.plan(1) == Mission()
