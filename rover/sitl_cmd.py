@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import signal
 import sys
 from pathlib import Path
 
+from autopilot.storage import atomic_write_text
 from mavlink_bridge.links import LinkUrl, parse_url
 from mavlink_bridge.runner import RealtimeRunner
 from mavlink_bridge.shell import Shell
@@ -56,6 +58,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--no-tlog", action="store_true", help="do not write a .tlog")
+    p.add_argument(
+        "--loop-stats",
+        type=Path,
+        metavar="FILE",
+        help="write the control loop's timing (rate, lateness percentiles) as JSON at exit",
+    )
     p.set_defaults(func=run)
 
 
@@ -153,6 +161,19 @@ async def _serve(
         f"({stats.rate_hz():.1f} Hz wall, p99 lateness {stats.percentile_ms(99):.2f} ms)",
         flush=True,
     )
+    if args.loop_stats is not None:
+        summary = {
+            "cycles": stats.cycles,
+            "overruns": stats.overruns,
+            "rate_hz": stats.rate_hz(),
+            "target_rate_hz": args.speedup / runner.dt_s,
+            "lateness_p50_ms": stats.percentile_ms(50),
+            "lateness_p99_ms": stats.percentile_ms(99),
+            "lateness_max_ms": stats.percentile_ms(100),
+            "frames_in": runner.shell.stats.frames_in,
+            "frames_out": runner.shell.stats.frames_out,
+        }
+        atomic_write_text(args.loop_stats, json.dumps(summary, indent=2) + "\n")
     return 0
 
 
