@@ -9,6 +9,17 @@ holds the values of a fixed list of specs (the list never changes after start,
 as ground stations require) and refuses a value that is not a number, out of
 range, or not representable in the parameter's type. Integer types are
 rounded to their type on set, as ArduPilot does for C-cast encoded values.
+
+A *fixed* parameter describes the vehicle rather than configuring it (its frame,
+how its battery is measured, a check it always runs): its range is its default,
+and a set of any other value is refused with the spec's stated reason. Sets of the
+value it already holds succeed, so a ground station that writes back what it read
+sees no error.
+
+Ground stations built for ArduPilot read more than this vehicle uses: QGroundControl's
+Rover setup pages report "missing parameters" and break without them. Those live in
+:data:`GCS_COMPAT_PARAMS` with ArduPilot Rover 4.5's names, types, defaults and
+units, and a description that says plainly whether they do anything here.
 """
 
 from __future__ import annotations
@@ -17,6 +28,8 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+
+from autopilot.vehicle_model import FrameKind
 
 
 class ParamType(StrEnum):
@@ -44,6 +57,9 @@ class ParamSpec:
     description: str
     #: For enumerations: the allowed values and their meanings.
     values: tuple[tuple[float, str], ...] = ()
+    #: Why this vehicle cannot take another value than the default (empty: settable), in
+    #: a few words: the refusal says "NAME is fixed: <reason>" in one STATUSTEXT.
+    fixed: str = ""
 
     def __post_init__(self) -> None:
         if not 0 < len(self.name) <= 16 or not self.name.isascii():
@@ -52,6 +68,8 @@ class ParamSpec:
             raise ValueError(f"{self.name}: default {self.default} outside its range")
         if self.values and self.default not in {v for v, _ in self.values}:
             raise ValueError(f"{self.name}: default {self.default} is not one of its values")
+        if self.fixed and not self.min == self.default == self.max:
+            raise ValueError(f"{self.name}: a fixed parameter's range is its default")
 
 
 class ParameterError(ValueError):
@@ -99,6 +117,8 @@ class ParameterStore:
             low, high = _INT_LIMITS[spec.type]
             if not low <= stored <= high:
                 raise ParameterError(f"{name}: {value} does not fit {spec.type}")
+        if spec.fixed and stored != spec.default:
+            raise ParameterError(f"{name} is fixed: {spec.fixed}")
         if not spec.min <= stored <= spec.max:
             raise ParameterError(
                 f"{name}: {value} out of range [{spec.min:g}, {spec.max:g}] {spec.units}".rstrip()
@@ -430,6 +450,456 @@ FENCE_PARAMS: tuple[ParamSpec, ...] = (
     ),
 )
 
+
+def _int(
+    name: str,
+    type_: ParamType,
+    default: float,
+    units: str,
+    low: float,
+    high: float,
+    text: str,
+    values: tuple[tuple[float, str], ...] = (),
+) -> ParamSpec:
+    return ParamSpec(
+        name=name,
+        type=type_,
+        default=default,
+        units=units,
+        min=low,
+        max=high,
+        description=text,
+        values=values,
+    )
+
+
+def _enum(
+    name: str, type_: ParamType, default: float, text: str, values: tuple[tuple[float, str], ...]
+) -> ParamSpec:
+    numbers = [v for v, _ in values]
+    return _int(name, type_, default, "", min(numbers), max(numbers), text, values)
+
+
+def _fixed(
+    name: str,
+    type_: ParamType,
+    value: float,
+    units: str,
+    text: str,
+    reason: str,
+    meaning: str = "",
+) -> ParamSpec:
+    """A parameter that describes the vehicle: ``value`` only; other sets are refused."""
+    return ParamSpec(
+        name=name,
+        type=type_,
+        default=value,
+        units=units,
+        min=value,
+        max=value,
+        description=f"{text} Fixed: {reason}.",
+        values=((value, meaning),) if meaning else (),
+        fixed=reason,
+    )
+
+
+#: ArduPilot Rover's FRAME_TYPE for each frame this product drives. ArduPilot tells a
+#: skid-steering rover from an Ackermann one by its servo output functions, not by
+#: FRAME_TYPE, which only distinguishes omni (vectored-thrust) frames; both of ours are
+#: 0 "Undefined", as on an ArduPilot rover with the same wheels.
+_FRAME_TYPE: dict[FrameKind, int] = {FrameKind.DIFFERENTIAL: 0, FrameKind.ACKERMANN: 0}
+_FRAME_CLASS_ROVER = 1
+
+
+def frame_values(kind: FrameKind) -> dict[str, float]:
+    """FRAME_CLASS and FRAME_TYPE as ArduPilot Rover describes a vehicle of frame ``kind``."""
+    return {"FRAME_CLASS": float(_FRAME_CLASS_ROVER), "FRAME_TYPE": float(_FRAME_TYPE[kind])}
+
+
+def startup_system_id(params: ParameterStore, override: int | None = None) -> int:
+    """The MAVLink system id to start with: ``override`` if given, else SYSID_THISMAV.
+
+    ``override`` (``rover sitl --sysid``) is checked like a set of SYSID_THISMAV and
+    refused with :class:`ParameterError`; it is not stored.
+    """
+    if override is None:
+        return int(params["SYSID_THISMAV"])
+    return int(params.coerce("SYSID_THISMAV", override))
+
+
+#: What identifies and describes this vehicle to a ground station.
+VEHICLE_PARAMS: tuple[ParamSpec, ...] = (
+    _fixed(
+        "FRAME_CLASS",
+        ParamType.INT8,
+        _FRAME_CLASS_ROVER,
+        "",
+        "ArduPilot frame class: a ground rover, not a boat or a balance bot.",
+        "the vehicle is a rover",
+        "Rover",
+    ),
+    _fixed(
+        "FRAME_TYPE",
+        ParamType.INT8,
+        0,
+        "",
+        "ArduPilot Rover frame type: 0 for any frame that is not omni, which covers both "
+        "frames driven here (differential skid steering and Ackermann); which one the "
+        "vehicle has comes from its model, not from this parameter.",
+        "set by the vehicle model",
+        "Undefined (not omni: differential or Ackermann)",
+    ),
+    _int(
+        "SYSID_THISMAV",
+        ParamType.INT16,
+        1,
+        "",
+        1,
+        254,
+        "MAVLink system id of this vehicle (ground stations drop 0 and take 255 for a "
+        "ground station). Read at start: a change takes effect at the next start (reboot), "
+        "as in ArduPilot. rover sitl --sysid overrides it for one run.",
+    ),
+)
+
+#: The main battery, as the board measures it.
+BATTERY_PARAMS: tuple[ParamSpec, ...] = (
+    _fixed(
+        "BATT_MONITOR",
+        ParamType.INT8,
+        4,
+        "",
+        "How the main battery is monitored: the board measures pack voltage and current "
+        "and reports them (BATTERY_STATUS) with the charge remaining.",
+        "the board measures it",
+        "Analog Voltage and Current",
+    ),
+    _int(
+        "BATT_CAPACITY",
+        ParamType.INT32,
+        5000,
+        "mAh",
+        0,
+        1_000_000,
+        "Capacity of the main pack when full (the simulated pack holds 5000 mAh). "
+        "Informational: the board reports the charge remaining itself.",
+    ),
+)
+
+_NO_EFFECT = "Accepted for ground-station compatibility; no effect on this vehicle"
+_NO_RC = f"{_NO_EFFECT}: it has no RC receiver."
+_ROVER_MODES = (
+    (0, "Manual"),
+    (1, "Acro"),
+    (3, "Steering"),
+    (4, "Hold"),
+    (5, "Loiter"),
+    (6, "Follow"),
+    (7, "Simple"),
+    (8, "Dock"),
+    (9, "Circle"),
+    (10, "Auto"),
+    (11, "RTL"),
+    (12, "SmartRTL"),
+    (15, "Guided"),
+)
+_ROVER_FS_ACTIONS = (
+    (0, "None"),
+    (1, "RTL"),
+    (2, "Hold"),
+    (3, "SmartRTL"),
+    (4, "SmartRTL or Hold"),
+    (5, "Terminate"),
+)
+_OFF_ON = ((0, "Disabled"), (1, "Enabled"))
+
+
+#: What ArduPilot's SITL starts with (``Tools/autotest/default_params/rover.parm``) instead
+#: of the firmware defaults: a simulated (or factory-set) board has nothing to calibrate,
+#: and QGroundControl takes RC1-4 at 1100/1900 and three zero accelerometer offsets for
+#: "never calibrated" and opens its setup view at every connection.
+SITL_RC_MIN_PWM = 1000
+SITL_RC_MAX_PWM = 2000
+SITL_ACCEL_OFFSET_MPS2 = 0.001
+
+
+def _rc_channel(n: int) -> tuple[ParamSpec, ...]:
+    """RCn_MIN/TRIM/MAX/REVERSED as ArduPilot's RC_Channel declares them (SITL's range)."""
+    low, high = SITL_RC_MIN_PWM, SITL_RC_MAX_PWM
+    return (
+        _int(f"RC{n}_MIN", ParamType.INT16, low, "PWM", 800, 2200, f"RC{n} minimum. {_NO_RC}"),
+        _int(f"RC{n}_TRIM", ParamType.INT16, 1500, "PWM", 800, 2200, f"RC{n} trim. {_NO_RC}"),
+        _int(f"RC{n}_MAX", ParamType.INT16, high, "PWM", 800, 2200, f"RC{n} maximum. {_NO_RC}"),
+        _enum(
+            f"RC{n}_REVERSED",
+            ParamType.INT8,
+            0,
+            f"RC{n} reversed. {_NO_RC}",
+            ((0, "Normal"), (1, "Reversed")),
+        ),
+    )
+
+
+def _compass(suffix: str, index: str) -> tuple[ParamSpec, ...]:
+    """COMPASS_DEV_ID, COMPASS_USE and the offsets of ArduPilot compass ``index``."""
+    return (
+        _fixed(
+            f"COMPASS_DEV_ID{suffix}",
+            ParamType.INT32,
+            0,
+            "",
+            f"ArduPilot's device id of compass {index}, set by its driver (0: none). The "
+            "board's magnetometer reaches the estimator in its sensor samples, through no "
+            "ArduPilot compass driver.",
+            "no compass driver",
+        ),
+        _enum(
+            f"COMPASS_USE{suffix}",
+            ParamType.INT8,
+            1,
+            f"Use compass {index} for yaw. {_NO_EFFECT}: EK3_SRC1_YAW chooses the heading source.",
+            _OFF_ON,
+        ),
+        *(
+            _real(
+                f"COMPASS_OFS{suffix}_{axis}",
+                0.0,
+                "mGauss",
+                -400.0,
+                400.0,
+                f"Compass {index} {axis} offset. {_NO_EFFECT}: offsets are not applied.",
+            )
+            for axis in "XYZ"
+        ),
+    )
+
+
+#: What QGroundControl's ArduPilot Rover setup pages read (Frame, Radio, Flight Modes,
+#: Sensors, Power, Safety) and this vehicle does not use, so that QGroundControl
+#: reports no missing parameter and its pages show ArduPilot's values. Fixed where
+#: accepting another value would promise behaviour the vehicle does not have.
+GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
+    # Safety page.
+    _fixed(
+        "ARMING_CHECK",
+        ParamType.INT32,
+        1,
+        "",
+        "ArduPilot arming-check bitmask; 1 is all checks. This vehicle always runs all of "
+        "its arming checks (a forced arm skips them).",
+        "all checks always run",
+        "All",
+    ),
+    _enum(
+        "FS_THR_ENABLE",
+        ParamType.INT8,
+        1,
+        f"Throttle (RC loss) failsafe. {_NO_RC}",
+        ((0, "Disabled"), (1, "Enabled"), (2, "Enabled Continue with Mission in Auto")),
+    ),
+    _int(
+        "FS_THR_VALUE",
+        ParamType.INT16,
+        910,
+        "PWM",
+        910,
+        1100,
+        f"Throttle PWM below which the throttle failsafe triggers. {_NO_RC}",
+    ),
+    _fixed(
+        "FS_CRASH_CHECK",
+        ParamType.INT8,
+        0,
+        "",
+        "What a detected crash does.",
+        "no crash detection",
+        "Disabled",
+    ),
+    # Flight Modes page (the mode switch).
+    _int(
+        "MODE_CH",
+        ParamType.INT8,
+        8,
+        "",
+        0,
+        16,
+        f"RC channel of the mode switch. {_NO_RC}",
+    ),
+    *(
+        _enum(
+            f"MODE{n}",
+            ParamType.INT8,
+            0,
+            f"Mode for position {n} of the RC mode switch. {_NO_RC}",
+            _ROVER_MODES,
+        )
+        for n in range(1, 7)
+    ),
+    *(
+        _int(
+            f"RC{n}_OPTION",
+            ParamType.INT16,
+            0,
+            "",
+            0,
+            307,
+            f"Function of RC channel {n} (0: do nothing). {_NO_RC}",
+        )
+        for n in range(6, 17)
+    ),
+    # Radio page: the stick channels and their calibration.
+    *(
+        _int(
+            f"RCMAP_{axis}",
+            ParamType.INT8,
+            channel,
+            "",
+            1,
+            16,
+            f"RC channel of the {axis.lower()} input. {_NO_RC}",
+        )
+        for axis, channel in (("ROLL", 1), ("PITCH", 2), ("THROTTLE", 3), ("YAW", 4))
+    ),
+    *(spec for n in range(1, 5) for spec in _rc_channel(n)),
+    # Sensors page.
+    _fixed(
+        "AHRS_ORIENTATION",
+        ParamType.INT8,
+        0,
+        "",
+        "How the autopilot board is mounted. The board reports its samples in the "
+        "vehicle's body frame.",
+        "board is in body frame",
+        "None",
+    ),
+    *_compass("", "1"),
+    *_compass("2", "2"),
+    *_compass("3", "3"),
+    _real(
+        "COMPASS_DEC",
+        0.0,
+        "rad",
+        -3.142,
+        3.142,
+        f"Magnetic declination. {_NO_EFFECT}: headings are taken as the compass gives them.",
+    ),
+    _enum("COMPASS_AUTODEC", ParamType.INT8, 1, f"Automatic declination. {_NO_EFFECT}.", _OFF_ON),
+    *(
+        _real(
+            f"INS_ACCOFFS_{axis}",
+            SITL_ACCEL_OFFSET_MPS2,
+            "m/s/s",
+            -3.5,
+            3.5,
+            f"Accelerometer {axis} offset. {_NO_EFFECT}: offsets are not applied.",
+        )
+        for axis in "XYZ"
+    ),
+    # Power and Safety pages: battery monitor details and the battery failsafe.
+    _fixed(
+        "BATT_ARM_VOLT",
+        ParamType.REAL32,
+        0.0,
+        "V",
+        "Least battery voltage to arm (0: any).",
+        "no battery arming check",
+    ),
+    _real(
+        "BATT_LOW_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        f"Low battery voltage (0: off). {_NO_EFFECT}: BATT_FS_LOW_ACT is None.",
+    ),
+    _real(
+        "BATT_CRT_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        f"Critical battery voltage (0: off). {_NO_EFFECT}: BATT_FS_CRT_ACT is None.",
+    ),
+    _real(
+        "BATT_LOW_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        f"Low battery capacity left (0: off). {_NO_EFFECT}: BATT_FS_LOW_ACT is None.",
+    ),
+    _real(
+        "BATT_CRT_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        f"Critical battery capacity left (0: off). {_NO_EFFECT}: BATT_FS_CRT_ACT is None.",
+    ),
+    _fixed(
+        "BATT_FS_LOW_ACT",
+        ParamType.INT8,
+        0,
+        "",
+        "What a low battery does.",
+        "no battery failsafe",
+        "None",
+    ),
+    _fixed(
+        "BATT_FS_CRT_ACT",
+        ParamType.INT8,
+        0,
+        "",
+        "What a critical battery does.",
+        "no battery failsafe",
+        "None",
+    ),
+    _int(
+        "BATT_VOLT_PIN",
+        ParamType.INT8,
+        -1,
+        "",
+        -1,
+        127,
+        f"Analog pin of the voltage sensor (-1: none). {_NO_EFFECT}: the board scales its "
+        "own readings.",
+    ),
+    _int(
+        "BATT_CURR_PIN",
+        ParamType.INT8,
+        -1,
+        "",
+        -1,
+        127,
+        f"Analog pin of the current sensor (-1: none). {_NO_EFFECT}: the board scales its "
+        "own readings.",
+    ),
+    _real(
+        "BATT_VOLT_MULT",
+        10.1,
+        "",
+        0.0,
+        1000.0,
+        f"Voltage sensor multiplier. {_NO_EFFECT}: the board scales its own readings.",
+    ),
+    _real(
+        "BATT_AMP_PERVLT",
+        17.0,
+        "A/V",
+        0.0,
+        1000.0,
+        f"Current sensor amps per volt. {_NO_EFFECT}: the board scales its own readings.",
+    ),
+    _real(
+        "BATT_AMP_OFFSET",
+        0.0,
+        "V",
+        -10.0,
+        10.0,
+        f"Current sensor offset. {_NO_EFFECT}: the board scales its own readings.",
+    ),
+)
+
 #: Every table with the title of its section in the parameter reference.
 SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Navigation", NAV_PARAMS),
@@ -437,6 +907,9 @@ SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Estimation", ESTIMATOR_PARAMS),
     ("Failsafes", FAILSAFE_PARAMS),
     ("Fence", FENCE_PARAMS),
+    ("Vehicle", VEHICLE_PARAMS),
+    ("Battery", BATTERY_PARAMS),
+    ("Ground station compatibility", GCS_COMPAT_PARAMS),
 )
 ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)
 

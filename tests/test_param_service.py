@@ -149,7 +149,7 @@ def test_a_second_list_restarts_the_stream_of_that_link() -> None:
 
 
 def test_lists_on_two_links_run_independently_and_broadcast_addresses_count() -> None:
-    service, store = make(burst=100, interval_s=0.01)
+    service, store = make(burst=1000, interval_s=0.01)
     count = len(store.specs)
     service.receive(frame(ParamRequestList(target_system=0, target_component=0)), GCS, 0.0)
     service.receive(frame(ParamRequestList(target_system=1, target_component=0)), OTHER, 0.0)

@@ -11,11 +11,14 @@ from hypothesis import strategies as st
 
 from autopilot.parameters import (
     ALL_TABLES,
+    BATTERY_PARAMS,
     ESTIMATOR_PARAMS,
     FAILSAFE_PARAMS,
     FENCE_PARAMS,
+    GCS_COMPAT_PARAMS,
     NAV_PARAMS,
     TRACKER_PARAMS,
+    VEHICLE_PARAMS,
     ParameterError,
     ParameterStore,
     ParamSpec,
@@ -58,11 +61,16 @@ def test_tables_hold_the_expected_parameters() -> None:
         ESTIMATOR_PARAMS,
         FAILSAFE_PARAMS,
         FENCE_PARAMS,
+        VEHICLE_PARAMS,
+        BATTERY_PARAMS,
+        GCS_COMPAT_PARAMS,
     )
     names = [spec.name for spec in ALL_SPECS]
     for name in ("WP_RADIUS", "WP_SPEED", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_REVERSE"):
         assert name in names
     for name in ("FS_ACTION", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS", "FENCE_ACTION"):
+        assert name in names
+    for name in ("FRAME_CLASS", "FRAME_TYPE", "SYSID_THISMAV", "BATT_MONITOR", "BATT_CAPACITY"):
         assert name in names
 
 
@@ -107,8 +115,19 @@ def test_every_spec_is_well_formed(spec: ParamSpec) -> None:
         low, high = INT_LIMITS[spec.type]
         assert float(spec.default).is_integer()
         assert low <= spec.min and spec.max <= high
-    # The default passes the store's own check unchanged.
-    assert default_store().coerce(spec.name, spec.default) == spec.default
+    # The default passes the store's own check unchanged, and so do both ends of the range
+    # (other tests set every parameter to one of them).
+    store = default_store()
+    for value in (spec.default, spec.min, spec.max):
+        assert store.coerce(spec.name, value) == value
+    if spec.fixed:
+        assert spec.min == spec.default == spec.max
+        assert "Fixed" in spec.description
+        # The refusal fits one STATUSTEXT (50 characters), so a ground station shows it whole.
+        with pytest.raises(ParameterError) as refused:
+            store.set(spec.name, spec.default + 1)
+        assert str(refused.value) == f"{spec.name} is fixed: {spec.fixed}"
+        assert len(str(refused.value)) <= 50
 
 
 def test_default_store_holds_every_default_in_declaration_order() -> None:
@@ -135,6 +154,67 @@ def test_spec_accepts_a_16_character_name() -> None:
 def test_spec_rejects_a_default_outside_its_range(default: float, low: float, high: float) -> None:
     with pytest.raises(ValueError, match="default"):
         _spec("X", ParamType.REAL32, default, low, high)
+
+
+def test_a_fixed_spec_must_have_its_default_for_range() -> None:
+    with pytest.raises(ValueError, match="fixed"):
+        ParamSpec(
+            name="X",
+            type=ParamType.INT8,
+            default=1,
+            units="",
+            min=0,
+            max=3,
+            description="x",
+            fixed="the vehicle says so",
+        )
+
+
+def test_a_fixed_parameter_takes_only_its_value_and_says_why() -> None:
+    fixed = ParamSpec(
+        name="T_FIXED",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=1,
+        max=1,
+        description="test",
+        fixed="the vehicle is a rover",
+    )
+    store = ParameterStore([(fixed,)])
+    assert store.set("T_FIXED", 1) == 1.0  # writing back what was read is not an error
+    assert store.set("T_FIXED", 1.4) == 1.0  # rounds to the value it holds
+    for other in (0, 2, 1.6, -1):
+        with pytest.raises(ParameterError, match=r"^T_FIXED is fixed: the vehicle is a rover$"):
+            store.set("T_FIXED", other)
+        assert store["T_FIXED"] == 1.0
+    with pytest.raises(ParameterError, match="finite"):
+        store.set("T_FIXED", math.nan)  # the number checks still come first
+    with pytest.raises(ParameterError, match="not a number"):
+        store.set("T_FIXED", True)
+
+
+def test_the_ground_station_tables_fix_what_the_vehicle_cannot_change() -> None:
+    store = default_store()
+    fixed = {spec.name for spec in store.specs if spec.fixed}
+    assert {
+        "FRAME_CLASS",
+        "FRAME_TYPE",
+        "BATT_MONITOR",
+        "ARMING_CHECK",
+        "FS_CRASH_CHECK",
+        "AHRS_ORIENTATION",
+        "BATT_ARM_VOLT",
+        "BATT_FS_LOW_ACT",
+        "BATT_FS_CRT_ACT",
+        "COMPASS_DEV_ID",
+    } <= fixed
+    # What the vehicle does use, or a ground station must be able to configure, is not fixed.
+    assert not fixed & {"SYSID_THISMAV", "BATT_CAPACITY", "MODE1", "MODE_CH", "RC1_MIN"}
+    with pytest.raises(ParameterError, match="FRAME_CLASS is fixed: the vehicle is a rover"):
+        store.set("FRAME_CLASS", 2)  # Boat
+    with pytest.raises(ParameterError, match="FRAME_TYPE is fixed: set by the vehicle model"):
+        store.set("FRAME_TYPE", 1)  # Omni3
 
 
 def test_store_rejects_a_name_declared_twice() -> None:
