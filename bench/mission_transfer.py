@@ -1,0 +1,455 @@
+"""Mission upload and download time, this vehicle against a minimal reference responder.
+
+Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients pymavlink,mavsdk]``.
+
+For each client (pymavlink driving the protocol by hand, one request in flight as the
+protocol has it; MAVSDK's ``mission_raw``) and each target (``rover sitl`` at real
+time, and the reference responder of ``bench.mavlink_common``), a fresh target process
+sends to a fresh UDP port the client listens on; the client connects, then uploads and
+downloads the same ``--items`` mission ``--repeat`` times. An upload is timed from
+MISSION_COUNT to the final MISSION_ACK, a download from MISSION_REQUEST_LIST to the last
+item (MAVSDK: the blocking call). Every download is checked against what was uploaded
+(item 0, the home slot, excepted: the vehicle reports its own home there). The table
+gives the median of the repeats, per item, and the ratio vehicle / reference per client
+and direction (target ≤ 1.5).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import re
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from bench.mavlink_common import (
+    GCS_COMPONENT,
+    GCS_SYSTEM,
+    VEHICLE_COMPONENT,
+    Child,
+    free_port,
+    median,
+    pymavlink_gcs,
+    ratio,
+    reference_command,
+    running_child,
+    sitl_command,
+    wait_vehicle,
+)
+
+TARGET_RATIO = 1.5
+DEFAULT_HOME = (40.95585, -76.8845)  # the default scenario's
+STEP_TIMEOUT_S = 1.5  # above the vehicle's 1 s re-request interval
+MAX_RETRIES = 5
+
+ClientName = Literal["pymavlink", "mavsdk"]
+TargetName = Literal["vehicle", "reference"]
+CLIENTS: tuple[ClientName, ...] = ("pymavlink", "mavsdk")
+TARGETS: tuple[TargetName, ...] = ("vehicle", "reference")
+
+_FRAME_GLOBAL = 0
+_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+_NAV_WAYPOINT = 16
+
+
+class TransferError(RuntimeError):
+    """A transfer that failed or stalled beyond the retries."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class WireItem:
+    """One MISSION_ITEM_INT's content, as both clients send it."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+
+    def same_content(self, other: WireItem) -> bool:
+        """Equal on the wire (floats compared as float32, current ignored)."""
+        return (self.seq, self.frame, self.command, self.autocontinue, self.x, self.y) == (
+            other.seq,
+            other.frame,
+            other.command,
+            other.autocontinue,
+            other.x,
+            other.y,
+        ) and all(
+            math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
+            for a, b in zip(self._floats(), other._floats(), strict=True)
+        )
+
+    def _floats(self) -> tuple[float, ...]:
+        return (self.param1, self.param2, self.param3, self.param4, self.z)
+
+
+def make_items(count: int, home: tuple[float, float] = DEFAULT_HOME) -> list[WireItem]:
+    """Item 0 the home slot, then NAV_WAYPOINTs on a lawnmower grid ~5 m apart around home."""
+    lat0, lon0 = home
+    # Exactly one item current (MAVSDK refuses anything else): home, as QGroundControl sends it.
+    items = [replace(_waypoint(0, _FRAME_GLOBAL, lat0, lon0, 0.0), current=1)] if count else []
+    m_per_deg_lat = 111_320.0
+    m_per_deg_lon = m_per_deg_lat * math.cos(math.radians(lat0))
+    for seq in range(1, count):
+        row, col = divmod(seq - 1, 20)
+        east_m = (col if row % 2 == 0 else 19 - col) * 5.0
+        north_m = row * 5.0
+        items.append(
+            _waypoint(
+                seq,
+                _FRAME_GLOBAL_RELATIVE_ALT_INT,
+                lat0 + north_m / m_per_deg_lat,
+                lon0 + east_m / m_per_deg_lon,
+                0.0,
+            )
+        )
+    return items
+
+
+def _waypoint(seq: int, frame: int, lat_deg: float, lon_deg: float, z: float) -> WireItem:
+    return WireItem(
+        seq=seq,
+        frame=frame,
+        command=_NAV_WAYPOINT,
+        current=0,
+        autocontinue=1,
+        param1=0.0,
+        param2=2.0,
+        param3=0.0,
+        param4=0.0,
+        x=round(lat_deg * 1e7),
+        y=round(lon_deg * 1e7),
+        z=z,
+    )
+
+
+def check_download(sent: Sequence[WireItem], got: Sequence[WireItem]) -> None:
+    """Raise TransferError unless ``got`` is ``sent`` (item 0, the home slot, excepted)."""
+    if len(got) != len(sent):
+        raise TransferError(f"downloaded {len(got)} items, uploaded {len(sent)}")
+    for a, b in zip(sent[1:], got[1:], strict=True):
+        if not a.same_content(b):
+            raise TransferError(f"item {a.seq} came back as {b}, sent {a}")
+
+
+# ---------------------------------------------------------------------------------------
+# Clients
+
+
+class PymavlinkClient:
+    """The mission protocol driven by hand on a pymavlink connection, one request at a time."""
+
+    def __init__(self, port: int) -> None:
+        self.conn: Any = pymavlink_gcs(f"udpin:127.0.0.1:{port}")
+        self.target_system = 0
+        self.retries = 0
+
+    def connect(self) -> None:
+        self.target_system = wait_vehicle(self.conn)
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def _recv(self, types: list[str]) -> Any:
+        """The next message of ``types`` from the vehicle to us, None after a timeout."""
+        deadline = time.perf_counter() + STEP_TIMEOUT_S
+        while (remaining := deadline - time.perf_counter()) > 0:
+            msg = self.conn.recv_match(type=types, blocking=True, timeout=remaining)
+            if msg is None:
+                return None
+            if (
+                msg.get_srcSystem() == self.target_system
+                and msg.get_srcComponent() == VEHICLE_COMPONENT
+                and msg.target_system == GCS_SYSTEM
+                and msg.target_component in (0, GCS_COMPONENT)
+                and msg.mission_type == 0
+            ):
+                return msg
+        return None
+
+    def _retry(self, what: str) -> None:
+        self.retries += 1
+        if self.retries > MAX_RETRIES:
+            raise TransferError(f"{what}: no answer after {MAX_RETRIES} retries")
+
+    def upload(self, items: Sequence[WireItem]) -> float:
+        mav = self.conn.mav
+        self.retries = 0
+        started = time.perf_counter()
+        mav.mission_count_send(self.target_system, VEHICLE_COMPONENT, len(items), 0)
+        requested = False
+        while True:
+            msg = self._recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"])
+            if msg is None:
+                self._retry("upload")
+                if not requested:
+                    mav.mission_count_send(self.target_system, VEHICLE_COMPONENT, len(items), 0)
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type != 0:
+                    raise TransferError(f"upload refused with MISSION_ACK {msg.type}")
+                return time.perf_counter() - started
+            requested = True
+            if not 0 <= msg.seq < len(items):
+                raise TransferError(f"vehicle asked for item {msg.seq} of {len(items)}")
+            i = items[msg.seq]
+            mav.mission_item_int_send(
+                self.target_system,
+                VEHICLE_COMPONENT,
+                i.seq,
+                i.frame,
+                i.command,
+                i.current,
+                i.autocontinue,
+                i.param1,
+                i.param2,
+                i.param3,
+                i.param4,
+                i.x,
+                i.y,
+                i.z,
+                0,
+            )
+
+    def download(self) -> tuple[float, list[WireItem]]:
+        mav = self.conn.mav
+        target = self.target_system
+        self.retries = 0
+        started = time.perf_counter()
+        mav.mission_request_list_send(target, VEHICLE_COMPONENT, 0)
+        while (count_msg := self._recv(["MISSION_COUNT"])) is None:
+            self._retry("download count")
+            mav.mission_request_list_send(target, VEHICLE_COMPONENT, 0)
+        items: list[WireItem] = []
+        for seq in range(count_msg.count):
+            mav.mission_request_int_send(target, VEHICLE_COMPONENT, seq, 0)
+            while True:
+                msg = self._recv(["MISSION_ITEM_INT"])
+                if msg is not None and msg.seq == seq:
+                    break
+                if msg is None:
+                    self._retry(f"download item {seq}")
+                    mav.mission_request_int_send(target, VEHICLE_COMPONENT, seq, 0)
+            items.append(_from_record(msg))
+        mav.mission_ack_send(target, VEHICLE_COMPONENT, 0, 0)
+        return time.perf_counter() - started, items
+
+
+def _from_record(msg: Any) -> WireItem:
+    """A pymavlink MISSION_ITEM_INT or a MAVSDK MissionItem (same field names)."""
+    return WireItem(
+        seq=msg.seq,
+        frame=msg.frame,
+        command=msg.command,
+        current=msg.current,
+        autocontinue=msg.autocontinue,
+        param1=msg.param1,
+        param2=msg.param2,
+        param3=msg.param3,
+        param4=msg.param4,
+        x=msg.x,
+        y=msg.y,
+        z=msg.z,
+    )
+
+
+class MavsdkClient:
+    """MAVSDK-Python 4.x (native binding), plugin ``mission_raw``, blocking calls."""
+
+    def __init__(self, port: int) -> None:
+        from mavsdk import ComponentType, Configuration, Mavsdk, log_subscribe  # type: ignore[import-untyped]
+
+        log_subscribe(lambda level, message, file, line: True)  # keep the table clean
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self.mavsdk: Any = Mavsdk(config)
+        self.mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        self.plugin: Any = None
+        self.retries = 0  # MAVSDK retries inside; not visible
+
+    def connect(self) -> None:
+        from mavsdk.plugins.mission_raw import MissionRaw  # type: ignore[import-untyped]
+
+        system = self.mavsdk.first_autopilot(10.0)
+        if system is None:
+            raise TransferError("MAVSDK found no autopilot within 10 s")
+        self.plugin = MissionRaw(system)
+
+    def close(self) -> None:
+        if self.plugin is not None:
+            self.plugin.destroy()
+        self.mavsdk.destroy()
+
+    def upload(self, items: Sequence[WireItem]) -> float:
+        from mavsdk.plugins.mission_raw import MissionItem, MissionRawError
+
+        raw = [
+            MissionItem(
+                seq=i.seq,
+                frame=i.frame,
+                command=i.command,
+                current=i.current,
+                autocontinue=i.autocontinue,
+                param1=i.param1,
+                param2=i.param2,
+                param3=i.param3,
+                param4=i.param4,
+                x=i.x,
+                y=i.y,
+                z=i.z,
+                mission_type=0,
+            )
+            for i in items
+        ]
+        started = time.perf_counter()
+        try:
+            self.plugin.upload_mission(raw)
+        except MissionRawError as exc:
+            raise TransferError(f"MAVSDK upload: {exc.result.name}") from None
+        return time.perf_counter() - started
+
+    def download(self) -> tuple[float, list[WireItem]]:
+        from mavsdk.plugins.mission_raw import MissionRawError
+
+        started = time.perf_counter()
+        try:
+            raw = self.plugin.download_mission()
+        except MissionRawError as exc:
+            raise TransferError(f"MAVSDK download: {exc.result.name}") from None
+        elapsed = time.perf_counter() - started
+        return elapsed, [_from_record(r) for r in raw]
+
+
+Client = PymavlinkClient | MavsdkClient
+
+
+# ---------------------------------------------------------------------------------------
+# Measurement
+
+
+@dataclass(slots=True, kw_only=True)
+class Timing:
+    """The repeats of one (client, target) pair, seconds."""
+
+    client: ClientName
+    target: TargetName
+    items: int
+    upload_s: list[float] = field(default_factory=list)
+    download_s: list[float] = field(default_factory=list)
+    retries: int = 0
+    connect_s: float = float("nan")
+
+
+@contextlib.contextmanager
+def running_target(target: TargetName, port: int, workdir: Path) -> Iterator[Child]:
+    if target == "vehicle":
+        command = sitl_command(workdir / "state", "--gcs", f"udpout:127.0.0.1:{port}")
+    else:
+        command = reference_command(port)
+    with running_child(command) as child:
+        yield child
+
+
+def home_from_banner(banner: Sequence[str]) -> tuple[float, float]:
+    """The home ``rover sitl`` printed, or the default scenario's."""
+    for line in banner:
+        found = re.search(r"home (-?\d+\.\d+) (-?\d+\.\d+)", line)
+        if found:
+            return float(found[1]), float(found[2])
+    return DEFAULT_HOME
+
+
+def measure(client_name: ClientName, target: TargetName, items: int, repeat: int) -> Timing:
+    """Start ``target``, connect ``client_name``, upload and download ``repeat`` times."""
+    timing = Timing(client=client_name, target=target, items=items)
+    port = free_port()
+    # The client listens before the target starts, so that nothing the target sends is lost.
+    client: Client = PymavlinkClient(port) if client_name == "pymavlink" else MavsdkClient(port)
+    try:
+        with (
+            tempfile.TemporaryDirectory() as tmp,
+            running_target(target, port, Path(tmp)) as child,
+        ):
+            mission = make_items(items, home_from_banner(child.banner))
+            started = time.perf_counter()
+            client.connect()
+            timing.connect_s = time.perf_counter() - started
+            for _ in range(repeat):
+                timing.upload_s.append(client.upload(mission))
+                timing.retries += client.retries
+                elapsed, got = client.download()
+                timing.retries += client.retries
+                check_download(mission, got)
+                timing.download_s.append(elapsed)
+    finally:
+        client.close()
+    return timing
+
+
+def run(items: int = 500, repeat: int = 3, clients: Sequence[ClientName] = CLIENTS) -> list[Timing]:
+    """Every (client, target) pair, vehicle first."""
+    return [measure(c, t, items, repeat) for c in clients for t in TARGETS]
+
+
+def report(timings: Sequence[Timing], repeat: int) -> list[str]:
+    by = {(t.client, t.target): t for t in timings}
+    n = timings[0].items if timings else 0
+    lines = [
+        f"mission transfer, {n} items over UDP loopback, median of {repeat} "
+        f"(target: vehicle / reference <= {TARGET_RATIO})",
+        f"{'client':<11}{'direction':<10}{'vehicle':>10}{'per item':>10}{'reference':>11}"
+        f"{'per item':>10}{'ratio':>8}  vs target  retries",
+    ]
+    for client in dict.fromkeys(t.client for t in timings):
+        vehicle, reference = by.get((client, "vehicle")), by.get((client, "reference"))
+        if vehicle is None or reference is None:
+            continue
+        for direction in ("upload", "download"):
+            v = median(getattr(vehicle, f"{direction}_s"))
+            r = median(getattr(reference, f"{direction}_s"))
+            q = ratio(v, r)
+            verdict = "ok" if q <= TARGET_RATIO else "MISSED"
+            lines.append(
+                f"{client:<11}{direction:<10}{v:>9.3f}s{v / n * 1e3:>8.3f}ms{r:>10.3f}s"
+                f"{r / n * 1e3:>8.3f}ms{q:>8.2f}  {q / TARGET_RATIO:.2f} {verdict:<6}"
+                f"{vehicle.retries:>3}/{reference.retries}"
+            )
+    for t in timings:
+        lines.append(
+            f"  {t.client}/{t.target}: upload "
+            + " ".join(f"{s:.3f}" for s in t.upload_s)
+            + "; download "
+            + " ".join(f"{s:.3f}" for s in t.download_s)
+        )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--items", type=int, default=500)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--clients", default=",".join(CLIENTS))
+    args = parser.parse_args()
+    clients: list[ClientName] = []
+    for name in args.clients.split(","):
+        if name not in CLIENTS:
+            raise SystemExit(f"unknown client {name!r}; choose from {', '.join(CLIENTS)}")
+        clients.append("pymavlink" if name == "pymavlink" else "mavsdk")
+    timings = run(args.items, args.repeat, clients)
+    print("\n".join(report(timings, args.repeat)))
+
+
+if __name__ == "__main__":
+    main()
