@@ -104,13 +104,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     CommandAck,
     CommandInt,
     CommandLong,
+    Message,
     SetMode,
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
@@ -480,6 +481,15 @@ class CommandService:
     ``duplicate_window_s``: how long a COMMAND_LONG repeat with confirmation > 0 is
     recognised after the previous packet of that command.
     """
+
+    #: The messages :meth:`receive` acts on (a runner may pass only these).
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (
+        CommandLong,
+        CommandInt,
+        SetMode,
+        SetPositionTargetGlobalInt,
+        SetPositionTargetLocalNed,
+    )
 
     def __init__(
         self,

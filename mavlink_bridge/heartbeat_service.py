@@ -33,10 +33,11 @@ itself. It reads no clock; time comes in as ``now`` (monotonic seconds).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import Heartbeat
+from mavlink_bridge.messages import Heartbeat, Message
 from mavlink_bridge.service import Outgoing
 
 MAV_TYPE_GROUND_ROVER = 10
@@ -140,6 +141,9 @@ class HeartbeatService:
     The first heartbeat is due at ``now``. ``gcs_timeout_s`` is how recent a GCS
     heartbeat must be for :meth:`gcs_links` to list its link.
     """
+
+    #: The messages :meth:`receive` acts on (a runner may pass only these).
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (Heartbeat,)
 
     def __init__(
         self,

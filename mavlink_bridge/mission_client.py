@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 from autopilot.mission import Mission, MissionError, MissionItem
 from mavlink_bridge.codec import Frame
@@ -160,6 +161,9 @@ def _check_timing(timeout_s: float, max_tries: int) -> None:
 
 class _Transfer:
     """What both directions share: the peer filter, the outbox, the retry clock, the end."""
+
+    #: The messages :meth:`receive` acts on.
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (*_REPLIES, Statustext)
 
     def __init__(
         self,

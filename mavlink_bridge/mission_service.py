@@ -60,6 +60,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
+from typing import ClassVar
 
 from autopilot.mission import (
     GLOBAL_FRAMES,
@@ -72,6 +73,7 @@ from autopilot.mission import (
 )
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
+    Message,
     MissionAck,
     MissionClearAll,
     MissionCount,
@@ -322,6 +324,9 @@ class MissionService:
     ``current_seq`` (an int, or a callable such as ``lambda: executor.current_seq``)
     to the active mission item.
     """
+
+    #: The messages :meth:`receive` acts on (a runner may pass only these).
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (*_ADDRESSED,)
 
     def __init__(
         self,

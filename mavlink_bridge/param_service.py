@@ -49,11 +49,13 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+from typing import ClassVar
 
 from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, ParamType
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     FileTransferProtocol,
+    Message,
     ParamRequestList,
     ParamRequestRead,
     ParamSet,
@@ -150,6 +152,14 @@ class ParamService:
     ``burst`` PARAM_VALUEs at most per ``interval_s`` seconds on each link while a list
     is being sent. The store's list of parameters must not change afterwards.
     """
+
+    #: The messages :meth:`receive` acts on (a runner may pass only these).
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (
+        ParamRequestList,
+        ParamRequestRead,
+        ParamSet,
+        FileTransferProtocol,
+    )
 
     def __init__(
         self,

@@ -12,15 +12,17 @@ links, calls:
 - ``next_deadline()`` to learn when the service next needs ``on_timer``
   (``None``: not until something arrives), and ``on_timer(now)`` then.
 
-Timeouts and losses are tested by not delivering a frame and jumping ``now``
-to the next deadline. Services filter frames addressed to someone else
-themselves, with :func:`addressed_to_us`.
+Each service declares the message types it handles (``HANDLES``), so that a
+runner can hand a frame only to the services that want it. Timeouts and losses
+are tested by not delivering a frame and jumping ``now`` to the next deadline.
+Services filter frames addressed to someone else themselves, with
+:func:`addressed_to_us`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import Message
@@ -35,6 +37,9 @@ class Outgoing:
 
 
 class Service(Protocol):
+    #: The message types ``receive`` acts on; a runner may hand it only those.
+    HANDLES: ClassVar[tuple[type[Message], ...]]
+
     def receive(self, frame: Frame, link: str, now: float) -> None: ...
     def messages_to_send(self, now: float) -> list[Outgoing]: ...
     def next_deadline(self) -> float | None: ...

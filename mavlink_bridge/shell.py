@@ -191,5 +191,7 @@ class Shell:
             self.node.announce_error(f"Storage failed: {exc}")
 
     def close(self) -> None:
+        """Save what changed since the last cycle (it may have been acknowledged), then the log."""
+        self._persist()
         if self._tlog is not None:
             self._tlog.close()

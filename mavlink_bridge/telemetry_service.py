@@ -73,6 +73,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
@@ -153,6 +154,7 @@ SENSOR_3D_GYRO = 1
 SENSOR_3D_ACCEL = 2
 SENSOR_3D_MAG = 4
 SENSOR_GPS = 32
+SENSOR_GEOFENCE = 1048576
 SENSOR_AHRS = 2097152
 SENSOR_BATTERY = 33554432
 SENSOR_PROXIMITY = 67108864
@@ -251,7 +253,9 @@ class SensorHealth:
     """The SYS_STATUS sensor bits (see :func:`sys_status_sensor_bits`).
 
     ``ahrs`` is the estimator (``EstimatorHealth.healthy``); ``proximity`` the sonar
-    ring; ``prearm_ok`` whether the arming checks pass now (QGroundControl's "Ready To
+    ring; ``geofence`` the fence, healthy whenever it is not breached, even when there
+    is none (as ArduPilot reports it: MAVProxy says "fence breach" when the bit is
+    clear); ``prearm_ok`` whether the arming checks pass now (QGroundControl's "Ready To
     Fly", MAVSDK's ``is_armable``).
     """
 
@@ -262,6 +266,7 @@ class SensorHealth:
     ahrs: SensorState = SENSOR_ABSENT
     battery: SensorState = SENSOR_ABSENT
     proximity: SensorState = SENSOR_ABSENT
+    geofence: SensorState = SENSOR_ABSENT
     prearm_ok: bool = False
 
 
@@ -416,6 +421,7 @@ def sys_status_sensor_bits(sensors: SensorHealth) -> tuple[int, int, int]:
         (sensors.ahrs, SENSOR_AHRS),
         (sensors.battery, SENSOR_BATTERY),
         (sensors.proximity, SENSOR_PROXIMITY),
+        (sensors.geofence, SENSOR_GEOFENCE),
     ):
         if state.present:
             present |= bit
@@ -488,15 +494,17 @@ def _f32(value: float) -> float:
 
 def _time_boot_ms(time_s: float) -> int:
     """uint32 milliseconds since boot, wrapping as MAVLink's time_boot_ms does."""
-    if not (math.isfinite(time_s) and time_s >= 0.0):
+    ms = time_s * 1000.0  # checked after scaling: a finite time can overflow to infinity
+    if not (math.isfinite(ms) and ms >= 0.0):
         return 0
-    return round(time_s * 1000.0) % (_UINT32_MAX + 1)
+    return round(ms) % (_UINT32_MAX + 1)
 
 
 def _time_us(time_s: float) -> int:
-    if not (math.isfinite(time_s) and time_s >= 0.0):
+    us = time_s * 1e6
+    if not (math.isfinite(us) and us >= 0.0):
         return 0
-    return min(round(time_s * 1e6), _UINT64_MAX)
+    return min(round(us), _UINT64_MAX)
 
 
 def _deg_e7(deg: float, limit_deg: float) -> int:
@@ -860,6 +868,9 @@ class TelemetryService:
     ``now`` is the time of construction: requests made before any other call with a
     time (:meth:`set_message_interval` on a new link) start from it.
     """
+
+    #: The messages :meth:`receive` acts on (a runner may pass only these).
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (RequestDataStream,)
 
     def __init__(
         self, identity: Identity, now: float, *, system_id: int = 1, component_id: int = 1

@@ -5,9 +5,10 @@ output, and the board's samples as they pass, and fills a
 :class:`~mavlink_bridge.telemetry_service.TelemetrySnapshot` in SI units. Health follows
 what really arrives: the IMU (gyro, accelerometer, compass) and the GPS are present once
 they have reported, and healthy while they keep reporting (a sensor silent for
-``STALE_S`` is unhealthy); the AHRS is the estimator's own verdict; PREARM_CHECK is
-healthy exactly when the arming checks pass, so "Ready To Fly" in QGroundControl and
-``is_armable`` in MAVSDK mean what arming would do.
+``STALE_S`` is unhealthy); the AHRS is the estimator's own verdict; the geofence is
+healthy unless breached (present once a fence is loaded, enabled with FENCE_ENABLE);
+PREARM_CHECK is healthy exactly when the arming checks pass, so "Ready To Fly" in
+QGroundControl and ``is_armable`` in MAVSDK mean what arming would do.
 """
 
 from __future__ import annotations
@@ -117,6 +118,11 @@ class SnapshotBuilder:
                 gps=_state(self._gps_s, now, fix_ok),
                 ahrs=SensorState(present=True, enabled=True, healthy=health.healthy),
                 battery=SENSOR_ABSENT if battery is None else _state(battery.time_s, now),
+                geofence=SensorState(
+                    present=vehicle.fence is not None,
+                    enabled=vehicle.fence is not None and bool(vehicle.params["FENCE_ENABLE"]),
+                    healthy=vehicle.fence_breach is None,
+                ),
                 prearm_ok=vehicle.armed or vehicle.prearm_failure() is None,
             ),
             nav=nav,

@@ -49,10 +49,10 @@ from mavlink_bridge.heartbeat_service import (
     HeartbeatService,
     VehicleIdentityState,
 )
-from mavlink_bridge.messages import Heartbeat, MissionItemReached
+from mavlink_bridge.messages import Heartbeat, Message, MissionItemReached
 from mavlink_bridge.mission_service import MissionService
 from mavlink_bridge.param_service import ParamService
-from mavlink_bridge.service import Outgoing
+from mavlink_bridge.service import Outgoing, Service
 from mavlink_bridge.statustext import StatusTextSender
 from mavlink_bridge.telemetry_service import (
     Identity,
@@ -95,6 +95,7 @@ class VehicleNode:
         self.vehicle = vehicle
         self.system_id = system_id
         stored = dict(plans or {})
+        self._initialising = not vehicle.estimator.health(now).initialized
         self.heartbeat = HeartbeatService(self._identity_state(), now)
         self.params_service = ParamService(vehicle.params, system_id, self.component_id)
         self.missions = MissionService(
@@ -118,6 +119,12 @@ class VehicleNode:
         self._params_changed = False
         self._plans_changed: list[int] = []
         self._reboot = False
+        self._announced: tuple[ModeNumber, bool, bool, bool] | None = None
+        #: Which services each message goes to (each service declares what it handles).
+        self._routes: dict[type[Message], tuple[Service, ...]] = {}
+        for service in self._services():
+            for kind in service.HANDLES:
+                self._routes[kind] = (*self._routes.get(kind, ()), service)
         if stored.get(0):
             vehicle.set_mission(stored[0])
         if stored.get(1):
@@ -161,14 +168,24 @@ class VehicleNode:
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message
+        services = self._routes.get(type(message), ())
+        if not services:
+            return
         if isinstance(message, Heartbeat) and message.type == MAV_TYPE_GCS:
             self.vehicle.note_gcs_heartbeat(frame.src_system, now)
-        for service in self._services():
+        for service in services:
             service.receive(frame, link, now)
-        self._apply_protocol_results(now)
+        if services[0] is self.params_service or services[0] is self.missions:
+            self._apply_protocol_results(now)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
-        self.heartbeat.update(self._identity_state(), now)
+        vehicle = self.vehicle
+        key = (vehicle.mode, vehicle.armed, vehicle.failsafe_active, self._initialising)
+        if key != self._announced:
+            # Only a change is worth the heartbeat service's attention (this runs after
+            # every frame received, so it must be cheap when nothing changed).
+            self._announced = key
+            self.heartbeat.update(self._identity_state(), now)
         out: list[Outgoing] = []
         for service in self._services():
             out.extend(service.messages_to_send(now))
@@ -199,6 +216,7 @@ class VehicleNode:
         self._snapshots.note_samples(samples, battery)
         output = vehicle.step(now)
         self._output = output
+        self._initialising = not vehicle.estimator.health(now).initialized
         for seq in vehicle.take_reached():
             self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
         for text in vehicle.take_status_texts():
@@ -238,7 +256,7 @@ class VehicleNode:
             mode=vehicle.mode,
             armed=vehicle.armed,
             failsafe=vehicle.failsafe_active,
-            initialising=not vehicle.estimator.health(vehicle.now_s).initialized,
+            initialising=self._initialising,
         )
 
     def home_geo(self) -> GeoPoint:

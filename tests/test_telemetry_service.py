@@ -1166,6 +1166,27 @@ def test_sys_status_bits() -> None:
     assert status.onboard_control_sensors_health == 1 | 2 | 33554432 | 67108864
 
 
+def test_a_boot_time_too_large_to_scale_encodes_as_zero_instead_of_raising() -> None:
+    # 1e306 s is finite, but 1e306 * 1000 (ms) and * 1e6 (us) overflow to infinity.
+    got = sent_by_name(snap(t=1e306))
+    attitude, gps = got["ATTITUDE"], got["GPS_RAW_INT"]
+    assert isinstance(attitude, Attitude) and isinstance(gps, GpsRawInt)
+    assert (attitude.time_boot_ms, gps.time_usec) == (0, 0)
+
+
+def test_geofence_is_healthy_unless_breached_as_ardupilot_reports_it() -> None:
+    # AP sets MAV_SYS_STATUS_GEOFENCE in health whenever the fence is not breached,
+    # configured or not; MAVProxy says "fence breach" on connect when the bit is clear.
+    no_fence = SensorHealth(geofence=SensorState(healthy=True))
+    assert sys_status_sensor_bits(no_fence) == (268435456, 268435456, 1048576)
+    breached = SensorHealth(geofence=SensorState(present=True, enabled=True, healthy=False))
+    assert sys_status_sensor_bits(breached) == (
+        1048576 | 268435456,
+        1048576 | 268435456,
+        0,
+    )
+
+
 def test_ekf_snapshot_from_estimator_health() -> None:
     assert ekf_snapshot(EstimatorHealth()) == EkfSnapshot(flags=1024)
     good = EstimatorHealth(

@@ -337,3 +337,51 @@ def test_a_fence_the_vehicle_cannot_use_is_refused_on_the_wire(sitl: LockstepSit
     transfer(sitl, qgc, uploader)
     assert uploader.error is not None
     assert sitl.node.plan(1) == Mission()
+
+
+def test_a_change_acknowledged_just_before_the_shell_closes_is_still_saved(
+    tmp_path: Path,
+) -> None:
+    # rover sitl stopped (Ctrl-C) right after a final MISSION_ACK or a PARAM_SET echo,
+    # before the next control cycle: the change was acknowledged, so it must be on disk.
+    state = tmp_path / "state"
+    sitl = LockstepSitl(scenario(), state)
+    qgc = sitl.connect("qgc")
+    sitl.step(0.1)
+    home = sitl.node.home_geo()
+    plan = Mission.from_items(
+        [
+            MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
+            MissionItem(command=16, frame=3, x=home.lat_deg + 2e-4, y=home.lon_deg),
+        ]
+    )
+    uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
+    for _ in range(10):  # no sitl.step: every reply comes straight from data_in
+        for out in uploader.messages_to_send(sitl.now):
+            qgc.send(out.message)
+        for frame in qgc.take():
+            uploader.receive(frame, qgc.name, sitl.now)
+    assert uploader.done and uploader.error is None
+    qgc.send(
+        ParamSet(
+            target_system=1, target_component=1, param_id="WP_RADIUS", param_value=4.5, param_type=9
+        )
+    )
+    assert messages(qgc.take(), ParamValue)[-1].param_value == 4.5
+    sitl.close()
+
+    again = LockstepSitl(scenario(), state)
+    assert again.vehicle.params["WP_RADIUS"] == 4.5
+    assert again.node.plan(0).items[1] == plan.items[1]
+
+
+def test_sys_status_reports_the_geofence_healthy_when_there_is_no_breach(
+    sitl: LockstepSitl,
+) -> None:
+    # As ArduPilot: without the bit MAVProxy prints "fence breach" as soon as it connects.
+    qgc = sitl.connect("qgc")
+    sitl.step(2.0)
+    status = qgc.of_type(SysStatus)[-1]
+    geofence = 1048576
+    assert status.onboard_control_sensors_health & geofence
+    assert not status.onboard_control_sensors_present & geofence  # no fence loaded
