@@ -113,14 +113,8 @@ class LoopRun:
 
     @property
     def rate_hz(self) -> float:
-        """The loop's rate as ``rover sitl`` reports it: cycles / (first cycle to stop)."""
+        """The loop's rate as ``rover sitl`` measures it: (cycles - 1) / (first to last)."""
         return float(self.stats["rate_hz"])
-
-    @property
-    def interval_rate_hz(self) -> float:
-        """(cycles - 1) over the same span: the rate of the intervals between cycles."""
-        cycles = float(self.stats["cycles"])
-        return (cycles - 1) * self.rate_hz / cycles if cycles > 1 else 0.0
 
     @property
     def p99_ms(self) -> float:
@@ -298,30 +292,27 @@ def report(runs: Sequence[LoopRun], seconds: float) -> list[str]:
         f"rover sitl control loop at real time, {seconds:g} s per run "
         f"(targets: rate within {TARGET_RATE_TOLERANCE:.0%} of {TARGET_RATE_HZ:g} Hz, "
         f"p99 lateness < {TARGET_P99_MS:g} ms)",
-        f"{'run':<20}{'cycles':>7}{'rate':>10}{'vs 50 Hz':>11}{'reported':>10}{'p50':>8}"
+        f"{'run':<20}{'cycles':>7}{'rate':>10}{'vs 50 Hz':>11}{'p50':>8}"
         f"{'p99':>8}{'max':>9}{'p99/target':>12}{'overruns':>9}{'CPU':>6}{'frames out':>11}",
     ]
     for r in runs:
         s = r.stats
-        deviation = r.interval_rate_hz / TARGET_RATE_HZ - 1.0
+        deviation = r.rate_hz / TARGET_RATE_HZ - 1.0
         rate_ok = "ok" if abs(deviation) <= TARGET_RATE_TOLERANCE else "MISSED"
         p99_ok = "ok" if r.p99_ms < TARGET_P99_MS else "MISSED"
         lines.append(
-            f"{r.label:<20}{s['cycles']:>7}{r.interval_rate_hz:>7.2f} Hz{deviation:>+7.2%} "
-            f"{rate_ok:<3}{r.rate_hz:>7.2f} Hz{s['lateness_p50_ms']:>6.2f}ms{r.p99_ms:>6.2f}ms"
+            f"{r.label:<20}{s['cycles']:>7}{r.rate_hz:>7.2f} Hz{deviation:>+7.2%} "
+            f"{rate_ok:<3}{s['lateness_p50_ms']:>6.2f}ms{r.p99_ms:>6.2f}ms"
             f"{s['lateness_max_ms']:>7.2f}ms{r.p99_ms / TARGET_P99_MS:>7.2f} {p99_ok:<4}"
             f"{s['overruns']:>7}{r.cpu_share:>6.0%}{s['frames_out']:>11}"
         )
     if len(runs) == 2 and runs[0].p99_ms > 0:
         base, loaded = runs
-        rate_ratio = loaded.interval_rate_hz / base.interval_rate_hz
+        rate_ratio = loaded.rate_hz / base.rate_hz
         lines.append(
             f"{'loaded / baseline':<20}{'':>7}{rate_ratio:>10.4f}"
-            f"{'':>21}{'':>8}{loaded.p99_ms / base.p99_ms:>7.2f}x"
+            f"{'':>11}{'':>8}{loaded.p99_ms / base.p99_ms:>7.2f}x"
         )
-    lines.append(
-        "  rate: (cycles - 1) / span; reported: rover sitl's --loop-stats rate_hz, cycles / span"
-    )
     stations = [g for r in runs for g in r.gcs]
     if stations:
         lines.append(

@@ -498,6 +498,7 @@ class CommandService:
         component_id: int = 1,
         *,
         duplicate_window_s: float = DUPLICATE_WINDOW_S,
+        texts: StatusTextSender | None = None,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -507,7 +508,7 @@ class CommandService:
         self._system_id = system_id
         self._component_id = component_id
         self._duplicate_window_s = duplicate_window_s
-        self._texts = StatusTextSender()
+        self._texts = texts or StatusTextSender()
         self._outbox: list[Outgoing] = []
         self._executed: dict[tuple[int, int], _Executed] = {}
         self._acks: dict[int, int] = {}

@@ -21,7 +21,8 @@ STATUSTEXT. After the last item the whole list goes through
 :meth:`Mission.from_items` (item 0 of a mission is the home slot, stored as sent) and
 the reply is ACK 0, the moment the new list replaces the old one (atomic commit), or
 the refusal code with a STATUSTEXT saying why, the old list kept. An item whose frame
-the vehicle cannot read ends the upload at once with ACK 2. COUNT 0 clears the plan.
+the vehicle cannot read ends the upload at once with ACK 2. COUNT 0 clears the plan;
+a COUNT above ``max_items`` gets ACK 4 (NO_SPACE) at once.
 A new COUNT from the same sender restarts the upload; from anyone else while one is
 running it gets ACK 14 and the running upload goes on. A MISSION_ACK with an error
 from the uploader (MAVSDK's cancel) abandons the upload. If the uploader repeats the
@@ -82,13 +83,14 @@ from mavlink_bridge.messages import (
     MissionRequestList,
     MissionSetCurrent,
     MissionWritePartialList,
-    Statustext,
 )
 from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.statustext import StatusTextSender
 
 __all__ = [
+    "MAX_ITEMS",
     "MAX_RETRIES",
     "PLAN_TYPES",
     "RETRY_S",
@@ -103,6 +105,8 @@ __all__ = [
 RETRY_S = 1.0
 #: Repeated requests without progress before the upload is cancelled.
 MAX_RETRIES = 5
+#: The longest list stored per plan type; a longer upload gets ACK 4 NO_SPACE at once.
+MAX_ITEMS = 5000
 #: MAV_MISSION_TYPE values stored: mission, fence, rally.
 PLAN_TYPES = (0, 1, 2)
 _MISSION_TYPE_ALL = 255
@@ -114,7 +118,6 @@ _DEG_E7 = 1e7
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
 _MAV_SEVERITY_WARNING = 4
-_STATUSTEXT_LEN = 50
 
 
 class MissionResult(IntEnum):
@@ -283,11 +286,6 @@ def _result_for(error: MissionError) -> int:
     return MissionResult.INVALID if error.index is not None else MissionResult.ERROR
 
 
-def _ascii(text: str) -> str:
-    printable = "".join(c if " " <= c <= "~" else "?" for c in text)
-    return printable[:_STATUSTEXT_LEN]
-
-
 _Addressed = (
     MissionCount
     | MissionItemIntMsg
@@ -336,6 +334,8 @@ class MissionService:
         missions: dict[int, Mission] | None = None,
         home: Callable[[], MissionItem] | None = None,
         validators: dict[int, Callable[[Mission], None]] | None = None,
+        texts: StatusTextSender | None = None,
+        max_items: int = MAX_ITEMS,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -347,6 +347,8 @@ class MissionService:
         self._component_id = component_id
         self._home = home
         self._validators = dict(validators or {})
+        self._texts = texts or StatusTextSender()
+        self._max_items = max_items
         self._missions: dict[int, Mission] = {t: given.get(t, Mission()) for t in PLAN_TYPES}
         self.current_seq: int | Callable[[], int] = 0
         self._outbox: list[Outgoing] = []
@@ -484,6 +486,14 @@ class MissionService:
             self._ack(peer, MissionResult.DENIED, mission_type)
             return
         self._final = None
+        if message.count > self._max_items:
+            self._rejected += 1
+            self._ack(peer, MissionResult.NO_SPACE, mission_type)
+            self._warn(
+                f"{_PLAN_NAMES[mission_type]}: {message.count} items, at most {self._max_items}",
+                peer,
+            )
+            return
         if message.count == 0:
             self._upload = None
             self._commit(mission_type, Mission(), peer)
@@ -678,5 +688,5 @@ class MissionService:
         self._outbox.append(Outgoing(message=ack, to=peer.link))
 
     def _warn(self, text: str, peer: _Peer) -> None:
-        message = Statustext(severity=_MAV_SEVERITY_WARNING, text=_ascii(text))
-        self._outbox.append(Outgoing(message=message, to=peer.link))
+        for message in self._texts.messages(_MAV_SEVERITY_WARNING, text):
+            self._outbox.append(Outgoing(message=message, to=peer.link))

@@ -36,7 +36,7 @@ typed, whose float32 is exactly what was sent. Integer types are rounded by the 
 
 Unknown names and indices get no PARAM_VALUE (the protocol says nothing is sent), but
 a STATUSTEXT warning on the link that asked, as does a refused value (the store's
-reason, cut to STATUSTEXT's 50 characters). Frames addressed to another system or
+reason, in STATUSTEXT chunks when longer than 50 characters). Frames addressed to another system or
 component are ignored and counted apart from refusals (:class:`ParamStats`).
 
 The service never saves: a set that changes a value raises a flag that the runner
@@ -60,9 +60,9 @@ from mavlink_bridge.messages import (
     ParamRequestRead,
     ParamSet,
     ParamValue,
-    Statustext,
 )
 from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.statustext import StatusTextSender
 
 __all__ = ["MAV_PARAM_TYPE", "ParamService", "ParamStats"]
 
@@ -75,7 +75,6 @@ MAV_PARAM_TYPE: dict[ParamType, int] = {
 }
 
 _MAV_SEVERITY_WARNING = 4
-_STATUSTEXT_LEN = 50
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
 # MAVLink FTP (https://mavlink.io/en/services/ftp.html): the payload starts with
@@ -140,12 +139,6 @@ def _typed_value(value: float) -> float:
     return target
 
 
-def _ascii(text: str) -> str:
-    """``text`` as STATUSTEXT can carry it: printable ASCII, at most 50 characters."""
-    printable = "".join(c if " " <= c <= "~" else "?" for c in text)
-    return printable[:_STATUSTEXT_LEN]
-
-
 class ParamService:
     """Serves ``store`` as the parameters of ``system_id``/``component_id``.
 
@@ -169,6 +162,7 @@ class ParamService:
         *,
         burst: int = 10,
         interval_s: float = 0.01,
+        texts: StatusTextSender | None = None,
     ) -> None:
         specs = store.specs
         if not specs:
@@ -192,6 +186,7 @@ class ParamService:
         self._component_id = component_id
         self._burst = burst
         self._interval_s = interval_s
+        self._texts = texts or StatusTextSender()
         self._outbox: list[Outgoing] = []
         self._streams: dict[str, _Stream] = {}
         self._changed = False
@@ -344,5 +339,5 @@ class ParamService:
         )
 
     def _warn(self, text: str, link: str) -> None:
-        message = Statustext(severity=_MAV_SEVERITY_WARNING, text=_ascii(text))
-        self._outbox.append(Outgoing(message=message, to=link))
+        for message in self._texts.messages(_MAV_SEVERITY_WARNING, text):
+            self._outbox.append(Outgoing(message=message, to=link))

@@ -42,10 +42,13 @@ class LoopStats:
     lateness_s: list[float] = field(default_factory=list)
     started_s: float = 0.0
     stopped_s: float = 0.0
+    first_cycle_s: float = 0.0
+    last_cycle_s: float = 0.0
 
     def rate_hz(self) -> float:
-        span = self.stopped_s - self.started_s
-        return self.cycles / span if span > 0 else 0.0
+        """Cycles per second between the first cycle's start and the last one's."""
+        span = self.last_cycle_s - self.first_cycle_s
+        return (self.cycles - 1) / span if self.cycles > 1 and span > 0 else 0.0
 
     def percentile_ms(self, q: float) -> float:
         if not self.lateness_s:
@@ -156,6 +159,10 @@ class RealtimeRunner:
                     self._t0 = grid0
                     late = 0.0
                 stats.lateness_s.append(late)
+                started = loop.time()
+                if stats.cycles == 0:
+                    stats.first_cycle_s = started
+                stats.last_cycle_s = started
                 shell.cycle(now_sim)
                 if self._advance is not None:
                     self._advance(self.dt_s)

@@ -37,6 +37,9 @@ from mavlink_bridge.state_dir import StateDir, StateError
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 
+RebuildNode = Callable[[float], VehicleNode]
+"""Makes the node anew from the stored state: what a commanded reboot does."""
+
 
 class Board(Protocol):
     """The io-board as the shell sees it: the simulated one, or a link to the real one."""
@@ -68,6 +71,7 @@ class Shell:
         tlog: TlogWriter | None = None,
         unix_time_us: Callable[[float], int] = lambda now: round(now * 1e6),
         log: Callable[[str], None] = lambda text: None,
+        rebuild: RebuildNode | None = None,
     ) -> None:
         self.node = node
         self.board = board
@@ -76,6 +80,7 @@ class Shell:
         self._tlog = tlog
         self._unix_time_us = unix_time_us
         self._log = log
+        self._rebuild = rebuild
         self._system_id = node.system_id
         self._codecs: dict[str, Codec] = {}
         self.router = Router(node.system_id, node.component_id)
@@ -132,6 +137,8 @@ class Shell:
             if for_us:
                 self.node.receive(frame, link, now)
         self.flush(now)
+        # A plan or parameter acknowledged just now is on disk before anything else runs.
+        self._persist()
 
     # -- time -------------------------------------------------------------------------
 
@@ -143,6 +150,28 @@ class Shell:
         self.stats.cycles += 1
         self.flush(now)
         self._persist()
+        if self.node.take_reboot():
+            self._reboot(now)
+
+    def _reboot(self, now: float) -> None:
+        """Replace the node with one made from the stored state (its ACK has gone out)."""
+        if self._rebuild is None:
+            self._log("reboot requested, but this shell cannot rebuild the vehicle")
+            return
+        self._log("rebooting")
+        node = self._rebuild(now)
+        links = tuple(self._codecs)
+        if node.system_id != self._system_id:
+            # SYSID_THISMAV changed: new ids on every link, and a router that knows them.
+            self._system_id = node.system_id
+            self.router = Router(node.system_id, node.component_id)
+            self._codecs = {link: Codec(node.system_id, node.component_id) for link in links}
+        self.node = node
+        for link in links:
+            node.add_link(link, now)
+            if link.startswith("udpout:"):
+                self.router.set_always_forward(link)
+        self.flush(now)
 
     def next_deadline(self) -> float | None:
         return self.node.next_deadline()

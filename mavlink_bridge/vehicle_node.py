@@ -96,23 +96,30 @@ class VehicleNode:
         self.system_id = system_id
         stored = dict(plans or {})
         self._initialising = not vehicle.estimator.health(now).initialized
+        # One chunk-id counter for every STATUSTEXT of this vehicle, whoever sends it.
+        self._texts = StatusTextSender()
         self.heartbeat = HeartbeatService(self._identity_state(), now)
-        self.params_service = ParamService(vehicle.params, system_id, self.component_id)
+        self.params_service = ParamService(
+            vehicle.params, system_id, self.component_id, texts=self._texts
+        )
         self.missions = MissionService(
             system_id,
             self.component_id,
             missions=stored,
             home=lambda: vehicle.home_item,
             validators={1: self._check_fence},
+            texts=self._texts,
         )
         self.missions.current_seq = lambda: vehicle.mission_current_seq
         self.telemetry = TelemetryService(
             identity, now, system_id=system_id, component_id=self.component_id
         )
         self.commands = CommandService(
-            VehicleCommands(self), system_id=system_id, component_id=self.component_id
+            VehicleCommands(self),
+            system_id=system_id,
+            component_id=self.component_id,
+            texts=self._texts,
         )
-        self._texts = StatusTextSender()
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder()
         self._output: VehicleOutput | None = None

@@ -16,6 +16,7 @@ import signal
 import sys
 from pathlib import Path
 
+from autopilot.parameters import ParameterError
 from autopilot.storage import atomic_write_text
 from mavlink_bridge.links import LinkUrl, parse_url
 from mavlink_bridge.runner import RealtimeRunner
@@ -24,7 +25,7 @@ from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
-from sitl.mavlink_sitl import build_node
+from sitl.mavlink_sitl import build_node, rebuilder
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 
@@ -55,7 +56,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
     p.add_argument("--state-dir", type=Path, help=f"default: {default_state_dir()}")
-    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument(
+        "--sysid", type=int, help="MAVLink system id (default: the stored SYSID_THISMAV, 1)"
+    )
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--no-tlog", action="store_true", help="do not write a .tlog")
     p.add_argument(
@@ -90,7 +93,7 @@ def _next_tlog(state: StateDir) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    if not 1 <= args.sysid <= 254:
+    if args.sysid is not None and not 1 <= args.sysid <= 254:
         raise UsageError(
             f"--sysid must be 1-254 (ground stations drop 0 and 255), not {args.sysid}"
         )
@@ -103,14 +106,21 @@ def run(args: argparse.Namespace) -> int:
     try:
         state = StateDir(args.state_dir or default_state_dir())
         startup = build_node(scenario, state, system_id=args.sysid)
-    except StateError as exc:
+    except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     tlog = None if args.no_tlog else TlogWriter(_next_tlog(state))
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    shell = Shell(startup.node, startup.board, state=state, tlog=tlog, log=log)
+    shell = Shell(
+        startup.node,
+        startup.board,
+        state=state,
+        tlog=tlog,
+        log=log,
+        rebuild=rebuilder(scenario, state, args.sysid),
+    )
     runner = RealtimeRunner(
         shell,
         urls,
@@ -142,7 +152,7 @@ async def _serve(
             loop.add_signal_handler(signum, stop.set)
     home = runner.shell.node.home_geo()
     print(
-        f"rover sitl: system {args.sysid}, scenario {scenario_name}, "
+        f"rover sitl: system {runner.shell.node.system_id}, scenario {scenario_name}, "
         f"home {home.lat_deg:.7f} {home.lon_deg:.7f}, {args.speedup:g}x real time",
         flush=True,
     )

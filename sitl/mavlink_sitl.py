@@ -23,16 +23,17 @@ from pathlib import Path
 from typing import TypeVar
 
 from autopilot.mission import Mission
+from autopilot.parameters import startup_system_id
 from autopilot.vehicle import Vehicle
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Message
-from mavlink_bridge.shell import Shell
+from mavlink_bridge.shell import RebuildNode, Shell
 from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.telemetry_service import CAPABILITIES, Identity, flight_sw_version
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard
-from sitl.runner import build_board, build_vehicle
+from sitl.runner import build_board, scenario_params
 from sitl.scenario import Scenario
 
 M = TypeVar("M", bound=Message)
@@ -69,34 +70,62 @@ class Startup:
 def build_vehicle_with_state(
     scenario: Scenario, state: StateDir | None, notes: list[str]
 ) -> tuple[Vehicle, dict[int, Mission]]:
-    vehicle = build_vehicle(scenario)
+    """The scenario's vehicle with the stored parameters and plans.
+
+    The stored parameters are applied before the vehicle is built, so that those read
+    only at start (the estimator's, SYSID_THISMAV) take effect, as after a reboot.
+    """
+    params = scenario_params(scenario)
     plans: dict[int, Mission] = {0: scenario.mission}
     if state is not None:
-        for warning in state.load_params(vehicle.params):
+        for warning in state.load_params(params):
             notes.append(f"params.json: {warning}")
-        vehicle.apply_params(0.0)
         stored = state.load_plans()
         if state.plan_file(0).exists():
             plans = stored
         else:
             plans = {**stored, 0: scenario.mission}
             if len(scenario.mission):
-                notes.append(
-                    f"no stored mission: loaded the scenario's ({len(scenario.mission)} items)"
-                )
-    return vehicle, plans
+                count = len(scenario.mission)
+                notes.append(f"no stored mission: loaded the scenario's ({count} items)")
+    return Vehicle(scenario.model, scenario.home, params), plans
 
 
 def build_node(
-    scenario: Scenario, state: StateDir | None, *, system_id: int = 1, now: float = 0.0
+    scenario: Scenario,
+    state: StateDir | None,
+    *,
+    system_id: int | None = None,
+    now: float = 0.0,
 ) -> Startup:
+    """The node ``rover sitl`` serves; ``system_id`` overrides SYSID_THISMAV."""
     notes: list[str] = []
     vehicle, plans = build_vehicle_with_state(scenario, state, notes)
+    sysid = startup_system_id(vehicle.params, system_id)
     node = VehicleNode(
-        vehicle, now, identity=identity_for(system_id, state), plans=plans, system_id=system_id
+        vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
     )
     board = build_board(scenario, vehicle)
     return Startup(node=node, board=board, notes=notes)
+
+
+def rebuilder(
+    scenario: Scenario, state: StateDir | None, system_id: int | None = None
+) -> RebuildNode:
+    """What a reboot does: a new vehicle from the stored state, in the same world.
+
+    Like a power cycle of the real board's companion: parameters read only at start
+    (SYSID_THISMAV, the estimator's) take effect; the simulated world goes on.
+    """
+
+    def rebuild(now: float) -> VehicleNode:
+        vehicle, plans = build_vehicle_with_state(scenario, state, [])
+        sysid = startup_system_id(vehicle.params, system_id)
+        return VehicleNode(
+            vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
+        )
+
+    return rebuild
 
 
 @dataclass(slots=True)
@@ -128,7 +157,7 @@ class LockstepSitl:
         scenario: Scenario,
         state_path: Path | None = None,
         *,
-        system_id: int = 1,
+        system_id: int | None = None,
         tlog: bool = False,
     ) -> None:
         self.scenario = scenario
@@ -143,7 +172,14 @@ class LockstepSitl:
         self.now = 0.0
         self._cycles = 0
         self._peers: dict[str, Peer] = {}
-        self.shell = Shell(startup.node, self.board, self._deliver, state=self.state, tlog=writer)
+        self.shell = Shell(
+            startup.node,
+            self.board,
+            self._deliver,
+            state=self.state,
+            tlog=writer,
+            rebuild=rebuilder(scenario, self.state, system_id),
+        )
 
     @property
     def node(self) -> VehicleNode:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from autopilot.mission import MavCmd, Mission
 from autopilot.modes import ModeNumber, ModeRefusedError
-from autopilot.parameters import default_store
+from autopilot.parameters import ParameterStore, default_store
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from sitl.board import SimulatedBoard
 from sitl.scenario import Scenario
@@ -80,14 +80,19 @@ class RunLog:
         return self.columns[name]
 
 
-def build_vehicle(scenario: Scenario) -> Vehicle:
+def scenario_params(scenario: Scenario) -> ParameterStore:
+    """The defaults with what the scenario sets on top."""
     params = default_store()
     # A user configures the receiver's known latency; by default the profile's.
     params.set("GPS_DELAY_MS", round(scenario.profile.gps_latency_s * 1000.0))
     params.update(scenario.params)
     if scenario.speed_mps is not None:
         params.set("WP_SPEED", scenario.speed_mps)
-    return Vehicle(scenario.model, scenario.home, params, scenario.mission)
+    return params
+
+
+def build_vehicle(scenario: Scenario) -> Vehicle:
+    return Vehicle(scenario.model, scenario.home, scenario_params(scenario), scenario.mission)
 
 
 def build_board(scenario: Scenario, vehicle: Vehicle) -> SimulatedBoard:

@@ -161,7 +161,7 @@ def test_loop_jitter_runs_briefly_with_three_ground_stations() -> None:
     base, loaded = loop_jitter.run(seconds=2.5, gcs_count=3)
     for r in (base, loaded):
         assert r.stats["cycles"] > 100
-        assert 40.0 < r.interval_rate_hz < 60.0
+        assert 40.0 < r.rate_hz < 60.0
         assert math.isfinite(r.p99_ms) and r.p99_ms >= 0
     assert base.gcs == [] and base.stats["frames_out"] == 0
     assert [g.name for g in loaded.gcs] == ["gcs1 udp", "gcs2 udp", "gcs3 tcp"]

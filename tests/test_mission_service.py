@@ -439,6 +439,15 @@ def test_a_validator_refuses_a_plan_with_its_ack_code_and_keeps_the_old_one() ->
     assert service.take_committed() == [2]
 
 
+def test_a_list_too_long_to_store_is_refused_at_once_with_no_space() -> None:
+    service = MissionService(missions={0: OLD}, max_items=10)
+    out = send(service, QGC, count(11))
+    assert out[0] == ack(QGC, 4)
+    assert isinstance(out[1].message, Statustext) and "at most 10" in out[1].message.text
+    assert not service.uploading and service.current(0) == OLD
+    assert send(service, QGC, count(10)) == [request(QGC, 0)]  # the limit itself fits
+
+
 def test_an_unknown_plan_type_is_unsupported() -> None:
     service = MissionService()
     assert send(service, QGC, count(2, mission_type=3)) == [ack(QGC, 3, 3)]

@@ -36,6 +36,7 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.param_service import MAV_PARAM_TYPE, ParamService, ParamStats
 from mavlink_bridge.service import Outgoing, Service
+from mavlink_bridge.statustext import statustext_messages
 
 GCS = "udp:qgc"
 OTHER = "serial:telem"
@@ -264,7 +265,8 @@ def test_set_of_a_float32_value_stores_the_decimal_that_was_typed() -> None:
     above = float(np.nextafter(np.float32(0.1), np.float32(1.0)))
     out = send(service, set_param("EK3_GYRO_P_NSE", above))
     assert store["EK3_GYRO_P_NSE"] == 0.1
-    assert [type(o.message) for o in out] == [Statustext, ParamValue]
+    assert [type(o.message) for o in out][-1] is ParamValue
+    assert all(isinstance(o.message, Statustext) for o in out[:-1])
 
 
 def test_set_out_of_range_is_refused_echoed_unchanged_and_explained() -> None:
@@ -273,11 +275,14 @@ def test_set_out_of_range_is_refused_echoed_unchanged_and_explained() -> None:
     with pytest.raises(ParameterError) as refusal:
         store.coerce("EK3_GYRO_P_NSE", 0.5)
     reason = str(refusal.value)
-    assert len(reason) > 50  # so that the cut is tested
+    assert len(reason) > 50  # so that the chunking is tested
     out = send(service, set_param("EK3_GYRO_P_NSE", 0.5))
     assert store["EK3_GYRO_P_NSE"] == before
     assert out == [
-        warning(reason[:50]),
+        *(
+            Outgoing(message=chunk, to=GCS)
+            for chunk in statustext_messages(WARNING, reason, chunk_id=1)
+        ),
         Outgoing(message=value_of(store, index_of(store, "EK3_GYRO_P_NSE")), to=None),
     ]
     assert service.take_changed() is False
@@ -292,7 +297,7 @@ def test_set_of_an_enumeration_outside_its_values_is_refused() -> None:
     assert store["AHRS_EKF_TYPE"] == 3
     assert isinstance(out[0].message, Statustext)
     assert out[0].message.text.startswith("AHRS_EKF_TYPE: 2")
-    assert out[1].message == value_of(store, index_of(store, "AHRS_EKF_TYPE"))
+    assert out[-1].message == value_of(store, index_of(store, "AHRS_EKF_TYPE"))
 
 
 @pytest.mark.parametrize(

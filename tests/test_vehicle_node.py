@@ -385,3 +385,41 @@ def test_sys_status_reports_the_geofence_healthy_when_there_is_no_breach(
     geofence = 1048576
     assert status.onboard_control_sensors_health & geofence
     assert not status.onboard_control_sensors_present & geofence  # no fence loaded
+
+
+def test_a_commanded_reboot_starts_a_new_vehicle_from_the_stored_state(
+    sitl: LockstepSitl,
+) -> None:
+    qgc = sitl.connect("qgc")
+    sitl.step(0.5)
+    old_vehicle = sitl.vehicle
+    qgc.send(
+        ParamSet(
+            target_system=1,
+            target_component=1,
+            param_id="SYSID_THISMAV",
+            param_value=7.0,
+            param_type=4,
+        )
+    )
+    qgc.send(command(246, 1.0))
+    frames = qgc.take()
+    assert acks(frames) == [(246, 0)]
+    assert all(f.src_system == 1 for f in frames)  # the ACK comes from the old system id
+    sitl.step(1.5)
+    assert sitl.vehicle is not old_vehicle
+    beats = [f for f in qgc.take() if isinstance(f.message, Heartbeat)]
+    assert beats and beats[-1].src_system == 7  # SYSID_THISMAV took effect at the reboot
+    assert sitl.vehicle.params["SYSID_THISMAV"] == 7
+    assert sitl.vehicle.mission == old_vehicle.mission
+
+
+def test_a_reboot_is_refused_while_armed(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    qgc.send(command(400, 1.0))
+    qgc.take()
+    qgc.send(command(246, 1.0))
+    assert acks(qgc.take()) == [(246, 4)]
+    sitl.step(0.1)
+    assert sitl.vehicle.armed
