@@ -1,30 +1,40 @@
 """The MAVLink codec: typed records (``mavlink_bridge.messages``) to bytes and back.
 
 Theory of operation. This is the only module of the vehicle that imports pymavlink, and
-it keeps pymavlink's loose types inside: records go in and out, every value read from a
-pymavlink object is checked and converted here (char fields, ``str`` or ``bytes``
-depending on the pymavlink version, become NUL-free ``str``; arrays become tuples). It is
-pure: no sockets, no clock, no randomness. The shell feeds it whatever bytes arrive and
-sends what it returns. Use one :class:`Codec` per link: the parse buffer and the
-outgoing sequence number belong to a link.
+it reads pymavlink only at import: each generated record is matched against the
+dialect's class (a stale ``messages.py`` is refused) and its layout precomputed, once:
+the fields in wire order (sorted by type size, MAVLink 2 extensions after them in XML
+order), one ``struct.Struct`` for the full payload, the message id, CRC_EXTRA and full
+payload length. At run time no pymavlink object is made; only its CRC-16/MCRF4XX
+function is called (``x25crc``, which uses ``fastcrc`` when installed). Values come out
+of ``struct`` typed: char fields become NUL-free ``str`` (the bytes up to the first NUL,
+as ASCII, an undecodable byte replaced by U+FFFD), arrays become tuples. It is pure: no
+sockets, no clock, no randomness. The shell feeds it whatever bytes arrive and sends
+what it returns. Use one :class:`Codec` per link: the parse buffer and the outgoing
+sequence number belong to a link.
 
 Encoding always produces MAVLink 2 (0xFD), unsigned, with this codec's system and
 component ids and its own sequence counter (mod 256, one step per encoded frame). The
-bytes come from pymavlink's ``pack`` (its struct layouts, CRC_EXTRA and checksum); a
-record that does not fit the wire (an integer outside its C type, a float beyond float32,
-a string longer than its field or not ASCII, an array of the wrong length) is refused
-with ``ValueError`` instead of being truncated, so whatever ``encode`` accepts comes back
-from ``parse`` equal, floats rounded to float32.
+bytes are exactly what pymavlink's ``pack`` makes of the same values (the tests check
+byte for byte): the payload packed in wire order, its trailing zero bytes cut (MAVLink 2
+payload truncation, one byte always kept), the header, and the checksum over header,
+payload and the message's CRC_EXTRA. A record that does not fit the wire (an integer
+outside its C type, a float beyond float32, a string longer than its field or not ASCII,
+an array of the wrong length) is refused with ``ValueError`` instead of being truncated,
+so whatever ``encode`` accepts comes back from ``parse`` equal, floats rounded to
+float32.
 
-Parsing frames the stream itself and hands each candidate frame to pymavlink's
-``decode``, which checks the checksum and unpacks it. pymavlink's own stream parser,
-after a corrupt frame or a false start marker in noise, skips the whole length the bad
-header claimed and so swallows the good frames behind it (measured: the first frame
-after 100 B or 1 KB of random bytes is lost about half the time). Here a candidate that
-fails is given up only one byte past its start marker and the search resumes there, so
-a bad frame never costs a good one (barring a 1-in-65536 checksum collision). The price:
-a false start near the end of the input holds back the frames behind it until enough
-bytes arrive to refute it (at most 280).
+Parsing frames the stream itself, checks each candidate frame's checksum and unpacks its
+payload zero-padded to the message's full length, as pymavlink's ``decode`` does (a
+truncated MAVLink 2 payload, a short MAVLink 1 one; bytes beyond the full length are
+ignored, also as pymavlink does). pymavlink's own stream parser, after a corrupt frame
+or a false start marker in noise, skips the whole length the bad header claimed and so
+swallows the good frames behind it (measured: the first frame after 100 B or 1 KB of
+random bytes is lost about half the time). Here a candidate that fails is given up only
+one byte past its start marker and the search resumes there, so a bad frame never costs
+a good one (barring a 1-in-65536 checksum collision). The price: a false start near the
+end of the input holds back the frames behind it until enough bytes arrive to refute it
+(at most 280).
 
 A frame whose message id the dialect does not define cannot be checked (the checksum
 covers a per-message CRC_EXTRA), so it is treated as corrupt, as the MAVLink C library
@@ -37,6 +47,7 @@ block was present.
 from __future__ import annotations
 
 import dataclasses
+import operator
 import re
 import struct
 from collections.abc import Callable
@@ -45,6 +56,7 @@ from enum import Enum, auto
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as _mav
+from pymavlink.generator.mavcrc import x25crc as _x25crc
 
 from mavlink_bridge.messages import BY_ID, Message
 
@@ -56,9 +68,14 @@ _HEADER_V2 = 10
 _CHECKSUM = 2
 _SIGNATURE = 13
 _IFLAG_SIGNED = 0x01
+# The MAVLink 2 header after its start marker: length, incompatibility and compatibility
+# flags (both 0), sequence, system, component, message id (24 bits, little endian).
+_HEADER_V2_REST = struct.Struct("<BxxBBBHB")
+_CRC = struct.Struct("<H")
 
-# struct codes of MAVLink's C types, to name the field a record fails on.
+# struct codes of MAVLink's C types (a char[N] field is N bytes, "Ns").
 _STRUCT_CODES = {
+    "char": "s",
     "uint8_t": "B",
     "int8_t": "b",
     "uint16_t": "H",
@@ -71,7 +88,11 @@ _STRUCT_CODES = {
     "double": "d",
 }
 
-_FieldValue = int | float | str | tuple[int, ...] | tuple[float, ...]
+# CRC_EXTRA of every message the dialect defines, generated or not: a frame is checked
+# before its message id is looked up among ours.
+_CRC_EXTRA: dict[int, int] = {
+    int(msg_id): int(cls.crc_extra) for msg_id, cls in _mav.mavlink_map.items()
+}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -122,61 +143,41 @@ class _Field:
     kind: _Kind
     wire_type: str
     length: int  # array length, or a char field's capacity; 0 for a scalar
+    position: int  # its place among the fields in wire order
+    start: int  # its first value in the payload's unpacked tuple (an array has several)
+    stop: int
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _Layout:
-    """How one record class maps onto its pymavlink message class."""
+    """One record class on the wire, read once from its pymavlink message class.
+
+    ``payload.size`` is the full payload length (before MAVLink 2 truncation); each
+    field's ``position`` (among the fields) and ``start``/``stop`` (among the unpacked
+    values) map the record's order to the wire's.
+    """
 
     name: str
+    msg_id: int
     build: Callable[..., Message]
-    pymavlink_class: Any
-    fields: tuple[_Field, ...]
-
-
-# ---------------------------------------------------------------------------------------
-# pymavlink values in: each checked and converted, so nothing typed Any goes further.
-
-
-def _int(value: object) -> int:
-    if isinstance(value, int):
-        return int(value)
-    raise TypeError(f"pymavlink gave {value!r} for an integer field")
-
-
-def _float(value: object) -> float:
-    if isinstance(value, float | int):
-        return float(value)
-    raise TypeError(f"pymavlink gave {value!r} for a float field")
+    fields: tuple[_Field, ...]  # the record's order (the XML order)
+    wire_fields: tuple[_Field, ...]  # the wire order
+    wire_names: tuple[str, ...]  # the wire order
+    read: Callable[[Message], tuple[Any, ...]]  # the record's values in wire order
+    checked: tuple[_Field, ...]  # char and array fields, the record's order
+    char_names: tuple[str, ...]
+    has_arrays: bool
+    payload: struct.Struct  # the full payload, wire order, arrays flattened
+    crc_extra: bytes  # one byte
 
 
 def _chars(value: object) -> str:
+    """A char field's value: up to the first NUL, as ASCII (``str`` taken as it is)."""
     if isinstance(value, str):
         return value.split("\x00", 1)[0]
     if isinstance(value, bytes | bytearray):
         return bytes(value).split(b"\x00", 1)[0].decode("ascii", errors="replace")
-    raise TypeError(f"pymavlink gave {value!r} for a char field")
-
-
-def _int_array(value: object) -> tuple[int, ...]:
-    if isinstance(value, list | tuple | bytes | bytearray):
-        return tuple(_int(v) for v in value)
-    raise TypeError(f"pymavlink gave {value!r} for an integer array")
-
-
-def _float_array(value: object) -> tuple[float, ...]:
-    if isinstance(value, list | tuple):
-        return tuple(_float(v) for v in value)
-    raise TypeError(f"pymavlink gave {value!r} for a float array")
-
-
-_FROM_WIRE: dict[_Kind, Callable[[object], _FieldValue]] = {
-    _Kind.INT: _int,
-    _Kind.FLOAT: _float,
-    _Kind.CHARS: _chars,
-    _Kind.INT_ARRAY: _int_array,
-    _Kind.FLOAT_ARRAY: _float_array,
-}
+    raise TypeError(f"{value!r} is not a char field's value")
 
 
 def _kind(wire_type: str, length: int) -> _Kind:
@@ -185,6 +186,14 @@ def _kind(wire_type: str, length: int) -> _Kind:
     if wire_type in ("float", "double"):
         return _Kind.FLOAT_ARRAY if length else _Kind.FLOAT
     return _Kind.INT_ARRAY if length else _Kind.INT
+
+
+def _reader(names: tuple[str, ...]) -> Callable[[Message], tuple[Any, ...]]:
+    if len(names) == 1:  # attrgetter of one name gives the value, not a tuple
+        (name,) = names
+        return lambda message: (getattr(message, name),)
+    getter: Callable[[Message], tuple[Any, ...]] = operator.attrgetter(*names)
+    return getter
 
 
 def _layout(record: type[Message]) -> _Layout:
@@ -199,14 +208,48 @@ def _layout(record: type[Message]) -> _Layout:
             "> mavlink_bridge/messages.py"
         )
     # array_lengths is in wire order (ordered_fieldnames), fieldtypes in fieldnames order.
-    lengths = {
-        str(f): int(n) for f, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True)
-    }
-    fields = tuple(
-        _Field(name=name, kind=_kind(str(t), lengths[name]), wire_type=str(t), length=lengths[name])
-        for name, t in zip(fieldnames, cls.fieldtypes, strict=True)
+    wire_order = [str(name) for name in cls.ordered_fieldnames]
+    lengths = {name: int(n) for name, n in zip(wire_order, cls.array_lengths, strict=True)}
+    types = {name: str(t) for name, t in zip(fieldnames, cls.fieldtypes, strict=True)}
+    if sorted(wire_order) != sorted(names) or any(
+        types[name] not in _STRUCT_CODES or (types[name] == "char" and not lengths[name])
+        for name in names
+    ):
+        raise ImportError(f"pymavlink's {record.NAME} has a layout the codec cannot carry")
+    by_name: dict[str, _Field] = {}
+    codes = ["<"]
+    start = 0
+    for position, name in enumerate(wire_order):
+        wire_type, length = types[name], lengths[name]
+        # "50s" is one bytes value; "10H" is ten values, an array flattened.
+        codes.append(f"{length or ''}{_STRUCT_CODES[wire_type]}")
+        stop = start + (1 if wire_type == "char" else max(length, 1))
+        by_name[name] = _Field(
+            name=name,
+            kind=_kind(wire_type, length),
+            wire_type=wire_type,
+            length=length,
+            position=position,
+            start=start,
+            stop=stop,
+        )
+        start = stop
+    fields = tuple(by_name[name] for name in names)
+    wire_fields = tuple(by_name[name] for name in wire_order)
+    return _Layout(
+        name=record.NAME,
+        msg_id=record.MSG_ID,
+        build=record,
+        fields=fields,
+        wire_fields=wire_fields,
+        wire_names=tuple(wire_order),
+        read=_reader(tuple(wire_order)),
+        checked=tuple(f for f in fields if f.kind is _Kind.CHARS or f.length),
+        char_names=tuple(f.name for f in fields if f.kind is _Kind.CHARS),
+        has_arrays=any(f.length and f.kind is not _Kind.CHARS for f in fields),
+        payload=struct.Struct("".join(codes)),
+        crc_extra=bytes((int(cls.crc_extra),)),
     )
-    return _Layout(name=record.NAME, build=record, pymavlink_class=cls, fields=fields)
 
 
 _LAYOUTS: dict[type[Message], _Layout] = {record: _layout(record) for record in BY_ID.values()}
@@ -218,7 +261,7 @@ _LAYOUTS_BY_ID: dict[int, _Layout] = {record.MSG_ID: _LAYOUTS[record] for record
 
 
 def _to_wire(layout: _Layout, field: _Field, value: object) -> object:
-    """A record's value as pymavlink's constructor takes it; what struct checks, it skips."""
+    """A char or array field's value as struct takes it; what struct checks, it skips."""
     if field.kind is _Kind.CHARS:
         if not isinstance(value, str):
             raise TypeError(f"{layout.name}.{field.name} must be a str, not {value!r}")
@@ -239,6 +282,25 @@ def _to_wire(layout: _Layout, field: _Field, value: object) -> object:
     return value
 
 
+def _wire_values(layout: _Layout, message: Message) -> tuple[Any, ...] | list[Any]:
+    """The values ``layout.payload`` packs: wire order, chars as bytes, arrays flattened."""
+    values = layout.read(message)
+    if not layout.checked:
+        return values
+    converted = list(values)
+    for field in layout.checked:  # the record's order, so the first bad field is named
+        converted[field.position] = _to_wire(layout, field, converted[field.position])
+    if not layout.has_arrays:
+        return converted
+    flat: list[Any] = []
+    for field, value in zip(layout.wire_fields, converted, strict=True):
+        if field.length and field.kind is not _Kind.CHARS:
+            flat.extend(value)
+        else:
+            flat.append(value)
+    return flat
+
+
 def _misfit(layout: _Layout, message: Message) -> str:
     """Which field does not fit its C type (struct's own message does not say)."""
     for field in layout.fields:
@@ -254,6 +316,28 @@ def _misfit(layout: _Layout, message: Message) -> str:
     return f"{layout.name} does not fit the wire"
 
 
+# ---------------------------------------------------------------------------------------
+# Records in.
+
+
+def _record(layout: _Layout, values: tuple[Any, ...]) -> Message:
+    """The record from its full payload's unpacked values (wire order, arrays flat)."""
+    if not layout.has_arrays:
+        fields = dict(zip(layout.wire_names, values, strict=True))
+        for name in layout.char_names:
+            fields[name] = _chars(fields[name])
+        return layout.build(**fields)
+    fields = {}
+    for field in layout.wire_fields:
+        if field.kind is _Kind.CHARS:
+            fields[field.name] = _chars(values[field.start])
+        elif field.length:
+            fields[field.name] = values[field.start : field.stop]
+        else:
+            fields[field.name] = values[field.start]
+    return layout.build(**fields)
+
+
 class Codec:
     """Encoder and stream parser for one link, sending as ``system_id``/``component_id``.
 
@@ -266,13 +350,8 @@ class Codec:
             raise ValueError(f"system_id must be 1…255, not {system_id!r}")
         if not isinstance(component_id, int) or not 0 <= component_id <= 255:
             raise ValueError(f"component_id must be 0…255, not {component_id!r}")
-        if _mav.MAVLINK_IGNORE_CRC:
-            # pymavlink reads MAV_IGNORE_CRC from the environment at import and then
-            # accepts any checksum: a vehicle must not.
-            raise RuntimeError("MAV_IGNORE_CRC is set: pymavlink would accept corrupt frames")
         self._system_id = system_id
         self._component_id = component_id
-        self._mav: Any = _mav.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._seq = 0
         self._buffer = bytearray()
         self._frames = 0
@@ -304,16 +383,26 @@ class Codec:
         layout = _LAYOUTS.get(type(message))
         if layout is None:
             raise TypeError(f"not a mavlink_bridge.messages record: {message!r}")
-        args = [_to_wire(layout, f, getattr(message, f.name)) for f in layout.fields]
-        self._mav.seq = self._seq
+        values = _wire_values(layout, message)
         try:
-            data: object = layout.pymavlink_class(*args).pack(self._mav)
+            payload = layout.payload.pack(*values)
         except (struct.error, OverflowError) as error:
             raise ValueError(_misfit(layout, message)) from error
-        if not isinstance(data, bytes):
-            raise TypeError(f"pymavlink packed {type(data).__name__}, not bytes")
+        payload = payload.rstrip(b"\x00") or b"\x00"  # MAVLink 2 truncation
+        body = (
+            _HEADER_V2_REST.pack(
+                len(payload),
+                self._seq,
+                self._system_id,
+                self._component_id,
+                layout.msg_id & 0xFFFF,
+                layout.msg_id >> 16,
+            )
+            + payload
+        )
+        crc: int = _x25crc(body + layout.crc_extra).crc
         self._seq = (self._seq + 1) % 256
-        return data
+        return b"\xfd" + body + _CRC.pack(crc)
 
     def parse(self, data: bytes) -> list[Frame]:
         """Feed any chunk of the incoming stream; return the frames it completed, in order."""
@@ -354,25 +443,38 @@ class Codec:
         return frames
 
     def _accept(self, candidate: bytearray, signed: bool, frames: list[Frame]) -> bool:
-        """Decode one candidate frame; False if it cannot be trusted."""
-        try:
-            decoded: Any = self._mav.decode(candidate)
-        except _mav.MAVError:
-            return False
-        if isinstance(decoded, _mav.MAVLink_unknown):
+        """Check and decode one candidate frame; False if it cannot be trusted."""
+        checksum = len(candidate) - _CHECKSUM - (_SIGNATURE if signed else 0)
+        if candidate[0] == _STX_V2:
+            header = _HEADER_V2
+            system, component = candidate[5], candidate[6]
+            msg_id = candidate[7] | candidate[8] << 8 | candidate[9] << 16
+        else:
+            header = _HEADER_V1
+            system, component, msg_id = candidate[3], candidate[4], candidate[5]
+        crc_extra = _CRC_EXTRA.get(msg_id)
+        if crc_extra is None:
             return False  # a message id the dialect lacks: its checksum cannot be checked
-        if candidate[0] == _STX_V1:
+        covered = candidate[1:checksum]
+        covered.append(crc_extra)
+        crc: int = _x25crc(covered).crc
+        if crc != candidate[checksum] | candidate[checksum + 1] << 8:
+            return False
+        if header == _HEADER_V1:
             self._v1 += 1
-        layout = _LAYOUTS_BY_ID.get(_int(decoded.get_msgId()))
+        layout = _LAYOUTS_BY_ID.get(msg_id)
         if layout is None:
             self._unknown += 1
             return True
-        values = {f.name: _FROM_WIRE[f.kind](getattr(decoded, f.name)) for f in layout.fields}
+        payload = candidate[header:checksum]
+        missing = layout.payload.size - len(payload)
+        if missing > 0:  # a truncated MAVLink 2 payload, or a short MAVLink 1 one
+            payload += bytes(missing)
         frames.append(
             Frame(
-                src_system=_int(decoded.get_srcSystem()),
-                src_component=_int(decoded.get_srcComponent()),
-                message=layout.build(**values),
+                src_system=system,
+                src_component=component,
+                message=_record(layout, layout.payload.unpack_from(payload)),
                 signed=signed,
                 raw=bytes(candidate),
             )

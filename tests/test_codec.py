@@ -26,7 +26,7 @@ from pymavlink.dialects.v10 import ardupilotmega as mav1
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from mavlink_bridge import gen_messages
-from mavlink_bridge.codec import Codec, Frame, Stats, _chars
+from mavlink_bridge.codec import _LAYOUTS, Codec, Frame, Stats, _chars
 from mavlink_bridge.messages import (
     BY_ID,
     Attitude,
@@ -296,6 +296,229 @@ def test_signed_frame_is_decoded_and_marked_signed() -> None:
     assert frame.message == Heartbeat(
         type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=0, mavlink_version=3
     )
+
+
+# ---------------------------------------------------------------------------------------
+# pymavlink as the reference. The codec packs, checks and unpacks by itself, from layouts
+# it reads out of pymavlink once at import; pymavlink's own pack and decode must agree
+# with it byte for byte and value for value.
+
+DIALECT_IDS = sorted(int(i) for i in mav.mavlink_map)
+OTHER_DIALECT_IDS = [i for i in DIALECT_IDS if i not in BY_ID]
+
+
+def _zero_value(c_type: str, length: int) -> Any:
+    zero: Any = "" if c_type == "char" else 0.0 if c_type in ("float", "double") else 0
+    return (zero,) * length if length and c_type != "char" else zero
+
+
+def sparse_records_of(record: type[Message]) -> st.SearchStrategy[Message]:
+    """Like ``records_of``, but each field is zero about half the time, so that MAVLink 2
+    payload truncation (trailing zero bytes cut) cuts anything from nothing to all."""
+    fields = {
+        name: st.just(_zero_value(t, n)) | _field_values(t, n)
+        for name, t, n in _wire_fields(record)
+    }
+    return st.fixed_dictionaries(fields).map(lambda values: record(**values))
+
+
+def _pymavlink_message(message: Message) -> Any:
+    """pymavlink's message object of the same values (chars as bytes, arrays as lists)."""
+    args: list[Any] = []
+    for name, c_type, length in _wire_fields(type(message)):
+        value = getattr(message, name)
+        if c_type == "char":
+            value = value.encode("ascii")
+        elif length:
+            value = list(value)
+        args.append(value)
+    return mav.mavlink_map[message.MSG_ID](*args)
+
+
+def _pymavlink_key(decoded: Any, record: type[Message]) -> object:
+    """A message pymavlink decoded, compared as ``key`` compares a record."""
+    values: list[object] = []
+    for name, c_type, length in _wire_fields(record):
+        value = getattr(decoded, name)
+        if c_type == "char" and isinstance(value, bytes):  # older pymavlink gives bytes
+            value = value.split(b"\x00", 1)[0].decode("ascii", errors="replace")
+        elif length and c_type != "char":
+            value = tuple(value)
+        values.append(value)
+    return (record.__name__, tuple(_value_key(v) for v in values))
+
+
+def _frame_of(
+    msg_id: int,
+    payload: bytes,
+    crc_extra: int,
+    *,
+    v1: bool = False,
+    signature: bytes = b"",
+    seq: int = 0,
+    system: int = 9,
+    component: int = 1,
+) -> bytes:
+    """A frame with a good checksum (pymavlink's CRC) around any payload, signed or not."""
+    if v1:
+        header = bytes([0xFE, len(payload), seq, system, component, msg_id])
+    else:
+        flags = 0x01 if signature else 0
+        header = bytes([0xFD, len(payload), flags, 0, seq, system, component])
+        header += msg_id.to_bytes(3, "little")
+    crc = mav.x25crc(header[1:] + payload)
+    crc.accumulate(bytes([crc_extra]))
+    return header + payload + int(crc.crc).to_bytes(2, "little") + signature
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=lambda r: r.NAME)
+def test_the_precomputed_layout_is_pymavlinks(record: type[Message]) -> None:
+    cls: Any = mav.mavlink_map[record.MSG_ID]
+    layout = _LAYOUTS[record]
+    assert (layout.name, layout.msg_id) == (record.NAME, record.MSG_ID)
+    assert layout.payload.format == cls.unpacker.format
+    assert layout.payload.size == cls.unpacker.size  # the full payload length
+    assert layout.crc_extra == bytes([cls.crc_extra])
+    assert list(layout.wire_names) == list(cls.ordered_fieldnames)
+    # Extensions are on the wire after the base fields, in XML order, not sorted by size.
+    fields = dataclasses.fields(record)
+    extensions = [f.name for f in fields if f.default is not dataclasses.MISSING]
+    assert list(layout.wire_names[len(layout.wire_names) - len(extensions) :]) == extensions
+    assert [f.name for f in layout.fields] == [f.name for f in fields]
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=lambda r: r.NAME)
+@PROPERTY
+@given(data=st.data())
+def test_encode_is_pymavlinks_pack_and_parse_its_decode(
+    record: type[Message], data: st.DataObject
+) -> None:
+    message = data.draw(sparse_records_of(record))
+    system = data.draw(st.integers(1, 255))
+    component = data.draw(st.integers(0, 255))
+    seq = data.draw(st.integers(0, 255))
+    tx = Codec(system, component)
+    for _ in range(seq):
+        tx.encode(HEARTBEAT)
+    ours = tx.encode(message)
+    sender = mav.MAVLink(None, srcSystem=system, srcComponent=component)
+    sender.seq = seq
+    assert ours == _pymavlink_message(message).pack(sender)
+    decoded: Any = mav.MAVLink(None).decode(bytearray(ours))
+    (frame,) = Codec(1, 1).parse(ours)
+    assert key(frame.message) == _pymavlink_key(decoded, record)
+    assert (frame.src_system, frame.src_component, frame.raw) == (system, component, ours)
+    assert (decoded.get_srcSystem(), decoded.get_srcComponent(), decoded.get_seq()) == (
+        system,
+        component,
+        seq,
+    )
+
+
+def test_all_zero_payloads_keep_one_byte_as_pymavlink_does() -> None:
+    for record in RECORDS:
+        message = _zero_record(record)
+        ours = Codec(1, 1).encode(message)
+        assert ours == _pymavlink_message(message).pack(mav.MAVLink(None, 1, 1)), record.NAME
+        assert ours[1] == 1 and ours[10] == 0, record.NAME
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=lambda r: r.NAME)
+@PROPERTY
+@given(data=st.data())
+def test_parse_agrees_with_pymavlinks_decode_on_any_payload(
+    record: type[Message], data: st.DataObject
+) -> None:
+    # Any payload bytes (NaNs, non-ASCII chars), any length: truncated, empty, full, or
+    # longer than the message (pymavlink ignores the excess); MAVLink 1 and 2, signed.
+    full = int(mav.mavlink_map[record.MSG_ID].unpacker.size)
+    payload = data.draw(st.binary(max_size=min(255, full + 8)))
+    v1 = record.MSG_ID < 256 and data.draw(st.booleans())
+    signature = b"" if v1 else data.draw(st.sampled_from([b"", bytes(range(13))]))
+    system = data.draw(st.integers(0, 255))
+    component = data.draw(st.integers(0, 255))
+    extra = int(mav.mavlink_map[record.MSG_ID].crc_extra)
+    frame = _frame_of(
+        record.MSG_ID,
+        payload,
+        extra,
+        v1=v1,
+        signature=signature,
+        system=system,
+        component=component,
+    )
+    decoded: Any = mav.MAVLink(None).decode(bytearray(frame))
+    rx = Codec(1, 1)
+    (ours,) = rx.parse(frame)
+    assert key(ours.message) == _pymavlink_key(decoded, record)
+    assert (ours.src_system, ours.src_component) == (system, component)
+    assert (ours.signed, ours.raw) == (bool(signature), frame)
+    assert rx.stats == Stats(frames=1, bad_crc=0, unknown=0, v1=int(v1), bytes=len(frame))
+
+
+def test_a_short_mavlink1_payload_is_zero_padded_as_pymavlink_does() -> None:
+    # HEARTBEAT on the wire: custom_mode (uint32), type, autopilot, base_mode,
+    # system_status, mavlink_version. MAVLink 1 does not truncate, but a short payload
+    # is still read zero-padded, by pymavlink and so by the codec.
+    frame = _frame_of(0, b"\x04\x00\x00\x00\x0a", 50, v1=True, system=255, component=190)
+    assert mav.MAVLink_heartbeat_message.crc_extra == 50
+    decoded: Any = mav.MAVLink(None).decode(bytearray(frame))
+    expected = Heartbeat(
+        type=10, autopilot=0, base_mode=0, custom_mode=4, system_status=0, mavlink_version=0
+    )
+    assert _pymavlink_key(decoded, Heartbeat) == key(expected)
+    rx = Codec(1, 1)
+    assert [f.message for f in rx.parse(frame)] == [expected]
+    assert rx.stats == Stats(frames=1, bad_crc=0, unknown=0, v1=1, bytes=len(frame))
+
+
+@STREAM
+@given(
+    msg_id=st.sampled_from(OTHER_DIALECT_IDS),
+    payload=st.binary(max_size=255),
+    v1=st.booleans(),
+)
+def test_good_frames_of_other_dialect_messages_are_counted_unknown(
+    msg_id: int, payload: bytes, v1: bool
+) -> None:
+    v1 = v1 and msg_id < 256
+    frame = _frame_of(msg_id, payload, int(mav.mavlink_map[msg_id].crc_extra), v1=v1)
+    decoded: Any = mav.MAVLink(None).decode(bytearray(frame))
+    assert decoded.get_type() == mav.mavlink_map[msg_id].msgname  # pymavlink takes it
+    rx = Codec(1, 1)
+    assert rx.parse(frame) == []
+    assert rx.stats == Stats(frames=0, bad_crc=0, unknown=1, v1=int(v1), bytes=len(frame))
+
+
+@STREAM
+@given(
+    msg_id=st.integers(0, 2**24 - 1).filter(lambda i: i not in mav.mavlink_map),
+    crc_extra=st.integers(0, 255),
+    payload=st.binary(max_size=255),
+)
+def test_frames_of_ids_the_dialect_lacks_are_counted_bad_crc(
+    msg_id: int, crc_extra: int, payload: bytes
+) -> None:
+    frame = _frame_of(msg_id, payload, crc_extra)
+    assert isinstance(mav.MAVLink(None).decode(bytearray(frame)), mav.MAVLink_unknown)
+    rx = Codec(1, 1)
+    good = Codec(1, 1).encode(HEARTBEAT)
+    assert [f.message for f in rx.parse(frame + good + FLUSH)] == [HEARTBEAT]
+    assert rx.stats.bad_crc >= 1
+    assert (rx.stats.frames, rx.stats.unknown) == (1, 0)
+
+
+def test_encode_and_parse_make_no_pymavlink_objects(monkeypatch: pytest.MonkeyPatch) -> None:
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a pymavlink object was made at run time")
+
+    monkeypatch.setattr(mav.MAVLink_message, "__init__", refuse)
+    monkeypatch.setattr(mav.MAVLink, "__init__", refuse)
+    messages = [_zero_record(r) for r in RECORDS] + [_extreme_record(r, True) for r in RECORDS]
+    tx = Codec(1, 1)
+    rx = Codec(1, 1)
+    frames = rx.parse(b"".join(tx.encode(m) for m in messages))
+    assert [key(f.message) for f in frames] == [key(_expected(m)) for m in messages]
 
 
 # ---------------------------------------------------------------------------------------
