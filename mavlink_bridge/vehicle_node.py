@@ -66,7 +66,6 @@ MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
-MSG_ID_HOME_POSITION = 242
 MSG_ID_MISSION_CURRENT = 42
 
 _MODES = {int(mode): mode for mode in ModeNumber}
@@ -228,8 +227,6 @@ class VehicleNode:
             self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
         for text in vehicle.take_status_texts():
             self._say(text.severity, text.text)
-        if vehicle.take_home_changed():
-            self.telemetry.send_now(MSG_ID_HOME_POSITION)
         snapshot = self._snapshots.snapshot(vehicle, output, self.home_geo(), now)
         self.telemetry.update(snapshot, now)
         return output

@@ -22,6 +22,7 @@ from mavlink_bridge.messages import (
     CommandLong,
     GlobalPositionInt,
     Heartbeat,
+    HomePosition,
     Message,
     MissionAck,
     MissionCount,
@@ -423,3 +424,18 @@ def test_a_reboot_is_refused_while_armed(sitl: LockstepSitl) -> None:
     assert acks(qgc.take()) == [(246, 4)]
     sitl.step(0.1)
     assert sitl.vehicle.armed
+
+
+def test_do_set_home_moves_home_and_home_position_follows_at_once(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    sitl.step(1.0)
+    home = sitl.node.home_geo()
+    qgc.take()
+    qgc.send(command(179, 0.0, 0.0, 0.0, 0.0, home.lat_deg + 1e-4, home.lon_deg, home.alt_m))
+    assert acks(qgc.take()) == [(179, 0)]
+    sitl.step(0.02)  # the next cycle's snapshot carries the new home
+    positions = messages(qgc.take(), HomePosition)
+    assert positions, "HOME_POSITION not sent at once after DO_SET_HOME"
+    # COMMAND_LONG carries degrees as float32: about 4e-6 degrees apart near 41 degrees.
+    assert abs(positions[0].latitude - round((home.lat_deg + 1e-4) * 1e7)) <= 40
+    assert abs(positions[0].latitude - round(home.lat_deg * 1e7)) > 900
