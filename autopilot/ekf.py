@@ -262,8 +262,9 @@ class Ekf:
             self.handle_imu(sample)
         elif isinstance(sample, WheelSample):
             self.handle_wheels(sample)
-        else:
+        elif isinstance(sample, GpsSample):
             self.handle_gps(sample)
+        # Range samples are for obstacle avoidance, not for the pose.
 
     # -- prediction -------------------------------------------------------------
 

@@ -65,7 +65,22 @@ class WheelSample:
     right_m: float
 
 
-SensorSample = GpsSample | ImuSample | WheelSample
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RangeSample:
+    """One sonar reading: the nearest echo along sensor ``sensor_id``'s axis, in metres.
+
+    ``echo`` False means nothing answered within the sensor's range (``distance_m`` is
+    then the sensor's maximum and means "clear at least this far"). Which way the
+    sensor looks is configuration (``autopilot.sonar_ring``), not part of the reading.
+    """
+
+    time_s: float
+    sensor_id: int
+    distance_m: float
+    echo: bool
+
+
+SensorSample = GpsSample | ImuSample | WheelSample | RangeSample
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -100,6 +115,8 @@ def is_finite(sample: SensorSample) -> bool:
         )
     elif isinstance(sample, WheelSample):
         total = sample.time_s + sample.left_m + sample.right_m
+    elif isinstance(sample, RangeSample):
+        total = sample.time_s + sample.distance_m
     else:
         total = (
             sample.time_s

@@ -114,8 +114,9 @@ class ComplementaryPose:
             self.handle_imu(sample)
         elif isinstance(sample, WheelSample):
             self.handle_wheels(sample)
-        else:
+        elif isinstance(sample, GpsSample):
             self.handle_gps(sample)
+        # Range samples are for obstacle avoidance, not for the pose.
 
     def handle_imu(self, s: ImuSample) -> None:
         if not is_finite(s):
