@@ -177,9 +177,10 @@ class RealtimeRunner:
         """Sleep until ``target`` (wall), serving the shell's deadlines on the way."""
         assert self._loop is not None
         loop = self._loop
+        stuck = False
         while True:
             wake = target
-            deadline = self.shell.next_deadline()
+            deadline = None if stuck else self.shell.next_deadline()
             if deadline is not None:
                 wake = min(wake, self._t0 + deadline / self.speedup)
             delay = wake - loop.time()
@@ -193,5 +194,5 @@ class RealtimeRunner:
             now = self.now()
             self.shell.timer(now)
             after = self.shell.next_deadline()
-            if after is not None and after <= now:
-                return  # a deadline that does not move: leave it to the cycle
+            # A deadline that does not move would spin: wait for the cycle, which serves it.
+            stuck = after is not None and after <= now
