@@ -7,11 +7,14 @@ gets back. No sockets, no wall clock: ``sitl.step`` advances the world.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_codec import any_record
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
@@ -439,3 +442,44 @@ def test_do_set_home_moves_home_and_home_position_follows_at_once(sitl: Lockstep
     # COMMAND_LONG carries degrees as float32: about 4e-6 degrees apart near 41 degrees.
     assert abs(positions[0].latitude - round((home.lat_deg + 1e-4) * 1e7)) <= 40
     assert abs(positions[0].latitude - round(home.lat_deg * 1e7)) > 900
+
+
+_FUZZ_SITL: list[LockstepSitl] = []
+
+
+def _addressed_to_vehicle(message: Message) -> Message:
+    """Half the time, aim a random record at the vehicle so the handlers run."""
+    names = {f.name for f in fields(message)}
+    changes = {n: 1 for n in ("target_system", "target_component") if n in names}
+    if not changes:
+        return message
+    aimed: Message = replace(cast(Any, message), **changes)
+    return aimed
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.tuples(any_record, st.booleans(), st.booleans()),
+        min_size=1,
+        max_size=25,
+    )
+)
+def test_arbitrary_messages_never_crash_the_vehicle_and_it_keeps_answering(
+    script: list[tuple[Message, bool, bool]],
+) -> None:
+    if not _FUZZ_SITL:
+        _FUZZ_SITL.append(LockstepSitl(scenario()))
+    sitl = _FUZZ_SITL[0]
+    gcs = sitl.connect("fuzz")
+    for message, aim, step in script:
+        try:
+            wire = gcs.codec.encode(_addressed_to_vehicle(message) if aim else message)
+        except ValueError:
+            continue  # a record the wire cannot carry (e.g. a NaN in an int field)
+        sitl.shell.data_in("fuzz", wire, sitl.now)
+        if step:
+            sitl.step(0.02)
+    gcs.take()
+    gcs.send(command(512, 148.0))
+    assert [type(m) for m in messages(gcs.take(), AutopilotVersion)] == [AutopilotVersion]
