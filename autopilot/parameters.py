@@ -451,6 +451,73 @@ FENCE_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+#: Obstacle avoidance (AVOID_* and OA_* as ArduPilot Rover where the meanings match).
+#: It acts only on a vehicle built with a sonar ring: without one, nothing changes.
+AVOID_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="AVOID_ENABLE",
+        type=ParamType.INT8,
+        default=3,
+        units="",
+        min=0,
+        max=3,
+        description=(
+            "What avoidance steers around (bitmask): 1 fence exclusion zones, 2 the sonars' "
+            "echoes. Needs OA_TYPE 1 and a sonar ring."
+        ),
+        values=((0, "nothing"), (1, "fence"), (2, "sonars"), (3, "fence and sonars")),
+    ),
+    _real(
+        "AVOID_MARGIN",
+        0.3,
+        "m",
+        0.0,
+        2.0,
+        "Clearance kept from obstacles beyond the body's half-width and bumper.",
+    ),
+    _real("AVOID_BACKUP_SPD", 0.5, "m/s", 0.1, 2.0, "Speed of backing out when boxed in."),
+    ParamSpec(
+        name="OA_TYPE",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "Path around obstacles: off (the tracker's command goes to the mixer unchanged), "
+            "or a VFH+ choice of heading with speed scaled by clearance."
+        ),
+        values=((0, "disabled"), (1, "VFH+")),
+    ),
+    _real(
+        "OA_LOOKAHEAD",
+        1.5,
+        "m",
+        0.5,
+        10.0,
+        "A direction with an obstacle nearer than this is blocked; full speed beyond it.",
+    ),
+    ParamSpec(
+        name="OA_DB_EXPIRE",
+        type=ParamType.INT8,
+        default=3,
+        units="s",
+        min=1,
+        max=127,
+        description="How long an echo is remembered (unless a later reading sees through it).",
+    ),
+    ParamSpec(
+        name="OA_DB_SIZE",
+        type=ParamType.INT16,
+        default=100,
+        units="",
+        min=10,
+        max=1000,
+        description="Most obstacle points remembered; the oldest are dropped first.",
+    ),
+)
+
+
 def _int(
     name: str,
     type_: ParamType,
@@ -907,6 +974,7 @@ SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Estimation", ESTIMATOR_PARAMS),
     ("Failsafes", FAILSAFE_PARAMS),
     ("Fence", FENCE_PARAMS),
+    ("Avoidance", AVOID_PARAMS),
     ("Vehicle", VEHICLE_PARAMS),
     ("Battery", BATTERY_PARAMS),
     ("Ground station compatibility", GCS_COMPAT_PARAMS),

@@ -46,6 +46,15 @@ restores the mode it changed, and none disarms:
 - Guided watchdog: a streamed guided target or velocity not refreshed within
   GUID_TIMEOUT stops the vehicle (a WARNING; not a failsafe).
 
+Avoidance. A vehicle built with a :class:`~autopilot.sonar_ring.SonarRing` feeds
+its range samples to an :class:`~autopilot.avoidance.Avoidance` (placed with the
+pose the estimator has when they arrive) and, in AUTO, GUIDED and RTL with OA_TYPE
+1, passes the tracker's command through it before the mixer. The avoidance aims
+at a point on the leg ahead of the tracker's reference; the tracker keeps its leg,
+so the mission continues once clear and no item is skipped. The sonars' health is
+:attr:`sonar_health`, each change announced (WARNING when a sonar fails, INFO when
+it recovers). Without a ring nothing of this runs: the command is the tracker's.
+
 Messages for the pilot are queued as :class:`StatusText` and taken by the
 caller. Nothing here reads a clock: ``now`` comes in with every call.
 """
@@ -57,12 +66,19 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum
 
+from autopilot.avoidance import (
+    Avoidance,
+    AvoidanceConfig,
+    AvoidanceOutput,
+    AvoidState,
+    SonarHealth,
+)
 from autopilot.ekf import Ekf, EkfConfig
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.messages import ActuatorSetpoint, GpsFixType, SensorSample
+from autopilot.messages import ActuatorSetpoint, GpsFixType, RangeSample, SensorSample
 from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.modes import (
     ManualInput,
@@ -75,6 +91,7 @@ from autopilot.modes import (
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
 from autopilot.seed_kalman import AngleBiasConfig
+from autopilot.sonar_ring import SonarRing
 from autopilot.tracker import (
     Leg,
     LookAheadTracker,
@@ -89,6 +106,8 @@ from autopilot.vehicle_model import Ackermann, VehicleModel
 HOME_MAX_DISTANCE_M = 50_000.0
 #: A fence breach clears only this far (m) inside the FENCE_MARGIN boundary.
 FENCE_CLEAR_M = 1.0
+#: Modes whose nav command goes through the obstacle avoidance.
+AVOIDING_MODES = frozenset({ModeNumber.AUTO, ModeNumber.GUIDED, ModeNumber.RTL})
 
 
 class Severity(IntEnum):
@@ -158,6 +177,8 @@ class VehicleOutput:
     nav: TrackerOutput | None
     mode: ModeNumber
     armed: bool
+    #: What the obstacle avoidance made of the tracker's command (``None``: not applied).
+    avoid: AvoidanceOutput | None = None
 
 
 class Vehicle:
@@ -169,12 +190,18 @@ class Vehicle:
         home: GeoPoint,
         params: ParameterStore | None = None,
         mission: Mission | None = None,
+        *,
+        sonar_ring: SonarRing | None = None,
     ) -> None:
         self.model = model
         self.params = params or default_store()
         self.frame = LocalFrame(home)
         self.estimator: PoseEstimator = self.make_estimator()
         self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
+        self.sonar_ring = sonar_ring
+        self.avoidance: Avoidance | None = (
+            None if sonar_ring is None else Avoidance(sonar_ring, model, self.avoidance_config())
+        )
         self._modes = make_modes()
         self._mode: Mode = self._modes[ModeNumber.HOLD]
         self.armed = False
@@ -208,6 +235,7 @@ class Vehicle:
         # Failsafes.
         self._failsafe_dr = False
         self._last_sample_s: float | None = None
+        self._first_sample_s: float | None = None
         self._board_lost = False
         self._gcs_heard_s: dict[int, float] = {}
         self._gcs_failsafe = False
@@ -401,6 +429,25 @@ class Vehicle:
             allow_reverse=bool(p["TRK_REVERSE"]),
         )
 
+    def avoidance_config(self) -> AvoidanceConfig:
+        p = self.params
+        enable = int(p["AVOID_ENABLE"])
+        return AvoidanceConfig(
+            margin_m=p["AVOID_MARGIN"],
+            lookahead_m=p["OA_LOOKAHEAD"],
+            expire_s=p["OA_DB_EXPIRE"],
+            memory_size=int(p["OA_DB_SIZE"]),
+            backup_speed_mps=p["AVOID_BACKUP_SPD"],
+            use_fence=bool(enable & 1),
+            use_sonar=bool(enable & 2),
+            fence_margin_m=p["FENCE_MARGIN"] if p["FENCE_ENABLE"] else 0.0,
+        )
+
+    @property
+    def sonar_health(self) -> dict[int, SonarHealth]:
+        """Per sonar id: healthy, or why not (empty without a sonar ring)."""
+        return {} if self.avoidance is None else self.avoidance.health
+
     def executor_config(self) -> ExecutorConfig:
         return ExecutorConfig(
             accept_radius_m=self.params["WP_RADIUS"],
@@ -423,6 +470,8 @@ class Vehicle:
         else (failsafes, fence, FS_DR_TIMEOUT, MIS_RESTART) is read when used.
         """
         self._note_time(now)
+        if self.avoidance is not None:
+            self.avoidance.config = self.avoidance_config()
         config = self.tracker_config()
         tracker = self.tracker
         if not (isinstance(tracker, LookAheadTracker) and tracker.config == config):
@@ -601,6 +650,8 @@ class Vehicle:
         self._mode = new
         self._directive = None
         self.tracker.clear()
+        if self.avoidance is not None:
+            self.avoidance.reset()
         # A commanded speed belongs to the mode it was given in.
         self._speed_override_mps = None
         ex = self._executor
@@ -726,6 +777,8 @@ class Vehicle:
         """Use the fence a plan describes (an empty plan: none); raises MissionError."""
         fence = Fence.from_mission(plan, self.frame)
         self._fence = fence if plan.items else None
+        if self.avoidance is not None:
+            self.avoidance.fence = self._fence
         self._fence_breach = None
         self._fence_announced = False
         return fence
@@ -748,13 +801,25 @@ class Vehicle:
         The link is alive as of ``now`` when given, else of the newest sample's time.
         """
         latest: float | None = None
+        ranges: list[RangeSample] = []
         for sample in samples:
-            self.estimator.handle(sample)
+            if isinstance(sample, RangeSample):
+                ranges.append(sample)
+            else:
+                self.estimator.handle(sample)
             t = sample.time_s if now is None else now
             if math.isfinite(t) and (latest is None or t > latest):
                 latest = t
         if latest is not None and (self._last_sample_s is None or latest > self._last_sample_s):
             self._last_sample_s = latest
+        if self._first_sample_s is None:
+            self._first_sample_s = latest
+        avoidance = self.avoidance
+        if avoidance is not None and ranges:
+            # Placed with the pose the estimator has now, after this batch's other samples.
+            pose = self.pose if self.position_valid else None
+            for r in ranges:
+                avoidance.handle_range(r, pose)
 
     def step(self, now: float) -> VehicleOutput:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
@@ -765,6 +830,7 @@ class Vehicle:
         self._gcs_checks(now)
         self._fence_checks(now)
         self._guided_watchdog(now)
+        self._sonar_checks(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.
             self._directive = None
@@ -784,6 +850,8 @@ class Vehicle:
         elif isinstance(command.directive, DriveTo):
             directive = command.directive
             if directive != self._directive or self.tracker.leg is None:
+                if self.avoidance is not None and directive != self._directive:
+                    self.avoidance.new_leg()
                 self._directive = directive
                 self.tracker.set_leg(
                     Leg(
@@ -800,12 +868,67 @@ class Vehicle:
             if dt > 0.0:
                 nav = self.tracker.update(self.pose, dt)
                 v, w = nav.speed_mps, nav.yaw_rate_radps
+                avoid = self._avoid(now, nav, v, w)
+                if avoid is not None:
+                    if avoid.state != AvoidState.CLEAR and self.tracker.leg is not None:
+                        # Off the leg on a detour: the reference (which would wait for the
+                        # vehicle where it left) rejoins abreast of it, so the leg resumes
+                        # from there once clear.
+                        self.tracker.set_leg(self.tracker.leg, self.pose)
+                    return self._output(now, avoid.speed_mps, avoid.yaw_rate_radps, nav, avoid)
         else:
             self._directive = command.directive
             self.tracker.clear()
         return self._output(now, v, w, nav)
 
-    def _output(self, now: float, v: float, w: float, nav: TrackerOutput | None) -> VehicleOutput:
+    def _avoid(self, now: float, nav: TrackerOutput, v: float, w: float) -> AvoidanceOutput | None:
+        """The tracker's command through the avoidance, in the modes and settings that use it."""
+        avoidance = self.avoidance
+        leg = self.tracker.leg
+        if (
+            avoidance is None
+            or leg is None
+            or self.params["OA_TYPE"] != 1
+            or self._mode.number not in AVOIDING_MODES
+        ):
+            return None
+        pose = self.pose
+        # The detour heads for a point on the leg beyond the reference (which waits for the
+        # vehicle, and may sit inside the obstacle), so it never circles it.
+        length = leg.length_m
+        goal_n, goal_e = leg.dest_n_m, leg.dest_e_m
+        if length > 1e-9:
+            _, ref_along = leg.offsets(nav.ref_n_m, nav.ref_e_m)
+            ahead = 2.0 * avoidance.config.lookahead_m + avoidance.front_m
+            along = min(length, max(nav.along_m, ref_along) + ahead)
+            goal_n = leg.origin_n_m + (leg.dest_n_m - leg.origin_n_m) * along / length
+            goal_e = leg.origin_e_m + (leg.dest_e_m - leg.origin_e_m) * along / length
+        goal = math.atan2(goal_e - pose.e_m, goal_n - pose.n_m)
+        progress = (nav.along_m, nav.xtrack_m, nav.wp_dist_m)
+        return avoidance.update(
+            now, pose, v, w, nav.target_bearing_rad, goal, leg.speed_mps, progress
+        )
+
+    def _sonar_checks(self, now: float) -> None:
+        """Judge the sonars and announce every change of their health."""
+        avoidance = self.avoidance
+        if avoidance is None:
+            return
+        avoidance.check_health(now, self.pose, self._first_sample_s)
+        for sensor_id, health in avoidance.take_health_changes():
+            if health.ok:
+                self._say(now, Severity.INFO, f"Sonar {sensor_id} healthy again")
+            else:
+                self._say(now, Severity.WARNING, f"Sonar {sensor_id} unhealthy: {health.reason}")
+
+    def _output(
+        self,
+        now: float,
+        v: float,
+        w: float,
+        nav: TrackerOutput | None,
+        avoid: AvoidanceOutput | None = None,
+    ) -> VehicleOutput:
         return VehicleOutput(
             time_s=now,
             setpoint=self.model.mix(v, w, now),
@@ -814,6 +937,7 @@ class Vehicle:
             nav=nav,
             mode=self._mode.number,
             armed=self.armed,
+            avoid=avoid,
         )
 
     # -- failsafes -----------------------------------------------------------------------

@@ -12,7 +12,8 @@ no I/O.
 Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`:
 SYS_STATUS 1 Hz, GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 10, GPS_RAW_INT 2,
 VFR_HUD 4, HOME_POSITION 1, BATTERY_STATUS 1, EXTENDED_SYS_STATE 1, NAV_CONTROLLER_OUTPUT
-4, MISSION_CURRENT 1, EKF_STATUS_REPORT 2, SYSTEM_TIME 1). A link starts at the defaults
+4, MISSION_CURRENT 1, EKF_STATUS_REPORT 2, SYSTEM_TIME 1, DISTANCE_SENSOR 5 (one per sonar),
+OBSTACLE_DISTANCE 5). A link starts at the defaults
 when it is added, or when any frame first arrives on it; only ground-station links
 should be fed in (the io-board link is not one). AUTOPILOT_VERSION is never streamed,
 only requested. Rates change per link, never for the others:
@@ -23,7 +24,9 @@ only requested. Rates change per link, never for the others:
   groups (:data:`STREAM_GROUPS`): 0 ALL, 1 RAW_SENSORS, 2 EXTENDED_STATUS (SYS_STATUS,
   MISSION_CURRENT, GPS_RAW_INT, NAV_CONTROLLER_OUTPUT), 3 RC_CHANNELS, 6 POSITION
   (GLOBAL_POSITION_INT, LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE), 11 EXTRA2 (VFR_HUD),
-  12 EXTRA3 (SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT). RAW_SENSORS and
+  12 EXTRA3 (SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT, DISTANCE_SENSOR,
+  OBSTACLE_DISTANCE: ArduPilot Rover streams its rangefinders and proximity sensors as
+  DISTANCE_SENSOR in EXTRA3). RAW_SENSORS and
   RC_CHANNELS hold nothing we stream to a ground station; HOME_POSITION and
   EXTENDED_SYS_STATE belong to no group, as in ArduPilot Rover. start_stop 0 or a rate
   of 0 stops the group; start_stop other than 0/1 is ignored, as ArduPilot does.
@@ -45,8 +48,21 @@ Conditional messages are skipped (their grid moves on) while they would say noth
 true: GLOBAL_POSITION_INT and LOCAL_POSITION_NED without a position (QGroundControl
 then places the vehicle from GPS_RAW_INT, and a 0/0 position is never sent),
 HOME_POSITION before a home exists, NAV_CONTROLLER_OUTPUT outside autonomous modes
-(``snapshot.nav`` None), BATTERY_STATUS without a battery measurement. Nothing is sent
-before the first snapshot.
+(``snapshot.nav`` None), BATTERY_STATUS without a battery measurement, DISTANCE_SENSOR
+and OBSTACLE_DISTANCE without a sonar ring. Nothing is sent before the first snapshot.
+
+Sonars. DISTANCE_SENSOR is one message per sonar with a fresh reading (at most
+:data:`SONAR_STALE_S` old, finite): ``id`` the sensor id, ``orientation`` 0-7 = 0°, 45°
+... clockwise from forward (ArduPilot's and QGroundControl's reading), type 1
+ULTRASOUND, covariance 255 (unknown), min/max/current in cm, "no echo" as max + 1 (so
+ArduPilot clears that sector), fields of view the cone. A sonar that falls silent or
+reads NaN is not sent (ArduPilot drops a sensor after 500 ms of silence, as a ground
+station should). OBSTACLE_DISTANCE is the ring in 72 bins of 5° in BODY_FRD (frame
+12): bin ``i`` is centred ``5 * i`` degrees clockwise from forward (angle_offset 0,
+increment 5, increment_f 5.0); each fresh sonar fills every bin whose centre lies in its
+cone (at least the nearest bin), the nearest reading winning; "no echo" is the sonar's
+max + 1 cm (max_distance + 1, "clear", when the ring shares one maximum); bins no sonar
+sees are 65535 (unknown).
 
 Requests. :meth:`~TelemetryService.request_message` (REQUEST_MESSAGE,
 GET_HOME_POSITION, REQUEST_AUTOPILOT_CAPABILITIES) builds the message at once and
@@ -78,11 +94,13 @@ from typing import ClassVar
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, GpsSample
+from autopilot.sonar_ring import SonarMount
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
     AutopilotVersion,
     BatteryStatus,
+    DistanceSensor,
     EkfStatusReport,
     ExtendedSysState,
     GlobalPositionInt,
@@ -92,6 +110,7 @@ from mavlink_bridge.messages import (
     Message,
     MissionCurrent,
     NavControllerOutput,
+    ObstacleDistance,
     RequestDataStream,
     SysStatus,
     SystemTime,
@@ -105,6 +124,7 @@ __all__ = [
     "MAX_RATE_HZ",
     "SENSOR_ABSENT",
     "SENSOR_OK",
+    "SONAR_STALE_S",
     "STREAM_GROUPS",
     "EkfSnapshot",
     "Identity",
@@ -112,12 +132,15 @@ __all__ = [
     "NavSnapshot",
     "SensorHealth",
     "SensorState",
+    "SonarReading",
     "TelemetryService",
     "TelemetrySnapshot",
     "TelemetryStats",
     "custom_version",
+    "distance_sensors_for",
     "ekf_snapshot",
     "flight_sw_version",
+    "obstacle_distance_for",
     "sys_status_sensor_bits",
 ]
 
@@ -175,6 +198,13 @@ MAV_BATTERY_TYPE_LIPO = 1
 MAV_LANDED_STATE_UNDEFINED = 0
 MISSION_STATE_UNKNOWN = 0
 MISSION_STATE_COMPLETE = 5
+MAV_DISTANCE_SENSOR_ULTRASOUND = 1
+MAV_FRAME_BODY_FRD = 12
+OBSTACLE_BINS = 72
+OBSTACLE_INCREMENT_DEG = 5
+
+SONAR_STALE_S = 1.0
+"""A sonar reading older than this (against the snapshot's time) is not sent."""
 
 MAX_RATE_HZ = 50.0
 """No stream goes faster, whatever a ground station asks."""
@@ -193,6 +223,8 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     MissionCurrent.MSG_ID: 1.0,
     EkfStatusReport.MSG_ID: 2.0,
     SystemTime.MSG_ID: 1.0,
+    DistanceSensor.MSG_ID: 5.0,
+    ObstacleDistance.MSG_ID: 5.0,
 }
 """Every streamed message and its default rate on a new link, in sending order."""
 
@@ -205,7 +237,13 @@ _EXTENDED_STATUS = (
 _POSITION = (GlobalPositionInt.MSG_ID, LocalPositionNed.MSG_ID)
 _EXTRA1 = (Attitude.MSG_ID,)
 _EXTRA2 = (VfrHud.MSG_ID,)
-_EXTRA3 = (SystemTime.MSG_ID, BatteryStatus.MSG_ID, EkfStatusReport.MSG_ID)
+_EXTRA3 = (
+    SystemTime.MSG_ID,
+    BatteryStatus.MSG_ID,
+    EkfStatusReport.MSG_ID,
+    DistanceSensor.MSG_ID,
+    ObstacleDistance.MSG_ID,
+)
 
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     0: _EXTENDED_STATUS + _POSITION + _EXTRA1 + _EXTRA2 + _EXTRA3,  # MAV_DATA_STREAM_ALL
@@ -271,6 +309,19 @@ class SensorHealth:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SonarReading:
+    """One sonar of the ring and its latest reading (``time_s`` None: none yet).
+
+    ``echo`` False: nothing within range (``distance_m`` is then the maximum).
+    """
+
+    mount: SonarMount
+    time_s: float | None = None
+    distance_m: float = math.nan
+    echo: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class NavSnapshot:
     """What the navigator is doing, in autonomous modes (NAV_CONTROLLER_OUTPUT).
 
@@ -323,7 +374,8 @@ class TelemetrySnapshot:
     ``yaw_rad`` clockwise from north and its rate. ``throttle_pct`` -100...100
     (negative in reverse). ``gps`` the latest fix, ``home`` the home position (altitude
     AMSL, as the mission's home item), ``battery`` the latest measurement, ``nav`` the
-    navigator (None outside autonomous modes). ``armed`` is in none of these messages
+    navigator (None outside autonomous modes), ``sonars`` the ring with each sonar's
+    latest reading (empty without a ring). ``armed`` is in none of these messages
     (the HEARTBEAT carries it); it keeps the snapshot a whole picture of the vehicle.
     """
 
@@ -351,6 +403,7 @@ class TelemetrySnapshot:
     mission: MissionProgress = MissionProgress()
     ekf: EkfSnapshot = EkfSnapshot()
     armed: bool = False
+    sonars: tuple[SonarReading, ...] = ()
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -788,6 +841,83 @@ def system_time_for(s: TelemetrySnapshot) -> SystemTime:
     return SystemTime(time_unix_usec=0, time_boot_ms=_time_boot_ms(s.time_boot_s))
 
 
+def _cm(m: float) -> int:
+    return _clamp_int(m * 100.0, 0, _UINT16_MAX - 1, 0)
+
+
+def _fresh(s: TelemetrySnapshot) -> list[SonarReading]:
+    """The sonars whose reading is worth sending now: finite and recent."""
+    return [
+        r
+        for r in s.sonars
+        if r.time_s is not None
+        and math.isfinite(r.distance_m)
+        and s.time_boot_s - r.time_s <= SONAR_STALE_S
+    ]
+
+
+def _reading_cm(r: SonarReading) -> int:
+    """The current distance in cm: within min...max for an echo, max + 1 for none."""
+    max_cm = _cm(r.mount.max_m)
+    if not r.echo:
+        return max_cm + 1
+    return min(_cm(r.distance_m), max_cm)
+
+
+def distance_sensors_for(s: TelemetrySnapshot) -> tuple[DistanceSensor, ...]:
+    """One DISTANCE_SENSOR per sonar with a fresh reading (see the module doc)."""
+    out = []
+    for r in _fresh(s):
+        m = r.mount
+        cone = _f32(m.cone_rad)
+        out.append(
+            DistanceSensor(
+                time_boot_ms=_time_boot_ms(r.time_s if r.time_s is not None else s.time_boot_s),
+                min_distance=_cm(m.min_m),
+                max_distance=_cm(m.max_m),
+                current_distance=_reading_cm(r),
+                type=MAV_DISTANCE_SENSOR_ULTRASOUND,
+                id=m.sensor_id,
+                orientation=m.orientation,
+                covariance=255,
+                horizontal_fov=cone,
+                vertical_fov=cone,
+            )
+        )
+    return tuple(out)
+
+
+def obstacle_distance_for(s: TelemetrySnapshot) -> ObstacleDistance | None:
+    """OBSTACLE_DISTANCE: the ring in 72 bins of 5° (see the module doc); None without one."""
+    if not s.sonars:
+        return None
+    distances = [_UINT16_MAX] * OBSTACLE_BINS
+    for r in _fresh(s):
+        value = _reading_cm(r)
+        yaw_deg = _degrees_360(r.mount.yaw_rad)
+        half_deg = 0.5 * math.degrees(r.mount.cone_rad) + 1e-6
+        bins = [
+            i
+            for i in range(OBSTACLE_BINS)
+            if abs(math.remainder(i * OBSTACLE_INCREMENT_DEG - yaw_deg, 360.0)) <= half_deg
+        ]
+        if not bins:
+            bins = [round(yaw_deg / OBSTACLE_INCREMENT_DEG) % OBSTACLE_BINS]
+        for i in bins:
+            distances[i] = min(distances[i], value)
+    return ObstacleDistance(
+        time_usec=_time_us(s.time_boot_s),
+        sensor_type=MAV_DISTANCE_SENSOR_ULTRASOUND,
+        distances=tuple(distances),
+        increment=OBSTACLE_INCREMENT_DEG,
+        min_distance=min(_cm(r.mount.min_m) for r in s.sonars),
+        max_distance=max(_cm(r.mount.max_m) for r in s.sonars),
+        increment_f=float(OBSTACLE_INCREMENT_DEG),
+        angle_offset=0.0,
+        frame=MAV_FRAME_BODY_FRD,
+    )
+
+
 def autopilot_version_for(identity: Identity) -> AutopilotVersion:
     """AUTOPILOT_VERSION from the identity; middleware and OS versions 0."""
     return AutopilotVersion(
@@ -805,7 +935,9 @@ def autopilot_version_for(identity: Identity) -> AutopilotVersion:
     )
 
 
-_BUILDERS: dict[int, Callable[[TelemetrySnapshot], Message | None]] = {
+_Built = Message | None | tuple[Message, ...]
+
+_BUILDERS: dict[int, Callable[[TelemetrySnapshot], _Built]] = {
     SysStatus.MSG_ID: sys_status_for,
     GlobalPositionInt.MSG_ID: global_position_int_for,
     LocalPositionNed.MSG_ID: local_position_ned_for,
@@ -819,7 +951,19 @@ _BUILDERS: dict[int, Callable[[TelemetrySnapshot], Message | None]] = {
     MissionCurrent.MSG_ID: mission_current_for,
     EkfStatusReport.MSG_ID: ekf_status_report_for,
     SystemTime.MSG_ID: system_time_for,
+    DistanceSensor.MSG_ID: distance_sensors_for,
+    ObstacleDistance.MSG_ID: obstacle_distance_for,
 }
+"""Each message's builder: one message, None for nothing to say, or several copies
+(DISTANCE_SENSOR, one per sonar; an empty tuple is nothing to say)."""
+
+
+def _as_tuple(built: _Built) -> tuple[Message, ...]:
+    if built is None:
+        return ()
+    if isinstance(built, tuple):
+        return built
+    return (built,)
 
 
 # ---------------------------------------------------------------------------------------
@@ -882,7 +1026,7 @@ class TelemetryService:
         self._autopilot_version = autopilot_version_for(identity)
         self._now_s = now
         self._snapshot: TelemetrySnapshot | None = None
-        self._built: dict[int, Message | None] = {}
+        self._built: dict[int, tuple[Message, ...]] = {}
         self._home: GeoPoint | None = None
         self._links: dict[str, dict[int, _Stream]] = {}
         self._requests: list[Outgoing] = []
@@ -986,17 +1130,17 @@ class TelemetryService:
         first snapshot but AUTOPILOT_VERSION). An unknown link is added first.
         """
         if message_id == AutopilotVersion.MSG_ID:
-            message: Message | None = self._autopilot_version
+            messages: tuple[Message, ...] = (self._autopilot_version,)
         elif message_id in _BUILDERS:
-            message = self._build(message_id)
+            messages = self._build(message_id)
         else:
             self._refused += 1
             return MAV_RESULT_UNSUPPORTED
-        if message is None:
+        if not messages:
             self._refused += 1
             return MAV_RESULT_FAILED
         self.add_link(link, self._now_s)
-        self._requests.append(Outgoing(message=message, to=link))
+        self._requests.extend(Outgoing(message=m, to=link) for m in messages)
         self._requested += 1
         return MAV_RESULT_ACCEPTED
 
@@ -1027,9 +1171,10 @@ class TelemetryService:
         out, self._requests = self._requests, []
         queued = {(o.to, type(o.message).MSG_ID) for o in out}
         for msg_id in self._broadcast:
-            message = self._build_any(msg_id)
-            if message is not None:
+            messages = self._build_any(msg_id)
+            for message in messages:
                 out.append(Outgoing(message=message, to=None))
+            if messages:
                 queued.add((None, msg_id))
                 self._broadcasts += 1
         self._broadcast.clear()
@@ -1039,8 +1184,7 @@ class TelemetryService:
                 if stream.due_s <= horizon_s:
                     _advance(stream, now)
                     if (None, msg_id) not in queued and (link, msg_id) not in queued:
-                        message = self._build(msg_id)
-                        if message is not None:
+                        for message in self._build(msg_id):
                             out.append(Outgoing(message=message, to=link))
                             self._sent += 1
                 next_due_s = min(next_due_s, stream.due_s)
@@ -1090,18 +1234,18 @@ class TelemetryService:
             default=math.inf,
         )
 
-    def _build(self, msg_id: int) -> Message | None:
-        """The message from the current snapshot, built once per snapshot."""
+    def _build(self, msg_id: int) -> tuple[Message, ...]:
+        """The message(s) from the current snapshot, built once per snapshot."""
         if msg_id in self._built:
             return self._built[msg_id]
         snapshot = self._snapshot
-        message = None if snapshot is None else _BUILDERS[msg_id](snapshot)
-        self._built[msg_id] = message
-        return message
+        messages = () if snapshot is None else _as_tuple(_BUILDERS[msg_id](snapshot))
+        self._built[msg_id] = messages
+        return messages
 
-    def _build_any(self, msg_id: int) -> Message | None:
+    def _build_any(self, msg_id: int) -> tuple[Message, ...]:
         if msg_id == AutopilotVersion.MSG_ID:
-            return self._autopilot_version
+            return (self._autopilot_version,)
         return self._build(msg_id)
 
 

@@ -9,15 +9,33 @@ they have reported, and healthy while they keep reporting (a sensor silent for
 healthy unless breached (present once a fence is loaded, enabled with FENCE_ENABLE);
 PREARM_CHECK is healthy exactly when the arming checks pass, so "Ready To Fly" in
 QGroundControl and ``is_armable`` in MAVSDK mean what arming would do.
+
+Sonars. Given the ring (``ring``), the builder keeps each sonar's latest reading
+(``RangeSample``; samples of sensors not in the ring are dropped and counted in
+``unknown_sonar_samples``) and hands the ring with its readings to telemetry
+(``TelemetrySnapshot.sonars``: DISTANCE_SENSOR, OBSTACLE_DISTANCE). PROXIMITY is present
+and enabled with a ring, and healthy while every sonar has reported within ``STALE_S``
+with a plausible value (finite, within the sensor's min...max) and, if the vehicle has
+a ``sonar_health`` verdict (its own stuck detection), that verdict is good: a bool, or a
+mapping of sensor id to a bool or to a record with a ``healthy`` attribute.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import BatterySample, GpsFixType, GpsSample, ImuSample, SensorSample
+from autopilot.messages import (
+    BatterySample,
+    GpsFixType,
+    GpsSample,
+    ImuSample,
+    RangeSample,
+    SensorSample,
+)
 from autopilot.modes import ModeNumber
+from autopilot.sonar_ring import SonarRing
 from autopilot.vehicle import Vehicle, VehicleOutput
 from mavlink_bridge.telemetry_service import (
     SENSOR_ABSENT,
@@ -26,6 +44,7 @@ from mavlink_bridge.telemetry_service import (
     NavSnapshot,
     SensorHealth,
     SensorState,
+    SonarReading,
     TelemetrySnapshot,
     ekf_snapshot,
 )
@@ -43,7 +62,12 @@ def _state(last_s: float | None, now: float, ok: bool = True) -> SensorState:
 
 
 class SnapshotBuilder:
-    def __init__(self) -> None:
+    def __init__(self, ring: SonarRing | None = None) -> None:
+        self.ring = ring
+        self._ranges: dict[int, RangeSample] = {}
+        self._sonar_ids = frozenset(m.sensor_id for m in ring.mounts) if ring else frozenset()
+        #: RangeSamples of sensors the ring has not (dropped).
+        self.unknown_sonar_samples = 0
         self._imu_s: float | None = None
         self._gps_s: float | None = None
         self._yaw_rate_radps = 0.0
@@ -57,12 +81,51 @@ class SnapshotBuilder:
                     self._yaw_rate_radps = sample.gyro_z_radps
             elif isinstance(sample, GpsSample):
                 self._gps_s = sample.time_s
+            elif isinstance(sample, RangeSample):
+                if sample.sensor_id in self._sonar_ids:
+                    self._ranges[sample.sensor_id] = sample
+                else:
+                    self.unknown_sonar_samples += 1
         if battery is not None:
             self._battery = battery
 
     @property
     def battery(self) -> BatterySample | None:
         return self._battery
+
+    def sonar_readings(self) -> tuple[SonarReading, ...]:
+        """The ring's sonars with their latest readings (empty without a ring)."""
+        if self.ring is None:
+            return ()
+        out = []
+        for mount in self.ring.mounts:
+            r = self._ranges.get(mount.sensor_id)
+            if r is None:
+                out.append(SonarReading(mount=mount))
+            else:
+                out.append(
+                    SonarReading(mount=mount, time_s=r.time_s, distance_m=r.distance_m, echo=r.echo)
+                )
+        return tuple(out)
+
+    def proximity(self, vehicle: object, now: float) -> SensorState:
+        """SYS_STATUS PROXIMITY (see the module doc)."""
+        if self.ring is None:
+            return SENSOR_ABSENT
+        healthy = True
+        for mount in self.ring.mounts:
+            r = self._ranges.get(mount.sensor_id)
+            if (
+                r is None
+                or not now - r.time_s <= STALE_S
+                or not mount.min_m - 1e-6 <= r.distance_m <= mount.max_m + 1e-6
+            ):
+                healthy = False
+                break
+        verdict = _vehicle_verdict(getattr(vehicle, "sonar_health", None))
+        if verdict is False:
+            healthy = False
+        return SensorState(present=True, enabled=True, healthy=healthy)
 
     def snapshot(
         self, vehicle: Vehicle, output: VehicleOutput, home: GeoPoint, now: float
@@ -123,6 +186,7 @@ class SnapshotBuilder:
                     enabled=vehicle.fence is not None and bool(vehicle.params["FENCE_ENABLE"]),
                     healthy=vehicle.fence_breach is None,
                 ),
+                proximity=self.proximity(vehicle, now),
                 prearm_ok=vehicle.armed or vehicle.prearm_failure() is None,
             ),
             nav=nav,
@@ -134,4 +198,25 @@ class SnapshotBuilder:
             ),
             ekf=ekf_snapshot(health),
             armed=output.armed,
+            sonars=self.sonar_readings(),
         )
+
+
+def _vehicle_verdict(value: object) -> bool | None:
+    """The vehicle's own sonar verdict, if it has one it can be read as (None: none)."""
+    if value is None:
+        return None
+    if callable(value):
+        value = value()
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, Mapping):
+        return all(_one_ok(v) for v in value.values())
+    return _one_ok(value)
+
+
+def _one_ok(value: object) -> bool:
+    if isinstance(value, bool):
+        return value
+    healthy = getattr(value, "healthy", None)
+    return bool(healthy) if healthy is not None else True

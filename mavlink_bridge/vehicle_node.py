@@ -120,7 +120,7 @@ class VehicleNode:
             texts=self._texts,
         )
         self._outbox: list[Outgoing] = []
-        self._snapshots = SnapshotBuilder()
+        self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
         self._output: VehicleOutput | None = None
         self._params_changed = False
         self._plans_changed: list[int] = []

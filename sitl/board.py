@@ -11,6 +11,12 @@ not one per step in contact). A vehicle that keeps pushing against an obstacle
 creeps up to it again after every undone step; that is still the same contact,
 which ends only once the vehicle is ``CONTACT_RELEASE_M`` further from the
 obstacles than where it was stopped. The board never sees the autopilot's state.
+
+Sonars (``sonar``, a :class:`~sitl.sonar.SonarConfig`; None: none fitted) read the
+same world through :class:`~sitl.sonar.SimulatedSonars`, with noise drawn from a child
+of the board's generator (``rng.spawn``), so that fitting a ring leaves every other
+sensor's random stream as it was. Their readings come after the other samples of the
+same step, stamped with the step's time.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from autopilot.vehicle_model import VehicleModel
 from sitl.battery import SimulatedBattery
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import SensorProfile, SensorSuite
+from sitl.sonar import SimulatedSonars, SonarConfig
 from sitl.world import Footprint, World
 
 #: Clearances beyond this are not resolved (metrics report at most this).
@@ -51,6 +58,7 @@ class SimulatedBoard:
         physics: PhysicsConfig | None = None,
         start_yaw_rad: float = 0.0,
         watchdog_s: float = 0.5,
+        sonar: SonarConfig | None = None,
     ) -> None:
         self.model = model
         self.world = world
@@ -70,6 +78,11 @@ class SimulatedBoard:
         self._clearance_here_m = self.clearance()
         self.battery = SimulatedBattery()
         self._effort = 0.0
+        self.sonars: SimulatedSonars | None = None
+        if sonar is not None:
+            self.sonars = SimulatedSonars(
+                sonar, world, rng.spawn(1)[0], noise_m=profile.sonar_noise_m
+            )
 
     @property
     def time_s(self) -> float:
@@ -119,8 +132,11 @@ class SimulatedBoard:
         return self.world.clearance(self.footprint, k.n_m, k.e_m, k.yaw_rad, CLEARANCE_HORIZON_M)
 
     def samples(self) -> list[SensorSample]:
-        """The samples due now."""
-        return self.sensors.samples(self.kinematics)
+        """The samples due now (sonar readings last, see the module doc)."""
+        out = self.sensors.samples(self.kinematics)
+        if self.sonars is not None:
+            out.extend(self.sonars.samples(self.kinematics))
+        return out
 
     def battery_sample(self) -> BatterySample | None:
         """The battery measurement, when one is due."""

@@ -88,7 +88,8 @@ def build_vehicle_with_state(
             if len(scenario.mission):
                 count = len(scenario.mission)
                 notes.append(f"no stored mission: loaded the scenario's ({count} items)")
-    return Vehicle(scenario.model, scenario.home, params), plans
+    ring = scenario.sonar.ring if scenario.sonar is not None else None
+    return Vehicle(scenario.model, scenario.home, params, sonar_ring=ring), plans
 
 
 def build_node(

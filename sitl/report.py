@@ -37,11 +37,34 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def compute_metrics(log: RunLog, *, wall_s: float | None) -> dict[str, Any]:
-    """The metrics of ``rover sim`` (see docs/scenarios.md for each key)."""
+def planned_length_m(log: RunLog) -> float:
+    """Length of the planned path (home, then each waypoint in turn), metres."""
+    p = log.planned_ne_m
+    if p.shape[0] < 2:
+        return 0.0
+    return float(np.sum(np.hypot(np.diff(p[:, 0]), np.diff(p[:, 1]))))
+
+
+def extra_path_pct(path_length_m: float, reference_m: float) -> float | None:
+    """How much longer than ``reference_m`` the driven path was, in percent."""
+    if not (math.isfinite(reference_m) and reference_m > 0.0 and math.isfinite(path_length_m)):
+        return None
+    return round(100.0 * (path_length_m - reference_m) / reference_m, 2)
+
+
+def compute_metrics(
+    log: RunLog, *, wall_s: float | None, reference_path_m: float | None = None
+) -> dict[str, Any]:
+    """The metrics of ``rover sim`` (see docs/scenarios.md for each key).
+
+    ``extra_path_pct`` is measured against ``reference_path_m`` (the driven length of the
+    same mission in an empty world, when the caller ran one), else against the planned path.
+    """
     n, e = log["true_n_m"], log["true_e_m"]
     armed = log["armed"] > 0.5
     path_length = float(np.sum(np.hypot(np.diff(n), np.diff(e)))) if n.size > 1 else 0.0
+    planned = planned_length_m(log)
+    reference = planned if reference_path_m is None else reference_path_m
     xtrack = log["xtrack_m"][armed]
     xtrack_abs = np.abs(xtrack[np.isfinite(xtrack)])
     yaw_diff = log["est_yaw_rad"][armed] - log["true_yaw_rad"][armed]
@@ -66,6 +89,9 @@ def compute_metrics(log: RunLog, *, wall_s: float | None) -> dict[str, Any]:
         "xtrack_rms_m": _rms(xtrack),
         "xtrack_max_m": float(np.max(xtrack_abs)) if xtrack_abs.size else None,
         "path_length_m": round(path_length, 3),
+        "planned_path_m": round(planned, 3),
+        "extra_path_pct": extra_path_pct(path_length, reference),
+        "extra_path_reference": "planned" if reference_path_m is None else "obstacle_free",
         "min_clearance_m": _finite_or_none(min_clearance),
         "gps_pos_rmse_m": _rms(log.gps_errors_m),
         "ekf_pos_rmse_m": pose_rmse if log.pose_source == "ekf" else None,

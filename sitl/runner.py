@@ -92,7 +92,13 @@ def scenario_params(scenario: Scenario) -> ParameterStore:
 
 
 def build_vehicle(scenario: Scenario) -> Vehicle:
-    return Vehicle(scenario.model, scenario.home, scenario_params(scenario), scenario.mission)
+    return Vehicle(
+        scenario.model,
+        scenario.home,
+        scenario_params(scenario),
+        scenario.mission,
+        sonar_ring=scenario.sonar.ring if scenario.sonar is not None else None,
+    )
 
 
 def build_board(scenario: Scenario, vehicle: Vehicle) -> SimulatedBoard:
@@ -105,6 +111,7 @@ def build_board(scenario: Scenario, vehicle: Vehicle) -> SimulatedBoard:
         rng,
         physics=scenario.physics,
         start_yaw_rad=scenario.start_heading_rad,
+        sonar=scenario.sonar,
     )
 
 

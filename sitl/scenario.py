@@ -27,7 +27,9 @@ from autopilot.parameters import ParameterError, default_store
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind, VehicleModel
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
+from sitl.sonar import SonarConfig, parse_sonar_table
 from sitl.world import Circle, Footprint, Polygon, World
+from sitl.worldgen import WorldGenConfig, generate_world_for_mission
 
 
 class ScenarioError(ValueError):
@@ -53,6 +55,8 @@ class Scenario:
     speed_mps: float | None
     control_rate_hz: float
     params: Mapping[str, float]
+    #: The ultrasonic ring (``[sonar]``), or None: no sonars.
+    sonar: SonarConfig | None = None
 
 
 _SCHEMA: dict[str, frozenset[str]] = {
@@ -76,10 +80,11 @@ _SCHEMA: dict[str, frozenset[str]] = {
         }
     ),
     "mission": frozenset({"file"}),
-    "world": frozenset({"obstacles", "polygons"}),
+    "world": frozenset({"obstacles", "polygons", "generate"}),
     "sensors": frozenset({"profile", "gps_outages"}),
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
     "params": frozenset(),  # any parameter name; checked against the parameter tables
+    "sonar": frozenset(),  # checked by sitl.sonar.parse_sonar_table
 }
 _TOP_LEVEL_STRINGS = frozenset({"name", "description"})
 _DIFF_ONLY = frozenset({"wheel_speed_max_mps"})
@@ -231,7 +236,12 @@ def parse_scenario(
     if not mission.has_nav_items():
         raise r.fail("[mission] file", f"{file_value} has no navigation items")
 
-    world = _world(r, r.table(data, "world", required=False))
+    world_t = r.table(data, "world", required=False)
+    world = _world(r, world_t)
+    if "generate" in world_t:
+        seed_g, config = _generate(r, world_t["generate"])
+        made = generate_world_for_mission(mission, home, seed_g, config)
+        world = World(world.circles + made.circles, world.polygons + made.polygons)
     if world.clearance(Footprint.of(model), 0.0, 0.0, heading, 1.0) <= 0.0:
         raise r.fail("[world]", "the vehicle starts at home inside an obstacle")
 
@@ -266,6 +276,13 @@ def parse_scenario(
     )
 
     params = _params(r, r.table(data, "params", required=False))
+    sonar = None
+    if "sonar" in data:
+        sonar_t = r.table(data, "sonar", required=False)
+        try:
+            sonar = parse_sonar_table(sonar_t, model, f"{source}: [sonar]")
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
     name = data.get("name", path.stem if path is not None else "scenario")
     return Scenario(
         name=str(name),
@@ -284,6 +301,7 @@ def parse_scenario(
         speed_mps=speed,
         control_rate_hz=rate,
         params=params,
+        sonar=sonar,
     )
 
 
@@ -381,6 +399,46 @@ def _world(r: _Reader, t: Mapping[str, Any]) -> World:
         except ValueError as exc:
             raise r.fail(where, str(exc)) from None
     return World(circles, polygons)
+
+
+_GENERATE_FLOATS = (
+    "on_path_fraction",
+    "polygon_fraction",
+    "radius_min_m",
+    "radius_max_m",
+    "keep_clear_m",
+    "spread_m",
+    "min_gap_m",
+)
+DEFAULT_GENERATED_COUNT = 20
+_GENERATE_KEYS = frozenset({"seed", "count", *_GENERATE_FLOATS})
+
+
+def _generate(r: _Reader, raw: object) -> tuple[int, WorldGenConfig]:
+    """``[world] generate = {seed = …, count = …, …}``: the generator's seed and config."""
+    where = "[world] generate"
+    allowed = ", ".join(sorted(_GENERATE_KEYS))
+    if not isinstance(raw, dict):
+        raise r.fail(where, f"must be a table with some of the keys {allowed}")
+    unknown = sorted(set(raw) - _GENERATE_KEYS)
+    if unknown:
+        raise r.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
+    ints: dict[str, int] = {}
+    for key, default in (("seed", 0), ("count", DEFAULT_GENERATED_COUNT)):
+        value = raw.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 10_000:
+            raise r.fail(f"{where}.{key}", f"must be an integer in [0, 10000], got {value!r}")
+        ints[key] = value
+    floats = {
+        key: r.number(raw, "world", key, place=f"{where}.{key}")
+        for key in _GENERATE_FLOATS
+        if key in raw
+    }
+    try:
+        config = WorldGenConfig(count=ints["count"], **floats)
+    except ValueError as exc:
+        raise r.fail(where, str(exc)) from None
+    return ints["seed"], config
 
 
 def _params(r: _Reader, t: Mapping[str, Any]) -> dict[str, float]:

@@ -8,7 +8,8 @@ the errors of a :class:`SensorProfile`: ``ideal`` is the truth itself (GPS at
 white noise of about 1 m plus a slow first-order Gauss–Markov drift and
 about 100 ms latency; a gyro with white noise and a constant-plus-random-walk
 bias; a compass with white noise and a hard-iron offset; encoders that count
-whole ticks (wheel slip comes from the physics). All randomness comes from the
+whole ticks (wheel slip comes from the physics); its sonars read with about 1 cm
+of white noise (the ring itself is ``sitl.sonar``). All randomness comes from the
 seeded generator handed in; nothing here reads a clock.
 """
 
@@ -52,6 +53,8 @@ class SensorProfile:
     mag_offset_ga: float = 0.0
     wheel_rate_hz: float = 50.0
     wheel_ticks_per_m: float = 0.0  # 0: no quantisation
+    #: White noise of a sonar reading (m), unless the sonar configuration sets its own.
+    sonar_noise_m: float = 0.0
 
 
 _CONSUMER = SensorProfile(
@@ -69,6 +72,7 @@ _CONSUMER = SensorProfile(
     mag_noise_ga=0.003,
     mag_offset_ga=0.004,
     wheel_ticks_per_m=500.0,
+    sonar_noise_m=0.01,
 )
 
 PROFILES: dict[str, SensorProfile] = {

@@ -12,6 +12,8 @@ from autopilot.messages import (
     ActuatorSetpoint,
     GpsSample,
     ImuSample,
+    RangeSample,
+    SensorSample,
     ThrottleSteeringCommand,
     WheelCommand,
     WheelSample,
@@ -20,6 +22,7 @@ from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.board import CONTACT_RELEASE_M, SimulatedBoard
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES
+from sitl.sonar import SonarConfig, default_sonar
 from sitl.world import Circle, Polygon, World
 
 FRAME = LocalFrame(GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0))
@@ -280,3 +283,62 @@ def test_same_seed_same_run() -> None:
 
     assert run(1) == run(1)
     assert run(1) != run(2)
+
+
+# -- Sonars ----------------------------------------------------------------------------------
+
+
+def sonar_board(
+    world: World, sonar: SonarConfig | None, profile: str = "consumer"
+) -> SimulatedBoard:
+    return SimulatedBoard(
+        DifferentialDrive(), world, FRAME, PROFILES[profile], np.random.default_rng(4), sonar=sonar
+    )
+
+
+def drive(b: SimulatedBoard, seconds: float) -> list[list[SensorSample]]:
+    steps = []
+    for _ in range(round(seconds / DT)):
+        b.apply(forward(b, 0.3))
+        b.advance(DT)
+        steps.append(b.samples())
+    return steps
+
+
+def test_fitting_sonars_leaves_every_other_sample_as_it_was() -> None:
+    world = World([Circle(n_m=3.0, e_m=0.0, radius_m=0.3)])
+    plain = drive(sonar_board(world, None), 3.0)
+    fitted = drive(sonar_board(world, default_sonar(DifferentialDrive())), 3.0)
+    others = [[s for s in step if not isinstance(s, RangeSample)] for step in fitted]
+    assert others == plain
+    assert not any(isinstance(s, RangeSample) for step in plain for s in step)
+
+
+def test_the_board_reports_sonar_readings_in_time_order() -> None:
+    model = DifferentialDrive()
+    world = World([Circle(n_m=1.8, e_m=0.0, radius_m=0.3)])
+    b = SimulatedBoard(
+        model, world, FRAME, PROFILES["ideal"], np.random.default_rng(0), sonar=default_sonar(model)
+    )
+    steps, norths = [], []
+    for _ in range(50):
+        b.apply(forward(b, 0.3))
+        b.advance(DT)
+        steps.append(b.samples())
+        norths.append(b.truth().n_m)
+    ranges = [s for step in steps for s in step if isinstance(s, RangeSample)]
+    assert {s.sensor_id for s in ranges} == set(range(7))
+    times = [s.time_s for step in steps for s in step]
+    assert times == sorted(times)  # ideal GPS has no latency: the whole stream is in order
+    # The front sonar, half a body length ahead of the reference point, reads the post's
+    # near side from where the rover is at that step.
+    ahead = 0
+    for step, north in zip(steps, norths, strict=True):
+        for s in step:
+            if isinstance(s, RangeSample) and s.sensor_id == 2:
+                assert s.echo
+                assert s.distance_m == pytest.approx(1.8 - 0.3 - north - model.length_m / 2)
+                ahead += 1
+    assert ahead >= 5
+    side = [s for s in ranges if s.sensor_id in (5, 6)]
+    assert side and not any(s.echo for s in side)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from autopilot.parameters import (
     ALL_TABLES,
+    AVOID_PARAMS,
     BATTERY_PARAMS,
     ESTIMATOR_PARAMS,
     FAILSAFE_PARAMS,
@@ -61,6 +62,7 @@ def test_tables_hold_the_expected_parameters() -> None:
         ESTIMATOR_PARAMS,
         FAILSAFE_PARAMS,
         FENCE_PARAMS,
+        AVOID_PARAMS,
         VEHICLE_PARAMS,
         BATTERY_PARAMS,
         GCS_COMPAT_PARAMS,
@@ -71,6 +73,8 @@ def test_tables_hold_the_expected_parameters() -> None:
     for name in ("FS_ACTION", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS", "FENCE_ACTION"):
         assert name in names
     for name in ("FRAME_CLASS", "FRAME_TYPE", "SYSID_THISMAV", "BATT_MONITOR", "BATT_CAPACITY"):
+        assert name in names
+    for name in ("AVOID_ENABLE", "AVOID_MARGIN", "AVOID_BACKUP_SPD", "OA_TYPE", "OA_DB_EXPIRE"):
         assert name in names
 
 

@@ -15,6 +15,8 @@ from sitl.physics import PhysicsConfig
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
+from sitl.world import Footprint
+from sitl.worldgen import WorldGenConfig, generate_world_for_mission
 
 HOME = "[home]\nlat = 40.95585\nlon = -76.8845\nalt = 140.0\n"
 VEHICLE = '[vehicle]\nframe = "differential"\n'
@@ -66,11 +68,15 @@ def assert_mentions(message: str, *fragments: str) -> None:
 
 def test_the_bundled_scenarios_are_the_expected_ones() -> None:
     assert set(bundled()) == {
+        "clutter_square",
+        "cul_de_sac",
         "default",
+        "gate_narrow",
         "park_ackermann",
         "route_1km",
         "route_1km_ackermann",
         "square_ideal",
+        "wall_gap",
     }
 
 
@@ -195,7 +201,7 @@ ALLOWED = {
         "wheel_speed_max_mps, wheelbase_m, width_m"
     ),
     "mission": "file",
-    "world": "obstacles, polygons",
+    "world": "generate, obstacles, polygons",
     "sensors": "gps_outages, profile",
     "run": "control_rate_hz, seed, speed_mps, time_limit_s",
 }
@@ -545,3 +551,100 @@ def test_gps_outages_are_read_and_checked(tmp_path: Path) -> None:
     ):
         with pytest.raises(ScenarioError, match=message):
             load(tmp_path, scenario_text(extra=f"[sensors]\n{bad}\n"))
+
+
+# ---------------------------------------------------------------------------
+# Generated worlds and the hand-made obstacle scenarios
+
+
+def test_a_generated_world_is_built_from_the_mission(tmp_path: Path) -> None:
+    text = scenario_text(
+        extra="[world]\ngenerate = { seed = 4, count = 12, polygon_fraction = 0.5 }\n"
+    )
+    s = load(tmp_path, text)
+    expected = generate_world_for_mission(
+        s.mission, s.home, 4, WorldGenConfig(count=12, polygon_fraction=0.5)
+    )
+    assert s.world.circles == expected.circles
+    assert s.world.polygons == expected.polygons
+    assert len(s.world.circles) + len(s.world.polygons) == 12
+    other = load(tmp_path, scenario_text(extra="[world]\ngenerate = { seed = 5, count = 12 }\n"))
+    assert other.world.circles != s.world.circles
+
+
+def test_a_generated_world_adds_to_the_listed_obstacles(tmp_path: Path) -> None:
+    text = scenario_text(
+        extra="[world]\nobstacles = [{ n = -20, e = -20, radius = 1 }]\n"
+        "generate = { count = 5, polygon_fraction = 0.0 }\n"
+    )
+    s = load(tmp_path, text)
+    assert len(s.world.circles) == 6
+    assert s.world.circles[0].n_m == -20.0
+    assert s.world.polygons == ()
+
+
+@pytest.mark.parametrize(
+    ("generate", "fragments"),
+    [
+        ("3", ("[world] generate", "must be a table")),
+        ("{ seeds = 1 }", ("[world] generate", "'seeds'", "count, keep_clear_m")),
+        ("{ count = -1 }", ("[world] generate.count", "integer in [0, 10000]")),
+        ("{ count = 2.5 }", ("[world] generate.count", "integer")),
+        ("{ seed = true }", ("[world] generate.seed", "integer")),
+        ("{ on_path_fraction = 1.5 }", ("[world] generate", "on_path_fraction", "[0, 1]")),
+        ("{ radius_min_m = 2.0, radius_max_m = 1.0 }", ("[world] generate", "radius_max_m")),
+        ("{ keep_clear_m = -1.0 }", ("[world] generate", "keep_clear_m", "non-negative")),
+        ("{ spread_m = 'far' }", ("[world] generate.spread_m", "must be a number")),
+        ("{ min_gap_m = nan }", ("[world] generate.min_gap_m", "finite")),
+    ],
+)
+def test_bad_generate_options(tmp_path: Path, generate: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(extra=f"[world]\ngenerate = {generate}\n"))
+    assert_mentions(message, *fragments)
+
+
+def _gaps_along(s: Scenario, n_m: float, e_from_m: float, e_to_m: float) -> list[float]:
+    """Widths of the free stretches of the line north = n_m between two east values."""
+    dot = Footprint(length_m=0.01, width_m=0.01)
+    free = [
+        s.world.clearance(dot, n_m, e, 0.0, 1.0) > 0.0
+        for e in (e_from_m + 0.01 * i for i in range(round((e_to_m - e_from_m) / 0.01) + 1))
+    ]
+    widths, run = [], 0
+    for f in free:
+        if f:
+            run += 1
+        elif run:
+            widths.append(run * 0.01)
+            run = 0
+    if run:
+        widths.append(run * 0.01)
+    return widths
+
+
+def test_the_narrow_gate_is_narrower_than_twice_the_vehicle() -> None:
+    s = load_scenario(bundled()["gate_narrow"])
+    [gate] = _gaps_along(s, 15.0, -9.9, 9.9)
+    assert s.model.width_m < gate < 2.0 * s.model.width_m
+    # The straight line to the waypoint runs into the wall, not through the gate.
+    assert s.world.clearance(Footprint.of(s.model), 15.0, 0.0, 0.0, 1.0) <= 0.0
+
+
+def test_the_wall_has_exactly_one_gap_off_the_line() -> None:
+    s = load_scenario(bundled()["wall_gap"])
+    [gap] = _gaps_along(s, 15.0, -14.9, 14.9)
+    assert 1.9 < gap < 2.1
+    assert s.world.clearance(Footprint.of(s.model), 15.0, 0.0, 0.0, 1.0) <= 0.0
+
+
+def test_the_cul_de_sac_is_closed_ahead_and_open_towards_home() -> None:
+    s = load_scenario(bundled()["cul_de_sac"])
+    assert _gaps_along(s, 14.85, -4.2, 4.2) == []  # the back wall
+    assert _gaps_along(s, 12.0, -4.2, 4.2) == [pytest.approx(8.0, abs=0.02)]  # inside
+    assert _gaps_along(s, 8.0, -4.5, 4.5) == [pytest.approx(9.0, abs=0.02)]  # the mouth
+
+
+def test_the_generated_clutter_scenario_blocks_the_square() -> None:
+    s = load_scenario(bundled()["clutter_square"])
+    assert len(s.world.circles) + len(s.world.polygons) == 25
+    assert s.world.clearance(Footprint.of(s.model), 0.0, 0.0, 0.0, 3.0) >= 2.5

@@ -28,6 +28,10 @@ METRIC_KEYS = {
     "xtrack_rms_m",
     "xtrack_max_m",
     "path_length_m",
+    "planned_path_m",
+    "extra_path_pct",
+    "extra_path_reference",
+    "time_stopped_s",
     "min_clearance_m",
     "gps_pos_rmse_m",
     "ekf_pos_rmse_m",
@@ -153,6 +157,11 @@ def test_square_ideal_metrics(square: SimResult) -> None:
     assert m["realtime_factor"] == pytest.approx(m["duration_s"] / m["wall_s"], rel=0.01)
     # Four 50 m legs at 2 m/s, tracked closely with perfect sensors.
     assert 180.0 < m["path_length_m"] < 220.0
+    assert m["planned_path_m"] == pytest.approx(200.0, abs=0.1)
+    assert m["extra_path_reference"] == "planned"
+    expected_extra = 100.0 * (m["path_length_m"] / m["planned_path_m"] - 1.0)
+    assert m["extra_path_pct"] == pytest.approx(expected_extra, abs=0.01)
+    assert -5.0 < m["extra_path_pct"] < 5.0
     assert 0.0 < m["xtrack_rms_m"] < 0.5
     assert m["xtrack_rms_m"] <= m["xtrack_max_m"] < 3.0
     assert m["min_clearance_m"] is None  # no obstacles: no clearance to report
@@ -302,6 +311,8 @@ def test_a_collision_is_exit_code_1(capsys: pytest.CaptureFixture[str], tmp_path
     assert m["collisions"] == 1
     assert m["completed"] is False
     assert m["min_clearance_m"] <= 0.0
+    assert m["extra_path_pct"] < -40.0  # cut short well before the end of the square
+    assert m["time_stopped_s"] > 10.0  # stuck against the tree, in AUTO
     north = [float(r["true_n_m"]) for r in result.track]
     assert max(north) < 25.0 - 1.0  # it never got through the tree
 

@@ -22,12 +22,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import BatterySample, GpsFixType, GpsSample
+from autopilot.messages import BatterySample, GpsFixType, GpsSample, RangeSample
+from autopilot.sonar_ring import SonarMount, default_ring
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
     Attitude,
     AutopilotVersion,
     BatteryStatus,
+    DistanceSensor,
     EkfStatusReport,
     ExtendedSysState,
     GlobalPositionInt,
@@ -38,6 +40,7 @@ from mavlink_bridge.messages import (
     Message,
     MissionCurrent,
     NavControllerOutput,
+    ObstacleDistance,
     RequestDataStream,
     SysStatus,
     SystemTime,
@@ -56,13 +59,17 @@ from mavlink_bridge.telemetry_service import (
     NavSnapshot,
     SensorHealth,
     SensorState,
+    SonarReading,
     TelemetryService,
     TelemetrySnapshot,
     custom_version,
+    distance_sensors_for,
     ekf_snapshot,
     flight_sw_version,
+    obstacle_distance_for,
     sys_status_sensor_bits,
 )
+from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
 
 QGC = "udp:qgc"
 MAVSDK = "udp:mavsdk"
@@ -154,6 +161,8 @@ NAMES = {
     "EKF_STATUS_REPORT",
     "SYSTEM_TIME",
 }
+"""What BASE streams; it has no sonar ring, so no SONAR_NAMES."""
+SONAR_NAMES = {"DISTANCE_SENSOR", "OBSTACLE_DISTANCE"}
 
 # Over 10 s, by hand from the rates of the brief (Hz x 10 s).
 DEFAULT_COUNTS_10S = {
@@ -255,7 +264,7 @@ def test_enum_values_are_pymavlinks() -> None:
         mav.MAV_DATA_STREAM_EXTRA2,
         mav.MAV_DATA_STREAM_EXTRA3,
     }
-    assert {mav.mavlink_map[i].msgname for i in DEFAULT_RATES_HZ} == NAMES
+    assert {mav.mavlink_map[i].msgname for i in DEFAULT_RATES_HZ} == NAMES | SONAR_NAMES
 
 
 # -- Rates --------------------------------------------------------------------------------
@@ -486,7 +495,13 @@ GROUP_NAMES: dict[int, set[str]] = {
     6: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"},
     10: {"ATTITUDE"},
     11: {"VFR_HUD"},
-    12: {"SYSTEM_TIME", "BATTERY_STATUS", "EKF_STATUS_REPORT"},
+    12: {
+        "SYSTEM_TIME",
+        "BATTERY_STATUS",
+        "EKF_STATUS_REPORT",
+        "DISTANCE_SENSOR",  # ArduPilot Rover streams rangefinders/proximity in EXTRA3
+        "OBSTACLE_DISTANCE",
+    },
 }
 GROUP_NAMES[0] = set().union(*GROUP_NAMES.values())
 
@@ -508,7 +523,7 @@ def test_mavproxy_all_streams_at_four_hertz() -> None:
     service = make()
     service.receive(frame(rds(0, 4), system=255, component=230), RADIO, 0.0)
     steps = run(service, 0.0, 10.0)
-    expected = dict.fromkeys(GROUP_NAMES[0], 40)
+    expected = dict.fromkeys(GROUP_NAMES[0] - SONAR_NAMES, 40)  # BASE has no sonars
     assert counts(steps, RADIO) == DEFAULT_COUNTS_10S | expected
     assert counts(steps, QGC) == DEFAULT_COUNTS_10S
     # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still at their default.
@@ -1112,6 +1127,17 @@ def snapshots(draw: st.DrawFn) -> TelemetrySnapshot:
             compass_ratio=f(),
             terrain_ratio=f(),
         ),
+        sonars=tuple(
+            SonarReading(
+                mount=SonarMount(
+                    sensor_id=i, forward_m=0.0, right_m=0.0, yaw_rad=draw(st.floats(-10.0, 10.0))
+                ),
+                time_s=draw(st.one_of(st.none(), _ANY_FLOAT)),
+                distance_m=f(),
+                echo=draw(st.booleans()),
+            )
+            for i in range(draw(st.integers(0, 3)))
+        ),
     )
 
 
@@ -1235,3 +1261,239 @@ def test_flight_sw_version_and_custom_version() -> None:
 def test_identity_refuses_what_does_not_fit(changes: dict[str, Any]) -> None:
     with pytest.raises(ValueError):
         dataclasses.replace(IDENTITY, **changes)
+
+
+# -- Sonars: DISTANCE_SENSOR, OBSTACLE_DISTANCE, PROXIMITY -------------------------------------
+
+RING = default_ring(0.5, 0.45)  # ids 0-6 at -60, -30, 0, 30, 60, -90, 90 degrees
+
+
+def sonar_snapshot(t: float, readings: dict[int, tuple[float, float, bool]]) -> TelemetrySnapshot:
+    """BASE with the ring; ``readings`` id -> (time_s, distance_m, echo)."""
+    sonars = []
+    for mount in RING.mounts:
+        r = readings.get(mount.sensor_id)
+        if r is None:
+            sonars.append(SonarReading(mount=mount))
+        else:
+            sonars.append(SonarReading(mount=mount, time_s=r[0], distance_m=r[1], echo=r[2]))
+    return snap(t, sonars=tuple(sonars))
+
+
+def test_distance_sensor_golden_fields() -> None:
+    s = sonar_snapshot(10.0, {2: (9.9, 0.734, True), 5: (9.8, 2.0, False)})
+    cone = math.radians(15.0)
+    assert distance_sensors_for(s) == (
+        DistanceSensor(
+            time_boot_ms=9900,
+            min_distance=2,
+            max_distance=200,
+            current_distance=73,
+            type=1,
+            id=2,
+            orientation=0,
+            covariance=255,
+            horizontal_fov=cone,
+            vertical_fov=cone,
+        ),
+        DistanceSensor(
+            time_boot_ms=9800,
+            min_distance=2,
+            max_distance=200,
+            current_distance=201,  # no echo: max + 1, so ArduPilot clears the sector
+            type=1,
+            id=5,
+            orientation=6,  # -90°: left, YAW_270
+            covariance=255,
+            horizontal_fov=cone,
+            vertical_fov=cone,
+        ),
+    )
+    assert mav.MAV_DISTANCE_SENSOR_ULTRASOUND == 1
+
+
+def test_orientation_is_clockwise_from_forward_as_ardupilot_and_qgc_read_it() -> None:
+    s = sonar_snapshot(1.0, {m.sensor_id: (1.0, 1.0, True) for m in RING.mounts})
+    by_id = {d.id: d.orientation for d in distance_sensors_for(s)}
+    # The nearest multiple of 45°: -60 and -30 -> 315° (7), 30 and 60 -> 45° (1).
+    assert by_id == {0: 7, 1: 7, 2: 0, 3: 1, 4: 1, 5: 6, 6: 2}
+    assert mav.MAV_SENSOR_ROTATION_YAW_90 == 2 and mav.MAV_SENSOR_ROTATION_YAW_270 == 6
+
+
+def test_stale_nan_and_never_read_sonars_are_not_sent() -> None:
+    s = sonar_snapshot(10.0, {0: (8.9, 1.0, True), 1: (9.5, math.nan, True), 2: (9.5, 1.0, True)})
+    assert [d.id for d in distance_sensors_for(s)] == [2]
+    assert distance_sensors_for(BASE) == ()
+    assert obstacle_distance_for(BASE) is None
+
+
+def test_a_reading_below_the_minimum_is_sent_as_it_is() -> None:
+    (d,) = distance_sensors_for(sonar_snapshot(1.0, {3: (1.0, 0.0, True)}))
+    assert d.current_distance == 0 and d.min_distance == 2
+
+
+def test_obstacle_distance_bins_by_hand() -> None:
+    # Front sonar (0°) at 0.5 m, the 30° one without echo, the left side one (-90°)
+    # at 1.234 m; the rest never read. Cone 15°: bins whose centre is within 7.5°.
+    s = sonar_snapshot(5.0, {2: (4.9, 0.5, True), 3: (4.9, 2.0, False), 5: (4.95, 1.234, True)})
+    od = obstacle_distance_for(s)
+    assert od is not None
+    expected = [65535] * 72
+    for i in (71, 0, 1):  # 355°, 0°, 5°
+        expected[i] = 50
+    for i in (5, 6, 7):  # 25°, 30°, 35°
+        expected[i] = 201  # clear: max_distance + 1
+    for i in (53, 54, 55):  # 265°, 270°, 275°
+        expected[i] = 123
+    assert od == ObstacleDistance(
+        time_usec=5_000_000,
+        sensor_type=1,
+        distances=tuple(expected),
+        increment=5,
+        min_distance=2,
+        max_distance=200,
+        increment_f=5.0,
+        angle_offset=0.0,
+        frame=12,
+    )
+    assert mav.MAV_FRAME_BODY_FRD == 12
+
+
+def test_overlapping_cones_keep_the_nearest_reading() -> None:
+    a = SonarMount(sensor_id=0, forward_m=0.0, right_m=0.0, yaw_rad=0.0)
+    b = SonarMount(sensor_id=1, forward_m=0.0, right_m=0.0, yaw_rad=math.radians(10.0))
+    s = snap(
+        1.0,
+        sonars=(
+            SonarReading(mount=a, time_s=1.0, distance_m=1.5, echo=True),
+            SonarReading(mount=b, time_s=1.0, distance_m=0.8, echo=True),
+        ),
+    )
+    od = obstacle_distance_for(s)
+    assert od is not None
+    # a covers bins 71, 0, 1; b (2.5° ... 17.5°) bins 1, 2, 3.
+    assert od.distances[71] == 150 and od.distances[0] == 150
+    assert od.distances[1:4] == (80, 80, 80)
+
+
+def test_sonar_streams_go_to_every_link_at_5_hz() -> None:
+    service = make()
+    counted: Counter[str] = Counter()
+    for k in range(round(10.0 / STEP_S)):
+        now = k * STEP_S
+        readings = {m.sensor_id: (now, 1.0, True) for m in RING.mounts}
+        service.update(sonar_snapshot(now, readings), now)
+        out = service.messages_to_send(now)
+        counted.update(m.NAME for m in received(out, QGC))
+        ids = [m.id for m in received(out, RADIO) if isinstance(m, DistanceSensor)]
+        assert ids in ([], list(range(7)))
+    assert counted["DISTANCE_SENSOR"] == 50 * 7
+    assert counted["OBSTACLE_DISTANCE"] == 50
+
+
+def test_sonar_messages_can_be_requested_and_turned_off_per_link() -> None:
+    service = make(links=(QGC, MAVSDK))
+    service.update(sonar_snapshot(1.0, {2: (1.0, 1.0, True), 6: (1.0, 0.3, True)}), 1.0)
+    assert service.request_message(DistanceSensor.MSG_ID, QGC) == 0
+    out = service.messages_to_send(1.0)
+    requested = [m.id for o in out if o.to == QGC and isinstance(m := o.message, DistanceSensor)]
+    assert requested == [2, 6]  # the requested copies replace the stream's first
+    assert service.set_message_interval(DistanceSensor.MSG_ID, -1, MAVSDK, now=1.0) == 0
+    assert service.set_message_interval(ObstacleDistance.MSG_ID, -1, MAVSDK, now=1.0) == 0
+    later = service.messages_to_send(2.0)
+    assert any(isinstance(o.message, DistanceSensor) for o in later if o.to == QGC)
+    assert not any(
+        isinstance(o.message, DistanceSensor | ObstacleDistance) for o in later if o.to == MAVSDK
+    )
+    empty = make(links=(QGC,))
+    assert empty.request_message(DistanceSensor.MSG_ID, QGC) == 4  # no ring: nothing to send
+
+
+def test_sonar_messages_decode_in_pymavlink() -> None:
+    service = make(links=(QGC,), snapshot=sonar_snapshot(3.0, {2: (3.0, 0.5, True)}))
+    service.request_message(DistanceSensor.MSG_ID, QGC)
+    service.request_message(ObstacleDistance.MSG_ID, QGC)
+    codec = Codec(1, 1)
+    parser = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    out = service.messages_to_send(3.0)
+    sonar = [o.message for o in out if isinstance(o.message, DistanceSensor | ObstacleDistance)]
+    ds, od = (parser.decode(bytearray(codec.encode(m))) for m in sonar)
+    assert ds.get_type() == "DISTANCE_SENSOR" and ds.current_distance == 50 and ds.orientation == 0
+    assert od.get_type() == "OBSTACLE_DISTANCE" and od.distances[0] == 50 and od.frame == 12
+    assert len(od.distances) == 72
+
+
+class _Vehicle:
+    """What SnapshotBuilder.proximity reads of a vehicle: only ``sonar_health``, if any."""
+
+    def __init__(self, sonar_health: object = None) -> None:
+        if sonar_health is not None:
+            self.sonar_health = sonar_health
+
+
+def noted(builder: SnapshotBuilder, t: float, **override: float) -> None:
+    samples = []
+    for mount in RING.mounts:
+        d = override.get(f"s{mount.sensor_id}", 1.0)
+        samples.append(RangeSample(time_s=t, sensor_id=mount.sensor_id, distance_m=d, echo=True))
+    builder.note_samples(list(samples), None)
+
+
+def proximity_bits(state: SensorState) -> tuple[bool, bool, bool]:
+    present, enabled, health = sys_status_sensor_bits(SensorHealth(proximity=state))
+    bit = mav.MAV_SYS_STATUS_SENSOR_PROXIMITY
+    return bool(present & bit), bool(enabled & bit), bool(health & bit)
+
+
+def test_proximity_absent_without_a_ring() -> None:
+    builder = SnapshotBuilder()
+    builder.note_samples([RangeSample(time_s=0.0, sensor_id=0, distance_m=1.0, echo=True)], None)
+    assert builder.proximity(_Vehicle(), 0.0) == SENSOR_ABSENT
+    assert builder.sonar_readings() == ()
+    assert builder.unknown_sonar_samples == 1
+
+
+def test_proximity_healthy_only_while_every_sonar_reports_plausibly() -> None:
+    builder = SnapshotBuilder(ring=RING)
+    v = _Vehicle()
+    assert proximity_bits(builder.proximity(v, 0.0)) == (True, True, False)  # none yet
+    noted(builder, 0.0)
+    assert proximity_bits(builder.proximity(v, 0.5)) == (True, True, True)
+    assert proximity_bits(builder.proximity(v, 1.01)) == (True, True, False)  # all stale
+    noted(builder, 1.0, s3=math.nan)
+    assert proximity_bits(builder.proximity(v, 1.0)) == (True, True, False)
+    noted(builder, 1.2, s3=0.0)  # stuck at 0: below the sensor's 2 cm minimum
+    assert proximity_bits(builder.proximity(v, 1.2)) == (True, True, False)
+    noted(builder, 1.4)
+    assert proximity_bits(builder.proximity(v, 1.4)) == (True, True, True)
+    # One sonar goes silent: unhealthy once its last reading is older than 1 s.
+    builder.note_samples(
+        [
+            RangeSample(time_s=2.3, sensor_id=m.sensor_id, distance_m=1.0, echo=True)
+            for m in RING.mounts
+            if m.sensor_id != 4
+        ],
+        None,
+    )
+    assert proximity_bits(builder.proximity(v, 2.3)) == (True, True, True)
+    assert proximity_bits(builder.proximity(v, 2.41)) == (True, True, False)
+    # The readings reach the snapshot with their mounts.
+    readings = {r.mount.sensor_id: r for r in builder.sonar_readings()}
+    assert readings[4].time_s == 1.4 and readings[0].time_s == 2.3
+
+
+@pytest.mark.parametrize(
+    ("verdict", "healthy"),
+    [
+        (True, True),
+        (False, False),
+        ({0: True, 1: False}, False),
+        ({0: True, 1: True}, True),
+        (lambda: False, False),
+        (SensorState(present=True, enabled=True, healthy=False), False),
+    ],
+)
+def test_the_vehicles_own_sonar_verdict_counts(verdict: object, healthy: bool) -> None:
+    builder = SnapshotBuilder(ring=RING)
+    noted(builder, 0.0)
+    assert builder.proximity(_Vehicle(verdict), 0.0).healthy is healthy

@@ -1,0 +1,755 @@
+"""The simulated sonar ring: HC-SR04-like ultrasonic rangers behind the board boundary.
+
+Theory of operation
+-------------------
+Each sonar of a :class:`SonarConfig`'s ring (``autopilot.sonar_ring``: position on the
+body, axis clockwise from forward, cone, range) reports the *nearest* obstacle point
+inside its cone, not the hit of one ray: for a circle, the point towards its centre
+when that direction is inside the cone, else the first hit of one of the cone's two
+edge rays; for a polygon edge, the foot of the perpendicular when it is inside the
+cone, else the nearer of the edge's end points and edge-ray crossings that are. No
+ray marching: a firing costs a few multiplications per obstacle within range, and
+obstacles whose bounding circle is out of range cost one distance test.
+
+Grazing incidence. A surface reflects the pulse back only when the angle between the
+sensor's axis and the surface normal at the nearest point is at most ``grazing_rad``
+(65° by default); beyond it that surface returns no echo. Only faces turned towards
+the sensor reflect (a polygon's back faces never answer, whatever its winding).
+
+Readings. The true distance plus white noise (``noise_m``, one sigma, from the seeded
+generator handed in), held at ``min_m`` or above; nothing within ``max_m`` (or a noisy
+value beyond it) is "no echo": ``RangeSample(echo=False, distance_m=max_m)``. The
+telemetry encodes that as max + 1 cm.
+
+Firing schedule. Sensors fire in slots of ``slot_s`` (at least 60 ms, so that the
+previous pulse has died out: 60 ms is ~10 m of travel). Sensors whose axes are at
+least ``group_separation_rad`` apart (90° by default) fire together in one slot, as
+real rings fire opposite sensors together; the groups are formed greedily in the
+ring's order (:meth:`SonarConfig.schedule`). The default ring of seven (-60°, -30°, 0°,
+30°, 60°, -90°, 90°) needs three slots: {-60°, 30°}, {-30°, 60°}, {0°, -90°, 90°}, so
+each sensor reads every 180 ms (5.6 Hz). A separation beyond 180° (say 360°) fires one
+sensor per slot (a ring of 7 then reads every 420 ms). Slot ``k`` of cycle ``c`` is due at
+``c * cycle + k * slot_s``; a reading is stamped with the board time at which it is
+taken (the first board step at or after its slot; a long step takes every due slot).
+
+Crosstalk (optional, off by default). With it on, a sensor also hears the pulses of
+the sensors firing in its slot: the echo of another sensor's nearest point, when that
+point lies inside this sensor's wider receiving cone (:data:`RECEIVE_CONE_RAD`), gives
+a reading of half the path out and back, if shorter than its own. Staggering at 90°
+keeps it away; fire neighbours together to see it.
+
+Faults (for the bad-input path): from ``from_s`` on, one sensor is stuck at 0
+(``distance_m`` 0, echo), stuck at max (no echo), silent (no samples) or NaN.
+
+The model never reads a clock or draws from an unseeded generator; ``SonarConfig`` and
+:func:`parse_sonar_table` (a scenario's ``[sonar]`` table) are pure data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from autopilot.messages import RangeSample
+from autopilot.sonar_ring import (
+    DEFAULT_MAX_M,
+    HC_SR04_CONE_RAD,
+    HC_SR04_MIN_M,
+    SonarMount,
+    SonarRing,
+    default_ring,
+)
+from autopilot.vehicle_model import VehicleModel
+from sitl.noise import NormalStream
+from sitl.physics import Truth
+from sitl.world import Footprint, World
+
+#: Successive firings of one slot must be at least this far apart (the echo dies out).
+MIN_SLOT_S = 0.060
+#: The HC-SR04's rated maximum; a configured practical maximum may not exceed it.
+SENSOR_MAX_M = 4.0
+DEFAULT_GRAZING_RAD = math.radians(65.0)
+DEFAULT_SEPARATION_RAD = math.radians(90.0)
+#: A receiver hears over a wider cone than its transmitter's beam (crosstalk only).
+RECEIVE_CONE_RAD = math.radians(60.0)
+_EPS = 1e-9
+
+
+class FaultKind(StrEnum):
+    STUCK_ZERO = "stuck_zero"
+    STUCK_MAX = "stuck_max"
+    SILENT = "silent"
+    NAN = "nan"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SonarFault:
+    """Sensor ``sensor_id`` misbehaves as ``kind`` from ``from_s`` (board time) on."""
+
+    sensor_id: int
+    kind: FaultKind
+    from_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SonarConfig:
+    """The ring and how it behaves (see the module doc).
+
+    ``noise_m`` None takes the sensor profile's ``sonar_noise_m``.
+    """
+
+    ring: SonarRing
+    noise_m: float | None = None
+    slot_s: float = MIN_SLOT_S
+    group_separation_rad: float = DEFAULT_SEPARATION_RAD
+    grazing_rad: float = DEFAULT_GRAZING_RAD
+    crosstalk: bool = False
+    faults: tuple[SonarFault, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.ring.mounts:
+            raise ValueError("a sonar ring needs at least one sonar")
+        if not (math.isfinite(self.slot_s) and self.slot_s >= MIN_SLOT_S - _EPS):
+            raise ValueError(f"slot_s must be at least {MIN_SLOT_S} s, got {self.slot_s}")
+        if self.noise_m is not None and not (math.isfinite(self.noise_m) and self.noise_m >= 0):
+            raise ValueError(f"noise_m must be finite and non-negative, got {self.noise_m}")
+        if not (math.isfinite(self.group_separation_rad) and self.group_separation_rad >= 0.0):
+            raise ValueError("group_separation_rad must be finite and non-negative")
+        if not 0.0 < self.grazing_rad <= math.pi / 2:
+            raise ValueError(f"grazing_rad must be in (0, 90] degrees, got {self.grazing_rad}")
+        ids = {m.sensor_id for m in self.ring.mounts}
+        for fault in self.faults:
+            if fault.sensor_id not in ids:
+                raise ValueError(f"fault on sonar {fault.sensor_id}, which the ring has not")
+            if not math.isfinite(fault.from_s):
+                raise ValueError("fault from_s must be finite")
+
+    def schedule(self) -> tuple[tuple[int, ...], ...]:
+        """The firing slots in order, each the ids of the sensors fired together."""
+        slots: list[list[SonarMount]] = []
+        for mount in self.ring.mounts:
+            for slot in slots:
+                if all(
+                    _angle_between(mount.yaw_rad, other.yaw_rad) >= self.group_separation_rad - _EPS
+                    for other in slot
+                ):
+                    slot.append(mount)
+                    break
+            else:
+                slots.append([mount])
+        return tuple(tuple(m.sensor_id for m in slot) for slot in slots)
+
+    @property
+    def cycle_s(self) -> float:
+        """How often each sensor gives a new reading."""
+        return len(self.schedule()) * self.slot_s
+
+
+def _angle_between(a: float, b: float) -> float:
+    return abs(math.remainder(a - b, math.tau))
+
+
+# ---------------------------------------------------------------------------------------
+# Geometry: the nearest reflecting point inside a cone.
+
+
+@dataclass(frozen=True, slots=True)
+class _Edge:
+    """A polygon edge a->b with its outward unit normal."""
+
+    ax: float
+    ay: float
+    bx: float
+    by: float
+    nx: float
+    ny: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Shape:
+    cx: float
+    cy: float
+    radius_m: float
+    edges: tuple[_Edge, ...]
+
+
+def _shapes(world: World) -> tuple[_Shape, ...]:
+    shapes = []
+    for poly in world.polygons:
+        pts = poly.points
+        area2 = sum(
+            pts[i][0] * pts[(i + 1) % len(pts)][1] - pts[(i + 1) % len(pts)][0] * pts[i][1]
+            for i in range(len(pts))
+        )
+        # A positive signed area in (n, e) coordinates: counter-clockwise in those axes,
+        # where the outward normal of a->b is (de, -dn); otherwise its opposite.
+        sign = 1.0 if area2 > 0.0 else -1.0
+        edges = []
+        for (an, ae), (bn, be) in poly.edges():
+            dn, de = bn - an, be - ae
+            length = math.hypot(dn, de)
+            if length == 0.0:
+                continue
+            edges.append(_Edge(an, ae, bn, be, sign * de / length, -sign * dn / length))
+        shapes.append(_Shape(poly.centre[0], poly.centre[1], poly.radius_m, tuple(edges)))
+    return tuple(shapes)
+
+
+class _Beam:
+    """A sensor's pose in the world (position, unit axis), placed anew for each firing,
+    with what does not change between firings worked out once: half cone, range."""
+
+    __slots__ = (
+        "_fwd",
+        "_mc",
+        "_ms",
+        "_right",
+        "cos_graze",
+        "cos_half",
+        "max_m",
+        "mount",
+        "sin_half",
+        "tan_half",
+        "ux",
+        "uy",
+        "x",
+        "y",
+    )
+
+    def __init__(self, mount: SonarMount, grazing_rad: float) -> None:
+        half = 0.5 * mount.cone_rad
+        self.mount = mount
+        self._fwd, self._right = mount.forward_m, mount.right_m
+        self._mc, self._ms = math.cos(mount.yaw_rad), math.sin(mount.yaw_rad)
+        self.cos_half, self.sin_half, self.tan_half = math.cos(half), math.sin(half), math.tan(half)
+        self.max_m = mount.max_m
+        self.cos_graze = math.cos(grazing_rad)
+        self.x = self.y = self.ux = self.uy = 0.0
+
+    def place(self, n_m: float, e_m: float, c: float, s: float) -> None:
+        """Put the sensor on a vehicle at (n_m, e_m) whose heading has cosine c, sine s."""
+        self.x = n_m + self._fwd * c - self._right * s
+        self.y = e_m + self._fwd * s + self._right * c
+        self.ux = c * self._mc - s * self._ms
+        self.uy = s * self._mc + c * self._ms
+
+
+def nearest_echo(
+    world: World, mount: SonarMount, n_m: float, e_m: float, yaw_rad: float, grazing_rad: float
+) -> float | None:
+    """The distance to the nearest reflecting obstacle point in ``mount``'s cone.
+
+    The vehicle's reference point is at (``n_m``, ``e_m``) with heading ``yaw_rad``.
+    None when nothing reflects within ``mount.max_m``.
+    """
+    beam = _Beam(mount, grazing_rad)
+    beam.place(n_m, e_m, math.cos(yaw_rad), math.sin(yaw_rad))
+    point = _nearest_point(beam, world.circles, _shapes(world))
+    return None if point is None else point[0]
+
+
+def _nearest_point(
+    beam: _Beam, circles: Sequence[Any], shapes: Sequence[_Shape]
+) -> tuple[float, float, float] | None:
+    """(distance, n, e) of the nearest reflecting point, or None."""
+    best = beam.max_m + _EPS
+    found = False
+    for circle in circles:
+        d = _circle(beam, circle.n_m, circle.e_m, circle.radius_m, best)
+        if d is not None and d < best:
+            best, found = d, True
+    for shape in shapes:
+        if math.hypot(shape.cx - beam.x, shape.cy - beam.y) - shape.radius_m > best:
+            continue
+        for edge in shape.edges:
+            d = _edge(beam, edge)
+            if d is not None and d < best:
+                best, found = d, True
+    if not found:
+        return None
+    best = min(best, beam.max_m)
+    return best, beam.x + best * beam.ux, beam.y + best * beam.uy
+
+
+def _circle(beam: _Beam, cx: float, cy: float, r: float, limit: float) -> float | None:
+    dx, dy = cx - beam.x, cy - beam.y
+    dist = math.hypot(dx, dy)
+    if dist - r > limit:
+        return None
+    if dist <= r:
+        return 0.0  # the sensor is inside it
+    along = dx * beam.ux + dy * beam.uy
+    if along >= beam.cos_half * dist:
+        return dist - r  # the point facing the sensor is in the cone; incidence <= half cone
+    best: float | None = None
+    for side in (1.0, -1.0):
+        # An edge ray: the axis turned by +-half the cone.
+        vx = beam.ux * beam.cos_half - side * beam.uy * beam.sin_half
+        vy = beam.uy * beam.cos_half + side * beam.ux * beam.sin_half
+        proj = dx * vx + dy * vy
+        if proj <= 0.0:
+            continue
+        disc = r * r - (dist * dist - proj * proj)
+        if disc < 0.0:
+            continue
+        t = proj - math.sqrt(disc)
+        # Outward normal at the hit, and its angle to the sensor's axis.
+        nx, ny = (beam.x + t * vx - cx) / r, (beam.y + t * vy - cy) / r
+        if -(nx * beam.ux + ny * beam.uy) < beam.cos_graze:
+            continue
+        if best is None or t < best:
+            best = t
+    return best
+
+
+def _edge(beam: _Beam, edge: _Edge) -> float | None:
+    # Facing the sensor and not grazing: the normal within grazing of the reversed axis.
+    if -(edge.nx * beam.ux + edge.ny * beam.uy) < beam.cos_graze:
+        return None
+    ux, uy = beam.ux, beam.uy
+    # The edge in the sensor's axes: x along the axis, y to its right.
+    ax0, ay0 = edge.ax - beam.x, edge.ay - beam.y
+    bx0, by0 = edge.bx - beam.x, edge.by - beam.y
+    ax, ay = ax0 * ux + ay0 * uy, -ax0 * uy + ay0 * ux
+    bx, by = bx0 * ux + by0 * uy, -bx0 * uy + by0 * ux
+    if ax <= 0.0 and bx <= 0.0:
+        return None
+    ex, ey = bx - ax, by - ay
+    tan_half = beam.tan_half + _EPS
+    denom = ex * ex + ey * ey
+    t = 0.0 if denom == 0.0 else max(0.0, min(1.0, -(ax * ex + ay * ey) / denom))
+    fx, fy = ax + t * ex, ay + t * ey
+    if fx > 0.0 and abs(fy) <= fx * tan_half:
+        return math.hypot(fx, fy)  # the segment's nearest point overall is in the cone
+    best: float | None = None
+    for px, py in ((ax, ay), (bx, by)):
+        if px > 0.0 and abs(py) <= px * tan_half:
+            d = math.hypot(px, py)
+            if best is None or d < best:
+                best = d
+    for side in (1.0, -1.0):
+        wx, wy = beam.cos_half, side * beam.sin_half
+        cross_we = wx * ey - wy * ex
+        if abs(cross_we) < 1e-15:
+            continue
+        s = (ax * wy - ay * wx) / cross_we
+        if not 0.0 <= s <= 1.0:
+            continue
+        lam = (ax * ey - ay * ex) / cross_we
+        if lam > 0.0 and (best is None or lam < best):
+            best = lam
+    return best
+
+
+# ---------------------------------------------------------------------------------------
+# The ring on the board.
+
+
+class SimulatedSonars:
+    """The ring's readings, due slot by slot, from the truth and the world."""
+
+    def __init__(
+        self,
+        config: SonarConfig,
+        world: World,
+        rng: np.random.Generator,
+        *,
+        noise_m: float = 0.0,
+    ) -> None:
+        self.config = config
+        self._circles = world.circles
+        self._shapes = _shapes(world)
+        self._noise = NormalStream(rng)
+        self._noise_m = config.noise_m if config.noise_m is not None else noise_m
+        ring = config.ring
+        self._slots = tuple(
+            tuple(
+                _Beam(m, config.grazing_rad) for sid in slot if (m := ring.mount(sid)) is not None
+            )
+            for slot in config.schedule()
+        )
+        self._faults = {f.sensor_id: f for f in sorted(config.faults, key=lambda f: f.from_s)}
+        self._slot = 0
+        self._next_s = 0.0
+        #: Readings taken (faulty and silent ones excluded).
+        self.firings = 0
+
+    @property
+    def next_due_s(self) -> float:
+        return self._next_s
+
+    def samples(self, truth: Truth) -> list[RangeSample]:
+        """Every reading of the slots due at ``truth.time_s``, in firing order."""
+        now = truth.time_s
+        if now + _EPS < self._next_s:
+            return []
+        out: list[RangeSample] = []
+        while now + _EPS >= self._next_s:
+            self._fire(self._slots[self._slot], truth, out)
+            self._slot = (self._slot + 1) % len(self._slots)
+            self._next_s += self.config.slot_s
+        return out
+
+    def _fire(self, beams: tuple[_Beam, ...], truth: Truth, out: list[RangeSample]) -> None:
+        cfg = self.config
+        now = truth.time_s
+        n, e, c, s = truth.n_m, truth.e_m, math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        points = []
+        for beam in beams:
+            beam.place(n, e, c, s)
+            points.append(_nearest_point(beam, self._circles, self._shapes))
+        for i, beam in enumerate(beams):
+            mount = beam.mount
+            fault = self._faults.get(mount.sensor_id)
+            if fault is not None and now + _EPS >= fault.from_s:
+                sample = _faulty(fault.kind, mount, now)
+                if sample is not None:
+                    out.append(sample)
+                continue
+            point = points[i]
+            distance = None if point is None else point[0]
+            if cfg.crosstalk and len(beams) > 1:
+                distance = _with_crosstalk(beams, points, i, distance)
+            self.firings += 1
+            out.append(self._reading(mount, distance, now))
+
+    def _reading(self, mount: SonarMount, distance: float | None, now: float) -> RangeSample:
+        if distance is None:
+            return RangeSample(
+                time_s=now, sensor_id=mount.sensor_id, distance_m=mount.max_m, echo=False
+            )
+        measured = max(mount.min_m, distance + self._noise.normal(self._noise_m))
+        if measured > mount.max_m:
+            return RangeSample(
+                time_s=now, sensor_id=mount.sensor_id, distance_m=mount.max_m, echo=False
+            )
+        return RangeSample(time_s=now, sensor_id=mount.sensor_id, distance_m=measured, echo=True)
+
+
+def _with_crosstalk(
+    beams: tuple[_Beam, ...],
+    points: list[tuple[float, float, float] | None],
+    i: int,
+    own: float | None,
+) -> float | None:
+    me = beams[i]
+    cos_receive = math.cos(0.5 * RECEIVE_CONE_RAD)
+    best = own
+    for j, point in enumerate(points):
+        if j == i or point is None:
+            continue
+        d_out, pn, pe = point
+        dx, dy = pn - me.x, pe - me.y
+        back = math.hypot(dx, dy)
+        if back == 0.0 or (dx * me.ux + dy * me.uy) < cos_receive * back:
+            continue
+        half_path = 0.5 * (d_out + back)
+        if half_path <= me.max_m and (best is None or half_path < best):
+            best = half_path
+    return best
+
+
+def _faulty(kind: FaultKind, mount: SonarMount, now: float) -> RangeSample | None:
+    sid = mount.sensor_id
+    if kind is FaultKind.SILENT:
+        return None
+    if kind is FaultKind.STUCK_ZERO:
+        return RangeSample(time_s=now, sensor_id=sid, distance_m=0.0, echo=True)
+    if kind is FaultKind.STUCK_MAX:
+        return RangeSample(time_s=now, sensor_id=sid, distance_m=mount.max_m, echo=False)
+    return RangeSample(time_s=now, sensor_id=sid, distance_m=math.nan, echo=True)
+
+
+# ---------------------------------------------------------------------------------------
+# The scenario's [sonar] table.
+
+_KEYS = frozenset(
+    {
+        "count",
+        "layout",
+        "mounts",
+        "max_m",
+        "cone_deg",
+        "noise_m",
+        "crosstalk",
+        "slot_ms",
+        "group_separation_deg",
+        "grazing_deg",
+        "faults",
+    }
+)
+_MOUNT_KEYS = frozenset({"id", "forward_m", "right_m", "yaw_deg", "cone_deg", "max_m"})
+_FAULT_KEYS = frozenset({"id", "kind", "from_s"})
+_LAYOUTS = ("front", "ring")
+
+
+def parse_sonar_table(table: Mapping[str, Any], model: VehicleModel, where: str) -> SonarConfig:
+    """A :class:`SonarConfig` from a scenario's ``[sonar]`` table.
+
+    ``where`` prefixes every error (e.g. ``"park.toml: [sonar]"``); a ``ValueError``
+    names the offending key. Without ``count`` or ``mounts`` the ring is
+    :func:`~autopilot.sonar_ring.default_ring` of the vehicle's footprint.
+    """
+    for key in table:
+        if key not in _KEYS:
+            raise ValueError(f"{where} {key}: unknown key (known: {', '.join(sorted(_KEYS))})")
+    max_m = _number(
+        table,
+        "max_m",
+        f"{where} max_m",
+        DEFAULT_MAX_M,
+        lambda v: HC_SR04_MIN_M < v <= SENSOR_MAX_M,
+        f"in ({HC_SR04_MIN_M}, {SENSOR_MAX_M}]",
+    )
+    cone_deg = _number(
+        table,
+        "cone_deg",
+        f"{where} cone_deg",
+        math.degrees(HC_SR04_CONE_RAD),
+        lambda v: 0.0 < v < 180.0,
+        "in (0, 180)",
+    )
+    footprint = Footprint.of(model)
+    if "mounts" in table:
+        if "count" in table or "layout" in table:
+            raise ValueError(f"{where} mounts: give either mounts or count/layout, not both")
+        ring = _mounts(table["mounts"], where, max_m, cone_deg)
+    elif "count" in table or "layout" in table:
+        count = table.get("count", 7)
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 64:
+            raise ValueError(f"{where} count: must be an integer 1...64, got {count!r}")
+        layout = table.get("layout", "front")
+        if layout not in _LAYOUTS:
+            raise ValueError(
+                f"{where} layout: must be one of {', '.join(_LAYOUTS)}, got {layout!r}"
+            )
+        ring = layout_ring(footprint, count, layout, max_m, math.radians(cone_deg))
+    else:
+        ring = _shifted(default_ring(footprint.length_m, footprint.width_m, max_m), footprint)
+        if "cone_deg" in table:
+            ring = SonarRing(
+                mounts=tuple(_with(m, cone_rad=math.radians(cone_deg)) for m in ring.mounts)
+            )
+    noise_m: float | None = None
+    if "noise_m" in table:
+        noise_m = _number(
+            table, "noise_m", f"{where} noise_m", 0.0, lambda v: 0.0 <= v <= 1.0, "in [0, 1]"
+        )
+    crosstalk = table.get("crosstalk", False)
+    if not isinstance(crosstalk, bool):
+        raise ValueError(f"{where} crosstalk: must be true or false, got {crosstalk!r}")
+    slot_ms = _number(
+        table,
+        "slot_ms",
+        f"{where} slot_ms",
+        MIN_SLOT_S * 1000.0,
+        lambda v: 60.0 <= v <= 1000.0,
+        "in [60, 1000]",
+    )
+    separation = _number(
+        table,
+        "group_separation_deg",
+        f"{where} group_separation_deg",
+        90.0,
+        lambda v: 0.0 <= v <= 360.0,
+        "in [0, 360]",
+    )
+    grazing = _number(
+        table, "grazing_deg", f"{where} grazing_deg", 65.0, lambda v: 0.0 < v <= 90.0, "in (0, 90]"
+    )
+    faults = _faults(table.get("faults", []), where, {m.sensor_id for m in ring.mounts})
+    try:
+        return SonarConfig(
+            ring=ring,
+            noise_m=noise_m,
+            slot_s=slot_ms / 1000.0,
+            group_separation_rad=math.radians(separation),
+            grazing_rad=math.radians(grazing),
+            crosstalk=crosstalk,
+            faults=faults,
+        )
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def layout_ring(
+    footprint: Footprint, count: int, layout: str, max_m: float, cone_rad: float
+) -> SonarRing:
+    """``count`` sonars on the footprint's edge, looking outwards from its centre.
+
+    ``front``: spread evenly from -90° to 90° (one sonar: straight ahead); ``ring``:
+    every 360°/count from straight ahead. Ids 0... in order of bearing.
+    """
+    if layout == "front":
+        yaws = [0.0] if count == 1 else [-90.0 + 180.0 * i / (count - 1) for i in range(count)]
+    else:
+        yaws = [math.remainder(360.0 * i / count, 360.0) for i in range(count)]
+    hl, hw = 0.5 * footprint.length_m, 0.5 * footprint.width_m
+    mounts = []
+    for i, yaw_deg in enumerate(yaws):
+        a = math.radians(yaw_deg)
+        c, s = math.cos(a), math.sin(a)
+        # Where the bearing from the centre leaves the rectangle.
+        t = min(
+            hl / abs(c) if abs(c) > 1e-12 else math.inf, hw / abs(s) if abs(s) > 1e-12 else math.inf
+        )
+        mounts.append(
+            SonarMount(
+                sensor_id=i,
+                forward_m=footprint.forward_offset_m + t * c,
+                right_m=t * s,
+                yaw_rad=a,
+                cone_rad=cone_rad,
+                max_m=max_m,
+            )
+        )
+    return SonarRing(mounts=tuple(mounts))
+
+
+def default_sonar(model: VehicleModel, max_m: float = DEFAULT_MAX_M) -> SonarConfig:
+    """The default ring of the vehicle's footprint with the default behaviour."""
+    footprint = Footprint.of(model)
+    return SonarConfig(
+        ring=_shifted(default_ring(footprint.length_m, footprint.width_m, max_m), footprint)
+    )
+
+
+def _shifted(ring: SonarRing, footprint: Footprint) -> SonarRing:
+    """``default_ring`` places sonars about the body's centre; mounts are about the
+    reference point (the rear axle of an Ackermann frame)."""
+    if footprint.forward_offset_m == 0.0:
+        return ring
+    return SonarRing(
+        mounts=tuple(
+            _with(m, forward_m=m.forward_m + footprint.forward_offset_m) for m in ring.mounts
+        )
+    )
+
+
+def _with(m: SonarMount, **changes: float) -> SonarMount:
+    values: dict[str, Any] = {
+        "sensor_id": m.sensor_id,
+        "forward_m": m.forward_m,
+        "right_m": m.right_m,
+        "yaw_rad": m.yaw_rad,
+        "cone_rad": m.cone_rad,
+        "min_m": m.min_m,
+        "max_m": m.max_m,
+    }
+    values.update(changes)
+    return SonarMount(**values)
+
+
+def _number(
+    table: Mapping[str, Any],
+    key: str,
+    label: str,
+    default: float,
+    check: Callable[[float], bool],
+    rule: str,
+) -> float:
+    if key not in table:
+        return default
+    value = table[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{label}: must be a number, got {value!r}")
+    if not math.isfinite(value) or not check(float(value)):
+        raise ValueError(f"{label}: must be {rule}, got {value!r}")
+    return float(value)
+
+
+def _entry(
+    raw: object, where: str, keys: frozenset[str], required: frozenset[str]
+) -> Mapping[str, Any]:
+    if not isinstance(raw, Mapping):
+        raise ValueError(f"{where}: must be a table, got {raw!r}")
+    for key in raw:
+        if key not in keys:
+            raise ValueError(f"{where}.{key}: unknown key (known: {', '.join(sorted(keys))})")
+    for key in sorted(required):
+        if key not in raw:
+            raise ValueError(f"{where}.{key}: is required")
+    return raw
+
+
+def _mounts(raw: object, where: str, max_m: float, cone_deg: float) -> SonarRing:
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{where} mounts: must be a non-empty list of tables")
+    mounts = []
+    for i, item in enumerate(raw):
+        place = f"{where} mounts[{i}]"
+        entry = _entry(item, place, _MOUNT_KEYS, frozenset({"forward_m", "right_m", "yaw_deg"}))
+        sid = entry.get("id", i)
+        if isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255:
+            raise ValueError(f"{place}.id: must be an integer 0...255, got {sid!r}")
+        finite = (lambda v: True, "a finite number")
+        fwd = _number(entry, "forward_m", f"{place}.forward_m", 0.0, *finite)
+        right = _number(entry, "right_m", f"{place}.right_m", 0.0, *finite)
+        yaw = _number(
+            entry,
+            "yaw_deg",
+            f"{place}.yaw_deg",
+            0.0,
+            lambda v: -360.0 <= v <= 360.0,
+            "in [-360, 360]",
+        )
+        cone = _number(
+            entry,
+            "cone_deg",
+            f"{place}.cone_deg",
+            cone_deg,
+            lambda v: 0.0 < v < 180.0,
+            "in (0, 180)",
+        )
+        mount_max = _number(
+            entry,
+            "max_m",
+            f"{place}.max_m",
+            max_m,
+            lambda v: HC_SR04_MIN_M < v <= SENSOR_MAX_M,
+            f"in ({HC_SR04_MIN_M}, {SENSOR_MAX_M}]",
+        )
+        mounts.append(
+            SonarMount(
+                sensor_id=sid,
+                forward_m=fwd,
+                right_m=right,
+                yaw_rad=math.radians(yaw),
+                cone_rad=math.radians(cone),
+                max_m=mount_max,
+            )
+        )
+    try:
+        return SonarRing(mounts=tuple(mounts))
+    except ValueError as exc:
+        raise ValueError(f"{where} mounts: {exc}") from None
+
+
+def _faults(raw: object, where: str, ids: set[int]) -> tuple[SonarFault, ...]:
+    if not isinstance(raw, list):
+        raise ValueError(f"{where} faults: must be a list of {{id, kind, from_s}} tables")
+    kinds = ", ".join(k.value for k in FaultKind)
+    faults = []
+    seen: set[int] = set()
+    for i, item in enumerate(raw):
+        place = f"{where} faults[{i}]"
+        entry = _entry(item, place, _FAULT_KEYS, frozenset({"id", "kind"}))
+        sid = entry["id"]
+        if isinstance(sid, bool) or not isinstance(sid, int) or sid not in ids:
+            raise ValueError(f"{place}.id: must be the id of a sonar of the ring, got {sid!r}")
+        if sid in seen:
+            raise ValueError(f"{place}.id: sonar {sid} already has a fault")
+        seen.add(sid)
+        kind = entry["kind"]
+        if kind not in {k.value for k in FaultKind}:
+            raise ValueError(f"{place}.kind: must be one of {kinds}, got {kind!r}")
+        from_s = _number(
+            entry, "from_s", f"{place}.from_s", 0.0, lambda v: v >= 0.0, "non-negative"
+        )
+        faults.append(SonarFault(sensor_id=sid, kind=FaultKind(kind), from_s=from_s))
+    return tuple(faults)
