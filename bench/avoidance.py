@@ -5,9 +5,8 @@ frame (differential and Ackermann) the scenario's mission (default: the 50 m
 square) is driven through N worlds from :mod:`sitl.worldgen` (seeds 0…N-1)
 with the consumer sensor profile, three times per world:
 
-- **vehicle**: the Vehicle as it is, whatever avoidance it has (none until
-  ``autopilot/avoidance.py`` lands: it then drives into things, which is the
-  expected result);
+- **vehicle**: the Vehicle's own avoidance (``autopilot/avoidance.py``) on the
+  scenario's sonar ring (the default ring when the scenario has none);
 - **stop-and-wait**: ArduPilot's simple "stop" avoidance: the vehicle's own
   commands, except that it stops while an obstacle is within ``STOP_M`` of
   its front along its heading, and waits;
@@ -25,8 +24,13 @@ destination is. Each world is also driven once empty per frame: the
 "obstacle-free run" that ``extra path`` is measured against.
 
 A run counts as completed when the mission completed and the true final
-position is within ``ARRIVED_M`` of the last waypoint (a vehicle pushing
-against a wall can see its odometry arrive where it never went). Targets:
+position is within the acceptance radius (WP_RADIUS) plus ``GPS_ALLOWANCE_M``
+of the last waypoint: a vehicle pushing against a wall can see its odometry
+arrive where it never went, but an honest arrival is off by the estimate's
+own error too (the consumer GPS's is about 1 m RMS). Every world has its own
+sensor-noise seed (the world's), so the worlds do not all meet the same GPS
+error at the same moment, and the obstacle-free reference run of each frame
+uses seed 0. Targets:
 completed ≥ 98 %, 0 collisions, median extra path ≤ 20 %.
 """
 
@@ -62,7 +66,8 @@ LOOKAHEAD_M = 3.0
 SENSE_RANGE_M = 4.0
 MARGIN_M = 0.3
 STEP_DEG = 5.0
-ARRIVED_M = 3.0
+#: Twice the consumer GPS's horizontal RMS error, on top of the acceptance radius.
+GPS_ALLOWANCE_M = 2.0
 TURN_GAIN = 2.0
 BACK_OUT_S = 1.5
 BACK_OUT_MPS = -0.3
@@ -358,8 +363,9 @@ def drive(scenario: Scenario, controller: str) -> Outcome:
     log = sim.run()
     last_n, last_e = log.planned_ne_m[-1]
     final = math.hypot(float(log["true_n_m"][-1]) - last_n, float(log["true_e_m"][-1]) - last_e)
+    arrived_m = vehicle.params["WP_RADIUS"] + GPS_ALLOWANCE_M
     return Outcome(
-        completed=log.completed and final <= ARRIVED_M,
+        completed=log.completed and final <= arrived_m,
         collisions=log.collisions,
         path_length_m=_path_length(log),
         duration_s=log.duration_s,
@@ -411,7 +417,7 @@ def run(
         results: dict[str, list[Outcome]] = {c: [] for c in controllers}
         for seed in range(worlds):
             world = generate_world_for_mission(base.mission, base.home, seed, config)
-            scenario = replace(empty, world=world, time_limit_s=limit)
+            scenario = replace(empty, world=world, time_limit_s=limit, seed=seed)
             for controller in controllers:
                 results[controller].append(drive(scenario, controller))
         for controller, outcomes in results.items():
