@@ -1,10 +1,14 @@
 """Real-time factor and peak memory of ``rover sim`` on the 1 km consumer-profile route.
 
-Run: ``python -m bench.sim_speed [--repeat N]``. Each repeat is a fresh
+Run: ``python -m bench.sim_speed [--repeat N] [--scenario NAME ...]``. By default
+``route_1km`` and ``route_1km_sonar`` (the same route with the sonar ring, so the
+sonar model and the avoidance run every cycle), interleaved. Each repeat is a fresh
 ``rover sim`` process, so its peak RSS is the whole command's (interpreter,
 numpy, pyproj, matplotlib and the run), and its real-time factor is the one
 the command itself reports (simulation loop only). Printed beside the targets
-(≥ 300×, < 250 MB) and ArduPilot Rover's SITL speed in its own CI (30×).
+(≥ 300×, < 250 MB) and ArduPilot Rover's SITL speed in its own CI (30×). The
+peak RSS is the largest child process so far (``RUSAGE_CHILDREN``), so a later
+scenario's figure is at least an earlier one's.
 """
 
 from __future__ import annotations
@@ -45,33 +49,47 @@ def run_once(scenario: str, out: Path) -> tuple[dict[str, object], float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
-    parser.add_argument("--scenario", default="route_1km")
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        help="scenario to time (repeatable; default: route_1km and route_1km_sonar)",
+    )
     args = parser.parse_args()
-    rtfs: list[float] = []
-    peak = 0.0
-    metrics: dict[str, object] = {}
+    scenarios: list[str] = args.scenario or ["route_1km", "route_1km_sonar"]
+    rtfs: dict[str, list[float]] = {name: [] for name in scenarios}
+    peaks: dict[str, float] = dict.fromkeys(scenarios, 0.0)
+    runs: dict[str, dict[str, object]] = {}
     with tempfile.TemporaryDirectory() as tmp:
+        # Interleaved, so that a change in the machine's load hits every scenario alike.
         for i in range(args.repeat):
-            metrics, rss = run_once(args.scenario, Path(tmp) / str(i))
-            rtf = metrics["realtime_factor"]
-            assert isinstance(rtf, int | float)
-            rtfs.append(float(rtf))
-            peak = max(peak, rss)
-    best, median = max(rtfs), statistics.median(rtfs)
-    print(
-        f"scenario                {args.scenario} ({metrics['path_length_m']} m driven, "
-        f"{metrics['waypoints_reached']} waypoints, completed={metrics['completed']})"
-    )
-    print(f"simulated time          {metrics['duration_s']} s per run, {args.repeat} runs")
-    print(
-        f"real-time factor        median {median:.0f}x  best {best:.0f}x  "
-        f"(target >= {TARGET_RTF:.0f}x: {median / TARGET_RTF:.2f} of target; "
-        f"{median / ARDUPILOT_CI_RTF:.1f}x ArduPilot Rover CI's {ARDUPILOT_CI_RTF:.0f}x)"
-    )
-    print(
-        f"peak memory (RSS)       {peak:.0f} MB  (target < {TARGET_RSS_MB:.0f} MB: "
-        f"{peak / TARGET_RSS_MB:.2f} of budget)"
-    )
+            for name in scenarios:
+                metrics, rss = run_once(name, Path(tmp) / f"{name}-{i}")
+                rtf = metrics["realtime_factor"]
+                assert isinstance(rtf, int | float)
+                rtfs[name].append(float(rtf))
+                peaks[name] = max(peaks[name], rss)
+                runs[name] = metrics
+    for name in scenarios:
+        metrics = runs[name]
+        best, median = max(rtfs[name]), statistics.median(rtfs[name])
+        print(
+            f"scenario                {name} ({metrics['path_length_m']} m driven, "
+            f"{metrics['waypoints_reached']} waypoints, completed={metrics['completed']})"
+        )
+        print(f"simulated time          {metrics['duration_s']} s per run, {args.repeat} runs")
+        print(
+            f"real-time factor        median {median:.0f}x  best {best:.0f}x  "
+            f"(target >= {TARGET_RTF:.0f}x: {median / TARGET_RTF:.2f} of target; "
+            f"{median / ARDUPILOT_CI_RTF:.1f}x ArduPilot Rover CI's {ARDUPILOT_CI_RTF:.0f}x)"
+        )
+        print(
+            f"peak memory (RSS)       {peaks[name]:.0f} MB  (target < {TARGET_RSS_MB:.0f} MB: "
+            f"{peaks[name] / TARGET_RSS_MB:.2f} of budget)"
+        )
+    if len(scenarios) == 2:
+        a, b = scenarios
+        ratio = statistics.median(rtfs[b]) / statistics.median(rtfs[a])
+        print(f"{b} / {a} real-time factor: {ratio:.2f}")
 
 
 if __name__ == "__main__":

@@ -75,6 +75,7 @@ def test_the_bundled_scenarios_are_the_expected_ones() -> None:
         "park_ackermann",
         "route_1km",
         "route_1km_ackermann",
+        "route_1km_sonar",
         "square_ideal",
         "wall_gap",
     }
