@@ -239,6 +239,8 @@ class Avoidance:
         self._detour_s: float | None = None
         self._goal_rad = 0.0
         self._changes: list[tuple[int, SonarHealth]] = []
+        #: Every sonar's health is ok (as of the last check_health): kept, not recomputed.
+        self._every_sonar_ok = True
         #: Readings dropped: unknown sensor, or not a number.
         self.rejected = 0
         self.fence: Fence | None = None
@@ -355,7 +357,7 @@ class Avoidance:
         the board started talking) if none has come yet: a ring that never reports is
         silent too.
         """
-        if self._checked_s is not None and 0.0 <= now - self._checked_s < HEALTH_PERIOD_S - 1e-6:
+        if not self.health_due(now):
             return
         self._checked_s = now
         first = self._first_range_s if self._first_range_s is not None else link_since_s
@@ -381,6 +383,12 @@ class Avoidance:
             if health.ok != w.health.ok:
                 self._changes.append((sensor_id, health))
             w.health = health
+        self._every_sonar_ok = all(w.health.ok for w in self._watch.values())
+
+    def health_due(self, now: float) -> bool:
+        """Whether :meth:`check_health` would judge anything at ``now`` (it runs at 1/period)."""
+        checked = self._checked_s
+        return checked is None or not 0.0 <= now - checked < HEALTH_PERIOD_S - 1e-6
 
     @property
     def health(self) -> dict[int, SonarHealth]:
@@ -500,6 +508,29 @@ class Avoidance:
         return best
 
     # -- the command --------------------------------------------------------------
+
+    @property
+    def idle(self) -> bool:
+        """Nothing to avoid and nothing to watch out for: the tracker's command stands.
+
+        No echo remembered, no fence to keep off, no manoeuvre under way and every sonar
+        healthy. Checked first every cycle, so that open ground costs almost nothing;
+        :meth:`note_progress` keeps the progress watch current meanwhile.
+        """
+        return (
+            not self._points
+            and (self.fence is None or not self.config.use_fence)
+            and self._state is AvoidState.CLEAR
+            and self._follow == 0
+            and self._all_healthy()
+        )
+
+    def note_progress(self, now: float, progress: tuple[float, float, float]) -> None:
+        """While :attr:`idle`: the leg progress :meth:`update` would have been given."""
+        self._watch_progress(now, progress)
+
+    def _all_healthy(self) -> bool:
+        return self._every_sonar_ok
 
     def update(
         self,

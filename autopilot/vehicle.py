@@ -892,6 +892,9 @@ class Vehicle:
             or self._mode.number not in AVOIDING_MODES
         ):
             return None
+        if avoidance.idle:
+            avoidance.note_progress(now, (nav.along_m, nav.xtrack_m, nav.wp_dist_m))
+            return None
         pose = self.pose
         # The detour heads for a point on the leg beyond the reference (which waits for the
         # vehicle, and may sit inside the obstacle), so it never circles it.
@@ -912,7 +915,7 @@ class Vehicle:
     def _sonar_checks(self, now: float) -> None:
         """Judge the sonars and announce every change of their health."""
         avoidance = self.avoidance
-        if avoidance is None:
+        if avoidance is None or not avoidance.health_due(now):
             return
         avoidance.check_health(now, self.pose, self._first_sample_s)
         for sensor_id, health in avoidance.take_health_changes():
