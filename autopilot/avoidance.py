@@ -526,8 +526,10 @@ class Avoidance:
         )
 
     def note_progress(self, now: float, progress: tuple[float, float, float]) -> None:
-        """While :attr:`idle`: the leg progress :meth:`update` would have been given."""
+        """While :attr:`idle`: what :meth:`update` would have done with nothing in view."""
         self._watch_progress(now, progress)
+        if any(self._blocked):
+            self._blocked = [False] * BINS
 
     def _all_healthy(self) -> bool:
         return self._every_sonar_ok

@@ -12,7 +12,7 @@ clockwise from forward, as ArduPilot and QGroundControl read it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 #: HC-SR04: the nearest echo inside about 15° (full angle), from 2 cm.
 HC_SR04_CONE_RAD = math.radians(15.0)
@@ -51,17 +51,17 @@ class SonarMount:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SonarRing:
     mounts: tuple[SonarMount, ...]
+    _by_id: dict[int, SonarMount] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ids = [m.sensor_id for m in self.mounts]
         if len(set(ids)) != len(ids):
             raise ValueError(f"sonar ids must be unique: {ids}")
+        # Looked up for every reading: a dict, not a scan (frozen, hence object.__setattr__).
+        object.__setattr__(self, "_by_id", {m.sensor_id: m for m in self.mounts})
 
     def mount(self, sensor_id: int) -> SonarMount | None:
-        for m in self.mounts:
-            if m.sensor_id == sensor_id:
-                return m
-        return None
+        return self._by_id.get(sensor_id)
 
 
 def default_ring(length_m: float, width_m: float, max_m: float = DEFAULT_MAX_M) -> SonarRing:

@@ -364,6 +364,11 @@ class SimulatedSonars:
         self.config = config
         self._circles = world.circles
         self._shapes = _shapes(world)
+        #: The farthest any beam reaches from the vehicle's reference point.
+        self._reach_m = max(
+            (m.max_m + math.hypot(m.forward_m, m.right_m) for m in config.ring.mounts),
+            default=0.0,
+        )
         self._noise = NormalStream(rng)
         self._noise_m = config.noise_m if config.noise_m is not None else noise_m
         ring = config.ring
@@ -399,10 +404,16 @@ class SimulatedSonars:
         cfg = self.config
         now = truth.time_s
         n, e, c, s = truth.n_m, truth.e_m, math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        # Only what some beam could reach from here is worth a look (open ground: nothing).
+        reach = self._reach_m
+        circles = [
+            k for k in self._circles if math.hypot(k.n_m - n, k.e_m - e) - k.radius_m <= reach
+        ]
+        shapes = [k for k in self._shapes if math.hypot(k.cx - n, k.cy - e) - k.radius_m <= reach]
         points = []
         for beam in beams:
             beam.place(n, e, c, s)
-            points.append(_nearest_point(beam, self._circles, self._shapes))
+            points.append(_nearest_point(beam, circles, shapes) if circles or shapes else None)
         for i, beam in enumerate(beams):
             mount = beam.mount
             fault = self._faults.get(mount.sensor_id)
