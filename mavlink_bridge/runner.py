@@ -67,7 +67,6 @@ class RealtimeRunner:
         control_rate_hz: float,
         speedup: float = 1.0,
         advance: Callable[[float], None] | None = None,
-        log: Callable[[str], None] = print,
     ) -> None:
         if not control_rate_hz > 0:
             raise ValueError(f"control rate must be positive, not {control_rate_hz}")
@@ -78,7 +77,6 @@ class RealtimeRunner:
         self.dt_s = 1.0 / control_rate_hz
         self.speedup = speedup
         self._advance = advance
-        self._log = log
         self.stats = LoopStats()
         self.link_names: list[str] = []
         self._t0 = 0.0

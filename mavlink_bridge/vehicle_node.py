@@ -33,7 +33,6 @@ last asked (parameters, plan types), and the shell writes it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
@@ -61,7 +60,6 @@ from mavlink_bridge.telemetry_service import (
 from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
 
 MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
 MAV_RESULT_DENIED = 2
 MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
@@ -69,12 +67,6 @@ MAV_RESULT_FAILED = 4
 MSG_ID_MISSION_CURRENT = 42
 
 _MODES = {int(mode): mode for mode in ModeNumber}
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Persistence:
-    params: bool
-    plans: tuple[int, ...]
 
 
 class VehicleNode:
@@ -113,15 +105,15 @@ class VehicleNode:
         self.telemetry = TelemetryService(
             identity, now, system_id=system_id, component_id=self.component_id
         )
+        self._target = VehicleCommands(self)
         self.commands = CommandService(
-            VehicleCommands(self),
+            self._target,
             system_id=system_id,
             component_id=self.component_id,
             texts=self._texts,
         )
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
-        self._output: VehicleOutput | None = None
         self._params_changed = False
         self._plans_changed: list[int] = []
         self._reboot = False
@@ -221,7 +213,6 @@ class VehicleNode:
         vehicle.handle_samples(samples)
         self._snapshots.note_samples(samples, battery)
         output = vehicle.step(now)
-        self._output = output
         self._initialising = not vehicle.estimator.health(now).initialized
         for seq in vehicle.take_reached():
             self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
@@ -244,11 +235,11 @@ class VehicleNode:
             elif mission_type == 1:
                 vehicle.set_fence(plan)  # checked by _check_fence before the ACK
         for item in self.missions.take_guided_targets():
-            outcome = VehicleCommands(self).reposition(item.x, item.y, None, now)
+            outcome = self._target.reposition(item.x, item.y, None, now)
             if outcome.text:
                 self._say(Severity(outcome.severity), outcome.text)
         for seq in self.missions.take_set_current():
-            outcome = VehicleCommands(self).set_mission_current(seq, now)
+            outcome = self._target.set_mission_current(seq, now)
             if outcome.text:
                 self._say(Severity(outcome.severity), outcome.text)
 

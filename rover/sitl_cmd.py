@@ -127,7 +127,6 @@ def run(args: argparse.Namespace) -> int:
         control_rate_hz=scenario.control_rate_hz,
         speedup=args.speedup,
         advance=startup.board.advance,
-        log=log,
     )
     return asyncio.run(_serve(runner, args, scenario.name, state, tlog, startup.notes))
 

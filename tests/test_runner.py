@@ -37,7 +37,6 @@ def run(shell: Shell, board: object, duration_s: float) -> RealtimeRunner:
         control_rate_hz=50.0,
         speedup=SPEEDUP,
         advance=board.advance,  # type: ignore[attr-defined]
-        log=lambda text: None,
     )
     asyncio.run(asyncio.wait_for(runner.run(duration_s=duration_s), timeout=30.0))
     return runner
