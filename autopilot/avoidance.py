@@ -159,6 +159,9 @@ class SonarHealth:
     reason: str = ""
 
 
+_HEALTHY = SonarHealth(ok=True)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceOutput:
     speed_mps: float
@@ -379,7 +382,7 @@ class Avoidance:
                 turned = abs(_wrap(pose.yaw_rad - p.yaw_rad)) > STUCK_TURN_RAD
                 if moved or turned:
                     reason = f"stuck at {w.value:.2f} m"
-            health = SonarHealth(ok=not reason, reason=reason)
+            health = SonarHealth(ok=False, reason=reason) if reason else _HEALTHY
             if health.ok != w.health.ok:
                 self._changes.append((sensor_id, health))
             w.health = health

@@ -40,8 +40,9 @@ from sitl.sensors import SensorProfile, SensorSuite
 from sitl.sonar import SimulatedSonars, SonarConfig
 from sitl.world import Footprint, World
 
-#: Clearances beyond this are not resolved (metrics report at most this).
-CLEARANCE_HORIZON_M = 50.0
+#: Clearances beyond this are not resolved (metrics report at most this): what matters
+#: is how close the vehicle came, and a shorter horizon skips most obstacles at once.
+CLEARANCE_HORIZON_M = 10.0
 #: How much further away than where a contact stopped it the vehicle must get to end it.
 CONTACT_RELEASE_M = 0.05
 

@@ -410,10 +410,14 @@ class SimulatedSonars:
             k for k in self._circles if math.hypot(k.n_m - n, k.e_m - e) - k.radius_m <= reach
         ]
         shapes = [k for k in self._shapes if math.hypot(k.cx - n, k.cy - e) - k.radius_m <= reach]
-        points = []
-        for beam in beams:
-            beam.place(n, e, c, s)
-            points.append(_nearest_point(beam, circles, shapes) if circles or shapes else None)
+        points: list[tuple[float, float, float] | None]
+        if circles or shapes:
+            points = []
+            for beam in beams:
+                beam.place(n, e, c, s)
+                points.append(_nearest_point(beam, circles, shapes))
+        else:
+            points = [None] * len(beams)
         for i, beam in enumerate(beams):
             mount = beam.mount
             fault = self._faults.get(mount.sensor_id)
