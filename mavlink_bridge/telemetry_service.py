@@ -96,6 +96,7 @@ from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, GpsSample
 from autopilot.sonar_ring import SonarMount
 from mavlink_bridge.codec import Frame
+from mavlink_bridge.fields import clamp_int
 from mavlink_bridge.messages import (
     Attitude,
     AutopilotVersion,
@@ -527,17 +528,6 @@ def ekf_snapshot(health: EstimatorHealth) -> EkfSnapshot:
 # Scaling: every value fits its field, NaN becomes the field's "unknown".
 
 
-def _clamp_int(value: float, lo: int, hi: int, unknown: int) -> int:
-    """``value`` rounded and clamped into lo...hi; NaN gives ``unknown``."""
-    if not isinstance(value, int) and math.isnan(value):  # isnan() overflows on huge ints
-        return unknown
-    if value <= lo:
-        return lo
-    if value >= hi:
-        return hi
-    return round(value)
-
-
 def _f32(value: float) -> float:
     """A float field's value: NaN is 0, anything beyond float32 is float32's largest."""
     if math.isnan(value):
@@ -562,15 +552,15 @@ def _time_us(time_s: float) -> int:
 
 def _deg_e7(deg: float, limit_deg: float) -> int:
     limit = round(limit_deg * 1e7)
-    return _clamp_int(deg * 1e7, -limit, limit, 0)
+    return clamp_int(deg * 1e7, -limit, limit, 0)
 
 
 def _mm(m: float) -> int:
-    return _clamp_int(m * 1000.0, -_INT32_MAX - 1, _INT32_MAX, 0)
+    return clamp_int(m * 1000.0, -_INT32_MAX - 1, _INT32_MAX, 0)
 
 
 def _cm_s_int16(mps: float) -> int:
-    return _clamp_int(mps * 100.0, -_INT16_MAX - 1, _INT16_MAX, 0)
+    return clamp_int(mps * 100.0, -_INT16_MAX - 1, _INT16_MAX, 0)
 
 
 def _cdeg(rad: float) -> int:
@@ -617,8 +607,8 @@ def sys_status_for(s: TelemetrySnapshot) -> SysStatus:
     if battery is None:
         voltage_mv, current_ca, remaining = _UINT16_MAX, -1, -1
     else:
-        voltage_mv = _clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
-        current_ca = _clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1)
+        voltage_mv = clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
+        current_ca = clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1)
         remaining = _remaining_pct(battery)
     return SysStatus(
         onboard_control_sensors_present=present,
@@ -640,7 +630,7 @@ def sys_status_for(s: TelemetrySnapshot) -> SysStatus:
 def _remaining_pct(battery: BatterySample) -> int:
     if battery.remaining_pct is None:
         return -1
-    return _clamp_int(battery.remaining_pct, 0, 100, -1)
+    return clamp_int(battery.remaining_pct, 0, 100, -1)
 
 
 def global_position_int_for(s: TelemetrySnapshot) -> GlobalPositionInt | None:
@@ -712,13 +702,13 @@ def gps_raw_int_for(s: TelemetrySnapshot) -> GpsRawInt:
     course = math.atan2(gps.vel_e_mps, gps.vel_n_mps) if math.isfinite(speed_mps) else math.nan
     return GpsRawInt(
         time_usec=time_usec,
-        fix_type=_clamp_int(int(gps.fix_type), 0, 255, 0),
+        fix_type=clamp_int(int(gps.fix_type), 0, 255, 0),
         lat=_deg_e7(gps.lat_deg, 90.0),
         lon=_deg_e7(gps.lon_deg, 180.0),
         alt=_mm(gps.alt_m),
-        eph=_clamp_int(gps.hdop * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
+        eph=clamp_int(gps.hdop * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
         epv=_UINT16_MAX,
-        vel=_clamp_int(speed_mps * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
+        vel=clamp_int(speed_mps * 100.0, 0, _UINT16_MAX - 1, _UINT16_MAX),
         cog=_cdeg(course),
         satellites_visible=255 if gps.satellites < 0 else min(gps.satellites, 254),
     )
@@ -732,7 +722,7 @@ def vfr_hud_for(s: TelemetrySnapshot) -> VfrHud:
         airspeed=speed,
         groundspeed=speed,
         heading=_deg_360(s.yaw_rad),
-        throttle=_clamp_int(abs(s.throttle_pct), 0, 100, 0),
+        throttle=clamp_int(abs(s.throttle_pct), 0, 100, 0),
         alt=_f32(s.alt_amsl_m),
         climb=_f32(-s.vd_mps),
     )
@@ -771,15 +761,15 @@ def battery_status_for(s: TelemetrySnapshot) -> BatteryStatus | None:
     battery = s.battery
     if battery is None:
         return None
-    voltage_mv = _clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
+    voltage_mv = clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
     return BatteryStatus(
         id=0,
         battery_function=MAV_BATTERY_FUNCTION_ALL,
         type=MAV_BATTERY_TYPE_LIPO,
         temperature=_INT16_MAX,
         voltages=(voltage_mv,) + (_UINT16_MAX,) * 9,
-        current_battery=_clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1),
-        current_consumed=_clamp_int(battery.consumed_mah, -1, _INT32_MAX, -1),
+        current_battery=clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1),
+        current_consumed=clamp_int(battery.consumed_mah, -1, _INT32_MAX, -1),
         energy_consumed=-1,
         battery_remaining=_remaining_pct(battery),
     )
@@ -804,7 +794,7 @@ def nav_controller_output_for(s: TelemetrySnapshot) -> NavControllerOutput | Non
         nav_pitch=0.0,
         nav_bearing=_deg_360(nav.nav_bearing_rad),
         target_bearing=_deg_360(nav.target_bearing_rad),
-        wp_dist=_clamp_int(nav.wp_dist_m, 0, _UINT16_MAX, 0),
+        wp_dist=clamp_int(nav.wp_dist_m, 0, _UINT16_MAX, 0),
         alt_error=0.0,
         aspd_error=_f32(nav.speed_error_mps),
         xtrack_error=_f32(nav.xtrack_m),
@@ -816,10 +806,10 @@ def mission_current_for(s: TelemetrySnapshot) -> MissionCurrent:
     mission = s.mission
     state = mission.mission_state
     return MissionCurrent(
-        seq=_clamp_int(mission.seq, 0, _UINT16_MAX, 0),
-        total=_clamp_int(mission.total, 0, _UINT16_MAX, 0),
+        seq=clamp_int(mission.seq, 0, _UINT16_MAX, 0),
+        total=clamp_int(mission.total, 0, _UINT16_MAX, 0),
         mission_state=state if 0 <= state <= MISSION_STATE_COMPLETE else MISSION_STATE_UNKNOWN,
-        mission_mode=_clamp_int(mission.mission_mode, 0, 255, 0),
+        mission_mode=clamp_int(mission.mission_mode, 0, 255, 0),
     )
 
 
@@ -842,7 +832,7 @@ def system_time_for(s: TelemetrySnapshot) -> SystemTime:
 
 
 def _cm(m: float) -> int:
-    return _clamp_int(m * 100.0, 0, _UINT16_MAX - 1, 0)
+    return clamp_int(m * 100.0, 0, _UINT16_MAX - 1, 0)
 
 
 def _fresh(s: TelemetrySnapshot) -> list[SonarReading]:
