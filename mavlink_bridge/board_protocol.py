@@ -35,6 +35,7 @@ from autopilot.messages import (
     WheelSample,
 )
 from autopilot.sonar_ring import SonarMount
+from autopilot.vehicle_model import FrameKind, VehicleModel
 from mavlink_bridge.fields import clamp_int
 from mavlink_bridge.messages import (
     BatteryStatus,
@@ -102,6 +103,11 @@ class ControlGroup(IntEnum):
 
     THROTTLE_STEERING = 0  # controls[0] throttle, controls[1] steering (+ right)
     WHEELS = 1  # controls[0] left wheel, controls[1] right wheel
+
+
+def frame_of(model: VehicleModel) -> BoardFrame:
+    """The board frame that drives ``model``."""
+    return BoardFrame.ACKERMANN if model.kind is FrameKind.ACKERMANN else BoardFrame.DIFFERENTIAL
 
 
 #: The group each frame obeys.

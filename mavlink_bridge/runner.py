@@ -23,14 +23,35 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
+from mavlink_bridge.board_link import BoardLink
 from mavlink_bridge.links import LinkHub, LinkUrl
 from mavlink_bridge.shell import Shell
 
 MAX_BEHIND_CYCLES = 5
+#: Bytes queued towards the board on a pipe beyond which commands are dropped (counted
+#: by the board link as send failures): the board reads far faster than this fills.
+MAX_PIPE_BUFFER_BYTES = 64 * 1024
+
+
+@dataclass(frozen=True, slots=True)
+class BoardPipe:
+    """A board on a pair of pipes (a child process's stdout and stdin)."""
+
+    read_fd: int
+    write_fd: int
+
+
+class _PipeReader(asyncio.Protocol):
+    def __init__(self, on_data: Callable[[bytes], None]) -> None:
+        self._on_data = on_data
+
+    def data_received(self, data: bytes) -> None:
+        self._on_data(data)
 
 
 @dataclass(slots=True)
@@ -67,6 +88,7 @@ class RealtimeRunner:
         control_rate_hz: float,
         speedup: float = 1.0,
         advance: Callable[[float], None] | None = None,
+        board: tuple[LinkUrl | BoardPipe, BoardLink] | None = None,
     ) -> None:
         if not control_rate_hz > 0:
             raise ValueError(f"control rate must be positive, not {control_rate_hz}")
@@ -83,7 +105,15 @@ class RealtimeRunner:
         self._wall0_us = 0
         self._loop: asyncio.AbstractEventLoop | None = None
         self.hub: LinkHub | None = None
+        self._board = board
+        self.board_hub: LinkHub | None = None
+        self.board_link_name: str | None = None
+        self._board_channel: str | None = None
+        self._pipe_out: asyncio.WriteTransport | None = None
+        self._pipe_in: asyncio.BaseTransport | None = None
         shell.attach(self.send, self.unix_time_us)
+        if board is not None:
+            board[1].attach(self._send_board)
 
     def send(self, link: str, data: bytes) -> bool:
         return self.hub.send(link, data) if self.hub is not None else False
@@ -104,13 +134,69 @@ class RealtimeRunner:
         self._wall0_us = round(time.time() * 1e6)
         hub = LinkHub(self._on_data, self._on_channel)
         self.hub = hub
-        for url in self.urls:
-            try:
-                self.link_names.append(await hub.open(url))
-            except OSError as exc:
-                await hub.close()
-                raise OSError(f"cannot open {url}: {exc.strerror or exc}") from exc
+        try:
+            if self._board is not None:
+                await self._open_board(self._board[0])
+            for url in self.urls:
+                try:
+                    self.link_names.append(await hub.open(url))
+                except OSError as exc:
+                    raise OSError(f"cannot open {url}: {exc.strerror or exc}") from exc
+        except OSError:
+            await self._close_hubs()
+            raise
         return self.link_names
+
+    async def _open_board(self, where: LinkUrl | BoardPipe) -> None:
+        """The board's link, apart from the ground stations' (its bytes go to the board
+        link, never to the router)."""
+        if isinstance(where, BoardPipe):
+            loop = asyncio.get_running_loop()
+            reader = os.fdopen(where.read_fd, "rb", buffering=0, closefd=False)
+            writer = os.fdopen(where.write_fd, "wb", buffering=0, closefd=False)
+            self._pipe_in, _ = await loop.connect_read_pipe(
+                lambda: _PipeReader(lambda data: self._on_board_data("pipe", data)), reader
+            )
+            self._pipe_out, _ = await loop.connect_write_pipe(asyncio.BaseProtocol, writer)
+            self.board_link_name = self._board_channel = "pipe"
+            return
+        self.board_hub = LinkHub(self._on_board_data, self._on_board_channel)
+        try:
+            self.board_link_name = await self.board_hub.open(where)
+        except OSError as exc:
+            raise OSError(f"cannot open the board link {where}: {exc.strerror or exc}") from exc
+
+    async def _close_hubs(self) -> None:
+        if self.hub is not None:
+            await self.hub.close()
+        if self.board_hub is not None:
+            await self.board_hub.close()
+        for transport in (self._pipe_in, self._pipe_out):
+            if transport is not None:
+                transport.close()
+
+    def _send_board(self, data: bytes) -> bool:
+        pipe = self._pipe_out
+        if pipe is not None:
+            if pipe.is_closing() or pipe.get_write_buffer_size() > MAX_PIPE_BUFFER_BYTES:
+                return False
+            pipe.write(data)
+            return True
+        hub, channel = self.board_hub, self._board_channel
+        if hub is None or channel is None:
+            return False
+        return hub.send(channel, data)
+
+    def _on_board_data(self, channel: str, data: bytes) -> None:
+        assert self._board is not None
+        self._board_channel = channel
+        self._board[1].receive(data, self.now())
+
+    def _on_board_channel(self, channel: str, up: bool) -> None:
+        if up:
+            self._board_channel = channel
+        elif channel == self._board_channel:
+            self._board_channel = None
 
     def _on_data(self, channel: str, data: bytes) -> None:
         self.shell.data_in(channel, data, self.now())
@@ -132,6 +218,9 @@ class RealtimeRunner:
         hub = self.hub
         for channel in hub.channels:
             shell.link_up(channel, self.now())
+        if self.board_hub is not None and self._board_channel is None:
+            # A serial port or a udpout link is up from the start; udpin waits for the board.
+            self._board_channel = next(iter(self.board_hub.channels), None)
         dt_wall = self.dt_s / self.speedup
         grid0 = loop.time()
         # The vehicle's clock starts with the first cycle, as the simulated board's does.
@@ -168,7 +257,7 @@ class RealtimeRunner:
                 k += 1
         finally:
             stats.stopped_s = loop.time()
-            await hub.close()
+            await self._close_hubs()
             shell.close()
 
     async def _wait_until(self, target: float, stop: asyncio.Event) -> None:

@@ -47,6 +47,9 @@ class Board(Protocol):
     def samples(self) -> list[SensorSample]: ...
     def battery_sample(self) -> BatterySample | None: ...
     def apply(self, setpoint: ActuatorSetpoint) -> None: ...
+    def take_texts(self) -> list[tuple[int, str]]:
+        """What the board says for the ground stations (severity, text) since last asked."""
+        ...
 
 
 @dataclass(slots=True)
@@ -145,8 +148,11 @@ class Shell:
     def cycle(self, now: float) -> None:
         """One control cycle: board samples in, setpoint out, replies and telemetry sent."""
         board = self.board
-        output = self.node.control_step(now, board.samples(), board.battery_sample())
+        node = self.node
+        output = node.control_step(now, board.samples(), board.battery_sample())
         board.apply(output.setpoint)
+        for severity, text in board.take_texts():
+            node.announce(severity, text)
         self.stats.cycles += 1
         self.flush(now)
         self._persist()

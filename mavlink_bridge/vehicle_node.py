@@ -154,6 +154,10 @@ class VehicleNode:
     def announce_error(self, text: str) -> None:
         self._say(Severity.ERROR, text)
 
+    def announce(self, severity: int, text: str) -> None:
+        """A STATUSTEXT to every ground station (what the board says, for one)."""
+        self._say(severity, text)
+
     # -- links ------------------------------------------------------------------------
 
     def add_link(self, link: str, now: float) -> None:

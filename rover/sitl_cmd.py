@@ -12,15 +12,20 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import signal
+import subprocess
 import sys
+import tty
+from collections.abc import Callable
 from pathlib import Path
 
 from autopilot.parameters import ParameterError
 from autopilot.storage import atomic_write_text
+from mavlink_bridge.board_link import BoardLink
 from mavlink_bridge.links import LinkUrl, parse_url
-from mavlink_bridge.runner import RealtimeRunner
-from mavlink_bridge.shell import Shell
+from mavlink_bridge.runner import BoardPipe, RealtimeRunner
+from mavlink_bridge.shell import Board, Shell
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
 from rover.errors import UsageError
@@ -28,6 +33,8 @@ from rover.sim_cmd import resolve_scenario
 from sitl.mavlink_sitl import build_node, rebuilder
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
+BOARD_LINKS = ("pty", "pipe", "udp")
+CHILD_STOP_TIMEOUT_S = 5.0
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -41,6 +48,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default="default",
         help="scenario file or bundled name for home, world and vehicle (default: default)",
     )
+    p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
+    add_service_arguments(p)
+    p.add_argument(
+        "--board-link",
+        choices=BOARD_LINKS,
+        help="run the simulated board as its own process (`rover board`) and talk to it "
+        "over the board protocol: on a pty as a serial port (as on hardware), on its "
+        "stdin/stdout (pipe) or over UDP; default: the board in this process",
+    )
+    p.set_defaults(func=run)
+
+
+def add_service_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of serving ground stations, shared with ``rover run``."""
     p.add_argument(
         "--gcs",
         action="append",
@@ -54,7 +75,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         action="store_true",
         help=f"do not open the default links ({', '.join(DEFAULT_LINKS)})",
     )
-    p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
     p.add_argument("--state-dir", type=Path, help=f"default: {default_state_dir()}")
     p.add_argument(
         "--sysid", type=int, help="MAVLink system id (default: the stored SYSID_THISMAV, 1)"
@@ -67,10 +87,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="FILE",
         help="write the control loop's timing (rate, lateness percentiles) as JSON at exit",
     )
-    p.set_defaults(func=run)
 
 
-def _links(args: argparse.Namespace) -> list[LinkUrl]:
+def check_service_arguments(args: argparse.Namespace) -> None:
+    if args.sysid is not None and not 1 <= args.sysid <= 254:
+        raise UsageError(
+            f"--sysid must be 1-254 (ground stations drop 0 and 255), not {args.sysid}"
+        )
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive, not {args.duration}")
+
+
+def links_of(args: argparse.Namespace) -> list[LinkUrl]:
     texts = ([] if args.no_default_links else list(DEFAULT_LINKS)) + list(args.gcs)
     if not texts:
         raise UsageError("no links: give --gcs URL or drop --no-default-links")
@@ -83,7 +111,7 @@ def _links(args: argparse.Namespace) -> list[LinkUrl]:
     return urls
 
 
-def _next_tlog(state: StateDir) -> Path:
+def next_tlog(state: StateDir) -> Path:
     existing = sorted(state.logs.glob("run-*.tlog"))
     number = 1
     if existing:
@@ -93,29 +121,32 @@ def _next_tlog(state: StateDir) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.sysid is not None and not 1 <= args.sysid <= 254:
-        raise UsageError(
-            f"--sysid must be 1-254 (ground stations drop 0 and 255), not {args.sysid}"
-        )
+    check_service_arguments(args)
     if not args.speedup > 0 or args.speedup > 1000:
         raise UsageError(f"--speedup must be in (0, 1000], not {args.speedup}")
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be positive, not {args.duration}")
-    urls = _links(args)
+    urls = links_of(args)
     scenario = resolve_scenario(args.scenario)
     try:
         state = StateDir(args.state_dir or default_state_dir())
         startup = build_node(scenario, state, system_id=args.sysid)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
-    tlog = None if args.no_tlog else TlogWriter(_next_tlog(state))
+    tlog = None if args.no_tlog else TlogWriter(next_tlog(state))
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
+    board: Board = startup.board
+    advance: Callable[[float], None] | None = startup.board.advance
+    external: tuple[LinkUrl | BoardPipe, BoardLink] | None = None
+    child: BoardChild | None = None
+    if args.board_link is not None:
+        link = BoardLink()
+        child = BoardChild(args.board_link, args.scenario, args.speedup)
+        board, advance, external = link, None, (child.where, link)
     shell = Shell(
         startup.node,
-        startup.board,
+        board,
         state=state,
         tlog=tlog,
         log=log,
@@ -126,35 +157,106 @@ def run(args: argparse.Namespace) -> int:
         urls,
         control_rate_hz=scenario.control_rate_hz,
         speedup=args.speedup,
-        advance=startup.board.advance,
+        advance=advance,
+        board=external,
     )
-    return asyncio.run(_serve(runner, args, scenario.name, state, tlog, startup.notes))
+    try:
+        home = startup.node.home_geo()
+        title = (
+            f"rover sitl: system {startup.node.system_id}, scenario {scenario.name}, "
+            f"home {home.lat_deg:.7f} {home.lon_deg:.7f}, {args.speedup:g}x real time"
+        )
+        return asyncio.run(serve(runner, args, title, state, tlog, startup.notes, child))
+    finally:
+        if child is not None:
+            child.stop()
 
 
-async def _serve(
+class BoardChild:
+    """`rover board` as a child process on a pty, a pair of pipes or UDP.
+
+    On a pty the child has the master side as its stdin and stdout and this process
+    opens the slave side as a serial port, as it would the real board's; on pipes the
+    child's stdin and stdout are the link; on UDP this process listens on a free port of
+    127.0.0.1 and the child sends there (started once that port is known, see
+    :meth:`start_udp`).
+    """
+
+    def __init__(self, kind: str, scenario: str, speedup: float) -> None:
+        self.kind = kind
+        self._command = [
+            sys.executable, "-m", "rover", "board", scenario, "--speedup", f"{speedup:g}",
+        ]  # fmt: skip
+        self._slave_fd: int | None = None
+        self.process: subprocess.Popen[bytes] | None = None
+        self.where: LinkUrl | BoardPipe
+        if kind == "pty":
+            master, slave = os.openpty()
+            tty.setraw(slave)  # no echo, no line editing: the link is binary
+            self._slave_fd = slave
+            self.where = parse_url(f"serial:{os.ttyname(slave)}:115200")
+            try:
+                self.process = subprocess.Popen(
+                    [*self._command, "--link", "stdio"], stdin=master, stdout=master
+                )
+            finally:
+                os.close(master)
+        elif kind == "pipe":
+            self.process = subprocess.Popen(
+                [*self._command, "--link", "stdio"], stdin=subprocess.PIPE, stdout=subprocess.PIPE
+            )
+            assert self.process.stdin is not None and self.process.stdout is not None
+            self.where = BoardPipe(
+                read_fd=self.process.stdout.fileno(), write_fd=self.process.stdin.fileno()
+            )
+        else:
+            self.where = parse_url("udpin:127.0.0.1:0")
+
+    def start_udp(self, port: int) -> None:
+        self.process = subprocess.Popen(
+            [*self._command, "--link", f"udpout:127.0.0.1:{port}"], stdin=subprocess.DEVNULL
+        )
+
+    def stop(self) -> None:
+        process = self.process
+        if process is not None and process.poll() is None:
+            process.terminate()
+            try:
+                process.wait(timeout=CHILD_STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+        if self._slave_fd is not None:
+            os.close(self._slave_fd)
+            self._slave_fd = None
+
+
+async def serve(
     runner: RealtimeRunner,
     args: argparse.Namespace,
-    scenario_name: str,
+    title: str,
     state: StateDir,
     tlog: TlogWriter | None,
     notes: list[str],
+    child: BoardChild | None = None,
 ) -> int:
+    """Open the links, say where everything is, run until stopped; ``title`` starts with
+    the command's name."""
+    command = " ".join(title.split(":", 1)[0].split()[:2])
     try:
         names = await runner.open()
     except OSError as exc:
-        print(f"rover sitl: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return 1
+    if child is not None and child.kind == "udp":
+        assert runner.board_hub is not None and runner.board_link_name is not None
+        child.start_udp(runner.board_hub.local_address(runner.board_link_name)[1])
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(signum, stop.set)
-    home = runner.shell.node.home_geo()
-    print(
-        f"rover sitl: system {runner.shell.node.system_id}, scenario {scenario_name}, "
-        f"home {home.lat_deg:.7f} {home.lon_deg:.7f}, {args.speedup:g}x real time",
-        flush=True,
-    )
+    print(title, flush=True)
     for note in notes:
         print(f"  {note}", flush=True)
     print(f"  state: {state.path}", flush=True)
@@ -162,11 +264,13 @@ async def _serve(
         print(f"  log:   {tlog.path}", flush=True)
     for name in names:
         print(f"  link:  {_connect_hint(name)}", flush=True)
+    if child is not None:
+        print(f"  board: `rover board` on {child.kind} ({runner.board_link_name})", flush=True)
     print("ready", flush=True)
     await runner.run(stop, duration_s=args.duration)
     stats = runner.stats
     print(
-        f"rover sitl: stopped after {stats.cycles} cycles "
+        f"{command}: stopped after {stats.cycles} cycles "
         f"({stats.rate_hz():.1f} Hz wall, p99 lateness {stats.percentile_ms(99):.2f} ms)",
         flush=True,
     )
@@ -175,7 +279,7 @@ async def _serve(
             "cycles": stats.cycles,
             "overruns": stats.overruns,
             "rate_hz": stats.rate_hz(),
-            "target_rate_hz": args.speedup / runner.dt_s,
+            "target_rate_hz": runner.speedup / runner.dt_s,
             "lateness_p50_ms": stats.percentile_ms(50),
             "lateness_p99_ms": stats.percentile_ms(99),
             "lateness_max_ms": stats.percentile_ms(100),

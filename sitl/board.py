@@ -143,6 +143,10 @@ class SimulatedBoard:
         """The battery measurement, when one is due."""
         return self.battery.sample(self.kinematics.time_s)
 
+    def take_texts(self) -> list[tuple[int, str]]:
+        """The in-process board has nothing to say: its faults show in its samples."""
+        return []
+
 
 def _effort(setpoint: ActuatorSetpoint) -> float:
     if isinstance(setpoint, WheelCommand):

@@ -12,7 +12,11 @@ board in the scenario's world.
 Shell` as the real-time runner, but on simulated time and with in-memory links: a test
 or a benchmark connects :class:`Peer` ground stations, sends them messages, steps the
 world by whole control cycles and reads the replies. Nothing waits for the wall clock,
-so a whole mission runs in a fraction of its duration and exactly repeatably.
+so a whole mission runs in a fraction of its duration and exactly repeatably. With
+``board_protocol`` the node reaches the simulated board over the board protocol
+(``firmware/PROTOCOL.md``: :class:`~sitl.protocol_board.ProtocolBoard` behind a
+:class:`~mavlink_bridge.board_link.BoardLink`), as ``rover sitl --board-link`` does
+across processes, still in lockstep.
 """
 
 from __future__ import annotations
@@ -25,14 +29,18 @@ from typing import TypeVar
 from autopilot.mission import Mission
 from autopilot.parameters import startup_system_id
 from autopilot.vehicle import Vehicle
+from mavlink_bridge.board_link import BoardLink
+from mavlink_bridge.board_protocol import frame_of
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Message
-from mavlink_bridge.shell import RebuildNode, Shell
+from mavlink_bridge.shell import Board, RebuildNode, Shell
 from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.telemetry_service import CAPABILITIES, Identity, flight_sw_version
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard
+from sitl.byte_board import LocalBoard
+from sitl.protocol_board import ProtocolBoard
 from sitl.runner import build_board, scenario_params
 from sitl.scenario import Scenario
 
@@ -160,12 +168,23 @@ class LockstepSitl:
         *,
         system_id: int | None = None,
         tlog: bool = False,
+        board_protocol: bool = False,
     ) -> None:
         self.scenario = scenario
         self.state = StateDir(state_path) if state_path is not None else None
         startup = build_node(scenario, self.state, system_id=system_id)
         self.notes = startup.notes
+        #: The simulated board (its truth, its collisions), however the node reaches it.
         self.board = startup.board
+        board: Board = startup.board
+        self._advance = startup.board.advance
+        #: With ``board_protocol``, the link to the board over the board protocol.
+        self.board_link: BoardLink | None = None
+        if board_protocol:
+            self.board_link = BoardLink()
+            device = ProtocolBoard(startup.board, frame_of(scenario.model))
+            self._advance = LocalBoard(device, self.board_link).advance
+            board = self.board_link
         writer = None
         if tlog and self.state is not None:
             writer = TlogWriter(self.state.logs / "lockstep.tlog")
@@ -175,7 +194,7 @@ class LockstepSitl:
         self._peers: dict[str, Peer] = {}
         self.shell = Shell(
             startup.node,
-            self.board,
+            board,
             self._deliver,
             state=self.state,
             tlog=writer,
@@ -220,7 +239,7 @@ class LockstepSitl:
                 self.shell.timer(deadline)
             self.now = cycle_time
             self.shell.cycle(cycle_time)
-            self.board.advance(self.dt_s)
+            self._advance(self.dt_s)
             self._cycles += 1
 
     def close(self) -> None:

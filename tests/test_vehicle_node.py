@@ -131,9 +131,8 @@ def test_a_ground_station_sees_an_ardupilot_rover_in_hold(sitl: LockstepSitl) ->
     assert qgc.of_type(GlobalPositionInt), "no position after 6 s on ideal sensors"
 
 
-def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
-    qgc = sitl.connect("qgc")
-    ready(sitl, qgc)
+def fly_mission(sitl: LockstepSitl, qgc: Peer) -> list[int]:
+    """Arm, AUTO, and step until the mission is complete: the items reported reached."""
     qgc.send(command(400, 1.0))
     frames = qgc.take()
     assert acks(frames) == [(400, 0)]
@@ -151,12 +150,42 @@ def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
         reached += [m.seq for m in messages(frames, MissionItemReached)]
         current = messages(frames, MissionCurrent)
         if current and current[-1].mission_state == 5:
-            break
-    else:
-        raise AssertionError("mission never completed")
+            return reached
+    raise AssertionError("mission never completed")
+
+
+def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    reached = fly_mission(sitl, qgc)
     nav_items = len(sitl.vehicle.mission) - 1
     assert reached == list(range(1, nav_items + 1))
     assert sitl.vehicle.mode == ModeNumber.HOLD
+
+
+def test_over_the_board_protocol_the_mission_flies_as_with_the_board_in_process(
+    tmp_path: Path,
+) -> None:
+    """The node reaching the simulated board through PROTOCOL.md's messages flies the same
+    mission to the same place, and what the board says reaches the ground station."""
+    ends = []
+    for board_protocol in (False, True):
+        sitl = LockstepSitl(
+            scenario(), tmp_path / f"state-{board_protocol}", board_protocol=board_protocol
+        )
+        qgc = sitl.connect("qgc")
+        sitl.step(1.0)
+        board_texts = [m.text for m in qgc.of_type(Statustext) if m.text.startswith("Board:")]
+        assert bool(board_texts) == board_protocol, board_texts
+        ready(sitl, qgc)
+        reached = fly_mission(sitl, qgc)
+        assert reached == list(range(1, len(sitl.vehicle.mission)))
+        truth = sitl.board.truth()
+        ends.append((truth.n_m, truth.e_m, sitl.now))
+        assert sitl.board.collisions == 0 and sitl.board.watchdog_trips == 0
+    (n0, e0, t0), (n1, e1, t1) = ends
+    # Quantisation and 20 Hz wheels change the run a little, not where it ends.
+    assert abs(n1 - n0) < 0.5 and abs(e1 - e0) < 0.5 and abs(t1 - t0) <= 2.0
 
 
 def test_arming_too_early_is_refused_with_a_prearm_text(sitl: LockstepSitl) -> None:

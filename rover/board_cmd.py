@@ -1,0 +1,303 @@
+"""``rover board``: a scenario's simulated board as its own process, on one board link.
+
+The board of SCENARIO (a .toml file or a bundled name, as ``rover sim``) speaks the
+board protocol (``firmware/PROTOCOL.md``) on ``--link``: a link URL (``serial:DEV:BAUD``,
+a pty's slave path too, ``udpin:``, ``udpout:``, ``tcpin:``, ``tcp:``) or ``stdio``
+(the protocol on stdin and stdout, for a pipe to a parent process). Status lines go to
+stderr, never to stdout. Ctrl-C, SIGTERM and, with ``stdio``, the end of stdin end it
+cleanly (exit status 0).
+
+Theory of operation
+-------------------
+The shell around :class:`~sitl.protocol_board.ProtocolBoard` is small: bytes that arrive
+are written into the board at once (a command takes effect at the board's current
+time), and a fixed grid of ticks, one every ``STEP_S / speedup`` wall seconds on the
+event loop's monotonic clock, moves the board on by ``STEP_S`` (20 ms, its 50 Hz
+schedule) and sends whatever it produced. A tick that starts more than 10 ms late is
+counted as a main loop overrun (SYS_STATUS ``errors_count4``), as the firmware counts
+its own; after falling more than ``MAX_BEHIND_TICKS`` behind, the grid is re-based
+instead of running a burst of catch-up ticks. ``--duration`` stops after that many
+simulated seconds. A link that is not up yet (a udpin link before its first datagram,
+a serial device being reopened) loses what the board sends meanwhile, as a wire would.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import os
+import selectors
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from typing import Protocol
+
+from mavlink_bridge.board_protocol import frame_of
+from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
+from rover.errors import UsageError
+from rover.sim_cmd import resolve_scenario
+from sitl.protocol_board import STEP_S, ProtocolBoard
+from sitl.runner import build_board, build_vehicle
+
+STDIO = "stdio"
+#: A tick this late (wall seconds) is a main loop overrun.
+OVERRUN_S = 0.010
+MAX_BEHIND_TICKS = 5
+#: What may wait for a slow reader of stdout before the board's bytes are dropped.
+MAX_STDOUT_BUFFER_BYTES = 64 * 1024
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "board",
+        help="run a scenario's simulated board as its own process, on one board link",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    p.add_argument("scenario", help="scenario file or bundled name")
+    p.add_argument(
+        "--link",
+        required=True,
+        metavar="URL",
+        help="serial:DEV:BAUD (a pty's slave path too), udpin:HOST:PORT, udpout:HOST:PORT, "
+        "tcpin:HOST:PORT, tcp:HOST:PORT, or stdio (stdin and stdout)",
+    )
+    p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
+    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.set_defaults(func=run)
+
+
+def _log(text: str) -> None:
+    # stdout may be the board link; stderr may share a non-blocking tty with it.
+    with contextlib.suppress(BlockingIOError):
+        print(text, file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.speedup > 0 or args.speedup > 1000:
+        raise UsageError(f"--speedup must be in (0, 1000], not {args.speedup}")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be positive, not {args.duration}")
+    url: LinkUrl | None = None
+    if args.link != STDIO:
+        try:
+            url = parse_url(args.link)
+        except ValueError as exc:
+            raise UsageError(f"{exc}; or stdio") from None
+    scenario = resolve_scenario(args.scenario)
+    simulated = build_board(scenario, build_vehicle(scenario))
+    board = ProtocolBoard(simulated, frame_of(simulated.model), gps_outages=scenario.gps_outages)
+    return asyncio.run(_serve(board, url, args, scenario.name))
+
+
+class _Port(Protocol):
+    name: str
+
+    def send(self, data: bytes) -> None: ...
+
+    async def close(self) -> None: ...
+
+
+class _HubPort:
+    """A link URL through :class:`~mavlink_bridge.links.LinkHub`: every channel hears us."""
+
+    def __init__(self, hub: LinkHub, name: str) -> None:
+        self.hub = hub
+        self.name = name
+
+    @classmethod
+    async def open(cls, url: LinkUrl, on_data: Callable[[bytes], None]) -> _HubPort:
+        def on_channel(channel: str, up: bool) -> None:
+            _log(f"rover board: {channel} {'up' if up else 'down'}")
+
+        hub = LinkHub(lambda _, data: on_data(data), on_channel)
+        try:
+            name = await hub.open(url)
+        except BaseException:
+            await hub.close()
+            raise
+        return cls(hub, name)
+
+    def send(self, data: bytes) -> None:
+        for channel in self.hub.channels:
+            self.hub.send(channel, data)
+
+    async def close(self) -> None:
+        await self.hub.close()
+
+
+class _StdinProtocol(asyncio.Protocol):
+    def __init__(self, on_data: Callable[[bytes], None], on_end: Callable[[], None]) -> None:
+        self._on_data = on_data
+        self._on_end = on_end
+
+    def data_received(self, data: bytes) -> None:
+        self._on_data(data)
+
+    def eof_received(self) -> bool | None:
+        self._on_end()
+        return None
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._on_end()
+
+
+class _StdoutProtocol(asyncio.Protocol):
+    def __init__(self, on_end: Callable[[], None]) -> None:
+        self._on_end = on_end
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._on_end()  # the reader went away
+
+
+class _StdioPort:
+    """The protocol on stdin and stdout (pipes, ttys or sockets)."""
+
+    name = STDIO
+
+    def __init__(self, reader: asyncio.ReadTransport, writer: asyncio.WriteTransport) -> None:
+        self._reader = reader
+        self._writer = writer
+        self.dropped_bytes = 0
+
+    @classmethod
+    async def open(cls, on_data: Callable[[bytes], None], on_end: Callable[[], None]) -> _StdioPort:
+        loop = asyncio.get_running_loop()
+        if not _pollable(sys.stdin.fileno()):
+            raise ValueError("with --link stdio, stdin must be a pipe, a tty or a socket")
+        stdin = os.fdopen(sys.stdin.fileno(), "rb", buffering=0, closefd=False)
+        stdout = os.fdopen(sys.stdout.fileno(), "wb", buffering=0, closefd=False)
+        reader, _ = await loop.connect_read_pipe(lambda: _StdinProtocol(on_data, on_end), stdin)
+        try:
+            writer, _ = await loop.connect_write_pipe(lambda: _StdoutProtocol(on_end), stdout)
+        except BaseException:
+            reader.close()
+            raise
+        return cls(reader, writer)
+
+    def send(self, data: bytes) -> None:
+        writer = self._writer
+        if writer.is_closing() or writer.get_write_buffer_size() + len(data) > (
+            MAX_STDOUT_BUFFER_BYTES
+        ):
+            self.dropped_bytes += len(data)
+            return
+        writer.write(data)
+
+    async def close(self) -> None:
+        self._reader.close()
+        self._writer.close()
+        await asyncio.sleep(0)  # let the transports finish closing
+        for fd in (sys.stdin.fileno(), sys.stdout.fileno()):
+            with contextlib.suppress(OSError):
+                os.set_blocking(fd, True)
+
+
+def _pollable(fd: int) -> bool:
+    """Whether the event loop can wait for ``fd`` (not a regular file, not /dev/null)."""
+    with selectors.DefaultSelector() as selector:
+        try:
+            selector.register(fd, selectors.EVENT_READ)
+        except (OSError, ValueError):
+            return False
+    return True
+
+
+async def _serve(
+    board: ProtocolBoard, url: LinkUrl | None, args: argparse.Namespace, scenario_name: str
+) -> int:
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(signum, stop.set)
+    received = 0
+
+    def on_data(data: bytes) -> None:
+        nonlocal received
+        received += len(data)
+        board.write(data)
+
+    port: _Port
+    try:
+        if url is None:
+            port = await _StdioPort.open(on_data, stop.set)
+        else:
+            port = await _HubPort.open(url, on_data)
+    except (OSError, ValueError) as exc:
+        _log(f"rover board: error: {exc}")
+        return 1
+    _log(
+        f"rover board: scenario {scenario_name}, {board.frame.name.lower()} frame, "
+        f"link {port.name}, {args.speedup:g}x real time"
+    )
+    _log("ready")
+    try:
+        await _tick(board, port, stop, args.speedup, args.duration)
+    finally:
+        await port.close()
+    elapsed = board.time_s
+    rate = board.bytes_sent / elapsed if elapsed > 0 else 0.0
+    _log(
+        f"rover board: stopped at {elapsed:.2f} s, sent {board.bytes_sent} B "
+        f"({rate:.0f} B/s), received {received} B, {board.commands_obeyed} commands, "
+        f"{board.commands_refused} refused, {board.board.watchdog_trips} watchdog stops, "
+        f"{board.loop_overruns} overruns"
+    )
+    return 0
+
+
+async def _tick(
+    board: ProtocolBoard,
+    port: _Port,
+    stop: asyncio.Event,
+    speedup: float,
+    duration_s: float | None,
+) -> None:
+    loop = asyncio.get_running_loop()
+    period = STEP_S / speedup
+    _flush(board, port)
+    start = loop.time()
+    k = 0
+    while not stop.is_set():
+        k += 1
+        due = start + k * period
+        delay = due - loop.time()
+        if delay > 0:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(stop.wait(), delay)
+            if stop.is_set():
+                break
+        late = loop.time() - due
+        if late > OVERRUN_S:
+            board.loop_overruns += 1
+        if late > MAX_BEHIND_TICKS * period:
+            start = loop.time() - k * period
+        board.advance(STEP_S)
+        _flush(board, port)
+        if duration_s is not None and board.time_s >= duration_s - 1e-9:
+            break
+
+
+def _flush(board: ProtocolBoard, port: _Port) -> None:
+    data = board.read()
+    if data:
+        port.send(data)
+    for text in board.take_status_texts():
+        _log(f"{board.time_s:9.2f} {text}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``rover board`` on its own (``python -m rover.board_cmd SCENARIO --link URL``)."""
+    parser = argparse.ArgumentParser(prog="rover")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["board", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return run(args)
+    except UsageError as exc:
+        print(f"rover board: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,169 @@
+"""``rover run --io URL``: the autopilot on the real board, served to ground stations.
+
+The board is at the other end of ``--io`` (``serial:/dev/ttyACM0:115200`` for an
+Arduino Mega on USB; any link URL, so a ``rover board`` started by hand works too) and
+speaks the board protocol of ``firmware/PROTOCOL.md``. The vehicle (frame, size, sonar
+ring, the parameters' defaults) is described by a scenario file's ``[vehicle]`` and
+``[sonar]`` tables (``--vehicle``, default the bundled ``default``); its world is not
+used. It starts once the board has said which frame it drives (its heartbeat; a frame
+other than the vehicle's is an error) and sent a usable GPS fix: the local frame's
+origin, and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives
+it. The ground stations' links,
+the state directory and the logs are those of ``rover sitl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import sys
+
+from autopilot.geodesy import GeoPoint
+from autopilot.messages import GpsSample, usable_fix
+from autopilot.parameters import ParameterError
+from mavlink_bridge.board_link import BoardLink
+from mavlink_bridge.board_protocol import BoardFrame, frame_of
+from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
+from mavlink_bridge.runner import RealtimeRunner
+from mavlink_bridge.shell import Shell
+from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
+from mavlink_bridge.tlog import TlogWriter
+from rover import sitl_cmd
+from rover.errors import UsageError
+from rover.sim_cmd import resolve_scenario
+from sitl.mavlink_sitl import build_node, rebuilder
+
+#: How often the wait for the first fix looks at what the board sent.
+POLL_S = 0.1
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "run",
+        help="run the autopilot on the real board (MAVLink to ground stations, as rover sitl)",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+    )
+    p.add_argument(
+        "--io",
+        required=True,
+        metavar="URL",
+        help="the board's link: serial:/dev/ttyACM0:115200, or udpin:/udpout:/tcp: URLs",
+    )
+    p.add_argument(
+        "--vehicle",
+        default="default",
+        metavar="SCENARIO",
+        help="scenario file or bundled name whose [vehicle] and [sonar] describe the rover",
+    )
+    p.add_argument(
+        "--home",
+        metavar="LAT,LON[,ALT]",
+        help="the local frame's origin and home (default: the board's first GPS fix)",
+    )
+    p.add_argument(
+        "--fix-timeout",
+        type=float,
+        default=300.0,
+        metavar="S",
+        help="give up when no usable GPS fix came in this long (default 300 s)",
+    )
+    sitl_cmd.add_service_arguments(p)
+    p.set_defaults(func=run)
+
+
+def parse_home(text: str) -> GeoPoint:
+    parts = text.split(",")
+    try:
+        values = [float(part) for part in parts]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise UsageError(f"--home must be LAT,LON or LAT,LON,ALT in degrees and metres: {text!r}")
+    lat, lon = values[0], values[1]
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise UsageError(f"--home {text}: latitude must be in [-90, 90], longitude in [-180, 180]")
+    return GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=values[2] if len(values) == 3 else 0.0)
+
+
+async def wait_for_board(url: LinkUrl, timeout_s: float) -> tuple[BoardFrame, GeoPoint]:
+    """The board's frame (from its heartbeat) and its first usable GPS fix on ``url``
+    (OSError on a link error, TimeoutError after ``timeout_s``)."""
+    link = BoardLink()
+    loop = asyncio.get_running_loop()
+    hub = LinkHub(lambda channel, data: link.receive(data, loop.time()))
+    await hub.open(url)
+    try:
+        deadline = loop.time() + timeout_s
+        fix: GeoPoint | None = None
+        while loop.time() < deadline:
+            await asyncio.sleep(POLL_S)
+            for sample in link.samples():
+                if fix is None and isinstance(sample, GpsSample) and usable_fix(sample):
+                    fix = GeoPoint(
+                        lat_deg=sample.lat_deg, lon_deg=sample.lon_deg, alt_m=sample.alt_m
+                    )
+            if link.frame is not None and fix is not None:
+                return link.frame, fix
+        if link.heard_s is None:
+            raise TimeoutError(f"nothing from the board on {url}")
+        raise TimeoutError(
+            "no heartbeat from the board" if fix is not None else "no usable GPS fix from the board"
+        )
+    finally:
+        await hub.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    sitl_cmd.check_service_arguments(args)
+    if not args.fix_timeout > 0:
+        raise UsageError(f"--fix-timeout must be positive, not {args.fix_timeout}")
+    try:
+        io = parse_url(args.io)
+    except ValueError as exc:
+        raise UsageError(f"--io: {exc}") from None
+    urls = sitl_cmd.links_of(args)
+    scenario = resolve_scenario(args.vehicle)
+    print(f"rover run: waiting for the board on {io}", flush=True)
+    try:
+        frame, fix = asyncio.run(wait_for_board(io, args.fix_timeout))
+    except (OSError, TimeoutError) as exc:
+        print(f"rover run: error: {exc}", file=sys.stderr)
+        return 1
+    if frame is not frame_of(scenario.model):
+        print(
+            f"rover run: error: the board drives a {frame.name.lower()} frame, but "
+            f"--vehicle {args.vehicle} describes a {scenario.model.kind} one",
+            file=sys.stderr,
+        )
+        return 1
+    home = parse_home(args.home) if args.home is not None else fix
+    print(
+        f"  board: {frame.name.lower()} frame, GPS fix {fix.lat_deg:.7f} {fix.lon_deg:.7f}",
+        flush=True,
+    )
+    scenario = dataclasses.replace(scenario, home=home)
+    try:
+        state = StateDir(args.state_dir or default_state_dir())
+        startup = build_node(scenario, state, system_id=args.sysid)
+    except (StateError, ParameterError) as exc:
+        raise UsageError(str(exc)) from None
+    tlog = None if args.no_tlog else TlogWriter(sitl_cmd.next_tlog(state))
+    link = BoardLink()
+    shell = Shell(
+        startup.node,
+        link,
+        state=state,
+        tlog=tlog,
+        log=lambda text: print(text, file=sys.stderr, flush=True),
+        rebuild=rebuilder(scenario, state, args.sysid),
+    )
+    runner = RealtimeRunner(
+        shell,
+        urls,
+        control_rate_hz=scenario.control_rate_hz,
+        speedup=1.0,
+        board=(io, link),
+    )
+    title = f"rover run: system {startup.node.system_id}, board on {io}"
+    return asyncio.run(sitl_cmd.serve(runner, args, title, state, tlog, startup.notes))
