@@ -433,11 +433,16 @@ class Ekf:
         }
         keep: list[int] = []
         ratios: dict[str, float] = {}
+        y_list, s_list = y.tolist(), S_diag.tolist()
         for kind, gate in gates.items():
             idx = [i for i, row in enumerate(rows) if row[0] == kind]
             if not idx:
                 continue
-            ratio = float(np.sum(y[idx] ** 2)) / (gate * gate * float(np.sum(S_diag[idx])))
+            # Products, not powers, and no division by zero: a huge innovation or a
+            # degenerate covariance gives inf or NaN (refused below), never an error.
+            spread = gate * gate * sum(s_list[i] for i in idx)
+            squares = sum(y_list[i] * y_list[i] for i in idx)
+            ratio = squares / spread if spread != 0.0 else math.inf
             if not math.isfinite(ratio):
                 self.rejected += 1
                 continue
