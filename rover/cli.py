@@ -11,7 +11,16 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from rover import board_cmd, mission_cmd, monitor_cmd, run_cmd, seed_cmd, sim_cmd, sitl_cmd
+from rover import (
+    board_cmd,
+    firmware_cmd,
+    mission_cmd,
+    monitor_cmd,
+    run_cmd,
+    seed_cmd,
+    sim_cmd,
+    sitl_cmd,
+)
 from rover.errors import UsageError
 
 Register = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
@@ -20,6 +29,7 @@ COMMANDS: tuple[Register, ...] = (
     run_cmd.register,
     sim_cmd.register,
     board_cmd.register,
+    firmware_cmd.register,
     seed_cmd.register,
     mission_cmd.register,
     monitor_cmd.register,
