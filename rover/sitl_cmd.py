@@ -30,6 +30,8 @@ from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
+from sitl.board import SimulatedBoard
+from sitl.byte_board import ByteBoard, LocalBoard
 from sitl.mavlink_sitl import build_node, rebuilder
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
@@ -50,12 +52,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
     add_service_arguments(p)
-    p.add_argument(
+    board = p.add_mutually_exclusive_group()
+    board.add_argument(
         "--board-link",
         choices=BOARD_LINKS,
         help="run the simulated board as its own process (`rover board`) and talk to it "
         "over the board protocol: on a pty as a serial port (as on hardware), on its "
         "stdin/stdout (pipe) or over UDP; default: the board in this process",
+    )
+    board.add_argument(
+        "--firmware",
+        type=Path,
+        metavar="ELF",
+        help="run the compiled board firmware (firmware/build/mega/rover.elf) under the "
+        "AVR emulator as the board, in the simulated world",
     )
     p.set_defaults(func=run)
 
@@ -140,7 +150,11 @@ def run(args: argparse.Namespace) -> int:
     advance: Callable[[float], None] | None = startup.board.advance
     external: tuple[LinkUrl | BoardPipe, BoardLink] | None = None
     child: BoardChild | None = None
-    if args.board_link is not None:
+    if args.firmware is not None:
+        link = BoardLink()
+        local = LocalBoard(_firmware_board(startup.board, args.firmware), link)
+        board, advance = link, local.advance
+    elif args.board_link is not None:
         link = BoardLink()
         child = BoardChild(args.board_link, args.scenario, args.speedup)
         board, advance, external = link, None, (child.where, link)
@@ -170,6 +184,14 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if child is not None:
             child.stop()
+
+
+def _firmware_board(board: SimulatedBoard, elf: Path) -> ByteBoard:
+    from sitl.firmware_board import FirmwareBoard  # the emulator's harness, only when asked
+
+    if not elf.is_file():
+        raise UsageError(f"--firmware {elf}: no such file (build it with `rover firmware build`)")
+    return FirmwareBoard(board, elf)
 
 
 class BoardChild:
@@ -266,6 +288,8 @@ async def serve(
         print(f"  link:  {_connect_hint(name)}", flush=True)
     if child is not None:
         print(f"  board: `rover board` on {child.kind} ({runner.board_link_name})", flush=True)
+    elif getattr(args, "firmware", None) is not None:
+        print(f"  board: firmware {args.firmware} under the AVR emulator", flush=True)
     print("ready", flush=True)
     await runner.run(stop, duration_s=args.duration)
     stats = runner.stats

@@ -12,16 +12,18 @@ board in the scenario's world.
 Shell` as the real-time runner, but on simulated time and with in-memory links: a test
 or a benchmark connects :class:`Peer` ground stations, sends them messages, steps the
 world by whole control cycles and reads the replies. Nothing waits for the wall clock,
-so a whole mission runs in a fraction of its duration and exactly repeatably. With
-``board_protocol`` the node reaches the simulated board over the board protocol
-(``firmware/PROTOCOL.md``: :class:`~sitl.protocol_board.ProtocolBoard` behind a
-:class:`~mavlink_bridge.board_link.BoardLink`), as ``rover sitl --board-link`` does
-across processes, still in lockstep.
+so a whole mission runs in a fraction of its duration and exactly repeatably. With a
+``device`` (:func:`protocol_device`, or the compiled firmware under the emulator,
+:class:`~sitl.firmware_board.FirmwareBoard`) the node reaches the simulated board over
+the board protocol (``firmware/PROTOCOL.md``), through a
+:class:`~mavlink_bridge.board_link.BoardLink`, as ``rover sitl --board-link`` and
+``--firmware`` do, still in lockstep.
 """
 
 from __future__ import annotations
 
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
@@ -39,7 +41,7 @@ from mavlink_bridge.telemetry_service import CAPABILITIES, Identity, flight_sw_v
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard
-from sitl.byte_board import LocalBoard
+from sitl.byte_board import ByteBoard, LocalBoard
 from sitl.protocol_board import ProtocolBoard
 from sitl.runner import build_board, scenario_params
 from sitl.scenario import Scenario
@@ -137,6 +139,11 @@ def rebuilder(
     return rebuild
 
 
+def protocol_device(board: SimulatedBoard) -> ByteBoard:
+    """The simulated board speaking the board protocol (a ``device`` of LockstepSitl)."""
+    return ProtocolBoard(board, frame_of(board.model))
+
+
 @dataclass(slots=True)
 class Peer:
     """An in-memory ground station on link ``name`` of a :class:`LockstepSitl`."""
@@ -168,7 +175,7 @@ class LockstepSitl:
         *,
         system_id: int | None = None,
         tlog: bool = False,
-        board_protocol: bool = False,
+        device: Callable[[SimulatedBoard], ByteBoard] | None = None,
     ) -> None:
         self.scenario = scenario
         self.state = StateDir(state_path) if state_path is not None else None
@@ -178,12 +185,13 @@ class LockstepSitl:
         self.board = startup.board
         board: Board = startup.board
         self._advance = startup.board.advance
-        #: With ``board_protocol``, the link to the board over the board protocol.
+        #: With a ``device``, the link to it over the board protocol.
         self.board_link: BoardLink | None = None
-        if board_protocol:
+        self.device: ByteBoard | None = None
+        if device is not None:
             self.board_link = BoardLink()
-            device = ProtocolBoard(startup.board, frame_of(scenario.model))
-            self._advance = LocalBoard(device, self.board_link).advance
+            self.device = device(startup.board)
+            self._advance = LocalBoard(self.device, self.board_link).advance
             board = self.board_link
         writer = None
         if tlog and self.state is not None:
@@ -244,3 +252,6 @@ class LockstepSitl:
 
     def close(self) -> None:
         self.shell.close()
+        close = getattr(self.device, "close", None)
+        if close is not None:  # a device with a process behind it (the emulator)
+            close()

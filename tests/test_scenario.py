@@ -71,6 +71,7 @@ def test_the_bundled_scenarios_are_the_expected_ones() -> None:
         "clutter_square",
         "cul_de_sac",
         "default",
+        "firmware_loop",
         "gate_narrow",
         "park_ackermann",
         "route_1km",

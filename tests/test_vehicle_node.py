@@ -38,7 +38,7 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
 from mavlink_bridge.tlog import read_tlog
-from sitl.mavlink_sitl import LockstepSitl, Peer
+from sitl.mavlink_sitl import LockstepSitl, Peer, protocol_device
 from sitl.scenario import Scenario, load_scenario
 from sitl.scenarios import bundled
 
@@ -170,9 +170,8 @@ def test_over_the_board_protocol_the_mission_flies_as_with_the_board_in_process(
     mission to the same place, and what the board says reaches the ground station."""
     ends = []
     for board_protocol in (False, True):
-        sitl = LockstepSitl(
-            scenario(), tmp_path / f"state-{board_protocol}", board_protocol=board_protocol
-        )
+        device = protocol_device if board_protocol else None
+        sitl = LockstepSitl(scenario(), tmp_path / f"state-{board_protocol}", device=device)
         qgc = sitl.connect("qgc")
         sitl.step(1.0)
         board_texts = [m.text for m in qgc.of_type(Statustext) if m.text.startswith("Board:")]
