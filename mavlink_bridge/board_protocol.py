@@ -36,7 +36,7 @@ from autopilot.messages import (
 )
 from autopilot.sonar_ring import SonarMount
 from autopilot.vehicle_model import FrameKind, VehicleModel
-from mavlink_bridge.fields import clamp_int
+from mavlink_bridge.fields import battery_status, clamp_int
 from mavlink_bridge.messages import (
     BatteryStatus,
     DistanceSensor,
@@ -247,19 +247,7 @@ def range_sample(msg: DistanceSensor, time_s: float) -> RangeSample:
 
 def battery_message(sample: BatterySample) -> BatteryStatus:
     """BATTERY_STATUS of the main pack: voltage, current, charge drawn, charge left."""
-    remaining = -1 if sample.remaining_pct is None else clamp_int(sample.remaining_pct, 0, 100, -1)
-    return BatteryStatus(
-        id=0,
-        battery_function=0,
-        type=0,
-        temperature=_INT16,
-        voltages=(clamp_int(sample.voltage_v * 1000.0, 0, UINT16_UNKNOWN - 1, UINT16_UNKNOWN),)
-        + (UINT16_UNKNOWN,) * 9,
-        current_battery=clamp_int(sample.current_a * 100.0, -1, _INT16, -1),
-        current_consumed=clamp_int(sample.consumed_mah, -1, _INT32, -1),
-        energy_consumed=-1,
-        battery_remaining=remaining,
-    )
+    return battery_status(sample)
 
 
 def battery_sample(msg: BatteryStatus, time_s: float) -> BatterySample | None:

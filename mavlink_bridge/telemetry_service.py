@@ -96,7 +96,7 @@ from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, GpsSample
 from autopilot.sonar_ring import SonarMount
 from mavlink_bridge.codec import Frame
-from mavlink_bridge.fields import clamp_int
+from mavlink_bridge.fields import battery_fields, battery_status, clamp_int
 from mavlink_bridge.messages import (
     Attitude,
     AutopilotVersion,
@@ -603,13 +603,7 @@ def _has_position(s: TelemetrySnapshot) -> bool:
 def sys_status_for(s: TelemetrySnapshot) -> SysStatus:
     """SYS_STATUS: sensor bits, battery voltage (mV), current (cA), charge left (%)."""
     present, enabled, health = sys_status_sensor_bits(s.sensors)
-    battery = s.battery
-    if battery is None:
-        voltage_mv, current_ca, remaining = _UINT16_MAX, -1, -1
-    else:
-        voltage_mv = clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
-        current_ca = clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1)
-        remaining = _remaining_pct(battery)
+    voltage_mv, current_ca, remaining = battery_fields(s.battery)
     return SysStatus(
         onboard_control_sensors_present=present,
         onboard_control_sensors_enabled=enabled,
@@ -625,12 +619,6 @@ def sys_status_for(s: TelemetrySnapshot) -> SysStatus:
         errors_count3=0,
         errors_count4=0,
     )
-
-
-def _remaining_pct(battery: BatterySample) -> int:
-    if battery.remaining_pct is None:
-        return -1
-    return clamp_int(battery.remaining_pct, 0, 100, -1)
 
 
 def global_position_int_for(s: TelemetrySnapshot) -> GlobalPositionInt | None:
@@ -758,20 +746,10 @@ def battery_status_for(s: TelemetrySnapshot) -> BatteryStatus | None:
     voltages[0] is the pack voltage in mV, the other cells UINT16_MAX (not measured);
     temperature INT16_MAX (unknown); energy_consumed -1 (unknown).
     """
-    battery = s.battery
-    if battery is None:
+    if s.battery is None:
         return None
-    voltage_mv = clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, _UINT16_MAX)
-    return BatteryStatus(
-        id=0,
-        battery_function=MAV_BATTERY_FUNCTION_ALL,
-        type=MAV_BATTERY_TYPE_LIPO,
-        temperature=_INT16_MAX,
-        voltages=(voltage_mv,) + (_UINT16_MAX,) * 9,
-        current_battery=clamp_int(battery.current_a * 100.0, -1, _INT16_MAX, -1),
-        current_consumed=clamp_int(battery.consumed_mah, -1, _INT32_MAX, -1),
-        energy_consumed=-1,
-        battery_remaining=_remaining_pct(battery),
+    return battery_status(
+        s.battery, battery_function=MAV_BATTERY_FUNCTION_ALL, battery_type=MAV_BATTERY_TYPE_LIPO
     )
 
 

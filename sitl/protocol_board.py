@@ -129,7 +129,7 @@ from mavlink_bridge.board_protocol import (
     wheel_message,
 )
 from mavlink_bridge.codec import Codec
-from mavlink_bridge.fields import clamp_int
+from mavlink_bridge.fields import battery_fields
 from mavlink_bridge.messages import (
     Attitude,
     Heartbeat,
@@ -481,17 +481,7 @@ class ProtocolBoard:
     def _sys_status(self) -> SysStatus:
         present = self._sensors_present
         health = present if self._gps_healthy else present & ~SENSOR_GPS
-        battery = self._battery
-        if battery is None:
-            voltage_mv, current_ca, remaining = UINT16_UNKNOWN, -1, -1
-        else:
-            voltage_mv = clamp_int(battery.voltage_v * 1000.0, 0, _UINT16_MAX - 1, UINT16_UNKNOWN)
-            current_ca = clamp_int(battery.current_a * 100.0, -1, 32767, -1)
-            remaining = (
-                -1
-                if battery.remaining_pct is None
-                else clamp_int(battery.remaining_pct, 0, 100, -1)
-            )
+        voltage_mv, current_ca, remaining = battery_fields(self._battery)
         return SysStatus(
             onboard_control_sensors_present=present,
             onboard_control_sensors_enabled=present,
