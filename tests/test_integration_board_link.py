@@ -127,3 +127,30 @@ def test_rover_run_takes_home_from_the_boards_first_fix_and_serves_ground_statio
     finally:
         assert run.stop() == 0, run.output()
         assert board.stop() == 0, board.output()
+
+
+def test_with_the_firmware_under_the_emulator_a_ground_station_sees_no_difference(
+    tmp_path: Path,
+) -> None:
+    """``rover sitl --firmware``: the compiled board firmware in the loop in real time."""
+    repo = Path(__file__).resolve().parents[1]
+    built = subprocess.run(
+        ["make", "--no-print-directory", "-C", str(repo / "firmware"), "mega"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert built.returncode == 0, built.stdout + built.stderr
+    elf = repo / "firmware" / "build" / "mega" / "rover.elf"
+    tcp_port = free_port(socket.SOCK_STREAM)
+    args = ["--scenario", "square_ideal", "--firmware", str(elf)]
+    with running_sitl(tmp_path / "state", *args, "--gcs", f"tcpin:127.0.0.1:{tcp_port}") as sitl:
+        assert any("under the AVR emulator" in line for line in sitl.lines)
+        conn = connect(f"tcp:127.0.0.1:{tcp_port}")
+        try:
+            upload_by_hand(conn, MISSION_FILE)
+            arm_in_auto(conn)
+            moving = recv(conn, ["VFR_HUD"], 30.0, lambda m: m.groundspeed > 0.5)
+            assert moving.groundspeed > 0.5
+        finally:
+            conn.close()
