@@ -17,6 +17,12 @@ late does not move the next one, and after falling behind by more than
 ``MAX_BEHIND_CYCLES`` the grid is re-based instead of running a burst of catch-up
 cycles (counted as overruns). Every cycle records how late it started
 (:class:`LoopStats`): the benchmark of the loop's rate and jitter reads it.
+
+A board at the other end of a byte stream (``board``: a link URL, such as the real
+board's serial port, or a child process's pipes, :class:`BoardPipe`) has a link of its
+own, apart from the ground stations': its bytes go to the
+:class:`~mavlink_bridge.board_link.BoardLink`, stamped with the vehicle's clock, and
+never through the router.
 """
 
 from __future__ import annotations

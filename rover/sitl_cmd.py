@@ -4,6 +4,10 @@ By default it sends to UDP 127.0.0.1:14550 (QGroundControl, MAVProxy and MAVSDK 
 there and connect by themselves) and serves TCP on port 5760 (ArduPilot SITL's port);
 ``--gcs URL`` adds links, ``--no-default-links`` leaves only those. Parameters, plans
 and the ``.tlog`` of every run live in the state directory. Ctrl-C stops it cleanly.
+
+The simulated board runs in this process unless ``--board-link pty|pipe|udp`` runs it
+as a ``rover board`` child speaking the board protocol (``firmware/PROTOCOL.md``), or
+``--firmware ELF`` makes the compiled firmware under simavr the board.
 """
 
 from __future__ import annotations
