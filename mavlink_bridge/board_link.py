@@ -58,6 +58,8 @@ MAX_QUEUED_SAMPLES = 512
 #: Board STATUSTEXTs kept for the ground stations.
 MAX_QUEUED_TEXTS = 32
 HEARTBEAT_PERIOD_S = 1.0
+#: MAV_SEVERITY runs 0 (EMERGENCY) to 7 (DEBUG); a text of another severity is invalid.
+MAX_SEVERITY = 7
 MAV_STATE_ACTIVE = 4
 
 
@@ -69,7 +71,8 @@ class BoardLinkStats:
     samples: int = 0
     #: Frames from another component than the board's, or of messages the link ignores.
     ignored: int = 0
-    #: Messages from the board that could not be a sample (a wheel message of one wheel).
+    #: Messages from the board that cannot be used (a wheel message of one wheel, a text
+    #: of no known severity).
     invalid: int = 0
     #: Samples dropped because no cycle took them in time.
     overflow: int = 0
@@ -183,7 +186,10 @@ class BoardLink:
         elif isinstance(message, SysStatus):
             self.sys_status = message
         elif isinstance(message, Statustext):
-            self._texts.append((message.severity, message.text))
+            if 0 <= message.severity <= MAX_SEVERITY:
+                self._texts.append((message.severity, message.text))
+            else:
+                self.stats.invalid += 1
         elif isinstance(message, Attitude):
             if math.isfinite(message.yaw):
                 self.board_yaw_rad = message.yaw

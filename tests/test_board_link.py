@@ -165,3 +165,10 @@ def test_a_send_that_fails_is_counted() -> None:
     link = BoardLink(lambda data: False)
     link.apply(WheelCommand(time_s=0.0, left_norm=0.0, right_norm=0.0))
     assert link.stats.send_failures == 1
+
+
+def test_a_board_text_of_no_known_severity_is_counted_not_forwarded() -> None:
+    link = BoardLink()
+    link.receive(board_bytes(Statustext(severity=36, text="Board: odd")), now=0.0)
+    assert link.take_texts() == []
+    assert link.stats.invalid == 1
