@@ -226,17 +226,16 @@ def _text_corpus(*suffixes: str) -> list[bytes]:
 
 def fuzz_gcs(n: int, rng: random.Random, result: TargetResult) -> None:
     sitl = LockstepSitl(load_scenario(bundled()["square_ideal"]))
-    sitl.connect("gcs")
-    corpus = gcs_corpus()
-    _drive(
-        n,
-        rng,
-        result,
-        corpus,
-        True,
-        lambda data: sitl.shell.data_in("fuzz", data, sitl.now),
-        step=lambda: sitl.step(0.02),
-    )
+    gcs = sitl.connect("gcs")  # a ground station beside the fuzzed link, reading as it goes
+
+    def step() -> None:
+        sitl.step(0.02)
+        gcs.take()
+
+    def feed(data: bytes) -> None:
+        sitl.shell.data_in("fuzz", data, sitl.now)
+
+    _drive(n, rng, result, gcs_corpus(), True, feed, step=step)
     stats = sitl.shell.codec_stats("fuzz")
     result.counted = {"frames": stats.frames, "bad_crc": stats.bad_crc, "unknown": stats.unknown}
 
