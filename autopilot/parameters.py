@@ -392,6 +392,18 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
         max=255,
         description="System id of the ground station whose heartbeats the GCS failsafe watches.",
     ),
+    ParamSpec(
+        name="SYSID_ENFORCE",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "1: commands that arm, disarm, change mode or move the vehicle (and guided "
+            "setpoints) are accepted only from the ground station SYSID_MYGCS; 0: from any."
+        ),
+    ),
     _real(
         "FS_BOARD_TIMEOUT",
         1.0,
@@ -399,6 +411,30 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
         0.1,
         10.0,
         "No sensor sample from the board for this long is a failsafe: HOLD while armed.",
+    ),
+    ParamSpec(
+        name="FS_EKF_ACTION",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=2,
+        description=(
+            "EKF failsafe: while armed, two of the estimator's position, velocity and "
+            "heading test ratios at FS_EKF_THRESH or above for a second (ArduPilot's "
+            "count, up at 10 Hz while over, down while not) is announced, and HOLD "
+            "in a mode that needs a position."
+        ),
+        values=((0, "disabled"), (1, "HOLD"), (2, "report only")),
+    ),
+    _real(
+        "FS_EKF_THRESH",
+        0.8,
+        "",
+        0.1,
+        10.0,
+        "Test ratio at which the EKF failsafe counts a measurement kind as bad "
+        "(0.6 strict, 0.8 default, 1.0 relaxed).",
     ),
     _real(
         "GUID_TIMEOUT",
@@ -629,6 +665,17 @@ VEHICLE_PARAMS: tuple[ParamSpec, ...] = (
     ),
 )
 
+#: ArduPilot Rover's failsafe actions (FailsafeAction), as the battery failsafe takes them.
+_ROVER_FS_ACTIONS = (
+    (0, "None"),
+    (1, "RTL"),
+    (2, "Hold"),
+    (3, "SmartRTL"),
+    (4, "SmartRTL or Hold"),
+    (5, "Terminate"),
+)
+
+
 #: The main battery, as the board measures it.
 BATTERY_PARAMS: tuple[ParamSpec, ...] = (
     _fixed(
@@ -649,7 +696,89 @@ BATTERY_PARAMS: tuple[ParamSpec, ...] = (
         0,
         1_000_000,
         "Capacity of the main pack when full (the simulated pack holds 5000 mAh). "
-        "Informational: the board reports the charge remaining itself.",
+        "The battery failsafe's capacity levels (BATT_LOW_MAH, BATT_CRT_MAH, "
+        "BATT_ARM_MAH) count from it, less the charge the board reports drawn.",
+    ),
+    _real(
+        "BATT_ARM_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Arming is refused while the pack voltage is below this (0: no check).",
+    ),
+    _int(
+        "BATT_ARM_MAH",
+        ParamType.INT32,
+        0,
+        "mAh",
+        0,
+        1_000_000,
+        "Arming is refused while less than this is left of BATT_CAPACITY (0: no check).",
+    ),
+    _real(
+        "BATT_LOW_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Low battery: the pack voltage below this for BATT_LOW_TIMER while armed takes "
+        "BATT_FS_LOW_ACT (0: off).",
+    ),
+    _real(
+        "BATT_CRT_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Critical battery: the pack voltage below this for BATT_LOW_TIMER while armed "
+        "takes BATT_FS_CRT_ACT (0: off).",
+    ),
+    _int(
+        "BATT_LOW_TIMER",
+        ParamType.INT32,
+        10,
+        "s",
+        0,
+        120,
+        "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT to count, "
+        "so that sag under load is no failsafe (0: voltage never triggers one).",
+    ),
+    _real(
+        "BATT_LOW_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        "Low battery: less than this left of BATT_CAPACITY while armed takes "
+        "BATT_FS_LOW_ACT at once (0: off).",
+    ),
+    _real(
+        "BATT_CRT_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        "Critical battery: less than this left of BATT_CAPACITY while armed takes "
+        "BATT_FS_CRT_ACT at once (0: off).",
+    ),
+    _enum(
+        "BATT_FS_LOW_ACT",
+        ParamType.INT8,
+        0,
+        "What a low battery does (announced whatever it is). A failsafe level, once "
+        "reached, lasts until reboot and refuses arming; an action is taken only if it "
+        "ranks at least as high as one already taken (Terminate, Hold, RTL, SmartRTL or "
+        "Hold, SmartRTL). There is no SmartRTL: 3 acts as RTL, 4 as Hold; Terminate "
+        "disarms.",
+        _ROVER_FS_ACTIONS,
+    ),
+    _enum(
+        "BATT_FS_CRT_ACT",
+        ParamType.INT8,
+        0,
+        "What a critical battery does; as BATT_FS_LOW_ACT.",
+        _ROVER_FS_ACTIONS,
     ),
 )
 
@@ -669,14 +798,6 @@ _ROVER_MODES = (
     (11, "RTL"),
     (12, "SmartRTL"),
     (15, "Guided"),
-)
-_ROVER_FS_ACTIONS = (
-    (0, "None"),
-    (1, "RTL"),
-    (2, "Hold"),
-    (3, "SmartRTL"),
-    (4, "SmartRTL or Hold"),
-    (5, "Terminate"),
 )
 _OFF_ON = ((0, "Disabled"), (1, "Enabled"))
 
@@ -862,65 +983,7 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
         )
         for axis in "XYZ"
     ),
-    # Power and Safety pages: battery monitor details and the battery failsafe.
-    _fixed(
-        "BATT_ARM_VOLT",
-        ParamType.REAL32,
-        0.0,
-        "V",
-        "Least battery voltage to arm (0: any).",
-        "no battery arming check",
-    ),
-    _real(
-        "BATT_LOW_VOLT",
-        0.0,
-        "V",
-        0.0,
-        100.0,
-        f"Low battery voltage (0: off). {_NO_EFFECT}: BATT_FS_LOW_ACT is None.",
-    ),
-    _real(
-        "BATT_CRT_VOLT",
-        0.0,
-        "V",
-        0.0,
-        100.0,
-        f"Critical battery voltage (0: off). {_NO_EFFECT}: BATT_FS_CRT_ACT is None.",
-    ),
-    _real(
-        "BATT_LOW_MAH",
-        0.0,
-        "mAh",
-        0.0,
-        1_000_000.0,
-        f"Low battery capacity left (0: off). {_NO_EFFECT}: BATT_FS_LOW_ACT is None.",
-    ),
-    _real(
-        "BATT_CRT_MAH",
-        0.0,
-        "mAh",
-        0.0,
-        1_000_000.0,
-        f"Critical battery capacity left (0: off). {_NO_EFFECT}: BATT_FS_CRT_ACT is None.",
-    ),
-    _fixed(
-        "BATT_FS_LOW_ACT",
-        ParamType.INT8,
-        0,
-        "",
-        "What a low battery does.",
-        "no battery failsafe",
-        "None",
-    ),
-    _fixed(
-        "BATT_FS_CRT_ACT",
-        ParamType.INT8,
-        0,
-        "",
-        "What a critical battery does.",
-        "no battery failsafe",
-        "None",
-    ),
+    # Power page: how the battery monitor is wired (the board measures it).
     _int(
         "BATT_VOLT_PIN",
         ParamType.INT8,

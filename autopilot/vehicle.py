@@ -29,7 +29,7 @@ items reached since the last call (each once, for MISSION_ITEM_REACHED).
 Failsafes, checked at every :meth:`step`. Each acts once per event, announced
 by one CRITICAL STATUSTEXT naming what it did, and its end by an INFO one (the
 dead-reckoning failsafe's end is the estimator's own "fused again"); none
-restores the mode it changed, and none disarms:
+restores the mode it changed, and only the battery's Terminate disarms:
 
 - GCS (FS_GCS_ENABLE): while armed, once a heartbeat from SYSID_MYGCS has been
   heard (:meth:`note_gcs_heartbeat`) and none for longer than FS_GCS_TIMEOUT:
@@ -39,12 +39,32 @@ restores the mode it changed, and none disarms:
   (only reported if not). Arming needs a live board.
 - Dead reckoning: no GPS for longer than FS_DR_TIMEOUT in a mode that needs a
   position: HOLD.
+- EKF (FS_EKF_ACTION, ArduPilot Rover's ekf_check): while armed, at 10 Hz, a count
+  goes up while two of the estimator's position, velocity and heading test ratios are
+  at FS_EKF_THRESH or above, and down while not; at 10 (a second) the failsafe starts
+  (HOLD in a mode that needs a position, or only announced), at 0 it ends.
 - Fence (FENCE_ENABLE): the breach is tracked armed or not, as ArduPilot does;
   one that starts while armed takes FENCE_ACTION, and arming is refused while
   the vehicle is outside. A breach ends FENCE_CLEAR_M inside the boundary, so
   a vehicle stopped on it does not breach again at every wobble of the estimate.
 - Guided watchdog: a streamed guided target or velocity not refreshed within
   GUID_TIMEOUT stops the vehicle (a WARNING; not a failsafe).
+- Battery (ArduPilot's AP_BattMonitor, with Rover's actions), from the board's
+  measurements (:meth:`handle_battery`), judged only while armed: *critical* is the
+  voltage below BATT_CRT_VOLT for longer than BATT_LOW_TIMER or less than
+  BATT_CRT_MAH left of BATT_CAPACITY; *low* the same with BATT_LOW_VOLT and
+  BATT_LOW_MAH. A level is announced once, as it is reached, and lasts until
+  reboot (a pack does not recharge itself); its action (BATT_FS_LOW_ACT,
+  BATT_FS_CRT_ACT: None, RTL, Hold, SmartRTL as RTL, SmartRTL-or-Hold as Hold,
+  Terminate as disarm) is taken only if it ranks at least as high as the one
+  already taken, in ArduPilot Rover's order Terminate, Hold, RTL, SmartRTL-or-Hold,
+  SmartRTL, None. Arming is refused after a battery failsafe, below BATT_ARM_VOLT or
+  BATT_ARM_MAH, while a level's condition holds, and when critical is set above low.
+
+A board that goes silent leaves the estimate standing still; from POSE_STALE_S
+without a sample until samples come back (or the board-link failsafe holds), the
+tracker is not run on that pose (it would speed up to catch its reference) and the
+last command made on a fresh pose holds.
 
 Avoidance. A vehicle built with a :class:`~autopilot.sonar_ring.SonarRing` feeds
 its range samples to an :class:`~autopilot.avoidance.Avoidance` (placed with the
@@ -78,7 +98,13 @@ from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.messages import ActuatorSetpoint, GpsFixType, RangeSample, SensorSample
+from autopilot.messages import (
+    ActuatorSetpoint,
+    BatterySample,
+    GpsFixType,
+    RangeSample,
+    SensorSample,
+)
 from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.modes import (
     ManualInput,
@@ -106,6 +132,13 @@ from autopilot.vehicle_model import Ackermann, VehicleModel
 HOME_MAX_DISTANCE_M = 50_000.0
 #: A fence breach clears only this far (m) inside the FENCE_MARGIN boundary.
 FENCE_CLEAR_M = 1.0
+#: No sample for this long (s): the pose is stale, and the last command made on a pose
+#: with a sample at most FRESH_POSE_S old holds (the board sends 50 samples a second).
+POSE_STALE_S = 0.05
+FRESH_POSE_S = 0.025
+#: The EKF failsafe's count runs at this period (s) and fires at EKF_CHECK_COUNT.
+EKF_CHECK_PERIOD_S = 0.1
+EKF_CHECK_COUNT = 10
 #: Modes whose nav command goes through the obstacle avoidance.
 AVOIDING_MODES = frozenset({ModeNumber.AUTO, ModeNumber.GUIDED, ModeNumber.RTL})
 
@@ -141,6 +174,37 @@ class FailsafeAction(IntEnum):
     HOLD = 2
     SMARTRTL_OR_RTL = 3
     SMARTRTL_OR_HOLD = 4
+
+
+class BatteryAction(IntEnum):
+    """BATT_FS_LOW_ACT and BATT_FS_CRT_ACT values (ArduPilot Rover's FailsafeAction)."""
+
+    NONE = 0
+    RTL = 1
+    HOLD = 2
+    SMARTRTL = 3
+    SMARTRTL_HOLD = 4
+    TERMINATE = 5
+
+
+#: ArduPilot Rover's battery failsafe priorities, highest first: an action is taken
+#: only if it ranks at least as high as the last one taken.
+BATTERY_ACTION_PRIORITY = (
+    BatteryAction.TERMINATE,
+    BatteryAction.HOLD,
+    BatteryAction.RTL,
+    BatteryAction.SMARTRTL_HOLD,
+    BatteryAction.SMARTRTL,
+    BatteryAction.NONE,
+)
+
+
+class BatteryLevel(IntEnum):
+    """How far the battery failsafe has gone (AP_BattMonitor's Failsafe, in order)."""
+
+    NONE = 0
+    LOW = 1
+    CRITICAL = 2
 
 
 class GcsFailsafe(IntEnum):
@@ -235,12 +299,25 @@ class Vehicle:
         # Failsafes.
         self._failsafe_dr = False
         self._last_sample_s: float | None = None
+        #: The last output made on a pose with a sample at most FRESH_POSE_S old.
+        self._fresh_output: VehicleOutput | None = None
         self._first_sample_s: float | None = None
         self._board_lost = False
         self._gcs_heard_s: dict[int, float] = {}
         self._gcs_failsafe = False
+        self._ekf_count = 0
+        self._ekf_due_s: float | None = None
+        self._ekf_failsafe = False
         #: GCS heartbeats refused (a system id outside 1-255, or a time that is not finite).
         self.ignored_gcs_heartbeats = 0
+        # Battery.
+        self._battery: BatterySample | None = None
+        self._battery_level = BatteryLevel.NONE
+        self._battery_priority: int | None = None
+        self._low_volt_since_s: float | None = None
+        self._crit_volt_since_s: float | None = None
+        #: Battery measurements refused (a number that is not finite, or negative).
+        self.ignored_battery_samples = 0
         # Fence.
         self._fence: Fence | None = None
         self._fence_breach: str | None = None
@@ -377,12 +454,14 @@ class Vehicle:
 
     @property
     def active_failsafes(self) -> tuple[str, ...]:
-        """The failsafes active now, among "board", "gcs", "position" and "fence"."""
+        """The failsafes active now, among "board", "gcs", "position", "ekf", "fence", "battery"."""
         active = (
             ("board", self._board_lost),
             ("gcs", self._gcs_failsafe),
             ("position", self._failsafe_dr),
+            ("ekf", self._ekf_failsafe),
             ("fence", self.fence_breach is not None),
+            ("battery", self._battery_level != BatteryLevel.NONE),
         )
         return tuple(name for name, on in active if on)
 
@@ -731,7 +810,7 @@ class Vehicle:
             reason = fence.breach(pose.n_m, pose.e_m, self.params["FENCE_MARGIN"])
             if reason is not None:
                 return f"Fence breached: {reason}"
-        return None
+        return self._battery_prearm_failure()
 
     # -- GUIDED -----------------------------------------------------------------------
 
@@ -821,14 +900,36 @@ class Vehicle:
             for r in ranges:
                 avoidance.handle_range(r, pose)
 
+    def handle_battery(self, sample: BatterySample) -> None:
+        """The board's battery measurement (the battery failsafe judges the latest)."""
+        numbers = (sample.time_s, sample.voltage_v, sample.current_a, sample.consumed_mah)
+        if not all(isinstance(x, int | float) and math.isfinite(x) for x in numbers) or (
+            sample.voltage_v < 0.0 or sample.consumed_mah < 0.0
+        ):
+            self.ignored_battery_samples += 1
+            return
+        self._battery = sample
+
+    @property
+    def battery(self) -> BatterySample | None:
+        """The latest battery measurement accepted (None before the first)."""
+        return self._battery
+
+    @property
+    def battery_level(self) -> BatteryLevel:
+        """The battery failsafe level reached since start-up."""
+        return self._battery_level
+
     def step(self, now: float) -> VehicleOutput:
         dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
         self._last_step_s = now
         self._note_time(now)
         self._board_checks(now)
         self._estimator_checks(now)
+        self._ekf_checks(now)
         self._gcs_checks(now)
         self._fence_checks(now)
+        self._battery_checks(now)
         self._guided_watchdog(now)
         self._sonar_checks(now)
         if not self.armed:
@@ -849,7 +950,17 @@ class Vehicle:
             v, w = self._manual_to_command(command.manual)
         elif isinstance(command.directive, DriveTo):
             directive = command.directive
-            if directive != self._directive or self.tracker.leg is None:
+            new_leg = directive != self._directive or self.tracker.leg is None
+            prev = self._fresh_output
+            if not new_leg and prev is not None and prev.nav is not None and self._pose_stale(now):
+                # No sample for a while: the pose stands still, and the tracker run on it
+                # would speed up to catch its reference (to the top speed within a second).
+                # The last command made on a fresh pose holds until samples come back or
+                # the board-link failsafe holds the vehicle.
+                return self._output(
+                    now, prev.speed_cmd_mps, prev.yaw_rate_cmd_radps, prev.nav, prev.avoid
+                )
+            if new_leg:
                 if self.avoidance is not None and directive != self._directive:
                     self.avoidance.new_leg()
                 self._directive = directive
@@ -932,7 +1043,7 @@ class Vehicle:
         nav: TrackerOutput | None,
         avoid: AvoidanceOutput | None = None,
     ) -> VehicleOutput:
-        return VehicleOutput(
+        out = VehicleOutput(
             time_s=now,
             setpoint=self.model.mix(v, w, now),
             speed_cmd_mps=v,
@@ -942,6 +1053,15 @@ class Vehicle:
             armed=self.armed,
             avoid=avoid,
         )
+        last = self._last_sample_s
+        if last is not None and now - last <= FRESH_POSE_S:
+            self._fresh_output = out
+        return out
+
+    def _pose_stale(self, now: float) -> bool:
+        """No sample has come for POSE_STALE_S (the pose is no longer being updated)."""
+        last = self._last_sample_s
+        return last is not None and now - last > POSE_STALE_S
 
     # -- failsafes -----------------------------------------------------------------------
 
@@ -1035,6 +1155,111 @@ class Vehicle:
         text = f"Fence breach: {reason}"
         self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
 
+    def _battery_conditions(self) -> tuple[bool, bool, bool, bool]:
+        """(low voltage, low capacity, critical voltage, critical capacity) as measured now."""
+        b = self._battery
+        if b is None:
+            return False, False, False, False
+        p = self.params
+        volts = b.voltage_v
+        left_mah = p["BATT_CAPACITY"] - b.consumed_mah
+
+        def below_v(limit: float) -> bool:
+            return volts > 0.0 and limit > 0.0 and volts < limit
+
+        def below_mah(limit: float) -> bool:
+            return limit > 0.0 and left_mah < limit
+
+        return (
+            below_v(p["BATT_LOW_VOLT"]),
+            below_mah(p["BATT_LOW_MAH"]),
+            below_v(p["BATT_CRT_VOLT"]),
+            below_mah(p["BATT_CRT_MAH"]),
+        )
+
+    def _battery_checks(self, now: float) -> None:
+        """AP_BattMonitor's failsafe levels with Rover's actions (see the module docstring)."""
+        if not self.armed or self._battery is None:
+            # ArduPilot judges (and times) the levels only while armed.
+            self._low_volt_since_s = self._crit_volt_since_s = None
+            return
+        low_v, low_c, crit_v, crit_c = self._battery_conditions()
+        timer_s = self.params["BATT_LOW_TIMER"]
+
+        def lasted(since: float | None, on: bool) -> tuple[float | None, bool]:
+            if not on:
+                return None, False
+            if since is None:
+                return now, False
+            return since, timer_s > 0.0 and now - since > timer_s
+
+        self._crit_volt_since_s, crit_v_long = lasted(self._crit_volt_since_s, crit_v)
+        self._low_volt_since_s, low_v_long = lasted(self._low_volt_since_s, low_v)
+        if crit_v_long or crit_c:
+            level = BatteryLevel.CRITICAL
+        elif low_v_long or low_c:
+            level = BatteryLevel.LOW
+        else:
+            return
+        if level <= self._battery_level:
+            return
+        self._battery_level = level
+        critical = level == BatteryLevel.CRITICAL
+        param = "BATT_FS_CRT_ACT" if critical else "BATT_FS_LOW_ACT"
+        action = BatteryAction(int(self.params[param]))
+        priority = BATTERY_ACTION_PRIORITY.index(action)
+        taken: str | None = None
+        if self._battery_priority is None or priority <= self._battery_priority:
+            self._battery_priority = priority
+            taken = self._battery_action(action, now)
+        b = self._battery
+        text = (
+            f"Battery 1 is {'critical' if critical else 'low'} {b.voltage_v:.2f}V "
+            f"used {b.consumed_mah:.0f} mAh"
+        )
+        self._say(now, Severity.CRITICAL, text if taken is None else f"{text}, {taken}")
+
+    def _battery_action(self, action: BatteryAction, now: float) -> str | None:
+        """Take a battery failsafe action; what it led to (None: nothing)."""
+        if action == BatteryAction.TERMINATE:
+            self.disarm(now)
+            return "disarmed"
+        mapped = {
+            BatteryAction.NONE: FailsafeAction.NONE,
+            BatteryAction.RTL: FailsafeAction.RTL,
+            BatteryAction.HOLD: FailsafeAction.HOLD,
+            BatteryAction.SMARTRTL: FailsafeAction.SMARTRTL_OR_RTL,
+            BatteryAction.SMARTRTL_HOLD: FailsafeAction.SMARTRTL_OR_HOLD,
+        }[action]
+        return self._failsafe_action(mapped, now)
+
+    def _battery_prearm_failure(self) -> str | None:
+        """AP_BattMonitor's arming checks, in its order."""
+        p = self.params
+        if self._battery_level != BatteryLevel.NONE:
+            return "Battery failsafe"
+        b = self._battery
+        if b is not None:
+            if p["BATT_ARM_VOLT"] > 0.0 and b.voltage_v < p["BATT_ARM_VOLT"]:
+                return "Battery 1 below minimum arming voltage"
+            left_mah = p["BATT_CAPACITY"] - b.consumed_mah
+            if p["BATT_ARM_MAH"] > 0 and left_mah < p["BATT_ARM_MAH"]:
+                return "Battery 1 below minimum arming capacity"
+            names = (
+                "low voltage failsafe",
+                "low capacity failsafe",
+                "critical voltage failsafe",
+                "critical capacity failsafe",
+            )
+            for name, on in zip(names, self._battery_conditions(), strict=True):
+                if on:
+                    return f"Battery 1 {name}"
+        if 0.0 < p["BATT_LOW_MAH"] < p["BATT_CRT_MAH"]:
+            return "Battery 1 capacity failsafe critical > low"
+        if 0.0 < p["BATT_LOW_VOLT"] < p["BATT_CRT_VOLT"]:
+            return "Battery 1 voltage failsafe critical > low"
+        return None
+
     def _guided_watchdog(self, now: float) -> None:
         """A streamed guided setpoint older than GUID_TIMEOUT: stop until the next one."""
         since = self._guided_stream_s
@@ -1063,6 +1288,36 @@ class Vehicle:
         since = est.gps_age_s(now)
         self._say(now, Severity.CRITICAL, f"Failsafe: no GPS for {since:.0f} s, HOLD")
         self.set_mode(ModeNumber.HOLD, now)
+
+    def _ekf_checks(self, now: float) -> None:
+        """ArduPilot Rover's EKF failsafe (see the module docstring)."""
+        action = int(self.params["FS_EKF_ACTION"])
+        if action == 0 or not self.armed:
+            self._ekf_count = 0
+            self._ekf_due_s = None
+            if self._ekf_failsafe:
+                self._ekf_failsafe = False
+                self._say(now, Severity.INFO, "EKF failsafe cleared")
+            return
+        if self._ekf_due_s is not None and now < self._ekf_due_s - 1e-9:
+            return
+        self._ekf_due_s = now + EKF_CHECK_PERIOD_S
+        threshold = self.params["FS_EKF_THRESH"]
+        over = sum(1 for r in self.estimator.test_ratios() if r >= threshold)  # NaN: not
+        if over >= 2:
+            self._ekf_count = min(EKF_CHECK_COUNT, self._ekf_count + 1)
+        else:
+            self._ekf_count = max(0, self._ekf_count - 1)
+        if not self._ekf_failsafe and self._ekf_count >= EKF_CHECK_COUNT:
+            self._ekf_failsafe = True
+            if action == 1 and self._mode.requires_position:
+                self.set_mode(ModeNumber.HOLD, now)
+                self._say(now, Severity.CRITICAL, "EKF failsafe, HOLD")
+            else:
+                self._say(now, Severity.CRITICAL, "EKF failsafe")
+        elif self._ekf_failsafe and self._ekf_count == 0:
+            self._ekf_failsafe = False
+            self._say(now, Severity.INFO, "EKF failsafe cleared")
 
     def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
         # Checked before clamping: min/max would turn NaN into a full stick.

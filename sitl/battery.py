@@ -5,10 +5,17 @@ larger of the two actuator fractions), integrated into the charge consumed; the
 voltage is the open-circuit voltage of the state of charge (linear between full and
 empty per cell, which is close enough for a 1 Hz indicator) less the internal
 resistance's drop. Deterministic: no noise, so runs stay exactly repeatable.
+
+A scenario (``[battery]``) may start the pack part-drained (``start_remaining_pct``)
+or drain it faster than its capacity would (``drain_scale``, a multiplier of the
+current's effect on the charge, not of the current reported), so that a battery
+failsafe is reached within a short run; a test may also take charge out at once
+(:meth:`SimulatedBattery.discharge`, a failing cell).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from autopilot.messages import BatterySample
@@ -24,12 +31,25 @@ class BatteryConfig:
     idle_current_a: float = 0.4
     full_effort_current_a: float = 12.0
     period_s: float = 0.5
+    #: Charge left at power-on (percent of ``capacity_mah``).
+    start_remaining_pct: float = 100.0
+    #: How much faster than real the charge is drawn (1: as the current says).
+    drain_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.start_remaining_pct <= 100.0:
+            raise ValueError("start_remaining_pct must be in [0, 100]")
+        if not (math.isfinite(self.drain_scale) and self.drain_scale > 0.0):
+            raise ValueError("drain_scale must be positive")
+        if not (math.isfinite(self.capacity_mah) and self.capacity_mah > 0.0):
+            raise ValueError("capacity_mah must be positive")
 
 
 class SimulatedBattery:
     def __init__(self, config: BatteryConfig | None = None) -> None:
         self.config = config or BatteryConfig()
-        self.consumed_mah = 0.0
+        c = self.config
+        self.consumed_mah = c.capacity_mah * (1.0 - c.start_remaining_pct / 100.0)
         self.current_a = self.config.idle_current_a
         self._due_s = 0.0
 
@@ -37,7 +57,11 @@ class SimulatedBattery:
         """Draw current for ``dt_s`` at ``effort`` (0 idle … 1 full power)."""
         c = self.config
         self.current_a = c.idle_current_a + min(1.0, abs(effort)) * c.full_effort_current_a
-        self.consumed_mah += self.current_a * dt_s / 3.6
+        self.consumed_mah += self.current_a * dt_s / 3.6 * c.drain_scale
+
+    def discharge(self, mah: float) -> None:
+        """Take ``mah`` out of the pack at once (a fault: a cell failing)."""
+        self.consumed_mah = min(self.config.capacity_mah, self.consumed_mah + max(0.0, mah))
 
     @property
     def remaining_pct(self) -> float:

@@ -17,11 +17,21 @@ same world through :class:`~sitl.sonar.SimulatedSonars`, with noise drawn from a
 of the board's generator (``rng.spawn``), so that fitting a ring leaves every other
 sensor's random stream as it was. Their readings come after the other samples of the
 same step, stamped with the step's time.
+
+Faults of the wire to the companion (:class:`LinkFaults`, :attr:`SimulatedBoard.link`),
+for the failsafe trials: with ``reports_lost`` the companion hears nothing from the board
+(no samples, no battery; the sensors still run, so the random streams stay as they were);
+with ``commands_lost`` the board hears nothing from the companion (setpoints are dropped
+before they reach the board, so its watchdog stops the motors). :class:`FaultyWire` cuts
+the same two directions of a board spoken to in bytes (``sitl.byte_board.ByteBoard``).
+The battery is :class:`~sitl.battery.SimulatedBattery` with the configuration given.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -34,7 +44,7 @@ from autopilot.messages import (
     WheelCommand,
 )
 from autopilot.vehicle_model import VehicleModel
-from sitl.battery import SimulatedBattery
+from sitl.battery import BatteryConfig, SimulatedBattery
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import SensorProfile, SensorSuite
 from sitl.sonar import SimulatedSonars, SonarConfig
@@ -45,6 +55,16 @@ from sitl.world import Footprint, World
 CLEARANCE_HORIZON_M = 10.0
 #: How much further away than where a contact stopped it the vehicle must get to end it.
 CONTACT_RELEASE_M = 0.05
+
+
+@dataclass(slots=True)
+class LinkFaults:
+    """The state of the wire between the companion and the board (set at any time)."""
+
+    #: The companion hears nothing from the board.
+    reports_lost: bool = False
+    #: The board hears nothing from the companion.
+    commands_lost: bool = False
 
 
 class SimulatedBoard:
@@ -60,6 +80,7 @@ class SimulatedBoard:
         start_yaw_rad: float = 0.0,
         watchdog_s: float = 0.5,
         sonar: SonarConfig | None = None,
+        battery: BatteryConfig | None = None,
     ) -> None:
         self.model = model
         self.world = world
@@ -77,7 +98,8 @@ class SimulatedBoard:
         #: zero or negative when that step made contact and was undone).
         self.last_clearance_m = math.inf
         self._clearance_here_m = self.clearance()
-        self.battery = SimulatedBattery()
+        self.battery = SimulatedBattery(battery)
+        self.link = LinkFaults()
         self._effort = 0.0
         self.sonars: SimulatedSonars | None = None
         if sonar is not None:
@@ -93,6 +115,8 @@ class SimulatedBoard:
         return self.kinematics.truth()
 
     def apply(self, setpoint: ActuatorSetpoint) -> None:
+        if self.link.commands_lost:
+            return
         self.kinematics.apply(setpoint)
         self._effort = _effort(setpoint)
         self._last_command_s = self.kinematics.time_s
@@ -137,11 +161,12 @@ class SimulatedBoard:
         out = self.sensors.samples(self.kinematics)
         if self.sonars is not None:
             out.extend(self.sonars.samples(self.kinematics))
-        return out
+        return [] if self.link.reports_lost else out
 
     def battery_sample(self) -> BatterySample | None:
         """The battery measurement, when one is due."""
-        return self.battery.sample(self.kinematics.time_s)
+        sample = self.battery.sample(self.kinematics.time_s)
+        return None if self.link.reports_lost else sample
 
     def take_texts(self) -> list[tuple[int, str]]:
         """The in-process board has nothing to say: its faults show in its samples."""
@@ -154,3 +179,48 @@ def _effort(setpoint: ActuatorSetpoint) -> float:
     if isinstance(setpoint, ThrottleSteeringCommand):
         return abs(setpoint.throttle_norm)
     return 0.0
+
+
+class _Wire(Protocol):
+    """A board spoken to in bytes (``sitl.byte_board.ByteBoard``)."""
+
+    @property
+    def time_s(self) -> float: ...
+    def write(self, data: bytes) -> None: ...
+    def advance(self, dt_s: float) -> None: ...
+    def read(self) -> bytes: ...
+
+
+class FaultyWire:
+    """A byte-speaking board behind a wire whose directions :attr:`faults` can cut.
+
+    What the board sends while ``reports_lost`` is lost (read, then dropped); what the
+    companion writes while ``commands_lost`` never reaches the board.
+    """
+
+    def __init__(self, board: _Wire, faults: LinkFaults | None = None) -> None:
+        self.board = board
+        self.faults = faults or LinkFaults()
+        #: Bytes dropped, each way.
+        self.reports_dropped_bytes = 0
+        self.commands_dropped_bytes = 0
+
+    @property
+    def time_s(self) -> float:
+        return self.board.time_s
+
+    def write(self, data: bytes) -> None:
+        if self.faults.commands_lost:
+            self.commands_dropped_bytes += len(data)
+            return
+        self.board.write(data)
+
+    def advance(self, dt_s: float) -> None:
+        self.board.advance(dt_s)
+
+    def read(self) -> bytes:
+        data = self.board.read()
+        if self.faults.reports_lost:
+            self.reports_dropped_bytes += len(data)
+            return b""
+        return data

@@ -11,7 +11,8 @@ switches to AUTO once the arming checks pass, as a pilot would; the run ends
 a second after the mission completes (the vehicle has stopped) or at the
 scenario's time limit.
 
-GPS outages listed in the scenario switch the simulated receiver off and on.
+GPS outages listed in the scenario switch the simulated receiver off and on. The
+board's battery measurements go to the vehicle too (its battery failsafe).
 Every cycle is logged into plain lists; :class:`RunLog` turns them into
 arrays for the metrics, the CSV and the plots after the loop.
 """
@@ -112,6 +113,7 @@ def build_board(scenario: Scenario, vehicle: Vehicle) -> SimulatedBoard:
         physics=scenario.physics,
         start_yaw_rad=scenario.start_heading_rad,
         sonar=scenario.sonar,
+        battery=scenario.battery,
     )
 
 
@@ -163,6 +165,9 @@ class LockstepRun:
                     board.sensors.set_gps_enabled(gps_on)
                     texts.append(f"{now:9.2f} simulated GPS {'on' if gps_on else 'off'}")
             vehicle.handle_samples(board.samples())
+            battery = board.battery_sample()
+            if battery is not None:
+                vehicle.handle_battery(battery)
             if not started and now >= ARM_AFTER_S:
                 started = self._try_start(now, texts)
                 if not started and now >= ARM_GIVE_UP_S:

@@ -13,6 +13,7 @@ bad input.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from collections.abc import Callable, Mapping
@@ -25,6 +26,7 @@ from autopilot.mission import Mission, MissionError
 from autopilot.mission_files import read_mission_file
 from autopilot.parameters import ParameterError, default_store
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind, VehicleModel
+from sitl.battery import BatteryConfig
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
 from sitl.sonar import SonarConfig, parse_sonar_table
@@ -57,6 +59,8 @@ class Scenario:
     params: Mapping[str, float]
     #: The ultrasonic ring (``[sonar]``), or None: no sonars.
     sonar: SonarConfig | None = None
+    #: The main pack (``[battery]``): its size, its charge at start, how fast it drains.
+    battery: BatteryConfig = dataclasses.field(default_factory=BatteryConfig)
 
 
 _SCHEMA: dict[str, frozenset[str]] = {
@@ -85,6 +89,7 @@ _SCHEMA: dict[str, frozenset[str]] = {
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
     "params": frozenset(),  # any parameter name; checked against the parameter tables
     "sonar": frozenset(),  # checked by sitl.sonar.parse_sonar_table
+    "battery": frozenset({"cells", "capacity_mah", "start_remaining_pct", "drain_scale"}),
 }
 _TOP_LEVEL_STRINGS = frozenset({"name", "description"})
 _DIFF_ONLY = frozenset({"wheel_speed_max_mps"})
@@ -283,6 +288,7 @@ def parse_scenario(
             sonar = parse_sonar_table(sonar_t, model, f"{source}: [sonar]")
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
+    battery = _battery(r, r.table(data, "battery", required=False))
     name = data.get("name", path.stem if path is not None else "scenario")
     return Scenario(
         name=str(name),
@@ -302,6 +308,27 @@ def parse_scenario(
         control_rate_hz=rate,
         params=params,
         sonar=sonar,
+        battery=battery,
+    )
+
+
+def _battery(r: _Reader, t: Mapping[str, Any]) -> BatteryConfig:
+    default = BatteryConfig()
+    cells = t.get("cells", default.cells)
+    if isinstance(cells, bool) or not isinstance(cells, int) or not 1 <= cells <= 14:
+        raise r.fail("[battery] cells", f"must be an integer in [1, 14], got {cells!r}")
+    return BatteryConfig(
+        cells=cells,
+        capacity_mah=r.positive(t, "battery", "capacity_mah", default.capacity_mah),
+        start_remaining_pct=r.number(
+            t,
+            "battery",
+            "start_remaining_pct",
+            default=default.start_remaining_pct,
+            check=lambda v: 0.0 <= v <= 100.0,
+            rule="in [0, 100]",
+        ),
+        drain_scale=r.positive(t, "battery", "drain_scale", default.drain_scale),
     )
 
 

@@ -11,6 +11,13 @@ bias; a compass with white noise and a hard-iron offset; encoders that count
 whole ticks (wheel slip comes from the physics); its sonars read with about 1 cm
 of white noise (the ring itself is ``sitl.sonar``). All randomness comes from the
 seeded generator handed in; nothing here reads a clock.
+
+Faults, switched at any time by a test or a scenario: a GPS outage
+(:meth:`SensorSuite.set_gps_enabled`), and a GPS that walks off
+(:meth:`SensorSuite.set_gps_walk`): from the next fix on, the position it reports moves
+away from the truth at a set velocity, and the velocity it reports carries that
+velocity too, as a spoofed or multipath-locked receiver's does. Neither draws from the
+generator, so switching one changes no other sensor's noise.
 """
 
 from __future__ import annotations
@@ -109,6 +116,8 @@ class SensorSuite:
         self._last_gps_s = 0.0
         self._gps_queue: deque[GpsSample] = deque()
         self._gps_enabled = True
+        self._walk_mps = (0.0, 0.0)
+        self._walk_since_s: float | None = None
         #: GPS fixes sent, with the true position at delivery (for the metrics).
         self.gps_errors_m: list[float] = []
 
@@ -120,6 +129,13 @@ class SensorSuite:
         self._gps_enabled = enabled
         if not enabled:
             self._gps_queue.clear()
+
+    def set_gps_walk(self, vn_mps: float, ve_mps: float) -> None:
+        """Make the GPS walk off at (vn, ve) from its next fix (0, 0: back to the truth)."""
+        if not (math.isfinite(vn_mps) and math.isfinite(ve_mps)):
+            raise ValueError("the walk's velocity must be finite")
+        self._walk_mps = (float(vn_mps), float(ve_mps))
+        self._walk_since_s = None
 
     def samples(self, truth: Truth) -> list[SensorSample]:
         """Every sample due at ``truth.time_s``.
@@ -163,6 +179,13 @@ class SensorSuite:
             self._drift_e = phi * self._drift_e + self._noise(q)
         n = truth.n_m + self._drift_n + self._noise(p.gps_noise_m)
         e = truth.e_m + self._drift_e + self._noise(p.gps_noise_m)
+        walk_n, walk_e = self._walk_mps
+        if walk_n or walk_e:
+            if self._walk_since_s is None:
+                self._walk_since_s = truth.time_s
+            walked_s = truth.time_s - self._walk_since_s
+            n += walk_n * walked_s
+            e += walk_e * walked_s
         lat, lon, alt = self.frame.to_geodetic(n, e, -self._alt_m + self.frame.origin.alt_m)
         c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
         return GpsSample(
@@ -171,8 +194,8 @@ class SensorSuite:
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_n_mps=truth.speed_mps * c + self._noise(p.gps_vel_noise_mps),
-            vel_e_mps=truth.speed_mps * s + self._noise(p.gps_vel_noise_mps),
+            vel_n_mps=truth.speed_mps * c + walk_n + self._noise(p.gps_vel_noise_mps),
+            vel_e_mps=truth.speed_mps * s + walk_e + self._noise(p.gps_vel_noise_mps),
             hdop=0.8 if p.gps_noise_m else 0.5,
             satellites=12,
         )

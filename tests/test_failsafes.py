@@ -1,5 +1,6 @@
-"""Failsafes: GCS heartbeat loss, board link loss, the guided setpoint watchdog and dead
-reckoning, with their status texts and arming checks. Simulated time only: a loss is a
+"""Failsafes: GCS heartbeat loss, board link loss, the guided setpoint watchdog, dead
+reckoning, the EKF failsafe and the battery failsafe, with their status texts and arming
+checks. Simulated time only: a loss is a
 message not delivered while ``now`` moves on.
 """
 
@@ -13,7 +14,7 @@ from samples import gps_fix, level_imu
 
 from autopilot.executor import DriveTo, HoldAt
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.messages import SensorSample
+from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber
 from autopilot.parameters import default_store
@@ -64,6 +65,9 @@ class Bench:
         self.gps = True
         self.gcs_every_s: float | None = None
         self.gcs_sysid = GCS
+        #: The battery measurement fed every cycle (None: none).
+        self.volts: float | None = None
+        self.used_mah = 0.0
         self.texts: list[StatusText] = []
         self.log: list[tuple[float, VehicleOutput]] = []
         self._cycle = 0
@@ -77,6 +81,16 @@ class Bench:
             if self.gps:
                 samples.append(gps_fix(FRAME, t))
             self.vehicle.handle_samples(samples)
+        if self.volts is not None:
+            self.vehicle.handle_battery(
+                BatterySample(
+                    time_s=t,
+                    voltage_v=self.volts,
+                    current_a=2.0,
+                    consumed_mah=self.used_mah,
+                    remaining_pct=None,
+                )
+            )
         every = self.gcs_every_s
         if every is not None and self._cycle % max(1, round(every / DT)) == 0:
             self.vehicle.note_gcs_heartbeat(self.gcs_sysid, t)
@@ -289,6 +303,26 @@ def test_board_link_loss_holds_once_and_clears() -> None:
     assert not b.vehicle.failsafe_active
 
 
+def test_a_silent_board_holds_the_last_command_instead_of_speeding_up() -> None:
+    # The estimate stands still without samples; a tracker run on it would speed up to
+    # catch its reference. The command made on the last fresh pose holds instead.
+    b = Bench()
+    b.start()
+    b.run_until(1.0)
+    fresh = b.log[-1][1]
+    assert 0.0 < fresh.speed_cmd_mps < MODEL.speed_max_mps
+    b.board = False
+    b.run_until(1.8)  # still short of FS_BOARD_TIMEOUT
+    silent = [out for t, out in b.log if 1.0 < t < 1.8]
+    assert silent and all(out.mode == ModeNumber.AUTO for out in silent)
+    assert {(o.speed_cmd_mps, o.yaw_rate_cmd_radps) for o in silent} == {
+        (fresh.speed_cmd_mps, fresh.yaw_rate_cmd_radps)
+    }
+    b.board = True
+    b.run_until(2.0)
+    assert b.log[-1][1].speed_cmd_mps > fresh.speed_cmd_mps  # the tracker runs again
+
+
 def test_board_link_loss_while_disarmed_is_reported_without_a_mode_change() -> None:
     b = Bench()
     b.vehicle.set_mode(ModeNumber.AUTO, 0.0)
@@ -463,3 +497,243 @@ def test_dead_reckoning_failsafe_still_holds_and_counts_as_a_failsafe() -> None:
     b.gps = True
     b.run_until(10.0)
     assert not b.vehicle.failsafe_active
+
+
+# -- EKF failsafe --------------------------------------------------------------------------------
+
+
+def with_ratios(b: Bench, monkeypatch: pytest.MonkeyPatch) -> list[tuple[float, float, float]]:
+    """Make the estimator report the test ratios at the end of the returned list."""
+    ratios = [(0.1, 0.1, 0.1)]
+    monkeypatch.setattr(b.vehicle.estimator, "test_ratios", lambda: ratios[-1])
+    return ratios
+
+
+def test_ekf_failsafe_holds_after_a_second_of_two_bad_ratios_and_clears(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    b = Bench()
+    ratios = with_ratios(b, monkeypatch)
+    b.start()
+    b.run_until(2.0)
+    ratios.append((1.2, 0.1, 0.9))  # position and heading over 0.8
+    b.run_until(6.0)
+    said = b.said("EKF failsafe")
+    assert [(t.severity, t.text) for t in said] == [(Severity.CRITICAL, "EKF failsafe, HOLD")]
+    # Ten checks at 10 Hz: the tenth over the threshold is 0.9 s after the first.
+    assert 2.0 + 0.9 - 1e-9 <= said[0].time_s <= 2.0 + 1.0 + 1e-9
+    assert b.modes(0.0, 2.9 - 1e-6) == {ModeNumber.AUTO}
+    assert b.vehicle.mode == ModeNumber.HOLD and "ekf" in b.vehicle.active_failsafes
+    ratios.append((0.1, 0.1, 0.1))
+    b.run_until(8.0)
+    cleared = b.said("EKF failsafe cleared")
+    assert len(cleared) == 1 and 6.9 <= cleared[0].time_s <= 7.1 + 1e-9
+    assert b.vehicle.mode == ModeNumber.HOLD  # a failsafe does not restore the mode
+    assert not b.vehicle.failsafe_active
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        [(1.5, 0.1, 0.1)],  # one ratio only
+        [(1.0, 1.0, 1.0), (0.1, 0.1, 0.1)],  # bad every other check: the count never climbs
+        [(float("nan"), 2.0, float("nan"))],  # no measurement is no evidence
+    ],
+)
+def test_ekf_failsafe_needs_two_ratios_for_a_second(
+    bad: list[tuple[float, float, float]], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    b = Bench()
+    ratios = with_ratios(b, monkeypatch)
+    b.start()
+    for k in range(60):
+        ratios.append(bad[k % len(bad)])
+        b.run_until(round(b.now + DT, 9))
+    assert b.said("EKF failsafe") == [] and b.vehicle.mode == ModeNumber.AUTO
+
+
+@pytest.mark.parametrize(("action", "mode"), [(0, None), (2, ModeNumber.AUTO)])
+def test_ekf_failsafe_disabled_or_report_only(
+    action: int, mode: ModeNumber | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    b = Bench(FS_EKF_ACTION=action)
+    ratios = with_ratios(b, monkeypatch)
+    b.start()
+    ratios.append((2.0, 2.0, 2.0))
+    b.run_until(3.0)
+    assert b.vehicle.mode == ModeNumber.AUTO
+    assert [t.text for t in b.said("EKF failsafe")] == ([] if mode is None else ["EKF failsafe"])
+
+
+# -- battery failsafe ----------------------------------------------------------------------------
+
+
+def test_low_voltage_lasting_batt_low_timer_takes_the_low_action_once() -> None:
+    b = Bench(BATT_LOW_VOLT=10.5, BATT_FS_LOW_ACT=2)
+    b.volts = 12.0
+    b.start()
+    b.run_until(2.0)
+    b.volts = 10.4
+    b.run_until(20.0)
+    said = b.said("Battery")
+    assert [(t.severity, t.text) for t in said] == [
+        (Severity.CRITICAL, "Battery 1 is low 10.40V used 0 mAh, HOLD")
+    ]
+    # Judged from the first cycle below (2.1 s) for longer than BATT_LOW_TIMER (10 s).
+    assert 12.1 < said[0].time_s <= 12.1 + DT + 1e-9
+    assert b.modes(0.0, 12.1) == {ModeNumber.AUTO}
+    assert b.vehicle.active_failsafes == ("battery",)
+    b.volts = 12.6  # a pack does not recharge itself: the level stays
+    b.run_until(22.0)
+    assert b.vehicle.failsafe_active and len(b.said("Battery")) == 1
+    b.vehicle.disarm(b.now)
+    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Battery failsafe$"):
+        b.vehicle.arm(b.now)
+
+
+def test_a_voltage_dip_shorter_than_the_timer_is_no_failsafe() -> None:
+    b = Bench(BATT_LOW_VOLT=10.5, BATT_FS_LOW_ACT=2)
+    b.volts = 12.0
+    b.start()
+    for start in (1.0, 12.0):
+        b.run_until(start)
+        b.volts = 10.0  # sag under load
+        b.run_until(start + 9.0)
+        b.volts = 12.0
+    b.run_until(30.0)
+    assert b.said("Battery") == [] and b.vehicle.mode == ModeNumber.AUTO
+
+
+def test_batt_low_timer_0_turns_the_voltage_levels_off() -> None:
+    b = Bench(BATT_LOW_VOLT=10.5, BATT_CRT_VOLT=10.0, BATT_FS_LOW_ACT=2, BATT_LOW_TIMER=0)
+    b.volts = 9.0
+    b.start()
+    b.run_until(30.0)
+    assert b.said("Battery") == []
+
+
+def test_low_capacity_acts_at_once_and_rtl_is_taken() -> None:
+    b = Bench(BATT_LOW_MAH=1000, BATT_FS_LOW_ACT=1)  # BATT_CAPACITY 5000 mAh
+    b.volts = 11.5
+    b.start()
+    b.run_until(1.0)
+    b.used_mah = 4000.6
+    b.run_until(2.0)
+    said = b.said("Battery")
+    assert [t.text for t in said] == ["Battery 1 is low 11.50V used 4001 mAh, RTL"]
+    assert said[0].time_s == pytest.approx(1.1)
+    assert b.vehicle.mode == ModeNumber.RTL
+
+
+def test_critical_after_low_acts_only_if_its_action_ranks_as_high() -> None:
+    # Low: HOLD. Critical: RTL, which ranks below HOLD: announced, not taken.
+    b = Bench(BATT_LOW_MAH=1000, BATT_CRT_MAH=500, BATT_FS_LOW_ACT=2, BATT_FS_CRT_ACT=1)
+    b.volts = 11.0
+    b.start()
+    b.used_mah = 4100.0
+    b.run_until(1.0)
+    b.used_mah = 4600.0
+    b.run_until(2.0)
+    assert [t.text for t in b.said("Battery")] == [
+        "Battery 1 is low 11.00V used 4100 mAh, HOLD",
+        "Battery 1 is critical 11.00V used 4600 mAh",
+    ]
+    assert b.vehicle.mode == ModeNumber.HOLD and b.vehicle.armed
+
+
+def test_critical_terminate_disarms() -> None:
+    b = Bench(BATT_LOW_MAH=1000, BATT_CRT_MAH=500, BATT_FS_LOW_ACT=2, BATT_FS_CRT_ACT=5)
+    b.volts = 11.0
+    b.start()
+    b.run_until(1.0)
+    b.used_mah = 4700.0  # straight past both: only critical is announced
+    b.run_until(2.0)
+    assert [t.text for t in b.said("Battery")] == [
+        "Battery 1 is critical 11.00V used 4700 mAh, disarmed"
+    ]
+    assert not b.vehicle.armed and b.said("Disarming motors")
+
+
+def test_battery_action_none_only_announces() -> None:
+    b = Bench(BATT_LOW_MAH=1000)  # BATT_FS_LOW_ACT 0: None
+    b.volts = 11.0
+    b.used_mah = 4500.0
+    b.vehicle.set_mode(ModeNumber.AUTO, 0.0)
+    b.vehicle.arm(0.0, force=True)  # past the arming check that would refuse this pack
+    b.run_until(1.0)
+    assert [t.text for t in b.said("Battery")] == ["Battery 1 is low 11.00V used 4500 mAh"]
+    assert b.vehicle.mode == ModeNumber.AUTO and b.vehicle.active_failsafes == ("battery",)
+
+
+def test_the_battery_is_judged_only_while_armed() -> None:
+    b = Bench(BATT_LOW_MAH=1000, BATT_FS_LOW_ACT=2)
+    b.volts = 11.0
+    b.used_mah = 4500.0
+    b.vehicle.set_mode(ModeNumber.AUTO, 0.0)
+    b.run_until(5.0)
+    assert b.said("Battery") == [] and not b.vehicle.failsafe_active
+    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Battery 1 low capacity failsafe$"):
+        b.vehicle.arm(b.now)
+
+
+@pytest.mark.parametrize(
+    ("params", "volts", "used_mah", "reason"),
+    [
+        ({"BATT_ARM_VOLT": 11.5}, 11.4, 0.0, "Battery 1 below minimum arming voltage"),
+        ({"BATT_ARM_MAH": 2000}, 12.0, 3001.0, "Battery 1 below minimum arming capacity"),
+        ({"BATT_LOW_VOLT": 11.0}, 10.9, 0.0, "Battery 1 low voltage failsafe"),
+        ({"BATT_CRT_VOLT": 10.0}, 9.9, 0.0, "Battery 1 critical voltage failsafe"),
+        ({"BATT_CRT_MAH": 300}, 12.0, 4701.0, "Battery 1 critical capacity failsafe"),
+        (
+            {"BATT_LOW_VOLT": 10.0, "BATT_CRT_VOLT": 10.5},
+            12.0,
+            0.0,
+            "Battery 1 voltage failsafe critical > low",
+        ),
+        (
+            {"BATT_LOW_MAH": 500, "BATT_CRT_MAH": 600},
+            12.0,
+            0.0,
+            "Battery 1 capacity failsafe critical > low",
+        ),
+    ],
+)
+def test_battery_arming_checks(
+    params: dict[str, float], volts: float, used_mah: float, reason: str
+) -> None:
+    b = Bench(**params)
+    b.volts = volts
+    b.used_mah = used_mah
+    b.run_until(0.5)
+    b.vehicle.set_mode(ModeNumber.AUTO, b.now)
+    with pytest.raises(ArmingRefusedError, match=rf"^PreArm: {reason}$"):
+        b.vehicle.arm(b.now)
+    b.volts, b.used_mah = 12.6, 0.0
+    b.run_until(1.0)
+    if "critical > low" not in reason:
+        b.vehicle.arm(b.now)  # a good pack arms
+
+
+def test_bad_battery_samples_are_counted_and_ignored() -> None:
+    b = Bench(BATT_LOW_VOLT=10.5, BATT_FS_LOW_ACT=2)
+    v = b.vehicle
+    for volts, used in ((math.nan, 0.0), (math.inf, 0.0), (-1.0, 0.0), (11.0, math.nan)):
+        v.handle_battery(
+            BatterySample(
+                time_s=0.0, voltage_v=volts, current_a=1.0, consumed_mah=used, remaining_pct=None
+            )
+        )
+    assert v.ignored_battery_samples == 4 and v.battery is None
+    v.handle_battery(
+        BatterySample(time_s=0.0, voltage_v=12.0, current_a=1.0, consumed_mah=5.0, remaining_pct=90)
+    )
+    assert v.battery is not None and v.battery.voltage_v == 12.0
+
+
+def test_no_battery_failsafe_by_default() -> None:
+    b = Bench()
+    b.volts = 9.0
+    b.used_mah = 4999.0
+    b.start()
+    b.run_until(30.0)
+    assert b.said("Battery") == [] and b.vehicle.mode == ModeNumber.AUTO

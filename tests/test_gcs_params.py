@@ -211,6 +211,19 @@ def test_every_parameter_qgroundcontrol_reads_for_a_rover_is_declared(name: str)
     assert spec.type in MAV_PARAM_TYPE  # INT8, INT16, INT32 or REAL32: QGC decodes them
 
 
+#: Declared as ArduPilot declares them, but with a meaning here (the battery failsafe), so
+#: they live in the battery table, not the compatibility one.
+BATTERY_FAILSAFE = (
+    "BATT_ARM_VOLT",
+    "BATT_LOW_VOLT",
+    "BATT_CRT_VOLT",
+    "BATT_LOW_MAH",
+    "BATT_CRT_MAH",
+    "BATT_FS_LOW_ACT",
+    "BATT_FS_CRT_ACT",
+)
+
+
 def test_the_compatibility_table_holds_what_qgroundcontrol_reads_and_nothing_else() -> None:
     # Only what a page reads: the table does not grow with unread ArduPilot parameters.
     # (The rest of what QGroundControl reads has a meaning here and lives elsewhere.)
@@ -223,6 +236,7 @@ def test_the_compatibility_table_holds_what_qgroundcontrol_reads_and_nothing_els
         "BATT_CAPACITY",
         "FS_GCS_ENABLE",
         "FS_ACTION",
+        *BATTERY_FAILSAFE,
     }
 
 
@@ -235,7 +249,9 @@ def test_compatibility_parameters_are_declared_as_ardupilot_rover_declares_them(
 
 
 def test_every_compatibility_parameter_says_what_it_does_here() -> None:
-    assert {spec.name for spec in GCS_COMPAT_PARAMS} == set(ARDUPILOT_DECLARES)
+    assert {spec.name for spec in GCS_COMPAT_PARAMS} == set(ARDUPILOT_DECLARES) - set(
+        BATTERY_FAILSAFE
+    )
     for spec in GCS_COMPAT_PARAMS:
         # Either it takes no other value (and says why), or it has no effect (and says so).
         assert (spec.fixed and "Fixed: " in spec.description) or NO_EFFECT in spec.description, (

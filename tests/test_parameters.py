@@ -208,9 +208,6 @@ def test_the_ground_station_tables_fix_what_the_vehicle_cannot_change() -> None:
         "ARMING_CHECK",
         "FS_CRASH_CHECK",
         "AHRS_ORIENTATION",
-        "BATT_ARM_VOLT",
-        "BATT_FS_LOW_ACT",
-        "BATT_FS_CRT_ACT",
         "COMPASS_DEV_ID",
     } <= fixed
     # What the vehicle does use, or a ground station must be able to configure, is not fixed.
