@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{exc}; or stdio") from None
     scenario = resolve_scenario(args.scenario)
     simulated = build_board(scenario, build_vehicle(scenario))
+    simulated.sensors.record_errors = False  # runs for hours: no per-fix metrics kept
     board = ProtocolBoard(simulated, frame_of(simulated.model), gps_outages=scenario.gps_outages)
     return asyncio.run(_serve(board, url, args, scenario.name))
 

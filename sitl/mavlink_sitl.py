@@ -117,6 +117,7 @@ def build_node(
         vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
     )
     board = build_board(scenario, vehicle)
+    board.sensors.record_errors = False  # served for hours: no per-fix metrics kept
     return Startup(node=node, board=board, notes=notes)
 
 

@@ -120,6 +120,9 @@ class SensorSuite:
         self._walk_since_s: float | None = None
         #: GPS fixes sent, with the true position at delivery (for the metrics).
         self.gps_errors_m: list[float] = []
+        #: Whether to keep :attr:`gps_errors_m`: a run's metrics need them, a board that
+        #: runs for hours (``rover sitl``, ``rover board``) must not grow with them.
+        self.record_errors = True
 
     def set_gps_enabled(self, enabled: bool) -> None:
         """Simulate a GPS outage (no fixes at all while disabled).
@@ -160,8 +163,9 @@ class SensorSuite:
                 self._gps_queue.append(self._gps(truth))
         while self._gps_queue and self._gps_queue[0].time_s <= now + eps:
             fix = self._gps_queue.popleft()
-            n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
-            self.gps_errors_m.append(math.hypot(n - truth.n_m, e - truth.e_m))
+            if self.record_errors:
+                n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
+                self.gps_errors_m.append(math.hypot(n - truth.n_m, e - truth.e_m))
             out.append(fix)
         return out
 

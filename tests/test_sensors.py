@@ -211,6 +211,14 @@ def test_consumer_gps_errors_are_recorded_for_the_metrics() -> None:
     assert sensors.gps_errors_m == pytest.approx(expected, abs=1e-9)
 
 
+def test_a_long_running_board_keeps_no_per_fix_errors_and_the_same_fixes() -> None:
+    recording, quiet = suite(CONSUMER, seed=5), suite(CONSUMER, seed=5)
+    quiet.record_errors = False
+    a = of_type(collect(recording, still, 20.0, rate_hz=10.0), GpsSample)
+    b = of_type(collect(quiet, still, 20.0, rate_hz=10.0), GpsSample)
+    assert a == b and quiet.gps_errors_m == [] and len(recording.gps_errors_m) == 100
+
+
 def test_consumer_encoders_count_whole_ticks() -> None:
     ticks = CONSUMER.wheel_ticks_per_m
     assert ticks == 500.0
