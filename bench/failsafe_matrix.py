@@ -53,12 +53,10 @@ from enum import StrEnum
 from pathlib import Path
 
 from autopilot.avoidance import BLIND_SPEED_MPS
-from autopilot.messages import ActuatorSetpoint, BatterySample, SensorSample
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from mavlink_bridge.messages import Heartbeat, Statustext
-from mavlink_bridge.shell import Board
 from sitl.board import FaultyWire, SimulatedBoard
 from sitl.byte_board import ByteBoard
 from sitl.mavlink_sitl import LockstepSitl, protocol_device
@@ -159,34 +157,6 @@ def trial_scenario(fault: Fault, frame: str, seed: int = 3) -> Scenario:
     return scenario
 
 
-class _BatteryTap:
-    """The shell's board, with its battery measurements also given to the vehicle.
-
-    ``VehicleNode.control_step`` hands the battery to telemetry only; until it also
-    calls :meth:`Vehicle.handle_battery`, the matrix does (a measurement given twice
-    is the same measurement).
-    """
-
-    def __init__(self, board: Board, vehicle: Callable[[], Vehicle]) -> None:
-        self._board = board
-        self._vehicle = vehicle
-
-    def samples(self) -> list[SensorSample]:
-        return self._board.samples()
-
-    def battery_sample(self) -> BatterySample | None:
-        sample = self._board.battery_sample()
-        if sample is not None:
-            self._vehicle().handle_battery(sample)
-        return sample
-
-    def apply(self, setpoint: ActuatorSetpoint) -> None:
-        self._board.apply(setpoint)
-
-    def take_texts(self) -> list[tuple[int, str]]:
-        return self._board.take_texts()
-
-
 class _Trial:
     def __init__(self, fault: Fault, frame: str, protocol: bool) -> None:
         self.fault = fault
@@ -203,7 +173,6 @@ class _Trial:
 
         self.sitl = LockstepSitl(self.scenario, device=device)
         sitl = self.sitl
-        sitl.shell.board = _BatteryTap(sitl.shell.board, lambda: sitl.vehicle)
         self.gcs = sitl.connect("gcs")
         self.dt = sitl.dt_s
         self.texts: list[tuple[float, str]] = []

@@ -13,8 +13,11 @@ sockets, no clock, no randomness. The shell feeds it whatever bytes arrive and s
 what it returns. Use one :class:`Codec` per link: the parse buffer and the outgoing
 sequence number belong to a link.
 
-Encoding always produces MAVLink 2 (0xFD), unsigned, with this codec's system and
-component ids and its own sequence counter (mod 256, one step per encoded frame). The
+Encoding always produces MAVLink 2 (0xFD), with this codec's system and component ids
+and its own sequence counter (mod 256, one step per encoded frame); unsigned, unless
+the codec was given a :class:`Signer` (``mavlink_bridge.signing``): then the header's
+incompatibility flag 0x01 is set, the checksum covers it, and the signer's 13 bytes
+follow the checksum. Signing costs the unsigned path one ``is None`` test per frame. The
 bytes are exactly what pymavlink's ``pack`` makes of the same values (the tests check
 byte for byte): the payload packed in wire order, its trailing zero bytes cut (MAVLink 2
 payload truncation, one byte always kept), the header, and the checksum over header,
@@ -40,8 +43,9 @@ A frame whose message id the dialect does not define cannot be checked (the chec
 covers a per-message CRC_EXTRA), so it is treated as corrupt, as the MAVLink C library
 does. Good frames of dialect messages outside the generated list are counted and
 dropped. MAVLink 1 frames are accepted (old clients still send them). Signatures are
-not verified: the codec holds no key, and ``Frame.signed`` only says that a signature
-block was present.
+not verified here: ``Frame.signed`` only says that a signature block was present, and
+``Frame.raw`` is the whole frame, signature included, for
+:meth:`mavlink_bridge.signing.Signing.verify` (the shell's job).
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum, auto
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as _mav
 from pymavlink.generator.mavcrc import x25crc as _x25crc
@@ -71,6 +75,8 @@ _IFLAG_SIGNED = 0x01
 # The MAVLink 2 header after its start marker: length, incompatibility and compatibility
 # flags (both 0), sequence, system, component, message id (24 bits, little endian).
 _HEADER_V2_REST = struct.Struct("<BxxBBBHB")
+# The same, signed: the incompatibility flags byte is given (0x01).
+_HEADER_V2_REST_FLAGS = struct.Struct("<BBxBBBHB")
 _CRC = struct.Struct("<H")
 
 # struct codes of MAVLink's C types (a char[N] field is N bytes, "Ns").
@@ -93,6 +99,14 @@ _STRUCT_CODES = {
 _CRC_EXTRA: dict[int, int] = {
     int(msg_id): int(cls.crc_extra) for msg_id, cls in _mav.mavlink_map.items()
 }
+
+
+class Signer(Protocol):
+    """What signs a link's frames (``mavlink_bridge.signing.LinkSigner``)."""
+
+    def signature(self, frame: bytes) -> bytes:
+        """The 13 bytes after ``frame`` (start marker through checksum, flag 0x01 set)."""
+        ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -345,7 +359,7 @@ class Codec:
     vehicle announces itself as component 1, as QGroundControl and MAVSDK require.
     """
 
-    def __init__(self, system_id: int, component_id: int) -> None:
+    def __init__(self, system_id: int, component_id: int, signer: Signer | None = None) -> None:
         if not isinstance(system_id, int) or not 1 <= system_id <= 255:
             raise ValueError(f"system_id must be 1…255, not {system_id!r}")
         if not isinstance(component_id, int) or not 0 <= component_id <= 255:
@@ -353,6 +367,7 @@ class Codec:
         self._system_id = system_id
         self._component_id = component_id
         self._seq = 0
+        self._signer = signer
         self._buffer = bytearray()
         self._frames = 0
         self._bad_crc = 0
@@ -367,6 +382,15 @@ class Codec:
     @property
     def component_id(self) -> int:
         return self._component_id
+
+    @property
+    def signer(self) -> Signer | None:
+        """Who signs what this codec encodes; None: unsigned. Settable at any time."""
+        return self._signer
+
+    @signer.setter
+    def signer(self, signer: Signer | None) -> None:
+        self._signer = signer
 
     @property
     def stats(self) -> Stats:
@@ -389,6 +413,8 @@ class Codec:
         except (struct.error, OverflowError) as error:
             raise ValueError(_misfit(layout, message)) from error
         payload = payload.rstrip(b"\x00") or b"\x00"  # MAVLink 2 truncation
+        if self._signer is not None:
+            return self._encode_signed(layout, payload, self._signer)
         body = (
             _HEADER_V2_REST.pack(
                 len(payload),
@@ -403,6 +429,24 @@ class Codec:
         crc: int = _x25crc(body + layout.crc_extra).crc
         self._seq = (self._seq + 1) % 256
         return b"\xfd" + body + _CRC.pack(crc)
+
+    def _encode_signed(self, layout: _Layout, payload: bytes, signer: Signer) -> bytes:
+        body = (
+            _HEADER_V2_REST_FLAGS.pack(
+                len(payload),
+                _IFLAG_SIGNED,
+                self._seq,
+                self._system_id,
+                self._component_id,
+                layout.msg_id & 0xFFFF,
+                layout.msg_id >> 16,
+            )
+            + payload
+        )
+        crc: int = _x25crc(body + layout.crc_extra).crc
+        self._seq = (self._seq + 1) % 256
+        frame = b"\xfd" + body + _CRC.pack(crc)
+        return frame + signer.signature(frame)
 
     def parse(self, data: bytes) -> list[Frame]:
         """Feed any chunk of the incoming stream; return the frames it completed, in order."""

@@ -93,6 +93,15 @@ only the absolute fields can never take an offset for a position;
 pose at the moment it is used. Whether to obey (GUIDED only), and the watchdog on a
 stream that stops, belong to the target.
 
+The allowlist. ``allowed(src_system)`` (the node's SYSID_ENFORCE / SYSID_MYGCS rule)
+is asked for every command, SET_MODE and position target addressed to us. A sender
+it refuses gets DENIED for every command but the read-only requests
+(REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION,
+SET_MESSAGE_INTERVAL), which stay open as telemetry does; the target is not called.
+Its SET_MODE and position targets are dropped. All of these are counted
+(``not_allowed``). ArduPilot drops such a sender's packets without an answer; an ACK
+DENIED tells a second ground station at once why nothing happens.
+
 Counters (:class:`CommandStats`): ACKs per result, command ids answered UNSUPPORTED,
 message ids the target refused with UNSUPPORTED, duplicates, frames not for us, SET_MODE
 and position targets taken and dropped.
@@ -101,7 +110,7 @@ and position targets taken and dropped.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import ClassVar, Protocol
@@ -124,6 +133,7 @@ __all__ = [
     "FORCE_ARM_MAGIC",
     "FORCE_ARM_MAGIC_QGC",
     "FORCE_DISARM_MAGIC",
+    "OPEN_COMMANDS",
     "CommandService",
     "CommandStats",
     "CommandTarget",
@@ -216,6 +226,15 @@ _REPEATABLE = frozenset(
     }
 )
 _RESULTS = frozenset(int(r) for r in MavResult)
+#: Commands that only read: open to senders outside the allowlist.
+OPEN_COMMANDS = frozenset(
+    {
+        MavCommand.REQUEST_MESSAGE,
+        MavCommand.REQUEST_AUTOPILOT_CAPABILITIES,
+        MavCommand.GET_HOME_POSITION,
+        MavCommand.SET_MESSAGE_INTERVAL,
+    }
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -380,7 +399,8 @@ class CommandStats:
     commands, SET_MODEs and targets addressed to another system or component.
     ``set_modes`` / ``refused_set_modes``: SET_MODE messages passed on / dropped for a
     missing CUSTOM_MODE flag. ``targets`` / ``dropped_targets``: position targets passed
-    on / dropped.
+    on / dropped. ``not_allowed``: commands DENIED, SET_MODEs and targets dropped,
+    because the sender is not on the allowlist.
     """
 
     acks: Mapping[int, int]
@@ -392,6 +412,7 @@ class CommandStats:
     refused_set_modes: int
     targets: int
     dropped_targets: int
+    not_allowed: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -479,7 +500,8 @@ class CommandService:
     """Answers the commands of ``system_id``/``component_id`` through ``target``.
 
     ``duplicate_window_s``: how long a COMMAND_LONG repeat with confirmation > 0 is
-    recognised after the previous packet of that command.
+    recognised after the previous packet of that command. ``allowed``: may this source
+    system change the vehicle (default: anyone)?
     """
 
     #: The messages :meth:`receive` acts on (a runner may pass only these).
@@ -499,6 +521,7 @@ class CommandService:
         *,
         duplicate_window_s: float = DUPLICATE_WINDOW_S,
         texts: StatusTextSender | None = None,
+        allowed: Callable[[int], bool] | None = None,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -509,6 +532,8 @@ class CommandService:
         self._component_id = component_id
         self._duplicate_window_s = duplicate_window_s
         self._texts = texts or StatusTextSender()
+        self._allowed: Callable[[int], bool] = allowed or (lambda src_system: True)
+        self._not_allowed = 0
         self._outbox: list[Outgoing] = []
         self._executed: dict[tuple[int, int], _Executed] = {}
         self._acks: dict[int, int] = {}
@@ -533,6 +558,7 @@ class CommandService:
             refused_set_modes=self._refused_set_modes,
             targets=self._targets,
             dropped_targets=self._dropped_targets,
+            not_allowed=self._not_allowed,
         )
 
     # -- the Service protocol -------------------------------------------------------
@@ -550,15 +576,19 @@ class CommandService:
                     message, _Peer(link, frame.src_system, frame.src_component), now
                 )
         elif isinstance(message, SetMode):
-            if message.target_system == self._system_id:
-                self.handle_set_mode(message, link, now)
-            else:
+            if message.target_system != self._system_id:
                 self._not_for_us += 1
+            elif self._permitted(frame):
+                self.handle_set_mode(message, link, now)
         elif isinstance(message, SetPositionTargetGlobalInt):
-            if self._for_us(message.target_system, message.target_component):
+            if self._for_us(message.target_system, message.target_component) and self._permitted(
+                frame
+            ):
                 self.handle_set_position_target_global_int(message, now)
-        elif isinstance(message, SetPositionTargetLocalNed) and self._for_us(
-            message.target_system, message.target_component
+        elif (
+            isinstance(message, SetPositionTargetLocalNed)
+            and self._for_us(message.target_system, message.target_component)
+            and self._permitted(frame)
         ):
             self.handle_set_position_target_local_ned(message, now)
 
@@ -665,6 +695,10 @@ class CommandService:
 
     def _execute(self, call: _Call, peer: _Peer, now: float) -> int:
         """Run one command and queue its text and ACK; return the result sent."""
+        if call.command not in OPEN_COMMANDS and not self._allowed(peer.system):
+            self._not_allowed += 1
+            self._ack(peer, call.command, MavResult.DENIED)
+            return int(MavResult.DENIED)
         try:
             outcome = self._dispatch(call, peer, now)
         except _DeniedError:
@@ -785,6 +819,13 @@ class CommandService:
         self._target.position_target(target, now)
 
     # -- helpers --------------------------------------------------------------------
+
+    def _permitted(self, frame: Frame) -> bool:
+        """May the sender of ``frame`` change the vehicle? Counted when not."""
+        if self._allowed(frame.src_system):
+            return True
+        self._not_allowed += 1
+        return False
 
     def _for_us(self, target_system: int, target_component: int) -> bool:
         if addressed_to_us(target_system, target_component, self._system_id, self._component_id):

@@ -14,7 +14,15 @@ socket or a clock:
 - the control cycle: the board's samples go to the node, the node's setpoint to the
   board;
 - every frame in and out to the ``.tlog``; parameters and plans to the state directory
-  when the node says they changed (atomic writes, see ``mavlink_bridge.state_dir``).
+  when the node says they changed (atomic writes, see ``mavlink_bridge.state_dir``);
+- MAVLink 2 signing (``mavlink_bridge.signing``), when a key is set: every link here
+  is a ground station's (the board has its own protocol and link, and is never
+  signed), so every frame that arrives on any of them must verify, or it is dropped
+  before the router, the log and the node see it. Each refusal is counted, and
+  announced once per link and kind ("Signing: unsigned message refused on link ...",
+  a STATUSTEXT to every link); every frame we send is signed, with one link id per
+  link. SETUP_SIGNING is handled here too (see :meth:`Shell.handle_setup_signing`),
+  as it changes what the shell does to every frame.
 
 The runner calls :meth:`Shell.data_in` with whatever bytes a link delivered,
 :meth:`Shell.cycle` at the control rate, and :meth:`Shell.timer` at
@@ -31,8 +39,20 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from autopilot.messages import ActuatorSetpoint, BatterySample, SensorSample
-from mavlink_bridge.codec import Codec, Stats
+from autopilot.vehicle import Severity
+from mavlink_bridge.codec import Codec, Frame, Stats
+from mavlink_bridge.messages import SetupSigning
 from mavlink_bridge.router import Router
+from mavlink_bridge.service import addressed_to_us
+from mavlink_bridge.signing import (
+    LinkSigner,
+    Signing,
+    SigningError,
+    SigningStats,
+    Verdict,
+    is_off,
+    save_stored,
+)
 from mavlink_bridge.state_dir import StateDir, StateError
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
@@ -61,6 +81,11 @@ class ShellStats:
     encode_errors: int = 0
     cycles: int = 0
     save_errors: int = 0
+    #: Frames dropped because signing is on and they did not verify (any reason).
+    signing_refused: int = 0
+    #: SETUP_SIGNING messages applied / refused (armed, not from SYSID_MYGCS, bad key).
+    setup_signing: int = 0
+    setup_signing_refused: int = 0
 
 
 class Shell:
@@ -75,6 +100,9 @@ class Shell:
         unix_time_us: Callable[[float], int] = lambda now: round(now * 1e6),
         log: Callable[[str], None] = lambda text: None,
         rebuild: RebuildNode | None = None,
+        signing: Signing | None = None,
+        signing_stored: bool = False,
+        accept_setup_signing: bool = False,
     ) -> None:
         self.node = node
         self.board = board
@@ -88,6 +116,12 @@ class Shell:
         self._codecs: dict[str, Codec] = {}
         self.router = Router(node.system_id, node.component_id)
         self.stats = ShellStats()
+        self._signing = signing
+        #: The key in use is the one in the state directory (not --signing-key's).
+        self._signing_stored = signing_stored and signing is not None
+        self.accept_setup_signing = accept_setup_signing
+        self._link_ids: dict[str, int] = {}
+        self._announced: set[tuple[str, Verdict]] = set()
 
     def attach(
         self, send: Callable[[str, bytes], bool], unix_time_us: Callable[[float], int]
@@ -104,7 +138,7 @@ class Shell:
 
     def link_up(self, link: str, now: float) -> None:
         if link not in self._codecs:
-            self._codecs[link] = Codec(self._system_id, self.node.component_id)
+            self._codecs[link] = self._codec(link)
             if link.startswith("udpout:"):
                 # A ground station there may not have spoken yet: broadcasts reach it anyway.
                 self.router.set_always_forward(link)
@@ -115,9 +149,120 @@ class Shell:
         if self._codecs.pop(link, None) is not None:
             self.node.remove_link(link)
             self.router.forget(link)
+            # Bounded by the links up: a link id may be reused (our timestamp is shared
+            # and only grows, so every stream of ours still only goes forward).
+            self._link_ids.pop(link, None)
+            self._announced = {(name, v) for name, v in self._announced if name != link}
 
     def codec_stats(self, link: str) -> Stats:
         return self._codecs[link].stats
+
+    def _codec(self, link: str) -> Codec:
+        codec = Codec(self._system_id, self.node.component_id)
+        codec.signer = self._signer(link)
+        return codec
+
+    def _signer(self, link: str) -> LinkSigner | None:
+        if self._signing is None:
+            return None
+        link_id = self._link_ids.setdefault(link, len(self._link_ids) % 256)
+        return self._signing.signer(link_id)
+
+    # -- signing ----------------------------------------------------------------------
+
+    @property
+    def signing(self) -> Signing | None:
+        """The signing state; None while signing is off."""
+        return self._signing
+
+    @property
+    def signing_stats(self) -> SigningStats | None:
+        return None if self._signing is None else self._signing.stats
+
+    def set_signing(self, signing: Signing | None) -> None:
+        """Turn signing on with a new key (or off, None) on every link, from now on."""
+        self._signing = signing
+        self._announced.clear()
+        for link, codec in self._codecs.items():
+            codec.signer = self._signer(link)
+
+    def _verified(self, frames: list[Frame], link: str, stamp: int) -> list[Frame]:
+        """The frames that verify; the others counted, and announced once per link."""
+        signing = self._signing
+        assert signing is not None
+        signing.observe_clock(stamp)
+        kept: list[Frame] = []
+        for frame in frames:
+            verdict = signing.verify(frame.raw)
+            if verdict is Verdict.ACCEPTED:
+                kept.append(frame)
+                continue
+            self.stats.signing_refused += 1
+            if (link, verdict) not in self._announced:
+                self._announced.add((link, verdict))
+                text = f"Signing: {verdict.value} message refused on link {link}"
+                self._log(text)
+                self.node.announce(Severity.WARNING, text)
+        return kept
+
+    def handle_setup_signing(self, frame: Frame, message: SetupSigning, now: float) -> None:
+        """SETUP_SIGNING addressed to us: a new key and timestamp, or signing off.
+
+        ArduPilot's rules (``GCS_Signing.cpp``, and its wiki's "MAVLink2 Signing"):
+        SETUP_SIGNING passes the signing check like any message, so while signing is
+        on only a key holder can change or remove the key, while it is off anyone
+        can set one; USB (channel 0) always accepts unsigned frames, so a forgotten
+        key can be cleared there. Here there is no trusted channel (every link is a
+        network or radio link): the same rules without the USB exception (a
+        forgotten key is cleared by deleting ``signing.json`` or overridden with
+        ``--signing-key``). Also refused while armed (a new key mid-drive would cut
+        every ground station off) and, with SYSID_ENFORCE 1, from anyone but
+        SYSID_MYGCS. An all-zero key turns signing off. The key and the timestamp are
+        stored in the state directory. A shell whose ``accept_setup_signing`` is False
+        (the default, so the lockstep simulator's) ignores SETUP_SIGNING altogether;
+        ``rover sitl`` and ``rover run`` set it.
+        """
+        node = self.node
+        if not self.accept_setup_signing:
+            self.stats.setup_signing_refused += 1
+            return
+        if not node.gcs_allowed(frame.src_system):
+            self.stats.setup_signing_refused += 1
+            node.announce(Severity.WARNING, "Signing: setup refused, not from SYSID_MYGCS")
+            return
+        if node.vehicle.armed:
+            self.stats.setup_signing_refused += 1
+            node.announce(Severity.WARNING, "Signing: setup refused while armed")
+            return
+        key = bytes(message.secret_key)
+        timestamp = int(message.initial_timestamp)
+        if is_off(key):
+            stored_timestamp = self._signing.timestamp if self._signing is not None else timestamp
+            self.set_signing(None)
+            text = "Signing: off"
+        else:
+            signing = Signing(key, timestamp)
+            if self._signing is not None:
+                signing.advance_to(self._signing.timestamp)
+            signing.observe_clock(self._unix_time_us(now))
+            stored_timestamp = signing.timestamp
+            self.set_signing(signing)
+            text = "Signing: key set"
+        self.stats.setup_signing += 1
+        self._log(text)
+        node.announce(Severity.INFO, text)
+        self._signing_stored = self._signing is not None
+        self._save_signing(None if is_off(key) else key, stored_timestamp)
+
+    def _save_signing(self, key: bytes | None, timestamp: int) -> None:
+        if self._state is None:
+            return
+        try:
+            save_stored(self._state.path, key, timestamp)
+        except (OSError, SigningError) as exc:
+            self.stats.save_errors += 1
+            self._log(f"cannot save the signing key: {exc}")
+            self.node.announce_error(f"Storage failed: {exc}")
 
     def data_in(self, link: str, data: bytes, now: float) -> None:
         """Bytes that arrived on ``link``: parse, log, forward, hand to the node, reply."""
@@ -127,6 +272,8 @@ class Shell:
         if not frames:
             return
         stamp = self._unix_time_us(now)
+        if self._signing is not None:
+            frames = self._verified(frames, link, stamp)
         for frame in frames:
             self.stats.frames_in += 1
             if self._tlog is not None and frame.raw:
@@ -137,8 +284,19 @@ class Shell:
                     self.stats.forwarded += 1
                 else:
                     self.stats.send_failures += 1
-            if for_us:
-                self.node.receive(frame, link, now)
+            if not for_us:
+                continue
+            message = frame.message
+            if isinstance(message, SetupSigning):
+                if addressed_to_us(
+                    message.target_system,
+                    message.target_component,
+                    self._system_id,
+                    self.node.component_id,
+                ):
+                    self.handle_setup_signing(frame, message, now)
+                continue
+            self.node.receive(frame, link, now)
         self.flush(now)
         # A plan or parameter acknowledged just now is on disk before anything else runs.
         self._persist()
@@ -171,7 +329,8 @@ class Shell:
             # SYSID_THISMAV changed: new ids on every link, and a router that knows them.
             self._system_id = node.system_id
             self.router = Router(node.system_id, node.component_id)
-            self._codecs = {link: Codec(node.system_id, node.component_id) for link in links}
+            self.node = node
+            self._codecs = {link: self._codec(link) for link in links}
         self.node = node
         for link in links:
             node.add_link(link, now)
@@ -192,6 +351,8 @@ class Shell:
         if not outgoing:
             return
         stamp = self._unix_time_us(now)
+        if self._signing is not None:
+            self._signing.observe_clock(stamp)
         links = self._codecs
         for item in outgoing:
             targets = links if item.to is None else (item.to,)
@@ -226,7 +387,13 @@ class Shell:
             self.node.announce_error(f"Storage failed: {exc}")
 
     def close(self) -> None:
-        """Save what changed since the last cycle (it may have been acknowledged), then the log."""
+        """Save what changed since the last cycle (it may have been acknowledged), then the log.
+
+        With the stored key in use, its timestamp is stored too: the floor of the next
+        run's, for a computer that starts without a clock.
+        """
         self._persist()
+        if self._signing is not None and self._signing_stored:
+            self._save_signing(self._signing.key, self._signing.timestamp)
         if self._tlog is not None:
             self._tlog.close()

@@ -18,7 +18,18 @@ here:
 - every cycle the vehicle's state becomes the heartbeat's identity state and the
   telemetry snapshot; its texts become STATUSTEXTs, its reached items
   MISSION_ITEM_REACHED;
-- ground-station heartbeats feed the GCS failsafe.
+- ground-station heartbeats feed the GCS failsafe;
+- the ground-station allowlist (SYSID_ENFORCE, SYSID_MYGCS; :meth:`gcs_allowed`):
+  with SYSID_ENFORCE 1, a sender whose system id is neither SYSID_MYGCS nor ours (our
+  own components) may read but not change the vehicle. The command service answers its
+  commands that arm, disarm, change mode, move or reconfigure the vehicle DENIED and
+  drops its SET_MODE and position targets; here its writes that have no ACK of their
+  own are dropped and counted (``refused_not_gcs``): PARAM_SET, mission uploads and
+  clears (MISSION_COUNT, MISSION_ITEM(_INT), MISSION_WRITE_PARTIAL_LIST,
+  MISSION_CLEAR_ALL) and MISSION_SET_CURRENT (and MANUAL_CONTROL, should a service
+  ever handle it). Telemetry, parameter and mission downloads stay open. ArduPilot's
+  ``GCS_MAVLINK::accept_packet`` drops every packet of such a sender, reads included
+  (except RADIO_STATUS); this vehicle lets other stations watch.
 
 Replies leave in a fixed order: command ACKs first (a REQUEST_MESSAGE's ACK must come
 before the message), then the mission and parameter protocols, telemetry, heartbeat,
@@ -48,7 +59,19 @@ from mavlink_bridge.heartbeat_service import (
     HeartbeatService,
     VehicleIdentityState,
 )
-from mavlink_bridge.messages import Heartbeat, Message, MissionItemReached
+from mavlink_bridge.messages import (
+    Heartbeat,
+    ManualControl,
+    Message,
+    MissionClearAll,
+    MissionCount,
+    MissionItem,
+    MissionItemInt,
+    MissionItemReached,
+    MissionSetCurrent,
+    MissionWritePartialList,
+    ParamSet,
+)
 from mavlink_bridge.mission_service import MissionService
 from mavlink_bridge.param_service import ParamService
 from mavlink_bridge.service import Outgoing, Service
@@ -67,6 +90,19 @@ MAV_RESULT_FAILED = 4
 MSG_ID_MISSION_CURRENT = 42
 
 _MODES = {int(mode): mode for mode in ModeNumber}
+
+#: What a sender outside the allowlist may not send (the commands are the command
+#: service's to refuse, with an ACK).
+_WRITES: tuple[type[Message], ...] = (
+    ParamSet,
+    MissionCount,
+    MissionItem,
+    MissionItemInt,
+    MissionWritePartialList,
+    MissionClearAll,
+    MissionSetCurrent,
+    ManualControl,
+)
 
 
 class VehicleNode:
@@ -111,7 +147,10 @@ class VehicleNode:
             system_id=system_id,
             component_id=self.component_id,
             texts=self._texts,
+            allowed=self.gcs_allowed,
         )
+        #: Writes dropped from senders outside the allowlist (see the module doc).
+        self.refused_not_gcs = 0
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
         self._params_changed = False
@@ -168,10 +207,21 @@ class VehicleNode:
 
     # -- the Service shape ------------------------------------------------------------
 
+    def gcs_allowed(self, src_system: int) -> bool:
+        """May ``src_system`` change the vehicle? Always, unless SYSID_ENFORCE is 1: then
+        only SYSID_MYGCS and our own system (our components) may."""
+        params = self.vehicle.params
+        if not params["SYSID_ENFORCE"]:
+            return True
+        return src_system in (int(params["SYSID_MYGCS"]), self.system_id)
+
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message
         services = self._routes.get(type(message), ())
         if not services:
+            return
+        if isinstance(message, _WRITES) and not self.gcs_allowed(frame.src_system):
+            self.refused_not_gcs += 1
             return
         if isinstance(message, Heartbeat) and message.type == MAV_TYPE_GCS:
             self.vehicle.note_gcs_heartbeat(frame.src_system, now)
@@ -215,6 +265,8 @@ class VehicleNode:
     ) -> VehicleOutput:
         vehicle = self.vehicle
         vehicle.handle_samples(samples)
+        if battery is not None:
+            vehicle.handle_battery(battery)
         self._snapshots.note_samples(samples, battery)
         output = vehicle.step(now)
         self._initialising = not vehicle.estimator.health(now).initialized

@@ -9,7 +9,8 @@ used. It starts once the board has said which frame it drives (its heartbeat; a 
 other than the vehicle's is an error) and sent a usable GPS fix: the local frame's
 origin, and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives
 it. The ground stations' links,
-the state directory and the logs are those of ``rover sitl``.
+the state directory, the logs and MAVLink signing (``--signing-key``) are those of
+``rover sitl``; the board link is never signed.
 """
 
 from __future__ import annotations
@@ -148,6 +149,7 @@ def run(args: argparse.Namespace) -> int:
         startup = build_node(scenario, state, system_id=args.sysid)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
+    signing, stored, signing_note = sitl_cmd.signing_of(args, state)
     tlog = None if args.no_tlog else TlogWriter(sitl_cmd.next_tlog(state))
     link = BoardLink()
     shell = Shell(
@@ -157,6 +159,9 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         log=lambda text: print(text, file=sys.stderr, flush=True),
         rebuild=rebuilder(scenario, state, args.sysid),
+        signing=signing,
+        signing_stored=stored,
+        accept_setup_signing=True,
     )
     runner = RealtimeRunner(
         shell,
@@ -166,4 +171,5 @@ def run(args: argparse.Namespace) -> int:
         board=(io, link),
     )
     title = f"rover run: system {startup.node.system_id}, board on {io}"
-    return asyncio.run(sitl_cmd.serve(runner, args, title, state, tlog, startup.notes))
+    notes = [*startup.notes, signing_note]
+    return asyncio.run(sitl_cmd.serve(runner, args, title, state, tlog, notes))

@@ -8,6 +8,10 @@ and the ``.tlog`` of every run live in the state directory. Ctrl-C stops it clea
 The simulated board runs in this process unless ``--board-link pty|pipe|udp`` runs it
 as a ``rover board`` child speaking the board protocol (``firmware/PROTOCOL.md``), or
 ``--firmware ELF`` makes the compiled firmware under simavr the board.
+
+``--signing-key KEY`` turns MAVLink 2 signing on (64 hex digits, or a passphrase used
+as MAVProxy's ``signing setup``/``signing key`` use it); without it the key stored in
+the state directory by a ground station's SETUP_SIGNING, if any, is used.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from mavlink_bridge.board_link import BoardLink
 from mavlink_bridge.links import LinkUrl, parse_url
 from mavlink_bridge.runner import BoardPipe, RealtimeRunner
 from mavlink_bridge.shell import Board, Shell
+from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
 from rover.errors import UsageError
@@ -96,6 +101,13 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
     p.add_argument("--no-tlog", action="store_true", help="do not write a .tlog")
     p.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="sign every MAVLink message and refuse unsigned ones: 64 hex digits, or a "
+        "passphrase (hashed with SHA-256, as MAVProxy's `signing setup PASSPHRASE`); "
+        "default: the key a ground station set with SETUP_SIGNING, if any",
+    )
+    p.add_argument(
         "--loop-stats",
         type=Path,
         metavar="FILE",
@@ -110,6 +122,27 @@ def check_service_arguments(args: argparse.Namespace) -> None:
         )
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, not {args.duration}")
+
+
+def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | None, bool, str]:
+    """The signing state to start with, whether it is the stored key, and a banner line.
+
+    ``--signing-key`` wins for this run (it is not stored); else the stored key. The
+    stored timestamp is the floor of ours either way.
+    """
+    try:
+        stored = load_stored(state.path)
+        key = key_from_text(args.signing_key) if args.signing_key is not None else None
+    except SigningError as exc:
+        raise UsageError(str(exc)) from None
+    timestamp = stored.timestamp if stored is not None else 0
+    if key is not None:
+        if is_off(key):
+            return None, False, "signing: off (--signing-key of zeros)"
+        return Signing(key, timestamp), False, "signing: on (--signing-key)"
+    if stored is not None and stored.key is not None:
+        return Signing(stored.key, timestamp), True, "signing: on (key set by SETUP_SIGNING)"
+    return None, False, "signing: off"
 
 
 def links_of(args: argparse.Namespace) -> list[LinkUrl]:
@@ -145,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
         startup = build_node(scenario, state, system_id=args.sysid)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
+    signing, stored, signing_note = signing_of(args, state)
     tlog = None if args.no_tlog else TlogWriter(next_tlog(state))
 
     def log(text: str) -> None:
@@ -169,6 +203,9 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         log=log,
         rebuild=rebuilder(scenario, state, args.sysid),
+        signing=signing,
+        signing_stored=stored,
+        accept_setup_signing=True,
     )
     runner = RealtimeRunner(
         shell,
@@ -184,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
             f"rover sitl: system {startup.node.system_id}, scenario {scenario.name}, "
             f"home {home.lat_deg:.7f} {home.lon_deg:.7f}, {args.speedup:g}x real time"
         )
-        return asyncio.run(serve(runner, args, title, state, tlog, startup.notes, child))
+        notes = [*startup.notes, signing_note]
+        return asyncio.run(serve(runner, args, title, state, tlog, notes, child))
     finally:
         if child is not None:
             child.stop()
@@ -313,9 +351,27 @@ async def serve(
             "lateness_max_ms": stats.percentile_ms(100),
             "frames_in": runner.shell.stats.frames_in,
             "frames_out": runner.shell.stats.frames_out,
+            **security_counters(runner.shell),
         }
         atomic_write_text(args.loop_stats, json.dumps(summary, indent=2) + "\n")
     return 0
+
+
+def security_counters(shell: Shell) -> dict[str, int]:
+    """What signing and the allowlist refused, for ``--loop-stats``."""
+    stats = shell.signing_stats
+    commands = shell.node.commands.stats
+    return {
+        "signing_refused": shell.stats.signing_refused,
+        "signing_unsigned": stats.unsigned if stats is not None else 0,
+        "signing_bad_signature": stats.bad_signature if stats is not None else 0,
+        "signing_replayed": stats.replayed if stats is not None else 0,
+        "signing_old_timestamp": stats.old_timestamp if stats is not None else 0,
+        "signing_accepted": stats.accepted if stats is not None else 0,
+        "setup_signing": shell.stats.setup_signing,
+        "commands_not_allowed": commands.not_allowed,
+        "writes_not_allowed": shell.node.refused_not_gcs,
+    }
 
 
 def _connect_hint(name: str) -> str:

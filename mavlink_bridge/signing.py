@@ -1,0 +1,327 @@
+"""MAVLink 2 message signing: the key, our timestamps, and the check of incoming frames.
+
+Theory of operation
+-------------------
+This module owns the signing state of one vehicle (https://mavlink.io/en/guide/
+message_signing.html) and nothing that touches a socket or a clock. A signed frame
+carries, after its checksum, 13 bytes: the sender's link id (1 byte), a timestamp
+(6 bytes, little endian, in 10 microsecond units since 2015-01-01 00:00 GMT) and the
+first 6 bytes of SHA-256(secret key + the frame from its start marker through the
+checksum + link id + timestamp). The start marker's frame has incompatibility flag
+0x01 set, and the checksum covers that flag.
+
+Our timestamps. One counter for every link (as ArduPilot and the MAVLink C library
+keep one per vehicle): each signed frame takes the current value and the counter
+steps by one. It never goes back: the shell feeds it the wall clock with
+:meth:`Signing.observe_clock` (a clock behind the counter is ignored), a correctly
+signed incoming frame with a later timestamp moves it forward (the spec's rule, so
+that our next frames are never older than what a peer has already seen), and a
+SETUP_SIGNING's initial timestamp can only move it forward. The stored timestamp is
+the floor at start, for a companion computer that boots without a clock.
+
+Incoming frames (:meth:`Signing.verify`), in the MAVLink C library's order
+(``mavlink_signature_check``): an unsigned frame (MAVLink 1, or MAVLink 2 without
+the flag) is refused; then the signature, which must match; then the timestamp, per
+stream, a stream being (source system, source component, link id): a known stream's
+timestamp must be strictly greater than the last one accepted on it (a replayed or
+reordered frame is refused), and a new stream is accepted only if its timestamp is
+not more than one minute (6,000,000 units) older than ours. The signature is checked
+first so that a forged frame can neither create a stream nor move a stream's
+timestamp (pymavlink records the stream before checking, which lets a forger lock a
+stream out). Streams are kept up to :data:`MAX_STREAMS`; beyond that the stream heard
+least recently is forgotten (the C library refuses new streams instead, which would
+lock out a ground station that reconnects under new link ids until a reboot; only a
+key holder can create streams, so forgetting one gives a stranger nothing).
+
+Keys. 32 bytes; all zeros means "signing off" (ArduPilot's rule for SETUP_SIGNING).
+:func:`key_from_text` reads 64 hex digits as the key itself and anything else as a
+passphrase hashed with SHA-256, exactly as MAVProxy's ``signing setup`` and ``signing
+key`` do, so one passphrase works on both ends. :func:`load_stored` and
+:func:`save_stored` keep the key and the timestamp in ``signing.json`` in the state
+directory, written atomically.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import json
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+from autopilot.storage import atomic_write_text
+
+__all__ = [
+    "KEY_BYTES",
+    "MAX_STREAMS",
+    "NEW_STREAM_WINDOW",
+    "SIGNATURE_BYTES",
+    "SIGNING_EPOCH_UNIX_S",
+    "SIGNING_FILE",
+    "LinkSigner",
+    "Signing",
+    "SigningError",
+    "SigningStats",
+    "StoredSigning",
+    "Verdict",
+    "is_off",
+    "key_from_text",
+    "load_stored",
+    "save_stored",
+    "timestamp_from_unix_us",
+]
+
+KEY_BYTES = 32
+SIGNATURE_BYTES = 13
+#: 2015-01-01 00:00:00 GMT, the signing timestamps' epoch, in Unix seconds.
+SIGNING_EPOCH_UNIX_S = 1_420_070_400
+#: How much older than ours a new stream's first timestamp may be: one minute.
+NEW_STREAM_WINDOW = 6_000_000
+#: Streams remembered (the C library's MAVLINK_MAX_SIGNING_STREAMS is 16).
+MAX_STREAMS = 64
+SIGNING_FILE = "signing.json"
+
+_IFLAG_SIGNED = 0x01
+_STX_V2 = 0xFD
+_MAX_TIMESTAMP = (1 << 48) - 1
+_US_PER_UNIT = 10
+_HEX_KEY_DIGITS = 2 * KEY_BYTES
+
+
+class SigningError(Exception):
+    """A key that cannot be used, or a stored signing file that cannot be read."""
+
+
+class Verdict(Enum):
+    """What :meth:`Signing.verify` made of a frame."""
+
+    ACCEPTED = "accepted"
+    UNSIGNED = "unsigned"
+    BAD_SIGNATURE = "bad signature"
+    REPLAYED = "replayed"
+    OLD_TIMESTAMP = "old timestamp"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SigningStats:
+    """Counters since the state was made (a snapshot).
+
+    ``accepted``: frames that verified. ``unsigned``: frames without a signature.
+    ``bad_signature``: a signature that does not match the key. ``replayed``: a
+    timestamp not after the last one of its stream. ``old_timestamp``: a new stream
+    more than a minute older than our timestamp. ``signed``: frames we signed.
+    ``streams_forgotten``: streams dropped to stay within :data:`MAX_STREAMS`.
+    """
+
+    accepted: int
+    unsigned: int
+    bad_signature: int
+    replayed: int
+    old_timestamp: int
+    signed: int
+    streams_forgotten: int
+
+    @property
+    def refused(self) -> int:
+        return self.unsigned + self.bad_signature + self.replayed + self.old_timestamp
+
+
+def key_from_text(text: str) -> bytes:
+    """A signing key from 64 hex digits, or from a passphrase as MAVProxy makes it.
+
+    MAVProxy's ``signing setup PASSPHRASE`` uses SHA-256 of the ASCII passphrase; so
+    does this. 64 hex digits are taken as the key's bytes (MAVProxy would hash them).
+    """
+    text = text.strip()
+    if not text:
+        raise SigningError("the signing key is empty")
+    if len(text) == _HEX_KEY_DIGITS:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    try:
+        passphrase = text.encode("ascii")
+    except UnicodeEncodeError:
+        raise SigningError("a signing passphrase must be ASCII (as MAVProxy requires)") from None
+    return hashlib.sha256(passphrase).digest()
+
+
+def timestamp_from_unix_us(unix_us: int) -> int:
+    """A wall-clock time (microseconds since 1970) as a signing timestamp (0 before 2015)."""
+    units = (unix_us - SIGNING_EPOCH_UNIX_S * 1_000_000) // _US_PER_UNIT
+    return min(max(units, 0), _MAX_TIMESTAMP)
+
+
+def _check_key(key: bytes) -> bytes:
+    if not isinstance(key, bytes | bytearray) or len(key) != KEY_BYTES:
+        raise SigningError(f"a signing key is {KEY_BYTES} bytes")
+    return bytes(key)
+
+
+def is_off(key: bytes) -> bool:
+    """True for the all-zero key, which turns signing off."""
+    return not any(key)
+
+
+class Signing:
+    """The signing state of one vehicle: ``key`` (32 bytes, not all zero), our timestamp."""
+
+    def __init__(self, key: bytes, timestamp: int = 0) -> None:
+        key = _check_key(key)
+        if is_off(key):
+            raise SigningError("the all-zero key means signing off")
+        self._key = key
+        self._timestamp = min(max(int(timestamp), 0), _MAX_TIMESTAMP)
+        self._streams: dict[tuple[int, int, int], int] = {}
+        self._accepted = 0
+        self._unsigned = 0
+        self._bad_signature = 0
+        self._replayed = 0
+        self._old_timestamp = 0
+        self._signed = 0
+        self._forgotten = 0
+
+    @property
+    def key(self) -> bytes:
+        return self._key
+
+    @property
+    def timestamp(self) -> int:
+        """The timestamp the next signed frame will carry (10 us units since 2015)."""
+        return self._timestamp
+
+    @property
+    def stats(self) -> SigningStats:
+        return SigningStats(
+            accepted=self._accepted,
+            unsigned=self._unsigned,
+            bad_signature=self._bad_signature,
+            replayed=self._replayed,
+            old_timestamp=self._old_timestamp,
+            signed=self._signed,
+            streams_forgotten=self._forgotten,
+        )
+
+    def observe_clock(self, unix_us: int) -> None:
+        """The wall clock now (microseconds since 1970); only ever moves us forward."""
+        stamp = timestamp_from_unix_us(unix_us)
+        if stamp > self._timestamp:
+            self._timestamp = stamp
+
+    def advance_to(self, timestamp: int) -> None:
+        """Never sign with a timestamp below ``timestamp`` (SETUP_SIGNING's, a stored one)."""
+        stamp = min(max(int(timestamp), 0), _MAX_TIMESTAMP)
+        if stamp > self._timestamp:
+            self._timestamp = stamp
+
+    def signer(self, link_id: int) -> LinkSigner:
+        """What a link's codec signs with: our key and timestamp, its ``link_id`` (0...255)."""
+        return LinkSigner(self, link_id)
+
+    def signature(self, frame: bytes, link_id: int) -> bytes:
+        """The 13 bytes that follow ``frame`` (start marker through checksum, the signed
+        flag set) on ``link_id``; takes one timestamp."""
+        stamp = self._timestamp
+        self._timestamp = min(stamp + 1, _MAX_TIMESTAMP)
+        self._signed += 1
+        tail = bytes((link_id,)) + stamp.to_bytes(6, "little")
+        digest = hashlib.sha256(self._key + frame + tail).digest()
+        return tail + digest[:6]
+
+    def verify(self, raw: bytes) -> Verdict:
+        """Check one whole incoming frame (start marker through signature); counts it."""
+        if len(raw) < 1 + 2 + SIGNATURE_BYTES or raw[0] != _STX_V2 or not raw[2] & _IFLAG_SIGNED:
+            self._unsigned += 1
+            return Verdict.UNSIGNED
+        expected = hashlib.sha256(self._key + raw[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected, raw[-6:]):
+            self._bad_signature += 1
+            return Verdict.BAD_SIGNATURE
+        link_id = raw[-SIGNATURE_BYTES]
+        stamp = int.from_bytes(raw[-12:-6], "little")
+        stream = (raw[5], raw[6], link_id)
+        streams = self._streams
+        last = streams.get(stream)
+        if last is None:
+            if stamp + NEW_STREAM_WINDOW < self._timestamp:
+                self._old_timestamp += 1
+                return Verdict.OLD_TIMESTAMP
+            if len(streams) >= MAX_STREAMS:
+                del streams[next(iter(streams))]  # the stream heard least recently
+                self._forgotten += 1
+        elif stamp <= last:
+            self._replayed += 1
+            return Verdict.REPLAYED
+        else:
+            del streams[stream]  # re-inserted below: the dict is ordered by last heard
+        streams[stream] = stamp
+        if stamp > self._timestamp:
+            self._timestamp = stamp
+        self._accepted += 1
+        return Verdict.ACCEPTED
+
+
+class LinkSigner:
+    """One link's view of :class:`Signing`: what :class:`~mavlink_bridge.codec.Codec` calls."""
+
+    __slots__ = ("_link_id", "_signing")
+
+    def __init__(self, signing: Signing, link_id: int) -> None:
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"a link id is 0...255, not {link_id}")
+        self._signing = signing
+        self._link_id = link_id
+
+    @property
+    def link_id(self) -> int:
+        return self._link_id
+
+    def signature(self, frame: bytes) -> bytes:
+        return self._signing.signature(frame, self._link_id)
+
+
+# ---------------------------------------------------------------------------------------
+# The stored key.
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StoredSigning:
+    """What ``signing.json`` holds: the key (None: signing off) and the last timestamp."""
+
+    key: bytes | None
+    timestamp: int
+
+
+def load_stored(state_path: Path) -> StoredSigning | None:
+    """The signing file in the state directory ``state_path``; None if there is none."""
+    path = state_path / SIGNING_FILE
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise SigningError(f"{path}: {exc.strerror or exc}") from exc
+    try:
+        data = json.loads(text)
+        key_hex = data["key"]
+        timestamp = data["timestamp"]
+        key = None if key_hex is None else _check_key(bytes.fromhex(key_hex))
+        if not isinstance(timestamp, int) or isinstance(timestamp, bool) or timestamp < 0:
+            raise ValueError(f"bad timestamp {timestamp!r}")
+    except (ValueError, KeyError, TypeError, SigningError) as exc:
+        raise SigningError(f"{path}: unreadable signing file: {exc}") from exc
+    if key is not None and is_off(key):
+        key = None
+    return StoredSigning(key=key, timestamp=timestamp)
+
+
+def save_stored(state_path: Path, key: bytes | None, timestamp: int) -> None:
+    """Store the key (None or all zeros: signing off) and timestamp, atomically."""
+    if key is not None:
+        key = _check_key(key)
+        if is_off(key):
+            key = None
+    data = {"key": None if key is None else key.hex(), "timestamp": max(int(timestamp), 0)}
+    atomic_write_text(state_path / SIGNING_FILE, json.dumps(data, indent=2) + "\n")

@@ -1,0 +1,664 @@
+"""MAVLink 2 signing and the ground-station allowlist, sans-IO, in simulated time.
+
+The signatures are checked byte for byte against pymavlink's for the same key,
+timestamp and link id, and in both directions (pymavlink accepts ours, we accept
+pymavlink's). The replay rules are the MAVLink C library's. The shell's gate, its
+announcements, SETUP_SIGNING and the allowlist run on the lockstep simulator, with
+in-memory ground stations whose codecs sign or do not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from MAVProxy.modules.mavproxy_signing import SigningModule  # type: ignore[import-untyped]
+from pymavlink.dialects.v20 import ardupilotmega as mav2
+from test_command_service import QGC, FakeTarget, ack, long, send
+from test_command_service import Peer as CommandPeer
+
+from mavlink_bridge.codec import Codec
+from mavlink_bridge.command_service import OPEN_COMMANDS, CommandService, MavCommand, MavResult
+from mavlink_bridge.messages import (
+    CommandAck,
+    CommandLong,
+    Heartbeat,
+    Message,
+    MissionCount,
+    MissionRequestInt,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    SetMode,
+    SetPositionTargetLocalNed,
+    SetupSigning,
+    Statustext,
+)
+from mavlink_bridge.signing import (
+    MAX_STREAMS,
+    NEW_STREAM_WINDOW,
+    SIGNING_EPOCH_UNIX_S,
+    Signing,
+    SigningError,
+    StoredSigning,
+    Verdict,
+    key_from_text,
+    load_stored,
+    save_stored,
+    timestamp_from_unix_us,
+)
+from rover.errors import UsageError
+from rover.sitl_cmd import signing_of
+from sitl.mavlink_sitl import LockstepSitl, Peer
+from sitl.scenario import load_scenario
+from sitl.scenarios import bundled
+
+KEY = bytes(range(1, 33))
+OTHER_KEY = bytes(range(101, 133))
+HEARTBEAT = Heartbeat(
+    type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
+)
+MODE_MANUAL = 0
+MODE_HOLD = 4
+T0 = 1_000_000_000  # a signing timestamp (10 us units since 2015): mid-2018
+
+
+def pymavlink_signed(key: bytes, link_id: int, timestamp: int, system: int = 1) -> Any:
+    """A pymavlink MAVLink 2 encoder that signs as ``link_id`` from ``timestamp``."""
+    mav = mav2.MAVLink(None, srcSystem=system, srcComponent=1)
+    mav.signing.secret_key = key
+    mav.signing.link_id = link_id
+    mav.signing.timestamp = timestamp
+    mav.signing.sign_outgoing = True
+    return mav
+
+
+def signed_codec(key: bytes, link_id: int, timestamp: int, system: int = 1) -> Codec:
+    return Codec(system, 1, signer=Signing(key, timestamp).signer(link_id))
+
+
+# ---------------------------------------------------------------------------------------
+# Keys and timestamps.
+
+
+def test_a_passphrase_makes_the_key_mavproxy_makes() -> None:
+    for passphrase in ("rover", "correct horse battery staple", "x" * 63):
+        assert key_from_text(passphrase) == SigningModule.passphrase_to_key(None, passphrase)
+        assert key_from_text(passphrase) == hashlib.sha256(passphrase.encode()).digest()
+
+
+def test_64_hex_digits_are_the_key_itself_and_bad_text_is_refused() -> None:
+    assert key_from_text(KEY.hex()) == KEY
+    assert key_from_text(KEY.hex().upper()) == KEY
+    # 64 characters that are not hex: a passphrase like any other.
+    assert key_from_text("g" * 64) == hashlib.sha256(b"g" * 64).digest()
+    for bad in ("", "   ", "clé"):
+        with pytest.raises(SigningError):
+            key_from_text(bad)
+
+
+def test_timestamps_count_10_us_since_2015() -> None:
+    epoch_us = SIGNING_EPOCH_UNIX_S * 1_000_000
+    assert timestamp_from_unix_us(epoch_us) == 0
+    assert timestamp_from_unix_us(epoch_us + 1_000_000) == 100_000
+    assert timestamp_from_unix_us(epoch_us + 15) == 1
+    assert timestamp_from_unix_us(0) == 0  # before 2015: no negative timestamps
+
+
+def test_the_zero_key_and_a_short_key_are_not_signing_keys() -> None:
+    with pytest.raises(SigningError):
+        Signing(bytes(32))
+    with pytest.raises(SigningError):
+        Signing(b"short")
+
+
+# ---------------------------------------------------------------------------------------
+# Signatures: pymavlink's, byte for byte.
+
+
+def test_signed_frames_are_byte_identical_to_pymavlinks() -> None:
+    ours = signed_codec(KEY, 7, T0)
+    theirs = pymavlink_signed(KEY, 7, T0)
+    cases: list[tuple[Message, Any]] = [
+        (HEARTBEAT, mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)),
+        (
+            Statustext(severity=4, text="Signing: unsigned message refused"),
+            mav2.MAVLink_statustext_message(4, b"Signing: unsigned message refused", 0, 0),
+        ),
+        (
+            CommandLong(
+                target_system=1, target_component=1, command=400, confirmation=0,
+                param1=1.0, param2=0.0, param3=0.0, param4=0.0, param5=0.0, param6=0.0,
+                param7=0.0,
+            ),
+            mav2.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+        ),
+    ]  # fmt: skip
+    for record, message in cases:
+        assert ours.encode(record) == message.pack(theirs)
+        theirs.seq += 1  # pymavlink steps the sequence in send(), not in pack()
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    key=st.binary(min_size=32, max_size=32).filter(any),
+    link_id=st.integers(0, 255),
+    timestamp=st.integers(0, 2**47),
+    custom_mode=st.integers(0, 2**32 - 1),
+    system=st.integers(1, 255),
+)
+def test_any_key_link_and_timestamp_sign_as_pymavlink_does(
+    key: bytes, link_id: int, timestamp: int, custom_mode: int, system: int
+) -> None:
+    ours = signed_codec(key, link_id, timestamp, system)
+    theirs = pymavlink_signed(key, link_id, timestamp, system)
+    for _ in range(3):  # the timestamp and sequence step alike
+        record = Heartbeat(
+            type=10, autopilot=3, base_mode=1, custom_mode=custom_mode, system_status=3,
+            mavlink_version=3,
+        )  # fmt: skip
+        message = mav2.MAVLink_heartbeat_message(10, 3, 1, custom_mode, 3, 3)
+        assert ours.encode(record) == message.pack(theirs)
+        theirs.seq += 1
+
+
+def test_pymavlink_accepts_our_signed_frames_and_we_accept_its() -> None:
+    wire = signed_codec(KEY, 3, T0).encode(HEARTBEAT)
+    receiver = mav2.MAVLink(None)
+    receiver.signing.secret_key = KEY
+    receiver.signing.timestamp = T0
+    message = receiver.parse_char(wire)
+    assert message is not None and message.get_type() == "HEARTBEAT"
+    assert message.get_signed()
+
+    data = mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(pymavlink_signed(KEY, 9, T0, 255))
+    (frame,) = Codec(1, 1).parse(data)
+    assert frame.signed and frame.raw == data
+    assert Signing(KEY, T0).verify(frame.raw) is Verdict.ACCEPTED
+    assert Signing(OTHER_KEY, T0).verify(frame.raw) is Verdict.BAD_SIGNATURE
+
+
+def test_the_unsigned_path_of_the_codec_is_unchanged() -> None:
+    plain = Codec(1, 1).encode(HEARTBEAT)
+    assert plain == mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(mav2.MAVLink(None, 1, 1))
+    assert plain[2] == 0  # no incompatibility flag
+    signed = signed_codec(KEY, 0, T0).encode(HEARTBEAT)
+    assert signed[2] == 1 and len(signed) == len(plain) + 13
+    codec = Codec(1, 1, signer=Signing(KEY).signer(0))
+    codec.signer = None  # signing turned off on a live codec
+    assert codec.encode(HEARTBEAT) == plain
+
+
+# ---------------------------------------------------------------------------------------
+# Verification: the spec's rules, per (system, component, link id) stream.
+
+
+def signed_frames(
+    key: bytes, link_id: int, timestamps: list[int], system: int = 255
+) -> list[bytes]:
+    out = []
+    for stamp in timestamps:
+        codec = Codec(system, 190, signer=Signing(key, stamp).signer(link_id))
+        out.append(codec.encode(HEARTBEAT))
+    return out
+
+
+def test_a_replayed_or_reordered_frame_is_refused() -> None:
+    signing = Signing(KEY, T0)
+    first, second, third = signed_frames(KEY, 0, [T0 + 10, T0 + 20, T0 + 30])
+    assert signing.verify(first) is Verdict.ACCEPTED
+    assert signing.verify(third) is Verdict.ACCEPTED
+    assert signing.verify(second) is Verdict.REPLAYED  # older than the stream's last
+    assert signing.verify(third) is Verdict.REPLAYED  # the same timestamp again
+    stats = signing.stats
+    assert (stats.accepted, stats.replayed, stats.refused) == (2, 2, 2)
+
+
+def test_streams_are_per_system_component_and_link_id() -> None:
+    signing = Signing(KEY, T0)
+    (late,) = signed_frames(KEY, 0, [T0 + 100])
+    (early_other_link,) = signed_frames(KEY, 1, [T0 + 50])
+    (early_other_system,) = signed_frames(KEY, 0, [T0 + 50], system=254)
+    assert signing.verify(late) is Verdict.ACCEPTED
+    assert signing.verify(early_other_link) is Verdict.ACCEPTED
+    assert signing.verify(early_other_system) is Verdict.ACCEPTED
+
+
+def test_a_new_stream_must_be_within_a_minute_of_our_timestamp() -> None:
+    signing = Signing(KEY, T0)
+    (too_old,) = signed_frames(KEY, 0, [T0 - NEW_STREAM_WINDOW - 1])
+    (just_in,) = signed_frames(KEY, 1, [T0 - NEW_STREAM_WINDOW])
+    assert signing.verify(too_old) is Verdict.OLD_TIMESTAMP
+    assert signing.verify(just_in) is Verdict.ACCEPTED
+    assert signing.stats.old_timestamp == 1
+
+
+def test_an_accepted_later_timestamp_moves_ours_forward_and_the_clock_never_back() -> None:
+    signing = Signing(KEY, T0)
+    (frame,) = signed_frames(KEY, 0, [T0 + 5000])
+    assert signing.verify(frame) is Verdict.ACCEPTED
+    assert signing.timestamp == T0 + 5000
+    signing.observe_clock(0)  # a clock that went back (or a 1970 clock): ignored
+    assert signing.timestamp == T0 + 5000
+    signing.observe_clock((SIGNING_EPOCH_UNIX_S + 20_000) * 1_000_000)
+    assert signing.timestamp == 20_000 * 100_000
+    codec = Codec(1, 1, signer=signing.signer(4))
+    stamps = [int.from_bytes(codec.encode(HEARTBEAT)[-12:-6], "little") for _ in range(3)]
+    assert stamps == [2_000_000_000, 2_000_000_001, 2_000_000_002]  # one step per frame
+
+
+def test_a_forged_frame_neither_creates_nor_moves_a_stream() -> None:
+    signing = Signing(KEY, T0)
+    (forged,) = signed_frames(OTHER_KEY, 0, [T0 + 10**9])
+    (genuine,) = signed_frames(KEY, 0, [T0 + 10])
+    assert signing.verify(forged) is Verdict.BAD_SIGNATURE
+    assert signing.timestamp == T0
+    assert signing.verify(genuine) is Verdict.ACCEPTED  # not locked out by the forger
+    tampered = bytearray(genuine)
+    tampered[-12] ^= 1  # its timestamp changed: the signature no longer matches
+    assert signing.verify(bytes(tampered)) is Verdict.BAD_SIGNATURE
+
+
+def test_unsigned_frames_mavlink_1_included_are_refused() -> None:
+    signing = Signing(KEY, T0)
+    v1 = mav2.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(
+        mav2.MAVLink(None, 255, 190), force_mavlink1=True
+    )
+    assert v1[0] == 0xFE
+    assert signing.verify(Codec(255, 190).encode(HEARTBEAT)) is Verdict.UNSIGNED
+    assert signing.verify(v1) is Verdict.UNSIGNED
+    assert signing.verify(b"") is Verdict.UNSIGNED
+    assert signing.stats.unsigned == 3
+
+
+def test_streams_are_bounded_the_least_recently_heard_forgotten_first() -> None:
+    signing = Signing(KEY, T0)
+    for system in range(1, MAX_STREAMS + 1):
+        (frame,) = signed_frames(KEY, 0, [T0 + system], system=system)
+        assert signing.verify(frame) is Verdict.ACCEPTED
+    (again,) = signed_frames(KEY, 0, [T0 + 1000], system=1)  # stream 1 heard again
+    assert signing.verify(again) is Verdict.ACCEPTED
+    (new,) = signed_frames(KEY, 0, [T0 + 2000], system=200)
+    assert signing.verify(new) is Verdict.ACCEPTED
+    assert signing.stats.streams_forgotten == 1
+    # Stream 2 (least recently heard) was forgotten: its old frame is a new stream now.
+    # Stream 1 was kept: its old frame is still a replay.
+    (stale_1,) = signed_frames(KEY, 0, [T0 + 1], system=1)
+    assert signing.verify(stale_1) is Verdict.REPLAYED
+    (stale_2,) = signed_frames(KEY, 0, [T0 + 2], system=2)
+    assert signing.verify(stale_2) is Verdict.ACCEPTED
+
+
+# ---------------------------------------------------------------------------------------
+# The shell: the gate on every ground-station link.
+
+
+def lockstep(tmp_path: Path | None = None, *, signing: Signing | None = None) -> LockstepSitl:
+    sitl = LockstepSitl(load_scenario(bundled()["square_ideal"]), tmp_path)
+    sitl.shell.set_signing(signing)
+    return sitl
+
+
+def keyed(peer: Peer, key: bytes, link_id: int = 0, timestamp: int = 0) -> Peer:
+    peer.codec.signer = Signing(key, timestamp).signer(link_id)
+    return peer
+
+
+def request_version() -> CommandLong:
+    return CommandLong(
+        target_system=1, target_component=1, command=512, confirmation=0, param1=148.0,
+        param2=0.0, param3=0.0, param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+    )  # fmt: skip
+
+
+def acks_of(peer: Peer) -> list[tuple[int, int]]:
+    return [(m.command, m.result) for m in peer.of_type(CommandAck)]
+
+
+def texts_of(peer: Peer) -> list[str]:
+    """The STATUSTEXTs received, chunks of one text (same non-zero id) joined."""
+    texts: list[str] = []
+    last_id = 0
+    for m in peer.of_type(Statustext):
+        if m.id and m.id == last_id:
+            texts[-1] += m.text
+        else:
+            texts.append(m.text)
+        last_id = m.id
+    return texts
+
+
+def test_unsigned_commands_get_nothing_and_are_announced_once_per_link() -> None:
+    sitl = lockstep(signing=Signing(KEY))
+    stranger = sitl.connect("udp:stranger")
+    owner = keyed(sitl.connect("udp:owner"), KEY)
+    for _ in range(3):
+        stranger.send(request_version())
+    assert acks_of(stranger) == []
+    assert sitl.shell.stats.signing_refused == 3
+    stats = sitl.shell.signing_stats
+    assert stats is not None and stats.unsigned == 3
+    refusal = "Signing: unsigned message refused on link udp:stranger"
+    assert texts_of(owner).count(refusal) == 1
+    assert texts_of(stranger).count(refusal) == 1  # signed, but readable without the key
+
+    owner.take()
+    owner.send(request_version())
+    assert acks_of(owner) == [(512, 0)]
+    assert sitl.shell.stats.signing_refused == 3
+
+
+def test_everything_the_vehicle_sends_is_signed_and_verifies() -> None:
+    sitl = lockstep(signing=Signing(KEY))
+    owner = keyed(sitl.connect("udp:owner"), KEY)
+    sitl.step(2.0)
+    owner.send(request_version())
+    frames = owner.take()
+    assert len(frames) > 20
+    checker = Signing(KEY)
+    assert {checker.verify(f.raw) for f in frames} == {Verdict.ACCEPTED}
+    assert all(f.signed for f in frames)
+
+
+def test_a_replayed_command_is_refused_and_announced() -> None:
+    sitl = lockstep(signing=Signing(KEY))
+    owner = keyed(sitl.connect("udp:owner"), KEY)
+    wire = owner.codec.encode(request_version())
+    sitl.shell.data_in("udp:owner", wire, sitl.now)
+    sitl.shell.data_in("udp:owner", wire, sitl.now)  # captured and sent again
+    assert acks_of(owner) == [(512, 0)]
+    assert "Signing: replayed message refused on link udp:owner" in texts_of(owner)
+    stats = sitl.shell.signing_stats
+    assert stats is not None and stats.replayed == 1
+
+
+def test_a_refused_frame_is_not_forwarded_to_other_links() -> None:
+    sitl = lockstep(signing=Signing(KEY))
+    keyed(sitl.connect("udp:a"), KEY).send(HEARTBEAT)
+    sitl.connect("udp:b").send(HEARTBEAT)
+    forwarded = sitl.shell.stats.forwarded
+    sitl.connect("udp:c").send(HEARTBEAT)  # unsigned broadcast: goes nowhere
+    assert sitl.shell.stats.forwarded == forwarded
+
+
+def test_without_a_key_nothing_changes() -> None:
+    sitl = lockstep()
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(request_version())
+    assert acks_of(gcs) == [(512, 0)]
+    assert not any(f.signed for f in gcs.take())
+    assert sitl.shell.signing_stats is None
+
+
+# ---------------------------------------------------------------------------------------
+# SETUP_SIGNING.
+
+
+def setup_signing(key: bytes, timestamp: int = T0) -> SetupSigning:
+    return SetupSigning(
+        target_system=1, target_component=1, secret_key=tuple(key), initial_timestamp=timestamp
+    )
+
+
+def test_setup_signing_sets_the_key_and_timestamp_and_stores_them(tmp_path: Path) -> None:
+    sitl = lockstep(tmp_path)
+    sitl.shell.accept_setup_signing = True
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(setup_signing(KEY, T0))
+    assert "Signing: key set" in texts_of(gcs)
+    signing = sitl.shell.signing
+    assert signing is not None and signing.key == KEY and signing.timestamp >= T0
+    assert load_stored(tmp_path) == StoredSigning(key=KEY, timestamp=T0)
+    gcs.take()
+    gcs.send(request_version())  # still unsigned: refused now
+    assert acks_of(gcs) == []
+    keyed(gcs, KEY, timestamp=T0)
+    gcs.send(request_version())
+    assert acks_of(gcs) == [(512, 0)]
+
+
+def test_a_zero_key_turns_signing_off_and_only_a_key_holder_may_send_it(tmp_path: Path) -> None:
+    sitl = lockstep(tmp_path, signing=Signing(KEY, T0))
+    sitl.shell.accept_setup_signing = True
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(setup_signing(bytes(32)))  # unsigned: refused like anything else
+    assert sitl.shell.signing is not None
+    keyed(gcs, KEY, timestamp=T0)
+    gcs.send(setup_signing(bytes(32)))
+    assert sitl.shell.signing is None
+    assert "Signing: off" in texts_of(gcs)
+    stored = load_stored(tmp_path)
+    assert stored is not None and stored.key is None
+    gcs.codec.signer = None
+    gcs.take()
+    gcs.send(request_version())
+    assert acks_of(gcs) == [(512, 0)]
+
+
+def test_setup_signing_is_refused_while_armed_from_strangers_and_by_default() -> None:
+    sitl = lockstep()
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(setup_signing(KEY))  # the lockstep shell does not take SETUP_SIGNING
+    assert sitl.shell.signing is None and sitl.shell.stats.setup_signing_refused == 1
+
+    sitl.shell.accept_setup_signing = True
+    sitl.vehicle.params.set("SYSID_ENFORCE", 1)
+    stranger = sitl.connect("udp:stranger", system_id=200)
+    stranger.send(setup_signing(KEY))
+    assert sitl.shell.signing is None
+    assert "Signing: setup refused, not from SYSID_MYGCS" in texts_of(stranger)
+
+    gcs.send(
+        CommandLong(
+            target_system=1, target_component=1, command=400, confirmation=0, param1=1.0,
+            param2=21196.0, param3=0.0, param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+        )
+    )  # fmt: skip
+    assert sitl.vehicle.armed
+    gcs.send(setup_signing(KEY))
+    assert sitl.shell.signing is None
+    assert "Signing: setup refused while armed" in texts_of(gcs)
+    assert sitl.shell.stats.setup_signing_refused == 3
+
+
+def test_setup_signing_for_another_vehicle_is_ignored() -> None:
+    sitl = lockstep()
+    sitl.shell.accept_setup_signing = True
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(
+        SetupSigning(
+            target_system=7, target_component=1, secret_key=tuple(KEY), initial_timestamp=T0
+        )
+    )
+    assert sitl.shell.signing is None
+    assert sitl.shell.stats.setup_signing == 0
+
+
+# ---------------------------------------------------------------------------------------
+# The stored key and the command line.
+
+
+def test_the_signing_file_round_trips_and_a_torn_one_is_an_error(tmp_path: Path) -> None:
+    assert load_stored(tmp_path) is None
+    save_stored(tmp_path, KEY, 1234)
+    assert load_stored(tmp_path) == StoredSigning(key=KEY, timestamp=1234)
+    save_stored(tmp_path, bytes(32), 99)
+    assert load_stored(tmp_path) == StoredSigning(key=None, timestamp=99)
+    (tmp_path / "signing.json").write_text('{"key": "abc"')
+    with pytest.raises(SigningError, match=r"signing\.json"):
+        load_stored(tmp_path)
+    (tmp_path / "signing.json").write_text(json.dumps({"key": "00" * 31, "timestamp": 1}))
+    with pytest.raises(SigningError):
+        load_stored(tmp_path)
+
+
+def test_the_command_line_key_wins_and_the_stored_one_is_the_default(tmp_path: Path) -> None:
+    from mavlink_bridge.state_dir import StateDir
+
+    state = StateDir(tmp_path)
+
+    def of(key: str | None) -> tuple[Signing | None, bool, str]:
+        return signing_of(argparse.Namespace(signing_key=key), state)
+
+    assert of(None)[0] is None
+    signing, stored, note = of("rover")
+    assert signing is not None and signing.key == key_from_text("rover") and not stored
+    assert "--signing-key" in note
+    save_stored(tmp_path, KEY, T0)
+    signing, stored, _ = of(None)
+    assert signing is not None and signing.key == KEY and stored and signing.timestamp == T0
+    signing, stored, _ = of("rover")
+    assert signing is not None and signing.key != KEY and signing.timestamp == T0
+    assert of("0" * 64)[0] is None  # a zero key: off
+    with pytest.raises(UsageError):
+        of("")
+
+
+def test_the_stored_key_keeps_its_timestamp_across_a_close(tmp_path: Path) -> None:
+    sitl = lockstep(tmp_path)
+    sitl.shell.accept_setup_signing = True
+    gcs = sitl.connect("udp:gcs")
+    gcs.send(setup_signing(KEY, T0))
+    sitl.step(1.0)  # signed telemetry goes out: the timestamp steps
+    signing = sitl.shell.signing
+    assert signing is not None and signing.timestamp > T0
+    sitl.close()
+    stored = load_stored(tmp_path)
+    assert stored is not None and stored.timestamp == signing.timestamp
+
+
+# ---------------------------------------------------------------------------------------
+# The allowlist: the command service.
+
+STRANGER = CommandPeer("udp:stranger", 200, 190)
+GATED = [c for c in MavCommand if c not in OPEN_COMMANDS]
+
+
+def only_255() -> tuple[CommandService, FakeTarget]:
+    target = FakeTarget()
+    return CommandService(target, allowed=lambda system: system == 255), target
+
+
+@pytest.mark.parametrize("command", GATED, ids=lambda c: c.name)
+def test_every_command_that_changes_the_vehicle_is_denied_to_a_stranger(
+    command: MavCommand,
+) -> None:
+    service, target = only_255()
+    out = send(service, target, long(int(command), 1.0, 1.0, 0, 0, 40.0, -76.0), STRANGER)
+    assert out == [ack(int(command), MavResult.DENIED, STRANGER)]
+    assert target.calls == []
+    assert service.stats.not_allowed == 1
+
+
+@pytest.mark.parametrize("command", sorted(OPEN_COMMANDS), ids=lambda c: c.name)
+def test_requests_stay_open_to_a_stranger(command: MavCommand) -> None:
+    service, target = only_255()
+    out = send(service, target, long(int(command), 148.0, 1e6), STRANGER)
+    assert ack(int(command), MavResult.DENIED, STRANGER) not in out
+    assert target.calls
+    assert service.stats.not_allowed == 0
+
+
+def test_the_allowed_station_commands_as_before() -> None:
+    service, target = only_255()
+    assert send(service, target, long(400, 1.0), QGC) == [ack(400, MavResult.ACCEPTED, QGC)]
+    assert target.calls == [("arm", False)]
+
+
+def test_set_mode_and_position_targets_from_a_stranger_are_dropped_and_counted() -> None:
+    service, target = only_255()
+    set_mode = SetMode(target_system=1, base_mode=1, custom_mode=MODE_HOLD)
+    local = SetPositionTargetLocalNed(
+        time_boot_ms=0, target_system=1, target_component=1, coordinate_frame=1,
+        type_mask=0b110111111000, x=1.0, y=2.0, z=0.0, vx=0.0, vy=0.0, vz=0.0, afx=0.0,
+        afy=0.0, afz=0.0, yaw=0.0, yaw_rate=0.0,
+    )  # fmt: skip
+    assert send(service, target, set_mode, STRANGER) == []
+    assert send(service, target, local, STRANGER) == []
+    assert target.calls == [] and service.stats.not_allowed == 2
+    send(service, target, set_mode, QGC)
+    send(service, target, local, QGC)
+    assert [c[0] for c in target.calls] == ["set_mode", "position_target"]
+
+
+# ---------------------------------------------------------------------------------------
+# The allowlist: the whole vehicle (SYSID_ENFORCE, SYSID_MYGCS).
+
+
+def enforcing() -> tuple[LockstepSitl, Peer, Peer]:
+    sitl = lockstep()
+    owner = sitl.connect("udp:owner")  # 255, SYSID_MYGCS's default
+    owner.send(
+        ParamSet(target_system=1, target_component=1, param_id="SYSID_ENFORCE", param_value=1.0,
+                 param_type=2)
+    )  # fmt: skip
+    assert sitl.vehicle.params["SYSID_ENFORCE"] == 1
+    stranger = sitl.connect("udp:stranger", system_id=200)
+    owner.take()
+    return sitl, owner, stranger
+
+
+def mode_command(mode: int) -> CommandLong:
+    return CommandLong(
+        target_system=1, target_component=1, command=176, confirmation=0, param1=1.0,
+        param2=float(mode), param3=0.0, param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+    )  # fmt: skip
+
+
+def test_with_sysid_enforce_a_stranger_may_read_but_not_command() -> None:
+    sitl, owner, stranger = enforcing()
+    mode_before = sitl.vehicle.mode
+    stranger.send(mode_command(MODE_MANUAL))
+    stranger.send(SetMode(target_system=1, base_mode=1, custom_mode=MODE_MANUAL))
+    assert acks_of(stranger) == [(176, MavResult.DENIED)]
+    assert sitl.vehicle.mode == mode_before
+
+    stranger.send(
+        ParamSet(target_system=1, target_component=1, param_id="WP_RADIUS", param_value=9.0,
+                 param_type=9)
+    )  # fmt: skip
+    stranger.send(MissionCount(target_system=1, target_component=1, count=3, mission_type=0))
+    assert stranger.of_type(ParamValue) == [] and stranger.of_type(MissionRequestInt) == []
+    assert sitl.vehicle.params["WP_RADIUS"] != 9.0
+    assert sitl.node.refused_not_gcs == 2
+
+    stranger.send(ParamRequestRead(target_system=1, target_component=1, param_id="WP_RADIUS",
+                                   param_index=-1))  # fmt: skip
+    assert [p.param_id for p in stranger.of_type(ParamValue)] == ["WP_RADIUS"]
+    stranger.send(request_version())
+    assert (512, 0) in acks_of(stranger)
+
+    owner.send(mode_command(MODE_MANUAL))
+    assert acks_of(owner) == [(176, MavResult.ACCEPTED)]
+    assert int(sitl.vehicle.mode) == MODE_MANUAL
+
+
+def test_our_own_components_stay_allowed_and_enforce_0_lets_anyone() -> None:
+    sitl, owner, _ = enforcing()
+    companion = sitl.connect("udp:companion", system_id=1, component_id=191)
+    companion.send(mode_command(MODE_MANUAL))
+    assert acks_of(companion) == [(176, MavResult.ACCEPTED)]
+    owner.send(
+        ParamSet(target_system=1, target_component=1, param_id="SYSID_ENFORCE", param_value=0.0,
+                 param_type=2)
+    )  # fmt: skip
+    stranger = sitl.connect("udp:other", system_id=201)
+    stranger.send(mode_command(MODE_HOLD))
+    assert acks_of(stranger) == [(176, MavResult.ACCEPTED)]
+
+
+def test_a_link_that_goes_away_leaves_nothing_behind() -> None:
+    sitl = lockstep(signing=Signing(KEY))
+    stranger = sitl.connect("udp:stranger")
+    stranger.send(request_version())
+    sitl.disconnect("udp:stranger")
+    again = sitl.connect("udp:stranger")  # the same name back: announced anew
+    again.send(request_version())
+    assert "Signing: unsigned message refused on link udp:stranger" in texts_of(again)
+    assert sitl.shell.stats.signing_refused == 2
