@@ -12,20 +12,27 @@ directory so that the rename itself survives a power cut.
 Invariants: the target is never opened for writing; on any exception the
 temporary file is removed and the target is exactly as it was; the bytes
 written are the UTF-8 encoding of the text with no newline translation.
+
+Only a process killed while writing (``kill -9``, a power cut) leaves its
+temporary file behind; :func:`stale_temporaries` names such leftovers of a
+target so that the owner of a directory can remove them when it starts, before
+anything writes there again.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
 import secrets
 import stat
 from pathlib import Path
 
-__all__ = ["atomic_write_text"]
+__all__ = ["atomic_write_text", "stale_temporaries"]
 
 _TEMP_SUFFIX = ".tmp"
 _CREATE_ATTEMPTS = 16
+_TOKEN_BYTES = 6
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -56,6 +63,20 @@ def atomic_write_text(path: Path, text: str) -> None:
     _fsync_directory(path.parent)
 
 
+def stale_temporaries(path: Path) -> list[Path]:
+    """The temporary files :func:`atomic_write_text` made for ``path`` and never renamed.
+
+    Only call it when nothing can be writing ``path``: a write in progress has one too.
+    """
+    prefix = f".{path.name}."
+    found = []
+    for candidate in path.parent.glob(f".{glob.escape(path.name)}.*{_TEMP_SUFFIX}"):
+        token = candidate.name[len(prefix) : -len(_TEMP_SUFFIX)]
+        if len(token) == 2 * _TOKEN_BYTES and all(c in "0123456789abcdef" for c in token):
+            found.append(candidate)
+    return sorted(found)
+
+
 def _create_temp(path: Path) -> tuple[int, str]:
     """Create a new, empty temporary file next to ``path``; return its fd and name."""
     directory = path.parent
@@ -64,7 +85,7 @@ def _create_temp(path: Path) -> tuple[int, str]:
     prefix = f".{path.name}."
     mode = _mode_to_keep(path)
     for _ in range(_CREATE_ATTEMPTS):
-        candidate = directory / f"{prefix}{secrets.token_hex(6)}{_TEMP_SUFFIX}"
+        candidate = directory / f"{prefix}{secrets.token_hex(_TOKEN_BYTES)}{_TEMP_SUFFIX}"
         try:
             # os.open rather than tempfile.mkstemp: mkstemp forces mode 0600,
             # which would silently tighten the permissions of every file we store.

@@ -297,9 +297,10 @@ class Shell:
                     self.handle_setup_signing(frame, message, now)
                 continue
             self.node.receive(frame, link, now)
-        self.flush(now)
-        # A plan or parameter acknowledged just now is on disk before anything else runs.
+        # A plan or parameter changed just now is on disk before its acknowledgement goes
+        # out: a crash in between must not lose what the ground station was told is kept.
         self._persist()
+        self.flush(now)
 
     # -- time -------------------------------------------------------------------------
 
@@ -312,8 +313,8 @@ class Shell:
         for severity, text in board.take_texts():
             node.announce(severity, text)
         self.stats.cycles += 1
-        self.flush(now)
         self._persist()
+        self.flush(now)
         if self.node.take_reboot():
             self._reboot(now)
 

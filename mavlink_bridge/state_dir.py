@@ -12,10 +12,12 @@ Everything a vehicle must remember across a restart lives in one directory::
 
 Every write is atomic (temporary file, fsync, rename; ``autopilot.storage``), so a
 crash or a power cut at any instant leaves the old or the new version of a file,
-never a torn one. Reading is forgiving where it can be and loud where it must be: a
-missing file is the empty default, but a file that exists and cannot be parsed is an
-error that names it (starting with an empty mission when the stored one is unreadable
-would silently lose it). The default directory follows the XDG base directory
+never a torn one; what it may leave is the temporary file of the write it cut short,
+which :meth:`StateDir.remove_stale_temporaries` deletes when the vehicle starts.
+Reading is forgiving where it can be and loud where it must be: a missing file is the
+empty default, but a file that exists and cannot be parsed is an error that names it
+(starting with an empty mission when the stored one is unreadable would silently lose
+it). The default directory follows the XDG base directory
 convention: ``$XDG_STATE_HOME/rover`` or ``~/.local/state/rover``.
 """
 
@@ -27,6 +29,7 @@ from pathlib import Path
 from autopilot.mission import Mission
 from autopilot.mission_files import MissionFileError, read_mission_file, write_mission_file
 from autopilot.parameters import ParameterStore
+from autopilot.storage import stale_temporaries
 from mavlink_bridge.param_file import load_params, save_params
 
 PLAN_FILES: dict[int, str] = {0: "mission.waypoints", 1: "fence.waypoints", 2: "rally.waypoints"}
@@ -63,6 +66,24 @@ class StateDir:
 
     def plan_file(self, mission_type: int) -> Path:
         return self.path / PLAN_FILES[mission_type]
+
+    def remove_stale_temporaries(self) -> list[Path]:
+        """Delete what writes cut short by a crash left; the files deleted.
+
+        Call it at start, before the vehicle writes anything here: a write in progress
+        has a temporary file too.
+        """
+        removed: list[Path] = []
+        for target in (self.params_file, *(self.plan_file(t) for t in PLAN_FILES)):
+            for path in stale_temporaries(target):
+                try:
+                    path.unlink()
+                except FileNotFoundError:
+                    continue
+                except OSError as exc:
+                    raise StateError(f"cannot remove {path}: {exc.strerror or exc}") from exc
+                removed.append(path)
+        return removed
 
     def load_params(self, store: ParameterStore) -> list[str]:
         """Apply the saved values to ``store``; warnings for entries that were skipped."""

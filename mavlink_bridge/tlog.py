@@ -1,48 +1,104 @@
 """Telemetry logs: every MAVLink frame in and out, in the ``.tlog`` format.
 
+Theory of operation
+-------------------
 A ``.tlog`` is the raw byte stream of MAVLink frames, each preceded by the time it was
 seen as an 8-byte big-endian count of microseconds since the Unix epoch. That is what
 QGroundControl and MAVProxy write and what pymavlink's ``mavlogdump.py``, MAVExplorer
-and QGroundControl's replay read. The writer is buffered and flushed by the runner about
-once a second, so logging costs the control loop almost nothing; a crash loses at most
-that last second, never the frames already flushed.
+and QGroundControl's replay read.
+
+:class:`TlogWriter` keeps the records in memory and hands them to the operating system
+in whole records only: once the oldest record kept is ``flush_interval_us`` (0.25 s)
+older than the newest, when more than ``buffer_limit_bytes`` are kept, and on
+:meth:`flush` and :meth:`close`. Logging costs the control loop a few system calls a
+second, and the writer needs no clock of its own (the records' stamps are its clock). A
+process killed at any instant (``kill -9``) therefore leaves a file of whole records
+that ends at most about a quarter of a second before the kill; only a power cut, which
+may lose what the kernel had not written yet, can leave a torn last record, which
+:func:`read_tlog` ignores. (A buffered file object would write in 8 KiB blocks,
+cutting a record in two at every block, and keep up to 8 KiB of records however old.)
 """
 
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
+__all__ = ["TlogScan", "TlogWriter", "read_tlog", "scan_tlog"]
+
 _STAMP = struct.Struct(">Q")
+FLUSH_INTERVAL_US = 250_000
+BUFFER_LIMIT_BYTES = 64 * 1024
 
 
 class TlogWriter:
     """Appends frames to ``path`` (created, with its parent directory, if missing)."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        flush_interval_us: int = FLUSH_INTERVAL_US,
+        buffer_limit_bytes: int = BUFFER_LIMIT_BYTES,
+    ) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._file: BinaryIO = path.open("ab")
+        # Unbuffered: each flush is one write() of whole records, never a part of one.
+        self._file: BinaryIO = path.open("ab", buffering=0)
+        self._flush_interval_us = flush_interval_us
+        self._buffer_limit_bytes = buffer_limit_bytes
+        self._pending = bytearray()
+        self._oldest_pending_us: int | None = None
         self.frames = 0
 
     def write(self, unix_time_us: int, frame: bytes) -> None:
-        self._file.write(_STAMP.pack(unix_time_us) + frame)
+        self._pending += _STAMP.pack(unix_time_us)
+        self._pending += frame
         self.frames += 1
+        if self._oldest_pending_us is None:
+            self._oldest_pending_us = unix_time_us
+        if (
+            unix_time_us - self._oldest_pending_us >= self._flush_interval_us
+            or len(self._pending) > self._buffer_limit_bytes
+        ):
+            self.flush()
 
     def flush(self) -> None:
-        self._file.flush()
+        """Hand every record kept to the operating system."""
+        data = bytes(self._pending)
+        self._pending.clear()
+        self._oldest_pending_us = None
+        offset = 0
+        while offset < len(data):
+            written = self._file.write(data[offset:])
+            if not written:
+                raise OSError(f"{self.path}: the tlog write made no progress")
+            offset += written
 
     def close(self) -> None:
         if not self._file.closed:
-            self._file.close()
+            try:
+                self.flush()
+            finally:
+                self._file.close()
 
 
-def read_tlog(path: Path) -> list[tuple[int, bytes]]:
-    """The (timestamp µs, raw bytes) records of a tlog written by :class:`TlogWriter`.
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TlogScan:
+    """What a tlog holds: its whole records, and the bytes of a torn last one."""
 
-    Frames are delimited by their own length fields (MAVLink 1 or 2, signed or not); a
-    truncated last record is ignored.
+    records: list[tuple[int, bytes]]
+    torn_tail_bytes: int
+
+
+def scan_tlog(path: Path) -> TlogScan:
+    """The (timestamp µs, raw bytes) records of ``path`` and the size of a torn end.
+
+    Frames are delimited by their own length fields (MAVLink 1 or 2, signed or not). A
+    last record cut short is not a record; its length is ``torn_tail_bytes``. Bytes that
+    are not a MAVLink frame where one must start raise ``ValueError``.
     """
     data = path.read_bytes()
     records: list[tuple[int, bytes]] = []
@@ -57,6 +113,8 @@ def read_tlog(path: Path) -> list[tuple[int, bytes]]:
             signed = data[start + 2] & 0x01
             length = 10 + data[start + 1] + 2 + (13 if signed else 0)
         elif magic == 0xFE:
+            if start + 2 > len(data):
+                break
             length = 6 + data[start + 1] + 2
         else:
             raise ValueError(f"{path}: no MAVLink frame at byte {start}")
@@ -64,4 +122,13 @@ def read_tlog(path: Path) -> list[tuple[int, bytes]]:
             break
         records.append((stamp, data[start : start + length]))
         i = start + length
-    return records
+    return TlogScan(records=records, torn_tail_bytes=len(data) - i)
+
+
+def read_tlog(path: Path) -> list[tuple[int, bytes]]:
+    """The (timestamp µs, raw bytes) records of a tlog written by :class:`TlogWriter`.
+
+    Frames are delimited by their own length fields (MAVLink 1 or 2, signed or not); a
+    truncated last record is ignored.
+    """
+    return scan_tlog(path).records

@@ -111,6 +111,11 @@ def build_node(
 ) -> Startup:
     """The node ``rover sitl`` serves; ``system_id`` overrides SYSID_THISMAV."""
     notes: list[str] = []
+    if state is not None:
+        # Before anything is read or written: what a write cut short by a crash left.
+        removed = state.remove_stale_temporaries()
+        if removed:
+            notes.append(f"removed {len(removed)} temporary file(s) of writes a crash cut short")
     vehicle, plans = build_vehicle_with_state(scenario, state, notes)
     sysid = startup_system_id(vehicle.params, system_id)
     node = VehicleNode(

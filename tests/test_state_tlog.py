@@ -15,7 +15,7 @@ from autopilot.parameters import default_store
 from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import Heartbeat, Statustext
 from mavlink_bridge.state_dir import StateDir, StateError
-from mavlink_bridge.tlog import TlogWriter, read_tlog
+from mavlink_bridge.tlog import FLUSH_INTERVAL_US, TlogWriter, read_tlog, scan_tlog
 from sitl.battery import BatteryConfig, SimulatedBattery
 
 MISSION = Mission.from_items(
@@ -65,6 +65,26 @@ def test_a_state_directory_that_cannot_be_made_is_a_clear_error(tmp_path: Path) 
         StateDir(blocker / "state")
 
 
+def test_stale_temporaries_of_stored_files_are_removed_and_nothing_else(tmp_path: Path) -> None:
+    # Crash trials: every kill -9 during a save left its temporary file, for ever.
+    state = StateDir(tmp_path / "state")
+    state.save_plan(0, MISSION)
+    state.save_params(default_store())
+    stale = [
+        state.path / ".params.json.00112233aabb.tmp",
+        state.path / ".mission.waypoints.ffeeddccbbaa.tmp",
+        state.path / ".rally.waypoints.0123456789ab.tmp",
+    ]
+    kept = [state.path / ".notes.txt.00112233aabb.tmp", state.path / "params.json.tmp"]
+    for path in stale + kept:
+        path.write_text("cut short")
+    assert sorted(state.remove_stale_temporaries()) == sorted(stale)
+    assert not any(path.exists() for path in stale)
+    assert all(path.exists() for path in kept)
+    assert state.load_plans()[0] == MISSION
+    assert state.remove_stale_temporaries() == []
+
+
 def test_tlog_records_read_back_exactly(tmp_path: Path) -> None:
     codec = Codec(1, 1)
     frames = [
@@ -83,6 +103,68 @@ def test_tlog_records_read_back_exactly(tmp_path: Path) -> None:
         (1_700_000_000_000_000, frames[0]),
         (1_700_000_000_500_000, frames[1]),
     ]
+
+
+def _statustexts(count: int) -> list[bytes]:
+    codec = Codec(1, 1)
+    return [codec.encode(Statustext(severity=6, text=f"frame {i:04d}")) for i in range(count)]
+
+
+def test_tlog_records_reach_the_file_within_the_flush_interval_without_flush_or_close(
+    tmp_path: Path,
+) -> None:
+    # Regression (crash trials): nothing flushed the writer, so a kill -9 lost up to the
+    # last 8 KiB of the run, however old, and the buffered file cut records in two.
+    path = tmp_path / "run.tlog"
+    writer = TlogWriter(path)
+    frames = _statustexts(12)
+    t0 = 1_700_000_000_000_000
+    step_us = FLUSH_INTERVAL_US // 10
+    for i, frame in enumerate(frames[:10]):
+        writer.write(t0 + i * step_us, frame)  # within the interval: kept in memory
+    assert path.read_bytes() == b""
+    writer.write(t0 + FLUSH_INTERVAL_US, frames[10])  # the interval after the oldest kept
+    assert [raw for _, raw in read_tlog(path)] == frames[:11]
+    writer.write(t0 + FLUSH_INTERVAL_US + step_us // 2, frames[11])
+    assert len(read_tlog(path)) == 11
+    writer.close()
+    assert [raw for _, raw in read_tlog(path)] == frames
+
+
+def test_tlog_on_disk_is_always_whole_records_whatever_instant_it_is_read(
+    tmp_path: Path,
+) -> None:
+    # A process killed at any instant leaves what the OS was given: whole records only.
+    path = tmp_path / "run.tlog"
+    writer = TlogWriter(path, flush_interval_us=250_000, buffer_limit_bytes=300)
+    frames = _statustexts(200)
+    kept_in_memory = 0
+    for i, frame in enumerate(frames):
+        writer.write(1_700_000_000_000_000 + i * 37_000, frame)
+        scan = scan_tlog(path)
+        assert scan.torn_tail_bytes == 0
+        assert [raw for _, raw in scan.records] == frames[: len(scan.records)]
+        kept_in_memory += len(scan.records) <= i
+    assert len(scan.records) > 150 and kept_in_memory > 100
+
+
+def test_a_torn_last_record_of_any_length_is_ignored_and_measured(tmp_path: Path) -> None:
+    # Regression: a MAVLink 1 record cut just after its magic byte raised IndexError.
+    frames = [b"\xfe" + bytes([3]) + bytes(4) + b"abc" + bytes(2)]  # MAVLink 1, 3-byte payload
+    frames.append(_statustexts(1)[0])
+    t0 = 1_700_000_000_000_000
+    whole = b"".join((t0 + i).to_bytes(8, "big") + f for i, f in enumerate(frames))
+    path = tmp_path / "torn.tlog"
+    first = 8 + len(frames[0])
+    for cut in range(first, len(whole)):
+        path.write_bytes(whole[:cut])
+        scan = scan_tlog(path)
+        assert [raw for _, raw in scan.records] == frames[:1]
+        assert scan.torn_tail_bytes == cut - first
+    path.write_bytes(whole[: 8 + 1])  # stamp and the MAVLink 1 magic only
+    assert scan_tlog(path).records == [] and scan_tlog(path).torn_tail_bytes == 9
+    path.write_bytes(whole)
+    assert scan_tlog(path).torn_tail_bytes == 0 and len(read_tlog(path)) == 2
 
 
 @pytest.mark.skipif(shutil.which("mavlogdump.py") is None, reason="pymavlink tools not on PATH")

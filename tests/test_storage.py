@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.storage import atomic_write_text
+from autopilot.storage import atomic_write_text, stale_temporaries
 
 OLD = "old content\n"
 
@@ -181,3 +181,24 @@ def test_name_collisions_are_retried(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert target.read_text() == "mine"
     assert decoy.read_text() == "someone else's"
     assert _names(tmp_path) == [decoy.name, "state.txt"]
+
+
+def test_stale_temporaries_names_only_the_leftovers_of_that_target(tmp_path: Path) -> None:
+    # Crash trials: a write killed (kill -9) before its rename leaves its temporary file,
+    # named as _create_temp names it; nothing else of the directory is one.
+    target = tmp_path / "params.json"
+    atomic_write_text(target, OLD)
+    assert stale_temporaries(target) == []
+    left = tmp_path / ".params.json.0a1b2c3d4e5f.tmp"
+    left.write_text("new")
+    others = [
+        tmp_path / ".params.json.0a1b2c3d4e5f.tmp.bak",  # wrong suffix
+        tmp_path / ".params.json.xyz.tmp",  # not a token
+        tmp_path / ".mission.waypoints.0a1b2c3d4e5f.tmp",  # another target's
+        tmp_path / ".params.json.0A1B2C3D4E5F.tmp",  # token_hex is lower case
+    ]
+    for other in others:
+        other.write_text("x")
+    assert stale_temporaries(target) == [left]
+    assert stale_temporaries(tmp_path / "params[1].json") == []  # a glob character, escaped
+    assert target.read_text() == OLD

@@ -407,6 +407,34 @@ def test_a_change_acknowledged_just_before_the_shell_closes_is_still_saved(
     assert again.node.plan(0).items[1] == plan.items[1]
 
 
+def test_a_change_is_on_disk_before_its_acknowledgement_goes_out(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A crash between the two must never lose what the ground station was told is kept.
+    sitl = LockstepSitl(scenario(), tmp_path / "state")
+    qgc = sitl.connect("qgc")
+    sitl.step(0.1)
+    state = sitl.state
+    assert state is not None
+    seen_at_save: list[int] = []
+    save_params = state.save_params
+
+    def saving(store: Any) -> None:
+        seen_at_save.append(sum(1 for m in qgc.of_type(ParamValue) if m.param_id == "WP_RADIUS"))
+        save_params(store)
+
+    monkeypatch.setattr(state, "save_params", saving)
+    qgc.take()
+    qgc.send(
+        ParamSet(
+            target_system=1, target_component=1, param_id="WP_RADIUS", param_value=4.5, param_type=9
+        )
+    )
+    assert seen_at_save == [0]  # saved while the echo had not gone out
+    assert messages(qgc.take(), ParamValue)[-1].param_value == 4.5
+    sitl.close()
+
+
 def test_sys_status_reports_the_geofence_healthy_when_there_is_no_breach(
     sitl: LockstepSitl,
 ) -> None:
