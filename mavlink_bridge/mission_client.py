@@ -20,18 +20,25 @@ after the last item was asked for is success; ACCEPTED earlier ("did not request
 items") and every error code are failures. Without a reply for ``timeout_s`` (1.5 s,
 QGroundControl's ack timeout) the last message is sent again: the COUNT before the
 first request, afterwards the last item sent (the vehicle drops a stale item and asks
-again, or repeats its final ACK if that was lost). After ``max_tries`` sends without a
-reply the upload fails and the vehicle is told with ACK 15 (OPERATION_CANCELLED), so
-it does not wait on its own timeout.
+again, or repeats its final ACK if that was lost). When the sends of one message run
+out (the budgets below) the upload fails and the vehicle is told with ACK 15
+(OPERATION_CANCELLED), so it does not wait on its own timeout.
 
 Download (:class:`MissionDownloader`): MISSION_REQUEST_LIST, then one
 MISSION_REQUEST_INT at a time, strictly in order (seq 0 first: for a mission that is
 home, ArduPilot's convention, so the result's item 0 is home); an item with another
 seq is a stale duplicate and ignored. Every request is repeated after ``timeout_s``
-without its answer, at most ``max_tries`` sends each. The complete list goes through
+without its answer, within the same budgets (below). The complete list goes through
 :meth:`Mission.from_items`; then the final MISSION_ACK goes out (ACCEPTED, or the code
 of the fault when the list cannot be stored) and the transfer is done. A MISSION_ACK
 with an error from the vehicle ends it as failed.
+
+Two budgets. Until the vehicle has answered once in this transfer the link is unproven,
+and ``max_tries`` (5, QGroundControl's) sends of the first message fail it soon. Once
+it has answered, silence is far more likely a burst of loss than a vanished vehicle, and
+each message gets ``max_tries_answered`` (15) sends: with 20 % loss each way one
+exchange fails with probability 0.36, so five sends lose one item in 165 and a 500-item
+transfer almost never completes, while fifteen lose one in 4.5 million.
 
 A refusal is named by its MAV_MISSION_RESULT and, when the vehicle says why in a
 STATUSTEXT (warning or worse) just before or after its ACK (within
@@ -66,6 +73,7 @@ from mavlink_bridge.service import Outgoing, addressed_to_us
 
 __all__ = [
     "MAX_TRIES",
+    "MAX_TRIES_ANSWERED",
     "PLAN_NAMES",
     "STATUSTEXT_GRACE_S",
     "TIMEOUT_S",
@@ -77,8 +85,10 @@ __all__ = [
 
 #: Seconds without a reply before the last message is sent again (QGroundControl's).
 TIMEOUT_S = 1.5
-#: Sends of one message without progress before the transfer fails (QGroundControl's).
+#: Sends of the first message without a reply before the transfer fails (QGroundControl's).
 MAX_TRIES = 5
+#: Sends of one message without progress once the vehicle has answered in the transfer.
+MAX_TRIES_ANSWERED = 15
 #: MAV_MISSION_TYPE names, as the commands print them.
 PLAN_NAMES = {0: "mission", 1: "fence", 2: "rally"}
 
@@ -152,11 +162,13 @@ def _check_ids(
         raise ValueError(f"bad own ids {system_id}/{component_id}")
 
 
-def _check_timing(timeout_s: float, max_tries: int) -> None:
+def _check_timing(timeout_s: float, max_tries: int, max_tries_answered: int) -> None:
     if not (math.isfinite(timeout_s) and timeout_s > 0):
         raise ValueError(f"timeout_s must be positive, not {timeout_s!r}")
     if max_tries < 1:
         raise ValueError(f"max_tries must be at least 1, not {max_tries!r}")
+    if max_tries_answered < 1:
+        raise ValueError(f"max_tries_answered must be at least 1, not {max_tries_answered!r}")
 
 
 class _Transfer:
@@ -176,10 +188,11 @@ class _Transfer:
         component_id: int,
         timeout_s: float,
         max_tries: int,
+        max_tries_answered: int,
         link: str | None,
     ) -> None:
         _check_ids(target_system, target_component, system_id, component_id)
-        _check_timing(timeout_s, max_tries)
+        _check_timing(timeout_s, max_tries, max_tries_answered)
         if mission_type not in PLAN_NAMES:
             raise ValueError(f"unknown plan type {mission_type!r}")
         self.mission_type = mission_type
@@ -189,6 +202,8 @@ class _Transfer:
         self._component_id = component_id
         self._timeout_s = timeout_s
         self._max_tries = max_tries
+        self._max_tries_answered = max_tries_answered
+        self._answered = False  # the vehicle has answered in this transfer
         self._outbox: list[Outgoing] = []
         self._link = link
         self._last: Message | None = None
@@ -244,7 +259,9 @@ class _Transfer:
             self._ignored += 1
             return
         self._link = link
-        if not self._handle(message, now):
+        if self._handle(message, now):
+            self._answered = True
+        else:
             self._ignored += 1
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
@@ -260,7 +277,7 @@ class _Transfer:
             return
         if self._refused is not None:
             self._finish(self._refused)  # no STATUSTEXT came to explain it
-        elif self._tries >= self._max_tries or self._last is None:
+        elif self._tries >= self._tries_limit or self._last is None:
             self._give_up(now)
         else:
             self._tries += 1
@@ -284,6 +301,10 @@ class _Transfer:
 
     def _give_up(self, now: float) -> None:
         raise NotImplementedError
+
+    @property
+    def _tries_limit(self) -> int:
+        return self._max_tries_answered if self._answered else self._max_tries
 
     def _from_target(self, frame: Frame) -> bool:
         return frame.src_system == self.target_system and (
@@ -348,6 +369,7 @@ class MissionUploader(_Transfer):
         component_id: int = _GCS_COMPONENT,
         timeout_s: float = TIMEOUT_S,
         max_tries: int = MAX_TRIES,
+        max_tries_answered: int = MAX_TRIES_ANSWERED,
         link: str | None = None,
     ) -> None:
         super().__init__(
@@ -359,6 +381,7 @@ class MissionUploader(_Transfer):
             component_id=component_id,
             timeout_s=timeout_s,
             max_tries=max_tries,
+            max_tries_answered=max_tries_answered,
             link=link,
         )
         self._mission = mission
@@ -428,7 +451,7 @@ class MissionUploader(_Transfer):
         else:
             what = f"no reply after item {self._highest_sent}"
         self._ack(MissionResult.OPERATION_CANCELLED)
-        self._finish(f"{what} after {self._max_tries} tries")
+        self._finish(f"{what} after {self._tries_limit} tries")
 
 
 class MissionDownloader(_Transfer):
@@ -448,6 +471,7 @@ class MissionDownloader(_Transfer):
         component_id: int = _GCS_COMPONENT,
         timeout_s: float = TIMEOUT_S,
         max_tries: int = MAX_TRIES,
+        max_tries_answered: int = MAX_TRIES_ANSWERED,
         link: str | None = None,
     ) -> None:
         super().__init__(
@@ -459,6 +483,7 @@ class MissionDownloader(_Transfer):
             component_id=component_id,
             timeout_s=timeout_s,
             max_tries=max_tries,
+            max_tries_answered=max_tries_answered,
             link=link,
         )
         self._count: int | None = None
@@ -545,4 +570,4 @@ class MissionDownloader(_Transfer):
             what = "no reply to MISSION_REQUEST_LIST"
         else:
             what = f"no item {len(self._items)} of {self._count}"
-        self._finish(f"{what} after {self._max_tries} tries")
+        self._finish(f"{what} after {self._tries_limit} tries")

@@ -29,6 +29,7 @@ from mavlink_bridge.messages import (
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.mission_client import (
     MAX_TRIES,
+    MAX_TRIES_ANSWERED,
     STATUSTEXT_GRACE_S,
     TIMEOUT_S,
     MissionDownloader,
@@ -434,14 +435,71 @@ def test_vehicle_going_silent_mid_upload_fails_it() -> None:
         return sent.by == VEHICLE and (seq is None or seq >= 2)
 
     pair.run(drop=after_two)
-    assert pair.client.error == f"no reply after item 1 after {MAX_TRIES} tries"
+    # The vehicle had answered: the longer budget, for a lossy link, applies.
+    assert pair.client.error == f"no reply after item 1 after {MAX_TRIES_ANSWERED} tries"
     assert pair.client.progress == Progress(items=2, total=5)
     items = [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 1]
-    assert items == [pytest.approx(i * TIMEOUT_S) for i in range(MAX_TRIES)]
-    assert pair.now == pytest.approx(MAX_TRIES * TIMEOUT_S)
+    assert items == [pytest.approx(i * TIMEOUT_S) for i in range(MAX_TRIES_ANSWERED)]
+    assert pair.now == pytest.approx(MAX_TRIES_ANSWERED * TIMEOUT_S)
     assert pair.transcript[-1].message == MissionAck(
         target_system=1, target_component=1, type=15, mission_type=0
     )
+
+
+def _lose(kind: type[Message], seq: int, times: int) -> Callable[[Sent], bool]:
+    """A drop rule that loses the first ``times`` messages of ``kind`` with ``seq``."""
+    lost: list[Sent] = []
+
+    def drop(sent: Sent) -> bool:
+        if len(lost) >= times or not isinstance(sent.message, kind) or seq_of(sent) != seq:
+            return False
+        lost.append(sent)
+        return True
+
+    return drop
+
+
+def test_download_survives_a_burst_of_losses_once_the_vehicle_answered() -> None:
+    # Regression: with five sends per item, a 500-item download through 20 % loss each
+    # way failed almost every time (bench.lossy_link). Ten losses in a row of one item
+    # are now recovered; the first message keeps the short budget.
+    mission = mission_of(6)
+    pair = Pair(MissionDownloader(0, 1, 1, 0.0), MissionService(missions={0: mission}))
+    burst = 10
+    pair.run(drop=_lose(MissionItemIntMsg, seq=3, times=burst), limit=200)
+    assert pair.client.error is None
+    assert pair.client.result == mission
+    assert len([s for s in pair.seqs(GCS, MissionRequestInt) if s[0] == 3]) == burst + 1
+
+
+def test_download_fails_when_the_longer_budget_is_spent() -> None:
+    mission = mission_of(6)
+    pair = Pair(MissionDownloader(0, 1, 1, 0.0), MissionService(missions={0: mission}))
+    pair.run(drop=_lose(MissionItemIntMsg, seq=3, times=MAX_TRIES_ANSWERED), limit=200)
+    assert pair.client.error == f"no item 3 of 6 after {MAX_TRIES_ANSWERED} tries"
+    assert pair.client.result is None
+
+
+def test_upload_survives_a_burst_of_losses_once_the_vehicle_answered() -> None:
+    # Item 2 is lost eight times and the vehicle's repeated requests for it too, so only
+    # our own resends (every 0.3 s, inside the vehicle's patience) can recover it.
+    mission = mission_of(6)
+    vehicle = MissionService()
+    pair = Pair(MissionUploader(mission, 0, 1, 1, 0.0, timeout_s=0.3), vehicle)
+    lose_item = _lose(MissionItemIntMsg, seq=2, times=MAX_TRIES + 3)
+    requests_for_2: list[Sent] = []
+
+    def drop(sent: Sent) -> bool:
+        if isinstance(sent.message, MissionRequestInt) and seq_of(sent) == 2:
+            requests_for_2.append(sent)
+            return len(requests_for_2) > 1
+        return lose_item(sent)
+
+    pair.run(drop=drop, limit=200)
+    assert pair.client.error is None
+    assert vehicle.current(0) == mission
+    sends_of_2 = [s for s in pair.seqs(GCS, MissionItemIntMsg) if s[0] == 2]
+    assert len(sends_of_2) == MAX_TRIES + 4
 
 
 def test_silent_vehicle_fails_the_download_after_bounded_tries() -> None:
