@@ -74,7 +74,7 @@ from bench.mavlink_common import (
     send_gcs_heartbeat,
     wait_vehicle,
 )
-from bench.mission_transfer import DEFAULT_HOME, WireItem, make_items
+from bench.mission_transfer import DEFAULT_HOME, WireItem, make_items, wire_item
 from mavlink_bridge.state_dir import StateDir, StateError
 from mavlink_bridge.tlog import scan_tlog
 
@@ -337,22 +337,7 @@ class GroundStation:
             while (msg := self.recv(["MISSION_ITEM_INT"], _seq_is(ours, seq))) is None:
                 retry(f"item {seq}")
                 mav.mission_request_int_send(self.target, VEHICLE_COMPONENT, seq, mission_type)
-            items.append(
-                WireItem(
-                    seq=msg.seq,
-                    frame=msg.frame,
-                    command=msg.command,
-                    current=msg.current,
-                    autocontinue=msg.autocontinue,
-                    param1=msg.param1,
-                    param2=msg.param2,
-                    param3=msg.param3,
-                    param4=msg.param4,
-                    x=msg.x,
-                    y=msg.y,
-                    z=msg.z,
-                )
-            )
+            items.append(wire_item(msg))
         mav.mission_ack_send(self.target, VEHICLE_COMPONENT, 0, mission_type)
         return items
 

@@ -70,6 +70,7 @@ from bench.mission_transfer import (
     check_download,
     home_from_banner,
     make_items,
+    wire_item,
 )
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Heartbeat
@@ -227,7 +228,7 @@ class RetryingPymavlink:
                 if msg is None:  # a stale duplicate is skipped without a retry
                     tries = self._retry(tries, f"download item {seq}")
                     mav.mission_request_int_send(target, VEHICLE_COMPONENT, seq, 0)
-            items.append(_wire(msg))
+            items.append(wire_item(msg))
         mav.mission_ack_send(target, VEHICLE_COMPONENT, 0, 0)
         return time.perf_counter() - started, items
 
@@ -262,14 +263,6 @@ class RetryingPymavlink:
             indices.add(msg.param_index)
             got[msg.param_id] = Param(msg.param_index, msg.param_value, msg.param_type)
         return time.perf_counter() - started, got
-
-
-def _wire(msg: Any) -> WireItem:
-    return WireItem(
-        seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current,
-        autocontinue=msg.autocontinue, param1=msg.param1, param2=msg.param2,
-        param3=msg.param3, param4=msg.param4, x=msg.x, y=msg.y, z=msg.z,
-    )  # fmt: skip
 
 
 class MavsdkLossy(MavsdkClient):
@@ -385,7 +378,7 @@ class ProjectClient:
             )
             for seq, item in enumerate(mission.items)
         ]
-        return seconds, [_wire(m) for m in wire]
+        return seconds, [wire_item(m) for m in wire]
 
 
 def _record(i: WireItem) -> MissionItemIntMsg:

@@ -243,12 +243,12 @@ class PymavlinkClient:
                 if msg is None:
                     self._retry(f"download item {seq}")
                     mav.mission_request_int_send(target, VEHICLE_COMPONENT, seq, 0)
-            items.append(_from_record(msg))
+            items.append(wire_item(msg))
         mav.mission_ack_send(target, VEHICLE_COMPONENT, 0, 0)
         return time.perf_counter() - started, items
 
 
-def _from_record(msg: Any) -> WireItem:
+def wire_item(msg: Any) -> WireItem:
     """A pymavlink MISSION_ITEM_INT or a MAVSDK MissionItem (same field names)."""
     return WireItem(
         seq=msg.seq,
@@ -329,7 +329,7 @@ class MavsdkClient:
         except MissionRawError as exc:
             raise TransferError(f"MAVSDK download: {exc.result.name}") from None
         elapsed = time.perf_counter() - started
-        return elapsed, [_from_record(r) for r in raw]
+        return elapsed, [wire_item(r) for r in raw]
 
 
 Client = PymavlinkClient | MavsdkClient
