@@ -189,6 +189,8 @@ class BatteryAction(IntEnum):
 
 #: ArduPilot Rover's battery failsafe priorities, highest first: an action is taken
 #: only if it ranks at least as high as the last one taken.
+#: How often the battery failsafe judges the levels (AP_BattMonitor: 10 Hz).
+BATTERY_CHECK_PERIOD_S = 0.1
 BATTERY_ACTION_PRIORITY = (
     BatteryAction.TERMINATE,
     BatteryAction.HOLD,
@@ -315,6 +317,7 @@ class Vehicle:
         self._battery_level = BatteryLevel.NONE
         self._battery_priority: int | None = None
         self._low_volt_since_s: float | None = None
+        self._battery_checked_s: float | None = None
         self._crit_volt_since_s: float | None = None
         #: Battery measurements refused (a number that is not finite, or negative).
         self.ignored_battery_samples = 0
@@ -1183,6 +1186,10 @@ class Vehicle:
             # ArduPilot judges (and times) the levels only while armed.
             self._low_volt_since_s = self._crit_volt_since_s = None
             return
+        checked = self._battery_checked_s
+        if checked is not None and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S:
+            return  # judged at 10 Hz, as AP_BattMonitor's failsafe is
+        self._battery_checked_s = now
         low_v, low_c, crit_v, crit_c = self._battery_conditions()
         timer_s = self.params["BATT_LOW_TIMER"]
 
