@@ -36,7 +36,7 @@ fault injected at :data:`FAULT_AT_S`, when the rover has long been at speed:
 
 With ``protocol`` the companion reaches the simulated board over the board protocol
 (``LockstepSitl(device=…)``), and the link faults cut the bytes of one direction of the
-wire (:class:`~sitl.board.FaultyWire`); in process they cut the board's samples or its
+wire (:class:`~sitl.byte_board.FaultyWire`); in process they cut the board's samples or its
 setpoints (:class:`~sitl.board.LinkFaults`). The action's time is the control cycle in
 which the ground station's STATUSTEXT (or the mode change, or the board's watchdog
 trip) first appears; its place is the true position at that moment. "Stopped" is the
@@ -57,8 +57,8 @@ from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from mavlink_bridge.messages import Heartbeat, Statustext
-from sitl.board import FaultyWire, SimulatedBoard
-from sitl.byte_board import ByteBoard
+from sitl.board import SimulatedBoard
+from sitl.byte_board import ByteBoard, FaultyWire
 from sitl.mavlink_sitl import LockstepSitl, protocol_device
 from sitl.scenario import Scenario, parse_scenario
 from sitl.sonar import FaultKind, SonarFault, default_sonar

@@ -188,10 +188,11 @@ def run(args: argparse.Namespace) -> int:
     advance: Callable[[float], None] | None = startup.board.advance
     external: tuple[LinkUrl | BoardPipe, BoardLink] | None = None
     child: BoardChild | None = None
+    device: ByteBoard | None = None
     if args.firmware is not None:
         link = BoardLink()
-        local = LocalBoard(_firmware_board(startup.board, args.firmware), link)
-        board, advance = link, local.advance
+        device = _firmware_board(startup.board, args.firmware)
+        board, advance = link, LocalBoard(device, link).advance
     elif args.board_link is not None:
         link = BoardLink()
         child = BoardChild(args.board_link, args.scenario, args.speedup)
@@ -226,6 +227,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if child is not None:
             child.stop()
+        if device is not None:
+            device.close()  # the emulator's harness process
 
 
 def _firmware_board(board: SimulatedBoard, elf: Path) -> ByteBoard:

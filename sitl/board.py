@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -179,48 +178,3 @@ def _effort(setpoint: ActuatorSetpoint) -> float:
     if isinstance(setpoint, ThrottleSteeringCommand):
         return abs(setpoint.throttle_norm)
     return 0.0
-
-
-class _Wire(Protocol):
-    """A board spoken to in bytes (``sitl.byte_board.ByteBoard``)."""
-
-    @property
-    def time_s(self) -> float: ...
-    def write(self, data: bytes) -> None: ...
-    def advance(self, dt_s: float) -> None: ...
-    def read(self) -> bytes: ...
-
-
-class FaultyWire:
-    """A byte-speaking board behind a wire whose directions :attr:`faults` can cut.
-
-    What the board sends while ``reports_lost`` is lost (read, then dropped); what the
-    companion writes while ``commands_lost`` never reaches the board.
-    """
-
-    def __init__(self, board: _Wire, faults: LinkFaults | None = None) -> None:
-        self.board = board
-        self.faults = faults or LinkFaults()
-        #: Bytes dropped, each way.
-        self.reports_dropped_bytes = 0
-        self.commands_dropped_bytes = 0
-
-    @property
-    def time_s(self) -> float:
-        return self.board.time_s
-
-    def write(self, data: bytes) -> None:
-        if self.faults.commands_lost:
-            self.commands_dropped_bytes += len(data)
-            return
-        self.board.write(data)
-
-    def advance(self, dt_s: float) -> None:
-        self.board.advance(dt_s)
-
-    def read(self) -> bytes:
-        data = self.board.read()
-        if self.faults.reports_lost:
-            self.reports_dropped_bytes += len(data)
-            return b""
-        return data

@@ -10,7 +10,8 @@ out, and a world stepped by ``advance``. :class:`LocalBoard` joins one to a
 the link exactly as it drives a board on a serial port: the link's commands are
 written to the board at once, and what the board sent during a step reaches the link
 stamped with the board's clock at the end of the step (in this process both clocks
-are the simulated time).
+are the simulated time). :class:`FaultyWire` stands between the two when a test cuts
+the wire in one direction or the other (the failsafe matrix's board-link faults).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 from typing import Protocol
 
 from mavlink_bridge.board_link import BoardLink
+from sitl.board import LinkFaults
 
 
 class ByteBoard(Protocol):
@@ -26,6 +28,9 @@ class ByteBoard(Protocol):
     def write(self, data: bytes) -> None: ...
     def advance(self, dt_s: float) -> None: ...
     def read(self) -> bytes: ...
+    def close(self) -> None:
+        """Stop whatever runs the board (a child process); nothing for a pure one."""
+        ...
 
 
 class LocalBoard:
@@ -45,3 +50,41 @@ class LocalBoard:
         data = board.read()
         if data:
             self.link.receive(data, board.time_s)
+
+
+class FaultyWire:
+    """A byte-speaking board behind a wire whose directions :attr:`faults` can cut.
+
+    What the board sends while ``reports_lost`` is lost (read, then dropped); what the
+    companion writes while ``commands_lost`` never reaches the board.
+    """
+
+    def __init__(self, board: ByteBoard, faults: LinkFaults | None = None) -> None:
+        self.board = board
+        self.faults = faults or LinkFaults()
+        #: Bytes dropped, each way.
+        self.reports_dropped_bytes = 0
+        self.commands_dropped_bytes = 0
+
+    @property
+    def time_s(self) -> float:
+        return self.board.time_s
+
+    def write(self, data: bytes) -> None:
+        if self.faults.commands_lost:
+            self.commands_dropped_bytes += len(data)
+            return
+        self.board.write(data)
+
+    def advance(self, dt_s: float) -> None:
+        self.board.advance(dt_s)
+
+    def read(self) -> bytes:
+        data = self.board.read()
+        if self.faults.reports_lost:
+            self.reports_dropped_bytes += len(data)
+            return b""
+        return data
+
+    def close(self) -> None:
+        self.board.close()

@@ -258,6 +258,5 @@ class LockstepSitl:
 
     def close(self) -> None:
         self.shell.close()
-        close = getattr(self.device, "close", None)
-        if close is not None:  # a device with a process behind it (the emulator)
-            close()
+        if self.device is not None:
+            self.device.close()

@@ -279,6 +279,9 @@ class ProtocolBoard:
         self._out.clear()
         return data
 
+    def close(self) -> None:
+        """Nothing runs behind the simulated board: closing it frees nothing."""
+
     def take_status_texts(self) -> list[str]:
         """The STATUSTEXTs sent since the last call (for a shell to show)."""
         texts, self._taken_texts = self._taken_texts, []

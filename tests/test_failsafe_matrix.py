@@ -33,7 +33,8 @@ from bench.failsafe_matrix import (
     run_trial,
 )
 from sitl.battery import BatteryConfig, SimulatedBattery
-from sitl.board import FaultyWire, SimulatedBoard
+from sitl.board import SimulatedBoard
+from sitl.byte_board import FaultyWire
 from sitl.mavlink_sitl import protocol_device
 from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, ScenarioError, parse_scenario
