@@ -37,6 +37,7 @@ from typing import Any
 from bench.mavlink_common import (
     free_port,
     pymavlink_gcs,
+    rss_mb,
     running_child,
     send_gcs_heartbeat,
     sitl_command,
@@ -115,16 +116,6 @@ class FloodRun:
     seconds: float = 0.0
 
 
-def _rss_mb(pid: int) -> float | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
-
-
 def run_once(seconds: float, rate: float) -> FloodRun:
     port = free_port()
     label = f"flood {rate:,.0f}/s" if rate > 0 else "no flood (baseline)"
@@ -163,7 +154,7 @@ def _work(gcs: Any, pid: int, seconds: float, run: FloodRun) -> None:
         if now - last_beat >= 1.0:
             send_gcs_heartbeat(gcs)
             last_beat = now
-        rss = _rss_mb(pid)
+        rss = rss_mb(pid)
         if rss is not None:
             run.rss_mb.append(rss)
         sent = time.monotonic()

@@ -45,7 +45,7 @@ from pymavlink.generator.mavcrc import x25crc
 
 from autopilot.mission_files import MissionFileError, parse_plan, parse_wpl
 from autopilot.parameters import ParameterError
-from bench.soak import _rss_mb
+from bench.mavlink_common import rss_mb
 from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import (
     CommandInt,
@@ -362,9 +362,9 @@ def run(inputs: int, seed: int, targets: list[str]) -> list[TargetResult]:
     total = sum(SHARES[t] for t in targets)
     results = []
     for name in targets:
-        result = TargetResult(name=name, rss_before_mb=_rss_mb())
+        result = TargetResult(name=name, rss_before_mb=rss_mb() or math.nan)
         TARGETS[name](max(1, round(inputs * SHARES[name] / total)), random.Random(seed), result)
-        result.rss_after_mb = _rss_mb()
+        result.rss_after_mb = rss_mb() or math.nan
         results.append(result)
     return results
 

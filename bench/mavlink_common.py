@@ -85,6 +85,17 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return port
 
 
+def rss_mb(pid: int | str = "self") -> float | None:
+    """A process's resident memory (MB) from /proc (Linux); None when it cannot be read."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
 def median(values: Sequence[float]) -> float:
     """The median, NaN for no values (a transfer that never completed)."""
     return statistics.median(values) if values else float("nan")

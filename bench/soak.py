@@ -16,14 +16,13 @@ Nothing gates CI on an absolute time; ``tests/test_soak.py`` runs a short versio
 from __future__ import annotations
 
 import argparse
-import os
-import resource
 import statistics
 import time
 from dataclasses import dataclass, field, replace
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
+from bench.mavlink_common import rss_mb
 from mavlink_bridge.messages import (
     CommandLong,
     Heartbeat,
@@ -93,15 +92,6 @@ def looping(scenario: Scenario) -> Scenario:
     )
 
 
-def _rss_mb() -> float:
-    try:
-        with open("/proc/self/statm") as statm:
-            pages = int(statm.read().split()[1])
-        return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
-    except (OSError, ValueError, IndexError):  # not Linux: the peak is the best there is
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def soak(minutes: int, scenario_name: str = "square_ideal") -> SoakResult:
     scenario = looping(load_scenario(bundled()[scenario_name]))
     sitl = LockstepSitl(scenario)
@@ -142,7 +132,7 @@ def soak(minutes: int, scenario_name: str = "square_ideal") -> SoakResult:
                     result.laps.append(sitl.now)
             gcs.take()
         result.wall_s.append(time.perf_counter() - start)
-        result.rss_mb.append(_rss_mb())
+        result.rss_mb.append(rss_mb() or float("nan"))
     vehicle = sitl.vehicle
     result.final_mode = int(vehicle.mode)
     result.mission_running = vehicle.mode == ModeNumber.AUTO and not vehicle.mission_complete
