@@ -10,30 +10,48 @@ executor (not this module) decides what runs. The wire conversion lives in one p
 :func:`item_from_wire` and :func:`item_to_wire`.
 
 Upload (one at a time, whatever the plan type). MISSION_COUNT(n) from a sender (its
-link, system and component) starts it; the service asks for items strictly in order
-with MISSION_REQUEST_INT addressed to that sender, and takes MISSION_ITEM_INT or
-legacy MISSION_ITEM. An item with another seq (or plan type) is dropped and the
-expected one asked for again at once: never ACK 13, which QGroundControl treats as
-fatal from a non-ArduPilot vehicle. Without progress the request is repeated every
-``RETRY_S`` (1 s, ArduPilot's interval: MAVSDK counts every repeat as one of its
-retries); after ``MAX_RETRIES`` repeats the upload is cancelled with ACK 15 and a
-STATUSTEXT. After the last item the whole list goes through
-:meth:`Mission.from_items` (item 0 of a mission is the home slot, stored as sent) and
-the reply is ACK 0, the moment the new list replaces the old one (atomic commit), or
-the refusal code with a STATUSTEXT saying why, the old list kept. An item whose frame
-the vehicle cannot read ends the upload at once with ACK 2. COUNT 0 clears the plan;
-a COUNT above ``max_items`` gets ACK 4 (NO_SPACE) at once.
-A new COUNT from the same sender restarts the upload; from anyone else while one is
-running it gets ACK 14 and the running upload goes on. A MISSION_ACK with an error
-from the uploader (MAVSDK's cancel) abandons the upload. If the uploader repeats the
-last item because our final ACK was lost, the same ACK is sent again (not re-stored).
+link, system and component) starts it; the service asks for items in order with
+MISSION_REQUEST_INT addressed to that sender, and takes MISSION_ITEM_INT or legacy
+MISSION_ITEM; only the item expected is kept. An item with another seq (or plan type)
+is dropped, never answered with ACK 13 (QGroundControl treats it as fatal from a
+non-ArduPilot vehicle): a copy of the last item seen is taken as an answer already
+asked for; an older one means the uploader went back (MAVSDK serves only seqs up to
+one past the last item it sent, and a late duplicate request moves that pointer back),
+so the item after it is asked for, which walks such a client forward again.
 
-Download is stateless, so nothing can hang on the ground station's final ACK (MAVProxy
-sends none): MISSION_REQUEST_LIST gets MISSION_COUNT, and every MISSION_REQUEST_INT or
+Without progress the request is repeated every 4 round trips of the link (smoothed as
+TCP does, between ``RETRY_MIN_S`` 0.1 s and ``RETRY_MAX_S`` 1 s, ArduPilot's fixed
+interval, which is also the value until a round trip is measured), and every second
+repeat asks for the item after the missing one: MAVSDK allows five sends per item
+(each repeated request and each half second of silence costs one) but takes a request
+at its pointer as new and starts counting again, so its upload survives any run of
+losses; other clients just answer it. An upload without progress for
+``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15 and a STATUSTEXT. After the last item
+the whole list goes through :meth:`Mission.from_items` (item 0 of a mission is the home
+slot, stored as sent) and the reply is ACK 0, the moment the new list replaces the old
+one (atomic commit), or the refusal code with a STATUSTEXT saying why, the old list
+kept. An item whose frame the vehicle cannot read ends the upload at once with ACK 2.
+The final ACK is sent ``FINAL_ACK_COPIES`` times, ``RETRY_MIN_S`` apart, unless a new
+COUNT comes first: QGroundControl repeats the last item if the ACK is lost (the same
+ACK is sent again then, not re-stored) but MAVSDK does not. COUNT 0 clears the plan; a
+COUNT above ``max_items`` gets ACK 4 (NO_SPACE) at once. A new COUNT from the same
+sender restarts the upload; from anyone else while one is running it gets ACK 14 and
+the running upload goes on. A MISSION_ACK with an error from the uploader (MAVSDK's
+cancel) abandons the upload.
+
+Download: MISSION_REQUEST_LIST gets MISSION_COUNT, and every MISSION_REQUEST_INT or
 legacy MISSION_REQUEST gets its MISSION_ITEM_INT on its own (MAVProxy keeps five in
 flight); an out-of-range seq gets ACK 1. Seq 0 of the mission is home: the ``home``
 callable's item when given (then even an empty mission lists one item, as ArduPilot).
-The active item (``current_seq``, set by the runner) is sent with current=1.
+The active item (``current_seq``, set by the runner) is sent with current=1. A download
+is also followed (up to ``MAX_FOLLOWED`` at once, per sender and plan type) so that the
+vehicle repeats what a client gone quiet may be missing, at the same pace as upload
+repeats: the COUNT while nothing has been asked for, then every item from the highest
+asked for to one past the highest sent. Clients keep the item they wait for and drop
+the rest; MAVSDK, whose five requests per item would otherwise fail one 500-item
+download in two at 20 % loss, restarts its wait on every item it gets. Following ends
+with the client's ACK, a new list of that plan, or ``DOWNLOAD_ROUNDS`` quiet repeats
+(MAVProxy sends no ACK); nothing waits on it.
 
 Wire conversion (pitfall 6). In MISSION_ITEM_INT every global frame (0, 3, 10 and their
 _INT forms 5, 6, 11) carries x/y as degrees x 1e7: QGroundControl sends frames 0/3/10
@@ -90,10 +108,15 @@ from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
 
 __all__ = [
+    "DOWNLOAD_ROUNDS",
+    "FINAL_ACK_COPIES",
+    "MAX_FOLLOWED",
     "MAX_ITEMS",
-    "MAX_RETRIES",
     "PLAN_TYPES",
-    "RETRY_S",
+    "RETRY_FACTOR",
+    "RETRY_MAX_S",
+    "RETRY_MIN_S",
+    "UPLOAD_TIMEOUT_S",
     "MissionResult",
     "MissionService",
     "MissionStats",
@@ -101,10 +124,20 @@ __all__ = [
     "item_to_wire",
 ]
 
-#: Seconds without the expected item before it is asked for again (ArduPilot's value).
-RETRY_S = 1.0
-#: Repeated requests without progress before the upload is cancelled.
-MAX_RETRIES = 5
+#: The repeat interval is ``RETRY_FACTOR`` x the link's smoothed round trip, kept within
+#: ``RETRY_MIN_S`` and ``RETRY_MAX_S``; ``RETRY_MAX_S`` (ArduPilot's fixed interval) until
+#: a round trip has been measured on that link.
+RETRY_MIN_S = 0.1
+RETRY_MAX_S = 1.0
+RETRY_FACTOR = 4.0
+#: An upload that makes no progress for this long is cancelled (ACK 15).
+UPLOAD_TIMEOUT_S = 5.0
+#: The final ACK of an upload is sent this many times, ``RETRY_MIN_S`` apart.
+FINAL_ACK_COPIES = 3
+#: Unanswered repeats of a download before it is left to the client's own retries.
+DOWNLOAD_ROUNDS = 6
+#: Downloads followed at once (one per ground station and plan type); the oldest goes.
+MAX_FOLLOWED = 8
 #: The longest list stored per plan type; a longer upload gets ACK 4 NO_SPACE at once.
 MAX_ITEMS = 5000
 #: MAV_MISSION_TYPE values stored: mission, fence, rally.
@@ -177,14 +210,58 @@ class _Peer:
     component: int
 
 
+class _RoundTrip:
+    """A link's smoothed request-to-answer time (RFC 6298's gain), and the repeat interval."""
+
+    __slots__ = ("smoothed_s",)
+
+    def __init__(self) -> None:
+        self.smoothed_s: float | None = None
+
+    def sample(self, seconds: float) -> None:
+        if self.smoothed_s is None:
+            self.smoothed_s = seconds
+        else:
+            self.smoothed_s += (seconds - self.smoothed_s) / 8.0
+
+    def interval(self) -> float:
+        if self.smoothed_s is None:
+            return RETRY_MAX_S
+        return min(RETRY_MAX_S, max(RETRY_MIN_S, RETRY_FACTOR * self.smoothed_s))
+
+
 @dataclass(slots=True)
 class _Upload:
+    """An upload running. ``pointer`` is one past the last item seq the uploader sent
+    (what a client that keeps a send pointer, such as MAVSDK, answers from); ``asked_s``
+    is when the item expected was first asked for (None once repeated: no round trip
+    is measured on a repeat)."""
+
     peer: _Peer
     mission_type: int
     count: int
     items: list[MissionItem]
     due_s: float
-    retries: int = 0
+    progress_s: float
+    asked_s: float | None
+    pointer: int = 0
+    repeats: int = 0
+
+
+@dataclass(slots=True)
+class _Download:
+    """A download followed, so that the vehicle repeats what a silent client misses.
+
+    ``asked`` is the highest seq requested (-1: none yet, the COUNT may be lost), ``sent``
+    the highest seq sent, ``sent_s`` when item ``asked`` was sent; ``rounds`` repeats are
+    left before the client's own retries are trusted alone."""
+
+    count: int
+    due_s: float
+    asked: int = -1
+    sent: int = -1
+    sent_s: float | None = None
+    rounds: int = DOWNLOAD_ROUNDS
 
 
 @dataclass(frozen=True, slots=True)
@@ -354,6 +431,10 @@ class MissionService:
         self._outbox: list[Outgoing] = []
         self._upload: _Upload | None = None
         self._final: _Final | None = None
+        self._final_copies = 0
+        self._final_due_s: float | None = None
+        self._followed: dict[tuple[_Peer, int], _Download] = {}
+        self._round_trips: dict[str, _RoundTrip] = {}
         self._committed: list[int] = []
         self._guided: list[MissionItem] = []
         self._set_current: list[int] = []
@@ -435,23 +516,25 @@ class MissionService:
         return out
 
     def next_deadline(self) -> float | None:
-        return None if self._upload is None else self._upload.due_s
+        deadlines = [d.due_s for d in self._followed.values()]
+        if self._upload is not None:
+            deadlines.append(self._upload.due_s)
+        if self._final_due_s is not None:
+            deadlines.append(self._final_due_s)
+        return min(deadlines, default=None)
 
     def on_timer(self, now: float) -> None:
         upload = self._upload
-        if upload is None or now < upload.due_s:
-            return
-        if upload.retries >= MAX_RETRIES:
-            self._cancelled += 1
-            self._upload = None
-            self._ack(upload.peer, MissionResult.OPERATION_CANCELLED, upload.mission_type)
-            name = _PLAN_NAMES[upload.mission_type]
-            self._warn(f"{name} upload timed out at item {len(upload.items)}", upload.peer)
-            return
-        upload.retries += 1
-        upload.due_s = now + RETRY_S
-        self._re_requests += 1
-        self._request(upload)
+        if upload is not None and now >= upload.due_s:
+            self._repeat_request(upload, now)
+        final = self._final
+        if final is not None and self._final_due_s is not None and now >= self._final_due_s:
+            self._ack(final.peer, final.result, final.mission_type)
+            self._final_copies -= 1
+            self._final_due_s = now + RETRY_MIN_S if self._final_copies > 0 else None
+        for key, download in list(self._followed.items()):
+            if now >= download.due_s:
+                self._repeat_download(key, download, now)
 
     # -- handlers -------------------------------------------------------------------
 
@@ -461,9 +544,9 @@ class MissionService:
         elif isinstance(message, MissionItemIntMsg | MissionItemMsg):
             self.handle_mission_item(message, peer, now)
         elif isinstance(message, MissionRequestInt | MissionRequest):
-            self.handle_mission_request(message, peer)
+            self.handle_mission_request(message, peer, now)
         elif isinstance(message, MissionRequestList):
-            self.handle_mission_request_list(message, peer)
+            self.handle_mission_request_list(message, peer, now)
         elif isinstance(message, MissionAck):
             self.handle_mission_ack(message, peer)
         elif isinstance(message, MissionClearAll):
@@ -485,7 +568,7 @@ class MissionService:
             self._denied += 1
             self._ack(peer, MissionResult.DENIED, mission_type)
             return
-        self._final = None
+        self._end_final()
         if message.count > self._max_items:
             self._rejected += 1
             self._ack(peer, MissionResult.NO_SPACE, mission_type)
@@ -499,10 +582,16 @@ class MissionService:
             self._commit(mission_type, Mission(), peer)
             return
         upload = _Upload(
-            peer=peer, mission_type=mission_type, count=message.count, items=[], due_s=now + RETRY_S
+            peer=peer,
+            mission_type=mission_type,
+            count=message.count,
+            items=[],
+            due_s=now + self._round_trip(peer.link).interval(),
+            progress_s=now,
+            asked_s=now,
         )
         self._upload = upload
-        self._request(upload)
+        self._request(upload, 0)
 
     def handle_mission_item(
         self, message: MissionItemIntMsg | MissionItemMsg, peer: _Peer, now: float
@@ -525,21 +614,33 @@ class MissionService:
             else:
                 self._dropped_items += 1
             return
-        if message.seq != len(upload.items) or message.mission_type != upload.mission_type:
-            # Usually a duplicate after a repeated request: answering 13 would abort QGC.
+        expected = len(upload.items)
+        if message.mission_type != upload.mission_type:
             self._dropped_items += 1
-            self._request(upload)
+            self._request(upload, expected)
+            return
+        if message.seq != expected:
+            # A duplicate, or the answer to a repeat: never ACK 13 (QGC aborts on it).
+            self._dropped_items += 1
+            if message.seq + 1 != upload.pointer:  # a copy of the last one: already asked
+                upload.pointer = message.seq + 1
+                self._request(upload, min(upload.pointer, expected))
             return
         try:
             item = item_from_wire(message)
         except MissionError as error:
-            self._reject(upload, error, message.seq)
+            self._reject(upload, error, message.seq, now)
             return
+        if upload.asked_s is not None:
+            self._round_trip(peer.link).sample(now - upload.asked_s)
         upload.items.append(item)
-        upload.retries = 0
-        upload.due_s = now + RETRY_S
+        upload.pointer = message.seq + 1
+        upload.repeats = 0
+        upload.progress_s = now
+        upload.asked_s = now
+        upload.due_s = now + self._round_trip(peer.link).interval()
         if len(upload.items) < upload.count:
-            self._request(upload)
+            self._request(upload, len(upload.items))
             return
         self._upload = None
         try:
@@ -548,13 +649,15 @@ class MissionService:
             if check is not None:
                 check(mission)
         except MissionError as error:
-            self._reject(upload, error, message.seq)
+            self._reject(upload, error, message.seq, now)
             return
         self._commit(upload.mission_type, mission, upload.peer)
-        self._final = _Final(peer, upload.mission_type, message.seq, MissionResult.ACCEPTED)
+        self._start_final(
+            _Final(peer, upload.mission_type, message.seq, MissionResult.ACCEPTED), now
+        )
 
     def handle_mission_request(
-        self, message: MissionRequestInt | MissionRequest, peer: _Peer
+        self, message: MissionRequestInt | MissionRequest, peer: _Peer, now: float
     ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
@@ -566,38 +669,44 @@ class MissionService:
             self._out_of_range += 1
             self._ack(peer, MissionResult.ERROR, mission_type)
             return
-        if mission_type == 0 and seq == 0 and self._home is not None:
-            item = self._home()
-        else:
-            item = self._missions[mission_type].items[seq]
-        reply = item_to_wire(
-            item,
-            seq=seq,
-            mission_type=mission_type,
-            current=mission_type == 0 and seq == self._current_seq(),
-            target_system=peer.system,
-            target_component=peer.component,
-        )
-        self._items_sent += 1
-        self._outbox.append(Outgoing(message=reply, to=peer.link))
+        self._send_item(peer, mission_type, seq)
+        download = self._followed.get((peer, mission_type))
+        if download is None:
+            return
+        if seq > download.asked:
+            if seq == download.asked + 1 and download.sent_s is not None:
+                self._round_trip(peer.link).sample(now - download.sent_s)
+            download.asked = seq
+            download.rounds = DOWNLOAD_ROUNDS
+        if seq == download.asked:
+            download.sent_s = now
+        download.sent = max(download.sent, seq)
+        download.due_s = now + self._round_trip(peer.link).interval()
 
-    def handle_mission_request_list(self, message: MissionRequestList, peer: _Peer) -> None:
+    def handle_mission_request_list(
+        self, message: MissionRequestList, peer: _Peer, now: float
+    ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, mission_type)
             return
         self._downloads += 1
-        reply = MissionCount(
-            target_system=peer.system,
-            target_component=peer.component,
-            count=self._download_count(mission_type),
-            mission_type=mission_type,
+        count = self._download_count(mission_type)
+        self._send_count(peer, mission_type, count)
+        key = (peer, mission_type)
+        self._followed.pop(key, None)
+        if count == 0:
+            return
+        if len(self._followed) >= MAX_FOLLOWED:
+            del self._followed[next(iter(self._followed))]
+        self._followed[key] = _Download(
+            count=count, due_s=now + self._round_trip(peer.link).interval()
         )
-        self._outbox.append(Outgoing(message=reply, to=peer.link))
 
     def handle_mission_ack(self, message: MissionAck, peer: _Peer) -> None:
-        """A download's final ACK needs nothing; an error from the uploader cancels."""
+        """A download's final ACK ends following it; an error from the uploader cancels."""
+        self._followed.pop((peer, message.mission_type), None)
         upload = self._upload
         if (
             upload is not None
@@ -650,23 +759,117 @@ class MissionService:
         current = self.current_seq
         return current() if callable(current) else current
 
-    def _request(self, upload: _Upload) -> None:
+    def _round_trip(self, link: str) -> _RoundTrip:
+        found = self._round_trips.get(link)
+        if found is None:
+            found = self._round_trips[link] = _RoundTrip()
+        return found
+
+    def _request(self, upload: _Upload, seq: int) -> None:
         request = MissionRequestInt(
             target_system=upload.peer.system,
             target_component=upload.peer.component,
-            seq=len(upload.items),
+            seq=seq,
             mission_type=upload.mission_type,
         )
         self._outbox.append(Outgoing(message=request, to=upload.peer.link))
 
-    def _reject(self, upload: _Upload, error: MissionError, seq: int) -> None:
+    def _repeat_request(self, upload: _Upload, now: float) -> None:
+        """Ask again for what did not come; cancel once nothing has come for too long.
+
+        Every second repeat asks for the item after the missing one: MAVSDK counts
+        five sends per item and serves only a seq up to its send pointer, one past the
+        last item it sent, taking that pointer as new (its count starts again); any
+        other client answers it, and the item is dropped. A pointer known to be behind
+        (a stale item seen) is asked for first, so that a pointer client moves on.
+        """
+        if now - upload.progress_s >= UPLOAD_TIMEOUT_S:
+            self._cancelled += 1
+            self._upload = None
+            self._ack(upload.peer, MissionResult.OPERATION_CANCELLED, upload.mission_type)
+            name = _PLAN_NAMES[upload.mission_type]
+            self._warn(f"{name} upload timed out at item {len(upload.items)}", upload.peer)
+            return
+        expected = len(upload.items)
+        upload.repeats += 1
+        if upload.repeats % 2 == 0 and expected + 1 < upload.count:
+            seq = expected + 1
+        else:
+            seq = min(upload.pointer, expected)
+        upload.asked_s = None
+        upload.due_s = now + self._round_trip(upload.peer.link).interval()
+        self._re_requests += 1
+        self._request(upload, seq)
+
+    def _send_item(self, peer: _Peer, mission_type: int, seq: int) -> None:
+        if mission_type == 0 and seq == 0 and self._home is not None:
+            item = self._home()
+        else:
+            item = self._missions[mission_type].items[seq]
+        reply = item_to_wire(
+            item,
+            seq=seq,
+            mission_type=mission_type,
+            current=mission_type == 0 and seq == self._current_seq(),
+            target_system=peer.system,
+            target_component=peer.component,
+        )
+        self._items_sent += 1
+        self._outbox.append(Outgoing(message=reply, to=peer.link))
+
+    def _send_count(self, peer: _Peer, mission_type: int, count: int) -> None:
+        reply = MissionCount(
+            target_system=peer.system,
+            target_component=peer.component,
+            count=count,
+            mission_type=mission_type,
+        )
+        self._outbox.append(Outgoing(message=reply, to=peer.link))
+
+    def _repeat_download(self, key: tuple[_Peer, int], download: _Download, now: float) -> None:
+        """A followed download gone quiet: send again what the client can be missing.
+
+        With no request yet that is the COUNT; then every item from the highest one asked
+        for up to one past the highest sent (a client that got that one asks for the next,
+        and that request may be what was lost). Clients take the item they wait for and
+        drop the rest. After ``DOWNLOAD_ROUNDS`` quiet repeats the client's own retries
+        are left to do the rest.
+        """
+        peer, mission_type = key
+        if download.rounds <= 0:
+            del self._followed[key]
+            return
+        download.rounds -= 1
+        download.due_s = now + self._round_trip(peer.link).interval()
+        download.sent_s = None
+        if download.asked < 0:
+            self._send_count(peer, mission_type, download.count)
+            return
+        last = min(download.sent + 1, download.count - 1)
+        for seq in range(download.asked, last + 1):
+            self._send_item(peer, mission_type, seq)
+        download.sent = last
+
+    def _start_final(self, final: _Final, now: float) -> None:
+        """Remember the upload's final ACK (sent already) and send it again, a few times:
+        MAVSDK never repeats the last item, so a lost ACK would fail its upload."""
+        self._final = final
+        self._final_copies = FINAL_ACK_COPIES - 1
+        self._final_due_s = now + RETRY_MIN_S if self._final_copies > 0 else None
+
+    def _end_final(self) -> None:
+        self._final = None
+        self._final_copies = 0
+        self._final_due_s = None
+
+    def _reject(self, upload: _Upload, error: MissionError, seq: int, now: float) -> None:
         """End ``upload`` refused at item ``seq``, the stored plan untouched."""
         self._upload = None
         self._rejected += 1
         result = _result_for(error)
         self._ack(upload.peer, result, upload.mission_type)
         self._warn(f"{_PLAN_NAMES[upload.mission_type]} {error}", upload.peer)
-        self._final = _Final(upload.peer, upload.mission_type, seq, result)
+        self._start_final(_Final(upload.peer, upload.mission_type, seq, result), now)
 
     def _commit(self, mission_type: int, mission: Mission, peer: _Peer) -> None:
         self._uploads += 1
@@ -675,6 +878,8 @@ class MissionService:
 
     def _store(self, mission_type: int, mission: Mission) -> None:
         self._missions[mission_type] = mission
+        for key in [key for key in self._followed if key[1] == mission_type]:
+            del self._followed[key]  # the list it was reading is gone
         if mission_type not in self._committed:
             self._committed.append(mission_type)
 

@@ -37,7 +37,7 @@ from mavlink_bridge.mission_client import (
     Progress,
     result_name,
 )
-from mavlink_bridge.mission_service import RETRY_S, MissionService, item_to_wire
+from mavlink_bridge.mission_service import RETRY_MIN_S, MissionService, item_to_wire
 from mavlink_bridge.service import Service
 
 GCS = "gcs"
@@ -313,18 +313,29 @@ def test_lost_item_request_is_recovered_by_the_vehicle_retry() -> None:
     assert vehicle.current(0) == mission
     requests = pair.seqs(VEHICLE, MissionRequestInt)
     assert requests[4] == (4, 0.0)
-    assert requests[5] == (4, RETRY_S)  # the vehicle asked again, before our 1.5 s
+    # The vehicle asked again (a zero round trip: at the floor), before our 1.5 s.
+    assert requests[5] == (4, RETRY_MIN_S)
     assert len(pair.sent(GCS, MissionCount)) == 1
 
 
-def test_lost_final_ack_is_recovered_by_resending_the_last_item() -> None:
+def test_lost_final_ack_is_recovered_by_the_vehicle_repeating_it() -> None:
     mission = mission_of(4)
     vehicle = MissionService()
     pair = Pair(upload(mission), vehicle)
     pair.run(drop=_first(MissionAck))
     assert pair.client.error is None
     acks = [s.now for s in pair.sent(VEHICLE, MissionAck)]
-    assert acks == [0.0, TIMEOUT_S]
+    assert acks[:2] == [0.0, RETRY_MIN_S]
+    assert [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 3] == [0.0]
+    assert vehicle.stats.uploads == 1
+
+
+def test_lost_final_acks_are_recovered_by_resending_the_last_item() -> None:
+    mission = mission_of(4)
+    vehicle = MissionService()
+    pair = Pair(upload(mission), vehicle)
+    pair.run(drop=lambda sent: isinstance(sent.message, MissionAck) and sent.now < TIMEOUT_S)
+    assert pair.client.error is None
     assert [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 3] == [0.0, TIMEOUT_S]
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
 
@@ -336,11 +347,25 @@ def test_lost_count_is_sent_again_after_the_timeout() -> None:
     assert [s.now for s in pair.sent(GCS, MissionCount)] == [0.0, TIMEOUT_S]
 
 
-def test_lost_download_item_is_re_requested() -> None:
+def test_lost_download_item_is_sent_again_by_the_vehicle_before_we_ask() -> None:
     mission = mission_of(6)
     vehicle = MissionService(missions={0: mission})
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), vehicle)
     pair.run(drop=_first(MissionItemIntMsg, seq=2))
+    assert pair.client.result == mission
+    requests = pair.seqs(GCS, MissionRequestInt)
+    assert requests[:4] == [(0, 0.0), (1, 0.0), (2, 0.0), (3, RETRY_MIN_S)]
+
+
+def test_lost_download_item_is_re_requested() -> None:
+    mission = mission_of(6)
+    vehicle = MissionService(missions={0: mission})
+    pair = Pair(MissionDownloader(0, 1, 1, 0.0), vehicle)
+
+    def drop(sent: Sent) -> bool:  # item 2 and the vehicle's repeats of it
+        return seq_of(sent) == 2 and isinstance(sent.message, MissionItemIntMsg)
+
+    pair.run(drop=lambda sent: drop(sent) and sent.now < TIMEOUT_S)
     assert pair.client.result == mission
     requests = pair.seqs(GCS, MissionRequestInt)
     assert requests[:4] == [(0, 0.0), (1, 0.0), (2, 0.0), (2, TIMEOUT_S)]
@@ -349,7 +374,8 @@ def test_lost_download_item_is_re_requested() -> None:
 def test_lost_request_list_is_sent_again() -> None:
     vehicle = MissionService(missions={0: mission_of(3)})
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), vehicle)
-    pair.run(drop=_first(MissionCount))
+    # The COUNT and the vehicle's repeats of it (1 s later) are lost.
+    pair.run(drop=lambda sent: isinstance(sent.message, MissionCount) and sent.now < TIMEOUT_S)
     assert pair.client.result == mission_of(3)
     assert [s.now for s in pair.sent(GCS, MissionRequestList)] == [0.0, TIMEOUT_S]
 
@@ -466,7 +492,12 @@ def test_download_survives_a_burst_of_losses_once_the_vehicle_answered() -> None
     mission = mission_of(6)
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), MissionService(missions={0: mission}))
     burst = 10
-    pair.run(drop=_lose(MissionItemIntMsg, seq=3, times=burst), limit=200)
+
+    def drop(sent: Sent) -> bool:  # item 3, the vehicle's own repeats of it included
+        lost = isinstance(sent.message, MissionItemIntMsg) and seq_of(sent) == 3
+        return lost and sent.now < burst * TIMEOUT_S
+
+    pair.run(drop=drop, limit=200)
     assert pair.client.error is None
     assert pair.client.result == mission
     assert len([s for s in pair.seqs(GCS, MissionRequestInt) if s[0] == 3]) == burst + 1
@@ -475,25 +506,34 @@ def test_download_survives_a_burst_of_losses_once_the_vehicle_answered() -> None
 def test_download_fails_when_the_longer_budget_is_spent() -> None:
     mission = mission_of(6)
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), MissionService(missions={0: mission}))
-    pair.run(drop=_lose(MissionItemIntMsg, seq=3, times=MAX_TRIES_ANSWERED), limit=200)
+    pair.run(
+        drop=lambda sent: isinstance(sent.message, MissionItemIntMsg) and seq_of(sent) == 3,
+        limit=200,
+    )
     assert pair.client.error == f"no item 3 of 6 after {MAX_TRIES_ANSWERED} tries"
     assert pair.client.result is None
 
 
 def test_upload_survives_a_burst_of_losses_once_the_vehicle_answered() -> None:
-    # Item 2 is lost eight times and the vehicle's repeated requests for it too, so only
-    # our own resends (every 0.3 s, inside the vehicle's patience) can recover it.
+    # Item 2 is lost eight times and the vehicle's repeated requests (for it and for
+    # the one after it) too, so only our own resends (every 0.3 s, inside the
+    # vehicle's patience) can recover it.
     mission = mission_of(6)
     vehicle = MissionService()
     pair = Pair(MissionUploader(mission, 0, 1, 1, 0.0, timeout_s=0.3), vehicle)
     lose_item = _lose(MissionItemIntMsg, seq=2, times=MAX_TRIES + 3)
-    requests_for_2: list[Sent] = []
+    requests: list[Sent] = []
+    delivered: list[Sent] = []
 
     def drop(sent: Sent) -> bool:
-        if isinstance(sent.message, MissionRequestInt) and seq_of(sent) == 2:
-            requests_for_2.append(sent)
-            return len(requests_for_2) > 1
-        return lose_item(sent)
+        if isinstance(sent.message, MissionRequestInt) and seq_of(sent) in (2, 3):
+            requests.append(sent)
+            return len(requests) > 1 and not delivered
+        if isinstance(sent.message, MissionItemIntMsg) and seq_of(sent) == 2:
+            if lose_item(sent):
+                return True
+            delivered.append(sent)
+        return False
 
     pair.run(drop=drop, limit=200)
     assert pair.client.error is None

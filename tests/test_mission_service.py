@@ -34,8 +34,11 @@ from mavlink_bridge.messages import (
 from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.mission_service import (
-    MAX_RETRIES,
-    RETRY_S,
+    DOWNLOAD_ROUNDS,
+    FINAL_ACK_COPIES,
+    RETRY_MAX_S,
+    RETRY_MIN_S,
+    UPLOAD_TIMEOUT_S,
     MissionResult,
     MissionService,
     item_from_wire,
@@ -174,11 +177,25 @@ def upload(
     items: Sequence[MissionItemIntMsg | MissionItemMsg],
     mission_type: int = 0,
 ) -> None:
-    """A loss-free upload, checked message by message."""
+    """A loss-free upload at ``now``, checked message by message, its final ACK repeats
+    included (they are over at ``now + 1``)."""
     assert send(service, peer, count(len(items), mission_type)) == [request(peer, 0, mission_type)]
     for seq, item in enumerate(items[:-1]):
         assert send(service, peer, item) == [request(peer, seq + 1, mission_type)]
     assert send(service, peer, items[-1]) == [ack(peer, 0, mission_type)]
+    finish_final_acks(service, peer, 0, mission_type)
+
+
+def finish_final_acks(
+    service: MissionService, peer: Peer, result: int, mission_type: int = 0, now: float = 0.0
+) -> None:
+    """The repeats of a final ACK sent at ``now``: RETRY_MIN_S apart, then nothing."""
+    for copy in range(1, FINAL_ACK_COPIES):
+        due = service.next_deadline()
+        assert due is not None
+        assert due == pytest.approx(now + copy * RETRY_MIN_S)
+        assert timer(service, due) == [ack(peer, result, mission_type)]
+    assert service.next_deadline() is None
 
 
 def test_is_a_service() -> None:
@@ -237,36 +254,59 @@ def test_upload_legacy_mission_item_float_degrees() -> None:
     ]
 
 
-def test_lost_item_is_re_requested_after_one_second_not_before() -> None:
+def test_lost_item_is_asked_again_after_one_second_until_a_round_trip_is_measured() -> None:
     service = MissionService()
     assert send(service, QGC, count(3), now=10.0) == [request(QGC, 0)]
+    # Nothing measured on this link yet: ArduPilot's 1 s.
+    assert service.next_deadline() == pytest.approx(10.0 + RETRY_MAX_S)
     assert send(service, QGC, QGC_PLAN[0], now=10.2) == [request(QGC, 1)]
-    # Item 1 is lost.
-    assert service.next_deadline() == pytest.approx(10.2 + RETRY_S)
+    # Item 1 is lost; 0.2 s round trip: four of them.
+    assert service.next_deadline() == pytest.approx(10.2 + 0.8)
     deadline = service.next_deadline()
     assert deadline is not None
     assert timer(service, math.nextafter(deadline, -math.inf)) == []
     assert timer(service, deadline) == [request(QGC, 1)]
-    assert service.next_deadline() == deadline + RETRY_S
-    assert send(service, QGC, QGC_PLAN[1], now=deadline + 0.1) == [request(QGC, 2)]
-    assert send(service, QGC, QGC_PLAN[2], now=deadline + 0.2) == [ack(QGC, 0)]
+    # A repeat's answer measures nothing (it may answer the first request).
+    assert send(service, QGC, QGC_PLAN[1], now=deadline + 0.5) == [request(QGC, 2)]
+    assert service.next_deadline() == pytest.approx(deadline + 0.5 + 0.8)
+    assert send(service, QGC, QGC_PLAN[2], now=deadline + 0.6) == [ack(QGC, 0)]
     assert len(service.current(0)) == 3
     assert service.stats.re_requests == 1
 
 
-def test_five_losses_cancel_with_15_and_statustext_and_keep_the_old_mission() -> None:
+def test_a_fast_link_is_asked_again_sooner_but_never_under_the_floor() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(6)]
+    now = 0.0
+    send(service, QGC, count(6), now=now)
+    for item in plan[:5]:
+        now += 0.002  # 2 ms round trips
+        send(service, QGC, item, now=now)
+    assert service.next_deadline() == pytest.approx(now + RETRY_MIN_S)
+
+
+def test_repeats_alternate_missing_and_next_then_cancel_with_15_keeping_the_old_mission() -> None:
     service = MissionService(missions={0: OLD})
     assert send(service, QGC, count(3)) == [request(QGC, 0)]
     assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
+    # Every second repeat asks for the item after the missing one (a client counting
+    # sends per item takes it as new); the answer is dropped and item 1 asked again.
+    asked = []
     now = 0.0
-    for _ in range(MAX_RETRIES):
+    while True:
         deadline = service.next_deadline()
-        assert deadline == now + RETRY_S
+        assert deadline is not None
         now = deadline
-        assert timer(service, now) == [request(QGC, 1)]
-    deadline = service.next_deadline()
-    assert deadline is not None
-    out = timer(service, deadline)
+        out = timer(service, now)
+        first = out[0].message
+        if not isinstance(first, MissionRequestInt):
+            break
+        assert len(out) == 1
+        asked.append(first.seq)
+    assert now >= UPLOAD_TIMEOUT_S
+    assert asked[:4] == [1, 2, 1, 2]
+    # All at now=0: a zero round trip, so the floor interval.
+    assert len(asked) == pytest.approx(UPLOAD_TIMEOUT_S / RETRY_MIN_S, abs=1)
     assert out == [
         ack(QGC, 15),
         Outgoing(
@@ -278,9 +318,48 @@ def test_five_losses_cancel_with_15_and_statustext_and_keep_the_old_mission() ->
     assert service.current(0) == OLD
     assert service.take_committed() == []
     # The late item belongs to no upload now.
-    assert send(service, QGC, QGC_PLAN[1], now=deadline + 1) == []
+    assert send(service, QGC, QGC_PLAN[1], now=now + 1) == []
     assert service.stats.cancelled == 1
-    assert service.stats.re_requests == MAX_RETRIES
+    assert service.stats.re_requests == len(asked)
+
+
+def test_the_last_item_is_asked_again_alone() -> None:
+    service = MissionService()
+    send(service, QGC, count(2))
+    send(service, QGC, QGC_PLAN[0])
+    for _ in range(3):
+        deadline = service.next_deadline()
+        assert deadline is not None
+        assert timer(service, deadline) == [request(QGC, 1)]
+
+
+def test_a_stale_item_moves_the_request_to_just_after_it_once() -> None:
+    # A pointer client (MAVSDK) that resent item 0 serves only seqs up to 1 now.
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
+    send(service, MAVSDK, count(4))
+    for item in plan[:3]:
+        send(service, MAVSDK, item)
+    assert send(service, MAVSDK, plan[0]) == [request(MAVSDK, 1)]
+    assert send(service, MAVSDK, plan[0]) == []  # a copy: its request is out already
+    assert send(service, MAVSDK, plan[1]) == [request(MAVSDK, 2)]
+    assert send(service, MAVSDK, plan[2]) == [request(MAVSDK, 3)]
+    assert send(service, MAVSDK, plan[3]) == [ack(MAVSDK, 0)]
+    assert service.stats.dropped_items == 4
+
+
+def test_the_final_ack_is_sent_again_until_a_new_upload_starts() -> None:
+    service = MissionService()
+    send(service, MAVSDK, count(2), now=1.0)
+    send(service, MAVSDK, QGC_PLAN[0], now=1.0)
+    assert send(service, MAVSDK, QGC_PLAN[1], now=1.0) == [ack(MAVSDK, 0)]
+    finish_final_acks(service, MAVSDK, 0, now=1.0)
+    # A new COUNT ends the repeats of the last one at once.
+    send(service, MAVSDK, count(2), now=2.0)
+    send(service, MAVSDK, QGC_PLAN[0], now=2.0)
+    send(service, MAVSDK, QGC_PLAN[1], now=2.0)
+    assert send(service, QGC, count(1), now=2.01) == [request(QGC, 0)]
+    assert service.next_deadline() == pytest.approx(2.01 + RETRY_MAX_S)
 
 
 def test_wrong_seq_is_dropped_and_the_expected_item_re_requested() -> None:
@@ -305,7 +384,7 @@ def test_unsupported_frame_is_refused_with_2_and_the_old_mission_kept() -> None:
     assert isinstance(out[1].message, Statustext)
     assert out[1].message.text == "Mission item 1: unsupported frame 7"
     assert len(out) == 2
-    assert service.next_deadline() is None
+    finish_final_acks(service, QGC, 2)  # the refusal is the final ACK, repeated too
     assert send(service, QGC, QGC_PLAN[2]) == []
     assert service.current(0) == OLD
     assert service.take_committed() == []
@@ -484,6 +563,53 @@ def test_download_returns_the_upload_field_by_field() -> None:
         ]
     # The ground station's final ACK is taken silently and leaves nothing pending.
     assert send(service, MAVSDK, MissionAck(target_system=1, target_component=1, type=0)) == []
+    assert service.next_deadline() is None
+
+
+def seqs(out: list[Outgoing]) -> list[int]:
+    return [o.message.seq for o in out if isinstance(o.message, MissionItemIntMsg)]
+
+
+def test_a_quiet_download_gets_its_count_again_then_what_it_may_be_missing() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(5)]
+    upload(service, QGC, plan)
+    list_ = MissionRequestList(target_system=1, target_component=1)
+    send(service, MAVSDK, list_, now=10.0)
+    # No request: the COUNT was lost, or the request was (nothing measured: 1 s).
+    assert service.next_deadline() == pytest.approx(10.0 + RETRY_MAX_S)
+    out = timer(service, 11.0)
+    assert [type(o.message) for o in out] == [MissionCount]
+    assert seqs(send(service, MAVSDK, request_int(0), now=11.02)) == [0]
+    assert seqs(send(service, MAVSDK, request_int(1), now=11.04)) == [1]
+    # Item 1 or the request for 2 is lost: 20 ms round trip, the floor interval.
+    assert service.next_deadline() == pytest.approx(11.04 + RETRY_MIN_S)
+    assert seqs(timer(service, 11.14)) == [1, 2]
+    assert seqs(timer(service, 11.24)) == [1, 2, 3]
+    # The client had item 2 (its request for 3 was lost): it asks for 4 next.
+    assert seqs(send(service, MAVSDK, request_int(4), now=11.25)) == [4]
+    assert seqs(timer(service, 11.35)) == [4]
+    assert send(service, MAVSDK, MissionAck(target_system=1, target_component=1, type=0)) == []
+    assert service.next_deadline() is None
+
+
+def test_download_repeats_are_bounded_and_end_with_a_new_plan() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(3)]
+    upload(service, QGC, plan)
+    list_ = MissionRequestList(target_system=1, target_component=1)
+    send(service, MAVPROXY, list_, now=0.0)
+    send(service, MAVPROXY, request_int(0), now=0.0)
+    repeats = []
+    while (due := service.next_deadline()) is not None:
+        repeats.append(seqs(timer(service, due)))
+    assert len(repeats) == DOWNLOAD_ROUNDS + 1  # the last wake only lets go
+    assert repeats[:3] == [[0, 1], [0, 1, 2], [0, 1, 2]]
+    assert repeats[-1] == []
+    # A new upload of the plan being read ends following it.
+    send(service, MAVPROXY, list_, now=5.0)
+    assert service.next_deadline() is not None
+    upload(service, QGC, plan)
     assert service.next_deadline() is None
 
 
