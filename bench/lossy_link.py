@@ -20,12 +20,13 @@ upload, the request on download) after ``--step-timeout-s`` (QGroundControl wait
 silence, as MAVProxy does. ``mission_client``: this project's sans-IO mission client
 (what ``rover mission`` runs) with its own retry budgets and ``--step-timeout-s``.
 ``mavsdk``: MAVSDK-Python's ``mission_raw`` upload/download and
-``param.get_all_params()``, whose retries are its own (not visible: ``-``); its mission
+``param.get_all_params()``, whose retries are its own (not visible: ``-``). Its mission
 transfer allows five sends per item with a 0.5 s timeout, neither settable from Python,
-so at 20 % loss each way (an exchange fails with probability 0.36) a 500-item download
-completes about (1 - 0.36**5)**500 = 5 % of the time against any vehicle, and an upload
-fails sooner still, since the vehicle re-requests after 1 s (ArduPilot's interval) and
-every 0.5 s MAVSDK waits in between costs it one of the five.
+and never repeats the last item or the COUNT exchange: against a vehicle that only
+answers (ArduPilot's behaviour, and this one's before), a 500-item download at 20 % loss
+each way completes about (1 - 0.36**5)**500 = 5 % of the time and an upload never. The
+vehicle's share of the retrying (``mavlink_bridge.mission_service``) is what this
+client's rows measure.
 
 The table gives per client and transfer the trials completed, the median and worst time
 of the completed ones, the client's retries in all trials, and whether the copy was

@@ -762,6 +762,8 @@ class MissionService:
     def _round_trip(self, link: str) -> _RoundTrip:
         found = self._round_trips.get(link)
         if found is None:
+            if len(self._round_trips) >= 2 * MAX_FOLLOWED:  # links come and go (UDP peers)
+                del self._round_trips[next(iter(self._round_trips))]
             found = self._round_trips[link] = _RoundTrip()
         return found
 

@@ -36,6 +36,7 @@ from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.mission_service import (
     DOWNLOAD_ROUNDS,
     FINAL_ACK_COPIES,
+    MAX_FOLLOWED,
     RETRY_MAX_S,
     RETRY_MIN_S,
     UPLOAD_TIMEOUT_S,
@@ -611,6 +612,17 @@ def test_download_repeats_are_bounded_and_end_with_a_new_plan() -> None:
     assert service.next_deadline() is not None
     upload(service, QGC, plan)
     assert service.next_deadline() is None
+
+
+def test_followed_downloads_and_measured_links_are_bounded() -> None:
+    service = MissionService(missions={0: OLD})
+    list_ = MissionRequestList(target_system=1, target_component=1)
+    for port in range(100):
+        peer = Peer(f"udp:gcs{port}", 255, 190)
+        send(service, peer, list_, now=port * 0.01)
+        send(service, peer, request_int(0), now=port * 0.01 + 0.001)
+    assert len(service._followed) == MAX_FOLLOWED
+    assert len(service._round_trips) <= 2 * MAX_FOLLOWED
 
 
 def test_pipelined_requests_are_each_answered_legacy_requests_too() -> None:
