@@ -20,18 +20,23 @@ one past the last item it sent, and a late duplicate request moves that pointer 
 so the item after it is asked for, which walks such a client forward again.
 
 Without progress the request is repeated every 4 round trips of the link (smoothed as
-TCP does, between ``RETRY_MIN_S`` 0.1 s and ``RETRY_MAX_S`` 1 s, ArduPilot's fixed
-interval, which is also the value until a round trip is measured), and every second
-repeat asks for the item after the missing one: MAVSDK allows five sends per item
-(each repeated request and each half second of silence costs one) but takes a request
-at its pointer as new and starts counting again, so its upload survives any run of
-losses; other clients just answer it. An upload without progress for
-``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15 and a STATUSTEXT. After the last item
+TCP does, between ``RETRY_MIN_S`` 0.05 s and ``RETRY_MAX_S`` 1 s, ArduPilot's fixed
+interval; ``RETRY_FIRST_S`` until a round trip is measured). MAVSDK allows five sends
+per item (each request below its pointer and each half second without a request it
+serves costs one), ignores a request above its pointer and takes one at it as new,
+counting again: so the repeats ask in turn for the lower of the item missing and the
+pointer seen, the one after it (where the pointer is if that request was served and
+its item lost) and the pointer seen if it is further ahead (where it is if that
+request was lost), and after ``PROBE_AFTER`` repeats without any item from the
+uploader every third one probes one further below the item missing (the pointer
+moved back by a late request, its item lost). Other clients just answer what is
+asked. An upload without progress for ``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15
+and a STATUSTEXT. After the last item
 the whole list goes through :meth:`Mission.from_items` (item 0 of a mission is the home
 slot, stored as sent) and the reply is ACK 0, the moment the new list replaces the old
 one (atomic commit), or the refusal code with a STATUSTEXT saying why, the old list
 kept. An item whose frame the vehicle cannot read ends the upload at once with ACK 2.
-The final ACK is sent ``FINAL_ACK_COPIES`` times, ``RETRY_MIN_S`` apart, unless a new
+The final ACK is sent ``FINAL_ACK_COPIES`` times, ``FINAL_ACK_INTERVAL_S`` apart, unless a new
 COUNT comes first: QGroundControl repeats the last item if the ACK is lost (the same
 ACK is sent again then, not re-stored) but MAVSDK does not. COUNT 0 clears the plan; a
 COUNT above ``max_items`` gets ACK 4 (NO_SPACE) at once. A new COUNT from the same
@@ -49,9 +54,10 @@ vehicle repeats what a client gone quiet may be missing, at the same pace as upl
 repeats: the COUNT while nothing has been asked for, then every item from the highest
 asked for to one past the highest sent. Clients keep the item they wait for and drop
 the rest; MAVSDK, whose five requests per item would otherwise fail one 500-item
-download in two at 20 % loss, restarts its wait on every item it gets. Following ends
-with the client's ACK, a new list of that plan, or ``DOWNLOAD_ROUNDS`` quiet repeats
-(MAVProxy sends no ACK); nothing waits on it.
+download in two at 20 % loss, restarts its wait on every item it gets. After
+``DOWNLOAD_ROUNDS`` repeats without a request the client's own retries are left alone
+until it asks again; following ends with the client's ACK or a new list of that plan
+(MAVProxy sends no ACK: the oldest of ``MAX_FOLLOWED`` goes); nothing waits on it.
 
 Wire conversion (pitfall 6). In MISSION_ITEM_INT every global frame (0, 3, 10 and their
 _INT forms 5, 6, 11) carries x/y as degrees x 1e7: QGroundControl sends frames 0/3/10
@@ -110,10 +116,13 @@ from mavlink_bridge.statustext import StatusTextSender
 __all__ = [
     "DOWNLOAD_ROUNDS",
     "FINAL_ACK_COPIES",
+    "FINAL_ACK_INTERVAL_S",
     "MAX_FOLLOWED",
     "MAX_ITEMS",
     "PLAN_TYPES",
+    "PROBE_AFTER",
     "RETRY_FACTOR",
+    "RETRY_FIRST_S",
     "RETRY_MAX_S",
     "RETRY_MIN_S",
     "UPLOAD_TIMEOUT_S",
@@ -125,17 +134,21 @@ __all__ = [
 ]
 
 #: The repeat interval is ``RETRY_FACTOR`` x the link's smoothed round trip, kept within
-#: ``RETRY_MIN_S`` and ``RETRY_MAX_S``; ``RETRY_MAX_S`` (ArduPilot's fixed interval) until
-#: a round trip has been measured on that link.
-RETRY_MIN_S = 0.1
+#: ``RETRY_MIN_S`` and ``RETRY_MAX_S`` (ArduPilot's fixed interval); ``RETRY_FIRST_S``
+#: until a round trip has been measured on that link (three tries within MAVSDK's 0.5 s).
+RETRY_MIN_S = 0.05
 RETRY_MAX_S = 1.0
+RETRY_FIRST_S = 0.15
 RETRY_FACTOR = 4.0
+#: Repeats without any item from the uploader before probing below the item missing.
+PROBE_AFTER = 6
 #: An upload that makes no progress for this long is cancelled (ACK 15).
 UPLOAD_TIMEOUT_S = 5.0
-#: The final ACK of an upload is sent this many times, ``RETRY_MIN_S`` apart.
-FINAL_ACK_COPIES = 3
+#: The final ACK of an upload is sent this many times, ``FINAL_ACK_INTERVAL_S`` apart.
+FINAL_ACK_COPIES = 6
+FINAL_ACK_INTERVAL_S = 0.1
 #: Unanswered repeats of a download before it is left to the client's own retries.
-DOWNLOAD_ROUNDS = 6
+DOWNLOAD_ROUNDS = 12
 #: Downloads followed at once (one per ground station and plan type); the oldest goes.
 MAX_FOLLOWED = 8
 #: The longest list stored per plan type; a longer upload gets ACK 4 NO_SPACE at once.
@@ -226,7 +239,7 @@ class _RoundTrip:
 
     def interval(self) -> float:
         if self.smoothed_s is None:
-            return RETRY_MAX_S
+            return RETRY_FIRST_S
         return min(RETRY_MAX_S, max(RETRY_MIN_S, RETRY_FACTOR * self.smoothed_s))
 
 
@@ -246,6 +259,7 @@ class _Upload:
     asked_s: float | None
     pointer: int = 0
     repeats: int = 0
+    silent: int = 0
 
 
 @dataclass(slots=True)
@@ -254,10 +268,11 @@ class _Download:
 
     ``asked`` is the highest seq requested (-1: none yet, the COUNT may be lost), ``sent``
     the highest seq sent, ``sent_s`` when item ``asked`` was sent; ``rounds`` repeats are
-    left before the client's own retries are trusted alone."""
+    left before the client's own retries are trusted alone, until it asks again
+    (``due_s`` None meanwhile)."""
 
     count: int
-    due_s: float
+    due_s: float | None
     asked: int = -1
     sent: int = -1
     sent_s: float | None = None
@@ -389,6 +404,23 @@ _ADDRESSED = (
 )
 
 
+def _repeat_seq(expected: int, pointer: int, count: int, repeats: int, silent: int) -> int:
+    """The seq the ``repeats``-th repeat since progress asks for, ``silent`` of them since
+    the uploader last sent any item.
+
+    ``expected`` is the item missing, ``pointer`` one past the last item seen (or where
+    a probe would have moved it). In turn: the lower of the two, the one after it
+    (where a pointer client is once the first was served) and the pointer if it is
+    further ahead (where it is if the first was lost). After ``PROBE_AFTER`` silent
+    repeats every third one is a probe, one further below the item missing each time.
+    """
+    if silent >= PROBE_AFTER and (silent - PROBE_AFTER) % 3 == 0:
+        return max(0, expected - 1 - (silent - PROBE_AFTER) // 3)
+    low = min(pointer, expected)
+    asks = list(dict.fromkeys(seq for seq in (low, low + 1, pointer) if seq < count))
+    return asks[(repeats - 1) % len(asks)]
+
+
 class MissionService:
     """Serves the mission, fence and rally plans of ``system_id``/``component_id``.
 
@@ -516,7 +548,7 @@ class MissionService:
         return out
 
     def next_deadline(self) -> float | None:
-        deadlines = [d.due_s for d in self._followed.values()]
+        deadlines = [d.due_s for d in self._followed.values() if d.due_s is not None]
         if self._upload is not None:
             deadlines.append(self._upload.due_s)
         if self._final_due_s is not None:
@@ -531,9 +563,9 @@ class MissionService:
         if final is not None and self._final_due_s is not None and now >= self._final_due_s:
             self._ack(final.peer, final.result, final.mission_type)
             self._final_copies -= 1
-            self._final_due_s = now + RETRY_MIN_S if self._final_copies > 0 else None
+            self._final_due_s = now + FINAL_ACK_INTERVAL_S if self._final_copies > 0 else None
         for key, download in list(self._followed.items()):
-            if now >= download.due_s:
+            if download.due_s is not None and now >= download.due_s:
                 self._repeat_download(key, download, now)
 
     # -- handlers -------------------------------------------------------------------
@@ -619,6 +651,7 @@ class MissionService:
             self._dropped_items += 1
             self._request(upload, expected)
             return
+        upload.silent = 0
         if message.seq != expected:
             # A duplicate, or the answer to a repeat: never ACK 13 (QGC aborts on it).
             self._dropped_items += 1
@@ -677,7 +710,7 @@ class MissionService:
             if seq == download.asked + 1 and download.sent_s is not None:
                 self._round_trip(peer.link).sample(now - download.sent_s)
             download.asked = seq
-            download.rounds = DOWNLOAD_ROUNDS
+        download.rounds = DOWNLOAD_ROUNDS
         if seq == download.asked:
             download.sent_s = now
         download.sent = max(download.sent, seq)
@@ -792,12 +825,13 @@ class MissionService:
             name = _PLAN_NAMES[upload.mission_type]
             self._warn(f"{name} upload timed out at item {len(upload.items)}", upload.peer)
             return
-        expected = len(upload.items)
         upload.repeats += 1
-        if upload.repeats % 2 == 0 and expected + 1 < upload.count:
-            seq = expected + 1
-        else:
-            seq = min(upload.pointer, expected)
+        upload.silent += 1
+        expected = len(upload.items)
+        seq = _repeat_seq(expected, upload.pointer, upload.count, upload.repeats, upload.silent)
+        if seq < min(upload.pointer, expected):  # a probe: ask next where it leaves MAVSDK
+            upload.pointer = seq + 1
+            upload.repeats = 0
         upload.asked_s = None
         upload.due_s = now + self._round_trip(upload.peer.link).interval()
         self._re_requests += 1
@@ -835,11 +869,11 @@ class MissionService:
         for up to one past the highest sent (a client that got that one asks for the next,
         and that request may be what was lost). Clients take the item they wait for and
         drop the rest. After ``DOWNLOAD_ROUNDS`` quiet repeats the client's own retries
-        are left to do the rest.
+        are left to do the rest until it asks again.
         """
         peer, mission_type = key
         if download.rounds <= 0:
-            del self._followed[key]
+            download.due_s = None
             return
         download.rounds -= 1
         download.due_s = now + self._round_trip(peer.link).interval()
@@ -857,7 +891,7 @@ class MissionService:
         MAVSDK never repeats the last item, so a lost ACK would fail its upload."""
         self._final = final
         self._final_copies = FINAL_ACK_COPIES - 1
-        self._final_due_s = now + RETRY_MIN_S if self._final_copies > 0 else None
+        self._final_due_s = now + FINAL_ACK_INTERVAL_S if self._final_copies > 0 else None
 
     def _end_final(self) -> None:
         self._final = None

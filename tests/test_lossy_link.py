@@ -7,8 +7,10 @@ learns the vehicle side's address, and prints its counters when stopped. Then
 ``bench.lossy_link`` runs two trials of a 100-item mission upload and download (and a
 full parameter download) with the retrying pymavlink client and with this project's
 ``mission_client``, each of which must complete with an exact copy every time, and
-MAVSDK's parameter download, which copes with the loss (its mission transfers do not:
-see the benchmark). The full run (20 trials, 500 items, MAVSDK's missions too) is the benchmark.
+MAVSDK's parameter download, which copes with the loss (its mission transfers lean on
+the vehicle's repeats and still fail now and then: ``test_mission_lossy`` tries them
+over many seeds in simulated time). The full run (20 trials, 500 items, MAVSDK's
+missions too) is the benchmark.
 """
 
 from __future__ import annotations

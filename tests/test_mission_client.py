@@ -37,7 +37,12 @@ from mavlink_bridge.mission_client import (
     Progress,
     result_name,
 )
-from mavlink_bridge.mission_service import RETRY_MIN_S, MissionService, item_to_wire
+from mavlink_bridge.mission_service import (
+    FINAL_ACK_INTERVAL_S,
+    RETRY_MIN_S,
+    MissionService,
+    item_to_wire,
+)
 from mavlink_bridge.service import Service
 
 GCS = "gcs"
@@ -325,7 +330,7 @@ def test_lost_final_ack_is_recovered_by_the_vehicle_repeating_it() -> None:
     pair.run(drop=_first(MissionAck))
     assert pair.client.error is None
     acks = [s.now for s in pair.sent(VEHICLE, MissionAck)]
-    assert acks[:2] == [0.0, RETRY_MIN_S]
+    assert acks[:2] == [0.0, FINAL_ACK_INTERVAL_S]
     assert [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 3] == [0.0]
     assert vehicle.stats.uploads == 1
 
@@ -455,12 +460,19 @@ def test_vehicle_going_silent_mid_upload_fails_it() -> None:
     vehicle = MissionService()
     pair = Pair(upload(mission_of(5)), vehicle)
 
-    def after_two(sent: Sent) -> bool:
-        # Everything from the vehicle once it has asked for item 2, its cancel included.
-        seq = seq_of(sent)
-        return sent.by == VEHICLE and (seq is None or seq >= 2)
+    asked_for_2: list[Sent] = []
 
-    pair.run(drop=after_two)
+    def after_two(sent: Sent) -> bool:
+        # Everything from the vehicle once it has asked for item 2: its cancel, and its
+        # repeats and probes (which ask for item 1 too).
+        if sent.by != VEHICLE:
+            return False
+        seq = seq_of(sent)
+        if seq is not None and seq >= 2:
+            asked_for_2.append(sent)
+        return bool(asked_for_2)
+
+    pair.run(drop=after_two, limit=1000)
     # The vehicle had answered: the longer budget, for a lossy link, applies.
     assert pair.client.error == f"no reply after item 1 after {MAX_TRIES_ANSWERED} tries"
     assert pair.client.progress == Progress(items=2, total=5)
@@ -508,16 +520,16 @@ def test_download_fails_when_the_longer_budget_is_spent() -> None:
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), MissionService(missions={0: mission}))
     pair.run(
         drop=lambda sent: isinstance(sent.message, MissionItemIntMsg) and seq_of(sent) == 3,
-        limit=200,
+        limit=1000,
     )
     assert pair.client.error == f"no item 3 of 6 after {MAX_TRIES_ANSWERED} tries"
     assert pair.client.result is None
 
 
 def test_upload_survives_a_burst_of_losses_once_the_vehicle_answered() -> None:
-    # Item 2 is lost eight times and the vehicle's repeated requests (for it and for
-    # the one after it) too, so only our own resends (every 0.3 s, inside the
-    # vehicle's patience) can recover it.
+    # Item 2 is lost eight times and the vehicle's repeated requests (for it, the one
+    # after it and its probes below it) too, so only our own resends (every 0.3 s,
+    # inside the vehicle's patience) can recover it.
     mission = mission_of(6)
     vehicle = MissionService()
     pair = Pair(MissionUploader(mission, 0, 1, 1, 0.0, timeout_s=0.3), vehicle)
@@ -526,8 +538,10 @@ def test_upload_survives_a_burst_of_losses_once_the_vehicle_answered() -> None:
     delivered: list[Sent] = []
 
     def drop(sent: Sent) -> bool:
-        if isinstance(sent.message, MissionRequestInt) and seq_of(sent) in (2, 3):
-            requests.append(sent)
+        seq = seq_of(sent)
+        if isinstance(sent.message, MissionRequestInt) and seq is not None and seq <= 3:
+            if seq >= 2 or requests:
+                requests.append(sent)
             return len(requests) > 1 and not delivered
         if isinstance(sent.message, MissionItemIntMsg) and seq_of(sent) == 2:
             if lose_item(sent):

@@ -36,7 +36,10 @@ from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.mission_service import (
     DOWNLOAD_ROUNDS,
     FINAL_ACK_COPIES,
+    FINAL_ACK_INTERVAL_S,
     MAX_FOLLOWED,
+    PROBE_AFTER,
+    RETRY_FIRST_S,
     RETRY_MAX_S,
     RETRY_MIN_S,
     UPLOAD_TIMEOUT_S,
@@ -190,11 +193,11 @@ def upload(
 def finish_final_acks(
     service: MissionService, peer: Peer, result: int, mission_type: int = 0, now: float = 0.0
 ) -> None:
-    """The repeats of a final ACK sent at ``now``: RETRY_MIN_S apart, then nothing."""
+    """The repeats of a final ACK sent at ``now``: FINAL_ACK_INTERVAL_S apart, then nothing."""
     for copy in range(1, FINAL_ACK_COPIES):
         due = service.next_deadline()
         assert due is not None
-        assert due == pytest.approx(now + copy * RETRY_MIN_S)
+        assert due == pytest.approx(now + copy * FINAL_ACK_INTERVAL_S)
         assert timer(service, due) == [ack(peer, result, mission_type)]
     assert service.next_deadline() is None
 
@@ -255,11 +258,11 @@ def test_upload_legacy_mission_item_float_degrees() -> None:
     ]
 
 
-def test_lost_item_is_asked_again_after_one_second_until_a_round_trip_is_measured() -> None:
+def test_lost_item_is_asked_again_soon_until_a_round_trip_is_measured() -> None:
     service = MissionService()
     assert send(service, QGC, count(3), now=10.0) == [request(QGC, 0)]
-    # Nothing measured on this link yet: ArduPilot's 1 s.
-    assert service.next_deadline() == pytest.approx(10.0 + RETRY_MAX_S)
+    # Nothing measured on this link yet: half of MAVSDK's timeout.
+    assert service.next_deadline() == pytest.approx(10.0 + RETRY_FIRST_S)
     assert send(service, QGC, QGC_PLAN[0], now=10.2) == [request(QGC, 1)]
     # Item 1 is lost; 0.2 s round trip: four of them.
     assert service.next_deadline() == pytest.approx(10.2 + 0.8)
@@ -284,6 +287,17 @@ def test_a_fast_link_is_asked_again_sooner_but_never_under_the_floor() -> None:
         now += 0.002  # 2 ms round trips
         send(service, QGC, item, now=now)
     assert service.next_deadline() == pytest.approx(now + RETRY_MIN_S)
+
+
+def test_a_slow_link_is_asked_again_no_later_than_ardupilot_would() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
+    now = 0.0
+    send(service, QGC, count(4), now=now)
+    for item in plan[:3]:
+        now += 0.6  # a congested radio: four round trips would be 2.4 s
+        send(service, QGC, item, now=now)
+    assert service.next_deadline() == pytest.approx(now + RETRY_MAX_S)
 
 
 def test_repeats_alternate_missing_and_next_then_cancel_with_15_keeping_the_old_mission() -> None:
@@ -349,6 +363,77 @@ def test_a_stale_item_moves_the_request_to_just_after_it_once() -> None:
     assert service.stats.dropped_items == 4
 
 
+def repeats_asked(service: MissionService, n: int) -> list[int]:
+    """The seqs the next ``n`` upload repeats ask for (the uploader silent)."""
+    asked = []
+    for _ in range(n):
+        due = service.next_deadline()
+        assert due is not None
+        out = timer(service, due)
+        assert len(out) == 1 and isinstance(out[0].message, MissionRequestInt)
+        asked.append(out[0].message.seq)
+    return asked
+
+
+def test_a_silent_uploader_is_probed_below_the_missing_item() -> None:
+    # A late copy of an old request moves MAVSDK's pointer back, and if the item it
+    # sends then is lost it answers nothing above that pointer: only a request at or
+    # below it gets it going again.
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(8)]
+    send(service, MAVSDK, count(8))
+    for item in plan[:5]:
+        send(service, MAVSDK, item)
+    probe = PROBE_AFTER
+    asked = repeats_asked(service, probe + 6)
+    assert asked[: probe - 1] == [5, 6, 5, 6, 5][: probe - 1]
+    # A probe one below, then where the uploader is if it answered it; each third
+    # silent repeat probes one further down.
+    assert asked[probe - 1 :] == [4, 5, 6, 3, 4, 5, 2]
+    # The answer to a probe (an old item) is dropped; the next repeat asks for the one
+    # after it, and the walk forward goes on.
+    assert send(service, MAVSDK, plan[2]) == []
+    assert repeats_asked(service, 1) == [3]
+    assert send(service, MAVSDK, plan[3]) == [request(MAVSDK, 4)]
+    assert send(service, MAVSDK, plan[4]) == [request(MAVSDK, 5)]
+    assert send(service, MAVSDK, plan[5]) == [request(MAVSDK, 6)]
+
+
+def test_an_uploader_that_answers_is_not_probed() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(8)]
+    send(service, MAVSDK, count(8))
+    for item in plan[:5]:
+        send(service, MAVSDK, item)
+    asked = []
+    for _ in range(3 * PROBE_AFTER):
+        asked += repeats_asked(service, 1)
+        send(service, MAVSDK, plan[4])  # a copy of the last item: not progress
+    assert set(asked) == {5, 6}
+
+
+def test_repeats_ask_where_the_uploader_is_when_it_ran_ahead() -> None:
+    # Item 5 lost, then the uploader answered a request for 6: its pointer is at 7, or
+    # at 6 once it has been asked for 5 again (and that item lost too).
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(10)]
+    send(service, MAVSDK, count(10))
+    for item in plan[:5]:
+        send(service, MAVSDK, item)
+    assert send(service, MAVSDK, plan[6]) == [request(MAVSDK, 5)]
+    assert repeats_asked(service, 5) == [5, 6, 7, 5, 6]
+
+
+def test_the_pointer_past_the_end_is_never_asked_for() -> None:
+    service = MissionService()
+    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
+    send(service, MAVSDK, count(4))
+    for item in plan[:2]:
+        send(service, MAVSDK, item)
+    assert send(service, MAVSDK, plan[3]) == [request(MAVSDK, 2)]
+    assert repeats_asked(service, 4) == [2, 3, 2, 3]
+
+
 def test_the_final_ack_is_sent_again_until_a_new_upload_starts() -> None:
     service = MissionService()
     send(service, MAVSDK, count(2), now=1.0)
@@ -360,7 +445,7 @@ def test_the_final_ack_is_sent_again_until_a_new_upload_starts() -> None:
     send(service, MAVSDK, QGC_PLAN[0], now=2.0)
     send(service, MAVSDK, QGC_PLAN[1], now=2.0)
     assert send(service, QGC, count(1), now=2.01) == [request(QGC, 0)]
-    assert service.next_deadline() == pytest.approx(2.01 + RETRY_MAX_S)
+    assert service.next_deadline() == pytest.approx(2.01 + RETRY_FIRST_S)
 
 
 def test_wrong_seq_is_dropped_and_the_expected_item_re_requested() -> None:
@@ -577,19 +662,22 @@ def test_a_quiet_download_gets_its_count_again_then_what_it_may_be_missing() -> 
     upload(service, QGC, plan)
     list_ = MissionRequestList(target_system=1, target_component=1)
     send(service, MAVSDK, list_, now=10.0)
-    # No request: the COUNT was lost, or the request was (nothing measured: 1 s).
-    assert service.next_deadline() == pytest.approx(10.0 + RETRY_MAX_S)
-    out = timer(service, 11.0)
+    # No request: the COUNT was lost, or the request was (nothing measured yet).
+    now = 10.0 + RETRY_FIRST_S
+    assert service.next_deadline() == pytest.approx(now)
+    out = timer(service, now)
     assert [type(o.message) for o in out] == [MissionCount]
-    assert seqs(send(service, MAVSDK, request_int(0), now=11.02)) == [0]
-    assert seqs(send(service, MAVSDK, request_int(1), now=11.04)) == [1]
-    # Item 1 or the request for 2 is lost: 20 ms round trip, the floor interval.
-    assert service.next_deadline() == pytest.approx(11.04 + RETRY_MIN_S)
-    assert seqs(timer(service, 11.14)) == [1, 2]
-    assert seqs(timer(service, 11.24)) == [1, 2, 3]
+    assert seqs(send(service, MAVSDK, request_int(0), now=now + 0.01)) == [0]
+    assert seqs(send(service, MAVSDK, request_int(1), now=now + 0.02)) == [1]
+    # Item 1 or the request for 2 is lost: 10 ms round trip, the floor interval.
+    now += 0.02 + RETRY_MIN_S
+    assert service.next_deadline() == pytest.approx(now)
+    assert seqs(timer(service, now)) == [1, 2]
+    now += RETRY_MIN_S
+    assert seqs(timer(service, now)) == [1, 2, 3]
     # The client had item 2 (its request for 3 was lost): it asks for 4 next.
-    assert seqs(send(service, MAVSDK, request_int(4), now=11.25)) == [4]
-    assert seqs(timer(service, 11.35)) == [4]
+    assert seqs(send(service, MAVSDK, request_int(4), now=now + 0.01)) == [4]
+    assert seqs(timer(service, now + 0.01 + RETRY_MIN_S)) == [4]
     assert send(service, MAVSDK, MissionAck(target_system=1, target_component=1, type=0)) == []
     assert service.next_deadline() is None
 
@@ -607,6 +695,11 @@ def test_download_repeats_are_bounded_and_end_with_a_new_plan() -> None:
     assert len(repeats) == DOWNLOAD_ROUNDS + 1  # the last wake only lets go
     assert repeats[:3] == [[0, 1], [0, 1, 2], [0, 1, 2]]
     assert repeats[-1] == []
+    # Left to the client's own retries, not forgotten: its next request resumes it.
+    assert seqs(send(service, MAVPROXY, request_int(1), now=2.0)) == [1]
+    due = service.next_deadline()
+    assert due is not None and due > 2.0
+    assert seqs(timer(service, due)) == [1, 2]
     # A new upload of the plan being read ends following it.
     send(service, MAVPROXY, list_, now=5.0)
     assert service.next_deadline() is not None
