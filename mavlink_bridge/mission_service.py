@@ -31,15 +31,17 @@ request was lost), and after ``PROBE_AFTER`` repeats without any item from the
 uploader every third one probes one further below the item missing (the pointer
 moved back by a late request, its item lost). Other clients just answer what is
 asked. An upload without progress for ``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15
-and a STATUSTEXT. After the last item
-the whole list goes through :meth:`Mission.from_items` (item 0 of a mission is the home
-slot, stored as sent) and the reply is ACK 0, the moment the new list replaces the old
-one (atomic commit), or the refusal code with a STATUSTEXT saying why, the old list
-kept. An item whose frame the vehicle cannot read ends the upload at once with ACK 2.
-The final ACK is sent ``FINAL_ACK_COPIES`` times, ``FINAL_ACK_INTERVAL_S`` apart, unless a new
-COUNT comes first: QGroundControl repeats the last item if the ACK is lost (the same
-ACK is sent again then, not re-stored) but MAVSDK does not. COUNT 0 clears the plan; a
-COUNT above ``max_items`` gets ACK 4 (NO_SPACE) at once. A new COUNT from the same
+and a STATUSTEXT.
+
+After the last item the whole list goes through :meth:`Mission.from_items` (item 0 of a
+mission is the home slot, stored as sent) and the reply is ACK 0, the moment the new
+list replaces the old one (atomic commit), or the refusal code with a STATUSTEXT saying
+why, the old list kept. An item whose frame the vehicle cannot read ends the upload at
+once with ACK 2. The final ACK is sent ``FINAL_ACK_COPIES`` times,
+``FINAL_ACK_INTERVAL_S`` apart, unless a new COUNT comes first: QGroundControl repeats
+the last item if the ACK is lost (the same ACK is sent again then, not re-stored) but
+MAVSDK does not. COUNT 0 clears the plan; a COUNT above ``max_items`` gets ACK 4
+(NO_SPACE) at once. A new COUNT from the same
 sender restarts the upload; from anyone else while one is running it gets ACK 14 and
 the running upload goes on. A MISSION_ACK with an error from the uploader (MAVSDK's
 cancel) abandons the upload.
@@ -248,7 +250,8 @@ class _Upload:
     """An upload running. ``pointer`` is one past the last item seq the uploader sent
     (what a client that keeps a send pointer, such as MAVSDK, answers from); ``asked_s``
     is when the item expected was first asked for (None once repeated: no round trip
-    is measured on a repeat)."""
+    is measured on a repeat); ``repeats`` counts repeats since progress, ``silent``
+    since the uploader last sent any item."""
 
     peer: _Peer
     mission_type: int
@@ -810,14 +813,9 @@ class MissionService:
         self._outbox.append(Outgoing(message=request, to=upload.peer.link))
 
     def _repeat_request(self, upload: _Upload, now: float) -> None:
-        """Ask again for what did not come; cancel once nothing has come for too long.
-
-        Every second repeat asks for the item after the missing one: MAVSDK counts
-        five sends per item and serves only a seq up to its send pointer, one past the
-        last item it sent, taking that pointer as new (its count starts again); any
-        other client answers it, and the item is dropped. A pointer known to be behind
-        (a stale item seen) is asked for first, so that a pointer client moves on.
-        """
+        """Ask again for what did not come (which seq: :func:`_repeat_seq`); cancel once
+        nothing has come for too long. After a probe the pointer is taken to be just past
+        it, and the turns start again from there."""
         if now - upload.progress_s >= UPLOAD_TIMEOUT_S:
             self._cancelled += 1
             self._upload = None
