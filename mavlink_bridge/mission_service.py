@@ -41,10 +41,9 @@ once with ACK 2. The final ACK is sent ``FINAL_ACK_COPIES`` times,
 ``FINAL_ACK_INTERVAL_S`` apart, unless a new COUNT comes first: QGroundControl repeats
 the last item if the ACK is lost (the same ACK is sent again then, not re-stored) but
 MAVSDK does not. COUNT 0 clears the plan; a COUNT above ``max_items`` gets ACK 4
-(NO_SPACE) at once. A new COUNT from the same
-sender restarts the upload; from anyone else while one is running it gets ACK 14 and
-the running upload goes on. A MISSION_ACK with an error from the uploader (MAVSDK's
-cancel) abandons the upload.
+(NO_SPACE) at once. A new COUNT from the same sender restarts the upload; from anyone
+else while one is running it gets ACK 14 and the running upload goes on. A MISSION_ACK
+with an error from the uploader (MAVSDK's cancel) abandons the upload.
 
 Download: MISSION_REQUEST_LIST gets MISSION_COUNT, and every MISSION_REQUEST_INT or
 legacy MISSION_REQUEST gets its MISSION_ITEM_INT on its own (MAVProxy keeps five in
