@@ -14,8 +14,6 @@ vehicle's share of the retrying is tried against many seeds.
 
 from __future__ import annotations
 
-import heapq
-import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -203,48 +201,37 @@ class LossyLink:
         self.down = Impairment(self.rates, np.random.default_rng([self.seed, 2]))
         self.gcs_codec = Codec(255, 190)
         self.vehicle_codec = Codec(1, 1)
-        self.events: list[tuple[float, int, Callable[[], None]]] = []
-        self.order = itertools.count()
         self.client: PointerClient | None = None
 
     def to_vehicle(self, message: Message) -> None:
         self.up.push(self.gcs_codec.encode(message), self.now)
 
-    def at(self, when: float, action: Callable[[], None]) -> None:
-        heapq.heappush(self.events, (when, next(self.order), action))
-
-    def run(self, client: PointerClient, limit_s: float = 600.0) -> str:
+    def run(self, client: PointerClient, until_s: float = 600.0) -> str:
         """Run ``client`` to its end; its result ("ok" or why it failed)."""
         self.client = client
         client.start(self.now)
         while client.result is None:
-            self.flush_vehicle()
-            self.schedule()
-            when, _, action = heapq.heappop(self.events)
-            if when > limit_s:
+            for out in self.vehicle.messages_to_send(self.now):
+                self.down.push(self.vehicle_codec.encode(out.message), self.now)
+            when, action = min(self.pending(client), key=lambda event: event[0])
+            if when > until_s:
                 return "did not end"
             self.now = max(self.now, when)
             action()
-        self.events.clear()
         return client.result
 
-    def flush_vehicle(self) -> None:
-        for out in self.vehicle.messages_to_send(self.now):
-            self.down.push(self.vehicle_codec.encode(out.message), self.now)
-
-    def schedule(self) -> None:
-        """The next event of each side: only the earliest matters, the rest recur."""
-        self.events.clear()
-        assert self.client is not None
-        client = self.client
+    def pending(self, client: PointerClient) -> list[tuple[float, Callable[[], None]]]:
+        """When each side acts next, and what it does then."""
+        events: list[tuple[float, Callable[[], None]]] = []
         if (due := self.up.next_due()) is not None:
-            self.at(due, self.deliver_up)
+            events.append((due, self.deliver_up))
         if (due := self.down.next_due()) is not None:
-            self.at(due, self.deliver_down)
+            events.append((due, self.deliver_down))
         if (due := self.vehicle.next_deadline()) is not None:
-            self.at(due, lambda: self.vehicle.on_timer(self.now))
+            events.append((due, lambda: self.vehicle.on_timer(self.now)))
         if client.deadline is not None:
-            self.at(client.deadline, lambda: client.on_timer(self.now))
+            events.append((client.deadline, lambda: client.on_timer(self.now)))
+        return events
 
     def deliver_up(self) -> None:
         for data in self.up.pop_due(self.now):
