@@ -66,7 +66,11 @@ def same(got: list[MissionItemInt], sent: list[MissionItemInt]) -> bool:
 
 
 class PointerClient:
-    """What a MAVSDK-like client does; subclasses are the upload and the download."""
+    """What a MAVSDK-like client does; subclasses are the upload and the download.
+
+    Every step has ``RETRIES`` tries of ``TIMEOUT_S``: :meth:`retry` is what a try
+    sends (also the first), :meth:`where` names the step a timeout fails in.
+    """
 
     def __init__(self, send: Callable[[Message], None]) -> None:
         self.send = send
@@ -74,20 +78,35 @@ class PointerClient:
         self.deadline: float | None = None
         self.result: str | None = None
 
+    def start(self, now: float) -> None:
+        self.arm(now)
+        self.retry()
+
+    def on_timer(self, now: float) -> None:
+        if self.retries >= RETRIES:
+            self.finish(f"timeout at {self.where()}")
+            return
+        self.arm(now)
+        self.retry()
+
     def arm(self, now: float) -> None:
         self.deadline = now + TIMEOUT_S
+
+    def send_try(self, message: Message) -> None:
+        self.send(message)
+        self.retries += 1
 
     def finish(self, result: str) -> None:
         self.result = result
         self.deadline = None
 
-    def start(self, now: float) -> None:
+    def retry(self) -> None:
+        raise NotImplementedError
+
+    def where(self) -> str:
         raise NotImplementedError
 
     def receive(self, message: Message, now: float) -> None:
-        raise NotImplementedError
-
-    def on_timer(self, now: float) -> None:
         raise NotImplementedError
 
 
@@ -98,23 +117,15 @@ class PointerUploader(PointerClient):
         self.pointer = 0
         self.sending_items = False
 
-    def start(self, now: float) -> None:
-        self.arm(now)
-        self.send_count()
-
-    def send_count(self) -> None:
-        self.send(MissionCount(target_system=1, target_component=1, count=len(self.items)))
-        self.retries += 1
-
-    def on_timer(self, now: float) -> None:
-        if self.retries >= RETRIES:
-            self.finish(f"timeout at pointer {self.pointer}")
-            return
-        self.arm(now)
+    def retry(self) -> None:
         if self.sending_items:
             self.retries += 1  # it waits longer for a request, sending nothing
         else:
-            self.send_count()
+            count = MissionCount(target_system=1, target_component=1, count=len(self.items))
+            self.send_try(count)
+
+    def where(self) -> str:
+        return f"pointer {self.pointer}"
 
     def receive(self, message: Message, now: float) -> None:
         if isinstance(message, MissionRequestInt):
@@ -128,9 +139,8 @@ class PointerUploader(PointerClient):
             else:
                 self.retries = 0
             self.arm(now)
-            self.send(self.items[message.seq])
+            self.send_try(self.items[message.seq])
             self.pointer = message.seq + 1
-            self.retries += 1
         elif isinstance(message, MissionAck):
             ok = message.type == 0 and self.pointer == len(self.items)
             self.finish("ok" if ok else f"ack {message.type} at pointer {self.pointer}")
@@ -143,27 +153,17 @@ class PointerDownloader(PointerClient):
         self.count: int | None = None
         self.next_seq = 0
 
-    def start(self, now: float) -> None:
-        self.arm(now)
-        self.request_list()
-
-    def request_list(self) -> None:
-        self.send(MissionRequestList(target_system=1, target_component=1))
-        self.retries += 1
-
-    def request_next(self) -> None:
-        self.send(MissionRequestInt(target_system=1, target_component=1, seq=self.next_seq))
-        self.retries += 1
-
-    def on_timer(self, now: float) -> None:
-        if self.retries >= RETRIES:
-            self.finish(f"timeout at item {self.next_seq}")
-            return
-        self.arm(now)
+    def retry(self) -> None:
         if self.count is None:
-            self.request_list()
+            self.send_try(MissionRequestList(target_system=1, target_component=1))
         else:
             self.request_next()
+
+    def request_next(self) -> None:
+        self.send_try(MissionRequestInt(target_system=1, target_component=1, seq=self.next_seq))
+
+    def where(self) -> str:
+        return f"item {self.next_seq}"
 
     def receive(self, message: Message, now: float) -> None:
         if isinstance(message, MissionCount):
