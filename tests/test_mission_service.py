@@ -142,6 +142,20 @@ def item_float(
     )
 
 
+def waypoints(n: int) -> list[MissionItemIntMsg]:
+    """``n`` distinct waypoints, seq 0 to n - 1."""
+    return [item_int(seq, 473977000 + seq, 85456000) for seq in range(n)]
+
+
+def start_upload(
+    service: MissionService, peer: Peer, plan: list[MissionItemIntMsg], sent: int
+) -> None:
+    """An upload of ``plan`` from ``peer`` with its first ``sent`` items delivered."""
+    send(service, peer, count(len(plan)))
+    for item in plan[:sent]:
+        send(service, peer, item)
+
+
 def request(peer: Peer, seq: int, mission_type: int = 0) -> Outgoing:
     message = MissionRequestInt(
         target_system=peer.system,
@@ -280,7 +294,7 @@ def test_lost_item_is_asked_again_soon_until_a_round_trip_is_measured() -> None:
 
 def test_a_fast_link_is_asked_again_sooner_but_never_under_the_floor() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(6)]
+    plan = waypoints(6)
     now = 0.0
     send(service, QGC, count(6), now=now)
     for item in plan[:5]:
@@ -291,7 +305,7 @@ def test_a_fast_link_is_asked_again_sooner_but_never_under_the_floor() -> None:
 
 def test_a_slow_link_is_asked_again_no_later_than_ardupilot_would() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
+    plan = waypoints(4)
     now = 0.0
     send(service, QGC, count(4), now=now)
     for item in plan[:3]:
@@ -351,10 +365,8 @@ def test_the_last_item_is_asked_again_alone() -> None:
 def test_a_stale_item_moves_the_request_to_just_after_it_once() -> None:
     # A pointer client (MAVSDK) that resent item 0 serves only seqs up to 1 now.
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
-    send(service, MAVSDK, count(4))
-    for item in plan[:3]:
-        send(service, MAVSDK, item)
+    plan = waypoints(4)
+    start_upload(service, MAVSDK, plan, 3)
     assert send(service, MAVSDK, plan[0]) == [request(MAVSDK, 1)]
     assert send(service, MAVSDK, plan[0]) == []  # a copy: its request is out already
     assert send(service, MAVSDK, plan[1]) == [request(MAVSDK, 2)]
@@ -380,16 +392,13 @@ def test_a_silent_uploader_is_probed_below_the_missing_item() -> None:
     # sends then is lost it answers nothing above that pointer: only a request at or
     # below it gets it going again.
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(8)]
-    send(service, MAVSDK, count(8))
-    for item in plan[:5]:
-        send(service, MAVSDK, item)
-    probe = PROBE_AFTER
-    asked = repeats_asked(service, probe + 6)
-    assert asked[: probe - 1] == [5, 6, 5, 6, 5][: probe - 1]
+    plan = waypoints(8)
+    start_upload(service, MAVSDK, plan, 5)
+    asked = repeats_asked(service, PROBE_AFTER + 6)
+    assert asked[: PROBE_AFTER - 1] == [5 + turn % 2 for turn in range(PROBE_AFTER - 1)]
     # A probe one below, then where the uploader is if it answered it; each third
     # silent repeat probes one further down.
-    assert asked[probe - 1 :] == [4, 5, 6, 3, 4, 5, 2]
+    assert asked[PROBE_AFTER - 1 :] == [4, 5, 6, 3, 4, 5, 2]
     # The answer to a probe (an old item) is dropped; the next repeat asks for the one
     # after it, and the walk forward goes on.
     assert send(service, MAVSDK, plan[2]) == []
@@ -401,10 +410,8 @@ def test_a_silent_uploader_is_probed_below_the_missing_item() -> None:
 
 def test_an_uploader_that_answers_is_not_probed() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(8)]
-    send(service, MAVSDK, count(8))
-    for item in plan[:5]:
-        send(service, MAVSDK, item)
+    plan = waypoints(8)
+    start_upload(service, MAVSDK, plan, 5)
     asked = []
     for _ in range(3 * PROBE_AFTER):
         asked += repeats_asked(service, 1)
@@ -416,20 +423,16 @@ def test_repeats_ask_where_the_uploader_is_when_it_ran_ahead() -> None:
     # Item 5 lost, then the uploader answered a request for 6: its pointer is at 7, or
     # at 6 once it has been asked for 5 again (and that item lost too).
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(10)]
-    send(service, MAVSDK, count(10))
-    for item in plan[:5]:
-        send(service, MAVSDK, item)
+    plan = waypoints(10)
+    start_upload(service, MAVSDK, plan, 5)
     assert send(service, MAVSDK, plan[6]) == [request(MAVSDK, 5)]
     assert repeats_asked(service, 5) == [5, 6, 7, 5, 6]
 
 
 def test_the_pointer_past_the_end_is_never_asked_for() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(4)]
-    send(service, MAVSDK, count(4))
-    for item in plan[:2]:
-        send(service, MAVSDK, item)
+    plan = waypoints(4)
+    start_upload(service, MAVSDK, plan, 2)
     assert send(service, MAVSDK, plan[3]) == [request(MAVSDK, 2)]
     assert repeats_asked(service, 4) == [2, 3, 2, 3]
 
@@ -658,7 +661,7 @@ def seqs(out: list[Outgoing]) -> list[int]:
 
 def test_a_quiet_download_gets_its_count_again_then_what_it_may_be_missing() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(5)]
+    plan = waypoints(5)
     upload(service, QGC, plan)
     list_ = MissionRequestList(target_system=1, target_component=1)
     send(service, MAVSDK, list_, now=10.0)
@@ -684,7 +687,7 @@ def test_a_quiet_download_gets_its_count_again_then_what_it_may_be_missing() -> 
 
 def test_download_repeats_are_bounded_and_end_with_a_new_plan() -> None:
     service = MissionService()
-    plan = [item_int(seq, 473977000 + seq, 85456000) for seq in range(3)]
+    plan = waypoints(3)
     upload(service, QGC, plan)
     list_ = MissionRequestList(target_system=1, target_component=1)
     send(service, MAVPROXY, list_, now=0.0)
