@@ -14,6 +14,13 @@ wheel, not the ground), with a mean fraction and a seeded random part.
 ``step`` integrates with the heading at mid-step, which is exact for constant
 speed and turn rate to second order. Everything here is plain floats: this is
 the simulator's inner loop.
+
+The ground is ``PhysicsConfig.terrain`` (:class:`~sitl.world.Terrain`). Horizontal
+motion is the same on any terrain (speeds are ground speeds over the map, a wheel
+rolls the horizontal distance); on a terrain that is not flat the vehicle stands on
+the ground after every step: its down position is minus the ground's height and its
+pitch and roll are the ground's slope along and across its heading, their rates the
+change over the step. On flat ground these stay exactly zero and are never computed.
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ import numpy as np
 from autopilot.messages import ActuatorSetpoint, ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.noise import NormalStream
+from sitl.world import FLAT, Terrain
 
 
 class Truth(Protocol):
@@ -51,11 +59,27 @@ class Truth(Protocol):
     def left_wheel_m(self) -> float: ...
     @property
     def right_wheel_m(self) -> float: ...
+    @property
+    def d_m(self) -> float: ...
+    @property
+    def pitch_rad(self) -> float: ...
+    @property
+    def roll_rad(self) -> float: ...
+    @property
+    def pitch_rate_radps(self) -> float: ...
+    @property
+    def roll_rate_radps(self) -> float: ...
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class TruthState:
-    """Where the vehicle really is: NED metres, yaw (rad, clockwise from north), speeds."""
+    """Where the vehicle really is: NED metres, yaw (rad, clockwise from north), speeds.
+
+    ``yaw_rad``, ``pitch_rad`` and ``roll_rad`` are Z-Y-X Euler angles of the body's
+    forward-right-down axes (pitch positive nose up, roll positive right side down);
+    the rates are those angles' rates, not body rates. All attitude fields and ``d_m``
+    are zero on flat ground.
+    """
 
     time_s: float
     n_m: float
@@ -66,6 +90,11 @@ class TruthState:
     accel_fwd_mps2: float
     left_wheel_m: float
     right_wheel_m: float
+    d_m: float = 0.0
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    pitch_rate_radps: float = 0.0
+    roll_rate_radps: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -80,11 +109,14 @@ class PhysicsConfig:
         Mean fraction by which wheels over-rotate relative to the ground.
     slip_std : float
         Standard deviation of the random part of slip, per wheel, per step.
+    terrain : Terrain
+        The ground the vehicle stands on (default flat).
     """
 
     actuator_tau_s: float = 0.1
     slip_mean: float = 0.0
     slip_std: float = 0.0
+    terrain: Terrain = FLAT
 
 
 class Kinematics:
@@ -116,6 +148,14 @@ class Kinematics:
         self.accel_fwd_mps2 = 0.0
         self.left_wheel_m = 0.0
         self.right_wheel_m = 0.0
+        self.d_m = 0.0
+        self.pitch_rad = 0.0
+        self.roll_rad = 0.0
+        self.pitch_rate_radps = 0.0
+        self.roll_rate_radps = 0.0
+        self._terrain = None if config.terrain.flat else config.terrain
+        if self._terrain is not None:
+            self._stand(self._terrain, 0.0)
 
     def apply(self, setpoint: ActuatorSetpoint | None) -> None:
         """Latch a setpoint (``None`` = motors off: the board's watchdog or a disarm).
@@ -176,6 +216,19 @@ class Kinematics:
         self.yaw_rate_radps = w
         self.accel_fwd_mps2 = (v - old_speed) / dt_s
         self.time_s += dt_s
+        if self._terrain is not None:
+            self._stand(self._terrain, dt_s)
+
+    def _stand(self, terrain: Terrain, dt_s: float) -> None:
+        """Put the vehicle on the ground where it is; rates over ``dt_s`` (0: none)."""
+        pitch, roll = terrain.attitude(self.n_m, self.e_m, self.yaw_rad)
+        if dt_s > 0.0:
+            self.pitch_rate_radps = (pitch - self.pitch_rad) / dt_s
+            self.roll_rate_radps = (roll - self.roll_rad) / dt_s
+        else:
+            self.pitch_rate_radps = self.roll_rate_radps = 0.0
+        self.pitch_rad, self.roll_rad = pitch, roll
+        self.d_m = -terrain.height_m(self.n_m, self.e_m)
 
     def undo_motion(self, n_m: float, e_m: float, yaw_rad: float) -> None:
         """Put the vehicle back where it was and stop it (it hit something)."""
@@ -185,6 +238,8 @@ class Kinematics:
         self._a = 0.0
         if isinstance(self.model, DifferentialDrive):
             self._b = 0.0
+        if self._terrain is not None:
+            self._stand(self._terrain, 0.0)
 
     def truth(self) -> TruthState:
         return TruthState(
@@ -197,6 +252,11 @@ class Kinematics:
             accel_fwd_mps2=self.accel_fwd_mps2,
             left_wheel_m=self.left_wheel_m,
             right_wheel_m=self.right_wheel_m,
+            d_m=self.d_m,
+            pitch_rad=self.pitch_rad,
+            roll_rad=self.roll_rad,
+            pitch_rate_radps=self.pitch_rate_radps,
+            roll_rate_radps=self.roll_rate_radps,
         )
 
 

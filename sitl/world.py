@@ -1,4 +1,4 @@
-"""The world: circle and polygon obstacles in the local NED frame, and collision checks.
+"""The world: circle and polygon obstacles in the local NED frame, collision checks, the ground.
 
 Theory of operation
 -------------------
@@ -7,6 +7,15 @@ Obstacles are fixed shapes in metres from home. The vehicle is a rectangle
 footprint and any obstacle, zero or negative on contact (a circle's
 penetration depth; 0 for any polygon overlap). Each obstacle keeps a bounding
 circle so that distant ones cost one distance test per step.
+
+The ground is a :class:`Terrain`: a height field h(n, e) above home (metres up,
+h(0, 0) = 0) made of a plane of constant grade plus smooth hills, a sum of a few
+plane sine waves whose directions, phases and wavelengths come from a seeded
+generator of its own. Its gradient is analytic, so the attitude of a vehicle
+standing on it (:meth:`Terrain.attitude`) is exact: pitch from the grade along
+the heading, roll from the grade across it. The default terrain is flat, and a
+flat terrain is never evaluated (:attr:`Terrain.flat`), so worlds without one
+behave exactly as before it existed.
 """
 
 from __future__ import annotations
@@ -14,6 +23,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from autopilot.vehicle_model import Ackermann, VehicleModel
 
@@ -186,3 +197,118 @@ def _polygon_rect_distance(poly: Polygon, corners: list[Point]) -> float:
         for a, b in rect_edges:
             best = min(best, _segment_distance(p, a, b))
     return best
+
+
+#: Most hills a terrain may sum (each costs a sine and a cosine per evaluation).
+MAX_HILL_WAVES = 16
+#: Steepest constant grade accepted (100 %: 45°).
+MAX_GRADE_PCT = 100.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Terrain:
+    """Ground height above home: a constant grade plus seeded smooth hills.
+
+    h(n, e) = g·(n cos β + e sin β) + Σₖ aₖ·(sin(kₖ·(n, e) + φₖ) − sin φₖ), metres up,
+    with every wave's amplitude aₖ = A/√K: the hills' RMS height is A/√2 (a single sine
+    of amplitude A) and their steepest grade about 2πA/λ.
+
+    Attributes
+    ----------
+    grade_pct : float
+        The plane's rise per horizontal distance along ``uphill_deg``, in percent
+        (5 %: 5 cm per metre, 2.86°).
+    uphill_deg : float
+        Direction in which the plane rises, degrees clockwise from north.
+    hills_amplitude_m : float
+        A: the hills' amplitude; 0 for none.
+    hills_wavelength_m : float
+        λ: their typical wavelength (each wave's is λ·2^u, u uniform in [−0.3, 0.3]).
+    hills_count : int
+        K: how many plane waves make the hills.
+    hills_seed : int
+        Seed of the generator that draws the waves' directions, phases and wavelengths.
+    """
+
+    grade_pct: float = 0.0
+    uphill_deg: float = 0.0
+    hills_amplitude_m: float = 0.0
+    hills_wavelength_m: float = 50.0
+    hills_count: int = 3
+    hills_seed: int = 0
+    #: The plane's gradient (dh/dn, dh/de).
+    _plane: tuple[float, float] = field(init=False, repr=False, compare=False)
+    #: Each wave: (amplitude m, wavenumber north rad/m, wavenumber east rad/m, phase rad).
+    _waves: tuple[tuple[float, float, float, float], ...] = field(
+        init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("grade_pct", "uphill_deg", "hills_amplitude_m", "hills_wavelength_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+        if not -MAX_GRADE_PCT <= self.grade_pct <= MAX_GRADE_PCT:
+            raise ValueError(f"grade_pct must be in [-100, 100], got {self.grade_pct!r}")
+        if self.hills_amplitude_m < 0.0:
+            raise ValueError(f"hills_amplitude_m must be >= 0, got {self.hills_amplitude_m!r}")
+        if self.hills_wavelength_m <= 0.0:
+            raise ValueError(f"hills_wavelength_m must be > 0, got {self.hills_wavelength_m!r}")
+        for name, low, high in (("hills_count", 1, MAX_HILL_WAVES), ("hills_seed", 0, 2**63 - 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        g = self.grade_pct / 100.0
+        beta = math.radians(self.uphill_deg)
+        object.__setattr__(self, "_plane", (g * math.cos(beta), g * math.sin(beta)))
+        waves: list[tuple[float, float, float, float]] = []
+        if self.hills_amplitude_m > 0.0:
+            rng = np.random.default_rng(self.hills_seed)
+            a = self.hills_amplitude_m / math.sqrt(self.hills_count)
+            for _ in range(self.hills_count):
+                direction = float(rng.uniform(0.0, math.pi))
+                phase = float(rng.uniform(0.0, 2.0 * math.pi))
+                wavelength = self.hills_wavelength_m * 2.0 ** float(rng.uniform(-0.3, 0.3))
+                k = 2.0 * math.pi / wavelength
+                waves.append((a, k * math.cos(direction), k * math.sin(direction), phase))
+        object.__setattr__(self, "_waves", tuple(waves))
+
+    @property
+    def flat(self) -> bool:
+        """No grade and no hills: the ground is the horizontal plane through home."""
+        return self.grade_pct == 0.0 and not self._waves
+
+    def height_m(self, n_m: float, e_m: float) -> float:
+        """The ground's height above home at (n, e), metres up."""
+        gn, ge = self._plane
+        h = gn * n_m + ge * e_m
+        for a, kn, ke, phase in self._waves:
+            h += a * (math.sin(kn * n_m + ke * e_m + phase) - math.sin(phase))
+        return h
+
+    def gradient(self, n_m: float, e_m: float) -> tuple[float, float]:
+        """(∂h/∂n, ∂h/∂e) at (n, e): metres up per metre north and per metre east."""
+        gn, ge = self._plane
+        for a, kn, ke, phase in self._waves:
+            c = a * math.cos(kn * n_m + ke * e_m + phase)
+            gn += c * kn
+            ge += c * ke
+        return gn, ge
+
+    def attitude(self, n_m: float, e_m: float, yaw_rad: float) -> tuple[float, float]:
+        """(pitch, roll) in radians of a vehicle standing at (n, e) with heading ``yaw_rad``.
+
+        Body axes are forward-right-down with Z-Y-X Euler angles: pitch is positive nose
+        up (tan θ is the grade along the heading), roll positive right side down. The body's
+        down axis is the ground's downward normal (∂h/∂n, ∂h/∂e, 1)/N, whose component along
+        the heading's right is −sin φ: ground that rises to the right rolls the vehicle left.
+        """
+        gn, ge = self.gradient(n_m, e_m)
+        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+        along = gn * c + ge * s
+        across = -gn * s + ge * c
+        norm = math.sqrt(1.0 + gn * gn + ge * ge)
+        return math.atan(along), math.asin(-across / norm)
+
+
+#: Level ground through home: the default terrain.
+FLAT = Terrain()

@@ -10,6 +10,7 @@ import pytest
 from autopilot.messages import ActuatorSetpoint, ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
+from sitl.world import FLAT, Terrain
 
 DT = 0.01
 NAN = math.nan
@@ -335,3 +336,74 @@ def test_wrong_setpoint_type_for_the_frame_raises(
     k = kinematics(model)
     with pytest.raises(TypeError, match=model.kind):
         k.apply(setpoint)
+
+
+# ---------------------------------------------------------------------------
+# Terrain
+
+
+def on(terrain: Terrain, model: VehicleModel | None = None, yaw_rad: float = 0.0) -> Kinematics:
+    config = PhysicsConfig(terrain=terrain)
+    return Kinematics(
+        model or DifferentialDrive(), config, np.random.default_rng(0), yaw_rad=yaw_rad
+    )
+
+
+def test_flat_ground_leaves_the_attitude_and_height_at_zero() -> None:
+    assert PhysicsConfig().terrain is FLAT
+    trace = drive(on(FLAT), wheels(0.8, 0.3), 5.0)
+    assert {
+        (t.d_m, t.pitch_rad, t.roll_rad, t.pitch_rate_radps, t.roll_rate_radps) for t in trace
+    } == {(0.0, 0.0, 0.0, 0.0, 0.0)}
+
+
+def test_driving_up_a_grade_pitches_the_nose_up_and_climbs() -> None:
+    grade = Terrain(grade_pct=8.0)
+    k = on(grade)
+    # Already standing on the slope before the first step.
+    assert k.pitch_rad == pytest.approx(math.atan(0.08))
+    trace = drive(k, wheels(0.5, 0.5), 4.0)
+    for t in trace:
+        assert t.pitch_rad == pytest.approx(math.atan(0.08))
+        assert t.roll_rad == pytest.approx(0.0, abs=1e-15)
+        assert t.d_m == pytest.approx(-0.08 * t.n_m)
+        assert t.pitch_rate_radps == pytest.approx(0.0, abs=1e-9)
+    assert trace[-1].n_m > 2.0
+
+
+@pytest.mark.parametrize("model", [DifferentialDrive(), Ackermann()], ids=lambda m: m.kind)
+def test_horizontal_motion_is_the_same_on_any_ground(model: VehicleModel) -> None:
+    command = (
+        wheels(0.9, 0.4) if isinstance(model, DifferentialDrive) else throttle_steering(0.6, 0.5)
+    )
+    flat = drive(on(FLAT, model), command, 10.0)
+    hilly = drive(
+        on(Terrain(grade_pct=6.0, hills_amplitude_m=1.0, hills_seed=3), model), command, 10.0
+    )
+    for a, b in zip(flat, hilly, strict=True):
+        assert (a.n_m, a.e_m, a.yaw_rad, a.speed_mps) == (b.n_m, b.e_m, b.yaw_rad, b.speed_mps)
+    assert len({round(t.pitch_rad, 6) for t in hilly}) > 100  # the attitude moves
+
+
+def test_attitude_rates_are_the_change_over_each_step() -> None:
+    terrain = Terrain(hills_amplitude_m=1.0, hills_wavelength_m=20.0, hills_seed=1)
+    k = on(terrain)
+    start = k.truth()
+    trace = drive(k, wheels(1.0, 0.7), 20.0)
+    for before, after in zip([start, *trace], trace, strict=False):
+        assert after.pitch_rate_radps == pytest.approx((after.pitch_rad - before.pitch_rad) / DT)
+        assert after.roll_rate_radps == pytest.approx((after.roll_rad - before.roll_rad) / DT)
+        assert (after.pitch_rad, after.roll_rad) == terrain.attitude(
+            after.n_m, after.e_m, after.yaw_rad
+        )
+        assert after.d_m == -terrain.height_m(after.n_m, after.e_m)
+    assert max(abs(t.pitch_rate_radps) for t in trace) > 0.02
+
+
+def test_an_undone_step_stands_the_vehicle_back_on_the_ground() -> None:
+    terrain = Terrain(grade_pct=10.0, uphill_deg=45.0)
+    k = on(terrain)
+    drive(k, wheels(1.0, 0.2), 3.0)
+    k.undo_motion(0.0, 0.0, 0.0)
+    assert (k.pitch_rad, k.roll_rad) == terrain.attitude(0.0, 0.0, 0.0)
+    assert k.d_m == 0.0 and k.pitch_rate_radps == 0.0 and k.roll_rate_radps == 0.0

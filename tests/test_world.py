@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sitl.world import Circle, Footprint, Polygon, World
+from sitl.world import FLAT, Circle, Footprint, Polygon, Terrain, World
 
 HORIZON = 1000.0
 SQRT2 = math.sqrt(2.0)
@@ -368,3 +368,130 @@ def test_circle_clearance_matches_brute_force(
         assert got == pytest.approx(-outline - radius, abs=tolerance)
     else:
         assert outline - radius <= tolerance
+
+
+# ---------------------------------------------------------------------------
+# Terrain
+
+
+def body_down_axis(yaw: float, pitch: float, roll: float) -> tuple[float, float, float]:
+    """The body's down axis in NED for Z-Y-X Euler angles (a rotation matrix's third column)."""
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cr, sr = math.cos(roll), math.sin(roll)
+    return (cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * cp)
+
+
+def test_the_default_terrain_is_flat_and_level() -> None:
+    assert FLAT.flat and Terrain() == FLAT
+    assert FLAT.height_m(120.0, -40.0) == 0.0
+    assert FLAT.gradient(120.0, -40.0) == (0.0, 0.0)
+    assert FLAT.attitude(120.0, -40.0, 1.0) == (0.0, 0.0)
+
+
+def test_a_constant_grade_rises_towards_uphill() -> None:
+    north = Terrain(grade_pct=5.0)
+    assert not north.flat
+    assert north.height_m(100.0, 30.0) == pytest.approx(5.0)
+    assert north.height_m(0.0, 0.0) == 0.0
+    east = Terrain(grade_pct=5.0, uphill_deg=90.0)
+    assert east.height_m(30.0, 100.0) == pytest.approx(5.0, abs=1e-12)
+    assert east.gradient(0.0, 0.0) == pytest.approx((0.0, 0.05), abs=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("yaw_deg", "pitch_deg", "roll_sign"),
+    [(0.0, math.degrees(math.atan(0.1)), 0), (180.0, -math.degrees(math.atan(0.1)), 0)],
+)
+def test_pitch_follows_the_grade_along_the_heading(
+    yaw_deg: float, pitch_deg: float, roll_sign: int
+) -> None:
+    pitch, roll = Terrain(grade_pct=10.0).attitude(5.0, 5.0, math.radians(yaw_deg))
+    assert math.degrees(pitch) == pytest.approx(pitch_deg)
+    assert roll == pytest.approx(0.0, abs=1e-15)
+
+
+def test_ground_rising_to_the_left_rolls_the_right_side_down() -> None:
+    # Facing east on ground rising to the north: north is on the left.
+    pitch, roll = Terrain(grade_pct=10.0).attitude(0.0, 0.0, math.radians(90.0))
+    assert pitch == pytest.approx(0.0, abs=1e-15)
+    assert roll == pytest.approx(math.atan(0.1))
+    _, roll_west = Terrain(grade_pct=10.0).attitude(0.0, 0.0, math.radians(-90.0))
+    assert roll_west == pytest.approx(-math.atan(0.1))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    grade=st.floats(-60.0, 60.0),
+    uphill=st.floats(-180.0, 180.0),
+    amplitude=st.floats(0.0, 3.0),
+    n=st.floats(-300.0, 300.0),
+    e=st.floats(-300.0, 300.0),
+    yaw=st.floats(-math.pi, math.pi),
+)
+def test_the_body_stands_on_the_ground(
+    grade: float, uphill: float, amplitude: float, n: float, e: float, yaw: float
+) -> None:
+    """The body's down axis is the ground's downward normal, whatever the heading."""
+    terrain = Terrain(grade_pct=grade, uphill_deg=uphill, hills_amplitude_m=amplitude)
+    pitch, roll = terrain.attitude(n, e, yaw)
+    gn, ge = terrain.gradient(n, e)
+    norm = math.sqrt(1.0 + gn * gn + ge * ge)
+    assert body_down_axis(yaw, pitch, roll) == pytest.approx(
+        (gn / norm, ge / norm, 1.0 / norm), abs=1e-12
+    )
+
+
+def test_hills_are_seeded_and_start_level_with_home() -> None:
+    hills = Terrain(hills_amplitude_m=1.0, hills_wavelength_m=40.0, hills_seed=4)
+    again = Terrain(hills_amplitude_m=1.0, hills_wavelength_m=40.0, hills_seed=4)
+    other = Terrain(hills_amplitude_m=1.0, hills_wavelength_m=40.0, hills_seed=5)
+    assert not hills.flat and hills.height_m(0.0, 0.0) == 0.0
+    points = [(float(n), float(e)) for n, e in np.random.default_rng(0).uniform(-99, 99, (50, 2))]
+    heights = [hills.height_m(n, e) for n, e in points]
+    assert heights == [again.height_m(n, e) for n, e in points]
+    assert all(
+        abs(h - other.height_m(n, e)) > 1e-9 for h, (n, e) in zip(heights, points, strict=True)
+    )
+
+
+def test_hills_have_the_asked_size_and_grade() -> None:
+    amplitude, wavelength = 0.8, 60.0
+    grid = np.linspace(-600.0, 600.0, 241)
+    hills = Terrain(hills_amplitude_m=amplitude, hills_wavelength_m=wavelength, hills_seed=1)
+    heights = np.array([[hills.height_m(n, e) for e in grid] for n in grid])
+    grades = np.array([[math.hypot(*hills.gradient(n, e)) for e in grid] for n in grid])
+    # The RMS of a sine of amplitude A is A/√2 (the heights are measured from home's).
+    assert float(np.std(heights)) == pytest.approx(amplitude / SQRT2, rel=0.15)
+    # Each wave's grade is 2π·a/λ·cos(·): the RMS total grade is about 2πA/(λ√2).
+    rms_grade = float(np.sqrt(np.mean(grades**2)))
+    assert rms_grade == pytest.approx(2.0 * math.pi * amplitude / wavelength / SQRT2, rel=0.35)
+
+
+def test_the_gradient_is_the_heights_derivative() -> None:
+    terrain = Terrain(grade_pct=3.0, uphill_deg=30.0, hills_amplitude_m=1.5, hills_seed=2)
+    step = 1e-4
+    for n, e in ((0.0, 0.0), (12.5, -40.0), (-75.0, 133.0)):
+        dn = (terrain.height_m(n + step, e) - terrain.height_m(n - step, e)) / (2 * step)
+        de = (terrain.height_m(n, e + step) - terrain.height_m(n, e - step)) / (2 * step)
+        assert terrain.gradient(n, e) == pytest.approx((dn, de), abs=1e-8)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"grade_pct": math.nan},
+        {"grade_pct": 101.0},
+        {"uphill_deg": math.inf},
+        {"hills_amplitude_m": -0.1},
+        {"hills_wavelength_m": 0.0},
+        {"hills_count": 0},
+        {"hills_count": 17},
+        {"hills_count": 2.0},
+        {"hills_seed": -1},
+        {"hills_seed": True},
+    ],
+)
+def test_terrain_validation(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        Terrain(**kwargs)  # type: ignore[arg-type]
