@@ -8,7 +8,9 @@ Everything a vehicle must remember across a restart lives in one directory::
     mission.waypoints  the mission, fence and rally plans, as QGC WPL 110 text
     fence.waypoints
     rally.waypoints
-    logs/              one .tlog per run (mavlink_bridge.tlog)
+    logs/              per run NNNN: run-NNNN.tlog, every frame to and from the ground
+                       stations, and board-NNNN.tlog, the board's stream
+                       (mavlink_bridge.tlog, mavlink_bridge.board_link.BoardLog)
 
 Every write is atomic (temporary file, fsync, rename; ``autopilot.storage``), so a
 crash or a power cut at any instant leaves the old or the new version of a file,
@@ -19,6 +21,10 @@ empty default, but a file that exists and cannot be parsed is an error that name
 (starting with an empty mission when the stored one is unreadable would silently lose
 it). The default directory follows the XDG base directory
 convention: ``$XDG_STATE_HOME/rover`` or ``~/.local/state/rover``.
+
+The two logs of one run share its number (:meth:`StateDir.next_log_number`: one more
+than the highest of either kind), so ``run-0007.tlog`` and ``board-0007.tlog`` are the
+same run even when one of them was turned off in earlier runs.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from mavlink_bridge.param_file import load_params, save_params
 
 PLAN_FILES: dict[int, str] = {0: "mission.waypoints", 1: "fence.waypoints", 2: "rally.waypoints"}
 PLAN_NAMES: dict[int, str] = {0: "mission", 1: "fence", 2: "rally"}
+#: The logs of a run, ``logs/KIND-NNNN.tlog``: the telemetry log and the board's.
+LOG_KINDS = ("run", "board")
 
 
 class StateError(Exception):
@@ -63,6 +71,25 @@ class StateDir:
     @property
     def logs(self) -> Path:
         return self.path / "logs"
+
+    def next_log_number(self) -> int:
+        """The number of a new run's logs: one more than the highest of any log here.
+
+        Numbers are compared as numbers (``run-10000`` follows ``run-9999``); files of
+        other names are ignored.
+        """
+        highest = 0
+        for path in self.logs.glob("*-*.tlog"):
+            kind, _, digits = path.stem.partition("-")
+            if kind in LOG_KINDS and digits.isascii() and digits.isdigit():
+                highest = max(highest, int(digits))
+        return highest + 1
+
+    def log_file(self, kind: str, number: int) -> Path:
+        """``logs/KIND-NNNN.tlog`` (``kind`` one of :data:`LOG_KINDS`)."""
+        if kind not in LOG_KINDS:
+            raise ValueError(f"no log of kind {kind!r}: {', '.join(LOG_KINDS)}")
+        return self.logs / f"{kind}-{number:04d}.tlog"
 
     def plan_file(self, mission_type: int) -> Path:
         return self.path / PLAN_FILES[mission_type]
