@@ -22,21 +22,34 @@ once (the board's watchdog needs the stream, armed or not), with the companion's
 HEARTBEAT once a second. A setpoint of the wrong kind for the board's announced frame
 is still sent (the board refuses it and says so), but is announced here once, since it
 means the vehicle and the board disagree about the frame.
+
+The board's stream is logged by a :class:`BoardLog` (``logs/board-NNNN.tlog``): every
+frame that arrives on the link, as it arrived (:attr:`BoardLink.frame_tap`, which the
+shell sets), or, for a board in the same process whose typed samples never become
+MAVLink, those samples encoded as the frames the board protocol would have carried
+them in (:meth:`BoardLog.write_samples`). Either way the log holds what a real board
+would have sent, each frame stamped with the time the vehicle took it.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
+    GpsSample,
+    ImuSample,
+    RangeSample,
     SensorSample,
     WheelCommand,
+    WheelSample,
 )
+from autopilot.sonar_ring import SonarRing
 from mavlink_bridge import board_protocol as bp
 from mavlink_bridge.codec import Codec
 from mavlink_bridge.heartbeat_service import MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_TYPE_GROUND_ROVER
@@ -46,12 +59,14 @@ from mavlink_bridge.messages import (
     DistanceSensor,
     GpsRawInt,
     Heartbeat,
+    Message,
     ScaledImu,
     ServoOutputRaw,
     Statustext,
     SysStatus,
     WheelDistance,
 )
+from mavlink_bridge.tlog import TlogWriter
 
 #: Samples kept for the next cycle; beyond this the oldest are dropped (and counted).
 MAX_QUEUED_SAMPLES = 512
@@ -113,6 +128,9 @@ class BoardLink:
         #: The board's own yaw estimate (rad) and what it last applied (informational).
         self.board_yaw_rad: float | None = None
         self.outputs: ServoOutputRaw | None = None
+        #: Called with every good frame that arrives (its bytes, its arrival time), from
+        #: whichever component: the board log's way in.
+        self.frame_tap: Callable[[bytes, float], None] | None = None
 
     def attach(self, send: Callable[[bytes], bool]) -> None:
         """Give the link its way out (the runner does, once the transport is open)."""
@@ -140,8 +158,11 @@ class BoardLink:
 
     def receive(self, data: bytes, now: float) -> None:
         """Bytes from the board that arrived at ``now``."""
+        tap = self.frame_tap
         for frame in self._codec.parse(data):
             self.stats.frames += 1
+            if tap is not None:
+                tap(frame.raw, now)
             if frame.src_component != bp.BOARD_COMPONENT_ID:
                 self.stats.ignored += 1
                 continue
@@ -259,3 +280,100 @@ class BoardLink:
                     f"the vehicle is {mine.name.lower()}: check FRAME_CLASS",
                 )
             )
+
+
+# -- the board log ------------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class BoardLogStats:
+    frames: int = 0
+    #: In-process samples that have no frame (a range of a sonar the ring does not have).
+    unencoded: int = 0
+
+
+class BoardLog:
+    """The board's stream in a ``.tlog``: frames as they arrived, or samples encoded.
+
+    ``ring`` is the sonar ring of an in-process board (DISTANCE_SENSOR carries each
+    sonar's range limits and orientation); a board on a link needs none. Writes go
+    through :class:`~mavlink_bridge.tlog.TlogWriter` (whole records, batched), so a
+    crash leaves a readable log and memory stays bounded.
+    """
+
+    def __init__(self, writer: TlogWriter, ring: SonarRing | None = None) -> None:
+        self.writer = writer
+        self._ring = ring
+        self._codec = Codec(bp.BOARD_SYSTEM_ID, bp.BOARD_COMPONENT_ID)
+        self.stats = BoardLogStats()
+
+    @property
+    def path(self) -> Path:
+        return self.writer.path
+
+    def write_frame(self, unix_time_us: int, raw: bytes) -> None:
+        """One frame from the board, as it arrived."""
+        self.writer.write(unix_time_us, raw)
+        self.stats.frames += 1
+
+    def write_samples(
+        self,
+        samples: Iterable[SensorSample],
+        battery: BatterySample | None,
+        now: float,
+        unix_time_us: Callable[[float], int],
+    ) -> None:
+        """An in-process board's samples (and battery), as the board's frames.
+
+        Each is stamped with its own ``time_s`` (in process the board's clock is the
+        vehicle's, so that is when the vehicle took it; ``now`` if it is not finite),
+        and its board time fields carry the same time, as the board's clock since
+        power-on.
+        """
+        for sample in samples:
+            self._write_message(self.message_of(sample), sample.time_s, now, unix_time_us)
+        if battery is not None:
+            self._write_message(bp.battery_message(battery), battery.time_s, now, unix_time_us)
+
+    def _write_message(
+        self,
+        message: Message | None,
+        time_s: float,
+        now: float,
+        unix_time_us: Callable[[float], int],
+    ) -> None:
+        if message is None:
+            self.stats.unencoded += 1
+            return
+        try:
+            data = self._codec.encode(message)
+        except (ValueError, TypeError):
+            self.stats.unencoded += 1
+            return
+        self.write_frame(unix_time_us(time_s if math.isfinite(time_s) else now), data)
+
+    def message_of(self, sample: SensorSample) -> Message | None:
+        """The board protocol's message carrying ``sample`` (None: a sonar not in the ring)."""
+        if isinstance(sample, ImuSample):
+            return bp.imu_message(sample, _board_ms(sample.time_s))
+        if isinstance(sample, GpsSample):
+            return bp.gps_message(sample, _board_us(sample.time_s))
+        if isinstance(sample, WheelSample):
+            return bp.wheel_message(sample, _board_us(sample.time_s))
+        if isinstance(sample, RangeSample):
+            mount = None if self._ring is None else self._ring.mount(sample.sensor_id)
+            if mount is None:
+                return None
+            return bp.range_message(sample, mount, _board_ms(sample.time_s))
+        return None
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def _board_ms(time_s: float) -> int:
+    return max(0, round(time_s * 1000.0)) if math.isfinite(time_s) else 0
+
+
+def _board_us(time_s: float) -> int:
+    return max(0, round(time_s * 1e6)) if math.isfinite(time_s) else 0

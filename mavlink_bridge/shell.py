@@ -15,6 +15,12 @@ socket or a clock:
   board;
 - every frame in and out to the ``.tlog``; parameters and plans to the state directory
   when the node says they changed (atomic writes, see ``mavlink_bridge.state_dir``);
+- the board's stream to the board log (:class:`~mavlink_bridge.board_link.BoardLog`),
+  on the same clock as the ``.tlog``: a board on a link
+  (:class:`~mavlink_bridge.board_link.BoardLink`) has every frame logged as it
+  arrives; an in-process board has the samples of each cycle encoded as the board
+  protocol's frames before the node takes them. A log the file system refuses is
+  announced and closed; the vehicle carries on without it;
 - MAVLink 2 signing (``mavlink_bridge.signing``), when a key is set: every link here
   is a ground station's (the board has its own protocol and link, and is never
   signed), so every frame that arrives on any of them must verify, or it is dropped
@@ -34,12 +40,14 @@ tlog records carry.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
 from autopilot.messages import ActuatorSetpoint, BatterySample, SensorSample
 from autopilot.vehicle import Severity
+from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.codec import Codec, Frame, Stats
 from mavlink_bridge.messages import SetupSigning
 from mavlink_bridge.router import Router
@@ -97,6 +105,7 @@ class Shell:
         *,
         state: StateDir | None = None,
         tlog: TlogWriter | None = None,
+        board_log: BoardLog | None = None,
         unix_time_us: Callable[[float], int] = lambda now: round(now * 1e6),
         log: Callable[[str], None] = lambda text: None,
         rebuild: RebuildNode | None = None,
@@ -109,6 +118,12 @@ class Shell:
         self._send: Callable[[str, bytes], bool] = send or (lambda link, data: False)
         self._state = state
         self._tlog = tlog
+        self._board_log = board_log
+        #: The board's samples are encoded for the log (an in-process board): a board on
+        #: a link has its frames logged as they arrive instead.
+        self._encode_board = board_log is not None and not isinstance(board, BoardLink)
+        if board_log is not None and isinstance(board, BoardLink):
+            board.frame_tap = self._log_board_frame
         self._unix_time_us = unix_time_us
         self._log = log
         self._rebuild = rebuild
@@ -308,7 +323,14 @@ class Shell:
         """One control cycle: board samples in, setpoint out, replies and telemetry sent."""
         board = self.board
         node = self.node
-        output = node.control_step(now, board.samples(), board.battery_sample())
+        samples = board.samples()
+        battery = board.battery_sample()
+        if self._encode_board and self._board_log is not None:
+            try:
+                self._board_log.write_samples(samples, battery, now, self._unix_time_us)
+            except OSError as exc:
+                self._board_log_failed(exc)
+        output = node.control_step(now, samples, battery)
         board.apply(output.setpoint)
         for severity, text in board.take_texts():
             node.announce(severity, text)
@@ -338,6 +360,34 @@ class Shell:
             if link.startswith("udpout:"):
                 self.router.set_always_forward(link)
         self.flush(now)
+
+    # -- the board log --------------------------------------------------------------------
+
+    @property
+    def board_log(self) -> BoardLog | None:
+        """The board log being written; None when off, closed, or refused by the file system."""
+        return self._board_log
+
+    def _log_board_frame(self, raw: bytes, now: float) -> None:
+        log = self._board_log
+        if log is None:
+            return
+        try:
+            log.write_frame(self._unix_time_us(now), raw)
+        except OSError as exc:
+            self._board_log_failed(exc)
+
+    def _board_log_failed(self, exc: OSError) -> None:
+        log, self._board_log = self._board_log, None
+        self._encode_board = False
+        if log is None:
+            return
+        text = f"Board log stopped: {exc.strerror or exc}"
+        self._log(f"{text} ({log.path})")
+        self.node.announce_error(text)
+        # What it still kept is lost with the file system's refusal.
+        with contextlib.suppress(OSError):
+            log.close()
 
     def next_deadline(self) -> float | None:
         return self.node.next_deadline()
@@ -388,7 +438,7 @@ class Shell:
             self.node.announce_error(f"Storage failed: {exc}")
 
     def close(self) -> None:
-        """Save what changed since the last cycle (it may have been acknowledged), then the log.
+        """Save what changed since the last cycle (it may have been acknowledged), then the logs.
 
         With the stored key in use, its timestamp is stored too: the floor of the next
         run's, for a computer that starts without a clock.
@@ -396,5 +446,11 @@ class Shell:
         self._persist()
         if self._signing is not None and self._signing_stored:
             self._save_signing(self._signing.key, self._signing.timestamp)
-        if self._tlog is not None:
-            self._tlog.close()
+        try:
+            if self._tlog is not None:
+                self._tlog.close()
+        finally:
+            board_log, self._board_log = self._board_log, None
+            self._encode_board = False
+            if board_log is not None:
+                board_log.close()
