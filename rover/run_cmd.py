@@ -10,7 +10,10 @@ other than the vehicle's is an error) and sent a usable GPS fix: the local frame
 origin, and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives
 it. The ground stations' links,
 the state directory, the logs and MAVLink signing (``--signing-key``) are those of
-``rover sitl``; the board link is never signed.
+``rover sitl``; the board link is never signed. The board log
+(``logs/board-NNNN.tlog``, ``--no-board-log`` turns it off) holds every frame that
+came from the board once the vehicle started, stamped with its arrival; what came
+while waiting for the first fix is not in it.
 """
 
 from __future__ import annotations
@@ -29,7 +32,6 @@ from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
 from mavlink_bridge.runner import RealtimeRunner
 from mavlink_bridge.shell import Shell
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
-from mavlink_bridge.tlog import TlogWriter
 from rover import sitl_cmd
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
@@ -150,13 +152,14 @@ def run(args: argparse.Namespace) -> int:
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     signing, stored, signing_note = sitl_cmd.signing_of(args, state)
-    tlog = None if args.no_tlog else TlogWriter(sitl_cmd.next_tlog(state))
+    tlog, board_log = sitl_cmd.open_logs(args, state)
     link = BoardLink()
     shell = Shell(
         startup.node,
         link,
         state=state,
         tlog=tlog,
+        board_log=board_log,
         log=lambda text: print(text, file=sys.stderr, flush=True),
         rebuild=rebuilder(scenario, state, args.sysid),
         signing=signing,

@@ -3,7 +3,11 @@
 By default it sends to UDP 127.0.0.1:14550 (QGroundControl, MAVProxy and MAVSDK listen
 there and connect by themselves) and serves TCP on port 5760 (ArduPilot SITL's port);
 ``--gcs URL`` adds links, ``--no-default-links`` leaves only those. Parameters, plans
-and the ``.tlog`` of every run live in the state directory. Ctrl-C stops it cleanly.
+and the logs of every run live in the state directory: ``logs/run-NNNN.tlog``, every
+frame to and from the ground stations (``--no-tlog`` turns it off), and
+``logs/board-NNNN.tlog``, the board's stream (``--no-board-log``), the two switched
+separately as ArduPilot's telemetry log and its onboard log are. Ctrl-C stops it
+cleanly.
 
 The simulated board runs in this process unless ``--board-link pty|pipe|udp`` runs it
 as a ``rover board`` child speaking the board protocol (``firmware/PROTOCOL.md``), or
@@ -29,8 +33,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from autopilot.parameters import ParameterError
+from autopilot.sonar_ring import SonarRing
 from autopilot.storage import atomic_write_text
-from mavlink_bridge.board_link import BoardLink
+from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.links import LinkUrl, parse_url
 from mavlink_bridge.runner import BoardPipe, RealtimeRunner
 from mavlink_bridge.shell import Board, Shell
@@ -99,7 +104,17 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
         "--sysid", type=int, help="MAVLink system id (default: the stored SYSID_THISMAV, 1)"
     )
     p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
-    p.add_argument("--no-tlog", action="store_true", help="do not write a .tlog")
+    p.add_argument(
+        "--no-tlog",
+        action="store_true",
+        help="do not write the telemetry log (logs/run-NNNN.tlog: every frame to and from "
+        "the ground stations)",
+    )
+    p.add_argument(
+        "--no-board-log",
+        action="store_true",
+        help="do not write the board log (logs/board-NNNN.tlog: every message from the board)",
+    )
     p.add_argument(
         "--signing-key",
         metavar="KEY",
@@ -158,13 +173,25 @@ def links_of(args: argparse.Namespace) -> list[LinkUrl]:
     return urls
 
 
-def next_tlog(state: StateDir) -> Path:
-    existing = sorted(state.logs.glob("run-*.tlog"))
-    number = 1
-    if existing:
-        with contextlib.suppress(ValueError):
-            number = int(existing[-1].stem.removeprefix("run-")) + 1
-    return state.logs / f"run-{number:04d}.tlog"
+def open_logs(
+    args: argparse.Namespace, state: StateDir, ring: SonarRing | None = None
+) -> tuple[TlogWriter | None, BoardLog | None]:
+    """The run's telemetry log and board log, one number for both (None: turned off).
+
+    ``ring`` is the sonar ring of a board in this process (its readings are encoded as
+    DISTANCE_SENSOR with each sonar's limits).
+    """
+    number = state.next_log_number()
+    try:
+        tlog = None if args.no_tlog else TlogWriter(state.log_file("run", number))
+        board = (
+            None
+            if args.no_board_log
+            else BoardLog(TlogWriter(state.log_file("board", number)), ring)
+        )
+    except OSError as exc:
+        raise UsageError(f"cannot write the logs in {state.logs}: {exc.strerror or exc}") from None
+    return tlog, board
 
 
 def run(args: argparse.Namespace) -> int:
@@ -179,7 +206,8 @@ def run(args: argparse.Namespace) -> int:
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     signing, stored, signing_note = signing_of(args, state)
-    tlog = None if args.no_tlog else TlogWriter(next_tlog(state))
+    ring = scenario.sonar.ring if scenario.sonar is not None else None
+    tlog, board_log = open_logs(args, state, ring)
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -202,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
         board,
         state=state,
         tlog=tlog,
+        board_log=board_log,
         log=log,
         rebuild=rebuilder(scenario, state, args.sysid),
         signing=signing,
@@ -329,6 +358,9 @@ async def serve(
     print(f"  state: {state.path}", flush=True)
     if tlog is not None:
         print(f"  log:   {tlog.path}", flush=True)
+    board_log = runner.shell.board_log
+    if board_log is not None:
+        print(f"  board log: {board_log.path}", flush=True)
     for name in names:
         print(f"  link:  {_connect_hint(name)}", flush=True)
     if child is not None:

@@ -17,7 +17,10 @@ so a whole mission runs in a fraction of its duration and exactly repeatably. Wi
 :class:`~sitl.firmware_board.FirmwareBoard`) the node reaches the simulated board over
 the board protocol (``firmware/PROTOCOL.md``), through a
 :class:`~mavlink_bridge.board_link.BoardLink`, as ``rover sitl --board-link`` and
-``--firmware`` do, still in lockstep.
+``--firmware`` do, still in lockstep. With ``board_log`` it writes the board's stream
+to ``logs/board-NNNN.tlog`` of its state directory, numbered and written as
+``rover sitl`` does (:class:`~mavlink_bridge.board_link.BoardLog`), stamped with the
+simulated time as microseconds since the epoch.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from typing import TypeVar
 from autopilot.mission import Mission
 from autopilot.parameters import startup_system_id
 from autopilot.vehicle import Vehicle
-from mavlink_bridge.board_link import BoardLink
+from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.board_protocol import frame_of
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Message
@@ -181,6 +184,7 @@ class LockstepSitl:
         *,
         system_id: int | None = None,
         tlog: bool = False,
+        board_log: bool = False,
         device: Callable[[SimulatedBoard], ByteBoard] | None = None,
     ) -> None:
         self.scenario = scenario
@@ -202,6 +206,13 @@ class LockstepSitl:
         writer = None
         if tlog and self.state is not None:
             writer = TlogWriter(self.state.logs / "lockstep.tlog")
+        board_writer = None
+        #: Where the board log goes (None: not written).
+        self.board_log_path: Path | None = None
+        if board_log and self.state is not None:
+            self.board_log_path = self.state.log_file("board", self.state.next_log_number())
+            ring = scenario.sonar.ring if scenario.sonar is not None else None
+            board_writer = BoardLog(TlogWriter(self.board_log_path), ring)
         self.dt_s = 1.0 / scenario.control_rate_hz
         self.now = 0.0
         self._cycles = 0
@@ -212,6 +223,7 @@ class LockstepSitl:
             self._deliver,
             state=self.state,
             tlog=writer,
+            board_log=board_writer,
             rebuild=rebuilder(scenario, self.state, system_id),
         )
 
