@@ -1,0 +1,109 @@
+"""Board logs (``logs/board-NNNN.tlog``) read back into the samples the vehicle took.
+
+A board log is a ``.tlog`` of the board's stream (``firmware/PROTOCOL.md``), written
+by ``rover sitl`` and ``rover run`` (:class:`mavlink_bridge.board_link.BoardLog`):
+each frame stamped with the time the vehicle took it. Reading it back runs the
+companion's own conversions: the project's codec (:mod:`mavlink_bridge.codec`) for the
+frames, and :mod:`mavlink_bridge.board_protocol`'s ``*_sample`` functions for the
+messages, so that a replay sees exactly what the vehicle saw, rounded to the wire's
+resolution as the vehicle's samples were (a board in the vehicle's process was logged
+as the frames a real board would have sent).
+
+Only frames from the board's component (158, of any system, as the companion accepts
+them) count. SCALED_IMU, GPS_RAW_INT, WHEEL_DISTANCE and DISTANCE_SENSOR become
+samples, in the order of the file; everything else (HEARTBEAT, SYS_STATUS,
+BATTERY_STATUS, SERVO_OUTPUT_RAW, ATTITUDE, STATUSTEXT) is not a sensor sample and is
+skipped, as is a wheel message of fewer than two wheels (the companion drops it
+too). ``time_s`` counts from the board's first frame, ``start_unix_s`` is that frame's
+stamp. A torn last record (a power cut while writing) is ignored; anything else wrong
+is a :class:`~sitl.recordings.RecordingError` of one line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from autopilot.messages import SensorSample
+from mavlink_bridge import board_protocol as bp
+from mavlink_bridge.codec import Codec
+from mavlink_bridge.messages import DistanceSensor, GpsRawInt, ScaledImu, WheelDistance
+from mavlink_bridge.tlog import scan_tlog
+from sitl.recordings import Recording, RecordingError
+
+__all__ = ["read_board_log"]
+
+KIND = "board-log"
+_SAMPLE_MESSAGES = "SCALED_IMU, GPS_RAW_INT, WHEEL_DISTANCE or DISTANCE_SENSOR"
+
+
+def read_board_log(path: Path) -> Recording:
+    """The sensor samples of the board log at ``path`` (kind ``"board-log"``).
+
+    Raises
+    ------
+    RecordingError
+        The file is missing or unreadable, is not a ``.tlog``, holds no sensor messages
+        from a board, or no GPS_RAW_INT.
+    """
+    try:
+        scan = scan_tlog(path)
+    except FileNotFoundError:
+        raise RecordingError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except ValueError:
+        raise RecordingError(
+            f"{path}: not a .tlog (not timestamped MAVLink frames from its start)"
+        ) from None
+    if not scan.records:
+        if scan.torn_tail_bytes:
+            raise RecordingError(f"{path}: not a .tlog (not one whole record)")
+        raise RecordingError(f"{path}: empty, not a board log")
+    samples: list[SensorSample] = []
+    first_us: int | None = None
+    frames = 0
+    gps = 0
+    for stamp_us, raw in scan.records:
+        # A codec per record: a record that fails its checksum cannot hold back the next.
+        for frame in Codec(bp.BOARD_SYSTEM_ID, bp.COMPANION_COMPONENT_ID).parse(raw):
+            frames += 1
+            if frame.src_component != bp.BOARD_COMPONENT_ID:
+                continue
+            if first_us is None:
+                first_us = stamp_us
+            time_s = (stamp_us - first_us) * 1e-6
+            message = frame.message
+            sample: SensorSample | None
+            if isinstance(message, ScaledImu):
+                sample = bp.imu_sample(message, time_s)
+            elif isinstance(message, GpsRawInt):
+                sample = bp.gps_sample(message, time_s)
+                gps += 1
+            elif isinstance(message, WheelDistance):
+                sample = bp.wheel_sample(message, time_s)
+            elif isinstance(message, DistanceSensor):
+                sample = bp.range_sample(message, time_s)
+            else:
+                continue
+            if sample is not None:
+                samples.append(sample)
+    if frames == 0:
+        raise RecordingError(
+            f"{path}: not a .tlog (none of its {len(scan.records)} records is a MAVLink frame "
+            "that passes its checksum)"
+        )
+    if not samples:
+        raise RecordingError(
+            f"{path}: not a board log: no {_SAMPLE_MESSAGES} messages from a board "
+            f"(component {bp.BOARD_COMPONENT_ID})"
+        )
+    if gps == 0:
+        raise RecordingError(f"{path}: no GPS_RAW_INT from the board: a replay needs GPS")
+    assert first_us is not None
+    return Recording(
+        source=str(path),
+        kind=KIND,
+        samples=tuple(samples),
+        start_unix_s=first_us * 1e-6,
+        track_width_m=None,
+    )
