@@ -9,19 +9,43 @@ white noise of about 1 m plus a slow first-order Gauss–Markov drift and
 about 100 ms latency; a gyro with white noise and a constant-plus-random-walk
 bias; a compass with white noise and a hard-iron offset; encoders that count
 whole ticks (wheel slip comes from the physics); its sonars read with about 1 cm
-of white noise (the ring itself is ``sitl.sonar``). All randomness comes from the
-seeded generator handed in; nothing here reads a clock.
+of white noise (the ring itself is ``sitl.sonar``). ``field`` is that kit with the
+errors real recordings show (``shared/data/real``): more GPS noise and drift and
+latency, an accelerometer mounting offset, a gyro bias of about 0.5 °/s, and a
+compass with the declination of its location and hard and soft iron. All
+randomness comes from the seeded generator handed in; nothing here reads a clock.
+
+Body axes are forward-right-down. On sloping ground (the truth's pitch and roll,
+from :class:`~sitl.world.Terrain`) the accelerometer reads the specific force
+rotated into the tilted body, to first order in the slope: accel_x = a_fwd + g·sin θ,
+accel_y = v·ψ̇ − g·sin φ·cos θ, accel_z = −g·cos φ·cos θ; the gyro reads the body rates
+that the Euler rates make; the compass reads the earth's field rotated likewise (it
+is not tilt compensated: that is the autopilot's job). The field's horizontal part
+points ``D`` east of true north (the declination), so a perfect level compass's
+heading is ψ − D; the profile then distorts the body-frame field by a soft-iron
+matrix and adds a hard-iron vector, which makes the heading error depend on the
+heading, as a real compass's does. Declination comes from the profile, or from
+the World Magnetic Model at the frame's origin (``pygeomag``), which then also
+gives the field's strength. On level ground with no declination and no iron a
+sample is computed exactly as before any of this existed.
+
+GPS altitude follows the truth's down position (the terrain). A profile may make a
+receiver that reports no velocity (``velocity_valid`` False, zero velocity fields).
 
 Faults, switched at any time by a test or a scenario: a GPS outage
-(:meth:`SensorSuite.set_gps_enabled`), and a GPS that walks off
+(:meth:`SensorSuite.set_gps_enabled`), a GPS that walks off
 (:meth:`SensorSuite.set_gps_walk`): from the next fix on, the position it reports moves
 away from the truth at a set velocity, and the velocity it reports carries that
-velocity too, as a spoofed or multipath-locked receiver's does. Neither draws from the
-generator, so switching one changes no other sensor's noise.
+velocity too, as a spoofed or multipath-locked receiver's does; and a frozen GPS
+(:meth:`SensorSuite.set_gps_frozen`), which keeps repeating its last solution (3D fix,
+same position and velocity) on schedule while the vehicle drives on. The walk and the
+freeze draw nothing more from the generator (a frozen receiver still computes and
+then drops its real solution), so switching one changes no other sensor's noise.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass, replace
@@ -38,11 +62,40 @@ _ZEROS_10 = [0.0] * 10
 #: Horizontal and vertical magnetic field (gauss): mid-latitude magnitudes.
 FIELD_H_GA = 0.20
 FIELD_Z_GA = 0.45
+#: No soft iron: the identity, row by row.
+IDENTITY_3X3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+#: Gauss per nanotesla (the World Magnetic Model's unit).
+_GA_PER_NT = 1e-5
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SensorProfile:
-    """Error figures of a sensor suite (one sigma unless stated)."""
+    """Error figures of a sensor suite (one sigma unless stated).
+
+    The fields not obvious from their names:
+
+    Attributes
+    ----------
+    gps_velocity : bool
+        Whether the receiver reports a velocity; False: ``velocity_valid`` False and
+        zero velocity fields (an NMEA GGA-only set-up, a 2.5 Hz SBAS puck).
+    accel_bias_mps2 : tuple of 3 float
+        A constant body-frame accelerometer offset (a sensor mounted a degree off level
+        reads g·sin(1°) ≈ 0.17 m/s² forward).
+    mag_offset_ga : float
+        Magnitude of a hard-iron offset in a direction drawn from the generator.
+    mag_hard_iron_ga : tuple of 3 float
+        A constant body-frame hard-iron offset (gauss), added to the above.
+    mag_soft_iron : tuple of 9 float
+        Soft-iron matrix S, row-major: the compass reads S·b for the true body field b.
+    mag_declination_deg : float
+        Declination D: the horizontal field points D east of true north.
+    mag_declination_from_location : bool
+        Take D, and the field's strength, from the World Magnetic Model at the frame's
+        origin on ``mag_model_year`` instead (``mag_declination_deg`` is then ignored).
+    mag_model_year : float
+        Decimal year at which the model is evaluated (a fixed date: no clock is read).
+    """
 
     name: str
     gps_rate_hz: float = 10.0
@@ -62,6 +115,26 @@ class SensorProfile:
     wheel_ticks_per_m: float = 0.0  # 0: no quantisation
     #: White noise of a sonar reading (m), unless the sonar configuration sets its own.
     sonar_noise_m: float = 0.0
+    gps_velocity: bool = True
+    accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mag_hard_iron_ga: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mag_soft_iron: tuple[float, ...] = IDENTITY_3X3
+    mag_declination_deg: float = 0.0
+    mag_declination_from_location: bool = False
+    mag_model_year: float = 2025.5
+
+    def __post_init__(self) -> None:
+        for name in ("accel_bias_mps2", "mag_hard_iron_ga", "mag_soft_iron"):
+            value = getattr(self, name)
+            size = 9 if name == "mag_soft_iron" else 3
+            if len(value) != size or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"{name} must be {size} finite numbers, got {value!r}")
+        for name in ("gps_rate_hz", "imu_rate_hz", "wheel_rate_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        if not math.isfinite(self.mag_declination_deg):
+            raise ValueError(f"mag_declination_deg must be finite, got {self.mag_declination_deg}")
 
 
 _CONSUMER = SensorProfile(
@@ -82,13 +155,59 @@ _CONSUMER = SensorProfile(
     sonar_noise_m=0.01,
 )
 
+# The consumer kit with errors as large as real recordings show: GPS fixes about 1.4 m
+# off at random and 1.4 m slowly (horizontal RMS of each), later; an accelerometer
+# mounted 1.2° nose down; a gyro bias of 0.5 °/s; a compass that reads the real field
+# of its location with iron worth about ±17° of heading-dependent error.
+_FIELD = replace(
+    _CONSUMER,
+    name="field",
+    gps_noise_m=1.0,
+    gps_drift_m=1.0,
+    gps_drift_tau_s=200.0,
+    gps_latency_s=0.15,
+    gps_vel_noise_mps=0.15,
+    gyro_noise_radps=0.005,
+    gyro_bias_radps=math.radians(0.5),
+    gyro_bias_walk_radps_per_rts=0.0003,
+    accel_noise_mps2=0.1,
+    accel_bias_mps2=(0.2, -0.05, 0.1),
+    mag_noise_ga=0.004,
+    mag_hard_iron_ga=(0.035, -0.02, 0.05),
+    mag_soft_iron=(1.08, 0.06, 0.0, 0.06, 0.92, 0.0, 0.0, 0.0, 1.0),
+    mag_declination_from_location=True,
+)
+
 PROFILES: dict[str, SensorProfile] = {
     "ideal": SensorProfile(name="ideal"),
     "consumer": _CONSUMER,
     # The same kit with white GPS noise only: the slow drift, which no other sensor
     # can observe, is left out so that what filtering gains shows by itself.
     "consumer_white": replace(_CONSUMER, name="consumer_white", gps_drift_m=0.0),
+    "field": _FIELD,
 }
+
+
+@functools.lru_cache(maxsize=64)
+def magnetic_field(
+    lat_deg: float, lon_deg: float, alt_m: float, decimal_year: float
+) -> tuple[float, float, float]:
+    """The World Magnetic Model (2025) at a place and date.
+
+    Returns
+    -------
+    declination_deg : float
+        D, degrees east of true north.
+    horizontal_ga, down_ga : float
+        The field's horizontal and downward strength in gauss.
+    """
+    from pygeomag import GeoMag  # type: ignore[import-untyped]
+
+    model = GeoMag(coefficients_file="wmm/WMM_2025.COF")
+    result = model.calculate(
+        lat_deg, lon_deg, alt_m / 1000.0, decimal_year, allow_date_outside_lifespan=True
+    )
+    return float(result.d), float(result.h) * _GA_PER_NT, float(result.z) * _GA_PER_NT
 
 
 class SensorSuite:
@@ -110,6 +229,27 @@ class SensorSuite:
         self._mag_offset = (p.mag_offset_ga * math.cos(angle), p.mag_offset_ga * math.sin(angle))
         self._drift_n = float(rng.normal(0.0, p.gps_drift_m)) if p.gps_drift_m else 0.0
         self._drift_e = float(rng.normal(0.0, p.gps_drift_m)) if p.gps_drift_m else 0.0
+        if p.mag_declination_from_location:
+            o = frame.origin
+            declination_deg, self._field_h_ga, self._field_z_ga = magnetic_field(
+                o.lat_deg, o.lon_deg, o.alt_m, p.mag_model_year
+            )
+        else:
+            declination_deg, self._field_h_ga, self._field_z_ga = (
+                p.mag_declination_deg,
+                FIELD_H_GA,
+                FIELD_Z_GA,
+            )
+        #: The declination the compass sees (rad, east of true north).
+        self.declination_rad = math.radians(declination_deg)
+        # Level, undistorted, unbiased: the original sample, computed the original way.
+        self._plain = (
+            self.declination_rad == 0.0
+            and not p.mag_declination_from_location
+            and p.mag_soft_iron == IDENTITY_3X3
+            and not any(p.mag_hard_iron_ga)
+            and not any(p.accel_bias_mps2)
+        )
         self._next_gps_s = 0.0
         self._next_imu_s = 0.0
         self._next_wheel_s = 0.0
@@ -118,6 +258,9 @@ class SensorSuite:
         self._gps_enabled = True
         self._walk_mps = (0.0, 0.0)
         self._walk_since_s: float | None = None
+        self._gps_frozen = False
+        self._last_fix: GpsSample | None = None
+        self._frozen_fix: GpsSample | None = None
         #: GPS fixes sent, with the true position at delivery (for the metrics).
         self.gps_errors_m: list[float] = []
         #: Whether to keep :attr:`gps_errors_m`: a run's metrics need them, a board that
@@ -140,6 +283,16 @@ class SensorSuite:
         self._walk_mps = (float(vn_mps), float(ve_mps))
         self._walk_since_s = None
 
+    def set_gps_frozen(self, frozen: bool) -> None:
+        """Freeze the GPS (True): every fix due repeats the last solution it made before,
+        with a 3D fix, while the vehicle drives on; False: back to real fixes.
+
+        Frozen fixes keep the receiver's rate and latency. Fixes already made before the
+        switch are delivered as they were.
+        """
+        self._gps_frozen = bool(frozen)
+        self._frozen_fix = None
+
     def samples(self, truth: Truth) -> list[SensorSample]:
         """Every sample due at ``truth.time_s``.
 
@@ -160,7 +313,14 @@ class SensorSuite:
         if now + eps >= self._next_gps_s:
             self._next_gps_s += 1.0 / p.gps_rate_hz
             if self._gps_enabled:
-                self._gps_queue.append(self._gps(truth))
+                fix = self._gps(truth)
+                if self._gps_frozen:
+                    if self._frozen_fix is None:
+                        self._frozen_fix = self._last_fix or fix
+                    fix = replace(self._frozen_fix, time_s=fix.time_s)
+                else:
+                    self._last_fix = fix
+                self._gps_queue.append(fix)
         while self._gps_queue and self._gps_queue[0].time_s <= now + eps:
             fix = self._gps_queue.popleft()
             if self.record_errors:
@@ -190,18 +350,27 @@ class SensorSuite:
             walked_s = truth.time_s - self._walk_since_s
             n += walk_n * walked_s
             e += walk_e * walked_s
-        lat, lon, alt = self.frame.to_geodetic(n, e, -self._alt_m + self.frame.origin.alt_m)
-        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        down = -self._alt_m + self.frame.origin.alt_m
+        if truth.d_m:
+            down += truth.d_m
+        lat, lon, alt = self.frame.to_geodetic(n, e, down)
+        if p.gps_velocity:
+            c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+            vel_n = truth.speed_mps * c + walk_n + self._noise(p.gps_vel_noise_mps)
+            vel_e = truth.speed_mps * s + walk_e + self._noise(p.gps_vel_noise_mps)
+        else:
+            vel_n = vel_e = 0.0
         return GpsSample(
             time_s=truth.time_s + p.gps_latency_s,
             fix_type=GpsFixType.FIX_3D,
             lat_deg=lat,
             lon_deg=lon,
             alt_m=alt,
-            vel_n_mps=truth.speed_mps * c + walk_n + self._noise(p.gps_vel_noise_mps),
-            vel_e_mps=truth.speed_mps * s + walk_e + self._noise(p.gps_vel_noise_mps),
+            vel_n_mps=vel_n,
+            vel_e_mps=vel_e,
             hdop=0.8 if p.gps_noise_m else 0.5,
             satellites=12,
+            velocity_valid=p.gps_velocity,
         )
 
     def _imu(self, truth: Truth) -> ImuSample:
@@ -209,6 +378,14 @@ class SensorSuite:
         # One draw of all ten at once: this runs at the control rate.
         d = self._noise_stream.standard(10) if self._imu_noisy else _ZEROS_10
         self._gyro_bias += self._bias_walk * d[0]
+        if (
+            not self._plain
+            or truth.pitch_rad
+            or truth.roll_rad
+            or truth.pitch_rate_radps
+            or truth.roll_rate_radps
+        ):
+            return self._tilted_imu(truth, d)
         c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
         # North-pointing field seen in body axes (forward, right, down).
         g, a, m = p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga
@@ -223,6 +400,44 @@ class SensorSuite:
             mag_x_ga=FIELD_H_GA * c + self._mag_offset[0] + m * d[7],
             mag_y_ga=-FIELD_H_GA * s + self._mag_offset[1] + m * d[8],
             mag_z_ga=FIELD_Z_GA + m * d[9],
+        )
+
+    def _tilted_imu(self, truth: Truth, d: list[float]) -> ImuSample:
+        """The IMU on sloping ground, with declination, iron and accelerometer offsets.
+
+        ``d`` holds this sample's ten standard normal draws, used as in :meth:`_imu`.
+        """
+        p = self.profile
+        g, a, m = p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga
+        cp, sp = math.cos(truth.pitch_rad), math.sin(truth.pitch_rad)
+        cr, sr = math.cos(truth.roll_rad), math.sin(truth.roll_rad)
+        yaw_rate = truth.yaw_rate_radps
+        # Body rates from the Z-Y-X Euler rates.
+        rate_x = truth.roll_rate_radps - yaw_rate * sp
+        rate_y = truth.pitch_rate_radps * cr + yaw_rate * sr * cp
+        rate_z = -truth.pitch_rate_radps * sr + yaw_rate * cr * cp
+        bias_x, bias_y, bias_z = p.accel_bias_mps2
+        # The earth's field in the heading frame (forward and right, level; down), then
+        # through pitch and roll into the body, then the soft and hard iron.
+        heading = truth.yaw_rad - self.declination_rad
+        hx = self._field_h_ga * math.cos(heading)
+        hy = -self._field_h_ga * math.sin(heading)
+        hz = self._field_z_ga
+        x1, z1 = cp * hx - sp * hz, sp * hx + cp * hz
+        bx, by, bz = x1, cr * hy + sr * z1, -sr * hy + cr * z1
+        s = p.mag_soft_iron
+        iron_x, iron_y, iron_z = p.mag_hard_iron_ga
+        return ImuSample(
+            time_s=truth.time_s,
+            gyro_x_radps=rate_x + g * d[1],
+            gyro_y_radps=rate_y + g * d[2],
+            gyro_z_radps=rate_z + self._gyro_bias + g * d[3],
+            accel_x_mps2=truth.accel_fwd_mps2 + GRAVITY_MPS2 * sp + bias_x + a * d[4],
+            accel_y_mps2=truth.speed_mps * yaw_rate - GRAVITY_MPS2 * sr * cp + bias_y + a * d[5],
+            accel_z_mps2=-GRAVITY_MPS2 * cr * cp + bias_z + a * d[6],
+            mag_x_ga=s[0] * bx + s[1] * by + s[2] * bz + iron_x + self._mag_offset[0] + m * d[7],
+            mag_y_ga=s[3] * bx + s[4] * by + s[5] * bz + iron_y + self._mag_offset[1] + m * d[8],
+            mag_z_ga=s[6] * bx + s[7] * by + s[8] * bz + iron_z + m * d[9],
         )
 
     def _wheels(self, truth: Truth) -> WheelSample:

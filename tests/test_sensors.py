@@ -12,10 +12,19 @@ import pytest
 
 from autopilot.angles import wrap_pi
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.messages import GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.noise import NormalStream
 from sitl.physics import TruthState
-from sitl.sensors import GRAVITY_MPS2, PROFILES, SensorProfile, SensorSuite
+from sitl.sensors import (
+    FIELD_H_GA,
+    FIELD_Z_GA,
+    GRAVITY_MPS2,
+    IDENTITY_3X3,
+    PROFILES,
+    SensorProfile,
+    SensorSuite,
+    magnetic_field,
+)
 
 HOME = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(HOME)
@@ -344,3 +353,332 @@ def test_normal_stream_statistics() -> None:
     xs = np.array([stream.normal(0.5) for _ in range(20000)])
     assert float(np.std(xs)) == pytest.approx(0.5, rel=0.03)
     assert abs(float(np.mean(xs))) < 0.02
+
+
+# ---------------------------------------------------------------------------
+# Slopes: the accelerometer, gyro and compass in a tilted body
+
+FIELD = PROFILES["field"]
+
+
+def imu_of(sensors: SensorSuite, truth: TruthState) -> ImuSample:
+    return next(s for s in sensors.samples(truth) if isinstance(s, ImuSample))
+
+
+def tilt_compensated_heading(imu: ImuSample) -> float:
+    """The heading a tilt-compensating autopilot gets from the accelerometer and compass."""
+    roll = math.atan2(-imu.accel_y_mps2, -imu.accel_z_mps2)
+    pitch = math.atan2(imu.accel_x_mps2, math.hypot(imu.accel_y_mps2, imu.accel_z_mps2))
+    cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+    mx, my, mz = imu.mag_x_ga, imu.mag_y_ga, imu.mag_z_ga
+    level_x = cp * mx + sp * (sr * my + cr * mz)
+    level_y = cr * my - sr * mz
+    return math.atan2(-level_y, level_x)
+
+
+def test_standing_nose_up_the_accelerometer_feels_the_slope() -> None:
+    theta = math.radians(4.5)
+    truth = replace(still(0.0), pitch_rad=theta, accel_fwd_mps2=0.3)
+    imu = imu_of(suite(IDEAL), truth)
+    assert imu.accel_x_mps2 == pytest.approx(0.3 + GRAVITY_MPS2 * math.sin(theta))
+    assert imu.accel_y_mps2 == pytest.approx(0.0, abs=1e-12)
+    assert imu.accel_z_mps2 == pytest.approx(-GRAVITY_MPS2 * math.cos(theta))
+    # 0.77 m/s² at 4.5°: what the real recordings' hills showed.
+    assert 0.7 < imu.accel_x_mps2 - 0.3 < 0.8
+
+
+def test_rolled_right_side_down_the_accelerometer_reads_left() -> None:
+    theta, phi = math.radians(3.0), math.radians(6.0)
+    imu = imu_of(suite(IDEAL), replace(still(0.0), pitch_rad=theta, roll_rad=phi))
+    g = GRAVITY_MPS2
+    assert imu.accel_y_mps2 == pytest.approx(-g * math.sin(phi) * math.cos(theta))
+    assert imu.accel_z_mps2 == pytest.approx(-g * math.cos(phi) * math.cos(theta))
+    assert math.sqrt(imu.accel_x_mps2**2 + imu.accel_y_mps2**2 + imu.accel_z_mps2**2) == (
+        pytest.approx(g)
+    )
+
+
+def test_the_gyro_reads_body_rates_on_a_slope() -> None:
+    theta, phi = math.radians(5.0), math.radians(-4.0)
+    truth = replace(
+        still(0.0),
+        pitch_rad=theta,
+        roll_rad=phi,
+        yaw_rate_radps=0.4,
+        pitch_rate_radps=0.05,
+        roll_rate_radps=-0.02,
+    )
+    imu = imu_of(suite(IDEAL), truth)
+    assert imu.gyro_x_radps == pytest.approx(-0.02 - 0.4 * math.sin(theta))
+    assert imu.gyro_y_radps == pytest.approx(
+        0.05 * math.cos(phi) + 0.4 * math.sin(phi) * math.cos(theta)
+    )
+    assert imu.gyro_z_radps == pytest.approx(
+        -0.05 * math.sin(phi) + 0.4 * math.cos(phi) * math.cos(theta)
+    )
+    # Turning steadily on the slope: less than the heading's rate, as the yaw axis leans.
+    steady = imu_of(suite(IDEAL), replace(truth, pitch_rate_radps=0.0, roll_rate_radps=0.0))
+    assert 0.39 < steady.gyro_z_radps < 0.4
+
+
+@pytest.mark.parametrize("yaw_deg", [0.0, 37.0, 90.0, 160.0, -120.0])
+def test_the_compass_tilts_with_the_body_and_tilt_compensation_undoes_it(yaw_deg: float) -> None:
+    yaw = math.radians(yaw_deg)
+    truth = replace(
+        still(0.0), yaw_rad=yaw, pitch_rad=math.radians(6.0), roll_rad=math.radians(-3.0)
+    )
+    imu = imu_of(suite(IDEAL), truth)
+    assert wrap_pi(tilt_compensated_heading(imu) - yaw) == pytest.approx(0.0, abs=1e-12)
+    level = imu_of(suite(IDEAL), replace(still(0.0), yaw_rad=yaw))
+    assert math.hypot(imu.mag_x_ga - level.mag_x_ga, imu.mag_y_ga - level.mag_y_ga) > 0.02
+
+
+def test_gps_altitude_follows_the_ground() -> None:
+    fix = next(
+        s for s in suite(IDEAL).samples(replace(still(0.0), d_m=-3.5)) if isinstance(s, GpsSample)
+    )
+    assert fix.alt_m == pytest.approx(HOME.alt_m + 3.5, abs=0.01)
+
+
+def test_level_samples_are_computed_as_before() -> None:
+    """The tilted model on level ground agrees with the original one (and no new path runs)."""
+    plain, tilted = suite(CONSUMER, seed=3), suite(CONSUMER, seed=3)
+    tilted._plain = False  # force the general path
+    for t in np.arange(0.0, 5.0, 0.02):
+        a, b = imu_of(plain, circling(float(t))), imu_of(tilted, circling(float(t)))
+        for name in ImuSample.__slots__:
+            assert getattr(a, name) == pytest.approx(getattr(b, name), abs=1e-15), name
+
+
+# ---------------------------------------------------------------------------
+# Compass: declination, hard and soft iron
+
+
+def compass_error_deg(sensors: SensorSuite, yaw_deg: float) -> float:
+    """The compass heading's error at ``yaw_deg`` (an IMU sample made on demand)."""
+    imu = sensors._imu(replace(still(0.0), yaw_rad=math.radians(yaw_deg)))
+    return math.degrees(wrap_pi(math.atan2(-imu.mag_y_ga, imu.mag_x_ga) - math.radians(yaw_deg)))
+
+
+HEADINGS_DEG = list(range(-180, 180, 10))
+
+
+def test_declination_turns_every_heading_by_the_same_angle() -> None:
+    sensors = suite(replace(IDEAL, mag_declination_deg=10.0))
+    # The field points 10° east of north: a perfect compass reads the true heading − 10°.
+    assert [compass_error_deg(sensors, y) for y in HEADINGS_DEG] == pytest.approx(
+        [-10.0] * len(HEADINGS_DEG), abs=1e-9
+    )
+
+
+def test_declination_from_the_world_magnetic_model_at_home() -> None:
+    from pygeomag import GeoMag  # type: ignore[import-untyped]
+
+    reference = GeoMag(coefficients_file="wmm/WMM_2025.COF").calculate(
+        HOME.lat_deg, HOME.lon_deg, HOME.alt_m / 1000.0, 2025.5, allow_date_outside_lifespan=True
+    )
+    declination, horizontal, down = magnetic_field(HOME.lat_deg, HOME.lon_deg, HOME.alt_m, 2025.5)
+    assert declination == reference.d and -12.0 < declination < -10.0  # central Pennsylvania
+    assert (horizontal, down) == pytest.approx((reference.h * 1e-5, reference.z * 1e-5))
+    sensors = suite(replace(IDEAL, mag_declination_from_location=True, mag_declination_deg=3.0))
+    assert math.degrees(sensors.declination_rad) == declination
+    errors = [compass_error_deg(sensors, y) for y in HEADINGS_DEG]
+    assert errors == pytest.approx([-declination] * len(HEADINGS_DEG), abs=1e-9)
+    imu = imu_of(sensors, still(0.0))
+    assert math.hypot(imu.mag_x_ga, imu.mag_y_ga) == pytest.approx(horizontal)
+    assert imu.mag_z_ga == pytest.approx(down)
+
+
+def test_hard_iron_adds_a_body_vector_and_an_error_once_per_turn() -> None:
+    sensors = suite(replace(IDEAL, mag_hard_iron_ga=(0.03, 0.0, 0.01)))
+    imu = imu_of(sensors, still(0.0))
+    assert (imu.mag_x_ga, imu.mag_y_ga, imu.mag_z_ga) == pytest.approx(
+        (FIELD_H_GA + 0.03, 0.0, FIELD_Z_GA + 0.01), abs=1e-15
+    )
+    errors = np.array([compass_error_deg(sensors, y) for y in HEADINGS_DEG])
+    # Largest facing east and west (the offset is then across the field): asin(0.03/0.2).
+    assert float(np.max(np.abs(errors))) == pytest.approx(math.degrees(math.asin(0.15)), rel=0.02)
+    assert errors[HEADINGS_DEG.index(0)] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_soft_iron_distorts_the_field_twice_per_turn() -> None:
+    soft = (1.1, 0.0, 0.0, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0)
+    sensors = suite(replace(IDEAL, mag_soft_iron=soft))
+    errors = {y: compass_error_deg(sensors, y) for y in HEADINGS_DEG}
+    for y in (-180, -90, 0, 90):
+        assert errors[y] == pytest.approx(0.0, abs=1e-9)
+    # Squeezed across, stretched along: the compass leans towards north-south, every 180°.
+    assert errors[40] < -5.0 and errors[-140] < -5.0
+    assert errors[-40] > 5.0 and errors[140] > 5.0
+
+
+def test_soft_and_hard_iron_apply_to_the_tilted_body_field() -> None:
+    soft = (1.05, 0.02, -0.01, 0.03, 0.95, 0.0, 0.0, 0.01, 1.02)
+    hard = (0.01, -0.02, 0.03)
+    truth = replace(still(0.0), yaw_rad=0.7, pitch_rad=0.05, roll_rad=0.02)
+    bare = imu_of(suite(IDEAL), truth)
+    b = np.array([bare.mag_x_ga, bare.mag_y_ga, bare.mag_z_ga])
+    iron = imu_of(suite(replace(IDEAL, mag_soft_iron=soft, mag_hard_iron_ga=hard)), truth)
+    expected = np.array(soft).reshape(3, 3) @ b + np.array(hard)
+    assert (iron.mag_x_ga, iron.mag_y_ga, iron.mag_z_ga) == pytest.approx(tuple(expected))
+
+
+def test_field_compass_is_off_by_a_real_compass_amount_depending_on_heading() -> None:
+    quiet = replace(FIELD, mag_noise_ga=0.0)
+    for seed in range(5):
+        errors = np.array([compass_error_deg(suite(quiet, seed), y) for y in HEADINGS_DEG])
+        # The real ones: 5–25° off, ±18° with heading.
+        assert 5.0 < abs(float(np.mean(errors))) < 25.0
+        assert 20.0 < float(np.max(errors) - np.min(errors)) < 40.0
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"mag_soft_iron": (1.0, 0.0)},
+        {"mag_hard_iron_ga": (0.0, math.nan, 0.0)},
+        {"accel_bias_mps2": (0.0, 0.0)},
+        {"gps_rate_hz": 0.0},
+        {"mag_declination_deg": math.inf},
+    ],
+)
+def test_profile_validation(kwargs: dict[str, object]) -> None:
+    with pytest.raises(ValueError, match=next(iter(kwargs))):
+        replace(IDEAL, **kwargs)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------------
+# The field profile's other errors
+
+
+def test_field_gps_is_worse_than_consumer() -> None:
+    def rms(profile: SensorProfile) -> float:
+        errors = stationary_gps_errors(profile, seed=1, fixes=2000)
+        return math.sqrt(float(np.mean(np.sum(errors * errors, axis=1))))
+
+    # White 1 m and drift 1 m per axis: 2 m horizontal RMS, against consumer's 1.2 m.
+    assert 1.4 < rms(FIELD) < 2.6
+    assert rms(FIELD) > rms(CONSUMER) + 0.3
+    assert FIELD.gps_rate_hz == 5.0 and 0.1 <= FIELD.gps_latency_s <= 0.2
+
+
+def test_field_accelerometer_has_a_mounting_offset_and_the_gyro_a_large_bias() -> None:
+    biases = []
+    for seed in range(40):
+        pairs = of_type(collect(suite(FIELD, seed), still, 4.0), ImuSample)
+        accel_x = np.array([imu.accel_x_mps2 for _, imu in pairs])
+        # 0.1 m/s² of white noise over 201 samples: the mean is within 0.007 (σ).
+        assert float(np.mean(accel_x)) == pytest.approx(0.2, abs=0.035)
+        biases.append(float(np.mean([imu.gyro_z_radps for _, imu in pairs])))
+    # σ 0.5 °/s over 40 draws.
+    assert math.degrees(float(np.std(biases))) == pytest.approx(0.5, rel=0.3)
+
+
+def test_the_existing_profiles_keep_their_numbers() -> None:
+    assert set(PROFILES) == {"ideal", "consumer", "consumer_white", "field"}
+    assert SensorProfile(name="ideal") == IDEAL
+    assert CONSUMER.gps_noise_m == 0.7 and CONSUMER.gps_drift_m == 0.5
+    for profile in (IDEAL, CONSUMER, PROFILES["consumer_white"]):
+        assert profile.gps_velocity and not profile.mag_declination_from_location
+        assert profile.mag_declination_deg == 0.0 and profile.mag_soft_iron == IDENTITY_3X3
+        assert profile.mag_hard_iron_ga == (0.0, 0.0, 0.0) == profile.accel_bias_mps2
+
+
+# ---------------------------------------------------------------------------
+# GPS without velocity, at 2.5 Hz
+
+
+def test_a_gps_without_velocity_says_so_and_reports_zero() -> None:
+    profile = replace(CONSUMER, gps_velocity=False)
+    pairs = of_type(collect(suite(profile, seed=2), north_at_10, 10.0), GpsSample)
+    assert len(pairs) == 50
+    for _, fix in pairs:
+        assert not fix.velocity_valid
+        assert (fix.vel_n_mps, fix.vel_e_mps) == (0.0, 0.0)
+        n, _ = gps_ned(fix)
+        assert n == pytest.approx(10.0 * (fix.time_s - 0.1), abs=5.0)
+    with_velocity = of_type(collect(suite(CONSUMER, seed=2), north_at_10, 1.0), GpsSample)
+    assert all(fix.velocity_valid for _, fix in with_velocity)
+
+
+def test_a_2_5_hz_gps_fixes_every_0_4_s_for_a_long_run() -> None:
+    profile = replace(CONSUMER, gps_rate_hz=2.5, gps_latency_s=0.15, gps_velocity=False)
+    pairs = of_type(collect(suite(profile, seed=2), north_at_10, 600.0), GpsSample)
+    assert len(pairs) == 1500
+    times = np.array([fix.time_s for _, fix in pairs])
+    assert times == pytest.approx(0.15 + 0.4 * np.arange(1500), abs=1e-9)
+    for called_at, fix in pairs:
+        # Delivered on the first 50 Hz call at or after its stamp.
+        assert 0.0 <= called_at - fix.time_s < 0.02 + 1e-9
+
+
+# ---------------------------------------------------------------------------
+# A frozen GPS
+
+
+def test_a_frozen_gps_repeats_its_last_fix_while_the_vehicle_drives_on() -> None:
+    sensors = suite(CONSUMER, seed=6)
+    before = of_type(collect(sensors, north_at_10, 5.0), GpsSample)
+    last = before[-1][1]
+    sensors.set_gps_frozen(True)
+    during: list[GpsSample] = []
+    for k in range(1, 501):  # 10 s more at 50 Hz
+        t = 5.0 + k * 0.02
+        during.extend(s for s in sensors.samples(north_at_10(t)) if isinstance(s, GpsSample))
+    # The one made 0.1 s before the switch (in the receiver's latency) is still real.
+    real, frozen = during[:1], during[1:]
+    assert real[0].lat_deg != last.lat_deg
+    assert len(frozen) == 49
+    for fix in frozen:
+        assert fix.fix_type == GpsFixType.FIX_3D
+        assert (fix.lat_deg, fix.lon_deg, fix.alt_m) == (
+            real[0].lat_deg,
+            real[0].lon_deg,
+            real[0].alt_m,
+        )
+        assert (fix.vel_n_mps, fix.vel_e_mps) == (real[0].vel_n_mps, real[0].vel_e_mps)
+    # On schedule, while the truth drives 100 m on.
+    assert [f.time_s for f in frozen] == pytest.approx([5.3 + 0.2 * i for i in range(49)])
+    assert sensors.gps_errors_m[-1] > 90.0
+    sensors.set_gps_frozen(False)
+    after = of_type(collect_from(sensors, north_at_10, 15.02, 2.0), GpsSample)
+    # The fix made at 15 s, still frozen, arrives first; then real ones again.
+    assert gps_ned(after[0][1])[0] == gps_ned(frozen[0])[0]
+    assert all(abs(gps_ned(f)[0] - 10.0 * (f.time_s - 0.1)) < 5.0 for _, f in after[1:])
+    assert len(after) == 10
+
+
+def collect_from(
+    sensors: SensorSuite, truth_at: TruthAt, start_s: float, seconds: float
+) -> list[tuple[float, SensorSample]]:
+    out: list[tuple[float, SensorSample]] = []
+    for k in range(round(seconds * 50.0)):
+        t = start_s + k * 0.02
+        out.extend((t, s) for s in sensors.samples(truth_at(t)))
+    return out
+
+
+def test_freezing_the_gps_changes_no_other_sample() -> None:
+    plain, faulty = suite(FIELD, seed=8), suite(FIELD, seed=8)
+    a = collect(plain, circling, 4.0)
+    b = collect(faulty, circling, 4.0)
+    faulty.set_gps_frozen(True)
+    a += collect_from(plain, circling, 4.02, 6.0)
+    b += collect_from(faulty, circling, 4.02, 6.0)
+    faulty.set_gps_frozen(False)
+    a += collect_from(plain, circling, 10.02, 6.0)
+    b += collect_from(faulty, circling, 10.02, 6.0)
+    assert len(a) == len(b)
+    differ = [(sa, sb) for (_, sa), (_, sb) in zip(a, b, strict=True) if sa != sb]
+    # Only the frozen fixes differ (those made from 4.02 s to 10 s, delivered 0.15 s later).
+    assert differ and all(isinstance(sa, GpsSample) for sa, _ in differ)
+    assert {round(sa.time_s, 2) for sa, _ in differ} == {
+        round(4.15 + 0.2 * i + 0.2, 2) for i in range(len(differ))
+    }
+
+
+def test_a_gps_frozen_before_its_first_fix_freezes_on_that_fix() -> None:
+    sensors = suite(IDEAL)
+    sensors.set_gps_frozen(True)
+    fixes = [f for _, f in of_type(collect(sensors, north_at_10, 2.0), GpsSample)]
+    assert len(fixes) == 21 and len({(f.lat_deg, f.lon_deg) for f in fixes}) == 1
