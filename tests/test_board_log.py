@@ -3,8 +3,9 @@
 The vehicle runs in lockstep on simulated time (``LockstepSitl``), its board in process
 or over the board protocol; what the vehicle took each cycle is captured by a proxy in
 front of the shell's board and compared with what ``read_board_log`` gives back from
-the log, after the wire's rounding. The last tests start ``rover sitl`` itself for a
-few simulated seconds (``--duration``), to check the command's logs and options.
+the log, after the wire's rounding. The last test starts ``rover sitl`` itself, for a
+few simulated seconds (``--duration``) and, with the board in its own process, until
+the vehicle would arm, to check the command's logs and options.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from sitl_process import free_port
+from sitl_process import connect, free_port, running_sitl, wait_until_armable
 from test_vehicle_node import GCS_HEARTBEAT, command, ready
 
 from autopilot.messages import (
@@ -437,7 +438,7 @@ def test_bad_input_is_one_clear_line_naming_the_file(tmp_path: Path, case: str) 
 
 
 def rover_sitl(state: Path, *args: str) -> str:
-    """``rover sitl`` for two simulated seconds at 20x (unless ``args`` say); its output."""
+    """``rover sitl`` for two simulated seconds at 20x; its output."""
     port = free_port(socket.SOCK_DGRAM)
     result = subprocess.run(
         [
@@ -471,9 +472,19 @@ def test_rover_sitl_writes_both_logs_under_one_number_and_each_option_turns_one_
 
     out = rover_sitl(state, "--no-board-log")
     assert "board log:" not in out
-    # Long enough for the board's process to start and talk (it has its imports to do).
-    out = rover_sitl(state, "--no-tlog", "--board-link", "pipe", "--duration", "40")
-    assert "board log:" in out and "  log:" not in out
+    # The board in its own process: until the vehicle would arm (it has heard the
+    # board's fixes), then Ctrl-C.
+    port = free_port(socket.SOCK_STREAM)
+    args = ["--scenario", "square_ideal", "--speedup", "10", "--board-link", "pipe", "--no-tlog"]
+    with running_sitl(state, *args, "--gcs", f"tcpin:127.0.0.1:{port}") as sitl:
+        assert any(line.startswith("  board log:") for line in sitl.banner), sitl.banner
+        assert not any(line.startswith("  log:") for line in sitl.banner), sitl.banner
+        conn = connect(f"tcp:127.0.0.1:{port}")
+        try:
+            wait_until_armable(conn, 30.0)
+        finally:
+            conn.close()
+        assert sitl.stop() == 0, sitl.output()
     assert sorted(p.name for p in logs.iterdir()) == [
         "board-0001.tlog",
         "board-0003.tlog",
