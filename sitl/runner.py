@@ -11,8 +11,10 @@ switches to AUTO once the arming checks pass, as a pilot would; the run ends
 a second after the mission completes (the vehicle has stopped) or at the
 scenario's time limit.
 
-GPS outages listed in the scenario switch the simulated receiver off and on. The
-board's battery measurements go to the vehicle too (its battery failsafe).
+GPS outages listed in the scenario switch the simulated receiver off and on, and
+its GPS freezes freeze it on its last fix and release it, each at the first cycle
+at or after the window's edge. The board's battery measurements go to the vehicle
+too (its battery failsafe).
 Every cycle is logged into plain lists; :class:`RunLog` turns them into
 arrays for the metrics, the CSV and the plots after the loop.
 """
@@ -156,6 +158,8 @@ class LockstepRun:
         now = 0.0
         outages = list(scenario.gps_outages)
         gps_on = True
+        freezes = list(scenario.gps_freezes)
+        gps_frozen = False
         for k in range(steps + 1):
             now = k * dt
             if outages:
@@ -164,6 +168,13 @@ class LockstepRun:
                     gps_on = not lost
                     board.sensors.set_gps_enabled(gps_on)
                     texts.append(f"{now:9.2f} simulated GPS {'on' if gps_on else 'off'}")
+            if freezes:
+                frozen = any(start <= now < start + length for start, length in freezes)
+                if frozen != gps_frozen:
+                    gps_frozen = frozen
+                    board.sensors.set_gps_frozen(frozen)
+                    state = "frozen" if frozen else "unfrozen"
+                    texts.append(f"{now:9.2f} simulated GPS {state}")
             vehicle.handle_samples(board.samples())
             battery = board.battery_sample()
             if battery is not None:

@@ -30,7 +30,7 @@ from sitl.battery import BatteryConfig
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
 from sitl.sonar import SonarConfig, parse_sonar_table
-from sitl.world import Circle, Footprint, Polygon, World
+from sitl.world import FLAT, MAX_HILL_WAVES, Circle, Footprint, Polygon, Terrain, World
 from sitl.worldgen import WorldGenConfig, generate_world_for_mission
 
 
@@ -61,6 +61,8 @@ class Scenario:
     sonar: SonarConfig | None = None
     #: The main pack (``[battery]``): its size, its charge at start, how fast it drains.
     battery: BatteryConfig = dataclasses.field(default_factory=BatteryConfig)
+    #: (start, duration) of each time the GPS freezes on its last fix, simulated seconds.
+    gps_freezes: tuple[tuple[float, float], ...] = ()
 
 
 _SCHEMA: dict[str, frozenset[str]] = {
@@ -84,8 +86,10 @@ _SCHEMA: dict[str, frozenset[str]] = {
         }
     ),
     "mission": frozenset({"file"}),
-    "world": frozenset({"obstacles", "polygons", "generate"}),
-    "sensors": frozenset({"profile", "gps_outages"}),
+    "world": frozenset({"obstacles", "polygons", "generate", "slope", "hills"}),
+    "sensors": frozenset(
+        {"profile", "gps_outages", "gps_freezes", "declination_deg", "gps_rate_hz", "gps_velocity"}
+    ),
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
     "params": frozenset(),  # any parameter name; checked against the parameter tables
     "sonar": frozenset(),  # checked by sitl.sonar.parse_sonar_table
@@ -249,6 +253,9 @@ def parse_scenario(
         world = World(world.circles + made.circles, world.polygons + made.polygons)
     if world.clearance(Footprint.of(model), 0.0, 0.0, heading, 1.0) <= 0.0:
         raise r.fail("[world]", "the vehicle starts at home inside an obstacle")
+    terrain = _terrain(r, world_t)
+    if terrain != physics.terrain:
+        physics = dataclasses.replace(physics, terrain=terrain)
 
     sensors_t = r.table(data, "sensors", required=False)
     profile_name = sensors_t.get("profile", "ideal")
@@ -257,7 +264,9 @@ def parse_scenario(
             "[sensors] profile",
             f"must be one of {', '.join(sorted(PROFILES))}, got {profile_name!r}",
         )
-    outages = _gps_outages(r, sensors_t.get("gps_outages", []))
+    outages = _gps_outages(r, sensors_t.get("gps_outages", []), "gps_outages")
+    freezes = _gps_outages(r, sensors_t.get("gps_freezes", []), "gps_freezes")
+    profile = _profile_overrides(r, sensors_t, PROFILES[profile_name])
 
     run_t = r.table(data, "run", required=False)
     seed = run_t.get("seed", 0)
@@ -300,8 +309,9 @@ def parse_scenario(
         mission=mission,
         mission_path=mission_path,
         world=world,
-        profile=PROFILES[profile_name],
+        profile=profile,
         gps_outages=outages,
+        gps_freezes=freezes,
         seed=seed,
         time_limit_s=time_limit,
         speed_mps=speed,
@@ -371,12 +381,13 @@ def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
         raise r.fail("[vehicle]", str(exc)) from None
 
 
-def _gps_outages(r: _Reader, raw: object) -> tuple[tuple[float, float], ...]:
+def _gps_outages(r: _Reader, raw: object, key: str) -> tuple[tuple[float, float], ...]:
+    """``[sensors] gps_outages`` or ``gps_freezes``: sorted (start, duration) windows."""
     if not isinstance(raw, list):
-        raise r.fail("[sensors] gps_outages", "must be a list of {start_s, duration_s} tables")
+        raise r.fail(f"[sensors] {key}", "must be a list of {start_s, duration_s} tables")
     outages: list[tuple[float, float]] = []
     for i, item in enumerate(raw):
-        where = f"[sensors] gps_outages[{i}]"
+        where = f"[sensors] {key}[{i}]"
         entry = r.entry(item, where, frozenset({"start_s", "duration_s"}))
         start = r.number(
             entry,
@@ -389,6 +400,100 @@ def _gps_outages(r: _Reader, raw: object) -> tuple[tuple[float, float], ...]:
         duration = r.positive(entry, "sensors", "duration_s", place=f"{where}.duration_s")
         outages.append((start, duration))
     return tuple(sorted(outages))
+
+
+def _profile_overrides(r: _Reader, t: Mapping[str, Any], profile: SensorProfile) -> SensorProfile:
+    """The named profile with what ``[sensors]`` changes of it (the profile itself if nothing)."""
+    changes: dict[str, Any] = {}
+    if "declination_deg" in t:
+        if t["declination_deg"] == "wmm":
+            changes["mag_declination_from_location"] = True
+        else:
+            changes["mag_declination_deg"] = r.number(
+                t,
+                "sensors",
+                "declination_deg",
+                check=lambda v: -180.0 <= v <= 180.0,
+                rule='in [-180, 180] or "wmm"',
+            )
+            changes["mag_declination_from_location"] = False
+    if "gps_rate_hz" in t:
+        changes["gps_rate_hz"] = r.number(
+            t, "sensors", "gps_rate_hz", check=lambda v: 0.1 <= v <= 50.0, rule="in [0.1, 50]"
+        )
+    if "gps_velocity" in t:
+        if not isinstance(t["gps_velocity"], bool):
+            raise r.fail(
+                "[sensors] gps_velocity", f"must be true or false, got {t['gps_velocity']!r}"
+            )
+        changes["gps_velocity"] = t["gps_velocity"]
+    if not changes:
+        return profile
+    return dataclasses.replace(profile, **changes)
+
+
+_SLOPE_KEYS = frozenset({"grade_pct", "uphill_deg"})
+_HILLS_KEYS = frozenset({"amplitude_m", "wavelength_m", "count", "seed"})
+
+
+def _terrain(r: _Reader, t: Mapping[str, Any]) -> Terrain:
+    """``[world] slope = {grade_pct, uphill_deg}`` and ``hills = {amplitude_m, ...}``."""
+    kwargs: dict[str, Any] = {}
+    for key, keys in (("slope", _SLOPE_KEYS), ("hills", _HILLS_KEYS)):
+        if key not in t:
+            continue
+        where = f"[world] {key}"
+        raw = t[key]
+        allowed = ", ".join(sorted(keys))
+        if not isinstance(raw, dict):
+            raise r.fail(where, f"must be a table with some of the keys {allowed}")
+        unknown = sorted(set(raw) - keys)
+        if unknown:
+            raise r.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
+        if key == "slope":
+            kwargs["grade_pct"] = r.number(
+                raw,
+                "world",
+                "grade_pct",
+                default=0.0,
+                check=lambda v: -100.0 <= v <= 100.0,
+                rule="in [-100, 100]",
+                place=f"{where}.grade_pct",
+            )
+            kwargs["uphill_deg"] = r.number(
+                raw, "world", "uphill_deg", default=0.0, place=f"{where}.uphill_deg"
+            )
+            continue
+        kwargs["hills_amplitude_m"] = r.number(
+            raw,
+            "world",
+            "amplitude_m",
+            check=lambda v: 0.0 <= v <= 100.0,
+            rule="in [0, 100]",
+            place=f"{where}.amplitude_m",
+        )
+        kwargs["hills_wavelength_m"] = r.number(
+            raw,
+            "world",
+            "wavelength_m",
+            check=lambda v: v >= 1.0,
+            rule="at least 1",
+            place=f"{where}.wavelength_m",
+        )
+        for name, default, high in (("count", 3, MAX_HILL_WAVES), ("seed", 0, 2**31 - 1)):
+            value = raw.get(name, default)
+            low = 1 if name == "count" else 0
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise r.fail(
+                    f"{where}.{name}", f"must be an integer in [{low}, {high}], got {value!r}"
+                )
+            kwargs[f"hills_{name}"] = value
+    if not kwargs:
+        return FLAT
+    try:
+        return Terrain(**kwargs)
+    except ValueError as exc:
+        raise r.fail("[world]", str(exc)) from None
 
 
 def _world(r: _Reader, t: Mapping[str, Any]) -> World:

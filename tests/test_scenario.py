@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.mission_files import format_plan, format_wpl, read_mission_file
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
 from sitl.physics import PhysicsConfig
+from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
-from sitl.world import Footprint
+from sitl.world import FLAT, Footprint, Terrain
 from sitl.worldgen import WorldGenConfig, generate_world_for_mission
 
 HOME = "[home]\nlat = 40.95585\nlon = -76.8845\nalt = 140.0\n"
@@ -74,8 +77,11 @@ def test_the_bundled_scenarios_are_the_expected_ones() -> None:
         "firmware_loop",
         "gate_narrow",
         "park_ackermann",
+        "park_hills",
+        "parking_exit",
         "route_1km",
         "route_1km_ackermann",
+        "route_1km_field",
         "route_1km_sonar",
         "square_ideal",
         "wall_gap",
@@ -203,8 +209,8 @@ ALLOWED = {
         "wheel_speed_max_mps, wheelbase_m, width_m"
     ),
     "mission": "file",
-    "world": "generate, obstacles, polygons",
-    "sensors": "gps_outages, profile",
+    "world": "generate, hills, obstacles, polygons, slope",
+    "sensors": "declination_deg, gps_freezes, gps_outages, gps_rate_hz, gps_velocity, profile",
     "run": "control_rate_hz, seed, speed_mps, time_limit_s",
 }
 
@@ -393,7 +399,7 @@ def test_ackermann_steering_limit(tmp_path: Path, steer: str) -> None:
 def test_unknown_sensor_profile(tmp_path: Path, profile: str) -> None:
     text = scenario_text(extra=f"[sensors]\nprofile = {profile}\n")
     assert_mentions(
-        error_of(tmp_path, text), "[sensors] profile", "consumer, consumer_white, ideal"
+        error_of(tmp_path, text), "[sensors] profile", "consumer, consumer_white, field, ideal"
     )
 
 
@@ -650,3 +656,149 @@ def test_the_generated_clutter_scenario_blocks_the_square() -> None:
     s = load_scenario(bundled()["clutter_square"])
     assert len(s.world.circles) + len(s.world.polygons) == 25
     assert s.world.clearance(Footprint.of(s.model), 0.0, 0.0, 0.0, 3.0) >= 2.5
+
+
+# ---------------------------------------------------------------------------
+# Slopes, compass, GPS options and freezes
+
+
+def test_the_existing_bundled_scenarios_are_flat_and_keep_their_profiles() -> None:
+    for name, path in bundled().items():
+        s = load_scenario(path)
+        if name in {"park_hills", "parking_exit", "route_1km_field"}:
+            assert s.profile is PROFILES["field"] and not s.physics.terrain.flat, name
+        else:
+            assert s.physics.terrain is FLAT and s.profile.name != "field", name
+            assert s.gps_freezes == ()
+
+
+def test_the_new_bundled_scenarios() -> None:
+    hills = load_scenario(bundled()["park_hills"])
+    assert hills.physics.terrain == Terrain(
+        grade_pct=2.0,
+        uphill_deg=45.0,
+        hills_amplitude_m=0.8,
+        hills_wavelength_m=60.0,
+        hills_count=3,
+        hills_seed=1,
+    )
+    route = load_scenario(bundled()["route_1km_field"])
+    assert route.gps_freezes == ((200.0, 10.0),) and route.physics.terrain.hills_amplitude_m > 0
+    assert [i.x for i in route.mission.items] == [
+        i.x for i in load_scenario(bundled()["route_1km"]).mission.items
+    ]
+    exit_ = load_scenario(bundled()["parking_exit"])
+    # The first waypoint is behind the rover: a half turn before the straights.
+    frame_n = [(item.x - exit_.home.lat_deg) * 111_000.0 for item in exit_.mission.items[1:]]
+    assert exit_.start_heading_rad == 0.0 and frame_n[0] < -8.0
+    assert exit_.physics.terrain.grade_pct == 4.0 and exit_.sonar is not None
+
+
+def test_slope_and_hills_make_the_terrain(tmp_path: Path) -> None:
+    s = load(
+        tmp_path,
+        scenario_text(
+            extra="[world]\nslope = { grade_pct = 3.5, uphill_deg = 200 }\n"
+            "hills = { amplitude_m = 1.2, wavelength_m = 40, count = 5, seed = 9 }\n"
+        ),
+    )
+    assert s.physics.terrain == Terrain(
+        grade_pct=3.5,
+        uphill_deg=200.0,
+        hills_amplitude_m=1.2,
+        hills_wavelength_m=40.0,
+        hills_count=5,
+        hills_seed=9,
+    )
+    only_slope = load(tmp_path, scenario_text(extra="[world]\nslope = { grade_pct = -2 }\n"))
+    assert only_slope.physics.terrain == Terrain(grade_pct=-2.0)
+    hills = load(
+        tmp_path, scenario_text(extra="[world]\nhills = { amplitude_m = 1, wavelength_m = 50 }\n")
+    )
+    assert (hills.physics.terrain.hills_count, hills.physics.terrain.hills_seed) == (3, 0)
+    assert load(tmp_path, scenario_text()).physics.terrain is FLAT
+
+
+@pytest.mark.parametrize(
+    ("entry", "fragments"),
+    [
+        ("slope = 3", ("[world] slope", "must be a table", "grade_pct, uphill_deg")),
+        ("slope = { grade = 3 }", ("[world] slope", "'grade'", "grade_pct, uphill_deg")),
+        ("slope = { grade_pct = 150 }", ("[world] slope.grade_pct", "[-100, 100]")),
+        ("slope = { grade_pct = 'steep' }", ("[world] slope.grade_pct", "must be a number")),
+        ("slope = { uphill_deg = nan }", ("[world] slope.uphill_deg", "finite")),
+        ("hills = { wavelength_m = 50 }", ("[world] hills.amplitude_m", "required")),
+        ("hills = { amplitude_m = 1 }", ("[world] hills.wavelength_m", "required")),
+        ("hills = { amplitude_m = -1, wavelength_m = 50 }", ("hills.amplitude_m", "[0, 100]")),
+        ("hills = { amplitude_m = 1, wavelength_m = 0.5 }", ("hills.wavelength_m", "at least 1")),
+        ("hills = { amplitude_m = 1, wavelength_m = 50, count = 0 }", ("hills.count", "[1, 16]")),
+        ("hills = { amplitude_m = 1, wavelength_m = 50, seed = 1.5 }", ("hills.seed", "integer")),
+        ("hills = { amplitude_m = 1, wavelength_m = 50, size = 2 }", ("[world] hills", "'size'")),
+    ],
+)
+def test_bad_terrain_entries(tmp_path: Path, entry: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(extra=f"[world]\n{entry}\n"))
+    assert_mentions(message, *fragments)
+
+
+def test_sensor_options_change_a_copy_of_the_profile(tmp_path: Path) -> None:
+    s = load(
+        tmp_path,
+        scenario_text(
+            extra='[sensors]\nprofile = "consumer"\ndeclination_deg = -14.7\n'
+            "gps_rate_hz = 2.5\ngps_velocity = false\n"
+        ),
+    )
+    assert s.profile == replace(
+        PROFILES["consumer"], mag_declination_deg=-14.7, gps_rate_hz=2.5, gps_velocity=False
+    )
+    assert PROFILES["consumer"].gps_rate_hz == 5.0  # the named one is untouched
+    wmm = load(tmp_path, scenario_text(extra='[sensors]\ndeclination_deg = "wmm"\n'))
+    assert wmm.profile == replace(PROFILES["ideal"], mag_declination_from_location=True)
+    fixed = load(
+        tmp_path, scenario_text(extra='[sensors]\nprofile = "field"\ndeclination_deg = 0\n')
+    )
+    assert not fixed.profile.mag_declination_from_location
+    assert fixed.profile.mag_declination_deg == 0.0
+
+
+@pytest.mark.parametrize(
+    ("entry", "fragments"),
+    [
+        ("declination_deg = 200", ("[sensors] declination_deg", "[-180, 180]")),
+        ("declination_deg = 'igrf'", ("[sensors] declination_deg", "must be a number")),
+        ("gps_rate_hz = 0", ("[sensors] gps_rate_hz", "[0.1, 50]")),
+        ("gps_velocity = 0", ("[sensors] gps_velocity", "true or false")),
+        ("gps_freezes = 3", ("[sensors] gps_freezes", "must be a list")),
+        ("gps_freezes = [{ start_s = 1, duration_s = -2 }]", ("gps_freezes[0].duration_s",)),
+        ("gps_freezes = [{ start_s = 1 }]", ("gps_freezes[0].duration_s", "required")),
+    ],
+)
+def test_bad_sensor_options(tmp_path: Path, entry: str, fragments: tuple[str, ...]) -> None:
+    message = error_of(tmp_path, scenario_text(extra=f"[sensors]\n{entry}\n"))
+    assert_mentions(message, *fragments)
+
+
+def test_gps_freezes_are_read_and_run(tmp_path: Path) -> None:
+    text = scenario_text(
+        extra="[sensors]\ngps_freezes = [{ start_s = 12, duration_s = 4 }, "
+        "{ start_s = 3, duration_s = 2 }]\n[run]\ntime_limit_s = 20\nspeed_mps = 2.0\n"
+    )
+    s = load(tmp_path, text)
+    assert s.gps_freezes == ((3.0, 2.0), (12.0, 4.0))
+    log = LockstepRun(s).run()
+    switches = [t for t in log.status_texts if "simulated GPS" in t]
+    assert switches == [
+        "     3.00 simulated GPS frozen",
+        "     5.00 simulated GPS unfrozen",
+        "    12.00 simulated GPS frozen",
+        "    16.00 simulated GPS unfrozen",
+    ]
+    # Ideal sensors: every error is zero but those of the frozen fixes, which grow as the
+    # rover drives on (10 Hz, no latency: the fixes made from 3.0 to 4.9 s and from 12.0 to
+    # 15.9 s are frozen on those made at 2.9 s and 11.9 s).
+    errors = log.gps_errors_m
+    frozen = np.zeros(len(errors), dtype=bool)
+    frozen[30:50] = frozen[120:160] = True
+    assert np.all(errors[~frozen] < 1e-6)
+    assert errors[159] > 5.0 and np.all(np.diff(errors[121:160]) > 0.0)
