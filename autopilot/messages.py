@@ -26,7 +26,9 @@ class GpsSample:
     """One GPS solution, as the receiver reports it.
 
     ``time_s`` is when the board received it; the solution itself is older by
-    the receiver's latency, which the receiver does not report.
+    the receiver's latency, which the receiver does not report. A receiver that
+    reports no velocity (many NMEA set-ups, GPS_RAW_INT with an unknown speed or
+    course) gives ``velocity_valid`` False and zero velocity fields.
     """
 
     time_s: float
@@ -38,6 +40,7 @@ class GpsSample:
     vel_e_mps: float
     hdop: float
     satellites: int
+    velocity_valid: bool = True
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -156,17 +156,22 @@ def imu_sample(msg: ScaledImu, time_s: float) -> ImuSample:
 
 
 def gps_message(sample: GpsSample, time_usec: int) -> GpsRawInt:
-    """GPS_RAW_INT: degE7, mm MSL, HDOP x 100, ground speed cm/s and course cdeg."""
+    """GPS_RAW_INT: degE7, mm MSL, HDOP x 100, ground speed cm/s and course cdeg
+    (both unknown for a receiver that reports no velocity)."""
     speed = math.hypot(sample.vel_n_mps, sample.vel_e_mps)
     cog = (
-        clamp_int(
-            math.degrees(math.atan2(sample.vel_e_mps, sample.vel_n_mps)) % 360.0 * 100,
-            0,
-            35999,
-            UINT16_UNKNOWN,
+        UINT16_UNKNOWN
+        if not sample.velocity_valid
+        else (
+            clamp_int(
+                math.degrees(math.atan2(sample.vel_e_mps, sample.vel_n_mps)) % 360.0 * 100,
+                0,
+                35999,
+                UINT16_UNKNOWN,
+            )
+            if speed > 0.0
+            else 0
         )
-        if speed > 0.0
-        else 0
     )
     return GpsRawInt(
         time_usec=max(0, time_usec),
@@ -176,17 +181,22 @@ def gps_message(sample: GpsSample, time_usec: int) -> GpsRawInt:
         alt=clamp_int(sample.alt_m * 1000.0, -_INT32 - 1, _INT32, 0),
         eph=clamp_int(sample.hdop * 100.0, 0, UINT16_UNKNOWN - 1, UINT16_UNKNOWN),
         epv=UINT16_UNKNOWN,
-        vel=clamp_int(speed * 100.0, 0, UINT16_UNKNOWN - 1, UINT16_UNKNOWN),
+        vel=(
+            clamp_int(speed * 100.0, 0, UINT16_UNKNOWN - 1, UINT16_UNKNOWN)
+            if sample.velocity_valid
+            else UINT16_UNKNOWN
+        ),
         cog=cog,
         satellites_visible=clamp_int(sample.satellites, 0, 254, SATELLITES_UNKNOWN),
     )
 
 
 def gps_sample(msg: GpsRawInt, time_s: float) -> GpsSample:
-    """The fix; an unknown speed or course gives zero velocity, an unknown HDOP 99.99."""
+    """The fix; an unknown speed or course gives no velocity, an unknown HDOP 99.99."""
     fix = msg.fix_type if msg.fix_type <= GpsFixType.FIX_3D else GpsFixType.FIX_3D
     vel_n = vel_e = 0.0
-    if msg.vel != UINT16_UNKNOWN and msg.cog != UINT16_UNKNOWN:
+    velocity_valid = msg.vel != UINT16_UNKNOWN and msg.cog != UINT16_UNKNOWN
+    if velocity_valid:
         speed, course = msg.vel * 0.01, math.radians(msg.cog * 0.01)
         vel_n, vel_e = speed * math.cos(course), speed * math.sin(course)
     return GpsSample(
@@ -199,6 +209,7 @@ def gps_sample(msg: GpsRawInt, time_s: float) -> GpsSample:
         vel_e_mps=vel_e,
         hdop=HDOP_UNKNOWN if msg.eph == UINT16_UNKNOWN else msg.eph * 0.01,
         satellites=0 if msg.satellites_visible == SATELLITES_UNKNOWN else msg.satellites_visible,
+        velocity_valid=velocity_valid,
     )
 
 
