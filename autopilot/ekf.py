@@ -1,55 +1,44 @@
-"""Extended Kalman filter for a ground rover: GPS, gyro, compass and wheel odometry.
+"""Extended Kalman filter for a ground rover: GPS, gyro, accelerometer, compass, wheels.
 
 Theory of operation
 -------------------
-State x = [n, e, ψ, v, b, s]: position north and east (m), yaw from north
-clockwise (rad), forward speed (m/s), gyro bias (rad/s) and the wheel
-odometry's scale error (the wheels turn (1 + s) times as far as the ground
-moves). P is its covariance.
+State x = [n, e, ψ, v, b, s, a_b, d₀, d₁, d₂]: position north and east (m), yaw
+from north clockwise (rad), forward speed (m/s), gyro bias (rad/s), the wheel
+odometry's scale error, the forward accelerometer's bias (m/s²: its mounting
+offset and gravity on a slope, g·sin(pitch), which a real accelerometer feels
+and which is not acceleration), and the compass's deviation curve
+ψ_compass = ψ + d₀ + d₁·cos ψ + d₂·sin ψ (rad: a misaligned mount, and the
+heading-dependent error of hard iron, as a ship's compass is calibrated). P is
+the covariance. The predicted state is::
 
-Predict the state at every IMU sample (the control rate), with the gyro and the
-forward accelerometer as inputs (ω = gyro − b, v̇ = accel_x)::
+    ψ' = ψ + (ω − b)·dt,  n', e' along ψ at mid-step,  v' = v + (a − a_b)·dt
 
-    ψ' = ψ + ω·dt,  n' = n + v·cos(ψ + ω·dt/2)·dt,  e' = e + v·sin(ψ + ω·dt/2)·dt,
-    v' = v + a·dt,  b' = b,  s' = s
+at every IMU sample; the covariance every ``COV_INTERVAL_S`` over the
+accumulated time. Measurements are fused in epochs (each GPS fix, or every
+``EPOCH_S`` without one), stacked into one filterpy Joseph-form update, each
+kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
 
-and the covariance every ``COV_INTERVAL_S`` (and before every update) over
-the accumulated time, with F its Jacobian and Q from the gyro noise, the acceleration noise (which
-also absorbs wheel slip and terrain), the bias and scale random walks and a
-small position random walk. Updates, each a filterpy Joseph-form update:
+- GPS position, taken against the state of ``GPS_DELAY_MS`` ago (a short
+  history); GPS velocity when the receiver reports one.
+- The compass heading, declination applied (``COMPASS_DEC``, or the world
+  magnetic model at the origin with ``COMPASS_AUTODEC``), through the
+  deviation curve, which the filter learns while GPS shows where the vehicle
+  goes. A compass that is stuck, or whose heading disagrees with the moving
+  vehicle's track for ``COMPASS_REJECT_S``, is no longer fused (announced).
+- The wheel speed v·(1 + s) over the epoch.
 
-- GPS position and velocity. The receiver's solution is ``GPS_DELAY_MS``
-  old when it arrives, so its innovation is taken against the state of that
-  moment, kept in a short history, and the correction applied to the present.
-  Velocity gives speed and, when moving, heading.
-- Compass heading ψ_m = atan2(−m_y, m_x), with the residual wrapped into
-  [-π, π). A compass whose reading stays bit-for-bit the same while the gyro
-  says the vehicle turned is stuck and is no longer fused.
-- Wheel speed v·(1 + s), the encoders' distance over the fusion interval.
+Heading from GPS (``EK3_SRC1_YAW = 2``, or after the compass is rejected) is
+aligned only once the course has been consistent over several fixes of
+straight driving, never from one fix. A GPS that repeats the same position
+while the vehicle has moved on is frozen: not fused, announced, counted. A
+GPS jump is a glitch (rejected, announced); one rejected for longer than
+``GLITCH_RESET_S`` is real and the position is reset to it.
 
-Measurements are fused in epochs: each GPS fix (5 Hz), or every ``EPOCH_S``
-when none comes, stacks the fresh GPS position and velocity, the compass
-heading and the wheel speed into one filterpy update, which costs one call
-where four separate ones would cost four and adds no error (their noises are
-independent). Each kind is gated on its own, as in ArduPilot's EKF3: its
-test ratio Σ innovation² / (gate² · Σ S) must be below 1, and a rejected
-kind is left out of the update.
-A GPS glitch (a jump) is rejected and announced; GPS rejected for longer
-than ``GLITCH_RESET_S`` is a real offset: the position is reset to GPS and
-that is announced too.
-
-What the vehicle steers on is the output pose: the state plus an offset that
-absorbs every position correction and decays with time constant
-``EK3_TAU_OUTPUT``, so that a correction (a GPS fix after dead reckoning, a
-reset) moves the output smoothly instead of making the tracker lurch.
-
-Bad samples (a NaN or infinity in any field, a GPS without a 3D fix, a
-GPS timestamp far ahead of the IMU's clock) are counted in ``rejected`` and
-never reach the state. A saturated gyro is used clamped to its range with its
-noise inflated; an acceleration beyond the accelerometer's range is dropped.
-When every speed measurement has been rejected for ``SPEED_RESET_S`` the
-speed itself is wrong and is reset to the measured one. A step whose result
-is not finite is undone. The filter never returns NaN.
+The output pose is the state plus an offset that takes up the step of a reset
+or of the first fix after dead reckoning and decays with ``EK3_TAU_OUTPUT``;
+the corrections of steady driving reach the output at once, so it does not lag.
+Bad samples (non-finite, no 3D fix, a clock far ahead) never reach the state;
+a step whose result is not finite is undone. The filter never returns NaN.
 """
 
 from __future__ import annotations
@@ -66,6 +55,7 @@ from numpy.typing import NDArray
 from autopilot.angles import wrap_pi
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import LocalFrame
+from autopilot.magnetic import declination_rad
 from autopilot.messages import (
     GpsSample,
     ImuSample,
@@ -74,9 +64,11 @@ from autopilot.messages import (
     is_finite,
     usable_fix,
 )
+from autopilot.parameters import ParameterStore
 from autopilot.tracker import Pose2D
 
-N, E, YAW, V, BIAS, SCALE = range(6)
+N, E, YAW, V, BIAS, SCALE, ABIAS, DEV0, DEV1, DEV2 = range(10)
+STATES = 10
 #: Interval of the covariance prediction (the state is predicted at every IMU sample).
 COV_INTERVAL_S = 0.1
 #: Longest gap between fusion epochs when no GPS fix arrives to start one.
@@ -88,13 +80,34 @@ GPS_RECENT_S = 1.0
 GYRO_RANGE_RADPS = math.radians(2000.0)
 #: Forward acceleration beyond this (a MEMS accelerometer's ±16 g) is not a reading.
 ACCEL_RANGE_MPS2 = 16.0 * 9.80665
-#: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault
-#: (accepted, it would hold off every GPS-age check until the clock caught up).
+#: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
 #: Speed measurements rejected for this long mean the speed state is wrong: reset it.
 SPEED_RESET_S = 1.0
 HISTORY_S = 1.0
 STUCK_COMPASS_TURN_RAD = math.radians(10.0)
+#: A compass whose heading fails its gate this long while moving is rejected; one
+#: that passes again this long while moving is taken back.
+COMPASS_REJECT_S = 10.0
+#: Moving, for the compass check and the course alignment (m/s).
+MOVING_MPS = 1.0
+#: A repeated GPS position is frozen once the vehicle has moved this far since it.
+STALE_TRAVEL_M = 1.0
+#: Course alignment: fixes over at least this long and this far, with the gyro
+#: turning less than ``ALIGN_TURN_RAD`` and both halves' courses agreeing within
+#: ``ALIGN_AGREE_RAD``.
+ALIGN_SPAN_S = 1.5
+ALIGN_WINDOW_S = 4.0
+ALIGN_DISTANCE_M = 3.0
+ALIGN_TURN_RAD = math.radians(4.0)
+ALIGN_AGREE_RAD = math.radians(6.0)
+ALIGN_MIN_FIXES = 4
+#: Fixes over which the GPS noise is learned, and the least noise it may reach (m).
+GPS_NOISE_FIXES = 50
+GPS_NOISE_FLOOR_M = 0.05
+#: Prior uncertainty of the accelerometer bias (m/s²) and the compass deviation (rad).
+ABIAS_SIGMA_MPS2 = 0.3
+DEV_SIGMA_RAD = (0.35, 0.15, 0.15)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
@@ -109,13 +122,16 @@ class EkfConfig:
     gps_pos_noise_m, gps_vel_noise_mps : float
         GPS position and velocity measurement noise.
     yaw_noise_rad : float
-        Compass heading measurement noise.
+        Compass heading measurement noise (after the learned deviation).
     wheel_speed_noise_mps : float
         Wheel speed measurement noise.
     gyro_noise_radps, accel_noise_mps2 : float
-        Process noise of the inputs.
-    gyro_bias_walk_radps2, scale_walk_per_s : float
-        Random walk rates of the bias and the odometry scale.
+        Process noise of the inputs (per ``COV_INTERVAL_S``).
+    gyro_bias_walk_radps2, accel_bias_walk_mps3, scale_walk_per_s : float
+        Random walk rates of the gyro bias, the accelerometer bias (slopes
+        change as the vehicle drives) and the odometry scale.
+    deviation_walk_radps : float
+        Random walk of the compass deviation (iron moves, loads change).
     pos_walk_mps : float
         Position random walk (unmodelled sideways slip).
     pos_gate, vel_gate, yaw_gate : float
@@ -123,31 +139,40 @@ class EkfConfig:
     gps_delay_s : float
         Age of a GPS solution when it arrives.
     tau_output_s : float
-        Time constant of the output smoothing (0: none).
+        Time constant with which a reset's step reaches the output (0: at once).
     use_compass : bool
-        Fuse the compass; otherwise the heading is aligned from GPS course.
+        Fuse the compass; otherwise the heading is aligned from the GPS course.
+    declination_rad : float
+        Magnetic declination added to the compass heading (east positive).
     """
 
     gps_pos_noise_m: float = 0.7
     gps_vel_noise_mps: float = 0.3
-    yaw_noise_rad: float = 0.05
+    yaw_noise_rad: float = 0.1
     wheel_speed_noise_mps: float = 0.1
-    gyro_noise_radps: float = 0.01
+    gyro_noise_radps: float = 0.015
     accel_noise_mps2: float = 0.5
     gyro_bias_walk_radps2: float = 0.0005
+    accel_bias_walk_mps3: float = 0.02
     scale_walk_per_s: float = 0.0005
-    pos_walk_mps: float = 0.02
+    deviation_walk_radps: float = 0.001
+    pos_walk_mps: float = 0.05
     pos_gate: float = 5.0
     vel_gate: float = 5.0
     yaw_gate: float = 3.0
     gps_delay_s: float = 0.1
-    tau_output_s: float = 1.0
+    tau_output_s: float = 0.25
     use_compass: bool = True
+    declination_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
             if isinstance(value, bool):
+                continue
+            if name == "declination_rad":
+                if not (math.isfinite(value) and abs(value) <= math.pi):
+                    raise ValueError(f"declination_rad must be within ±π, got {value}")
                 continue
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a non-negative number, got {value}")
@@ -158,6 +183,8 @@ class EkfConfig:
 
 #: A past state: time (s), n (m), e (m), yaw (rad), speed (m/s).
 _Past = tuple[float, float, float, float, float]
+#: A fix for the course alignment: time (s), n, e (m), gyro heading (rad, unwrapped).
+_CourseFix = tuple[float, float, float, float]
 
 
 class Ekf:
@@ -168,10 +195,10 @@ class Ekf:
     def __init__(self, frame: LocalFrame, config: EkfConfig | None = None) -> None:
         self.frame = frame
         self.config = config or EkfConfig()
-        self.x: Vector = np.zeros(6)
-        self.P: Matrix = np.diag([4.0, 4.0, 0.04, 0.25, 1e-4, 2.5e-3])
-        self._F: Matrix = np.eye(6)
-        self._Q: Matrix = np.zeros((6, 6))
+        self.x: Vector = np.zeros(STATES)
+        self.P: Matrix = self._initial_cov(2.0)
+        self._F: Matrix = np.eye(STATES)
+        self._Q: Matrix = np.zeros((STATES, STATES))
         self._q_key: tuple[float, bool] | None = None
         self._cov_dt = 0.0
         self._cov_saturated = False
@@ -188,6 +215,9 @@ class Ekf:
         self._last_mag: tuple[float, float] | None = None
         self._stuck_turn_rad = 0.0
         self.compass_stuck = False
+        self.compass_rejected = False
+        self._compass_bad_since_s: float | None = None
+        self._compass_good_since_s: float | None = None
         self._next_epoch_s = 0.0
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
@@ -202,9 +232,42 @@ class Ekf:
         self.gyro_saturated = 0
         self.accel_saturated = 0
         self.updates = 0
+        #: GPS glitches announced, position resets, frozen-GPS episodes.
+        self.glitches = 0
+        self.resets = 0
+        self.gps_stale_events = 0
         self._mag_fresh = False
         self._speed_rejected_since_s: float | None = None
         self._pose: Pose2D | None = None  # the output pose, built when first asked for
+        # Frozen-GPS detection: the last position reported and the travel since.
+        self._fix_latlon: tuple[float, float] | None = None
+        self._travel_m = 0.0
+        self._gps_stale = False
+        # The GPS position noise, learned from the innovations (see _learn_gps_noise).
+        self._pos_var_m2 = self.config.gps_pos_noise_m**2
+        self._inn2_mean = self._pos_var_m2
+        self._hph_mean = 0.0
+        self._noise_fixes = 0
+        # Course alignment: recent fixes with the gyro's heading at each.
+        self._gyro_heading = 0.0
+        self._course_fixes: deque[_CourseFix] = deque()
+
+    def _initial_cov(self, pos_sigma_m: float) -> Matrix:
+        d0, d1, d2 = DEV_SIGMA_RAD
+        return np.diag(
+            [
+                pos_sigma_m**2,
+                pos_sigma_m**2,
+                0.04,
+                0.25,
+                1e-4,
+                2.5e-3,
+                ABIAS_SIGMA_MPS2**2,
+                d0 * d0,
+                d1 * d1,
+                d2 * d2,
+            ]
+        )
 
     # -- the estimator interface ------------------------------------------------
 
@@ -229,6 +292,10 @@ class Ekf:
         events, self._events = self._events, []
         return events
 
+    @property
+    def compass_in_use(self) -> bool:
+        return self.config.use_compass and not (self.compass_stuck or self.compass_rejected)
+
     def health(self, now: float) -> EstimatorHealth:
         since_gps = self.gps_age_s(now)
         return EstimatorHealth(
@@ -238,7 +305,7 @@ class Ekf:
             pos_rel_ok=self.initialized,
             pos_abs_ok=self.initialized and since_gps <= GPS_RECENT_S,
             gps_glitch=self._glitch_since_s is not None,
-            compass_ok=self.config.use_compass and not self.compass_stuck,
+            compass_ok=self.compass_in_use,
             pos_test_ratio=self.pos_test_ratio,
             vel_test_ratio=self.vel_test_ratio,
             yaw_test_ratio=self.yaw_test_ratio,
@@ -278,7 +345,7 @@ class Ekf:
             # Beyond any MEMS accelerometer's range: no information, only noise.
             self.accel_saturated += 1
             self.rejected += 1
-            accel = 0.0
+            accel = float(self.x[ABIAS])
         gyro = s.gyro_z_radps
         saturated = abs(gyro) >= GYRO_RANGE_RADPS
         if saturated:
@@ -306,30 +373,33 @@ class Ekf:
     def _predict(self, dt: float, gyro: float, accel: float, saturated: bool) -> None:
         """State prediction for one IMU step; the covariance follows every COV_INTERVAL_S."""
         cfg = self.config
-        n, e, yaw, v, bias, _ = self.x.tolist()
+        x = self.x
+        n, e, yaw, v, bias = x[:5].tolist()
         w = gyro - bias
         heading = yaw + 0.5 * w * dt
         c, sn = math.cos(heading), math.sin(heading)
         new_n = n + v * c * dt
         new_e = e + v * sn * dt
         new_yaw = wrap_pi(yaw + w * dt)
-        new_v = v + accel * dt
+        new_v = v + (accel - float(x[ABIAS])) * dt
         if not math.isfinite(new_n + new_e + new_yaw + new_v):
             self.rejected += 1
             return
-        x = self.x
         x[N], x[E], x[YAW], x[V] = new_n, new_e, new_yaw, new_v
+        self._gyro_heading += w * dt
+        self._travel_m += abs(v) * dt
         self._pose = None
         self._cov_dt += dt
         self._cov_saturated = self._cov_saturated or saturated
         if self._cov_dt >= COV_INTERVAL_S:
             self._predict_covariance()
-        if cfg.tau_output_s > 0.0:
-            decay = math.exp(-dt / cfg.tau_output_s)
-            self._offset_n *= decay
-            self._offset_e *= decay
-        else:
-            self._offset_n = self._offset_e = 0.0
+        if self._offset_n or self._offset_e:
+            if cfg.tau_output_s > 0.0:
+                decay = math.exp(-dt / cfg.tau_output_s)
+                self._offset_n *= decay
+                self._offset_e *= decay
+            else:
+                self._offset_n = self._offset_e = 0.0
         history = self._history
         history.append((self._now_s, new_n, new_e, new_yaw, new_v))
         while history[0][0] < self._now_s - HISTORY_S:
@@ -345,34 +415,43 @@ class Ekf:
         dt = self._cov_dt
         if dt <= 0.0:
             return
-        _, _, yaw, v, _, _ = self.x.tolist()
+        yaw, v = float(self.x[YAW]), float(self.x[V])
         c, sn = math.cos(yaw), math.sin(yaw)
         F = self._F
         F[N, YAW] = -v * sn * dt
         F[N, V] = c * dt
         F[N, BIAS] = 0.5 * v * sn * dt * dt
+        F[N, ABIAS] = -0.5 * c * dt * dt
         F[E, YAW] = v * c * dt
         F[E, V] = sn * dt
         F[E, BIAS] = -0.5 * v * c * dt * dt
+        F[E, ABIAS] = -0.5 * sn * dt * dt
         F[YAW, BIAS] = -dt
+        F[V, ABIAS] = -dt
         Q = self._process_noise(round(dt, 6), self._cov_saturated)
         _, self.P = kf_predict(self.x, self.P, F, Q)
         self._cov_dt = 0.0
         self._cov_saturated = False
 
     def _process_noise(self, dt: float, saturated: bool) -> Matrix:
-        """Q for a step of ``dt`` (cached: the control rate makes dt nearly constant)."""
+        """Q for a step of ``dt`` (cached: the control rate makes dt nearly constant).
+
+        The input noises are given per ``COV_INTERVAL_S`` and grow linearly with
+        the time (white noise integrated), so Q does not depend on the IMU rate.
+        """
         key = (dt, saturated)
         if key == self._q_key:
             return self._Q
         cfg = self.config
-        Q = np.zeros((6, 6))
+        Q = np.zeros((STATES, STATES))
         gyro_var = cfg.gyro_noise_radps**2 * (1e4 if saturated else 1.0)
         Q[N, N] = Q[E, E] = cfg.pos_walk_mps**2 * dt
-        Q[YAW, YAW] = gyro_var * dt * dt
-        Q[V, V] = cfg.accel_noise_mps2**2 * dt * dt
+        Q[YAW, YAW] = gyro_var * dt * COV_INTERVAL_S
+        Q[V, V] = cfg.accel_noise_mps2**2 * dt * COV_INTERVAL_S
         Q[BIAS, BIAS] = cfg.gyro_bias_walk_radps2**2 * dt
         Q[SCALE, SCALE] = cfg.scale_walk_per_s**2 * dt
+        Q[ABIAS, ABIAS] = cfg.accel_bias_walk_mps3**2 * dt
+        Q[DEV0, DEV0] = Q[DEV1, DEV1] = Q[DEV2, DEV2] = cfg.deviation_walk_radps**2 * dt
         self._Q, self._q_key = Q, key
         return Q
 
@@ -384,25 +463,43 @@ class Ekf:
         self._next_epoch_s = now + (1.5 * EPOCH_S if gps is not None else EPOCH_S)
         self._predict_covariance()
         cfg = self.config
-        _, _, yaw0, v0, _, scale0 = self.x.tolist()
+        x = self.x
+        yaw0, v0, scale0 = float(x[YAW]), float(x[V]), float(x[SCALE])
         rows: list[tuple[str, list[tuple[int, float]], float, float]] = []
         past: _Past | None = None
         if gps is not None:
             fix, gps_n, gps_e = gps
             past = self._state_at(fix.time_s - cfg.gps_delay_s)
             _, past_n, past_e, past_yaw, past_v = past
-            pos_var = cfg.gps_pos_noise_m**2
+            pos_var = self._pos_var_m2
             rows.append(("pos", [(N, 1.0)], gps_n - past_n, pos_var))
             rows.append(("pos", [(E, 1.0)], gps_e - past_e, pos_var))
-            c, sn = math.cos(past_yaw), math.sin(past_yaw)
-            vel_var = cfg.gps_vel_noise_mps**2
-            rows.append(("vel", [(YAW, -past_v * sn), (V, c)], fix.vel_n_mps - past_v * c, vel_var))
-            rows.append(("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var))
+            if fix.velocity_valid:
+                c, sn = math.cos(past_yaw), math.sin(past_yaw)
+                vel_var = cfg.gps_vel_noise_mps**2
+                rows.append(
+                    ("vel", [(YAW, -past_v * sn), (V, c)], fix.vel_n_mps - past_v * c, vel_var)
+                )
+                rows.append(
+                    ("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var)
+                )
         mag_yaw = self._mag_yaw
-        if cfg.use_compass and not self.compass_stuck and self._mag_fresh and mag_yaw is not None:
+        compass_row = False
+        if (
+            cfg.use_compass
+            and not self.compass_stuck
+            and self._mag_fresh
+            and mag_yaw is not None
+            and self.yaw_valid
+        ):
             # Each reading once: fusing it twice would claim twice its information.
             self._mag_fresh = False
-            rows.append(("yaw", [(YAW, 1.0)], wrap_pi(mag_yaw - yaw0), cfg.yaw_noise_rad**2))
+            d0, d1, d2 = float(x[DEV0]), float(x[DEV1]), float(x[DEV2])
+            cy, sy = math.cos(yaw0), math.sin(yaw0)
+            predicted = yaw0 + d0 + d1 * cy + d2 * sy
+            entries = [(YAW, 1.0 - d1 * sy + d2 * cy), (DEV0, 1.0), (DEV1, cy), (DEV2, sy)]
+            rows.append(("yaw", entries, wrap_pi(mag_yaw - predicted), cfg.yaw_noise_rad**2))
+            compass_row = True
         wheel = self._wheel_speed()
         if wheel is not None:
             rows.append(
@@ -416,7 +513,7 @@ class Ekf:
         if not rows:
             return
         m = len(rows)
-        H = np.zeros((m, 6))
+        H = np.zeros((m, STATES))
         y = np.empty(m)
         R = np.zeros((m, m))
         for i, (_, entries, innovation, variance) in enumerate(rows):
@@ -434,25 +531,34 @@ class Ekf:
         keep: list[int] = []
         ratios: dict[str, float] = {}
         y_list, s_list = y.tolist(), S_diag.tolist()
+        gate_s = list(s_list)
+        if gps is not None:
+            # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
+            # learned: an RTK receiver's occasional decimetre jumps are not glitches.
+            widen = max(0.0, cfg.gps_pos_noise_m**2 - self._pos_var_m2)
+            gate_s[0] += widen
+            gate_s[1] += widen
         for kind, gate in gates.items():
             idx = [i for i, row in enumerate(rows) if row[0] == kind]
             if not idx:
                 continue
             # Products, not powers, and no division by zero: a huge innovation or a
             # degenerate covariance gives inf or NaN (refused below), never an error.
-            spread = gate * gate * sum(s_list[i] for i in idx)
+            spread = gate * gate * sum(gate_s[i] for i in idx)
             squares = sum(y_list[i] * y_list[i] for i in idx)
             ratio = squares / spread if spread != 0.0 else math.inf
             if not math.isfinite(ratio):
                 self.rejected += 1
                 continue
             ratios[kind] = ratio
-            if ratio < 1.0:
+            if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
                 keep.extend(idx)
+        # The first fix after dead reckoning moves the output smoothly.
+        smooth = gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S
         if len(keep) == m:
-            self._apply(y, H, R)
+            self._apply(y, H, R, smooth)
         elif keep:
-            self._apply(y[keep], H[keep], R[np.ix_(keep, keep)])
+            self._apply(y[keep], H[keep], R[np.ix_(keep, keep)], smooth)
         self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
             self.pos_test_ratio = ratios["pos"]
@@ -460,11 +566,57 @@ class Ekf:
             self.vel_test_ratio = ratios["vel"]
         if "yaw" in ratios:
             self.yaw_test_ratio = ratios["yaw"]
+            if compass_row:
+                self._judge_compass(now, ratios["yaw"])
         if gps is not None and past is not None:
             if ratios.get("pos", 1.0) < 1.0:
+                self._learn_gps_noise(y_list[:2], s_list[:2])
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
+
+    def _learn_gps_noise(self, innovations: list[float], spreads: list[float]) -> None:
+        """Adapt the GPS position noise to the receiver's (innovation-based).
+
+        E[y²] = H P Hᵀ + R for a filter whose R is right, so R is estimated as the
+        mean squared innovation less the mean predicted spread, over about
+        ``GPS_NOISE_FIXES`` fixes. It only goes down from ``EK3_POSNE_M_NSE``: a
+        receiver demonstrably better than that (RTK) is followed closely instead of
+        being smoothed into a metre of lag, and a worse one never widens the gate.
+        """
+        r_now = self._pos_var_m2
+        inn2 = 0.5 * (innovations[0] ** 2 + innovations[1] ** 2)
+        hph = 0.5 * (spreads[0] + spreads[1]) - r_now
+        a = 1.0 / GPS_NOISE_FIXES
+        self._inn2_mean += a * (inn2 - self._inn2_mean)
+        self._hph_mean += a * (hph - self._hph_mean)
+        self._noise_fixes += 1
+        if self._noise_fixes < GPS_NOISE_FIXES:
+            return
+        ceiling = self.config.gps_pos_noise_m**2
+        floor = min(GPS_NOISE_FLOOR_M**2, ceiling)
+        self._pos_var_m2 = min(ceiling, max(floor, self._inn2_mean - self._hph_mean))
+
+    def _judge_compass(self, now: float, ratio: float) -> None:
+        """Reject a compass that disagrees with the moving vehicle's track for long."""
+        moving = abs(float(self.x[V])) > MOVING_MPS and self.gps_age_s(now) <= GPS_RECENT_S
+        if not moving:
+            return
+        if ratio >= 1.0:
+            self._compass_good_since_s = None
+            if self._compass_bad_since_s is None:
+                self._compass_bad_since_s = now
+            elif not self.compass_rejected and now - self._compass_bad_since_s >= COMPASS_REJECT_S:
+                self.compass_rejected = True
+                self._say("EKF: compass disagrees with GPS course, not used", warning=True)
+                self._course_fixes.clear()
+        else:
+            self._compass_bad_since_s = None
+            if self._compass_good_since_s is None:
+                self._compass_good_since_s = now
+            elif self.compass_rejected and now - self._compass_good_since_s >= COMPASS_REJECT_S:
+                self.compass_rejected = False
+                self._say("EKF: compass agrees with GPS course again, in use")
 
     def _check_speed(
         self, now: float, ratios: dict[str, float], fix: GpsSample | None, wheel: float | None
@@ -481,7 +633,7 @@ class Ekf:
             return
         if now - self._speed_rejected_since_s < SPEED_RESET_S:
             return
-        if fix is not None:
+        if fix is not None and fix.velocity_valid:
             speed = math.hypot(fix.vel_n_mps, fix.vel_e_mps)
         elif wheel is not None:
             speed = wheel / (1.0 + float(self.x[SCALE]))
@@ -497,9 +649,9 @@ class Ekf:
         self.P[V, V] = self.config.gps_vel_noise_mps**2
         self._pose = None
 
-    def _apply(self, y: Vector, H: Matrix, R: Matrix) -> None:
-        """One filterpy (Joseph form) update with residual y; every position correction
-        goes to the output offset so the output moves smoothly."""
+    def _apply(self, y: Vector, H: Matrix, R: Matrix, smooth: bool) -> None:
+        """One filterpy (Joseph form) update with residual y. With ``smooth`` the
+        position correction goes to the output offset, so the output moves smoothly."""
         z = y + H @ self.x
         try:
             new_x, new_P = kf_update(self.x, self.P, z, R, H)
@@ -511,8 +663,9 @@ class Ekf:
             self.rejected += 1
             return
         new_x[YAW] = wrap_pi(float(new_x[YAW]))
-        self._offset_n -= float(new_x[N] - self.x[N])
-        self._offset_e -= float(new_x[E] - self.x[E])
+        if smooth:
+            self._offset_n -= float(new_x[N] - self.x[N])
+            self._offset_e -= float(new_x[E] - self.x[E])
         self.x, self.P = new_x, new_P
         self._pose = None
         self.updates += 1
@@ -530,7 +683,7 @@ class Ekf:
                 self.compass_stuck = False
                 self._say("EKF: compass reading again")
         self._last_mag = reading
-        self._mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
+        self._mag_yaw = wrap_pi(math.atan2(-s.mag_y_ga, s.mag_x_ga) + self.config.declination_rad)
         self._mag_fresh = True
 
     def handle_wheels(self, s: WheelSample) -> None:
@@ -556,14 +709,40 @@ class Ekf:
         if not usable_fix(s) or (self.initialized and s.time_s > self._now_s + MAX_FUTURE_S):
             self.rejected += 1
             return
+        if self._is_stale(s):
+            if self.initialized:
+                self._fuse_epoch(s.time_s, None)
+            return
         self.last_gps = s
         n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
         if not self.initialized:
             self._initialise(s, n, e)
             return
         self._fuse_epoch(s.time_s, (s, n, e))
-        if not self.yaw_valid and not self.config.use_compass:
-            self._align_from_course(s)
+        if not self.yaw_valid or self.compass_rejected or not self.config.use_compass:
+            self._course_fix(s, n, e)
+
+    def _is_stale(self, s: GpsSample) -> bool:
+        """A position repeated while the vehicle moved on is a frozen receiver's."""
+        latlon = (s.lat_deg, s.lon_deg)
+        if latlon != self._fix_latlon:
+            self._fix_latlon = latlon
+            self._travel_m = 0.0
+            if self._gps_stale:
+                self._gps_stale = False
+                self._say("EKF: GPS position moving again")
+            return False
+        if self._gps_stale:
+            return True
+        if self.initialized and self._travel_m > STALE_TRAVEL_M:
+            self._gps_stale = True
+            self.gps_stale_events += 1
+            self._say(
+                f"EKF: GPS frozen ({self._travel_m:.1f} m driven, same position), not fused",
+                warning=True,
+            )
+            return True
+        return False
 
     def _initialise(self, s: GpsSample, n: float, e: float) -> None:
         cfg = self.config
@@ -571,31 +750,60 @@ class Ekf:
             if self._mag_yaw is None:
                 return
             yaw = self._mag_yaw
-        else:
-            speed = math.hypot(s.vel_n_mps, s.vel_e_mps)
-            yaw = math.atan2(s.vel_e_mps, s.vel_n_mps) if speed > 1.0 else 0.0
-            self.yaw_valid = speed > 1.0
-        if cfg.use_compass:
             self.yaw_valid = True
+        else:
+            yaw = 0.0
         self.x[:] = 0.0
         self.x[N], self.x[E], self.x[YAW] = n, e, wrap_pi(yaw)
-        # Moving already: start at the GPS speed (only forward driving is assumed).
-        self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if self.yaw_valid else 0.0
-        self.P = np.diag([cfg.gps_pos_noise_m**2, cfg.gps_pos_noise_m**2, 0.04, 0.25, 1e-4, 2.5e-3])
+        # Moving already with a heading: start at the GPS speed (forward driving assumed).
+        moving = self.yaw_valid and s.velocity_valid
+        self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if moving else 0.0
+        self.P = self._initial_cov(cfg.gps_pos_noise_m)
+        if not self.yaw_valid:
+            self.P[YAW, YAW] = math.pi**2
         self.initialized = True
         self.position_valid = True
         self._pose = None
         self._last_gps_fused_s = s.time_s
+        self._course_fixes.clear()
+        self._course_fixes.append((s.time_s, n, e, self._gyro_heading))
         self._say("EKF: origin set, position aligned")
 
-    def _align_from_course(self, s: GpsSample) -> None:
-        speed = math.hypot(s.vel_n_mps, s.vel_e_mps)
-        if speed <= 1.0:
+    def _course_fix(self, s: GpsSample, n: float, e: float) -> None:
+        """Align the heading from the GPS course once it is consistent on a straight."""
+        fixes = self._course_fixes
+        fixes.append((s.time_s, n, e, self._gyro_heading))
+        while fixes and fixes[0][0] < s.time_s - ALIGN_WINDOW_S:
+            fixes.popleft()
+        if len(fixes) < ALIGN_MIN_FIXES:
             return
-        self.x[YAW] = math.atan2(s.vel_e_mps, s.vel_n_mps)
-        self.x[V] = speed
-        self.P[YAW, :] = self.P[:, YAW] = 0.0
-        self.P[YAW, YAW] = 0.01
+        t0, n0, e0, g0 = fixes[0]
+        t1, n1, e1, g1 = fixes[-1]
+        mid = fixes[len(fixes) // 2]
+        if t1 - t0 < ALIGN_SPAN_S or math.hypot(n1 - n0, e1 - e0) < ALIGN_DISTANCE_M:
+            return
+        if max(abs(f[3] - g0) for f in fixes) > ALIGN_TURN_RAD:
+            return
+        first = math.atan2(mid[2] - e0, mid[1] - n0)
+        second = math.atan2(e1 - mid[2], n1 - mid[1])
+        if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
+            return
+        course = math.atan2(e1 - e0, n1 - n0)
+        # The course is the heading at the window's middle; the gyro brings it to now.
+        yaw = wrap_pi(course + (self._gyro_heading - 0.5 * (g0 + g1)))
+        speed = math.hypot(n1 - n0, e1 - e0) / (t1 - t0)
+        changed = abs(wrap_pi(yaw - float(self.x[YAW])))
+        fixes.clear()
+        if self.yaw_valid and changed < 3.0 * math.sqrt(float(self.P[YAW, YAW])):
+            return  # already consistent with the course: nothing to align
+        self.x[YAW] = yaw
+        if not s.velocity_valid:
+            self.x[V] = speed
+        for i in (YAW, V):
+            self.P[i, :] = self.P[:, i] = 0.0
+        self.P[YAW, YAW] = math.radians(3.0) ** 2
+        self.P[V, V] = self.config.gps_vel_noise_mps**2
+        self._history.clear()
         self._pose = None
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
@@ -612,6 +820,7 @@ class Ekf:
     def _gps_rejected(self, now: float, dn: float, de: float) -> None:
         if self._glitch_since_s is None:
             self._glitch_since_s = now
+            self.glitches += 1
             self._say(f"EKF: GPS glitch, {math.hypot(dn, de):.3g} m jump rejected", warning=True)
             return
         if now - self._glitch_since_s < GLITCH_RESET_S:
@@ -629,8 +838,9 @@ class Ekf:
         self._glitch_since_s = None
         self.pos_test_ratio = 0.0
         self._last_gps_fused_s = now
+        self.resets += 1
         fix = self.last_gps
-        if fix is not None:
+        if fix is not None and fix.velocity_valid:
             self._set_speed(math.hypot(fix.vel_n_mps, fix.vel_e_mps))
         self._say(f"EKF: position reset to GPS ({math.hypot(dn, de):.3g} m)", warning=True)
 
@@ -659,3 +869,35 @@ class Ekf:
 
     def _say(self, text: str, *, warning: bool = False) -> None:
         self._events.append(EstimatorEvent(time_s=self._now_s, text=text, warning=warning))
+
+
+def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> EkfConfig:
+    """The EKF's configuration from the vehicle's parameters.
+
+    The declination is ``COMPASS_DEC``, or, with ``COMPASS_AUTODEC``, the world
+    magnetic model's at the frame's origin on ``year`` (decimal; the model's
+    current epoch when unknown).
+    """
+    p = params
+    if p["COMPASS_AUTODEC"]:
+        origin = frame.origin
+        declination = declination_rad(origin.lat_deg, origin.lon_deg, year)
+    else:
+        declination = p["COMPASS_DEC"]
+    return EkfConfig(
+        gps_pos_noise_m=p["EK3_POSNE_M_NSE"],
+        gps_vel_noise_mps=p["EK3_VELNE_M_NSE"],
+        yaw_noise_rad=p["EK3_YAW_M_NSE"],
+        wheel_speed_noise_mps=p["EK3_WENC_VERR"],
+        gyro_noise_radps=p["EK3_GYRO_P_NSE"],
+        accel_noise_mps2=p["EK3_ACC_P_NSE"],
+        gyro_bias_walk_radps2=p["EK3_GBIAS_P_NSE"],
+        accel_bias_walk_mps3=p["EK3_ABIAS_P_NSE"],
+        pos_gate=p["EK3_POS_I_GATE"] / 100.0,
+        vel_gate=p["EK3_VEL_I_GATE"] / 100.0,
+        yaw_gate=p["EK3_YAW_I_GATE"] / 100.0,
+        gps_delay_s=p["GPS_DELAY_MS"] / 1000.0,
+        tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
+        use_compass=p["EK3_SRC1_YAW"] == 1,
+        declination_rad=declination,
+    )

@@ -265,11 +265,27 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ),
     _real("EK3_POSNE_M_NSE", 0.7, "m", 0.1, 10.0, "GPS horizontal position noise (1 sigma)."),
     _real("EK3_VELNE_M_NSE", 0.3, "m/s", 0.05, 5.0, "GPS horizontal velocity noise (1 sigma)."),
-    _real("EK3_YAW_M_NSE", 0.05, "rad", 0.01, 1.0, "Compass heading noise (1 sigma)."),
+    _real(
+        "EK3_YAW_M_NSE",
+        0.1,
+        "rad",
+        0.05,
+        1.0,
+        "Compass heading noise (1 sigma) after the deviation the EKF learns.",
+    ),
     _real("EK3_WENC_VERR", 0.1, "m/s", 0.01, 1.0, "Wheel encoder speed noise (1 sigma)."),
-    _real("EK3_GYRO_P_NSE", 0.01, "rad/s", 0.0001, 0.1, "Gyro noise in the prediction."),
+    _real("EK3_GYRO_P_NSE", 0.015, "rad/s", 0.0001, 0.1, "Gyro noise in the prediction."),
     _real("EK3_ACC_P_NSE", 0.5, "m/s/s", 0.01, 5.0, "Forward acceleration process noise."),
     _real("EK3_GBIAS_P_NSE", 0.0005, "rad/s/s", 0.0, 0.01, "Gyro bias random walk."),
+    _real(
+        "EK3_ABIAS_P_NSE",
+        0.02,
+        "m/s/s/s",
+        0.00001,
+        0.05,
+        "Random walk of the forward accelerometer's bias, which also takes up gravity "
+        "on a slope (g times the sine of the pitch).",
+    ),
     ParamSpec(
         name="EK3_POS_I_GATE",
         type=ParamType.INT16,
@@ -300,11 +316,14 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         name="EK3_TAU_OUTPUT",
         type=ParamType.INT16,
-        default=100,
+        default=25,
         units="cs",
         min=0,
         max=500,
-        description="Time constant with which position corrections reach the output (0: at once).",
+        description=(
+            "Time constant with which a position reset, or the first fix after dead "
+            "reckoning, reaches the output (0: at once)."
+        ),
     ),
     ParamSpec(
         name="EK3_SRC1_YAW",
@@ -969,9 +988,15 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
         "rad",
         -3.142,
         3.142,
-        f"Magnetic declination. {_NO_EFFECT}: headings are taken as the compass gives them.",
+        "Magnetic declination, added to the compass heading when COMPASS_AUTODEC is 0.",
     ),
-    _enum("COMPASS_AUTODEC", ParamType.INT8, 1, f"Automatic declination. {_NO_EFFECT}.", _OFF_ON),
+    _enum(
+        "COMPASS_AUTODEC",
+        ParamType.INT8,
+        1,
+        "Declination from the world magnetic model at the EKF's origin (else COMPASS_DEC).",
+        _OFF_ON,
+    ),
     *(
         _real(
             f"INS_ACCOFFS_{axis}",

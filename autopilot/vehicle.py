@@ -93,7 +93,7 @@ from autopilot.avoidance import (
     AvoidState,
     SonarHealth,
 )
-from autopilot.ekf import Ekf, EkfConfig
+from autopilot.ekf import Ekf, ekf_config
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.fence import Fence
@@ -475,31 +475,7 @@ class Vehicle:
 
     def make_estimator(self) -> PoseEstimator:
         """The estimator ``AHRS_EKF_TYPE`` selects, configured from the parameters."""
-        p = self.params
-        if p["AHRS_EKF_TYPE"] == 0:
-            seed = AngleBiasConfig(
-                q_angle=p["SEED_Q_ANGLE"], q_bias=p["SEED_Q_BIAS"], r_measure=p["SEED_R_MEASURE"]
-            )
-            config = ComplementaryConfig(heading_filter=seed if p["SEED_HDG_KF"] else None)
-            return ComplementaryPose(self.frame, config)
-        return Ekf(
-            self.frame,
-            EkfConfig(
-                gps_pos_noise_m=p["EK3_POSNE_M_NSE"],
-                gps_vel_noise_mps=p["EK3_VELNE_M_NSE"],
-                yaw_noise_rad=p["EK3_YAW_M_NSE"],
-                wheel_speed_noise_mps=p["EK3_WENC_VERR"],
-                gyro_noise_radps=p["EK3_GYRO_P_NSE"],
-                accel_noise_mps2=p["EK3_ACC_P_NSE"],
-                gyro_bias_walk_radps2=p["EK3_GBIAS_P_NSE"],
-                pos_gate=p["EK3_POS_I_GATE"] / 100.0,
-                vel_gate=p["EK3_VEL_I_GATE"] / 100.0,
-                yaw_gate=p["EK3_YAW_I_GATE"] / 100.0,
-                gps_delay_s=p["GPS_DELAY_MS"] / 1000.0,
-                tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
-                use_compass=p["EK3_SRC1_YAW"] == 1,
-            ),
-        )
+        return build_estimator(self.params, self.frame)
 
     def tracker_config(self) -> TrackerConfig:
         p = self.params
@@ -1363,3 +1339,22 @@ class Vehicle:
                 self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.JUMP:
                 self._say(now, Severity.INFO, event.text)
+
+
+def build_estimator(
+    params: ParameterStore, frame: LocalFrame, year: float | None = None
+) -> PoseEstimator:
+    """The estimator ``AHRS_EKF_TYPE`` selects, configured from ``params``.
+
+    The vehicle and ``rover replay`` both build theirs here, so that a replay runs
+    exactly the vehicle's estimator. ``year`` (decimal) dates the world magnetic
+    model's declination; unknown on the vehicle, a log's start time in a replay.
+    """
+    p = params
+    if p["AHRS_EKF_TYPE"] == 0:
+        seed = AngleBiasConfig(
+            q_angle=p["SEED_Q_ANGLE"], q_bias=p["SEED_Q_BIAS"], r_measure=p["SEED_R_MEASURE"]
+        )
+        config = ComplementaryConfig(heading_filter=seed if p["SEED_HDG_KF"] else None)
+        return ComplementaryPose(frame, config)
+    return Ekf(frame, ekf_config(p, frame, year))

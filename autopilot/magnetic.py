@@ -1,0 +1,58 @@
+"""Magnetic declination from the World Magnetic Model (the ``pygeomag`` package).
+
+The compass points to magnetic north; the estimators want true north. ArduPilot
+looks the declination up from the vehicle's position (``COMPASS_AUTODEC``) or
+takes it from ``COMPASS_DEC``; :func:`declination_rad` does the same with the
+WMM epoch that covers the date (the newest one beyond it). The model files are
+read once per epoch and kept.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+from typing import Any
+
+#: WMM epochs shipped with pygeomag, oldest first: (first year, coefficients file).
+_MODELS = (
+    (2010.0, "wmm/WMM_2010.COF"),
+    (2015.0, "wmm/WMM_2015v2.COF"),
+    (2020.0, "wmm/WMM_2020.COF"),
+    (2025.0, "wmm/WMM_2025.COF"),
+)
+#: The date used when none is known: within the newest model's life span.
+DEFAULT_YEAR = 2027.0
+
+
+@cache
+def _model(path: str) -> Any:
+    from pygeomag import GeoMag
+
+    return GeoMag(coefficients_file=path)
+
+
+def declination_rad(lat_deg: float, lon_deg: float, year: float | None = None) -> float:
+    """Declination (east positive, rad) at a position on the ground and a decimal year."""
+    if not (math.isfinite(lat_deg) and math.isfinite(lon_deg)):
+        raise ValueError("position must be finite")
+    when = DEFAULT_YEAR if year is None or not math.isfinite(year) else year
+    path = _MODELS[0][1]
+    for start, name in _MODELS:
+        if when >= start:
+            path = name
+    # Clamped just inside the poles, where the model is undefined.
+    lat = max(-89.999, min(89.999, lat_deg))
+    result = _model(path).calculate(
+        glat=lat, glon=lon_deg, alt=0.0, time=when, allow_date_outside_lifespan=True
+    )
+    return math.radians(float(result.d))
+
+
+def decimal_year(unix_s: float) -> float:
+    """The decimal year of a Unix time (for the model's date)."""
+    import datetime
+
+    moment = datetime.datetime.fromtimestamp(unix_s, tz=datetime.UTC)
+    start = datetime.datetime(moment.year, 1, 1, tzinfo=datetime.UTC)
+    end = datetime.datetime(moment.year + 1, 1, 1, tzinfo=datetime.UTC)
+    return moment.year + (moment - start) / (end - start)
