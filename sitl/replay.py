@@ -1,0 +1,465 @@
+"""Replay a recording through the vehicle's estimator, and measure it.
+
+Theory of operation
+-------------------
+:func:`replay` builds the estimator exactly as the vehicle does
+(:func:`autopilot.vehicle.build_estimator`, from the same parameters), with its
+local frame at the recording's first fix, and feeds it the recording's samples
+in order, as the vehicle's loop would. The GPS input can be changed first:
+fixes withheld over outages, and a seeded consumer-grade error added (the
+simulator's consumer GPS model: white noise and a slow Gauss–Markov drift).
+The reference is the recording's own GPS before any change (``self``), or a
+file of reference positions.
+
+The output pose is recorded at every IMU sample. Each reference position is
+compared with the output of ``GPS_DELAY_MS`` before it arrived (the moment
+that position describes), and with the GPS input of the same fix. An outage's
+end error is the output's at the first reference position after it, before
+that fix is fused, beside a plain dead reckoning from the outage's start
+(the estimate's heading, speed and gyro bias then; the gyro after; the wheel
+speed when there are wheels, else the speed held).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.angles import wrap_pi
+from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.magnetic import decimal_year
+from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.parameters import ParameterStore, default_store
+from autopilot.vehicle import build_estimator
+from sitl.recordings import Recording, RecordingError
+from sitl.sensors import PROFILES
+
+#: Heading against the GPS course: only above this speed (or half the top speed of
+#: a slow vehicle), on straights, over the last 80 % of the log.
+COURSE_SPEED_MPS = 2.0
+COURSE_BASELINE_M = 3.0
+COURSE_STRAIGHT_RAD = math.radians(3.0)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ReplayOptions:
+    """What to change before the replay (see the module docstring)."""
+
+    params: dict[str, float] = field(default_factory=dict)
+    outages: tuple[tuple[float, float], ...] = ()
+    gps_error: str | None = None
+    seed: int = 0
+    reference: Path | None = None  # None: the recording's own GPS
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Track:
+    """Per IMU sample: time, output n/e/yaw/speed, position sigma (arrays)."""
+
+    t: NDArray[np.float64]
+    n: NDArray[np.float64]
+    e: NDArray[np.float64]
+    yaw: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+    pos_ratio: NDArray[np.float64]
+    yaw_ratio: NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ReplayResult:
+    """The replay's metrics, the track, the GPS input and reference, and the events."""
+
+    metrics: dict[str, object]
+    track: Track
+    gps_input: NDArray[np.float64]  # rows: t, n, e
+    reference: NDArray[np.float64]  # rows: t, n, e
+    events: list[tuple[float, str]]
+    outages: tuple[tuple[float, float], ...]
+
+
+def parameter_store(overrides: dict[str, float]) -> ParameterStore:
+    """The vehicle's parameters with ``overrides`` set (checked as a ground station's)."""
+    store = default_store()
+    for name, value in overrides.items():
+        if name not in store:
+            raise RecordingError(f"unknown parameter {name}")
+        try:
+            store.set(name, value)
+        except ValueError as exc:
+            raise RecordingError(f"{name}: {exc}") from None
+    return store
+
+
+def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
+    """Run the vehicle's estimator over ``recording`` (see the module docstring)."""
+    params = parameter_store(options.params)
+    fixes = [s for s in recording.samples if isinstance(s, GpsSample) and _fixed(s)]
+    if not fixes:
+        raise RecordingError(f"{recording.source}: no GPS fix in the recording")
+    first = fixes[0]
+    frame = LocalFrame(GeoPoint(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=first.alt_m))
+    year = decimal_year(recording.start_unix_s) if recording.start_unix_s is not None else None
+    estimator = build_estimator(params, frame, year)
+    delay_s = params["GPS_DELAY_MS"] / 1000.0
+    reference = (
+        _reference_file(options.reference, frame)
+        if options.reference is not None
+        else np.array([(f.time_s, *frame.to_ned(f.lat_deg, f.lon_deg, f.alt_m)[:2]) for f in fixes])
+    )
+    samples = _gps_input(recording.samples, options, frame)
+    end_s = recording.samples[-1].time_s
+    for start, duration in options.outages:
+        if not (0.0 <= start < end_s):
+            raise RecordingError(
+                f"--gps-outage {start:g}:{duration:g} starts outside the log (0 to {end_s:.1f} s)"
+            )
+
+    imu_count = sum(1 for s in samples if isinstance(s, ImuSample))
+    t = np.empty(imu_count)
+    n = np.empty(imu_count)
+    e = np.empty(imu_count)
+    yaw = np.empty(imu_count)
+    speed = np.empty(imu_count)
+    sigma = np.empty(imu_count)
+    pos_ratio = np.empty(imu_count)
+    yaw_ratio = np.empty(imu_count)
+    gps_rows: list[tuple[float, float, float]] = []
+    events: list[tuple[float, str]] = []
+    imu_s = gps_s = 0.0
+    gps_count = 0
+    k = 0
+    nonfinite = 0
+    returns: dict[int, bool] = {}  # outage index → first fix after it was fused
+    pending = list(range(len(options.outages)))
+    for s in samples:
+        if isinstance(s, GpsSample):
+            ok = _fixed(s)
+            if ok:
+                gps_rows.append((s.time_s, *frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)[:2]))
+            t0 = time.perf_counter()
+            estimator.handle(s)
+            gps_s += time.perf_counter() - t0
+            gps_count += 1
+            if ok:
+                for i in list(pending):
+                    start, duration = options.outages[i]
+                    if s.time_s >= start + duration:
+                        returns[i] = estimator.gps_age_s(s.time_s) <= 1e-9
+                        pending.remove(i)
+        elif isinstance(s, ImuSample):
+            t0 = time.perf_counter()
+            estimator.handle(s)
+            estimator.note_time(s.time_s)
+            imu_s += time.perf_counter() - t0
+            pose = estimator.pose
+            health = estimator.health(s.time_s)
+            t[k] = s.time_s
+            n[k], e[k], yaw[k], speed[k] = pose.n_m, pose.e_m, pose.yaw_rad, pose.speed_mps
+            sigma[k] = math.sqrt(max(0.0, health.pos_var_m2))
+            pos_ratio[k], yaw_ratio[k] = health.pos_test_ratio, health.yaw_test_ratio
+            if not all(map(math.isfinite, (pose.n_m, pose.e_m, pose.yaw_rad, pose.speed_mps))):
+                nonfinite += 1
+            k += 1
+        else:
+            estimator.handle(s)
+        for event in estimator.take_events():
+            events.append((event.time_s, event.text))
+    initialised = np.isfinite(n) & (np.arange(imu_count) >= 0)
+    track = Track(
+        t=t, n=n, e=e, yaw=yaw, speed=speed, sigma=sigma, pos_ratio=pos_ratio, yaw_ratio=yaw_ratio
+    )
+    gps_input = np.array(gps_rows) if gps_rows else np.empty((0, 3))
+    del initialised
+    metrics = _metrics(
+        recording=recording,
+        track=track,
+        reference=reference,
+        gps_input=gps_input,
+        delay_s=delay_s,
+        options=options,
+        samples=samples,
+        returns=returns,
+        estimator=estimator,
+        events=events,
+    )
+    metrics["nonfinite"] = nonfinite
+    metrics["us_per_imu_sample"] = 1e6 * imu_s / max(1, imu_count)
+    metrics["us_per_gps_fix"] = 1e6 * gps_s / max(1, gps_count)
+    return ReplayResult(
+        metrics=metrics,
+        track=track,
+        gps_input=gps_input,
+        reference=reference,
+        events=events,
+        outages=options.outages,
+    )
+
+
+def _fixed(s: GpsSample) -> bool:
+    return s.fix_type >= GpsFixType.FIX_3D and math.isfinite(s.lat_deg + s.lon_deg)
+
+
+def _gps_input(
+    samples: tuple[SensorSample, ...], options: ReplayOptions, frame: LocalFrame
+) -> list[SensorSample]:
+    """The samples with fixes withheld over the outages and the chosen error added."""
+    outages = options.outages
+    out: list[SensorSample] = []
+    error = None
+    if options.gps_error is not None:
+        if options.gps_error not in PROFILES or options.gps_error == "ideal":
+            names = ", ".join(p for p in PROFILES if p != "ideal")
+            raise RecordingError(f"--gps-error must be one of {names}")
+        error = _GpsError(options.gps_error, options.seed)
+    for s in samples:
+        if isinstance(s, GpsSample):
+            if any(start <= s.time_s < start + duration for start, duration in outages):
+                continue
+            if error is not None and _fixed(s):
+                s = error.apply(s, frame)
+        out.append(s)
+    return out
+
+
+class _GpsError:
+    """The simulator's GPS error for a profile: white noise plus Gauss–Markov drift."""
+
+    def __init__(self, profile: str, seed: int) -> None:
+        self.p = PROFILES[profile]
+        self.rng = np.random.default_rng(seed)
+        p = self.p
+        self.drift = self.rng.normal(0.0, p.gps_drift_m, 2) if p.gps_drift_m > 0.0 else np.zeros(2)
+        self.last_s: float | None = None
+
+    def apply(self, s: GpsSample, frame: LocalFrame) -> GpsSample:
+        from dataclasses import replace
+
+        p = self.p
+        if self.last_s is not None and p.gps_drift_m > 0.0:
+            dt = max(0.0, s.time_s - self.last_s)
+            phi = math.exp(-dt / p.gps_drift_tau_s)
+            q = p.gps_drift_m * math.sqrt(1.0 - phi * phi)
+            self.drift = phi * self.drift + self.rng.normal(0.0, q, 2)
+        self.last_s = s.time_s
+        white = self.rng.normal(0.0, p.gps_noise_m, 2) if p.gps_noise_m > 0.0 else np.zeros(2)
+        n, e, d = frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+        lat, lon, alt = frame.to_geodetic(
+            n + float(self.drift[0] + white[0]), e + float(self.drift[1] + white[1]), d
+        )
+        return replace(s, lat_deg=lat, lon_deg=lon, alt_m=alt)
+
+
+def _reference_file(path: Path, frame: LocalFrame) -> NDArray[np.float64]:
+    """Reference positions from a CSV with ``time_s,lat_deg,lon_deg`` columns."""
+    import csv
+
+    from sitl.recordings.readers import check_file
+
+    check_file(path)
+    rows: list[tuple[float, float, float]] = []
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            missing = {"time_s", "lat_deg", "lon_deg"} - set(reader.fieldnames or ())
+            if missing:
+                raise RecordingError(f"{path}: reference needs columns time_s, lat_deg, lon_deg")
+            for line, row in enumerate(reader, start=2):
+                try:
+                    ts, lat, lon = (
+                        float(row["time_s"]),
+                        float(row["lat_deg"]),
+                        float(row["lon_deg"]),
+                    )
+                    GeoPoint(lat_deg=lat, lon_deg=lon)
+                except (TypeError, ValueError):
+                    raise RecordingError(f"{path}, line {line}: not a position") from None
+                rows.append((ts, *frame.to_ned(lat, lon, frame.origin.alt_m)[:2]))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RecordingError(f"cannot read reference {path}: {exc}") from None
+    if not rows:
+        raise RecordingError(f"{path}: no reference positions")
+    return np.array(rows)
+
+
+def _interp(
+    track: Track, values: NDArray[np.float64], at: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    return np.interp(at, track.t, values)
+
+
+def _metrics(
+    *,
+    recording: Recording,
+    track: Track,
+    reference: NDArray[np.float64],
+    gps_input: NDArray[np.float64],
+    delay_s: float,
+    options: ReplayOptions,
+    samples: list[SensorSample],
+    returns: dict[int, bool],
+    estimator: object,
+    events: list[tuple[float, str]],
+) -> dict[str, object]:
+    first_fix_s = float(gps_input[0, 0]) if len(gps_input) else 0.0
+    ref = reference[(reference[:, 0] >= first_fix_s) & (reference[:, 0] <= track.t[-1])]
+    ref_t = ref[:, 0]
+    at = ref_t - delay_s
+    en = _interp(track, track.n, at)
+    ee = _interp(track, track.e, at)
+    err = np.hypot(en - ref[:, 1], ee - ref[:, 2])
+    metrics: dict[str, object] = {
+        "source": recording.source,
+        "duration_s": float(recording.samples[-1].time_s - recording.samples[0].time_s),
+        "distance_m": float(np.sum(np.hypot(np.diff(ref[:, 1]), np.diff(ref[:, 2])))),
+        "ekf_ref_rmse_m": float(np.sqrt(np.mean(err**2))) if len(err) else math.nan,
+        "ekf_ref_max_m": float(err.max()) if len(err) else math.nan,
+    }
+    # The GPS input against the reference, fix by fix (same arrival times).
+    if len(gps_input):
+        ref_by_t = {float(r[0]): (float(r[1]), float(r[2])) for r in reference}
+        diffs = [
+            math.hypot(g[1] - ref_by_t[float(g[0])][0], g[2] - ref_by_t[float(g[0])][1])
+            for g in gps_input
+            if float(g[0]) in ref_by_t
+        ]
+        metrics["gps_ref_rmse_m"] = float(np.sqrt(np.mean(np.square(diffs)))) if diffs else math.nan
+    else:
+        metrics["gps_ref_rmse_m"] = math.nan
+    metrics["heading_course_median_deg"] = _heading_against_course(track, reference, delay_s)
+    metrics["outages"] = _outages(track, reference, delay_s, options, samples, returns)
+    for name in ("glitches", "resets", "gps_stale_events"):
+        metrics[name] = int(getattr(estimator, name, 0))
+    metrics["events"] = len(events)
+    return metrics
+
+
+def _heading_against_course(
+    track: Track, reference: NDArray[np.float64], delay_s: float
+) -> float | None:
+    """Median of estimated heading − GPS course on straights, last 80 % of the log."""
+    if len(reference) < 3:
+        return None
+    t_ref, n_ref, e_ref = reference[:, 0], reference[:, 1], reference[:, 2]
+    seg = np.hypot(np.diff(n_ref), np.diff(e_ref))
+    path = np.concatenate([[0.0], np.cumsum(seg)])
+    top = float(np.max(seg / np.maximum(np.diff(t_ref), 1e-3))) if len(seg) else 0.0
+    threshold = min(COURSE_SPEED_MPS, 0.5 * top)
+    start = t_ref[0] + 0.2 * (t_ref[-1] - t_ref[0])
+    diffs: list[float] = []
+    j = 0
+    for i in range(len(t_ref)):
+        # The fix a baseline further on: the course over it is the heading between.
+        while j < len(t_ref) and path[j] - path[i] < COURSE_BASELINE_M:
+            j += 1
+        if j >= len(t_ref):
+            break
+        if t_ref[i] < start:
+            continue
+        span = t_ref[j] - t_ref[i]
+        if span <= 0.0 or (path[j] - path[i]) / span < threshold:
+            continue
+        a, b = t_ref[i] - delay_s, t_ref[j] - delay_s
+        window = (track.t >= a) & (track.t <= b)
+        if not window.any():
+            continue
+        yaws = np.unwrap(track.yaw[window])
+        if float(yaws.max() - yaws.min()) > COURSE_STRAIGHT_RAD:
+            continue
+        course = math.atan2(e_ref[j] - e_ref[i], n_ref[j] - n_ref[i])
+        diffs.append(wrap_pi(float(np.mean(yaws)) - course))
+    if not diffs:
+        return None
+    return math.degrees(float(np.median(diffs)))
+
+
+def _outages(
+    track: Track,
+    reference: NDArray[np.float64],
+    delay_s: float,
+    options: ReplayOptions,
+    samples: list[SensorSample],
+    returns: dict[int, bool],
+) -> list[dict[str, object]]:
+    imu = [s for s in samples if isinstance(s, ImuSample)]
+    imu_t = np.array([s.time_s for s in imu])
+    gyro = np.array([s.gyro_z_radps for s in imu])
+    wheels = [s for s in samples if isinstance(s, WheelSample)]
+    out: list[dict[str, object]] = []
+    for i, (start, duration) in enumerate(options.outages):
+        end = start + duration
+        after = reference[reference[:, 0] >= end]
+        if not len(after):
+            continue
+        t_ref, ref_n, ref_e = (float(v) for v in after[0])
+        at = t_ref - delay_s
+        k0 = int(np.searchsorted(track.t, start))
+        k1 = int(np.searchsorted(track.t, at))
+        if k0 >= len(track.t) or k1 <= k0:
+            continue
+        k1 = min(k1, len(track.t) - 1)
+        inside = reference[(reference[:, 0] >= start) & (reference[:, 0] <= t_ref)]
+        driven = float(np.sum(np.hypot(np.diff(inside[:, 1]), np.diff(inside[:, 2]))))
+        est_err = math.hypot(track.n[k1] - ref_n, track.e[k1] - ref_e)
+        dr = _dead_reckon(track, k0, k1, imu_t, gyro, wheels)
+        out.append(
+            {
+                "start_s": start,
+                "duration_s": duration,
+                "driven_m": driven,
+                "end_error_m": est_err,
+                "sigma_m": float(track.sigma[k1]),
+                "dead_reckoning_end_error_m": math.hypot(dr[0] - ref_n, dr[1] - ref_e),
+                "fused_on_return": bool(returns.get(i, False)),
+            }
+        )
+    return out
+
+
+def _dead_reckon(
+    track: Track,
+    k0: int,
+    k1: int,
+    imu_t: NDArray[np.float64],
+    gyro: NDArray[np.float64],
+    wheels: list[WheelSample],
+) -> tuple[float, float]:
+    """Plain dead reckoning from the output at ``k0`` to the time of ``k1``."""
+    n, e, yaw, v = (
+        float(track.n[k0]),
+        float(track.e[k0]),
+        float(track.yaw[k0]),
+        float(track.speed[k0]),
+    )
+    # The gyro bias: the estimate's heading change against the gyro's over the 20 s before.
+    j0 = int(np.searchsorted(imu_t, imu_t[k0] - 20.0))
+    span = imu_t[k0] - imu_t[j0]
+    bias = 0.0
+    if span > 1.0:
+        gyro_turn = float(np.sum(gyro[j0:k0] * np.diff(imu_t[j0 : k0 + 1])))
+        est_turn = float(
+            np.unwrap(track.yaw[j0 : k0 + 1])[-1] - np.unwrap(track.yaw[j0 : k0 + 1])[0]
+        )
+        bias = (gyro_turn - est_turn) / span
+    wheel_t = np.array([w.time_s for w in wheels]) if wheels else None
+    wheel_d = np.array([0.5 * (w.left_m + w.right_m) for w in wheels]) if wheels else None
+    for k in range(k0, k1):
+        dt = float(imu_t[k + 1] - imu_t[k])
+        if not 0.0 < dt < 0.5:
+            continue
+        if wheel_t is not None and wheel_d is not None:
+            a, b = np.interp([imu_t[k], imu_t[k + 1]], wheel_t, wheel_d)
+            step = float(b - a)
+        else:
+            step = v * dt
+        w = float(gyro[k]) - bias
+        heading = yaw + 0.5 * w * dt
+        n += step * math.cos(heading)
+        e += step * math.sin(heading)
+        yaw += w * dt
+    return n, e
