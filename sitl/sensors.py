@@ -201,7 +201,7 @@ def magnetic_field(
     horizontal_ga, down_ga : float
         The field's horizontal and downward strength in gauss.
     """
-    from pygeomag import GeoMag  # type: ignore[import-untyped]
+    from pygeomag import GeoMag
 
     model = GeoMag(coefficients_file="wmm/WMM_2025.COF")
     result = model.calculate(

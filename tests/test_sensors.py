@@ -472,7 +472,7 @@ def test_declination_turns_every_heading_by_the_same_angle() -> None:
 
 
 def test_declination_from_the_world_magnetic_model_at_home() -> None:
-    from pygeomag import GeoMag  # type: ignore[import-untyped]
+    from pygeomag import GeoMag
 
     reference = GeoMag(coefficients_file="wmm/WMM_2025.COF").calculate(
         HOME.lat_deg, HOME.lon_deg, HOME.alt_m / 1000.0, 2025.5, allow_date_outside_lifespan=True
