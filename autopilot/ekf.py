@@ -2,13 +2,14 @@
 
 Theory of operation
 -------------------
-State x = [n, e, ψ, v, b, s, a_b, d₀, d₁, d₂]: position north and east (m), yaw
+State x = [n, e, ψ, v, b, s, a_b, d₀ … d₄]: position north and east (m), yaw
 from north clockwise (rad), forward speed (m/s), gyro bias (rad/s), the wheel
 odometry's scale error, the forward accelerometer's bias (m/s²: its mounting
 offset and gravity on a slope, g·sin(pitch), which a real accelerometer feels
 and which is not acceleration), and the compass's deviation curve
-ψ_compass = ψ + d₀ + d₁·cos ψ + d₂·sin ψ (rad: a misaligned mount, and the
-heading-dependent error of hard iron, as a ship's compass is calibrated). P is
+ψ_compass = ψ + d₀ + d₁·cos ψ + d₂·sin ψ + d₃·cos 2ψ + d₄·sin 2ψ (rad: a
+misaligned mount, and the heading-dependent errors of hard and soft iron, the
+curve a ship's compass is calibrated with). P is
 the covariance. The predicted state is::
 
     ψ' = ψ + (ω − b)·dt,  n', e' along ψ at mid-step,  v' = v + (a − a_b)·dt
@@ -67,8 +68,8 @@ from autopilot.messages import (
 from autopilot.parameters import ParameterStore
 from autopilot.tracker import Pose2D
 
-N, E, YAW, V, BIAS, SCALE, ABIAS, DEV0, DEV1, DEV2 = range(10)
-STATES = 10
+N, E, YAW, V, BIAS, SCALE, ABIAS, DEV0, DEV1, DEV2, DEV3, DEV4 = range(12)
+STATES = 12
 #: Interval of the covariance prediction (the state is predicted at every IMU sample).
 COV_INTERVAL_S = 0.1
 #: Longest gap between fusion epochs when no GPS fix arrives to start one.
@@ -93,12 +94,13 @@ COMPASS_REJECT_S = 10.0
 MOVING_MPS = 1.0
 #: A repeated GPS position is frozen once the vehicle has moved this far since it.
 STALE_TRAVEL_M = 1.0
-#: Course alignment: fixes over at least this long and this far, with the gyro
-#: turning less than ``ALIGN_TURN_RAD`` and both halves' courses agreeing within
-#: ``ALIGN_AGREE_RAD``.
+#: Course alignment: fixes over at least this long and this far (and ten GPS noise
+#: sigmas), with the gyro turning less than ``ALIGN_TURN_RAD`` and both halves'
+#: courses agreeing within ``ALIGN_AGREE_RAD``.
 ALIGN_SPAN_S = 1.5
-ALIGN_WINDOW_S = 4.0
+ALIGN_WINDOW_S = 10.0
 ALIGN_DISTANCE_M = 3.0
+ALIGN_NOISE_LENGTHS = 10.0
 ALIGN_TURN_RAD = math.radians(4.0)
 ALIGN_AGREE_RAD = math.radians(6.0)
 ALIGN_MIN_FIXES = 4
@@ -107,7 +109,7 @@ GPS_NOISE_FIXES = 50
 GPS_NOISE_FLOOR_M = 0.05
 #: Prior uncertainty of the accelerometer bias (m/s²) and the compass deviation (rad).
 ABIAS_SIGMA_MPS2 = 0.3
-DEV_SIGMA_RAD = (0.35, 0.15, 0.15)
+DEV_SIGMA_RAD = (0.35, 0.15, 0.15, 0.08, 0.08)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
@@ -155,13 +157,13 @@ class EkfConfig:
     gyro_bias_walk_radps2: float = 0.0005
     accel_bias_walk_mps3: float = 0.02
     scale_walk_per_s: float = 0.0005
-    deviation_walk_radps: float = 0.001
+    deviation_walk_radps: float = 0.003
     pos_walk_mps: float = 0.05
     pos_gate: float = 5.0
     vel_gate: float = 5.0
     yaw_gate: float = 3.0
     gps_delay_s: float = 0.1
-    tau_output_s: float = 0.25
+    tau_output_s: float = 1.0
     use_compass: bool = True
     declination_rad: float = 0.0
 
@@ -224,6 +226,7 @@ class Ekf:
         self._offset_n = 0.0
         self._offset_e = 0.0
         self._last_gps_fused_s = -math.inf
+        self._smooth_until_s = -math.inf
         self._glitch_since_s: float | None = None
         self._gps_lost_announced = False
         self.pos_test_ratio = 0.0
@@ -251,9 +254,10 @@ class Ekf:
         # Course alignment: recent fixes with the gyro's heading at each.
         self._gyro_heading = 0.0
         self._course_fixes: deque[_CourseFix] = deque()
+        self._course_velocities: deque[tuple[float, float] | None] = deque()
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
-        d0, d1, d2 = DEV_SIGMA_RAD
+        d0, d1, d2, d3, d4 = DEV_SIGMA_RAD
         return np.diag(
             [
                 pos_sigma_m**2,
@@ -266,6 +270,8 @@ class Ekf:
                 d0 * d0,
                 d1 * d1,
                 d2 * d2,
+                d3 * d3,
+                d4 * d4,
             ]
         )
 
@@ -451,7 +457,8 @@ class Ekf:
         Q[BIAS, BIAS] = cfg.gyro_bias_walk_radps2**2 * dt
         Q[SCALE, SCALE] = cfg.scale_walk_per_s**2 * dt
         Q[ABIAS, ABIAS] = cfg.accel_bias_walk_mps3**2 * dt
-        Q[DEV0, DEV0] = Q[DEV1, DEV1] = Q[DEV2, DEV2] = cfg.deviation_walk_radps**2 * dt
+        for i in range(DEV0, DEV4 + 1):
+            Q[i, i] = cfg.deviation_walk_radps**2 * dt
         self._Q, self._q_key = Q, key
         return Q
 
@@ -494,10 +501,19 @@ class Ekf:
         ):
             # Each reading once: fusing it twice would claim twice its information.
             self._mag_fresh = False
-            d0, d1, d2 = float(x[DEV0]), float(x[DEV1]), float(x[DEV2])
+            d0, d1, d2, d3, d4 = x[DEV0 : DEV4 + 1].tolist()
             cy, sy = math.cos(yaw0), math.sin(yaw0)
-            predicted = yaw0 + d0 + d1 * cy + d2 * sy
-            entries = [(YAW, 1.0 - d1 * sy + d2 * cy), (DEV0, 1.0), (DEV1, cy), (DEV2, sy)]
+            c2, s2 = cy * cy - sy * sy, 2.0 * sy * cy
+            predicted = yaw0 + d0 + d1 * cy + d2 * sy + d3 * c2 + d4 * s2
+            slope = 1.0 - d1 * sy + d2 * cy - 2.0 * d3 * s2 + 2.0 * d4 * c2
+            entries = [
+                (YAW, slope),
+                (DEV0, 1.0),
+                (DEV1, cy),
+                (DEV2, sy),
+                (DEV3, c2),
+                (DEV4, s2),
+            ]
             rows.append(("yaw", entries, wrap_pi(mag_yaw - predicted), cfg.yaw_noise_rad**2))
             compass_row = True
         wheel = self._wheel_speed()
@@ -553,8 +569,11 @@ class Ekf:
             ratios[kind] = ratio
             if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
                 keep.extend(idx)
-        # The first fix after dead reckoning moves the output smoothly.
-        smooth = gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S
+        # The first fix after dead reckoning, and those that settle a reset, move the
+        # output smoothly; the corrections of steady driving reach it at once.
+        smooth = gps is not None and (
+            now - self._last_gps_fused_s > GPS_RECENT_S or now < self._smooth_until_s
+        )
         if len(keep) == m:
             self._apply(y, H, R, smooth)
         elif keep:
@@ -610,6 +629,7 @@ class Ekf:
                 self.compass_rejected = True
                 self._say("EKF: compass disagrees with GPS course, not used", warning=True)
                 self._course_fixes.clear()
+                self._course_velocities.clear()
         else:
             self._compass_bad_since_s = None
             if self._compass_good_since_s is None:
@@ -766,39 +786,61 @@ class Ekf:
         self._pose = None
         self._last_gps_fused_s = s.time_s
         self._course_fixes.clear()
-        self._course_fixes.append((s.time_s, n, e, self._gyro_heading))
+        self._course_velocities.clear()
         self._say("EKF: origin set, position aligned")
 
     def _course_fix(self, s: GpsSample, n: float, e: float) -> None:
-        """Align the heading from the GPS course once it is consistent on a straight."""
+        """Align the heading from the GPS course once it is consistent on a straight.
+
+        The fixes of the last ``ALIGN_WINDOW_S`` must span ``ALIGN_SPAN_S`` and a
+        distance long against the GPS noise, the gyro must have turned less than
+        ``ALIGN_TURN_RAD`` over them, and the courses of their two halves must
+        agree. The course is the receiver's velocity when it reports one, else the
+        chord; it is the heading at the window's middle, brought to now by the gyro.
+        """
         fixes = self._course_fixes
         fixes.append((s.time_s, n, e, self._gyro_heading))
-        while fixes and fixes[0][0] < s.time_s - ALIGN_WINDOW_S:
+        velocities = self._course_velocities
+        velocities.append((s.vel_n_mps, s.vel_e_mps) if s.velocity_valid else None)
+        # Only the straight that ends now: older fixes, or those before a turn, go.
+        g_now = self._gyro_heading
+        while fixes and (
+            fixes[0][0] < s.time_s - ALIGN_WINDOW_S or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
+        ):
             fixes.popleft()
+            velocities.popleft()
         if len(fixes) < ALIGN_MIN_FIXES:
             return
         t0, n0, e0, g0 = fixes[0]
         t1, n1, e1, g1 = fixes[-1]
-        mid = fixes[len(fixes) // 2]
-        if t1 - t0 < ALIGN_SPAN_S or math.hypot(n1 - n0, e1 - e0) < ALIGN_DISTANCE_M:
+        half = len(fixes) // 2
+        mid = fixes[half]
+        distance = math.hypot(n1 - n0, e1 - e0)
+        needed = max(ALIGN_DISTANCE_M, ALIGN_NOISE_LENGTHS * math.sqrt(self._pos_var_m2))
+        if t1 - t0 < ALIGN_SPAN_S or distance < needed:
             return
-        if max(abs(f[3] - g0) for f in fixes) > ALIGN_TURN_RAD:
-            return
-        first = math.atan2(mid[2] - e0, mid[1] - n0)
-        second = math.atan2(e1 - mid[2], n1 - mid[1])
+        if all(v is not None for v in velocities):
+            vn = [v[0] for v in velocities if v is not None]
+            ve = [v[1] for v in velocities if v is not None]
+            first = math.atan2(sum(ve[:half]), sum(vn[:half]))
+            second = math.atan2(sum(ve[half:]), sum(vn[half:]))
+            course = math.atan2(sum(ve), sum(vn))
+            speed = math.hypot(vn[-1], ve[-1])
+        else:
+            first = math.atan2(mid[2] - e0, mid[1] - n0)
+            second = math.atan2(e1 - mid[2], n1 - mid[1])
+            course = math.atan2(e1 - e0, n1 - n0)
+            speed = distance / (t1 - t0)
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
             return
-        course = math.atan2(e1 - e0, n1 - n0)
-        # The course is the heading at the window's middle; the gyro brings it to now.
         yaw = wrap_pi(course + (self._gyro_heading - 0.5 * (g0 + g1)))
-        speed = math.hypot(n1 - n0, e1 - e0) / (t1 - t0)
         changed = abs(wrap_pi(yaw - float(self.x[YAW])))
         fixes.clear()
+        velocities.clear()
         if self.yaw_valid and changed < 3.0 * math.sqrt(float(self.P[YAW, YAW])):
             return  # already consistent with the course: nothing to align
         self.x[YAW] = yaw
-        if not s.velocity_valid:
-            self.x[V] = speed
+        self.x[V] = speed
         for i in (YAW, V):
             self.P[i, :] = self.P[:, i] = 0.0
         self.P[YAW, YAW] = math.radians(3.0) ** 2
@@ -839,6 +881,7 @@ class Ekf:
         self.pos_test_ratio = 0.0
         self._last_gps_fused_s = now
         self.resets += 1
+        self._smooth_until_s = now + 3.0 * self.config.tau_output_s
         fix = self.last_gps
         if fix is not None and fix.velocity_valid:
             self._set_speed(math.hypot(fix.vel_n_mps, fix.vel_e_mps))
@@ -871,19 +914,18 @@ class Ekf:
         self._events.append(EstimatorEvent(time_s=self._now_s, text=text, warning=warning))
 
 
-def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> EkfConfig:
-    """The EKF's configuration from the vehicle's parameters.
+def declination_of(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> float:
+    """``COMPASS_DEC``, or with ``COMPASS_AUTODEC`` the world magnetic model's at the
+    frame's origin on ``year`` (decimal; the model's current epoch when unknown)."""
+    if params["COMPASS_AUTODEC"]:
+        return declination_rad(frame.origin.lat_deg, frame.origin.lon_deg, year)
+    return params["COMPASS_DEC"]
 
-    The declination is ``COMPASS_DEC``, or, with ``COMPASS_AUTODEC``, the world
-    magnetic model's at the frame's origin on ``year`` (decimal; the model's
-    current epoch when unknown).
-    """
+
+def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> EkfConfig:
+    """The EKF's configuration from the vehicle's parameters (declination as
+    :func:`declination_of` gives it)."""
     p = params
-    if p["COMPASS_AUTODEC"]:
-        origin = frame.origin
-        declination = declination_rad(origin.lat_deg, origin.lon_deg, year)
-    else:
-        declination = p["COMPASS_DEC"]
     return EkfConfig(
         gps_pos_noise_m=p["EK3_POSNE_M_NSE"],
         gps_vel_noise_mps=p["EK3_VELNE_M_NSE"],
@@ -899,5 +941,5 @@ def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = N
         gps_delay_s=p["GPS_DELAY_MS"] / 1000.0,
         tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
         use_compass=p["EK3_SRC1_YAW"] == 1,
-        declination_rad=declination,
+        declination_rad=declination_of(p, frame, year),
     )

@@ -316,7 +316,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         name="EK3_TAU_OUTPUT",
         type=ParamType.INT16,
-        default=25,
+        default=100,
         units="cs",
         min=0,
         max=500,

@@ -49,6 +49,8 @@ class ComplementaryConfig:
     gps_gain: float = 0.1
     compass_gain: float = 0.05
     heading_filter: AngleBiasConfig | None = None
+    #: Magnetic declination added to the compass heading (rad, east positive).
+    declination_rad: float = 0.0
 
 
 class ComplementaryPose:
@@ -122,7 +124,7 @@ class ComplementaryPose:
         if not is_finite(s):
             self.rejected += 1
             return
-        mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga)
+        mag_yaw = math.atan2(-s.mag_y_ga, s.mag_x_ga) + self.config.declination_rad
         kf = self._heading_kf
         if kf is not None:
             self._filter_heading(kf, s, mag_yaw)

@@ -93,7 +93,7 @@ from autopilot.avoidance import (
     AvoidState,
     SonarHealth,
 )
-from autopilot.ekf import Ekf, ekf_config
+from autopilot.ekf import Ekf, declination_of, ekf_config
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.fence import Fence
@@ -1355,6 +1355,9 @@ def build_estimator(
         seed = AngleBiasConfig(
             q_angle=p["SEED_Q_ANGLE"], q_bias=p["SEED_Q_BIAS"], r_measure=p["SEED_R_MEASURE"]
         )
-        config = ComplementaryConfig(heading_filter=seed if p["SEED_HDG_KF"] else None)
+        config = ComplementaryConfig(
+            heading_filter=seed if p["SEED_HDG_KF"] else None,
+            declination_rad=declination_of(p, frame, year),
+        )
         return ComplementaryPose(frame, config)
     return Ekf(frame, ekf_config(p, frame, year))

@@ -342,30 +342,39 @@ def _metrics(
 def _heading_against_course(
     track: Track, reference: NDArray[np.float64], delay_s: float
 ) -> float | None:
-    """Median of estimated heading − GPS course on straights, last 80 % of the log."""
+    """Median of estimated heading − GPS course on straights, last 80 % of the log.
+
+    The course is taken over a baseline of ``COURSE_BASELINE_M`` along the
+    reference; only where the speed over it (chord over time) is above
+    ``COURSE_SPEED_MPS``, or half the 95th percentile of such speeds for a slow
+    vehicle, and the estimated heading turns less than ``COURSE_STRAIGHT_RAD``.
+    """
     if len(reference) < 3:
         return None
     t_ref, n_ref, e_ref = reference[:, 0], reference[:, 1], reference[:, 2]
     seg = np.hypot(np.diff(n_ref), np.diff(e_ref))
     path = np.concatenate([[0.0], np.cumsum(seg)])
-    top = float(np.max(seg / np.maximum(np.diff(t_ref), 1e-3))) if len(seg) else 0.0
-    threshold = min(COURSE_SPEED_MPS, 0.5 * top)
-    start = t_ref[0] + 0.2 * (t_ref[-1] - t_ref[0])
-    diffs: list[float] = []
+    pairs: list[tuple[int, int, float]] = []
     j = 0
     for i in range(len(t_ref)):
-        # The fix a baseline further on: the course over it is the heading between.
         while j < len(t_ref) and path[j] - path[i] < COURSE_BASELINE_M:
             j += 1
         if j >= len(t_ref):
             break
-        if t_ref[i] < start:
-            continue
         span = t_ref[j] - t_ref[i]
-        if span <= 0.0 or (path[j] - path[i]) / span < threshold:
+        if span > 0.0:
+            chord = math.hypot(n_ref[j] - n_ref[i], e_ref[j] - e_ref[i])
+            pairs.append((i, j, chord / span))
+    if not pairs:
+        return None
+    top = float(np.percentile([p[2] for p in pairs], 95))
+    threshold = min(COURSE_SPEED_MPS, 0.5 * top)
+    start = t_ref[0] + 0.2 * (t_ref[-1] - t_ref[0])
+    diffs: list[float] = []
+    for i, j, speed in pairs:
+        if t_ref[i] < start or speed < threshold:
             continue
-        a, b = t_ref[i] - delay_s, t_ref[j] - delay_s
-        window = (track.t >= a) & (track.t <= b)
+        window = (track.t >= t_ref[i] - delay_s) & (track.t <= t_ref[j] - delay_s)
         if not window.any():
             continue
         yaws = np.unwrap(track.yaw[window])

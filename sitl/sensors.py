@@ -45,7 +45,6 @@ then drops its real solution), so switching one changes no other sensor's noise.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import deque
 from dataclasses import dataclass, replace
@@ -53,6 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopilot.geodesy import LocalFrame
+from autopilot.magnetic import DEFAULT_YEAR, field
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.noise import NormalStream
 from sitl.physics import Truth
@@ -65,7 +65,6 @@ FIELD_Z_GA = 0.45
 #: No soft iron: the identity, row by row.
 IDENTITY_3X3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 #: Gauss per nanotesla (the World Magnetic Model's unit).
-_GA_PER_NT = 1e-5
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -120,8 +119,8 @@ class SensorProfile:
     mag_hard_iron_ga: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_soft_iron: tuple[float, ...] = IDENTITY_3X3
     mag_declination_deg: float = 0.0
-    mag_declination_from_location: bool = False
-    mag_model_year: float = 2025.5
+    mag_declination_from_location: bool = True
+    mag_model_year: float = DEFAULT_YEAR
 
     def __post_init__(self) -> None:
         for name in ("accel_bias_mps2", "mag_hard_iron_ga", "mag_soft_iron"):
@@ -188,11 +187,10 @@ PROFILES: dict[str, SensorProfile] = {
 }
 
 
-@functools.lru_cache(maxsize=64)
 def magnetic_field(
     lat_deg: float, lon_deg: float, alt_m: float, decimal_year: float
 ) -> tuple[float, float, float]:
-    """The World Magnetic Model (2025) at a place and date.
+    """The World Magnetic Model at a place and date (:func:`autopilot.magnetic.field`).
 
     Returns
     -------
@@ -201,13 +199,8 @@ def magnetic_field(
     horizontal_ga, down_ga : float
         The field's horizontal and downward strength in gauss.
     """
-    from pygeomag import GeoMag
-
-    model = GeoMag(coefficients_file="wmm/WMM_2025.COF")
-    result = model.calculate(
-        lat_deg, lon_deg, alt_m / 1000.0, decimal_year, allow_date_outside_lifespan=True
-    )
-    return float(result.d), float(result.h) * _GA_PER_NT, float(result.z) * _GA_PER_NT
+    declination, horizontal, down = field(lat_deg, lon_deg, decimal_year, alt_m)
+    return math.degrees(declination), horizontal, down
 
 
 class SensorSuite:

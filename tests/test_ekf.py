@@ -43,7 +43,8 @@ ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(ORIGIN)
 MODEL = DifferentialDrive()
 DT_S = 0.02  # the IMU and wheel rate of the profiles, and the control rate
-CONSUMER = PROFILES["consumer"]
+#: The consumer kit in a world without declination (the EKF here is told of none).
+CONSUMER = dataclasses.replace(PROFILES["consumer"], mag_declination_from_location=False)
 NO_DRIFT = dataclasses.replace(CONSUMER, gps_drift_m=0.0)
 PROFILE_BY_NAME = {"consumer": CONSUMER, "no_drift": NO_DRIFT}
 #: Wheel speeds (m/s, left and right) of the test drives; left faster turns right.
@@ -321,12 +322,11 @@ def test_initialised_while_moving_the_speed_starts_at_the_gps_speed() -> None:
     assert ekf.pose.speed_mps == pytest.approx(2.0)
 
 
-def test_initialised_while_moving_on_gps_course_the_speed_is_the_gps_speed() -> None:
-    """The same with GPS course as heading source, where it works (the control)."""
+def test_one_fix_never_aligns_the_heading_from_gps_course() -> None:
+    """Leaving a parking place, the first fix's course is not the heading."""
     ekf = Ekf(FRAME, EkfConfig(use_compass=False))
     feed(ekf, [imu(0.0, yaw_rad=0.0), gps(0.1, 0.0, 0.0, vel_n_mps=2.0)])
-    assert ekf.yaw_valid
-    assert ekf.pose.speed_mps == pytest.approx(2.0)
+    assert ekf.initialized and not ekf.yaw_valid
 
 
 def test_gps_alone_never_initialises_a_compass_heading_ekf() -> None:
@@ -336,38 +336,60 @@ def test_gps_alone_never_initialises_a_compass_heading_ekf() -> None:
     assert ekf.health(4.0).problem() == "EKF not initialised"
 
 
-def test_gps_course_heading_is_aligned_only_above_1_mps() -> None:
-    """EK3_SRC1_YAW = GPS course: a compass pointing the wrong way is not used."""
-    ekf = Ekf(FRAME, EkfConfig(use_compass=False))
-    course = math.radians(60.0)
-    c, s = math.cos(course), math.sin(course)
-    n = e = 0.0
-    t = 0.0
-    valid_at: list[tuple[float, bool]] = []
-    for speed in (0.0, 0.3, 0.6, 0.9, 0.99, 1.0, 1.05, 1.5, 2.0):
-        for _ in range(10):  # 0.2 s of IMU at 50 Hz, the compass reading north
+def drive_fixes(
+    ekf: Ekf,
+    t: float,
+    n: float,
+    e: float,
+    course: float,
+    speed: float,
+    turn_radps: float,
+    seconds: float,
+) -> tuple[float, float, float, float]:
+    """Drive on a circle (or straight) with 5 Hz fixes with velocity; the compass north."""
+    heading = course
+    for _ in range(round(seconds / 0.2)):
+        for _ in range(10):
             t += DT_S
-            n += speed * c * DT_S
-            e += speed * s * DT_S
-            ekf.handle(imu(t, yaw_rad=0.0))
-        ekf.handle(gps(t, n, e, speed * c, speed * s))
-        valid_at.append((speed, ekf.yaw_valid))
-        if speed == 1.05:
-            # Aligned from this very fix's course.
-            assert ekf.pose.yaw_rad == pytest.approx(course, abs=1e-9)
-    assert ekf.initialized
-    assert valid_at == [(v, v > 1.0) for v, _ in valid_at]
-    assert [e.text for e in ekf.take_events()] == [
-        "EKF: origin set, position aligned",
-        "EKF: heading aligned from GPS course",
-    ]
+            heading += turn_radps * DT_S
+            n += speed * math.cos(heading) * DT_S
+            e += speed * math.sin(heading) * DT_S
+            ekf.handle(imu(t, yaw_rad=0.0, gyro_radps=turn_radps))
+        ekf.handle(gps(t, n, e, speed * math.cos(heading), speed * math.sin(heading)))
+    return t, n, e, heading
+
+
+@pytest.mark.parametrize("velocity", [True, False])
+def test_gps_course_heading_waits_for_a_consistent_straight(velocity: bool) -> None:
+    """EK3_SRC1_YAW = GPS course: not while manoeuvring, and once on a straight."""
+    ekf = Ekf(FRAME, EkfConfig(use_compass=False))
+    strip = (
+        (lambda s: s)
+        if velocity
+        else (lambda s: dataclasses.replace(s, vel_n_mps=0.0, vel_e_mps=0.0, velocity_valid=False))
+    )
+
+    def handle(sample: SensorSample) -> None:
+        Ekf.handle(ekf, strip(sample) if isinstance(sample, GpsSample) else sample)
+
+    ekf.handle = handle  # type: ignore[method-assign]
+    # Out of the parking place: a tight turn at 1.5 m/s for 6 s.
+    t, n, e, heading = drive_fixes(ekf, 0.0, 0.0, 0.0, 0.0, 1.5, 0.4, 6.0)
+    assert ekf.initialized and not ekf.yaw_valid
+    # Then straight on: aligned within the window, to the course.
+    t, n, e, heading = drive_fixes(ekf, t, n, e, heading, 2.0, 0.0, 6.0)
+    assert ekf.yaw_valid
+    assert abs(wrap_pi(ekf.pose.yaw_rad - heading)) < math.radians(1.0)
+    assert ekf.pose.speed_mps == pytest.approx(2.0, abs=0.15)
+    texts = [e.text for e in ekf.take_events()]
+    assert texts.count("EKF: heading aligned from GPS course") == 1
     assert not ekf.health(t).compass_ok  # the compass is not a source
-    assert abs(wrap_pi(ekf.pose.yaw_rad - course)) < math.radians(3.0)
 
 
 def test_gps_course_alignment_on_a_simulated_drive() -> None:
-    """Slow (0.6 m/s) for 4 s heading east, then 2 m/s: aligned once over 1 m/s, then
-    the heading follows the truth."""
+    """Slow (0.6 m/s) for 4 s heading east, then 2 m/s: aligned once the course is
+    consistent over a distance long against the GPS noise, then the heading follows
+    the truth."""
     ticks = drive(CONSUMER, 5, 30.0, ((0.0, 0.6, 0.6), (4.0, 2.0, 2.0)), yaw_rad=math.radians(90.0))
     trace = run(ticks, EkfConfig(use_compass=False))
     aligned = [h.attitude_ok for h in trace.health]
@@ -507,7 +529,8 @@ def test_a_single_100_m_jump_is_rejected_then_cleared() -> None:
     assert jump is not None and 95 <= int(jump.group(1)) <= 105
     assert len(trace.texts("glitch cleared")) == 1
     assert trace.texts("reset") == []
-    assert deviation_m(trace, run(ticks)) < 0.05  # as if the bad fix had never come
+    # As if the bad fix had never come: one fix less of a 5 Hz stream.
+    assert deviation_m(trace, run(ticks)) < 0.08
     assert max_step_m(trace, 1.0) < 0.5
 
 
@@ -524,7 +547,7 @@ def test_two_seconds_of_100_m_jumps_are_rejected_without_a_reset() -> None:
     assert len(trace.texts("glitch,")) == 1
     assert len(trace.texts("glitch cleared")) == 1
     assert trace.texts("reset") == []
-    assert deviation_m(trace, run(ticks)) < 0.3  # two seconds of dead reckoning
+    assert deviation_m(trace, run(ticks)) < 0.35  # two seconds of dead reckoning
     assert max_step_m(trace, 1.0) < 0.5
 
 

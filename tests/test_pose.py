@@ -257,7 +257,8 @@ def drive(
     rng = np.random.default_rng(0)
     kin = Kinematics(model, PhysicsConfig(), rng, yaw_rad=yaw0)
     suite = SensorSuite(PROFILES["ideal"], FRAME, rng, ORIGIN.alt_m)
-    f = ComplementaryPose(FRAME)
+    # The compass sees the declination of the place; the filter is told of it.
+    f = ComplementaryPose(FRAME, ComplementaryConfig(declination_rad=suite.declination_rad))
     if command is not None:
         kin.apply(command)
     else:

@@ -50,6 +50,9 @@ class Mapping:
     heading : str
         Where the compass comes from: ``magnetometer``, the IMU's ``orientation``,
         or ``none``.
+    yaw_offset_rad : float
+        Added to the orientation's yaw (ENU, counter-clockwise from east), as
+        robot_localization's ``yaw_offset``: π/2 for an IMU that reads 0 facing north.
     row_period_s : float or None
         CSV: time between rows when no time column is named.
     columns : dict of str to str or list of str
@@ -79,6 +82,7 @@ class Mapping:
     accel_scale: float
     gps_rate_hz: float | None
     gps_repeats: bool
+    yaw_offset_rad: float = 0.0
 
 
 def bundled_maps() -> dict[str, Path]:
@@ -137,6 +141,7 @@ def parse_mapping(data: dict[str, Any], *, name: str) -> Mapping:
             "accel",
             "accel_unit",
             "mag",
+            "yaw_offset_deg",
         },
         f"{where} [imu]",
     )
@@ -216,6 +221,9 @@ def parse_mapping(data: dict[str, Any], *, name: str) -> Mapping:
             row_period = _positive(data["row_period_s"], f"{where}: row_period_s")
         if ("time" in columns) == (row_period is not None):
             raise RecordingError(f"{where}: give [time] column or row_period_s (one of them)")
+    offset = imu.get("yaw_offset_deg", 0.0)
+    if isinstance(offset, bool) or not isinstance(offset, int | float) or not abs(offset) <= 360:
+        raise RecordingError(f"{where} [imu] yaw_offset_deg must be a number of degrees")
     if heading not in HEADINGS:
         raise RecordingError(f"{where} [imu] heading must be one of {', '.join(HEADINGS)}")
     return Mapping(
@@ -233,6 +241,7 @@ def parse_mapping(data: dict[str, Any], *, name: str) -> Mapping:
         accel_scale=accel_scale,
         gps_rate_hz=gps_rate,
         gps_repeats=repeats,
+        yaw_offset_rad=math.radians(offset),
     )
 
 

@@ -134,7 +134,8 @@ def _bag_samples(
             # ROS gives specific force with +g up (FLU); in FRD a level IMU reads −g down.
             if mapping.heading == "orientation":
                 q = msg.orientation
-                mag = _compass(_orientation_heading(q.x, q.y, q.z, q.w, base_from_imu), t)
+                heading = _orientation_heading(q.x, q.y, q.z, q.w, base_from_imu)
+                mag = _compass(heading - mapping.yaw_offset_rad, t)
             samples.append(
                 ImuSample(
                     time_s=t,
