@@ -1,0 +1,430 @@
+"""Tests of ``rover replay`` (:mod:`rover.replay_cmd`) through ``rover.cli.main``.
+
+Each recording kind is replayed end to end: the two real excerpts of
+``tests/data/real/`` (their README gives the sources) and a board log that a
+simulated drive recorded in lockstep. Then the options (outages, a seeded GPS
+error, parameters, a reference file) and every bad input, which must be one line
+on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from test_board_log import BEAT, FIX, IMU, board_frames, drive, scenario, write_tlog
+
+from autopilot.messages import GpsSample, ImuSample
+from rover.cli import main
+from sitl.mavlink_sitl import LockstepSitl
+from sitl.recordings.load import load_recording
+from sitl.replay_report import TRACK_COLUMNS, event_kind
+
+DATA = Path(__file__).parent / "data" / "real"
+HUSKY = DATA / "husky_40s.bag"
+CAR = DATA / "wid_car_trial00_3000.csv"
+HUSKY_MAP = "husky-robot-localization"
+CAR_MAP = "wid-car"
+METRIC_KEYS = {
+    "duration_s",
+    "distance_m",
+    "ekf_ref_rmse_m",
+    "ekf_ref_max_m",
+    "gps_ref_rmse_m",
+    "heading_course_median_deg",
+    "outages",
+    "glitches",
+    "resets",
+    "gps_stale_events",
+    "nonfinite",
+    "us_per_imu_sample",
+    "us_per_gps_fix",
+}
+OUTAGE_KEYS = {
+    "start_s",
+    "duration_s",
+    "driven_m",
+    "end_error_m",
+    "sigma_m",
+    "dead_reckoning_end_error_m",
+    "fused_on_return",
+}
+#: Wall-clock costs: measured, so never the same twice.
+TIMINGS = {"us_per_imu_sample", "us_per_gps_fix"}
+
+
+@dataclass(frozen=True)
+class Replayed:
+    code: int
+    out: Path
+    stdout: str
+    stderr: str
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        def strict(token: str) -> None:
+            raise AssertionError(f"metrics.json holds {token}")
+
+        data: dict[str, Any] = json.loads(
+            (self.out / "metrics.json").read_text(encoding="utf-8"), parse_constant=strict
+        )
+        return data
+
+    def track(self) -> np.ndarray[Any, np.dtype[np.float64]]:
+        table: np.ndarray[Any, np.dtype[np.float64]] = np.loadtxt(
+            self.out / "track.csv", delimiter=",", skiprows=1, ndmin=2
+        )
+        return table
+
+
+def replay_cli(capsys: pytest.CaptureFixture[str], log: Path, out: Path, *args: str) -> Replayed:
+    code = main(["replay", str(log), "--out", str(out), *args])
+    captured = capsys.readouterr()
+    return Replayed(code=code, out=out, stdout=captured.out, stderr=captured.err)
+
+
+def without_timings(metrics: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in metrics.items() if k not in TIMINGS}
+
+
+@pytest.fixture(scope="module")
+def board_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The board log of a 20 s drive of the default scenario (consumer sensors)."""
+    state = tmp_path_factory.mktemp("sitl") / "state"
+    sitl = LockstepSitl(scenario(), state, board_log=True)
+    drive(sitl, 20.0)
+    sitl.close()
+    assert sitl.board_log_path is not None
+    return sitl.board_log_path
+
+
+# -- end to end --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["husky", "car", "board log"])
+def test_each_kind_of_recording_replays_into_metrics_track_and_report(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, board_log: Path, kind: str
+) -> None:
+    log, mapping = {
+        "husky": (HUSKY, HUSKY_MAP),
+        "car": (CAR, CAR_MAP),
+        "board log": (board_log, None),
+    }[kind]
+    args = ["--map", mapping] if mapping else []
+    result = replay_cli(capsys, log, tmp_path / "out", *args)
+    assert result.code == 0, result.stderr
+    assert result.stderr == ""
+    assert sorted(p.name for p in result.out.iterdir()) == [
+        "metrics.json",
+        "report.png",
+        "track.csv",
+    ]
+    assert (result.out / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    metrics = result.metrics
+    assert set(metrics) >= METRIC_KEYS, METRIC_KEYS - set(metrics)
+    assert metrics["options"] == {
+        "log": str(log),
+        "map": mapping,
+        "params": {},
+        "gps_outages": [],
+        "gps_error": None,
+        "seed": None,
+        "reference": "self",
+    }
+    recording = load_recording(log, mapping)
+    imu = [s for s in recording.samples if isinstance(s, ImuSample)]
+    assert metrics["duration_s"] == pytest.approx(recording.samples[-1].time_s, abs=0.05)
+    assert metrics["distance_m"] > 20.0  # each of them drove
+    assert metrics["gps_ref_rmse_m"] == 0.0  # its own GPS is the reference
+    assert 0.0 < metrics["ekf_ref_rmse_m"] <= metrics["ekf_ref_max_m"] < 10.0
+    assert metrics["outages"] == [] and metrics["nonfinite"] == 0
+    assert metrics["us_per_imu_sample"] > 0.0 and metrics["us_per_gps_fix"] > 0.0
+    # track.csv: the header, then one row per IMU sample, from its time on.
+    header = (result.out / "track.csv").read_text(encoding="utf-8").splitlines()[0]
+    assert header.split(",") == list(TRACK_COLUMNS)
+    track = result.track()
+    assert track.shape == (len(imu), len(TRACK_COLUMNS))
+    assert track[:, 0] == pytest.approx([s.time_s for s in imu], abs=1e-6)
+    assert np.all(np.isfinite(track)) and np.all(np.abs(track[:, 3]) <= 180.0)
+    # One summary line with the figures, and where the files went.
+    lines = result.stdout.splitlines()
+    assert len(lines) == 2, lines
+    assert lines[0].startswith(f"replay {log.name}: {metrics['duration_s']:.1f} s, ")
+    assert f"ekf_ref_rmse_m {metrics['ekf_ref_rmse_m']:.2f} m" in lines[0]
+    for word in ("gps_ref_rmse_m", "glitches", "resets", "stale events"):
+        assert word in lines[0]
+    assert lines[1] == f"report: {result.out.resolve()} (metrics.json, track.csv, report.png)"
+
+
+def test_a_board_log_of_a_simulated_drive_is_followed_closely(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, board_log: Path
+) -> None:
+    """The estimator's own input read back: it must land where it did on the drive."""
+    result = replay_cli(capsys, board_log, tmp_path / "out", "--no-plot")
+    assert result.code == 0, result.stderr
+    metrics = result.metrics
+    assert metrics["ekf_ref_rmse_m"] < 2.0  # consumer GPS, its own fixes as reference
+    assert metrics["glitches"] == 0 and metrics["resets"] == 0
+    assert not (result.out / "report.png").exists()
+
+
+# -- options -----------------------------------------------------------------------------
+
+
+def test_a_gps_outage_is_withheld_and_measured(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    result = replay_cli(
+        capsys, CAR, tmp_path / "out", "--map", CAR_MAP, "--gps-outage", "15:5", "--no-plot"
+    )
+    assert result.code == 0, result.stderr
+    metrics = result.metrics
+    assert metrics["options"]["gps_outages"] == [{"start_s": 15.0, "duration_s": 5.0}]
+    (outage,) = metrics["outages"]
+    assert set(outage) == OUTAGE_KEYS
+    assert (outage["start_s"], outage["duration_s"]) == (15.0, 5.0)
+    assert 5.0 < outage["driven_m"] < 30.0  # the car was driving
+    assert outage["end_error_m"] > 0.0 and outage["sigma_m"] > 0.0
+    assert outage["dead_reckoning_end_error_m"] > 0.0
+    assert outage["fused_on_return"] is True
+    # The estimate's uncertainty grows through the outage and shrinks when GPS is back.
+    track = result.track()
+    t, sigma = track[:, 0], track[:, 5]
+    assert sigma[np.searchsorted(t, 19.9)] > 2.0 * sigma[np.searchsorted(t, 14.9)]
+    assert sigma[-1] < sigma[np.searchsorted(t, 19.9)]
+
+
+def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    args = ["--map", CAR_MAP, "--gps-error", "consumer", "--no-plot"]
+    first = replay_cli(capsys, CAR, tmp_path / "a", *args, "--seed", "1")
+    again = replay_cli(capsys, CAR, tmp_path / "b", *args, "--seed", "1")
+    other = replay_cli(capsys, CAR, tmp_path / "c", *args, "--seed", "2")
+    assert first.code == again.code == other.code == 0, first.stderr + other.stderr
+    m1, m2, m3 = first.metrics, again.metrics, other.metrics
+    assert m1["gps_ref_rmse_m"] > 0.3  # consumer-grade against the RTK reference
+    assert m1["options"]["gps_error"] == "consumer" and m1["options"]["seed"] == 1
+    assert without_timings(m1) == without_timings(m2) | {"options": m1["options"]}
+    assert (first.out / "track.csv").read_bytes() == (again.out / "track.csv").read_bytes()
+    assert m3["gps_ref_rmse_m"] != m1["gps_ref_rmse_m"]
+
+
+def test_a_parameter_is_applied_to_the_replay(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    default = replay_cli(capsys, CAR, tmp_path / "a", "--map", CAR_MAP, "--no-plot")
+    loose = replay_cli(
+        capsys,
+        CAR,
+        tmp_path / "b",
+        "--map",
+        CAR_MAP,
+        "--no-plot",
+        "--param",
+        "EK3_POSNE_M_NSE=10",
+    )
+    assert default.code == loose.code == 0, loose.stderr
+    assert loose.metrics["options"]["params"] == {"EK3_POSNE_M_NSE": 10.0}
+    # Told its RTK fixes are 10 m off, the filter follows them far more loosely.
+    assert loose.metrics["ekf_ref_rmse_m"] > 3.0 * default.metrics["ekf_ref_rmse_m"]
+
+
+def test_a_reference_file_of_the_recordings_own_fixes_measures_the_same(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    recording = load_recording(CAR, CAR_MAP)
+    fixes = [s for s in recording.samples if isinstance(s, GpsSample)]
+    reference = tmp_path / "reference.csv"
+    lines = ["time_s,lat_deg,lon_deg"] + [
+        f"{g.time_s!r},{g.lat_deg!r},{g.lon_deg!r}" for g in fixes
+    ]
+    reference.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    own = replay_cli(capsys, CAR, tmp_path / "a", "--map", CAR_MAP, "--no-plot")
+    filed = replay_cli(
+        capsys, CAR, tmp_path / "b", "--map", CAR_MAP, "--no-plot", "--reference", str(reference)
+    )
+    assert own.code == filed.code == 0, filed.stderr
+    assert filed.metrics["options"]["reference"] == str(reference)
+    for key in ("ekf_ref_rmse_m", "ekf_ref_max_m", "distance_m"):
+        assert filed.metrics[key] == pytest.approx(own.metrics[key], rel=1e-6)
+
+
+def test_the_report_marks_the_estimators_glitches_resets_and_frozen_gps() -> None:
+    assert event_kind("EKF: GPS glitch, 4.2 m jump rejected") == "EKF: GPS glitch"
+    assert event_kind("EKF: position reset to GPS") == "EKF: position reset"
+    assert event_kind("EKF: GPS frozen, not fused") == "EKF: GPS frozen"
+    assert event_kind("EKF: origin set, position aligned") is None
+
+
+def test_the_report_draws_glitches_resets_and_outages(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """A GPS noise far below the Husky's SBAS fixes: glitches and a reset to draw."""
+    result = replay_cli(
+        capsys,
+        HUSKY,
+        tmp_path / "out",
+        "--map",
+        HUSKY_MAP,
+        "--param",
+        "EK3_POSNE_M_NSE=0.1",
+        "--gps-outage",
+        "20:8",
+    )
+    assert result.code == 0, result.stderr
+    metrics = result.metrics
+    assert metrics["glitches"] > 0 and metrics["resets"] > 0
+    assert len(metrics["outages"]) == 1
+    assert (result.out / "report.png").stat().st_size > 50_000
+
+
+def test_rover_help_imports_neither_the_readers_nor_matplotlib() -> None:
+    code = (
+        "import sys, rover.cli; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('matplotlib', 'rosbags', 'pygeomag') "
+        "or m.startswith(('sitl.replay', 'sitl.recordings'))))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60
+    )
+    assert out.stdout.strip() == "[]"
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+
+def mapping_file(tmp: Path, text: str) -> Path:
+    path = tmp / "map.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def unknown_topic(tmp: Path) -> list[str]:
+    path = mapping_file(
+        tmp,
+        'format = "rosbag"\n[topics]\ngps = "/gps/fix"\nimu = "/imu/data"\n'
+        '[imu]\nmount_rpy_deg = [90.0, 0.0, -90.0]\nheading = "orientation"\n',
+    )
+    return [str(HUSKY), "--map", str(path)]
+
+
+def unknown_column(tmp: Path) -> list[str]:
+    path = mapping_file(
+        tmp,
+        'format = "csv"\nrow_period_s = 0.01\n'
+        '[gps]\nlat = "Latitude"\nlon = "Long_GNSS"\nalt = "Height_GNSS"\n'
+        '[imu]\ngyro = ["Gyro_X", "Gyro_Y", "Gyro_Z"]\naccel = ["Acc_X", "Acc_Y", "Acc_Z"]\n',
+    )
+    return [str(CAR), "--map", str(path)]
+
+
+def malformed_mapping(tmp: Path) -> list[str]:
+    path = mapping_file(tmp, 'format = "rosbag"\nvehicle = "husky"\n')
+    return [str(HUSKY), "--map", str(path)]
+
+
+def truncated_bag(tmp: Path) -> list[str]:
+    data = HUSKY.read_bytes()
+    (tmp / "cut.bag").write_bytes(data[: len(data) // 2])
+    return [str(tmp / "cut.bag"), "--map", HUSKY_MAP]
+
+
+def no_gps(tmp: Path) -> list[str]:
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    cut = [rows[0]] + [
+        ",".join([c[0], "", "", "", *c[4:]]) for c in (r.split(",") for r in rows[1:])
+    ]
+    (tmp / "nofix.csv").write_text("\n".join(cut) + "\n", encoding="utf-8")
+    return [str(tmp / "nofix.csv"), "--map", CAR_MAP]
+
+
+def another_vehicle(tmp: Path) -> list[str]:
+    path = write_tlog(tmp / "ap.tlog", board_frames(BEAT, IMU, FIX, component=1))
+    return [str(path)]
+
+
+def gps_only_board_log(tmp: Path) -> list[str]:
+    path = write_tlog(tmp / "gps.tlog", board_frames(BEAT, FIX, FIX, FIX))
+    return [str(path)]
+
+
+def empty(tmp: Path) -> list[str]:
+    (tmp / "empty.csv").write_bytes(b"")
+    return [str(tmp / "empty.csv"), "--map", CAR_MAP]
+
+
+def car(*args: str) -> Callable[[Path], list[str]]:
+    return lambda tmp: [str(CAR), "--map", CAR_MAP, *args]
+
+
+def bad_reference(tmp: Path) -> list[str]:
+    (tmp / "ref.csv").write_text("t,lat,lon\n0,32.7,35.0\n", encoding="utf-8")
+    return [str(CAR), "--map", CAR_MAP, "--reference", str(tmp / "ref.csv")]
+
+
+def out_in_a_file(tmp: Path) -> list[str]:
+    (tmp / "a-file").write_text("", encoding="utf-8")
+    return [str(CAR), "--map", CAR_MAP, "--out", str(tmp / "a-file" / "out")]
+
+
+#: Each bad input: the arguments after ``replay`` (``--out`` is added unless given) and
+#: what the error line must say.
+BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
+    "an unknown topic": (unknown_topic, "no gps topic '/gps/fix' in the bag"),
+    "an unknown column": (unknown_column, "no column 'Latitude'"),
+    "a malformed mapping": (malformed_mapping, "unknown key 'vehicle'"),
+    "an unknown mapping": (car("--map", "nothing"), "no mapping file 'nothing'"),
+    "a truncated bag": (truncated_bag, "not a readable ROS bag"),
+    "no GPS at all": (no_gps, "no GPS fix in the recording"),
+    "another vehicle's log": (another_vehicle, "not a board log"),
+    "a board log without IMU": (gps_only_board_log, "no IMU samples"),
+    "an empty file": (empty, "empty file"),
+    "a directory": (lambda tmp: [str(tmp), "--map", CAR_MAP], "not a regular file"),
+    "a missing file": (lambda tmp: [str(tmp / "none.tlog")], "no such file"),
+    "a bag without --map": (lambda tmp: [str(HUSKY)], "needs --map"),
+    "a board log with --map": (lambda tmp: [*another_vehicle(tmp), "--map", CAR_MAP], "no --map"),
+    "a --param without =": (car("--param", "EK3_POSNE_M_NSE"), "expected NAME=VALUE"),
+    "a --param without a name": (car("--param", "=3"), "expected NAME=VALUE"),
+    "a --param of words": (car("--param", "EK3_POSNE_M_NSE=far"), "'far' is not a number"),
+    "a --param of nan": (car("--param", "EK3_POSNE_M_NSE=nan"), "must be finite"),
+    "an unknown parameter": (car("--param", "EK3_NOPE=1"), "unknown parameter EK3_NOPE"),
+    "a parameter out of range": (car("--param", "EK3_POSNE_M_NSE=1000"), "out of range"),
+    "a --gps-outage of one number": (car("--gps-outage", "10"), "expected START_S:DURATION_S"),
+    "a --gps-outage of words": (car("--gps-outage", "a:b"), "expected START_S:DURATION_S"),
+    "a --gps-outage before 0": (car("--gps-outage=-1:5"), "the start must be 0 s or later"),
+    "a --gps-outage of no time": (car("--gps-outage", "5:0"), "the duration must be positive"),
+    "a --gps-outage after the log": (car("--gps-outage", "500:5"), "starts outside the log"),
+    "an unknown --gps-error": (car("--gps-error", "cheap"), "--gps-error must be one of"),
+    "a --seed without --gps-error": (car("--seed", "1"), "give --gps-error too"),
+    "a negative --seed": (car("--gps-error", "consumer", "--seed", "-1"), "non-negative"),
+    "a reference without positions": (bad_reference, "reference needs columns time_s"),
+    "a missing reference": (car("--reference", "/nonexistent/ref.csv"), "cannot read"),
+    "an unwritable DIR": (out_in_a_file, "cannot create"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_input_is_one_line_and_exit_code_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, case: str
+) -> None:
+    make, message = BAD[case]
+    args = make(tmp_path)
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "out")]
+    code = main(["replay", *args])
+    captured = capsys.readouterr()
+    assert code == 2, captured.out + captured.err
+    assert "Traceback" not in captured.err
+    lines = captured.err.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("rover replay: error: ")
+    assert message in lines[0], lines[0]
+    assert captured.out == ""
+    assert not (tmp_path / "out" / "metrics.json").exists()
