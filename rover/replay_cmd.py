@@ -32,7 +32,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     p.add_argument("log", type=Path, metavar="LOG", help="board log (.tlog), ROS bag or CSV log")
-    p.add_argument("--out", type=Path, help="output directory (default: ./replay-out/NAME)")
+    p.add_argument(
+        "--out", type=Path, metavar="DIR", help="output directory (default: ./replay-out/NAME)"
+    )
     p.add_argument(
         "--map",
         metavar="NAME|FILE",

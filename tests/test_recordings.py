@@ -150,7 +150,7 @@ def test_the_husky_compass_is_the_imus_orientation(husky: Recording) -> None:
         f = v + 2.0 * w * np.cross(u, v) + 2.0 * np.cross(u, np.cross(u, v))  # q v q*
         expected.append(math.atan2(f[0], f[1]))
     # The mapping's yaw offset (robot_localization's yaw_offset) turns it as the package does.
-    offset_rad = float(getattr(load_mapping(HUSKY_MAP), "yaw_offset_rad", 0.0))
+    offset_rad = load_mapping(HUSKY_MAP).yaw_offset_rad
     got = np.array([compass_heading_rad(s) for s in imu])
     diff = (got - np.array(expected) + offset_rad + math.pi) % (2 * math.pi) - math.pi
     assert np.max(np.abs(diff)) < 1e-9
