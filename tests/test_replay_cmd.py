@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from test_board_log import BEAT, FIX, IMU, board_frames, drive, scenario, write_tlog
 
+from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import GpsSample, ImuSample
 from rover.cli import main
 from sitl.mavlink_sitl import LockstepSitl
@@ -235,24 +236,36 @@ def test_a_parameter_is_applied_to_the_replay(
     assert loose.metrics["ekf_ref_rmse_m"] > 3.0 * default.metrics["ekf_ref_rmse_m"]
 
 
-def test_a_reference_file_of_the_recordings_own_fixes_measures_the_same(
+def test_a_reference_file_is_what_the_estimate_is_measured_against(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
+    """The car's own fixes as a file, then the same 100 m further north."""
     recording = load_recording(CAR, CAR_MAP)
     fixes = [s for s in recording.samples if isinstance(s, GpsSample)]
-    reference = tmp_path / "reference.csv"
-    lines = ["time_s,lat_deg,lon_deg"] + [
-        f"{g.time_s!r},{g.lat_deg!r},{g.lon_deg!r}" for g in fixes
-    ]
-    reference.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    frame = LocalFrame(GeoPoint(lat_deg=fixes[0].lat_deg, lon_deg=fixes[0].lon_deg))
+
+    def reference_file(name: str, north_m: float) -> Path:
+        lines = ["time_s,lat_deg,lon_deg"]
+        for g in fixes:
+            n, e, d = frame.to_ned(g.lat_deg, g.lon_deg, frame.origin.alt_m)
+            lat, lon, _ = frame.to_geodetic(n + north_m, e, d)
+            lines.append(f"{g.time_s!r},{lat!r},{lon!r}")
+        path = tmp_path / name
+        path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+        return path
+
+    args = ["--map", CAR_MAP, "--no-plot", "--reference"]
     own = replay_cli(capsys, CAR, tmp_path / "a", "--map", CAR_MAP, "--no-plot")
-    filed = replay_cli(
-        capsys, CAR, tmp_path / "b", "--map", CAR_MAP, "--no-plot", "--reference", str(reference)
-    )
-    assert own.code == filed.code == 0, filed.stderr
-    assert filed.metrics["options"]["reference"] == str(reference)
-    for key in ("ekf_ref_rmse_m", "ekf_ref_max_m", "distance_m"):
-        assert filed.metrics[key] == pytest.approx(own.metrics[key], rel=1e-6)
+    same = replay_cli(capsys, CAR, tmp_path / "b", *args, str(reference_file("same.csv", 0.0)))
+    north = reference_file("north.csv", 100.0)
+    moved = replay_cli(capsys, CAR, tmp_path / "c", *args, str(north))
+    assert own.code == same.code == moved.code == 0, same.stderr + moved.stderr
+    assert moved.metrics["options"]["reference"] == str(north)
+    assert same.metrics["distance_m"] == pytest.approx(own.metrics["distance_m"], rel=1e-4)
+    assert same.metrics["ekf_ref_rmse_m"] == pytest.approx(own.metrics["ekf_ref_rmse_m"], abs=0.1)
+    assert moved.metrics["distance_m"] == pytest.approx(own.metrics["distance_m"], rel=1e-4)
+    assert moved.metrics["ekf_ref_rmse_m"] == pytest.approx(100.0, abs=1.0)
+    assert moved.metrics["gps_ref_rmse_m"] == pytest.approx(100.0, abs=0.01)
 
 
 def test_the_report_marks_the_estimators_glitches_resets_and_frozen_gps() -> None:
