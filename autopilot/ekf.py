@@ -90,6 +90,16 @@ STUCK_COMPASS_TURN_RAD = math.radians(10.0)
 #: A compass whose heading fails its gate this long while moving is rejected; one
 #: that passes again this long while moving is taken back.
 COMPASS_REJECT_S = 10.0
+#: The compass against the GPS course: one check per ``COURSE_CHECK_S`` on a
+#: straight; rejected when ``COMPASS_COURSE_BAD`` of the last
+#: ``COMPASS_COURSE_CHECKS`` are off by more than ``COMPASS_COURSE_RAD`` (its
+#: learned deviation taken out), taken back when none of them is.
+COURSE_CHECK_S = 1.0
+#: The least noise a GPS course is fused with as a heading.
+COURSE_NOISE_MIN_RAD = math.radians(2.0)
+COMPASS_COURSE_CHECKS = 10
+COMPASS_COURSE_BAD = 7
+COMPASS_COURSE_RAD = math.radians(15.0)
 #: Moving, for the compass check and the course alignment (m/s).
 MOVING_MPS = 1.0
 #: A repeated GPS position is frozen once the vehicle has moved this far since it.
@@ -155,7 +165,7 @@ class EkfConfig:
     gyro_noise_radps: float = 0.015
     accel_noise_mps2: float = 0.5
     gyro_bias_walk_radps2: float = 0.0005
-    accel_bias_walk_mps3: float = 0.02
+    accel_bias_walk_mps3: float = 0.05
     scale_walk_per_s: float = 0.0005
     deviation_walk_radps: float = 0.003
     pos_walk_mps: float = 0.05
@@ -255,6 +265,9 @@ class Ekf:
         self._gyro_heading = 0.0
         self._course_fixes: deque[_CourseFix] = deque()
         self._course_velocities: deque[tuple[float, float] | None] = deque()
+        self._next_course_s = -math.inf
+        #: How far the compass was off the course at the last checks (rad).
+        self._compass_checks: deque[float] = deque(maxlen=COMPASS_COURSE_CHECKS)
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
         d0, d1, d2, d3, d4 = DEV_SIGMA_RAD
@@ -739,8 +752,7 @@ class Ekf:
             self._initialise(s, n, e)
             return
         self._fuse_epoch(s.time_s, (s, n, e))
-        if not self.yaw_valid or self.compass_rejected or not self.config.use_compass:
-            self._course_fix(s, n, e)
+        self._use_course(s, n, e)
 
     def _is_stale(self, s: GpsSample) -> bool:
         """A position repeated while the vehicle moved on is a frozen receiver's."""
@@ -789,20 +801,21 @@ class Ekf:
         self._course_velocities.clear()
         self._say("EKF: origin set, position aligned")
 
-    def _course_fix(self, s: GpsSample, n: float, e: float) -> None:
-        """Align the heading from the GPS course once it is consistent on a straight.
+    def _course(self, s: GpsSample, n: float, e: float) -> tuple[float, float, float] | None:
+        """The GPS course (heading now, rad), its noise (rad) and the speed, once
+        consistent on a straight.
 
-        The fixes of the last ``ALIGN_WINDOW_S`` must span ``ALIGN_SPAN_S`` and a
-        distance long against the GPS noise, the gyro must have turned less than
-        ``ALIGN_TURN_RAD`` over them, and the courses of their two halves must
-        agree. The course is the receiver's velocity when it reports one, else the
-        chord; it is the heading at the window's middle, brought to now by the gyro.
+        The fixes of the straight that ends now (at most ``ALIGN_WINDOW_S``, none
+        from before the gyro last turned more than ``ALIGN_TURN_RAD``) must span
+        ``ALIGN_SPAN_S`` and a distance long against the GPS noise, and the courses
+        of their two halves must agree. The course is the receiver's velocity when
+        it reports one, else the chord; it is the heading at the window's middle,
+        brought to now by the gyro.
         """
         fixes = self._course_fixes
         fixes.append((s.time_s, n, e, self._gyro_heading))
         velocities = self._course_velocities
         velocities.append((s.vel_n_mps, s.vel_e_mps) if s.velocity_valid else None)
-        # Only the straight that ends now: older fixes, or those before a turn, go.
         g_now = self._gyro_heading
         while fixes and (
             fixes[0][0] < s.time_s - ALIGN_WINDOW_S or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
@@ -810,7 +823,7 @@ class Ekf:
             fixes.popleft()
             velocities.popleft()
         if len(fixes) < ALIGN_MIN_FIXES:
-            return
+            return None
         t0, n0, e0, g0 = fixes[0]
         t1, n1, e1, g1 = fixes[-1]
         half = len(fixes) // 2
@@ -818,7 +831,7 @@ class Ekf:
         distance = math.hypot(n1 - n0, e1 - e0)
         needed = max(ALIGN_DISTANCE_M, ALIGN_NOISE_LENGTHS * math.sqrt(self._pos_var_m2))
         if t1 - t0 < ALIGN_SPAN_S or distance < needed:
-            return
+            return None
         if all(v is not None for v in velocities):
             vn = [v[0] for v in velocities if v is not None]
             ve = [v[1] for v in velocities if v is not None]
@@ -826,17 +839,36 @@ class Ekf:
             second = math.atan2(sum(ve[half:]), sum(vn[half:]))
             course = math.atan2(sum(ve), sum(vn))
             speed = math.hypot(vn[-1], ve[-1])
+            noise = self.config.gps_vel_noise_mps / max(speed * math.sqrt(len(vn)), 1e-3)
         else:
             first = math.atan2(mid[2] - e0, mid[1] - n0)
             second = math.atan2(e1 - mid[2], n1 - mid[1])
             course = math.atan2(e1 - e0, n1 - n0)
             speed = distance / (t1 - t0)
+            noise = math.sqrt(2.0 * self._pos_var_m2) / distance
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
+            return None
+        # The fixes are fused as positions too: the course counts at half its weight.
+        noise = max(COURSE_NOISE_MIN_RAD, 2.0 * noise)
+        return wrap_pi(course + (g_now - 0.5 * (g0 + g1))), noise, speed
+
+    def _use_course(self, s: GpsSample, n: float, e: float) -> None:
+        """Check the compass against the course, and align from it where needed."""
+        if s.time_s < self._next_course_s:
             return
-        yaw = wrap_pi(course + (self._gyro_heading - 0.5 * (g0 + g1)))
+        found = self._course(s, n, e)
+        if found is None:
+            return
+        self._next_course_s = s.time_s + COURSE_CHECK_S
+        yaw, noise, speed = found
+        if self.config.use_compass and self._mag_yaw is not None and not self.compass_stuck:
+            self._judge_compass_course(s.time_s, yaw)
+        if self.yaw_valid:
+            # A heading measurement: it keeps the compass's learned deviation honest.
+            self._fuse_course(yaw, noise)
+        if self.config.use_compass and not self.compass_rejected and self.yaw_valid:
+            return
         changed = abs(wrap_pi(yaw - float(self.x[YAW])))
-        fixes.clear()
-        velocities.clear()
         if self.yaw_valid and changed < 3.0 * math.sqrt(float(self.P[YAW, YAW])):
             return  # already consistent with the course: nothing to align
         self.x[YAW] = yaw
@@ -849,6 +881,43 @@ class Ekf:
         self._pose = None
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
+
+    def _fuse_course(self, course: float, noise: float) -> None:
+        """Fuse the GPS course as a heading, gated like the compass."""
+        self._predict_covariance()
+        H = np.zeros((1, STATES))
+        H[0, YAW] = 1.0
+        y = wrap_pi(course - float(self.x[YAW]))
+        S = float(self.P[YAW, YAW]) + noise * noise
+        gate = self.config.yaw_gate
+        if y * y < gate * gate * S:
+            self._apply(np.array([y]), H, np.array([[noise * noise]]), False)
+
+    def _judge_compass_course(self, now: float, course: float) -> None:
+        """Reject a compass whose heading, deviation and all, keeps disagreeing with the
+        GPS course on straights; take it back once it keeps agreeing."""
+        x = self.x
+        mag_yaw = self._mag_yaw
+        assert mag_yaw is not None
+        d0, d1, d2, d3, d4 = x[DEV0 : DEV4 + 1].tolist()
+        c, sn = math.cos(course), math.sin(course)
+        deviation = d0 + d1 * c + d2 * sn + d3 * (c * c - sn * sn) + d4 * 2.0 * sn * c
+        miss = abs(wrap_pi(mag_yaw - deviation - course))
+        checks = self._compass_checks
+        checks.append(miss)
+        if len(checks) < checks.maxlen:  # type: ignore[operator]
+            return
+        bad = sum(1 for m in checks if m > COMPASS_COURSE_RAD)
+        if not self.compass_rejected and bad >= COMPASS_COURSE_BAD:
+            self.compass_rejected = True
+            self._say(
+                f"EKF: compass {math.degrees(sorted(checks)[len(checks) // 2]):.0f} deg off the "
+                "GPS course, not used",
+                warning=True,
+            )
+        elif self.compass_rejected and bad == 0:
+            self.compass_rejected = False
+            self._say("EKF: compass agrees with GPS course again, in use")
 
     def _gps_accepted(self, now: float) -> None:
         if self._glitch_since_s is not None:

@@ -279,10 +279,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _real("EK3_GBIAS_P_NSE", 0.0005, "rad/s/s", 0.0, 0.01, "Gyro bias random walk."),
     _real(
         "EK3_ABIAS_P_NSE",
-        0.02,
+        0.05,
         "m/s/s/s",
         0.00001,
-        0.05,
+        0.2,
         "Random walk of the forward accelerometer's bias, which also takes up gravity "
         "on a slope (g times the sine of the pitch).",
     ),
@@ -343,6 +343,25 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         min=0,
         max=500,
         description="How old a GPS solution is when it arrives.",
+    ),
+    _real(
+        "COMPASS_DEC",
+        0.0,
+        "rad",
+        -3.142,
+        3.142,
+        "Magnetic declination, added to the compass heading when COMPASS_AUTODEC is 0.",
+    ),
+    ParamSpec(
+        name="COMPASS_AUTODEC",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=1,
+        description="Declination from the world magnetic model at the EKF's origin (else "
+        "COMPASS_DEC).",
+        values=((0, "Disabled"), (1, "Enabled")),
     ),
     _real(
         "FS_DR_TIMEOUT",
@@ -982,21 +1001,6 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
     *_compass("", "1"),
     *_compass("2", "2"),
     *_compass("3", "3"),
-    _real(
-        "COMPASS_DEC",
-        0.0,
-        "rad",
-        -3.142,
-        3.142,
-        "Magnetic declination, added to the compass heading when COMPASS_AUTODEC is 0.",
-    ),
-    _enum(
-        "COMPASS_AUTODEC",
-        ParamType.INT8,
-        1,
-        "Declination from the world magnetic model at the EKF's origin (else COMPASS_DEC).",
-        _OFF_ON,
-    ),
     *(
         _real(
             f"INS_ACCOFFS_{axis}",

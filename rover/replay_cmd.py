@@ -127,11 +127,9 @@ def summary(name: str, metrics: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from autopilot.messages import ImuSample
-    from autopilot.parameters import default_store
     from sitl.recordings import RecordingError
     from sitl.recordings.load import load_recording
-    from sitl.replay import ReplayOptions, replay
+    from sitl.replay import ReplayOptions, parameter_store, replay
     from sitl.replay_report import write_metrics, write_report_png, write_track_csv
     from sitl.sensors import PROFILES
 
@@ -147,13 +145,10 @@ def run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise UsageError("--seed must be a non-negative integer")
     reference = None if args.reference == "self" else Path(args.reference)
-    store = default_store()
-    for name, value in params.items():  # unknown names and bad values before the long part
-        try:
-            store.set(name, value)
-        except ValueError as exc:
-            raise UsageError(f"--param: {exc}") from None
-    delay_s = store["GPS_DELAY_MS"] / 1000.0
+    try:  # unknown names and bad values before the long part
+        parameter_store(params)
+    except RecordingError as exc:
+        raise UsageError(f"--param: {exc}") from None
     out: Path = args.out or Path("replay-out") / log.stem
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -168,10 +163,7 @@ def run(args: argparse.Namespace) -> int:
         reference=reference,
     )
     try:
-        recording = load_recording(log, args.map)
-        if not any(isinstance(s, ImuSample) for s in recording.samples):
-            raise RecordingError(f"{log}: no IMU samples in the recording: a replay needs them")
-        result = replay(recording, options)
+        result = replay(load_recording(log, args.map), options)
     except (RecordingError, ValueError) as exc:
         raise UsageError(str(exc)) from None
 
@@ -191,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         write_track_csv(written[1], result.track)
         if not args.no_plot:
             written.append(out / "report.png")
-            write_report_png(written[2], result, log.name, delay_s=delay_s)
+            write_report_png(written[2], result, log.name)
     except OSError as exc:
         raise UsageError(f"cannot write into {out}: {exc.strerror or exc}") from None
     print(summary(log.name, metrics))

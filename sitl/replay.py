@@ -14,8 +14,9 @@ file of reference positions.
 The output pose is recorded at every IMU sample. Each reference position is
 compared with the output of ``GPS_DELAY_MS`` before it arrived (the moment
 that position describes), and with the GPS input of the same fix. An outage's
-end error is the output's at the first reference position after it, before
-that fix is fused, beside a plain dead reckoning from the outage's start
+end error is the output's at the first fix the estimator gets back, before it
+is fused (the reference interpolated to it), beside a plain dead reckoning
+from the outage's start
 (the estimate's heading, speed and gyro bias then; the gyro after; the wheel
 speed when there are wheels, else the speed held).
 """
@@ -81,6 +82,8 @@ class ReplayResult:
     reference: NDArray[np.float64]  # rows: t, n, e
     events: list[tuple[float, str]]
     outages: tuple[tuple[float, float], ...]
+    #: GPS_DELAY_MS in seconds: each reference position is compared with the output then.
+    delay_s: float
 
 
 def parameter_store(overrides: dict[str, float]) -> ParameterStore:
@@ -92,7 +95,7 @@ def parameter_store(overrides: dict[str, float]) -> ParameterStore:
         try:
             store.set(name, value)
         except ValueError as exc:
-            raise RecordingError(f"{name}: {exc}") from None
+            raise RecordingError(str(exc)) from None
     return store
 
 
@@ -102,6 +105,8 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     fixes = [s for s in recording.samples if isinstance(s, GpsSample) and _fixed(s)]
     if not fixes:
         raise RecordingError(f"{recording.source}: no GPS fix in the recording")
+    if not any(isinstance(s, ImuSample) for s in recording.samples):
+        raise RecordingError(f"{recording.source}: no IMU samples: a replay needs the IMU")
     first = fixes[0]
     frame = LocalFrame(GeoPoint(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=first.alt_m))
     year = decimal_year(recording.start_unix_s) if recording.start_unix_s is not None else None
@@ -110,7 +115,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     reference = (
         _reference_file(options.reference, frame)
         if options.reference is not None
-        else np.array([(f.time_s, *frame.to_ned(f.lat_deg, f.lon_deg, f.alt_m)[:2]) for f in fixes])
+        else _own_reference(fixes, frame)
     )
     samples = _gps_input(recording.samples, options, frame)
     end_s = recording.samples[-1].time_s
@@ -170,12 +175,10 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             estimator.handle(s)
         for event in estimator.take_events():
             events.append((event.time_s, event.text))
-    initialised = np.isfinite(n) & (np.arange(imu_count) >= 0)
     track = Track(
         t=t, n=n, e=e, yaw=yaw, speed=speed, sigma=sigma, pos_ratio=pos_ratio, yaw_ratio=yaw_ratio
     )
     gps_input = np.array(gps_rows) if gps_rows else np.empty((0, 3))
-    del initialised
     metrics = _metrics(
         recording=recording,
         track=track,
@@ -198,7 +201,21 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         reference=reference,
         events=events,
         outages=options.outages,
+        delay_s=delay_s,
     )
+
+
+def _own_reference(fixes: list[GpsSample], frame: LocalFrame) -> NDArray[np.float64]:
+    """The log's own fixes as the reference, each position once: a fix that repeats
+    the one before (a receiver reporting again, or frozen) says nothing of that time."""
+    rows = []
+    last: tuple[float, float] | None = None
+    for f in fixes:
+        if (f.lat_deg, f.lon_deg) == last:
+            continue
+        last = (f.lat_deg, f.lon_deg)
+        rows.append((f.time_s, *frame.to_ned(f.lat_deg, f.lon_deg, f.alt_m)[:2]))
+    return np.array(rows)
 
 
 def _fixed(s: GpsSample) -> bool:
@@ -332,7 +349,7 @@ def _metrics(
     else:
         metrics["gps_ref_rmse_m"] = math.nan
     metrics["heading_course_median_deg"] = _heading_against_course(track, reference, delay_s)
-    metrics["outages"] = _outages(track, reference, delay_s, options, samples, returns)
+    metrics["outages"] = _outages(track, reference, gps_input, delay_s, options, samples, returns)
     for name in ("glitches", "resets", "gps_stale_events"):
         metrics[name] = int(getattr(estimator, name, 0))
     metrics["events"] = len(events)
@@ -390,6 +407,7 @@ def _heading_against_course(
 def _outages(
     track: Track,
     reference: NDArray[np.float64],
+    gps_input: NDArray[np.float64],
     delay_s: float,
     options: ReplayOptions,
     samples: list[SensorSample],
@@ -402,10 +420,13 @@ def _outages(
     out: list[dict[str, object]] = []
     for i, (start, duration) in enumerate(options.outages):
         end = start + duration
-        after = reference[reference[:, 0] >= end]
-        if not len(after):
+        # The first fix the estimator gets back, and the reference at that moment.
+        back = gps_input[gps_input[:, 0] >= end]
+        if not len(back) or reference[-1, 0] < float(back[0, 0]):
             continue
-        t_ref, ref_n, ref_e = (float(v) for v in after[0])
+        t_ref = float(back[0, 0])
+        ref_n = float(np.interp(t_ref, reference[:, 0], reference[:, 1]))
+        ref_e = float(np.interp(t_ref, reference[:, 0], reference[:, 2]))
         at = t_ref - delay_s
         k0 = int(np.searchsorted(track.t, start))
         k1 = int(np.searchsorted(track.t, at))

@@ -108,11 +108,11 @@ def event_kind(text: str) -> str | None:
 
 
 def position_errors(
-    result: ReplayResult, delay_s: float
+    result: ReplayResult,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """At each reference time: the estimate's and the GPS input's distance from it (m).
 
-    The estimate is taken ``delay_s`` before the reference arrived (the moment that
+    The estimate is taken ``result.delay_s`` before the reference arrived (the moment that
     fix describes), as the replay's metrics take it; the GPS input at the same
     arrival time when it has that fix (NaN when it was withheld).
     """
@@ -122,7 +122,7 @@ def position_errors(
         return empty, empty, empty
     inside = (ref[:, 0] >= track.t[0]) & (ref[:, 0] <= track.t[-1])
     ref = ref[inside]
-    at = ref[:, 0] - delay_s
+    at = ref[:, 0] - result.delay_s
     est = np.hypot(
         np.interp(at, track.t, track.n) - ref[:, 1], np.interp(at, track.t, track.e) - ref[:, 2]
     )
@@ -135,7 +135,7 @@ def position_errors(
     return ref[:, 0], est, gps
 
 
-def write_report_png(path: Path, result: ReplayResult, title: str, *, delay_s: float) -> None:
+def write_report_png(path: Path, result: ReplayResult, title: str) -> None:
     """The map, the position error over time and the test ratios, events marked."""
     import matplotlib
 
@@ -176,7 +176,7 @@ def write_report_png(path: Path, result: ReplayResult, title: str, *, delay_s: f
     ax_map.legend(loc="best", fontsize=8)
     ax_map.grid(True)
 
-    t_ref, est_err, gps_err = position_errors(result, delay_s)
+    t_ref, est_err, gps_err = position_errors(result)
     ax_err.plot(t_ref, est_err, color="tab:green", lw=0.9, label="estimate − reference")
     if np.any(np.isfinite(gps_err) & (gps_err > 0.0)):
         ax_err.plot(t_ref, gps_err, ".", color="tab:blue", ms=2.0, label="GPS input − reference")

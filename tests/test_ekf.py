@@ -338,16 +338,19 @@ def test_gps_alone_never_initialises_a_compass_heading_ekf() -> None:
 
 def drive_fixes(
     ekf: Ekf,
-    t: float,
-    n: float,
-    e: float,
-    course: float,
+    start: tuple[float, float, float, float],
     speed: float,
     turn_radps: float,
     seconds: float,
+    *,
+    velocity: bool,
 ) -> tuple[float, float, float, float]:
-    """Drive on a circle (or straight) with 5 Hz fixes with velocity; the compass north."""
-    heading = course
+    """Drive on a circle (or straight) with 5 Hz fixes, the compass reading north.
+
+    ``start`` and the result are (time, n, e, heading); without ``velocity`` the
+    receiver reports positions only.
+    """
+    t, n, e, heading = start
     for _ in range(round(seconds / 0.2)):
         for _ in range(10):
             t += DT_S
@@ -355,7 +358,10 @@ def drive_fixes(
             n += speed * math.cos(heading) * DT_S
             e += speed * math.sin(heading) * DT_S
             ekf.handle(imu(t, yaw_rad=0.0, gyro_radps=turn_radps))
-        ekf.handle(gps(t, n, e, speed * math.cos(heading), speed * math.sin(heading)))
+        fix = gps(t, n, e, speed * math.cos(heading), speed * math.sin(heading))
+        if not velocity:
+            fix = dataclasses.replace(fix, vel_n_mps=0.0, vel_e_mps=0.0, velocity_valid=False)
+        ekf.handle(fix)
     return t, n, e, heading
 
 
@@ -363,21 +369,11 @@ def drive_fixes(
 def test_gps_course_heading_waits_for_a_consistent_straight(velocity: bool) -> None:
     """EK3_SRC1_YAW = GPS course: not while manoeuvring, and once on a straight."""
     ekf = Ekf(FRAME, EkfConfig(use_compass=False))
-    strip = (
-        (lambda s: s)
-        if velocity
-        else (lambda s: dataclasses.replace(s, vel_n_mps=0.0, vel_e_mps=0.0, velocity_valid=False))
-    )
-
-    def handle(sample: SensorSample) -> None:
-        Ekf.handle(ekf, strip(sample) if isinstance(sample, GpsSample) else sample)
-
-    ekf.handle = handle  # type: ignore[method-assign]
     # Out of the parking place: a tight turn at 1.5 m/s for 6 s.
-    t, n, e, heading = drive_fixes(ekf, 0.0, 0.0, 0.0, 0.0, 1.5, 0.4, 6.0)
+    state = drive_fixes(ekf, (0.0, 0.0, 0.0, 0.0), 1.5, 0.4, 6.0, velocity=velocity)
     assert ekf.initialized and not ekf.yaw_valid
     # Then straight on: aligned within the window, to the course.
-    t, n, e, heading = drive_fixes(ekf, t, n, e, heading, 2.0, 0.0, 6.0)
+    t, _, _, heading = drive_fixes(ekf, state, 2.0, 0.0, 6.0, velocity=velocity)
     assert ekf.yaw_valid
     assert abs(wrap_pi(ekf.pose.yaw_rad - heading)) < math.radians(1.0)
     assert ekf.pose.speed_mps == pytest.approx(2.0, abs=0.15)

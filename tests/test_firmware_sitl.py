@@ -209,7 +209,17 @@ def _fix(**changes: float) -> GpsSample:
         hdop=0.8,
     )
     values.update(changes)
-    return GpsSample(fix_type=GpsFixType.FIX_3D, satellites=9, **values)
+    return GpsSample(
+        fix_type=GpsFixType.FIX_3D,
+        satellites=9,
+        time_s=values["time_s"],
+        lat_deg=values["lat_deg"],
+        lon_deg=values["lon_deg"],
+        alt_m=values["alt_m"],
+        vel_n_mps=values["vel_n_mps"],
+        vel_e_mps=values["vel_e_mps"],
+        hdop=values["hdop"],
+    )
 
 
 def test_nmea_sentences_are_rmc_and_gga_with_checksums() -> None:

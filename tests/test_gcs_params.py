@@ -236,6 +236,8 @@ def test_the_compatibility_table_holds_what_qgroundcontrol_reads_and_nothing_els
         "BATT_CAPACITY",
         "FS_GCS_ENABLE",
         "FS_ACTION",
+        "COMPASS_DEC",
+        "COMPASS_AUTODEC",
         *BATTERY_FAILSAFE,
     }
 
@@ -249,9 +251,9 @@ def test_compatibility_parameters_are_declared_as_ardupilot_rover_declares_them(
 
 
 def test_every_compatibility_parameter_says_what_it_does_here() -> None:
-    assert {spec.name for spec in GCS_COMPAT_PARAMS} == set(ARDUPILOT_DECLARES) - set(
-        BATTERY_FAILSAFE
-    )
+    # The battery failsafe and the declination are the vehicle's own (they act here).
+    acting = set(BATTERY_FAILSAFE) | {"COMPASS_DEC", "COMPASS_AUTODEC"}
+    assert {spec.name for spec in GCS_COMPAT_PARAMS} == set(ARDUPILOT_DECLARES) - acting
     for spec in GCS_COMPAT_PARAMS:
         # Either it takes no other value (and says why), or it has no effect (and says so).
         assert (spec.fixed and "Fixed: " in spec.description) or NO_EFFECT in spec.description, (

@@ -750,7 +750,11 @@ def test_sensor_options_change_a_copy_of_the_profile(tmp_path: Path) -> None:
         ),
     )
     assert s.profile == replace(
-        PROFILES["consumer"], mag_declination_deg=-14.7, gps_rate_hz=2.5, gps_velocity=False
+        PROFILES["consumer"],
+        mag_declination_deg=-14.7,
+        mag_declination_from_location=False,
+        gps_rate_hz=2.5,
+        gps_velocity=False,
     )
     assert PROFILES["consumer"].gps_rate_hz == 5.0  # the named one is untouched
     wmm = load(tmp_path, scenario_text(extra='[sensors]\ndeclination_deg = "wmm"\n'))

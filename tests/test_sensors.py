@@ -12,6 +12,7 @@ import pytest
 
 from autopilot.angles import wrap_pi
 from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.magnetic import DEFAULT_YEAR, field
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.noise import NormalStream
 from sitl.physics import TruthState
@@ -28,8 +29,9 @@ from sitl.sensors import (
 
 HOME = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(HOME)
-IDEAL = PROFILES["ideal"]
-CONSUMER = PROFILES["consumer"]
+#: The bundled profiles in a world without declination: the sensor models by themselves.
+IDEAL = replace(PROFILES["ideal"], mag_declination_from_location=False)
+CONSUMER = replace(PROFILES["consumer"], mag_declination_from_location=False)
 
 TruthAt = Callable[[float], TruthState]
 T = TypeVar("T")
@@ -142,6 +144,15 @@ def test_ideal_imu_is_the_truth() -> None:
         # Turning clockwise (right) at speed: the centripetal force points right.
         assert imu.accel_y_mps2 == pytest.approx(truth.speed_mps * truth.yaw_rate_radps)
         assert imu.accel_z_mps2 == -GRAVITY_MPS2
+
+
+def test_every_bundled_compass_sees_the_declination_of_its_place() -> None:
+    """A perfect compass points to magnetic north, as a real one does wherever it is."""
+    for profile in PROFILES.values():
+        sensors = suite(profile)
+        expected = field(HOME.lat_deg, HOME.lon_deg, DEFAULT_YEAR, HOME.alt_m)[0]
+        assert sensors.declination_rad == pytest.approx(expected, abs=1e-12)
+        assert math.degrees(sensors.declination_rad) == pytest.approx(-11.1, abs=0.5)
 
 
 def test_compass_convention_facing_east() -> None:
@@ -480,8 +491,9 @@ def test_declination_from_the_world_magnetic_model_at_home() -> None:
     declination, horizontal, down = magnetic_field(HOME.lat_deg, HOME.lon_deg, HOME.alt_m, 2025.5)
     assert declination == reference.d and -12.0 < declination < -10.0  # central Pennsylvania
     assert (horizontal, down) == pytest.approx((reference.h * 1e-5, reference.z * 1e-5))
-    sensors = suite(replace(IDEAL, mag_declination_from_location=True, mag_declination_deg=3.0))
-    assert math.degrees(sensors.declination_rad) == declination
+    at_home = replace(IDEAL, mag_declination_from_location=True, mag_model_year=2025.5)
+    sensors = suite(replace(at_home, mag_declination_deg=3.0))
+    assert math.degrees(sensors.declination_rad) == pytest.approx(declination, abs=1e-12)
     errors = [compass_error_deg(sensors, y) for y in HEADINGS_DEG]
     assert errors == pytest.approx([-declination] * len(HEADINGS_DEG), abs=1e-9)
     imu = imu_of(sensors, still(0.0))
@@ -576,10 +588,10 @@ def test_field_accelerometer_has_a_mounting_offset_and_the_gyro_a_large_bias() -
 
 def test_the_existing_profiles_keep_their_numbers() -> None:
     assert set(PROFILES) == {"ideal", "consumer", "consumer_white", "field"}
-    assert SensorProfile(name="ideal") == IDEAL
+    assert SensorProfile(name="ideal") == PROFILES["ideal"]
     assert CONSUMER.gps_noise_m == 0.7 and CONSUMER.gps_drift_m == 0.5
-    for profile in (IDEAL, CONSUMER, PROFILES["consumer_white"]):
-        assert profile.gps_velocity and not profile.mag_declination_from_location
+    for profile in (PROFILES["ideal"], PROFILES["consumer"], PROFILES["consumer_white"]):
+        assert profile.gps_velocity and profile.mag_declination_from_location
         assert profile.mag_declination_deg == 0.0 and profile.mag_soft_iron == IDENTITY_3X3
         assert profile.mag_hard_iron_ga == (0.0, 0.0, 0.0) == profile.accel_bias_mps2
 

@@ -1,8 +1,8 @@
 """Mapping files: how a recording's topics or columns become the board's samples.
 
-A mapping is a small TOML file (docs/estimation.md, "Real recordings", has the
-schema). It names the topics of a ROS bag or the columns of a CSV file, their
-units, the sensor axes, and the facts of the vehicle that the samples need
+A mapping is a small TOML file (docs/replay.md has the schema). It names the
+topics of a ROS bag or the columns of a CSV file, their units, the sensor axes,
+and the facts of the vehicle that the samples need
 (track width). The mappings of the shared recordings are bundled by name.
 Everything is checked here, so that a reader never meets a malformed mapping.
 """
