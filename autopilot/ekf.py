@@ -227,7 +227,9 @@ class Ekf:
         self._last_mag: tuple[float, float] | None = None
         self._stuck_turn_rad = 0.0
         self.compass_stuck = False
-        self.compass_rejected = False
+        # The compass is rejected by its gate failing for long, or by the GPS course.
+        self._gate_rejected = False
+        self._course_rejected = False
         self._compass_bad_since_s: float | None = None
         self._compass_good_since_s: float | None = None
         self._next_epoch_s = 0.0
@@ -266,6 +268,7 @@ class Ekf:
         self._course_fixes: deque[_CourseFix] = deque()
         self._course_velocities: deque[tuple[float, float] | None] = deque()
         self._next_course_s = -math.inf
+        self._course_row: tuple[float, float] | None = None
         #: How far the compass was off the course at the last checks (rad).
         self._compass_checks: deque[float] = deque(maxlen=COMPASS_COURSE_CHECKS)
 
@@ -310,6 +313,11 @@ class Ekf:
     def take_events(self) -> list[EstimatorEvent]:
         events, self._events = self._events, []
         return events
+
+    @property
+    def compass_rejected(self) -> bool:
+        """The compass disagrees with where GPS shows the vehicle going (not fused)."""
+        return self._gate_rejected or self._course_rejected
 
     @property
     def compass_in_use(self) -> bool:
@@ -503,6 +511,10 @@ class Ekf:
                 rows.append(
                     ("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var)
                 )
+        course = self._course_row
+        if gps is not None and course is not None:
+            self._course_row = None
+            rows.append(("course", [(YAW, 1.0)], wrap_pi(course[0] - yaw0), course[1] ** 2))
         mag_yaw = self._mag_yaw
         compass_row = False
         if (
@@ -555,6 +567,7 @@ class Ekf:
             "pos": cfg.pos_gate,
             "vel": cfg.vel_gate,
             "yaw": cfg.yaw_gate,
+            "course": cfg.yaw_gate,
             "wheel": cfg.vel_gate,
         }
         keep: list[int] = []
@@ -638,18 +651,18 @@ class Ekf:
             self._compass_good_since_s = None
             if self._compass_bad_since_s is None:
                 self._compass_bad_since_s = now
-            elif not self.compass_rejected and now - self._compass_bad_since_s >= COMPASS_REJECT_S:
-                self.compass_rejected = True
-                self._say("EKF: compass disagrees with GPS course, not used", warning=True)
+            elif not self._gate_rejected and now - self._compass_bad_since_s >= COMPASS_REJECT_S:
+                self._gate_rejected = True
+                self._say("EKF: compass heading rejected for 10 s, not used", warning=True)
                 self._course_fixes.clear()
                 self._course_velocities.clear()
         else:
             self._compass_bad_since_s = None
             if self._compass_good_since_s is None:
                 self._compass_good_since_s = now
-            elif self.compass_rejected and now - self._compass_good_since_s >= COMPASS_REJECT_S:
-                self.compass_rejected = False
-                self._say("EKF: compass agrees with GPS course again, in use")
+            elif self._gate_rejected and now - self._compass_good_since_s >= COMPASS_REJECT_S:
+                self._gate_rejected = False
+                self._say("EKF: compass heading consistent again, in use")
 
     def _check_speed(
         self, now: float, ratios: dict[str, float], fix: GpsSample | None, wheel: float | None
@@ -751,8 +764,8 @@ class Ekf:
         if not self.initialized:
             self._initialise(s, n, e)
             return
-        self._fuse_epoch(s.time_s, (s, n, e))
         self._use_course(s, n, e)
+        self._fuse_epoch(s.time_s, (s, n, e))
 
     def _is_stale(self, s: GpsSample) -> bool:
         """A position repeated while the vehicle moved on is a frozen receiver's."""
@@ -864,8 +877,9 @@ class Ekf:
         if self.config.use_compass and self._mag_yaw is not None and not self.compass_stuck:
             self._judge_compass_course(s.time_s, yaw)
         if self.yaw_valid:
-            # A heading measurement: it keeps the compass's learned deviation honest.
-            self._fuse_course(yaw, noise)
+            # A heading measurement in this fix's epoch: it keeps the compass's learned
+            # deviation honest.
+            self._course_row = (yaw, noise)
         if self.config.use_compass and not self.compass_rejected and self.yaw_valid:
             return
         changed = abs(wrap_pi(yaw - float(self.x[YAW])))
@@ -882,17 +896,6 @@ class Ekf:
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
 
-    def _fuse_course(self, course: float, noise: float) -> None:
-        """Fuse the GPS course as a heading, gated like the compass."""
-        self._predict_covariance()
-        H = np.zeros((1, STATES))
-        H[0, YAW] = 1.0
-        y = wrap_pi(course - float(self.x[YAW]))
-        S = float(self.P[YAW, YAW]) + noise * noise
-        gate = self.config.yaw_gate
-        if y * y < gate * gate * S:
-            self._apply(np.array([y]), H, np.array([[noise * noise]]), False)
-
     def _judge_compass_course(self, now: float, course: float) -> None:
         """Reject a compass whose heading, deviation and all, keeps disagreeing with the
         GPS course on straights; take it back once it keeps agreeing."""
@@ -908,15 +911,15 @@ class Ekf:
         if len(checks) < checks.maxlen:  # type: ignore[operator]
             return
         bad = sum(1 for m in checks if m > COMPASS_COURSE_RAD)
-        if not self.compass_rejected and bad >= COMPASS_COURSE_BAD:
-            self.compass_rejected = True
+        if not self._course_rejected and bad >= COMPASS_COURSE_BAD:
+            self._course_rejected = True
             self._say(
                 f"EKF: compass {math.degrees(sorted(checks)[len(checks) // 2]):.0f} deg off the "
                 "GPS course, not used",
                 warning=True,
             )
-        elif self.compass_rejected and bad == 0:
-            self.compass_rejected = False
+        elif self._course_rejected and bad == 0:
+            self._course_rejected = False
             self._say("EKF: compass agrees with GPS course again, in use")
 
     def _gps_accepted(self, now: float) -> None:
