@@ -235,11 +235,10 @@ class SensorSuite:
             )
         #: The declination the compass sees (rad, east of true north).
         self.declination_rad = math.radians(declination_deg)
-        # Level, undistorted, unbiased: the original sample, computed the original way.
+        # Level, undistorted, unbiased: the original sample, computed the original way
+        # (the field turned by the declination).
         self._plain = (
-            self.declination_rad == 0.0
-            and not p.mag_declination_from_location
-            and p.mag_soft_iron == IDENTITY_3X3
+            p.mag_soft_iron == IDENTITY_3X3
             and not any(p.mag_hard_iron_ga)
             and not any(p.accel_bias_mps2)
         )
@@ -379,8 +378,10 @@ class SensorSuite:
             or truth.roll_rate_radps
         ):
             return self._tilted_imu(truth, d)
-        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
-        # North-pointing field seen in body axes (forward, right, down).
+        heading = truth.yaw_rad - self.declination_rad
+        c, s = math.cos(heading), math.sin(heading)
+        h, z = self._field_h_ga, self._field_z_ga
+        # Magnetic-north-pointing field seen in body axes (forward, right, down).
         g, a, m = p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga
         return ImuSample(
             time_s=truth.time_s,
@@ -390,9 +391,9 @@ class SensorSuite:
             accel_x_mps2=truth.accel_fwd_mps2 + a * d[4],
             accel_y_mps2=truth.speed_mps * truth.yaw_rate_radps + a * d[5],
             accel_z_mps2=-GRAVITY_MPS2 + a * d[6],
-            mag_x_ga=FIELD_H_GA * c + self._mag_offset[0] + m * d[7],
-            mag_y_ga=-FIELD_H_GA * s + self._mag_offset[1] + m * d[8],
-            mag_z_ga=FIELD_Z_GA + m * d[9],
+            mag_x_ga=h * c + self._mag_offset[0] + m * d[7],
+            mag_y_ga=-h * s + self._mag_offset[1] + m * d[8],
+            mag_z_ga=z + m * d[9],
         )
 
     def _tilted_imu(self, truth: Truth, d: list[float]) -> ImuSample:
