@@ -595,11 +595,11 @@ class Ekf:
             ratios[kind] = ratio
             if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
                 keep.extend(idx)
-        # The first fix after dead reckoning, and those that settle a reset, move the
-        # output smoothly; the corrections of steady driving reach it at once.
-        smooth = gps is not None and (
-            now - self._last_gps_fused_s > GPS_RECENT_S or now < self._smooth_until_s
-        )
+        # The fixes that settle dead reckoning or a reset (for a few EK3_TAU_OUTPUT
+        # after them) move the output smoothly; those of steady driving at once.
+        if gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S:
+            self._smooth_until_s = now + 3.0 * cfg.tau_output_s
+        smooth = gps is not None and now < self._smooth_until_s
         if len(keep) == m:
             self._apply(y, H, R, smooth)
         elif keep:

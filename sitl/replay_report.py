@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from autopilot.storage import atomic_write_text
 from sitl.replay import ReplayResult, Track
+from sitl.report import save_figure
 
 #: The columns of ``track.csv``, one row per IMU sample.
 TRACK_COLUMNS = (
@@ -208,11 +209,4 @@ def write_report_png(path: Path, result: ReplayResult, title: str) -> None:
             marked.add(kind)
         ax.legend(loc="upper right", fontsize=8)
 
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    try:
-        fig.savefig(tmp, dpi=110)
-        tmp.replace(path)
-    finally:
-        plt.close(fig)
-        tmp.unlink(missing_ok=True)
+    save_figure(fig, path)

@@ -209,6 +209,14 @@ def write_report_png(path: Path, log: RunLog, title: str, world: Any) -> None:
     ax.legend(fontsize=8)
     ax.grid(True)
 
+    save_figure(fig, path)
+
+
+def save_figure(fig: Any, path: Path) -> None:
+    """Lay out and write a matplotlib figure as a whole file (never a torn PNG), then
+    close it."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     tmp = path.with_name(path.name + ".tmp.png")
     try:

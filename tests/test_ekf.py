@@ -543,7 +543,8 @@ def test_two_seconds_of_100_m_jumps_are_rejected_without_a_reset() -> None:
     assert len(trace.texts("glitch,")) == 1
     assert len(trace.texts("glitch cleared")) == 1
     assert trace.texts("reset") == []
-    assert deviation_m(trace, run(ticks)) < 0.35  # two seconds of dead reckoning
+    # Two seconds of dead reckoning, then settled smoothly over a few EK3_TAU_OUTPUT.
+    assert deviation_m(trace, run(ticks)) < 0.4
     assert max_step_m(trace, 1.0) < 0.5
 
 
