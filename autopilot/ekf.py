@@ -114,12 +114,14 @@ ALIGN_NOISE_LENGTHS = 10.0
 ALIGN_TURN_RAD = math.radians(4.0)
 ALIGN_AGREE_RAD = math.radians(6.0)
 ALIGN_MIN_FIXES = 4
+#: Fixes over which the mean GPS innovation is tested (a GPS walking off).
+SEQUENCE_FIXES = 15
 #: Fixes over which the GPS noise is learned, and the least noise it may reach (m).
 GPS_NOISE_FIXES = 50
 GPS_NOISE_FLOOR_M = 0.05
 #: Prior uncertainty of the accelerometer bias (m/s²) and the compass deviation (rad).
 ABIAS_SIGMA_MPS2 = 0.3
-DEV_SIGMA_RAD = (0.35, 0.15, 0.15, 0.08, 0.08)
+DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
@@ -267,6 +269,8 @@ class Ekf:
         self._gyro_heading = 0.0
         self._course_fixes: deque[_CourseFix] = deque()
         self._course_velocities: deque[tuple[float, float] | None] = deque()
+        self._pos_window: deque[tuple[float, float, float]] = deque(maxlen=SEQUENCE_FIXES)
+        self._vel_window: deque[tuple[float, float, float]] = deque(maxlen=SEQUENCE_FIXES)
         self._next_course_s = -math.inf
         self._course_row: tuple[float, float] | None = None
         #: How far the compass was off the course at the last checks (rad).
@@ -595,6 +599,8 @@ class Ekf:
             ratios[kind] = ratio
             if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
                 keep.extend(idx)
+        if gps is not None:
+            ratios.update(self._sequence_ratios(rows, y_list, gate_s, ratios))
         # The fixes that settle dead reckoning or a reset (for a few EK3_TAU_OUTPUT
         # after them) move the output smoothly; those of steady driving at once.
         if gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S:
@@ -606,9 +612,9 @@ class Ekf:
             self._apply(y[keep], H[keep], R[np.ix_(keep, keep)], smooth)
         self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
-            self.pos_test_ratio = ratios["pos"]
+            self.pos_test_ratio = max(ratios["pos"], ratios.get("pos_seq", 0.0))
         if "vel" in ratios:
-            self.vel_test_ratio = ratios["vel"]
+            self.vel_test_ratio = max(ratios["vel"], ratios.get("vel_seq", 0.0))
         if "yaw" in ratios:
             self.yaw_test_ratio = ratios["yaw"]
             if compass_row:
@@ -619,6 +625,38 @@ class Ekf:
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
+
+    def _sequence_ratios(
+        self,
+        rows: list[tuple[str, list[tuple[int, float]], float, float]],
+        y: list[float],
+        spreads: list[float],
+        ratios: dict[str, float],
+    ) -> dict[str, float]:
+        """Test ratios of the mean GPS innovation over the last ``SEQUENCE_FIXES`` fixes.
+
+        A GPS that walks off steadily (spoofed, or locked on a reflection) is
+        followed fix by fix, each innovation small; their mean is not, against
+        its own spread ΣS/N². Only fixes that passed their own gate count (a glitch
+        is already rejected and reported). Reported in the position and velocity
+        test ratios (what the EKF failsafe watches); fusion is not changed by it.
+        """
+        out: dict[str, float] = {}
+        for kind, window in (("pos", self._pos_window), ("vel", self._vel_window)):
+            idx = [i for i, row in enumerate(rows) if row[0] == kind]
+            if len(idx) != 2 or not ratios.get(kind, 1.0) < 1.0:
+                continue
+            window.append((y[idx[0]], y[idx[1]], spreads[idx[0]] + spreads[idx[1]]))
+            if len(window) < SEQUENCE_FIXES:
+                continue
+            n = len(window)
+            mean_0 = sum(w[0] for w in window) / n
+            mean_1 = sum(w[1] for w in window) / n
+            spread = sum(w[2] for w in window) / (n * n)
+            gate = self.config.pos_gate if kind == "pos" else self.config.vel_gate
+            if spread > 0.0:
+                out[f"{kind}_seq"] = (mean_0 * mean_0 + mean_1 * mean_1) / (gate * gate * spread)
+        return out
 
     def _learn_gps_noise(self, innovations: list[float], spreads: list[float]) -> None:
         """Adapt the GPS position noise to the receiver's (innovation-based).
@@ -948,6 +986,8 @@ class Ekf:
             self.P[i, :] = self.P[:, i] = 0.0
             self.P[i, i] = self.config.gps_pos_noise_m**2
         self._history.clear()
+        self._pos_window.clear()
+        self._vel_window.clear()
         self._pose = None
         self._glitch_since_s = None
         self.pos_test_ratio = 0.0

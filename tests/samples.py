@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from autopilot.geodesy import LocalFrame
+from autopilot.magnetic import declination_rad
 from autopilot.messages import GpsFixType, GpsSample, ImuSample
 from sitl.sensors import FIELD_H_GA, FIELD_Z_GA, GRAVITY_MPS2
 
@@ -35,9 +36,16 @@ def gps_fix(
 
 
 def level_imu(
-    t: float, yaw_rad: float = 0.0, gyro_radps: float = 0.0, accel_mps2: float = 0.0
+    t: float,
+    yaw_rad: float = 0.0,
+    gyro_radps: float = 0.0,
+    accel_mps2: float = 0.0,
+    *,
+    declination_rad: float = 0.0,
 ) -> ImuSample:
-    """A level IMU whose compass reads heading ``yaw_rad`` (clockwise from north)."""
+    """A level IMU heading ``yaw_rad`` (clockwise from true north) at a place whose
+    declination is ``declination_rad``: its compass reads ``yaw_rad − declination``."""
+    yaw_rad -= declination_rad
     return ImuSample(
         time_s=t,
         gyro_x_radps=0.0,
@@ -50,3 +58,10 @@ def level_imu(
         mag_y_ga=-FIELD_H_GA * math.sin(yaw_rad),
         mag_z_ga=FIELD_Z_GA,
     )
+
+
+def vehicle_compass(frame: LocalFrame, t: float, yaw_rad: float = 0.0) -> ImuSample:
+    """A level IMU heading ``yaw_rad`` at ``frame``'s origin, for a vehicle that takes
+    the declination there from the world magnetic model (``COMPASS_AUTODEC``)."""
+    o = frame.origin
+    return level_imu(t, yaw_rad, declination_rad=declination_rad(o.lat_deg, o.lon_deg))

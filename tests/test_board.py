@@ -262,7 +262,9 @@ def test_samples_come_from_the_truth_at_the_board_time() -> None:
     for s in samples:
         assert s.time_s == pytest.approx(b.time_s, abs=1e-9)
         if isinstance(s, ImuSample):
-            assert math.atan2(-s.mag_y_ga, s.mag_x_ga) == pytest.approx(truth.yaw_rad)
+            # The compass points to magnetic north: the place's declination off true north.
+            magnetic = math.atan2(-s.mag_y_ga, s.mag_x_ga) + b.sensors.declination_rad
+            assert magnetic == pytest.approx(truth.yaw_rad)
         if isinstance(s, WheelSample):
             assert s.left_m == truth.left_wheel_m
 

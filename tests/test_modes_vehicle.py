@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from samples import gps_fix, level_imu
+from samples import gps_fix, vehicle_compass
 
 from autopilot.executor import DriveTo, HoldAt
 from autopilot.geodesy import GeoPoint, LocalFrame
@@ -53,7 +53,7 @@ def gps(t: float, n: float = 0.0, e: float = 0.0, fix: GpsFixType = GpsFixType.F
 
 
 def compass(t: float, yaw: float = 0.0) -> ImuSample:
-    return level_imu(t, yaw)
+    return vehicle_compass(FRAME, t, yaw)
 
 
 def vehicle(

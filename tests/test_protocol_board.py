@@ -309,9 +309,12 @@ def test_attitude_is_the_seed_filter_on_the_imu_stream_as_sent() -> None:
         assert math.isclose(a.yawspeed, math.radians(rate), abs_tol=1e-6)
         assert -math.pi < a.yaw <= math.pi
         assert (a.roll, a.pitch, a.rollspeed, a.pitchspeed) == (0.0, 0.0, 0.0, 0.0)
-    # It follows the turning vehicle (the consumer compass has a few degrees of offset).
-    truth = c.board.board.truth().yaw_rad
-    error = math.remainder(attitudes[-1].yaw - truth, 2 * math.pi)
+    # It follows the turning vehicle's magnetic heading (the board knows no declination;
+    # the consumer compass has a few degrees of offset).
+    board = c.board.board
+    magnetic = board.truth().yaw_rad - board.sensors.declination_rad
+    truth = board.truth().yaw_rad
+    error = math.remainder(attitudes[-1].yaw - magnetic, 2 * math.pi)
     assert abs(truth) > 0.5 and abs(error) < math.radians(6.0)
 
 
