@@ -33,7 +33,9 @@ aligned only once the course has been consistent over several fixes of
 straight driving, never from one fix. A GPS that repeats the same position
 while the vehicle has moved on is frozen: not fused, announced, counted. A
 GPS jump is a glitch (rejected, announced); one rejected for longer than
-``GLITCH_RESET_S`` is real and the position is reset to it.
+``GLITCH_RESET_S`` is real and the position is reset to it. A GPS walking
+off steadily passes each gate; the mean of its recent innovations does not,
+and shows in the test ratios the EKF failsafe watches.
 
 The output pose is the state plus an offset that takes up the step of a reset
 or of the first fix after dead reckoning and decays with ``EK3_TAU_OUTPUT``;
