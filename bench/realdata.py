@@ -12,7 +12,9 @@ default parameters, as ``rover replay`` does, and prints:
   (target 0), heading against the GPS course (±3°), EKF against raw GPS
   (≤ 1.5 m RMSE), four 30 s outages each no worse than dead reckoning from
   wheels and gyro;
-- the cost per IMU sample (≤ 30 µs) and per GPS fix (≤ 300 µs).
+- the cost per IMU sample (≤ 30 µs) and per GPS fix (≤ 300 µs);
+- beside each replay, the time two test ratios were over ``FS_EKF_THRESH``
+  (``ekf_check_over_s``): a second of it would put the vehicle in EKF failsafe.
 
 Sources: WID, the Wheel-Inertial Dataset (Nemec et al., figshare
 doi:10.6084/m9.figshare.27129999); robot_localization's test bag (BSD).
@@ -46,7 +48,7 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     print("\n## Car (WID), RTK-class GNSS as input and as reference")
     print(
         f"{'drive':<22}{'ekf_ref_rmse_m':>16}{'max_m':>8}{'glitches':>10}{'resets':>8}"
-        "  target ≤ 0.3"
+        f"{'ekf_check_s':>13}  target ≤ 0.3"
     )
     passed = True
     for name, rec in recordings.items():
@@ -56,17 +58,24 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
         passed &= good
         print(
             f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
-            f"{m['glitches']!s:>10}{m['resets']!s:>8}  {_ok(good)}"
+            f"{m['glitches']!s:>10}{m['resets']!s:>8}{_f(m['ekf_check_over_s']):>13}  {_ok(good)}"
         )
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
-    print(f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}  target ≤ 0.7")
+    print(
+        f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"
+        f"{'ekf_check_s':>13}  target ≤ 0.7"
+    )
     for name, rec in recordings.items():
         for seed in seeds:
             m = replay(rec, ReplayOptions(gps_error="consumer", seed=seed)).metrics
             gps, ekf = float(m["gps_ref_rmse_m"]), float(m["ekf_ref_rmse_m"])  # type: ignore[arg-type]
             good = ekf <= 0.7 * gps
             passed &= good
-            print(f"{name:<22}{seed:>5}{gps:>11.3f}{ekf:>11.3f}{ekf / gps:>8.2f}  {_ok(good)}")
+            check = _f(m["ekf_check_over_s"])
+            print(
+                f"{name:<22}{seed:>5}{gps:>11.3f}{ekf:>11.3f}{ekf / gps:>8.2f}{check:>13}"
+                f"  {_ok(good)}"
+            )
     print("\n## Car, 10 s GPS outages at 35 % and 70 % of each drive")
     print(
         f"{'drive':<22}{'start_s':>8}{'driven_m':>9}{'end_err_m':>10}{'sigma_m':>8}"
@@ -119,6 +128,7 @@ def husky(rec: Recording, costs: list[tuple[float, float]]) -> bool:
             isinstance(heading, float) and abs(heading) <= 3.0,
         ),
         ("ekf_ref_rmse_m (raw GPS)", rmse, "≤ 1.5", rmse <= 1.5),
+        ("ekf_check_over_s", m["ekf_check_over_s"], "< 1", float(m["ekf_check_over_s"]) < 1.0),  # type: ignore[arg-type]
     ]
     passed = True
     for label, value, target, good in checks:

@@ -60,7 +60,8 @@ class ReplayOptions:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Track:
-    """Per IMU sample: time, output n/e/yaw/speed, position sigma (arrays)."""
+    """Per IMU sample: time, output n/e/yaw/speed, position sigma and the
+    position, velocity and heading test ratios (arrays)."""
 
     t: NDArray[np.float64]
     n: NDArray[np.float64]
@@ -69,6 +70,7 @@ class Track:
     speed: NDArray[np.float64]
     sigma: NDArray[np.float64]
     pos_ratio: NDArray[np.float64]
+    vel_ratio: NDArray[np.float64]
     yaw_ratio: NDArray[np.float64]
 
 
@@ -133,6 +135,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     speed = np.empty(imu_count)
     sigma = np.empty(imu_count)
     pos_ratio = np.empty(imu_count)
+    vel_ratio = np.empty(imu_count)
     yaw_ratio = np.empty(imu_count)
     gps_rows: list[tuple[float, float, float]] = []
     events: list[tuple[float, str]] = []
@@ -167,7 +170,8 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             t[k] = s.time_s
             n[k], e[k], yaw[k], speed[k] = pose.n_m, pose.e_m, pose.yaw_rad, pose.speed_mps
             sigma[k] = math.sqrt(max(0.0, health.pos_var_m2))
-            pos_ratio[k], yaw_ratio[k] = health.pos_test_ratio, health.yaw_test_ratio
+            pos_ratio[k], vel_ratio[k] = health.pos_test_ratio, health.vel_test_ratio
+            yaw_ratio[k] = health.yaw_test_ratio
             if not all(map(math.isfinite, (pose.n_m, pose.e_m, pose.yaw_rad, pose.speed_mps))):
                 nonfinite += 1
             k += 1
@@ -176,7 +180,15 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         for event in estimator.take_events():
             events.append((event.time_s, event.text))
     track = Track(
-        t=t, n=n, e=e, yaw=yaw, speed=speed, sigma=sigma, pos_ratio=pos_ratio, yaw_ratio=yaw_ratio
+        t=t,
+        n=n,
+        e=e,
+        yaw=yaw,
+        speed=speed,
+        sigma=sigma,
+        pos_ratio=pos_ratio,
+        vel_ratio=vel_ratio,
+        yaw_ratio=yaw_ratio,
     )
     gps_input = np.array(gps_rows) if gps_rows else np.empty((0, 3))
     metrics = _metrics(
@@ -192,6 +204,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         events=events,
     )
     metrics["nonfinite"] = nonfinite
+    metrics["ekf_check_over_s"] = _ekf_check_over_s(track, params["FS_EKF_THRESH"])
     metrics["us_per_imu_sample"] = 1e6 * imu_s / max(1, imu_count)
     metrics["us_per_gps_fix"] = 1e6 * gps_s / max(1, gps_count)
     return ReplayResult(
@@ -203,6 +216,21 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         outages=options.outages,
         delay_s=delay_s,
     )
+
+
+def _ekf_check_over_s(track: Track, threshold: float) -> float:
+    """Time with two of the position, velocity and heading test ratios at
+    ``FS_EKF_THRESH`` or above: what the vehicle's EKF failsafe counts (it acts
+    after a second of it)."""
+    over = (
+        (track.pos_ratio >= threshold).astype(int)
+        + (track.vel_ratio >= threshold).astype(int)
+        + (track.yaw_ratio >= threshold).astype(int)
+    ) >= 2
+    if len(track.t) < 2:
+        return 0.0
+    steps = np.diff(track.t, append=track.t[-1])
+    return float(np.sum(steps[over]))
 
 
 def _own_reference(fixes: list[GpsSample], frame: LocalFrame) -> NDArray[np.float64]:

@@ -37,9 +37,10 @@ TRACK_COLUMNS = (
     "speed_mps",
     "sigma_m",
     "pos_test_ratio",
+    "vel_test_ratio",
     "yaw_test_ratio",
 )
-_TRACK_FORMATS = ("%.6f", "%.4f", "%.4f", "%.3f", "%.4f", "%.4f", "%.4g", "%.4g")
+_TRACK_FORMATS = ("%.6f", "%.4f", "%.4f", "%.3f", "%.4f", "%.4f", "%.4g", "%.4g", "%.4g")
 
 #: The estimator's announcements the figure marks: text prefix → (label, colour).
 EVENT_KINDS = {
@@ -81,6 +82,7 @@ def track_table(track: Track) -> NDArray[np.float64]:
             track.speed,
             track.sigma,
             track.pos_ratio,
+            track.vel_ratio,
             track.yaw_ratio,
         ]
     )
@@ -187,6 +189,7 @@ def write_report_png(path: Path, result: ReplayResult, title: str) -> None:
     ax_err.grid(True)
 
     ax_ratio.plot(track.t, track.pos_ratio, lw=0.8, label="GPS position")
+    ax_ratio.plot(track.t, track.vel_ratio, lw=0.8, label="velocity")
     ax_ratio.plot(track.t, track.yaw_ratio, lw=0.8, label="compass")
     ax_ratio.axhline(1.0, color="tab:red", ls="--", lw=0.8, label="rejected above")
     ax_ratio.set_xlabel("time [s]")
