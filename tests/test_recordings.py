@@ -48,6 +48,21 @@ def car() -> Recording:
     return load_recording(CAR, CAR_MAP)
 
 
+def test_a_ros2_bag_reads_as_the_ros1_bag_it_was_converted_from(
+    husky: Recording, tmp_path: Path
+) -> None:
+    """rosbags' own converter writes the excerpt as a ROS 2 bag (a directory)."""
+    from rosbags.convert import convert
+
+    ros2 = tmp_path / "husky_ros2"
+    convert([HUSKY], ros2, "sqlite3", 8, None, "file", None, None, (), (), (), ())
+    assert ros2.is_dir() and (ros2 / "metadata.yaml").is_file()
+    again = load_recording(ros2, HUSKY_MAP)
+    assert again.kind == "rosbag"
+    assert again.samples == husky.samples
+    assert again.start_unix_s == husky.start_unix_s
+
+
 S = TypeVar("S", bound=SensorSample)
 
 
