@@ -14,6 +14,7 @@ make, avr-gcc, libsimavr) the harness tests skip, except under CI, where they fa
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import re
@@ -147,11 +148,14 @@ def sim_board(
     profile: str = "ideal",
 ) -> SimulatedBoard:
     model = model or DifferentialDrive()
+    # A world without declination: these tests read the chips' registers against the
+    # field's own components.
+    sensors = dataclasses.replace(PROFILES[profile], mag_declination_from_location=False)
     return SimulatedBoard(
         model,
         world or World(),
         FRAME,
-        PROFILES[profile],
+        sensors,
         np.random.default_rng(7),
         start_yaw_rad=yaw_rad,
         sonar=default_sonar(model) if sonar else None,
