@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -35,8 +36,6 @@ def check_file(path: Path) -> None:
         st = path.stat()
     except OSError as exc:
         raise RecordingError(f"cannot read {path}: {exc.strerror or exc}") from None
-    import stat
-
     if not stat.S_ISREG(st.st_mode):
         raise RecordingError(f"{path}: not a regular file")
     if st.st_size > MAX_RECORDING_BYTES:
@@ -45,9 +44,8 @@ def check_file(path: Path) -> None:
         raise RecordingError(f"{path}: empty file")
 
 
-def _compass(heading_rad: float, time_s: float) -> tuple[float, float, float]:
+def _compass(heading_rad: float) -> tuple[float, float, float]:
     """Body-frame field of a compass that reads ``heading_rad`` (ψ = atan2(−m_y, m_x))."""
-    del time_s
     return _FIELD_GA * math.cos(heading_rad), -_FIELD_GA * math.sin(heading_rad), 0.0
 
 
@@ -56,11 +54,9 @@ def _compass(heading_rad: float, time_s: float) -> tuple[float, float, float]:
 
 def read_rosbag(path: Path, mapping: Mapping) -> Recording:
     """A ROS 1 bag (or a ROS 2 bag directory) read through ``mapping``."""
-    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.highlevel import AnyReader
 
-    if path.is_dir():
-        pass  # a ROS 2 bag is a directory; rosbags checks its metadata
-    else:
+    if not path.is_dir():  # a ROS 2 bag is a directory; rosbags checks its metadata
         check_file(path)
     topics = mapping.topics
     wanted = {v: k for k, v in topics.items()}
@@ -89,9 +85,9 @@ def read_rosbag(path: Path, mapping: Mapping) -> Recording:
             samples, start_ns = _bag_samples(reader, connections, wanted, mapping)
     except RecordingError:
         raise
-    except (AnyReaderError, OSError, ValueError, KeyError, IndexError, EOFError) as exc:
-        raise RecordingError(f"{path}: not a readable ROS bag ({exc})") from None
-    except Exception as exc:  # rosbags' own errors (truncated chunks, bad records)
+    except Exception as exc:
+        # rosbags' own errors (AnyReaderError, a truncated chunk, a bad record) and
+        # what a damaged file makes its decoders raise: all one line for the user.
         raise RecordingError(
             f"{path}: not a readable ROS bag ({type(exc).__name__}: {exc})"
         ) from None
@@ -135,7 +131,7 @@ def _bag_samples(
             if mapping.heading == "orientation":
                 q = msg.orientation
                 heading = _orientation_heading(q.x, q.y, q.z, q.w, base_from_imu)
-                mag = _compass(heading - mapping.yaw_offset_rad, t)
+                mag = _compass(heading - mapping.yaw_offset_rad)
             samples.append(
                 ImuSample(
                     time_s=t,
