@@ -327,7 +327,7 @@ class Shell:
         battery = board.battery_sample()
         if self._encode_board and self._board_log is not None:
             try:
-                self._board_log.write_samples(samples, battery, now, self._unix_time_us)
+                self._board_log.write_samples(samples, battery, now, self._board_time_us)
             except OSError as exc:
                 self._board_log_failed(exc)
         output = node.control_step(now, samples, battery)
@@ -373,9 +373,15 @@ class Shell:
         if log is None:
             return
         try:
-            log.write_frame(self._unix_time_us(now), raw)
+            log.write_frame(self._board_time_us(now), raw)
         except OSError as exc:
             self._board_log_failed(exc)
+
+    def _board_time_us(self, now: float) -> int:
+        """The board log's stamp: the run's start on the wall clock plus the vehicle's
+        own time, so that a replay runs on the clock the vehicle ran on (at any
+        ``--speedup``)."""
+        return self._unix_time_us(0.0) + round(now * 1e6)
 
     def _board_log_failed(self, exc: OSError) -> None:
         log, self._board_log = self._board_log, None

@@ -154,6 +154,24 @@ def test_an_in_process_boards_log_reads_back_into_the_samples_the_vehicle_took(
     assert any(s.echo for s in recording.samples if isinstance(s, RangeSample))
 
 
+def test_at_a_speedup_the_board_log_runs_on_the_vehicles_clock(tmp_path: Path) -> None:
+    """The runner's wall clock at --speedup 10 (the telemetry log's): the board log's
+    stamps still advance with the vehicle's own time, so a replay is not 10 times
+    slower than the drive."""
+    sitl = LockstepSitl(scenario(), tmp_path / "state", board_log=True)
+    wall0_us = 1_700_000_000_000_000
+    sitl.shell.attach(sitl._deliver, lambda now: wall0_us + round(now / 10.0 * 1e6))
+    taken = tapped(sitl)
+    drive(sitl, 5.0)
+    sitl.close()
+    assert sitl.board_log_path is not None
+    recording = read_board_log(sitl.board_log_path)
+    assert recording.start_unix_s == pytest.approx(wall0_us * 1e-6 + taken.taken[0].time_s)
+    span = recording.samples[-1].time_s - recording.samples[0].time_s
+    assert span == pytest.approx(taken.taken[-1].time_s - taken.taken[0].time_s, abs=1e-6)
+    assert span > 4.0
+
+
 def test_an_in_process_boards_log_holds_the_frames_a_real_board_would_have_sent(
     tmp_path: Path,
 ) -> None:
