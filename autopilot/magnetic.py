@@ -20,6 +20,8 @@ _MODELS = (
     (2020.0, "wmm/WMM_2020.COF"),
     (2025.0, "wmm/WMM_2025.COF"),
 )
+#: The first year a shipped model covers.
+OLDEST_MODEL_YEAR = _MODELS[0][0]
 #: The date used when none is known: within the newest model's life span.
 DEFAULT_YEAR = 2027.0
 

@@ -32,8 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
+from autopilot.ekf import declination_of
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.magnetic import decimal_year
+from autopilot.magnetic import OLDEST_MODEL_YEAR, decimal_year
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.vehicle import build_estimator
@@ -111,7 +112,11 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         raise RecordingError(f"{recording.source}: no IMU samples: a replay needs the IMU")
     first = fixes[0]
     frame = LocalFrame(GeoPoint(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=first.alt_m))
+    # The date for the world magnetic model; a log stamped before the oldest model (a
+    # lockstep run's, stamped from the epoch) has none, as the vehicle had none.
     year = decimal_year(recording.start_unix_s) if recording.start_unix_s is not None else None
+    if year is not None and year < OLDEST_MODEL_YEAR:
+        year = None
     estimator = build_estimator(params, frame, year)
     delay_s = params["GPS_DELAY_MS"] / 1000.0
     reference = (
@@ -204,6 +209,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         events=events,
     )
     metrics["nonfinite"] = nonfinite
+    metrics["declination_deg"] = math.degrees(declination_of(params, frame, year))
     metrics["ekf_check_over_s"] = _ekf_check_over_s(track, params["FS_EKF_THRESH"])
     metrics["us_per_imu_sample"] = 1e6 * imu_s / max(1, imu_count)
     metrics["us_per_gps_fix"] = 1e6 * gps_s / max(1, gps_count)

@@ -10,6 +10,7 @@ on stderr and exit code 2, never a traceback.
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from collections.abc import Callable
@@ -441,3 +442,30 @@ def test_bad_input_is_one_line_and_exit_code_2(
     assert message in lines[0], lines[0]
     assert captured.out == ""
     assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_the_declination_is_the_models_on_the_logs_date_or_the_vehicles_without_one() -> None:
+    """The Husky drove in May 2015 (the 2015 model); a log stamped from the epoch, as a
+    lockstep run's is, has no date and takes the model's current epoch, as the vehicle
+    does; COMPASS_AUTODEC 0 takes COMPASS_DEC."""
+    import dataclasses
+
+    from autopilot.magnetic import decimal_year, declination_rad
+    from autopilot.messages import GpsSample
+    from sitl.recordings.load import load_recording
+    from sitl.replay import ReplayOptions, replay
+
+    husky = load_recording(HUSKY, "husky-robot-localization")
+    fix = next(s for s in husky.samples if isinstance(s, GpsSample))
+    assert husky.start_unix_s is not None
+    dated = replay(husky, ReplayOptions()).metrics["declination_deg"]
+    assert isinstance(dated, float)
+    expected = declination_rad(fix.lat_deg, fix.lon_deg, decimal_year(husky.start_unix_s))
+    assert dated == pytest.approx(math.degrees(expected), abs=1e-9)
+    assert dated == pytest.approx(-14.8, abs=0.3)  # robot_localization's own figure
+    undated = replay(dataclasses.replace(husky, start_unix_s=0.0), ReplayOptions())
+    now = math.degrees(declination_rad(fix.lat_deg, fix.lon_deg))
+    assert undated.metrics["declination_deg"] == pytest.approx(now, abs=1e-9)
+    assert abs(now - dated) > 0.3  # fifteen years of secular change
+    fixed = replay(husky, ReplayOptions(params={"COMPASS_AUTODEC": 0, "COMPASS_DEC": 0.1}))
+    assert fixed.metrics["declination_deg"] == pytest.approx(math.degrees(0.1))
