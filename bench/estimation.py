@@ -2,7 +2,8 @@
 
 Run: ``python -m bench.estimation``. Every bundled consumer-profile scenario
 is driven twice per estimator: with the ``consumer`` profile and with its
-white-noise variant ``consumer_white`` (no GPS drift). Printed, per run:
+white-noise variant ``consumer_white`` (no GPS drift); the scenarios on the
+real-grade ``field`` sensors once each. Printed, per run:
 
 - position RMSE of the pose the vehicle steered on, of raw GPS, and their
   ratio (targets: ≤ 0.5 on the white-noise variant; ≤ 1 with the drift, a
@@ -31,6 +32,9 @@ from sitl.scenarios import bundled
 from sitl.sensors import PROFILES
 
 SCENARIOS = ("default", "park_ackermann", "route_1km", "route_1km_ackermann")
+#: Scenarios on the real-grade ``field`` sensors (hills, a compass with declination
+#: and iron, an accelerometer offset), run as they are.
+FIELD_SCENARIOS = ("park_hills", "route_1km_field", "parking_exit")
 ESTIMATORS = {"ekf": {"AHRS_EKF_TYPE": 3.0}, "complementary": {"AHRS_EKF_TYPE": 0.0}}
 SETTLE_M = 10.0
 END_M = 5.0
@@ -102,8 +106,19 @@ def main() -> None:
                     f"{f['lateral']:>6.3f} m{f['xtrack'] / f['lateral']:>7.2f}"
                     + ("" if f["completed"] else "  (did not complete)")
                 )
+    for name in FIELD_SCENARIOS:
+        base = load_scenario(bundled()[name])
+        for est, params in ESTIMATORS.items():
+            f = figures(run(with_params(base, params)))
+            print(
+                f"{name:<21}{base.profile.name:<16}{est:<14}{f['pos']:>8.3f} m{f['gps']:>8.3f} m"
+                f"{f['ratio']:>7.2f}{f['heading']:>7.2f} °{f['xtrack']:>6.3f} m"
+                f"{f['lateral']:>6.3f} m{f['xtrack'] / f['lateral']:>7.2f}"
+                + ("" if f["completed"] else "  (did not complete)")
+            )
     print(
-        "targets: ratio <= 0.5 (consumer_white) and <= 1 (consumer); heading <= 2 °; x/lat <= 1.2"
+        "targets: ratio <= 0.5 (consumer_white) and <= 1 (consumer, field); heading <= 2 ° "
+        "(3 ° field); x/lat <= 1.2"
     )
     print()
     base = load_scenario(bundled()["route_1km"])
