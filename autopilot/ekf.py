@@ -863,7 +863,8 @@ class Ekf:
         ``ALIGN_SPAN_S`` and a distance long against the GPS noise, and the courses
         of their two halves must agree. The course is the receiver's velocity when
         it reports one, else the chord; it is the heading at the window's middle,
-        brought to now by the gyro.
+        brought to now by the gyro. Every fix enters the window; the course is
+        evaluated at most once per ``COURSE_CHECK_S``.
         """
         fixes = self._course_fixes
         fixes.append((s.time_s, n, e, self._gyro_heading))
@@ -875,7 +876,7 @@ class Ekf:
         ):
             fixes.popleft()
             velocities.popleft()
-        if len(fixes) < ALIGN_MIN_FIXES:
+        if s.time_s < self._next_course_s or len(fixes) < ALIGN_MIN_FIXES:
             return None
         t0, n0, e0, g0 = fixes[0]
         t1, n1, e1, g1 = fixes[-1]
@@ -907,8 +908,6 @@ class Ekf:
 
     def _use_course(self, s: GpsSample, n: float, e: float) -> None:
         """Check the compass against the course, and align from it where needed."""
-        if s.time_s < self._next_course_s:
-            return
         found = self._course(s, n, e)
         if found is None:
             return

@@ -382,6 +382,16 @@ def test_gps_course_heading_waits_for_a_consistent_straight(velocity: bool) -> N
     assert not ekf.health(t).compass_ok  # the compass is not a source
 
 
+def test_every_fix_of_a_straight_enters_the_course_window() -> None:
+    """The course is evaluated once a second, but the window keeps every fix of the
+    straight, so each evaluation sees the whole of it."""
+    ekf = Ekf(FRAME, EkfConfig(use_compass=False))
+    drive_fixes(ekf, (0.0, 0.0, 0.0, 0.0), 2.0, 0.0, 12.0, velocity=False)
+    assert ekf.yaw_valid
+    # 5 Hz over the last ALIGN_WINDOW_S (10 s), both ends within it.
+    assert 49 <= len(ekf._course_fixes) <= 51
+
+
 def test_gps_course_alignment_on_a_simulated_drive() -> None:
     """Slow (0.6 m/s) for 4 s heading east, then 2 m/s: aligned once the course is
     consistent over a distance long against the GPS noise, then the heading follows
