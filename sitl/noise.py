@@ -7,6 +7,8 @@ and hands them out as Python floats, with the same seeded reproducibility.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -38,3 +40,10 @@ class NormalStream:
         values = self._values[self._index : end]
         self._index = end
         return values
+
+
+def gauss_markov(dt: float, sigma: float, tau: float) -> tuple[float, float]:
+    """One step of a first-order Gauss–Markov process of steady sigma ``sigma`` and
+    time constant ``tau``: x' = phi·x + q·N(0, 1); returns (phi, q)."""
+    phi = math.exp(-dt / tau)
+    return phi, sigma * math.sqrt(1.0 - phi * phi)

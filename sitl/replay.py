@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from autopilot.magnetic import OLDEST_MODEL_YEAR, decimal_year
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.vehicle import build_estimator
+from sitl.noise import gauss_markov
 from sitl.recordings import Recording, RecordingError
 from sitl.sensors import PROFILES
 
@@ -289,13 +290,10 @@ class _GpsError:
         self.last_s: float | None = None
 
     def apply(self, s: GpsSample, frame: LocalFrame) -> GpsSample:
-        from dataclasses import replace
-
         p = self.p
         if self.last_s is not None and p.gps_drift_m > 0.0:
             dt = max(0.0, s.time_s - self.last_s)
-            phi = math.exp(-dt / p.gps_drift_tau_s)
-            q = p.gps_drift_m * math.sqrt(1.0 - phi * phi)
+            phi, q = gauss_markov(dt, p.gps_drift_m, p.gps_drift_tau_s)
             self.drift = phi * self.drift + self.rng.normal(0.0, q, 2)
         self.last_s = s.time_s
         white = self.rng.normal(0.0, p.gps_noise_m, 2) if p.gps_noise_m > 0.0 else np.zeros(2)

@@ -54,7 +54,7 @@ import numpy as np
 from autopilot.geodesy import LocalFrame
 from autopilot.magnetic import DEFAULT_YEAR, field
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
-from sitl.noise import NormalStream
+from sitl.noise import NormalStream, gauss_markov
 from sitl.physics import Truth
 
 GRAVITY_MPS2 = 9.80665
@@ -329,8 +329,7 @@ class SensorSuite:
         dt = truth.time_s - self._last_gps_s
         self._last_gps_s = truth.time_s
         if p.gps_drift_m > 0.0 and dt > 0.0:
-            phi = math.exp(-dt / p.gps_drift_tau_s)
-            q = p.gps_drift_m * math.sqrt(1.0 - phi * phi)
+            phi, q = gauss_markov(dt, p.gps_drift_m, p.gps_drift_tau_s)
             self._drift_n = phi * self._drift_n + self._noise(q)
             self._drift_e = phi * self._drift_e + self._noise(q)
         n = truth.n_m + self._drift_n + self._noise(p.gps_noise_m)
