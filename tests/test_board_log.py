@@ -10,6 +10,7 @@ the vehicle would arm, to check the command's logs and options.
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
@@ -46,6 +47,7 @@ from mavlink_bridge.messages import (
 from mavlink_bridge.shell import Board
 from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.tlog import TlogWriter, read_tlog
+from rover.cli import main
 from sitl.byte_board import ByteBoard
 from sitl.mavlink_sitl import LockstepSitl, protocol_device
 from sitl.recordings import RecordingError
@@ -487,6 +489,12 @@ def test_rover_sitl_writes_both_logs_under_one_number_and_each_option_turns_one_
     run_stamps = [stamp for stamp, _ in read_tlog(logs / "run-0001.tlog")]
     assert recording.start_unix_s is not None
     assert abs(recording.start_unix_s - run_stamps[0] * 1e-6) < 0.2
+    # rover replay takes what rover sitl wrote, end to end.
+    out_dir = tmp_path / "replay"
+    assert main(["replay", str(logs / "board-0001.tlog"), "--out", str(out_dir), "--no-plot"]) == 0
+    metrics = json.loads((out_dir / "metrics.json").read_text())
+    assert metrics["nonfinite"] == 0 and metrics["resets"] == 0
+    assert metrics["duration_s"] > 1.0 and (out_dir / "track.csv").is_file()
 
     out = rover_sitl(state, "--no-board-log")
     assert "board log:" not in out
