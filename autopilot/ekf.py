@@ -579,13 +579,13 @@ class Ekf:
         keep: list[int] = []
         ratios: dict[str, float] = {}
         y_list, s_list = y.tolist(), S_diag.tolist()
+        pos_rows = [i for i, row in enumerate(rows) if row[0] == "pos"]
         gate_s = list(s_list)
-        if gps is not None:
-            # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
-            # learned: an RTK receiver's occasional decimetre jumps are not glitches.
-            widen = max(0.0, cfg.gps_pos_noise_m**2 - self._pos_var_m2)
-            gate_s[0] += widen
-            gate_s[1] += widen
+        # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
+        # learned: an RTK receiver's occasional decimetre jumps are not glitches.
+        widen = max(0.0, cfg.gps_pos_noise_m**2 - self._pos_var_m2)
+        for i in pos_rows:
+            gate_s[i] += widen
         for kind, gate in gates.items():
             idx = [i for i, row in enumerate(rows) if row[0] == kind]
             if not idx:
@@ -623,7 +623,7 @@ class Ekf:
                 self._judge_compass(now, ratios["yaw"])
         if gps is not None and past is not None:
             if ratios.get("pos", 1.0) < 1.0:
-                self._learn_gps_noise(y_list[:2], s_list[:2])
+                self._learn_gps_noise([y_list[i] for i in pos_rows], [s_list[i] for i in pos_rows])
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
