@@ -862,8 +862,8 @@ class Ekf:
         from before the gyro last turned more than ``ALIGN_TURN_RAD``) must span
         ``ALIGN_SPAN_S`` and a distance long against the GPS noise, and the courses
         of their two halves must agree. The course is the receiver's velocity when
-        it reports one, else the chord; it is the heading at the window's middle,
-        brought to now by the gyro. Every fix enters the window; the course is
+        it reports one, else the chord; either points along the mean heading over
+        the fixes, which the gyro brings to now. Every fix enters the window; the course is
         evaluated at most once per ``COURSE_CHECK_S``.
         """
         fixes = self._course_fixes
@@ -878,8 +878,8 @@ class Ekf:
             velocities.popleft()
         if s.time_s < self._next_course_s or len(fixes) < ALIGN_MIN_FIXES:
             return None
-        t0, n0, e0, g0 = fixes[0]
-        t1, n1, e1, g1 = fixes[-1]
+        t0, n0, e0, _ = fixes[0]
+        t1, n1, e1, _ = fixes[-1]
         half = len(fixes) // 2
         mid = fixes[half]
         distance = math.hypot(n1 - n0, e1 - e0)
@@ -904,7 +904,9 @@ class Ekf:
             return None
         # The fixes are fused as positions too: the course counts at half its weight.
         noise = max(COURSE_NOISE_MIN_RAD, 2.0 * noise)
-        return wrap_pi(course + (g_now - 0.5 * (g0 + g1))), noise, speed
+        # The chord (or the mean velocity) points along the mean heading over the fixes.
+        g_mean = sum(f[3] for f in fixes) / len(fixes)
+        return wrap_pi(course + (g_now - g_mean)), noise, speed
 
     def _use_course(self, s: GpsSample, n: float, e: float) -> None:
         """Check the compass against the course, and align from it where needed."""
