@@ -1,0 +1,153 @@
+"""The one way the project reads a file a user names: regular files of a bounded size.
+
+Theory of operation
+-------------------
+Every file the project reads (missions, plans, scenarios, fences, parameter files,
+the signing key, firmware images, recordings and logs to replay, campaign files) goes
+through :func:`read_bytes` or :func:`read_text`, or, for a file a library opens itself
+(a ROS bag), through :func:`check_file` first. Each kind of file has its limit in
+:data:`LIMITS`, so that ``/dev/zero``, a FIFO, a directory or a 20 GB file named by
+mistake is refused at once with one line instead of filling the memory or blocking
+the process.
+
+Invariants: a file is opened without blocking (``O_NONBLOCK``: a FIFO with no writer
+would otherwise hang the open), checked to be a regular file on the open descriptor
+(no race between a ``stat`` and the ``open``), and never read beyond its limit plus one
+byte, even if it grows while it is read. Every refusal is a :class:`FileLoadError`
+whose text is ``"<path>: <reason>"``, fit to be printed as the one line a user sees.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+from typing import Literal
+
+__all__ = ["LIMITS", "FileKind", "FileLoadError", "check_file", "read_bytes", "read_text"]
+
+FileKind = Literal[
+    "mission",
+    "scenario",
+    "parameters",
+    "signing",
+    "firmware",
+    "recording",
+    "mapping",
+    "log",
+    "campaign",
+    "reference",
+]
+
+_MiB = 1024 * 1024
+
+#: The largest file of each kind that is read (bytes). Generous for any real file of
+#: the kind (a 65,535-item mission plan is about 15 MB; a day of board log at 50 Hz is
+#: a few hundred MB), small enough that a mistake cannot exhaust the memory.
+LIMITS: dict[FileKind, int] = {
+    "mission": 32 * _MiB,
+    "scenario": 4 * _MiB,
+    "parameters": 4 * _MiB,
+    "signing": 64 * 1024,
+    "firmware": 64 * _MiB,
+    "recording": 4096 * _MiB,
+    "mapping": 1 * _MiB,
+    "log": 2048 * _MiB,
+    "campaign": 4 * _MiB,
+    "reference": 1024 * _MiB,
+}
+
+
+class FileLoadError(Exception):
+    """A file that cannot be read as the kind it was named for: ``"<path>: <reason>"``."""
+
+    def __init__(self, path: Path | str, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path = str(path)
+        self.reason = reason
+
+
+def _size_text(size: int) -> str:
+    if size >= _MiB:
+        return f"{size / _MiB:.1f} MiB"
+    if size >= 1024:
+        return f"{size / 1024:.1f} KiB"
+    return f"{size} bytes"
+
+
+def _check_stat(path: Path | str, st: os.stat_result, kind: FileKind, limit: int) -> None:
+    if stat.S_ISDIR(st.st_mode):
+        raise FileLoadError(path, f"is a directory, not a {kind} file")
+    if not stat.S_ISREG(st.st_mode):
+        raise FileLoadError(
+            path, f"is not a regular file (a device, FIFO or socket), not a {kind} file"
+        )
+    if st.st_size > limit:
+        raise FileLoadError(
+            path,
+            f"is {_size_text(st.st_size)}, more than the {_size_text(limit)} "
+            f"a {kind} file may have",
+        )
+
+
+def _limit(kind: FileKind, limit_bytes: int | None) -> int:
+    return LIMITS[kind] if limit_bytes is None else limit_bytes
+
+
+def _os_reason(exc: OSError) -> str:
+    return f"cannot read: {exc.strerror or exc}"
+
+
+def check_file(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> int:
+    """Check that ``path`` is a readable regular file within its kind's limit; its size."""
+    limit = _limit(kind, limit_bytes)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise FileLoadError(path, _os_reason(exc)) from None
+    try:
+        st = os.fstat(fd)
+    except OSError as exc:
+        raise FileLoadError(path, _os_reason(exc)) from None
+    finally:
+        os.close(fd)
+    _check_stat(path, st, kind, limit)
+    return st.st_size
+
+
+def read_bytes(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> bytes:
+    """The content of ``path``, a regular file of at most its kind's limit."""
+    limit = _limit(kind, limit_bytes)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise FileLoadError(path, _os_reason(exc)) from None
+    try:
+        _check_stat(path, os.fstat(fd), kind, limit)
+        chunks: list[bytes] = []
+        total = 0
+        while total <= limit:
+            chunk = os.read(fd, min(_MiB, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+    except OSError as exc:
+        raise FileLoadError(path, _os_reason(exc)) from None
+    finally:
+        os.close(fd)
+    if total > limit:
+        raise FileLoadError(path, f"grew beyond the {_size_text(limit)} a {kind} file may have")
+    return b"".join(chunks)
+
+
+def read_text(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> str:
+    """The content of ``path`` as UTF-8 text (a leading byte-order mark dropped)."""
+    data = read_bytes(path, kind, limit_bytes=limit_bytes).removeprefix(b"\xef\xbb\xbf")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise FileLoadError(
+            path, f"not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line})"
+        ) from None
