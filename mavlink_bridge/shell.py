@@ -137,6 +137,9 @@ class Shell:
         self.accept_setup_signing = accept_setup_signing
         self._link_ids: dict[str, int] = {}
         self._announced: set[tuple[str, Verdict]] = set()
+        #: Whether a link (by channel name) is trusted: only a trusted link may change the
+        #: signing key. The runner sets it from its links' URLs; none is trusted until then.
+        self._link_trusted: Callable[[str], bool] = lambda link: False
 
     def attach(
         self, send: Callable[[str, bytes], bool], unix_time_us: Callable[[float], int]
@@ -144,6 +147,10 @@ class Shell:
         """Give the shell its way out and its wall clock (the runner does, once it exists)."""
         self._send = send
         self._unix_time_us = unix_time_us
+
+    def set_trusted_links(self, trusted: Callable[[str], bool]) -> None:
+        """Say which links (by channel name) are trusted (the runner does, from its URLs)."""
+        self._link_trusted = trusted
 
     # -- links ------------------------------------------------------------------------
 
