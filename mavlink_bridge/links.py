@@ -13,16 +13,41 @@ one peer on a link, the unit the runner parses, routes and answers on:
   port-unreachable (nobody listening yet) neither closes it nor stops the sending.
 - ``udpin:H:P`` (``udp:``): binds; one channel per remote address, named
   ``udpin:0.0.0.0:14550<127.0.0.1:53211``, made when the peer's first datagram
-  arrives; replies go to that address. At most ``max_udp_peers`` (16): the least
-  recently heard is dropped when a new one arrives.
+  arrives; replies go to that address. At most ``max_clients`` peers: the least
+  recently heard is forgotten (counted) when a new one arrives, since UDP has no
+  connection to refuse and a ground station that restarts comes from a new port.
 - ``tcpin:H:P``: a server; one channel per connection (``tcpin:0.0.0.0:5760<...``),
-  removed on disconnect.
+  removed on disconnect. At most ``max_clients`` connections: one more is accepted
+  and closed at once with a reset (so it neither waits in the listen queue nor leaves
+  a TIME_WAIT behind), counted, and logged once per burst of refusals. A peer that
+  closes is reaped at once: its end of file closes our side and drops the channel (no
+  socket left in CLOSE-WAIT).
 - ``tcp:H:P``: a client; one channel, named like the link, while connected. A failed
   or dropped connection is retried every ``retry_period_s`` until :meth:`close` (a
   ground station may start later).
 - ``serial:DEV:BAUD``: pyserial, non-blocking, read through ``loop.add_reader`` (POSIX);
   one channel named like the link. A read or write error or an end of file (the device
   unplugged) removes the channel, and the device is reopened every ``retry_period_s``.
+
+A URL may end in options after ``?``, joined by ``&``: ``trusted`` (or ``trusted=no``)
+marks the link trusted (serial links are by default, network links not; the shell
+accepts SETUP_SIGNING only from a trusted link, :meth:`LinkHub.is_trusted`), and
+``max_clients=N`` sets a listening link's own bound in place of the hub's
+(``--max-clients``, default :data:`DEFAULT_MAX_CLIENTS`).
+
+What the links cost the control loop is bounded, whatever the peers do. The event loop
+runs every ready I/O callback of an iteration before the control cycle's turn, so each
+callback is kept short and their number per iteration bounded: a TCP server accepts at
+most ``ACCEPT_BATCH`` connections per wake (the rest wait for the next iteration, in the
+kernel's queue), refuses extras without making a transport or a channel, and never logs
+per connection; a stream reads at most ``_STREAM_READ_BYTES`` per wake; a UDP socket
+reads one datagram per wake (asyncio's); and the client bound caps the channels, so
+the sends of each cycle's telemetry too. On top of that the hub keeps a per-cycle I/O
+budget (:meth:`LinkHub.begin_cycle`, called by the runner every control cycle): the
+wall time spent in ``on_data`` since the cycle began is summed, and once it passes the
+budget every stream that delivers more is paused (``pause_reading``: the peer's bytes
+wait in the kernel, nothing is lost) until the next cycle resumes them. A TCP peer
+that floods therefore gets at most about the budget per cycle, never the cycle's time.
 
 ``on_data(channel, data)`` is called from the event loop for every datagram or chunk,
 ``on_channel(channel, up)`` when a channel appears (True, always before its first
@@ -48,6 +73,8 @@ import logging
 import os
 import re
 import socket
+import struct
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -57,9 +84,11 @@ import serial
 
 __all__ = [
     "DEFAULT_BAUD",
+    "DEFAULT_MAX_CLIENTS",
     "ChannelStats",
     "LinkHub",
     "LinkKind",
+    "LinkStats",
     "LinkUrl",
     "parse_url",
 ]
@@ -71,10 +100,24 @@ LinkKind = Literal["udpout", "udpin", "tcpin", "tcp", "serial"]
 DEFAULT_BAUD = 115200
 """The baud rate of a serial URL that names none."""
 
-MAX_UDP_PEERS = 16
+DEFAULT_MAX_CLIENTS = 8
+"""Peers a listening link (tcpin, udpin) serves at once unless told otherwise: a
+vehicle has a ground station or two, a companion computer and a script, not hundreds."""
 CONNECT_TIMEOUT_S = 5.0
 """How long a TCP client waits for one connection attempt before retrying."""
+ACCEPT_BATCH = 32
+"""Connections a TCP server takes from the kernel's queue per wake of the event loop."""
+LISTEN_BACKLOG = 64
+REFUSAL_QUIET_S = 5.0
+"""A burst of refused connections ends after this long without one (then the next
+refusal is logged again)."""
+ACCEPT_PAUSE_S = 0.1
+"""How long a TCP server stops accepting when the process is out of file descriptors
+(the listening socket stays readable, so accepting again at once would spin)."""
 _READ_SIZE = 4096
+_STREAM_READ_BYTES = 16 * 1024
+_TRUE = frozenset({"", "1", "yes", "true", "on"})
+_FALSE = frozenset({"0", "no", "false", "off"})
 
 _SCHEMES: dict[str, LinkKind] = {
     "udpout": "udpout",
@@ -91,7 +134,9 @@ _ACCEPTED = (
     "accepted forms: udpout:HOST:PORT, udpin:HOST:PORT (or udp:), tcpin:HOST:PORT, "
     "tcp:HOST:PORT, serial:DEVICE:BAUD, a device path /dev/X, /dev/X:BAUD or /dev/X,BAUD, "
     "and MAVSDK's udpin://HOST:PORT, udpout://, tcpin://, tcp://, serial:///dev/X:BAUD "
-    f"(a serial port without a baud runs at {DEFAULT_BAUD}; IPv6 hosts go in brackets)"
+    f"(a serial port without a baud runs at {DEFAULT_BAUD}; IPv6 hosts go in brackets), "
+    "optionally followed by ?trusted (or ?trusted=no) and, for udpin and tcpin, "
+    "?max_clients=N, joined by &"
 )
 
 
@@ -105,8 +150,13 @@ class LinkUrl:
 
     ``str()`` gives the canonical pymavlink form, which :func:`parse_url` reads back to
     an equal record: ``udpout:127.0.0.1:14550``, ``serial:/dev/ttyACM0:115200`` (a
-    device whose name contains ``:`` is written ``serial:DEVICE,BAUD``). Port 0, "any
-    free port", is allowed only for the listening kinds, udpin and tcpin.
+    device whose name contains ``:`` is written ``serial:DEVICE,BAUD``), followed by
+    the options that differ from :func:`parse_url`'s defaults. Port 0, "any free port",
+    is allowed only for the listening kinds, udpin and tcpin.
+
+    ``trusted``: whether the link may change the vehicle's security (SETUP_SIGNING);
+    :func:`parse_url` makes serial links trusted and network links not unless the URL
+    says otherwise. ``max_clients``: a listening link's bound on peers (None: the hub's).
     """
 
     kind: LinkKind
@@ -114,6 +164,8 @@ class LinkUrl:
     port: int = 0
     device: str = ""
     baud: int = 0
+    trusted: bool = False
+    max_clients: int | None = None
 
     def __post_init__(self) -> None:
         problem = _problem(self)
@@ -121,10 +173,26 @@ class LinkUrl:
             raise ValueError(f"bad LinkUrl {self!r}: {problem}")
 
     def __str__(self) -> str:
+        options = []
+        if self.trusted != _trusted_by_default(self.kind):
+            options.append("trusted" if self.trusted else "trusted=no")
+        if self.max_clients is not None:
+            options.append(f"max_clients={self.max_clients}")
+        return f"{self.address}?{'&'.join(options)}" if options else self.address
+
+    @property
+    def address(self) -> str:
+        """The URL without its options: what the link and its channels are named after."""
         if self.kind == "serial":
             separator = "," if ":" in self.device else ":"
             return f"serial:{self.device}{separator}{self.baud}"
         return f"{self.kind}:{_format_host(self.host)}:{self.port}"
+
+
+def _trusted_by_default(kind: LinkKind) -> bool:
+    # A serial port is a cable or a radio the owner plugged in; a network port is open
+    # to anyone who can reach it.
+    return kind == "serial"
 
 
 def _format_host(host: str) -> str:
@@ -135,6 +203,11 @@ def _problem(url: LinkUrl) -> str | None:
     """What is wrong with a LinkUrl built by hand, or None."""
     if url.kind not in _SCHEMES.values():
         return f"unknown kind {url.kind!r}"
+    if url.max_clients is not None:
+        if url.kind not in _LISTENING:
+            return f"max_clients is for the listening kinds (udpin, tcpin), not {url.kind}"
+        if isinstance(url.max_clients, bool) or not 1 <= url.max_clients <= 65535:
+            return f"max_clients must be 1..65535, not {url.max_clients!r}"
     if url.kind == "serial":
         if not url.device:
             return "a serial link needs a device"
@@ -158,7 +231,9 @@ def parse_url(text: str) -> LinkUrl:
     ``tcp:H:P`` (client), ``serial:DEV:BAUD``, a bare device path ``/dev/ttyACM0``,
     ``/dev/ttyACM0:57600`` or ``/dev/ttyACM0,57600``, and the same with ``://`` after the
     scheme. An empty host means every interface for udpin and tcpin (``udpin::14550``,
-    ``udpin://:14540``); port 0 there means any free port.
+    ``udpin://:14540``); port 0 there means any free port. Options follow a ``?``,
+    joined by ``&``: ``trusted`` (``trusted=no``; serial links are trusted unless told)
+    and, for udpin and tcpin, ``max_clients=N``.
     """
 
     def bad(problem: str) -> ValueError:
@@ -169,6 +244,7 @@ def parse_url(text: str) -> LinkUrl:
     stripped = text.strip()
     if not stripped:
         raise bad("it is empty")
+    stripped, _, query = stripped.partition("?")
     kind: LinkKind
     if stripped.startswith("/"):
         kind, rest = "serial", stripped
@@ -181,11 +257,46 @@ def parse_url(text: str) -> LinkUrl:
         if found is None:
             raise bad(f"unknown scheme {scheme!r}")
         kind, rest = found, match[2]
+    trusted, max_clients = _options(query, kind, bad)
     if kind == "serial":
         device, baud = _split_serial(rest, bad)
-        return LinkUrl(kind=kind, device=device, baud=baud)
+        return LinkUrl(kind=kind, device=device, baud=baud, trusted=trusted)
     host, port = _split_host_port(rest, kind, bad)
-    return LinkUrl(kind=kind, host=host, port=port)
+    return LinkUrl(kind=kind, host=host, port=port, trusted=trusted, max_clients=max_clients)
+
+
+def _options(
+    query: str, kind: LinkKind, bad: Callable[[str], ValueError]
+) -> tuple[bool, int | None]:
+    """``trusted`` and ``max_clients`` from the text after ``?`` (defaults if empty)."""
+    trusted = _trusted_by_default(kind)
+    max_clients: int | None = None
+    if not query:
+        return trusted, max_clients
+    seen: set[str] = set()
+    for option in query.split("&"):
+        name, _, value = option.partition("=")
+        name = name.strip().lower()
+        value = value.strip().lower()
+        if name in seen:
+            raise bad(f"the option {name!r} is given twice")
+        seen.add(name)
+        if name == "trusted":
+            if value in _TRUE:
+                trusted = True
+            elif value in _FALSE:
+                trusted = False
+            else:
+                raise bad(f"trusted={value!r}: write trusted, trusted=yes or trusted=no")
+        elif name == "max_clients":
+            if kind not in _LISTENING:
+                raise bad(f"max_clients is for udpin and tcpin links, not {kind}")
+            if not value.isascii() or not value.isdigit() or not 1 <= int(value) <= 65535:
+                raise bad(f"max_clients={value!r}: it must be a whole number 1..65535")
+            max_clients = int(value)
+        else:
+            raise bad(f"unknown option {name!r} (options: trusted, max_clients)")
+    return trusted, max_clients
 
 
 def _split_serial(rest: str, bad: Callable[[str], ValueError]) -> tuple[str, int]:
@@ -247,6 +358,21 @@ def _split_host_port(
 
 # ---------------------------------------------------------------------------------------
 # Channels
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkStats:
+    """Counters of one open link (a snapshot): its peers now and what it turned away.
+
+    ``refused``: connections a tcpin link closed at once because it had ``max_clients``
+    (and accept failures, such as running out of file descriptors); ``forgotten``: peers a
+    udpin link dropped, least recently heard first, to make room for a new one.
+    """
+
+    clients: int
+    max_clients: int | None
+    refused: int
+    forgotten: int
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -443,8 +569,20 @@ class _Link:
     def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
         self.hub = hub
         self.url = url
-        self.name = str(url)
+        self.name = url.address
         self.failed_attempts = 0
+        self.refused = 0
+        self.forgotten = 0
+
+    @property
+    def clients(self) -> int:
+        """Peers served now (channels of this link)."""
+        return 0
+
+    @property
+    def max_clients(self) -> int | None:
+        """The bound on peers of a listening link; None for the others."""
+        return None
 
     async def start(self) -> None:
         raise NotImplementedError
@@ -548,6 +686,15 @@ class _UdpInLink(_UdpLink):
     def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
         super().__init__(hub, url)
         self._peers: OrderedDict[Any, _DatagramChannel] = OrderedDict()
+        self._max = url.max_clients or hub._max_clients
+
+    @property
+    def clients(self) -> int:
+        return len(self._peers)
+
+    @property
+    def max_clients(self) -> int:
+        return self._max
 
     async def start(self) -> None:
         family = socket.AF_INET6 if ":" in self.url.host else socket.AF_INET
@@ -559,8 +706,9 @@ class _UdpInLink(_UdpLink):
         channel = self._peers.get(addr)
         if channel is None:
             assert self._transport is not None
-            if len(self._peers) >= self.hub._max_udp_peers:
+            if len(self._peers) >= self._max:
                 _, oldest = self._peers.popitem(last=False)
+                self.forgotten += 1
                 self.hub._remove_channel(oldest)
             channel = _DatagramChannel(
                 _peer_name(self.name, addr), self.name, self._transport, addr
@@ -578,8 +726,13 @@ class _UdpInLink(_UdpLink):
         await super().close()
 
 
-class _StreamProtocol(asyncio.Protocol):
-    """One TCP connection as one channel."""
+class _StreamProtocol(asyncio.BufferedProtocol):
+    """One TCP connection as one channel.
+
+    Read into a buffer of its own (``BufferedProtocol``) so that one wake of the event
+    loop reads at most ``_STREAM_READ_BYTES``, not asyncio's 256 KiB: a flooding peer
+    then costs a short callback per wake, and the hub can pause it between cycles.
+    """
 
     def __init__(
         self,
@@ -592,6 +745,8 @@ class _StreamProtocol(asyncio.Protocol):
         self._link = link
         self._channel_name = channel_name
         self._on_lost = on_lost
+        self._buffer = bytearray(_STREAM_READ_BYTES)
+        self._view = memoryview(self._buffer)
         self.channel: _StreamChannel | None = None
         self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
 
@@ -601,12 +756,21 @@ class _StreamProtocol(asyncio.Protocol):
         self.channel = _StreamChannel(name, self._link, stream)
         self._hub._add_channel(self.channel)
 
-    def data_received(self, data: bytes) -> None:
+    def get_buffer(self, sizehint: int) -> memoryview:
+        return self._view
+
+    def buffer_updated(self, nbytes: int) -> None:
         if self.channel is not None:
-            self._hub._deliver(self.channel, data)
+            self._hub._deliver(self.channel, bytes(self._view[:nbytes]))
 
     def eof_received(self) -> bool | None:
-        return None  # the peer closed: close our side too
+        # The peer closed: drop the channel now and close our side (at once if the peer
+        # left replies unread), so that no socket waits in CLOSE-WAIT.
+        channel = self.channel
+        if channel is not None:
+            self._hub._remove_channel(channel)
+            channel.close()
+        return None
 
     def connection_lost(self, exc: Exception | None) -> None:
         if self.channel is not None:
@@ -616,22 +780,124 @@ class _StreamProtocol(asyncio.Protocol):
         self._on_lost(self)
 
 
+_RESET_ON_CLOSE = struct.pack("ii", 1, 0)  # SO_LINGER on, 0 s: close() sends a reset
+
+
+def _refuse(connection: socket.socket) -> None:
+    """Close an accepted connection at once with a reset: no TIME_WAIT, no backlog."""
+    with contextlib.suppress(OSError):
+        connection.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, _RESET_ON_CLOSE)
+    connection.close()
+
+
 class _TcpServerLink(_Link):
+    """A TCP server that accepts by itself, so that a refusal costs one accept and close.
+
+    asyncio's ``create_server`` would make a transport, a task and a protocol for every
+    connection before we could refuse it; here the listening socket is read with
+    ``add_reader`` and only admitted connections become transports.
+    """
+
     def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
         super().__init__(hub, url)
-        self._server: asyncio.Server | None = None
+        self._listeners: list[socket.socket] = []
         self._connections: set[_StreamProtocol] = set()
+        self._starting: set[asyncio.Task[None]] = set()
+        self._max = url.max_clients or hub._max_clients
+        self._last_refusal = -float("inf")
+        self._closed = False
+
+    @property
+    def clients(self) -> int:
+        return len(self._connections) + len(self._starting)
+
+    @property
+    def max_clients(self) -> int:
+        return self._max
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
         try:
-            self._server = await loop.create_server(
-                self._protocol, self.url.host, self.url.port, reuse_address=True
+            infos = await loop.getaddrinfo(
+                self.url.host, self.url.port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
             )
+            port = self.url.port
+            for family, kind, proto, _, address in dict.fromkeys(infos):
+                listener = socket.socket(family, kind, proto)
+                self._listeners.append(listener)
+                listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                if family == socket.AF_INET6:
+                    # Each family binds its own socket, as asyncio's create_server does.
+                    listener.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 1)
+                listener.bind((address[0], port, *address[2:]))
+                port = listener.getsockname()[1]  # port 0: every address on the same one
+                listener.listen(LISTEN_BACKLOG)
+                listener.setblocking(False)
         except OSError as error:
+            self._close_listeners()
             raise _open_error(self.url, error) from error
+        for listener in self._listeners:
+            loop.add_reader(listener.fileno(), self._accept, listener)
         _, port = self.local_address()
         self.name = f"tcpin:{_format_host(self.url.host)}:{port}"
+
+    def _accept(self, listener: socket.socket) -> None:
+        for _ in range(ACCEPT_BATCH):
+            try:
+                connection, _ = listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as error:
+                self._pause_accepting(listener, error)
+                return
+            if self.clients >= self._max:
+                self._refused(connection)
+            else:
+                self._admit(connection)
+
+    def _refused(self, connection: socket.socket) -> None:
+        _refuse(connection)
+        self.refused += 1
+        now = asyncio.get_running_loop().time()
+        if now - self._last_refusal > REFUSAL_QUIET_S:
+            # Once per burst: a storm of connections must not become a storm of lines.
+            _log.warning(
+                "%s: %d clients already (max_clients); refusing new connections",
+                self.name,
+                self._max,
+            )
+        self._last_refusal = now
+
+    def _pause_accepting(self, listener: socket.socket, error: OSError) -> None:
+        # Out of file descriptors (EMFILE, ENFILE) or memory: the connection stays queued
+        # and the socket readable, so stop reading it for a moment instead of spinning.
+        loop = asyncio.get_running_loop()
+        loop.remove_reader(listener.fileno())
+        self.refused += 1
+        _log.warning("%s: cannot accept (%s); pausing", self.name, error.strerror or error)
+
+        def resume() -> None:
+            if not self._closed:
+                loop.add_reader(listener.fileno(), self._accept, listener)
+
+        loop.call_later(ACCEPT_PAUSE_S, resume)
+
+    def _admit(self, connection: socket.socket) -> None:
+        connection.setblocking(False)
+        with contextlib.suppress(OSError):
+            connection.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        loop = asyncio.get_running_loop()
+        task = loop.create_task(self._serve(connection))
+        self._starting.add(task)  # counted among the clients until its transport exists
+        task.add_done_callback(self._starting.discard)
+
+    async def _serve(self, connection: socket.socket) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            await loop.connect_accepted_socket(self._protocol, connection)
+        except BaseException:  # OSError, or cancelled by close(): the socket is ours
+            connection.close()
+            raise
 
     def _protocol(self) -> _StreamProtocol:
         protocol = _StreamProtocol(
@@ -644,20 +910,27 @@ class _TcpServerLink(_Link):
         self._connections.discard(protocol)
 
     def local_address(self) -> tuple[str, int]:
-        assert self._server is not None
-        return _address(self._server.sockets[0].getsockname())
+        return _address(self._listeners[0].getsockname())
+
+    def _close_listeners(self) -> None:
+        loop = asyncio.get_running_loop()
+        for listener in self._listeners:
+            with contextlib.suppress(ValueError, OSError):
+                loop.remove_reader(listener.fileno())
+            listener.close()
+        self._listeners.clear()
 
     async def close(self) -> None:
-        if self._server is not None:
-            self._server.close()
+        self._closed = True
+        self._close_listeners()
+        for task in list(self._starting):
+            task.cancel()
         connections = list(self._connections)
         for protocol in connections:
             if protocol.channel is not None:
                 self.hub._remove_channel(protocol.channel)
                 protocol.channel.close()
         await _wait_closed(p.closed for p in connections)
-        if self._server is not None:
-            await self._server.wait_closed()
 
 
 class _TcpClientLink(_Link):
@@ -820,8 +1093,10 @@ class LinkHub:
     """Opens links and turns them into named channels of bytes (see the module doc).
 
     Make it and call every method from inside the running event loop. ``retry_period_s``
-    paces the reconnection of TCP clients and serial ports; ``max_udp_peers`` caps the
-    channels of each udpin link.
+    paces the reconnection of TCP clients and serial ports; ``max_clients`` bounds the
+    peers of each listening link whose URL does not say; ``io_budget_s`` is the wall
+    time ``on_data`` may take between two :meth:`begin_cycle` calls before streams are
+    paused (None: no budget).
     """
 
     def __init__(
@@ -831,24 +1106,32 @@ class LinkHub:
         *,
         max_buffer_bytes: int = 256 * 1024,
         retry_period_s: float = 1.0,
-        max_udp_peers: int = MAX_UDP_PEERS,
+        max_clients: int = DEFAULT_MAX_CLIENTS,
+        io_budget_s: float | None = None,
     ) -> None:
         if not max_buffer_bytes > 0:
             raise ValueError(f"max_buffer_bytes must be positive, not {max_buffer_bytes!r}")
         if not retry_period_s > 0:
             raise ValueError(f"retry_period_s must be positive, not {retry_period_s!r}")
-        if not max_udp_peers > 0:
-            raise ValueError(f"max_udp_peers must be positive, not {max_udp_peers!r}")
+        if isinstance(max_clients, bool) or not 1 <= max_clients <= 65535:
+            raise ValueError(f"max_clients must be 1..65535, not {max_clients!r}")
+        if io_budget_s is not None and not io_budget_s > 0:
+            raise ValueError(f"io_budget_s must be positive, not {io_budget_s!r}")
         self._on_data = on_data
         self._on_channel = on_channel
         self._max_buffer_bytes = max_buffer_bytes
         self._retry_period_s = retry_period_s
-        self._max_udp_peers = max_udp_peers
+        self._max_clients = max_clients
+        self.io_budget_s = io_budget_s
+        self._spent_s = 0.0
+        self._paused: dict[str, _StreamChannel] = {}
+        self._pauses = 0
         self._links: dict[str, _Link] = {}
         self._channels: dict[str, _Channel] = {}
         self._closed = False
         self._unknown_channel_sends = 0
         self._callback_errors = 0
+        self._refused_closed = 0
 
     async def open(self, url: LinkUrl) -> str:
         """Open a link; return its name (with the bound port if ``url`` asked for port 0).
@@ -861,8 +1144,8 @@ class LinkHub:
             raise RuntimeError("the link hub is closed")
         if not isinstance(url, LinkUrl):
             raise TypeError(f"open takes a LinkUrl (see parse_url), not {url!r}")
-        if str(url) in self._links:
-            raise ValueError(f"{url} is already open")
+        if url.address in self._links:
+            raise ValueError(f"{url.address} is already open")
         link = _LINKS[url.kind](self, url)
         await link.start()
         self._links[link.name] = link
@@ -897,6 +1180,43 @@ class LinkHub:
         """Failed (re)connection attempts of a TCP client or serial link; 0 for others."""
         return self._links[link_name].failed_attempts
 
+    def is_trusted(self, channel: str) -> bool:
+        """Whether ``channel`` belongs to a link whose URL is trusted (False if unknown)."""
+        found = self._channels.get(channel)
+        link = self._links.get(found.link) if found is not None else None
+        return link is not None and link.url.trusted
+
+    def link_stats(self) -> dict[str, LinkStats]:
+        """Counters of each open link (peers now, the bound, refused and forgotten peers)."""
+        return {
+            name: LinkStats(
+                clients=link.clients,
+                max_clients=link.max_clients,
+                refused=link.refused,
+                forgotten=link.forgotten,
+            )
+            for name, link in self._links.items()
+        }
+
+    @property
+    def refused(self) -> int:
+        """Connections refused by every link so far (kept after :meth:`close`)."""
+        return self._refused_closed + sum(link.refused for link in self._links.values())
+
+    @property
+    def io_pauses(self) -> int:
+        """Times a stream was paused for going past the I/O budget of a cycle."""
+        return self._pauses
+
+    def begin_cycle(self) -> None:
+        """A control cycle starts: the I/O budget is full again and paused streams resume."""
+        self._spent_s = 0.0
+        if self._paused:
+            paused, self._paused = self._paused, {}
+            for channel in paused.values():
+                if not channel.closing():
+                    channel.transport.resume_reading()
+
     def stats(self) -> dict[str, ChannelStats]:
         """Counters of the current channels."""
         return {name: channel.snapshot() for name, channel in self._channels.items()}
@@ -917,6 +1237,7 @@ class LinkHub:
             return
         self._closed = True
         links = list(self._links.values())
+        self._refused_closed += sum(link.refused for link in links)
         self._links.clear()
         for link in links:
             await link.close()
@@ -937,6 +1258,7 @@ class LinkHub:
         # new one that took its name (a TCP client that reconnected).
         if self._channels.get(channel.name) is channel:
             del self._channels[channel.name]
+            self._paused.pop(channel.name, None)
             self._notify(channel.name, False)
 
     def _deliver(self, channel: _Channel, data: bytes) -> None:
@@ -944,11 +1266,26 @@ class LinkHub:
             return
         channel.bytes_in += len(data)
         channel.chunks_in += 1
+        started = time.perf_counter()
         try:
             self._on_data(channel.name, data)
         except Exception:
             self._callback_errors += 1
             _log.exception("on_data(%r) raised", channel.name)
+        budget = self.io_budget_s
+        if budget is None:
+            return
+        self._spent_s += time.perf_counter() - started
+        if (
+            self._spent_s > budget
+            and isinstance(channel, _StreamChannel)
+            and channel.name not in self._paused
+            and not channel.closing()
+        ):
+            # Over the cycle's budget: this stream waits (in the kernel) for the next cycle.
+            channel.transport.pause_reading()
+            self._paused[channel.name] = channel
+            self._pauses += 1
 
     def _notify(self, name: str, up: bool) -> None:
         if self._on_channel is None:

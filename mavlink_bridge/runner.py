@@ -12,11 +12,39 @@ deadline (parameter bursts, retries).
 The vehicle's clock is the event loop's monotonic clock since start, multiplied by
 ``speedup``: at ``--speedup 10`` the simulated world, the vehicle and every protocol
 timer run ten times faster than the wall clock, and the ground stations see it so (a
-1 Hz heartbeat arrives ten times a second). The grid is absolute: a cycle that starts
-late does not move the next one, and after falling behind by more than
-``MAX_BEHIND_CYCLES`` the grid is re-based instead of running a burst of catch-up
-cycles (counted as overruns). Every cycle records how late it started
-(:class:`LoopStats`): the benchmark of the loop's rate and jitter reads it.
+1 Hz heartbeat arrives ten times a second).
+
+The schedule. The grid is absolute (cycle ``k`` is due at ``start + k * dt / speedup``)
+and does not depend on how finely the event loop can sleep: the loop runs every cycle
+that is due, back to back, and sleeps only when it is ahead of the grid. An asyncio
+sleep lasts at least a millisecond (epoll's resolution), longer than a cycle at
+``--speedup 100``; a sleep that overshoots only makes the next few cycles due at once,
+so no simulated time is lost. Only when the loop is truly behind, by more than
+``MAX_BEHIND_S`` of wall time (the CPU cannot keep up, or the process was stopped), is
+the grid re-based to now (counted as an overrun): the vehicle's clock then runs slow
+for a moment instead of jumping. When that keeps happening the speed-up asked cannot be
+held, and the runner says so once, with the speed-up it does achieve.
+
+The control loop against I/O. The cycle is one task of the event loop among the
+links' callbacks, so its deadline is protected by bounding what may run between two
+of its turns, from both sides:
+
+- while catching up, the loop yields to the event loop (``sleep(0)``) at least every
+  ``YIELD_EVERY_S`` of wall time: the links, the shell's answers and the signal
+  handlers (SIGTERM, Ctrl-C) always get a turn, at any speed-up;
+- the links keep every I/O callback short and their number bounded (see
+  ``mavlink_bridge.links``: a client bound per listening link, refusals without a
+  transport, bounded reads), and the hub has an I/O budget per cycle
+  (``IO_BUDGET_FRACTION`` of the cycle's wall period, :meth:`LinkHub.begin_cycle` at
+  every cycle): past it, streams are paused until the next cycle.
+
+So whatever the peers do, the cycle waits at most one bounded round of callbacks plus
+the budget. Every cycle records how late it started (:class:`LoopStats`), and the
+lowest rate over any one-second window of wall time; the benchmarks read them.
+
+Between cycles the loop sleeps until the next cycle or the shell's next deadline
+(parameter bursts, retries), whichever is first; at 1x it wakes little more than the
+50 Hz of the cycles.
 
 A board at the other end of a byte stream (``board``: a link URL, such as the real
 board's serial port, or a child process's pipes, :class:`BoardPipe`) has a link of its
@@ -28,17 +56,28 @@ never through the router.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from mavlink_bridge.board_link import BoardLink
-from mavlink_bridge.links import LinkHub, LinkUrl
+from mavlink_bridge.links import DEFAULT_MAX_CLIENTS, LinkHub, LinkUrl
 from mavlink_bridge.shell import Shell
 
-MAX_BEHIND_CYCLES = 5
+MAX_BEHIND_S = 0.2
+"""Wall time behind the grid beyond which it is re-based instead of caught up."""
+YIELD_EVERY_S = 0.002
+"""The longest run of catch-up cycles (wall time) without a turn for the event loop."""
+IO_BUDGET_FRACTION = 0.5
+"""The share of a cycle's wall period the links' ``on_data`` may take per cycle."""
+RATE_WINDOW_S = 1.0
+"""The wall-time window of :attr:`LoopStats.min_window_rate_hz`."""
+SPEEDUP_CHECK_S = 2.0
+"""How long a stretch of wall time the achieved speed-up is measured over."""
+SPEEDUP_SHORTFALL = 0.97
+"""Achieved over asked below which (with overruns) the speed-up counts as not held."""
 #: Bytes queued towards the board on a pipe beyond which commands are dropped (counted
 #: by the board link as send failures): the board reads far faster than this fills.
 MAX_PIPE_BUFFER_BYTES = 64 * 1024
@@ -71,6 +110,28 @@ class LoopStats:
     stopped_s: float = 0.0
     first_cycle_s: float = 0.0
     last_cycle_s: float = 0.0
+    min_window_rate_hz: float | None = None
+    """The lowest rate over a window of at least ``RATE_WINDOW_S`` (None: no full window)."""
+    _window_start_s: float = 0.0
+    _window_cycles: int = 0
+
+    def note_cycle(self, started_s: float) -> None:
+        """Count a cycle that started at ``started_s`` (wall)."""
+        if self.cycles == 0:
+            self.first_cycle_s = started_s
+            self._window_start_s = started_s
+        self.last_cycle_s = started_s
+        span = started_s - self._window_start_s
+        if span >= RATE_WINDOW_S:
+            # Cycles since the window's first, over the time between their starts: the
+            # phase of the window against the grid does not bias it.
+            rate = self._window_cycles / span
+            if self.min_window_rate_hz is None or rate < self.min_window_rate_hz:
+                self.min_window_rate_hz = rate
+            self._window_start_s = started_s
+            self._window_cycles = 0
+        self._window_cycles += 1
+        self.cycles += 1
 
     def rate_hz(self) -> float:
         """Cycles per second between the first cycle's start and the last one's."""
@@ -95,16 +156,26 @@ class RealtimeRunner:
         speedup: float = 1.0,
         advance: Callable[[float], None] | None = None,
         board: tuple[LinkUrl | BoardPipe, BoardLink] | None = None,
+        max_clients: int = DEFAULT_MAX_CLIENTS,
+        log: Callable[[str], None] | None = None,
     ) -> None:
         if not control_rate_hz > 0:
             raise ValueError(f"control rate must be positive, not {control_rate_hz}")
         if not speedup > 0:
             raise ValueError(f"speedup must be positive, not {speedup}")
+        if not 1 <= max_clients <= 65535:
+            raise ValueError(f"max_clients must be 1..65535, not {max_clients}")
         self.shell = shell
         self.urls = tuple(urls)
         self.dt_s = 1.0 / control_rate_hz
         self.speedup = speedup
+        self.max_clients = max_clients
         self._advance = advance
+        self._log = log or _stderr
+        self._next_now = float("inf")
+        self._wake: asyncio.Future[None] | None = None
+        #: The speed-up achieved when it could not be held (None: it was held).
+        self.achieved_speedup: float | None = None
         self.stats = LoopStats()
         self.link_names: list[str] = []
         self._t0 = 0.0
@@ -125,9 +196,19 @@ class RealtimeRunner:
         return self.hub.send(link, data) if self.hub is not None else False
 
     def now(self) -> float:
-        """The vehicle's time: seconds since start, times the speed-up."""
+        """The vehicle's time: seconds since start, times the speed-up.
+
+        Never past the next cycle's time: while the loop catches up, what arrives is
+        stamped no later than the cycle that will handle it, so the vehicle's time never
+        runs backwards.
+        """
         assert self._loop is not None
-        return (self._loop.time() - self._t0) * self.speedup
+        return min((self._loop.time() - self._t0) * self.speedup, self._next_now)
+
+    @property
+    def connections_refused(self) -> int:
+        """Connections the ground stations' links refused (their client bound)."""
+        return self.hub.refused if self.hub is not None else 0
 
     def unix_time_us(self, now: float) -> int:
         return self._wall0_us + round(now / self.speedup * 1e6)
@@ -138,16 +219,20 @@ class RealtimeRunner:
         self._loop = loop
         self._t0 = loop.time()
         self._wall0_us = round(time.time() * 1e6)
-        hub = LinkHub(self._on_data, self._on_channel)
+        hub = LinkHub(
+            self._on_data,
+            self._on_channel,
+            max_clients=self.max_clients,
+            io_budget_s=IO_BUDGET_FRACTION * self.dt_s / self.speedup,
+        )
         self.hub = hub
+        self.shell.set_trusted_links(hub.is_trusted)
         try:
             if self._board is not None:
                 await self._open_board(self._board[0])
             for url in self.urls:
-                try:
-                    self.link_names.append(await hub.open(url))
-                except OSError as exc:
-                    raise OSError(f"cannot open {url}: {exc.strerror or exc}") from exc
+                # The hub's OSError already says "cannot open URL: reason".
+                self.link_names.append(await hub.open(url))
         except OSError:
             await self._close_hubs()
             raise
@@ -170,7 +255,7 @@ class RealtimeRunner:
         try:
             self.board_link_name = await self.board_hub.open(where)
         except OSError as exc:
-            raise OSError(f"cannot open the board link {where}: {exc.strerror or exc}") from exc
+            raise OSError(f"the board link: {exc}") from exc
 
     async def _close_hubs(self) -> None:
         if self.hub is not None:
@@ -227,6 +312,7 @@ class RealtimeRunner:
         if self.board_hub is not None and self._board_channel is None:
             # A serial port or a udpout link is up from the start; udpin waits for the board.
             self._board_channel = next(iter(self.board_hub.channels), None)
+        watcher = loop.create_task(self._watch(stop))
         dt_wall = self.dt_s / self.speedup
         grid0 = loop.time()
         # The vehicle's clock starts with the first cycle, as the simulated board's does.
@@ -234,52 +320,107 @@ class RealtimeRunner:
         k = 0
         stats = self.stats
         stats.started_s = grid0
+        yielded = grid0
+        check_wall, check_k, check_overruns = grid0, 0, 0
         try:
             while not stop.is_set():
-                target = grid0 + k * dt_wall
                 now_sim = k * self.dt_s
                 if duration_s is not None and now_sim > duration_s:
                     break
-                await self._wait_until(target, stop)
-                if stop.is_set():
-                    break
-                late = loop.time() - target
-                if late > MAX_BEHIND_CYCLES * dt_wall:
-                    # Far behind: skip the missed cycles' wall time (the vehicle's clock
-                    # keeps counting cycles, so it runs slow for a moment, never jumps).
+                self._next_now = now_sim
+                target = grid0 + k * dt_wall
+                wall = loop.time()
+                if wall < target:
+                    await self._wait_until(target, stop)
+                    if stop.is_set():
+                        break
+                    wall = yielded = loop.time()
+                elif wall - yielded >= YIELD_EVERY_S:
+                    # Catching up: give the links and the signal handlers their turn.
+                    await asyncio.sleep(0)
+                    if stop.is_set():
+                        break
+                    wall = yielded = loop.time()
+                late = wall - target
+                if late > MAX_BEHIND_S:
+                    # Truly behind: skip the missed wall time (the vehicle's clock keeps
+                    # counting cycles, so it runs slow for a moment, never jumps).
                     stats.overruns += 1
-                    grid0 = loop.time() - k * dt_wall
+                    grid0 = wall - k * dt_wall
                     self._t0 = grid0
                     late = 0.0
                 stats.lateness_s.append(late)
-                started = loop.time()
-                if stats.cycles == 0:
-                    stats.first_cycle_s = started
-                stats.last_cycle_s = started
+                stats.note_cycle(wall)
+                self._serve_due_deadline(now_sim)
+                hub.begin_cycle()
                 shell.cycle(now_sim)
                 if self._advance is not None:
                     self._advance(self.dt_s)
-                stats.cycles += 1
                 k += 1
+                if wall - check_wall >= SPEEDUP_CHECK_S:
+                    overran = stats.overruns > check_overruns
+                    self._check_speedup(wall - check_wall, k - check_k, overran)
+                    check_wall, check_k, check_overruns = wall, k, stats.overruns
         finally:
+            watcher.cancel()
+            self._next_now = float("inf")
             stats.stopped_s = loop.time()
             await self._close_hubs()
             shell.close()
+
+    def _check_speedup(self, wall_s: float, cycles: int, overran: bool) -> None:
+        """Say once that the speed-up asked is not held, with the one achieved."""
+        if self.achieved_speedup is not None or not overran:
+            return
+        achieved = cycles * self.dt_s / wall_s
+        if achieved < SPEEDUP_SHORTFALL * self.speedup:
+            self.achieved_speedup = achieved
+            self._log(
+                f"cannot hold {self.speedup:g}x real time: running at {achieved:.0f}x "
+                "(the CPU cannot keep up)"
+            )
+
+    def _serve_due_deadline(self, now: float) -> None:
+        """Serve a shell deadline that fell due while the loop was catching up."""
+        deadline = self.shell.next_deadline()
+        if deadline is not None and deadline <= now:
+            self.shell.timer(now)
+
+    async def _watch(self, stop: asyncio.Event) -> None:
+        """Wake whatever the loop sleeps on as soon as ``stop`` is set."""
+        await stop.wait()
+        wake = self._wake
+        if wake is not None and not wake.done():
+            wake.set_result(None)
+
+    async def _sleep_until(self, when: float) -> None:
+        """Sleep until ``when`` (the loop's clock), or until stopped (see :meth:`_watch`).
+
+        One future and one timer handle: cheaper than ``wait_for(stop.wait())``, which
+        makes a task at every wake, 50 times a second and more.
+        """
+        assert self._loop is not None
+        wake = self._loop.create_future()
+        self._wake = wake
+        handle = self._loop.call_at(when, _resolve, wake)
+        try:
+            await wake
+        finally:
+            handle.cancel()
+            self._wake = None
 
     async def _wait_until(self, target: float, stop: asyncio.Event) -> None:
         """Sleep until ``target`` (wall), serving the shell's deadlines on the way."""
         assert self._loop is not None
         loop = self._loop
         stuck = False
-        while True:
+        while not stop.is_set():
             wake = target
             deadline = None if stuck else self.shell.next_deadline()
             if deadline is not None:
                 wake = min(wake, self._t0 + deadline / self.speedup)
-            delay = wake - loop.time()
-            if delay > 0:
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), delay)
+            if wake > loop.time():
+                await self._sleep_until(wake)
                 if stop.is_set():
                     return
             if wake >= target:
@@ -289,3 +430,12 @@ class RealtimeRunner:
             after = self.shell.next_deadline()
             # A deadline that does not move would spin: wait for the cycle, which serves it.
             stuck = after is not None and after <= now
+
+
+def _resolve(future: asyncio.Future[None]) -> None:
+    if not future.done():
+        future.set_result(None)
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)

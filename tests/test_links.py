@@ -119,33 +119,36 @@ ACCEPTED: list[tuple[str, LinkUrl, str]] = [
     ("  udpout:10.0.0.255:14550\n", LinkUrl(kind="udpout", host="10.0.0.255", port=14550), ""),
     (
         "serial:/dev/ttyACM0:57600",
-        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600),
+        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600, trusted=True),
         "serial:/dev/ttyACM0:57600",
     ),
     (
         "serial:/dev/ttyACM0",
-        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=115200),
+        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=115200, trusted=True),
         "serial:/dev/ttyACM0:115200",
     ),
     (
         "/dev/ttyACM0",
-        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=115200),
+        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=115200, trusted=True),
         "serial:/dev/ttyACM0:115200",
     ),
     (
         "/dev/ttyACM0:57600",
-        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600),
+        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600, trusted=True),
         "serial:/dev/ttyACM0:57600",
     ),
     (
         "/dev/ttyACM0,57600",
-        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600),
+        LinkUrl(kind="serial", device="/dev/ttyACM0", baud=57600, trusted=True),
         "serial:/dev/ttyACM0:57600",
     ),
     (
         "/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0,921600",
         LinkUrl(
-            kind="serial", device="/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0", baud=921600
+            kind="serial",
+            device="/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0",
+            baud=921600,
+            trusted=True,
         ),
         "serial:/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0,921600",
     ),
@@ -178,7 +181,7 @@ ACCEPTED: list[tuple[str, LinkUrl, str]] = [
     ),
     (
         "serial:///dev/ttyUSB0:921600",
-        LinkUrl(kind="serial", device="/dev/ttyUSB0", baud=921600),
+        LinkUrl(kind="serial", device="/dev/ttyUSB0", baud=921600, trusted=True),
         "serial:/dev/ttyUSB0:921600",
     ),
 ]
@@ -218,6 +221,12 @@ REFUSED: list[tuple[str, str]] = [
     ("/dev/ttyACM0:0", "must be positive"),
     ("serial:", "device is missing"),
     ("serial::57600", "device is missing"),
+    ("tcpin:0.0.0.0:5760?trusted=maybe", "trusted='maybe'"),
+    ("tcpin:0.0.0.0:5760?secure", "unknown option 'secure'"),
+    ("tcpin:0.0.0.0:5760?max_clients=0", "1..65535"),
+    ("tcpin:0.0.0.0:5760?max_clients=many", "whole number"),
+    ("udpout:127.0.0.1:14550?max_clients=2", "max_clients is for udpin and tcpin"),
+    ("tcpin:0.0.0.0:5760?trusted&trusted=no", "given twice"),
 ]
 
 
@@ -250,6 +259,8 @@ def test_parse_url_of_any_text_is_a_url_or_a_value_error(text: str) -> None:
         {"kind": "serial", "device": "/dev/ttyACM0", "baud": 0},
         {"kind": "serial", "device": "", "baud": 57600},
         {"kind": "ftp", "host": "x", "port": 21},
+        {"kind": "tcp", "host": "x", "port": 21, "max_clients": 2},
+        {"kind": "tcpin", "host": "x", "port": 21, "max_clients": 0},
     ],
 )
 def test_link_url_refuses_bad_fields(fields: dict[str, Any]) -> None:
@@ -258,7 +269,7 @@ def test_link_url_refuses_bad_fields(fields: dict[str, Any]) -> None:
 
 
 def test_hub_refuses_bad_settings() -> None:
-    for settings in ({"max_buffer_bytes": 0}, {"retry_period_s": 0.0}, {"max_udp_peers": 0}):
+    for settings in ({"max_buffer_bytes": 0}, {"retry_period_s": 0.0}, {"max_clients": 0}):
         with pytest.raises(ValueError):
             LinkHub(lambda c, d: None, **settings)
 
@@ -356,28 +367,49 @@ def test_udpin_answers_each_peer_on_its_own_address() -> None:
     run(scenario())
 
 
-def test_udpin_keeps_16_peers_dropping_the_least_recently_heard() -> None:
+def test_udpin_keeps_max_clients_peers_forgetting_the_least_recently_heard() -> None:
     async def scenario() -> None:
         rec = Recorder()
         hub = LinkHub(rec.on_data, rec.on_channel)
-        name = await hub.open(parse_url("udpin:127.0.0.1:0"))
+        name = await hub.open(parse_url("udpin:127.0.0.1:0?max_clients=4"))
         address = hub.local_address(name)
-        peers = [udp_socket() for _ in range(17)]
+        peers = [udp_socket() for _ in range(5)]
         channels = [f"{name}<127.0.0.1:{p.getsockname()[1]}" for p in peers]
-        for peer in peers[:16]:
+        for peer in peers[:4]:
             await send_to(peer, b"x", address)
-        await rec.until(lambda: len(hub.channels) == 16)
+        await rec.until(lambda: len(hub.channels) == 4)
         await send_to(peers[0], b"y", address)  # peer 1 is now the least recently heard
         await rec.until(lambda: rec.data[channels[0]] == b"xy")
-        await send_to(peers[16], b"z", address)
-        await rec.until(lambda: (channels[16], True) in rec.events)
-        assert rec.events[-2:] == [(channels[1], False), (channels[16], True)]
+        await send_to(peers[4], b"z", address)
+        await rec.until(lambda: (channels[4], True) in rec.events)
+        assert rec.events[-2:] == [(channels[1], False), (channels[4], True)]
         assert set(hub.channels) == set(channels) - {channels[1]}
         assert not hub.send(channels[1], b"gone")
+        stats = hub.link_stats()[name]
+        assert (stats.clients, stats.max_clients, stats.forgotten, stats.refused) == (4, 4, 1, 0)
 
-        await send_to(peers[1], b"back", address)  # a dropped peer comes back as new
+        await send_to(peers[1], b"back", address)  # a forgotten peer comes back as new
         await rec.until(lambda: rec.events[-1] == (channels[1], True))
         assert rec.events[-2] == (channels[2], False)
+        await hub.close()
+        for peer in peers:
+            peer.close()
+
+    run(scenario())
+
+
+def test_udpin_peers_default_to_the_hubs_max_clients() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=2)
+        name = await hub.open(parse_url("udpin:127.0.0.1:0"))
+        address = hub.local_address(name)
+        peers = [udp_socket() for _ in range(3)]
+        for peer in peers:
+            await send_to(peer, b"x", address)
+        await rec.until(lambda: len(rec.ups()) == 3)
+        assert len(hub.channels) == 2
+        assert hub.link_stats()[name].forgotten == 1
         await hub.close()
         for peer in peers:
             peer.close()
@@ -677,3 +709,190 @@ def test_a_missing_serial_device_is_a_clear_oserror(tmp_path: Path) -> None:
         await hub.close()
 
     run(scenario())
+
+
+# -- Bounds: clients, reaping, the I/O budget, trust -------------------------------------
+
+
+async def refused_at_once(host: str, port: int) -> bool:
+    """Connect and read: True if the server closed the connection without a byte."""
+    try:
+        reader, writer = await bounded(asyncio.open_connection(host, port))
+    except ConnectionResetError:
+        return True  # reset before this side even saw the connection complete
+    try:
+        data = await bounded(reader.read(1))
+    except ConnectionResetError:
+        data = b""
+    finally:
+        writer.close()
+    return data == b""
+
+
+def test_tcpin_refuses_connections_beyond_max_clients_at_once_and_logs_once(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=2)
+        name = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        host, port = hub.local_address(name)
+        held = [await bounded(asyncio.open_connection(host, port)) for _ in range(2)]
+        await rec.until(lambda: len(hub.channels) == 2)
+
+        for _ in range(5):
+            assert await refused_at_once(host, port)
+        stats = hub.link_stats()[name]
+        assert (stats.clients, stats.max_clients, stats.refused) == (2, 2, 5)
+        assert hub.refused == 5
+        assert len(rec.ups()) == 2  # a refused connection never became a channel
+        refusals = [r for r in caplog.records if "refusing new connections" in r.getMessage()]
+        assert len(refusals) == 1, [r.getMessage() for r in refusals]
+
+        # A slot that frees is taken by the next connection.
+        _, writer = held.pop()
+        writer.close()
+        await rec.until(lambda: len(hub.channels) == 1)
+        reader3, writer3 = await bounded(asyncio.open_connection(host, port))
+        await rec.until(lambda: len(hub.channels) == 2)
+        newest = hub.channels[-1]
+        assert hub.send(newest, b"welcome")
+        assert await bounded(reader3.readexactly(7)) == b"welcome"
+
+        await hub.close()
+        assert hub.refused == 5  # kept after close, for the run's summary
+        for _, w in [*held, (reader3, writer3)]:
+            w.close()
+
+    with caplog.at_level("WARNING", logger="mavlink_bridge.links"):
+        run(scenario())
+
+
+def test_tcpin_max_clients_from_the_url_wins_over_the_hubs() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=5)
+        name = await hub.open(parse_url("tcpin:127.0.0.1:0?max_clients=1"))
+        host, port = hub.local_address(name)
+        _, writer = await bounded(asyncio.open_connection(host, port))
+        await rec.until(lambda: len(hub.channels) == 1)
+        assert await refused_at_once(host, port)
+        assert hub.link_stats()[name].refused == 1
+        await hub.close()
+        writer.close()
+
+    run(scenario())
+
+
+def test_a_peer_that_closes_is_reaped_at_once_with_our_side_closed() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel)
+        name = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        host, port = hub.local_address(name)
+        reader, writer = await bounded(asyncio.open_connection(host, port))
+        channel = f"{name}<127.0.0.1:{writer.get_extra_info('sockname')[1]}"
+        await rec.until(lambda: channel in hub.channels)
+        writer.write_eof()  # the peer is done sending, as a closing client is
+        await rec.until(lambda: (channel, False) in rec.events)
+        assert hub.link_stats()[name].clients == 0
+        # Our side closed too (no CLOSE-WAIT): the peer reads the end of the stream.
+        assert await bounded(reader.read()) == b""
+        writer.close()
+        await hub.close()
+
+    run(scenario())
+
+
+def test_a_storm_of_connections_leaves_the_other_link_answering() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=4)
+        tcp = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        udp = await hub.open(parse_url("udpin:127.0.0.1:0"))
+        host, port = hub.local_address(tcp)
+        loop = asyncio.get_running_loop()
+        socks = []
+        for _ in range(200):
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setblocking(False)
+            socks.append(sock)
+            with suppress(ConnectionResetError):  # refused before it saw itself connected
+                await bounded(loop.sock_connect(sock, (host, port)))
+        await rec.until(lambda: hub.link_stats()[tcp].refused == 196)
+        assert hub.link_stats()[tcp].clients == 4
+        # The UDP link answers in the middle of it.
+        peer = udp_socket()
+        await send_to(peer, b"ping", hub.local_address(udp))
+        await rec.until(lambda: any(c.startswith(udp) for c in hub.channels))
+        channel = next(c for c in hub.channels if c.startswith(udp))
+        assert hub.send(channel, b"pong")
+        assert (await receive(peer))[0] == b"pong"
+        for sock in socks:
+            sock.close()
+        # Every held one is reaped: its channel goes, then its transport.
+        await rec.until(lambda: sum(1 for c, up in rec.events if c.startswith(tcp) and not up) == 4)
+        await poll_until(lambda: hub.link_stats()[tcp].clients == 0)
+        await hub.close()
+        peer.close()
+
+    run(scenario())
+
+
+def test_a_stream_past_the_cycles_io_budget_waits_for_the_next_cycle() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel, io_budget_s=1e-9)
+        tcp = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        udp = await hub.open(parse_url("udpin:127.0.0.1:0"))
+        host, port = hub.local_address(tcp)
+        _, writer = await bounded(asyncio.open_connection(host, port))
+        writer.write(b"a")
+        await rec.until(lambda: any(d == b"a" for d in rec.data.values()))
+        assert hub.io_pauses == 1  # the budget is spent: the stream is paused
+        writer.write(b"b")
+        await bounded(writer.drain())
+        # A datagram after it, through the same event loop: once it is in, the loop has
+        # had its chance to read the "b" too, and did not.
+        peer = udp_socket()
+        await send_to(peer, b"probe", hub.local_address(udp))
+        await rec.until(lambda: any(c.startswith(udp) for c in rec.data))
+        stream = next(c for c in rec.data if c.startswith(tcp))
+        assert rec.data[stream] == b"a"
+        hub.begin_cycle()
+        await rec.until(lambda: rec.data[stream] == b"ab")
+        writer.close()
+        peer.close()
+        await hub.close()
+
+    run(scenario())
+
+
+def test_is_trusted_follows_the_links_url() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel)
+        trusted = await hub.open(parse_url("udpin:127.0.0.1:0?trusted"))
+        plain = await hub.open(parse_url("udpin:127.0.0.1:0"))
+        out = await hub.open(parse_url("udpout:127.0.0.1:9?trusted"))
+        peer = udp_socket()
+        await send_to(peer, b"x", hub.local_address(trusted))
+        await send_to(peer, b"y", hub.local_address(plain))
+        await rec.until(lambda: len(rec.ups()) == 3)
+        by_link = {c.split("<")[0]: c for c in hub.channels}
+        assert hub.is_trusted(by_link[trusted])
+        assert not hub.is_trusted(by_link[plain])
+        assert hub.is_trusted(out)
+        assert not hub.is_trusted("udpin:127.0.0.1:1<127.0.0.1:2")  # unknown: not trusted
+        await hub.close()
+        assert not hub.is_trusted(out)  # gone: not trusted
+        peer.close()
+
+    run(scenario())
+
+
+def test_serial_links_are_trusted_unless_the_url_says_no() -> None:
+    assert parse_url("/dev/ttyACM0").trusted
+    assert not parse_url("/dev/ttyACM0?trusted=no").trusted
+    assert not parse_url("udpin:0.0.0.0:14550").trusted
+    assert parse_url("tcpin:0.0.0.0:5760?trusted").trusted
