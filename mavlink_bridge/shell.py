@@ -91,9 +91,11 @@ class ShellStats:
     save_errors: int = 0
     #: Frames dropped because signing is on and they did not verify (any reason).
     signing_refused: int = 0
-    #: SETUP_SIGNING messages applied / refused (armed, not from SYSID_MYGCS, bad key).
+    #: SETUP_SIGNING messages applied / refused (any reason: not taken here, an untrusted
+    #: link, not from SYSID_MYGCS, armed); of those refused, how many for the link.
     setup_signing: int = 0
     setup_signing_refused: int = 0
+    setup_signing_untrusted: int = 0
 
 
 class Shell:
@@ -137,6 +139,8 @@ class Shell:
         self.accept_setup_signing = accept_setup_signing
         self._link_ids: dict[str, int] = {}
         self._announced: set[tuple[str, Verdict]] = set()
+        #: (link, reason) of the SETUP_SIGNING refusals already announced: once each.
+        self._setup_refusals: set[tuple[str, str]] = set()
         #: Whether a link (by channel name) is trusted: only a trusted link may change the
         #: signing key. The runner sets it from its links' URLs; none is trusted until then.
         self._link_trusted: Callable[[str], bool] = lambda link: False
@@ -175,6 +179,7 @@ class Shell:
             # and only grows, so every stream of ours still only goes forward).
             self._link_ids.pop(link, None)
             self._announced = {(name, v) for name, v in self._announced if name != link}
+            self._setup_refusals = {(n, why) for n, why in self._setup_refusals if n != link}
 
     def codec_stats(self, link: str) -> Stats:
         return self._codecs[link].stats
@@ -227,34 +232,49 @@ class Shell:
                 self.node.announce(Severity.WARNING, text)
         return kept
 
-    def handle_setup_signing(self, frame: Frame, message: SetupSigning, now: float) -> None:
-        """SETUP_SIGNING addressed to us: a new key and timestamp, or signing off.
+    def handle_setup_signing(
+        self, frame: Frame, message: SetupSigning, link: str, now: float
+    ) -> None:
+        """SETUP_SIGNING addressed to us on ``link``: a new key and timestamp, or signing off.
 
-        ArduPilot's rules (``GCS_Signing.cpp``, and its wiki's "MAVLink2 Signing"):
-        SETUP_SIGNING passes the signing check like any message, so while signing is
-        on only a key holder can change or remove the key, while it is off anyone
-        can set one; USB (channel 0) always accepts unsigned frames, so a forgotten
-        key can be cleared there. Here there is no trusted channel (every link is a
-        network or radio link): the same rules without the USB exception (a
-        forgotten key is cleared by deleting ``signing.json`` or overridden with
-        ``--signing-key``). Also refused while armed (a new key mid-drive would cut
-        every ground station off) and, with SYSID_ENFORCE 1, from anyone but
-        SYSID_MYGCS. An all-zero key turns signing off. The key and the timestamp are
-        stored in the state directory. A shell whose ``accept_setup_signing`` is False
-        (the default, so the lockstep simulator's) ignores SETUP_SIGNING altogether;
-        ``rover sitl`` and ``rover run`` set it.
+        Accepted only on a trusted link (``set_trusted_links``: serial links by default,
+        network links marked trusted in their URL), never while armed (a new key
+        mid-drive would cut every ground station off), and, with SYSID_ENFORCE 1, only
+        from SYSID_MYGCS. SETUP_SIGNING also passes the signing check first like any
+        message, so while signing is on it must be signed with the key in use, on a
+        trusted link too. Each refusal is counted, and announced once per link and
+        reason (a flood of them must not become a flood of STATUSTEXT).
+
+        How this follows ArduPilot (``GCS_Signing.cpp``, ``accept_unsigned_callback``):
+        ArduPilot takes SETUP_SIGNING on any channel once it passed the signing check,
+        and lets every unsigned frame through on channel 0, the USB port, "assumed to
+        be secure". So while signing is off anyone on any link, a radio or an open UDP
+        port, can set a key nobody else has and lock every station out (issue 19);
+        USB is its way back. Here the trusted link plays USB's part for SETUP_SIGNING
+        only: a serial port may be a telemetry radio, so a trusted link does not take
+        unsigned frames while signing is on, and a forgotten key is cleared where the
+        vehicle runs, with ``rover signing reset`` (or ``set``) on its state directory.
+
+        An all-zero key turns signing off. The key and the timestamp are stored in the
+        state directory. A shell whose ``accept_setup_signing`` is False (the default,
+        so the lockstep simulator's) ignores SETUP_SIGNING altogether; ``rover sitl``
+        and ``rover run`` set it.
         """
         node = self.node
         if not self.accept_setup_signing:
             self.stats.setup_signing_refused += 1
             return
+        if not self._link_trusted(link):
+            self.stats.setup_signing_untrusted += 1
+            self._refuse_setup(
+                link, "untrusted", f"Signing: setup refused on untrusted link {link}"
+            )
+            return
         if not node.gcs_allowed(frame.src_system):
-            self.stats.setup_signing_refused += 1
-            node.announce(Severity.WARNING, "Signing: setup refused, not from SYSID_MYGCS")
+            self._refuse_setup(link, "gcs", "Signing: setup refused, not from SYSID_MYGCS")
             return
         if node.vehicle.armed:
-            self.stats.setup_signing_refused += 1
-            node.announce(Severity.WARNING, "Signing: setup refused while armed")
+            self._refuse_setup(link, "armed", "Signing: setup refused while armed")
             return
         key = bytes(message.secret_key)
         timestamp = int(message.initial_timestamp)
@@ -275,6 +295,15 @@ class Shell:
         node.announce(Severity.INFO, text)
         self._signing_stored = self._signing is not None
         self._save_signing(None if is_off(key) else key, stored_timestamp)
+
+    def _refuse_setup(self, link: str, reason: str, text: str) -> None:
+        """Count a refused SETUP_SIGNING; say ``text`` the first time per link and reason."""
+        self.stats.setup_signing_refused += 1
+        if (link, reason) in self._setup_refusals:
+            return
+        self._setup_refusals.add((link, reason))
+        self._log(text)
+        self.node.announce(Severity.WARNING, text)
 
     def _save_signing(self, key: bytes | None, timestamp: int) -> None:
         if self._state is None:
@@ -316,7 +345,7 @@ class Shell:
                     self._system_id,
                     self.node.component_id,
                 ):
-                    self.handle_setup_signing(frame, message, now)
+                    self.handle_setup_signing(frame, message, link, now)
                 continue
             self.node.receive(frame, link, now)
         # A plan or parameter changed just now is on disk before its acknowledgement goes

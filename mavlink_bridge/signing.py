@@ -43,13 +43,16 @@ directory, written atomically.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import json
+import os
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
+from autopilot.files import FileLoadError, read_text
 from autopilot.storage import atomic_write_text
 
 __all__ = [
@@ -66,10 +69,13 @@ __all__ = [
     "StoredSigning",
     "Verdict",
     "is_off",
+    "key_fingerprint",
+    "key_from_passphrase",
     "key_from_text",
     "load_stored",
     "save_stored",
     "timestamp_from_unix_us",
+    "unix_s_from_timestamp",
 ]
 
 KEY_BYTES = 32
@@ -141,11 +147,33 @@ def key_from_text(text: str) -> bytes:
             return bytes.fromhex(text)
         except ValueError:
             pass
+    return key_from_passphrase(text)
+
+
+def key_from_passphrase(passphrase: str) -> bytes:
+    """SHA-256 of the ASCII ``passphrase``, always (MAVProxy's ``passphrase_to_key``)."""
+    if not passphrase:
+        raise SigningError("the signing passphrase is empty")
     try:
-        passphrase = text.encode("ascii")
+        data = passphrase.encode("ascii")
     except UnicodeEncodeError:
         raise SigningError("a signing passphrase must be ASCII (as MAVProxy requires)") from None
-    return hashlib.sha256(passphrase).digest()
+    return hashlib.sha256(data).digest()
+
+
+def key_fingerprint(key: bytes) -> str:
+    """What names a key without giving it away: the first 8 bytes of its SHA-256, in hex.
+
+    Two ends show the same fingerprint exactly when they hold the same key; the key
+    cannot be found from it (a weak passphrase can be guessed from it, as it can from
+    any frame signed with it).
+    """
+    return hashlib.sha256(_check_key(key)).hexdigest()[:16]
+
+
+def unix_s_from_timestamp(timestamp: int) -> float:
+    """A signing timestamp (10 us units since 2015) as seconds since 1970."""
+    return SIGNING_EPOCH_UNIX_S + timestamp * _US_PER_UNIT / 1e6
 
 
 def timestamp_from_unix_us(unix_us: int) -> int:
@@ -295,26 +323,67 @@ class StoredSigning:
 
 
 def load_stored(state_path: Path) -> StoredSigning | None:
-    """The signing file in the state directory ``state_path``; None if there is none."""
+    """The signing file in the state directory ``state_path``; None if there is none.
+
+    Read through :func:`autopilot.files.read_text` (a regular file of at most 64 KiB).
+    Anything else than what :func:`save_stored` writes is a :class:`SigningError` of one
+    line that names the file and what is wrong with it, never a guess: a key that is
+    not the one stored could lock every ground station out.
+    """
     path = state_path / SIGNING_FILE
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         return None
-    except OSError as exc:
-        raise SigningError(f"{path}: {exc.strerror or exc}") from exc
+    try:
+        text = read_text(path, "signing")
+    except FileLoadError as exc:
+        raise SigningError(str(exc)) from None
+
+    def bad(problem: str) -> SigningError:
+        return SigningError(f"{path}: {problem} (`rover signing reset` starts afresh)")
+
     try:
         data = json.loads(text)
-        key_hex = data["key"]
-        timestamp = data["timestamp"]
-        key = None if key_hex is None else _check_key(bytes.fromhex(key_hex))
-        if not isinstance(timestamp, int) or isinstance(timestamp, bool) or timestamp < 0:
-            raise ValueError(f"bad timestamp {timestamp!r}")
-    except (ValueError, KeyError, TypeError, SigningError) as exc:
-        raise SigningError(f"{path}: unreadable signing file: {exc}") from exc
-    if key is not None and is_off(key):
-        key = None
+    except ValueError as exc:
+        raise bad(f"not JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise bad(f"not a JSON object but {_json_kind(data)}")
+    if "key" not in data:
+        raise bad('no "key" entry')
+    if "timestamp" not in data:
+        raise bad('no "timestamp" entry')
+    key_hex, timestamp = data["key"], data["timestamp"]
+    key: bytes | None = None
+    if key_hex is not None:
+        if not isinstance(key_hex, str):
+            raise bad(f'"key" is {_json_kind(key_hex)}, not a string of hex digits or null')
+        try:
+            key = bytes.fromhex(key_hex)
+        except ValueError:
+            raise bad('"key" is not hex digits') from None
+        if len(key) != KEY_BYTES:
+            raise bad(f'"key" is {len(key)} bytes, not {KEY_BYTES} ({_HEX_KEY_DIGITS} hex digits)')
+        if is_off(key):
+            key = None
+    if not isinstance(timestamp, int) or isinstance(timestamp, bool):
+        raise bad(f'"timestamp" is {_json_kind(timestamp)}, not a whole number')
+    if not 0 <= timestamp <= _MAX_TIMESTAMP:
+        raise bad(f'"timestamp" {timestamp} is outside 0...{_MAX_TIMESTAMP}')
     return StoredSigning(key=key, timestamp=timestamp)
+
+
+def _json_kind(value: object) -> str:
+    """How a JSON value is named in a message: its JSON type, and the value if short."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"a boolean ({str(value).lower()})"
+    if isinstance(value, int | float):
+        return f"a number ({value!r})"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, list):
+        return "an array"
+    return "an object"
 
 
 def save_stored(state_path: Path, key: bytes | None, timestamp: int) -> None:
@@ -323,5 +392,10 @@ def save_stored(state_path: Path, key: bytes | None, timestamp: int) -> None:
         key = _check_key(key)
         if is_off(key):
             key = None
-    data = {"key": None if key is None else key.hex(), "timestamp": max(int(timestamp), 0)}
-    atomic_write_text(state_path / SIGNING_FILE, json.dumps(data, indent=2) + "\n")
+    stamp = min(max(int(timestamp), 0), _MAX_TIMESTAMP)
+    data = {"key": None if key is None else key.hex(), "timestamp": stamp}
+    path = state_path / SIGNING_FILE
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+    # The key is a secret: for its owner's eyes only (later replacements keep the mode).
+    with contextlib.suppress(OSError):
+        os.chmod(path, 0o600)

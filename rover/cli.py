@@ -19,6 +19,7 @@ from rover import (
     replay_cmd,
     run_cmd,
     seed_cmd,
+    signing_cmd,
     sim_cmd,
     sitl_cmd,
 )
@@ -35,6 +36,7 @@ COMMANDS: tuple[Register, ...] = (
     seed_cmd.register,
     mission_cmd.register,
     monitor_cmd.register,
+    signing_cmd.register,
 )
 
 

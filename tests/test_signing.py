@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -406,10 +407,19 @@ def setup_signing(key: bytes, timestamp: int = T0) -> SetupSigning:
     )
 
 
-def test_setup_signing_sets_the_key_and_timestamp_and_stores_them(tmp_path: Path) -> None:
-    sitl = lockstep(tmp_path)
+SERIAL = "serial:/dev/ttyUSB0:57600"  # the name of a trusted link in these tests
+
+
+def taking_setup(sitl: LockstepSitl, *trusted: str) -> LockstepSitl:
+    """The shell takes SETUP_SIGNING (as rover sitl's), on the ``trusted`` links only."""
     sitl.shell.accept_setup_signing = True
-    gcs = sitl.connect("udp:gcs")
+    sitl.shell.set_trusted_links(lambda link: link in trusted)
+    return sitl
+
+
+def test_setup_signing_sets_the_key_and_timestamp_and_stores_them(tmp_path: Path) -> None:
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    gcs = sitl.connect(SERIAL)
     gcs.send(setup_signing(KEY, T0))
     assert "Signing: key set" in texts_of(gcs)
     signing = sitl.shell.signing
@@ -424,10 +434,9 @@ def test_setup_signing_sets_the_key_and_timestamp_and_stores_them(tmp_path: Path
 
 
 def test_a_zero_key_turns_signing_off_and_only_a_key_holder_may_send_it(tmp_path: Path) -> None:
-    sitl = lockstep(tmp_path, signing=Signing(KEY, T0))
-    sitl.shell.accept_setup_signing = True
-    gcs = sitl.connect("udp:gcs")
-    gcs.send(setup_signing(bytes(32)))  # unsigned: refused like anything else
+    sitl = taking_setup(lockstep(tmp_path, signing=Signing(KEY, T0)), SERIAL)
+    gcs = sitl.connect(SERIAL)
+    gcs.send(setup_signing(bytes(32)))  # unsigned: refused like anything else, trusted or not
     assert sitl.shell.signing is not None
     keyed(gcs, KEY, timestamp=T0)
     gcs.send(setup_signing(bytes(32)))
@@ -447,9 +456,10 @@ def test_setup_signing_is_refused_while_armed_from_strangers_and_by_default() ->
     gcs.send(setup_signing(KEY))  # the lockstep shell does not take SETUP_SIGNING
     assert sitl.shell.signing is None and sitl.shell.stats.setup_signing_refused == 1
 
-    sitl.shell.accept_setup_signing = True
+    taking_setup(sitl, SERIAL, "serial:stranger")
+    gcs = sitl.connect(SERIAL)
     sitl.vehicle.params.set("SYSID_ENFORCE", 1)
-    stranger = sitl.connect("udp:stranger", system_id=200)
+    stranger = sitl.connect("serial:stranger", system_id=200)
     stranger.send(setup_signing(KEY))
     assert sitl.shell.signing is None
     assert "Signing: setup refused, not from SYSID_MYGCS" in texts_of(stranger)
@@ -468,9 +478,8 @@ def test_setup_signing_is_refused_while_armed_from_strangers_and_by_default() ->
 
 
 def test_setup_signing_for_another_vehicle_is_ignored() -> None:
-    sitl = lockstep()
-    sitl.shell.accept_setup_signing = True
-    gcs = sitl.connect("udp:gcs")
+    sitl = taking_setup(lockstep(), SERIAL)
+    gcs = sitl.connect(SERIAL)
     gcs.send(
         SetupSigning(
             target_system=7, target_component=1, secret_key=tuple(KEY), initial_timestamp=T0
@@ -521,9 +530,8 @@ def test_the_command_line_key_wins_and_the_stored_one_is_the_default(tmp_path: P
 
 
 def test_the_stored_key_keeps_its_timestamp_across_a_close(tmp_path: Path) -> None:
-    sitl = lockstep(tmp_path)
-    sitl.shell.accept_setup_signing = True
-    gcs = sitl.connect("udp:gcs")
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    gcs = sitl.connect(SERIAL)
     gcs.send(setup_signing(KEY, T0))
     sitl.step(1.0)  # signed telemetry goes out: the timestamp steps
     signing = sitl.shell.signing
@@ -662,3 +670,285 @@ def test_a_link_that_goes_away_leaves_nothing_behind() -> None:
     again.send(request_version())
     assert "Signing: unsigned message refused on link udp:stranger" in texts_of(again)
     assert sitl.shell.stats.signing_refused == 2
+
+
+# ---------------------------------------------------------------------------------------
+# SETUP_SIGNING only on a trusted link (issue 19: one unsigned message locked every
+# station out).
+
+UDP_STRANGER = "udpin:0.0.0.0:14550<10.0.0.9:40000"
+TCP_STRANGER = "tcpin:0.0.0.0:5760<10.0.0.9:50000"
+
+
+def test_an_untrusted_link_cannot_set_a_key_and_a_flood_is_announced_once(
+    tmp_path: Path,
+) -> None:
+    from mavlink_bridge.state_dir import StateDir
+
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    stranger = sitl.connect(UDP_STRANGER)
+    other = sitl.connect(TCP_STRANGER)
+    for _ in range(100):
+        stranger.send(setup_signing(KEY))
+    other.send(setup_signing(OTHER_KEY))
+    other.send(setup_signing(bytes(32)))
+    assert sitl.shell.signing is None
+    assert not (tmp_path / "signing.json").exists()
+    assert sitl.shell.stats.setup_signing == 0
+    assert sitl.shell.stats.setup_signing_refused == 102
+    assert sitl.shell.stats.setup_signing_untrusted == 102
+    texts = texts_of(stranger)
+    assert texts.count(f"Signing: setup refused on untrusted link {UDP_STRANGER}") == 1
+    assert texts.count(f"Signing: setup refused on untrusted link {TCP_STRANGER}") == 1
+    stranger.take()
+    stranger.send(request_version())  # nothing changed: signing still off for everyone
+    assert acks_of(stranger) == [(512, 0)]
+
+    sitl.close()
+    again, stored, note = signing_of(argparse.Namespace(signing_key=None), StateDir(tmp_path))
+    assert (again, stored, note) == (None, False, "signing: off")  # a restart: still off
+
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    owner = sitl.connect(SERIAL)
+    owner.send(setup_signing(KEY))  # the trusted link: taken
+    signing = sitl.shell.signing
+    assert signing is not None and signing.key == KEY
+    assert load_stored(tmp_path) is not None
+
+
+def test_no_link_is_trusted_until_the_runner_says_which() -> None:
+    sitl = lockstep()
+    sitl.shell.accept_setup_signing = True
+    gcs = sitl.connect(SERIAL)
+    gcs.send(setup_signing(KEY))
+    assert sitl.shell.signing is None
+    assert sitl.shell.stats.setup_signing_untrusted == 1
+
+
+def test_a_key_holder_on_an_untrusted_link_cannot_change_the_key_either() -> None:
+    sitl = taking_setup(lockstep(signing=Signing(KEY, T0)), SERIAL)
+    owner = keyed(sitl.connect(UDP_STRANGER), KEY, timestamp=T0)
+    owner.send(setup_signing(OTHER_KEY))
+    owner.send(setup_signing(bytes(32)))
+    signing = sitl.shell.signing
+    assert signing is not None and signing.key == KEY
+    assert sitl.shell.stats.setup_signing_untrusted == 2
+    assert sitl.shell.stats.signing_refused == 0  # it verified: refused for the link only
+    trusted = keyed(sitl.connect(SERIAL), KEY, link_id=1, timestamp=T0)
+    trusted.send(setup_signing(OTHER_KEY))
+    signing = sitl.shell.signing
+    assert signing is not None and signing.key == OTHER_KEY
+
+
+def test_every_setup_refusal_is_announced_once_per_link_and_reason() -> None:
+    sitl = taking_setup(lockstep(), SERIAL, "serial:/dev/ttyACM1:115200")
+    sitl.vehicle.params.set("SYSID_ENFORCE", 1)
+    stranger = sitl.connect("serial:/dev/ttyACM1:115200", system_id=200)
+    for _ in range(20):
+        stranger.send(setup_signing(KEY))
+    refusal = "Signing: setup refused, not from SYSID_MYGCS"
+    assert texts_of(stranger).count(refusal) == 1
+    gcs = sitl.connect(SERIAL)
+    gcs.send(
+        CommandLong(
+            target_system=1, target_component=1, command=400, confirmation=0, param1=1.0,
+            param2=21196.0, param3=0.0, param4=0.0, param5=0.0, param6=0.0, param7=0.0,
+        )
+    )  # fmt: skip
+    assert sitl.vehicle.armed
+    for _ in range(20):
+        gcs.send(setup_signing(KEY))
+    assert texts_of(gcs).count("Signing: setup refused while armed") == 1
+    assert sitl.shell.signing is None
+    assert sitl.shell.stats.setup_signing_refused == 40
+
+
+# ---------------------------------------------------------------------------------------
+# A signing file that is not what save_stored writes: one line naming it and the fault.
+
+MALFORMED: list[tuple[str, bytes, str]] = [
+    ("binary", bytes(range(128, 256)), "not UTF-8 text"),
+    ("not-json", b"key = 1\n", "not JSON"),
+    ("torn", b'{"key": "abc"', "not JSON"),
+    ("array", b"[1, 2]", "not a JSON object but an array"),
+    ("no-key", b'{"timestamp": 5}', 'no "key" entry'),
+    ("no-timestamp", json.dumps({"key": KEY.hex()}).encode(), 'no "timestamp" entry'),
+    ("key-number", b'{"key": 12, "timestamp": 5}', '"key" is a number (12)'),
+    ("key-not-hex", b'{"key": "zz", "timestamp": 5}', '"key" is not hex digits'),
+    ("key-short", json.dumps({"key": "00" * 31, "timestamp": 1}).encode(), '"key" is 31 bytes'),
+    ("stamp-text", json.dumps({"key": None, "timestamp": "5"}).encode(), '"timestamp" is a string'),
+    ("stamp-bool", json.dumps({"key": None, "timestamp": True}).encode(), "a boolean (true)"),
+    ("stamp-float", json.dumps({"key": None, "timestamp": 1.5}).encode(), "a number (1.5)"),
+    ("stamp-negative", json.dumps({"key": None, "timestamp": -1}).encode(), "outside 0..."),
+    ("stamp-huge", json.dumps({"key": None, "timestamp": 1 << 48}).encode(), "outside 0..."),
+    ("too-big", b" " * (65 * 1024), "more than the 64.0 KiB"),
+]
+
+
+@pytest.mark.parametrize(
+    ("content", "problem"), [m[1:] for m in MALFORMED], ids=[m[0] for m in MALFORMED]
+)
+def test_a_malformed_signing_file_is_one_line_naming_it(
+    tmp_path: Path, content: bytes, problem: str
+) -> None:
+    (tmp_path / "signing.json").write_bytes(content)
+    with pytest.raises(SigningError) as raised:
+        load_stored(tmp_path)
+    text = str(raised.value)
+    assert text.startswith(f"{tmp_path / 'signing.json'}: ")
+    assert problem in text and "\n" not in text
+
+
+def test_a_signing_file_that_is_not_a_regular_file_is_refused(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "signing.json").mkdir()
+    with pytest.raises(SigningError, match="is a directory"):
+        load_stored(tmp_path / "a")
+    (tmp_path / "b").mkdir()
+    os.mkfifo(tmp_path / "b" / "signing.json")  # no writer: an open that blocked would hang
+    with pytest.raises(SigningError, match="not a regular file"):
+        load_stored(tmp_path / "b")
+
+
+def test_rover_sitl_says_what_is_wrong_with_the_signing_file_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from rover.cli import main
+
+    (tmp_path / "signing.json").write_bytes(b'{"timestamp": 5}')
+    code = main(["sitl", "--state-dir", str(tmp_path), "--no-default-links", "--gcs",
+                 "udpin:127.0.0.1:0", "--scenario", "square_ideal"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err == f'rover sitl: error: {tmp_path / "signing.json"}: no "key" entry{HINT}\n'
+
+
+HINT = " (`rover signing reset` starts afresh)"
+
+
+# ---------------------------------------------------------------------------------------
+# rover signing: the key of a state directory, without a link.
+
+
+def rover(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    from rover.cli import main
+
+    code = main(["signing", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_rover_signing_sets_shows_and_resets_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from mavlink_bridge.signing import key_fingerprint
+
+    state = ["--state-dir", str(tmp_path)]
+    assert rover(capsys, "show", *state)[1].splitlines()[1] == "signing: off (no signing file)"
+
+    code, out, _ = rover(capsys, "set", KEY.hex(), *state)
+    assert code == 0 and key_fingerprint(KEY) in out and KEY.hex() not in out
+    stored = load_stored(tmp_path)
+    assert stored is not None and stored.key == KEY
+    assert (tmp_path / "signing.json").stat().st_mode & 0o777 == 0o600  # a secret
+    code, out, _ = rover(capsys, "show", *state)
+    assert code == 0 and "signing: on" in out and KEY.hex() not in out
+    assert f"key fingerprint: {key_fingerprint(KEY)}" in out
+    assert f"key: {KEY.hex()}" in rover(capsys, "show", "--reveal", *state)[1]
+
+    code, out, _ = rover(capsys, "set", "--passphrase", "rover-signing-test", *state)
+    after = load_stored(tmp_path)
+    assert code == 0 and after is not None
+    assert after.key == SigningModule.passphrase_to_key(None, "rover-signing-test")
+    assert after.timestamp >= stored.timestamp  # the floor never goes back
+
+    code, out, _ = rover(capsys, "reset", *state)
+    reset = load_stored(tmp_path)
+    assert code == 0 and reset is not None and reset.key is None
+    assert reset.timestamp >= after.timestamp
+    assert "signing: off" in rover(capsys, "show", *state)[1]
+
+
+def test_rover_signing_generate_prints_the_passphrase_and_key_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = rover(capsys, "set", "--generate", "--state-dir", str(tmp_path))
+    lines = dict(line.split(": ", 1) for line in out.splitlines() if ": " in line)
+    stored = load_stored(tmp_path)
+    assert code == 0 and stored is not None
+    assert stored.key == key_from_text(lines["passphrase"]) == bytes.fromhex(lines["key"])
+    assert stored.key == SigningModule.passphrase_to_key(None, lines["passphrase"])
+    _, again, _ = rover(capsys, "set", "--generate", "--state-dir", str(tmp_path))
+    assert lines["passphrase"] not in again  # random each time
+
+
+def test_rover_signing_recovers_a_vehicle_locked_out_by_a_garbage_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "signing.json").write_bytes(bytes(range(256)))
+    code, _, err = rover(capsys, "show", "--state-dir", str(tmp_path))
+    assert code == 2 and err.startswith("rover signing: error: ") and err.count("\n") == 1
+    assert rover(capsys, "reset", "--state-dir", str(tmp_path))[0] == 0
+    stored = load_stored(tmp_path)
+    assert stored is not None and stored.key is None
+    assert "signing: off" in rover(capsys, "show", "--state-dir", str(tmp_path))[1]
+
+
+BAD_SET: list[tuple[list[str], str]] = [
+    (["zz" * 32], "KEY must be 64 hex digits (0-9, a-f)"),
+    (["abcd"], "KEY must be 64 hex digits, not 4 characters"),
+    (["ab" * 33], "KEY must be 64 hex digits, not 66 characters"),
+    (["00" * 32], "the all-zero key means signing off"),
+    (["--passphrase", ""], "the signing passphrase is empty"),
+    (["--passphrase", "clé"], "must be ASCII"),
+]
+
+
+@pytest.mark.parametrize(("argv", "problem"), BAD_SET, ids=[p for _, p in BAD_SET])
+def test_rover_signing_set_refuses_bad_input_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list[str], problem: str
+) -> None:
+    code, out, err = rover(capsys, "set", *argv, "--state-dir", str(tmp_path))
+    assert code == 2 and out == ""
+    assert err.startswith("rover signing: error: ") and problem in err and err.count("\n") == 1
+    assert not (tmp_path / "signing.json").exists()
+
+
+def test_rover_signing_refuses_a_missing_or_unusable_state_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = str(tmp_path / "nowhere")
+    assert rover(capsys, "show", "--state-dir", missing)[2] == (
+        f"rover signing: error: no state directory {missing}\n"
+    )
+    assert rover(capsys, "reset", "--state-dir", missing)[0] == 2
+    (tmp_path / "file").write_text("")
+    code, _, err = rover(capsys, "set", KEY.hex(), "--state-dir", str(tmp_path / "file"))
+    assert code == 2 and err.count("\n") == 1 and "cannot use state directory" in err
+
+
+def test_rover_signing_refuses_while_a_vehicle_holds_the_state_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import subprocess
+    import sys
+
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from pathlib import Path; "
+         "from mavlink_bridge.state_dir import StateDir; "
+         f"s = StateDir(Path({str(tmp_path)!r})); print('held', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout is not None and holder.stdout.readline() == "held\n"
+        for argv in (["set", KEY.hex()], ["reset"]):
+            code, _, err = rover(capsys, *argv, "--state-dir", str(tmp_path))
+            assert code == 2, err
+            assert f"in use by PID {holder.pid}: stop the vehicle first" in err
+        assert not (tmp_path / "signing.json").exists()
+        assert rover(capsys, "show", "--state-dir", str(tmp_path))[0] == 0  # reading is fine
+    finally:
+        assert holder.stdin is not None
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    assert rover(capsys, "set", KEY.hex(), "--state-dir", str(tmp_path))[0] == 0
