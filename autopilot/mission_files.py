@@ -34,6 +34,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import NoReturn
 
+from autopilot.files import FileLoadError, read_bytes
 from autopilot.mission import (
     GLOBAL_FRAMES,
     MavCmd,
@@ -569,10 +570,10 @@ def read_mission_file(path: Path) -> Mission:
     cannot be read or is not UTF-8.
     """
     source = str(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise MissionFileError(source, f"cannot read: {exc.strerror or exc}") from exc
+    try:  # a regular file of at most LIMITS["mission"]: never /dev/zero or a FIFO
+        data = read_bytes(path, "mission")
+    except FileLoadError as exc:
+        raise MissionFileError(source, exc.reason) from None
     # Windows editors like to start UTF-8 files with a byte order mark.
     data = data.removeprefix(b"\xef\xbb\xbf")
     try:

@@ -61,6 +61,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from autopilot.files import FileLoadError
 from autopilot.mission import Mission
 from autopilot.mission_files import MissionFileError, read_mission_file
 from bench.mavlink_common import (
@@ -614,7 +615,7 @@ class ScenarioRun:
     ) -> None:
         try:
             scan = scan_tlog(path)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, FileLoadError) as exc:
             result.notes.append(f"tlog: {exc}")
             return
         bad = sum(not _valid_frame(raw) for _, raw in scan.records)

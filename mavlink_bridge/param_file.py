@@ -11,9 +11,10 @@ values or the new ones.
 :func:`load_params` applies each entry through the store's checks, one by one. An entry
 the store does not know (a firmware update may retire a name) or refuses (out of
 range, not a number) is skipped with a warning and the others still load; nothing
-there raises. A missing file loads nothing. A file that cannot be read or is not a JSON
-object raises ``ValueError`` naming the file, and the store is left untouched: the
-caller decides whether to run on defaults.
+there raises. A missing file loads nothing. A file that cannot be read (read through
+:mod:`autopilot.files`: a device, a FIFO or one above its size limit is refused without
+reading it), is not UTF-8 or is not a JSON object raises ``ValueError`` naming the
+file, and the store is left untouched: the caller decides whether to run on defaults.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from autopilot.files import FileLoadError, read_text
 from autopilot.parameters import ParameterError, ParameterStore, ParamType
 from autopilot.storage import atomic_write_text
 
@@ -44,12 +46,12 @@ def save_params(path: Path, store: ParameterStore) -> None:
 def load_params(path: Path, store: ParameterStore) -> list[str]:
     """Apply the values saved in ``path`` to ``store``; return a warning per skipped entry."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        return []
-    except (OSError, UnicodeDecodeError) as error:
-        raise ValueError(f"cannot read parameter file {path}: {error}") from error
+    if not path.exists() and not path.is_symlink():
+        return []  # nothing saved yet: the defaults stand
+    try:  # a regular file of bounded size, UTF-8: never a device or a FIFO
+        text = read_text(path, "parameters")
+    except FileLoadError as error:
+        raise ValueError(f"cannot read parameter file {error}") from None
     duplicates: list[str] = []
 
     def pairs(items: list[tuple[str, object]]) -> dict[str, object]:

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
+from autopilot.files import read_bytes
+
 __all__ = ["TlogScan", "TlogWriter", "read_tlog", "scan_tlog"]
 
 _STAMP = struct.Struct(">Q")
@@ -98,9 +100,11 @@ def scan_tlog(path: Path) -> TlogScan:
 
     Frames are delimited by their own length fields (MAVLink 1 or 2, signed or not). A
     last record cut short is not a record; its length is ``torn_tail_bytes``. Bytes that
-    are not a MAVLink frame where one must start raise ``ValueError``.
+    are not a MAVLink frame where one must start raise ``ValueError``; a file that is
+    missing, not a regular file or above the size limit of a log raises
+    :class:`~autopilot.files.FileLoadError` (nothing of it read).
     """
-    data = path.read_bytes()
+    data = read_bytes(path, "log")
     records: list[tuple[int, bytes]] = []
     i = 0
     while i + 9 <= len(data):

@@ -23,6 +23,8 @@ speed when there are wheels, else the speed held).
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -306,34 +308,40 @@ class _GpsError:
 
 def _reference_file(path: Path, frame: LocalFrame) -> NDArray[np.float64]:
     """Reference positions from a CSV with ``time_s,lat_deg,lon_deg`` columns."""
-    import csv
+    from autopilot.files import FileLoadError, read_text
 
-    from sitl.recordings.readers import check_file
-
-    check_file(path)
-    rows: list[tuple[float, float, float]] = []
+    try:  # a regular file within the reference limit, UTF-8: never a device or a FIFO
+        text = read_text(path, "reference")
+    except FileLoadError as exc:
+        raise RecordingError(f"reference {exc}") from None
     try:
-        with path.open(newline="", encoding="utf-8") as f:
-            reader = csv.DictReader(f)
-            missing = {"time_s", "lat_deg", "lon_deg"} - set(reader.fieldnames or ())
-            if missing:
-                raise RecordingError(f"{path}: reference needs columns time_s, lat_deg, lon_deg")
-            for line, row in enumerate(reader, start=2):
-                try:
-                    ts, lat, lon = (
-                        float(row["time_s"]),
-                        float(row["lat_deg"]),
-                        float(row["lon_deg"]),
-                    )
-                    GeoPoint(lat_deg=lat, lon_deg=lon)
-                except (TypeError, ValueError):
-                    raise RecordingError(f"{path}, line {line}: not a position") from None
-                rows.append((ts, *frame.to_ned(lat, lon, frame.origin.alt_m)[:2]))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"cannot read reference {path}: {exc}") from None
+        rows = _reference_rows(path, csv.DictReader(io.StringIO(text, newline="")), frame)
+    except csv.Error as exc:  # a NUL byte, an unclosed quote
+        raise RecordingError(f"{path}: not a CSV file ({exc})") from None
     if not rows:
         raise RecordingError(f"{path}: no reference positions")
     return np.array(rows)
+
+
+def _reference_rows(
+    path: Path, reader: csv.DictReader[str], frame: LocalFrame
+) -> list[tuple[float, float, float]]:
+    rows: list[tuple[float, float, float]] = []
+    missing = {"time_s", "lat_deg", "lon_deg"} - set(reader.fieldnames or ())
+    if missing:
+        raise RecordingError(f"{path}: reference needs columns time_s, lat_deg, lon_deg")
+    for line, row in enumerate(reader, start=2):
+        try:
+            ts, lat, lon = (
+                float(row["time_s"]),
+                float(row["lat_deg"]),
+                float(row["lon_deg"]),
+            )
+            GeoPoint(lat_deg=lat, lon_deg=lon)
+        except (TypeError, ValueError):
+            raise RecordingError(f"{path}, line {line}: not a position") from None
+        rows.append((ts, *frame.to_ned(lat, lon, frame.origin.alt_m)[:2]))
+    return rows
 
 
 def _interp(

@@ -32,7 +32,7 @@ from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from sitl.board import SimulatedBoard
-from sitl.scenario import Scenario
+from sitl.scenario import FIELDS, Scenario
 
 ARM_AFTER_S = 0.5
 ARM_GIVE_UP_S = 20.0
@@ -141,6 +141,16 @@ class LockstepRun:
     """One scenario, ready to :meth:`run`."""
 
     def __init__(self, scenario: Scenario) -> None:
+        # load_scenario keeps these in FIELDS' ranges; a Scenario built in code (a
+        # dataclasses.replace) is checked here, before ceil() or range() can overflow.
+        limit = FIELDS["run.time_limit_s"]
+        if not (math.isfinite(scenario.time_limit_s) and limit.admits(scenario.time_limit_s)):
+            raise ValueError(f"time_limit_s must be {limit.text()}, got {scenario.time_limit_s}")
+        rate = FIELDS["run.control_rate_hz"]
+        if not (math.isfinite(scenario.control_rate_hz) and rate.admits(scenario.control_rate_hz)):
+            raise ValueError(
+                f"control_rate_hz must be {rate.text()}, got {scenario.control_rate_hz}"
+            )
         self.scenario = scenario
         self.vehicle = build_vehicle(scenario)
         self.board = build_board(scenario, self.vehicle)

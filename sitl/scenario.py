@@ -9,6 +9,18 @@ wrong type or out of range, or a mission file that does not load is a
 frozen :class:`Scenario` with everything resolved (the mission parsed, the
 vehicle model built, paths made absolute), so a run never fails half-way on
 bad input.
+
+Every number a scenario may hold has its range in one table, :data:`FIELDS`
+(``"section.key"`` to a :class:`Bound`: least and greatest value, unit, whether
+it is an integer), read by the one reader of numbers; so NaN, infinity,
+``1e308``, a negative count or a huge integer is one line naming the field, the
+value and the range, and nothing downstream (the runner's step count, the world
+generator's loops) sees a number it cannot use. The bounds are generous for any
+real rover and run (a day of simulated time, a 100 km world), tight enough that
+every product and loop count they feed stays finite and affordable. Vehicle
+parameters (``[params]``, ``[run] speed_mps``) are checked by the parameter
+tables' own ranges instead. Files are read through :mod:`autopilot.files`
+(regular files of a bounded size only).
 """
 
 from __future__ import annotations
@@ -16,11 +28,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from autopilot.files import FileLoadError, read_text
 from autopilot.geodesy import GeoPoint
 from autopilot.mission import Mission, MissionError
 from autopilot.mission_files import read_mission_file
@@ -63,6 +76,108 @@ class Scenario:
     battery: BatteryConfig = dataclasses.field(default_factory=BatteryConfig)
     #: (start, duration) of each time the GPS freezes on its last fix, simulated seconds.
     gps_freezes: tuple[tuple[float, float], ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Bound:
+    """The allowed values of one numeric field: ``low``..``high`` in ``unit``.
+
+    ``low_open``/``high_open`` exclude that end (a positive length is ``(0, high]``);
+    ``integer`` fields must be TOML integers.
+    """
+
+    low: float
+    high: float
+    unit: str = ""
+    low_open: bool = False
+    high_open: bool = False
+    integer: bool = False
+
+    def text(self) -> str:
+        """The rule as the error message says it."""
+        unit = f" {self.unit}" if self.unit else ""
+        low, high = _plain(self.low), _plain(self.high)
+        if self.integer:
+            if self.low == 0:
+                return f"a non-negative integer in [0, {high}]"
+            return f"an integer in [{low}, {high}]"
+        if self.low == 0.0 and self.low_open and not self.high_open:
+            return f"positive, at most {high}{unit}"
+        left = "(" if self.low_open else "["
+        right = ")" if self.high_open else "]"
+        return f"in {left}{low}, {high}{right}{unit}"
+
+    def admits(self, value: float) -> bool:
+        above = value > self.low if self.low_open else value >= self.low
+        below = value < self.high if self.high_open else value <= self.high
+        return above and below
+
+
+def _plain(value: float) -> str:
+    """A bound as people write it: 86400, not 86400.0 or 8.64e+04."""
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
+
+
+def _positive(high: float, unit: str) -> Bound:
+    return Bound(0.0, high, unit, low_open=True)
+
+
+_DAY_S = 86_400.0
+_WORLD_M = 100_000.0  # 100 km either way of home: any field a rover drives
+
+#: The range of every numeric field of a scenario, by ``"section.key"`` (list entries
+#: as ``"section.list.key"``). The one place these numbers are checked.
+FIELDS: dict[str, Bound] = {
+    "home.lat": Bound(-90.0, 90.0, "deg"),
+    "home.lon": Bound(-180.0, 180.0, "deg"),
+    "home.alt": Bound(-1_000.0, 10_000.0, "m"),
+    "vehicle.heading_deg": Bound(-360.0, 360.0, "deg"),
+    "vehicle.track_width_m": _positive(10.0, "m"),
+    "vehicle.wheel_speed_max_mps": _positive(50.0, "m/s"),
+    "vehicle.speed_max_mps": _positive(50.0, "m/s"),
+    "vehicle.turn_rate_max_degps": _positive(3_600.0, "deg/s"),
+    "vehicle.wheelbase_m": _positive(20.0, "m"),
+    "vehicle.steer_max_deg": Bound(0.0, 80.0, "deg", low_open=True, high_open=True),
+    "vehicle.steer_rate_max_degps": _positive(3_600.0, "deg/s"),
+    "vehicle.length_m": _positive(20.0, "m"),
+    "vehicle.width_m": _positive(10.0, "m"),
+    "vehicle.actuator_tau_s": _positive(10.0, "s"),
+    "vehicle.slip_mean": Bound(0.0, 1.0, high_open=True),
+    "vehicle.slip_std": Bound(0.0, 1.0, high_open=True),
+    "sensors.declination_deg": Bound(-180.0, 180.0, "deg"),
+    "sensors.gps_rate_hz": Bound(0.1, 50.0, "Hz"),
+    "sensors.gps_outages.start_s": Bound(0.0, _DAY_S, "s"),
+    "sensors.gps_outages.duration_s": _positive(_DAY_S, "s"),
+    "sensors.gps_freezes.start_s": Bound(0.0, _DAY_S, "s"),
+    "sensors.gps_freezes.duration_s": _positive(_DAY_S, "s"),
+    "run.seed": Bound(0, 2**32 - 1, integer=True),
+    "run.time_limit_s": _positive(_DAY_S, "s"),
+    "run.speed_mps": _positive(50.0, "m/s"),
+    "run.control_rate_hz": Bound(5.0, 1_000.0, "Hz"),
+    "battery.cells": Bound(1, 14, integer=True),
+    "battery.capacity_mah": _positive(1_000_000.0, "mAh"),
+    "battery.start_remaining_pct": Bound(0.0, 100.0, "%"),
+    "battery.drain_scale": _positive(1_000.0, ""),
+    "world.obstacles.n": Bound(-_WORLD_M, _WORLD_M, "m"),
+    "world.obstacles.e": Bound(-_WORLD_M, _WORLD_M, "m"),
+    "world.obstacles.radius": _positive(10_000.0, "m"),
+    "world.polygons.points": Bound(-_WORLD_M, _WORLD_M, "m"),
+    "world.slope.grade_pct": Bound(-100.0, 100.0, "%"),
+    "world.slope.uphill_deg": Bound(-360.0, 360.0, "deg"),
+    "world.hills.amplitude_m": Bound(0.0, 100.0, "m"),
+    "world.hills.wavelength_m": Bound(1.0, _WORLD_M, "m"),
+    "world.hills.count": Bound(1, MAX_HILL_WAVES, integer=True),
+    "world.hills.seed": Bound(0, 2**31 - 1, integer=True),
+    "world.generate.seed": Bound(0, 10_000, integer=True),
+    "world.generate.count": Bound(0, 10_000, integer=True),
+    "world.generate.on_path_fraction": Bound(0.0, 1.0),
+    "world.generate.polygon_fraction": Bound(0.0, 1.0),
+    "world.generate.radius_min_m": _positive(1_000.0, "m"),
+    "world.generate.radius_max_m": _positive(1_000.0, "m"),
+    "world.generate.keep_clear_m": Bound(0.0, 1_000.0, "m"),
+    "world.generate.spread_m": Bound(0.0, 10_000.0, "m"),
+    "world.generate.min_gap_m": Bound(0.0, 1_000.0, "m"),
+}
 
 
 _SCHEMA: dict[str, frozenset[str]] = {
@@ -110,44 +225,47 @@ class _Reader:
     def number(
         self,
         table: Mapping[str, Any],
-        section: str,
-        key: str,
+        field: str,
         *,
         default: float | None = None,
-        check: Callable[[float], bool] = math.isfinite,
-        rule: str = "a finite number",
         place: str | None = None,
     ) -> float:
-        """``table[key]`` checked; errors name ``place`` (default ``[section] key``)."""
+        """``table[key]`` of ``field`` (``"section.key"``) checked against :data:`FIELDS`.
+
+        Errors name ``place`` (default ``[section] key``), the value and the range.
+        """
+        bound = FIELDS[field]
+        section, _, key = field.partition(".")
+        key = key.rpartition(".")[2]
         where = place or f"[{section}] {key}"
         if key not in table:
             if default is None:
                 raise self.fail(where, "is required")
             return default
-        value = table[key]
+        return self.value(table[key], bound, where)
+
+    def integer(
+        self, table: Mapping[str, Any], field: str, default: int, place: str | None = None
+    ) -> int:
+        """An integer field of :data:`FIELDS`, ``default`` when absent."""
+        section, _, key = field.partition(".")
+        key = key.rpartition(".")[2]
+        value = self.value(table.get(key, default), FIELDS[field], place or f"[{section}] {key}")
+        return int(value)
+
+    def value(self, value: object, bound: Bound, where: str) -> float:
+        """One number checked against ``bound`` (an int stays an int)."""
+        if bound.integer:
+            if isinstance(value, bool) or not isinstance(value, int) or not bound.admits(value):
+                raise self.fail(where, f"must be {bound.text()}, got {value!r}")
+            return value
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(where, f"must be a number, got {value!r}")
-        if not math.isfinite(value) or not check(float(value)):
-            raise self.fail(where, f"must be {rule}, got {value!r}")
+        if not math.isfinite(value):
+            raise self.fail(where, f"must be a finite number {bound.text()}, got {value!r}")
+        if not bound.admits(float(value)):
+            raise self.fail(where, f"must be {bound.text()}, got {value!r}")
         return float(value)
-
-    def positive(
-        self,
-        table: Mapping[str, Any],
-        section: str,
-        key: str,
-        default: float | None = None,
-        place: str | None = None,
-    ) -> float:
-        return self.number(
-            table,
-            section,
-            key,
-            default=default,
-            check=lambda v: v > 0.0,
-            rule="positive",
-            place=place,
-        )
 
     def entry(self, value: object, where: str, keys: frozenset[str]) -> dict[str, Any]:
         """One inline table of a list, with exactly ``keys``."""
@@ -181,9 +299,9 @@ def load_scenario(path: Path) -> Scenario:
     """Read and check a scenario file; raise :class:`ScenarioError` on any problem."""
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScenarioError(f"{source}: cannot read: {exc}") from None
+        text = read_text(path, "scenario")
+    except FileLoadError as exc:
+        raise ScenarioError(str(exc)) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -203,35 +321,19 @@ def parse_scenario(
             raise r.fail(key, "must be a string")
 
     home_t = r.table(data, "home", required=True)
-    lat = r.number(home_t, "home", "lat", check=lambda v: -90.0 <= v <= 90.0, rule="in [-90, 90]")
-    lon = r.number(
-        home_t, "home", "lon", check=lambda v: -180.0 <= v <= 180.0, rule="in [-180, 180]"
-    )
-    alt = r.number(home_t, "home", "alt", default=0.0)
+    lat = r.number(home_t, "home.lat")
+    lon = r.number(home_t, "home.lon")
+    alt = r.number(home_t, "home.alt", default=0.0)
     home = GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=alt)
 
     vehicle_t = r.table(data, "vehicle", required=True)
     model = _vehicle_model(r, vehicle_t)
     physics = PhysicsConfig(
-        actuator_tau_s=r.positive(vehicle_t, "vehicle", "actuator_tau_s", 0.1),
-        slip_mean=r.number(
-            vehicle_t,
-            "vehicle",
-            "slip_mean",
-            default=0.0,
-            check=lambda v: 0.0 <= v < 1.0,
-            rule="in [0, 1)",
-        ),
-        slip_std=r.number(
-            vehicle_t,
-            "vehicle",
-            "slip_std",
-            default=0.0,
-            check=lambda v: 0.0 <= v < 1.0,
-            rule="in [0, 1)",
-        ),
+        actuator_tau_s=r.number(vehicle_t, "vehicle.actuator_tau_s", default=0.1),
+        slip_mean=r.number(vehicle_t, "vehicle.slip_mean", default=0.0),
+        slip_std=r.number(vehicle_t, "vehicle.slip_std", default=0.0),
     )
-    heading = math.radians(r.number(vehicle_t, "vehicle", "heading_deg", default=0.0))
+    heading = math.radians(r.number(vehicle_t, "vehicle.heading_deg", default=0.0))
 
     mission_t = r.table(data, "mission", required=True)
     file_value = mission_t.get("file")
@@ -269,25 +371,16 @@ def parse_scenario(
     profile = _profile_overrides(r, sensors_t, PROFILES[profile_name])
 
     run_t = r.table(data, "run", required=False)
-    seed = run_t.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise r.fail("[run] seed", f"must be a non-negative integer, got {seed!r}")
-    time_limit = r.positive(run_t, "run", "time_limit_s", 600.0)
-    speed = r.positive(run_t, "run", "speed_mps") if "speed_mps" in run_t else None
+    seed = r.integer(run_t, "run.seed", 0)
+    time_limit = r.number(run_t, "run.time_limit_s", default=600.0)
+    speed = r.number(run_t, "run.speed_mps") if "speed_mps" in run_t else None
     if speed is not None:
         # The runner sets WP_SPEED from it: refuse here what that parameter would refuse.
         try:
             default_store().coerce("WP_SPEED", speed)
         except ParameterError as exc:
             raise r.fail("[run] speed_mps", str(exc)) from None
-    rate = r.number(
-        run_t,
-        "run",
-        "control_rate_hz",
-        default=50.0,
-        check=lambda v: 5.0 <= v <= 1000.0,
-        rule="in [5, 1000]",
-    )
+    rate = r.number(run_t, "run.control_rate_hz", default=50.0)
 
     params = _params(r, r.table(data, "params", required=False))
     sonar = None
@@ -324,21 +417,13 @@ def parse_scenario(
 
 def _battery(r: _Reader, t: Mapping[str, Any]) -> BatteryConfig:
     default = BatteryConfig()
-    cells = t.get("cells", default.cells)
-    if isinstance(cells, bool) or not isinstance(cells, int) or not 1 <= cells <= 14:
-        raise r.fail("[battery] cells", f"must be an integer in [1, 14], got {cells!r}")
     return BatteryConfig(
-        cells=cells,
-        capacity_mah=r.positive(t, "battery", "capacity_mah", default.capacity_mah),
+        cells=r.integer(t, "battery.cells", default.cells),
+        capacity_mah=r.number(t, "battery.capacity_mah", default=default.capacity_mah),
         start_remaining_pct=r.number(
-            t,
-            "battery",
-            "start_remaining_pct",
-            default=default.start_remaining_pct,
-            check=lambda v: 0.0 <= v <= 100.0,
-            rule="in [0, 100]",
+            t, "battery.start_remaining_pct", default=default.start_remaining_pct
         ),
-        drain_scale=r.positive(t, "battery", "drain_scale", default.drain_scale),
+        drain_scale=r.number(t, "battery.drain_scale", default=default.drain_scale),
     )
 
 
@@ -361,18 +446,15 @@ def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
         "wheelbase_m",
     ):
         if key in t:
-            kwargs[key] = r.positive(t, "vehicle", key)
+            kwargs[key] = r.number(t, f"vehicle.{key}")
     for key, field in (
         ("turn_rate_max_degps", "turn_rate_max_radps"),
         ("steer_rate_max_degps", "steer_rate_max_radps"),
     ):
         if key in t:
-            kwargs[field] = math.radians(r.positive(t, "vehicle", key))
+            kwargs[field] = math.radians(r.number(t, f"vehicle.{key}"))
     if "steer_max_deg" in t:
-        steer_max = r.number(
-            t, "vehicle", "steer_max_deg", check=lambda v: 0.0 < v < 80.0, rule="in (0, 80)"
-        )
-        kwargs["steer_max_rad"] = math.radians(steer_max)
+        kwargs["steer_max_rad"] = math.radians(r.number(t, "vehicle.steer_max_deg"))
     try:
         if frame == FrameKind.DIFFERENTIAL:
             return DifferentialDrive(**kwargs)
@@ -389,15 +471,8 @@ def _gps_outages(r: _Reader, raw: object, key: str) -> tuple[tuple[float, float]
     for i, item in enumerate(raw):
         where = f"[sensors] {key}[{i}]"
         entry = r.entry(item, where, frozenset({"start_s", "duration_s"}))
-        start = r.number(
-            entry,
-            "sensors",
-            "start_s",
-            check=lambda v: v >= 0.0,
-            rule="non-negative",
-            place=f"{where}.start_s",
-        )
-        duration = r.positive(entry, "sensors", "duration_s", place=f"{where}.duration_s")
+        start = r.number(entry, f"sensors.{key}.start_s", place=f"{where}.start_s")
+        duration = r.number(entry, f"sensors.{key}.duration_s", place=f"{where}.duration_s")
         outages.append((start, duration))
     return tuple(sorted(outages))
 
@@ -409,18 +484,15 @@ def _profile_overrides(r: _Reader, t: Mapping[str, Any], profile: SensorProfile)
         if t["declination_deg"] == "wmm":
             changes["mag_declination_from_location"] = True
         else:
-            changes["mag_declination_deg"] = r.number(
-                t,
-                "sensors",
-                "declination_deg",
-                check=lambda v: -180.0 <= v <= 180.0,
-                rule='in [-180, 180] or "wmm"',
-            )
+            if isinstance(t["declination_deg"], str):
+                raise r.fail(
+                    "[sensors] declination_deg",
+                    f'must be a number or "wmm", got {t["declination_deg"]!r}',
+                )
+            changes["mag_declination_deg"] = r.number(t, "sensors.declination_deg")
             changes["mag_declination_from_location"] = False
     if "gps_rate_hz" in t:
-        changes["gps_rate_hz"] = r.number(
-            t, "sensors", "gps_rate_hz", check=lambda v: 0.1 <= v <= 50.0, rule="in [0.1, 50]"
-        )
+        changes["gps_rate_hz"] = r.number(t, "sensors.gps_rate_hz")
     if "gps_velocity" in t:
         if not isinstance(t["gps_velocity"], bool):
             raise r.fail(
@@ -451,43 +523,17 @@ def _terrain(r: _Reader, t: Mapping[str, Any]) -> Terrain:
         if unknown:
             raise r.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
         if key == "slope":
-            kwargs["grade_pct"] = r.number(
-                raw,
-                "world",
-                "grade_pct",
-                default=0.0,
-                check=lambda v: -100.0 <= v <= 100.0,
-                rule="in [-100, 100]",
-                place=f"{where}.grade_pct",
-            )
-            kwargs["uphill_deg"] = r.number(
-                raw, "world", "uphill_deg", default=0.0, place=f"{where}.uphill_deg"
-            )
-            continue
-        kwargs["hills_amplitude_m"] = r.number(
-            raw,
-            "world",
-            "amplitude_m",
-            check=lambda v: 0.0 <= v <= 100.0,
-            rule="in [0, 100]",
-            place=f"{where}.amplitude_m",
-        )
-        kwargs["hills_wavelength_m"] = r.number(
-            raw,
-            "world",
-            "wavelength_m",
-            check=lambda v: v >= 1.0,
-            rule="at least 1",
-            place=f"{where}.wavelength_m",
-        )
-        for name, default, high in (("count", 3, MAX_HILL_WAVES), ("seed", 0, 2**31 - 1)):
-            value = raw.get(name, default)
-            low = 1 if name == "count" else 0
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise r.fail(
-                    f"{where}.{name}", f"must be an integer in [{low}, {high}], got {value!r}"
+            for name in ("grade_pct", "uphill_deg"):
+                kwargs[name] = r.number(
+                    raw, f"world.slope.{name}", default=0.0, place=f"{where}.{name}"
                 )
-            kwargs[f"hills_{name}"] = value
+            continue
+        for name in ("amplitude_m", "wavelength_m"):
+            kwargs[f"hills_{name}"] = r.number(raw, f"world.hills.{name}", place=f"{where}.{name}")
+        for name, default in (("count", 3), ("seed", 0)):
+            kwargs[f"hills_{name}"] = r.integer(
+                raw, f"world.hills.{name}", default, place=f"{where}.{name}"
+            )
     if not kwargs:
         return FLAT
     try:
@@ -507,9 +553,9 @@ def _world(r: _Reader, t: Mapping[str, Any]) -> World:
         ob = r.entry(raw, where, frozenset({"n", "e", "radius"}))
         circles.append(
             Circle(
-                n_m=r.number(ob, "world", "n", place=f"{where}.n"),
-                e_m=r.number(ob, "world", "e", place=f"{where}.e"),
-                radius_m=r.positive(ob, "world", "radius", place=f"{where}.radius"),
+                n_m=r.number(ob, "world.obstacles.n", place=f"{where}.n"),
+                e_m=r.number(ob, "world.obstacles.e", place=f"{where}.e"),
+                radius_m=r.number(ob, "world.obstacles.radius", place=f"{where}.radius"),
             )
         )
     polys = t.get("polygons", [])
@@ -526,6 +572,10 @@ def _world(r: _Reader, t: Mapping[str, Any]) -> World:
         )
         if not ok:
             raise r.fail(where, "points must be a list of [n, e] number pairs")
+        bound = FIELDS["world.polygons.points"]
+        for k, point in enumerate(points):
+            for c in point:
+                r.value(c, bound, f"{where}.points[{k}]")
         try:
             polygons.append(Polygon(tuple((float(p[0]), float(p[1])) for p in points)))
         except ValueError as exc:
@@ -555,14 +605,12 @@ def _generate(r: _Reader, raw: object) -> tuple[int, WorldGenConfig]:
     unknown = sorted(set(raw) - _GENERATE_KEYS)
     if unknown:
         raise r.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
-    ints: dict[str, int] = {}
-    for key, default in (("seed", 0), ("count", DEFAULT_GENERATED_COUNT)):
-        value = raw.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 10_000:
-            raise r.fail(f"{where}.{key}", f"must be an integer in [0, 10000], got {value!r}")
-        ints[key] = value
+    ints = {
+        key: r.integer(raw, f"world.generate.{key}", default, place=f"{where}.{key}")
+        for key, default in (("seed", 0), ("count", DEFAULT_GENERATED_COUNT))
+    }
     floats = {
-        key: r.number(raw, "world", key, place=f"{where}.{key}")
+        key: r.number(raw, f"world.generate.{key}", place=f"{where}.{key}")
         for key in _GENERATE_FLOATS
         if key in raw
     }

@@ -578,9 +578,9 @@ def _set(entry: dict[str, Any], key: str, value: object) -> None:
         (lambda e: _set(e, "params", None), "params must be an array of 7 numbers or nulls"),
         (lambda e: e["params"].__setitem__(2, "0"), "params[2] must be a number or null"),
         (lambda e: e["params"].__setitem__(1, False), "params[1] must be a number or null"),
-        (lambda e: e["params"].__setitem__(4, None), "position is not a number"),
+        (lambda e: e["params"].__setitem__(4, None), "latitude is not a number"),
         (lambda e: e["params"].__setitem__(4, 95.0), "latitude 95.0 out of range"),
-        (lambda e: e["params"].__setitem__(6, 10**400), "infinite value"),
+        (lambda e: e["params"].__setitem__(6, 10**400), "altitude is infinite"),
         (lambda e: e["params"].__setitem__(0, -3), "negative or missing time -3.0"),
         (lambda e: _set(e, "doJumpId", "1"), "doJumpId must be a whole number"),
     ],
@@ -597,7 +597,7 @@ def test_plan_item_errors_name_the_item(
 
 def test_plan_overflowing_json_number_is_infinite() -> None:
     text = json.dumps(plan_document()).replace("8.547", "1e400", 1)
-    assert plan_error(text) == "mission.plan: item 2: infinite value"
+    assert plan_error(text) == "mission.plan: item 2: longitude is infinite"
 
 
 def test_plan_item_that_is_not_an_object() -> None:
@@ -743,8 +743,8 @@ def test_wpl_header_errors(text: str, expected: str) -> None:
         (3, "1\t0\t3\t16\t0\t0\t0\t0\t95\t8.546\t0\t1", "item 1: latitude 95.0 out of range"),
         (3, "1\t0\t7\t16\t0\t0\t0\t0\t47.398\t8.546\t0\t1", "item 1: unsupported frame 7"),
         (3, "1\t0\t3\t16\t0\t0\t0\t0\t0\t0\t0\t1", "item 1: position 0,0 is not a waypoint"),
-        (3, "1\t0\t3\t16\t0\t0\t0\t0\tinf\t8.546\t0\t1", "item 1: infinite value"),
-        (3, "1\t0\t3\t16\t0\t0\t0\t0\tnan\t8.546\t0\t1", "item 1: position is not a number"),
+        (3, "1\t0\t3\t16\t0\t0\t0\t0\tinf\t8.546\t0\t1", "item 1: latitude is infinite"),
+        (3, "1\t0\t3\t16\t0\t0\t0\t0\tnan\t8.546\t0\t1", "item 1: latitude is not a number"),
         (5, "3\t0\t2\t177\t9\t1\t0\t0\t0\t0\t0\t1", "item 3: DO_JUMP target 9 is past the last"),
         (5, "3\t0\t2\t177\t0\t1\t0\t0\t0\t0\t0\t1", "item 3: DO_JUMP target 0.0 is not an item"),
         (3, "", "blank line before the end of the file"),
@@ -828,7 +828,7 @@ def test_read_missing_file(tmp_path: Path) -> None:
 
 
 def test_read_directory(tmp_path: Path) -> None:
-    with pytest.raises(MissionFileError, match="cannot read"):
+    with pytest.raises(MissionFileError, match="is a directory"):
         read_mission_file(tmp_path)
 
 

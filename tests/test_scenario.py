@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -10,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from autopilot.files import LIMITS
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.mission_files import format_plan, format_wpl, read_mission_file
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
 from sitl.physics import PhysicsConfig
 from sitl.runner import LockstepRun
-from sitl.scenario import Scenario, ScenarioError, load_scenario
+from sitl.scenario import FIELDS, Scenario, ScenarioError, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
 from sitl.world import FLAT, Footprint, Terrain
@@ -437,7 +439,104 @@ def test_mission_file_missing(tmp_path: Path) -> None:
 def test_mission_file_is_a_directory(tmp_path: Path) -> None:
     (tmp_path / "missions").mkdir()
     message = error_of(tmp_path, scenario_text(mission='[mission]\nfile = "missions"\n'))
-    assert_mentions(message, "[mission] file", "cannot read")
+    assert_mentions(message, "[mission] file", "is a directory")
+
+
+@pytest.mark.parametrize("device", ["/dev/zero", "/dev/null"])
+def test_mission_file_is_a_device(tmp_path: Path, device: str) -> None:
+    # /dev/zero once made `rover sim` read 24 GB; refused on the open descriptor now.
+    message = error_of(tmp_path, scenario_text(mission=f'[mission]\nfile = "{device}"\n'))
+    assert_mentions(message, "[mission] file", device, "not a regular file")
+
+
+def test_mission_file_is_a_fifo(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "pipe.plan")  # no writer: a blocking open would hang here
+    message = error_of(tmp_path, scenario_text(mission='[mission]\nfile = "pipe.plan"\n'))
+    assert_mentions(message, "[mission] file", "not a regular file")
+
+
+def test_mission_file_too_large(tmp_path: Path) -> None:
+    with (tmp_path / "huge.plan").open("wb") as f:
+        f.truncate(LIMITS["mission"] + 1)  # sparse: costs no disk
+    message = error_of(tmp_path, scenario_text(mission='[mission]\nfile = "huge.plan"\n'))
+    assert_mentions(message, "[mission] file", "more than")
+
+
+def test_scenario_file_not_utf8(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_bytes(b'name = "\xff\xfe"\n')
+    with pytest.raises(ScenarioError, match="not UTF-8"):
+        load_scenario(path)
+
+
+def test_scenario_file_is_a_device() -> None:
+    with pytest.raises(ScenarioError, match="not a regular file"):
+        load_scenario(Path("/dev/zero"))
+
+
+# Every numeric field of FIELDS, with each kind of number no real scenario holds.
+_ACKERMANN_ONLY = ("wheelbase_m", "steer_max_deg", "steer_rate_max_degps")
+
+
+def _field_text(field: str, value: str) -> str | None:
+    """A scenario with ``field`` set to ``value`` (None: a field of a list entry)."""
+    section, _, rest = field.partition(".")
+    if "." in rest:  # an entry of a list or an inline table
+        return None
+    if section == "home":
+        values = {"lat": "40.0", "lon": "-76.0", rest: value}
+        return scenario_text(home="[home]\n" + "".join(f"{k} = {v}\n" for k, v in values.items()))
+    if section == "vehicle":
+        base = '[vehicle]\nframe = "ackermann"\n' if rest in _ACKERMANN_ONLY else VEHICLE
+        return scenario_text(vehicle=f"{base}{rest} = {value}\n")
+    return scenario_text(extra=f"[{section}]\n{rest} = {value}\n")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e308", "-1e308", "9223372036854775807"])
+@pytest.mark.parametrize("field", sorted(FIELDS))
+def test_every_numeric_field_is_range_checked(tmp_path: Path, field: str, value: str) -> None:
+    text = _field_text(field, value)
+    if text is None:
+        pytest.skip("a field of a list entry or inline table (tested below)")
+    key = field.rpartition(".")[2]
+    message = error_of(tmp_path, text)
+    assert key in message and "must be" in message, message
+    assert "\n" not in message
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragments"),
+    [
+        ("[run]\ntime_limit_s = 1e308\n", ("[run] time_limit_s", "at most 86400 s", "1e+308")),
+        ("[run]\nseed = 9223372036854775807\n", ("[run] seed", "[0, 4294967295]")),
+        ("[battery]\ncells = -1\n", ("[battery] cells", "[1, 14]")),
+        (
+            "[sensors]\ngps_outages = [{ start_s = 1e308, duration_s = 1 }]\n",
+            ("gps_outages[0].start_s", "[0, 86400] s"),
+        ),
+        (
+            "[world]\nobstacles = [{ n = 1e300, e = 0, radius = 1 }]\n",
+            ("obstacles[0].n", "[-100000, 100000] m"),
+        ),
+        (
+            "[world]\npolygons = [{ points = [[0, 0], [1, 0], [0, nan]] }]\n",
+            ("polygons[0].points[2]", "finite"),
+        ),
+        ("[world]\nhills = { amplitude_m = 1, wavelength_m = inf }\n", ("hills.wavelength_m",)),
+        (
+            "[world]\nhills = { amplitude_m = 1, wavelength_m = 50, count = 10000 }\n",
+            ("hills.count",),
+        ),
+        ("[world]\ngenerate = { spread_m = 1e308 }\n", ("generate.spread_m", "[0, 10000] m")),
+        ("[world]\ngenerate = { count = -1 }\n", ("generate.count", "integer in [0, 10000]")),
+        ("[params]\nWP_RADIUS = 1e308\n", ("[params] WP_RADIUS", "out of range")),
+        ("[params]\nWP_RADIUS = nan\n", ("[params] WP_RADIUS", "finite")),
+    ],
+)
+def test_numbers_in_lists_and_tables(
+    tmp_path: Path, extra: str, fragments: tuple[str, ...]
+) -> None:
+    assert_mentions(error_of(tmp_path, scenario_text(extra=extra)), *fragments)
 
 
 @pytest.mark.parametrize(
@@ -525,7 +624,7 @@ def test_unreadable_scenario_files(tmp_path: Path) -> None:
         load_scenario(missing)
     latin1 = tmp_path / "latin1.toml"
     latin1.write_bytes(scenario_text(top='name = "caf\xe9"\n').encode("latin-1"))
-    with pytest.raises(ScenarioError, match=r"latin1\.toml: cannot read"):
+    with pytest.raises(ScenarioError, match=r"latin1\.toml: not UTF-8 text"):
         load_scenario(latin1)
 
 
@@ -601,7 +700,7 @@ def test_a_generated_world_adds_to_the_listed_obstacles(tmp_path: Path) -> None:
         ("{ seed = true }", ("[world] generate.seed", "integer")),
         ("{ on_path_fraction = 1.5 }", ("[world] generate", "on_path_fraction", "[0, 1]")),
         ("{ radius_min_m = 2.0, radius_max_m = 1.0 }", ("[world] generate", "radius_max_m")),
-        ("{ keep_clear_m = -1.0 }", ("[world] generate", "keep_clear_m", "non-negative")),
+        ("{ keep_clear_m = -1.0 }", ("[world] generate", "keep_clear_m", "[0, 1000] m")),
         ("{ spread_m = 'far' }", ("[world] generate.spread_m", "must be a number")),
         ("{ min_gap_m = nan }", ("[world] generate.min_gap_m", "finite")),
     ],
@@ -730,7 +829,7 @@ def test_slope_and_hills_make_the_terrain(tmp_path: Path) -> None:
         ("hills = { wavelength_m = 50 }", ("[world] hills.amplitude_m", "required")),
         ("hills = { amplitude_m = 1 }", ("[world] hills.wavelength_m", "required")),
         ("hills = { amplitude_m = -1, wavelength_m = 50 }", ("hills.amplitude_m", "[0, 100]")),
-        ("hills = { amplitude_m = 1, wavelength_m = 0.5 }", ("hills.wavelength_m", "at least 1")),
+        ("hills = { amplitude_m = 1, wavelength_m = 0.5 }", ("hills.wavelength_m", "[1, 100000]")),
         ("hills = { amplitude_m = 1, wavelength_m = 50, count = 0 }", ("hills.count", "[1, 16]")),
         ("hills = { amplitude_m = 1, wavelength_m = 50, seed = 1.5 }", ("hills.seed", "integer")),
         ("hills = { amplitude_m = 1, wavelength_m = 50, size = 2 }", ("[world] hills", "'size'")),

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from autopilot.files import FileLoadError
 from autopilot.messages import SensorSample
 from mavlink_bridge import board_protocol as bp
 from mavlink_bridge.codec import Codec
@@ -47,10 +48,8 @@ def read_board_log(path: Path) -> Recording:
     """
     try:
         scan = scan_tlog(path)
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise RecordingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except FileLoadError as exc:
+        raise RecordingError(str(exc)) from None
     except ValueError:
         raise RecordingError(
             f"{path}: not a .tlog (not timestamped MAVLink frames from its start)"

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot.files import FileLoadError, read_text
 from sitl.recordings import RecordingError
 
 MAPS_DIR = Path(__file__).with_name("maps")
@@ -98,11 +99,9 @@ def load_mapping(name_or_path: str) -> Mapping:
         names = ", ".join(known)
         raise RecordingError(f"no mapping file {name_or_path!r} and no bundled mapping ({names})")
     try:
-        if path.stat().st_size > MAX_MAPPING_BYTES:
-            raise RecordingError(f"{path}: not a mapping file (over {MAX_MAPPING_BYTES} bytes)")
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"cannot read mapping {path}: {exc}") from None
+        data = tomllib.loads(read_text(path, "mapping", limit_bytes=MAX_MAPPING_BYTES))
+    except FileLoadError as exc:
+        raise RecordingError(f"mapping {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise RecordingError(f"{path}: not valid TOML: {exc}") from None
     return parse_mapping(data, name=name_or_path)

@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import csv
 import math
-import stat
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from autopilot import files
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.recordings import Recording, RecordingError
 from sitl.recordings.mapping import FLU_TO_FRD, Mapping
@@ -31,16 +31,12 @@ _FIELD_GA = 0.2
 
 
 def check_file(path: Path) -> None:
-    """A regular, readable file of a sane size, or one line saying why not."""
+    """A regular, readable, non-empty file within a recording's size limit, or one line."""
     try:
-        st = path.stat()
-    except OSError as exc:
-        raise RecordingError(f"cannot read {path}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise RecordingError(f"{path}: not a regular file")
-    if st.st_size > MAX_RECORDING_BYTES:
-        raise RecordingError(f"{path}: larger than {MAX_RECORDING_BYTES >> 30} GiB")
-    if st.st_size == 0:
+        size = files.check_file(path, "recording", limit_bytes=MAX_RECORDING_BYTES)
+    except files.FileLoadError as exc:
+        raise RecordingError(str(exc)) from None
+    if size == 0:
         raise RecordingError(f"{path}: empty file")
 
 
