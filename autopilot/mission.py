@@ -146,13 +146,27 @@ class MissionItem:
         return self.command == MavCmd.DO_SET_HOME and self.param1 == 0
 
 
+#: The number fields of an item, in MAVLink's order (param5/6/7 are x/y/z).
+_FIELDS = ("param1", "param2", "param3", "param4", "x", "y", "z")
+_POSITION_LABELS = {"x": "latitude", "y": "longitude", "z": "altitude"}
+
+
 def validate_item(item: MissionItem, index: int) -> None:
-    """Raise :class:`MissionError` naming ``index`` if ``item`` cannot be stored."""
-    values = (item.param1, item.param2, item.param3, item.param4, item.x, item.y, item.z)
-    # NaN parameters are MAVLink's "no change" marker for some commands
-    # (e.g. DO_SET_HOME p4 yaw); only infinities are never meaningful.
-    if any(math.isinf(v) for v in values):
-        raise MissionError("infinite value", index)
+    """Raise :class:`MissionError` naming ``index`` if ``item`` cannot be stored.
+
+    Every refusal names the field at fault (``field``: ``param1`` … ``param4``,
+    ``x``, ``y``, ``z``, ``frame``, ``command``, or ``position`` for the 0,0 point)
+    and says so in its text ("latitude 91 out of range", "param2 is infinite").
+    """
+    frame_known = item.frame in {int(f) for f in MavFrame}
+    global_frame = frame_known and MavFrame(item.frame) in GLOBAL_FRAMES
+    for name in _FIELDS:
+        value = getattr(item, name)
+        # NaN parameters are MAVLink's "no change" marker for some commands
+        # (e.g. DO_SET_HOME p4 yaw); only infinities are never meaningful.
+        if math.isinf(value):
+            label = _POSITION_LABELS[name] if global_frame and name in _POSITION_LABELS else name
+            raise MissionError(f"{label} is infinite", index, name)
     try:
         frame = MavFrame(item.frame)
     except ValueError:
@@ -162,12 +176,13 @@ def validate_item(item: MissionItem, index: int) -> None:
     if item.has_position or (frame in GLOBAL_FRAMES and index == 0):
         if frame not in GLOBAL_FRAMES:
             raise MissionError(f"command {item.command} needs a global frame", index, "frame")
-        if math.isnan(item.x) or math.isnan(item.y) or math.isnan(item.z):
-            raise MissionError("position is not a number", index, "position")
+        for name, label in _POSITION_LABELS.items():
+            if math.isnan(getattr(item, name)):
+                raise MissionError(f"{label} is not a number", index, name)
         if not -90.0 <= item.x <= 90.0:
-            raise MissionError(f"latitude {item.x} out of range", index, "position")
+            raise MissionError(f"latitude {item.x} out of range", index, "x")
         if not -180.0 <= item.y <= 180.0:
-            raise MissionError(f"longitude {item.y} out of range", index, "position")
+            raise MissionError(f"longitude {item.y} out of range", index, "y")
         if index > 0 and item.has_position and item.x == 0.0 and item.y == 0.0:
             raise MissionError("position 0,0 is not a waypoint", index, "position")
     if item.command == MavCmd.DO_JUMP:
@@ -182,6 +197,23 @@ def validate_item(item: MissionItem, index: int) -> None:
         and (math.isnan(item.param1) or item.param1 < 0)
     ):
         raise MissionError(f"negative or missing time {item.param1}", index, "param1")
+
+
+def check_speeds(mission: Mission, top_mps: float) -> None:
+    """Raise :class:`MissionError` for a DO_CHANGE_SPEED the vehicle cannot drive.
+
+    Its speed (param2) must be a number no higher than ``top_mps`` (the frame's top
+    speed); zero or negative means "no change" (MAVLink's -1), as ArduPilot reads it.
+    A speed of 1e30 would otherwise be announced and driven as "top speed".
+    """
+    for index, item in enumerate(mission.items):
+        if index == 0 or item.command != MavCmd.DO_CHANGE_SPEED:
+            continue
+        speed = item.param2
+        if math.isnan(speed):
+            raise MissionError("speed is not a number", index, "param2")
+        if speed > top_mps:
+            raise MissionError(f"speed {speed:g} above the top {top_mps:g} m/s", index, "param2")
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,8 +7,10 @@ meaning matches, at most 16 characters), type, default, units, range and
 description. Components declare a tuple of specs; :class:`ParameterStore`
 holds the values of a fixed list of specs (the list never changes after start,
 as ground stations require) and refuses a value that is not a number, out of
-range, or not representable in the parameter's type. Integer types are
-rounded to their type on set, as ArduPilot does for C-cast encoded values.
+range, or not representable in the parameter's type. A value with a fraction for
+an integer type is refused ("FS_ACTION: 0.5 is not an integer"): ArduPilot's C cast
+truncates it (its SITL stores 0.5 as 0 and 1.7 as 1, without a word), a change
+the user did not ask for; ground stations send integer types exactly.
 
 A *fixed* parameter describes the vehicle rather than configuring it (its frame,
 how its battery is measured, a check it always runs): its range is its default,
@@ -113,7 +115,10 @@ class ParameterStore:
             raise ParameterError(f"{name}: {value} is not a finite number")
         stored = float(value)
         if spec.type in _INT_LIMITS:
-            stored = float(round(stored))
+            # Refused, not rounded: 0.5 silently becoming 0 (ArduPilot truncates so) is
+            # a change nobody asked for; ground stations send integer types exactly.
+            if not stored.is_integer():
+                raise ParameterError(f"{name}: {value:g} is not an integer")
             low, high = _INT_LIMITS[spec.type]
             if not low <= stored <= high:
                 raise ParameterError(f"{name}: {value} does not fit {spec.type}")

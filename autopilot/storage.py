@@ -17,6 +17,18 @@ Only a process killed while writing (``kill -9``, a power cut) leaves its
 temporary file behind; :func:`stale_temporaries` names such leftovers of a
 target so that the owner of a directory can remove them when it starts, before
 anything writes there again.
+
+The storage port
+----------------
+What a vehicle must remember is stored *before* it is acknowledged: a ground station
+told "accepted" must find the change after a restart, and a change the disk refused
+must not be in use either (the vehicle would run what a restart cannot load).
+:class:`StoragePort` is the seam for that: the sans-IO services call it at the moment
+a change is accepted, before they change memory and before the reply is queued, and
+it raises :class:`StorageError` when the change could not be made durable. The state
+directory (``mavlink_bridge.state_dir.StateDir``) implements it; a vehicle without
+one (the lockstep simulator without a state path, unit tests) has no port and
+remembers nothing.
 """
 
 from __future__ import annotations
@@ -27,8 +39,29 @@ import os
 import secrets
 import stat
 from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
-__all__ = ["atomic_write_text", "stale_temporaries"]
+if TYPE_CHECKING:
+    from autopilot.mission import Mission
+    from autopilot.parameters import ParameterStore
+
+__all__ = ["StorageError", "StoragePort", "atomic_write_text", "stale_temporaries"]
+
+
+class StorageError(Exception):
+    """A change could not be stored; the message says what and why (for a STATUSTEXT)."""
+
+
+class StoragePort(Protocol):
+    """Where a vehicle stores what it must remember (see the module doc).
+
+    Each call returns once the value is durable, or raises :class:`StorageError`
+    (and then what was stored before is still what a restart loads).
+    """
+
+    def store_params(self, store: ParameterStore) -> None: ...
+    def store_plan(self, mission_type: int, plan: Mission) -> None: ...
+
 
 _TEMP_SUFFIX = ".tmp"
 _CREATE_ATTEMPTS = 16

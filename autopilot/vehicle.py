@@ -283,6 +283,11 @@ class Vehicle:
         # Mission.
         self._mission = Mission()
         self._executor: MissionExecutor | None = None
+        #: Whether the vehicle stores its state (a state directory), and why the last
+        #: store failed until one succeeds (set by whoever stores it): a vehicle that
+        #: cannot remember its changes must not be armed ("PreArm: Storage failed").
+        self.has_storage = False
+        self.storage_fault: str | None = None
         self.mission_complete = False
         self._mission_started = False
         self._restart_mission = False
@@ -765,6 +770,8 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         """The first failing arming check, or ``None`` when all pass."""
+        if self.storage_fault is not None:
+            return f"Storage failed: {self.storage_fault}"
         last_sample = self._last_sample_s
         if last_sample is None:
             return "Board not connected"

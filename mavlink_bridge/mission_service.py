@@ -33,17 +33,24 @@ moved back by a late request, its item lost). Other clients just answer what is
 asked. An upload without progress for ``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15
 and a STATUSTEXT.
 
-After the last item the whole list goes through :meth:`Mission.from_items` (item 0 of a
-mission is the home slot, stored as sent) and the reply is ACK 0, the moment the new
-list replaces the old one (atomic commit), or the refusal code with a STATUSTEXT saying
-why, the old list kept. An item whose frame the vehicle cannot read ends the upload at
-once with ACK 2. The final ACK is sent ``FINAL_ACK_COPIES`` times,
-``FINAL_ACK_INTERVAL_S`` apart, unless a new COUNT comes first: QGroundControl repeats
-the last item if the ACK is lost (the same ACK is sent again then, not re-stored) but
-MAVSDK does not. COUNT 0 clears the plan; a COUNT above ``max_items`` gets ACK 4
-(NO_SPACE) at once. A new COUNT from the same sender restarts the upload; from anyone
-else while one is running it gets ACK 14 and the running upload goes on. A MISSION_ACK
-with an error from the uploader (MAVSDK's cancel) abandons the upload.
+After the last item the whole list goes through :meth:`Mission.from_items` (item 0 of
+a mission is the home slot, stored as sent) and the plan type's validator (the
+vehicle's fence geometry, its top speed for DO_CHANGE_SPEED), then is stored
+(``persist``, the vehicle's storage port) and the reply is ACK 0, the moment the new
+list replaces the old one (atomic commit); or the refusal code with one STATUSTEXT
+naming the item and the field ("Mission item 3: latitude 91.0 out of range",
+ArduPilot's code for the field: INVALID_PARAM5_X for a latitude, PARAM6_Y a longitude,
+PARAM7 an altitude, PARAM1..4 a parameter), the old list kept. A list that cannot be
+stored is refused with ACK 1 (ERROR) and "Mission not stored: <reason>": what the
+ground station is told is accepted is what a restart loads, and nothing else is ever
+in use. An item whose frame the vehicle cannot read ends the upload at once with ACK
+2. The final ACK is sent ``FINAL_ACK_COPIES`` times, ``FINAL_ACK_INTERVAL_S`` apart,
+unless a new COUNT comes first: QGroundControl repeats the last item if the ACK is
+lost (the same ACK is sent again then, not re-stored) but MAVSDK does not. COUNT 0
+clears the plan (stored first, like any upload); a COUNT above ``max_items`` gets ACK
+4 (NO_SPACE) at once. A new COUNT from the same sender restarts the upload; from
+anyone else while one is running it gets ACK 14 and the running upload goes on. A
+MISSION_ACK with an error from the uploader (MAVSDK's cancel) abandons the upload.
 
 Download: MISSION_REQUEST_LIST gets MISSION_COUNT, and every MISSION_REQUEST_INT or
 legacy MISSION_REQUEST gets its MISSION_ITEM_INT on its own (MAVProxy keeps five in
@@ -66,11 +73,16 @@ that way. In frame 2 (MISSION) x/y are raw integers. Legacy MISSION_ITEM carries
 floats (degrees). z is kept unchanged. Downloads always use MISSION_ITEM_INT with the
 stored frame, so a MISSION_ITEM_INT upload comes back bit for bit.
 
-Other messages: MISSION_CLEAR_ALL clears (type 255: all three) and ACKs 0;
+Other messages: MISSION_CLEAR_ALL clears (type 255: all three; each stored first, ACK 1
+if one cannot be) and ACKs 0, but while an upload of a type it would clear is running
+it is refused with ACK 1 (ERROR) and a text, whoever sends it, and the upload goes on
+untouched (ArduPilot's MissionItemProtocol refuses a clear while receiving, with
+MAV_MISSION_ERROR);
 MISSION_SET_CURRENT (no ACK) is queued for the runner (:meth:`take_set_current`), which
 answers with MISSION_CURRENT; MISSION_WRITE_PARTIAL_LIST gets ACK 3; an unknown plan
 type gets ACK 3. QGroundControl's legacy "go to location", a MISSION_ITEM (or _INT)
-with current=2, is a guided target (:meth:`take_guided_targets`), answered ACK 0;
+with current=2, is a guided target (:meth:`take_guided_targets`), answered ACK 0 (or
+refused with the field's code and "Go to refused: <why>");
 current=3 (change altitude) gets ACK 3.
 
 Every reply goes on the link the request came from, addressed to its sender, and
@@ -97,6 +109,7 @@ from autopilot.mission import (
     MissionItem,
     validate_item,
 )
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Message,
@@ -164,6 +177,7 @@ _CURRENT_CHANGE_ALT = 3
 _DEG_E7 = 1e7
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
+_MAV_SEVERITY_ERROR = 3
 _MAV_SEVERITY_WARNING = 4
 
 
@@ -178,6 +192,11 @@ class MissionResult(IntEnum):
     INVALID = 5
     INVALID_PARAM1 = 6
     INVALID_PARAM2 = 7
+    INVALID_PARAM3 = 8
+    INVALID_PARAM4 = 9
+    INVALID_PARAM5_X = 10
+    INVALID_PARAM6_Y = 11
+    INVALID_PARAM7 = 12
     INVALID_SEQUENCE = 13
     DENIED = 14
     OPERATION_CANCELLED = 15
@@ -197,7 +216,8 @@ class MissionStats:
     requests for a seq that does not exist. ``unsupported``: requests answered ACK 3
     (partial lists, unknown plan types, change-altitude). ``clears``: CLEAR_ALLs done.
     ``guided``: guided targets taken. ``not_for_us``: frames for another system or
-    component, ignored.
+    component, ignored. ``storage_failed``: uploads and clears refused with ACK 1
+    because the plan could not be stored (the old one kept).
     """
 
     uploads: int
@@ -213,6 +233,7 @@ class MissionStats:
     clears: int
     guided: int
     not_for_us: int
+    storage_failed: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -368,14 +389,26 @@ def item_to_wire(
     )
 
 
+#: ArduPilot's code for a field at fault (AP_Mission: a latitude off the Earth is
+#: INVALID_PARAM5_X, a longitude PARAM6_Y, an altitude PARAM7).
+_BY_FIELD = {
+    "param1": MissionResult.INVALID_PARAM1,
+    "param2": MissionResult.INVALID_PARAM2,
+    "param3": MissionResult.INVALID_PARAM3,
+    "param4": MissionResult.INVALID_PARAM4,
+    "x": MissionResult.INVALID_PARAM5_X,
+    "y": MissionResult.INVALID_PARAM6_Y,
+    "z": MissionResult.INVALID_PARAM7,
+}
+
+
 def _result_for(error: MissionError) -> int:
     """The MISSION_ACK code for a refused list, from the field MissionError names."""
     field = error.field
     if field == "frame":
         return MissionResult.UNSUPPORTED_FRAME
-    by_param = {"param1": MissionResult.INVALID_PARAM1, "param2": MissionResult.INVALID_PARAM2}
-    if field in by_param:
-        return by_param[field]
+    if field in _BY_FIELD:
+        return _BY_FIELD[field]
     # Positions and the other per-item faults: the item as a whole is invalid.
     return MissionResult.INVALID if error.index is not None else MissionResult.ERROR
 
@@ -462,6 +495,10 @@ class MissionService:
         self._max_items = max_items
         self._missions: dict[int, Mission] = {t: given.get(t, Mission()) for t in PLAN_TYPES}
         self.current_seq: int | Callable[[], int] = 0
+        #: Makes a plan durable (the vehicle's storage port) or raises StorageError;
+        #: None: nothing is stored. Called before a plan replaces the one in use.
+        self.persist: Callable[[int, Mission], None] | None = None
+        self._storage_failed = 0
         self._outbox: list[Outgoing] = []
         self._upload: _Upload | None = None
         self._final: _Final | None = None
@@ -529,6 +566,7 @@ class MissionService:
             clears=self._clears,
             guided=self._guided_count,
             not_for_us=self._not_for_us,
+            storage_failed=self._storage_failed,
         )
 
     # -- the Service protocol -------------------------------------------------------
@@ -613,7 +651,8 @@ class MissionService:
             return
         if message.count == 0:
             self._upload = None
-            self._commit(mission_type, Mission(), peer)
+            if self._stored(mission_type, Mission(), peer):
+                self._commit(mission_type, Mission(), peer)
             return
         upload = _Upload(
             peer=peer,
@@ -685,6 +724,11 @@ class MissionService:
                 check(mission)
         except MissionError as error:
             self._reject(upload, error, message.seq, now)
+            return
+        if not self._stored(upload.mission_type, mission, upload.peer):
+            self._start_final(
+                _Final(peer, upload.mission_type, message.seq, MissionResult.ERROR), now
+            )
             return
         self._commit(upload.mission_type, mission, upload.peer)
         self._start_final(
@@ -762,9 +806,23 @@ class MissionService:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, mission_type)
             return
-        self._clears += 1
+        upload = self._upload
+        if upload is not None and upload.mission_type in cleared:
+            # ArduPilot (MissionItemProtocol::handle_mission_clear_all): no clear while
+            # receiving, MAV_MISSION_ERROR, from the uploader or anyone else; the upload
+            # goes on and replaces the plan when it completes.
+            self._denied += 1
+            self._ack(peer, MissionResult.ERROR, mission_type)
+            name = _PLAN_NAMES[upload.mission_type]
+            self._warn(f"{name} clear refused: an upload is running", peer)
+            return
         for t in cleared:
+            # Type by type, each stored before it is in use: a failure leaves the types
+            # cleared so far cleared (stored so) and the rest as they were.
+            if not self._stored(t, Mission(), peer, mission_type):
+                return
             self._store(t, Mission())
+        self._clears += 1
         self._ack(peer, MissionResult.ACCEPTED, mission_type)
 
     # -- helpers --------------------------------------------------------------------
@@ -779,6 +837,7 @@ class MissionService:
         except MissionError as error:
             self._rejected += 1
             self._ack(peer, _result_for(error), message.mission_type)
+            self._warn(f"Go to refused: {error.detail}", peer)
             return
         self._guided_count += 1
         self._guided.append(item)
@@ -904,6 +963,23 @@ class MissionService:
         self._warn(f"{_PLAN_NAMES[upload.mission_type]} {error}", upload.peer)
         self._start_final(_Final(upload.peer, upload.mission_type, seq, result), now)
 
+    def _stored(
+        self, mission_type: int, plan: Mission, peer: _Peer, ack_type: int | None = None
+    ) -> bool:
+        """Make ``plan`` durable before it replaces the one in use; on a storage failure
+        refuse with ACK 1 (ERROR, ``ack_type`` echoed) and a text, and say False."""
+        if self.persist is None:
+            return True
+        try:
+            self.persist(mission_type, plan)
+        except StorageError as error:
+            self._storage_failed += 1
+            self._ack(peer, MissionResult.ERROR, mission_type if ack_type is None else ack_type)
+            name = _PLAN_NAMES[mission_type]
+            self._warn(f"{name} not stored: {error}", peer, _MAV_SEVERITY_ERROR)
+            return False
+        return True
+
     def _commit(self, mission_type: int, mission: Mission, peer: _Peer) -> None:
         self._uploads += 1
         self._store(mission_type, mission)
@@ -925,6 +1001,6 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=ack, to=peer.link))
 
-    def _warn(self, text: str, peer: _Peer) -> None:
-        for message in self._texts.messages(_MAV_SEVERITY_WARNING, text):
+    def _warn(self, text: str, peer: _Peer, severity: int = _MAV_SEVERITY_WARNING) -> None:
+        for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=peer.link))

@@ -32,26 +32,34 @@ trailing NULs are stripped.
 A PARAM_SET value arrives as a float32, so a REAL32 value typed as 0.1 arrives as
 0.100000001490116... and would fail a range whose bound is 0.1. The service therefore
 passes the store the shortest decimal that has the same float32 (0.1): what the user
-typed, whose float32 is exactly what was sent. Integer types are rounded by the store.
+typed, whose float32 is exactly what was sent. A fraction for an integer type is refused
+by the store ("FS_ACTION: 0.5 is not an integer"), the echo carrying the old value.
 
 Unknown names and indices get no PARAM_VALUE (the protocol says nothing is sent), but
 a STATUSTEXT warning on the link that asked, as does a refused value (the store's
 reason, in STATUSTEXT chunks when longer than 50 characters). Frames addressed to another system or
 component are ignored and counted apart from refusals (:class:`ParamStats`).
 
-The service never saves: a set that changes a value raises a flag that the runner
-polls with :meth:`ParamService.take_changed` and then persists the store (see
-``mavlink_bridge.param_file``). It must never import pymavlink or do I/O.
+A change is stored before it is acknowledged: with :attr:`ParamService.persist` set
+(the vehicle's storage port), a set that changes a value puts it in the store, stores
+the store, and only then queues the echo. When storing fails
+(:class:`~autopilot.storage.StorageError`) the old value goes back into the store, a
+STATUSTEXT error says so ("WP_RADIUS not stored: Read-only file system") and the
+echo carries the old value: what the ground station is told is what a restart loads.
+:meth:`ParamService.take_changed` says a value changed (the vehicle applies it). It
+must never import pymavlink or do I/O itself.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
 from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, ParamType
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     FileTransferProtocol,
@@ -74,6 +82,7 @@ MAV_PARAM_TYPE: dict[ParamType, int] = {
     ParamType.REAL32: 9,
 }
 
+_MAV_SEVERITY_ERROR = 3
 _MAV_SEVERITY_WARNING = 4
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
@@ -94,7 +103,8 @@ class ParamStats:
     answered. ``sets``: SETs whose value the store took (changed or not). ``refused``:
     SETs whose value the store refused. ``unknown``: READs and SETs naming no parameter
     (name or index). ``ftp_naks``: FTP requests NAKed. ``not_for_us``: frames of these
-    messages addressed to another system or component, ignored.
+    messages addressed to another system or component, ignored. ``storage_failed``:
+    SETs refused because the new value could not be stored (the old one kept).
     """
 
     lists: int
@@ -104,6 +114,7 @@ class ParamStats:
     unknown: int
     ftp_naks: int
     not_for_us: int
+    storage_failed: int = 0
 
 
 @dataclass(slots=True)
@@ -190,6 +201,10 @@ class ParamService:
         self._outbox: list[Outgoing] = []
         self._streams: dict[str, _Stream] = {}
         self._changed = False
+        #: Makes the store durable (the vehicle's storage port), or raises StorageError;
+        #: None: nothing is stored (a vehicle without a state directory).
+        self.persist: Callable[[ParameterStore], None] | None = None
+        self._storage_failed = 0
         self._lists = 0
         self._reads = 0
         self._sets = 0
@@ -212,6 +227,7 @@ class ParamService:
             unknown=self._unknown,
             ftp_naks=self._ftp_naks,
             not_for_us=self._not_for_us,
+            storage_failed=self._storage_failed,
         )
 
     def take_changed(self) -> bool:
@@ -292,15 +308,31 @@ class ParamService:
             return
         before = self._store[name]
         try:
-            stored = self._store.set(name, _typed_value(message.param_value))
+            stored = self._store.coerce(name, _typed_value(message.param_value))
         except ParameterError as error:
             self._refused += 1
             self._warn(str(error), link)
         else:
             self._sets += 1
             if stored != before:
-                self._changed = True
+                self._commit(name, stored, before, link)
         self._outbox.append(Outgoing(message=self._param_value(index), to=None))
+
+    def _commit(self, name: str, value: float, before: float, link: str) -> None:
+        """Store ``value`` (checked) and make it durable; on a storage failure put
+        ``before`` back, so that the echo and memory say what a restart would load."""
+        self._store.set(name, value)
+        if self.persist is None:
+            self._changed = True
+            return
+        try:
+            self.persist(self._store)
+        except StorageError as error:
+            self._store.set(name, before)
+            self._storage_failed += 1
+            self._warn(f"{name} not stored: {error}", link, _MAV_SEVERITY_ERROR)
+            return
+        self._changed = True
 
     def handle_file_transfer_protocol(
         self, message: FileTransferProtocol, frame: Frame, link: str
@@ -338,6 +370,6 @@ class ParamService:
             param_index=index,
         )
 
-    def _warn(self, text: str, link: str) -> None:
-        for message in self._texts.messages(_MAV_SEVERITY_WARNING, text):
+    def _warn(self, text: str, link: str, severity: int = _MAV_SEVERITY_WARNING) -> None:
+        for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=link))

@@ -13,8 +13,10 @@ socket or a clock:
   heartbeats, a companion component behind us can be reached);
 - the control cycle: the board's samples go to the node, the node's setpoint to the
   board;
-- every frame in and out to the ``.tlog``; parameters and plans to the state directory
-  when the node says they changed (atomic writes, see ``mavlink_bridge.state_dir``);
+- every frame in and out to the ``.tlog``; the state directory is the node's storage
+  port (:meth:`VehicleNode.use_storage`): parameters and plans are stored by the
+  services themselves, before a change is acknowledged (atomic writes, see
+  ``mavlink_bridge.state_dir``), so nothing is left to save after a frame;
 - the board's stream to the board log (:class:`~mavlink_bridge.board_link.BoardLog`),
   on the same clock as the ``.tlog``: a board on a link
   (:class:`~mavlink_bridge.board_link.BoardLink`) has every frame logged as it
@@ -61,7 +63,7 @@ from mavlink_bridge.signing import (
     is_off,
     save_stored,
 )
-from mavlink_bridge.state_dir import StateDir, StateError
+from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 
@@ -133,6 +135,8 @@ class Shell:
         self._codecs: dict[str, Codec] = {}
         self.router = Router(node.system_id, node.component_id)
         self.stats = ShellStats()
+        if state is not None:
+            node.use_storage(state)
         self._signing = signing
         #: The key in use is the one in the state directory (not --signing-key's).
         self._signing_stored = signing_stored and signing is not None
@@ -348,9 +352,7 @@ class Shell:
                     self.handle_setup_signing(frame, message, link, now)
                 continue
             self.node.receive(frame, link, now)
-        # A plan or parameter changed just now is on disk before its acknowledgement goes
-        # out: a crash in between must not lose what the ground station was told is kept.
-        self._persist()
+        # Whatever changed is on disk already: the services store before they reply.
         self.flush(now)
 
     # -- time -------------------------------------------------------------------------
@@ -371,7 +373,6 @@ class Shell:
         for severity, text in board.take_texts():
             node.announce(severity, text)
         self.stats.cycles += 1
-        self._persist()
         self.flush(now)
         if self.node.take_reboot():
             self._reboot(now)
@@ -383,6 +384,7 @@ class Shell:
             return
         self._log("rebooting")
         node = self._rebuild(now)
+        node.use_storage(self._state)
         links = tuple(self._codecs)
         if node.system_id != self._system_id:
             # SYSID_THISMAV changed: new ids on every link, and a router that knows them.
@@ -465,27 +467,12 @@ class Shell:
                 if not self._send(link, data):
                     self.stats.send_failures += 1
 
-    def _persist(self) -> None:
-        params, plans = self.node.take_persistence()
-        if self._state is None or not (params or plans):
-            return
-        try:
-            if params:
-                self._state.save_params(self.node.params)
-            for mission_type in plans:
-                self._state.save_plan(mission_type, self.node.plan(mission_type))
-        except (OSError, StateError) as exc:
-            self.stats.save_errors += 1
-            self._log(f"cannot save the vehicle's state: {exc}")
-            self.node.announce_error(f"Storage failed: {exc}")
-
     def close(self) -> None:
-        """Save what changed since the last cycle (it may have been acknowledged), then the logs.
+        """Close the logs (every change was stored when it was accepted).
 
         With the stored key in use, its timestamp is stored too: the floor of the next
         run's, for a computer that starts without a clock.
         """
-        self._persist()
         if self._signing is not None and self._signing_stored:
             self._save_signing(self._signing.key, self._signing.timestamp)
         try:

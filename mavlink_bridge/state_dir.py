@@ -8,6 +8,7 @@ Everything a vehicle must remember across a restart lives in one directory::
     mission.waypoints  the mission, fence and rally plans, as QGC WPL 110 text
     fence.waypoints
     rally.waypoints
+    lock               held (flock) by the process that uses the directory; its PID
     logs/              per run NNNN: run-NNNN.tlog, every frame to and from the ground
                        stations, and board-NNNN.tlog, the board's stream
                        (mavlink_bridge.tlog, mavlink_bridge.board_link.BoardLog)
@@ -22,6 +23,24 @@ empty default, but a file that exists and cannot be parsed is an error that name
 it). The default directory follows the XDG base directory
 convention: ``$XDG_STATE_HOME/rover`` or ``~/.local/state/rover``.
 
+One process at a time (:class:`StateDir` takes the lock): two vehicles on one
+directory would each overwrite what the other acknowledged. The lock is an exclusive
+``flock`` on ``lock``, held from the opening to :meth:`StateDir.close` (or the
+process's end: the kernel releases it on any death, ``kill -9`` included, so a stale
+lock cannot exist; the PID written in the file is only there to name the holder). A
+second process gets ``StateError("state directory DIR in use by PID N")``. Within one
+process the lock is shared: opening the directory again (a reboot's rebuild, a test
+that restarts a simulated vehicle) takes a reference to the same lock. What only
+reads (a bench looking at the files, a ``show`` command) opens with ``lock=False``;
+such a StateDir refuses to store anything.
+
+Storing is the vehicle's :class:`~autopilot.storage.StoragePort`: :meth:`StateDir.store_params`
+and :meth:`StateDir.store_plan` return once the file is durable, or raise
+:class:`~autopilot.storage.StorageError`. For tests and the storage-fault bench, where
+permissions cannot make writes fail (root ignores them), the environment variable
+``ROVER_STORAGE_FAULT_FILE`` may name a file: while it exists every store fails as
+the disk would (a test-only hook; nothing else reads it).
+
 The two logs of one run share its number (:meth:`StateDir.next_log_number`: one more
 than the highest of either kind), so ``run-0007.tlog`` and ``board-0007.tlog`` are the
 same run even when one of them was turned off in earlier runs.
@@ -29,19 +48,26 @@ same run even when one of them was turned off in earlier runs.
 
 from __future__ import annotations
 
+import fcntl
 import os
 from pathlib import Path
 
 from autopilot.mission import Mission
 from autopilot.mission_files import MissionFileError, read_mission_file, write_mission_file
 from autopilot.parameters import ParameterStore
-from autopilot.storage import stale_temporaries
+from autopilot.storage import StorageError, stale_temporaries
 from mavlink_bridge.param_file import load_params, save_params
 
 PLAN_FILES: dict[int, str] = {0: "mission.waypoints", 1: "fence.waypoints", 2: "rally.waypoints"}
 PLAN_NAMES: dict[int, str] = {0: "mission", 1: "fence", 2: "rally"}
 #: The logs of a run, ``logs/KIND-NNNN.tlog``: the telemetry log and the board's.
 LOG_KINDS = ("run", "board")
+LOCK_FILE = "lock"
+#: The test-only hook (see the module doc): while the file it names exists, stores fail.
+FAULT_FILE_ENV = "ROVER_STORAGE_FAULT_FILE"
+
+#: The locks this process holds, by directory (device, inode): [fd, references].
+_HELD: dict[tuple[int, int], list[int]] = {}
 
 
 class StateError(Exception):
@@ -54,15 +80,79 @@ def default_state_dir() -> Path:
 
 
 class StateDir:
-    """One vehicle's state directory (created if missing)."""
+    """One vehicle's state directory (created if missing), locked unless ``lock`` is False."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, *, lock: bool = True) -> None:
         self.path = path
         try:
             path.mkdir(parents=True, exist_ok=True)
             self.logs.mkdir(exist_ok=True)
         except OSError as exc:
             raise StateError(f"cannot use state directory {path}: {exc.strerror or exc}") from exc
+        self._lock_key: tuple[int, int] | None = self._lock() if lock else None
+        fault = os.environ.get(FAULT_FILE_ENV)
+        self._fault_file = Path(fault) if fault else None
+
+    @property
+    def locked(self) -> bool:
+        """Whether this StateDir holds the directory's lock (and may store)."""
+        return self._lock_key is not None
+
+    def _lock(self) -> tuple[int, int]:
+        where = self.path / LOCK_FILE
+        try:
+            info = os.stat(self.path)
+            key = (info.st_dev, info.st_ino)
+            held = _HELD.get(key)
+            if held is not None:
+                held[1] += 1
+                return key
+            fd = os.open(where, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise StateError(
+                f"cannot lock state directory {self.path}: {exc.strerror or exc}"
+            ) from exc
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            os.close(fd)
+            who = f"PID {holder}" if holder.isdigit() else "another process"
+            raise StateError(f"state directory {self.path} in use by {who}") from None
+        except OSError as exc:
+            os.close(fd)
+            raise StateError(
+                f"cannot lock state directory {self.path}: {exc.strerror or exc}"
+            ) from exc
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        except OSError:
+            pass  # the lock holds without the PID; only the message of a second process lacks it
+        _HELD[key] = [fd, 1]
+        return key
+
+    def _lock_error(self, exc: OSError) -> StateError:
+        return StateError(f"cannot lock state directory {self.path}: {exc.strerror or exc}")
+
+    def close(self) -> None:
+        """Release this StateDir's hold on the lock (the last one in the process unlocks)."""
+        key, self._lock_key = self._lock_key, None
+        if key is None:
+            return
+        held = _HELD.get(key)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] <= 0:
+            del _HELD[key]
+            os.close(held[0])
+
+    def __enter__(self) -> StateDir:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @property
     def params_file(self) -> Path:
@@ -121,9 +211,6 @@ class StateDir:
         except (OSError, ValueError) as exc:
             raise StateError(f"{self.params_file}: {exc}") from exc
 
-    def save_params(self, store: ParameterStore) -> None:
-        save_params(self.params_file, store)
-
     def load_plans(self) -> dict[int, Mission]:
         """The stored mission, fence and rally plans (empty where none was stored)."""
         plans: dict[int, Mission] = {}
@@ -138,9 +225,36 @@ class StateDir:
                 raise StateError(f"stored {PLAN_NAMES[mission_type]} unreadable: {exc}") from exc
         return plans
 
-    def save_plan(self, mission_type: int, plan: Mission) -> None:
-        """Store ``plan`` atomically (``StateError`` if the file system refuses)."""
+    # -- the storage port -----------------------------------------------------------
+
+    def store_params(self, store: ParameterStore) -> None:
+        """Store every parameter value atomically, or raise :class:`StorageError` (its
+        text is the reason only, "Read-only file system": the caller says what failed)."""
+        self._may_store()
+        try:
+            save_params(self.params_file, store)
+        except (OSError, ValueError) as exc:
+            raise StorageError(_reason(exc)) from exc
+
+    def store_plan(self, mission_type: int, plan: Mission) -> None:
+        """Store ``plan`` atomically, or raise :class:`StorageError`."""
+        self._may_store()
         try:
             write_mission_file(self.plan_file(mission_type), plan)
-        except MissionFileError as exc:
-            raise StateError(str(exc)) from exc
+        except (MissionFileError, OSError) as exc:
+            raise StorageError(_reason(exc)) from exc
+
+    def _may_store(self) -> None:
+        if self._lock_key is None:
+            raise StorageError("state directory opened without its lock")
+        fault = self._fault_file
+        if fault is not None and fault.exists():
+            raise StorageError("injected fault")
+
+
+def _reason(exc: BaseException) -> str:
+    """Why a store failed, short enough for a STATUSTEXT (the OS's words, no path)."""
+    cause = exc if isinstance(exc, OSError) else exc.__cause__
+    if isinstance(cause, OSError) and cause.strerror:
+        return cause.strerror
+    return str(exc)

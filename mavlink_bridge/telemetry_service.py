@@ -179,6 +179,7 @@ SENSOR_3D_ACCEL = 2
 SENSOR_3D_MAG = 4
 SENSOR_GPS = 32
 SENSOR_GEOFENCE = 1048576
+SENSOR_LOGGING = 16777216
 SENSOR_AHRS = 2097152
 SENSOR_BATTERY = 33554432
 SENSOR_PROXIMITY = 67108864
@@ -294,8 +295,9 @@ class SensorHealth:
     ``ahrs`` is the estimator (``EstimatorHealth.healthy``); ``proximity`` the sonar
     ring; ``geofence`` the fence, healthy whenever it is not breached, even when there
     is none (as ArduPilot reports it: MAVProxy says "fence breach" when the bit is
-    clear); ``prearm_ok`` whether the arming checks pass now (QGroundControl's "Ready To
-    Fly", MAVSDK's ``is_armable``).
+    clear); ``logging`` the state directory (present while one is in use, unhealthy
+    while a store has failed and none succeeded since); ``prearm_ok`` whether the
+    arming checks pass now (QGroundControl's "Ready To Fly", MAVSDK's ``is_armable``).
     """
 
     gyro: SensorState = SENSOR_ABSENT
@@ -306,6 +308,7 @@ class SensorHealth:
     battery: SensorState = SENSOR_ABSENT
     proximity: SensorState = SENSOR_ABSENT
     geofence: SensorState = SENSOR_ABSENT
+    logging: SensorState = SENSOR_ABSENT
     prearm_ok: bool = False
 
 
@@ -476,6 +479,7 @@ def sys_status_sensor_bits(sensors: SensorHealth) -> tuple[int, int, int]:
         (sensors.battery, SENSOR_BATTERY),
         (sensors.proximity, SENSOR_PROXIMITY),
         (sensors.geofence, SENSOR_GEOFENCE),
+        (sensors.logging, SENSOR_LOGGING),
     ):
         if state.present:
             present |= bit

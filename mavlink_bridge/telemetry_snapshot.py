@@ -7,6 +7,8 @@ what really arrives: the IMU (gyro, accelerometer, compass) and the GPS are pres
 they have reported, and healthy while they keep reporting (a sensor silent for
 ``STALE_S`` is unhealthy); the AHRS is the estimator's own verdict; the geofence is
 healthy unless breached (present once a fence is loaded, enabled with FENCE_ENABLE);
+LOGGING is the state directory (present and enabled while the vehicle stores its state,
+unhealthy from a failed store until one succeeds, as ArduPilot reports a failing log);
 PREARM_CHECK is healthy exactly when the arming checks pass, so "Ready To Fly" in
 QGroundControl and ``is_armable`` in MAVSDK mean what arming would do.
 
@@ -187,6 +189,11 @@ class SnapshotBuilder:
                     healthy=vehicle.fence_breach is None,
                 ),
                 proximity=self.proximity(vehicle, now),
+                logging=SensorState(
+                    present=vehicle.has_storage,
+                    enabled=vehicle.has_storage,
+                    healthy=vehicle.has_storage and vehicle.storage_fault is None,
+                ),
                 prearm_ok=vehicle.armed or vehicle.prearm_failure() is None,
             ),
             nav=nav,

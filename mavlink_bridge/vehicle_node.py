@@ -37,20 +37,34 @@ and the node's own texts. The heartbeat's identity state is refreshed before eve
 batch, so a mode change or an arming made by a command is announced in the same
 batch as its ACK (QGroundControl watches for it for about 1.3 s).
 
-Persistence is the shell's: :meth:`take_persistence` says what changed since it was
-last asked (parameters, plan types), and the shell writes it.
+Durability: a change is acknowledged only once it is stored. The shell gives the node
+the state directory as its storage port (:meth:`use_storage`,
+:class:`~autopilot.storage.StoragePort`); the parameter and mission services call it
+at the moment a change is accepted, before memory changes and before the reply is
+queued, and so do the commands that change parameters (PREFLIGHT_STORAGE's write and
+reset). When the disk refuses, the change is refused on the wire (PARAM_VALUE with the
+old value, MISSION_ACK 1, MAV_RESULT_FAILED) with a STATUSTEXT, and the vehicle reports
+the fault until a later store succeeds: a pre-arm failure ("PreArm: Storage failed:
+<reason>") and, in SYS_STATUS, the LOGGING sensor (present and enabled while a state
+directory is in use) unhealthy, with PREARM_CHECK unhealthy as any pre-arm failure
+makes it. ArduPilot reports a failing log backend the same way (LOGGING unhealthy,
+"PreArm: Logging failed"). So what is in use is always what a restart loads. Without a
+port (the lockstep simulator without a state path, unit tests) nothing is stored and
+every change is taken.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, SensorSample
-from autopilot.mission import Mission, MissionError
+from autopilot.mission import Mission, MissionError, check_speeds
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import ParameterStore
+from autopilot.storage import StorageError, StoragePort
 from autopilot.vehicle import ArmingRefusedError, Severity, Vehicle, VehicleOutput
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_service import CommandService, Outcome, PositionTarget
@@ -134,7 +148,7 @@ class VehicleNode:
             self.component_id,
             missions=stored,
             home=lambda: vehicle.home_item,
-            validators={1: self._check_fence},
+            validators={0: self._check_mission, 1: self._check_fence},
             texts=self._texts,
         )
         self.missions.current_seq = lambda: vehicle.mission_current_seq
@@ -153,8 +167,7 @@ class VehicleNode:
         self.refused_not_gcs = 0
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
-        self._params_changed = False
-        self._plans_changed: list[int] = []
+        self._storage: StoragePort | None = None
         self._reboot = False
         self._announced: tuple[ModeNumber, bool, bool, bool] | None = None
         #: Which services each message goes to (each service declares what it handles).
@@ -179,11 +192,35 @@ class VehicleNode:
     def plan(self, mission_type: int) -> Mission:
         return self.missions.current(mission_type)
 
-    def take_persistence(self) -> tuple[bool, tuple[int, ...]]:
-        """(parameters changed, plan types replaced) since the last call."""
-        params, self._params_changed = self._params_changed, False
-        plans, self._plans_changed = tuple(self._plans_changed), []
-        return params, plans
+    def use_storage(self, storage: StoragePort | None) -> None:
+        """Store every change through ``storage`` before it is acknowledged (None: none)."""
+        self._storage = storage
+        self.vehicle.has_storage = storage is not None
+        self.params_service.persist = None if storage is None else self._store_params
+        self.missions.persist = None if storage is None else self._store_plan
+
+    @property
+    def storage_fault(self) -> str | None:
+        """Why the last store failed, until one succeeds (None: storage is fine)."""
+        return self.vehicle.storage_fault
+
+    def _store_params(self, store: ParameterStore) -> None:
+        self._stored(lambda port: port.store_params(store))
+
+    def _store_plan(self, mission_type: int, plan: Mission) -> None:
+        self._stored(lambda port: port.store_plan(mission_type, plan))
+
+    def _stored(self, write: Callable[[StoragePort], None]) -> None:
+        """Run ``write`` on the port; note the fault (health) or its end; re-raise."""
+        port = self._storage
+        if port is None:
+            return
+        try:
+            write(port)
+        except StorageError as error:
+            self.vehicle.storage_fault = str(error) or "storage failed"
+            raise
+        self.vehicle.storage_fault = None
 
     def take_reboot(self) -> bool:
         """True once after a reboot was commanded (and acknowledged)."""
@@ -281,10 +318,8 @@ class VehicleNode:
     def _apply_protocol_results(self, now: float) -> None:
         vehicle = self.vehicle
         if self.params_service.take_changed():
-            self._params_changed = True
             vehicle.apply_params(now)
         for mission_type in self.missions.take_committed():
-            self._plans_changed.append(mission_type)
             plan = self.missions.current(mission_type)
             if mission_type == 0:
                 vehicle.set_mission(plan)
@@ -312,6 +347,9 @@ class VehicleNode:
 
     def home_geo(self) -> GeoPoint:
         return self.vehicle.home_position
+
+    def _check_mission(self, plan: Mission) -> None:
+        check_speeds(plan, self.vehicle.model.speed_max_mps)
 
     def _check_fence(self, plan: Mission) -> None:
         Fence.from_mission(plan, self.vehicle.frame)
@@ -444,14 +482,22 @@ class VehicleCommands:
 
     def preflight_storage(self, param_action: int, mission_action: int, now: float) -> Outcome:
         node = self._node
-        if param_action == 1:  # write: parameters are saved on every change anyway
-            node._params_changed = True
+        if param_action == 1:  # write: stored on every change already; stored again
+            try:
+                node._store_params(node.params)
+            except StorageError as error:
+                return _storage_failed("Parameters", error)
             return Outcome(result=MAV_RESULT_ACCEPTED)
         if param_action == 2:  # reset to defaults
             if self._vehicle.armed:
                 return _failed("Disarm before resetting parameters")
+            before = node.params.as_dict()
             node.params.reset_to_defaults()
-            node._params_changed = True
+            try:
+                node._store_params(node.params)
+            except StorageError as error:
+                node.params.update(before)  # what a restart would load
+                return _storage_failed("Parameters", error)
             self._vehicle.apply_params(now)
             return Outcome(
                 result=MAV_RESULT_ACCEPTED, text="All parameters reset", severity=Severity.INFO
@@ -467,6 +513,12 @@ class VehicleCommands:
             return _failed("Disarm before rebooting")
         self._node.request_reboot()
         return Outcome(result=MAV_RESULT_ACCEPTED, text="Rebooting", severity=Severity.INFO)
+
+
+def _storage_failed(what: str, error: StorageError) -> Outcome:
+    return Outcome(
+        result=MAV_RESULT_FAILED, text=f"{what} not stored: {error}", severity=Severity.ERROR
+    )
 
 
 def _failed(text: str) -> Outcome:

@@ -17,6 +17,7 @@ from autopilot.mission import (
     Mission,
     MissionError,
     MissionItem,
+    check_speeds,
     home_item,
     renumbered_jump,
     validate_item,
@@ -142,8 +143,54 @@ def test_home_slot_coordinates_are_still_range_checked() -> None:
 def test_infinite_values_are_refused(field: str, value: float) -> None:
     changes: dict[str, Any] = {field: value}
     err = error_of(replace(wp(), **changes), 4)
-    assert err.detail == "infinite value"
-    assert err.index == 4
+    label = {"x": "latitude", "y": "longitude", "z": "altitude"}.get(field, field)
+    assert err.detail == f"{label} is infinite"  # the field is named, in words and in data
+    assert (err.index, err.field) == (4, field)
+
+
+@pytest.mark.parametrize(("field", "label"), [("x", "latitude"), ("y", "longitude")])
+def test_a_position_off_the_earth_names_its_field(field: str, label: str) -> None:
+    changes: dict[str, Any] = {field: 191.0}
+    err = error_of(replace(wp(), **changes), 3)
+    assert err.detail == f"{label} 191.0 out of range"
+    assert str(err) == f"item 3: {label} 191.0 out of range"
+    assert (err.index, err.field) == (3, field)
+
+
+@pytest.mark.parametrize(
+    ("field", "label"), [("x", "latitude"), ("y", "longitude"), ("z", "altitude")]
+)
+def test_a_position_that_is_not_a_number_names_its_field(field: str, label: str) -> None:
+    changes: dict[str, Any] = {field: math.nan}
+    err = error_of(replace(wp(), **changes), 2)
+    assert err.detail == f"{label} is not a number"
+    assert (err.index, err.field) == (2, field)
+
+
+def speed_item(speed: float) -> MissionItem:
+    return MissionItem(command=MavCmd.DO_CHANGE_SPEED, frame=2, param1=1.0, param2=speed)
+
+
+@pytest.mark.parametrize("speed", [2.5, 1.0, -1.0, 0.0])
+def test_speeds_the_frame_can_drive_or_no_change_are_kept(speed: float) -> None:
+    check_speeds(Mission.from_items([home_item(LAT, LON, 0.0), wp(), speed_item(speed)]), 2.5)
+
+
+@pytest.mark.parametrize(
+    ("speed", "detail"),
+    [
+        (1e30, "speed 1e+30 above the top 2.5 m/s"),
+        (2.51, "speed 2.51 above the top 2.5 m/s"),
+        (math.nan, "speed is not a number"),
+    ],
+)
+def test_a_speed_above_the_frames_top_is_refused_naming_the_item(speed: float, detail: str) -> None:
+    mission = Mission.from_items(
+        [home_item(LAT, LON, 0.0), wp(), speed_item(2.0), speed_item(speed)]
+    )
+    with pytest.raises(MissionError) as caught:
+        check_speeds(mission, 2.5)
+    assert (caught.value.index, caught.value.field, caught.value.detail) == (3, "param2", detail)
 
 
 def test_nan_parameters_mean_no_change_and_are_kept() -> None:

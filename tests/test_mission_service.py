@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.mission import Mission, MissionError, MissionItem, home_item
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
     Heartbeat,
@@ -479,7 +480,7 @@ def test_unsupported_frame_is_refused_with_2_and_the_old_mission_kept() -> None:
     assert service.take_committed() == []
 
 
-def test_bad_latitude_is_refused_with_5_and_the_old_mission_kept() -> None:
+def test_bad_latitude_is_refused_with_param5_x_and_the_old_mission_kept() -> None:
     service = MissionService(missions={0: OLD})
     plan = [*QGC_PLAN[:2], item_int(2, 950000000, 85470000)]
     assert send(service, QGC, count(3)) == [request(QGC, 0)]
@@ -487,7 +488,7 @@ def test_bad_latitude_is_refused_with_5_and_the_old_mission_kept() -> None:
     assert send(service, QGC, plan[1]) == [request(QGC, 2)]
     out = send(service, QGC, plan[2])
     assert out == [
-        ack(QGC, 5),
+        ack(QGC, MissionResult.INVALID_PARAM5_X),  # ArduPilot's code for a latitude
         Outgoing(
             message=Statustext(severity=WARNING, text="Mission item 2: latitude 95.0 out of range"),
             to=QGC.link,
@@ -510,7 +511,11 @@ def test_bad_latitude_is_refused_with_5_and_the_old_mission_kept() -> None:
         (item_int(2, 473980000, 85460000, param1=-1.0), MissionResult.INVALID_PARAM1),
         (item_int(2, 473980000, 85460000, frame=2), MissionResult.UNSUPPORTED_FRAME),
         (item_int(2, 0, 0), MissionResult.INVALID),
-        (replace(item_int(2, 473980000, 85460000), z=math.inf), MissionResult.INVALID),
+        (replace(item_int(2, 473980000, 85460000), z=math.inf), MissionResult.INVALID_PARAM7),
+        (replace(item_int(2, 473980000, 85460000), z=math.nan), MissionResult.INVALID_PARAM7),
+        (item_int(2, 473980000, 1850000000), MissionResult.INVALID_PARAM6_Y),
+        (replace(item_int(2, 473980000, 85460000), param3=math.inf), MissionResult.INVALID_PARAM3),
+        (replace(item_int(2, 473980000, 85460000), param4=-math.inf), MissionResult.INVALID_PARAM4),
     ],
 )
 def test_validation_errors_map_to_ack_codes(bad: MissionItemIntMsg, result: int) -> None:
@@ -831,6 +836,110 @@ def test_clear_all() -> None:
     assert service.take_committed() == [0, 1, 2]
 
 
+@pytest.mark.parametrize("clearer", [QGC, MAVSDK], ids=["the uploader", "another station"])
+@pytest.mark.parametrize("clear_type", [0, 255])
+def test_a_clear_during_an_upload_is_refused_and_the_upload_completes(
+    clearer: Peer, clear_type: int
+) -> None:
+    """ArduPilot's MissionItemProtocol: no clear while receiving, MAV_MISSION_ERROR."""
+    service = MissionService(missions={0: OLD})
+    assert send(service, QGC, count(3)) == [request(QGC, 0)]
+    send(service, QGC, QGC_PLAN[0])
+    clear = MissionClearAll(target_system=1, target_component=1, mission_type=clear_type)
+    out = send(service, clearer, clear)
+    assert acks(out) == [MissionResult.ERROR]
+    assert out[0] == ack(clearer, MissionResult.ERROR, clear_type)
+    assert [o.message.text for o in out if isinstance(o.message, Statustext)] == [
+        "Mission clear refused: an upload is running"
+    ]
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
+    assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
+    assert len(service.current(0)) == 3
+    assert service.take_committed() == [0]
+
+
+def test_a_clear_of_another_plan_type_during_an_upload_is_done() -> None:
+    service = MissionService(missions={0: OLD})
+    send(service, QGC, count(3))
+    clear = MissionClearAll(target_system=1, target_component=1, mission_type=2)
+    assert send(service, MAVSDK, clear) == [ack(MAVSDK, 0, 2)]
+    assert service.uploading
+
+
+class FlakyDisk:
+    """A storage port that fails while ``failing`` (the unit tests' disk)."""
+
+    def __init__(self) -> None:
+        self.failing: set[int] = set()
+        self.stored: dict[int, Mission] = {}
+
+    def __call__(self, mission_type: int, plan: Mission) -> None:
+        if mission_type in self.failing:
+            raise StorageError("No space left on device")
+        self.stored[mission_type] = plan
+
+
+def test_an_upload_is_stored_before_it_is_acknowledged() -> None:
+    service = MissionService(missions={0: OLD})
+    disk = FlakyDisk()
+    service.persist = disk
+    upload(service, QGC, QGC_PLAN)
+    assert disk.stored[0] == service.current(0)
+    assert len(disk.stored[0]) == 3
+
+
+def test_an_upload_that_cannot_be_stored_is_refused_with_error_and_the_old_plan_kept() -> None:
+    service = MissionService(missions={0: OLD})
+    disk = FlakyDisk()
+    service.persist = disk
+    disk.failing = {0}
+    send(service, QGC, count(3))
+    send(service, QGC, QGC_PLAN[0])
+    send(service, QGC, QGC_PLAN[1])
+    out = send(service, QGC, QGC_PLAN[2])
+    assert out == [
+        ack(QGC, MissionResult.ERROR),
+        Outgoing(
+            message=Statustext(severity=3, text="Mission not stored: No space left on device"),
+            to=QGC.link,
+        ),
+    ]
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    assert service.stats.storage_failed == 1
+    # The uploader resends the last item (its ACK lost): the same refusal, not re-stored.
+    assert acks(send(service, QGC, QGC_PLAN[2], now=0.05)) == [MissionResult.ERROR]
+    disk.failing = set()
+    finish_final_acks(service, QGC, MissionResult.ERROR, 0)
+    upload(service, QGC, QGC_PLAN)
+    assert disk.stored[0] == service.current(0) != OLD
+
+
+def test_a_count_zero_or_a_clear_that_cannot_be_stored_keeps_the_plan() -> None:
+    rally = Mission.from_items([MissionItem(command=5100, frame=6, x=47.0, y=8.0)])
+    service = MissionService(missions={0: OLD, 2: rally})
+    disk = FlakyDisk()
+    service.persist = disk
+    disk.failing = {0}
+    assert acks(send(service, QGC, count(0))) == [MissionResult.ERROR]
+    clear = MissionClearAll(target_system=1, target_component=1)
+    assert acks(send(service, QGC, clear)) == [MissionResult.ERROR]
+    assert service.current(0) == OLD
+    assert service.take_committed() == []
+    # All three: the mission fails first, so nothing is cleared.
+    out = send(service, QGC, replace(clear, mission_type=255))
+    assert out[0] == ack(QGC, MissionResult.ERROR, 255)
+    assert service.current(2) == rally
+    # Only the rally fails: mission and fence are cleared (and stored), the rally kept.
+    disk.failing = {2}
+    assert acks(send(service, QGC, replace(clear, mission_type=255))) == [MissionResult.ERROR]
+    assert service.current(0) == Mission() and disk.stored[0] == Mission()
+    assert service.current(2) == rally
+    assert service.take_committed() == [0, 1]
+
+
 def test_set_current_is_recorded_without_a_reply() -> None:
     service = MissionService(missions={0: OLD})
     message = MissionSetCurrent(target_system=1, target_component=1, seq=1)
@@ -858,9 +967,16 @@ def test_guided_goto_mission_item_current_2() -> None:
     assert service.take_guided_targets() == []
     assert service.current(0) == OLD
     assert service.take_committed() == []
-    # Off the Earth: refused, no target.
-    assert send(service, QGC, item_float(0, 95.0, 149.125, current=2)) == [ack(QGC, 5)]
-    assert send(service, QGC, item_float(0, 45.0, 9.0, current=2, frame=2)) == [ack(QGC, 2)]
+    # Off the Earth: refused with a text, no target.
+    assert send(service, QGC, item_float(0, 95.0, 149.125, current=2)) == [
+        ack(QGC, MissionResult.INVALID_PARAM5_X),
+        Outgoing(
+            message=Statustext(severity=WARNING, text="Go to refused: latitude 95.0 out of range"),
+            to=QGC.link,
+        ),
+    ]
+    out = send(service, QGC, item_float(0, 45.0, 9.0, current=2, frame=2))
+    assert out[0] == ack(QGC, 2) and len(out) == 2
     assert service.take_guided_targets() == []
 
 

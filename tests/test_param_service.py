@@ -23,6 +23,7 @@ from autopilot.parameters import (
     ParamType,
     default_store,
 )
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
     FileTransferProtocol,
@@ -301,15 +302,77 @@ def test_set_of_an_enumeration_outside_its_values_is_refused() -> None:
 
 
 @pytest.mark.parametrize(
-    ("name", "sent", "stored"),
-    [("TRK_REVERSE", 0.6, 1.0), ("TRK_REVERSE", 0.4, 0.0), ("EK3_POS_I_GATE", 250.4, 250.0)],
+    ("name", "sent"), [("TRK_REVERSE", 0.5), ("TRK_REVERSE", 0.4), ("EK3_POS_I_GATE", 250.4)]
 )
-def test_set_rounds_to_integer_types(name: str, sent: float, stored: float) -> None:
+def test_a_fraction_for_an_integer_type_is_refused_and_the_echo_has_the_old_value(
+    name: str, sent: float
+) -> None:
     service, store = make()
-    [echo] = send(service, set_param(name, f32(sent), MAV_PARAM_TYPE[store.spec(name).type]))
-    assert store[name] == stored
+    before = store[name]
+    out = send(service, set_param(name, f32(sent), MAV_PARAM_TYPE[store.spec(name).type]))
+    assert store[name] == before
+    text, echo = out
+    assert isinstance(text.message, Statustext)
+    assert text.message.text == f"{name}: {_typed(sent)} is not an integer"
     assert echo == Outgoing(message=value_of(store, index_of(store, name)), to=None)
-    assert isinstance(echo.message, ParamValue) and echo.message.param_value == stored
+    assert service.take_changed() is False
+    assert service.stats.refused == 1
+
+
+def _typed(value: float) -> str:
+    return f"{float(f'{f32(value):.7g}'):g}"
+
+
+def test_an_exact_integer_for_an_integer_type_is_taken() -> None:
+    service, store = make()
+    [echo] = send(service, set_param("TRK_REVERSE", 1.0, mav.MAV_PARAM_TYPE_INT8))
+    assert store["TRK_REVERSE"] == 1.0
+    assert isinstance(echo.message, ParamValue) and echo.message.param_value == 1.0
+
+
+class FlakyStorage:
+    """A storage port that fails while ``failing`` (unit-test stand-in for the disk)."""
+
+    def __init__(self) -> None:
+        self.failing = False
+        self.stored: list[dict[str, float]] = []
+
+    def __call__(self, store: ParameterStore) -> None:
+        if self.failing:
+            raise StorageError("Read-only file system")
+        self.stored.append(store.as_dict())
+
+
+def test_a_set_is_stored_before_it_is_echoed() -> None:
+    service, _store = make()
+    disk = FlakyStorage()
+    service.persist = disk
+    [echo] = send(service, set_param("WP_RADIUS", 3.0))
+    assert disk.stored[-1]["WP_RADIUS"] == 3.0
+    assert isinstance(echo.message, ParamValue) and echo.message.param_value == 3.0
+    assert service.take_changed() is True
+    send(service, set_param("WP_RADIUS", 3.0))  # unchanged: nothing to store
+    assert len(disk.stored) == 1
+
+
+def test_a_set_that_cannot_be_stored_keeps_the_old_value_and_says_so() -> None:
+    service, store = make()
+    disk = FlakyStorage()
+    service.persist = disk
+    disk.failing = True
+    out = send(service, set_param("WP_RADIUS", 3.0))
+    assert store["WP_RADIUS"] == 2.0  # memory is what a restart loads
+    text, echo = out
+    assert isinstance(text.message, Statustext) and text.message.severity == 3
+    assert text.message.text == "WP_RADIUS not stored: Read-only file system"
+    assert isinstance(echo.message, ParamValue) and echo.message.param_value == 2.0
+    assert echo.to is None
+    assert service.take_changed() is False
+    assert service.stats.storage_failed == 1
+    disk.failing = False
+    [echo] = send(service, set_param("WP_RADIUS", 3.0))
+    assert isinstance(echo.message, ParamValue) and echo.message.param_value == 3.0
+    assert disk.stored[-1]["WP_RADIUS"] == 3.0
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e300])

@@ -187,8 +187,9 @@ def test_a_fixed_parameter_takes_only_its_value_and_says_why() -> None:
     )
     store = ParameterStore([(fixed,)])
     assert store.set("T_FIXED", 1) == 1.0  # writing back what was read is not an error
-    assert store.set("T_FIXED", 1.4) == 1.0  # rounds to the value it holds
-    for other in (0, 2, 1.6, -1):
+    with pytest.raises(ParameterError, match="not an integer"):
+        store.set("T_FIXED", 1.4)  # a fraction is refused before anything else
+    for other in (0, 2, -1):
         with pytest.raises(ParameterError, match=r"^T_FIXED is fixed: the vehicle is a rover$"):
             store.set("T_FIXED", other)
         assert store["T_FIXED"] == 1.0
@@ -271,7 +272,6 @@ def test_non_finite_values_are_refused(name: str, bad: float) -> None:
         ("CRUISE_SPEED", 1e9),
         ("TRK_REVERSE", 2),
         ("TRK_REVERSE", -1),
-        ("TRK_REVERSE", 1.6),  # rounds to 2
     ],
 )
 def test_out_of_range_values_are_refused_and_the_value_kept(name: str, bad: float) -> None:
@@ -293,19 +293,25 @@ def test_non_numbers_and_bools_are_refused(bad: Any) -> None:
         assert store[name] == before
 
 
-@pytest.mark.parametrize(
-    ("value", "stored"), [(0.6, 1.0), (0.4, 0.0), (0.99, 1.0), (1.49, 1.0), (-0.4, 0.0), (1, 1.0)]
-)
-def test_integer_types_are_rounded(value: float, stored: float) -> None:
+@pytest.mark.parametrize("value", [0.5, 0.6, 0.4, 0.99, 1.49, -0.4, 1.6, 1e-9, 1 + 2**-40])
+def test_a_fraction_for_an_integer_type_is_refused_and_the_value_kept(value: float) -> None:
     store = default_store()
-    assert store.set("TRK_REVERSE", value) == stored
-    assert store["TRK_REVERSE"] == stored
+    store.set("TRK_REVERSE", 1)
+    with pytest.raises(ParameterError, match=r"^TRK_REVERSE: .* is not an integer$"):
+        store.set("TRK_REVERSE", value)
+    assert store["TRK_REVERSE"] == 1.0
+
+
+def test_integers_of_either_python_type_are_taken() -> None:
+    store = default_store()
+    assert store.set("TRK_REVERSE", 1) == 1.0
+    assert store.set("TRK_REVERSE", 0.0) == 0.0
 
 
 def test_each_integer_type_refuses_what_it_cannot_hold() -> None:
     store = ParameterStore([WIDE])
     assert store.set("T_INT8", 127) == 127.0
-    assert store.set("T_INT8", -128.4) == -128.0
+    assert store.set("T_INT8", -128.0) == -128.0
     for name, too_big in (("T_INT8", 128), ("T_INT16", 32768), ("T_INT32", 2**31)):
         before = store[name]
         with pytest.raises(ParameterError, match="does not fit"):
@@ -337,7 +343,7 @@ def test_a_set_either_stores_a_valid_value_or_changes_nothing(name: str, value: 
     assert store[name] == stored
     assert spec.min <= stored <= spec.max
     if spec.type in INT_LIMITS:
-        assert stored.is_integer() and abs(stored - value) <= 0.5
+        assert stored.is_integer() and stored == value
     else:
         assert stored == value
     assert {k: v for k, v in store.as_dict().items() if k != name} == {
@@ -347,7 +353,7 @@ def test_a_set_either_stores_a_valid_value_or_changes_nothing(name: str, value: 
 
 def test_coerce_does_not_store() -> None:
     store = default_store()
-    assert store.coerce("TRK_REVERSE", 0.7) == 1.0
+    assert store.coerce("TRK_REVERSE", 1.0) == 1.0
     assert store.coerce("WP_RADIUS", 3.0) == 3.0
     assert store["WP_RADIUS"] == 2.0
 
@@ -357,7 +363,7 @@ def test_coerce_does_not_store() -> None:
 
 def test_update_sets_all_of_them() -> None:
     store = default_store()
-    store.update({"WP_RADIUS": 3, "TRK_REVERSE": 0.2, "TRK_GAIN": 4.5})
+    store.update({"WP_RADIUS": 3, "TRK_REVERSE": 0, "TRK_GAIN": 4.5})
     assert (store["WP_RADIUS"], store["TRK_REVERSE"], store["TRK_GAIN"]) == (3.0, 0.0, 4.5)
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.parameters import default_store
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import Heartbeat, Statustext
 from mavlink_bridge.state_dir import StateDir, StateError
@@ -36,17 +37,115 @@ FENCE = Mission.from_items(
 def test_plans_and_params_round_trip_through_the_state_directory(tmp_path: Path) -> None:
     state = StateDir(tmp_path / "state")
     assert state.load_plans() == {0: Mission(), 1: Mission(), 2: Mission()}
-    state.save_plan(0, MISSION)
-    state.save_plan(1, FENCE)
+    state.store_plan(0, MISSION)
+    state.store_plan(1, FENCE)
     store = default_store()
     store.set("WP_RADIUS", 3.5)
-    state.save_params(store)
+    state.store_params(store)
 
     again = StateDir(tmp_path / "state")
     assert again.load_plans() == {0: MISSION, 1: FENCE, 2: Mission()}
     fresh = default_store()
     assert again.load_params(fresh) == []
     assert fresh["WP_RADIUS"] == 3.5
+
+
+def _holder(path: Path) -> subprocess.Popen[str]:
+    """Another process holding ``path``'s lock (it says "locked" once it does)."""
+    code = (
+        "import sys; from pathlib import Path; from mavlink_bridge.state_dir import StateDir; "
+        "s = StateDir(Path(sys.argv[1])); print('locked', flush=True); sys.stdin.read()"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(path)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).resolve().parent.parent,
+    )
+    assert holder.stdout is not None
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+def test_a_second_process_on_a_state_directory_is_refused_naming_the_holder(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "state"
+    holder = _holder(path)
+    try:
+        with pytest.raises(StateError) as caught:
+            StateDir(path)
+        assert str(caught.value) == f"state directory {path} in use by PID {holder.pid}"
+        reader = StateDir(path, lock=False)  # a reader is let in, and cannot store
+        assert not reader.locked
+        with pytest.raises(StorageError, match="without its lock"):
+            reader.store_params(default_store())
+    finally:
+        assert holder.stdin is not None
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    with StateDir(path) as state:  # the holder is gone: its lock with it
+        assert state.locked
+
+
+def test_a_killed_holder_leaves_no_stale_lock(tmp_path: Path) -> None:
+    path = tmp_path / "state"
+    holder = _holder(path)
+    holder.kill()  # kill -9: the kernel releases the flock
+    holder.wait(timeout=30)
+    assert (path / "lock").read_text().strip() == str(holder.pid)  # the PID file stays...
+    state = StateDir(path)  # ...and means nothing without the lock
+    assert state.locked
+    assert (path / "lock").read_text().strip() == str(os.getpid())
+    state.close()
+
+
+def test_one_process_may_open_its_directory_again_and_the_last_close_unlocks(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "state"
+    first = StateDir(path)
+    second = StateDir(path)  # a reboot's rebuild, a test's restart: the same lock
+    first.close()
+    second.store_params(default_store())  # still held by the second
+    second.close()
+    assert not second.locked
+    holder = _holder(path)  # now free for another process
+    assert holder.stdin is not None
+    holder.stdin.close()
+    holder.wait(timeout=30)
+
+
+def test_the_fault_hook_makes_stores_fail_while_its_file_exists(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fault = tmp_path / "fault"
+    monkeypatch.setenv("ROVER_STORAGE_FAULT_FILE", str(fault))
+    state = StateDir(tmp_path / "state")
+    state.store_plan(0, MISSION)
+    fault.touch()
+    with pytest.raises(StorageError, match="injected fault"):
+        state.store_plan(0, Mission())
+    with pytest.raises(StorageError, match="injected fault"):
+        state.store_params(default_store())
+    fault.unlink()
+    assert state.load_plans()[0] == MISSION  # the failed store left the old plan
+    state.close()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes through any permission")
+def test_a_directory_that_refuses_writes_raises_storage_error(tmp_path: Path) -> None:
+    state = StateDir(tmp_path / "state")
+    state.store_plan(0, MISSION)
+    state.path.chmod(0o500)
+    try:
+        with pytest.raises(StorageError, match="Permission denied"):
+            state.store_plan(0, Mission())
+    finally:
+        state.path.chmod(0o700)
+    assert state.load_plans()[0] == MISSION
+    state.close()
 
 
 def test_an_unreadable_stored_plan_is_an_error_naming_it_not_an_empty_mission(
@@ -68,8 +167,8 @@ def test_a_state_directory_that_cannot_be_made_is_a_clear_error(tmp_path: Path) 
 def test_stale_temporaries_of_stored_files_are_removed_and_nothing_else(tmp_path: Path) -> None:
     # Crash trials: every kill -9 during a save left its temporary file, for ever.
     state = StateDir(tmp_path / "state")
-    state.save_plan(0, MISSION)
-    state.save_params(default_store())
+    state.store_plan(0, MISSION)
+    state.store_params(default_store())
     stale = [
         state.path / ".params.json.00112233aabb.tmp",
         state.path / ".mission.waypoints.ffeeddccbbaa.tmp",

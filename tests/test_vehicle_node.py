@@ -18,6 +18,8 @@ from test_codec import any_record
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
+from autopilot.parameters import ParameterStore
+from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     AutopilotVersion,
@@ -37,6 +39,7 @@ from mavlink_bridge.messages import (
     SysStatus,
 )
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.tlog import read_tlog
 from sitl.mavlink_sitl import LockstepSitl, Peer, protocol_device
 from sitl.scenario import Scenario, load_scenario
@@ -418,22 +421,133 @@ def test_a_change_is_on_disk_before_its_acknowledgement_goes_out(
     state = sitl.state
     assert state is not None
     seen_at_save: list[int] = []
-    save_params = state.save_params
+    store_params = state.store_params
 
-    def saving(store: Any) -> None:
+    def storing(store: Any) -> None:
         seen_at_save.append(sum(1 for m in qgc.of_type(ParamValue) if m.param_id == "WP_RADIUS"))
-        save_params(store)
+        store_params(store)
 
-    monkeypatch.setattr(state, "save_params", saving)
+    monkeypatch.setattr(state, "store_params", storing)
     qgc.take()
     qgc.send(
         ParamSet(
             target_system=1, target_component=1, param_id="WP_RADIUS", param_value=4.5, param_type=9
         )
     )
-    assert seen_at_save == [0]  # saved while the echo had not gone out
+    assert seen_at_save == [0]  # stored while the echo had not gone out
     assert messages(qgc.take(), ParamValue)[-1].param_value == 4.5
     sitl.close()
+
+
+class FlakyPort:
+    """The state directory as the node's storage port, failing while ``failing``."""
+
+    def __init__(self, state: StateDir) -> None:
+        self.state = state
+        self.failing = False
+
+    def store_params(self, store: ParameterStore) -> None:
+        if self.failing:
+            raise StorageError("Read-only file system")
+        self.state.store_params(store)
+
+    def store_plan(self, mission_type: int, plan: Mission) -> None:
+        if self.failing:
+            raise StorageError("Read-only file system")
+        self.state.store_plan(mission_type, plan)
+
+
+def set_radius(value: float) -> ParamSet:
+    return ParamSet(
+        target_system=1, target_component=1, param_id="WP_RADIUS", param_value=value, param_type=9
+    )
+
+
+LOGGING = 16777216
+
+
+def test_a_change_that_cannot_be_stored_is_refused_and_shows_in_the_health(
+    tmp_path: Path,
+) -> None:
+    sitl = LockstepSitl(scenario(), tmp_path / "state")
+    assert sitl.state is not None
+    port = FlakyPort(sitl.state)
+    sitl.node.use_storage(port)
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    sitl.step(1.5)
+    status = qgc.of_type(SysStatus)[-1]
+    assert status.onboard_control_sensors_present & LOGGING
+    assert status.onboard_control_sensors_health & LOGGING
+    qgc.send(set_radius(3.0))  # stored: acknowledged
+    port.failing = True
+    qgc.send(set_radius(4.5))
+    frames = qgc.take()
+    assert messages(frames, ParamValue)[-1].param_value == 3.0  # the echo says what is kept
+    texts = [m.text for m in messages(frames, Statustext)]
+    assert "WP_RADIUS not stored: Read-only file system" in texts
+    assert sitl.vehicle.params["WP_RADIUS"] == 3.0
+    # An upload: refused with MAV_MISSION_ERROR, the vehicle's mission untouched.
+    before = sitl.vehicle.mission
+    home = sitl.node.home_geo()
+    plan = Mission.from_items(
+        [
+            MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
+            MissionItem(command=16, frame=3, x=home.lat_deg + 2e-4, y=home.lon_deg),
+        ]
+    )
+    uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
+    transfer(sitl, qgc, uploader)
+    assert uploader.error is not None and "ERROR" in uploader.error
+    assert sitl.vehicle.mission == before
+    # Health: a pre-arm failure and SYS_STATUS LOGGING (and PREARM_CHECK) unhealthy.
+    sitl.step(1.5)
+    status = qgc.of_type(SysStatus)[-1]
+    assert not status.onboard_control_sensors_health & LOGGING
+    assert not status.onboard_control_sensors_health & PREARM_CHECK
+    assert sitl.vehicle.prearm_failure() == "Storage failed: Read-only file system"
+    qgc.take()
+    qgc.send(command(400, 1.0))
+    frames = qgc.take()
+    assert acks(frames) == [(400, 4)]
+    assert "PreArm: Storage failed: Read-only file system" in [
+        m.text for m in messages(frames, Statustext)
+    ]
+    # Parameter reset and write (PREFLIGHT_STORAGE) are refused the same way.
+    qgc.send(command(245, 2.0))
+    assert acks(qgc.take()) == [(245, 4)]
+    assert sitl.vehicle.params["WP_RADIUS"] == 3.0
+    # A store that succeeds again clears the fault.
+    port.failing = False
+    qgc.send(set_radius(5.0))
+    sitl.step(1.5)
+    assert qgc.of_type(SysStatus)[-1].onboard_control_sensors_health & LOGGING
+    assert sitl.vehicle.prearm_failure() is None
+    again = LockstepSitl(scenario(), tmp_path / "state")
+    assert again.vehicle.params["WP_RADIUS"] == 5.0
+    assert again.vehicle.mission == before
+
+
+def test_a_speed_above_the_frames_top_is_refused_at_upload_naming_the_item(
+    sitl: LockstepSitl,
+) -> None:
+    qgc = sitl.connect("qgc")
+    sitl.step(0.1)
+    home = sitl.node.home_geo()
+    plan = Mission.from_items(
+        [
+            MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
+            MissionItem(command=16, frame=3, x=home.lat_deg + 2e-4, y=home.lon_deg),
+            MissionItem(command=178, frame=2, param1=1.0, param2=1e30),
+        ]
+    )
+    before = sitl.vehicle.mission
+    uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
+    transfer(sitl, qgc, uploader)
+    top = sitl.vehicle.model.speed_max_mps
+    assert uploader.error is not None and "INVALID_PARAM2" in uploader.error
+    assert f"Mission item 2: speed 1e+30 above the top {top:g} m/s" in uploader.error
+    assert sitl.vehicle.mission == before
 
 
 def test_sys_status_reports_the_geofence_healthy_when_there_is_no_breach(
