@@ -7,7 +7,12 @@ UDP link; they check the loop's bookkeeping, not the machine's speed.
 from __future__ import annotations
 
 import asyncio
+import re
+import socket
 
+import pytest
+
+from mavlink_bridge import runner as runner_module
 from mavlink_bridge.links import parse_url
 from mavlink_bridge.runner import RealtimeRunner
 from mavlink_bridge.shell import Shell
@@ -60,3 +65,104 @@ def test_a_deadline_that_never_moves_does_not_make_cycles_run_early() -> None:
     assert min(stats.lateness_s) >= 0.0
     wall_s = stats.last_cycle_s - stats.first_cycle_s
     assert wall_s >= 0.9 * 1.0 / SPEEDUP  # the grid held: no burst of early cycles
+
+
+class LightShell(Shell):
+    """A shell whose cycle costs next to nothing, so that any machine keeps up with it."""
+
+    def cycle(self, now: float) -> None:
+        self.stats.cycles += 1
+
+
+def light_shell() -> Shell:
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    return LightShell(startup.node, startup.board)
+
+
+def test_the_grid_holds_a_speedup_whose_period_is_shorter_than_a_sleep() -> None:
+    # 50 Hz at 200x: a cycle every 0.1 ms, ten times finer than an asyncio sleep. The
+    # runner must run the cycles that are due instead of re-basing the grid.
+    shell = light_shell()
+    runner = RealtimeRunner(
+        shell, [parse_url("udpin:127.0.0.1:0")], control_rate_hz=50.0, speedup=200.0
+    )
+    asyncio.run(asyncio.wait_for(runner.run(duration_s=4.0), timeout=30.0))
+    stats = runner.stats
+    assert stats.cycles == 201
+    assert stats.overruns == 0  # no simulated time thrown away
+    assert min(stats.lateness_s) >= 0.0  # never early
+    assert stats.last_cycle_s - stats.first_cycle_s >= 4.0 / 200.0
+    assert runner.achieved_speedup is None
+
+
+def test_stop_is_honoured_while_the_loop_cannot_keep_up() -> None:
+    # At 1000x the real vehicle's cycle takes longer than its period (20 µs), so the
+    # loop is always catching up; it must still let the event loop run the callback that
+    # stops it, and say once that it cannot hold the speed-up.
+    shell, board = make_shell()
+    said: list[str] = []
+    runner = RealtimeRunner(
+        shell,
+        [parse_url("udpin:127.0.0.1:0")],
+        control_rate_hz=50.0,
+        speedup=1000.0,
+        advance=board.advance,  # type: ignore[attr-defined]
+        log=said.append,
+    )
+
+    async def scenario() -> None:
+        stop = asyncio.Event()
+        asyncio.get_running_loop().call_later(0.5, stop.set)
+        await runner.run(stop, duration_s=3600.0)
+
+    original = runner_module.SPEEDUP_CHECK_S
+    runner_module.SPEEDUP_CHECK_S = 0.1
+    try:
+        asyncio.run(asyncio.wait_for(scenario(), timeout=30.0))
+    finally:
+        runner_module.SPEEDUP_CHECK_S = original
+    assert runner.stats.cycles * runner.dt_s < 3600.0  # stopped by the event, not the end
+    assert runner.stats.overruns >= 1
+    assert len(said) == 1, said
+    assert re.fullmatch(r"cannot hold 1000x real time: running at \d+x .*", said[0]), said
+    assert runner.achieved_speedup is not None and runner.achieved_speedup < 1000.0
+
+
+def test_open_tells_the_shell_which_links_are_trusted() -> None:
+    shell = light_shell()
+    runner = RealtimeRunner(
+        shell,
+        [parse_url("udpout:127.0.0.1:9?trusted"), parse_url("udpout:127.0.0.1:10")],
+        control_rate_hz=50.0,
+    )
+
+    async def scenario() -> tuple[bool, bool]:
+        await runner.open()
+        # The shell asks through the hook it was given (the signing setup's check).
+        answer = (
+            shell._link_trusted("udpout:127.0.0.1:9"),
+            shell._link_trusted("udpout:127.0.0.1:10"),
+        )
+        await runner.run(duration_s=0.0)
+        return answer
+
+    assert asyncio.run(asyncio.wait_for(scenario(), timeout=30.0)) == (True, False)
+
+
+def test_a_port_in_use_is_one_cannot_open() -> None:
+    async def scenario() -> str:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
+            busy.bind(("127.0.0.1", 0))
+            busy.listen()
+            port = busy.getsockname()[1]
+            runner = RealtimeRunner(
+                light_shell(), [parse_url(f"tcpin:127.0.0.1:{port}")], control_rate_hz=50.0
+            )
+            with pytest.raises(OSError) as caught:
+                await runner.open()
+            return str(caught.value)
+
+    message = asyncio.run(asyncio.wait_for(scenario(), timeout=30.0))
+    assert message.startswith("cannot open tcpin:127.0.0.1:")
+    assert message.count("cannot open") == 1, message
+    assert "Address already in use" in message

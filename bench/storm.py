@@ -1,0 +1,394 @@
+"""The vehicle under a TCP connection storm, and the speed-up the real-time loop holds.
+
+Run: ``python -m bench.storm [--connections 1000] [--seconds 20] [--skip-speedup]``.
+
+Theory of operation
+-------------------
+The storm (:func:`run_storm`): one ``rover sitl`` at 1x (the ``default`` scenario, its
+50 Hz loop) with two links, a UDP one to a pymavlink ground station in this process and
+a TCP server (``--max-clients``, default 8). A probe thread on the UDP link records the
+arrival of every vehicle HEARTBEAT and asks for one parameter (PARAM_REQUEST_READ of
+``WP_RADIUS``) every ``PROBE_PERIOD_S``, timing each answer (none within
+``PROBE_TIMEOUT_S``: lost). After a quiet second, this process opens ``connections``
+TCP connections to the server and holds them for half of ``seconds``; for the other
+half it churns: every connection in turn is closed and opened again, as fast as
+``CHURN_PER_S`` allows. While the churn still runs the vehicle gets SIGTERM, and the
+time until it has exited is measured. The loop's rate is the runner's own lowest rate
+over one-second windows of wall time, read from ``--loop-stats`` with the count of
+refused connections.
+
+The speed-up (:func:`run_speedup`): ``rover sitl --scenario route_1km`` with one idle
+UDP link at each speed-up asked, for ``wall_s`` of wall time (``--duration``), the
+achieved speed-up read from ``--loop-stats`` (cycles per wall second over the
+nominal rate); then at 1x for ``cpu_s`` seconds, its CPU share from ``/proc`` between
+its ``ready`` and the end (so the start-up is not counted); beside them the real-time
+factor of headless ``rover sim route_1km`` (``bench.sim_speed``), the ceiling of a
+loop that does nothing but simulate.
+
+Targets (issue 19, issue 15): loop ≥ 49.5 Hz during the storm, heartbeat gaps ≤ 1.1 s,
+parameter round trip ≤ 50 ms, SIGTERM to exit ≤ 1 s; speed-up ≥ 95x at 100x, ≥ 80 % of
+headless at 300x, ≤ 2 % of a core at 1x. Printed beside the figures, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import json
+import os
+import resource
+import signal
+import socket
+import statistics
+import subprocess
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.mavlink_common import (
+    Child,
+    free_port,
+    pymavlink_gcs,
+    running_child,
+    send_gcs_heartbeat,
+    sitl_command,
+    wait_vehicle,
+)
+
+PROBE_PERIOD_S = 0.25
+PROBE_TIMEOUT_S = 1.0
+CHURN_PER_S = 1000.0
+QUIET_S = 1.0
+EXIT_TIMEOUT_S = 30.0
+TARGET_LOOP_HZ = 49.5
+TARGET_HEARTBEAT_GAP_S = 1.1
+TARGET_PARAM_RTT_MS = 50.0
+TARGET_SIGTERM_S = 1.0
+TARGET_SPEEDUP_100 = 95.0
+TARGET_SHARE_OF_HEADLESS_300 = 0.8
+TARGET_CPU_1X_PCT = 2.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StormResult:
+    """What one storm run measured (wall-clock seconds, milliseconds where named)."""
+
+    connections: int
+    seconds: float
+    max_clients: int
+    loop_min_rate_hz: float
+    """The runner's lowest rate over any one-second window of the run (NaN: unknown)."""
+    loop_rate_hz: float
+    heartbeat_max_gap_s: float
+    """The longest wait between two vehicle heartbeats on the UDP link, storm included."""
+    param_rtt_max_ms: float
+    param_rtt_median_ms: float
+    param_requests: int
+    param_lost: int
+    connections_refused: int
+    sigterm_exit_s: float
+    exit_code: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SpeedupRow:
+    asked: float
+    achieved: float
+    overruns: int
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SpeedupResult:
+    rows: tuple[SpeedupRow, ...]
+    headless_rtf: float
+    """``rover sim route_1km``'s real-time factor (NaN if not measured)."""
+    cpu_1x_pct: float
+    """The share of one core ``rover sitl`` takes at 1x, after its start-up."""
+
+
+@dataclass(slots=True)
+class _Probe:
+    """The UDP ground station's record: heartbeat arrivals, parameter round trips."""
+
+    heartbeats_s: list[float] = field(default_factory=list)
+    rtts_s: list[float] = field(default_factory=list)
+    requests: int = 0
+    lost: int = 0
+
+
+def _probe(conn: Any, record: _Probe, done: threading.Event) -> None:
+    """Ask for WP_RADIUS every PROBE_PERIOD_S and note every vehicle heartbeat."""
+    asked_at: float | None = None
+    next_ask = time.monotonic()
+    while not done.is_set():
+        now = time.monotonic()
+        if asked_at is None and now >= next_ask:
+            send_gcs_heartbeat(conn)
+            conn.mav.param_request_read_send(1, 1, b"WP_RADIUS", -1)
+            asked_at = now
+            record.requests += 1
+        elif asked_at is not None and now - asked_at > PROBE_TIMEOUT_S:
+            record.lost += 1
+            asked_at = None
+            next_ask = now + PROBE_PERIOD_S
+        message = conn.recv_match(type=["HEARTBEAT", "PARAM_VALUE"], blocking=True, timeout=0.01)
+        if message is None or message.get_srcSystem() != 1 or message.get_srcComponent() != 1:
+            continue
+        arrived = time.monotonic()
+        if message.get_type() == "HEARTBEAT":
+            record.heartbeats_s.append(arrived)
+        elif asked_at is not None and message.param_id == "WP_RADIUS":
+            record.rtts_s.append(arrived - asked_at)
+            asked_at = None
+            next_ask = arrived + PROBE_PERIOD_S
+
+
+def _connect(address: tuple[str, int]) -> socket.socket:
+    """A TCP connection under way (non-blocking: the storm does not wait for each)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setblocking(False)
+    with contextlib.suppress(BlockingIOError, OSError):
+        sock.connect(address)
+    return sock
+
+
+def _raise_fd_limit(needed: int) -> None:
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    want = needed + 256
+    if soft < want:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (min(want, hard), hard))
+
+
+def _storm(address: tuple[str, int], connections: int, seconds: float) -> list[socket.socket]:
+    """Open ``connections``, hold them for half of ``seconds``, churn them for the rest;
+    returns the sockets still open (the caller closes them after the SIGTERM)."""
+    held = [_connect(address) for _ in range(connections)]
+    time.sleep(seconds / 2.0)
+    end = time.monotonic() + seconds / 2.0
+    i = 0
+    while (now := time.monotonic()) < end:
+        held[i].close()
+        held[i] = _connect(address)
+        i = (i + 1) % connections
+        # Paced, so that the storm is the server's load, not this process's spin.
+        time.sleep(max(0.0, (1.0 / CHURN_PER_S) - (time.monotonic() - now)))
+    return held
+
+
+def _loop_stats(path: Path) -> dict[str, Any]:
+    try:
+        loaded: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return loaded
+
+
+def run_storm(connections: int = 1000, seconds: float = 20.0, max_clients: int = 8) -> StormResult:
+    """One storm against a fresh ``rover sitl`` (see the module doc); about
+    ``seconds`` + 10 s of wall time."""
+    _raise_fd_limit(connections)
+    udp_port = free_port()
+    tcp_port = free_port(socket.SOCK_STREAM)
+    with tempfile.TemporaryDirectory() as tmp:
+        stats_path = Path(tmp) / "loop.json"
+        command = sitl_command(
+            Path(tmp) / "state",
+            "--scenario", "default",
+            "--gcs", f"udpout:127.0.0.1:{udp_port}",
+            "--gcs", f"tcpin:127.0.0.1:{tcp_port}",
+            "--max-clients", str(max_clients),
+            "--no-board-log",
+            "--loop-stats", str(stats_path),
+        )  # fmt: skip
+        conn = pymavlink_gcs(f"udpin:127.0.0.1:{udp_port}")
+        record = _Probe()
+        done = threading.Event()
+        try:
+            with running_child(command) as child:
+                wait_vehicle(conn)
+                prober = threading.Thread(target=_probe, args=(conn, record, done), daemon=True)
+                prober.start()
+                time.sleep(QUIET_S)
+                held = _storm(("127.0.0.1", tcp_port), connections, seconds)
+                exit_s, code = _terminate(child)
+                done.set()
+                prober.join(timeout=5.0)
+                for sock in held:
+                    sock.close()
+        finally:
+            done.set()
+            conn.close()
+        stats = _loop_stats(stats_path)
+    beats = record.heartbeats_s
+    gaps = [b - a for a, b in itertools.pairwise(beats)]
+    rtts_ms = [r * 1000.0 for r in record.rtts_s]
+    return StormResult(
+        connections=connections,
+        seconds=seconds,
+        max_clients=max_clients,
+        loop_min_rate_hz=_float(stats.get("min_rate_1s_hz")),
+        loop_rate_hz=_float(stats.get("rate_hz")),
+        heartbeat_max_gap_s=max(gaps, default=float("nan")),
+        param_rtt_max_ms=max(rtts_ms, default=float("nan")),
+        param_rtt_median_ms=statistics.median(rtts_ms) if rtts_ms else float("nan"),
+        param_requests=record.requests,
+        param_lost=record.lost,
+        connections_refused=int(stats.get("connections_refused", -1)),
+        sigterm_exit_s=exit_s,
+        exit_code=code,
+    )
+
+
+def _float(value: object) -> float:
+    return float(value) if isinstance(value, int | float) else float("nan")
+
+
+def _terminate(child: Child) -> tuple[float, int]:
+    """SIGTERM the vehicle; the seconds until it exited, and its exit code."""
+    process = child.process
+    started = time.monotonic()
+    process.send_signal(signal.SIGTERM)
+    try:
+        code = process.wait(timeout=EXIT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:  # reported as an infinite time, not raised
+        process.kill()
+        process.wait()
+        return float("inf"), -9
+    return time.monotonic() - started, code
+
+
+# ---------------------------------------------------------------------------------------
+# The speed-up
+
+
+def _cpu_s(pid: int) -> float:
+    """User and system CPU seconds of a process, from /proc (Linux)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
+    with tempfile.TemporaryDirectory() as tmp:
+        stats_path = Path(tmp) / "loop.json"
+        command = sitl_command(
+            Path(tmp) / "state",
+            "--scenario", scenario,
+            "--speedup", f"{speedup:g}",
+            "--duration", f"{speedup * wall_s:g}",
+            "--gcs", "udpin:127.0.0.1:0",
+            "--no-board-log",
+            "--loop-stats", str(stats_path),
+        )  # fmt: skip
+        with running_child(command) as child:
+            child.process.wait(timeout=wall_s * 20 + 60)
+        stats = _loop_stats(stats_path)
+    nominal = _float(stats.get("target_rate_hz")) / speedup
+    return SpeedupRow(
+        asked=speedup,
+        achieved=_float(stats.get("rate_hz")) / nominal,
+        overruns=int(stats.get("overruns", -1)),
+    )
+
+
+def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        command = sitl_command(
+            Path(tmp) / "state", "--scenario", scenario, "--gcs", "udpin:127.0.0.1:0",
+            "--no-board-log",
+        )  # fmt: skip
+        with running_child(command) as child:
+            pid = child.process.pid
+            time.sleep(1.0)  # past the first cycles' warm-up
+            before, started = _cpu_s(pid), time.monotonic()
+            time.sleep(cpu_s)
+            used, elapsed = _cpu_s(pid) - before, time.monotonic() - started
+    return 100.0 * used / elapsed
+
+
+def _headless_rtf(scenario: str) -> float:
+    from bench.sim_speed import run_once  # only when asked: it runs `rover sim`
+
+    with tempfile.TemporaryDirectory() as tmp:
+        metrics, _ = run_once(scenario, Path(tmp) / "sim")
+    return _float(metrics.get("realtime_factor"))
+
+
+def run_speedup(
+    speedups: tuple[float, ...] = (100.0, 300.0),
+    wall_s: float = 6.0,
+    cpu_s: float = 10.0,
+    scenario: str = "route_1km",
+) -> SpeedupResult:
+    """The speed-up held at each of ``speedups``, the CPU at 1x and headless ``rover sim``
+    (see the module doc); about ``len(speedups) * (wall_s + 4) + cpu_s + 10`` s."""
+    rows = tuple(_speedup_once(speedup, wall_s, scenario) for speedup in speedups)
+    return SpeedupResult(
+        rows=rows, headless_rtf=_headless_rtf(scenario), cpu_1x_pct=_cpu_at_1x(cpu_s, scenario)
+    )
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def storm_lines(result: StormResult) -> list[str]:
+    return [
+        f"storm                   {result.connections} TCP connections, held then churned, "
+        f"{result.seconds:g} s, --max-clients {result.max_clients}",
+        f"loop rate (min 1 s)     {result.loop_min_rate_hz:.1f} Hz   "
+        f"(target >= {TARGET_LOOP_HZ} Hz; mean {result.loop_rate_hz:.2f} Hz)",
+        f"heartbeat gap (UDP)     {result.heartbeat_max_gap_s:.3f} s   "
+        f"(target <= {TARGET_HEARTBEAT_GAP_S} s)",
+        f"PARAM_REQUEST_READ      max {result.param_rtt_max_ms:.1f} ms, median "
+        f"{result.param_rtt_median_ms:.1f} ms   (target <= {TARGET_PARAM_RTT_MS:g} ms; "
+        f"{result.param_requests} asked, {result.param_lost} lost)",
+        f"connections refused     {result.connections_refused}",
+        f"SIGTERM to exit         {result.sigterm_exit_s:.3f} s, exit code {result.exit_code}   "
+        f"(target <= {TARGET_SIGTERM_S:g} s)",
+    ]
+
+
+def speedup_lines(result: SpeedupResult) -> list[str]:
+    lines = []
+    for row in result.rows:
+        if row.asked == 100.0:
+            target = f"target >= {TARGET_SPEEDUP_100:g}x"
+        else:
+            share = row.achieved / result.headless_rtf if result.headless_rtf > 0 else float("nan")
+            target = (
+                f"{100 * share:.0f} % of headless; target >= "
+                f"{100 * TARGET_SHARE_OF_HEADLESS_300:.0f} %"
+            )
+        lines.append(
+            f"--speedup {row.asked:<6g}       {row.achieved:.1f}x achieved, "
+            f"{row.overruns} re-bases   ({target})"
+        )
+    lines.append(f"rover sim (headless)    {result.headless_rtf:.1f}x real time")
+    lines.append(
+        f"CPU at 1x               {result.cpu_1x_pct:.2f} % of a core   "
+        f"(target <= {TARGET_CPU_1X_PCT:g} %)"
+    )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--connections", type=int, default=1000)
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--max-clients", type=int, default=8)
+    parser.add_argument("--skip-speedup", action="store_true", help="only the storm")
+    parser.add_argument("--skip-storm", action="store_true", help="only the speed-up")
+    args = parser.parse_args()
+    if not args.skip_storm:
+        for line in storm_lines(run_storm(args.connections, args.seconds, args.max_clients)):
+            print(line, flush=True)
+    if not args.skip_speedup:
+        for line in speedup_lines(run_speedup()):
+            print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
