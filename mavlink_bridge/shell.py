@@ -30,7 +30,8 @@ socket or a clock:
   announced once per link and kind ("Signing: unsigned message refused on link ...",
   a STATUSTEXT to every link); every frame we send is signed, with one link id per
   link. SETUP_SIGNING is handled here too (see :meth:`Shell.handle_setup_signing`),
-  as it changes what the shell does to every frame.
+  as it changes what the shell does to every frame: only on a trusted link (the
+  runner says which, :meth:`Shell.set_trusted_links`), stored before it is used.
 
 The runner calls :meth:`Shell.data_in` with whatever bytes a link delivered,
 :meth:`Shell.cycle` at the control rate, and :meth:`Shell.timer` at
@@ -260,9 +261,10 @@ class Shell:
         vehicle runs, with ``rover signing reset`` (or ``set``) on its state directory.
 
         An all-zero key turns signing off. The key and the timestamp are stored in the
-        state directory. A shell whose ``accept_setup_signing`` is False (the default,
-        so the lockstep simulator's) ignores SETUP_SIGNING altogether; ``rover sitl``
-        and ``rover run`` set it.
+        state directory before they are used; a setup that cannot be stored is refused
+        ("Storage failed: ..."), the key in use unchanged. A shell whose
+        ``accept_setup_signing`` is False (the default, so the lockstep simulator's)
+        ignores SETUP_SIGNING altogether; ``rover sitl`` and ``rover run`` set it.
         """
         node = self.node
         if not self.accept_setup_signing:
@@ -282,9 +284,9 @@ class Shell:
             return
         key = bytes(message.secret_key)
         timestamp = int(message.initial_timestamp)
+        signing: Signing | None = None
         if is_off(key):
             stored_timestamp = self._signing.timestamp if self._signing is not None else timestamp
-            self.set_signing(None)
             text = "Signing: off"
         else:
             signing = Signing(key, timestamp)
@@ -292,13 +294,17 @@ class Shell:
                 signing.advance_to(self._signing.timestamp)
             signing.observe_clock(self._unix_time_us(now))
             stored_timestamp = signing.timestamp
-            self.set_signing(signing)
             text = "Signing: key set"
+        # Stored before it is used: a key in use that a restart would not load (or an
+        # "off" that a restart would undo) is a lock-out waiting to happen.
+        if not self._save_signing(None if signing is None else key, stored_timestamp):
+            self.stats.setup_signing_refused += 1
+            return
+        self.set_signing(signing)
         self.stats.setup_signing += 1
         self._log(text)
         node.announce(Severity.INFO, text)
-        self._signing_stored = self._signing is not None
-        self._save_signing(None if is_off(key) else key, stored_timestamp)
+        self._signing_stored = signing is not None
 
     def _refuse_setup(self, link: str, reason: str, text: str) -> None:
         """Count a refused SETUP_SIGNING; say ``text`` the first time per link and reason."""
@@ -309,15 +315,18 @@ class Shell:
         self._log(text)
         self.node.announce(Severity.WARNING, text)
 
-    def _save_signing(self, key: bytes | None, timestamp: int) -> None:
+    def _save_signing(self, key: bytes | None, timestamp: int) -> bool:
+        """Store the key and timestamp (nothing without a state directory); False if refused."""
         if self._state is None:
-            return
+            return True
         try:
             save_stored(self._state.path, key, timestamp)
         except (OSError, SigningError) as exc:
             self.stats.save_errors += 1
             self._log(f"cannot save the signing key: {exc}")
             self.node.announce_error(f"Storage failed: {exc}")
+            return False
+        return True
 
     def data_in(self, link: str, data: bytes, now: float) -> None:
         """Bytes that arrived on ``link``: parse, log, forward, hand to the node, reply."""

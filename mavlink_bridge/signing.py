@@ -36,9 +36,13 @@ key holder can create streams, so forgetting one gives a stranger nothing).
 Keys. 32 bytes; all zeros means "signing off" (ArduPilot's rule for SETUP_SIGNING).
 :func:`key_from_text` reads 64 hex digits as the key itself and anything else as a
 passphrase hashed with SHA-256, exactly as MAVProxy's ``signing setup`` and ``signing
-key`` do, so one passphrase works on both ends. :func:`load_stored` and
-:func:`save_stored` keep the key and the timestamp in ``signing.json`` in the state
-directory, written atomically.
+key`` do, so one passphrase works on both ends (:func:`key_from_passphrase` always
+hashes). :func:`load_stored` and :func:`save_stored` keep the key and the timestamp in
+``signing.json`` in the state directory, written atomically and readable by its owner
+only. Loading is strict: the file is read through :mod:`autopilot.files` (a regular
+file, bounded), and anything but what :func:`save_stored` writes is a one-line
+:class:`SigningError` naming the file and the fault, never a guess (a wrong key would
+lock every station out). :func:`key_fingerprint` names a key without showing it.
 """
 
 from __future__ import annotations

@@ -952,3 +952,15 @@ def test_rover_signing_refuses_while_a_vehicle_holds_the_state_directory(
         holder.stdin.close()
         holder.wait(timeout=30)
     assert rover(capsys, "set", KEY.hex(), "--state-dir", str(tmp_path))[0] == 0
+
+
+def test_a_setup_that_cannot_be_stored_is_refused_and_changes_nothing(tmp_path: Path) -> None:
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    (tmp_path / "signing.json").mkdir()  # the rename onto it fails, as a full disk would
+    gcs = sitl.connect(SERIAL)
+    gcs.send(setup_signing(KEY))
+    assert sitl.shell.signing is None  # not in use: a restart could not load it
+    assert sitl.shell.stats.setup_signing == 0 and sitl.shell.stats.setup_signing_refused == 1
+    texts = texts_of(gcs)
+    assert any(t.startswith("Storage failed") for t in texts), texts
+    assert "Signing: key set" not in texts
