@@ -638,7 +638,7 @@ def trial_run(frames: int = 10, *, state_dir: Path | None = None) -> TrialRun:
 
 
 def run_signing_trials(frames: int = 10) -> list[SigningTrial]:
-    """The rows for ``bench.reliability``: every trial on every link type (~20 s)."""
+    """The rows for ``bench.reliability``: every trial on every link type (about 15 s)."""
     return trial_run(frames).trials
 
 

@@ -826,6 +826,20 @@ def test_rover_sitl_says_what_is_wrong_with_the_signing_file_in_one_line(
 HINT = " (`rover signing reset` starts afresh)"
 
 
+def test_rover_run_says_it_before_it_waits_for_the_board(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from rover.cli import main
+
+    (tmp_path / "signing.json").write_bytes(b"\x00\xff" * 40)
+    code = main(["run", "--io", "udpin:127.0.0.1:0", "--fix-timeout", "5", "--state-dir",
+                 str(tmp_path), "--no-default-links", "--gcs", "udpin:127.0.0.1:0"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2, err  # at once: not the board's timeout (1) five seconds later
+    assert err.startswith(f"rover run: error: {tmp_path / 'signing.json'}: not UTF-8 text")
+    assert err.count("\n") == 1
+
+
 # ---------------------------------------------------------------------------------------
 # rover signing: the key of a state directory, without a link.
 
