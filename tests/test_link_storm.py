@@ -21,8 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
-
-from tests.sitl_process import connect, free_port, read_param, recv, running_sitl, sitl_command
+from sitl_process import connect, free_port, read_param, recv, running_sitl, sitl_command
 
 #: The bound on SIGTERM to exit here (the bench's target is 1 s, on a quiet machine).
 EXIT_BOUND_S = 5.0
