@@ -29,8 +29,12 @@ write's, or *old*, an earlier one (the one stored at the start when the trial di
 write that store); anything else, an unreadable file, a vehicle that serves something
 other than its file or that does not start again, counts as *torn*. A store found older
 than the last version the vehicle acknowledged is also counted as ``ack lost``: the
-vehicle acknowledges, then writes, so a kill in between loses an acknowledged change
-without tearing anything.
+vehicle stores a change before it acknowledges it (the services call the state
+directory's storage port first), so the target is 0; a vehicle that acknowledged, then
+wrote, would lose what a kill in between caught, without tearing anything.
+
+:func:`run_crash_safety` is the summary ``bench.reliability``'s hostile section calls
+(at least 100 trials there).
 
 The tlog is *readable* when both readers read it to its end, tolerating only a torn last
 record, and every record is a frame pymavlink's parser accepts with a valid checksum;
@@ -447,7 +451,7 @@ class ScenarioRun:
                 for version in range(VERSIONS):
                     items = plan_version(store, version)
                     gcs.upload(mission_type, items)
-                    # The download's round trip: the shell persists before it reads again.
+                    # Stored before its ACK: the download reads what the file now holds.
                     if not same_plan(store, items, gcs.download(mission_type)):
                         raise ProtocolError(f"{store} version {version} did not read back")
                     self.disk[store][version] = self._read_plan(mission_type)
@@ -458,7 +462,7 @@ class ScenarioRun:
 
     def _read_plan(self, mission_type: int) -> Mission:
         """The stored plan as the vehicle reads it at start (a missing file: empty)."""
-        path = StateDir(self.state_dir).plan_file(mission_type)
+        path = StateDir(self.state_dir, lock=False).plan_file(mission_type)
         return read_mission_file(path) if path.exists() else Mission()
 
     def _read_params(self) -> dict[str, float]:
@@ -709,6 +713,37 @@ def run(
                 if done is not None:
                     results.append(done)
         return results
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CrashSafetyResult:
+    """What :func:`run_crash_safety` measured, summed over the scenarios (targets: 0
+    torn, 0 ack lost, every restart ok, every tlog readable)."""
+
+    trials: int
+    writes: int
+    torn: int
+    ack_lost: int
+    restarts_ok: int
+    tlogs_readable: int
+    temp_files_max: int
+    elapsed_s: float
+
+
+def run_crash_safety(trials: int = 102, seed: int = 1) -> CrashSafetyResult:
+    """``trials`` kill -9 trials over every scenario (plans, params, driving), summed."""
+    started = time.monotonic()
+    results = run(trials, seed)
+    return CrashSafetyResult(
+        trials=len(results),
+        writes=sum(r.writes for r in results),
+        torn=sum(any(v == "torn" for v in r.verdicts.values()) for r in results),
+        ack_lost=sum(any(r.ack_lost.values()) for r in results),
+        restarts_ok=sum(r.restart_ok for r in results),
+        tlogs_readable=sum(r.tlog_readable for r in results),
+        temp_files_max=max((r.temp_files_left for r in results), default=0),
+        elapsed_s=time.monotonic() - started,
+    )
 
 
 def report(results: Sequence[TrialResult]) -> list[str]:

@@ -9,6 +9,10 @@ and prints one line: what was moved, or why it failed (exit 1).
 A ``.plan`` holds a mission; its geofence and rally sections are not read or written
 (``autopilot.mission_files``), so ``--type fence`` and ``--type rally`` take WPL files
 (``.waypoints``, ``.txt``), as MAVProxy keeps them.
+
+An upload of a file with no items (a WPL header alone) would clear the vehicle's plan,
+so it is refused unless ``--clear`` says that is what is meant; ``--clear`` with a file
+that has items is refused too (one of the two is a mistake).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from mavlink_bridge.links import LinkUrl, parse_url
 from mavlink_bridge.mission_client import PLAN_NAMES, MissionDownloader, MissionUploader
 from rover.client_shell import GCS_SYSTEM, ClientShell, VehicleId
 from rover.errors import UsageError
+from rover.options import OPTIONS
 
 __all__ = [
     "DEFAULT_TIMEOUT_S",
@@ -91,6 +96,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     up = actions.add_parser("upload", help="send FILE (.plan or .waypoints) to the vehicle")
     up.add_argument("file", type=Path, metavar="FILE", help="a .plan or .waypoints file")
     up.add_argument("--to", required=True, metavar="URL", help="link, e.g. udpout:HOST:14550")
+    up.add_argument(
+        "--clear",
+        action="store_true",
+        help="FILE has no items (a WPL header alone): clear the vehicle's plan of --type; "
+        "without it a file of no items is refused, as it would clear the plan",
+    )
     _common_options(up)
     up.set_defaults(func=run_upload)
 
@@ -142,8 +153,11 @@ def _connection(args: argparse.Namespace, url_text: str) -> Connection:
     if not 1 <= source <= 255:
         raise UsageError(f"--source-system must be 1…255, not {source}")
     timeout_s: float = args.timeout
-    if not (math.isfinite(timeout_s) and timeout_s > 0):
-        raise UsageError(f"--timeout must be a positive number of seconds, not {timeout_s}")
+    if not (math.isfinite(timeout_s) and OPTIONS["--timeout"].admits(timeout_s)):
+        raise UsageError(
+            f"--timeout must be a positive number of seconds, not {timeout_s} "
+            f"(at most {OPTIONS['--timeout'].high:.0f})"
+        )
     return Connection(
         url=url,
         mission_type=_TYPES[args.type],
@@ -174,6 +188,15 @@ def prepare_upload(args: argparse.Namespace) -> UploadJob:
         mission = read_mission_file(path)
     except MissionFileError as error:
         raise UsageError(str(error)) from None
+    clear: bool = getattr(args, "clear", False)
+    # An upload of 0 items clears the vehicle's plan: only when asked for in so many words.
+    if len(mission) == 0 and not clear:
+        raise UsageError(
+            f"{path}: no items; uploading it would clear the vehicle's {connection.type_name} "
+            "(add --clear to do that)"
+        )
+    if len(mission) and clear:
+        raise UsageError(f"{path}: --clear uploads no items, but the file has {len(mission)}")
     return UploadJob(connection=connection, path=path, mission=mission)
 
 
@@ -254,6 +277,9 @@ async def upload(job: UploadJob) -> int:
     if uploader.error is not None:
         return _fail("upload", f"system {vehicle.system}: {uploader.error}")
     count = len(job.mission)
+    if count == 0:
+        print(f"Cleared the {connection.type_name} of system {vehicle.system}")
+        return 0
     noun = "item" if count == 1 else "items"
     print(f"Uploaded {count} {noun} to system {vehicle.system} ({connection.type_name})")
     return 0

@@ -80,7 +80,7 @@ def test_a_store_record_calls_each_found_version_old_new_torn_or_ack_lost() -> N
 
 def test_a_stored_plan_or_parameter_file_cut_short_is_torn(tmp_path: Path) -> None:
     run = ScenarioRun("plans", tmp_path / "state", np.random.default_rng(0))
-    state = StateDir(run.state_dir)
+    state = StateDir(run.state_dir, lock=False)
     for store, mission_type in crash_safety.PLAN_TYPES.items():
         run.disk[store] = {0: state.load_plans()[mission_type]}
         run.records[store] = StoreRecord(history=[0])

@@ -227,6 +227,38 @@ def test_bad_line_names_file_and_line(capsys: pytest.CaptureFixture[str], tmp_pa
     assert f"{path}: line 3: expected 12 tab-separated fields, got 4" in err
 
 
+def test_a_file_of_no_items_needs_clear(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    empty = tmp_path / "empty.waypoints"
+    empty.write_text("QGC WPL 110\n")
+    err = usage_error(capsys, "mission", "upload", str(empty), "--to", "udpout:127.0.0.1:9")
+    assert err == (
+        f"rover mission: error: {empty}: no items; uploading it would clear the vehicle's "
+        "mission (add --clear to do that)\n"
+    )
+    full = tmp_path / "full.waypoints"
+    write_mission_file(full, MISSION)
+    err = usage_error(
+        capsys, "mission", "upload", str(full), "--to", "udpout:127.0.0.1:9", "--clear"
+    )
+    assert err == f"rover mission: error: {full}: --clear uploads no items, but the file has 12\n"
+
+
+def test_clear_uploads_no_items_and_the_vehicle_clears(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    empty = tmp_path / "empty.waypoints"
+    empty.write_text("QGC WPL 110\n")
+
+    async def scenario(vehicle: UdpVehicle, url: str) -> None:
+        assert vehicle.missions.current(0) == MISSION
+        argv = ("mission", "upload", str(empty), "--to", url, "--clear")
+        assert await command(*argv) == 0
+        assert vehicle.missions.current(0) == Mission()
+
+    with_vehicle(scenario, missions={0: MISSION})
+    assert capsys.readouterr().out.splitlines() == ["Cleared the mission of system 1"]
+
+
 @pytest.mark.parametrize("name", ["route.kml", "route", "route.json"])
 def test_bad_extension_is_a_usage_error_before_connecting(
     capsys: pytest.CaptureFixture[str], silent_port: int, tmp_path: Path, name: str

@@ -1,0 +1,379 @@
+"""Storage faults: the disk refuses writes at random moments; no acknowledged change is lost.
+
+Run: ``python -m bench.storage_faults [--trials 100] [--seed 1] [--restart-every 10]``
+(``tests/test_storage_faults.py`` runs a short one). :func:`run_storage_faults` is what
+``bench.reliability``'s hostile section calls.
+
+Theory of operation
+-------------------
+One state directory, one ``rover sitl`` at a time (real time, ``--gcs udpout`` to a
+pymavlink ground station here). Each trial is one change a ground station makes, drawn
+with the seed: an upload of the mission, the fence or the rally plan (the next of three
+versions, see ``bench.crash_safety.plan_version``) or a PARAM_SET (a name and a value
+that differs from the one held). Storage is made to fail at a random moment of it:
+before it starts, after item k of an upload is sent (k drawn from every item; after the
+last one the fault races the vehicle's final store, and either answer is right), or
+after its answer (the fault then touches nothing); it is made to work again before the
+next trial. The fault is real where it can be: as a non-root user the state directory
+is made read-only (``chmod 0o500``: every atomic write fails to create its temporary
+file). Root writes through any permission, so there the test-only hook of
+``mavlink_bridge.state_dir`` is used instead (``ROVER_STORAGE_FAULT_FILE`` names a file;
+while it exists every store fails as the disk would).
+
+The ground station keeps what the vehicle acknowledged: an upload's MISSION_ACK 0, a
+PARAM_SET whose echo carries the new value. A refusal (ACK 1, an echo with the old
+value) must leave the vehicle as it was: the plan is downloaded again (or the echo
+read) and compared with the last acknowledged one (*memory differs* otherwise). A
+change acknowledged while the fault was certainly in effect (injected before it
+started) is counted as *acked while failing*. Every ``restart_every`` trials the vehicle
+is killed (``kill -9``: nothing may depend on a clean exit) and started again on the
+same directory; every plan is downloaded and every parameter read, and each store that
+differs from its last acknowledged version counts as an *acknowledged change lost*.
+Nothing here asserts a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from bench.crash_safety import (
+    PARAM_NAMES,
+    PARAM_VALUES,
+    PLAN_TYPES,
+    VERSIONS,
+    GroundStation,
+    ProtocolError,
+    plan_version,
+    same_plan,
+    vehicle,
+)
+from bench.mavlink_common import VEHICLE_COMPONENT, Child
+from bench.mission_transfer import WireItem
+from mavlink_bridge.state_dir import FAULT_FILE_ENV
+
+Moment = Literal["before", "during", "after"]
+MAX_ITEM_RETRIES = 5
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class StorageFaultResult:
+    """What :func:`run_storage_faults` measured (targets: 0 lost, 0 differs, 0 acked).
+
+    ``faults_injected``: trials whose fault came before the vehicle's store could have
+    finished (before or during the change; the others' came after its answer).
+    ``refusals_seen``: changes the vehicle refused (ACK 1, the old value echoed).
+    ``acknowledged_lost``: stores that, after a restart, were not their last
+    acknowledged version. ``memory_differs``: refusals after which the vehicle served
+    something else than its last acknowledged version. ``acked_while_failing``: changes
+    acknowledged although storage had failed since before they began.
+    """
+
+    trials: int
+    faults_injected: int
+    refusals_seen: int
+    acknowledged_lost: int
+    memory_differs: int
+    acked_while_failing: int
+    restarts: int
+    restarts_ok: int
+    mode: str
+    elapsed_s: float
+
+
+class Fault:
+    """Makes the state directory's stores fail, for real (chmod) or through the hook."""
+
+    def __init__(self, state_dir: Path, hook_file: Path) -> None:
+        self.state_dir = state_dir
+        self.hook_file = hook_file
+        self.mode = "hook" if os.geteuid() == 0 else "chmod"
+        self.active = False
+
+    def inject(self) -> None:
+        if self.mode == "chmod":
+            self.state_dir.chmod(0o500)
+        else:
+            self.hook_file.touch()
+        self.active = True
+
+    def clear(self) -> None:
+        if self.mode == "chmod":
+            self.state_dir.chmod(0o700)
+        else:
+            self.hook_file.unlink(missing_ok=True)
+        self.active = False
+
+
+class FaultStation(GroundStation):
+    """The crash bench's ground station, with the answers a refusal needs."""
+
+    def upload_answer(
+        self, mission_type: int, items: Sequence[WireItem], after_item: Callable[[int], None]
+    ) -> int:
+        """Upload ``items``; the MISSION_ACK's result. ``after_item(seq)`` runs after each
+        item is sent (the moment a fault is injected)."""
+        mav = self.conn.mav
+        retries = 0
+
+        def ours(msg: Any) -> bool:
+            return self._to_us(msg) and msg.mission_type == mission_type
+
+        mav.mission_count_send(self.target, VEHICLE_COMPONENT, len(items), mission_type)
+        requested = False
+        while True:
+            msg = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], ours)
+            if msg is None:
+                retries += 1
+                if retries > MAX_ITEM_RETRIES:
+                    raise ProtocolError(f"upload of plan {mission_type} stalled")
+                if not requested:
+                    mav.mission_count_send(self.target, VEHICLE_COMPONENT, len(items), mission_type)
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                return int(msg.type)
+            requested = True
+            if not 0 <= msg.seq < len(items):
+                raise ProtocolError(f"vehicle asked for item {msg.seq} of {len(items)}")
+            i = items[msg.seq]
+            mav.mission_item_int_send(
+                self.target, VEHICLE_COMPONENT, i.seq, i.frame, i.command, i.current,
+                i.autocontinue, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
+                mission_type,
+            )  # fmt: skip
+            after_item(msg.seq)
+
+    def param_echo(self, name: str, value: float) -> float:
+        """PARAM_SET and the value its echo carries (resent on silence)."""
+        for _ in range(MAX_ITEM_RETRIES):
+            self.conn.mav.param_set_send(self.target, VEHICLE_COMPONENT, name.encode(), value, 9)
+            echo = self.recv(["PARAM_VALUE"], lambda m: m.param_id == name)
+            if echo is not None:
+                return float(echo.param_value)
+        raise ProtocolError(f"no echo of PARAM_SET {name}")
+
+
+@dataclass(slots=True)
+class _Known:
+    """What the ground station was last told is stored: a plan version's items (None
+    until first read), every parameter's value."""
+
+    plans: dict[str, list[WireItem] | None]
+    versions: dict[str, int]
+    params: dict[str, float]
+
+
+class _Run:
+    def __init__(self, state_dir: Path, rng: np.random.Generator, fault: Fault) -> None:
+        self.state_dir = state_dir
+        self.rng = rng
+        self.fault = fault
+        self.known = _Known(
+            plans=dict.fromkeys(PLAN_TYPES), versions=dict.fromkeys(PLAN_TYPES, -1), params={}
+        )
+        self.faults_injected = 0
+        self.refusals = 0
+        self.lost = 0
+        self.memory_differs = 0
+        self.acked_while_failing = 0
+        self.restarts = 0
+        self.restarts_ok = 0
+
+    def read_all(self, gcs: FaultStation) -> int:
+        """Compare every store with what is known (learn it the first time); mismatches."""
+        lost = 0
+        for store, mission_type in PLAN_TYPES.items():
+            items = gcs.download(mission_type)
+            known = self.known.plans[store]
+            if known is None:
+                self.known.plans[store] = items
+            elif not same_plan(store, known, items):
+                lost += 1
+        for name in PARAM_NAMES:
+            value = gcs.param_read(name)
+            if name not in self.known.params:
+                self.known.params[name] = value
+            elif value != self.known.params[name]:
+                lost += 1
+        return lost
+
+    def trial(self, gcs: FaultStation) -> None:
+        stores = (*PLAN_TYPES, "params")
+        store = stores[int(self.rng.integers(len(stores)))]
+        moments: tuple[Moment, ...] = ("before", "during", "after")
+        moment = moments[int(self.rng.integers(len(moments)))]
+        if moment == "before":
+            self.fault.inject()
+        try:
+            if store == "params":
+                self._param_trial(gcs, moment)
+            else:
+                self._plan_trial(gcs, store, moment)
+        finally:
+            self.fault.clear()
+
+    def _param_trial(self, gcs: FaultStation, moment: Moment) -> None:
+        name = PARAM_NAMES[int(self.rng.integers(len(PARAM_NAMES)))]
+        old = self.known.params[name]
+        while (value := PARAM_VALUES[int(self.rng.integers(len(PARAM_VALUES)))]) == old:
+            pass
+        if moment == "during":
+            self.fault.inject()  # a PARAM_SET has no inside: "during" is just before it
+        failing = self.fault.active
+        self.faults_injected += failing
+        echo = gcs.param_echo(name, value)
+        if moment == "after":
+            self.fault.inject()
+        if echo == value:
+            self.known.params[name] = value
+            self.acked_while_failing += failing
+        elif echo == old:
+            self.refusals += 1
+        else:
+            raise ProtocolError(f"{name}: set {value}, held {old}, echoed {echo}")
+
+    def _plan_trial(self, gcs: FaultStation, store: str, moment: Moment) -> None:
+        version = (self.known.versions[store] + 1) % VERSIONS
+        items = plan_version(store, version)
+        at = int(self.rng.integers(len(items)))
+        failing_from_start = self.fault.active
+        self.faults_injected += moment != "after"
+
+        def after_item(seq: int) -> None:
+            if moment == "during" and seq == at and not self.fault.active:
+                self.fault.inject()
+
+        result = gcs.upload_answer(PLAN_TYPES[store], items, after_item)
+        if moment == "after":
+            self.fault.inject()
+        if result == 0:
+            self.known.plans[store] = items
+            self.known.versions[store] = version
+            self.acked_while_failing += failing_from_start
+            return
+        if result != 1:
+            raise ProtocolError(f"{store} upload answered MISSION_ACK {result}")
+        self.refusals += 1
+        self.fault.clear()
+        served = gcs.download(PLAN_TYPES[store])
+        known = self.known.plans[store]
+        if known is None or not same_plan(store, known, served):
+            self.memory_differs += 1
+
+
+@contextlib.contextmanager
+def _hook_environment(hook_file: Path, mode: str) -> Iterator[None]:
+    """The hook's variable for the children (only where the hook is the fault)."""
+    if mode != "hook":
+        yield
+        return
+    before = os.environ.get(FAULT_FILE_ENV)
+    os.environ[FAULT_FILE_ENV] = str(hook_file)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop(FAULT_FILE_ENV, None)
+        else:
+            os.environ[FAULT_FILE_ENV] = before
+
+
+def _kill(child: Child) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(child.process.pid, signal.SIGKILL)
+    child.process.wait(timeout=30)
+
+
+def run_storage_faults(
+    trials: int = 100, seed: int = 1, restart_every: int = 10, workdir: Path | None = None
+) -> StorageFaultResult:
+    """``trials`` changes against a real ``rover sitl``, storage failing at a random
+    moment of each; restarts every ``restart_every`` trials and at the end."""
+    started = time.monotonic()
+    rng = np.random.default_rng(seed)
+    with contextlib.ExitStack() as stack:
+        base = workdir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="faults-")))
+        state_dir = base / "state"
+        fault = Fault(state_dir, base / "storage-fault")
+        stack.enter_context(_hook_environment(fault.hook_file, fault.mode))
+        stack.callback(fault.clear)
+        run = _Run(state_dir, rng, fault)
+        done = 0
+        first = True
+        while True:
+            with contextlib.ExitStack() as session:
+                try:
+                    child, gcs = session.enter_context(vehicle(state_dir))
+                except RuntimeError:  # the vehicle did not start again on its directory
+                    run.restarts += not first
+                    break
+                station = _station(gcs)
+                lost = run.read_all(station)
+                if not first:
+                    run.restarts += 1
+                    run.restarts_ok += 1
+                    run.lost += lost
+                first = False
+                if done >= trials:
+                    break
+                for _ in range(min(restart_every, trials - done)):
+                    run.trial(station)
+                    done += 1
+                _kill(child)
+        return StorageFaultResult(
+            trials=done,
+            faults_injected=run.faults_injected,
+            refusals_seen=run.refusals,
+            acknowledged_lost=run.lost,
+            memory_differs=run.memory_differs,
+            acked_while_failing=run.acked_while_failing,
+            restarts=run.restarts,
+            restarts_ok=run.restarts_ok,
+            mode=fault.mode,
+            elapsed_s=time.monotonic() - started,
+        )
+
+
+def _station(gcs: GroundStation) -> FaultStation:
+    """The same connection, with :class:`FaultStation`'s methods."""
+    station = FaultStation.__new__(FaultStation)
+    station.conn, station.alive, station.target = gcs.conn, gcs.alive, gcs.target
+    return station
+
+
+def report(result: StorageFaultResult) -> list[str]:
+    return [
+        f"storage faults ({result.mode}): {result.trials} trials, "
+        f"{result.faults_injected} faults injected, {result.refusals_seen} refusals seen, "
+        f"{result.elapsed_s:.0f} s",
+        f"  acknowledged changes lost  {result.acknowledged_lost:>4}   (target 0)",
+        f"  memory differs on refusal  {result.memory_differs:>4}   (target 0)",
+        f"  acknowledged while failing {result.acked_while_failing:>4}   (target 0)",
+        f"  restarts ok                {result.restarts_ok:>4}/{result.restarts}",
+    ]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--restart-every", type=int, default=10)
+    args = parser.parse_args()
+    if args.trials < 1 or args.restart_every < 1:
+        parser.error("--trials and --restart-every must be at least 1")
+    for line in report(run_storage_faults(args.trials, args.seed, args.restart_every)):
+        print(line)
+
+
+if __name__ == "__main__":
+    main()
