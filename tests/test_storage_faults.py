@@ -99,7 +99,7 @@ def set_param(conn: Any, name: str, value: float, texts: list[str] | None = None
     def echo_or_text(m: Any) -> bool:
         if m.get_type() == "STATUSTEXT" and texts is not None:
             texts.append(m.text)
-        return m.get_type() == "PARAM_VALUE" and m.param_id == name
+        return bool(m.get_type() == "PARAM_VALUE" and m.param_id == name)
 
     echo = recv(conn, ["PARAM_VALUE", "STATUSTEXT"], 5.0, echo_or_text)
     return float(echo.param_value)
