@@ -35,6 +35,7 @@ from typing import Protocol
 
 from mavlink_bridge.board_protocol import frame_of
 from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
+from rover import options
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
 from sitl.protocol_board import STEP_S, ProtocolBoard
@@ -62,8 +63,17 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="serial:DEV:BAUD (a pty's slave path too), udpin:HOST:PORT, udpout:HOST:PORT, "
         "tcpin:HOST:PORT, tcp:HOST:PORT, or stdio (stdin and stdout)",
     )
-    p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
-    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument(
+        "--speedup",
+        type=options.number("--speedup"),
+        default=1.0,
+        help="run N times real time (default 1)",
+    )
+    p.add_argument(
+        "--duration",
+        type=options.number("--duration"),
+        help="stop after this many simulated seconds",
+    )
     p.set_defaults(func=run)
 
 
@@ -292,7 +302,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``rover board`` on its own (``python -m rover.board_cmd SCENARIO --link URL``)."""
     parser = argparse.ArgumentParser(prog="rover")
     register(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["board", *(sys.argv[1:] if argv is None else argv)])
+    try:  # argparse's usage errors are exit code 2 too, returned as the CLI's are
+        args = parser.parse_args(["board", *(sys.argv[1:] if argv is None else argv)])
+    except SystemExit as exc:
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return run(args)
     except UsageError as exc:

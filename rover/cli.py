@@ -8,9 +8,11 @@ arguments and returning the process exit code.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 
+from autopilot.files import FileLoadError
 from rover import (
     board_cmd,
     firmware_cmd,
@@ -49,11 +51,39 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    func: Callable[[argparse.Namespace], int] = args.func
+    """Run one command; bad input is one line on stderr and exit code 2.
+
+    A closed stdout (``rover sim … | head -1``) ends the process quietly, as Python's
+    documentation of SIGPIPE recommends: stdout is pointed at /dev/null so that the
+    interpreter's own flush at exit cannot fail again, and the exit code is 1.
+    """
     try:
-        return func(args)
-    except UsageError as exc:
-        print(f"rover {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        func: Callable[[argparse.Namespace], int] = args.func
+        try:
+            code = func(args)
+        except (UsageError, FileLoadError) as exc:
+            print(f"rover {args.command}: error: {exc}", file=sys.stderr)
+            code = 2
+        sys.stdout.flush()  # a closed pipe is found here, not at the interpreter's exit
+        return code
+    except SystemExit:  # argparse's --help and usage errors: their output flushed too
+        try:
+            sys.stdout.flush()
+        except BrokenPipeError:
+            _stdout_to_devnull()
+        raise
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return 1
+
+
+def _stdout_to_devnull() -> None:
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured stdout (tests): nothing to do
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)

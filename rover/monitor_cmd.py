@@ -21,6 +21,7 @@ from mavlink_bridge.monitor import MonitorState
 from mavlink_bridge.service import Outgoing
 from rover.client_shell import GCS_SYSTEM, ClientShell
 from rover.errors import UsageError
+from rover.options import OPTIONS
 
 __all__ = ["BLOCK_PERIOD_S", "CLEAR_SCREEN", "TTY_PERIOD_S", "MonitorView", "monitor", "register"]
 
@@ -99,8 +100,13 @@ def _check(args: argparse.Namespace) -> tuple[LinkUrl, int | None, float | None,
     if sysid is not None and not 1 <= sysid <= 254:
         raise UsageError(f"--sysid must be 1…254, not {sysid}")
     duration_s: float | None = args.duration
-    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
-        raise UsageError(f"--duration must be a positive number of seconds, not {duration_s}")
+    if duration_s is not None and not (
+        math.isfinite(duration_s) and OPTIONS["--duration"].admits(duration_s)
+    ):
+        raise UsageError(
+            f"--duration must be a positive number of seconds, not {duration_s} "
+            f"(at most {OPTIONS['--duration'].high:.0f})"
+        )
     source: int = args.source_system
     if not 1 <= source <= 255:
         raise UsageError(f"--source-system must be 1…255, not {source}")

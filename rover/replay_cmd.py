@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rover.errors import UsageError
+from rover.options import check_input, check_output_dir, integer
 
 BUNDLED_MAPS = ("husky-robot-localization", "wid-car")
 
@@ -59,7 +60,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="PROFILE",
         help="add a sensor profile's GPS error to the fixes (consumer, consumer_white, field)",
     )
-    p.add_argument("--seed", type=int, help="seed of the added GPS error (default 0)")
+    p.add_argument("--seed", type=integer("--seed"), help="seed of the added GPS error (default 0)")
     p.add_argument(
         "--reference",
         default="self",
@@ -149,11 +150,10 @@ def run(args: argparse.Namespace) -> int:
         parameter_store(params)
     except RecordingError as exc:
         raise UsageError(f"--param: {exc}") from None
+    if reference is not None:
+        check_input(reference, "reference", "--reference")
     out: Path = args.out or Path("replay-out") / log.stem
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc.strerror or exc}") from None
+    check_output_dir(out, "--out")
 
     options = ReplayOptions(
         params=params,

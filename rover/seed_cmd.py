@@ -10,12 +10,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from autopilot.seed import SeedResult, run_seed
 from rover.errors import UsageError
+from rover.options import OPTIONS, check_output_file
 
 JSON_HELP = (
     'print exactly one JSON line {"steps", "final", "final_h", "path_length", "converged"}; '
@@ -101,6 +103,9 @@ def _parse_segments(text: str) -> int:
         raise UsageError(f"--segments: {text.strip()!r} is not an integer") from None
     if segments < 2:
         raise UsageError(f"--segments: must be at least 2 (start and goal), got {segments}")
+    high = int(OPTIONS["--segments"].high)
+    if segments > high:  # each segment is a run of the simulation: a bound on the time
+        raise UsageError(f"--segments: must be at most {high}, got {segments}")
     return segments
 
 
@@ -190,6 +195,8 @@ def plot_result(result: SeedResult, path: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.plot is not None:  # before the run, so that a typo costs nothing
+        check_output_file(Path(args.plot), "--plot")
     start = _parse_pose("--start", args.start, theta_optional=False)
     goal = _parse_pose("--goal", args.goal, theta_optional=True)
     segments = _parse_segments(args.segments)

@@ -13,6 +13,7 @@ import json
 import time
 from pathlib import Path
 
+from rover import options
 from rover.errors import UsageError
 from sitl.report import (
     compute_metrics,
@@ -42,7 +43,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help=f"scenario file or bundled name (default: {DEFAULT_SCENARIO})",
     )
     p.add_argument("--out", type=Path, help="output directory (default: ./sim-out/NAME)")
-    p.add_argument("--seed", type=int, help="override the scenario's random seed")
+    p.add_argument(
+        "--seed", type=options.integer("--seed"), help="override the scenario's random seed"
+    )
     p.add_argument("--no-plot", action="store_true", help="skip report.png")
     p.set_defaults(func=run)
 
@@ -70,10 +73,7 @@ def run(args: argparse.Namespace) -> int:
 
         scenario = replace(scenario, seed=args.seed)
     out: Path = args.out or Path("sim-out") / scenario.name
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc}") from None
+    options.check_output_dir(out, "--out")
 
     sim = LockstepRun(scenario)
     start = time.perf_counter()

@@ -43,7 +43,9 @@ fed every step): stopping on a stale command is the firmware's job.
 
 A child that exits, sends what is not a reply, or does not answer within
 ``reply_timeout_s`` raises :class:`FirmwareBoardError` (with the end of its stderr);
-nothing here blocks without a bound. Fault injection for the bad-input paths: set
+nothing here blocks without a bound. :func:`check_firmware` refuses, with one line,
+a file that is not an AVR ELF (a ``.hex``, a text file, an x86 binary) before any
+child starts. Fault injection for the bad-input paths: set
 :attr:`FirmwareBoard.imu_answers` or :attr:`FirmwareBoard.compass_answers` to False and
 that chip stops acknowledging its address.
 """
@@ -62,6 +64,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO
 
+from autopilot.files import FileLoadError, read_bytes
 from autopilot.messages import (
     ActuatorSetpoint,
     GpsFixType,
@@ -120,6 +123,48 @@ _CPU_DONE, _CPU_CRASHED = 7, 8
 
 class FirmwareBoardError(RuntimeError):
     """The harness child misbehaved (exited, sent garbage, did not answer in time)."""
+
+
+class FirmwareFileError(ValueError):
+    """A file named as the firmware that is not the AVR build's ELF (one line)."""
+
+
+_EM_AVR = 83  # e_machine of an Atmel AVR ELF
+_ELF_HEADER = struct.Struct("<4sBBB9xHH")  # magic, class, data, version, e_type, e_machine
+
+
+def check_firmware(path: Path) -> None:
+    """Refuse, with one line, any ``path`` that is not a 32-bit little-endian AVR ELF.
+
+    The harness (simavr's ``elf_read_firmware``) runs ELF files only; the ``.hex``
+    beside it is for avrdude. Read through :mod:`autopilot.files` (a regular file of at
+    most the firmware limit), so a device or a FIFO is refused without blocking.
+    """
+    expected = "expected the AVR build's ELF (firmware/build/mega/rover.elf)"
+    try:
+        data = read_bytes(path, "firmware")
+    except FileLoadError as exc:
+        raise FirmwareFileError(str(exc)) from None
+    if data[:1] == b":" and data[1:2] in b"0123456789ABCDEFabcdef":
+        raise FirmwareFileError(
+            f"{path}: an Intel HEX image (for avrdude); the emulator runs the .elf beside it"
+        )
+    if len(data) < _ELF_HEADER.size or data[:4] != b"\x7fELF":
+        raise FirmwareFileError(f"{path}: not firmware: {expected}")
+    _, elf_class, encoding, _, _, machine = _ELF_HEADER.unpack_from(data)
+    if elf_class != 1 or encoding != 1 or machine != _EM_AVR:
+        raise FirmwareFileError(
+            f"{path}: an ELF for another processor (machine {machine}), not AVR: {expected}"
+        )
+
+
+def check_harness(harness: Path | None = None) -> None:
+    """Refuse, with one line, when the emulator's harness is not built."""
+    path = harness or DEFAULT_HARNESS
+    if not path.is_file() or not os.access(path, os.X_OK):
+        raise FirmwareFileError(
+            f"{path}: the AVR emulator's harness is not built: make -C firmware/sim harness"
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

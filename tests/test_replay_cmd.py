@@ -417,11 +417,23 @@ BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "a --gps-outage after the log": (car("--gps-outage", "500:5"), "starts outside the log"),
     "an unknown --gps-error": (car("--gps-error", "cheap"), "--gps-error must be one of"),
     "a --seed without --gps-error": (car("--seed", "1"), "give --gps-error too"),
-    "a negative --seed": (car("--gps-error", "consumer", "--seed", "-1"), "non-negative"),
     "a reference without positions": (bad_reference, "reference needs columns time_s"),
     "a missing reference": (car("--reference", "/nonexistent/ref.csv"), "cannot read"),
     "an unwritable DIR": (out_in_a_file, "cannot create"),
 }
+
+
+@pytest.mark.parametrize("seed", ["-1", "nan", "1e308", "99999999999999999999999"])
+def test_bad_seed_is_argparse_usage_error(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, seed: str
+) -> None:
+    args = car("--gps-error", "consumer", "--seed", seed)(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["replay", *args, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last.startswith("rover replay: error: argument --seed: must be an integer in [0, ")
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("case", list(BAD))

@@ -358,8 +358,18 @@ def test_unknown_bundled_name_is_exit_code_2(
     assert_usage_error(result, "'no_such_scenario'", "square_ideal", "route_1km")
 
 
-def test_negative_seed_is_exit_code_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    assert_usage_error(sim(capsys, tmp_path / "out", "square_ideal", "--seed", "-1"), "--seed")
+@pytest.mark.parametrize("seed", ["-1", "1.5", "nan", "99999999999999999999999"])
+def test_bad_seed_is_exit_code_2(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, seed: str
+) -> None:
+    # argparse's own form: its usage line, then one error line naming the range.
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sim", "square_ideal", "--seed", seed, "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2 and lines[0].startswith("usage: rover sim")
+    assert lines[1].startswith("rover sim: error: argument --seed: must be an integer in [0, ")
+    assert not (tmp_path / "out").exists()
 
 
 def test_output_directory_that_cannot_be_made_is_exit_code_2(
