@@ -32,7 +32,7 @@ from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
 from mavlink_bridge.runner import RealtimeRunner
 from mavlink_bridge.shell import Shell
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
-from rover import sitl_cmd
+from rover import options, sitl_cmd
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
 from sitl.mavlink_sitl import build_node, rebuilder
@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument(
         "--fix-timeout",
-        type=float,
+        type=options.number("--fix-timeout"),
         default=300.0,
         metavar="S",
         help="give up when no usable GPS fix came in this long (default 300 s)",
@@ -127,6 +127,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--io: {exc}") from None
     urls = sitl_cmd.links_of(args)
     scenario = resolve_scenario(args.vehicle)
+    # Every argument checked before the wait for the board, which may be long.
+    home_arg = parse_home(args.home) if args.home is not None else None
+    try:
+        state = StateDir(args.state_dir or default_state_dir())
+    except StateError as exc:
+        raise UsageError(str(exc)) from None
+    signing, stored, signing_note = sitl_cmd.signing_of(args, state)
     print(f"rover run: waiting for the board on {io}", flush=True)
     try:
         frame, fix = asyncio.run(wait_for_board(io, args.fix_timeout))
@@ -140,18 +147,16 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
-    home = parse_home(args.home) if args.home is not None else fix
+    home = home_arg if home_arg is not None else fix
     print(
         f"  board: {frame.name.lower()} frame, GPS fix {fix.lat_deg:.7f} {fix.lon_deg:.7f}",
         flush=True,
     )
     scenario = dataclasses.replace(scenario, home=home)
     try:
-        state = StateDir(args.state_dir or default_state_dir())
         startup = build_node(scenario, state, system_id=args.sysid)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
-    signing, stored, signing_note = sitl_cmd.signing_of(args, state)
     tlog, board_log = sitl_cmd.open_logs(args, state)
     link = BoardLink()
     shell = Shell(
@@ -172,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
         control_rate_hz=scenario.control_rate_hz,
         speedup=1.0,
         board=(io, link),
+        max_clients=args.max_clients,
     )
     title = f"rover run: system {startup.node.system_id}, board on {io}"
     notes = [*startup.notes, signing_note]

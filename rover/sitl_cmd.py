@@ -36,12 +36,13 @@ from autopilot.parameters import ParameterError
 from autopilot.sonar_ring import SonarRing
 from autopilot.storage import atomic_write_text
 from mavlink_bridge.board_link import BoardLink, BoardLog
-from mavlink_bridge.links import LinkUrl, parse_url
+from mavlink_bridge.links import DEFAULT_MAX_CLIENTS, LinkUrl, parse_url
 from mavlink_bridge.runner import BoardPipe, RealtimeRunner
 from mavlink_bridge.shell import Board, Shell
 from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
+from rover import options
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
 from sitl.board import SimulatedBoard
@@ -64,7 +65,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         default="default",
         help="scenario file or bundled name for home, world and vehicle (default: default)",
     )
-    p.add_argument("--speedup", type=float, default=1.0, help="run N times real time (default 1)")
+    p.add_argument(
+        "--speedup",
+        type=options.number("--speedup"),
+        default=1.0,
+        help="run N times real time (default 1)",
+    )
     add_service_arguments(p)
     board = p.add_mutually_exclusive_group()
     board.add_argument(
@@ -101,9 +107,15 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--state-dir", type=Path, help=f"default: {default_state_dir()}")
     p.add_argument(
-        "--sysid", type=int, help="MAVLink system id (default: the stored SYSID_THISMAV, 1)"
+        "--sysid",
+        type=options.integer("--sysid"),
+        help="MAVLink system id (default: the stored SYSID_THISMAV, 1)",
     )
-    p.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    p.add_argument(
+        "--duration",
+        type=options.number("--duration"),
+        help="stop after this many simulated seconds",
+    )
     p.add_argument(
         "--no-tlog",
         action="store_true",
@@ -123,6 +135,15 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
         "default: the key a ground station set with SETUP_SIGNING, if any",
     )
     p.add_argument(
+        "--max-clients",
+        type=int,
+        default=DEFAULT_MAX_CLIENTS,
+        metavar="N",
+        help="peers each listening link (tcpin, udpin) serves at once; a TCP connection "
+        "beyond it is closed at once, the least recently heard UDP peer is forgotten "
+        f"(default {DEFAULT_MAX_CLIENTS}; a URL's ?max_clients=N sets its own)",
+    )
+    p.add_argument(
         "--loop-stats",
         type=Path,
         metavar="FILE",
@@ -131,12 +152,17 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def check_service_arguments(args: argparse.Namespace) -> None:
+    """What argparse's types cannot check alone, before anything is opened."""
     if args.sysid is not None and not 1 <= args.sysid <= 254:
         raise UsageError(
             f"--sysid must be 1-254 (ground stations drop 0 and 255), not {args.sysid}"
         )
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, not {args.duration}")
+    if args.loop_stats is not None:  # checked now, not after the run when it is written
+        options.check_output_file(args.loop_stats, "--loop-stats")
+    if not 1 <= args.max_clients <= 65535:
+        raise UsageError(f"--max-clients must be 1-65535, not {args.max_clients}")
 
 
 def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | None, bool, str]:
@@ -200,6 +226,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speedup must be in (0, 1000], not {args.speedup}")
     urls = links_of(args)
     scenario = resolve_scenario(args.scenario)
+    if args.firmware is not None:
+        _check_firmware(args.firmware)
     try:
         state = StateDir(args.state_dir or default_state_dir())
         startup = build_node(scenario, state, system_id=args.sysid)
@@ -244,6 +272,8 @@ def run(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         advance=advance,
         board=external,
+        max_clients=args.max_clients,
+        log=log,
     )
     try:
         home = startup.node.home_geo()
@@ -260,11 +290,22 @@ def run(args: argparse.Namespace) -> int:
             device.close()  # the emulator's harness process
 
 
+def _check_firmware(elf: Path) -> None:
+    """``--firmware``: an AVR ELF, and the emulator's harness built; one line if not."""
+    from sitl.firmware_board import FirmwareFileError, check_firmware, check_harness
+
+    if not elf.exists():
+        raise UsageError(f"--firmware {elf}: no such file (build it with `rover firmware build`)")
+    try:
+        check_firmware(elf)
+        check_harness()
+    except FirmwareFileError as exc:
+        raise UsageError(f"--firmware {exc}") from None
+
+
 def _firmware_board(board: SimulatedBoard, elf: Path) -> ByteBoard:
     from sitl.firmware_board import FirmwareBoard  # the emulator's harness, only when asked
 
-    if not elf.is_file():
-        raise UsageError(f"--firmware {elf}: no such file (build it with `rover firmware build`)")
     return FirmwareBoard(board, elf)
 
 
@@ -381,6 +422,9 @@ async def serve(
             "overruns": stats.overruns,
             "rate_hz": stats.rate_hz(),
             "target_rate_hz": runner.speedup / runner.dt_s,
+            "min_rate_1s_hz": stats.min_window_rate_hz,
+            "achieved_speedup": runner.achieved_speedup,
+            "connections_refused": runner.connections_refused,
             "lateness_p50_ms": stats.percentile_ms(50),
             "lateness_p99_ms": stats.percentile_ms(99),
             "lateness_max_ms": stats.percentile_ms(100),
