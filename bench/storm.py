@@ -21,7 +21,8 @@ The speed-up (:func:`run_speedup`): ``rover sitl --scenario route_1km`` with one
 UDP link at each speed-up asked, for ``wall_s`` of wall time (``--duration``), the
 achieved speed-up read from ``--loop-stats`` (cycles per wall second over the
 nominal rate); then at 1x for ``cpu_s`` seconds, its CPU share from ``/proc`` between
-its ``ready`` and the end (so the start-up is not counted); beside them the real-time
+its ``ready`` and the end (so the start-up is not counted); then SIGTERM to exit at
+``--speedup 1000``, where the loop is always catching up; beside them the real-time
 factor of headless ``rover sim route_1km`` (``bench.sim_speed``), the ceiling of a
 loop that does nothing but simulate.
 
@@ -108,6 +109,8 @@ class SpeedupResult:
     """``rover sim route_1km``'s real-time factor (NaN if not measured)."""
     cpu_1x_pct: float
     """The share of one core ``rover sitl`` takes at 1x, after its start-up."""
+    sigterm_1000x_s: float
+    """SIGTERM to exit of ``rover sitl --speedup 1000`` (always catching up)."""
 
 
 @dataclass(slots=True)
@@ -309,6 +312,18 @@ def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
     return 100.0 * used / elapsed
 
 
+def _sigterm_at_1000x(scenario: str) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        command = sitl_command(
+            Path(tmp) / "state", "--scenario", scenario, "--speedup", "1000",
+            "--gcs", "udpin:127.0.0.1:0", "--no-board-log",
+        )  # fmt: skip
+        with running_child(command) as child:
+            time.sleep(2.0)  # well into its catching up
+            exit_s, _ = _terminate(child)
+    return exit_s
+
+
 def _headless_rtf(scenario: str) -> float:
     from bench.sim_speed import run_once  # only when asked: it runs `rover sim`
 
@@ -323,11 +338,15 @@ def run_speedup(
     cpu_s: float = 10.0,
     scenario: str = "route_1km",
 ) -> SpeedupResult:
-    """The speed-up held at each of ``speedups``, the CPU at 1x and headless ``rover sim``
-    (see the module doc); about ``len(speedups) * (wall_s + 4) + cpu_s + 10`` s."""
+    """The speed-up held at each of ``speedups``, the CPU at 1x, SIGTERM at 1000x and
+    headless ``rover sim`` (see the module doc); about
+    ``len(speedups) * (wall_s + 4) + cpu_s + 20`` s."""
     rows = tuple(_speedup_once(speedup, wall_s, scenario) for speedup in speedups)
     return SpeedupResult(
-        rows=rows, headless_rtf=_headless_rtf(scenario), cpu_1x_pct=_cpu_at_1x(cpu_s, scenario)
+        rows=rows,
+        headless_rtf=_headless_rtf(scenario),
+        cpu_1x_pct=_cpu_at_1x(cpu_s, scenario),
+        sigterm_1000x_s=_sigterm_at_1000x(scenario),
     )
 
 
@@ -370,6 +389,10 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
     lines.append(
         f"CPU at 1x               {result.cpu_1x_pct:.2f} % of a core   "
         f"(target <= {TARGET_CPU_1X_PCT:g} %)"
+    )
+    lines.append(
+        f"SIGTERM to exit, 1000x  {result.sigterm_1000x_s:.3f} s   "
+        f"(target <= {TARGET_SIGTERM_S:g} s)"
     )
     return lines
 
