@@ -81,6 +81,10 @@ class ExecutorConfig:
     accept_radius_m: float = 2.0
     speed_mps: float = 2.0
     lookahead_m: float = 0.3
+    #: The frame's top speed: a DO_CHANGE_SPEED above it is driven (and announced) at it.
+    #: Uploads refuse such an item (``autopilot.mission.check_speeds``); this is for a
+    #: mission that reached the vehicle another way (a scenario's file).
+    speed_max_mps: float = math.inf
 
 
 @dataclass(slots=True)
@@ -403,7 +407,7 @@ class MissionExecutor:
         if cmd in _CONDITIONS:
             return
         if cmd == MavCmd.DO_CHANGE_SPEED:
-            speed = item.param2
+            speed = min(item.param2, self.config.speed_max_mps)
             if math.isfinite(speed) and speed > 0.0:
                 self.speed_mps = float(speed)
                 self._events.append(

@@ -490,6 +490,10 @@ class Vehicle:
             accel_max_mps2=p["TRK_ACCEL"],
             turn_speed_mps=p["TRK_TURN_SPEED"],
             allow_reverse=bool(p["TRK_REVERSE"]),
+            corner_error_m=p["TRK_CORNER_ERR"],
+            pivot_angle_rad=math.radians(p["WP_PIVOT_ANGLE"]),
+            pivot_rate_radps=math.radians(p["WP_PIVOT_RATE"]),
+            pivot_delay_s=p["WP_PIVOT_DELAY"],
         )
 
     def avoidance_config(self) -> AvoidanceConfig:
@@ -516,6 +520,7 @@ class Vehicle:
             accept_radius_m=self.params["WP_RADIUS"],
             speed_mps=self._default_speed(),
             lookahead_m=self.params["TRK_LOOKAHEAD"],
+            speed_max_mps=self.model.speed_max_mps,
         )
 
     @property
@@ -959,6 +964,7 @@ class Vehicle:
                         speed_mps=directive.speed_mps,
                         stop_at_end=directive.stop_at_end,
                         next_bearing_rad=directive.next_bearing_rad,
+                        accept_radius_m=directive.accept_radius_m,
                     ),
                     self.pose,
                 )

@@ -416,6 +416,17 @@ def test_do_change_speed_sets_the_speed_of_the_legs() -> None:
     assert events[0].value == (3.5,)
 
 
+def test_a_speed_above_the_frames_top_is_driven_and_announced_at_the_top() -> None:
+    # Uploads refuse it; a mission that came another way must still not mean "flat out".
+    config = ExecutorConfig(accept_radius_m=2.0, speed_mps=2.0, lookahead_m=0.3, speed_max_mps=2.5)
+    run = Run(mission(wp(10.0, 0.0), speed(1e30), wp(20.0, 0.0)), config=config)
+    d = run.update()
+    assert run.ex.speed_mps == 2.5
+    assert isinstance(d, DriveTo) and d.speed_mps == 2.5
+    [event] = run.kinds(ExecutorEvent.SPEED)
+    assert event.text == "Mission: speed 2.5 m/s"
+
+
 @pytest.mark.parametrize("no_change", [-1.0, 0.0, -5.0, math.nan])
 def test_do_change_speed_minus_one_or_zero_means_no_change(no_change: float) -> None:
     run = Run(mission(speed(3.0), wp(10.0, 0.0), speed(no_change), wp(20.0, 0.0)))
