@@ -4,8 +4,8 @@ Theory of operation
 -------------------
 This service owns the wire side of missions and nothing else. It holds one validated
 :class:`~autopilot.mission.Mission` per plan type (0 mission, 1 fence, 2 rally) and
-replaces one only by a complete, validated list; the runner persists what
-:meth:`MissionService.take_committed` names and hands it to the vehicle, and the
+replaces one only by a complete, validated list, stored first (``persist``); the runner
+hands what :meth:`MissionService.take_committed` names to the vehicle, and the
 executor (not this module) decides what runs. The wire conversion lives in one place,
 :func:`item_from_wire` and :func:`item_to_wire`.
 
@@ -532,7 +532,7 @@ class MissionService:
         return self._missions[mission_type]
 
     def take_committed(self) -> list[int]:
-        """Plan types replaced since the last call, each once: persist them, then use them."""
+        """Plan types replaced (and stored) since the last call, each once: use them."""
         committed, self._committed = self._committed, []
         return committed
 

@@ -13,11 +13,11 @@ values and checks every set; the runner owns links, clocks and files. It answers
   from index 0 (QGroundControl repeats LIST every 5 s until the first reply).
 - PARAM_REQUEST_READ by name (index -1) or by index: one PARAM_VALUE, with the real
   index, on the link that asked.
-- PARAM_SET: the store gets the value, and a PARAM_VALUE with whatever the store holds
-  afterwards goes to every link (``Outgoing.to`` None), changed, unchanged or refused,
-  as ArduPilot does: without the echo QGroundControl reports "Parameter write failed"
-  and MAVProxy retries. The incoming ``param_type`` is ignored; each parameter has one
-  type.
+- PARAM_SET: the store gets the value (stored first, see below), and a PARAM_VALUE
+  with whatever the store holds afterwards goes to every link (``Outgoing.to`` None),
+  changed, unchanged or refused, as ArduPilot does: without the echo QGroundControl
+  reports "Parameter write failed" and MAVProxy retries. The incoming ``param_type``
+  is ignored; each parameter has one type.
 - FILE_TRANSFER_PROTOCOL: a NAK "FileNotFound" for every request (``@PARAM/param.pck``
   included), so QGroundControl and MAVProxy fall back to the list at once instead of
   waiting for an FTP timeout. FTP replies (ACK, NAK) are never answered.
@@ -231,7 +231,7 @@ class ParamService:
         )
 
     def take_changed(self) -> bool:
-        """True if a PARAM_SET changed a value since the last call (then save the store)."""
+        """True if a PARAM_SET changed (and stored) a value since the last call."""
         changed, self._changed = self._changed, False
         return changed
 
