@@ -157,6 +157,8 @@ SCENARIO_FIELDS = (
     ("battery", "cells"),
     ("battery", "capacity_mah"),
     ("params", "WP_RADIUS"),
+    ("sonar", "count"),
+    ("sonar", "max_m"),
 )
 
 

@@ -60,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
         print("rover firmware: the build failed", file=sys.stderr)
         return 1
     elf = elf_path(args.board, args.frame)
+    from sitl.firmware_board import FirmwareFileError, check_firmware
+
+    try:  # what `rover sitl --firmware` will take: the build's own ELF, for the AVR
+        check_firmware(elf)
+    except FirmwareFileError as exc:
+        print(f"rover firmware: the build made no AVR firmware: {exc}", file=sys.stderr)
+        return 1
     gate = [sys.executable, str(FIRMWARE_DIR / "tools" / "size_gate.py"), "--board", args.board]
     if not args.check_size:
         gate.append("--report-only")

@@ -5,10 +5,12 @@ from __future__ import annotations
 import json
 import os
 import re
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from autopilot.files import LIMITS
 from autopilot.parameters import ParameterStore, ParamType, default_store
 from mavlink_bridge.param_file import format_params, load_params, save_params
 
@@ -64,9 +66,10 @@ def test_unknown_names_and_refused_values_warn_and_the_rest_loads(tmp_path: Path
     store = default_store()
     warnings = load_params(path, store)
     expected = default_store()
-    expected.update({"WP_RADIUS": 4.5, "GPS_DELAY_MS": 150, "TRK_GAIN": 3.0})
+    # An integer parameter given 150.4 is refused, not rounded (autopilot.parameters).
+    expected.update({"WP_RADIUS": 4.5, "TRK_GAIN": 3.0})
     assert store.as_dict() == expected.as_dict()
-    assert len(warnings) == 9
+    assert len(warnings) == 10
     assert all(w.startswith(f"{path}: ") for w in warnings)
     joined = "\n".join(warnings)
     for fragment in (
@@ -79,8 +82,37 @@ def test_unknown_names_and_refused_values_warn_and_the_rest_loads(tmp_path: Path
         "WP_SPEED: nan is not a finite number",
         "TRK_ACCEL: inf is not a finite number",
         "EK3_POS_I_GATE is too large",
+        "GPS_DELAY_MS: 150.4 is not an integer",
     ):
         assert fragment in joined
+
+
+def sparse(path: Path, size: int) -> None:
+    with path.open("wb") as f:
+        f.truncate(size)  # no disk used
+
+
+@pytest.mark.parametrize(
+    ("make", "reason"),
+    [
+        (lambda p: p.mkdir(), "is a directory"),
+        (lambda p: p.symlink_to("/dev/zero"), "not a regular file"),
+        (lambda p: os.mkfifo(p), "not a regular file"),
+        (lambda p: sparse(p, LIMITS["parameters"] + 1), "more than"),
+        (lambda p: p.write_bytes(b'{"WP_RADIUS": "\xff"}'), "not UTF-8"),
+    ],
+    ids=["directory", "dev-zero", "fifo", "huge", "non-utf8"],
+)
+def test_a_file_that_is_not_a_parameter_file_raises_at_once(
+    tmp_path: Path, make: Callable[[Path], object], reason: str
+) -> None:
+    path = tmp_path / "params.json"
+    make(path)
+    store = default_store()
+    with pytest.raises(ValueError, match=reason) as info:
+        load_params(path, store)
+    assert str(path) in str(info.value)
+    assert store.as_dict() == default_store().as_dict()
 
 
 @pytest.mark.parametrize("text", ["{not json", '["WP_RADIUS", 3]', "", '{"WP_RADIUS": 3', "\udcff"])
