@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import random
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -78,6 +79,8 @@ SPEEDUP_CHECK_S = 2.0
 """How long a stretch of wall time the achieved speed-up is measured over."""
 SPEEDUP_SHORTFALL = 0.97
 """Achieved over asked below which (with overruns) the speed-up counts as not held."""
+MAX_LATENESS_SAMPLES = 100_000
+"""Lateness samples :class:`LoopStats` keeps (a uniform sample of every cycle's)."""
 #: Bytes queued towards the board on a pipe beyond which commands are dropped (counted
 #: by the board link as send failures): the board reads far faster than this fills.
 MAX_PIPE_BUFFER_BYTES = 64 * 1024
@@ -106,6 +109,11 @@ class LoopStats:
     cycles: int = 0
     overruns: int = 0
     lateness_s: list[float] = field(default_factory=list)
+    """How late cycles started: every cycle's up to ``MAX_LATENESS_SAMPLES``, then a
+    uniform sample of all of them (reservoir sampling), so that a long run at a high
+    speed-up keeps its percentiles without growing without bound."""
+    min_lateness_s: float = float("inf")
+    max_lateness_s: float = 0.0
     started_s: float = 0.0
     stopped_s: float = 0.0
     first_cycle_s: float = 0.0
@@ -114,6 +122,20 @@ class LoopStats:
     """The lowest rate over a window of at least ``RATE_WINDOW_S`` (None: no full window)."""
     _window_start_s: float = 0.0
     _window_cycles: int = 0
+    _lateness_seen: int = 0
+    _sampler: random.Random = field(default_factory=lambda: random.Random(0))
+
+    def note_lateness(self, late_s: float) -> None:
+        """Record how late a cycle started (exact minimum and maximum, sampled rest)."""
+        self.min_lateness_s = min(self.min_lateness_s, late_s)
+        self.max_lateness_s = max(self.max_lateness_s, late_s)
+        self._lateness_seen += 1
+        if len(self.lateness_s) < MAX_LATENESS_SAMPLES:
+            self.lateness_s.append(late_s)
+            return
+        slot = self._sampler.randrange(self._lateness_seen)
+        if slot < MAX_LATENESS_SAMPLES:
+            self.lateness_s[slot] = late_s
 
     def note_cycle(self, started_s: float) -> None:
         """Count a cycle that started at ``started_s`` (wall)."""
@@ -141,6 +163,8 @@ class LoopStats:
     def percentile_ms(self, q: float) -> float:
         if not self.lateness_s:
             return 0.0
+        if q >= 100.0:
+            return self.max_lateness_s * 1000.0
         ordered = sorted(self.lateness_s)
         index = min(len(ordered) - 1, max(0, round(q / 100.0 * (len(ordered) - 1))))
         return ordered[index] * 1000.0
@@ -349,7 +373,7 @@ class RealtimeRunner:
                     grid0 = wall - k * dt_wall
                     self._t0 = grid0
                     late = 0.0
-                stats.lateness_s.append(late)
+                stats.note_lateness(late)
                 stats.note_cycle(wall)
                 self._serve_due_deadline(now_sim)
                 hub.begin_cycle()

@@ -14,7 +14,7 @@ import pytest
 
 from mavlink_bridge import runner as runner_module
 from mavlink_bridge.links import parse_url
-from mavlink_bridge.runner import RealtimeRunner
+from mavlink_bridge.runner import LoopStats, RealtimeRunner
 from mavlink_bridge.shell import Shell
 from sitl.mavlink_sitl import build_node
 from sitl.scenario import load_scenario
@@ -166,3 +166,15 @@ def test_a_port_in_use_is_one_cannot_open() -> None:
     assert message.startswith("cannot open tcpin:127.0.0.1:")
     assert message.count("cannot open") == 1, message
     assert "Address already in use" in message
+
+
+def test_loop_stats_keep_a_bounded_sample_of_lateness_with_the_exact_extremes() -> None:
+    stats = LoopStats()
+    total = runner_module.MAX_LATENESS_SAMPLES * 3
+    for i in range(total):
+        stats.note_lateness(i / total)  # 0 .. 1 s, uniformly
+    assert len(stats.lateness_s) == runner_module.MAX_LATENESS_SAMPLES
+    assert stats.min_lateness_s == 0.0
+    assert stats.percentile_ms(100) == (total - 1) / total * 1000.0
+    # A uniform sample: the median of the sample is the median of all, within sampling.
+    assert abs(stats.percentile_ms(50) - 500.0) < 10.0
