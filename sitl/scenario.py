@@ -123,6 +123,10 @@ def _positive(high: float, unit: str) -> Bound:
 
 
 _DAY_S = 86_400.0
+#: The longest run (simulated seconds), and the most control cycles a run logs (its
+#: log holds a row of some 700 bytes per cycle: 6 h at 50 Hz is about 750 MB).
+MAX_RUN_S = 21_600.0
+MAX_RUN_CYCLES = 1_080_000
 _WORLD_M = 100_000.0  # 100 km either way of home: any field a rover drives
 
 #: The range of every numeric field of a scenario, by ``"section.key"`` (list entries
@@ -151,7 +155,7 @@ FIELDS: dict[str, Bound] = {
     "sensors.gps_freezes.start_s": Bound(0.0, _DAY_S, "s"),
     "sensors.gps_freezes.duration_s": _positive(_DAY_S, "s"),
     "run.seed": Bound(0, 2**32 - 1, integer=True),
-    "run.time_limit_s": _positive(_DAY_S, "s"),
+    "run.time_limit_s": _positive(MAX_RUN_S, "s"),
     "run.speed_mps": _positive(50.0, "m/s"),
     "run.control_rate_hz": Bound(5.0, 1_000.0, "Hz"),
     "battery.cells": Bound(1, 14, integer=True),
@@ -381,6 +385,13 @@ def parse_scenario(
         except ParameterError as exc:
             raise r.fail("[run] speed_mps", str(exc)) from None
     rate = r.number(run_t, "run.control_rate_hz", default=50.0)
+    cycles = math.ceil(time_limit * rate)
+    if cycles > MAX_RUN_CYCLES:
+        raise r.fail(
+            "[run] time_limit_s",
+            f"{time_limit:g} s at control_rate_hz {rate:g} is {cycles} control cycles, "
+            f"more than the {MAX_RUN_CYCLES} a run may log: shorten it or lower the rate",
+        )
 
     params = _params(r, r.table(data, "params", required=False))
     sonar = None

@@ -493,11 +493,10 @@ def _field_text(field: str, value: str) -> str | None:
 
 
 @pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e308", "-1e308", "9223372036854775807"])
-@pytest.mark.parametrize("field", sorted(FIELDS))
+@pytest.mark.parametrize("field", sorted(f for f in FIELDS if f.count(".") == 1))
 def test_every_numeric_field_is_range_checked(tmp_path: Path, field: str, value: str) -> None:
-    text = _field_text(field, value)
-    if text is None:
-        pytest.skip("a field of a list entry or inline table (tested below)")
+    text = _field_text(field, value)  # fields of lists and inline tables: tested below
+    assert text is not None
     key = field.rpartition(".")[2]
     message = error_of(tmp_path, text)
     assert key in message and "must be" in message, message
@@ -507,9 +506,13 @@ def test_every_numeric_field_is_range_checked(tmp_path: Path, field: str, value:
 @pytest.mark.parametrize(
     ("extra", "fragments"),
     [
-        ("[run]\ntime_limit_s = 1e308\n", ("[run] time_limit_s", "at most 86400 s", "1e+308")),
+        ("[run]\ntime_limit_s = 1e308\n", ("[run] time_limit_s", "at most 21600 s", "1e+308")),
         ("[run]\nseed = 9223372036854775807\n", ("[run] seed", "[0, 4294967295]")),
         ("[battery]\ncells = -1\n", ("[battery] cells", "[1, 14]")),
+        (
+            "[run]\ntime_limit_s = 21600\ncontrol_rate_hz = 1000\n",
+            ("[run] time_limit_s", "21600000 control cycles", "more than the 1080000"),
+        ),
         (
             "[sensors]\ngps_outages = [{ start_s = 1e308, duration_s = 1 }]\n",
             ("gps_outages[0].start_s", "[0, 86400] s"),
