@@ -401,7 +401,7 @@ BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "a board log without IMU": (gps_only_board_log, "no IMU samples"),
     "an empty file": (empty, "empty file"),
     "a directory": (lambda tmp: [str(tmp), "--map", CAR_MAP], "is a directory"),
-    "a missing file": (lambda tmp: [str(tmp / "none.tlog")], "No such file"),
+    "a missing file": (lambda tmp: [str(tmp / "none.tlog")], "no such file"),
     "a bag without --map": (lambda tmp: [str(HUSKY)], "needs --map"),
     "a board log with --map": (lambda tmp: [*another_vehicle(tmp), "--map", CAR_MAP], "no --map"),
     "a --param without =": (car("--param", "EK3_POSNE_M_NSE"), "expected NAME=VALUE"),

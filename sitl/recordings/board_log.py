@@ -49,7 +49,9 @@ def read_board_log(path: Path) -> Recording:
     try:
         scan = scan_tlog(path)
     except FileLoadError as exc:
-        raise RecordingError(str(exc)) from None
+        if not path.exists() and not path.is_symlink():
+            raise RecordingError(f"{path}: no such file") from None
+        raise RecordingError(f"{path}: cannot read: {exc.reason}") from None
     except ValueError:
         raise RecordingError(
             f"{path}: not a .tlog (not timestamped MAVLink frames from its start)"
