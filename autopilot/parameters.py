@@ -194,6 +194,42 @@ NAV_PARAMS: tuple[ParamSpec, ...] = (
         ),
         values=((0, "resume"), (1, "restart")),
     ),
+    ParamSpec(
+        name="WP_PIVOT_ANGLE",
+        type=ParamType.INT16,
+        default=0,
+        units="deg",
+        min=0,
+        max=360,
+        description=(
+            "Differential frame: pivot when the difference between the vehicle's heading and "
+            "its target heading is more than this many degrees; 0 disables pivot turns, which "
+            "need more than 5. As in ArduPilot it stops on a waypoint whose turn exceeds it, "
+            "turns in place and then drives on. Off by default (ArduPilot's default is 60): "
+            "the tracker turns through every corner within TRK_CORNER_ERR of the legs "
+            "without stopping, and stopping to pivot doubled ArduPilot's mission time."
+        ),
+    ),
+    ParamSpec(
+        name="WP_PIVOT_RATE",
+        type=ParamType.INT16,
+        default=60,
+        units="deg/s",
+        min=0,
+        max=360,
+        description="Turn rate during pivot turns (0: the frame's own limit).",
+    ),
+    ParamSpec(
+        name="WP_PIVOT_DELAY",
+        type=ParamType.REAL32,
+        default=0.0,
+        units="s",
+        min=0.0,
+        max=60.0,
+        description=(
+            "Vehicle waits this many seconds after completing a pivot turn before proceeding."
+        ),
+    ),
 )
 
 TRACKER_PARAMS: tuple[ParamSpec, ...] = (
@@ -241,6 +277,19 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = (
         min=0,
         max=1,
         description="Ackermann: 1 allows backing up to reach a point inside the turning circle.",
+    ),
+    ParamSpec(
+        name="TRK_CORNER_ERR",
+        type=ParamType.REAL32,
+        default=0.1,
+        units="m",
+        min=0.01,
+        max=5.0,
+        description=(
+            "How far the path through a pass-through corner may leave the legs: the turn "
+            "starts early enough for it, at the speed the frame can turn that tightly. A "
+            "frame that cannot (an Ackermann hairpin) keeps as close as its radius allows."
+        ),
     ),
 )
 

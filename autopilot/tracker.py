@@ -15,11 +15,63 @@ reference, and the vehicle centre, h behind it, follows with heading dynamics
 
 Unlike the seed report, which steps p_ref through NP fixed targets (kept
 exactly in :mod:`autopilot.seed`), the reference here moves continuously
-along the leg at the reference speed, and ṗ_ref is fed forward so that a
-straight leg is followed with no steady-state error. The reference waits for
-the vehicle when the error grows (it never runs away while the vehicle turns),
-ramps its speed within an acceleration limit, slows for a corner or brakes to
-a stop at the end of the leg.
+along a planned path of the vehicle *centre*, q(σ) with heading ψ_q(σ) and
+curvature κ(σ), and p_ref is that path shifted h ahead along its heading:
+
+    p_ref = q + h·t(ψ_q),   ṗ_ref = σ̇·(t + h·κ·n),
+
+with t and n the path's unit tangent and right-hand normal. If the centre
+is on q with heading ψ_q then p_h = p_ref exactly, so a path the frame can
+drive is followed with no error at all, corners included; ṗ_ref is fed
+forward, so a straight leg is followed with no steady-state error. On a
+line this is the plain leg reference (the look-ahead point's target moves
+along the leg, h ahead of the centre's). The reference waits for the
+vehicle when the error grows (it never runs away while the vehicle turns),
+ramps its speed within an acceleration limit, and brakes, looking ahead
+along the path, for each corner's speed and to a stop at the end.
+
+Corners. A pass-through waypoint turns the heading by θ. The centre's path
+leaves the first leg T before the corner and joins the next one T after it,
+along a shape symmetric about the corner's bisector (:func:`plan_corner`):
+
+- a plain arc of radius R, which deviates R·(1 − cos θ/2) from the legs at
+  its middle, R·(1/cos θ/2 − 1) from the corner, with T = R·tan θ/2. R is the
+  largest that keeps within ``corner_error_m`` (TRK_CORNER_ERR), so the
+  corner is as fast as that allows; the speed on it is what the frame's turn
+  rate and wheel speeds allow on that radius, with margin for the law.
+- where even the frame's tightest arc deviates more (an Ackermann frame, at
+  right angles and sharper), a "bulb": first an arc away from the turn,
+  then the turn plus twice that angle, then back, with optional straights
+  between. Swinging out first widens the turn where the legs are apart, so
+  a 170° hairpin on a 0.87 m minimum radius stays about 0.7 m from the legs
+  where the plain arc leaves them by 0.8 m; the angle and straights are
+  searched on a small grid, once per leg.
+
+Every shape must pass within 75 % of the waypoint's acceptance radius
+(WP_RADIUS), or the executor would never switch to the next leg, and leave
+the leg no earlier than half its length. When the executor switches (within
+WP_RADIUS, usually before the turn begins) the rest of the corner's path is
+carried into the new leg, so the reference neither jumps nor restarts. The
+alternative, a reference that switches to the next leg at some distance
+from the corner, was this tracker before: the look-ahead point is pulled
+across to the next leg with the turn left to the law and the frame's
+limits, and the centre left the legs by 0.82 m (differential) and 0.79 m
+(Ackermann) on ``route_1km`` and 1.35 m on an Ackermann hairpin; the
+planned path keeps the centre itself on a curve the frame can drive (0.10,
+0.28 and 0.70 m on the same runs, ``python -m bench.corners``). An Ackermann
+frame takes the feed-forward 0.1 s ahead along the path (its steering
+servo's lag), so the wheels are on lock as an arc begins, and a bulb keeps
+a straight between arcs of opposite sense for its steering to swing from
+one lock to the other.
+
+Pivot turns (differential frame, as ArduPilot's ``WP_PIVOT_*`` when a user
+sets WP_PIVOT_ANGLE above 5°): a corner turning more than that angle is a
+stop on the waypoint (the centre on it); when the next leg starts the
+vehicle turns in place towards its destination at up to WP_PIVOT_RATE,
+and once within 5° of it waits WP_PIVOT_DELAY before driving on. A leg that
+starts from rest or anew with the heading off the destination by more than
+the angle pivots first too. Off by default: the corner path keeps within
+TRK_CORNER_ERR without stopping.
 
 The law's command is then shaped for a real frame: no reversing in normal
 tracking (a differential drive pivots in place instead); the frame's
@@ -39,7 +91,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from autopilot.vehicle_model import Ackermann, VehicleModel
+from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -56,8 +108,9 @@ class Pose2D:
 class Leg:
     """A straight leg from ``origin`` to ``destination`` in the local frame (m).
 
-    ``stop_at_end`` brakes onto the destination; otherwise the reference slows
-    only for the turn onto the next leg, whose bearing is ``next_bearing_rad``.
+    ``stop_at_end`` brakes onto the destination; otherwise the path turns onto
+    the next leg, whose bearing is ``next_bearing_rad``, before the destination
+    and passes within ``accept_radius_m`` of it.
     """
 
     origin_n_m: float
@@ -67,6 +120,9 @@ class Leg:
     speed_mps: float
     stop_at_end: bool = True
     next_bearing_rad: float | None = None
+    #: The executor's acceptance radius at the destination: a corner's path passes
+    #: within it, or the next leg would never start.
+    accept_radius_m: float = 2.0
 
     @property
     def length_m(self) -> float:
@@ -111,6 +167,12 @@ class TrackerConfig:
         Ackermann: the least speed kept while turning harder than the frame can.
     allow_reverse : bool
         Ackermann: may back up to bring a target out of the turning circles.
+    corner_error_m : float
+        How far the centre's path through a pass-through corner may leave the legs,
+        where the frame can turn that tightly (the corner speed follows from it).
+    pivot_angle_rad, pivot_rate_radps, pivot_delay_s : float
+        Differential: ArduPilot's WP_PIVOT_ANGLE (0 or ≤ 5° disables), WP_PIVOT_RATE
+        (0: the frame's limit) and WP_PIVOT_DELAY (see :meth:`LookAheadTracker._pivot`).
     """
 
     lookahead_m: float = 0.3
@@ -120,14 +182,28 @@ class TrackerConfig:
     error_stop_m: float = 2.0
     turn_speed_mps: float = 0.5
     allow_reverse: bool = True
+    corner_error_m: float = 0.1
+    pivot_angle_rad: float = 0.0
+    pivot_rate_radps: float = math.radians(60.0)
+    pivot_delay_s: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("lookahead_m", "gain_per_s", "accel_max_mps2", "turn_speed_mps"):
+        for name in (
+            "lookahead_m",
+            "gain_per_s",
+            "accel_max_mps2",
+            "turn_speed_mps",
+            "corner_error_m",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
         if not (0.0 <= self.error_free_m < self.error_stop_m and math.isfinite(self.error_stop_m)):
             raise ValueError("need 0 <= error_free_m < error_stop_m, both finite")
+        for name in ("pivot_angle_rad", "pivot_rate_radps", "pivot_delay_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -161,69 +237,479 @@ class Tracker(Protocol):
     def clear(self) -> None: ...
 
 
+#: Margin on the frame's limits for the corner path: the law needs some authority left
+#: to correct the lag of the drive (curvature, turn rate and wheel speed).
+_RADIUS_MARGIN = 1.05
+_TURN_RATE_USE = 0.8
+_WHEEL_SPEED_USE = 0.9
+#: Least radius of a differential frame's corner arc (a pivot is a separate manoeuvre).
+_DIFF_RADIUS_MIN_M = 0.05
+#: The corner path must pass this fraction of the acceptance radius from the waypoint,
+#: or the executor would never switch to the next leg.
+_APEX_USE = 0.75
+#: ArduPilot's pivot ends within this angle of the target heading (AR_PivotTurn).
+PIVOT_ACCURACY_RAD = math.radians(5.0)
+#: Beyond a pass-through corner the path runs on along the next leg, so the reference
+#: keeps moving until the executor switches legs (it does within WP_RADIUS of the corner).
+_RUN_ON_M = 20.0
+#: Ackermann: the feed-forward takes the path's heading and curvature this far ahead in
+#: time, about the steering servo's lag, so the wheels are on lock when the arc begins.
+STEER_PREVIEW_S = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class _Piece:
+    """A line (curvature 0) or an arc of the centre's reference path."""
+
+    start_m: float
+    length_m: float
+    n_m: float
+    e_m: float
+    yaw_rad: float
+    curvature_per_m: float
+    speed_mps: float
+
+    def at(self, s_m: float) -> tuple[float, float, float]:
+        """Position and heading ``s_m`` along the piece (from its own start)."""
+        k = self.curvature_per_m
+        yaw = self.yaw_rad + k * s_m
+        if abs(k) < 1e-12:
+            return self.n_m + s_m * math.cos(yaw), self.e_m + s_m * math.sin(yaw), yaw
+        return (
+            self.n_m + (math.sin(yaw) - math.sin(self.yaw_rad)) / k,
+            self.e_m + (math.cos(self.yaw_rad) - math.cos(yaw)) / k,
+            yaw,
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CornerShape:
+    """How the centre's path turns through a corner (see the module docstring).
+
+    Symmetric about the corner's bisector: an arc of ``outward_rad`` away from the
+    turn, a straight of ``straight_m``, an arc of the turn plus twice ``outward_rad``,
+    the straight and the outward arc again, all of ``radius_m``. The path leaves the
+    first leg and joins the second ``tangent_m`` from the corner; ``deviation_m`` is
+    its worst distance from the two legs and ``apex_m`` its closest to the corner.
+    """
+
+    turn_rad: float
+    radius_m: float
+    outward_rad: float
+    straight_m: float
+    tangent_m: float
+    deviation_m: float
+    apex_m: float
+
+    def spec(self) -> list[tuple[float, float]]:
+        """(curvature, length) of each piece, from the first leg to the second."""
+        sign = 1.0 if self.turn_rad >= 0.0 else -1.0
+        k = sign / self.radius_m
+        b = self.outward_rad * self.radius_m
+        main = (abs(self.turn_rad) + 2.0 * self.outward_rad) * self.radius_m
+        pieces = [(-k, b), (0.0, self.straight_m), (k, main), (0.0, self.straight_m), (-k, b)]
+        return [p for p in pieces if p[1] > 0.0]
+
+
+def _shape(turn: float, radius: float, outward: float, straight: float) -> CornerShape:
+    """Measure one candidate shape: its tangent length, deviation and apex."""
+    probe = CornerShape(
+        turn_rad=turn,
+        radius_m=radius,
+        outward_rad=outward,
+        straight_m=straight,
+        tangent_m=0.0,
+        deviation_m=0.0,
+        apex_m=0.0,
+    )
+    pieces: list[_Piece] = []
+    n = e = yaw = 0.0
+    for k, length in probe.spec():
+        piece = _Piece(0.0, length, n, e, yaw, k, 0.0)
+        pieces.append(piece)
+        n, e, yaw = piece.at(length)
+    # By symmetry the end lies T along the second leg when the start is T before the
+    # corner: the displacement is T·(u1 + u2).
+    bn, be = 1.0 + math.cos(turn), math.sin(turn)
+    tangent = (n * bn + e * be) / (bn * bn + be * be)
+    cn, ce = math.cos(turn), math.sin(turn)
+    worst, apex = 0.0, tangent
+    for piece in pieces:
+        steps = 8
+        for i in range(steps + 1):
+            pn, pe, _ = piece.at(piece.length_m * i / steps)
+            rn, re = pn - tangent, pe
+            d1 = math.hypot(rn, re) if rn > 0.0 else abs(re)
+            t2 = rn * cn + re * ce
+            d2 = math.hypot(rn, re) if t2 < 0.0 else abs(rn * ce - re * cn)
+            worst = max(worst, min(d1, d2))
+            apex = min(apex, math.hypot(rn, re))
+    return CornerShape(
+        turn_rad=turn,
+        radius_m=radius,
+        outward_rad=outward,
+        straight_m=straight,
+        tangent_m=tangent,
+        deviation_m=worst,
+        apex_m=apex,
+    )
+
+
+def plan_corner(
+    turn_rad: float,
+    min_radius_m: float,
+    error_m: float,
+    max_tangent_m: float,
+    apex_max_m: float,
+    reversal_m: float = 0.0,
+) -> CornerShape:
+    """The corner path that keeps within ``error_m`` of the legs at the largest radius.
+
+    A plain arc of radius R deviates R·(1 − cos(θ/2)) at its middle, which is
+    ``apex_m`` = R·(1/cos(θ/2) − 1) from the corner, and leaves the legs
+    R·tan(θ/2) from it. The largest radius within ``error_m`` (the fastest turn)
+    is taken when the frame can drive it; when even the frame's tightest arc
+    deviates more (an Ackermann hairpin) the outward-first shapes are searched
+    for the smallest deviation. Every candidate must leave the first leg at
+    most ``max_tangent_m`` before the corner and pass within ``apex_max_m`` of it
+    (or reach that distance on the first leg), so the waypoint is reached.
+    """
+    a = abs(turn_rad)
+    if a < 1e-6:
+        return CornerShape(
+            turn_rad=turn_rad,
+            radius_m=1.0,
+            outward_rad=0.0,
+            straight_m=0.0,
+            tangent_m=0.0,
+            deviation_m=0.0,
+            apex_m=0.0,
+        )
+    half = 0.5 * min(a, math.radians(179.0))
+    dev_per_r = 1.0 - math.cos(half)
+    tan_per_r = math.tan(half)
+    apex_per_r = 1.0 / math.cos(half) - 1.0
+    radius = error_m / dev_per_r
+    radius = min(radius, max_tangent_m / tan_per_r)
+    if tan_per_r * radius > apex_max_m:
+        radius = min(radius, apex_max_m / apex_per_r)
+    radius = max(radius, min_radius_m)
+    plain = CornerShape(
+        turn_rad=turn_rad,
+        radius_m=radius,
+        outward_rad=0.0,
+        straight_m=0.0,
+        tangent_m=radius * tan_per_r,
+        deviation_m=radius * dev_per_r,
+        apex_m=min(radius * apex_per_r, radius * tan_per_r),
+    )
+    feasible = plain.tangent_m <= max_tangent_m + 1e-9 and plain.apex_m <= apex_max_m + 1e-9
+    if feasible and plain.deviation_m <= error_m * (1.0 + 1e-9):
+        return plain
+    return _best_outward(
+        turn_rad, min_radius_m, max_tangent_m, apex_max_m, reversal_m, plain, feasible
+    )
+
+
+def _best_outward(
+    turn: float,
+    radius: float,
+    max_tangent: float,
+    apex_max: float,
+    reversal: float,
+    plain: CornerShape,
+    plain_feasible: bool,
+) -> CornerShape:
+    best = plain if plain_feasible else None
+
+    def consider(shape: CornerShape) -> None:
+        nonlocal best
+        if shape.tangent_m > max_tangent or shape.apex_m > apex_max:
+            return
+        if best is None or shape.deviation_m < best.deviation_m:
+            best = shape
+
+    # The straights between the arcs let the steering swing from one lock to the other.
+    for extra in (0.0, 1.0, 2.0, 3.0):
+        for step in range(10, 61, 10):
+            consider(_shape(turn, radius, math.radians(step), reversal + extra))
+    if best is not None and best.outward_rad > 0.0:
+        centre, middle = best.outward_rad, best.straight_m
+        for straight in (middle - 0.5, middle, middle + 0.5):
+            for step in range(-5, 6):
+                outward = centre + math.radians(step)
+                if outward > 0.0 and straight >= reversal:
+                    consider(_shape(turn, radius, outward, straight))
+    # Nothing meets the limits (a leg too short for the frame): the plain arc, and the
+    # law makes what it can of it.
+    return plain if best is None else best
+
+
 class LookAheadTracker:
     """Tracks one :class:`Leg` at a time with the look-ahead point law."""
 
     def __init__(self, model: VehicleModel, config: TrackerConfig | None = None) -> None:
         self.model = model
         self.config = config or TrackerConfig()
+        # A differential frame's wheels follow at once, within the law's own correction.
+        self._preview_s = STEER_PREVIEW_S if isinstance(model, Ackermann) else 0.0
         self._leg: Leg | None = None
         self._ux = 1.0
         self._uy = 0.0
         self._length_m = 0.0
-        self._s_m = 0.0
+        self._pieces: list[_Piece] = []
+        #: Per piece, the least v_j² + 2a·σ_j of the pieces after it (see _speed_limit).
+        self._brake_c: list[float] = []
+        self._index = 0
+        self._sigma_m = 0.0
+        self._end_m = 0.0
+        #: Pieces up to and including the corner at this leg's end (carried into the next).
+        self._corner_end = 0
         self._ref_speed_mps = 0.0
         self._maneuver_dir = 0
         self._leg_bearing = 0.0
-        self._end_speed_mps = 0.0
+        #: Pivot (differential, WP_PIVOT_ANGLE): due at the end of this leg's path, active.
+        self._pivot_at_end = False
+        self._pivot_pending = False
+        self._pivot_from_m = 0.0
+        self._pivoting = False
+        self._pivot_settled_s: float | None = None
+        self._corner: CornerShape | None = None
 
     @property
     def leg(self) -> Leg | None:
         return self._leg
 
+    @property
+    def corner(self) -> CornerShape | None:
+        """The path planned through the corner at this leg's end (None: a stop or a pivot)."""
+        return self._corner
+
+    @property
+    def pivoting(self) -> bool:
+        """A pivot turn (WP_PIVOT_ANGLE) is under way."""
+        return self._pivoting
+
+    def _pivot_enabled(self) -> bool:
+        cfg = self.config
+        return not isinstance(self.model, Ackermann) and cfg.pivot_angle_rad > PIVOT_ACCURACY_RAD
+
     def set_leg(self, leg: Leg, pose: Pose2D) -> None:
-        """Start tracking ``leg``; the reference starts at the look-ahead point's projection."""
+        """Start tracking ``leg``.
+
+        A leg that continues the one before through its pass-through corner keeps the
+        reference where it is on that corner's path; any other starts the reference at
+        the look-ahead point's projection onto the leg.
+        """
         for value in (leg.origin_n_m, leg.origin_e_m, leg.dest_n_m, leg.dest_e_m, leg.speed_mps):
             if not math.isfinite(value):
                 raise ValueError("leg coordinates and speed must be finite")
         if leg.next_bearing_rad is not None and not math.isfinite(leg.next_bearing_rad):
             raise ValueError("the next leg's bearing must be finite")
+        if not (math.isfinite(leg.accept_radius_m) and leg.accept_radius_m > 0.0):
+            raise ValueError("the acceptance radius must be a finite number > 0")
         dn = leg.dest_n_m - leg.origin_n_m
         de = leg.dest_e_m - leg.origin_e_m
         length = math.hypot(dn, de)
+        previous = self._leg
+        carried = self._carried(previous, leg, length) if previous is not None else None
+        pivot_now = False
+        if carried is None and self._pivot_enabled() and leg != previous and length > 1e-9:
+            # ArduPilot checks for a pivot whenever a leg starts from rest or anew.
+            bearing = math.atan2(leg.dest_e_m - pose.e_m, leg.dest_n_m - pose.n_m)
+            pivot_now = abs(_wrap(bearing - pose.yaw_rad)) > self.config.pivot_angle_rad
+        elif carried is not None and self._pivot_at_end:
+            pivot_now = True
         self._leg = leg
         self._length_m = length
         if length > 1e-9:
             self._ux, self._uy = dn / length, de / length
         else:
             self._ux, self._uy = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        h = self.config.lookahead_m
-        hn = pose.n_m + h * math.cos(pose.yaw_rad) - leg.origin_n_m
-        he = pose.e_m + h * math.sin(pose.yaw_rad) - leg.origin_e_m
-        self._s_m = min(max(hn * self._ux + he * self._uy, 0.0), length)
-        # Carry the current speed over so a pass-through corner does not restart from rest.
-        self._ref_speed_mps = min(max(pose.speed_mps, 0.0), abs(leg.speed_mps))
-        self._maneuver_dir = 0
         self._leg_bearing = math.atan2(self._uy, self._ux)
-        self._end_speed_mps = self._corner_speed(leg)
+        self._maneuver_dir = 0
+        h = self.config.lookahead_m
+        if carried is None:
+            hn = pose.n_m + h * math.cos(pose.yaw_rad) - leg.origin_n_m
+            he = pose.e_m + h * math.sin(pose.yaw_rad) - leg.origin_e_m
+            start = min(max(hn * self._ux + he * self._uy, 0.0), length)
+            # The reference (the look-ahead point's target) is the centre's path shifted
+            # h ahead along its heading: on a line, the centre's start is h behind.
+            pieces: list[_Piece] = []
+            along = start - h
+            self._ref_speed_mps = min(max(pose.speed_mps, 0.0), abs(leg.speed_mps))
+        else:
+            pieces, along = carried
+        self._pivoting = False
+        self._pivot_pending = pivot_now
+        self._pivot_from_m = sum(p.length_m for p in pieces)
+        self._pivot_settled_s = None
+        self._build(leg, pieces, along)
+        self._index = 0
+        self._sigma_m = 0.0
 
-    def _corner_speed(self, leg: Leg) -> float:
-        """The reference's speed at the end of the leg: 0 at a stop, slower for a sharper turn."""
-        target = abs(leg.speed_mps)
-        if leg.stop_at_end:
-            return 0.0
-        if leg.next_bearing_rad is None:
-            return target
-        turn = abs((leg.next_bearing_rad - self._leg_bearing + math.pi) % (2 * math.pi) - math.pi)
-        return target * max(0.25, 0.5 * (1.0 + math.cos(turn)))
+    def _carried(self, previous: Leg, leg: Leg, length: float) -> tuple[list[_Piece], float] | None:
+        """The rest of the previous leg's path through its corner, if ``leg`` follows it."""
+        if previous.stop_at_end or previous.next_bearing_rad is None or not self._pieces:
+            return None
+        if abs(previous.dest_n_m - leg.origin_n_m) > 1e-6:
+            return None
+        if abs(previous.dest_e_m - leg.origin_e_m) > 1e-6 or length <= 1e-9:
+            return None
+        bearing = math.atan2(leg.dest_e_m - leg.origin_e_m, leg.dest_n_m - leg.origin_n_m)
+        if abs(_wrap(bearing - previous.next_bearing_rad)) > 1e-6:
+            return None
+        if self._index >= self._corner_end:
+            return None  # the reference already left the corner: start afresh
+        corner = self._corner
+        along = corner.tangent_m if corner is not None and not self._pivot_at_end else 0.0
+        if along > 0.5 * length:
+            return None  # the corner's exit runs past this short leg: start afresh
+        carried: list[_Piece] = []
+        offset = self._sigma_m
+        for piece in self._pieces[self._index : self._corner_end]:
+            skip = max(0.0, offset - piece.start_m)
+            n, e, yaw = piece.at(skip)
+            carried.append(
+                _Piece(
+                    0.0,
+                    piece.length_m - skip,
+                    n,
+                    e,
+                    yaw,
+                    piece.curvature_per_m,
+                    piece.speed_mps,
+                )
+            )
+        return carried, along
+
+    def _build(self, leg: Leg, pieces: list[_Piece], along: float) -> None:
+        """Append this leg's line (from ``along`` on it) and its end corner to ``pieces``."""
+        cfg = self.config
+        h = cfg.lookahead_m
+        ux, uy = self._ux, self._uy
+        speed = abs(leg.speed_mps)
+        corner: CornerShape | None = None
+        stop = leg.stop_at_end or leg.next_bearing_rad is None
+        turn = (
+            0.0 if leg.next_bearing_rad is None else _wrap(leg.next_bearing_rad - self._leg_bearing)
+        )
+        pivot_at_end = not stop and self._pivot_enabled() and abs(turn) > cfg.pivot_angle_rad
+        if not stop and not pivot_at_end:
+            model = self.model
+            min_radius = (
+                model.min_turn_radius_m * _RADIUS_MARGIN
+                if isinstance(model, Ackermann)
+                else _DIFF_RADIUS_MIN_M
+            )
+            reversal = 0.0
+            if isinstance(model, Ackermann):
+                # The distance driven while the steering swings lock to lock (and its lag).
+                swing_s = 2.0 * model.steer_max_rad / model.steer_rate_max_radps
+                reversal = self._corner_speed(min_radius, speed) * (swing_s + STEER_PREVIEW_S)
+            corner = plan_corner(
+                turn,
+                min_radius,
+                cfg.corner_error_m,
+                max(0.0, 0.5 * self._length_m),
+                _APEX_USE * leg.accept_radius_m,
+                reversal,
+            )
+        # The centre's line: up to the corner, or to h short of a stop (so the
+        # look-ahead point, h ahead, stops on the destination), or onto it for a pivot.
+        if corner is not None:
+            line_end = self._length_m - corner.tangent_m
+            # Started afresh beyond the corner's start (rejoining after a detour): the
+            # reference goes back to it rather than turn off the legs' corner.
+            along = min(along, line_end)
+        elif pivot_at_end:
+            line_end = self._length_m
+        else:
+            line_end = max(self._length_m - h, min(self._length_m, along))
+        n0 = leg.origin_n_m + along * ux
+        e0 = leg.origin_e_m + along * uy
+        if pieces:
+            last = pieces[-1]
+            n0, e0, _ = last.at(last.length_m)
+        start = sum(p.length_m for p in pieces)
+        line = max(0.0, line_end - along)
+        out: list[_Piece] = []
+        cursor = start
+        for p in pieces:
+            out.append(
+                _Piece(
+                    cursor - start,
+                    p.length_m,
+                    p.n_m,
+                    p.e_m,
+                    p.yaw_rad,
+                    p.curvature_per_m,
+                    p.speed_mps,
+                )
+            )
+            cursor += p.length_m
+        cursor -= start
+        out.append(_Piece(cursor, line, n0, e0, self._leg_bearing, 0.0, speed))
+        cursor += line
+        corner_end = len(out)
+        if corner is not None:
+            n, e, yaw = out[-1].at(line)
+            corner_speed = self._corner_speed(corner.radius_m, speed)
+            for k, length in corner.spec():
+                piece = _Piece(cursor, length, n, e, yaw, k, corner_speed)
+                out.append(piece)
+                n, e, yaw = piece.at(length)
+                cursor += length
+            corner_end = len(out)
+            out.append(_Piece(cursor, _RUN_ON_M, n, e, yaw, 0.0, speed))
+            cursor += _RUN_ON_M
+        self._pieces = out
+        self._corner_end = corner_end
+        self._end_m = cursor
+        self._pivot_at_end = pivot_at_end
+        self._corner = corner
+        self._brake_profile()
+
+    def _corner_speed(self, radius: float, speed: float) -> float:
+        """The speed the frame can drive arcs of ``radius`` at, with margin for the law."""
+        model = self.model
+        limit = min(speed, _TURN_RATE_USE * model.turn_rate_max_radps * radius)
+        if isinstance(model, DifferentialDrive):
+            wheel = _WHEEL_SPEED_USE * model.wheel_speed_max_mps
+            limit = min(limit, wheel / (1.0 + 0.5 * model.track_width_m / radius))
+        return max(limit, 0.1)
 
     def clear(self) -> None:
         self._leg = None
+        self._pieces = []
+        self._pivoting = False
+        self._pivot_pending = False
+        self._pivot_at_end = False
 
-    def _reference_speed_limit(self, leg: Leg, remaining_m: float) -> float:
-        end = self._end_speed_mps
-        braking = math.sqrt(end * end + 2.0 * self.config.accel_max_mps2 * max(remaining_m, 0.0))
-        return min(abs(leg.speed_mps), braking)
+    def _speed_limit(self, sigma: float) -> float:
+        """The fastest the reference may go at ``sigma`` and still brake for what is ahead.
+
+        Each later piece j limits it to √(v_j² + 2a·(σ_j − σ)) = √(c_j − 2a·σ); the
+        least c_j of the pieces after each one is kept by :meth:`_brake_profile`.
+        """
+        a2 = 2.0 * self.config.accel_max_mps2
+        ahead = self._brake_c[self._index] - a2 * sigma
+        return min(self._pieces[self._index].speed_mps, math.sqrt(max(ahead, 0.0)))
+
+    def _brake_profile(self) -> None:
+        a2 = 2.0 * self.config.accel_max_mps2
+        # Every path ends at rest: on a stop, or past a corner where the executor failed to
+        # switch legs; a pivot brakes onto the corner it turns on.
+        least = a2 * self._end_m
+        if self._pivot_pending:
+            least = min(least, a2 * self._pivot_from_m)
+        pieces = self._pieces
+        brake = [0.0] * len(pieces)
+        for k in range(len(pieces) - 1, -1, -1):
+            brake[k] = least
+            piece = pieces[k]
+            least = min(least, piece.speed_mps * piece.speed_mps + a2 * piece.start_m)
+        self._brake_c = brake
 
     def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput:
         """Advance the reference by ``dt_s`` and return the command for ``pose``."""
@@ -234,24 +720,43 @@ class LookAheadTracker:
         h = cfg.lookahead_m
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         ux, uy = self._ux, self._uy
+        piece = self._pieces[self._index]
+        qn, qe, qyaw = piece.at(self._sigma_m - piece.start_m)
+        tn, te = math.cos(qyaw), math.sin(qyaw)
 
-        # Reference point and its error.
-        ref_n = leg.origin_n_m + self._s_m * ux
-        ref_e = leg.origin_e_m + self._s_m * uy
+        # Reference point (the centre's path shifted h ahead) and its error.
+        ref_n = qn + h * tn
+        ref_e = qe + h * te
         en = pose.n_m + h * c - ref_n
         ee = pose.e_m + h * s - ref_e
         err = math.hypot(en, ee)
+        xtrack, along = _offsets(ux, uy, leg.origin_n_m, leg.origin_e_m, pose.n_m, pose.e_m)
+        wp_dist = math.hypot(leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m)
 
-        # Reference speed: ramp, brake for the end, wait for a lagging vehicle.
-        remaining = self._length_m - self._s_m
-        limit = self._reference_speed_limit(leg, remaining)
+        remaining = self._end_m - self._sigma_m
+        if self._pivot_pending and self._sigma_m >= self._pivot_from_m - 1e-9:
+            self._pivoting = True
+        if self._pivoting:
+            return self._pivot(pose, dt_s, ref_n, ref_e, xtrack, along, wp_dist)
+
+        # Reference speed: ramp, brake for corners and the end, wait for a lagging vehicle.
+        limit = min(abs(leg.speed_mps), self._speed_limit(self._sigma_m))
         step = cfg.accel_max_mps2 * dt_s
         self._ref_speed_mps = min(limit, self._ref_speed_mps + step)
         wait = (cfg.error_stop_m - err) / (cfg.error_stop_m - cfg.error_free_m)
         ref_speed = self._ref_speed_mps * min(1.0, max(0.0, wait))
         if remaining <= 0.0:
             ref_speed = 0.0
-        vn_ref, ve_ref = ref_speed * ux, ref_speed * uy
+        # ṗ_ref = v·(t + h·κ·n): the shifted point also swings with the path's heading.
+        # An Ackermann frame takes it a little ahead, so its steering's lag is anticipated.
+        if self._preview_s > 0.0:
+            fpiece, (_, _, fyaw) = self._at(self._sigma_m + ref_speed * self._preview_s)
+            ftn, fte = math.cos(fyaw), math.sin(fyaw)
+        else:
+            fpiece, ftn, fte = piece, tn, te
+        swing = h * fpiece.curvature_per_m
+        vn_ref = ref_speed * (ftn - swing * fte)
+        ve_ref = ref_speed * (fte + swing * ftn)
 
         # The law: u = ṗ_ref − K e, [v, ω] = R⁻¹ u.
         k = cfg.gain_per_s
@@ -266,21 +771,19 @@ class LookAheadTracker:
         if behind and v < 0.0 and abs(w) * h <= 1e-6 * -v:
             w = math.copysign(-v / h, w)
 
-        v, w, maneuvering = self._shape(pose, ref_n, ref_e, v, w, err, ref_speed)
+        v, w, maneuvering = self._shape_command(pose, ref_n, ref_e, v, w, err, ref_speed)
         v, w = self.model.saturate(v, w)
         if maneuvering:
             # Hold the reference still: it is the target the manoeuvre must make reachable.
             ref_speed = 0.0
+        self._advance(ref_speed * dt_s)
 
-        self._s_m = min(self._length_m, self._s_m + ref_speed * dt_s)
-
-        xtrack, along = _offsets(ux, uy, leg.origin_n_m, leg.origin_e_m, pose.n_m, pose.e_m)
         return TrackerOutput(
             speed_mps=v,
             yaw_rate_radps=w,
             xtrack_m=xtrack,
             along_m=along,
-            wp_dist_m=math.hypot(leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m),
+            wp_dist_m=wp_dist,
             ref_n_m=ref_n,
             ref_e_m=ref_e,
             target_bearing_rad=math.atan2(ref_e - pose.e_m, ref_n - pose.n_m),
@@ -288,7 +791,86 @@ class LookAheadTracker:
             maneuvering=maneuvering,
         )
 
-    def _shape(
+    def _at(self, sigma: float) -> tuple[_Piece, tuple[float, float, float]]:
+        """The piece at ``sigma`` (at or after the current one) and the pose on it."""
+        pieces = self._pieces
+        index = self._index
+        sigma = min(sigma, self._end_m)
+        while index + 1 < len(pieces) and sigma >= pieces[index + 1].start_m:
+            index += 1
+        piece = pieces[index]
+        return piece, piece.at(sigma - piece.start_m)
+
+    def _advance(self, ds: float) -> None:
+        sigma = min(self._end_m, self._sigma_m + ds)
+        pieces = self._pieces
+        index = self._index
+        while index + 1 < len(pieces) and sigma >= pieces[index + 1].start_m:
+            index += 1
+        self._index = index
+        self._sigma_m = sigma
+
+    def _pivot(
+        self,
+        pose: Pose2D,
+        dt_s: float,
+        ref_n: float,
+        ref_e: float,
+        xtrack: float,
+        along: float,
+        wp_dist: float,
+    ) -> TrackerOutput:
+        """ArduPilot's pivot turn: stopped, turn onto the destination at WP_PIVOT_RATE.
+
+        Within 5° of the bearing to the destination the turn is done once WP_PIVOT_DELAY
+        has passed; the leg then starts afresh from where the vehicle stands.
+        """
+        leg = self._leg
+        assert leg is not None
+        cfg = self.config
+        bearing = math.atan2(leg.dest_e_m - pose.e_m, leg.dest_n_m - pose.n_m)
+        error = _wrap(bearing - pose.yaw_rad)
+        # WP_PIVOT_RATE 0 is no limit but the frame's own, as in ArduPilot.
+        rate = cfg.pivot_rate_radps if cfg.pivot_rate_radps > 0.0 else math.inf
+        w = max(-rate, min(rate, cfg.gain_per_s * error))
+        # As ArduPilot: the delay starts the first time within 5° and runs on; a heading
+        # pushed beyond the pivot angle again starts the turn over.
+        if abs(error) > cfg.pivot_angle_rad:
+            self._pivot_settled_s = None
+        elif self._pivot_settled_s is None and abs(error) < PIVOT_ACCURACY_RAD:
+            self._pivot_settled_s = 0.0
+        elif self._pivot_settled_s is not None:
+            self._pivot_settled_s += dt_s
+        if self._pivot_settled_s is not None and self._pivot_settled_s >= cfg.pivot_delay_s:
+            self._pivoting = False
+            self._pivot_pending = False
+            self._restart(leg, pose)
+        v, w = self.model.saturate(0.0, w)
+        return TrackerOutput(
+            speed_mps=v,
+            yaw_rate_radps=w,
+            xtrack_m=xtrack,
+            along_m=along,
+            wp_dist_m=wp_dist,
+            ref_n_m=ref_n,
+            ref_e_m=ref_e,
+            target_bearing_rad=bearing,
+            leg_bearing_rad=self._leg_bearing,
+            maneuvering=False,
+        )
+
+    def _restart(self, leg: Leg, pose: Pose2D) -> None:
+        """The leg's path afresh from the look-ahead point's projection (after a pivot)."""
+        h = self.config.lookahead_m
+        hn = pose.n_m + h * math.cos(pose.yaw_rad) - leg.origin_n_m
+        he = pose.e_m + h * math.sin(pose.yaw_rad) - leg.origin_e_m
+        start = min(max(hn * self._ux + he * self._uy, 0.0), self._length_m)
+        self._ref_speed_mps = 0.0
+        self._build(leg, [], start - h)
+        self._index = 0
+        self._sigma_m = 0.0
+
+    def _shape_command(
         self,
         pose: Pose2D,
         ref_n: float,
@@ -333,3 +915,8 @@ class LookAheadTracker:
         if abs(w) > model.curvature_max_per_m * v and err > 0.1 * radius + 0.05:
             v = max(v, turn_speed)
         return v, w, False
+
+
+def _wrap(angle: float) -> float:
+    """An angle brought into [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -19,7 +19,15 @@ import pytest
 
 from autopilot.parameters import default_store
 from autopilot.seed import run_seed
-from autopilot.tracker import Leg, LookAheadTracker, Pose2D, TrackerConfig, TrackerOutput
+from autopilot.tracker import (
+    Leg,
+    LookAheadTracker,
+    Pose2D,
+    TrackerConfig,
+    TrackerOutput,
+    _shape,
+    plan_corner,
+)
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.physics import Kinematics, PhysicsConfig
 
@@ -483,7 +491,7 @@ GOOD_LEG = {
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
-@pytest.mark.parametrize("field", [*GOOD_LEG, "next_bearing_rad"])
+@pytest.mark.parametrize("field", [*GOOD_LEG, "next_bearing_rad", "accept_radius_m"])
 def test_set_leg_rejects_non_finite_legs(field: str, bad: float) -> None:
     tracker = LookAheadTracker(DifferentialDrive())
     pose = Pose2D(n_m=0.0, e_m=0.0, yaw_rad=0.0)
@@ -496,7 +504,9 @@ def test_set_leg_rejects_non_finite_legs(field: str, bad: float) -> None:
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
-@pytest.mark.parametrize("field", ["lookahead_m", "gain_per_s", "accel_max_mps2", "turn_speed_mps"])
+@pytest.mark.parametrize(
+    "field", ["lookahead_m", "gain_per_s", "accel_max_mps2", "turn_speed_mps", "corner_error_m"]
+)
 def test_tracker_config_rejects_non_positive_or_non_finite(field: str, bad: float) -> None:
     with pytest.raises(ValueError, match=field):
         TrackerConfig(**{field: bad})  # type: ignore[arg-type]
@@ -518,6 +528,10 @@ def test_tracker_config_defaults_match_the_parameter_table() -> None:
     assert config.accel_max_mps2 == pytest.approx(params["TRK_ACCEL"])
     assert config.turn_speed_mps == pytest.approx(params["TRK_TURN_SPEED"])
     assert config.allow_reverse is bool(params["TRK_REVERSE"])
+    assert config.corner_error_m == pytest.approx(params["TRK_CORNER_ERR"])
+    assert config.pivot_angle_rad == pytest.approx(math.radians(params["WP_PIVOT_ANGLE"]))
+    assert config.pivot_rate_radps == pytest.approx(math.radians(params["WP_PIVOT_RATE"]))
+    assert config.pivot_delay_s == pytest.approx(params["WP_PIVOT_DELAY"])
     assert TrackerConfig(error_free_m=0.0, error_stop_m=0.1).error_free_m == 0.0
 
 
@@ -534,3 +548,238 @@ def test_leg_offsets_match_the_tracker_outputs() -> None:
     assert leg.length_m == pytest.approx(math.hypot(10.0, 10.0))
     point = Leg(origin_n_m=1.0, origin_e_m=1.0, dest_n_m=1.0, dest_e_m=1.0, speed_mps=1.0)
     assert point.offsets(5.0, 5.0) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("bad", [-0.1, math.nan, math.inf])
+@pytest.mark.parametrize("field", ["pivot_angle_rad", "pivot_rate_radps", "pivot_delay_s"])
+def test_tracker_config_rejects_negative_or_non_finite_pivot(field: str, bad: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        TrackerConfig(**{field: bad})  # type: ignore[arg-type]
+    assert getattr(TrackerConfig(**{field: 0.0}), field) == 0.0  # type: ignore[arg-type]
+
+
+# -- corners -------------------------------------------------------------------------------------
+
+CORNER_LEG_M = 30.0
+CORNER_TURNS_DEG = [30.0, 60.0, 90.0, 120.0, 150.0, 170.0, -90.0, -170.0]
+
+
+def _segment_distance(
+    p: tuple[float, float], a: tuple[float, float], b: tuple[float, float]
+) -> float:
+    abn, abe = b[0] - a[0], b[1] - a[1]
+    t = ((p[0] - a[0]) * abn + (p[1] - a[1]) * abe) / (abn * abn + abe * abe)
+    t = min(1.0, max(0.0, t))
+    return math.hypot(p[0] - a[0] - t * abn, p[1] - a[1] - t * abe)
+
+
+def _corner_route(turn_deg: float) -> list[tuple[float, float]]:
+    b = math.radians(turn_deg)
+    return [
+        (0.0, 0.0),
+        (CORNER_LEG_M, 0.0),
+        (CORNER_LEG_M + CORNER_LEG_M * math.cos(b), CORNER_LEG_M * math.sin(b)),
+    ]
+
+
+def _corner_run(
+    frame: str, turn_deg: float, config: TrackerConfig | None = None
+) -> tuple[list[tuple[float, float]], list[Step], float]:
+    """Two 30 m legs through one corner at 2 m/s; the worst distance from the two legs."""
+    waypoints = _corner_route(turn_deg)
+    steps = _drive(
+        FRAMES[frame],
+        _route(waypoints, 2.0),
+        n_m=0.0,
+        e_m=0.0,
+        yaw_rad=0.0,
+        duration_s=45.0,
+        config=config,
+    )
+    worst = max(
+        min(
+            _segment_distance((s.pose.n_m, s.pose.e_m), waypoints[0], waypoints[1]),
+            _segment_distance((s.pose.n_m, s.pose.e_m), waypoints[1], waypoints[2]),
+        )
+        for s in steps
+    )
+    return waypoints, steps, worst
+
+
+def _planned_deviation_m(frame: str, turn_deg: float) -> float:
+    model = FRAMES[frame]
+    min_radius = model.min_turn_radius_m * 1.05 if isinstance(model, Ackermann) else 0.05
+    shape = plan_corner(math.radians(turn_deg), min_radius, 0.1, CORNER_LEG_M / 2, 1.5)
+    return shape.deviation_m
+
+
+@pytest.mark.parametrize("turn_deg", CORNER_TURNS_DEG)
+@pytest.mark.parametrize("frame", FRAMES)
+def test_corner_stays_close_to_the_legs(frame: str, turn_deg: float) -> None:
+    model = FRAMES[frame]
+    _, steps, worst = _corner_run(frame, turn_deg)
+    for s in steps:
+        _assert_within_limits(model, s.out)
+    # The frame's own geometry sets the floor: a differential frame keeps to the corner
+    # error (TRK_CORNER_ERR, 0.1 m) everywhere; an Ackermann frame to what its turning
+    # radius allows (0.71 m at 170°). Measured: differential 0.054–0.098 m, Ackermann
+    # 0.08–0.70 m, each within 0.06 m of the planned path. The old reference, switched
+    # onto the next leg, left the legs by 0.27–0.84 m (differential) on these corners.
+    planned = _planned_deviation_m(frame, turn_deg)
+    assert worst <= max(planned, 0.1) + 0.06
+    assert worst <= (0.15 if frame == "differential" else 0.75)
+    # The straights are untouched: on the line before the corner the error is rounding
+    # only, as on a single leg, and 10 m into the next leg it is below a millimetre.
+    before = [s.out.xtrack_m for s in steps if s.leg_index == 0 and s.out.along_m < 20.0]
+    assert len(before) > 400
+    assert math.sqrt(sum(x * x for x in before) / len(before)) <= ON_LINE_XTRACK_RMS_M
+    after = [s.out.xtrack_m for s in steps if s.leg_index == 1 and s.out.along_m > 10.0]
+    assert len(after) > 300
+    assert max(abs(x) for x in after) < 1e-3
+    # It switched legs (the path passes within WP_RADIUS of the corner), moved the
+    # reference without a jump, and finished at rest on the end in ≤ 1.2 × 60 m / 2 m/s.
+    assert steps[-1].leg_index == 1
+    refs = [(s.out.ref_n_m, s.out.ref_e_m) for s in steps]
+    assert max(math.dist(a, b) for a, b in itertools.pairwise(refs)) <= 0.05
+    done = next(
+        s.time_s
+        for s in steps
+        if s.leg_index == 1 and s.out.wp_dist_m < 0.35 and abs(s.pose.speed_mps) < 1e-3
+    )
+    assert done <= 1.2 * 2.0 * CORNER_LEG_M / 2.0
+
+
+@pytest.mark.parametrize("turn_deg", [20.0, 60.0, 90.0, 135.0, 170.0, -45.0])
+def test_plain_arc_figures_match_its_sampled_shape(turn_deg: float) -> None:
+    turn = math.radians(turn_deg)
+    radius = 1.3
+    sampled = _shape(turn, radius, 0.0, 0.0)
+    half = math.radians(abs(turn_deg)) / 2.0
+    assert sampled.tangent_m == pytest.approx(radius * math.tan(half), rel=1e-9)
+    assert sampled.deviation_m == pytest.approx(radius * (1.0 - math.cos(half)), rel=1e-9)
+    assert sampled.apex_m == pytest.approx(
+        min(radius * (1.0 / math.cos(half) - 1.0), radius * math.tan(half)), rel=1e-9
+    )
+    # plan_corner's closed form agrees with the sampled shape for the radius it picks.
+    planned = plan_corner(turn, 0.05, 0.1, 50.0, 10.0)
+    assert planned.outward_rad == 0.0
+    assert planned.deviation_m == pytest.approx(0.1, rel=1e-9)
+    check = _shape(turn, planned.radius_m, 0.0, 0.0)
+    assert check.tangent_m == pytest.approx(planned.tangent_m, rel=1e-9)
+    assert check.deviation_m == pytest.approx(planned.deviation_m, rel=1e-9)
+
+
+@pytest.mark.parametrize("turn_deg", [90.0, 150.0, 170.0, -170.0])
+def test_ackermann_hairpin_swings_out_and_still_reaches_the_waypoint(turn_deg: float) -> None:
+    radius = ACKERMANN.min_turn_radius_m
+    turn = math.radians(turn_deg)
+    plain = _shape(turn, radius, 0.0, 0.0)
+    shape = plan_corner(turn, radius, 0.1, 15.0, 1.5)
+    assert shape.outward_rad > 0.0
+    assert shape.deviation_m < plain.deviation_m - 0.05
+    assert shape.apex_m <= 1.5 and shape.tangent_m <= 15.0
+    # Its figures are those of the shape it describes.
+    again = _shape(turn, radius, shape.outward_rad, shape.straight_m)
+    assert (again.deviation_m, again.tangent_m) == pytest.approx(
+        (shape.deviation_m, shape.tangent_m)
+    )
+    # The plain arc of a 170° hairpin passes 9 m from the corner: never "reached".
+    assert _shape(math.radians(170.0), radius, 0.0, 0.0).apex_m > 8.0
+
+
+PIVOT = TrackerConfig(pivot_angle_rad=math.radians(60.0))
+
+
+def _pivot_phase(steps: list[Step], corner: tuple[float, float] | None = None) -> list[Step]:
+    """Steps turning in place (at rest the law may still ask for a little turn: not those)."""
+    return [
+        s
+        for s in steps
+        if s.out.speed_mps == 0.0
+        and abs(s.out.yaw_rate_radps) > 0.05
+        and (corner is None or math.dist((s.pose.n_m, s.pose.e_m), corner) < 0.5)
+    ]
+
+
+@pytest.mark.parametrize("turn_deg", [90.0, -150.0])
+def test_differential_pivots_on_corners_beyond_wp_pivot_angle(turn_deg: float) -> None:
+    waypoints, steps, worst = _corner_run("differential", turn_deg, PIVOT)
+    pivot = _pivot_phase(steps, waypoints[1])
+    assert pivot, "no pivot"
+    rate = PIVOT.pivot_rate_radps
+    for s in pivot:
+        # Stopped on the waypoint (the drive's lag carries it 5 cm on), turning in place
+        # no faster than WP_PIVOT_RATE.
+        assert abs(s.out.yaw_rate_radps) <= rate * (1.0 + ROUNDING)
+        assert math.dist((s.pose.n_m, s.pose.e_m), waypoints[1]) < 0.08
+    assert max(abs(s.out.yaw_rate_radps) for s in pivot) == pytest.approx(rate)
+    # Turning at 60°/s the pivot takes |θ|/rate plus the last few degrees' settling.
+    duration = pivot[-1].time_s - pivot[0].time_s
+    assert (
+        abs(math.radians(turn_deg)) / rate - 0.1
+        < duration
+        < abs(math.radians(turn_deg)) / rate + 1.5
+    )
+    assert worst < 0.08  # the 5 cm overshoot, then on the next leg
+    assert steps[-1].leg_index == 1
+
+
+def test_differential_drives_through_corners_below_wp_pivot_angle() -> None:
+    _, steps, worst = _corner_run("differential", 45.0, PIVOT)
+    assert not _pivot_phase(steps)
+    corner = [s for s in steps if s.leg_index == 1 and s.out.along_m < 3.0]
+    assert min(s.pose.speed_mps for s in corner) > 0.5
+    assert worst < 0.15
+
+
+def test_wp_pivot_delay_holds_the_vehicle_after_the_turn() -> None:
+    def at_rest_s(config: TrackerConfig) -> float:
+        waypoints, steps, _ = _corner_run("differential", 90.0, config)
+        return DT_S * sum(
+            1
+            for s in steps
+            if s.out.speed_mps == 0.0 and math.dist((s.pose.n_m, s.pose.e_m), waypoints[1]) < 0.5
+        )
+
+    quick = at_rest_s(PIVOT)
+    delayed = at_rest_s(TrackerConfig(pivot_angle_rad=PIVOT.pivot_angle_rad, pivot_delay_s=2.0))
+    assert delayed - quick == pytest.approx(2.0, abs=0.1)
+
+
+def test_wp_pivot_rate_zero_turns_at_the_frames_limit() -> None:
+    config = TrackerConfig(pivot_angle_rad=PIVOT.pivot_angle_rad, pivot_rate_radps=0.0)
+    _, steps, _ = _corner_run("differential", 120.0, config)
+    pivot = _pivot_phase(steps)
+    assert max(abs(s.out.yaw_rate_radps) for s in pivot) > math.radians(120.0)
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 5.0])
+def test_wp_pivot_angle_of_5_degrees_or_less_disables_it(angle_deg: float) -> None:
+    _, steps, _ = _corner_run(
+        "differential", 90.0, TrackerConfig(pivot_angle_rad=math.radians(angle_deg))
+    )
+    assert not _pivot_phase(steps)
+
+
+def test_ackermann_never_pivots() -> None:
+    _, plain, _ = _corner_run("ackermann", 120.0)
+    _, pivot_set, _ = _corner_run("ackermann", 120.0, PIVOT)
+    assert [s.out for s in plain] == [s.out for s in pivot_set]
+
+
+def test_differential_pivots_at_the_start_when_facing_away() -> None:
+    # ArduPilot checks for a pivot when a leg starts from rest: facing south, the leg north.
+    leg = _straight_leg((0.0, 0.0), 0.0, 20.0)
+    steps = _drive(
+        FRAMES["differential"],
+        [leg],
+        n_m=0.0,
+        e_m=0.0,
+        yaw_rad=math.pi - 0.3,
+        duration_s=20.0,
+        config=PIVOT,
+    )
+    pivot = _pivot_phase(steps)
+    assert pivot and pivot[0].time_s == 0.0
+    assert max(math.hypot(s.pose.n_m, s.pose.e_m) for s in pivot) < 1e-9
+    assert steps[-1].out.wp_dist_m < 0.35
