@@ -207,7 +207,8 @@ NAV_PARAMS: tuple[ParamSpec, ...] = (
             "need more than 5. As in ArduPilot it stops on a waypoint whose turn exceeds it, "
             "turns in place and then drives on. Off by default (ArduPilot's default is 60): "
             "the tracker turns through every corner within TRK_CORNER_ERR of the legs "
-            "without stopping, and stopping to pivot doubled ArduPilot's mission time."
+            "without stopping, and stopping at 60 took 1.2-1.3 times as long on routes of "
+            "right angles and hairpins (python -m bench.corners)."
         ),
     ),
     ParamSpec(
