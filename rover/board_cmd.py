@@ -31,15 +31,16 @@ import selectors
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from mavlink_bridge.board_protocol import frame_of
 from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
 from rover import options
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
-from sitl.protocol_board import STEP_S, ProtocolBoard
-from sitl.runner import build_board, build_vehicle
+
+if TYPE_CHECKING:  # the simulation is imported when the command runs, not for --help
+    from sitl.protocol_board import ProtocolBoard
 
 STDIO = "stdio"
 #: A tick this late (wall seconds) is a main loop overrun.
@@ -95,6 +96,9 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"{exc}; or stdio") from None
     scenario = resolve_scenario(args.scenario)
+    from sitl.protocol_board import ProtocolBoard
+    from sitl.runner import build_board, build_vehicle
+
     simulated = build_board(scenario, build_vehicle(scenario))
     simulated.sensors.record_errors = False  # runs for hours: no per-fix metrics kept
     board = ProtocolBoard(simulated, frame_of(simulated.model), gps_outages=scenario.gps_outages)
@@ -265,6 +269,8 @@ async def _tick(
     speedup: float,
     duration_s: float | None,
 ) -> None:
+    from sitl.protocol_board import STEP_S
+
     loop = asyncio.get_running_loop()
     period = STEP_S / speedup
     _flush(board, port)

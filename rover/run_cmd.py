@@ -29,13 +29,10 @@ from autopilot.parameters import ParameterError
 from mavlink_bridge.board_link import BoardLink
 from mavlink_bridge.board_protocol import BoardFrame, frame_of
 from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
-from mavlink_bridge.runner import RealtimeRunner
-from mavlink_bridge.shell import Shell
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from rover import options, sitl_cmd
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
-from sitl.mavlink_sitl import build_node, rebuilder
 
 #: How often the wait for the first fix looks at what the board sent.
 POLL_S = 0.1
@@ -153,6 +150,10 @@ def run(args: argparse.Namespace) -> int:
         flush=True,
     )
     scenario = dataclasses.replace(scenario, home=home)
+    from mavlink_bridge.runner import RealtimeRunner  # the vehicle: once the board is there
+    from mavlink_bridge.shell import Shell
+    from sitl.mavlink_sitl import build_node, rebuilder
+
     try:
         startup = build_node(scenario, state, system_id=args.sysid)
     except (StateError, ParameterError) as exc:

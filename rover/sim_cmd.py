@@ -15,14 +15,6 @@ from pathlib import Path
 
 from rover import options
 from rover.errors import UsageError
-from sitl.report import (
-    compute_metrics,
-    write_metrics,
-    write_report_png,
-    write_status_texts,
-    write_track_csv,
-)
-from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.scenarios import bundled
 
@@ -74,6 +66,17 @@ def run(args: argparse.Namespace) -> int:
         scenario = replace(scenario, seed=args.seed)
     out: Path = args.out or Path("sim-out") / scenario.name
     options.check_output_dir(out, "--out")
+
+    # The simulation and the report are imported once the arguments are checked (not
+    # for --help or a typo: the estimator's imports alone take a second).
+    from sitl.report import (
+        compute_metrics,
+        write_metrics,
+        write_report_png,
+        write_status_texts,
+        write_track_csv,
+    )
+    from sitl.runner import LockstepRun
 
     sim = LockstepRun(scenario)
     start = time.perf_counter()

@@ -31,23 +31,25 @@ import sys
 import tty
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from autopilot.parameters import ParameterError
 from autopilot.sonar_ring import SonarRing
 from autopilot.storage import atomic_write_text
 from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.links import DEFAULT_MAX_CLIENTS, LinkUrl, parse_url
-from mavlink_bridge.runner import BoardPipe, RealtimeRunner
-from mavlink_bridge.shell import Board, Shell
 from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
 from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from mavlink_bridge.tlog import TlogWriter
 from rover import options
 from rover.errors import UsageError
 from rover.sim_cmd import resolve_scenario
-from sitl.board import SimulatedBoard
-from sitl.byte_board import ByteBoard, LocalBoard
-from sitl.mavlink_sitl import build_node, rebuilder
+
+if TYPE_CHECKING:  # the vehicle is imported when the command runs, not for --help
+    from mavlink_bridge.runner import BoardPipe, RealtimeRunner
+    from mavlink_bridge.shell import Board, Shell
+    from sitl.board import SimulatedBoard
+    from sitl.byte_board import ByteBoard
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 BOARD_LINKS = ("pty", "pipe", "udp")
@@ -228,6 +230,12 @@ def run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     if args.firmware is not None:
         _check_firmware(args.firmware)
+    # Every argument is checked: now the vehicle (the estimator's imports take a second).
+    from mavlink_bridge.runner import RealtimeRunner
+    from mavlink_bridge.shell import Shell
+    from sitl.byte_board import LocalBoard
+    from sitl.mavlink_sitl import build_node, rebuilder
+
     try:
         state = StateDir(args.state_dir or default_state_dir())
         startup = build_node(scenario, state, system_id=args.sysid)
@@ -339,6 +347,8 @@ class BoardChild:
             finally:
                 os.close(master)
         elif kind == "pipe":
+            from mavlink_bridge.runner import BoardPipe
+
             self.process = subprocess.Popen(
                 [*self._command, "--link", "stdio"], stdin=subprocess.PIPE, stdout=subprocess.PIPE
             )
