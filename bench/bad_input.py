@@ -95,6 +95,8 @@ class CorpusResult:
     not_one_line: tuple[str, ...]
     wrong_exit_code: tuple[str, ...]
     wall_s: float
+    #: (case, exit code, the last line of its stderr) of every case that failed.
+    failures: tuple[tuple[str, int | None, str], ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -443,19 +445,23 @@ def run_cases(
         yield from pool.map(lambda case: run_case(case, cwd, timeout_s), cases)
 
 
-def run_corpus(timeout_s: float = 20.0) -> CorpusResult:
-    """The whole corpus as real processes, a timeout each; the figures of the run."""
+def run_corpus(timeout_s: float = 20.0, *, workers: int = 2) -> CorpusResult:
+    """The whole corpus as real processes, a timeout each, ``workers`` at a time."""
     start = time.monotonic()
     tracebacks: list[str] = []
     hangs: list[str] = []
     lines: list[str] = []
     codes: list[str] = []
+    failures: list[tuple[str, int | None, str]] = []
     with tempfile.TemporaryDirectory(prefix="rover-corpus-") as tmp:
         root = Path(tmp)
         cases = make_cases(root / "inputs")
-        for outcome in run_cases(cases, root, timeout_s):
+        for outcome in run_cases(cases, root, timeout_s, workers):
             found = problems(outcome.case, outcome.code, outcome.stderr)
             name = outcome.case.name
+            if found:
+                last = (outcome.stderr.strip().splitlines() or [""])[-1]
+                failures.append((name, outcome.code, last[:200]))
             for kind, into in (
                 ("hang", hangs),
                 ("traceback", tracebacks),
@@ -471,12 +477,14 @@ def run_corpus(timeout_s: float = 20.0) -> CorpusResult:
         not_one_line=tuple(lines),
         wrong_exit_code=tuple(codes),
         wall_s=time.monotonic() - start,
+        failures=tuple(failures),
     )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds per case")
+    parser.add_argument("--workers", type=int, default=2, help="cases run at once")
     parser.add_argument("--list", action="store_true", help="print the cases and stop")
     args = parser.parse_args(argv)
     if args.list:
@@ -484,7 +492,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             for case in make_cases(Path(tmp)):
                 print(f"{case.name}: rover {' '.join(case.argv)}")
         return 0
-    result = run_corpus(args.timeout)
+    result = run_corpus(args.timeout, workers=args.workers)
     print(f"bad-input corpus: {result.cases} cases as real processes in {result.wall_s:.0f} s")
     for label, names in (
         ("tracebacks", result.tracebacks),
@@ -493,8 +501,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("exit code not 2", result.wrong_exit_code),
     ):
         print(f"  {label:22s} {len(names):4d}   (target 0)")
-        for name in names:
-            print(f"      {name}")
+    for name, code, last in result.failures:
+        print(f"  failed: {name} (exit {code}): {last}")
     return 0 if result.ok else 1
 
 
