@@ -17,9 +17,13 @@ one peer on a link, the unit the runner parses, routes and answers on:
   recently heard is forgotten (counted) when a new one arrives, since UDP has no
   connection to refuse and a ground station that restarts comes from a new port.
 - ``tcpin:H:P``: a server; one channel per connection (``tcpin:0.0.0.0:5760<...``),
-  removed on disconnect. At most ``max_clients`` connections: one more is accepted
+  removed on disconnect. At most ``max_clients`` connections: when full, a new one
+  takes the place of the client silent the longest if it has sent nothing for
+  ``idle_evict_s`` (``IDLE_EVICT_S`` by default: a ground station sends a heartbeat
+  every second, so such a client is a dead or hostile one, and idle connections cannot
+  lock the link out), or else is accepted
   and closed at once with a reset (so it neither waits in the listen queue nor leaves
-  a TIME_WAIT behind), counted, and logged once per burst of refusals. A peer that
+  a TIME_WAIT behind); both are counted, and logged once per burst. A peer that
   closes is reaped at once: its end of file closes our side and drops the channel (no
   socket left in CLOSE-WAIT).
 - ``tcp:H:P``: a client; one channel, named like the link, while connected. A failed
@@ -70,6 +74,7 @@ import asyncio
 import contextlib
 import errno
 import logging
+import math
 import os
 import re
 import socket
@@ -111,6 +116,9 @@ LISTEN_BACKLOG = 64
 REFUSAL_QUIET_S = 5.0
 """A burst of refused connections ends after this long without one (then the next
 refusal is logged again)."""
+IDLE_EVICT_S = 5.0
+"""A TCP client that has sent nothing for this long gives its place to a new connection
+when the link is full."""
 ACCEPT_PAUSE_S = 0.1
 """How long a TCP server stops accepting when the process is out of file descriptors
 (the listening socket stays readable, so accepting again at once would spin)."""
@@ -366,7 +374,8 @@ class LinkStats:
 
     ``refused``: connections a tcpin link closed at once because it had ``max_clients``
     (and accept failures, such as running out of file descriptors); ``forgotten``: peers a
-    udpin link dropped, least recently heard first, to make room for a new one.
+    udpin link dropped, least recently heard first, or a tcpin link closed for having been
+    silent ``IDLE_EVICT_S``, to make room for a new one.
     """
 
     clients: int
@@ -748,7 +757,12 @@ class _StreamProtocol(asyncio.BufferedProtocol):
         self._buffer = bytearray(_STREAM_READ_BYTES)
         self._view = memoryview(self._buffer)
         self.channel: _StreamChannel | None = None
-        self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self.closed: asyncio.Future[None] = loop.create_future()
+        #: When the peer last sent a byte (the event loop's clock): the one silent the
+        #: longest gives its place to a new connection when the link is full.
+        self.last_heard_s = loop.time()
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         stream = cast(asyncio.Transport, transport)
@@ -760,6 +774,7 @@ class _StreamProtocol(asyncio.BufferedProtocol):
         return self._view
 
     def buffer_updated(self, nbytes: int) -> None:
+        self.last_heard_s = self._loop.time()
         if self.channel is not None:
             self._hub._deliver(self.channel, bytes(self._view[:nbytes]))
 
@@ -850,22 +865,43 @@ class _TcpServerLink(_Link):
             except OSError as error:
                 self._pause_accepting(listener, error)
                 return
-            if self.clients >= self._max:
+            if self.clients >= self._max and not self._evict_idle():
                 self._refused(connection)
             else:
                 self._admit(connection)
+
+    def _evict_idle(self) -> bool:
+        """Close the client silent the longest if it has been for ``IDLE_EVICT_S``."""
+        live = [p for p in self._connections if p.channel is not None]
+        if not live:
+            return False
+        idle = min(live, key=lambda p: p.last_heard_s)
+        now = asyncio.get_running_loop().time()
+        if now - idle.last_heard_s < self.hub.idle_evict_s:
+            return False
+        channel = idle.channel
+        assert channel is not None
+        self._connections.discard(idle)
+        self.hub._remove_channel(channel)
+        channel.transport.abort()
+        self.forgotten += 1
+        self._burst_log(
+            now, "%s: full; closing a client silent for %.0f s", now - idle.last_heard_s
+        )
+        return True
 
     def _refused(self, connection: socket.socket) -> None:
         _refuse(connection)
         self.refused += 1
         now = asyncio.get_running_loop().time()
+        self._burst_log(
+            now, "%s: %d clients already (max_clients); refusing new connections", self._max
+        )
+
+    def _burst_log(self, now: float, text: str, value: float) -> None:
         if now - self._last_refusal > REFUSAL_QUIET_S:
             # Once per burst: a storm of connections must not become a storm of lines.
-            _log.warning(
-                "%s: %d clients already (max_clients); refusing new connections",
-                self.name,
-                self._max,
-            )
+            _log.warning(text, self.name, value)
         self._last_refusal = now
 
     def _pause_accepting(self, listener: socket.socket, error: OSError) -> None:
@@ -1094,9 +1130,10 @@ class LinkHub:
 
     Make it and call every method from inside the running event loop. ``retry_period_s``
     paces the reconnection of TCP clients and serial ports; ``max_clients`` bounds the
-    peers of each listening link whose URL does not say; ``io_budget_s`` is the wall
-    time ``on_data`` may take between two :meth:`begin_cycle` calls before streams are
-    paused (None: no budget).
+    peers of each listening link whose URL does not say; ``idle_evict_s`` is how long a
+    TCP client must have been silent to give its place to a new one on a full link;
+    ``io_budget_s`` is the wall time ``on_data`` may take between two
+    :meth:`begin_cycle` calls before streams are paused (None: no budget).
     """
 
     def __init__(
@@ -1107,6 +1144,7 @@ class LinkHub:
         max_buffer_bytes: int = 256 * 1024,
         retry_period_s: float = 1.0,
         max_clients: int = DEFAULT_MAX_CLIENTS,
+        idle_evict_s: float = IDLE_EVICT_S,
         io_budget_s: float | None = None,
     ) -> None:
         if not max_buffer_bytes > 0:
@@ -1115,6 +1153,8 @@ class LinkHub:
             raise ValueError(f"retry_period_s must be positive, not {retry_period_s!r}")
         if isinstance(max_clients, bool) or not 1 <= max_clients <= 65535:
             raise ValueError(f"max_clients must be 1..65535, not {max_clients!r}")
+        if not 0 <= idle_evict_s < math.inf:
+            raise ValueError(f"idle_evict_s must be finite and ≥ 0, not {idle_evict_s!r}")
         if io_budget_s is not None and not io_budget_s > 0:
             raise ValueError(f"io_budget_s must be positive, not {io_budget_s!r}")
         self._on_data = on_data
@@ -1122,6 +1162,7 @@ class LinkHub:
         self._max_buffer_bytes = max_buffer_bytes
         self._retry_period_s = retry_period_s
         self._max_clients = max_clients
+        self.idle_evict_s = idle_evict_s
         self.io_budget_s = io_budget_s
         self._spent_s = 0.0
         self._paused: dict[str, _StreamChannel] = {}

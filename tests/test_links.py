@@ -10,6 +10,7 @@ be free for a while ("nobody listening yet") is found by binding port 0 and clos
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import os
 import socket
 import tty
@@ -766,6 +767,38 @@ def test_tcpin_refuses_connections_beyond_max_clients_at_once_and_logs_once(
 
     with caplog.at_level("WARNING", logger="mavlink_bridge.links"):
         run(scenario())
+
+
+def test_a_full_tcpin_gives_the_place_of_the_client_silent_the_longest_to_a_new_one() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        # Silent for 0 s is enough here, so that the order of silence alone decides.
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=2, idle_evict_s=0.0)
+        name = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        host, port = hub.local_address(name)
+        mute_reader, mute = await bounded(asyncio.open_connection(host, port))
+        await rec.until(lambda: len(hub.channels) == 1)
+        mute_channel = hub.channels[0]
+        _, talker = await bounded(asyncio.open_connection(host, port))
+        talker_channel = f"{name}<127.0.0.1:{talker.get_extra_info('sockname')[1]}"
+        talker.write(b"hb")
+        await rec.until(lambda: rec.data[talker_channel] == b"hb")
+
+        reader3, writer3 = await bounded(asyncio.open_connection(host, port))
+        await rec.until(lambda: (mute_channel, False) in rec.events and len(hub.channels) == 2)
+        assert talker_channel in hub.channels and mute_channel not in hub.channels
+        stats = hub.link_stats()[name]
+        assert (stats.clients, stats.refused, stats.forgotten) == (2, 0, 1)
+        with contextlib.suppress(ConnectionResetError):
+            assert await bounded(mute_reader.read()) == b""  # closed on the silent one
+        newest = next(c for c in hub.channels if c != talker_channel)
+        assert hub.send(newest, b"welcome")
+        assert await bounded(reader3.readexactly(7)) == b"welcome"
+        await hub.close()
+        for w in (mute, talker, writer3):
+            w.close()
+
+    run(scenario())
 
 
 def test_tcpin_max_clients_from_the_url_wins_over_the_hubs() -> None:
