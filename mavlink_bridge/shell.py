@@ -83,6 +83,10 @@ class Board(Protocol):
         ...
 
 
+#: How far the signing timestamp (10 us units) moves on between two stores of it: 30 s.
+SIGNING_SAVE_PERIOD = 3_000_000
+
+
 @dataclass(slots=True)
 class ShellStats:
     frames_in: int = 0
@@ -141,6 +145,8 @@ class Shell:
         self._signing = signing
         #: The key in use is the one in the state directory (not --signing-key's).
         self._signing_stored = signing_stored and signing is not None
+        #: The timestamp stored last: it is stored again every SIGNING_SAVE_PERIOD of it.
+        self._signing_saved = signing.timestamp if signing is not None else 0
         self.accept_setup_signing = accept_setup_signing
         self._link_ids: dict[str, int] = {}
         self._announced: set[tuple[str, Verdict]] = set()
@@ -315,8 +321,23 @@ class Shell:
         self._log(text)
         self.node.announce(Severity.WARNING, text)
 
+    def _store_signing_timestamp(self) -> None:
+        """Store the stored key's timestamp once it moved SIGNING_SAVE_PERIOD on.
+
+        The next run signs from the stored timestamp on a computer without a clock, and
+        accepts no frame older than it: stored only at exit, a ``kill -9`` or a power cut
+        would open every frame of the whole run to a replay; stored every 30 s (as
+        ArduPilot does), the last 30 s at most.
+        """
+        signing = self._signing
+        if signing is None or not self._signing_stored:
+            return
+        if signing.timestamp - self._signing_saved >= SIGNING_SAVE_PERIOD:
+            self._save_signing(signing.key, signing.timestamp)
+
     def _save_signing(self, key: bytes | None, timestamp: int) -> bool:
         """Store the key and timestamp (nothing without a state directory); False if refused."""
+        self._signing_saved = timestamp
         if self._state is None:
             return True
         try:
@@ -383,6 +404,7 @@ class Shell:
             node.announce(severity, text)
         self.stats.cycles += 1
         self.flush(now)
+        self._store_signing_timestamp()
         if self.node.take_reboot():
             self._reboot(now)
 

@@ -53,6 +53,7 @@ from mavlink_bridge.signing import (
     load_stored,
     save_stored,
     timestamp_from_unix_us,
+    unix_s_from_timestamp,
 )
 from rover.errors import UsageError
 from rover.sitl_cmd import signing_of
@@ -539,6 +540,26 @@ def test_the_stored_key_keeps_its_timestamp_across_a_close(tmp_path: Path) -> No
     sitl.close()
     stored = load_stored(tmp_path)
     assert stored is not None and stored.timestamp == signing.timestamp
+
+
+def test_the_stored_key_s_timestamp_is_stored_again_every_30_s_of_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A kill -9 never runs close(): the stored floor must still follow the run closely.
+    sitl = taking_setup(lockstep(tmp_path), SERIAL)
+    unix0_us = round(unix_s_from_timestamp(T0) * 1e6)
+    monkeypatch.setattr(sitl.shell, "_unix_time_us", lambda now: unix0_us + round(now * 1e6))
+    gcs = sitl.connect(SERIAL)
+    gcs.send(setup_signing(KEY, T0))
+    sitl.step(29.0)
+    stored = load_stored(tmp_path)
+    assert stored is not None and stored.timestamp == T0
+    sitl.step(2.0)
+    stored = load_stored(tmp_path)
+    assert stored is not None and T0 + 3_000_000 <= stored.timestamp <= T0 + 3_100_000
+    sitl.step(20.0)
+    again = load_stored(tmp_path)
+    assert again == stored  # not before another 30 s
 
 
 # ---------------------------------------------------------------------------------------
