@@ -138,7 +138,7 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--max-clients",
-        type=int,
+        type=options.integer("--max-clients"),
         default=DEFAULT_MAX_CLIENTS,
         metavar="N",
         help="peers each listening link (tcpin, udpin) serves at once; a TCP connection "
@@ -155,16 +155,8 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
 
 def check_service_arguments(args: argparse.Namespace) -> None:
     """What argparse's types cannot check alone, before anything is opened."""
-    if args.sysid is not None and not 1 <= args.sysid <= 254:
-        raise UsageError(
-            f"--sysid must be 1-254 (ground stations drop 0 and 255), not {args.sysid}"
-        )
-    if args.duration is not None and not args.duration > 0:
-        raise UsageError(f"--duration must be positive, not {args.duration}")
     if args.loop_stats is not None:  # checked now, not after the run when it is written
         options.check_output_file(args.loop_stats, "--loop-stats")
-    if not 1 <= args.max_clients <= 65535:
-        raise UsageError(f"--max-clients must be 1-65535, not {args.max_clients}")
 
 
 def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | None, bool, str]:
