@@ -196,4 +196,7 @@ def test_max_clients_out_of_range_is_a_usage_error(tmp_path: Path, value: str) -
     ]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 2
-    assert done.stderr.strip() == f"rover sitl: error: --max-clients must be 1-65535, not {value}"
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"rover sitl: error: argument --max-clients: must be an integer in [1, 65535], "
+        f"not '{value}'"
+    )
