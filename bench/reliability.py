@@ -13,6 +13,21 @@ what was done, the figure measured, the target and whether it was met:
 - the flood (``bench.flood``): the loop's rate and the legitimate station's ACKs under
   a hostile 10,000 datagrams/s.
 
+The *hostile* section (``--section hostile`` runs it alone) gathers what a hostile or
+careless user does:
+
+- a storm of TCP connections (``bench.storm``), held then churned against a ``tcpin``
+  link: the loop's lowest 1 s rate, the heartbeat gaps and PARAM_REQUEST_READ round
+  trips on the other link, SIGTERM to exit;
+- the bad-input corpus (``bench.bad_input``): every command with every kind of bad
+  input, as real processes: tracebacks, hangs, answers that are not one line;
+- storage failing at random moments of uploads and parameter sets
+  (``bench.storage_faults``): acknowledged changes lost after a restart;
+- kill -9 at random moments of uploads, parameter saves and driving (the crash rows
+  above, with at least 100 trials in the full run);
+- signing under attack (``bench.signing_trials``): replayed, wrong-key, stale and
+  unsolicited-setup frames on every link type.
+
 Each benchmark prints its own full table too; this one gathers their verdicts.
 """
 
@@ -22,7 +37,16 @@ import argparse
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from bench import crash_safety, failsafe_matrix, flood, lossy_link
+from bench import (
+    bad_input,
+    crash_safety,
+    failsafe_matrix,
+    flood,
+    lossy_link,
+    signing_trials,
+    storage_faults,
+    storm,
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -116,6 +140,85 @@ def flood_rows(seconds: float) -> list[Row]:
     ]
 
 
+def storm_rows(connections: int, seconds: float) -> list[Row]:
+    r = storm.run_storm(connections=connections, seconds=seconds)
+    return [
+        Row(
+            area="hostile",
+            case=f"storm of {r.connections:,} TCP connections, held then churned, {r.seconds:g} s",
+            figure=f"loop ≥ {r.loop_min_rate_hz:.2f} Hz (1 s windows), heartbeat gap "
+            f"≤ {r.heartbeat_max_gap_s:.3f} s, PARAM_REQUEST_READ ≤ {r.param_rtt_max_ms:.1f} ms "
+            f"({r.param_lost} of {r.param_requests} lost), {r.connections_refused:,} refused",
+            target="≥ 49.5 Hz, gap ≤ 1.1 s, ≤ 50 ms",
+            ok=r.loop_min_rate_hz >= 49.5
+            and r.heartbeat_max_gap_s <= 1.1
+            and r.param_rtt_max_ms <= 50.0
+            and r.param_lost == 0,
+        ),
+        Row(
+            area="hostile",
+            case="SIGTERM during the storm",
+            figure=f"exit {r.exit_code} after {r.sigterm_exit_s:.2f} s",
+            target="exit 0 in ≤ 1 s",
+            ok=r.exit_code == 0 and r.sigterm_exit_s <= 1.0,
+        ),
+    ]
+
+
+def corpus_rows() -> list[Row]:
+    r = bad_input.run_corpus()
+    bad = len(r.tracebacks) + len(r.hangs) + len(r.not_one_line) + len(r.wrong_exit_code)
+    return [
+        Row(
+            area="hostile",
+            case=f"bad-input corpus ({r.cases} cases, every command)",
+            figure=f"{len(r.tracebacks)} tracebacks, {len(r.hangs)} hangs, "
+            f"{len(r.not_one_line)} not one line, {len(r.wrong_exit_code)} wrong exit code "
+            f"in {r.wall_s:.0f} s",
+            target="0 tracebacks, 0 hangs",
+            ok=bad == 0,
+        )
+    ]
+
+
+def storage_rows(trials: int) -> list[Row]:
+    r = storage_faults.run_storage_faults(trials=trials)
+    return [
+        Row(
+            area="hostile",
+            case=f"storage fails at {r.trials} random moments ({r.mode})",
+            figure=f"{r.faults_injected} faults, {r.refusals_seen} refused, "
+            f"{r.acknowledged_lost} acknowledged lost, {r.acked_while_failing} acknowledged "
+            f"while failing, memory ≠ store {r.memory_differs}, restart "
+            f"{r.restarts_ok}/{r.restarts}",
+            target="0 lost, 0 acknowledged",
+            ok=r.acknowledged_lost == 0
+            and r.acked_while_failing == 0
+            and r.memory_differs == 0
+            and r.restarts_ok == r.restarts,
+        )
+    ]
+
+
+def signing_rows() -> list[Row]:
+    trials = signing_trials.run_signing_trials()
+    rows = []
+    for kind in dict.fromkeys(t.trial for t in trials):
+        mine = [t for t in trials if t.trial == kind]
+        rows.append(
+            Row(
+                area="hostile",
+                case=f"signing: {kind} ({', '.join(t.link_type for t in mine)})",
+                figure=f"{sum(t.refused for t in mine)}/{sum(t.sent for t in mine)} refused, "
+                f"rightful {sum(t.legit_accepted for t in mine)}/"
+                f"{sum(t.legit_sent for t in mine)} accepted",
+                target="all refused, rightful accepted",
+                ok=all(t.ok for t in mine),
+            )
+        )
+    return rows
+
+
 def format_rows(rows: Sequence[Row]) -> list[str]:
     width_case = max(len(r.case) for r in rows)
     width_figure = max(len(r.figure) for r in rows)
@@ -133,13 +236,28 @@ def format_rows(rows: Sequence[Row]) -> list[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="fewer trials: a few minutes")
+    parser.add_argument(
+        "--section",
+        choices=("all", "faults", "hostile"),
+        default="all",
+        help="faults: failsafes, loss, flood; hostile: storm, bad input, storage, "
+        "kill -9, signing (default: all)",
+    )
     args = parser.parse_args()
-    parts: list[Callable[[], list[Row]]] = [
+    quick = args.quick
+    faults: list[Callable[[], list[Row]]] = [
         matrix_rows,
-        lambda: loss_rows(trials=3 if args.quick else 20, items=100 if args.quick else 500),
-        lambda: crash_rows(9 if args.quick else 102),
-        lambda: flood_rows(10.0 if args.quick else 20.0),
+        lambda: loss_rows(trials=3 if quick else 20, items=100 if quick else 500),
+        lambda: flood_rows(10.0 if quick else 20.0),
     ]
+    hostile: list[Callable[[], list[Row]]] = [
+        lambda: storm_rows(connections=1000, seconds=8.0 if quick else 20.0),
+        corpus_rows,
+        lambda: storage_rows(20 if quick else 100),
+        lambda: crash_rows(9 if quick else 102),
+        signing_rows,
+    ]
+    parts = {"all": faults + hostile, "faults": faults, "hostile": hostile}[args.section]
     rows = [row for part in parts for row in part()]
     for line in format_rows(rows):
         print(line)
