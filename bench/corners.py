@@ -205,6 +205,11 @@ def _upload(conn: Any, path: Path) -> bool:
     count = loader.count()
     target = (conn.target_system, conn.target_component)
     for _ in range(20):  # refused with NO_SPACE for a few seconds after boot
+        # Requests left from a refused attempt would be answered out of sequence (the
+        # link never goes quiet: it streams, so drain for a bounded time).
+        drain_until = time.monotonic() + 1.0
+        while time.monotonic() < drain_until:
+            conn.recv_match(blocking=True, timeout=0.1)
         conn.mav.mission_count_send(*target, count)
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
@@ -418,10 +423,13 @@ def main(argv: list[str] | None = None) -> None:
         print("ArduPilot SITL not run (quoted: skid 0.66 m in 1,006 s, Ackermann 1.05 m in 508 s)")
         return
     for frame in FRAMES:
-        try:
-            print(format_row(run_ardupilot(frame)), flush=True)
-        except RuntimeError as exc:
-            print(f"route_1km  {frame:<14}ArduPilot not measured: {exc}")
+        for attempt in (1, 2):  # its start-up is not lockstep: a second try when it balks
+            try:
+                print(format_row(run_ardupilot(frame)), flush=True)
+                break
+            except RuntimeError as exc:
+                if attempt == 2:
+                    print(f"route_1km  {frame:<14}ArduPilot not measured: {exc}")
 
 
 if __name__ == "__main__":
