@@ -41,11 +41,12 @@ along a shape symmetric about the corner's bisector (:func:`plan_corner`):
   rate and wheel speeds allow on that radius, with margin for the law.
 - where even the frame's tightest arc deviates more (an Ackermann frame, at
   right angles and sharper), a "bulb": first an arc away from the turn,
-  then the turn plus twice that angle, then back, with optional straights
-  between. Swinging out first widens the turn where the legs are apart, so
-  a 170° hairpin on a 0.87 m minimum radius stays about 0.7 m from the legs
-  where the plain arc leaves them by 0.8 m; the angle and straights are
-  searched on a small grid, once per leg.
+  then the turn plus twice that angle, then back, with straights between
+  at least as long as the distance driven while the steering swings from
+  one lock to the other. Swinging out first widens the turn where the legs
+  are apart, so a 170° hairpin on a 0.87 m minimum radius stays about 0.7 m
+  from the legs where the plain arc leaves them by 0.8 m; the angle and
+  straights are searched on a small grid, once per leg.
 
 Every shape must pass within 75 % of the waypoint's acceptance radius
 (WP_RADIUS), or the executor would never switch to the next leg, and leave
@@ -60,9 +61,7 @@ limits, and the centre left the legs by 0.82 m (differential) and 0.79 m
 planned path keeps the centre itself on a curve the frame can drive (0.10,
 0.28 and 0.70 m on the same runs, ``python -m bench.corners``). An Ackermann
 frame takes the feed-forward 0.1 s ahead along the path (its steering
-servo's lag), so the wheels are on lock as an arc begins, and a bulb keeps
-a straight between arcs of opposite sense for its steering to swing from
-one lock to the other.
+servo's lag), so the wheels are on lock as an arc begins.
 
 Pivot turns (differential frame, as ArduPilot's ``WP_PIVOT_*`` when a user
 sets WP_PIVOT_ANGLE above 5°): a corner turning more than that angle is a
@@ -81,8 +80,8 @@ lies inside one of its two minimum-radius turning circles (where steering at
 full lock would orbit it forever) it drives straight, backwards if that is
 shorter and allowed, until the target is reachable, then resumes.
 
-The tracker holds only the leg state; it never reads a clock: ``update``
-takes the pose and the time step.
+The tracker holds only the leg and its planned path; it never reads a
+clock: ``update`` takes the pose and the time step.
 """
 
 from __future__ import annotations
