@@ -98,30 +98,31 @@ def _os_reason(exc: OSError) -> str:
     return f"cannot read: {exc.strerror or exc}"
 
 
-def check_file(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> int:
-    """Check that ``path`` is a readable regular file within its kind's limit; its size."""
-    limit = _limit(kind, limit_bytes)
+def _open(path: Path | str) -> int:
+    """A descriptor of ``path`` opened for reading without blocking (a FIFO's open would)."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        return os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError as exc:
         raise FileLoadError(path, _os_reason(exc)) from None
+
+
+def check_file(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> int:
+    """Check that ``path`` is a readable regular file within its kind's limit; its size."""
+    fd = _open(path)
     try:
         st = os.fstat(fd)
     except OSError as exc:
         raise FileLoadError(path, _os_reason(exc)) from None
     finally:
         os.close(fd)
-    _check_stat(path, st, kind, limit)
+    _check_stat(path, st, kind, _limit(kind, limit_bytes))
     return st.st_size
 
 
 def read_bytes(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> bytes:
     """The content of ``path``, a regular file of at most its kind's limit."""
     limit = _limit(kind, limit_bytes)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        raise FileLoadError(path, _os_reason(exc)) from None
+    fd = _open(path)
     try:
         _check_stat(path, os.fstat(fd), kind, limit)
         chunks: list[bytes] = []
