@@ -288,6 +288,19 @@ class GroundStation:
         return bool(msg.target_system == GCS_SYSTEM and msg.target_component in (0, GCS_COMPONENT))
 
     def upload(self, mission_type: int, items: Sequence[WireItem]) -> None:
+        """Upload ``items``; :class:`ProtocolError` unless the vehicle accepts them."""
+        result = self.upload_answer(mission_type, items)
+        if result != 0:
+            raise ProtocolError(f"plan {mission_type} refused: MISSION_ACK {result}")
+
+    def upload_answer(
+        self,
+        mission_type: int,
+        items: Sequence[WireItem],
+        after_item: Callable[[int], None] = lambda seq: None,
+    ) -> int:
+        """Upload ``items``; the MISSION_ACK's result. ``after_item(seq)`` runs after each
+        item is sent (where a fault can be injected)."""
         mav = self.conn.mav
         retries = 0
 
@@ -306,9 +319,7 @@ class GroundStation:
                     mav.mission_count_send(self.target, VEHICLE_COMPONENT, len(items), mission_type)
                 continue
             if msg.get_type() == "MISSION_ACK":
-                if msg.type != 0:
-                    raise ProtocolError(f"plan {mission_type} refused: MISSION_ACK {msg.type}")
-                return
+                return int(msg.type)
             requested = True
             if not 0 <= msg.seq < len(items):
                 raise ProtocolError(f"vehicle asked for item {msg.seq} of {len(items)}")
@@ -318,6 +329,7 @@ class GroundStation:
                 i.autocontinue, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
                 mission_type,
             )  # fmt: skip
+            after_item(msg.seq)
 
     def download(self, mission_type: int) -> list[WireItem]:
         mav = self.conn.mav

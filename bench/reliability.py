@@ -209,7 +209,8 @@ def signing_rows() -> list[Row]:
             Row(
                 area="hostile",
                 case=f"signing: {kind} ({', '.join(t.link_type for t in mine)})",
-                figure=f"{sum(t.refused for t in mine)}/{sum(t.sent for t in mine)} refused, "
+                figure=f"hostile {sum(t.refused for t in mine)}/"
+                f"{sum(t.sent for t in mine)} refused, "
                 f"rightful {sum(t.legit_accepted for t in mine)}/"
                 f"{sum(t.legit_sent for t in mine)} accepted",
                 target="all refused, rightful accepted",

@@ -16,9 +16,11 @@ last one the fault races the vehicle's final store, and either answer is right),
 after its answer (the fault then touches nothing); it is made to work again before the
 next trial. The fault is real where it can be: as a non-root user the state directory
 is made read-only (``chmod 0o500``: every atomic write fails to create its temporary
-file). Root writes through any permission, so there the test-only hook of
-``mavlink_bridge.state_dir`` is used instead (``ROVER_STORAGE_FAULT_FILE`` names a file;
-while it exists every store fails as the disk would).
+file). Root writes through any permission, so there the directory is made immutable
+(``chattr +i``, where the file system has the attribute: the same refusal); only where
+neither works is the test-only hook of ``mavlink_bridge.state_dir`` used
+(``ROVER_STORAGE_FAULT_FILE`` names a file; while it exists every store fails as the
+disk would).
 
 The ground station keeps what the vehicle acknowledged: an upload's MISSION_ACK 0, a
 PARAM_SET whose echo carries the new value. A refusal (ACK 1, an echo with the old
@@ -38,12 +40,13 @@ import argparse
 import contextlib
 import os
 import signal
+import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -91,18 +94,46 @@ class StorageFaultResult:
     elapsed_s: float
 
 
+def _chattr(flag: str, path: Path) -> bool:
+    """``chattr flag path``; False where the command or the attribute is not available."""
+    try:
+        done = subprocess.run(["chattr", flag, str(path)], capture_output=True, check=False)
+    except OSError:
+        return False
+    return done.returncode == 0
+
+
+def _fault_mode(state_dir: Path) -> str:
+    """How stores are made to fail here: chmod, chattr (root), or the hook."""
+    if os.geteuid() != 0:
+        return "chmod"
+    if _chattr("+i", state_dir):
+        refused = False
+        try:
+            (state_dir / ".probe").touch()
+        except OSError:
+            refused = True
+        _chattr("-i", state_dir)
+        (state_dir / ".probe").unlink(missing_ok=True)
+        if refused:
+            return "chattr"
+    return "hook"
+
+
 class Fault:
-    """Makes the state directory's stores fail, for real (chmod) or through the hook."""
+    """Makes the state directory's stores fail, for real (chmod, chattr) or by the hook."""
 
     def __init__(self, state_dir: Path, hook_file: Path) -> None:
         self.state_dir = state_dir
         self.hook_file = hook_file
-        self.mode = "hook" if os.geteuid() == 0 else "chmod"
+        self.mode = _fault_mode(state_dir)
         self.active = False
 
     def inject(self) -> None:
         if self.mode == "chmod":
             self.state_dir.chmod(0o500)
+        elif self.mode == "chattr":
+            _chattr("+i", self.state_dir)
         else:
             self.hook_file.touch()
         self.active = True
@@ -110,6 +141,8 @@ class Fault:
     def clear(self) -> None:
         if self.mode == "chmod":
             self.state_dir.chmod(0o700)
+        elif self.mode == "chattr":
+            _chattr("-i", self.state_dir)
         else:
             self.hook_file.unlink(missing_ok=True)
         self.active = False
@@ -117,41 +150,6 @@ class Fault:
 
 class FaultStation(GroundStation):
     """The crash bench's ground station, with the answers a refusal needs."""
-
-    def upload_answer(
-        self, mission_type: int, items: Sequence[WireItem], after_item: Callable[[int], None]
-    ) -> int:
-        """Upload ``items``; the MISSION_ACK's result. ``after_item(seq)`` runs after each
-        item is sent (the moment a fault is injected)."""
-        mav = self.conn.mav
-        retries = 0
-
-        def ours(msg: Any) -> bool:
-            return self._to_us(msg) and msg.mission_type == mission_type
-
-        mav.mission_count_send(self.target, VEHICLE_COMPONENT, len(items), mission_type)
-        requested = False
-        while True:
-            msg = self.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], ours)
-            if msg is None:
-                retries += 1
-                if retries > MAX_ITEM_RETRIES:
-                    raise ProtocolError(f"upload of plan {mission_type} stalled")
-                if not requested:
-                    mav.mission_count_send(self.target, VEHICLE_COMPONENT, len(items), mission_type)
-                continue
-            if msg.get_type() == "MISSION_ACK":
-                return int(msg.type)
-            requested = True
-            if not 0 <= msg.seq < len(items):
-                raise ProtocolError(f"vehicle asked for item {msg.seq} of {len(items)}")
-            i = items[msg.seq]
-            mav.mission_item_int_send(
-                self.target, VEHICLE_COMPONENT, i.seq, i.frame, i.command, i.current,
-                i.autocontinue, i.param1, i.param2, i.param3, i.param4, i.x, i.y, i.z,
-                mission_type,
-            )  # fmt: skip
-            after_item(msg.seq)
 
     def param_echo(self, name: str, value: float) -> float:
         """PARAM_SET and the value its echo carries (resent on silence)."""
@@ -304,6 +302,7 @@ def run_storage_faults(
     with contextlib.ExitStack() as stack:
         base = workdir or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="faults-")))
         state_dir = base / "state"
+        state_dir.mkdir(parents=True, exist_ok=True)
         fault = Fault(state_dir, base / "storage-fault")
         stack.enter_context(_hook_environment(fault.hook_file, fault.mode))
         stack.callback(fault.clear)
