@@ -4,8 +4,9 @@ Theory of operation
 -------------------
 Every file the project reads (missions, plans, scenarios, fences, parameter files,
 the signing key, firmware images, recordings and logs to replay, campaign files) goes
-through :func:`read_bytes` or :func:`read_text`, or, for a file a library opens itself
-(a ROS bag), through :func:`check_file` first. Each kind of file has its limit in
+through :func:`read_bytes` or :func:`read_text`; one too large to hold whole (a CSV
+recording) is streamed from :func:`open_text`; a file a library opens itself (a ROS
+bag) goes through :func:`check_file` first. Each kind of file has its limit in
 :data:`LIMITS`, so that ``/dev/zero``, a FIFO, a directory or a 20 GB file named by
 mistake is refused at once with one line instead of filling the memory or blocking
 the process.
@@ -19,12 +20,21 @@ whose text is ``"<path>: <reason>"``, fit to be printed as the one line a user s
 
 from __future__ import annotations
 
+import io
 import os
 import stat
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TextIO
 
-__all__ = ["LIMITS", "FileKind", "FileLoadError", "check_file", "read_bytes", "read_text"]
+__all__ = [
+    "LIMITS",
+    "FileKind",
+    "FileLoadError",
+    "check_file",
+    "open_text",
+    "read_bytes",
+    "read_text",
+]
 
 FileKind = Literal[
     "mission",
@@ -152,3 +162,21 @@ def read_text(path: Path | str, kind: FileKind, *, limit_bytes: int | None = Non
         raise FileLoadError(
             path, f"not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line})"
         ) from None
+
+
+def open_text(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> TextIO:
+    """``path`` opened as UTF-8 text to stream (``newline=""``, as the csv module wants),
+    checked on the open descriptor like :func:`read_bytes`; the caller closes it."""
+    fd = _open(path)
+    try:
+        st = os.fstat(fd)
+        _check_stat(path, st, kind, _limit(kind, limit_bytes))
+        os.set_blocking(fd, True)
+        raw = os.fdopen(fd, "rb", buffering=0)
+    except OSError as exc:
+        os.close(fd)
+        raise FileLoadError(path, _os_reason(exc)) from None
+    except FileLoadError:
+        os.close(fd)
+        raise
+    return io.TextIOWrapper(io.BufferedReader(raw), encoding="utf-8", newline="")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.files import LIMITS, FileLoadError, check_file, read_bytes, read_text
+from autopilot.files import LIMITS, FileLoadError, check_file, open_text, read_bytes, read_text
 
 
 def test_a_regular_file_is_read_whole_and_its_bom_dropped(tmp_path: Path) -> None:
@@ -72,3 +72,16 @@ def test_text_that_is_not_utf8_names_the_byte_and_its_line(tmp_path: Path) -> No
         read_text(path, "mission")
     assert str(err.value) == f"{path}: not UTF-8 text (byte 0xff on line 3)"
     assert read_bytes(path, "mission").endswith(b"\xff\n")  # bytes are the caller's to judge
+
+
+def test_a_stream_is_opened_only_on_a_regular_file_within_its_limit(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    path.write_bytes(b"t,x\r\n0,1\r\n")
+    with open_text(path, "recording") as f:
+        assert f.read() == "t,x\r\n0,1\r\n"  # newline="": the csv module's own handling
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    with pytest.raises(FileLoadError, match="not a regular file"):
+        open_text(fifo, "recording")
+    with pytest.raises(FileLoadError, match="more than"):
+        open_text(path, "recording", limit_bytes=4)

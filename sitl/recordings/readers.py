@@ -213,14 +213,17 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     unchanged for longer than 1.5 periods is reported again each period, as the
     receiver itself would report a frozen position.
     """
-    check_file(path)
     cols = mapping.columns
     try:
-        with path.open(newline="", encoding="utf-8") as f:
+        stream = files.open_text(path, "recording", limit_bytes=MAX_RECORDING_BYTES)
+    except files.FileLoadError as exc:
+        raise RecordingError(str(exc)) from None
+    try:
+        with stream as f:
             rows = csv.reader(f)
             header = next(rows, None)
             if header is None:
-                raise RecordingError(f"{path}: empty CSV")
+                raise RecordingError(f"{path}: empty file")
             header = [h.strip() for h in header]
             index: dict[str, int | list[int]] = {}
             for role, name in cols.items():
