@@ -13,9 +13,11 @@ one peer on a link, the unit the runner parses, routes and answers on:
   port-unreachable (nobody listening yet) neither closes it nor stops the sending.
 - ``udpin:H:P`` (``udp:``): binds; one channel per remote address, named
   ``udpin:0.0.0.0:14550<127.0.0.1:53211``, made when the peer's first datagram
-  arrives; replies go to that address. At most ``max_clients`` peers: the least
-  recently heard is forgotten (counted) when a new one arrives, since UDP has no
-  connection to refuse and a ground station that restarts comes from a new port.
+  arrives; replies go to that address. At most ``max_clients`` peers: when a new one
+  arrives, the least recently heard is forgotten (counted) if it has been silent for
+  ``idle_evict_s`` (a ground station that restarts comes from a new port), or else the
+  newcomer's datagram is ignored (counted as refused, logged once per burst), so that
+  datagrams from a stream of new addresses cannot push out the stations being served.
 - ``tcpin:H:P``: a server; one channel per connection (``tcpin:0.0.0.0:5760<...``),
   removed on disconnect. At most ``max_clients`` connections: when full, a new one
   takes the place of the client silent the longest if it has sent nothing for
@@ -373,7 +375,8 @@ class LinkStats:
     """Counters of one open link (a snapshot): its peers now and what it turned away.
 
     ``refused``: connections a tcpin link closed at once because it had ``max_clients``
-    (and accept failures, such as running out of file descriptors); ``forgotten``: peers a
+    (and accept failures, such as running out of file descriptors), datagrams of new
+    peers a full udpin link ignored; ``forgotten``: peers a
     udpin link dropped, least recently heard first, or a tcpin link closed for having been
     silent ``IDLE_EVICT_S``, to make room for a new one.
     """
@@ -694,8 +697,10 @@ class _UdpOutLink(_UdpLink):
 class _UdpInLink(_UdpLink):
     def __init__(self, hub: LinkHub, url: LinkUrl) -> None:
         super().__init__(hub, url)
-        self._peers: OrderedDict[Any, _DatagramChannel] = OrderedDict()
+        #: Least recently heard first, with when each was heard (the event loop's clock).
+        self._peers: OrderedDict[Any, tuple[_DatagramChannel, float]] = OrderedDict()
         self._max = url.max_clients or hub._max_clients
+        self._last_refusal = -math.inf
 
     @property
     def clients(self) -> int:
@@ -712,25 +717,44 @@ class _UdpInLink(_UdpLink):
         self.name = f"udpin:{_format_host(self.url.host)}:{port}"
 
     def on_datagram(self, data: bytes, addr: Any) -> None:
-        channel = self._peers.get(addr)
-        if channel is None:
+        now = asyncio.get_running_loop().time()
+        known = self._peers.pop(addr, None)
+        if known is None:
+            if len(self._peers) >= self._max and not self._forget_silent(now):
+                # Every peer was heard within idle_evict_s: the ones being served keep
+                # their place, whoever sends from new addresses.
+                self.refused += 1
+                if now - self._last_refusal > REFUSAL_QUIET_S:
+                    _log.warning(
+                        "%s: %d peers already (max_clients); ignoring new ones",
+                        self.name,
+                        self._max,
+                    )
+                self._last_refusal = now
+                return
             assert self._transport is not None
-            if len(self._peers) >= self._max:
-                _, oldest = self._peers.popitem(last=False)
-                self.forgotten += 1
-                self.hub._remove_channel(oldest)
             channel = _DatagramChannel(
                 _peer_name(self.name, addr), self.name, self._transport, addr
             )
-            self._peers[addr] = channel
             self.hub._add_channel(channel)
         else:
-            self._peers.move_to_end(addr)
+            channel = known[0]
+        self._peers[addr] = (channel, now)
         self.hub._deliver(channel, data)
+
+    def _forget_silent(self, now: float) -> bool:
+        """Forget the least recently heard peer if it has been silent idle_evict_s."""
+        addr, (oldest, heard_s) = next(iter(self._peers.items()))
+        if now - heard_s < self.hub.idle_evict_s:
+            return False
+        del self._peers[addr]
+        self.forgotten += 1
+        self.hub._remove_channel(oldest)
+        return True
 
     async def close(self) -> None:
         while self._peers:
-            _, channel = self._peers.popitem(last=False)
+            _, (channel, _) = self._peers.popitem(last=False)
             self.hub._remove_channel(channel)
         await super().close()
 

@@ -141,8 +141,8 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
         type=options.integer("--max-clients"),
         default=DEFAULT_MAX_CLIENTS,
         metavar="N",
-        help="peers each listening link (tcpin, udpin) serves at once; a TCP connection "
-        "beyond it is closed at once, the least recently heard UDP peer is forgotten "
+        help="peers each listening link (tcpin, udpin) serves at once; beyond it a new "
+        "peer takes the place of one silent for 5 s, or is refused "
         f"(default {DEFAULT_MAX_CLIENTS}; a URL's ?max_clients=N sets its own)",
     )
     p.add_argument(

@@ -371,7 +371,8 @@ def test_udpin_answers_each_peer_on_its_own_address() -> None:
 def test_udpin_keeps_max_clients_peers_forgetting_the_least_recently_heard() -> None:
     async def scenario() -> None:
         rec = Recorder()
-        hub = LinkHub(rec.on_data, rec.on_channel)
+        # Silent for 0 s is enough here, so that the order of hearing alone decides.
+        hub = LinkHub(rec.on_data, rec.on_channel, idle_evict_s=0.0)
         name = await hub.open(parse_url("udpin:127.0.0.1:0?max_clients=4"))
         address = hub.local_address(name)
         peers = [udp_socket() for _ in range(5)]
@@ -399,23 +400,35 @@ def test_udpin_keeps_max_clients_peers_forgetting_the_least_recently_heard() -> 
     run(scenario())
 
 
-def test_udpin_peers_default_to_the_hubs_max_clients() -> None:
+def test_a_full_udpin_keeps_the_peers_it_hears_and_ignores_new_addresses(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     async def scenario() -> None:
         rec = Recorder()
-        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=2)
+        hub = LinkHub(rec.on_data, rec.on_channel, max_clients=2)  # the hub's bound
         name = await hub.open(parse_url("udpin:127.0.0.1:0"))
         address = hub.local_address(name)
-        peers = [udp_socket() for _ in range(3)]
-        for peer in peers:
+        served = [udp_socket() for _ in range(2)]
+        for peer in served:
+            await send_to(peer, b"hb", address)
+        await rec.until(lambda: len(rec.ups()) == 2)
+        spoofers = [udp_socket() for _ in range(20)]
+        for peer in spoofers:
             await send_to(peer, b"x", address)
-        await rec.until(lambda: len(rec.ups()) == 3)
-        assert len(hub.channels) == 2
-        assert hub.link_stats()[name].forgotten == 1
+        await send_to(served[0], b"hb", address)  # heard after every spoofed datagram
+        first = f"{name}<127.0.0.1:{served[0].getsockname()[1]}"
+        await rec.until(lambda: rec.data[first] == b"hbhb")
+        assert len(rec.ups()) == 2 and len(hub.channels) == 2  # nobody pushed out
+        stats = hub.link_stats()[name]
+        assert (stats.clients, stats.refused, stats.forgotten) == (2, 20, 0)
+        refusals = [r for r in caplog.records if "ignoring new ones" in r.getMessage()]
+        assert len(refusals) == 1
         await hub.close()
-        for peer in peers:
+        for peer in served + spoofers:
             peer.close()
 
-    run(scenario())
+    with caplog.at_level("WARNING", logger="mavlink_bridge.links"):
+        run(scenario())
 
 
 # -- TCP --------------------------------------------------------------------------------
