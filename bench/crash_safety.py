@@ -727,37 +727,6 @@ def run(
         return results
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class CrashSafetyResult:
-    """What :func:`run_crash_safety` measured, summed over the scenarios (targets: 0
-    torn, 0 ack lost, every restart ok, every tlog readable)."""
-
-    trials: int
-    writes: int
-    torn: int
-    ack_lost: int
-    restarts_ok: int
-    tlogs_readable: int
-    temp_files_max: int
-    elapsed_s: float
-
-
-def run_crash_safety(trials: int = 102, seed: int = 1) -> CrashSafetyResult:
-    """``trials`` kill -9 trials over every scenario (plans, params, driving), summed."""
-    started = time.monotonic()
-    results = run(trials, seed)
-    return CrashSafetyResult(
-        trials=len(results),
-        writes=sum(r.writes for r in results),
-        torn=sum(any(v == "torn" for v in r.verdicts.values()) for r in results),
-        ack_lost=sum(any(r.ack_lost.values()) for r in results),
-        restarts_ok=sum(r.restart_ok for r in results),
-        tlogs_readable=sum(r.tlog_readable for r in results),
-        temp_files_max=max((r.temp_files_left for r in results), default=0),
-        elapsed_s=time.monotonic() - started,
-    )
-
-
 def report(results: Sequence[TrialResult]) -> list[str]:
     head = f"{'scenario':<9} {'trials':>6} {'writes':>6}"
     for store in STORES:
