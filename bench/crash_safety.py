@@ -33,8 +33,7 @@ vehicle stores a change before it acknowledges it (the services call the state
 directory's storage port first), so the target is 0; a vehicle that acknowledged, then
 wrote, would lose what a kill in between caught, without tearing anything.
 
-:func:`run_crash_safety` is the summary ``bench.reliability``'s hostile section calls
-(at least 100 trials there).
+:func:`run` is what ``bench.reliability``'s hostile section calls (102 trials there).
 
 The tlog is *readable* when both readers read it to its end, tolerating only a torn last
 record, and every record is a frame pymavlink's parser accepts with a valid checksum;
