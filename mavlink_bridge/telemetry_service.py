@@ -4,10 +4,14 @@ Theory of operation
 -------------------
 The runner hands in a :class:`TelemetrySnapshot` (SI units, the estimate, GPS, home,
 battery, sensor health, navigation, mission progress, EKF health) every control cycle
-with :meth:`TelemetryService.update`. The service owns only *when* each message goes
-to which link and *how* the snapshot is scaled into MAVLink's integers; it never
-changes vehicle state, reads no clock (time is ``now``, monotonic seconds) and does
-no I/O.
+with :meth:`TelemetryService.update`, or, with :meth:`~TelemetryService.update_lazily`,
+a way to build it and the home it holds: then the snapshot is built only when a message
+needs it (most 50 Hz cycles send nothing, and building one costs a third of the
+vehicle's cycle), at most once per cycle, and :meth:`~TelemetryService.capture` builds
+it before anything outside the cycle can change what it would say. The service owns
+only *when* each message goes to which link and *how* the snapshot is scaled into
+MAVLink's integers; it never changes vehicle state, reads no clock (time is ``now``,
+monotonic seconds) and does no I/O.
 
 Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`:
 SYS_STATUS 1 Hz, GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 10, GPS_RAW_INT 2,
@@ -998,6 +1002,8 @@ class TelemetryService:
         self._autopilot_version = autopilot_version_for(identity)
         self._now_s = now
         self._snapshot: TelemetrySnapshot | None = None
+        #: How to build this cycle's snapshot, until something needs it (None: built).
+        self._pending: Callable[[], TelemetrySnapshot] | None = None
         self._built: dict[int, tuple[Message, ...]] = {}
         self._home: GeoPoint | None = None
         self._links: dict[str, dict[int, _Stream]] = {}
@@ -1049,12 +1055,36 @@ class TelemetryService:
 
     def update(self, snapshot: TelemetrySnapshot, now: float) -> None:
         """The vehicle's state this cycle; a new or moved home is broadcast at once."""
-        self._now_s = now
+        self._pending = None
         self._snapshot = snapshot
-        self._built.clear()
-        if snapshot.home is not None and snapshot.home != self._home:
+        self._new_cycle(snapshot.home, now)
+
+    def update_lazily(
+        self, build: Callable[[], TelemetrySnapshot], home: GeoPoint | None, now: float
+    ) -> None:
+        """As :meth:`update`, the snapshot made by ``build`` only if a message needs it.
+
+        ``home`` is the snapshot's ``home`` (so a moved home is broadcast at once
+        without building the rest). ``build`` is called at most once, before the next
+        update; call :meth:`capture` before the state it reads changes.
+        """
+        self._pending = build
+        self._new_cycle(home, now)
+
+    def capture(self) -> None:
+        """Build the pending snapshot now: what it says must be this cycle's state."""
+        build = self._pending
+        if build is not None:
+            self._pending = None
+            self._snapshot = build()
+
+    def _new_cycle(self, home: GeoPoint | None, now: float) -> None:
+        self._now_s = now
+        if self._built:
+            self._built.clear()
+        if home is not None and home != self._home:
             self._broadcast[HomePosition.MSG_ID] = None
-        self._home = snapshot.home
+        self._home = home
 
     # -- Rates and requests (the command service's 511, 512, 410, 520) -----------------
 
@@ -1153,13 +1183,18 @@ class TelemetryService:
         next_due_s = math.inf
         for link, streams in self._links.items():
             for msg_id, stream in streams.items():
-                if stream.due_s <= horizon_s:
+                due_s = stream.due_s
+                if due_s <= horizon_s:
                     _advance(stream, now)
-                    if (None, msg_id) not in queued and (link, msg_id) not in queued:
+                    due_s = stream.due_s
+                    if not queued or (
+                        (None, msg_id) not in queued and (link, msg_id) not in queued
+                    ):
                         for message in self._build(msg_id):
                             out.append(Outgoing(message=message, to=link))
                             self._sent += 1
-                next_due_s = min(next_due_s, stream.due_s)
+                if due_s < next_due_s:
+                    next_due_s = due_s
         self._next_due_s = next_due_s
         return out
 
@@ -1208,8 +1243,11 @@ class TelemetryService:
 
     def _build(self, msg_id: int) -> tuple[Message, ...]:
         """The message(s) from the current snapshot, built once per snapshot."""
-        if msg_id in self._built:
-            return self._built[msg_id]
+        messages = self._built.get(msg_id)
+        if messages is not None:
+            return messages
+        if self._pending is not None:
+            self.capture()
         snapshot = self._snapshot
         messages = () if snapshot is None else _as_tuple(_BUILDERS[msg_id](snapshot))
         self._built[msg_id] = messages

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import (
     BatterySample,
@@ -130,12 +131,20 @@ class SnapshotBuilder:
         return SensorState(present=True, enabled=True, healthy=healthy)
 
     def snapshot(
-        self, vehicle: Vehicle, output: VehicleOutput, home: GeoPoint, now: float
+        self,
+        vehicle: Vehicle,
+        output: VehicleOutput,
+        home: GeoPoint,
+        now: float,
+        *,
+        health: EstimatorHealth | None = None,
     ) -> TelemetrySnapshot:
+        """The snapshot at ``now``; ``health`` the estimator's at ``now``, if known already."""
         estimator = vehicle.estimator
         pose = vehicle.pose
         valid = vehicle.position_valid
-        health = estimator.health(now)
+        if health is None:
+            health = estimator.health(now)
         if valid:
             lat, lon, alt = vehicle.frame.to_geodetic(pose.n_m, pose.e_m, 0.0)
         else:

@@ -16,8 +16,10 @@ here:
   (checked before the final ACK through the mission service's validator, so a fence
   the vehicle cannot use is refused on the wire, not accepted and then ignored);
 - every cycle the vehicle's state becomes the heartbeat's identity state and the
-  telemetry snapshot; its texts become STATUSTEXTs, its reached items
-  MISSION_ITEM_REACHED;
+  telemetry snapshot (built only in the cycles a message needs it, and before a frame
+  or a timer can change the vehicle, so it always says what the cycle left; the
+  estimator's health computed once per cycle for both); its texts become STATUSTEXTs,
+  its reached items MISSION_ITEM_REACHED;
 - ground-station heartbeats feed the GCS failsafe;
 - the ground-station allowlist (SYSID_ENFORCE, SYSID_MYGCS; :meth:`gcs_allowed`):
   with SYSID_ENFORCE 1, a sender whose system id is neither SYSID_MYGCS nor ours (our
@@ -93,6 +95,7 @@ from mavlink_bridge.statustext import StatusTextSender
 from mavlink_bridge.telemetry_service import (
     Identity,
     TelemetryService,
+    TelemetrySnapshot,
 )
 from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
 
@@ -167,9 +170,23 @@ class VehicleNode:
         self.refused_not_gcs = 0
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
+        # This cycle's inputs to its telemetry snapshot, which is built only if a message
+        # needs it (see TelemetryService.update_lazily); the bound method made once.
+        self._cycle_output: VehicleOutput | None = None
+        self._cycle_home = vehicle.home_position
+        self._cycle_now_s = now
+        self._cycle_health = vehicle.estimator.health(now)
+        self._build_snapshot = self._snapshot_of_cycle
         self._storage: StoragePort | None = None
         self._reboot = False
         self._announced: tuple[ModeNumber, bool, bool, bool] | None = None
+        self._service_tuple = (
+            self.commands,
+            self.missions,
+            self.params_service,
+            self.telemetry,
+            self.heartbeat,
+        )
         #: Which services each message goes to (each service declares what it handles).
         self._routes: dict[type[Message], tuple[Service, ...]] = {}
         for service in self._services():
@@ -194,6 +211,7 @@ class VehicleNode:
 
     def use_storage(self, storage: StoragePort | None) -> None:
         """Store every change through ``storage`` before it is acknowledged (None: none)."""
+        self.telemetry.capture()  # LOGGING as it was this cycle
         self._storage = storage
         self.vehicle.has_storage = storage is not None
         self.params_service.persist = None if storage is None else self._store_params
@@ -257,6 +275,8 @@ class VehicleNode:
         services = self._routes.get(type(message), ())
         if not services:
             return
+        # What this frame changes belongs to the next cycle's telemetry, not this one's.
+        self.telemetry.capture()
         if isinstance(message, _WRITES) and not self.gcs_allowed(frame.src_system):
             self.refused_not_gcs += 1
             return
@@ -276,24 +296,32 @@ class VehicleNode:
             self._announced = key
             self.heartbeat.update(self._identity_state(), now)
         out: list[Outgoing] = []
-        for service in self._services():
-            out.extend(service.messages_to_send(now))
-        out.extend(self._outbox)
-        self._outbox = []
+        for service in self._service_tuple:
+            sent = service.messages_to_send(now)
+            if sent:
+                out.extend(sent)
+        if self._outbox:
+            out.extend(self._outbox)
+            self._outbox = []
         return out
 
     def next_deadline(self) -> float | None:
-        deadlines = [d for s in self._services() if (d := s.next_deadline()) is not None]
-        return min(deadlines, default=None)
+        earliest: float | None = None
+        for service in self._service_tuple:
+            deadline = service.next_deadline()
+            if deadline is not None and (earliest is None or deadline < earliest):
+                earliest = deadline
+        return earliest
 
     def on_timer(self, now: float) -> None:
-        for service in self._services():
+        self.telemetry.capture()
+        for service in self._service_tuple:
             service.on_timer(now)
 
     def _services(
         self,
     ) -> tuple[CommandService, MissionService, ParamService, TelemetryService, HeartbeatService]:
-        return (self.commands, self.missions, self.params_service, self.telemetry, self.heartbeat)
+        return self._service_tuple
 
     # -- the control cycle ------------------------------------------------------------
 
@@ -306,14 +334,28 @@ class VehicleNode:
             vehicle.handle_battery(battery)
         self._snapshots.note_samples(samples, battery)
         output = vehicle.step(now)
-        self._initialising = not vehicle.estimator.health(now).initialized
+        # Once per cycle: the heartbeat's state and the snapshot's EKF and AHRS read it.
+        health = vehicle.estimator.health(now)
+        self._initialising = not health.initialized
         for seq in vehicle.take_reached():
             self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
         for text in vehicle.take_status_texts():
             self._say(text.severity, text.text)
-        snapshot = self._snapshots.snapshot(vehicle, output, self.home_geo(), now)
-        self.telemetry.update(snapshot, now)
+        home = self.home_geo()
+        self._cycle_output = output
+        self._cycle_home = home
+        self._cycle_now_s = now
+        self._cycle_health = health
+        self.telemetry.update_lazily(self._build_snapshot, home, now)
         return output
+
+    def _snapshot_of_cycle(self) -> TelemetrySnapshot:
+        """The last control cycle's snapshot (called by telemetry when a message needs it)."""
+        output = self._cycle_output
+        assert output is not None  # only handed to telemetry by control_step
+        return self._snapshots.snapshot(
+            self.vehicle, output, self._cycle_home, self._cycle_now_s, health=self._cycle_health
+        )
 
     def _apply_protocol_results(self, now: float) -> None:
         vehicle = self.vehicle
