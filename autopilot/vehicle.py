@@ -476,7 +476,15 @@ class Vehicle:
     @property
     def failsafe_active(self) -> bool:
         """Any failsafe active now (the heartbeat's system_status 5)."""
-        return bool(self.active_failsafes)
+        # active_failsafes without its tuples: the node asks this after every frame.
+        return (
+            self._board_lost
+            or self._gcs_failsafe
+            or self._failsafe_dr
+            or self._ekf_failsafe
+            or self.fence_breach is not None
+            or self._battery_level != BatteryLevel.NONE
+        )
 
     def make_estimator(self) -> PoseEstimator:
         """The estimator ``AHRS_EKF_TYPE`` selects, configured from the parameters."""

@@ -18,8 +18,8 @@ here:
 - every cycle the vehicle's state becomes the heartbeat's identity state and the
   telemetry snapshot (built only in the cycles a message needs it, and before a frame
   or a timer can change the vehicle, so it always says what the cycle left; the
-  estimator's health computed once per cycle for both); its texts become STATUSTEXTs,
-  its reached items MISSION_ITEM_REACHED;
+  estimator's whole health record only with it); its texts become STATUSTEXTs, its
+  reached items MISSION_ITEM_REACHED;
 - ground-station heartbeats feed the GCS failsafe;
 - the ground-station allowlist (SYSID_ENFORCE, SYSID_MYGCS; :meth:`gcs_allowed`):
   with SYSID_ENFORCE 1, a sender whose system id is neither SYSID_MYGCS nor ours (our
@@ -60,6 +60,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+from autopilot.estimator import PoseEstimator
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, SensorSample
@@ -175,7 +176,6 @@ class VehicleNode:
         self._cycle_output: VehicleOutput | None = None
         self._cycle_home = vehicle.home_position
         self._cycle_now_s = now
-        self._cycle_health = vehicle.estimator.health(now)
         self._build_snapshot = self._snapshot_of_cycle
         self._storage: StoragePort | None = None
         self._reboot = False
@@ -334,9 +334,7 @@ class VehicleNode:
             vehicle.handle_battery(battery)
         self._snapshots.note_samples(samples, battery)
         output = vehicle.step(now)
-        # Once per cycle: the heartbeat's state and the snapshot's EKF and AHRS read it.
-        health = vehicle.estimator.health(now)
-        self._initialising = not health.initialized
+        self._initialising = not _initialized(vehicle.estimator, now)
         for seq in vehicle.take_reached():
             self._outbox.append(Outgoing(message=MissionItemReached(seq=seq)))
         for text in vehicle.take_status_texts():
@@ -345,7 +343,6 @@ class VehicleNode:
         self._cycle_output = output
         self._cycle_home = home
         self._cycle_now_s = now
-        self._cycle_health = health
         self.telemetry.update_lazily(self._build_snapshot, home, now)
         return output
 
@@ -353,9 +350,8 @@ class VehicleNode:
         """The last control cycle's snapshot (called by telemetry when a message needs it)."""
         output = self._cycle_output
         assert output is not None  # only handed to telemetry by control_step
-        return self._snapshots.snapshot(
-            self.vehicle, output, self._cycle_home, self._cycle_now_s, health=self._cycle_health
-        )
+        # The estimator is as the cycle left it (see capture), so its health is too.
+        return self._snapshots.snapshot(self.vehicle, output, self._cycle_home, self._cycle_now_s)
 
     def _apply_protocol_results(self, now: float) -> None:
         vehicle = self.vehicle
@@ -555,6 +551,15 @@ class VehicleCommands:
             return _failed("Disarm before rebooting")
         self._node.request_reboot()
         return Outcome(result=MAV_RESULT_ACCEPTED, text="Rebooting", severity=Severity.INFO)
+
+
+def _initialized(estimator: PoseEstimator, now: float) -> bool:
+    """``estimator.health(now).initialized``, without building the whole health record
+    every cycle when the estimator says it directly (the EKF: its ``initialized``)."""
+    flag = getattr(estimator, "initialized", None)
+    if isinstance(flag, bool):
+        return flag
+    return estimator.health(now).initialized
 
 
 def _storage_failed(what: str, error: StorageError) -> Outcome:
