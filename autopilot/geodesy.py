@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
-from pyproj import Transformer
+if TYPE_CHECKING:  # imported by the first LocalFrame: a GeoPoint alone does not need pyproj
+    from pyproj import Transformer
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -54,6 +56,8 @@ class LocalFrame:
     _transformer: Transformer = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        from pyproj import Transformer
+
         o = self.origin
         pipeline = (
             "+proj=pipeline +step +proj=cart +ellps=WGS84 "

@@ -175,6 +175,28 @@ def _scenario_with(root: Path, name: str, *, mission: str, extra: str = "") -> s
     return str(path)
 
 
+#: A plan with a good mission; its ``"rallyPoints": {}`` is replaced by each of
+#: :data:`PLAN_SECTIONS` (a geofence or rally section that is malformed).
+PLAN_JSON = """{"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+ "mission": {"version": 2, "firmwareType": 3, "vehicleType": 10, "cruiseSpeed": 2,
+  "hoverSpeed": 5, "plannedHomePosition": [40.0, -105.0, 1600.0], "items": []},
+ "rallyPoints": {}}
+"""
+PLAN_SECTIONS = {
+    "geoFence=list": '"geoFence": []',
+    "polygon of 2": '"geoFence": {"polygons": [{"inclusion": true,'
+    ' "polygon": [[40, -105], [40.001, -105]]}]}',
+    "polygon vertex=nan": '"geoFence": {"polygons": [{"inclusion": true,'
+    ' "polygon": [[40, -105], [40.001, NaN], [40, -105.001]]}]}',
+    "circle radius=-1": '"geoFence": {"circles": [{"inclusion": false,'
+    ' "circle": {"center": [40, -105], "radius": -1}}]}',
+    "circle inclusion=1": '"geoFence": {"circles": [{"inclusion": 1,'
+    ' "circle": {"center": [40, -105], "radius": 5}}]}',
+    "rally point=lat 91": '"rallyPoints": {"points": [[91, -105, 0]]}',
+    "rally points=object": '"rallyPoints": {"points": {}}',
+}
+
+
 def make_cases(root: Path) -> list[Case]:
     """Every command with every kind of bad input, its files made under ``root``."""
     root.mkdir(parents=True, exist_ok=True)
@@ -221,6 +243,7 @@ def make_cases(root: Path) -> list[Case]:
             "--to",
             "udpout:127.0.0.1:9",
         )
+        add(f"mission show FILE={kind}", "mission", "show", mission)
         if kind != "directory":  # a directory is what a state directory is
             add(f"signing show --state-dir={kind}", "signing", "show", "--state-dir", toml)
         if kind not in ("directory", "missing"):  # a missing one is made, as `rover sitl` does
@@ -316,12 +339,20 @@ def make_cases(root: Path) -> list[Case]:
         add(f"sitl --state-dir={name}", *_replace(sitl, state, path), "--duration", "0.5")
     add("sitl --state-dir=/dev/zero", *_replace(sitl, state, "/dev/zero"), "--duration", "0.5")
 
+    # -- a plan's geofence and rally points (read by `mission show` alone) -----------
+    for name, section in PLAN_SECTIONS.items():
+        bad_plan = root / f"section-{name}.plan"
+        bad_plan.write_text(PLAN_JSON.replace('"rallyPoints": {}', section), encoding="utf-8")
+        add(f"mission show .plan {name}", "mission", "show", str(bad_plan))
+    add("mission show FILE=no suffix", "mission", "show", str(blocker))
+
     for key in ("zz" * 32, "12", "0" * 64, "nan"):
         add(f"signing set KEY={key[:8]}", "signing", "set", key, "--state-dir", state)
 
     # -- unknown options and commands ----------------------------------------------
     for command in ("sitl", "run", "sim", "replay", "board", "firmware build", "seed",
-                    "mission upload", "mission download", "monitor", "signing show",
+                    "mission upload", "mission download", "mission show", "monitor",
+                    "signing show",
                     "signing set", "signing reset"):  # fmt: skip
         add(f"{command} --bogus", *command.split(), "--bogus")
     add("no command", "frobnicate")

@@ -51,12 +51,15 @@ from __future__ import annotations
 import fcntl
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from autopilot.mission import Mission
-from autopilot.mission_files import MissionFileError, read_mission_file, write_mission_file
-from autopilot.parameters import ParameterStore
 from autopilot.storage import StorageError, stale_temporaries
-from mavlink_bridge.param_file import load_params, save_params
+
+# The plans' and parameters' file formats are imported where they are read or written:
+# `rover signing show` and the commands' help need the directory, not the vehicle.
+if TYPE_CHECKING:
+    from autopilot.mission import Mission
+    from autopilot.parameters import ParameterStore
 
 PLAN_FILES: dict[int, str] = {0: "mission.waypoints", 1: "fence.waypoints", 2: "rally.waypoints"}
 PLAN_NAMES: dict[int, str] = {0: "mission", 1: "fence", 2: "rally"}
@@ -204,6 +207,8 @@ class StateDir:
 
     def load_params(self, store: ParameterStore) -> list[str]:
         """Apply the saved values to ``store``; warnings for entries that were skipped."""
+        from mavlink_bridge.param_file import load_params
+
         if not self.params_file.exists():
             return []
         try:
@@ -213,6 +218,9 @@ class StateDir:
 
     def load_plans(self) -> dict[int, Mission]:
         """The stored mission, fence and rally plans (empty where none was stored)."""
+        from autopilot.mission import Mission
+        from autopilot.mission_files import MissionFileError, read_mission_file
+
         plans: dict[int, Mission] = {}
         for mission_type in PLAN_FILES:
             path = self.plan_file(mission_type)
@@ -230,6 +238,8 @@ class StateDir:
     def store_params(self, store: ParameterStore) -> None:
         """Store every parameter value atomically, or raise :class:`StorageError` (its
         text is the reason only, "Read-only file system": the caller says what failed)."""
+        from mavlink_bridge.param_file import save_params
+
         self._may_store()
         try:
             save_params(self.params_file, store)
@@ -238,6 +248,8 @@ class StateDir:
 
     def store_plan(self, mission_type: int, plan: Mission) -> None:
         """Store ``plan`` atomically, or raise :class:`StorageError`."""
+        from autopilot.mission_files import MissionFileError, write_mission_file
+
         self._may_store()
         try:
             write_mission_file(self.plan_file(mission_type), plan)

@@ -24,7 +24,6 @@ a serial device being reopened) loses what the board sends meanwhile, as a wire 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import contextlib
 import os
 import selectors
@@ -33,13 +32,14 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Protocol
 
-from mavlink_bridge.board_protocol import frame_of
-from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
 from rover import options
 from rover.errors import UsageError
-from rover.sim_cmd import resolve_scenario
 
-if TYPE_CHECKING:  # the simulation is imported when the command runs, not for --help
+# The simulation, the links and asyncio are imported when the command runs: not for --help.
+if TYPE_CHECKING:
+    import asyncio
+
+    from mavlink_bridge.links import LinkHub, LinkUrl
     from sitl.protocol_board import ProtocolBoard
 
 STDIO = "stdio"
@@ -89,6 +89,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--speedup must be in (0, 1000], not {args.speedup}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be positive, not {args.duration}")
+    # The link and the board's protocol are imported once the options are checked: a
+    # command that only prints its help or an error needs neither (nor numpy).
+    from mavlink_bridge.board_protocol import frame_of
+    from mavlink_bridge.links import parse_url
+    from rover.sim_cmd import resolve_scenario
+
     url: LinkUrl | None = None
     if args.link != STDIO:
         try:
@@ -102,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
     simulated = build_board(scenario, build_vehicle(scenario))
     simulated.sensors.record_errors = False  # runs for hours: no per-fix metrics kept
     board = ProtocolBoard(simulated, frame_of(simulated.model), gps_outages=scenario.gps_outages)
+    import asyncio
+
     return asyncio.run(_serve(board, url, args, scenario.name))
 
 
@@ -125,6 +133,8 @@ class _HubPort:
         def on_channel(channel: str, up: bool) -> None:
             _log(f"rover board: {channel} {'up' if up else 'down'}")
 
+        from mavlink_bridge.links import LinkHub
+
         hub = LinkHub(lambda _, data: on_data(data), on_channel)
         try:
             name = await hub.open(url)
@@ -141,30 +151,6 @@ class _HubPort:
         await self.hub.close()
 
 
-class _StdinProtocol(asyncio.Protocol):
-    def __init__(self, on_data: Callable[[bytes], None], on_end: Callable[[], None]) -> None:
-        self._on_data = on_data
-        self._on_end = on_end
-
-    def data_received(self, data: bytes) -> None:
-        self._on_data(data)
-
-    def eof_received(self) -> bool | None:
-        self._on_end()
-        return None
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        self._on_end()
-
-
-class _StdoutProtocol(asyncio.Protocol):
-    def __init__(self, on_end: Callable[[], None]) -> None:
-        self._on_end = on_end
-
-    def connection_lost(self, exc: Exception | None) -> None:
-        self._on_end()  # the reader went away
-
-
 class _StdioPort:
     """The protocol on stdin and stdout (pipes, ttys or sockets)."""
 
@@ -177,14 +163,32 @@ class _StdioPort:
 
     @classmethod
     async def open(cls, on_data: Callable[[bytes], None], on_end: Callable[[], None]) -> _StdioPort:
+        import asyncio
+
+        # The pipes' protocols are classes of asyncio's: made here, where it is imported.
+        class _StdinProtocol(asyncio.Protocol):
+            def data_received(self, data: bytes) -> None:
+                on_data(data)
+
+            def eof_received(self) -> bool | None:
+                on_end()
+                return None
+
+            def connection_lost(self, exc: Exception | None) -> None:
+                on_end()
+
+        class _StdoutProtocol(asyncio.Protocol):
+            def connection_lost(self, exc: Exception | None) -> None:
+                on_end()  # the reader went away
+
         loop = asyncio.get_running_loop()
         if not _pollable(sys.stdin.fileno()):
             raise ValueError("with --link stdio, stdin must be a pipe, a tty or a socket")
         stdin = os.fdopen(sys.stdin.fileno(), "rb", buffering=0, closefd=False)
         stdout = os.fdopen(sys.stdout.fileno(), "wb", buffering=0, closefd=False)
-        reader, _ = await loop.connect_read_pipe(lambda: _StdinProtocol(on_data, on_end), stdin)
+        reader, _ = await loop.connect_read_pipe(_StdinProtocol, stdin)
         try:
-            writer, _ = await loop.connect_write_pipe(lambda: _StdoutProtocol(on_end), stdout)
+            writer, _ = await loop.connect_write_pipe(_StdoutProtocol, stdout)
         except BaseException:
             reader.close()
             raise
@@ -202,6 +206,8 @@ class _StdioPort:
     async def close(self) -> None:
         self._reader.close()
         self._writer.close()
+        import asyncio
+
         await asyncio.sleep(0)  # let the transports finish closing
         for fd in (sys.stdin.fileno(), sys.stdout.fileno()):
             with contextlib.suppress(OSError):
@@ -221,6 +227,8 @@ def _pollable(fd: int) -> bool:
 async def _serve(
     board: ProtocolBoard, url: LinkUrl | None, args: argparse.Namespace, scenario_name: str
 ) -> int:
+    import asyncio
+
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
@@ -269,6 +277,8 @@ async def _tick(
     speedup: float,
     duration_s: float | None,
 ) -> None:
+    import asyncio
+
     from sitl.protocol_board import STEP_S
 
     loop = asyncio.get_running_loop()

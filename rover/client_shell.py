@@ -35,6 +35,7 @@ from mavlink_bridge.links import LinkHub, LinkUrl
 from mavlink_bridge.messages import Heartbeat, Message
 from mavlink_bridge.monitor import is_vehicle_heartbeat
 from mavlink_bridge.service import Outgoing
+from rover.options import GCS_SYSTEM
 
 __all__ = [
     "GCS_COMPONENT",
@@ -47,7 +48,6 @@ __all__ = [
     "VehicleWaiter",
 ]
 
-GCS_SYSTEM = 255
 GCS_COMPONENT = 190  # MAV_COMP_ID_MISSIONPLANNER, as QGroundControl
 HEARTBEAT_PERIOD_S = 1.0
 GCS_HEARTBEAT = Heartbeat(

@@ -1,4 +1,5 @@
-"""``rover mission upload|download``: move a mission file to or from a vehicle over MAVLink.
+"""``rover mission upload|download|show``: move a mission file to or from a vehicle over
+MAVLink, or print one.
 
 Everything the user can get wrong (the URL, the file, its extension, the options) is
 checked before any link is opened and reported as a usage error (exit 2). Then the
@@ -13,31 +14,34 @@ A ``.plan`` holds a mission; its geofence and rally sections are not read or wri
 An upload of a file with no items (a WPL header alone) would clear the vehicle's plan,
 so it is refused unless ``--clear`` says that is what is meant; ``--clear`` with a file
 that has items is refused too (one of the two is a mistake).
+
+``show`` needs no vehicle: it prints a file's items as a table, and for a ``.plan`` its
+geofence and rally points too, as the items QGroundControl would send for them (the
+``NAV_FENCE_*`` and ``NAV_RALLY_POINT`` commands). Nothing of the link or the MAVLink
+dialect is imported until a transfer runs, so ``show`` and every usage error answer at
+once.
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import math
 import sys
 from collections.abc import Coroutine
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from autopilot.mission import Mission
-from autopilot.mission_files import (
-    PLAN_SUFFIXES,
-    WPL_SUFFIXES,
-    MissionFileError,
-    read_mission_file,
-    write_mission_file,
-)
-from mavlink_bridge.links import LinkUrl, parse_url
-from mavlink_bridge.mission_client import PLAN_NAMES, MissionDownloader, MissionUploader
-from rover.client_shell import GCS_SYSTEM, ClientShell, VehicleId
+from mavlink_bridge.state_dir import PLAN_NAMES
 from rover.errors import UsageError
-from rover.options import OPTIONS
+from rover.options import GCS_SYSTEM, OPTIONS
+
+# The mission files, the link and the transfers are imported by the functions that use
+# them: the help and a bad URL need none of them.
+if TYPE_CHECKING:
+    from autopilot.mission import Mission, MissionItem
+    from mavlink_bridge.links import LinkUrl
+    from rover.client_shell import ClientShell, VehicleId
 
 __all__ = [
     "DEFAULT_TIMEOUT_S",
@@ -48,13 +52,13 @@ __all__ = [
     "prepare_download",
     "prepare_upload",
     "register",
+    "show_lines",
     "upload",
 ]
 
 #: Seconds to wait for the vehicle's first heartbeat.
 DEFAULT_TIMEOUT_S = 5.0
 _TYPES = {name: number for number, name in PLAN_NAMES.items()}
-_SUFFIXES = PLAN_SUFFIXES | WPL_SUFFIXES
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -113,6 +117,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     _common_options(down)
     down.set_defaults(func=run_download)
 
+    show = actions.add_parser(
+        "show", help="print FILE's items as a table (fence and rally too); no vehicle needed"
+    )
+    show.add_argument("file", type=Path, metavar="FILE", help="a .plan or .waypoints file")
+    show.set_defaults(func=run_show)
+
 
 def _common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
@@ -142,6 +152,8 @@ def _common_options(p: argparse.ArgumentParser) -> None:
 
 
 def _connection(args: argparse.Namespace, url_text: str) -> Connection:
+    from mavlink_bridge.links import parse_url
+
     try:
         url = parse_url(url_text)
     except ValueError as error:
@@ -167,12 +179,21 @@ def _connection(args: argparse.Namespace, url_text: str) -> Connection:
     )
 
 
-def _check_suffix(path: Path, connection: Connection) -> None:
+def _known_suffix(path: Path) -> str:
+    """``path``'s suffix, lower case; UsageError when it is no mission file's."""
+    from autopilot.mission_files import PLAN_SUFFIXES, WPL_SUFFIXES
+
     suffix = path.suffix.lower()
-    if suffix not in _SUFFIXES:
-        known = ", ".join(sorted(_SUFFIXES))
+    if suffix not in PLAN_SUFFIXES | WPL_SUFFIXES:
+        known = ", ".join(sorted(PLAN_SUFFIXES | WPL_SUFFIXES))
         raise UsageError(f"{path}: unknown mission file extension {suffix!r} (use {known})")
-    if suffix in PLAN_SUFFIXES and connection.mission_type != 0:
+    return suffix
+
+
+def _check_suffix(path: Path, connection: Connection) -> None:
+    from autopilot.mission_files import PLAN_SUFFIXES
+
+    if _known_suffix(path) in PLAN_SUFFIXES and connection.mission_type != 0:
         raise UsageError(
             f"{path}: a .plan file's geofence and rally points are not supported; "
             f"use a .waypoints file with --type {connection.type_name}"
@@ -181,6 +202,8 @@ def _check_suffix(path: Path, connection: Connection) -> None:
 
 def prepare_upload(args: argparse.Namespace) -> UploadJob:
     """The checked upload, with the file read; UsageError naming the file and line."""
+    from autopilot.mission_files import MissionFileError, read_mission_file
+
     connection = _connection(args, args.to)
     path: Path = args.file
     _check_suffix(path, connection)
@@ -227,6 +250,8 @@ def run_download(args: argparse.Namespace) -> int:
 
 
 def _run(transfer: Coroutine[object, object, int], action: str) -> int:
+    import asyncio
+
     try:
         result: int = asyncio.run(transfer)
     except KeyboardInterrupt:
@@ -255,6 +280,9 @@ def _no_vehicle(connection: Connection) -> str:
 
 async def upload(job: UploadJob) -> int:
     """Upload ``job.mission``; print the outcome; the exit code."""
+    from mavlink_bridge.mission_client import MissionUploader
+    from rover.client_shell import ClientShell
+
     connection = job.connection
     try:
         async with ClientShell(connection.url, source_system=connection.source_system) as shell:
@@ -287,6 +315,10 @@ async def upload(job: UploadJob) -> int:
 
 async def download(job: DownloadJob) -> int:
     """Download into ``job.out`` (written atomically); print the outcome; the exit code."""
+    from autopilot.mission_files import MissionFileError, write_mission_file
+    from mavlink_bridge.mission_client import MissionDownloader
+    from rover.client_shell import ClientShell
+
     connection = job.connection
     try:
         async with ClientShell(connection.url, source_system=connection.source_system) as shell:
@@ -319,3 +351,201 @@ async def download(job: DownloadJob) -> int:
         f"({connection.type_name}) to {job.out}"
     )
     return 0
+
+
+# ---------------------------------------------------------------------------------------
+# Showing a file (no vehicle)
+
+_COLUMNS = (
+    *("#", "command", "frame", "param1", "param2", "param3", "param4"),
+    *("lat/x", "lon/y", "alt/z"),
+)
+_LEFT = (1, 2)  # the names; numbers are right-aligned
+
+
+def run_show(args: argparse.Namespace) -> int:
+    from autopilot.mission_files import MissionFileError, read_mission_file
+
+    path: Path = args.file
+    _known_suffix(path)
+    try:
+        mission = read_mission_file(path)
+    except MissionFileError as error:
+        raise UsageError(str(error)) from None
+    text = _plan_text(path)
+    if text is None:  # a WPL file says nothing of its type: its items show what it holds
+        sections = [(path.name, mission.items)]
+    else:
+        fence, rally = plan_fence_and_rally(text, str(path))
+        sections = [("mission", mission.items), ("fence", fence), ("rally", rally)]
+    print("\n".join(show_lines(sections)))
+    return 0
+
+
+def _plan_text(path: Path) -> str | None:
+    """The file's text when it is a plan (JSON), else None; read_mission_file has
+    already accepted it, so it is a regular UTF-8 file of a mission's size."""
+    from autopilot.files import read_bytes
+
+    text = read_bytes(path, "mission").removeprefix(b"\xef\xbb\xbf").decode("utf-8")
+    return text if text.lstrip().startswith("{") else None
+
+
+def show_lines(sections: list[tuple[str, tuple[MissionItem, ...]]]) -> list[str]:
+    """The lines of ``rover mission show``: per section a title, then one row per item."""
+    lines: list[str] = []
+    for name, items in sections:
+        if lines:
+            lines.append("")
+        noun = "item" if len(items) == 1 else "items"
+        lines.append(f"{name}: {len(items)} {noun}")
+        if not items:
+            continue
+        rows = [_COLUMNS, *(_row(index, item) for index, item in enumerate(items))]
+        widths = [max(len(row[column]) for row in rows) for column in range(len(_COLUMNS))]
+        for row in rows:
+            cells = [
+                cell.ljust(width) if column in _LEFT else cell.rjust(width)
+                for column, (cell, width) in enumerate(zip(row, widths, strict=True))
+            ]
+            lines.append("  ".join(cells).rstrip())
+    return lines
+
+
+def _row(index: int, item: MissionItem) -> tuple[str, ...]:
+    from autopilot.mission import MavCmd, MavFrame
+
+    try:
+        command = MavCmd(item.command).name
+    except ValueError:
+        command = str(item.command)
+    try:
+        frame = MavFrame(item.frame).name
+    except ValueError:
+        frame = str(item.frame)
+    numbers = (item.param1, item.param2, item.param3, item.param4)
+    position = (f"{item.x:.7f}", f"{item.y:.7f}", f"{item.z:g}")
+    return (str(index), command, frame, *(f"{value:g}" for value in numbers), *position)
+
+
+def plan_fence_and_rally(
+    text: str, source: str
+) -> tuple[tuple[MissionItem, ...], tuple[MissionItem, ...]]:
+    """A plan's ``geoFence`` and ``rallyPoints`` as the items QGroundControl uploads for
+    them: a polygon's vertices (param1 the vertex count), a circle (param1 the radius in
+    metres), a rally point. UsageError naming ``source`` for anything malformed."""
+    import json
+
+    from autopilot.mission import MavCmd, MavFrame, MissionItem
+
+    try:
+        plan = json.loads(text)
+    except ValueError as error:  # read_mission_file parsed it: only a race gets here
+        raise UsageError(f"{source}: not JSON: {error}") from None
+    if not isinstance(plan, dict):
+        raise UsageError(f"{source}: a plan is a JSON object")
+    fence: list[MissionItem] = []
+    geofence = _section(plan, "geoFence", source)
+    for number, polygon in enumerate(_list(geofence, "polygons", f"{source}: geoFence"), 1):
+        where = f"{source}: geoFence polygon {number}"
+        entry = _dict(polygon, where)
+        vertices = _list(entry, "polygon", where)
+        if len(vertices) < 3:
+            raise UsageError(f"{where}: {len(vertices)} vertices, a polygon needs at least 3")
+        command = (
+            MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION
+            if _inclusion(entry, where)
+            else MavCmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+        )
+        for vertex in vertices:
+            lat, lon = _position(vertex, 2, where)[:2]
+            fence.append(
+                MissionItem(
+                    command=command,
+                    frame=MavFrame.GLOBAL,
+                    param1=float(len(vertices)),
+                    x=lat,
+                    y=lon,
+                )
+            )
+    for number, circle in enumerate(_list(geofence, "circles", f"{source}: geoFence"), 1):
+        where = f"{source}: geoFence circle {number}"
+        entry = _dict(circle, where)
+        shape = _dict(entry.get("circle"), f"{where}: circle")
+        lat, lon = _position(shape.get("center"), 2, f"{where}: center")[:2]
+        radius = _number(shape.get("radius"))
+        if radius is None or not radius > 0:
+            raise UsageError(f"{where}: radius must be a positive number of metres")
+        command = (
+            MavCmd.NAV_FENCE_CIRCLE_INCLUSION
+            if _inclusion(entry, where)
+            else MavCmd.NAV_FENCE_CIRCLE_EXCLUSION
+        )
+        fence.append(
+            MissionItem(
+                command=command,
+                frame=MavFrame.GLOBAL,
+                param1=radius,
+                x=lat,
+                y=lon,
+            )
+        )
+    rally: list[MissionItem] = []
+    rally_points = _section(plan, "rallyPoints", source)
+    for number, point in enumerate(_list(rally_points, "points", f"{source}: rallyPoints"), 1):
+        lat, lon, alt = _position(point, 3, f"{source}: rally point {number}")
+        rally.append(
+            MissionItem(
+                command=MavCmd.NAV_RALLY_POINT,
+                frame=MavFrame.GLOBAL_RELATIVE_ALT,
+                x=lat,
+                y=lon,
+                z=alt,
+            )
+        )
+    return tuple(fence), tuple(rally)
+
+
+def _section(plan: dict[str, object], key: str, source: str) -> dict[str, object]:
+    if key not in plan:  # QGroundControl always writes both; an older tool may not
+        return {}
+    return _dict(plan[key], f"{source}: {key}")
+
+
+def _dict(value: object, where: str) -> dict[str, object]:
+    if not isinstance(value, dict):
+        raise UsageError(f"{where}: must be a JSON object")
+    return value
+
+
+def _list(container: dict[str, object], key: str, where: str) -> list[object]:
+    value = container.get(key, [])
+    if not isinstance(value, list):
+        raise UsageError(f"{where}: {key} must be a JSON list")
+    return value
+
+
+def _inclusion(entry: dict[str, object], where: str) -> bool:
+    value = entry.get("inclusion", True)
+    if not isinstance(value, bool):
+        raise UsageError(f"{where}: inclusion must be true or false")
+    return value
+
+
+def _number(value: object) -> float | None:
+    """``value`` as a finite float; None for anything else (JSON's true and false too)."""
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
+    return None
+
+
+def _position(value: object, size: int, where: str) -> tuple[float, float, float]:
+    """[lat, lon] or [lat, lon, alt] in degrees and metres; altitude 0 when absent."""
+    numbers = [_number(item) for item in value] if isinstance(value, list) else []
+    if len(numbers) != size or None in numbers:
+        shape = "[latitude, longitude]" if size == 2 else "[latitude, longitude, altitude]"
+        raise UsageError(f"{where}: must be {shape}, numbers")
+    lat, lon, *rest = (number or 0.0 for number in numbers)  # no None left
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise UsageError(f"{where}: {lat}, {lon} is not a latitude and longitude")
+    return lat, lon, rest[0] if rest else 0.0

@@ -10,18 +10,18 @@ at the end. It runs until Ctrl-C (exit 0), or for ``--duration`` seconds.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import math
 import sys
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.links import LinkUrl, parse_url
-from mavlink_bridge.monitor import MonitorState
-from mavlink_bridge.service import Outgoing
-from rover.client_shell import GCS_SYSTEM, ClientShell
 from rover.errors import UsageError
-from rover.options import OPTIONS
+from rover.options import GCS_SYSTEM, OPTIONS
+
+if TYPE_CHECKING:  # the link, the codec and the monitor: imported when the command runs
+    from mavlink_bridge.codec import Frame
+    from mavlink_bridge.links import LinkUrl
+    from mavlink_bridge.monitor import MonitorState
+    from mavlink_bridge.service import Outgoing
 
 __all__ = ["BLOCK_PERIOD_S", "CLEAR_SCREEN", "TTY_PERIOD_S", "MonitorView", "monitor", "register"]
 
@@ -92,6 +92,8 @@ class MonitorView:
 
 
 def _check(args: argparse.Namespace) -> tuple[LinkUrl, int | None, float | None, int]:
+    from mavlink_bridge.links import parse_url
+
     try:
         url = parse_url(args.url)
     except ValueError as error:
@@ -115,6 +117,8 @@ def _check(args: argparse.Namespace) -> tuple[LinkUrl, int | None, float | None,
 
 def run(args: argparse.Namespace) -> int:
     url, sysid, duration_s, source = _check(args)
+    import asyncio
+
     try:
         return asyncio.run(monitor(url, sysid=sysid, duration_s=duration_s, source_system=source))
     except KeyboardInterrupt:
@@ -136,6 +140,9 @@ async def monitor(
 
     ``tty`` None asks ``out`` whether it is a terminal.
     """
+    from mavlink_bridge.monitor import MonitorState
+    from rover.client_shell import ClientShell
+
     stream = sys.stdout if out is None else out
     is_tty = stream.isatty() if tty is None else tty
     try:

@@ -68,6 +68,10 @@ def _plain(value: float) -> str:
 
 _DAY_S = 86_400.0
 
+#: The system id the ground-station commands speak as by default (QGroundControl's);
+#: here rather than in rover.client_shell so that their help needs no link imported.
+GCS_SYSTEM = 255
+
 #: The range of every numeric option of every command, by the option's name.
 OPTIONS: dict[str, Range] = {
     "--speedup": Range(low=0.0, high=1000.0, unit="x real time", low_open=True),

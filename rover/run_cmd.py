@@ -19,20 +19,19 @@ while waiting for the first fix is not in it.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import dataclasses
 import sys
+from typing import TYPE_CHECKING
 
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import GpsSample, usable_fix
-from autopilot.parameters import ParameterError
-from mavlink_bridge.board_link import BoardLink
-from mavlink_bridge.board_protocol import BoardFrame, frame_of
-from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
-from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from rover import options, sitl_cmd
 from rover.errors import UsageError
-from rover.sim_cmd import resolve_scenario
+
+# The board's protocol, the links and the vehicle are imported once the arguments are
+# checked: `rover run --help` and a usage error pay for argparse alone.
+if TYPE_CHECKING:
+    from mavlink_bridge.board_protocol import BoardFrame
+    from mavlink_bridge.links import LinkUrl
 
 #: How often the wait for the first fix looks at what the board sent.
 POLL_S = 0.1
@@ -89,6 +88,12 @@ def parse_home(text: str) -> GeoPoint:
 async def wait_for_board(url: LinkUrl, timeout_s: float) -> tuple[BoardFrame, GeoPoint]:
     """The board's frame (from its heartbeat) and its first usable GPS fix on ``url``
     (OSError on a link error, TimeoutError after ``timeout_s``)."""
+    import asyncio
+
+    from autopilot.messages import GpsSample, usable_fix
+    from mavlink_bridge.board_link import BoardLink
+    from mavlink_bridge.links import LinkHub
+
     link = BoardLink()
     loop = asyncio.get_running_loop()
     hub = LinkHub(lambda channel, data: link.receive(data, loop.time()))
@@ -115,6 +120,15 @@ async def wait_for_board(url: LinkUrl, timeout_s: float) -> tuple[BoardFrame, Ge
 
 
 def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from autopilot.parameters import ParameterError
+    from mavlink_bridge.board_link import BoardLink
+    from mavlink_bridge.board_protocol import frame_of
+    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
+    from rover.sim_cmd import resolve_scenario
+
     sitl_cmd.check_service_arguments(args)
     if not args.fix_timeout > 0:
         raise UsageError(f"--fix-timeout must be positive, not {args.fix_timeout}")

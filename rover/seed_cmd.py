@@ -11,13 +11,13 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from autopilot.seed import SeedResult, run_seed
 from rover.errors import UsageError
 from rover.options import OPTIONS, check_output_file
+
+if TYPE_CHECKING:  # the simulation brings numpy: imported once the arguments are checked
+    from autopilot.seed import SeedResult
 
 JSON_HELP = (
     'print exactly one JSON line {"steps", "final", "final_h", "path_length", "converged"}; '
@@ -206,6 +206,10 @@ def run(args: argparse.Namespace) -> int:
     dt = _parse_float("--dt", args.dt)
     if dt <= 0.0:
         raise UsageError(f"--dt: must be positive, got {args.dt.strip()!r}")
+    import numpy as np
+
+    from autopilot.seed import run_seed
+
     try:
         result = run_seed(start, goal, segments=segments, h=h, dt=dt)
     except ValueError as exc:

@@ -12,11 +12,14 @@ import argparse
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rover import options
 from rover.errors import UsageError
-from sitl.scenario import Scenario, ScenarioError, load_scenario
 from sitl.scenarios import bundled
+
+if TYPE_CHECKING:
+    from sitl.scenario import Scenario
 
 DEFAULT_SCENARIO = "default"
 
@@ -50,6 +53,9 @@ def resolve_scenario(name_or_path: str) -> Scenario:
             choices = ", ".join(known)
             raise UsageError(f"no scenario file {name_or_path!r} and no bundled one ({choices})")
         path = known[name_or_path]
+    # The scenario loader brings numpy and the physics: not for --help or a typo.
+    from sitl.scenario import ScenarioError, load_scenario
+
     try:
         return load_scenario(path)
     except ScenarioError as exc:

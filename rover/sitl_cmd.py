@@ -21,7 +21,6 @@ the state directory by a ground station's SETUP_SIGNING, if any, is used.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import contextlib
 import json
 import os
@@ -33,27 +32,30 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from autopilot.parameters import ParameterError
-from autopilot.sonar_ring import SonarRing
-from autopilot.storage import atomic_write_text
-from mavlink_bridge.board_link import BoardLink, BoardLog
-from mavlink_bridge.links import DEFAULT_MAX_CLIENTS, LinkUrl, parse_url
-from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
-from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
-from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.state_dir import default_state_dir
 from rover import options
 from rover.errors import UsageError
-from rover.sim_cmd import resolve_scenario
 
-if TYPE_CHECKING:  # the vehicle is imported when the command runs, not for --help
+# The links, the board's protocol, signing and the vehicle are imported by the functions
+# that use them: `rover sitl --help` and a usage error pay for argparse alone.
+if TYPE_CHECKING:
+    from autopilot.sonar_ring import SonarRing
+    from mavlink_bridge.board_link import BoardLink, BoardLog
+    from mavlink_bridge.links import LinkUrl
     from mavlink_bridge.runner import BoardPipe, RealtimeRunner
     from mavlink_bridge.shell import Board, Shell
+    from mavlink_bridge.signing import Signing
+    from mavlink_bridge.state_dir import StateDir
+    from mavlink_bridge.tlog import TlogWriter
     from sitl.board import SimulatedBoard
     from sitl.byte_board import ByteBoard
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 BOARD_LINKS = ("pty", "pipe", "udp")
 CHILD_STOP_TIMEOUT_S = 5.0
+#: :data:`mavlink_bridge.links.DEFAULT_MAX_CLIENTS`, for the help without importing the
+#: links (asyncio, pyserial); tests/test_startup.py checks that the two agree.
+DEFAULT_MAX_CLIENTS = 8
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -165,6 +167,8 @@ def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | Non
     ``--signing-key`` wins for this run (it is not stored); else the stored key. The
     stored timestamp is the floor of ours either way.
     """
+    from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
+
     try:
         stored = load_stored(state.path)
         key = key_from_text(args.signing_key) if args.signing_key is not None else None
@@ -184,6 +188,8 @@ def links_of(args: argparse.Namespace) -> list[LinkUrl]:
     texts = ([] if args.no_default_links else list(DEFAULT_LINKS)) + list(args.gcs)
     if not texts:
         raise UsageError("no links: give --gcs URL or drop --no-default-links")
+    from mavlink_bridge.links import parse_url
+
     urls: list[LinkUrl] = []
     for text in texts:
         try:
@@ -201,6 +207,9 @@ def open_logs(
     ``ring`` is the sonar ring of a board in this process (its readings are encoded as
     DISTANCE_SENSOR with each sonar's limits).
     """
+    from mavlink_bridge.board_link import BoardLog
+    from mavlink_bridge.tlog import TlogWriter
+
     number = state.next_log_number()
     try:
         tlog = None if args.no_tlog else TlogWriter(state.log_file("run", number))
@@ -215,6 +224,10 @@ def open_logs(
 
 
 def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from rover.sim_cmd import resolve_scenario
+
     check_service_arguments(args)
     if not args.speedup > 0 or args.speedup > 1000:
         raise UsageError(f"--speedup must be in (0, 1000], not {args.speedup}")
@@ -223,8 +236,11 @@ def run(args: argparse.Namespace) -> int:
     if args.firmware is not None:
         _check_firmware(args.firmware)
     # Every argument is checked: now the vehicle (the estimator's imports take a second).
+    from autopilot.parameters import ParameterError
+    from mavlink_bridge.board_link import BoardLink
     from mavlink_bridge.runner import RealtimeRunner
     from mavlink_bridge.shell import Shell
+    from mavlink_bridge.state_dir import StateDir, StateError
     from sitl.byte_board import LocalBoard
     from sitl.mavlink_sitl import build_node, rebuilder
 
@@ -320,6 +336,8 @@ class BoardChild:
     """
 
     def __init__(self, kind: str, scenario: str, speedup: float) -> None:
+        from mavlink_bridge.links import parse_url
+
         self.kind = kind
         self._command = [
             sys.executable, "-m", "rover", "board", scenario, "--speedup", f"{speedup:g}",
@@ -381,6 +399,8 @@ async def serve(
 ) -> int:
     """Open the links, say where everything is, run until stopped; ``title`` starts with
     the command's name."""
+    import asyncio
+
     command = " ".join(title.split(":", 1)[0].split()[:2])
     try:
         names = await runner.open()
@@ -434,6 +454,8 @@ async def serve(
             "frames_out": runner.shell.stats.frames_out,
             **security_counters(runner.shell),
         }
+        from autopilot.storage import atomic_write_text
+
         atomic_write_text(args.loop_stats, json.dumps(summary, indent=2) + "\n")
     return 0
 

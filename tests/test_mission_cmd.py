@@ -457,3 +457,120 @@ def test_monitor_redraws_in_place_on_a_tty() -> None:
     # At 4 Hz for 0.9 s: at 0, 0.25, 0.5 and 0.75 s, plus the final one.
     assert len(frames) - 1 >= 3
     assert frames[-1].startswith("Vehicle    system 1")
+
+
+# ---------------------------------------------------------------------------------------
+# rover mission show: a file's items, no vehicle
+
+PLAN_WITH_FENCE_AND_RALLY = """{"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+ "mission": {"version": 2, "firmwareType": 3, "vehicleType": 10, "cruiseSpeed": 2,
+  "hoverSpeed": 5, "plannedHomePosition": [40.0, -105.0, 1600.0], "items": [
+   {"type": "SimpleItem", "autoContinue": true, "command": 16, "doJumpId": 1, "frame": 3,
+    "params": [0, 0, 0, null, 40.0005, -105.0001, 0]}]},
+ "geoFence": {"version": 2,
+  "polygons": [{"inclusion": true, "version": 1,
+                "polygon": [[40, -105], [40.001, -105], [40.001, -105.001]]}],
+  "circles": [{"inclusion": false, "version": 1,
+               "circle": {"center": [40.0005, -105.0005], "radius": 12.5}}]},
+ "rallyPoints": {"version": 2, "points": [[40.0002, -105.0002, 10]]}}
+"""
+
+
+def _rows(out: str) -> list[list[str]]:
+    return [line.split() for line in out.splitlines()]
+
+
+def test_show_prints_a_plans_mission_fence_and_rally(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = tmp_path / "field.plan"
+    path.write_text(PLAN_WITH_FENCE_AND_RALLY)
+    assert main(["mission", "show", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    rows = _rows(captured.out)
+    header = ["#", "command", "frame", "param1", "param2", "param3", "param4"]
+    assert rows[0] == ["mission:", "2", "items"]
+    assert rows[1] == [*header, "lat/x", "lon/y", "alt/z"]
+    home = ["0", "NAV_WAYPOINT", "GLOBAL", "0", "0", "0", "0", "40.0000000", "-105.0000000"]
+    assert rows[2] == [*home, "1600"]
+    assert rows[3][:3] == ["1", "NAV_WAYPOINT", "GLOBAL_RELATIVE_ALT"]
+    assert rows[3][7:] == ["40.0005000", "-105.0001000", "0"]
+    fence_at = rows.index(["fence:", "4", "items"])
+    fence = rows[fence_at + 2 : fence_at + 6]
+    assert [row[1] for row in fence] == ["NAV_FENCE_POLYGON_VERTEX_INCLUSION"] * 3 + [
+        "NAV_FENCE_CIRCLE_EXCLUSION"
+    ]
+    assert [row[3] for row in fence] == ["3", "3", "3", "12.5"]  # vertex count; radius
+    assert fence[1][7:9] == ["40.0010000", "-105.0000000"]
+    rally_at = rows.index(["rally:", "1", "item"])
+    rally = ["0", "NAV_RALLY_POINT", "GLOBAL_RELATIVE_ALT", "0", "0", "0", "0", "40.0002000"]
+    assert rows[rally_at + 2] == [*rally, "-105.0002000", "10"]
+
+
+def test_show_prints_a_wpl_file_of_fence_items(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    path = tmp_path / "fence.waypoints"
+    write_mission_file(path, FENCE)
+    assert main(["mission", "show", str(path)]) == 0
+    rows = _rows(capsys.readouterr().out)
+    assert rows[0] == ["fence.waypoints:", "3", "items"]
+    assert [row[1] for row in rows[2:]] == ["NAV_FENCE_POLYGON_VERTEX_INCLUSION"] * 3
+    assert [row[2] for row in rows[2:]] == ["GLOBAL_INT"] * 3
+    assert rows[4][7:9] == ["47.3990000", "8.5480000"]
+
+
+def test_show_of_a_bundled_route_lists_every_item(capsys: pytest.CaptureFixture[str]) -> None:
+    path = Path(__file__).resolve().parent / "data" / "sitl_short.waypoints"
+    assert main(["mission", "show", str(path)]) == 0
+    rows = _rows(capsys.readouterr().out)
+    count = len(read_mission_file(path))
+    assert rows[0] == [f"{path.name}:", str(count), "items"]
+    assert [row[0] for row in rows[2:]] == [str(i) for i in range(count)]
+
+
+@pytest.mark.parametrize(
+    ("section", "message"),
+    [
+        ('"geoFence": []', "geoFence: must be a JSON object"),
+        (
+            '"geoFence": {"polygons": [{"polygon": [[40, -105], [40.001, -105]]}]}',
+            "geoFence polygon 1: 2 vertices, a polygon needs at least 3",
+        ),
+        (
+            '"geoFence": {"circles": [{"circle": {"center": [40, -105], "radius": 0}}]}',
+            "geoFence circle 1: radius must be a positive number of metres",
+        ),
+        (
+            '"geoFence": {"circles": [{"circle": {"center": [40], "radius": 3}}]}',
+            "geoFence circle 1: center: must be [latitude, longitude], numbers",
+        ),
+        ('"rallyPoints": {"points": [[40, 181, 0]]}', "rally point 1: 40.0, 181.0 is not"),
+        ('"rallyPoints": {"points": [[40, -105, true]]}', "rally point 1: must be"),
+    ],
+)
+def test_show_refuses_a_malformed_fence_or_rally_in_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, section: str, message: str
+) -> None:
+    path = tmp_path / "bad.plan"
+    text = PLAN_WITH_FENCE_AND_RALLY
+    start = text.index(' "geoFence"')
+    path.write_text(text[:start] + " " + section + "}\n")
+    err = usage_error(capsys, "mission", "show", str(path))
+    assert err.startswith(f"rover mission: error: {path}: {message}"), err
+
+
+def test_show_refuses_a_bad_file_in_one_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    err = usage_error(capsys, "mission", "show", str(tmp_path / "nope.waypoints"))
+    assert "nope.waypoints: cannot read" in err
+    odd = tmp_path / "route.kml"
+    odd.write_text("<kml/>")
+    err = usage_error(capsys, "mission", "show", str(odd))
+    assert "unknown mission file extension '.kml'" in err
+    broken = tmp_path / "broken.waypoints"
+    broken.write_text("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t47.0\t8.0\t400\t1\n1\t0\t3\t16\n")
+    err = usage_error(capsys, "mission", "show", str(broken))
+    assert f"{broken}: line 3:" in err
