@@ -17,11 +17,13 @@ time until it has exited is measured. The loop's rate is the runner's own lowest
 over one-second windows of wall time, read from ``--loop-stats`` with the count of
 refused connections.
 
-The speed-up (:func:`run_speedup`): ``rover sitl --scenario route_1km`` with one idle
-UDP link at each speed-up asked, for ``wall_s`` of wall time (``--duration``), the
-achieved speed-up read from ``--loop-stats`` (cycles per wall second over the
-nominal rate); then at 1x for ``cpu_s`` seconds, its CPU share from ``/proc`` between
-its ``ready`` and the end (so the start-up is not counted); then SIGTERM to exit at
+The speed-up (:func:`run_speedup`): ``rover sitl --scenario route_1km`` with one ground
+station (``--gcs udpout`` to a socket of ours that drains every datagram, so the vehicle
+streams the default rates to it, as to a ground station that asks for nothing more) at
+each speed-up asked, for ``wall_s`` of wall time (``--duration``), the achieved speed-up
+read from ``--loop-stats`` (cycles per wall second over the nominal rate); then at 1x
+for ``cpu_s`` seconds, with the same ground station, its CPU share from ``/proc`` from
+one second after the start (so the start-up is not counted); then SIGTERM to exit at
 ``--speedup 1000``, where the loop is always catching up; beside them the real-time
 factor of headless ``rover sim route_1km`` (``bench.sim_speed``), the ceiling of a
 loop that does nothing but simulate.
@@ -100,6 +102,8 @@ class SpeedupRow:
     asked: float
     achieved: float
     overruns: int
+    gcs_datagrams: int
+    """What the ground station received (telemetry did flow: not 0)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -274,15 +278,45 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+class _DrainingGcs:
+    """A ground station that only listens: a UDP socket drained by a thread."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port: int = self.sock.getsockname()[1]
+        self.datagrams = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._drain, daemon=True)
+
+    def __enter__(self) -> _DrainingGcs:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.sock.close()
+
+    def _drain(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.sock.recv(65536)
+            except (TimeoutError, OSError):
+                continue
+            self.datagrams += 1
+
+
 def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _DrainingGcs() as gcs:
         stats_path = Path(tmp) / "loop.json"
         command = sitl_command(
             Path(tmp) / "state",
             "--scenario", scenario,
             "--speedup", f"{speedup:g}",
             "--duration", f"{speedup * wall_s:g}",
-            "--gcs", "udpin:127.0.0.1:0",
+            "--gcs", f"udpout:127.0.0.1:{gcs.port}",
             "--no-board-log",
             "--loop-stats", str(stats_path),
         )  # fmt: skip
@@ -294,13 +328,14 @@ def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
         asked=speedup,
         achieved=_float(stats.get("rate_hz")) / nominal,
         overruns=int(stats.get("overruns", -1)),
+        gcs_datagrams=gcs.datagrams,
     )
 
 
 def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _DrainingGcs() as gcs:
         command = sitl_command(
-            Path(tmp) / "state", "--scenario", scenario, "--gcs", "udpin:127.0.0.1:0",
+            Path(tmp) / "state", "--scenario", scenario, "--gcs", f"udpout:127.0.0.1:{gcs.port}",
             "--no-board-log",
         )  # fmt: skip
         with running_child(command) as child:
@@ -383,7 +418,7 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
             )
         lines.append(
             f"--speedup {row.asked:<6g}       {row.achieved:.1f}x achieved, "
-            f"{row.overruns} re-bases   ({target})"
+            f"{row.overruns} re-bases, {row.gcs_datagrams} datagrams to the GCS   ({target})"
         )
     lines.append(f"rover sim (headless)    {result.headless_rtf:.1f}x real time")
     lines.append(
