@@ -318,7 +318,10 @@ class RealtimeRunner:
 
     def _on_channel(self, channel: str, up: bool) -> None:
         if up:
-            self.shell.link_up(channel, self.now())
+            # At the next cycle's time (see run), the first one's while the links open
+            # before it: its streams fall due at cycles.
+            when = self._next_now
+            self.shell.link_up(channel, 0.0 if when == float("inf") else when)
         else:
             self.shell.link_down(channel)
 
@@ -331,8 +334,13 @@ class RealtimeRunner:
         stop = stop or asyncio.Event()
         shell = self.shell
         hub = self.hub
+        # Links start on the cycle grid (here the first cycle's time), so their streams
+        # fall due at cycles: one due between two cycles would only send the last
+        # cycle's state a moment earlier, at the price of a wake of its own (at 1x,
+        # on the default streams, a dozen a second, half the process's CPU).
+        self._next_now = 0.0
         for channel in hub.channels:
-            shell.link_up(channel, self.now())
+            shell.link_up(channel, 0.0)
         if self.board_hub is not None and self._board_channel is None:
             # A serial port or a udpout link is up from the start; udpin waits for the board.
             self._board_channel = next(iter(self.board_hub.channels), None)
@@ -405,9 +413,14 @@ class RealtimeRunner:
             )
 
     def _serve_due_deadline(self, now: float) -> None:
-        """Serve a shell deadline that fell due while the loop was catching up."""
+        """Serve a shell deadline that fell due while the loop was catching up.
+
+        One due at the cycle's own time is the cycle's (its flush sends what is due, as
+        the lockstep runner does): served here first, telemetry due then would go out
+        with the previous cycle's state, in a flush of its own.
+        """
         deadline = self.shell.next_deadline()
-        if deadline is not None and deadline <= now:
+        if deadline is not None and deadline < now:
             self.shell.timer(now)
 
     async def _watch(self, stop: asyncio.Event) -> None:

@@ -17,7 +17,7 @@ here:
   the vehicle cannot use is refused on the wire, not accepted and then ignored);
 - every cycle the vehicle's state becomes the heartbeat's identity state and the
   telemetry snapshot (built only in the cycles a message needs it, and before a frame
-  or a timer can change the vehicle, so it always says what the cycle left; the
+  can change the vehicle, so it always says what the cycle left; the
   estimator's whole health record only with it); its texts become STATUSTEXTs, its
   reached items MISSION_ITEM_REACHED;
 - ground-station heartbeats feed the GCS failsafe;
@@ -314,7 +314,8 @@ class VehicleNode:
         return earliest
 
     def on_timer(self, now: float) -> None:
-        self.telemetry.capture()
+        # No capture of the telemetry snapshot: no service's timer changes the vehicle
+        # (retries, bursts, repeats only), so a snapshot built later says the same.
         for service in self._service_tuple:
             service.on_timer(now)
 
