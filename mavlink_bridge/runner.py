@@ -44,7 +44,11 @@ lowest rate over any one-second window of wall time; the benchmarks read them.
 
 Between cycles the loop sleeps until the next cycle or the shell's next deadline
 (parameter bursts, retries), whichever is first; at 1x it wakes little more than the
-50 Hz of the cycles.
+50 Hz of the cycles. A link starts at a cycle's time (the first one's, or the next
+one's), so its telemetry streams fall due at cycles and go out in the cycle's own
+flush; a deadline at a cycle's own time is left to that cycle, as the lockstep runner
+does. Only streams whose period is no multiple of the cycle (4 Hz: every other
+quarter second) need a wake of their own.
 
 A board at the other end of a byte stream (``board``: a link URL, such as the real
 board's serial port, or a child process's pipes, :class:`BoardPipe`) has a link of its
