@@ -135,9 +135,6 @@ class StateDir:
         _HELD[key] = [fd, 1]
         return key
 
-    def _lock_error(self, exc: OSError) -> StateError:
-        return StateError(f"cannot lock state directory {self.path}: {exc.strerror or exc}")
-
     def close(self) -> None:
         """Release this StateDir's hold on the lock (the last one in the process unlocks)."""
         key, self._lock_key = self._lock_key, None
