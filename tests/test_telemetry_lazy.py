@@ -12,10 +12,11 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+from test_telemetry_service import BASE, HOME, IDENTITY
+
 from autopilot.geodesy import GeoPoint
 from mavlink_bridge.messages import Attitude, AutopilotVersion, HomePosition, SysStatus
 from mavlink_bridge.telemetry_service import TelemetryService, TelemetrySnapshot
-from tests.test_telemetry_service import BASE, HOME, IDENTITY
 
 STEP_S = 0.02
 
