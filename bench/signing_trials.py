@@ -464,23 +464,31 @@ def _trial(
     )
 
 
-def untrusted_setup_off(station: Station, frames: int, indices: Indices) -> SigningTrial:
-    """Signing off: unsigned SETUP_SIGNING of random keys, each followed by a request."""
-    mav = encoder(None)
+def _refused_setups(
+    station: Station, indices: Indices, mav: Any, keys: list[bytes], trial: str
+) -> SigningTrial:
+    """SETUP_SIGNING of each of ``keys`` through ``mav``, each followed by a rightful
+    request: answered means the key in use did not change, i.e. the setup was refused."""
     wanted: list[int] = []
-    for _ in range(frames):
-        station.send(setup_signing(mav, secrets.token_bytes(32)))
+    for key in keys:
+        station.send(setup_signing(mav, key))
         _rightful(station, mav, indices, wanted)
     station.wait_answers(wanted, ANSWER_TIMEOUT_S)
-    still_off = sum(1 for i in wanted if station.answers[i] > 0)
+    kept = sum(1 for i in wanted if station.answers[i] > 0)
     return SigningTrial(
         link_type=station.link_type,
-        trial="untrusted setup",
-        sent=frames,
-        refused=still_off,
-        legit_sent=frames,
-        legit_accepted=still_off,
+        trial=trial,
+        sent=len(keys),
+        refused=kept,
+        legit_sent=len(keys),
+        legit_accepted=kept,
     )
+
+
+def untrusted_setup_off(station: Station, frames: int, indices: Indices) -> SigningTrial:
+    """Signing off: unsigned SETUP_SIGNING of random keys, each followed by a request."""
+    keys = [secrets.token_bytes(32) for _ in range(frames)]
+    return _refused_setups(station, indices, encoder(None), keys, "untrusted setup")
 
 
 def trusted_setup(station: Station, indices: Indices) -> SigningTrial:
@@ -549,20 +557,7 @@ def old_timestamp(station: Station, frames: int, indices: Indices, mav: Any) -> 
 
 def signed_setup(station: Station, frames: int, indices: Indices, mav: Any) -> SigningTrial:
     """SETUP_SIGNING of another key, signed with the right one, on an untrusted link."""
-    wanted: list[int] = []
-    for _ in range(frames):
-        station.send(setup_signing(mav, OTHER_KEY))
-        _rightful(station, mav, indices, wanted)
-    station.wait_answers(wanted, ANSWER_TIMEOUT_S)
-    kept = sum(1 for i in wanted if station.answers[i] > 0)
-    return SigningTrial(
-        link_type=station.link_type,
-        trial="signed setup",
-        sent=frames,
-        refused=kept,
-        legit_sent=frames,
-        legit_accepted=kept,
-    )
+    return _refused_setups(station, indices, mav, [OTHER_KEY] * frames, "signed setup")
 
 
 def _counters(path: Path) -> dict[str, Any]:

@@ -270,7 +270,7 @@ class _Run:
 
 
 @contextlib.contextmanager
-def _hook_environment(hook_file: Path, mode: str) -> Iterator[None]:
+def hook_environment(hook_file: Path, mode: str) -> Iterator[None]:
     """The hook's variable for the children (only where the hook is the fault)."""
     if mode != "hook":
         yield
@@ -304,7 +304,7 @@ def run_storage_faults(
         state_dir = base / "state"
         state_dir.mkdir(parents=True, exist_ok=True)
         fault = Fault(state_dir, base / "storage-fault")
-        stack.enter_context(_hook_environment(fault.hook_file, fault.mode))
+        stack.enter_context(hook_environment(fault.hook_file, fault.mode))
         stack.callback(fault.clear)
         run = _Run(state_dir, rng, fault)
         done = 0

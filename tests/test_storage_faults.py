@@ -1,8 +1,9 @@
 """Real ``rover sitl`` processes on one state directory: the lock, and storage that fails.
 
 A second vehicle on a directory in use is refused with one line and exit 2. With the
-directory refusing writes (``chmod 0o500`` as a non-root user; as root the test-only
-hook ``ROVER_STORAGE_FAULT_FILE``, see ``mavlink_bridge.state_dir``) a PARAM_SET is
+directory refusing writes (the bench's :class:`~bench.storage_faults.Fault`: ``chmod
+0o500`` as a non-root user, ``chattr +i`` as root, the test-only hook
+``ROVER_STORAGE_FAULT_FILE`` only where neither works) a PARAM_SET is
 echoed with the old value and an upload answered MAV_MISSION_ERROR, the health says
 so, and a restart loads exactly what the last acknowledged change stored. Driven by
 pymavlink; every wait is bounded and waits on a real event.
@@ -10,20 +11,16 @@ pymavlink; every wait is bounded and waits on a real event.
 
 from __future__ import annotations
 
-import os
 import socket
 import subprocess
 import sys
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
 from sitl_process import connect, from_vehicle, read_param, recv, running_sitl, sitl_command
 
-from bench.storage_faults import run_storage_faults
-from mavlink_bridge.state_dir import FAULT_FILE_ENV
+from bench.storage_faults import Fault, hook_environment, run_storage_faults
 
 pytestmark = pytest.mark.slow
 
@@ -56,40 +53,6 @@ def test_a_second_vehicle_on_a_state_directory_in_use_is_refused(tmp_path: Path)
     # The first is gone (stopped), its lock with it: a vehicle starts there again.
     with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{free_udp_port()}"):
         pass
-
-
-class Refusal:
-    """Makes the state directory refuse writes, for real where permissions can."""
-
-    def __init__(self, state: Path, hook: Path) -> None:
-        self.state = state
-        self.hook = hook
-        self.root = os.geteuid() == 0
-
-    def on(self) -> None:
-        if self.root:
-            self.hook.touch()
-        else:
-            self.state.chmod(0o500)
-
-    def off(self) -> None:
-        if self.root:
-            self.hook.unlink(missing_ok=True)
-        else:
-            self.state.chmod(0o700)
-
-
-@contextmanager
-def hook_environment(hook: Path) -> Iterator[None]:
-    before = os.environ.get(FAULT_FILE_ENV)
-    os.environ[FAULT_FILE_ENV] = str(hook)
-    try:
-        yield
-    finally:
-        if before is None:
-            os.environ.pop(FAULT_FILE_ENV, None)
-        else:
-            os.environ[FAULT_FILE_ENV] = before
 
 
 def set_param(conn: Any, name: str, value: float, texts: list[str] | None = None) -> float:
@@ -130,9 +93,10 @@ def test_a_change_the_disk_refuses_is_refused_on_the_wire_and_a_restart_loads_th
     tmp_path: Path,
 ) -> None:
     state = tmp_path / "state"
-    refusal = Refusal(state, tmp_path / "storage-fault")
+    state.mkdir()
+    fault = Fault(state, tmp_path / "storage-fault")  # the bench's: real where it can be
     port = free_udp_port()
-    with hook_environment(refusal.hook):
+    with hook_environment(fault.hook_file, fault.mode):
         with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{port}"):
             conn = connect(f"udpin:127.0.0.1:{port}")
             conn.mav.heartbeat_send(6, 8, 0, 0, 4)
@@ -143,7 +107,7 @@ def test_a_change_the_disk_refuses_is_refused_on_the_wire_and_a_restart_loads_th
             assert set_param(conn, "WP_RADIUS", 3.5) == 3.5
             assert upload(conn, lat, lon, 4).type == 0
             try:
-                refusal.on()
+                fault.inject()
                 texts: list[str] = []
                 assert set_param(conn, "WP_RADIUS", 7.0, texts) == 3.5  # the old value echoed
                 assert any(t.startswith("WP_RADIUS not stored: ") for t in texts), texts
@@ -158,7 +122,7 @@ def test_a_change_the_disk_refuses_is_refused_on_the_wire_and_a_restart_loads_th
                 assert status.onboard_control_sensors_present & LOGGING
                 assert not status.onboard_control_sensors_health & PREARM_CHECK
             finally:
-                refusal.off()
+                fault.clear()
             conn.close()
         # A restart (the stop above was Ctrl-C; nothing is left to save at exit).
         with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{port}"):
