@@ -10,6 +10,7 @@ loop's rate, the heartbeat gaps, SIGTERM to exit in under a second).
 
 from __future__ import annotations
 
+import errno
 import json
 import re
 import select
@@ -52,14 +53,24 @@ def close_waits(port: int) -> int:
     return count
 
 
-def wait_for(predicate: object, timeout_s: float, what: str) -> None:
-    """For state no event announces (the kernel's socket table): check until true."""
-    assert callable(predicate)
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            pytest.fail(f"{what}: not within {timeout_s} s")
-        time.sleep(0.05)
+def closed_by_the_vehicle_after_ours(sock: socket.socket, timeout_s: float) -> bool:
+    """Close our side and read until the vehicle closes its own (its end of file, or the
+    reset of a refused connection): after that, its socket cannot be in CLOSE-WAIT."""
+    sock.settimeout(timeout_s)
+    try:
+        sock.shutdown(socket.SHUT_WR)
+        while sock.recv(65536):
+            pass  # telemetry still on its way
+    except (ConnectionResetError, BrokenPipeError):
+        pass
+    except TimeoutError:
+        return False
+    except OSError as exc:  # ENOTCONN: already reset before our shutdown
+        if exc.errno != errno.ENOTCONN:
+            raise
+    finally:
+        sock.close()
+    return True
 
 
 def open_storm(port: int, count: int, wave: int = 50) -> list[socket.socket]:
@@ -152,8 +163,8 @@ def test_a_connection_storm_is_refused_and_leaves_the_other_link_answering(
             # The held ones that were admitted are reaped once they close: none of the
             # vehicle's sockets is left in CLOSE-WAIT.
             for sock in storm[:150]:
-                sock.close()
-            wait_for(lambda: close_waits(tcp_port) == 0, 10.0, "no socket in CLOSE-WAIT")
+                assert closed_by_the_vehicle_after_ours(sock, timeout_s=10.0)
+            assert close_waits(tcp_port) == 0
             # SIGTERM with the rest of the storm still connected.
             _, code = terminate(sitl.process)
             assert code == 0
