@@ -11,14 +11,21 @@ pymavlink; every wait is bounded and waits on a real event.
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from sitl_process import connect, from_vehicle, read_param, recv, running_sitl, sitl_command
+from sitl_process import (
+    connect,
+    free_port,
+    from_vehicle,
+    read_param,
+    recv,
+    running_sitl,
+    sitl_command,
+)
 
 from bench.storage_faults import Fault, hook_environment, run_storage_faults
 
@@ -28,18 +35,11 @@ LOGGING = 16777216
 PREARM_CHECK = 268435456
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        port: int = probe.getsockname()[1]
-        return port
-
-
 def test_a_second_vehicle_on_a_state_directory_in_use_is_refused(tmp_path: Path) -> None:
     state = tmp_path / "state"
-    with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{free_udp_port()}") as first:
+    with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{free_port()}") as first:
         second = subprocess.run(
-            sitl_command(state, "--gcs", f"udpout:127.0.0.1:{free_udp_port()}"),
+            sitl_command(state, "--gcs", f"udpout:127.0.0.1:{free_port()}"),
             capture_output=True,
             text=True,
             timeout=60,
@@ -51,7 +51,7 @@ def test_a_second_vehicle_on_a_state_directory_in_use_is_refused(tmp_path: Path)
         ]
         assert "Traceback" not in second.stdout + second.stderr
     # The first is gone (stopped), its lock with it: a vehicle starts there again.
-    with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{free_udp_port()}"):
+    with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{free_port()}"):
         pass
 
 
@@ -95,7 +95,7 @@ def test_a_change_the_disk_refuses_is_refused_on_the_wire_and_a_restart_loads_th
     state = tmp_path / "state"
     state.mkdir()
     fault = Fault(state, tmp_path / "storage-fault")  # the bench's: real where it can be
-    port = free_udp_port()
+    port = free_port()
     with hook_environment(fault.hook_file, fault.mode):
         with running_sitl(state, "--gcs", f"udpout:127.0.0.1:{port}"):
             conn = connect(f"udpin:127.0.0.1:{port}")
