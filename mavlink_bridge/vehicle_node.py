@@ -295,14 +295,14 @@ class VehicleNode:
             # every frame received, so it must be cheap when nothing changed).
             self._announced = key
             self.heartbeat.update(self._identity_state(), now)
-        out: list[Outgoing] = []
+        # Events first: a MISSION_ITEM_REACHED or a STATUSTEXT tells of what happened
+        # before the state the streams now report (MAVSDK's mission progress takes a
+        # MISSION_CURRENT naming the next item, then an older REACHED, as going back).
+        out, self._outbox = self._outbox, []
         for service in self._service_tuple:
             sent = service.messages_to_send(now)
             if sent:
                 out.extend(sent)
-        if self._outbox:
-            out.extend(self._outbox)
-            self._outbox = []
         return out
 
     def next_deadline(self) -> float | None:

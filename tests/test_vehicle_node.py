@@ -166,6 +166,51 @@ def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
     assert sitl.vehicle.mode == ModeNumber.HOLD
 
 
+def test_a_reached_item_is_told_before_the_mission_current_that_follows_it(
+    sitl: LockstepSitl,
+) -> None:
+    """MAVSDK's mission progress is the last MISSION_CURRENT seq, or a MISSION_ITEM_REACHED
+    seq + 1: it only goes forward if each REACHED comes before the MISSION_CURRENT that
+    names the item after it, even when a DO item between them is passed in one cycle."""
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    home = sitl.vehicle.home_position
+    rel = MavFrame.GLOBAL_RELATIVE_ALT
+    plan = Mission(
+        [
+            MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
+            MissionItem(command=16, frame=rel, x=home.lat_deg + 1e-4, y=home.lon_deg),
+            MissionItem(command=MavCmd.DO_CHANGE_SPEED, frame=2, param1=1.0, param2=2.5),
+            MissionItem(command=16, frame=rel, x=home.lat_deg + 1e-4, y=home.lon_deg + 2e-4),
+            MissionItem(command=16, frame=rel, x=home.lat_deg, y=home.lon_deg + 2e-4),
+        ]
+    )
+    uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
+    transfer(sitl, qgc, uploader)
+    assert uploader.error is None
+    # MISSION_CURRENT every cycle, as a station asking for it fast gets: the cycle an
+    # item is reached in always has one.
+    qgc.send(command(511, 42.0, 1e6 / 50.0))
+    qgc.send(command(400, 1.0))
+    qgc.send(command(300))
+    assert acks(qgc.take()) == [(511, 0), (400, 0), (300, 0)]
+    progress: list[int] = []
+    for _ in range(600):
+        sitl.step(0.1)
+        qgc.send(GCS_HEARTBEAT)
+        for frame in qgc.take():
+            message = frame.message
+            if isinstance(message, MissionItemReached):
+                progress.append(message.seq + 1)
+            elif isinstance(message, MissionCurrent) and message.mission_state != 5:
+                progress.append(message.seq)
+        if sitl.vehicle.mission_complete:
+            break
+    assert sitl.vehicle.mission_complete
+    assert progress == sorted(progress), progress
+    assert progress[-1] == len(plan)
+
+
 def test_over_the_board_protocol_the_mission_flies_as_with_the_board_in_process(
     tmp_path: Path,
 ) -> None:
