@@ -79,6 +79,33 @@ MESSAGE_NAMES: tuple[str, ...] = (
     "ESTIMATOR_STATUS",
     "SETUP_SIGNING",
     "TIMESYNC",
+    "PING",
+    "MESSAGE_INTERVAL",
+    "LOG_REQUEST_LIST",
+    "LOG_ENTRY",
+    "LOG_REQUEST_DATA",
+    "LOG_DATA",
+    "LOG_ERASE",
+    "LOG_REQUEST_END",
+    "RAW_IMU",
+    "SCALED_IMU2",
+    "SCALED_IMU3",
+    "SCALED_PRESSURE",
+    "SCALED_PRESSURE2",
+    "RC_CHANNELS",
+    "RC_CHANNELS_SCALED",
+    "RC_CHANNELS_OVERRIDE",
+    "AHRS",
+    "AHRS2",
+    "SIMSTATE",
+    "SIM_STATE",
+    "VIBRATION",
+    "POWER_STATUS",
+    "MEMINFO",
+    "POSITION_TARGET_LOCAL_NED",
+    "POSITION_TARGET_GLOBAL_INT",
+    "SET_ATTITUDE_TARGET",
+    "MISSION_REQUEST_PARTIAL_LIST",
 )
 
 COMMAND = "python -m mavlink_bridge.gen_messages > mavlink_bridge/messages.py"
@@ -207,6 +234,10 @@ def _docstring(text: str) -> list[str]:
     if len(one_line) <= _LINE:
         return [one_line]
     lines = textwrap.wrap(text, width=_LINE - len(_INDENT) - 3, break_on_hyphens=False)
+    if len(lines) == 1:
+        # Too long with its closing quotes, short enough without: ruff format would put
+        # a lone closing line back on it, so break it before the last word instead.
+        lines = textwrap.wrap(text, width=len(text) - 1, break_on_hyphens=False)
     lines[0] = '"""' + lines[0]
     return [_INDENT + line for line in lines] + [f'{_INDENT}"""']
 

@@ -872,6 +872,494 @@ class Timesync:
     ts1: int  # int64_t, ns
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ping:
+    """A ping message either requesting or responding to a ping."""
+
+    MSG_ID: ClassVar[int] = 4
+    NAME: ClassVar[str] = "PING"
+
+    time_usec: int  # uint64_t, us
+    seq: int  # uint32_t
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MessageInterval:
+    """The interval between messages for a particular MAVLink message ID."""
+
+    MSG_ID: ClassVar[int] = 244
+    NAME: ClassVar[str] = "MESSAGE_INTERVAL"
+
+    message_id: int  # uint16_t
+    interval_us: int  # int32_t, us
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogRequestList:
+    """Request a list of available logs."""
+
+    MSG_ID: ClassVar[int] = 117
+    NAME: ClassVar[str] = "LOG_REQUEST_LIST"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+    start: int  # uint16_t
+    end: int  # uint16_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogEntry:
+    """Reply to LOG_REQUEST_LIST."""
+
+    MSG_ID: ClassVar[int] = 118
+    NAME: ClassVar[str] = "LOG_ENTRY"
+
+    id: int  # uint16_t
+    num_logs: int  # uint16_t
+    last_log_num: int  # uint16_t
+    time_utc: int  # uint32_t, s
+    size: int  # uint32_t, bytes
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogRequestData:
+    """Request a chunk of a log."""
+
+    MSG_ID: ClassVar[int] = 119
+    NAME: ClassVar[str] = "LOG_REQUEST_DATA"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+    id: int  # uint16_t
+    ofs: int  # uint32_t
+    count: int  # uint32_t, bytes
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogData:
+    """Reply to LOG_REQUEST_DATA."""
+
+    MSG_ID: ClassVar[int] = 120
+    NAME: ClassVar[str] = "LOG_DATA"
+
+    id: int  # uint16_t
+    ofs: int  # uint32_t
+    count: int  # uint8_t, bytes
+    data: tuple[int, ...]  # uint8_t[90]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogErase:
+    """Erase all logs."""
+
+    MSG_ID: ClassVar[int] = 121
+    NAME: ClassVar[str] = "LOG_ERASE"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogRequestEnd:
+    """Stop log transfer and resume normal logging."""
+
+    MSG_ID: ClassVar[int] = 122
+    NAME: ClassVar[str] = "LOG_REQUEST_END"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RawImu:
+    """The RAW IMU readings for a 9DOF sensor, which is identified by the id (default IMU1)."""
+
+    MSG_ID: ClassVar[int] = 27
+    NAME: ClassVar[str] = "RAW_IMU"
+
+    time_usec: int  # uint64_t, us
+    xacc: int  # int16_t, mG
+    yacc: int  # int16_t, mG
+    zacc: int  # int16_t, mG
+    xgyro: int  # int16_t, mrad/s
+    ygyro: int  # int16_t, mrad/s
+    zgyro: int  # int16_t, mrad/s
+    xmag: int  # int16_t, mgauss
+    ymag: int  # int16_t, mgauss
+    zmag: int  # int16_t, mgauss
+    # MAVLink 2 extensions
+    id: int = 0  # uint8_t
+    temperature: int = 0  # int16_t, cdegC
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScaledImu2:
+    """The RAW IMU readings for secondary 9DOF sensor setup."""
+
+    MSG_ID: ClassVar[int] = 116
+    NAME: ClassVar[str] = "SCALED_IMU2"
+
+    time_boot_ms: int  # uint32_t, ms
+    xacc: int  # int16_t, mG
+    yacc: int  # int16_t, mG
+    zacc: int  # int16_t, mG
+    xgyro: int  # int16_t, mrad/s
+    ygyro: int  # int16_t, mrad/s
+    zgyro: int  # int16_t, mrad/s
+    xmag: int  # int16_t, mgauss
+    ymag: int  # int16_t, mgauss
+    zmag: int  # int16_t, mgauss
+    # MAVLink 2 extensions
+    temperature: int = 0  # int16_t, cdegC
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScaledImu3:
+    """The RAW IMU readings for 3rd 9DOF sensor setup."""
+
+    MSG_ID: ClassVar[int] = 129
+    NAME: ClassVar[str] = "SCALED_IMU3"
+
+    time_boot_ms: int  # uint32_t, ms
+    xacc: int  # int16_t, mG
+    yacc: int  # int16_t, mG
+    zacc: int  # int16_t, mG
+    xgyro: int  # int16_t, mrad/s
+    ygyro: int  # int16_t, mrad/s
+    zgyro: int  # int16_t, mrad/s
+    xmag: int  # int16_t, mgauss
+    ymag: int  # int16_t, mgauss
+    zmag: int  # int16_t, mgauss
+    # MAVLink 2 extensions
+    temperature: int = 0  # int16_t, cdegC
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScaledPressure:
+    """The pressure readings for the typical setup of one absolute and differential pressure
+    sensor.
+    """
+
+    MSG_ID: ClassVar[int] = 29
+    NAME: ClassVar[str] = "SCALED_PRESSURE"
+
+    time_boot_ms: int  # uint32_t, ms
+    press_abs: float  # float, hPa
+    press_diff: float  # float, hPa
+    temperature: int  # int16_t, cdegC
+    # MAVLink 2 extensions
+    temperature_press_diff: int = 0  # int16_t, cdegC
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScaledPressure2:
+    """Barometer readings for 2nd barometer."""
+
+    MSG_ID: ClassVar[int] = 137
+    NAME: ClassVar[str] = "SCALED_PRESSURE2"
+
+    time_boot_ms: int  # uint32_t, ms
+    press_abs: float  # float, hPa
+    press_diff: float  # float, hPa
+    temperature: int  # int16_t, cdegC
+    # MAVLink 2 extensions
+    temperature_press_diff: int = 0  # int16_t, cdegC
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RcChannels:
+    """The PPM values of the RC channels received."""
+
+    MSG_ID: ClassVar[int] = 65
+    NAME: ClassVar[str] = "RC_CHANNELS"
+
+    time_boot_ms: int  # uint32_t, ms
+    chancount: int  # uint8_t
+    chan1_raw: int  # uint16_t, us
+    chan2_raw: int  # uint16_t, us
+    chan3_raw: int  # uint16_t, us
+    chan4_raw: int  # uint16_t, us
+    chan5_raw: int  # uint16_t, us
+    chan6_raw: int  # uint16_t, us
+    chan7_raw: int  # uint16_t, us
+    chan8_raw: int  # uint16_t, us
+    chan9_raw: int  # uint16_t, us
+    chan10_raw: int  # uint16_t, us
+    chan11_raw: int  # uint16_t, us
+    chan12_raw: int  # uint16_t, us
+    chan13_raw: int  # uint16_t, us
+    chan14_raw: int  # uint16_t, us
+    chan15_raw: int  # uint16_t, us
+    chan16_raw: int  # uint16_t, us
+    chan17_raw: int  # uint16_t, us
+    chan18_raw: int  # uint16_t, us
+    rssi: int  # uint8_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RcChannelsScaled:
+    """The scaled values of the RC channels received: (-100%) -10000, (0%) 0, (100%) 10000."""
+
+    MSG_ID: ClassVar[int] = 34
+    NAME: ClassVar[str] = "RC_CHANNELS_SCALED"
+
+    time_boot_ms: int  # uint32_t, ms
+    port: int  # uint8_t
+    chan1_scaled: int  # int16_t
+    chan2_scaled: int  # int16_t
+    chan3_scaled: int  # int16_t
+    chan4_scaled: int  # int16_t
+    chan5_scaled: int  # int16_t
+    chan6_scaled: int  # int16_t
+    chan7_scaled: int  # int16_t
+    chan8_scaled: int  # int16_t
+    rssi: int  # uint8_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RcChannelsOverride:
+    """The RAW values of the RC channels sent to the MAV to override info received from the RC
+    radio.
+    """
+
+    MSG_ID: ClassVar[int] = 70
+    NAME: ClassVar[str] = "RC_CHANNELS_OVERRIDE"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+    chan1_raw: int  # uint16_t, us
+    chan2_raw: int  # uint16_t, us
+    chan3_raw: int  # uint16_t, us
+    chan4_raw: int  # uint16_t, us
+    chan5_raw: int  # uint16_t, us
+    chan6_raw: int  # uint16_t, us
+    chan7_raw: int  # uint16_t, us
+    chan8_raw: int  # uint16_t, us
+    # MAVLink 2 extensions
+    chan9_raw: int = 0  # uint16_t, us
+    chan10_raw: int = 0  # uint16_t, us
+    chan11_raw: int = 0  # uint16_t, us
+    chan12_raw: int = 0  # uint16_t, us
+    chan13_raw: int = 0  # uint16_t, us
+    chan14_raw: int = 0  # uint16_t, us
+    chan15_raw: int = 0  # uint16_t, us
+    chan16_raw: int = 0  # uint16_t, us
+    chan17_raw: int = 0  # uint16_t, us
+    chan18_raw: int = 0  # uint16_t, us
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ahrs:
+    """Status of DCM attitude estimator."""
+
+    MSG_ID: ClassVar[int] = 163
+    NAME: ClassVar[str] = "AHRS"
+
+    omegaIx: float  # float, rad/s
+    omegaIy: float  # float, rad/s
+    omegaIz: float  # float, rad/s
+    accel_weight: float  # float
+    renorm_val: float  # float
+    error_rp: float  # float
+    error_yaw: float  # float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Ahrs2:
+    """Status of secondary AHRS filter if available."""
+
+    MSG_ID: ClassVar[int] = 178
+    NAME: ClassVar[str] = "AHRS2"
+
+    roll: float  # float, rad
+    pitch: float  # float, rad
+    yaw: float  # float, rad
+    altitude: float  # float, m
+    lat: int  # int32_t, degE7
+    lng: int  # int32_t, degE7
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Simstate:
+    """Status of simulation environment, if used."""
+
+    MSG_ID: ClassVar[int] = 164
+    NAME: ClassVar[str] = "SIMSTATE"
+
+    roll: float  # float, rad
+    pitch: float  # float, rad
+    yaw: float  # float, rad
+    xacc: float  # float, m/s/s
+    yacc: float  # float, m/s/s
+    zacc: float  # float, m/s/s
+    xgyro: float  # float, rad/s
+    ygyro: float  # float, rad/s
+    zgyro: float  # float, rad/s
+    lat: int  # int32_t, degE7
+    lng: int  # int32_t, degE7
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimState:
+    """Status of simulation environment, if used."""
+
+    MSG_ID: ClassVar[int] = 108
+    NAME: ClassVar[str] = "SIM_STATE"
+
+    q1: float  # float
+    q2: float  # float
+    q3: float  # float
+    q4: float  # float
+    roll: float  # float, rad
+    pitch: float  # float, rad
+    yaw: float  # float, rad
+    xacc: float  # float, m/s/s
+    yacc: float  # float, m/s/s
+    zacc: float  # float, m/s/s
+    xgyro: float  # float, rad/s
+    ygyro: float  # float, rad/s
+    zgyro: float  # float, rad/s
+    lat: float  # float, deg
+    lon: float  # float, deg
+    alt: float  # float, m
+    std_dev_horz: float  # float
+    std_dev_vert: float  # float
+    vn: float  # float, m/s
+    ve: float  # float, m/s
+    vd: float  # float, m/s
+    # MAVLink 2 extensions
+    lat_int: int = 0  # int32_t, degE7
+    lon_int: int = 0  # int32_t, degE7
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Vibration:
+    """Vibration levels and accelerometer clipping."""
+
+    MSG_ID: ClassVar[int] = 241
+    NAME: ClassVar[str] = "VIBRATION"
+
+    time_usec: int  # uint64_t, us
+    vibration_x: float  # float
+    vibration_y: float  # float
+    vibration_z: float  # float
+    clipping_0: int  # uint32_t
+    clipping_1: int  # uint32_t
+    clipping_2: int  # uint32_t
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PowerStatus:
+    """Power supply status."""
+
+    MSG_ID: ClassVar[int] = 125
+    NAME: ClassVar[str] = "POWER_STATUS"
+
+    Vcc: int  # uint16_t, mV
+    Vservo: int  # uint16_t, mV
+    flags: int  # uint16_t, MAV_POWER_STATUS bitmask
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Meminfo:
+    """State of autopilot RAM."""
+
+    MSG_ID: ClassVar[int] = 152
+    NAME: ClassVar[str] = "MEMINFO"
+
+    brkval: int  # uint16_t
+    freemem: int  # uint16_t, bytes
+    # MAVLink 2 extensions
+    freemem32: int = 0  # uint32_t, bytes
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PositionTargetLocalNed:
+    """Reports the current commanded vehicle position, velocity, and acceleration as specified by
+    the autopilot.
+    """
+
+    MSG_ID: ClassVar[int] = 85
+    NAME: ClassVar[str] = "POSITION_TARGET_LOCAL_NED"
+
+    time_boot_ms: int  # uint32_t, ms
+    coordinate_frame: int  # uint8_t, MAV_FRAME
+    type_mask: int  # uint16_t, POSITION_TARGET_TYPEMASK bitmask
+    x: float  # float, m
+    y: float  # float, m
+    z: float  # float, m
+    vx: float  # float, m/s
+    vy: float  # float, m/s
+    vz: float  # float, m/s
+    afx: float  # float, m/s/s
+    afy: float  # float, m/s/s
+    afz: float  # float, m/s/s
+    yaw: float  # float, rad
+    yaw_rate: float  # float, rad/s
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PositionTargetGlobalInt:
+    """Reports the current commanded vehicle position, velocity, and acceleration as specified by
+    the autopilot.
+    """
+
+    MSG_ID: ClassVar[int] = 87
+    NAME: ClassVar[str] = "POSITION_TARGET_GLOBAL_INT"
+
+    time_boot_ms: int  # uint32_t, ms
+    coordinate_frame: int  # uint8_t, MAV_FRAME
+    type_mask: int  # uint16_t, POSITION_TARGET_TYPEMASK bitmask
+    lat_int: int  # int32_t, degE7
+    lon_int: int  # int32_t, degE7
+    alt: float  # float, m
+    vx: float  # float, m/s
+    vy: float  # float, m/s
+    vz: float  # float, m/s
+    afx: float  # float, m/s/s
+    afy: float  # float, m/s/s
+    afz: float  # float, m/s/s
+    yaw: float  # float, rad
+    yaw_rate: float  # float, rad/s
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SetAttitudeTarget:
+    """Sets a desired vehicle attitude."""
+
+    MSG_ID: ClassVar[int] = 82
+    NAME: ClassVar[str] = "SET_ATTITUDE_TARGET"
+
+    time_boot_ms: int  # uint32_t, ms
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+    type_mask: int  # uint8_t, ATTITUDE_TARGET_TYPEMASK bitmask
+    q: tuple[float, ...]  # float[4]
+    body_roll_rate: float  # float, rad/s
+    body_pitch_rate: float  # float, rad/s
+    body_yaw_rate: float  # float, rad/s
+    thrust: float  # float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionRequestPartialList:
+    """Request a partial list of mission items from the system/component.
+    https://mavlink.io/en/services/mission.html.
+    """
+
+    MSG_ID: ClassVar[int] = 37
+    NAME: ClassVar[str] = "MISSION_REQUEST_PARTIAL_LIST"
+
+    target_system: int  # uint8_t
+    target_component: int  # uint8_t
+    start_index: int  # int16_t
+    end_index: int  # int16_t
+    # MAVLink 2 extensions
+    mission_type: int = 0  # uint8_t, MAV_MISSION_TYPE
+
+
 Message: TypeAlias = (
     Heartbeat
     | SysStatus
@@ -922,6 +1410,33 @@ Message: TypeAlias = (
     | EstimatorStatus
     | SetupSigning
     | Timesync
+    | Ping
+    | MessageInterval
+    | LogRequestList
+    | LogEntry
+    | LogRequestData
+    | LogData
+    | LogErase
+    | LogRequestEnd
+    | RawImu
+    | ScaledImu2
+    | ScaledImu3
+    | ScaledPressure
+    | ScaledPressure2
+    | RcChannels
+    | RcChannelsScaled
+    | RcChannelsOverride
+    | Ahrs
+    | Ahrs2
+    | Simstate
+    | SimState
+    | Vibration
+    | PowerStatus
+    | Meminfo
+    | PositionTargetLocalNed
+    | PositionTargetGlobalInt
+    | SetAttitudeTarget
+    | MissionRequestPartialList
 )
 """Any record of this module."""
 
@@ -975,5 +1490,32 @@ BY_ID: dict[int, type[Message]] = {
     230: EstimatorStatus,
     256: SetupSigning,
     111: Timesync,
+    4: Ping,
+    244: MessageInterval,
+    117: LogRequestList,
+    118: LogEntry,
+    119: LogRequestData,
+    120: LogData,
+    121: LogErase,
+    122: LogRequestEnd,
+    27: RawImu,
+    116: ScaledImu2,
+    129: ScaledImu3,
+    29: ScaledPressure,
+    137: ScaledPressure2,
+    65: RcChannels,
+    34: RcChannelsScaled,
+    70: RcChannelsOverride,
+    163: Ahrs,
+    178: Ahrs2,
+    164: Simstate,
+    108: SimState,
+    241: Vibration,
+    125: PowerStatus,
+    152: Meminfo,
+    85: PositionTargetLocalNed,
+    87: PositionTargetGlobalInt,
+    82: SetAttitudeTarget,
+    37: MissionRequestPartialList,
 }
 """Record class by MAVLink message id."""

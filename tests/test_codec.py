@@ -705,12 +705,12 @@ def test_a_flipped_payload_byte_is_counted_in_bad_crc() -> None:
 
 
 def test_a_message_outside_the_list_is_counted_unknown() -> None:
-    assert mav.MAVLINK_MSG_ID_VIBRATION not in BY_ID
-    vibration = _pymavlink_frame(mav.MAVLink_vibration_message(1, 0.1, 0.2, 0.3, 0, 0, 0))
+    assert mav.MAVLINK_MSG_ID_WIND not in BY_ID
+    wind = _pymavlink_frame(mav.MAVLink_wind_message(90.0, 3.0, 0.0))
     rx = Codec(1, 1)
-    frames = rx.parse(vibration + Codec(1, 1).encode(HEARTBEAT))
+    frames = rx.parse(wind + Codec(1, 1).encode(HEARTBEAT))
     assert [f.message for f in frames] == [HEARTBEAT]
-    assert rx.stats == Stats(frames=1, bad_crc=0, unknown=1, v1=0, bytes=len(vibration) + 21)
+    assert rx.stats == Stats(frames=1, bad_crc=0, unknown=1, v1=0, bytes=len(wind) + 21)
 
 
 def test_a_message_id_the_dialect_lacks_cannot_be_checked_and_is_dropped() -> None:
