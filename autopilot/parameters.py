@@ -471,13 +471,13 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
         max=2,
         description=(
             "GCS failsafe: while armed, FS_ACTION once no heartbeat has come from "
-            "SYSID_MYGCS for FS_GCS_TIMEOUT (never before the first one)."
+            "MAV_GCS_SYSID for FS_GCS_TIMEOUT (never before the first one)."
         ),
         values=((0, "disabled"), (1, "enabled"), (2, "enabled, but continue in AUTO")),
     ),
     _real("FS_GCS_TIMEOUT", 5.0, "s", 2.0, 120.0, "Heartbeat silence that is a GCS failsafe."),
     ParamSpec(
-        name="SYSID_MYGCS",
+        name="MAV_GCS_SYSID",
         type=ParamType.INT16,
         default=255,
         units="",
@@ -486,15 +486,16 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
         description="System id of the ground station whose heartbeats the GCS failsafe watches.",
     ),
     ParamSpec(
-        name="SYSID_ENFORCE",
-        type=ParamType.INT8,
+        name="MAV_OPTIONS",
+        type=ParamType.INT16,
         default=0,
         units="",
         min=0,
         max=1,
         description=(
-            "1: commands that arm, disarm, change mode or move the vehicle (and guided "
-            "setpoints) are accepted only from the ground station SYSID_MYGCS; 0: from any."
+            "Bitmask. Bit 0 (1): commands that arm, disarm, change mode or move the vehicle "
+            "(and guided setpoints) are accepted only from the ground station MAV_GCS_SYSID; "
+            "clear: from any."
         ),
     ),
     _real(
@@ -712,15 +713,24 @@ def frame_values(kind: FrameKind) -> dict[str, float]:
     return {"FRAME_CLASS": float(_FRAME_CLASS_ROVER), "FRAME_TYPE": float(_FRAME_TYPE[kind])}
 
 
-def startup_system_id(params: ParameterStore, override: int | None = None) -> int:
-    """The MAVLink system id to start with: ``override`` if given, else SYSID_THISMAV.
+#: Names ArduPilot Rover used before 4.7 and the ones that replaced them, for files saved
+#: with the old names (the meaning and the values are the same).
+RENAMED: Mapping[str, str] = {
+    "SYSID_THISMAV": "MAV_SYSID",
+    "SYSID_MYGCS": "MAV_GCS_SYSID",
+    "SYSID_ENFORCE": "MAV_OPTIONS",
+}
 
-    ``override`` (``rover sitl --sysid``) is checked like a set of SYSID_THISMAV and
+
+def startup_system_id(params: ParameterStore, override: int | None = None) -> int:
+    """The MAVLink system id to start with: ``override`` if given, else MAV_SYSID.
+
+    ``override`` (``rover sitl --sysid``) is checked like a set of MAV_SYSID and
     refused with :class:`ParameterError`; it is not stored.
     """
     if override is None:
-        return int(params["SYSID_THISMAV"])
-    return int(params.coerce("SYSID_THISMAV", override))
+        return int(params["MAV_SYSID"])
+    return int(params.coerce("MAV_SYSID", override))
 
 
 #: What identifies and describes this vehicle to a ground station.
@@ -746,7 +756,7 @@ VEHICLE_PARAMS: tuple[ParamSpec, ...] = (
         "Undefined (not omni: differential or Ackermann)",
     ),
     _int(
-        "SYSID_THISMAV",
+        "MAV_SYSID",
         ParamType.INT16,
         1,
         "",

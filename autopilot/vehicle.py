@@ -31,7 +31,7 @@ by one CRITICAL STATUSTEXT naming what it did, and its end by an INFO one (the
 dead-reckoning failsafe's end is the estimator's own "fused again"); none
 restores the mode it changed, and only the battery's Terminate disarms:
 
-- GCS (FS_GCS_ENABLE): while armed, once a heartbeat from SYSID_MYGCS has been
+- GCS (FS_GCS_ENABLE): while armed, once a heartbeat from MAV_GCS_SYSID has been
   heard (:meth:`note_gcs_heartbeat`) and none for longer than FS_GCS_TIMEOUT:
   FS_ACTION (RTL falls back to HOLD without a position; value 2 of
   FS_GCS_ENABLE leaves AUTO running). It lasts until a heartbeat comes back.
@@ -862,7 +862,7 @@ class Vehicle:
         return fence
 
     def note_gcs_heartbeat(self, sysid: int, now: float) -> None:
-        """A ground station's heartbeat (the GCS failsafe watches SYSID_MYGCS's)."""
+        """A ground station's heartbeat (the GCS failsafe watches MAV_GCS_SYSID's)."""
         if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
             self.ignored_gcs_heartbeats += 1
             return
@@ -1099,7 +1099,7 @@ class Vehicle:
     def _gcs_checks(self, now: float) -> None:
         """ArduPilot Rover's GCS failsafe (see the module docstring)."""
         enabled = int(self.params["FS_GCS_ENABLE"])
-        last = self._gcs_heard_s.get(int(self.params["SYSID_MYGCS"]))
+        last = self._gcs_heard_s.get(int(self.params["MAV_GCS_SYSID"]))
         lost = (
             enabled != GcsFailsafe.DISABLED
             and last is not None

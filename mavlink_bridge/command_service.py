@@ -93,7 +93,7 @@ only the absolute fields can never take an offset for a position;
 pose at the moment it is used. Whether to obey (GUIDED only), and the watchdog on a
 stream that stops, belong to the target.
 
-The allowlist. ``allowed(src_system)`` (the node's SYSID_ENFORCE / SYSID_MYGCS rule)
+The allowlist. ``allowed(src_system)`` (the node's MAV_OPTIONS / MAV_GCS_SYSID rule)
 is asked for every command, SET_MODE and position target addressed to us. A sender
 it refuses gets DENIED for every command but the read-only requests
 (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION,

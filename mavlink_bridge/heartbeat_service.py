@@ -20,7 +20,7 @@ initialising, the announced mode is ArduRover's INITIALISING (16), as ArduPilot 
 
 Incoming. Every HEARTBEAT whose ``type`` is MAV_TYPE_GCS (6) is recorded per (system
 id, link) with the time it arrived; the FS_GCS_ENABLE failsafe asks :meth:`gcs_lost`
-about SYSID_MYGCS, replies can be routed with :meth:`gcs_links`. Heartbeats of any
+about MAV_GCS_SYSID, replies can be routed with :meth:`gcs_links`. Heartbeats of any
 other type (other vehicles, cameras, companion computers, our own echoed back by a
 router) are ignored: they are not an operator, and counting them would keep the GCS
 failsafe from ever firing while a second vehicle shares the link. System id 0 is the
@@ -59,8 +59,8 @@ ROVER_MODE_INITIALISING = 16
 """ArduRover's custom_mode while initialising (``Rover/mode.h`` ``INITIALISING``)."""
 
 HEARTBEAT_PERIOD_S = 1.0
-SYSID_MYGCS_DEFAULT = 255
-"""ArduPilot's SYSID_MYGCS default: the ground station whose loss is a failsafe."""
+MAV_GCS_SYSID_DEFAULT = 255
+"""ArduPilot's MAV_GCS_SYSID default: the ground station whose loss is a failsafe."""
 FS_GCS_TIMEOUT_DEFAULT_S = 5.0
 """ArduPilot Rover's FS_GCS_TIMEOUT default."""
 
@@ -224,7 +224,7 @@ class HeartbeatService:
     def gcs_lost(
         self,
         now: float,
-        sysid: int = SYSID_MYGCS_DEFAULT,
+        sysid: int = MAV_GCS_SYSID_DEFAULT,
         timeout_s: float = FS_GCS_TIMEOUT_DEFAULT_S,
     ) -> bool:
         """ArduPilot Rover's ``gcs_failsafe_check``: no heartbeat from ``sysid`` for timeout_s.

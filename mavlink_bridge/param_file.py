@@ -23,7 +23,7 @@ import json
 from pathlib import Path
 
 from autopilot.files import FileLoadError, read_text
-from autopilot.parameters import ParameterError, ParameterStore, ParamType
+from autopilot.parameters import RENAMED, ParameterError, ParameterStore, ParamType
 from autopilot.storage import atomic_write_text
 
 __all__ = ["format_params", "load_params", "save_params"]
@@ -73,6 +73,10 @@ def load_params(path: Path, store: ParameterStore) -> list[str]:
         f"{path}: {name} appears more than once; the last value is used" for name in duplicates
     ]
     for name, value in data.items():
+        if name not in store and name in RENAMED:
+            if RENAMED[name] in data:
+                continue  # the file has the new name as well: that one holds
+            name = RENAMED[name]
         if name not in store:
             warnings.append(f"{path}: unknown parameter {name} ignored")
             continue

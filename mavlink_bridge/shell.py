@@ -99,7 +99,7 @@ class ShellStats:
     #: Frames dropped because signing is on and they did not verify (any reason).
     signing_refused: int = 0
     #: SETUP_SIGNING messages applied / refused (any reason: not taken here, an untrusted
-    #: link, not from SYSID_MYGCS, armed); of those refused, how many for the link.
+    #: link, not from MAV_GCS_SYSID, armed); of those refused, how many for the link.
     setup_signing: int = 0
     setup_signing_refused: int = 0
     setup_signing_untrusted: int = 0
@@ -250,8 +250,8 @@ class Shell:
 
         Accepted only on a trusted link (``set_trusted_links``: serial links by default,
         network links marked trusted in their URL), never while armed (a new key
-        mid-drive would cut every ground station off), and, with SYSID_ENFORCE 1, only
-        from SYSID_MYGCS. SETUP_SIGNING also passes the signing check first like any
+        mid-drive would cut every ground station off), and, with MAV_OPTIONS 1, only
+        from MAV_GCS_SYSID. SETUP_SIGNING also passes the signing check first like any
         message, so while signing is on it must be signed with the key in use, on a
         trusted link too. Each refusal is counted, and announced once per link and
         reason (a flood of them must not become a flood of STATUSTEXT).
@@ -283,7 +283,7 @@ class Shell:
             )
             return
         if not node.gcs_allowed(frame.src_system):
-            self._refuse_setup(link, "gcs", "Signing: setup refused, not from SYSID_MYGCS")
+            self._refuse_setup(link, "gcs", "Signing: setup refused, not from MAV_GCS_SYSID")
             return
         if node.vehicle.armed:
             self._refuse_setup(link, "armed", "Signing: setup refused while armed")
@@ -418,7 +418,7 @@ class Shell:
         node.use_storage(self._state)
         links = tuple(self._codecs)
         if node.system_id != self._system_id:
-            # SYSID_THISMAV changed: new ids on every link, and a router that knows them.
+            # MAV_SYSID changed: new ids on every link, and a router that knows them.
             self._system_id = node.system_id
             self.router = Router(node.system_id, node.component_id)
             self.node = node

@@ -21,8 +21,8 @@ here:
   estimator's whole health record only with it); its texts become STATUSTEXTs, its
   reached items MISSION_ITEM_REACHED;
 - ground-station heartbeats feed the GCS failsafe;
-- the ground-station allowlist (SYSID_ENFORCE, SYSID_MYGCS; :meth:`gcs_allowed`):
-  with SYSID_ENFORCE 1, a sender whose system id is neither SYSID_MYGCS nor ours (our
+- the ground-station allowlist (MAV_OPTIONS, MAV_GCS_SYSID; :meth:`gcs_allowed`):
+  with MAV_OPTIONS 1, a sender whose system id is neither MAV_GCS_SYSID nor ours (our
   own components) may read but not change the vehicle. The command service answers its
   commands that arm, disarm, change mode, move or reconfigure the vehicle DENIED and
   drops its SET_MODE and position targets; here its writes that have no ACK of their
@@ -106,6 +106,8 @@ MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
 MSG_ID_MISSION_CURRENT = 42
+#: MAV_OPTIONS bit 0: accept changes only from MAV_GCS_SYSID.
+MAV_OPTIONS_GCS_ONLY = 1
 
 _MODES = {int(mode): mode for mode in ModeNumber}
 
@@ -263,12 +265,12 @@ class VehicleNode:
     # -- the Service shape ------------------------------------------------------------
 
     def gcs_allowed(self, src_system: int) -> bool:
-        """May ``src_system`` change the vehicle? Always, unless SYSID_ENFORCE is 1: then
-        only SYSID_MYGCS and our own system (our components) may."""
+        """May ``src_system`` change the vehicle? Always, unless MAV_OPTIONS has bit 0 set: then
+        only MAV_GCS_SYSID and our own system (our components) may."""
         params = self.vehicle.params
-        if not params["SYSID_ENFORCE"]:
+        if not int(params["MAV_OPTIONS"]) & MAV_OPTIONS_GCS_ONLY:
             return True
-        return src_system in (int(params["SYSID_MYGCS"]), self.system_id)
+        return src_system in (int(params["MAV_GCS_SYSID"]), self.system_id)
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message

@@ -113,7 +113,7 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sysid",
         type=options.integer("--sysid"),
-        help="MAVLink system id (default: the stored SYSID_THISMAV, 1)",
+        help="MAVLink system id (default: the stored MAV_SYSID, 1)",
     )
     p.add_argument(
         "--duration",

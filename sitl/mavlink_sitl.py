@@ -86,7 +86,7 @@ def build_vehicle_with_state(
     """The scenario's vehicle with the stored parameters and plans.
 
     The stored parameters are applied before the vehicle is built, so that those read
-    only at start (the estimator's, SYSID_THISMAV) take effect, as after a reboot.
+    only at start (the estimator's, MAV_SYSID) take effect, as after a reboot.
     """
     params = scenario_params(scenario)
     plans: dict[int, Mission] = {0: scenario.mission}
@@ -112,7 +112,7 @@ def build_node(
     system_id: int | None = None,
     now: float = 0.0,
 ) -> Startup:
-    """The node ``rover sitl`` serves; ``system_id`` overrides SYSID_THISMAV."""
+    """The node ``rover sitl`` serves; ``system_id`` overrides MAV_SYSID."""
     notes: list[str] = []
     if state is not None:
         # Before anything is read or written: what a write cut short by a crash left.
@@ -135,7 +135,7 @@ def rebuilder(
     """What a reboot does: a new vehicle from the stored state, in the same world.
 
     Like a power cycle of the real board's companion: parameters read only at start
-    (SYSID_THISMAV, the estimator's) take effect; the simulated world goes on.
+    (MAV_SYSID, the estimator's) take effect; the simulated world goes on.
     """
 
     def rebuild(now: float) -> VehicleNode:

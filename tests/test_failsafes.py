@@ -51,7 +51,7 @@ MISSION = Mission.from_items(
 class Bench:
     """A vehicle that stands still, fed a compass sample and a GPS fix every cycle.
 
-    ``board`` and ``gps`` switch the samples off; ``gcs_every_s`` sends SYSID_MYGCS's
+    ``board`` and ``gps`` switch the samples off; ``gcs_every_s`` sends MAV_GCS_SYSID's
     heartbeats (None: none). Each cycle's (time, output) is kept in ``log``.
     """
 
@@ -180,7 +180,7 @@ def test_only_sysid_mygcs_heartbeats_count() -> None:
     b.run_until(20.0)
     assert b.vehicle.mode == ModeNumber.HOLD
     assert len(b.said("GCS heartbeat lost")) == 1
-    watched = Bench(FS_GCS_ENABLE=1, SYSID_MYGCS=200)
+    watched = Bench(FS_GCS_ENABLE=1, MAV_GCS_SYSID=200)
     watched.start()
     watched.gcs_every_s = 1.0
     watched.gcs_sysid = 200

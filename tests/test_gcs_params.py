@@ -1,4 +1,4 @@
-"""The parameters QGroundControl's ArduPilot Rover setup pages read, and SYSID_THISMAV.
+"""The parameters QGroundControl's ArduPilot Rover setup pages read, and MAV_SYSID.
 
 QGroundControl shows "missing parameters" and broken setup pages for an ArduPilot
 vehicle that lacks a parameter one of its pages reads. :data:`QGC_READS` lists, page by
@@ -370,7 +370,7 @@ def test_a_ground_station_downloads_every_parameter_it_reads(sitl: LockstepSitl)
         assert value.param_type == MAV_PARAM_TYPE[spec.type]
         assert value.param_value == pytest.approx(store[name], rel=1e-6)
     assert values["BATT_CAPACITY"].param_value == 5000.0
-    assert values["SYSID_THISMAV"].param_value == 1.0
+    assert values["MAV_SYSID"].param_value == 1.0
     assert values["MODE_CH"].param_value == 8.0
 
 
@@ -384,7 +384,7 @@ def test_ground_station_pages_set_parameters_that_survive_a_restart(tmp_path: Pa
         "BATT_CAPACITY": (2200.0, 6),  # Power page
         "RC1_MIN": (1000.0, 4),  # Radio page calibration
         "COMPASS_OFS_X": (12.5, 9),
-        "SYSID_THISMAV": (7.0, 4),
+        "MAV_SYSID": (7.0, 4),
     }
     for name, (value, param_type) in changes.items():
         qgc.take()
@@ -393,7 +393,7 @@ def test_ground_station_pages_set_parameters_that_survive_a_restart(tmp_path: Pa
         assert [(e.param_id, e.param_value) for e in echo] == [(name, value)]
         assert not qgc.of_type(Statustext)
     sitl.step(0.1)
-    # A change to SYSID_THISMAV waits for the next start: this run keeps its system id.
+    # A change to MAV_SYSID waits for the next start: this run keeps its system id.
     qgc.take()
     sitl.step(1.5)
     assert {f.src_system for f in qgc.received} == {1}
@@ -413,7 +413,7 @@ def test_an_out_of_range_set_is_refused_and_the_value_echoed(sitl: LockstepSitl)
     qgc = sitl.connect("qgc")
     sitl.step(0.1)
     qgc.take()
-    qgc.send(param_set("SYSID_THISMAV", 255.0, param_type=4))  # a ground station's id
+    qgc.send(param_set("MAV_SYSID", 255.0, param_type=4))  # a ground station's id
     assert qgc.of_type(ParamValue)[-1].param_value == 1.0
     assert "out of range" in qgc.of_type(Statustext)[-1].text
     qgc.send(param_set("MODE2", 2.0, param_type=2))  # not a Rover mode
@@ -421,19 +421,19 @@ def test_an_out_of_range_set_is_refused_and_the_value_echoed(sitl: LockstepSitl)
     assert sitl.vehicle.params["MODE2"] == 0.0
 
 
-# -- SYSID_THISMAV ---------------------------------------------------------------------
+# -- MAV_SYSID ---------------------------------------------------------------------
 
 
 def test_the_system_id_at_start_is_sysid_thismav_unless_overridden() -> None:
     store = default_store()
     assert startup_system_id(store) == 1
-    store.set("SYSID_THISMAV", 42)
+    store.set("MAV_SYSID", 42)
     assert startup_system_id(store) == 42
     assert startup_system_id(store, 3) == 3  # rover sitl --sysid 3
-    assert store["SYSID_THISMAV"] == 42  # the override is not stored
+    assert store["MAV_SYSID"] == 42  # the override is not stored
     for bad in (0, 255, -1, 1000):
-        with pytest.raises(ParameterError, match="SYSID_THISMAV"):
+        with pytest.raises(ParameterError, match="MAV_SYSID"):
             startup_system_id(store, bad)
-    spec = store.spec("SYSID_THISMAV")
+    spec = store.spec("MAV_SYSID")
     assert (spec.type, spec.default, spec.min, spec.max) == (ParamType.INT16, 1, 1, 254)
     assert "next start" in spec.description

@@ -253,7 +253,7 @@ def test_gcs_heard_then_lost_after_the_timeout() -> None:
     assert service.gcs_links(5.99) == {"udp:14550"}
     # Not delivering the next heartbeat and jumping past the timeout:
     assert service.gcs_lost(6.0, 255, 5.0)
-    assert service.gcs_lost(6.0)  # defaults: SYSID_MYGCS 255, FS_GCS_TIMEOUT 5 s
+    assert service.gcs_lost(6.0)  # defaults: MAV_GCS_SYSID 255, FS_GCS_TIMEOUT 5 s
     assert service.gcs_links(6.0) == frozenset()
 
     service.receive(_frame(QGC_HEARTBEAT), "udp:14550", 7.0)

@@ -30,6 +30,22 @@ def test_save_then_load_round_trips(tmp_path: Path) -> None:
     assert loaded.as_dict() == saved.as_dict()
 
 
+def test_a_file_saved_with_the_names_before_ardupilot_4_7_loads_under_the_new_ones(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "params.json"
+    path.write_text(
+        json.dumps({"SYSID_THISMAV": 7, "SYSID_MYGCS": 200, "SYSID_ENFORCE": 1}), "utf-8"
+    )
+    store = default_store()
+    assert load_params(path, store) == []
+    assert (store["MAV_SYSID"], store["MAV_GCS_SYSID"], store["MAV_OPTIONS"]) == (7, 200, 1)
+    # Both names in one file: the new one holds.
+    path.write_text(json.dumps({"SYSID_THISMAV": 7, "MAV_SYSID": 9}), "utf-8")
+    assert load_params(path, store) == []
+    assert store["MAV_SYSID"] == 9
+
+
 def test_the_file_is_complete_sorted_and_typed(tmp_path: Path) -> None:
     path = tmp_path / "params.json"
     store = changed_store()

@@ -70,9 +70,9 @@ def test_tables_hold_the_expected_parameters() -> None:
     names = [spec.name for spec in ALL_SPECS]
     for name in ("WP_RADIUS", "WP_SPEED", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_REVERSE"):
         assert name in names
-    for name in ("FS_ACTION", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS", "FENCE_ACTION"):
+    for name in ("FS_ACTION", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "MAV_GCS_SYSID", "FENCE_ACTION"):
         assert name in names
-    for name in ("FRAME_CLASS", "FRAME_TYPE", "SYSID_THISMAV", "BATT_MONITOR", "BATT_CAPACITY"):
+    for name in ("FRAME_CLASS", "FRAME_TYPE", "MAV_SYSID", "BATT_MONITOR", "BATT_CAPACITY"):
         assert name in names
     for name in ("AVOID_ENABLE", "AVOID_MARGIN", "AVOID_BACKUP_SPD", "OA_TYPE", "OA_DB_EXPIRE"):
         assert name in names
@@ -85,7 +85,7 @@ def test_failsafe_and_fence_parameters_are_ardupilot_rovers() -> None:
         "FS_ACTION": 2,
         "FS_GCS_ENABLE": 0,
         "FS_GCS_TIMEOUT": 5.0,
-        "SYSID_MYGCS": 255,
+        "MAV_GCS_SYSID": 255,
         "FENCE_ENABLE": 0,
         "FENCE_ACTION": 1,
         "FENCE_MARGIN": 2.0,
@@ -212,7 +212,7 @@ def test_the_ground_station_tables_fix_what_the_vehicle_cannot_change() -> None:
         "COMPASS_DEV_ID",
     } <= fixed
     # What the vehicle does use, or a ground station must be able to configure, is not fixed.
-    assert not fixed & {"SYSID_THISMAV", "BATT_CAPACITY", "MODE1", "MODE_CH", "RC1_MIN"}
+    assert not fixed & {"MAV_SYSID", "BATT_CAPACITY", "MODE1", "MODE_CH", "RC1_MIN"}
     with pytest.raises(ParameterError, match="FRAME_CLASS is fixed: the vehicle is a rover"):
         store.set("FRAME_CLASS", 2)  # Boat
     with pytest.raises(ParameterError, match="FRAME_TYPE is fixed: set by the vehicle model"):

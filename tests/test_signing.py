@@ -459,11 +459,11 @@ def test_setup_signing_is_refused_while_armed_from_strangers_and_by_default() ->
 
     taking_setup(sitl, SERIAL, "serial:stranger")
     gcs = sitl.connect(SERIAL)
-    sitl.vehicle.params.set("SYSID_ENFORCE", 1)
+    sitl.vehicle.params.set("MAV_OPTIONS", 1)
     stranger = sitl.connect("serial:stranger", system_id=200)
     stranger.send(setup_signing(KEY))
     assert sitl.shell.signing is None
-    assert "Signing: setup refused, not from SYSID_MYGCS" in texts_of(stranger)
+    assert "Signing: setup refused, not from MAV_GCS_SYSID" in texts_of(stranger)
 
     gcs.send(
         CommandLong(
@@ -617,17 +617,17 @@ def test_set_mode_and_position_targets_from_a_stranger_are_dropped_and_counted()
 
 
 # ---------------------------------------------------------------------------------------
-# The allowlist: the whole vehicle (SYSID_ENFORCE, SYSID_MYGCS).
+# The allowlist: the whole vehicle (MAV_OPTIONS, MAV_GCS_SYSID).
 
 
 def enforcing() -> tuple[LockstepSitl, Peer, Peer]:
     sitl = lockstep()
-    owner = sitl.connect("udp:owner")  # 255, SYSID_MYGCS's default
+    owner = sitl.connect("udp:owner")  # 255, MAV_GCS_SYSID's default
     owner.send(
-        ParamSet(target_system=1, target_component=1, param_id="SYSID_ENFORCE", param_value=1.0,
+        ParamSet(target_system=1, target_component=1, param_id="MAV_OPTIONS", param_value=1.0,
                  param_type=2)
     )  # fmt: skip
-    assert sitl.vehicle.params["SYSID_ENFORCE"] == 1
+    assert sitl.vehicle.params["MAV_OPTIONS"] == 1
     stranger = sitl.connect("udp:stranger", system_id=200)
     owner.take()
     return sitl, owner, stranger
@@ -674,7 +674,7 @@ def test_our_own_components_stay_allowed_and_enforce_0_lets_anyone() -> None:
     companion.send(mode_command(MODE_MANUAL))
     assert acks_of(companion) == [(176, MavResult.ACCEPTED)]
     owner.send(
-        ParamSet(target_system=1, target_component=1, param_id="SYSID_ENFORCE", param_value=0.0,
+        ParamSet(target_system=1, target_component=1, param_id="MAV_OPTIONS", param_value=0.0,
                  param_type=2)
     )  # fmt: skip
     stranger = sitl.connect("udp:other", system_id=201)
@@ -763,11 +763,11 @@ def test_a_key_holder_on_an_untrusted_link_cannot_change_the_key_either() -> Non
 
 def test_every_setup_refusal_is_announced_once_per_link_and_reason() -> None:
     sitl = taking_setup(lockstep(), SERIAL, "serial:/dev/ttyACM1:115200")
-    sitl.vehicle.params.set("SYSID_ENFORCE", 1)
+    sitl.vehicle.params.set("MAV_OPTIONS", 1)
     stranger = sitl.connect("serial:/dev/ttyACM1:115200", system_id=200)
     for _ in range(20):
         stranger.send(setup_signing(KEY))
-    refusal = "Signing: setup refused, not from SYSID_MYGCS"
+    refusal = "Signing: setup refused, not from MAV_GCS_SYSID"
     assert texts_of(stranger).count(refusal) == 1
     gcs = sitl.connect(SERIAL)
     gcs.send(

@@ -177,13 +177,13 @@ def test_a_reached_item_is_told_before_the_mission_current_that_follows_it(
     home = sitl.vehicle.home_position
     rel = MavFrame.GLOBAL_RELATIVE_ALT
     plan = Mission(
-        [
+        (
             MissionItem(command=16, frame=0, x=home.lat_deg, y=home.lon_deg, z=home.alt_m),
             MissionItem(command=16, frame=rel, x=home.lat_deg + 1e-4, y=home.lon_deg),
             MissionItem(command=MavCmd.DO_CHANGE_SPEED, frame=2, param1=1.0, param2=2.5),
             MissionItem(command=16, frame=rel, x=home.lat_deg + 1e-4, y=home.lon_deg + 2e-4),
             MissionItem(command=16, frame=rel, x=home.lat_deg, y=home.lon_deg + 2e-4),
-        ]
+        )
     )
     uploader = MissionUploader(plan, 0, 1, 1, sitl.now)
     transfer(sitl, qgc, uploader)
@@ -617,7 +617,7 @@ def test_a_commanded_reboot_starts_a_new_vehicle_from_the_stored_state(
         ParamSet(
             target_system=1,
             target_component=1,
-            param_id="SYSID_THISMAV",
+            param_id="MAV_SYSID",
             param_value=7.0,
             param_type=4,
         )
@@ -629,8 +629,8 @@ def test_a_commanded_reboot_starts_a_new_vehicle_from_the_stored_state(
     sitl.step(1.5)
     assert sitl.vehicle is not old_vehicle
     beats = [f for f in qgc.take() if isinstance(f.message, Heartbeat)]
-    assert beats and beats[-1].src_system == 7  # SYSID_THISMAV took effect at the reboot
-    assert sitl.vehicle.params["SYSID_THISMAV"] == 7
+    assert beats and beats[-1].src_system == 7  # MAV_SYSID took effect at the reboot
+    assert sitl.vehicle.params["MAV_SYSID"] == 7
     assert sitl.vehicle.mission == old_vehicle.mission
 
 
