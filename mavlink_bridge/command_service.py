@@ -25,9 +25,9 @@ executed for the same sender (same command and the same seven parameters) within
 ``duplicate_window_s`` is re-ACKed with the earlier result and not executed again (a
 lost ACK must not arm twice or restart a mission). Each repeat restarts the window. The
 request commands (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION,
-SET_MESSAGE_INTERVAL) are exempt: they are idempotent, and a sender repeating one has
-often lost the requested message along with the ACK, so they run again. COMMAND_INT
-has no confirmation field: every one is executed.
+GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL) are exempt: they are idempotent, and a
+sender repeating one has often lost the requested message along with the ACK, so they
+run again. COMMAND_INT has no confirmation field: every one is executed.
 
 Parameter checks, one rule everywhere: a parameter a command needs that is NaN,
 infinite, non-integral where a number is an id, index or enum, or out of range gets
@@ -64,6 +64,11 @@ COMMAND_INT in a frame that is not global is DENIED, as ArduPilot does
                                            first); the ACK result is the target's answer
 520 REQUEST_AUTOPILOT_CAPABILITIES         request_message(148 AUTOPILOT_VERSION)
 410 GET_HOME_POSITION                      request_message(242 HOME_POSITION)
+510 GET_MESSAGE_INTERVAL                   p1 message id; MESSAGE_INTERVAL on the sender's
+                                           link, then the ACK, as ArduPilot: the interval
+                                           in us, -1 for a message known but not streamed
+                                           there (ACCEPTED), 0 for one never sent (FAILED).
+                                           Needs ``intervals``; without it UNSUPPORTED
 511 SET_MESSAGE_INTERVAL                   p1 message id, p2 interval us (-1 off, 0 default)
 245 PREFLIGHT_STORAGE                      p1 parameter action, p2 mission action (NaN: -1)
 246 PREFLIGHT_REBOOT_SHUTDOWN              p1 autopilot action; the target must act only
@@ -97,8 +102,8 @@ The allowlist. ``allowed(src_system)`` (the node's MAV_OPTIONS / MAV_GCS_SYSID r
 is asked for every command, SET_MODE and position target addressed to us. A sender
 it refuses gets DENIED for every command but the read-only requests
 (REQUEST_MESSAGE, REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION,
-SET_MESSAGE_INTERVAL), which stay open as telemetry does; the target is not called.
-Its SET_MODE and position targets are dropped. All of these are counted
+GET_MESSAGE_INTERVAL, SET_MESSAGE_INTERVAL), which stay open as telemetry does; the
+target is not called. Its SET_MODE and position targets are dropped. All of these are counted
 (``not_allowed``). ArduPilot drops such a sender's packets without an answer; an ACK
 DENIED tells a second ground station at once why nothing happens.
 
@@ -121,6 +126,7 @@ from mavlink_bridge.messages import (
     CommandInt,
     CommandLong,
     Message,
+    MessageInterval,
     SetMode,
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
@@ -160,6 +166,7 @@ _MAV_SEVERITY_INFO = 6
 _MAX_SEVERITY = 7
 _DEG_E7 = 1e7
 _MAX_MSG_ID = 0xFFFFFF  # MAVLink 2 message ids are 24 bits
+_INT32_MAX = 0x7FFF_FFFF
 _MAX_SEQ = 0xFFFF
 _MAX_CUSTOM_MODE = 0xFFFFFFFF
 _MAX_BASE_MODE = 0xFF
@@ -211,6 +218,7 @@ class MavCommand(IntEnum):
     MISSION_START = 300
     COMPONENT_ARM_DISARM = 400
     GET_HOME_POSITION = 410
+    GET_MESSAGE_INTERVAL = 510
     SET_MESSAGE_INTERVAL = 511
     REQUEST_MESSAGE = 512
     REQUEST_AUTOPILOT_CAPABILITIES = 520
@@ -222,6 +230,7 @@ _REPEATABLE = frozenset(
         MavCommand.REQUEST_MESSAGE,
         MavCommand.REQUEST_AUTOPILOT_CAPABILITIES,
         MavCommand.GET_HOME_POSITION,
+        MavCommand.GET_MESSAGE_INTERVAL,
         MavCommand.SET_MESSAGE_INTERVAL,
     }
 )
@@ -232,6 +241,7 @@ OPEN_COMMANDS = frozenset(
         MavCommand.REQUEST_MESSAGE,
         MavCommand.REQUEST_AUTOPILOT_CAPABILITIES,
         MavCommand.GET_HOME_POSITION,
+        MavCommand.GET_MESSAGE_INTERVAL,
         MavCommand.SET_MESSAGE_INTERVAL,
     }
 )
@@ -522,6 +532,7 @@ class CommandService:
         duplicate_window_s: float = DUPLICATE_WINDOW_S,
         texts: StatusTextSender | None = None,
         allowed: Callable[[int], bool] | None = None,
+        intervals: Callable[[int, str], int | None] | None = None,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -533,6 +544,9 @@ class CommandService:
         self._duplicate_window_s = duplicate_window_s
         self._texts = texts or StatusTextSender()
         self._allowed: Callable[[int], bool] = allowed or (lambda src_system: True)
+        #: GET_MESSAGE_INTERVAL's answer: (message id, link) -> interval in us, -1 not
+        #: streamed there, None a message never sent (no ``intervals``: UNSUPPORTED).
+        self._intervals = intervals
         self._not_allowed = 0
         self._outbox: list[Outgoing] = []
         self._executed: dict[tuple[int, int], _Executed] = {}
@@ -751,6 +765,8 @@ class CommandService:
             return self._request(MSG_ID_AUTOPILOT_VERSION, peer, now)
         if command == MavCommand.GET_HOME_POSITION:
             return self._request(MSG_ID_HOME_POSITION, peer, now)
+        if command == MavCommand.GET_MESSAGE_INTERVAL and self._intervals is not None:
+            return self._get_message_interval(_integer(call.param1, 0, _MAX_MSG_ID), peer)
         if command == MavCommand.SET_MESSAGE_INTERVAL:
             message_id = _integer(call.param1, 0, _MAX_MSG_ID)
             interval_us = call.param2
@@ -797,6 +813,19 @@ class CommandService:
         lat, lon = _lat_lon(location)
         alt = location.alt_amsl_m if location is not None else None
         return self._target.set_home(lat, lon, alt, now)
+
+    def _get_message_interval(self, message_id: int, peer: _Peer) -> Outcome:
+        """MESSAGE_INTERVAL before the ACK, as ArduPilot sends them (see the table)."""
+        assert self._intervals is not None
+        interval_us = self._intervals(message_id, peer.link)
+        reply = MessageInterval(
+            message_id=message_id & 0xFFFF,
+            interval_us=0 if interval_us is None else min(interval_us, _INT32_MAX),
+        )
+        self._outbox.append(Outgoing(message=reply, to=peer.link))
+        if interval_us is None:
+            return Outcome(result=MavResult.FAILED)
+        return Outcome(result=MavResult.ACCEPTED)
 
     def _request(self, message_id: int, peer: _Peer, now: float) -> Outcome:
         result = self._target.request_message(message_id, peer.link, now)

@@ -110,6 +110,7 @@ from mavlink_bridge.messages import (
     ExtendedSysState,
     GlobalPositionInt,
     GpsRawInt,
+    Heartbeat,
     HomePosition,
     LocalPositionNed,
     Message,
@@ -211,6 +212,9 @@ OBSTACLE_INCREMENT_DEG = 5
 
 SONAR_STALE_S = 1.0
 """A sonar reading older than this (against the snapshot's time) is not sent."""
+
+HEARTBEAT_INTERVAL_US = 1_000_000
+"""The heartbeat service's period, as GET_MESSAGE_INTERVAL reports it."""
 
 MAX_RATE_HZ = 50.0
 """No stream goes faster, whatever a ground station asks."""
@@ -1122,6 +1126,27 @@ class TelemetryService:
         if stream.period_s is None:
             return -1
         return round(stream.period_s * 1e6)
+
+    def message_interval(self, message_id: int, link: str) -> int | None:
+        """GET_MESSAGE_INTERVAL's answer for ``link``, as ArduPilot gives it.
+
+        The interval in microseconds of a message streamed there (a link not yet heard
+        has the defaults; HEARTBEAT is 1 s), -1 for a message we send but not streamed
+        there now (off, or sent only on request or on change), None for one we never
+        send (the command is then FAILED, with interval 0).
+        """
+        if message_id == Heartbeat.MSG_ID:
+            return HEARTBEAT_INTERVAL_US
+        streams = self._links.get(link)
+        stream = streams.get(message_id) if streams is not None else None
+        if stream is not None:
+            return -1 if stream.period_s is None else round(stream.period_s * 1e6)
+        default_hz = DEFAULT_RATES_HZ.get(message_id) if streams is None else None
+        if default_hz:
+            return round(1e6 / default_hz)
+        if message_id == AutopilotVersion.MSG_ID or message_id in _BUILDERS:
+            return -1
+        return None
 
     def request_message(self, message_id: int, link: str) -> int:
         """REQUEST_MESSAGE: queue one copy for ``link``; returns the MAV_RESULT to ACK.

@@ -168,6 +168,7 @@ class VehicleNode:
             component_id=self.component_id,
             texts=self._texts,
             allowed=self.gcs_allowed,
+            intervals=self.telemetry.message_interval,
         )
         #: Writes dropped from senders outside the allowlist (see the module doc).
         self.refused_not_gcs = 0
