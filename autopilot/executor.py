@@ -5,13 +5,20 @@ Theory of operation
 This follows ArduPilot's ``AP_Mission`` and ``ModeAuto``: the executor keeps
 two cursors. The *nav* cursor is the navigation command being flown (a
 waypoint, a loiter, RTL, a delay); each has a *start* (it becomes the active
-target) and a *verify* (is it done?). The *do* cursor walks the DO and
-CONDITION items that follow the active nav item, up to the next nav item:
-DO items run at once, a CONDITION item blocks the DO items after it until it
-is satisfied, while the vehicle keeps driving. When a nav item completes, the
-DO items still pending before the next nav item are run (their conditions
-belonged to the finished leg) and the search for the next nav item follows
-DO_JUMPs, each with its own repeat counter (-1 repeats forever).
+target) and a *verify* (is it done?). When a nav item completes, the search
+for the next one follows DO_JUMPs, each with its own repeat counter (-1
+repeats forever), and the DO and CONDITION items it passes on the way become
+the *do* list of the leg to that next nav item, as in ArduPilot: they run
+while the vehicle drives that leg, DO items at once, a CONDITION item
+blocking the ones after it until it is satisfied. Items the do list still
+holds when its nav item completes are dropped, as ArduPilot stops the do
+command in progress when it moves to the next nav command.
+
+Texts are ArduPilot's, said when it says them: "Mission: N WP" (the item's
+``AP_Mission`` type name) as each item starts, "Reached waypoint #N" (with
+". Loiter for S seconds" when it waits there), "speed: 1.5 m/s", "Delaying 1
+sec", "Finished active loiter", "Reached destination" at the end of an RTL
+item and "Mission Complete" at the end.
 
 Item 0 is home and is never executed. An item the executor does not know is
 skipped with a warning, never a crash. The executor knows nothing of modes,
@@ -67,11 +74,15 @@ class ExecutorEvent:
     HOME = "home"
     COMPLETE = "complete"
     JUMP = "jump"
+    #: Only a text for the pilot (``warning``: said as a WARNING, else INFO).
+    NOTE = "note"
 
     kind: str
     seq: int
+    #: What the pilot is told ("": nothing).
     text: str
     value: tuple[float, ...] = ()
+    warning: bool = False
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -120,7 +131,9 @@ class MissionExecutor:
     speed_mps: float = field(init=False)
     finished: bool = field(init=False, default=False)
     _nav: _NavState | None = field(init=False, default=None)
-    _do_seq: int = field(init=False, default=0)
+    #: The do list of the active leg (item numbers), and how far it has run.
+    _dos: list[int] = field(init=False, default_factory=list)
+    _do_index: int = field(init=False, default=0)
     _condition: _Condition | None = field(init=False, default=None)
     _jumps_done: dict[int, int] = field(init=False, default_factory=dict)
     _events: list[ExecutorEvent] = field(init=False, default_factory=list)
@@ -147,6 +160,8 @@ class MissionExecutor:
         self.finished = False
         self._nav = None
         self._condition = None
+        self._dos = []
+        self._do_index = 0
         self._advance_from(max(seq, 1), now, pose, pose.n_m, pose.e_m)
 
     def take_events(self) -> list[ExecutorEvent]:
@@ -160,8 +175,7 @@ class MissionExecutor:
             self._run_do_items(now, pose)
             if self._verify(nav, now, pose):
                 self._complete(nav)
-                self._run_pending_do_items(now, pose)
-                self._advance_from(self._do_seq, now, pose, nav.target_n_m, nav.target_e_m)
+                self._advance_from(nav.seq + 1, now, pose, nav.target_n_m, nav.target_e_m)
         return self.directive(pose)
 
     def directive(self, pose: Pose2D) -> NavDirective:
@@ -219,6 +233,7 @@ class MissionExecutor:
         """Find the next nav item at or after ``seq`` (following jumps) and start it."""
         items = self.mission.items
         guard = 0
+        dos: list[int] = []
         while seq < len(items):
             guard += 1
             if guard > 10 * len(items) + 100:
@@ -232,7 +247,8 @@ class MissionExecutor:
                 seq = self._follow_jump(seq, item)
                 continue
             if not item.is_nav:
-                self._run_do_item(seq, item, now, pose)
+                if seq not in dos:
+                    dos.append(seq)
                 seq += 1
                 continue
             if item.command not in _NAV_SUPPORTED:
@@ -255,16 +271,36 @@ class MissionExecutor:
                 origin_e_m=origin_e,
                 started_at_s=now,
             )
-            self._do_seq = seq + 1
+            self._dos = dos
+            self._do_index = 0
             self._condition = None
+            # ArduPilot starts the first do item it passes before the nav item it finds
+            # (a DO_SET_HOME there moves the home an RTL item goes to).
+            self._run_do_items(now, pose)
+            self._nav.target_n_m, self._nav.target_e_m = self._target_of(item, pose)
             self._events.append(
-                ExecutorEvent(kind=ExecutorEvent.STARTED, seq=seq, text=f"Mission: {seq} started")
+                ExecutorEvent(
+                    kind=ExecutorEvent.STARTED, seq=seq, text=f"Mission: {seq} {_type_name(item)}"
+                )
             )
+            if item.command == MavCmd.NAV_DELAY:
+                self._note(seq, f"Delaying {max(int(item.param1), 0)} sec")
             return
         self._nav = None
         self.finished = True
+        # The do items passed on the way to the end still run, as ArduPilot starts the
+        # first one it passes before it finds there is no nav item left.
+        for do_seq in dos:
+            if items[do_seq].command not in _CONDITIONS:
+                self._run_do_item(do_seq, items[do_seq], now, pose)
+        self._dos = []
         self._events.append(
-            ExecutorEvent(kind=ExecutorEvent.COMPLETE, seq=len(items), text="Mission complete")
+            ExecutorEvent(kind=ExecutorEvent.COMPLETE, seq=len(items), text="Mission Complete")
+        )
+
+    def _note(self, seq: int, text: str, *, warning: bool = False) -> None:
+        self._events.append(
+            ExecutorEvent(kind=ExecutorEvent.NOTE, seq=seq, text=text, warning=warning)
         )
 
     def _follow_jump(self, seq: int, item: MissionItem) -> int:
@@ -325,14 +361,20 @@ class MissionExecutor:
             if not self._arrived(nav, pose):
                 return False
             nav.arrived_at_s = now
-            self._events.append(
-                ExecutorEvent(
-                    kind=ExecutorEvent.REACHED, seq=nav.seq, text=f"Reached waypoint #{nav.seq}"
-                )
-            )
+            if cmd == MavCmd.NAV_RETURN_TO_LAUNCH:
+                text = "Reached destination"
+            else:
+                text = f"Reached waypoint #{nav.seq}"
+                wait_s = _loiter_seconds(item)
+                if wait_s > 0:
+                    text += f". Loiter for {wait_s} seconds"
+            self._events.append(ExecutorEvent(kind=ExecutorEvent.REACHED, seq=nav.seq, text=text))
         waited = now - nav.arrived_at_s
         if cmd in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
-            return waited >= max(item.param1, 0.0)
+            done = waited >= max(item.param1, 0.0)
+            if done and cmd == MavCmd.NAV_LOITER_TIME:
+                self._note(nav.seq, "Finished active loiter", warning=True)
+            return done
         # RTL is done on arrival; NAV_LOITER_UNLIM holds for ever.
         return cmd == MavCmd.NAV_RETURN_TO_LAUNCH
 
@@ -358,40 +400,28 @@ class MissionExecutor:
 
     def _complete(self, nav: _NavState) -> None:
         if nav.item.command == MavCmd.NAV_DELAY:
-            self._events.append(
-                ExecutorEvent(
-                    kind=ExecutorEvent.REACHED, seq=nav.seq, text=f"Delay #{nav.seq} done"
-                )
-            )
+            # MISSION_ITEM_REACHED only: ArduPilot says nothing when a delay ends.
+            self._events.append(ExecutorEvent(kind=ExecutorEvent.REACHED, seq=nav.seq, text=""))
 
     # -- do and condition items ---------------------------------------------------
 
     def _run_do_items(self, now: float, pose: Pose2D) -> None:
+        """Run the active leg's do list up to the first CONDITION not yet satisfied."""
         items = self.mission.items
-        while self._do_seq < len(items):
+        while self._do_index < len(self._dos) or self._condition is not None:
             if self._condition is not None:
                 if not self._condition_met(self._condition, now, pose):
                     return
                 self._condition = None
-            item = items[self._do_seq]
-            if item.is_nav or item.command == MavCmd.DO_JUMP:
-                return
+                continue
+            seq = self._dos[self._do_index]
+            self._do_index += 1
+            item = items[seq]
             if item.command in _CONDITIONS:
-                self._condition = _Condition(seq=self._do_seq, item=item, started_at_s=now)
+                self._note(seq, f"Mission: {seq} {_type_name(item)}")
+                self._condition = _Condition(seq=seq, item=item, started_at_s=now)
             else:
-                self._run_do_item(self._do_seq, item, now, pose)
-            self._do_seq += 1
-
-    def _run_pending_do_items(self, now: float, pose: Pose2D) -> None:
-        items = self.mission.items
-        self._condition = None
-        while self._do_seq < len(items):
-            item = items[self._do_seq]
-            if item.is_nav or item.command == MavCmd.DO_JUMP:
-                return
-            if item.command not in _CONDITIONS:
-                self._run_do_item(self._do_seq, item, now, pose)
-            self._do_seq += 1
+                self._run_do_item(seq, item, now, pose)
 
     def _condition_met(self, cond: _Condition, now: float, pose: Pose2D) -> bool:
         item = cond.item
@@ -406,6 +436,8 @@ class MissionExecutor:
         cmd = item.command
         if cmd in _CONDITIONS:
             return
+        if cmd in _DO_SUPPORTED:
+            self._note(seq, f"Mission: {seq} {_type_name(item)}")
         if cmd == MavCmd.DO_CHANGE_SPEED:
             speed = min(item.param2, self.config.speed_max_mps)
             if math.isfinite(speed) and speed > 0.0:
@@ -414,7 +446,7 @@ class MissionExecutor:
                     ExecutorEvent(
                         kind=ExecutorEvent.SPEED,
                         seq=seq,
-                        text=f"Mission: speed {speed:.1f} m/s",
+                        text=f"speed: {speed:.1f} m/s",
                         value=(float(speed),),
                     )
                 )
@@ -426,7 +458,7 @@ class MissionExecutor:
                 n, e, _ = self.frame.to_ned(item.x, item.y, 0.0)
             self.home_n_m, self.home_e_m = n, e
             self._events.append(
-                ExecutorEvent(kind=ExecutorEvent.HOME, seq=seq, text="Home set", value=(n, e))
+                ExecutorEvent(kind=ExecutorEvent.HOME, seq=seq, text="", value=(n, e))
             )
             return
         self._events.append(
@@ -448,3 +480,35 @@ _NAV_SUPPORTED = frozenset(
     }
 )
 _CONDITIONS = frozenset({MavCmd.CONDITION_DELAY, MavCmd.CONDITION_DISTANCE})
+_DO_SUPPORTED = frozenset({MavCmd.DO_CHANGE_SPEED, MavCmd.DO_SET_HOME})
+
+#: ``AP_Mission::Mission_Command::type()``: the name ArduPilot gives an item in
+#: "Mission: N <name>".
+_TYPE_NAMES = {
+    MavCmd.NAV_WAYPOINT: "WP",
+    MavCmd.NAV_RETURN_TO_LAUNCH: "RTL",
+    MavCmd.NAV_LOITER_UNLIM: "LoitUnlim",
+    MavCmd.NAV_LOITER_TIME: "LoitTime",
+    MavCmd.NAV_LOITER_TURNS: "LoitTurns",
+    MavCmd.NAV_DELAY: "Delay",
+    MavCmd.CONDITION_DELAY: "CondDelay",
+    MavCmd.CONDITION_DISTANCE: "CondDist",
+    MavCmd.CONDITION_YAW: "CondYaw",
+    MavCmd.DO_CHANGE_SPEED: "ChangeSpeed",
+    MavCmd.DO_SET_HOME: "SetHome",
+    MavCmd.DO_SET_RELAY: "SetRelay",
+    MavCmd.DO_SET_SERVO: "SetServo",
+    MavCmd.DO_JUMP: "Jump",
+}
+
+
+def _type_name(item: MissionItem) -> str:
+    return _TYPE_NAMES.get(item.command, "?")
+
+
+def _loiter_seconds(item: MissionItem) -> int:
+    """ArduPilot's loiter_duration: param1 as whole seconds, for the items that wait."""
+    if item.command not in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
+        return 0
+    p1 = item.param1
+    return int(p1) if math.isfinite(p1) and p1 > 0 else 0

@@ -369,20 +369,23 @@ def test_rtl_drives_home_and_completes_on_arrival() -> None:
 
 
 def test_rtl_goes_to_the_current_position_after_do_set_home_p1_1() -> None:
-    # The DO items after WP 2 run while WP 2 is flown, i.e. with the vehicle at WP 1.
+    # As in ArduPilot, the DO items after WP 2 run once WP 2 is reached, on the way to
+    # the next nav item: DO_SET_HOME sets home where the vehicle reached WP 2.
     m = mission(wp(10.0, 0.0), wp(10.0, 20.0), do(MavCmd.DO_SET_HOME, 1.0), RTL)
     run = Run(m)
     run.arrive()  # at WP 1, WP 2 starts
-    run.update(p=pose(10.5, 0.5))  # the do cursor runs DO_SET_HOME here
+    assert not run.kinds(ExecutorEvent.HOME)
+    run.update(p=pose(10.5, 0.5))
+    assert not run.kinds(ExecutorEvent.HOME)  # not while WP 2 is flown
+    run.update(p=pose(10.0, 20.0))  # WP 2 reached: DO_SET_HOME runs here
     homes = run.kinds(ExecutorEvent.HOME)
     assert len(homes) == 1
     assert homes[0].seq == 3
-    assert homes[0].value == (10.5, 0.5)
-    assert (run.ex.home_n_m, run.ex.home_e_m) == (10.5, 0.5)
-    d = run.arrive()
-    assert isinstance(d, DriveTo)
-    assert d.seq == 4
-    assert dest(d) == (10.5, 0.5)
+    assert homes[0].value == (10.0, 20.0)
+    assert (run.ex.home_n_m, run.ex.home_e_m) == (10.0, 20.0)
+    d = run.directive()
+    assert run.ex.current_seq == 4
+    assert dest(d) == (10.0, 20.0)
 
 
 def test_rtl_goes_to_the_item_position_after_do_set_home_p1_0() -> None:
@@ -407,7 +410,9 @@ def test_rtl_without_set_home_goes_to_the_configured_home() -> None:
 def test_do_change_speed_sets_the_speed_of_the_legs() -> None:
     run = Run(mission(wp(10.0, 0.0), speed(3.5), wp(20.0, 0.0)))
     assert run.ex.speed_mps == 2.0
-    d = run.update()  # the do cursor runs DO items after the active nav item
+    run.update()
+    assert run.ex.speed_mps == 2.0  # not on the leg to WP 1: on the one after it
+    d = run.arrive()
     assert run.ex.speed_mps == 3.5
     assert isinstance(d, DriveTo) and d.speed_mps == 3.5
     events = run.kinds(ExecutorEvent.SPEED)
@@ -420,11 +425,11 @@ def test_a_speed_above_the_frames_top_is_driven_and_announced_at_the_top() -> No
     # Uploads refuse it; a mission that came another way must still not mean "flat out".
     config = ExecutorConfig(accept_radius_m=2.0, speed_mps=2.0, lookahead_m=0.3, speed_max_mps=2.5)
     run = Run(mission(wp(10.0, 0.0), speed(1e30), wp(20.0, 0.0)), config=config)
-    d = run.update()
+    d = run.arrive()
     assert run.ex.speed_mps == 2.5
     assert isinstance(d, DriveTo) and d.speed_mps == 2.5
     [event] = run.kinds(ExecutorEvent.SPEED)
-    assert event.text == "Mission: speed 2.5 m/s"
+    assert event.text == "speed: 2.5 m/s"
 
 
 @pytest.mark.parametrize("no_change", [-1.0, 0.0, -5.0, math.nan])
@@ -441,7 +446,7 @@ def test_do_change_speed_minus_one_or_zero_means_no_change(no_change: float) -> 
 
 def test_restart_from_one_resets_the_speed() -> None:
     run = Run(mission(wp(10.0, 0.0), speed(4.0), wp(20.0, 0.0)))
-    run.update()
+    run.arrive()
     assert run.ex.speed_mps == 4.0
     run.ex.start(run.now, run.pose)
     assert run.ex.speed_mps == 2.0
@@ -533,43 +538,43 @@ def test_jump_loop_without_nav_items_after_a_waypoint_terminates() -> None:
 
 
 def test_condition_delay_delays_the_do_items_after_it_while_driving_on() -> None:
-    m = mission(wp(100.0, 0.0), do(MavCmd.CONDITION_DELAY, 5.0), speed(3.0), wp(200.0, 0.0))
+    m = mission(do(MavCmd.CONDITION_DELAY, 5.0), speed(3.0), wp(100.0, 0.0))
     run = Run(m)
-    run.update(0.0)  # t = 0: the condition starts
+    run.update(0.0)  # t = 0: the condition started with the mission
     for _ in range(49):  # up to t = 4.9
         d = run.update(0.1)
-        assert isinstance(d, DriveTo) and d.seq == 1
+        assert isinstance(d, DriveTo) and d.seq == 3
         assert run.ex.speed_mps == 2.0, run.now
     run.update(0.15)  # t = 5.05
     assert run.ex.speed_mps == 3.0
-    assert run.ex.current_seq == 1
+    assert run.ex.current_seq == 3
 
 
-def test_do_items_pending_behind_a_condition_run_when_the_leg_ends() -> None:
-    m = mission(wp(10.0, 0.0), do(MavCmd.CONDITION_DELAY, 60.0), speed(3.0), wp(20.0, 0.0))
+def test_do_items_pending_behind_a_condition_are_dropped_when_the_leg_ends() -> None:
+    # ArduPilot stops the do command in progress when it moves to the next nav item.
+    m = mission(do(MavCmd.CONDITION_DELAY, 60.0), speed(3.0), wp(10.0, 0.0), wp(20.0, 0.0))
     run = Run(m)
     run.update()
     assert run.ex.speed_mps == 2.0
     d = run.arrive()
-    assert run.ex.speed_mps == 3.0
-    assert isinstance(d, DriveTo) and d.seq == 4 and d.speed_mps == 3.0
+    assert run.ex.speed_mps == 2.0
+    assert not run.kinds(ExecutorEvent.SPEED)
+    assert isinstance(d, DriveTo) and d.seq == 4 and d.speed_mps == 2.0
 
 
 def test_condition_distance_waits_for_the_distance_to_the_nav_target() -> None:
-    m = mission(wp(20.0, 0.0), do(MavCmd.CONDITION_DISTANCE, 5.0), speed(3.0), wp(40.0, 0.0))
+    m = mission(do(MavCmd.CONDITION_DISTANCE, 5.0), speed(3.0), wp(20.0, 0.0), wp(40.0, 0.0))
     run = Run(m)
     for n in (0.0, 5.0, 10.0, 14.9):
         run.update(p=pose(n, 0.0))
         assert run.ex.speed_mps == 2.0, n
     run.update(p=pose(15.5, 0.0))  # 4.5 m to go
     assert run.ex.speed_mps == 3.0
-    assert run.ex.current_seq == 1
+    assert run.ex.current_seq == 3
 
 
 def test_a_condition_blocks_only_the_items_after_it() -> None:
-    m = mission(
-        wp(100.0, 0.0), speed(2.5), do(MavCmd.CONDITION_DELAY, 10.0), speed(4.0), wp(0.0, 0.0)
-    )
+    m = mission(speed(2.5), do(MavCmd.CONDITION_DELAY, 10.0), speed(4.0), wp(100.0, 0.0))
     run = Run(m)
     run.update()
     assert run.ex.speed_mps == 2.5
@@ -586,10 +591,12 @@ def test_do_items_before_the_first_nav_item_run_at_start() -> None:
     run = Run(m)
     assert run.ex.speed_mps == 3.0
     assert (run.ex.home_n_m, run.ex.home_e_m) == pytest.approx((5.0, 5.0), abs=POS)
-    assert [e.kind for e in run.events] == [
-        ExecutorEvent.SPEED,
-        ExecutorEvent.HOME,
-        ExecutorEvent.STARTED,
+    assert [(e.kind, e.text) for e in run.events] == [
+        (ExecutorEvent.NOTE, "Mission: 1 ChangeSpeed"),
+        (ExecutorEvent.SPEED, "speed: 3.0 m/s"),
+        (ExecutorEvent.NOTE, "Mission: 2 SetHome"),
+        (ExecutorEvent.HOME, ""),
+        (ExecutorEvent.STARTED, "Mission: 3 WP"),
     ]
     assert run.ex.current_seq == 3
 
@@ -617,7 +624,7 @@ def test_unknown_nav_command_is_skipped_and_the_mission_goes_on() -> None:
 )
 def test_unknown_do_command_is_skipped_and_the_mission_goes_on(command: int) -> None:
     run = Run(mission(wp(10.0, 0.0), do(command), speed(3.0), wp(20.0, 0.0)))
-    run.update()
+    run.arrive()
     skipped = run.kinds(ExecutorEvent.SKIPPED)
     assert [e.seq for e in skipped] == [2]
     assert run.ex.speed_mps == 3.0  # the item after it ran
@@ -676,7 +683,7 @@ def test_nav_less_mission_finishes_at_once(m: Mission) -> None:
     run = Run(m)
     assert run.ex.finished
     assert run.events[-1].kind == ExecutorEvent.COMPLETE
-    assert run.events[-1].text == "Mission complete"
+    assert run.events[-1].text == "Mission Complete"
     assert run.ex.current_seq == 0
     d = run.update(p=pose(3.0, 4.0))
     assert isinstance(d, HoldAt)
@@ -797,3 +804,51 @@ def test_any_mission_runs_without_crashing(m: Mission, wander: list[tuple[float,
     assert run.ex.finished or loitering or forever
     if run.ex.finished:
         assert run.events[-1].kind == ExecutorEvent.COMPLETE
+
+
+# -- ArduPilot's texts -------------------------------------------------------------------
+
+
+def test_texts_are_ardupilots_in_its_order() -> None:
+    # The sequence ArduPilot Rover 4.7's SITL says for this mission (measured on it):
+    # each item is named as it starts, the speed change and the delay run once WP 1 is
+    # reached, and the end is "Mission Complete".
+    m = mission(
+        wp(15.0, 0.0),
+        speed(1.5),
+        MissionItem(command=MavCmd.NAV_DELAY, param1=1.0, param2=-1, param3=-1, param4=-1),
+        wp(15.0, 15.0),
+        positioned(MavCmd.NAV_LOITER_TIME, 15.0, 15.0, p1=2.0),
+        wp(0.0, 15.0),
+        RTL,
+    )
+    run = Run(m)
+    run.fly()
+    texts = [e.text for e in run.events if e.text]
+    assert texts == [
+        "Mission: 1 WP",
+        "Reached waypoint #1",
+        "Mission: 2 ChangeSpeed",
+        "speed: 1.5 m/s",
+        "Mission: 3 Delay",
+        "Delaying 1 sec",
+        "Mission: 4 WP",
+        "Reached waypoint #4",
+        "Mission: 5 LoitTime",
+        "Reached waypoint #5. Loiter for 2 seconds",
+        "Finished active loiter",
+        "Mission: 6 WP",
+        "Reached waypoint #6",
+        "Mission: 7 RTL",
+        "Reached destination",
+        "Mission Complete",
+    ]
+    assert [e.warning for e in run.events if e.text == "Finished active loiter"] == [True]
+    # The delay's end is reported (MISSION_ITEM_REACHED) without a text.
+    assert run.reached()[3] == 1
+
+
+def test_a_waypoint_with_a_hold_time_says_how_long_it_waits() -> None:
+    run = Run(mission(wp(10.0, 0.0, hold_s=3.0), wp(20.0, 0.0)))
+    run.arrive()
+    assert "Reached waypoint #1. Loiter for 3 seconds" in [e.text for e in run.events]
