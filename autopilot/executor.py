@@ -484,7 +484,7 @@ _DO_SUPPORTED = frozenset({MavCmd.DO_CHANGE_SPEED, MavCmd.DO_SET_HOME})
 
 #: ``AP_Mission::Mission_Command::type()``: the name ArduPilot gives an item in
 #: "Mission: N <name>".
-_TYPE_NAMES = {
+_TYPE_NAMES: dict[int, str] = {
     MavCmd.NAV_WAYPOINT: "WP",
     MavCmd.NAV_RETURN_TO_LAUNCH: "RTL",
     MavCmd.NAV_LOITER_UNLIM: "LoitUnlim",
@@ -503,7 +503,7 @@ _TYPE_NAMES = {
 
 
 def _type_name(item: MissionItem) -> str:
-    return _TYPE_NAMES.get(item.command, "?")
+    return _TYPE_NAMES.get(int(item.command), "?")
 
 
 def _loiter_seconds(item: MissionItem) -> int:
