@@ -43,7 +43,10 @@ the disk would (a test-only hook; nothing else reads it).
 
 The two logs of one run share its number (:meth:`StateDir.next_log_number`: one more
 than the highest of either kind), so ``run-0007.tlog`` and ``board-0007.tlog`` are the
-same run even when one of them was turned off in earlier runs.
+same run even when one of them was turned off in earlier runs. Those numbered from
+:attr:`StateDir.first_own_log_number` on were made by the process holding the lock;
+ground stations download the others and may erase them
+(``mavlink_bridge.log_service``).
 """
 
 from __future__ import annotations
@@ -93,6 +96,9 @@ class StateDir:
         except OSError as exc:
             raise StateError(f"cannot use state directory {path}: {exc.strerror or exc}") from exc
         self._lock_key: tuple[int, int] | None = self._lock() if lock else None
+        #: The logs numbered from this on are this process's (the directory is locked to
+        #: it): the run in progress, which a log erase must never remove.
+        self.first_own_log_number = self.next_log_number()
         fault = os.environ.get(FAULT_FILE_ENV)
         self._fault_file = Path(fault) if fault else None
 

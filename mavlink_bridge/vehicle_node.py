@@ -21,6 +21,10 @@ here:
   estimator's whole health record only with it); its texts become STATUSTEXTs, its
   reached items MISSION_ITEM_REACHED;
 - ground-station heartbeats feed the GCS failsafe;
+- the state directory given to :meth:`use_storage` is also where the log service
+  (``log_service``: LOG_REQUEST_LIST / DATA / ERASE / END) and MAVLink FTP
+  (``ftp_service``: ``@PARAM/param.pck`` and ``logs/``) find the logs; FTP goes to the
+  FTP service alone;
 - the ground-station allowlist (MAV_OPTIONS, MAV_GCS_SYSID; :meth:`gcs_allowed`):
   with MAV_OPTIONS 1, a sender whose system id is neither MAV_GCS_SYSID nor ours (our
   own components) may read but not change the vehicle. The command service answers its
@@ -71,12 +75,15 @@ from autopilot.storage import StorageError, StoragePort
 from autopilot.vehicle import ArmingRefusedError, Severity, Vehicle, VehicleOutput
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_service import CommandService, Outcome, PositionTarget
+from mavlink_bridge.ftp_service import FtpService
 from mavlink_bridge.heartbeat_service import (
     MAV_TYPE_GCS,
     HeartbeatService,
     VehicleIdentityState,
 )
+from mavlink_bridge.log_service import LogDirectory, LogService
 from mavlink_bridge.messages import (
+    FileTransferProtocol,
     Heartbeat,
     ManualControl,
     Message,
@@ -92,9 +99,11 @@ from mavlink_bridge.messages import (
 from mavlink_bridge.mission_service import MissionService
 from mavlink_bridge.param_service import ParamService
 from mavlink_bridge.service import Outgoing, Service
+from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.statustext import StatusTextSender
 from mavlink_bridge.telemetry_service import (
     Identity,
+    SimTruth,
     TelemetryService,
     TelemetrySnapshot,
 )
@@ -161,6 +170,11 @@ class VehicleNode:
         self.telemetry = TelemetryService(
             identity, now, system_id=system_id, component_id=self.component_id
         )
+        # Logs and MAVLink FTP serve the state directory's files (see use_storage).
+        self.log_service = LogService(
+            system_id, self.component_id, texts=self._texts, armed=lambda: vehicle.armed
+        )
+        self.ftp = FtpService(vehicle.params, system_id, self.component_id)
         self._target = VehicleCommands(self)
         self.commands = CommandService(
             self._target,
@@ -187,6 +201,8 @@ class VehicleNode:
             self.commands,
             self.missions,
             self.params_service,
+            self.log_service,
+            self.ftp,
             self.telemetry,
             self.heartbeat,
         )
@@ -195,6 +211,8 @@ class VehicleNode:
         for service in self._services():
             for kind in service.HANDLES:
                 self._routes[kind] = (*self._routes.get(kind, ()), service)
+        # FTP is the FTP service's alone (the parameter service would NAK it).
+        self._routes[FileTransferProtocol] = (self.ftp,)
         if stored.get(0):
             vehicle.set_mission(stored[0])
         if stored.get(1):
@@ -204,6 +222,15 @@ class VehicleNode:
                 self.announce_error(f"Stored fence not used: {exc}")
 
     # -- what the shell reads -------------------------------------------------------
+
+    @property
+    def truth(self) -> Callable[[float], SimTruth | None] | None:
+        """A simulator's truth at a time, for SIMSTATE and SIM_STATE (None: a real vehicle)."""
+        return self._snapshots.truth
+
+    @truth.setter
+    def truth(self, truth: Callable[[float], SimTruth | None] | None) -> None:
+        self._snapshots.truth = truth
 
     @property
     def params(self) -> ParameterStore:
@@ -219,6 +246,11 @@ class VehicleNode:
         self.vehicle.has_storage = storage is not None
         self.params_service.persist = None if storage is None else self._store_params
         self.missions.persist = None if storage is None else self._store_plan
+        logs = None
+        if isinstance(storage, StateDir):
+            logs = LogDirectory(storage.logs, storage.first_own_log_number)
+        self.log_service.files = logs
+        self.ftp.logs = logs
 
     @property
     def storage_fault(self) -> str | None:
@@ -324,7 +356,15 @@ class VehicleNode:
 
     def _services(
         self,
-    ) -> tuple[CommandService, MissionService, ParamService, TelemetryService, HeartbeatService]:
+    ) -> tuple[
+        CommandService,
+        MissionService,
+        ParamService,
+        LogService,
+        FtpService,
+        TelemetryService,
+        HeartbeatService,
+    ]:
         return self._service_tuple
 
     # -- the control cycle ------------------------------------------------------------

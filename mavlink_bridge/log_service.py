@@ -1,0 +1,494 @@
+"""Log download over MAVLink (LOG_REQUEST_LIST ... LOG_REQUEST_END), sans-IO, as ArduPilot.
+
+Theory of operation
+-------------------
+The state directory's logs (``logs/run-NNNN.tlog``, ``logs/board-NNNN.tlog``) are what
+the vehicle serves, through a :class:`LogFiles` port (:class:`LogDirectory` on the
+disk; the service itself never touches a file). They are listed as ArduPilot lists its
+dataflash logs: ids 1..N, oldest first, one id per file, a run's telemetry log before
+its board log (so ``run-0007`` and ``board-0007`` are neighbours), ``time_utc`` the
+file's modification time, ``size`` its size when listed. The logs of the run in
+progress are listed with what they hold on disk at that moment; a download takes the
+size when it starts (as ArduPilot does) and ends there, so a growing log downloads as
+the whole records it had.
+
+What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
+
+- LOG_REQUEST_LIST(start, end): one LOG_ENTRY per id from max(start, 1) to min(end, N),
+  each with ``num_logs`` N and ``last_log_num`` that last id; with no logs, a single
+  LOG_ENTRY id 0, num_logs 0. While another link downloads: a STATUSTEXT "Log download
+  in progress" and nothing else.
+- LOG_REQUEST_DATA(id, ofs, count): LOG_DATA chunks of 90 bytes from ``ofs``, at most
+  ``count`` bytes, streamed until the log's end or ``count``; the last chunk is short
+  (``count`` < 90, zero-filled), and a request at or past the end gets one LOG_DATA with
+  count 0 (MAVProxy's end of file). An unknown id ends the transfer silently. A new
+  request of the same link replaces the one in progress (MAVProxy re-requests its
+  gaps so); one from another link gets "Log download in progress".
+- LOG_REQUEST_END: ends the transfer.
+- LOG_ERASE: erases every log except the run in progress (which the vehicle is
+  writing; ArduPilot erases all and starts a new one). See :class:`LogDirectory` for
+  how an erase is made atomic.
+- While armed, nothing of this is answered but one STATUSTEXT "Disarm for log download"
+  (ArduPilot's), and a transfer in progress pauses until disarmed.
+
+Pace: chunks stream at ``rate_bytes_per_s`` of the vehicle's time (1.5 MB/s: what
+ArduPilot's SITL allows, 40 chunks per 400 Hz GCS update), due in batches of at most
+``batch_s`` worth, with :meth:`next_deadline` set to the next batch. The chunks of a batch
+are read in one read of the port. So the control loop pays a bounded amount per wake
+and the link's send buffer is never flooded.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, Protocol
+
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    LogData,
+    LogEntry,
+    LogErase,
+    LogRequestData,
+    LogRequestEnd,
+    LogRequestList,
+    Message,
+)
+from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.statustext import StatusTextSender
+
+__all__ = ["CHUNK_BYTES", "LogDirectory", "LogFile", "LogFiles", "LogService", "Pacer"]
+
+#: LOG_DATA's data field.
+CHUNK_BYTES = 90
+#: ArduPilot SITL's ceiling: 40 LOG_DATA per GCS update at 400 Hz.
+DEFAULT_RATE_BYTES_PER_S = 1_500_000.0
+DEFAULT_BATCH_S = 0.005
+_MAV_SEVERITY_INFO = 6
+_MAV_SEVERITY_ERROR = 3
+_LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
+_KIND_ORDER = {"run": 0, "board": 1}
+_ERASE_JOURNAL = ".erase"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LogFile:
+    """One log as listed: its file name in the logs directory, size, time, whether in use."""
+
+    name: str
+    size_bytes: int
+    mtime_s: int
+    in_use: bool = False
+
+
+class LogFiles(Protocol):
+    """Where the logs are (the disk, or memory in tests)."""
+
+    def logs(self) -> list[LogFile]:
+        """Every log, oldest first (the order of the ids)."""
+        ...
+
+    def read(self, name: str, offset: int, size: int) -> bytes:
+        """Up to ``size`` bytes of log ``name`` from ``offset`` (fewer at its end);
+        ``OSError`` if it cannot be read."""
+        ...
+
+    def erase(self) -> int:
+        """Remove every log not in use, all or none; how many. ``OSError`` if refused."""
+        ...
+
+
+class Pacer:
+    """A byte budget that refills at ``rate`` per second of ``now``, up to one batch."""
+
+    def __init__(self, rate_bytes_per_s: float, batch_s: float) -> None:
+        if not rate_bytes_per_s > 0 or not batch_s > 0:
+            raise ValueError("the rate and the batch must be positive")
+        self.rate = rate_bytes_per_s
+        self.batch_bytes = max(1.0, rate_bytes_per_s * batch_s)
+        self._budget = self.batch_bytes
+        self._at: float | None = None
+
+    def start(self, now: float) -> None:
+        """A transfer starts: a full batch is due at once."""
+        self._budget = self.batch_bytes
+        self._at = now
+
+    def take(self, now: float, cost: float) -> int:
+        """How many items of ``cost`` bytes may go now (the budget is spent for them)."""
+        if self._at is None:
+            self.start(now)
+        assert self._at is not None
+        if now > self._at:
+            self._budget = min(self.batch_bytes, self._budget + (now - self._at) * self.rate)
+        self._at = max(self._at, now)
+        count = int(self._budget // cost)
+        self._budget -= count * cost
+        return count
+
+    def next_due(self, cost: float) -> float:
+        """When the budget holds one batch again (or at least one item)."""
+        assert self._at is not None
+        want = max(cost, self.batch_bytes)
+        return self._at + max(0.0, want - self._budget) / self.rate
+
+
+@dataclass(slots=True)
+class _Transfer:
+    link: str
+    log_id: int
+    name: str
+    size: int
+    offset: int
+    remaining: int
+    listing: list[LogFile] | None = None
+    next_entry: int = 0
+    last_entry: int = 0
+
+
+class LogService:
+    """Serves the logs of a :class:`LogFiles` port (none: no logs) on the link that asks."""
+
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (
+        LogRequestList,
+        LogRequestData,
+        LogErase,
+        LogRequestEnd,
+    )
+
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int,
+        *,
+        texts: StatusTextSender | None = None,
+        armed: Callable[[], bool] = lambda: False,
+        rate_bytes_per_s: float = DEFAULT_RATE_BYTES_PER_S,
+        batch_s: float = DEFAULT_BATCH_S,
+    ) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.files: LogFiles | None = None
+        self._texts = texts or StatusTextSender()
+        self._armed = armed
+        self._pacer = Pacer(rate_bytes_per_s, batch_s)
+        self._sending: _Transfer | None = None
+        self._listing: _Transfer | None = None
+        self._out: list[Outgoing] = []
+        self._warned_armed = False
+        #: Counters: chunks sent, bytes sent, lists answered, erases, read failures.
+        self.chunks_sent = 0
+        self.bytes_sent = 0
+        self.lists = 0
+        self.erased = 0
+        self.read_errors = 0
+
+    @property
+    def in_progress(self) -> bool:
+        return self._sending is not None or self._listing is not None
+
+    # -- the Service shape ------------------------------------------------------------
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        message = frame.message
+        if not isinstance(message, LogRequestList | LogRequestData | LogErase | LogRequestEnd):
+            return
+        if not addressed_to_us(
+            message.target_system, message.target_component, self.system_id, self.component_id
+        ):
+            return
+        if self._armed():
+            if not self._warned_armed:
+                self._warned_armed = True
+                self._say(_MAV_SEVERITY_ERROR, "Disarm for log download", link)
+            return
+        self._warned_armed = False
+        if isinstance(message, LogRequestList):
+            self.handle_log_request_list(message, link, now)
+        elif isinstance(message, LogRequestData):
+            self.handle_log_request_data(message, link, now)
+        elif isinstance(message, LogErase):
+            self.handle_log_erase(link)
+        else:
+            self._sending = None
+            self._listing = None
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        if self._armed():
+            out, self._out = self._out, []
+            return out
+        if self._listing is not None:
+            self._send_listing()
+        if self._sending is not None:
+            self._send_data(now)
+        out, self._out = self._out, []
+        return out
+
+    def next_deadline(self) -> float | None:
+        if self._sending is None or self._armed():
+            return None
+        return self._pacer.next_due(CHUNK_BYTES)
+
+    def on_timer(self, now: float) -> None:
+        """Nothing: what is due goes out in :meth:`messages_to_send`."""
+
+    # -- handlers -----------------------------------------------------------------------
+
+    def _busy_elsewhere(self, link: str) -> bool:
+        busy = self._sending or self._listing
+        return busy is not None and busy.link != link
+
+    def handle_log_request_list(self, message: LogRequestList, link: str, now: float) -> None:
+        if self._sending is not None or self._listing is not None:
+            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            return
+        listing = self._logs()
+        self.lists += 1
+        count = len(listing)
+        if count == 0:
+            first = last = 0
+        else:
+            first = max(1, message.start)
+            last = min(message.end, count)
+        self._listing = _Transfer(
+            link=link,
+            log_id=0,
+            name="",
+            size=0,
+            offset=0,
+            remaining=0,
+            listing=listing,
+            next_entry=first,
+            last_entry=last,
+        )
+
+    def handle_log_request_data(self, message: LogRequestData, link: str, now: float) -> None:
+        current = self._sending
+        if self._busy_elsewhere(link):
+            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            return
+        if current is not None and current.log_id == message.id:
+            name, size = current.name, current.size
+        else:
+            listing = self._logs()
+            if not 1 <= message.id <= len(listing):
+                self._sending = None
+                self._listing = None
+                return
+            entry = listing[message.id - 1]
+            name, size = entry.name, entry.size_bytes
+        offset = message.ofs
+        remaining = min(max(0, size - offset), message.count)
+        self._listing = None
+        self._sending = _Transfer(
+            link=link,
+            log_id=message.id,
+            name=name,
+            size=size,
+            offset=offset,
+            remaining=remaining,
+        )
+        self._pacer.start(now)
+
+    def handle_log_erase(self, link: str) -> None:
+        if self.files is None:
+            return
+        self._sending = None
+        self._listing = None
+        try:
+            self.erased += self.files.erase()
+        except OSError as exc:
+            self._say(_MAV_SEVERITY_ERROR, f"Log erase failed: {exc.strerror or exc}", link)
+
+    # -- sending ------------------------------------------------------------------------
+
+    def _logs(self) -> list[LogFile]:
+        if self.files is None:
+            return []
+        try:
+            return self.files.logs()
+        except OSError:
+            self.read_errors += 1
+            return []
+
+    def _send_listing(self) -> None:
+        listing = self._listing
+        assert listing is not None and listing.listing is not None
+        self._listing = None
+        logs = listing.listing
+        entry_id = listing.next_entry
+        # ArduPilot sends one entry per GCS update; here they are all due at once (a few
+        # dozen small messages), in order, ending with the last one asked for.
+        while True:
+            if entry_id == 0:
+                size = time_utc = 0
+            else:
+                log = logs[entry_id - 1]
+                size, time_utc = log.size_bytes, log.mtime_s
+            self._out.append(
+                Outgoing(
+                    message=LogEntry(
+                        id=entry_id,
+                        num_logs=len(logs),
+                        last_log_num=listing.last_entry,
+                        time_utc=min(max(time_utc, 0), 0xFFFFFFFF),
+                        size=min(size, 0xFFFFFFFF),
+                    ),
+                    to=listing.link,
+                )
+            )
+            if entry_id >= listing.last_entry:
+                break
+            entry_id += 1
+
+    def _send_data(self, now: float) -> None:
+        transfer = self._sending
+        assert transfer is not None
+        chunks = self._pacer.take(now, CHUNK_BYTES)
+        if chunks == 0:
+            return
+        want = min(transfer.remaining, chunks * CHUNK_BYTES)
+        data = b""
+        if want > 0 and self.files is not None:
+            try:
+                data = self.files.read(transfer.name, transfer.offset, want)
+            except OSError:
+                self.read_errors += 1  # reported as the end of the log, as ArduPilot does
+                data = b""
+        position = 0
+        for _ in range(chunks):
+            piece = data[position : position + CHUNK_BYTES]
+            position += len(piece)
+            count = len(piece)
+            self._out.append(
+                Outgoing(
+                    message=LogData(
+                        id=transfer.log_id,
+                        ofs=transfer.offset,
+                        count=count,
+                        data=tuple(piece.ljust(CHUNK_BYTES, b"\x00")),
+                    ),
+                    to=transfer.link,
+                )
+            )
+            self.chunks_sent += 1
+            self.bytes_sent += count
+            transfer.offset += count
+            transfer.remaining -= count
+            if count < CHUNK_BYTES or transfer.remaining == 0:
+                self._sending = None
+                return
+
+    def _say(self, severity: int, text: str, link: str) -> None:
+        for message in self._texts.messages(severity, text):
+            self._out.append(Outgoing(message=message, to=link))
+
+
+class LogDirectory:
+    """The logs of a state directory's ``logs/`` on the disk (see the module doc).
+
+    ``first_own_number``: the run number from which on the logs belong to this process's
+    run (written now, never erased); None: every log there is erasable.
+
+    The erase is atomic as a journal makes it: the names to remove are written first
+    (``logs/.erase``, atomically: temporary file, fsync, rename), then removed one by
+    one, then the journal. Once the journal is there the erase is decided: listed logs
+    skip its names, and the next listing (or erase) finishes a removal that a crash cut
+    short. So a listing shows the logs before the erase or after it, never a half.
+    """
+
+    def __init__(self, path: Path, first_own_number: int | None = None) -> None:
+        self.path = path
+        self.first_own_number = first_own_number
+
+    def _number(self, name: str) -> tuple[int, int] | None:
+        matched = _LOG_NAME.fullmatch(name)
+        if matched is None:
+            return None
+        return int(matched.group(2)), _KIND_ORDER[matched.group(1)]
+
+    def _in_use(self, number: int) -> bool:
+        return self.first_own_number is not None and number >= self.first_own_number
+
+    def logs(self) -> list[LogFile]:
+        pending = self._finish_erase()
+        found: list[tuple[tuple[int, int], LogFile]] = []
+        try:
+            entries = list(os.scandir(self.path))
+        except FileNotFoundError:
+            return []
+        for entry in entries:
+            key = self._number(entry.name)
+            if key is None or entry.name in pending:
+                continue
+            try:
+                info = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if not entry.is_file(follow_symlinks=False):
+                continue
+            found.append(
+                (
+                    key,
+                    LogFile(
+                        name=entry.name,
+                        size_bytes=info.st_size,
+                        mtime_s=math.floor(info.st_mtime),
+                        in_use=self._in_use(key[0]),
+                    ),
+                )
+            )
+        found.sort(key=lambda item: item[0])
+        return [log for _, log in found]
+
+    def path_of(self, name: str) -> Path:
+        """The file of log ``name`` (``FileNotFoundError`` for a name that is no log)."""
+        if self._number(name) is None:
+            raise FileNotFoundError(name)
+        return self.path / name
+
+    def read(self, name: str, offset: int, size: int) -> bytes:
+        flags = os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW
+        fd = os.open(self.path_of(name), flags)
+        try:
+            return os.pread(fd, size, offset)
+        finally:
+            os.close(fd)
+
+    def erase(self) -> int:
+        from autopilot.storage import atomic_write_text
+
+        names = [log.name for log in self.logs() if not log.in_use]
+        if not names:
+            return 0
+        atomic_write_text(self.path / _ERASE_JOURNAL, "".join(f"{n}\n" for n in names))
+        self._finish_erase()
+        return len(names)
+
+    def _finish_erase(self) -> set[str]:
+        """Remove what the journal names; the names that could not be removed yet."""
+        journal = self.path / _ERASE_JOURNAL
+        try:
+            text = journal.read_text(encoding="ascii", errors="replace")
+        except FileNotFoundError:
+            return set()
+        left: set[str] = set()
+        for name in text.splitlines():
+            key = self._number(name)
+            if key is None or self._in_use(key[0]):
+                continue  # never a log of this run, whatever the journal says
+            try:
+                (self.path / name).unlink()
+            except FileNotFoundError:
+                continue
+            except OSError:
+                left.add(name)
+        if not left:
+            with contextlib.suppress(FileNotFoundError):
+                journal.unlink()
+        return left

@@ -1,0 +1,322 @@
+"""The log download service (sans-IO): ArduPilot's LOG_* semantics, its pace, the disk port."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.log_service import (
+    CHUNK_BYTES,
+    LogDirectory,
+    LogFile,
+    LogService,
+)
+from mavlink_bridge.messages import (
+    LogData,
+    LogEntry,
+    LogErase,
+    LogRequestData,
+    LogRequestEnd,
+    LogRequestList,
+    Message,
+    Statustext,
+)
+from mavlink_bridge.service import Outgoing
+
+LINK = "udpin:0.0.0.0:14550<127.0.0.1:5000"
+OTHER = "tcpin:0.0.0.0:5760<127.0.0.1:6000"
+
+
+class MemoryLogs:
+    """Logs in memory: name -> bytes, oldest first; ``in_use`` names are never erased."""
+
+    def __init__(self, logs: dict[str, bytes], in_use: tuple[str, ...] = ()) -> None:
+        self.data = dict(logs)
+        self.in_use = set(in_use)
+        self.reads = 0
+
+    def logs(self) -> list[LogFile]:
+        return [
+            LogFile(name=n, size_bytes=len(d), mtime_s=1_700_000_000 + i, in_use=n in self.in_use)
+            for i, (n, d) in enumerate(self.data.items())
+        ]
+
+    def read(self, name: str, offset: int, size: int) -> bytes:
+        self.reads += 1
+        return self.data[name][offset : offset + size]
+
+    def erase(self) -> int:
+        gone = [n for n in self.data if n not in self.in_use]
+        for name in gone:
+            del self.data[name]
+        return len(gone)
+
+
+def frame(message: Message, system: int = 255) -> Frame:
+    return Frame(src_system=system, src_component=190, message=message, signed=False)
+
+
+def content(size: int, seed: int = 1) -> bytes:
+    return bytes((i * 7 + seed) % 251 for i in range(size))
+
+
+def make(logs: dict[str, bytes] | None = None, armed: list[bool] | None = None) -> LogService:
+    state = armed if armed is not None else [False]
+    service = LogService(1, 1, armed=lambda: state[0])
+    if logs is not None:
+        service.files = MemoryLogs(logs)
+    return service
+
+
+def messages(out: list[Outgoing], kind: type[Message]) -> list[Message]:
+    return [o.message for o in out if isinstance(o.message, kind)]
+
+
+def download(
+    service: LogService, log_id: int, ofs: int = 0, count: int = 0xFFFFFFFF, link: str = LINK
+) -> tuple[bytes, list[LogData], float]:
+    """Request and drain a download, jumping ``now`` to each deadline; (bytes, chunks, end)."""
+    now = 0.0
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=log_id, ofs=ofs, count=count)),
+        link,
+        now,
+    )
+    chunks: list[LogData] = []
+    for _ in range(100_000):
+        out = service.messages_to_send(now)
+        assert all(o.to == link for o in out)
+        chunks += [m for m in messages(out, LogData) if isinstance(m, LogData)]
+        deadline = service.next_deadline()
+        if deadline is None:
+            break
+        assert deadline > now
+        now = deadline
+    data = bytearray()
+    for chunk in chunks:
+        assert chunk.ofs == ofs + len(data)
+        data += bytes(chunk.data[: chunk.count])
+        assert not any(chunk.data[chunk.count :])  # zero-filled past count
+    return bytes(data), chunks, now
+
+
+def listing(service: LogService, start: int = 0, end: int = 0xFFFF) -> list[LogEntry]:
+    service.receive(
+        frame(LogRequestList(target_system=1, target_component=1, start=start, end=end)), LINK, 0.0
+    )
+    out = service.messages_to_send(0.0)
+    assert all(o.to == LINK for o in out)
+    return [m for m in messages(out, LogEntry) if isinstance(m, LogEntry)]
+
+
+def test_no_logs_is_one_entry_id_zero() -> None:
+    assert listing(make()) == [LogEntry(id=0, num_logs=0, last_log_num=0, time_utc=0, size=0)]
+    assert listing(make({})) == [LogEntry(id=0, num_logs=0, last_log_num=0, time_utc=0, size=0)]
+
+
+def test_list_ids_one_to_n_oldest_first_with_ardupilot_clamping() -> None:
+    service = make({"run-0001.tlog": b"a" * 10, "board-0001.tlog": b"b" * 20, "run-0002.tlog": b""})
+    entries = listing(service)
+    assert [(e.id, e.num_logs, e.last_log_num, e.size) for e in entries] == [
+        (1, 3, 3, 10),
+        (2, 3, 3, 20),
+        (3, 3, 3, 0),
+    ]
+    assert entries[0].time_utc == 1_700_000_000
+    assert [(e.id, e.last_log_num) for e in listing(service, 2, 2)] == [(2, 2)]
+    # start 0 means 1, an end past the last is the last (what MAVProxy and QGC send).
+    assert [(e.id, e.last_log_num) for e in listing(service, 0, 9)] == [(1, 3), (2, 3), (3, 3)]
+
+
+@pytest.mark.parametrize("size", [0, 1, 89, 90, 91, 900, 12_345])
+def test_download_is_the_file_in_90_byte_chunks_ending_short(size: int) -> None:
+    data = content(size)
+    service = make({"run-0001.tlog": data})
+    got, chunks, _ = download(service, 1)
+    assert got == data
+    assert all(c.id == 1 for c in chunks)
+    assert all(c.count == CHUNK_BYTES for c in chunks[:-1])
+    if size % CHUNK_BYTES == 0:
+        # the count ran out on a full chunk: the transfer ends there, as ArduPilot's
+        assert len(chunks) == size // CHUNK_BYTES or chunks[-1].count == 0
+    else:
+        assert chunks[-1].count == size % CHUNK_BYTES
+    # MAVProxy's end-of-file probe after a full last chunk: one LOG_DATA with count 0.
+    _, tail, _ = download(service, 1, ofs=size)
+    assert [(c.ofs, c.count) for c in tail] == [(size, 0)]
+
+
+def test_count_limits_the_download_and_gaps_are_refilled_on_the_same_link() -> None:
+    data = content(2000)
+    service = make({"run-0001.tlog": data})
+    got, chunks, _ = download(service, 1, ofs=180, count=270)
+    assert got == data[180:450]
+    assert [c.ofs for c in chunks] == [180, 270, 360]
+
+
+def test_unknown_id_ends_the_transfer_silently() -> None:
+    service = make({"run-0001.tlog": content(900)})
+    for bad in (0, 2, 65535):
+        got, chunks, _ = download(service, bad)
+        assert (got, chunks) == (b"", [])
+    assert not service.in_progress
+
+
+def test_pace_is_bounded_per_wake_and_near_the_rate() -> None:
+    size = 3_000_000
+    service = make({"run-0001.tlog": content(size)})
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=size)),
+        LINK,
+        0.0,
+    )
+    now, most, calls = 0.0, 0, 0
+    total = 0
+    while True:
+        out = service.messages_to_send(now)
+        most = max(most, len(out))
+        total += sum(m.count for m in messages(out, LogData) if isinstance(m, LogData))
+        calls += 1
+        deadline = service.next_deadline()
+        if deadline is None:
+            break
+        now = deadline
+    assert total == size
+    batch = service._pacer.batch_bytes // CHUNK_BYTES
+    assert most <= batch  # never more than a batch in one wake
+    rate = size / now
+    assert 0.9 * service._pacer.rate < rate < 1.1 * service._pacer.rate
+
+
+def test_another_link_is_told_a_download_is_in_progress() -> None:
+    service = make({"run-0001.tlog": content(100_000)})
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=10**6)),
+        LINK,
+        0.0,
+    )
+    service.receive(
+        frame(LogRequestList(target_system=1, target_component=1, start=0, end=0xFFFF)),
+        OTHER,
+        0.0,
+    )
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=90)),
+        OTHER,
+        0.0,
+    )
+    out = service.messages_to_send(0.0)
+    texts = [o for o in out if isinstance(o.message, Statustext)]
+    assert [(o.to, o.message.text) for o in texts if isinstance(o.message, Statustext)] == [
+        (OTHER, "Log download in progress"),
+        (OTHER, "Log download in progress"),
+    ]
+    assert all(o.to == LINK for o in out if isinstance(o.message, LogData))
+
+
+def test_request_end_stops_the_stream() -> None:
+    service = make({"run-0001.tlog": content(100_000)})
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=10**6)),
+        LINK,
+        0.0,
+    )
+    assert messages(service.messages_to_send(0.0), LogData)
+    service.receive(frame(LogRequestEnd(target_system=1, target_component=1)), LINK, 0.01)
+    assert service.next_deadline() is None
+    assert not messages(service.messages_to_send(1.0), LogData)
+
+
+def test_armed_vehicle_says_disarm_once_and_pauses_a_transfer() -> None:
+    armed = [False]
+    service = make({"run-0001.tlog": content(50_000)}, armed)
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=10**6)),
+        LINK,
+        0.0,
+    )
+    first = messages(service.messages_to_send(0.0), LogData)
+    armed[0] = True
+    assert service.next_deadline() is None
+    assert service.messages_to_send(1.0) == []
+    for _ in range(3):
+        service.receive(
+            frame(LogRequestList(target_system=1, target_component=1, start=0, end=9)), LINK, 1.0
+        )
+    out = service.messages_to_send(1.0)
+    assert [o.message.text for o in out if isinstance(o.message, Statustext)] == [
+        "Disarm for log download"
+    ]
+    armed[0] = False
+    rest = messages(service.messages_to_send(2.0), LogData)
+    assert rest and isinstance(rest[0], LogData) and isinstance(first[-1], LogData)
+    assert rest[0].ofs == first[-1].ofs + CHUNK_BYTES
+
+
+def test_erase_keeps_the_run_in_progress() -> None:
+    service = LogService(1, 1)
+    logs = MemoryLogs(
+        {"run-0001.tlog": b"x", "board-0001.tlog": b"y", "run-0002.tlog": b"z"},
+        in_use=("run-0002.tlog",),
+    )
+    service.files = logs
+    service.receive(frame(LogErase(target_system=1, target_component=1)), LINK, 0.0)
+    assert list(logs.data) == ["run-0002.tlog"]
+    assert [(e.id, e.num_logs) for e in listing(service)] == [(1, 1)]
+
+
+def test_messages_for_another_system_are_ignored() -> None:
+    service = make({"run-0001.tlog": b"x"})
+    service.receive(
+        frame(LogRequestList(target_system=7, target_component=1, start=0, end=9)), LINK, 0.0
+    )
+    assert service.messages_to_send(0.0) == []
+
+
+# -- the disk -----------------------------------------------------------------------
+
+
+def _write(path: Path, data: bytes, mtime: int) -> None:
+    path.write_bytes(data)
+    os.utime(path, (mtime, mtime))
+
+
+def test_log_directory_lists_runs_in_order_and_marks_its_own(tmp_path: Path) -> None:
+    _write(tmp_path / "board-0010.tlog", b"bb", 1_700_000_010)
+    _write(tmp_path / "run-0010.tlog", b"r10", 1_700_000_011)
+    _write(tmp_path / "run-0009.tlog", b"r9", 1_700_000_009)
+    _write(tmp_path / "notes.txt", b"not a log", 1)
+    (tmp_path / "run-0011.tlog").mkdir()  # not a file: not a log
+    directory = LogDirectory(tmp_path, first_own_number=10)
+    assert [(f.name, f.size_bytes, f.mtime_s, f.in_use) for f in directory.logs()] == [
+        ("run-0009.tlog", 2, 1_700_000_009, False),
+        ("run-0010.tlog", 3, 1_700_000_011, True),
+        ("board-0010.tlog", 2, 1_700_000_010, True),
+    ]
+    assert directory.read("run-0010.tlog", 1, 10) == b"10"
+    with pytest.raises(FileNotFoundError):
+        directory.read("../etc/passwd", 0, 10)
+
+
+def test_log_directory_erase_is_journaled_and_spares_its_own(tmp_path: Path) -> None:
+    for name in ("run-0001.tlog", "board-0001.tlog", "run-0002.tlog", "run-0003.tlog"):
+        _write(tmp_path / name, b"data", 1_700_000_000)
+    directory = LogDirectory(tmp_path, first_own_number=3)
+    assert directory.erase() == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run-0003.tlog"]
+    assert directory.erase() == 0
+
+
+def test_a_cut_erase_is_finished_by_the_next_listing(tmp_path: Path) -> None:
+    for name in ("run-0001.tlog", "run-0002.tlog", "run-0003.tlog"):
+        _write(tmp_path / name, b"data", 1_700_000_000)
+    # What a crash right after the journal was written leaves (it even names the run in
+    # progress, which must survive whatever the journal says).
+    (tmp_path / ".erase").write_text("run-0001.tlog\nrun-0003.tlog\n../x\n")
+    directory = LogDirectory(tmp_path, first_own_number=3)
+    assert [f.name for f in directory.logs()] == ["run-0002.tlog", "run-0003.tlog"]
+    assert not (tmp_path / ".erase").exists()
+    assert (tmp_path / "run-0003.tlog").exists()
