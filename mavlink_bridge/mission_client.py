@@ -20,9 +20,16 @@ after the last item was asked for is success; ACCEPTED earlier ("did not request
 items") and every error code are failures. Without a reply for ``timeout_s`` (1.5 s,
 QGroundControl's ack timeout) the last message is sent again: the COUNT before the
 first request, afterwards the last item sent (the vehicle drops a stale item and asks
-again, or repeats its final ACK if that was lost). When the sends of one message run
-out (the budgets below) the upload fails and the vehicle is told with ACK 15
-(OPERATION_CANCELLED), so it does not wait on its own timeout.
+again). When the sends of one message run out (the budgets below) the upload fails and
+the vehicle is told with ACK 15 (OPERATION_CANCELLED), so it does not wait on its own
+timeout.
+
+A lost final ACK: ArduPilot sends it once, and answers the last item sent again with
+MAV_MISSION_ERROR (no upload is running any more), so that ERROR says only that the
+upload ended, not how. The uploader then reads the plan back (a
+:class:`MissionDownloader` inside it) and succeeds if the vehicle holds what was sent,
+as the vehicle sends it back (:func:`~mavlink_bridge.mission_service.as_ardupilot_sends`:
+frames 5/6/11 as 0/3/10, item 0 of a mission its home); otherwise it fails saying so.
 
 Download (:class:`MissionDownloader`): MISSION_REQUEST_LIST, then one
 MISSION_REQUEST_INT at a time, strictly in order (seq 0 first: for a mission that is
@@ -52,6 +59,7 @@ Nothing here reads a clock or touches a socket: time is ``now``; the shell sends
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -68,7 +76,12 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
-from mavlink_bridge.mission_service import MissionResult, item_from_wire, item_to_wire
+from mavlink_bridge.mission_service import (
+    MissionResult,
+    as_ardupilot_sends,
+    item_from_wire,
+    item_to_wire,
+)
 from mavlink_bridge.service import Outgoing, addressed_to_us
 
 __all__ = [
@@ -387,6 +400,7 @@ class MissionUploader(_Transfer):
         self._mission = mission
         self._highest_sent = -1
         self._result: Mission | None = None
+        self._verify: MissionDownloader | None = None  # reading back after a lost ACK
         count = MissionCount(
             target_system=target_system,
             target_component=target_component,
@@ -405,6 +419,48 @@ class MissionUploader(_Transfer):
         total = len(self._mission)
         items = total if self._result is not None else self._highest_sent + 1
         return Progress(items=items, total=total)
+
+    # While reading back, the downloader inside does the talking.
+
+    def receive(self, frame: Frame, link: str, now: float) -> None:
+        verify = self._verify
+        if verify is None:
+            super().receive(frame, link, now)
+            return
+        verify.receive(frame, link, now)
+        self._check_verified()
+
+    def messages_to_send(self, now: float) -> list[Outgoing]:
+        out = super().messages_to_send(now)
+        if self._verify is not None:
+            out += self._verify.messages_to_send(now)
+        return out
+
+    def next_deadline(self) -> float | None:
+        if self._verify is not None and not self._done:
+            return self._verify.next_deadline()
+        return super().next_deadline()
+
+    def on_timer(self, now: float) -> None:
+        verify = self._verify
+        if verify is None:
+            super().on_timer(now)
+            return
+        verify.on_timer(now)
+        self._check_verified()
+
+    def _check_verified(self) -> None:
+        verify = self._verify
+        if verify is None or not verify.done or self._done:
+            return
+        got = verify.result
+        if got is None:
+            self._finish(f"final ACK lost, and reading the plan back failed: {verify.error}")
+        elif _same_plan(self._mission, got, self.mission_type):
+            self._result = self._mission
+            self._finish(None)
+        else:
+            self._finish("final ACK lost, and the vehicle does not hold the plan sent")
 
     def _handle(self, message: _Reply, now: float) -> bool:
         if isinstance(message, MissionRequestInt | MissionRequest):
@@ -432,6 +488,23 @@ class MissionUploader(_Transfer):
         return True
 
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
+        last_sent_again = self._highest_sent + 1 == len(self._mission) and self._tries > 1
+        if message.type == MissionResult.ERROR and last_sent_again:
+            # The answer to the last item sent again: the upload ended, its ACK was lost.
+            self._verify = MissionDownloader(
+                self.mission_type,
+                self.target_system,
+                self.target_component,
+                now,
+                system_id=self._system_id,
+                component_id=self._component_id,
+                timeout_s=self._timeout_s,
+                max_tries=self._max_tries_answered,
+                max_tries_answered=self._max_tries_answered,
+                link=self._link,
+            )
+            self._due_s = None
+            return True
         if message.type != MissionResult.ACCEPTED:
             self._refuse("vehicle refused the upload", message.type, now)
             return True
@@ -452,6 +525,31 @@ class MissionUploader(_Transfer):
             what = f"no reply after item {self._highest_sent}"
         self._ack(MissionResult.OPERATION_CANCELLED)
         self._finish(f"{what} after {self._tries_limit} tries")
+
+
+def _same_plan(sent: Mission, got: Mission, mission_type: int) -> bool:
+    """Whether ``got`` (read back) is ``sent`` as the vehicle sends it back: item 0 of a
+    mission (its home) not compared, numbers as the wire carries them."""
+    if len(sent) != len(got):
+        return False
+    first = 1 if mission_type == 0 else 0
+    for seq in range(first, len(sent)):
+        ours = _wire(as_ardupilot_sends(sent.items[seq], mission_type), seq, mission_type)
+        theirs = _wire(got.items[seq], seq, mission_type)
+        if ours != theirs:
+            return False
+    return True
+
+
+def _wire(item: MissionItem, seq: int, mission_type: int) -> tuple[float | int, ...]:
+    """An item's fields as a MISSION_ITEM_INT carries them (float32, degE7)."""
+    m = item_to_wire(
+        item, seq=seq, mission_type=mission_type, current=False, target_system=1, target_component=1
+    )
+    floats = struct.unpack("<5f", struct.pack("<5f", m.param1, m.param2, m.param3, m.param4, m.z))
+    # NaN ("unset") equals itself here; an infinity is never stored, so it stands for it.
+    same_nan = (math.inf if math.isnan(f) else f for f in floats)
+    return (m.frame, m.command, m.autocontinue, m.x, m.y, *same_nan)
 
 
 class MissionDownloader(_Transfer):

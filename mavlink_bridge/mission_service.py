@@ -11,13 +11,18 @@ executor (not this module) decides what runs. The wire conversion lives in one p
 
 Upload (one at a time, whatever the plan type). MISSION_COUNT(n) from a sender (its
 link, system and component) starts it; the service asks for items in order with
-MISSION_REQUEST_INT addressed to that sender, and takes MISSION_ITEM_INT or legacy
-MISSION_ITEM; only the item expected is kept. An item with another seq (or plan type)
-is dropped, never answered with ACK 13 (QGroundControl treats it as fatal from a
-non-ArduPilot vehicle): a copy of the last item seen is taken as an answer already
-asked for; an older one means the uploader went back (MAVSDK serves only seqs up to
-one past the last item it sent, and a late duplicate request moves that pointer back),
-so the item after it is asked for, which walks such a client forward again.
+MISSION_REQUEST addressed to that sender, as ArduPilot asks whatever the plan type, and
+takes MISSION_ITEM_INT or legacy MISSION_ITEM (ArduPilot's warning ``ITEM_WARNING``
+once per upload for the latter); only the item expected is kept. An item from the
+uploader with another seq is dropped, never answered with ACK 13 (MAVSDK aborts on it;
+ArduPilot sends it): a copy of the last item seen is taken as an answer already asked
+for; an older one means the uploader went back (MAVSDK serves only seqs up to one past
+the last item it sent, and a late duplicate request moves that pointer back), so the
+item after it is asked for, which walks such a client forward again. As ArduPilot, an
+item from anyone else gets ACK 14 (DENIED) if it has the seq expected and 13 otherwise,
+and an item of a plan type no upload is running for gets ACK 1 (ERROR): a repeat of the
+last item after the final ACK (the uploader lost it) included, and every item before
+any COUNT.
 
 Without progress the request is repeated every 4 round trips of the link (smoothed as
 TCP does, between ``RETRY_MIN_S`` 0.05 s and ``RETRY_MAX_S`` 1 s, ArduPilot's fixed
@@ -33,36 +38,43 @@ moved back by a late request, its item lost). Other clients just answer what is
 asked. An upload without progress for ``UPLOAD_TIMEOUT_S`` is cancelled with ACK 15
 and a STATUSTEXT.
 
-After the last item the whole list goes through :meth:`Mission.from_items` (item 0 of
-a mission is the home slot, stored as sent) and the plan type's validator (the
+A fence item must be a fence command (5000-5004) and a rally item a rally point (5100),
+else ACK 3 (UNSUPPORTED), both in a global frame, else ACK 2, checked as each comes as
+ArduPilot does. After the last item the whole list goes through :meth:`Mission.from_items`
+(item 0 of a mission is the home slot, stored as sent) and the plan type's validator (the
 vehicle's fence geometry, its top speed for DO_CHANGE_SPEED), then is stored
 (``persist``, the vehicle's storage port) and the reply is ACK 0, the moment the new
 list replaces the old one (atomic commit); or the refusal code with one STATUSTEXT
 naming the item and the field ("Mission item 3: latitude 91.0 out of range",
 ArduPilot's code for the field: INVALID_PARAM5_X for a latitude, PARAM6_Y a longitude,
-PARAM7 an altitude, PARAM1..4 a parameter), the old list kept. A list that cannot be
+PARAM7 an altitude, PARAM1..4 a parameter; for a fence every fault of its geometry or
+positions is ACK 1 ERROR, as ArduPilot's fence validation), the old list kept. A list
+that cannot be
 stored is refused with ACK 1 (ERROR) and "Mission not stored: <reason>": what the
 ground station is told is accepted is what a restart loads, and nothing else is ever
 in use. An item whose frame the vehicle cannot read ends the upload at once with ACK
-2. The final ACK is sent ``FINAL_ACK_COPIES`` times, ``FINAL_ACK_INTERVAL_S`` apart,
-unless a new COUNT comes first: QGroundControl repeats the last item if the ACK is
-lost (the same ACK is sent again then, not re-stored) but MAVSDK does not. COUNT 0
+2. The final ACK is sent once, as ArduPilot sends it. COUNT 0
 clears the plan (stored first, like any upload); a COUNT above ``max_items`` gets ACK
 4 (NO_SPACE) at once. A new COUNT from the same sender restarts the upload; from
 anyone else while one is running it gets ACK 14 and the running upload goes on. A
 MISSION_ACK with an error from the uploader (MAVSDK's cancel) abandons the upload.
 
-Download: MISSION_REQUEST_LIST gets MISSION_COUNT, and every MISSION_REQUEST_INT or
-legacy MISSION_REQUEST gets its MISSION_ITEM_INT on its own (MAVProxy keeps five in
-flight); an out-of-range seq gets ACK 1. Seq 0 of the mission is home: the ``home``
+Download: MISSION_REQUEST_LIST gets MISSION_COUNT, every MISSION_REQUEST_INT its
+MISSION_ITEM_INT and every legacy MISSION_REQUEST its MISSION_ITEM (float degrees;
+ArduPilot's warning ``REQUEST_WARNING`` once per download), each on its own (MAVProxy
+keeps five in flight); an out-of-range seq gets ACK 13 (INVALID_SEQUENCE), after a
+MISSION_COUNT with the real size for a MISSION_REQUEST_INT, as ArduPilot. While an
+upload of a plan type runs, downloads of it are refused with ACK 14 (DENIED), as
+ArduPilot. Seq 0 of the mission is home: the ``home``
 callable's item when given (then even an empty mission lists one item, as ArduPilot).
 The active item (``current_seq``, set by the runner) is sent with current=1. A download
 is also followed (up to ``MAX_FOLLOWED`` at once, per sender and plan type) so that the
 vehicle repeats what a client gone quiet may be missing, at the same pace as upload
 repeats: the COUNT while nothing has been asked for, then every item from the highest
-asked for to one past the highest sent. Clients keep the item they wait for and drop
-the rest; MAVSDK, whose five requests per item would otherwise fail one 500-item
-download in two at 20 % loss, restarts its wait on every item it gets. After
+asked for to one past the highest sent, and nothing once the last item was asked for
+and sent. Clients keep the item they wait for and drop the rest; MAVSDK, whose five
+requests per item would otherwise fail one 500-item download in two at 20 % loss,
+restarts its wait on every item it gets. After
 ``DOWNLOAD_ROUNDS`` repeats without a request the client's own retries are left alone
 until it asks again; following ends with the client's ACK or a new list of that plan
 (MAVProxy sends no ACK: the oldest of ``MAX_FOLLOWED`` goes); nothing waits on it.
@@ -70,8 +82,10 @@ until it asks again; following ends with the client's ACK or a new list of that 
 Wire conversion (pitfall 6). In MISSION_ITEM_INT every global frame (0, 3, 10 and their
 _INT forms 5, 6, 11) carries x/y as degrees x 1e7: QGroundControl sends frames 0/3/10
 that way. In frame 2 (MISSION) x/y are raw integers. Legacy MISSION_ITEM carries
-floats (degrees). z is kept unchanged. Downloads always use MISSION_ITEM_INT with the
-stored frame, so a MISSION_ITEM_INT upload comes back bit for bit.
+floats (degrees). z is kept unchanged. Downloads send items as ArduPilot sends them
+back (:func:`as_ardupilot_sends`): frames 5/6/11 as 0/3/10, an item with no location
+in frame 2 as frame 0, fence items in frame 0 without altitude, fence and rally items
+with autocontinue 0; every number otherwise as stored.
 
 Other messages: MISSION_CLEAR_ALL clears (type 255: all three; each stored first, ACK 1
 if one cannot be) and ACKs 0, but while an upload of a type it would clear is running
@@ -96,7 +110,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import ClassVar
 
@@ -129,12 +143,12 @@ from mavlink_bridge.statustext import StatusTextSender
 
 __all__ = [
     "DOWNLOAD_ROUNDS",
-    "FINAL_ACK_COPIES",
-    "FINAL_ACK_INTERVAL_S",
+    "ITEM_WARNING",
     "MAX_FOLLOWED",
     "MAX_ITEMS",
     "PLAN_TYPES",
     "PROBE_AFTER",
+    "REQUEST_WARNING",
     "RETRY_FACTOR",
     "RETRY_FIRST_S",
     "RETRY_MAX_S",
@@ -143,7 +157,9 @@ __all__ = [
     "MissionResult",
     "MissionService",
     "MissionStats",
+    "as_ardupilot_sends",
     "item_from_wire",
+    "item_int_to_legacy",
     "item_to_wire",
 ]
 
@@ -158,9 +174,6 @@ RETRY_FACTOR = 4.0
 PROBE_AFTER = 6
 #: An upload that makes no progress for this long is cancelled (ACK 15).
 UPLOAD_TIMEOUT_S = 5.0
-#: The final ACK of an upload is sent this many times, ``FINAL_ACK_INTERVAL_S`` apart.
-FINAL_ACK_COPIES = 6
-FINAL_ACK_INTERVAL_S = 0.1
 #: Unanswered repeats of a download before it is left to the client's own retries.
 DOWNLOAD_ROUNDS = 12
 #: Downloads followed at once (one per ground station and plan type); the oldest goes.
@@ -171,6 +184,16 @@ MAX_ITEMS = 5000
 PLAN_TYPES = (0, 1, 2)
 _MISSION_TYPE_ALL = 255
 _PLAN_NAMES = {0: "Mission", 1: "Fence", 2: "Rally"}
+
+#: ArduPilot's warnings for the legacy float forms, once per upload and per download.
+ITEM_WARNING = "got MISSION_ITEM; GCS should send MISSION_ITEM_INT"
+REQUEST_WARNING = "got MISSION_REQUEST; use MISSION_REQUEST_INT!"
+_FENCE_COMMANDS = frozenset(range(5000, 5005))  # MAV_CMD_NAV_FENCE_*
+_RALLY_COMMAND = 5100  # MAV_CMD_NAV_RALLY_POINT
+_RALLY_ALT_MAX_M = 32767.0  # ArduPilot keeps a rally altitude in an int16 of metres
+#: The frame ArduPilot sends an item back in: its location's altitude reference, in the
+#: float-frame numbering (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT).
+_FRAME_SENT = {0: 0, 5: 0, 3: 3, 6: 3, 10: 10, 11: 10}
 
 _CURRENT_GUIDED = 2
 _CURRENT_CHANGE_ALT = 3
@@ -300,19 +323,7 @@ class _Download:
     sent: int = -1
     sent_s: float | None = None
     rounds: int = DOWNLOAD_ROUNDS
-
-
-@dataclass(frozen=True, slots=True)
-class _Final:
-    """The last upload's final ACK, to repeat it if the uploader resends that item.
-
-    Equality ignores ``result``: a resent item is matched on who, which plan, which seq.
-    """
-
-    peer: _Peer
-    mission_type: int
-    seq: int
-    result: int = field(default=0, compare=False)
+    legacy: bool = False
 
 
 # ---------------------------------------------------------------------------------------
@@ -389,6 +400,62 @@ def item_to_wire(
     )
 
 
+def item_int_to_legacy(message: MissionItemIntMsg) -> MissionItemMsg:
+    """A MISSION_ITEM_INT as the legacy MISSION_ITEM (float degrees for global frames)."""
+    scale = 1.0 / _DEG_E7 if message.frame in GLOBAL_FRAMES else 1.0
+    return MissionItemMsg(
+        target_system=message.target_system,
+        target_component=message.target_component,
+        seq=message.seq,
+        frame=message.frame,
+        command=message.command,
+        current=message.current,
+        autocontinue=message.autocontinue,
+        param1=message.param1,
+        param2=message.param2,
+        param3=message.param3,
+        param4=message.param4,
+        x=message.x * scale,
+        y=message.y * scale,
+        z=message.z,
+        mission_type=message.mission_type,
+    )
+
+
+def as_ardupilot_sends(item: MissionItem, mission_type: int) -> MissionItem:
+    """``item`` as ArduPilot sends it back in a download.
+
+    ArduPilot keeps a location's altitude reference, not the frame, so the _INT frames
+    come back as their float-frame twins (5 as 0, 6 as 3, 11 as 10) and an item without
+    a location (frame 2 MISSION, x = y = 0) as frame 0. Fence items come back in frame 0
+    with no altitude, fence and rally items with autocontinue 0.
+    """
+    frame = _FRAME_SENT.get(item.frame, item.frame)
+    if item.frame == MavFrame.MISSION and item.x == 0.0 and item.y == 0.0:
+        frame = MavFrame.GLOBAL
+    if mission_type == 1:
+        return replace(item, frame=int(MavFrame.GLOBAL), z=0.0, autocontinue=False)
+    if mission_type == 2:
+        return replace(item, frame=frame, autocontinue=False)
+    return item if frame == item.frame else replace(item, frame=frame)
+
+
+def _check_plan_item(mission_type: int, item: MissionItem, seq: int) -> None:
+    """ArduPilot's checks of one fence or rally item as it comes: its command
+    (UNSUPPORTED otherwise), a global frame (UNSUPPORTED_FRAME), a rally altitude it can
+    store (INVALID_PARAM7)."""
+    if mission_type == 0:
+        return
+    allowed = _FENCE_COMMANDS if mission_type == 1 else frozenset({_RALLY_COMMAND})
+    name = _PLAN_NAMES[mission_type].lower()
+    if item.command not in allowed:
+        raise MissionError(f"command {item.command} is not a {name} item", seq, "command")
+    if item.frame not in GLOBAL_FRAMES:
+        raise MissionError(f"{name} item needs a global frame, not {item.frame}", seq, "frame")
+    if mission_type == 2 and not abs(item.z) <= _RALLY_ALT_MAX_M:
+        raise MissionError(f"altitude {item.z:g} out of range", seq, "z")
+
+
 #: ArduPilot's code for a field at fault (AP_Mission: a latitude off the Earth is
 #: INVALID_PARAM5_X, a longitude PARAM6_Y, an altitude PARAM7).
 _BY_FIELD = {
@@ -402,11 +469,20 @@ _BY_FIELD = {
 }
 
 
-def _result_for(error: MissionError) -> int:
-    """The MISSION_ACK code for a refused list, from the field MissionError names."""
+def _result_for(error: MissionError, mission_type: int = 0) -> int:
+    """The MISSION_ACK code for a refused list, from the field MissionError names.
+
+    As ArduPilot: a frame it cannot read is UNSUPPORTED_FRAME, a command the plan type
+    does not take UNSUPPORTED; every other fault of a fence (its geometry, a position off
+    the Earth) is ERROR, as ArduPilot's fence validation says.
+    """
     field = error.field
     if field == "frame":
         return MissionResult.UNSUPPORTED_FRAME
+    if mission_type in (1, 2) and field == "command":
+        return MissionResult.UNSUPPORTED
+    if mission_type == 1:
+        return MissionResult.ERROR
     if field in _BY_FIELD:
         return _BY_FIELD[field]
     # Positions and the other per-item faults: the item as a whole is invalid.
@@ -501,9 +577,8 @@ class MissionService:
         self._storage_failed = 0
         self._outbox: list[Outgoing] = []
         self._upload: _Upload | None = None
-        self._final: _Final | None = None
-        self._final_copies = 0
-        self._final_due_s: float | None = None
+        self._warned_item: set[int] = set()  # plan types whose upload had ITEM_WARNING
+        self._warned_request: set[tuple[_Peer, int]] = set()  # downloads with REQUEST_WARNING
         self._followed: dict[tuple[_Peer, int], _Download] = {}
         self._round_trips: dict[str, _RoundTrip] = {}
         self._committed: list[int] = []
@@ -591,19 +666,12 @@ class MissionService:
         deadlines = [d.due_s for d in self._followed.values() if d.due_s is not None]
         if self._upload is not None:
             deadlines.append(self._upload.due_s)
-        if self._final_due_s is not None:
-            deadlines.append(self._final_due_s)
         return min(deadlines, default=None)
 
     def on_timer(self, now: float) -> None:
         upload = self._upload
         if upload is not None and now >= upload.due_s:
             self._repeat_request(upload, now)
-        final = self._final
-        if final is not None and self._final_due_s is not None and now >= self._final_due_s:
-            self._ack(final.peer, final.result, final.mission_type)
-            self._final_copies -= 1
-            self._final_due_s = now + FINAL_ACK_INTERVAL_S if self._final_copies > 0 else None
         for key, download in list(self._followed.items()):
             if download.due_s is not None and now >= download.due_s:
                 self._repeat_download(key, download, now)
@@ -640,7 +708,7 @@ class MissionService:
             self._denied += 1
             self._ack(peer, MissionResult.DENIED, mission_type)
             return
-        self._end_final()
+        self._warned_item.discard(mission_type)
         if message.count > self._max_items:
             self._rejected += 1
             self._ack(peer, MissionResult.NO_SPACE, mission_type)
@@ -673,24 +741,24 @@ class MissionService:
             self._guided_goto(message, peer)
             return
         upload = self._upload
-        if upload is None or upload.peer != peer:
-            final = self._final
-            if (
-                upload is None
-                and final is not None
-                and final == _Final(peer, message.mission_type, message.seq)
-            ):
-                self._ack(peer, final.result, final.mission_type)  # our final ACK was lost
-            elif upload is None and message.current == _CURRENT_CHANGE_ALT:
+        if upload is None or message.mission_type != upload.mission_type:
+            # ArduPilot: no upload of that plan type running, MAV_MISSION_ERROR (a repeat of
+            # the last item after a lost final ACK included); change-altitude unsupported.
+            self._dropped_items += 1
+            unsupported = upload is None and message.current == _CURRENT_CHANGE_ALT
+            if unsupported:
                 self._unsupported += 1
-                self._ack(peer, MissionResult.UNSUPPORTED, message.mission_type)
-            else:
-                self._dropped_items += 1
+            code = MissionResult.UNSUPPORTED if unsupported else MissionResult.ERROR
+            self._ack(peer, code, message.mission_type)
             return
         expected = len(upload.items)
-        if message.mission_type != upload.mission_type:
+        if upload.peer != peer:
+            # ArduPilot checks the seq first, then who sends it.
             self._dropped_items += 1
-            self._request(upload, expected)
+            code = MissionResult.DENIED
+            if message.seq != expected:
+                code = MissionResult.INVALID_SEQUENCE
+            self._ack(peer, code, message.mission_type)
             return
         upload.silent = 0
         if message.seq != expected:
@@ -700,10 +768,14 @@ class MissionService:
                 upload.pointer = message.seq + 1
                 self._request(upload, min(upload.pointer, expected))
             return
+        if isinstance(message, MissionItemMsg) and upload.mission_type not in self._warned_item:
+            self._warned_item.add(upload.mission_type)
+            self._warn(ITEM_WARNING, peer)
         try:
             item = item_from_wire(message)
+            _check_plan_item(upload.mission_type, item, message.seq)
         except MissionError as error:
-            self._reject(upload, error, message.seq, now)
+            self._reject(upload, error)
             return
         if upload.asked_s is not None:
             self._round_trip(peer.link).sample(now - upload.asked_s)
@@ -723,17 +795,10 @@ class MissionService:
             if check is not None:
                 check(mission)
         except MissionError as error:
-            self._reject(upload, error, message.seq, now)
+            self._reject(upload, error)
             return
-        if not self._stored(upload.mission_type, mission, upload.peer):
-            self._start_final(
-                _Final(peer, upload.mission_type, message.seq, MissionResult.ERROR), now
-            )
-            return
-        self._commit(upload.mission_type, mission, upload.peer)
-        self._start_final(
-            _Final(peer, upload.mission_type, message.seq, MissionResult.ACCEPTED), now
-        )
+        if self._stored(upload.mission_type, mission, upload.peer):
+            self._commit(upload.mission_type, mission, upload.peer)
 
     def handle_mission_request(
         self, message: MissionRequestInt | MissionRequest, peer: _Peer, now: float
@@ -743,12 +808,26 @@ class MissionService:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, mission_type)
             return
-        seq = message.seq
-        if not 0 <= seq < self._download_count(mission_type):
-            self._out_of_range += 1
-            self._ack(peer, MissionResult.ERROR, mission_type)
+        if self._receiving(mission_type):
+            self._denied += 1
+            self._ack(peer, MissionResult.DENIED, mission_type)  # ArduPilot: not while receiving
             return
-        self._send_item(peer, mission_type, seq)
+        seq = message.seq
+        legacy = isinstance(message, MissionRequest)
+        count = self._download_count(mission_type)
+        if not 0 <= seq < count:
+            # ArduPilot: INVALID_SEQUENCE, after the real size for a MISSION_REQUEST_INT.
+            self._out_of_range += 1
+            if not legacy:
+                self._send_count(peer, mission_type, count)
+            self._ack(peer, MissionResult.INVALID_SEQUENCE, mission_type)
+            return
+        self._send_item(peer, mission_type, seq, legacy=legacy)
+        if legacy and (peer, mission_type) not in self._warned_request:
+            if len(self._warned_request) >= MAX_FOLLOWED:
+                self._warned_request.clear()
+            self._warned_request.add((peer, mission_type))
+            self._warn(REQUEST_WARNING, peer)
         download = self._followed.get((peer, mission_type))
         if download is None:
             return
@@ -760,7 +839,11 @@ class MissionService:
         if seq == download.asked:
             download.sent_s = now
         download.sent = max(download.sent, seq)
-        download.due_s = now + self._round_trip(peer.link).interval()
+        download.legacy = legacy
+        if download.asked == download.count - 1:
+            download.due_s = None  # all asked for and sent: the client's own retries remain
+        else:
+            download.due_s = now + self._round_trip(peer.link).interval()
 
     def handle_mission_request_list(
         self, message: MissionRequestList, peer: _Peer, now: float
@@ -770,6 +853,11 @@ class MissionService:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, mission_type)
             return
+        if self._receiving(mission_type):
+            self._denied += 1
+            self._ack(peer, MissionResult.DENIED, mission_type)  # ArduPilot: not while receiving
+            return
+        self._warned_request.discard((peer, mission_type))
         self._downloads += 1
         count = self._download_count(mission_type)
         self._send_count(peer, mission_type, count)
@@ -862,7 +950,8 @@ class MissionService:
         return found
 
     def _request(self, upload: _Upload, seq: int) -> None:
-        request = MissionRequestInt(
+        # ArduPilot asks with MISSION_REQUEST, whatever the plan type; both forms answer.
+        request = MissionRequest(
             target_system=upload.peer.system,
             target_component=upload.peer.component,
             seq=seq,
@@ -893,13 +982,17 @@ class MissionService:
         self._re_requests += 1
         self._request(upload, seq)
 
-    def _send_item(self, peer: _Peer, mission_type: int, seq: int) -> None:
+    def _receiving(self, mission_type: int) -> bool:
+        upload = self._upload
+        return upload is not None and upload.mission_type == mission_type
+
+    def _send_item(self, peer: _Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
         if mission_type == 0 and seq == 0 and self._home is not None:
             item = self._home()
         else:
             item = self._missions[mission_type].items[seq]
         reply = item_to_wire(
-            item,
+            as_ardupilot_sends(item, mission_type),
             seq=seq,
             mission_type=mission_type,
             current=mission_type == 0 and seq == self._current_seq(),
@@ -907,6 +1000,9 @@ class MissionService:
             target_component=peer.component,
         )
         self._items_sent += 1
+        if legacy:
+            self._outbox.append(Outgoing(message=item_int_to_legacy(reply), to=peer.link))
+            return
         self._outbox.append(Outgoing(message=reply, to=peer.link))
 
     def _send_count(self, peer: _Peer, mission_type: int, count: int) -> None:
@@ -939,29 +1035,16 @@ class MissionService:
             return
         last = min(download.sent + 1, download.count - 1)
         for seq in range(download.asked, last + 1):
-            self._send_item(peer, mission_type, seq)
+            self._send_item(peer, mission_type, seq, legacy=download.legacy)
         download.sent = last
 
-    def _start_final(self, final: _Final, now: float) -> None:
-        """Remember the upload's final ACK (sent already) and send it again, a few times:
-        MAVSDK never repeats the last item, so a lost ACK would fail its upload."""
-        self._final = final
-        self._final_copies = FINAL_ACK_COPIES - 1
-        self._final_due_s = now + FINAL_ACK_INTERVAL_S if self._final_copies > 0 else None
-
-    def _end_final(self) -> None:
-        self._final = None
-        self._final_copies = 0
-        self._final_due_s = None
-
-    def _reject(self, upload: _Upload, error: MissionError, seq: int, now: float) -> None:
-        """End ``upload`` refused at item ``seq``, the stored plan untouched."""
+    def _reject(self, upload: _Upload, error: MissionError) -> None:
+        """End ``upload`` refused, the stored plan untouched."""
         self._upload = None
         self._rejected += 1
-        result = _result_for(error)
+        result = _result_for(error, upload.mission_type)
         self._ack(upload.peer, result, upload.mission_type)
         self._warn(f"{_PLAN_NAMES[upload.mission_type]} {error}", upload.peer)
-        self._start_final(_Final(upload.peer, upload.mission_type, seq, result), now)
 
     def _stored(
         self, mission_type: int, plan: Mission, peer: _Peer, ack_type: int | None = None

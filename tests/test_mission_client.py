@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from autopilot.mission import Mission, MissionItem, home_item
+from autopilot.mission import Mission, MissionError, MissionItem, home_item
 from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import (
     Heartbeat,
@@ -38,9 +38,9 @@ from mavlink_bridge.mission_client import (
     result_name,
 )
 from mavlink_bridge.mission_service import (
-    FINAL_ACK_INTERVAL_S,
     RETRY_MIN_S,
     MissionService,
+    as_ardupilot_sends,
     item_to_wire,
 )
 from mavlink_bridge.service import Service
@@ -141,6 +141,11 @@ def waypoint(i: int) -> MissionItem:
     )
 
 
+def sent_back(mission: Mission, mission_type: int = 0) -> Mission:
+    """``mission`` as the vehicle sends it back, in ArduPilot's frames."""
+    return Mission(tuple(as_ardupilot_sends(item, mission_type) for item in mission.items))
+
+
 def mission_of(n: int) -> Mission:
     """Home plus n-1 items: waypoints, a speed change in frame 2 and a jump."""
     items = [home_item(473977418 / 1e7, 85455938 / 1e7, 488.0)]
@@ -203,11 +208,11 @@ def test_golden_upload_of_three_items() -> None:
     wire = [(s.by, type(s.message).__name__, seq_of(s)) for s in pair.transcript]
     assert wire == [
         (GCS, "MissionCount", None),
-        (VEHICLE, "MissionRequestInt", 0),
+        (VEHICLE, "MissionRequest", 0),
         (GCS, "MissionItemInt", 0),
-        (VEHICLE, "MissionRequestInt", 1),
+        (VEHICLE, "MissionRequest", 1),
         (GCS, "MissionItemInt", 1),
-        (VEHICLE, "MissionRequestInt", 2),
+        (VEHICLE, "MissionRequest", 2),
         (GCS, "MissionItemInt", 2),
         (VEHICLE, "MissionAck", None),
     ]
@@ -240,7 +245,7 @@ def test_upload_then_download_of_fifty_items_is_equal() -> None:
     down = Pair(downloader, vehicle)
     down.run()
     assert (downloader.done, downloader.error) == (True, None)
-    assert downloader.result == mission
+    assert downloader.result == sent_back(mission)
     assert downloader.progress == Progress(items=50, total=50)
     assert down.seqs(GCS, MissionRequestInt) == [(seq, 0.0) for seq in range(50)]
     assert [s.message for s in down.transcript[-1:]] == [
@@ -279,7 +284,7 @@ def test_upload_of_a_fence_leaves_the_mission_alone() -> None:
     assert {getattr(s.message, "mission_type", None) for s in pair.transcript} == {1}
     down = Pair(MissionDownloader(1, 1, 1, 0.0), vehicle)
     down.run()
-    assert down.client.result == FENCE
+    assert down.client.result == sent_back(FENCE, 1)
 
 
 def test_upload_of_an_empty_mission_clears() -> None:
@@ -313,36 +318,42 @@ def test_lost_item_request_is_recovered_by_the_vehicle_retry() -> None:
     mission = mission_of(10)
     vehicle = MissionService()
     pair = Pair(upload(mission), vehicle)
-    pair.run(drop=_first(MissionRequestInt, seq=4))
+    pair.run(drop=_first(MissionRequest, seq=4))
     assert pair.client.error is None
     assert vehicle.current(0) == mission
-    requests = pair.seqs(VEHICLE, MissionRequestInt)
+    requests = pair.seqs(VEHICLE, MissionRequest)
     assert requests[4] == (4, 0.0)
     # The vehicle asked again (a zero round trip: at the floor), before our 1.5 s.
     assert requests[5] == (4, RETRY_MIN_S)
     assert len(pair.sent(GCS, MissionCount)) == 1
 
 
-def test_lost_final_ack_is_recovered_by_the_vehicle_repeating_it() -> None:
+def test_a_lost_final_ack_is_settled_by_reading_the_plan_back() -> None:
+    # The vehicle sends its final ACK once, as ArduPilot, and answers the last item sent
+    # again with ERROR: the uploader reads the plan back and finds it there.
     mission = mission_of(4)
     vehicle = MissionService()
     pair = Pair(upload(mission), vehicle)
     pair.run(drop=_first(MissionAck))
     assert pair.client.error is None
-    acks = [s.now for s in pair.sent(VEHICLE, MissionAck)]
-    assert acks[:2] == [0.0, FINAL_ACK_INTERVAL_S]
-    assert [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 3] == [0.0]
-    assert vehicle.stats.uploads == 1
-
-
-def test_lost_final_acks_are_recovered_by_resending_the_last_item() -> None:
-    mission = mission_of(4)
-    vehicle = MissionService()
-    pair = Pair(upload(mission), vehicle)
-    pair.run(drop=lambda sent: isinstance(sent.message, MissionAck) and sent.now < TIMEOUT_S)
-    assert pair.client.error is None
+    assert pair.client.result == mission
+    assert [s.now for s in pair.sent(VEHICLE, MissionAck)] == [0.0, TIMEOUT_S]
     assert [t for seq, t in pair.seqs(GCS, MissionItemIntMsg) if seq == 3] == [0.0, TIMEOUT_S]
+    assert len(pair.sent(GCS, MissionRequestList)) == 1
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
+
+
+def test_a_lost_final_refusal_is_not_taken_for_success() -> None:
+    # The vehicle refused the list (INVALID_PARAM5_X) and that ACK was lost: the
+    # plan read back is the old one, so the upload fails and says so.
+    def too_far(plan: Mission) -> None:
+        raise MissionError("too far from home", 2, "x")
+
+    vehicle = MissionService(validators={0: too_far})
+    pair = Pair(upload(mission_of(4)), vehicle)
+    pair.run(drop=_first(MissionAck))
+    assert pair.client.result is None
+    assert pair.client.error == "final ACK lost, and the vehicle does not hold the plan sent"
 
 
 def test_lost_count_is_sent_again_after_the_timeout() -> None:
@@ -357,7 +368,7 @@ def test_lost_download_item_is_sent_again_by_the_vehicle_before_we_ask() -> None
     vehicle = MissionService(missions={0: mission})
     pair = Pair(MissionDownloader(0, 1, 1, 0.0), vehicle)
     pair.run(drop=_first(MissionItemIntMsg, seq=2))
-    assert pair.client.result == mission
+    assert pair.client.result == sent_back(mission)
     requests = pair.seqs(GCS, MissionRequestInt)
     assert requests[:4] == [(0, 0.0), (1, 0.0), (2, 0.0), (3, RETRY_MIN_S)]
 
@@ -371,7 +382,7 @@ def test_lost_download_item_is_re_requested() -> None:
         return seq_of(sent) == 2 and isinstance(sent.message, MissionItemIntMsg)
 
     pair.run(drop=lambda sent: drop(sent) and sent.now < TIMEOUT_S)
-    assert pair.client.result == mission
+    assert pair.client.result == sent_back(mission)
     requests = pair.seqs(GCS, MissionRequestInt)
     assert requests[:4] == [(0, 0.0), (1, 0.0), (2, 0.0), (2, TIMEOUT_S)]
 
@@ -511,7 +522,7 @@ def test_download_survives_a_burst_of_losses_once_the_vehicle_answered() -> None
 
     pair.run(drop=drop, limit=200)
     assert pair.client.error is None
-    assert pair.client.result == mission
+    assert pair.client.result == sent_back(mission)
     assert len([s for s in pair.seqs(GCS, MissionRequestInt) if s[0] == 3]) == burst + 1
 
 

@@ -26,7 +26,7 @@ from mavlink_bridge.codec import Codec
 from mavlink_bridge.heartbeat_service import HeartbeatService, VehicleIdentityState
 from mavlink_bridge.links import parse_url
 from mavlink_bridge.messages import GlobalPositionInt, Message, MissionCount, Statustext, VfrHud
-from mavlink_bridge.mission_service import MissionService
+from mavlink_bridge.mission_service import MissionService, as_ardupilot_sends
 from mavlink_bridge.service import Outgoing
 from rover import monitor_cmd
 from rover.cli import main
@@ -395,7 +395,10 @@ def test_fence_upload_and_download_over_udp(
 
     with_vehicle(scenario, missions={0: MISSION})
     assert capsys.readouterr().out.splitlines()[0] == "Uploaded 3 items to system 1 (fence)"
-    assert read_mission_file(back) == FENCE
+    # Back as ArduPilot sends fence items: frame 0, no altitude, autocontinue 0.
+    assert read_mission_file(back) == Mission(
+        tuple(as_ardupilot_sends(item, 1) for item in FENCE.items)
+    )
 
 
 def test_refused_upload_over_udp_exits_1(capsys: pytest.CaptureFixture[str], route: Path) -> None:

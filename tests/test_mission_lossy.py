@@ -28,10 +28,11 @@ from mavlink_bridge.messages import (
     MissionAck,
     MissionCount,
     MissionItemInt,
+    MissionRequest,
     MissionRequestInt,
     MissionRequestList,
 )
-from mavlink_bridge.mission_service import MissionService, item_to_wire
+from mavlink_bridge.mission_service import MissionService, item_from_wire, item_to_wire
 
 #: MAVSDK's mission transfer budget: sends per step, and the timeout of each.
 RETRIES = 5
@@ -128,7 +129,7 @@ class PointerUploader(PointerClient):
         return f"pointer {self.pointer}"
 
     def receive(self, message: Message, now: float) -> None:
-        if isinstance(message, MissionRequestInt):
+        if isinstance(message, MissionRequest | MissionRequestInt):  # MAVSDK takes both
             self.sending_items = True
             if message.seq > self.pointer:
                 return  # ignored, and the timeout is not refreshed
@@ -267,14 +268,26 @@ def test_transfers_through_the_bench_link_complete_with_exact_copies() -> None:
     # one upload in six and one download in ten of this model; now about one upload in
     # a hundred (five sends per item are sometimes too few at 20 % loss each way) and
     # one download in a thousand (MAVSDK restarting its list on a duplicated COUNT).
+    #
+    # The final ACK is sent once, as ArduPilot sends it, and MAVSDK never repeats the
+    # last item: when that ACK is lost (one upload in five here) the client times out
+    # with every item sent, or takes the ERROR that answers a late copy of the last item
+    # (no upload is running any more), as it does with ArduPilot; the vehicle holds the plan.
     failed: list[tuple[int, str, str | None]] = []
+    acks_lost = 0
     for seed in range(24):
         link = LossyLink(BENCH_LINK, seed)
         items = plan(150, seed)
         result = link.run(PointerUploader(link.to_vehicle, items))
         down = PointerDownloader(link.to_vehicle)
-        if result != "ok":
+        stored = list(link.vehicle.current(0).items) == [item_from_wire(i) for i in items]
+        ended = (f"timeout at pointer {len(items)}", f"ack 1 at pointer {len(items)}")
+        if result in ended and stored:
+            acks_lost += 1
+        elif result != "ok" or not stored:
             failed.append((seed, "upload", result))
-        elif link.run(down) != "ok" or not same(down.items, items):
+            continue
+        if link.run(down) != "ok" or not same(down.items, items):
             failed.append((seed, "download", down.result))
     assert failed == []
+    assert acks_lost <= 10

@@ -36,10 +36,10 @@ from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.mission_service import (
     DOWNLOAD_ROUNDS,
-    FINAL_ACK_COPIES,
-    FINAL_ACK_INTERVAL_S,
+    ITEM_WARNING,
     MAX_FOLLOWED,
     PROBE_AFTER,
+    REQUEST_WARNING,
     RETRY_FIRST_S,
     RETRY_MAX_S,
     RETRY_MIN_S,
@@ -47,6 +47,7 @@ from mavlink_bridge.mission_service import (
     MissionResult,
     MissionService,
     item_from_wire,
+    item_int_to_legacy,
     item_to_wire,
 )
 from mavlink_bridge.service import Outgoing, Service
@@ -158,7 +159,8 @@ def start_upload(
 
 
 def request(peer: Peer, seq: int, mission_type: int = 0) -> Outgoing:
-    message = MissionRequestInt(
+    """The vehicle's request for item ``seq``: MISSION_REQUEST, as ArduPilot asks."""
+    message = MissionRequest(
         target_system=peer.system,
         target_component=peer.component,
         seq=seq,
@@ -196,25 +198,31 @@ def upload(
     items: Sequence[MissionItemIntMsg | MissionItemMsg],
     mission_type: int = 0,
 ) -> None:
-    """A loss-free upload at ``now``, checked message by message, its final ACK repeats
-    included (they are over at ``now + 1``)."""
+    """A loss-free upload at ``now``, checked message by message: one final ACK, and
+    ArduPilot's warning once after the first legacy MISSION_ITEM."""
     assert send(service, peer, count(len(items), mission_type)) == [request(peer, 0, mission_type)]
-    for seq, item in enumerate(items[:-1]):
-        assert send(service, peer, item) == [request(peer, seq + 1, mission_type)]
-    assert send(service, peer, items[-1]) == [ack(peer, 0, mission_type)]
+    warned = False
+    for seq, item in enumerate(items):
+        out = send(service, peer, item)
+        if isinstance(item, MissionItemMsg) and not warned:
+            warned = True
+            assert out[:1] == [text(peer, ITEM_WARNING)]
+            out = out[1:]
+        last = seq + 1 == len(items)
+        assert out == [ack(peer, 0, mission_type) if last else request(peer, seq + 1, mission_type)]
     finish_final_acks(service, peer, 0, mission_type)
+
+
+def text(peer: Peer, words: str, severity: int = WARNING) -> Outgoing:
+    return Outgoing(message=Statustext(severity=severity, text=words), to=peer.link)
 
 
 def finish_final_acks(
     service: MissionService, peer: Peer, result: int, mission_type: int = 0, now: float = 0.0
 ) -> None:
-    """The repeats of a final ACK sent at ``now``: FINAL_ACK_INTERVAL_S apart, then nothing."""
-    for copy in range(1, FINAL_ACK_COPIES):
-        due = service.next_deadline()
-        assert due is not None
-        assert due == pytest.approx(now + copy * FINAL_ACK_INTERVAL_S)
-        assert timer(service, due) == [ack(peer, result, mission_type)]
+    """After a final ACK nothing is pending: ArduPilot sends it once, never again."""
     assert service.next_deadline() is None
+    assert timer(service, now + 10.0) == []
 
 
 def test_is_a_service() -> None:
@@ -329,7 +337,7 @@ def test_repeats_alternate_missing_and_next_then_cancel_with_15_keeping_the_old_
         now = deadline
         out = timer(service, now)
         first = out[0].message
-        if not isinstance(first, MissionRequestInt):
+        if not isinstance(first, MissionRequest):
             break
         assert len(out) == 1
         asked.append(first.seq)
@@ -347,8 +355,8 @@ def test_repeats_alternate_missing_and_next_then_cancel_with_15_keeping_the_old_
     assert service.next_deadline() is None
     assert service.current(0) == OLD
     assert service.take_committed() == []
-    # The late item belongs to no upload now.
-    assert send(service, QGC, QGC_PLAN[1], now=now + 1) == []
+    # The late item belongs to no upload now: ArduPilot's ERROR.
+    assert send(service, QGC, QGC_PLAN[1], now=now + 1) == [ack(QGC, MissionResult.ERROR)]
     assert service.stats.cancelled == 1
     assert service.stats.re_requests == len(asked)
 
@@ -383,7 +391,7 @@ def repeats_asked(service: MissionService, n: int) -> list[int]:
         due = service.next_deadline()
         assert due is not None
         out = timer(service, due)
-        assert len(out) == 1 and isinstance(out[0].message, MissionRequestInt)
+        assert len(out) == 1 and isinstance(out[0].message, MissionRequest)
         asked.append(out[0].message.seq)
     return asked
 
@@ -438,13 +446,12 @@ def test_the_pointer_past_the_end_is_never_asked_for() -> None:
     assert repeats_asked(service, 4) == [2, 3, 2, 3]
 
 
-def test_the_final_ack_is_sent_again_until_a_new_upload_starts() -> None:
+def test_the_final_ack_is_sent_once() -> None:
     service = MissionService()
     send(service, MAVSDK, count(2), now=1.0)
     send(service, MAVSDK, QGC_PLAN[0], now=1.0)
     assert send(service, MAVSDK, QGC_PLAN[1], now=1.0) == [ack(MAVSDK, 0)]
     finish_final_acks(service, MAVSDK, 0, now=1.0)
-    # A new COUNT ends the repeats of the last one at once.
     send(service, MAVSDK, count(2), now=2.0)
     send(service, MAVSDK, QGC_PLAN[0], now=2.0)
     send(service, MAVSDK, QGC_PLAN[1], now=2.0)
@@ -458,7 +465,8 @@ def test_wrong_seq_is_dropped_and_the_expected_item_re_requested() -> None:
     assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
     assert send(service, QGC, QGC_PLAN[2]) == [request(QGC, 1)]  # skipped ahead
     assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]  # a duplicate
-    assert send(service, QGC, replace(QGC_PLAN[1], mission_type=1)) == [request(QGC, 1)]
+    # No fence upload is running: ArduPilot's ERROR, and the mission upload goes on.
+    assert send(service, QGC, replace(QGC_PLAN[1], mission_type=1)) == [ack(QGC, 1, 1)]
     assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
     assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
     assert len(service.current(0)) == 3
@@ -474,8 +482,8 @@ def test_unsupported_frame_is_refused_with_2_and_the_old_mission_kept() -> None:
     assert isinstance(out[1].message, Statustext)
     assert out[1].message.text == "Mission item 1: unsupported frame 7"
     assert len(out) == 2
-    finish_final_acks(service, QGC, 2)  # the refusal is the final ACK, repeated too
-    assert send(service, QGC, QGC_PLAN[2]) == []
+    finish_final_acks(service, QGC, 2)  # the refusal is the final ACK, sent once
+    assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, MissionResult.ERROR)]
     assert service.current(0) == OLD
     assert service.take_committed() == []
 
@@ -551,7 +559,9 @@ def test_another_sender_is_denied_and_the_first_upload_completes() -> None:
     assert send(service, QGC, count(3)) == [request(QGC, 0)]
     assert send(service, QGC, QGC_PLAN[0]) == [request(QGC, 1)]
     assert send(service, MAVSDK, count(2, mission_type=1)) == [ack(MAVSDK, 14, 1)]
-    assert send(service, MAVSDK, QGC_PLAN[1]) == []  # not the uploader's
+    # Not the uploader's: ArduPilot's DENIED for the item asked for, 13 for another.
+    assert send(service, MAVSDK, QGC_PLAN[1]) == [ack(MAVSDK, 14)]
+    assert send(service, MAVSDK, QGC_PLAN[2]) == [ack(MAVSDK, 13)]
     assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
     assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
     assert len(service.current(0)) == 3
@@ -604,7 +614,7 @@ def test_a_validator_refuses_a_plan_with_its_ack_code_and_keeps_the_old_one() ->
     send(service, QGC, FENCE[0])
     send(service, QGC, FENCE[1])
     out = send(service, QGC, FENCE[2])
-    assert out[0] == ack(QGC, 6, 1)  # INVALID_PARAM1
+    assert out[0] == ack(QGC, 1, 1)  # ArduPilot: every fence geometry fault is ERROR
     assert isinstance(out[1].message, Statustext) and "4 vertices" in out[1].message.text
     assert service.current(1) == Mission()
     assert service.take_committed() == []
@@ -650,8 +660,11 @@ def test_download_returns_the_upload_field_by_field() -> None:
         )
     ]
     for sent in plan:
-        # current_seq defaults to 0: home is current, as QGC uploaded it.
+        # current_seq defaults to 0: home is current, as QGC uploaded it. ArduPilot's
+        # frames: 11 (terrain, _INT) comes back as 10.
         expected = replace(sent, target_system=245, target_component=190)
+        if sent.frame == 11:
+            expected = replace(expected, frame=10)
         assert send(service, MAVSDK, request_int(sent.seq)) == [
             Outgoing(message=expected, to=MAVSDK.link)
         ]
@@ -683,9 +696,13 @@ def test_a_quiet_download_gets_its_count_again_then_what_it_may_be_missing() -> 
     assert seqs(timer(service, now)) == [1, 2]
     now += RETRY_MIN_S
     assert seqs(timer(service, now)) == [1, 2, 3]
-    # The client had item 2 (its request for 3 was lost): it asks for 4 next.
-    assert seqs(send(service, MAVSDK, request_int(4), now=now + 0.01)) == [4]
-    assert seqs(timer(service, now + 0.01 + RETRY_MIN_S)) == [4]
+    # The client had item 2 (its request for 3 was lost): it asks for 3 next.
+    assert seqs(send(service, MAVSDK, request_int(3), now=now + 0.01)) == [3]
+    assert seqs(timer(service, now + 0.01 + RETRY_MIN_S)) == [3, 4]
+    # The last item asked for and sent: nothing more is repeated, the client's own
+    # retries ask again if it was lost.
+    assert seqs(send(service, MAVSDK, request_int(4), now=now + 0.1)) == [4]
+    assert service.next_deadline() is None
     assert send(service, MAVSDK, MissionAck(target_system=1, target_component=1, type=0)) == []
     assert service.next_deadline() is None
 
@@ -739,18 +756,40 @@ def test_pipelined_requests_are_each_answered_legacy_requests_too() -> None:
             0.0,
         )
     out = service.messages_to_send(0.0)
-    assert [o.to for o in out] == [MAVPROXY.link] * 5
-    assert [o.message for o in out] == [
-        replace(p, target_system=255, target_component=230) for p in plan
-    ]
+    assert [o.to for o in out] == [MAVPROXY.link] * 6
+    # A MISSION_REQUEST gets a MISSION_ITEM (float degrees), ArduPilot's warning once.
+    expected: list[Message] = []
+    for p in plan:
+        sent = replace(p, target_system=255, target_component=230)
+        expected.append(item_int_to_legacy(sent) if p.seq % 2 else sent)
+    expected.insert(2, Statustext(severity=WARNING, text=REQUEST_WARNING))
+    assert [o.message for o in out] == expected
+    first = out[1].message
+    assert isinstance(first, MissionItemMsg)
+    assert (first.x, first.y) == pytest.approx((47.398, 8.546))
     assert service.stats.items_sent == 5
 
 
-def test_out_of_range_request_gets_ack_1() -> None:
+def count_to(peer: Peer, n: int, mission_type: int = 0) -> Outgoing:
+    message = MissionCount(
+        target_system=peer.system,
+        target_component=peer.component,
+        count=n,
+        mission_type=mission_type,
+    )
+    return Outgoing(message=message, to=peer.link)
+
+
+def test_out_of_range_request_gets_invalid_sequence_after_the_count() -> None:
+    # ArduPilot: MISSION_COUNT (the real size) then INVALID_SEQUENCE for a
+    # MISSION_REQUEST_INT; INVALID_SEQUENCE alone for a MISSION_REQUEST.
     service = MissionService(missions={0: OLD})
-    assert send(service, QGC, request_int(2)) == [ack(QGC, 1)]
-    assert send(service, QGC, request_int(0, mission_type=2)) == [ack(QGC, 1, 2)]
-    assert service.stats.out_of_range == 2
+    assert send(service, QGC, request_int(2)) == [count_to(QGC, 2), ack(QGC, 13)]
+    fence_request = request_int(0, mission_type=2)
+    assert send(service, QGC, fence_request) == [count_to(QGC, 0, 2), ack(QGC, 13, 2)]
+    legacy = MissionRequest(target_system=1, target_component=1, seq=5)
+    assert send(service, QGC, legacy) == [ack(QGC, 13)]
+    assert service.stats.out_of_range == 3
 
 
 def test_home_callable_answers_seq_0_and_keeps_a_home_slot() -> None:
@@ -779,7 +818,8 @@ def test_home_callable_answers_seq_0_and_keeps_a_home_slot() -> None:
         mission_type=0,
     )
     # The fence has no home slot.
-    assert send(service, QGC, request_int(0, mission_type=1)) == [ack(QGC, 1, 1)]
+    fence_request = request_int(0, mission_type=1)
+    assert send(service, QGC, fence_request) == [count_to(QGC, 0, 1), ack(QGC, 13, 1)]
 
 
 def test_current_seq_marks_the_active_item() -> None:
@@ -1018,11 +1058,14 @@ def test_frames_for_another_system_are_ignored() -> None:
     )
 
 
-def test_a_lost_final_ack_is_repeated_without_a_second_commit() -> None:
+def test_the_last_item_repeated_after_the_final_ack_gets_error_and_no_second_commit() -> None:
+    # ArduPilot, when the final ACK was lost and the uploader sends its last item again:
+    # no upload is running, so MAV_MISSION_ERROR; what was committed stays.
     service = MissionService()
     upload(service, MAVSDK, QGC_PLAN)
     assert service.take_committed() == [0]
-    assert send(service, MAVSDK, QGC_PLAN[2]) == [ack(MAVSDK, 0)]
+    assert send(service, MAVSDK, QGC_PLAN[2]) == [ack(MAVSDK, MissionResult.ERROR)]
+    assert len(service.current(0)) == 3
     assert service.take_committed() == []
     assert service.stats.uploads == 1
 
@@ -1171,7 +1214,16 @@ def test_arbitrary_sequences_never_raise_and_commit_only_whole_uploads(
                 sent[action.peer] = {}
             elif isinstance(message, MissionItemIntMsg | MissionItemMsg) and message.frame != 7:
                 sent[action.peer].setdefault(message.seq, []).append(item_from_wire(message))
+            running = service._upload
+            uploader = running.peer if running is not None else None
             out = send(service, action.peer, message, now)
+            if isinstance(message, MissionItemIntMsg | MissionItemMsg) and (
+                uploader is not None
+                and (uploader.link, uploader.system, uploader.component)
+                == (action.peer.link, action.peer.system, action.peer.component)
+            ):
+                # The uploader's own items are never answered with 13 (MAVSDK aborts on it).
+                assert MissionResult.INVALID_SEQUENCE not in acks(out)
             if isinstance(message, _TYPED):
                 # Every reply to a typed request echoes its plan type.
                 for o in out:
@@ -1180,8 +1232,6 @@ def test_arbitrary_sequences_never_raise_and_commit_only_whole_uploads(
         for o in out:
             codec.encode(o.message)  # everything sent fits the wire
             assert o.to in links
-            if isinstance(o.message, MissionAck):
-                assert o.message.type != MissionResult.INVALID_SEQUENCE
         for t in range(3):
             after = service.current(t)
             assert Mission.from_items(after.items) == after
