@@ -839,7 +839,7 @@ BATTERY_PARAMS: tuple[ParamSpec, ...] = (
     ),
     _int(
         "BATT_LOW_TIMER",
-        ParamType.INT32,
+        ParamType.INT8,
         10,
         "s",
         0,
@@ -992,7 +992,7 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
         "FS_THR_VALUE",
         ParamType.INT16,
         910,
-        "PWM",
+        "",
         910,
         1100,
         f"Throttle PWM below which the throttle failsafe triggers. {_NO_RC}",
@@ -1124,9 +1124,135 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
     ),
 )
 
+#: The modes this vehicle has (ArduPilot Rover's numbers; no FOLLOW 6 or DOCK 8).
+_OWN_MODES = tuple((v, name) for v, name in _ROVER_MODES if v not in (6, 8))
+
+#: The modes' parameters, with ArduPilot Rover's names, types, units, ranges and defaults.
+MODE_PARAMS: tuple[ParamSpec, ...] = (
+    _enum(
+        "INITIAL_MODE",
+        ParamType.INT8,
+        0,
+        "The mode the vehicle starts in once its estimator is ready (INITIALISING until "
+        "then). One that needs a position or a mission it does not have yet is refused, "
+        "and the vehicle starts in MANUAL.",
+        _OWN_MODES,
+    ),
+    _enum(
+        "MIS_DONE_BEHAVE",
+        ParamType.INT8,
+        0,
+        "What the vehicle does at the end of a mission: stop and stay in AUTO, hold its "
+        "position within LOIT_RADIUS in AUTO, or switch to ACRO or MANUAL (if that fails: "
+        "stop in AUTO).",
+        (
+            (0, "Hold in Auto Mode"),
+            (1, "Loiter in Auto Mode"),
+            (2, "Acro Mode"),
+            (3, "Manual Mode"),
+        ),
+    ),
+    _real(
+        "LOIT_RADIUS",
+        2.0,
+        "m",
+        0.0,
+        20.0,
+        "LOITER (and the end of a mission with MIS_DONE_BEHAVE 1): the vehicle drifts "
+        "within this distance of the point it holds and drives back when beyond it.",
+    ),
+    _real(
+        "LOIT_SPEED_GAIN",
+        0.5,
+        "",
+        0.0,
+        5.0,
+        "LOITER: speed back towards the point per metre beyond LOIT_RADIUS (1/s), up to "
+        "the waypoint speed.",
+    ),
+    _real(
+        "CIRC_RADIUS",
+        20.0,
+        "m",
+        0.0,
+        100.0,
+        "CIRCLE: radius of the circle, whose centre is this far ahead of the vehicle when "
+        "the mode is entered (an Ackermann frame's circle is at least its turning circle).",
+    ),
+    _real(
+        "CIRC_SPEED",
+        0.0,
+        "m/s",
+        0.0,
+        10.0,
+        "CIRCLE: speed around the circle; 0 uses the waypoint speed.",
+    ),
+    _enum(
+        "CIRC_DIR",
+        ParamType.INT8,
+        0,
+        "CIRCLE: direction around the circle.",
+        ((0, "Clockwise"), (1, "Counter-Clockwise")),
+    ),
+    _enum(
+        "SIMPLE_TYPE",
+        ParamType.INT8,
+        0,
+        "SIMPLE: the frame of the sticks: the heading the vehicle had when it was armed "
+        "(throttle forward drives that way), or north.",
+        ((0, "InitialHeading"), (1, "CardinalDirections")),
+    ),
+    _real(
+        "SRTL_ACCURACY",
+        2.0,
+        "m",
+        0.0,
+        10.0,
+        "SMART_RTL: the least distance between the points recorded of the path driven "
+        "while armed; a point this close to an older one cuts the loop between them.",
+    ),
+    _int(
+        "SRTL_POINTS",
+        ParamType.INT16,
+        300,
+        "",
+        0,
+        500,
+        "SMART_RTL: the most points of the path kept; 0 disables SMART_RTL. A full path "
+        "stops the recording (SMART_RTL is then unavailable until the next arming).",
+    ),
+    _real(
+        "ACRO_TURN_RATE",
+        180.0,
+        "deg/s",
+        0.0,
+        360.0,
+        "ACRO (and a differential frame pivoting in STEERING): turn rate at full steering "
+        "stick, within the frame's own limit.",
+    ),
+    _real(
+        "ATC_TURN_MAX_G",
+        0.6,
+        "gravities",
+        0.1,
+        10.0,
+        "STEERING: lateral acceleration at full steering stick (the turn rate is it "
+        "divided by the speed), within the frame's own limits.",
+    ),
+    _real(
+        "RTL_SPEED",
+        0.0,
+        "m/s",
+        0.0,
+        100.0,
+        "Speed in RTL and SMART_RTL; 0 uses the waypoint speed (WP_SPEED, or CRUISE_SPEED).",
+    ),
+)
+
 #: Every table with the title of its section in the parameter reference.
 SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Navigation", NAV_PARAMS),
+    ("Modes", MODE_PARAMS),
     ("Tracker", TRACKER_PARAMS),
     ("Estimation", ESTIMATOR_PARAMS),
     ("Failsafes", FAILSAFE_PARAMS),

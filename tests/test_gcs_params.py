@@ -126,7 +126,7 @@ _I8, _I16, _I32, _F = ParamType.INT8, ParamType.INT16, ParamType.INT32, ParamTyp
 ARDUPILOT_DECLARES: dict[str, tuple[ParamType, float, str]] = {
     "ARMING_CHECK": (_I32, 1, ""),
     "FS_THR_ENABLE": (_I8, 1, ""),
-    "FS_THR_VALUE": (_I16, 910, "PWM"),
+    "FS_THR_VALUE": (_I16, 910, ""),
     "FS_CRASH_CHECK": (_I8, 0, ""),
     "MODE_CH": (_I8, 8, ""),
     **{name: (_I8, 0, "") for name in MODES},
