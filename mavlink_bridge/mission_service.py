@@ -88,10 +88,8 @@ in frame 2 as frame 0, fence items in frame 0 without altitude, fence and rally 
 with autocontinue 0; every number otherwise as stored.
 
 Other messages: MISSION_CLEAR_ALL clears (type 255: all three; each stored first, ACK 1
-if one cannot be) and ACKs 0, but while an upload of a type it would clear is running
-it is refused with ACK 1 (ERROR) and a text, whoever sends it, and the upload goes on
-untouched (ArduPilot's MissionItemProtocol refuses a clear while receiving, with
-MAV_MISSION_ERROR);
+if one cannot be) and ACKs 0; an upload of a type it clears is cancelled (a text tells
+the uploader), whoever sends it, as ArduPilot Rover 4.7 does;
 MISSION_SET_CURRENT (no ACK) is queued for the runner (:meth:`take_set_current`), which
 answers with MISSION_CURRENT; MISSION_WRITE_PARTIAL_LIST gets ACK 3; an unknown plan
 type gets ACK 3. QGroundControl's legacy "go to location", a MISSION_ITEM (or _INT)
@@ -896,14 +894,12 @@ class MissionService:
             return
         upload = self._upload
         if upload is not None and upload.mission_type in cleared:
-            # ArduPilot (MissionItemProtocol::handle_mission_clear_all): no clear while
-            # receiving, MAV_MISSION_ERROR, from the uploader or anyone else; the upload
-            # goes on and replaces the plan when it completes.
-            self._denied += 1
-            self._ack(peer, MissionResult.ERROR, mission_type)
+            # ArduPilot Rover 4.7's SITL: a clear, from the uploader or anyone else, ends
+            # the upload of that plan (its later items get ERROR) and clears.
+            self._cancelled += 1
+            self._upload = None
             name = _PLAN_NAMES[upload.mission_type]
-            self._warn(f"{name} clear refused: an upload is running", peer)
-            return
+            self._warn(f"{name} upload cancelled by a clear", upload.peer)
         for t in cleared:
             # Type by type, each stored before it is in use: a failure leaves the types
             # cleared so far cleared (stored so) and the rest as they were.

@@ -16,6 +16,8 @@ from hypothesis import event, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from autopilot.fence import Fence
+from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.mission import Mission, MissionError, MissionItem, home_item
 from autopilot.storage import StorageError
 from mavlink_bridge.codec import Codec, Frame
@@ -878,26 +880,22 @@ def test_clear_all() -> None:
 
 @pytest.mark.parametrize("clearer", [QGC, MAVSDK], ids=["the uploader", "another station"])
 @pytest.mark.parametrize("clear_type", [0, 255])
-def test_a_clear_during_an_upload_is_refused_and_the_upload_completes(
-    clearer: Peer, clear_type: int
-) -> None:
-    """ArduPilot's MissionItemProtocol: no clear while receiving, MAV_MISSION_ERROR."""
+def test_a_clear_during_an_upload_cancels_it_and_clears(clearer: Peer, clear_type: int) -> None:
+    """ArduPilot Rover 4.7's SITL: ACK 0, the plan cleared, the upload's next item ERROR."""
     service = MissionService(missions={0: OLD})
     assert send(service, QGC, count(3)) == [request(QGC, 0)]
     send(service, QGC, QGC_PLAN[0])
     clear = MissionClearAll(target_system=1, target_component=1, mission_type=clear_type)
     out = send(service, clearer, clear)
-    assert acks(out) == [MissionResult.ERROR]
-    assert out[0] == ack(clearer, MissionResult.ERROR, clear_type)
-    assert [o.message.text for o in out if isinstance(o.message, Statustext)] == [
-        "Mission clear refused: an upload is running"
+    assert out == [
+        text(QGC, "Mission upload cancelled by a clear"),
+        ack(clearer, MissionResult.ACCEPTED, clear_type),
     ]
-    assert service.current(0) == OLD
-    assert service.take_committed() == []
-    assert send(service, QGC, QGC_PLAN[1]) == [request(QGC, 2)]
-    assert send(service, QGC, QGC_PLAN[2]) == [ack(QGC, 0)]
-    assert len(service.current(0)) == 3
-    assert service.take_committed() == [0]
+    assert service.current(0) == Mission()
+    assert not service.uploading
+    assert send(service, QGC, QGC_PLAN[1]) == [ack(QGC, MissionResult.ERROR)]
+    assert service.current(0) == Mission()
+    assert service.stats.cancelled == 1
 
 
 def test_a_clear_of_another_plan_type_during_an_upload_is_done() -> None:
@@ -1254,3 +1252,116 @@ def test_arbitrary_sequences_never_raise_and_commit_only_whole_uploads(
                 assert item in sent[peer][seq]
             event("a non-empty plan committed")
         assert set(service.take_committed()) <= {0, 1, 2}
+
+
+# ---------------------------------------------------------------------------------------
+# Fence and rally as ArduPilot Rover 4.7's SITL takes them and sends them back
+
+
+def download_all(
+    service: MissionService, peer: Peer, mission_type: int, legacy: bool
+) -> list[MissionItemMsg | MissionItemIntMsg]:
+    """Every item of a plan, by MISSION_REQUEST (``legacy``) or MISSION_REQUEST_INT."""
+    listing = MissionRequestList(target_system=1, target_component=1, mission_type=mission_type)
+    listed = send(service, peer, listing)
+    assert isinstance(listed[0].message, MissionCount)
+    got: list[MissionItemMsg | MissionItemIntMsg] = []
+    kind = MissionRequest if legacy else MissionRequestInt
+    for seq in range(listed[0].message.count):
+        asked = kind(target_system=1, target_component=1, seq=seq, mission_type=mission_type)
+        out = send(service, peer, asked)
+        items = [o.message for o in out if not isinstance(o.message, Statustext)]
+        assert len(items) == 1 and isinstance(items[0], MissionItemMsg | MissionItemIntMsg)
+        got.append(items[0])
+    return got
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["MISSION_REQUEST_INT", "MISSION_REQUEST"])
+def test_fence_items_come_back_in_frame_0_without_altitude_or_autocontinue(legacy: bool) -> None:
+    service = MissionService()
+    fence = [replace(item, z=12.0) for item in FENCE]  # frame 5 (GLOBAL_INT) as uploaded
+    upload(service, QGC, fence, mission_type=1)
+    got = download_all(service, QGC, 1, legacy)
+    assert [type(m) for m in got] == [MissionItemMsg if legacy else MissionItemIntMsg] * 3
+    assert [(m.frame, m.autocontinue, m.z, m.mission_type) for m in got] == [(0, 0, 0.0, 1)] * 3
+    if legacy:
+        assert (got[0].x, got[0].y) == pytest.approx((47.397, 8.545))
+    else:
+        assert (got[0].x, got[0].y) == (473970000, 85450000)
+
+
+@pytest.mark.parametrize("legacy", [False, True], ids=["MISSION_REQUEST_INT", "MISSION_REQUEST"])
+def test_rally_points_keep_their_altitude_frame_with_autocontinue_0(legacy: bool) -> None:
+    service = MissionService()
+    rally = [
+        item_int(0, 473975000, 85460000, frame=6, command=5100, mission_type=2),
+        item_int(1, 473976000, 85461000, frame=0, command=5100, mission_type=2),
+        item_int(2, 473977000, 85462000, frame=11, command=5100, mission_type=2),
+    ]
+    upload(service, QGC, rally, mission_type=2)
+    got = download_all(service, QGC, 2, legacy)
+    assert [(m.frame, m.autocontinue, m.z) for m in got] == [
+        (3, 0, 10.0),
+        (0, 0, 10.0),
+        (10, 0, 10.0),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("mission_type", "item", "code"),
+    [
+        (1, item_int(0, 473970000, 85450000, command=16, mission_type=1), 3),  # not a fence item
+        (1, item_int(0, 1, 2, frame=2, command=5001, mission_type=1, param1=3.0), 2),
+        (2, item_int(0, 473970000, 85450000, command=16, mission_type=2), 3),  # not a rally point
+        (2, item_int(0, 1, 2, frame=2, command=5100, mission_type=2), 2),
+        (2, item_int(0, 473970000, 85450000, command=5100, mission_type=2, z=1e9), 12),
+    ],
+    ids=["fence command", "fence frame", "rally command", "rally frame", "rally altitude"],
+)
+def test_fence_and_rally_items_are_checked_as_they_come(
+    mission_type: int, item: MissionItemIntMsg, code: int
+) -> None:
+    # ArduPilot refuses such an item at once, with these codes, before the rest is sent.
+    service = MissionService()
+    assert send(service, QGC, count(3, mission_type)) == [request(QGC, 0, mission_type)]
+    out = send(service, QGC, item)
+    assert out[0] == ack(QGC, code, mission_type)
+    assert not service.uploading
+    assert service.current(mission_type) == Mission()
+
+
+def test_every_fault_of_a_fence_geometry_is_error_as_ardupilot() -> None:
+    frame = LocalFrame(GeoPoint(lat_deg=47.397, lon_deg=8.545, alt_m=0.0))
+
+    def check(plan: Mission) -> None:
+        Fence.from_mission(plan, frame)
+
+    service = MissionService(validators={1: check})
+    assert send(service, QGC, count(2, 1)) == [request(QGC, 0, 1)]
+    send(service, QGC, replace(FENCE[0], param1=2.0))
+    out = send(service, QGC, replace(FENCE[1], param1=2.0))
+    assert out[0] == ack(QGC, MissionResult.ERROR, 1)
+
+
+def test_the_legacy_request_warning_comes_once_per_download() -> None:
+    service = MissionService(missions={0: OLD})
+    for _ in range(2):
+        got = []
+        listed = MissionRequestList(target_system=1, target_component=1)
+        send(service, QGC, listed)
+        for seq in range(2):
+            got += send(service, QGC, MissionRequest(target_system=1, target_component=1, seq=seq))
+        texts = [o.message.text for o in got if isinstance(o.message, Statustext)]
+        assert texts == [REQUEST_WARNING]
+
+
+def test_a_plan_being_uploaded_cannot_be_downloaded_meanwhile() -> None:
+    # ArduPilot: DENIED for the list and for every item while it receives that plan.
+    service = MissionService(missions={0: OLD})
+    send(service, QGC, count(3))
+    listed = MissionRequestList(target_system=1, target_component=1)
+    assert send(service, MAVSDK, listed) == [ack(MAVSDK, MissionResult.DENIED)]
+    assert send(service, MAVSDK, request_int(0)) == [ack(MAVSDK, MissionResult.DENIED)]
+    # Another plan type is read as usual.
+    fence_list = MissionRequestList(target_system=1, target_component=1, mission_type=1)
+    assert send(service, MAVSDK, fence_list) == [count_to(MAVSDK, 0, 1)]
