@@ -117,13 +117,17 @@ def count(message: Any | None) -> str:
 
 
 def param(message: Any | None, value: bool = True) -> str:
-    """A PARAM_VALUE: name, type, value, and its index as -1 (65535) or the real one."""
+    """A PARAM_VALUE: name, type and value (its index is :func:`param_index`'s)."""
     if message is None:
         return NONE
     kind = enum_name("MAV_PARAM_TYPE", message.param_type)
-    index = "index=-1" if message.param_index == 65535 else "index=real"
     shown = f" {message.param_value:g}" if value else ""
-    return f"PARAM_VALUE {message.param_id} {kind}{shown} {index}"
+    return f"PARAM_VALUE {message.param_id} {kind}{shown}"
+
+
+def param_index(message: Any) -> str:
+    """A PARAM_VALUE's index: -1 (65535, "not said") or the parameter's real one."""
+    return "-1" if message.param_index == 65535 else "real"
 
 
 def heartbeat_mode(message: Any | None) -> str:

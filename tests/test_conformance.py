@@ -1,0 +1,120 @@
+"""The differential conformance suite: each session the same as ArduPilot, or deliberately not.
+
+Where ArduPilot Rover's SITL binary is present, the module runs every session of
+``bench.conformance`` once against it and once against ``rover sitl`` (both at once, at
+10x), then asserts per session that the two showed a ground station the same thing, or
+differ only in steps docs/mavlink.md's "Deliberate differences from ArduPilot" table
+lists. A failing session prints each difference: the step, what ArduPilot showed and
+what the vehicle showed. Without the binary the module is skipped with the reason.
+
+The engine's own logic (normalisation, the deliberate-differences table, comparison)
+is tested without any peer.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bench.conformance import engine, normalise, peers
+
+SPEEDUP = 10.0
+#: ArduPilot's instance here (TCP 6300); the bench's own run uses 51.
+INSTANCE = 54
+
+
+@pytest.fixture(scope="module")
+def results() -> Iterator[dict[str, dict[str, engine.SessionRun]]]:
+    if peers.ardupilot_binary() is None:
+        pytest.skip(f"no ArduPilot Rover SITL binary at {peers.PEER_DIR / 'ardurover'}")
+    yield engine.run_both(list(engine.ORDER), SPEEDUP, parallel=True, instance=INSTANCE)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("session", engine.ORDER)
+def test_session_is_as_ardupilots(
+    session: str, results: dict[str, dict[str, engine.SessionRun]]
+) -> None:
+    verdict = engine.compare(
+        session,
+        results["ardupilot"][session],
+        results["rover"][session],
+        engine.deliberate_keys(),
+    )
+    assert verdict.same or verdict.deliberate, engine.table([verdict])
+
+
+# -- the engine, without peers -------------------------------------------------------------
+
+
+def _run(name: str, **observations: str) -> engine.SessionRun:
+    return engine.SessionRun(name, observations=dict(observations))
+
+
+def test_a_difference_is_deliberate_only_when_a_key_matches_it() -> None:
+    keys = {"s.read.*.index": "why"}
+    same = engine.compare("s", _run("s", a="x"), _run("s", a="x"), keys)
+    assert same.status == "same"
+    listed = engine.compare("s", _run("s", **{"read.A.index": "-1"}), _run("s"), keys)
+    assert listed.status == "deliberate"
+    assert listed.differences[0].deliberate == "s.read.*.index"
+    other = engine.compare("s", _run("s", a="x"), _run("s", a="y"), keys)
+    assert other.status == "differs"
+    assert "a: ArduPilot x / rover y" in engine.table([other])
+
+
+def test_a_session_that_could_not_go_on_is_an_error_even_if_both_failed_alike() -> None:
+    verdict = engine.compare("s", _run("s", error="boom"), _run("s", error="boom"), {})
+    assert verdict.status == "error"
+    assert not verdict.deliberate
+
+
+def test_repeated_steps_match_the_key_of_their_first(tmp_path: Path) -> None:
+    doc = tmp_path / "mavlink.md"
+    doc.write_text(
+        "# Title\n\n## Deliberate differences from ArduPilot\n\n"
+        "| key | what differs | why |\n|---|---|---|\n"
+        "| `s.step` | something | a reason |\n\n## Next\n\n| `other` | x | y |\n",
+        encoding="utf-8",
+    )
+    keys = engine.deliberate_keys(doc)
+    assert keys == {"s.step": "a reason"}
+    assert engine.matching_key("s", "step#3", keys) == "s.step"
+    assert engine.matching_key("s", "steps", keys) == ""
+
+
+def test_the_docs_table_is_read() -> None:
+    keys = engine.deliberate_keys()
+    assert "params.*.index" in keys and all(keys.values())
+
+
+def test_statustext_measurements_are_abstracted_but_item_numbers_kept() -> None:
+    message = types.SimpleNamespace(severity=6, text="Reached waypoint #2 dist 1.3m")
+    assert normalise.text(message) == "INFO: Reached waypoint #2 dist Nm"
+
+
+@pytest.mark.parametrize(
+    ("count", "duration", "expected"),
+    [
+        (0, 6.0, "none"),
+        (6, 6.0, "~1 Hz"),
+        (23, 6.0, "~4 Hz"),
+        (61, 6.0, "~10 Hz"),
+        (1, 6.0, "rare"),
+    ],
+)
+def test_rates_are_classes(count: int, duration: float, expected: str) -> None:
+    assert normalise.rate_class(count, duration) == expected
+
+
+def test_latency_classes() -> None:
+    assert [normalise.latency(t) for t in (0.05, 1.0, 3.0)] == ["immediate", "within 1 s", "late"]
+
+
+def test_an_unknown_session_is_refused_with_the_names() -> None:
+    peer = peers.Peer(name="x", url="tcp:127.0.0.1:1", port=1, speedup=1.0, output=[])
+    with pytest.raises(ValueError, match="sessions: streams"):
+        engine.run_session(peer, "no_such_session")
