@@ -21,9 +21,11 @@ What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
 - LOG_REQUEST_DATA(id, ofs, count): LOG_DATA chunks of 90 bytes from ``ofs``, at most
   ``count`` bytes, streamed until the log's end or ``count``; the last chunk is short
   (``count`` < 90, zero-filled), and a request at or past the end gets one LOG_DATA with
-  count 0 (MAVProxy's end of file). An unknown id ends the transfer silently. A new
-  request of the same link replaces the one in progress (MAVProxy re-requests its
-  gaps so); one from another link gets "Log download in progress".
+  count 0 (MAVProxy's end of file). An unknown id ends the transfer silently. A request
+  of the same link for the log being sent waits its turn (up to 64): MAVProxy asks for
+  up to 20 gaps at once, and ArduPilot, which drops them while it sends, serves one per
+  round of 0.7 s. A request for another log replaces the transfer; one from another
+  link gets "Log download in progress".
 - LOG_REQUEST_END: ends the transfer.
 - LOG_ERASE: erases every log except the run in progress (which the vehicle is
   writing; ArduPilot erases all and starts a new one). See :class:`LogDirectory` for
@@ -44,6 +46,7 @@ import contextlib
 import math
 import os
 import re
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,6 +77,8 @@ _MAV_SEVERITY_ERROR = 3
 _LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
 _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
+#: Requests of the log being sent that wait for their turn (MAVProxy sends 20 at once).
+MAX_QUEUED = 64
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -178,6 +183,8 @@ class LogService:
         self._armed = armed
         self._pacer = Pacer(rate_bytes_per_s, batch_s)
         self._sending: _Transfer | None = None
+        #: Further requests (ofs, count) of the same log on the same link, served in turn.
+        self._queued: deque[tuple[int, int]] = deque()
         self._listing: _Transfer | None = None
         self._out: list[Outgoing] = []
         self._warned_armed = False
@@ -217,6 +224,7 @@ class LogService:
         else:
             self._sending = None
             self._listing = None
+            self._queued.clear()
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         if self._armed():
@@ -272,6 +280,13 @@ class LogService:
         if self._busy_elsewhere(link):
             self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
             return
+        if current is not None and current.log_id == message.id and current.remaining > 0:
+            # A gap of the download in progress (MAVProxy asks for up to 20 at once): it
+            # waits its turn. ArduPilot drops it, so that only the first is served per round.
+            if len(self._queued) < MAX_QUEUED:
+                self._queued.append((message.ofs, message.count))
+            return
+        self._queued.clear()
         if current is not None and current.log_id == message.id:
             name, size = current.name, current.size
         else:
@@ -347,42 +362,53 @@ class LogService:
             entry_id += 1
 
     def _send_data(self, now: float) -> None:
-        transfer = self._sending
-        assert transfer is not None
-        chunks = self._pacer.take(now, CHUNK_BYTES)
-        if chunks == 0:
-            return
-        want = min(transfer.remaining, chunks * CHUNK_BYTES)
-        data = b""
-        if want > 0 and self.files is not None:
-            try:
-                data = self.files.read(transfer.name, transfer.offset, want)
-            except OSError:
-                self.read_errors += 1  # reported as the end of the log, as ArduPilot does
-                data = b""
-        position = 0
-        for _ in range(chunks):
-            piece = data[position : position + CHUNK_BYTES]
-            position += len(piece)
-            count = len(piece)
-            self._out.append(
-                Outgoing(
-                    message=LogData(
-                        id=transfer.log_id,
-                        ofs=transfer.offset,
-                        count=count,
-                        data=tuple(piece.ljust(CHUNK_BYTES, b"\x00")),
-                    ),
-                    to=transfer.link,
+        budget = self._pacer.take(now, CHUNK_BYTES)
+        while budget > 0 and self._sending is not None:
+            transfer = self._sending
+            want = min(transfer.remaining, budget * CHUNK_BYTES)
+            data = b""
+            if want > 0 and self.files is not None:
+                try:
+                    data = self.files.read(transfer.name, transfer.offset, want)
+                except OSError:
+                    self.read_errors += 1  # reported as the end of the log, as ArduPilot does
+            position = 0
+            while budget > 0:
+                piece = data[position : position + CHUNK_BYTES]
+                position += len(piece)
+                count = len(piece)
+                budget -= 1
+                self._out.append(
+                    Outgoing(
+                        message=LogData(
+                            id=transfer.log_id,
+                            ofs=transfer.offset,
+                            count=count,
+                            data=tuple(piece.ljust(CHUNK_BYTES, b"\x00")),
+                        ),
+                        to=transfer.link,
+                    )
                 )
-            )
-            self.chunks_sent += 1
-            self.bytes_sent += count
-            transfer.offset += count
-            transfer.remaining -= count
-            if count < CHUNK_BYTES or transfer.remaining == 0:
-                self._sending = None
-                return
+                self.chunks_sent += 1
+                self.bytes_sent += count
+                transfer.offset += count
+                transfer.remaining -= count
+                if count < CHUNK_BYTES or transfer.remaining == 0:
+                    self._sending = self._next_queued(transfer)
+                    break
+
+    def _next_queued(self, done: _Transfer) -> _Transfer | None:
+        if not self._queued:
+            return None
+        offset, count = self._queued.popleft()
+        return _Transfer(
+            link=done.link,
+            log_id=done.log_id,
+            name=done.name,
+            size=done.size,
+            offset=offset,
+            remaining=min(max(0, done.size - offset), count),
+        )
 
     def _say(self, severity: int, text: str, link: str) -> None:
         for message in self._texts.messages(severity, text):

@@ -320,3 +320,33 @@ def test_a_cut_erase_is_finished_by_the_next_listing(tmp_path: Path) -> None:
     assert [f.name for f in directory.logs()] == ["run-0002.tlog", "run-0003.tlog"]
     assert not (tmp_path / ".erase").exists()
     assert (tmp_path / "run-0003.tlog").exists()
+
+
+def test_gap_requests_sent_at_once_are_all_served_in_turn() -> None:
+    """MAVProxy's gap filling: up to 20 LOG_REQUEST_DATA at once, each answered."""
+    data = content(90 * 50)
+    service = make({"run-0001.tlog": data})
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=900)),
+        LINK,
+        0.0,
+    )
+    for ofs in (1800, 3600, 4410):
+        service.receive(
+            frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=180)),
+            LINK,
+            0.0,
+        )
+    got: dict[int, bytes] = {}
+    now = 0.0
+    while True:
+        for m in messages(service.messages_to_send(now), LogData):
+            assert isinstance(m, LogData)
+            got[m.ofs] = bytes(m.data[: m.count])
+        deadline = service.next_deadline()
+        if deadline is None:
+            break
+        now = deadline
+    # the last one asked past the end: what the log has (its last chunk, no more)
+    assert sorted(got) == [*range(0, 900, 90), 1800, 1890, 3600, 3690, 4410]
+    assert all(got[ofs] == data[ofs : ofs + 90] for ofs in got)
