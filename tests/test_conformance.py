@@ -44,7 +44,8 @@ def test_session_is_as_ardupilots(
         results["rover"][session],
         engine.deliberate_keys(),
     )
-    assert verdict.same or verdict.deliberate, engine.table([verdict])
+    if not (verdict.same or verdict.deliberate):
+        pytest.fail(engine.table([verdict]), pytrace=False)
 
 
 # -- the engine, without peers -------------------------------------------------------------
@@ -91,9 +92,19 @@ def test_the_docs_table_is_read() -> None:
     assert "params.*.index" in keys and all(keys.values())
 
 
-def test_statustext_measurements_are_abstracted_but_item_numbers_kept() -> None:
-    message = types.SimpleNamespace(severity=6, text="Reached waypoint #2 dist 1.3m")
-    assert normalise.text(message) == "INFO: Reached waypoint #2 dist Nm"
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("Reached waypoint #2 dist 1m", "INFO: Reached waypoint #2 dist Nm"),
+        ("Mission: 1 WP", "INFO: Mission: 1 WP"),
+        ("Battery 12.6V 50%", "INFO: Battery NV N%"),
+        ("EKF3 IMU0 is using GPS", "INFO: EKF3 IMU0 is using GPS"),
+    ],
+)
+def test_statustext_measurements_are_abstracted_but_item_numbers_kept(
+    text: str, expected: str
+) -> None:
+    assert normalise.text(types.SimpleNamespace(severity=6, text=text)) == expected
 
 
 @pytest.mark.parametrize(

@@ -55,11 +55,13 @@ def rate_class(count: int, duration_s: float) -> str:
     return f"~{nearest:g} Hz"
 
 
-_NUMBER = re.compile(r"(?<![#\w])-?\d+(?:\.\d+)?")
+#: A measurement in a text: a number with a fraction, or one with a unit after it
+#: ("dist 3m", "12.6V", "50%"). Other integers (item numbers, counts) are kept.
+_NUMBER = re.compile(r"(?<![#\w.])-?(?:\d+\.\d+|\d+(?=\s?(?:m/s|mAh|ms|m|s|V|A|%|deg|Hz)\b|%))")
 
 
 def text(message: Any) -> str:
-    """A STATUSTEXT: severity and text, measurements (numbers not after '#') as N."""
+    """A STATUSTEXT: severity and text, with its measurements as N."""
     severity = enum_name("MAV_SEVERITY", message.severity).removeprefix("MAV_SEVERITY_")
     return f"{severity}: {_NUMBER.sub('N', message.text.strip())}"
 

@@ -81,6 +81,21 @@ class Console:
                 self.changed.wait(min(remaining, 0.5))
 
 
+def wp_list(console: Console) -> str:
+    """``wp list``: how many items, then each one's command, frame and current flag."""
+    console.send("wp list")
+    match = console.expect(r"Requesting (\d+) waypoints", WAIT_S)
+    if match is None:
+        return "no such line"
+    rows = []
+    for _ in range(int(match.group(1))):
+        row = console.expect(r"^(?:\S+> )?(\d+) (\d+) .* cur=(\d) auto=(\d)", WAIT_S)
+        if row is None:
+            break
+        rows.append(f"{row.group(1)}/{row.group(2)}/cur={row.group(3)}")
+    return f"{match.group(1)} items: " + " ".join(rows)
+
+
 def session_mavproxy(url: str) -> dict[str, str]:
     """MAVProxy headless: connect, fetch parameters, load and list a mission, modes."""
     executable = shutil.which("mavproxy.py")
@@ -105,22 +120,24 @@ def session_mavproxy(url: str) -> dict[str, str]:
             seen["online"] = "online" if online else "never online"
             if online is None:
                 return seen
-            steps: list[tuple[str, str, str]] = [
-                ("param_fetch", "param fetch", r"Received \d+ parameters.*"),
+            console.send("param fetch")
+            match = console.expect(r"Received \d+ parameters.*", WAIT_S)
+            seen["param_fetch"] = re.sub(r"\d+", "N", match.group(0)) if match else "no such line"
+            # After MAVProxy's own download at connection, so an upload does not cross it.
+            wp_list(console)  # what the vehicle holds depends on the sessions before
+            for step, command, pattern in (
                 ("wp_load", f"wp load {mission}", r"Got MISSION_ACK: TYPE_MISSION: \w+"),
-                ("wp_list", "wp list", r"Requesting \d+ waypoints"),
                 ("mode_hold", "mode HOLD", r"Got COMMAND_ACK: DO_SET_MODE: \w+"),
                 ("mode_manual", "mode MANUAL", r"Got COMMAND_ACK: DO_SET_MODE: \w+"),
-                ("fence_list", "fence list", r"Requesting \d+ fence|No geo.?fence|Saved \d+ fence"),
-            ]
-            for step, command, pattern in steps:
+            ):
                 console.send(command)
                 match = console.expect(pattern, WAIT_S)
-                text = match.group(0) if match else "no such line"
-                seen[step] = re.sub(r"Received \d+ parameters", "Received N parameters", text)
+                seen[step] = match.group(0) if match else "no such line"
+            seen["wp_list"] = wp_list(console)
+            console.send("fence list")
+            match = console.expect(r"Requesting \d+ fence|No geo.?fence|Saved \d+ fence", WAIT_S)
+            seen["fence_list"] = match.group(0) if match else "no such line"
         finally:
-            with contextlib.suppress(OSError, ValueError):
-                console.send("exit")
             if process.poll() is None:
                 process.terminate()
             try:

@@ -13,6 +13,7 @@ import math
 import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from types import SimpleNamespace
 from typing import Any
 
 from bench.conformance import normalise as n
@@ -26,6 +27,7 @@ DEG_PER_M_LON = 1.0 / (111_320.0 * math.cos(math.radians(HOME_LAT)))
 MODE_NUMBERS = (0, 1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 16)
 MANUAL, HOLD, AUTO, GUIDED = 0, 4, 10, 15
 PREARM_CHECK = 268435456
+EKF_POS_HORIZ_ABS = 16
 FORCE = 21196
 #: SET_POSITION_TARGET type_mask: position only (velocity, acceleration, yaw and yaw
 #: rate ignored), velocity only, yaw only.
@@ -109,6 +111,11 @@ def wait_ready(s: Station, timeout_s: float = 90.0) -> None:
     home = s.recv(["GLOBAL_POSITION_INT"], timeout_s, lambda m: m.lat != 0)
     if home is None:
         raise SessionError("no position from the vehicle")
+    # An absolute horizontal position (EKF_STATUS_REPORT's POS_HORIZ_ABS): ArduPilot
+    # arms before its EKF uses GPS, and refuses AUTO and GUIDED until it does.
+    absolute = s.recv(["EKF_STATUS_REPORT"], timeout_s, lambda m: bool(m.flags & EKF_POS_HORIZ_ABS))
+    if absolute is None:
+        raise SessionError("EKF_STATUS_REPORT never showed an absolute horizontal position")
 
 
 def wait_until(s: Station, types: list[str], cond: Callable[[Any], bool], timeout_s: float) -> Any:
@@ -377,9 +384,12 @@ def session_mission_flight(s: Station) -> None:
     """Arm, AUTO, a two-waypoint mission flown to its end, and what is seen meanwhile."""
     reset(s)
     with quiet(s):
+        wait_ready(s)
+        wait_armable(s)
         upload(s, "setup", mission_items(), 0, True)
         s.observations.clear()
-        wait_armable(s)
+    s.drain()
+    mark = len(s.transcript)  # every STATUSTEXT from the arm command on
     ack = command(s, 400, 1)
     s.observe("arm.ack", n.ack(ack))
     hb = s.recv(["HEARTBEAT"], 1.5, lambda m: bool(m.base_mode & 128))
@@ -401,14 +411,10 @@ def session_mission_flight(s: Station) -> None:
         if kind == "COMMAND_ACK" and m.command == 176 and not ack_seen:
             s.observe("auto.ack", n.ack(m))
             ack_seen = True
-        elif kind == "STATUSTEXT":
-            t = n.text(m)
-            if t not in texts:
-                texts.append(t)
         elif kind == "MISSION_ITEM_REACHED":
             if not reached or reached[-1] != m.seq:
                 reached.append(m.seq)
-        elif kind == "MISSION_CURRENT":
+        elif kind == "MISSION_CURRENT" and AUTO in modes:  # once AUTO shows (not before)
             state = f"{m.seq}:{m.mission_state}"
             if not states or states[-1] != state:
                 states.append(state)
@@ -423,6 +429,11 @@ def session_mission_flight(s: Station) -> None:
     s.observe("mission.reached", ",".join(map(str, reached)) or "none")
     s.observe("mission.current_states", " ".join(states))
     s.observe("mission.modes", ",".join(map(str, modes)))
+    for entry in s.transcript[mark:]:
+        if entry["dir"] == "in" and entry["msg"] == "STATUSTEXT" and entry["src"] == [1, 1]:
+            t = n.text(SimpleNamespace(severity=entry["severity"], text=entry["text"]))
+            if t not in texts:
+                texts.append(t)
     s.observe("mission.texts", " | ".join(texts))
     ack = command(s, 400, 0)
     s.observe("disarm.ack", n.ack(ack))
@@ -483,6 +494,7 @@ def session_guided(s: Station) -> None:
     """GUIDED, armed: every kind of setpoint, and whether the rover obeys."""
     reset(s)
     with quiet(s):
+        wait_ready(s)
         wait_armable(s)
         set_mode(s, GUIDED)
         wait_mode(s, GUIDED)
