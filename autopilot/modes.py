@@ -2,13 +2,39 @@
 
 Theory of operation
 -------------------
-The mode numbers are ArduPilot Rover's (MANUAL 0, HOLD 4, AUTO 10, RTL 11,
-GUIDED 15) so that ground stations name and switch them as they do for an
-ArduPilot Rover. Each mode object has ``enter`` (may refuse with a reason),
-``exit`` and ``update`` and states its capabilities as properties:
-``requires_position`` (no entry without a valid position estimate) and
-``allows_arming``. The transition rule is data: any mode may be entered from
-any other when its ``enter`` accepts; a refusal leaves the old mode in force.
+The mode numbers are ArduPilot Rover's (MANUAL 0, ACRO 1, STEERING 3, HOLD 4,
+LOITER 5, SIMPLE 7, CIRCLE 9, AUTO 10, RTL 11, SMART_RTL 12, GUIDED 15) so that
+ground stations name and switch them as they do for an ArduPilot Rover. Each
+mode object has ``enter`` (may refuse with a reason), ``exit`` and ``update``
+and states its capabilities as properties: ``requires_position`` (no entry
+without a valid position estimate) and ``allows_arming``. The transition rule
+is data: any mode may be entered from any other when its ``enter`` accepts; a
+refusal leaves the old mode in force.
+
+What a user sees of each, as ArduPilot Rover:
+
+- MANUAL: the sticks are throttle and steering.
+- ACRO: throttle is speed, steering a turn rate (ACRO_TURN_RATE at full stick).
+- STEERING: throttle is speed, steering a lateral acceleration (ATC_TURN_MAX_G at
+  full stick); a differential frame with no throttle pivots at the ACRO rate.
+- HOLD: stopped.
+- LOITER: holds the point where it was entered, drifting within LOIT_RADIUS and
+  driving back (forwards or backwards, whichever is nearer) beyond it, at
+  LOIT_SPEED_GAIN per metre outside, up to the waypoint speed.
+- SIMPLE: the sticks are a direction and a speed in the frame of the heading at
+  arming (SIMPLE_TYPE 0) or of north (1).
+- CIRCLE: circles a centre CIRC_RADIUS ahead of where it was entered, at
+  CIRC_SPEED (0: the waypoint speed; the vehicle chooses), clockwise unless
+  CIRC_DIR is 1.
+- AUTO: the mission. RTL: straight home, then stopped there. SMART_RTL: back
+  home along the path recorded while armed (refused when there is none).
+- GUIDED: a target position, a velocity, or a heading (or turn rate) at a speed;
+  a differential frame pivots to a heading at zero speed, an Ackermann one only
+  turns its wheels (it cannot turn in place).
+
+Paths (AUTO, RTL, SMART_RTL, GUIDED targets, CIRCLE's polygon of short chords)
+are followed by the vehicle's look-ahead tracker; headings (LOITER, SIMPLE, a
+GUIDED heading) by :func:`steer_to_heading`.
 
 Modes never read a clock or talk to the outside: ``update`` gets ``now`` and
 the vehicle's :class:`ModeContext` and returns a :class:`ModeCommand`.
@@ -21,18 +47,53 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
 
+from autopilot.angles import wrap_pi
 from autopilot.executor import DriveTo, HoldAt, MissionExecutor, NavDirective
+from autopilot.parameters import ParameterStore
 from autopilot.tracker import Pose2D
+from autopilot.vehicle_model import Ackermann, VehicleModel
+
+GRAVITY_MPS2 = 9.80665
+#: Heading error to turn-rate gain (1/s): ArduPilot's ATC_STR_ANG_P default.
+HEADING_GAIN_PER_S = 2.0
+#: Sticks below this are centred (ArduPilot's dead zone, as a fraction of full stick).
+STICK_DEADZONE = 0.03
+#: CIRCLE: chords of about this length (m), at least this many, and the least radius.
+CIRCLE_CHORD_M = 2.0
+CIRCLE_MIN_CHORDS = 12
+CIRCLE_MAX_CHORDS = 360
+CIRCLE_MIN_RADIUS_M = 1.0
 
 
 class ModeNumber(IntEnum):
     """ArduRover ``custom_mode`` numbers."""
 
     MANUAL = 0
+    ACRO = 1
+    STEERING = 3
     HOLD = 4
+    LOITER = 5
+    SIMPLE = 7
+    CIRCLE = 9
     AUTO = 10
     RTL = 11
+    SMART_RTL = 12
     GUIDED = 15
+
+
+#: Modes that read the pilot's sticks (ArduPilot's ``has_manual_input``).
+MANUAL_INPUT_MODES = frozenset({ModeNumber.MANUAL, ModeNumber.ACRO, ModeNumber.STEERING})
+#: Modes that drive themselves (ArduPilot's ``is_autopilot_mode``).
+AUTOPILOT_MODES = frozenset(
+    {
+        ModeNumber.LOITER,
+        ModeNumber.CIRCLE,
+        ModeNumber.AUTO,
+        ModeNumber.RTL,
+        ModeNumber.SMART_RTL,
+        ModeNumber.GUIDED,
+    }
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -45,11 +106,33 @@ class ManualInput:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class DriveRate:
+    """A speed (m/s, negative backwards) and a turn rate (rad/s, clockwise) to drive."""
+
+    speed_mps: float
+    yaw_rate_radps: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GuidedYaw:
+    """A GUIDED heading (from north, clockwise) or turn rate, at a speed (m/s)."""
+
+    heading_rad: float | None = None
+    yaw_rate_radps: float | None = None
+    speed_mps: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class ModeCommand:
-    """What a mode asks for this cycle: a nav directive, or raw manual sticks."""
+    """What a mode asks for this cycle: a nav directive, raw sticks, or a speed and rate.
+
+    ``say`` is a text for the pilot (INFO), said once by the vehicle.
+    """
 
     directive: NavDirective | None = None
     manual: ManualInput | None = None
+    drive: DriveRate | None = None
+    say: str | None = None
 
 
 class ModeContext(Protocol):
@@ -72,7 +155,17 @@ class ModeContext(Protocol):
     @property
     def guided_velocity_ne_mps(self) -> tuple[float, float] | None: ...
     @property
+    def guided_yaw(self) -> GuidedYaw | None: ...
+    @property
     def manual_input(self) -> ManualInput | None: ...
+    @property
+    def params(self) -> ParameterStore: ...
+    @property
+    def model(self) -> VehicleModel: ...
+    @property
+    def simple_heading_rad(self) -> float: ...
+    @property
+    def smart_rtl_path(self) -> tuple[tuple[float, float], ...] | None: ...
 
 
 class ModeRefusedError(Exception):
@@ -108,6 +201,48 @@ def _goto(ctx: ModeContext, seq: int, origin: Pose2D, n_m: float, e_m: float) ->
     )
 
 
+def _hold(ctx: ModeContext) -> ModeCommand:
+    pose = ctx.pose
+    return ModeCommand(directive=HoldAt(seq=0, n_m=pose.n_m, e_m=pose.e_m))
+
+
+def _sticks(ctx: ModeContext, now: float) -> tuple[float, float]:
+    """(throttle, steering) in [-1, 1], centred within the dead zone; NaN is centred."""
+    sticks = ctx.manual_input
+    if sticks is None:
+        return 0.0, 0.0
+    out = []
+    for x in (sticks.throttle_norm, sticks.steering_norm):
+        x = max(-1.0, min(1.0, x)) if math.isfinite(x) else 0.0
+        out.append(0.0 if abs(x) < STICK_DEADZONE else x)
+    return out[0], out[1]
+
+
+def _rate_limit(ctx: ModeContext, rate_radps: float) -> float:
+    limit = ctx.model.turn_rate_max_radps
+    return max(-limit, min(limit, rate_radps))
+
+
+def steer_to_heading(ctx: ModeContext, heading_rad: float, speed_mps: float) -> DriveRate:
+    """Turn towards ``heading_rad`` at ``speed_mps`` (ArduPilot's calc_steering_to_heading).
+
+    The turn rate is HEADING_GAIN_PER_S times the heading error, within the frame's
+    limit (and WP_PIVOT_RATE, when set, for a differential frame turning on the spot).
+    A differential frame slows down while the error is large and pivots in place
+    beyond 90 degrees, or at zero speed; an Ackermann frame drives the speed asked and
+    steers (at zero speed it cannot turn: the mixer leaves it stopped).
+    """
+    error = wrap_pi(heading_rad - ctx.pose.yaw_rad)
+    rate = _rate_limit(ctx, HEADING_GAIN_PER_S * error)
+    if isinstance(ctx.model, Ackermann):
+        return DriveRate(speed_mps=speed_mps, yaw_rate_radps=rate)
+    speed = speed_mps * max(0.0, math.cos(error))
+    pivot_rate = math.radians(ctx.params["WP_PIVOT_RATE"])
+    if speed == 0.0 and pivot_rate > 0.0:
+        rate = max(-pivot_rate, min(pivot_rate, rate))
+    return DriveRate(speed_mps=speed, yaw_rate_radps=rate)
+
+
 class ManualMode(Mode):
     number = ModeNumber.MANUAL
 
@@ -118,28 +253,222 @@ class ManualMode(Mode):
         return ModeCommand(manual=sticks)
 
 
+class AcroMode(Mode):
+    """Throttle is speed, steering a turn rate: ACRO_TURN_RATE at full stick."""
+
+    number = ModeNumber.ACRO
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        throttle, steering = _sticks(ctx, now)
+        rate = steering * math.radians(ctx.params["ACRO_TURN_RATE"])
+        return ModeCommand(
+            drive=DriveRate(
+                speed_mps=throttle * ctx.model.speed_max_mps,
+                yaw_rate_radps=_rate_limit(ctx, rate),
+            )
+        )
+
+
+class SteeringMode(Mode):
+    """Throttle is speed, steering a lateral acceleration (ATC_TURN_MAX_G at full stick).
+
+    A differential frame with the throttle centred pivots at the ACRO rate instead,
+    as ArduPilot's STEERING does.
+    """
+
+    number = ModeNumber.STEERING
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        throttle, steering = _sticks(ctx, now)
+        speed = throttle * ctx.model.speed_max_mps
+        if speed == 0.0:
+            if isinstance(ctx.model, Ackermann):
+                return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=0.0))
+            rate = steering * math.radians(ctx.params["ACRO_TURN_RATE"])
+        else:
+            lateral = steering * ctx.params["ATC_TURN_MAX_G"] * GRAVITY_MPS2
+            rate = lateral / speed
+        return ModeCommand(drive=DriveRate(speed_mps=speed, yaw_rate_radps=_rate_limit(ctx, rate)))
+
+
 class HoldMode(Mode):
     number = ModeNumber.HOLD
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
-        pose = ctx.pose
-        return ModeCommand(directive=HoldAt(seq=0, n_m=pose.n_m, e_m=pose.e_m))
+        return _hold(ctx)
 
 
-class AutoMode(Mode):
-    number = ModeNumber.AUTO
+class LoiterMode(Mode):
+    """Hold the point where the mode was entered, within LOIT_RADIUS."""
+
+    number = ModeNumber.LOITER
     requires_position = True
+
+    def __init__(self) -> None:
+        self._point: tuple[float, float] | None = None
 
     def enter(self, ctx: ModeContext, now: float) -> None:
         super().enter(ctx, now)
-        executor = ctx.executor
-        if executor is None or not executor.mission.has_nav_items():
-            raise ModeRefusedError("AUTO requires a mission with navigation items")
+        pose = ctx.pose
+        self._point = (pose.n_m, pose.e_m)
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        pose = ctx.pose
+        point = self._point or (pose.n_m, pose.e_m)
+        self._point = point
+        dn, de = point[0] - pose.n_m, point[1] - pose.e_m
+        distance = math.hypot(dn, de)
+        outside = distance - ctx.params["LOIT_RADIUS"]
+        if outside <= 0.0:
+            return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=0.0))
+        speed = min(ctx.params["LOIT_SPEED_GAIN"] * outside, ctx.nav_speed_mps)
+        bearing = math.atan2(de, dn)
+        if abs(wrap_pi(bearing - pose.yaw_rad)) > 0.5 * math.pi:
+            # LOIT_TYPE 0: forwards or backwards, whichever faces the point.
+            drive = steer_to_heading(ctx, bearing + math.pi, speed)
+            return ModeCommand(
+                drive=DriveRate(speed_mps=-drive.speed_mps, yaw_rate_radps=drive.yaw_rate_radps)
+            )
+        return ModeCommand(drive=steer_to_heading(ctx, bearing, speed))
+
+
+class SimpleMode(Mode):
+    """The sticks as a direction and speed in the frame of SIMPLE_TYPE's heading."""
+
+    number = ModeNumber.SIMPLE
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        throttle, steering = _sticks(ctx, now)
+        magnitude = min(1.0, math.hypot(throttle, steering))
+        if magnitude == 0.0:
+            return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=0.0))
+        base = ctx.simple_heading_rad if ctx.params["SIMPLE_TYPE"] == 0 else 0.0
+        heading = base + math.atan2(steering, throttle)
+        return ModeCommand(
+            drive=steer_to_heading(ctx, heading, magnitude * ctx.model.speed_max_mps)
+        )
+
+
+class CircleMode(Mode):
+    """Circle a centre CIRC_RADIUS ahead, along a polygon of short chords.
+
+    Each chord is a tracker leg that runs on into the next (so the tracker plans the
+    corners between them); the next chord starts when the vehicle is within a third
+    of a chord of its end or has passed it.
+    """
+
+    number = ModeNumber.CIRCLE
+    requires_position = True
+
+    def __init__(self) -> None:
+        self._center = (0.0, 0.0)
+        self._radius_m = CIRCLE_MIN_RADIUS_M
+        self._start_rad = 0.0
+        self._step_rad = 0.0
+        self._chords = CIRCLE_MIN_CHORDS
+        self._index = 0
+
+    @property
+    def center_ne_m(self) -> tuple[float, float]:
+        return self._center
+
+    @property
+    def radius_m(self) -> float:
+        return self._radius_m
+
+    def enter(self, ctx: ModeContext, now: float) -> None:
+        super().enter(ctx, now)
+        pose = ctx.pose
+        radius = max(ctx.params["CIRC_RADIUS"], CIRCLE_MIN_RADIUS_M)
+        model = ctx.model
+        if isinstance(model, Ackermann):
+            radius = max(radius, 1.2 * model.min_turn_radius_m)
+        self._radius_m = radius
+        self._center = (
+            pose.n_m + radius * math.cos(pose.yaw_rad),
+            pose.e_m + radius * math.sin(pose.yaw_rad),
+        )
+        chords = round(2.0 * math.pi * radius / CIRCLE_CHORD_M)
+        self._chords = max(CIRCLE_MIN_CHORDS, min(CIRCLE_MAX_CHORDS, chords))
+        clockwise = ctx.params["CIRC_DIR"] == 0
+        self._step_rad = (1.0 if clockwise else -1.0) * 2.0 * math.pi / self._chords
+        # The vehicle is on the circle, opposite the centre's bearing from it.
+        self._start_rad = pose.yaw_rad + math.pi
+        self._index = 0
+
+    def _vertex(self, k: int) -> tuple[float, float]:
+        angle = self._start_rad + k * self._step_rad
+        cn, ce = self._center
+        return cn + self._radius_m * math.cos(angle), ce + self._radius_m * math.sin(angle)
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        pose = ctx.pose
+        for _ in range(self._chords):
+            a, b = self._vertex(self._index), self._vertex(self._index + 1)
+            length = math.hypot(b[0] - a[0], b[1] - a[1])
+            along = ((pose.n_m - a[0]) * (b[0] - a[0]) + (pose.e_m - a[1]) * (b[1] - a[1])) / length
+            near = math.hypot(b[0] - pose.n_m, b[1] - pose.e_m) <= length / 3.0
+            if not (near or along >= length):
+                break
+            self._index = (self._index + 1) % self._chords
+        a, b = self._vertex(self._index), self._vertex(self._index + 1)
+        c = self._vertex(self._index + 2)
+        speed = min(ctx.nav_speed_mps, ctx.model.speed_max_mps)
+        return ModeCommand(
+            directive=DriveTo(
+                seq=0,
+                origin_n_m=a[0],
+                origin_e_m=a[1],
+                dest_n_m=b[0],
+                dest_e_m=b[1],
+                speed_mps=speed,
+                accept_radius_m=math.hypot(b[0] - a[0], b[1] - a[1]) / 3.0,
+                stop_at_end=False,
+                next_bearing_rad=math.atan2(c[1] - b[1], c[0] - b[0]),
+            )
+        )
+
+
+class AutoMode(Mode):
+    """The mission; at its end stopped, or loitering (:meth:`loiter_here`), in AUTO."""
+
+    number = ModeNumber.AUTO
+    requires_position = True
+
+    def __init__(self) -> None:
+        self._loiter: LoiterMode | None = None
+
+    def enter(self, ctx: ModeContext, now: float) -> None:
+        executor = ctx.executor
+        # ArduPilot's check and words, before the position's.
+        if executor is None or not executor.mission.has_nav_items():
+            raise ModeRefusedError("No Mission. Can't set AUTO.")
+        super().enter(ctx, now)
+        self._loiter = None
+
+    def loiter_here(self, ctx: ModeContext, now: float) -> bool:
+        """Loiter where the vehicle is, within LOIT_RADIUS (False: no position)."""
+        loiter = LoiterMode()
+        try:
+            loiter.enter(ctx, now)
+        except ModeRefusedError:
+            return False
+        self._loiter = loiter
+        return True
+
+    def stop_loiter(self) -> None:
+        self._loiter = None
+
+    @property
+    def loitering(self) -> bool:
+        return self._loiter is not None
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        if self._loiter is not None:
+            return self._loiter.update(ctx, now)
         executor = ctx.executor
         if executor is None:
-            return ModeCommand(directive=HoldAt(seq=0, n_m=ctx.pose.n_m, e_m=ctx.pose.e_m))
+            return _hold(ctx)
         return ModeCommand(directive=executor.update(now, ctx.pose))
 
 
@@ -152,21 +481,114 @@ class RtlMode(Mode):
 
     def __init__(self) -> None:
         self._origin: Pose2D | None = None
+        self._arrived = False
 
     def enter(self, ctx: ModeContext, now: float) -> None:
         super().enter(ctx, now)
         self._origin = ctx.pose
+        self._arrived = False
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
         origin = self._origin or ctx.pose
         home_n, home_e = ctx.home_ne_m
-        return ModeCommand(directive=_goto(ctx, 0, origin, home_n, home_e))
+        pose = ctx.pose
+        say = None
+        if not self._arrived and math.hypot(home_n - pose.n_m, home_e - pose.e_m) <= (
+            ctx.accept_radius_m
+        ):
+            self._arrived = True
+            say = "Reached destination"
+        return ModeCommand(directive=_goto(ctx, 0, origin, home_n, home_e), say=say)
+
+
+class SmartRtlMode(Mode):
+    """Retrace the path recorded while armed back to its start, then stop there.
+
+    Refused ("SmartRTL unavailable") without a recorded path (SRTL_POINTS 0, not armed
+    yet, or a full path); the failsafes then fall back to RTL or HOLD, as ArduPilot's.
+    """
+
+    number = ModeNumber.SMART_RTL
+    requires_position = True
+    allows_arming = False
+
+    def __init__(self) -> None:
+        self._route: list[tuple[float, float]] = []
+        self._index = 0
+        self._origin = (0.0, 0.0)
+        self._arrived = False
+
+    def enter(self, ctx: ModeContext, now: float) -> None:
+        super().enter(ctx, now)
+        path = ctx.smart_rtl_path
+        if not path:
+            raise ModeRefusedError("SmartRTL unavailable")
+        pose = ctx.pose
+        route = list(reversed(path))
+        # The newest point is where the vehicle is (or about): start from the next one.
+        while len(route) > 1 and math.hypot(route[0][0] - pose.n_m, route[0][1] - pose.e_m) <= max(
+            ctx.accept_radius_m, 1e-6
+        ):
+            route.pop(0)
+        self._route = route
+        self._index = 0
+        self._origin = (pose.n_m, pose.e_m)
+        self._arrived = False
+
+    @property
+    def route(self) -> tuple[tuple[float, float], ...]:
+        return tuple(self._route)
+
+    def update(self, ctx: ModeContext, now: float) -> ModeCommand:
+        pose = ctx.pose
+        route = self._route
+        radius = ctx.accept_radius_m
+        while self._index < len(route) - 1:
+            dest = route[self._index]
+            origin = self._origin if self._index == 0 else route[self._index - 1]
+            dn, de = dest[0] - origin[0], dest[1] - origin[1]
+            length = math.hypot(dn, de)
+            along = (
+                ((pose.n_m - origin[0]) * dn + (pose.e_m - origin[1]) * de) / length
+                if length > 1e-9
+                else length
+            )
+            if math.hypot(dest[0] - pose.n_m, dest[1] - pose.e_m) > radius and along < length:
+                break
+            self._index += 1
+        last = self._index >= len(route) - 1
+        dest = route[self._index]
+        origin = self._origin if self._index == 0 else route[self._index - 1]
+        say = None
+        at_end = math.hypot(dest[0] - pose.n_m, dest[1] - pose.e_m) <= radius
+        if last and not self._arrived and at_end:
+            self._arrived = True
+            say = "Reached destination"
+        next_bearing = None
+        if not last:
+            after = route[self._index + 1]
+            next_bearing = math.atan2(after[1] - dest[1], after[0] - dest[0])
+        return ModeCommand(
+            directive=DriveTo(
+                seq=0,
+                origin_n_m=origin[0],
+                origin_e_m=origin[1],
+                dest_n_m=dest[0],
+                dest_e_m=dest[1],
+                speed_mps=ctx.nav_speed_mps,
+                accept_radius_m=radius,
+                stop_at_end=last,
+                next_bearing_rad=next_bearing,
+            ),
+            say=say,
+        )
 
 
 class GuidedMode(Mode):
-    """Drive to the latest guided target and stop there, or along the guided velocity.
+    """Drive to the latest guided target and stop there, along the guided velocity, or
+    turn to the guided heading (or at the guided turn rate) at its speed.
 
-    With neither (or a velocity of about zero) it holds. A velocity becomes a leg
+    With none (or a velocity of about zero) it holds. A velocity becomes a leg
     from the pose along the velocity, ``VELOCITY_LEG_S`` of travel long (at least
     ``VELOCITY_LEG_MIN_M``) and not stopping at its end; it is laid again from the
     pose when the velocity changes or the vehicle is half way along it.
@@ -194,10 +616,19 @@ class GuidedMode(Mode):
         if velocity is not None:
             return self._along(ctx, velocity)
         self._velocity = None
+        yaw = ctx.guided_yaw
+        if yaw is not None:
+            self._target = None
+            if yaw.heading_rad is not None:
+                return ModeCommand(drive=steer_to_heading(ctx, yaw.heading_rad, yaw.speed_mps))
+            rate = yaw.yaw_rate_radps or 0.0
+            return ModeCommand(
+                drive=DriveRate(speed_mps=yaw.speed_mps, yaw_rate_radps=_rate_limit(ctx, rate))
+            )
         target = ctx.guided_target_ne_m
         if target is None:
             self._target = None
-            return ModeCommand(directive=HoldAt(seq=0, n_m=ctx.pose.n_m, e_m=ctx.pose.e_m))
+            return _hold(ctx)
         if target != self._target or self._origin is None:
             self._target = target
             self._origin = ctx.pose
@@ -210,7 +641,7 @@ class GuidedMode(Mode):
         speed = math.hypot(vn, ve)
         if speed < self.STOPPED_MPS:
             self._velocity = None
-            return ModeCommand(directive=HoldAt(seq=0, n_m=pose.n_m, e_m=pose.e_m))
+            return _hold(ctx)
         length = max(self.VELOCITY_LEG_S * speed, self.VELOCITY_LEG_MIN_M)
         un, ue = vn / speed, ve / speed
         origin = self._origin
@@ -239,8 +670,14 @@ class GuidedMode(Mode):
 def make_modes() -> dict[ModeNumber, Mode]:
     return {
         ModeNumber.MANUAL: ManualMode(),
+        ModeNumber.ACRO: AcroMode(),
+        ModeNumber.STEERING: SteeringMode(),
         ModeNumber.HOLD: HoldMode(),
+        ModeNumber.LOITER: LoiterMode(),
+        ModeNumber.SIMPLE: SimpleMode(),
+        ModeNumber.CIRCLE: CircleMode(),
         ModeNumber.AUTO: AutoMode(),
         ModeNumber.RTL: RtlMode(),
+        ModeNumber.SMART_RTL: SmartRtlMode(),
         ModeNumber.GUIDED: GuidedMode(),
     }

@@ -107,6 +107,8 @@ from autopilot.messages import (
 )
 from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.modes import (
+    AutoMode,
+    GuidedYaw,
     ManualInput,
     Mode,
     ModeCommand,
@@ -139,8 +141,14 @@ FRESH_POSE_S = 0.025
 #: The EKF failsafe's count runs at this period (s) and fires at EKF_CHECK_COUNT.
 EKF_CHECK_PERIOD_S = 0.1
 EKF_CHECK_COUNT = 10
+#: Modes whose speed DO_CHANGE_SPEED changes (ArduPilot's set_desired_speed).
+SPEED_MODES = frozenset(
+    {ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.SMART_RTL, ModeNumber.CIRCLE, ModeNumber.GUIDED}
+)
 #: Modes whose nav command goes through the obstacle avoidance.
-AVOIDING_MODES = frozenset({ModeNumber.AUTO, ModeNumber.GUIDED, ModeNumber.RTL})
+AVOIDING_MODES = frozenset(
+    {ModeNumber.AUTO, ModeNumber.GUIDED, ModeNumber.RTL, ModeNumber.SMART_RTL, ModeNumber.CIRCLE}
+)
 
 
 class Severity(IntEnum):
@@ -209,6 +217,15 @@ class BatteryLevel(IntEnum):
     CRITICAL = 2
 
 
+class MissionDone(IntEnum):
+    """MIS_DONE_BEHAVE values (ArduPilot Rover's)."""
+
+    HOLD = 0
+    LOITER = 1
+    ACRO = 2
+    MANUAL = 3
+
+
 class GcsFailsafe(IntEnum):
     """FS_GCS_ENABLE values."""
 
@@ -269,7 +286,10 @@ class Vehicle:
             None if sonar_ring is None else Avoidance(sonar_ring, model, self.avoidance_config())
         )
         self._modes = make_modes()
-        self._mode: Mode = self._modes[ModeNumber.HOLD]
+        # ArduPilot boots in MANUAL (INITIALISING on the wire until the estimator is
+        # ready); INITIAL_MODE is entered as soon as it can be (see _initial_mode_checks).
+        self._mode: Mode = self._modes[ModeNumber.MANUAL]
+        self._initial_mode_pending = True
         self.armed = False
         self._home_ne = (0.0, 0.0)
         self._home_geo = self.frame.origin
@@ -300,6 +320,7 @@ class Vehicle:
         self._speed_override_mps: float | None = None
         self._auto_speed_saved_mps: float | None = None
         # GUIDED.
+        self._guided_yaw: GuidedYaw | None = None
         self._guided_target: tuple[float, float] | None = None
         self._guided_velocity: tuple[float, float] | None = None
         self._guided_stream_s: float | None = None
@@ -326,12 +347,18 @@ class Vehicle:
         self._crit_volt_since_s: float | None = None
         #: Battery measurements refused (a number that is not finite, or negative).
         self.ignored_battery_samples = 0
+        # SMART_RTL's path (oldest first) while armed; None: not recording (full, or off).
+        self._srtl_path: list[tuple[float, float]] | None = None
+        # SIMPLE's frame: the heading at arming.
+        self._simple_heading_rad = 0.0
+        self._mission_done_due = False
         # Fence.
         self._fence: Fence | None = None
         self._fence_breach: str | None = None
         self._fence_announced = False
         if mission is not None:
             self.set_mission(mission)
+        self._initial_mode_checks(0.0)
 
     # -- what modes read (ModeContext) ---------------------------------------------
 
@@ -357,10 +384,21 @@ class Vehicle:
 
     @property
     def nav_speed_mps(self) -> float:
-        if self._mode.number == ModeNumber.AUTO and self._executor is not None:
+        """The speed of the mode's path: the mission's in AUTO; otherwise a DO_CHANGE_SPEED
+        given in this mode, else RTL_SPEED (RTL, SMART_RTL) or CIRC_SPEED (CIRCLE) when
+        set, else the waypoint speed; never above the frame's top speed."""
+        mode = self._mode.number
+        if mode == ModeNumber.AUTO and self._executor is not None:
             return self._executor.speed_mps
         if self._speed_override_mps is not None:
             return self._speed_override_mps
+        own = 0.0
+        if mode in (ModeNumber.RTL, ModeNumber.SMART_RTL):
+            own = self.params["RTL_SPEED"]
+        elif mode == ModeNumber.CIRCLE:
+            own = self.params["CIRC_SPEED"]
+        if own > 0.0:
+            return min(own, self.model.speed_max_mps)
         return self._default_speed()
 
     @property
@@ -377,8 +415,23 @@ class Vehicle:
         return self._guided_velocity
 
     @property
+    def guided_yaw(self) -> GuidedYaw | None:
+        return self._guided_yaw
+
+    @property
     def manual_input(self) -> ManualInput | None:
         return self._manual
+
+    @property
+    def simple_heading_rad(self) -> float:
+        """SIMPLE's frame: the heading the vehicle had when it was last armed."""
+        return self._simple_heading_rad
+
+    @property
+    def smart_rtl_path(self) -> tuple[tuple[float, float], ...] | None:
+        """The path recorded since arming (local NE, oldest first), or None if there is none."""
+        path = self._srtl_path
+        return tuple(path) if path else None
 
     # -- state -----------------------------------------------------------------
 
@@ -594,14 +647,17 @@ class Vehicle:
             home_n_m=self._home_ne[0],
             home_e_m=self._home_ne[1],
         )
-        self.mission_complete = False
+        # In AUTO after the end, ArduPilot stays done: a new mission waits for AUTO to be
+        # entered again (or an item to be chosen with MISSION_SET_CURRENT).
+        done_in_auto = self.mission_complete and self._mode.number == ModeNumber.AUTO
+        self.mission_complete = done_in_auto and len(mission.items) > 1
         self._mission_started = False
         self._start_seq = None
         self._last_nav_seq = 0
         self._auto_speed_saved_mps = None
         self._directive = None
         # A new executor has not started; in AUTO the next step starts it (no ``now`` here).
-        self._restart_mission = self._mode.number == ModeNumber.AUTO
+        self._restart_mission = self._mode.number == ModeNumber.AUTO and not done_in_auto
 
     def set_mission_current(self, seq: int, now: float) -> None:
         """Go to item ``seq`` now in AUTO; otherwise make it where AUTO starts.
@@ -611,6 +667,13 @@ class Vehicle:
         self._note_time(now)
         self._check_seq(seq)
         ex = self._executor
+        if self._mode.number == ModeNumber.AUTO and ex is not None and self.mission_complete:
+            # ArduPilot: after the end the item is only chosen (NOT_STARTED) and runs when
+            # AUTO is entered again.
+            self._start_seq = seq
+            self.mission_complete = False
+            self._mission_started = False
+            return
         if self._mode.number == ModeNumber.AUTO and ex is not None:
             self._restart_mission = False
             self.mission_complete = False
@@ -661,9 +724,10 @@ class Vehicle:
 
         In AUTO it is the mission's speed until a mission item changes it or AUTO is
         left (the mission's own speed comes back); in RTL and GUIDED it lasts until
-        the mode changes. A GUIDED velocity sets its own speed. Refused for a speed
-        that is not a positive number up to the vehicle's top speed, and in MANUAL
-        and HOLD.
+        the mode changes (also in SMART_RTL and CIRCLE). A GUIDED velocity sets its
+        own speed. Refused for a speed that is not a positive number up to the
+        vehicle's top speed, and in the modes without a speed of their own (MANUAL,
+        ACRO, STEERING, HOLD, LOITER, SIMPLE), as ArduPilot refuses it there.
         """
         self._note_time(now)
         if not (isinstance(speed_mps, int | float) and math.isfinite(speed_mps)):
@@ -679,9 +743,11 @@ class Vehicle:
             if self._auto_speed_saved_mps is None:
                 self._auto_speed_saved_mps = ex.speed_mps
             ex.speed_mps = float(speed_mps)
-        elif mode in (ModeNumber.RTL, ModeNumber.GUIDED):
+        elif mode in SPEED_MODES:
             self._speed_override_mps = float(speed_mps)
         else:
+            # As ArduPilot (measured on its SITL): FAILED in MANUAL, ACRO, STEERING, HOLD,
+            # LOITER and SIMPLE, which have no speed of their own to change.
             raise CommandRefusedError(f"{mode.name} has no speed to change")
 
     # -- home ------------------------------------------------------------------------
@@ -721,6 +787,7 @@ class Vehicle:
         if new is self._mode:
             return
         new.enter(self, now)
+        self._initial_mode_pending = False
         old = self._mode
         old.exit(self, now)
         self._mode = new
@@ -737,6 +804,7 @@ class Vehicle:
             self._auto_speed_saved_mps = None
         if number == ModeNumber.GUIDED:
             # As ArduPilot: entering GUIDED stops until a new target arrives.
+            self._guided_yaw = None
             self._guided_target = None
             self._guided_velocity = None
             self._guided_stream_s = None
@@ -774,6 +842,10 @@ class Vehicle:
             if reason is not None:
                 raise ArmingRefusedError(f"PreArm: {reason}")
         self.armed = True
+        self._simple_heading_rad = self.pose.yaw_rad
+        # SMART_RTL records the path from where the vehicle is armed (ArduPilot's too).
+        self._srtl_path = [] if self.params["SRTL_POINTS"] > 0 else None
+        self._srtl_record(now)
         self._say(now, Severity.INFO, "Arming motors")
 
     def disarm(self, now: float) -> None:
@@ -827,6 +899,7 @@ class Vehicle:
         self._check_guided()
         self._guided_target = (float(n_m), float(e_m))
         self._guided_velocity = None
+        self._guided_yaw = None
         self._guided_stream_s = now if streamed else None
 
     def set_guided_velocity(self, vn_mps: float, ve_mps: float, now: float) -> None:
@@ -840,6 +913,40 @@ class Vehicle:
         scale = top / speed if speed > top else 1.0
         self._guided_velocity = (float(vn_mps) * scale, float(ve_mps) * scale)
         self._guided_target = None
+        self._guided_yaw = None
+        self._guided_stream_s = now
+
+    def set_guided_yaw(
+        self,
+        now: float,
+        *,
+        heading_rad: float | None = None,
+        yaw_rate_radps: float | None = None,
+        speed_mps: float = 0.0,
+    ) -> None:
+        """Turn to ``heading_rad`` (or at ``yaw_rate_radps``) at ``speed_mps``; only in GUIDED.
+
+        ArduPilot Rover's heading-and-speed and turn-rate-and-speed targets (a
+        SET_POSITION_TARGET_* with only a yaw or yaw rate, SET_ATTITUDE_TARGET): at zero
+        speed a differential frame pivots to the heading; an Ackermann frame cannot turn
+        in place and stays. Streamed: it must be refreshed within GUID_TIMEOUT. The speed
+        is limited to the top speed (backwards too).
+        """
+        self._note_time(now)
+        values = [v for v in (heading_rad, yaw_rate_radps, speed_mps) if v is not None]
+        if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+            raise CommandRefusedError("Guided heading is not a number")
+        if (heading_rad is None) == (yaw_rate_radps is None):
+            raise CommandRefusedError("Guided heading needs a heading or a turn rate")
+        self._check_guided()
+        top = self.model.speed_max_mps
+        self._guided_yaw = GuidedYaw(
+            heading_rad=None if heading_rad is None else float(heading_rad),
+            yaw_rate_radps=None if yaw_rate_radps is None else float(yaw_rate_radps),
+            speed_mps=max(-top, min(top, float(speed_mps))),
+        )
+        self._guided_target = None
+        self._guided_velocity = None
         self._guided_stream_s = now
 
     def _check_guided(self) -> None:
@@ -931,22 +1038,33 @@ class Vehicle:
         self._battery_checks(now)
         self._guided_watchdog(now)
         self._sonar_checks(now)
+        self._initial_mode_checks(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.
             self._directive = None
             self.tracker.clear()
             return self._output(now, 0.0, 0.0, None)
+        self._srtl_record(now)
         if self._restart_mission and self._mode.number == ModeNumber.AUTO:
             self._start_mission(now)
         command: ModeCommand = self._mode.update(self, now)
         self._drain_executor_events(now)
-        if self.mission_complete and self._mode.number == ModeNumber.AUTO:
-            self.set_mode(ModeNumber.HOLD, now)
-            command = self._mode.update(self, now)
+        if self._mission_done_due:
+            self._mission_done_due = False
+            if self._mission_done(now):
+                command = self._mode.update(self, now)
+        if command.say is not None:
+            self._say(now, Severity.INFO, command.say)
         v, w = 0.0, 0.0
         nav: TrackerOutput | None = None
         if command.manual is not None:
             v, w = self._manual_to_command(command.manual)
+        elif command.drive is not None:
+            self._directive = None
+            self.tracker.clear()
+            drive = command.drive
+            if math.isfinite(drive.speed_mps) and math.isfinite(drive.yaw_rate_radps):
+                v, w = drive.speed_mps, drive.yaw_rate_radps
         elif isinstance(command.directive, DriveTo):
             directive = command.directive
             new_leg = directive != self._directive or self.tracker.leg is None
@@ -1067,13 +1185,19 @@ class Vehicle:
 
     def _failsafe_action(self, action: int, now: float) -> str | None:
         """Take FS_ACTION / FENCE_ACTION ``action``; the name of the mode it led to."""
-        if action in (FailsafeAction.RTL, FailsafeAction.SMARTRTL_OR_RTL):
+        tries: tuple[ModeNumber, ...] = ()
+        if action == FailsafeAction.RTL:
+            tries = (ModeNumber.RTL,)
+        elif action == FailsafeAction.SMARTRTL_OR_RTL:
+            tries = (ModeNumber.SMART_RTL, ModeNumber.RTL)
+        elif action == FailsafeAction.SMARTRTL_OR_HOLD:
+            tries = (ModeNumber.SMART_RTL,)
+        for number in tries:
             try:
-                self.set_mode(ModeNumber.RTL, now)
+                self.set_mode(number, now)
             except ModeRefusedError:
-                pass  # no position: HOLD instead, as ArduPilot
-            else:
-                return ModeNumber.RTL.name
+                continue  # no path or no position: the next, then HOLD, as ArduPilot
+            return number.name
         if action == FailsafeAction.NONE:
             return None
         self.set_mode(ModeNumber.HOLD, now)
@@ -1273,6 +1397,7 @@ class Vehicle:
             return
         self._guided_target = None
         self._guided_velocity = None
+        self._guided_yaw = None
         self._guided_stream_s = None
         self._say(now, Severity.WARNING, "Guided setpoint timeout, stopping")
 
@@ -1323,6 +1448,64 @@ class Vehicle:
             self._ekf_failsafe = False
             self._say(now, Severity.INFO, "EKF failsafe cleared")
 
+    def _initial_mode_checks(self, now: float) -> None:
+        """Enter INITIAL_MODE once it can be (a mode that needs a position: once there is
+        one); a mode chosen before that wins. Refused (no mission for AUTO): MANUAL stays."""
+        if not self._initial_mode_pending:
+            return
+        try:
+            number = ModeNumber(int(self.params["INITIAL_MODE"]))
+        except ValueError:
+            self._initial_mode_pending = False
+            return
+        mode = self._modes[number]
+        if mode.requires_position and not self.position_valid:
+            return
+        self._initial_mode_pending = False
+        try:
+            self.set_mode(number, now)
+        except ModeRefusedError as exc:
+            self._say(now, Severity.WARNING, f"INITIAL_MODE {number.name} refused: {exc}")
+
+    def _mission_done(self, now: float) -> bool:
+        """MIS_DONE_BEHAVE at the end of the mission in AUTO; True if the mode changed."""
+        if self._mode.number != ModeNumber.AUTO:
+            return False
+        behave = int(self.params["MIS_DONE_BEHAVE"])
+        auto = self._mode
+        if behave == MissionDone.LOITER and isinstance(auto, AutoMode):
+            return auto.loiter_here(self, now)
+        targets = {MissionDone.ACRO: ModeNumber.ACRO, MissionDone.MANUAL: ModeNumber.MANUAL}
+        target = targets.get(MissionDone(behave)) if behave in (2, 3) else None
+        if target is None:
+            return False
+        try:
+            self.set_mode(target, now)
+        except ModeRefusedError:
+            return False  # stopped in AUTO, as ArduPilot
+        return True
+
+    def _srtl_record(self, now: float) -> None:
+        """Add the pose to SMART_RTL's path (armed, with a position), cutting loops."""
+        path = self._srtl_path
+        if path is None or not self.armed or not self.position_valid:
+            return
+        pose = self.pose
+        point = (pose.n_m, pose.e_m)
+        accuracy = max(self.params["SRTL_ACCURACY"], 1e-3)
+        if path and math.hypot(point[0] - path[-1][0], point[1] - path[-1][1]) < accuracy:
+            return
+        # Back within the accuracy of an older point: the loop since then is cut.
+        for i in range(len(path) - 1):
+            if math.hypot(point[0] - path[i][0], point[1] - path[i][1]) < accuracy:
+                del path[i + 1 :]
+                return
+        if len(path) >= self.params["SRTL_POINTS"]:
+            self._srtl_path = None
+            self._say(now, Severity.WARNING, "SmartRTL deactivated: buffer full")
+            return
+        path.append(point)
+
     def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
         # Checked before clamping: min/max would turn NaN into a full stick.
         if not (math.isfinite(sticks.throttle_norm) and math.isfinite(sticks.steering_norm)):
@@ -1341,17 +1524,21 @@ class Vehicle:
         for event in self._executor.take_events():
             if event.kind == ExecutorEvent.STARTED:
                 self._last_nav_seq = event.seq
+                self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.REACHED:
                 self.reached.append(event.seq)
                 self._reached_new.append(event.seq)
-                self._say(now, Severity.INFO, event.text)
+                if event.text:
+                    self._say(now, Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.COMPLETE:
                 self.mission_complete = True
                 self._mission_started = False
-                self._say(now, Severity.INFO, event.text)
+                self._mission_done_due = True
+                self._say(now, Severity.NOTICE, event.text)
             elif event.kind == ExecutorEvent.HOME:
                 self._move_home(event.value[0], event.value[1])
-                self._say(now, Severity.INFO, event.text)
+            elif event.kind == ExecutorEvent.NOTE:
+                self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
             elif event.kind == ExecutorEvent.SKIPPED:
                 self._say(now, Severity.WARNING, event.text)
             elif event.kind == ExecutorEvent.SPEED:

@@ -127,6 +127,7 @@ from mavlink_bridge.messages import (
     CommandLong,
     Message,
     MessageInterval,
+    SetAttitudeTarget,
     SetMode,
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
@@ -271,10 +272,13 @@ class PositionTarget:
     vehicle's position when used) or ``forward_m``/``right_m`` (offset along the
     vehicle's heading when used). At most one velocity pair: ``vn_mps``/``ve_mps``
     (north/east) or ``vforward_mps``/``vright_mps`` (along/right of the heading). At
-    least one position or velocity. Yaw: ``yaw_rad`` (heading from north, clockwise) or
-    ``yaw_offset_rad`` (relative to the heading when used); ``yaw_rate_radps``
-    clockwise. None means "not given" (ignored by type_mask). ``frame`` is the MAV_FRAME
-    it arrived in, ``time_boot_ms`` the sender's timestamp.
+    least one position, velocity, yaw or yaw rate. Yaw: ``yaw_rad`` (heading from north,
+    clockwise) or ``yaw_offset_rad`` (relative to the heading when used);
+    ``yaw_rate_radps`` clockwise. A target with only a yaw (or yaw rate) is ArduPilot
+    Rover's heading-and-speed (turn-rate-and-speed) target: at zero speed, or at
+    ``thrust_norm`` (-1 to 1, SET_ATTITUDE_TARGET's thrust) times the default speed. None
+    means "not given" (ignored by type_mask). ``frame`` is the MAV_FRAME it arrived in,
+    ``time_boot_ms`` the sender's timestamp.
     """
 
     frame: int
@@ -294,6 +298,7 @@ class PositionTarget:
     yaw_rad: float | None = None
     yaw_offset_rad: float | None = None
     yaw_rate_radps: float | None = None
+    thrust_norm: float | None = None
 
     def __post_init__(self) -> None:
         positions = [
@@ -310,8 +315,9 @@ class PositionTarget:
         given_velocities = sum(a is not None for a, _ in velocities)
         if given_positions > 1 or given_velocities > 1:
             raise ValueError("at most one position and one velocity")
-        if given_positions + given_velocities == 0:
-            raise ValueError("a target needs a position or a velocity")
+        yaws = (self.yaw_rad, self.yaw_offset_rad, self.yaw_rate_radps)
+        if given_positions + given_velocities == 0 and all(v is None for v in yaws):
+            raise ValueError("a target needs a position, a velocity, a yaw or a yaw rate")
         if self.yaw_rad is not None and self.yaw_offset_rad is not None:
             raise ValueError("an absolute or a relative yaw, not both")
 
@@ -365,6 +371,7 @@ class PositionTarget:
             ve_mps=ve,
             yaw_rad=yaw,
             yaw_rate_radps=self.yaw_rate_radps,
+            thrust_norm=self.thrust_norm,
         )
 
 
@@ -521,6 +528,7 @@ class CommandService:
         SetMode,
         SetPositionTargetGlobalInt,
         SetPositionTargetLocalNed,
+        SetAttitudeTarget,
     )
 
     def __init__(
@@ -599,12 +607,17 @@ class CommandService:
                 frame
             ):
                 self.handle_set_position_target_global_int(message, now)
+        elif isinstance(message, SetPositionTargetLocalNed):
+            if self._for_us(message.target_system, message.target_component) and self._permitted(
+                frame
+            ):
+                self.handle_set_position_target_local_ned(message, now)
         elif (
-            isinstance(message, SetPositionTargetLocalNed)
+            isinstance(message, SetAttitudeTarget)
             and self._for_us(message.target_system, message.target_component)
             and self._permitted(frame)
         ):
-            self.handle_set_position_target_local_ned(message, now)
+            self.handle_set_attitude_target(message, now)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         out, self._outbox = self._outbox, []
@@ -704,6 +717,9 @@ class CommandService:
     ) -> None:
         target = _local_target(message)
         self._take_target(target, now)
+
+    def handle_set_attitude_target(self, message: SetAttitudeTarget, now: float) -> None:
+        self._take_target(_attitude_target(message), now)
 
     # -- commands -------------------------------------------------------------------
 
@@ -913,7 +929,7 @@ def _global_target(message: SetPositionTargetGlobalInt) -> PositionTarget | None
     use_position = _used(mask, _IGNORE_X, _IGNORE_Y)
     use_velocity = _used(mask, _IGNORE_VX, _IGNORE_VY)
     yaws = _yaw_fields(mask, message.yaw, message.yaw_rate)
-    if yaws is None or not (use_position or use_velocity):
+    if yaws is None or not (use_position or use_velocity or yaws != (None, None)):
         return None
     lat = lon = vn = ve = None
     if use_position:
@@ -944,7 +960,7 @@ def _local_target(message: SetPositionTargetLocalNed) -> PositionTarget | None:
     use_position = _used(mask, _IGNORE_X, _IGNORE_Y)
     use_velocity = _used(mask, _IGNORE_VX, _IGNORE_VY)
     yaws = _yaw_fields(mask, message.yaw, message.yaw_rate)
-    if yaws is None or not (use_position or use_velocity):
+    if yaws is None or not (use_position or use_velocity or yaws != (None, None)):
         return None
     x, y = (message.x, message.y) if use_position else (None, None)
     vx, vy = (message.vx, message.vy) if use_velocity else (None, None)
@@ -974,4 +990,38 @@ def _local_target(message: SetPositionTargetLocalNed) -> PositionTarget | None:
         ve_mps=vy,
         yaw_rad=yaw_rad,
         yaw_rate_radps=yaw_rate_radps,
+    )
+
+
+_ATT_IGNORE_YAW_RATE = 4
+_ATT_IGNORE_THRUST = 64
+
+
+def _attitude_target(message: SetAttitudeTarget) -> PositionTarget | None:
+    """SET_ATTITUDE_TARGET as ArduPilot Rover reads it: the thrust must be used (it is the
+    speed, times the default speed); the yaw rate if used, else the quaternion's yaw."""
+    mask = message.type_mask
+    if mask & _ATT_IGNORE_THRUST or not _finite(message.thrust):
+        return None
+    thrust = max(-1.0, min(1.0, message.thrust))
+    if not mask & _ATT_IGNORE_YAW_RATE:
+        if not _finite(message.body_yaw_rate):
+            return None
+        return PositionTarget(
+            frame=_FRAME_LOCAL_NED,
+            time_boot_ms=message.time_boot_ms,
+            yaw_rate_radps=message.body_yaw_rate,
+            thrust_norm=thrust,
+        )
+    if len(message.q) != 4 or not _finite(*message.q):
+        return None
+    w, x, y, z = message.q
+    if w * w + x * x + y * y + z * z < 1e-6:
+        return None
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return PositionTarget(
+        frame=_FRAME_LOCAL_NED,
+        time_boot_ms=message.time_boot_ms,
+        yaw_rad=yaw,
+        thrust_norm=thrust,
     )

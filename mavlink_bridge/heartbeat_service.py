@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from autopilot.modes import ModeNumber
+from autopilot.modes import AUTOPILOT_MODES, MANUAL_INPUT_MODES, ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import Heartbeat, Message
 from mavlink_bridge.service import Outgoing
@@ -65,8 +65,8 @@ FS_GCS_TIMEOUT_DEFAULT_S = 5.0
 """ArduPilot Rover's FS_GCS_TIMEOUT default."""
 
 # ArduPilot Rover's has_manual_input() and is_autopilot_mode() for the modes we have.
-_MANUAL_INPUT_MODES = frozenset({ModeNumber.MANUAL})
-_AUTOPILOT_MODES = frozenset({ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.GUIDED})
+_MANUAL_INPUT_MODES = MANUAL_INPUT_MODES
+_AUTOPILOT_MODES = AUTOPILOT_MODES
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -465,11 +465,13 @@ class VehicleCommands:
     def set_mode(self, custom_mode: int, now: float) -> Outcome:
         mode = _MODES.get(custom_mode)
         if mode is None:
-            return _failed(f"Mode {custom_mode} is not supported")
+            return _failed(f"No such mode {custom_mode}")
         try:
             self._vehicle.set_mode(mode, now)
         except ModeRefusedError as exc:
-            return _failed(f"Mode change to {mode.name} failed: {exc}")
+            # ArduPilot's two texts: the mode's reason (NOTICE), then the refusal.
+            self._node._say(Severity.NOTICE, str(exc))
+            return _failed("Flight mode change failed")
         return Outcome(result=MAV_RESULT_ACCEPTED)
 
     def mission_start(self, first_seq: int, last_seq: int, now: float) -> Outcome:
@@ -517,6 +519,16 @@ class VehicleCommands:
                 vehicle.set_guided_target(target.n_m, target.e_m, now, streamed=True)
             elif target.vn_mps is not None and target.ve_mps is not None:
                 vehicle.set_guided_velocity(target.vn_mps, target.ve_mps, now)
+            elif target.yaw_rad is not None or target.yaw_rate_radps is not None:
+                # Heading (or turn rate) and speed: zero, or the thrust's share of the
+                # default speed (SET_ATTITUDE_TARGET), as ArduPilot Rover.
+                speed = (target.thrust_norm or 0.0) * vehicle.nav_speed_mps
+                vehicle.set_guided_yaw(
+                    now,
+                    heading_rad=target.yaw_rad,
+                    yaw_rate_radps=None if target.yaw_rad is not None else target.yaw_rate_radps,
+                    speed_mps=speed,
+                )
         except (ValueError, ModeRefusedError):
             return
 

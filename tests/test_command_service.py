@@ -34,6 +34,7 @@ from mavlink_bridge.messages import (
     CommandLong,
     HomePosition,
     Message,
+    SetAttitudeTarget,
     SetMode,
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
@@ -950,9 +951,10 @@ def test_global_target_with_position_velocity_and_yaw_rate() -> None:
     "message",
     [
         global_target(IGNORE_ALL),
-        global_target(1 | 8 | 16),  # x ignored, so no position; velocity ignored
-        global_target(2 | 8 | 16),  # y ignored likewise
-        global_target(VELOCITY_ONLY ^ 1 | 8),  # x used, y ignored; vx ignored
+        # (yaw and yaw rate ignored too: either alone is a heading target, below)
+        global_target(1 | 8 | 16 | 1024 | 2048),  # x ignored, so no position; no velocity
+        global_target(2 | 8 | 16 | 1024 | 2048),  # y ignored likewise
+        global_target(VELOCITY_ONLY ^ 1 | 8 | 1024 | 2048),  # x used, y ignored; vx ignored
         global_target(POSITION_ONLY, frame=1),  # LOCAL_NED in GLOBAL_INT
         global_target(POSITION_ONLY, frame=2),
         global_target(POSITION_ONLY, lat=0, lon=0),
@@ -1035,7 +1037,7 @@ def test_body_frames_are_along_the_heading(frame: int) -> None:
         local_target(IGNORE_ALL),
         local_target(POSITION_ONLY, x=NAN),
         local_target(VELOCITY_ONLY, vy=NAN),
-        local_target(1 | 8 | 16 | 1024),  # x ignored, velocity ignored: only a y is left
+        local_target(1 | 8 | 16 | 1024 | 2048),  # x ignored, velocity ignored: only a y is left
     ],
 )
 def test_local_target_without_a_usable_setpoint_is_dropped(
@@ -1083,7 +1085,7 @@ def test_resolved_leaves_absolute_targets_alone() -> None:
     "fields",
     [
         {},  # nothing at all
-        {"yaw_rad": 1.0},  # a heading alone is not a setpoint here
+        {"yaw_rad": 1.0, "yaw_offset_rad": 0.5},  # a heading, two ways
         {"n_m": 1.0},  # half a position
         {"vn_mps": 1.0},  # half a velocity
         {"n_m": 1.0, "e_m": 1.0, "lat_deg": LAT, "lon_deg": LON},  # two positions
@@ -1168,8 +1170,77 @@ def test_position_targets_are_taken_or_dropped_never_crash(
     stats = service.stats
     assert stats.targets + stats.dropped_targets == 1
     for taken in targets(target):
-        assert taken.has_position or taken.has_velocity
+        assert (
+            taken.has_position
+            or taken.has_velocity
+            or taken.yaw_rad is not None
+            or taken.yaw_offset_rad is not None
+            or taken.yaw_rate_radps is not None
+        )
         numbers = [
             v for v in (taken.lat_deg, taken.n_m, taken.dn_m, taken.forward_m) if v is not None
         ]
         assert all(math.isfinite(v) for v in numbers)
+
+
+# -- heading-only targets and SET_ATTITUDE_TARGET (ArduPilot Rover's GUIDED) ------------
+
+YAW_ONLY = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
+YAW_RATE_ONLY = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 1024
+
+
+def test_a_target_with_only_a_yaw_is_a_heading_target() -> None:
+    service, target = make()
+    send(service, target, local_target(YAW_ONLY, yaw=0.75))
+    send(service, target, global_target(YAW_RATE_ONLY, yaw_rate=-0.5))
+    send(service, target, local_target(YAW_ONLY, frame=8, yaw=0.25))  # BODY_NED: relative
+    assert targets(target) == [
+        PositionTarget(frame=1, time_boot_ms=99, yaw_rad=0.75),
+        PositionTarget(frame=6, time_boot_ms=1234, yaw_rate_radps=-0.5),
+        PositionTarget(frame=8, time_boot_ms=99, yaw_offset_rad=0.25),
+    ]
+
+
+def attitude(
+    type_mask: int, yaw: float = 0.0, yaw_rate: float = 0.0, thrust: float = 0.0
+) -> SetAttitudeTarget:
+    c, s_ = math.cos(yaw / 2.0), math.sin(yaw / 2.0)
+    return SetAttitudeTarget(
+        time_boot_ms=7,
+        target_system=1,
+        target_component=1,
+        type_mask=type_mask,
+        q=(c, 0.0, 0.0, s_),
+        body_roll_rate=0.0,
+        body_pitch_rate=0.0,
+        body_yaw_rate=yaw_rate,
+        thrust=thrust,
+    )
+
+
+def test_set_attitude_target_is_a_heading_or_turn_rate_at_the_thrusts_speed() -> None:
+    service, target = make()
+    send(service, target, attitude(0b111, yaw=2.0, thrust=0.0))  # rates ignored: the heading
+    send(service, target, attitude(0b011, yaw_rate=0.3, thrust=0.5))  # yaw rate used
+    send(service, target, attitude(0b111, thrust=7.0))  # thrust limited to 1
+    taken = targets(target)
+    assert len(taken) == 3
+    assert taken[0].yaw_rad == pytest.approx(2.0) and taken[0].thrust_norm == 0.0
+    assert taken[1].yaw_rate_radps == pytest.approx(0.3) and taken[1].yaw_rad is None
+    assert taken[1].thrust_norm == 0.5
+    assert taken[2].thrust_norm == 1.0
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        attitude(0b111 | 64, yaw=1.0),  # thrust ignored: ArduPilot Rover drops it
+        attitude(0b111, thrust=NAN),
+        attitude(0b011, yaw_rate=math.inf),
+    ],
+)
+def test_set_attitude_target_without_a_usable_setpoint_is_dropped(message: Message) -> None:
+    service, target = make()
+    send(service, target, message)
+    assert targets(target) == []
+    assert service.stats.dropped_targets == 1

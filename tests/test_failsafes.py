@@ -199,17 +199,19 @@ def test_heartbeats_keep_the_gcs_failsafe_off() -> None:
 
 
 @pytest.mark.parametrize(
-    ("action", "mode", "text"),
+    ("action", "points", "mode", "text"),
     [
-        (0, ModeNumber.AUTO, "Failsafe: GCS heartbeat lost"),
-        (1, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),
-        (2, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),
-        (3, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),  # no SmartRTL: RTL
-        (4, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),  # no SmartRTL: HOLD
+        (0, 300, ModeNumber.AUTO, "Failsafe: GCS heartbeat lost"),
+        (1, 300, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),
+        (2, 300, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),
+        (3, 300, ModeNumber.SMART_RTL, "Failsafe: GCS heartbeat lost, SMART_RTL"),
+        (4, 300, ModeNumber.SMART_RTL, "Failsafe: GCS heartbeat lost, SMART_RTL"),
+        (3, 0, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),  # no SmartRTL: RTL
+        (4, 0, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),  # no SmartRTL: HOLD
     ],
 )
-def test_fs_action(action: int, mode: ModeNumber, text: str) -> None:
-    b = heard_once_at_1s(FS_ACTION=action)
+def test_fs_action(action: int, points: int, mode: ModeNumber, text: str) -> None:
+    b = heard_once_at_1s(FS_ACTION=action, SRTL_POINTS=points)
     b.run_until(10.0)
     assert b.vehicle.mode == mode
     assert [t.text for t in b.said("GCS")] == [text]

@@ -75,6 +75,19 @@ EXPECTED = {
     (ModeNumber.RTL, True): (137, 4),
     (ModeNumber.GUIDED, False): (9, 4),
     (ModeNumber.GUIDED, True): (137, 4),
+    # Measured on ArduPilot Rover 4.7's SITL (disarmed; armed adds 128).
+    (ModeNumber.ACRO, False): (65, 4),
+    (ModeNumber.ACRO, True): (193, 4),
+    (ModeNumber.STEERING, False): (65, 4),
+    (ModeNumber.STEERING, True): (193, 4),
+    (ModeNumber.LOITER, False): (9, 4),
+    (ModeNumber.LOITER, True): (137, 4),
+    (ModeNumber.SIMPLE, False): (1, 4),
+    (ModeNumber.SIMPLE, True): (129, 4),
+    (ModeNumber.CIRCLE, False): (9, 4),
+    (ModeNumber.CIRCLE, True): (137, 4),
+    (ModeNumber.SMART_RTL, False): (9, 4),
+    (ModeNumber.SMART_RTL, True): (137, 4),
 }
 
 

@@ -87,9 +87,15 @@ def texts(v: Vehicle) -> list[str]:
 def test_mode_numbers_are_ardurovers() -> None:
     assert {m.name: m.value for m in ModeNumber} == {
         "MANUAL": 0,
+        "ACRO": 1,
+        "STEERING": 3,
         "HOLD": 4,
+        "LOITER": 5,
+        "SIMPLE": 7,
+        "CIRCLE": 9,
         "AUTO": 10,
         "RTL": 11,
+        "SMART_RTL": 12,
         "GUIDED": 15,
     }
 
@@ -111,14 +117,22 @@ def test_mode_objects_and_capabilities() -> None:
     for number, mode in modes.items():
         assert mode.number is number
     needs_position = {n for n, m in modes.items() if m.requires_position}
-    assert needs_position == {ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.GUIDED}
+    assert needs_position == {
+        ModeNumber.AUTO,
+        ModeNumber.RTL,
+        ModeNumber.GUIDED,
+        ModeNumber.LOITER,
+        ModeNumber.CIRCLE,
+        ModeNumber.SMART_RTL,
+    }
     no_arming = {n for n, m in modes.items() if not m.allows_arming}
-    assert no_arming == {ModeNumber.RTL}
+    assert no_arming == {ModeNumber.RTL, ModeNumber.SMART_RTL}
 
 
-def test_vehicle_starts_disarmed_in_hold() -> None:
+def test_vehicle_starts_disarmed_in_manual() -> None:
+    # ArduPilot Rover boots in MANUAL (INITIAL_MODE 0).
     v = vehicle(valid=False)
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.MANUAL
     assert not v.armed
     assert not v.position_valid
 
@@ -159,7 +173,7 @@ def test_manual_and_hold_need_no_position(number: ModeNumber) -> None:
 def test_auto_is_refused_without_nav_items(m: Mission | None) -> None:
     v = vehicle(m=m)
     v.set_mode(ModeNumber.GUIDED, 0.0)
-    with pytest.raises(ModeRefusedError, match="navigation items"):
+    with pytest.raises(ModeRefusedError, match="No Mission"):
         v.set_mode(ModeNumber.AUTO, 0.0)
     assert v.mode == ModeNumber.GUIDED
 
@@ -170,7 +184,7 @@ def test_refused_mode_change_keeps_the_old_mode_working() -> None:
     v.set_guided_target(10.0, 0.0, 0.0)
     v.arm(0.0)
     v.step(0.0)
-    with pytest.raises(ModeRefusedError, match="navigation items"):
+    with pytest.raises(ModeRefusedError, match="No Mission"):
         v.set_mode(ModeNumber.AUTO, 0.1)
     assert v.mode == ModeNumber.GUIDED
     assert v.step(0.12).speed_cmd_mps > 0.0
@@ -317,7 +331,8 @@ def test_auto_drives_the_first_leg() -> None:
 
 
 @pytest.mark.parametrize("frame", list(MODELS))
-def test_mission_completion_switches_auto_to_hold(frame: str) -> None:
+def test_mission_completion_stops_and_stays_in_auto(frame: str) -> None:
+    # MIS_DONE_BEHAVE 0, as measured on ArduPilot's SITL: stopped, in AUTO.
     v = vehicle(MODELS[frame], mission(wp(10.0, 0.0), wp(10.0, 10.0)))
     v.set_mode(ModeNumber.AUTO, 0.0)
     v.arm(0.0)
@@ -327,18 +342,20 @@ def test_mission_completion_switches_auto_to_hold(frame: str) -> None:
     teleport(v, 10.0, 10.0, math.pi / 2)
     out = v.step(0.04)
     assert v.mission_complete
-    assert v.mode == ModeNumber.HOLD
-    assert out.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.AUTO
+    assert out.mode == ModeNumber.AUTO
     assert stopped(out)
     said = v.take_status_texts()
     assert [t.text for t in said] == [
+        "Mission: 1 WP",
         "Arming motors",
         "EKF: origin set, position aligned",
         "Reached waypoint #1",
+        "Mission: 2 WP",
         "Reached waypoint #2",
-        "Mission complete",
+        "Mission Complete",
     ]
-    assert said[-1].severity == Severity.INFO
+    assert said[-1].severity == Severity.NOTICE
     assert v.reached == [1, 2]
     assert stopped(v.step(0.06))  # holding, still armed
     assert v.armed
@@ -350,9 +367,12 @@ def test_auto_again_after_completion_restarts_the_mission() -> None:
     v.arm(0.0)
     teleport(v, 10.0, 0.0)
     v.step(0.02)
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.AUTO and v.mission_complete
     teleport(v, 0.0, 0.0)
     v.handle_samples([compass(1.0)])  # the board is still there
+    v.set_mode(ModeNumber.AUTO, 1.0)  # already in AUTO: nothing, as ArduPilot
+    assert v.mission_complete
+    v.set_mode(ModeNumber.HOLD, 1.0)
     v.set_mode(ModeNumber.AUTO, 1.0)
     assert not v.mission_complete
     assert v.executor is not None and v.executor.current_seq == 1
@@ -380,17 +400,17 @@ def test_new_mission_in_auto_restarts_from_the_first_item() -> None:
     teleport(v, 15.0, 15.0)
     v.step(0.08)
     assert v.reached == [1, 2]
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.AUTO and v.mission_complete
 
 
-def test_new_nav_less_mission_in_auto_ends_in_hold() -> None:
+def test_new_nav_less_mission_in_auto_ends_stopped_in_auto() -> None:
     v = vehicle(m=mission(wp(10.0, 0.0)))
     v.set_mode(ModeNumber.AUTO, 0.0)
     v.arm(0.0)
     v.step(0.0)
     v.set_mission(mission())
     out = v.step(0.02)
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.AUTO
     assert stopped(out)
 
 
@@ -407,7 +427,12 @@ def test_mission_events_reach_the_vehicle() -> None:
     assert v.home_ne_m == pytest.approx((-5.0, 7.0), abs=1e-6)
     assert v.nav_speed_mps == 1.25
     said = v.take_status_texts()
-    assert [t.text for t in said][:2] == ["Home set", "Mission: speed 1.2 m/s"]
+    assert [t.text for t in said][:4] == [
+        "Mission: 1 SetHome",
+        "Mission: 2 ChangeSpeed",
+        "speed: 1.2 m/s",
+        "Mission: 3 skipped unsupported command 183",
+    ]
     warnings = [t for t in said if t.severity == Severity.WARNING]
     assert len(warnings) == 1 and "skipped" in warnings[0].text
     v.set_mode(ModeNumber.HOLD, 0.1)
@@ -613,7 +638,7 @@ def test_bundled_scenario_completes(name: str) -> None:
     assert log.waypoints_reached == len(nav_seqs)
     assert run.vehicle.reached == nav_seqs
     assert log.duration_s < scenario.time_limit_s
-    assert any(text.endswith("Mission complete") for text in log.status_texts)
+    assert any(text.endswith("Mission Complete") for text in log.status_texts)
 
 
 def test_park_scenarios_cover_both_frames() -> None:

@@ -212,7 +212,8 @@ def test_set_speed_in_auto_lasts_until_auto_is_left() -> None:
 
 
 def test_a_mission_speed_item_takes_over_from_set_speed() -> None:
-    # A DO item runs as the nav item before it starts: this one once item 1 is reached.
+    # As in ArduPilot, a DO item runs once the nav item before it is reached (item 2 here),
+    # on the leg to the next one.
     m = mission(wp(10.0, 0.0), wp(10.0, 10.0), do(MavCmd.DO_CHANGE_SPEED, 1.0, 0.75), wp(0.0, 10.0))
     b = Bench(m)
     v = b.vehicle
@@ -221,8 +222,10 @@ def test_a_mission_speed_item_takes_over_from_set_speed() -> None:
     b.run(0.1)
     assert b.leg().speed_mps == 1.5
     b.arrive(10.0, 0.0)
-    b.run(0.1)  # item 2's DO items run from its first cycle on
-    assert b.leg().seq == 2 and b.leg().speed_mps == 0.75
+    b.run(0.1)
+    assert b.leg().seq == 2 and b.leg().speed_mps == 1.5
+    b.arrive(10.0, 10.0)
+    assert b.leg().seq == 4 and b.leg().speed_mps == 0.75
     v.set_mode(ModeNumber.HOLD, b.now)
     v.set_mode(ModeNumber.AUTO, b.now)
     b.run(0.1)
@@ -287,7 +290,7 @@ def test_set_mission_current_in_auto_jumps_now() -> None:
     b.arrive(0.0, 10.0)
     assert v.take_reached() == [3]
     assert state(v) is MissionState.COMPLETE
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.AUTO  # MIS_DONE_BEHAVE 0: stopped in AUTO
 
 
 def test_set_mission_current_outside_auto_is_where_auto_starts() -> None:
@@ -387,6 +390,7 @@ def test_a_completed_or_replaced_mission_starts_from_the_first_item() -> None:
         b.arrive(n, e)
     assert state(v) is MissionState.COMPLETE
     assert v.mission_current_seq == 3  # the last item, as ArduPilot reports it
+    v.set_mode(ModeNumber.HOLD, b.now)
     v.set_mode(ModeNumber.AUTO, b.now)
     b.run(0.1)
     assert b.leg().seq == 1
@@ -498,13 +502,13 @@ def test_start_mission_refusals_change_nothing() -> None:
     v = b.vehicle
     with pytest.raises(CommandRefusedError):
         v.start_mission(b.now, first_seq=1)  # a home-only mission has no item 1
-    with pytest.raises(ModeRefusedError, match="navigation items"):
+    with pytest.raises(ModeRefusedError, match="No Mission"):
         v.start_mission(b.now)
-    assert v.mode == ModeNumber.HOLD
+    assert v.mode == ModeNumber.MANUAL
     b2 = Bench(SQUARE)
     with pytest.raises(CommandRefusedError):
         b2.vehicle.start_mission(b2.now, first_seq=9)
-    assert b2.vehicle.mode == ModeNumber.HOLD
+    assert b2.vehicle.mode == ModeNumber.MANUAL
     blind = Vehicle(MODEL, ORIGIN, mission=SQUARE)
     with pytest.raises(ModeRefusedError):
         blind.start_mission(0.0, first_seq=3)

@@ -118,7 +118,7 @@ def sitl(tmp_path: Path) -> LockstepSitl:
     return LockstepSitl(scenario(), tmp_path / "state", tlog=True)
 
 
-def test_a_ground_station_sees_an_ardupilot_rover_in_hold(sitl: LockstepSitl) -> None:
+def test_a_ground_station_sees_an_ardupilot_rover_in_manual(sitl: LockstepSitl) -> None:
     qgc = sitl.connect("qgc")
     sitl.step(1.0)
     beats = qgc.of_type(Heartbeat)
@@ -130,7 +130,7 @@ def test_a_ground_station_sees_an_ardupilot_rover_in_hold(sitl: LockstepSitl) ->
     assert qgc.received[0].raw[0] == 0xFD  # MAVLink 2 from the first byte
     sitl.step(5.0)
     last = qgc.of_type(Heartbeat)[-1]
-    assert last.custom_mode == ModeNumber.HOLD
+    assert last.custom_mode == ModeNumber.MANUAL  # ArduPilot's INITIAL_MODE 0
     assert qgc.of_type(GlobalPositionInt), "no position after 6 s on ideal sensors"
 
 
@@ -163,7 +163,7 @@ def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
     reached = fly_mission(sitl, qgc)
     nav_items = len(sitl.vehicle.mission) - 1
     assert reached == list(range(1, nav_items + 1))
-    assert sitl.vehicle.mode == ModeNumber.HOLD
+    assert sitl.vehicle.mode == ModeNumber.AUTO  # MIS_DONE_BEHAVE 0: stopped in AUTO
 
 
 def test_a_reached_item_is_told_before_the_mission_current_that_follows_it(
