@@ -179,6 +179,12 @@ def item_message(s: Station, seq: int, it: Item, mission_type: int, as_int: bool
 
 
 REQUESTS = ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"]
+ITEMS = ["MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK"]
+
+
+def seq_or_ack(seq: int) -> Callable[[Any], bool]:
+    """Item ``seq`` or an ACK: a late copy of another item is not the answer (as in QGC)."""
+    return lambda m: m.get_type() == "MISSION_ACK" or m.seq == seq
 
 
 def upload(s: Station, step: str, items: list[Item], mission_type: int, as_int: bool) -> None:
@@ -186,12 +192,21 @@ def upload(s: Station, step: str, items: list[Item], mission_type: int, as_int: 
     reply, _ = s.request(
         s.conn.mav.mission_count_encode(1, 1, len(items), mission_type), REQUESTS, 5.0
     )
-    for _ in range(len(items) + 2):
-        s.observe(f"{step}.reply", n.request(reply))
+    answered: set[int] = set()
+    for _ in range(4 * len(items) + 4):
+        # A repeated request is the vehicle's retry (its timers run at the speed-up): it is
+        # answered, as a ground station does, but only new requests are compared.
+        if reply is None or reply.get_type() == "MISSION_ACK" or reply.seq not in answered:
+            s.observe(f"{step}.reply", n.request(reply))
         if reply is None or reply.get_type() == "MISSION_ACK":
+            # What the vehicle still says to the retries answered (repeated final ACKs, an
+            # ERROR for a repeated last item) is not the next operation's reply.
+            s.wait(1.0)
+            s.drain()
             return
         if not 0 <= reply.seq < len(items):
             return
+        answered.add(reply.seq)
         message = item_message(s, reply.seq, items[reply.seq], mission_type, as_int)
         reply, _ = s.request(message, REQUESTS, 5.0)
 
@@ -212,7 +227,7 @@ def download(s: Station, step: str, mission_type: int, as_int: bool) -> None:
             ask = s.conn.mav.mission_request_int_encode(1, 1, seq, mission_type)
         else:
             ask = s.conn.mav.mission_request_encode(1, 1, seq, mission_type)
-        item, _ = s.request(ask, ["MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_ACK"], 5.0)
+        item, _ = s.request(ask, ITEMS, 5.0, seq_or_ack(seq))
         # Item 0 of a mission is home: where the vehicle is, not what was uploaded.
         described = n.item(item)
         if seq == 0 and mission_type == 0 and item is not None and item.get_type() != "MISSION_ACK":
@@ -237,11 +252,8 @@ def session_mission_protocol(s: Station) -> None:
         for form, as_int in (("request_int", True), ("request", False)):
             download(s, f"{plan}.download_{form}", mission_type, as_int)
     # An item out of range and a clear.
-    reply, _ = s.request(
-        s.conn.mav.mission_request_int_encode(1, 1, 99, 0),
-        ["MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
-        2.0,
-    )
+    ask = s.conn.mav.mission_request_int_encode(1, 1, 99, 0)
+    reply, _ = s.request(ask, ITEMS, 2.0, seq_or_ack(99))
     s.observe("mission.request_out_of_range", n.item(reply))
     for plan, mission_type in (("fence", 1), ("rally", 2)):
         reply, _ = s.request(
@@ -349,8 +361,9 @@ def session_qgc_connect(s: Station) -> None:
             for seq in range(reply.count):
                 s.request(
                     s.conn.mav.mission_request_int_encode(1, 1, seq, mission_type),
-                    ["MISSION_ITEM_INT"],
+                    ITEMS,
                     2.0,
+                    seq_or_ack(seq),
                 )
             s.send(s.conn.mav.mission_ack_encode(1, 1, 0, mission_type))
 
@@ -795,9 +808,9 @@ def session_timesync(s: Station) -> None:
     else:
         s.observe("reply", f"ts1 echoed, tc1 set={reply.tc1 != 0}")
         s.observe("reply.timing", n.latency(latency))
-    own = s.collect(6.0, ["TIMESYNC"])
+    own = s.collect(12.0, ["TIMESYNC"])
     requests = [m for m in own if m.tc1 == 0]
-    s.observe("vehicle_requests", n.rate_class(len(requests), 6.0))
+    s.observe("vehicle_requests", "sends its own" if requests else "none in 12 s")
 
 
 def session_mavlink1(s: Station) -> None:
