@@ -88,15 +88,21 @@ def test_wp_load_is_accepted_and_wp_list_reads_the_items_back(session: Session, 
 
     mavproxy.send("wp list")
     mavproxy.expect(rf"Requesting {count} waypoints", WAIT_S)
+    # One final ACK, as ArduPilot sends it (MAVProxy prints each one it gets).
+    assert mavproxy.output().count("Got MISSION_ACK: TYPE_MISSION: ACCEPTED") == 1
+    mavproxy.send("wp list")
+    mavproxy.expect(rf"Requesting {count} waypoints", WAIT_S)
     rows = [mavproxy.expect(ITEM_LINE, WAIT_S).groups() for _ in range(count)]
     home = rows[0]
     assert (int(home[0]), int(home[1])) == (16, 0)
     assert (float(home[2]), float(home[3])) == pytest.approx(HOME_DEG, abs=1e-7)
     for seq, row in enumerate(rows[1:], start=1):
         item = loader.wp(seq)
+        # ArduPilot sends an item without a location (frame 2) back in frame 0.
+        frame = 0 if item.frame == 2 and item.x == item.y == 0 else item.frame
         assert (int(row[0]), int(row[1]), int(row[10])) == (
             item.command,
-            item.frame,
+            frame,
             item.autocontinue,
         )
         assert [float(v) for v in row[2:5]] == pytest.approx([item.x, item.y, item.z], abs=1e-7)
@@ -162,8 +168,9 @@ def test_mode_guided_arm_throttle_then_mode_auto_flies_the_mission(
     # The rover drives the mission (item 2 is DO_CHANGE_SPEED), as MAVProxy shows it.
     for text in ("Reached waypoint #1", "Reached waypoint #3", "Reached waypoint #4"):
         mavproxy.expect(rf"AP: {text}\b", 60.0)
-    mavproxy.expect(r"AP: Mission complete", WAIT_S)
-    recv(side, ["HEARTBEAT"], WAIT_S, lambda m: from_vehicle(m) and m.custom_mode == 4)
+    mavproxy.expect(r"AP: Mission Complete", WAIT_S)
+    # MIS_DONE_BEHAVE 0, as ArduPilot Rover: stopped, still in AUTO.
+    recv(side, ["HEARTBEAT"], WAIT_S, lambda m: from_vehicle(m) and m.custom_mode == 10)
 
     mavproxy.send("disarm")
     mavproxy.expect(r"Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", WAIT_S)

@@ -225,7 +225,12 @@ def test_mission_raw_round_trip_then_arm_start_and_follow_progress_to_the_end(
     drone.run(mission.upload_mission(items))
 
     downloaded = drone.run(mission.download_mission())
-    assert [fields(d) for d in downloaded[1:]] == [fields(i) for i in items[1:]]
+    # ArduPilot sends an item without a location (frame 2) back in frame 0.
+    as_sent = [
+        (i.seq, 0 if (i.frame, i.x, i.y) == (2, 0, 0) else i.frame, *fields(i)[2:])
+        for i in items[1:]
+    ]
+    assert [fields(d) for d in downloaded[1:]] == as_sent
     home = downloaded[0]  # ArduPilot's home slot, whatever seq 0 was uploaded as
     assert (home.seq, home.command, home.frame) == (0, 16, 0)
     assert (home.x, home.y) == (round(HOME_DEG[0] * 1e7), round(HOME_DEG[1] * 1e7))

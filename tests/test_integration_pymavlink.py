@@ -74,8 +74,9 @@ def gcs(vehicle: Vehicle) -> Iterator[Any]:
 def upload_by_hand(conn: Any, path: Path) -> list[Any]:
     """Upload a WPL file read by ``mavwp`` with the mission protocol written out here.
 
-    Asserts what a careful script checks: only MISSION_REQUEST_INT, addressed to us,
-    strictly in order, and a final MISSION_ACK ACCEPTED. Returns the items sent.
+    Asserts what a careful script checks: only MISSION_REQUEST (ArduPilot asks with it),
+    addressed to us, strictly in order, and a final MISSION_ACK ACCEPTED. Returns the
+    items sent.
     """
     loader = mavwp.MAVWPLoader(target_system=1, target_component=1)
     count = loader.load(str(path))
@@ -84,7 +85,7 @@ def upload_by_hand(conn: Any, path: Path) -> list[Any]:
     requested: list[int] = []
     while len(requested) < count:
         request = recv(conn, ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 5.0)
-        assert request.get_type() == "MISSION_REQUEST_INT", request
+        assert request.get_type() == "MISSION_REQUEST", request
         assert (request.target_system, request.target_component) == (255, 190)
         assert request.mission_type == 0
         assert request.seq == len(requested), f"requested {request.seq} after {requested}"
@@ -108,10 +109,18 @@ def upload_by_hand(conn: Any, path: Path) -> list[Any]:
             0,
         )
         requested.append(request.seq)
-    ack = recv(conn, ["MISSION_ACK", "MISSION_REQUEST_INT"], 5.0)
+    ack = recv(conn, ["MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"], 5.0)
     assert ack.get_type() == "MISSION_ACK", ack
     assert (ack.type, ack.mission_type, ack.target_system) == (0, 0, 255)
     return [loader.wp(seq) for seq in range(count)]
+
+
+def ardupilot_frame(item: Any) -> int:
+    """The frame ArduPilot sends ``item`` back in: _INT frames as their float twins, an
+    item without a location (frame 2, x = y = 0) in frame 0."""
+    if item.frame == 2 and item.x == 0 and item.y == 0:
+        return 0
+    return {5: 0, 6: 3, 11: 10}.get(item.frame, item.frame)
 
 
 def assert_same_items(uploaded: list[Any], downloaded: list[Any]) -> None:
@@ -125,7 +134,7 @@ def assert_same_items(uploaded: list[Any], downloaded: list[Any]) -> None:
         assert (got.seq, got.command, got.frame, got.autocontinue) == (
             sent.seq,
             sent.command,
-            sent.frame,
+            ardupilot_frame(sent),
             sent.autocontinue,
         )
         assert [got.param1, got.param2, got.param3, got.param4] == pytest.approx(
@@ -193,7 +202,7 @@ def test_guided_arm_then_auto_flies_the_mission_to_its_end_in_hold(gcs: Any) -> 
     position = None
     completed = False
     deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline and not (completed and gcs.flightmode == "HOLD"):
+    while time.monotonic() < deadline and not (completed and gcs.flightmode == "AUTO"):
         message = recv(
             gcs,
             ["MISSION_ITEM_REACHED", "MISSION_CURRENT", "GLOBAL_POSITION_INT", "HEARTBEAT"],
@@ -215,7 +224,7 @@ def test_guided_arm_then_auto_flies_the_mission_to_its_end_in_hold(gcs: Any) -> 
     assert completed, f"mission not complete; reached {reached}, current {current_seqs}"
     assert reached == nav_seqs
     assert current_seqs[0] == 1 and current_seqs[-1] == uploaded[-1].seq
-    assert gcs.flightmode == "HOLD"  # ArduPilot Rover's end of mission (MIS_DONE_BEHAVE 0)
+    assert gcs.flightmode == "AUTO"  # ArduPilot Rover's end of mission (MIS_DONE_BEHAVE 0)
     assert farthest_m > 20.0
     assert position is not None
     assert distance_m(position.lat * 1e-7, position.lon * 1e-7, (last_lat, last_lon)) < 4.0
@@ -326,7 +335,7 @@ def test_rover_mission_upload_download_and_monitor_talk_to_the_sitl(
     assert back.load(str(downloaded)) == 5
     for seq in range(1, 5):
         a, b = back.wp(seq), sent[seq]
-        assert (a.command, a.frame) == (b.command, b.frame)
+        assert (a.command, a.frame) == (b.command, ardupilot_frame(b))
         assert (a.x, a.y, a.param2) == pytest.approx((b.x, b.y, b.param2), abs=1e-7)
 
     started = time.monotonic()
