@@ -13,13 +13,15 @@ is tested without any peer.
 
 from __future__ import annotations
 
+import re
 import types
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
-from bench.conformance import engine, normalise, peers
+from bench.conformance import engine, normalise, peers, sessions
+from bench.conformance.client import mavlink
 
 SPEEDUP = 10.0
 #: ArduPilot's instance here (TCP 6300); the bench's own run uses 51.
@@ -123,6 +125,24 @@ def test_rates_are_classes(count: int, duration: float, expected: str) -> None:
 
 def test_latency_classes() -> None:
     assert [normalise.latency(t) for t in (0.05, 1.0, 3.0)] == ["immediate", "within 1 s", "late"]
+
+
+def test_the_commands_session_sends_every_command_the_docs_list() -> None:
+    """Each MAV_CMD the docs name in "What it answers" is one the session sends."""
+    doc = engine.DOC.read_text(encoding="utf-8")
+    answers = doc[doc.index("## What it answers") :]
+    answers = answers[: answers.index("\n## ", 1)]
+    names = set(re.findall(r"\b[A-Z][A-Z_]{3,}\b", answers))
+    listed = {
+        cmd
+        for cmd, entry in mavlink.enums["MAV_CMD"].items()
+        if {entry.name, entry.name[8:], entry.name.removeprefix("MAV_CMD_NAV_")} & names
+    }
+    if "arm/disarm" in answers:
+        listed.add(400)  # MAV_CMD_COMPONENT_ARM_DISARM
+    assert {400, 176, 300, 20, 192, 178, 179, 224, 512, 520, 410, 511, 245, 246} <= listed
+    sent = {cmd for _, cmd, _ in sessions.COMMANDS} | {192, 179}  # 192, 179 also as INT
+    assert listed <= sent, f"not sent by the commands session: {sorted(listed - sent)}"
 
 
 def test_an_unknown_session_is_refused_with_the_names() -> None:

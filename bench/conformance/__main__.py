@@ -36,7 +36,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no ArduPilot Rover SITL at {peers.PEER_DIR / 'ardurover'}", file=sys.stderr)
         return 2
     names = [name for name in engine.ORDER if name in (args.session or engine.ORDER)]
-    results = engine.run_both(names, args.speedup, parallel=not args.sequential)
+    try:
+        results = engine.run_both(names, args.speedup, parallel=not args.sequential)
+    except RuntimeError as error:  # a peer that would not start
+        print(f"python -m bench.conformance: {error}", file=sys.stderr)
+        return 2
     keys = engine.deliberate_keys()
     verdicts = [
         engine.compare(name, results["ardupilot"][name], results["rover"][name], keys)
