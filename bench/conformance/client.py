@@ -56,6 +56,8 @@ class Station:
     _sim_wall: float = 0.0
     _last_heartbeat_sim: float = -10.0
     recording: bool = True
+    #: How long the last :meth:`request` waited for its reply (simulated seconds).
+    last_latency_s: float = 0.0
 
     def __post_init__(self) -> None:
         deadline = time.monotonic() + 20.0
@@ -185,7 +187,8 @@ class Station:
         sent = self.now()
         self.send(message)
         reply = self.recv(types, timeout_s, condition)
-        return reply, self.now() - sent
+        self.last_latency_s = self.now() - sent
+        return reply, self.last_latency_s
 
     def replies(self, message: Any, types: list[str], duration_s: float) -> list[Any]:
         """Send ``message``, then every vehicle message of ``types`` for ``duration_s``."""

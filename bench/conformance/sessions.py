@@ -645,7 +645,10 @@ def session_commands(s: Station) -> None:
         upload(s, "setup", mission_items(), 0, True)
         s.observations.clear()
     for name, cmd, params in COMMANDS:
-        s.observe(name, n.ack(command(s, cmd, *params)))
+        ack = command(s, cmd, *params)
+        s.observe(name, n.ack(ack))
+        if ack is not None:
+            s.observe(f"{name}.timing", n.latency(s.last_latency_s))
         with quiet(s):
             set_mode(s, MANUAL)
     lat, lon = offset(5.0, 5.0)
