@@ -416,6 +416,7 @@ class Shell:
         self._log("rebooting")
         node = self._rebuild(now)
         node.use_storage(self._state)
+        node.truth = self.node.truth  # the same simulated world goes on
         links = tuple(self._codecs)
         if node.system_id != self._system_id:
             # MAV_SYSID changed: new ids on every link, and a router that knows them.

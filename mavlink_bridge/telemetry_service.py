@@ -97,11 +97,20 @@ from typing import ClassVar
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import BatterySample, GpsSample
+from autopilot.messages import (
+    ActuatorSetpoint,
+    BatterySample,
+    GpsSample,
+    ImuSample,
+    WheelCommand,
+)
+from autopilot.modes import ManualInput
 from autopilot.sonar_ring import SonarMount
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.fields import battery_fields, battery_status, clamp_int
 from mavlink_bridge.messages import (
+    Ahrs,
+    Ahrs2,
     Attitude,
     AutopilotVersion,
     BatteryStatus,
@@ -113,16 +122,28 @@ from mavlink_bridge.messages import (
     Heartbeat,
     HomePosition,
     LocalPositionNed,
+    Meminfo,
     Message,
     MissionCurrent,
     NavControllerOutput,
     ObstacleDistance,
+    ParamRequestList,
+    PowerStatus,
+    RawImu,
+    RcChannels,
+    RcChannelsScaled,
     RequestDataStream,
+    ServoOutputRaw,
+    SimState,
+    Simstate,
     SysStatus,
     SystemTime,
+    Timesync,
     VfrHud,
+    Vibration,
 )
 from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.statustext import StatusTextSender
 
 __all__ = [
     "CAPABILITIES",
@@ -132,12 +153,14 @@ __all__ = [
     "SENSOR_OK",
     "SONAR_STALE_S",
     "STREAM_GROUPS",
+    "TIMESYNC_PERIOD_S",
     "EkfSnapshot",
     "Identity",
     "MissionProgress",
     "NavSnapshot",
     "SensorHealth",
     "SensorState",
+    "SimTruth",
     "SonarReading",
     "TelemetryService",
     "TelemetrySnapshot",
@@ -219,53 +242,78 @@ HEARTBEAT_INTERVAL_US = 1_000_000
 MAX_RATE_HZ = 50.0
 """No stream goes faster, whatever a ground station asks."""
 
-DEFAULT_RATES_HZ: dict[int, float] = {
-    SysStatus.MSG_ID: 1.0,
-    GlobalPositionInt.MSG_ID: 5.0,
-    LocalPositionNed.MSG_ID: 5.0,
-    Attitude.MSG_ID: 10.0,
-    GpsRawInt.MSG_ID: 2.0,
-    VfrHud.MSG_ID: 4.0,
-    HomePosition.MSG_ID: 1.0,
-    BatteryStatus.MSG_ID: 1.0,
-    ExtendedSysState.MSG_ID: 1.0,
-    NavControllerOutput.MSG_ID: 4.0,
-    MissionCurrent.MSG_ID: 1.0,
-    EkfStatusReport.MSG_ID: 2.0,
-    SystemTime.MSG_ID: 1.0,
-    DistanceSensor.MSG_ID: 5.0,
-    ObstacleDistance.MSG_ID: 5.0,
-}
-"""Every streamed message and its default rate on a new link, in sending order."""
-
+_RAW_SENSORS = (RawImu.MSG_ID,)
 _EXTENDED_STATUS = (
     SysStatus.MSG_ID,
+    PowerStatus.MSG_ID,
+    Meminfo.MSG_ID,
     MissionCurrent.MSG_ID,
     GpsRawInt.MSG_ID,
     NavControllerOutput.MSG_ID,
 )
 _POSITION = (GlobalPositionInt.MSG_ID, LocalPositionNed.MSG_ID)
-_EXTRA1 = (Attitude.MSG_ID,)
+_RAW_CONTROLLER = (RcChannelsScaled.MSG_ID,)
+_RC_CHANNELS = (ServoOutputRaw.MSG_ID, RcChannels.MSG_ID)
+_EXTRA1 = (Attitude.MSG_ID, Simstate.MSG_ID, Ahrs2.MSG_ID)
 _EXTRA2 = (VfrHud.MSG_ID,)
 _EXTRA3 = (
+    Ahrs.MSG_ID,
+    DistanceSensor.MSG_ID,
     SystemTime.MSG_ID,
     BatteryStatus.MSG_ID,
     EkfStatusReport.MSG_ID,
-    DistanceSensor.MSG_ID,
+    Vibration.MSG_ID,
     ObstacleDistance.MSG_ID,
 )
+#: Streamable, but off until asked for (SET_MESSAGE_INTERVAL), as in ArduPilot: sent on a
+#: change and on request (HOME_POSITION), or only when asked (the others).
+_ON_REQUEST = (HomePosition.MSG_ID, ExtendedSysState.MSG_ID, SimState.MSG_ID)
+
+STREAM_RATE_HZ = 1.0
+"""ArduPilot 4.7's default for every stream group of every port (its MAVn_RAW_SENS,
+MAVn_EXT_STAT, MAVn_RC_CHAN, MAVn_RAW_CTRL, MAVn_POSITION, MAVn_EXTRA1..3: 1 Hz)."""
+
+DEFAULT_RATES_HZ: dict[int, float] = {
+    **{
+        msg_id: STREAM_RATE_HZ
+        for msg_id in _RAW_SENSORS
+        + _EXTENDED_STATUS
+        + _POSITION
+        + _RAW_CONTROLLER
+        + _RC_CHANNELS
+        + _EXTRA1
+        + _EXTRA2
+        + _EXTRA3
+    },
+    **{msg_id: 0.0 for msg_id in _ON_REQUEST},
+}
+"""Every streamed message and its default rate on a new link (0: off until asked for),
+in sending order: ArduPilot Rover's stream groups in its order, each at 1 Hz."""
 
 STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    0: _EXTENDED_STATUS + _POSITION + _EXTRA1 + _EXTRA2 + _EXTRA3,  # MAV_DATA_STREAM_ALL
-    1: (),  # RAW_SENSORS: RAW_IMU, SCALED_PRESSURE in ArduPilot; none streamed here
+    0: _RAW_SENSORS
+    + _EXTENDED_STATUS
+    + _POSITION
+    + _RAW_CONTROLLER
+    + _RC_CHANNELS
+    + _EXTRA1
+    + _EXTRA2
+    + _EXTRA3,  # MAV_DATA_STREAM_ALL
+    1: _RAW_SENSORS,
     2: _EXTENDED_STATUS,
-    3: (),  # RC_CHANNELS: SERVO_OUTPUT_RAW, RC_CHANNELS in ArduPilot; none streamed here
+    3: _RC_CHANNELS,
+    4: _RAW_CONTROLLER,
     6: _POSITION,
     10: _EXTRA1,
     11: _EXTRA2,
     12: _EXTRA3,
 }
-"""REQUEST_DATA_STREAM stream id to the messages it sets, after ArduPilot Rover's groups."""
+"""REQUEST_DATA_STREAM stream id to the messages it sets: ArduPilot Rover's STREAM_*
+lists (``Rover/GCS_Mavlink.cpp``) for the messages this vehicle has."""
+
+TIMESYNC_PERIOD_S = 10.0
+"""How often each link gets our own TIMESYNC request (ArduPilot's 10 s), the first one
+this long after the link starts."""
 
 _SLACK_S = 1e-9
 """A grid point counts as reached this early, so float rounding of ``start + n * period``
@@ -277,6 +325,9 @@ _UINT16_MAX = 0xFFFF
 _INT32_MAX = 0x7FFF_FFFF
 _UINT32_MAX = 0xFFFF_FFFF
 _UINT64_MAX = 0xFFFF_FFFF_FFFF_FFFF
+_INT64_MAX = 0x7FFF_FFFF_FFFF_FFFF
+_TIMESYNC_ID = Timesync.MSG_ID
+MAV_SEVERITY_INFO = 6
 
 
 # ---------------------------------------------------------------------------------------
@@ -337,8 +388,10 @@ class SonarReading:
 class NavSnapshot:
     """What the navigator is doing, in autonomous modes (NAV_CONTROLLER_OUTPUT).
 
-    Bearings clockwise from north; ``xtrack_m`` the cross-track error;
-    ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error).
+    Bearings clockwise from north: ``nav_bearing_rad`` the heading steered for,
+    ``target_bearing_rad`` the bearing to the waypoint; ``wp_dist_m`` the distance to it;
+    ``xtrack_m`` the distance from the current leg, positive to the left of it (ArduPilot's
+    sign); ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error).
     """
 
     nav_bearing_rad: float
@@ -377,6 +430,32 @@ class EkfSnapshot:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SimTruth:
+    """Where a simulated vehicle really is (SIMSTATE, SIM_STATE): never on a real one.
+
+    WGS84 position (altitude AMSL), Z-Y-X Euler angles of the body's forward-right-down
+    axes (rad; yaw clockwise from north), NED velocity (m/s), and what a perfect IMU
+    would read in the body frame: specific force (m/s², -g on z at rest) and rates (rad/s).
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    accel_x_mps2: float
+    accel_y_mps2: float
+    accel_z_mps2: float
+    gyro_x_radps: float
+    gyro_y_radps: float
+    gyro_z_radps: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class TelemetrySnapshot:
     """The vehicle as telemetry reports it this control cycle, in SI units.
 
@@ -389,6 +468,9 @@ class TelemetrySnapshot:
     navigator (None outside autonomous modes), ``sonars`` the ring with each sonar's
     latest reading (empty without a ring). ``armed`` is in none of these messages
     (the HEARTBEAT carries it); it keeps the snapshot a whole picture of the vehicle.
+    ``imu`` the board's latest IMU sample, ``setpoint`` what the vehicle commands the
+    motors this cycle, ``manual`` the pilot's sticks while they are fresh (None: no
+    manual input), ``truth`` the simulator's truth (None on a real vehicle).
     """
 
     time_boot_s: float
@@ -416,6 +498,10 @@ class TelemetrySnapshot:
     ekf: EkfSnapshot = EkfSnapshot()
     armed: bool = False
     sonars: tuple[SonarReading, ...] = ()
+    imu: ImuSample | None = None
+    setpoint: ActuatorSetpoint | None = None
+    manual: ManualInput | None = None
+    truth: SimTruth | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -423,7 +509,9 @@ class Identity:
     """What AUTOPILOT_VERSION announces (MAVLINK_VEHICLE.md section 4).
 
     ``flight_sw_version`` from :func:`flight_sw_version`; ``flight_custom_version`` 8
-    bytes (a git hash, :func:`custom_version`); ``uid`` stable across boots.
+    bytes (a git hash, :func:`custom_version`); ``uid`` stable across boots. ``banner``
+    the STATUSTEXT a PARAM_REQUEST_LIST is answered with first, as ArduPilot's
+    ``send_banner`` ("ArduRover V4.7.0-dev (3dfe39b1)"; empty: none).
     """
 
     capabilities: int
@@ -433,6 +521,7 @@ class Identity:
     vendor_id: int
     product_id: int
     uid: int
+    banner: str = ""
 
     def __post_init__(self) -> None:
         limits = {
@@ -898,6 +987,251 @@ def obstacle_distance_for(s: TelemetrySnapshot) -> ObstacleDistance | None:
     )
 
 
+_G = 9.80665
+_PWM_TRIM = 1500
+_PWM_SPAN = 400
+"""ArduPilot's SERVOn_TRIM 1500 and SERVOn_MIN/MAX 1100/1900: a motor's -1...1."""
+_RC_SPAN = 500
+"""An RC channel's 1000...2000 us for the sticks' -1...1 (ArduPilot's RCn_MIN/MAX)."""
+
+
+def _int16(value: float) -> int:
+    return clamp_int(value, -_INT16_MAX - 1, _INT16_MAX, 0)
+
+
+def raw_imu_for(s: TelemetrySnapshot) -> RawImu | None:
+    """RAW_IMU from the board's latest IMU sample, as ArduPilot scales it (mG, mrad/s,
+    mgauss); id 0, temperature 0 (not measured). None before the first sample."""
+    imu = s.imu
+    if imu is None:
+        return None
+    return RawImu(
+        time_usec=_time_us(imu.time_s),
+        xacc=_int16(imu.accel_x_mps2 * 1000.0 / _G),
+        yacc=_int16(imu.accel_y_mps2 * 1000.0 / _G),
+        zacc=_int16(imu.accel_z_mps2 * 1000.0 / _G),
+        xgyro=_int16(imu.gyro_x_radps * 1000.0),
+        ygyro=_int16(imu.gyro_y_radps * 1000.0),
+        zgyro=_int16(imu.gyro_z_radps * 1000.0),
+        xmag=_int16(imu.mag_x_ga * 1000.0),
+        ymag=_int16(imu.mag_y_ga * 1000.0),
+        zmag=_int16(imu.mag_z_ga * 1000.0),
+        id=0,
+        temperature=0,
+    )
+
+
+def power_status_for(s: TelemetrySnapshot) -> PowerStatus:
+    """POWER_STATUS: the companion measures neither its 5 V rail nor the servo rail (0)."""
+    return PowerStatus(Vcc=0, Vservo=0, flags=0)
+
+
+def meminfo_for(s: TelemetrySnapshot) -> Meminfo:
+    """MEMINFO: brkval 0, freemem 65535 (the 16-bit field's "64 KiB or more", as
+    ArduPilot's SITL sends), freemem32 0: a companion's memory is not measured."""
+    return Meminfo(brkval=0, freemem=_UINT16_MAX, freemem32=0)
+
+
+def _servo_pwm(norm: float) -> int:
+    return clamp_int(_PWM_TRIM + _PWM_SPAN * norm, _PWM_TRIM - _PWM_SPAN, _PWM_TRIM + _PWM_SPAN, 0)
+
+
+def _outputs(setpoint: ActuatorSetpoint | None) -> tuple[float, float] | None:
+    """(output 1, output 3) in -1...1: left/right wheels (skid steering, ArduPilot's
+    SERVO1/3_FUNCTION 73/74) or steering/throttle (Ackermann, 26/70)."""
+    if setpoint is None:
+        return None
+    if isinstance(setpoint, WheelCommand):
+        return setpoint.left_norm, setpoint.right_norm
+    return setpoint.steering_norm, setpoint.throttle_norm
+
+
+def servo_output_raw_for(s: TelemetrySnapshot) -> ServoOutputRaw | None:
+    """SERVO_OUTPUT_RAW: the motors' commands as ArduPilot's PWM (servo1/servo3, 1100...1900,
+    1500 stopped); the other servos 0 (not used). None before the first cycle."""
+    outputs = _outputs(s.setpoint)
+    if outputs is None:
+        return None
+    first, third = outputs
+    return ServoOutputRaw(
+        time_usec=_time_us(s.time_boot_s) % (_UINT32_MAX + 1),
+        port=0,
+        servo1_raw=_servo_pwm(first),
+        servo2_raw=0,
+        servo3_raw=_servo_pwm(third),
+        servo4_raw=0,
+        servo5_raw=0,
+        servo6_raw=0,
+        servo7_raw=0,
+        servo8_raw=0,
+    )
+
+
+def rc_channels_scaled_for(s: TelemetrySnapshot) -> RcChannelsScaled | None:
+    """RC_CHANNELS_SCALED as ArduPilot Rover's SERVO_OUT: outputs 1 and 3 in -10000...10000;
+    rssi 255 (unknown). None before the first cycle."""
+    outputs = _outputs(s.setpoint)
+    if outputs is None:
+        return None
+    first, third = outputs
+    return RcChannelsScaled(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        port=0,
+        chan1_scaled=clamp_int(first * 10000.0, -10000, 10000, 0),
+        chan2_scaled=0,
+        chan3_scaled=clamp_int(third * 10000.0, -10000, 10000, 0),
+        chan4_scaled=0,
+        chan5_scaled=0,
+        chan6_scaled=0,
+        chan7_scaled=0,
+        chan8_scaled=0,
+        rssi=255,
+    )
+
+
+def _rc_us(norm: float) -> int:
+    return clamp_int(_PWM_TRIM + _RC_SPAN * norm, 1000, 2000, _PWM_TRIM)
+
+
+def rc_channels_for(s: TelemetrySnapshot) -> RcChannels:
+    """RC_CHANNELS: the vehicle has no RC receiver; the pilot's manual input is its radio,
+    as ArduPilot Rover takes MANUAL_CONTROL: channel 1 steering, channel 3 throttle
+    (1000...2000 us), chancount 3 while the input is fresh; without one chancount 0. Every
+    other channel is UINT16_MAX (unused), rssi 255 (unknown)."""
+    manual = s.manual
+    steer = thr = _UINT16_MAX
+    count = 0
+    if manual is not None:
+        steer, thr, count = _rc_us(manual.steering_norm), _rc_us(manual.throttle_norm), 3
+    unused = _UINT16_MAX
+    return RcChannels(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        chancount=count,
+        chan1_raw=steer,
+        chan2_raw=unused,
+        chan3_raw=thr,
+        chan4_raw=unused,
+        chan5_raw=unused,
+        chan6_raw=unused,
+        chan7_raw=unused,
+        chan8_raw=unused,
+        chan9_raw=unused,
+        chan10_raw=unused,
+        chan11_raw=unused,
+        chan12_raw=unused,
+        chan13_raw=unused,
+        chan14_raw=unused,
+        chan15_raw=unused,
+        chan16_raw=unused,
+        chan17_raw=unused,
+        chan18_raw=unused,
+        rssi=255,
+    )
+
+
+def ahrs_for(s: TelemetrySnapshot) -> Ahrs:
+    """AHRS: ArduPilot's DCM figures (gyro drift, weights, errors); the vehicle has no DCM,
+    so every field is 0."""
+    return Ahrs(
+        omegaIx=0.0,
+        omegaIy=0.0,
+        omegaIz=0.0,
+        accel_weight=0.0,
+        renorm_val=0.0,
+        error_rp=0.0,
+        error_yaw=0.0,
+    )
+
+
+def ahrs2_for(s: TelemetrySnapshot) -> Ahrs2 | None:
+    """AHRS2, ArduPilot's second attitude/position solution: the vehicle has one estimator,
+    so it is that estimate again (level, yaw in -pi...pi, altitude AMSL); None without a
+    position."""
+    if not _has_position(s):
+        return None
+    return Ahrs2(
+        roll=0.0,
+        pitch=0.0,
+        yaw=_wrap_pi(s.yaw_rad),
+        altitude=_f32(s.alt_amsl_m),
+        lat=_deg_e7(s.lat_deg, 90.0),
+        lng=_deg_e7(s.lon_deg, 180.0),
+    )
+
+
+def vibration_for(s: TelemetrySnapshot) -> Vibration:
+    """VIBRATION: not measured (0), no clipping counted (0)."""
+    return Vibration(
+        time_usec=_time_us(s.time_boot_s),
+        vibration_x=0.0,
+        vibration_y=0.0,
+        vibration_z=0.0,
+        clipping_0=0,
+        clipping_1=0,
+        clipping_2=0,
+    )
+
+
+def simstate_for(s: TelemetrySnapshot) -> Simstate | None:
+    """SIMSTATE: the simulator's truth (attitude, perfect IMU, position); None on a real
+    vehicle."""
+    t = s.truth
+    if t is None:
+        return None
+    return Simstate(
+        roll=_f32(t.roll_rad),
+        pitch=_f32(t.pitch_rad),
+        yaw=_wrap_pi(t.yaw_rad),
+        xacc=_f32(t.accel_x_mps2),
+        yacc=_f32(t.accel_y_mps2),
+        zacc=_f32(t.accel_z_mps2),
+        xgyro=_f32(t.gyro_x_radps),
+        ygyro=_f32(t.gyro_y_radps),
+        zgyro=_f32(t.gyro_z_radps),
+        lat=_deg_e7(t.lat_deg, 90.0),
+        lng=_deg_e7(t.lon_deg, 180.0),
+    )
+
+
+def sim_state_for(s: TelemetrySnapshot) -> SimState | None:
+    """SIM_STATE: the same truth with its quaternion and velocity; the truth is exact
+    (standard deviations 0). None on a real vehicle."""
+    t = s.truth
+    if t is None:
+        return None
+    roll, pitch, yaw = _wrap_pi(t.roll_rad), _wrap_pi(t.pitch_rad), _wrap_pi(t.yaw_rad)
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    lat = t.lat_deg if math.isfinite(t.lat_deg) else 0.0
+    lon = t.lon_deg if math.isfinite(t.lon_deg) else 0.0
+    return SimState(
+        q1=cr * cp * cy + sr * sp * sy,
+        q2=sr * cp * cy - cr * sp * sy,
+        q3=cr * sp * cy + sr * cp * sy,
+        q4=cr * cp * sy - sr * sp * cy,
+        roll=roll,
+        pitch=pitch,
+        yaw=yaw,
+        xacc=_f32(t.accel_x_mps2),
+        yacc=_f32(t.accel_y_mps2),
+        zacc=_f32(t.accel_z_mps2),
+        xgyro=_f32(t.gyro_x_radps),
+        ygyro=_f32(t.gyro_y_radps),
+        zgyro=_f32(t.gyro_z_radps),
+        lat=max(-90.0, min(90.0, lat)),
+        lon=max(-180.0, min(180.0, lon)),
+        alt=_f32(t.alt_amsl_m),
+        std_dev_horz=0.0,
+        std_dev_vert=0.0,
+        vn=_f32(t.vn_mps),
+        ve=_f32(t.ve_mps),
+        vd=_f32(t.vd_mps),
+        lat_int=_deg_e7(t.lat_deg, 90.0),
+        lon_int=_deg_e7(t.lon_deg, 180.0),
+    )
+
+
 def autopilot_version_for(identity: Identity) -> AutopilotVersion:
     """AUTOPILOT_VERSION from the identity; middleware and OS versions 0."""
     return AutopilotVersion(
@@ -918,7 +1252,10 @@ def autopilot_version_for(identity: Identity) -> AutopilotVersion:
 _Built = Message | None | tuple[Message, ...]
 
 _BUILDERS: dict[int, Callable[[TelemetrySnapshot], _Built]] = {
+    RawImu.MSG_ID: raw_imu_for,
     SysStatus.MSG_ID: sys_status_for,
+    PowerStatus.MSG_ID: power_status_for,
+    Meminfo.MSG_ID: meminfo_for,
     GlobalPositionInt.MSG_ID: global_position_int_for,
     LocalPositionNed.MSG_ID: local_position_ned_for,
     Attitude.MSG_ID: attitude_for,
@@ -933,6 +1270,14 @@ _BUILDERS: dict[int, Callable[[TelemetrySnapshot], _Built]] = {
     SystemTime.MSG_ID: system_time_for,
     DistanceSensor.MSG_ID: distance_sensors_for,
     ObstacleDistance.MSG_ID: obstacle_distance_for,
+    RcChannelsScaled.MSG_ID: rc_channels_scaled_for,
+    ServoOutputRaw.MSG_ID: servo_output_raw_for,
+    RcChannels.MSG_ID: rc_channels_for,
+    Simstate.MSG_ID: simstate_for,
+    Ahrs2.MSG_ID: ahrs2_for,
+    Ahrs.MSG_ID: ahrs_for,
+    Vibration.MSG_ID: vibration_for,
+    SimState.MSG_ID: sim_state_for,
 }
 """Each message's builder: one message, None for nothing to say, or several copies
 (DISTANCE_SENSOR, one per sonar; an empty tuple is nothing to say)."""
@@ -994,7 +1339,7 @@ class TelemetryService:
     """
 
     #: The messages :meth:`receive` acts on (a runner may pass only these).
-    HANDLES: ClassVar[tuple[type[Message], ...]] = (RequestDataStream,)
+    HANDLES: ClassVar[tuple[type[Message], ...]] = (RequestDataStream, Timesync, ParamRequestList)
 
     def __init__(
         self, identity: Identity, now: float, *, system_id: int = 1, component_id: int = 1
@@ -1004,6 +1349,8 @@ class TelemetryService:
         self._system_id = system_id
         self._component_id = component_id
         self._autopilot_version = autopilot_version_for(identity)
+        self._banner = identity.banner
+        self._texts = StatusTextSender()
         self._now_s = now
         self._snapshot: TelemetrySnapshot | None = None
         #: How to build this cycle's snapshot, until something needs it (None: built).
@@ -1043,9 +1390,16 @@ class TelemetryService:
         self._now_s = now
         if link in self._links:
             return
-        self._links[link] = {
-            msg_id: _new_stream(1.0 / rate_hz, now) for msg_id, rate_hz in DEFAULT_RATES_HZ.items()
+        streams = {
+            msg_id: _new_stream(1.0 / rate_hz if rate_hz > 0 else None, now)
+            for msg_id, rate_hz in DEFAULT_RATES_HZ.items()
         }
+        # A new ground station learns home at once (ArduPilot sends it only when it changes).
+        streams[HomePosition.MSG_ID] = _Stream(period_s=None, start_s=now, n=0, due_s=now)
+        streams[_TIMESYNC_ID] = _Stream(
+            period_s=TIMESYNC_PERIOD_S, start_s=now, n=1, due_s=now + TIMESYNC_PERIOD_S
+        )
+        self._links[link] = streams
         self._next_due_s = min(self._next_due_s, now)
 
     def remove_link(self, link: str) -> None:
@@ -1109,7 +1463,7 @@ class TelemetryService:
         if interval_us == -1:
             period_s: float | None = None
         elif interval_us == 0:
-            period_s = 1.0 / default_hz
+            period_s = 1.0 / default_hz if default_hz > 0 else None
         elif interval_us > 0 and math.isfinite(interval_us):
             period_s = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
         else:
@@ -1137,6 +1491,8 @@ class TelemetryService:
         """
         if message_id == Heartbeat.MSG_ID:
             return HEARTBEAT_INTERVAL_US
+        if message_id == _TIMESYNC_ID:
+            return None  # a protocol of its own, not a stream (ArduPilot: FAILED)
         streams = self._links.get(link)
         stream = streams.get(message_id) if streams is not None else None
         if stream is not None:
@@ -1187,8 +1543,13 @@ class TelemetryService:
     def receive(self, frame: Frame, link: str, now: float) -> None:
         self._now_s = now
         self.add_link(link, now)
-        if isinstance(frame.message, RequestDataStream):
-            self.handle_request_data_stream(frame.message, link, now)
+        message = frame.message
+        if isinstance(message, RequestDataStream):
+            self.handle_request_data_stream(message, link, now)
+        elif isinstance(message, Timesync):
+            self.handle_timesync(message, link, now)
+        elif isinstance(message, ParamRequestList):
+            self.handle_param_request_list(message, link)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         self._now_s = now
@@ -1212,7 +1573,10 @@ class TelemetryService:
                 if due_s <= horizon_s:
                     _advance(stream, now)
                     due_s = stream.due_s
-                    if not queued or (
+                    if msg_id == _TIMESYNC_ID:
+                        request = Timesync(tc1=0, ts1=self._timesync_ts1(now))
+                        out.append(Outgoing(message=request, to=link))
+                    elif not queued or (
                         (None, msg_id) not in queued and (link, msg_id) not in queued
                     ):
                         for message in self._build(msg_id):
@@ -1233,6 +1597,29 @@ class TelemetryService:
         # messages_to_send checks the grid itself, so a late or missed timer loses
         # nothing; there is nothing else to time out.
         return None
+
+    def handle_timesync(self, message: Timesync, link: str, now: float) -> None:
+        """A request (tc1 0) is answered on its link with tc1 our time in ns and ts1
+        echoed, as ArduPilot does; a reply to our own requests needs nothing (ArduPilot
+        only logs the round trip)."""
+        if message.tc1 != 0:
+            return
+        tc1 = max(1, round(now * 1e6)) * 1000  # microseconds, as ArduPilot's clock
+        reply = Timesync(tc1=min(tc1, _INT64_MAX), ts1=message.ts1)
+        self._requests.append(Outgoing(message=reply, to=link))
+
+    def _timesync_ts1(self, now: float) -> int:
+        """Our request's ts1: our time in ns plus our system id, as ArduPilot marks its own."""
+        return min(max(0, round(now * 1e6)) * 1000 + self._system_id, _INT64_MAX)
+
+    def handle_param_request_list(self, message: ParamRequestList, link: str) -> None:
+        """ArduPilot answers a parameter download with its banner first (``send_banner``)."""
+        if not self._banner or not addressed_to_us(
+            message.target_system, message.target_component, self._system_id, self._component_id
+        ):
+            return
+        for text in self._texts.messages(MAV_SEVERITY_INFO, self._banner):
+            self._requests.append(Outgoing(message=text, to=link))
 
     def handle_request_data_stream(self, message: RequestDataStream, link: str, now: float) -> None:
         if not addressed_to_us(

@@ -20,12 +20,27 @@ and enabled with a ring, and healthy while every sonar has reported within ``STA
 with a plausible value (finite, within the sensor's min...max) and, if the vehicle has
 a ``sonar_health`` verdict (its own stuck detection), that verdict is good: a bool, or a
 mapping of sensor id to a bool or to a record with a ``healthy`` attribute.
+
+Navigation (NAV_CONTROLLER_OUTPUT) as ArduPilot Rover reports it, from the estimate the
+other messages report (not the tracker's own figures, which belong to the pose it
+stepped on): ``xtrack_m`` the estimated position's distance from the current leg's line
+(origin to destination), positive to the *left* of the direction of travel, as
+ArduPilot's ``AR_WPNav::calc_crosstrack_error`` signs it; ``wp_dist_m`` the distance to
+the leg's destination and ``target_bearing_rad`` the bearing to it (its ``wp_bearing``);
+``nav_bearing_rad`` the heading the vehicle steers for (its ``nav_bearing``: here the
+bearing to the tracker's reference point).
+
+The rest: the board's latest IMU sample (RAW_IMU), this cycle's motor commands
+(SERVO_OUTPUT_RAW, RC_CHANNELS_SCALED), the pilot's manual input while it is at most
+``STALE_S`` old (RC_CHANNELS), and, in a simulator, its truth (``truth``: a callable
+handed in by the simulator side, asked with the snapshot's time; it returns None when
+it has no truth of that instant).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
@@ -47,6 +62,7 @@ from mavlink_bridge.telemetry_service import (
     NavSnapshot,
     SensorHealth,
     SensorState,
+    SimTruth,
     SonarReading,
     TelemetrySnapshot,
     ekf_snapshot,
@@ -67,6 +83,9 @@ def _state(last_s: float | None, now: float, ok: bool = True) -> SensorState:
 class SnapshotBuilder:
     def __init__(self, ring: SonarRing | None = None) -> None:
         self.ring = ring
+        #: The simulator's truth at a time (None: a real vehicle, or no truth then).
+        self.truth: Callable[[float], SimTruth | None] | None = None
+        self._imu: ImuSample | None = None
         self._ranges: dict[int, RangeSample] = {}
         self._sonar_ids = frozenset(m.sensor_id for m in ring.mounts) if ring else frozenset()
         #: RangeSamples of sensors the ring has not (dropped).
@@ -80,6 +99,7 @@ class SnapshotBuilder:
         for sample in samples:
             if isinstance(sample, ImuSample):
                 self._imu_s = sample.time_s
+                self._imu = sample
                 if math.isfinite(sample.gyro_z_radps):
                     self._yaw_rate_radps = sample.gyro_z_radps
             elif isinstance(sample, GpsSample):
@@ -154,14 +174,28 @@ class SnapshotBuilder:
         model = vehicle.model
         throttle = 100.0 * output.speed_cmd_mps / model.speed_max_mps
         nav = None
-        if output.nav is not None and output.mode in _AUTONOMOUS:
+        tracked = output.nav
+        if tracked is not None and output.mode in _AUTONOMOUS:
+            leg = vehicle.tracker.leg
+            xtrack, wp_dist = -tracked.xtrack_m, tracked.wp_dist_m
+            bearing = tracked.target_bearing_rad
+            if leg is not None:
+                right_m, _ = leg.offsets(pose.n_m, pose.e_m)
+                xtrack = -right_m
+                dn, de = leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m
+                wp_dist = math.hypot(dn, de)
+                bearing = math.atan2(de, dn)
             nav = NavSnapshot(
-                nav_bearing_rad=output.nav.leg_bearing_rad,
-                target_bearing_rad=output.nav.target_bearing_rad,
-                wp_dist_m=output.nav.wp_dist_m,
-                xtrack_m=output.nav.xtrack_m,
+                nav_bearing_rad=math.atan2(tracked.ref_e_m - pose.e_m, tracked.ref_n_m - pose.n_m),
+                target_bearing_rad=bearing,
+                wp_dist_m=wp_dist,
+                xtrack_m=xtrack,
                 speed_error_mps=output.speed_cmd_mps - pose.speed_mps,
             )
+        manual = vehicle.manual_input
+        if manual is not None and not now - manual.time_s <= STALE_S:
+            manual = None
+        truth = self.truth(now) if self.truth is not None else None
         mission = vehicle.mission
         imu = _state(self._imu_s, now)
         battery = self._battery
@@ -215,6 +249,10 @@ class SnapshotBuilder:
             ekf=ekf_snapshot(health),
             armed=output.armed,
             sonars=self.sonar_readings(),
+            imu=self._imu,
+            setpoint=output.setpoint,
+            manual=manual,
+            truth=truth,
         )
 
 

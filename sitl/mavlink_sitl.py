@@ -21,16 +21,28 @@ the board protocol (``firmware/PROTOCOL.md``), through a
 to ``logs/board-NNNN.tlog`` of its state directory, numbered and written as
 ``rover sitl`` does (:class:`~mavlink_bridge.board_link.BoardLog`), stamped with the
 simulated time as microseconds since the epoch.
+
+Truth. The node of a simulated board in this process is given the board's truth
+(:func:`board_truth`), for SIMSTATE and SIM_STATE, as ArduPilot's SITL sends them; a
+board elsewhere (``rover sitl --board-link``) keeps its truth to itself, and a real
+vehicle has none.
+
+Identity. AUTOPILOT_VERSION and the banner name the ArduPilot Rover version whose
+behaviour the vehicle follows (:data:`ROVER_VERSION`, 4.7.0-dev) and, as ArduPilot puts
+its git hash there, the commit this code is from (:func:`source_hash`: read from the
+checkout's ``.git`` without running git; ``unknown`` when the code is not in one).
 """
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
+from autopilot.geodesy import LocalFrame
 from autopilot.mission import Mission
 from autopilot.parameters import startup_system_id
 from autopilot.vehicle import Vehicle
@@ -40,7 +52,13 @@ from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Message
 from mavlink_bridge.shell import Board, RebuildNode, Shell
 from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_service import CAPABILITIES, Identity, flight_sw_version
+from mavlink_bridge.telemetry_service import (
+    CAPABILITIES,
+    Identity,
+    SimTruth,
+    custom_version,
+    flight_sw_version,
+)
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard
@@ -48,27 +66,118 @@ from sitl.byte_board import ByteBoard, LocalBoard
 from sitl.protocol_board import ProtocolBoard
 from sitl.runner import build_board, scenario_params
 from sitl.scenario import Scenario
+from sitl.sensors import GRAVITY_MPS2
 
 M = TypeVar("M", bound=Message)
 
-#: What AUTOPILOT_VERSION announces: ArduPilot Rover 4.5.0, release type DEV (0), so
-#: QGroundControl picks its Rover 4.5 metadata and shows no "not latest stable" warning.
-ROVER_VERSION = (4, 5, 0)
-CUSTOM_VERSION = b"rover\x00\x00\x00"
+#: The ArduPilot Rover whose behaviour the vehicle follows: 4.7.0, release type DEV (0),
+#: as the 4.7.0-dev it is checked against announces itself (QGroundControl picks its
+#: Rover 4.7 metadata and shows no "not latest stable" warning).
+ROVER_VERSION = (4, 7, 0)
+ROVER_VERSION_TEXT = "V4.7.0-dev"
+#: flight_custom_version when the code is not in a git checkout.
+UNKNOWN_HASH = "unknown"
+#: The truth is of the node's instant only if the board's clock is this close to it.
+TRUTH_SKEW_S = 0.5
+
+
+def source_hash(start: Path | None = None) -> str:
+    """The first 8 hex digits of the commit the code is from, or :data:`UNKNOWN_HASH`.
+
+    Reads ``.git/HEAD`` (and the branch's ref, loose or packed) of the checkout holding
+    this file: two small reads, no git process, so the start stays quick.
+    """
+    here = (start or Path(__file__)).resolve()
+    for folder in here.parents:
+        dot_git = folder / ".git"
+        if dot_git.exists():
+            break
+    else:
+        return UNKNOWN_HASH
+    try:
+        if dot_git.is_file():  # a worktree: "gitdir: PATH"
+            dot_git = (folder / dot_git.read_text().split(":", 1)[1].strip()).resolve()
+        head = (dot_git / "HEAD").read_text().strip()
+        if head.startswith("ref:"):
+            ref = head.split(":", 1)[1].strip()
+            common = dot_git
+            commondir = dot_git / "commondir"
+            if commondir.exists():
+                common = (dot_git / commondir.read_text().strip()).resolve()
+            loose = common / ref
+            if loose.exists():
+                head = loose.read_text().strip()
+            else:
+                head = _packed_ref(common / "packed-refs", ref)
+    except (OSError, IndexError, UnicodeDecodeError):
+        return UNKNOWN_HASH
+    digits = head[:8].lower()
+    if len(digits) != 8 or any(c not in "0123456789abcdef" for c in digits):
+        return UNKNOWN_HASH
+    return digits
+
+
+def _packed_ref(packed: Path, ref: str) -> str:
+    for line in packed.read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[1] == ref:
+            return parts[0]
+    return ""
 
 
 def identity_for(system_id: int, state: StateDir | None) -> Identity:
     """The vehicle's AUTOPILOT_VERSION; ``uid`` stable per state directory and system id."""
     where = str(state.path.resolve()) if state is not None else "memory"
+    git_hash = source_hash()
     return Identity(
         capabilities=CAPABILITIES,
         flight_sw_version=flight_sw_version(*ROVER_VERSION),
-        flight_custom_version=tuple(CUSTOM_VERSION),
+        flight_custom_version=custom_version(git_hash),
         board_version=0,
         vendor_id=0,
         product_id=0,
         uid=(zlib.crc32(where.encode()) << 8) | system_id,
+        banner=f"ArduRover {ROVER_VERSION_TEXT} ({git_hash})",
     )
+
+
+def board_truth(board: SimulatedBoard, frame: LocalFrame) -> Callable[[float], SimTruth | None]:
+    """The board's truth as telemetry reports it, at a node's ``now``.
+
+    None when the board's clock is not at ``now`` (a board that is not the one moving
+    the vehicle: ``rover sitl --board-link`` runs it in another process). The perfect
+    IMU is the sensors' model without noise or bias (``sitl.sensors``, first order in
+    the slope).
+    """
+
+    def truth(now: float) -> SimTruth | None:
+        t = board.truth()
+        if not abs(t.time_s - now) <= TRUTH_SKEW_S:
+            return None
+        lat, lon, alt = frame.to_geodetic(t.n_m, t.e_m, t.d_m)
+        g = GRAVITY_MPS2
+        sin_r, cos_r = math.sin(t.roll_rad), math.cos(t.roll_rad)
+        sin_p, cos_p = math.sin(t.pitch_rad), math.cos(t.pitch_rad)
+        yaw_rate = t.yaw_rate_radps
+        return SimTruth(
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            roll_rad=t.roll_rad,
+            pitch_rad=t.pitch_rad,
+            yaw_rad=t.yaw_rad,
+            vn_mps=t.speed_mps * math.cos(t.yaw_rad),
+            ve_mps=t.speed_mps * math.sin(t.yaw_rad),
+            vd_mps=0.0,
+            accel_x_mps2=t.accel_fwd_mps2 + g * sin_p,
+            accel_y_mps2=t.speed_mps * yaw_rate - g * sin_r * cos_p,
+            accel_z_mps2=-g * cos_r * cos_p,
+            gyro_x_radps=t.roll_rate_radps - yaw_rate * sin_p,
+            gyro_y_radps=t.pitch_rate_radps * cos_r + yaw_rate * sin_r * cos_p,
+            gyro_z_radps=yaw_rate * cos_r * cos_p - t.pitch_rate_radps * sin_r,
+        )
+
+    return truth
 
 
 @dataclass(slots=True)
@@ -126,6 +235,7 @@ def build_node(
     )
     board = build_board(scenario, vehicle)
     board.sensors.record_errors = False  # served for hours: no per-fix metrics kept
+    node.truth = board_truth(board, vehicle.frame)
     return Startup(node=node, board=board, notes=notes)
 
 

@@ -21,6 +21,7 @@ import hashlib
 import json
 from pathlib import Path
 from typing import Any
+from unittest.mock import patch
 
 import pytest
 
@@ -33,6 +34,7 @@ GOLDEN = Path(__file__).parent / "data" / "golden"
 SCENARIOS = ("square_ideal", "clutter_square")
 DURATION_S = 60.0
 SAMPLES_PER_TYPE = 2
+FIXED_HASH = "0123abcd"
 
 GCS_HEARTBEAT = Heartbeat(
     type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
@@ -83,7 +85,9 @@ def fields(message: Message) -> dict[str, Any]:
 
 def session(name: str) -> dict[str, Any]:
     """The golden record of one scenario's session (see the module doc)."""
-    sitl = LockstepSitl(load_scenario(bundled()[name]))
+    # The code's own git hash (AUTOPILOT_VERSION, the banner) changes with every commit.
+    with patch("sitl.mavlink_sitl.source_hash", return_value=FIXED_HASH):
+        sitl = LockstepSitl(load_scenario(bundled()[name]))
     qgc = sitl.connect("qgc")
     stream = hashlib.sha256()
     per_type: dict[str, Any] = {}

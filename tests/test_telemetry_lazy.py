@@ -1,10 +1,10 @@
 """The telemetry snapshot is built only when a message needs it, once per cycle.
 
 The vehicle node hands telemetry a way to build the snapshot (``update_lazily``):
-building one costs about a third of a control cycle, and on the default streams three
-cycles in four send nothing. These tests count the builds: none in a cycle where
-nothing is due, one in a cycle where several messages are, one for a request between
-cycles, and a moved home broadcast at once without waiting for a build.
+building one costs about a third of a control cycle, and on the default streams (every
+one at 1 Hz, as ArduPilot's) 49 cycles in 50 send nothing. These tests count the builds:
+none in a cycle where nothing is due, one in a cycle where several messages are, one for
+a request between cycles, and a moved home broadcast at once without waiting for a build.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ def test_a_cycle_with_nothing_due_builds_no_snapshot_and_a_busy_one_builds_one()
     service = service_on()
     build = Counting()
     builds_by_cycle = []
-    for k in range(50):
+    for k in range(150):
         now = k * STEP_S
         before = build.calls
         service.update_lazily(build.at(now), BASE.home, now)
@@ -55,8 +55,8 @@ def test_a_cycle_with_nothing_due_builds_no_snapshot_and_a_busy_one_builds_one()
         builds_by_cycle.append(build.calls - before)
         assert (build.calls - before == 1) == bool(out), now
     assert max(builds_by_cycle) == 1
-    # ATTITUDE at 10 Hz and the 4 Hz streams: 12 cycles of 50 send anything.
-    assert sum(builds_by_cycle) == 12
+    # Every default stream at 1 Hz on one grid: the cycles at 0, 1 and 2 s send.
+    assert [k for k, n in enumerate(builds_by_cycle) if n] == [0, 50, 100]
 
 
 def test_lazy_and_eager_updates_send_the_same_messages() -> None:

@@ -22,10 +22,21 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
-from autopilot.messages import BatterySample, GpsFixType, GpsSample, RangeSample
+from autopilot.messages import (
+    BatterySample,
+    GpsFixType,
+    GpsSample,
+    ImuSample,
+    RangeSample,
+    ThrottleSteeringCommand,
+    WheelCommand,
+)
+from autopilot.modes import ManualInput
 from autopilot.sonar_ring import SonarMount, default_ring
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
+    Ahrs,
+    Ahrs2,
     Attitude,
     AutopilotVersion,
     BatteryStatus,
@@ -37,14 +48,24 @@ from mavlink_bridge.messages import (
     Heartbeat,
     HomePosition,
     LocalPositionNed,
+    Meminfo,
     Message,
     MissionCurrent,
     NavControllerOutput,
     ObstacleDistance,
+    ParamRequestList,
+    PowerStatus,
+    RawImu,
+    RcChannels,
+    RcChannelsScaled,
     RequestDataStream,
+    ServoOutputRaw,
+    Statustext,
     SysStatus,
     SystemTime,
+    Timesync,
     VfrHud,
+    Vibration,
 )
 from mavlink_bridge.service import Outgoing, Service
 from mavlink_bridge.telemetry_service import (
@@ -144,42 +165,54 @@ BASE = TelemetrySnapshot(
     mission=MissionProgress(seq=3, total=7, mission_state=3, mission_mode=1),
     ekf=EkfSnapshot(flags=63, velocity_ratio=0.1, pos_horiz_ratio=0.2, compass_ratio=0.3),
     armed=True,
+    imu=ImuSample(
+        time_s=12.34,
+        gyro_x_radps=0.001,
+        gyro_y_radps=-0.002,
+        gyro_z_radps=0.1,
+        accel_x_mps2=0.5,
+        accel_y_mps2=-0.15,
+        accel_z_mps2=-9.80665,
+        mag_x_ga=0.21,
+        mag_y_ga=-0.03,
+        mag_z_ga=0.47,
+    ),
+    setpoint=WheelCommand(time_s=12.34, left_norm=0.25, right_norm=-0.5),
 )
 
-NAMES = {
+STREAMED = [
+    "RAW_IMU",
     "SYS_STATUS",
+    "POWER_STATUS",
+    "MEMINFO",
+    "MISSION_CURRENT",
+    "GPS_RAW_INT",
+    "NAV_CONTROLLER_OUTPUT",
     "GLOBAL_POSITION_INT",
     "LOCAL_POSITION_NED",
+    "RC_CHANNELS_SCALED",
+    "SERVO_OUTPUT_RAW",
+    "RC_CHANNELS",
     "ATTITUDE",
-    "GPS_RAW_INT",
+    "AHRS2",
     "VFR_HUD",
-    "HOME_POSITION",
-    "BATTERY_STATUS",
-    "EXTENDED_SYS_STATE",
-    "NAV_CONTROLLER_OUTPUT",
-    "MISSION_CURRENT",
-    "EKF_STATUS_REPORT",
+    "AHRS",
     "SYSTEM_TIME",
-}
-"""What BASE streams; it has no sonar ring, so no SONAR_NAMES."""
+    "BATTERY_STATUS",
+    "EKF_STATUS_REPORT",
+    "VIBRATION",
+]
+"""What BASE streams, in sending order (ArduPilot Rover's groups: RAW_SENSORS,
+EXTENDED_STATUS, POSITION, RAW_CONTROLLER, RC_CHANNELS, EXTRA1, EXTRA2, EXTRA3); it has
+no sonar ring (no SONAR_NAMES) and no simulator's truth (no SIMSTATE)."""
+NAMES = set(STREAMED)
 SONAR_NAMES = {"DISTANCE_SENSOR", "OBSTACLE_DISTANCE"}
+TRUTH_NAMES = {"SIMSTATE"}
+ON_REQUEST_NAMES = {"HOME_POSITION", "EXTENDED_SYS_STATE", "SIM_STATE"}
+"""Streamable, off by default (ArduPilot: -1 to GET_MESSAGE_INTERVAL)."""
 
-# Over 10 s, by hand from the rates of the brief (Hz x 10 s).
-DEFAULT_COUNTS_10S = {
-    "SYS_STATUS": 10,
-    "GLOBAL_POSITION_INT": 50,
-    "LOCAL_POSITION_NED": 50,
-    "ATTITUDE": 100,
-    "GPS_RAW_INT": 20,
-    "VFR_HUD": 40,
-    "HOME_POSITION": 10,
-    "BATTERY_STATUS": 10,
-    "EXTENDED_SYS_STATE": 10,
-    "NAV_CONTROLLER_OUTPUT": 40,
-    "MISSION_CURRENT": 10,
-    "EKF_STATUS_REPORT": 20,
-    "SYSTEM_TIME": 10,
-}
+# Over 10 s, by hand: every stream at ArduPilot's 1 Hz (the first home is a broadcast).
+DEFAULT_COUNTS_10S = {name: 10 for name in NAMES}
 
 
 def snap(t: float = BASE.time_boot_s, **changes: Any) -> TelemetrySnapshot:
@@ -223,7 +256,8 @@ def run(
 
 
 def counts(steps: list[tuple[float, list[Outgoing]]], link: str) -> Counter[str]:
-    return Counter(m.NAME for _, out in steps for m in received(out, link))
+    """What ``link`` is sent as its own copies (broadcasts, such as a new home, apart)."""
+    return Counter(o.message.NAME for _, out in steps for o in out if o.to == link)
 
 
 def rds(stream_id: int, rate_hz: int, start_stop: int = 1, target: int = 1) -> RequestDataStream:
@@ -259,12 +293,15 @@ def test_enum_values_are_pymavlinks() -> None:
         mav.MAV_DATA_STREAM_RAW_SENSORS,
         mav.MAV_DATA_STREAM_EXTENDED_STATUS,
         mav.MAV_DATA_STREAM_RC_CHANNELS,
+        mav.MAV_DATA_STREAM_RAW_CONTROLLER,
         mav.MAV_DATA_STREAM_POSITION,
         mav.MAV_DATA_STREAM_EXTRA1,
         mav.MAV_DATA_STREAM_EXTRA2,
         mav.MAV_DATA_STREAM_EXTRA3,
     }
-    assert {mav.mavlink_map[i].msgname for i in DEFAULT_RATES_HZ} == NAMES | SONAR_NAMES
+    assert {mav.mavlink_map[i].msgname for i in DEFAULT_RATES_HZ} == (
+        NAMES | SONAR_NAMES | TRUTH_NAMES | ON_REQUEST_NAMES
+    )
 
 
 # -- Rates --------------------------------------------------------------------------------
@@ -277,13 +314,17 @@ def test_default_rates_on_every_link_over_ten_seconds() -> None:
         assert counts(steps, link) == DEFAULT_COUNTS_10S
     # Streamed copies are addressed per link; only the first home is a broadcast.
     assert [o.message.NAME for _, out in steps for o in out if o.to is None] == ["HOME_POSITION"]
-    assert service.stats.sent == 3 * sum(DEFAULT_COUNTS_10S.values()) - 3
+    assert service.stats.sent == 3 * sum(DEFAULT_COUNTS_10S.values())
     assert service.stats.broadcasts == 1
 
 
 def test_a_caller_stepping_on_the_grid_sends_exactly_on_it() -> None:
     # k * 0.02 and n * 0.2 differ in the last bit for some k: never a step late for that.
     service = make(snapshot=None)
+    for link in LINKS:
+        assert service.set_message_interval(Attitude.MSG_ID, 100_000, link) == 0
+        assert service.set_message_interval(VfrHud.MSG_ID, 250_000, link) == 0
+        assert service.set_message_interval(GlobalPositionInt.MSG_ID, 200_000, link) == 0
     steps = run(service, 0.0, 10.0)
     sent_at = {
         name: [k for k, (_, out) in enumerate(steps) if name in {o.message.NAME for o in out}]
@@ -301,21 +342,8 @@ def test_first_step_sends_everything_once_in_table_order() -> None:
     service = make(links=(QGC,), snapshot=None)
     service.update(snap(t=0.0, home=None), 0.0)
     out = service.messages_to_send(0.0)
-    assert [o.to for o in out] == [QGC] * 12
-    assert [o.message.NAME for o in out] == [
-        "SYS_STATUS",
-        "GLOBAL_POSITION_INT",
-        "LOCAL_POSITION_NED",
-        "ATTITUDE",
-        "GPS_RAW_INT",
-        "VFR_HUD",
-        "BATTERY_STATUS",
-        "EXTENDED_SYS_STATE",
-        "NAV_CONTROLLER_OUTPUT",
-        "MISSION_CURRENT",
-        "EKF_STATUS_REPORT",
-        "SYSTEM_TIME",
-    ]
+    assert [o.to for o in out] == [QGC] * len(STREAMED)
+    assert [o.message.NAME for o in out] == STREAMED
 
 
 def test_the_same_record_is_shared_by_every_link() -> None:
@@ -325,20 +353,25 @@ def test_the_same_record_is_shared_by_every_link() -> None:
     for o in out:
         if o.to is not None:
             by_name.setdefault(o.message.NAME, []).append(o.message)
-    assert set(by_name) == NAMES - {"HOME_POSITION"}  # home went out once, as a broadcast
+    assert set(by_name) == NAMES
+    assert [o.message.NAME for o in out if o.to is None] == ["HOME_POSITION"]  # once, to all
     for messages in by_name.values():
         assert len(messages) == 3
         assert messages[0] is messages[1] is messages[2]
     # Built once per snapshot: the next ATTITUDE, same snapshot, is the same record.
     first = by_name["ATTITUDE"][0]
+    assert service.request_message(Attitude.MSG_ID, QGC) == 0
     assert received(service.messages_to_send(0.1), QGC)[0] is first
-    service.update(snap(t=0.2), 0.2)
-    (again,) = [m for m in received(service.messages_to_send(0.2), QGC) if m.NAME == "ATTITUDE"]
+    service.update(snap(t=1.0), 1.0)
+    (again,) = [m for m in received(service.messages_to_send(1.0), QGC) if m.NAME == "ATTITUDE"]
     assert again is not first
 
 
 def test_nothing_between_grid_points_and_next_deadline_is_the_earliest() -> None:
     service = make()
+    for link in LINKS:
+        service.set_message_interval(Attitude.MSG_ID, 100_000, link)  # QGC-APM's EXTRA1
+        service.set_message_interval(GlobalPositionInt.MSG_ID, 200_000, link)
     service.messages_to_send(0.0)
     assert service.next_deadline() == pytest.approx(0.1)  # ATTITUDE, 10 Hz
     assert service.messages_to_send(0.099) == []
@@ -347,7 +380,6 @@ def test_nothing_between_grid_points_and_next_deadline_is_the_earliest() -> None
     assert sorted(m.NAME for m in received(service.messages_to_send(0.2), QGC)) == [
         "ATTITUDE",
         "GLOBAL_POSITION_INT",
-        "LOCAL_POSITION_NED",
     ]
 
 
@@ -358,7 +390,7 @@ def test_a_late_call_sends_each_due_message_once_and_keeps_the_grid() -> None:
     for link in LINKS:
         assert Counter(m.NAME for m in received(late, link)) == {name: 1 for name in NAMES}
     assert service.messages_to_send(5.05) == []
-    assert service.next_deadline() == pytest.approx(5.1)
+    assert service.next_deadline() == pytest.approx(6.0)
     steps = run(service, 5.06, 0.94)  # 5.06 ... 5.98
     assert counts(steps, QGC)["SYS_STATUS"] == 0
     assert "SYS_STATUS" in {m.NAME for m in received(service.messages_to_send(6.0), QGC)}
@@ -369,7 +401,8 @@ def test_a_new_link_starts_at_the_default_rates() -> None:
     run(service, 0.0, 3.3)
     service.add_link(MAVSDK, 3.3)
     steps = run(service, 3.3, 10.0)
-    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S
+    # Home once at the start, as a new ground station needs it (no broadcast is due then).
+    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {"HOME_POSITION": 1}
     assert service.links == (QGC, MAVSDK)
 
 
@@ -387,7 +420,7 @@ def test_a_removed_link_gets_nothing_not_even_what_it_requested() -> None:
     service.remove_link(MAVSDK)
     steps = run(service, 0.02, 3.0)
     assert all(o.to != MAVSDK for _, out in steps for o in out)
-    assert counts(steps, QGC)["ATTITUDE"] == 30
+    assert counts(steps, QGC)["ATTITUDE"] == 3  # at 1, 2 and 3 s
     service.remove_link(QGC)
     service.remove_link(RADIO)
     service.remove_link(RADIO)  # unknown: nothing happens
@@ -414,13 +447,14 @@ def test_a_frame_on_an_unknown_link_registers_it() -> None:
 
 def test_set_message_interval_changes_only_that_link() -> None:
     service = make()
-    assert service.set_message_interval(Attitude.MSG_ID, 1_000_000, MAVSDK) == 0
+    assert service.set_message_interval(Attitude.MSG_ID, 500_000, MAVSDK) == 0
     assert service.set_message_interval(ExtendedSysState.MSG_ID, 200_000.0, MAVSDK) == 0
-    assert service.interval_us(Attitude.MSG_ID, MAVSDK) == 1_000_000
-    assert service.interval_us(Attitude.MSG_ID, QGC) == 100_000
+    assert service.set_message_interval(Attitude.MSG_ID, 100_000, MAVSDK) == 0
+    assert service.interval_us(Attitude.MSG_ID, MAVSDK) == 100_000
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 1_000_000
     steps = run(service, 0.0, 10.0)
     assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {
-        "ATTITUDE": 10,
+        "ATTITUDE": 100,
         "EXTENDED_SYS_STATE": 50,
     }
     assert counts(steps, QGC) == DEFAULT_COUNTS_10S
@@ -433,10 +467,14 @@ def test_interval_minus_one_stops_and_zero_restores_the_default() -> None:
     assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == -1
     steps = run(service, 0.0, 2.0)
     assert counts(steps, QGC)["GLOBAL_POSITION_INT"] == 0
-    assert counts(steps, MAVSDK)["GLOBAL_POSITION_INT"] == 10
+    assert counts(steps, MAVSDK)["GLOBAL_POSITION_INT"] == 2
     assert service.set_message_interval(GlobalPositionInt.MSG_ID, 0, QGC, now=2.0) == 0
-    assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == 200_000
-    assert counts(run(service, 2.0, 2.0), QGC)["GLOBAL_POSITION_INT"] == 10
+    assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == 1_000_000
+    assert counts(run(service, 2.0, 2.0), QGC)["GLOBAL_POSITION_INT"] == 2
+    # A message off by default goes back to off.
+    assert service.set_message_interval(ExtendedSysState.MSG_ID, 100_000, QGC, now=4.0) == 0
+    assert service.set_message_interval(ExtendedSysState.MSG_ID, 0, QGC, now=4.0) == 0
+    assert service.interval_us(ExtendedSysState.MSG_ID, QGC) == -1
 
 
 def test_a_changed_interval_restarts_the_stream_at_once_an_unchanged_one_does_not() -> None:
@@ -474,7 +512,7 @@ def test_interval_for_a_message_we_do_not_stream_is_unsupported(message_id: int)
 def test_nonsense_interval_is_denied_and_changes_nothing(interval_us: float) -> None:
     service = make(links=(QGC,))
     assert service.set_message_interval(Attitude.MSG_ID, interval_us, QGC) == 2
-    assert service.interval_us(Attitude.MSG_ID, QGC) == 100_000
+    assert service.interval_us(Attitude.MSG_ID, QGC) == 1_000_000
     assert service.stats.refused == 1
 
 
@@ -483,22 +521,34 @@ def test_interval_on_an_unknown_link_adds_it() -> None:
     assert service.set_message_interval(Attitude.MSG_ID, 500_000, MAVSDK, now=1.0) == 0
     assert service.links == (QGC, MAVSDK)
     assert counts(run(service, 1.0, 10.0), MAVSDK) == DEFAULT_COUNTS_10S | {"ATTITUDE": 20}
+    # TIMESYNC is a protocol of its own, not a stream, as in ArduPilot.
+    assert service.set_message_interval(111, 500_000, QGC) == 3
 
 
 # -- REQUEST_DATA_STREAM --------------------------------------------------------------------
 
 # By hand from ArduPilot Rover's SRn_ groups (Rover/GCS_Mavlink.cpp).
 GROUP_NAMES: dict[int, set[str]] = {
-    1: set(),
-    2: {"SYS_STATUS", "MISSION_CURRENT", "GPS_RAW_INT", "NAV_CONTROLLER_OUTPUT"},
-    3: set(),
+    1: {"RAW_IMU"},  # and SCALED_IMU2/3, SCALED_PRESSURE1-3: sensors this vehicle has not
+    2: {
+        "SYS_STATUS",
+        "POWER_STATUS",
+        "MEMINFO",
+        "MISSION_CURRENT",
+        "GPS_RAW_INT",
+        "NAV_CONTROLLER_OUTPUT",
+    },
+    3: {"SERVO_OUTPUT_RAW", "RC_CHANNELS"},
+    4: {"RC_CHANNELS_SCALED"},  # RAW_CONTROLLER: ArduPilot Rover's SERVO_OUT
     6: {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"},
-    10: {"ATTITUDE"},
+    10: {"ATTITUDE", "SIMSTATE", "AHRS2"},
     11: {"VFR_HUD"},
     12: {
+        "AHRS",
         "SYSTEM_TIME",
         "BATTERY_STATUS",
         "EKF_STATUS_REPORT",
+        "VIBRATION",
         "DISTANCE_SENSOR",  # ArduPilot Rover streams rangefinders/proximity in EXTRA3
         "OBSTACLE_DISTANCE",
     },
@@ -523,11 +573,12 @@ def test_mavproxy_all_streams_at_four_hertz() -> None:
     service = make()
     service.receive(frame(rds(0, 4), system=255, component=230), RADIO, 0.0)
     steps = run(service, 0.0, 10.0)
-    expected = dict.fromkeys(GROUP_NAMES[0] - SONAR_NAMES, 40)  # BASE has no sonars
+    # BASE has no sonars and no simulator's truth.
+    expected = dict.fromkeys(GROUP_NAMES[0] - SONAR_NAMES - TRUTH_NAMES, 40)
     assert counts(steps, RADIO) == DEFAULT_COUNTS_10S | expected
     assert counts(steps, QGC) == DEFAULT_COUNTS_10S
-    # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still at their default.
-    assert counts(steps, RADIO)["HOME_POSITION"] == 10
+    # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still off, as by default.
+    assert counts(steps, RADIO)["HOME_POSITION"] == counts(steps, RADIO)["EXTENDED_SYS_STATE"] == 0
 
 
 def test_qgc_apm_stream_requests_then_a_group_restarted() -> None:
@@ -536,18 +587,26 @@ def test_qgc_apm_stream_requests_then_a_group_restarted() -> None:
         service.receive(frame(rds(stream_id, rate_hz)), QGC, 0.0)
     got = counts(run(service, 0.0, 10.0), QGC)
     assert got == DEFAULT_COUNTS_10S | {
+        "RAW_IMU": 20,
         "SYS_STATUS": 20,
+        "POWER_STATUS": 20,
+        "MEMINFO": 20,
         "MISSION_CURRENT": 20,
         "GPS_RAW_INT": 20,
         "NAV_CONTROLLER_OUTPUT": 20,
+        "SERVO_OUTPUT_RAW": 20,
+        "RC_CHANNELS": 20,
         "GLOBAL_POSITION_INT": 30,
         "LOCAL_POSITION_NED": 30,
         "ATTITUDE": 100,
+        "AHRS2": 100,
         "VFR_HUD": 100,
+        "AHRS": 30,
         "SYSTEM_TIME": 30,
         "BATTERY_STATUS": 30,
         "EKF_STATUS_REPORT": 30,
-    }
+        "VIBRATION": 30,
+    }  # RC_CHANNELS_SCALED (RAW_CONTROLLER, which QGC does not ask for) stays at 1 Hz
     service.receive(frame(rds(10, 0, start_stop=0)), QGC, 10.0)
     assert counts(run(service, 10.0, 1.0), QGC)["ATTITUDE"] == 0
     service.receive(frame(rds(10, 2)), QGC, 11.0)
@@ -564,7 +623,7 @@ def test_request_data_stream_rate_is_capped() -> None:
 def test_request_data_stream_for_someone_else_or_unknown_is_ignored_and_counted() -> None:
     service = make(links=(QGC,))
     service.receive(frame(rds(0, 0, start_stop=0, target=2)), QGC, 0.0)
-    service.receive(frame(rds(4, 0, start_stop=0)), QGC, 0.0)  # RAW_CONTROLLER: not mapped
+    service.receive(frame(rds(5, 0, start_stop=0)), QGC, 0.0)  # no such stream
     service.receive(frame(rds(10, 0, start_stop=2)), QGC, 0.0)  # neither start nor stop
     assert counts(run(service, 0.0, 10.0), QGC) == DEFAULT_COUNTS_10S
     stats = service.stats
@@ -707,13 +766,12 @@ def test_home_position_absent_until_a_home_exists_then_sent_at_once() -> None:
             to=None,
         )
     ]
-    steps = run(service, 3.02, 3.0)  # then 1 Hz on each link, on its grid: at 4, 5 and 6 s
-    assert [counts(steps, link)["HOME_POSITION"] for link in LINKS] == [3, 3, 3]
-    assert [t for t, out in steps if any(isinstance(o.message, HomePosition) for o in out)] == [
-        pytest.approx(4.0),
-        pytest.approx(5.0),
-        pytest.approx(6.0),
-    ]
+    steps = run(service, 3.02, 3.0)  # not streamed, as ArduPilot: sent on a change only
+    assert [counts(steps, link)["HOME_POSITION"] for link in LINKS] == [0, 0, 0]
+    assert not [t for t, out in steps if any(isinstance(o.message, HomePosition) for o in out)]
+    # ... or when asked to stream it (QGC-APM asks for it at 1 Hz).
+    assert service.set_message_interval(HomePosition.MSG_ID, 1_000_000, QGC, now=6.02) == 0
+    assert counts(run(service, 6.02, 2.0), QGC)["HOME_POSITION"] == 2
 
 
 def test_a_moved_home_is_broadcast_at_once_an_unchanged_one_is_not() -> None:
@@ -751,7 +809,7 @@ def test_no_global_position_without_a_position(changes: dict[str, Any]) -> None:
     steps = run(service, 0.0, 2.0, snap(**changes))
     got = counts(steps, QGC)
     assert got["GLOBAL_POSITION_INT"] == 0
-    assert got["GPS_RAW_INT"] == 4  # QGroundControl places the vehicle from this instead
+    assert got["GPS_RAW_INT"] == 2  # QGroundControl places the vehicle from this instead
     if "position_valid" in changes:
         assert got["LOCAL_POSITION_NED"] == 0
 
@@ -760,20 +818,22 @@ def test_nav_controller_output_only_in_autonomous_modes_battery_only_when_measur
     service = make(snapshot=None)
     got = counts(run(service, 0.0, 2.0, snap(nav=None, battery=None)), QGC)
     assert (got["NAV_CONTROLLER_OUTPUT"], got["BATTERY_STATUS"], got["SYS_STATUS"]) == (0, 0, 2)
-    assert counts(run(service, 2.0, 1.0), QGC)["NAV_CONTROLLER_OUTPUT"] == 4
+    assert counts(run(service, 2.0, 1.0), QGC)["NAV_CONTROLLER_OUTPUT"] == 1
 
 
 def test_nothing_before_the_first_snapshot() -> None:
     service = make(snapshot=None)
     assert service.messages_to_send(0.0) == []
-    assert service.next_deadline() == pytest.approx(0.1)
+    assert service.next_deadline() == pytest.approx(1.0)
 
 
 # -- Fields -----------------------------------------------------------------------------------
 
 
 def sent_by_name(snapshot: TelemetrySnapshot) -> dict[str, Message]:
+    """The first cycle's messages, EXTENDED_SYS_STATE (only on request) requested too."""
     service = make(links=(QGC,), snapshot=snapshot)
+    service.request_message(ExtendedSysState.MSG_ID, QGC)
     return {o.message.NAME: o.message for o in service.messages_to_send(0.0)}
 
 
@@ -878,7 +938,91 @@ def test_fields_are_scaled_as_ardupilot_rover_sends_them() -> None:
             terrain_alt_variance=0.0,
         ),
         "SYSTEM_TIME": SystemTime(time_unix_usec=0, time_boot_ms=12345),
+        "RAW_IMU": RawImu(
+            time_usec=12_340_000,
+            xacc=51,  # 0.5 m/s² / g in mG
+            yacc=-15,
+            zacc=-1000,
+            xgyro=1,
+            ygyro=-2,
+            zgyro=100,
+            xmag=210,
+            ymag=-30,
+            zmag=470,
+            id=0,
+            temperature=0,
+        ),
+        "POWER_STATUS": PowerStatus(Vcc=0, Vservo=0, flags=0),
+        "MEMINFO": Meminfo(brkval=0, freemem=65535, freemem32=0),
+        "SERVO_OUTPUT_RAW": ServoOutputRaw(
+            time_usec=12_345_000,
+            port=0,
+            servo1_raw=1600,  # left wheel 0.25
+            servo2_raw=0,
+            servo3_raw=1300,  # right wheel -0.5
+            servo4_raw=0,
+            servo5_raw=0,
+            servo6_raw=0,
+            servo7_raw=0,
+            servo8_raw=0,
+        ),
+        "RC_CHANNELS_SCALED": RcChannelsScaled(
+            time_boot_ms=12345,
+            port=0,
+            chan1_scaled=2500,
+            chan2_scaled=0,
+            chan3_scaled=-5000,
+            chan4_scaled=0,
+            chan5_scaled=0,
+            chan6_scaled=0,
+            chan7_scaled=0,
+            chan8_scaled=0,
+            rssi=255,
+        ),
+        "RC_CHANNELS": RcChannels(
+            time_boot_ms=12345,
+            chancount=0,  # no manual input: no radio
+            **{f"chan{i}_raw": 65535 for i in range(1, 19)},
+            rssi=255,
+        ),
+        "AHRS": Ahrs(
+            omegaIx=0.0,
+            omegaIy=0.0,
+            omegaIz=0.0,
+            accel_weight=0.0,
+            renorm_val=0.0,
+            error_rp=0.0,
+            error_yaw=0.0,
+        ),
+        "AHRS2": Ahrs2(roll=0.0, pitch=0.0, yaw=-0.5, altitude=488.5, lat=473977419, lng=85455938),
+        "VIBRATION": Vibration(
+            time_usec=12_345_000,
+            vibration_x=0.0,
+            vibration_y=0.0,
+            vibration_z=0.0,
+            clipping_0=0,
+            clipping_1=0,
+            clipping_2=0,
+        ),
     }
+
+
+def test_manual_input_is_the_rc_channels_and_an_ackermann_frame_its_outputs() -> None:
+    sticks = ManualInput(time_s=12.3, throttle_norm=0.5, steering_norm=-1.0)
+    ackermann = ThrottleSteeringCommand(time_s=12.3, throttle_norm=-0.25, steering_norm=1.0)
+    got = sent_by_name(snap(manual=sticks, setpoint=ackermann))
+    rc = got["RC_CHANNELS"]
+    assert isinstance(rc, RcChannels)
+    assert (rc.chancount, rc.chan1_raw, rc.chan2_raw, rc.chan3_raw) == (3, 1000, 65535, 1750)
+    servo = got["SERVO_OUTPUT_RAW"]
+    assert isinstance(servo, ServoOutputRaw)
+    assert (servo.servo1_raw, servo.servo3_raw) == (1900, 1400)  # steering, throttle
+    scaled = got["RC_CHANNELS_SCALED"]
+    assert isinstance(scaled, RcChannelsScaled)
+    assert (scaled.chan1_scaled, scaled.chan3_scaled) == (10000, -2500)
+    # Before the first IMU sample and the first cycle's command: nothing to say.
+    bare = sent_by_name(snap(imu=None, setpoint=None))
+    assert not {"RAW_IMU", "SERVO_OUTPUT_RAW", "RC_CHANNELS_SCALED"} & set(bare)
 
 
 def test_a_ground_station_decodes_what_was_meant() -> None:
@@ -889,7 +1033,7 @@ def test_a_ground_station_decodes_what_was_meant() -> None:
         (m,) = parser.parse_buffer(codec.encode(message))
         assert (m.get_srcSystem(), m.get_srcComponent()) == (1, 1)
         decoded[m.get_type()] = m
-    assert set(decoded) == NAMES
+    assert set(decoded) == NAMES | {"HOME_POSITION", "EXTENDED_SYS_STATE"}
     gpi = decoded["GLOBAL_POSITION_INT"]
     assert (gpi.lat / 1e7, gpi.lon / 1e7) == (47.3977419, 8.5455938)
     assert (gpi.alt / 1000, gpi.relative_alt / 1000, gpi.hdg / 100) == (488.5, 1.25, 331.35)
@@ -1376,7 +1520,7 @@ def test_overlapping_cones_keep_the_nearest_reading() -> None:
     assert od.distances[1:4] == (80, 80, 80)
 
 
-def test_sonar_streams_go_to_every_link_at_5_hz() -> None:
+def test_sonar_streams_go_to_every_link_at_1_hz_in_extra3() -> None:
     service = make()
     counted: Counter[str] = Counter()
     for k in range(round(10.0 / STEP_S)):
@@ -1387,8 +1531,8 @@ def test_sonar_streams_go_to_every_link_at_5_hz() -> None:
         counted.update(m.NAME for m in received(out, QGC))
         ids = [m.id for m in received(out, RADIO) if isinstance(m, DistanceSensor)]
         assert ids in ([], list(range(7)))
-    assert counted["DISTANCE_SENSOR"] == 50 * 7
-    assert counted["OBSTACLE_DISTANCE"] == 50
+    assert counted["DISTANCE_SENSOR"] == 10 * 7
+    assert counted["OBSTACLE_DISTANCE"] == 10
 
 
 def test_sonar_messages_can_be_requested_and_turned_off_per_link() -> None:
@@ -1497,3 +1641,66 @@ def test_the_vehicles_own_sonar_verdict_counts(verdict: object, healthy: bool) -
     builder = SnapshotBuilder(ring=RING)
     noted(builder, 0.0)
     assert builder.proximity(_Vehicle(verdict), 0.0).healthy is healthy
+
+
+# -- TIMESYNC and the banner ------------------------------------------------------------------
+
+
+def test_timesync_request_is_answered_on_its_link_with_our_time_a_reply_is_not() -> None:
+    service = make(links=(QGC, MAVSDK))
+    service.messages_to_send(0.0)
+    service.receive(frame(Timesync(tc1=0, ts1=123_456_789)), QGC, 0.5)
+    assert service.messages_to_send(0.5) == [
+        Outgoing(message=Timesync(tc1=500_000_000, ts1=123_456_789), to=QGC)
+    ]
+    service.receive(frame(Timesync(tc1=777, ts1=1)), QGC, 0.6)  # a reply: nothing to say
+    assert service.messages_to_send(0.6) == []
+
+
+def test_each_link_sends_its_own_timesync_request_every_ten_seconds() -> None:
+    service = make(links=(QGC,), snapshot=None)
+    service.add_link(MAVSDK, 3.0)
+    steps = run(service, 0.0, 25.0)
+    requests = [
+        (round(now, 2), o.to, o.message)
+        for now, out in steps
+        for o in out
+        if isinstance(o.message, Timesync)
+    ]
+    assert requests == [
+        (10.0, QGC, Timesync(tc1=0, ts1=10_000_000_001)),  # our time in ns + our system id
+        (13.0, MAVSDK, Timesync(tc1=0, ts1=13_000_000_001)),
+        (20.0, QGC, Timesync(tc1=0, ts1=20_000_000_001)),
+        (23.0, MAVSDK, Timesync(tc1=0, ts1=23_000_000_001)),
+    ]
+    assert service.message_interval(Timesync.MSG_ID, QGC) is None  # not a stream
+
+
+def test_a_parameter_download_gets_the_banner_first_on_its_link_only() -> None:
+    identity = dataclasses.replace(IDENTITY, banner="ArduRover V4.7.0-dev (52aafa0d)")
+    service = TelemetryService(identity, 0.0)
+    service.add_link(QGC, 0.0)
+    service.add_link(MAVSDK, 0.0)
+    service.messages_to_send(0.0)
+    service.receive(frame(ParamRequestList(target_system=1, target_component=1)), QGC, 0.5)
+    service.receive(frame(ParamRequestList(target_system=2, target_component=1)), MAVSDK, 0.5)
+    out = service.messages_to_send(0.5)
+    assert [(o.message, o.to) for o in out] == [
+        (Statustext(severity=6, text="ArduRover V4.7.0-dev (52aafa0d)", id=0, chunk_seq=0), QGC)
+    ]
+    plain = make(links=(QGC,))
+    plain.messages_to_send(0.0)
+    plain.receive(frame(ParamRequestList(target_system=1, target_component=1)), QGC, 0.5)
+    assert plain.messages_to_send(0.5) == []  # no banner given: none sent
+
+
+def test_message_interval_as_get_message_interval_reports_it() -> None:
+    service = make(links=(QGC,))
+    assert service.message_interval(Attitude.MSG_ID, QGC) == 1_000_000
+    assert service.message_interval(Attitude.MSG_ID, "udp:new") == 1_000_000  # the defaults
+    assert service.message_interval(HomePosition.MSG_ID, QGC) == -1  # on change / request
+    assert service.message_interval(AutopilotVersion.MSG_ID, QGC) == -1
+    assert service.message_interval(Heartbeat.MSG_ID, QGC) == 1_000_000
+    assert service.message_interval(99_999, QGC) is None
+    service.set_message_interval(Attitude.MSG_ID, -1, QGC)
+    assert service.message_interval(Attitude.MSG_ID, QGC) == -1
