@@ -17,6 +17,7 @@ from autopilot.parameters import (
     FAILSAFE_PARAMS,
     FENCE_PARAMS,
     GCS_COMPAT_PARAMS,
+    MODE_PARAMS,
     NAV_PARAMS,
     TRACKER_PARAMS,
     VEHICLE_PARAMS,
@@ -58,6 +59,7 @@ WIDE = (
 def test_tables_hold_the_expected_parameters() -> None:
     assert ALL_TABLES == (
         NAV_PARAMS,
+        MODE_PARAMS,
         TRACKER_PARAMS,
         ESTIMATOR_PARAMS,
         FAILSAFE_PARAMS,
