@@ -23,9 +23,9 @@ What a user sees of each, as ArduPilot Rover:
   LOIT_SPEED_GAIN per metre outside, up to the waypoint speed.
 - SIMPLE: the sticks are a direction and a speed in the frame of the heading at
   arming (SIMPLE_TYPE 0) or of north (1).
-- CIRCLE: circles a centre CIRC_RADIUS ahead of where it was entered, at
-  CIRC_SPEED (0: the waypoint speed; the vehicle chooses), clockwise unless
-  CIRC_DIR is 1.
+- CIRCLE: circles the point where it was entered, CIRC_RADIUS out (it first
+  drives out to the edge straight ahead), at CIRC_SPEED (0: the waypoint speed),
+  clockwise unless CIRC_DIR is 1.
 - AUTO: the mission. RTL: straight home, then stopped there. SMART_RTL: back
   home along the path recorded while armed (refused when there is none).
 - GUIDED: a target position, a velocity, or a heading (or turn rate) at a speed;
@@ -350,11 +350,14 @@ class SimpleMode(Mode):
 
 
 class CircleMode(Mode):
-    """Circle a centre CIRC_RADIUS ahead, along a polygon of short chords.
+    """Circle the point where the mode was entered, CIRC_RADIUS out, as ArduPilot's CIRCLE.
 
-    Each chord is a tracker leg that runs on into the next (so the tracker plans the
-    corners between them); the next chord starts when the vehicle is within a third
-    of a chord of its end or has passed it.
+    The vehicle first drives out to the edge straight ahead, then round a polygon of short
+    chords (clockwise seen from above unless CIRC_DIR is 1). Each chord is a tracker leg
+    that runs on into the next (so the tracker plans the corners between them); the next
+    chord starts when the vehicle is within a third of a chord of its end or has passed
+    it. The radius is at least CIRCLE_MIN_RADIUS_M, and for an Ackermann frame a little
+    more than its turning circle.
     """
 
     number = ModeNumber.CIRCLE
@@ -366,7 +369,8 @@ class CircleMode(Mode):
         self._start_rad = 0.0
         self._step_rad = 0.0
         self._chords = CIRCLE_MIN_CHORDS
-        self._index = 0
+        #: The chord being driven; -1 is the way out from the centre to the edge.
+        self._index = -1
 
     @property
     def center_ne_m(self) -> tuple[float, float]:
@@ -384,36 +388,40 @@ class CircleMode(Mode):
         if isinstance(model, Ackermann):
             radius = max(radius, 1.2 * model.min_turn_radius_m)
         self._radius_m = radius
-        self._center = (
-            pose.n_m + radius * math.cos(pose.yaw_rad),
-            pose.e_m + radius * math.sin(pose.yaw_rad),
-        )
+        self._center = (pose.n_m, pose.e_m)
         chords = round(2.0 * math.pi * radius / CIRCLE_CHORD_M)
         self._chords = max(CIRCLE_MIN_CHORDS, min(CIRCLE_MAX_CHORDS, chords))
         clockwise = ctx.params["CIRC_DIR"] == 0
         self._step_rad = (1.0 if clockwise else -1.0) * 2.0 * math.pi / self._chords
-        # The vehicle is on the circle, opposite the centre's bearing from it.
-        self._start_rad = pose.yaw_rad + math.pi
-        self._index = 0
+        self._start_rad = pose.yaw_rad  # the edge straight ahead
+        self._index = -1
 
     def _vertex(self, k: int) -> tuple[float, float]:
+        if k < 0:
+            return self._center
         angle = self._start_rad + k * self._step_rad
         cn, ce = self._center
         return cn + self._radius_m * math.cos(angle), ce + self._radius_m * math.sin(angle)
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
         pose = ctx.pose
-        for _ in range(self._chords):
+        for _ in range(self._chords + 1):
             a, b = self._vertex(self._index), self._vertex(self._index + 1)
             length = math.hypot(b[0] - a[0], b[1] - a[1])
             along = ((pose.n_m - a[0]) * (b[0] - a[0]) + (pose.e_m - a[1]) * (b[1] - a[1])) / length
-            near = math.hypot(b[0] - pose.n_m, b[1] - pose.e_m) <= length / 3.0
+            chord = math.hypot(
+                self._vertex(1)[0] - self._vertex(0)[0], self._vertex(1)[1] - self._vertex(0)[1]
+            )
+            near = math.hypot(b[0] - pose.n_m, b[1] - pose.e_m) <= chord / 3.0
             if not (near or along >= length):
                 break
             self._index = (self._index + 1) % self._chords
         a, b = self._vertex(self._index), self._vertex(self._index + 1)
         c = self._vertex(self._index + 2)
         speed = min(ctx.nav_speed_mps, ctx.model.speed_max_mps)
+        chord = math.hypot(
+            self._vertex(1)[0] - self._vertex(0)[0], self._vertex(1)[1] - self._vertex(0)[1]
+        )
         return ModeCommand(
             directive=DriveTo(
                 seq=0,
@@ -422,7 +430,7 @@ class CircleMode(Mode):
                 dest_n_m=b[0],
                 dest_e_m=b[1],
                 speed_mps=speed,
-                accept_radius_m=math.hypot(b[0] - a[0], b[1] - a[1]) / 3.0,
+                accept_radius_m=chord / 3.0,
                 stop_at_end=False,
                 next_bearing_rad=math.atan2(c[1] - b[1], c[0] - b[0]),
             )

@@ -1176,8 +1176,9 @@ MODE_PARAMS: tuple[ParamSpec, ...] = (
         "m",
         0.0,
         100.0,
-        "CIRCLE: radius of the circle, whose centre is this far ahead of the vehicle when "
-        "the mode is entered (an Ackermann frame's circle is at least its turning circle).",
+        "CIRCLE: radius of the circle round the point where the mode is entered (the "
+        "vehicle first drives out this far straight ahead); an Ackermann frame's circle is "
+        "at least its turning circle.",
     ),
     _real(
         "CIRC_SPEED",
