@@ -13,27 +13,32 @@ only *when* each message goes to which link and *how* the snapshot is scaled int
 MAVLink's integers; it never changes vehicle state, reads no clock (time is ``now``,
 monotonic seconds) and does no I/O.
 
-Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`:
-SYS_STATUS 1 Hz, GLOBAL_POSITION_INT 5, LOCAL_POSITION_NED 5, ATTITUDE 10, GPS_RAW_INT 2,
-VFR_HUD 4, HOME_POSITION 1, BATTERY_STATUS 1, EXTENDED_SYS_STATE 1, NAV_CONTROLLER_OUTPUT
-4, MISSION_CURRENT 1, EKF_STATUS_REPORT 2, SYSTEM_TIME 1, DISTANCE_SENSOR 5 (one per sonar),
-OBSTACLE_DISTANCE 5). A link starts at the defaults
-when it is added, or when any frame first arrives on it; only ground-station links
-should be fed in (the io-board link is not one). AUTOPILOT_VERSION is never streamed,
-only requested. Rates change per link, never for the others:
+Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`):
+ArduPilot Rover 4.7's defaults, every message of its stream groups at 1 Hz (its MAVn_*
+stream-rate parameters), in its groups' order; HOME_POSITION, EXTENDED_SYS_STATE and
+SIM_STATE are streamable but off (0) until asked for. A link starts at the defaults
+when it is added, or when any frame first arrives on it, and gets HOME_POSITION once
+then; only ground-station links should be fed in (the io-board link is not one).
+AUTOPILOT_VERSION is never streamed, only requested. Rates change per link, never for
+the others:
 
 - SET_MESSAGE_INTERVAL (:meth:`~TelemetryService.set_message_interval`, called by the
-  command service): -1 off, 0 back to the default, > 0 an interval in microseconds.
-- REQUEST_DATA_STREAM (handled here, no ACK, as ArduPilot): ArduPilot's SRn_ stream
-  groups (:data:`STREAM_GROUPS`): 0 ALL, 1 RAW_SENSORS, 2 EXTENDED_STATUS (SYS_STATUS,
-  MISSION_CURRENT, GPS_RAW_INT, NAV_CONTROLLER_OUTPUT), 3 RC_CHANNELS, 6 POSITION
-  (GLOBAL_POSITION_INT, LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE), 11 EXTRA2 (VFR_HUD),
-  12 EXTRA3 (SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT, DISTANCE_SENSOR,
-  OBSTACLE_DISTANCE: ArduPilot Rover streams its rangefinders and proximity sensors as
-  DISTANCE_SENSOR in EXTRA3). RAW_SENSORS and
-  RC_CHANNELS hold nothing we stream to a ground station; HOME_POSITION and
+  command service): -1 off, 0 back to the default, > 0 an interval in microseconds;
+  GET_MESSAGE_INTERVAL reads it back (:meth:`~TelemetryService.message_interval`).
+- REQUEST_DATA_STREAM (handled here, no ACK, as ArduPilot): ArduPilot Rover's STREAM_*
+  groups (:data:`STREAM_GROUPS`) for the messages this vehicle has: 0 ALL, 1 RAW_SENSORS
+  (RAW_IMU), 2 EXTENDED_STATUS (SYS_STATUS, POWER_STATUS, MEMINFO, MISSION_CURRENT,
+  GPS_RAW_INT, NAV_CONTROLLER_OUTPUT), 3 RC_CHANNELS (SERVO_OUTPUT_RAW, RC_CHANNELS),
+  4 RAW_CONTROLLER (RC_CHANNELS_SCALED), 6 POSITION (GLOBAL_POSITION_INT,
+  LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE, SIMSTATE, AHRS2), 11 EXTRA2 (VFR_HUD),
+  12 EXTRA3 (AHRS, DISTANCE_SENSOR, SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT,
+  VIBRATION, and OBSTACLE_DISTANCE, which ArduPilot does not send). HOME_POSITION and
   EXTENDED_SYS_STATE belong to no group, as in ArduPilot Rover. start_stop 0 or a rate
   of 0 stops the group; start_stop other than 0/1 is ignored, as ArduPilot does.
+
+TIMESYNC (:meth:`~TelemetryService.handle_timesync`): a request (tc1 0) is answered on
+its link with our time in ns and ts1 echoed; every link gets our own request every
+:data:`TIMESYNC_PERIOD_S`. PARAM_REQUEST_LIST gets the identity's banner on its link.
 
 Whichever came last wins. Every rate is capped at :data:`MAX_RATE_HZ` (50 Hz). A
 changed rate restarts that stream: one copy at once, then on the new grid; asking
@@ -49,8 +54,10 @@ snapshot and shared, as the same frozen record, by every link they go to. When
 nothing is due the call returns at once; it runs at 50 Hz with several links.
 
 Conditional messages are skipped (their grid moves on) while they would say nothing
-true: GLOBAL_POSITION_INT and LOCAL_POSITION_NED without a position (QGroundControl
-then places the vehicle from GPS_RAW_INT, and a 0/0 position is never sent),
+true: GLOBAL_POSITION_INT, LOCAL_POSITION_NED and AHRS2 without a position (QGroundControl
+then places the vehicle from GPS_RAW_INT, and a 0/0 position is never sent), RAW_IMU
+before an IMU sample, SERVO_OUTPUT_RAW and RC_CHANNELS_SCALED before a motor command,
+SIMSTATE and SIM_STATE without a simulator's truth,
 HOME_POSITION before a home exists, NAV_CONTROLLER_OUTPUT outside autonomous modes
 (``snapshot.nav`` None), BATTERY_STATUS without a battery measurement, DISTANCE_SENSOR
 and OBSTACLE_DISTANCE without a sonar ring. Nothing is sent before the first snapshot.

@@ -52,7 +52,7 @@ from autopilot.messages import (
     RangeSample,
     SensorSample,
 )
-from autopilot.modes import ModeNumber
+from autopilot.modes import AUTOPILOT_MODES, ModeNumber
 from autopilot.sonar_ring import SonarRing
 from autopilot.vehicle import Vehicle, VehicleOutput
 from mavlink_bridge.telemetry_service import (
@@ -70,7 +70,8 @@ from mavlink_bridge.telemetry_service import (
 
 #: A sensor that has not reported for this long is reported unhealthy.
 STALE_S = 1.0
-_AUTONOMOUS = frozenset({ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.GUIDED})
+#: NAV_CONTROLLER_OUTPUT only in these, as ArduPilot Rover (``is_autopilot_mode``).
+_AUTONOMOUS = AUTOPILOT_MODES
 _PRESENT_UNHEALTHY = SensorState(present=True, enabled=True, healthy=False)
 
 
