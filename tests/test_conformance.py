@@ -123,6 +123,13 @@ def test_rates_are_classes(count: int, duration: float, expected: str) -> None:
     assert normalise.rate_class(count, duration) == expected
 
 
+def test_a_rate_comes_from_the_intervals_not_from_where_the_window_falls() -> None:
+    # Five copies of a 1 Hz stream in a 6 s window: "~1 Hz", not 5/6 or 4/6 of it.
+    assert normalise.interval_rate_class([0.9, 1.9, 2.9, 3.9, 4.9], 6.0) == "~1 Hz"
+    assert normalise.interval_rate_class([0.5 * i for i in range(12)], 6.0) == "~2 Hz"
+    assert normalise.interval_rate_class([], 6.0) == "none"
+
+
 def test_latency_classes() -> None:
     assert [normalise.latency(t) for t in (0.05, 1.0, 3.0)] == ["immediate", "within 1 s", "late"]
 

@@ -57,6 +57,18 @@ def rate_class(count: int, duration_s: float) -> str:
 
 #: A measurement in a text: a number with a fraction, or one with a unit after it
 #: ("dist 3m", "12.6V", "50%"). Other integers (item numbers, counts) are kept.
+def interval_rate_class(stamps: list[float], window_s: float) -> str:
+    """:func:`rate_class` of messages received at ``stamps`` (s) within ``window_s``.
+
+    With three or more, the rate is from the mean interval between them; with fewer, it
+    is the count over the window.
+    """
+    if len(stamps) >= 3 and stamps[-1] > stamps[0]:
+        span = stamps[-1] - stamps[0]
+        return rate_class(len(stamps) - 1, span)
+    return rate_class(len(stamps), window_s)
+
+
 _NUMBER = re.compile(r"(?<![#\w.])-?(?:\d+\.\d+|\d+(?=\s?(?:m/s|mAh|ms|m|s|V|A|%|deg|Hz)\b|%))")
 
 

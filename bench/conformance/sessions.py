@@ -629,6 +629,7 @@ COMMANDS: tuple[tuple[str, int, tuple[float, ...]], ...] = (
     ("get_home_position", 410, ()),
     ("set_message_interval", 511, (30, 200000)),
     ("set_message_interval_default", 511, (30, 0)),
+    ("get_message_interval", 510, (30,)),
     ("request_protocol_version", 519, (1,)),
     ("preflight_storage_read", 245, (0,)),
     ("reboot_do_nothing", 246, (0,)),
@@ -673,15 +674,20 @@ STREAM_WINDOW_S = 6.0
 
 
 def rates(s: Station, step: str, types: list[str] | None = None) -> None:
-    messages = s.collect(STREAM_WINDOW_S, types)
-    counts: dict[str, int] = {}
-    for m in messages:
-        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    shown = sorted(types) if types is not None else sorted(counts)
+    """Each message type's rate over the next window, from the intervals between copies
+    (so where the window falls does not move a 1 Hz stream to "~0.5 Hz")."""
+    mark = len(s.transcript)
+    s.collect(STREAM_WINDOW_S, types)
+    times: dict[str, list[float]] = {}
+    for entry in s.transcript[mark:]:
+        if entry["dir"] == "in" and entry["src"] == [1, 1]:
+            times.setdefault(entry["msg"], []).append(entry["t"])
+    shown = sorted(types) if types is not None else sorted(times)
     for kind in shown:
         if kind in ("STATUSTEXT", "COMMAND_ACK", "PARAM_VALUE", "TIMESYNC"):
             continue
-        s.observe(f"{step}.{kind}", n.rate_class(counts.get(kind, 0), STREAM_WINDOW_S))
+        stamps = times.get(kind, [])
+        s.observe(f"{step}.{kind}", n.interval_rate_class(stamps, STREAM_WINDOW_S))
 
 
 def session_streams(s: Station) -> None:
