@@ -31,7 +31,7 @@ INSTANCE = 54
 @pytest.fixture(scope="module")
 def results() -> Iterator[dict[str, dict[str, engine.SessionRun]]]:
     if peers.ardupilot_binary() is None:
-        pytest.skip(f"no ArduPilot Rover SITL binary at {peers.PEER_DIR / 'ardurover'}")
+        pytest.skip(f"no ArduPilot Rover SITL binary at {peers.ardupilot_path()}")
     yield engine.run_both(list(engine.ORDER), SPEEDUP, parallel=True, instance=INSTANCE)
 
 

@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     if not 1.0 <= args.speedup <= 50.0:
         parser.error("--speedup must be between 1 and 50")
     if peers.ardupilot_binary() is None:
-        print(f"no ArduPilot Rover SITL at {peers.PEER_DIR / 'ardurover'}", file=sys.stderr)
+        print(f"no ArduPilot Rover SITL at {peers.ardupilot_path()}", file=sys.stderr)
         return 2
     names = [name for name in engine.ORDER if name in (args.session or engine.ORDER)]
     try:

@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--speedup", type=float, default=10.0)
     args = parser.parse_args(argv)
     if peers.ardupilot_binary() is None:
-        print(f"no ArduPilot Rover SITL at {peers.PEER_DIR / 'ardurover'}", file=sys.stderr)
+        print(f"no ArduPilot Rover SITL at {peers.ardupilot_path()}", file=sys.stderr)
         return 2
     words = groups_kept()
     with peers.ardupilot(args.speedup, INSTANCE) as peer:

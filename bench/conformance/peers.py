@@ -41,10 +41,15 @@ class Peer:
     output: list[str]
 
 
-def ardupilot_binary() -> Path | None:
-    """ArduPilot's ``ardurover`` (``ARDUROVER`` in the environment overrides), if present."""
+def ardupilot_path() -> Path:
+    """Where ArduPilot's ``ardurover`` is looked for (``ARDUROVER`` in the environment)."""
     override = os.environ.get("ARDUROVER")
-    path = Path(override) if override else PEER_DIR / "ardurover"
+    return Path(override) if override else PEER_DIR / "ardurover"
+
+
+def ardupilot_binary() -> Path | None:
+    """ArduPilot's ``ardurover`` if it is there and executable."""
+    path = ardupilot_path()
     return path if path.is_file() and os.access(path, os.X_OK) else None
 
 
@@ -119,7 +124,7 @@ def ardupilot(speedup: float, instance: int) -> Iterator[Peer]:
     """ArduPilot Rover SITL (skid steering) on TCP 5760 + 10·instance, wiped at start."""
     binary = ardupilot_binary()
     if binary is None:
-        raise RuntimeError(f"no ArduPilot Rover SITL binary at {PEER_DIR / 'ardurover'}")
+        raise RuntimeError(f"no ArduPilot Rover SITL binary at {ardupilot_path()}")
     port = 5760 + 10 * instance
     with tempfile.TemporaryDirectory(prefix=f"conformance-ap{instance}-") as workdir:
         process = subprocess.Popen(

@@ -335,6 +335,9 @@ def session_qgc_connect(s: Station) -> None:
         custom = bytes(version.flight_custom_version).rstrip(b"\0")
         s.observe("autopilot_version.custom_is_ascii", str(custom.isascii() and len(custom) == 8))
         s.observe("autopilot_version.uid_set", str(version.uid != 0))
+    # QGC's ArduPilot plugin asks for HOME_POSITION and EXTENDED_SYS_STATE at 1 Hz.
+    for name, msgid in (("home_position", 242), ("extended_sys_state", 245)):
+        s.observe(f"interval_{name}.ack", n.ack(command(s, 511, msgid, 1_000_000)))
     # PROTOCOL_VERSION (QGC skips it for ArduPilot; older stations ask).
     s.drain()
     s.send(s.conn.mav.command_long_encode(1, 1, 512, 0, 300, 0, 0, 0, 0, 0, 0))
