@@ -1,7 +1,8 @@
 """Every parameter the vehicle shares with ArduPilot Rover states ArduPilot's facts.
 
 For each spec of the default store whose name ArduPilot Rover has, the type and default
-must be what ArduPilot's SITL reports (``--defaults rover.parm,rover-skid.parm``), the
+must be what ArduPilot's SITL reports (``--defaults rover.parm,rover-skid.parm``; a
+default may instead be the firmware's own, which those files change for the SITL), the
 units ArduPilot's unit code, the range inside ArduPilot's (a narrower one is this
 vehicle refusing values it cannot honour; a wider one would accept values ArduPilot
 calls out of range), and the enumerated values among ArduPilot's values (or, for a
@@ -32,7 +33,6 @@ _TUNED = (
     "this vehicle's estimator is its own filter (not EKF3), tuned for its sensors over "
     "this range (python -m bench.estimation)"
 )
-_NO_RC = "no RC receiver: ArduPilot SITL's defaults file sets a mode switch for its own RC"
 _SIM_COMPASS = (
     "ArduPilot SITL's simulated compasses (device ids, offsets); the board's magnetometer "
     "reaches the estimator through no ArduPilot compass driver and has no offsets"
@@ -41,13 +41,11 @@ _RC_CAL = (
     "RC1-4 at 1000/2000: QGroundControl takes 1100/1900 for never calibrated and opens "
     "its setup view at every connection"
 )
-_SPEED = "chosen for this small rover: 2 m/s cruising, waypoints reached within 2 m"
+_SPEED = "0: CRUISE_SPEED (2 m/s, ArduPilot's firmware default), as ArduPilot reads a 0"
 
 #: (name, aspect) → why the vehicle deliberately differs from ArduPilot there.
 ALLOWED: dict[tuple[str, str], str] = {
-    ("WP_RADIUS", "default"): _SPEED,
-    ("CRUISE_SPEED", "default"): _SPEED,
-    ("WP_SPEED", "default"): "0 means CRUISE_SPEED, as in ArduPilot; " + _SPEED,
+    ("WP_SPEED", "default"): _SPEED,
     ("WP_PIVOT_ANGLE", "default"): (
         "off: the tracker turns through corners without stopping (its description, "
         "python -m bench.corners)"
@@ -87,7 +85,6 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("OA_DB_EXPIRE", "listed"): "ArduPilot lists OA_DB_* only with OA_TYPE set (0 in its SITL)",
     ("OA_DB_SIZE", "listed"): "ArduPilot lists OA_DB_* only with OA_TYPE set (0 in its SITL)",
     ("BATT_CAPACITY", "default"): "the simulated pack holds 5000 mAh",
-    **{(f"MODE{n}", "default"): _NO_RC for n in (3, 4, 5)},
     **{(f"RC{n}_{end}", "default"): _RC_CAL for n in (2, 4) for end in ("MIN", "MAX")},
     **{
         (f"COMPASS_{kind}{suffix}", "default"): _SIM_COMPASS
@@ -137,8 +134,12 @@ def differences(spec: ParamSpec) -> dict[str, str]:
         default, kind = live
         if spec.type.value != kind:
             found["type"] = f"type {spec.type.value}, ArduPilot {kind}"
-        if not _same(spec.default, default):
-            found["default"] = f"default {spec.default:g}, ArduPilot {default:g}"
+        firmware = fixture()["firmware"].get(spec.name, default)
+        if not (_same(spec.default, default) or _same(spec.default, firmware)):
+            found["default"] = (
+                f"default {spec.default:g}, ArduPilot {default:g} "
+                f"(firmware {firmware:g}, its SITL's defaults files {default:g})"
+            )
     if "range" in facts and not spec.fixed:
         low, high = facts["range"]
         if spec.min < low - 1e-9 or spec.max > high + 1e-9:

@@ -4,7 +4,8 @@
 files ``sim_vehicle.py`` passes for ``rover-skid`` (``rover.parm``, ``rover-skid.parm``),
 waits until its parameter count stops growing (subsystems register theirs during
 boot), reads the whole list with PARAM_REQUEST_LIST, asks for any index it missed by
-index, and writes name → [value, MAV_PARAM_TYPE name], sorted by name. Beside them it
+index, and writes name → [value, MAV_PARAM_TYPE name], sorted by name; then boots it
+again without the defaults files for the firmware's own defaults (name → value). Beside them it
 writes the facts of ArduPilot's parameter metadata (``apm.pdef.json.gz``: units, range,
 enum values, bitmask bits; no descriptions). Both are kept for the groups (a name's first
 word: ``WP``, ``EK3``, ``RC1``) the vehicle's parameters belong to, and Rover's mode
@@ -117,10 +118,27 @@ def dumps(document: dict[str, Any]) -> str:
         f'{{\n "source": {json.dumps(document["source"])},\n'
         + f' "groups": {json.dumps(document["groups"])},\n "params": {{\n'
         + ",\n".join(rows)
+        + '\n },\n "firmware": {\n'
+        + ",\n".join(
+            f"  {json.dumps(name)}: {float(f'{value:.7g}')!r}"
+            for name, value in document["firmware"].items()
+        )
         + '\n },\n "metadata": {\n'
         + ",\n".join(facts)
         + "\n }\n}\n"
     )
+
+
+def read_booted(speedup: float, defaults_files: bool) -> dict[str, tuple[float, str]]:
+    """Every parameter of a freshly wiped SITL, with or without SITL's defaults files."""
+    with peers.ardupilot(speedup, INSTANCE, defaults_files=defaults_files) as peer:
+        station = Station(peer.url, peer.speedup)
+        station.recording = False
+        station.recv(["HEARTBEAT"], 60.0, lambda m: m.custom_mode != 16)
+        station.wait(10.0)  # past boot: the count no longer grows
+        params = read_all(station)
+        station.close()
+    return params
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,22 +150,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no ArduPilot Rover SITL at {peers.ardupilot_path()}", file=sys.stderr)
         return 2
     words = groups_kept()
-    with peers.ardupilot(args.speedup, INSTANCE) as peer:
-        station = Station(peer.url, peer.speedup)
-        station.recording = False
-        station.recv(["HEARTBEAT"], 60.0, lambda m: m.custom_mode != 16)
-        station.wait(10.0)  # past boot: the count no longer grows
-        params = read_all(station)
-        station.close()
+    params = read_booted(args.speedup, defaults_files=True)
+    firmware = read_booted(args.speedup, defaults_files=False)
     document = {
         "source": (
             "ArduPilot Rover SITL (ardurover 4.7.0-dev) --model rover-skid --defaults "
-            "rover.parm,rover-skid.parm: its PARAM_VALUE list after boot (params), and "
+            "rover.parm,rover-skid.parm: its PARAM_VALUE list after boot (params), the "
+            "firmware's own defaults, booted without the defaults files (firmware), and "
             "the facts of its apm.pdef.json (metadata), of the groups listed; regenerate with "
             "python -m bench.conformance.ardupilot_defaults"
         ),
         "groups": words,
         "params": {name: list(params[name]) for name in sorted(params) if group(name) in words},
+        "firmware": {name: firmware[name][0] for name in sorted(firmware) if group(name) in words},
         "metadata": metadata_facts(words),
     }
     args.out.write_text(dumps(document), encoding="utf-8")

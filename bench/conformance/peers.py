@@ -96,11 +96,17 @@ def _stop(process: subprocess.Popen[str], signum: int) -> None:
 
 
 def ardupilot_command(
-    binary: Path, instance: int, speedup: float, model: str = "rover-skid"
+    binary: Path,
+    instance: int,
+    speedup: float,
+    model: str = "rover-skid",
+    defaults_files: bool = True,
 ) -> list[str]:
+    """The SITL's command line; without ``defaults_files``, the firmware's own defaults."""
     defaults = [PEER_DIR / "rover.parm"]
     if model == "rover-skid":
         defaults.append(PEER_DIR / "rover-skid.parm")
+    chosen = ["--defaults", ",".join(str(path) for path in defaults)] if defaults_files else []
     return [
         str(binary),
         "-w",
@@ -110,8 +116,7 @@ def ardupilot_command(
         f"{speedup:g}",
         "--slave",
         "0",
-        "--defaults",
-        ",".join(str(path) for path in defaults),
+        *chosen,
         "--sim-address=127.0.0.1",
         f"-I{instance}",
         "--home",
@@ -120,7 +125,7 @@ def ardupilot_command(
 
 
 @contextlib.contextmanager
-def ardupilot(speedup: float, instance: int) -> Iterator[Peer]:
+def ardupilot(speedup: float, instance: int, defaults_files: bool = True) -> Iterator[Peer]:
     """ArduPilot Rover SITL (skid steering) on TCP 5760 + 10·instance, wiped at start."""
     binary = ardupilot_binary()
     if binary is None:
@@ -128,7 +133,7 @@ def ardupilot(speedup: float, instance: int) -> Iterator[Peer]:
     port = 5760 + 10 * instance
     with tempfile.TemporaryDirectory(prefix=f"conformance-ap{instance}-") as workdir:
         process = subprocess.Popen(
-            ardupilot_command(binary, instance, speedup),
+            ardupilot_command(binary, instance, speedup, defaults_files=defaults_files),
             cwd=workdir,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
