@@ -294,6 +294,7 @@ class VehicleNode:
 
     def remove_link(self, link: str) -> None:
         self.telemetry.remove_link(link)
+        self.log_service.remove_link(link)
 
     # -- the Service shape ------------------------------------------------------------
 
