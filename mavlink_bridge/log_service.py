@@ -30,9 +30,6 @@ What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
 - LOG_ERASE: erases every log except the run in progress (which the vehicle is
   writing; ArduPilot erases all and starts a new one). See :class:`LogDirectory` for
   how an erase is made atomic.
-- Nothing is sent to a link whose station sent no HEARTBEAT in the last 3 s
-  (ArduPilot's "give a heartbeat a chance"): a script must send heartbeats, as every
-  ground station does.
 - While armed, nothing of this is answered but one STATUSTEXT "Disarm for log download"
   (ArduPilot's), and a transfer in progress pauses until disarmed.
 
@@ -57,7 +54,6 @@ from typing import ClassVar, Protocol
 
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
-    Heartbeat,
     LogData,
     LogEntry,
     LogErase,
@@ -83,8 +79,6 @@ _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
 #: Requests of the log being sent that wait for their turn (MAVProxy sends 20 at once).
 MAX_QUEUED = 64
-#: No log traffic to a link whose station sent no heartbeat for this long (ArduPilot's).
-HEARTBEAT_WAIT_S = 3.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -166,7 +160,6 @@ class LogService:
     """Serves the logs of a :class:`LogFiles` port (none: no logs) on the link that asks."""
 
     HANDLES: ClassVar[tuple[type[Message], ...]] = (
-        Heartbeat,
         LogRequestList,
         LogRequestData,
         LogErase,
@@ -195,9 +188,6 @@ class LogService:
         self._listing: _Transfer | None = None
         self._out: list[Outgoing] = []
         self._warned_armed = False
-        #: When each link last brought a heartbeat (its station is there).
-        self._heard: dict[str, float] = {}
-        self._now = -math.inf  # the latest time seen
         #: Counters: chunks sent, bytes sent, lists answered, erases, read failures.
         self.chunks_sent = 0
         self.bytes_sent = 0
@@ -213,9 +203,6 @@ class LogService:
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message
-        if isinstance(message, Heartbeat):
-            self._heard[link] = now
-            return
         if not isinstance(message, LogRequestList | LogRequestData | LogErase | LogRequestEnd):
             return
         if not addressed_to_us(
@@ -240,44 +227,31 @@ class LogService:
             self._queued.clear()
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
-        self._now = max(self._now, now)
         if self._armed():
             out, self._out = self._out, []
             return out
-        if self._listing is not None and self._heard_from(self._listing.link, now):
+        if self._listing is not None:
             self._send_listing()
-        if self._sending is not None and self._heard_from(self._sending.link, now):
+        if self._sending is not None:
             self._send_data(now)
         out, self._out = self._out, []
         return out
 
     def next_deadline(self) -> float | None:
-        sending = self._sending
-        if sending is None or self._armed():
+        if self._sending is None or self._armed():
             return None
-        due = self._pacer.next_due(CHUNK_BYTES)
-        heard = self._heard.get(sending.link)
-        if heard is None or max(due, self._now) - heard > HEARTBEAT_WAIT_S:
-            return None  # until a heartbeat arrives (receive, then messages_to_send)
-        return due
+        return self._pacer.next_due(CHUNK_BYTES)
 
-    def _heard_from(self, link: str, now: float) -> bool:
-        """Whether ``link``'s station sent a heartbeat in the last 3 s (ArduPilot's rule:
-        no log traffic to a station that is gone or whose heartbeats cannot get through)."""
-        heard = self._heard.get(link)
-        return heard is not None and now - heard <= HEARTBEAT_WAIT_S
+    def on_timer(self, now: float) -> None:
+        """Nothing: what is due goes out in :meth:`messages_to_send`."""
 
     def remove_link(self, link: str) -> None:
-        """A link is gone: its heartbeat record and any transfer to it."""
-        self._heard.pop(link, None)
+        """A link is gone: so is any transfer to it."""
         if self._sending is not None and self._sending.link == link:
             self._sending = None
             self._queued.clear()
         if self._listing is not None and self._listing.link == link:
             self._listing = None
-
-    def on_timer(self, now: float) -> None:
-        """Nothing: what is due goes out in :meth:`messages_to_send`."""
 
     # -- handlers -----------------------------------------------------------------------
 

@@ -164,7 +164,6 @@ def qgc_param_download(ftp: Ftp) -> tuple[bytes, float]:
 
 
 def log_list(conn: Any) -> list[Any]:
-    conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # no log traffic without (ArduPilot's rule)
     conn.mav.log_request_list_send(1, 1, 0, 0xFFFF)
     entries: list[Any] = []
     deadline = time.monotonic() + 3
@@ -179,7 +178,6 @@ def log_list(conn: Any) -> list[Any]:
 
 
 def log_download(conn: Any, log_id: int, size: int) -> bytes:
-    conn.mav.heartbeat_send(6, 8, 0, 0, 0)
     conn.mav.log_request_data_send(1, 1, log_id, 0, 0xFFFFFFFF)
     data = bytearray(size)
     seen = 0

@@ -15,7 +15,6 @@ from mavlink_bridge.log_service import (
     LogService,
 )
 from mavlink_bridge.messages import (
-    Heartbeat,
     LogData,
     LogEntry,
     LogErase,
@@ -60,17 +59,6 @@ def frame(message: Message, system: int = 255) -> Frame:
     return Frame(src_system=system, src_component=190, message=message, signed=False)
 
 
-HEARTBEAT = Heartbeat(
-    type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
-)
-
-
-def beat(service: LogService, now: float, *links: str) -> None:
-    """The ground stations' heartbeats (no log traffic without them, as ArduPilot)."""
-    for link in links or (LINK, OTHER):
-        service.receive(frame(HEARTBEAT), link, now)
-
-
 def content(size: int, seed: int = 1) -> bytes:
     return bytes((i * 7 + seed) % 251 for i in range(size))
 
@@ -80,7 +68,6 @@ def make(logs: dict[str, bytes] | None = None, armed: list[bool] | None = None) 
     service = LogService(1, 1, armed=lambda: state[0])
     if logs is not None:
         service.files = MemoryLogs(logs)
-    beat(service, 0.0)
     return service
 
 
@@ -100,7 +87,6 @@ def download(
     )
     chunks: list[LogData] = []
     for _ in range(100_000):
-        beat(service, now, link)
         out = service.messages_to_send(now)
         assert all(o.to == link for o in out)
         chunks += [m for m in messages(out, LogData) if isinstance(m, LogData)]
@@ -190,7 +176,6 @@ def test_pace_is_bounded_per_wake_and_near_the_rate() -> None:
     now, most, calls = 0.0, 0, 0
     total = 0
     while True:
-        beat(service, now, LINK)
         out = service.messages_to_send(now)
         most = max(most, len(out))
         total += sum(m.count for m in messages(out, LogData) if isinstance(m, LogData))
@@ -266,7 +251,6 @@ def test_armed_vehicle_says_disarm_once_and_pauses_a_transfer() -> None:
         "Disarm for log download"
     ]
     armed[0] = False
-    beat(service, 2.0)
     rest = messages(service.messages_to_send(2.0), LogData)
     assert rest and isinstance(rest[0], LogData) and isinstance(first[-1], LogData)
     assert rest[0].ofs == first[-1].ofs + CHUNK_BYTES
@@ -274,7 +258,6 @@ def test_armed_vehicle_says_disarm_once_and_pauses_a_transfer() -> None:
 
 def test_erase_keeps_the_run_in_progress() -> None:
     service = LogService(1, 1)
-    beat(service, 0.0)
     logs = MemoryLogs(
         {"run-0001.tlog": b"x", "board-0001.tlog": b"y", "run-0002.tlog": b"z"},
         in_use=("run-0002.tlog",),
@@ -357,7 +340,6 @@ def test_gap_requests_sent_at_once_are_all_served_in_turn() -> None:
     got: dict[int, bytes] = {}
     now = 0.0
     while True:
-        beat(service, now, LINK)
         for m in messages(service.messages_to_send(now), LogData):
             assert isinstance(m, LogData)
             got[m.ofs] = bytes(m.data[: m.count])
@@ -370,21 +352,10 @@ def test_gap_requests_sent_at_once_are_all_served_in_turn() -> None:
     assert all(got[ofs] == data[ofs : ofs + 90] for ofs in got)
 
 
-def test_nothing_goes_to_a_station_whose_heartbeats_stopped() -> None:
-    service = LogService(1, 1)
-    service.files = MemoryLogs({"run-0001.tlog": content(100_000)})
+def test_a_link_that_goes_ends_its_transfer() -> None:
+    service = make({"run-0001.tlog": content(100_000)})
     request = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=10**6)
     service.receive(frame(request), LINK, 0.0)
-    assert service.messages_to_send(0.0) == [] and service.next_deadline() is None
-    beat(service, 0.5, LINK)
-    sent = messages(service.messages_to_send(0.5), LogData)
-    assert sent
-    deadline = service.next_deadline()
-    assert deadline is not None and deadline > 0.5
-    # 3 s after the last heartbeat the stream pauses; the next heartbeat resumes it.
-    assert messages(service.messages_to_send(3.6), LogData) == []
-    assert service.next_deadline() is None
-    beat(service, 4.0, LINK)
-    more = messages(service.messages_to_send(4.0), LogData)
-    assert more and isinstance(more[0], LogData) and isinstance(sent[-1], LogData)
-    assert more[0].ofs == sent[-1].ofs + CHUNK_BYTES
+    assert messages(service.messages_to_send(0.0), LogData)
+    service.remove_link(LINK)
+    assert service.next_deadline() is None and not service.in_progress
