@@ -1,6 +1,14 @@
-"""Mission upload and download time, this vehicle against a minimal reference responder.
+"""Mission upload and download time, this vehicle against ArduPilot's SITL and a minimal
+reference responder.
 
-Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients pymavlink,mavsdk]``.
+Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients pymavlink,mavsdk]
+[--no-ardupilot]``.
+
+ArduPilot Rover's SITL binary (``ARDUPILOT_BINARY``, when present; ``--no-ardupilot``
+leaves it out) is timed with the same pymavlink client over its TCP port, at real time
+(instance ``ARDUPILOT_INSTANCE``), next to ``rover sitl``: the first table gives both
+and the ratio ArduPilot / rover sitl per direction (how many times faster the vehicle
+is). ArduPilot asks for one item per 50 Hz loop, so 500 items take it about 10 s.
 
 For each client (pymavlink driving the protocol by hand, one request in flight as the
 protocol has it; MAVSDK's ``mission_raw``) and each target (``rover sitl`` at real
@@ -19,7 +27,9 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import re
+import subprocess
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -43,18 +53,28 @@ from bench.mavlink_common import (
 )
 
 TARGET_RATIO = 1.5
+#: How many times faster than ArduPilot the vehicle should move a mission.
+ARDUPILOT_SPEEDUP_TARGET = 50.0
+ARDUPILOT_DIR = Path(__file__).resolve().parents[2] / "shared" / "peers" / "ardupilot"
+ARDUPILOT_BINARY = ARDUPILOT_DIR / "ardurover"
+ARDUPILOT_INSTANCE = 12  # TCP port 5760 + 10 x instance
+ARDUPILOT_BOOT_S = 60.0  # until it takes an upload (NO_SPACE while its storage starts)
 DEFAULT_HOME = (40.95585, -76.8845)  # the default scenario's
 STEP_TIMEOUT_S = 1.5  # above the vehicle's 1 s re-request interval
 MAX_RETRIES = 5
 
 ClientName = Literal["pymavlink", "mavsdk"]
-TargetName = Literal["vehicle", "reference"]
+TargetName = Literal["vehicle", "reference", "ardupilot"]
 CLIENTS: tuple[ClientName, ...] = ("pymavlink", "mavsdk")
 TARGETS: tuple[TargetName, ...] = ("vehicle", "reference")
 
 _FRAME_GLOBAL = 0
 _FRAME_GLOBAL_RELATIVE_ALT_INT = 6
 _NAV_WAYPOINT = 16
+_FRAME_BACK = {5: 0, 6: 3, 11: 10}
+_FRAME_MISSION = 2
+_FENCE_COMMANDS = frozenset(range(5000, 5005))
+_RALLY_POINT = 5100
 
 
 class TransferError(RuntimeError):
@@ -79,21 +99,26 @@ class WireItem:
     z: float
 
     def same_content(self, other: WireItem) -> bool:
-        """Equal on the wire (floats compared as float32, current ignored)."""
-        return (self.seq, self.frame, self.command, self.autocontinue, self.x, self.y) == (
-            other.seq,
-            other.frame,
-            other.command,
-            other.autocontinue,
-            other.x,
-            other.y,
-        ) and all(
+        """Equal on the wire (floats compared as float32, current ignored), either side
+        as ArduPilot sends items back or as sent: frames 5/6/11 as 0/3/10 and an item
+        without a location in frame 2 as 0; fence items (5000-5004) in frame 0 without
+        altitude, fence and rally (5100) items with autocontinue 0."""
+        return self._as_sent_back() == other._as_sent_back() and all(
             math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-6)
             for a, b in zip(self._floats(), other._floats(), strict=True)
         )
 
+    def _as_sent_back(self) -> tuple[int, ...]:
+        frame = _FRAME_BACK.get(self.frame, self.frame)
+        if (frame, self.x, self.y) == (_FRAME_MISSION, 0, 0) or self.command in _FENCE_COMMANDS:
+            frame = _FRAME_GLOBAL
+        plan_item = self.command in _FENCE_COMMANDS or self.command == _RALLY_POINT
+        autocontinue = 0 if plan_item else self.autocontinue
+        return (self.seq, frame, self.command, autocontinue, self.x, self.y)
+
     def _floats(self) -> tuple[float, ...]:
-        return (self.param1, self.param2, self.param3, self.param4, self.z)
+        z = 0.0 if self.command in _FENCE_COMMANDS else self.z
+        return (self.param1, self.param2, self.param3, self.param4, z)
 
 
 def make_items(count: int, home: tuple[float, float] = DEFAULT_HOME) -> list[WireItem]:
@@ -152,13 +177,29 @@ def check_download(sent: Sequence[WireItem], got: Sequence[WireItem]) -> None:
 class PymavlinkClient:
     """The mission protocol driven by hand on a pymavlink connection, one request at a time."""
 
-    def __init__(self, port: int) -> None:
-        self.conn: Any = pymavlink_gcs(f"udpin:127.0.0.1:{port}")
+    def __init__(self, url: str) -> None:
+        self.conn: Any = pymavlink_gcs(url)
         self.target_system = 0
         self.retries = 0
 
     def connect(self) -> None:
-        self.target_system = wait_vehicle(self.conn)
+        self.target_system = wait_vehicle(self.conn, ARDUPILOT_BOOT_S)
+
+    def wait_until_it_takes_uploads(self, timeout_s: float) -> None:
+        """Start a one-item upload until the vehicle asks for the item rather than answer
+        NO_SPACE (ArduPilot does while its storage starts; an empty list it takes even
+        then), then end it with an empty one."""
+        deadline = time.perf_counter() + timeout_s
+        mav = self.conn.mav
+        while time.perf_counter() < deadline:
+            mav.mission_count_send(self.target_system, VEHICLE_COMPONENT, 1, 0)
+            reply = self._recv(["MISSION_ACK", "MISSION_REQUEST", "MISSION_REQUEST_INT"])
+            if reply is not None and reply.get_type() != "MISSION_ACK":
+                mav.mission_count_send(self.target_system, VEHICLE_COMPONENT, 0, 0)
+                if (ack := self._recv(["MISSION_ACK"])) is not None and ack.type == 0:
+                    return
+            time.sleep(0.5)
+        raise TransferError(f"no upload taken within {timeout_s} s")
 
     def close(self) -> None:
         self.conn.close()
@@ -353,6 +394,39 @@ class Timing:
 
 
 @contextlib.contextmanager
+def running_ardupilot(workdir: Path) -> Iterator[str]:
+    """ArduPilot Rover's SITL in ``workdir`` at real time; the URL of its TCP port."""
+    command = [
+        str(ARDUPILOT_BINARY),
+        "-w",
+        "--model",
+        "rover-skid",
+        "--speedup",
+        "1",
+        "--slave",
+        "0",
+        "--defaults",
+        f"{ARDUPILOT_DIR / 'rover.parm'},{ARDUPILOT_DIR / 'rover-skid.parm'}",
+        "--sim-address=127.0.0.1",
+        f"-I{ARDUPILOT_INSTANCE}",
+        "--home",
+        f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]},140,0",
+    ]
+    process = subprocess.Popen(
+        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        yield f"tcp:127.0.0.1:{5760 + 10 * ARDUPILOT_INSTANCE}"
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@contextlib.contextmanager
 def running_target(target: TargetName, port: int, workdir: Path) -> Iterator[Child]:
     if target == "vehicle":
         command = sitl_command(workdir / "state", "--gcs", f"udpout:127.0.0.1:{port}")
@@ -374,9 +448,15 @@ def home_from_banner(banner: Sequence[str]) -> tuple[float, float]:
 def measure(client_name: ClientName, target: TargetName, items: int, repeat: int) -> Timing:
     """Start ``target``, connect ``client_name``, upload and download ``repeat`` times."""
     timing = Timing(client=client_name, target=target, items=items)
+    if target == "ardupilot":
+        return measure_ardupilot(timing, repeat)
     port = free_port()
     # The client listens before the target starts, so that nothing the target sends is lost.
-    client: Client = PymavlinkClient(port) if client_name == "pymavlink" else MavsdkClient(port)
+    client: Client = (
+        PymavlinkClient(f"udpin:127.0.0.1:{port}")
+        if client_name == "pymavlink"
+        else MavsdkClient(port)
+    )
     try:
         with (
             tempfile.TemporaryDirectory() as tmp,
@@ -398,9 +478,74 @@ def measure(client_name: ClientName, target: TargetName, items: int, repeat: int
     return timing
 
 
-def run(items: int = 500, repeat: int = 3, clients: Sequence[ClientName] = CLIENTS) -> list[Timing]:
-    """Every (client, target) pair, vehicle first."""
-    return [measure(c, t, items, repeat) for c in clients for t in TARGETS]
+def measure_ardupilot(timing: Timing, repeat: int) -> Timing:
+    """ArduPilot's SITL, with the pymavlink client over its TCP port."""
+    with tempfile.TemporaryDirectory() as tmp, running_ardupilot(Path(tmp)) as url:
+        deadline = time.perf_counter() + ARDUPILOT_BOOT_S
+        while True:  # its TCP port opens a moment after it starts
+            try:
+                client = PymavlinkClient(url)
+                break
+            except OSError:
+                if time.perf_counter() > deadline:
+                    raise
+                time.sleep(0.2)
+        try:
+            started = time.perf_counter()
+            client.connect()
+            timing.connect_s = time.perf_counter() - started
+            client.wait_until_it_takes_uploads(ARDUPILOT_BOOT_S)
+            mission = make_items(timing.items)
+            for _ in range(repeat):
+                timing.upload_s.append(client.upload(mission))
+                timing.retries += client.retries
+                elapsed, got = client.download()
+                timing.retries += client.retries
+                # ArduPilot Rover keeps no acceptance radius (param2) for a waypoint.
+                radii = zip(got, mission, strict=False)
+                check_download(mission, [replace(g, param2=s.param2) for g, s in radii])
+                timing.download_s.append(elapsed)
+        finally:
+            client.close()
+    return timing
+
+
+def ardupilot_present() -> bool:
+    return ARDUPILOT_BINARY.is_file() and os.access(ARDUPILOT_BINARY, os.X_OK)
+
+
+def run(
+    items: int = 500,
+    repeat: int = 3,
+    clients: Sequence[ClientName] = CLIENTS,
+    *,
+    ardupilot: bool = False,
+) -> list[Timing]:
+    """Every (client, target) pair, vehicle first; ArduPilot with pymavlink only."""
+    timings = [measure(c, t, items, repeat) for c in clients for t in ("vehicle", "reference")]
+    if ardupilot and "pymavlink" in clients:
+        timings.append(measure("pymavlink", "ardupilot", items, repeat))
+    return timings
+
+
+def report_ardupilot(timings: Sequence[Timing], repeat: int) -> list[str]:
+    """ArduPilot against the vehicle, same pymavlink client: times and how many times faster."""
+    by = {(t.client, t.target): t for t in timings}
+    vehicle, ardupilot = by.get(("pymavlink", "vehicle")), by.get(("pymavlink", "ardupilot"))
+    if vehicle is None or ardupilot is None:
+        return ["ArduPilot SITL: not measured"]
+    lines = [
+        f"mission transfer, {vehicle.items} items, pymavlink, median of {repeat}: ArduPilot SITL "
+        f"(TCP, real time) vs rover sitl (target: ArduPilot / rover sitl >= "
+        f"{ARDUPILOT_SPEEDUP_TARGET:g})",
+        f"{'direction':<10}{'ArduPilot':>11}{'rover sitl':>12}{'ratio':>9}",
+    ]
+    for direction in ("upload", "download"):
+        a = median(getattr(ardupilot, f"{direction}_s"))
+        v = median(getattr(vehicle, f"{direction}_s"))
+        q = ratio(a, v)
+        lines.append(f"{direction:<10}{a:>10.2f}s{v:>11.3f}s{q:>8.0f}x")
+    return lines
 
 
 def report(timings: Sequence[Timing], repeat: int) -> list[str]:
@@ -441,14 +586,24 @@ def main() -> None:
     parser.add_argument("--items", type=int, default=500)
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--clients", default=",".join(CLIENTS))
+    parser.add_argument(
+        "--no-ardupilot", action="store_true", help="leave ArduPilot's SITL binary out"
+    )
     args = parser.parse_args()
     clients: list[ClientName] = []
     for name in args.clients.split(","):
         if name not in CLIENTS:
             raise SystemExit(f"unknown client {name!r}; choose from {', '.join(CLIENTS)}")
         clients.append("pymavlink" if name == "pymavlink" else "mavsdk")
-    timings = run(args.items, args.repeat, clients)
-    print("\n".join(report(timings, args.repeat)))
+    ardupilot = not args.no_ardupilot
+    if ardupilot and not ardupilot_present():
+        print(f"ArduPilot SITL not found at {ARDUPILOT_BINARY}: measuring without it")
+        ardupilot = False
+    timings = run(args.items, args.repeat, clients, ardupilot=ardupilot)
+    if ardupilot:
+        print("\n".join(report_ardupilot(timings, args.repeat)))
+        print()
+    print("\n".join(report([t for t in timings if t.target != "ardupilot"], args.repeat)))
 
 
 if __name__ == "__main__":

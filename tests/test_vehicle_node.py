@@ -301,7 +301,7 @@ def test_uploads_and_parameters_survive_a_restart_and_a_bad_upload_changes_nothi
     assert echo and echo[-1].param_value == 3.5
     sitl.step(0.3)
     stored = (state / "mission.waypoints").read_text()
-    qgc.take()  # the repeats of the upload's final ACK
+    qgc.take()  # the telemetry of those 0.3 s
 
     # A bad upload: an unsupported frame, refused with ACK 2; the stored mission stays.
     qgc.send(MissionCount(target_system=1, target_component=1, count=2, mission_type=0))
