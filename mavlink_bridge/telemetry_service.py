@@ -23,7 +23,9 @@ AUTOPILOT_VERSION is never streamed, only requested. Rates change per link, neve
 the others:
 
 - SET_MESSAGE_INTERVAL (:meth:`~TelemetryService.set_message_interval`, called by the
-  command service): -1 off, 0 back to the default, > 0 an interval in microseconds;
+  command service): -1 off, 0 back to the default (the rate REQUEST_DATA_STREAM last
+  gave the message's group on that link, as ArduPilot, else the default rate), > 0 an
+  interval in microseconds;
   GET_MESSAGE_INTERVAL reads it back (:meth:`~TelemetryService.message_interval`).
 - REQUEST_DATA_STREAM (handled here, no ACK, as ArduPilot): ArduPilot Rover's STREAM_*
   groups (:data:`STREAM_GROUPS`) for the messages this vehicle has: 0 ALL, 1 RAW_SENSORS
@@ -187,8 +189,11 @@ MAV_RESULT_UNSUPPORTED = 3
 MAV_RESULT_FAILED = 4
 
 # MAV_PROTOCOL_CAPABILITY
+CAP_MISSION_FLOAT = 1
+CAP_PARAM_FLOAT = 2
 CAP_MISSION_INT = 4
 CAP_COMMAND_INT = 8
+CAP_SET_ATTITUDE_TARGET = 64
 CAP_SET_POSITION_TARGET_LOCAL_NED = 128
 CAP_SET_POSITION_TARGET_GLOBAL_INT = 256
 CAP_MAVLINK2 = 8192
@@ -198,6 +203,8 @@ CAP_PARAM_ENCODE_C_CAST = 131072
 
 CAPABILITIES = (
     CAP_MAVLINK2
+    | CAP_MISSION_FLOAT
+    | CAP_PARAM_FLOAT
     | CAP_MISSION_INT
     | CAP_COMMAND_INT
     | CAP_PARAM_ENCODE_C_CAST
@@ -205,8 +212,11 @@ CAPABILITIES = (
     | CAP_MISSION_RALLY
     | CAP_SET_POSITION_TARGET_GLOBAL_INT
     | CAP_SET_POSITION_TARGET_LOCAL_NED
+    | CAP_SET_ATTITUDE_TARGET
 )
-"""What this product implements (MAVLINK_VEHICLE.md section 4); never FTP (32)."""
+"""What this product implements (MAVLINK_VEHICLE.md section 4): ArduPilot Rover's bits
+(MISSION_FLOAT: legacy MISSION_ITEM; PARAM_FLOAT; SET_ATTITUDE_TARGET in GUIDED) but
+COMPASS_CALIBRATION (none here) and FTP (not here), plus PARAM_ENCODE_C_CAST."""
 
 # MAV_SYS_STATUS_SENSOR
 SENSOR_3D_GYRO = 1
@@ -1365,6 +1375,9 @@ class TelemetryService:
         self._built: dict[int, tuple[Message, ...]] = {}
         self._home: GeoPoint | None = None
         self._links: dict[str, dict[int, _Stream]] = {}
+        #: The rate REQUEST_DATA_STREAM last gave a message's group on a link: what
+        #: SET_MESSAGE_INTERVAL's "default" (0) goes back to there, as in ArduPilot.
+        self._group_hz: dict[tuple[str, int], float] = {}
         self._requests: list[Outgoing] = []
         self._broadcast: dict[int, None] = {}  # an ordered set of message ids
         self._next_due_s = math.inf
@@ -1413,6 +1426,7 @@ class TelemetryService:
         """Stop everything for ``link``, requested copies included."""
         if self._links.pop(link, None) is None:
             return
+        self._group_hz = {key: hz for key, hz in self._group_hz.items() if key[0] != link}
         self._requests = [o for o in self._requests if o.to != link]
         self._refresh_deadline()
 
@@ -1470,7 +1484,8 @@ class TelemetryService:
         if interval_us == -1:
             period_s: float | None = None
         elif interval_us == 0:
-            period_s = 1.0 / default_hz if default_hz > 0 else None
+            rate_hz = self._group_hz.get((link, message_id), default_hz)
+            period_s = 1.0 / rate_hz if rate_hz > 0 else None
         elif interval_us > 0 and math.isfinite(interval_us):
             period_s = max(interval_us * 1e-6, 1.0 / MAX_RATE_HZ)
         else:
@@ -1641,6 +1656,7 @@ class TelemetryService:
         rate_hz = min(float(message.req_message_rate), MAX_RATE_HZ) if message.start_stop else 0.0
         period_s = 1.0 / rate_hz if rate_hz > 0 else None
         for msg_id in members:
+            self._group_hz[(link, msg_id)] = rate_hz
             self._set_period(link, msg_id, period_s, now)
         self._data_stream_requests += 1
 

@@ -279,6 +279,9 @@ def test_is_a_service() -> None:
 def test_enum_values_are_pymavlinks() -> None:
     assert CAPABILITIES == (
         mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | mav.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
         | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
         | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
@@ -475,6 +478,12 @@ def test_interval_minus_one_stops_and_zero_restores_the_default() -> None:
     assert service.set_message_interval(ExtendedSysState.MSG_ID, 100_000, QGC, now=4.0) == 0
     assert service.set_message_interval(ExtendedSysState.MSG_ID, 0, QGC, now=4.0) == 0
     assert service.interval_us(ExtendedSysState.MSG_ID, QGC) == -1
+    # After REQUEST_DATA_STREAM, the default is the rate it gave the group (ArduPilot's).
+    service.receive(frame(rds(6, 4)), QGC, 4.0)
+    assert service.set_message_interval(GlobalPositionInt.MSG_ID, -1, QGC, now=4.0) == 0
+    assert service.set_message_interval(GlobalPositionInt.MSG_ID, 0, QGC, now=4.0) == 0
+    assert service.interval_us(GlobalPositionInt.MSG_ID, QGC) == 250_000
+    assert service.interval_us(GlobalPositionInt.MSG_ID, MAVSDK) == 1_000_000
 
 
 def test_a_changed_interval_restarts_the_stream_at_once_an_unchanged_one_does_not() -> None:
@@ -650,7 +659,7 @@ def test_request_message_autopilot_version_goes_to_the_requester_only() -> None:
     assert out == [
         Outgoing(
             message=AutopilotVersion(
-                capabilities=8192 | 4 | 8 | 131072 | 16384 | 32768 | 256 | 128,
+                capabilities=8192 | 1 | 2 | 4 | 8 | 64 | 131072 | 16384 | 32768 | 256 | 128,
                 flight_sw_version=0x04050700,
                 middleware_sw_version=0,
                 os_sw_version=0,
