@@ -61,7 +61,8 @@ MISSION_ACK with an error from the uploader (MAVSDK's cancel) abandons the uploa
 
 Download: MISSION_REQUEST_LIST gets MISSION_COUNT, every MISSION_REQUEST_INT its
 MISSION_ITEM_INT and every legacy MISSION_REQUEST its MISSION_ITEM (float degrees;
-ArduPilot's warning ``REQUEST_WARNING`` once per download), each on its own (MAVProxy
+ArduPilot's warning ``REQUEST_WARNING`` once, and again after an upload of that plan
+type, as its SITL does), each on its own (MAVProxy
 keeps five in flight); an out-of-range seq gets ACK 13 (INVALID_SEQUENCE), after a
 MISSION_COUNT with the real size for a MISSION_REQUEST_INT, as ArduPilot. While an
 upload of a plan type runs, downloads of it are refused with ACK 14 (DENIED), as
@@ -576,7 +577,7 @@ class MissionService:
         self._outbox: list[Outgoing] = []
         self._upload: _Upload | None = None
         self._warned_item: set[int] = set()  # plan types whose upload had ITEM_WARNING
-        self._warned_request: set[tuple[_Peer, int]] = set()  # downloads with REQUEST_WARNING
+        self._warned_request: set[int] = set()  # plan types REQUEST_WARNING was sent for
         self._followed: dict[tuple[_Peer, int], _Download] = {}
         self._round_trips: dict[str, _RoundTrip] = {}
         self._committed: list[int] = []
@@ -707,6 +708,7 @@ class MissionService:
             self._ack(peer, MissionResult.DENIED, mission_type)
             return
         self._warned_item.discard(mission_type)
+        self._warned_request.discard(mission_type)  # ArduPilot warns again after an upload
         if message.count > self._max_items:
             self._rejected += 1
             self._ack(peer, MissionResult.NO_SPACE, mission_type)
@@ -821,10 +823,8 @@ class MissionService:
             self._ack(peer, MissionResult.INVALID_SEQUENCE, mission_type)
             return
         self._send_item(peer, mission_type, seq, legacy=legacy)
-        if legacy and (peer, mission_type) not in self._warned_request:
-            if len(self._warned_request) >= MAX_FOLLOWED:
-                self._warned_request.clear()
-            self._warned_request.add((peer, mission_type))
+        if legacy and mission_type not in self._warned_request:
+            self._warned_request.add(mission_type)
             self._warn(REQUEST_WARNING, peer)
         download = self._followed.get((peer, mission_type))
         if download is None:
@@ -855,7 +855,6 @@ class MissionService:
             self._denied += 1
             self._ack(peer, MissionResult.DENIED, mission_type)  # ArduPilot: not while receiving
             return
-        self._warned_request.discard((peer, mission_type))
         self._downloads += 1
         count = self._download_count(mission_type)
         self._send_count(peer, mission_type, count)

@@ -1343,16 +1343,20 @@ def test_every_fault_of_a_fence_geometry_is_error_as_ardupilot() -> None:
     assert out[0] == ack(QGC, MissionResult.ERROR, 1)
 
 
-def test_the_legacy_request_warning_comes_once_per_download() -> None:
+def test_the_legacy_request_warning_comes_once_then_again_after_an_upload() -> None:
+    # ArduPilot Rover 4.7's SITL: once, until an upload of that plan type (either form).
     service = MissionService(missions={0: OLD})
-    for _ in range(2):
-        got = []
-        listed = MissionRequestList(target_system=1, target_component=1)
-        send(service, QGC, listed)
+
+    def warnings_of_a_download() -> list[str]:
+        got = send(service, QGC, MissionRequestList(target_system=1, target_component=1))
         for seq in range(2):
             got += send(service, QGC, MissionRequest(target_system=1, target_component=1, seq=seq))
-        texts = [o.message.text for o in got if isinstance(o.message, Statustext)]
-        assert texts == [REQUEST_WARNING]
+        return [o.message.text for o in got if isinstance(o.message, Statustext)]
+
+    assert warnings_of_a_download() == [REQUEST_WARNING]
+    assert warnings_of_a_download() == []
+    upload(service, MAVSDK, QGC_PLAN[:2])
+    assert warnings_of_a_download() == [REQUEST_WARNING]
 
 
 def test_a_plan_being_uploaded_cannot_be_downloaded_meanwhile() -> None:
