@@ -171,8 +171,8 @@ RETRY_FIRST_S = 0.15
 RETRY_FACTOR = 4.0
 #: Repeats without any item from the uploader before probing below the item missing.
 PROBE_AFTER = 6
-#: An upload that makes no progress for this long is cancelled (ACK 15).
-UPLOAD_TIMEOUT_S = 5.0
+#: An upload that makes no progress for this long is cancelled (ACK 15), as ArduPilot's.
+UPLOAD_TIMEOUT_S = 8.0
 #: Unanswered repeats of a download before it is left to the client's own retries.
 DOWNLOAD_ROUNDS = 12
 #: Downloads followed at once (one per ground station and plan type); the oldest goes.
@@ -963,7 +963,7 @@ class MissionService:
             self._upload = None
             self._ack(upload.peer, MissionResult.OPERATION_CANCELLED, upload.mission_type)
             name = _PLAN_NAMES[upload.mission_type]
-            self._warn(f"{name} upload timed out at item {len(upload.items)}", upload.peer)
+            self._warn(f"{name} upload timeout", upload.peer)  # ArduPilot's words
             return
         upload.repeats += 1
         upload.silent += 1

@@ -350,7 +350,7 @@ def test_repeats_alternate_missing_and_next_then_cancel_with_15_keeping_the_old_
     assert out == [
         ack(QGC, 15),
         Outgoing(
-            message=Statustext(severity=WARNING, text="Mission upload timed out at item 1"),
+            message=Statustext(severity=WARNING, text="Mission upload timeout"),
             to=QGC.link,
         ),
     ]
