@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -400,3 +401,58 @@ def test_mavproxy_wp_load_prints_one_accepted_and_wp_list_reads_it_back(
         # One final ACK: MAVProxy prints every one it gets.
         assert mavproxy.output().count("Got MISSION_ACK: TYPE_MISSION: ACCEPTED") == 1
     assert [(int(m[1]), int(m[2])) for m in listed[1:]] == [(16, 3), (16, 3), (178, 0), (16, 10)]
+
+
+def test_a_script_that_takes_its_time_gets_one_request_per_item(gcs: Any) -> None:
+    # 50 ms per item, as a script that prints or logs each one: no request repeated (the
+    # vehicle asks again only after four of that link's round trips; ArduPilot after 1 s).
+    items = mission()
+    gcs.mav.mission_count_send(1, 1, len(items), 0)
+    asked = []
+    while True:
+        reply = recv(gcs, ["MISSION_REQUEST", "MISSION_ACK"])
+        if reply.get_type() == "MISSION_ACK":
+            break
+        asked.append(reply.seq)
+        time.sleep(0.05)
+        send_item(gcs, reply.seq, items[reply.seq], 0, legacy=False)
+    assert (reply.type, asked) == (0, [0, 1, 2, 3, 4])
+
+
+def rover(*args: str) -> str:
+    done = subprocess.run(
+        [sys.executable, "-m", "rover", *args],
+        capture_output=True,
+        text=True,
+        timeout=60.0,
+        check=False,
+    )
+    assert done.returncode == 0, f"rover {args}: {done.returncode}\n{done.stdout}{done.stderr}"
+    return done.stdout
+
+
+@pytest.mark.parametrize("kind", ["mission", "fence", "rally"])
+def test_rover_mission_moves_every_plan_type(target: Target, tmp_path: Path, kind: str) -> None:
+    # The vehicle's own client, against both: it answers MISSION_REQUEST and reads the
+    # plan back in ArduPilot's forms.
+    mission_type = {"mission": 0, "fence": 1, "rally": 2}[kind]
+    items = {"mission": mission, "fence": fence, "rally": rally}[kind]()
+    source = tmp_path / f"{kind}.waypoints"
+    rows = ["QGC WPL 110"]
+    for seq, item in enumerate(items):
+        rows.append(
+            f"{seq}\t0\t{item.frame}\t{item.command}\t{item.param1:.8f}\t{item.param2:.8f}\t"
+            f"0\t0\t{item.lat:.8f}\t{item.lon:.8f}\t{item.alt:.6f}\t{int(mission_type == 0)}"
+        )
+    source.write_text("\n".join(rows) + "\n")
+    argv = ("--type", kind, "--target-system", "1")
+    out = rover("mission", "upload", str(source), "--to", target.url, *argv)
+    assert out.splitlines()[0] == f"Uploaded {len(items)} items to system 1 ({kind})"
+    back = tmp_path / "back.waypoints"
+    out = rover("mission", "download", "--from", target.url, "--out", str(back), *argv)
+    assert out.startswith(f"Downloaded {len(items)} items from system 1 ({kind})")
+    got = [line.split("\t") for line in back.read_text().splitlines()[1:]]
+    first = 1 if mission_type == 0 else 0  # a mission's item 0 is the vehicle's home
+    for sent, row in zip(items[first:], got[first:], strict=True):
+        assert int(row[3]) == sent.command
+        assert (float(row[8]), float(row[9])) == pytest.approx((sent.lat, sent.lon), abs=1e-5)
