@@ -65,7 +65,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Session]:
         running_mavproxy(f"udpin:127.0.0.1:{udp_port}", work, "set param_ftp 0") as mavproxy,
     ):
         mavproxy.expect(r"Detected vehicle 1:1 on link 0", WAIT_S)
-        mavproxy.expect(r"\bMode HOLD\b", WAIT_S)
+        mavproxy.expect(r"\bMode MANUAL\b", WAIT_S)  # ArduPilot's boot mode (INITIAL_MODE 0)
         yield Session(mavproxy=mavproxy, tcp_port=tcp_port)
 
 

@@ -177,7 +177,7 @@ def test_a_mavwp_file_uploaded_by_hand_is_accepted_and_reads_back(gcs: Any) -> N
     assert current.total == len(uploaded) - 1
 
 
-def test_guided_arm_then_auto_flies_the_mission_to_its_end_in_hold(gcs: Any) -> None:
+def test_guided_arm_then_auto_flies_the_mission_to_its_end_in_auto(gcs: Any) -> None:
     uploaded = upload_by_hand(gcs, MISSION_FILE)
     wait_until_armable(gcs)
 
@@ -222,6 +222,9 @@ def test_guided_arm_then_auto_flies_the_mission_to_its_end_in_hold(gcs: Any) -> 
                 farthest_m, distance_m(message.lat * 1e-7, message.lon * 1e-7, HOME_DEG)
             )
     assert completed, f"mission not complete; reached {reached}, current {current_seqs}"
+    # Stopped in AUTO: where it came to rest.
+    recv(gcs, ["VFR_HUD"], 10.0, lambda m: from_vehicle(m) and m.groundspeed < 0.05)
+    position = recv(gcs, ["GLOBAL_POSITION_INT"], 5.0)
     assert reached == nav_seqs
     assert current_seqs[0] == 1 and current_seqs[-1] == uploaded[-1].seq
     assert gcs.flightmode == "AUTO"  # ArduPilot Rover's end of mission (MIS_DONE_BEHAVE 0)
