@@ -30,13 +30,14 @@ the others:
 - REQUEST_DATA_STREAM (handled here, no ACK, as ArduPilot): ArduPilot Rover's STREAM_*
   groups (:data:`STREAM_GROUPS`) for the messages this vehicle has: 0 ALL, 1 RAW_SENSORS
   (RAW_IMU), 2 EXTENDED_STATUS (SYS_STATUS, POWER_STATUS, MEMINFO, MISSION_CURRENT,
-  GPS_RAW_INT, NAV_CONTROLLER_OUTPUT), 3 RC_CHANNELS (SERVO_OUTPUT_RAW, RC_CHANNELS),
-  4 RAW_CONTROLLER (RC_CHANNELS_SCALED), 6 POSITION (GLOBAL_POSITION_INT,
-  LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE, SIMSTATE, AHRS2), 11 EXTRA2 (VFR_HUD),
-  12 EXTRA3 (AHRS, DISTANCE_SENSOR, SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT,
-  VIBRATION, and OBSTACLE_DISTANCE, which ArduPilot does not send). HOME_POSITION and
-  EXTENDED_SYS_STATE belong to no group, as in ArduPilot Rover. start_stop 0 or a rate
-  of 0 stops the group; start_stop other than 0/1 is ignored, as ArduPilot does.
+  GPS_RAW_INT, NAV_CONTROLLER_OUTPUT, POSITION_TARGET_GLOBAL_INT), 3 RC_CHANNELS
+  (SERVO_OUTPUT_RAW, RC_CHANNELS), 4 RAW_CONTROLLER (RC_CHANNELS_SCALED), 6 POSITION
+  (GLOBAL_POSITION_INT, LOCAL_POSITION_NED), 10 EXTRA1 (ATTITUDE, SIMSTATE, AHRS2), 11
+  EXTRA2 (VFR_HUD), 12 EXTRA3 (AHRS, DISTANCE_SENSOR, SYSTEM_TIME, BATTERY_STATUS,
+  EKF_STATUS_REPORT, VIBRATION, and OBSTACLE_DISTANCE, which ArduPilot does not send).
+  HOME_POSITION and EXTENDED_SYS_STATE belong to no group, as in ArduPilot Rover.
+  start_stop 0 or a rate of 0 stops the group; start_stop other than 0/1 is ignored, as
+  ArduPilot does.
 
 TIMESYNC (:meth:`~TelemetryService.handle_timesync`): a request (tc1 0) is answered on
 its link with our time in ns and ts1 echoed; every link gets our own request every
@@ -137,6 +138,7 @@ from mavlink_bridge.messages import (
     NavControllerOutput,
     ObstacleDistance,
     ParamRequestList,
+    PositionTargetGlobalInt,
     PowerStatus,
     RawImu,
     RcChannels,
@@ -267,6 +269,7 @@ _EXTENDED_STATUS = (
     MissionCurrent.MSG_ID,
     GpsRawInt.MSG_ID,
     NavControllerOutput.MSG_ID,
+    PositionTargetGlobalInt.MSG_ID,
 )
 _POSITION = (GlobalPositionInt.MSG_ID, LocalPositionNed.MSG_ID)
 _RAW_CONTROLLER = (RcChannelsScaled.MSG_ID,)
@@ -408,7 +411,8 @@ class NavSnapshot:
     Bearings clockwise from north: ``nav_bearing_rad`` the heading steered for,
     ``target_bearing_rad`` the bearing to the waypoint; ``wp_dist_m`` the distance to it;
     ``xtrack_m`` the distance from the current leg, positive to the left of it (ArduPilot's
-    sign); ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error).
+    sign); ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error);
+    ``target`` where the vehicle is going (the leg's destination; POSITION_TARGET_GLOBAL_INT).
     """
 
     nav_bearing_rad: float
@@ -416,6 +420,7 @@ class NavSnapshot:
     wp_dist_m: float
     xtrack_m: float
     speed_error_mps: float
+    target: GeoPoint | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -897,6 +902,34 @@ def nav_controller_output_for(s: TelemetrySnapshot) -> NavControllerOutput | Non
     )
 
 
+_TARGET_POSITION_ONLY = 0xF000 | 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
+"""POSITION_TARGET_TYPEMASK: every field ignored but the position, as ArduPilot Rover."""
+
+
+def position_target_global_int_for(s: TelemetrySnapshot) -> PositionTargetGlobalInt | None:
+    """POSITION_TARGET_GLOBAL_INT: where the vehicle is going, in autonomous modes (frame
+    GLOBAL, altitude AMSL, only the position set), as ArduPilot Rover; None otherwise."""
+    target = s.nav.target if s.nav is not None else None
+    if target is None:
+        return None
+    return PositionTargetGlobalInt(
+        time_boot_ms=_time_boot_ms(s.time_boot_s),
+        coordinate_frame=0,
+        type_mask=_TARGET_POSITION_ONLY,
+        lat_int=_deg_e7(target.lat_deg, 90.0),
+        lon_int=_deg_e7(target.lon_deg, 180.0),
+        alt=_f32(target.alt_m),
+        vx=0.0,
+        vy=0.0,
+        vz=0.0,
+        afx=0.0,
+        afy=0.0,
+        afz=0.0,
+        yaw=0.0,
+        yaw_rate=0.0,
+    )
+
+
 def mission_current_for(s: TelemetrySnapshot) -> MissionCurrent:
     """MISSION_CURRENT: seq, total (home excluded), mission_state, mission_mode."""
     mission = s.mission
@@ -1282,6 +1315,7 @@ _BUILDERS: dict[int, Callable[[TelemetrySnapshot], _Built]] = {
     BatteryStatus.MSG_ID: battery_status_for,
     ExtendedSysState.MSG_ID: extended_sys_state_for,
     NavControllerOutput.MSG_ID: nav_controller_output_for,
+    PositionTargetGlobalInt.MSG_ID: position_target_global_int_for,
     MissionCurrent.MSG_ID: mission_current_for,
     EkfStatusReport.MSG_ID: ekf_status_report_for,
     SystemTime.MSG_ID: system_time_for,

@@ -180,7 +180,10 @@ class SnapshotBuilder:
             leg = vehicle.tracker.leg
             xtrack, wp_dist = -tracked.xtrack_m, tracked.wp_dist_m
             bearing = tracked.target_bearing_rad
+            target = None
             if leg is not None:
+                t_lat, t_lon, t_alt = vehicle.frame.to_geodetic(leg.dest_n_m, leg.dest_e_m, 0.0)
+                target = GeoPoint(lat_deg=t_lat, lon_deg=t_lon, alt_m=t_alt)
                 right_m, _ = leg.offsets(pose.n_m, pose.e_m)
                 xtrack = -right_m
                 dn, de = leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m
@@ -192,6 +195,7 @@ class SnapshotBuilder:
                 wp_dist_m=wp_dist,
                 xtrack_m=xtrack,
                 speed_error_mps=output.speed_cmd_mps - pose.speed_mps,
+                target=target,
             )
         manual = vehicle.manual_input
         if manual is not None and not now - manual.time_s <= STALE_S:

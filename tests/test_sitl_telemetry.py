@@ -17,6 +17,7 @@ from mavlink_bridge.messages import (
     GlobalPositionInt,
     NavControllerOutput,
     ParamRequestList,
+    PositionTargetGlobalInt,
     SimState,
     Simstate,
     Statustext,
@@ -80,10 +81,12 @@ def test_nav_controller_output_is_the_estimates_distance_from_the_leg(sitl: Lock
         sitl.step(sitl.dt_s)
         if k % 50 == 0:
             qgc.send(GCS_HEARTBEAT)
-        outputs = messages(qgc.take(), NavControllerOutput)
+        frames = qgc.take()
+        outputs = messages(frames, NavControllerOutput)
         if not outputs:
             continue
         (nav,) = outputs
+        (target,) = messages(frames, PositionTargetGlobalInt)
         leg = sitl.vehicle.tracker.leg
         assert leg is not None
         pose = sitl.vehicle.pose  # the estimate of the cycle that sent it
@@ -93,6 +96,8 @@ def test_nav_controller_output_is_the_estimates_distance_from_the_leg(sitl: Lock
         assert nav.wp_dist == round(math.hypot(dn, de))
         bearing = round(math.degrees(math.atan2(de, dn))) % 360
         assert nav.target_bearing == bearing
+        lat, lon, _ = sitl.vehicle.frame.to_geodetic(leg.dest_n_m, leg.dest_e_m, 0.0)
+        assert (target.lat_int, target.lon_int) == (round(lat * 1e7), round(lon * 1e7))
         checked += 1
     assert checked >= 30
 
