@@ -22,10 +22,10 @@ to ``logs/board-NNNN.tlog`` of its state directory, numbered and written as
 ``rover sitl`` does (:class:`~mavlink_bridge.board_link.BoardLog`), stamped with the
 simulated time as microseconds since the epoch.
 
-Truth. The node of a simulated board in this process is given the board's truth
-(:func:`board_truth`), for SIMSTATE and SIM_STATE, as ArduPilot's SITL sends them; a
-board elsewhere (``rover sitl --board-link``) keeps its truth to itself, and a real
-vehicle has none.
+Truth. The node is given the simulated board's truth (:func:`board_truth`), for
+SIMSTATE and SIM_STATE, as ArduPilot's SITL sends them, while that board is the one
+moving the vehicle; a board elsewhere (``rover sitl --board-link``) keeps its truth to
+itself, and a real vehicle (``rover run``) has none.
 
 Identity. AUTOPILOT_VERSION and the banner name the ArduPilot Rover version whose
 behaviour the vehicle follows (:data:`ROVER_VERSION`, 4.7.0-dev) and, as ArduPilot puts
@@ -144,15 +144,17 @@ def identity_for(system_id: int, state: StateDir | None) -> Identity:
 def board_truth(board: SimulatedBoard, frame: LocalFrame) -> Callable[[float], SimTruth | None]:
     """The board's truth as telemetry reports it, at a node's ``now``.
 
-    None when the board's clock is not at ``now`` (a board that is not the one moving
-    the vehicle: ``rover sitl --board-link`` runs it in another process). The perfect
+    None unless the board has run and its clock is at ``now``: a board that is not the
+    one moving the vehicle has no truth to tell (``rover run``, whose board is real, and
+    ``rover sitl --board-link``, whose board runs in another process, build this one but
+    never advance it), so SIMSTATE is never sent for a real vehicle. The perfect
     IMU is the sensors' model without noise or bias (``sitl.sensors``, first order in
     the slope).
     """
 
     def truth(now: float) -> SimTruth | None:
         t = board.truth()
-        if not abs(t.time_s - now) <= TRUTH_SKEW_S:
+        if not (t.time_s > 0.0 and abs(t.time_s - now) <= TRUTH_SKEW_S):
             return None
         lat, lon, alt = frame.to_geodetic(t.n_m, t.e_m, t.d_m)
         g = GRAVITY_MPS2

@@ -63,11 +63,15 @@ def test_without_a_truth_no_simstate_is_sent(sitl: LockstepSitl) -> None:
     assert acks(qgc.take()) == [(512, 4)]  # nothing to build
 
 
-def test_a_board_whose_clock_is_elsewhere_gives_no_truth(sitl: LockstepSitl) -> None:
+def test_a_board_that_never_ran_or_whose_clock_is_elsewhere_gives_no_truth(
+    sitl: LockstepSitl,
+) -> None:
     truth = sitl.node.truth
     assert truth is not None
-    assert truth(0.0) is not None
-    assert truth(60.0) is None  # a board not moving the vehicle (rover sitl --board-link)
+    assert truth(0.0) is None  # never run: not the board moving the vehicle (rover run)
+    sitl.step(1.0)
+    assert truth(sitl.now) is not None
+    assert truth(60.0) is None  # its clock elsewhere (rover sitl --board-link)
 
 
 def test_nav_controller_output_is_the_estimates_distance_from_the_leg(sitl: LockstepSitl) -> None:
