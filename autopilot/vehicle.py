@@ -138,6 +138,8 @@ FENCE_CLEAR_M = 1.0
 #: with a sample at most FRESH_POSE_S old holds (the board sends 50 samples a second).
 POSE_STALE_S = 0.05
 FRESH_POSE_S = 0.025
+#: Sticks older than this (s) are centred (ArduPilot's RC_OVERRIDE_TIME default).
+MANUAL_TIMEOUT_S = 3.0
 #: The EKF failsafe's count runs at this period (s) and fires at EKF_CHECK_COUNT.
 EKF_CHECK_PERIOD_S = 0.1
 EKF_CHECK_COUNT = 10
@@ -420,7 +422,12 @@ class Vehicle:
 
     @property
     def manual_input(self) -> ManualInput | None:
-        return self._manual
+        """The pilot's sticks, or None once MANUAL_TIMEOUT_S old (ArduPilot's RC override
+        timeout): the sticks are then centred."""
+        sticks = self._manual
+        if sticks is None or not self._now_s - sticks.time_s <= MANUAL_TIMEOUT_S:
+            return None
+        return sticks
 
     @property
     def simple_heading_rad(self) -> float:

@@ -32,9 +32,9 @@ here:
   drops its SET_MODE and position targets; here its writes that have no ACK of their
   own are dropped and counted (``refused_not_gcs``): PARAM_SET, mission uploads and
   clears (MISSION_COUNT, MISSION_ITEM(_INT), MISSION_WRITE_PARTIAL_LIST,
-  MISSION_CLEAR_ALL) and MISSION_SET_CURRENT (and MANUAL_CONTROL, should a service
-  ever handle it). Telemetry, parameter and mission downloads stay open. ArduPilot's
-  ``GCS_MAVLINK::accept_packet`` drops every packet of such a sender, reads included
+  MISSION_CLEAR_ALL), MISSION_SET_CURRENT and MANUAL_CONTROL (the sticks). Telemetry,
+  parameter and mission downloads stay open. ArduPilot's ``GCS_MAVLINK::accept_packet``
+  drops every packet of such a sender, reads included
   (except RADIO_STATUS); this vehicle lets other stations watch.
 
 Replies leave in a fixed order: command ACKs first (a REQUEST_MESSAGE's ACK must come
@@ -69,7 +69,7 @@ from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import Mission, MissionError, check_speeds
-from autopilot.modes import ModeNumber, ModeRefusedError
+from autopilot.modes import ManualInput, ModeNumber, ModeRefusedError
 from autopilot.parameters import ParameterStore
 from autopilot.storage import StorageError, StoragePort
 from autopilot.vehicle import ArmingRefusedError, Severity, Vehicle, VehicleOutput
@@ -119,6 +119,8 @@ MSG_ID_MISSION_CURRENT = 42
 MAV_OPTIONS_GCS_ONLY = 1
 
 _MODES = {int(mode): mode for mode in ModeNumber}
+#: A MANUAL_CONTROL axis the sender does not use.
+_AXIS_UNUSED = 32767
 
 #: What a sender outside the allowlist may not send (the commands are the command
 #: service's to refuse, with an ACK).
@@ -308,6 +310,9 @@ class VehicleNode:
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message
+        if isinstance(message, ManualControl):
+            self.handle_manual_control(frame, message, now)
+            return
         services = self._routes.get(type(message), ())
         if not services:
             return
@@ -322,6 +327,24 @@ class VehicleNode:
             service.receive(frame, link, now)
         if services[0] is self.params_service or services[0] is self.missions:
             self._apply_protocol_results(now)
+
+    def handle_manual_control(self, frame: Frame, message: ManualControl, now: float) -> None:
+        """The sticks, as ArduPilot Rover reads MANUAL_CONTROL: ``y`` steering, ``z``
+        throttle, -1000 to 1000 with 0 centred (an axis of INT16_MAX is centred)."""
+        if message.target != self.system_id:
+            return
+        if not self.gcs_allowed(frame.src_system):
+            self.refused_not_gcs += 1
+            return
+
+        def axis(value: int) -> float:
+            if value == _AXIS_UNUSED:
+                return 0.0
+            return max(-1.0, min(1.0, value / 1000.0))
+
+        self.vehicle.set_manual_input(
+            ManualInput(time_s=now, throttle_norm=axis(message.z), steering_norm=axis(message.y))
+        )
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         vehicle = self.vehicle

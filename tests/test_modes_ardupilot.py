@@ -330,8 +330,9 @@ def test_simple_sticks_are_in_the_frame_of_the_heading_at_arming() -> None:
     loop.run(0.1)
     v.set_mode(ModeNumber.SIMPLE, loop.now)
     v.arm(loop.now)  # facing north
-    sticks(v, loop.now, 0.0, 1.0)  # steering right only: "east"
-    loop.run(12.0)
+    for _ in range(12):  # steering right only: "east" (sent again within the 3 s timeout)
+        sticks(v, loop.now, 0.0, 1.0)
+        loop.run(1.0)
     truth = loop.board.truth()
     assert truth.e_m > 10.0 and abs(truth.n_m) < 1.5
     assert abs(math.degrees(wrap_pi(truth.yaw_rad - math.pi / 2))) < 3.0
@@ -455,3 +456,15 @@ def test_smart_rtl_path_cuts_loops_and_stops_recording_when_full() -> None:
         v.step(t)
     assert v.smart_rtl_path is None
     assert "SmartRTL deactivated: buffer full" in [x.text for x in v.take_status_texts()]
+
+
+def test_sticks_older_than_three_seconds_are_centred() -> None:
+    v = vehicle()
+    v.set_mode(ModeNumber.ACRO, 0.0)
+    v.arm(0.0)
+    sticks(v, 0.0, 1.0, 0.0)
+    v.step(0.0)
+    v.handle_samples([gps(2.9), compass(2.9)])
+    assert v.step(2.9).speed_cmd_mps > 0.0
+    v.handle_samples([gps(3.1), compass(3.1)])
+    assert v.step(3.1).speed_cmd_mps == 0.0  # ArduPilot's RC override timeout

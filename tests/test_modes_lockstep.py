@@ -22,6 +22,7 @@ from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
     Heartbeat,
+    ManualControl,
     MissionClearAll,
     MissionCurrent,
     SetAttitudeTarget,
@@ -202,3 +203,25 @@ def test_change_speed_and_condition_yaw_get_ardupilots_answers(sitl: LockstepSit
     assert acks(qgc.take()) == [(176, ACCEPTED), (178, ACCEPTED)]
     qgc.send(command(115, 90.0, 30.0, 1.0, 0.0))
     assert acks(qgc.take()) == [(115, UNSUPPORTED)]
+
+
+def test_manual_control_drives_acro_and_goes_centred_when_it_stops(sitl: LockstepSitl) -> None:
+    # ArduPilot Rover reads MANUAL_CONTROL's y as steering and z as throttle (-1000..1000).
+    qgc = sitl.connect("qgc")
+    ready(sitl, qgc)
+    qgc.send(command(400, 1.0))
+    mode_change(qgc, 1)  # ACRO
+    assert acks(qgc.take()) == [(400, ACCEPTED), (176, ACCEPTED)]
+    start = sitl.vehicle.pose.yaw_rad
+    for _ in range(10):
+        qgc.send(ManualControl(target=1, x=0, y=500, z=0, r=0, buttons=0))
+        sitl.step(0.1)
+    turned = wrap_pi(sitl.vehicle.pose.yaw_rad - start)
+    assert turned > math.radians(45.0)  # half stick: up to 90 deg/s
+    sitl.step(4.0)  # no more sticks: centred after 3 s, so it stops turning
+    before = sitl.vehicle.pose.yaw_rad
+    sitl.step(1.0)
+    assert abs(wrap_pi(sitl.vehicle.pose.yaw_rad - before)) < math.radians(1.0)
+    qgc.send(ManualControl(target=2, x=0, y=1000, z=0, r=0, buttons=0))  # not for us
+    sitl.step(1.0)
+    assert abs(wrap_pi(sitl.vehicle.pose.yaw_rad - before)) < math.radians(1.0)
