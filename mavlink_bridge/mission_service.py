@@ -68,7 +68,9 @@ MISSION_COUNT with the real size for a MISSION_REQUEST_INT, as ArduPilot. While 
 upload of a plan type runs, downloads of it are refused with ACK 14 (DENIED), as
 ArduPilot. Seq 0 of the mission is home: the ``home``
 callable's item when given (then even an empty mission lists one item, as ArduPilot).
-The active item (``current_seq``, set by the runner) is sent with current=1. A download
+An item is sent with current=1 exactly when ArduPilot's SITL sends it so: when its
+command number equals the active item's seq (``current_seq``, set by the runner), the
+comparison ArduPilot makes (so in practice current is 0). A download
 is also followed (up to ``MAX_FOLLOWED`` at once, per sender and plan type) so that the
 vehicle repeats what a client gone quiet may be missing, at the same pace as upload
 repeats: the COUNT while nothing has been asked for, then every item from the highest
@@ -86,7 +88,7 @@ that way. In frame 2 (MISSION) x/y are raw integers. Legacy MISSION_ITEM carries
 floats (degrees). z is kept unchanged. Downloads send items as ArduPilot sends them
 back (:func:`as_ardupilot_sends`): frames 5/6/11 as 0/3/10, an item with no location
 in frame 2 as frame 0, fence items in frame 0 without altitude, fence and rally items
-with autocontinue 0; every number otherwise as stored.
+with autocontinue 0 and mission items with 1; every number otherwise as stored.
 
 Other messages: MISSION_CLEAR_ALL clears (type 255: all three; each stored first, ACK 1
 if one cannot be) and ACKs 0; an upload of a type it clears is cancelled (a text tells
@@ -427,7 +429,8 @@ def as_ardupilot_sends(item: MissionItem, mission_type: int) -> MissionItem:
     ArduPilot keeps a location's altitude reference, not the frame, so the _INT frames
     come back as their float-frame twins (5 as 0, 6 as 3, 11 as 10) and an item without
     a location (frame 2 MISSION, x = y = 0) as frame 0. Fence items come back in frame 0
-    with no altitude, fence and rally items with autocontinue 0.
+    with no altitude, fence and rally items with autocontinue 0, mission items with 1
+    (ArduPilot keeps no such flag, and the executor always goes on).
     """
     frame = _FRAME_SENT.get(item.frame, item.frame)
     if item.frame == MavFrame.MISSION and item.x == 0.0 and item.y == 0.0:
@@ -436,7 +439,9 @@ def as_ardupilot_sends(item: MissionItem, mission_type: int) -> MissionItem:
         return replace(item, frame=int(MavFrame.GLOBAL), z=0.0, autocontinue=False)
     if mission_type == 2:
         return replace(item, frame=frame, autocontinue=False)
-    return item if frame == item.frame else replace(item, frame=frame)
+    if frame == item.frame and item.autocontinue:
+        return item
+    return replace(item, frame=frame, autocontinue=True)
 
 
 def _check_plan_item(mission_type: int, item: MissionItem, seq: int) -> None:
@@ -990,7 +995,8 @@ class MissionService:
             as_ardupilot_sends(item, mission_type),
             seq=seq,
             mission_type=mission_type,
-            current=mission_type == 0 and seq == self._current_seq(),
+            # ArduPilot compares the item's command number with the active item's seq.
+            current=mission_type == 0 and item.command == self._current_seq(),
             target_system=peer.system,
             target_component=peer.component,
         )

@@ -234,7 +234,8 @@ def test_mission_raw_round_trip_then_arm_start_and_follow_progress_to_the_end(
     home = downloaded[0]  # ArduPilot's home slot, whatever seq 0 was uploaded as
     assert (home.seq, home.command, home.frame) == (0, 16, 0)
     assert (home.x, home.y) == (round(HOME_DEG[0] * 1e7), round(HOME_DEG[1] * 1e7))
-    assert [d.current for d in downloaded] == [0, 1, 0, 0, 0]
+    # ArduPilot flags an item current only when its command number is the active seq.
+    assert [d.current for d in downloaded] == [0, 0, 0, 0, 0]
     held = download_by_hand(side)  # what another ground station reads
     assert [(m.seq, m.command, m.x, m.y) for m in held[1:]] == [
         (i.seq, i.command, i.x, i.y) for i in items[1:]

@@ -288,6 +288,7 @@ def test_pymavlinks_own_download_gets_every_item_as_mission_item(gcs: Any) -> No
         (4, 10, 16, 1, lat + 0.0003, lon + 0.0001),
     ]
     assert items[3].param2 == pytest.approx(1.5)
+    assert [i.current for i in items] == [0] * 5  # not running: nothing is current
     assert summary(download_int(gcs)[1:], degrees=False) == summary(items[1:], degrees=True)
 
 

@@ -60,9 +60,9 @@ def plan(count: int, seed: int) -> list[MissionItemInt]:
 
 
 def same(got: list[MissionItemInt], sent: list[MissionItemInt]) -> bool:
-    """The same items, whoever each copy was addressed to."""
-    return [replace(i, target_system=0, target_component=0) for i in got] == [
-        replace(i, target_system=0, target_component=0) for i in sent
+    """The same items, whoever each copy was addressed to (``current`` is the vehicle's)."""
+    return [replace(i, target_system=0, target_component=0, current=0) for i in got] == [
+        replace(i, target_system=0, target_component=0, current=0) for i in sent
     ]
 
 

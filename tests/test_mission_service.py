@@ -662,9 +662,8 @@ def test_download_returns_the_upload_field_by_field() -> None:
         )
     ]
     for sent in plan:
-        # current_seq defaults to 0: home is current, as QGC uploaded it. ArduPilot's
-        # frames: 11 (terrain, _INT) comes back as 10.
-        expected = replace(sent, target_system=245, target_component=190)
+        # ArduPilot's current flag (0 here) and frames: 11 (terrain, _INT) comes back as 10.
+        expected = replace(sent, target_system=245, target_component=190, current=0)
         if sent.frame == 11:
             expected = replace(expected, frame=10)
         assert send(service, MAVSDK, request_int(sent.seq)) == [
@@ -762,7 +761,7 @@ def test_pipelined_requests_are_each_answered_legacy_requests_too() -> None:
     # A MISSION_REQUEST gets a MISSION_ITEM (float degrees), ArduPilot's warning once.
     expected: list[Message] = []
     for p in plan:
-        sent = replace(p, target_system=255, target_component=230)
+        sent = replace(p, target_system=255, target_component=230, current=0)
         expected.append(item_int_to_legacy(sent) if p.seq % 2 else sent)
     expected.insert(2, Statustext(severity=WARNING, text=REQUEST_WARNING))
     assert [o.message for o in out] == expected
@@ -808,7 +807,7 @@ def test_home_callable_answers_seq_0_and_keeps_a_home_slot() -> None:
         seq=0,
         frame=0,
         command=16,
-        current=1,
+        current=0,
         autocontinue=1,
         param1=0.0,
         param2=0.0,
@@ -824,18 +823,20 @@ def test_home_callable_answers_seq_0_and_keeps_a_home_slot() -> None:
     assert send(service, QGC, fence_request) == [count_to(QGC, 0, 1), ack(QGC, 13, 1)]
 
 
-def test_current_seq_marks_the_active_item() -> None:
+def test_current_is_set_as_ardupilot_sets_it() -> None:
+    # ArduPilot's SITL compares an item's command number with the active item's seq:
+    # the active waypoint is not flagged, but every NAV_WAYPOINT (16) is while item 16 is
+    # the active one.
     service = MissionService(missions={0: OLD})
+
+    def currents() -> list[int]:
+        out = [send(service, QGC, request_int(seq))[0].message for seq in range(2)]
+        return [m.current for m in out if isinstance(m, MissionItemIntMsg)]
+
     service.current_seq = 1
-    (home,) = send(service, QGC, request_int(0))
-    (active,) = send(service, QGC, request_int(1))
-    assert isinstance(home.message, MissionItemIntMsg)
-    assert isinstance(active.message, MissionItemIntMsg)
-    assert (home.message.current, active.message.current) == (0, 1)
-    service.current_seq = lambda: 0
-    (home,) = send(service, QGC, request_int(0))
-    assert isinstance(home.message, MissionItemIntMsg)
-    assert home.message.current == 1
+    assert currents() == [0, 0]
+    service.current_seq = lambda: 16
+    assert currents() == [1, 1]
 
 
 @settings(max_examples=300, deadline=None)
