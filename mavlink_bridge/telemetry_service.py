@@ -13,14 +13,14 @@ only *when* each message goes to which link and *how* the snapshot is scaled int
 MAVLink's integers; it never changes vehicle state, reads no clock (time is ``now``,
 monotonic seconds) and does no I/O.
 
-Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`):
-ArduPilot Rover 4.7's defaults, every message of its stream groups at 1 Hz (its MAVn_*
-stream-rate parameters), in its groups' order; HOME_POSITION, EXTENDED_SYS_STATE and
-SIM_STATE are streamable but off (0) until asked for. A link starts at the defaults
-when it is added, or when any frame first arrives on it, and gets HOME_POSITION once
-then; only ground-station links should be fed in (the io-board link is not one).
-AUTOPILOT_VERSION is never streamed, only requested. Rates change per link, never for
-the others:
+Streams. Every link has its own rate for each streamed message
+(:data:`DEFAULT_RATES_HZ`): ArduPilot Rover 4.7's defaults, every message of its stream
+groups at 1 Hz (its MAVn_* stream-rate parameters), in its groups' order; HOME_POSITION,
+EXTENDED_SYS_STATE and SIM_STATE are streamable but off (0) until asked for. A link
+starts at the defaults when it is added, or when any frame first arrives on it, and gets
+HOME_POSITION once :data:`NEW_LINK_HOME_AFTER_S` later (after its first heartbeat); only
+ground-station links should be fed in (the io-board link is not one). AUTOPILOT_VERSION
+is never streamed, only requested. Rates change per link, never for the others:
 
 - SET_MESSAGE_INTERVAL (:meth:`~TelemetryService.set_message_interval`, called by the
   command service): -1 off, 0 back to the default (the rate REQUEST_DATA_STREAM last
@@ -330,6 +330,10 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 """REQUEST_DATA_STREAM stream id to the messages it sets: ArduPilot Rover's STREAM_*
 lists (``Rover/GCS_Mavlink.cpp``) for the messages this vehicle has."""
+
+NEW_LINK_HOME_AFTER_S = 1.5
+"""A new link gets HOME_POSITION this long after it starts: after its first heartbeat
+(1 Hz), which ground stations wait for before they take anything from a vehicle."""
 
 TIMESYNC_PERIOD_S = 10.0
 """How often each link gets our own TIMESYNC request (ArduPilot's 10 s), the first one
@@ -1448,8 +1452,11 @@ class TelemetryService:
             msg_id: _new_stream(1.0 / rate_hz if rate_hz > 0 else None, now)
             for msg_id, rate_hz in DEFAULT_RATES_HZ.items()
         }
-        # A new ground station learns home at once (ArduPilot sends it only when it changes).
-        streams[HomePosition.MSG_ID] = _Stream(period_s=None, start_s=now, n=0, due_s=now)
+        # A new ground station learns home (ArduPilot sends it only when it changes), once it
+        # has heard a heartbeat: QGroundControl and pymavlink drop what comes before it.
+        streams[HomePosition.MSG_ID] = _Stream(
+            period_s=None, start_s=now, n=0, due_s=now + NEW_LINK_HOME_AFTER_S
+        )
         streams[_TIMESYNC_ID] = _Stream(
             period_s=TIMESYNC_PERIOD_S, start_s=now, n=1, due_s=now + TIMESYNC_PERIOD_S
         )
@@ -1621,6 +1628,8 @@ class TelemetryService:
             if messages:
                 queued.add((None, msg_id))
                 self._broadcasts += 1
+                if msg_id == HomePosition.MSG_ID:
+                    self._home_told()
         self._broadcast.clear()
         next_due_s = math.inf
         for link, streams in self._links.items():
@@ -1703,6 +1712,13 @@ class TelemetryService:
             return  # the rate in force: keep the grid (ground stations repeat requests)
         streams[msg_id] = _new_stream(period_s, now)
         self._refresh_deadline()
+
+    def _home_told(self) -> None:
+        """Every link has home now: the new links' pending copy is not needed."""
+        for streams in self._links.values():
+            stream = streams[HomePosition.MSG_ID]
+            if stream.period_s is None:
+                stream.due_s = math.inf
 
     def _refresh_deadline(self) -> None:
         self._next_due_s = min(

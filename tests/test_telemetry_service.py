@@ -409,6 +409,14 @@ def test_a_new_link_starts_at_the_default_rates() -> None:
     steps = run(service, 3.3, 10.0)
     # Home once at the start, as a new ground station needs it (no broadcast is due then).
     assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {"HOME_POSITION": 1}
+    # ... after its first heartbeat, which ground stations wait for: 1.5 s after it started.
+    (sent_at,) = [
+        now
+        for now, out in steps
+        for o in out
+        if o.to == MAVSDK and o.message.NAME == "HOME_POSITION"
+    ]
+    assert sent_at == pytest.approx(4.8)
     assert service.links == (QGC, MAVSDK)
 
 
