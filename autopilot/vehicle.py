@@ -104,6 +104,7 @@ from autopilot.messages import (
     GpsFixType,
     RangeSample,
     SensorSample,
+    ThrottleSteeringCommand,
 )
 from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.modes import (
@@ -1072,6 +1073,15 @@ class Vehicle:
             drive = command.drive
             if math.isfinite(drive.speed_mps) and math.isfinite(drive.yaw_rate_radps):
                 v, w = drive.speed_mps, drive.yaw_rate_radps
+            model = self.model
+            if isinstance(model, Ackermann) and v == 0.0 and w != 0.0:
+                # A car cannot turn on the spot: as ArduPilot, it stays and turns its
+                # wheels the way it would turn (at full lock for a full turn rate).
+                steer = max(-1.0, min(1.0, w / model.turn_rate_max_radps))
+                setpoint = ThrottleSteeringCommand(
+                    time_s=now, throttle_norm=0.0, steering_norm=steer
+                )
+                return self._output(now, 0.0, w, None, setpoint=setpoint)
         elif isinstance(command.directive, DriveTo):
             directive = command.directive
             new_leg = directive != self._directive or self.tracker.leg is None
@@ -1167,10 +1177,12 @@ class Vehicle:
         w: float,
         nav: TrackerOutput | None,
         avoid: AvoidanceOutput | None = None,
+        *,
+        setpoint: ActuatorSetpoint | None = None,
     ) -> VehicleOutput:
         out = VehicleOutput(
             time_s=now,
-            setpoint=self.model.mix(v, w, now),
+            setpoint=self.model.mix(v, w, now) if setpoint is None else setpoint,
             speed_cmd_mps=v,
             yaw_rate_cmd_radps=w,
             nav=nav,

@@ -21,6 +21,7 @@ from test_modes_vehicle import (
 )
 
 from autopilot.angles import wrap_pi
+from autopilot.messages import ThrottleSteeringCommand
 from autopilot.modes import CircleMode, ManualInput, ModeNumber, ModeRefusedError
 from autopilot.parameters import default_store
 from autopilot.vehicle import CommandRefusedError, MissionState, Severity, Vehicle
@@ -247,9 +248,12 @@ def test_a_guided_heading_at_zero_speed_leaves_an_ackermann_rover_where_it_is() 
     before = truth_yaw(loop)
     for _ in range(3):
         v.set_guided_yaw(loop.now, heading_rad=math.radians(90.0))
-        loop.run(1.0)
+        out = loop.run(1.0)
     assert abs(wrap_pi(truth_yaw(loop) - before)) < math.radians(1.0)
     assert loop.distance_to(0.0, 0.0) < 0.05
+    # As ArduPilot's SITL (--model rover): no throttle, the wheels at lock towards it.
+    assert isinstance(out.setpoint, ThrottleSteeringCommand)
+    assert out.setpoint.throttle_norm == 0.0 and out.setpoint.steering_norm == 1.0
 
 
 @pytest.mark.parametrize("frame", list(MODELS))
