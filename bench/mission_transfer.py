@@ -5,8 +5,9 @@ Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients py
 [--no-ardupilot]``.
 
 ArduPilot Rover's SITL binary (``ARDUPILOT_BINARY``, when present; ``--no-ardupilot``
-leaves it out) is timed with the same pymavlink client over its TCP port, at real time
-(instance ``ARDUPILOT_INSTANCE``), next to ``rover sitl``: the first table gives both
+leaves it out) is timed with the same pymavlink client on the same transport (its
+SERIAL0 sends UDP to the client's port, as ``rover sitl`` does), at real time (instance
+``ARDUPILOT_INSTANCE``), next to ``rover sitl``: the first table gives both
 and the ratio ArduPilot / rover sitl per direction (how many times faster the vehicle
 is). ArduPilot asks for one item per 50 Hz loop, so 500 items take it about 10 s.
 
@@ -394,8 +395,9 @@ class Timing:
 
 
 @contextlib.contextmanager
-def running_ardupilot(workdir: Path) -> Iterator[str]:
-    """ArduPilot Rover's SITL in ``workdir`` at real time; the URL of its TCP port."""
+def running_ardupilot(workdir: Path, port: int) -> Iterator[None]:
+    """ArduPilot Rover's SITL in ``workdir`` at real time, its SERIAL0 sending UDP to
+    127.0.0.1:``port`` (as ``rover sitl --gcs udpout:`` does here)."""
     command = [
         str(ARDUPILOT_BINARY),
         "-w",
@@ -411,12 +413,14 @@ def running_ardupilot(workdir: Path) -> Iterator[str]:
         f"-I{ARDUPILOT_INSTANCE}",
         "--home",
         f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]},140,0",
+        "--serial0",
+        f"udpclient:127.0.0.1:{port}",
     ]
     process = subprocess.Popen(
         command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
     try:
-        yield f"tcp:127.0.0.1:{5760 + 10 * ARDUPILOT_INSTANCE}"
+        yield
     finally:
         process.terminate()
         try:
@@ -479,17 +483,10 @@ def measure(client_name: ClientName, target: TargetName, items: int, repeat: int
 
 
 def measure_ardupilot(timing: Timing, repeat: int) -> Timing:
-    """ArduPilot's SITL, with the pymavlink client over its TCP port."""
-    with tempfile.TemporaryDirectory() as tmp, running_ardupilot(Path(tmp)) as url:
-        deadline = time.perf_counter() + ARDUPILOT_BOOT_S
-        while True:  # its TCP port opens a moment after it starts
-            try:
-                client = PymavlinkClient(url)
-                break
-            except OSError:
-                if time.perf_counter() > deadline:
-                    raise
-                time.sleep(0.2)
+    """ArduPilot's SITL, with the same pymavlink client on the same UDP transport."""
+    port = free_port()
+    client = PymavlinkClient(f"udpin:127.0.0.1:{port}")  # listening before it starts
+    with tempfile.TemporaryDirectory() as tmp, running_ardupilot(Path(tmp), port):
         try:
             started = time.perf_counter()
             client.connect()
@@ -535,8 +532,8 @@ def report_ardupilot(timings: Sequence[Timing], repeat: int) -> list[str]:
     if vehicle is None or ardupilot is None:
         return ["ArduPilot SITL: not measured"]
     lines = [
-        f"mission transfer, {vehicle.items} items, pymavlink, median of {repeat}: ArduPilot SITL "
-        f"(TCP, real time) vs rover sitl (target: ArduPilot / rover sitl >= "
+        f"mission transfer, {vehicle.items} items, pymavlink over UDP, median of {repeat}: "
+        f"ArduPilot SITL (real time) vs rover sitl (target: ArduPilot / rover sitl >= "
         f"{ARDUPILOT_SPEEDUP_TARGET:g})",
         f"{'direction':<10}{'ArduPilot':>11}{'rover sitl':>12}{'ratio':>9}",
     ]

@@ -432,16 +432,20 @@ def as_ardupilot_sends(item: MissionItem, mission_type: int) -> MissionItem:
     with no altitude, fence and rally items with autocontinue 0, mission items with 1
     (ArduPilot keeps no such flag, and the executor always goes on).
     """
+    frame, autocontinue, z = _as_sent(item, mission_type)
+    if (frame, autocontinue, z) == (item.frame, item.autocontinue, item.z):
+        return item
+    return replace(item, frame=frame, autocontinue=autocontinue, z=z)
+
+
+def _as_sent(item: MissionItem, mission_type: int) -> tuple[int, bool, float]:
+    """The frame, autocontinue and z :func:`as_ardupilot_sends` gives ``item``."""
+    if mission_type == 1:
+        return MavFrame.GLOBAL, False, 0.0
     frame = _FRAME_SENT.get(item.frame, item.frame)
     if item.frame == MavFrame.MISSION and item.x == 0.0 and item.y == 0.0:
         frame = MavFrame.GLOBAL
-    if mission_type == 1:
-        return replace(item, frame=int(MavFrame.GLOBAL), z=0.0, autocontinue=False)
-    if mission_type == 2:
-        return replace(item, frame=frame, autocontinue=False)
-    if frame == item.frame and item.autocontinue:
-        return item
-    return replace(item, frame=frame, autocontinue=True)
+    return frame, mission_type == 0, item.z
 
 
 def _check_plan_item(mission_type: int, item: MissionItem, seq: int) -> None:
@@ -991,14 +995,25 @@ class MissionService:
             item = self._home()
         else:
             item = self._missions[mission_type].items[seq]
-        reply = item_to_wire(
-            as_ardupilot_sends(item, mission_type),
-            seq=seq,
-            mission_type=mission_type,
-            # ArduPilot compares the item's command number with the active item's seq.
-            current=mission_type == 0 and item.command == self._current_seq(),
+        frame, autocontinue, z = _as_sent(item, mission_type)  # as_ardupilot_sends, inline
+        scale = _DEG_E7 if item.frame in GLOBAL_FRAMES else 1.0
+        reply = MissionItemIntMsg(
             target_system=peer.system,
             target_component=peer.component,
+            seq=seq,
+            frame=frame,
+            command=item.command,
+            # ArduPilot compares the item's command number with the active item's seq.
+            current=int(mission_type == 0 and item.command == self._current_seq()),
+            autocontinue=int(autocontinue),
+            param1=item.param1,
+            param2=item.param2,
+            param3=item.param3,
+            param4=item.param4,
+            x=_int32(item.x * scale),
+            y=_int32(item.y * scale),
+            z=z,
+            mission_type=mission_type,
         )
         self._items_sent += 1
         if legacy:
