@@ -33,11 +33,18 @@ What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
 - While armed, nothing of this is answered but one STATUSTEXT "Disarm for log download"
   (ArduPilot's), and a transfer in progress pauses until disarmed.
 
-Pace: chunks stream at ``rate_bytes_per_s`` of the vehicle's time (1.5 MB/s: what
-ArduPilot's SITL allows, 40 chunks per 400 Hz GCS update), due in batches of at most
-``batch_s`` worth, with :meth:`next_deadline` set to the next batch. The chunks of a batch
-are read in one read of the port. So the control loop pays a bounded amount per wake
-and the link's send buffer is never flooded.
+Pace: chunks are due in batches of at most ``batch_s`` (5 ms) worth, with
+:meth:`next_deadline` set to the next batch, and a batch is one read of the port; so the
+control loop pays a bounded amount per wake and the link's send buffer is never
+flooded. The rate (of the vehicle's time) follows the client: a link's download of a
+log starts at 300 kB/s (150 kB/s on a datagram link, ``udpin:`` or ``udpout:``),
+doubles with each request for what follows the last one (a
+client asking chunk by chunk, as MAVSDK and QGroundControl do, keeps up), up to
+``rate_bytes_per_s`` (1.5 MB/s: what ArduPilot's SITL allows, 40 chunks per 400 Hz GCS
+update), and halves, once per half second and down to 50 kB/s, when a request asks
+again for what was sent (it was lost: on a datagram link nothing else says the client
+cannot keep up, and MAVProxy, which asks for a whole log at once, fills its gaps 20 at
+a time every 0.7 s).
 """
 
 from __future__ import annotations
@@ -71,6 +78,15 @@ __all__ = ["CHUNK_BYTES", "LogDirectory", "LogFile", "LogFiles", "LogService", "
 CHUNK_BYTES = 90
 #: ArduPilot SITL's ceiling: 40 LOG_DATA per GCS update at 400 Hz.
 DEFAULT_RATE_BYTES_PER_S = 1_500_000.0
+#: The pace a link's download of a log starts at, and the least it slows down to.
+INITIAL_RATE_BYTES_PER_S = 300_000.0
+#: On a datagram link (``udpin:``, ``udpout:``), where nothing holds back what the
+#: client cannot read in time: MAVProxy, reading one datagram at a time, takes about
+#: 150 kB/s on a busy 2-core machine, and loses the rest.
+INITIAL_DATAGRAM_RATE_BYTES_PER_S = 150_000.0
+MIN_RATE_BYTES_PER_S = 50_000.0
+#: Losses (re-requests) within this long of a slow-down count as the same loss.
+SLOW_DOWN_INTERVAL_S = 0.5
 DEFAULT_BATCH_S = 0.005
 _MAV_SEVERITY_INFO = 6
 _MAV_SEVERITY_ERROR = 3
@@ -119,6 +135,12 @@ class Pacer:
         self._budget = self.batch_bytes
         self._at: float | None = None
 
+    def set_rate(self, rate_bytes_per_s: float, batch_s: float) -> None:
+        """A new rate from now on (what is in the budget stays, up to the new batch)."""
+        self.rate = rate_bytes_per_s
+        self.batch_bytes = max(1.0, rate_bytes_per_s * batch_s)
+        self._budget = min(self._budget, self.batch_bytes)
+
     def start(self, now: float) -> None:
         """A transfer starts: a full batch is due at once."""
         self._budget = self.batch_bytes
@@ -141,6 +163,18 @@ class Pacer:
         assert self._at is not None
         want = max(cost, self.batch_bytes)
         return self._at + max(0.0, want - self._budget) / self.rate
+
+
+@dataclass(slots=True)
+class _Flow:
+    """The pace of one link's downloads of one log (see the module doc)."""
+
+    link: str
+    log_id: int
+    rate: float
+    end: int = 0
+    highest: int = -1
+    slowed_at: float = -math.inf
 
 
 @dataclass(slots=True)
@@ -181,7 +215,11 @@ class LogService:
         self.files: LogFiles | None = None
         self._texts = texts or StatusTextSender()
         self._armed = armed
-        self._pacer = Pacer(rate_bytes_per_s, batch_s)
+        self._max_rate = rate_bytes_per_s
+        self._initial_rate = min(rate_bytes_per_s, INITIAL_RATE_BYTES_PER_S)
+        self._batch_s = batch_s
+        self._pacer = Pacer(self._initial_rate, batch_s)
+        self._flow: _Flow | None = None
         self._sending: _Transfer | None = None
         #: Further requests (ofs, count) of the same log on the same link, served in turn.
         self._queued: deque[tuple[int, int]] = deque()
@@ -288,6 +326,7 @@ class LogService:
         if self._busy_elsewhere(link):
             self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
             return
+        self._adapt(message, link, now)
         if current is not None and current.log_id == message.id and current.remaining > 0:
             # A gap of the download in progress (MAVProxy asks for up to 20 at once): it
             # waits its turn. ArduPilot drops it, so that only the first is served per round.
@@ -317,6 +356,24 @@ class LogService:
             remaining=remaining,
         )
         self._pacer.start(now)
+
+    def _adapt(self, message: LogRequestData, link: str, now: float) -> None:
+        """The pace for this request: halved when it asks again for what was sent (it was
+        lost: the client or its link cannot take the pace), doubled when it asks for what
+        follows the last request (a client that asks chunk by chunk keeps up)."""
+        flow = self._flow
+        if flow is None or flow.link != link or flow.log_id != message.id:
+            initial = self._initial_rate
+            if link.startswith("udp"):
+                initial = min(initial, INITIAL_DATAGRAM_RATE_BYTES_PER_S)
+            flow = self._flow = _Flow(link=link, log_id=message.id, rate=initial)
+        elif message.ofs <= flow.highest:
+            if now - flow.slowed_at >= SLOW_DOWN_INTERVAL_S:
+                flow.rate = max(MIN_RATE_BYTES_PER_S, flow.rate / 2)
+                flow.slowed_at = now
+        elif message.ofs == flow.end:
+            flow.rate = min(self._max_rate, flow.rate * 2)
+        self._pacer.set_rate(flow.rate, self._batch_s)
 
     def handle_log_erase(self, link: str) -> None:
         if self.files is None:
@@ -399,6 +456,10 @@ class LogService:
                 )
                 self.chunks_sent += 1
                 self.bytes_sent += count
+                flow = self._flow
+                if flow is not None and count:
+                    flow.highest = max(flow.highest, transfer.offset)
+                    flow.end = transfer.offset + count
                 transfer.offset += count
                 transfer.remaining -= count
                 if count < CHUNK_BYTES or transfer.remaining == 0:

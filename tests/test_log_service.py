@@ -26,8 +26,8 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.service import Outgoing
 
-LINK = "udpin:0.0.0.0:14550<127.0.0.1:5000"
-OTHER = "tcpin:0.0.0.0:5760<127.0.0.1:6000"
+LINK = "tcpin:0.0.0.0:5760<127.0.0.1:5000"
+OTHER = "udpin:0.0.0.0:14550<127.0.0.1:6000"
 
 
 class MemoryLogs:
@@ -359,3 +359,38 @@ def test_a_link_that_goes_ends_its_transfer() -> None:
     assert messages(service.messages_to_send(0.0), LogData)
     service.remove_link(LINK)
     assert service.next_deadline() is None and not service.in_progress
+
+
+def test_the_pace_follows_the_client() -> None:
+    """Asking chunk after chunk doubles the pace (to the ceiling); asking again for what
+    was sent (it was lost) halves it, once per loss."""
+    service = make({"run-0001.tlog": content(400_000)})
+    rates = []
+    ofs = 0
+    for _ in range(5):  # MAVSDK and QGroundControl ask chunk by chunk
+        got, _, _ = download(service, 1, ofs=ofs, count=9000)
+        assert got == content(400_000)[ofs : ofs + 9000]
+        rates.append(service._pacer.rate)
+        ofs += 9000
+    assert rates == [300_000.0, 600_000.0, 1_200_000.0, 1_500_000.0, 1_500_000.0]
+    # MAVProxy's gap requests after a loss: one halving for the whole round.
+    for gap in (900, 1800, 2700):
+        service.receive(
+            frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=gap, count=90)),
+            LINK,
+            10.0,
+        )
+    assert service._pacer.rate == 750_000.0
+    # Another log starts again at the initial pace.
+    service = make({"run-0001.tlog": content(900), "run-0002.tlog": content(900)})
+    download(service, 1)
+    download(service, 2)
+    assert service._pacer.rate == 300_000.0
+
+
+def test_a_datagram_link_starts_slower() -> None:
+    service = make({"run-0001.tlog": content(900)})
+    download(service, 1, link=OTHER)
+    assert service._pacer.rate == 150_000.0
+    download(service, 1, link=LINK)
+    assert service._pacer.rate == 300_000.0

@@ -1,0 +1,378 @@
+"""Log download and FTP parameter download on loopback, with real clients, beside ArduPilot.
+
+Run: ``python -m bench.log_download [--size-mb 10] [--repeat 5] [--skip-udp-mavproxy]``.
+
+A scratch state directory gets a log of an earlier run (``logs/run-0001.tlog``, random
+bytes, ``--size-mb``); a fresh ``rover sitl`` (real time, its own telemetry log on, as by
+default) serves it for each client:
+
+- MAVProxy ``log download 1`` over TCP (``--master=tcp:...``), and over UDP (the
+  vehicle's udpout, MAVProxy's udpin): the kB/s MAVProxy prints and the retries;
+- MAVSDK's log_files plugin (``download_log_file``) over UDP: bytes over seconds;
+- the control loop meanwhile: the lowest rate over any one-second window and the 99th
+  percentile of cycle lateness (``--loop-stats``), so a download that starves the 50 Hz
+  loop shows.
+
+Then the FTP parameter download with QGroundControl's request pattern (OpenFileRO of
+``@PARAM/param.pck?withdefaults=1``, BurstReadFile until the EOF NAK, gaps with
+ReadFile, ResetSessions; ``FTPManager.cc``), median of ``--repeat`` over pymavlink on
+TCP, against ``rover sitl`` and, where it is installed, ArduPilot's Rover SITL (instance
+41) side by side. Figures are printed, never checked against a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import random
+import re
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from bench.mavlink_common import free_port, median, pymavlink_gcs, running_child
+
+ARDUPILOT = Path("/work/shared/peers/ardupilot")
+ARDUPILOT_INSTANCE = 41
+HEADER_FORMAT = "<HBBBBBBI"
+DOWNLOAD_TIMEOUT_S = 90.0
+
+
+def sitl_command(state: Path, loop_stats: Path, *links: str) -> list[str]:
+    command = [sys.executable, "-m", "rover", "sitl", "--no-default-links"]
+    command += ["--state-dir", str(state), "--loop-stats", str(loop_stats)]
+    for link in links:
+        command += ["--gcs", link]
+    return command
+
+
+def make_state(root: Path, size: int) -> tuple[Path, bytes]:
+    state = root / "state"
+    (state / "logs").mkdir(parents=True)
+    data = random.Random(1).randbytes(size)
+    (state / "logs" / "run-0001.tlog").write_bytes(data)
+    return state, data
+
+
+def fresh_state(root: Path, name: str, data: bytes) -> Path:
+    state = root / name
+    (state / "logs").mkdir(parents=True)
+    (state / "logs" / "run-0001.tlog").write_bytes(data)
+    return state
+
+
+def loop_figures(path: Path) -> str:
+    try:
+        stats = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return "loop: no stats"
+    lowest = stats.get("min_rate_1s_hz")
+    late = stats.get("lateness_p99_ms")
+    overruns = stats.get("overruns")
+    lowest_text = f"{lowest:.1f} Hz" if isinstance(lowest, int | float) else "?"
+    late_text = f"{late:.1f} ms" if isinstance(late, int | float) else "?"
+    return f"loop: lowest 1 s rate {lowest_text}, p99 lateness {late_text}, overruns {overruns}"
+
+
+# -- MAVProxy ---------------------------------------------------------------------------
+
+
+def mavproxy_download(master: str, work: Path, size: int, data: bytes) -> str:
+    out = work / f"mavproxy-{master.split(':')[0]}.bin"
+    command = ["mavproxy.py", f"--master={master}", "--no-state", "--cmd", "set param_ftp 0"]
+    process = subprocess.Popen(
+        command,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=work,
+    )
+    assert process.stdin is not None and process.stdout is not None
+    os.set_blocking(process.stdout.fileno(), False)
+    text = ""
+    started: float | None = None
+    try:
+        deadline = time.monotonic() + 30
+        while "Detected vehicle" not in text and time.monotonic() < deadline:
+            text += _read_some(process)
+        process.stdin.write(f"log download 1 {out}\n")
+        process.stdin.flush()
+        started = time.monotonic()
+        deadline = started + DOWNLOAD_TIMEOUT_S
+        while "Finished downloading" not in text and time.monotonic() < deadline:
+            text += _read_some(process)
+        elapsed = time.monotonic() - started
+    finally:
+        with contextlib.suppress(OSError, ValueError):
+            process.stdin.write("exit\n")
+            process.stdin.close()
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    found = re.search(
+        r"Finished downloading .* \((\d+) bytes ([\d.]+) seconds, ([\d.]+) "
+        r"kbyte/sec (\d+) retries\)",
+        text,
+    )
+    if found is None:
+        got = out.stat().st_size if out.exists() else 0
+        return f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s ({got} bytes written)"
+    same = out.read_bytes() == data
+    return (
+        f"{int(found.group(1)) / elapsed / 1000:.0f} kB/s ({found.group(3)} kB/s by "
+        f"MAVProxy's count, {found.group(4)} retries, {'identical' if same else 'DIFFERENT'})"
+    )
+
+
+def _read_some(process: subprocess.Popen[str]) -> str:
+    assert process.stdout is not None
+    time.sleep(0.05)
+    try:
+        return process.stdout.read() or ""
+    except (BlockingIOError, TypeError):
+        return ""
+
+
+# -- MAVSDK -----------------------------------------------------------------------------
+
+
+def mavsdk_download(udp_port: int, work: Path, data: bytes) -> str:
+    from mavsdk.asyncio import (  # type: ignore[import-untyped]
+        ComponentType,
+        Configuration,
+        Mavsdk,
+    )
+    from mavsdk.asyncio.plugins.log_files import (  # type: ignore[import-untyped]
+        LogFilesAsync,
+    )
+
+    out = work / "mavsdk.bin"
+
+    async def session() -> float:
+        mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await mavsdk.add_any_connection(f"udpin://0.0.0.0:{udp_port}")
+            system = await mavsdk.first_autopilot(timeout_s=30)
+            logs = LogFilesAsync(system)
+            entries = await logs.get_entries()
+            started = time.monotonic()
+            async for _ in logs.download_log_file(entries[0], str(out)):
+                pass
+            return time.monotonic() - started
+        finally:
+            mavsdk.destroy()
+
+    try:
+        elapsed = asyncio.run(asyncio.wait_for(session(), DOWNLOAD_TIMEOUT_S))
+    except TimeoutError:
+        return f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s"
+    same = out.exists() and out.read_bytes() == data
+    return f"{len(data) / elapsed / 1000:.0f} kB/s ({'identical' if same else 'DIFFERENT'})"
+
+
+# -- FTP with QGroundControl's pattern --------------------------------------------------
+
+
+class QgcFtp:
+    """QGroundControl's FTPManager download, one request at a time, on pymavlink."""
+
+    def __init__(self, conn: Any) -> None:
+        import struct
+
+        self.conn = conn
+        self.seq = 0
+        self.header = struct.Struct(HEADER_FORMAT)
+
+    def request(
+        self, opcode: int, *, session: int = 0, size: int = 0, offset: int = 0, data: bytes = b""
+    ) -> list[tuple[int, int, int, int, bytes]]:
+        self.seq += 1
+        payload = self.header.pack(self.seq, session, opcode, size or len(data), 0, 0, 0, offset)
+        self.conn.mav.file_transfer_protocol_send(0, 1, 1, list((payload + data).ljust(251, b"\0")))
+        base, got = self.seq, []
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            msg = self.conn.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            raw = bytes(msg.payload)
+            seq, sess, op, n, _req, burst, _, off = self.header.unpack_from(raw)
+            if seq <= base:
+                continue
+            got.append((op, sess, burst, off, raw[12 : 12 + n]))
+            self.seq = max(self.seq, seq)
+            if opcode != 15 or op == 129:
+                break
+            if burst:
+                deadline = min(deadline, time.monotonic() + 0.3)
+        return got
+
+    def param_download(self) -> tuple[float, int]:
+        started = time.perf_counter()
+        opened = self.request(4, data=b"@PARAM/param.pck?withdefaults=1")
+        if not opened or opened[0][0] != 128:
+            raise RuntimeError(f"OpenFileRO refused: {opened}")
+        session = opened[0][1]
+        data = bytearray()
+        gaps: list[tuple[int, int]] = []
+        done = False
+        while not done:
+            replies = self.request(15, session=session, size=239, offset=len(data))
+            if not replies:
+                raise RuntimeError("no burst reply")
+            for op, _sess, _burst, off, chunk in replies:
+                if op == 129:
+                    done = True
+                    break
+                if off > len(data):
+                    gaps.append((len(data), off - len(data)))
+                    data.extend(bytes(off - len(data)))
+                data[off : off + len(chunk)] = chunk
+        for off, count in gaps:
+            while count > 0:
+                chunk = self.request(5, session=session, size=min(239, count), offset=off)[0][4]
+                data[off : off + len(chunk)] = chunk
+                off, count = off + len(chunk), count - len(chunk)
+        self.request(2)
+        return time.perf_counter() - started, len(data)
+
+
+def ftp_times(url: str, repeat: int, *, wait_s: float = 0.0) -> tuple[list[float], int]:
+    conn = pymavlink_gcs(url)
+    try:
+        if conn.wait_heartbeat(timeout=30) is None:
+            raise RuntimeError(f"no heartbeat on {url}")
+        conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+        end = time.monotonic() + wait_s
+        while time.monotonic() < end:  # let it finish booting
+            conn.recv_match(blocking=True, timeout=0.2)
+        ftp = QgcFtp(conn)
+        times, size = [], 0
+        for _ in range(repeat):
+            elapsed, size = ftp.param_download()
+            times.append(elapsed)
+        return times, size
+    finally:
+        conn.close()
+
+
+@contextlib.contextmanager
+def running_ardupilot(work: Path) -> Iterator[int]:
+    port = 5760 + 10 * ARDUPILOT_INSTANCE
+    defaults = f"{ARDUPILOT}/rover.parm,{ARDUPILOT}/rover-skid.parm"
+    process = subprocess.Popen(
+        [
+            str(ARDUPILOT / "ardurover"),
+            "-w",
+            "--model",
+            "rover-skid",
+            "--speedup",
+            "1",
+            "--slave",
+            "0",
+            "--defaults",
+            defaults,
+            "--sim-address=127.0.0.1",
+            f"-I{ARDUPILOT_INSTANCE}",
+            "--home",
+            "40.95585,-76.8845,140,0",
+        ],
+        cwd=work,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 1):
+                break
+            time.sleep(0.2)
+        yield port
+    finally:
+        process.terminate()
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+# -- the run ----------------------------------------------------------------------------
+
+
+def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
+    size = int(size_mb * 1024 * 1024)
+    lines = [f"log download of a {size / 1e6:.1f} MB log (rover sitl, real time, tlog on)"]
+    with tempfile.TemporaryDirectory(prefix="bench-logs-") as scratch:
+        root = Path(scratch)
+        _, data = make_state(root, size)
+        sessions = [("MAVProxy, TCP", "tcp"), ("MAVSDK log_files, UDP", "mavsdk")]
+        if udp_mavproxy:
+            sessions.insert(1, ("MAVProxy, UDP", "udp"))
+        for index, (label, kind) in enumerate(sessions):
+            state = fresh_state(root, f"state{index}", data)
+            stats = root / f"loop{index}.json"
+            udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
+            links = (f"udpout:127.0.0.1:{udp_port}", f"tcpin:127.0.0.1:{tcp_port}")
+            with running_child(sitl_command(state, stats, *links)):
+                if kind == "tcp":
+                    figure = mavproxy_download(f"tcp:127.0.0.1:{tcp_port}", root, size, data)
+                elif kind == "udp":
+                    figure = mavproxy_download(f"udpin:127.0.0.1:{udp_port}", root, size, data)
+                else:
+                    figure = mavsdk_download(udp_port, root, data)
+            lines.append(f"  {label:24} {figure}; {loop_figures(stats)}")
+        lines.append(
+            f"FTP parameter download, QGroundControl's pattern (pymavlink, TCP), median of {repeat}"
+        )
+        state = fresh_state(root, "state-ftp", b"")
+        tcp_port = free_port(socket.SOCK_STREAM)
+        with running_child(
+            sitl_command(state, root / "loop-ftp.json", f"tcpin:127.0.0.1:{tcp_port}")
+        ):
+            ours, our_size = ftp_times(f"tcp:127.0.0.1:{tcp_port}", repeat)
+        lines.append(f"  {'rover sitl':24} {median(ours) * 1000:.0f} ms ({our_size} bytes)")
+        if (ARDUPILOT / "ardurover").exists():
+            work = root / "ardupilot"
+            work.mkdir()
+            with running_ardupilot(work) as port:
+                theirs, their_size = ftp_times(f"tcp:127.0.0.1:{port}", repeat, wait_s=8.0)
+            lines.append(
+                f"  {'ArduPilot Rover SITL':24} {median(theirs) * 1000:.0f} ms "
+                f"({their_size} bytes); ratio rover / ArduPilot "
+                f"{median(ours) / median(theirs):.2f}"
+            )
+        else:
+            lines.append("  ArduPilot Rover SITL     not installed here: skipped")
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--size-mb", type=float, default=10.0)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--skip-udp-mavproxy",
+        action="store_true",
+        help="leave out MAVProxy over UDP (it may not finish, see the docs)",
+    )
+    args = parser.parse_args()
+    if not args.size_mb > 0 or args.repeat < 1:
+        parser.error("--size-mb must be positive and --repeat at least 1")
+    for line in run(args.size_mb, args.repeat, not args.skip_udp_mavproxy):
+        print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
