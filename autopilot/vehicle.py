@@ -352,6 +352,7 @@ class Vehicle:
         self.ignored_battery_samples = 0
         # SMART_RTL's path (oldest first) while armed; None: not recording (full, or off).
         self._srtl_path: list[tuple[float, float]] | None = None
+        self._srtl_full = False
         # SIMPLE's frame: the heading at arming.
         self._simple_heading_rad = 0.0
         self._mission_done_due = False
@@ -437,9 +438,13 @@ class Vehicle:
 
     @property
     def smart_rtl_path(self) -> tuple[tuple[float, float], ...] | None:
-        """The path recorded since arming (local NE, oldest first), or None if there is none."""
+        """The path recorded since arming (local NE, oldest first); before the first arming
+        only home (ArduPilot's SmartRTL starts from home); None with SRTL_POINTS 0 or once
+        the path was full."""
+        if self.params["SRTL_POINTS"] <= 0 or self._srtl_full:
+            return None
         path = self._srtl_path
-        return tuple(path) if path else None
+        return tuple(path) if path else (self._home_ne,)
 
     # -- state -----------------------------------------------------------------
 
@@ -853,13 +858,14 @@ class Vehicle:
         self._simple_heading_rad = self.pose.yaw_rad
         # SMART_RTL records the path from where the vehicle is armed (ArduPilot's too).
         self._srtl_path = [] if self.params["SRTL_POINTS"] > 0 else None
+        self._srtl_full = False
         self._srtl_record(now)
-        self._say(now, Severity.INFO, "Arming motors")
+        self._say(now, Severity.INFO, "Throttle armed")
 
     def disarm(self, now: float) -> None:
         if self.armed:
             self.armed = False
-            self._say(now, Severity.INFO, "Disarming motors")
+            self._say(now, Severity.INFO, "Throttle disarmed")
 
     def prearm_failure(self) -> str | None:
         """The first failing arming check, or ``None`` when all pass."""
@@ -871,7 +877,7 @@ class Vehicle:
         if self._now_s - last_sample > self.params["FS_BOARD_TIMEOUT"]:
             return "Board link lost"
         if not self._mode.allows_arming:
-            return f"Mode {self._mode.number.name} does not allow arming"
+            return "Mode not armable"  # ArduPilot's words (RTL, SMART_RTL)
         gps = self.estimator.last_gps
         if gps is None or gps.fix_type < GpsFixType.FIX_3D:
             return "GPS: no 3D fix"
@@ -1521,6 +1527,7 @@ class Vehicle:
                 return
         if len(path) >= self.params["SRTL_POINTS"]:
             self._srtl_path = None
+            self._srtl_full = True
             self._say(now, Severity.WARNING, "SmartRTL deactivated: buffer full")
             return
         path.append(point)

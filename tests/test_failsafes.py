@@ -653,7 +653,7 @@ def test_critical_terminate_disarms() -> None:
     assert [t.text for t in b.said("Battery")] == [
         "Battery 1 is critical 11.00V used 4700 mAh, disarmed"
     ]
-    assert not b.vehicle.armed and b.said("Disarming motors")
+    assert not b.vehicle.armed and b.said("Throttle disarmed")
 
 
 def test_battery_action_none_only_announces() -> None:

@@ -430,12 +430,13 @@ def test_smart_rtl_retraces_the_path_home(frame: str) -> None:
     assert "Reached destination" in [t.text for t in v.take_status_texts()]
 
 
-def test_smart_rtl_is_refused_without_a_path() -> None:
+def test_smart_rtl_before_arming_goes_home_and_is_refused_when_off() -> None:
     v = vehicle()
-    with pytest.raises(ModeRefusedError, match="SmartRTL unavailable"):
-        v.set_mode(ModeNumber.SMART_RTL, 0.0)  # never armed: nothing recorded
+    v.set_home_ne(5.0, 5.0, 0.0)
+    v.set_mode(ModeNumber.SMART_RTL, 0.0)  # never armed: the path is home (as ArduPilot)
+    assert v.smart_rtl_path == ((5.0, 5.0),)
+    v.set_mode(ModeNumber.HOLD, 0.0)
     v.params.set("SRTL_POINTS", 0)
-    v.arm(0.0)
     with pytest.raises(ModeRefusedError, match="SmartRTL unavailable"):
         v.set_mode(ModeNumber.SMART_RTL, 0.0)
 

@@ -225,7 +225,7 @@ def test_arming_refused_in_rtl() -> None:
     v = vehicle()
     v.set_mode(ModeNumber.RTL, 0.0)
     assert v.prearm_failure() is not None
-    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Mode RTL"):
+    with pytest.raises(ArmingRefusedError, match=r"^PreArm: Mode not armable$"):  # ArduPilot's
         v.arm(0.0)
     assert not v.armed
 
@@ -251,8 +251,8 @@ def test_arming_allowed_when_checks_pass() -> None:
     v.disarm(2.1)
     said = v.take_status_texts()
     assert [(t.time_s, t.severity, t.text) for t in said] == [
-        (1.0, Severity.INFO, "Arming motors"),
-        (2.0, Severity.INFO, "Disarming motors"),
+        (1.0, Severity.INFO, "Throttle armed"),
+        (2.0, Severity.INFO, "Throttle disarmed"),
     ]
 
 
@@ -260,12 +260,12 @@ def test_status_texts_are_taken_once() -> None:
     v = vehicle()
     assert v.take_status_texts() == []
     v.arm(0.0)
-    assert texts(v) == ["Arming motors"]
+    assert texts(v) == ["Throttle armed"]
     assert v.take_status_texts() == []
     v.disarm(1.0)
     v.handle_samples([gps(2.0)])  # arming needs a current fix
     v.arm(2.0)
-    assert texts(v) == ["Disarming motors", "Arming motors"]
+    assert texts(v) == ["Throttle disarmed", "Throttle armed"]
     assert texts(v) == []
 
 
@@ -348,7 +348,7 @@ def test_mission_completion_stops_and_stays_in_auto(frame: str) -> None:
     said = v.take_status_texts()
     assert [t.text for t in said] == [
         "Mission: 1 WP",
-        "Arming motors",
+        "Throttle armed",
         "EKF: origin set, position aligned",
         "Reached waypoint #1",
         "Mission: 2 WP",

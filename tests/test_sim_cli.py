@@ -402,7 +402,7 @@ def test_status_texts_are_written(square: SimResult) -> None:
     lines = (square.out / "status.txt").read_text(encoding="utf-8").splitlines()
     texts = [line.split(maxsplit=1)[1] for line in lines]
     assert texts[-1] == "Mission Complete"
-    assert texts.count("Arming motors") == 1
+    assert texts.count("Throttle armed") == 1
     assert sum(t.startswith("Reached waypoint") for t in texts) == 4
     times = [float(line.split(maxsplit=1)[0]) for line in lines]
     assert times == sorted(times)
