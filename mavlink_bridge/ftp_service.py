@@ -29,7 +29,9 @@ again, unprocessed (ArduPilot's "re-request"). The NAK codes are ArduPilot's:
   InvalidDataSize (3);
 - ReadFile / BurstReadFile with no file open, or a path that is not served:
   FileNotFound (10); reading at or past the end: EOF (6);
-- a second OpenFileRO on the session: Fail (1); an open or a read naming another
+- a second OpenFileRO on the session: Fail (1), unless the file was idle for 3 s (then
+  it is closed and the new one opened, as ArduPilot: a client that vanished mid-download
+  must not lock FTP out); an open or a read naming another
   session while a file is open and used in the last 3 s: InvalidSession (4) (after 3 s
   idle the old session is closed and the new one takes over);
 - ``param.pck`` read with another size than its first read: FailErrno (2) errno EINVAL
@@ -527,6 +529,8 @@ class FtpService:
         raise _FtpError(ERR_FILE_NOT_FOUND)
 
     def _open(self, request: _Request, now: float) -> None:
+        if self._file is not None and now - self._last_activity > SESSION_TIMEOUT_S:
+            self._close()  # idle for 3 s: its client gave up on it (ArduPilot's rule)
         if self._file is not None:
             raise _FtpError(ERR_FAIL)
         opened = self._lookup(self._normal(self._path(request)))

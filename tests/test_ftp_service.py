@@ -351,3 +351,13 @@ def test_bad_queries_are_refused() -> None:
 def test_unpack_refuses_what_is_not_a_param_file(bad: bytes) -> None:
     with pytest.raises(ValueError):
         unpack_params(bad)
+
+
+def test_a_file_left_open_for_3_s_gives_way_to_a_new_open() -> None:
+    """A client that vanished mid-download (no TerminateSession) does not lock FTP out."""
+    client = Client(service_with())
+    assert one(client.send(OP_OPEN_FILE_RO, data=b"@PARAM/param.pck")).opcode == OP_ACK
+    client.now += 2.0
+    assert one(client.send(OP_OPEN_FILE_RO, data=b"@PARAM/param.pck")).nak == (ERR_FAIL,)
+    client.now += 3.5
+    assert one(client.send(OP_OPEN_FILE_RO, data=b"@PARAM/param.pck")).opcode == OP_ACK
