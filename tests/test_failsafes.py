@@ -739,3 +739,46 @@ def test_no_battery_failsafe_by_default() -> None:
     b.start()
     b.run_until(30.0)
     assert b.said("Battery") == [] and b.vehicle.mode == ModeNumber.AUTO
+
+
+# -- every mode ---------------------------------------------------------------------------
+
+
+def armed_in(mode: ModeNumber, **params: float) -> Bench:
+    """Armed (in MANUAL: RTL and SMART_RTL do not arm), then in ``mode``."""
+    b = Bench(**params)
+    b.start(ModeNumber.MANUAL)
+    b.vehicle.set_mode(mode, b.now)
+    assert b.vehicle.mode == mode
+    return b
+
+
+@pytest.mark.parametrize("mode", list(ModeNumber))
+def test_every_mode_takes_the_gcs_failsafe(mode: ModeNumber) -> None:
+    b = armed_in(mode, FS_GCS_ENABLE=1, FS_ACTION=2)
+    b.vehicle.note_gcs_heartbeat(GCS, b.now)
+    b.run_until(10.0)
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert [t.text for t in b.said("GCS")] == ["Failsafe: GCS heartbeat lost, HOLD"]
+    assert all(out.speed_cmd_mps == 0.0 for t, out in b.log if t > 7.0)
+
+
+@pytest.mark.parametrize("mode", list(ModeNumber))
+def test_every_mode_holds_when_the_board_goes_silent(mode: ModeNumber) -> None:
+    b = armed_in(mode)
+    b.run_until(1.0)
+    b.board = False
+    b.run_until(3.0)
+    assert b.vehicle.mode == ModeNumber.HOLD
+    assert [t.text for t in b.said("board")] == ["Failsafe: board link lost, HOLD"]
+
+
+@pytest.mark.parametrize("start", list(ModeNumber))
+def test_a_ground_station_can_switch_from_every_mode_to_every_other(start: ModeNumber) -> None:
+    for target in ModeNumber:
+        b = armed_in(start)
+        b.run_until(0.2)
+        b.vehicle.set_mode(target, b.now)
+        b.run_until(0.4)
+        assert b.vehicle.mode == target, (start, target)
+        assert b.vehicle.armed
