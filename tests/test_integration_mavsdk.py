@@ -178,7 +178,8 @@ def test_mavsdk_finds_an_ardupilot_rover_healthy_with_its_home(drone: Drone) -> 
     assert (home.latitude_deg, home.longitude_deg) == pytest.approx(HOME_DEG, abs=1e-6)
     position = drone.run(first(telemetry.subscribe_position()))
     assert (position.latitude_deg, position.longitude_deg) == pytest.approx(HOME_DEG, abs=1e-4)
-    assert drone.run(first(telemetry.subscribe_flight_mode())) == FlightMode.HOLD
+    # ArduPilot Rover boots in MANUAL (INITIAL_MODE 0).
+    assert drone.run(first(telemetry.subscribe_flight_mode())) == FlightMode.MANUAL
 
 
 def test_params_read_and_write_with_c_cast_integers(drone: Drone, side: Any) -> None:
@@ -271,21 +272,14 @@ def test_mission_raw_round_trip_then_arm_start_and_follow_progress_to_the_end(
 
     drone.run(finished())
 
-    # ArduPilot Rover's end of a mission: HOLD (MIS_DONE_BEHAVE 0), or disarmed.
-    async def held_or_disarmed() -> str:
-        waits = {
-            asyncio.ensure_future(
-                first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD)
-            ): "hold",
-            asyncio.ensure_future(first(telemetry.subscribe_armed(), lambda a: not a)): "disarmed",
-        }
-        done, pending = await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
-        for task in pending:
-            task.cancel()
-        await asyncio.gather(*pending, return_exceptions=True)
-        return waits[done.pop()]
-
-    assert drone.run(held_or_disarmed()) in {"hold", "disarmed"}
+    # ArduPilot Rover's end of a mission (MIS_DONE_BEHAVE 0): stopped, still in AUTO.
+    assert drone.run(first(telemetry.subscribe_flight_mode())) == FlightMode.MISSION
+    drone.run(
+        first(
+            telemetry.subscribe_velocity_ned(),
+            lambda v: math.hypot(v.north_m_s, v.east_m_s) < 0.05,
+        )
+    )
     position = drone.run(first(telemetry.subscribe_position()))
     last = items[-1]
     north_m = (position.latitude_deg - last.x * 1e-7) * 111_320.0
