@@ -18,9 +18,10 @@ What a user sees of each, as ArduPilot Rover:
 - STEERING: throttle is speed, steering a lateral acceleration (ATC_TURN_MAX_G at
   full stick); a differential frame with no throttle pivots at the ACRO rate.
 - HOLD: stopped.
-- LOITER: holds the point where it was entered, drifting within LOIT_RADIUS and
-  driving back (forwards or backwards, whichever is nearer) beyond it, at
-  LOIT_SPEED_GAIN per metre outside, up to the waypoint speed.
+- LOITER: holds the point where it was entered (where it would stop, braking at
+  TRK_ACCEL), drifting within LOIT_RADIUS and driving back (forwards or
+  backwards, whichever faces it) beyond it, at LOIT_SPEED_GAIN per metre outside,
+  up to the waypoint speed, slower while the heading is off (half at 90°).
 - SIMPLE: the sticks are a direction and a speed in the frame of the heading at
   arming (SIMPLE_TYPE 0) or of north (1).
 - CIRCLE: circles the point where it was entered, CIRC_RADIUS out (it first
@@ -223,7 +224,9 @@ def _rate_limit(ctx: ModeContext, rate_radps: float) -> float:
     return max(-limit, min(limit, rate_radps))
 
 
-def steer_to_heading(ctx: ModeContext, heading_rad: float, speed_mps: float) -> DriveRate:
+def steer_to_heading(
+    ctx: ModeContext, heading_rad: float, speed_mps: float, *, slow_when_off: bool = True
+) -> DriveRate:
     """Turn towards ``heading_rad`` at ``speed_mps`` (ArduPilot's calc_steering_to_heading).
 
     The turn rate is HEADING_GAIN_PER_S times the heading error, within the frame's
@@ -236,7 +239,7 @@ def steer_to_heading(ctx: ModeContext, heading_rad: float, speed_mps: float) -> 
     rate = _rate_limit(ctx, HEADING_GAIN_PER_S * error)
     if isinstance(ctx.model, Ackermann):
         return DriveRate(speed_mps=speed_mps, yaw_rate_radps=rate)
-    speed = speed_mps * max(0.0, math.cos(error))
+    speed = speed_mps * max(0.0, math.cos(error)) if slow_when_off else speed_mps
     pivot_rate = math.radians(ctx.params["WP_PIVOT_RATE"])
     if speed == 0.0 and pivot_rate > 0.0:
         rate = max(-pivot_rate, min(pivot_rate, rate))
@@ -310,7 +313,12 @@ class LoiterMode(Mode):
     def enter(self, ctx: ModeContext, now: float) -> None:
         super().enter(ctx, now)
         pose = ctx.pose
-        self._point = (pose.n_m, pose.e_m)
+        # ArduPilot's stopping point: where braking at TRK_ACCEL from this speed ends.
+        ahead = pose.speed_mps * abs(pose.speed_mps) / (2.0 * max(ctx.params["TRK_ACCEL"], 0.05))
+        self._point = (
+            pose.n_m + ahead * math.cos(pose.yaw_rad),
+            pose.e_m + ahead * math.sin(pose.yaw_rad),
+        )
 
     def update(self, ctx: ModeContext, now: float) -> ModeCommand:
         pose = ctx.pose
@@ -322,14 +330,17 @@ class LoiterMode(Mode):
         if outside <= 0.0:
             return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=0.0))
         speed = min(ctx.params["LOIT_SPEED_GAIN"] * outside, ctx.nav_speed_mps)
-        bearing = math.atan2(de, dn)
-        if abs(wrap_pi(bearing - pose.yaw_rad)) > 0.5 * math.pi:
-            # LOIT_TYPE 0: forwards or backwards, whichever faces the point.
-            drive = steer_to_heading(ctx, bearing + math.pi, speed)
-            return ModeCommand(
-                drive=DriveRate(speed_mps=-drive.speed_mps, yaw_rate_radps=drive.yaw_rate_radps)
-            )
-        return ModeCommand(drive=steer_to_heading(ctx, bearing, speed))
+        heading = math.atan2(de, dn)
+        backwards = abs(wrap_pi(heading - pose.yaw_rad)) > 0.5 * math.pi
+        if backwards:  # LOIT_TYPE 0: forwards or backwards, whichever faces the point
+            heading += math.pi
+        # As ArduPilot: 45 degrees off the heading drives at 75 %, 90 degrees at half speed.
+        error = abs(wrap_pi(heading - pose.yaw_rad))
+        speed *= 1.0 - 0.5 * min(error / (0.5 * math.pi), 1.0)
+        drive = steer_to_heading(ctx, heading, speed, slow_when_off=False)
+        if backwards:
+            drive = DriveRate(speed_mps=-drive.speed_mps, yaw_rate_radps=drive.yaw_rate_radps)
+        return ModeCommand(drive=drive)
 
 
 class SimpleMode(Mode):

@@ -360,9 +360,13 @@ def test_loiter_holds_within_loit_radius_of_where_it_was_entered(frame: str) -> 
     assert loop.board.truth().speed_mps > 1.5
     entered = loop.board.truth()
     v.set_mode(ModeNumber.LOITER, loop.now)
+    # ArduPilot's loiter point: where the vehicle stops, braking at TRK_ACCEL.
+    ahead = entered.speed_mps**2 / (2.0 * v.params["TRK_ACCEL"])
+    point_n = entered.n_m + ahead * math.cos(entered.yaw_rad)
+    point_e = entered.e_m + ahead * math.sin(entered.yaw_rad)
     loop.run(30.0)
     radius = v.params["LOIT_RADIUS"]
-    assert loop.distance_to(entered.n_m, entered.e_m) <= radius + 0.25
+    assert loop.distance_to(point_n, point_e) <= radius + 0.25
     assert abs(loop.board.truth().speed_mps) < 0.05
     assert v.mode == ModeNumber.LOITER
 
