@@ -23,8 +23,16 @@ Mission. AUTO starts the mission at the item chosen with
 :meth:`set_mission_current` if there is one; otherwise a mission AUTO has run
 before resumes at the item it was on (MIS_RESTART 0, ArduPilot's default) or
 restarts (MIS_RESTART 1); a completed or new mission starts from item 1.
+At the end, MIS_DONE_BEHAVE: 0 stopped in AUTO, 1 loitering in AUTO, 2 ACRO,
+3 MANUAL (stopped in AUTO if that fails). Stopped in AUTO after the end, a new
+mission or MISSION_SET_CURRENT waits for AUTO to be entered again, as ArduPilot.
 :attr:`mission_state` is MAVLink's MISSION_STATE, :meth:`take_reached` the
 items reached since the last call (each once, for MISSION_ITEM_REACHED).
+SMART_RTL's path is recorded while armed (:attr:`smart_rtl_path`).
+
+Boot. The vehicle starts in MANUAL, as ArduPilot Rover, and enters INITIAL_MODE
+as soon as it can (a mode that needs a position once there is one), unless a
+mode was chosen meanwhile.
 
 Failsafes, checked at every :meth:`step`. Each acts once per event, announced
 by one CRITICAL STATUSTEXT naming what it did, and its end by an INFO one (the
@@ -33,8 +41,9 @@ restores the mode it changed, and only the battery's Terminate disarms:
 
 - GCS (FS_GCS_ENABLE): while armed, once a heartbeat from MAV_GCS_SYSID has been
   heard (:meth:`note_gcs_heartbeat`) and none for longer than FS_GCS_TIMEOUT:
-  FS_ACTION (RTL falls back to HOLD without a position; value 2 of
-  FS_GCS_ENABLE leaves AUTO running). It lasts until a heartbeat comes back.
+  FS_ACTION (RTL falls back to HOLD without a position, the SmartRTL actions to
+  RTL or HOLD without a SMART_RTL path; value 2 of FS_GCS_ENABLE leaves AUTO
+  running). It lasts until a heartbeat comes back.
 - Board link: no sensor sample for longer than FS_BOARD_TIMEOUT: HOLD if armed
   (only reported if not). Arming needs a live board.
 - Dead reckoning: no GPS for longer than FS_DR_TIMEOUT in a mode that needs a
