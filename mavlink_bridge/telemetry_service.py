@@ -13,14 +13,14 @@ only *when* each message goes to which link and *how* the snapshot is scaled int
 MAVLink's integers; it never changes vehicle state, reads no clock (time is ``now``,
 monotonic seconds) and does no I/O.
 
-Streams. Every link has its own rate for each streamed message
-(:data:`DEFAULT_RATES_HZ`): ArduPilot Rover 4.7's defaults, every message of its stream
-groups at 1 Hz (its MAVn_* stream-rate parameters), in its groups' order; HOME_POSITION,
-EXTENDED_SYS_STATE and SIM_STATE are streamable but off (0) until asked for. A link
-starts at the defaults when it is added, or when any frame first arrives on it, and gets
-HOME_POSITION once :data:`NEW_LINK_HOME_AFTER_S` later (after its first heartbeat); only
-ground-station links should be fed in (the io-board link is not one). AUTOPILOT_VERSION
-is never streamed, only requested. Rates change per link, never for the others:
+Streams. Every link has its own rate for each streamed message (:data:`DEFAULT_RATES_HZ`):
+ArduPilot Rover 4.7's defaults, every message of its stream groups at 1 Hz (its MAVn_*
+stream-rate parameters), in its groups' order; HOME_POSITION, in no group, at 1 Hz too
+(ArduPilot sends it only on a change; see docs/mavlink.md); EXTENDED_SYS_STATE and
+SIM_STATE are streamable but off (0) until asked for. A link starts at the defaults when
+it is added, or when any frame first arrives on it; only ground-station links should be
+fed in (the io-board link is not one). AUTOPILOT_VERSION is never streamed, only
+requested. Rates change per link, never for the others:
 
 - SET_MESSAGE_INTERVAL (:meth:`~TelemetryService.set_message_interval`, called by the
   command service): -1 off, 0 back to the default (the rate REQUEST_DATA_STREAM last
@@ -285,9 +285,8 @@ _EXTRA3 = (
     Vibration.MSG_ID,
     ObstacleDistance.MSG_ID,
 )
-#: Streamable, but off until asked for (SET_MESSAGE_INTERVAL), as in ArduPilot: sent on a
-#: change and on request (HOME_POSITION), or only when asked (the others).
-_ON_REQUEST = (HomePosition.MSG_ID, ExtendedSysState.MSG_ID, SimState.MSG_ID)
+#: Streamable, but off until asked for (SET_MESSAGE_INTERVAL), as in ArduPilot.
+_ON_REQUEST = (ExtendedSysState.MSG_ID, SimState.MSG_ID)
 
 STREAM_RATE_HZ = 1.0
 """ArduPilot 4.7's default for every stream group of every port (its MAVn_RAW_SENS,
@@ -305,6 +304,9 @@ DEFAULT_RATES_HZ: dict[int, float] = {
         + _EXTRA2
         + _EXTRA3
     },
+    # In no group, as in ArduPilot, which sends it only when home is set or moves; here
+    # also at 1 Hz: MAVSDK's home subscription takes only a HOME_POSITION that arrives.
+    HomePosition.MSG_ID: STREAM_RATE_HZ,
     **{msg_id: 0.0 for msg_id in _ON_REQUEST},
 }
 """Every streamed message and its default rate on a new link (0: off until asked for),
@@ -330,10 +332,6 @@ STREAM_GROUPS: dict[int, tuple[int, ...]] = {
 }
 """REQUEST_DATA_STREAM stream id to the messages it sets: ArduPilot Rover's STREAM_*
 lists (``Rover/GCS_Mavlink.cpp``) for the messages this vehicle has."""
-
-NEW_LINK_HOME_AFTER_S = 1.5
-"""A new link gets HOME_POSITION this long after it starts: after its first heartbeat
-(1 Hz), which ground stations wait for before they take anything from a vehicle."""
 
 TIMESYNC_PERIOD_S = 10.0
 """How often each link gets our own TIMESYNC request (ArduPilot's 10 s), the first one
@@ -1452,11 +1450,6 @@ class TelemetryService:
             msg_id: _new_stream(1.0 / rate_hz if rate_hz > 0 else None, now)
             for msg_id, rate_hz in DEFAULT_RATES_HZ.items()
         }
-        # A new ground station learns home (ArduPilot sends it only when it changes), once it
-        # has heard a heartbeat: QGroundControl and pymavlink drop what comes before it.
-        streams[HomePosition.MSG_ID] = _Stream(
-            period_s=None, start_s=now, n=0, due_s=now + NEW_LINK_HOME_AFTER_S
-        )
         streams[_TIMESYNC_ID] = _Stream(
             period_s=TIMESYNC_PERIOD_S, start_s=now, n=1, due_s=now + TIMESYNC_PERIOD_S
         )
@@ -1628,8 +1621,6 @@ class TelemetryService:
             if messages:
                 queued.add((None, msg_id))
                 self._broadcasts += 1
-                if msg_id == HomePosition.MSG_ID:
-                    self._home_told()
         self._broadcast.clear()
         next_due_s = math.inf
         for link, streams in self._links.items():
@@ -1712,13 +1703,6 @@ class TelemetryService:
             return  # the rate in force: keep the grid (ground stations repeat requests)
         streams[msg_id] = _new_stream(period_s, now)
         self._refresh_deadline()
-
-    def _home_told(self) -> None:
-        """Every link has home now: the new links' pending copy is not needed."""
-        for streams in self._links.values():
-            stream = streams[HomePosition.MSG_ID]
-            if stream.period_s is None:
-                stream.due_s = math.inf
 
     def _refresh_deadline(self) -> None:
         self._next_due_s = min(

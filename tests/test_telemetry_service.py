@@ -208,14 +208,15 @@ STREAMED = [
 """What BASE streams, in sending order (ArduPilot Rover's groups: RAW_SENSORS,
 EXTENDED_STATUS, POSITION, RAW_CONTROLLER, RC_CHANNELS, EXTRA1, EXTRA2, EXTRA3); it has
 no sonar ring (no SONAR_NAMES) and no simulator's truth (no SIMSTATE)."""
-NAMES = set(STREAMED)
+NAMES = set(STREAMED) | {"HOME_POSITION"}  # home: not yet in the first cycle of BASE
 SONAR_NAMES = {"DISTANCE_SENSOR", "OBSTACLE_DISTANCE"}
 TRUTH_NAMES = {"SIMSTATE"}
-ON_REQUEST_NAMES = {"HOME_POSITION", "EXTENDED_SYS_STATE", "SIM_STATE"}
+ON_REQUEST_NAMES = {"EXTENDED_SYS_STATE", "SIM_STATE"}
 """Streamable, off by default (ArduPilot: -1 to GET_MESSAGE_INTERVAL)."""
 
-# Over 10 s, by hand: every stream at ArduPilot's 1 Hz (the first home is a broadcast).
-DEFAULT_COUNTS_10S = {name: 10 for name in NAMES}
+# Over 10 s, by hand: every stream at ArduPilot's 1 Hz; the first home is a broadcast, so
+# the link's own copies of it are 9.
+DEFAULT_COUNTS_10S = {**{name: 10 for name in NAMES}, "HOME_POSITION": 9}
 
 
 def snap(t: float = BASE.time_boot_s, **changes: Any) -> TelemetrySnapshot:
@@ -359,7 +360,7 @@ def test_the_same_record_is_shared_by_every_link() -> None:
     for o in out:
         if o.to is not None:
             by_name.setdefault(o.message.NAME, []).append(o.message)
-    assert set(by_name) == NAMES
+    assert set(by_name) == NAMES - {"HOME_POSITION"}
     assert [o.message.NAME for o in out if o.to is None] == ["HOME_POSITION"]  # once, to all
     for messages in by_name.values():
         assert len(messages) == 3
@@ -407,16 +408,7 @@ def test_a_new_link_starts_at_the_default_rates() -> None:
     run(service, 0.0, 3.3)
     service.add_link(MAVSDK, 3.3)
     steps = run(service, 3.3, 10.0)
-    # Home once at the start, as a new ground station needs it (no broadcast is due then).
-    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {"HOME_POSITION": 1}
-    # ... after its first heartbeat, which ground stations wait for: 1.5 s after it started.
-    (sent_at,) = [
-        now
-        for now, out in steps
-        for o in out
-        if o.to == MAVSDK and o.message.NAME == "HOME_POSITION"
-    ]
-    assert sent_at == pytest.approx(4.8)
+    assert counts(steps, MAVSDK) == DEFAULT_COUNTS_10S | {"HOME_POSITION": 10}
     assert service.links == (QGC, MAVSDK)
 
 
@@ -598,8 +590,9 @@ def test_mavproxy_all_streams_at_four_hertz() -> None:
     expected = dict.fromkeys(GROUP_NAMES[0] - SONAR_NAMES - TRUTH_NAMES, 40)
     assert counts(steps, RADIO) == DEFAULT_COUNTS_10S | expected
     assert counts(steps, QGC) == DEFAULT_COUNTS_10S
-    # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still off, as by default.
-    assert counts(steps, RADIO)["HOME_POSITION"] == counts(steps, RADIO)["EXTENDED_SYS_STATE"] == 0
+    # HOME_POSITION and EXTENDED_SYS_STATE belong to no group: still at their default.
+    assert counts(steps, RADIO)["HOME_POSITION"] == 9
+    assert counts(steps, RADIO)["EXTENDED_SYS_STATE"] == 0
 
 
 def test_qgc_apm_stream_requests_then_a_group_restarted() -> None:
@@ -656,8 +649,8 @@ def test_request_data_stream_registers_the_link_it_came_on() -> None:
     service = make(links=(QGC,))
     service.receive(frame(rds(6, 0, start_stop=0)), MAVSDK, 0.0)
     steps = run(service, 0.0, 1.0)
-    assert set(counts(steps, MAVSDK)) == NAMES - GROUP_NAMES[6]
-    assert set(counts(steps, QGC)) == NAMES
+    assert set(counts(steps, MAVSDK)) == NAMES - GROUP_NAMES[6] - {"HOME_POSITION"}
+    assert set(counts(steps, QGC)) == NAMES - {"HOME_POSITION"}  # the first is a broadcast
 
 
 # -- REQUEST_MESSAGE and send_now -------------------------------------------------------------
@@ -788,12 +781,13 @@ def test_home_position_absent_until_a_home_exists_then_sent_at_once() -> None:
             to=None,
         )
     ]
-    steps = run(service, 3.02, 3.0)  # not streamed, as ArduPilot: sent on a change only
-    assert [counts(steps, link)["HOME_POSITION"] for link in LINKS] == [0, 0, 0]
-    assert not [t for t, out in steps if any(isinstance(o.message, HomePosition) for o in out)]
-    # ... or when asked to stream it (QGC-APM asks for it at 1 Hz).
-    assert service.set_message_interval(HomePosition.MSG_ID, 1_000_000, QGC, now=6.02) == 0
-    assert counts(run(service, 6.02, 2.0), QGC)["HOME_POSITION"] == 2
+    steps = run(service, 3.02, 3.0)  # then 1 Hz on each link, on its grid: at 4, 5 and 6 s
+    assert [counts(steps, link)["HOME_POSITION"] for link in LINKS] == [3, 3, 3]
+    assert [t for t, out in steps if any(isinstance(o.message, HomePosition) for o in out)] == [
+        pytest.approx(4.0),
+        pytest.approx(5.0),
+        pytest.approx(6.0),
+    ]
 
 
 def test_a_moved_home_is_broadcast_at_once_an_unchanged_one_is_not() -> None:
@@ -1736,7 +1730,8 @@ def test_message_interval_as_get_message_interval_reports_it() -> None:
     service = make(links=(QGC,))
     assert service.message_interval(Attitude.MSG_ID, QGC) == 1_000_000
     assert service.message_interval(Attitude.MSG_ID, "udp:new") == 1_000_000  # the defaults
-    assert service.message_interval(HomePosition.MSG_ID, QGC) == -1  # on change / request
+    assert service.message_interval(HomePosition.MSG_ID, QGC) == 1_000_000
+    assert service.message_interval(ExtendedSysState.MSG_ID, QGC) == -1  # only on request
     assert service.message_interval(AutopilotVersion.MSG_ID, QGC) == -1
     assert service.message_interval(Heartbeat.MSG_ID, QGC) == 1_000_000
     assert service.message_interval(99_999, QGC) is None
