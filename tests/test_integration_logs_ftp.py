@@ -356,6 +356,32 @@ def nak_table(conn: Any) -> list[tuple[str, int, tuple[int, ...]]]:
     return table
 
 
+def burst_shape(conn: Any) -> tuple[object, ...]:
+    """What a burst read of param.pck looks like, sizes aside: sequence numbers one
+    apart, the flags of the last ACK, the NAK that ends it and where."""
+    ftp = Ftp(conn)
+    ftp.request(2)
+    opened = ftp.request(4, data=b"@PARAM/param.pck")
+    burst = ftp.request(15, size=239)
+    seqs = [reply[0] for reply in burst]
+    acks = [reply for reply in burst if reply[2] == 128]
+    nak = burst[-1]
+    size = sum(len(reply[6]) for reply in acks)
+    ftp.request(1)
+    return (
+        opened[0][2],
+        seqs == list(range(seqs[0], seqs[0] + len(seqs))),
+        [reply[4] for reply in acks[:-1]] == [0] * (len(acks) - 1),
+        acks[-1][4],
+        len(acks[-1][6]) < 239,
+        nak[2],
+        tuple(nak[6]),
+        nak[4],
+        nak[5] == size,
+        [reply[5] for reply in acks] == [239 * i for i in range(len(acks))],
+    )
+
+
 @contextlib.contextmanager
 def running_ardupilot(work: Path) -> Iterator[int]:
     binary = ARDUPILOT / "ardurover"
@@ -417,6 +443,7 @@ def test_the_same_ftp_and_log_sessions_against_ardupilot(vehicle: Vehicle, tmp_p
     ours = connect(f"tcp:127.0.0.1:{vehicle.tcp_port}")
     try:
         our_naks = nak_table(ours)
+        our_burst = burst_shape(ours)
         our_pck, _ = qgc_param_download(Ftp(ours))
     finally:
         ours.close()
@@ -424,6 +451,7 @@ def test_the_same_ftp_and_log_sessions_against_ardupilot(vehicle: Vehicle, tmp_p
         theirs = ardupilot_connection(port)
         try:
             their_naks = nak_table(theirs)
+            their_burst = burst_shape(theirs)
             their_pck, _ = qgc_param_download(Ftp(theirs))
             # It ignores log requests while it initialises (in its "mavlink delay").
             entries: list[Any] = []
@@ -433,6 +461,8 @@ def test_the_same_ftp_and_log_sessions_against_ardupilot(vehicle: Vehicle, tmp_p
         finally:
             theirs.close()
     assert our_naks == their_naks
+    assert our_burst == their_burst
+    assert our_burst == (128, True, True, 1, True, 129, (6,), 1, True, True)
     for pck in (our_pck, their_pck):
         total, params = unpack_params(pck)
         assert total == len(params)
