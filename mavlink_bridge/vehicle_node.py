@@ -501,7 +501,11 @@ class VehicleCommands:
     def mission_start(self, first_seq: int, last_seq: int, now: float) -> Outcome:
         try:
             self._vehicle.start_mission(now, first_seq or None)
-        except (ModeRefusedError, ValueError) as exc:
+        except ModeRefusedError as exc:
+            # AUTO refused: ArduPilot's two texts, as for DO_SET_MODE.
+            self._node._say(Severity.NOTICE, str(exc))
+            return _failed("Flight mode change failed")
+        except ValueError as exc:
             return _failed(f"Mission start failed: {exc}")
         return Outcome(result=MAV_RESULT_ACCEPTED)
 

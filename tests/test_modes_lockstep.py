@@ -87,6 +87,13 @@ def test_auto_without_a_mission_is_refused_as_ardupilot_refuses_it(sitl: Lockste
         (WARNING, "Flight mode change failed"),
     ]
     assert sitl.vehicle.mode == ModeNumber.MANUAL
+    qgc.send(command(300))  # MISSION_START: the same refusal
+    frames = qgc.take()
+    assert acks(frames) == [(300, FAILED)]
+    assert texts(frames) == [
+        (NOTICE, "No Mission. Can't set AUTO."),
+        (WARNING, "Flight mode change failed"),
+    ]
     mode_change(qgc, 13)
     frames = qgc.take()
     assert acks(frames) == [(176, FAILED)]
