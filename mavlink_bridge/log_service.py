@@ -37,8 +37,9 @@ Pace: chunks are due in batches of at most ``batch_s`` (5 ms) worth, with
 :meth:`next_deadline` set to the next batch, and a batch is one read of the port; so the
 control loop pays a bounded amount per wake and the link's send buffer is never
 flooded. The rate (of the vehicle's time) follows the client: a link's download of a
-log starts at 300 kB/s (150 kB/s on a datagram link, ``udpin:`` or ``udpout:``),
-doubles with each request for what follows the last one (a
+log starts at ``rate_bytes_per_s`` (on a stream link, TCP or serial, what the link's
+buffer cannot take comes back as a re-request) or at 150 kB/s on a datagram link
+(``udpin:``, ``udpout:``), doubles with each request for what follows the last one (a
 client asking chunk by chunk, as MAVSDK and QGroundControl do, keeps up), up to
 ``rate_bytes_per_s`` (1.5 MB/s: what ArduPilot's SITL allows, 40 chunks per 400 Hz GCS
 update), and halves, once per half second and down to 50 kB/s, when a request asks
@@ -78,12 +79,11 @@ __all__ = ["CHUNK_BYTES", "LogDirectory", "LogFile", "LogFiles", "LogService", "
 CHUNK_BYTES = 90
 #: ArduPilot SITL's ceiling: 40 LOG_DATA per GCS update at 400 Hz.
 DEFAULT_RATE_BYTES_PER_S = 1_500_000.0
-#: The pace a link's download of a log starts at, and the least it slows down to.
-INITIAL_RATE_BYTES_PER_S = 300_000.0
-#: On a datagram link (``udpin:``, ``udpout:``), where nothing holds back what the
-#: client cannot read in time: MAVProxy, reading one datagram at a time, takes about
-#: 150 kB/s on a busy 2-core machine, and loses the rest.
+#: The pace a download starts at on a datagram link (``udpin:``, ``udpout:``), where
+#: nothing holds back what the client cannot read in time: MAVProxy, reading one
+#: datagram at a time, takes about 150 kB/s on a busy 2-core machine, and loses the rest.
 INITIAL_DATAGRAM_RATE_BYTES_PER_S = 150_000.0
+#: The least a download slows down to.
 MIN_RATE_BYTES_PER_S = 50_000.0
 #: Losses (re-requests) within this long of a slow-down count as the same loss.
 SLOW_DOWN_INTERVAL_S = 0.5
@@ -216,9 +216,8 @@ class LogService:
         self._texts = texts or StatusTextSender()
         self._armed = armed
         self._max_rate = rate_bytes_per_s
-        self._initial_rate = min(rate_bytes_per_s, INITIAL_RATE_BYTES_PER_S)
         self._batch_s = batch_s
-        self._pacer = Pacer(self._initial_rate, batch_s)
+        self._pacer = Pacer(rate_bytes_per_s, batch_s)
         self._flow: _Flow | None = None
         self._sending: _Transfer | None = None
         #: Further requests (ofs, count) of the same log on the same link, served in turn.
@@ -363,7 +362,7 @@ class LogService:
         follows the last request (a client that asks chunk by chunk keeps up)."""
         flow = self._flow
         if flow is None or flow.link != link or flow.log_id != message.id:
-            initial = self._initial_rate
+            initial = self._max_rate
             if link.startswith("udp"):
                 initial = min(initial, INITIAL_DATAGRAM_RATE_BYTES_PER_S)
             flow = self._flow = _Flow(link=link, log_id=message.id, rate=initial)

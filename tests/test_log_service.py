@@ -368,29 +368,29 @@ def test_the_pace_follows_the_client() -> None:
     rates = []
     ofs = 0
     for _ in range(5):  # MAVSDK and QGroundControl ask chunk by chunk
-        got, _, _ = download(service, 1, ofs=ofs, count=9000)
+        got, _, _ = download(service, 1, ofs=ofs, count=9000, link=OTHER)
         assert got == content(400_000)[ofs : ofs + 9000]
         rates.append(service._pacer.rate)
         ofs += 9000
-    assert rates == [300_000.0, 600_000.0, 1_200_000.0, 1_500_000.0, 1_500_000.0]
+    assert rates == [150_000.0, 300_000.0, 600_000.0, 1_200_000.0, 1_500_000.0]
     # MAVProxy's gap requests after a loss: one halving for the whole round.
     for gap in (900, 1800, 2700):
         service.receive(
             frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=gap, count=90)),
-            LINK,
+            OTHER,
             10.0,
         )
     assert service._pacer.rate == 750_000.0
     # Another log starts again at the initial pace.
     service = make({"run-0001.tlog": content(900), "run-0002.tlog": content(900)})
-    download(service, 1)
-    download(service, 2)
-    assert service._pacer.rate == 300_000.0
+    download(service, 1, link=OTHER)
+    download(service, 2, link=OTHER)
+    assert service._pacer.rate == 150_000.0
 
 
 def test_a_datagram_link_starts_slower() -> None:
     service = make({"run-0001.tlog": content(900)})
     download(service, 1, link=OTHER)
     assert service._pacer.rate == 150_000.0
-    download(service, 1, link=LINK)
-    assert service._pacer.rate == 300_000.0
+    download(service, 1, link=LINK)  # a stream link: from the ceiling
+    assert service._pacer.rate == 1_500_000.0
