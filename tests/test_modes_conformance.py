@@ -198,6 +198,11 @@ def test_auto_without_a_mission_is_refused(gcs: Any) -> None:
     gcs.mav.set_mode_send(1, 1, 10)
     texts = relevant([(m.severity, m.text) for m in collect(gcs, ["STATUSTEXT"], 1.5)])
     assert texts == [(5, "No Mission. Can't set AUTO."), (4, "Flight mode change failed")]
+    got = command(gcs, 300)  # MISSION_START
+    assert answer(got, 300) == (
+        [FAILED],
+        [(5, "No Mission. Can't set AUTO."), (4, "Flight mode change failed")],
+    )
 
 
 def test_an_unknown_mode_is_refused(gcs: Any) -> None:
