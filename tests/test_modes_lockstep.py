@@ -25,6 +25,7 @@ from mavlink_bridge.messages import (
     ManualControl,
     MissionClearAll,
     MissionCurrent,
+    ParamSet,
     SetAttitudeTarget,
     SetMode,
     SetPositionTargetLocalNed,
@@ -232,3 +233,34 @@ def test_manual_control_drives_acro_and_goes_centred_when_it_stops(sitl: Lockste
     qgc.send(ManualControl(target=2, x=0, y=1000, z=0, r=0, buttons=0))  # not for us
     sitl.step(1.0)
     assert abs(wrap_pi(sitl.vehicle.pose.yaw_rad - before)) < math.radians(1.0)
+
+
+@pytest.mark.parametrize(("initial", "shown"), [(4, 4), (10, 10), (15, 15)])
+def test_initial_mode_is_where_a_rebooted_vehicle_starts(
+    tmp_path: Path, initial: int, shown: int
+) -> None:
+    # square_ideal has a stored mission, so AUTO can be the initial mode; GUIDED and AUTO
+    # need a position: they are entered once the estimate has one.
+    sitl = LockstepSitl(scenario(), tmp_path / "state")
+    qgc = sitl.connect("qgc")
+    sitl.step(0.5)
+    qgc.send(
+        ParamSet(
+            target_system=1,
+            target_component=1,
+            param_id="INITIAL_MODE",
+            param_value=float(initial),
+            param_type=2,
+        )
+    )
+    qgc.send(command(246, 1.0))
+    assert acks(qgc.take()) == [(246, ACCEPTED)]
+    modes: list[int] = []
+    for _ in range(20):
+        sitl.step(0.5)
+        for beat in messages(qgc.take(), Heartbeat):
+            if not modes or modes[-1] != beat.custom_mode:
+                modes.append(beat.custom_mode)
+    assert modes[-1] == shown, modes
+    assert sitl.vehicle.mode == shown
+    assert not sitl.vehicle.armed
