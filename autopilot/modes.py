@@ -286,7 +286,9 @@ class SteeringMode(Mode):
         speed = throttle * ctx.model.speed_max_mps
         if speed == 0.0:
             if isinstance(ctx.model, Ackermann):
-                return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=0.0))
+                # Standing, a car only turns its wheels (the vehicle steers them so).
+                rate = steering * ctx.model.turn_rate_max_radps
+                return ModeCommand(drive=DriveRate(speed_mps=0.0, yaw_rate_radps=rate))
             rate = steering * math.radians(ctx.params["ACRO_TURN_RATE"])
         else:
             lateral = steering * ctx.params["ATC_TURN_MAX_G"] * GRAVITY_MPS2

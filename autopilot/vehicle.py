@@ -1082,6 +1082,15 @@ class Vehicle:
         nav: TrackerOutput | None = None
         if command.manual is not None:
             v, w = self._manual_to_command(command.manual)
+            sticks = command.manual
+            model = self.model
+            if isinstance(model, Ackermann) and v == 0.0 and math.isfinite(sticks.steering_norm):
+                # MANUAL steers the wheels whatever the throttle, as ArduPilot's.
+                steer = max(-1.0, min(1.0, sticks.steering_norm))
+                setpoint = ThrottleSteeringCommand(
+                    time_s=now, throttle_norm=0.0, steering_norm=steer
+                )
+                return self._output(now, 0.0, 0.0, None, setpoint=setpoint)
         elif command.drive is not None:
             self._directive = None
             self.tracker.clear()

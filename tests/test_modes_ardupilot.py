@@ -477,3 +477,17 @@ def test_sticks_older_than_three_seconds_are_centred() -> None:
     assert v.step(2.9).speed_cmd_mps > 0.0
     v.handle_samples([gps(3.1), compass(3.1)])
     assert v.step(3.1).speed_cmd_mps == 0.0  # ArduPilot's RC override timeout
+
+
+@pytest.mark.parametrize("mode", [ModeNumber.MANUAL, ModeNumber.STEERING, ModeNumber.ACRO])
+def test_a_standing_ackermann_rover_turns_its_wheels_with_the_stick(mode: ModeNumber) -> None:
+    v = vehicle(Ackermann())
+    v.set_mode(mode, 0.0)
+    v.arm(0.0)
+    sticks(v, 0.0, 0.0, -0.5)
+    v.step(0.0)
+    out = v.step(0.02)
+    assert out.speed_cmd_mps == 0.0
+    assert isinstance(out.setpoint, ThrottleSteeringCommand)
+    assert out.setpoint.throttle_norm == 0.0
+    assert out.setpoint.steering_norm < -0.1  # left, as the stick
