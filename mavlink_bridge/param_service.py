@@ -18,9 +18,6 @@ values and checks every set; the runner owns links, clocks and files. It answers
   changed, unchanged or refused, as ArduPilot does: without the echo QGroundControl
   reports "Parameter write failed" and MAVProxy retries. The incoming ``param_type``
   is ignored; each parameter has one type.
-- FILE_TRANSFER_PROTOCOL: a NAK "FileNotFound" for every request (``@PARAM/param.pck``
-  included), so QGroundControl and MAVProxy fall back to the list at once instead of
-  waiting for an FTP timeout. FTP replies (ACK, NAK) are never answered.
 
 Invariants: ``param_count`` is always N, the number of parameters, fixed at
 construction, and indices are 0...N-1 (ground stations never finish loading if the
@@ -62,7 +59,6 @@ from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, Para
 from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
-    FileTransferProtocol,
     Message,
     ParamRequestList,
     ParamRequestRead,
@@ -86,14 +82,6 @@ _MAV_SEVERITY_ERROR = 3
 _MAV_SEVERITY_WARNING = 4
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
-# MAVLink FTP (https://mavlink.io/en/services/ftp.html): the payload starts with
-# seq_number, session, opcode, size, req_opcode, burst_complete, padding, offset.
-_FTP_PAYLOAD_LEN = 251
-_FTP_HEADER = struct.Struct("<HBBBBBBI")
-_FTP_ACK = 128
-_FTP_NAK = 129
-_FTP_ERR_FILE_NOT_FOUND = 10
-
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ParamStats:
@@ -102,7 +90,7 @@ class ParamStats:
     ``lists``: PARAM_REQUEST_LISTs accepted (restarts included). ``reads``: READs
     answered. ``sets``: SETs whose value the store took (changed or not). ``refused``:
     SETs whose value the store refused. ``unknown``: READs and SETs naming no parameter
-    (name or index). ``ftp_naks``: FTP requests NAKed. ``not_for_us``: frames of these
+    (name or index). ``not_for_us``: frames of these
     messages addressed to another system or component, ignored. ``storage_failed``:
     SETs refused because the new value could not be stored (the old one kept).
     """
@@ -112,7 +100,6 @@ class ParamStats:
     sets: int
     refused: int
     unknown: int
-    ftp_naks: int
     not_for_us: int
     storage_failed: int = 0
 
@@ -162,7 +149,6 @@ class ParamService:
         ParamRequestList,
         ParamRequestRead,
         ParamSet,
-        FileTransferProtocol,
     )
 
     def __init__(
@@ -210,7 +196,6 @@ class ParamService:
         self._sets = 0
         self._refused = 0
         self._unknown = 0
-        self._ftp_naks = 0
         self._not_for_us = 0
 
     @property
@@ -225,7 +210,6 @@ class ParamService:
             sets=self._sets,
             refused=self._refused,
             unknown=self._unknown,
-            ftp_naks=self._ftp_naks,
             not_for_us=self._not_for_us,
             storage_failed=self._storage_failed,
         )
@@ -245,13 +229,10 @@ class ParamService:
         elif isinstance(message, ParamRequestRead):
             if self._for_us(message.target_system, message.target_component):
                 self.handle_param_request_read(message, link)
-        elif isinstance(message, ParamSet):
-            if self._for_us(message.target_system, message.target_component):
-                self.handle_param_set(message, link)
-        elif isinstance(message, FileTransferProtocol) and self._for_us(
+        elif isinstance(message, ParamSet) and self._for_us(
             message.target_system, message.target_component
         ):
-            self.handle_file_transfer_protocol(message, frame, link)
+            self.handle_param_set(message, link)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         out, self._outbox = self._outbox, []
@@ -333,24 +314,6 @@ class ParamService:
             self._warn(f"{name} not stored: {error}", link, _MAV_SEVERITY_ERROR)
             return
         self._changed = True
-
-    def handle_file_transfer_protocol(
-        self, message: FileTransferProtocol, frame: Frame, link: str
-    ) -> None:
-        request = bytes(message.payload[: _FTP_HEADER.size]).ljust(_FTP_HEADER.size, b"\x00")
-        seq, session, opcode, *_ = _FTP_HEADER.unpack(request)
-        if opcode in (_FTP_ACK, _FTP_NAK):
-            return  # a reply, not a request: answering it could start a loop
-        self._ftp_naks += 1
-        header = _FTP_HEADER.pack((seq + 1) & 0xFFFF, session, _FTP_NAK, 1, opcode, 0, 0, 0)
-        payload = (header + bytes([_FTP_ERR_FILE_NOT_FOUND])).ljust(_FTP_PAYLOAD_LEN, b"\x00")
-        reply = FileTransferProtocol(
-            target_network=0,
-            target_system=frame.src_system,
-            target_component=frame.src_component,
-            payload=tuple(payload),
-        )
-        self._outbox.append(Outgoing(message=reply, to=link))
 
     # -- helpers --------------------------------------------------------------------
 

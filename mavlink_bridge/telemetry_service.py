@@ -195,6 +195,7 @@ CAP_MISSION_FLOAT = 1
 CAP_PARAM_FLOAT = 2
 CAP_MISSION_INT = 4
 CAP_COMMAND_INT = 8
+CAP_FTP = 32
 CAP_SET_ATTITUDE_TARGET = 64
 CAP_SET_POSITION_TARGET_LOCAL_NED = 128
 CAP_SET_POSITION_TARGET_GLOBAL_INT = 256
@@ -215,10 +216,12 @@ CAPABILITIES = (
     | CAP_SET_POSITION_TARGET_GLOBAL_INT
     | CAP_SET_POSITION_TARGET_LOCAL_NED
     | CAP_SET_ATTITUDE_TARGET
+    | CAP_FTP
 )
 """What this product implements (MAVLINK_VEHICLE.md section 4): ArduPilot Rover's bits
-(MISSION_FLOAT: legacy MISSION_ITEM; PARAM_FLOAT; SET_ATTITUDE_TARGET in GUIDED) but
-COMPASS_CALIBRATION (none here) and FTP (not here), plus PARAM_ENCODE_C_CAST."""
+(MISSION_FLOAT: legacy MISSION_ITEM; PARAM_FLOAT; SET_ATTITUDE_TARGET in GUIDED; FTP:
+the read-only MAVLink FTP of ``ftp_service``) but COMPASS_CALIBRATION (none here), plus
+PARAM_ENCODE_C_CAST (the encoding used, said as well as implied by the autopilot type)."""
 
 # MAV_SYS_STATUS_SENSOR
 SENSOR_3D_GYRO = 1
@@ -1563,10 +1566,11 @@ class TelemetryService:
     def request_message(self, message_id: int, link: str) -> int:
         """REQUEST_MESSAGE: queue one copy for ``link``; returns the MAV_RESULT to ACK.
 
-        0 and the message goes out with the next ``messages_to_send``; 3 UNSUPPORTED for
-        a message we do not send; 4 FAILED when it cannot be built now (HOME_POSITION
-        before a home, GLOBAL_POSITION_INT without a position, anything before the
-        first snapshot but AUTOPILOT_VERSION). An unknown link is added first.
+        0 and the message goes out with the next ``messages_to_send``; 4 FAILED for a
+        message we do not send (as ArduPilot, for an id it has no sender of) and when
+        it cannot be built now (HOME_POSITION before a home, GLOBAL_POSITION_INT without
+        a position, anything before the first snapshot but AUTOPILOT_VERSION). An
+        unknown link is added first.
         """
         if message_id == AutopilotVersion.MSG_ID:
             messages: tuple[Message, ...] = (self._autopilot_version,)
@@ -1574,7 +1578,7 @@ class TelemetryService:
             messages = self._build(message_id)
         else:
             self._refused += 1
-            return MAV_RESULT_UNSUPPORTED
+            return MAV_RESULT_FAILED
         if not messages:
             self._refused += 1
             return MAV_RESULT_FAILED

@@ -47,7 +47,7 @@ Durability: a change is acknowledged only once it is stored. The shell gives the
 the state directory as its storage port (:meth:`use_storage`,
 :class:`~autopilot.storage.StoragePort`); the parameter and mission services call it
 at the moment a change is accepted, before memory changes and before the reply is
-queued, and so do the commands that change parameters (PREFLIGHT_STORAGE's write and
+queued, and so does the command that changes parameters (PREFLIGHT_STORAGE's
 reset). When the disk refuses, the change is refused on the wire (PARAM_VALUE with the
 old value, MISSION_ACK 1, MAV_RESULT_FAILED) with a STATUSTEXT, and the vehicle reports
 the fault until a later store succeeds: a pre-arm failure ("PreArm: Storage failed:
@@ -603,30 +603,24 @@ class VehicleCommands:
         return self._node.telemetry.set_message_interval(message_id, interval_us, link, now=now)
 
     def preflight_storage(self, param_action: int, mission_action: int, now: float) -> Outcome:
+        # As ArduPilot Rover 4.7's SITL answers: only the reset to defaults (2) is taken;
+        # reads and writes are DENIED (every set is stored as it is made).
         node = self._node
-        if param_action == 1:  # write: stored on every change already; stored again
-            try:
-                node._store_params(node.params)
-            except StorageError as error:
-                return _storage_failed("Parameters", error)
-            return Outcome(result=MAV_RESULT_ACCEPTED)
-        if param_action == 2:  # reset to defaults
-            if self._vehicle.armed:
-                return _failed("Disarm before resetting parameters")
-            before = node.params.as_dict()
-            node.params.reset_to_defaults()
-            try:
-                node._store_params(node.params)
-            except StorageError as error:
-                node.params.update(before)  # what a restart would load
-                return _storage_failed("Parameters", error)
-            self._vehicle.apply_params(now)
-            return Outcome(
-                result=MAV_RESULT_ACCEPTED, text="All parameters reset", severity=Severity.INFO
-            )
-        if param_action == 0 and mission_action in (0, -1):
-            return Outcome(result=MAV_RESULT_ACCEPTED)  # what is in use is what is stored
-        return Outcome(result=MAV_RESULT_UNSUPPORTED)
+        if param_action != 2:
+            return Outcome(result=MAV_RESULT_DENIED)
+        if self._vehicle.armed:
+            return _failed("Disarm before resetting parameters")
+        before = node.params.as_dict()
+        node.params.reset_to_defaults()
+        try:
+            node._store_params(node.params)
+        except StorageError as error:
+            node.params.update(before)  # what a restart would load
+            return _storage_failed("Parameters", error)
+        self._vehicle.apply_params(now)
+        return Outcome(
+            result=MAV_RESULT_ACCEPTED, text="All parameters reset", severity=Severity.INFO
+        )
 
     def reboot(self, autopilot_action: int, now: float) -> Outcome:
         if autopilot_action != 1:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import struct
 from typing import Any
 
 import numpy as np
@@ -26,7 +25,6 @@ from autopilot.parameters import (
 from autopilot.storage import StorageError
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
-    FileTransferProtocol,
     Heartbeat,
     Message,
     ParamRequestList,
@@ -287,9 +285,7 @@ def test_set_out_of_range_is_refused_echoed_unchanged_and_explained() -> None:
         Outgoing(message=value_of(store, index_of(store, "EK3_GYRO_P_NSE")), to=None),
     ]
     assert service.take_changed() is False
-    assert service.stats == ParamStats(
-        lists=0, reads=0, sets=0, refused=1, unknown=0, ftp_naks=0, not_for_us=0
-    )
+    assert service.stats == ParamStats(lists=0, reads=0, sets=0, refused=1, unknown=0, not_for_us=0)
 
 
 def test_set_of_an_enumeration_outside_its_values_is_refused() -> None:
@@ -424,19 +420,11 @@ def test_frames_for_another_system_or_component_are_ignored() -> None:
                 param_value=5.0,
                 param_type=9,
             ),
-            FileTransferProtocol(
-                target_network=0,
-                target_system=system,
-                target_component=component,
-                payload=(0,) * 251,
-            ),
         ):
             assert send(service, message) == []
     assert service.next_deadline() is None
     assert store.as_dict() == before
-    assert service.stats == ParamStats(
-        lists=0, reads=0, sets=0, refused=0, unknown=0, ftp_naks=0, not_for_us=12
-    )
+    assert service.stats == ParamStats(lists=0, reads=0, sets=0, refused=0, unknown=0, not_for_us=9)
 
 
 def test_other_messages_are_ignored() -> None:
@@ -446,73 +434,6 @@ def test_other_messages_are_ignored() -> None:
     )
     assert send(service, heartbeat) == []
     assert service.stats.not_for_us == 0
-
-
-def ftp_request(seq: int, session: int, opcode: int, data: bytes) -> FileTransferProtocol:
-    header = struct.pack("<HBBBBBBI", seq, session, opcode, len(data), 0, 0, 0, 0)
-    payload = (header + data).ljust(251, b"\x00")
-    return FileTransferProtocol(
-        target_network=0, target_system=1, target_component=1, payload=tuple(payload)
-    )
-
-
-def test_ftp_open_of_param_pck_gets_a_file_not_found_nak() -> None:
-    service, _ = make()
-    request = ftp_request(41, 0, mav.MAV_FTP_OPCODE_OPENFILERO, b"@PARAM/param.pck\x00")
-    [reply] = send(service, request)
-    assert reply.to == GCS
-    expected_header = struct.pack(
-        "<HBBBBBBI", 42, 0, mav.MAV_FTP_OPCODE_NAK, 1, mav.MAV_FTP_OPCODE_OPENFILERO, 0, 0, 0
-    )
-    expected = FileTransferProtocol(
-        target_network=0,
-        target_system=255,
-        target_component=190,
-        payload=tuple((expected_header + bytes([mav.MAV_FTP_ERR_FILENOTFOUND])).ljust(251, b"\0")),
-    )
-    assert reply.message == expected
-
-    # What pymavlink, as MAVProxy uses it, reads from the wire.
-    peer: Any = mav.MAVLink(None)
-    [decoded] = peer.parse_buffer(Codec(1, 1).encode(reply.message))
-    assert decoded.get_type() == "FILE_TRANSFER_PROTOCOL"
-    assert (decoded.target_network, decoded.target_system, decoded.target_component) == (
-        0,
-        255,
-        190,
-    )
-    payload = bytes(decoded.payload)
-    seq, session, opcode, size, req_opcode, burst, _pad, offset = struct.unpack_from(
-        "<HBBBBBBI", payload
-    )
-    assert (seq, session, opcode, size, req_opcode, burst, offset) == (
-        42,
-        0,
-        mav.MAV_FTP_OPCODE_NAK,
-        1,
-        mav.MAV_FTP_OPCODE_OPENFILERO,
-        0,
-        0,
-    )
-    assert payload[12] == mav.MAV_FTP_ERR_FILENOTFOUND
-    assert service.stats.ftp_naks == 1
-
-
-def test_ftp_any_request_is_naked_with_its_session_and_seq_wraps() -> None:
-    service, _ = make()
-    [reply] = send(service, ftp_request(0xFFFF, 3, mav.MAV_FTP_OPCODE_RESETSESSION, b""))
-    assert isinstance(reply.message, FileTransferProtocol)
-    payload = bytes(reply.message.payload)
-    assert struct.unpack_from("<HBBBB", payload) == (
-        0,
-        3,
-        mav.MAV_FTP_OPCODE_NAK,
-        1,
-        mav.MAV_FTP_OPCODE_RESETSESSION,
-    )
-    # Replies are never answered.
-    assert send(service, ftp_request(5, 0, mav.MAV_FTP_OPCODE_ACK, b"")) == []
-    assert send(service, ftp_request(5, 0, mav.MAV_FTP_OPCODE_NAK, b"\x0a")) == []
 
 
 def test_every_param_value_is_the_c_cast_of_the_stored_value() -> None:

@@ -31,7 +31,9 @@ from mavlink_bridge.messages import (
     CommandLong,
     Heartbeat,
     Message,
+    MessageInterval,
     MissionCount,
+    MissionRequest,
     MissionRequestInt,
     ParamRequestRead,
     ParamSet,
@@ -571,7 +573,10 @@ GATED = [c for c in MavCommand if c not in OPEN_COMMANDS]
 
 def only_255() -> tuple[CommandService, FakeTarget]:
     target = FakeTarget()
-    return CommandService(target, allowed=lambda system: system == 255), target
+    service = CommandService(
+        target, allowed=lambda system: system == 255, intervals=lambda message_id, link: 1_000_000
+    )
+    return service, target
 
 
 @pytest.mark.parametrize("command", GATED, ids=lambda c: c.name)
@@ -590,7 +595,8 @@ def test_requests_stay_open_to_a_stranger(command: MavCommand) -> None:
     service, target = only_255()
     out = send(service, target, long(int(command), 148.0, 1e6), STRANGER)
     assert ack(int(command), MavResult.DENIED, STRANGER) not in out
-    assert target.calls
+    # Answered: by the target, or (GET_MESSAGE_INTERVAL) with the interval telemetry keeps.
+    assert target.calls or any(isinstance(o.message, MessageInterval) for o in out)
     assert service.stats.not_allowed == 0
 
 
@@ -643,8 +649,9 @@ def mode_command(mode: int) -> CommandLong:
 def test_with_sysid_enforce_a_stranger_may_read_but_not_command() -> None:
     sitl, owner, stranger = enforcing()
     mode_before = sitl.vehicle.mode
-    stranger.send(mode_command(MODE_MANUAL))
-    stranger.send(SetMode(target_system=1, base_mode=1, custom_mode=MODE_MANUAL))
+    assert int(mode_before) != MODE_HOLD  # so that a change would show
+    stranger.send(mode_command(MODE_HOLD))
+    stranger.send(SetMode(target_system=1, base_mode=1, custom_mode=MODE_HOLD))
     assert acks_of(stranger) == [(176, MavResult.DENIED)]
     assert sitl.vehicle.mode == mode_before
 
@@ -653,7 +660,8 @@ def test_with_sysid_enforce_a_stranger_may_read_but_not_command() -> None:
                  param_type=9)
     )  # fmt: skip
     stranger.send(MissionCount(target_system=1, target_component=1, count=3, mission_type=0))
-    assert stranger.of_type(ParamValue) == [] and stranger.of_type(MissionRequestInt) == []
+    assert stranger.of_type(ParamValue) == []
+    assert stranger.of_type(MissionRequest) == [] and stranger.of_type(MissionRequestInt) == []
     assert sitl.vehicle.params["WP_RADIUS"] != 9.0
     assert sitl.node.refused_not_gcs == 2
 
@@ -663,9 +671,9 @@ def test_with_sysid_enforce_a_stranger_may_read_but_not_command() -> None:
     stranger.send(request_version())
     assert (512, 0) in acks_of(stranger)
 
-    owner.send(mode_command(MODE_MANUAL))
+    owner.send(mode_command(MODE_HOLD))
     assert acks_of(owner) == [(176, MavResult.ACCEPTED)]
-    assert int(sitl.vehicle.mode) == MODE_MANUAL
+    assert int(sitl.vehicle.mode) == MODE_HOLD
 
 
 def test_our_own_components_stay_allowed_and_enforce_0_lets_anyone() -> None:

@@ -293,8 +293,9 @@ def test_enum_values_are_pymavlinks() -> None:
         | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
         | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
         | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+        | mav.MAV_PROTOCOL_CAPABILITY_FTP
     )
-    assert not CAPABILITIES & mav.MAV_PROTOCOL_CAPABILITY_FTP
+    assert not CAPABILITIES & mav.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION
     assert set(STREAM_GROUPS) == {
         mav.MAV_DATA_STREAM_ALL,
         mav.MAV_DATA_STREAM_RAW_SENSORS,
@@ -665,7 +666,7 @@ def test_request_message_autopilot_version_goes_to_the_requester_only() -> None:
     assert out == [
         Outgoing(
             message=AutopilotVersion(
-                capabilities=8192 | 1 | 2 | 4 | 8 | 64 | 131072 | 16384 | 32768 | 256 | 128,
+                capabilities=8192 | 1 | 2 | 4 | 8 | 32 | 64 | 131072 | 16384 | 32768 | 256 | 128,
                 flight_sw_version=0x04050700,
                 middleware_sw_version=0,
                 os_sw_version=0,
@@ -704,10 +705,10 @@ def test_a_requested_copy_replaces_the_periodic_one_of_that_link_only() -> None:
 
 
 @pytest.mark.parametrize("message_id", [Heartbeat.MSG_ID, 435, 395, 280, 259, 99_999])
-def test_request_for_a_message_we_do_not_send_is_unsupported(message_id: int) -> None:
+def test_request_for_a_message_we_do_not_send_fails(message_id: int) -> None:
     service = make()
     service.messages_to_send(0.0)
-    assert service.request_message(message_id, QGC) == 3
+    assert service.request_message(message_id, QGC) == 4  # FAILED, as ArduPilot
     assert service.messages_to_send(0.01) == []
     assert service.stats.refused == 1
 

@@ -260,7 +260,8 @@ def test_autopilot_version_answers_request_message_after_its_ack(sitl: LockstepS
     version = messages(frames, AutopilotVersion)[0]
     caps = version.capabilities
     assert caps & 4 and caps & 8 and caps & 8192 and caps & 131072
-    assert not caps & 32  # no MAVLink FTP
+    assert caps & 32  # MAVLink FTP, read-only as ArduPilot's
+    assert not caps & 4096  # no compass calibration
     assert version.flight_sw_version >> 24 == 4
 
 

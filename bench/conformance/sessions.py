@@ -265,13 +265,13 @@ def session_mission_protocol(s: Station) -> None:
 # -- connect as QGroundControl -----------------------------------------------------------
 
 
-def capability_names(bits: int) -> str:
-    names = [
-        entry.name.removeprefix("MAV_PROTOCOL_CAPABILITY_")
+def capabilities(bits: int) -> dict[str, bool]:
+    """Every MAV_PROTOCOL_CAPABILITY by name: whether ``bits`` has it."""
+    return {
+        entry.name.removeprefix("MAV_PROTOCOL_CAPABILITY_"): bool(value & bits)
         for value, entry in sorted(mavlink.enums["MAV_PROTOCOL_CAPABILITY"].items())
-        if value & bits and value != mavlink.MAV_PROTOCOL_CAPABILITY_ENUM_END
-    ]
-    return "|".join(names)
+        if value != mavlink.MAV_PROTOCOL_CAPABILITY_ENUM_END
+    }
 
 
 def param_list(s: Station, step: str) -> None:
@@ -329,7 +329,9 @@ def session_qgc_connect(s: Station) -> None:
         s.observe("autopilot_version", n.NONE)
     else:
         sw = version.flight_sw_version
-        s.observe("autopilot_version.capabilities", capability_names(version.capabilities))
+        # One step per bit, so that a deliberate difference names the bit it is about.
+        for name, present in capabilities(version.capabilities).items():
+            s.observe(f"autopilot_version.capability.{name}", str(present))
         s.observe("autopilot_version.version", f"{sw >> 24}.{(sw >> 16) & 0xFF}")
         s.observe("autopilot_version.type", str(sw & 0xFF))
         custom = bytes(version.flight_custom_version).rstrip(b"\0")
