@@ -441,7 +441,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     _real("SEED_R_MEASURE", 0.11, "deg*deg", 1e-6, 1000.0, "Seed filter: compass noise."),
 )
 
-#: Failsafes, with ArduPilot Rover's names and values (there is no SmartRTL mode here).
+#: Failsafes, with ArduPilot Rover's names and values.
 FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec(
         name="FS_ACTION",
@@ -452,14 +452,14 @@ FAILSAFE_PARAMS: tuple[ParamSpec, ...] = (
         max=4,
         description=(
             "What a GCS failsafe does. RTL falls back to HOLD without a position "
-            "estimate; there is no SmartRTL, so 3 acts as RTL and 4 as HOLD."
+            "estimate; SmartRTL (3, 4) to the next choice without a recorded path."
         ),
         values=(
             (0, "nothing"),
             (1, "RTL"),
             (2, "HOLD"),
-            (3, "SmartRTL or RTL (acts as RTL)"),
-            (4, "SmartRTL or HOLD (acts as HOLD)"),
+            (3, "SmartRTL or RTL"),
+            (4, "SmartRTL or HOLD"),
         ),
     ),
     ParamSpec(
@@ -560,14 +560,14 @@ FENCE_PARAMS: tuple[ParamSpec, ...] = (
         max=4,
         description=(
             "What a fence breach does (arming is refused outside the fence whatever it is). "
-            "There is no SmartRTL, so 3 acts as 1 and 4 as 2."
+            "SmartRTL (3, 4) falls back to the next choice without a recorded path."
         ),
         values=(
             (0, "report only"),
             (1, "RTL or HOLD"),
             (2, "HOLD"),
-            (3, "SmartRTL or RTL or HOLD (acts as RTL or HOLD)"),
-            (4, "SmartRTL or HOLD (acts as HOLD)"),
+            (3, "SmartRTL or RTL or HOLD"),
+            (4, "SmartRTL or HOLD"),
         ),
     ),
     _real(
@@ -872,8 +872,8 @@ BATTERY_PARAMS: tuple[ParamSpec, ...] = (
         "What a low battery does (announced whatever it is). A failsafe level, once "
         "reached, lasts until reboot and refuses arming; an action is taken only if it "
         "ranks at least as high as one already taken (Terminate, Hold, RTL, SmartRTL or "
-        "Hold, SmartRTL). There is no SmartRTL: 3 acts as RTL, 4 as Hold; Terminate "
-        "disarms.",
+        "Hold, SmartRTL). SmartRTL falls back to RTL (3) or Hold (4) without a recorded "
+        "path; Terminate disarms.",
         _ROVER_FS_ACTIONS,
     ),
     _enum(

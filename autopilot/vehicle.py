@@ -64,8 +64,8 @@ restores the mode it changed, and only the battery's Terminate disarms:
   BATT_CRT_MAH left of BATT_CAPACITY; *low* the same with BATT_LOW_VOLT and
   BATT_LOW_MAH. A level is announced once, as it is reached, and lasts until
   reboot (a pack does not recharge itself); its action (BATT_FS_LOW_ACT,
-  BATT_FS_CRT_ACT: None, RTL, Hold, SmartRTL as RTL, SmartRTL-or-Hold as Hold,
-  Terminate as disarm) is taken only if it ranks at least as high as the one
+  BATT_FS_CRT_ACT: None, RTL, Hold, SmartRTL or RTL, SmartRTL or Hold, Terminate as
+  disarm) is taken only if it ranks at least as high as the one
   already taken, in ArduPilot Rover's order Terminate, Hold, RTL, SmartRTL-or-Hold,
   SmartRTL, None. Arming is refused after a battery failsafe, below BATT_ARM_VOLT or
   BATT_ARM_MAH, while a level's condition holds, and when critical is set above low.

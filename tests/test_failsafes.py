@@ -206,8 +206,8 @@ def test_heartbeats_keep_the_gcs_failsafe_off() -> None:
         (2, 300, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),
         (3, 300, ModeNumber.SMART_RTL, "Failsafe: GCS heartbeat lost, SMART_RTL"),
         (4, 300, ModeNumber.SMART_RTL, "Failsafe: GCS heartbeat lost, SMART_RTL"),
-        (3, 0, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),  # no SmartRTL: RTL
-        (4, 0, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),  # no SmartRTL: HOLD
+        (3, 0, ModeNumber.RTL, "Failsafe: GCS heartbeat lost, RTL"),  # no SmartRTL path: RTL
+        (4, 0, ModeNumber.HOLD, "Failsafe: GCS heartbeat lost, HOLD"),  # no SmartRTL path: HOLD
     ],
 )
 def test_fs_action(action: int, points: int, mode: ModeNumber, text: str) -> None:

@@ -1,13 +1,13 @@
 """The mission protocol as scripts drive it, against ``rover sitl`` and ArduPilot's SITL.
 
 Every test runs the same pymavlink idiom against both vehicles: a real ``rover sitl``
-process and, when its binary is there (``ARDUPILOT``), ArduPilot Rover's own SITL (the
-reference: what it does is what the vehicle must do). The idioms are the ones users copy
-from ArduPilot's documentation and pymavlink itself: an upload that waits for
-MISSION_REQUEST and answers each with ``mission_item_int_send`` or ``mission_item_send``,
-and pymavlink's ``waypoint_request_send`` download, which reads MISSION_ITEM. Fence
-(mission_type 1) and rally (2) plans go both ways in both forms, and the refusals are
-compared code for code.
+process and, when its binary is there (``bench.conformance.peers.ardupilot_path``),
+ArduPilot Rover's own SITL (the reference: what it does is what the vehicle must do).
+The idioms are the ones users copy from ArduPilot's documentation and pymavlink itself:
+an upload that waits for MISSION_REQUEST and answers each with ``mission_item_int_send``
+or ``mission_item_send``, and pymavlink's ``waypoint_request_send`` download, which
+reads MISSION_ITEM. Fence (mission_type 1) and rally (2) plans go both ways in both
+forms, and the refusals are compared code for code.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Any
 import pytest
 from sitl_process import connect, free_port, running_mavproxy, running_sitl
 
+from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_path
+
 pytestmark = pytest.mark.slow
 
-ARDUPILOT_DIR = Path(__file__).resolve().parents[2] / "shared" / "peers" / "ardupilot"
-ARDUPILOT = ARDUPILOT_DIR / "ardurover"
 ARDUPILOT_INSTANCE = 11  # its TCP port is 5760 + 10 x instance
 HOME = (40.95585, -76.8845)
 WAIT_S = 10.0
@@ -42,39 +42,12 @@ class Target:
 
 
 @contextlib.contextmanager
-def running_ardupilot(workdir: Path) -> Iterator[Target]:
-    """ArduPilot Rover's SITL at 10x, until it takes an upload (it refuses with NO_SPACE
+def running_ardupilot() -> Iterator[Target]:
+    """ArduPilot Rover's SITL at 10x, once it takes an upload (it refuses with NO_SPACE
     while its storage starts)."""
-    port = 5760 + 10 * ARDUPILOT_INSTANCE
-    command = [
-        str(ARDUPILOT),
-        "-w",
-        "--model",
-        "rover-skid",
-        "--speedup",
-        "10",
-        "--slave",
-        "0",
-        "--defaults",
-        f"{ARDUPILOT_DIR / 'rover.parm'},{ARDUPILOT_DIR / 'rover-skid.parm'}",
-        "--sim-address=127.0.0.1",
-        f"-I{ARDUPILOT_INSTANCE}",
-        "--home",
-        f"{HOME[0]},{HOME[1]},140,0",
-    ]
-    process = subprocess.Popen(
-        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
+    with ardupilot(10.0, ARDUPILOT_INSTANCE) as peer:
+        target = Target("ardupilot", peer.url)
         deadline = time.monotonic() + 30.0
-        while True:  # its TCP port opens a moment after it starts
-            with socket.socket() as probe:
-                if probe.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            assert process.poll() is None, f"ArduPilot SITL exited with {process.returncode}"
-            assert time.monotonic() < deadline, "ArduPilot SITL opened no TCP port"
-            time.sleep(0.2)
-        target = Target("ardupilot", f"tcp:127.0.0.1:{port}")
         conn = connect(target.url)
         try:
             while True:  # a one-item list: an empty one is taken even before
@@ -84,18 +57,11 @@ def running_ardupilot(workdir: Path) -> Iterator[Target]:
                     conn.mav.mission_count_send(1, 1, 0, 0)  # ends that upload, empty
                     assert recv(conn, ["MISSION_ACK"]).type == 0
                     break
-                assert time.monotonic() < deadline + 30.0, "ArduPilot takes no upload"
+                assert time.monotonic() < deadline, "ArduPilot takes no upload"
                 time.sleep(0.5)
         finally:
             conn.close()
         yield target
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
 
 
 @pytest.fixture(scope="module", params=["rover sitl", "ardupilot"])
@@ -104,9 +70,9 @@ def target(
 ) -> Iterator[Target]:
     workdir = tmp_path_factory.mktemp(request.param.replace(" ", "_"))
     if request.param == "ardupilot":
-        if not ARDUPILOT.is_file():
-            pytest.skip(f"ArduPilot's SITL binary is not at {ARDUPILOT}")
-        with running_ardupilot(workdir) as found:
+        if ardupilot_binary() is None:
+            pytest.skip(f"ArduPilot's SITL binary is not at {ardupilot_path()}")
+        with running_ardupilot() as found:
             yield found
         return
     port = free_port(socket.SOCK_STREAM)

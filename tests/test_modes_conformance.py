@@ -1,32 +1,30 @@
 """Boot, mode changes and a mission's end, side by side: ``rover sitl`` and ArduPilot's SITL.
 
 The same pymavlink script runs against a real ``rover sitl`` process and, when its binary
-is there (``ARDUPILOT``), ArduPilot Rover's own SITL (``--model rover-skid``), and each
-test asserts the answers ArduPilot gives, so that both must give them: the boot mode and
-INITIAL_MODE, AUTO refused without a mission (its ACK and texts, for DO_SET_MODE and
-SET_MODE), an unknown mode, DO_CHANGE_SPEED in HOLD, CONDITION_YAW, and a mission flown
-to its end (the texts in order, then stopped in AUTO with MISSION_CURRENT COMPLETE).
+is there (``bench.conformance.peers.ardupilot_path``), ArduPilot Rover's own SITL
+(``--model rover-skid``), and each test asserts the answers ArduPilot gives, so that
+both must give them: the boot mode and INITIAL_MODE, AUTO refused without a mission (its
+ACK and texts, for DO_SET_MODE and SET_MODE), an unknown mode, DO_CHANGE_SPEED in HOLD,
+CONDITION_YAW, and a mission flown to its end (the texts in order, then stopped in AUTO
+with MISSION_CURRENT COMPLETE).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import socket
-import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import pytest
 from sitl_process import connect, free_port, running_sitl
 
+from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_path
+
 pytestmark = pytest.mark.slow
 
-ARDUPILOT_DIR = Path(__file__).resolve().parents[2] / "shared" / "peers" / "ardupilot"
-ARDUPILOT = ARDUPILOT_DIR / "ardurover"
 ARDUPILOT_INSTANCE = 32  # its TCP port is 5760 + 10 x instance
 HOME = (40.95585, -76.8845)
 WAIT_S = 10.0
@@ -39,58 +37,16 @@ class Target:
     url: str
 
 
-@contextlib.contextmanager
-def running_ardupilot(workdir: Path) -> Iterator[Target]:
-    """ArduPilot Rover's SITL (skid steering) at 10x, once its TCP port is open."""
-    port = 5760 + 10 * ARDUPILOT_INSTANCE
-    command = [
-        str(ARDUPILOT),
-        "-w",
-        "--model",
-        "rover-skid",
-        "--speedup",
-        "10",
-        "--slave",
-        "0",
-        "--defaults",
-        f"{ARDUPILOT_DIR / 'rover.parm'},{ARDUPILOT_DIR / 'rover-skid.parm'}",
-        "--sim-address=127.0.0.1",
-        f"-I{ARDUPILOT_INSTANCE}",
-        "--home",
-        f"{HOME[0]},{HOME[1]},140,0",
-    ]
-    process = subprocess.Popen(
-        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        deadline = time.monotonic() + 30.0
-        while True:  # its TCP port opens a moment after it starts
-            with socket.socket() as probe:
-                if probe.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            assert process.poll() is None, f"ArduPilot SITL exited with {process.returncode}"
-            assert time.monotonic() < deadline, "ArduPilot SITL opened no TCP port"
-            time.sleep(0.2)
-        yield Target("ardupilot", f"tcp:127.0.0.1:{port}")
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 @pytest.fixture(scope="module", params=["rover sitl", "ardupilot"])
 def target(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[Target]:
     workdir = tmp_path_factory.mktemp(request.param.replace(" ", "_"))
     if request.param == "ardupilot":
-        if not ARDUPILOT.is_file():
-            pytest.skip(f"ArduPilot's SITL binary is not at {ARDUPILOT}")
-        with running_ardupilot(workdir) as found:
-            yield found
+        if ardupilot_binary() is None:
+            pytest.skip(f"ArduPilot's SITL binary is not at {ardupilot_path()}")
+        with ardupilot(10.0, ARDUPILOT_INSTANCE) as peer:
+            yield Target("ardupilot", peer.url)
         return
     port = free_port(socket.SOCK_STREAM)
     with running_sitl(workdir / "state", "--gcs", f"tcpin:127.0.0.1:{port}"):

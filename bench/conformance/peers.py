@@ -101,8 +101,10 @@ def ardupilot_command(
     speedup: float,
     model: str = "rover-skid",
     defaults_files: bool = True,
+    extra: tuple[str, ...] = (),
 ) -> list[str]:
-    """The SITL's command line; without ``defaults_files``, the firmware's own defaults."""
+    """The SITL's command line; without ``defaults_files``, the firmware's own defaults;
+    ``extra`` arguments last (e.g. ``--serial1 udpclient:127.0.0.1:PORT``)."""
     defaults = [PEER_DIR / "rover.parm"]
     if model == "rover-skid":
         defaults.append(PEER_DIR / "rover-skid.parm")
@@ -121,19 +123,29 @@ def ardupilot_command(
         f"-I{instance}",
         "--home",
         HOME,
+        *extra,
     ]
 
 
 @contextlib.contextmanager
-def ardupilot(speedup: float, instance: int, defaults_files: bool = True) -> Iterator[Peer]:
-    """ArduPilot Rover SITL (skid steering) on TCP 5760 + 10·instance, wiped at start."""
+def ardupilot(
+    speedup: float,
+    instance: int,
+    defaults_files: bool = True,
+    model: str = "rover-skid",
+    extra: tuple[str, ...] = (),
+) -> Iterator[Peer]:
+    """ArduPilot Rover SITL (``model``: skid steering by default) on TCP 5760 + 10·instance,
+    wiped at start (see :func:`ardupilot_command` for the rest)."""
     binary = ardupilot_binary()
     if binary is None:
         raise RuntimeError(f"no ArduPilot Rover SITL binary at {ardupilot_path()}")
     port = 5760 + 10 * instance
     with tempfile.TemporaryDirectory(prefix=f"conformance-ap{instance}-") as workdir:
         process = subprocess.Popen(
-            ardupilot_command(binary, instance, speedup, defaults_files=defaults_files),
+            ardupilot_command(
+                binary, instance, speedup, model=model, defaults_files=defaults_files, extra=extra
+            ),
             cwd=workdir,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
