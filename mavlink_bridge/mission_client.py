@@ -348,9 +348,8 @@ class _Transfer:
     def _refuse(self, what: str, code: int, now: float) -> None:
         """Fail with ``code``'s name and the vehicle's reason (a STATUSTEXT) if it gives one.
 
-        The vehicle may send its STATUSTEXT just before the ACK or just after it (ours
-        sends it after): one seen up to ``STATUSTEXT_GRACE_S`` before counts, else one
-        is waited for that long.
+        The vehicle may send its STATUSTEXT just before the ACK or just after it: one seen
+        up to ``STATUSTEXT_GRACE_S`` before counts, else one is waited for that long.
         """
         error = f"{what}: {result_name(code)}"
         seen = self._statustext
@@ -502,6 +501,7 @@ class MissionUploader(_Transfer):
                 max_tries=self._max_tries_answered,
                 max_tries_answered=self._max_tries_answered,
                 link=self._link,
+                after_upload=True,
             )
             self._due_s = None
             return True
@@ -556,6 +556,9 @@ class MissionDownloader(_Transfer):
     """Downloads plan ``mission_type`` (0 mission, 1 fence, 2 rally) into ``result``.
 
     MISSION_REQUEST_LIST is queued at once (``now``). Ids as for :class:`MissionUploader`.
+    ``after_upload``: reading back a plan whose final ACK was lost, so an ERROR ACK
+    before the MISSION_COUNT is the vehicle's answer to another repeat of the last item
+    (sent before the read-back began), not a refusal of the download.
     """
 
     def __init__(
@@ -571,6 +574,7 @@ class MissionDownloader(_Transfer):
         max_tries: int = MAX_TRIES,
         max_tries_answered: int = MAX_TRIES_ANSWERED,
         link: str | None = None,
+        after_upload: bool = False,
     ) -> None:
         super().__init__(
             mission_type,
@@ -584,6 +588,7 @@ class MissionDownloader(_Transfer):
             max_tries_answered=max_tries_answered,
             link=link,
         )
+        self._after_upload = after_upload
         self._count: int | None = None
         self._items: list[MissionItem] = []
         self._result: Mission | None = None
@@ -637,6 +642,8 @@ class MissionDownloader(_Transfer):
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
         if message.type == MissionResult.ACCEPTED:
             return False  # no ACCEPTED belongs in a download
+        if self._after_upload and message.type == MissionResult.ERROR and self._count is None:
+            return False  # the answer to a repeat of the upload's last item
         self._refuse("vehicle refused the download", message.type, now)
         return True
 

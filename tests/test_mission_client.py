@@ -343,6 +343,26 @@ def test_a_lost_final_ack_is_settled_by_reading_the_plan_back() -> None:
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
 
 
+def test_a_read_back_takes_an_error_before_the_count_for_a_repeat_in_flight() -> None:
+    # Several repeats of the last item were on their way when the first ERROR started the
+    # read-back: the ERRORs that answer the others are not a refusal of the download.
+    vehicle = MissionService(missions={0: mission_of(3)})
+    stale = MissionAck(target_system=255, target_component=190, type=mav.MAV_MISSION_ERROR)
+    for after_upload, refused in ((True, False), (False, True)):
+        down = MissionDownloader(0, 1, 1, 0.0, after_upload=after_upload)
+        codec = Codec(1, 1)
+        for frame in Codec(255, 190).parse(codec.encode(stale)):
+            down.receive(frame, "link", 0.0)
+        if refused:  # the refusal is final once a STATUSTEXT with its reason had its time
+            down.on_timer(STATUSTEXT_GRACE_S)
+        assert (down.error is not None) is refused, down.error
+        if not refused:
+            pair = Pair(down, vehicle)
+            pair.run()
+            assert down.error is None
+            assert down.result is not None and len(down.result) == 3
+
+
 def test_a_lost_final_refusal_is_not_taken_for_success() -> None:
     # The vehicle refused the list (INVALID_PARAM5_X) and that ACK was lost: the
     # plan read back is the old one, so the upload fails and says so.

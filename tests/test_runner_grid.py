@@ -31,10 +31,9 @@ class TimerCountingShell(Shell):
 
 def test_a_ground_stations_streams_fall_due_at_cycles_not_between_them() -> None:
     # A link starts on the cycle grid, and a deadline at a cycle's own time is that
-    # cycle's: only the 4 Hz streams' odd quarter seconds (0.25, 0.75 ...) and the odd
-    # heartbeat whose float grid point falls a hair before its cycle need a wake of their
-    # own. Started at the time the link opened, every stream fell between cycles (a dozen
-    # wakes a second on the default rates).
+    # cycle's: only the odd heartbeat or stream whose float grid point falls a hair
+    # before its cycle needs a wake of its own. Started at the time the link opened,
+    # every stream fell between cycles (a dozen wakes a second on the default rates).
     scenario = load_scenario(bundled()["square_ideal"])
     startup = build_node(scenario, None)
     shell = TimerCountingShell(startup.node, startup.board)
@@ -52,5 +51,5 @@ def test_a_ground_stations_streams_fall_due_at_cycles_not_between_them() -> None
         asyncio.run(asyncio.wait_for(runner.run(duration_s=2.0), timeout=30.0))
     finally:
         gcs.close()
-    assert shell.stats.frames_out > 50  # the ground station was streamed to
+    assert shell.stats.frames_out > 40  # the ground station was streamed to (1 Hz defaults)
     assert len(shell.timers) <= 8, shell.timers

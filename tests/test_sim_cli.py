@@ -61,7 +61,7 @@ TRACK_COLUMNS = [
     "yaw_test_ratio",
 ]
 CONTROL_DT_S = 0.02  # the bundled scenarios run at the default 50 Hz
-MODE_AUTO, MODE_HOLD = 10, 4
+MODE_MANUAL, MODE_AUTO = 0, 10
 
 
 @dataclass(frozen=True)
@@ -192,7 +192,7 @@ def test_square_ideal_track_csv(square: SimResult) -> None:
     assert min(steps) == pytest.approx(CONTROL_DT_S, abs=1e-4)
     assert max(steps) == pytest.approx(CONTROL_DT_S, abs=1e-4)
     modes = {int(float(r["mode"])) for r in rows}
-    assert modes == {MODE_HOLD, MODE_AUTO}  # HOLD until armed in AUTO, HOLD when done
+    assert modes == {MODE_MANUAL, MODE_AUTO}  # MANUAL until armed in AUTO, AUTO when done
     assert {r["armed"] for r in rows} == {"0", "1"}
     # Yaw in degrees; no clearance in an empty world (an empty field, never "nan").
     yaws = [float(r["true_yaw_deg"]) for r in rows]
