@@ -64,7 +64,10 @@ never allowed to close a link.
 transport's, or our own for serial), and a send that would take it past
 ``max_buffer_bytes`` is dropped and counted; so is a send on a channel that is gone or
 closing. A peer that stops reading therefore costs dropped frames, never a stalled
-vehicle. UDP sockets are non-blocking datagram endpoints; TCP servers set SO_REUSEADDR
+vehicle. On a UDP channel the sends of one turn of the event loop are joined, whole and
+in order, into datagrams of up to ``MAX_DATAGRAM_BYTES``, sent at once when full and
+otherwise at the loop's next turn (a send is never split; a larger one goes alone).
+UDP sockets are non-blocking datagram endpoints; TCP servers set SO_REUSEADDR
 (a restart must not wait for TIME_WAIT). UDP servers do not: on Linux SO_REUSEADDR
 lets two processes bind the same UDP port and share its datagrams at random, and
 "port in use" is the error a user needs to see.
@@ -92,6 +95,7 @@ import serial
 __all__ = [
     "DEFAULT_BAUD",
     "DEFAULT_MAX_CLIENTS",
+    "MAX_DATAGRAM_BYTES",
     "ChannelStats",
     "LinkHub",
     "LinkKind",
@@ -124,6 +128,13 @@ when the link is full."""
 ACCEPT_PAUSE_S = 0.1
 """How long a TCP server stops accepting when the process is out of file descriptors
 (the listening socket stays readable, so accepting again at once would spin)."""
+MAX_DATAGRAM_BYTES = 1400
+"""The most a UDP channel puts in one datagram: what is sent in one turn of the event
+loop is joined, a send never split, so that a burst (a log download, a parameter list)
+costs the peer one read per dozen frames, not one per frame; a larger send goes alone.
+ArduPilot's network links write what is buffered, and every MAVLink parser (pymavlink,
+MAVProxy, MAVSDK, QGroundControl) reads every frame of a datagram. 1400 bytes stays
+under an Ethernet MTU with room for tunnels (VPNs, Wi-Fi bridges)."""
 _READ_SIZE = 4096
 _STREAM_READ_BYTES = 16 * 1024
 _TRUE = frozenset({"", "1", "yes", "true", "on"})
@@ -462,27 +473,62 @@ class _Channel:
 
 
 class _DatagramChannel(_Channel):
+    """A UDP peer. The sends of one turn of the event loop are joined, whole and in order,
+    into datagrams of up to ``MAX_DATAGRAM_BYTES`` (see the constant); the last one goes
+    out at the loop's next turn (``call_soon``), before it sleeps."""
+
     def __init__(
         self, name: str, link: str, transport: asyncio.DatagramTransport, address: Any
     ) -> None:
         super().__init__(name, link)
         self._transport = transport
         self._address = address
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
+        self._flush_handle: asyncio.Handle | None = None
+        self.datagrams = 0
 
     def buffered_bytes(self) -> int:
         # asyncio's datagram transports have it, though DatagramTransport does not declare it.
         buffered: object = cast(Any, self._transport).get_write_buffer_size()
-        return buffered if isinstance(buffered, int) else 0
+        return (buffered if isinstance(buffered, int) else 0) + self._pending_bytes
 
     def closing(self) -> bool:
         return self._transport.is_closing()
 
     def write(self, data: bytes) -> None:
-        self._transport.sendto(data, self._address)
+        if self._pending_bytes + len(data) > MAX_DATAGRAM_BYTES:
+            self.flush()  # never a send split across two datagrams
+        self._pending.append(data)
+        self._pending_bytes += len(data)
+        if self._pending_bytes >= MAX_DATAGRAM_BYTES:
+            self.flush()
+        elif self._flush_handle is None:
+            self._flush_handle = asyncio.get_running_loop().call_soon(self.flush)
+
+    def flush(self) -> None:
+        """Send what is pending as one datagram (nothing if nothing is)."""
+        if self._flush_handle is not None:
+            self._flush_handle.cancel()
+            self._flush_handle = None
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        size, self._pending_bytes = self._pending_bytes, 0
+        try:
+            if self._transport.is_closing():
+                raise ConnectionError("the link is closing")
+            self._transport.sendto(b"".join(pending), self._address)
+        except Exception:  # never raises; counted as dropped, as a refused send is
+            _log.debug("send on %s failed", self.name, exc_info=True)
+            self.sends_dropped += len(pending)
+            self.bytes_dropped += size
+            return
+        self.datagrams += 1
 
     def close(self) -> None:
-        # The socket is the link's, shared by every peer.
-        return None
+        # The socket is the link's, shared by every peer: only what is pending goes.
+        self.flush()
 
 
 class _StreamChannel(_Channel):
@@ -691,6 +737,7 @@ class _UdpOutLink(_UdpLink):
     async def close(self) -> None:
         if self._channel is not None:
             self.hub._remove_channel(self._channel)
+            self._channel.close()
         await super().close()
 
 
@@ -756,6 +803,7 @@ class _UdpInLink(_UdpLink):
         while self._peers:
             _, (channel, _) = self._peers.popitem(last=False)
             self.hub._remove_channel(channel)
+            channel.close()
         await super().close()
 
 

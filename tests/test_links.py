@@ -24,7 +24,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.links import LinkHub, LinkUrl, parse_url
+from mavlink_bridge.links import MAX_DATAGRAM_BYTES, LinkHub, LinkUrl, parse_url
 
 T = TypeVar("T")
 TIMEOUT_S = 5.0
@@ -330,6 +330,54 @@ def test_udpout_keeps_sending_while_nobody_listens() -> None:
         assert (await receive(gcs))[0] == b"heard"
         assert rec.events == [(name, True)]
         await hub.close()
+        gcs.close()
+
+    run(scenario())
+
+
+def test_udp_sends_of_one_loop_turn_share_datagrams_whole_and_in_order() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel)
+        gcs = udp_socket()
+        name = await hub.open(parse_url(f"udpout:127.0.0.1:{gcs.getsockname()[1]}"))
+        # 30 frames of 109 bytes (a LOG_DATA's size), each its own send, then one too big
+        # for a datagram of its own, then a small one: all in one turn of the loop.
+        frames = [bytes([i]) * 109 for i in range(30)]
+        big = b"B" * (MAX_DATAGRAM_BYTES + 100)
+        for frame in [*frames, big, b"tail"]:
+            assert hub.send(name, frame)
+        assert hub.stats()[name].buffered_bytes > 0  # pending until the loop turns
+        received = [(await receive(gcs))[0] for _ in range(5)]
+        per = MAX_DATAGRAM_BYTES // 109
+        assert received == [
+            b"".join(frames[:per]),
+            b"".join(frames[per : 2 * per]),
+            b"".join(frames[2 * per :]),
+            big,
+            b"tail",
+        ]
+        assert all(len(d) <= MAX_DATAGRAM_BYTES for d in received if d != big)
+        stats = hub.stats()[name]
+        assert (stats.sends, stats.buffered_bytes, stats.sends_dropped) == (32, 0, 0)
+        # A later send is a datagram of its own: nothing waits for company.
+        assert hub.send(name, b"alone")
+        assert (await receive(gcs))[0] == b"alone"
+        await hub.close()
+        gcs.close()
+
+    run(scenario())
+
+
+def test_udp_sends_pending_when_the_link_closes_still_go() -> None:
+    async def scenario() -> None:
+        rec = Recorder()
+        hub = LinkHub(rec.on_data, rec.on_channel)
+        gcs = udp_socket()
+        name = await hub.open(parse_url(f"udpout:127.0.0.1:{gcs.getsockname()[1]}"))
+        assert hub.send(name, b"last") and hub.send(name, b"words")
+        await hub.close()
+        assert (await receive(gcs))[0] == b"lastwords"
         gcs.close()
 
     run(scenario())
