@@ -349,7 +349,7 @@ def test_rover_mission_upload_download_and_monitor_talk_to_the_sitl(
     last = blocks[-1]
     assert "system 1 (ground rover, ArduPilot)" in last
     assert "Link       OK" in last
-    assert "Mode       HOLD" in last
+    assert "Mode       MANUAL" in last
     assert "Position   40.95" in last and "-76.88" in last
     assert "Waypoint   1 / 4" in last
 
