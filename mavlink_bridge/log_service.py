@@ -38,14 +38,16 @@ Pace: chunks are due in batches of at most ``batch_s`` (5 ms) worth, with
 control loop pays a bounded amount per wake and the link's send buffer is never
 flooded. The rate (of the vehicle's time) follows the client: a link's download of a
 log starts at ``rate_bytes_per_s`` (on a stream link, TCP or serial, what the link's
-buffer cannot take comes back as a re-request) or at 150 kB/s on a datagram link
+buffer cannot take comes back as a re-request) or at 500 kB/s on a datagram link
 (``udpin:``, ``udpout:``), doubles with each request for what follows the last one (a
 client asking chunk by chunk, as MAVSDK and QGroundControl do, keeps up), up to
 ``rate_bytes_per_s`` (1.5 MB/s: what ArduPilot's SITL allows, 40 chunks per 400 Hz GCS
-update), and halves, once per half second and down to 50 kB/s, when a request asks
-again for what was sent (it was lost: on a datagram link nothing else says the client
-cannot keep up, and MAVProxy, which asks for a whole log at once, fills its gaps 20 at
-a time every 0.7 s).
+update), and halves, down to 50 kB/s, when a request asks again for what was sent (it
+was lost: on a datagram link nothing else says the client cannot keep up). It halves
+once per loss: not again within half a second, nor for what was sent before the last
+halving (MAVProxy, which asks for a whole log at once, learns of its losses only when
+the stream ends and asks for them 20 gaps at a time every 0.7 s; halving at each of its
+rounds once took a download down to 50 kB/s for the rest).
 """
 
 from __future__ import annotations
@@ -80,9 +82,11 @@ CHUNK_BYTES = 90
 #: ArduPilot SITL's ceiling: 40 LOG_DATA per GCS update at 400 Hz.
 DEFAULT_RATE_BYTES_PER_S = 1_500_000.0
 #: The pace a download starts at on a datagram link (``udpin:``, ``udpout:``), where
-#: nothing holds back what the client cannot read in time: MAVProxy, reading one
-#: datagram at a time, takes about 150 kB/s on a busy 2-core machine, and loses the rest.
-INITIAL_DATAGRAM_RATE_BYTES_PER_S = 150_000.0
+#: nothing holds back what the client cannot read in time. MAVProxy asks for a whole log
+#: at once and reads a datagram (a dozen LOG_DATA, see ``links.MAX_DATAGRAM_BYTES``) per
+#: turn of its loop: measured on a busy 2-core machine it takes 580-620 kB/s with its CPU
+#: full, so this leaves it some room; what it loses still comes back as gap requests.
+INITIAL_DATAGRAM_RATE_BYTES_PER_S = 500_000.0
 #: The least a download slows down to.
 MIN_RATE_BYTES_PER_S = 50_000.0
 #: Losses (re-requests) within this long of a slow-down count as the same loss.
@@ -175,6 +179,10 @@ class _Flow:
     end: int = 0
     highest: int = -1
     slowed_at: float = -math.inf
+    #: The highest offset sent when the pace last slowed: a request for what lies below
+    #: was lost at the pace before, and counts no more (one slow-down per loss, however
+    #: many rounds the client takes to ask for all it lost).
+    loss_mark: int = -1
 
 
 @dataclass(slots=True)
@@ -367,9 +375,10 @@ class LogService:
                 initial = min(initial, INITIAL_DATAGRAM_RATE_BYTES_PER_S)
             flow = self._flow = _Flow(link=link, log_id=message.id, rate=initial)
         elif message.ofs <= flow.highest:
-            if now - flow.slowed_at >= SLOW_DOWN_INTERVAL_S:
+            if message.ofs > flow.loss_mark and now - flow.slowed_at >= SLOW_DOWN_INTERVAL_S:
                 flow.rate = max(MIN_RATE_BYTES_PER_S, flow.rate / 2)
                 flow.slowed_at = now
+                flow.loss_mark = flow.highest
         elif message.ofs == flow.end:
             flow.rate = min(self._max_rate, flow.rate * 2)
         self._pacer.set_rate(flow.rate, self._batch_s)

@@ -372,25 +372,37 @@ def test_the_pace_follows_the_client() -> None:
         assert got == content(400_000)[ofs : ofs + 9000]
         rates.append(service._pacer.rate)
         ofs += 9000
-    assert rates == [150_000.0, 300_000.0, 600_000.0, 1_200_000.0, 1_500_000.0]
+    assert rates == [500_000.0, 1_000_000.0, 1_500_000.0, 1_500_000.0, 1_500_000.0]
     # MAVProxy's gap requests after a loss: one halving for the whole round.
     for gap in (900, 1800, 2700):
-        service.receive(
-            frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=gap, count=90)),
-            OTHER,
-            10.0,
-        )
+        gap_request(service, gap, 10.0)
+    assert service._pacer.rate == 750_000.0
+    # Its next rounds ask for more of what was lost before that halving: no more halving.
+    gap_request(service, 3600, 11.0)
+    gap_request(service, 44_910, 12.0)
+    assert service._pacer.rate == 750_000.0
+    # What is sent from now on and lost again halves it again.
+    service.receive(frame(LogRequestEnd(target_system=1, target_component=1)), OTHER, 12.0)
+    got, _, _ = download(service, 1, ofs=45_000, count=9000, link=OTHER)
+    assert len(got) == 9000
+    assert service._pacer.rate == 1_500_000.0  # asked for what follows
+    gap_request(service, 45_090, 13.0)
     assert service._pacer.rate == 750_000.0
     # Another log starts again at the initial pace.
     service = make({"run-0001.tlog": content(900), "run-0002.tlog": content(900)})
     download(service, 1, link=OTHER)
     download(service, 2, link=OTHER)
-    assert service._pacer.rate == 150_000.0
+    assert service._pacer.rate == 500_000.0
+
+
+def gap_request(service: LogService, ofs: int, now: float) -> None:
+    request = LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=90)
+    service.receive(frame(request), OTHER, now)
 
 
 def test_a_datagram_link_starts_slower() -> None:
     service = make({"run-0001.tlog": content(900)})
     download(service, 1, link=OTHER)
-    assert service._pacer.rate == 150_000.0
+    assert service._pacer.rate == 500_000.0
     download(service, 1, link=LINK)  # a stream link: from the ceiling
     assert service._pacer.rate == 1_500_000.0
