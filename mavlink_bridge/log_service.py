@@ -33,10 +33,12 @@ What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
 - While armed, nothing of this is answered but one STATUSTEXT "Disarm for log download"
   (ArduPilot's), and a transfer in progress pauses until disarmed.
 
-Pace: chunks are due in batches of at most ``batch_s`` (5 ms) worth, with
-:meth:`next_deadline` set to the next batch, and a batch is one read of the port; so the
-control loop pays a bounded amount per wake and the link's send buffer is never
-flooded. The rate (of the vehicle's time) follows the client: a link's download of a
+Pace: chunks are due in batches of ``batch_s`` (5 ms) worth, with :meth:`next_deadline`
+set to the next batch, and a wake later than that sends what fell due meanwhile, up to
+two batches, in one read of the port; so the control loop pays a bounded amount per wake,
+the link's send buffer is never flooded, and the pace is the one set despite late wakes.
+
+The rate (of the vehicle's time) follows the client: a link's download of a
 log starts at ``rate_bytes_per_s`` (on a stream link, TCP or serial, what the link's
 buffer cannot take comes back as a re-request) or at 500 kB/s on a datagram link
 (``udpin:``, ``udpout:``), doubles with each request for what follows the last one (a
@@ -92,6 +94,8 @@ MIN_RATE_BYTES_PER_S = 50_000.0
 #: Losses (re-requests) within this long of a slow-down count as the same loss.
 SLOW_DOWN_INTERVAL_S = 0.5
 DEFAULT_BATCH_S = 0.005
+#: Batches a late wake may send at once (see :class:`Pacer`).
+PACER_CARRY = 2
 _MAV_SEVERITY_INFO = 6
 _MAV_SEVERITY_ERROR = 3
 _LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
@@ -129,12 +133,19 @@ class LogFiles(Protocol):
 
 
 class Pacer:
-    """A byte budget that refills at ``rate`` per second of ``now``, up to one batch."""
+    """A byte budget that refills at ``rate`` per second of ``now``, up to ``carry``
+    batches; due again when it holds one batch.
 
-    def __init__(self, rate_bytes_per_s: float, batch_s: float) -> None:
-        if not rate_bytes_per_s > 0 or not batch_s > 0:
-            raise ValueError("the rate and the batch must be positive")
+    With ``carry`` 1 a wake later than its deadline loses the lateness: the runner's wakes
+    come about a millisecond late, which took 12 % off a 5 ms batch's pace. With 2 the
+    next wake sends what fell due meanwhile (at most two batches in one wake).
+    """
+
+    def __init__(self, rate_bytes_per_s: float, batch_s: float, *, carry: int = 1) -> None:
+        if not rate_bytes_per_s > 0 or not batch_s > 0 or carry < 1:
+            raise ValueError("the rate and the batch must be positive, the carry at least 1")
         self.rate = rate_bytes_per_s
+        self.carry = carry
         self.batch_bytes = max(1.0, rate_bytes_per_s * batch_s)
         self._budget = self.batch_bytes
         self._at: float | None = None
@@ -143,7 +154,7 @@ class Pacer:
         """A new rate from now on (what is in the budget stays, up to the new batch)."""
         self.rate = rate_bytes_per_s
         self.batch_bytes = max(1.0, rate_bytes_per_s * batch_s)
-        self._budget = min(self._budget, self.batch_bytes)
+        self._budget = min(self._budget, self.carry * self.batch_bytes)
 
     def start(self, now: float) -> None:
         """A transfer starts: a full batch is due at once."""
@@ -156,7 +167,8 @@ class Pacer:
             self.start(now)
         assert self._at is not None
         if now > self._at:
-            self._budget = min(self.batch_bytes, self._budget + (now - self._at) * self.rate)
+            cap = self.carry * self.batch_bytes
+            self._budget = min(cap, self._budget + (now - self._at) * self.rate)
         self._at = max(self._at, now)
         count = int(self._budget // cost)
         self._budget -= count * cost
@@ -225,7 +237,7 @@ class LogService:
         self._armed = armed
         self._max_rate = rate_bytes_per_s
         self._batch_s = batch_s
-        self._pacer = Pacer(rate_bytes_per_s, batch_s)
+        self._pacer = Pacer(rate_bytes_per_s, batch_s, carry=PACER_CARRY)
         self._flow: _Flow | None = None
         self._sending: _Transfer | None = None
         #: Further requests (ofs, count) of the same log on the same link, served in turn.

@@ -191,6 +191,27 @@ def test_pace_is_bounded_per_wake_and_near_the_rate() -> None:
     assert 0.9 * service._pacer.rate < rate < 1.1 * service._pacer.rate
 
 
+def test_late_wakes_keep_the_pace_with_at_most_two_batches_a_wake() -> None:
+    """The runner wakes about a millisecond after a deadline: what fell due meanwhile goes
+    at the next wake (a budget of one batch lost it: 5 ms batches ran at 5/6 of the pace)."""
+    size = 1_000_000
+    service = make({"run-0001.tlog": content(size)})
+    request = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=size)
+    service.receive(frame(request), OTHER, 0.0)
+    now, most, total = 0.0, 0, 0
+    while True:
+        out = service.messages_to_send(now)
+        most = max(most, len(out))
+        total += sum(m.count for m in messages(out, LogData) if isinstance(m, LogData))
+        deadline = service.next_deadline()
+        if deadline is None:
+            break
+        now = deadline + 0.001
+    assert total == size
+    assert most <= 2 * service._pacer.batch_bytes // CHUNK_BYTES
+    assert size / now > 0.97 * service._pacer.rate
+
+
 def test_another_link_is_told_a_download_is_in_progress() -> None:
     service = make({"run-0001.tlog": content(100_000)})
     service.receive(
