@@ -9,6 +9,8 @@ default) serves it for each client:
 - MAVProxy ``log download 1`` over TCP (``--master=tcp:...``), and over UDP (the
   vehicle's udpout, MAVProxy's udpin): the kB/s MAVProxy prints and the retries;
 - MAVSDK's log_files plugin (``download_log_file``) over UDP: bytes over seconds;
+- MAVProxy over TCP from ArduPilot's Rover SITL, where it is installed, with the same
+  log: the client's own ceiling on this machine;
 - the control loop meanwhile: the lowest rate over any one-second window and the 99th
   percentile of cycle lateness (``--loop-stats``), so a download that starves the 50 Hz
   loop shows.
@@ -17,7 +19,7 @@ Then the FTP parameter download with QGroundControl's request pattern (OpenFileR
 ``@PARAM/param.pck?withdefaults=1``, BurstReadFile until the EOF NAK, gaps with
 ReadFile, ResetSessions; ``FTPManager.cc``), median of ``--repeat`` over pymavlink on
 TCP, against ``rover sitl`` and, where it is installed, ArduPilot's Rover SITL (instance
-41) side by side. Figures are printed, never checked against a time.
+61) side by side. Figures are printed, never checked against a time.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from typing import Any
 from bench.mavlink_common import free_port, median, pymavlink_gcs, running_child
 
 ARDUPILOT = Path("/work/shared/peers/ardupilot")
-ARDUPILOT_INSTANCE = 41
+ARDUPILOT_INSTANCE = 61
 HEADER_FORMAT = "<HBBBBBBI"
 DOWNLOAD_TIMEOUT_S = 90.0
 
@@ -85,7 +87,9 @@ def loop_figures(path: Path) -> str:
 # -- MAVProxy ---------------------------------------------------------------------------
 
 
-def mavproxy_download(master: str, work: Path, size: int, data: bytes) -> str:
+def mavproxy_download(
+    master: str, work: Path, size: int, data: bytes, *, settle_s: float = 0.0
+) -> str:
     out = work / f"mavproxy-{master.split(':')[0]}.bin"
     command = ["mavproxy.py", f"--master={master}", "--no-state", "--cmd", "set param_ftp 0"]
     process = subprocess.Popen(
@@ -103,6 +107,9 @@ def mavproxy_download(master: str, work: Path, size: int, data: bytes) -> str:
     try:
         deadline = time.monotonic() + 30
         while "Detected vehicle" not in text and time.monotonic() < deadline:
+            text += _read_some(process)
+        settled = time.monotonic() + settle_s  # ArduPilot ignores a request while booting
+        while time.monotonic() < settled:
             text += _read_some(process)
         process.stdin.write(f"log download 1 {out}\n")
         process.stdin.flush()
@@ -333,6 +340,16 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
                 else:
                     figure = mavsdk_download(udp_port, root, data)
             lines.append(f"  {label:24} {figure}; {loop_figures(stats)}")
+        if (ARDUPILOT / "ardurover").exists():
+            # The client's own ceiling: the same download from ArduPilot's SITL (which on
+            # UDP sends one frame per datagram, about 120 kB/s, so only TCP says it).
+            work = root / "ardupilot-log"
+            (work / "logs").mkdir(parents=True)
+            (work / "logs" / "00000001.BIN").write_bytes(data)
+            (work / "logs" / "LASTLOG.TXT").write_text("1\r\n")
+            with running_ardupilot(work) as port:
+                figure = mavproxy_download(f"tcp:127.0.0.1:{port}", work, size, data, settle_s=8)
+            lines.append(f"  {'MAVProxy, TCP, ArduPilot':24} {figure}")
         lines.append(
             f"FTP parameter download, QGroundControl's pattern (pymavlink, TCP), median of {repeat}"
         )
