@@ -19,7 +19,7 @@ accumulated time. Measurements are fused in epochs (each GPS fix, or every
 ``EPOCH_S`` without one), stacked into one filterpy Joseph-form update, each
 kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
 
-- GPS position, taken against the state of ``GPS_DELAY_MS`` ago (a short
+- GPS position, taken against the state of ``GPS1_DELAY_MS`` ago (a short
   history); GPS velocity when the receiver reports one.
 - The compass heading, declination applied (``COMPASS_DEC``, or the world
   magnetic model at the origin with ``COMPASS_AUTODEC``), through the
@@ -1053,7 +1053,7 @@ def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = N
         pos_gate=p["EK3_POS_I_GATE"] / 100.0,
         vel_gate=p["EK3_VEL_I_GATE"] / 100.0,
         yaw_gate=p["EK3_YAW_I_GATE"] / 100.0,
-        gps_delay_s=p["GPS_DELAY_MS"] / 1000.0,
+        gps_delay_s=p["GPS1_DELAY_MS"] / 1000.0,
         tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
         use_compass=p["EK3_SRC1_YAW"] == 1,
         declination_rad=declination_of(p, frame, year),

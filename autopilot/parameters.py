@@ -391,7 +391,7 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         values=((1, "compass"), (2, "GPS course")),
     ),
     ParamSpec(
-        name="GPS_DELAY_MS",
+        name="GPS1_DELAY_MS",
         type=ParamType.INT16,
         default=100,
         units="ms",
@@ -719,6 +719,7 @@ RENAMED: Mapping[str, str] = {
     "SYSID_THISMAV": "MAV_SYSID",
     "SYSID_MYGCS": "MAV_GCS_SYSID",
     "SYSID_ENFORCE": "MAV_OPTIONS",
+    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6
 }
 
 

@@ -12,7 +12,7 @@ The reference is the recording's own GPS before any change (``self``), or a
 file of reference positions.
 
 The output pose is recorded at every IMU sample. Each reference position is
-compared with the output of ``GPS_DELAY_MS`` before it arrived (the moment
+compared with the output of ``GPS1_DELAY_MS`` before it arrived (the moment
 that position describes), and with the GPS input of the same fix. An outage's
 end error is the output's at the first fix the estimator gets back, before it
 is fused (the reference interpolated to it), beside a plain dead reckoning
@@ -88,7 +88,7 @@ class ReplayResult:
     reference: NDArray[np.float64]  # rows: t, n, e
     events: list[tuple[float, str]]
     outages: tuple[tuple[float, float], ...]
-    #: GPS_DELAY_MS in seconds: each reference position is compared with the output then.
+    #: GPS1_DELAY_MS in seconds: each reference position is compared with the output then.
     delay_s: float
 
 
@@ -121,7 +121,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     if year is not None and year < OLDEST_MODEL_YEAR:
         year = None
     estimator = build_estimator(params, frame, year)
-    delay_s = params["GPS_DELAY_MS"] / 1000.0
+    delay_s = params["GPS1_DELAY_MS"] / 1000.0
     reference = (
         _reference_file(options.reference, frame)
         if options.reference is not None

@@ -87,7 +87,7 @@ def scenario_params(scenario: Scenario) -> ParameterStore:
     """The defaults with what the scenario sets on top."""
     params = default_store()
     # A user configures the receiver's known latency; by default the profile's.
-    params.set("GPS_DELAY_MS", round(scenario.profile.gps_latency_s * 1000.0))
+    params.set("GPS1_DELAY_MS", round(scenario.profile.gps_latency_s * 1000.0))
     params.update(scenario.params)
     if scenario.speed_mps is not None:
         params.set("WP_SPEED", scenario.speed_mps)

@@ -328,7 +328,7 @@ def test_ahrs_ekf_type_0_selects_the_complementary_filter() -> None:
 
 def test_the_ek3_parameters_configure_the_ekf() -> None:
     params = store(
-        GPS_DELAY_MS=250,
+        GPS1_DELAY_MS=250,
         EK3_SRC1_YAW=2,
         EK3_TAU_OUTPUT=50,
         EK3_POS_I_GATE=300,

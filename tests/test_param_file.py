@@ -76,7 +76,7 @@ def test_unknown_names_and_refused_values_warn_and_the_rest_loads(tmp_path: Path
         "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
         "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
         "0000000000000000000000000000000000000000000000000000000000000000000000000000000000000"
-        '00000000, "GPS_DELAY_MS": 150.4, "TRK_GAIN": 3.0, "WP_RADIUS": 4.5}',
+        '00000000, "GPS1_DELAY_MS": 150.4, "TRK_GAIN": 3.0, "WP_RADIUS": 4.5}',
         encoding="utf-8",
     )
     store = default_store()
@@ -98,7 +98,7 @@ def test_unknown_names_and_refused_values_warn_and_the_rest_loads(tmp_path: Path
         "WP_SPEED: nan is not a finite number",
         "TRK_ACCEL: inf is not a finite number",
         "EK3_POS_I_GATE is too large",
-        "GPS_DELAY_MS: 150.4 is not an integer",
+        "GPS1_DELAY_MS: 150.4 is not an integer",
     ):
         assert fragment in joined
 

@@ -66,11 +66,11 @@ ALLOWED: dict[tuple[str, str], str] = {
     ("EK3_TAU_OUTPUT", "default"): "1 s, so a position reset reaches the output smoothly: "
     + _TUNED,
     ("EK3_TAU_OUTPUT", "range"): _TUNED,
-    ("GPS_DELAY_MS", "listed"): (
-        "ArduPilot 4.6 renamed it GPS1_DELAY_MS; here it is still GPS_DELAY_MS (the estimator, "
-        "the replay and stored files use the name)"
+    ("GPS1_DELAY_MS", "range"): "the simulated receivers' latency goes up to 0.5 s",
+    ("GPS1_DELAY_MS", "default"): (
+        "ArduPilot's 0 means the GPS driver's own lag for its receiver type; here there is "
+        "no driver to ask, so the default is a typical consumer receiver's 100 ms"
     ),
-    ("GPS_DELAY_MS", "range"): "the simulated receivers' latency goes up to 0.5 s",
     ("COMPASS_DEC", "default"): (
         "with COMPASS_AUTODEC 1 the declination is computed at run time and not stored; "
         "ArduPilot's SITL stores the value it computed for its home"

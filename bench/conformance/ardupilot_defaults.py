@@ -33,7 +33,7 @@ METADATA = peers.PEER_DIR / "apm.pdef.json.gz"
 INSTANCE = 52
 
 
-#: Groups kept beside the vehicle's own: Rover's mode parameters, GPS_DELAY_MS's new name.
+#: Groups kept beside the vehicle's own: Rover's mode parameters, and GPS1 (GPS1_DELAY_MS).
 EXTRA_GROUPS = ("ACRO", "ATC", "CIRC", "GPS1", "INITIAL", "LOIT", "MIS", "PILOT", "RTL", "SRTL")
 
 
