@@ -88,11 +88,10 @@ def test_wp_load_is_accepted_and_wp_list_reads_the_items_back(session: Session, 
 
     mavproxy.send("wp list")
     mavproxy.expect(rf"Requesting {count} waypoints", WAIT_S)
-    # One final ACK, as ArduPilot sends it (MAVProxy prints each one it gets).
-    assert mavproxy.output().count("Got MISSION_ACK: TYPE_MISSION: ACCEPTED") == 1
-    mavproxy.send("wp list")
-    mavproxy.expect(rf"Requesting {count} waypoints", WAIT_S)
     rows = [mavproxy.expect(ITEM_LINE, WAIT_S).groups() for _ in range(count)]
+    # One final ACK, as ArduPilot sends it (MAVProxy prints each one it gets), and by now
+    # a second would have come.
+    assert mavproxy.output().count("Got MISSION_ACK: TYPE_MISSION: ACCEPTED") == 1
     home = rows[0]
     assert (int(home[0]), int(home[1])) == (16, 0)
     assert (float(home[2]), float(home[3])) == pytest.approx(HOME_DEG, abs=1e-7)

@@ -36,6 +36,8 @@ from sitl_process import (
     wait_until_armable,
 )
 
+from autopilot.modes import ModeNumber
+
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
 HOME_DEG = (40.95585, -76.8845)  # square_ideal's home
 SPEEDUP = "10"
@@ -349,9 +351,14 @@ def test_rover_mission_upload_download_and_monitor_talk_to_the_sitl(
     last = blocks[-1]
     assert "system 1 (ground rover, ArduPilot)" in last
     assert "Link       OK" in last
-    assert "Mode       MANUAL" in last
+    # The mode the vehicle is in (MANUAL from boot, or AUTO where an earlier test's
+    # mission ended), as its heartbeat says.
+    mode = ModeNumber(recv(gcs, ["HEARTBEAT"], 5.0).custom_mode).name
+    assert f"Mode       {mode}" in last
     assert "Position   40.95" in last and "-76.88" in last
-    assert "Waypoint   1 / 4" in last
+    current = recv(gcs, ["MISSION_CURRENT"], 5.0)  # 1 from boot; after a mission's end, its
+    assert f"Waypoint   {current.seq} / {current.total}" in last  # last item's (AUTO held)
+    assert current.total == 4
 
 
 def test_the_tlog_read_back_with_mavlogdump_lists_frames_in_and_out(tmp_path: Path) -> None:
