@@ -32,13 +32,15 @@ STOP_TIMEOUT_S = 15.0
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Peer:
-    """A running vehicle: its name, MAVLink URL and speed-up."""
+    """A running vehicle: its name, MAVLink URL, speed-up and process id."""
 
     name: str
     url: str
     port: int
     speedup: float
     output: list[str]
+    #: The vehicle's process (for its CPU time in /proc); None where it is not known.
+    pid: int | None = None
 
 
 def ardupilot_path() -> Path:
@@ -162,6 +164,7 @@ def ardupilot(
                 port=port,
                 speedup=speedup,
                 output=lines,
+                pid=process.pid,
             )
         finally:
             _stop(process, signal.SIGTERM)
@@ -202,7 +205,12 @@ def rover(speedup: float) -> Iterator[Peer]:
         try:
             _wait_for_port(port, process, lines)
             yield Peer(
-                name="rover", url=f"tcp:127.0.0.1:{port}", port=port, speedup=speedup, output=lines
+                name="rover",
+                url=f"tcp:127.0.0.1:{port}",
+                port=port,
+                speedup=speedup,
+                output=lines,
+                pid=process.pid,
             )
         finally:
             _stop(process, signal.SIGINT)

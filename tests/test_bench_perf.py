@@ -1,0 +1,270 @@
+"""Tests of bench.perf and bench.bare_loop: the bare loop really drives a route, the table
+marks what it is given, and the bench's parts run end to end (their figures sane, not
+fast: no time is asserted)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from autopilot.mission_files import read_mission_file
+from autopilot.vehicle_model import Ackermann
+from bench import perf
+from bench.bare_loop import run_bare
+from bench.conformance import peers
+from bench.corners import CornerRow
+from bench.perf import ArduPilotResult, CommandResult, Figure, LoopResult, format_table
+from bench.startup import StartupRow
+from bench.storm import SpeedupResult, SpeedupRow
+from sitl.scenario import Scenario, load_scenario
+from sitl.scenarios import SCENARIO_DIR, bundled
+from sitl.sensors import PROFILES
+
+
+def _three_legs() -> Scenario:
+    path = SCENARIO_DIR / "three_legs.waypoints"
+    return replace(
+        load_scenario(bundled()["square_ideal"]),
+        mission=read_mission_file(path),
+        mission_path=path,
+        time_limit_s=120.0,
+    )
+
+
+@pytest.mark.parametrize("kit", ["ideal", "consumer_ackermann_sonar"])
+def test_the_bare_loop_drives_a_short_route_to_its_end(kit: str) -> None:
+    scenario = _three_legs()
+    if kit != "ideal":
+        sonar = load_scenario(bundled()["route_1km_sonar"]).sonar
+        scenario = replace(scenario, profile=PROFILES["consumer"], model=Ackermann(), sonar=sonar)
+    result = run_bare(scenario)
+    assert result.drove_route
+    assert result.waypoints_reached == result.waypoints == 3
+    assert result.collisions == 0
+    # It ended where the route does (truth, not the estimate), before the time limit.
+    n, e = result.end_true_ne_m
+    wn, we = result.last_waypoint_ne_m
+    assert math.hypot(n - wn, e - we) < 4.0
+    dt = 1.0 / scenario.control_rate_hz
+    assert result.simulated_s == pytest.approx((result.cycles - 1) * dt)
+    assert 10.0 < result.simulated_s < scenario.time_limit_s
+    assert result.wall_s > 0.0
+    assert result.us_per_cycle == pytest.approx(1e6 * result.wall_s / result.cycles)
+    assert result.realtime_factor == pytest.approx(result.simulated_s / result.wall_s)
+
+
+def test_a_bare_loop_that_runs_out_of_time_has_not_driven_the_route() -> None:
+    result = run_bare(replace(_three_legs(), time_limit_s=5.0))
+    assert not result.drove_route
+    assert result.waypoints_reached < 3
+    assert result.simulated_s == pytest.approx(5.0)
+
+
+def test_verdicts_follow_the_targets_direction() -> None:
+    assert Figure(name="a", measured=0.3, unit="s", target=0.3).verdict == "ok"
+    assert Figure(name="a", measured=0.31, unit="s", target=0.3).verdict == "MISSED"
+    assert Figure(name="a", measured=95.0, unit="×", target=95.0, at_most=False).verdict == "ok"
+    assert Figure(name="a", measured=94.9, unit="×", target=95, at_most=False).verdict == "MISSED"
+    assert Figure(name="a", measured=math.nan, unit="s", target=1.0).verdict == "MISSED"
+    assert Figure(name="a", measured=5.0, unit="s").verdict == ""
+
+
+def test_the_table_marks_each_figure_and_shows_ardupilots_beside() -> None:
+    figures = [
+        Figure(name="fast", measured=0.2, unit="s", target=0.3),
+        Figure(name="slow", measured=0.4, unit="s", target=0.3),
+        Figure(name="held", measured=97.0, unit="×", target=95.0, at_most=False, ardupilot=99.0),
+        Figure(name="peer failed", measured=1.0, unit="%", target=2.0, ardupilot=math.nan),
+        Figure(name="info", measured=123.0, unit="µs", digits=1),
+    ]
+    lines = format_table(figures)
+    header, rule, *body = lines
+    assert header.split() == ["figure", "measured", "target", "ArduPilot"]
+    assert set(rule) == {"-"}
+    rows = {line.split()[0]: line for line in body[:5]}
+    assert rows["fast"].endswith("ok") and "≤ 0.30 s" in rows["fast"]
+    assert rows["slow"].endswith("MISSED")
+    assert "≥ 95.00×" in rows["held"] and "99.00×" in rows["held"]
+    assert rows["held"].endswith("ok")
+    assert "failed" in rows["peer"]
+    assert rows["info"].endswith("—") and "123.0 µs" in rows["info"]
+    assert rows["fast"].split()[-2] == "—"
+    assert body[5:] == ["targets held: 3 of 4", "MISSED: slow"]
+
+
+def _corner(frame: str, sensors: str, corner_m: float, target: float | None) -> CornerRow:
+    return CornerRow(
+        route="route_1km",
+        frame=frame,
+        sensors=sensors,
+        corner_m=corner_m,
+        straight_rms_m=0.002,
+        mission_s=600.0,
+        planned_s=500.0,
+        completed=True,
+        target_m=target,
+    )
+
+
+def _by_name(figures: list[Figure]) -> dict[str, Figure]:
+    return {f.name: f for f in figures}
+
+
+def test_figures_take_their_targets_and_ardupilots_from_the_results() -> None:
+    speed = SpeedupResult(
+        rows=(
+            SpeedupRow(asked=100.0, achieved=97.0, overruns=0, gcs_datagrams=10),
+            SpeedupRow(asked=300.0, achieved=150.0, overruns=3, gcs_datagrams=10),
+        ),
+        headless_rtf=200.0,
+        cpu_1x_pct=1.5,
+        sigterm_1000x_s=0.1,
+    )
+    ap = ArduPilotResult(
+        held_100=99.0,
+        top=130.0,
+        cpu_1x_pct=3.3,
+        corners={"differential": _corner("differential", "ArduPilot", 0.66, None)},
+        errors=(),
+    )
+    sitl = perf.speedup_figures(speed, ap)
+    assert [f.verdict for f in sitl] == ["ok", "MISSED", "", "ok"]  # 150 < 0.8 × 200
+    assert sitl[1].target == pytest.approx(160.0)
+    assert [f.ardupilot for f in sitl] == [99.0, 130.0, None, 3.3]
+    assert all(f.ardupilot is None for f in perf.speedup_figures(speed, None))
+
+    rows = [
+        _corner("differential", "ideal", 0.4, 0.5),
+        _corner("ackermann", "ideal", 0.9, 0.8),
+        _corner("differential", "consumer", 1.2, None),
+    ]
+    found = _by_name(perf.corner_figures(rows, ap))
+    worst = "corners route_1km differential ideal: worst from legs"
+    assert found[worst].verdict == "ok" and found[worst].ardupilot == 0.66
+    time_ratio = found["corners route_1km differential ideal: time / planned"]
+    assert time_ratio.measured == pytest.approx(1.2) and time_ratio.verdict == "ok"
+    assert time_ratio.ardupilot == pytest.approx(1.2)
+    # ArduPilot's Ackermann run failed: "failed" beside it, not "—".
+    ackermann = found["corners route_1km ackermann ideal: worst from legs"]
+    assert ackermann.verdict == "MISSED" and ackermann.ardupilot is not None
+    assert math.isnan(ackermann.ardupilot)
+    consumer = found["corners route_1km differential consumer: worst from legs"]
+    assert consumer.verdict == "" and consumer.ardupilot is None
+    assert found["corners route_1km differential ideal: straight RMS"].measured == 2.0
+
+    loop = perf.loop_figures(
+        LoopResult(
+            stack_us_per_cycle=150.0,
+            stack_rtf=133.0,
+            bare_us_per_cycle=60.0,
+            bare_rtf=330.0,
+            repeats=3,
+            stack_completed=True,
+            bare_drove_route=True,
+        )
+    )
+    assert loop[-1].measured == pytest.approx(2.5) and loop[-1].verdict == "MISSED"
+    command = perf.command_figures(
+        CommandResult(overhead_s=0.4, peak_rss_mb=130.0, exit_codes=(0,))
+    )
+    assert [f.verdict for f in command] == ["ok", "MISSED"]
+
+
+def test_startup_figures_are_the_worst_command_beside_the_floor() -> None:
+    rows = [
+        StartupRow(name="python", argv=(), wall_s=0.02, peak_rss_mb=9.0, codes=(0,), baseline=True),
+        StartupRow(name="a", argv=(), wall_s=0.12, peak_rss_mb=30.0, codes=(0,)),
+        StartupRow(name="b", argv=(), wall_s=0.25, peak_rss_mb=61.0, codes=(0,)),
+        StartupRow(name="broken", argv=(), wall_s=9.0, peak_rss_mb=900.0, codes=(2,)),
+    ]  # fmt: skip
+    floor, wall, rss = perf.startup_figures(rows)
+    assert floor.measured == 0.02 and floor.target is None
+    assert (wall.measured, wall.verdict) == (0.25, "ok")
+    assert (rss.measured, rss.verdict) == (61.0, "MISSED")
+    assert "(2)" in wall.name
+
+
+def test_main_prints_one_table_from_its_parts_and_exits_0(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # The parts replaced by given results (each is run for real by the slow test below);
+    # one part fails, and the table still comes out.
+    monkeypatch.setattr(peers, "ardupilot_binary", lambda: None)
+    monkeypatch.setattr(
+        "bench.startup.run_startup",
+        lambda runs: [StartupRow(name="a", argv=(), wall_s=0.1, peak_rss_mb=40.0, codes=(0,))],
+    )
+    monkeypatch.setattr(
+        perf,
+        "measure_loop",
+        lambda repeats: LoopResult(
+            stack_us_per_cycle=80.0,
+            stack_rtf=250.0,
+            bare_us_per_cycle=60.0,
+            bare_rtf=330.0,
+            repeats=repeats,
+            stack_completed=True,
+            bare_drove_route=False,
+        ),
+    )
+    monkeypatch.setattr(
+        perf,
+        "measure_command",
+        lambda repeats: CommandResult(overhead_s=0.3, peak_rss_mb=100.0, exit_codes=(0,)),
+    )
+
+    def no_sitl(*args: object, **kwargs: object) -> SpeedupResult:
+        raise RuntimeError("no vehicle today")
+
+    monkeypatch.setattr("bench.storm.run_speedup", no_sitl)
+    monkeypatch.setattr(
+        "bench.corners.run_corners", lambda quick: [_corner("differential", "ideal", 0.3, 0.5)]
+    )
+    assert perf.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "ArduPilot: not found (column: —)" in out
+    assert "route_1km_sonar loop: rover sim / bare (µs per cycle)" in out
+    assert "targets held: 8 of 8" in out
+    assert "note: rover sitl not measured: RuntimeError: no vehicle today" in out
+    assert "note: the bare loop did not reach every waypoint" in out
+
+
+@pytest.mark.slow
+def test_the_quick_bench_runs_end_to_end_without_ardupilot(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert perf.main(["--quick", "--skip-ardupilot"]) == 0
+    out = capsys.readouterr().out
+    assert "not measured" not in out
+    table = out[out.index("figure") :]
+    for name in (
+        "no-vehicle commands",
+        "rover sim / bare",
+        "wall beyond its loop",
+        "--speedup 100: achieved",
+        "at 1×: CPU",
+        "corners hairpins ackermann ideal: worst from legs",
+    ):
+        assert name in table
+    assert "the bare loop did not reach every waypoint" not in out
+
+
+@pytest.mark.slow
+def test_the_loop_and_the_bare_loop_measured_side_by_side() -> None:
+    loop = perf.measure_loop(1)
+    assert loop.bare_drove_route and loop.stack_completed
+    assert loop.stack_us_per_cycle > 0.0 and loop.bare_us_per_cycle > 0.0
+    assert loop.ratio == pytest.approx(loop.stack_us_per_cycle / loop.bare_us_per_cycle)
+    # The same scenario: both real-time factors are its cycles over the same rate.
+    assert loop.stack_rtf * loop.stack_us_per_cycle == pytest.approx(
+        loop.bare_rtf * loop.bare_us_per_cycle, rel=1e-3
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(peers.ardupilot_binary() is None, reason="no ArduPilot SITL binary")
+def test_ardupilot_speedup_and_cpu_are_measured() -> None:
+    assert 1.0 < perf.ardupilot_speedup(100.0, 2.0) < 150.0
+    assert 0.0 < perf.ardupilot_cpu_1x(2.0) < 100.0
