@@ -36,13 +36,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from bench.conformance.peers import ardupilot, ardupilot_binary
 from bench.mavlink_common import free_port, median, pymavlink_gcs, running_child
 
-ARDUPILOT = Path("/work/shared/peers/ardupilot")
 ARDUPILOT_INSTANCE = 61
 HEADER_FORMAT = "<HBBBBBBI"
 DOWNLOAD_TIMEOUT_S = 90.0
@@ -274,47 +273,6 @@ def ftp_times(url: str, repeat: int, *, wait_s: float = 0.0) -> tuple[list[float
         conn.close()
 
 
-@contextlib.contextmanager
-def running_ardupilot(work: Path) -> Iterator[int]:
-    port = 5760 + 10 * ARDUPILOT_INSTANCE
-    defaults = f"{ARDUPILOT}/rover.parm,{ARDUPILOT}/rover-skid.parm"
-    process = subprocess.Popen(
-        [
-            str(ARDUPILOT / "ardurover"),
-            "-w",
-            "--model",
-            "rover-skid",
-            "--speedup",
-            "1",
-            "--slave",
-            "0",
-            "--defaults",
-            defaults,
-            "--sim-address=127.0.0.1",
-            f"-I{ARDUPILOT_INSTANCE}",
-            "--home",
-            "40.95585,-76.8845,140,0",
-        ],
-        cwd=work,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 1):
-                break
-            time.sleep(0.2)
-        yield port
-    finally:
-        process.terminate()
-        try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 # -- the run ----------------------------------------------------------------------------
 
 
@@ -340,15 +298,15 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
                 else:
                     figure = mavsdk_download(udp_port, root, data)
             lines.append(f"  {label:24} {figure}; {loop_figures(stats)}")
-        if (ARDUPILOT / "ardurover").exists():
+        if ardupilot_binary() is not None:
             # The client's own ceiling: the same download from ArduPilot's SITL (which on
             # UDP sends one frame per datagram, about 120 kB/s, so only TCP says it).
             work = root / "ardupilot-log"
             (work / "logs").mkdir(parents=True)
             (work / "logs" / "00000001.BIN").write_bytes(data)
             (work / "logs" / "LASTLOG.TXT").write_text("1\r\n")
-            with running_ardupilot(work) as port:
-                figure = mavproxy_download(f"tcp:127.0.0.1:{port}", work, size, data, settle_s=8)
+            with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
+                figure = mavproxy_download(peer.url, work, size, data, settle_s=8)
             lines.append(f"  {'MAVProxy, TCP, ArduPilot':24} {figure}")
         lines.append(
             f"FTP parameter download, QGroundControl's pattern (pymavlink, TCP), median of {repeat}"
@@ -360,11 +318,11 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
         ):
             ours, our_size = ftp_times(f"tcp:127.0.0.1:{tcp_port}", repeat)
         lines.append(f"  {'rover sitl':24} {median(ours) * 1000:.0f} ms ({our_size} bytes)")
-        if (ARDUPILOT / "ardurover").exists():
+        if ardupilot_binary() is not None:
             work = root / "ardupilot"
             work.mkdir()
-            with running_ardupilot(work) as port:
-                theirs, their_size = ftp_times(f"tcp:127.0.0.1:{port}", repeat, wait_s=8.0)
+            with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
+                theirs, their_size = ftp_times(peer.url, repeat, wait_s=8.0)
             lines.append(
                 f"  {'ArduPilot Rover SITL':24} {median(theirs) * 1000:.0f} ms "
                 f"({their_size} bytes); ratio rover / ArduPilot "

@@ -11,14 +11,11 @@ the same pymavlink session runs against it and the replies are compared.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import os
 import random
 import re
-import shutil
 import socket
 import struct
-import subprocess
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -34,13 +31,13 @@ from sitl_process import (
     running_sitl,
 )
 
+from bench.conformance.peers import ardupilot, ardupilot_binary
 from mavlink_bridge.ftp_service import unpack_params
 
 pytestmark = pytest.mark.slow
 
 WAIT_S = 60.0
 OLD_LOG_BYTES = 300_000
-ARDUPILOT = Path("/work/shared/peers/ardupilot")
 ARDUPILOT_INSTANCE = 42
 
 HEADER = struct.Struct("<HBBBBBBI")
@@ -382,48 +379,6 @@ def burst_shape(conn: Any) -> tuple[object, ...]:
     )
 
 
-@contextlib.contextmanager
-def running_ardupilot(work: Path) -> Iterator[int]:
-    binary = ARDUPILOT / "ardurover"
-    port = 5760 + 10 * ARDUPILOT_INSTANCE
-    defaults = f"{ARDUPILOT}/rover.parm,{ARDUPILOT}/rover-skid.parm"
-    process = subprocess.Popen(
-        [
-            str(binary),
-            "-w",
-            "--model",
-            "rover-skid",
-            "--speedup",
-            "1",
-            "--slave",
-            "0",
-            "--defaults",
-            defaults,
-            "--sim-address=127.0.0.1",
-            f"-I{ARDUPILOT_INSTANCE}",
-            "--home",
-            "40.95585,-76.8845,140,0",
-        ],
-        cwd=work,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), 1):
-                break
-            time.sleep(0.2)
-        yield port
-    finally:
-        process.terminate()
-        try:
-            process.wait(10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 def ardupilot_connection(port: int) -> Any:
     from pymavlink import mavutil
 
@@ -436,7 +391,7 @@ def ardupilot_connection(port: int) -> Any:
 
 
 @pytest.mark.skipif(
-    not (ARDUPILOT / "ardurover").exists() or shutil.which("true") is None,
+    ardupilot_binary() is None,
     reason="ArduPilot's Rover SITL is not installed here",
 )
 def test_the_same_ftp_and_log_sessions_against_ardupilot(vehicle: Vehicle, tmp_path: Path) -> None:
@@ -447,8 +402,8 @@ def test_the_same_ftp_and_log_sessions_against_ardupilot(vehicle: Vehicle, tmp_p
         our_pck, _ = qgc_param_download(Ftp(ours))
     finally:
         ours.close()
-    with running_ardupilot(tmp_path) as port:
-        theirs = ardupilot_connection(port)
+    with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=tmp_path) as peer:
+        theirs = ardupilot_connection(peer.port)
         try:
             their_naks = nak_table(theirs)
             their_burst = burst_shape(theirs)

@@ -134,14 +134,22 @@ def ardupilot(
     defaults_files: bool = True,
     model: str = "rover-skid",
     extra: tuple[str, ...] = (),
+    workdir: Path | None = None,
 ) -> Iterator[Peer]:
     """ArduPilot Rover SITL (``model``: skid steering by default) on TCP 5760 + 10·instance,
-    wiped at start (see :func:`ardupilot_command` for the rest)."""
+    wiped at start (see :func:`ardupilot_command` for the rest), run in ``workdir`` (e.g. one
+    with a ``logs/`` folder already in it) or else in a scratch directory of its own."""
     binary = ardupilot_binary()
     if binary is None:
         raise RuntimeError(f"no ArduPilot Rover SITL binary at {ardupilot_path()}")
     port = 5760 + 10 * instance
-    with tempfile.TemporaryDirectory(prefix=f"conformance-ap{instance}-") as workdir:
+    with contextlib.ExitStack() as scratch:
+        if workdir is None:
+            workdir = Path(
+                scratch.enter_context(
+                    tempfile.TemporaryDirectory(prefix=f"conformance-ap{instance}-")
+                )
+            )
         process = subprocess.Popen(
             ardupilot_command(
                 binary, instance, speedup, model=model, defaults_files=defaults_files, extra=extra
