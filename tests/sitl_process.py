@@ -33,11 +33,15 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink's mavutil is imported, where it is not yet
+import pytest
 from pymavlink import mavutil
+
+from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_path
 
 if mavutil.mavlink.WIRE_PROTOCOL_VERSION != "2.0":  # imported earlier, without MAVLINK20
     mavutil.set_dialect(mavutil.current_dialect)
@@ -316,3 +320,53 @@ def download_by_hand(conn: Any) -> list[Any]:
         items.append(recv(conn, ["MISSION_ITEM_INT"], 5.0, seq_is(seq)))
     conn.mav.mission_ack_send(1, 1, 0, 0)
     return items
+
+
+# -- a vehicle and its peer ----------------------------------------------------------------
+
+#: The vehicles a conformance test runs against, each the same way.
+PEERS = ("rover sitl", "ardupilot")
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """A vehicle under test (one of :data:`PEERS`) and the MAVLink URL it serves."""
+
+    name: str
+    url: str
+
+
+@contextlib.contextmanager
+def running_peer(
+    name: str,
+    workdir: Path,
+    ardupilot_instance: int,
+    ready: Callable[[Target], None] | None = None,
+) -> Iterator[Target]:
+    """``rover sitl`` in real time on TCP, or ArduPilot Rover's SITL at 10x (the calling
+    test is skipped when its binary is not there); ``ready`` is waited for before the
+    target is handed out."""
+    with contextlib.ExitStack() as stack:
+        if name == "ardupilot":
+            if ardupilot_binary() is None:
+                pytest.skip(f"ArduPilot's SITL binary is not at {ardupilot_path()}")
+            peer = stack.enter_context(ardupilot(10.0, ardupilot_instance))
+            target = Target(name, peer.url)
+        else:
+            port = free_port(socket.SOCK_STREAM)
+            stack.enter_context(running_sitl(workdir / "state", "--gcs", f"tcpin:127.0.0.1:{port}"))
+            target = Target(name, f"tcp:127.0.0.1:{port}")
+        if ready is not None:
+            ready(target)
+        yield target
+
+
+def collect(conn: Any, types: list[str], seconds: float) -> list[Any]:
+    """Everything of ``types`` from the vehicle (1/1) for ``seconds``."""
+    got = []
+    deadline = time.monotonic() + seconds
+    while (remaining := deadline - time.monotonic()) > 0:
+        message = conn.recv_match(type=types, blocking=True, timeout=remaining)
+        if message is not None and from_vehicle(message):
+            got.append(message)
+    return got

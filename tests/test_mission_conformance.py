@@ -12,8 +12,6 @@ forms, and the refusals are compared code for code.
 
 from __future__ import annotations
 
-import contextlib
-import socket
 import subprocess
 import sys
 import time
@@ -23,9 +21,14 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from sitl_process import connect, free_port, running_mavproxy, running_sitl
-
-from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_path
+from sitl_process import (
+    PEERS,
+    Target,
+    collect,
+    connect,
+    running_mavproxy,
+    running_peer,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -35,49 +38,34 @@ WAIT_S = 10.0
 NO_SPACE = 4
 
 
-@dataclass
-class Target:
-    name: str
-    url: str
+def takes_uploads(target: Target) -> None:
+    """Wait until ArduPilot's SITL takes an upload (it refuses with NO_SPACE while its
+    storage starts); ``rover sitl`` takes one at once."""
+    if target.name != "ardupilot":
+        return
+    deadline = time.monotonic() + 30.0
+    conn = connect(target.url)
+    try:
+        while True:  # a one-item list: an empty one is taken even before
+            conn.mav.mission_count_send(1, 1, 1, 0)
+            reply = recv(conn, ["MISSION_ACK", "MISSION_REQUEST"])
+            if reply.get_type() == "MISSION_REQUEST":
+                conn.mav.mission_count_send(1, 1, 0, 0)  # ends that upload, empty
+                assert recv(conn, ["MISSION_ACK"]).type == 0
+                return
+            assert time.monotonic() < deadline, "ArduPilot takes no upload"
+            time.sleep(0.5)
+    finally:
+        conn.close()
 
 
-@contextlib.contextmanager
-def running_ardupilot() -> Iterator[Target]:
-    """ArduPilot Rover's SITL at 10x, once it takes an upload (it refuses with NO_SPACE
-    while its storage starts)."""
-    with ardupilot(10.0, ARDUPILOT_INSTANCE) as peer:
-        target = Target("ardupilot", peer.url)
-        deadline = time.monotonic() + 30.0
-        conn = connect(target.url)
-        try:
-            while True:  # a one-item list: an empty one is taken even before
-                conn.mav.mission_count_send(1, 1, 1, 0)
-                reply = recv(conn, ["MISSION_ACK", "MISSION_REQUEST"])
-                if reply.get_type() == "MISSION_REQUEST":
-                    conn.mav.mission_count_send(1, 1, 0, 0)  # ends that upload, empty
-                    assert recv(conn, ["MISSION_ACK"]).type == 0
-                    break
-                assert time.monotonic() < deadline, "ArduPilot takes no upload"
-                time.sleep(0.5)
-        finally:
-            conn.close()
-        yield target
-
-
-@pytest.fixture(scope="module", params=["rover sitl", "ardupilot"])
+@pytest.fixture(scope="module", params=PEERS)
 def target(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[Target]:
     workdir = tmp_path_factory.mktemp(request.param.replace(" ", "_"))
-    if request.param == "ardupilot":
-        if ardupilot_binary() is None:
-            pytest.skip(f"ArduPilot's SITL binary is not at {ardupilot_path()}")
-        with running_ardupilot() as found:
-            yield found
-        return
-    port = free_port(socket.SOCK_STREAM)
-    with running_sitl(workdir / "state", "--gcs", f"tcpin:127.0.0.1:{port}"):
-        yield Target("rover sitl", f"tcp:127.0.0.1:{port}")
+    with running_peer(request.param, workdir, ARDUPILOT_INSTANCE, takes_uploads) as found:
+        yield found
 
 
 @pytest.fixture
@@ -97,17 +85,6 @@ def recv(conn: Any, types: list[str], timeout_s: float = WAIT_S) -> Any:
         if (message.get_srcSystem(), message.get_srcComponent()) == (1, 1):
             return message
     raise AssertionError(f"no {types} within {timeout_s} s")
-
-
-def collect(conn: Any, types: list[str], seconds: float) -> list[Any]:
-    """Everything of ``types`` from the vehicle for ``seconds``."""
-    got = []
-    deadline = time.monotonic() + seconds
-    while (remaining := deadline - time.monotonic()) > 0:
-        message = conn.recv_match(type=types, blocking=True, timeout=remaining)
-        if message is not None and (message.get_srcSystem(), message.get_srcComponent()) == (1, 1):
-            got.append(message)
-    return got
 
 
 @dataclass(frozen=True)

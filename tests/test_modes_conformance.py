@@ -12,16 +12,12 @@ with MISSION_CURRENT COMPLETE).
 from __future__ import annotations
 
 import math
-import socket
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from typing import Any
 
 import pytest
-from sitl_process import connect, free_port, running_sitl
-
-from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_path
+from sitl_process import PEERS, Target, collect, connect, running_peer
 
 pytestmark = pytest.mark.slow
 
@@ -31,26 +27,13 @@ WAIT_S = 10.0
 FAILED = 4
 
 
-@dataclass
-class Target:
-    name: str
-    url: str
-
-
-@pytest.fixture(scope="module", params=["rover sitl", "ardupilot"])
+@pytest.fixture(scope="module", params=PEERS)
 def target(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[Target]:
     workdir = tmp_path_factory.mktemp(request.param.replace(" ", "_"))
-    if request.param == "ardupilot":
-        if ardupilot_binary() is None:
-            pytest.skip(f"ArduPilot's SITL binary is not at {ardupilot_path()}")
-        with ardupilot(10.0, ARDUPILOT_INSTANCE) as peer:
-            yield Target("ardupilot", peer.url)
-        return
-    port = free_port(socket.SOCK_STREAM)
-    with running_sitl(workdir / "state", "--gcs", f"tcpin:127.0.0.1:{port}"):
-        yield Target("rover sitl", f"tcp:127.0.0.1:{port}")
+    with running_peer(request.param, workdir, ARDUPILOT_INSTANCE) as found:
+        yield found
 
 
 @pytest.fixture
@@ -58,17 +41,6 @@ def gcs(target: Target) -> Iterator[Any]:
     conn = connect(target.url)
     yield conn
     conn.close()
-
-
-def collect(conn: Any, types: list[str], seconds: float) -> list[Any]:
-    """Everything of ``types`` from the vehicle (1/1) for ``seconds``."""
-    got = []
-    deadline = time.monotonic() + seconds
-    while (remaining := deadline - time.monotonic()) > 0:
-        message = conn.recv_match(type=types, blocking=True, timeout=remaining)
-        if message is not None and (message.get_srcSystem(), message.get_srcComponent()) == (1, 1):
-            got.append(message)
-    return got
 
 
 def command(conn: Any, cmd: int, *params: float, seconds: float = 1.5) -> list[Any]:
