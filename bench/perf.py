@@ -1,7 +1,7 @@
 """Issue 15's performance figures in one table, each beside its target and ArduPilot's.
 
-Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; about 6 minutes on a
-2-core machine (``--quick``: about 3; ``--skip-ardupilot`` saves about 1.5).
+Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; about 6½ minutes on a
+busy 2-core machine (``--quick``: about 4; ``--skip-ardupilot`` saves about 1½).
 It always exits 0: benchmarks never gate on absolute time.
 
 What runs, in order:
@@ -9,22 +9,23 @@ What runs, in order:
 - the commands that run no vehicle (``bench.startup``): the worst median wall time and
   the highest peak RSS of any of them;
 - the loop: ``LockstepRun(route_1km_sonar).run()`` in this process, interleaved with the
-  bare reference loop (``bench.bare_loop``) on the same scenario, the minimum of
-  ``--repeats`` each; their µs per cycle, real-time factors, and the ratio of the first
-  to the second;
+  bare reference loop (``bench.bare_loop``) on the same scenario, the minimum of 4
+  repeats each (``--quick``: 2); their µs per cycle, real-time factors, and the ratio
+  of the first to the second;
 - the whole command: ``rover sim route_1km_sonar --no-plot`` as a child, its wall time
   less the loop's (``wall_s`` of its ``metrics.json``: the least of the runs) and its
   peak RSS (the highest);
-- ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``): the speed-up held at
-  100 and at 300 (against 80 % of headless ``rover sim route_1km``), its CPU at 1×;
+- ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``, disarmed, one ground
+  station on its default streams): the speed-up held at 100 and at 300 (against 80 % of
+  headless ``rover sim route_1km``), its CPU at 1×;
 - the corners (``bench.corners.run_corners``: route × frame × ideal and consumer
   sensors; ``--quick``: ideal only).
 
 Where ArduPilot's SITL is present (:func:`bench.conformance.peers.ardupilot_binary`),
-in the same run and on SITL instances 70–79: its speed-up held when asked 100 and when
-asked 1000 (its top) while it drives route_1km in AUTO, from SYSTEM_TIME's
-``time_boot_ms`` over wall time; its CPU at 1× (``/proc/PID/stat``) with one ground
-station draining its default streams over TCP; its corners on route_1km
+in the same run, each just before ours, on SITL instances 70–79: its speed-up held
+when asked 100 and when asked 1000 (its top) while it drives route_1km in AUTO, from
+SYSTEM_TIME's ``time_boot_ms`` over wall time; its CPU at 1× (``/proc/PID/stat``) with
+one ground station draining its default streams over TCP; its corners on route_1km
 (``bench.corners.run_ardupilot``). Without it, its column reads "—"; a measurement
 that failed reads "failed" and says why under the table.
 """
@@ -42,7 +43,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 from unittest import mock
@@ -390,9 +391,9 @@ def ardupilot_cpu_1x(cpu_s: float) -> float:
     return 100.0 * used / elapsed
 
 
-def ardupilot_corners() -> dict[str, CornerRow | None]:
+def ardupilot_corners(errors: list[str]) -> dict[str, CornerRow | None]:
     """``bench.corners.run_ardupilot`` per frame (a second try when it balks), on this
-    bench's instances."""
+    bench's instances; None for a frame not driven (why: in ``errors``)."""
     found: dict[str, CornerRow | None] = {}
     # pymavlink prints each refused connection while the SITL starts: not for the table.
     with (
@@ -401,12 +402,13 @@ def ardupilot_corners() -> dict[str, CornerRow | None]:
     ):
         for frame in corners.FRAMES:
             found[frame] = None
-            for _ in range(2):
+            for attempt in (1, 2):
                 try:
                     found[frame] = corners.run_ardupilot(frame)
                     break
-                except RuntimeError:
-                    continue
+                except Exception as exc:  # reported under the table
+                    if attempt == 2:
+                        errors.append(f"ArduPilot corners, {frame}: {type(exc).__name__}: {exc}")
     return found
 
 
@@ -418,7 +420,9 @@ def _attempt(errors: list[str], what: str, measure: Callable[[], float]) -> floa
         return math.nan
 
 
-def measure_ardupilot(settings: Settings) -> ArduPilotResult:
+def measure_ardupilot_speed(settings: Settings) -> ArduPilotResult:
+    """ArduPilot's speed-ups and CPU at 1× (its corners not yet: see
+    :func:`with_ardupilot_corners`)."""
     errors: list[str] = []
     held = _attempt(errors, "at 100×", lambda: ardupilot_speedup(100.0, settings.speedup_wall_s))
     top = _attempt(
@@ -427,11 +431,13 @@ def measure_ardupilot(settings: Settings) -> ArduPilotResult:
         lambda: ardupilot_speedup(AP_TOP_ASKED, settings.speedup_wall_s),
     )
     cpu = _attempt(errors, "CPU at 1×", lambda: ardupilot_cpu_1x(settings.cpu_s))
-    found = ardupilot_corners()
-    errors += [f"ArduPilot corners, {frame}: not driven" for frame, r in found.items() if not r]
-    return ArduPilotResult(
-        held_100=held, top=top, cpu_1x_pct=cpu, corners=found, errors=tuple(errors)
-    )
+    return ArduPilotResult(held_100=held, top=top, cpu_1x_pct=cpu, corners={}, errors=tuple(errors))
+
+
+def with_ardupilot_corners(result: ArduPilotResult) -> ArduPilotResult:
+    errors = list(result.errors)
+    found = ardupilot_corners(errors)
+    return replace(result, corners=found, errors=tuple(errors))
 
 
 # ---------------------------------------------------------------------------------------
@@ -576,18 +582,11 @@ class Run:
 
 
 def collect(settings: Settings, ardupilot: bool) -> Run:
-    """Every part (see the module doc); ArduPilot's first, so that its figures go beside."""
+    """Every part (see the module doc); each of ArduPilot's just before ours."""
     from bench.startup import run_startup
     from bench.storm import run_speedup
 
     run = Run(figures=[], notes=[])
-    ap: ArduPilotResult | None = None
-    if ardupilot:
-        print("… ArduPilot's SITL: speed-ups, CPU at 1×, corners", flush=True)
-        started = time.monotonic()
-        ap = measure_ardupilot(settings)
-        run.notes += list(ap.errors)
-        run.notes.append(f"ArduPilot: {time.monotonic() - started:.0f} s")
     print("… commands that run no vehicle", flush=True)
     run.part("startup", lambda: startup_figures(run_startup(settings.startup_runs)))
     print(f"… {LOOP_SCENARIO}: rover sim loop and bare loop", flush=True)
@@ -610,6 +609,12 @@ def collect(settings: Settings, ardupilot: bool) -> Run:
         return command_figures(result)
 
     run.part("command", command)
+    ap: ArduPilotResult | None = None
+    if ardupilot:
+        print("… ArduPilot's SITL: speed-ups and CPU at 1×", flush=True)
+        started = time.monotonic()
+        ap = measure_ardupilot_speed(settings)
+        run.notes.append(f"ArduPilot speed-ups and CPU: {time.monotonic() - started:.0f} s")
     print("… rover sitl: speed-ups and CPU at 1×", flush=True)
 
     def speedup() -> list[Figure]:
@@ -617,6 +622,12 @@ def collect(settings: Settings, ardupilot: bool) -> Run:
         return speedup_figures(result, ap)
 
     run.part("rover sitl", speedup)
+    if ap is not None:
+        print("… ArduPilot's SITL: corners on route_1km", flush=True)
+        started = time.monotonic()
+        ap = with_ardupilot_corners(ap)
+        run.notes.append(f"ArduPilot corners: {time.monotonic() - started:.0f} s")
+        run.notes[:0] = list(ap.errors)
     print("… corners", flush=True)
     run.part(
         "corners",

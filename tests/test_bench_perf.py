@@ -112,16 +112,19 @@ def _by_name(figures: list[Figure]) -> dict[str, Figure]:
     return {f.name: f for f in figures}
 
 
+SPEEDUP = SpeedupResult(
+    rows=(
+        SpeedupRow(asked=100.0, achieved=97.0, overruns=0, gcs_datagrams=10),
+        SpeedupRow(asked=300.0, achieved=150.0, overruns=3, gcs_datagrams=10),
+    ),
+    headless_rtf=200.0,
+    cpu_1x_pct=1.5,
+    sigterm_1000x_s=0.1,
+)
+
+
 def test_figures_take_their_targets_and_ardupilots_from_the_results() -> None:
-    speed = SpeedupResult(
-        rows=(
-            SpeedupRow(asked=100.0, achieved=97.0, overruns=0, gcs_datagrams=10),
-            SpeedupRow(asked=300.0, achieved=150.0, overruns=3, gcs_datagrams=10),
-        ),
-        headless_rtf=200.0,
-        cpu_1x_pct=1.5,
-        sigterm_1000x_s=0.1,
-    )
+    speed = SPEEDUP
     ap = ArduPilotResult(
         held_100=99.0,
         top=130.0,
@@ -186,12 +189,9 @@ def test_startup_figures_are_the_worst_command_beside_the_floor() -> None:
     assert "(2)" in wall.name
 
 
-def test_main_prints_one_table_from_its_parts_and_exits_0(
-    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
-    # The parts replaced by given results (each is run for real by the slow test below);
-    # one part fails, and the table still comes out.
-    monkeypatch.setattr(peers, "ardupilot_binary", lambda: None)
+def _given_parts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Our parts replaced by given results (each is run for real by the slow tests);
+    ``rover sitl``'s fails, and the table must still come out."""
     monkeypatch.setattr(
         "bench.startup.run_startup",
         lambda runs: [StartupRow(name="a", argv=(), wall_s=0.1, peak_rss_mb=40.0, codes=(0,))],
@@ -222,6 +222,13 @@ def test_main_prints_one_table_from_its_parts_and_exits_0(
     monkeypatch.setattr(
         "bench.corners.run_corners", lambda quick: [_corner("differential", "ideal", 0.3, 0.5)]
     )
+
+
+def test_main_prints_one_table_from_its_parts_and_exits_0(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _given_parts(monkeypatch)
+    monkeypatch.setattr(peers, "ardupilot_binary", lambda: None)
     assert perf.main(["--quick"]) == 0
     out = capsys.readouterr().out
     assert "ArduPilot: not found (column: —)" in out
@@ -229,6 +236,43 @@ def test_main_prints_one_table_from_its_parts_and_exits_0(
     assert "targets held: 8 of 8" in out
     assert "note: rover sitl not measured: RuntimeError: no vehicle today" in out
     assert "note: the bare loop did not reach every waypoint" in out
+
+
+def test_ardupilots_figures_go_beside_ours_and_its_failures_are_said(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _given_parts(monkeypatch)
+    monkeypatch.setattr(peers, "ardupilot_binary", lambda: peers.PEER_DIR / "ardurover")
+
+    def speedups_cpu_and_a_failure(settings: perf.Settings) -> ArduPilotResult:
+        assert settings == perf.Settings.of(quick=True)
+        return ArduPilotResult(
+            held_100=99.0, top=math.nan, cpu_1x_pct=3.3, corners={}, errors=("ArduPilot x: y",)
+        )
+
+    def corners_of_one_frame(errors: list[str]) -> dict[str, CornerRow | None]:
+        errors.append("ArduPilot corners, ackermann: never armed")
+        return {"differential": _corner("differential", "ArduPilot", 0.66, None)}
+
+    monkeypatch.setattr(perf, "measure_ardupilot_speed", speedups_cpu_and_a_failure)
+    monkeypatch.setattr(perf, "ardupilot_corners", corners_of_one_frame)
+    monkeypatch.setattr("bench.storm.run_speedup", lambda *args, **kwargs: SPEEDUP)
+    assert perf.main(["--quick"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    out = "\n".join(lines)
+
+    def row(part: str) -> str:
+        (found,) = [line for line in lines if part in line and not line.startswith("MISSED")]
+        return found
+
+    assert row("ideal: worst from legs").endswith("0.660 m  ok")
+    assert row("--speedup 100: achieved").endswith("99.0×  ok")
+    assert row("--speedup 300: achieved").endswith("failed  MISSED")
+    assert row("at 1×: CPU").endswith("3.30 %  ok")
+    assert "note: ArduPilot x: y" in out
+    assert "note: ArduPilot corners, ackermann: never armed" in out
+    assert perf.main(["--quick", "--skip-ardupilot"]) == 0
+    assert "ArduPilot: skipped" in capsys.readouterr().out
 
 
 @pytest.mark.slow
