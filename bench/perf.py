@@ -1,7 +1,8 @@
 """Issue 15's performance figures in one table, each beside its target and ArduPilot's.
 
-Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; about 6½ minutes on a
-busy 2-core machine (``--quick``: about 4; ``--skip-ardupilot`` saves about 1½).
+Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; 6½ to 7½ minutes on a
+2-core machine that others load too (``--quick``: about 4; ``--skip-ardupilot``
+saves about 1½).
 It always exits 0: benchmarks never gate on absolute time.
 
 What runs, in order:
