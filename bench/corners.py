@@ -13,8 +13,8 @@ Targets (issue 15), with ideal sensors: differential ≤ 0.5 m, Ackermann ≤ 0.
 time ≤ 1.2 × length / speed, straight RMS ≤ 1 cm; consumer sensors are
 reported beside them without a target.
 
-Where ``../shared/peers/ardupilot/ardurover`` exists (``--no-ardupilot`` skips
-it), ArduPilot's Rover SITL drives route_1km in the same run, on each frame
+Where ArduPilot's SITL binary is (``bench.conformance.peers.ardupilot_binary``; ``--no-ardupilot``
+skips it), it drives route_1km in the same run, on each frame
 (``rover-skid``, ``rover``) with its own defaults files and WP_SPEED = 2 m/s,
 WP_RADIUS = 2 m as here, at 100× over MAVLink: its true position (SIMSTATE) and
 current item (MISSION_CURRENT) give the same metric, its simulated clock the
@@ -25,12 +25,9 @@ time from arming to "Mission Complete". The issue quotes skid 0.66 m in 1,006 s
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
-import socket
-import subprocess
-import tempfile
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -41,6 +38,7 @@ from numpy.typing import NDArray
 from autopilot.geodesy import LocalFrame
 from autopilot.mission_files import read_mission_file
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
+from bench.conformance import peers
 from sitl.runner import LockstepRun
 from sitl.scenario import load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
@@ -65,7 +63,8 @@ TARGET_STRAIGHT_RMS_M = 0.01
 SPEED_MPS = 2.0
 SETTLE_M = 10.0
 END_M = 5.0
-PEER_DIR = Path(__file__).resolve().parents[2] / "shared" / "peers" / "ardupilot"
+#: ArduPilot SITL instances this bench may use (TCP 5760 + 10·I).
+AP_INSTANCES = range(7, 60)
 ARDUPILOT_MODELS = {"differential": "rover-skid", "ackermann": "rover"}
 #: ArduPilot's simulated seconds allowed for the route (its mission takes 500–1,000 s).
 ARDUPILOT_LIMIT_S = 1500.0
@@ -183,21 +182,8 @@ def run_corners(quick: bool = False) -> list[CornerRow]:
     ]
 
 
-def _free_instance() -> int:
-    """An ArduPilot SITL instance number whose TCP ports (5760 + 10·I ...) are free."""
-    for instance in range(7, 60):
-        with contextlib.ExitStack() as stack:
-            try:
-                for offset in (0, 2, 3):
-                    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
-                    sock.bind(("127.0.0.1", 5760 + 10 * instance + offset))
-            except OSError:
-                continue
-            return instance
-    raise RuntimeError("no free ArduPilot SITL instance")
-
-
-def _upload(conn: Any, path: Path) -> bool:
+def upload_mission(conn: Any, path: Path) -> bool:
+    """Upload a mission file to ArduPilot's SITL with pymavlink; False when refused."""
     from pymavlink import mavwp
 
     loader = mavwp.MAVWPLoader()
@@ -244,117 +230,100 @@ def _upload(conn: Any, path: Path) -> bool:
     return False
 
 
-def _ardupilot_log(frame: str, mission_path: Path, workdir: Path) -> tuple[list[Any], float]:
+def arm_in_auto(conn: Any) -> None:
+    """AUTO and arm ArduPilot's SITL, again until accepted (its EKF and GPS settle for
+    30–40 simulated seconds)."""
+    from pymavlink import mavutil
+
+    target = (conn.target_system, conn.target_component)
+    for _ in range(300):
+        conn.set_mode("AUTO")
+        conn.mav.command_long_send(
+            *target, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+        )
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+        if ack is not None and ack.command == 400 and ack.result == 0:
+            return
+        time.sleep(0.2)
+    raise RuntimeError("ArduPilot never armed")
+
+
+def _ardupilot_log(
+    frame: str, mission_path: Path, instances: Iterable[int]
+) -> tuple[list[Any], float]:
     """Fly the mission on ArduPilot's SITL: (time_ms, seq, lat, lon) rows and mission seconds."""
     from pymavlink import mavutil
 
-    model = ARDUPILOT_MODELS[frame]
-    defaults = [str(PEER_DIR / "rover.parm")]
-    if model == "rover-skid":
-        defaults.append(str(PEER_DIR / "rover-skid.parm"))
-    instance = _free_instance()
-    command = [
-        str(PEER_DIR / "ardurover"),
-        "-w",
-        "--model",
-        model,
-        "--speedup",
-        "100",
-        "--slave",
-        "0",
-        "--defaults",
-        ",".join(defaults),
-        "--sim-address=127.0.0.1",
-        f"-I{instance}",
-        "--home",
-        "40.95585,-76.8845,140,0",
-    ]
-    proc = subprocess.Popen(
-        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        conn = None
-        for _ in range(100):
-            try:
-                conn = mavutil.mavlink_connection(
-                    f"tcp:127.0.0.1:{5760 + 10 * instance}", source_system=255
-                )
-                break
-            except OSError:
-                time.sleep(0.1)
-        if conn is None or conn.wait_heartbeat(timeout=20) is None:
-            raise RuntimeError("no heartbeat")
-        target = (conn.target_system, conn.target_component)
-        for name, value in (("WP_SPEED", SPEED_MPS), ("WP_RADIUS", 2.0)):
-            for _ in range(5):
-                conn.mav.param_set_send(
-                    *target, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32
-                )
-                reply = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
-                if reply is not None and reply.param_id == name:
-                    break
-        streams = (
-            (mavutil.mavlink.MAVLINK_MSG_ID_SIMSTATE, 10.0),
-            (mavutil.mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 10.0),
-            (mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 10.0),
-        )
-        for msg_id, hz in streams:
-            conn.mav.command_long_send(
-                *target,
-                mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                0,
-                msg_id,
-                1e6 / hz,
-                0,
-                0,
-                0,
-                0,
-                0,
-            )
-        if not _upload(conn, mission_path):
-            raise RuntimeError("mission upload refused")
-        for _ in range(300):  # its EKF and GPS settle for 30–40 simulated seconds
-            conn.set_mode("AUTO")
-            conn.mav.command_long_send(
-                *target, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
-            )
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
-            if ack is not None and ack.command == 400 and ack.result == 0:
-                break
-            time.sleep(0.2)
-        else:
-            raise RuntimeError("never armed")
-        rows: list[Any] = []
-        seq, now_ms = 0, 0
-        start_ms: int | None = None
-        while True:
-            msg = conn.recv_match(blocking=True, timeout=5.0)
-            if msg is None:
-                raise RuntimeError("the link went quiet")
-            kind = msg.get_type()
-            if kind == "SYSTEM_TIME":
-                now_ms = msg.time_boot_ms
-                if start_ms is None:
-                    start_ms = now_ms
-                if now_ms - start_ms > ARDUPILOT_LIMIT_S * 1000.0:
-                    raise RuntimeError("mission not complete in time")
-            elif kind == "MISSION_CURRENT":
-                seq = msg.seq
-            elif kind == "SIMSTATE":
-                rows.append((now_ms, seq, msg.lat * 1e-7, msg.lng * 1e-7))
-            elif kind == "STATUSTEXT" and "Mission Complete" in msg.text:
-                return rows, (now_ms - (start_ms or now_ms)) / 1000.0
-    finally:
-        proc.terminate()
+    with peers.ardupilot(
+        100.0, peers.free_instance(instances), model=ARDUPILOT_MODELS[frame]
+    ) as peer:
+        conn = mavutil.mavlink_connection(peer.url, source_system=255)
         try:
-            proc.wait(5.0)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+            return _fly(conn, mission_path)
+        finally:
+            conn.close()
 
 
-def run_ardupilot(frame: str) -> CornerRow:
-    """ArduPilot's SITL on route_1km (raises RuntimeError when it cannot be driven)."""
+def _fly(conn: Any, mission_path: Path) -> tuple[list[Any], float]:
+    from pymavlink import mavutil
+
+    if conn.wait_heartbeat(timeout=20) is None:
+        raise RuntimeError("no heartbeat")
+    target = (conn.target_system, conn.target_component)
+    for name, value in (("WP_SPEED", SPEED_MPS), ("WP_RADIUS", 2.0)):
+        for _ in range(5):
+            conn.mav.param_set_send(
+                *target, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32
+            )
+            reply = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
+            if reply is not None and reply.param_id == name:
+                break
+    streams = (
+        (mavutil.mavlink.MAVLINK_MSG_ID_SIMSTATE, 10.0),
+        (mavutil.mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 10.0),
+        (mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 10.0),
+    )
+    for msg_id, hz in streams:
+        conn.mav.command_long_send(
+            *target,
+            mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+            0,
+            msg_id,
+            1e6 / hz,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    if not upload_mission(conn, mission_path):
+        raise RuntimeError("mission upload refused")
+    arm_in_auto(conn)
+    rows: list[Any] = []
+    seq, now_ms = 0, 0
+    start_ms: int | None = None
+    while True:
+        msg = conn.recv_match(blocking=True, timeout=5.0)
+        if msg is None:
+            raise RuntimeError("the link went quiet")
+        kind = msg.get_type()
+        if kind == "SYSTEM_TIME":
+            now_ms = msg.time_boot_ms
+            if start_ms is None:
+                start_ms = now_ms
+            if now_ms - start_ms > ARDUPILOT_LIMIT_S * 1000.0:
+                raise RuntimeError("mission not complete in time")
+        elif kind == "MISSION_CURRENT":
+            seq = msg.seq
+        elif kind == "SIMSTATE":
+            rows.append((now_ms, seq, msg.lat * 1e-7, msg.lng * 1e-7))
+        elif kind == "STATUSTEXT" and "Mission Complete" in msg.text:
+            return rows, (now_ms - (start_ms or now_ms)) / 1000.0
+
+
+def run_ardupilot(frame: str, instances: Iterable[int] = AP_INSTANCES) -> CornerRow:
+    """ArduPilot's SITL on route_1km, on the first free of ``instances`` (raises
+    RuntimeError when it cannot be driven)."""
     mission_path = SCENARIO_DIR / ROUTES["route_1km"]
     mission = read_mission_file(mission_path)
     home = load_scenario(bundled()["square_ideal"]).home
@@ -363,8 +332,7 @@ def run_ardupilot(frame: str) -> CornerRow:
         [(0.0, 0.0)]
         + [local.to_ned(item.x, item.y, 0.0)[:2] for item in mission.items[1:] if item.is_nav]
     )
-    with tempfile.TemporaryDirectory(prefix="ardurover-") as workdir:
-        rows, mission_s = _ardupilot_log(frame, mission_path, Path(workdir))
+    rows, mission_s = _ardupilot_log(frame, mission_path, instances)
     points = np.array([local.to_ned(lat, lon, home.alt_m)[:2] for _, _, lat, lon in rows])
     leg_index = np.array([seq for _, seq, _, _ in rows], dtype=np.int64) - 1
     planned_m = float(np.sum(np.hypot(*np.diff(waypoints, axis=0).T)))
@@ -419,7 +387,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     for row in run_corners(quick=args.quick):
         print(format_row(row), flush=True)
-    if args.no_ardupilot or not (PEER_DIR / "ardurover").exists():
+    if args.no_ardupilot or peers.ardupilot_binary() is None:
         print("ArduPilot SITL not run (quoted: skid 0.66 m in 1,006 s, Ackermann 1.05 m in 508 s)")
         return
     for frame in FRAMES:

@@ -34,8 +34,6 @@ that failed reads "failed" and says why under the table.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import json
 import math
 import os
@@ -47,7 +45,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
-from unittest import mock
 
 from bench import corners
 from bench.bare_loop import BareResult, run_bare
@@ -285,37 +282,6 @@ class ArduPilotResult:
     errors: tuple[str, ...]
 
 
-def _free_instance() -> int:
-    """One of :data:`AP_INSTANCES` whose TCP ports (5760 + 10·I, +2, +3) are free."""
-    for instance in AP_INSTANCES:
-        with contextlib.ExitStack() as stack:
-            try:
-                for offset in (0, 2, 3):
-                    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
-                    sock.bind(("127.0.0.1", 5760 + 10 * instance + offset))
-            except OSError:
-                continue
-            return instance
-    raise RuntimeError(f"no free ArduPilot SITL instance in {AP_INSTANCES}")
-
-
-def _arm_in_auto(conn: Any) -> None:
-    """AUTO and arm, again until accepted (its EKF settles for 30–40 simulated s)."""
-    from pymavlink import mavutil
-
-    target = (conn.target_system, conn.target_component)
-    for _ in range(300):
-        conn.set_mode("AUTO")
-        conn.mav.command_long_send(
-            *target, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
-        )
-        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
-        if ack is not None and ack.command == 400 and ack.result == 0:
-            return
-        time.sleep(0.2)
-    raise RuntimeError("ArduPilot never armed")
-
-
 def _sim_over_wall(conn: Any, window_s: float) -> float:
     """Simulated seconds (SYSTEM_TIME's ``time_boot_ms``) per wall second over a window."""
     first: tuple[float, int] | None = None
@@ -337,14 +303,14 @@ def ardupilot_speedup(asked: float, window_s: float) -> float:
     """ArduPilot's achieved speed-up asked ``asked``, driving route_1km in AUTO."""
     from pymavlink import mavutil
 
-    with peers.ardupilot(asked, _free_instance()) as peer:
+    with peers.ardupilot(asked, peers.free_instance(AP_INSTANCES)) as peer:
         conn = mavutil.mavlink_connection(peer.url, source_system=255)
         try:
             if conn.wait_heartbeat(timeout=30) is None:
                 raise RuntimeError("no heartbeat from ArduPilot")
-            if not corners._upload(conn, ROUTE):
+            if not corners.upload_mission(conn, ROUTE):
                 raise RuntimeError("ArduPilot refused the mission")
-            _arm_in_auto(conn)
+            corners.arm_in_auto(conn)
             return _sim_over_wall(conn, window_s)
         finally:
             conn.close()
@@ -381,7 +347,10 @@ def ardupilot_cpu_1x(cpu_s: float) -> float:
     """ArduPilot's share of one core (%) at 1×, one TCP ground station draining it."""
     from bench.storm import _cpu_s
 
-    with peers.ardupilot(1.0, _free_instance()) as peer, _TcpDrain(peer.port) as gcs:
+    with (
+        peers.ardupilot(1.0, peers.free_instance(AP_INSTANCES)) as peer,
+        _TcpDrain(peer.port) as gcs,
+    ):
         assert peer.pid is not None
         time.sleep(AP_CPU_WARMUP_S)
         before, started = _cpu_s(peer.pid), time.monotonic()
@@ -396,20 +365,15 @@ def ardupilot_corners(errors: list[str]) -> dict[str, CornerRow | None]:
     """``bench.corners.run_ardupilot`` per frame (a second try when it balks), on this
     bench's instances; None for a frame not driven (why: in ``errors``)."""
     found: dict[str, CornerRow | None] = {}
-    # pymavlink prints each refused connection while the SITL starts: not for the table.
-    with (
-        mock.patch.object(corners, "_free_instance", _free_instance),
-        contextlib.redirect_stdout(io.StringIO()),
-    ):
-        for frame in corners.FRAMES:
-            found[frame] = None
-            for attempt in (1, 2):
-                try:
-                    found[frame] = corners.run_ardupilot(frame)
-                    break
-                except Exception as exc:  # reported under the table
-                    if attempt == 2:
-                        errors.append(f"ArduPilot corners, {frame}: {type(exc).__name__}: {exc}")
+    for frame in corners.FRAMES:
+        found[frame] = None
+        for attempt in (1, 2):
+            try:
+                found[frame] = corners.run_ardupilot(frame, AP_INSTANCES)
+                break
+            except Exception as exc:  # reported under the table
+                if attempt == 2:
+                    errors.append(f"ArduPilot corners, {frame}: {type(exc).__name__}: {exc}")
     return found
 
 

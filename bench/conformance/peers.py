@@ -16,7 +16,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -53,6 +53,23 @@ def ardupilot_binary() -> Path | None:
     """ArduPilot's ``ardurover`` if it is there and executable."""
     path = ardupilot_path()
     return path if path.is_file() and os.access(path, os.X_OK) else None
+
+
+def free_instance(instances: Iterable[int]) -> int:
+    """The first of ``instances`` whose ArduPilot SITL TCP ports (5760 + 10·I, +2, +3) are
+    free."""
+    tried = []
+    for instance in instances:
+        tried.append(instance)
+        with contextlib.ExitStack() as stack:
+            try:
+                for offset in (0, 2, 3):
+                    sock = stack.enter_context(socket.socket(socket.AF_INET, socket.SOCK_STREAM))
+                    sock.bind(("127.0.0.1", 5760 + 10 * instance + offset))
+            except OSError:
+                continue
+            return instance
+    raise RuntimeError(f"no free ArduPilot SITL instance among {tried}")
 
 
 def free_tcp_port() -> int:
