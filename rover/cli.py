@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from autopilot.files import FileLoadError
 from rover import (
     board_cmd,
+    campaign_cmd,
     firmware_cmd,
     mission_cmd,
     monitor_cmd,
@@ -32,6 +33,7 @@ COMMANDS: tuple[Register, ...] = (
     sitl_cmd.register,
     run_cmd.register,
     sim_cmd.register,
+    campaign_cmd.register,
     replay_cmd.register,
     board_cmd.register,
     firmware_cmd.register,
