@@ -89,6 +89,10 @@ class Progress:
     started: float = field(default_factory=time.monotonic)
     _drawn: float = 0.0
 
+    def start(self) -> None:
+        """The clock of runs/s and ETA starts with the first submission."""
+        self.started = time.monotonic()
+
     def update(self, status: str) -> None:
         self.counts.add(status)
         now = time.monotonic()
@@ -214,6 +218,7 @@ def run_campaign(
     queue = as_completed(with_results=False)
     limit = window or _window(client)
     taken = 0
+    progress.start()
 
     def take(future: Any) -> None:
         nonlocal taken, limit

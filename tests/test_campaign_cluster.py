@@ -1,0 +1,245 @@
+"""``rover campaign`` on real Dask clusters: no mock of Dask anywhere here.
+
+A ``dask scheduler`` and two ``dask worker`` processes are started on loopback (random
+ports; the scheduler file is polled for, with a deadline) and the small campaign of
+``tests/data/campaign_small.toml`` (12 runs of 4 simulated seconds) runs through
+``--scheduler``; the same campaign on the default LocalCluster (``--workers 2``) must
+give the same table, as must a campaign whose client was killed with SIGKILL half-way
+and then resumed. A run that raises and a run that never returns (the hook of
+``campaign_faults.toml``) are rows, not the end of the campaign.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+import pytest
+
+from rover.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "tests" / "data"
+SMALL = DATA / "campaign_small.toml"
+FAULTS = DATA / "campaign_faults.toml"
+START_TIMEOUT_S = 90.0
+#: Columns that differ between two runs of the same campaign: wall times and places.
+UNSTABLE = {"wall_s", "realtime_factor", "run_wall_s", "worker"}
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return env
+
+
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for proc in reversed(procs):
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in reversed(procs):
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """The address of a ``dask scheduler`` with two ``dask worker``s, on loopback."""
+    from distributed import Client
+
+    where = tmp_path_factory.mktemp("dask")
+    file = where / "scheduler.json"
+    log = open(where / "cluster.log", "wb")  # noqa: SIM115 - closed in finally
+    procs: list[subprocess.Popen[bytes]] = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "distributed.cli.dask_scheduler",
+                    "--host",
+                    "127.0.0.1",
+                    "--port",
+                    "0",
+                    "--dashboard-address",
+                    "127.0.0.1:0",
+                    "--scheduler-file",
+                    str(file),
+                ],
+                env=_env(),
+                stdout=log,
+                stderr=log,
+            )
+        )
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not file.exists() or not file.read_text(encoding="utf-8").strip():
+            assert procs[0].poll() is None, (where / "cluster.log").read_text()
+            assert time.monotonic() < deadline, "no scheduler file"
+            time.sleep(0.05)
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "distributed.cli.dask_worker",
+                        "--scheduler-file",
+                        str(file),
+                        "--host",
+                        "127.0.0.1",
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                        "--memory-limit",
+                        "4GB",
+                    ],
+                    env=_env(),
+                    stdout=log,
+                    stderr=log,
+                )
+            )
+        with Client(scheduler_file=str(file), timeout="60s") as client:
+            client.wait_for_workers(2, timeout=START_TIMEOUT_S)
+            address = str(client.scheduler.address)
+        yield address
+        with Client(address, timeout="20s") as client:
+            client.shutdown()  # scheduler and workers, faster than a signal to each
+    finally:
+        _stop(procs)
+        log.close()
+
+
+def table(out: Path) -> list[dict[str, Any]]:
+    rows: list[dict[str, Any]] = pq.read_table(out / "runs.parquet").to_pylist()
+    return rows
+
+
+def stable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in row.items() if k not in UNSTABLE} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def reference(scheduler: str, tmp_path_factory: pytest.TempPathFactory) -> list[dict[str, Any]]:
+    """The small campaign's table, run through --scheduler."""
+    out = tmp_path_factory.mktemp("reference") / "out"
+    assert main(["campaign", str(SMALL), "--out", str(out), "--scheduler", scheduler]) == 0
+    return table(out)
+
+
+def test_a_campaign_through_a_scheduler_uses_both_workers(
+    reference: list[dict[str, Any]], scheduler: str
+) -> None:
+    assert len(reference) == 12
+    assert [r["index"] for r in reference] == list(range(12))
+    assert len({r["run_id"] for r in reference}) == 12
+    assert {r["status"] for r in reference} == {"ok"}
+    assert {r["WP_SPEED"] for r in reference} == {1.5, 2.5}
+    assert all(1.0 <= r["CRUISE_SPEED"] <= 3.0 for r in reference)
+    assert all(r["duration_s"] == pytest.approx(4.0) for r in reference)
+    assert len({r["worker"] for r in reference}) == 2
+    # Run i of each point shares its seed (and its draws): a paired design.
+    assert reference[0]["seed"] == reference[6]["seed"] != reference[1]["seed"]
+    assert reference[0]["CRUISE_SPEED"] == reference[6]["CRUISE_SPEED"]
+    metrics = {"completed", "collisions", "xtrack_rms_m", "ekf_pos_rmse_m", "extra_path_pct"}
+    assert metrics <= set(reference[0])
+
+
+@pytest.mark.slow
+def test_the_local_cluster_gives_the_same_table(
+    reference: list[dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "local"
+    assert main(["campaign", str(SMALL), "--out", str(out), "--workers", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "LocalCluster of 2 workers; dashboard: http://127.0.0.1:" in printed
+    assert "12 of 12 runs: 12 ok, 0 failed, 0 timeout" in printed
+    rows = table(out)
+    assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows)
+    assert stable(rows) == stable(reference)
+    # Run again: nothing to do, the same file.
+    assert main(["campaign", str(SMALL), "--out", str(out)]) == 0
+    assert "12 of 12 runs already recorded" in capsys.readouterr().out
+    assert table(out) == rows
+
+
+def test_a_killed_client_resumes_to_the_same_table(
+    reference: list[dict[str, Any]], scheduler: str, tmp_path: Path
+) -> None:
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "rover", "campaign", str(SMALL), "--out", str(out)]
+    command += ["--scheduler", scheduler, "--flush-every", "2"]
+    client = subprocess.Popen(
+        command, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not list((out / "parts").glob("part-*.parquet")):
+            assert client.poll() is None, "the client ended before its first part"
+            assert time.monotonic() < deadline, "no part written"
+            time.sleep(0.02)
+        client.send_signal(signal.SIGKILL)
+        client.wait(timeout=20)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            client.kill()
+        client.wait()
+    recorded = sum(pq.read_metadata(p).num_rows for p in (out / "parts").glob("part-*.parquet"))
+    assert 2 <= recorded < 12
+    assert not (out / "runs.parquet").exists()
+    assert main(["campaign", str(SMALL), "--out", str(out), "--scheduler", scheduler]) == 0
+    rows = table(out)
+    assert len({r["run_id"] for r in rows}) == len(rows) == 12
+    assert stable(rows) == stable(reference)
+
+
+def test_a_changed_campaign_is_refused_unless_forced(
+    scheduler: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    two = tmp_path / "two.toml"
+    two.write_text(SMALL.read_text(encoding="utf-8").replace("runs = 6", "runs = 1"))
+    assert main(["campaign", str(two), "--out", str(out), "--scheduler", scheduler]) == 0
+    first = table(out)
+    capsys.readouterr()
+    two.write_text(SMALL.read_text(encoding="utf-8").replace("runs = 6", "runs = 2"))
+    assert main(["campaign", str(two), "--out", str(out), "--scheduler", scheduler]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "holds the results of another campaign" in err
+    assert "--force" in err
+    argv = ["campaign", str(two), "--out", str(out), "--scheduler", scheduler, "--force"]
+    assert main(argv) == 0
+    assert "2 recorded runs it shares are kept" in capsys.readouterr().out
+    rows = table(out)
+    assert [r["index"] for r in rows] == [0, 1, 2, 3]
+    # The shared runs are kept as they were (at their index in the new campaign).
+    kept = {r["run_id"]: {**r, "index": None} for r in rows}
+    assert all(kept[r["run_id"]] == {**r, "index": None} for r in first)
+
+
+def test_a_failing_and_a_hanging_run_are_rows(
+    scheduler: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    assert main(["campaign", str(FAULTS), "--out", str(out), "--scheduler", scheduler]) == 1
+    assert "4 of 4 runs: 2 ok, 1 failed, 1 timeout" in capsys.readouterr().out
+    rows = {r["replicate"]: r for r in table(out)}
+    assert rows[0]["status"] == "failed"
+    assert rows[0]["error"].startswith("RuntimeError: the hook refuses replicate 0 (")
+    assert rows[0]["completed"] is None
+    assert rows[1]["status"] == "timeout"
+    assert rows[1]["error"] == "no result within the wall limit of 4 s"
+    assert 4.0 <= rows[1]["run_wall_s"] < 30.0
+    assert [rows[i]["status"] for i in (2, 3)] == ["ok", "ok"]
+    assert rows[2]["duration_s"] == pytest.approx(2.0)

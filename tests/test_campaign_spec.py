@@ -1,0 +1,260 @@
+"""Campaign files: expansion, seeds, run ids, and bad files refused with one line (fast).
+
+Nothing here starts a cluster: tests/test_campaign_cluster.py runs campaigns.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from campaign import spec
+from campaign.run import run_task
+from campaign.spec import CampaignError, iter_runs, load_campaign, parse_campaign
+from rover.cli import main
+
+DATA = Path(__file__).resolve().parent / "data"
+
+ISSUE_EXAMPLE = """
+[campaign]
+scenarios = ["square_ideal", "route_1km"]   # bundled names or paths
+runs = 20                                   # per sweep point, seeds derived from `seed`
+seed = 1
+
+[sweep]
+WP_SPEED = [1.5, 2.5]                       # a vehicle parameter: list
+"vehicle.frame" = ["differential", "ackermann"]
+"sensors.profile" = ["ideal", "consumer"]
+WP_RADIUS = { min = 0.5, max = 3.0, count = 6 }      # a grid
+CRUISE_SPEED = { random = [1.0, 3.0] }                # seeded draw per run
+"""
+#: The same with fewer runs per point, where every run is expanded.
+FEWER = ISSUE_EXAMPLE.replace("runs = 20", "runs = 3")
+
+
+def write(tmp_path: Path, text: str, name: str = "c.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_the_issue_example_expands_as_written(tmp_path: Path) -> None:
+    campaign = load_campaign(write(tmp_path, ISSUE_EXAMPLE))
+    assert campaign.total_runs == 2 * 2 * 2 * 2 * 6 * 20
+    assert [a.key for a in campaign.grid_axes] == [
+        "WP_SPEED",
+        "vehicle.frame",
+        "sensors.profile",
+        "WP_RADIUS",
+    ]
+    radius = campaign.grid_axes[3].values
+    assert radius == (0.5, 1.0, 1.5, 2.0, 2.5, 3.0)
+    runs = iter_runs(campaign)
+    first = [next(runs) for _ in range(45)]
+    assert [r.index for r in first] == list(range(45))
+    assert all(1.0 <= float(r.overrides["CRUISE_SPEED"]) <= 3.0 for r in first)
+    assert len({r.run_id for r in first}) == 45
+    # The overrides reach the scenario's data as the scenario loader reads it.
+    run = first[20]
+    assert run.data["params"]["WP_SPEED"] == 1.5 and run.data["params"]["WP_RADIUS"] == 1.0
+    assert run.data["vehicle"]["frame"] == "differential"
+    assert run.data["run"]["seed"] == run.spec["seed"] == first[0].spec["seed"]
+
+
+def test_expansion_is_deterministic_and_ids_hash_the_spec(tmp_path: Path) -> None:
+    path = write(tmp_path, FEWER)
+    a = [(r.run_id, dict(r.spec)) for r in iter_runs(load_campaign(path))]
+    b = [(r.run_id, dict(r.spec)) for r in iter_runs(load_campaign(path))]
+    assert a == b
+    run_id, one = a[7]
+    assert run_id == spec.sha256_text(spec.canonical_json(one))
+    assert len({i for i, _ in a}) == len(a)
+
+
+def test_seeds_come_from_spawn_keys_on_the_replicate() -> None:
+    expected = np.random.SeedSequence(1, spawn_key=(0, 3)).generate_state(1, dtype=np.uint32)
+    assert spec.run_seed(1, 3) == int(expected[0])
+    assert spec.run_seed(1, 3) != spec.run_seed(1, 4) != spec.run_seed(2, 4)
+
+
+def test_adding_points_or_runs_changes_no_other_run(tmp_path: Path) -> None:
+    small = load_campaign(write(tmp_path, FEWER, "a.toml"))
+    bigger = FEWER.replace("runs = 3", "runs = 4").replace(
+        "WP_SPEED = [1.5, 2.5]", "WP_SPEED = [1.0, 1.5, 2.5]"
+    )
+    big = load_campaign(write(tmp_path, bigger, "b.toml"))
+    assert big.sha256 != small.sha256
+    small_ids = {r.run_id: dict(r.spec) for r in iter_runs(small)}
+    big_ids = {r.run_id: dict(r.spec) for r in iter_runs(big)}
+    assert set(small_ids) <= set(big_ids)
+    assert len(big_ids) == big.total_runs == 2 * 3 * 2 * 2 * 6 * 4
+
+
+def test_a_changed_seed_changes_every_run(tmp_path: Path) -> None:
+    one = load_campaign(write(tmp_path, FEWER, "a.toml"))
+    two = load_campaign(write(tmp_path, FEWER.replace("seed = 1", "seed = 2"), "b.toml"))
+    ids_one = {r.run_id for r in iter_runs(one)}
+    assert not ids_one & {r.run_id for r in iter_runs(two)}
+
+
+def test_draws_are_per_key_streams_in_range(tmp_path: Path) -> None:
+    text = """
+[campaign]
+scenarios = ["square_ideal"]
+runs = 50
+[sweep]
+"world.generate.seed" = { random = [0, 9] }
+"sensors.profile" = { choice = ["ideal", "consumer"] }
+WP_RADIUS = { random = [0.5, 0.5] }
+"""
+    runs = list(iter_runs(load_campaign(write(tmp_path, text))))
+    seeds = [r.overrides["world.generate.seed"] for r in runs]
+    assert all(isinstance(s, int) and 0 <= s <= 9 for s in seeds)
+    assert len(set(seeds)) > 5
+    assert {r.overrides["sensors.profile"] for r in runs} == {"ideal", "consumer"}
+    assert {r.overrides["WP_RADIUS"] for r in runs} == {0.5}
+    # A generated world is added to the scenario by the key alone.
+    assert runs[0].data["world"]["generate"] == {"seed": seeds[0]}
+
+
+def test_a_swept_frame_drops_the_other_frames_keys(tmp_path: Path) -> None:
+    from sitl import scenario as loader
+
+    assert spec.FRAME_ONLY["differential"] == loader._DIFF_ONLY
+    assert spec.FRAME_ONLY["ackermann"] == loader._ACK_ONLY
+    data = {"vehicle": {"frame": "ackermann", "wheelbase_m": 0.3, "length_m": 0.5}}
+    out = spec.scenario_data(data, {"vehicle.frame": "differential"}, 5)
+    assert out["vehicle"] == {"frame": "differential", "length_m": 0.5}
+    assert out["run"] == {"seed": 5}
+    assert data["vehicle"]["wheelbase_m"] == 0.3  # the base is not changed
+    assert "sonar" in spec.scenario_data({}, {"sonar": True, "sonar.count": 5}, 0)
+    assert "sonar" not in spec.scenario_data({"sonar": {}}, {"sonar": False}, 0)
+
+
+def test_the_wall_limit_is_at_least_a_minute_and_real_time(tmp_path: Path) -> None:
+    text = '[campaign]\nscenarios = ["route_1km"]\n[sweep]\n"run.time_limit_s" = [5.0, 900.0]\n'
+    runs = list(iter_runs(load_campaign(write(tmp_path, text))))
+    assert [r.spec["wall_limit_s"] for r in runs] == [spec.MIN_WALL_LIMIT_S, 900.0]
+
+
+def test_a_run_in_process_gives_the_row_of_rover_sim(tmp_path: Path) -> None:
+    """run_task called directly (no worker): the metrics of the lockstep run, as columns."""
+    text = '[campaign]\nscenarios = ["square_ideal"]\n[set]\n"run.time_limit_s" = 2.0\n'
+    campaign = load_campaign(write(tmp_path, text))
+    from campaign.client import task_of
+
+    (run,) = iter_runs(campaign)
+    row = run_task(task_of(run, campaign, keep_track=True))
+    assert row["status"] == "ok" and row["error"] is None
+    assert row["run_id"] == run.run_id and row["duration_s"] == pytest.approx(2.0)
+    assert row["completed"] is False and row["collisions"] == 0
+    assert row["_track_csv"].startswith("time_s,")
+    assert json.loads(row["spec"]) == dict(run.spec)
+
+
+def test_the_wall_limit_interrupts_python_code() -> None:
+    from campaign.run import RunTimeout, WallLimit
+
+    interrupted = False
+    try:
+        with WallLimit(0.2):
+            while True:
+                pass
+    except RunTimeout:
+        interrupted = True
+    assert interrupted
+
+
+BAD = [
+    ("WP_SPEEDY = [1.0]", "[sweep] WP_SPEEDY: unknown parameter WP_SPEEDY"),
+    ("WP_SPEED = [1.0, 900.0]", "[sweep] WP_SPEED: WP_SPEED: 900.0 out of range"),
+    ("WP_RADIUS = { min = 3.0, max = 1.0, count = 3 }", "min 3.0 is greater than max 1.0"),
+    ("WP_RADIUS = { min = 1.0, max = 3.0, count = 0 }", "count must be an integer in [1,"),
+    ("CRUISE_SPEED = { random = [3.0, 1.0] }", "random: low 3.0 is greater than high 1.0"),
+    ("CRUISE_SPEED = { random = [1.0, 300.0] }", "CRUISE_SPEED: 300.0 out of range"),
+    ("WP_RADIUS = { min = 1.0, max = 3.0 }", "unknown form ['max', 'min']"),
+    ('"vehicle.colour" = ["red"]', "[sweep] vehicle.colour: unknown scenario field"),
+    ('"run.seed" = [1, 2]', "seeds are derived from [campaign] seed"),
+    ('"run.time_limit_s" = [0.0]', "[sweep] run.time_limit_s: must be positive"),
+    ('"vehicle.frame" = ["tank"]', "[vehicle] frame: must be one of"),
+    ('"world.generate.count" = { min = 0, max = 5, count = 4 }', "steps must be whole numbers"),
+    ("WP_SPEED = []", "[sweep] WP_SPEED: is an empty list"),
+]
+
+
+@pytest.mark.parametrize(("sweep", "message"), BAD, ids=[b[0] for b in BAD])
+def test_a_bad_sweep_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], sweep: str, message: str
+) -> None:
+    path = write(tmp_path, f'[campaign]\nscenarios = ["square_ideal"]\n[sweep]\n{sweep}\n')
+    code = main(["campaign", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("rover campaign: error: ")
+    assert message in err
+    assert not (tmp_path / "out" / "campaign.json").exists()
+
+
+BAD_HEADS = [
+    ('scenarios = ["nowhere.toml"]', "no scenario file 'nowhere.toml' and no bundled one"),
+    ("scenarios = []", "[campaign] scenarios: must be a non-empty list"),
+    ('scenarios = ["square_ideal"]\nruns = 0', "[campaign] runs: must be an integer"),
+    ('scenarios = ["square_ideal"]\nseed = -1', "[campaign] seed: must be a non-negative"),
+    ('scenarios = ["square_ideal"]\nworkers = 3', "[campaign]: unknown key 'workers'"),
+    ('scenarios = ["square_ideal"]\nhook = "nope.py:f"', "nope.py"),
+    ('scenarios = ["square_ideal"]\nwall_limit_s = 0', "wall_limit_s: must be positive"),
+]
+
+
+@pytest.mark.parametrize(("head", "message"), BAD_HEADS, ids=[b[0] for b in BAD_HEADS])
+def test_a_bad_campaign_table_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], head: str, message: str
+) -> None:
+    path = write(tmp_path, f"[campaign]\n{head}\n")
+    assert main(["campaign", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err
+
+
+def test_files_that_are_not_campaigns_are_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = str(tmp_path / "out")
+    assert main(["campaign", str(tmp_path / "missing.toml"), "--out", out]) == 2
+    assert "missing.toml" in capsys.readouterr().err
+    assert main(["campaign", str(write(tmp_path, "[campaign\n")), "--out", out]) == 2
+    assert "not valid TOML" in capsys.readouterr().err
+    assert main(["campaign", str(write(tmp_path, "[other]\n")), "--out", out]) == 2
+    assert "[other]: unknown table" in capsys.readouterr().err
+
+
+def test_a_scenario_file_next_to_the_campaign(tmp_path: Path) -> None:
+    bundled = Path(spec.__file__).resolve().parent.parent / "sitl" / "scenarios"
+    scenario = (bundled / "square_ideal.toml").read_text(encoding="utf-8")
+    mission = (bundled / "square_50m.plan").read_text(encoding="utf-8")
+    write(tmp_path, scenario, "mine.toml")
+    write(tmp_path, mission, "square_50m.plan")
+    campaign = parse_campaign({"campaign": {"scenarios": ["mine.toml"]}}, tmp_path / "c.toml")
+    (base,) = campaign.scenarios
+    assert base.mission_text == mission and base.mission_name == "square_50m.plan"
+    # Its hash is its content's: the bundled one, named otherwise, has the same.
+    same = parse_campaign({"campaign": {"scenarios": ["square_ideal"]}}, tmp_path / "c.toml")
+    assert same.scenarios[0].sha256 == base.sha256
+    write(tmp_path, mission + "\n", "square_50m.plan")
+    changed = parse_campaign({"campaign": {"scenarios": ["mine.toml"]}}, tmp_path / "c.toml")
+    assert changed.scenarios[0].sha256 != base.sha256 and changed.sha256 != campaign.sha256
+
+
+def test_the_cluster_tests_campaign_is_small() -> None:
+    campaign = load_campaign(DATA / "campaign_small.toml")
+    assert campaign.total_runs == 12
+    assert all(math.isclose(r.data["run"]["time_limit_s"], 4.0) for r in iter_runs(campaign))
+
+
+def test_campaign_error_is_a_value_error() -> None:
+    with pytest.raises(CampaignError):
+        parse_campaign({}, Path("x.toml"))
