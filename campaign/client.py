@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import signal
 import sys
 import time
 import warnings
@@ -100,7 +101,7 @@ class Progress:
         if self.tty:
             if now - self._drawn >= 0.1 or self.already + done == self.total:
                 self._drawn = now
-                self.stream.write("\r" + self.text(now, bar=True))
+                self.stream.write("\r" + self.text(now, bar=True) + "\x1b[K")
                 self.stream.flush()
         elif done % self.every == 0 or self.already + done == self.total:
             self.stream.write(self.text(now, bar=False) + "\n")
@@ -158,9 +159,14 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
         if Path(scheduler).is_file():  # a scheduler file (dask scheduler --scheduler-file)
             return Client(scheduler_file=scheduler, timeout="20s"), None
         return Client(scheduler, timeout="20s"), None
-    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "port 8787 in use, using another": we print it
+    # A Ctrl-C at the terminal goes to the whole process group: the worker processes
+    # are started with SIGINT ignored (inherited across exec), so that only this
+    # client sees it, stops submitting, writes what it has and closes the cluster.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        failures = {"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}
+        with dask.config.set(failures), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "port 8787 in use, using another": printed
             cluster = LocalCluster(
                 n_workers=workers,
                 threads_per_worker=1,
@@ -168,6 +174,9 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
                 host="127.0.0.1",
                 dashboard_address="127.0.0.1:8787",
             )
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}):
         try:
             client = Client(cluster)
         except BaseException:
