@@ -273,6 +273,9 @@ def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:
         if key in set_values:
             raise fail(f"[sweep] {key}", "is also in [set]")
         axes.append(_axis(key, value, fail))
+    keys = {*set_values, *(a.key for a in axes)}
+    if {"WP_SPEED", "run.speed_mps"} <= keys:
+        raise fail("[sweep]", "WP_SPEED and run.speed_mps set the same parameter: keep one")
     grid = [a for a in axes if a.kind == "values"]
     points = math.prod(len(a.values) for a in grid)
     if points > MAX_POINTS:
@@ -643,7 +646,12 @@ def scenario_data(
             other = set().union(*(keys for frame, keys in FRAME_ONLY.items() if frame != value))
             for dropped in other:
                 table.pop(dropped, None)
-    data.setdefault("run", {})["seed"] = seed
+    run = data.setdefault("run", {})
+    if "WP_SPEED" in overrides:
+        # [run] speed_mps is the scenario's way of setting WP_SPEED, and wins over
+        # [params]: a campaign's WP_SPEED replaces it.
+        run.pop("speed_mps", None)
+    run["seed"] = seed
     return data
 
 

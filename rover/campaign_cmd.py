@@ -71,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         action="store_true",
         help="run a changed campaign in a DIR of the old one (shared runs are kept)",
     )
+    p.add_argument("--no-summary", action="store_true", help="skip summary.html and summary.png")
     p.add_argument(
         "--every",
         type=_count("--every", 10**9),  # type: ignore[arg-type]
@@ -172,7 +173,13 @@ def _run(args: argparse.Namespace, campaign: Campaign, store: Store) -> int:
             if cluster is not None:
                 cluster.close()
     path = store.assemble(total, campaign.columns)
-    return _report(path, counts, total)
+    code = _report(path, counts, total)
+    if path is not None and not args.no_summary:
+        from campaign.summary import write_summary
+
+        html_path, _ = write_summary(args.out, campaign)
+        print(f"summary: {html_path}")
+    return code
 
 
 def _report(path: Path | None, counts: Counts, total: int) -> int:

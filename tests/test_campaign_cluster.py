@@ -12,7 +12,11 @@ and then resumed. A run that raises and a run that never returns (the hook of
 from __future__ import annotations
 
 import contextlib
+import html
+import json
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -131,11 +135,16 @@ def stable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 @pytest.fixture(scope="module")
-def reference(scheduler: str, tmp_path_factory: pytest.TempPathFactory) -> list[dict[str, Any]]:
-    """The small campaign's table, run through --scheduler."""
+def reference_dir(scheduler: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The small campaign's results directory, run through --scheduler."""
     out = tmp_path_factory.mktemp("reference") / "out"
     assert main(["campaign", str(SMALL), "--out", str(out), "--scheduler", scheduler]) == 0
-    return table(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(reference_dir: Path) -> list[dict[str, Any]]:
+    return table(reference_dir)
 
 
 def test_a_campaign_through_a_scheduler_uses_both_workers(
@@ -161,7 +170,8 @@ def test_the_local_cluster_gives_the_same_table(
     reference: list[dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "local"
-    assert main(["campaign", str(SMALL), "--out", str(out), "--workers", "2"]) == 0
+    argv = ["campaign", str(SMALL), "--out", str(out), "--workers", "2", "--no-summary"]
+    assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "LocalCluster of 2 workers; dashboard: http://127.0.0.1:" in printed
     assert "12 of 12 runs: 12 ok, 0 failed, 0 timeout" in printed
@@ -169,7 +179,7 @@ def test_the_local_cluster_gives_the_same_table(
     assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows)
     assert stable(rows) == stable(reference)
     # Run again: nothing to do, the same file.
-    assert main(["campaign", str(SMALL), "--out", str(out)]) == 0
+    assert main(argv) == 0
     assert "12 of 12 runs already recorded" in capsys.readouterr().out
     assert table(out) == rows
 
@@ -179,7 +189,7 @@ def test_a_killed_client_resumes_to_the_same_table(
 ) -> None:
     out = tmp_path / "out"
     command = [sys.executable, "-m", "rover", "campaign", str(SMALL), "--out", str(out)]
-    command += ["--scheduler", scheduler, "--flush-every", "2"]
+    command += ["--scheduler", scheduler, "--flush-every", "2", "--no-summary"]
     client = subprocess.Popen(
         command, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
@@ -198,7 +208,8 @@ def test_a_killed_client_resumes_to_the_same_table(
     recorded = sum(pq.read_metadata(p).num_rows for p in (out / "parts").glob("part-*.parquet"))
     assert 2 <= recorded < 12
     assert not (out / "runs.parquet").exists()
-    assert main(["campaign", str(SMALL), "--out", str(out), "--scheduler", scheduler]) == 0
+    argv = ["campaign", str(SMALL), "--out", str(out), "--scheduler", scheduler, "--no-summary"]
+    assert main(argv) == 0
     rows = table(out)
     assert len({r["run_id"] for r in rows}) == len(rows) == 12
     assert stable(rows) == stable(reference)
@@ -210,16 +221,16 @@ def test_a_changed_campaign_is_refused_unless_forced(
     out = tmp_path / "out"
     two = tmp_path / "two.toml"
     two.write_text(SMALL.read_text(encoding="utf-8").replace("runs = 6", "runs = 1"))
-    assert main(["campaign", str(two), "--out", str(out), "--scheduler", scheduler]) == 0
+    argv = ["campaign", str(two), "--out", str(out), "--scheduler", scheduler, "--no-summary"]
+    assert main(argv) == 0
     first = table(out)
     capsys.readouterr()
     two.write_text(SMALL.read_text(encoding="utf-8").replace("runs = 6", "runs = 2"))
-    assert main(["campaign", str(two), "--out", str(out), "--scheduler", scheduler]) == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds the results of another campaign" in err
     assert "--force" in err
-    argv = ["campaign", str(two), "--out", str(out), "--scheduler", scheduler, "--force"]
-    assert main(argv) == 0
+    assert main([*argv, "--force"]) == 0
     assert "2 recorded runs it shares are kept" in capsys.readouterr().out
     rows = table(out)
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
@@ -243,3 +254,27 @@ def test_a_failing_and_a_hanging_run_are_rows(
     assert 4.0 <= rows[1]["run_wall_s"] < 30.0
     assert [rows[i]["status"] for i in (2, 3)] == ["ok", "ok"]
     assert rows[2]["duration_s"] == pytest.approx(2.0)
+    # The summary lists the worst first: the timeout, then the failure, with their errors.
+    page = (out / "summary.html").read_text(encoding="utf-8")
+    worst = page[page.index("<h2>Worst runs</h2>") :]
+    assert worst.index("timeout<br><small>no result") < worst.index("failed<br><small>RuntimeError")
+
+
+def test_the_summary_reproduces_its_worst_run_with_rover_sim(
+    reference_dir: Path, reference: list[dict[str, Any]], tmp_path: Path
+) -> None:
+    page = (reference_dir / "summary.html").read_text(encoding="utf-8")
+    assert "data:image/png;base64," in page and "<h2>Per WP_SPEED</h2>" in page
+    assert (reference_dir / "summary.png").read_bytes().startswith(b"\x89PNG")
+    command = re.search(r"<code>(rover sim [^<]+)</code>", page)
+    assert command is not None
+    argv = shlex.split(html.unescape(command.group(1)))
+    scenario = Path(argv[2])
+    run_id = scenario.read_text(encoding="utf-8").splitlines()[0].split()[-1]
+    (row,) = [r for r in reference if r["run_id"] == run_id]
+    out = tmp_path / "sim"
+    main(["sim", str(scenario), "--out", str(out), "--no-plot"])
+    metrics = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    assert {k: v for k, v in metrics.items() if k not in UNSTABLE} == {
+        k: row[k] for k in metrics if k not in UNSTABLE
+    }

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,9 @@ import pytest
 from campaign import spec
 from campaign.run import run_task
 from campaign.spec import CampaignError, iter_runs, load_campaign, parse_campaign
+from campaign.summary import toml_dumps
 from rover.cli import main
+from sitl.scenarios import bundled
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -63,6 +66,8 @@ def test_the_issue_example_expands_as_written(tmp_path: Path) -> None:
     assert run.data["params"]["WP_SPEED"] == 1.5 and run.data["params"]["WP_RADIUS"] == 1.0
     assert run.data["vehicle"]["frame"] == "differential"
     assert run.data["run"]["seed"] == run.spec["seed"] == first[0].spec["seed"]
+    # square_ideal's [run] speed_mps (its WP_SPEED) gives way to the swept WP_SPEED.
+    assert "speed_mps" not in run.data["run"]
 
 
 def test_expansion_is_deterministic_and_ids_hash_the_spec(tmp_path: Path) -> None:
@@ -183,6 +188,7 @@ BAD = [
     ('"vehicle.frame" = ["tank"]', "[vehicle] frame: must be one of"),
     ('"world.generate.count" = { min = 0, max = 5, count = 4 }', "steps must be whole numbers"),
     ("WP_SPEED = []", "[sweep] WP_SPEED: is an empty list"),
+    ('WP_SPEED = [1.0]\n"run.speed_mps" = [2.0]', "set the same parameter"),
 ]
 
 
@@ -258,3 +264,9 @@ def test_the_cluster_tests_campaign_is_small() -> None:
 def test_campaign_error_is_a_value_error() -> None:
     with pytest.raises(CampaignError):
         parse_campaign({}, Path("x.toml"))
+
+
+@pytest.mark.parametrize("name", sorted(bundled()))
+def test_the_scenario_writer_round_trips_every_bundled_scenario(name: str) -> None:
+    data = tomllib.loads(bundled()[name].read_text(encoding="utf-8"))
+    assert tomllib.loads(toml_dumps(data)) == data
