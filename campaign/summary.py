@@ -5,7 +5,8 @@ Theory of operation
 Read from ``runs.parquet`` after the campaign (never during it): the completion
 rate, collisions, cross-track, estimator error, extra path and mission time, overall
 and per value of each swept or drawn key (a mean with its 95 % interval per value of
-a list, grid or choice; a scatter against a drawn number), and the worst runs. Only
+a list, grid or choice; a scatter against a drawn number), and the worst runs.
+Extra path and mission time count the runs that completed their mission only. Only
 the columns the figures need are read, and each worst run's specification alone.
 
 Each worst run gets a scenario file of its own, ``DIR/repro/RUN_ID.toml`` (the base
@@ -49,6 +50,8 @@ KEY_METRICS: tuple[tuple[str, str, str, bool], ...] = (
     ("extra_path_pct", "extra path (%)", "mean", False),
     ("duration_s", "mission time (s)", "mean", False),
 )
+#: Metrics that mean something only for a run that completed its mission.
+COMPLETED_ONLY = frozenset({"extra_path_pct", "duration_s"})
 WORST = 10
 MAX_KEYS_PLOTTED = 8
 
@@ -121,6 +124,16 @@ def repro_command(path: Path, run_id: str) -> str:
 # Reading
 
 
+def _metric(table: pa.Table, name: str) -> NDArray[np.float64]:
+    """A key metric's values: NaN where it does not apply (:data:`COMPLETED_ONLY`)."""
+    values = _floats(table, name)
+    if name == "completed":  # a run that failed or timed out did not complete
+        return np.nan_to_num(values, nan=0.0)
+    if name in COMPLETED_ONLY:
+        values = np.where(_floats(table, "completed") > 0.5, values, math.nan)
+    return values
+
+
 def _floats(table: pa.Table, name: str) -> NDArray[np.float64]:
     if name not in table.column_names:
         return np.full(table.num_rows, math.nan)
@@ -185,7 +198,7 @@ def _figure(table: pa.Table, keys: Sequence[tuple[str, Axis | None]]) -> bytes:
     for j, (key, axis) in enumerate(columns):
         for i, (metric, label, kind, _) in enumerate(KEY_METRICS):
             ax = axes[i][j]
-            y = _floats(table, metric)
+            y = _metric(table, metric)
             drawn_number = axis is not None and axis.kind == "random"
             if drawn_number:
                 x = _floats(table, key)
@@ -279,7 +292,7 @@ def _table(table: pa.Table, key: str | None) -> str:
     groups = _groups(table, key) if key else [(None, np.ones(table.num_rows, dtype=bool))]
     for value, mask in groups:
         cells = "".join(
-            f"<td>{_fmt_estimate(_estimate(kind, _floats(table, m)[mask]), kind)}</td>"
+            f"<td>{_fmt_estimate(_estimate(kind, _metric(table, m)[mask]), kind)}</td>"
             for m, _, kind, _ in KEY_METRICS
         )
         label = f"<td class='l'>{html.escape(str(value))}</td>" if key else ""

@@ -45,14 +45,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p = subparsers.add_parser(
         "campaign",
         help="run thousands of simulated missions on a Dask cluster (resumable)",
+        usage="rover campaign FILE --out DIR [options]\n       rover campaign compare A B",
         description=(
             "Run the campaign FILE (docs/campaigns.md) into --out DIR on a Dask cluster: "
             "a LocalCluster of --workers processes, or --scheduler ADDRESS. Run it again "
-            "after a crash or Ctrl-C to run only what is missing."
+            "after a crash or Ctrl-C to run only what is missing. "
+            "'rover campaign compare A B' compares two results directories' key metrics "
+            "(95 %% intervals of B - A, and a verdict per metric)."
         ),
     )
-    p.add_argument("file", metavar="FILE", type=Path, help="campaign file (.toml)")
-    p.add_argument("--out", type=Path, required=True, help="results directory")
+    p.add_argument("file", metavar="FILE", help="campaign file (.toml), or: compare A B")
+    p.add_argument("others", nargs="*", help=argparse.SUPPRESS)
+    p.add_argument("--out", type=Path, help="results directory (required to run)")
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -90,6 +94,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.file == "compare":
+        return compare(args)
+    if args.others:
+        raise UsageError(f"one campaign FILE at a time, got also {' '.join(args.others)}")
+    if args.out is None:
+        raise UsageError("--out DIR is required")
+    args.file = Path(args.file)
     options.check_input(args.file, "campaign")
     options.check_output_dir(args.out, "--out")
     # Numerics, Dask and pyarrow: once the arguments are known good.
@@ -196,3 +207,18 @@ def _report(path: Path | None, counts: Counts, total: int) -> int:
         f"{tally['timeout']} timeout -> {path}"
     )
     return 0 if tally["ok"] == total else 1
+
+
+def compare(args: argparse.Namespace) -> int:
+    """``rover campaign compare A B``: A and B are results directories."""
+    if len(args.others) != 2:
+        raise UsageError("compare takes two results directories: rover campaign compare A B")
+    from campaign.compare import CompareError
+    from campaign.compare import compare as compare_sides
+
+    try:
+        lines = compare_sides(*args.others)
+    except CompareError as exc:
+        raise UsageError(str(exc)) from None
+    print("\n".join(lines))
+    return 0

@@ -167,7 +167,10 @@ def test_a_campaign_through_a_scheduler_uses_both_workers(
 
 @pytest.mark.slow
 def test_the_local_cluster_gives_the_same_table(
-    reference: list[dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    reference: list[dict[str, Any]],
+    reference_dir: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     out = tmp_path / "local"
     argv = ["campaign", str(SMALL), "--out", str(out), "--workers", "2", "--no-summary"]
@@ -182,6 +185,11 @@ def test_the_local_cluster_gives_the_same_table(
     assert main(argv) == 0
     assert "12 of 12 runs already recorded" in capsys.readouterr().out
     assert table(out) == rows
+    # Compared, run by run: the same, so no evidence of any difference.
+    assert main(["campaign", "compare", str(reference_dir), str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[2] == "paired: 12 runs with the same scenario, point and seed in both"
+    assert all(line.endswith("no evidence") for line in lines[4:]) and len(lines) == 11
 
 
 def test_a_killed_client_resumes_to_the_same_table(

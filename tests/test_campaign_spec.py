@@ -270,3 +270,56 @@ def test_campaign_error_is_a_value_error() -> None:
 def test_the_scenario_writer_round_trips_every_bundled_scenario(name: str) -> None:
     data = tomllib.loads(bundled()[name].read_text(encoding="utf-8"))
     assert tomllib.loads(toml_dumps(data)) == data
+
+
+def _results(tmp_path: Path, name: str, xtrack: list[float], completed: list[bool]) -> Path:
+    """A results directory of runs on one scenario, replicates 0..n-1."""
+    from campaign.store import rows_to_table, write_table_atomic
+
+    out = tmp_path / name
+    out.mkdir()
+    rows = []
+    for i, (x, done) in enumerate(zip(xtrack, completed, strict=True)):
+        point = {"WP_RADIUS": 1.0}
+        spec_ = {"scenario": "s", "replicate": i, "seed": 100 + i, "point": point, "set": {}}
+        rows.append(
+            {
+                "index": i,
+                "run_id": f"{name}{i}",
+                "status": "ok" if x >= 0 else "failed",
+                "completed": done if x >= 0 else None,
+                "collisions": 0,
+                "xtrack_rms_m": x if x >= 0 else None,
+                "duration_s": 50.0 + i,
+                "spec": json.dumps(spec_),
+            }
+        )
+    write_table_atomic(rows_to_table(rows), out / "runs.parquet")
+    return out
+
+
+def test_compare_pairs_runs_and_gives_a_verdict_per_metric(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    base = [0.30, 0.52, 0.41, 0.75, 0.33, 0.60, 0.47, 0.39]
+    a = _results(tmp_path, "a", base, [True] * 8)
+    # B: 0.05 m better on every run, paired; unpaired the spread would hide it.
+    b = _results(tmp_path, "b", [x - 0.05 for x in base[:-1]] + [-1.0], [True] * 7 + [False])
+    assert main(["campaign", "compare", str(a), str(b)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[2] == "paired: 8 runs with the same scenario, point and seed in both"
+    lines = {line.split("  ")[0]: line for line in out[3:]}
+    assert lines["cross-track RMS (m)"].endswith("better")
+    assert "-0.05 [-0.05, -0.05]" in lines["cross-track RMS (m)"]
+    assert lines["runs failed or timed out"].endswith("no evidence")
+    assert "87.5 %" in lines["completion rate"]
+    assert lines["collisions per run"].endswith("no evidence")
+
+
+def test_compare_refuses_what_is_not_results(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["campaign", "compare", str(tmp_path), str(tmp_path)]) == 2
+    assert "no runs.parquet" in capsys.readouterr().err
+    assert main(["campaign", "compare", str(tmp_path)]) == 2
+    assert "compare takes two results directories" in capsys.readouterr().err
