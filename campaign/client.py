@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from autopilot.storage import atomic_write_text
 from campaign.run import TRACK_KEY, one_line, run_task
 from campaign.spec import Campaign, Run
 from campaign.store import Store
@@ -244,7 +245,7 @@ def run_campaign(
         track = row.pop(TRACK_KEY, None)
         if track is not None and tracks_dir is not None:
             tracks_dir.mkdir(exist_ok=True)
-            (tracks_dir / f"{row['run_id']}.csv").write_text(track, encoding="utf-8")
+            atomic_write_text(tracks_dir / f"{row['run_id']}.csv", track)
         store.add(row)
         progress.update(str(row["status"]))
         taken += 1

@@ -9,6 +9,8 @@ import json
 import math
 import tomllib
 from pathlib import Path
+from types import SimpleNamespace
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -323,3 +325,16 @@ def test_compare_refuses_what_is_not_results(
     assert "no runs.parquet" in capsys.readouterr().err
     assert main(["campaign", "compare", str(tmp_path)]) == 2
     assert "compare takes two results directories" in capsys.readouterr().err
+
+
+def test_a_run_that_took_its_worker_down_is_a_failed_row() -> None:
+    from distributed.scheduler import KilledWorker
+
+    from campaign.client import failed_row
+
+    last = cast(Any, SimpleNamespace(address="tcp://127.0.0.1:1"))  # the scheduler's record
+    exc = KilledWorker("rover-campaign-x", last, allowed_failures=1)
+    row = failed_row({"run_id": "x", "index": 3}, exc)
+    assert row["status"] == "failed" and row["index"] == 3 and row["worker"] is None
+    assert row["error"].startswith("the run ended its worker every time it ran (memory")
+    assert "KilledWorker" in row["error"]
