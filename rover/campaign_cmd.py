@@ -66,8 +66,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--workers",
         type=_count("--workers", MAX_WORKERS),  # type: ignore[arg-type]
-        default=DEFAULT_WORKERS,
-        help=f"LocalCluster worker processes (default {DEFAULT_WORKERS})",
+        help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
     )
     p.add_argument("--keep-tracks", action="store_true", help="write DIR/tracks/RUN_ID.csv")
     p.add_argument(
@@ -100,6 +99,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"one campaign FILE at a time, got also {' '.join(args.others)}")
     if args.out is None:
         raise UsageError("--out DIR is required")
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers sizes the LocalCluster: the --scheduler's cluster has its own")
+    if args.workers is None:
+        args.workers = DEFAULT_WORKERS
     args.file = Path(args.file)
     options.check_input(args.file, "campaign")
     options.check_output_dir(args.out, "--out")
