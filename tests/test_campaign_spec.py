@@ -338,3 +338,69 @@ def test_a_run_that_took_its_worker_down_is_a_failed_row() -> None:
     assert row["status"] == "failed" and row["index"] == 3 and row["worker"] is None
     assert row["error"].startswith("the run ended its worker every time it ran (memory")
     assert "KilledWorker" in row["error"]
+
+
+def test_progress_is_a_bar_on_a_terminal_and_lines_otherwise() -> None:
+    import io
+
+    from campaign.client import Progress
+
+    tty = io.StringIO()
+    bar = Progress(total=4, already=1, stream=tty, tty=True, every=1)
+    for status in ("ok", "failed", "timeout"):
+        bar.update(status)
+    bar.close()
+    last = tty.getvalue().split("\r")[-1]
+    assert last.startswith("[" + "#" * 10) and "4/4 runs (1 failed, 1 timeout)" in last
+    assert "runs/s, ETA 0s\x1b[K\n" in last
+    plain = io.StringIO()
+    lines = Progress(total=10, already=0, stream=plain, tty=False, every=4)
+    for _ in range(10):
+        lines.update("ok")
+    assert [line.split(" runs")[0] for line in plain.getvalue().splitlines()] == [
+        "4/10",
+        "8/10",
+        "10/10",
+    ]
+
+
+def test_the_store_writes_whole_parts_and_assembles_them_in_order(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pyarrow.parquet as pq
+
+    from campaign import store as store_module
+    from campaign.store import Store, StoreError
+
+    monkeypatch.setattr(store_module, "ASSEMBLY_SLICE", 3)  # several slices
+    out = tmp_path / "out"
+    opened = {"name": "c", "file": tmp_path / "c.toml", "file_text": "", "total_runs": 10}
+    store = Store(out, flush_every=4)
+    assert store.open(sha256="a" * 64, force=False, **opened) is None  # type: ignore[arg-type]
+    with pytest.raises(StoreError, match="in use by another rover campaign"):
+        Store(out).open(sha256="a" * 64, force=False, **opened)  # type: ignore[arg-type]
+    for index in (9, 2, 5, 0, 7, 1, 3, 8, 6, 4):
+        row: dict[str, Any] = {
+            "index": index,
+            "run_id": f"r{index}",
+            "status": "ok",
+            "x": index * 0.5,
+        }
+        row["extra"] = None if index % 2 else "even"  # a column null in some parts
+        store.add(row, now=0.0)
+    assert len(store.parts()) == 2  # 8 rows flushed, 2 buffered
+    store.flush()
+    (out / "parts" / ".part-000009-x.parquet.0123.tmp").write_bytes(b"torn")
+    store.close()
+    again = Store(out)
+    assert again.open(sha256="a" * 64, force=False, **opened) is None  # type: ignore[arg-type]
+    assert not list((out / "parts").glob(".*.tmp"))  # the torn write is gone
+    assert again.done_ids() == {f"r{i}" for i in range(10)}
+    path = again.assemble(10, ["x"])
+    assert path is not None
+    rows = pq.read_table(path).to_pylist()
+    assert [r["index"] for r in rows] == list(range(10))
+    assert list(rows[0]) == ["index", "run_id", "x", "extra", "status"]
+    with pytest.raises(StoreError, match="holds the results of another campaign"):
+        again.close()
+        Store(out).open(sha256="b" * 64, force=False, **opened)  # type: ignore[arg-type]
