@@ -150,8 +150,8 @@ class Store:
             os.close(fd)
             raise StoreError(f"{self.out} is in use by another rover campaign") from None
         self._lock_fd = fd
-        for stale in self.parts_dir.glob(".*.tmp"):  # a write a crash cut short
-            stale.unlink()
+        for stale in [*self.parts_dir.glob(".*.tmp"), *self.out.glob(f".{RUNS}.*.tmp")]:
+            stale.unlink()  # a write that a crash cut short
         self._seq = 1 + max((self._part_seq(p) for p in self.parts()), default=0)
         manifest_path = self.out / MANIFEST
         previous: Mapping[str, Any] | None = None
