@@ -158,6 +158,9 @@ def _run(args: argparse.Namespace, campaign: Campaign, store: Store) -> int:
         except (OSError, TimeoutError, ValueError) as exc:
             where = f"--scheduler {args.scheduler}" if args.scheduler else "LocalCluster"
             raise UsageError(f"{where}: cannot connect: {exc}") from None
+        except KeyboardInterrupt:
+            print("interrupted while connecting: nothing ran", file=sys.stderr)
+            return 130
         try:
             where = args.scheduler or f"LocalCluster of {args.workers} workers"
             print(f"cluster: {where}; dashboard: {dc.dashboard(client)}", flush=True)
