@@ -258,8 +258,8 @@ def test_a_failing_and_a_hanging_run_are_rows(
     assert rows[0]["error"].startswith("RuntimeError: the hook refuses replicate 0 (")
     assert rows[0]["completed"] is None
     assert rows[1]["status"] == "timeout"
-    assert rows[1]["error"] == "no result within the wall limit of 4 s"
-    assert 4.0 <= rows[1]["run_wall_s"] < 30.0
+    assert rows[1]["error"] == "no result within the wall limit of 6 s"
+    assert 6.0 <= rows[1]["run_wall_s"] < 30.0
     assert [rows[i]["status"] for i in (2, 3)] == ["ok", "ok"]
     assert rows[2]["duration_s"] == pytest.approx(2.0)
     # The summary lists the worst first: the timeout, then the failure, with their errors.
