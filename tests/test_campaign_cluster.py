@@ -1,7 +1,8 @@
 """``rover campaign`` on real Dask clusters: no mock of Dask anywhere here.
 
 A ``dask scheduler`` and two ``dask worker`` processes are started on loopback (random
-ports; the scheduler file is polled for, with a deadline) and the small campaign of
+ports; the scheduler file is polled for, with a deadline; no nannies, as nothing here
+needs a worker restarted: half the processes to start on a busy machine) and the small campaign of
 ``tests/data/campaign_small.toml`` (12 runs of 4 simulated seconds) runs through
 ``--scheduler``; the same campaign on the default LocalCluster (``--workers 2``) must
 give the same table, as must a campaign whose client was killed with SIGKILL half-way
@@ -106,6 +107,7 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
                         "--nthreads",
                         "1",
                         "--no-dashboard",
+                        "--no-nanny",
                         "--memory-limit",
                         "4GB",
                     ],
