@@ -36,6 +36,7 @@ DATA = ROOT / "tests" / "data"
 SMALL = DATA / "campaign_small.toml"
 FAULTS = DATA / "campaign_faults.toml"
 START_TIMEOUT_S = 90.0
+STOP_TIMEOUT_S = 5.0
 #: Columns that differ between two runs of the same campaign: wall times and places.
 UNSTABLE = {"wall_s", "realtime_factor", "run_wall_s", "worker"}
 
@@ -47,12 +48,15 @@ def _env() -> dict[str, str]:
 
 
 def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    """Terminate, then kill what is still there after a few seconds (a worker without a
+    nanny has no child process to leave behind)."""
     for proc in reversed(procs):
         if proc.poll() is None:
             proc.terminate()
+    deadline = time.monotonic() + STOP_TIMEOUT_S
     for proc in reversed(procs):
         try:
-            proc.wait(timeout=20)
+            proc.wait(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
@@ -120,8 +124,6 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             client.wait_for_workers(2, timeout=START_TIMEOUT_S)
             address = str(client.scheduler.address)
         yield address
-        with Client(address, timeout="20s") as client:
-            client.shutdown()  # scheduler and workers, faster than a signal to each
     finally:
         _stop(procs)
         log.close()
