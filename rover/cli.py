@@ -24,6 +24,7 @@ from rover import (
     signing_cmd,
     sim_cmd,
     sitl_cmd,
+    web_cmd,
 )
 from rover.errors import UsageError
 
@@ -39,6 +40,7 @@ COMMANDS: tuple[Register, ...] = (
     mission_cmd.register,
     monitor_cmd.register,
     signing_cmd.register,
+    web_cmd.register,
 )
 
 

@@ -1,0 +1,183 @@
+"""``rover web URL``: a web ground station for the vehicle at URL, served to browsers.
+
+The server (:mod:`webstation`) is a MAVLink ground station like ``rover monitor``: it
+talks to the vehicle over the link URL only, as system ``--source-system``. This module
+checks the arguments, starts it, prints the page's address (with the token when the
+address is not loopback) and ``ready``, and runs until Ctrl-C or ``--duration``.
+aiohttp and the links are imported only when the command runs, so ``rover --help``
+stays light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import TYPE_CHECKING
+
+from rover.errors import UsageError
+from rover.options import GCS_SYSTEM, OPTIONS
+
+if TYPE_CHECKING:  # the links and signing: imported when the command runs
+    from mavlink_bridge.links import LinkUrl
+    from mavlink_bridge.signing import Signing
+
+__all__ = ["DEFAULT_LISTEN", "parse_listen", "register", "run"]
+
+DEFAULT_LISTEN = "127.0.0.1:8080"
+_OFFLINE = "none"
+
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser(
+        "web",
+        help="web ground station for a vehicle (map, mission editor, actions, parameters)",
+        description="Serve a web ground station for the MAVLink vehicle at URL: a map, "
+        "the mission editor, arm/mode/HOLD actions, live status and parameters, in any "
+        "browser. On a loopback address no login; on any other a token is required.",
+    )
+    p.add_argument("url", metavar="URL", help="the vehicle's link, e.g. tcp:127.0.0.1:5760")
+    p.add_argument(
+        "--listen",
+        default=DEFAULT_LISTEN,
+        metavar="ADDR:PORT",
+        help=f"where the page is served (default {DEFAULT_LISTEN}; port 0: any free one)",
+    )
+    p.add_argument(
+        "--web-token",
+        metavar="TOKEN",
+        help="the token browsers must present off loopback (default: a new random one, "
+        "printed at start)",
+    )
+    p.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="sign every MAVLink frame and refuse unsigned ones: 64 hex digits or a "
+        "passphrase, as `rover sitl --signing-key`",
+    )
+    p.add_argument(
+        "--source-system",
+        type=int,
+        default=GCS_SYSTEM,
+        metavar="N",
+        help=f"our MAVLink system id (default {GCS_SYSTEM}, as QGroundControl)",
+    )
+    p.add_argument("--sysid", type=int, metavar="N", help="the vehicle to serve (default: first)")
+    p.add_argument(
+        "--tiles",
+        metavar="URL",
+        help="map tile URL template ({z}/{x}/{y}), or 'none' for the metric grid only "
+        "(default: OpenStreetMap's, when the browser can reach it)",
+    )
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: run on)"
+    )
+    p.set_defaults(func=run)
+
+
+def parse_listen(text: str) -> tuple[str, int]:
+    """``ADDR:PORT`` (``[v6]:PORT`` for IPv6) as (host, port); UsageError if malformed."""
+    host, sep, port_text = text.rpartition(":")
+    if not sep or not host or not port_text.isdigit():
+        raise UsageError(f"--listen must be ADDR:PORT, not {text!r}")
+    port = int(port_text)
+    if not 0 <= port <= 65535:
+        raise UsageError(f"--listen port must be 0-65535, not {port}")
+    return host.strip("[]"), port
+
+
+def run(args: argparse.Namespace) -> int:
+    from mavlink_bridge.links import parse_url
+
+    try:
+        url = parse_url(args.url)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    host, port = parse_listen(args.listen)
+    token: str | None = args.web_token
+    if token is not None and not 8 <= len(token) <= 256:
+        raise UsageError("--web-token must be 8-256 characters")
+    source: int = args.source_system
+    if not 1 <= source <= 255:
+        raise UsageError(f"--source-system must be 1…255, not {source}")
+    sysid: int | None = args.sysid
+    if sysid is not None and not 1 <= sysid <= 254:
+        raise UsageError(f"--sysid must be 1…254, not {sysid}")
+    duration_s: float | None = args.duration
+    if duration_s is not None and not (
+        math.isfinite(duration_s) and OPTIONS["--duration"].admits(duration_s)
+    ):
+        raise UsageError(f"--duration must be a positive number of seconds, not {duration_s}")
+    signing: Signing | None = None
+    if args.signing_key is not None:
+        from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text
+
+        try:
+            key = key_from_text(args.signing_key)
+        except SigningError as error:
+            raise UsageError(str(error)) from None
+        signing = None if is_off(key) else Signing(key)
+    import asyncio
+
+    try:
+        return asyncio.run(
+            _serve(
+                url,
+                host,
+                port,
+                token=token,
+                signing=signing,
+                source=source,
+                sysid=sysid,
+                tiles=args.tiles,
+                duration_s=duration_s,
+            )
+        )
+    except KeyboardInterrupt:
+        return 0
+
+
+async def _serve(
+    url: LinkUrl,
+    host: str,
+    port: int,
+    *,
+    token: str | None,
+    signing: Signing | None,
+    source: int,
+    sysid: int | None,
+    tiles: str | None,
+    duration_s: float | None,
+) -> int:
+    import asyncio
+
+    from webstation.gcs import GroundStation
+    from webstation.server import DEFAULT_TILES, WebStation
+
+    tiles_url = DEFAULT_TILES if tiles is None else (None if tiles == _OFFLINE else tiles)
+    gcs = GroundStation(url, system_id=source, sysid=sysid, signing=signing)
+    try:
+        await gcs.start()
+    except OSError as error:
+        print(f"rover web: error: {error}", file=sys.stderr)
+        return 1
+    station = WebStation(gcs, host=host, port=port, token=token, tiles_url=tiles_url, owns_gcs=True)
+    try:
+        await station.start()
+    except OSError as error:
+        await gcs.close()
+        print(f"rover web: error: cannot listen on {host}:{port}: {error}", file=sys.stderr)
+        return 1
+    try:
+        print(f"vehicle link: {url}")
+        print(f"web: {station.address}")
+        if station.token is not None:
+            print(f"web token: {station.token} (required: {host} is not a loopback address)")
+        print("ready", flush=True)
+        if duration_s is None:
+            await asyncio.Event().wait()
+        else:
+            await asyncio.sleep(duration_s)
+    finally:
+        await station.close()
+    return 0

@@ -1,0 +1,300 @@
+"""``rover web`` in a real browser: headless Chromium (Debian's), driven by Playwright.
+
+One ``rover sitl --speedup 10`` and one ``rover web`` serve the whole module; each test
+opens its own page (laptop or phone viewport) and waits on the page's own state (the
+``data-`` attributes of ``<body>`` and ``window.rover``), never on a fixed sleep. Every
+page fails its test on a JavaScript error or a console error. Screenshots of each
+screen go to ``$WEB_SCREENSHOTS`` (default: the test's tmp dir) for a person to look at.
+
+Chromium is Debian's package at /usr/bin/chromium (Playwright's own browser download
+cannot reach its servers here); the module is skipped, saying so, when it is absent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import subprocess
+import sys
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from sitl_process import Child, free_port, running_sitl
+
+from autopilot.mission import MavCmd, Mission, MissionItem, home_item
+from autopilot.mission_files import format_plan
+
+CHROMIUM = Path("/usr/bin/chromium")
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(
+        not CHROMIUM.exists(), reason="no /usr/bin/chromium (apt-get install -y chromium)"
+    ),
+]
+playwright_sync = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
+
+LAPTOP = {"width": 1280, "height": 800}
+PHONE = {"width": 390, "height": 844}
+READY_MS = 15_000
+MISSION_MS = 90_000
+
+
+@contextlib.contextmanager
+def running_web(*args: str) -> Iterator[Child]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    process = subprocess.Popen(
+        [sys.executable, "-m", "rover", "web", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        text=True,
+        bufsize=1,
+        env=env,
+    )
+    child = Child(process, "rover web")
+    try:
+        child.expect(r"^ready$", 30)
+        yield child
+    finally:
+        child.stop()
+
+
+@pytest.fixture(scope="module")
+def vehicle_port(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
+    port = free_port(kind=1)  # SOCK_STREAM
+    state = tmp_path_factory.mktemp("web-sitl")
+    with running_sitl(state, "--gcs", f"tcpin:127.0.0.1:{port}", "--speedup", "20"):
+        yield port
+
+
+@pytest.fixture(scope="module")
+def web_url(vehicle_port: int) -> Iterator[str]:
+    port = free_port(kind=1)
+    with running_web(
+        f"tcp:127.0.0.1:{vehicle_port}", "--listen", f"127.0.0.1:{port}", "--tiles", "none"
+    ):
+        yield f"http://127.0.0.1:{port}/"
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with playwright_sync.sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=str(CHROMIUM), args=["--no-sandbox"])
+        try:
+            yield chromium
+        finally:
+            chromium.close()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    where = os.environ.get("WEB_SCREENSHOTS")
+    out = Path(where) if where else tmp_path_factory.mktemp("web-screens")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+class Page:
+    """A page with its console watched: errors fail the test at the end."""
+
+    def __init__(self, browser: Any, url: str, viewport: dict[str, int]) -> None:
+        self.context = browser.new_context(
+            viewport=viewport, has_touch=viewport is PHONE, is_mobile=viewport is PHONE
+        )
+        self.page = self.context.new_page()
+        self.errors: list[str] = []
+        self.page.on(
+            "console",
+            lambda m: (
+                self.errors.append(f"console {m.type}: {m.text}") if m.type == "error" else None
+            ),
+        )
+        self.page.on("pageerror", lambda e: self.errors.append(f"page error: {e}"))
+        self.page.goto(url)
+        self.wait("() => document.body.dataset.ready === 'yes'", READY_MS)
+
+    def wait(self, expression: str, timeout_ms: float = 10_000, arg: Any = None) -> Any:
+        return self.page.wait_for_function(expression, arg=arg, timeout=timeout_ms)
+
+    def close(self) -> None:
+        self.context.close()
+
+
+@pytest.fixture
+def open_page(browser: Any, web_url: str) -> Iterator[Any]:
+    pages: list[Page] = []
+
+    def opener(viewport: dict[str, int] = LAPTOP) -> Page:
+        page = Page(browser, web_url, viewport)
+        pages.append(page)
+        return page
+
+    yield opener
+    errors = [e for page in pages for e in page.errors]
+    for page in pages:
+        page.close()
+    assert not errors, errors
+
+
+def confirm(page: Page) -> None:
+    page.page.locator("#confirm-ok").click()
+
+
+def reset_vehicle(page: Page) -> None:
+    """HOLD and disarmed, whatever an earlier test left."""
+    page.page.locator("#hold-btn").click()
+    page.wait("() => document.body.dataset.mode === 'HOLD'")
+    if page.page.evaluate("() => document.body.dataset.armed") == "yes":
+        page.page.locator("#arm-btn").click()
+        confirm(page)
+        page.wait("() => document.body.dataset.armed === 'no'")
+
+
+def fly_mission(page: Page, shots: Path, name: str) -> None:
+    """Three waypoints tapped on the map, uploaded, armed, started, seen complete."""
+    reset_vehicle(page)
+    p = page.page
+    p.locator(".tab[data-tab=plan]").click()
+    p.locator("#clear-btn").click()
+    # Zoom 19 at the rover (about 0.23 m a pixel): legs of about 16 m.
+    p.evaluate(
+        "() => window.rover.map.setView(window.rover.vehicleMarker.getLatLng(), 19,"
+        " {animate: false})"
+    )
+    box = p.locator("#map").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    step = 70
+    for dx, dy in ((step, -step), (step, step), (-step, step)):
+        if p.viewport_size == PHONE:
+            p.touchscreen.tap(cx + dx, cy + dy)
+        else:
+            p.mouse.click(cx + dx, cy + dy)
+    page.wait("() => window.rover.rows.length === 3")
+    assert p.locator("#plan-list li").count() == 3
+    p.locator("#upload-btn").click()
+    page.wait("() => /^Uploaded 3 items/.test(document.getElementById('plan-status').textContent)")
+    p.screenshot(path=str(shots / f"{name}-plan.png"))
+    p.locator("#arm-btn").click()
+    confirm(page)
+    page.wait("() => document.body.dataset.armed === 'yes'")
+    p.locator("#start-btn").click()
+    confirm(page)
+    page.wait("() => document.body.dataset.missionState === 'active'")
+    page.wait(
+        "() => document.body.dataset.missionState === 'complete'"
+        " && document.body.dataset.missionSeq === '3'",
+        MISSION_MS,
+    )
+    p.locator(".tab[data-tab=status]").click()
+    p.screenshot(path=str(shots / f"{name}-status.png"))
+    p.locator(".tab[data-tab=log]").click()
+    assert "Mission Complete" in p.locator("#log-list").inner_text()
+    p.screenshot(path=str(shots / f"{name}-log.png"))
+
+
+def test_mission_by_taps_laptop(open_page: Any, shots: Path) -> None:
+    page = open_page(LAPTOP)
+    fly_mission(page, shots, "laptop")
+    reset_vehicle(page)
+
+
+def test_mission_by_taps_phone(open_page: Any, shots: Path) -> None:
+    page = open_page(PHONE)
+    fly_mission(page, shots, "phone")
+    reset_vehicle(page)
+
+
+MSG = "document.querySelector('.param[data-name=WP_SPEED] .msg').textContent"
+
+
+def test_parameter_edited_and_read_back(open_page: Any, shots: Path) -> None:
+    page = open_page(LAPTOP)
+    p = page.page
+    p.locator(".tab[data-tab=params]").click()
+    page.wait("() => Number(document.body.dataset.params) > 100", 20_000)
+    p.locator("#param-search").fill("WP_SPEED")
+    row = p.locator(".param[data-name=WP_SPEED]")
+    assert "m/s" in row.inner_text()  # the project's metadata: units, range, description
+    row.locator("input").fill("1.7")
+    row.locator("button", has_text="Set").click()
+    page.wait(f"() => /set to 1.7$/.test({MSG})")
+    row.locator("input").fill("0")
+    row.locator("button", has_text="Read").click()
+    page.wait(f"() => /read 1.7$/.test({MSG})")
+    assert row.locator("input").input_value() == "1.7"
+    row.locator("input").fill("1000")
+    row.locator("button", has_text="Set").click()
+    page.wait(
+        "() => document.querySelector('.param[data-name=WP_SPEED] .msg').classList.contains('bad')"
+    )
+    assert "kept 1.7" in row.locator(".msg").inner_text()
+    p.screenshot(path=str(shots / "laptop-params.png"))
+
+
+def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Path) -> None:
+    page = open_page(PHONE)
+    home = page.page.evaluate("() => window.rover.state.home")
+    lat, lon = home["lat"], home["lon"]
+    mission = Mission.from_items(
+        [
+            home_item(lat, lon, home["alt_m"]),
+            MissionItem(command=MavCmd.NAV_WAYPOINT, x=lat + 0.0002, y=lon),
+            MissionItem(command=MavCmd.NAV_WAYPOINT, x=lat + 0.0002, y=lon + 0.0002, param1=2),
+            MissionItem(command=MavCmd.NAV_RETURN_TO_LAUNCH),
+        ]
+    )
+    plan = tmp_path / "square.plan"
+    plan.write_text(format_plan(mission))
+    p = page.page
+    p.locator(".tab[data-tab=plan]").click()
+    p.locator("#open-file").set_input_files(str(plan))
+    page.wait("() => window.rover.rows.length === 3")
+    assert re.search(r"Opened square\.plan: 3 rows", p.locator("#plan-status").inner_text())
+    p.locator("#upload-btn").click()
+    page.wait("() => /^Uploaded 3 items/.test(document.getElementById('plan-status').textContent)")
+    p.locator("#clear-btn").click()
+    p.locator("#download-btn").click()
+    page.wait("() => /^Downloaded 3 rows/.test(document.getElementById('plan-status').textContent)")
+    rows = p.evaluate("() => window.rover.rows")
+    assert [r["kind"] for r in rows] == ["waypoint", "waypoint", "rtl"]
+    assert rows[1]["hold_s"] == 2
+    p.screenshot(path=str(shots / "phone-plan-file.png"))
+
+
+def test_wrong_token_refused(browser: Any, vehicle_port: int) -> None:
+    port = free_port(kind=1)
+    token = "correct-horse-battery"
+    with running_web(
+        f"tcp:127.0.0.1:{vehicle_port}",
+        "--listen",
+        f"0.0.0.0:{port}",
+        "--web-token",
+        token,
+        "--tiles",
+        "none",
+    ) as web:
+        assert any(token in line for line in web.lines)
+        base = f"http://127.0.0.1:{port}/"
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(base + "api/config")
+        assert refused.value.code == 401
+        context = browser.new_context()
+        try:
+            page = context.new_page()
+            response = page.goto(base + "?token=wrong-token-here")
+            assert response is not None and response.status == 401
+            assert "Token required" in page.inner_text("h1")
+            response = page.goto(base + f"?token={token}")
+            assert response is not None and response.status == 200
+            assert page.url == base  # the token left the address bar for a cookie
+            page.wait_for_function("() => document.body.dataset.ready === 'yes'", timeout=READY_MS)
+            cookies = context.cookies()
+            assert cookies and cookies[0]["httpOnly"] and cookies[0]["sameSite"] == "Strict"
+        finally:
+            context.close()

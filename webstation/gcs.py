@@ -1,0 +1,414 @@
+"""The web server's MAVLink side: one ground station on one link, in the server's loop.
+
+Theory of operation
+-------------------
+:class:`GroundStation` is a MAVLink ground station like ``rover monitor`` or
+``rover mission``, never a way into the vehicle's internals: it opens one link URL with
+:class:`~mavlink_bridge.links.LinkHub`, speaks as system ``system_id`` / component
+``component_id`` (255/190 by default, QGroundControl's), signs every frame and refuses
+unsigned or badly signed ones when given a signing key, and sends a GCS HEARTBEAT at
+1 Hz on every channel.
+
+What it knows and does is in sans-IO machines it drives, all fed every frame:
+
+- :class:`~webstation.vehicle_view.VehicleView` (built on ``rover monitor``'s
+  :class:`~mavlink_bridge.monitor.MonitorState`): the telemetry the page shows;
+- once a vehicle is heard, a :class:`~webstation.param_client.ParamClient` and a
+  :class:`~webstation.command_client.CommandClient` for it;
+- at most one mission transfer at a time, ``mavlink_bridge.mission_client``'s
+  :class:`MissionUploader` or :class:`MissionDownloader` (a second one is refused
+  with :class:`BusyError`, as ground stations do one transfer at a time).
+
+When the vehicle is first heard, and every ``STREAM_PERIOD_S`` after, it asks for the
+telemetry rates the page needs with REQUEST_DATA_STREAM (position and attitude at
+10 Hz, as MAVProxy and QGroundControl-APM ask for theirs) and for HOME_POSITION with
+REQUEST_MESSAGE (ArduPilot sends it only on a change).
+
+The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
+request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
+earliest deadline of the machines and the heartbeat, or when data arrives. It does
+little per wake-up and never blocks, so the vehicle's control loop (when this runs in
+its process) keeps its rate. Time is ``time.monotonic()``, read here only.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Callable
+from typing import Any, Protocol, TypeVar
+
+from autopilot.mission import Mission
+from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.links import LinkHub, LinkUrl
+from mavlink_bridge.messages import CommandLong, Heartbeat, Message, RequestDataStream
+from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.service import Outgoing
+from mavlink_bridge.signing import Signing, Verdict
+from webstation.command_client import CommandClient, CommandOp
+from webstation.param_client import ParamClient, ParamOp
+from webstation.vehicle_view import VehicleView
+
+__all__ = [
+    "GCS_COMPONENT",
+    "GCS_HEARTBEAT",
+    "GCS_SYSTEM",
+    "STREAM_RATES_HZ",
+    "BusyError",
+    "GroundStation",
+    "NoVehicleError",
+]
+
+_log = logging.getLogger(__name__)
+
+GCS_SYSTEM = 255
+GCS_COMPONENT = 190
+HEARTBEAT_PERIOD_S = 1.0
+STREAM_PERIOD_S = 10.0
+GCS_HEARTBEAT = Heartbeat(
+    type=6,  # MAV_TYPE_GCS
+    autopilot=8,  # MAV_AUTOPILOT_INVALID
+    base_mode=0,
+    custom_mode=0,
+    system_status=4,
+    mavlink_version=3,
+)
+#: REQUEST_DATA_STREAM ids (ArduPilot's groups) and the rates the page asks for.
+STREAM_RATES_HZ: tuple[tuple[int, int], ...] = (
+    (2, 2),  # EXTENDED_STATUS: SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, NAV_CONTROLLER
+    (6, 10),  # POSITION: GLOBAL_POSITION_INT
+    (10, 10),  # EXTRA1: ATTITUDE
+    (11, 4),  # EXTRA2: VFR_HUD
+    (12, 2),  # EXTRA3: SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT, DISTANCE_SENSOR
+)
+_REQUEST_MESSAGE = 512
+_HOME_POSITION = 242
+_AUTOPILOT = 1
+_MAX_WAKE_S = 1.0
+
+
+class _Op(Protocol):
+    @property
+    def done(self) -> bool: ...
+
+
+_T = TypeVar("_T", bound=_Op)
+
+
+class BusyError(Exception):
+    """Another transfer of the same kind is running."""
+
+
+class NoVehicleError(Exception):
+    """No vehicle has been heard yet."""
+
+
+class GroundStation:
+    """One ground-station connection, run as a task of the caller's event loop.
+
+    ``async with GroundStation(url) as gcs: ...`` or :meth:`start` / :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        url: LinkUrl,
+        *,
+        system_id: int = GCS_SYSTEM,
+        component_id: int = GCS_COMPONENT,
+        sysid: int | None = None,
+        signing: Signing | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
+            raise ValueError(f"bad source ids {system_id}/{component_id}")
+        self.url = url
+        self.system_id = system_id
+        self.component_id = component_id
+        self._signing = signing
+        self._clock = clock
+        self.view = VehicleView(sysid)
+        self.params: ParamClient | None = None
+        self.commands: CommandClient | None = None
+        self._transfer: MissionUploader | MissionDownloader | None = None
+        self._waiters: list[tuple[Any, asyncio.Future[Any]]] = []
+        self._hub: LinkHub | None = None
+        self._codecs: dict[str, Codec] = {}
+        self._link_ids = 0
+        self._wakeup = asyncio.Event()
+        self._task: asyncio.Task[None] | None = None
+        self._heartbeat_due_s = 0.0
+        self._streams_due_s: float | None = None
+        self.frames_in = 0
+        self.frames_out = 0
+        self.refused_unsigned = 0
+        self.listeners: list[Callable[[Frame], None]] = []
+
+    async def __aenter__(self) -> GroundStation:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def start(self) -> None:
+        """Open the link (OSError naming the URL if it cannot) and start the loop task."""
+        hub = LinkHub(self._on_data, self._on_channel)
+        try:
+            await hub.open(self.url)
+        except BaseException:
+            await hub.close()
+            raise
+        self._hub = hub
+        self._heartbeat_due_s = self._clock()
+        self._task = asyncio.get_running_loop().create_task(self._run(), name="webstation-gcs")
+
+    async def close(self) -> None:
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        hub, self._hub = self._hub, None
+        if hub is not None:
+            await hub.close()
+        for _, future in self._waiters:
+            if not future.done():
+                future.set_exception(ConnectionError("the ground station closed"))
+        self._waiters.clear()
+
+    def now(self) -> float:
+        return self._clock()
+
+    # -- requests (awaited by the web server) ------------------------------------------
+
+    def _target(self) -> int:
+        sysid = self.view.sysid
+        if sysid is None or self.commands is None or self.params is None:
+            raise NoVehicleError("no vehicle heard yet")
+        return sysid
+
+    async def command(self, command: int, *params: float) -> CommandOp:
+        """COMMAND_LONG to the vehicle; the op once answered or timed out."""
+        self._target()
+        assert self.commands is not None
+        op = self.commands.long(command, self.now(), *params)
+        return await self._wait(op)
+
+    async def command_int(
+        self,
+        command: int,
+        *,
+        frame: int,
+        params: tuple[float, float, float, float],
+        x: int,
+        y: int,
+        z: float,
+    ) -> CommandOp:
+        self._target()
+        assert self.commands is not None
+        op = self.commands.int_(command, self.now(), frame=frame, params=params, x=x, y=y, z=z)
+        return await self._wait(op)
+
+    async def upload(self, mission: Mission, mission_type: int = 0) -> MissionUploader:
+        sysid = self._target()
+        if self._transfer is not None:
+            raise BusyError("a mission transfer is already running")
+        transfer = MissionUploader(
+            mission,
+            mission_type,
+            sysid,
+            _AUTOPILOT,
+            self.now(),
+            system_id=self.system_id,
+            component_id=self.component_id,
+        )
+        self._transfer = transfer
+        try:
+            return await self._wait(transfer)
+        finally:
+            self._transfer = None
+
+    async def download(self, mission_type: int = 0) -> MissionDownloader:
+        sysid = self._target()
+        if self._transfer is not None:
+            raise BusyError("a mission transfer is already running")
+        transfer = MissionDownloader(
+            mission_type,
+            sysid,
+            _AUTOPILOT,
+            self.now(),
+            system_id=self.system_id,
+            component_id=self.component_id,
+        )
+        self._transfer = transfer
+        try:
+            return await self._wait(transfer)
+        finally:
+            self._transfer = None
+
+    async def param_fetch(self) -> ParamOp:
+        self._target()
+        assert self.params is not None
+        return await self._wait(self.params.fetch(self.now()))
+
+    async def param_read(self, name: str) -> ParamOp:
+        self._target()
+        assert self.params is not None
+        return await self._wait(self.params.read(name, self.now()))
+
+    async def param_set(self, name: str, value: float) -> ParamOp:
+        self._target()
+        assert self.params is not None
+        return await self._wait(self.params.set(name, value, self.now()))
+
+    async def _wait(self, op: _T) -> _T:
+        if op.done:
+            return op
+        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+        self._waiters.append((op, future))
+        self._wakeup.set()
+        await future
+        return op
+
+    # -- the loop ---------------------------------------------------------------------
+
+    def _machines(self) -> list[Any]:
+        found: list[Any] = [m for m in (self.params, self.commands, self._transfer) if m]
+        return found
+
+    async def _run(self) -> None:
+        while True:
+            now = self._clock()
+            try:
+                self._step(now)
+            except Exception:  # a machine's fault must not end the station
+                _log.exception("ground station step failed")
+            wake = [self._heartbeat_due_s, now + _MAX_WAKE_S]
+            if self._streams_due_s is not None:
+                wake.append(self._streams_due_s)
+            for machine in self._machines():
+                deadline = machine.next_deadline()
+                if deadline is not None:
+                    wake.append(deadline)
+            delay_s = min(wake) - self._clock()
+            self._wakeup.clear()
+            if delay_s > 0:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._wakeup.wait(), delay_s)
+            else:
+                await asyncio.sleep(0)
+
+    def _step(self, now: float) -> None:
+        if now >= self._heartbeat_due_s:
+            self._send(Outgoing(message=GCS_HEARTBEAT))
+            following = self._heartbeat_due_s + HEARTBEAT_PERIOD_S
+            self._heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+        sysid = self.view.sysid
+        if sysid is not None and self.commands is None:
+            self._found(sysid, now)
+        if self._streams_due_s is not None and now >= self._streams_due_s and sysid is not None:
+            self._request_streams(sysid)
+            self._streams_due_s = now + STREAM_PERIOD_S
+        for machine in self._machines():
+            deadline = machine.next_deadline()
+            if deadline is not None and now >= deadline:
+                machine.on_timer(now)
+            for outgoing in machine.messages_to_send(now):
+                self._send(outgoing)
+        if self._waiters:
+            waiting = []
+            for op, future in self._waiters:
+                if op.done:
+                    if not future.done():
+                        future.set_result(op)
+                else:
+                    waiting.append((op, future))
+            self._waiters = waiting
+
+    def _found(self, sysid: int, now: float) -> None:
+        ids = {"system_id": self.system_id, "component_id": self.component_id}
+        self.params = ParamClient(sysid, _AUTOPILOT, **ids)
+        self.commands = CommandClient(sysid, _AUTOPILOT, **ids)
+        self._streams_due_s = now
+
+    def _request_streams(self, sysid: int) -> None:
+        for stream_id, rate_hz in STREAM_RATES_HZ:
+            request = RequestDataStream(
+                target_system=sysid,
+                target_component=_AUTOPILOT,
+                req_stream_id=stream_id,
+                req_message_rate=rate_hz,
+                start_stop=1,
+            )
+            self._send(Outgoing(message=request))
+        home = CommandLong(
+            target_system=sysid,
+            target_component=_AUTOPILOT,
+            command=_REQUEST_MESSAGE,
+            confirmation=0,
+            param1=_HOME_POSITION,
+            param2=0,
+            param3=0,
+            param4=0,
+            param5=0,
+            param6=0,
+            param7=0,
+        )
+        self._send(Outgoing(message=home))
+
+    # -- bytes ------------------------------------------------------------------------
+
+    def _send(self, outgoing: Outgoing) -> None:
+        hub = self._hub
+        if hub is None:
+            return
+        channels = hub.channels if outgoing.to is None else (outgoing.to,)
+        for channel in channels:
+            self._encode_and_send(hub, channel, outgoing.message)
+
+    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> None:
+        if self._signing is not None:
+            self._signing.observe_clock(time.time_ns() // 1000)
+        try:
+            data = self._codec(channel).encode(message)
+        except ValueError:
+            _log.warning("cannot encode %r", message)
+            return
+        self.frames_out += 1
+        hub.send(channel, data)
+
+    def _codec(self, channel: str) -> Codec:
+        codec = self._codecs.get(channel)
+        if codec is None:
+            signer = None
+            if self._signing is not None:
+                signer = self._signing.signer(self._link_ids % 256)
+                self._link_ids += 1
+            codec = Codec(self.system_id, self.component_id, signer)
+            self._codecs[channel] = codec
+        return codec
+
+    def _on_data(self, channel: str, data: bytes) -> None:
+        frames = self._codec(channel).parse(data)
+        now = self._clock()
+        signing = self._signing
+        machines = self._machines()
+        for frame in frames:
+            if signing is not None and signing.verify(frame.raw) is not Verdict.ACCEPTED:
+                self.refused_unsigned += 1
+                continue
+            self.frames_in += 1
+            self.view.receive(frame, now)
+            for machine in machines:
+                machine.receive(frame, channel, now)
+            for listener in self.listeners:
+                listener(frame)
+        self._wakeup.set()
+
+    def _on_channel(self, channel: str, up: bool) -> None:
+        if not up:
+            self._codecs.pop(channel, None)
+        elif self._hub is not None:
+            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)

@@ -1,0 +1,221 @@
+"""The page's mission editor list to and from a :class:`~autopilot.mission.Mission`.
+
+Theory of operation
+-------------------
+The editor shows what a rover user plans, one row per stop: a *waypoint* (position,
+hold time, acceptance radius, and optionally the speed to drive the leg to it), an
+*rtl* item, a *jump* (DO_JUMP to another row, with a repeat count), and any other
+item as *raw* (its command, frame, params and position kept as they came, so that a
+mission downloaded and uploaded again is unchanged).
+
+ArduPilot has no per-waypoint speed: a speed is a DO_CHANGE_SPEED item (param1 1
+ground speed, param2 m/s, param3 -1 throttle unchanged) in front of the waypoint, in
+force from there on. So a waypoint with a speed becomes two mission items, and on the
+way back a DO_CHANGE_SPEED directly in front of a waypoint is folded into it. DO_JUMP
+names a mission item index; its target is translated between the row numbers the page
+shows (1 = the first row) and item indices (0 = home), both ways.
+
+Item 0 is home: :func:`mission_from_editor` puts the vehicle's home there (a vehicle
+fills its home slot itself, but the file formats and :class:`Mission` need one), and
+:func:`editor_from_mission` returns it apart. Everything goes through
+:meth:`Mission.from_items`, so a row the vehicle would refuse is refused here first with
+the row named. The module is pure: no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from autopilot.mission import MavCmd, MavFrame, Mission, MissionError, MissionItem, home_item
+
+__all__ = ["EditorError", "editor_from_mission", "mission_from_editor"]
+
+_GROUND_SPEED = 1.0
+_THROTTLE_UNCHANGED = -1.0
+_MAX_ROWS = 1000
+_ROW_KINDS = ("waypoint", "rtl", "jump", "raw")
+
+
+class EditorError(ValueError):
+    """A row of the editor that cannot become a mission item (names the row)."""
+
+
+def _number(row: dict[str, Any], key: str, index: int, default: float | None = None) -> float:
+    value = row.get(key, default)
+    if value is None and default is not None:
+        value = default
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise EditorError(f"row {index}: {key} must be a number, not {value!r}")
+    return float(value)
+
+
+def mission_from_editor(
+    rows: list[dict[str, Any]], home: tuple[float, float, float] | None
+) -> Mission:
+    """The mission for ``rows`` with ``home`` (lat, lon, alt) as item 0.
+
+    Without a home (the vehicle has not said where it is) the first position stands in;
+    a vehicle fills its home slot itself, whatever is uploaded there.
+    """
+    if not isinstance(rows, list) or len(rows) > _MAX_ROWS:
+        raise EditorError(f"the plan must be a list of at most {_MAX_ROWS} rows")
+    row_item: list[int] = []  # row number (from 1) - 1 -> its item index
+    items: list[MissionItem] = []
+    pending_jumps: list[tuple[int, int, int, float]] = []  # item slot, row, target, repeat
+    next_index = 1
+    for number, row in enumerate(rows, start=1):
+        if not isinstance(row, dict) or row.get("kind") not in _ROW_KINDS:
+            raise EditorError(f"row {number}: kind must be one of {', '.join(_ROW_KINDS)}")
+        kind = row["kind"]
+        speed = row.get("speed_mps")
+        if kind == "waypoint" and speed is not None:
+            mps = _number(row, "speed_mps", number)
+            if mps <= 0:
+                raise EditorError(f"row {number}: speed must be positive, not {mps:g}")
+            items.append(
+                MissionItem(
+                    command=MavCmd.DO_CHANGE_SPEED,
+                    frame=MavFrame.MISSION,
+                    param1=_GROUND_SPEED,
+                    param2=mps,
+                    param3=_THROTTLE_UNCHANGED,
+                )
+            )
+            next_index += 1
+        row_item.append(next_index)
+        if kind == "waypoint":
+            items.append(
+                MissionItem(
+                    command=MavCmd.NAV_WAYPOINT,
+                    frame=MavFrame.GLOBAL_RELATIVE_ALT,
+                    param1=_number(row, "hold_s", number, 0.0),
+                    param2=_number(row, "radius_m", number, 0.0),
+                    x=_number(row, "lat", number),
+                    y=_number(row, "lon", number),
+                    z=_number(row, "alt_m", number, 0.0),
+                )
+            )
+        elif kind == "rtl":
+            items.append(MissionItem(command=MavCmd.NAV_RETURN_TO_LAUNCH, frame=MavFrame.MISSION))
+        elif kind == "jump":
+            target = int(_number(row, "target", number))
+            repeat = _number(row, "repeat", number, 1.0)
+            pending_jumps.append((len(items), number, target, repeat))
+            items.append(MissionItem(command=MavCmd.DO_JUMP, frame=MavFrame.MISSION))
+        else:
+            items.append(
+                MissionItem(
+                    command=int(_number(row, "command", number)),
+                    frame=int(_number(row, "frame", number, float(MavFrame.MISSION))),
+                    param1=_number(row, "p1", number, 0.0),
+                    param2=_number(row, "p2", number, 0.0),
+                    param3=_number(row, "p3", number, 0.0),
+                    param4=_number(row, "p4", number, 0.0),
+                    x=_number(row, "lat", number, 0.0),
+                    y=_number(row, "lon", number, 0.0),
+                    z=_number(row, "alt_m", number, 0.0),
+                    autocontinue=bool(row.get("autocontinue", True)),
+                )
+            )
+        next_index += 1
+    for slot, number, target, repeat in pending_jumps:
+        if not 1 <= target <= len(rows):
+            raise EditorError(f"row {number}: jump target {target} is not a row")
+        items[slot] = MissionItem(
+            command=MavCmd.DO_JUMP,
+            frame=MavFrame.MISSION,
+            param1=float(row_item[target - 1]),
+            param2=repeat,
+        )
+    if home is None:
+        first = next((i for i in items if i.has_position), None)
+        home = (first.x, first.y, 0.0) if first is not None else (0.0, 0.0, 0.0)
+    try:
+        return Mission.from_items([home_item(*home), *items])
+    except MissionError as error:
+        raise EditorError(_row_error(error, row_item)) from error
+
+
+def _row_error(error: MissionError, row_item: list[int]) -> str:
+    if error.index is None:
+        return str(error)
+    for row, index in enumerate(row_item, start=1):
+        if index in (error.index, error.index + 1):
+            return f"row {row}: {error.detail}"
+    return str(error)
+
+
+def editor_from_mission(mission: Mission) -> dict[str, Any]:
+    """``{"home": {...} | None, "rows": [...]}`` for a mission whose item 0 is home."""
+    items = mission.items
+    home = items[0] if items else None
+    rows: list[dict[str, Any]] = []
+    item_row: dict[int, int] = {}  # item index -> row number (from 1)
+    jumps: list[tuple[int, float]] = []  # row slot, item index targeted
+    index = 1
+    while index < len(items):
+        item = items[index]
+        following = items[index + 1] if index + 1 < len(items) else None
+        if (
+            item.command == MavCmd.DO_CHANGE_SPEED
+            and item.param2 > 0
+            and following is not None
+            and following.command == MavCmd.NAV_WAYPOINT
+        ):
+            item_row[index] = len(rows) + 1
+            item_row[index + 1] = len(rows) + 1
+            rows.append(_waypoint_row(following, item.param2))
+            index += 2
+            continue
+        item_row[index] = len(rows) + 1
+        if item.command == MavCmd.NAV_WAYPOINT:
+            rows.append(_waypoint_row(item, None))
+        elif item.command == MavCmd.NAV_RETURN_TO_LAUNCH:
+            rows.append({"kind": "rtl"})
+        elif item.command == MavCmd.DO_JUMP:
+            jumps.append((len(rows), item.param1))
+            rows.append({"kind": "jump", "target": 0, "repeat": item.param2})
+        else:
+            rows.append(
+                {
+                    "kind": "raw",
+                    "command": item.command,
+                    "frame": item.frame,
+                    "p1": item.param1,
+                    "p2": item.param2,
+                    "p3": item.param3,
+                    "p4": item.param4,
+                    "lat": item.x,
+                    "lon": item.y,
+                    "alt_m": item.z,
+                    "autocontinue": item.autocontinue,
+                    "has_position": item.has_position,
+                }
+            )
+        index += 1
+    for slot, target in jumps:
+        rows[slot]["target"] = item_row.get(int(target), 0)
+    home_json = None
+    if home is not None:
+        home_json = {"lat": home.x, "lon": home.y, "alt_m": home.z}
+    return {"home": home_json, "rows": [_json_safe(r) for r in rows]}
+
+
+def _waypoint_row(item: MissionItem, speed_mps: float | None) -> dict[str, Any]:
+    return {
+        "kind": "waypoint",
+        "lat": item.x,
+        "lon": item.y,
+        "alt_m": item.z,
+        "hold_s": item.param1,
+        "radius_m": item.param2,
+        "speed_mps": speed_mps,
+    }
+
+
+def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
+    """NaN (an unset param) as None: JSON has no NaN."""
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()
+    }

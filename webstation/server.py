@@ -1,0 +1,641 @@
+"""The web ground station's HTTP side: an aiohttp app over one :class:`GroundStation`.
+
+Theory of operation
+-------------------
+:class:`WebStation` serves the page (``static/``, plain files shipped with the package),
+a WebSocket that pushes the vehicle's state to every open page ten times a second, and a
+small JSON API for the actions (commands, mission transfers and files, parameters). It
+runs in the event loop of whoever starts it, beside the MAVLink links: ``station =
+await serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own),
+``await station.close()`` at the end.
+
+Everything the page does goes through the :class:`~webstation.gcs.GroundStation` as
+MAVLink, as any ground station's would; the server has no other way into the vehicle.
+
+Security (what a hostile browser, page or network peer can do):
+
+- Listening on a loopback address, no login; on any other, a *token* (printed at
+  start, or given) is required for every request and every socket: as a cookie
+  (``HttpOnly``, ``SameSite=Strict``) that ``/?token=...`` sets before redirecting to
+  ``/`` (so the token leaves the address bar), or as ``Authorization: Bearer``. It is
+  compared in constant time.
+- Every request that acts (any method but GET and HEAD) and every WebSocket must carry
+  an ``Origin`` equal to the server's own (``http://`` + the Host it was asked by), so
+  another site open in the same browser cannot drive the vehicle (CSRF, cross-site
+  WebSocket hijacking). On loopback the Host itself must name the loopback address
+  (``127.0.0.1``, ``localhost``, ``[::1]`` with the port), so a DNS-rebinding site
+  cannot make itself same-origin.
+- Bounds: request bodies ``MAX_BODY_BYTES`` (a mission file), WebSocket messages from the
+  page ``MAX_WS_MESSAGE_BYTES`` (it sends none that matter), at most ``MAX_SOCKETS``
+  sockets (beyond: 503), and each socket has one slot for the latest state: a page that
+  reads slowly skips states rather than queueing them, and one that stops reading for
+  ``SEND_TIMEOUT_S`` is closed. A broadcast encodes the state once for every page. So
+  no page can make the loop, and the vehicle's control loop sharing it, wait.
+- Responses carry a Content-Security-Policy (scripts and sockets from this server only;
+  images also from the tile server) and ``X-Frame-Options: DENY``.
+
+The pure pieces (:func:`is_loopback`, :func:`origin_allowed`, :func:`host_allowed`,
+:func:`token_matches`, :func:`state_message`) are what the unit tests check.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import ipaddress
+import json
+import logging
+import math
+import secrets
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from autopilot.mission_files import (
+    MissionFileError,
+    format_plan,
+    format_wpl,
+    parse_plan,
+    parse_wpl,
+)
+from autopilot.parameters import ALL_TABLES, ParamSpec
+from mavlink_bridge.links import LinkUrl
+from mavlink_bridge.mission_client import PLAN_NAMES
+from mavlink_bridge.signing import Signing
+from webstation.gcs import BusyError, GroundStation, NoVehicleError
+from webstation.param_client import PARAM_TYPE_NAMES
+from webstation.plan import EditorError, editor_from_mission, mission_from_editor
+from webstation.vehicle_view import MODE_CHOICES
+
+__all__ = [
+    "DEFAULT_LISTEN",
+    "MAX_BODY_BYTES",
+    "MAX_SOCKETS",
+    "MAX_WS_MESSAGE_BYTES",
+    "STATE_PERIOD_S",
+    "TOKEN_COOKIE",
+    "WebStation",
+    "host_allowed",
+    "is_loopback",
+    "origin_allowed",
+    "serve",
+    "state_message",
+    "token_matches",
+]
+
+_log = logging.getLogger(__name__)
+
+DEFAULT_LISTEN = ("127.0.0.1", 8080)
+STATE_PERIOD_S = 0.1
+MAX_BODY_BYTES = 1024 * 1024
+MAX_WS_MESSAGE_BYTES = 4096
+MAX_SOCKETS = 32
+SEND_TIMEOUT_S = 5.0
+TOKEN_COOKIE = "rover_web_token"
+DEFAULT_TILES = "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
+_TILES_ATTRIBUTION = "&copy; OpenStreetMap contributors"
+
+# MAVLink commands the page's actions send.
+_ARM_DISARM = 400
+_DO_SET_MODE = 176
+_MISSION_START = 300
+_DO_REPOSITION = 192
+_CUSTOM_MODE_ENABLED = 1.0
+_FORCE = 21196.0
+_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+_REPOSITION_CHANGE_MODE = 1.0
+_HOLD = 4
+_RTL = 11
+
+
+# -- the pure pieces ------------------------------------------------------------------
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address to listen on) is reachable from this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def host_allowed(host_header: str | None, port: int) -> bool:
+    """On loopback, whether the request's Host names the loopback address and our port."""
+    if not host_header:
+        return False
+    allowed = {f"127.0.0.1:{port}", f"localhost:{port}", f"[::1]:{port}"}
+    return host_header.lower() in allowed
+
+
+def origin_allowed(origin: str | None, host_header: str | None) -> bool:
+    """Whether a request from ``origin`` is the page this server served (same origin)."""
+    if not origin or not host_header:
+        return False
+    return hmac.compare_digest(origin.lower(), f"http://{host_header.lower()}")
+
+
+def token_matches(supplied: str | None, token: str) -> bool:
+    """Constant-time comparison of a token the browser sent with ours."""
+    if not supplied:
+        return False
+    return hmac.compare_digest(supplied.encode(), token.encode())
+
+
+def _json_number(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def state_message(state_json: str, texts: list[dict[str, Any]], now_s: float) -> str:
+    """One WebSocket message: the shared state (already encoded), this page's new log
+    lines, and the server's clock (monotonic seconds) for the page's link indicator."""
+    return (
+        f'{{"type":"state","server_s":{now_s:.3f},"texts":{json.dumps(texts)},'
+        f'"state":{state_json}}}'
+    )
+
+
+def _param_meta() -> dict[str, ParamSpec]:
+    return {spec.name: spec for table in ALL_TABLES for spec in table}
+
+
+def _spec_json(spec: ParamSpec) -> dict[str, Any]:
+    return {
+        "units": spec.units,
+        "min": spec.min,
+        "max": spec.max,
+        "default": spec.default,
+        "description": spec.description,
+        "values": [[v, meaning] for v, meaning in spec.values],
+        "fixed": spec.fixed,
+    }
+
+
+# -- the pages' sockets ---------------------------------------------------------------
+
+
+class _Socket:
+    """One open page: its WebSocket and the slot for the latest state."""
+
+    def __init__(self, ws: web.WebSocketResponse) -> None:
+        self.ws = ws
+        self.last_text_id = 0
+        self.pending = asyncio.Event()
+        self.skipped = 0
+        self.sent = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _Config:
+    token: str | None
+    port: int
+    loopback: bool
+    tiles_url: str | None
+
+
+class WebStation:
+    """The HTTP server over ``gcs``; :meth:`start` it in the running loop."""
+
+    def __init__(
+        self,
+        gcs: GroundStation,
+        *,
+        host: str = DEFAULT_LISTEN[0],
+        port: int = DEFAULT_LISTEN[1],
+        token: str | None = None,
+        tiles_url: str | None = DEFAULT_TILES,
+        static_dir: Path | None = None,
+        owns_gcs: bool = False,
+    ) -> None:
+        self.gcs = gcs
+        self._owns_gcs = owns_gcs
+        self._cached: tuple[float, str] = (-1.0, "")
+        self.host = host
+        self.port = port
+        self.loopback = is_loopback(host)
+        if not self.loopback and token is None:
+            token = secrets.token_urlsafe(18)
+        if token is not None and not 8 <= len(token) <= 256:
+            raise ValueError("a web token must be 8-256 characters")
+        self.token = token
+        self.tiles_url = tiles_url
+        self._static = static_dir or Path(str(resources.files("webstation") / "static"))
+        self._sockets: set[_Socket] = set()
+        self._runner: web.AppRunner | None = None
+        self._broadcast_task: asyncio.Task[None] | None = None
+        self._meta = _param_meta()
+        self.app = self._make_app()
+
+    # -- lifetime ---------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Listen (OSError if the address is taken) and start the 10 Hz broadcast."""
+        runner = web.AppRunner(self.app, access_log=None, handle_signals=False)
+        await runner.setup()
+        site = web.TCPSite(runner, self.host, self.port, reuse_address=True)
+        try:
+            await site.start()
+        except BaseException:
+            await runner.cleanup()
+            raise
+        self._runner = runner
+        if self.port == 0:
+            self.port = int(runner.addresses[0][1])
+        loop = asyncio.get_running_loop()
+        self._broadcast_task = loop.create_task(self._broadcast(), name="webstation-broadcast")
+
+    async def close(self) -> None:
+        task, self._broadcast_task = self._broadcast_task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        for sock in list(self._sockets):
+            with contextlib.suppress(Exception):
+                await sock.ws.close()
+        runner, self._runner = self._runner, None
+        if runner is not None:
+            await runner.cleanup()
+        if self._owns_gcs:
+            await self.gcs.close()
+
+    @property
+    def address(self) -> str:
+        """The page's address, with the token when one is needed."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        if host in ("0.0.0.0", "[::]"):
+            host = "127.0.0.1" if host == "0.0.0.0" else "[::1]"
+        base = f"http://{host}:{self.port}/"
+        return base if self.token is None else f"{base}?token={self.token}"
+
+    @property
+    def sockets(self) -> int:
+        return len(self._sockets)
+
+    # -- the app ----------------------------------------------------------------------
+
+    def _make_app(self) -> web.Application:
+        app = web.Application(client_max_size=MAX_BODY_BYTES, middlewares=[self._security])
+        app.router.add_get("/", self._index)
+        app.router.add_get("/ws", self._ws)
+        app.router.add_get("/api/config", self._config)
+        app.router.add_post("/api/command", self._command)
+        app.router.add_post("/api/mission/upload", self._mission_upload)
+        app.router.add_post("/api/mission/download", self._mission_download)
+        app.router.add_post("/api/mission/parse", self._mission_parse)
+        app.router.add_post("/api/mission/format", self._mission_format)
+        app.router.add_post("/api/params/fetch", self._params_fetch)
+        app.router.add_post("/api/params/set", self._params_set)
+        app.router.add_post("/api/params/read", self._params_read)
+        app.router.add_static("/static/", self._static, follow_symlinks=False)
+        return app
+
+    @web.middleware
+    async def _security(self, request: web.Request, handler: Any) -> web.StreamResponse:
+        if self.loopback and not host_allowed(request.headers.get("Host"), self.port):
+            return web.Response(status=421, text="wrong Host for this server\n")
+        if self.token is not None:
+            query = request.query.get("token")
+            if request.path == "/" and query is not None:
+                if not token_matches(query, self.token):
+                    return self._refused_page()
+                moved = web.HTTPFound("/")
+                moved.set_cookie(
+                    TOKEN_COOKIE, self.token, httponly=True, samesite="Strict", path="/"
+                )
+                return moved
+            supplied = request.cookies.get(TOKEN_COOKIE)
+            auth = request.headers.get("Authorization", "")
+            if auth.startswith("Bearer "):
+                supplied = auth[len("Bearer ") :]
+            if not token_matches(supplied, self.token):
+                if request.path == "/":
+                    return self._refused_page()
+                return web.json_response({"error": "token required"}, status=401)
+        acts = request.method not in ("GET", "HEAD") or request.path == "/ws"
+        if acts and not origin_allowed(request.headers.get("Origin"), request.headers.get("Host")):
+            return web.json_response({"error": "cross-origin request refused"}, status=403)
+        response: web.StreamResponse = await handler(request)
+        if not response.prepared:
+            self._harden(response)
+        return response
+
+    def _harden(self, response: web.StreamResponse) -> None:
+        tiles = ""
+        if self.tiles_url:
+            scheme_host = "/".join(self.tiles_url.split("/")[:3])
+            tiles = " " + scheme_host.replace("{s}.", "*.")
+        response.headers["Content-Security-Policy"] = (
+            "default-src 'self'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+            f"img-src 'self' data: blob:{tiles}; connect-src 'self'; frame-ancestors 'none'"
+        )
+        response.headers["X-Frame-Options"] = "DENY"
+        response.headers["X-Content-Type-Options"] = "nosniff"
+        response.headers["Referrer-Policy"] = "no-referrer"
+        response.headers.setdefault("Cache-Control", "no-store")
+
+    def _refused_page(self) -> web.Response:
+        return web.Response(
+            status=401,
+            content_type="text/html",
+            text="<!doctype html><title>Token required</title><h1>Token required</h1>"
+            "<p>Open the address <code>rover web</code> printed, with its "
+            "<code>?token=</code>.</p>\n",
+        )
+
+    async def _index(self, request: web.Request) -> web.StreamResponse:
+        return web.FileResponse(self._static / "index.html")
+
+    async def _config(self, request: web.Request) -> web.Response:
+        return web.json_response(
+            {
+                "modes": [[number, name] for number, name in MODE_CHOICES],
+                "tiles_url": self.tiles_url,
+                "tiles_attribution": _TILES_ATTRIBUTION,
+                "link": str(self.gcs.url),
+                "state_period_s": STATE_PERIOD_S,
+                "system_id": self.gcs.system_id,
+            }
+        )
+
+    # -- the WebSocket ----------------------------------------------------------------
+
+    async def _ws(self, request: web.Request) -> web.StreamResponse:
+        if len(self._sockets) >= MAX_SOCKETS:
+            return web.json_response({"error": "too many pages open"}, status=503)
+        ws = web.WebSocketResponse(
+            max_msg_size=MAX_WS_MESSAGE_BYTES, heartbeat=10.0, compress=False
+        )
+        await ws.prepare(request)
+        sock = _Socket(ws)
+        self._sockets.add(sock)
+        sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
+        sock.pending.set()  # the first state at once, not at the next broadcast
+        try:
+            async for message in ws:
+                if message.type == WSMsgType.ERROR:
+                    break  # the page sends nothing the server acts on
+        finally:
+            self._sockets.discard(sock)
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await sender
+        return ws
+
+    async def _send_loop(self, sock: _Socket) -> None:
+        try:
+            while not sock.ws.closed:
+                await sock.pending.wait()
+                sock.pending.clear()
+                texts = self.gcs.view.texts_after(sock.last_text_id)
+                if texts:
+                    sock.last_text_id = texts[-1]["id"]
+                now = self.gcs.now()
+                text = state_message(self._state_json(now), texts, now)
+                await asyncio.wait_for(sock.ws.send_str(text), SEND_TIMEOUT_S)
+                sock.sent += 1
+        except (TimeoutError, ConnectionError, RuntimeError):
+            with contextlib.suppress(Exception):
+                await sock.ws.close()
+
+    def _state_json(self, now: float) -> str:
+        """The state encoded once per broadcast, whatever the number of pages."""
+        if now - self._cached[0] < STATE_PERIOD_S / 2:
+            return self._cached[1]
+        encoded = json.dumps(self.gcs.view.snapshot(now), separators=(",", ":"))
+        self._cached = (now, encoded)
+        return encoded
+
+    async def _broadcast(self) -> None:
+        while True:
+            await asyncio.sleep(STATE_PERIOD_S)
+            for sock in self._sockets:
+                if sock.pending.is_set():
+                    sock.skipped += 1  # still sending the last one: this one is skipped
+                sock.pending.set()
+
+    # -- actions ----------------------------------------------------------------------
+
+    async def _body(self, request: web.Request) -> dict[str, Any]:
+        try:
+            body = await request.json()
+        except (ValueError, UnicodeDecodeError):
+            raise web.HTTPBadRequest(text='{"error":"the body must be JSON"}') from None
+        if not isinstance(body, dict):
+            raise web.HTTPBadRequest(text='{"error":"the body must be a JSON object"}')
+        return body
+
+    @staticmethod
+    def _fail(text: str, status: int = 400) -> web.Response:
+        return web.json_response({"ok": False, "error": text}, status=status)
+
+    async def _command(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        action = body.get("action")
+        try:
+            op = await self._run_action(action, body)
+        except NoVehicleError as error:
+            return self._fail(str(error), 409)
+        except (ValueError, TypeError) as error:
+            return self._fail(str(error))
+        if op.error is not None:
+            return web.json_response({"ok": False, "error": op.error, "result": op.result})
+        return web.json_response({"ok": True, "result": op.result})
+
+    async def _run_action(self, action: Any, body: dict[str, Any]) -> Any:
+        gcs = self.gcs
+        if action == "arm":
+            return await gcs.command(_ARM_DISARM, 1.0)
+        if action == "disarm":
+            force = _FORCE if body.get("force") is True else 0.0
+            return await gcs.command(_ARM_DISARM, 0.0, force)
+        if action == "mode":
+            mode = body.get("mode")
+            if not isinstance(mode, int) or isinstance(mode, bool) or not 0 <= mode <= 255:
+                raise ValueError(f"mode must be a mode number, not {mode!r}")
+            return await gcs.command(_DO_SET_MODE, _CUSTOM_MODE_ENABLED, float(mode))
+        if action == "hold":
+            return await gcs.command(_DO_SET_MODE, _CUSTOM_MODE_ENABLED, float(_HOLD))
+        if action == "rtl":
+            return await gcs.command(_DO_SET_MODE, _CUSTOM_MODE_ENABLED, float(_RTL))
+        if action == "start":
+            return await gcs.command(_MISSION_START, 0.0, 0.0)
+        if action == "goto":
+            lat, lon = body.get("lat"), body.get("lon")
+            if not all(isinstance(v, int | float) and math.isfinite(v) for v in (lat, lon)):
+                raise ValueError("goto needs a finite lat and lon")
+            assert isinstance(lat, int | float) and isinstance(lon, int | float)
+            if not (abs(lat) <= 90 and abs(lon) <= 180):
+                raise ValueError("goto: lat/lon out of range")
+            return await gcs.command_int(
+                _DO_REPOSITION,
+                frame=_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                params=(-1.0, _REPOSITION_CHANGE_MODE, 0.0, math.nan),
+                x=round(lat * 1e7),
+                y=round(lon * 1e7),
+                z=0.0,
+            )
+        raise ValueError(f"unknown action {action!r}")
+
+    @staticmethod
+    def _plan_type(body: dict[str, Any]) -> int:
+        plan = body.get("plan", 0)
+        if plan not in PLAN_NAMES or isinstance(plan, bool):
+            raise ValueError(f"plan must be 0 (mission), 1 (fence) or 2 (rally), not {plan!r}")
+        return int(plan)
+
+    async def _mission_upload(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        try:
+            mission = mission_from_editor(body.get("rows"), self.gcs.view.home())  # type: ignore[arg-type]
+            transfer = await self.gcs.upload(mission, self._plan_type(body))
+        except (EditorError, ValueError) as error:
+            return self._fail(str(error))
+        except NoVehicleError as error:
+            return self._fail(str(error), 409)
+        except BusyError as error:
+            return self._fail(str(error), 409)
+        if transfer.error is not None:
+            return web.json_response({"ok": False, "error": transfer.error})
+        return web.json_response({"ok": True, "items": len(mission)})
+
+    async def _mission_download(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        try:
+            transfer = await self.gcs.download(self._plan_type(body))
+        except ValueError as error:
+            return self._fail(str(error))
+        except (NoVehicleError, BusyError) as error:
+            return self._fail(str(error), 409)
+        if transfer.result is None:
+            return web.json_response({"ok": False, "error": transfer.error})
+        return web.json_response({"ok": True, **editor_from_mission(transfer.result)})
+
+    async def _mission_parse(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        name, text = body.get("name"), body.get("text")
+        if not isinstance(name, str) or not isinstance(text, str):
+            return self._fail("parse needs a file name and its text")
+        name = Path(name).name[:128] or "mission"
+        try:
+            if name.lower().endswith(".plan") or text.lstrip().startswith("{"):
+                mission = parse_plan(text, name)
+            else:
+                mission = parse_wpl(text, name)
+        except MissionFileError as error:
+            return self._fail(str(error))
+        return web.json_response({"ok": True, **editor_from_mission(mission)})
+
+    async def _mission_format(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        kind = body.get("format")
+        if kind not in ("plan", "waypoints"):
+            return self._fail("format must be plan or waypoints")
+        try:
+            mission = mission_from_editor(body.get("rows"), self.gcs.view.home())  # type: ignore[arg-type]
+        except EditorError as error:
+            return self._fail(str(error))
+        text = format_plan(mission) if kind == "plan" else format_wpl(mission)
+        return web.json_response({"ok": True, "text": text, "name": f"mission.{kind}"})
+
+    # -- parameters -------------------------------------------------------------------
+
+    def _params_json(self) -> dict[str, Any]:
+        client = self.gcs.params
+        params = client.params if client is not None else {}
+        names = set(params)
+        ours = bool(names) and names == set(self._meta)
+        rows = []
+        for param in sorted(params.values(), key=lambda p: p.name):
+            row: dict[str, Any] = {
+                "name": param.name,
+                "value": _json_number(param.value),
+                "type": PARAM_TYPE_NAMES.get(param.type, str(param.type)),
+                "index": param.index,
+            }
+            spec = self._meta.get(param.name) if ours else None
+            if spec is not None:
+                row.update(_spec_json(spec))
+            rows.append(row)
+        count = client.count if client is not None else None
+        return {"params": rows, "count": count, "metadata": "rover" if ours else None}
+
+    async def _params_fetch(self, request: web.Request) -> web.Response:
+        try:
+            op = await self.gcs.param_fetch()
+        except NoVehicleError as error:
+            return self._fail(str(error), 409)
+        return web.json_response({"ok": op.error is None, "error": op.error, **self._params_json()})
+
+    async def _params_set(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        name, value = body.get("name"), body.get("value")
+        if (
+            not isinstance(name, str)
+            or isinstance(value, bool)
+            or not isinstance(value, int | float)
+        ):
+            return self._fail("set needs a name and a number")
+        spec = self._meta.get(name)
+        try:
+            op = await self.gcs.param_set(name, float(value))
+        except NoVehicleError as error:
+            return self._fail(str(error), 409)
+        except ValueError as error:
+            return self._fail(str(error))
+        reason = op.error
+        if reason is not None and spec is not None and self._params_json()["metadata"]:
+            low, high = spec.min, spec.max
+            if not low <= value <= high:
+                reason = f"{reason} (range {low:g} to {high:g} {spec.units})".replace(" )", ")")
+        return web.json_response(
+            {"ok": op.error is None, "error": reason, "name": name, "value": op.value}
+        )
+
+    async def _params_read(self, request: web.Request) -> web.Response:
+        body = await self._body(request)
+        name = body.get("name")
+        if not isinstance(name, str):
+            return self._fail("read needs a name")
+        try:
+            op = await self.gcs.param_read(name)
+        except NoVehicleError as error:
+            return self._fail(str(error), 409)
+        except ValueError as error:
+            return self._fail(str(error))
+        return web.json_response(
+            {"ok": op.error is None, "error": op.error, "name": name, "value": op.value}
+        )
+
+
+async def serve(
+    url: LinkUrl,
+    *,
+    host: str = DEFAULT_LISTEN[0],
+    port: int = DEFAULT_LISTEN[1],
+    token: str | None = None,
+    signing: Signing | None = None,
+    system_id: int = 255,
+    tiles_url: str | None = DEFAULT_TILES,
+) -> WebStation:
+    """Start a ground station on ``url`` and its web server in the running loop: one call.
+
+    ``await station.close()`` stops both. OSError if the link or the address cannot be
+    opened (nothing is left running then).
+    """
+    gcs = GroundStation(url, system_id=system_id, signing=signing)
+    await gcs.start()
+    station = WebStation(gcs, host=host, port=port, token=token, tiles_url=tiles_url, owns_gcs=True)
+    try:
+        await station.start()
+    except BaseException:
+        await gcs.close()
+        raise
+    return station

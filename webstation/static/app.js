@@ -1,0 +1,717 @@
+// Rover web ground station: the page. Plain JavaScript, no build step.
+//
+// The server pushes the vehicle's state over a WebSocket (/ws) ten times a second; the
+// page draws it (map, status, log) and sends actions as JSON POSTs to /api/... . The
+// mission being edited lives here, as rows (waypoint, rtl, jump, raw); the server turns
+// them into MAVLink mission items, and files into rows, with the project's own code.
+// For tests and tools the page keeps its state in window.rover and in data- attributes
+// of <body> (ready, server, mission-state).
+"use strict";
+
+(function () {
+  const $ = (id) => document.getElementById(id);
+  const TRAIL_POINTS = 600;
+  const rover = {
+    config: null,
+    state: null,
+    stateCount: 0,
+    rows: [],
+    currentSeq: null,
+    lastUpload: null,
+    params: new Map(),
+    paramsMeta: null,
+    lagMs: [],
+    wsOpen: false,
+  };
+  window.rover = rover;
+
+  // -- helpers ------------------------------------------------------------------------
+
+  function el(tag, attrs, ...children) {
+    const node = document.createElement(tag);
+    for (const [k, v] of Object.entries(attrs || {})) {
+      if (k === "class") node.className = v;
+      else if (k === "text") node.textContent = v;
+      else if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
+      else node.setAttribute(k, v);
+    }
+    for (const c of children) node.append(c);
+    return node;
+  }
+
+  let toastTimer = null;
+  function toast(text, bad) {
+    const t = $("toast");
+    t.textContent = text;
+    t.className = "toast" + (bad ? " bad" : "");
+    clearTimeout(toastTimer);
+    toastTimer = setTimeout(() => t.classList.add("hidden"), bad ? 6000 : 3000);
+  }
+
+  async function api(path, body) {
+    let response;
+    try {
+      response = await fetch(path, {
+        method: "POST",
+        headers: { "Content-Type": "application/json" },
+        body: JSON.stringify(body || {}),
+        credentials: "same-origin",
+      });
+    } catch (error) {
+      return { ok: false, error: "server unreachable" };
+    }
+    try {
+      return await response.json();
+    } catch (error) {
+      return { ok: false, error: `HTTP ${response.status}` };
+    }
+  }
+
+  function confirmBox(text) {
+    return new Promise((resolve) => {
+      $("confirm-text").textContent = text;
+      $("confirm").classList.remove("hidden");
+      const done = (value) => {
+        $("confirm").classList.add("hidden");
+        $("confirm-ok").onclick = null;
+        $("confirm-cancel").onclick = null;
+        resolve(value);
+      };
+      $("confirm-ok").onclick = () => done(true);
+      $("confirm-cancel").onclick = () => done(false);
+      $("confirm-ok").focus();
+    });
+  }
+
+  function fmt(value, digits, unit) {
+    if (value === null || value === undefined) return "—";
+    return `${Number(value).toFixed(digits)}${unit ? " " + unit : ""}`;
+  }
+
+  // -- the map ------------------------------------------------------------------------
+
+  let map, vehicleMarker, trail, homeMarker, missionLine, gotoMarker, gridLayer;
+  let wpMarkers = [];
+  let gridRefLat = 0;
+  let centred = false;
+  let gotoMode = false;
+  let activeTab = "status";
+
+  // A plain metric grid, drawn in the browser: the map a rover in a field gets when
+  // the tiles cannot be reached (lines every 1, 2 or 5 x 10^n metres, at least ~40 px
+  // apart, every fifth darker; the spacing is shown bottom left).
+  function gridSpacingM(zoom) {
+    const mPerPx = (156543.03392 * Math.cos((gridRefLat * Math.PI) / 180)) / 2 ** zoom;
+    const want = mPerPx * 40;
+    const exp = 10 ** Math.floor(Math.log10(want));
+    for (const f of [1, 2, 5, 10]) if (f * exp >= want) return f * exp;
+    return 10 * exp;
+  }
+
+  const MetricGrid = L.GridLayer.extend({
+    createTile: function (coords) {
+      const tile = document.createElement("canvas");
+      const size = this.getTileSize();
+      tile.width = size.x;
+      tile.height = size.y;
+      const ctx = tile.getContext("2d");
+      ctx.fillStyle = "#e9ede9";
+      ctx.fillRect(0, 0, size.x, size.y);
+      const z = coords.z;
+      const spacing = gridSpacingM(z);
+      const dLat = spacing / 111320;
+      const dLon = spacing / (111320 * Math.cos((gridRefLat * Math.PI) / 180));
+      const nwPoint = coords.scaleBy(size);
+      const nw = map.unproject(nwPoint, z);
+      const se = map.unproject(nwPoint.add(size), z);
+      const line = (index, x0, y0, x1, y1) => {
+        ctx.strokeStyle = index % 5 === 0 ? "#9aa89e" : "#cbd3cd";
+        ctx.lineWidth = index % 5 === 0 ? 1.5 : 1;
+        ctx.beginPath();
+        ctx.moveTo(x0, y0);
+        ctx.lineTo(x1, y1);
+        ctx.stroke();
+      };
+      for (let i = Math.ceil(se.lat / dLat); i * dLat <= nw.lat; i++) {
+        const y = map.project([i * dLat, nw.lng], z).y - nwPoint.y;
+        line(Math.abs(i), 0, y, size.x, y);
+      }
+      for (let i = Math.ceil(nw.lng / dLon); i * dLon <= se.lng; i++) {
+        const x = map.project([nw.lat, i * dLon], z).x - nwPoint.x;
+        line(Math.abs(i), x, 0, x, size.y);
+      }
+      return tile;
+    },
+  });
+
+  let tilesOnline = null; // null: not known yet
+  function updateGridLabel() {
+    const offline = tilesOnline === false ? " (map tiles unreachable)" : "";
+    $("grid-label").textContent = `grid ${gridSpacingM(map.getZoom())} m${offline}`;
+    document.body.dataset.tiles = tilesOnline === null ? "unknown" : tilesOnline ? "online" : "offline";
+  }
+
+  // Online tiles over the grid while they load; at the first failure the layer goes
+  // (no storm of failed requests in a field without internet) and one tile is tried
+  // again every minute, the layer coming back when it loads.
+  function addTiles(url) {
+    const layer = L.tileLayer(url, {
+      maxZoom: 22,
+      maxNativeZoom: 19,
+      attribution: rover.config.tiles_attribution,
+      zIndex: 1,
+    });
+    layer.on("tileload", () => {
+      if (tilesOnline !== true) {
+        tilesOnline = true;
+        updateGridLabel();
+      }
+    });
+    layer.on("tileerror", () => {
+      if (!map.hasLayer(layer)) return;
+      tilesOnline = false;
+      updateGridLabel();
+      map.removeLayer(layer);
+      setTimeout(() => probeTiles(url, layer), 60000);
+    });
+    layer.addTo(map);
+  }
+
+  function probeTiles(url, layer) {
+    const probe = new Image();
+    probe.onload = () => layer.addTo(map);
+    probe.onerror = () => setTimeout(() => probeTiles(url, layer), 60000);
+    probe.src = url.replace("{s}", "a").replace("{z}", "0").replace("{x}", "0").replace("{y}", "0").replace("{r}", "");
+  }
+
+  function vehicleIcon() {
+    return L.divIcon({
+      className: "vehicle-icon",
+      iconSize: [34, 34],
+      iconAnchor: [17, 17],
+      html:
+        '<svg viewBox="0 0 34 34"><path d="M17 2 L29 30 L17 23 L5 30 Z" ' +
+        'fill="#d32f2f" stroke="#fff" stroke-width="2.5" stroke-linejoin="round"/></svg>',
+    });
+  }
+
+  function wpIcon(label, current) {
+    return L.divIcon({
+      className: "",
+      iconSize: [28, 28],
+      iconAnchor: [14, 14],
+      html: `<div class="wp-icon${current ? " current" : ""}">${label}</div>`,
+    });
+  }
+
+  function initMap() {
+    map = L.map("map", { zoomControl: true, attributionControl: true }).setView([0, 0], 2);
+    rover.map = map; // for tools and tests
+    gridLayer = new MetricGrid({ maxZoom: 22, zIndex: 0 });
+    gridLayer.addTo(map);
+    L.control.scale({ imperial: false }).addTo(map);
+    trail = L.polyline([], { color: "#d32f2f", weight: 3, opacity: 0.6 }).addTo(map);
+    missionLine = L.polyline([], { color: "#1d5fa8", weight: 3, dashArray: "6 6" }).addTo(map);
+    map.on("zoomend", updateGridLabel);
+    map.on("click", onMapClick);
+    updateGridLabel();
+  }
+
+  async function onMapClick(event) {
+    const { lat, lng } = event.latlng;
+    if (gotoMode) {
+      setGotoMode(false);
+      const ok = await confirmBox(`Drive to ${lat.toFixed(6)}, ${lng.toFixed(6)} in GUIDED?`);
+      if (!ok) return;
+      if (gotoMarker) gotoMarker.remove();
+      gotoMarker = L.marker([lat, lng], {
+        icon: L.divIcon({ className: "goto-icon", iconSize: [22, 22] }),
+        interactive: false,
+      }).addTo(map);
+      const reply = await api("/api/command", { action: "goto", lat: lat, lon: lng });
+      toast(reply.ok ? "Going there (GUIDED)" : `Go here refused: ${reply.error}`, !reply.ok);
+      return;
+    }
+    if (activeTab === "plan") {
+      rover.rows.push({ kind: "waypoint", lat: lat, lon: lng, alt_m: 0, hold_s: 0, radius_m: 0, speed_mps: null });
+      renderPlan();
+    }
+  }
+
+  function setGotoMode(on) {
+    gotoMode = on;
+    $("goto-btn").setAttribute("aria-pressed", on ? "true" : "false");
+    $("map-hint").textContent = "Tap the map where the rover should go";
+    $("map-hint").classList.toggle("hidden", !on);
+  }
+
+  // -- the mission editor -------------------------------------------------------------
+
+  function rowLabel(row, number) {
+    if (row.kind === "waypoint") return `${number}`;
+    if (row.kind === "rtl") return "R";
+    if (row.kind === "jump") return "J";
+    return "•";
+  }
+
+  function drawPlanOnMap() {
+    for (const m of wpMarkers) m.remove();
+    wpMarkers = [];
+    const points = [];
+    const home = rover.state && rover.state.home;
+    rover.rows.forEach((row, i) => {
+      const hasPos = row.kind === "waypoint" || (row.kind === "raw" && row.has_position);
+      if (row.kind === "rtl" && home) points.push([home.lat, home.lon]);
+      if (!hasPos) return;
+      points.push([row.lat, row.lon]);
+      const marker = L.marker([row.lat, row.lon], {
+        icon: wpIcon(rowLabel(row, i + 1), rover.currentSeq === i + 1),
+        draggable: row.kind === "waypoint",
+        title: `Row ${i + 1}`,
+      });
+      marker.on("dragend", () => {
+        const p = marker.getLatLng();
+        row.lat = p.lat;
+        row.lon = p.lng;
+        renderPlan();
+      });
+      marker.addTo(map);
+      wpMarkers.push(marker);
+    });
+    const start = home ? [[home.lat, home.lon]] : [];
+    missionLine.setLatLngs(start.concat(points));
+  }
+
+  function numberField(row, key, label, placeholder) {
+    const input = el("input", {
+      type: "number",
+      step: "any",
+      inputmode: "decimal",
+      value: row[key] === null || row[key] === undefined ? "" : String(row[key]),
+      placeholder: placeholder || "",
+      "data-key": key,
+    });
+    input.addEventListener("change", () => {
+      const text = input.value.trim();
+      row[key] = text === "" ? (key === "speed_mps" ? null : 0) : Number(text);
+    });
+    return el("label", {}, label, input);
+  }
+
+  function renderPlan() {
+    const list = $("plan-list");
+    list.replaceChildren();
+    rover.rows.forEach((row, i) => {
+      const number = i + 1;
+      const del = el("button", { class: "btn del", "aria-label": `Delete row ${number}`, text: "✕" });
+      del.addEventListener("click", () => {
+        rover.rows.splice(i, 1);
+        renderPlan();
+      });
+      let title;
+      if (row.kind === "waypoint") title = `${number}. Waypoint`;
+      else if (row.kind === "rtl") title = `${number}. Return to launch`;
+      else if (row.kind === "jump") title = `${number}. Jump to ${row.target} (×${row.repeat})`;
+      else title = `${number}. Command ${row.command}`;
+      const item = el("li", { class: rover.currentSeq === number ? "current" : "", "data-row": String(number) },
+        el("div", { class: "head" }, el("span", { class: "title", text: title }), del));
+      if (row.kind === "waypoint") {
+        item.append(
+          el("div", { class: "fields" },
+            numberField(row, "speed_mps", "Speed m/s", "—"),
+            numberField(row, "hold_s", "Hold s"),
+            numberField(row, "radius_m", "Radius m", "0: default")),
+          el("div", { class: "hint", text: `${row.lat.toFixed(6)}, ${row.lon.toFixed(6)}` }));
+      } else if (row.kind === "jump") {
+        item.append(el("div", { class: "fields" }, numberField(row, "target", "Row"), numberField(row, "repeat", "Repeat")));
+      }
+      list.append(item);
+    });
+    drawPlanOnMap();
+  }
+
+  function planStatus(text, kind) {
+    const s = $("plan-status");
+    s.textContent = text;
+    s.className = "status-line" + (kind ? " " + kind : "");
+  }
+
+  async function uploadPlan() {
+    if (!rover.rows.length) {
+      planStatus("Nothing to upload: tap the map to add waypoints.", "bad");
+      return;
+    }
+    planStatus("Uploading…");
+    const reply = await api("/api/mission/upload", { rows: rover.rows, plan: 0 });
+    if (reply.ok) {
+      rover.lastUpload = { rows: rover.rows.length, items: reply.items };
+      document.body.dataset.uploaded = String(reply.items);
+      planStatus(`Uploaded ${reply.items - 1} items.`, "ok");
+    } else {
+      planStatus(`Upload failed: ${reply.error}`, "bad");
+    }
+  }
+
+  async function downloadPlan() {
+    planStatus("Downloading…");
+    const reply = await api("/api/mission/download", { plan: 0 });
+    if (reply.ok) {
+      rover.rows = reply.rows;
+      renderPlan();
+      planStatus(`Downloaded ${reply.rows.length} rows.`, "ok");
+    } else {
+      planStatus(`Download failed: ${reply.error}`, "bad");
+    }
+  }
+
+  async function openFile(file) {
+    if (!file) return;
+    if (file.size > 1000000) {
+      planStatus("That file is too large for a mission.", "bad");
+      return;
+    }
+    const text = await file.text();
+    const reply = await api("/api/mission/parse", { name: file.name, text: text });
+    if (reply.ok) {
+      rover.rows = reply.rows;
+      renderPlan();
+      fitPlan();
+      planStatus(`Opened ${file.name}: ${reply.rows.length} rows (not uploaded yet).`, "ok");
+    } else {
+      planStatus(`Cannot open ${file.name}: ${reply.error}`, "bad");
+    }
+  }
+
+  async function savePlan(format) {
+    const reply = await api("/api/mission/format", { rows: rover.rows, format: format });
+    if (!reply.ok) {
+      planStatus(`Cannot save: ${reply.error}`, "bad");
+      return;
+    }
+    const blob = new Blob([reply.text], { type: "text/plain" });
+    const a = el("a", { href: URL.createObjectURL(blob), download: reply.name });
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+    planStatus(`Saved ${reply.name}.`, "ok");
+  }
+
+  function fitPlan() {
+    const pts = rover.rows.filter((r) => r.kind === "waypoint").map((r) => [r.lat, r.lon]);
+    if (pts.length) map.fitBounds(L.latLngBounds(pts).pad(0.3), { maxZoom: 19 });
+  }
+
+  // -- actions ------------------------------------------------------------------------
+
+  async function command(body, what) {
+    const reply = await api("/api/command", body);
+    toast(reply.ok ? `${what}: accepted` : `${what} refused: ${reply.error}`, !reply.ok);
+    return reply;
+  }
+
+  async function armOrDisarm() {
+    const armed = rover.state && rover.state.armed;
+    const ok = await confirmBox(armed ? "Disarm the rover? Its motors stop." : "Arm the rover? It may move.");
+    if (!ok) return;
+    await command({ action: armed ? "disarm" : "arm" }, armed ? "Disarm" : "Arm");
+  }
+
+  // -- parameters ---------------------------------------------------------------------
+
+  function paramStatus(text, kind) {
+    const s = $("param-status");
+    s.textContent = text;
+    s.className = "status-line" + (kind ? " " + kind : "");
+  }
+
+  async function fetchParams() {
+    paramStatus("Reading parameters…");
+    const reply = await api("/api/params/fetch", {});
+    if (!reply.params) {
+      paramStatus(`Cannot read parameters: ${reply.error}`, "bad");
+      return;
+    }
+    rover.params = new Map(reply.params.map((p) => [p.name, p]));
+    rover.paramsMeta = reply.metadata;
+    const note = reply.metadata ? "" : " (no descriptions for this vehicle)";
+    paramStatus(reply.ok ? `${reply.params.length} parameters${note}.` : `${reply.params.length} parameters; ${reply.error}`, reply.ok ? "" : "bad");
+    document.body.dataset.params = String(reply.params.length);
+    renderParams();
+  }
+
+  function renderParams() {
+    const query = $("param-search").value.trim().toUpperCase();
+    const list = $("param-list");
+    list.replaceChildren();
+    let shown = 0;
+    for (const p of rover.params.values()) {
+      const text = (p.name + " " + (p.description || "")).toUpperCase();
+      if (query && !text.includes(query)) continue;
+      if (++shown > 200) break;
+      list.append(paramRow(p));
+    }
+    if (shown > 200) list.append(el("p", { class: "hint", text: "More match: refine the search." }));
+  }
+
+  // A float32 from the wire shown as the number it stands for (1.7, not 1.70000005).
+  function paramText(v) {
+    return v === null || v === undefined ? "" : String(Number(Number(v).toPrecision(7)));
+  }
+
+  function paramRow(p) {
+    const msg = el("span", { class: "msg" });
+    let input;
+    if (p.values && p.values.length) {
+      input = el("select", { "aria-label": p.name });
+      for (const [v, meaning] of p.values) {
+        const option = el("option", { value: String(v), text: `${v}: ${meaning}` });
+        if (v === p.value) option.selected = true;
+        input.append(option);
+      }
+    } else {
+      input = el("input", { type: "number", step: "any", value: paramText(p.value), "aria-label": p.name });
+      if (p.min !== undefined) input.min = String(p.min);
+      if (p.max !== undefined) input.max = String(p.max);
+    }
+    const setBtn = el("button", { class: "btn", text: "Set" });
+    const readBtn = el("button", { class: "btn", text: "Read" });
+    setBtn.addEventListener("click", async () => {
+      const value = Number(input.value);
+      if (input.value.trim() === "" || !Number.isFinite(value)) {
+        msg.textContent = "not a number";
+        msg.className = "msg bad";
+        return;
+      }
+      msg.textContent = "setting…";
+      msg.className = "msg";
+      const reply = await api("/api/params/set", { name: p.name, value: value });
+      if (reply.value !== null && reply.value !== undefined) {
+        p.value = reply.value;
+        input.value = paramText(reply.value);
+      }
+      msg.textContent = reply.ok ? `set to ${paramText(reply.value)}` : reply.error;
+      msg.className = "msg " + (reply.ok ? "ok" : "bad");
+    });
+    input.addEventListener("keydown", (e) => { if (e.key === "Enter") setBtn.click(); });
+    readBtn.addEventListener("click", async () => {
+      msg.textContent = "reading…";
+      msg.className = "msg";
+      const reply = await api("/api/params/read", { name: p.name });
+      if (reply.ok) {
+        p.value = reply.value;
+        input.value = paramText(reply.value);
+        msg.textContent = `read ${paramText(reply.value)}`;
+        msg.className = "msg ok";
+      } else {
+        msg.textContent = reply.error;
+        msg.className = "msg bad";
+      }
+    });
+    const range = p.min !== undefined ? `${p.min} … ${p.max}` : "";
+    const meta = [p.units, range, p.type].filter(Boolean).join(" · ");
+    return el("div", { class: "param", "data-name": p.name },
+      el("div", { class: "name", text: p.name }),
+      p.description ? el("div", { class: "meta", text: p.description }) : "",
+      el("div", { class: "meta", text: meta }),
+      el("div", { class: "edit" }, input, setBtn, readBtn, msg));
+  }
+
+  // -- live state ---------------------------------------------------------------------
+
+  function pill(id, text, kind) {
+    const p = $(id);
+    p.textContent = text;
+    p.className = "pill" + (kind ? " " + kind : "");
+  }
+
+  function applyState(message) {
+    const s = message.state;
+    rover.state = s;
+    rover.stateCount += 1;
+    const connected = s.connected;
+    const age = s.heartbeat_age_s;
+    pill("link-pill", connected ? `Link OK ${fmt(age, 1, "s")}` : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
+    pill("mode-pill", s.mode || "—", "");
+    pill("armed-pill", s.armed === undefined ? "—" : s.armed ? "ARMED" : "Disarmed", s.armed ? "warn" : "");
+    $("arm-btn").textContent = s.armed ? "Disarm" : "Arm";
+    $("arm-btn").classList.toggle("danger", !!s.armed);
+    const sel = $("mode-select");
+    if (s.mode_number !== undefined && document.activeElement !== sel) sel.value = String(s.mode_number);
+    const linkBanner = $("link-banner");
+    if (s.sysid && !connected) {
+      linkBanner.textContent = `Vehicle link lost: no heartbeat for ${fmt(age, 1, "s")}`;
+      linkBanner.classList.remove("hidden");
+    } else linkBanner.classList.add("hidden");
+    $("failsafe-banner").classList.toggle("hidden", !s.failsafe);
+    $("st-vehicle").textContent = s.vehicle || "—";
+    $("st-link").textContent = connected ? `OK, last heartbeat ${fmt(age, 1, "s")} ago` : "—";
+    $("st-mode").textContent = s.mode || "—";
+    $("st-armed").textContent = s.armed === undefined ? "—" : s.armed ? "ARMED" : "disarmed";
+    $("st-gps").textContent = s.gps_text || "—";
+    $("st-ekf").textContent = s.estimator_text || "—";
+    $("st-battery").textContent = s.battery_text || "—";
+    $("st-speed").textContent = s.speed_mps === undefined ? "—" : fmt(s.speed_mps, 2, "m/s");
+    $("st-xtrack").textContent = s.nav ? fmt(s.nav.xtrack_m, 2, "m") : "—";
+    $("st-wp").textContent = s.waypoint_text || "—";
+    const mission = s.mission;
+    $("st-mission").textContent = mission ? `${mission.state}${mission.total ? ` (${mission.seq} / ${mission.total})` : ""}` : "—";
+    document.body.dataset.missionState = mission ? mission.state : "";
+    document.body.dataset.missionSeq = mission ? String(mission.seq) : "";
+    document.body.dataset.mode = s.mode || "";
+    document.body.dataset.armed = s.armed ? "yes" : "no";
+    const seq = mission && mission.state === "active" ? mission.seq : null;
+    if (seq !== rover.currentSeq) {
+      rover.currentSeq = seq;
+      if (activeTab === "plan") renderPlan();
+      else drawPlanOnMap();
+    }
+    const pos = s.position;
+    if (pos) {
+      $("st-pos").textContent = `${pos.lat.toFixed(7)}, ${pos.lon.toFixed(7)}`;
+      const ll = [pos.lat, pos.lon];
+      if (!vehicleMarker) {
+        vehicleMarker = L.marker(ll, { icon: vehicleIcon(), interactive: false, zIndexOffset: 1000 }).addTo(map);
+        rover.vehicleMarker = vehicleMarker;
+      } else vehicleMarker.setLatLng(ll);
+      const svg = vehicleMarker.getElement() && vehicleMarker.getElement().querySelector("svg");
+      if (svg && pos.heading_deg !== null) svg.style.transform = `rotate(${pos.heading_deg}deg)`;
+      const points = trail.getLatLngs();
+      const last = points[points.length - 1];
+      if (!last || last.lat !== pos.lat || last.lng !== pos.lon) {
+        trail.addLatLng(ll);
+        if (points.length > TRAIL_POINTS) trail.setLatLngs(points.slice(-TRAIL_POINTS));
+      }
+      if (!centred) {
+        centred = true;
+        if (gridRefLat !== pos.lat) {
+          gridRefLat = pos.lat;
+          gridLayer.redraw();
+        }
+        map.setView(ll, 18);
+        // Tiles only once the map is where the rover is: no world view fetched first.
+        if (rover.config && rover.config.tiles_url) addTiles(rover.config.tiles_url);
+      }
+      if (s.system_time) measureLag(pos, s.system_time);
+    }
+    if (s.home) {
+      const hl = [s.home.lat, s.home.lon];
+      if (!homeMarker) {
+        homeMarker = L.marker(hl, {
+          icon: L.divIcon({ className: "", iconSize: [26, 26], iconAnchor: [13, 13], html: '<div class="home-icon">H</div>' }),
+          interactive: false,
+        }).addTo(map);
+        drawPlanOnMap();
+      } else homeMarker.setLatLng(hl);
+    }
+    for (const line of message.texts) {
+      const item = el("li", { class: `sev-${line.severity}`, text: `[${line.level}] ${line.text}` });
+      $("log-list").prepend(item);
+      if (line.severity <= 3) toast(line.text, true);
+    }
+    while ($("log-list").childElementCount > 300) $("log-list").lastChild.remove();
+    if (document.body.dataset.ready !== "yes" && connected) document.body.dataset.ready = "yes";
+  }
+
+  // How far the position shown lags the vehicle's clock: the vehicle's wall time at
+  // the position's time_boot_ms, from the latest SYSTEM_TIME, against the browser's
+  // clock (same machine, or clocks in sync).
+  function measureLag(pos, st) {
+    if (!st.unix_us) return;
+    const vehicleMs = st.unix_us / 1000 + (pos.time_boot_ms - st.boot_ms);
+    const lag = Date.now() - vehicleMs;
+    rover.lagMs.push(lag);
+    if (rover.lagMs.length > 100) rover.lagMs.shift();
+  }
+
+  // -- the socket ---------------------------------------------------------------------
+
+  let retryMs = 500;
+  function connect() {
+    const scheme = location.protocol === "https:" ? "wss" : "ws";
+    const ws = new WebSocket(`${scheme}://${location.host}/ws`);
+    ws.onopen = () => {
+      rover.wsOpen = true;
+      retryMs = 500;
+      document.body.dataset.server = "open";
+      $("server-banner").classList.add("hidden");
+    };
+    ws.onmessage = (event) => {
+      let message;
+      try {
+        message = JSON.parse(event.data);
+      } catch (error) {
+        return;
+      }
+      if (message.type === "state") applyState(message);
+    };
+    ws.onclose = () => {
+      rover.wsOpen = false;
+      document.body.dataset.server = "lost";
+      $("server-banner").classList.remove("hidden");
+      setTimeout(connect, retryMs);
+      retryMs = Math.min(retryMs * 2, 5000);
+    };
+    ws.onerror = () => {};
+  }
+
+  // -- wiring -------------------------------------------------------------------------
+
+  function showTab(name) {
+    activeTab = name;
+    for (const t of document.querySelectorAll(".tab")) t.classList.toggle("active", t.dataset.tab === name);
+    for (const body of document.querySelectorAll(".tab-body")) body.classList.toggle("hidden", body.id !== `tab-${name}`);
+    if (name === "params" && rover.params.size === 0) fetchParams();
+    if (name === "plan") renderPlan();
+  }
+
+  async function start() {
+    try {
+      const response = await fetch("/api/config", { credentials: "same-origin" });
+      rover.config = await response.json();
+    } catch (error) {
+      rover.config = { modes: [], tiles_url: null };
+    }
+    const sel = $("mode-select");
+    for (const [number, name] of rover.config.modes || []) sel.append(el("option", { value: String(number), text: name }));
+    initMap();
+    for (const t of document.querySelectorAll(".tab")) t.addEventListener("click", () => showTab(t.dataset.tab));
+    sel.addEventListener("change", () => command({ action: "mode", mode: Number(sel.value) }, `Mode ${sel.options[sel.selectedIndex].text}`));
+    $("arm-btn").addEventListener("click", armOrDisarm);
+    $("start-btn").addEventListener("click", async () => {
+      if (await confirmBox("Start the mission (AUTO)?")) command({ action: "start" }, "Start mission");
+    });
+    $("goto-btn").addEventListener("click", () => setGotoMode(!gotoMode));
+    $("hold-btn").addEventListener("click", () => command({ action: "hold" }, "HOLD"));
+    $("rtl-btn").addEventListener("click", async () => {
+      if (await confirmBox("Return to launch (RTL)?")) command({ action: "rtl" }, "RTL");
+    });
+    $("center-btn").addEventListener("click", () => {
+      if (vehicleMarker) map.panTo(vehicleMarker.getLatLng());
+    });
+    $("trail-btn").addEventListener("click", () => trail.setLatLngs([]));
+    $("upload-btn").addEventListener("click", uploadPlan);
+    $("download-btn").addEventListener("click", downloadPlan);
+    $("rtl-item-btn").addEventListener("click", () => {
+      rover.rows.push({ kind: "rtl" });
+      renderPlan();
+    });
+    $("clear-btn").addEventListener("click", () => {
+      rover.rows = [];
+      renderPlan();
+      planStatus("Cleared (the vehicle keeps its mission until you upload).");
+    });
+    $("open-file").addEventListener("change", (e) => {
+      openFile(e.target.files[0]);
+      e.target.value = "";
+    });
+    $("save-plan-btn").addEventListener("click", () => savePlan("plan"));
+    $("save-wpl-btn").addEventListener("click", () => savePlan("waypoints"));
+    $("param-search").addEventListener("input", renderParams);
+    $("param-refresh").addEventListener("click", fetchParams);
+    document.body.dataset.page = "loaded";
+    connect();
+  }
+
+  document.addEventListener("DOMContentLoaded", start);
+})();

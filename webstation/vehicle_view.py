@@ -1,0 +1,292 @@
+"""What the web page shows of one vehicle: its telemetry folded into a JSON-ready dict.
+
+Theory of operation
+-------------------
+:class:`VehicleView` watches one vehicle exactly as ``rover monitor`` does: it holds a
+:class:`~mavlink_bridge.monitor.MonitorState` (which chooses the vehicle, drops values
+no vehicle can mean, and words the GPS, estimator, battery and link lines), and beside
+it keeps the numbers the map and the status panel need: position, heading, speed, home,
+mission progress, cross-track error, GPS fix, the latest SYSTEM_TIME (for measuring
+the page's lag), and the STATUSTEXT log with increasing ids (so that each page is sent
+only the lines it has not had).
+
+:meth:`VehicleView.snapshot` is the dict the WebSocket sends ten times a second;
+everything in it is a JSON number, string, bool or None (never NaN). The module reads no
+clock and does no I/O: time is ``now``, monotonic seconds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.messages import (
+    Attitude,
+    EkfStatusReport,
+    GlobalPositionInt,
+    GpsRawInt,
+    Heartbeat,
+    HomePosition,
+    MissionCurrent,
+    MissionItemReached,
+    NavControllerOutput,
+    Statustext,
+    SystemTime,
+    VfrHud,
+)
+from mavlink_bridge.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState
+
+__all__ = ["LOG_LINES", "MODE_CHOICES", "TextLine", "VehicleView"]
+
+#: STATUSTEXT lines kept for pages that connect later.
+LOG_LINES = 200
+#: The modes the page offers (ArduRover's numbers), in the order shown.
+MODE_CHOICES: tuple[tuple[int, str], ...] = (
+    (0, "MANUAL"),
+    (4, "HOLD"),
+    (10, "AUTO"),
+    (15, "GUIDED"),
+    (11, "RTL"),
+    (12, "SMART_RTL"),
+    (5, "LOITER"),
+    (3, "STEERING"),
+    (1, "ACRO"),
+)
+_DEG_E7 = 1e7
+_AUTOPILOT_COMPONENT = 1
+_ARMED = 128
+_CUSTOM_MODE = 1
+_MAV_STATE_CRITICAL = 5
+_MAV_STATE_EMERGENCY = 6
+_FIX_NAMES = ("no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP")
+_SEVERITY_NAMES = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
+_MISSION_STATES = {
+    0: "unknown",
+    1: "no mission",
+    2: "not started",
+    3: "active",
+    4: "paused",
+    5: "complete",
+}
+_LABEL_WIDTH = 11
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TextLine:
+    """One STATUSTEXT (chunks joined), numbered from 1 in the order received."""
+
+    id: int
+    severity: int
+    text: str
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def _printable(text: str) -> str:
+    return "".join(c if " " <= c <= "~" else "?" for c in text)
+
+
+class VehicleView:
+    """The page's view of one vehicle (``sysid``, or the first one heard)."""
+
+    def __init__(self, sysid: int | None = None) -> None:
+        self.monitor = MonitorState(sysid)
+        self._heartbeat: Heartbeat | None = None
+        self._heartbeat_s: float | None = None
+        self._position: GlobalPositionInt | None = None
+        self._position_s: float | None = None
+        self._yaw_deg: float | None = None
+        self._hud: VfrHud | None = None
+        self._home: HomePosition | None = None
+        self._mission: MissionCurrent | None = None
+        self._reached: int | None = None
+        self._nav: NavControllerOutput | None = None
+        self._gps: GpsRawInt | None = None
+        self._ekf_flags: int | None = None
+        self._system_time: SystemTime | None = None
+        self._system_time_s: float | None = None
+        self.texts: deque[TextLine] = deque(maxlen=LOG_LINES)
+        self._text_id = 0
+        self._last_chunk: tuple[int, int] | None = None  # (statustext id, chunk_seq)
+        self.frames = 0
+
+    @property
+    def sysid(self) -> int | None:
+        return self.monitor.sysid
+
+    @property
+    def heartbeat(self) -> Heartbeat | None:
+        return self._heartbeat
+
+    @property
+    def last_text_id(self) -> int:
+        return self._text_id
+
+    def home(self) -> tuple[float, float, float] | None:
+        """Home as (lat deg, lon deg, alt m AMSL), once HOME_POSITION came."""
+        h = self._home
+        if h is None:
+            return None
+        return h.latitude / _DEG_E7, h.longitude / _DEG_E7, h.altitude / 1000
+
+    def connected(self, now: float) -> bool:
+        return self._heartbeat_s is not None and now - self._heartbeat_s < LINK_LOST_S
+
+    # -- in ---------------------------------------------------------------------------
+
+    def receive(self, frame: Frame, now: float) -> None:
+        self.monitor.receive(frame, now)
+        if frame.src_system != self.monitor.sysid or frame.src_component != _AUTOPILOT_COMPONENT:
+            return
+        self.frames += 1
+        message = frame.message
+        if isinstance(message, Heartbeat):
+            if message.type != 6:  # not a GCS speaking with the vehicle's id
+                self._heartbeat = message
+                self._heartbeat_s = now
+        elif isinstance(message, GlobalPositionInt):
+            if abs(message.lat) <= 90 * _DEG_E7 and abs(message.lon) <= 180 * _DEG_E7:
+                self._position = message
+                self._position_s = now
+        elif isinstance(message, Attitude):
+            if math.isfinite(message.yaw):
+                self._yaw_deg = math.degrees(message.yaw) % 360
+        elif isinstance(message, VfrHud):
+            self._hud = message
+        elif isinstance(message, HomePosition):
+            self._home = message
+        elif isinstance(message, MissionCurrent):
+            self._mission = message
+        elif isinstance(message, MissionItemReached):
+            self._reached = message.seq
+        elif isinstance(message, NavControllerOutput):
+            self._nav = message
+        elif isinstance(message, GpsRawInt):
+            self._gps = message
+        elif isinstance(message, EkfStatusReport):
+            self._ekf_flags = message.flags
+        elif isinstance(message, SystemTime):
+            self._system_time = message
+            self._system_time_s = now
+        elif isinstance(message, Statustext):
+            self.handle_statustext(message)
+
+    def handle_statustext(self, message: Statustext) -> None:
+        text = _printable(message.text)
+        last = self.texts[-1] if self.texts else None
+        chunk = self._last_chunk
+        if (
+            message.id != 0
+            and last is not None
+            and chunk is not None
+            and chunk == (message.id, message.chunk_seq - 1)
+        ):
+            self.texts[-1] = TextLine(id=last.id, severity=last.severity, text=last.text + text)
+            self._last_chunk = (message.id, message.chunk_seq)
+            return
+        self._text_id += 1
+        self.texts.append(TextLine(id=self._text_id, severity=message.severity, text=text))
+        self._last_chunk = (message.id, message.chunk_seq) if message.id != 0 else None
+
+    # -- out --------------------------------------------------------------------------
+
+    def texts_after(self, text_id: int) -> list[dict[str, Any]]:
+        """The log lines numbered above ``text_id``, oldest first."""
+        return [
+            {
+                "id": t.id,
+                "severity": t.severity,
+                "level": _SEVERITY_NAMES[t.severity] if 0 <= t.severity < 8 else str(t.severity),
+                "text": t.text,
+            }
+            for t in self.texts
+            if t.id > text_id
+        ]
+
+    def snapshot(self, now: float) -> dict[str, Any]:
+        """The page's state at ``now`` (see the module doc)."""
+        hb = self._heartbeat
+        age_s = None if self._heartbeat_s is None else max(0.0, now - self._heartbeat_s)
+        lines = {}
+        for line in self.monitor.render(now):
+            label, text = line[:_LABEL_WIDTH].strip(), line[_LABEL_WIDTH:].strip()
+            if label and text:
+                lines[label.lower()] = text
+        state: dict[str, Any] = {
+            "sysid": self.monitor.sysid,
+            "connected": self.connected(now),
+            "heartbeat_age_s": None if age_s is None else round(age_s, 2),
+            "vehicle": lines.get("vehicle"),
+            "gps_text": lines.get("gps"),
+            "estimator_text": lines.get("estimator"),
+            "battery_text": lines.get("battery"),
+            "waypoint_text": lines.get("waypoint"),
+        }
+        if hb is not None:
+            custom = bool(hb.base_mode & _CUSTOM_MODE)
+            number = hb.custom_mode if custom else None
+            state.update(
+                mode=ROVER_MODE_NAMES.get(hb.custom_mode, f"mode {hb.custom_mode}")
+                if custom and hb.autopilot == 3
+                else (f"mode {hb.custom_mode}" if custom else None),
+                mode_number=number,
+                armed=bool(hb.base_mode & _ARMED),
+                system_status=hb.system_status,
+                failsafe=hb.system_status in (_MAV_STATE_CRITICAL, _MAV_STATE_EMERGENCY),
+            )
+        p = self._position
+        if p is not None and not (p.lat == 0 and p.lon == 0):
+            heading = self._yaw_deg
+            if heading is None and p.hdg != 65535:
+                heading = p.hdg / 100
+            state["position"] = {
+                "lat": p.lat / _DEG_E7,
+                "lon": p.lon / _DEG_E7,
+                "alt_rel_m": p.relative_alt / 1000,
+                "heading_deg": None if heading is None else round(heading, 1),
+                "time_boot_ms": p.time_boot_ms,
+            }
+        home = self.home()
+        if home is not None:
+            state["home"] = {"lat": home[0], "lon": home[1], "alt_m": home[2]}
+        hud = self._hud
+        if hud is not None:
+            state["speed_mps"] = _finite_or_none(round(hud.groundspeed, 2))
+        gps = self._gps
+        if gps is not None:
+            state["gps"] = {
+                "fix_type": gps.fix_type,
+                "fix": _FIX_NAMES[gps.fix_type] if gps.fix_type < len(_FIX_NAMES) else "?",
+                "satellites": None if gps.satellites_visible == 255 else gps.satellites_visible,
+                "hdop": None if gps.eph == 65535 else gps.eph / 100,
+            }
+        if self._ekf_flags is not None:
+            state["ekf_flags"] = self._ekf_flags
+        m = self._mission
+        if m is not None:
+            state["mission"] = {
+                "seq": m.seq,
+                "total": m.total,
+                "state": _MISSION_STATES.get(m.mission_state, str(m.mission_state)),
+            }
+        if self._reached is not None:
+            state["reached"] = self._reached
+        nav = self._nav
+        if nav is not None:
+            state["nav"] = {
+                "wp_dist_m": nav.wp_dist,
+                "xtrack_m": _finite_or_none(round(nav.xtrack_error, 2)),
+            }
+        st = self._system_time
+        if st is not None and self._system_time_s is not None:
+            state["system_time"] = {
+                "unix_us": st.time_unix_usec,
+                "boot_ms": st.time_boot_ms,
+                "age_s": round(now - self._system_time_s, 3),
+            }
+        return state
