@@ -60,7 +60,7 @@ def mission_from_editor(
     """
     if not isinstance(rows, list) or len(rows) > _MAX_ROWS:
         raise EditorError(f"the plan must be a list of at most {_MAX_ROWS} rows")
-    row_item: list[int] = []  # row number (from 1) - 1 -> its item index
+    row_item: list[int] = []  # row number (from 1) - 1 -> its first item's index
     items: list[MissionItem] = []
     pending_jumps: list[tuple[int, int, int, float]] = []  # item slot, row, target, repeat
     next_index = 1
@@ -69,6 +69,7 @@ def mission_from_editor(
             raise EditorError(f"row {number}: kind must be one of {', '.join(_ROW_KINDS)}")
         kind = row["kind"]
         speed = row.get("speed_mps")
+        row_item.append(next_index)
         if kind == "waypoint" and speed is not None:
             mps = _number(row, "speed_mps", number)
             if mps <= 0:
@@ -83,7 +84,6 @@ def mission_from_editor(
                 )
             )
             next_index += 1
-        row_item.append(next_index)
         if kind == "waypoint":
             items.append(
                 MissionItem(
@@ -130,7 +130,8 @@ def mission_from_editor(
         )
     if home is None:
         first = next((i for i in items if i.has_position), None)
-        home = (first.x, first.y, 0.0) if first is not None else (0.0, 0.0, 0.0)
+        on_earth = first is not None and abs(first.x) <= 90 and abs(first.y) <= 180
+        home = (first.x, first.y, 0.0) if first is not None and on_earth else (0.0, 0.0, 0.0)
     try:
         return Mission.from_items([home_item(*home), *items])
     except MissionError as error:
@@ -138,12 +139,12 @@ def mission_from_editor(
 
 
 def _row_error(error: MissionError, row_item: list[int]) -> str:
-    if error.index is None:
+    """The fault of item ``error.index`` named by its row (the last row starting at or
+    before it)."""
+    if error.index is None or error.index < 1:
         return str(error)
-    for row, index in enumerate(row_item, start=1):
-        if index in (error.index, error.index + 1):
-            return f"row {row}: {error.detail}"
-    return str(error)
+    row = max(number for number, first in enumerate(row_item, start=1) if first <= error.index)
+    return f"row {row}: {error.detail}"
 
 
 def editor_from_mission(mission: Mission) -> dict[str, Any]:

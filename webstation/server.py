@@ -306,7 +306,7 @@ class WebStation:
             if request.path == "/" and query is not None:
                 if not token_matches(query, self.token):
                     return self._refused_page()
-                moved = web.HTTPFound("/")
+                moved = web.Response(status=302, headers={"Location": "/"})
                 moved.set_cookie(
                     TOKEN_COOKIE, self.token, httponly=True, samesite="Strict", path="/"
                 )

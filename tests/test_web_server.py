@@ -1,0 +1,397 @@
+"""The web station's pieces without a browser: security checks, bounds, the JSON sent.
+
+The server runs for real (aiohttp on a free loopback port, in the test's own event
+loop) over a :class:`GroundStation` whose link is never opened: what the HTTP side
+does with a request is decided before any MAVLink. The sans-IO clients (parameters,
+commands) get golden message sequences with time jumped to their deadlines.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import math
+from collections.abc import Awaitable, Callable
+from typing import Any
+
+import aiohttp
+import pytest
+
+from autopilot.mission import MavCmd, MavFrame
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.links import parse_url
+from mavlink_bridge.messages import (
+    CommandAck,
+    CommandLong,
+    GlobalPositionInt,
+    Heartbeat,
+    Message,
+    ParamRequestList,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    Statustext,
+)
+from webstation.command_client import CommandClient
+from webstation.gcs import GroundStation
+from webstation.param_client import GAP_S, ParamClient
+from webstation.plan import EditorError, editor_from_mission, mission_from_editor
+from webstation.server import (
+    MAX_SOCKETS,
+    MAX_WS_MESSAGE_BYTES,
+    TOKEN_COOKIE,
+    WebStation,
+    host_allowed,
+    is_loopback,
+    origin_allowed,
+    state_message,
+    token_matches,
+)
+from webstation.vehicle_view import VehicleView
+
+VEHICLE_HB = Heartbeat(
+    type=10, autopilot=3, base_mode=1 | 128, custom_mode=10, system_status=4, mavlink_version=3
+)
+
+
+def frame(message: Message, system: int = 1, component: int = 1) -> Frame:
+    return Frame(
+        message=message,
+        src_system=system,
+        src_component=component,
+        signed=False,
+        raw=b"",
+    )
+
+
+# -- pure checks ----------------------------------------------------------------------
+
+
+def test_loopback_addresses() -> None:
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert is_loopback("127.8.9.10") and is_loopback("[::1]")
+    assert not is_loopback("0.0.0.0") and not is_loopback("192.168.1.5")
+    assert not is_loopback("example.org")
+
+
+def test_host_and_origin_checks() -> None:
+    assert host_allowed("127.0.0.1:8080", 8080) and host_allowed("localhost:8080", 8080)
+    assert not host_allowed("evil.example:8080", 8080)  # DNS rebinding
+    assert not host_allowed("127.0.0.1:8081", 8080) and not host_allowed(None, 8080)
+    assert origin_allowed("http://127.0.0.1:8080", "127.0.0.1:8080")
+    assert not origin_allowed("http://evil.example", "127.0.0.1:8080")
+    assert not origin_allowed(None, "127.0.0.1:8080")
+    assert not origin_allowed("null", "127.0.0.1:8080")
+
+
+def test_token_comparison() -> None:
+    assert token_matches("s3cret-token", "s3cret-token")
+    assert not token_matches("s3cret-tokem", "s3cret-token")
+    assert not token_matches("", "s3cret-token") and not token_matches(None, "s3cret-token")
+
+
+def test_state_message_is_json() -> None:
+    view = VehicleView()
+    view.receive(frame(VEHICLE_HB), 10.0)
+    view.receive(
+        frame(
+            GlobalPositionInt(
+                time_boot_ms=5000,
+                lat=409558500,
+                lon=-768845000,
+                alt=140000,
+                relative_alt=0,
+                vx=0,
+                vy=0,
+                vz=0,
+                hdg=9000,
+            )
+        ),
+        10.0,
+    )
+    view.receive(frame(Statustext(severity=2, text="PreArm: no GPS", id=0, chunk_seq=0)), 10.0)
+    state = view.snapshot(10.5)
+    encoded = json.dumps(state, allow_nan=False)  # no NaN ever reaches the page
+    message = json.loads(state_message(encoded, view.texts_after(0), 10.5))
+    assert message["type"] == "state"
+    s = message["state"]
+    assert s["mode"] == "AUTO" and s["armed"] is True and s["connected"] is True
+    assert s["position"]["lat"] == pytest.approx(40.95585)
+    assert s["position"]["heading_deg"] == 90.0
+    assert message["texts"] == [{"id": 1, "severity": 2, "level": "CRIT", "text": "PreArm: no GPS"}]
+    assert view.texts_after(1) == []
+    assert view.snapshot(14.0)["connected"] is False  # 3.5 s without a heartbeat
+
+
+def test_statustext_chunks_joined() -> None:
+    view = VehicleView()
+    view.receive(frame(VEHICLE_HB), 0.0)
+    view.receive(frame(Statustext(severity=6, text="a" * 50, id=7, chunk_seq=0)), 0.0)
+    view.receive(frame(Statustext(severity=6, text="bc", id=7, chunk_seq=1)), 0.0)
+    assert [t.text for t in view.texts] == ["a" * 50 + "bc"]
+
+
+# -- the editor's rows ----------------------------------------------------------------
+
+
+def test_rows_round_trip_with_speed_rtl_and_jump() -> None:
+    rows: list[dict[str, Any]] = [
+        {"kind": "waypoint", "lat": 40.0, "lon": -76.0, "hold_s": 2, "radius_m": 1.5},
+        {"kind": "waypoint", "lat": 40.001, "lon": -76.0, "speed_mps": 1.2},
+        {"kind": "jump", "target": 2, "repeat": 3},
+        {"kind": "rtl"},
+    ]
+    mission = mission_from_editor(rows, (40.0, -76.0, 100.0))
+    commands = [item.command for item in mission.items]
+    assert commands == [
+        MavCmd.NAV_WAYPOINT,  # home
+        MavCmd.NAV_WAYPOINT,
+        MavCmd.DO_CHANGE_SPEED,
+        MavCmd.NAV_WAYPOINT,
+        MavCmd.DO_JUMP,
+        MavCmd.NAV_RETURN_TO_LAUNCH,
+    ]
+    assert mission.items[2].param2 == pytest.approx(1.2)
+    assert mission.items[4].param1 == 2  # row 2 starts at item 2, its speed change
+    back = editor_from_mission(mission)
+    assert back["home"] == {"lat": 40.0, "lon": -76.0, "alt_m": 100.0}
+    assert [r["kind"] for r in back["rows"]] == ["waypoint", "waypoint", "jump", "rtl"]
+    assert back["rows"][1]["speed_mps"] == pytest.approx(1.2)
+    assert back["rows"][2]["target"] == 2 and back["rows"][2]["repeat"] == 3
+    assert back["rows"][0]["hold_s"] == 2 and back["rows"][0]["radius_m"] == 1.5
+    assert mission.items[1].frame == MavFrame.GLOBAL_RELATIVE_ALT
+
+
+def test_bad_rows_name_the_row() -> None:
+    with pytest.raises(EditorError, match="row 2"):
+        mission_from_editor([{"kind": "rtl"}, {"kind": "waypoint", "lat": 91.0, "lon": 0}], None)
+    with pytest.raises(EditorError, match="row 1: lat"):
+        mission_from_editor([{"kind": "waypoint", "lat": "x", "lon": 0}], None)
+    with pytest.raises(EditorError, match="kind"):
+        mission_from_editor([{"kind": "teleport"}], None)
+    with pytest.raises(EditorError, match="jump target"):
+        mission_from_editor([{"kind": "jump", "target": 5}], None)
+
+
+# -- the sans-IO clients --------------------------------------------------------------
+
+
+def _sent(machine: Any, now: float) -> list[Message]:
+    return [o.message for o in machine.messages_to_send(now)]
+
+
+def _value(name: str, value: float, index: int, count: int = 3) -> Frame:
+    return frame(
+        ParamValue(
+            param_id=name, param_value=value, param_type=9, param_count=count, param_index=index
+        )
+    )
+
+
+def test_param_fetch_asks_for_the_missing_by_index() -> None:
+    client = ParamClient(1, 1, system_id=255, component_id=190)
+    op = client.fetch(0.0)
+    assert _sent(client, 0.0) == [ParamRequestList(target_system=1, target_component=1)]
+    client.receive(_value("A", 1.0, 0), "l", 0.1)
+    client.receive(_value("C", 3.0, 2), "l", 0.2)  # index 1 lost
+    deadline = client.next_deadline()
+    assert deadline is not None and deadline == pytest.approx(0.2 + GAP_S)
+    client.on_timer(deadline)
+    assert _sent(client, deadline) == [
+        ParamRequestRead(target_system=1, target_component=1, param_id="", param_index=1)
+    ]
+    client.receive(_value("B", 2.0, 1), "l", deadline + 0.01)
+    assert op.done and op.error is None
+    assert {p.name: p.value for p in client.params.values()} == {"A": 1.0, "B": 2.0, "C": 3.0}
+
+
+def test_param_set_refused_is_named() -> None:
+    client = ParamClient(1, 1, system_id=255, component_id=190)
+    client.receive(_value("WP_SPEED", 2.0, 0, 1), "l", 0.0)
+    op = client.set("WP_SPEED", 1000.0, 1.0)
+    assert _sent(client, 1.0) == [
+        ParamSet(
+            target_system=1,
+            target_component=1,
+            param_id="WP_SPEED",
+            param_value=1000.0,
+            param_type=9,
+        )
+    ]
+    client.on_timer(client.next_deadline() or 0)  # lost: sent again
+    assert len(_sent(client, 3.0)) == 1
+    client.receive(_value("WP_SPEED", 2.0, 0, 1), "l", 3.0)  # the echo keeps the old value
+    assert op.done and op.error == "WP_SPEED: the vehicle kept 2"
+
+
+def test_command_retries_with_confirmation_then_accepted() -> None:
+    client = CommandClient(1, 1, system_id=255, component_id=190)
+    op = client.long(400, 0.0, 1.0)
+    first = _sent(client, 0.0)
+    assert isinstance(first[0], CommandLong) and first[0].confirmation == 0
+    client.on_timer(client.next_deadline() or 0)
+    again = _sent(client, 1.0)
+    assert isinstance(again[0], CommandLong) and again[0].confirmation == 1
+    ack = CommandAck(
+        command=400, result=0, progress=0, result_param2=0, target_system=255, target_component=190
+    )
+    client.receive(frame(dataclasses.replace(ack, target_system=7)), "l", 1.1)
+    assert not op.done  # addressed to another station
+    client.receive(frame(ack), "l", 1.2)
+    assert op.done and op.result == 0 and op.error is None
+
+
+def test_command_refusal_carries_the_vehicle_reason() -> None:
+    client = CommandClient(1, 1, system_id=255, component_id=190)
+    op = client.long(400, 0.0, 1.0)
+    ack = CommandAck(
+        command=400, result=4, progress=0, result_param2=0, target_system=255, target_component=190
+    )
+    client.receive(frame(ack), "l", 0.1)
+    assert not op.done  # waiting a moment for the reason
+    client.receive(frame(Statustext(severity=2, text="PreArm: GPS", id=0, chunk_seq=0)), "l", 0.15)
+    assert op.done and op.error == "FAILED (PreArm: GPS)"
+    op2 = client.long(400, 1.0, 1.0)
+    client.receive(frame(ack), "l", 2.0)
+    client.on_timer(client.next_deadline() or 0)
+    assert op2.done and op2.error == "FAILED"
+    busy = client.long(176, 3.0, 1, 4)
+    same = client.long(176, 3.0, 1, 4)
+    assert not busy.done and same.done and same.error is not None
+
+
+# -- the HTTP server ------------------------------------------------------------------
+
+Check = Callable[[aiohttp.ClientSession, str, WebStation], Awaitable[None]]
+
+
+def _serve(check: Check, *, host: str = "127.0.0.1", token: str | None = None) -> None:
+    async def main() -> None:
+        gcs = GroundStation(parse_url("udpout:127.0.0.1:9"))  # never started: no MAVLink
+        station = WebStation(gcs, host=host, port=0, token=token, tiles_url=None)
+        await station.start()
+        try:
+            async with aiohttp.ClientSession() as session:
+                await check(session, f"http://127.0.0.1:{station.port}", station)
+        finally:
+            await station.close()
+
+    asyncio.run(main())
+
+
+def test_loopback_needs_no_token_but_checks_origin_and_host() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        async with session.get(base + "/") as r:
+            assert r.status == 200 and "Rover ground station" in await r.text()
+            assert "script-src 'self'" in r.headers["Content-Security-Policy"]
+        origin = {"Origin": base}
+        async with session.post(base + "/api/command", json={"action": "hold"}) as r:
+            assert r.status == 403  # no Origin: not our page
+        evil = {"Origin": "http://evil.example"}
+        async with session.post(base + "/api/command", json={"action": "hold"}, headers=evil) as r:
+            assert r.status == 403
+        async with session.post(
+            base + "/api/command", json={"action": "hold"}, headers=origin
+        ) as r:
+            assert r.status == 409  # our page, but no vehicle heard yet
+        rebound = {
+            "Host": f"evil.example:{station.port}",
+            "Origin": f"http://evil.example:{station.port}",
+        }
+        async with session.post(
+            base + "/api/command", json={"action": "hold"}, headers=rebound
+        ) as r:
+            assert r.status == 421
+        with pytest.raises(aiohttp.WSServerHandshakeError):
+            await session.ws_connect(base + "/ws", headers=evil)
+        async with session.post(base + "/api/command", data=b"{not json", headers=origin) as r:
+            assert r.status == 400
+
+    _serve(check)
+
+
+def test_token_required_off_loopback() -> None:
+    token = "a-long-enough-token"
+
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        assert station.address.endswith(f"?token={token}")
+        origin = {"Origin": base}
+        async with session.get(base + "/api/config") as r:
+            assert r.status == 401
+        async with session.get(base + "/?token=wrong-token-xx", allow_redirects=False) as r:
+            assert r.status == 401
+        with pytest.raises(aiohttp.WSServerHandshakeError):
+            await session.ws_connect(base + "/ws", headers=origin)
+        async with session.get(base + f"/?token={token}", allow_redirects=False) as r:
+            assert r.status == 302 and r.headers["Location"] == "/"
+            cookie = r.cookies[TOKEN_COOKIE]
+            assert cookie["httponly"] and cookie["samesite"] == "Strict"
+        jar = {TOKEN_COOKIE: token}
+        async with session.get(base + "/api/config", cookies=jar) as r:
+            assert r.status == 200
+        bearer = {"Authorization": f"Bearer {token}", **origin}
+        async with session.post(
+            base + "/api/command", json={"action": "hold"}, headers=bearer
+        ) as r:
+            assert r.status == 409  # past the token and Origin: no vehicle
+
+    _serve(check, host="0.0.0.0", token=token)
+
+
+def test_socket_sends_state_and_is_bounded() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        station.gcs.view.receive(frame(VEHICLE_HB), station.gcs.now())
+        origin = {"Origin": base}
+        async with session.ws_connect(base + "/ws", headers=origin) as ws:
+            message = json.loads((await ws.receive(timeout=2)).data)
+            assert message["type"] == "state" and message["state"]["mode"] == "AUTO"
+            second = json.loads((await ws.receive(timeout=2)).data)  # the 10 Hz broadcast
+            assert second["server_s"] > message["server_s"]
+            await ws.send_str("x" * (MAX_WS_MESSAGE_BYTES + 1))
+            while (await ws.receive(timeout=2)).type not in (
+                aiohttp.WSMsgType.CLOSE,
+                aiohttp.WSMsgType.CLOSED,
+                aiohttp.WSMsgType.CLOSING,
+            ):
+                pass  # states until the server closes the socket for the big message
+        sockets = [
+            await session.ws_connect(base + "/ws", headers=origin) for _ in range(MAX_SOCKETS)
+        ]
+        with pytest.raises(aiohttp.WSServerHandshakeError) as refused:
+            await session.ws_connect(base + "/ws", headers=origin)
+        assert refused.value.status == 503
+        for ws in sockets:
+            await ws.close()
+
+    _serve(check)
+
+
+def test_mission_files_through_the_api() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        origin = {"Origin": base}
+        rows = [{"kind": "waypoint", "lat": 40.0, "lon": -76.0}, {"kind": "rtl"}]
+        for kind in ("plan", "waypoints"):
+            body = {"rows": rows, "format": kind}
+            async with session.post(base + "/api/mission/format", json=body, headers=origin) as r:
+                saved = await r.json()
+            assert saved["ok"] and saved["name"] == f"mission.{kind}"
+            body = {"name": saved["name"], "text": saved["text"]}
+            async with session.post(base + "/api/mission/parse", json=body, headers=origin) as r:
+                opened = await r.json()
+            assert [row["kind"] for row in opened["rows"]] == ["waypoint", "rtl"]
+            assert opened["rows"][0]["lat"] == pytest.approx(40.0)
+        body = {"name": "bad.waypoints", "text": "QGC WPL 110\nnonsense\n"}
+        async with session.post(base + "/api/mission/parse", json=body, headers=origin) as r:
+            assert r.status == 400 and "bad.waypoints: line 2" in (await r.json())["error"]
+        huge = {"name": "x.plan", "text": "x" * (1024 * 1024)}
+        async with session.post(base + "/api/mission/parse", json=huge, headers=origin) as r:
+            assert r.status == 413  # past the body bound
+
+    _serve(check)
+
+
+def test_snapshot_never_nan() -> None:
+    view = VehicleView()
+    view.receive(frame(VEHICLE_HB), 0.0)
+    assert all(not (isinstance(v, float) and math.isnan(v)) for v in view.snapshot(0.0).values())
