@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import subprocess
 import sys
 import urllib.error
@@ -141,6 +140,11 @@ def open_page(browser: Any, web_url: str) -> Iterator[Any]:
     assert not errors, errors
 
 
+def plan_status(page: Page, pattern: str) -> None:
+    """Wait until the Plan tab's status line matches ``pattern`` (a JS regex)."""
+    page.wait(f"() => /{pattern}/.test(document.getElementById('plan-status').textContent)")
+
+
 def confirm(page: Page) -> None:
     page.page.locator("#confirm-ok").click()
 
@@ -178,7 +182,7 @@ def fly_mission(page: Page, shots: Path, name: str) -> None:
     page.wait("() => window.rover.rows.length === 3")
     assert p.locator("#plan-list li").count() == 3
     p.locator("#upload-btn").click()
-    page.wait("() => /^Uploaded 3 items/.test(document.getElementById('plan-status').textContent)")
+    plan_status(page, "^Uploaded 3 items")
     p.screenshot(path=str(shots / f"{name}-plan.png"))
     p.locator("#arm-btn").click()
     confirm(page)
@@ -254,13 +258,13 @@ def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Pa
     p = page.page
     p.locator(".tab[data-tab=plan]").click()
     p.locator("#open-file").set_input_files(str(plan))
-    page.wait("() => window.rover.rows.length === 3")
-    assert re.search(r"Opened square\.plan: 3 rows", p.locator("#plan-status").inner_text())
+    # Not rows.length: the vehicle's own mission (3 rows) may be shown first.
+    plan_status(page, "^Opened square.plan: 3 rows")
     p.locator("#upload-btn").click()
-    page.wait("() => /^Uploaded 3 items/.test(document.getElementById('plan-status').textContent)")
+    plan_status(page, "^Uploaded 3 items")
     p.locator("#clear-btn").click()
     p.locator("#download-btn").click()
-    page.wait("() => /^Downloaded 3 rows/.test(document.getElementById('plan-status').textContent)")
+    plan_status(page, "^Downloaded 3 rows")
     rows = p.evaluate("() => window.rover.rows")
     assert [r["kind"] for r in rows] == ["waypoint", "waypoint", "rtl"]
     assert rows[1]["hold_s"] == 2
@@ -298,3 +302,57 @@ def test_wrong_token_refused(browser: Any, vehicle_port: int) -> None:
             assert cookies and cookies[0]["httpOnly"] and cookies[0]["sameSite"] == "Strict"
         finally:
             context.close()
+
+
+def test_ardupilot_sitl(browser: Any, shots: Path) -> None:
+    """The same page and server for ArduPilot Rover's own SITL: its 1,200 parameters
+    without descriptions, a tapped mission uploaded, armed (once its EKF lets it),
+    started, and ArduPilot's "Mission Complete" in the log."""
+    from bench.conformance.peers import ardupilot, ardupilot_binary
+
+    if ardupilot_binary() is None:
+        pytest.skip("no ArduPilot Rover SITL binary (bench.conformance.peers)")
+    port = free_port(kind=1)
+    with (
+        ardupilot(10, 81) as peer,
+        running_web(peer.url, "--listen", f"127.0.0.1:{port}", "--tiles", "none"),
+    ):
+        page = Page(browser, f"http://127.0.0.1:{port}/", LAPTOP)
+        try:
+            p = page.page
+            page.wait("() => window.rover.state.position !== undefined", READY_MS)
+            p.locator(".tab[data-tab=params]").click()
+            page.wait("() => Number(document.body.dataset.params) > 1000", 30_000)
+            assert "no descriptions for this vehicle" in p.locator("#param-status").inner_text()
+            p.locator(".tab[data-tab=plan]").click()
+            p.locator("#clear-btn").click()
+            p.evaluate(
+                "() => window.rover.map.setView(window.rover.vehicleMarker.getLatLng(), 19,"
+                " {animate: false})"
+            )
+            box = p.locator("#map").bounding_box()
+            assert box is not None
+            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+            for dx, dy in ((70, -70), (70, 70), (-70, 70)):
+                p.mouse.click(cx + dx, cy + dy)
+            p.locator("#upload-btn").click()
+            plan_status(page, "^Uploaded 3 items")
+            for _ in range(20):  # ArduPilot refuses to arm until its EKF has settled
+                p.locator("#arm-btn").click()
+                confirm(page)
+                with contextlib.suppress(playwright_sync.TimeoutError):
+                    page.wait("() => document.body.dataset.armed === 'yes'", 2_000)
+                    break
+            assert p.evaluate("() => document.body.dataset.armed") == "yes"
+            p.locator("#start-btn").click()
+            confirm(page)
+            page.wait("() => document.body.dataset.mode === 'AUTO'")
+            page.wait(
+                "() => /Mission Complete/.test(document.getElementById('log-list').textContent)",
+                MISSION_MS,
+            )
+            p.locator(".tab[data-tab=log]").click()
+            p.screenshot(path=str(shots / "laptop-ardupilot.png"))
+            assert not page.errors, page.errors
+        finally:
+            page.close()

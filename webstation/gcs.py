@@ -16,8 +16,8 @@ What it knows and does is in sans-IO machines it drives, all fed every frame:
 - once a vehicle is heard, a :class:`~webstation.param_client.ParamClient` and a
   :class:`~webstation.command_client.CommandClient` for it;
 - at most one mission transfer at a time, ``mavlink_bridge.mission_client``'s
-  :class:`MissionUploader` or :class:`MissionDownloader` (a second one is refused
-  with :class:`BusyError`, as ground stations do one transfer at a time).
+  :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
+  turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
 
 When the vehicle is first heard, and every ``STREAM_PERIOD_S`` after, it asks for the
 telemetry rates the page needs with REQUEST_DATA_STREAM (position and attitude at
@@ -37,7 +37,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
 from autopilot.mission import Mission
@@ -67,6 +67,8 @@ GCS_SYSTEM = 255
 GCS_COMPONENT = 190
 HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 10.0
+#: How long a mission transfer waits for the one running before it is refused.
+TRANSFER_WAIT_S = 15.0
 GCS_HEARTBEAT = Heartbeat(
     type=6,  # MAV_TYPE_GCS
     autopilot=8,  # MAV_AUTOPILOT_INVALID
@@ -95,6 +97,7 @@ class _Op(Protocol):
 
 
 _T = TypeVar("_T", bound=_Op)
+_Transfer = TypeVar("_Transfer", MissionUploader, MissionDownloader)
 
 
 class BusyError(Exception):
@@ -132,6 +135,7 @@ class GroundStation:
         self.params: ParamClient | None = None
         self.commands: CommandClient | None = None
         self._transfer: MissionUploader | MissionDownloader | None = None
+        self._transfer_lock = asyncio.Lock()
         self._waiters: list[tuple[Any, asyncio.Future[Any]]] = []
         self._hub: LinkHub | None = None
         self._codecs: dict[str, Codec] = {}
@@ -213,35 +217,44 @@ class GroundStation:
 
     async def upload(self, mission: Mission, mission_type: int = 0) -> MissionUploader:
         sysid = self._target()
-        if self._transfer is not None:
-            raise BusyError("a mission transfer is already running")
-        transfer = MissionUploader(
-            mission,
-            mission_type,
-            sysid,
-            _AUTOPILOT,
-            self.now(),
-            system_id=self.system_id,
-            component_id=self.component_id,
-        )
-        self._transfer = transfer
-        try:
-            return await self._wait(transfer)
-        finally:
-            self._transfer = None
+        async with self._transfer_turn():
+            transfer = MissionUploader(
+                mission,
+                mission_type,
+                sysid,
+                _AUTOPILOT,
+                self.now(),
+                system_id=self.system_id,
+                component_id=self.component_id,
+            )
+            return await self._run_transfer(transfer)
 
     async def download(self, mission_type: int = 0) -> MissionDownloader:
         sysid = self._target()
-        if self._transfer is not None:
-            raise BusyError("a mission transfer is already running")
-        transfer = MissionDownloader(
-            mission_type,
-            sysid,
-            _AUTOPILOT,
-            self.now(),
-            system_id=self.system_id,
-            component_id=self.component_id,
-        )
+        async with self._transfer_turn():
+            transfer = MissionDownloader(
+                mission_type,
+                sysid,
+                _AUTOPILOT,
+                self.now(),
+                system_id=self.system_id,
+                component_id=self.component_id,
+            )
+            return await self._run_transfer(transfer)
+
+    @contextlib.asynccontextmanager
+    async def _transfer_turn(self) -> AsyncIterator[None]:
+        """One transfer at a time: a second waits its turn, up to ``TRANSFER_WAIT_S``."""
+        try:
+            await asyncio.wait_for(self._transfer_lock.acquire(), TRANSFER_WAIT_S)
+        except TimeoutError:
+            raise BusyError("another mission transfer is still running") from None
+        try:
+            yield
+        finally:
+            self._transfer_lock.release()
+
+    async def _run_transfer(self, transfer: _Transfer) -> _Transfer:
         self._transfer = transfer
         try:
             return await self._wait(transfer)

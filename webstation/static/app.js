@@ -22,6 +22,7 @@
     paramsMeta: null,
     lagMs: [],
     wsOpen: false,
+    edited: false, // the user changed the plan: a late automatic download must not replace it
   };
   window.rover = rover;
 
@@ -233,6 +234,7 @@
       return;
     }
     if (activeTab === "plan") {
+      rover.edited = true;
       rover.rows.push({ kind: "waypoint", lat: lat, lon: lng, alt_m: 0, hold_s: 0, radius_m: 0, speed_mps: null });
       renderPlan();
     }
@@ -271,6 +273,7 @@
       });
       marker.on("dragend", () => {
         const p = marker.getLatLng();
+        rover.edited = true;
         row.lat = p.lat;
         row.lon = p.lng;
         renderPlan();
@@ -280,6 +283,19 @@
     });
     const start = home ? [[home.lat, home.lon]] : [];
     missionLine.setLatLngs(start.concat(points));
+  }
+
+  // The row (from 1) that holds mission item ``seq``: a waypoint with a speed is two
+  // items (DO_CHANGE_SPEED, then the waypoint), every other row one; item 0 is home.
+  // Only meaningful while the rows are what the vehicle holds.
+  function seqToRow(seq) {
+    let next = 1;
+    for (let i = 0; i < rover.rows.length; i++) {
+      const row = rover.rows[i];
+      next += row.kind === "waypoint" && row.speed_mps !== null && row.speed_mps !== undefined ? 2 : 1;
+      if (seq < next) return i + 1;
+    }
+    return null;
   }
 
   function numberField(row, key, label, placeholder) {
@@ -292,6 +308,7 @@
       "data-key": key,
     });
     input.addEventListener("change", () => {
+      rover.edited = true;
       const text = input.value.trim();
       row[key] = text === "" ? (key === "speed_mps" ? null : 0) : Number(text);
     });
@@ -305,6 +322,7 @@
       const number = i + 1;
       const del = el("button", { class: "btn del", "aria-label": `Delete row ${number}`, text: "✕" });
       del.addEventListener("click", () => {
+        rover.edited = true;
         rover.rows.splice(i, 1);
         renderPlan();
       });
@@ -352,10 +370,21 @@
     }
   }
 
+  // The vehicle's mission, shown when the page opens (unless the user edits first).
+  async function autoDownload() {
+    const reply = await api("/api/mission/download", { plan: 0 });
+    if (reply.ok && !rover.edited) {
+      rover.rows = reply.rows;
+      renderPlan();
+      planStatus(`The vehicle's mission: ${reply.rows.length} rows.`);
+    }
+  }
+
   async function downloadPlan() {
     planStatus("Downloading…");
     const reply = await api("/api/mission/download", { plan: 0 });
     if (reply.ok) {
+      rover.edited = false;
       rover.rows = reply.rows;
       renderPlan();
       planStatus(`Downloaded ${reply.rows.length} rows.`, "ok");
@@ -373,6 +402,7 @@
     const text = await file.text();
     const reply = await api("/api/mission/parse", { name: file.name, text: text });
     if (reply.ok) {
+      rover.edited = true;
       rover.rows = reply.rows;
       renderPlan();
       fitPlan();
@@ -560,7 +590,7 @@
     document.body.dataset.missionSeq = mission ? String(mission.seq) : "";
     document.body.dataset.mode = s.mode || "";
     document.body.dataset.armed = s.armed ? "yes" : "no";
-    const seq = mission && mission.state === "active" ? mission.seq : null;
+    const seq = mission && mission.state === "active" ? seqToRow(mission.seq) : null;
     if (seq !== rover.currentSeq) {
       rover.currentSeq = seq;
       if (activeTab === "plan") renderPlan();
@@ -610,7 +640,10 @@
       if (line.severity <= 3) toast(line.text, true);
     }
     while ($("log-list").childElementCount > 300) $("log-list").lastChild.remove();
-    if (document.body.dataset.ready !== "yes" && connected) document.body.dataset.ready = "yes";
+    if (document.body.dataset.ready !== "yes" && connected) {
+      document.body.dataset.ready = "yes";
+      autoDownload();
+    }
   }
 
   // How far the position shown lags the vehicle's clock: the vehicle's wall time at
@@ -693,10 +726,12 @@
     $("upload-btn").addEventListener("click", uploadPlan);
     $("download-btn").addEventListener("click", downloadPlan);
     $("rtl-item-btn").addEventListener("click", () => {
+      rover.edited = true;
       rover.rows.push({ kind: "rtl" });
       renderPlan();
     });
     $("clear-btn").addEventListener("click", () => {
+      rover.edited = true;
       rover.rows = [];
       renderPlan();
       planStatus("Cleared (the vehicle keeps its mission until you upload).");
