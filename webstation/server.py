@@ -3,7 +3,8 @@
 Theory of operation
 -------------------
 :class:`WebStation` serves the page (``static/``, plain files shipped with the package),
-a WebSocket that pushes the vehicle's state to every open page ten times a second, and a
+a WebSocket that pushes the vehicle's state to every open page at each new position
+(at most every ``MIN_PUSH_S``) and at least ten times a second, and a
 small JSON API for the actions (commands, mission transfers and files, parameters). It
 runs in the event loop of whoever starts it, beside the MAVLink links: ``station =
 await serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own),
@@ -48,6 +49,7 @@ import json
 import logging
 import math
 import secrets
+import time
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -63,7 +65,9 @@ from autopilot.mission_files import (
     parse_wpl,
 )
 from autopilot.parameters import ALL_TABLES, ParamSpec
+from mavlink_bridge.codec import Frame
 from mavlink_bridge.links import LinkUrl
+from mavlink_bridge.messages import GlobalPositionInt
 from mavlink_bridge.mission_client import PLAN_NAMES
 from mavlink_bridge.signing import Signing
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
@@ -91,6 +95,7 @@ _log = logging.getLogger(__name__)
 
 DEFAULT_LISTEN = ("127.0.0.1", 8080)
 STATE_PERIOD_S = 0.1
+MIN_PUSH_S = 0.05
 MAX_BODY_BYTES = 1024 * 1024
 MAX_WS_MESSAGE_BYTES = 4096
 MAX_SOCKETS = 32
@@ -153,12 +158,15 @@ def _json_number(value: Any) -> Any:
     return value
 
 
-def state_message(state_json: str, texts: list[dict[str, Any]], now_s: float) -> str:
+def state_message(
+    state_json: str, texts: list[dict[str, Any]], now_s: float, unix_ms: float = 0.0
+) -> str:
     """One WebSocket message: the shared state (already encoded), this page's new log
-    lines, and the server's clock (monotonic seconds) for the page's link indicator."""
+    lines, the server's monotonic clock and its wall clock when sent (``unix_ms``: the
+    page measures how long the message took against it, on one machine)."""
     return (
-        f'{{"type":"state","server_s":{now_s:.3f},"texts":{json.dumps(texts)},'
-        f'"state":{state_json}}}'
+        f'{{"type":"state","server_s":{now_s:.3f},"unix_ms":{unix_ms:.1f},'
+        f'"texts":{json.dumps(texts)},"state":{state_json}}}'
     )
 
 
@@ -216,7 +224,8 @@ class WebStation:
     ) -> None:
         self.gcs = gcs
         self._owns_gcs = owns_gcs
-        self._cached: tuple[float, str] = (-1.0, "")
+        self._latest = ""  # the state as last encoded, for every page
+        self._pushed_s = -math.inf
         self.host = host
         self.port = port
         self.loopback = is_loopback(host)
@@ -250,9 +259,12 @@ class WebStation:
             self.port = int(runner.addresses[0][1])
         loop = asyncio.get_running_loop()
         self._broadcast_task = loop.create_task(self._broadcast(), name="webstation-broadcast")
+        self.gcs.listeners.append(self._on_frame)
 
     async def close(self) -> None:
         task, self._broadcast_task = self._broadcast_task, None
+        if self._on_frame in self.gcs.listeners:
+            self.gcs.listeners.remove(self._on_frame)
         if task is not None:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
@@ -377,6 +389,8 @@ class WebStation:
         sock = _Socket(ws)
         self._sockets.add(sock)
         sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
+        if not self._latest:
+            self._encode(self.gcs.now())
         sock.pending.set()  # the first state at once, not at the next broadcast
         try:
             async for message in ws:
@@ -398,28 +412,47 @@ class WebStation:
                 if texts:
                     sock.last_text_id = texts[-1]["id"]
                 now = self.gcs.now()
-                text = state_message(self._state_json(now), texts, now)
+                text = state_message(self._latest, texts, now, time.time() * 1000)
                 await asyncio.wait_for(sock.ws.send_str(text), SEND_TIMEOUT_S)
                 sock.sent += 1
         except (TimeoutError, ConnectionError, RuntimeError):
             with contextlib.suppress(Exception):
                 await sock.ws.close()
 
-    def _state_json(self, now: float) -> str:
-        """The state encoded once per broadcast, whatever the number of pages."""
-        if now - self._cached[0] < STATE_PERIOD_S / 2:
-            return self._cached[1]
-        encoded = json.dumps(self.gcs.view.snapshot(now), separators=(",", ":"))
-        self._cached = (now, encoded)
-        return encoded
+    def _encode(self, now: float) -> None:
+        self._latest = json.dumps(self.gcs.view.snapshot(now), separators=(",", ":"))
+
+    def push(self, now: float) -> None:
+        """Encode the state once and hand it to every page (a page still sending the
+        last one gets this one next, the last one skipped)."""
+        self._encode(now)
+        self._pushed_s = now
+        for sock in self._sockets:
+            if sock.pending.is_set():
+                sock.skipped += 1
+            sock.pending.set()
+
+    def _on_frame(self, frame: Frame) -> None:
+        """A new position goes out at once (at most every ``MIN_PUSH_S``): the page's
+        lag is the link's, not the broadcast period's."""
+        if isinstance(frame.message, GlobalPositionInt) and self._sockets:
+            now = self.gcs.now()
+            if now - self._pushed_s >= MIN_PUSH_S:
+                self.push(now)
 
     async def _broadcast(self) -> None:
+        """At least every ``STATE_PERIOD_S``, positions or not (link age, banners)."""
         while True:
-            await asyncio.sleep(STATE_PERIOD_S)
-            for sock in self._sockets:
-                if sock.pending.is_set():
-                    sock.skipped += 1  # still sending the last one: this one is skipped
-                sock.pending.set()
+            now = self.gcs.now()
+            due = self._pushed_s + STATE_PERIOD_S
+            if now >= due:
+                if self._sockets:
+                    self.push(now)
+                else:
+                    self._pushed_s = now
+                await asyncio.sleep(STATE_PERIOD_S)
+            else:
+                await asyncio.sleep(due - now)
 
     # -- actions ----------------------------------------------------------------------
 

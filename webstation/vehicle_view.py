@@ -250,6 +250,7 @@ class VehicleView:
                 "alt_rel_m": p.relative_alt / 1000,
                 "heading_deg": None if heading is None else round(heading, 1),
                 "time_boot_ms": p.time_boot_ms,
+                "age_s": None if self._position_s is None else round(now - self._position_s, 3),
             }
         home = self.home()
         if home is not None:

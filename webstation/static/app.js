@@ -20,7 +20,8 @@
     lastUpload: null,
     params: new Map(),
     paramsMeta: null,
-    lagMs: [],
+    lagMs: [], // position shown vs the vehicle's SYSTEM_TIME clock
+    ageMs: [], // position shown vs its arrival at the server
     wsOpen: false,
     edited: false, // the user changed the plan: a late automatic download must not replace it
   };
@@ -623,6 +624,12 @@
         if (rover.config && rover.config.tiles_url) addTiles(rover.config.tiles_url);
       }
       if (s.system_time) measureLag(pos, s.system_time);
+      // The position's age in the server when sent, plus the message's time on the way:
+      // how old the position shown is, from when it reached the ground station.
+      if (pos.age_s !== null && message.unix_ms) {
+        rover.ageMs.push(pos.age_s * 1000 + (Date.now() - message.unix_ms));
+        if (rover.ageMs.length > 100) rover.ageMs.shift();
+      }
     }
     if (s.home) {
       const hl = [s.home.lat, s.home.lon];
