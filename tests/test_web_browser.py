@@ -205,6 +205,16 @@ def fly_mission(page: Page, shots: Path, name: str) -> None:
 def test_mission_by_taps_laptop(open_page: Any, shots: Path) -> None:
     page = open_page(LAPTOP)
     fly_mission(page, shots, "laptop")
+    p = page.page
+    p.locator("#mode-select").select_option(label="MANUAL")  # the mode list
+    page.wait("() => document.body.dataset.mode === 'MANUAL'")
+    p.locator("#goto-btn").click()  # go here: a tap on the map, confirmed, is GUIDED
+    box = p.locator("#map").bounding_box()
+    assert box is not None
+    p.mouse.click(box["x"] + box["width"] / 2 + 60, box["y"] + box["height"] / 2)
+    confirm(page)
+    page.wait("() => document.body.dataset.mode === 'GUIDED'")
+    page.wait("() => window.rover.state.speed_mps > 0.2")  # and it drives there
     reset_vehicle(page)
 
 
@@ -271,25 +281,22 @@ def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Pa
     p.screenshot(path=str(shots / "phone-plan-file.png"))
 
 
-def test_wrong_token_refused(browser: Any, vehicle_port: int) -> None:
+def test_wrong_token_refused_and_server_lost(browser: Any, vehicle_port: int) -> None:
+    """Off loopback: a wrong token is refused, the right one becomes an HttpOnly
+    SameSite cookie; then the server goes away (the page says so) and comes back (the
+    page reconnects by itself)."""
     port = free_port(kind=1)
     token = "correct-horse-battery"
-    with running_web(
-        f"tcp:127.0.0.1:{vehicle_port}",
-        "--listen",
-        f"0.0.0.0:{port}",
-        "--web-token",
-        token,
-        "--tiles",
-        "none",
-    ) as web:
-        assert any(token in line for line in web.lines)
-        base = f"http://127.0.0.1:{port}/"
-        with pytest.raises(urllib.error.HTTPError) as refused:
-            urllib.request.urlopen(base + "api/config")
-        assert refused.value.code == 401
-        context = browser.new_context()
-        try:
+    args = [f"tcp:127.0.0.1:{vehicle_port}", "--listen", f"0.0.0.0:{port}", "--web-token", token]
+    args += ["--tiles", "none"]
+    base = f"http://127.0.0.1:{port}/"
+    context = browser.new_context()
+    try:
+        with running_web(*args) as web:
+            assert any(token in line for line in web.lines)
+            with pytest.raises(urllib.error.HTTPError) as refused:
+                urllib.request.urlopen(base + "api/config")
+            assert refused.value.code == 401
             page = context.new_page()
             response = page.goto(base + "?token=wrong-token-here")
             assert response is not None and response.status == 401
@@ -300,8 +307,13 @@ def test_wrong_token_refused(browser: Any, vehicle_port: int) -> None:
             page.wait_for_function("() => document.body.dataset.ready === 'yes'", timeout=READY_MS)
             cookies = context.cookies()
             assert cookies and cookies[0]["httpOnly"] and cookies[0]["sameSite"] == "Strict"
-        finally:
-            context.close()
+        page.wait_for_function("() => document.body.dataset.server === 'lost'", timeout=10_000)
+        assert page.locator("#server-banner").is_visible()
+        with running_web(*args):
+            page.wait_for_function("() => document.body.dataset.server === 'open'", timeout=20_000)
+            assert not page.locator("#server-banner").is_visible()
+    finally:
+        context.close()
 
 
 def test_ardupilot_sitl(browser: Any, shots: Path) -> None:
