@@ -24,6 +24,7 @@ from mavlink_bridge.links import parse_url
 from mavlink_bridge.messages import (
     CommandAck,
     CommandLong,
+    DistanceSensor,
     GlobalPositionInt,
     Heartbeat,
     Message,
@@ -395,3 +396,31 @@ def test_snapshot_never_nan() -> None:
     view = VehicleView()
     view.receive(frame(VEHICLE_HB), 0.0)
     assert all(not (isinstance(v, float) and math.isnan(v)) for v in view.snapshot(0.0).values())
+
+
+def test_sonar_ring_in_the_snapshot() -> None:
+    view = VehicleView()
+    view.receive(frame(VEHICLE_HB), 0.0)
+
+    def sonar(orientation: int, cm: int) -> Frame:
+        return frame(
+            DistanceSensor(
+                time_boot_ms=0,
+                min_distance=20,
+                max_distance=400,
+                current_distance=cm,
+                type=1,
+                id=orientation,
+                orientation=orientation,
+                covariance=255,
+            )
+        )
+
+    view.receive(sonar(0, 150), 0.0)
+    view.receive(sonar(2, 401), 0.0)  # max + 1: no echo
+    view.receive(sonar(25, 100), 0.0)  # pointing down: not in the ring
+    assert view.snapshot(0.5)["sonar"] == [
+        {"orientation": 0, "distance_m": 1.5, "max_m": 4.0},
+        {"orientation": 2, "distance_m": None, "max_m": 4.0},
+    ]
+    assert "sonar" not in view.snapshot(2.0)  # stale

@@ -6,7 +6,9 @@ Theory of operation
 :class:`~mavlink_bridge.monitor.MonitorState` (which chooses the vehicle, drops values
 no vehicle can mean, and words the GPS, estimator, battery and link lines), and beside
 it keeps the numbers the map and the status panel need: position, heading, speed, home,
-mission progress, cross-track error, GPS fix, the latest SYSTEM_TIME (for measuring
+mission progress, cross-track error, GPS fix, the sonar ring (one DISTANCE_SENSOR per
+orientation 0…7, 45° apart clockwise from forward, as ArduPilot and QGroundControl read
+them), the latest SYSTEM_TIME (for measuring
 the page's lag), and the STATUSTEXT log with increasing ids (so that each page is sent
 only the lines it has not had).
 
@@ -25,6 +27,7 @@ from typing import Any
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
+    DistanceSensor,
     EkfStatusReport,
     GlobalPositionInt,
     GpsRawInt,
@@ -72,6 +75,9 @@ _MISSION_STATES = {
     5: "complete",
 }
 _LABEL_WIDTH = 11
+_SONAR_SECTORS = 8
+#: A sonar not heard for this long is left off the radar (ArduPilot drops it at 0.5 s).
+SONAR_STALE_S = 1.5
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -113,6 +119,7 @@ class VehicleView:
         self.texts: deque[TextLine] = deque(maxlen=LOG_LINES)
         self._text_id = 0
         self._last_chunk: tuple[int, int] | None = None  # (statustext id, chunk_seq)
+        self._sonar: dict[int, tuple[DistanceSensor, float]] = {}
         self.frames = 0
 
     @property
@@ -175,6 +182,8 @@ class VehicleView:
             self._system_time_s = now
         elif isinstance(message, Statustext):
             self.handle_statustext(message)
+        elif isinstance(message, DistanceSensor) and 0 <= message.orientation < _SONAR_SECTORS:
+            self._sonar[message.orientation] = (message, now)  # the ring: 0°, 45° … 315°
 
     def handle_statustext(self, message: Statustext) -> None:
         text = _printable(message.text)
@@ -283,6 +292,20 @@ class VehicleView:
                 "wp_dist_m": nav.wp_dist,
                 "xtrack_m": _finite_or_none(round(nav.xtrack_error, 2)),
             }
+        sonar = []
+        for orientation, (reading, heard_s) in sorted(self._sonar.items()):
+            if now - heard_s > SONAR_STALE_S:
+                continue
+            clear = reading.current_distance > reading.max_distance  # max + 1: no echo
+            sonar.append(
+                {
+                    "orientation": orientation,
+                    "distance_m": None if clear else reading.current_distance / 100,
+                    "max_m": reading.max_distance / 100,
+                }
+            )
+        if sonar:
+            state["sonar"] = sonar
         st = self._system_time
         if st is not None and self._system_time_s is not None:
             state["system_time"] = {

@@ -597,6 +597,7 @@
       if (activeTab === "plan") renderPlan();
       else drawPlanOnMap();
     }
+    if (activeTab === "status") drawRadar(s.sonar);
     const pos = s.position;
     if (pos) {
       $("st-pos").textContent = `${pos.lat.toFixed(7)}, ${pos.lon.toFixed(7)}`;
@@ -651,6 +652,55 @@
       document.body.dataset.ready = "yes";
       autoDownload();
     }
+  }
+
+  // The sonar ring seen from above, forward up: one 45° sector per orientation (0 ahead,
+  // clockwise), filled out to the echo (red within 1 m, orange within 2 m), a sector
+  // with no echo drawn faint out to the sonar's range.
+  function drawRadar(sonar) {
+    const box = $("radar-box");
+    if (!sonar || !sonar.length) {
+      box.classList.add("hidden");
+      return;
+    }
+    box.classList.remove("hidden");
+    const canvas = $("radar");
+    const ctx = canvas.getContext("2d");
+    const c = canvas.width / 2;
+    const range = Math.max(...sonar.map((s) => s.max_m), 0.5);
+    const px = (c - 14) / range;
+    ctx.clearRect(0, 0, canvas.width, canvas.height);
+    ctx.strokeStyle = "#cbd3cd";
+    for (let r = 1; r <= range; r++) {
+      ctx.beginPath();
+      ctx.arc(c, c, r * px, 0, 2 * Math.PI);
+      ctx.stroke();
+    }
+    for (const s of sonar) {
+      const mid = (s.orientation * 45 * Math.PI) / 180 - Math.PI / 2;
+      const d = s.distance_m === null ? s.max_m : s.distance_m;
+      ctx.beginPath();
+      ctx.moveTo(c, c);
+      ctx.arc(c, c, d * px, mid - Math.PI / 8 + 0.03, mid + Math.PI / 8 - 0.03);
+      ctx.closePath();
+      ctx.fillStyle = s.distance_m === null ? "rgba(46,125,50,0.15)" : s.distance_m < 1 ? "#d32f2f" : s.distance_m < 2 ? "#f57c00" : "#2e7d32";
+      ctx.fill();
+      if (s.distance_m !== null) {
+        ctx.fillStyle = "#1d2320";
+        ctx.font = "11px system-ui, sans-serif";
+        ctx.textAlign = "center";
+        const lx = c + Math.cos(mid) * Math.min(d * px + 10, c - 8);
+        const ly = c + Math.sin(mid) * Math.min(d * px + 10, c - 8) + 4;
+        ctx.fillText(s.distance_m.toFixed(1), lx, ly);
+      }
+    }
+    ctx.fillStyle = "#263238";
+    ctx.beginPath();
+    ctx.moveTo(c, c - 9);
+    ctx.lineTo(c + 6, c + 7);
+    ctx.lineTo(c - 6, c + 7);
+    ctx.closePath();
+    ctx.fill();
   }
 
   // How far the position shown lags the vehicle's clock: the vehicle's wall time at
