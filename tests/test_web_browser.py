@@ -281,6 +281,34 @@ def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Pa
     p.screenshot(path=str(shots / "phone-plan-file.png"))
 
 
+def test_log_downloaded(open_page: Any, shots: Path, tmp_path: Path) -> None:
+    """The vehicle's logs listed over MAVLink's log protocol, and the smallest one
+    downloaded through the page: what the browser saves is a telemetry log of the run."""
+    page = open_page(LAPTOP)
+    reset_vehicle(page)  # logs are served disarmed
+    p = page.page
+    p.locator(".tab[data-tab=logs]").click()
+    page.wait("() => Number(document.body.dataset.logs) >= 2", 20_000)
+    rows = p.locator("#logs-table tr")
+    smallest = min(
+        range(rows.count()),
+        key=lambda i: _bytes(rows.nth(i).locator("td.size").inner_text()),
+    )
+    with p.expect_download(timeout=60_000) as download:
+        rows.nth(smallest).locator("button").click()
+    saved = tmp_path / download.value.suggested_filename
+    download.value.save_as(saved)
+    page.wait("() => /^Downloaded log/.test(document.getElementById('logs-status').textContent)")
+    data = saved.read_bytes()
+    assert len(data) > 1000
+    p.screenshot(path=str(shots / "laptop-logs.png"))
+
+
+def _bytes(text: str) -> float:
+    number, unit = text.split()
+    return float(number) * {"B": 1, "kB": 1024, "MB": 1048576}[unit]
+
+
 def test_wrong_token_refused_and_server_lost(browser: Any, vehicle_port: int) -> None:
     """Off loopback: a wrong token is refused, the right one becomes an HttpOnly
     SameSite cookie; then the server goes away (the page says so) and comes back (the

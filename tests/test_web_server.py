@@ -27,6 +27,11 @@ from mavlink_bridge.messages import (
     DistanceSensor,
     GlobalPositionInt,
     Heartbeat,
+    LogData,
+    LogEntry,
+    LogRequestData,
+    LogRequestEnd,
+    LogRequestList,
     Message,
     ParamRequestList,
     ParamRequestRead,
@@ -36,6 +41,7 @@ from mavlink_bridge.messages import (
 )
 from webstation.command_client import CommandClient
 from webstation.gcs import GroundStation
+from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import GAP_S, ParamClient
 from webstation.plan import EditorError, editor_from_mission, mission_from_editor
 from webstation.server import (
@@ -424,3 +430,39 @@ def test_sonar_ring_in_the_snapshot() -> None:
         {"orientation": 2, "distance_m": None, "max_m": 4.0},
     ]
     assert "sonar" not in view.snapshot(2.0)  # stale
+
+
+def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
+    lister = LogLister(1, 1, 0.0)
+    assert _sent(lister, 0.0) == [
+        LogRequestList(target_system=1, target_component=1, start=0, end=0xFFFF)
+    ]
+    for log_id, size in ((1, 200), (2, 50)):
+        entry = LogEntry(id=log_id, num_logs=2, last_log_num=2, time_utc=0, size=size)
+        lister.receive(frame(entry), "l", 0.1)
+    assert lister.done and lister.error is None and sorted(lister.entries) == [1, 2]
+
+    payload = bytes(range(200))
+    fetcher = LogFetcher(1, 1, 1, 200, 0.0)
+    assert _sent(fetcher, 0.0) == [
+        LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=0xFFFFFFFF)
+    ]
+
+    def chunk(ofs: int) -> Frame:
+        part = payload[ofs : ofs + 90]
+        data = tuple(part) + (0,) * (90 - len(part))
+        return frame(LogData(id=1, ofs=ofs, count=len(part), data=data))
+
+    fetcher.receive(frame(Statustext(severity=4, text="hm", id=0, chunk_seq=0)), "l", 0.05)
+    fetcher.receive(chunk(0), "l", 0.1)
+    fetcher.receive(chunk(180), "l", 0.2)  # the chunk at 90 lost
+    assert not fetcher.done
+    deadline = fetcher.next_deadline()
+    assert deadline is not None
+    fetcher.on_timer(deadline)
+    assert _sent(fetcher, deadline) == [
+        LogRequestData(target_system=1, target_component=1, id=1, ofs=90, count=90)
+    ]
+    fetcher.receive(chunk(90), "l", deadline + 0.01)
+    assert fetcher.done and fetcher.error is None and fetcher.data == payload
+    assert _sent(fetcher, deadline + 0.01) == [LogRequestEnd(target_system=1, target_component=1)]

@@ -48,6 +48,7 @@ from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
 from mavlink_bridge.service import Outgoing
 from mavlink_bridge.signing import Signing, Verdict
 from webstation.command_client import CommandClient, CommandOp
+from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import ParamClient, ParamOp
 from webstation.vehicle_view import VehicleView
 
@@ -98,6 +99,7 @@ class _Op(Protocol):
 
 _T = TypeVar("_T", bound=_Op)
 _Transfer = TypeVar("_Transfer", MissionUploader, MissionDownloader)
+_LogT = TypeVar("_LogT", LogLister, LogFetcher)
 
 
 class BusyError(Exception):
@@ -136,6 +138,8 @@ class GroundStation:
         self.commands: CommandClient | None = None
         self._transfer: MissionUploader | MissionDownloader | None = None
         self._transfer_lock = asyncio.Lock()
+        self._log_transfer: LogLister | LogFetcher | None = None
+        self._log_lock = asyncio.Lock()
         self._waiters: list[tuple[Any, asyncio.Future[Any]]] = []
         self._hub: LinkHub | None = None
         self._codecs: dict[str, Codec] = {}
@@ -261,6 +265,28 @@ class GroundStation:
         finally:
             self._transfer = None
 
+    async def log_list(self) -> LogLister:
+        """The vehicle's logs (LOG_ENTRY by id)."""
+        sysid = self._target()
+        return await self._run_log(LogLister(sysid, _AUTOPILOT, self.now()))
+
+    async def log_fetch(self, log_id: int, size: int) -> LogFetcher:
+        """Log ``log_id`` (``size`` bytes, as listed) downloaded."""
+        sysid = self._target()
+        return await self._run_log(LogFetcher(sysid, _AUTOPILOT, log_id, size, self.now()))
+
+    async def _run_log(self, transfer: _LogT) -> _LogT:
+        try:
+            await asyncio.wait_for(self._log_lock.acquire(), TRANSFER_WAIT_S)
+        except TimeoutError:
+            raise BusyError("another log transfer is still running") from None
+        try:
+            self._log_transfer = transfer
+            return await self._wait(transfer)
+        finally:
+            self._log_transfer = None
+            self._log_lock.release()
+
     async def param_fetch(self) -> ParamOp:
         self._target()
         assert self.params is not None
@@ -288,7 +314,8 @@ class GroundStation:
     # -- the loop ---------------------------------------------------------------------
 
     def _machines(self) -> list[Any]:
-        found: list[Any] = [m for m in (self.params, self.commands, self._transfer) if m]
+        machines = (self.params, self.commands, self._transfer, self._log_transfer)
+        found: list[Any] = [m for m in machines if m]
         return found
 
     async def _run(self) -> None:

@@ -225,6 +225,7 @@ class WebStation:
         self.gcs = gcs
         self._owns_gcs = owns_gcs
         self._latest = ""  # the state as last encoded, for every page
+        self._log_sizes: dict[int, int] = {}  # the last list's LOG_ENTRY sizes, by id
         self._pushed_s = -math.inf
         self.host = host
         self.port = port
@@ -306,6 +307,8 @@ class WebStation:
         app.router.add_post("/api/params/fetch", self._params_fetch)
         app.router.add_post("/api/params/set", self._params_set)
         app.router.add_post("/api/params/read", self._params_read)
+        app.router.add_post("/api/logs/list", self._logs_list)
+        app.router.add_post("/api/logs/download", self._logs_download)
         app.router.add_static("/static/", self._static, follow_symlinks=False)
         return app
 
@@ -577,6 +580,44 @@ class WebStation:
             return self._fail(str(error))
         text = format_plan(mission) if kind == "plan" else format_wpl(mission)
         return web.json_response({"ok": True, "text": text, "name": f"mission.{kind}"})
+
+    # -- logs -------------------------------------------------------------------------
+
+    async def _logs_list(self, request: web.Request) -> web.Response:
+        try:
+            lister = await self.gcs.log_list()
+        except (NoVehicleError, BusyError) as error:
+            return self._fail(str(error), 409)
+        if lister.error is not None:
+            return web.json_response({"ok": False, "error": lister.error})
+        self._log_sizes = {e.id: e.size for e in lister.entries.values()}
+        logs = [
+            {"id": e.id, "size": e.size, "time_utc": e.time_utc}
+            for e in sorted(lister.entries.values(), key=lambda e: e.id)
+        ]
+        return web.json_response({"ok": True, "logs": logs})
+
+    async def _logs_download(self, request: web.Request) -> web.StreamResponse:
+        body = await self._body(request)
+        log_id = body.get("id")
+        if not isinstance(log_id, int) or isinstance(log_id, bool):
+            return self._fail("download needs a log id")
+        size = self._log_sizes.get(log_id)
+        if size is None:
+            return self._fail(f"log {log_id} is not in the list: list the logs first")
+        try:
+            fetcher = await self.gcs.log_fetch(log_id, size)
+        except (NoVehicleError, BusyError) as error:
+            return self._fail(str(error), 409)
+        except ValueError as error:
+            return self._fail(str(error))
+        if fetcher.error is not None:
+            return web.json_response({"ok": False, "error": fetcher.error})
+        return web.Response(
+            body=fetcher.data,
+            content_type="application/octet-stream",
+            headers={"Content-Disposition": f'attachment; filename="log-{log_id}.bin"'},
+        )
 
     # -- parameters -------------------------------------------------------------------
 

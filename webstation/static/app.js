@@ -548,6 +548,71 @@
       el("div", { class: "edit" }, input, setBtn, readBtn, msg));
   }
 
+  // -- the vehicle's logs (MAVLink's log protocol) -------------------------------------
+
+  function logsStatus(text, kind) {
+    const s = $("logs-status");
+    s.textContent = text;
+    s.className = "status-line" + (kind ? " " + kind : "");
+  }
+
+  function sizeText(bytes) {
+    if (bytes >= 1048576) return `${(bytes / 1048576).toFixed(1)} MB`;
+    if (bytes >= 1024) return `${(bytes / 1024).toFixed(0)} kB`;
+    return `${bytes} B`;
+  }
+
+  async function listLogs() {
+    logsStatus("Listing…");
+    const reply = await api("/api/logs/list", {});
+    const body = $("logs-table").tBodies[0];
+    body.replaceChildren();
+    if (!reply.ok) {
+      logsStatus(`Cannot list the logs: ${reply.error}`, "bad");
+      return;
+    }
+    logsStatus(reply.logs.length ? `${reply.logs.length} logs.` : "The vehicle has no logs.");
+    document.body.dataset.logs = String(reply.logs.length);
+    for (const log of reply.logs) {
+      const when = log.time_utc ? new Date(log.time_utc * 1000).toISOString().slice(0, 16).replace("T", " ") : "—";
+      const button = el("button", { class: "btn", text: "Download" });
+      button.addEventListener("click", () => downloadLog(log, button));
+      body.append(el("tr", { "data-log": String(log.id) },
+        el("td", { text: `#${log.id}` }), el("td", { text: when }),
+        el("td", { class: "size", text: sizeText(log.size) }), el("td", {}, button)));
+    }
+  }
+
+  async function downloadLog(log, button) {
+    button.disabled = true;
+    logsStatus(`Downloading log ${log.id} (${sizeText(log.size)})…`);
+    try {
+      const response = await fetch("/api/logs/download", {
+        method: "POST",
+        headers: { "Content-Type": "application/json" },
+        body: JSON.stringify({ id: log.id }),
+        credentials: "same-origin",
+      });
+      const type = response.headers.get("Content-Type") || "";
+      if (!type.startsWith("application/octet-stream")) {
+        const reply = await response.json();
+        logsStatus(`Log ${log.id}: ${reply.error}`, "bad");
+        return;
+      }
+      const blob = await response.blob();
+      const a = el("a", { href: URL.createObjectURL(blob), download: `log-${log.id}.bin` });
+      document.body.append(a);
+      a.click();
+      a.remove();
+      setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+      logsStatus(`Downloaded log ${log.id}: ${sizeText(blob.size)}.`, "ok");
+    } catch (error) {
+      logsStatus(`Log ${log.id}: the server is unreachable`, "bad");
+    } finally {
+      button.disabled = false;
+    }
+  }
+
   // -- live state ---------------------------------------------------------------------
 
   function pill(id, text, kind) {
@@ -752,6 +817,7 @@
     for (const t of document.querySelectorAll(".tab")) t.classList.toggle("active", t.dataset.tab === name);
     for (const body of document.querySelectorAll(".tab-body")) body.classList.toggle("hidden", body.id !== `tab-${name}`);
     if (name === "params" && rover.params.size === 0) fetchParams();
+    if (name === "logs" && !document.body.dataset.logs) listLogs();
     if (name === "plan") renderPlan();
   }
 
@@ -801,6 +867,7 @@
     $("save-wpl-btn").addEventListener("click", () => savePlan("waypoints"));
     $("param-search").addEventListener("input", renderParams);
     $("param-refresh").addEventListener("click", fetchParams);
+    $("logs-refresh").addEventListener("click", listLogs);
     document.body.dataset.page = "loaded";
     connect();
   }
