@@ -279,6 +279,32 @@ def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Pa
     assert [r["kind"] for r in rows] == ["waypoint", "waypoint", "rtl"]
     assert rows[1]["hold_s"] == 2
     p.screenshot(path=str(shots / "phone-plan-file.png"))
+    # A fence (an inclusion polygon round the rover) and a rally point, tapped and sent.
+    box = p.locator("#map").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    p.locator("#plan-kind .btn[data-plan='1']").click()
+    p.locator("#clear-btn").click()
+    for dx, dy in ((0, -120), (120, 100), (-120, 100)):
+        p.touchscreen.tap(cx + dx, cy + dy)
+    page.wait("() => window.rover.fence.length === 3")
+    p.locator("#upload-btn").click()
+    plan_status(page, "^Uploaded 3 items \\(fence\\)")
+    p.locator("#plan-kind .btn[data-plan='2']").click()
+    p.locator("#clear-btn").click()
+    p.touchscreen.tap(cx + 40, cy + 40)
+    page.wait("() => window.rover.rally.length === 1")
+    p.locator("#upload-btn").click()
+    plan_status(page, "^Uploaded 1 item \\(rally\\)")
+    p.screenshot(path=str(shots / "phone-fence-rally.png"))
+    p.locator("#plan-kind .btn[data-plan='1']").click()
+    p.locator("#clear-btn").click()
+    p.locator("#download-btn").click()
+    plan_status(page, "^Downloaded 3 rows")
+    assert [r["kind"] for r in p.evaluate("() => window.rover.fence")] == ["vertex"] * 3
+    p.locator("#clear-btn").click()  # no fence left for the tests after this one
+    p.locator("#upload-btn").click()
+    plan_status(page, "^Uploaded 0 items \\(fence\\)")
 
 
 def test_log_downloaded(open_page: Any, shots: Path, tmp_path: Path) -> None:

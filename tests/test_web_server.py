@@ -43,7 +43,13 @@ from webstation.command_client import CommandClient
 from webstation.gcs import GroundStation
 from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import GAP_S, ParamClient
-from webstation.plan import EditorError, editor_from_mission, mission_from_editor
+from webstation.plan import (
+    EditorError,
+    editor_from_mission,
+    editor_from_plan,
+    mission_from_editor,
+    plan_from_editor,
+)
 from webstation.server import (
     MAX_SOCKETS,
     MAX_WS_MESSAGE_BYTES,
@@ -466,3 +472,28 @@ def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
     fetcher.receive(chunk(90), "l", deadline + 0.01)
     assert fetcher.done and fetcher.error is None and fetcher.data == payload
     assert _sent(fetcher, deadline + 0.01) == [LogRequestEnd(target_system=1, target_component=1)]
+
+
+def test_fence_and_rally_rows() -> None:
+    square = [{"kind": "vertex", "lat": 40 + dy, "lon": -76 + dx} for dx, dy in
+              ((0, 0), (0.001, 0), (0.001, 0.001), (0, 0.001))]  # fmt: skip
+    circle = {
+        "kind": "raw",
+        "command": 5004,
+        "frame": 0,
+        "p1": 5.0,
+        "lat": 40.0005,
+        "lon": -75.9995,
+    }
+    fence = plan_from_editor([*square, circle], 1)
+    assert [i.command for i in fence.items] == [5001] * 4 + [5004]
+    assert all(i.param1 == 4 for i in fence.items[:4]) and fence.items[4].param1 == 5
+    back = editor_from_plan(fence, 1)["rows"]
+    assert [r["kind"] for r in back] == ["vertex"] * 4 + ["raw"]
+    assert back[4]["command"] == 5004 and back[4]["p1"] == 5
+    with pytest.raises(EditorError, match="3 vertices"):
+        plan_from_editor(square[:2], 1)
+    rally = plan_from_editor([{"kind": "rally", "lat": 40.0, "lon": -76.0}], 2)
+    assert rally.items[0].command == MavCmd.NAV_RALLY_POINT
+    assert editor_from_plan(rally, 2)["rows"] == [{"kind": "rally", "lat": 40.0, "lon": -76.0}]
+    assert len(plan_from_editor([], 1)) == 0  # an empty fence: the fence cleared

@@ -29,7 +29,13 @@ from typing import Any
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionError, MissionItem, home_item
 
-__all__ = ["EditorError", "editor_from_mission", "mission_from_editor"]
+__all__ = [
+    "EditorError",
+    "editor_from_mission",
+    "editor_from_plan",
+    "mission_from_editor",
+    "plan_from_editor",
+]
 
 _GROUND_SPEED = 1.0
 _THROTTLE_UNCHANGED = -1.0
@@ -220,3 +226,114 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
     return {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()
     }
+
+
+# -- fence and rally plans ------------------------------------------------------------
+
+_FENCE = 1
+_RALLY = 2
+_FENCE_KINDS = ("vertex", "raw")
+_RALLY_KINDS = ("rally", "raw")
+
+
+def _raw_item(row: dict[str, Any], number: int) -> MissionItem:
+    return MissionItem(
+        command=int(_number(row, "command", number)),
+        frame=int(_number(row, "frame", number, float(MavFrame.GLOBAL))),
+        param1=_number(row, "p1", number, 0.0),
+        param2=_number(row, "p2", number, 0.0),
+        param3=_number(row, "p3", number, 0.0),
+        param4=_number(row, "p4", number, 0.0),
+        x=_number(row, "lat", number, 0.0),
+        y=_number(row, "lon", number, 0.0),
+        z=_number(row, "alt_m", number, 0.0),
+        autocontinue=bool(row.get("autocontinue", False)),
+    )
+
+
+def plan_from_editor(rows: list[dict[str, Any]], plan: int) -> Mission:
+    """A fence (``plan`` 1) or rally (2) list from the editor's rows (no home slot).
+
+    Fence: consecutive *vertex* rows are one inclusion polygon (each vertex's param1 the
+    polygon's vertex count, as MAVLink numbers them); *raw* rows (exclusion polygons,
+    circles, the return point, as downloaded) go back unchanged. Rally: one
+    NAV_RALLY_POINT per *rally* row.
+    """
+    kinds = _FENCE_KINDS if plan == _FENCE else _RALLY_KINDS
+    if not isinstance(rows, list) or len(rows) > _MAX_ROWS:
+        raise EditorError(f"the plan must be a list of at most {_MAX_ROWS} rows")
+    items: list[MissionItem] = []
+    polygon: list[MissionItem] = []
+
+    def close_polygon() -> None:
+        if polygon and len(polygon) < 3:
+            raise EditorError(f"a fence polygon needs 3 vertices or more, not {len(polygon)}")
+        count = float(len(polygon))
+        items.extend(MissionItem(**{**_fields(v), "param1": count}) for v in polygon)
+        polygon.clear()
+
+    for number, row in enumerate(rows, start=1):
+        if not isinstance(row, dict) or row.get("kind") not in kinds:
+            raise EditorError(f"row {number}: kind must be one of {', '.join(kinds)}")
+        if row["kind"] == "raw":
+            close_polygon()
+            items.append(_raw_item(row, number))
+            continue
+        position = {"x": _number(row, "lat", number), "y": _number(row, "lon", number)}
+        if row["kind"] == "vertex":
+            polygon.append(
+                MissionItem(
+                    command=MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                    frame=MavFrame.GLOBAL,
+                    autocontinue=False,
+                    **position,
+                )
+            )
+        else:
+            items.append(
+                MissionItem(
+                    command=MavCmd.NAV_RALLY_POINT,
+                    frame=MavFrame.GLOBAL_RELATIVE_ALT,
+                    autocontinue=False,
+                    **position,
+                )
+            )
+    close_polygon()
+    try:
+        return Mission.from_items(items)
+    except MissionError as error:
+        raise EditorError(str(error).replace("item ", "row ", 1)) from error
+
+
+def _fields(item: MissionItem) -> dict[str, Any]:
+    return {name: getattr(item, name) for name in MissionItem.__dataclass_fields__}
+
+
+def editor_from_plan(mission: Mission, plan: int) -> dict[str, Any]:
+    """Rows for a downloaded fence (``plan`` 1) or rally (2) list: inclusion polygon
+    vertices and rally points editable, anything else kept as *raw* rows."""
+    rows: list[dict[str, Any]] = []
+    for item in mission.items:
+        position = {"lat": item.x, "lon": item.y}
+        if plan == _FENCE and item.command == MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+            rows.append({"kind": "vertex", **position})
+        elif plan == _RALLY and item.command == MavCmd.NAV_RALLY_POINT:
+            rows.append({"kind": "rally", **position})
+        else:
+            rows.append(
+                {
+                    "kind": "raw",
+                    "command": item.command,
+                    "frame": item.frame,
+                    "p1": item.param1,
+                    "p2": item.param2,
+                    "p3": item.param3,
+                    "p4": item.param4,
+                    "lat": item.x,
+                    "lon": item.y,
+                    "alt_m": item.z,
+                    "autocontinue": item.autocontinue,
+                    "has_position": True,
+                }
+            )
+    return {"home": None, "rows": [_json_safe(r) for r in rows]}

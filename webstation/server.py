@@ -72,7 +72,13 @@ from mavlink_bridge.mission_client import PLAN_NAMES
 from mavlink_bridge.signing import Signing
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
 from webstation.param_client import PARAM_TYPE_NAMES
-from webstation.plan import EditorError, editor_from_mission, mission_from_editor
+from webstation.plan import (
+    EditorError,
+    editor_from_mission,
+    editor_from_plan,
+    mission_from_editor,
+    plan_from_editor,
+)
 from webstation.vehicle_view import MODE_CHOICES
 
 __all__ = [
@@ -530,8 +536,13 @@ class WebStation:
     async def _mission_upload(self, request: web.Request) -> web.Response:
         body = await self._body(request)
         try:
-            mission = mission_from_editor(body.get("rows"), self.gcs.view.home())  # type: ignore[arg-type]
-            transfer = await self.gcs.upload(mission, self._plan_type(body))
+            plan = self._plan_type(body)
+            rows: Any = body.get("rows")
+            if plan == 0:
+                mission = mission_from_editor(rows, self.gcs.view.home())
+            else:
+                mission = plan_from_editor(rows, plan)
+            transfer = await self.gcs.upload(mission, plan)
         except (EditorError, ValueError) as error:
             return self._fail(str(error))
         except NoVehicleError as error:
@@ -545,14 +556,17 @@ class WebStation:
     async def _mission_download(self, request: web.Request) -> web.Response:
         body = await self._body(request)
         try:
-            transfer = await self.gcs.download(self._plan_type(body))
+            plan = self._plan_type(body)
+            transfer = await self.gcs.download(plan)
         except ValueError as error:
             return self._fail(str(error))
         except (NoVehicleError, BusyError) as error:
             return self._fail(str(error), 409)
         if transfer.result is None:
             return web.json_response({"ok": False, "error": transfer.error})
-        return web.json_response({"ok": True, **editor_from_mission(transfer.result)})
+        if plan == 0:
+            return web.json_response({"ok": True, **editor_from_mission(transfer.result)})
+        return web.json_response({"ok": True, **editor_from_plan(transfer.result, plan)})
 
     async def _mission_parse(self, request: web.Request) -> web.Response:
         body = await self._body(request)

@@ -23,7 +23,10 @@
     lagMs: [], // position shown vs the vehicle's SYSTEM_TIME clock
     ageMs: [], // position shown vs its arrival at the server
     wsOpen: false,
-    edited: false, // the user changed the plan: a late automatic download must not replace it
+    fence: [], // rows of the fence plan: vertex (one inclusion polygon per run), raw
+    rally: [], // rows of the rally plan: rally, raw
+    plan: 0, // the plan being edited: 0 mission, 1 fence, 2 rally
+    edited: [false, false, false], // changed by the user: an automatic download keeps off
   };
   window.rover = rover;
 
@@ -235,8 +238,10 @@
       return;
     }
     if (activeTab === "plan") {
-      rover.edited = true;
-      rover.rows.push({ kind: "waypoint", lat: lat, lon: lng, alt_m: 0, hold_s: 0, radius_m: 0, speed_mps: null });
+      rover.edited[rover.plan] = true;
+      if (rover.plan === 0) {
+        rover.rows.push({ kind: "waypoint", lat: lat, lon: lng, alt_m: 0, hold_s: 0, radius_m: 0, speed_mps: null });
+      } else currentRows().push({ kind: rover.plan === 1 ? "vertex" : "rally", lat: lat, lon: lng });
       renderPlan();
     }
   }
@@ -257,7 +262,60 @@
     return "•";
   }
 
+  const PLAN_NAMES = ["mission", "fence", "rally"];
+  function currentRows() {
+    return [rover.rows, rover.fence, rover.rally][rover.plan];
+  }
+  function setRows(plan, rows) {
+    if (plan === 0) rover.rows = rows;
+    else if (plan === 1) rover.fence = rows;
+    else rover.rally = rows;
+  }
+
+  // The fence (inclusion polygons from runs of vertex rows, circles from raw rows) and
+  // the rally points; their markers can be dragged while that plan is edited.
+  let fenceLayer = null;
+  function drawFenceRally() {
+    if (fenceLayer) fenceLayer.remove();
+    fenceLayer = L.layerGroup().addTo(map);
+    let run = [];
+    const flush = () => {
+      if (run.length) L.polygon(run, { color: "#c62828", weight: 2, fillOpacity: 0.05 }).addTo(fenceLayer);
+      run = [];
+    };
+    const draggable = (row, plan, icon) => {
+      const marker = L.marker([row.lat, row.lon], { icon: icon, draggable: rover.plan === plan });
+      marker.on("dragend", () => {
+        const p = marker.getLatLng();
+        rover.edited[plan] = true;
+        row.lat = p.lat;
+        row.lon = p.lng;
+        renderPlan();
+      });
+      marker.addTo(fenceLayer);
+    };
+    rover.fence.forEach((row, i) => {
+      if (row.kind === "vertex") {
+        run.push([row.lat, row.lon]);
+        draggable(row, 1, L.divIcon({ className: "", iconSize: [14, 14], iconAnchor: [7, 7], html: '<div class="fence-icon"></div>' }));
+        return;
+      }
+      flush();
+      if (row.command === 5003 || row.command === 5004) {
+        L.circle([row.lat, row.lon], { radius: row.p1, color: "#c62828", weight: 2, fillOpacity: 0.05,
+          dashArray: row.command === 5004 ? "4 4" : null }).addTo(fenceLayer);
+      }
+    });
+    flush();
+    rover.rally.forEach((row) => {
+      if (row.kind === "rally") {
+        draggable(row, 2, L.divIcon({ className: "", iconSize: [24, 24], iconAnchor: [12, 12], html: '<div class="rally-icon">R</div>' }));
+      }
+    });
+  }
+
   function drawPlanOnMap() {
+    drawFenceRally();
     for (const m of wpMarkers) m.remove();
     wpMarkers = [];
     const points = [];
@@ -269,12 +327,12 @@
       points.push([row.lat, row.lon]);
       const marker = L.marker([row.lat, row.lon], {
         icon: wpIcon(rowLabel(row, i + 1), rover.currentSeq === i + 1),
-        draggable: row.kind === "waypoint",
+        draggable: row.kind === "waypoint" && rover.plan === 0,
         title: `Row ${i + 1}`,
       });
       marker.on("dragend", () => {
         const p = marker.getLatLng();
-        rover.edited = true;
+        rover.edited[rover.plan] = true;
         row.lat = p.lat;
         row.lon = p.lng;
         renderPlan();
@@ -309,7 +367,7 @@
       "data-key": key,
     });
     input.addEventListener("change", () => {
-      rover.edited = true;
+      rover.edited[rover.plan] = true;
       const text = input.value.trim();
       row[key] = text === "" ? (key === "speed_mps" ? null : 0) : Number(text);
     });
@@ -319,20 +377,30 @@
   function renderPlan() {
     const list = $("plan-list");
     list.replaceChildren();
-    rover.rows.forEach((row, i) => {
+    for (const b of document.querySelectorAll("#plan-kind .btn")) {
+      b.setAttribute("aria-pressed", Number(b.dataset.plan) === rover.plan ? "true" : "false");
+    }
+    for (const id of ["open-file-label", "save-plan-btn", "save-wpl-btn", "rtl-item-btn"]) {
+      $(id).classList.toggle("hidden", rover.plan !== 0);
+    }
+    const rows = currentRows();
+    rows.forEach((row, i) => {
       const number = i + 1;
       const del = el("button", { class: "btn del", "aria-label": `Delete row ${number}`, text: "✕" });
       del.addEventListener("click", () => {
-        rover.edited = true;
-        rover.rows.splice(i, 1);
+        rover.edited[rover.plan] = true;
+        rows.splice(i, 1);
         renderPlan();
       });
       let title;
-      if (row.kind === "waypoint") title = `${number}. Waypoint`;
+      if (row.kind === "vertex") title = `${number}. Fence vertex`;
+      else if (row.kind === "rally") title = `${number}. Rally point`;
+      else if (row.kind === "waypoint") title = `${number}. Waypoint`;
       else if (row.kind === "rtl") title = `${number}. Return to launch`;
       else if (row.kind === "jump") title = `${number}. Jump to ${row.target} (×${row.repeat})`;
       else title = `${number}. Command ${row.command}`;
-      const item = el("li", { class: rover.currentSeq === number ? "current" : "", "data-row": String(number) },
+      const current = rover.plan === 0 && rover.currentSeq === number;
+      const item = el("li", { class: current ? "current" : "", "data-row": String(number) },
         el("div", { class: "head" }, el("span", { class: "title", text: title }), del));
       if (row.kind === "waypoint") {
         item.append(
@@ -343,6 +411,8 @@
           el("div", { class: "hint", text: `${row.lat.toFixed(6)}, ${row.lon.toFixed(6)}` }));
       } else if (row.kind === "jump") {
         item.append(el("div", { class: "fields" }, numberField(row, "target", "Row"), numberField(row, "repeat", "Repeat")));
+      } else if (row.kind === "vertex" || row.kind === "rally") {
+        item.append(el("div", { class: "hint", text: `${row.lat.toFixed(6)}, ${row.lon.toFixed(6)}` }));
       }
       list.append(item);
     });
@@ -356,16 +426,20 @@
   }
 
   async function uploadPlan() {
-    if (!rover.rows.length) {
+    const plan = rover.plan;
+    const rows = currentRows();
+    if (!rows.length && plan === 0) {
       planStatus("Nothing to upload: tap the map to add waypoints.", "bad");
       return;
     }
     planStatus("Uploading…");
-    const reply = await api("/api/mission/upload", { rows: rover.rows, plan: 0 });
+    const reply = await api("/api/mission/upload", { rows: rows, plan: plan });
     if (reply.ok) {
-      rover.lastUpload = { rows: rover.rows.length, items: reply.items };
+      const items = plan === 0 ? reply.items - 1 : reply.items; // a mission's home is item 0
+      rover.lastUpload = { plan: plan, rows: rows.length, items: items };
       document.body.dataset.uploaded = String(reply.items);
-      planStatus(`Uploaded ${reply.items - 1} items.`, "ok");
+      const noun = items === 1 ? "item" : "items";
+      planStatus(`Uploaded ${items} ${noun}${plan ? ` (${PLAN_NAMES[plan]})` : ""}.`, "ok");
     } else {
       planStatus(`Upload failed: ${reply.error}`, "bad");
     }
@@ -373,20 +447,23 @@
 
   // The vehicle's mission, shown when the page opens (unless the user edits first).
   async function autoDownload() {
-    const reply = await api("/api/mission/download", { plan: 0 });
-    if (reply.ok && !rover.edited) {
-      rover.rows = reply.rows;
-      renderPlan();
-      planStatus(`The vehicle's mission: ${reply.rows.length} rows.`);
+    for (const plan of [0, 1, 2]) {
+      const reply = await api("/api/mission/download", { plan: plan });
+      if (reply.ok && !rover.edited[plan]) {
+        setRows(plan, reply.rows);
+        renderPlan();
+        if (plan === 0) planStatus(`The vehicle's mission: ${reply.rows.length} rows.`);
+      }
     }
   }
 
   async function downloadPlan() {
     planStatus("Downloading…");
-    const reply = await api("/api/mission/download", { plan: 0 });
+    const plan = rover.plan;
+    const reply = await api("/api/mission/download", { plan: plan });
     if (reply.ok) {
-      rover.edited = false;
-      rover.rows = reply.rows;
+      rover.edited[plan] = false;
+      setRows(plan, reply.rows);
       renderPlan();
       planStatus(`Downloaded ${reply.rows.length} rows.`, "ok");
     } else {
@@ -403,7 +480,7 @@
     const text = await file.text();
     const reply = await api("/api/mission/parse", { name: file.name, text: text });
     if (reply.ok) {
-      rover.edited = true;
+      rover.edited[0] = true;
       rover.rows = reply.rows;
       renderPlan();
       fitPlan();
@@ -849,16 +926,23 @@
     $("upload-btn").addEventListener("click", uploadPlan);
     $("download-btn").addEventListener("click", downloadPlan);
     $("rtl-item-btn").addEventListener("click", () => {
-      rover.edited = true;
+      rover.edited[rover.plan] = true;
       rover.rows.push({ kind: "rtl" });
       renderPlan();
     });
     $("clear-btn").addEventListener("click", () => {
-      rover.edited = true;
-      rover.rows = [];
+      rover.edited[rover.plan] = true;
+      setRows(rover.plan, []);
       renderPlan();
       planStatus("Cleared (the vehicle keeps its mission until you upload).");
     });
+    for (const b of document.querySelectorAll("#plan-kind .btn")) {
+      b.addEventListener("click", () => {
+        rover.plan = Number(b.dataset.plan);
+        renderPlan();
+        planStatus(["Tap the map to add waypoints.", "Tap the map to add fence vertices (one inclusion polygon).", "Tap the map to add rally points."][rover.plan]);
+      });
+    }
     $("open-file").addEventListener("change", (e) => {
       openFile(e.target.files[0]);
       e.target.value = "";
