@@ -451,7 +451,7 @@ def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
     payload = bytes(range(200))
     fetcher = LogFetcher(1, 1, 1, 200, 0.0)
     assert _sent(fetcher, 0.0) == [
-        LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=0xFFFFFFFF)
+        LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=200)
     ]
 
     def chunk(ofs: int) -> Frame:
@@ -471,6 +471,11 @@ def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
     ]
     fetcher.receive(chunk(90), "l", deadline + 0.01)
     assert fetcher.done and fetcher.error is None and fetcher.data == payload
+    # A log that grew after it was listed: the chunk across the listed size is cut.
+    grown = LogFetcher(1, 1, 1, 150, 0.0)
+    grown.receive(chunk(0), "l", 0.1)
+    grown.receive(chunk(90), "l", 0.2)
+    assert grown.done and grown.data == payload[:150]
     assert _sent(fetcher, deadline + 0.01) == [LogRequestEnd(target_system=1, target_component=1)]
 
 

@@ -10,10 +10,11 @@ one vehicle component and ending ``done`` with ``error`` None or one line:
   ``num_logs`` 0). Silence for ``TIMEOUT_S`` sends the request again, ``MAX_TRIES``
   times in all. ``entries`` is the list, by id.
 - :class:`LogFetcher`: LOG_REQUEST_DATA for the whole log, then LOG_DATA chunks (90
-  bytes, at their ``ofs``) into a buffer of the log's listed ``size``; a chunk shorter
-  than 90 bytes, or one of count 0, marks the end (a growing log downloads as the size
-  the vehicle took when it started). When the stream goes quiet for ``GAP_S`` with
-  holes left, the first hole is asked for again (what MAVProxy and QGroundControl do),
+  bytes, at their ``ofs``) into a buffer of the log's listed ``size`` (the request asks
+  for that many bytes: a log still being written downloads as it was listed); a chunk
+  shorter than 90 bytes, or one of count 0, marks an earlier end. When the stream goes
+  quiet for ``GAP_S`` with holes left, the first hole is asked for again (as MAVProxy
+  and QGroundControl do),
   ``MAX_TRIES`` times without progress before it fails; at the end LOG_REQUEST_END
   lets the vehicle go back to its business. At most ``MAX_LOG_BYTES`` are accepted.
 
@@ -163,7 +164,8 @@ class LogFetcher(_LogTransfer):
         self._have = bytearray((size + CHUNK - 1) // CHUNK)  # one flag per chunk
         self._end: int | None = None  # where a short chunk said the log ends
         self.received = 0
-        self._ask(0, _TO_END, now)
+        # The listed size, not "to the end": a log being written has grown since.
+        self._ask(0, size if size > 0 else _TO_END, now)
 
     @property
     def data(self) -> bytes:
@@ -192,12 +194,13 @@ class LogFetcher(_LogTransfer):
         if count < CHUNK:
             end = ofs + count
             self._end = end if self._end is None else min(self._end, end)
-        if count > 0 and ofs % CHUNK == 0 and ofs + count <= self.size:
+        if count > 0 and ofs % CHUNK == 0 and ofs < self.size:
             index = ofs // CHUNK
             if not self._have[index]:
+                kept = min(count, self.size - ofs)  # a log that grew: up to the listed size
                 self._have[index] = 1
-                self._buffer[ofs : ofs + count] = bytes(message.data[:count])
-                self.received += count
+                self._buffer[ofs : ofs + kept] = bytes(message.data[:kept])
+                self.received += kept
                 self._tries = 0
         if self._first_hole() is None:
             self._finish()
