@@ -248,6 +248,7 @@ def test_parameter_edited_and_read_back(open_page: Any, shots: Path) -> None:
         "() => document.querySelector('.param[data-name=WP_SPEED] .msg').classList.contains('bad')"
     )
     assert "kept 1.7" in row.locator(".msg").inner_text()
+    assert "out of range" in row.locator(".msg").inner_text()  # the vehicle's own reason
     p.screenshot(path=str(shots / "laptop-params.png"))
 
 

@@ -236,6 +236,11 @@ def test_param_set_refused_is_named() -> None:
     assert len(_sent(client, 3.0)) == 1
     client.receive(_value("WP_SPEED", 2.0, 0, 1), "l", 3.0)  # the echo keeps the old value
     assert op.done and op.error == "WP_SPEED: the vehicle kept 2"
+    again = client.set("WP_SPEED", 1000.0, 4.0)
+    reason = "WP_SPEED: 1000.0 out of range [0, 20] m/s"
+    client.receive(frame(Statustext(severity=4, text=reason, id=0, chunk_seq=0)), "l", 4.1)
+    client.receive(_value("WP_SPEED", 2.0, 0, 1), "l", 4.1)
+    assert again.error == f"WP_SPEED: the vehicle kept 2 ({reason})"
 
 
 def test_command_retries_with_confirmation_then_accepted() -> None:

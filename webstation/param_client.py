@@ -22,7 +22,8 @@ each an :class:`ParamOp` that ends ``done`` with ``error`` None or one line sayi
 - ``set``: PARAM_SET with the type the table knows, repeated until the echo (a
   PARAM_VALUE of that name) arrives. The echo is the outcome: a vehicle that refuses
   a value echoes the old one, so the op says ``refused`` when the echoed value is not
-  the one sent (within float32 rounding).
+  the one sent (within float32 rounding), with the vehicle's reason when a STATUSTEXT
+  naming the parameter came just before the echo.
 
 Values are C-cast (ArduPilot's encoding, MAVLINK_VEHICLE.md section 3): the float on
 the wire is the number itself, whatever the type.
@@ -39,7 +40,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import ParamRequestList, ParamRequestRead, ParamSet, ParamValue
+from mavlink_bridge.messages import (
+    ParamRequestList,
+    ParamRequestRead,
+    ParamSet,
+    ParamValue,
+    Statustext,
+)
 from mavlink_bridge.service import Outgoing
 
 __all__ = [
@@ -73,6 +80,14 @@ PARAM_TYPE_NAMES = {
     9: "REAL32",
 }
 _REAL32 = 9
+_SEVERITY_WARNING = 4
+#: How old a STATUSTEXT may be to explain a refused set.
+REASON_S = 0.5
+
+
+def _printable(text: str) -> str:
+    return "".join(c if " " <= c <= "~" else "?" for c in text).strip()
+
 
 OpKind = Literal["fetch", "read", "set"]
 
@@ -129,6 +144,7 @@ class ParamClient:
         self.count: int | None = None
         self._ops: list[ParamOp] = []
         self._outbox: list[Outgoing] = []
+        self._warning: tuple[str, float] | None = None  # the vehicle's last warning
 
     # -- requests ---------------------------------------------------------------------
 
@@ -169,11 +185,15 @@ class ParamClient:
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
         message = frame.message
-        if not isinstance(message, ParamValue):
+        if not isinstance(message, ParamValue | Statustext):
             return
         if frame.src_system != self.target_system or (
             self.target_component != 0 and frame.src_component != self.target_component
         ):
+            return
+        if isinstance(message, Statustext):
+            if message.severity <= _SEVERITY_WARNING:
+                self._warning = (message.text, now)
             return
         self.handle_param_value(message, now)
 
@@ -202,12 +222,20 @@ class ParamClient:
                     op.finish(None)
             elif op.name == name:
                 if op.kind == "set" and _f32(op.sent_value) != _f32(message.param_value):
-                    op.finish(
-                        f"{name}: the vehicle kept {message.param_value:g}", message.param_value
-                    )
+                    op.finish(self._refusal(name, message.param_value, now), message.param_value)
                 else:
                     op.finish(None, message.param_value)
         self._ops = [op for op in self._ops if not op.done]
+
+    def _refusal(self, name: str, kept: float, now: float) -> str:
+        """Why a set did not take: the value kept, and the vehicle's reason when it gave
+        one (a STATUSTEXT naming the parameter just before the echo, as this vehicle and
+        ArduPilot send it)."""
+        error = f"{name}: the vehicle kept {kept:g}"
+        warning = self._warning
+        if warning is not None and now - warning[1] <= REASON_S and name in warning[0]:
+            error += f" ({_printable(warning[0])})"
+        return error
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         out, self._outbox = self._outbox, []

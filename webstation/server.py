@@ -671,7 +671,6 @@ class WebStation:
             or not isinstance(value, int | float)
         ):
             return self._fail("set needs a name and a number")
-        spec = self._meta.get(name)
         try:
             op = await self.gcs.param_set(name, float(value))
         except NoVehicleError as error:
@@ -679,10 +678,6 @@ class WebStation:
         except ValueError as error:
             return self._fail(str(error))
         reason = op.error
-        if reason is not None and spec is not None and self._params_json()["metadata"]:
-            low, high = spec.min, spec.max
-            if not low <= value <= high:
-                reason = f"{reason} (range {low:g} to {high:g} {spec.units})".replace(" )", ")")
         return web.json_response(
             {"ok": op.error is None, "error": reason, "name": name, "value": op.value}
         )
