@@ -51,12 +51,12 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.filterpy_kf import predict as kf_predict
+from autopilot.filterpy_kf import update as kf_update
 from autopilot.geodesy import LocalFrame
 from autopilot.magnetic import declination_rad
 from autopilot.messages import (

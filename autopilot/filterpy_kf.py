@@ -1,0 +1,101 @@
+"""filterpy's ``predict`` and ``update``, imported without ``scipy.stats``.
+
+Theory of operation
+-------------------
+``import filterpy.kalman`` imports ``filterpy.stats``, which imports
+``scipy.stats`` (about 0.6 s, most of filterpy's import time), and filterpy
+2's ``__init__`` also imports ``filterpy.discrete_bayes`` and with it
+``scipy.ndimage``: for likelihoods and histogram filters the EKF never calls.
+So while ``filterpy.kalman`` imports, each of those two is a stand-in whose
+functions, taken by name (filterpy's Kalman modules take ``logpdf`` from
+``filterpy.stats``), call the real module's. Then the real modules take their
+place, as lazy modules (:class:`importlib.util.LazyLoader`: executed on first
+use). Every filterpy module then works as usual, likelihoods included.
+
+If filterpy is imported already, or its files are not laid out as this
+expects, or anything above fails, this is the plain ``from filterpy.kalman
+import predict, update``. Nothing of filterpy is copied here.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import importlib.util
+import sys
+import types
+from collections.abc import Callable
+from typing import Any
+
+#: filterpy's modules whose import is deferred until they are used.
+DEFERRED = ("filterpy.stats", "filterpy.discrete_bayes")
+
+
+class _StandIn(types.ModuleType):
+    """Stands in for a module while filterpy imports: a function taken from it by
+    name calls the real module's function (and so loads it) when called."""
+
+    def __init__(self, name: str, real: types.ModuleType) -> None:
+        super().__init__(name)  # not real.__name__: any attribute of it would load it
+        self._real = real
+
+    def __getattr__(self, name: str) -> Callable[..., Any]:
+        if name.startswith("__"):
+            raise AttributeError(name)
+        real = self._real
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            return getattr(real, name)(*args, **kwargs)
+
+        call.__name__ = call.__qualname__ = name
+        return call
+
+
+def _lazy_module(name: str, path: list[str]) -> types.ModuleType:
+    spec = importlib.machinery.PathFinder.find_spec(name, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"{name} not found in {path}")
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _import_deferred(deferred: tuple[str, ...]) -> types.ModuleType:
+    """``filterpy.kalman`` with the ``deferred`` modules lazy (raises if it cannot)."""
+    spec = importlib.util.find_spec("filterpy")  # a top-level spec: imports nothing
+    if spec is None or spec.submodule_search_locations is None:
+        raise ImportError("filterpy is not a package")
+    path = list(spec.submodule_search_locations)
+    lazy = {name: _lazy_module(name, path) for name in deferred}
+    # Not the lazy modules themselves yet: an import statement naming a module found
+    # in sys.modules reads its __spec__, which would load it.
+    sys.modules.update({name: _StandIn(name, module) for name, module in lazy.items()})
+    try:
+        kalman = importlib.import_module("filterpy.kalman")
+    finally:
+        sys.modules.update(lazy)
+    filterpy = sys.modules["filterpy"]
+    for name, module in lazy.items():
+        # Where filterpy's __init__ bound a stand-in, or bound nothing: the real module.
+        setattr(filterpy, name.rpartition(".")[2], module)
+    return kalman
+
+
+def import_kalman(deferred: tuple[str, ...] = DEFERRED) -> types.ModuleType:
+    """``filterpy.kalman``, imported without executing the ``deferred`` modules when
+    filterpy is not imported yet and allows it; else imported as usual."""
+    if "filterpy" not in sys.modules:
+        try:
+            return _import_deferred(deferred)
+        except Exception:
+            # Another layout: forget every trace of the attempt, then the plain import.
+            for name in [n for n in sys.modules if n == "filterpy" or n.startswith("filterpy.")]:
+                del sys.modules[name]
+    return importlib.import_module("filterpy.kalman")
+
+
+_kalman = import_kalman()
+#: filterpy's ``predict(x, P, F, Q)`` and Joseph-form ``update(x, P, z, R, H)``.
+predict: Callable[..., Any] = _kalman.predict
+update: Callable[..., Any] = _kalman.update
