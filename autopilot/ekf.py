@@ -49,6 +49,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 from numpy.typing import NDArray
@@ -127,6 +128,7 @@ DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
+_FIRST, _SECOND, _THIRD = itemgetter(0), itemgetter(1), itemgetter(2)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -211,11 +213,15 @@ class Ekf:
     def __init__(self, frame: LocalFrame, config: EkfConfig | None = None) -> None:
         self.frame = frame
         self.config = config or EkfConfig()
-        self.x: Vector = np.zeros(STATES)
+        self._x: Vector = np.zeros(STATES)
+        # The state's first entries (n, e, ψ, v, b, s, a_b) as floats for the IMU-rate
+        # prediction, None once anything else may write _x. The prediction writes only
+        # here; _x_behind says that _x's n, e, ψ, v are still to be brought up to them.
+        self._head: list[float] | None = None
+        self._x_behind = False
         self.P: Matrix = self._initial_cov(2.0)
         self._F: Matrix = np.eye(STATES)
-        self._Q: Matrix = np.zeros((STATES, STATES))
-        self._q_key: tuple[float, bool] | None = None
+        self._q_cache: dict[tuple[float, bool], Matrix] = {}
         self._cov_dt = 0.0
         self._cov_saturated = False
         self.initialized = False
@@ -227,7 +233,7 @@ class Ekf:
         self._history: deque[_Past] = deque()
         self._last_imu_s: float | None = None
         self._now_s = 0.0
-        self._mag_yaw: float | None = None
+        #: The last compass reading (x, y: gauss); its heading is worked out when used.
         self._last_mag: tuple[float, float] | None = None
         self._stuck_turn_rad = 0.0
         self.compass_stuck = False
@@ -241,6 +247,7 @@ class Ekf:
         self._wheel_last: WheelSample | None = None
         self._offset_n = 0.0
         self._offset_e = 0.0
+        self._decay_dt, self._decay = 0.0, 1.0  # the output offset's decay over a step
         self._last_gps_fused_s = -math.inf
         self._smooth_until_s = -math.inf
         self._glitch_since_s: float | None = None
@@ -297,6 +304,34 @@ class Ekf:
             ]
         )
 
+    @property
+    def x(self) -> Vector:
+        """The state vector (see the module docstring), shape (12,)."""
+        x = self._synced_x()
+        self._head = None  # whoever has the array may write to it
+        return x
+
+    @x.setter
+    def x(self, value: Vector) -> None:
+        self._x = value
+        self._head = None
+        self._x_behind = False
+
+    def _state_head(self) -> list[float]:
+        head = self._head
+        if head is None:
+            head = self._head = self._x[: ABIAS + 1].tolist()
+        return head
+
+    def _synced_x(self) -> Vector:
+        """The state vector with the predictions since it was last written."""
+        x = self._x
+        if self._x_behind:
+            assert self._head is not None
+            x[: V + 1] = self._head[: V + 1]
+            self._x_behind = False
+        return x
+
     # -- the estimator interface ------------------------------------------------
 
     @property
@@ -304,7 +339,7 @@ class Ekf:
         """The output pose: the state plus the decaying correction offset."""
         pose = self._pose
         if pose is None:
-            n, e, yaw, v = self.x[:4].tolist()
+            n, e, yaw, v = self._state_head()[:4]
             pose = Pose2D(n_m=n + self._offset_n, e_m=e + self._offset_e, yaw_rad=yaw, speed_mps=v)
             self._pose = pose
         return pose
@@ -386,56 +421,70 @@ class Ekf:
             self.rejected += 1
             gyro = math.copysign(GYRO_RANGE_RADPS, gyro)
         last = self._last_imu_s
-        self._last_imu_s = s.time_s
-        self._now_s = max(self._now_s, s.time_s)
+        t = self._last_imu_s = s.time_s
+        if t > self._now_s:
+            self._now_s = t
         if s.mag_x_ga != 0.0 or s.mag_y_ga != 0.0:
-            self._observe_compass(s, gyro - float(self.x[BIAS]), last)
+            self._observe_compass(s, gyro, last)
         if not self.initialized:
             # The heading may come after the first fix: start from that fix if it is fresh.
             fix = self.last_gps
-            if fix is not None and self._mag_yaw is not None and s.time_s - fix.time_s < 1.0:
+            if fix is not None and self._last_mag is not None and s.time_s - fix.time_s < 1.0:
                 n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
                 self._initialise(fix, n, e)
             return
-        if last is not None and 0.0 < s.time_s - last <= 0.5:
-            self._predict(s.time_s - last, gyro, accel, saturated)
+        if last is not None and 0.0 < t - last <= 0.5:
+            self._predict(t - last, gyro, accel, saturated)
         # Without GPS, compass and wheels are still fused at the epoch rate.
-        if s.time_s + 1e-9 >= self._next_epoch_s:
-            self._fuse_epoch(s.time_s, None)
+        if t + 1e-9 >= self._next_epoch_s:
+            self._fuse_epoch(t, None)
 
     def _predict(self, dt: float, gyro: float, accel: float, saturated: bool) -> None:
-        """State prediction for one IMU step; the covariance follows every COV_INTERVAL_S."""
-        cfg = self.config
-        x = self.x
-        n, e, yaw, v, bias = x[:5].tolist()
+        """State prediction for one IMU step; the covariance follows every COV_INTERVAL_S.
+
+        It runs at the IMU rate, so on the floats of :meth:`_state_head`, not numpy's.
+        """
+        head = self._head
+        if head is None:
+            head = self._state_head()
+        n, e, yaw, v, bias, _, abias = head
         w = gyro - bias
         heading = yaw + 0.5 * w * dt
         c, sn = math.cos(heading), math.sin(heading)
         new_n = n + v * c * dt
         new_e = e + v * sn * dt
-        new_yaw = wrap_pi(yaw + w * dt)
-        new_v = v + (accel - float(x[ABIAS])) * dt
+        new_yaw = yaw + w * dt
+        if not -math.pi <= new_yaw < math.pi:
+            new_yaw = wrap_pi(new_yaw)
+        new_v = v + (accel - abias) * dt
         if not math.isfinite(new_n + new_e + new_yaw + new_v):
             self.rejected += 1
             return
-        x[N], x[E], x[YAW], x[V] = new_n, new_e, new_yaw, new_v
+        head[N], head[E], head[YAW], head[V] = new_n, new_e, new_yaw, new_v
+        self._x_behind = True
         self._gyro_heading += w * dt
         self._travel_m += abs(v) * dt
         self._pose = None
         self._cov_dt += dt
-        self._cov_saturated = self._cov_saturated or saturated
+        if saturated:
+            self._cov_saturated = True
         if self._cov_dt >= COV_INTERVAL_S:
             self._predict_covariance()
         if self._offset_n or self._offset_e:
-            if cfg.tau_output_s > 0.0:
-                decay = math.exp(-dt / cfg.tau_output_s)
+            tau = self.config.tau_output_s
+            if tau > 0.0:
+                if dt != self._decay_dt:  # the IMU's step: nearly always the last one
+                    self._decay_dt, self._decay = dt, math.exp(-dt / tau)
+                decay = self._decay
                 self._offset_n *= decay
                 self._offset_e *= decay
             else:
                 self._offset_n = self._offset_e = 0.0
+        now = self._now_s
         history = self._history
-        history.append((self._now_s, new_n, new_e, new_yaw, new_v))
-        while history[0][0] < self._now_s - HISTORY_S:
+        history.append((now, new_n, new_e, new_yaw, new_v))
+        cutoff = now - HISTORY_S
+        while history[0][0] < cutoff:
             history.popleft()
 
     def _predict_covariance(self) -> None:
@@ -448,7 +497,7 @@ class Ekf:
         dt = self._cov_dt
         if dt <= 0.0:
             return
-        yaw, v = float(self.x[YAW]), float(self.x[V])
+        _, _, yaw, v = self._state_head()[:4]
         c, sn = math.cos(yaw), math.sin(yaw)
         F = self._F
         F[N, YAW] = -v * sn * dt
@@ -462,19 +511,25 @@ class Ekf:
         F[YAW, BIAS] = -dt
         F[V, ABIAS] = -dt
         Q = self._process_noise(round(dt, 6), self._cov_saturated)
-        _, self.P = kf_predict(self.x, self.P, F, Q)
+        # The state was predicted sample by sample: of filterpy's result only P is used
+        # (F x, which is not, from _x as it stands).
+        _, self.P = kf_predict(self._x, self.P, F, Q)
         self._cov_dt = 0.0
         self._cov_saturated = False
 
     def _process_noise(self, dt: float, saturated: bool) -> Matrix:
-        """Q for a step of ``dt`` (cached: the control rate makes dt nearly constant).
+        """Q for a step of ``dt`` (cached: the control rate gives dt a few values).
 
         The input noises are given per ``COV_INTERVAL_S`` and grow linearly with
         the time (white noise integrated), so Q does not depend on the IMU rate.
         """
         key = (dt, saturated)
-        if key == self._q_key:
-            return self._Q
+        cache = self._q_cache
+        Q = cache.get(key)
+        if Q is not None:
+            return Q
+        if len(cache) >= 32:  # an irregular clock: do not grow without bound
+            cache.clear()
         cfg = self.config
         Q = np.zeros((STATES, STATES))
         gyro_var = cfg.gyro_noise_radps**2 * (1e4 if saturated else 1.0)
@@ -486,7 +541,7 @@ class Ekf:
         Q[ABIAS, ABIAS] = cfg.accel_bias_walk_mps3**2 * dt
         for i in range(DEV0, DEV4 + 1):
             Q[i, i] = cfg.deviation_walk_radps**2 * dt
-        self._Q, self._q_key = Q, key
+        cache[key] = Q
         return Q
 
     # -- measurement updates -----------------------------------------------------
@@ -497,8 +552,7 @@ class Ekf:
         self._next_epoch_s = now + (1.5 * EPOCH_S if gps is not None else EPOCH_S)
         self._predict_covariance()
         cfg = self.config
-        x = self.x
-        yaw0, v0, scale0 = float(x[YAW]), float(x[V]), float(x[SCALE])
+        _, _, yaw0, v0, _, scale0, _ = self._state_head()
         rows: list[tuple[str, list[tuple[int, float]], float, float]] = []
         past: _Past | None = None
         if gps is not None:
@@ -521,7 +575,7 @@ class Ekf:
         if gps is not None and course is not None:
             self._course_row = None
             rows.append(("course", [(YAW, 1.0)], wrap_pi(course[0] - yaw0), course[1] ** 2))
-        mag_yaw = self._mag_yaw
+        mag_yaw = self._mag_yaw()
         compass_row = False
         if (
             cfg.use_compass
@@ -532,7 +586,7 @@ class Ekf:
         ):
             # Each reading once: fusing it twice would claim twice its information.
             self._mag_fresh = False
-            d0, d1, d2, d3, d4 = x[DEV0 : DEV4 + 1].tolist()
+            d0, d1, d2, d3, d4 = self._x[DEV0 : DEV4 + 1].tolist()
             cy, sy = math.cos(yaw0), math.sin(yaw0)
             c2, s2 = cy * cy - sy * sy, 2.0 * sy * cy
             predicted = yaw0 + d0 + d1 * cy + d2 * sy + d3 * c2 + d4 * s2
@@ -563,37 +617,45 @@ class Ekf:
         H = np.zeros((m, STATES))
         y = np.empty(m)
         R = np.zeros((m, m))
-        for i, (_, entries, innovation, variance) in enumerate(rows):
+        #: The rows of each kind of measurement.
+        kinds: dict[str, list[int]] = {}
+        for i, (kind, entries, innovation, variance) in enumerate(rows):
             for j, value in entries:
                 H[i, j] = value
             y[i] = innovation
             R[i, i] = variance
-        S_diag = ((H @ self.P) * H).sum(axis=1) + R.diagonal()
-        gates = {
-            "pos": cfg.pos_gate,
-            "vel": cfg.vel_gate,
-            "yaw": cfg.yaw_gate,
-            "course": cfg.yaw_gate,
-            "wheel": cfg.vel_gate,
-        }
+            if kind in kinds:
+                kinds[kind].append(i)
+            else:
+                kinds[kind] = [i]
+        # diag(H P Hᵀ) (ndarray.sum's reduction) + diag(R): the innovation variances.
+        hph = np.add.reduce((H @ self.P) * H, axis=1).tolist()
+        gates = (
+            ("pos", cfg.pos_gate),
+            ("vel", cfg.vel_gate),
+            ("yaw", cfg.yaw_gate),
+            ("course", cfg.yaw_gate),
+            ("wheel", cfg.vel_gate),
+        )
         keep: list[int] = []
         ratios: dict[str, float] = {}
-        y_list, s_list = y.tolist(), S_diag.tolist()
-        pos_rows = [i for i, row in enumerate(rows) if row[0] == "pos"]
+        y_list = y.tolist()
+        s_list = [hph[i] + rows[i][3] for i in range(m)]
+        pos_rows = kinds.get("pos", [])
         gate_s = list(s_list)
         # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
         # learned: an RTK receiver's occasional decimetre jumps are not glitches.
         widen = max(0.0, cfg.gps_pos_noise_m**2 - self._pos_var_m2)
         for i in pos_rows:
             gate_s[i] += widen
-        for kind, gate in gates.items():
-            idx = [i for i, row in enumerate(rows) if row[0] == kind]
-            if not idx:
+        for kind, gate in gates:
+            idx = kinds.get(kind)
+            if idx is None:
                 continue
             # Products, not powers, and no division by zero: a huge innovation or a
             # degenerate covariance gives inf or NaN (refused below), never an error.
-            spread = gate * gate * sum(gate_s[i] for i in idx)
-            squares = sum(y_list[i] * y_list[i] for i in idx)
+            spread = gate * gate * sum(map(gate_s.__getitem__, idx))
+            squares = sum([y_list[i] * y_list[i] for i in idx])
             ratio = squares / spread if spread != 0.0 else math.inf
             if not math.isfinite(ratio):
                 self.rejected += 1
@@ -602,7 +664,7 @@ class Ekf:
             if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
                 keep.extend(idx)
         if gps is not None:
-            ratios.update(self._sequence_ratios(rows, y_list, gate_s, ratios))
+            ratios.update(self._sequence_ratios(kinds, y_list, gate_s, ratios))
         # The fixes that settle dead reckoning or a reset (for a few EK3_TAU_OUTPUT
         # after them) move the output smoothly; those of steady driving at once.
         if gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S:
@@ -611,7 +673,7 @@ class Ekf:
         if len(keep) == m:
             self._apply(y, H, R, smooth)
         elif keep:
-            self._apply(y[keep], H[keep], R[np.ix_(keep, keep)], smooth)
+            self._apply(y[keep], H[keep], np.diag(R.diagonal()[keep]), smooth)
         self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
             self.pos_test_ratio = max(ratios["pos"], ratios.get("pos_seq", 0.0))
@@ -630,7 +692,7 @@ class Ekf:
 
     def _sequence_ratios(
         self,
-        rows: list[tuple[str, list[tuple[int, float]], float, float]],
+        kinds: dict[str, list[int]],
         y: list[float],
         spreads: list[float],
         ratios: dict[str, float],
@@ -645,16 +707,16 @@ class Ekf:
         """
         out: dict[str, float] = {}
         for kind, window in (("pos", self._pos_window), ("vel", self._vel_window)):
-            idx = [i for i, row in enumerate(rows) if row[0] == kind]
+            idx = kinds.get(kind, [])
             if len(idx) != 2 or not ratios.get(kind, 1.0) < 1.0:
                 continue
             window.append((y[idx[0]], y[idx[1]], spreads[idx[0]] + spreads[idx[1]]))
             if len(window) < SEQUENCE_FIXES:
                 continue
             n = len(window)
-            mean_0 = sum(w[0] for w in window) / n
-            mean_1 = sum(w[1] for w in window) / n
-            spread = sum(w[2] for w in window) / (n * n)
+            mean_0 = sum(map(_FIRST, window)) / n
+            mean_1 = sum(map(_SECOND, window)) / n
+            spread = sum(map(_THIRD, window)) / (n * n)
             gate = self.config.pos_gate if kind == "pos" else self.config.vel_gate
             if spread > 0.0:
                 out[f"{kind}_seq"] = (mean_0 * mean_0 + mean_1 * mean_1) / (gate * gate * spread)
@@ -684,7 +746,7 @@ class Ekf:
 
     def _judge_compass(self, now: float, ratio: float) -> None:
         """Reject a compass that disagrees with the moving vehicle's track for long."""
-        moving = abs(float(self.x[V])) > MOVING_MPS and self.gps_age_s(now) <= GPS_RECENT_S
+        moving = abs(self._state_head()[V]) > MOVING_MPS and self.gps_age_s(now) <= GPS_RECENT_S
         if not moving:
             return
         if ratio >= 1.0:
@@ -738,28 +800,35 @@ class Ekf:
     def _apply(self, y: Vector, H: Matrix, R: Matrix, smooth: bool) -> None:
         """One filterpy (Joseph form) update with residual y. With ``smooth`` the
         position correction goes to the output offset, so the output moves smoothly."""
-        z = y + H @ self.x
+        x = self._synced_x()
+        z = y + H @ x
         try:
-            new_x, new_P = kf_update(self.x, self.P, z, R, H)
+            new_x, new_P = kf_update(x, self.P, z, R, H)
         except np.linalg.LinAlgError:
             self.rejected += 1
             return
         # A NaN anywhere in P reaches its sum; x is checked element by element.
-        if not (all(map(math.isfinite, new_x.tolist())) and math.isfinite(float(new_P.sum()))):
+        values = new_x.tolist()
+        if not (all(map(math.isfinite, values)) and math.isfinite(np.add.reduce(new_P, None))):
             self.rejected += 1
             return
-        new_x[YAW] = wrap_pi(float(new_x[YAW]))
+        new_x[YAW] = values[YAW] = wrap_pi(values[YAW])
         if smooth:
-            self._offset_n -= float(new_x[N] - self.x[N])
-            self._offset_e -= float(new_x[E] - self.x[E])
-        self.x, self.P = new_x, new_P
+            n, e = self._state_head()[:2]
+            self._offset_n -= values[N] - n
+            self._offset_e -= values[E] - e
+        self._x, self.P = new_x, new_P
+        self._head = values[: ABIAS + 1]
+        self._x_behind = False
         self._pose = None
         self.updates += 1
 
     def _observe_compass(self, s: ImuSample, gyro: float, last: float | None) -> None:
+        """A compass is stuck when its reading repeats while the (bias-corrected) gyro turns."""
         reading = (s.mag_x_ga, s.mag_y_ga)
         if reading == self._last_mag and last is not None:
-            self._stuck_turn_rad += abs(gyro) * max(0.0, s.time_s - last)
+            turn_radps = gyro - self._state_head()[BIAS]
+            self._stuck_turn_rad += abs(turn_radps) * max(0.0, s.time_s - last)
             if self._stuck_turn_rad > STUCK_COMPASS_TURN_RAD and not self.compass_stuck:
                 self.compass_stuck = True
                 self._say("EKF: compass stuck, no longer used", warning=True)
@@ -769,8 +838,15 @@ class Ekf:
                 self.compass_stuck = False
                 self._say("EKF: compass reading again")
         self._last_mag = reading
-        self._mag_yaw = wrap_pi(math.atan2(-s.mag_y_ga, s.mag_x_ga) + self.config.declination_rad)
         self._mag_fresh = True
+
+    def _mag_yaw(self) -> float | None:
+        """The heading of the last compass reading, declination applied (rad)."""
+        reading = self._last_mag
+        if reading is None:
+            return None
+        mag_x, mag_y = reading
+        return wrap_pi(math.atan2(-mag_y, mag_x) + self.config.declination_rad)
 
     def handle_wheels(self, s: WheelSample) -> None:
         if not is_finite(s):
@@ -832,9 +908,10 @@ class Ekf:
     def _initialise(self, s: GpsSample, n: float, e: float) -> None:
         cfg = self.config
         if cfg.use_compass:
-            if self._mag_yaw is None:
+            mag_yaw = self._mag_yaw()
+            if mag_yaw is None:
                 return
-            yaw = self._mag_yaw
+            yaw = mag_yaw
             self.yaw_valid = True
         else:
             yaw = 0.0
@@ -915,7 +992,7 @@ class Ekf:
             return
         self._next_course_s = s.time_s + COURSE_CHECK_S
         yaw, noise, speed = found
-        if self.config.use_compass and self._mag_yaw is not None and not self.compass_stuck:
+        if self.config.use_compass and self._last_mag is not None and not self.compass_stuck:
             self._judge_compass_course(s.time_s, yaw)
         if self.yaw_valid:
             # A heading measurement in this fix's epoch: it keeps the compass's learned
@@ -941,7 +1018,7 @@ class Ekf:
         """Reject a compass whose heading, deviation and all, keeps disagreeing with the
         GPS course on straights; take it back once it keeps agreeing."""
         x = self.x
-        mag_yaw = self._mag_yaw
+        mag_yaw = self._mag_yaw()
         assert mag_yaw is not None
         d0, d1, d2, d3, d4 = x[DEV0 : DEV4 + 1].tolist()
         c, sn = math.cos(course), math.sin(course)
@@ -1004,16 +1081,13 @@ class Ekf:
 
     def _state_at(self, t: float) -> _Past:
         """The predicted state at time ``t`` (the newest one not after it)."""
-        best: _Past | None = None
-        for past in self._history:
-            if past[0] <= t + 1e-9:
-                best = past
-            else:
-                break
-        if best is None:
-            n, e, yaw, v = self.x[:4].tolist()
-            return (t, n, e, yaw, v)
-        return best
+        # From the newest: the history's times only grow, and t is a GPS delay ago.
+        limit = t + 1e-9
+        for past in reversed(self._history):
+            if past[0] <= limit:
+                return past
+        n, e, yaw, v = self._state_head()[:4]
+        return (t, n, e, yaw, v)
 
     def note_time(self, now: float) -> None:
         """Let the filter know the time (announces a GPS loss once, as it starts)."""
