@@ -208,6 +208,7 @@ def make_cases(root: Path) -> list[Case]:
     sitl = ("sitl", "--scenario", scenario, *quiet_links, "--no-tlog", "--no-board-log")
     run = ("run", "--io", "udpin:127.0.0.1:0", "--vehicle", scenario, *quiet_links)
     out = str(root / "out")
+    web = ("web", "udpout:127.0.0.1:9", "--listen", "127.0.0.1:0")
     cases: list[Case] = []
 
     def add(name: str, *argv: str, **kw: bool) -> None:
@@ -221,6 +222,8 @@ def make_cases(root: Path) -> list[Case]:
         tlog = _bad_file(root, kind, ".tlog", PLAN_TEXT)
         csv = _bad_file(root, kind, ".csv", PLAN_TEXT)
         add(f"sim SCENARIO={kind}", "sim", toml, "--out", out, "--no-plot")
+        add(f"campaign FILE={kind}", "campaign", toml, "--out", out)
+        add(f"campaign compare A={kind}", "campaign", "compare", toml, out)
         named = _scenario_with(root, f"names-{kind}", mission=mission)
         add(f"sim [mission] file={kind}", "sim", named, "--out", out, "--no-plot")
         add(f"sitl --scenario={kind}", *_replace(sitl, scenario, toml), "--duration", "0.5")
@@ -289,6 +292,9 @@ def make_cases(root: Path) -> list[Case]:
         ("seed", ("seed", "--start", "5,5,0", "--goal", "1,4"), "--segments"),
         ("seed", ("seed", "--start", "5,5,0", "--goal", "1,4"), "--h"),
         ("seed", ("seed", "--start", "5,5,0", "--goal", "1,4"), "--dt"),
+        ("web", web, "--duration"),
+        ("web", (*web, "--duration", "0.5"), "--sysid"),
+        ("web", (*web, "--duration", "0.5"), "--source-system"),
     ]
     #: Numbers an option takes by design (the seed mode's poses and look-ahead are any
     #: finite numbers: the report's simulation says what becomes of them).
@@ -352,9 +358,11 @@ def make_cases(root: Path) -> list[Case]:
     # -- unknown options and commands ----------------------------------------------
     for command in ("sitl", "run", "sim", "replay", "board", "firmware build", "seed",
                     "mission upload", "mission download", "mission show", "monitor",
-                    "signing show",
+                    "signing show", "web",
                     "signing set", "signing reset"):  # fmt: skip
         add(f"{command} --bogus", *command.split(), "--bogus")
+    add("campaign --bogus", "campaign", "x.toml", "--out", out, "--bogus")
+    add("campaign --workers=0", "campaign", "x.toml", "--out", out, "--workers", "0")
     add("no command", "frobnicate")
     add("firmware build --board=uno", "firmware", "build", "--board", "uno")
 
