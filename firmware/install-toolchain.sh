@@ -2,28 +2,5 @@
 # Installs what the firmware's build and tests need, from Debian's packages, when it
 # is missing: the AVR compiler and C library, the Arduino AVR core, simavr and its
 # library. Run as root (or with sudo); does nothing when everything is there.
-set -eu
-PACKAGES="gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev"
-missing=""
-for package in $PACKAGES; do
-    status=$(dpkg-query -W -f='${Status}' "$package" 2>/dev/null || true)
-    case "$status" in
-        *" installed") ;;
-        *) missing="$missing $package" ;;
-    esac
-done
-if [ -z "$missing" ]; then
-    exit 0
-fi
-echo "installing:$missing" >&2
-SUDO=""
-if [ "$(id -u)" != 0 ]; then
-    SUDO=sudo
-fi
-export DEBIAN_FRONTEND=noninteractive
-# shellcheck disable=SC2086
-if ! $SUDO apt-get install -y -q --no-install-recommends $missing >/dev/null; then
-    $SUDO apt-get update -q >/dev/null
-    # shellcheck disable=SC2086
-    $SUDO apt-get install -y -q --no-install-recommends $missing >/dev/null
-fi
+exec sh "$(dirname "$0")/../tests/install-debian-packages.sh" \
+    gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev
