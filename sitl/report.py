@@ -11,8 +11,6 @@ empty world) are ``null``, never a made-up number.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
@@ -106,17 +104,31 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
+#: Rows formatted per call of :func:`track_csv` (bounds the Python floats alive at once).
+_CSV_BLOCK_ROWS = 4096
+
+
 def track_csv(log: RunLog) -> str:
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
+    """The per-cycle log as CSV: a header of :data:`~sitl.runner.LOG_COLUMNS` (yaw columns
+    in degrees as ``*_yaw_deg``), then each value as ``format(v, ".6g")`` prints it, empty
+    if NaN or infinite."""
     header = [c.replace("_rad", "_deg") if c.endswith("yaw_rad") else c for c in LOG_COLUMNS]
-    writer.writerow(header)
     table = np.column_stack([log[c] for c in LOG_COLUMNS])
     yaw_cols = [i for i, c in enumerate(LOG_COLUMNS) if c.endswith("yaw_rad")]
     table[:, yaw_cols] = np.degrees(table[:, yaw_cols])
-    for row in table:
-        writer.writerow(["" if not math.isfinite(v) else f"{v:.6g}" for v in row])
-    return buffer.getvalue()
+    # printf's %.6g is what format(v, ".6g") prints (the same conversion in CPython); a
+    # whole block of rows at once is one call. Only a non-finite value prints letters
+    # that spell "nan" or "inf" (finite ones: digits, ".", "-", "e", "+"), so dropping
+    # those words leaves its field empty.
+    row = ",".join(["%.6g"] * len(LOG_COLUMNS)) + "\n"
+    parts = [",".join(header) + "\n"]
+    for first in range(0, table.shape[0], _CSV_BLOCK_ROWS):
+        block = table[first : first + _CSV_BLOCK_ROWS]
+        text = (row * block.shape[0]) % tuple(block.ravel().tolist())
+        if not np.isfinite(block).all():
+            text = text.replace("nan", "").replace("-inf", "").replace("inf", "")
+        parts.append(text)
+    return "".join(parts)
 
 
 def write_track_csv(path: Path, log: RunLog) -> None:

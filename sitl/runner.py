@@ -15,13 +15,17 @@ GPS outages listed in the scenario switch the simulated receiver off and on, and
 its GPS freezes freeze it on its last fix and release it, each at the first cycle
 at or after the window's edge. The board's battery measurements go to the vehicle
 too (its battery failsafe).
-Every cycle is logged into plain lists; :class:`RunLog` turns them into
-arrays for the metrics, the CSV and the plots after the loop.
+Every cycle is logged as one row of a table of floats allocated for the whole run
+(its step count; pages never written cost no memory), packed straight from the
+cycle's values, and the rows used are kept at the end: :class:`RunLog` hands out
+its columns as arrays for the metrics, the CSV and the plots after the loop.
 """
 
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,6 +67,10 @@ LOG_COLUMNS = (
     "vel_test_ratio",
     "yaw_test_ratio",
 )
+#: One log row as the loop packs it into the table (native doubles, the table's layout).
+_ROW = struct.Struct(f"{len(LOG_COLUMNS)}d")
+#: Most rows allocated at once; a longer run's table grows by doubling.
+_MAX_ALLOCATED_ROWS = 1 << 20
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -131,6 +139,33 @@ def planned_path(vehicle: Vehicle, mission: Mission) -> NDArray[np.float64]:
     return np.array(points, dtype=float)
 
 
+class Windows:
+    """Whether a time is inside any of some (start, length) windows (start <= t < start +
+    length), for times that never go back.
+
+    The windows are scanned again only once the time has reached one of their edges: in
+    between, the answer cannot change.
+    """
+
+    def __init__(self, windows: Sequence[tuple[float, float]]) -> None:
+        self.windows = tuple(windows)
+        #: Edges not reached yet, the next one last.
+        self._edges = sorted({e for start, length in self.windows for e in (start, start + length)})
+        self._edges.reverse()
+        self._inside = False
+        self._looked = False
+
+    def inside(self, now: float) -> bool:
+        edges = self._edges
+        if self._looked and not (edges and now >= edges[-1]):
+            return self._inside
+        while edges and now >= edges[-1]:
+            edges.pop()
+        self._looked = True
+        self._inside = any(start <= now < start + length for start, length in self.windows)
+        return self._inside
+
+
 def _is_waypoint(mission: Mission, seq: int) -> bool:
     """A reached item that is a place (a waypoint, a loiter point or home), not a delay."""
     item = mission.items[seq]
@@ -160,81 +195,101 @@ class LockstepRun:
         vehicle, board = self.vehicle, self.board
         dt = 1.0 / scenario.control_rate_hz
         steps = math.ceil(scenario.time_limit_s / dt)
-        rows: list[tuple[float, ...]] = []
-        append = rows.append
+        table = np.empty((min(steps + 1, _MAX_ALLOCATED_ROWS), len(LOG_COLUMNS)))
+        buffer = table.data.cast("B")
+        pack, row_bytes = _ROW.pack_into, _ROW.size
+        rows = 0
         texts: list[str] = []
         started = False
         done_at: float | None = None
         now = 0.0
-        outages = list(scenario.gps_outages)
+        outages = Windows(scenario.gps_outages) if scenario.gps_outages else None
         gps_on = True
-        freezes = list(scenario.gps_freezes)
+        freezes = Windows(scenario.gps_freezes) if scenario.gps_freezes else None
         gps_frozen = False
+        sensors = board.sensors
+        samples, battery_sample, apply, advance = (
+            board.samples,
+            board.battery_sample,
+            board.apply,
+            board.advance,
+        )
+        handle_samples, handle_battery, step = (
+            vehicle.handle_samples,
+            vehicle.handle_battery,
+            vehicle.step,
+        )
+        truth = board.kinematics  # read in place: a snapshot per cycle costs time
         for k in range(steps + 1):
             now = k * dt
-            if outages:
-                lost = any(start <= now < start + length for start, length in outages)
+            if outages is not None:
+                lost = outages.inside(now)
                 if lost == gps_on:
                     gps_on = not lost
-                    board.sensors.set_gps_enabled(gps_on)
+                    sensors.set_gps_enabled(gps_on)
                     texts.append(f"{now:9.2f} simulated GPS {'on' if gps_on else 'off'}")
-            if freezes:
-                frozen = any(start <= now < start + length for start, length in freezes)
+            if freezes is not None:
+                frozen = freezes.inside(now)
                 if frozen != gps_frozen:
                     gps_frozen = frozen
-                    board.sensors.set_gps_frozen(frozen)
+                    sensors.set_gps_frozen(frozen)
                     state = "frozen" if frozen else "unfrozen"
                     texts.append(f"{now:9.2f} simulated GPS {state}")
-            vehicle.handle_samples(board.samples())
-            battery = board.battery_sample()
+            handle_samples(samples())
+            battery = battery_sample()
             if battery is not None:
-                vehicle.handle_battery(battery)
+                handle_battery(battery)
             if not started and now >= ARM_AFTER_S:
                 started = self._try_start(now, texts)
                 if not started and now >= ARM_GIVE_UP_S:
                     break
-            out = vehicle.step(now)
-            board.apply(out.setpoint)
+            out = step(now)
+            apply(out.setpoint)
             for text in vehicle.take_status_texts():
                 texts.append(f"{text.time_s:9.2f} {text.text}")
-            truth = board.kinematics  # read in place: a snapshot per cycle costs time
             estimator = vehicle.estimator
             pose = estimator.pose
-            leg = vehicle.tracker.leg if out.nav is not None else None
+            nav = out.nav
+            leg = vehicle.tracker.leg if nav is not None else None
             if leg is None:
                 xtrack = along = length = math.nan
             else:
                 xtrack, along = leg.offsets(truth.n_m, truth.e_m)
                 length = leg.length_m
-            append(
-                (
-                    now,
-                    truth.n_m,
-                    truth.e_m,
-                    truth.yaw_rad,
-                    truth.speed_mps,
-                    truth.yaw_rate_radps,
-                    pose.n_m,
-                    pose.e_m,
-                    pose.yaw_rad,
-                    out.speed_cmd_mps,
-                    out.yaw_rate_cmd_radps,
-                    xtrack,
-                    along,
-                    length,
-                    out.nav.xtrack_m if out.nav is not None else math.nan,
-                    float(out.mode),
-                    1.0 if out.armed else 0.0,
-                    board.last_clearance_m,
-                    *estimator.test_ratios(),
-                )
+            if rows == table.shape[0]:
+                table = np.concatenate((table, np.empty_like(table)))
+                buffer = table.data.cast("B")
+            pack(
+                buffer,
+                rows * row_bytes,
+                now,
+                truth.n_m,
+                truth.e_m,
+                truth.yaw_rad,
+                truth.speed_mps,
+                truth.yaw_rate_radps,
+                pose.n_m,
+                pose.e_m,
+                pose.yaw_rad,
+                out.speed_cmd_mps,
+                out.yaw_rate_cmd_radps,
+                xtrack,
+                along,
+                length,
+                nav.xtrack_m if nav is not None else math.nan,
+                out.mode,
+                1.0 if out.armed else 0.0,
+                board.last_clearance_m,
+                *estimator.test_ratios(),
             )
+            rows += 1
             if vehicle.mission_complete and done_at is None:
                 done_at = now
             if done_at is not None and now - done_at >= SETTLE_AFTER_COMPLETE_S:
                 break
-            board.advance(dt)
-        table = np.array(rows, dtype=float).reshape(-1, len(LOG_COLUMNS))
+            advance(dt)
+        # The rows used, in a table of their own (the rest was never written).
+        table = table[:rows].copy()
         columns = {name: table[:, i] for i, name in enumerate(LOG_COLUMNS)}
         return RunLog(
             columns=columns,
@@ -243,7 +298,7 @@ class LockstepRun:
             waypoints_reached=sum(
                 1 for seq in vehicle.reached if _is_waypoint(vehicle.mission, seq)
             ),
-            gps_errors_m=np.array(board.sensors.gps_errors_m, dtype=float),
+            gps_errors_m=np.array(sensors.gps_errors_m, dtype=float),
             planned_ne_m=planned_path(vehicle, scenario.mission),
             status_texts=tuple(texts),
             duration_s=now,
