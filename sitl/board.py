@@ -96,6 +96,8 @@ class SimulatedBoard:
         #: Footprint-to-obstacle distance after the last step (inf in an empty world;
         #: zero or negative when that step made contact and was undone).
         self.last_clearance_m = math.inf
+        self._world_empty = world.empty
+        self._clearance_query = world.clearance_query(self.footprint, CLEARANCE_HORIZON_M)
         self._clearance_here_m = self.clearance()
         self.battery = SimulatedBattery(battery)
         self.link = LinkFaults()
@@ -132,28 +134,29 @@ class SimulatedBoard:
             k.apply(None)
             self._effort = 0.0
         self.battery.drain(self._effort, dt_s)
-        before = (k.n_m, k.e_m, k.yaw_rad)
+        n_m, e_m, yaw_rad = k.n_m, k.e_m, k.yaw_rad
         k.step(dt_s)
-        if self.world.empty:
+        if self._world_empty:
             return
-        clearance = self.clearance()
+        clearance = self._clearance_query(k.n_m, k.e_m, k.yaw_rad)
         self.last_clearance_m = clearance
         if clearance <= 0.0:
             if not self._in_contact:
                 self.collisions += 1
                 self._in_contact = True
                 self._release_above_m = self._clearance_here_m + CONTACT_RELEASE_M
-            k.undo_motion(*before)
+            k.undo_motion(n_m, e_m, yaw_rad)
         else:
             self._clearance_here_m = clearance
             if clearance > self._release_above_m:
                 self._in_contact = False
 
     def clearance(self) -> float:
+        """Footprint-to-obstacle distance where the vehicle is now (inf in an empty world)."""
         k = self.kinematics
-        if self.world.empty:
+        if self._world_empty:
             return math.inf
-        return self.world.clearance(self.footprint, k.n_m, k.e_m, k.yaw_rad, CLEARANCE_HORIZON_M)
+        return self._clearance_query(k.n_m, k.e_m, k.yaw_rad)
 
     def samples(self) -> list[SensorSample]:
         """The samples due now (sonar readings last, see the module doc)."""

@@ -148,33 +148,101 @@ class World:
 
         Zero or negative means contact.
         """
-        best = horizon_m
-        cn, ce = footprint.centre(n_m, e_m, yaw_rad)
-        reach = footprint.half_diagonal_m
-        c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-        hl, hw = 0.5 * footprint.length_m, 0.5 * footprint.width_m
-        for circle in self.circles:
-            dn, de = circle.n_m - cn, circle.e_m - ce
-            if math.hypot(dn, de) - circle.radius_m - reach >= best:
-                continue
-            # The circle's centre in the footprint's axes, then its distance to the rectangle.
-            fx = c * dn + s * de
-            ry = -s * dn + c * de
-            ox, oy = abs(fx) - hl, abs(ry) - hw
-            if ox <= 0.0 and oy <= 0.0:
-                dist = max(ox, oy)
-            else:
-                dist = math.hypot(max(ox, 0.0), max(oy, 0.0))
-            best = min(best, dist - circle.radius_m)
-        corners: list[Point] | None = None
-        for poly in self.polygons:
-            pn, pe = poly.centre
-            if math.hypot(pn - cn, pe - ce) - poly.radius_m - reach >= best:
-                continue
-            if corners is None:
-                corners = footprint.corners(n_m, e_m, yaw_rad)
-            best = min(best, _polygon_rect_distance(poly, corners))
-        return best
+        return _clearance(self.circles, self.polygons, footprint, n_m, e_m, yaw_rad, horizon_m)
+
+    def clearance_query(self, footprint: Footprint, horizon_m: float) -> ClearanceQuery:
+        """:meth:`clearance` of one footprint and horizon, for poses that move a little at a
+        time (see :class:`ClearanceQuery`)."""
+        return ClearanceQuery(self, footprint, horizon_m)
+
+
+def _clearance(
+    circles: Sequence[Circle],
+    polygons: Sequence[Polygon],
+    footprint: Footprint,
+    n_m: float,
+    e_m: float,
+    yaw_rad: float,
+    horizon_m: float,
+) -> float:
+    """:meth:`World.clearance` over some of its obstacles (in the world's order)."""
+    best = horizon_m
+    cn, ce = footprint.centre(n_m, e_m, yaw_rad)
+    reach = footprint.half_diagonal_m
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    hl, hw = 0.5 * footprint.length_m, 0.5 * footprint.width_m
+    for circle in circles:
+        dn, de = circle.n_m - cn, circle.e_m - ce
+        if math.hypot(dn, de) - circle.radius_m - reach >= best:
+            continue
+        # The circle's centre in the footprint's axes, then its distance to the rectangle.
+        fx = c * dn + s * de
+        ry = -s * dn + c * de
+        ox, oy = abs(fx) - hl, abs(ry) - hw
+        dist = max(ox, oy) if ox <= 0.0 and oy <= 0.0 else math.hypot(max(ox, 0.0), max(oy, 0.0))
+        best = min(best, dist - circle.radius_m)
+    corners: list[Point] | None = None
+    for poly in polygons:
+        pn, pe = poly.centre
+        if math.hypot(pn - cn, pe - ce) - poly.radius_m - reach >= best:
+            continue
+        if corners is None:
+            corners = footprint.corners(n_m, e_m, yaw_rad)
+        best = min(best, _polygon_rect_distance(poly, corners))
+    return best
+
+
+#: How far beyond the horizon an obstacle must be to be set aside by a ClearanceQuery,
+#: and so how far the footprint may move before the obstacles are sorted again.
+SET_ASIDE_M = 5.0
+#: Far more than the rounding of any distance in a 100 km world.
+ROUNDING_MARGIN_M = 1e-6
+
+
+class ClearanceQuery:
+    """:meth:`World.clearance` of one footprint and horizon, for a pose that moves on.
+
+    An obstacle whose bounding circle is at least :data:`SET_ASIDE_M` beyond the horizon
+    from the footprint's centre is set aside until that centre has moved that far (less
+    a rounding margin, measured as |Δn| + |Δe|, never less than the distance); a distance
+    is 1-Lipschitz in the position, so until then it stays beyond the horizon, where
+    :meth:`World.clearance` skips it too. The others are tested exactly as there, in the
+    same order, so every answer is the one :meth:`World.clearance` gives.
+    """
+
+    def __init__(self, world: World, footprint: Footprint, horizon_m: float) -> None:
+        self.world = world
+        self.footprint = footprint
+        self.horizon_m = horizon_m
+        self._reach_m = footprint.half_diagonal_m
+        self._circles: tuple[Circle, ...] = ()
+        self._polygons: tuple[Polygon, ...] = ()
+        self._ref_n = self._ref_e = math.nan  # no sorting yet: the first query sorts
+        self._free_m = SET_ASIDE_M - ROUNDING_MARGIN_M
+
+    def __call__(self, n_m: float, e_m: float, yaw_rad: float) -> float:
+        fp = self.footprint
+        cn, ce = fp.centre(n_m, e_m, yaw_rad)
+        if not abs(cn - self._ref_n) + abs(ce - self._ref_e) <= self._free_m:
+            self._sort(cn, ce)
+        if not self._circles and not self._polygons:
+            return self.horizon_m
+        return _clearance(self._circles, self._polygons, fp, n_m, e_m, yaw_rad, self.horizon_m)
+
+    def _sort(self, cn: float, ce: float) -> None:
+        """Keep the obstacles not sure to stay beyond the horizon near (cn, ce)."""
+        far = self.horizon_m + self._reach_m + SET_ASIDE_M
+        self._circles = tuple(
+            k
+            for k in self.world.circles
+            if not math.hypot(k.n_m - cn, k.e_m - ce) - k.radius_m >= far
+        )
+        self._polygons = tuple(
+            k
+            for k in self.world.polygons
+            if not math.hypot(k.centre[0] - cn, k.centre[1] - ce) - k.radius_m >= far
+        )
+        self._ref_n, self._ref_e = cn, ce
 
 
 def _polygon_rect_distance(poly: Polygon, corners: list[Point]) -> float:
