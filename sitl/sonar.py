@@ -67,7 +67,7 @@ from autopilot.sonar_ring import (
 from autopilot.vehicle_model import VehicleModel
 from sitl.noise import NormalStream
 from sitl.physics import Truth
-from sitl.world import Footprint, World
+from sitl.world import ROUNDING_MARGIN_M, SET_ASIDE_M, Footprint, World
 
 #: Successive firings of one slot must be at least this far apart (the echo dies out).
 MIN_SLOT_S = 0.060
@@ -369,6 +369,12 @@ class SimulatedSonars:
             (m.max_m + math.hypot(m.forward_m, m.right_m) for m in config.ring.mounts),
             default=0.0,
         )
+        # The obstacles that some beam might reach from near (_ref_n, _ref_e): those sure
+        # to stay beyond every beam's reach until the vehicle has moved SET_ASIDE_M (less a
+        # rounding margin, as |Δn| + |Δe|) are set aside, as World.clearance_query does.
+        self._near_circles: tuple[Any, ...] = ()
+        self._near_shapes: tuple[_Shape, ...] = ()
+        self._ref_n = self._ref_e = math.nan
         self._noise = NormalStream(rng)
         self._noise_m = config.noise_m if config.noise_m is not None else noise_m
         ring = config.ring
@@ -405,11 +411,15 @@ class SimulatedSonars:
         now = truth.time_s
         n, e, c, s = truth.n_m, truth.e_m, math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
         # Only what some beam could reach from here is worth a look (open ground: nothing).
+        if not abs(n - self._ref_n) + abs(e - self._ref_e) <= SET_ASIDE_M - ROUNDING_MARGIN_M:
+            self._set_aside(n, e)
         reach = self._reach_m
         circles = [
-            k for k in self._circles if math.hypot(k.n_m - n, k.e_m - e) - k.radius_m <= reach
+            k for k in self._near_circles if math.hypot(k.n_m - n, k.e_m - e) - k.radius_m <= reach
         ]
-        shapes = [k for k in self._shapes if math.hypot(k.cx - n, k.cy - e) - k.radius_m <= reach]
+        shapes = [
+            k for k in self._near_shapes if math.hypot(k.cx - n, k.cy - e) - k.radius_m <= reach
+        ]
         points: list[tuple[float, float, float] | None]
         if circles or shapes:
             points = []
@@ -432,6 +442,17 @@ class SimulatedSonars:
                 distance = _with_crosstalk(beams, points, i, distance)
             self.firings += 1
             out.append(self._reading(mount, distance, now))
+
+    def _set_aside(self, n: float, e: float) -> None:
+        """Keep near the obstacles not sure to stay out of reach while near (n, e)."""
+        far = self._reach_m + SET_ASIDE_M
+        self._near_circles = tuple(
+            k for k in self._circles if not math.hypot(k.n_m - n, k.e_m - e) - k.radius_m >= far
+        )
+        self._near_shapes = tuple(
+            k for k in self._shapes if not math.hypot(k.cx - n, k.cy - e) - k.radius_m >= far
+        )
+        self._ref_n, self._ref_e = n, e
 
     def _reading(self, mount: SonarMount, distance: float | None, now: float) -> RangeSample:
         if distance is None:
