@@ -153,6 +153,10 @@ class Kinematics:
         self.roll_rad = 0.0
         self.pitch_rate_radps = 0.0
         self.roll_rate_radps = 0.0
+        self._differential = isinstance(model, DifferentialDrive)
+        # The actuator lag's factor for the last step length (the same every step).
+        self._alpha_dt_s = math.nan
+        self._alpha = 0.0
         self._terrain = None if config.terrain.flat else config.terrain
         if self._terrain is not None:
             self._stand(self._terrain, 0.0)
@@ -169,8 +173,9 @@ class Kinematics:
             self._cmd_b = self._b if isinstance(model, Ackermann) else 0.0
         elif isinstance(model, DifferentialDrive) and isinstance(setpoint, WheelCommand):
             top = model.wheel_speed_max_mps
-            self._cmd_a = _unit(setpoint.left_norm) * top
-            self._cmd_b = _unit(setpoint.right_norm) * top
+            # _unit, inline (this runs every cycle).
+            self._cmd_a = max(-1.0, min(1.0, setpoint.left_norm)) * top
+            self._cmd_b = max(-1.0, min(1.0, setpoint.right_norm)) * top
         elif isinstance(model, Ackermann) and isinstance(setpoint, ThrottleSteeringCommand):
             self._cmd_a = _unit(setpoint.throttle_norm) * model.speed_max_mps
             self._cmd_b = _unit(setpoint.steering_norm) * model.steer_max_rad
@@ -180,21 +185,25 @@ class Kinematics:
     def step(self, dt_s: float) -> None:
         model = self.model
         cfg = self.config
-        alpha = 1.0 - math.exp(-dt_s / cfg.actuator_tau_s)
+        if dt_s != self._alpha_dt_s:
+            self._alpha = 1.0 - math.exp(-dt_s / cfg.actuator_tau_s)
+            self._alpha_dt_s = dt_s
+        alpha = self._alpha
         old_speed = self.speed_mps
         slip_l = slip_r = cfg.slip_mean
         if cfg.slip_std > 0.0:
             slip_l += abs(self._noise.normal(cfg.slip_std))
             slip_r += abs(self._noise.normal(cfg.slip_std))
-        if isinstance(model, DifferentialDrive):
-            self._a += (self._cmd_a - self._a) * alpha
-            self._b += (self._cmd_b - self._b) * alpha
-            wheel_l, wheel_r = self._a, self._b
+        if self._differential:
+            wheel_l = self._a + (self._cmd_a - self._a) * alpha
+            wheel_r = self._b + (self._cmd_b - self._b) * alpha
+            self._a, self._b = wheel_l, wheel_r
             ground_l = wheel_l / (1.0 + slip_l)
             ground_r = wheel_r / (1.0 + slip_r)
             v = 0.5 * (ground_l + ground_r)
             w = (ground_l - ground_r) / model.track_width_m
         else:
+            assert isinstance(model, Ackermann)
             self._a += (self._cmd_a - self._a) * alpha
             target = self._b + (self._cmd_b - self._b) * alpha
             max_step = model.steer_rate_max_radps * dt_s
@@ -206,10 +215,11 @@ class Kinematics:
             half = 0.5 * model.track_width_m
             wheel_l = v_wheels + w * half * (1.0 + 0.5 * (slip_l + slip_r))
             wheel_r = v_wheels - w * half * (1.0 + 0.5 * (slip_l + slip_r))
-        heading = self.yaw_rad + 0.5 * w * dt_s
+        yaw = self.yaw_rad
+        heading = yaw + 0.5 * w * dt_s
         self.n_m += v * math.cos(heading) * dt_s
         self.e_m += v * math.sin(heading) * dt_s
-        self.yaw_rad = (self.yaw_rad + w * dt_s + math.pi) % (2.0 * math.pi) - math.pi
+        self.yaw_rad = (yaw + w * dt_s + math.pi) % (2.0 * math.pi) - math.pi
         self.left_wheel_m += wheel_l * dt_s
         self.right_wheel_m += wheel_r * dt_s
         self.speed_mps = v
@@ -236,7 +246,7 @@ class Kinematics:
         self.speed_mps = 0.0
         self.yaw_rate_radps = 0.0
         self._a = 0.0
-        if isinstance(self.model, DifferentialDrive):
+        if self._differential:
             self._b = 0.0
         if self._terrain is not None:
             self._stand(self._terrain, 0.0)

@@ -245,6 +245,11 @@ class SensorSuite:
         self._next_gps_s = 0.0
         self._next_imu_s = 0.0
         self._next_wheel_s = 0.0
+        # What every sample needs from the (frozen) profile, looked up once.
+        self._imu_period_s = 1.0 / p.imu_rate_hz
+        self._wheel_period_s = 1.0 / p.wheel_rate_hz
+        self._gps_period_s = 1.0 / p.gps_rate_hz
+        self._ticks_per_m = p.wheel_ticks_per_m
         self._last_gps_s = 0.0
         self._gps_queue: deque[GpsSample] = deque()
         self._gps_enabled = True
@@ -294,16 +299,15 @@ class SensorSuite:
         """
         now = truth.time_s
         out: list[SensorSample] = []
-        p = self.profile
-        eps = 1e-9
-        if now + eps >= self._next_imu_s:
-            self._next_imu_s += 1.0 / p.imu_rate_hz
+        due = now + 1e-9
+        if due >= self._next_imu_s:
+            self._next_imu_s += self._imu_period_s
             out.append(self._imu(truth))
-        if now + eps >= self._next_wheel_s:
-            self._next_wheel_s += 1.0 / p.wheel_rate_hz
+        if due >= self._next_wheel_s:
+            self._next_wheel_s += self._wheel_period_s
             out.append(self._wheels(truth))
-        if now + eps >= self._next_gps_s:
-            self._next_gps_s += 1.0 / p.gps_rate_hz
+        if due >= self._next_gps_s:
+            self._next_gps_s += self._gps_period_s
             if self._gps_enabled:
                 fix = self._gps(truth)
                 if self._gps_frozen:
@@ -313,7 +317,7 @@ class SensorSuite:
                 else:
                     self._last_fix = fix
                 self._gps_queue.append(fix)
-        while self._gps_queue and self._gps_queue[0].time_s <= now + eps:
+        while self._gps_queue and self._gps_queue[0].time_s <= due:
             fix = self._gps_queue.popleft()
             if self.record_errors:
                 n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
@@ -368,7 +372,9 @@ class SensorSuite:
         p = self.profile
         # One draw of all ten at once: this runs at the control rate.
         d = self._noise_stream.standard(10) if self._imu_noisy else _ZEROS_10
-        self._gyro_bias += self._bias_walk * d[0]
+        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9 = d
+        gyro_bias = self._gyro_bias + self._bias_walk * d0
+        self._gyro_bias = gyro_bias
         if (
             not self._plain
             or truth.pitch_rad
@@ -382,17 +388,19 @@ class SensorSuite:
         h, z = self._field_h_ga, self._field_z_ga
         # Magnetic-north-pointing field seen in body axes (forward, right, down).
         g, a, m = p.gyro_noise_radps, p.accel_noise_mps2, p.mag_noise_ga
+        yaw_rate = truth.yaw_rate_radps
+        offset_x, offset_y = self._mag_offset
         return ImuSample(
             time_s=truth.time_s,
-            gyro_x_radps=g * d[1],
-            gyro_y_radps=g * d[2],
-            gyro_z_radps=truth.yaw_rate_radps + self._gyro_bias + g * d[3],
-            accel_x_mps2=truth.accel_fwd_mps2 + a * d[4],
-            accel_y_mps2=truth.speed_mps * truth.yaw_rate_radps + a * d[5],
-            accel_z_mps2=-GRAVITY_MPS2 + a * d[6],
-            mag_x_ga=h * c + self._mag_offset[0] + m * d[7],
-            mag_y_ga=-h * s + self._mag_offset[1] + m * d[8],
-            mag_z_ga=z + m * d[9],
+            gyro_x_radps=g * d1,
+            gyro_y_radps=g * d2,
+            gyro_z_radps=yaw_rate + gyro_bias + g * d3,
+            accel_x_mps2=truth.accel_fwd_mps2 + a * d4,
+            accel_y_mps2=truth.speed_mps * yaw_rate + a * d5,
+            accel_z_mps2=-GRAVITY_MPS2 + a * d6,
+            mag_x_ga=h * c + offset_x + m * d7,
+            mag_y_ga=-h * s + offset_y + m * d8,
+            mag_z_ga=z + m * d9,
         )
 
     def _tilted_imu(self, truth: Truth, d: list[float]) -> ImuSample:
@@ -434,7 +442,7 @@ class SensorSuite:
         )
 
     def _wheels(self, truth: Truth) -> WheelSample:
-        ticks = self.profile.wheel_ticks_per_m
+        ticks = self._ticks_per_m
         left, right = truth.left_wheel_m, truth.right_wheel_m
         if ticks > 0.0:
             left = math.floor(left * ticks) / ticks
