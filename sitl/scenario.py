@@ -31,7 +31,7 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from autopilot.files import FileLoadError, read_text
 from autopilot.geodesy import GeoPoint
@@ -44,7 +44,9 @@ from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
 from sitl.sonar import SonarConfig, parse_sonar_table
 from sitl.world import FLAT, MAX_HILL_WAVES, Circle, Footprint, Polygon, Terrain, World
-from sitl.worldgen import WorldGenConfig, generate_world_for_mission
+
+if TYPE_CHECKING:
+    from sitl.worldgen import WorldGenConfig
 
 
 class ScenarioError(ValueError):
@@ -355,6 +357,8 @@ def parse_scenario(
     world = _world(r, world_t)
     if "generate" in world_t:
         seed_g, config = _generate(r, world_t["generate"])
+        from sitl.worldgen import generate_world_for_mission  # only for generated worlds
+
         made = generate_world_for_mission(mission, home, seed_g, config)
         world = World(world.circles + made.circles, world.polygons + made.polygons)
     if world.clearance(Footprint.of(model), 0.0, 0.0, heading, 1.0) <= 0.0:
@@ -625,6 +629,8 @@ def _generate(r: _Reader, raw: object) -> tuple[int, WorldGenConfig]:
         for key in _GENERATE_FLOATS
         if key in raw
     }
+    from sitl.worldgen import WorldGenConfig  # only for generated worlds
+
     try:
         config = WorldGenConfig(count=ints["count"], **floats)
     except ValueError as exc:
