@@ -9,7 +9,9 @@ when that direction is inside the cone, else the first hit of one of the cone's 
 edge rays; for a polygon edge, the foot of the perpendicular when it is inside the
 cone, else the nearer of the edge's end points and edge-ray crossings that are. No
 ray marching: a firing costs a few multiplications per obstacle within range, and
-obstacles whose bounding circle is out of range cost one distance test.
+obstacles whose bounding circle is out of range cost one distance test (none for
+those more than ``SET_ASIDE_M`` out of range: they are set aside until the vehicle
+has moved that far).
 
 Grazing incidence. A surface reflects the pulse back only when the angle between the
 sensor's axis and the surface normal at the nearest point is at most ``grazing_rad``

@@ -6,7 +6,9 @@ Obstacles are fixed shapes in metres from home. The vehicle is a rectangle
 (its footprint) at a pose. ``clearance`` is the smallest distance between the
 footprint and any obstacle, zero or negative on contact (a circle's
 penetration depth; 0 for any polygon overlap). Each obstacle keeps a bounding
-circle so that distant ones cost one distance test per step.
+circle so that distant ones cost one distance test per step; a pose that moves on
+asks a :class:`ClearanceQuery`, which sets the obstacles sure to stay beyond the
+horizon aside until the footprint has moved far enough, with the same answers.
 
 The ground is a :class:`Terrain`: a height field h(n, e) above home (metres up,
 h(0, 0) = 0) made of a plane of constant grade plus smooth hills, a sum of a few
