@@ -257,8 +257,9 @@ class LockstepRun:
                 xtrack, along = leg.offsets(truth.n_m, truth.e_m)
                 length = leg.length_m
             if rows == table.shape[0]:
-                table = np.concatenate((table, np.empty_like(table)))
-                buffer = table.data.cast("B")
+                grown = np.empty((2 * rows, len(LOG_COLUMNS)))
+                grown[:rows] = table  # the new half stays untouched (no memory yet)
+                table, buffer = grown, grown.data.cast("B")
             pack(
                 buffer,
                 rows * row_bytes,
