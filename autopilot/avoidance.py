@@ -52,6 +52,7 @@ from enum import StrEnum
 
 from autopilot.fence import Fence
 from autopilot.messages import RangeSample
+from autopilot.records import fast_init
 from autopilot.sonar_ring import SonarMount, SonarRing
 from autopilot.tracker import Pose2D
 from autopilot.vehicle_model import Ackermann, VehicleModel
@@ -153,6 +154,7 @@ class AvoidanceConfig:
     fence_margin_m: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SonarHealth:
     ok: bool
@@ -162,6 +164,7 @@ class SonarHealth:
 _HEALTHY = SonarHealth(ok=True)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceOutput:
     speed_mps: float

@@ -33,9 +33,11 @@ from dataclasses import dataclass, field
 
 from autopilot.geodesy import LocalFrame
 from autopilot.mission import MavCmd, Mission, MissionItem
+from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DriveTo:
     """Drive the leg from origin to destination (local NED, m)."""
@@ -51,6 +53,7 @@ class DriveTo:
     next_bearing_rad: float | None = None
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class HoldAt:
     """Stay stopped (at the given point, if any)."""
@@ -63,6 +66,7 @@ class HoldAt:
 NavDirective = DriveTo | HoldAt
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ExecutorEvent:
     """Something a ground station is told: ``kind`` is one of the class constants."""

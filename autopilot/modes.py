@@ -51,6 +51,7 @@ from typing import Protocol
 from autopilot.angles import wrap_pi
 from autopilot.executor import DriveTo, HoldAt, MissionExecutor, NavDirective
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 from autopilot.vehicle_model import Ackermann, VehicleModel
 
@@ -97,6 +98,7 @@ AUTOPILOT_MODES = frozenset(
 )
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ManualInput:
     """Pilot sticks: throttle and steering in [-1, 1] (steering positive right)."""
@@ -106,6 +108,7 @@ class ManualInput:
     steering_norm: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DriveRate:
     """A speed (m/s, negative backwards) and a turn rate (rad/s, clockwise) to drive."""
@@ -114,6 +117,7 @@ class DriveRate:
     yaw_rate_radps: float
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class GuidedYaw:
     """A GUIDED heading (from north, clockwise) or turn rate, at a speed (m/s)."""
@@ -123,6 +127,7 @@ class GuidedYaw:
     speed_mps: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ModeCommand:
     """What a mode asks for this cycle: a nav directive, raw sticks, or a speed and rate.

@@ -90,9 +90,11 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+from autopilot.records import fast_init
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Pose2D:
     """Position in the local NED frame (m), yaw from north clockwise (rad), speed (m/s)."""
@@ -103,6 +105,7 @@ class Pose2D:
     speed_mps: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Leg:
     """A straight leg from ``origin`` to ``destination`` in the local frame (m).
@@ -205,6 +208,7 @@ class TrackerConfig:
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class TrackerOutput:
     """One step of the tracker: the command and the figures telemetry reports.

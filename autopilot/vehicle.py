@@ -128,6 +128,7 @@ from autopilot.modes import (
 )
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
+from autopilot.records import fast_init
 from autopilot.seed_kalman import AngleBiasConfig
 from autopilot.sonar_ring import SonarRing
 from autopilot.tracker import (
@@ -246,6 +247,7 @@ class GcsFailsafe(IntEnum):
     CONTINUE_AUTO = 2
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StatusText:
     time_s: float
@@ -261,6 +263,7 @@ class CommandRefusedError(ValueError):
     """A command was refused (bad value, wrong mode); the message says why, for the pilot."""
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class VehicleOutput:
     """One control cycle's result."""
