@@ -91,12 +91,13 @@ class DifferentialDrive:
         if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
             return 0.0, 0.0
         half = 0.5 * self.track_width_m
-        wheel = abs(v_mps) + abs(w_radps) * half
+        abs_v, abs_w = abs(v_mps), abs(w_radps)
+        wheel = abs_v + abs_w * half
         scale = 1.0
-        if abs(v_mps) > self.speed_max_mps:
-            scale = self.speed_max_mps / abs(v_mps)
-        if abs(w_radps) * scale > self.turn_rate_max_radps:
-            scale = self.turn_rate_max_radps / abs(w_radps)
+        if abs_v > self.speed_max_mps:
+            scale = self.speed_max_mps / abs_v
+        if abs_w * scale > self.turn_rate_max_radps:
+            scale = self.turn_rate_max_radps / abs_w
         if wheel * scale > self.wheel_speed_max_mps:
             scale = self.wheel_speed_max_mps / wheel
         return v_mps * scale, w_radps * scale
@@ -107,10 +108,19 @@ class DifferentialDrive:
         return v_mps + w_radps * half, v_mps - w_radps * half
 
     def mix(self, v_mps: float, w_radps: float, now: float) -> WheelCommand:
-        left, right = self.wheel_speeds(*self.saturate(v_mps, w_radps))
+        # wheel_speeds and _clamp written out (this runs every cycle): the same arithmetic.
+        v, w = self.saturate(v_mps, w_radps)
+        half = 0.5 * self.track_width_m
         top = self.wheel_speed_max_mps
+        left = (v + w * half) / top
+        right = (v - w * half) / top
+        # max(-1.0, min(1.0, x)), NaN and signed zeros included.
+        left = left if left < 1.0 else 1.0
+        right = right if right < 1.0 else 1.0
         return WheelCommand(
-            time_s=now, left_norm=_clamp(left / top, 1.0), right_norm=_clamp(right / top, 1.0)
+            time_s=now,
+            left_norm=left if left > -1.0 else -1.0,
+            right_norm=right if right > -1.0 else -1.0,
         )
 
 
@@ -177,8 +187,14 @@ class Ackermann:
         """
         if v_mps == 0.0 or not (math.isfinite(v_mps) and math.isfinite(w_radps)):
             return 0.0, 0.0
-        kappa = _clamp(w_radps / v_mps, self.curvature_max_per_m)
-        v = _clamp(v_mps, self.speed_max_mps)
+        # _clamp and curvature_max_per_m written out (this runs every cycle, twice).
+        limit = math.tan(self.steer_max_rad) / self.wheelbase_m
+        kappa = w_radps / v_mps
+        kappa = kappa if kappa < limit else limit
+        kappa = kappa if kappa > -limit else -limit
+        top = self.speed_max_mps
+        v = v_mps if v_mps < top else top
+        v = v if v > -top else -top
         if abs(v * kappa) > self.turn_rate_max_radps:
             v = math.copysign(self.turn_rate_max_radps / abs(kappa), v)
         return v, v * kappa
@@ -192,10 +208,15 @@ class Ackermann:
     def mix(self, v_mps: float, w_radps: float, now: float) -> ThrottleSteeringCommand:
         v, w = self.saturate(v_mps, w_radps)
         delta = self.steering_angle(v, w)
+        # _clamp(x, 1.0) written out: max(-1.0, min(1.0, x)), NaN and signed zeros included.
+        throttle = v / self.speed_max_mps
+        steering = delta / self.steer_max_rad
+        throttle = throttle if throttle < 1.0 else 1.0
+        steering = steering if steering < 1.0 else 1.0
         return ThrottleSteeringCommand(
             time_s=now,
-            throttle_norm=_clamp(v / self.speed_max_mps, 1.0),
-            steering_norm=_clamp(delta / self.steer_max_rad, 1.0),
+            throttle_norm=throttle if throttle > -1.0 else -1.0,
+            steering_norm=steering if steering > -1.0 else -1.0,
         )
 
 
