@@ -453,15 +453,22 @@ class LookAheadTracker:
 
     def __init__(self, model: VehicleModel, config: TrackerConfig | None = None) -> None:
         self.model = model
+        self._ackermann = isinstance(model, Ackermann)
+        #: The frame's limits _shape_command reads every cycle (Ackermann), kept.
+        self._min_radius_m = model.min_turn_radius_m
+        self._curvature_max_per_m = (
+            model.curvature_max_per_m if isinstance(model, Ackermann) else 0.0
+        )
         self.config = config or TrackerConfig()
         # A differential frame's wheels follow at once, within the law's own correction.
-        self._preview_s = STEER_PREVIEW_S if isinstance(model, Ackermann) else 0.0
+        self._preview_s = STEER_PREVIEW_S if self._ackermann else 0.0
         self._leg: Leg | None = None
         self._ux = 1.0
         self._uy = 0.0
         self._length_m = 0.0
         self._pieces: list[_Piece] = []
-        #: Per piece, the least v_j² + 2a·σ_j of the pieces after it (see _speed_limit).
+        #: Per piece, the least c_j = v_j² + 2a·σ_j of the pieces after it: the reference
+        #: may go at most √(c_j − 2a·σ) at σ to brake for each piece ahead (see update).
         self._brake_c: list[float] = []
         self._index = 0
         self._sigma_m = 0.0
@@ -478,6 +485,21 @@ class LookAheadTracker:
         self._pivoting = False
         self._pivot_settled_s: float | None = None
         self._corner: CornerShape | None = None
+
+    @property
+    def config(self) -> TrackerConfig:
+        return self._config
+
+    @config.setter
+    def config(self, config: TrackerConfig) -> None:
+        self._config = config
+        # What update() reads every cycle, as plain attributes.
+        self._h = config.lookahead_m
+        self._gain = config.gain_per_s
+        self._accel = config.accel_max_mps2
+        self._error_stop_m = config.error_stop_m
+        self._wait_span_m = config.error_stop_m - config.error_free_m
+        self._turn_speed_mps = config.turn_speed_mps
 
     @property
     def leg(self) -> Leg | None:
@@ -689,16 +711,6 @@ class LookAheadTracker:
         self._pivot_pending = False
         self._pivot_at_end = False
 
-    def _speed_limit(self, sigma: float) -> float:
-        """The fastest the reference may go at ``sigma`` and still brake for what is ahead.
-
-        Each later piece j limits it to √(v_j² + 2a·(σ_j − σ)) = √(c_j − 2a·σ); the
-        least c_j of the pieces after each one is kept by :meth:`_brake_profile`.
-        """
-        a2 = 2.0 * self.config.accel_max_mps2
-        ahead = self._brake_c[self._index] - a2 * sigma
-        return min(self._pieces[self._index].speed_mps, math.sqrt(max(ahead, 0.0)))
-
     def _brake_profile(self) -> None:
         a2 = 2.0 * self.config.accel_max_mps2
         # Every path ends at rest: on a stop, or past a corner where the executor failed to
@@ -716,44 +728,62 @@ class LookAheadTracker:
 
     def update(self, pose: Pose2D, dt_s: float) -> TrackerOutput:
         """Advance the reference by ``dt_s`` and return the command for ``pose``."""
+        # Every cycle: the config's fields are plain attributes, the leg's offsets and the
+        # reference's advance are written out, and min/max are conditional expressions that
+        # pick the same operand as the builtins do (NaN and signed zeros included).
         leg = self._leg
         if leg is None:
             raise RuntimeError("update() called with no leg set")
-        cfg = self.config
-        h = cfg.lookahead_m
-        c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
-        ux, uy = self._ux, self._uy
-        piece = self._pieces[self._index]
-        qn, qe, qyaw = piece.at(self._sigma_m - piece.start_m)
+        h = self._h
+        pn, pe, yaw = pose.n_m, pose.e_m, pose.yaw_rad
+        c, s = math.cos(yaw), math.sin(yaw)
+        pieces = self._pieces
+        index = self._index
+        sigma = self._sigma_m
+        piece = pieces[index]
+        qn, qe, qyaw = piece.at(sigma - piece.start_m)
         tn, te = math.cos(qyaw), math.sin(qyaw)
 
         # Reference point (the centre's path shifted h ahead) and its error.
         ref_n = qn + h * tn
         ref_e = qe + h * te
-        en = pose.n_m + h * c - ref_n
-        ee = pose.e_m + h * s - ref_e
+        en = pn + h * c - ref_n
+        ee = pe + h * s - ref_e
         err = math.hypot(en, ee)
-        xtrack, along = _offsets(ux, uy, leg.origin_n_m, leg.origin_e_m, pose.n_m, pose.e_m)
-        wp_dist = math.hypot(leg.dest_n_m - pose.n_m, leg.dest_e_m - pose.e_m)
+        ux, uy = self._ux, self._uy
+        rn, re = pn - leg.origin_n_m, pe - leg.origin_e_m
+        xtrack, along = ux * re - uy * rn, ux * rn + uy * re
+        wp_dist = math.hypot(leg.dest_n_m - pn, leg.dest_e_m - pe)
 
-        remaining = self._end_m - self._sigma_m
-        if self._pivot_pending and self._sigma_m >= self._pivot_from_m - 1e-9:
+        end = self._end_m
+        remaining = end - sigma
+        if self._pivot_pending and sigma >= self._pivot_from_m - 1e-9:
             self._pivoting = True
         if self._pivoting:
             return self._pivot(pose, dt_s, ref_n, ref_e, xtrack, along, wp_dist)
 
         # Reference speed: ramp, brake for corners and the end, wait for a lagging vehicle.
-        limit = min(abs(leg.speed_mps), self._speed_limit(self._sigma_m))
-        step = cfg.accel_max_mps2 * dt_s
-        self._ref_speed_mps = min(limit, self._ref_speed_mps + step)
-        wait = (cfg.error_stop_m - err) / (cfg.error_stop_m - cfg.error_free_m)
-        ref_speed = self._ref_speed_mps * min(1.0, max(0.0, wait))
+        # Each later piece j limits it to √(v_j² + 2a·(σ_j − σ)) = √(c_j − 2a·σ), the least
+        # c_j of the pieces after this one kept by _brake_profile.
+        accel = self._accel
+        ahead = self._brake_c[index] - 2.0 * accel * sigma
+        brake = math.sqrt(0.0 if ahead < 0.0 else ahead)
+        piece_speed = piece.speed_mps
+        brake = brake if brake < piece_speed else piece_speed
+        limit = abs(leg.speed_mps)
+        limit = brake if brake < limit else limit
+        ramped = self._ref_speed_mps + accel * dt_s
+        ref_speed_mps = ramped if ramped < limit else limit
+        self._ref_speed_mps = ref_speed_mps
+        wait = (self._error_stop_m - err) / self._wait_span_m
+        wait = wait if wait > 0.0 else 0.0
+        ref_speed = ref_speed_mps * (wait if wait < 1.0 else 1.0)
         if remaining <= 0.0:
             ref_speed = 0.0
         # ṗ_ref = v·(t + h·κ·n): the shifted point also swings with the path's heading.
         # An Ackermann frame takes it a little ahead, so its steering's lag is anticipated.
         if self._preview_s > 0.0:
-            fpiece, (_, _, fyaw) = self._at(self._sigma_m + ref_speed * self._preview_s)
+            fpiece, (_, _, fyaw) = self._at(sigma + ref_speed * self._preview_s)
             ftn, fte = math.cos(fyaw), math.sin(fyaw)
         else:
             fpiece, ftn, fte = piece, tn, te
@@ -762,7 +792,7 @@ class LookAheadTracker:
         ve_ref = ref_speed * (fte + swing * ftn)
 
         # The law: u = ṗ_ref − K e, [v, ω] = R⁻¹ u.
-        k = cfg.gain_per_s
+        k = self._gain
         un = vn_ref - k * en
         ue = ve_ref - k * ee
         v = c * un + s * ue
@@ -770,16 +800,26 @@ class LookAheadTracker:
         # Dead astern of the centre the law asks for pure reverse and no turn: an unstable
         # equilibrium that a frame which does not reverse here would sit in forever. Turn
         # towards the side the reference is on (right when it is exactly astern).
-        behind = c * (ref_n - pose.n_m) + s * (ref_e - pose.e_m) < 0.0
-        if behind and v < 0.0 and abs(w) * h <= 1e-6 * -v:
+        if v < 0.0 and c * (ref_n - pn) + s * (ref_e - pe) < 0.0 and abs(w) * h <= 1e-6 * -v:
             w = math.copysign(-v / h, w)
 
-        v, w, maneuvering = self._shape_command(pose, ref_n, ref_e, v, w, err, ref_speed)
+        if self._ackermann:
+            v, w, maneuvering = self._shape_command(pose, ref_n, ref_e, v, w, err, ref_speed)
+        else:
+            v = 0.0 if v < 0.0 else v  # max(v, 0.0): no reversing in normal tracking
+            maneuvering = False
         v, w = self.model.saturate(v, w)
         if maneuvering:
             # Hold the reference still: it is the target the manoeuvre must make reachable.
             ref_speed = 0.0
-        self._advance(ref_speed * dt_s)
+        # Advance the reference along its path, at most to the end.
+        moved = sigma + ref_speed * dt_s
+        sigma = moved if moved < end else end
+        last = len(pieces) - 1
+        while index < last and sigma >= pieces[index + 1].start_m:
+            index += 1
+        self._index = index
+        self._sigma_m = sigma
 
         return TrackerOutput(
             speed_mps=v,
@@ -789,7 +829,7 @@ class LookAheadTracker:
             wp_dist_m=wp_dist,
             ref_n_m=ref_n,
             ref_e_m=ref_e,
-            target_bearing_rad=math.atan2(ref_e - pose.e_m, ref_n - pose.n_m),
+            target_bearing_rad=math.atan2(ref_e - pe, ref_n - pn),
             leg_bearing_rad=self._leg_bearing,
             maneuvering=maneuvering,
         )
@@ -803,15 +843,6 @@ class LookAheadTracker:
             index += 1
         piece = pieces[index]
         return piece, piece.at(sigma - piece.start_m)
-
-    def _advance(self, ds: float) -> None:
-        sigma = min(self._end_m, self._sigma_m + ds)
-        pieces = self._pieces
-        index = self._index
-        while index + 1 < len(pieces) and sigma >= pieces[index + 1].start_m:
-            index += 1
-        self._index = index
-        self._sigma_m = sigma
 
     def _pivot(
         self,
@@ -884,18 +915,22 @@ class LookAheadTracker:
         ref_speed: float,
     ) -> tuple[float, float, bool]:
         """Frame-specific shaping of the law's raw command (see the module docstring)."""
-        model = self.model
-        if not isinstance(model, Ackermann):
+        if not self._ackermann:
             return max(v, 0.0), w, False
+        # Every cycle for an Ackermann frame: the frame's limits are kept attributes, and
+        # min/max conditional expressions picking the builtins' operand.
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         dn, de = ref_n - pose.n_m, ref_e - pose.e_m
         fwd = c * dn + s * de
         lat = -s * dn + c * de
-        radius = model.min_turn_radius_m
+        radius = self._min_radius_m
         # Distance from the target to the centre of the turning circle on its side: inside
         # that circle, steering at full lock towards the target would orbit it.
         centre_dist = math.hypot(fwd, abs(lat) - radius)
-        turn_speed = min(self.config.turn_speed_mps, max(abs(self._ref_speed_mps), 0.2))
+        least = abs(self._ref_speed_mps)
+        least = 0.2 if least < 0.2 else least
+        turn_speed = self._turn_speed_mps
+        turn_speed = least if least < turn_speed else turn_speed
         # A moving reference draws the vehicle out of any orbit by itself; only a
         # reference held still (a stop point, or waiting for the vehicle) needs a manoeuvre.
         held = ref_speed < 0.05
@@ -909,14 +944,14 @@ class LookAheadTracker:
             # nose swings towards the target while the turning circle moves off it.
             v = -turn_speed
             side = 1.0 if lat >= 0.0 else -1.0
-            return v, -side * v * model.curvature_max_per_m, True
+            return v, -side * v * self._curvature_max_per_m, True
         if self._maneuver_dir > 0:
             return turn_speed, 0.0, True
-        v = max(v, 0.0)
+        v = 0.0 if v < 0.0 else v
         # Keep rolling through a turn the frame cannot make at this speed, but let it
         # come to rest once the look-ahead point sits on the target.
-        if abs(w) > model.curvature_max_per_m * v and err > 0.1 * radius + 0.05:
-            v = max(v, turn_speed)
+        if abs(w) > self._curvature_max_per_m * v and err > 0.1 * radius + 0.05:
+            v = turn_speed if turn_speed > v else v
         return v, w, False
 
 
