@@ -89,6 +89,9 @@ class ParameterStore:
                     raise ValueError(f"parameter {spec.name} declared twice")
                 self._specs[spec.name] = spec
         self._values = {name: float(spec.default) for name, spec in self._specs.items()}
+        #: Goes up at every change of any value: whoever keeps values read from the store
+        #: (to spare a look-up by name every cycle) reads them again when it moves.
+        self.version = 0
 
     def __contains__(self, name: object) -> bool:
         return name in self._specs
@@ -137,12 +140,14 @@ class ParameterStore:
         """Store ``value`` (rounded to the type) and return what was stored."""
         stored = self.coerce(name, value)
         self._values[name] = stored
+        self.version += 1
         return stored
 
     def update(self, values: Mapping[str, float]) -> None:
         """Set several at once: all are checked before any is stored."""
         checked = {name: self.coerce(name, value) for name, value in values.items()}
         self._values.update(checked)
+        self.version += 1
 
     def as_dict(self) -> dict[str, float]:
         return dict(self._values)
@@ -150,6 +155,7 @@ class ParameterStore:
     def reset_to_defaults(self) -> None:
         """Every parameter back to its declared default (PREFLIGHT_STORAGE's reset)."""
         self._values = {name: float(spec.default) for name, spec in self._specs.items()}
+        self.version += 1
 
 
 NAV_PARAMS: tuple[ParamSpec, ...] = (

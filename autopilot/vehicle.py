@@ -293,6 +293,7 @@ class Vehicle:
     ) -> None:
         self.model = model
         self.params = params or default_store()
+        self._read_params()
         self.frame = LocalFrame(home)
         self.estimator: PoseEstimator = self.make_estimator()
         self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
@@ -304,6 +305,8 @@ class Vehicle:
         # ArduPilot boots in MANUAL (INITIALISING on the wire until the estimator is
         # ready); INITIAL_MODE is entered as soon as it can be (see _initial_mode_checks).
         self._mode: Mode = self._modes[ModeNumber.MANUAL]
+        #: Whether the mode's nav command goes through the avoidance (AVOIDING_MODES).
+        self._mode_avoids = False
         self._initial_mode_pending = True
         self.armed = False
         self._home_ne = (0.0, 0.0)
@@ -645,6 +648,36 @@ class Vehicle:
             self._auto_speed_saved_mps = new.speed_mps
         self._directive = None
 
+    def _read_params(self) -> None:
+        """Keep the parameters :meth:`step` reads every cycle as attributes.
+
+        Read again whenever the store's version moves (see :meth:`_sync_params`), at the
+        start of the next cycle: a parameter set between two cycles applies at the next
+        one, as when it was read by name where used.
+        """
+        p = self.params
+        self._params_read = p
+        self._params_version = p.version
+        self._fs_board_timeout_s = p["FS_BOARD_TIMEOUT"]
+        self._fs_dr_timeout_s = p["FS_DR_TIMEOUT"]
+        self._fs_ekf_action = int(p["FS_EKF_ACTION"])
+        self._fs_ekf_thresh = p["FS_EKF_THRESH"]
+        self._fs_gcs_enable = int(p["FS_GCS_ENABLE"])
+        self._fs_gcs_timeout_s = p["FS_GCS_TIMEOUT"]
+        self._gcs_sysid = int(p["MAV_GCS_SYSID"])
+        self._fence_enable = p["FENCE_ENABLE"]
+        self._fence_margin_m = p["FENCE_MARGIN"]
+        self._guid_timeout_s = p["GUID_TIMEOUT"]
+        self._srtl_accuracy_m = max(p["SRTL_ACCURACY"], 1e-3)
+        self._srtl_points = p["SRTL_POINTS"]
+        self._oa_type = p["OA_TYPE"]
+
+    def _sync_params(self) -> None:
+        """Read the kept parameters again if the store changed (or was replaced)."""
+        p = self.params
+        if p.version != self._params_version or p is not self._params_read:
+            self._read_params()
+
     def _default_speed(self) -> float:
         wp_speed = self.params["WP_SPEED"]
         return wp_speed if wp_speed > 0.0 else self.params["CRUISE_SPEED"]
@@ -657,8 +690,9 @@ class Vehicle:
         self._texts.append(StatusText(time_s=now, severity=severity, text=text))
 
     def _note_time(self, now: float) -> None:
-        if math.isfinite(now):
-            self._now_s = max(self._now_s, now)
+        # max(self._now_s, now) for a finite ``now`` (the kept value is always finite).
+        if self._now_s < now < math.inf:
+            self._now_s = now
 
     # -- mission commands ----------------------------------------------------------
 
@@ -816,6 +850,7 @@ class Vehicle:
         old = self._mode
         old.exit(self, now)
         self._mode = new
+        self._mode_avoids = new.number in AVOIDING_MODES
         self._directive = None
         self.tracker.clear()
         if self.avoidance is not None:
@@ -871,7 +906,9 @@ class Vehicle:
         # SMART_RTL records the path from where the vehicle is armed (ArduPilot's too).
         self._srtl_path = [] if self.params["SRTL_POINTS"] > 0 else None
         self._srtl_full = False
-        self._srtl_record(now)
+        self._sync_params()
+        if self.position_valid:
+            self._srtl_record(now, self.pose)
         self._say(now, Severity.INFO, "Throttle armed")
 
     def disarm(self, now: float) -> None:
@@ -1053,28 +1090,45 @@ class Vehicle:
         return self._battery_level
 
     def step(self, now: float) -> VehicleOutput:
-        dt = 0.0 if self._last_step_s is None else max(0.0, now - self._last_step_s)
+        # Every cycle: the parameters are kept attributes (read again when the store
+        # changes), the pose and its validity are read once, and the checks with nothing
+        # to do are skipped here rather than called.
+        params = self.params
+        if params.version != self._params_version or params is not self._params_read:
+            self._read_params()
+        last_step = self._last_step_s
+        dt = 0.0
+        if last_step is not None:
+            elapsed = now - last_step
+            dt = elapsed if elapsed > 0.0 else 0.0  # max(0.0, elapsed), NaN included
         self._last_step_s = now
         self._note_time(now)
         self._board_checks(now)
-        self._estimator_checks(now)
+        valid = self._estimator_checks(now)
         self._ekf_checks(now)
         self._gcs_checks(now)
-        self._fence_checks(now)
+        self._fence_checks(now, valid)
         self._battery_checks(now)
-        self._guided_watchdog(now)
-        self._sonar_checks(now)
-        self._initial_mode_checks(now)
+        if self._guided_stream_s is not None:
+            self._guided_watchdog(now)
+        if self.avoidance is not None:
+            self._sonar_checks(now)
+        if self._initial_mode_pending:
+            self._initial_mode_checks(now)
         if not self.armed:
             # Nothing moves, and nothing progresses: the leg restarts when armed.
             self._directive = None
             self.tracker.clear()
             return self._output(now, 0.0, 0.0, None)
-        self._srtl_record(now)
+        # The estimate does not change within a cycle: one pose for all of it.
+        pose = self.estimator.pose
+        if valid and self._srtl_path is not None:
+            self._srtl_record(now, pose)
         if self._restart_mission and self._mode.number == ModeNumber.AUTO:
             self._start_mission(now)
         command: ModeCommand = self._mode.update(self, now)
-        self._drain_executor_events(now)
+        if self._executor is not None:
+            self._drain_executor_events(now)
         if self._mission_done_due:
             self._mission_done_due = False
             if self._mission_done(now):
@@ -1083,6 +1137,7 @@ class Vehicle:
             self._say(now, Severity.INFO, command.say)
         v, w = 0.0, 0.0
         nav: TrackerOutput | None = None
+        directive = command.directive
         if command.manual is not None:
             v, w = self._manual_to_command(command.manual)
             sticks = command.manual
@@ -1109,9 +1164,11 @@ class Vehicle:
                     time_s=now, throttle_norm=0.0, steering_norm=steer
                 )
                 return self._output(now, 0.0, w, None, setpoint=setpoint)
-        elif isinstance(command.directive, DriveTo):
-            directive = command.directive
-            new_leg = directive != self._directive or self.tracker.leg is None
+        elif isinstance(directive, DriveTo):
+            tracker = self.tracker
+            current = self._directive
+            # The executor hands out the same directive for a whole leg: `is` first.
+            new_leg = (directive is not current and directive != current) or tracker.leg is None
             prev = self._fresh_output
             if not new_leg and prev is not None and prev.nav is not None and self._pose_stale(now):
                 # No sample for a while: the pose stands still, and the tracker run on it
@@ -1122,10 +1179,10 @@ class Vehicle:
                     now, prev.speed_cmd_mps, prev.yaw_rate_cmd_radps, prev.nav, prev.avoid
                 )
             if new_leg:
-                if self.avoidance is not None and directive != self._directive:
+                if self.avoidance is not None and directive != current:
                     self.avoidance.new_leg()
                 self._directive = directive
-                self.tracker.set_leg(
+                tracker.set_leg(
                     Leg(
                         origin_n_m=directive.origin_n_m,
                         origin_e_m=directive.origin_e_m,
@@ -1136,39 +1193,38 @@ class Vehicle:
                         next_bearing_rad=directive.next_bearing_rad,
                         accept_radius_m=directive.accept_radius_m,
                     ),
-                    self.pose,
+                    pose,
                 )
             if dt > 0.0:
-                nav = self.tracker.update(self.pose, dt)
+                nav = tracker.update(pose, dt)
                 v, w = nav.speed_mps, nav.yaw_rate_radps
-                avoid = self._avoid(now, nav, v, w)
-                if avoid is not None:
-                    if avoid.state != AvoidState.CLEAR and self.tracker.leg is not None:
-                        # Off the leg on a detour: the reference (which would wait for the
-                        # vehicle where it left) rejoins abreast of it, so the leg resumes
-                        # from there once clear.
-                        self.tracker.set_leg(self.tracker.leg, self.pose)
-                    return self._output(now, avoid.speed_mps, avoid.yaw_rate_radps, nav, avoid)
+                if self.avoidance is not None and self._mode_avoids and self._oa_type == 1:
+                    avoid = self._avoid(now, nav, v, w, pose)
+                    if avoid is not None:
+                        leg = tracker.leg
+                        if avoid.state != AvoidState.CLEAR and leg is not None:
+                            # Off the leg on a detour: the reference (which would wait for
+                            # the vehicle where it left) rejoins abreast of it, so the leg
+                            # resumes from there once clear.
+                            tracker.set_leg(leg, pose)
+                        return self._output(now, avoid.speed_mps, avoid.yaw_rate_radps, nav, avoid)
         else:
-            self._directive = command.directive
+            self._directive = directive
             self.tracker.clear()
         return self._output(now, v, w, nav)
 
-    def _avoid(self, now: float, nav: TrackerOutput, v: float, w: float) -> AvoidanceOutput | None:
-        """The tracker's command through the avoidance, in the modes and settings that use it."""
+    def _avoid(
+        self, now: float, nav: TrackerOutput, v: float, w: float, pose: Pose2D
+    ) -> AvoidanceOutput | None:
+        """The tracker's command through the avoidance (the caller checked the mode and
+        OA_TYPE); ``None`` while it has nothing to avoid."""
         avoidance = self.avoidance
         leg = self.tracker.leg
-        if (
-            avoidance is None
-            or leg is None
-            or self.params["OA_TYPE"] != 1
-            or self._mode.number not in AVOIDING_MODES
-        ):
+        if avoidance is None or leg is None:
             return None
         if avoidance.idle:
             avoidance.note_progress(now, (nav.along_m, nav.xtrack_m, nav.wp_dist_m))
             return None
-        pose = self.pose
         # The detour heads for a point on the leg beyond the reference (which waits for the
         # vehicle, and may sit inside the obstacle), so it never circles it.
         length = leg.length_m
@@ -1254,7 +1310,7 @@ class Vehicle:
         last = self._last_sample_s
         if last is None:
             return  # never connected: the arming check says so
-        lost = now - last > self.params["FS_BOARD_TIMEOUT"]
+        lost = now - last > self._fs_board_timeout_s
         if lost and not self._board_lost:
             self._board_lost = True
             if self.armed:
@@ -1268,12 +1324,12 @@ class Vehicle:
 
     def _gcs_checks(self, now: float) -> None:
         """ArduPilot Rover's GCS failsafe (see the module docstring)."""
-        enabled = int(self.params["FS_GCS_ENABLE"])
-        last = self._gcs_heard_s.get(int(self.params["MAV_GCS_SYSID"]))
+        enabled = self._fs_gcs_enable
+        last = self._gcs_heard_s.get(self._gcs_sysid) if self._gcs_heard_s else None
         lost = (
-            enabled != GcsFailsafe.DISABLED
-            and last is not None
-            and now - last > self.params["FS_GCS_TIMEOUT"]
+            last is not None
+            and enabled != GcsFailsafe.DISABLED
+            and now - last > self._fs_gcs_timeout_s
         )
         if self._gcs_failsafe:
             if not lost:
@@ -1290,17 +1346,17 @@ class Vehicle:
         text = "Failsafe: GCS heartbeat lost"
         self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
 
-    def _fence_checks(self, now: float) -> None:
+    def _fence_checks(self, now: float, position_valid: bool) -> None:
         """A new breach while armed: FENCE_ACTION; the breach is kept while disarmed too."""
         fence = self._fence
-        if not self.params["FENCE_ENABLE"] or fence is None:
+        if not self._fence_enable or fence is None:
             self._fence_breach = None
             self._fence_announced = False
             return
-        if not self.position_valid:
+        if not position_valid:
             return  # where we are is unknown: the last verdict stands
         pose = self.pose
-        margin = self.params["FENCE_MARGIN"]
+        margin = self._fence_margin_m
         reason = fence.breach(pose.n_m, pose.e_m, margin)
         # Hysteresis: a vehicle stopped on the line must not breach again at every
         # wobble of the estimate. A breach clears only once well back inside.
@@ -1439,7 +1495,7 @@ class Vehicle:
         since = self._guided_stream_s
         if since is None or self._mode.number != ModeNumber.GUIDED:
             return
-        if now - since <= self.params["GUID_TIMEOUT"]:
+        if now - since <= self._guid_timeout_s:
             return
         self._guided_target = None
         self._guided_velocity = None
@@ -1447,26 +1503,35 @@ class Vehicle:
         self._guided_stream_s = None
         self._say(now, Severity.WARNING, "Guided setpoint timeout, stopping")
 
-    def _estimator_checks(self, now: float) -> None:
-        """Announce the estimator's events; HOLD when the position can no longer be trusted."""
+    def _estimator_checks(self, now: float) -> bool:
+        """Announce the estimator's events; HOLD when the position can no longer be trusted.
+
+        Returns :attr:`position_valid`, which holds for the rest of the cycle.
+        """
         est = self.estimator
         est.note_time(now)
         for event in est.take_events():
             self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
-        valid = self.position_valid
+        # position_valid, with FS_DR_TIMEOUT kept.
+        valid = (
+            est.position_valid
+            and est.yaw_valid
+            and est.gps_age_s(self._now_s) <= self._fs_dr_timeout_s
+        )
         if valid:
             self._failsafe_dr = False
-            return
+            return True
         if self._failsafe_dr or not self._mode.requires_position:
-            return
+            return False
         self._failsafe_dr = True
         since = est.gps_age_s(now)
         self._say(now, Severity.CRITICAL, f"Failsafe: no GPS for {since:.0f} s, HOLD")
         self.set_mode(ModeNumber.HOLD, now)
+        return False
 
     def _ekf_checks(self, now: float) -> None:
         """ArduPilot Rover's EKF failsafe (see the module docstring)."""
-        action = int(self.params["FS_EKF_ACTION"])
+        action = self._fs_ekf_action
         if action == 0 or not self.armed:
             self._ekf_count = 0
             self._ekf_due_s = None
@@ -1474,10 +1539,11 @@ class Vehicle:
                 self._ekf_failsafe = False
                 self._say(now, Severity.INFO, "EKF failsafe cleared")
             return
-        if self._ekf_due_s is not None and now < self._ekf_due_s - 1e-9:
+        due = self._ekf_due_s
+        if due is not None and now < due - 1e-9:
             return
         self._ekf_due_s = now + EKF_CHECK_PERIOD_S
-        threshold = self.params["FS_EKF_THRESH"]
+        threshold = self._fs_ekf_thresh
         over = sum(1 for r in self.estimator.test_ratios() if r >= threshold)  # NaN: not
         if over >= 2:
             self._ekf_count = min(EKF_CHECK_COUNT, self._ekf_count + 1)
@@ -1531,27 +1597,31 @@ class Vehicle:
             return False  # stopped in AUTO, as ArduPilot
         return True
 
-    def _srtl_record(self, now: float) -> None:
-        """Add the pose to SMART_RTL's path (armed, with a position), cutting loops."""
+    def _srtl_record(self, now: float, pose: Pose2D) -> None:
+        """Add ``pose`` to SMART_RTL's path (armed; the caller checked the position is
+        valid), cutting loops."""
         path = self._srtl_path
-        if path is None or not self.armed or not self.position_valid:
+        if path is None or not self.armed:
             return
-        pose = self.pose
-        point = (pose.n_m, pose.e_m)
-        accuracy = max(self.params["SRTL_ACCURACY"], 1e-3)
-        if path and math.hypot(point[0] - path[-1][0], point[1] - path[-1][1]) < accuracy:
-            return
+        n, e = pose.n_m, pose.e_m
+        accuracy = self._srtl_accuracy_m
+        hypot = math.hypot
+        if path:
+            last_n, last_e = path[-1]
+            if hypot(n - last_n, e - last_e) < accuracy:
+                return
         # Back within the accuracy of an older point: the loop since then is cut.
         for i in range(len(path) - 1):
-            if math.hypot(point[0] - path[i][0], point[1] - path[i][1]) < accuracy:
+            point_n, point_e = path[i]
+            if hypot(n - point_n, e - point_e) < accuracy:
                 del path[i + 1 :]
                 return
-        if len(path) >= self.params["SRTL_POINTS"]:
+        if len(path) >= self._srtl_points:
             self._srtl_path = None
             self._srtl_full = True
             self._say(now, Severity.WARNING, "SmartRTL deactivated: buffer full")
             return
-        path.append(point)
+        path.append((n, e))
 
     def _manual_to_command(self, sticks: ManualInput) -> tuple[float, float]:
         # Checked before clamping: min/max would turn NaN into a full stick.
