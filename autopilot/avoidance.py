@@ -120,6 +120,11 @@ class AvoidState(StrEnum):
     HOLDING = "holding"
 
 
+#: AvoidState.CLEAR, tested every cycle: an enum member read through its class costs
+#: several times a module global in Python 3.11.
+_CLEAR = AvoidState.CLEAR
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceConfig:
     """Tuning (normally from the parameter table: AVOID_*, OA_*).
@@ -229,6 +234,8 @@ class Avoidance:
         #: Grid cell -> (north, east, time, sensor id) of the remembered echo.
         self._points: dict[tuple[int, int], tuple[float, float, float, int]] = {}
         self._blocked = [False] * BINS
+        #: No bin of _blocked is set (kept, so that an idle cycle need not scan them).
+        self._none_blocked = True
         self._previous_rad: float | None = None
         self._state = AvoidState.CLEAR
         self._backup_from: tuple[float, float] | None = None
@@ -270,6 +277,7 @@ class Avoidance:
     def reset(self) -> None:
         """End the current manoeuvre (a new mode or leg); the obstacles are remembered."""
         self._blocked = [False] * BINS
+        self._none_blocked = True
         self._previous_rad = None
         self._state = AvoidState.CLEAR
         self._backup_from = None
@@ -526,16 +534,18 @@ class Avoidance:
         return (
             not self._points
             and (self.fence is None or not self.config.use_fence)
-            and self._state is AvoidState.CLEAR
+            and self._state is _CLEAR
             and self._follow == 0
-            and self._all_healthy()
+            and self._every_sonar_ok
         )
 
     def note_progress(self, now: float, progress: tuple[float, float, float]) -> None:
         """While :attr:`idle`: what :meth:`update` would have done with nothing in view."""
         self._watch_progress(now, progress)
-        if any(self._blocked):
-            self._blocked = [False] * BINS
+        if not self._none_blocked:
+            if any(self._blocked):
+                self._blocked = [False] * BINS
+            self._none_blocked = True
 
     def _all_healthy(self) -> bool:
         return self._every_sonar_ok
@@ -562,6 +572,7 @@ class Avoidance:
         instead (see :meth:`_watch_progress`).
         """
         cfg = self.config
+        self._none_blocked = False  # whatever follows may block a bin
         if progress is not None:
             self._watch_progress(now, progress)
         obstacles = self._obstacles(now, pose)
@@ -712,7 +723,7 @@ class Avoidance:
         if self._progress_s is None or along > self._best_along_m + PROGRESS_M:
             self._best_along_m = max(self._best_along_m, along)
             self._progress_s = now
-        if self._state != AvoidState.CLEAR:
+        if self._state is not _CLEAR:
             self._detour_s = now
         if self._follow != 0:
             if (along > self._follow_from_m + PROGRESS_M and abs(xtrack) < REJOIN_XTRACK_M) or (

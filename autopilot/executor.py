@@ -36,6 +36,14 @@ from autopilot.mission import MavCmd, Mission, MissionItem
 from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 
+#: The commands :meth:`MissionExecutor.update` tests every cycle. An enum member read
+#: through its class (``MavCmd.NAV_DELAY``) costs several times a module global in
+#: Python 3.11; these are the same members.
+_NAV_WAYPOINT = MavCmd.NAV_WAYPOINT
+_NAV_DELAY = MavCmd.NAV_DELAY
+_NAV_LOITER_TIME = MavCmd.NAV_LOITER_TIME
+_NAV_RTL = MavCmd.NAV_RETURN_TO_LAUNCH
+
 
 @fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -176,7 +184,8 @@ class MissionExecutor:
         """Verify the active item, run due DO items and return what to drive."""
         nav = self._nav
         if nav is not None:
-            self._run_do_items(now, pose)
+            if self._do_index < len(self._dos) or self._condition is not None:
+                self._run_do_items(now, pose)
             if self._verify(nav, now, pose):
                 self._complete(nav)
                 self._advance_from(nav.seq + 1, now, pose, nav.target_n_m, nav.target_e_m)
@@ -186,12 +195,12 @@ class MissionExecutor:
         nav = self._nav
         if nav is None:
             return HoldAt(seq=len(self.mission.items), n_m=pose.n_m, e_m=pose.e_m)
-        cmd = nav.item.command
-        if nav.arrived_at_s is not None or cmd == MavCmd.NAV_DELAY:
+        if nav.arrived_at_s is not None or nav.item.command == _NAV_DELAY:
             return HoldAt(seq=nav.seq, n_m=nav.target_n_m, e_m=nav.target_e_m)
-        if nav.drive is None or nav.drive.speed_mps != self.speed_mps:
-            nav.drive = self._drive_to(nav)
-        return nav.drive
+        drive = nav.drive
+        if drive is None or drive.speed_mps != self.speed_mps:
+            nav.drive = drive = self._drive_to(nav)
+        return drive
 
     def _drive_to(self, nav: _NavState) -> DriveTo:
         cmd = nav.item.command
@@ -219,7 +228,7 @@ class MissionExecutor:
     # -- navigation items ---------------------------------------------------------
 
     def _accept_radius(self, item: MissionItem) -> float:
-        if item.command == MavCmd.NAV_WAYPOINT and item.param2 > 0.0:
+        if item.command == _NAV_WAYPOINT and item.param2 > 0.0:
             return float(item.param2)
         return self.config.accept_radius_m
 
@@ -359,13 +368,13 @@ class MissionExecutor:
     def _verify(self, nav: _NavState, now: float, pose: Pose2D) -> bool:
         item = nav.item
         cmd = item.command
-        if cmd == MavCmd.NAV_DELAY:
+        if cmd == _NAV_DELAY:
             return now - nav.started_at_s >= max(item.param1, 0.0)
         if nav.arrived_at_s is None:
             if not self._arrived(nav, pose):
                 return False
             nav.arrived_at_s = now
-            if cmd == MavCmd.NAV_RETURN_TO_LAUNCH:
+            if cmd == _NAV_RTL:
                 text = "Reached destination"
             else:
                 text = f"Reached waypoint #{nav.seq}"
@@ -374,32 +383,34 @@ class MissionExecutor:
                     text += f". Loiter for {wait_s} seconds"
             self._events.append(ExecutorEvent(kind=ExecutorEvent.REACHED, seq=nav.seq, text=text))
         waited = now - nav.arrived_at_s
-        if cmd in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME):
+        if cmd in (_NAV_WAYPOINT, _NAV_LOITER_TIME):
             done = waited >= max(item.param1, 0.0)
-            if done and cmd == MavCmd.NAV_LOITER_TIME:
+            if done and cmd == _NAV_LOITER_TIME:
                 self._note(nav.seq, "Finished active loiter", warning=True)
             return done
         # RTL is done on arrival; NAV_LOITER_UNLIM holds for ever.
-        return cmd == MavCmd.NAV_RETURN_TO_LAUNCH
+        return cmd == _NAV_RTL
 
     def _arrived(self, nav: _NavState, pose: Pose2D) -> bool:
         radius = self._accept_radius(nav.item)
         tn, te = nav.target_n_m, nav.target_e_m
-        if math.hypot(tn - pose.n_m, te - pose.e_m) <= radius:
+        pn, pe = pose.n_m, pose.e_m
+        if math.hypot(tn - pn, te - pe) <= radius:
             return True
         # The look-ahead point settles exactly on a stop point even when the centre,
         # h behind it, stays outside a small acceptance radius.
         h = self.config.lookahead_m
-        hn = pose.n_m + h * math.cos(pose.yaw_rad)
-        he = pose.e_m + h * math.sin(pose.yaw_rad)
+        hn = pn + h * math.cos(pose.yaw_rad)
+        he = pe + h * math.sin(pose.yaw_rad)
         if math.hypot(tn - hn, te - he) <= radius:
             return True
         # Passed the finish line through the destination, square to the leg.
-        dn, de = tn - nav.origin_n_m, te - nav.origin_e_m
+        on, oe = nav.origin_n_m, nav.origin_e_m
+        dn, de = tn - on, te - oe
         length = math.hypot(dn, de)
         if length < 1e-6:
             return False
-        along = ((pose.n_m - nav.origin_n_m) * dn + (pose.e_m - nav.origin_e_m) * de) / length
+        along = ((pn - on) * dn + (pe - oe) * de) / length
         return along >= length
 
     def _complete(self, nav: _NavState) -> None:

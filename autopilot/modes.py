@@ -463,6 +463,9 @@ class AutoMode(Mode):
 
     def __init__(self) -> None:
         self._loiter: LoiterMode | None = None
+        #: The last command made, handed out again while the executor's directive is the
+        #: same object (it keeps one per leg): a command is frozen, so it can be shared.
+        self._command: ModeCommand | None = None
 
     def enter(self, ctx: ModeContext, now: float) -> None:
         executor = ctx.executor
@@ -495,7 +498,11 @@ class AutoMode(Mode):
         executor = ctx.executor
         if executor is None:
             return _hold(ctx)
-        return ModeCommand(directive=executor.update(now, ctx.pose))
+        directive = executor.update(now, ctx.pose)
+        command = self._command
+        if command is None or command.directive is not directive:
+            command = self._command = ModeCommand(directive=directive)
+        return command
 
 
 class RtlMode(Mode):
