@@ -624,7 +624,8 @@ class Vehicle:
         from WP_SPEED/CRUISE_SPEED, unless a speed item or command set another) apply
         from the next cycle. The estimator (AHRS_EKF_TYPE, EK3_*, GPS1_DELAY_MS) is
         chosen when the vehicle is built and stays: a reboot applies those. Everything
-        else (failsafes, fence, FS_DR_TIMEOUT, MIS_RESTART) is read when used.
+        else (failsafes, fence, FS_DR_TIMEOUT, MIS_RESTART) is read when used, or kept as
+        an attribute that the next cycle reads again once the store's version has moved.
         """
         self._note_time(now)
         if self.avoidance is not None:
