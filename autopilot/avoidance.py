@@ -287,15 +287,17 @@ class Avoidance:
 
         Without a pose (no position estimate) the reading only counts for the health.
         """
-        watch = self._watch.get(sample.sensor_id)
-        mount = self.ring.mount(sample.sensor_id)
-        if watch is None or mount is None or not math.isfinite(sample.time_s):
+        sensor_id = sample.sensor_id
+        watch = self._watch.get(sensor_id)
+        mount = self.ring.mount(sensor_id)
+        t = sample.time_s
+        if watch is None or mount is None or not math.isfinite(t):
             self.rejected += 1
             return
-        t = sample.time_s
         if self._first_range_s is None:
             self._first_range_s = t
-        watch.last_s = t if watch.last_s is None else max(watch.last_s, t)
+        last = watch.last_s
+        watch.last_s = t if last is None or t > last else last  # max(last, t)
         d = sample.distance_m
         if not math.isfinite(d) or d < 0.0:
             self.rejected += 1
@@ -310,6 +312,8 @@ class Avoidance:
             watch.value = None
         if pose is None or not watch.health.ok or not self.config.use_sonar:
             return
+        if not sample.echo and not self._points:
+            return  # nothing to see through, and nothing to remember
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         sn = pose.n_m + mount.forward_m * c - mount.right_m * s
         se = pose.e_m + mount.forward_m * s + mount.right_m * c

@@ -1050,17 +1050,24 @@ class Vehicle:
         The link is alive as of ``now`` when given, else of the newest sample's time.
         """
         latest: float | None = None
-        ranges: list[RangeSample] = []
+        ranges: list[RangeSample] | None = None
+        handle = self.estimator.handle
+        isfinite = math.isfinite
         for sample in samples:
             if isinstance(sample, RangeSample):
-                ranges.append(sample)
+                if ranges is None:
+                    ranges = [sample]
+                else:
+                    ranges.append(sample)
             else:
-                self.estimator.handle(sample)
+                handle(sample)
             t = sample.time_s if now is None else now
-            if math.isfinite(t) and (latest is None or t > latest):
+            if isfinite(t) and (latest is None or t > latest):
                 latest = t
-        if latest is not None and (self._last_sample_s is None or latest > self._last_sample_s):
-            self._last_sample_s = latest
+        if latest is not None:
+            last = self._last_sample_s
+            if last is None or latest > last:
+                self._last_sample_s = latest
         if self._first_sample_s is None:
             self._first_sample_s = latest
         avoidance = self.avoidance
