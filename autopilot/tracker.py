@@ -135,19 +135,15 @@ class Leg:
 
         A leg of zero length has no direction: both are 0.
         """
-        length = self.length_m
+        # length_m written out (the runner asks this every cycle).
+        on, oe = self.origin_n_m, self.origin_e_m
+        dn, de = self.dest_n_m - on, self.dest_e_m - oe
+        length = math.hypot(dn, de)
         if length <= 1e-9:
             return 0.0, 0.0
-        ux = (self.dest_n_m - self.origin_n_m) / length
-        uy = (self.dest_e_m - self.origin_e_m) / length
-        return _offsets(ux, uy, self.origin_n_m, self.origin_e_m, n_m, e_m)
-
-
-def _offsets(
-    ux: float, uy: float, origin_n_m: float, origin_e_m: float, n_m: float, e_m: float
-) -> tuple[float, float]:
-    rn, re = n_m - origin_n_m, e_m - origin_e_m
-    return ux * re - uy * rn, ux * rn + uy * re
+        ux, uy = dn / length, de / length
+        rn, re = n_m - on, e_m - oe
+        return ux * re - uy * rn, ux * rn + uy * re
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

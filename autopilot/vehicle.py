@@ -1110,11 +1110,13 @@ class Vehicle:
             elapsed = now - last_step
             dt = elapsed if elapsed > 0.0 else 0.0  # max(0.0, elapsed), NaN included
         self._last_step_s = now
-        self._note_time(now)
+        if self._now_s < now < math.inf:  # _note_time(now)
+            self._now_s = now
         self._board_checks(now)
         valid = self._estimator_checks(now)
         self._ekf_checks(now)
-        self._gcs_checks(now)
+        if self._gcs_heard_s or self._gcs_failsafe:  # no heartbeat ever heard: nothing to do
+            self._gcs_checks(now)
         self._fence_checks(now, valid)
         self._battery_checks(now)
         if self._guided_stream_s is not None:
