@@ -52,6 +52,7 @@ from enum import StrEnum
 
 from autopilot.fence import Fence
 from autopilot.messages import RangeSample
+from autopilot.records import fast_init
 from autopilot.sonar_ring import SonarMount, SonarRing
 from autopilot.tracker import Pose2D
 from autopilot.vehicle_model import Ackermann, VehicleModel
@@ -119,6 +120,11 @@ class AvoidState(StrEnum):
     HOLDING = "holding"
 
 
+#: AvoidState.CLEAR, tested every cycle: an enum member read through its class costs
+#: several times a module global in Python 3.11.
+_CLEAR = AvoidState.CLEAR
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceConfig:
     """Tuning (normally from the parameter table: AVOID_*, OA_*).
@@ -153,6 +159,7 @@ class AvoidanceConfig:
     fence_margin_m: float = 0.0
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SonarHealth:
     ok: bool
@@ -162,6 +169,7 @@ class SonarHealth:
 _HEALTHY = SonarHealth(ok=True)
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceOutput:
     speed_mps: float
@@ -226,6 +234,8 @@ class Avoidance:
         #: Grid cell -> (north, east, time, sensor id) of the remembered echo.
         self._points: dict[tuple[int, int], tuple[float, float, float, int]] = {}
         self._blocked = [False] * BINS
+        #: No bin of _blocked is set (kept, so that an idle cycle need not scan them).
+        self._none_blocked = True
         self._previous_rad: float | None = None
         self._state = AvoidState.CLEAR
         self._backup_from: tuple[float, float] | None = None
@@ -267,6 +277,7 @@ class Avoidance:
     def reset(self) -> None:
         """End the current manoeuvre (a new mode or leg); the obstacles are remembered."""
         self._blocked = [False] * BINS
+        self._none_blocked = True
         self._previous_rad = None
         self._state = AvoidState.CLEAR
         self._backup_from = None
@@ -276,15 +287,17 @@ class Avoidance:
 
         Without a pose (no position estimate) the reading only counts for the health.
         """
-        watch = self._watch.get(sample.sensor_id)
-        mount = self.ring.mount(sample.sensor_id)
-        if watch is None or mount is None or not math.isfinite(sample.time_s):
+        sensor_id = sample.sensor_id
+        watch = self._watch.get(sensor_id)
+        mount = self.ring.mount(sensor_id)
+        t = sample.time_s
+        if watch is None or mount is None or not math.isfinite(t):
             self.rejected += 1
             return
-        t = sample.time_s
         if self._first_range_s is None:
             self._first_range_s = t
-        watch.last_s = t if watch.last_s is None else max(watch.last_s, t)
+        last = watch.last_s
+        watch.last_s = t if last is None or t > last else last  # max(last, t)
         d = sample.distance_m
         if not math.isfinite(d) or d < 0.0:
             self.rejected += 1
@@ -299,6 +312,8 @@ class Avoidance:
             watch.value = None
         if pose is None or not watch.health.ok or not self.config.use_sonar:
             return
+        if not sample.echo and not self._points:
+            return  # nothing to see through, and nothing to remember
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         sn = pose.n_m + mount.forward_m * c - mount.right_m * s
         se = pose.e_m + mount.forward_m * s + mount.right_m * c
@@ -523,16 +538,18 @@ class Avoidance:
         return (
             not self._points
             and (self.fence is None or not self.config.use_fence)
-            and self._state is AvoidState.CLEAR
+            and self._state is _CLEAR
             and self._follow == 0
-            and self._all_healthy()
+            and self._every_sonar_ok
         )
 
     def note_progress(self, now: float, progress: tuple[float, float, float]) -> None:
         """While :attr:`idle`: what :meth:`update` would have done with nothing in view."""
         self._watch_progress(now, progress)
-        if any(self._blocked):
-            self._blocked = [False] * BINS
+        if not self._none_blocked:
+            if any(self._blocked):
+                self._blocked = [False] * BINS
+            self._none_blocked = True
 
     def _all_healthy(self) -> bool:
         return self._every_sonar_ok
@@ -559,6 +576,7 @@ class Avoidance:
         instead (see :meth:`_watch_progress`).
         """
         cfg = self.config
+        self._none_blocked = False  # whatever follows may block a bin
         if progress is not None:
             self._watch_progress(now, progress)
         obstacles = self._obstacles(now, pose)
@@ -709,7 +727,7 @@ class Avoidance:
         if self._progress_s is None or along > self._best_along_m + PROGRESS_M:
             self._best_along_m = max(self._best_along_m, along)
             self._progress_s = now
-        if self._state != AvoidState.CLEAR:
+        if self._state is not _CLEAR:
             self._detour_s = now
         if self._follow != 0:
             if (along > self._follow_from_m + PROGRESS_M and abs(xtrack) < REJOIN_XTRACK_M) or (
