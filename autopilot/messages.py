@@ -5,57 +5,17 @@ field names. Body axes are forward-right-down, the local frame is NED, yaw is
 from north, clockwise. Times are monotonic seconds on the vehicle's clock.
 
 The records made every control cycle (samples and setpoints) take their fields
-through :func:`_stored_through_slots`, an ``__init__`` with the dataclass's own
-signature that stores each field with its slot's descriptor rather than through
-``object.__setattr__`` (what a frozen dataclass's ``__init__`` does): a third of
-the cost, the same object.
+through :func:`autopilot.records.fast_init`: the same objects for a third of the
+cost.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import types
 from dataclasses import dataclass
 from enum import IntEnum
-from typing import Any, TypeVar
 
-_T = TypeVar("_T")
-
-
-def _stored_through_slots(cls: type[_T]) -> type[_T]:
-    """Replace the ``__init__`` of a frozen, slotted, keyword-only dataclass by one that
-    takes the same keywords (the same defaults) and sets the slots directly.
-
-    Only for plain fields (no ``default_factory``, no ``__post_init__``, no ``InitVar``).
-    """
-    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
-    if hasattr(cls, "__post_init__") or any(
-        f.default_factory is not dataclasses.MISSING or not f.init for f in fields
-    ):
-        raise TypeError(f"{cls.__name__} has fields this __init__ does not handle")
-    namespace: dict[str, Any] = {}
-    params, body = [], []
-    for f in fields:
-        slot = cls.__dict__.get(f.name)
-        if not isinstance(slot, types.MemberDescriptorType):
-            raise TypeError(f"{cls.__name__}.{f.name} is not a slot")
-        namespace[f"_set_{f.name}"] = slot.__set__
-        if f.default is dataclasses.MISSING:
-            params.append(f.name)
-        else:
-            namespace[f"_default_{f.name}"] = f.default
-            params.append(f"{f.name}=_default_{f.name}")
-        body.append(f"    _set_{f.name}(self, {f.name})\n")
-    source = f"def __init__(self, *, {', '.join(params)}):\n{''.join(body)}"
-    exec(source, namespace)
-    init = namespace["__init__"]
-    init.__qualname__ = f"{cls.__qualname__}.__init__"
-    init.__module__ = cls.__module__
-    init.__doc__ = cls.__init__.__doc__
-    init.__annotations__ = dict(cls.__init__.__annotations__)
-    cls.__init__ = init  # type: ignore[method-assign]
-    return cls
+from autopilot.records import fast_init
 
 
 class GpsFixType(IntEnum):
@@ -67,7 +27,7 @@ class GpsFixType(IntEnum):
     FIX_3D = 3
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class GpsSample:
     """One GPS solution, as the receiver reports it.
@@ -90,7 +50,7 @@ class GpsSample:
     velocity_valid: bool = True
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ImuSample:
     """Body-frame rates and specific force (rad/s, m/s²) and magnetic field (gauss)."""
@@ -107,7 +67,7 @@ class ImuSample:
     mag_z_ga: float
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class WheelSample:
     """Cumulative distance rolled by each wheel since start-up (m, forward positive)."""
@@ -117,7 +77,7 @@ class WheelSample:
     right_m: float
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class RangeSample:
     """One sonar reading: the nearest echo along sensor ``sensor_id``'s axis, in metres.
@@ -136,7 +96,7 @@ class RangeSample:
 SensorSample = GpsSample | ImuSample | WheelSample | RangeSample
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BatterySample:
     """The main battery as the board measures it: pack voltage (V), current drawn (A).
@@ -196,7 +156,7 @@ def usable_fix(fix: GpsSample) -> bool:
     )
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class WheelCommand:
     """Differential drive: each side's speed as a fraction of its maximum, in [-1, 1]."""
@@ -206,7 +166,7 @@ class WheelCommand:
     right_norm: float
 
 
-@_stored_through_slots
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ThrottleSteeringCommand:
     """Ackermann: throttle and steering as fractions of their maxima, in [-1, 1].

@@ -1,12 +1,12 @@
-"""The per-cycle records' ``__init__`` (``autopilot.messages._stored_through_slots``): the
-same signature, the same objects and the same refusals as the dataclass's own."""
+"""The per-cycle samples' and setpoints' ``__init__`` (``autopilot.records.fast_init``): the
+same signature and the same objects as the dataclass's own (its refusals are in
+``test_records``)."""
 
 from __future__ import annotations
 
 import dataclasses
 import inspect
 import pickle
-from dataclasses import dataclass
 from typing import Any
 
 import pytest
@@ -21,7 +21,6 @@ from autopilot.messages import (
     ThrottleSteeringCommand,
     WheelCommand,
     WheelSample,
-    _stored_through_slots,
 )
 
 EXAMPLES: dict[type[Any], dict[str, Any]] = {
@@ -100,24 +99,3 @@ def test_every_per_cycle_record_has_it() -> None:
     for cls in EXAMPLES:
         assert cls.__init__.__qualname__ == f"{cls.__qualname__}.__init__"
         assert cls.__init__.__module__ == messages.__name__
-
-
-def test_what_it_cannot_do_it_refuses() -> None:
-    @dataclass(frozen=True, slots=True, kw_only=True)
-    class WithFactory:
-        values: list[int] = dataclasses.field(default_factory=list)
-
-    @dataclass(frozen=True, slots=True, kw_only=True)
-    class WithPostInit:
-        x: float
-
-        def __post_init__(self) -> None:
-            pass
-
-    @dataclass(frozen=True, kw_only=True)
-    class WithoutSlots:
-        x: float
-
-    for cls in (WithFactory, WithPostInit, WithoutSlots):
-        with pytest.raises(TypeError):
-            _stored_through_slots(cls)
