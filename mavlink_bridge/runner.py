@@ -29,9 +29,9 @@ The control loop against I/O. The cycle is one task of the event loop among the
 links' callbacks, so its deadline is protected by bounding what may run between two
 of its turns, from both sides:
 
-- while catching up, the loop yields to the event loop (``sleep(0)``) at least every
-  ``YIELD_EVERY_S`` of wall time: the links, the shell's answers and the signal
-  handlers (SIGTERM, Ctrl-C) always get a turn, at any speed-up;
+- while catching up, the loop hands the event loop a turn (its callback re-queued with
+  ``call_soon``) at least every ``YIELD_EVERY_S`` of wall time: the links, the shell's
+  answers and the signal handlers (SIGTERM, Ctrl-C) always get a turn, at any speed-up;
 - the links keep every I/O callback short and their number bounded (see
   ``mavlink_bridge.links``: a client bound per listening link, refusals without a
   transport, bounded reads), and the hub has an I/O budget per cycle
@@ -44,7 +44,11 @@ lowest rate over any one-second window of wall time; the benchmarks read them.
 
 Between cycles the loop sleeps until the next cycle or the shell's next deadline
 (parameter bursts, retries), whichever is first; at 1x it wakes little more than the
-50 Hz of the cycles. A link starts at a cycle's time (the first one's, or the next
+50 Hz of the cycles. The loop is one timer callback (:meth:`RealtimeRunner._tick`)
+re-armed once per wake, not a task awaiting a future: one turn of the event loop per
+cycle, no task step, no future, no second poll. The shell's deadline is asked again
+only when something may have moved it (a cycle, a timer, a link's bytes), so once per
+cycle at 1x. A link starts at a cycle's time (the first one's, or the next
 one's), so its telemetry streams fall due at cycles and go out in the cycle's own
 flush; a deadline at a cycle's own time is left to that cycle, as the lockstep runner
 does. Only streams whose period is no multiple of the cycle (4 Hz: every other
@@ -201,7 +205,19 @@ class RealtimeRunner:
         self._advance = advance
         self._log = log or _stderr
         self._next_now = float("inf")
-        self._wake: asyncio.Future[None] | None = None
+        # The schedule (see run): the cycle due next, its grid, the one timer handle.
+        self._k = 0
+        self._grid0 = 0.0
+        self._dt_wall = self.dt_s / speedup
+        self._handle: asyncio.Handle | None = None
+        self._for_deadline = False
+        self._stop = asyncio.Event()
+        self._duration_s: float | None = None
+        self._finished: asyncio.Future[None] | None = None
+        self._check_wall, self._check_k, self._check_overruns = 0.0, 0, 0
+        #: The shell's next deadline as last asked, while nothing can have moved it.
+        self._deadline: float | None = None
+        self._deadline_known = False
         #: The speed-up achieved when it could not be held (None: it was held).
         self.achieved_speedup: float | None = None
         self.stats = LoopStats()
@@ -309,6 +325,7 @@ class RealtimeRunner:
     def _on_board_data(self, channel: str, data: bytes) -> None:
         assert self._board is not None
         self._board_channel = channel
+        self._deadline_known = False
         self._board[1].receive(data, self.now())
 
     def _on_board_channel(self, channel: str, up: bool) -> None:
@@ -318,9 +335,11 @@ class RealtimeRunner:
             self._board_channel = None
 
     def _on_data(self, channel: str, data: bytes) -> None:
+        self._deadline_known = False
         self.shell.data_in(channel, data, self.now())
 
     def _on_channel(self, channel: str, up: bool) -> None:
+        self._deadline_known = False
         if up:
             # At the next cycle's time (see run), the first one's while the links open
             # before it: its streams fall due at cycles.
@@ -345,64 +364,149 @@ class RealtimeRunner:
         self._next_now = 0.0
         for channel in hub.channels:
             shell.link_up(channel, 0.0)
+        self._deadline_known = False
         if self.board_hub is not None and self._board_channel is None:
             # A serial port or a udpout link is up from the start; udpin waits for the board.
             self._board_channel = next(iter(self.board_hub.channels), None)
-        watcher = loop.create_task(self._watch(stop))
-        dt_wall = self.dt_s / self.speedup
+        self._stop = stop
+        self._duration_s = duration_s
+        self._dt_wall = self.dt_s / self.speedup
         grid0 = loop.time()
         # The vehicle's clock starts with the first cycle, as the simulated board's does.
-        self._t0 = grid0
-        k = 0
-        stats = self.stats
-        stats.started_s = grid0
-        yielded = grid0
-        check_wall, check_k, check_overruns = grid0, 0, 0
+        self._grid0 = self._t0 = grid0
+        self._k = 0
+        self.stats.started_s = grid0
+        self._check_wall, self._check_k, self._check_overruns = grid0, 0, 0
+        finished: asyncio.Future[None] = loop.create_future()
+        self._finished = finished
+        watcher = loop.create_task(self._watch(stop))
+        self._for_deadline = False
+        self._handle = loop.call_soon(self._tick)
         try:
-            while not stop.is_set():
-                now_sim = k * self.dt_s
-                if duration_s is not None and now_sim > duration_s:
-                    break
-                self._next_now = now_sim
-                target = grid0 + k * dt_wall
-                wall = loop.time()
-                if wall < target:
-                    await self._wait_until(target, stop)
-                    if stop.is_set():
-                        break
-                    wall = yielded = loop.time()
-                elif wall - yielded >= YIELD_EVERY_S:
-                    # Catching up: give the links and the signal handlers their turn.
-                    await asyncio.sleep(0)
-                    if stop.is_set():
-                        break
-                    wall = yielded = loop.time()
-                late = wall - target
-                if late > MAX_BEHIND_S:
-                    # Truly behind: skip the missed wall time (the vehicle's clock keeps
-                    # counting cycles, so it runs slow for a moment, never jumps).
-                    stats.overruns += 1
-                    grid0 = wall - k * dt_wall
-                    self._t0 = grid0
-                    late = 0.0
-                stats.note_lateness(late)
-                stats.note_cycle(wall)
-                self._serve_due_deadline(now_sim)
-                hub.begin_cycle()
-                shell.cycle(now_sim)
-                if self._advance is not None:
-                    self._advance(self.dt_s)
-                k += 1
-                if wall - check_wall >= SPEEDUP_CHECK_S:
-                    overran = stats.overruns > check_overruns
-                    self._check_speedup(wall - check_wall, k - check_k, overran)
-                    check_wall, check_k, check_overruns = wall, k, stats.overruns
+            await finished
         finally:
             watcher.cancel()
+            if self._handle is not None:
+                self._handle.cancel()
+                self._handle = None
             self._next_now = float("inf")
-            stats.stopped_s = loop.time()
+            self.stats.stopped_s = loop.time()
             await self._close_hubs()
             shell.close()
+
+    def _tick(self) -> None:
+        """The one timer callback of the loop: a cycle is due, or a shell deadline before it.
+
+        It runs every cycle that is due, back to back (for at most ``YIELD_EVERY_S`` of
+        wall time, then it lets the event loop turn), and re-arms itself once: at the next
+        cycle, or at the shell's deadline if that comes first. One callback per cycle, no
+        task or future: the event loop wakes once per cycle and no more.
+        """
+        self._handle = None
+        finished = self._finished
+        if finished is None or finished.done():
+            return
+        try:
+            if self._stop.is_set():
+                finished.set_result(None)
+            elif self._for_deadline:
+                self._for_deadline = False
+                self._serve_deadline()
+            else:
+                self._run_due_cycles()
+        except Exception as exc:  # run() raises it, as it would a cycle's own
+            if not finished.done():
+                finished.set_exception(exc)
+
+    def _run_due_cycles(self) -> None:
+        loop = self._loop
+        assert loop is not None and self.hub is not None
+        shell, hub, stats, advance = self.shell, self.hub, self.stats, self._advance
+        dt_s, dt_wall, duration_s = self.dt_s, self._dt_wall, self._duration_s
+        wall = yielded = loop.time()
+        k = self._k
+        while True:
+            now_sim = k * dt_s
+            if duration_s is not None and now_sim > duration_s:
+                self._end()
+                return
+            self._next_now = now_sim
+            target = self._grid0 + k * dt_wall
+            late = wall - target
+            if late > MAX_BEHIND_S:
+                # Truly behind: skip the missed wall time (the vehicle's clock keeps
+                # counting cycles, so it runs slow for a moment, never jumps).
+                stats.overruns += 1
+                self._grid0 = self._t0 = wall - k * dt_wall
+                late = 0.0
+            stats.note_lateness(late)
+            stats.note_cycle(wall)
+            self._serve_due_deadline(now_sim)
+            hub.begin_cycle()
+            shell.cycle(now_sim)
+            self._deadline_known = False
+            if advance is not None:
+                advance(dt_s)
+            k += 1
+            self._k = k
+            if wall - self._check_wall >= SPEEDUP_CHECK_S:
+                overran = stats.overruns > self._check_overruns
+                self._check_speedup(wall - self._check_wall, k - self._check_k, overran)
+                self._check_wall, self._check_k, self._check_overruns = wall, k, stats.overruns
+            wall = loop.time()
+            if wall < self._grid0 + k * dt_wall:
+                break
+            if wall - yielded >= YIELD_EVERY_S:
+                # Catching up: give the links and the signal handlers their turn.
+                self._next_now = k * dt_s
+                self._handle = loop.call_soon(self._tick)
+                return
+        now_sim = k * dt_s
+        if duration_s is not None and now_sim > duration_s:
+            self._end()
+            return
+        self._next_now = now_sim
+        self._arm(stuck=False)
+
+    def _arm(self, *, stuck: bool) -> None:
+        """Sleep until the next cycle, or the shell's deadline if it comes first.
+
+        A deadline already past is served at once. One that does not move after its
+        timer (``stuck``) would spin: the loop waits for the cycle, which serves it.
+        """
+        loop = self._loop
+        assert loop is not None
+        target = self._grid0 + self._k * self._dt_wall
+        while True:
+            deadline = None if stuck else self._shell_deadline()
+            if deadline is None or self._t0 + deadline / self.speedup >= target:
+                self._handle = loop.call_at(target, self._tick)
+                return
+            wake = self._t0 + deadline / self.speedup
+            if wake > loop.time():
+                self._for_deadline = True
+                self._handle = loop.call_at(wake, self._tick)
+                return
+            stuck = self._timer()
+
+    def _serve_deadline(self) -> None:
+        """Woken for a shell deadline before the next cycle: serve it, sleep again."""
+        self._arm(stuck=self._timer())
+
+    def _timer(self) -> bool:
+        """Serve the shell's timer now; whether its deadline is still not in the future."""
+        now = self.now()
+        self.shell.timer(now)
+        after = self._shell_deadline(fresh=True)
+        return after is not None and after <= now
+
+    def _shell_deadline(self, *, fresh: bool = False) -> float | None:
+        """The shell's next deadline, asked again only if something may have moved it
+        (a cycle, a timer, a link's bytes or channel): once per cycle at 1x, not twice."""
+        if fresh or not self._deadline_known:
+            self._deadline = self.shell.next_deadline()
+            self._deadline_known = True
+        return self._deadline
 
     def _check_speedup(self, wall_s: float, cycles: int, overran: bool) -> None:
         """Say once that the speed-up asked is not held, with the one achieved."""
@@ -423,59 +527,21 @@ class RealtimeRunner:
         the lockstep runner does): served here first, telemetry due then would go out
         with the previous cycle's state, in a flush of its own.
         """
-        deadline = self.shell.next_deadline()
+        deadline = self._shell_deadline()
         if deadline is not None and deadline < now:
             self.shell.timer(now)
+            self._deadline_known = False
 
     async def _watch(self, stop: asyncio.Event) -> None:
-        """Wake whatever the loop sleeps on as soon as ``stop`` is set."""
+        """End :meth:`run` as soon as ``stop`` is set (the cycle callback may be asleep)."""
         await stop.wait()
-        wake = self._wake
-        if wake is not None and not wake.done():
-            wake.set_result(None)
+        self._end()
 
-    async def _sleep_until(self, when: float) -> None:
-        """Sleep until ``when`` (the loop's clock), or until stopped (see :meth:`_watch`).
-
-        One future and one timer handle: cheaper than ``wait_for(stop.wait())``, which
-        makes a task at every wake, 50 times a second and more.
-        """
-        assert self._loop is not None
-        wake = self._loop.create_future()
-        self._wake = wake
-        handle = self._loop.call_at(when, _resolve, wake)
-        try:
-            await wake
-        finally:
-            handle.cancel()
-            self._wake = None
-
-    async def _wait_until(self, target: float, stop: asyncio.Event) -> None:
-        """Sleep until ``target`` (wall), serving the shell's deadlines on the way."""
-        assert self._loop is not None
-        loop = self._loop
-        stuck = False
-        while not stop.is_set():
-            wake = target
-            deadline = None if stuck else self.shell.next_deadline()
-            if deadline is not None:
-                wake = min(wake, self._t0 + deadline / self.speedup)
-            if wake > loop.time():
-                await self._sleep_until(wake)
-                if stop.is_set():
-                    return
-            if wake >= target:
-                return
-            now = self.now()
-            self.shell.timer(now)
-            after = self.shell.next_deadline()
-            # A deadline that does not move would spin: wait for the cycle, which serves it.
-            stuck = after is not None and after <= now
-
-
-def _resolve(future: asyncio.Future[None]) -> None:
-    if not future.done():
-        future.set_result(None)
+    def _end(self) -> None:
+        """The run is over: :meth:`run` returns at the event loop's next turn."""
+        finished = self._finished
+        if finished is not None and not finished.done():
+            finished.set_result(None)
 
 
 def _stderr(text: str) -> None:
