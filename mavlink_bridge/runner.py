@@ -135,8 +135,10 @@ class LoopStats:
 
     def note_lateness(self, late_s: float) -> None:
         """Record how late a cycle started (exact minimum and maximum, sampled rest)."""
-        self.min_lateness_s = min(self.min_lateness_s, late_s)
-        self.max_lateness_s = max(self.max_lateness_s, late_s)
+        if late_s < self.min_lateness_s:
+            self.min_lateness_s = late_s
+        if late_s > self.max_lateness_s:
+            self.max_lateness_s = late_s
         self._lateness_seen += 1
         if len(self.lateness_s) < MAX_LATENESS_SAMPLES:
             self.lateness_s.append(late_s)

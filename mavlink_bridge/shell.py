@@ -404,8 +404,9 @@ class Shell:
             node.announce(severity, text)
         self.stats.cycles += 1
         self.flush(now)
-        self._store_signing_timestamp()
-        if self.node.take_reboot():
+        if self._signing is not None:
+            self._store_signing_timestamp()
+        if node.take_reboot():
             self._reboot(now)
 
     def _reboot(self, now: float) -> None:

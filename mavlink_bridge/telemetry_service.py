@@ -1498,9 +1498,10 @@ class TelemetryService:
         self._now_s = now
         if self._built:
             self._built.clear()
-        if home is not None and home != self._home:
-            self._broadcast[HomePosition.MSG_ID] = None
-        self._home = home
+        if home is not self._home:  # the same record every cycle until home moves
+            if home is not None and home != self._home:
+                self._broadcast[HomePosition.MSG_ID] = None
+            self._home = home
 
     # -- Rates and requests (the command service's 511, 512, 410, 520) -----------------
 
