@@ -64,6 +64,7 @@ never through the router.
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import os
 import random
 import sys
@@ -212,6 +213,7 @@ class RealtimeRunner:
         self._grid0 = 0.0
         self._dt_wall = self.dt_s / speedup
         self._handle: asyncio.Handle | None = None
+        self._context = contextvars.copy_context()
         self._for_deadline = False
         self._stop = asyncio.Event()
         self._duration_s: float | None = None
@@ -383,7 +385,9 @@ class RealtimeRunner:
         self._finished = finished
         watcher = loop.create_task(self._watch(stop))
         self._for_deadline = False
-        self._handle = loop.call_soon(self._tick)
+        # One context for every re-arm: asyncio would copy the current one each time.
+        self._context = contextvars.copy_context()
+        self._handle = loop.call_soon(self._tick, context=self._context)
         try:
             await finished
         finally:
@@ -461,7 +465,7 @@ class RealtimeRunner:
             if wall - yielded >= YIELD_EVERY_S:
                 # Catching up: give the links and the signal handlers their turn.
                 self._next_now = k * dt_s
-                self._handle = loop.call_soon(self._tick)
+                self._handle = loop.call_soon(self._tick, context=self._context)
                 return
         now_sim = k * dt_s
         if duration_s is not None and now_sim > duration_s:
@@ -482,12 +486,12 @@ class RealtimeRunner:
         while True:
             deadline = None if stuck else self._shell_deadline()
             if deadline is None or self._t0 + deadline / self.speedup >= target:
-                self._handle = loop.call_at(target, self._tick)
+                self._handle = loop.call_at(target, self._tick, context=self._context)
                 return
             wake = self._t0 + deadline / self.speedup
             if wake > loop.time():
                 self._for_deadline = True
-                self._handle = loop.call_at(wake, self._tick)
+                self._handle = loop.call_at(wake, self._tick, context=self._context)
                 return
             stuck = self._timer()
 

@@ -178,3 +178,54 @@ def test_loop_stats_keep_a_bounded_sample_of_lateness_with_the_exact_extremes() 
     assert stats.percentile_ms(100) == (total - 1) / total * 1000.0
     # A uniform sample: the median of the sample is the median of all, within sampling.
     assert abs(stats.percentile_ms(50) - 500.0) < 10.0
+
+
+class FailingShell(Shell):
+    """A shell whose third cycle raises."""
+
+    def cycle(self, now: float) -> None:
+        if self.stats.cycles == 2:
+            raise RuntimeError("cycle failed")
+        super().cycle(now)
+
+
+def test_an_error_in_a_cycle_ends_the_run_with_that_error() -> None:
+    # The cycle runs in a timer callback, not in run()'s own task: its error must still
+    # come out of run(), after the links are closed, not go to the loop's handler.
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    shell = FailingShell(startup.node, startup.board)
+    runner = RealtimeRunner(
+        shell, [parse_url("udpin:127.0.0.1:0")], control_rate_hz=50.0, speedup=SPEEDUP
+    )
+    with pytest.raises(RuntimeError, match="cycle failed"):
+        asyncio.run(asyncio.wait_for(runner.run(duration_s=2.0), timeout=30.0))
+    assert shell.stats.cycles == 2
+    assert runner.hub is not None and runner.hub.channels == ()
+
+
+class DeadlineCountingShell(Shell):
+    """A shell that counts how often the runner asks for its next deadline."""
+
+    asked = 0
+
+    def next_deadline(self) -> float | None:
+        self.asked += 1
+        return super().next_deadline()
+
+
+def test_the_shells_deadline_is_asked_about_once_per_cycle() -> None:
+    # Asked again only after what may move it (a cycle, a timer, a link's bytes): the
+    # services' deadlines cost as much as the cycle's own bookkeeping at 1x. At 5x the
+    # loop sleeps between cycles (10 ms of wall time each), as at 1x.
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    shell = DeadlineCountingShell(startup.node, startup.board)
+    runner = RealtimeRunner(
+        shell,
+        [parse_url("udpin:127.0.0.1:0")],
+        control_rate_hz=50.0,
+        speedup=5.0,
+        advance=startup.board.advance,
+    )
+    asyncio.run(asyncio.wait_for(runner.run(duration_s=2.0), timeout=30.0))
+    assert runner.stats.cycles == 101
+    assert shell.asked <= runner.stats.cycles + 10, shell.asked
