@@ -273,7 +273,21 @@ def _terminate(child: Child) -> tuple[float, int]:
 
 
 def _cpu_s(pid: int) -> float:
-    """User and system CPU seconds of a process, from /proc (Linux)."""
+    """CPU seconds of a process, every thread's, from /proc (Linux).
+
+    In nanoseconds from the scheduler's own count (``schedstat``) where the kernel
+    keeps it: the clock ticks of ``stat`` (10 ms) would make a 10 s window at 2 % of a
+    core good to only 0.1 % of a core.
+    """
+    total_ns = 0
+    try:
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            with contextlib.suppress(FileNotFoundError):  # a thread that just ended
+                total_ns += int((task / "schedstat").read_text().split()[0])
+    except OSError:
+        total_ns = 0
+    if total_ns > 0:
+        return total_ns / 1e9
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
