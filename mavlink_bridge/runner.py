@@ -375,19 +375,15 @@ class RealtimeRunner:
         self._stop = stop
         self._duration_s = duration_s
         self._dt_wall = self.dt_s / self.speedup
-        grid0 = loop.time()
-        # The vehicle's clock starts with the first cycle, as the simulated board's does.
-        self._grid0 = self._t0 = grid0
         self._k = 0
-        self.stats.started_s = grid0
-        self._check_wall, self._check_k, self._check_overruns = grid0, 0, 0
+        self._start_grid(loop.time())
         finished: asyncio.Future[None] = loop.create_future()
         self._finished = finished
         watcher = loop.create_task(self._watch(stop))
         self._for_deadline = False
         # One context for every re-arm: asyncio would copy the current one each time.
         self._context = contextvars.copy_context()
-        self._handle = loop.call_soon(self._tick, context=self._context)
+        self._handle = loop.call_soon(self._first_tick, context=self._context)
         try:
             await finished
         finally:
@@ -399,6 +395,18 @@ class RealtimeRunner:
             self.stats.stopped_s = loop.time()
             await self._close_hubs()
             shell.close()
+
+    def _start_grid(self, grid0: float) -> None:
+        # The vehicle's clock starts with the first cycle, as the simulated board's does.
+        self._grid0 = self._t0 = grid0
+        self.stats.started_s = grid0
+        self._check_wall, self._check_k, self._check_overruns = grid0, 0, 0
+
+    def _first_tick(self) -> None:
+        """The first cycle starts the grid, at the event loop's first turn of the run."""
+        assert self._loop is not None
+        self._start_grid(self._loop.time())
+        self._tick()
 
     def _tick(self) -> None:
         """The one timer callback of the loop: a cycle is due, or a shell deadline before it.
