@@ -187,6 +187,7 @@ class RetryingPymavlink:
         started = time.perf_counter()
         send_count()
         last_sent: int | None = None  # None: the COUNT
+        last_resent = False
         tries = 1
         while True:
             msg = self._recv(
@@ -195,8 +196,16 @@ class RetryingPymavlink:
             if msg is None:
                 tries = self._retry(tries, f"upload after {last_sent}")
                 send_count() if last_sent is None else send_item(last_sent)
+                last_resent = last_sent == len(items) - 1
                 continue
             if msg.get_type() == "MISSION_ACK":
+                if msg.type != 0 and last_resent:
+                    # The last item's ACK was lost, and its repeat came after the upload
+                    # had ended, which the vehicle (as ArduPilot) answers with an error:
+                    # only the plan read back says whether the upload was taken.
+                    _, got = self.download()
+                    if _same(list(items), got):
+                        return time.perf_counter() - started
                 if msg.type != 0:
                     raise TransferError(f"upload refused with MISSION_ACK {msg.type}")
                 if last_sent != len(items) - 1:
