@@ -411,9 +411,13 @@ def test_ardupilot_sitl(browser: Any, shots: Path) -> None:
                     page.wait("() => document.body.dataset.armed === 'yes'", 2_000)
                     break
             assert p.evaluate("() => document.body.dataset.armed") == "yes"
-            p.locator("#start-btn").click()
-            confirm(page)
-            page.wait("() => document.body.dataset.mode === 'AUTO'")
+            for _ in range(5):  # and AUTO, the same way, in its first seconds armed
+                p.locator("#start-btn").click()
+                confirm(page)
+                with contextlib.suppress(playwright_sync.TimeoutError):
+                    page.wait("() => document.body.dataset.mode === 'AUTO'", 5_000)
+                    break
+            assert p.evaluate("() => document.body.dataset.mode") == "AUTO"
             page.wait(
                 "() => /Mission Complete/.test(document.getElementById('log-list').textContent)",
                 MISSION_MS,

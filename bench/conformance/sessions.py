@@ -434,6 +434,10 @@ def session_mission_flight(s: Station) -> None:
                 reached.append(m.seq)
         elif kind == "MISSION_CURRENT" and AUTO in modes:  # once AUTO shows (not before)
             state = f"{m.seq}:{m.mission_state}"
+            # A NOT_STARTED (2) that comes just after the heartbeat showing AUTO was sent
+            # before the switch or after it as the two streams happen to fall: not kept.
+            if not states and m.mission_state == 2:
+                continue
             if not states or states[-1] != state:
                 states.append(state)
         elif kind == "HEARTBEAT" and (not modes or modes[-1] != m.custom_mode):
