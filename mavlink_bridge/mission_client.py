@@ -38,7 +38,13 @@ seq is a stale duplicate and ignored. Every request is repeated after ``timeout_
 without its answer, within the same budgets (below). The complete list goes through
 :meth:`Mission.from_items`; then the final MISSION_ACK goes out (ACCEPTED, or the code
 of the fault when the list cannot be stored) and the transfer is done. A MISSION_ACK
-with an error from the vehicle ends it as failed.
+with an error from the vehicle ends it as failed, with one exception for MAV_MISSION_ERROR,
+which is also what a vehicle answers to an upload's item that came after the upload
+ended (a copy of the last item the uploader sent twice, still on its way when the
+upload's ACCEPTED started this download). Neither ArduPilot nor ours answers
+MISSION_REQUEST_LIST with it (a busy vehicle says DENIED), so before the MISSION_COUNT
+it is ignored; after it, the request it may answer is sent once more at once, and only a
+second ERROR for the same item refuses the download.
 
 Two budgets. Until the vehicle has answered once in this transfer the link is unproven,
 and ``max_tries`` (5, QGroundControl's) sends of the first message fail it soon. Once
@@ -501,7 +507,6 @@ class MissionUploader(_Transfer):
                 max_tries=self._max_tries_answered,
                 max_tries_answered=self._max_tries_answered,
                 link=self._link,
-                after_upload=True,
             )
             self._due_s = None
             return True
@@ -556,9 +561,6 @@ class MissionDownloader(_Transfer):
     """Downloads plan ``mission_type`` (0 mission, 1 fence, 2 rally) into ``result``.
 
     MISSION_REQUEST_LIST is queued at once (``now``). Ids as for :class:`MissionUploader`.
-    ``after_upload``: reading back a plan whose final ACK was lost, so an ERROR ACK
-    before the MISSION_COUNT is the vehicle's answer to another repeat of the last item
-    (sent before the read-back began), not a refusal of the download.
     """
 
     def __init__(
@@ -574,7 +576,6 @@ class MissionDownloader(_Transfer):
         max_tries: int = MAX_TRIES,
         max_tries_answered: int = MAX_TRIES_ANSWERED,
         link: str | None = None,
-        after_upload: bool = False,
     ) -> None:
         super().__init__(
             mission_type,
@@ -588,8 +589,8 @@ class MissionDownloader(_Transfer):
             max_tries_answered=max_tries_answered,
             link=link,
         )
-        self._after_upload = after_upload
         self._count: int | None = None
+        self._error_seq: int | None = None  # the item an ERROR answered, asked again
         self._items: list[MissionItem] = []
         self._result: Mission | None = None
         request = MissionRequestList(
@@ -642,8 +643,14 @@ class MissionDownloader(_Transfer):
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
         if message.type == MissionResult.ACCEPTED:
             return False  # no ACCEPTED belongs in a download
-        if self._after_upload and message.type == MissionResult.ERROR and self._count is None:
-            return False  # the answer to a repeat of the upload's last item
+        if message.type == MissionResult.ERROR:
+            if self._count is None:
+                return False  # an upload's stale answer: never one to MISSION_REQUEST_LIST
+            seq = len(self._items)
+            if self._error_seq != seq:
+                self._error_seq = seq  # maybe stale too: a real refusal says it again
+                self._request_next(now)
+                return True
         self._refuse("vehicle refused the download", message.type, now)
         return True
 

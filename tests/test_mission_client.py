@@ -343,24 +343,40 @@ def test_a_lost_final_ack_is_settled_by_reading_the_plan_back() -> None:
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
 
 
-def test_a_read_back_takes_an_error_before_the_count_for_a_repeat_in_flight() -> None:
-    # Several repeats of the last item were on their way when the first ERROR started the
-    # read-back: the ERRORs that answer the others are not a refusal of the download.
+def test_a_download_takes_an_error_before_the_count_for_a_stale_upload_answer() -> None:
+    # Repeats of an upload's last item were on their way when the upload ended (its
+    # ACCEPTED, or the first ERROR starting a read-back): the ERRORs that answer them
+    # reach the download that follows, and are not a refusal of it.
     vehicle = MissionService(missions={0: mission_of(3)})
     stale = MissionAck(target_system=255, target_component=190, type=mav.MAV_MISSION_ERROR)
-    for after_upload, refused in ((True, False), (False, True)):
-        down = MissionDownloader(0, 1, 1, 0.0, after_upload=after_upload)
-        codec = Codec(1, 1)
-        for frame in Codec(255, 190).parse(codec.encode(stale)):
-            down.receive(frame, "link", 0.0)
-        if refused:  # the refusal is final once a STATUSTEXT with its reason had its time
-            down.on_timer(STATUSTEXT_GRACE_S)
-        assert (down.error is not None) is refused, down.error
-        if not refused:
-            pair = Pair(down, vehicle)
-            pair.run()
-            assert down.error is None
-            assert down.result is not None and len(down.result) == 3
+    down = MissionDownloader(0, 1, 1, 0.0)
+    for frame in Codec(255, 190).parse(Codec(1, 1).encode(stale)):
+        down.receive(frame, "link", 0.0)
+    down.on_timer(STATUSTEXT_GRACE_S)
+    assert down.error is None and down.ignored == 1
+    pair = Pair(down, vehicle)
+    pair.run()
+    assert down.error is None
+    assert down.result is not None and len(down.result) == 3
+
+
+def test_one_error_after_the_count_asks_for_the_item_again() -> None:
+    # Reordered, a stale ERROR can come after the COUNT: the item is asked for again at
+    # once, and the download goes on when the item comes.
+    client = MissionDownloader(0, 1, 1, 0.0)
+    client.messages_to_send(0.0)
+    vehicle_says(client, MissionCount(target_system=255, target_component=190, count=1))
+    client.messages_to_send(0.0)
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    again = client.messages_to_send(0.0)
+    assert [(type(o.message), o.message.seq) for o in again] == [(MissionRequestInt, 0)]
+    assert not client.done
+    item = item_to_wire(
+        mission_of(1).items[0], seq=0, mission_type=0, current=False,
+        target_system=255, target_component=190,
+    )  # fmt: skip
+    vehicle_says(client, item)
+    assert client.error is None and client.result is not None and len(client.result) == 1
 
 
 def test_a_lost_final_refusal_is_not_taken_for_success() -> None:
@@ -599,6 +615,8 @@ def test_silent_vehicle_fails_the_download_after_bounded_tries() -> None:
 def test_download_refused_with_an_error_ack() -> None:
     client = MissionDownloader(0, 1, 1, 0.0)
     vehicle_says(client, MissionCount(target_system=255, target_component=190, count=3))
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    assert not client.done  # one ERROR may be stale: the item is asked for again
     vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
     client.on_timer(STATUSTEXT_GRACE_S)
     assert client.error == "vehicle refused the download: ERROR"
