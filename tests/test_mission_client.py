@@ -368,8 +368,8 @@ def test_one_error_after_the_count_asks_for_the_item_again() -> None:
     vehicle_says(client, MissionCount(target_system=255, target_component=190, count=1))
     client.messages_to_send(0.0)
     vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
-    again = client.messages_to_send(0.0)
-    assert [(type(o.message), o.message.seq) for o in again] == [(MissionRequestInt, 0)]
+    again = [o.message for o in client.messages_to_send(0.0)]
+    assert len(again) == 1 and isinstance(again[0], MissionRequestInt) and again[0].seq == 0
     assert not client.done
     item = item_to_wire(
         mission_of(1).items[0], seq=0, mission_type=0, current=False,
