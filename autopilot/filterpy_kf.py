@@ -8,7 +8,12 @@ Theory of operation
 ``scipy.ndimage``: for likelihoods and histogram filters the EKF never calls.
 So while ``filterpy.kalman`` imports, each of those two is a stand-in whose
 functions, taken by name (filterpy's Kalman modules take ``logpdf`` from
-``filterpy.stats``), call the real module's. Then the real modules take their
+``filterpy.stats``), call the real module's. ``scipy.linalg`` (most of what is
+left of the import's time, through scipy's array-API layer) is a stand-in too,
+for good: filterpy's Kalman modules take its functions by name or call them
+through the module, ``predict`` and ``update`` call none of them, and a call
+imports the real module then. The name ``scipy.linalg`` is freed afterwards, so
+an ``import scipy.linalg`` anywhere else gets the real module. Then the real modules take their
 place, as lazy modules (:class:`importlib.util.LazyLoader`: executed on first
 use). Every filterpy module then works as usual, likelihoods included.
 
@@ -51,6 +56,13 @@ class _StandIn(types.ModuleType):
         return call
 
 
+class _Later(types.ModuleType):
+    """A module imported at its first attribute read (for a stand-in to call)."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(importlib.import_module(self.__name__), name)
+
+
 def _lazy_module(name: str, path: list[str]) -> types.ModuleType:
     spec = importlib.machinery.PathFinder.find_spec(name, path)
     if spec is None or spec.loader is None:
@@ -71,10 +83,22 @@ def _import_deferred(deferred: tuple[str, ...]) -> types.ModuleType:
     # Not the lazy modules themselves yet: an import statement naming a module found
     # in sys.modules reads its __spec__, which would load it.
     sys.modules.update({name: _StandIn(name, module) for name, module in lazy.items()})
+    # scipy.linalg too (most of the import's time, through scipy's array-API layer):
+    # filterpy's modules take its functions by name, and the Kalman filters' predict
+    # and update call none of them. Its stand-in stays theirs; the name is freed.
+    scipy = importlib.import_module("scipy")
+    linalg = None
+    if "scipy.linalg" not in sys.modules:
+        linalg = _StandIn("scipy.linalg", _Later("scipy.linalg"))
+        sys.modules["scipy.linalg"] = linalg
+        scipy.linalg = linalg  # type: ignore[attr-defined]
     try:
         kalman = importlib.import_module("filterpy.kalman")
     finally:
         sys.modules.update(lazy)
+        if linalg is not None:
+            del sys.modules["scipy.linalg"]
+            del scipy.linalg
     filterpy = sys.modules["filterpy"]
     for name, module in lazy.items():
         # Where filterpy's __init__ bound a stand-in, or bound nothing: the real module.

@@ -1,5 +1,5 @@
-"""Building the EKF does not import ``scipy.stats`` (:mod:`autopilot.filterpy_kf`), and
-filterpy still works whole afterwards.
+"""Building the EKF does not import ``scipy.stats``, ``scipy.ndimage`` or ``scipy.linalg``
+(:mod:`autopilot.filterpy_kf`), and filterpy and scipy still work whole afterwards.
 
 Each check runs in a fresh interpreter (``python -c``), as ``rover sim`` starts,
 since this process has imported filterpy and scipy long ago.
@@ -46,7 +46,8 @@ def test_building_the_estimator_does_not_import_scipy_stats() -> None:
         est = build_estimator(default_store(), frame)
         print(autopilot.__file__)
         print(type(est).__name__)
-        print(sorted(m for m in ("scipy.stats", "scipy.ndimage") if m in sys.modules))
+        heavy = ("scipy.stats", "scipy.ndimage", "scipy.linalg")
+        print(sorted(m for m in heavy if m in sys.modules))
         """
     )
     where, kind, imported = out.splitlines()
@@ -122,3 +123,27 @@ def test_another_layout_falls_back_to_the_plain_import() -> None:
         """
     )
     assert out.split() == ["module", "True", "True", "False"]
+
+
+def test_scipy_linalg_is_whole_after_the_ekf_import() -> None:
+    """filterpy's own users of scipy.linalg (its ExtendedKalmanFilter inverts with it)
+    call the real functions, and ``import scipy.linalg`` is the real module."""
+    code = """
+    import sys
+    import numpy as np
+    from autopilot import filterpy_kf
+    print("scipy.linalg" in sys.modules)
+    from filterpy.kalman import ExtendedKalmanFilter
+    ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
+    ekf.P *= 4.0
+    ekf.update(np.array([1.0]), lambda x: np.array([[1.0, 0.0]]), lambda x: x[:1])
+    print(ekf.x.ravel().tolist())
+    import scipy.linalg
+    print(type(scipy.linalg).__name__, issubclass(scipy.linalg.LinAlgError, Exception))
+    print(scipy.linalg.inv(np.array([[2.0]])).tolist())
+    """
+    deferred = run_python(code).splitlines()
+    plain = run_python(code.replace("from autopilot import filterpy_kf", "import scipy.linalg"))
+    assert deferred[0] == "False"
+    assert deferred[1:] == plain.splitlines()[1:]
+    assert deferred[2:] == ["module True", "[[0.5]]"]
