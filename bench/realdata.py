@@ -16,6 +16,20 @@ default parameters, as ``rover replay`` does, and prints:
 - beside each replay, the time two test ratios were over ``FS_EKF_THRESH``
   (``ekf_check_over_s``): a second of it would put the vehicle in EKF failsafe.
 
+Beside the car's figures, what the recording itself allows, measured from it in
+the same run (no filter can do better than these, so a target below them
+cannot be met by fixing the filter):
+
+- the reference's floor: its RMS about a smooth track (a quadratic fitted over
+  ±1 s around each fix), the fix-to-fix noise of the GNSS itself, and the
+  acceleration its fixes imply (99th percentile) beside the horizontal
+  specific force the IMU felt (0.2 s means less the drive's median: mounting
+  and slope): a reference whose fixes imply accelerations many times what the
+  IMU felt is not where the car was;
+- for the consumer error, the floor ratio: the slow part of the added error (its
+  centred ±10 s mean), which no estimator can tell from the truth, against the
+  whole.
+
 Sources: WID, the Wheel-Inertial Dataset (Nemec et al., figshare
 doi:10.6084/m9.figshare.27129999); robot_localization's test bag (BSD).
 """
@@ -23,10 +37,15 @@ doi:10.6084/m9.figshare.27129999); robot_localization's test bag (BSD).
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
+from autopilot.messages import ImuSample
 from sitl.recordings import Recording
 from sitl.recordings.load import load_recording
 from sitl.replay import ReplayOptions, replay
@@ -34,6 +53,81 @@ from sitl.replay import ReplayOptions, replay
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 CAR_MAP = "wid-car"
 HUSKY_MAP = "husky-robot-localization"
+#: Half width of the window of the smooth track the reference's floor is taken about.
+SMOOTH_HALF_S = 1.0
+#: The IMU's specific force is averaged over this, about a GNSS fix interval.
+IMU_MEAN_S = 0.2
+#: Half width of the centred mean that takes the slow part of an added GPS error.
+DRIFT_HALF_S = 10.0
+
+
+def reference_floor(reference: NDArray[np.float64], half_s: float = SMOOTH_HALF_S) -> float:
+    """RMS distance (m) of the reference's positions (rows t, n, e) from a quadratic
+    fitted over ±``half_s`` around each: the reference's own fix-to-fix noise,
+    which any track that accelerates smoothly stays this far from."""
+    t, n, e = reference[:, 0], reference[:, 1], reference[:, 2]
+    squares: list[float] = []
+    for i in range(len(t)):
+        near = np.abs(t - t[i]) <= half_s
+        if int(near.sum()) < 5:
+            continue
+        dt = t[near] - t[i]
+        fit_n = np.polyfit(dt, n[near], 2)[-1]
+        fit_e = np.polyfit(dt, e[near], 2)[-1]
+        squares.append((n[i] - fit_n) ** 2 + (e[i] - fit_e) ** 2)
+    return math.sqrt(statistics.fmean(squares)) if squares else math.nan
+
+
+def implied_acceleration(reference: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The horizontal acceleration (m/s²) that consecutive reference positions
+    imply: the change between the velocities of successive fix intervals."""
+    if len(reference) < 3:
+        return np.empty(0)
+    dt = np.diff(reference[:, 0])
+    velocity = np.diff(reference[:, 1:], axis=0) / dt[:, None]
+    mid = 0.5 * (reference[1:, 0] + reference[:-1, 0])
+    accel = np.diff(velocity, axis=0) / np.diff(mid)[:, None]
+    return np.asarray(np.hypot(accel[:, 0], accel[:, 1]), dtype=np.float64)
+
+
+def imu_horizontal_accel(rec: Recording, mean_s: float = IMU_MEAN_S) -> NDArray[np.float64]:
+    """The horizontal specific force (m/s²) the IMU felt, in means over ``mean_s``,
+    less the drive's median (its mounting offset and the typical slope)."""
+    imu = [s for s in rec.samples if isinstance(s, ImuSample)]
+    if len(imu) < 2:
+        return np.empty(0)
+    t = np.array([s.time_s for s in imu])
+    ax = np.array([s.accel_x_mps2 for s in imu])
+    ay = np.array([s.accel_y_mps2 for s in imu])
+    bins = np.floor((t - t[0]) / mean_s).astype(int)
+    counts = np.bincount(bins)
+    full = counts > 0
+    mean_x = np.bincount(bins, ax)[full] / counts[full]
+    mean_y = np.bincount(bins, ay)[full] / counts[full]
+    return np.asarray(
+        np.hypot(mean_x - np.median(mean_x), mean_y - np.median(mean_y)), dtype=np.float64
+    )
+
+
+def drift_floor_ratio(
+    gps_input: NDArray[np.float64], reference: NDArray[np.float64], half_s: float = DRIFT_HALF_S
+) -> float:
+    """The RMS of the slow part of the GPS input's error (its centred ±``half_s``
+    mean) over the RMS of the whole error: the ratio an estimator that removed
+    every bit of the fast noise would still have (rows t, n, e; the fixes are
+    matched by time)."""
+    by_t = {float(r[0]): (float(r[1]), float(r[2])) for r in reference}
+    rows = [
+        (float(g[0]), float(g[1]) - by_t[float(g[0])][0], float(g[2]) - by_t[float(g[0])][1])
+        for g in gps_input
+        if float(g[0]) in by_t
+    ]
+    if not rows:
+        return math.nan
+    err = np.array(rows)
+    slow = np.array([err[np.abs(err[:, 0] - t) <= half_s, 1:].mean(axis=0) for t in err[:, 0]])
+    whole = float(np.mean(np.sum(err[:, 1:] ** 2, axis=1)))
+    return math.sqrt(float(np.mean(np.sum(slow**2, axis=1))) / whole) if whole > 0.0 else math.nan
 
 
 def _f(value: object, digits: int = 2) -> str:
@@ -48,34 +142,51 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     print("\n## Car (WID), RTK-class GNSS as input and as reference")
     print(
         f"{'drive':<22}{'ekf_ref_rmse_m':>16}{'max_m':>8}{'glitches':>10}{'resets':>8}"
-        f"{'ekf_check_s':>13}  target ≤ 0.3"
+        f"{'ekf_check_s':>13}  target ≤ 0.3  | {'ref_floor_m':>11}{'ref_accel_p99':>14}"
+        f"{'imu_accel_p99':>14}{'ref_over_5':>11}"
     )
     passed = True
     for name, rec in recordings.items():
-        m = replay(rec, ReplayOptions()).metrics
+        result = replay(rec, ReplayOptions())
+        m = result.metrics
         costs.append((float(m["us_per_imu_sample"]), float(m["us_per_gps_fix"])))  # type: ignore[arg-type]
         good = float(m["ekf_ref_rmse_m"]) <= 0.3  # type: ignore[arg-type]
         passed &= good
+        implied = implied_acceleration(result.reference)
+        felt = imu_horizontal_accel(rec)
+        ref_p99 = float(np.percentile(implied, 99)) if len(implied) else math.nan
+        imu_p99 = float(np.percentile(felt, 99)) if len(felt) else math.nan
+        over = float(np.mean(implied > 5.0)) if len(implied) else math.nan
         print(
             f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
-            f"{m['glitches']!s:>10}{m['resets']!s:>8}{_f(m['ekf_check_over_s']):>13}  {_ok(good)}"
+            f"{m['glitches']!s:>10}{m['resets']!s:>8}{_f(m['ekf_check_over_s']):>13}  "
+            f"{_ok(good):<12} | {reference_floor(result.reference):>11.3f}{ref_p99:>14.1f}"
+            f"{imu_p99:>14.1f}{over:>11.1%}"
         )
+    print(
+        "ref_floor_m: the reference about a smooth track (±1 s); ref_accel_p99: the "
+        "acceleration its fixes imply, beside the imu's (m/s²); ref_over_5: fixes implying "
+        "more than 5 m/s²"
+    )
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
     print(
         f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"
-        f"{'ekf_check_s':>13}  target ≤ 0.7"
+        f"{'ekf_check_s':>13}  target ≤ 0.7  | {'floor_ratio':>11}"
     )
     for name, rec in recordings.items():
         for seed in seeds:
-            m = replay(rec, ReplayOptions(gps_error="consumer", seed=seed)).metrics
+            result = replay(rec, ReplayOptions(gps_error="consumer", seed=seed))
+            m = result.metrics
             gps, ekf = float(m["gps_ref_rmse_m"]), float(m["ekf_ref_rmse_m"])  # type: ignore[arg-type]
             good = ekf <= 0.7 * gps
             passed &= good
             check = _f(m["ekf_check_over_s"])
+            floor = drift_floor_ratio(result.gps_input, result.reference)
             print(
                 f"{name:<22}{seed:>5}{gps:>11.3f}{ekf:>11.3f}{ekf / gps:>8.2f}{check:>13}"
-                f"  {_ok(good)}"
+                f"  {_ok(good):<12} | {floor:>11.2f}"
             )
+    print("floor_ratio: the slow part of the added error (±10 s mean) over the whole")
     print("\n## Car, 10 s GPS outages at 35 % and 70 % of each drive")
     print(
         f"{'drive':<22}{'start_s':>8}{'driven_m':>9}{'end_err_m':>10}{'sigma_m':>8}"

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from autopilot.messages import ImuSample
 from bench import realdata
+from sitl.recordings import Recording
 
 EXCERPTS = Path(__file__).resolve().parent / "data" / "real"
 
@@ -26,6 +29,8 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
         assert heading in out
     assert "wid_car_trial00_3000" in out
     assert "heading_course_median_deg" in out and "ekf_check_over_s" in out
+    # What the recording itself allows, beside the targets.
+    assert "ref_floor_m" in out and "imu_accel_p99" in out and "floor_ratio" in out
     assert out.rstrip().endswith(("all targets met", "some targets missed"))
 
 
@@ -34,3 +39,69 @@ def test_the_real_data_bench_says_so_when_there_is_no_data(
 ) -> None:
     assert realdata.main(["--data", str(tmp_path / "absent")]) == 2
     assert "no real recordings at" in capsys.readouterr().err
+
+
+def _track(t: np.ndarray, n: np.ndarray, e: np.ndarray) -> np.ndarray:
+    return np.column_stack([t, n, e])
+
+
+def test_the_reference_floor_is_the_reference_s_own_fix_to_fix_noise() -> None:
+    t = np.arange(0.0, 60.0, 0.2)
+    # A car speeding up at 0.5 m/s² while curving: a smooth track.
+    n = 5.0 * t + 0.25 * t * t
+    e = 20.0 * np.sin(t / 20.0)
+    assert realdata.reference_floor(_track(t, n, e)) < 0.01
+    noise = np.random.default_rng(3).normal(0.0, 0.1, (2, len(t)))
+    floor = realdata.reference_floor(_track(t, n + noise[0], e + noise[1]))
+    # √2·0.1 less what an 11-point quadratic takes up of it.
+    assert 0.09 < floor < 0.14
+
+
+def test_a_reference_that_jumps_implies_accelerations_no_car_has() -> None:
+    t = np.arange(0.0, 20.0, 0.2)
+    n = 5.0 * t + 0.5 * t * t  # 1 m/s² along the road
+    e = np.zeros_like(t)
+    steady = realdata.implied_acceleration(_track(t, n, e))
+    assert np.allclose(steady, 1.0)
+    e[50] = 2.0  # 2 m sideways within a fix interval, and back
+    jumped = realdata.implied_acceleration(_track(t, n, e))
+    assert jumped.max() > 50.0
+    assert int(np.sum(jumped > 5.0)) == 3
+
+
+def test_the_imu_s_felt_acceleration_leaves_out_its_mount_and_slope() -> None:
+    samples = [
+        ImuSample(
+            time_s=0.01 * k,
+            gyro_x_radps=0.0,
+            gyro_y_radps=0.0,
+            gyro_z_radps=0.0,
+            # A 4° slope's g·sin θ and a mounting offset, and braking at 3 m/s² for 1 s.
+            accel_x_mps2=0.68 + 0.1 - (3.0 if 500 <= k < 600 else 0.0),
+            accel_y_mps2=-0.2,
+            accel_z_mps2=-9.8,
+            mag_x_ga=0.2,
+            mag_y_ga=0.0,
+            mag_z_ga=0.4,
+        )
+        for k in range(2000)
+    ]
+    felt = realdata.imu_horizontal_accel(
+        Recording(source="test", kind="csv", samples=tuple(samples))
+    )
+    assert len(felt) == 100
+    assert float(np.median(felt)) < 1e-9
+    assert int(np.sum(np.isclose(felt, 3.0))) == 5
+
+
+def test_the_floor_ratio_is_the_share_of_an_added_error_no_filter_can_remove() -> None:
+    t = np.arange(0.0, 100.0, 0.2)
+    ref = _track(t, 5.0 * t, np.zeros_like(t))
+    offset = ref + np.array([0.0, 0.6, 0.8])  # a steady 1 m error: all slow
+    assert realdata.drift_floor_ratio(offset, ref) == pytest.approx(1.0)
+    white = np.random.default_rng(5).normal(0.0, 0.7, (len(t), 2))
+    noisy = ref + np.column_stack([np.zeros_like(t), white])
+    assert realdata.drift_floor_ratio(noisy, ref) < 0.2
+    both = ref + np.column_stack([np.zeros_like(t), white + np.array([0.6, 0.8])])
+    # 1 m of slow error beside √2·0.7 m of white: 1/√(1 + 0.98), about 0.71.
+    assert 0.66 < realdata.drift_floor_ratio(both, ref) < 0.76
