@@ -11,7 +11,9 @@ default parameters, as ``rover replay`` does, and prints:
 - Husky (robot_localization's bag): glitches and resets without outages
   (target 0), heading against the GPS course (±3°), EKF against raw GPS
   (≤ 1.5 m RMSE), four 30 s outages each no worse than dead reckoning from
-  wheels and gyro;
+  wheels and gyro, and the same outages started 3 and 6 s earlier and later
+  (how many of those end no worse, for information: four single outages
+  against a reference of metre-level noise are partly where they fell);
 - the cost per IMU sample (≤ 30 µs) and per GPS fix (≤ 300 µs);
 - beside each replay, the time two test ratios were over ``FS_EKF_THRESH``
   (``ekf_check_over_s``): a second of it would put the vehicle in EKF failsafe.
@@ -59,6 +61,8 @@ SMOOTH_HALF_S = 1.0
 IMU_MEAN_S = 0.2
 #: Half width of the centred mean that takes the slow part of an added GPS error.
 DRIFT_HALF_S = 10.0
+#: The Husky's outages again, started this much earlier or later (s).
+OUTAGE_SHIFTS_S = (-6.0, -3.0, 3.0, 6.0)
 
 
 def reference_floor(reference: NDArray[np.float64], half_s: float = SMOOTH_HALF_S) -> float:
@@ -258,6 +262,24 @@ def husky(rec: Recording, costs: list[tuple[float, float]]) -> bool:
             f"{o['start_s']:>8.1f}{o['driven_m']:>9.1f}{o['end_error_m']:>10.2f}{o['sigma_m']:>8.2f}"
             f"{o['dead_reckoning_end_error_m']:>9.2f}{'yes' if o['fused_on_return'] else 'no':>7}"
             f"  {_ok(good)} (no worse than dead reckoning)"
+        )
+    # The same four outages started a few seconds earlier and later: how far the
+    # verdict of four single outages is the filter's and how far where they fell.
+    wins: list[bool] = []
+    ends: list[float] = []
+    drs: list[float] = []
+    for shift in OUTAGE_SHIFTS_S:
+        shifted = tuple((max(0.0, start + shift), length) for start, length in outages)
+        for o in replay(rec, ReplayOptions(outages=shifted)).metrics["outages"]:  # type: ignore[attr-defined]
+            wins.append(o["end_error_m"] <= o["dead_reckoning_end_error_m"])
+            ends.append(o["end_error_m"])
+            drs.append(o["dead_reckoning_end_error_m"])
+    if wins:
+        print(
+            f"shifted by {', '.join(f'{s:+g}' for s in OUTAGE_SHIFTS_S)} s: no worse than dead "
+            f"reckoning in {sum(wins)} of {len(wins)}; median end error "
+            f"{statistics.median(ends):.2f} m, dead reckoning {statistics.median(drs):.2f} m "
+            "(information)"
         )
     return passed
 
