@@ -122,6 +122,11 @@ SEQUENCE_FIXES = 15
 #: Fixes over which the GPS noise is learned, and the least noise it may reach (m).
 GPS_NOISE_FIXES = 50
 GPS_NOISE_FLOOR_M = 0.05
+#: A receiver's reported accuracy is held as ArduPilot's EKF3 holds it: an envelope
+#: that takes each larger report at once and decays with this time constant, at most
+#: ``GPS_ACCURACY_MAX_M``.
+GPS_ACCURACY_TAU_S = 5.0
+GPS_ACCURACY_MAX_M = 100.0
 #: Prior uncertainty of the accelerometer bias (m/s²) and the compass deviation (rad).
 ABIAS_SIGMA_MPS2 = 0.3
 DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
@@ -274,6 +279,9 @@ class Ekf:
         self._inn2_mean = self._pos_var_m2
         self._hph_mean = 0.0
         self._noise_fixes = 0
+        # The receiver's reported accuracy (m), as an envelope (see _track_accuracy).
+        self._accuracy_m = 0.0
+        self._accuracy_s: float | None = None
         # Course alignment: recent fixes with the gyro's heading at each.
         self._gyro_heading = 0.0
         self._course_fixes: deque[_CourseFix] = deque()
@@ -559,7 +567,7 @@ class Ekf:
             fix, gps_n, gps_e = gps
             past = self._state_at(fix.time_s - cfg.gps_delay_s)
             _, past_n, past_e, past_yaw, past_v = past
-            pos_var = self._pos_var_m2
+            pos_var = self._gps_var_m2()
             rows.append(("pos", [(N, 1.0)], gps_n - past_n, pos_var))
             rows.append(("pos", [(E, 1.0)], gps_e - past_e, pos_var))
             if fix.velocity_valid:
@@ -645,7 +653,7 @@ class Ekf:
         gate_s = list(s_list)
         # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
         # learned: an RTK receiver's occasional decimetre jumps are not glitches.
-        widen = max(0.0, cfg.gps_pos_noise_m**2 - self._pos_var_m2)
+        widen = max(0.0, cfg.gps_pos_noise_m**2 - self._gps_var_m2())
         for i in pos_rows:
             gate_s[i] += widen
         for kind, gate in gates:
@@ -685,7 +693,9 @@ class Ekf:
                 self._judge_compass(now, ratios["yaw"])
         if gps is not None and past is not None:
             if ratios.get("pos", 1.0) < 1.0:
-                self._learn_gps_noise([y_list[i] for i in pos_rows], [s_list[i] for i in pos_rows])
+                self._learn_gps_noise(
+                    [y_list[i] for i in pos_rows], [s_list[i] for i in pos_rows], pos_var
+                )
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
@@ -722,7 +732,9 @@ class Ekf:
                 out[f"{kind}_seq"] = (mean_0 * mean_0 + mean_1 * mean_1) / (gate * gate * spread)
         return out
 
-    def _learn_gps_noise(self, innovations: list[float], spreads: list[float]) -> None:
+    def _learn_gps_noise(
+        self, innovations: list[float], spreads: list[float], r_now: float
+    ) -> None:
         """Adapt the GPS position noise to the receiver's (innovation-based).
 
         E[y²] = H P Hᵀ + R for a filter whose R is right, so R is estimated as the
@@ -730,8 +742,8 @@ class Ekf:
         ``GPS_NOISE_FIXES`` fixes. It only goes down from ``EK3_POSNE_M_NSE``: a
         receiver demonstrably better than that (RTK) is followed closely instead of
         being smoothed into a metre of lag, and a worse one never widens the gate.
+        ``r_now`` is the noise the fix was fused with.
         """
-        r_now = self._pos_var_m2
         inn2 = 0.5 * (innovations[0] ** 2 + innovations[1] ** 2)
         hph = 0.5 * (spreads[0] + spreads[1]) - r_now
         a = 1.0 / GPS_NOISE_FIXES
@@ -876,12 +888,35 @@ class Ekf:
                 self._fuse_epoch(s.time_s, None)
             return
         self.last_gps = s
+        self._track_accuracy(s)
         n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
         if not self.initialized:
             self._initialise(s, n, e)
             return
         self._use_course(s, n, e)
         self._fuse_epoch(s.time_s, (s, n, e))
+
+    def _track_accuracy(self, s: GpsSample) -> None:
+        """Follow the receiver's reported horizontal accuracy, as ArduPilot's EKF3 does.
+
+        The report enters an envelope that takes a larger one at once and decays
+        with ``GPS_ACCURACY_TAU_S`` (each fix's report is a snapshot of a noise
+        whose errors last seconds); a fix without one clears it.
+        """
+        last, self._accuracy_s = self._accuracy_s, s.time_s
+        accuracy = s.h_acc_m
+        if not (accuracy > 0.0 and math.isfinite(accuracy)):
+            self._accuracy_m = 0.0
+            return
+        if last is not None:
+            self._accuracy_m *= 1.0 - min(1.0, max(0.0, (s.time_s - last) / GPS_ACCURACY_TAU_S))
+        self._accuracy_m = min(GPS_ACCURACY_MAX_M, max(self._accuracy_m, accuracy))
+
+    def _gps_var_m2(self) -> float:
+        """The GPS position noise a fix is fused with (m²): the learned noise, raised
+        to the receiver's reported accuracy when it reports one."""
+        accuracy = self._accuracy_m
+        return max(self._pos_var_m2, accuracy * accuracy)
 
     def _is_stale(self, s: GpsSample) -> bool:
         """A position repeated while the vehicle moved on is a frozen receiver's."""
@@ -920,7 +955,7 @@ class Ekf:
         # Moving already with a heading: start at the GPS speed (forward driving assumed).
         moving = self.yaw_valid and s.velocity_valid
         self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if moving else 0.0
-        self.P = self._initial_cov(cfg.gps_pos_noise_m)
+        self.P = self._initial_cov(max(cfg.gps_pos_noise_m, self._accuracy_m))
         if not self.yaw_valid:
             self.P[YAW, YAW] = math.pi**2
         self.initialized = True
@@ -960,7 +995,8 @@ class Ekf:
         half = len(fixes) // 2
         mid = fixes[half]
         distance = math.hypot(n1 - n0, e1 - e0)
-        needed = max(ALIGN_DISTANCE_M, ALIGN_NOISE_LENGTHS * math.sqrt(self._pos_var_m2))
+        gps_var = self._gps_var_m2()
+        needed = max(ALIGN_DISTANCE_M, ALIGN_NOISE_LENGTHS * math.sqrt(gps_var))
         if t1 - t0 < ALIGN_SPAN_S or distance < needed:
             return None
         if all(v is not None for v in velocities):
@@ -976,7 +1012,7 @@ class Ekf:
             second = math.atan2(e1 - mid[2], n1 - mid[1])
             course = math.atan2(e1 - e0, n1 - n0)
             speed = distance / (t1 - t0)
-            noise = math.sqrt(2.0 * self._pos_var_m2) / distance
+            noise = math.sqrt(2.0 * gps_var) / distance
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
             return None
         # The fixes are fused as positions too: the course counts at half its weight.
@@ -1064,7 +1100,7 @@ class Ekf:
         self._offset_e -= de
         for i in (N, E):
             self.P[i, :] = self.P[:, i] = 0.0
-            self.P[i, i] = self.config.gps_pos_noise_m**2
+            self.P[i, i] = max(self.config.gps_pos_noise_m, self._accuracy_m) ** 2
         self._history.clear()
         self._pos_window.clear()
         self._vel_window.clear()

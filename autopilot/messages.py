@@ -36,6 +36,9 @@ class GpsSample:
     the receiver's latency, which the receiver does not report. A receiver that
     reports no velocity (many NMEA set-ups, GPS_RAW_INT with an unknown speed or
     course) gives ``velocity_valid`` False and zero velocity fields.
+    ``h_acc_m`` is the receiver's own estimate of its horizontal accuracy (one
+    sigma per axis, m: u-blox hAcc, a NavSatFix covariance); 0 when it reports
+    none, as many NMEA set-ups and the simulator's receivers.
     """
 
     time_s: float
@@ -48,6 +51,7 @@ class GpsSample:
     hdop: float
     satellites: int
     velocity_valid: bool = True
+    h_acc_m: float = 0.0
 
 
 @fast_init
@@ -140,6 +144,7 @@ def is_finite(sample: SensorSample) -> bool:
             + sample.vel_n_mps
             + sample.vel_e_mps
             + sample.hdop
+            + sample.h_acc_m
         )
     # NaN propagates and opposite infinities give NaN; terms so huge that their sum
     # overflows are refused too, which is safe (no sensor reports them).

@@ -652,6 +652,65 @@ def test_gps_return_reconverges_smoothly(path: str) -> None:
     assert all(h.pos_abs_ok and h.problem() is None for h in trace.health[after:])
 
 
+# -- the receiver's reported accuracy -------------------------------------------------------
+
+
+def noisier_gps(sigma_m: float, report: bool, seed: int = 3) -> Transform:
+    """A transform adding white noise of ``sigma_m`` per axis to every fix (a receiver
+    worse than EK3_POSNE_M_NSE says), reporting that accuracy or nothing."""
+    rng = np.random.default_rng(seed)
+
+    def transform(s: SensorSample) -> SensorSample:
+        if not isinstance(s, GpsSample):
+            return s
+        n, e, d = FRAME.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+        dn, de = rng.normal(0.0, sigma_m, 2)
+        lat, lon, alt = FRAME.to_geodetic(n + dn, e + de, d)
+        accuracy = sigma_m if report else 0.0
+        return dataclasses.replace(s, lat_deg=lat, lon_deg=lon, alt_m=alt, h_acc_m=accuracy)
+
+    return transform
+
+
+def test_a_receivers_reported_accuracy_sets_the_gps_noise() -> None:
+    """A receiver 2.5 m noisy: told so by the receiver, the filter weighs its fixes by it
+    (as ArduPilot's EKF3 does with hAcc), keeps them all and smooths them; not told, it
+    takes them at EK3_POSNE_M_NSE (0.7 m), follows their noise and gates many as jumps."""
+    ticks = drive(NO_DRIFT, 5, 120.0, steady("gentle_turn"))
+    told = run(ticks, transform=noisier_gps(2.5, report=True))
+    not_told = run(ticks, transform=noisier_gps(2.5, report=False))
+    part = settled(told)
+    told_rmse, not_told_rmse = rms(told.pos_err()[part]), rms(not_told.pos_err()[part])
+    raw = gps_rmse(told.fixes, SETTLE_S)
+    print(f"reported: {told_rmse:.2f} m, not: {not_told_rmse:.2f} m, raw GPS {raw:.2f} m")
+    assert told.ekf.glitches == 0 and told.ekf.resets == 0
+    assert not_told.ekf.glitches > 0
+    assert told_rmse < 0.8 * not_told_rmse
+    assert told_rmse < 0.5 * raw
+
+
+def test_a_reported_accuracy_is_held_as_an_envelope_that_decays_in_5_s() -> None:
+    """One fix reporting 8 m, then 1 m ones: a 10 m jump 1 s later is within what the
+    receiver said (the envelope, as EKF3's, decays with 5 s), 30 s later a glitch."""
+    ticks = drive(NO_DRIFT, 2, 60.0, steady("straight"))
+    spike_s = 20.0
+
+    def receiver(jump_at_s: float) -> Transform:
+        def transform(s: SensorSample) -> SensorSample:
+            if not isinstance(s, GpsSample):
+                return s
+            accuracy = 8.0 if spike_s <= s.time_s < spike_s + 0.2 else 1.0
+            s = dataclasses.replace(s, h_acc_m=accuracy)
+            return offset_gps(jump_at_s, jump_at_s + 0.2, 0.0, 10.0)(s)
+
+        return transform
+
+    soon = run(ticks, transform=receiver(spike_s + 1.0))
+    late = run(ticks, transform=receiver(spike_s + 30.0))
+    assert soon.ekf.glitches == 0
+    assert late.ekf.glitches == 1
+
+
 # -- bad input -------------------------------------------------------------------------------
 
 WARM_UP_TICKS = 150  # 3 s of driving

@@ -119,7 +119,19 @@ def test_the_husky_excerpt_has_its_topics_at_their_rates(husky: Recording) -> No
     for samples, rate_hz in ((imu, 30.0), (wheels, 10.0), (gps, 2.5)):
         assert 1.0 / float(np.median(np.diff(times(samples)))) == pytest.approx(rate_hz, rel=0.02)
     assert all(g.fix_type == GpsFixType.FIX_3D and not g.velocity_valid for g in gps)
-    assert all(0.0 < g.hdop < 99.0 for g in gps)  # from the position covariance
+    assert all(g.hdop == 99.99 for g in gps)  # a NavSatFix reports no dilution
+
+
+def test_the_husky_fixes_report_the_accuracy_of_their_covariance(husky: Recording) -> None:
+    """A NavSatFix's position covariance is the receiver's accuracy (σ per axis, m)."""
+    raw = bag_messages("/fix")
+    gps = of_type(husky, GpsSample)
+    assert len(raw) == len(gps)
+    for (_, msg), fix in zip(raw, gps, strict=True):
+        assert msg.position_covariance_type != 0  # the receiver's covariance is known
+        cov = msg.position_covariance
+        assert fix.h_acc_m == pytest.approx(math.sqrt(0.5 * (cov[0] + cov[4])), rel=1e-12)
+    assert 0.5 < min(g.h_acc_m for g in gps) <= max(g.h_acc_m for g in gps) < 2.0
 
 
 def test_the_husky_imu_reads_gravity_on_body_z_down(husky: Recording) -> None:
@@ -261,6 +273,37 @@ def test_the_car_gps_rows_are_collapsed_and_a_frozen_fix_repeats_at_5_hz(car: Re
     assert len({(g.lat_deg, g.lon_deg) for g in gps if 1.24 <= g.time_s < 2.44}) == 1
 
 
+def with_accuracy_column(tmp: Path, cell: Callable[[int], str]) -> Path:
+    """The car excerpt with an ``HAcc`` column: ``cell(k)`` in data row k."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    out = [rows[0] + ",HAcc"] + [f"{line},{cell(k)}" for k, line in enumerate(rows[1:])]
+    path = tmp / "hacc.csv"
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    return path
+
+
+def test_a_csv_accuracy_column_is_each_fixs_reported_accuracy(
+    tmp_path: Path, car: Recording
+) -> None:
+    # Rows before 10 s report 0.4 m, after it blanks: no accuracy reported.
+    path = with_accuracy_column(tmp_path, lambda k: "0.4" if k < 1000 else "")
+    gps_table = {**csv_mapping()["gps"], "h_acc": "HAcc", "repeats": True}
+    recording = read_csv(path, parse_mapping(csv_mapping(gps=gps_table), name="m"))
+    gps = of_type(recording, GpsSample)
+    assert [g.time_s for g in gps] == [g.time_s for g in of_type(car, GpsSample)]
+    assert all(g.h_acc_m == (0.4 if g.time_s < 10.0 else 0.0) for g in gps)
+    assert any(g.time_s >= 10.0 for g in gps)
+    # Without the column, no accuracy is reported: what every producer gave before.
+    assert all(g.h_acc_m == 0.0 for g in of_type(car, GpsSample))
+
+
+def test_a_negative_accuracy_cell_is_refused_with_its_line(tmp_path: Path) -> None:
+    path = with_accuracy_column(tmp_path, lambda k: "-1" if k == 41 else "0.5")
+    gps_table = {**csv_mapping()["gps"], "h_acc": "HAcc"}
+    with pytest.raises(RecordingError, match="line 43: the h_acc column must be a non-negative"):
+        read_csv(path, parse_mapping(csv_mapping(gps=gps_table), name="m"))
+
+
 # -- mapping files -----------------------------------------------------------------------
 
 
@@ -349,6 +392,10 @@ BAD_MAPPINGS: dict[str, tuple[dict[str, Any], str]] = {
     "no latitude column": (
         csv_mapping(gps={"lon": "Long_GNSS", "alt": "Height_GNSS"}),
         r"\[gps\]: no lat column",
+    ),
+    "an accuracy column that is not a name": (
+        csv_mapping(gps={"lat": "a", "lon": "b", "alt": "c", "h_acc": 0.5}),
+        r"\[gps\] h_acc must be a non-empty string",
     ),
     "gyro of two columns": (csv_imu(gyro=["Gyro_X", "Gyro_Y"]), "list of three column names"),
     "an unknown gyro unit": (csv_imu(gyro_unit="rpm"), "gyro_unit must be one of"),

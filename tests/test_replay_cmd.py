@@ -279,7 +279,8 @@ def test_the_report_marks_the_estimators_glitches_resets_and_frozen_gps() -> Non
 def test_the_report_draws_glitches_resets_and_outages(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
-    """A GPS noise far below the Husky's SBAS fixes: glitches and a reset to draw."""
+    """A gate of one sigma against the Husky's metre-level fixes (their reported accuracy
+    sets the noise, whatever EK3_POSNE_M_NSE says): glitches and a reset to draw."""
     result = replay_cli(
         capsys,
         HUSKY,
@@ -287,7 +288,7 @@ def test_the_report_draws_glitches_resets_and_outages(
         "--map",
         HUSKY_MAP,
         "--param",
-        "EK3_POSNE_M_NSE=0.1",
+        "EK3_POS_I_GATE=100",
         "--gps-outage",
         "20:8",
     )

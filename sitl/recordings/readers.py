@@ -163,8 +163,7 @@ def _bag_samples(
             status = int(msg.status.status)
             lat, lon, alt = float(msg.latitude), float(msg.longitude), float(msg.altitude)
             fixed = status >= 0 and math.isfinite(lat + lon)
-            cov = float(msg.position_covariance[0])
-            hdop = math.sqrt(cov) if cov > 0.0 and math.isfinite(cov) else 99.99
+            accuracy = _navsatfix_accuracy(msg)
             samples.append(
                 GpsSample(
                     time_s=t,
@@ -174,12 +173,29 @@ def _bag_samples(
                     alt_m=alt if math.isfinite(alt) else 0.0,
                     vel_n_mps=0.0,
                     vel_e_mps=0.0,
-                    hdop=hdop,
+                    hdop=99.99,  # a NavSatFix gives no dilution of precision
                     satellites=0,
                     velocity_valid=False,
+                    h_acc_m=accuracy,
                 )
             )
     return samples, start_ns
+
+
+#: NavSatFix.COVARIANCE_TYPE_UNKNOWN: the covariance fields carry nothing.
+_COVARIANCE_UNKNOWN = 0
+
+
+def _navsatfix_accuracy(msg: Any) -> float:
+    """The receiver's horizontal accuracy (one sigma per axis, m) from a NavSatFix's
+    position covariance (ENU, row-major): the RMS of the east and north variances;
+    0 (not reported) when the covariance is unknown or not a variance."""
+    if int(msg.position_covariance_type) == _COVARIANCE_UNKNOWN:
+        return 0.0
+    east, north = float(msg.position_covariance[0]), float(msg.position_covariance[4])
+    if not (east > 0.0 and north > 0.0 and math.isfinite(east + north)):
+        return 0.0
+    return math.sqrt(0.5 * (east + north))
 
 
 def _orientation_heading(
@@ -240,11 +256,13 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
                 {i for v in index.values() for i in (v if isinstance(v, list) else [v])}
             )
             data = []
+            lines: list[int] = []  # each data row's line in the file
             for line_no, row in enumerate(rows, start=2):
                 if not row:
                     continue
                 try:
                     data.append([float(row[i]) if row[i].strip() else math.nan for i in wanted])
+                    lines.append(line_no)
                 except (ValueError, IndexError):
                     raise RecordingError(
                         f"{path}, line {line_no}: not a number in a mapped column"
@@ -288,6 +306,13 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     else:
         mag = np.zeros_like(gyro)
     lat, lon, alt = column("lat"), column("lon"), column("alt")
+    # The receiver's reported accuracy: an empty cell or 0 is none reported.
+    h_acc = np.nan_to_num(column("h_acc"), nan=0.0) if "h_acc" in index else np.zeros(len(table))
+    if np.any(h_acc < 0.0) or not np.all(np.isfinite(h_acc)):
+        bad = int(np.argmax((h_acc < 0.0) | ~np.isfinite(h_acc)))
+        raise RecordingError(
+            f"{path}, line {lines[bad]}: the h_acc column must be a non-negative number of metres"
+        )
     wheels = "wheel_left" in index
     left = column("wheel_left") if wheels else None
     right = column("wheel_right") if wheels else None
@@ -298,6 +323,7 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     t_list = times.tolist()
     g_list, a_list, m_list = gyro.tolist(), accel.tolist(), mag.tolist()
     lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
+    h_acc_l = h_acc.tolist()
     for k, t in enumerate(t_list):
         g, a, m = g_list[k], a_list[k], m_list[k]
         samples.append(
@@ -339,6 +365,7 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
                 hdop=1.0 if valid else 99.99,
                 satellites=0,
                 velocity_valid=False,
+                h_acc_m=h_acc_l[k] if valid else 0.0,
             )
         )
     _require_gps(samples, path)
