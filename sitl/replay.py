@@ -303,7 +303,11 @@ class _GpsError:
         lat, lon, alt = frame.to_geodetic(
             n + float(self.drift[0] + white[0]), e + float(self.drift[1] + white[1]), d
         )
-        return replace(s, lat_deg=lat, lon_deg=lon, alt_m=alt)
+        accuracy = s.h_acc_m
+        if accuracy > 0.0:
+            # A receiver that reports its accuracy reports the added error's too.
+            accuracy = math.sqrt(accuracy**2 + p.gps_noise_m**2 + p.gps_drift_m**2)
+        return replace(s, lat_deg=lat, lon_deg=lon, alt_m=alt, h_acc_m=accuracy)
 
 
 def _reference_file(path: Path, frame: LocalFrame) -> NDArray[np.float64]:

@@ -482,3 +482,29 @@ def test_the_declination_is_the_models_on_the_logs_date_or_the_vehicles_without_
     assert abs(now - dated) > 0.3  # fifteen years of secular change
     fixed = replay(husky, ReplayOptions(params={"COMPASS_AUTODEC": 0, "COMPASS_DEC": 0.1}))
     assert fixed.metrics["declination_deg"] == pytest.approx(math.degrees(0.1))
+
+
+def test_an_added_gps_error_is_in_the_accuracy_a_receiver_reports() -> None:
+    """The Husky's fixes report their accuracy; with the consumer error added they report
+    that error too (white and drift sigmas in quadrature), so the estimator is not told
+    the fixes are better than they are. The car's receiver reports none, and still not."""
+    from sitl.replay import ReplayOptions, _gps_input
+    from sitl.sensors import PROFILES
+
+    consumer = PROFILES["consumer"]
+    added = math.hypot(consumer.gps_noise_m, consumer.gps_drift_m)
+    for path, mapping in ((HUSKY, HUSKY_MAP), (CAR, CAR_MAP)):
+        recording = load_recording(path, mapping)
+        first = next(s for s in recording.samples if isinstance(s, GpsSample))
+        frame = LocalFrame(GeoPoint(lat_deg=first.lat_deg, lon_deg=first.lon_deg, alt_m=0.0))
+        options = ReplayOptions(gps_error="consumer", seed=1)
+        before = [s for s in recording.samples if isinstance(s, GpsSample)]
+        after = [
+            s for s in _gps_input(recording.samples, options, frame) if isinstance(s, GpsSample)
+        ]
+        assert len(before) == len(after)
+        for b, a in zip(before, after, strict=True):
+            expected = math.hypot(b.h_acc_m, added) if b.h_acc_m > 0.0 else 0.0
+            assert a.h_acc_m == pytest.approx(expected, rel=1e-12)
+            assert (a.lat_deg, a.lon_deg) != (b.lat_deg, b.lon_deg)
+        assert any(b.h_acc_m > 0.0 for b in before) == (path == HUSKY)
