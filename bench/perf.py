@@ -37,9 +37,7 @@ import argparse
 import json
 import math
 import os
-import socket
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -316,49 +314,20 @@ def ardupilot_speedup(asked: float, window_s: float) -> float:
             conn.close()
 
 
-class _TcpDrain:
-    """A ground station that only listens: a TCP connection drained by a thread."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
-        self.sock.settimeout(0.2)
-        self.received = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, daemon=True)
-
-    def __enter__(self) -> _TcpDrain:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.sock.close()
-
-    def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.received += len(self.sock.recv(65536))
-            except (TimeoutError, OSError):
-                continue
-
-
 def ardupilot_cpu_1x(cpu_s: float) -> float:
     """ArduPilot's share of one core (%) at 1×, one TCP ground station draining it."""
-    from bench.storm import _cpu_s
+    from bench.storm import DrainingGcs, cpu_share_pct
 
     with (
         peers.ardupilot(1.0, peers.free_instance(AP_INSTANCES)) as peer,
-        _TcpDrain(peer.port) as gcs,
+        DrainingGcs.tcp(peer.port) as gcs,
     ):
         assert peer.pid is not None
         time.sleep(AP_CPU_WARMUP_S)
-        before, started = _cpu_s(peer.pid), time.monotonic()
-        time.sleep(cpu_s)
-        used, elapsed = _cpu_s(peer.pid) - before, time.monotonic() - started
+        share = cpu_share_pct(peer.pid, cpu_s)
         if gcs.received == 0:
             raise RuntimeError("ArduPilot sent the ground station nothing")
-    return 100.0 * used / elapsed
+    return share
 
 
 def ardupilot_corners(errors: list[str]) -> dict[str, CornerRow | None]:

@@ -272,7 +272,7 @@ def _terminate(child: Child) -> tuple[float, int]:
 # The speed-up
 
 
-def _cpu_s(pid: int) -> float:
+def cpu_seconds(pid: int) -> float:
     """CPU seconds of a process, every thread's, from /proc (Linux).
 
     In nanoseconds from the scheduler's own count (``schedstat``) where the kernel
@@ -292,38 +292,72 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-class _DrainingGcs:
-    """A ground station that only listens: a UDP socket drained by a thread."""
+def cpu_share_pct(pid: int, window_s: float) -> float:
+    """The share of one core (%) process ``pid`` takes over the next ``window_s`` seconds."""
+    before, started = cpu_seconds(pid), time.monotonic()
+    time.sleep(window_s)
+    used, elapsed = cpu_seconds(pid) - before, time.monotonic() - started
+    return 100.0 * used / elapsed
 
-    def __init__(self) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+
+class DrainingGcs:
+    """A ground station that only listens, drained by a thread: a UDP socket of its own
+    (:meth:`udp`, the vehicle sends to ``port``) or a TCP connection to the vehicle's
+    server (:meth:`tcp`). ``received``: the bytes read; ``datagrams``: the reads (on UDP,
+    one a datagram)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
         self.sock.settimeout(0.2)
-        self.port: int = self.sock.getsockname()[1]
+        self.port: int = sock.getsockname()[1]
+        self.received = 0
         self.datagrams = 0
+        self._eof = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._drain, daemon=True)
 
-    def __enter__(self) -> _DrainingGcs:
+    @classmethod
+    def udp(cls) -> DrainingGcs:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        return cls(sock)
+
+    @classmethod
+    def tcp(cls, port: int) -> DrainingGcs:
+        return cls(socket.create_connection(("127.0.0.1", port), timeout=5.0))
+
+    def __enter__(self) -> DrainingGcs:
         self._thread.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
         self._stop.set()
         self._thread.join()
+        # What arrived after the thread's last read is counted too, then the socket closes.
+        self.sock.setblocking(False)
+        while self._read():
+            pass
         self.sock.close()
 
     def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.sock.recv(65536)
-            except (TimeoutError, OSError):
-                continue
-            self.datagrams += 1
+        while not self._stop.is_set() and not self._eof:
+            self._read()
+
+    def _read(self) -> bool:
+        try:
+            data = self.sock.recv(65536)
+        except (TimeoutError, OSError):  # BlockingIOError included
+            return False
+        if not data:  # TCP: the other end closed (a UDP datagram is never empty here)
+            self._eof = True
+            return False
+        self.received += len(data)
+        self.datagrams += 1
+        return True
 
 
 def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
-    with tempfile.TemporaryDirectory() as tmp, _DrainingGcs() as gcs:
+    with tempfile.TemporaryDirectory() as tmp, DrainingGcs.udp() as gcs:
         stats_path = Path(tmp) / "loop.json"
         command = sitl_command(
             Path(tmp) / "state",
@@ -347,7 +381,7 @@ def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
 
 
 def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
-    with tempfile.TemporaryDirectory() as tmp, _DrainingGcs() as gcs:
+    with tempfile.TemporaryDirectory() as tmp, DrainingGcs.udp() as gcs:
         command = sitl_command(
             Path(tmp) / "state", "--scenario", scenario, "--gcs", f"udpout:127.0.0.1:{gcs.port}",
             "--no-board-log",
@@ -355,10 +389,7 @@ def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
         with running_child(command) as child:
             pid = child.process.pid
             time.sleep(1.0)  # past the first cycles' warm-up
-            before, started = _cpu_s(pid), time.monotonic()
-            time.sleep(cpu_s)
-            used, elapsed = _cpu_s(pid) - before, time.monotonic() - started
-    return 100.0 * used / elapsed
+            return cpu_share_pct(pid, cpu_s)
 
 
 def _sigterm_at_1000x(scenario: str) -> float:

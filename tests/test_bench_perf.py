@@ -312,3 +312,32 @@ def test_the_loop_and_the_bare_loop_measured_side_by_side() -> None:
 def test_ardupilot_speedup_and_cpu_are_measured() -> None:
     assert 1.0 < perf.ardupilot_speedup(100.0, 2.0) < 150.0
     assert 0.0 < perf.ardupilot_cpu_1x(2.0) < 100.0
+
+
+def test_the_draining_ground_station_counts_what_reached_it_on_udp_and_tcp() -> None:
+    import socket
+
+    from bench.storm import DrainingGcs
+
+    with DrainingGcs.udp() as gcs, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as vehicle:
+        for size in (10, 20, 30):
+            vehicle.sendto(b"x" * size, ("127.0.0.1", gcs.port))
+    assert (gcs.datagrams, gcs.received) == (3, 60)
+
+    with socket.create_server(("127.0.0.1", 0)) as server:
+        with DrainingGcs.tcp(server.getsockname()[1]) as gcs:
+            peer, _ = server.accept()
+            with peer:
+                peer.sendall(b"y" * 5000)
+        assert gcs.received == 5000
+
+
+def test_cpu_seconds_counts_this_process_work() -> None:
+    import os
+
+    from bench.storm import cpu_seconds
+
+    before = cpu_seconds(os.getpid())
+    total = sum(i * i for i in range(2_000_000))  # some work of this process's own
+    assert total > 0
+    assert cpu_seconds(os.getpid()) > before
