@@ -43,6 +43,13 @@ and the node's own texts. The heartbeat's identity state is refreshed before eve
 batch, so a mode change or an arming made by a command is announced in the same
 batch as its ACK (QGroundControl watches for it for about 1.3 s).
 
+The protocol services (commands, missions, parameters, logs, FTP) have something to
+send only after a frame, a timer, a link or storage change or a change of arming, or
+at a deadline of their own (a parameter burst, a retry, a paced download): in the
+cycles between, which at 1x are nearly all of them, only telemetry and the heartbeat
+are asked, and the protocols' earliest deadline is the one noted when they were last
+asked.
+
 Durability: a change is acknowledged only once it is stored. The shell gives the node
 the state directory as its storage port (:meth:`use_storage`,
 :class:`~autopilot.storage.StoragePort`); the parameter and mission services call it
@@ -208,6 +215,13 @@ class VehicleNode:
             self.telemetry,
             self.heartbeat,
         )
+        # The protocol services (commands, missions, parameters, logs, FTP) have something
+        # to send only after a frame, a timer, a change of links, storage or arming, or
+        # at their own deadline: between those they are not asked (see messages_to_send).
+        self._protocols = self._service_tuple[:5]
+        self._clocked = (self.telemetry, self.heartbeat)
+        self._stirred = True
+        self._protocol_deadline: float | None = None
         #: Which services each message goes to (each service declares what it handles).
         self._routes: dict[type[Message], tuple[Service, ...]] = {}
         for service in self._services():
@@ -243,6 +257,7 @@ class VehicleNode:
 
     def use_storage(self, storage: StoragePort | None) -> None:
         """Store every change through ``storage`` before it is acknowledged (None: none)."""
+        self._stirred = True
         self.telemetry.capture()  # LOGGING as it was this cycle
         self._storage = storage
         self.vehicle.has_storage = storage is not None
@@ -292,9 +307,11 @@ class VehicleNode:
     # -- links ------------------------------------------------------------------------
 
     def add_link(self, link: str, now: float) -> None:
+        self._stirred = True
         self.telemetry.add_link(link, now)
 
     def remove_link(self, link: str) -> None:
+        self._stirred = True
         self.telemetry.remove_link(link)
         self.log_service.remove_link(link)
 
@@ -309,6 +326,7 @@ class VehicleNode:
         return src_system in (int(params["MAV_GCS_SYSID"]), self.system_id)
 
     def receive(self, frame: Frame, link: str, now: float) -> None:
+        self._stirred = True
         message = frame.message
         if isinstance(message, ManualControl):
             self.handle_manual_control(frame, message, now)
@@ -354,19 +372,32 @@ class VehicleNode:
             # every frame received, so it must be cheap when nothing changed).
             self._announced = key
             self.heartbeat.update(self._identity_state(), now)
+            self._stirred = True  # the log service sends nothing while armed
         # Events first: a MISSION_ITEM_REACHED or a STATUSTEXT tells of what happened
         # before the state the streams now report (MAVSDK's mission progress takes a
         # MISSION_CURRENT naming the next item, then an older REACHED, as going back).
         out, self._outbox = self._outbox, []
-        for service in self._service_tuple:
+        due = self._protocol_deadline
+        if self._stirred or (due is not None and due <= now):
+            # Every service, in order; the protocols' next deadline noted for the calls
+            # that follow while nothing stirs them.
+            for service in self._service_tuple:
+                sent = service.messages_to_send(now)
+                if sent:
+                    out.extend(sent)
+            self._stirred = False
+            self._protocol_deadline = _earliest(self._protocols)
+            return out
+        # The protocols would return nothing: only the clocked services are asked.
+        for service in self._clocked:
             sent = service.messages_to_send(now)
             if sent:
                 out.extend(sent)
         return out
 
     def next_deadline(self) -> float | None:
-        earliest: float | None = None
-        for service in self._service_tuple:
+        earliest = self._protocol_deadline if not self._stirred else _earliest(self._protocols)
+        for service in self._clocked:
             deadline = service.next_deadline()
             if deadline is not None and (earliest is None or deadline < earliest):
                 earliest = deadline
@@ -375,6 +406,7 @@ class VehicleNode:
     def on_timer(self, now: float) -> None:
         # No capture of the telemetry snapshot: no service's timer changes the vehicle
         # (retries, bursts, repeats only), so a snapshot built later says the same.
+        self._stirred = True
         for service in self._service_tuple:
             service.on_timer(now)
 
@@ -629,6 +661,16 @@ class VehicleCommands:
             return _failed("Disarm before rebooting")
         self._node.request_reboot()
         return Outcome(result=MAV_RESULT_ACCEPTED, text="Rebooting", severity=Severity.INFO)
+
+
+def _earliest(services: tuple[Service, ...]) -> float | None:
+    """The earliest of the services' next deadlines (None: none has one)."""
+    earliest: float | None = None
+    for service in services:
+        deadline = service.next_deadline()
+        if deadline is not None and (earliest is None or deadline < earliest):
+            earliest = deadline
+    return earliest
 
 
 def _initialized(estimator: PoseEstimator, now: float) -> bool:

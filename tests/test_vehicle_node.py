@@ -33,6 +33,8 @@ from mavlink_bridge.messages import (
     MissionCount,
     MissionCurrent,
     MissionItemReached,
+    MissionRequest,
+    ParamRequestList,
     ParamSet,
     ParamValue,
     Statustext,
@@ -700,3 +702,28 @@ def test_arbitrary_messages_never_crash_the_vehicle_and_it_keeps_answering(
     gcs.take()
     gcs.send(command(512, 148.0))
     assert [type(m) for m in messages(gcs.take(), AutopilotVersion)] == [AutopilotVersion]
+
+
+def test_protocol_output_due_at_its_own_deadlines_goes_out_while_nothing_arrives(
+    sitl: LockstepSitl,
+) -> None:
+    """The node asks the protocol services only when stirred or due: a parameter
+    download paced over many cycles and an upload's repeated request both go on with
+    no frame arriving after the request."""
+    qgc = sitl.connect("qgc")
+    sitl.step(1.0)
+    qgc.take()
+    qgc.send(ParamRequestList(target_system=1, target_component=1))
+    sitl.step(10.0)
+    values = qgc.of_type(ParamValue)
+    count = len(sitl.shell.node.params.as_dict())
+    assert count > 100  # many bursts, far more than one cycle's
+    assert len({v.param_index for v in values}) == count == values[0].param_count
+    qgc.take()
+    qgc.send(MissionCount(target_system=1, target_component=1, count=3, mission_type=0))
+    first = qgc.of_type(MissionRequest)
+    qgc.take()
+    sitl.step(10.0)  # never answered: the vehicle asks again at its retry deadlines
+    again = qgc.of_type(MissionRequest)
+    assert [m.seq for m in first] == [0]
+    assert sum(1 for m in again if m.seq == 0) >= 2
