@@ -15,7 +15,10 @@ What runs, in order:
   of the first to the second;
 - the whole command: ``rover sim route_1km_sonar --no-plot`` as a child, its wall time
   less the loop's (``wall_s`` of its ``metrics.json``: the least of the runs) and its
-  peak RSS (the highest);
+  peak RSS (the highest), with compiled bytecode cached as a user's copy has it (in a
+  directory of the bench's, filled by one run before them that is not counted; an
+  environment with ``PYTHONDONTWRITEBYTECODE`` set would otherwise compile every
+  module at every start);
 - ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``, disarmed, one ground
   station on its default streams): the speed-up held at 100 and at 300 (against 80 % of
   headless ``rover sim route_1km``), its CPU at 1×;
@@ -236,9 +239,20 @@ def measure_loop(repeats: int) -> LoopResult:
     )
 
 
+def with_bytecode_cache(env: Mapping[str, str], cache_dir: Path) -> dict[str, str]:
+    """``env`` for a child that keeps compiled bytecode in ``cache_dir``
+    (``PYTHONPYCACHEPREFIX``), even where ``PYTHONDONTWRITEBYTECODE`` forbids writing
+    it: then every start would compile every module from source, which no installed or
+    once-run copy of the project does."""
+    cached = {k: v for k, v in env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached["PYTHONPYCACHEPREFIX"] = str(cache_dir)
+    return cached
+
+
 def measure_command(repeats: int) -> CommandResult:
     """``rover sim route_1km_sonar --no-plot`` ``repeats`` times, through bench.startup's
-    launcher (its own peak RSS, not this process's)."""
+    launcher (its own peak RSS, not this process's), with a bytecode cache of its own
+    (:func:`with_bytecode_cache`) that one run before them, not counted, fills."""
     from bench.startup import measure, rover_command
 
     env = dict(os.environ)
@@ -247,10 +261,13 @@ def measure_command(repeats: int) -> CommandResult:
     peaks: list[float] = []
     codes: list[int] = []
     with tempfile.TemporaryDirectory(prefix="bench-perf-") as tmp:
-        for i in range(repeats):
+        env = with_bytecode_cache(env, Path(tmp) / "pycache")
+        for i in range(repeats + 1):
             out = Path(tmp) / f"sim-{i}"
             argv = [*rover_command(), "sim", LOOP_SCENARIO, "--no-plot", "--out", str(out)]
             wall_s, rss_mb, code = measure(argv, env)
+            if i == 0:
+                continue  # the run that compiled the cache
             codes.append(code)
             peaks.append(rss_mb)
             try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -341,3 +342,14 @@ def test_cpu_seconds_counts_this_process_work() -> None:
     total = sum(i * i for i in range(2_000_000))  # some work of this process's own
     assert total > 0
     assert cpu_seconds(os.getpid()) > before
+
+
+def test_the_command_runs_with_a_bytecode_cache_of_its_own(tmp_path: Path) -> None:
+    env = {"PATH": "/bin", "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": "x"}
+    cached = perf.with_bytecode_cache(env, tmp_path / "pycache")
+    assert cached == {
+        "PATH": "/bin",
+        "PYTHONPATH": "x",
+        "PYTHONPYCACHEPREFIX": str(tmp_path / "pycache"),
+    }
+    assert env["PYTHONDONTWRITEBYTECODE"] == "1"  # the caller's own is left as it was
