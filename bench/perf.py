@@ -15,7 +15,10 @@ What runs, in order:
   of the first to the second;
 - the whole command: ``rover sim route_1km_sonar --no-plot`` as a child, its wall time
   less the loop's (``wall_s`` of its ``metrics.json``: the least of the runs) and its
-  peak RSS (the highest);
+  peak RSS (the highest), with compiled bytecode cached as a user's copy has it (in a
+  directory of the bench's, filled by one run before them that is not counted; an
+  environment with ``PYTHONDONTWRITEBYTECODE`` set would otherwise compile every
+  module at every start);
 - ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``, disarmed, one ground
   station on its default streams): the speed-up held at 100 and at 300 (against 80 % of
   headless ``rover sim route_1km``), its CPU at 1×;
@@ -37,9 +40,7 @@ import argparse
 import json
 import math
 import os
-import socket
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -238,9 +239,20 @@ def measure_loop(repeats: int) -> LoopResult:
     )
 
 
+def with_bytecode_cache(env: Mapping[str, str], cache_dir: Path) -> dict[str, str]:
+    """``env`` for a child that keeps compiled bytecode in ``cache_dir``
+    (``PYTHONPYCACHEPREFIX``), even where ``PYTHONDONTWRITEBYTECODE`` forbids writing
+    it: then every start would compile every module from source, which no installed or
+    once-run copy of the project does."""
+    cached = {k: v for k, v in env.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    cached["PYTHONPYCACHEPREFIX"] = str(cache_dir)
+    return cached
+
+
 def measure_command(repeats: int) -> CommandResult:
     """``rover sim route_1km_sonar --no-plot`` ``repeats`` times, through bench.startup's
-    launcher (its own peak RSS, not this process's)."""
+    launcher (its own peak RSS, not this process's), with a bytecode cache of its own
+    (:func:`with_bytecode_cache`) that one run before them, not counted, fills."""
     from bench.startup import measure, rover_command
 
     env = dict(os.environ)
@@ -249,10 +261,13 @@ def measure_command(repeats: int) -> CommandResult:
     peaks: list[float] = []
     codes: list[int] = []
     with tempfile.TemporaryDirectory(prefix="bench-perf-") as tmp:
-        for i in range(repeats):
+        env = with_bytecode_cache(env, Path(tmp) / "pycache")
+        for i in range(repeats + 1):
             out = Path(tmp) / f"sim-{i}"
             argv = [*rover_command(), "sim", LOOP_SCENARIO, "--no-plot", "--out", str(out)]
             wall_s, rss_mb, code = measure(argv, env)
+            if i == 0:
+                continue  # the run that compiled the cache
             codes.append(code)
             peaks.append(rss_mb)
             try:
@@ -316,49 +331,20 @@ def ardupilot_speedup(asked: float, window_s: float) -> float:
             conn.close()
 
 
-class _TcpDrain:
-    """A ground station that only listens: a TCP connection drained by a thread."""
-
-    def __init__(self, port: int) -> None:
-        self.sock = socket.create_connection(("127.0.0.1", port), timeout=5.0)
-        self.sock.settimeout(0.2)
-        self.received = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain, daemon=True)
-
-    def __enter__(self) -> _TcpDrain:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-        self.sock.close()
-
-    def _drain(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.received += len(self.sock.recv(65536))
-            except (TimeoutError, OSError):
-                continue
-
-
 def ardupilot_cpu_1x(cpu_s: float) -> float:
     """ArduPilot's share of one core (%) at 1×, one TCP ground station draining it."""
-    from bench.storm import _cpu_s
+    from bench.storm import DrainingGcs, cpu_share_pct
 
     with (
         peers.ardupilot(1.0, peers.free_instance(AP_INSTANCES)) as peer,
-        _TcpDrain(peer.port) as gcs,
+        DrainingGcs.tcp(peer.port) as gcs,
     ):
         assert peer.pid is not None
         time.sleep(AP_CPU_WARMUP_S)
-        before, started = _cpu_s(peer.pid), time.monotonic()
-        time.sleep(cpu_s)
-        used, elapsed = _cpu_s(peer.pid) - before, time.monotonic() - started
+        share = cpu_share_pct(peer.pid, cpu_s)
         if gcs.received == 0:
             raise RuntimeError("ArduPilot sent the ground station nothing")
-    return 100.0 * used / elapsed
+    return share
 
 
 def ardupilot_corners(errors: list[str]) -> dict[str, CornerRow | None]:
