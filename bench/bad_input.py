@@ -205,8 +205,8 @@ def make_cases(root: Path) -> list[Case]:
     scenario = _scenario_with(root, "good", mission=str(plan))
     state = str(root / "state")
     quiet_links = ("--no-default-links", "--gcs", "udpout:127.0.0.1:9", "--state-dir", state)
-    sitl = ("sitl", "--scenario", scenario, *quiet_links, "--no-tlog", "--no-board-log")
-    run = ("run", "--io", "udpin:127.0.0.1:0", "--vehicle", scenario, *quiet_links)
+    sitl = ("sitl", "--scenario", scenario, *quiet_links, "--no-web", "--no-tlog", "--no-board-log")
+    run = ("run", "--io", "udpin:127.0.0.1:0", "--vehicle", scenario, *quiet_links, "--no-web")
     out = str(root / "out")
     web = ("web", "udpout:127.0.0.1:9", "--listen", "127.0.0.1:0")
     cases: list[Case] = []
@@ -327,6 +327,19 @@ def make_cases(root: Path) -> list[Case]:
     add("sitl [run] time_limit_s=1e308", *_replace(sitl, scenario, _scenario_with(
         root, "sitl-limit", mission=str(plan), extra="[run]\ntime_limit_s = 1e308\n"
     )), "--duration", "0.5")  # fmt: skip
+
+    # -- the web station's address and token (`rover sitl`, `rover run`, `rover web`) --
+    sitl_web = (*(a for a in sitl if a != "--no-web"), "--duration", "0.5")
+    run_web = (*(a for a in run if a != "--no-web"), "--fix-timeout", "0.5")
+    for value in ("8080", "localhost", "127.0.0.1:", ":8080", "127.0.0.1:99999", "[::1]:-1"):
+        add(f"sitl --web={value}", *sitl_web, f"--web={value}")
+        add(f"run --web={value}", *run_web, f"--web={value}")
+        add(f"web --listen={value}", *web[:-2], f"--listen={value}", "--duration", "0.5")
+    for command, base in (("sitl", sitl_web), ("run", run_web)):
+        add(f"{command} --web-token=short", *base, "--web-token=short")
+        add(f"{command} --no-web --web-token", *base, "--no-web", "--web-token=0123456789")
+        add(f"{command} --web with --no-web", *base, "--no-web", "--web=127.0.0.1:0")
+    add("web --web-token=short", *web, "--web-token=short", "--duration", "0.5")
 
     # -- outputs that cannot be written --------------------------------------------
     blocker = root / "a-file"

@@ -414,8 +414,9 @@ def _seq_is(ours: Callable[[Any], bool], seq: int) -> Callable[[Any], bool]:
 
 def sitl_command(state_dir: Path, port: int) -> list[str]:
     return [
-        sys.executable, "-m", "rover", "sitl", "--no-default-links", "--scenario", SITL_SCENARIO,
-        "--state-dir", str(state_dir), "--gcs", f"udpout:127.0.0.1:{port}",
+        sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-web",
+        "--scenario", SITL_SCENARIO, "--state-dir", str(state_dir),
+        "--gcs", f"udpout:127.0.0.1:{port}",
     ]  # fmt: skip
 
 

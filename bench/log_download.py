@@ -48,7 +48,7 @@ DOWNLOAD_TIMEOUT_S = 90.0
 
 
 def sitl_command(state: Path, loop_stats: Path, *links: str) -> list[str]:
-    command = [sys.executable, "-m", "rover", "sitl", "--no-default-links"]
+    command = [sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-web"]
     command += ["--state-dir", str(state), "--loop-stats", str(loop_stats)]
     for link in links:
         command += ["--gcs", link]

@@ -184,6 +184,7 @@ def sitl_command(state_dir: Path, *args: str) -> list[str]:
         "rover",
         "sitl",
         "--no-default-links",
+        "--no-web",
         "--no-tlog",
         "--state-dir",
         str(state_dir),

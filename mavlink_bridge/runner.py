@@ -397,7 +397,9 @@ class RealtimeRunner:
             shell.close()
 
     def _start_grid(self, grid0: float) -> None:
-        # The vehicle's clock starts with the first cycle, as the simulated board's does.
+        # The vehicle's clock starts with the first cycle, as the simulated board's does;
+        # its wall-clock stamp moves with it (SYSTEM_TIME, the logs).
+        self._wall0_us += round((grid0 - self._t0) * 1e6)
         self._grid0 = self._t0 = grid0
         self.stats.started_s = grid0
         self._check_wall, self._check_k, self._check_overruns = grid0, 0, 0

@@ -162,6 +162,7 @@ class Shell:
         """Give the shell its way out and its wall clock (the runner does, once it exists)."""
         self._send = send
         self._unix_time_us = unix_time_us
+        self.node.telemetry.unix_time_us = self._board_time_us  # SYSTEM_TIME
 
     def set_trusted_links(self, trusted: Callable[[str], bool]) -> None:
         """Say which links (by channel name) are trusted (the runner does, from its URLs)."""
@@ -418,6 +419,7 @@ class Shell:
         node = self._rebuild(now)
         node.use_storage(self._state)
         node.truth = self.node.truth  # the same simulated world goes on
+        node.telemetry.unix_time_us = self.node.telemetry.unix_time_us  # and its clock
         links = tuple(self._codecs)
         if node.system_id != self._system_id:
             # MAV_SYSID changed: new ids on every link, and a router that knows them.

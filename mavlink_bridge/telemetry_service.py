@@ -961,7 +961,8 @@ def ekf_status_report_for(s: TelemetrySnapshot) -> EkfStatusReport:
 
 
 def system_time_for(s: TelemetrySnapshot) -> SystemTime:
-    """SYSTEM_TIME: boot time only; the core has no wall clock (time_unix_usec 0)."""
+    """SYSTEM_TIME: boot time only; the core has no wall clock (time_unix_usec 0, unless
+    the service is given one: :attr:`TelemetryService.unix_time_us`)."""
     return SystemTime(time_unix_usec=0, time_boot_ms=_time_boot_ms(s.time_boot_s))
 
 
@@ -1409,6 +1410,10 @@ class TelemetryService:
         self._texts = StatusTextSender()
         self._now_s = now
         self._snapshot: TelemetrySnapshot | None = None
+        #: The vehicle's time (s) as a wall-clock stamp (us since 1970), when the shell
+        #: running it knows one: SYSTEM_TIME's time_unix_usec, as ArduPilot's SITL
+        #: fills it from its simulated clock (None: 0, the core has no wall clock).
+        self.unix_time_us: Callable[[float], int] | None = None
         #: How to build this cycle's snapshot, until something needs it (None: built).
         self._pending: Callable[[], TelemetrySnapshot] | None = None
         self._built: dict[int, tuple[Message, ...]] = {}
@@ -1724,6 +1729,12 @@ class TelemetryService:
             self.capture()
         snapshot = self._snapshot
         messages = () if snapshot is None else _as_tuple(_BUILDERS[msg_id](snapshot))
+        clock = self.unix_time_us
+        if msg_id == SystemTime.MSG_ID and clock is not None and snapshot is not None:
+            boot_ms = _time_boot_ms(snapshot.time_boot_s)
+            messages = (
+                SystemTime(time_unix_usec=clock(snapshot.time_boot_s), time_boot_ms=boot_ms),
+            )
         self._built[msg_id] = messages
         return messages
 

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mavlink_bridge.state_dir import default_state_dir
-from rover import options
+from rover import options, web_cmd
 from rover.errors import UsageError
 
 # The links, the board's protocol, signing and the vehicle are imported by the functions
@@ -153,12 +153,14 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="write the control loop's timing (rate, lateness percentiles) as JSON at exit",
     )
+    web_cmd.add_web_arguments(p)
 
 
 def check_service_arguments(args: argparse.Namespace) -> None:
     """What argparse's types cannot check alone, before anything is opened."""
     if args.loop_stats is not None:  # checked now, not after the run when it is written
         options.check_output_file(args.loop_stats, "--loop-stats")
+    web_cmd.check_web_arguments(args)
 
 
 def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | None, bool, str]:
@@ -404,6 +406,9 @@ async def serve(
     command = " ".join(title.split(":", 1)[0].split()[:2])
     try:
         names = await runner.open()
+        assert runner.hub is not None
+        # The web station: a ground station on a link of its own, in this loop.
+        web, web_lines = await web_cmd.start_embedded(runner.hub, args, runner.shell.signing)
     except OSError as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return 1
@@ -426,12 +431,18 @@ async def serve(
         print(f"  board log: {board_log.path}", flush=True)
     for name in names:
         print(f"  link:  {_connect_hint(name)}", flush=True)
+    for line in web_lines:
+        print(f"  {line}", flush=True)
     if child is not None:
         print(f"  board: `rover board` on {child.kind} ({runner.board_link_name})", flush=True)
     elif getattr(args, "firmware", None) is not None:
         print(f"  board: firmware {args.firmware} under the AVR emulator", flush=True)
     print("ready", flush=True)
-    await runner.run(stop, duration_s=args.duration)
+    try:
+        await runner.run(stop, duration_s=args.duration)
+    finally:
+        if web is not None:
+            await web.close()
     stats = runner.stats
     print(
         f"{command}: stopped after {stats.cycles} cycles "

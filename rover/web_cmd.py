@@ -6,12 +6,21 @@ checks the arguments, starts it, prints the page's address (with the token when 
 address is not loopback) and ``ready``, and runs until Ctrl-C or ``--duration``.
 aiohttp and the links are imported only when the command runs, so ``rover --help``
 stays light.
+
+``rover sitl`` and ``rover run`` serve the same station by default
+(:func:`add_web_arguments`, :func:`start_embedded`): in their event loop, as a ground
+station on a link of its own (a TCP server on a free loopback port, one client), so it
+reaches the vehicle as any other station does. ``--web ADDR:PORT`` moves it and
+``--no-web`` leaves it out. A default address that is taken costs a line and the
+vehicle runs on without its page; an address asked for with ``--web`` that is taken
+is an error, as a MAVLink link's is.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from typing import TYPE_CHECKING
 
@@ -19,10 +28,19 @@ from rover.errors import UsageError
 from rover.options import GCS_SYSTEM, OPTIONS
 
 if TYPE_CHECKING:  # the links and signing: imported when the command runs
-    from mavlink_bridge.links import LinkUrl
+    from mavlink_bridge.links import LinkHub, LinkUrl
     from mavlink_bridge.signing import Signing
+    from webstation.server import WebStation
 
-__all__ = ["DEFAULT_LISTEN", "parse_listen", "register", "run"]
+__all__ = [
+    "DEFAULT_LISTEN",
+    "add_web_arguments",
+    "check_web_arguments",
+    "parse_listen",
+    "register",
+    "run",
+    "start_embedded",
+]
 
 DEFAULT_LISTEN = "127.0.0.1:8080"
 _OFFLINE = "none"
@@ -75,15 +93,99 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run)
 
 
-def parse_listen(text: str) -> tuple[str, int]:
+def parse_listen(text: str, option: str = "--listen") -> tuple[str, int]:
     """``ADDR:PORT`` (``[v6]:PORT`` for IPv6) as (host, port); UsageError if malformed."""
     host, sep, port_text = text.rpartition(":")
     if not sep or not host or not port_text.isdigit():
-        raise UsageError(f"--listen must be ADDR:PORT, not {text!r}")
+        raise UsageError(f"{option} must be ADDR:PORT, not {text!r}")
     port = int(port_text)
     if not 0 <= port <= 65535:
-        raise UsageError(f"--listen port must be 0-65535, not {port}")
+        raise UsageError(f"{option} port must be 0-65535, not {port}")
     return host.strip("[]"), port
+
+
+def _check_token(token: str | None) -> None:
+    if token is not None and not 8 <= len(token) <= 256:
+        raise UsageError("--web-token must be 8-256 characters")
+
+
+# -- the station inside `rover sitl` and `rover run` ------------------------------------
+
+
+def add_web_arguments(p: argparse.ArgumentParser) -> None:
+    """``--web ADDR:PORT``, ``--no-web`` and ``--web-token`` (``rover sitl``, ``rover run``)."""
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--web",
+        metavar="ADDR:PORT",
+        help=f"serve the web ground station there (default {DEFAULT_LISTEN}; port 0: any "
+        "free one; off loopback a token is required, see `rover web`)",
+    )
+    where.add_argument("--no-web", action="store_true", help="do not serve the web ground station")
+    p.add_argument(
+        "--web-token",
+        metavar="TOKEN",
+        help="the token browsers must present when --web is off loopback (default: a new "
+        "random one, printed at start)",
+    )
+
+
+def check_web_arguments(args: argparse.Namespace) -> None:
+    """What argparse cannot check of the web options, before anything is opened."""
+    if args.no_web and args.web_token is not None:
+        raise UsageError("--web-token has no page to guard with --no-web")
+    if args.web is not None:
+        parse_listen(args.web, "--web")
+    _check_token(args.web_token)
+
+
+async def start_embedded(
+    hub: LinkHub, args: argparse.Namespace, signing: Signing | None
+) -> tuple[WebStation | None, list[str]]:
+    """The web station of ``rover sitl`` / ``rover run``, on a link of its own of ``hub``
+    (the vehicle's links), and the lines to print; (None, lines) when it is left out or
+    its default address is taken. OSError (with the address) when the address asked for
+    with ``--web`` cannot be listened on."""
+    if args.no_web:
+        return None, []
+    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.signing import Signing
+    from webstation.gcs import GroundStation
+    from webstation.server import WebStation, listening_socket
+
+    asked = args.web is not None
+    host, port = parse_listen(args.web if asked else DEFAULT_LISTEN, "--web")
+    try:  # the page's address first: nothing else is opened if it is taken
+        sock = listening_socket(host, port)
+    except OSError as error:
+        reason = os.strerror(error.errno) if error.errno else str(error)
+        if asked:
+            raise OSError(f"--web {args.web}: cannot listen: {reason}") from error
+        return None, [
+            f"web:   not served: {host}:{port}: {reason} (--web ADDR:PORT to serve it "
+            "elsewhere, --no-web to leave it out)"
+        ]
+    # Our own signing state on the vehicle's key: the station is a ground station.
+    own = Signing(signing.key, signing.timestamp) if signing is not None else None
+    try:
+        name = await hub.open(parse_url("tcpin:127.0.0.1:0?max_clients=1"))
+        url = parse_url(f"tcp:127.0.0.1:{hub.local_address(name)[1]}")
+        gcs = GroundStation(url, signing=own)
+        await gcs.start()
+    except BaseException:
+        sock.close()
+        raise
+    station = WebStation(gcs, host=host, port=port, token=args.web_token, owns_gcs=True)
+    try:
+        await station.start(sock)
+    except BaseException:
+        sock.close()
+        await gcs.close()
+        raise
+    lines = [f"web:   {station.address}  (open it in a browser)"]
+    if station.token is not None:
+        lines.append(f"web token: {station.token} (required: {host} is not a loopback address)")
+    return station, lines
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,8 +197,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(error)) from None
     host, port = parse_listen(args.listen)
     token: str | None = args.web_token
-    if token is not None and not 8 <= len(token) <= 256:
-        raise UsageError("--web-token must be 8-256 characters")
+    _check_token(token)
     source: int = args.source_system
     if not 1 <= source <= 255:
         raise UsageError(f"--source-system must be 1…255, not {source}")

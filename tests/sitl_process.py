@@ -145,12 +145,16 @@ class SitlProcess(Child):
 
 
 def sitl_command(state_dir: Path, *args: str) -> list[str]:
+    """``rover sitl`` with only the links in ``args``; no web page unless ``args`` has
+    ``--web ADDR:PORT`` (many run at once: none takes the default port 8080)."""
+    web = any(arg == "--web" or arg.startswith("--web=") for arg in args)
     return [
         sys.executable,
         "-m",
         "rover",
         "sitl",
         "--no-default-links",
+        *(() if web else ("--no-web",)),
         "--state-dir",
         str(state_dir),
         *args,

@@ -463,7 +463,7 @@ def rover_sitl(state: Path, *args: str) -> str:
     result = subprocess.run(
         [
             sys.executable, "-m", "rover", "sitl", "--scenario", "square_ideal",
-            "--no-default-links", "--gcs", f"udpout:127.0.0.1:{port}",
+            "--no-default-links", "--no-web", "--gcs", f"udpout:127.0.0.1:{port}",
             "--state-dir", str(state), "--duration", "2", "--speedup", "20", *args,
         ],
         capture_output=True,

@@ -108,7 +108,7 @@ def test_rover_run_takes_home_from_the_boards_first_fix_and_serves_ground_statio
     board = rover_child("board", "square_ideal", "--link", f"udpout:127.0.0.1:{board_port}")
     run = rover_child(
         "run", "--io", f"udpin:127.0.0.1:{board_port}", "--vehicle", "square_ideal",
-        "--no-default-links", "--no-tlog", "--state-dir", str(tmp_path / "state"),
+        "--no-default-links", "--no-web", "--no-tlog", "--state-dir", str(tmp_path / "state"),
         "--gcs", f"tcpin:127.0.0.1:{tcp_port}",
     )  # fmt: skip
     try:

@@ -203,7 +203,7 @@ def test_a_port_in_use_is_one_line(tmp_path: Path) -> None:
 def test_max_clients_out_of_range_is_a_usage_error(tmp_path: Path, value: str) -> None:
     command = [
         sys.executable, "-m", "rover", "sitl", "--state-dir", str(tmp_path / "state"),
-        "--max-clients", value,
+        "--no-web", "--max-clients", value,
     ]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
     assert done.returncode == 2

@@ -845,7 +845,7 @@ def test_rover_sitl_says_what_is_wrong_with_the_signing_file_in_one_line(
     from rover.cli import main
 
     (tmp_path / "signing.json").write_bytes(b'{"timestamp": 5}')
-    code = main(["sitl", "--state-dir", str(tmp_path), "--no-default-links", "--gcs",
+    code = main(["sitl", "--state-dir", str(tmp_path), "--no-default-links", "--no-web", "--gcs",
                  "udpin:127.0.0.1:0", "--scenario", "square_ideal"])  # fmt: skip
     err = capsys.readouterr().err
     assert code == 2
@@ -862,7 +862,8 @@ def test_rover_run_says_it_before_it_waits_for_the_board(
 
     (tmp_path / "signing.json").write_bytes(b"\x00\xff" * 40)
     code = main(["run", "--io", "udpin:127.0.0.1:0", "--fix-timeout", "5", "--state-dir",
-                 str(tmp_path), "--no-default-links", "--gcs", "udpin:127.0.0.1:0"])  # fmt: skip
+                 str(tmp_path), "--no-default-links", "--no-web",
+                 "--gcs", "udpin:127.0.0.1:0"])  # fmt: skip
     err = capsys.readouterr().err
     assert code == 2, err  # at once: not the board's timeout (1) five seconds later
     assert err.startswith(f"rover run: error: {tmp_path / 'signing.json'}: not UTF-8 text")

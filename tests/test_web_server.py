@@ -37,10 +37,11 @@ from mavlink_bridge.messages import (
     ParamRequestRead,
     ParamSet,
     ParamValue,
+    RequestDataStream,
     Statustext,
 )
 from webstation.command_client import CommandClient
-from webstation.gcs import GroundStation
+from webstation.gcs import IDLE_AFTER_S, STREAM_PERIOD_S, STREAM_RATES_HZ, GroundStation
 from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import GAP_S, ParamClient
 from webstation.plan import (
@@ -507,3 +508,82 @@ def test_fence_and_rally_rows() -> None:
     assert rally.items[0].command == MavCmd.NAV_RALLY_POINT
     assert editor_from_plan(rally, 2)["rows"] == [{"kind": "rally", "lat": 40.0, "lon": -76.0}]
     assert len(plan_from_editor([], 1)) == 0  # an empty fence: the fence cleared
+
+
+# -- telemetry asked for only while a page is open --------------------------------------
+
+
+class _Sent:
+    """What a ground station sends, taken from its send path (its link never opened)."""
+
+    def __init__(self, gcs: GroundStation) -> None:
+        self.messages: list[Message] = []
+        gcs._send = lambda outgoing: self.messages.append(outgoing.message)  # type: ignore[method-assign]
+
+    def take(self) -> list[Message]:
+        taken, self.messages = self.messages, []
+        return [m for m in taken if not isinstance(m, Heartbeat)]
+
+
+def _streams(messages: list[Message]) -> list[tuple[int, int, int]]:
+    return [
+        (m.req_stream_id, m.req_message_rate, m.start_stop)
+        for m in messages
+        if isinstance(m, RequestDataStream)
+    ]
+
+
+def test_streams_are_stopped_with_no_page_and_asked_for_at_once_when_one_opens() -> None:
+    clock = [100.0]
+
+    async def main() -> None:
+        gcs = GroundStation(parse_url("udpout:127.0.0.1:9"), clock=lambda: clock[0])
+        sent = _Sent(gcs)
+        gcs.view.receive(frame(VEHICLE_HB), clock[0])
+        gcs._step(clock[0])  # the vehicle heard, nobody watching: every group stopped
+        assert _streams(sent.take()) == [(0, 0, 0)]
+        clock[0] += STREAM_PERIOD_S * 3
+        gcs._step(clock[0])
+        assert sent.take() == []  # and nothing asked for since
+        gcs.watch(True)  # a page opens: at the next step, every rate it needs
+        gcs._step(clock[0])
+        asked = sent.take()
+        assert _streams(asked) == [(s, hz, 1) for s, hz in STREAM_RATES_HZ]
+        assert any(isinstance(m, CommandLong) and m.command == 512 for m in asked)  # home
+        gcs.watch(True)  # a second page: nothing new
+        gcs._step(clock[0])
+        assert sent.take() == []
+        clock[0] += STREAM_PERIOD_S  # asked for again while watched (a vehicle rebooted)
+        gcs._step(clock[0])
+        assert len(_streams(sent.take())) == len(STREAM_RATES_HZ)
+        gcs.watch(False)
+        gcs.watch(False)  # both pages gone: the streams stop IDLE_AFTER_S later, not before
+        clock[0] += IDLE_AFTER_S - 0.1
+        gcs._step(clock[0])
+        assert sent.take() == []
+        clock[0] += 0.1
+        gcs._step(clock[0])
+        assert _streams(sent.take()) == [(0, 0, 0)]
+        gcs.watch(True)  # a page back: asked for at once again
+        gcs._step(clock[0])
+        assert len(_streams(sent.take())) == len(STREAM_RATES_HZ)
+
+    asyncio.run(main())
+
+
+def test_a_page_that_opens_makes_the_station_watch_and_closing_it_stops() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        assert station.gcs.watchers == 0
+        async with session.ws_connect(base + "/ws", headers={"Origin": base}) as ws:
+            await ws.receive(timeout=2)
+            assert station.gcs.watchers == 1
+            async with session.ws_connect(base + "/ws", headers={"Origin": base}) as second:
+                await second.receive(timeout=2)
+                assert station.gcs.watchers == 2
+        for _ in range(200):  # the server sees the close on its next turns
+            if station.gcs.watchers == 0:
+                break
+            await asyncio.sleep(0)
+        assert station.gcs.watchers == 0 and station.sockets == 0
+
+    _serve(check)

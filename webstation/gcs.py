@@ -19,10 +19,16 @@ What it knows and does is in sans-IO machines it drives, all fed every frame:
   :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
   turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
 
-When the vehicle is first heard, and every ``STREAM_PERIOD_S`` after, it asks for the
-telemetry rates the page needs with REQUEST_DATA_STREAM (position and attitude at
-10 Hz, as MAVProxy and QGroundControl-APM ask for theirs) and for HOME_POSITION with
-REQUEST_MESSAGE (ArduPilot sends it only on a change).
+Telemetry is asked for only while someone watches (:meth:`watch`, the web server's
+open pages): then at once, and every ``STREAM_PERIOD_S`` after, it asks for the rates
+the page needs with REQUEST_DATA_STREAM (position and attitude at 10 Hz, as MAVProxy
+and QGroundControl-APM ask for theirs) and for HOME_POSITION with REQUEST_MESSAGE
+(ArduPilot sends it only on a change). While nobody watches (from when the vehicle is
+first heard, and again ``IDLE_AFTER_S`` after the last watcher left) it asks the
+vehicle to stop every stream group on its link (REQUEST_DATA_STREAM ALL, stop), so
+that a station with no page open costs the vehicle and itself next to nothing: the
+heartbeat and what no group holds. The vehicle's rates are per link on this rover
+(per serial port on ArduPilot), so a ground station on another link keeps its own.
 
 The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
 request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
@@ -68,6 +74,9 @@ GCS_SYSTEM = 255
 GCS_COMPONENT = 190
 HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 10.0
+#: How long after the last watcher left the streams are stopped (a page reloading
+#: comes back well within it, and finds them running).
+IDLE_AFTER_S = 5.0
 #: How long a mission transfer waits for the one running before it is refused.
 TRANSFER_WAIT_S = 15.0
 GCS_HEARTBEAT = Heartbeat(
@@ -88,6 +97,7 @@ STREAM_RATES_HZ: tuple[tuple[int, int], ...] = (
 )
 _REQUEST_MESSAGE = 512
 _HOME_POSITION = 242
+_ALL_STREAMS = 0
 _AUTOPILOT = 1
 _MAX_WAKE_S = 1.0
 
@@ -148,6 +158,9 @@ class GroundStation:
         self._task: asyncio.Task[None] | None = None
         self._heartbeat_due_s = 0.0
         self._streams_due_s: float | None = None
+        self._watchers = 0
+        #: When the streams are to be stopped (None: asked for, or stopped already).
+        self._idle_due_s: float | None = None
         self.frames_in = 0
         self.frames_out = 0
         self.refused_unsigned = 0
@@ -188,6 +201,25 @@ class GroundStation:
 
     def now(self) -> float:
         return self._clock()
+
+    def watch(self, watching: bool) -> None:
+        """One more watcher (``True``: a page opened) or one fewer: the telemetry streams
+        are asked for at once while any watches, and stopped ``IDLE_AFTER_S`` after the
+        last one left."""
+        self._watchers = max(0, self._watchers + (1 if watching else -1))
+        now = self._clock()
+        if self._watchers:
+            self._idle_due_s = None
+            if watching and self._watchers == 1:
+                self._streams_due_s = now
+        elif not watching:
+            self._streams_due_s = None
+            self._idle_due_s = now + IDLE_AFTER_S
+        self._wakeup.set()
+
+    @property
+    def watchers(self) -> int:
+        return self._watchers
 
     # -- requests (awaited by the web server) ------------------------------------------
 
@@ -326,8 +358,10 @@ class GroundStation:
             except Exception:  # a machine's fault must not end the station
                 _log.exception("ground station step failed")
             wake = [self._heartbeat_due_s, now + _MAX_WAKE_S]
-            if self._streams_due_s is not None:
-                wake.append(self._streams_due_s)
+            if self.commands is not None:  # the vehicle heard: its streams' times
+                for due in (self._streams_due_s, self._idle_due_s):
+                    if due is not None:
+                        wake.append(due)
             for machine in self._machines():
                 deadline = machine.next_deadline()
                 if deadline is not None:
@@ -348,9 +382,13 @@ class GroundStation:
         sysid = self.view.sysid
         if sysid is not None and self.commands is None:
             self._found(sysid, now)
-        if self._streams_due_s is not None and now >= self._streams_due_s and sysid is not None:
-            self._request_streams(sysid)
-            self._streams_due_s = now + STREAM_PERIOD_S
+        if sysid is not None and self.commands is not None:
+            if self._streams_due_s is not None and now >= self._streams_due_s:
+                self._request_streams(sysid)
+                self._streams_due_s = now + STREAM_PERIOD_S
+            if self._idle_due_s is not None and now >= self._idle_due_s:
+                self._stop_streams(sysid)
+                self._idle_due_s = None
         for machine in self._machines():
             deadline = machine.next_deadline()
             if deadline is not None and now >= deadline:
@@ -371,18 +409,27 @@ class GroundStation:
         ids = {"system_id": self.system_id, "component_id": self.component_id}
         self.params = ParamClient(sysid, _AUTOPILOT, **ids)
         self.commands = CommandClient(sysid, _AUTOPILOT, **ids)
-        self._streams_due_s = now
+        if self._watchers:
+            self._streams_due_s = now
+        else:
+            self._idle_due_s = now
+
+    def _stream_request(self, sysid: int, stream_id: int, rate_hz: int) -> None:
+        request = RequestDataStream(
+            target_system=sysid,
+            target_component=_AUTOPILOT,
+            req_stream_id=stream_id,
+            req_message_rate=rate_hz,
+            start_stop=1 if rate_hz else 0,
+        )
+        self._send(Outgoing(message=request))
+
+    def _stop_streams(self, sysid: int) -> None:
+        self._stream_request(sysid, _ALL_STREAMS, 0)
 
     def _request_streams(self, sysid: int) -> None:
         for stream_id, rate_hz in STREAM_RATES_HZ:
-            request = RequestDataStream(
-                target_system=sysid,
-                target_component=_AUTOPILOT,
-                req_stream_id=stream_id,
-                req_message_rate=rate_hz,
-                start_stop=1,
-            )
-            self._send(Outgoing(message=request))
+            self._stream_request(sysid, stream_id, rate_hz)
         home = CommandLong(
             target_system=sysid,
             target_component=_AUTOPILOT,
@@ -450,5 +497,13 @@ class GroundStation:
     def _on_channel(self, channel: str, up: bool) -> None:
         if not up:
             self._codecs.pop(channel, None)
-        elif self._hub is not None:
+            return
+        if self._hub is not None:
             self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)
+        if self.commands is not None:  # a new link starts at the vehicle's own rates
+            now = self._clock()
+            if self._watchers:
+                self._streams_due_s = now
+            else:
+                self._idle_due_s = now
+            self._wakeup.set()

@@ -124,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tempfile.TemporaryDirectory(prefix="webstation-measure-") as state,
         _child(
             [
-                *(sys.executable, "-m", "rover", "sitl", "--no-default-links"),
+                *(sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-web"),
                 *("--state-dir", state, "--gcs", f"tcpin:127.0.0.1:{vehicle_port}"),
             ]
         ),

@@ -137,8 +137,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         tempfile.TemporaryDirectory(prefix="webstation-screens-") as state,
         _child(
             [
-                *(python, "-m", "rover", "sitl", "--no-default-links", "--state-dir", state),
-                *("--gcs", f"tcpin:127.0.0.1:{vehicle_port}", "--speedup", args.speedup),
+                *(python, "-m", "rover", "sitl", "--no-default-links", "--no-web"),
+                *("--state-dir", state, "--gcs", f"tcpin:127.0.0.1:{vehicle_port}"),
+                *("--speedup", args.speedup),
             ]
         ),
         _child(

@@ -49,6 +49,7 @@ import json
 import logging
 import math
 import secrets
+import socket
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -91,6 +92,7 @@ __all__ = [
     "WebStation",
     "host_allowed",
     "is_loopback",
+    "listening_socket",
     "origin_allowed",
     "serve",
     "state_message",
@@ -149,6 +151,13 @@ def origin_allowed(origin: str | None, host_header: str | None) -> bool:
     if not origin or not host_header:
         return False
     return hmac.compare_digest(origin.lower(), f"http://{host_header.lower()}")
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket listening on ``host``:``port`` (port 0: a free one), for
+    :meth:`WebStation.start`; OSError if the address is taken or not ours."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    return socket.create_server((host, port), family=family, backlog=128)
 
 
 def token_matches(supplied: str | None, token: str) -> bool:
@@ -246,16 +255,23 @@ class WebStation:
         self._sockets: set[_Socket] = set()
         self._runner: web.AppRunner | None = None
         self._broadcast_task: asyncio.Task[None] | None = None
+        self._has_pages = asyncio.Event()
         self._meta = _param_meta()
         self.app = self._make_app()
 
     # -- lifetime ---------------------------------------------------------------------
 
-    async def start(self) -> None:
-        """Listen (OSError if the address is taken) and start the 10 Hz broadcast."""
+    async def start(self, sock: socket.socket | None = None) -> None:
+        """Listen (OSError if the address is taken) and start the 10 Hz broadcast; on
+        ``sock`` when given (a listening socket bound by the caller, see
+        :func:`listening_socket`), else on the station's host and port."""
         runner = web.AppRunner(self.app, access_log=None, handle_signals=False)
         await runner.setup()
-        site = web.TCPSite(runner, self.host, self.port, reuse_address=True)
+        site: web.BaseSite
+        if sock is not None:
+            site = web.SockSite(runner, sock)
+        else:
+            site = web.TCPSite(runner, self.host, self.port, reuse_address=True)
         try:
             await site.start()
         except BaseException:
@@ -397,6 +413,8 @@ class WebStation:
         await ws.prepare(request)
         sock = _Socket(ws)
         self._sockets.add(sock)
+        self.gcs.watch(True)
+        self._has_pages.set()
         sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
         if not self._latest:
             self._encode(self.gcs.now())
@@ -407,6 +425,9 @@ class WebStation:
                     break  # the page sends nothing the server acts on
         finally:
             self._sockets.discard(sock)
+            self.gcs.watch(False)
+            if not self._sockets:
+                self._has_pages.clear()
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await sender
@@ -450,15 +471,14 @@ class WebStation:
                 self.push(now)
 
     async def _broadcast(self) -> None:
-        """At least every ``STATE_PERIOD_S``, positions or not (link age, banners)."""
+        """At least every ``STATE_PERIOD_S`` while a page is open, positions or not (link
+        age, banners); asleep while none is."""
         while True:
+            await self._has_pages.wait()
             now = self.gcs.now()
             due = self._pushed_s + STATE_PERIOD_S
             if now >= due:
-                if self._sockets:
-                    self.push(now)
-                else:
-                    self._pushed_s = now
+                self.push(now)
                 await asyncio.sleep(STATE_PERIOD_S)
             else:
                 await asyncio.sleep(due - now)

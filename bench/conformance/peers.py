@@ -207,6 +207,7 @@ def rover(speedup: float) -> Iterator[Peer]:
             "rover",
             "sitl",
             "--no-default-links",
+            "--no-web",
             "--scenario",
             SCENARIO,
             "--speedup",
