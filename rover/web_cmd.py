@@ -9,8 +9,8 @@ stays light.
 
 ``rover sitl`` and ``rover run`` serve the same station by default
 (:func:`add_web_arguments`, :func:`start_embedded`): in their event loop, as a ground
-station on a link of its own (a TCP server on a free loopback port, one client), so it
-reaches the vehicle as any other station does. ``--web ADDR:PORT`` moves it and
+station on a link of its own (UDP on a free loopback port, one peer), so it reaches
+the vehicle as any other station does. ``--web ADDR:PORT`` moves it and
 ``--no-web`` leaves it out. A default address that is taken costs a line and the
 vehicle runs on without its page; an address asked for with ``--web`` that is taken
 is an error, as a MAVLink link's is.
@@ -168,8 +168,9 @@ async def start_embedded(
     # Our own signing state on the vehicle's key: the station is a ground station.
     own = Signing(signing.key, signing.timestamp) if signing is not None else None
     try:
-        name = await hub.open(parse_url("tcpin:127.0.0.1:0?max_clients=1"))
-        url = parse_url(f"tcp:127.0.0.1:{hub.local_address(name)[1]}")
+        # UDP: what the vehicle sends in one turn of its loop goes in one datagram.
+        name = await hub.open(parse_url("udpin:127.0.0.1:0?max_clients=1"))
+        url = parse_url(f"udpout:127.0.0.1:{hub.local_address(name)[1]}")
         gcs = GroundStation(url, signing=own)
         await gcs.start()
     except BaseException:

@@ -41,7 +41,7 @@ from mavlink_bridge.messages import (
     Statustext,
 )
 from webstation.command_client import CommandClient
-from webstation.gcs import IDLE_AFTER_S, STREAM_PERIOD_S, STREAM_RATES_HZ, GroundStation
+from webstation.gcs import IDLE_AFTER_S, MESSAGE_RATES_HZ, STREAM_PERIOD_S, GroundStation
 from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import GAP_S, ParamClient
 from webstation.plan import (
@@ -533,6 +533,18 @@ def _streams(messages: list[Message]) -> list[tuple[int, int, int]]:
     ]
 
 
+def _intervals(messages: list[Message]) -> list[tuple[int, float]]:
+    """(message id, interval in us) of each SET_MESSAGE_INTERVAL."""
+    return [
+        (int(m.param1), m.param2)
+        for m in messages
+        if isinstance(m, CommandLong) and m.command == 511
+    ]
+
+
+ASKED = [(message_id, 1e6 / hz) for message_id, hz in MESSAGE_RATES_HZ]
+
+
 def test_streams_are_stopped_with_no_page_and_asked_for_at_once_when_one_opens() -> None:
     clock = [100.0]
 
@@ -545,17 +557,19 @@ def test_streams_are_stopped_with_no_page_and_asked_for_at_once_when_one_opens()
         clock[0] += STREAM_PERIOD_S * 3
         gcs._step(clock[0])
         assert sent.take() == []  # and nothing asked for since
-        gcs.watch(True)  # a page opens: at the next step, every rate it needs
+        gcs.watch(True)  # a page opens: at the next step, the groups off, each message on
         gcs._step(clock[0])
         asked = sent.take()
-        assert _streams(asked) == [(s, hz, 1) for s, hz in STREAM_RATES_HZ]
+        assert _streams(asked) == [(0, 0, 0)] and _intervals(asked) == ASKED
+        assert (33, 100_000) in ASKED  # the position at 10 Hz
+        assert isinstance(asked[0], RequestDataStream)  # first: the last request wins
         assert any(isinstance(m, CommandLong) and m.command == 512 for m in asked)  # home
         gcs.watch(True)  # a second page: nothing new
         gcs._step(clock[0])
         assert sent.take() == []
         clock[0] += STREAM_PERIOD_S  # asked for again while watched (a vehicle rebooted)
         gcs._step(clock[0])
-        assert len(_streams(sent.take())) == len(STREAM_RATES_HZ)
+        assert _intervals(sent.take()) == ASKED
         gcs.watch(False)
         gcs.watch(False)  # both pages gone: the streams stop IDLE_AFTER_S later, not before
         clock[0] += IDLE_AFTER_S - 0.1
@@ -566,7 +580,7 @@ def test_streams_are_stopped_with_no_page_and_asked_for_at_once_when_one_opens()
         assert _streams(sent.take()) == [(0, 0, 0)]
         gcs.watch(True)  # a page back: asked for at once again
         gcs._step(clock[0])
-        assert len(_streams(sent.take())) == len(STREAM_RATES_HZ)
+        assert _intervals(sent.take()) == ASKED
 
     asyncio.run(main())
 

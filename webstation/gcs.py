@@ -20,15 +20,17 @@ What it knows and does is in sans-IO machines it drives, all fed every frame:
   turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
 
 Telemetry is asked for only while someone watches (:meth:`watch`, the web server's
-open pages): then at once, and every ``STREAM_PERIOD_S`` after, it asks for the rates
-the page needs with REQUEST_DATA_STREAM (position and attitude at 10 Hz, as MAVProxy
-and QGroundControl-APM ask for theirs) and for HOME_POSITION with REQUEST_MESSAGE
-(ArduPilot sends it only on a change). While nobody watches (from when the vehicle is
-first heard, and again ``IDLE_AFTER_S`` after the last watcher left) it asks the
-vehicle to stop every stream group on its link (REQUEST_DATA_STREAM ALL, stop), so
-that a station with no page open costs the vehicle and itself next to nothing: the
-heartbeat and what no group holds. The vehicle's rates are per link on this rover
-(per serial port on ArduPilot), so a ground station on another link keeps its own.
+open pages). Then, at once and every ``STREAM_PERIOD_S`` after, it stops the vehicle's
+stream groups on its link (REQUEST_DATA_STREAM ALL, stop: the defaults hold messages
+the page never shows) and asks for each message the page shows at the rate it needs
+(:data:`MESSAGE_RATES_HZ`, with SET_MESSAGE_INTERVAL: the position at 10 Hz, the
+status at 1-4 Hz), and for HOME_POSITION with REQUEST_MESSAGE (ArduPilot sends it only
+on a change); both vehicles apply whichever request came last. While nobody watches
+(from when the vehicle is first heard, and again ``IDLE_AFTER_S`` after the last
+watcher left) it stops every group, which stops those messages too, so that a
+station with no page open costs the vehicle and itself next to nothing: the heartbeat
+and what no group holds. The vehicle's rates are per link on this rover (per serial
+port on ArduPilot), so a ground station on another link keeps its own.
 
 The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
 request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
@@ -62,7 +64,7 @@ __all__ = [
     "GCS_COMPONENT",
     "GCS_HEARTBEAT",
     "GCS_SYSTEM",
-    "STREAM_RATES_HZ",
+    "MESSAGE_RATES_HZ",
     "BusyError",
     "GroundStation",
     "NoVehicleError",
@@ -87,15 +89,22 @@ GCS_HEARTBEAT = Heartbeat(
     system_status=4,
     mavlink_version=3,
 )
-#: REQUEST_DATA_STREAM ids (ArduPilot's groups) and the rates the page asks for.
-STREAM_RATES_HZ: tuple[tuple[int, int], ...] = (
-    (2, 2),  # EXTENDED_STATUS: SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, NAV_CONTROLLER
-    (6, 10),  # POSITION: GLOBAL_POSITION_INT
-    (10, 10),  # EXTRA1: ATTITUDE
-    (11, 4),  # EXTRA2: VFR_HUD
-    (12, 4),  # EXTRA3: DISTANCE_SENSOR (the radar), SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS
+#: The messages the page shows (MAVLink ids) and the rates it asks for them at. The
+#: heading is GLOBAL_POSITION_INT's (ATTITUDE would double the position's traffic).
+MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
+    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map
+    (1, 2.0),  # SYS_STATUS: sensors' health, battery
+    (24, 2.0),  # GPS_RAW_INT: fix, satellites
+    (42, 2.0),  # MISSION_CURRENT
+    (62, 2.0),  # NAV_CONTROLLER_OUTPUT: cross-track, distance to the waypoint
+    (193, 2.0),  # EKF_STATUS_REPORT: the estimator's flags
+    (74, 4.0),  # VFR_HUD: speed
+    (132, 4.0),  # DISTANCE_SENSOR: the radar
+    (147, 1.0),  # BATTERY_STATUS
+    (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
 _REQUEST_MESSAGE = 512
+_SET_MESSAGE_INTERVAL = 511
 _HOME_POSITION = 242
 _ALL_STREAMS = 0
 _AUTOPILOT = 1
@@ -427,23 +436,29 @@ class GroundStation:
     def _stop_streams(self, sysid: int) -> None:
         self._stream_request(sysid, _ALL_STREAMS, 0)
 
-    def _request_streams(self, sysid: int) -> None:
-        for stream_id, rate_hz in STREAM_RATES_HZ:
-            self._stream_request(sysid, stream_id, rate_hz)
-        home = CommandLong(
+    def _command(self, sysid: int, command: int, param1: float, param2: float = 0.0) -> None:
+        """A COMMAND_LONG nobody waits for (its ACK is not awaited; the request is
+        repeated every ``STREAM_PERIOD_S``)."""
+        message = CommandLong(
             target_system=sysid,
             target_component=_AUTOPILOT,
-            command=_REQUEST_MESSAGE,
+            command=command,
             confirmation=0,
-            param1=_HOME_POSITION,
-            param2=0,
+            param1=param1,
+            param2=param2,
             param3=0,
             param4=0,
             param5=0,
             param6=0,
             param7=0,
         )
-        self._send(Outgoing(message=home))
+        self._send(Outgoing(message=message))
+
+    def _request_streams(self, sysid: int) -> None:
+        self._stop_streams(sysid)
+        for message_id, rate_hz in MESSAGE_RATES_HZ:
+            self._command(sysid, _SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
+        self._command(sysid, _REQUEST_MESSAGE, _HOME_POSITION)
 
     # -- bytes ------------------------------------------------------------------------
 

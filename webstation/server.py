@@ -4,7 +4,9 @@ Theory of operation
 -------------------
 :class:`WebStation` serves the page (``static/``, plain files shipped with the package),
 a WebSocket that pushes the vehicle's state to every open page at each new position
-(at most every ``MIN_PUSH_S``) and at least ten times a second, and a
+(at most every ``MIN_PUSH_S``) and at least ten times a second (nothing, and no wake-up,
+while no page is open; each page's socket makes the ground station :meth:`watch
+<webstation.gcs.GroundStation.watch>`, so that telemetry is asked for), and a
 small JSON API for the actions (commands, mission transfers and files, parameters). It
 runs in the event loop of whoever starts it, beside the MAVLink links: ``station =
 await serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own),
@@ -416,8 +418,7 @@ class WebStation:
         self.gcs.watch(True)
         self._has_pages.set()
         sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
-        if not self._latest:
-            self._encode(self.gcs.now())
+        self._encode(self.gcs.now())  # fresh: with no page open, nothing was encoded
         sock.pending.set()  # the first state at once, not at the next broadcast
         try:
             async for message in ws:

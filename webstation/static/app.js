@@ -27,8 +27,12 @@
     rally: [], // rows of the rally plan: rally, raw
     plan: 0, // the plan being edited: 0 mission, 1 fence, 2 rally
     edited: [false, false, false], // changed by the user: an automatic download keeps off
+    marks: {}, // ms since the page's navigation began: config, socket, state, ready, vehicle
   };
   window.rover = rover;
+  function mark(name) {
+    if (!(name in rover.marks)) rover.marks[name] = Math.round(performance.now());
+  }
 
   // -- helpers ------------------------------------------------------------------------
 
@@ -702,6 +706,7 @@
     const s = message.state;
     rover.state = s;
     rover.stateCount += 1;
+    mark("state");
     const connected = s.connected;
     const age = s.heartbeat_age_s;
     pill("link-pill", connected ? `Link OK ${fmt(age, 1, "s")}` : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
@@ -747,6 +752,7 @@
       if (!vehicleMarker) {
         vehicleMarker = L.marker(ll, { icon: vehicleIcon(), interactive: false, zIndexOffset: 1000 }).addTo(map);
         rover.vehicleMarker = vehicleMarker;
+        mark("vehicle");
       } else vehicleMarker.setLatLng(ll);
       const svg = vehicleMarker.getElement() && vehicleMarker.getElement().querySelector("svg");
       if (svg && pos.heading_deg !== null) svg.style.transform = `rotate(${pos.heading_deg}deg)`;
@@ -792,6 +798,7 @@
     while ($("log-list").childElementCount > 300) $("log-list").lastChild.remove();
     if (document.body.dataset.ready !== "yes" && connected) {
       document.body.dataset.ready = "yes";
+      mark("ready");
       autoDownload();
     }
   }
@@ -859,11 +866,16 @@
   // -- the socket ---------------------------------------------------------------------
 
   let retryMs = 500;
+  // The socket opens as the page starts, beside the config's fetch and the map's set-up:
+  // what comes before the page is drawn waits, the latest state only.
+  let drawn = false;
+  let early = null;
   function connect() {
     const scheme = location.protocol === "https:" ? "wss" : "ws";
     const ws = new WebSocket(`${scheme}://${location.host}/ws`);
     ws.onopen = () => {
       rover.wsOpen = true;
+      mark("socket");
       retryMs = 500;
       document.body.dataset.server = "open";
       $("server-banner").classList.add("hidden");
@@ -875,7 +887,9 @@
       } catch (error) {
         return;
       }
-      if (message.type === "state") applyState(message);
+      if (message.type !== "state") return;
+      if (drawn) applyState(message);
+      else early = message;
     };
     ws.onclose = () => {
       rover.wsOpen = false;
@@ -899,9 +913,11 @@
   }
 
   async function start() {
+    connect();
     try {
       const response = await fetch("/api/config", { credentials: "same-origin" });
       rover.config = await response.json();
+      mark("config");
     } catch (error) {
       rover.config = { modes: [], tiles_url: null };
     }
@@ -953,7 +969,9 @@
     $("param-refresh").addEventListener("click", fetchParams);
     $("logs-refresh").addEventListener("click", listLogs);
     document.body.dataset.page = "loaded";
-    connect();
+    drawn = true;
+    if (early) applyState(early);
+    early = null;
   }
 
   document.addEventListener("DOMContentLoaded", start);

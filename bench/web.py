@@ -1,0 +1,338 @@
+"""The web ground station of ``rover sitl``, measured on real processes and real pages.
+
+Run: ``python -m bench.web [--seconds 20] [--pages 20] [--opens 3] [--ardupilot]``.
+
+Every figure comes from ``rover sitl`` at real time (1x, the scenario's 50 Hz loop)
+serving its own web station (``--web``), and from pages of headless Chromium (Debian's
+``/usr/bin/chromium`` driven by Playwright) that measure themselves:
+
+1. **What the station costs.** Three vehicles at once, for ``--seconds`` each: the web
+   off (``--no-web``), on with no page open, and on with one page open. For each: its
+   CPU over the window (``/proc``, % of one core) and its control loop's figures from
+   ``--loop-stats``, bench.loop_jitter's (rate against 50 Hz, lateness p50/p99/max,
+   overruns, the lowest rate over one second). The station's cost is the difference
+   from the vehicle without it, measured side by side (targets: next to nothing with
+   no page, at most 3 % of a core with one).
+2. **Freshness**, in that one page: how far the position it shows lags the vehicle,
+   against the vehicle's SYSTEM_TIME (``window.rover.lagMs``: the vehicle's wall-clock
+   time at the position's ``time_boot_ms`` against the browser's clock, on one
+   machine; target 150 ms), and how old it is since it reached the station.
+3. **Usable after opening**: ``--opens`` times a new page on a vehicle whose station
+   has had no page for longer than it keeps the streams (so it must ask for them
+   first), from ``goto`` to the page ready with the vehicle on the map (target 1 s).
+4. **Many pages**: two vehicles at once, the web off and the web with ``--pages``
+   Chromium pages open; the states each page took per second (every one at 10 Hz or
+   more) and the two loops side by side (the vehicle's loop unaffected).
+
+``--ardupilot`` adds the lag against ArduPilot Rover's own SITL (instance 82) through
+``rover web``. A benchmark, not a test: it prints figures and the machine's load, and
+gates nothing. The machine's other work shows in every figure alike, so read the
+columns against each other.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import re
+import socket
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bench.mavlink_common import Child, free_port, running_child, stop_child
+
+__all__ = ["main"]
+
+CHROMIUM = "/usr/bin/chromium"
+SETTLE_S = 3.0
+READY_S = 30.0
+LOOP_HZ = 50.0
+#: The station's streams stop this long after its last page closes (webstation.gcs's
+#: IDLE_AFTER_S), plus a margin: a page opened after it finds them stopped.
+COLD_S = 6.5
+_READY = "() => document.body.dataset.ready === 'yes' && !!window.rover.vehicleMarker"
+
+
+def _load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+@dataclass(slots=True)
+class Vehicle:
+    """One ``rover sitl`` child, its page address (None: --no-web) and loop stats file."""
+
+    label: str
+    child: Child
+    url: str | None
+    stats_path: Path
+    cpu0: tuple[float, float] = (0.0, 0.0)
+    cpu_share: float = float("nan")
+
+    @property
+    def pid(self) -> int:
+        return self.child.process.pid
+
+    def start_window(self) -> None:
+        self.cpu0 = (time.monotonic(), _cpu_s(self.pid))
+
+    def end_window(self) -> None:
+        wall, cpu = time.monotonic(), _cpu_s(self.pid)
+        self.cpu_share = (cpu - self.cpu0[1]) / (wall - self.cpu0[0])
+
+    def stop(self) -> dict[str, float]:
+        """Stop it as Ctrl-C does; its --loop-stats."""
+        stop_child(self.child.process)
+        self.child.output()
+        data: dict[str, float] = json.loads(self.stats_path.read_text())
+        return data
+
+
+@contextlib.contextmanager
+def vehicles(tmp: Path, specs: Sequence[tuple[str, bool]]) -> Iterator[list[Vehicle]]:
+    """``rover sitl`` at 1x for each (label, web on) spec, all started before any is used
+    (each runs until stopped)."""
+    with contextlib.ExitStack() as stack:
+        found: list[Vehicle] = []
+        for i, (label, web) in enumerate(specs):
+            state = tmp / f"state-{i}"
+            stats = tmp / f"loop-{i}.json"
+            port = free_port(socket.SOCK_STREAM)
+            web_args = ["--web", f"127.0.0.1:{port}"] if web else ["--no-web"]
+            command = [
+                *(sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-tlog"),
+                *("--no-board-log", "--state-dir", str(state), "--loop-stats", str(stats)),
+                *("--gcs", f"tcpin:127.0.0.1:{free_port(socket.SOCK_STREAM)}"),
+                *web_args,
+            ]
+            child = stack.enter_context(running_child(command))
+            url = None
+            for line in child.banner:
+                match = re.search(r"web:\s+(http://\S+)", line)
+                if match:
+                    url = match.group(1)
+            if web and url is None:
+                raise RuntimeError(f"rover sitl served no page: {child.banner}")
+            found.append(Vehicle(label, child, url, stats))
+        yield found
+
+
+def _spread(values: Sequence[float], unit: str = "ms") -> str:
+    if not values:
+        return "none measured"
+    ordered = sorted(values)
+    middle = f"95th percentile {ordered[int(0.95 * (len(ordered) - 1))]:5.0f}"
+    if len(ordered) < 20:
+        middle = f"min {ordered[0]:5.0f}"
+    return (
+        f"median {statistics.median(ordered):5.0f} {unit}, {middle} {unit}, "
+        f"max {ordered[-1]:5.0f} {unit} ({len(ordered)} values)"
+    )
+
+
+def _loop_table(rows: Sequence[tuple[Vehicle, dict[str, float]]]) -> list[str]:
+    head = (
+        f"  {'vehicle':<24}{'CPU':>7}{'rate':>10}{'vs 50 Hz':>10}{'p50':>8}{'p99':>8}"
+        f"{'max':>9}{'overruns':>9}{'min 1 s':>9}"
+    )
+    lines = [head]
+    for v, s in rows:
+        lines.append(
+            f"  {v.label:<24}{100 * v.cpu_share:>6.2f}%{s['rate_hz']:>7.2f} Hz"
+            f"{s['rate_hz'] / LOOP_HZ - 1:>+9.2%} {s['lateness_p50_ms']:>6.2f}ms"
+            f"{s['lateness_p99_ms']:>6.2f}ms{s['lateness_max_ms']:>7.2f}ms"
+            f"{s['overruns']:>9.0f}{s['min_rate_1s_hz']:>6.1f} Hz"
+        )
+    return lines
+
+
+#: The page's own marks (ms since its navigation began), in order.
+MARKS = ("html", "config", "socket", "state", "ready", "vehicle")
+_marks: list[dict[str, float]] = []
+
+
+def _loop_ratio(label: str, web: dict[str, float], off: dict[str, float]) -> str:
+    p99 = web["lateness_p99_ms"] / off["lateness_p99_ms"]
+    return (
+        f"  loop with {label} / web off: rate x{web['rate_hz'] / off['rate_hz']:.4f}, "
+        f"p99 x{p99:.2f}, overruns {web['overruns']:.0f} vs {off['overruns']:.0f}"
+    )
+
+
+def _open(browser: Any, url: str) -> tuple[Any, float]:
+    """A new page at ``url``, once it is ready with the vehicle shown; seconds it took."""
+    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    began = time.monotonic()
+    page.goto(url)
+    page.wait_for_function(_READY, timeout=READY_S * 1000)
+    took = time.monotonic() - began
+    marks = page.evaluate(
+        "() => ({html: performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd,"
+        " ...window.rover.marks})"
+    )
+    _marks.append(marks)
+    return page, took
+
+
+def _marks_line() -> str:
+    """The median of each mark over every page opened so far."""
+    parts = []
+    for name in MARKS:
+        values = [m[name] for m in _marks if name in m]
+        if values:
+            parts.append(f"{name} {statistics.median(values):.0f}")
+    return "  median marks, ms since navigation: " + ", ".join(parts)
+
+
+def cost_and_freshness(browser: Any, seconds: float) -> tuple[list[str], list[float]]:
+    """Sections 1 and 2; and the usable-after of the one page (a cold station)."""
+    specs = [("web off (--no-web)", False), ("web on, no page", True), ("web on, 1 page", True)]
+    with (
+        tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
+        vehicles(Path(tmp), specs) as (off, idle, one),
+    ):
+        assert one.url is not None
+        time.sleep(SETTLE_S)  # the stations have heard their vehicles, and stopped streams
+        page, usable_s = _open(browser, one.url)
+        for v in (off, idle, one):
+            v.start_window()
+        page.wait_for_timeout(seconds * 1000)
+        for v in (off, idle, one):
+            v.end_window()
+        lags: list[float] = page.evaluate("() => window.rover.lagMs")
+        ages: list[float] = page.evaluate("() => window.rover.ageMs")
+        page.close()
+        rows = [(v, v.stop()) for v in (off, idle, one)]
+    base = off.cpu_share
+    lines = [
+        f"1. the station's cost: three rover sitl at 1x at once, {seconds:g} s window ({_load()})",
+        *_loop_table(rows),
+        f"  the station, no page:  {100 * (idle.cpu_share - base):+6.2f} % of a core "
+        f"(vehicle x{idle.cpu_share / base:.3f}; target: next to nothing)",
+        f"  the station, 1 page:   {100 * (one.cpu_share - base):+6.2f} % of a core "
+        f"(vehicle x{one.cpu_share / base:.3f}; target: at most 3 %)",
+        _loop_ratio("1 page", rows[2][1], rows[0][1]),
+        "2. freshness of the one page",
+        f"  position lag vs SYSTEM_TIME: {_spread(lags[-100:])} (target 150 ms)",
+        f"  position age since the station got it: {_spread(ages[-100:])}",
+    ]
+    return lines, [usable_s]
+
+
+def usable_after(browser: Any, opens: int) -> list[float]:
+    """Section 3: pages opened one after another on a station gone idle each time."""
+    times: list[float] = []
+    with (
+        tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
+        vehicles(Path(tmp), [("web on", True)]) as (vehicle,),
+    ):
+        assert vehicle.url is not None
+        for _ in range(opens):
+            time.sleep(COLD_S)  # no page for longer than the station keeps the streams
+            page, took = _open(browser, vehicle.url)
+            times.append(took)
+            page.close()
+    return times
+
+
+def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
+    """Section 4: ``count`` pages on one vehicle beside one without the web."""
+    specs = [("web off (--no-web)", False), (f"web on, {count} pages", True)]
+    with (
+        tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
+        vehicles(Path(tmp), specs) as (off, web),
+    ):
+        assert web.url is not None
+        time.sleep(SETTLE_S)
+        pages = [_open(browser, web.url)[0] for _ in range(count)]
+        counts0 = [p.evaluate("() => window.rover.stateCount") for p in pages]
+        began = time.monotonic()
+        for v in (off, web):
+            v.start_window()
+        pages[0].wait_for_timeout(seconds * 1000)
+        for v in (off, web):
+            v.end_window()
+        counts = [p.evaluate("() => window.rover.stateCount") for p in pages]
+        elapsed = time.monotonic() - began
+        for p in pages:
+            p.close()
+        rows = [(v, v.stop()) for v in (off, web)]
+    rates = [(b - a) / elapsed for a, b in zip(counts0, counts, strict=True)]
+    return [
+        f"4. {count} pages open at once on one vehicle, beside one without the web, "
+        f"{seconds:g} s window ({_load()})",
+        *_loop_table(rows),
+        f"  states a second on each page: min {min(rates):.1f}, median "
+        f"{statistics.median(rates):.1f}, max {max(rates):.1f} (target: every one >= 10)",
+        f"  the station with {count} pages: {100 * (web.cpu_share - off.cpu_share):+6.2f} % "
+        "of a core",
+        _loop_ratio(f"{count} pages", rows[1][1], rows[0][1]),
+    ]
+
+
+def ardupilot_lag(browser: Any, seconds: float) -> str:
+    from bench.conformance.peers import ardupilot
+
+    port = free_port(socket.SOCK_STREAM)
+    with (
+        ardupilot(1, 82) as peer,
+        running_child(
+            [
+                *(sys.executable, "-m", "rover", "web", peer.url),
+                *("--listen", f"127.0.0.1:{port}", "--tiles", "none"),
+            ]
+        ),
+    ):
+        page, _ = _open(browser, f"http://127.0.0.1:{port}/")
+        page.wait_for_timeout(seconds * 1000)
+        lags: list[float] = page.evaluate("() => window.rover.lagMs")
+        page.close()
+    return f"  ArduPilot Rover's SITL through rover web, lag vs SYSTEM_TIME: {_spread(lags[-100:])}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.web", description=__doc__)
+    parser.add_argument("--seconds", type=float, default=20.0, help="each window (default 20)")
+    parser.add_argument("--pages", type=int, default=20, help="pages at once (default 20)")
+    parser.add_argument("--opens", type=int, default=3, help="cold page opens (default 3)")
+    parser.add_argument("--ardupilot", action="store_true", help="also the lag on ArduPilot")
+    args = parser.parse_args(argv)
+    if not args.seconds >= 2 or args.pages < 1 or args.opens < 0:
+        parser.error("--seconds must be at least 2, --pages at least 1, --opens at least 0")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            lines, usable = cost_and_freshness(browser, args.seconds)
+            print("\n".join(lines), flush=True)
+            usable += usable_after(browser, args.opens)
+            print(
+                f"3. page usable after opening it (ready, the vehicle on the map; the "
+                f"station idle before): {_spread([1000 * s for s in usable])} (target "
+                f"1000 ms; {_load()})",
+                flush=True,
+            )
+            print(_marks_line(), flush=True)
+            print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
+            if args.ardupilot:
+                print(ardupilot_lag(browser, args.seconds), flush=True)
+        finally:
+            browser.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
