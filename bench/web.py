@@ -53,7 +53,8 @@ __all__ = ["main"]
 
 CHROMIUM = "/usr/bin/chromium"
 SETTLE_S = 3.0
-READY_S = 30.0
+READY_S = 60.0
+LAPTOP = {"width": 1280, "height": 800}
 LOOP_HZ = 50.0
 #: The station's streams stop this long after its last page closes (webstation.gcs's
 #: IDLE_AFTER_S), plus a margin: a page opened after it finds them stopped.
@@ -172,8 +173,9 @@ def _loop_ratio(label: str, web: dict[str, float], off: dict[str, float]) -> str
 
 
 def _open(browser: Any, url: str) -> tuple[Any, float]:
-    """A new page at ``url``, once it is ready with the vehicle shown; seconds it took."""
-    page = browser.new_page(viewport={"width": 1280, "height": 800})
+    """A new page at ``url`` (of a browser, or of a context), once it is ready with the
+    vehicle shown; seconds it took."""
+    page = browser.new_page(**({"viewport": LAPTOP} if hasattr(browser, "contexts") else {}))
     began = time.monotonic()
     page.goto(url)
     page.wait_for_function(_READY, timeout=READY_S * 1000)
@@ -256,7 +258,8 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
     ):
         assert web.url is not None
         time.sleep(SETTLE_S)
-        pages = [_open(browser, web.url)[0] for _ in range(count)]
+        context = browser.new_context(viewport=LAPTOP)  # tabs of one window, as a person opens
+        pages = [_open(context, web.url)[0] for _ in range(count)]
         counts0 = [p.evaluate("() => window.rover.stateCount") for p in pages]
         began = time.monotonic()
         for v in (off, web):
@@ -266,8 +269,7 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
             v.end_window()
         counts = [p.evaluate("() => window.rover.stateCount") for p in pages]
         elapsed = time.monotonic() - began
-        for p in pages:
-            p.close()
+        context.close()
         rows = [(v, v.stop()) for v in (off, web)]
     rates = [(b - a) / elapsed for a, b in zip(counts0, counts, strict=True)]
     return [

@@ -56,6 +56,7 @@ __all__ = [
     "SONAR_LABELS",
     "STATUSTEXT_LINES",
     "MonitorState",
+    "TextLine",
     "is_vehicle_heartbeat",
 ]
 
@@ -157,7 +158,10 @@ _SONAR_PER_LINE = 4
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
-class _Text:
+class TextLine:
+    """One STATUSTEXT line (a long text's chunks joined), ``number`` counting from 1."""
+
+    number: int
     severity: int
     text: str
     id: int
@@ -180,7 +184,9 @@ def _finite(*values: float) -> bool:
 class MonitorState:
     """The live view of one vehicle: ``sysid``, or the first one heard (see the module doc)."""
 
-    def __init__(self, sysid: int | None = None) -> None:
+    def __init__(self, sysid: int | None = None, *, text_lines: int = STATUSTEXT_LINES) -> None:
+        """``text_lines``: the STATUSTEXT lines kept (the render shows the last
+        ``STATUSTEXT_LINES``; a page's log keeps more)."""
         if sysid is not None and not 1 <= sysid <= 255:
             raise ValueError(f"sysid must be 1…255, not {sysid!r}")
         self._sysid = sysid
@@ -196,7 +202,8 @@ class MonitorState:
         self._nav: NavControllerOutput | None = None
         self._hud: VfrHud | None = None
         self._sonar: dict[int, DistanceSensor] = {}
-        self._texts: deque[_Text] = deque(maxlen=STATUSTEXT_LINES)
+        self._texts: deque[TextLine] = deque(maxlen=max(text_lines, STATUSTEXT_LINES))
+        self._text_number = 0
         self._ignored = 0
         self._dropped = 0
 
@@ -209,6 +216,47 @@ class MonitorState:
     def ignored(self) -> int:
         """Frames from other systems or components."""
         return self._ignored
+
+    # The latest of each message that passed the checks (None: none yet), for a view
+    # that draws them (the web station's) rather than words them.
+
+    @property
+    def heartbeat(self) -> Heartbeat | None:
+        return self._heartbeat
+
+    @property
+    def heartbeat_s(self) -> float | None:
+        """When the last vehicle heartbeat arrived (``now`` of its frame)."""
+        return self._heartbeat_s
+
+    @property
+    def position(self) -> GlobalPositionInt | None:
+        return self._position
+
+    @property
+    def gps(self) -> GpsRawInt | None:
+        return self._gps
+
+    @property
+    def ekf(self) -> EkfStatusReport | None:
+        return self._ekf
+
+    @property
+    def mission(self) -> MissionCurrent | None:
+        return self._mission
+
+    @property
+    def nav(self) -> NavControllerOutput | None:
+        return self._nav
+
+    @property
+    def hud(self) -> VfrHud | None:
+        return self._hud
+
+    @property
+    def texts(self) -> tuple[TextLine, ...]:
+        """The STATUSTEXT lines kept, oldest first."""
+        return tuple(self._texts)
 
     @property
     def dropped(self) -> int:
@@ -329,15 +377,23 @@ class MonitorState:
             and message.chunk_seq == last.chunk_seq + 1
         ):
             # The next chunk of a long text: append it to the line.
-            self._texts[-1] = _Text(
+            self._texts[-1] = TextLine(
+                number=last.number,
                 severity=last.severity,
                 text=last.text + text,
                 id=last.id,
                 chunk_seq=message.chunk_seq,
             )
             return
+        self._text_number += 1
         self._texts.append(
-            _Text(severity=message.severity, text=text, id=message.id, chunk_seq=message.chunk_seq)
+            TextLine(
+                number=self._text_number,
+                severity=message.severity,
+                text=text,
+                id=message.id,
+                chunk_seq=message.chunk_seq,
+            )
         )
 
     # -- out --------------------------------------------------------------------------
@@ -364,7 +420,7 @@ class MonitorState:
             lines.append(self._line("Messages", NOT_RECEIVED))
         else:
             lines.append("Messages")
-            for entry in self._texts:
+            for entry in list(self._texts)[-STATUSTEXT_LINES:]:
                 lines.append(f"  [{self._severity_name(entry.severity)}] {entry.text}")
         return lines
 

@@ -2,11 +2,17 @@
 
 Theory of operation
 -------------------
+:class:`GcsLink` is what every ground station of the project shares, these commands'
+and the web station's (:mod:`webstation.gcs`): it opens one link URL with
+:class:`~mavlink_bridge.links.LinkHub`, speaks as a ground station (system 255,
+component 190 like QGroundControl, unless told otherwise) through one
+:class:`~mavlink_bridge.codec.Codec` per channel (signing every frame and refusing
+those not signed well when given a signing key), and sends a GCS HEARTBEAT (type 6,
+autopilot 8) on every channel at 1 Hz and at once to a new one, so that a vehicle
+listening with udpin learns where we are and counts us as its operator.
+
 :class:`ClientShell` is the only part of those commands that touches sockets or the
-clock. It opens one link URL with :class:`~mavlink_bridge.links.LinkHub`, speaks as a
-ground station (system 255, component 190 like QGroundControl, unless told otherwise),
-and sends a GCS HEARTBEAT (type 6, autopilot 8) on every channel at 1 Hz, so that a
-vehicle listening with udpin learns where we are and counts us as its operator.
+clock: a :class:`GcsLink` and a loop that drives one machine.
 
 It drives one sans-IO *machine* at a time, anything with the
 :class:`~mavlink_bridge.service.Service` shape (the mission transfers, the monitor's
@@ -35,6 +41,7 @@ from mavlink_bridge.links import LinkHub, LinkUrl
 from mavlink_bridge.messages import Heartbeat, Message
 from mavlink_bridge.monitor import is_vehicle_heartbeat
 from mavlink_bridge.service import Outgoing
+from mavlink_bridge.signing import Signing, Verdict
 from rover.options import GCS_SYSTEM
 
 __all__ = [
@@ -43,6 +50,7 @@ __all__ = [
     "GCS_SYSTEM",
     "HEARTBEAT_PERIOD_S",
     "ClientShell",
+    "GcsLink",
     "Machine",
     "VehicleId",
     "VehicleWaiter",
@@ -114,6 +122,120 @@ class VehicleWaiter:
         return None
 
 
+class GcsLink:
+    """One link URL as a ground station (see the module doc): ``await open()``, then
+    :meth:`send` and :meth:`heartbeat`; ``on_frames(channel, frames, now)`` gets the
+    frames of every chunk that arrives (with signing, only those signed well), and
+    ``on_up(channel)`` hears of a new channel after its heartbeat went out."""
+
+    def __init__(
+        self,
+        url: LinkUrl,
+        on_frames: Callable[[str, list[Frame], float], None],
+        *,
+        source_system: int = GCS_SYSTEM,
+        source_component: int = GCS_COMPONENT,
+        signing: Signing | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        on_up: Callable[[str], None] | None = None,
+    ) -> None:
+        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
+            raise ValueError(f"bad source ids {source_system}/{source_component}")
+        self.url = url
+        self.source_system = source_system
+        self.source_component = source_component
+        self._on_frames = on_frames
+        self._on_up = on_up
+        self._signing = signing
+        self._clock = clock
+        self._hub: LinkHub | None = None
+        self._codecs: dict[str, Codec] = {}
+        self._link_ids = 0
+        self.heartbeat_due_s = clock()
+        self.frames_in = 0
+        self.frames_out = 0
+        self.send_failures = 0
+        self.refused_unsigned = 0
+
+    async def open(self) -> None:
+        """Open the link; OSError (naming the URL) if it cannot be opened."""
+        hub = LinkHub(self._on_data, self._on_channel)
+        try:
+            await hub.open(self.url)
+        except BaseException:
+            await hub.close()
+            raise
+        self._hub = hub
+        self.heartbeat_due_s = self._clock()
+
+    async def close(self) -> None:
+        hub, self._hub = self._hub, None
+        if hub is not None:
+            await hub.close()
+
+    @property
+    def is_open(self) -> bool:
+        return self._hub is not None
+
+    def heartbeat(self, now: float) -> None:
+        """The GCS HEARTBEAT on every channel if it is due (then due a period later)."""
+        if now >= self.heartbeat_due_s:
+            self.send(Outgoing(message=GCS_HEARTBEAT))
+            following = self.heartbeat_due_s + HEARTBEAT_PERIOD_S
+            self.heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+
+    def send(self, outgoing: Outgoing) -> None:
+        """On the channel it names, or on every channel; never blocks."""
+        hub = self._hub
+        if hub is None:
+            return
+        channels = hub.channels if outgoing.to is None else (outgoing.to,)
+        for channel in channels:
+            if not self._encode_and_send(hub, channel, outgoing.message):
+                self.send_failures += 1
+
+    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> bool:
+        if self._signing is not None:
+            self._signing.observe_clock(time.time_ns() // 1000)
+        try:
+            data = self._codec(channel).encode(message)
+        except ValueError:
+            return False
+        self.frames_out += 1
+        return hub.send(channel, data)
+
+    def _codec(self, channel: str) -> Codec:
+        codec = self._codecs.get(channel)
+        if codec is None:
+            signer = None
+            if self._signing is not None:
+                signer = self._signing.signer(self._link_ids % 256)
+                self._link_ids += 1
+            codec = Codec(self.source_system, self.source_component, signer)
+            self._codecs[channel] = codec
+        return codec
+
+    def _on_data(self, channel: str, data: bytes) -> None:
+        frames = self._codec(channel).parse(data)
+        signing = self._signing
+        if signing is not None:
+            accepted = [f for f in frames if signing.verify(f.raw) is Verdict.ACCEPTED]
+            self.refused_unsigned += len(frames) - len(accepted)
+            frames = accepted
+        self.frames_in += len(frames)
+        self._on_frames(channel, frames, self._clock())
+
+    def _on_channel(self, channel: str, up: bool) -> None:
+        if not up:
+            self._codecs.pop(channel, None)
+            return
+        if self._hub is not None:
+            # A new peer (udpin, tcp reconnect) hears who we are at once.
+            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)
+        if self._on_up is not None:
+            self._on_up(channel)
+
+
 class ClientShell:
     """One ground-station connection: ``async with ClientShell(url) as shell: ...``.
 
@@ -128,31 +250,20 @@ class ClientShell:
         source_component: int = GCS_COMPONENT,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not 1 <= source_system <= 255 or not 0 <= source_component <= 255:
-            raise ValueError(f"bad source ids {source_system}/{source_component}")
-        self._url = url
-        self._source_system = source_system
-        self._source_component = source_component
+        self._link = GcsLink(
+            url,
+            self._on_frames,
+            source_system=source_system,
+            source_component=source_component,
+            clock=clock,
+        )
         self._clock = clock
-        self._hub: LinkHub | None = None
-        self._codecs: dict[str, Codec] = {}
         self._machine: Machine | None = None
         self._wakeup = asyncio.Event()
-        self._heartbeat_due_s = clock()
-        self.frames_in = 0
-        self.frames_out = 0
-        self.send_failures = 0
 
     async def __aenter__(self) -> ClientShell:
         """Open the link; OSError (naming the URL) if it cannot be opened."""
-        hub = LinkHub(self._on_data, self._on_channel)
-        try:
-            await hub.open(self._url)
-        except BaseException:
-            await hub.close()
-            raise
-        self._hub = hub
-        self._heartbeat_due_s = self._clock()
+        await self._link.open()
         return self
 
     async def __aexit__(
@@ -161,17 +272,27 @@ class ClientShell:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        hub, self._hub = self._hub, None
-        if hub is not None:
-            await hub.close()
+        await self._link.close()
 
     @property
     def source_system(self) -> int:
-        return self._source_system
+        return self._link.source_system
 
     @property
     def source_component(self) -> int:
-        return self._source_component
+        return self._link.source_component
+
+    @property
+    def frames_in(self) -> int:
+        return self._link.frames_in
+
+    @property
+    def frames_out(self) -> int:
+        return self._link.frames_out
+
+    @property
+    def send_failures(self) -> int:
+        return self._link.send_failures
 
     def now(self) -> float:
         return self._clock()
@@ -186,7 +307,7 @@ class ClientShell:
         self, machine: Machine, *, until: Callable[[], bool], timeout_s: float | None = None
     ) -> bool:
         """Drive ``machine`` until ``until()`` (True) or ``timeout_s`` have passed (False)."""
-        if self._hub is None:
+        if not self._link.is_open:
             raise RuntimeError("the shell is not open (use it with async with)")
         self._machine = machine
         end_s = None if timeout_s is None else self._clock() + timeout_s
@@ -198,7 +319,7 @@ class ClientShell:
                     return True
                 if end_s is not None and now >= end_s:
                     return False
-                wake = [self._heartbeat_due_s, machine.next_deadline(), end_s]
+                wake = [self._link.heartbeat_due_s, machine.next_deadline(), end_s]
                 delay_s = min(w for w in wake if w is not None) - self._clock()
                 self._wakeup.clear()
                 if delay_s > 0:
@@ -212,53 +333,16 @@ class ClientShell:
     # -- inside -----------------------------------------------------------------------
 
     def _step(self, machine: Machine, now: float) -> None:
-        if now >= self._heartbeat_due_s:
-            self._send(Outgoing(message=GCS_HEARTBEAT), now)
-            following = self._heartbeat_due_s + HEARTBEAT_PERIOD_S
-            self._heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+        self._link.heartbeat(now)
         deadline = machine.next_deadline()
         if deadline is not None and now >= deadline:
             machine.on_timer(now)
         for outgoing in machine.messages_to_send(now):
-            self._send(outgoing, now)
+            self._link.send(outgoing)
 
-    def _send(self, outgoing: Outgoing, now: float) -> None:
-        hub = self._hub
-        if hub is None:
-            return
-        channels = hub.channels if outgoing.to is None else (outgoing.to,)
-        for channel in channels:
-            if not self._encode_and_send(hub, channel, outgoing.message):
-                self.send_failures += 1
-
-    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> bool:
-        try:
-            data = self._codec(channel).encode(message)
-        except ValueError:
-            return False
-        self.frames_out += 1
-        return hub.send(channel, data)
-
-    def _codec(self, channel: str) -> Codec:
-        codec = self._codecs.get(channel)
-        if codec is None:
-            codec = Codec(self._source_system, self._source_component)
-            self._codecs[channel] = codec
-        return codec
-
-    def _on_data(self, channel: str, data: bytes) -> None:
-        frames = self._codec(channel).parse(data)
-        self.frames_in += len(frames)
+    def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machine = self._machine
         if machine is not None:
-            now = self._clock()
             for frame in frames:
                 machine.receive(frame, channel, now)
         self._wakeup.set()
-
-    def _on_channel(self, channel: str, up: bool) -> None:
-        if not up:
-            self._codecs.pop(channel, None)
-        elif self._hub is not None:
-            # A new peer (udpin, tcp reconnect) hears who we are at once.
-            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)

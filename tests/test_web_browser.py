@@ -159,26 +159,36 @@ def reset_vehicle(page: Page) -> None:
         page.wait("() => document.body.dataset.armed === 'no'")
 
 
+def tap_map(page: Page, offsets: list[tuple[int, int]], *, at_rover: bool = False) -> None:
+    """Tap the map at each (dx, dy) pixels from its centre: a touch on a phone's page, a
+    click on a laptop's. ``at_rover``: first centre on the rover at zoom 19 (about
+    0.23 m a pixel: 70 px is 16 m)."""
+    p = page.page
+    if at_rover:
+        p.evaluate(
+            "() => window.rover.map.setView(window.rover.vehicleMarker.getLatLng(), 19,"
+            " {animate: false})"
+        )
+    box = p.locator("#map").bounding_box()
+    assert box is not None
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    for dx, dy in offsets:
+        if p.viewport_size == PHONE:
+            p.touchscreen.tap(cx + dx, cy + dy)
+        else:
+            p.mouse.click(cx + dx, cy + dy)
+
+
+SQUARE = [(70, -70), (70, 70), (-70, 70)]  # three waypoints, legs of about 16 m
+
+
 def fly_mission(page: Page, shots: Path, name: str) -> None:
     """Three waypoints tapped on the map, uploaded, armed, started, seen complete."""
     reset_vehicle(page)
     p = page.page
     p.locator(".tab[data-tab=plan]").click()
     p.locator("#clear-btn").click()
-    # Zoom 19 at the rover (about 0.23 m a pixel): legs of about 16 m.
-    p.evaluate(
-        "() => window.rover.map.setView(window.rover.vehicleMarker.getLatLng(), 19,"
-        " {animate: false})"
-    )
-    box = p.locator("#map").bounding_box()
-    assert box is not None
-    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-    step = 70
-    for dx, dy in ((step, -step), (step, step), (-step, step)):
-        if p.viewport_size == PHONE:
-            p.touchscreen.tap(cx + dx, cy + dy)
-        else:
-            p.mouse.click(cx + dx, cy + dy)
+    tap_map(page, SQUARE, at_rover=True)
     page.wait("() => window.rover.rows.length === 3")
     assert p.locator("#plan-list li").count() == 3
     p.locator("#upload-btn").click()
@@ -209,9 +219,7 @@ def test_mission_by_taps_laptop(open_page: Any, shots: Path) -> None:
     p.locator("#mode-select").select_option(label="MANUAL")  # the mode list
     page.wait("() => document.body.dataset.mode === 'MANUAL'")
     p.locator("#goto-btn").click()  # go here: a tap on the map, confirmed, is GUIDED
-    box = p.locator("#map").bounding_box()
-    assert box is not None
-    p.mouse.click(box["x"] + box["width"] / 2 + 60, box["y"] + box["height"] / 2)
+    tap_map(page, [(60, 0)])
     confirm(page)
     page.wait("() => document.body.dataset.mode === 'GUIDED'")
     page.wait("() => window.rover.state.speed_mps > 0.2")  # and it drives there
@@ -281,19 +289,15 @@ def test_plan_file_opened_and_uploaded(open_page: Any, shots: Path, tmp_path: Pa
     assert rows[1]["hold_s"] == 2
     p.screenshot(path=str(shots / "phone-plan-file.png"))
     # A fence (an inclusion polygon round the rover) and a rally point, tapped and sent.
-    box = p.locator("#map").bounding_box()
-    assert box is not None
-    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     p.locator("#plan-kind .btn[data-plan='1']").click()
     p.locator("#clear-btn").click()
-    for dx, dy in ((0, -120), (120, 100), (-120, 100)):
-        p.touchscreen.tap(cx + dx, cy + dy)
+    tap_map(page, [(0, -120), (120, 100), (-120, 100)])
     page.wait("() => window.rover.fence.length === 3")
     p.locator("#upload-btn").click()
     plan_status(page, "^Uploaded 3 items \\(fence\\)")
     p.locator("#plan-kind .btn[data-plan='2']").click()
     p.locator("#clear-btn").click()
-    p.touchscreen.tap(cx + 40, cy + 40)
+    tap_map(page, [(40, 40)])
     page.wait("() => window.rover.rally.length === 1")
     p.locator("#upload-btn").click()
     plan_status(page, "^Uploaded 1 item \\(rally\\)")
@@ -393,15 +397,7 @@ def test_ardupilot_sitl(browser: Any, shots: Path) -> None:
             assert "no descriptions for this vehicle" in p.locator("#param-status").inner_text()
             p.locator(".tab[data-tab=plan]").click()
             p.locator("#clear-btn").click()
-            p.evaluate(
-                "() => window.rover.map.setView(window.rover.vehicleMarker.getLatLng(), 19,"
-                " {animate: false})"
-            )
-            box = p.locator("#map").bounding_box()
-            assert box is not None
-            cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
-            for dx, dy in ((70, -70), (70, 70), (-70, 70)):
-                p.mouse.click(cx + dx, cy + dy)
+            tap_map(page, SQUARE, at_rover=True)
             p.locator("#upload-btn").click()
             plan_status(page, "^Uploaded 3 items")
             for _ in range(20):  # ArduPilot refuses to arm until its EKF has settled

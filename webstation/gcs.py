@@ -3,11 +3,11 @@
 Theory of operation
 -------------------
 :class:`GroundStation` is a MAVLink ground station like ``rover monitor`` or
-``rover mission``, never a way into the vehicle's internals: it opens one link URL with
-:class:`~mavlink_bridge.links.LinkHub`, speaks as system ``system_id`` / component
-``component_id`` (255/190 by default, QGroundControl's), signs every frame and refuses
-unsigned or badly signed ones when given a signing key, and sends a GCS HEARTBEAT at
-1 Hz on every channel.
+``rover mission``, never a way into the vehicle's internals, on the same link side as
+theirs (:class:`rover.client_shell.GcsLink`): one link URL, system ``system_id`` /
+component ``component_id`` (255/190 by default, QGroundControl's), every frame signed
+and unsigned or badly signed ones refused when given a signing key, and a GCS
+HEARTBEAT at 1 Hz on every channel.
 
 What it knows and does is in sans-IO machines it drives, all fed every frame:
 
@@ -49,12 +49,13 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
 from autopilot.mission import Mission
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.links import LinkHub, LinkUrl
-from mavlink_bridge.messages import CommandLong, Heartbeat, Message, RequestDataStream
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.links import LinkUrl
+from mavlink_bridge.messages import CommandLong, RequestDataStream
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
 from mavlink_bridge.service import Outgoing
-from mavlink_bridge.signing import Signing, Verdict
+from mavlink_bridge.signing import Signing
+from rover.client_shell import GCS_COMPONENT, GCS_HEARTBEAT, GCS_SYSTEM, GcsLink
 from webstation.command_client import CommandClient, CommandOp
 from webstation.log_client import LogFetcher, LogLister
 from webstation.param_client import ParamClient, ParamOp
@@ -72,23 +73,12 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-GCS_SYSTEM = 255
-GCS_COMPONENT = 190
-HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 10.0
 #: How long after the last watcher left the streams are stopped (a page reloading
 #: comes back well within it, and finds them running).
 IDLE_AFTER_S = 5.0
 #: How long a mission transfer waits for the one running before it is refused.
 TRANSFER_WAIT_S = 15.0
-GCS_HEARTBEAT = Heartbeat(
-    type=6,  # MAV_TYPE_GCS
-    autopilot=8,  # MAV_AUTOPILOT_INVALID
-    base_mode=0,
-    custom_mode=0,
-    system_status=4,
-    mavlink_version=3,
-)
 #: The messages the page shows (MAVLink ids) and the rates it asks for them at. The
 #: heading is GLOBAL_POSITION_INT's (ATTITUDE would double the position's traffic).
 MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
@@ -145,12 +135,18 @@ class GroundStation:
         signing: Signing | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
-            raise ValueError(f"bad source ids {system_id}/{component_id}")
+        self._link = GcsLink(
+            url,
+            self._on_frames,
+            source_system=system_id,
+            source_component=component_id,
+            signing=signing,
+            clock=clock,
+            on_up=self._on_up,
+        )
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
-        self._signing = signing
         self._clock = clock
         self.view = VehicleView(sysid)
         self.params: ParamClient | None = None
@@ -160,19 +156,12 @@ class GroundStation:
         self._log_transfer: LogLister | LogFetcher | None = None
         self._log_lock = asyncio.Lock()
         self._waiters: list[tuple[Any, asyncio.Future[Any]]] = []
-        self._hub: LinkHub | None = None
-        self._codecs: dict[str, Codec] = {}
-        self._link_ids = 0
         self._wakeup = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
-        self._heartbeat_due_s = 0.0
         self._streams_due_s: float | None = None
         self._watchers = 0
         #: When the streams are to be stopped (None: asked for, or stopped already).
         self._idle_due_s: float | None = None
-        self.frames_in = 0
-        self.frames_out = 0
-        self.refused_unsigned = 0
         self.listeners: list[Callable[[Frame], None]] = []
 
     async def __aenter__(self) -> GroundStation:
@@ -184,14 +173,7 @@ class GroundStation:
 
     async def start(self) -> None:
         """Open the link (OSError naming the URL if it cannot) and start the loop task."""
-        hub = LinkHub(self._on_data, self._on_channel)
-        try:
-            await hub.open(self.url)
-        except BaseException:
-            await hub.close()
-            raise
-        self._hub = hub
-        self._heartbeat_due_s = self._clock()
+        await self._link.open()
         self._task = asyncio.get_running_loop().create_task(self._run(), name="webstation-gcs")
 
     async def close(self) -> None:
@@ -200,9 +182,7 @@ class GroundStation:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-        hub, self._hub = self._hub, None
-        if hub is not None:
-            await hub.close()
+        await self._link.close()
         for _, future in self._waiters:
             if not future.done():
                 future.set_exception(ConnectionError("the ground station closed"))
@@ -210,6 +190,18 @@ class GroundStation:
 
     def now(self) -> float:
         return self._clock()
+
+    @property
+    def frames_in(self) -> int:
+        return self._link.frames_in
+
+    @property
+    def frames_out(self) -> int:
+        return self._link.frames_out
+
+    @property
+    def refused_unsigned(self) -> int:
+        return self._link.refused_unsigned
 
     def watch(self, watching: bool) -> None:
         """One more watcher (``True``: a page opened) or one fewer: the telemetry streams
@@ -366,7 +358,7 @@ class GroundStation:
                 self._step(now)
             except Exception:  # a machine's fault must not end the station
                 _log.exception("ground station step failed")
-            wake = [self._heartbeat_due_s, now + _MAX_WAKE_S]
+            wake = [self._link.heartbeat_due_s, now + _MAX_WAKE_S]
             if self.commands is not None:  # the vehicle heard: its streams' times
                 for due in (self._streams_due_s, self._idle_due_s):
                     if due is not None:
@@ -384,10 +376,7 @@ class GroundStation:
                 await asyncio.sleep(0)
 
     def _step(self, now: float) -> None:
-        if now >= self._heartbeat_due_s:
-            self._send(Outgoing(message=GCS_HEARTBEAT))
-            following = self._heartbeat_due_s + HEARTBEAT_PERIOD_S
-            self._heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+        self._link.heartbeat(now)
         sysid = self.view.sysid
         if sysid is not None and self.commands is None:
             self._found(sysid, now)
@@ -463,45 +452,11 @@ class GroundStation:
     # -- bytes ------------------------------------------------------------------------
 
     def _send(self, outgoing: Outgoing) -> None:
-        hub = self._hub
-        if hub is None:
-            return
-        channels = hub.channels if outgoing.to is None else (outgoing.to,)
-        for channel in channels:
-            self._encode_and_send(hub, channel, outgoing.message)
+        self._link.send(outgoing)
 
-    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> None:
-        if self._signing is not None:
-            self._signing.observe_clock(time.time_ns() // 1000)
-        try:
-            data = self._codec(channel).encode(message)
-        except ValueError:
-            _log.warning("cannot encode %r", message)
-            return
-        self.frames_out += 1
-        hub.send(channel, data)
-
-    def _codec(self, channel: str) -> Codec:
-        codec = self._codecs.get(channel)
-        if codec is None:
-            signer = None
-            if self._signing is not None:
-                signer = self._signing.signer(self._link_ids % 256)
-                self._link_ids += 1
-            codec = Codec(self.system_id, self.component_id, signer)
-            self._codecs[channel] = codec
-        return codec
-
-    def _on_data(self, channel: str, data: bytes) -> None:
-        frames = self._codec(channel).parse(data)
-        now = self._clock()
-        signing = self._signing
+    def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machines = self._machines()
         for frame in frames:
-            if signing is not None and signing.verify(frame.raw) is not Verdict.ACCEPTED:
-                self.refused_unsigned += 1
-                continue
-            self.frames_in += 1
             self.view.receive(frame, now)
             for machine in machines:
                 machine.receive(frame, channel, now)
@@ -509,12 +464,7 @@ class GroundStation:
                 listener(frame)
         self._wakeup.set()
 
-    def _on_channel(self, channel: str, up: bool) -> None:
-        if not up:
-            self._codecs.pop(channel, None)
-            return
-        if self._hub is not None:
-            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)
+    def _on_up(self, channel: str) -> None:
         if self.commands is not None:  # a new link starts at the vehicle's own rates
             now = self._clock()
             if self._watchers:

@@ -25,6 +25,7 @@ the row named. The module is pure: no I/O.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionError, MissionItem, home_item
@@ -110,20 +111,7 @@ def mission_from_editor(
             pending_jumps.append((len(items), number, target, repeat))
             items.append(MissionItem(command=MavCmd.DO_JUMP, frame=MavFrame.MISSION))
         else:
-            items.append(
-                MissionItem(
-                    command=int(_number(row, "command", number)),
-                    frame=int(_number(row, "frame", number, float(MavFrame.MISSION))),
-                    param1=_number(row, "p1", number, 0.0),
-                    param2=_number(row, "p2", number, 0.0),
-                    param3=_number(row, "p3", number, 0.0),
-                    param4=_number(row, "p4", number, 0.0),
-                    x=_number(row, "lat", number, 0.0),
-                    y=_number(row, "lon", number, 0.0),
-                    z=_number(row, "alt_m", number, 0.0),
-                    autocontinue=bool(row.get("autocontinue", True)),
-                )
-            )
+            items.append(_raw_item(row, number, frame=MavFrame.MISSION, autocontinue=True))
         next_index += 1
     for slot, number, target, repeat in pending_jumps:
         if not 1 <= target <= len(rows):
@@ -184,22 +172,7 @@ def editor_from_mission(mission: Mission) -> dict[str, Any]:
             jumps.append((len(rows), item.param1))
             rows.append({"kind": "jump", "target": 0, "repeat": item.param2})
         else:
-            rows.append(
-                {
-                    "kind": "raw",
-                    "command": item.command,
-                    "frame": item.frame,
-                    "p1": item.param1,
-                    "p2": item.param2,
-                    "p3": item.param3,
-                    "p4": item.param4,
-                    "lat": item.x,
-                    "lon": item.y,
-                    "alt_m": item.z,
-                    "autocontinue": item.autocontinue,
-                    "has_position": item.has_position,
-                }
-            )
+            rows.append(_raw_row(item, item.has_position))
         index += 1
     for slot, target in jumps:
         rows[slot]["target"] = item_row.get(int(target), 0)
@@ -221,6 +194,42 @@ def _waypoint_row(item: MissionItem, speed_mps: float | None) -> dict[str, Any]:
     }
 
 
+def _raw_item(row: dict[str, Any], number: int, *, frame: int, autocontinue: bool) -> MissionItem:
+    """A *raw* row as the item it came from (``frame`` and ``autocontinue``: when the
+    row has none)."""
+    return MissionItem(
+        command=int(_number(row, "command", number)),
+        frame=int(_number(row, "frame", number, float(frame))),
+        param1=_number(row, "p1", number, 0.0),
+        param2=_number(row, "p2", number, 0.0),
+        param3=_number(row, "p3", number, 0.0),
+        param4=_number(row, "p4", number, 0.0),
+        x=_number(row, "lat", number, 0.0),
+        y=_number(row, "lon", number, 0.0),
+        z=_number(row, "alt_m", number, 0.0),
+        autocontinue=bool(row.get("autocontinue", autocontinue)),
+    )
+
+
+def _raw_row(item: MissionItem, has_position: bool) -> dict[str, Any]:
+    """An item the editor does not edit, kept as it came (``has_position``: the page
+    draws it on the map)."""
+    return {
+        "kind": "raw",
+        "command": item.command,
+        "frame": item.frame,
+        "p1": item.param1,
+        "p2": item.param2,
+        "p3": item.param3,
+        "p4": item.param4,
+        "lat": item.x,
+        "lon": item.y,
+        "alt_m": item.z,
+        "autocontinue": item.autocontinue,
+        "has_position": has_position,
+    }
+
+
 def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
     """NaN (an unset param) as None: JSON has no NaN."""
     return {
@@ -231,24 +240,24 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
 # -- fence and rally plans ------------------------------------------------------------
 
 _FENCE = 1
-_RALLY = 2
-_FENCE_KINDS = ("vertex", "raw")
-_RALLY_KINDS = ("rally", "raw")
 
 
-def _raw_item(row: dict[str, Any], number: int) -> MissionItem:
-    return MissionItem(
-        command=int(_number(row, "command", number)),
-        frame=int(_number(row, "frame", number, float(MavFrame.GLOBAL))),
-        param1=_number(row, "p1", number, 0.0),
-        param2=_number(row, "p2", number, 0.0),
-        param3=_number(row, "p3", number, 0.0),
-        param4=_number(row, "p4", number, 0.0),
-        x=_number(row, "lat", number, 0.0),
-        y=_number(row, "lon", number, 0.0),
-        z=_number(row, "alt_m", number, 0.0),
-        autocontinue=bool(row.get("autocontinue", False)),
-    )
+@dataclass(frozen=True, slots=True, kw_only=True)
+class _PointKind:
+    """The one kind of point the editor edits in a fence or rally plan."""
+
+    row: str  # the row's kind
+    command: int
+    frame: int
+
+
+#: By plan type: a fence's inclusion polygon vertices, rally points.
+_POINTS = {
+    1: _PointKind(
+        row="vertex", command=MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION, frame=MavFrame.GLOBAL
+    ),
+    2: _PointKind(row="rally", command=MavCmd.NAV_RALLY_POINT, frame=MavFrame.GLOBAL_RELATIVE_ALT),
+}
 
 
 def plan_from_editor(rows: list[dict[str, Any]], plan: int) -> Mission:
@@ -259,7 +268,8 @@ def plan_from_editor(rows: list[dict[str, Any]], plan: int) -> Mission:
     circles, the return point, as downloaded) go back unchanged. Rally: one
     NAV_RALLY_POINT per *rally* row.
     """
-    kinds = _FENCE_KINDS if plan == _FENCE else _RALLY_KINDS
+    point = _POINTS[plan]
+    kinds = (point.row, "raw")
     if not isinstance(rows, list) or len(rows) > _MAX_ROWS:
         raise EditorError(f"the plan must be a list of at most {_MAX_ROWS} rows")
     items: list[MissionItem] = []
@@ -277,27 +287,16 @@ def plan_from_editor(rows: list[dict[str, Any]], plan: int) -> Mission:
             raise EditorError(f"row {number}: kind must be one of {', '.join(kinds)}")
         if row["kind"] == "raw":
             close_polygon()
-            items.append(_raw_item(row, number))
+            items.append(_raw_item(row, number, frame=MavFrame.GLOBAL, autocontinue=False))
             continue
-        position = {"x": _number(row, "lat", number), "y": _number(row, "lon", number)}
-        if row["kind"] == "vertex":
-            polygon.append(
-                MissionItem(
-                    command=MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION,
-                    frame=MavFrame.GLOBAL,
-                    autocontinue=False,
-                    **position,
-                )
-            )
-        else:
-            items.append(
-                MissionItem(
-                    command=MavCmd.NAV_RALLY_POINT,
-                    frame=MavFrame.GLOBAL_RELATIVE_ALT,
-                    autocontinue=False,
-                    **position,
-                )
-            )
+        item = MissionItem(
+            command=point.command,
+            frame=point.frame,
+            autocontinue=False,
+            x=_number(row, "lat", number),
+            y=_number(row, "lon", number),
+        )
+        (polygon if plan == _FENCE else items).append(item)
     close_polygon()
     try:
         return Mission.from_items(items)
@@ -312,28 +311,11 @@ def _fields(item: MissionItem) -> dict[str, Any]:
 def editor_from_plan(mission: Mission, plan: int) -> dict[str, Any]:
     """Rows for a downloaded fence (``plan`` 1) or rally (2) list: inclusion polygon
     vertices and rally points editable, anything else kept as *raw* rows."""
-    rows: list[dict[str, Any]] = []
-    for item in mission.items:
-        position = {"lat": item.x, "lon": item.y}
-        if plan == _FENCE and item.command == MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION:
-            rows.append({"kind": "vertex", **position})
-        elif plan == _RALLY and item.command == MavCmd.NAV_RALLY_POINT:
-            rows.append({"kind": "rally", **position})
-        else:
-            rows.append(
-                {
-                    "kind": "raw",
-                    "command": item.command,
-                    "frame": item.frame,
-                    "p1": item.param1,
-                    "p2": item.param2,
-                    "p3": item.param3,
-                    "p4": item.param4,
-                    "lat": item.x,
-                    "lon": item.y,
-                    "alt_m": item.z,
-                    "autocontinue": item.autocontinue,
-                    "has_position": True,
-                }
-            )
+    point = _POINTS[plan]
+    rows = [
+        {"kind": point.row, "lat": item.x, "lon": item.y}
+        if item.command == point.command
+        else _raw_row(item, True)  # every fence and rally item has a position
+        for item in mission.items
+    ]
     return {"home": None, "rows": [_json_safe(r) for r in rows]}

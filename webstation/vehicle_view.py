@@ -3,14 +3,16 @@
 Theory of operation
 -------------------
 :class:`VehicleView` watches one vehicle exactly as ``rover monitor`` does: it holds a
-:class:`~mavlink_bridge.monitor.MonitorState` (which chooses the vehicle, drops values
-no vehicle can mean, and words the GPS, estimator, battery and link lines), and beside
-it keeps the numbers the map and the status panel need: position, heading, speed, home,
-mission progress, cross-track error, GPS fix, the sonar ring (one DISTANCE_SENSOR per
-orientation 0…7, 45° apart clockwise from forward, as ArduPilot and QGroundControl read
-them), the latest SYSTEM_TIME (for measuring
-the page's lag), and the STATUSTEXT log with increasing ids (so that each page is sent
-only the lines it has not had).
+:class:`~mavlink_bridge.monitor.MonitorState`, which chooses the vehicle, drops values
+no vehicle can mean, words the GPS, estimator, battery and link lines, and keeps the
+latest heartbeat, position, speed, GPS fix, estimator report, mission progress and
+cross-track error, and the STATUSTEXT log with its lines numbered (so that each page is
+sent only the lines it has not had). Beside it the view keeps only what the monitor
+does not: when the position came (its age), the heading from ATTITUDE when the vehicle
+sends it, home, the last waypoint reached, the sonar ring with when each sonar was
+heard (one DISTANCE_SENSOR per orientation 0…7, 45° apart clockwise from forward, as
+ArduPilot and QGroundControl read them), and the latest SYSTEM_TIME (for measuring the
+page's lag).
 
 :meth:`VehicleView.snapshot` is the dict the WebSocket sends ten times a second;
 everything in it is a JSON number, string, bool or None (never NaN). The module reads no
@@ -20,29 +22,21 @@ clock and does no I/O: time is ``now``, monotonic seconds.
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
     DistanceSensor,
-    EkfStatusReport,
     GlobalPositionInt,
-    GpsRawInt,
     Heartbeat,
     HomePosition,
-    MissionCurrent,
     MissionItemReached,
-    NavControllerOutput,
-    Statustext,
     SystemTime,
-    VfrHud,
 )
-from mavlink_bridge.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState
+from mavlink_bridge.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState, TextLine
 
-__all__ = ["LOG_LINES", "MODE_CHOICES", "TextLine", "VehicleView"]
+__all__ = ["LOG_LINES", "MODE_CHOICES", "VehicleView"]
 
 #: STATUSTEXT lines kept for pages that connect later.
 LOG_LINES = 200
@@ -80,45 +74,21 @@ _SONAR_SECTORS = 8
 SONAR_STALE_S = 1.5
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class TextLine:
-    """One STATUSTEXT (chunks joined), numbered from 1 in the order received."""
-
-    id: int
-    severity: int
-    text: str
-
-
 def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
-
-
-def _printable(text: str) -> str:
-    return "".join(c if " " <= c <= "~" else "?" for c in text)
 
 
 class VehicleView:
     """The page's view of one vehicle (``sysid``, or the first one heard)."""
 
     def __init__(self, sysid: int | None = None) -> None:
-        self.monitor = MonitorState(sysid)
-        self._heartbeat: Heartbeat | None = None
-        self._heartbeat_s: float | None = None
-        self._position: GlobalPositionInt | None = None
+        self.monitor = MonitorState(sysid, text_lines=LOG_LINES)
         self._position_s: float | None = None
         self._yaw_deg: float | None = None
-        self._hud: VfrHud | None = None
         self._home: HomePosition | None = None
-        self._mission: MissionCurrent | None = None
         self._reached: int | None = None
-        self._nav: NavControllerOutput | None = None
-        self._gps: GpsRawInt | None = None
-        self._ekf_flags: int | None = None
         self._system_time: SystemTime | None = None
         self._system_time_s: float | None = None
-        self.texts: deque[TextLine] = deque(maxlen=LOG_LINES)
-        self._text_id = 0
-        self._last_chunk: tuple[int, int] | None = None  # (statustext id, chunk_seq)
         self._sonar: dict[int, tuple[DistanceSensor, float]] = {}
         self.frames = 0
 
@@ -128,11 +98,11 @@ class VehicleView:
 
     @property
     def heartbeat(self) -> Heartbeat | None:
-        return self._heartbeat
+        return self.monitor.heartbeat
 
     @property
-    def last_text_id(self) -> int:
-        return self._text_id
+    def texts(self) -> tuple[TextLine, ...]:
+        return self.monitor.texts
 
     def home(self) -> tuple[float, float, float] | None:
         """Home as (lat deg, lon deg, alt m AMSL), once HOME_POSITION came."""
@@ -142,7 +112,8 @@ class VehicleView:
         return h.latitude / _DEG_E7, h.longitude / _DEG_E7, h.altitude / 1000
 
     def connected(self, now: float) -> bool:
-        return self._heartbeat_s is not None and now - self._heartbeat_s < LINK_LOST_S
+        heard_s = self.monitor.heartbeat_s
+        return heard_s is not None and now - heard_s < LINK_LOST_S
 
     # -- in ---------------------------------------------------------------------------
 
@@ -152,55 +123,21 @@ class VehicleView:
             return
         self.frames += 1
         message = frame.message
-        if isinstance(message, Heartbeat):
-            if message.type != 6:  # not a GCS speaking with the vehicle's id
-                self._heartbeat = message
-                self._heartbeat_s = now
-        elif isinstance(message, GlobalPositionInt):
-            if abs(message.lat) <= 90 * _DEG_E7 and abs(message.lon) <= 180 * _DEG_E7:
-                self._position = message
+        if isinstance(message, GlobalPositionInt):
+            if self.monitor.position is message:  # taken: it is a position
                 self._position_s = now
         elif isinstance(message, Attitude):
             if math.isfinite(message.yaw):
                 self._yaw_deg = math.degrees(message.yaw) % 360
-        elif isinstance(message, VfrHud):
-            self._hud = message
         elif isinstance(message, HomePosition):
             self._home = message
-        elif isinstance(message, MissionCurrent):
-            self._mission = message
         elif isinstance(message, MissionItemReached):
             self._reached = message.seq
-        elif isinstance(message, NavControllerOutput):
-            self._nav = message
-        elif isinstance(message, GpsRawInt):
-            self._gps = message
-        elif isinstance(message, EkfStatusReport):
-            self._ekf_flags = message.flags
         elif isinstance(message, SystemTime):
             self._system_time = message
             self._system_time_s = now
-        elif isinstance(message, Statustext):
-            self.handle_statustext(message)
         elif isinstance(message, DistanceSensor) and 0 <= message.orientation < _SONAR_SECTORS:
             self._sonar[message.orientation] = (message, now)  # the ring: 0°, 45° … 315°
-
-    def handle_statustext(self, message: Statustext) -> None:
-        text = _printable(message.text)
-        last = self.texts[-1] if self.texts else None
-        chunk = self._last_chunk
-        if (
-            message.id != 0
-            and last is not None
-            and chunk is not None
-            and chunk == (message.id, message.chunk_seq - 1)
-        ):
-            self.texts[-1] = TextLine(id=last.id, severity=last.severity, text=last.text + text)
-            self._last_chunk = (message.id, message.chunk_seq)
-            return
-        self._text_id += 1
-        self.texts.append(TextLine(id=self._text_id, severity=message.severity, text=text))
-        self._last_chunk = (message.id, message.chunk_seq) if message.id != 0 else None
 
     # -- out --------------------------------------------------------------------------
 
@@ -208,19 +145,21 @@ class VehicleView:
         """The log lines numbered above ``text_id``, oldest first."""
         return [
             {
-                "id": t.id,
+                "id": t.number,
                 "severity": t.severity,
                 "level": _SEVERITY_NAMES[t.severity] if 0 <= t.severity < 8 else str(t.severity),
                 "text": t.text,
             }
-            for t in self.texts
-            if t.id > text_id
+            for t in self.monitor.texts
+            if t.number > text_id
         ]
 
     def snapshot(self, now: float) -> dict[str, Any]:
         """The page's state at ``now`` (see the module doc)."""
-        hb = self._heartbeat
-        age_s = None if self._heartbeat_s is None else max(0.0, now - self._heartbeat_s)
+        monitor = self.monitor
+        hb = monitor.heartbeat
+        heard_s = monitor.heartbeat_s
+        age_s = None if heard_s is None else max(0.0, now - heard_s)
         lines = {}
         for line in self.monitor.render(now):
             label, text = line[:_LABEL_WIDTH].strip(), line[_LABEL_WIDTH:].strip()
@@ -248,7 +187,7 @@ class VehicleView:
                 system_status=hb.system_status,
                 failsafe=hb.system_status in (_MAV_STATE_CRITICAL, _MAV_STATE_EMERGENCY),
             )
-        p = self._position
+        p = monitor.position
         if p is not None and not (p.lat == 0 and p.lon == 0):
             heading = self._yaw_deg
             if heading is None and p.hdg != 65535:
@@ -264,10 +203,10 @@ class VehicleView:
         home = self.home()
         if home is not None:
             state["home"] = {"lat": home[0], "lon": home[1], "alt_m": home[2]}
-        hud = self._hud
+        hud = monitor.hud
         if hud is not None:
             state["speed_mps"] = _finite_or_none(round(hud.groundspeed, 2))
-        gps = self._gps
+        gps = monitor.gps
         if gps is not None:
             state["gps"] = {
                 "fix_type": gps.fix_type,
@@ -275,9 +214,9 @@ class VehicleView:
                 "satellites": None if gps.satellites_visible == 255 else gps.satellites_visible,
                 "hdop": None if gps.eph == 65535 else gps.eph / 100,
             }
-        if self._ekf_flags is not None:
-            state["ekf_flags"] = self._ekf_flags
-        m = self._mission
+        if monitor.ekf is not None:
+            state["ekf_flags"] = monitor.ekf.flags
+        m = monitor.mission
         if m is not None:
             state["mission"] = {
                 "seq": m.seq,
@@ -286,7 +225,7 @@ class VehicleView:
             }
         if self._reached is not None:
             state["reached"] = self._reached
-        nav = self._nav
+        nav = monitor.nav
         if nav is not None:
             state["nav"] = {
                 "wp_dist_m": nav.wp_dist,
