@@ -13,8 +13,8 @@ What it knows and does is in sans-IO machines it drives, all fed every frame:
 
 - :class:`~webstation.vehicle_view.VehicleView` (built on ``rover monitor``'s
   :class:`~mavlink_bridge.monitor.MonitorState`): the telemetry the page shows;
-- once a vehicle is heard, a :class:`~webstation.param_client.ParamClient` and a
-  :class:`~webstation.command_client.CommandClient` for it;
+- once a vehicle is heard, a :class:`~mavlink_bridge.param_client.ParamClient` and a
+  :class:`~mavlink_bridge.command_client.CommandClient` for it;
 - at most one mission transfer at a time, ``mavlink_bridge.mission_client``'s
   :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
   turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
@@ -50,15 +50,15 @@ from typing import Any, Protocol, TypeVar
 
 from autopilot.mission import Mission
 from mavlink_bridge.codec import Frame
+from mavlink_bridge.command_client import CommandClient, CommandOp
 from mavlink_bridge.links import LinkUrl
+from mavlink_bridge.log_client import LogFetcher, LogLister
 from mavlink_bridge.messages import CommandLong, RequestDataStream
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.param_client import ParamClient, ParamOp
 from mavlink_bridge.service import Outgoing
 from mavlink_bridge.signing import Signing
 from rover.client_shell import GCS_COMPONENT, GCS_HEARTBEAT, GCS_SYSTEM, GcsLink
-from webstation.command_client import CommandClient, CommandOp
-from webstation.log_client import LogFetcher, LogLister
-from webstation.param_client import ParamClient, ParamOp
 from webstation.vehicle_view import VehicleView
 
 __all__ = [

@@ -43,7 +43,7 @@ TIMEOUT_S = 1.5
 GAP_S = 0.5
 MAX_TRIES = 5
 CHUNK = 90
-#: The largest log a page may ask for (the server holds it in memory while it sends it).
+#: The largest log fetched (held in memory: the web station sends it to a page whole).
 MAX_LOG_BYTES = 64 * 1024 * 1024
 _ALL = 0xFFFF
 _TO_END = 0xFFFFFFFF
