@@ -72,9 +72,9 @@ from mavlink_bridge.codec import Frame
 from mavlink_bridge.links import LinkUrl
 from mavlink_bridge.messages import GlobalPositionInt
 from mavlink_bridge.mission_client import PLAN_NAMES
+from mavlink_bridge.param_client import PARAM_TYPE_NAMES
 from mavlink_bridge.signing import Signing
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
-from webstation.param_client import PARAM_TYPE_NAMES
 from webstation.plan import (
     EditorError,
     editor_from_mission,
@@ -258,6 +258,7 @@ class WebStation:
         self._runner: web.AppRunner | None = None
         self._broadcast_task: asyncio.Task[None] | None = None
         self._has_pages = asyncio.Event()
+        self._deferred: asyncio.TimerHandle | None = None  # a position's push, soon
         self._meta = _param_meta()
         self.app = self._make_app()
 
@@ -287,6 +288,9 @@ class WebStation:
         self.gcs.listeners.append(self._on_frame)
 
     async def close(self) -> None:
+        if self._deferred is not None:
+            self._deferred.cancel()
+            self._deferred = None
         task, self._broadcast_task = self._broadcast_task, None
         if self._on_frame in self.gcs.listeners:
             self.gcs.listeners.remove(self._on_frame)
@@ -464,12 +468,22 @@ class WebStation:
             sock.pending.set()
 
     def _on_frame(self, frame: Frame) -> None:
-        """A new position goes out at once (at most every ``MIN_PUSH_S``): the page's
-        lag is the link's, not the broadcast period's."""
+        """A new position goes out at once, or, within ``MIN_PUSH_S`` of the last push
+        (the broadcast's, say), as soon as that has passed: the page's lag is the
+        link's, not the broadcast period's, and the pushes at most 1 / ``MIN_PUSH_S``
+        a second."""
         if isinstance(frame.message, GlobalPositionInt) and self._sockets:
             now = self.gcs.now()
-            if now - self._pushed_s >= MIN_PUSH_S:
+            wait_s = self._pushed_s + MIN_PUSH_S - now
+            if wait_s <= 0:
                 self.push(now)
+            elif self._deferred is None:
+                self._deferred = asyncio.get_running_loop().call_later(wait_s, self._push_deferred)
+
+    def _push_deferred(self) -> None:
+        self._deferred = None
+        if self._sockets:
+            self.push(self.gcs.now())
 
     async def _broadcast(self) -> None:
         """At least every ``STATE_PERIOD_S`` while a page is open, positions or not (link
