@@ -173,9 +173,9 @@ def _loop_ratio(label: str, web: dict[str, float], off: dict[str, float]) -> str
 
 
 def _open(browser: Any, url: str) -> tuple[Any, float]:
-    """A new page at ``url`` (of a browser, or of a context), once it is ready with the
-    vehicle shown; seconds it took."""
-    page = browser.new_page(**({"viewport": LAPTOP} if hasattr(browser, "contexts") else {}))
+    """A new page at ``url`` (its own context), once it is ready with the vehicle shown;
+    seconds it took."""
+    page = browser.new_page(viewport=LAPTOP)
     began = time.monotonic()
     page.goto(url)
     page.wait_for_function(_READY, timeout=READY_S * 1000)
@@ -258,8 +258,9 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
     ):
         assert web.url is not None
         time.sleep(SETTLE_S)
-        context = browser.new_context(viewport=LAPTOP)  # tabs of one window, as a person opens
-        pages = [_open(context, web.url)[0] for _ in range(count)]
+        # Each its own browser context: tabs of one context are background pages, which
+        # Chromium throttles (and they would measure the browser, not the station).
+        pages = [_open(browser, web.url)[0] for _ in range(count)]
         counts0 = [p.evaluate("() => window.rover.stateCount") for p in pages]
         began = time.monotonic()
         for v in (off, web):
@@ -269,7 +270,8 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
             v.end_window()
         counts = [p.evaluate("() => window.rover.stateCount") for p in pages]
         elapsed = time.monotonic() - began
-        context.close()
+        for p in pages:
+            p.close()
         rows = [(v, v.stop()) for v in (off, web)]
     rates = [(b - a) / elapsed for a, b in zip(counts0, counts, strict=True)]
     return [
@@ -310,6 +312,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--pages", type=int, default=20, help="pages at once (default 20)")
     parser.add_argument("--opens", type=int, default=3, help="cold page opens (default 3)")
     parser.add_argument("--ardupilot", action="store_true", help="also the lag on ArduPilot")
+    parser.add_argument(
+        "--sections", default="1234", help="which of sections 1-4 to run (default 1234)"
+    )
     args = parser.parse_args(argv)
     if not args.seconds >= 2 or args.pages < 1 or args.opens < 0:
         parser.error("--seconds must be at least 2, --pages at least 1, --opens at least 0")
@@ -318,17 +323,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
         try:
-            lines, usable = cost_and_freshness(browser, args.seconds)
-            print("\n".join(lines), flush=True)
-            usable += usable_after(browser, args.opens)
-            print(
-                f"3. page usable after opening it (ready, the vehicle on the map; the "
-                f"station idle before): {_spread([1000 * s for s in usable])} (target "
-                f"1000 ms; {_load()})",
-                flush=True,
-            )
-            print(_marks_line(), flush=True)
-            print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
+            usable: list[float] = []
+            if "1" in args.sections or "2" in args.sections:
+                lines, usable = cost_and_freshness(browser, args.seconds)
+                print("\n".join(lines), flush=True)
+            if "3" in args.sections:
+                usable += usable_after(browser, args.opens)
+                print(
+                    f"3. page usable after opening it (ready, the vehicle on the map; the "
+                    f"station idle before): {_spread([1000 * s for s in usable])} (target "
+                    f"1000 ms; {_load()})",
+                    flush=True,
+                )
+                print(_marks_line(), flush=True)
+            if "4" in args.sections:
+                print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
             if args.ardupilot:
                 print(ardupilot_lag(browser, args.seconds), flush=True)
         finally:
