@@ -1,6 +1,7 @@
 """The web ground station of ``rover sitl``, measured on real processes and real pages.
 
-Run: ``python -m bench.web [--seconds 20] [--pages 20] [--opens 3] [--ardupilot]``.
+Run: ``python -m bench.web [--seconds 20] [--pages 20] [--opens 3] [--sections 1234]
+[--ardupilot]``.
 
 Every figure comes from ``rover sitl`` at real time (1x, the scenario's 50 Hz loop)
 serving its own web station (``--web``), and from pages of headless Chromium (Debian's
