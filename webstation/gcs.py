@@ -3,26 +3,34 @@
 Theory of operation
 -------------------
 :class:`GroundStation` is a MAVLink ground station like ``rover monitor`` or
-``rover mission``, never a way into the vehicle's internals: it opens one link URL with
-:class:`~mavlink_bridge.links.LinkHub`, speaks as system ``system_id`` / component
-``component_id`` (255/190 by default, QGroundControl's), signs every frame and refuses
-unsigned or badly signed ones when given a signing key, and sends a GCS HEARTBEAT at
-1 Hz on every channel.
+``rover mission``, never a way into the vehicle's internals, on the same link side as
+theirs (:class:`rover.client_shell.GcsLink`): one link URL, system ``system_id`` /
+component ``component_id`` (255/190 by default, QGroundControl's), every frame signed
+and unsigned or badly signed ones refused when given a signing key, and a GCS
+HEARTBEAT at 1 Hz on every channel.
 
 What it knows and does is in sans-IO machines it drives, all fed every frame:
 
 - :class:`~webstation.vehicle_view.VehicleView` (built on ``rover monitor``'s
   :class:`~mavlink_bridge.monitor.MonitorState`): the telemetry the page shows;
-- once a vehicle is heard, a :class:`~webstation.param_client.ParamClient` and a
-  :class:`~webstation.command_client.CommandClient` for it;
+- once a vehicle is heard, a :class:`~mavlink_bridge.param_client.ParamClient` and a
+  :class:`~mavlink_bridge.command_client.CommandClient` for it;
 - at most one mission transfer at a time, ``mavlink_bridge.mission_client``'s
   :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
   turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
 
-When the vehicle is first heard, and every ``STREAM_PERIOD_S`` after, it asks for the
-telemetry rates the page needs with REQUEST_DATA_STREAM (position and attitude at
-10 Hz, as MAVProxy and QGroundControl-APM ask for theirs) and for HOME_POSITION with
-REQUEST_MESSAGE (ArduPilot sends it only on a change).
+Telemetry is asked for only while someone watches (:meth:`watch`, the web server's
+open pages). Then, at once and every ``STREAM_PERIOD_S`` after, it stops the vehicle's
+stream groups on its link (REQUEST_DATA_STREAM ALL, stop: the defaults hold messages
+the page never shows) and asks for each message the page shows at the rate it needs
+(:data:`MESSAGE_RATES_HZ`, with SET_MESSAGE_INTERVAL: the position at 10 Hz, the
+status at 1-4 Hz), and for HOME_POSITION with REQUEST_MESSAGE (ArduPilot sends it only
+on a change); both vehicles apply whichever request came last. While nobody watches
+(from when the vehicle is first heard, and again ``IDLE_AFTER_S`` after the last
+watcher left) it stops every group, which stops those messages too, so that a
+station with no page open costs the vehicle and itself next to nothing: the heartbeat
+and what no group holds. The vehicle's rates are per link on this rover (per serial
+port on ArduPilot), so a ground station on another link keeps its own.
 
 The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
 request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
@@ -41,22 +49,23 @@ from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
 from autopilot.mission import Mission
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.links import LinkHub, LinkUrl
-from mavlink_bridge.messages import CommandLong, Heartbeat, Message, RequestDataStream
+from mavlink_bridge.codec import Frame
+from mavlink_bridge.command_client import CommandClient, CommandOp
+from mavlink_bridge.links import LinkUrl
+from mavlink_bridge.log_client import LogFetcher, LogLister
+from mavlink_bridge.messages import CommandLong, RequestDataStream
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.param_client import ParamClient, ParamOp
 from mavlink_bridge.service import Outgoing
-from mavlink_bridge.signing import Signing, Verdict
-from webstation.command_client import CommandClient, CommandOp
-from webstation.log_client import LogFetcher, LogLister
-from webstation.param_client import ParamClient, ParamOp
+from mavlink_bridge.signing import Signing
+from rover.client_shell import GCS_COMPONENT, GCS_HEARTBEAT, GCS_SYSTEM, GcsLink
 from webstation.vehicle_view import VehicleView
 
 __all__ = [
     "GCS_COMPONENT",
     "GCS_HEARTBEAT",
     "GCS_SYSTEM",
-    "STREAM_RATES_HZ",
+    "MESSAGE_RATES_HZ",
     "BusyError",
     "GroundStation",
     "NoVehicleError",
@@ -64,30 +73,30 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-GCS_SYSTEM = 255
-GCS_COMPONENT = 190
-HEARTBEAT_PERIOD_S = 1.0
 STREAM_PERIOD_S = 10.0
+#: How long after the last watcher left the streams are stopped (a page reloading
+#: comes back well within it, and finds them running).
+IDLE_AFTER_S = 5.0
 #: How long a mission transfer waits for the one running before it is refused.
 TRANSFER_WAIT_S = 15.0
-GCS_HEARTBEAT = Heartbeat(
-    type=6,  # MAV_TYPE_GCS
-    autopilot=8,  # MAV_AUTOPILOT_INVALID
-    base_mode=0,
-    custom_mode=0,
-    system_status=4,
-    mavlink_version=3,
-)
-#: REQUEST_DATA_STREAM ids (ArduPilot's groups) and the rates the page asks for.
-STREAM_RATES_HZ: tuple[tuple[int, int], ...] = (
-    (2, 2),  # EXTENDED_STATUS: SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, NAV_CONTROLLER
-    (6, 10),  # POSITION: GLOBAL_POSITION_INT
-    (10, 10),  # EXTRA1: ATTITUDE
-    (11, 4),  # EXTRA2: VFR_HUD
-    (12, 4),  # EXTRA3: DISTANCE_SENSOR (the radar), SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS
+#: The messages the page shows (MAVLink ids) and the rates it asks for them at. The
+#: heading is GLOBAL_POSITION_INT's (ATTITUDE would double the position's traffic).
+MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
+    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map
+    (1, 2.0),  # SYS_STATUS: sensors' health, battery
+    (24, 2.0),  # GPS_RAW_INT: fix, satellites
+    (42, 2.0),  # MISSION_CURRENT
+    (62, 2.0),  # NAV_CONTROLLER_OUTPUT: cross-track, distance to the waypoint
+    (193, 2.0),  # EKF_STATUS_REPORT: the estimator's flags
+    (74, 4.0),  # VFR_HUD: speed
+    (132, 4.0),  # DISTANCE_SENSOR: the radar
+    (147, 1.0),  # BATTERY_STATUS
+    (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
 _REQUEST_MESSAGE = 512
+_SET_MESSAGE_INTERVAL = 511
 _HOME_POSITION = 242
+_ALL_STREAMS = 0
 _AUTOPILOT = 1
 _MAX_WAKE_S = 1.0
 
@@ -126,12 +135,18 @@ class GroundStation:
         signing: Signing | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
-            raise ValueError(f"bad source ids {system_id}/{component_id}")
+        self._link = GcsLink(
+            url,
+            self._on_frames,
+            source_system=system_id,
+            source_component=component_id,
+            signing=signing,
+            clock=clock,
+            on_up=self._on_up,
+        )
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
-        self._signing = signing
         self._clock = clock
         self.view = VehicleView(sysid)
         self.params: ParamClient | None = None
@@ -141,16 +156,12 @@ class GroundStation:
         self._log_transfer: LogLister | LogFetcher | None = None
         self._log_lock = asyncio.Lock()
         self._waiters: list[tuple[Any, asyncio.Future[Any]]] = []
-        self._hub: LinkHub | None = None
-        self._codecs: dict[str, Codec] = {}
-        self._link_ids = 0
         self._wakeup = asyncio.Event()
         self._task: asyncio.Task[None] | None = None
-        self._heartbeat_due_s = 0.0
         self._streams_due_s: float | None = None
-        self.frames_in = 0
-        self.frames_out = 0
-        self.refused_unsigned = 0
+        self._watchers = 0
+        #: When the streams are to be stopped (None: asked for, or stopped already).
+        self._idle_due_s: float | None = None
         self.listeners: list[Callable[[Frame], None]] = []
 
     async def __aenter__(self) -> GroundStation:
@@ -162,14 +173,7 @@ class GroundStation:
 
     async def start(self) -> None:
         """Open the link (OSError naming the URL if it cannot) and start the loop task."""
-        hub = LinkHub(self._on_data, self._on_channel)
-        try:
-            await hub.open(self.url)
-        except BaseException:
-            await hub.close()
-            raise
-        self._hub = hub
-        self._heartbeat_due_s = self._clock()
+        await self._link.open()
         self._task = asyncio.get_running_loop().create_task(self._run(), name="webstation-gcs")
 
     async def close(self) -> None:
@@ -178,9 +182,7 @@ class GroundStation:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-        hub, self._hub = self._hub, None
-        if hub is not None:
-            await hub.close()
+        await self._link.close()
         for _, future in self._waiters:
             if not future.done():
                 future.set_exception(ConnectionError("the ground station closed"))
@@ -188,6 +190,37 @@ class GroundStation:
 
     def now(self) -> float:
         return self._clock()
+
+    @property
+    def frames_in(self) -> int:
+        return self._link.frames_in
+
+    @property
+    def frames_out(self) -> int:
+        return self._link.frames_out
+
+    @property
+    def refused_unsigned(self) -> int:
+        return self._link.refused_unsigned
+
+    def watch(self, watching: bool) -> None:
+        """One more watcher (``True``: a page opened) or one fewer: the telemetry streams
+        are asked for at once while any watches, and stopped ``IDLE_AFTER_S`` after the
+        last one left."""
+        self._watchers = max(0, self._watchers + (1 if watching else -1))
+        now = self._clock()
+        if self._watchers:
+            self._idle_due_s = None
+            if watching and self._watchers == 1:
+                self._streams_due_s = now
+        elif not watching:
+            self._streams_due_s = None
+            self._idle_due_s = now + IDLE_AFTER_S
+        self._wakeup.set()
+
+    @property
+    def watchers(self) -> int:
+        return self._watchers
 
     # -- requests (awaited by the web server) ------------------------------------------
 
@@ -325,9 +358,11 @@ class GroundStation:
                 self._step(now)
             except Exception:  # a machine's fault must not end the station
                 _log.exception("ground station step failed")
-            wake = [self._heartbeat_due_s, now + _MAX_WAKE_S]
-            if self._streams_due_s is not None:
-                wake.append(self._streams_due_s)
+            wake = [self._link.heartbeat_due_s, now + _MAX_WAKE_S]
+            if self.commands is not None:  # the vehicle heard: its streams' times
+                for due in (self._streams_due_s, self._idle_due_s):
+                    if due is not None:
+                        wake.append(due)
             for machine in self._machines():
                 deadline = machine.next_deadline()
                 if deadline is not None:
@@ -341,16 +376,17 @@ class GroundStation:
                 await asyncio.sleep(0)
 
     def _step(self, now: float) -> None:
-        if now >= self._heartbeat_due_s:
-            self._send(Outgoing(message=GCS_HEARTBEAT))
-            following = self._heartbeat_due_s + HEARTBEAT_PERIOD_S
-            self._heartbeat_due_s = following if following > now else now + HEARTBEAT_PERIOD_S
+        self._link.heartbeat(now)
         sysid = self.view.sysid
         if sysid is not None and self.commands is None:
             self._found(sysid, now)
-        if self._streams_due_s is not None and now >= self._streams_due_s and sysid is not None:
-            self._request_streams(sysid)
-            self._streams_due_s = now + STREAM_PERIOD_S
+        if sysid is not None and self.commands is not None:
+            if self._streams_due_s is not None and now >= self._streams_due_s:
+                self._request_streams(sysid)
+                self._streams_due_s = now + STREAM_PERIOD_S
+            if self._idle_due_s is not None and now >= self._idle_due_s:
+                self._stop_streams(sysid)
+                self._idle_due_s = None
         for machine in self._machines():
             deadline = machine.next_deadline()
             if deadline is not None and now >= deadline:
@@ -371,75 +407,56 @@ class GroundStation:
         ids = {"system_id": self.system_id, "component_id": self.component_id}
         self.params = ParamClient(sysid, _AUTOPILOT, **ids)
         self.commands = CommandClient(sysid, _AUTOPILOT, **ids)
-        self._streams_due_s = now
+        if self._watchers:
+            self._streams_due_s = now
+        else:
+            self._idle_due_s = now
 
-    def _request_streams(self, sysid: int) -> None:
-        for stream_id, rate_hz in STREAM_RATES_HZ:
-            request = RequestDataStream(
-                target_system=sysid,
-                target_component=_AUTOPILOT,
-                req_stream_id=stream_id,
-                req_message_rate=rate_hz,
-                start_stop=1,
-            )
-            self._send(Outgoing(message=request))
-        home = CommandLong(
+    def _stream_request(self, sysid: int, stream_id: int, rate_hz: int) -> None:
+        request = RequestDataStream(
             target_system=sysid,
             target_component=_AUTOPILOT,
-            command=_REQUEST_MESSAGE,
+            req_stream_id=stream_id,
+            req_message_rate=rate_hz,
+            start_stop=1 if rate_hz else 0,
+        )
+        self._send(Outgoing(message=request))
+
+    def _stop_streams(self, sysid: int) -> None:
+        self._stream_request(sysid, _ALL_STREAMS, 0)
+
+    def _command(self, sysid: int, command: int, param1: float, param2: float = 0.0) -> None:
+        """A COMMAND_LONG nobody waits for (its ACK is not awaited; the request is
+        repeated every ``STREAM_PERIOD_S``)."""
+        message = CommandLong(
+            target_system=sysid,
+            target_component=_AUTOPILOT,
+            command=command,
             confirmation=0,
-            param1=_HOME_POSITION,
-            param2=0,
+            param1=param1,
+            param2=param2,
             param3=0,
             param4=0,
             param5=0,
             param6=0,
             param7=0,
         )
-        self._send(Outgoing(message=home))
+        self._send(Outgoing(message=message))
+
+    def _request_streams(self, sysid: int) -> None:
+        self._stop_streams(sysid)
+        for message_id, rate_hz in MESSAGE_RATES_HZ:
+            self._command(sysid, _SET_MESSAGE_INTERVAL, message_id, 1e6 / rate_hz)
+        self._command(sysid, _REQUEST_MESSAGE, _HOME_POSITION)
 
     # -- bytes ------------------------------------------------------------------------
 
     def _send(self, outgoing: Outgoing) -> None:
-        hub = self._hub
-        if hub is None:
-            return
-        channels = hub.channels if outgoing.to is None else (outgoing.to,)
-        for channel in channels:
-            self._encode_and_send(hub, channel, outgoing.message)
+        self._link.send(outgoing)
 
-    def _encode_and_send(self, hub: LinkHub, channel: str, message: Message) -> None:
-        if self._signing is not None:
-            self._signing.observe_clock(time.time_ns() // 1000)
-        try:
-            data = self._codec(channel).encode(message)
-        except ValueError:
-            _log.warning("cannot encode %r", message)
-            return
-        self.frames_out += 1
-        hub.send(channel, data)
-
-    def _codec(self, channel: str) -> Codec:
-        codec = self._codecs.get(channel)
-        if codec is None:
-            signer = None
-            if self._signing is not None:
-                signer = self._signing.signer(self._link_ids % 256)
-                self._link_ids += 1
-            codec = Codec(self.system_id, self.component_id, signer)
-            self._codecs[channel] = codec
-        return codec
-
-    def _on_data(self, channel: str, data: bytes) -> None:
-        frames = self._codec(channel).parse(data)
-        now = self._clock()
-        signing = self._signing
+    def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machines = self._machines()
         for frame in frames:
-            if signing is not None and signing.verify(frame.raw) is not Verdict.ACCEPTED:
-                self.refused_unsigned += 1
-                continue
-            self.frames_in += 1
             self.view.receive(frame, now)
             for machine in machines:
                 machine.receive(frame, channel, now)
@@ -447,8 +464,11 @@ class GroundStation:
                 listener(frame)
         self._wakeup.set()
 
-    def _on_channel(self, channel: str, up: bool) -> None:
-        if not up:
-            self._codecs.pop(channel, None)
-        elif self._hub is not None:
-            self._encode_and_send(self._hub, channel, GCS_HEARTBEAT)
+    def _on_up(self, channel: str) -> None:
+        if self.commands is not None:  # a new link starts at the vehicle's own rates
+            now = self._clock()
+            if self._watchers:
+                self._streams_due_s = now
+            else:
+                self._idle_due_s = now
+            self._wakeup.set()

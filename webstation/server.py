@@ -4,7 +4,9 @@ Theory of operation
 -------------------
 :class:`WebStation` serves the page (``static/``, plain files shipped with the package),
 a WebSocket that pushes the vehicle's state to every open page at each new position
-(at most every ``MIN_PUSH_S``) and at least ten times a second, and a
+(at most every ``MIN_PUSH_S``) and at least ten times a second (nothing, and no wake-up,
+while no page is open; each page's socket makes the ground station :meth:`watch
+<webstation.gcs.GroundStation.watch>`, so that telemetry is asked for), and a
 small JSON API for the actions (commands, mission transfers and files, parameters). It
 runs in the event loop of whoever starts it, beside the MAVLink links: ``station =
 await serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own),
@@ -49,6 +51,7 @@ import json
 import logging
 import math
 import secrets
+import socket
 import time
 from dataclasses import dataclass
 from importlib import resources
@@ -69,9 +72,9 @@ from mavlink_bridge.codec import Frame
 from mavlink_bridge.links import LinkUrl
 from mavlink_bridge.messages import GlobalPositionInt
 from mavlink_bridge.mission_client import PLAN_NAMES
+from mavlink_bridge.param_client import PARAM_TYPE_NAMES
 from mavlink_bridge.signing import Signing
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
-from webstation.param_client import PARAM_TYPE_NAMES
 from webstation.plan import (
     EditorError,
     editor_from_mission,
@@ -91,6 +94,7 @@ __all__ = [
     "WebStation",
     "host_allowed",
     "is_loopback",
+    "listening_socket",
     "origin_allowed",
     "serve",
     "state_message",
@@ -149,6 +153,13 @@ def origin_allowed(origin: str | None, host_header: str | None) -> bool:
     if not origin or not host_header:
         return False
     return hmac.compare_digest(origin.lower(), f"http://{host_header.lower()}")
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A TCP socket listening on ``host``:``port`` (port 0: a free one), for
+    :meth:`WebStation.start`; OSError if the address is taken or not ours."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    return socket.create_server((host, port), family=family, backlog=128)
 
 
 def token_matches(supplied: str | None, token: str) -> bool:
@@ -246,16 +257,24 @@ class WebStation:
         self._sockets: set[_Socket] = set()
         self._runner: web.AppRunner | None = None
         self._broadcast_task: asyncio.Task[None] | None = None
+        self._has_pages = asyncio.Event()
+        self._deferred: asyncio.TimerHandle | None = None  # a position's push, soon
         self._meta = _param_meta()
         self.app = self._make_app()
 
     # -- lifetime ---------------------------------------------------------------------
 
-    async def start(self) -> None:
-        """Listen (OSError if the address is taken) and start the 10 Hz broadcast."""
+    async def start(self, sock: socket.socket | None = None) -> None:
+        """Listen (OSError if the address is taken) and start the 10 Hz broadcast; on
+        ``sock`` when given (a listening socket bound by the caller, see
+        :func:`listening_socket`), else on the station's host and port."""
         runner = web.AppRunner(self.app, access_log=None, handle_signals=False)
         await runner.setup()
-        site = web.TCPSite(runner, self.host, self.port, reuse_address=True)
+        site: web.BaseSite
+        if sock is not None:
+            site = web.SockSite(runner, sock)
+        else:
+            site = web.TCPSite(runner, self.host, self.port, reuse_address=True)
         try:
             await site.start()
         except BaseException:
@@ -269,6 +288,9 @@ class WebStation:
         self.gcs.listeners.append(self._on_frame)
 
     async def close(self) -> None:
+        if self._deferred is not None:
+            self._deferred.cancel()
+            self._deferred = None
         task, self._broadcast_task = self._broadcast_task, None
         if self._on_frame in self.gcs.listeners:
             self.gcs.listeners.remove(self._on_frame)
@@ -397,9 +419,10 @@ class WebStation:
         await ws.prepare(request)
         sock = _Socket(ws)
         self._sockets.add(sock)
+        self.gcs.watch(True)
+        self._has_pages.set()
         sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
-        if not self._latest:
-            self._encode(self.gcs.now())
+        self._encode(self.gcs.now())  # fresh: with no page open, nothing was encoded
         sock.pending.set()  # the first state at once, not at the next broadcast
         try:
             async for message in ws:
@@ -407,6 +430,9 @@ class WebStation:
                     break  # the page sends nothing the server acts on
         finally:
             self._sockets.discard(sock)
+            self.gcs.watch(False)
+            if not self._sockets:
+                self._has_pages.clear()
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await sender
@@ -442,23 +468,32 @@ class WebStation:
             sock.pending.set()
 
     def _on_frame(self, frame: Frame) -> None:
-        """A new position goes out at once (at most every ``MIN_PUSH_S``): the page's
-        lag is the link's, not the broadcast period's."""
+        """A new position goes out at once, or, within ``MIN_PUSH_S`` of the last push
+        (the broadcast's, say), as soon as that has passed: the page's lag is the
+        link's, not the broadcast period's, and the pushes at most 1 / ``MIN_PUSH_S``
+        a second."""
         if isinstance(frame.message, GlobalPositionInt) and self._sockets:
             now = self.gcs.now()
-            if now - self._pushed_s >= MIN_PUSH_S:
+            wait_s = self._pushed_s + MIN_PUSH_S - now
+            if wait_s <= 0:
                 self.push(now)
+            elif self._deferred is None:
+                self._deferred = asyncio.get_running_loop().call_later(wait_s, self._push_deferred)
+
+    def _push_deferred(self) -> None:
+        self._deferred = None
+        if self._sockets:
+            self.push(self.gcs.now())
 
     async def _broadcast(self) -> None:
-        """At least every ``STATE_PERIOD_S``, positions or not (link age, banners)."""
+        """At least every ``STATE_PERIOD_S`` while a page is open, positions or not (link
+        age, banners); asleep while none is."""
         while True:
+            await self._has_pages.wait()
             now = self.gcs.now()
             due = self._pushed_s + STATE_PERIOD_S
             if now >= due:
-                if self._sockets:
-                    self.push(now)
-                else:
-                    self._pushed_s = now
+                self.push(now)
                 await asyncio.sleep(STATE_PERIOD_S)
             else:
                 await asyncio.sleep(due - now)
