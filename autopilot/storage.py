@@ -45,7 +45,13 @@ if TYPE_CHECKING:
     from autopilot.mission import Mission
     from autopilot.parameters import ParameterStore
 
-__all__ = ["StorageError", "StoragePort", "atomic_write_text", "stale_temporaries"]
+__all__ = [
+    "StorageError",
+    "StoragePort",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "stale_temporaries",
+]
 
 
 class StorageError(Exception):
@@ -76,7 +82,15 @@ def atomic_write_text(path: Path, text: str) -> None:
     does not exist) and no temporary file is left behind.
     """
     # Encoding first: text that cannot be stored must fail before the disk is touched.
-    data = text.encode("utf-8")
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Replace the content of ``path`` with ``data``, atomically and durably.
+
+    :func:`atomic_write_text` for bytes (a parquet file, an image): the same
+    temporary name, the same guarantees.
+    """
     fd, temp_path = _create_temp(path)
     try:
         try:
@@ -97,7 +111,8 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def stale_temporaries(path: Path) -> list[Path]:
-    """The temporary files :func:`atomic_write_text` made for ``path`` and never renamed.
+    """The temporary files :func:`atomic_write_text` (or :func:`atomic_write_bytes`)
+    made for ``path`` and never renamed.
 
     Only call it when nothing can be writing ``path``: a write in progress has one too.
     """

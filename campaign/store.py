@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from autopilot.storage import atomic_write_text
+from autopilot.storage import atomic_write_bytes, atomic_write_text
 
 MANIFEST = "campaign.json"
 CAMPAIGN_COPY = "campaign.toml"
@@ -93,19 +93,11 @@ def rows_to_table(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:
-    """``table`` as the parquet file ``path``: whole or not at all."""
-    temp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-    try:
-        with open(temp, "wb") as stream:
-            pq.write_table(table, stream, compression="zstd")
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temp)
-        raise
-    _fsync_dir(path.parent)
+    """``table`` as the parquet file ``path``: whole or not at all (a part is small:
+    it is encoded in memory, then stored by :func:`autopilot.storage.atomic_write_bytes`)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd")
+    atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
 
 class Store:

@@ -36,7 +36,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from autopilot.storage import atomic_write_text
+from autopilot.storage import atomic_write_bytes, atomic_write_text
 from campaign import stats
 from campaign.spec import Axis, Campaign, scenario_data
 from campaign.store import RUNS
@@ -253,8 +253,7 @@ def write_summary(out: Path, campaign: Campaign) -> tuple[Path, Path]:
     table = pq.read_table(path, columns=[n for n in schema.names if n in wanted])
     png = _figure(table, keys)
     png_path = out / "summary.png"
-    with open(png_path, "wb") as stream:
-        stream.write(png)
+    atomic_write_bytes(png_path, png)
 
     status = table.column("status").to_pylist()
     counts = {s: status.count(s) for s in ("ok", "failed", "timeout")}
