@@ -197,6 +197,27 @@ PLAN_SECTIONS = {
 }
 
 
+#: A good campaign, to which each of :data:`TUNE_TABLES` adds a bad ``[tune]`` table.
+TUNE_CAMPAIGN = """[campaign]
+scenarios = ["square_ideal"]
+runs = 1
+
+[sweep]
+WP_SPEED = { random = [1.0, 3.0] }
+"""
+TUNE_TABLES = {
+    "missing": "",
+    "no objective": "[tune]\ntrials = 4\n",
+    "unknown metric": '[tune]\ntrials = 4\nminimize = "speed"\n',
+    "trials=0": '[tune]\ntrials = 0\nminimize = "xtrack_rms_m"\n',
+    "trials=nan": '[tune]\ntrials = nan\nminimize = "xtrack_rms_m"\n',
+    "batch=-1": '[tune]\ntrials = 4\nbatch = -1\nminimize = "xtrack_rms_m"\n',
+    "require=inf": '[tune]\ntrials = 4\nminimize = "xtrack_rms_m"\n'
+    "require = { collisions = { max = inf } }\n",
+    "unknown key": '[tune]\ntrials = 4\nminimize = "xtrack_rms_m"\ntrails = 2\n',
+}
+
+
 def make_cases(root: Path) -> list[Case]:
     """Every command with every kind of bad input, its files made under ``root``."""
     root.mkdir(parents=True, exist_ok=True)
@@ -224,6 +245,7 @@ def make_cases(root: Path) -> list[Case]:
         add(f"sim SCENARIO={kind}", "sim", toml, "--out", out, "--no-plot")
         add(f"campaign FILE={kind}", "campaign", toml, "--out", out)
         add(f"campaign compare A={kind}", "campaign", "compare", toml, out)
+        add(f"tune FILE={kind}", "tune", toml, "--out", out)
         named = _scenario_with(root, f"names-{kind}", mission=mission)
         add(f"sim [mission] file={kind}", "sim", named, "--out", out, "--no-plot")
         add(f"sitl --scenario={kind}", *_replace(sitl, scenario, toml), "--duration", "0.5")
@@ -363,6 +385,13 @@ def make_cases(root: Path) -> list[Case]:
         add(f"{command} --bogus", *command.split(), "--bogus")
     add("campaign --bogus", "campaign", "x.toml", "--out", out, "--bogus")
     add("campaign --workers=0", "campaign", "x.toml", "--out", out, "--workers", "0")
+    add("tune --bogus", "tune", "x.toml", "--out", out, "--bogus")
+    add("tune --workers=0", "tune", "x.toml", "--out", out, "--workers", "0")
+    add("tune no --out", "tune", "x.toml")
+    for name, table in TUNE_TABLES.items():
+        tune = root / f"tune-{name}.toml"
+        tune.write_text(TUNE_CAMPAIGN + table, encoding="utf-8")
+        add(f"tune [tune] {name}", "tune", str(tune), "--out", out)
     add("no command", "frobnicate")
     add("firmware build --board=uno", "firmware", "build", "--board", "uno")
 

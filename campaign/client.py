@@ -28,7 +28,7 @@ import signal
 import sys
 import time
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -219,9 +219,11 @@ def run_campaign(
     *,
     tracks_dir: Path | None = None,
     window: int | None = None,
+    on_row: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> Counts:
-    """Run ``todo`` on the cluster, every row into ``store``; KeyboardInterrupt passes
-    through after the buffered rows are written and the futures cancelled."""
+    """Run ``todo`` on the cluster, every row into ``store`` (and to ``on_row``, once
+    stored); KeyboardInterrupt passes through after the buffered rows are written and
+    the futures cancelled."""
     from distributed import as_completed
 
     pending: dict[str, tuple[Any, dict[str, Any]]] = {}  # key -> (future, the run's columns)
@@ -247,6 +249,8 @@ def run_campaign(
             tracks_dir.mkdir(exist_ok=True)
             atomic_write_text(tracks_dir / f"{row['run_id']}.csv", track)
         store.add(row)
+        if on_row is not None:
+            on_row(row)
         progress.update(str(row["status"]))
         taken += 1
         if window is None and taken % WINDOW_REFRESH == 0:

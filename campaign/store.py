@@ -57,6 +57,14 @@ class StoreError(Exception):
     """A results directory that cannot be used; the message is one line."""
 
 
+class CampaignChangedError(StoreError):
+    """The directory holds another campaign's results (``previous``: its manifest)."""
+
+    def __init__(self, message: str, previous: Mapping[str, Any]) -> None:
+        super().__init__(message)
+        self.previous = previous
+
+
 def _fsync_dir(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:
@@ -154,12 +162,13 @@ class Store:
                 raise StoreError(f"{manifest_path}: unreadable manifest: {exc}") from None
             if old.get("campaign_sha256") != sha256:
                 if not force:
-                    raise StoreError(
+                    raise CampaignChangedError(
                         f"{self.out} holds the results of another campaign "
                         f"({old.get('file')}, {str(old.get('campaign_sha256'))[:12]}; this one "
                         f"is {sha256[:12]}): the campaign file or a scenario it names changed. "
                         "Use --force to run it there (the runs both share are kept), "
-                        "or another --out"
+                        "or another --out",
+                        old,
                     )
                 previous = old
         elif any(self.parts()):

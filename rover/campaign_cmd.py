@@ -27,7 +27,7 @@ DEFAULT_WORKERS = 2
 MAX_WORKERS = 1024
 
 
-def _count(option: str, high: int) -> object:
+def count_type(option: str, high: int) -> object:
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument(
         "--workers",
-        type=_count("--workers", MAX_WORKERS),  # type: ignore[arg-type]
+        type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
         help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
     )
     p.add_argument("--keep-tracks", action="store_true", help="write DIR/tracks/RUN_ID.csv")
@@ -77,14 +77,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--no-summary", action="store_true", help="skip summary.html and summary.png")
     p.add_argument(
         "--every",
-        type=_count("--every", 10**9),  # type: ignore[arg-type]
+        type=count_type("--every", 10**9),  # type: ignore[arg-type]
         default=50,
         metavar="N",
         help="without a terminal, a progress line every N runs (default 50)",
     )
     p.add_argument(
         "--flush-every",
-        type=_count("--flush-every", 10**6),  # type: ignore[arg-type]
+        type=count_type("--flush-every", 10**6),  # type: ignore[arg-type]
         default=100,
         metavar="N",
         help="write a results part every N runs (default 100; also every 30 s)",

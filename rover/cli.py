@@ -25,6 +25,7 @@ from rover import (
     signing_cmd,
     sim_cmd,
     sitl_cmd,
+    tune_cmd,
     web_cmd,
 )
 from rover.errors import UsageError
@@ -35,6 +36,7 @@ COMMANDS: tuple[Register, ...] = (
     run_cmd.register,
     sim_cmd.register,
     campaign_cmd.register,
+    tune_cmd.register,
     replay_cmd.register,
     board_cmd.register,
     firmware_cmd.register,
