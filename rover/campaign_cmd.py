@@ -215,15 +215,43 @@ def _report(path: Path | None, counts: Counts, total: int) -> int:
     return 0 if tally["ok"] == total else 1
 
 
+def compare_parser() -> argparse.ArgumentParser:
+    """The parser of ``rover campaign compare A B`` (its own usage, help and errors)."""
+    p = argparse.ArgumentParser(
+        prog="rover campaign compare",
+        description=(
+            "Compare two campaigns' results directories: the 95 %% interval of B - A on "
+            "each key metric (paired by scenario, point and seed when they share runs) "
+            "and a verdict per metric (better / worse / no evidence)."
+        ),
+    )
+    p.add_argument("a", metavar="A", help="the reference results directory")
+    p.add_argument("b", metavar="B", help="the results directory compared with A")
+    return p
+
+
+#: The options of a campaign run, none of which ``compare`` takes.
+_RUN_ONLY = {
+    "--out": "out",
+    "--scheduler": "scheduler",
+    "--workers": "workers",
+    "--keep-tracks": "keep_tracks",
+    "--force": "force",
+    "--no-summary": "no_summary",
+}
+
+
 def compare(args: argparse.Namespace) -> int:
     """``rover campaign compare A B``: A and B are results directories."""
-    if len(args.others) != 2:
-        raise UsageError("compare takes two results directories: rover campaign compare A B")
+    given = [opt for opt, dest in _RUN_ONLY.items() if getattr(args, dest) not in (None, False)]
+    if given:
+        raise UsageError(f"compare takes two results directories only, not {given[0]}")
+    sides = compare_parser().parse_args(args.others)
     from campaign.compare import CompareError
     from campaign.compare import compare as compare_sides
 
     try:
-        lines = compare_sides(*args.others)
+        lines = compare_sides(sides.a, sides.b)
     except CompareError as exc:
         raise UsageError(str(exc)) from None
     print("\n".join(lines))
