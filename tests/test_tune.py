@@ -321,3 +321,42 @@ def test_a_tune_refuses_another_tunes_directory(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds the results of another campaign" in err
     assert "use another --out" in err and "--force" not in err
+
+
+def test_mavproxy_loads_the_parm_file_into_rover_sitl(
+    tuned: tuple[Path, str], tmp_path: Path
+) -> None:
+    """The ground station's own ``param load``: every value of tuned.parm set on the
+    vehicle and read back (MAVProxy fetches the list first, as it does at connect)."""
+    import socket
+    import time
+
+    from pymavlink.mavparm import MAVParmDict
+    from sitl_process import connect, free_port, read_param, running_mavproxy, running_sitl
+
+    out, _ = tuned
+    wanted = MAVParmDict()
+    assert wanted.load(str(out / PARM))
+    udp_port = free_port()
+    tcp_port = free_port(socket.SOCK_STREAM)
+    args = ["--scenario", "square_ideal"]
+    args += ["--gcs", f"udpout:127.0.0.1:{udp_port}", "--gcs", f"tcpin:127.0.0.1:{tcp_port}"]
+    with (
+        running_sitl(tmp_path / "state", *args),
+        running_mavproxy(f"udpin:127.0.0.1:{udp_port}", tmp_path, "set param_ftp 0") as mp,
+    ):
+        mp.expect(r"Detected vehicle 1:1 on link 0", 30.0)
+        mp.send("param fetch")
+        mp.expect(r"Received (\d+) parameters", 30.0)
+        mp.send(f"param load {out / PARM}")
+        mp.expect(rf"Loaded {len(wanted)} parameters from .*\(changed \d+\)", 30.0)
+        side = connect(f"tcp:127.0.0.1:{tcp_port}")
+        try:
+            for name, value in wanted.items():
+                deadline = time.monotonic() + 30.0
+                got = read_param(side, name).param_value
+                while got != pytest.approx(value, rel=1e-6) and time.monotonic() < deadline:
+                    got = read_param(side, name).param_value  # the set may still be queued
+                assert got == pytest.approx(value, rel=1e-6), name
+        finally:
+            side.close()
