@@ -323,8 +323,20 @@ def test_compare_refuses_what_is_not_results(
 ) -> None:
     assert main(["campaign", "compare", str(tmp_path), str(tmp_path)]) == 2
     assert "no runs.parquet" in capsys.readouterr().err
-    assert main(["campaign", "compare", str(tmp_path)]) == 2
-    assert "compare takes two results directories" in capsys.readouterr().err
+    # compare's own parser: argparse's usage line, then its one error line, exit 2.
+    for argv, error in (
+        ([str(tmp_path)], "the following arguments are required: B"),
+        ([str(tmp_path)] * 3, "unrecognized arguments: "),
+    ):
+        with pytest.raises(SystemExit) as ended:
+            main(["campaign", "compare", *argv])
+        assert ended.value.code == 2
+        err = capsys.readouterr().err.splitlines()
+        assert err[0] == "usage: rover campaign compare [-h] A B"
+        assert err[1].startswith(f"rover campaign compare: error: {error}") and len(err) == 2
+    argv = ["campaign", "compare", str(tmp_path), str(tmp_path), "--out", str(tmp_path)]
+    assert main(argv) == 2
+    assert "compare takes two results directories only, not --out" in capsys.readouterr().err
 
 
 def test_a_run_that_took_its_worker_down_is_a_failed_row() -> None:
