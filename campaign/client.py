@@ -44,6 +44,13 @@ WINDOW_REFRESH = 50
 #: A LocalCluster gives a task up after it has killed this many workers (Dask's
 #: default is 3): a run stuck in C code then costs two workers' restarts, not four.
 LOCAL_ALLOWED_FAILURES = 1
+#: The LocalCluster's Dask configuration. Besides the above, no statistical profiler
+#: in the workers: it samples the run's thread every 10 ms, and a lockstep run spent a
+#: quarter more CPU with it (bench.campaign measured the workers' CPU per run).
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+    "distributed.worker.profile.enabled": False,
+}
 
 
 @dataclass(slots=True)
@@ -165,8 +172,7 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
     # client sees it, stops submitting, writes what it has and closes the cluster.
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        failures = {"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}
-        with dask.config.set(failures), warnings.catch_warnings():
+        with dask.config.set(LOCAL_CONFIG), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use, using another": printed
             cluster = LocalCluster(
                 n_workers=workers,
@@ -177,7 +183,7 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
             )
     finally:
         signal.signal(signal.SIGINT, previous)
-    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}):
+    with dask.config.set(LOCAL_CONFIG):
         try:
             client = Client(cluster)
         except BaseException:

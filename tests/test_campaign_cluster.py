@@ -290,3 +290,27 @@ def test_the_summary_reproduces_its_worst_run_with_rover_sim(
     assert {k: v for k, v in metrics.items() if k not in UNSTABLE} == {
         k: row[k] for k in metrics if k not in UNSTABLE
     }
+
+
+STUCK = DATA / "campaign_stuck.toml"
+
+
+@pytest.mark.slow
+def test_a_run_stuck_in_c_code_and_one_out_of_memory_are_rows(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """On the LocalCluster, whose nannies restart a worker: the stuck run ends its
+    worker once its grace period is over, twice (allowed-failures 1), and is given up;
+    the other worker runs the rest, the MemoryError included."""
+    out = tmp_path / "out"
+    argv = ["campaign", str(STUCK), "--out", str(out), "--workers", "2", "--no-summary"]
+    assert main(argv) == 1
+    assert "4 of 4 runs: 2 ok, 2 failed, 0 timeout" in capsys.readouterr().out
+    rows = {r["replicate"]: r for r in table(out)}
+    assert rows[0]["status"] == "failed"
+    assert rows[0]["error"].startswith("the run ended its worker every time it ran")
+    assert "KilledWorker" in rows[0]["error"]
+    assert rows[0]["run_wall_s"] is None and rows[0]["worker"] is None
+    assert rows[1]["status"] == "failed"
+    assert rows[1]["error"].startswith("MemoryError")
+    assert [rows[i]["status"] for i in (2, 3)] == ["ok", "ok"]
