@@ -232,7 +232,10 @@ def parse_tune(data: Mapping[str, Any], path: Path) -> Tune:
                 high=None if high is None else float(high),
             )
         )
-    sha = sha256_text(canonical_json({"campaign": campaign.sha256, "tune": head}))
+    # Not the number of trials: the first trials of a longer tune are the same (the
+    # batches and the sampler's seed are), so a tune goes on with more trials in its DIR.
+    searched = {k: v for k, v in head.items() if k != "trials"}
+    sha = sha256_text(canonical_json({"campaign": campaign.sha256, "tune": searched}))
     return Tune(
         campaign=campaign,
         data=rest,

@@ -123,6 +123,7 @@ def _recorded(store: Store, wanted: set[str]) -> dict[str, dict[str, Any]]:
 def _tune(args: argparse.Namespace, tune: Tune, store: Store) -> int:
     from campaign import client as dc
     from campaign import tune as tn
+    from campaign.spec import CampaignError
 
     wanted = {tune.metric, *(q.metric for q in tune.requirements)}
     rows = _recorded(store, wanted)
@@ -143,7 +144,10 @@ def _tune(args: argparse.Namespace, tune: Tune, store: Store) -> int:
 
     try:
         for numbers in tn.batches(tune):
-            asked = [tn.ask(study, tune, n) for n in numbers]
+            try:
+                asked = [tn.ask(study, tune, n) for n in numbers]
+            except CampaignError as exc:  # a value inside the ranges the scenario refuses
+                raise UsageError(str(exc)) from None
             todo, queued = [], set()
             for _, trial, campaign in asked:
                 for run in tn.trial_runs(tune, trial.number, campaign):

@@ -307,6 +307,25 @@ def test_a_tune_resumes_running_only_its_missing_runs(
     assert (copy / PARM).read_text() == (out / PARM).read_text()
 
 
+def test_a_tune_goes_on_with_more_trials_in_its_directory(
+    tuned: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import shutil
+
+    out, _ = tuned
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    longer = tmp_path / "longer.toml"
+    longer.write_text(SMALL.read_text().replace("trials = 6", "trials = 8"))
+    assert main(["tune", str(longer), "--out", str(copy), "--workers", "2"]) == 0
+    printed = capsys.readouterr()
+    assert "12 runs already recorded" in printed.out
+    assert "4/4 runs (0 failed, 0 timeout)" in printed.err  # trials 6 and 7 only
+    before = (out / TRIALS_CSV).read_text().splitlines()
+    after = (copy / TRIALS_CSV).read_text().splitlines()
+    assert len(after) == 1 + 8 and after[:7] == before
+
+
 def test_a_tune_refuses_another_tunes_directory(
     tuned: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -316,7 +335,7 @@ def test_a_tune_refuses_another_tunes_directory(
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
     changed = tmp_path / "changed.toml"
-    changed.write_text(SMALL.read_text().replace("trials = 6", "trials = 7"))
+    changed.write_text(SMALL.read_text().replace("batch = 3", "batch = 2"))
     assert main(["tune", str(changed), "--out", str(copy)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "holds the results of another campaign" in err
