@@ -9,7 +9,11 @@ Run: ``python -m bench.campaign [--quick] [--seed N]``. Prints, in one run:
   (one run first in this process and in each worker). Target ≥ 1.8× on a 2-core
   machine. The campaign's overhead is the worker time not spent in runs
   (``2 × wall - Σ run_wall_s``: scheduling, results, parts, progress, the last run's
-  tail) against the runs' own time (``Σ run_wall_s``); target ≤ 3 %.
+  tail) against the runs' own time (``Σ run_wall_s``); target ≤ 3 %. Beside them,
+  the cores each side got (CPU over wall seconds) and the CPU seconds of the loop,
+  of the workers and of this process (the client and the LocalCluster's scheduler):
+  on a machine others load, a session's processes share one share of the cores
+  (``sched_autogroup``), so the speed-up is bounded by what the session gets.
 - **memory**: a 10,000-run campaign of a tiny scenario (half a simulated second) by
   ``rover campaign --scheduler`` in a child process, on a ``dask scheduler`` and two
   ``dask worker`` processes of its own: the client's peak RSS (``wait4``) and the
@@ -159,12 +163,14 @@ def throughput(where: Path, runs: int, seed: int) -> None:
             progress = dc.Progress(
                 total=campaign.total_runs, already=0, stream=io.StringIO(), tty=False, every=50
             )
-            cpu_before = sum(client.run(_cpu).values()) + time.process_time()
+            workers_before, here_before = sum(client.run(_cpu).values()), time.process_time()
             start = time.perf_counter()
             counts = dc.run_campaign(client, campaign, iter_runs(campaign), store, progress)
             path = store.assemble(campaign.total_runs, campaign.columns)
             campaign_s = time.perf_counter() - start
-            campaign_cpu = sum(client.run(_cpu).values()) + time.process_time() - cpu_before
+            workers_cpu = sum(client.run(_cpu).values()) - workers_before
+            here_cpu = time.process_time() - here_before
+            campaign_cpu = workers_cpu + here_cpu
         finally:
             client.close()
             cluster.close()
@@ -192,10 +198,10 @@ def throughput(where: Path, runs: int, seed: int) -> None:
         f"LocalCluster start {startup_s:.1f} s, not counted)"
     )
     mark = "ok" if speedup >= TARGET_SPEEDUP else "BELOW"
-    per_core = loop_cpu / campaign_cpu
     print(
-        f"  speed-up {speedup:.2f}× (target ≥ {TARGET_SPEEDUP}×: {mark}); CPU seconds "
-        f"loop/campaign {per_core:.2f} (1.00: no CPU spent beyond the runs'){_autogroup()}"
+        f"  speed-up {speedup:.2f}× (target ≥ {TARGET_SPEEDUP}×: {mark}); CPU s: loop "
+        f"{loop_cpu:.1f}, campaign workers {workers_cpu:.1f} (×{workers_cpu / loop_cpu:.2f}) "
+        f"+ client and scheduler {here_cpu:.1f}{_autogroup()}"
     )
     mark = "ok" if overhead <= TARGET_OVERHEAD else "ABOVE"
     print(
