@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         ),
     )
     p.add_argument("file", type=Path, metavar="FILE", help="tune file (.toml)")
-    p.add_argument("--out", type=Path, required=True, help="results directory")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results directory")
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
@@ -49,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--workers",
         type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
+        metavar="N",
         help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
     )
     p.add_argument(
