@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import optuna
 import pytest
 
 from campaign.spec import CampaignError
@@ -34,8 +35,6 @@ from rover.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = ROOT / "tests" / "data" / "tune_small.toml"
-
-optuna = pytest.importorskip("optuna")
 
 BASE: dict[str, Any] = {
     "campaign": {"scenarios": ["square_ideal"], "runs": 2, "seed": 1},
