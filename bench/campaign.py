@@ -20,8 +20,9 @@ Run: ``python -m bench.campaign [--quick] [--seed N]``. Prints, in one run:
   scheduler's (``VmHWM``), each < 500 MB, and rows written = runs. A 1,000-run campaign
   first, on the same cluster, shows how the peaks grow with the size.
 - **kill -9**: a campaign run by a client killed with SIGKILL at 5 random moments
-  (seeded: once a random share of what is left is recorded, plus a random fraction of
-  a second), resumed each time, then resumed to the end: duplicated and lost rows
+  (seeded: 5 distinct numbers of results parts written, drawn over the whole
+  campaign, each plus a random fraction of a second), resumed each time, then
+  resumed to the end: duplicated and lost rows
   (0 each) and whether the final table equals an uninterrupted run's (every column
   but wall times and workers).
 
@@ -411,13 +412,13 @@ def kills(where: Path, cluster: Cluster, runs: int, count: int, seed: int) -> No
     rng = random.Random(seed)
     out = where / "kill-out"
     parts = out / "parts"
-    for attempt in range(1, count + 1):
-        # A random moment: once a random share of what is left is recorded (a part
-        # holds FLUSH_EVERY rows), then a random fraction of a run's time more, so
-        # that some kills land in the middle of a part's write.
-        done = len(list(parts.glob("part-*.parquet"))) if parts.exists() else 0
-        left = runs // FLUSH_EVERY - done
-        target = done + rng.randint(1, max(1, left - 1))
+    # The moments: 5 distinct numbers of parts written (a part holds FLUSH_EVERY rows),
+    # drawn over the whole campaign, the last possible one being every part (a kill
+    # while the table is assembled); each then a random fraction of a second more, so
+    # that some kills land in the middle of a part's write.
+    whole = -(-runs // FLUSH_EVERY)
+    targets = sorted(rng.sample(range(1, whole + 1), min(count, whole)))
+    for attempt, target in enumerate(targets, start=1):
         jitter = rng.uniform(0.0, 0.25)
         start = time.perf_counter()
         proc = subprocess.Popen(
