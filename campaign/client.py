@@ -28,7 +28,7 @@ import signal
 import sys
 import time
 import warnings
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -44,6 +44,13 @@ WINDOW_REFRESH = 50
 #: A LocalCluster gives a task up after it has killed this many workers (Dask's
 #: default is 3): a run stuck in C code then costs two workers' restarts, not four.
 LOCAL_ALLOWED_FAILURES = 1
+#: The LocalCluster's Dask configuration. Besides the above, no statistical profiler
+#: in the workers: it samples the run's thread every 10 ms, and a lockstep run spent a
+#: quarter more CPU with it (bench.campaign measured the workers' CPU per run).
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+    "distributed.worker.profile.enabled": False,
+}
 
 
 @dataclass(slots=True)
@@ -165,8 +172,7 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
     # client sees it, stops submitting, writes what it has and closes the cluster.
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        failures = {"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}
-        with dask.config.set(failures), warnings.catch_warnings():
+        with dask.config.set(LOCAL_CONFIG), warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "port 8787 in use, using another": printed
             cluster = LocalCluster(
                 n_workers=workers,
@@ -177,7 +183,7 @@ def connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
             )
     finally:
         signal.signal(signal.SIGINT, previous)
-    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}):
+    with dask.config.set(LOCAL_CONFIG):
         try:
             client = Client(cluster)
         except BaseException:
@@ -219,9 +225,11 @@ def run_campaign(
     *,
     tracks_dir: Path | None = None,
     window: int | None = None,
+    on_row: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> Counts:
-    """Run ``todo`` on the cluster, every row into ``store``; KeyboardInterrupt passes
-    through after the buffered rows are written and the futures cancelled."""
+    """Run ``todo`` on the cluster, every row into ``store`` (and to ``on_row``, once
+    stored); KeyboardInterrupt passes through after the buffered rows are written and
+    the futures cancelled."""
     from distributed import as_completed
 
     pending: dict[str, tuple[Any, dict[str, Any]]] = {}  # key -> (future, the run's columns)
@@ -247,6 +255,8 @@ def run_campaign(
             tracks_dir.mkdir(exist_ok=True)
             atomic_write_text(tracks_dir / f"{row['run_id']}.csv", track)
         store.add(row)
+        if on_row is not None:
+            on_row(row)
         progress.update(str(row["status"]))
         taken += 1
         if window is None and taken % WINDOW_REFRESH == 0:

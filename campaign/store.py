@@ -38,7 +38,7 @@ import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from autopilot.storage import atomic_write_text
+from autopilot.storage import atomic_write_bytes, atomic_write_text
 
 MANIFEST = "campaign.json"
 CAMPAIGN_COPY = "campaign.toml"
@@ -55,6 +55,14 @@ TRAILING = ("status", "error", "run_wall_s", "worker", "spec")
 
 class StoreError(Exception):
     """A results directory that cannot be used; the message is one line."""
+
+
+class CampaignChangedError(StoreError):
+    """The directory holds another campaign's results (``previous``: its manifest)."""
+
+    def __init__(self, message: str, previous: Mapping[str, Any]) -> None:
+        super().__init__(message)
+        self.previous = previous
 
 
 def _fsync_dir(path: Path) -> None:
@@ -93,19 +101,11 @@ def rows_to_table(rows: Sequence[Mapping[str, Any]]) -> pa.Table:
 
 
 def write_table_atomic(table: pa.Table, path: Path) -> None:
-    """``table`` as the parquet file ``path``: whole or not at all."""
-    temp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")
-    try:
-        with open(temp, "wb") as stream:
-            pq.write_table(table, stream, compression="zstd")
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temp)
-        raise
-    _fsync_dir(path.parent)
+    """``table`` as the parquet file ``path``: whole or not at all (a part is small:
+    it is encoded in memory, then stored by :func:`autopilot.storage.atomic_write_bytes`)."""
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, compression="zstd")
+    atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
 
 class Store:
@@ -162,12 +162,13 @@ class Store:
                 raise StoreError(f"{manifest_path}: unreadable manifest: {exc}") from None
             if old.get("campaign_sha256") != sha256:
                 if not force:
-                    raise StoreError(
+                    raise CampaignChangedError(
                         f"{self.out} holds the results of another campaign "
                         f"({old.get('file')}, {str(old.get('campaign_sha256'))[:12]}; this one "
                         f"is {sha256[:12]}): the campaign file or a scenario it names changed. "
                         "Use --force to run it there (the runs both share are kept), "
-                        "or another --out"
+                        "or another --out",
+                        old,
                     )
                 previous = old
         elif any(self.parts()):

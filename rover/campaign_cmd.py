@@ -27,7 +27,7 @@ DEFAULT_WORKERS = 2
 MAX_WORKERS = 1024
 
 
-def _count(option: str, high: int) -> object:
+def count_type(option: str, high: int) -> object:
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument(
         "--workers",
-        type=_count("--workers", MAX_WORKERS),  # type: ignore[arg-type]
+        type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
         help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
     )
     p.add_argument("--keep-tracks", action="store_true", help="write DIR/tracks/RUN_ID.csv")
@@ -77,14 +77,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--no-summary", action="store_true", help="skip summary.html and summary.png")
     p.add_argument(
         "--every",
-        type=_count("--every", 10**9),  # type: ignore[arg-type]
+        type=count_type("--every", 10**9),  # type: ignore[arg-type]
         default=50,
         metavar="N",
         help="without a terminal, a progress line every N runs (default 50)",
     )
     p.add_argument(
         "--flush-every",
-        type=_count("--flush-every", 10**6),  # type: ignore[arg-type]
+        type=count_type("--flush-every", 10**6),  # type: ignore[arg-type]
         default=100,
         metavar="N",
         help="write a results part every N runs (default 100; also every 30 s)",
@@ -215,15 +215,43 @@ def _report(path: Path | None, counts: Counts, total: int) -> int:
     return 0 if tally["ok"] == total else 1
 
 
+def compare_parser() -> argparse.ArgumentParser:
+    """The parser of ``rover campaign compare A B`` (its own usage, help and errors)."""
+    p = argparse.ArgumentParser(
+        prog="rover campaign compare",
+        description=(
+            "Compare two campaigns' results directories: the 95 %% interval of B - A on "
+            "each key metric (paired by scenario, point and seed when they share runs) "
+            "and a verdict per metric (better / worse / no evidence)."
+        ),
+    )
+    p.add_argument("a", metavar="A", help="the reference results directory")
+    p.add_argument("b", metavar="B", help="the results directory compared with A")
+    return p
+
+
+#: The options of a campaign run, none of which ``compare`` takes.
+_RUN_ONLY = {
+    "--out": "out",
+    "--scheduler": "scheduler",
+    "--workers": "workers",
+    "--keep-tracks": "keep_tracks",
+    "--force": "force",
+    "--no-summary": "no_summary",
+}
+
+
 def compare(args: argparse.Namespace) -> int:
     """``rover campaign compare A B``: A and B are results directories."""
-    if len(args.others) != 2:
-        raise UsageError("compare takes two results directories: rover campaign compare A B")
+    given = [opt for opt, dest in _RUN_ONLY.items() if getattr(args, dest) not in (None, False)]
+    if given:
+        raise UsageError(f"compare takes two results directories only, not {given[0]}")
+    sides = compare_parser().parse_args(args.others)
     from campaign.compare import CompareError
     from campaign.compare import compare as compare_sides
 
     try:
-        lines = compare_sides(*args.others)
+        lines = compare_sides(sides.a, sides.b)
     except CompareError as exc:
         raise UsageError(str(exc)) from None
     print("\n".join(lines))
