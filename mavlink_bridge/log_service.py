@@ -37,6 +37,12 @@ Pace: chunks are due in batches of ``batch_s`` (5 ms) worth, with :meth:`next_de
 set to the next batch, and a wake later than that sends what fell due meanwhile, up to
 two batches, in one read of the port; so the control loop pays a bounded amount per wake,
 the link's send buffer is never flooded, and the pace is the one set despite late wakes.
+A request that starts a transfer gets a window at once, in the reply to the request
+(``WINDOW_CHUNKS``, 128 chunks at the ceiling's pace, in proportion below it): MAVSDK
+asks for 128 chunks at a time and waits for them (QGroundControl for 512), and the
+runner's next wake after a request may be the next cycle, 20 ms later, so with a first
+batch alone the rest of each of MAVSDK's requests waited for it. It is no more than the
+two batches of a late wake at the ceiling.
 
 The rate (of the vehicle's time) follows the client: a link's download of a
 log starts at ``rate_bytes_per_s`` (on a stream link, TCP or serial, what the link's
@@ -103,6 +109,9 @@ _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
 #: Requests of the log being sent that wait for their turn (MAVProxy sends 20 at once).
 MAX_QUEUED = 64
+#: LOG_DATA a new request gets at once, at the ceiling's pace (in proportion below it):
+#: MAVSDK's whole chunk (128 of them), a quarter of QGroundControl's.
+WINDOW_CHUNKS = 128
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -156,9 +165,9 @@ class Pacer:
         self.batch_bytes = max(1.0, rate_bytes_per_s * batch_s)
         self._budget = min(self._budget, self.carry * self.batch_bytes)
 
-    def start(self, now: float) -> None:
-        """A transfer starts: a full batch is due at once."""
-        self._budget = self.batch_bytes
+    def start(self, now: float, burst_bytes: float = 0.0) -> None:
+        """A transfer starts: a full batch is due at once, or ``burst_bytes`` if more."""
+        self._budget = max(self.batch_bytes, burst_bytes)
         self._at = now
 
     def take(self, now: float, cost: float) -> int:
@@ -166,8 +175,8 @@ class Pacer:
         if self._at is None:
             self.start(now)
         assert self._at is not None
-        if now > self._at:
-            cap = self.carry * self.batch_bytes
+        cap = self.carry * self.batch_bytes
+        if now > self._at and self._budget < cap:
             self._budget = min(cap, self._budget + (now - self._at) * self.rate)
         self._at = max(self._at, now)
         count = int(self._budget // cost)
@@ -374,7 +383,10 @@ class LogService:
             offset=offset,
             remaining=remaining,
         )
-        self._pacer.start(now)
+        # The first window goes in the reply itself (see the module doc: a client that
+        # asks chunk by chunk waits for each, and the runner's next wake may be the cycle).
+        window = WINDOW_CHUNKS * CHUNK_BYTES * self._pacer.rate / self._max_rate
+        self._pacer.start(now, min(remaining, window))
 
     def _adapt(self, message: LogRequestData, link: str, now: float) -> None:
         """The pace for this request: halved when it asks again for what was sent (it was

@@ -10,6 +10,7 @@ import pytest
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.log_service import (
     CHUNK_BYTES,
+    WINDOW_CHUNKS,
     LogDirectory,
     LogFile,
     LogService,
@@ -175,18 +176,21 @@ def test_pace_is_bounded_per_wake_and_near_the_rate() -> None:
     )
     now, most, calls = 0.0, 0, 0
     total = 0
+    first = len(service.messages_to_send(now))  # the window, in the reply to the request
+    total += first * CHUNK_BYTES
     while True:
-        out = service.messages_to_send(now)
-        most = max(most, len(out))
-        total += sum(m.count for m in messages(out, LogData) if isinstance(m, LogData))
-        calls += 1
         deadline = service.next_deadline()
         if deadline is None:
             break
         now = deadline
+        out = service.messages_to_send(now)
+        most = max(most, len(out))
+        total += sum(m.count for m in messages(out, LogData) if isinstance(m, LogData))
+        calls += 1
     assert total == size
     batch = service._pacer.batch_bytes // CHUNK_BYTES
-    assert most <= batch  # never more than a batch in one wake
+    assert first == WINDOW_CHUNKS
+    assert most <= batch  # then never more than a batch in one wake
     rate = size / now
     assert 0.9 * service._pacer.rate < rate < 1.1 * service._pacer.rate
 
@@ -427,3 +431,47 @@ def test_a_datagram_link_starts_slower() -> None:
     assert service._pacer.rate == 500_000.0
     download(service, 1, link=LINK)  # a stream link: from the ceiling
     assert service._pacer.rate == 1_500_000.0
+
+
+def test_a_chunk_asked_for_goes_out_in_the_reply_itself() -> None:
+    """MAVSDK asks for 128 chunks and waits for them: at the ceiling's pace they all go in
+    the reply to the request (the runner may not wake again before the next cycle), and a
+    request for more gets the same window, then the pace."""
+    data = content(200_000)
+    service = make({"run-0001.tlog": data})
+    request = LogRequestData(
+        target_system=1, target_component=1, id=1, ofs=0, count=WINDOW_CHUNKS * CHUNK_BYTES
+    )
+    service.receive(frame(request), LINK, 0.0)
+    sent = messages(service.messages_to_send(0.0), LogData)
+    assert len(sent) == WINDOW_CHUNKS
+    assert b"".join(bytes(m.data) for m in sent if isinstance(m, LogData)) == data[:11_520]
+    assert service.next_deadline() is None  # all of it: nothing left to pace
+    more = LogRequestData(target_system=1, target_component=1, id=1, ofs=11_520, count=90_000)
+    service.receive(frame(more), LINK, 1.0)
+    assert len(service.messages_to_send(1.0)) == WINDOW_CHUNKS
+    assert service.messages_to_send(1.0) == []  # the rest at the pace
+    deadline = service.next_deadline()
+    assert deadline is not None and deadline > 1.0
+
+
+def test_the_window_shrinks_with_the_pace_and_gaps_waiting_their_turn_get_none() -> None:
+    """A datagram link starts at a third of the ceiling: a third of the window. Gap requests
+    queued behind the transfer in progress are paced, never a window each."""
+    service = make({"run-0001.tlog": content(400_000)})
+    request = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=11_520)
+    service.receive(frame(request), OTHER, 0.0)
+    first = messages(service.messages_to_send(0.0), LogData)
+    assert len(first) == int(WINDOW_CHUNKS / 3)
+    service.receive(frame(LogRequestEnd(target_system=1, target_component=1)), OTHER, 0.0)
+    whole = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=0xFFFFFFFF)
+    service.receive(frame(whole), LINK, 1.0)
+    assert len(service.messages_to_send(1.0)) == WINDOW_CHUNKS
+    for ofs in range(200_000, 200_000 + 20 * 900, 900):  # MAVProxy's 20 gaps at once
+        gap = LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=900)
+        service.receive(frame(gap), LINK, 1.0)
+    now, most = 1.0, 0
+    while (deadline := service.next_deadline()) is not None:
+        now = deadline
+        most = max(most, len(service.messages_to_send(now)))
+    assert most <= 2 * service._pacer.batch_bytes // CHUNK_BYTES
