@@ -38,7 +38,7 @@ pytestmark = pytest.mark.slow
 
 WAIT_S = 60.0
 OLD_LOG_BYTES = 300_000
-ARDUPILOT_INSTANCE = 42
+ARDUPILOT_INSTANCE = 62
 
 HEADER = struct.Struct("<HBBBBBBI")
 
