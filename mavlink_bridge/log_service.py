@@ -56,6 +56,14 @@ once per loss: not again within half a second, nor for what was sent before the 
 halving (MAVProxy, which asks for a whole log at once, learns of its losses only when
 the stream ends and asks for them 20 gaps at a time every 0.7 s; halving at each of its
 rounds once took a download down to 50 kB/s for the rest).
+
+Going back: a full round of such gap requests (20, less than ``ROUND_S`` apart) whose
+gaps lie closer together than the pace sends in 0.7 s says the client lost much of the
+stream, and that its next rounds would take longer than sending it all again: after
+those gaps, everything from the last of them to the highest offset sent goes again, at
+the pace now halved (a client that writes each chunk at its offset, as MAVProxy does,
+takes the copies of what it has). What is asked for again of that goes back the same
+way, at half that pace. A client that loses little, or sparse gaps, gets only its gaps.
 """
 
 from __future__ import annotations
@@ -92,8 +100,8 @@ DEFAULT_RATE_BYTES_PER_S = 1_500_000.0
 #: The pace a download starts at on a datagram link (``udpin:``, ``udpout:``), where
 #: nothing holds back what the client cannot read in time. MAVProxy asks for a whole log
 #: at once and reads a datagram (a dozen LOG_DATA, see ``links.MAX_DATAGRAM_BYTES``) per
-#: turn of its loop: measured on a busy 2-core machine it takes 580-620 kB/s with its CPU
-#: full, so this leaves it some room; what it loses still comes back as gap requests.
+#: turn of its loop; what it cannot take is lost and comes back as gap requests (and, when
+#: much is lost, makes the rest go again at half the pace: see "Going back").
 INITIAL_DATAGRAM_RATE_BYTES_PER_S = 500_000.0
 #: The least a download slows down to.
 MIN_RATE_BYTES_PER_S = 50_000.0
@@ -109,6 +117,12 @@ _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
 #: Requests of the log being sent that wait for their turn (MAVProxy sends 20 at once).
 MAX_QUEUED = 64
+#: MAVProxy's gap requests per round (it asks for at most 20 gaps after 0.7 s of silence).
+GAP_ROUND = 20
+#: Re-requests less than this apart are one round.
+ROUND_S = 0.25
+#: MAVProxy's round: the silence after which it asks for the gaps.
+ROUND_PACE_S = 0.7
 #: LOG_DATA a new request gets at once, at the ceiling's pace (in proportion below it):
 #: MAVSDK's whole chunk (128 of them), a quarter of QGroundControl's.
 WINDOW_CHUNKS = 128
@@ -204,6 +218,12 @@ class _Flow:
     #: was lost at the pace before, and counts no more (one slow-down per loss, however
     #: many rounds the client takes to ask for all it lost).
     loss_mark: int = -1
+    #: The re-requests of the current round (those less than ``ROUND_S`` apart): how
+    #: many, when the last came, the lowest offset asked and the end of the highest.
+    round_count: int = 0
+    round_at: float = -math.inf
+    round_start: int = 0
+    round_end: int = 0
 
 
 @dataclass(slots=True)
@@ -260,6 +280,8 @@ class LogService:
         self.lists = 0
         self.erased = 0
         self.read_errors = 0
+        #: Rounds of gap requests answered by sending again what followed (see _go_back).
+        self.go_backs = 0
 
     @property
     def in_progress(self) -> bool:
@@ -355,6 +377,12 @@ class LogService:
             self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
             return
         self._adapt(message, link, now)
+        self._request_data(message, link, now, current)
+        self._go_back(now)
+
+    def _request_data(
+        self, message: LogRequestData, link: str, now: float, current: _Transfer | None
+    ) -> None:
         if current is not None and current.log_id == message.id and current.remaining > 0:
             # A gap of the download in progress (MAVProxy asks for up to 20 at once): it
             # waits its turn. ArduPilot drops it, so that only the first is served per round.
@@ -388,6 +416,37 @@ class LogService:
         window = WINDOW_CHUNKS * CHUNK_BYTES * self._pacer.rate / self._max_rate
         self._pacer.start(now, min(remaining, window))
 
+    def _go_back(self, now: float) -> None:
+        """After a full round of gap requests (MAVProxy's 20) whose gaps lie closer
+        together than the pace sends in one of its rounds, send again everything from the
+        last of them to the highest offset sent, at the pace now slowed: the client takes
+        the copies of what it has (it writes each chunk at its offset) and its other gaps
+        are filled in one pass, not 20 every 0.7 s."""
+        flow, sending = self._flow, self._sending
+        if flow is None or sending is None or flow.round_count != GAP_ROUND:
+            return
+        flow.round_count = 0  # one go-back per round
+        top = min(sending.size, flow.highest + CHUNK_BYTES)
+        if flow.round_end >= top or flow.round_end - flow.round_start >= ROUND_PACE_S * flow.rate:
+            return
+        # What is sent again from there on and asked for again was lost at this pace.
+        flow.loss_mark = flow.round_end - 1
+        self.go_backs += 1
+        request = (flow.round_end, top - flow.round_end)
+        if sending.remaining > 0:
+            if len(self._queued) < MAX_QUEUED:
+                self._queued.append(request)
+            return
+        offset, count = request
+        self._sending = _Transfer(
+            link=sending.link,
+            log_id=sending.log_id,
+            name=sending.name,
+            size=sending.size,
+            offset=offset,
+            remaining=count,
+        )
+
     def _adapt(self, message: LogRequestData, link: str, now: float) -> None:
         """The pace for this request: halved when it asks again for what was sent (it was
         lost: the client or its link cannot take the pace), doubled when it asks for what
@@ -403,6 +462,12 @@ class LogService:
                 flow.rate = max(MIN_RATE_BYTES_PER_S, flow.rate / 2)
                 flow.slowed_at = now
                 flow.loss_mark = flow.highest
+            if now - flow.round_at > ROUND_S:
+                flow.round_count, flow.round_start, flow.round_end = 0, message.ofs, 0
+            flow.round_count += 1
+            flow.round_at = now
+            flow.round_start = min(flow.round_start, message.ofs)
+            flow.round_end = max(flow.round_end, message.ofs + min(message.count, 1 << 31))
         elif message.ofs == flow.end:
             flow.rate = min(self._max_rate, flow.rate * 2)
         self._pacer.set_rate(flow.rate, self._batch_s)

@@ -475,3 +475,73 @@ def test_the_window_shrinks_with_the_pace_and_gaps_waiting_their_turn_get_none()
         now = deadline
         most = max(most, len(service.messages_to_send(now)))
     assert most <= 2 * service._pacer.batch_bytes // CHUNK_BYTES
+
+
+def drain(service: LogService, now: float) -> tuple[dict[int, int], float]:
+    """Every LOG_DATA due from ``now`` on, jumping to each deadline: {ofs: times sent}."""
+    sent: dict[int, int] = {}
+    while True:
+        for m in messages(service.messages_to_send(now), LogData):
+            assert isinstance(m, LogData)
+            sent[m.ofs] = sent.get(m.ofs, 0) + 1
+        deadline = service.next_deadline()
+        if deadline is None:
+            return sent, now
+        now = deadline
+
+
+def test_a_full_round_of_close_gaps_sends_the_rest_again_at_the_slower_pace() -> None:
+    """MAVProxy over UDP, having lost every fifth datagram of a whole-log stream, asks for
+    20 gaps per round, one round per 0.7 s: 200 gaps would take 10 rounds. A full round
+    of gaps closer together than the pace sends in 0.7 s is answered with the gaps, then
+    everything from the last one to the end of what was sent, at the halved pace."""
+    size = 90 * 12 * 1000  # a thousand datagrams of 12 chunks
+    service = make({"run-0001.tlog": content(size)})
+    whole = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=0xFFFFFFFF)
+    service.receive(frame(whole), OTHER, 0.0)
+    first, now = drain(service, 0.0)
+    assert len(first) == size // 90
+    rate = service._pacer.rate
+    gaps = [(ofs, 90 * 12) for ofs in range(90 * 12 * 3, 90 * 12 * 103, 90 * 12 * 5)]
+    now += 0.7
+    for ofs, count in gaps:  # the first round: 20 gaps at once
+        gap = LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=count)
+        service.receive(frame(gap), OTHER, now)
+    again, end = drain(service, now)
+    last_end = gaps[-1][0] + gaps[-1][1]
+    assert service._pacer.rate == rate / 2
+    assert service.go_backs == 1
+    assert all(again.get(ofs) == 1 for ofs, _ in gaps)
+    assert sorted(o for o in again if o >= last_end) == list(range(last_end, size, 90))
+    assert len(again) == 20 * 12 + (size - last_end) // 90  # and nothing else
+    assert (end - now) * service._pacer.rate == pytest.approx(len(again) * 90, rel=0.05)
+    # A round of gaps in what was sent again halves the pace again and goes back again.
+    second = [(ofs, 90) for ofs in range(last_end + 900, last_end + 900 + 20 * 1800, 1800)]
+    now = end + 0.7
+    for ofs, count in second:
+        gap = LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=count)
+        service.receive(frame(gap), OTHER, now)
+    third, _ = drain(service, now)
+    assert service._pacer.rate == rate / 4
+    assert service.go_backs == 2
+    assert min(o for o in third if o > second[-1][0]) == second[-1][0] + 90
+
+
+def test_sparse_or_few_gaps_are_only_served() -> None:
+    """Fewer than a full round, or gaps further apart than 0.7 s of the pace: only the gaps
+    (their rounds cost less than sending everything again)."""
+    size = 90 * 12 * 1000
+    for gaps in (
+        [(ofs, 90) for ofs in range(0, 19 * 900, 900)],  # 19: the client's last round
+        [(ofs, 90) for ofs in range(0, 20 * 50_000, 50_000)],  # 20, 1 MB apart
+    ):
+        service = make({"run-0001.tlog": content(size)})
+        whole = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=0xFFFFFFFF)
+        service.receive(frame(whole), OTHER, 0.0)
+        _, now = drain(service, 0.0)
+        for ofs, count in gaps:
+            gap = LogRequestData(target_system=1, target_component=1, id=1, ofs=ofs, count=count)
+            service.receive(frame(gap), OTHER, now + 0.7)
+        again, _ = drain(service, now + 0.7)
+        assert sorted(again) == [ofs for ofs, _ in gaps]
+        assert service.go_backs == 0
