@@ -7,19 +7,26 @@ bytes, ``--size-mb``); a fresh ``rover sitl`` (real time, its own telemetry log 
 default) serves it for each client:
 
 - MAVProxy ``log download 1`` over TCP (``--master=tcp:...``), and over UDP (the
-  vehicle's udpout, MAVProxy's udpin): the kB/s MAVProxy prints and the retries;
+  vehicle's udpout, MAVProxy's udpin): the kB/s, the retries MAVProxy counts;
 - MAVSDK's log_files plugin (``download_log_file``) over UDP: bytes over seconds;
-- MAVProxy over TCP from ArduPilot's Rover SITL, where it is installed, with the same
-  log: the client's own ceiling on this machine;
 - the control loop meanwhile: the lowest rate over any one-second window and the 99th
   percentile of cycle lateness (``--loop-stats``), so a download that starves the 50 Hz
   loop shows.
 
+Each line also gives the client's CPU time per byte (``kB per client CPU-s``: MAVProxy's
+process, MAVSDK's library in this process): what the client would take with a core of
+its own, its ceiling on this machine, whatever the load at that moment. Where
+ArduPilot's Rover SITL is installed the same three downloads of the same log run
+against it (instance 61; UDP through ``--serial1 udpclient``), and a ratio line per
+client compares the two: kB/s, and the client's CPU per byte.
+
 Then the FTP parameter download with QGroundControl's request pattern (OpenFileRO of
 ``@PARAM/param.pck?withdefaults=1``, BurstReadFile until the EOF NAK, gaps with
 ReadFile, ResetSessions; ``FTPManager.cc``), median of ``--repeat`` over pymavlink on
-TCP, against ``rover sitl`` and, where it is installed, ArduPilot's Rover SITL (instance
-61) side by side. Figures are printed, never checked against a time.
+TCP, against ``rover sitl`` and, where it is installed, ArduPilot's Rover SITL side by
+side. Every line ends with the one-minute load average when it was measured: the
+figures are noisy on a shared machine, the ratios within one run less so. Figures are
+printed, never checked against a time.
 """
 
 from __future__ import annotations
@@ -31,20 +38,61 @@ import json
 import os
 import random
 import re
+import resource
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench.conformance.peers import ardupilot, ardupilot_binary
+from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_command
 from bench.mavlink_common import free_port, median, pymavlink_gcs, running_child
 
 ARDUPILOT_INSTANCE = 61
 HEADER_FORMAT = "<HBBBBBBI"
-DOWNLOAD_TIMEOUT_S = 90.0
+DOWNLOAD_TIMEOUT_S = 120.0
+#: ArduPilot's SITL ignores log requests for its first seconds (it is still booting).
+ARDUPILOT_SETTLE_S = 8.0
+
+
+@dataclass(frozen=True, slots=True)
+class Download:
+    """One client's download: what to print, the rate, the client's CPU per byte."""
+
+    text: str
+    kb_per_s: float | None = None
+    kb_per_cpu_s: float | None = None
+
+    def line(self) -> str:
+        cpu = "" if self.kb_per_cpu_s is None else f", {self.kb_per_cpu_s:.0f} kB per client CPU-s"
+        return f"{self.text}{cpu}"
+
+
+def load() -> str:
+    return f"load {os.getloadavg()[0]:.1f}"
+
+
+def children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def process_cpu_s(pid: int) -> float | None:
+    """A running process's CPU time so far (Linux's ``/proc``; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def own_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
 
 
 def sitl_command(state: Path, loop_stats: Path, *links: str) -> list[str]:
@@ -88,9 +136,10 @@ def loop_figures(path: Path) -> str:
 
 def mavproxy_download(
     master: str, work: Path, size: int, data: bytes, *, settle_s: float = 0.0
-) -> str:
+) -> Download:
     out = work / f"mavproxy-{master.split(':')[0]}.bin"
     command = ["mavproxy.py", f"--master={master}", "--no-state", "--cmd", "set param_ftp 0"]
+    cpu_before = children_cpu_s()
     process = subprocess.Popen(
         command,
         stdin=subprocess.PIPE,
@@ -102,7 +151,8 @@ def mavproxy_download(
     assert process.stdin is not None and process.stdout is not None
     os.set_blocking(process.stdout.fileno(), False)
     text = ""
-    started: float | None = None
+    started = time.monotonic()
+    cpu_started = cpu_done = None
     try:
         deadline = time.monotonic() + 30
         while "Detected vehicle" not in text and time.monotonic() < deadline:
@@ -113,10 +163,12 @@ def mavproxy_download(
         process.stdin.write(f"log download 1 {out}\n")
         process.stdin.flush()
         started = time.monotonic()
+        cpu_started = process_cpu_s(process.pid)
         deadline = started + DOWNLOAD_TIMEOUT_S
         while "Finished downloading" not in text and time.monotonic() < deadline:
             text += _read_some(process)
         elapsed = time.monotonic() - started
+        cpu_done = process_cpu_s(process.pid)
     finally:
         with contextlib.suppress(OSError, ValueError):
             process.stdin.write("exit\n")
@@ -126,6 +178,11 @@ def mavproxy_download(
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait()
+    # The download's own, or else its whole run (start-up included: a second or two).
+    if cpu_started is not None and cpu_done is not None:
+        cpu_s = cpu_done - cpu_started
+    else:
+        cpu_s = children_cpu_s() - cpu_before
     found = re.search(
         r"Finished downloading .* \((\d+) bytes ([\d.]+) seconds, ([\d.]+) "
         r"kbyte/sec (\d+) retries\)",
@@ -133,11 +190,17 @@ def mavproxy_download(
     )
     if found is None:
         got = out.stat().st_size if out.exists() else 0
-        return f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s ({got} bytes written)"
+        return Download(
+            f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s ({got} bytes written, "
+            f"{got / DOWNLOAD_TIMEOUT_S / 1000:.0f} kB/s at most)"
+        )
     same = out.read_bytes() == data
-    return (
-        f"{int(found.group(1)) / elapsed / 1000:.0f} kB/s ({found.group(3)} kB/s by "
-        f"MAVProxy's count, {found.group(4)} retries, {'identical' if same else 'DIFFERENT'})"
+    rate = int(found.group(1)) / elapsed / 1000
+    return Download(
+        f"{rate:.0f} kB/s ({found.group(3)} kB/s by MAVProxy's count, {found.group(4)} "
+        f"retries, {'identical' if same else 'DIFFERENT'})",
+        rate,
+        size / 1000 / cpu_s if cpu_s > 0 else None,
     )
 
 
@@ -153,7 +216,7 @@ def _read_some(process: subprocess.Popen[str]) -> str:
 # -- MAVSDK -----------------------------------------------------------------------------
 
 
-def mavsdk_download(udp_port: int, work: Path, data: bytes) -> str:
+def mavsdk_download(url: str, work: Path, data: bytes, *, settle_s: float = 0.0) -> Download:
     from mavsdk.asyncio import (  # type: ignore[import-untyped]
         ComponentType,
         Configuration,
@@ -164,27 +227,35 @@ def mavsdk_download(udp_port: int, work: Path, data: bytes) -> str:
     )
 
     out = work / "mavsdk.bin"
+    with contextlib.suppress(FileNotFoundError):
+        out.unlink()  # MAVSDK refuses to write over a file
 
-    async def session() -> float:
+    async def session() -> tuple[float, float]:
         mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         try:
-            await mavsdk.add_any_connection(f"udpin://0.0.0.0:{udp_port}")
+            await mavsdk.add_any_connection(url)
             system = await mavsdk.first_autopilot(timeout_s=30)
+            await asyncio.sleep(settle_s)  # ArduPilot ignores a request while booting
             logs = LogFilesAsync(system)
             entries = await logs.get_entries()
-            started = time.monotonic()
+            started, cpu_before = time.monotonic(), own_cpu_s()
             async for _ in logs.download_log_file(entries[0], str(out)):
                 pass
-            return time.monotonic() - started
+            return time.monotonic() - started, own_cpu_s() - cpu_before
         finally:
             mavsdk.destroy()
 
     try:
-        elapsed = asyncio.run(asyncio.wait_for(session(), DOWNLOAD_TIMEOUT_S))
+        elapsed, cpu_s = asyncio.run(asyncio.wait_for(session(), DOWNLOAD_TIMEOUT_S + settle_s))
     except TimeoutError:
-        return f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s"
+        return Download(f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s")
     same = out.exists() and out.read_bytes() == data
-    return f"{len(data) / elapsed / 1000:.0f} kB/s ({'identical' if same else 'DIFFERENT'})"
+    rate = len(data) / elapsed / 1000
+    return Download(
+        f"{rate:.0f} kB/s ({'identical' if same else 'DIFFERENT'})",
+        rate,
+        len(data) / 1000 / cpu_s if cpu_s > 0 else None,
+    )
 
 
 # -- FTP with QGroundControl's pattern --------------------------------------------------
@@ -276,39 +347,115 @@ def ftp_times(url: str, repeat: int, *, wait_s: float = 0.0) -> tuple[list[float
 # -- the run ----------------------------------------------------------------------------
 
 
+def ardupilot_workdir(root: Path, name: str, data: bytes) -> Path:
+    """A directory whose ``logs/`` ArduPilot's SITL serves as its log 1."""
+    work = root / name
+    (work / "logs").mkdir(parents=True)
+    (work / "logs" / "00000001.BIN").write_bytes(data)
+    (work / "logs" / "LASTLOG.TXT").write_text("1\r\n")
+    return work
+
+
+@contextlib.contextmanager
+def ardupilot_udp(work: Path, port: int) -> Iterator[None]:
+    """ArduPilot's SITL with its SERIAL0 sending to 127.0.0.1:``port`` over UDP (as
+    ``bench.mission_transfer`` runs it: the client listens, as it does for ``rover sitl``)."""
+    binary = ardupilot_binary()
+    assert binary is not None
+    command = ardupilot_command(
+        binary, ARDUPILOT_INSTANCE, 1, extra=("--serial0", f"udpclient:127.0.0.1:{port}")
+    )
+    process = subprocess.Popen(
+        command, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        yield
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def ratio_line(label: str, ours: Download, theirs: Download) -> str:
+    parts = []
+    if ours.kb_per_s and theirs.kb_per_s:
+        parts.append(f"kB/s {ours.kb_per_s / theirs.kb_per_s:.2f}")
+    if ours.kb_per_cpu_s and theirs.kb_per_cpu_s:
+        parts.append(f"client CPU per byte {theirs.kb_per_cpu_s / ours.kb_per_cpu_s:.2f}")
+    return f"  {label:26} rover / ArduPilot: {', '.join(parts) or 'no figure'}"
+
+
 def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
     size = int(size_mb * 1024 * 1024)
     lines = [f"log download of a {size / 1e6:.1f} MB log (rover sitl, real time, tlog on)"]
+    print(lines[0], flush=True)
+
+    def say(line: str) -> None:
+        lines.append(line)
+        print(line, flush=True)
+
+    kinds = [("MAVProxy, TCP", "tcp"), ("MAVSDK log_files, UDP", "mavsdk")]
+    if udp_mavproxy:
+        kinds.insert(1, ("MAVProxy, UDP", "udp"))
+    ours: dict[str, Download] = {}
+    theirs: dict[str, Download] = {}
     with tempfile.TemporaryDirectory(prefix="bench-logs-") as scratch:
         root = Path(scratch)
         _, data = make_state(root, size)
-        sessions = [("MAVProxy, TCP", "tcp"), ("MAVSDK log_files, UDP", "mavsdk")]
-        if udp_mavproxy:
-            sessions.insert(1, ("MAVProxy, UDP", "udp"))
-        for index, (label, kind) in enumerate(sessions):
+        for index, (label, kind) in enumerate(kinds):
             state = fresh_state(root, f"state{index}", data)
             stats = root / f"loop{index}.json"
             udp_port, tcp_port = free_port(), free_port(socket.SOCK_STREAM)
             links = (f"udpout:127.0.0.1:{udp_port}", f"tcpin:127.0.0.1:{tcp_port}")
             with running_child(sitl_command(state, stats, *links)):
                 if kind == "tcp":
-                    figure = mavproxy_download(f"tcp:127.0.0.1:{tcp_port}", root, size, data)
+                    got = mavproxy_download(f"tcp:127.0.0.1:{tcp_port}", root, size, data)
                 elif kind == "udp":
-                    figure = mavproxy_download(f"udpin:127.0.0.1:{udp_port}", root, size, data)
+                    got = mavproxy_download(f"udpin:127.0.0.1:{udp_port}", root, size, data)
                 else:
-                    figure = mavsdk_download(udp_port, root, data)
-            lines.append(f"  {label:24} {figure}; {loop_figures(stats)}")
+                    got = mavsdk_download(f"udpin://0.0.0.0:{udp_port}", root, data)
+                measured_at = load()
+            ours[kind] = got
+            say(f"  {label:26} {got.line()}; {loop_figures(stats)}; {measured_at}")
         if ardupilot_binary() is not None:
-            # The client's own ceiling: the same download from ArduPilot's SITL (which on
-            # UDP sends one frame per datagram, about 120 kB/s, so only TCP says it).
-            work = root / "ardupilot-log"
-            (work / "logs").mkdir(parents=True)
-            (work / "logs" / "00000001.BIN").write_bytes(data)
-            (work / "logs" / "LASTLOG.TXT").write_text("1\r\n")
-            with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
-                figure = mavproxy_download(peer.url, work, size, data, settle_s=8)
-            lines.append(f"  {'MAVProxy, TCP, ArduPilot':24} {figure}")
-        lines.append(
+            # The clients' own ceilings: the same downloads from ArduPilot's SITL.
+            for label, kind in kinds:
+                work = ardupilot_workdir(root, f"ardupilot-{kind}", data)
+                if kind == "tcp":
+                    with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
+                        got = mavproxy_download(
+                            peer.url, work, size, data, settle_s=ARDUPILOT_SETTLE_S
+                        )
+                        measured_at = load()
+                else:
+                    udp_port = free_port()
+                    with ardupilot_udp(work, udp_port):
+                        if kind == "udp":
+                            got = mavproxy_download(
+                                f"udpin:127.0.0.1:{udp_port}",
+                                work,
+                                size,
+                                data,
+                                settle_s=ARDUPILOT_SETTLE_S,
+                            )
+                        else:
+                            got = mavsdk_download(
+                                f"udpin://0.0.0.0:{udp_port}",
+                                work,
+                                data,
+                                settle_s=ARDUPILOT_SETTLE_S,
+                            )
+                        measured_at = load()
+                theirs[kind] = got
+                say(f"  {label + ', ArduPilot':26} {got.line()}; {measured_at}")
+            for label, kind in kinds:
+                say(ratio_line(label, ours[kind], theirs[kind]))
+        else:
+            say("  ArduPilot Rover SITL       not installed here: skipped")
+        say(
             f"FTP parameter download, QGroundControl's pattern (pymavlink, TCP), median of {repeat}"
         )
         state = fresh_state(root, "state-ftp", b"")
@@ -316,20 +463,20 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
         with running_child(
             sitl_command(state, root / "loop-ftp.json", f"tcpin:127.0.0.1:{tcp_port}")
         ):
-            ours, our_size = ftp_times(f"tcp:127.0.0.1:{tcp_port}", repeat)
-        lines.append(f"  {'rover sitl':24} {median(ours) * 1000:.0f} ms ({our_size} bytes)")
+            ours_ftp, our_size = ftp_times(f"tcp:127.0.0.1:{tcp_port}", repeat)
+        say(f"  {'rover sitl':26} {median(ours_ftp) * 1000:.0f} ms ({our_size} bytes); {load()}")
         if ardupilot_binary() is not None:
             work = root / "ardupilot"
             work.mkdir()
             with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
-                theirs, their_size = ftp_times(peer.url, repeat, wait_s=8.0)
-            lines.append(
-                f"  {'ArduPilot Rover SITL':24} {median(theirs) * 1000:.0f} ms "
+                theirs_ftp, their_size = ftp_times(peer.url, repeat, wait_s=ARDUPILOT_SETTLE_S)
+            say(
+                f"  {'ArduPilot Rover SITL':26} {median(theirs_ftp) * 1000:.0f} ms "
                 f"({their_size} bytes); ratio rover / ArduPilot "
-                f"{median(ours) / median(theirs):.2f}"
+                f"{median(ours_ftp) / median(theirs_ftp):.2f}; {load()}"
             )
         else:
-            lines.append("  ArduPilot Rover SITL     not installed here: skipped")
+            say("  ArduPilot Rover SITL       not installed here: skipped")
     return lines
 
 
@@ -345,8 +492,7 @@ def main() -> None:
     args = parser.parse_args()
     if not args.size_mb > 0 or args.repeat < 1:
         parser.error("--size-mb must be positive and --repeat at least 1")
-    for line in run(args.size_mb, args.repeat, not args.skip_udp_mavproxy):
-        print(line, flush=True)
+    run(args.size_mb, args.repeat, not args.skip_udp_mavproxy)  # prints as it goes
 
 
 if __name__ == "__main__":
