@@ -191,8 +191,8 @@ def mavproxy_download(
     if found is None:
         got = out.stat().st_size if out.exists() else 0
         return Download(
-            f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s ({got} bytes written, "
-            f"{got / DOWNLOAD_TIMEOUT_S / 1000:.0f} kB/s at most)"
+            f"did not finish in {DOWNLOAD_TIMEOUT_S:.0f} s (its file reached {got} bytes, "
+            "gaps included)"
         )
     same = out.read_bytes() == data
     rate = int(found.group(1)) / elapsed / 1000
@@ -385,7 +385,7 @@ def ratio_line(label: str, ours: Download, theirs: Download) -> str:
         parts.append(f"kB/s {ours.kb_per_s / theirs.kb_per_s:.2f}")
     if ours.kb_per_cpu_s and theirs.kb_per_cpu_s:
         parts.append(f"client CPU per byte {theirs.kb_per_cpu_s / ours.kb_per_cpu_s:.2f}")
-    return f"  {label:26} rover / ArduPilot: {', '.join(parts) or 'no figure'}"
+    return f"  {label:34} rover / ArduPilot: {', '.join(parts) or 'no figure'}"
 
 
 def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
@@ -419,7 +419,7 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
                     got = mavsdk_download(f"udpin://0.0.0.0:{udp_port}", root, data)
                 measured_at = load()
             ours[kind] = got
-            say(f"  {label:26} {got.line()}; {loop_figures(stats)}; {measured_at}")
+            say(f"  {label:34} {got.line()}; {loop_figures(stats)}; {measured_at}")
         if ardupilot_binary() is not None:
             # The clients' own ceilings: the same downloads from ArduPilot's SITL.
             for label, kind in kinds:
@@ -450,11 +450,11 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
                             )
                         measured_at = load()
                 theirs[kind] = got
-                say(f"  {label + ', ArduPilot':26} {got.line()}; {measured_at}")
+                say(f"  {label + ', ArduPilot':34} {got.line()}; {measured_at}")
             for label, kind in kinds:
                 say(ratio_line(label, ours[kind], theirs[kind]))
         else:
-            say("  ArduPilot Rover SITL       not installed here: skipped")
+            say(f"  {'ArduPilot Rover SITL':34} not installed here: skipped")
         say(
             f"FTP parameter download, QGroundControl's pattern (pymavlink, TCP), median of {repeat}"
         )
@@ -464,19 +464,19 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
             sitl_command(state, root / "loop-ftp.json", f"tcpin:127.0.0.1:{tcp_port}")
         ):
             ours_ftp, our_size = ftp_times(f"tcp:127.0.0.1:{tcp_port}", repeat)
-        say(f"  {'rover sitl':26} {median(ours_ftp) * 1000:.0f} ms ({our_size} bytes); {load()}")
+        say(f"  {'rover sitl':34} {median(ours_ftp) * 1000:.0f} ms ({our_size} bytes); {load()}")
         if ardupilot_binary() is not None:
             work = root / "ardupilot"
             work.mkdir()
             with ardupilot(speedup=1, instance=ARDUPILOT_INSTANCE, workdir=work) as peer:
                 theirs_ftp, their_size = ftp_times(peer.url, repeat, wait_s=ARDUPILOT_SETTLE_S)
             say(
-                f"  {'ArduPilot Rover SITL':26} {median(theirs_ftp) * 1000:.0f} ms "
+                f"  {'ArduPilot Rover SITL':34} {median(theirs_ftp) * 1000:.0f} ms "
                 f"({their_size} bytes); ratio rover / ArduPilot "
                 f"{median(ours_ftp) / median(theirs_ftp):.2f}; {load()}"
             )
         else:
-            say("  ArduPilot Rover SITL       not installed here: skipped")
+            say(f"  {'ArduPilot Rover SITL':34} not installed here: skipped")
     return lines
 
 
