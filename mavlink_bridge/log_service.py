@@ -37,8 +37,9 @@ Pace: chunks are due in batches of ``batch_s`` (5 ms) worth, with :meth:`next_de
 set to the next batch, and a wake later than that sends what fell due meanwhile, up to
 two batches, in one read of the port; so the control loop pays a bounded amount per wake,
 the link's send buffer is never flooded, and the pace is the one set despite late wakes.
-A request that starts a transfer gets a window at once, in the reply to the request
-(``WINDOW_CHUNKS``, 128 chunks at the ceiling's pace, in proportion below it): MAVSDK
+A request that starts a transfer of what was not sent yet gets a window at once, in the
+reply to the request (``WINDOW_CHUNKS``, 128 chunks at the ceiling's pace, in proportion
+below it; a request for what was sent, lost, gets one batch): MAVSDK
 asks for 128 chunks at a time and waits for them (QGroundControl for 512), and the
 runner's next wake after a request may be the next cycle, 20 ms later, so with a first
 batch alone the rest of each of MAVSDK's requests waited for it. It is no more than the
@@ -412,8 +413,12 @@ class LogService:
             remaining=remaining,
         )
         # The first window goes in the reply itself (see the module doc: a client that
-        # asks chunk by chunk waits for each, and the runner's next wake may be the cycle).
-        window = WINDOW_CHUNKS * CHUNK_BYTES * self._pacer.rate / self._max_rate
+        # asks chunk by chunk waits for each, and the runner's next wake may be the cycle),
+        # unless this asks again for what was sent: a client that lost it gets no burst
+        # (MAVProxy's 20 gaps, a window each, would overflow its socket again).
+        window = 0.0
+        if self._flow is None or offset > self._flow.highest:
+            window = WINDOW_CHUNKS * CHUNK_BYTES * self._pacer.rate / self._max_rate
         self._pacer.start(now, min(remaining, window))
 
     def _go_back(self, now: float) -> None:

@@ -475,6 +475,10 @@ def test_the_window_shrinks_with_the_pace_and_gaps_waiting_their_turn_get_none()
         now = deadline
         most = max(most, len(service.messages_to_send(now)))
     assert most <= 2 * service._pacer.batch_bytes // CHUNK_BYTES
+    # Asked again after the stream ended (lost): one batch at once, not a window.
+    again = LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=11_520)
+    service.receive(frame(again), LINK, now + 1.0)
+    assert len(service.messages_to_send(now + 1.0)) == service._pacer.batch_bytes // CHUNK_BYTES
 
 
 def drain(service: LogService, now: float) -> tuple[dict[int, int], float]:
