@@ -379,7 +379,7 @@ class LogService:
             return
         self._adapt(message, link, now)
         self._request_data(message, link, now, current)
-        self._go_back(now)
+        self._go_back()
 
     def _request_data(
         self, message: LogRequestData, link: str, now: float, current: _Transfer | None
@@ -421,7 +421,7 @@ class LogService:
             window = WINDOW_CHUNKS * CHUNK_BYTES * self._pacer.rate / self._max_rate
         self._pacer.start(now, min(remaining, window))
 
-    def _go_back(self, now: float) -> None:
+    def _go_back(self) -> None:
         """After a full round of gap requests (MAVProxy's 20) whose gaps lie closer
         together than the pace sends in one of its rounds, send again everything from the
         last of them to the highest offset sent, at the pace now slowed: the client takes
