@@ -363,6 +363,22 @@ def make_cases(root: Path) -> list[Case]:
         add(f"{command} --web with --no-web", *base, "--no-web", "--web=127.0.0.1:0")
     add("web --web-token=short", *web, "--web-token=short", "--duration", "0.5")
 
+    # -- parameter files (`--param-file`, ArduPilot's .parm) ---------------------------
+    for name, text in (
+        ("no-value", "WP_RADIUS\n"),
+        ("three-fields", "WP_RADIUS 1 2\n"),
+        ("not-a-number", "WP_RADIUS fast\n"),
+        ("nan", "WP_RADIUS nan\n"),
+        ("out-of-range", "WP_RADIUS 1e9\n"),
+        ("binary", "\udcff\n"),
+    ):
+        parm = root / f"{name}.parm"
+        parm.write_bytes(text.encode("utf-8", "surrogateescape"))
+        add(f"sitl --param-file {name}", *sitl, "--param-file", str(parm), "--duration", "0.5")
+        add(f"run --param-file {name}", *run, "--param-file", str(parm), "--fix-timeout", "0.5")
+    add("sitl --param-file missing", *sitl, "--param-file", str(root / "none.parm"))
+    add("sitl --param-file directory", *sitl, "--param-file", str(root))
+
     # -- outputs that cannot be written --------------------------------------------
     blocker = root / "a-file"
     blocker.write_text("", encoding="utf-8")

@@ -15,18 +15,36 @@ there raises. A missing file loads nothing. A file that cannot be read (read thr
 :mod:`autopilot.files`: a device, a FIFO or one above its size limit is refused without
 reading it), is not UTF-8 or is not a JSON object raises ``ValueError`` naming the
 file, and the store is left untouched: the caller decides whether to run on defaults.
+
+:func:`read_parm` reads ArduPilot's ``.parm`` format (what ``rover tune``, MAVProxy's
+``param save`` and Mission Planner write, and what ArduPilot's SITL takes with
+``--defaults``): one ``NAME VALUE`` per line, the two separated by spaces, a tab or a
+comma, ``#`` starting a comment. :func:`read_parm_files` checks such files' values
+against a store; ``rover sitl --param-file`` and ``rover run --param-file`` set them
+over the stored values at start and store them, as a ground station's ``param load``
+does. A name the store does not know (a dump of another firmware's parameters) is
+skipped with a warning; a malformed line, a value the store refuses, or an unreadable
+file raises :class:`ParmFileError` naming the file and line.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 from autopilot.files import FileLoadError, read_text
 from autopilot.parameters import RENAMED, ParameterError, ParameterStore, ParamType
 from autopilot.storage import atomic_write_text
 
-__all__ = ["format_params", "load_params", "save_params"]
+__all__ = [
+    "ParmFileError",
+    "format_params",
+    "load_params",
+    "read_parm",
+    "read_parm_files",
+    "save_params",
+]
 
 
 def format_params(store: ParameterStore) -> str:
@@ -90,3 +108,50 @@ def load_params(path: Path, store: ParameterStore) -> list[str]:
         except OverflowError:  # an integer too large for a float
             warnings.append(f"{path}: {name} is too large; left at {store[name]:g}")
     return warnings
+
+
+class ParmFileError(ValueError):
+    """A ``.parm`` file that cannot be applied; the message names the file and line."""
+
+
+def read_parm(path: Path) -> list[tuple[int, str, float]]:
+    """The ``(line number, name, value)`` entries of a ``.parm`` file, in file order."""
+    path = Path(path)
+    try:
+        text = read_text(path, "parameters")
+    except FileLoadError as error:
+        raise ParmFileError(f"cannot read {error}") from None
+    entries: list[tuple[int, str, float]] = []
+    for number, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].replace(",", " ").split()
+        if not line:
+            continue
+        if len(line) != 2:
+            raise ParmFileError(f"{path}:{number}: expected NAME VALUE, not {raw.strip()!r}")
+        name, value = line
+        try:
+            number_value = float(value)
+        except ValueError:
+            raise ParmFileError(f"{path}:{number}: {name}: {value!r} is not a number") from None
+        entries.append((number, name, number_value))
+    return entries
+
+
+def read_parm_files(
+    paths: Sequence[Path], store: ParameterStore
+) -> tuple[dict[str, float], list[str]]:
+    """The values of the ``.parm`` files ``paths`` (a later file over an earlier one),
+    each checked as ``store`` would store it but none set, and a warning per unknown name."""
+    warnings: list[str] = []
+    values: dict[str, float] = {}
+    for path in paths:
+        for number, name, value in read_parm(path):
+            name = RENAMED.get(name, name) if name not in store else name
+            if name not in store:
+                warnings.append(f"{path}:{number}: unknown parameter {name} ignored")
+                continue
+            try:
+                values[name] = store.coerce(name, value)
+            except ParameterError as error:
+                raise ParmFileError(f"{path}:{number}: {error}") from None
+    return values, warnings

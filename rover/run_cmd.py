@@ -138,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--io: {exc}") from None
     urls = sitl_cmd.links_of(args)
     scenario = resolve_scenario(args.vehicle)
+    loaded = sitl_cmd.param_files_of(args, scenario)
     # Every argument checked before the wait for the board, which may be long.
     home_arg = parse_home(args.home) if args.home is not None else None
     try:
@@ -169,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     from sitl.mavlink_sitl import build_node, rebuilder
 
     try:
-        startup = build_node(scenario, state, system_id=args.sysid)
+        startup = build_node(scenario, state, system_id=args.sysid, loaded=loaded)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     tlog, board_log = sitl_cmd.open_logs(args, state)
@@ -181,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         board_log=board_log,
         log=lambda text: print(text, file=sys.stderr, flush=True),
-        rebuild=rebuilder(scenario, state, args.sysid),
+        rebuild=rebuilder(scenario, state, args.sysid, loaded),
         signing=signing,
         signing_stored=stored,
         accept_setup_signing=True,

@@ -49,6 +49,7 @@ if TYPE_CHECKING:
     from mavlink_bridge.tlog import TlogWriter
     from sitl.board import SimulatedBoard
     from sitl.byte_board import ByteBoard
+    from sitl.scenario import Scenario
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 BOARD_LINKS = ("pty", "pipe", "udp")
@@ -153,7 +154,34 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="write the control loop's timing (rate, lateness percentiles) as JSON at exit",
     )
+    p.add_argument(
+        "--param-file",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="FILE",
+        help="set the parameters of a .parm file (NAME VALUE per line, ArduPilot's format, "
+        "as `rover tune`, MAVProxy's `param save` and Mission Planner write) over the "
+        "stored values at start, and store them, as a ground station's `param load` "
+        "(repeatable; a later file wins)",
+    )
     web_cmd.add_web_arguments(p)
+
+
+def param_files_of(args: argparse.Namespace, scenario: Scenario) -> dict[str, float]:
+    """The values of the ``--param-file`` files, checked; a line per name skipped."""
+    if not args.param_file:
+        return {}
+    from mavlink_bridge.param_file import ParmFileError, read_parm_files
+    from sitl.runner import scenario_params
+
+    try:
+        values, warnings = read_parm_files(args.param_file, scenario_params(scenario))
+    except ParmFileError as exc:
+        raise UsageError(f"--param-file: {exc}") from None
+    for warning in warnings:
+        print(f"--param-file: {warning}", file=sys.stderr, flush=True)
+    return values
 
 
 def check_service_arguments(args: argparse.Namespace) -> None:
@@ -237,6 +265,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     if args.firmware is not None:
         _check_firmware(args.firmware)
+    loaded = param_files_of(args, scenario)
     # Every argument is checked: now the vehicle (the estimator's imports take a second).
     from autopilot.parameters import ParameterError
     from mavlink_bridge.board_link import BoardLink
@@ -248,7 +277,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         state = StateDir(args.state_dir or default_state_dir())
-        startup = build_node(scenario, state, system_id=args.sysid)
+        startup = build_node(scenario, state, system_id=args.sysid, loaded=loaded)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     signing, stored, signing_note = signing_of(args, state)
@@ -278,7 +307,7 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         board_log=board_log,
         log=log,
-        rebuild=rebuilder(scenario, state, args.sysid),
+        rebuild=rebuilder(scenario, state, args.sysid, loaded),
         signing=signing,
         signing_stored=stored,
         accept_setup_signing=True,

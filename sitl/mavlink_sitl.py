@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
@@ -45,6 +45,7 @@ from typing import TypeVar
 from autopilot.geodesy import LocalFrame
 from autopilot.mission import Mission
 from autopilot.parameters import startup_system_id
+from autopilot.storage import StorageError
 from autopilot.vehicle import Vehicle
 from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.board_protocol import frame_of
@@ -192,12 +193,18 @@ class Startup:
 
 
 def build_vehicle_with_state(
-    scenario: Scenario, state: StateDir | None, notes: list[str]
+    scenario: Scenario,
+    state: StateDir | None,
+    notes: list[str],
+    loaded: Mapping[str, float] | None = None,
 ) -> tuple[Vehicle, dict[int, Mission]]:
     """The scenario's vehicle with the stored parameters and plans.
 
-    The stored parameters are applied before the vehicle is built, so that those read
-    only at start (the estimator's, MAV_SYSID) take effect, as after a reboot.
+    The stored parameters go over the scenario's values, and ``loaded`` (the values of
+    ``--param-file`` files, checked: :func:`mavlink_bridge.param_file.read_parm_files`)
+    over both and are stored, as a ground station's ``param load`` would; all before
+    the vehicle is built, so that those read only at start (the estimator's,
+    MAV_SYSID) take effect, as after a reboot.
     """
     params = scenario_params(scenario)
     plans: dict[int, Mission] = {0: scenario.mission}
@@ -212,6 +219,13 @@ def build_vehicle_with_state(
             if len(scenario.mission):
                 count = len(scenario.mission)
                 notes.append(f"no stored mission: loaded the scenario's ({count} items)")
+    if loaded:
+        params.update(loaded)
+        if state is not None:
+            try:
+                state.store_params(params)
+            except StorageError as exc:
+                notes.append(f"--param-file: values in use, not stored: {exc}")
     ring = scenario.sonar.ring if scenario.sonar is not None else None
     return Vehicle(scenario.model, scenario.home, params, sonar_ring=ring), plans
 
@@ -222,15 +236,17 @@ def build_node(
     *,
     system_id: int | None = None,
     now: float = 0.0,
+    loaded: Mapping[str, float] | None = None,
 ) -> Startup:
-    """The node ``rover sitl`` serves; ``system_id`` overrides MAV_SYSID."""
+    """The node ``rover sitl`` serves; ``system_id`` overrides MAV_SYSID, ``loaded``
+    as for :func:`build_vehicle_with_state`."""
     notes: list[str] = []
     if state is not None:
         # Before anything is read or written: what a write cut short by a crash left.
         removed = state.remove_stale_temporaries()
         if removed:
             notes.append(f"removed {len(removed)} temporary file(s) of writes a crash cut short")
-    vehicle, plans = build_vehicle_with_state(scenario, state, notes)
+    vehicle, plans = build_vehicle_with_state(scenario, state, notes, loaded)
     sysid = startup_system_id(vehicle.params, system_id)
     node = VehicleNode(
         vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
@@ -242,7 +258,10 @@ def build_node(
 
 
 def rebuilder(
-    scenario: Scenario, state: StateDir | None, system_id: int | None = None
+    scenario: Scenario,
+    state: StateDir | None,
+    system_id: int | None = None,
+    loaded: Mapping[str, float] | None = None,
 ) -> RebuildNode:
     """What a reboot does: a new vehicle from the stored state, in the same world.
 
@@ -251,7 +270,7 @@ def rebuilder(
     """
 
     def rebuild(now: float) -> VehicleNode:
-        vehicle, plans = build_vehicle_with_state(scenario, state, [])
+        vehicle, plans = build_vehicle_with_state(scenario, state, [], loaded)
         sysid = startup_system_id(vehicle.params, system_id)
         return VehicleNode(
             vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid

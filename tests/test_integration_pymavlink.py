@@ -421,3 +421,34 @@ def test_a_param_set_and_an_uploaded_mission_survive_a_restart(tmp_path: Path) -
             assert_same_items(uploaded, download_by_hand(conn))
         finally:
             conn.close()
+
+
+def test_a_param_file_is_loaded_over_the_stored_values_and_stored(tmp_path: Path) -> None:
+    """``--param-file FILE.parm`` (what ``rover tune`` writes) is a ``param load`` at
+    start: its values are served over the stored ones and stored, so they last."""
+    parm = tmp_path / "tuned.parm"
+    parm.write_text("# tuned\nWP_RADIUS 2.75\nCRUISE_SPEED,1.25\nARDUPILOT_ONLY 1\n", "utf-8")
+    port = free_port(socket.SOCK_STREAM)
+    state = tmp_path / "state"
+    args = ("--scenario", "square_ideal", "--speedup", SPEEDUP, "--gcs", f"tcpin:127.0.0.1:{port}")
+    with running_sitl(state, *args):
+        conn = connect(f"tcp:127.0.0.1:{port}")
+        try:
+            conn.param_set_send("WP_RADIUS", 3.5, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            recv(conn, ["PARAM_VALUE"], 5.0, lambda m: m.param_id == "WP_RADIUS")
+        finally:
+            conn.close()
+    with running_sitl(state, *args, "--param-file", str(parm)) as sitl:
+        assert any("unknown parameter ARDUPILOT_ONLY ignored" in s for s in sitl.banner)
+        conn = connect(f"tcp:127.0.0.1:{port}")
+        try:
+            assert read_param(conn, "WP_RADIUS").param_value == 2.75  # over the stored 3.5
+            assert read_param(conn, "CRUISE_SPEED").param_value == 1.25
+        finally:
+            conn.close()
+    with running_sitl(state, *args):
+        conn = connect(f"tcp:127.0.0.1:{port}")
+        try:
+            assert read_param(conn, "WP_RADIUS").param_value == 2.75  # stored
+        finally:
+            conn.close()

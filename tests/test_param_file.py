@@ -12,7 +12,14 @@ import pytest
 
 from autopilot.files import LIMITS
 from autopilot.parameters import ParameterStore, ParamType, default_store
-from mavlink_bridge.param_file import format_params, load_params, save_params
+from mavlink_bridge.param_file import (
+    ParmFileError,
+    format_params,
+    load_params,
+    read_parm,
+    read_parm_files,
+    save_params,
+)
 
 
 def changed_store() -> ParameterStore:
@@ -159,3 +166,45 @@ def test_a_failed_save_leaves_the_old_file(tmp_path: Path, monkeypatch: pytest.M
         save_params(path, changed_store())
     assert path.read_bytes() == old
     assert [p.name for p in tmp_path.iterdir()] == ["params.json"]
+
+
+def test_a_parm_file_in_the_formats_ground_stations_write(tmp_path: Path) -> None:
+    # MAVProxy's `param save` (spaces), Mission Planner (a comma), tabs, comments.
+    path = tmp_path / "tuned.parm"
+    path.write_text(
+        "# rover tune\nWP_RADIUS 2.5\nCRUISE_SPEED,1.75\n\nWP_SPEED\t3  # fast\n", "utf-8"
+    )
+    assert read_parm(path) == [
+        (2, "WP_RADIUS", 2.5),
+        (3, "CRUISE_SPEED", 1.75),
+        (5, "WP_SPEED", 3.0),
+    ]
+    later = tmp_path / "later.parm"
+    later.write_text("WP_SPEED 2\nSYSID_THISMAV 7\nSERVO_ONLY_IN_ARDUPILOT 1\n", "utf-8")
+    values, warnings = read_parm_files([path, later], default_store())
+    assert values == {"WP_RADIUS": 2.5, "CRUISE_SPEED": 1.75, "WP_SPEED": 2.0, "MAV_SYSID": 7}
+    assert warnings == [f"{later}:3: unknown parameter SERVO_ONLY_IN_ARDUPILOT ignored"]
+
+
+@pytest.mark.parametrize(
+    ("text", "error"),
+    [
+        ("WP_RADIUS\n", r":1: expected NAME VALUE, not 'WP_RADIUS'"),
+        ("# c\nWP_RADIUS 1 2\n", r":2: expected NAME VALUE, not 'WP_RADIUS 1 2'"),
+        ("WP_RADIUS fast\n", r":1: WP_RADIUS: 'fast' is not a number"),
+        ("WP_RADIUS 1e9\n", r":1: .*WP_RADIUS"),
+    ],
+)
+def test_a_bad_parm_file_names_its_line(tmp_path: Path, text: str, error: str) -> None:
+    path = tmp_path / "bad.parm"
+    path.write_text(text, "utf-8")
+    store = default_store()
+    before = store.as_dict()
+    with pytest.raises(ParmFileError, match=re.escape(str(path)) + error):
+        read_parm_files([path], store)
+    assert store.as_dict() == before  # checked, never set
+
+
+def test_a_missing_parm_file_is_an_error(tmp_path: Path) -> None:
+    with pytest.raises(ParmFileError, match="cannot read"):
+        read_parm(tmp_path / "none.parm")
