@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from conftest import ORIGIN
 
 from autopilot.avoidance import (
     BIN_RAD,
@@ -22,7 +23,6 @@ from autopilot.avoidance import (
 )
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.fence import Fence, FenceCircle
-from autopilot.geodesy import GeoPoint
 from autopilot.messages import GpsFixType, GpsSample, RangeSample, SensorSample
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber
@@ -34,7 +34,6 @@ from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 DIFF = DifferentialDrive()
 ACK = Ackermann()
 RING = default_ring(DIFF.length_m, DIFF.width_m)
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 
 
 def echo(sensor_id: int, d: float, t: float = 0.0, hit: bool = True) -> RangeSample:

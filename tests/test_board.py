@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from conftest import SCENARIO_HOME
 
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     ActuatorSetpoint,
     GpsSample,
@@ -25,7 +26,7 @@ from sitl.sensors import PROFILES
 from sitl.sonar import SonarConfig, default_sonar
 from sitl.world import Circle, Polygon, World
 
-FRAME = LocalFrame(GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0))
+FRAME = LocalFrame(SCENARIO_HOME)
 DT = 0.02
 
 

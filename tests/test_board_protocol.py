@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from conftest import wire_frame
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -20,7 +21,6 @@ from autopilot.messages import (
 )
 from autopilot.sonar_ring import SonarMount
 from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import (
     BatteryStatus,
     DistanceSensor,
@@ -39,9 +39,7 @@ mag = st.floats(-30.0, 30.0)
 
 def wire(message: Message) -> Message:
     """The message as the other end parses it (encodable, and unchanged by the trip)."""
-    frames = Codec(9, 9).parse(Codec(1, 158).encode(message))
-    assert len(frames) == 1
-    return frames[0].message
+    return wire_frame(message, 1, 158).message
 
 
 @given(gx=gyro, gy=gyro, gz=gyro, ax=accel, ay=accel, az=accel, mx=mag, my=mag, mz=mag)

@@ -40,8 +40,8 @@ from mavlink_bridge.messages import (
 ROOT = Path(__file__).resolve().parent.parent
 
 # Deterministic: every run draws the same examples, and nothing is written to disk.
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=40)
-STREAM = settings(derandomize=True, database=None, deadline=None, max_examples=100)
+PROPERTY = settings(max_examples=40)
+STREAM = settings(max_examples=100)
 
 RECORDS: list[type[Message]] = list(BY_ID.values())
 M = TypeVar("M", bound=Message)

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import wire_frame
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.command_service import (
     DUPLICATE_WINDOW_S,
     CommandService,
@@ -66,13 +66,6 @@ MAVPROXY = Peer("tcp:mavproxy", 255, 230)
 
 def f32(value: float) -> float:
     return float(np.float32(value))
-
-
-def frame_of(message: Message, peer: Peer) -> Frame:
-    """``message`` as the vehicle decodes it from ``peer``'s bytes."""
-    frames = Codec(1, 1).parse(Codec(peer.system, peer.component).encode(message))
-    assert len(frames) == 1
-    return frames[0]
 
 
 # A position request answered by the (fake) telemetry service.
@@ -177,7 +170,7 @@ def send(
 ) -> list[Outgoing]:
     """Deliver one frame; return what goes out: the command service's output, then the
     telemetry the target queued (the runner drains the services in that order)."""
-    service.receive(frame_of(message, peer), peer.link, now)
+    service.receive(wire_frame(message, peer.system, peer.component), peer.link, now)
     out = service.messages_to_send(now) + target.telemetry
     target.telemetry = []
     return out

@@ -10,6 +10,7 @@ import math
 from collections import Counter
 
 import pytest
+from conftest import ORIGIN
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,11 +23,10 @@ from autopilot.executor import (
     MissionExecutor,
     NavDirective,
 )
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.tracker import Pose2D
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 HOME = home_item(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
 CONFIG = ExecutorConfig(accept_radius_m=2.0, speed_mps=2.0, lookahead_m=0.3)

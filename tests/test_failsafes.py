@@ -10,10 +10,11 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ORIGIN
 from samples import gps_fix, level_imu
 
 from autopilot.executor import DriveTo, HoldAt
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber
@@ -31,7 +32,6 @@ from sitl.board import SimulatedBoard
 from sitl.sensors import PROFILES
 from sitl.world import World
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 MODEL = DifferentialDrive()
 GCS = 255

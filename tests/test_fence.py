@@ -8,11 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ORIGIN
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.fence import Fence, FenceCircle, FencePolygon
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionError, MissionItem
 from autopilot.modes import ModeNumber
 from autopilot.parameters import default_store
@@ -22,9 +23,8 @@ from sitl.board import SimulatedBoard
 from sitl.sensors import PROFILES
 from sitl.world import World
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=300)
+PROPERTY = settings(max_examples=300)
 
 INCLUSION = MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION
 EXCLUSION = MavCmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION

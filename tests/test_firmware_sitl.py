@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SCENARIO_HOME
 
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsFixType,
     GpsSample,
@@ -80,7 +81,7 @@ ROVER_ACKERMANN_ELF = BUILD / "mega-ackermann" / "rover.elf"
 GCS_BEAT = Heartbeat(
     type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
 )
-FRAME = LocalFrame(GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0))
+FRAME = LocalFrame(SCENARIO_HOME)
 YAW_RAD = math.radians(30.0)
 
 

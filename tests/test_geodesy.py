@@ -19,7 +19,7 @@ from autopilot.angles import TWO_PI, wrap_2pi, wrap_pi
 from autopilot.geodesy import GeoPoint, LocalFrame
 
 # Deterministic: every run draws the same examples, and nothing is written to disk.
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=200)
+PROPERTY = settings(max_examples=200)
 
 WGS84_A_M = 6378137.0
 WGS84_F = 1.0 / 298.257223563

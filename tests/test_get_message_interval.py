@@ -9,10 +9,8 @@ FAILED for one it never sends.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
-import pytest
-from test_vehicle_node import command, scenario
+from test_vehicle_node import command
 
 from mavlink_bridge.messages import (
     Attitude,
@@ -22,11 +20,6 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ
 from sitl.mavlink_sitl import LockstepSitl, Peer
-
-
-@pytest.fixture
-def sitl(tmp_path: Path) -> LockstepSitl:
-    return LockstepSitl(scenario(), tmp_path / "state")
 
 
 def ask(peer: Peer, message_id: float) -> list[MessageInterval | CommandAck]:

@@ -12,13 +12,14 @@ from __future__ import annotations
 from typing import Any
 
 import pytest
+from conftest import frame
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.heartbeat_service import HeartbeatService, VehicleIdentityState
-from mavlink_bridge.messages import Heartbeat, ManualControl, Message
+from mavlink_bridge.messages import Heartbeat, ManualControl
 from mavlink_bridge.service import Outgoing, Service
 
 QGC_HEARTBEAT = Heartbeat(
@@ -35,10 +36,6 @@ def _state(
     return VehicleIdentityState(
         mode=mode, armed=armed, failsafe=failsafe, initialising=initialising
     )
-
-
-def _frame(message: Message, src_system: int = 255, src_component: int = 190) -> Frame:
-    return Frame(src_system=src_system, src_component=src_component, message=message, signed=False)
 
 
 def _heartbeats(out: list[Outgoing]) -> list[Heartbeat]:
@@ -259,7 +256,7 @@ def test_gcs_heard_then_lost_after_the_timeout() -> None:
     assert not service.gcs_lost(100.0, 255, 5.0)  # never heard: never lost (as AP)
     assert service.gcs_links(0.0) == frozenset()
 
-    service.receive(_frame(QGC_HEARTBEAT), "udp:14550", 1.0)
+    service.receive(frame(QGC_HEARTBEAT), "udp:14550", 1.0)
     assert service.last_gcs_heartbeat_s(255) == 1.0
     assert service.gcs_links(1.0) == {"udp:14550"}
     assert not service.gcs_lost(5.99, 255, 5.0)
@@ -269,15 +266,15 @@ def test_gcs_heard_then_lost_after_the_timeout() -> None:
     assert service.gcs_lost(6.0)  # defaults: MAV_GCS_SYSID 255, FS_GCS_TIMEOUT 5 s
     assert service.gcs_links(6.0) == frozenset()
 
-    service.receive(_frame(QGC_HEARTBEAT), "udp:14550", 7.0)
+    service.receive(frame(QGC_HEARTBEAT), "udp:14550", 7.0)
     assert not service.gcs_lost(7.0, 255, 5.0)
     assert service.gcs_links(7.0) == {"udp:14550"}
 
 
 def test_gcs_tracked_per_sysid() -> None:
     service = HeartbeatService(_state(), 0.0)
-    service.receive(_frame(QGC_HEARTBEAT, src_system=255), "udp", 0.0)
-    service.receive(_frame(QGC_HEARTBEAT, src_system=254, src_component=230), "udp", 3.0)
+    service.receive(frame(QGC_HEARTBEAT, system=255), "udp", 0.0)
+    service.receive(frame(QGC_HEARTBEAT, system=254, component=230), "udp", 3.0)
     assert service.last_gcs_heartbeat_s(255) == 0.0
     assert service.last_gcs_heartbeat_s(254) == 3.0
     assert service.gcs_lost(5.0, 255, 5.0)
@@ -290,8 +287,8 @@ def test_gcs_tracked_per_sysid() -> None:
 
 def test_gcs_tracked_per_link() -> None:
     service = HeartbeatService(_state(), 0.0, gcs_timeout_s=3.0)
-    service.receive(_frame(QGC_HEARTBEAT), "radio", 0.0)
-    service.receive(_frame(QGC_HEARTBEAT), "udp", 2.0)
+    service.receive(frame(QGC_HEARTBEAT), "radio", 0.0)
+    service.receive(frame(QGC_HEARTBEAT), "udp", 2.0)
     assert service.gcs_links(2.0) == {"radio", "udp"}
     assert service.gcs_links(3.0) == {"udp"}  # radio silent for the 3 s timeout
     assert service.last_gcs_heartbeat_s(255) == 2.0  # the latest over all links
@@ -301,25 +298,25 @@ def test_gcs_tracked_per_link() -> None:
 
 
 @pytest.mark.parametrize(
-    "frame",
+    "received",
     [
         # Another rover on the link, an onboard computer, a camera: not an operator.
-        _frame(Heartbeat(type=10, autopilot=3, base_mode=1, custom_mode=4, system_status=3,
-                         mavlink_version=3), src_system=255, src_component=1),
-        _frame(Heartbeat(type=18, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
-                         mavlink_version=3), src_system=255, src_component=191),
-        _frame(Heartbeat(type=30, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
-                         mavlink_version=3), src_system=255, src_component=100),
+        frame(Heartbeat(type=10, autopilot=3, base_mode=1, custom_mode=4, system_status=3,
+                        mavlink_version=3), system=255, component=1),
+        frame(Heartbeat(type=18, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
+                        mavlink_version=3), system=255, component=191),
+        frame(Heartbeat(type=30, autopilot=8, base_mode=0, custom_mode=0, system_status=4,
+                        mavlink_version=3), system=255, component=100),
         # A GCS sending something other than a heartbeat.
-        _frame(ManualControl(target=1, x=0, y=0, z=0, r=0, buttons=0)),
+        frame(ManualControl(target=1, x=0, y=0, z=0, r=0, buttons=0)),
         # System id 0 is the broadcast address, never a valid sender.
-        _frame(QGC_HEARTBEAT, src_system=0),
+        frame(QGC_HEARTBEAT, system=0),
     ],
     ids=["rover", "onboard-controller", "camera", "not-a-heartbeat", "sysid-0"],
 )  # fmt: skip
-def test_not_counted_as_a_gcs(frame: Frame) -> None:
+def test_not_counted_as_a_gcs(received: Frame) -> None:
     service = HeartbeatService(_state(), 0.0)
-    service.receive(frame, "udp", 1.0)
+    service.receive(received, "udp", 1.0)
     assert service.gcs_links(1.0) == frozenset()
-    assert service.last_gcs_heartbeat_s(frame.src_system) is None
-    assert not service.gcs_lost(100.0, frame.src_system, 5.0)
+    assert service.last_gcs_heartbeat_s(received.src_system) is None
+    assert not service.gcs_lost(100.0, received.src_system, 5.0)

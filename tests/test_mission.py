@@ -7,6 +7,7 @@ from dataclasses import replace
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -23,7 +24,7 @@ from autopilot.mission import (
     validate_item,
 )
 
-LAT, LON = 40.95585, -76.8845
+LAT, LON = HOME_DEG
 HOME = home_item(LAT, LON, 140.0)
 
 

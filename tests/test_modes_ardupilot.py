@@ -7,9 +7,9 @@ import itertools
 import math
 
 import pytest
+from conftest import ORIGIN
 from test_modes_vehicle import (
     MODELS,
-    ORIGIN,
     Loop,
     compass,
     gps,

@@ -39,11 +39,6 @@ ACCEPTED, UNSUPPORTED, FAILED = 0, 3, 4
 YAW_ONLY = 1 | 2 | 4 | 8 | 16 | 32 | 64 | 128 | 256 | 2048
 
 
-@pytest.fixture
-def sitl(tmp_path: Path) -> LockstepSitl:
-    return LockstepSitl(scenario(), tmp_path / "state")
-
-
 def texts(frames: list[Frame]) -> list[tuple[int, str]]:
     return [(m.severity, m.text) for m in messages(frames, Statustext)]
 

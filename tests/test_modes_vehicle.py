@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ORIGIN
 from samples import gps_fix, vehicle_compass
 
 from autopilot.executor import DriveTo, HoldAt
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsFixType,
     GpsSample,
@@ -28,7 +29,6 @@ from sitl.scenario import load_scenario
 from sitl.sensors import PROFILES
 from sitl.world import World
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 HOME = home_item(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
 SCENARIOS = Path(__file__).resolve().parents[1] / "sitl" / "scenarios"

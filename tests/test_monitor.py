@@ -10,10 +10,10 @@ import math
 from dataclasses import replace
 
 import pytest
+from conftest import wire_frame
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import (
     BatteryStatus,
     DistanceSensor,
@@ -35,15 +35,6 @@ from mavlink_bridge.monitor import (
     STATUSTEXT_LINES,
     MonitorState,
 )
-
-_CODECS: dict[tuple[int, int], Codec] = {}
-
-
-def frame(message: Message, system: int = 1, component: int = 1) -> Frame:
-    """``message`` as it arrives from ``system``/``component``: encoded, then parsed."""
-    codec = _CODECS.setdefault((system, component), Codec(system, component))
-    (parsed,) = codec.parse(codec.encode(message))
-    return parsed
 
 
 def heartbeat(custom_mode: int = 10, base_mode: int = 1 | 8, **fields: int) -> Heartbeat:
@@ -154,9 +145,9 @@ def hud(speed_mps: float = 1.75, heading_deg: int = 123) -> VfrHud:
 def watched(*messages: Message, now: float = 0.0) -> MonitorState:
     """A monitor that has heard a heartbeat and then ``messages``, all from system 1."""
     state = MonitorState()
-    state.receive(frame(heartbeat()), now)
+    state.receive(wire_frame(heartbeat(), 1, 1), now)
     for message in messages:
-        state.receive(frame(message), now)
+        state.receive(wire_frame(message, 1, 1), now)
     return state
 
 
@@ -229,23 +220,23 @@ def test_golden_view_of_a_rover_on_a_mission() -> None:
 
 def test_link_lost_after_three_seconds_without_heartbeat_and_back() -> None:
     state = MonitorState()
-    state.receive(frame(heartbeat()), 100.0)
+    state.receive(wire_frame(heartbeat(), 1, 1), 100.0)
     assert field(state, "Link", 100.0) == "OK"
     assert field(state, "Link", math.nextafter(100.0 + LINK_LOST_S, 0.0)) == "OK"
     assert field(state, "Link", 100.0 + LINK_LOST_S) == "LINK LOST — no heartbeat for 3.0 s"
     assert field(state, "Link", 104.2) == "LINK LOST — no heartbeat for 4.2 s"
     # Telemetry alone does not bring the link back: only a heartbeat does.
-    state.receive(frame(hud()), 104.5)
+    state.receive(wire_frame(hud(), 1, 1), 104.5)
     assert field(state, "Link", 104.5).startswith("LINK LOST")
-    state.receive(frame(heartbeat()), 105.0)
+    state.receive(wire_frame(heartbeat(), 1, 1), 105.0)
     assert field(state, "Link", 105.0) == "OK"
     assert field(state, "Link", 107.5) == "OK"
 
 
 def test_link_stays_lost_while_only_other_systems_are_heard() -> None:
     state = MonitorState()
-    state.receive(frame(heartbeat()), 0.0)
-    state.receive(frame(heartbeat(), system=2), 5.0)
+    state.receive(wire_frame(heartbeat(), 1, 1), 0.0)
+    state.receive(wire_frame(heartbeat(), 2, 1), 5.0)
     assert field(state, "Link", 5.0) == "LINK LOST — no heartbeat for 5.0 s"
     assert state.sysid == 1
 
@@ -256,15 +247,15 @@ def test_link_stays_lost_while_only_other_systems_are_heard() -> None:
 
 def test_the_first_vehicle_heartbeat_from_component_1_chooses_the_vehicle() -> None:
     state = MonitorState()
-    state.receive(frame(heartbeat(type=6, autopilot=8), system=255, component=190), 0.0)  # GCS
-    state.receive(frame(heartbeat(type=18, autopilot=8), system=7, component=191), 0.0)
-    state.receive(frame(heartbeat(autopilot=8), system=4, component=1), 0.0)  # INVALID
-    state.receive(frame(heartbeat(), system=3, component=154), 0.0)  # not component 1
-    state.receive(frame(hud(), system=2), 0.0)  # telemetry before any heartbeat
+    state.receive(wire_frame(heartbeat(type=6, autopilot=8), 255, 190), 0.0)  # GCS
+    state.receive(wire_frame(heartbeat(type=18, autopilot=8), 7, 191), 0.0)
+    state.receive(wire_frame(heartbeat(autopilot=8), 4, 1), 0.0)  # INVALID
+    state.receive(wire_frame(heartbeat(), 3, 154), 0.0)  # not component 1
+    state.receive(wire_frame(hud(), 2, 1), 0.0)  # telemetry before any heartbeat
     assert state.sysid is None
     assert state.ignored == 5
-    state.receive(frame(heartbeat(custom_mode=4), system=2), 0.0)
-    state.receive(frame(heartbeat(custom_mode=15), system=3), 0.0)  # a second vehicle
+    state.receive(wire_frame(heartbeat(custom_mode=4), 2, 1), 0.0)
+    state.receive(wire_frame(heartbeat(custom_mode=15), 3, 1), 0.0)  # a second vehicle
     assert state.sysid == 2
     assert field(state, "Mode") == "HOLD"
     assert field(state, "Vehicle") == "system 2 (ground rover, ArduPilot)"
@@ -272,12 +263,12 @@ def test_the_first_vehicle_heartbeat_from_component_1_chooses_the_vehicle() -> N
 
 def test_a_chosen_sysid_is_watched_from_its_first_frame() -> None:
     state = MonitorState(sysid=5)
-    state.receive(frame(heartbeat(custom_mode=4), system=1), 0.0)
-    state.receive(frame(hud(2.5), system=5), 0.0)
+    state.receive(wire_frame(heartbeat(custom_mode=4), 1, 1), 0.0)
+    state.receive(wire_frame(hud(2.5), 5, 1), 0.0)
     assert field(state, "Speed") == "2.50 m/s, heading 123°"
     assert field(state, "Vehicle") == "system 5"
     assert field(state, "Mode") == "—"
-    state.receive(frame(heartbeat(custom_mode=11), system=5), 0.0)
+    state.receive(wire_frame(heartbeat(custom_mode=11), 5, 1), 0.0)
     assert field(state, "Mode") == "RTL"
     with pytest.raises(ValueError):
         MonitorState(sysid=0)
@@ -285,7 +276,7 @@ def test_a_chosen_sysid_is_watched_from_its_first_frame() -> None:
 
 def test_a_gcs_heartbeat_under_the_vehicles_sysid_is_not_the_vehicle() -> None:
     state = watched()
-    state.receive(frame(heartbeat(type=6, autopilot=8, base_mode=0)), 2.0)
+    state.receive(wire_frame(heartbeat(type=6, autopilot=8, base_mode=0), 1, 1), 2.0)
     assert field(state, "Link", 3.5) == "LINK LOST — no heartbeat for 3.5 s"
     assert field(state, "Mode") == "AUTO"
     assert state.dropped == 1
@@ -358,9 +349,9 @@ def test_battery_from_sys_status_and_battery_status() -> None:
     # BATTERY_STATUS: the sum of the cells; the latest report wins.
     state = watched(sys_status(), battery((4100, 4050, 4000), 55))
     assert field(state, "Battery") == "12.15 V, 55 %"
-    state.receive(frame(battery((3000,), 10, battery_id=1)), 0.0)  # a second battery
+    state.receive(wire_frame(battery((3000,), 10, battery_id=1), 1, 1), 0.0)  # a second battery
     assert field(state, "Battery") == "12.15 V, 55 %"
-    state.receive(frame(sys_status(12000, 50)), 0.0)
+    state.receive(wire_frame(sys_status(12000, 50), 1, 1), 0.0)
     assert field(state, "Battery") == "12.00 V, 50 %"
 
 
@@ -388,14 +379,14 @@ def test_sonar_labels_follow_orientation_clockwise_from_forward() -> None:
     for orientation, label in enumerate(SONAR_LABELS):
         assert f"{label} {(100 + 10 * orientation) / 100:.2f} m" in sonar_text
     # The latest reading per orientation is kept; max + 1 means no echo.
-    state.receive(frame(sonar(2, 701)), 0.0)
+    state.receive(wire_frame(sonar(2, 701), 1, 1), 0.0)
     assert "Right clear" in state.render(0.0)[10]
 
 
 def test_statustexts_keep_the_last_few_with_severity() -> None:
     state = watched()
     for i in range(STATUSTEXT_LINES + 2):
-        state.receive(frame(Statustext(severity=i % 8, text=f"text {i}")), 0.0)
+        state.receive(wire_frame(Statustext(severity=i % 8, text=f"text {i}"), 1, 1), 0.0)
     lines = state.render(0.0)
     start = lines.index("Messages")
     assert lines[start + 1 :] == [
@@ -444,12 +435,12 @@ def test_statustext_chunks_are_joined_and_escapes_neutralised() -> None:
 def test_bad_values_are_dropped_and_counted(bad: Message) -> None:
     state = watched()
     before = state.render(0.0)
-    state.receive(frame(bad), 0.0)
+    state.receive(wire_frame(bad, 1, 1), 0.0)
     assert state.dropped == 1
     assert state.render(0.0) == before
 
 
 def test_a_field_keeps_its_last_good_value() -> None:
     state = watched(hud(1.5))
-    state.receive(frame(hud(math.nan)), 0.0)
+    state.receive(wire_frame(hud(math.nan), 1, 1), 0.0)
     assert field(state, "Speed") == "1.50 m/s, heading 123°"

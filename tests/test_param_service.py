@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import frame
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.parameters import (
@@ -23,7 +24,7 @@ from autopilot.parameters import (
     default_store,
 )
 from autopilot.storage import StorageError
-from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import (
     Heartbeat,
     Message,
@@ -44,10 +45,6 @@ WARNING = 4
 
 def f32(value: float) -> float:
     return float(np.float32(value))
-
-
-def frame(message: Message, system: int = 255, component: int = 190) -> Frame:
-    return Frame(src_system=system, src_component=component, message=message, signed=False)
 
 
 def make(store: ParameterStore | None = None, **kwargs: Any) -> tuple[ParamService, ParameterStore]:

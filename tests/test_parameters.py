@@ -28,7 +28,7 @@ from autopilot.parameters import (
     default_store,
 )
 
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=300)
+PROPERTY = settings(max_examples=300)
 
 ALL_SPECS = [spec for table in ALL_TABLES for spec in table]
 INT_LIMITS = {

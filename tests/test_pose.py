@@ -8,12 +8,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import SCENARIO_HOME
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from samples import gps_fix, level_imu
 
 from autopilot.angles import wrap_pi
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsFixType,
     GpsSample,
@@ -27,8 +28,7 @@ from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 from sitl.physics import Kinematics, PhysicsConfig
 from sitl.sensors import FIELD_H_GA, PROFILES, SensorSuite
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
-FRAME = LocalFrame(ORIGIN)
+FRAME = LocalFrame(SCENARIO_HOME)
 
 
 def gps(t: float, n: float = 0.0, e: float = 0.0, fix: GpsFixType = GpsFixType.FIX_3D) -> GpsSample:
@@ -256,7 +256,7 @@ def drive(
     """Drive the simulator with ideal sensors; return the worst position and yaw errors."""
     rng = np.random.default_rng(0)
     kin = Kinematics(model, PhysicsConfig(), rng, yaw_rad=yaw0)
-    suite = SensorSuite(PROFILES["ideal"], FRAME, rng, ORIGIN.alt_m)
+    suite = SensorSuite(PROFILES["ideal"], FRAME, rng, SCENARIO_HOME.alt_m)
     # The compass sees the declination of the place; the filter is told of it.
     f = ComplementaryPose(FRAME, ComplementaryConfig(declination_rad=suite.declination_rad))
     if command is not None:

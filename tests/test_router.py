@@ -10,10 +10,11 @@ written out by hand from the rules of MAVLink_routing.cpp, not computed.
 from __future__ import annotations
 
 import pytest
+from conftest import wire_frame
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     CommandAck,
     CommandLong,
@@ -41,13 +42,6 @@ COMPANION_HEARTBEAT = Heartbeat(
 ROVER_HEARTBEAT = Heartbeat(
     type=10, autopilot=3, base_mode=1, custom_mode=4, system_status=3, mavlink_version=3
 )
-
-
-def frame(source: tuple[int, int], message: Message) -> Frame:
-    data = Codec(system_id=source[0], component_id=source[1]).encode(message)
-    (parsed,) = Codec(system_id=1, component_id=1).parse(data)
-    assert parsed.raw == data
-    return parsed
 
 
 def read(system: int, component: int) -> ParamRequestRead:
@@ -113,7 +107,7 @@ SESSION: list[tuple[str, tuple[int, int], Message, bool, list[str]]] = [
 def test_a_session_with_two_ground_stations_a_companion_and_another_vehicle() -> None:
     router = Router(1, 1)
     for step, (channel, source, message, for_us, forwarded) in enumerate(SESSION):
-        assert router.route(frame(source, message), channel) == (for_us, forwarded), step
+        assert router.route(wire_frame(message, *source), channel) == (for_us, forwarded), step
     assert router.stats == RouterStats(
         frames=len(SESSION),
         for_us=sum(1 for s in SESSION if s[3]),
@@ -132,42 +126,42 @@ def test_a_session_with_two_ground_stations_a_companion_and_another_vehicle() ->
 
 
 def _heard(router: Router) -> None:
-    router.route(frame(QGC, GCS_HEARTBEAT), "a")
-    router.route(frame(MAVPROXY, GCS_HEARTBEAT), "b")
-    router.route(frame(COMPANION, COMPANION_HEARTBEAT), "c")
-    router.route(frame(VEHICLE_2, ROVER_HEARTBEAT), "d")
+    router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a")
+    router.route(wire_frame(GCS_HEARTBEAT, *MAVPROXY), "b")
+    router.route(wire_frame(COMPANION_HEARTBEAT, *COMPANION), "c")
+    router.route(wire_frame(ROVER_HEARTBEAT, *VEHICLE_2), "d")
 
 
 def test_two_ground_stations_hear_each_others_heartbeats_and_nothing_comes_back() -> None:
     router = Router(1, 1)
-    assert router.route(frame(QGC, GCS_HEARTBEAT), "a") == (True, [])
-    assert router.route(frame(MAVPROXY, GCS_HEARTBEAT), "b") == (True, ["a"])
-    assert router.route(frame(QGC, GCS_HEARTBEAT), "a") == (True, ["b"])
-    assert router.route(frame(MAVPROXY, GCS_HEARTBEAT), "b") == (True, ["a"])
+    assert router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a") == (True, [])
+    assert router.route(wire_frame(GCS_HEARTBEAT, *MAVPROXY), "b") == (True, ["a"])
+    assert router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a") == (True, ["b"])
+    assert router.route(wire_frame(GCS_HEARTBEAT, *MAVPROXY), "b") == (True, ["a"])
 
 
 def test_our_own_frames_looped_back_are_dropped() -> None:
     router = Router(1, 1)
     _heard(router)
     for message in (ROVER_HEARTBEAT, TEXT, read(255, 190)):
-        assert router.route(frame(US, message), "a") == (False, [])
+        assert router.route(wire_frame(message, *US), "a") == (False, [])
     assert router.stats.dropped_loops == 3
     assert router.channels_of(1, 1) == frozenset()  # never learned as a route
     # Another component of our system is not a loop.
-    assert router.route(frame(COMPANION, TEXT), "c") == (True, ["a", "b", "d"])
+    assert router.route(wire_frame(TEXT, *COMPANION), "c") == (True, ["a", "b", "d"])
 
 
 def test_a_frame_for_someone_never_heard_is_dropped_and_counted() -> None:
     router = Router(1, 1)
     _heard(router)
-    assert router.route(frame(QGC, read(3, 1)), "a") == (False, [])
-    assert router.route(frame(QGC, read(3, 0)), "a") == (False, [])
+    assert router.route(wire_frame(read(3, 1), *QGC), "a") == (False, [])
+    assert router.route(wire_frame(read(3, 0), *QGC), "a") == (False, [])
     # A component of our own system that never spoke: no fallback to the system.
-    assert router.route(frame(QGC, command(1, 100)), "a") == (False, [])
+    assert router.route(wire_frame(command(1, 100), *QGC), "a") == (False, [])
     assert router.stats.unroutable == 3
     # To our whole system with no other component heard is just for us.
     fresh = Router(1, 1)
-    assert fresh.route(frame(QGC, read(1, 0)), "a") == (True, [])
+    assert fresh.route(wire_frame(read(1, 0), *QGC), "a") == (True, [])
     assert fresh.stats.unroutable == 0
 
 
@@ -175,27 +169,27 @@ def test_an_unheard_component_of_another_system_goes_where_that_system_is() -> N
     router = Router(1, 1)
     _heard(router)
     # 2/100 (a camera behind vehicle 2's own router) never spoke to us.
-    assert router.route(frame(QGC, command(2, 100)), "a") == (False, ["d"])
+    assert router.route(wire_frame(command(2, 100), *QGC), "a") == (False, ["d"])
     assert router.stats.unroutable == 0
 
 
 def test_never_back_to_the_channel_it_came_from() -> None:
     router = Router(1, 1)
     _heard(router)
-    router.route(frame((3, 1), ROVER_HEARTBEAT), "a")  # vehicle 3 shares QGC's radio
-    assert router.route(frame(QGC, read(3, 1)), "a") == (False, [])
+    router.route(wire_frame(ROVER_HEARTBEAT, *(3, 1)), "a")  # vehicle 3 shares QGC's radio
+    assert router.route(wire_frame(read(3, 1), *QGC), "a") == (False, [])
     assert router.stats.unroutable == 0  # it was heard: the radio already carried it
-    router.route(frame(VEHICLE_2, ROVER_HEARTBEAT), "a")  # vehicle 2 now on two channels
-    assert router.route(frame(QGC, read(2, 1)), "a") == (False, ["d"])
+    router.route(wire_frame(ROVER_HEARTBEAT, *VEHICLE_2), "a")  # vehicle 2 now on two channels
+    assert router.route(wire_frame(read(2, 1), *QGC), "a") == (False, ["d"])
 
 
 def test_a_ground_station_on_two_channels_does_not_hear_itself() -> None:
     router = Router(1, 1)
     _heard(router)
-    router.route(frame(QGC, GCS_HEARTBEAT), "e")  # QGC is also on a serial radio
-    assert router.route(frame(QGC, GCS_HEARTBEAT), "a") == (True, ["b", "c", "d"])
+    router.route(wire_frame(GCS_HEARTBEAT, *QGC), "e")  # QGC is also on a serial radio
+    assert router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a") == (True, ["b", "c", "d"])
     # Addressed to it, both of its channels get it.
-    assert router.route(frame(COMPANION, ack(255, 190)), "c") == (False, ["a", "e"])
+    assert router.route(wire_frame(ack(255, 190), *COMPANION), "c") == (False, ["a", "e"])
 
 
 def test_a_frame_without_raw_bytes_is_for_us_but_not_forwarded() -> None:
@@ -214,9 +208,9 @@ def test_forget_drops_the_routes_of_a_channel_that_went_away() -> None:
     _heard(router)
     router.forget("c")
     assert router.channels_of(1, 191) == frozenset()
-    assert router.route(frame(QGC, GCS_HEARTBEAT), "a") == (True, ["b", "d"])
-    assert router.route(frame(QGC, read(1, 0)), "a") == (True, [])
-    assert router.route(frame(QGC, command(1, 191)), "a") == (False, [])
+    assert router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a") == (True, ["b", "d"])
+    assert router.route(wire_frame(read(1, 0), *QGC), "a") == (True, [])
+    assert router.route(wire_frame(command(1, 191), *QGC), "a") == (False, [])
     assert router.stats.unroutable == 1
     assert router.stats.routes == 3
 
@@ -224,25 +218,25 @@ def test_forget_drops_the_routes_of_a_channel_that_went_away() -> None:
 def test_always_forward_channels_get_broadcasts_before_anything_is_heard_there() -> None:
     udpout = "udpout:127.0.0.1:14550"
     router = Router(1, 1, always_forward=[udpout])
-    assert router.route(frame(COMPANION, COMPANION_HEARTBEAT), "c") == (True, [udpout])
-    assert router.route(frame(COMPANION, read(2, 1)), "c") == (False, [])  # not targeted ones
+    assert router.route(wire_frame(COMPANION_HEARTBEAT, *COMPANION), "c") == (True, [udpout])
+    assert router.route(wire_frame(read(2, 1), *COMPANION), "c") == (False, [])  # not targeted ones
     router.forget(udpout)  # a mark is configuration, not a learned route
-    assert router.route(frame(COMPANION, TEXT), "c") == (True, [udpout])
+    assert router.route(wire_frame(TEXT, *COMPANION), "c") == (True, [udpout])
     router.set_always_forward(udpout, False)
-    assert router.route(frame(COMPANION, TEXT), "c") == (True, [])
+    assert router.route(wire_frame(TEXT, *COMPANION), "c") == (True, [])
     router.set_always_forward("tcp:gcs:5760")
-    assert router.route(frame(COMPANION, TEXT), "c") == (True, ["tcp:gcs:5760"])
+    assert router.route(wire_frame(TEXT, *COMPANION), "c") == (True, ["tcp:gcs:5760"])
     # Heard on a channel, the companion is not sent its own broadcasts there.
     router.set_always_forward("c")
-    assert router.route(frame(COMPANION, TEXT), "c") == (True, ["tcp:gcs:5760"])
+    assert router.route(wire_frame(TEXT, *COMPANION), "c") == (True, ["tcp:gcs:5760"])
 
 
 def test_routes_are_capped_forgetting_the_least_recently_heard() -> None:
     router = Router(1, 1, max_routes=2)
-    router.route(frame(QGC, GCS_HEARTBEAT), "a")
-    router.route(frame(MAVPROXY, GCS_HEARTBEAT), "b")
-    router.route(frame(QGC, GCS_HEARTBEAT), "a")  # MAVProxy is now the oldest
-    router.route(frame(VEHICLE_2, ROVER_HEARTBEAT), "d")
+    router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a")
+    router.route(wire_frame(GCS_HEARTBEAT, *MAVPROXY), "b")
+    router.route(wire_frame(GCS_HEARTBEAT, *QGC), "a")  # MAVProxy is now the oldest
+    router.route(wire_frame(ROVER_HEARTBEAT, *VEHICLE_2), "d")
     assert router.channels_of(255, 230) == frozenset()
     assert router.channels_of(255, 190) == {"a"}
     assert (router.stats.routes, router.stats.routes_evicted) == (2, 1)
@@ -252,7 +246,7 @@ def test_invalid_sources_and_targets_are_dropped_and_counted() -> None:
     router = Router(1, 1)
     _heard(router)
     from_zero = Frame(
-        src_system=0, src_component=0, message=TEXT, signed=False, raw=frame(QGC, TEXT).raw
+        src_system=0, src_component=0, message=TEXT, signed=False, raw=wire_frame(TEXT, *QGC).raw
     )
     assert router.route(from_zero, "a") == (False, [])
     assert router.channels_of(0) == frozenset()
@@ -288,7 +282,7 @@ def test_routing_invariants(traffic: list[tuple[str, tuple[int, int], Message]])
     router = Router(1, 1, always_forward=["u"])
     heard: set[str] = {"u"}
     for channel, source, message in traffic:
-        for_us, out = router.route(frame(source, message), channel)
+        for_us, out = router.route(wire_frame(message, *source), channel)
         assert channel not in out
         assert out == sorted(set(out))
         if source == US:

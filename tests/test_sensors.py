@@ -9,9 +9,10 @@ from typing import TypeVar
 
 import numpy as np
 import pytest
+from conftest import SCENARIO_HOME as HOME
 
 from autopilot.angles import wrap_pi
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.magnetic import DEFAULT_YEAR, field
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
 from sitl.noise import NormalStream
@@ -27,7 +28,6 @@ from sitl.sensors import (
     magnetic_field,
 )
 
-HOME = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(HOME)
 #: The bundled profiles in a world without declination: the sensor models by themselves.
 IDEAL = replace(PROFILES["ideal"], mag_declination_from_location=False)

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 
 import pytest
-from test_vehicle_node import GCS_HEARTBEAT, acks, command, messages, ready, scenario
+from test_vehicle_node import GCS_HEARTBEAT, acks, command, messages, ready
 
 from mavlink_bridge.messages import (
     Ahrs2,
@@ -23,11 +23,6 @@ from mavlink_bridge.messages import (
     Statustext,
 )
 from sitl.mavlink_sitl import UNKNOWN_HASH, LockstepSitl, source_hash
-
-
-@pytest.fixture
-def sitl(tmp_path: Path) -> LockstepSitl:
-    return LockstepSitl(scenario(), tmp_path / "state")
 
 
 def test_simstate_is_the_simulators_truth_and_ahrs2_the_estimate(sitl: LockstepSitl) -> None:

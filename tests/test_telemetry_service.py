@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from conftest import frame
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -33,7 +34,7 @@ from autopilot.messages import (
 )
 from autopilot.modes import ManualInput
 from autopilot.sonar_ring import SonarMount, default_ring
-from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import (
     Ahrs,
     Ahrs2,
@@ -221,10 +222,6 @@ DEFAULT_COUNTS_10S = {**{name: 10 for name in NAMES}, "HOME_POSITION": 9}
 
 def snap(t: float = BASE.time_boot_s, **changes: Any) -> TelemetrySnapshot:
     return dataclasses.replace(BASE, time_boot_s=t, **changes)
-
-
-def frame(message: Message, system: int = 255, component: int = 190) -> Frame:
-    return Frame(src_system=system, src_component=component, message=message, signed=False)
 
 
 def make(

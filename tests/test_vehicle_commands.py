@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ORIGIN
 from samples import gps_fix, level_imu
 
 from autopilot.executor import DriveTo
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import default_store
@@ -27,7 +28,6 @@ from sitl.board import SimulatedBoard
 from sitl.sensors import PROFILES
 from sitl.world import World
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 HOME = home_item(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
 MODEL = DifferentialDrive()

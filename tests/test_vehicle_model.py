@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from autopilot.messages import ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind
 
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=500)
+PROPERTY = settings(max_examples=500)
 ROUNDING = 1e-12
 
 # Commands: anything a buggy law could ask for, including 0, tiny and huge values.

@@ -6,14 +6,14 @@ used: through ``set``, ``update``, ``reset_to_defaults`` or a new store.
 from __future__ import annotations
 
 import pytest
+from conftest import ORIGIN
 from samples import gps_fix, level_imu
 
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.parameters import ParameterError, ParameterStore, default_store
 from autopilot.vehicle import Vehicle
 from autopilot.vehicle_model import DifferentialDrive
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 LOST = "Failsafe: board link lost"
 

@@ -330,7 +330,7 @@ coords = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False)
 sizes = st.floats(min_value=0.1, max_value=3.0, allow_nan=False)
 
 
-@settings(max_examples=300, deadline=None, derandomize=True)
+@settings(max_examples=300)
 @given(
     length=sizes,
     width=sizes,
