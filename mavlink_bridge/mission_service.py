@@ -82,7 +82,7 @@ restarts its wait on every item it gets. After
 until it asks again; following ends with the client's ACK or a new list of that plan
 (MAVProxy sends no ACK: the oldest of ``MAX_FOLLOWED`` goes); nothing waits on it.
 
-Wire conversion (pitfall 6). In MISSION_ITEM_INT every global frame (0, 3, 10 and their
+Wire conversion (docs/mavlink.md). In MISSION_ITEM_INT every global frame (0, 3, 10 and their
 _INT forms 5, 6, 11) carries x/y as degrees x 1e7: QGroundControl sends frames 0/3/10
 that way. In frame 2 (MISSION) x/y are raw integers. Legacy MISSION_ITEM carries
 floats (degrees). z is kept unchanged. Downloads send items as ArduPilot sends them

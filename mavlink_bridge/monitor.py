@@ -20,7 +20,7 @@ volts, -1 %, 255 satellites) show as unknown, not as numbers.
 :meth:`MonitorState.render` turns the state into lines for a terminal; anything never
 received shows "—". The link is OK until ``LINK_LOST_S`` (3 s, MAVSDK's timeout) pass
 without a heartbeat, then "LINK LOST — no heartbeat for 4.2 s", and OK again with the
-next one. Mode numbers are ArduRover's (``MAVLINK_VEHICLE.md`` §6); one the table does
+next one. Mode numbers are ArduRover's (docs/mavlink.md, Identity); one the table does
 not know is shown as its number. Text from the vehicle is reduced to printable ASCII
 so that it cannot move the cursor of the terminal it is shown on.
 

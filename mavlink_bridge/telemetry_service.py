@@ -218,7 +218,7 @@ CAPABILITIES = (
     | CAP_SET_ATTITUDE_TARGET
     | CAP_FTP
 )
-"""What this product implements (MAVLINK_VEHICLE.md section 4): ArduPilot Rover's bits
+"""What this product implements (docs/mavlink.md, Identity): ArduPilot Rover's bits
 (MISSION_FLOAT: legacy MISSION_ITEM; PARAM_FLOAT; SET_ATTITUDE_TARGET in GUIDED; FTP:
 the read-only MAVLink FTP of ``ftp_service``) but COMPASS_CALIBRATION (none here), plus
 PARAM_ENCODE_C_CAST (the encoding used, said as well as implied by the autopilot type)."""
@@ -533,7 +533,7 @@ class TelemetrySnapshot:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Identity:
-    """What AUTOPILOT_VERSION announces (MAVLINK_VEHICLE.md section 4).
+    """What AUTOPILOT_VERSION announces (docs/mavlink.md, Identity).
 
     ``flight_sw_version`` from :func:`flight_sw_version`; ``flight_custom_version`` 8
     bytes (a git hash, :func:`custom_version`); ``uid`` stable across boots. ``banner``
@@ -847,7 +847,7 @@ def vfr_hud_for(s: TelemetrySnapshot) -> VfrHud:
 def home_position_for(s: TelemetrySnapshot) -> HomePosition | None:
     """HOME_POSITION; None before a home exists.
 
-    x/y/z are 0: the local frame's origin is home (DESIGN.md). The approach vector is
+    x/y/z are 0: the local frame's origin is home (docs/mavlink.md). The approach vector is
     unused (0) and q the identity.
     """
     home = s.home
@@ -882,7 +882,7 @@ def battery_status_for(s: TelemetrySnapshot) -> BatteryStatus | None:
 
 
 def extended_sys_state_for(s: TelemetrySnapshot) -> ExtendedSysState:
-    """EXTENDED_SYS_STATE: landed_state UNDEFINED, as ArduPilot Rover (section 5)."""
+    """EXTENDED_SYS_STATE: landed_state UNDEFINED, as ArduPilot Rover (docs/mavlink.md)."""
     return ExtendedSysState(vtol_state=0, landed_state=MAV_LANDED_STATE_UNDEFINED)
 
 

@@ -10,7 +10,7 @@ about 100 ms latency; a gyro with white noise and a constant-plus-random-walk
 bias; a compass with white noise and a hard-iron offset; encoders that count
 whole ticks (wheel slip comes from the physics); its sonars read with about 1 cm
 of white noise (the ring itself is ``sitl.sonar``). ``field`` is that kit with the
-errors real recordings show (``shared/data/real``): more GPS noise and drift and
+errors real recordings show (docs/replay.md): more GPS noise and drift and
 latency, an accelerometer mounting offset, a gyro bias of about 0.5 °/s, and a
 compass with the declination of its location and hard and soft iron. All
 randomness comes from the seeded generator handed in; nothing here reads a clock.

@@ -25,8 +25,8 @@ each an :class:`ParamOp` that ends ``done`` with ``error`` None or one line sayi
   the one sent (within float32 rounding), with the vehicle's reason when a STATUSTEXT
   naming the parameter came just before the echo.
 
-Values are C-cast (ArduPilot's encoding, MAVLINK_VEHICLE.md section 3): the float on
-the wire is the number itself, whatever the type.
+Values are C-cast (ArduPilot's encoding, docs/mavlink.md "What ground stations rely on"):
+the float on the wire is the number itself, whatever the type.
 
 This belongs in ``mavlink_bridge/`` beside ``mission_client.py``; it lives here until
 that package is free to take it.
