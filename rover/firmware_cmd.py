@@ -5,6 +5,11 @@ Arduino AVR core from arduino-core-avr), then prints the ELF's flash and static 
 (``firmware/tools/size_gate.py``); with ``--check-size`` it fails when either is over
 the board's budget. The output is ``firmware/build/<board>[-ackermann]/rover.elf`` and
 ``.hex``; firmware/README.md has the avrdude line that flashes it.
+
+The sources are not installed with the package: they are taken from the checkout the
+package runs from (a clone on the path, or an editable install), else from the
+checkout the command is run in (the current directory or one above it holding
+``firmware/``), and the build goes into that checkout.
 """
 
 from __future__ import annotations
@@ -17,7 +22,10 @@ from pathlib import Path
 
 from rover.errors import UsageError
 
-FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
+#: The directory above the package: a checkout when the code runs from one.
+PACKAGE_PARENT = Path(__file__).resolve().parent.parent
+#: Files that make a directory the firmware's sources (not just any ``firmware/``).
+SOURCE_MARKERS = ("Makefile", "PROTOCOL.md", "tools/size_gate.py")
 BOARDS = ("mega",)
 FRAMES = ("differential", "ackermann")
 TOOLS = ("make", "avr-gcc", "avr-g++", "avr-size")
@@ -39,27 +47,45 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     build.set_defaults(func=run)
 
 
-def elf_path(board: str, frame: str) -> Path:
+def is_firmware_dir(path: Path) -> bool:
+    return all((path / marker).is_file() for marker in SOURCE_MARKERS)
+
+
+def find_firmware(cwd: Path | None = None) -> Path:
+    """The firmware sources' directory: beside the package, else in ``cwd`` (the current
+    directory) or the nearest directory above it with them; a one-line error naming
+    where it looked when there are none."""
+    here = (Path.cwd() if cwd is None else cwd).resolve()
+    for place in (PACKAGE_PARENT, here, *here.parents):
+        if is_firmware_dir(place / "firmware"):
+            return place / "firmware"
+    raise UsageError(
+        f"no firmware sources (firmware/Makefile): not beside the installed package "
+        f"({PACKAGE_PARENT}) nor in {here} or a directory above it; "
+        "run it inside the project's checkout"
+    )
+
+
+def elf_path(firmware: Path, board: str, frame: str) -> Path:
     suffix = "" if frame == "differential" else f"-{frame}"
-    return FIRMWARE_DIR / "build" / f"{board}{suffix}" / "rover.elf"
+    return firmware / "build" / f"{board}{suffix}" / "rover.elf"
 
 
 def run(args: argparse.Namespace) -> int:
-    if not (FIRMWARE_DIR / "Makefile").exists():
-        raise UsageError(f"no firmware sources at {FIRMWARE_DIR}")
+    firmware = find_firmware()
     missing = [tool for tool in TOOLS if shutil.which(tool) is None]
     if missing:
         raise UsageError(
             f"missing {', '.join(missing)}: apt-get install gcc-avr avr-libc arduino-core-avr"
         )
-    make = ["make", "-C", str(FIRMWARE_DIR), args.board, f"FRAME={args.frame}"]
+    make = ["make", "-C", str(firmware), args.board, f"FRAME={args.frame}"]
     built = subprocess.run([*make, f"PYTHON={sys.executable}"], capture_output=True, text=True)
     if built.returncode != 0:
         print(built.stdout[-4000:], end="")
         print(built.stderr[-4000:], end="", file=sys.stderr)
         print("rover firmware: the build failed", file=sys.stderr)
         return 1
-    elf = elf_path(args.board, args.frame)
+    elf = elf_path(firmware, args.board, args.frame)
     from sitl.firmware_board import FirmwareFileError, check_firmware
 
     try:  # what `rover sitl --firmware` will take: the build's own ELF, for the AVR
@@ -67,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     except FirmwareFileError as exc:
         print(f"rover firmware: the build made no AVR firmware: {exc}", file=sys.stderr)
         return 1
-    gate = [sys.executable, str(FIRMWARE_DIR / "tools" / "size_gate.py"), "--board", args.board]
+    gate = [sys.executable, str(firmware / "tools" / "size_gate.py"), "--board", args.board]
     if not args.check_size:
         gate.append("--report-only")
     sized = subprocess.run([*gate, str(elf)], check=False)

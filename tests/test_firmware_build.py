@@ -20,6 +20,7 @@ from types import ModuleType
 import pytest
 
 from rover import firmware_cmd
+from rover.errors import UsageError
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
 REPO = FIRMWARE_DIR.parent
@@ -157,7 +158,7 @@ def test_rover_firmware_build_prints_the_sizes(capfd: pytest.CaptureFixture[str]
     assert re.search(r"flash: \d+ B = [\d.]+ % of 262144 B", out)
     assert re.search(r"ram: +\d+ B static", out)
     assert "size gate: ok" in out
-    assert str(firmware_cmd.elf_path("mega", "differential")) in out
+    assert str(firmware_cmd.elf_path(FIRMWARE_DIR, "mega", "differential")) in out
 
 
 def test_rover_firmware_parser() -> None:
@@ -170,3 +171,47 @@ def test_rover_firmware_parser() -> None:
         True,
         firmware_cmd.run,
     )
+
+
+def fake_checkout(root: Path) -> Path:
+    """A directory holding what makes ``firmware/`` the firmware's sources."""
+    for marker in firmware_cmd.SOURCE_MARKERS:
+        (root / "firmware" / marker).parent.mkdir(parents=True, exist_ok=True)
+        (root / "firmware" / marker).write_text("")
+    return root / "firmware"
+
+
+def test_the_sources_are_found_beside_the_package_first(tmp_path: Path) -> None:
+    # Run from this checkout (PYTHONPATH or an editable install): its own firmware/.
+    fake_checkout(tmp_path)
+    assert firmware_cmd.find_firmware(tmp_path) == FIRMWARE_DIR
+
+
+def test_installed_the_sources_are_found_from_the_checkout_it_runs_in(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Installed (site-packages has no firmware/): the checkout of the current directory.
+    site = tmp_path / "site-packages"
+    site.mkdir()
+    monkeypatch.setattr(firmware_cmd, "PACKAGE_PARENT", site)
+    sources = fake_checkout(tmp_path / "clone")
+    (tmp_path / "clone" / "docs" / "images").mkdir(parents=True)
+    assert firmware_cmd.find_firmware(tmp_path / "clone") == sources
+    assert firmware_cmd.find_firmware(tmp_path / "clone" / "docs" / "images") == sources
+    # A firmware/ that is not ours is not taken.
+    (tmp_path / "other" / "firmware").mkdir(parents=True)
+    (tmp_path / "other" / "firmware" / "Makefile").write_text("all:\n")
+    with pytest.raises(UsageError) as refused:
+        firmware_cmd.find_firmware(tmp_path / "other")
+    message = str(refused.value)
+    assert "\n" not in message
+    assert f"not beside the installed package ({site})" in message
+    assert f"nor in {tmp_path / 'other'} or a directory above it" in message
+
+
+def test_the_readme_offers_the_boards_the_command_builds() -> None:
+    readme = (REPO / "README.md").read_text()
+    offered = re.findall(r"rover firmware build \[--board ([\w|]+)\]", readme)
+    assert offered, "the README names no board for rover firmware build"
+    for choices in offered:
+        assert tuple(choices.split("|")) == firmware_cmd.BOARDS
