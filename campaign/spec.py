@@ -40,7 +40,7 @@ import json
 import math
 import tomllib
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -151,6 +151,9 @@ class Campaign:
     hook: Hook | None
     #: SHA-256 of the campaign's content (its parsed file, its scenarios, its hook).
     sha256: str
+    #: One line per base scenario whose runs are valid but likely not what was meant
+    #: (obstacles and no sonar ring), for the command to print; not part of the content.
+    warnings: tuple[str, ...] = ()
 
     @property
     def grid_axes(self) -> tuple[Axis, ...]:
@@ -298,8 +301,7 @@ def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:
         hook=hook,
         sha256=sha256_text(canonical_json(content)),
     )
-    _check_points(campaign, fail)
-    return campaign
+    return replace(campaign, warnings=_check_points(campaign, fail))
 
 
 def _int(value: object, low: int, high: int) -> int | None:
@@ -665,9 +667,12 @@ def wall_limit_s(campaign: Campaign, data: Mapping[str, Any]) -> float:
     return max(MIN_WALL_LIMIT_S, float(limit))
 
 
-def _check_points(campaign: Campaign, fail: Any) -> None:
-    """Every point's scenario through the scenario loader, draws at both ends."""
-    from sitl.scenario import ScenarioError, parse_scenario
+def _check_points(campaign: Campaign, fail: Any) -> tuple[str, ...]:
+    """Every point's scenario through the scenario loader, draws at both ends; the
+    warnings they give, each once."""
+    from sitl.scenario import ScenarioError, blind_to_obstacles, parse_scenario
+
+    warnings: dict[str, None] = {}
 
     draws = campaign.draw_axes
     ends: list[dict[str, Scalar]] = [{}]
@@ -685,11 +690,15 @@ def _check_points(campaign: Campaign, fail: Any) -> None:
             for end in ends:
                 data = scenario_data(base.data, {**campaign.set_values, **point, **end}, 0)
                 try:
-                    parse_scenario(data, str(base.path), base.path.parent, base.path)
+                    scenario = parse_scenario(data, str(base.path), base.path.parent, base.path)
                 except ScenarioError as exc:
                     shown = ", ".join(f"{k} = {v!r}" for k, v in {**point, **end}.items())
                     at = f" at {shown}" if shown else ""
                     raise fail(f"scenario {base.ref!r}{at}", str(exc)) from None
+                warning = blind_to_obstacles(scenario)
+                if warning is not None:
+                    warnings[warning] = None
+    return tuple(warnings)
 
 
 def _end(axis: Axis, value: float) -> Scalar:

@@ -113,6 +113,8 @@ def run(args: argparse.Namespace) -> int:
         campaign = load_campaign(args.file)
     except CampaignError as exc:
         raise UsageError(str(exc)) from None
+    for warning in campaign.warnings:
+        print(f"rover campaign: warning: {warning}", file=sys.stderr)
 
     from campaign.store import Store, StoreError
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -62,6 +63,15 @@ def resolve_scenario(name_or_path: str) -> Scenario:
         raise UsageError(str(exc)) from None
 
 
+def warn_if_blind(scenario: Scenario, command: str) -> None:
+    """One line on stderr for a world with obstacles and a rover with no sonar ring."""
+    from sitl.scenario import blind_to_obstacles
+
+    warning = blind_to_obstacles(scenario)
+    if warning is not None:
+        print(f"rover {command}: warning: {warning}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     if args.seed is not None:
@@ -72,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
         scenario = replace(scenario, seed=args.seed)
     out: Path = args.out or Path("sim-out") / scenario.name
     options.check_output_dir(out, "--out")
+    warn_if_blind(scenario, "sim")
 
     # The simulation and the report are imported once the arguments are checked (not
     # for --help or a typo: the estimator's imports alone take a second).

@@ -226,7 +226,7 @@ def open_logs(
 def run(args: argparse.Namespace) -> int:
     import asyncio
 
-    from rover.sim_cmd import resolve_scenario
+    from rover.sim_cmd import resolve_scenario, warn_if_blind
 
     check_service_arguments(args)
     if not args.speedup > 0 or args.speedup > 1000:
@@ -235,6 +235,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = resolve_scenario(args.scenario)
     if args.firmware is not None:
         _check_firmware(args.firmware)
+    warn_if_blind(scenario, "sitl")
     # Every argument is checked: now the vehicle (the estimator's imports take a second).
     from autopilot.parameters import ParameterError
     from mavlink_bridge.board_link import BoardLink

@@ -21,6 +21,10 @@ every product and loop count they feed stays finite and affordable. Vehicle
 parameters (``[params]``, ``[run] speed_mps``) are checked by the parameter
 tables' own ranges instead. Files are read through :mod:`autopilot.files`
 (regular files of a bounded size only).
+
+A scenario can be valid and still not what its author meant: obstacles in a world
+whose rover has no sonar ring are invisible to it, and it drives into any on its path.
+:func:`blind_to_obstacles` says so in one line, for the commands to print.
 """
 
 from __future__ import annotations
@@ -427,6 +431,19 @@ def parse_scenario(
         params=params,
         sonar=sonar,
         battery=battery,
+    )
+
+
+def blind_to_obstacles(scenario: Scenario) -> str | None:
+    """A one-line warning when the world has obstacles and the rover no sonar ring to
+    see them (nothing else in the vehicle senses an obstacle), else None."""
+    count = len(scenario.world.circles) + len(scenario.world.polygons)
+    if scenario.sonar is not None or count == 0:
+        return None
+    where = scenario.path if scenario.path is not None else scenario.name
+    return (
+        f"{where}: {count} obstacle{'s' if count > 1 else ''} in [world] and no [sonar] "
+        "table: the rover has no sensor for obstacles and drives into any on its path"
     )
 
 

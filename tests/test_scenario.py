@@ -17,7 +17,7 @@ from autopilot.mission_files import format_plan, format_wpl, read_mission_file
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
 from sitl.physics import PhysicsConfig
 from sitl.runner import LockstepRun
-from sitl.scenario import FIELDS, Scenario, ScenarioError, load_scenario
+from sitl.scenario import FIELDS, Scenario, ScenarioError, blind_to_obstacles, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
 from sitl.world import FLAT, Footprint, Terrain
@@ -908,3 +908,43 @@ def test_gps_freezes_are_read_and_run(tmp_path: Path) -> None:
     frozen[30:50] = frozen[120:160] = True
     assert np.all(errors[~frozen] < 1e-6)
     assert errors[159] > 5.0 and np.all(np.diff(errors[121:160]) > 0.0)
+
+
+OBSTACLE = "[world]\nobstacles = [{n = 25.0, e = 25.0, radius = 1.0}]\n"
+POLYGON = "polygons = [{points = [[10.0, 20.0], [12.0, 20.0], [12.0, 22.0]]}]\n"
+
+
+def test_obstacles_without_a_sonar_ring_are_one_warning_line(tmp_path: Path) -> None:
+    path = write(tmp_path, scenario_text(extra=OBSTACLE + POLYGON))
+    warning = blind_to_obstacles(load_scenario(path))
+    assert warning == (
+        f"{path}: 2 obstacles in [world] and no [sonar] table: the rover has no sensor "
+        "for obstacles and drives into any on its path"
+    )
+    one = blind_to_obstacles(load(tmp_path, scenario_text(extra=OBSTACLE)))
+    assert one is not None and ": 1 obstacle in [world]" in one
+
+
+def test_no_warning_with_a_sonar_ring_or_without_obstacles(tmp_path: Path) -> None:
+    assert blind_to_obstacles(load(tmp_path, scenario_text(extra=OBSTACLE + "[sonar]\n"))) is None
+    assert blind_to_obstacles(load(tmp_path, scenario_text())) is None
+    assert blind_to_obstacles(load(tmp_path, scenario_text(extra="[world]\n"))) is None
+
+
+def test_which_bundled_scenarios_warn() -> None:
+    warned = {name for name, path in bundled().items() if blind_to_obstacles(load_scenario(path))}
+    # The 1 km routes, which measure tracking and speed, have trees and no sonars.
+    assert warned == {"route_1km", "route_1km_ackermann", "route_1km_field"}
+
+
+def test_a_campaign_warns_once_per_blind_scenario(tmp_path: Path) -> None:
+    from campaign.spec import parse_campaign
+
+    data = {
+        "campaign": {"scenarios": ["square_ideal", "route_1km"], "runs": 3},
+        "sweep": {"WP_SPEED": [1.5, 2.5]},
+    }
+    campaign = parse_campaign(data, tmp_path / "campaign.toml")
+    route = bundled()["route_1km"]
+    assert campaign.warnings == (blind_to_obstacles(load_scenario(route)),)
+    assert campaign.warnings[0].startswith(f"{route}: ")

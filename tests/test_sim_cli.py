@@ -221,6 +221,20 @@ def test_square_ideal_report_png(square: SimResult) -> None:
 # Invocations
 
 
+def test_obstacles_and_no_sonar_ring_is_one_warning_line(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # A tree inside the square, off its sides: the run is unharmed, but it is luck.
+    tree = "[world]\nobstacles = [{n = 25.0, e = 25.0, radius = 1.0}]\n\n[sensors]"
+    path = copy_scenario(tmp_path, "square_ideal", **{"[sensors]": tree})
+    result = sim(capsys, tmp_path / "out", str(path), "--no-plot")
+    assert result.code == 0
+    assert result.stderr == (
+        f"rover sim: warning: {path}: 1 obstacle in [world] and no [sonar] table: the rover "
+        "has no sensor for obstacles and drives into any on its path\n"
+    )
+
+
 def test_stdout_has_the_metrics_and_where_the_report_is(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
