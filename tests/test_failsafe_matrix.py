@@ -15,9 +15,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import HOME_DEG, ORIGIN
 
 from autopilot.avoidance import SILENT_S
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import GpsSample, ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import DifferentialDrive
 from bench import failsafe_matrix as fm
@@ -131,7 +132,6 @@ def test_the_table_has_a_row_per_trial_and_a_verdict() -> None:
 
 # -- fault injection -------------------------------------------------------------------------
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 
 
@@ -215,7 +215,7 @@ def test_a_battery_can_start_low_drain_faster_and_lose_charge_at_once() -> None:
 
 def _scenario_data(**battery: object) -> dict[str, object]:
     return {
-        "home": {"lat": 40.95585, "lon": -76.8845},
+        "home": {"lat": HOME_DEG[0], "lon": HOME_DEG[1]},
         "vehicle": {"frame": "differential"},
         "mission": {"file": "straight_30m.waypoints"},
         "battery": battery,

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from sitl_process import (
     READY_TIMEOUT_S,
     Child,
@@ -118,7 +119,7 @@ def test_rover_run_takes_home_from_the_boards_first_fix_and_serves_ground_statio
         try:
             home = recv(conn, ["HOME_POSITION"], 20.0)
             # square_ideal's home, as the board's GPS reports it (ideal sensors).
-            assert abs(home.latitude * 1e-7 - 40.95585) < 1e-5
+            assert abs(home.latitude * 1e-7 - HOME_DEG[0]) < 1e-5
             assert abs(home.longitude * 1e-7 - -76.8845) < 1e-5
             arm_in_auto(conn)
             recv(conn, ["VFR_HUD"], 30.0, lambda m: m.groundspeed > 0.5)

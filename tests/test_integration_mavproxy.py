@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from pymavlink import mavwp
 from sitl_process import (
     MavproxyProcess,
@@ -37,7 +38,6 @@ from sitl_process import (
 )
 
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
-HOME_DEG = (40.95585, -76.8845)  # square_ideal's home
 SPEEDUP = "10"
 WAIT_S = 20.0
 # A "wp list" line: command frame x y z p1..p4 current autocontinue (no seq).

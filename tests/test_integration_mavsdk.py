@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
+from conftest import HOME_DEG
 from mavsdk.asyncio import (  # type: ignore[import-untyped]
     Autopilot,
     ComponentType,
@@ -52,7 +53,6 @@ from sitl_process import (
 )
 
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
-HOME_DEG = (40.95585, -76.8845)  # square_ideal's home
 SPEEDUP = "10"
 WAIT_S = 20.0
 GLOBAL_FRAMES = {0, 3, 10, 5, 6, 11}

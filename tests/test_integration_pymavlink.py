@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from pymavlink import mavutil, mavwp
 from sitl_process import (
     SitlProcess,
@@ -39,7 +40,6 @@ from sitl_process import (
 from autopilot.modes import ModeNumber
 
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
-HOME_DEG = (40.95585, -76.8845)  # square_ideal's home
 SPEEDUP = "10"
 MODE_HOLD, MODE_AUTO, MODE_GUIDED = 4, 10, 15
 MISSION_STATE_COMPLETE = 5
@@ -77,20 +77,25 @@ def upload_by_hand(conn: Any, path: Path) -> list[Any]:
     """Upload a WPL file read by ``mavwp`` with the mission protocol written out here.
 
     Asserts what a careful script checks: only MISSION_REQUEST (ArduPilot asks with it),
-    addressed to us, strictly in order, and a final MISSION_ACK ACCEPTED. Returns the
-    items sent.
+    addressed to us, for items of the upload, every item asked for before a final
+    MISSION_ACK ACCEPTED. Requests are answered in the order they come: a vehicle asks
+    again for an item whose answer is late (sooner in wall time when it runs sped up), so
+    a repeat, or a request behind one already answered, is legitimate. Returns the items
+    sent.
     """
     loader = mavwp.MAVWPLoader(target_system=1, target_component=1)
     count = loader.load(str(path))
     assert count == loader.count() > 1
     conn.mav.mission_count_send(1, 1, count, 0)
     requested: list[int] = []
-    while len(requested) < count:
+    while True:
         request = recv(conn, ["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"], 5.0)
+        if request.get_type() == "MISSION_ACK":
+            break
         assert request.get_type() == "MISSION_REQUEST", request
         assert (request.target_system, request.target_component) == (255, 190)
         assert request.mission_type == 0
-        assert request.seq == len(requested), f"requested {request.seq} after {requested}"
+        assert 0 <= request.seq < count, f"requested {request.seq} of {count} items"
         item = loader.wp(request.seq)
         scale = 1e7 if item.frame in GLOBAL_FRAMES else 1.0
         conn.mav.mission_item_int_send(
@@ -111,9 +116,9 @@ def upload_by_hand(conn: Any, path: Path) -> list[Any]:
             0,
         )
         requested.append(request.seq)
-    ack = recv(conn, ["MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_REQUEST"], 5.0)
-    assert ack.get_type() == "MISSION_ACK", ack
-    assert (ack.type, ack.mission_type, ack.target_system) == (0, 0, 255)
+    ack = request
+    assert (ack.type, ack.mission_type, ack.target_system) == (0, 0, 255), ack
+    assert set(requested) == set(range(count)), f"acknowledged after requests {requested}"
     return [loader.wp(seq) for seq in range(count)]
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from sitl_process import (
     PEERS,
     Target,
@@ -33,7 +34,6 @@ from sitl_process import (
 pytestmark = pytest.mark.slow
 
 ARDUPILOT_INSTANCE = 11  # its TCP port is 5760 + 10 x instance
-HOME = (40.95585, -76.8845)
 WAIT_S = 10.0
 NO_SPACE = 4
 
@@ -100,7 +100,7 @@ class Item:
 
 def mission() -> list[Item]:
     """Home, two waypoints (frames 3 and 6), a speed change in frame 2, a terrain one."""
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     return [
         Item(0, 16, lat, lon),
         Item(3, 16, lat + 0.0001, lon + 0.0001, 5.0),
@@ -112,7 +112,7 @@ def mission() -> list[Item]:
 
 def fence() -> list[Item]:
     """An inclusion polygon (4 vertices, frame 5 and 0) and an exclusion circle (frame 3)."""
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     d = 0.001
     return [
         Item(5, 5001, lat - d, lon - d, param1=4.0),
@@ -124,7 +124,7 @@ def fence() -> list[Item]:
 
 
 def rally() -> list[Item]:
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     return [Item(3, 5100, lat + 0.0002, lon, 10.0), Item(6, 5100, lat, lon + 0.0002, 15.0)]
 
 
@@ -222,7 +222,7 @@ def test_pymavlinks_own_download_gets_every_item_as_mission_item(gcs: Any) -> No
     upload_as_the_docs_do(gcs, mission())
     items = download_as_pymavlink_does(gcs)
     assert len(items) == 5
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     # Home is the vehicle's; then ArduPilot's frames: 6 as 3, frame 2 (no location) as 0.
     assert summary(items[1:], degrees=True) == [
         (1, 3, 16, 1, lat + 0.0001, lon + 0.0001),
@@ -254,7 +254,7 @@ def test_fence_goes_both_ways_in_both_forms(gcs: Any, legacy: bool) -> None:
     assert [(a.type, a.mission_type) for a in acks] == [(0, 1)]
     by_float = download_as_pymavlink_does(gcs, 1)
     by_int = download_int(gcs, 1)
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     d = 0.001
     # Frame 0, autocontinue 0, whatever frame was sent.
     expected = [
@@ -275,7 +275,7 @@ def test_fence_goes_both_ways_in_both_forms(gcs: Any, legacy: bool) -> None:
 def test_rally_goes_both_ways_in_both_forms(gcs: Any, legacy: bool) -> None:
     acks = upload_as_the_docs_do(gcs, rally(), 2, legacy=legacy)
     assert [(a.type, a.mission_type) for a in acks] == [(0, 2)]
-    lat, lon = HOME
+    lat, lon = HOME_DEG
     expected = [
         (0, 3, 5100, 0, lat + 0.0002, lon),
         (1, 3, 5100, 0, lat, lon + 0.0002),
@@ -290,13 +290,13 @@ def test_rally_goes_both_ways_in_both_forms(gcs: Any, legacy: bool) -> None:
 @pytest.mark.parametrize(
     ("mission_type", "items", "code"),
     [
-        (1, [Item(0, 16, HOME[0], HOME[1])], 3),  # not a fence item
+        (1, [Item(0, 16, HOME_DEG[0], HOME_DEG[1])], 3),  # not a fence item
         (1, [Item(2, 5003, 0.0, 0.0, param1=30.0)], 2),  # a fence item needs a global frame
-        (1, [Item(0, 5001, HOME[0], HOME[1], param1=2.0)] * 2, 1),  # two vertices: ERROR
-        (1, [Item(0, 5003, HOME[0], HOME[1])], 1),  # a circle of radius 0: ERROR
-        (2, [Item(3, 16, HOME[0], HOME[1], 10.0)], 3),  # not a rally point
+        (1, [Item(0, 5001, HOME_DEG[0], HOME_DEG[1], param1=2.0)] * 2, 1),  # two vertices: ERROR
+        (1, [Item(0, 5003, HOME_DEG[0], HOME_DEG[1])], 1),  # a circle of radius 0: ERROR
+        (2, [Item(3, 16, HOME_DEG[0], HOME_DEG[1], 10.0)], 3),  # not a rally point
         (2, [Item(2, 5100, 0.0, 0.0)], 2),
-        (2, [Item(3, 5100, HOME[0] + 95.0, HOME[1], 10.0)], 10),  # latitude off the Earth
+        (2, [Item(3, 5100, HOME_DEG[0] + 95.0, HOME_DEG[1], 10.0)], 10),  # latitude off the Earth
     ],
     ids=[
         "fence command",

@@ -17,12 +17,12 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from sitl_process import PEERS, Target, collect, connect, running_peer
 
 pytestmark = pytest.mark.slow
 
 ARDUPILOT_INSTANCE = 32  # its TCP port is 5760 + 10 x instance
-HOME = (40.95585, -76.8845)
 WAIT_S = 10.0
 FAILED = 4
 
@@ -117,7 +117,7 @@ def test_boots_in_manual_with_initial_mode_0(gcs: Any) -> None:
 
 
 def test_auto_without_a_mission_is_refused(gcs: Any) -> None:
-    upload(gcs, [(0, 16, 0.0, 0.0, *HOME)])  # home only: no mission
+    upload(gcs, [(0, 16, 0.0, 0.0, *HOME_DEG)])  # home only: no mission
     got = command(gcs, 176, 1.0, 10.0)
     assert answer(got, 176) == (
         [FAILED],
