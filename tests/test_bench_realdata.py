@@ -8,6 +8,8 @@ import pytest
 
 from bench import realdata
 
+pytestmark = pytest.mark.slow
+
 EXCERPTS = Path(__file__).resolve().parent / "data" / "real"
 
 

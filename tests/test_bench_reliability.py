@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bench.reliability import Row, format_rows, matrix_rows
+
+pytestmark = pytest.mark.slow
 
 
 def test_a_missed_target_is_shown_and_counted() -> None:

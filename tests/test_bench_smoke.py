@@ -129,6 +129,7 @@ def test_reference_responder_golden_upload_download_and_version() -> None:
 # The benchmarks end to end, tiny
 
 
+@pytest.mark.slow
 def test_mission_transfer_runs_on_five_items() -> None:
     pytest.importorskip("mavsdk")
     timings = mission_transfer.run(items=5, repeat=1)
@@ -145,6 +146,7 @@ def test_mission_transfer_runs_on_five_items() -> None:
     assert sum(" upload " in line or " download " in line for line in lines) >= 4
 
 
+@pytest.mark.slow
 def test_param_download_runs_once() -> None:
     pytest.importorskip("mavsdk")
     timings = param_download.run(repeat=1)
@@ -157,6 +159,7 @@ def test_param_download_runs_once() -> None:
     assert any("vehicle / reference" in line for line in param_download.report(timings, 1))
 
 
+@pytest.mark.slow
 def test_loop_jitter_runs_briefly_with_three_ground_stations() -> None:
     base, loaded = loop_jitter.run(seconds=2.5, gcs_count=3)
     for r in (base, loaded):

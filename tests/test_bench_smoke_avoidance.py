@@ -17,6 +17,8 @@ from sitl.scenario import load_scenario
 from sitl.scenarios import bundled
 from sitl.world import Circle, Polygon, World
 
+pytestmark = pytest.mark.slow
+
 
 def test_ray_probe_on_a_circle_and_a_wall() -> None:
     world = World(

@@ -31,6 +31,8 @@ from mavlink_bridge.codec import Codec
 from mavlink_bridge.messages import Heartbeat, ScaledImu, WheelDistance
 from rover import board_cmd
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 START_TIMEOUT_S = 60.0
 DRIVE_TIMEOUT_S = 20.0

@@ -131,6 +131,7 @@ def assert_same_samples(got: tuple[SensorSample, ...], expected: list[SensorSamp
 # -- what a run writes ---------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_an_in_process_boards_log_reads_back_into_the_samples_the_vehicle_took(
     tmp_path: Path,
 ) -> None:
@@ -200,6 +201,7 @@ def test_an_in_process_boards_log_holds_the_frames_a_real_board_would_have_sent(
     assert [m.time_usec for m in fixes] == stamps
 
 
+@pytest.mark.slow
 def test_over_the_board_protocol_the_log_holds_the_frames_as_they_arrived(
     tmp_path: Path,
 ) -> None:
@@ -475,6 +477,7 @@ def rover_sitl(state: Path, *args: str) -> str:
     return result.stdout
 
 
+@pytest.mark.slow
 def test_rover_sitl_writes_both_logs_under_one_number_and_each_option_turns_one_off(
     tmp_path: Path,
 ) -> None:

@@ -31,6 +31,8 @@ import pytest
 
 from rover.cli import main
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
 SMALL = DATA / "campaign_small.toml"

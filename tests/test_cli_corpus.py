@@ -108,6 +108,7 @@ def _subprocess(corpus: dict[str, Case], name: str, tmp_path: Path) -> None:
     assert found == [], f"exit {outcome.code}, stderr:\n{outcome.stderr}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", QUICK_SUBPROCESS)
 def test_bad_input_as_a_process(corpus: dict[str, Case], name: str, tmp_path: Path) -> None:
     _subprocess(corpus, name, tmp_path)

@@ -165,6 +165,7 @@ def _pymavlink_frame(message: Any, system: int = 42, component: int = 7) -> byte
 # Round trips.
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("record", RECORDS, ids=lambda r: r.NAME)
 @PROPERTY
 @given(data=st.data())
@@ -387,6 +388,7 @@ def test_the_precomputed_layout_is_pymavlinks(record: type[Message]) -> None:
     assert [f.name for f in layout.fields] == [f.name for f in fields]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("record", RECORDS, ids=lambda r: r.NAME)
 @PROPERTY
 @given(data=st.data())
@@ -490,6 +492,7 @@ def test_good_frames_of_other_dialect_messages_are_counted_unknown(
     assert rx.stats == Stats(frames=0, bad_crc=0, unknown=1, v1=int(v1), bytes=len(frame))
 
 
+@pytest.mark.slow
 @STREAM
 @given(
     msg_id=st.integers(0, 2**24 - 1).filter(lambda i: i not in mav.mavlink_map),
@@ -611,6 +614,7 @@ def test_byte_at_a_time_gives_the_same_frames_as_one_chunk() -> None:
     )
 
 
+@pytest.mark.slow
 @STREAM
 @given(messages=st.lists(any_record, min_size=1, max_size=6), data=st.data())
 def test_a_stream_cut_anywhere_gives_the_same_frames(
@@ -628,6 +632,7 @@ def test_a_stream_cut_anywhere_gives_the_same_frames(
     assert rx.stats.bytes == len(stream)
 
 
+@pytest.mark.slow
 @STREAM
 @given(noise=st.binary(max_size=4096))
 def test_arbitrary_bytes_never_raise(noise: bytes) -> None:
@@ -638,6 +643,7 @@ def test_arbitrary_bytes_never_raise(noise: bytes) -> None:
     assert rx.stats.bytes == 2 * len(noise) + len(FLUSH)
 
 
+@pytest.mark.slow
 @STREAM
 @given(frames=st.lists(any_record, min_size=1, max_size=4), data=st.data())
 def test_frames_with_arbitrary_byte_errors_never_raise(
@@ -649,6 +655,7 @@ def test_frames_with_arbitrary_byte_errors_never_raise(
     Codec(1, 1).parse(bytes(stream) + FLUSH)
 
 
+@pytest.mark.slow
 @STREAM
 @given(
     pieces=st.lists(st.tuples(st.binary(max_size=600), any_record), min_size=1, max_size=4),
@@ -794,6 +801,7 @@ def _imports_pymavlink(path: Path) -> bool:
     return False
 
 
+@pytest.mark.slow
 def test_only_the_codec_and_its_generator_import_pymavlink() -> None:
     allowed = {ROOT / "mavlink_bridge" / "codec.py", ROOT / "mavlink_bridge" / "gen_messages.py"}
     assert all(_imports_pymavlink(path) for path in allowed)  # the scan does see imports

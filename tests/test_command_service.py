@@ -1100,6 +1100,7 @@ _commands = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     commands=st.lists(
@@ -1137,6 +1138,7 @@ def test_every_command_packet_gets_exactly_one_ack_to_its_sender(
     assert sum(service.stats.acks.values()) == len(commands)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     is_global=st.booleans(),

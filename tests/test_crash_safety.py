@@ -98,6 +98,7 @@ def test_a_stored_plan_or_parameter_file_cut_short_is_torn(tmp_path: Path) -> No
     assert any("mission file" in note for note in torn.notes)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("mavlogdump.py") is None, reason="pymavlink tools not on PATH")
 def test_a_tlog_with_garbage_is_not_readable_and_one_cut_at_its_end_is(tmp_path: Path) -> None:
     from mavlink_bridge.codec import Codec
@@ -153,6 +154,7 @@ def test_the_report_has_one_row_per_scenario_with_the_counts() -> None:
 # The trials
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_instants_never_tears_a_store_and_the_vehicle_restarts(
     tmp_path: Path,
 ) -> None:

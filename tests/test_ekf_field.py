@@ -36,6 +36,8 @@ from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import GRAVITY_MPS2, PROFILES, SensorProfile, SensorSuite
 from sitl.world import FLAT, Terrain
 
+pytestmark = pytest.mark.slow
+
 ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
 FRAME = LocalFrame(ORIGIN)
 MODEL = DifferentialDrive()

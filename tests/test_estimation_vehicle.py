@@ -240,6 +240,7 @@ def test_gps_outage_longer_than_fs_dr_timeout_holds_and_stops() -> None:
     assert max(speed for _, _, speed in resumed) > 1.5
 
 
+@pytest.mark.slow
 def test_gps_outage_shorter_than_fs_dr_timeout_keeps_driving() -> None:
     loop = ClosedLoop()
     loop.vehicle.params.set("FS_DR_TIMEOUT", FS_DR_TIMEOUT_S)

@@ -781,6 +781,7 @@ def random_mission(draw: st.DrawFn) -> Mission:
     return Mission.from_items(items)
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(m=random_mission(), wander=st.lists(st.tuples(st.floats(-60, 60), st.floats(-60, 60))))
 def test_any_mission_runs_without_crashing(m: Mission, wander: list[tuple[float, float]]) -> None:

@@ -43,6 +43,8 @@ from sitl.scenarios import bundled
 from sitl.sensors import PROFILES, SensorSuite
 from sitl.world import World
 
+pytestmark = pytest.mark.slow
+
 #: How long after the fault each action must fire, (earliest, latest), in seconds.
 EXPECTED: dict[Fault, tuple[str, tuple[float, float], str]] = {
     # FS_GCS_TIMEOUT (5 s) after the last heartbeat, which is the one at the fault.

@@ -183,6 +183,7 @@ def star_polygons(draw: st.DrawFn) -> tuple[tuple[float, float], ...]:
     return tuple((r * math.cos(a), r * math.sin(a)) for r, a in zip(radii, angles, strict=True))
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(star_polygons(), st.floats(-60.0, 60.0), st.floats(-60.0, 60.0))
 def test_polygon_containment_matches_the_winding_number(
@@ -194,6 +195,7 @@ def test_polygon_containment_matches_the_winding_number(
     assert zone.contains(n, e) == (winding_number(vertices, n, e) != 0)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(star_polygons(), st.floats(-60.0, 60.0), st.floats(-60.0, 60.0), st.floats(0.0, 10.0))
 def test_a_margin_only_adds_breaches(
@@ -353,6 +355,7 @@ def test_breach_rtl_goes_home_and_the_breach_clears() -> None:
     assert not loop.vehicle.failsafe_active
 
 
+@pytest.mark.slow
 def test_report_only_keeps_driving_and_reports_once_per_breach() -> None:
     loop = Loop(FENCE_ACTION=0, FENCE_MARGIN=0.0)
     loop.vehicle.set_fence(FENCE_20M)

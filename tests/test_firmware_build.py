@@ -71,6 +71,7 @@ def mega_elf() -> Path:
     return elf
 
 
+@pytest.mark.slow
 def test_mega_build_fits_its_budget(mega_elf: Path) -> None:
     out = make("size")
     assert "size gate: ok" in out
@@ -79,6 +80,7 @@ def test_mega_build_fits_its_budget(mega_elf: Path) -> None:
     assert 0 < sizes.ram_bytes <= 8 * 1024 // 2
 
 
+@pytest.mark.slow
 def test_ackermann_build_fits_its_budget() -> None:
     require_toolchain()
     make("mega", "FRAME=ackermann")

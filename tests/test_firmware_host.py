@@ -162,6 +162,7 @@ def sys_status(board: HostBoard) -> msgs.SysStatus:
 # ---- build ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_host_build_is_cached_by_source_hash(libs: dict[str, Path]) -> None:
     assert source_hash() == source_hash()
     assert build_host_libraries() == libs  # found in the cache, not rebuilt
@@ -564,6 +565,7 @@ def test_truncated_frames_and_garbage_are_counted_and_survived(board: HostBoard)
     assert {b - a for a, b in itertools.pairwise(imu_times)} == {20}
 
 
+@pytest.mark.slow
 @settings(
     max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )

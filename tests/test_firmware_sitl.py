@@ -322,6 +322,7 @@ def testprog(harness: Path) -> Iterator[Callable[..., FirmwareBoard]]:
         fb.close()
 
 
+@pytest.mark.slow
 def test_uart0_bytes_go_both_ways(testprog: Callable[..., FirmwareBoard]) -> None:
     fb = testprog()
     assert command(fb, b"Xq", rb"X(.)").group(1) == b"q"
@@ -379,6 +380,7 @@ def test_sonar_echo_pulses_time_the_distance(testprog: Callable[..., FirmwareBoa
     assert fb.last is not None and fb.last.sonar_triggers == 2  # the fitted ones
 
 
+@pytest.mark.slow
 def test_motor_registers_drive_the_simulated_wheels(
     testprog: Callable[..., FirmwareBoard],
 ) -> None:
@@ -398,6 +400,7 @@ def test_motor_registers_drive_the_simulated_wheels(
     assert fb.setpoint.right_norm == 0.0
 
 
+@pytest.mark.slow
 def test_encoder_edges_reach_the_tick_counts(testprog: Callable[..., FirmwareBoard]) -> None:
     board = sim_board(yaw_rad=0.0)
     fb = testprog(board)
@@ -588,6 +591,7 @@ def firmware(rover_elf: Path, harness: Path) -> Iterator[Callable[..., Link]]:
         fb.close()
 
 
+@pytest.mark.slow
 def test_heartbeat_and_scaled_imu_at_the_pages_rates(firmware: Callable[..., Link]) -> None:
     link = firmware()
     link.run(1.0)  # start-up
@@ -620,6 +624,7 @@ def test_heartbeat_and_scaled_imu_at_the_pages_rates(firmware: Callable[..., Lin
     assert attitude[-1].yaw == pytest.approx(YAW_RAD, abs=0.02)
 
 
+@pytest.mark.slow
 def test_scaled_imu_follows_a_turn(firmware: Callable[..., Link]) -> None:
     link = firmware(sim_board(yaw_rad=0.0))
     link.run(1.0)
@@ -631,6 +636,7 @@ def test_scaled_imu_follows_a_turn(firmware: Callable[..., Link]) -> None:
     assert (imu.xgyro, imu.ygyro) == (0, 0)
 
 
+@pytest.mark.slow
 def test_gps_raw_int_matches_the_nmea_fed(firmware: Callable[..., Link]) -> None:
     link = firmware()
     frames = link.run(2.0)
@@ -645,6 +651,7 @@ def test_gps_raw_int_matches_the_nmea_fed(firmware: Callable[..., Link]) -> None
     assert fix.vel == 0
 
 
+@pytest.mark.slow
 def test_distance_sensor_sees_an_obstacle_ahead(firmware: Callable[..., Link]) -> None:
     world = World(circles=[Circle(n_m=1.5, e_m=0.0, radius_m=0.3)])
     board = sim_board(world=world, yaw_rad=0.0)
@@ -663,6 +670,7 @@ def test_distance_sensor_sees_an_obstacle_ahead(firmware: Callable[..., Link]) -
     assert side and side[-1].current_distance == side[-1].max_distance + 1  # no echo
 
 
+@pytest.mark.slow
 def test_commands_drive_and_the_watchdog_stops_them(firmware: Callable[..., Link]) -> None:
     board = sim_board(yaw_rad=0.0)
     link = firmware(board)
@@ -701,6 +709,7 @@ def test_commands_drive_and_the_watchdog_stops_them(firmware: Callable[..., Link
     assert status and status[-1].errors_count3 == 1
 
 
+@pytest.mark.slow
 def test_an_imu_that_stops_answering_is_reported(firmware: Callable[..., Link]) -> None:
     link = firmware()
     link.run(1.5)
@@ -719,6 +728,7 @@ def test_an_imu_that_stops_answering_is_reported(firmware: Callable[..., Link]) 
     assert beats[-1].system_status == MAV_STATE_CRITICAL
 
 
+@pytest.mark.slow
 def test_the_ackermann_build_drives_the_servo_outputs(
     rover_ackermann_elf: Path, harness: Path
 ) -> None:
@@ -748,6 +758,7 @@ def test_the_ackermann_build_drives_the_servo_outputs(
         assert (fb.setpoint.throttle_norm, fb.setpoint.steering_norm) == (0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_the_firmware_in_the_loop_flies_a_mission_around_an_obstacle(
     rover_elf: Path, tmp_path: Path
 ) -> None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import random
 
+import pytest
+
 from bench.fuzz import TARGETS, _recrc, gcs_corpus, mutate, report, run
 from mavlink_bridge.codec import Codec
 
@@ -25,6 +27,7 @@ def test_mutations_change_their_input_and_stay_bounded() -> None:
     assert max(len(o) for o in outputs) < 4 * max(len(c) for c in corpus) + 64
 
 
+@pytest.mark.slow
 def test_every_target_survives_a_short_run_and_counts_what_it_refused() -> None:
     results = run(12_000, seed=11, targets=list(TARGETS))
     assert [r.name for r in results] == list(TARGETS)

@@ -117,6 +117,7 @@ def test_geopoint_accepts_the_closed_range(lat: float, lon: float) -> None:
 # -- LocalFrame: fixed geometry ------------------------------------------------------
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(lat=origin_lats, lon=lons, alt=origin_alts)
 def test_origin_is_zero_and_up_is_negative_down(lat: float, lon: float, alt: float) -> None:
@@ -165,6 +166,7 @@ def test_hand_checked_directions_near_greenwich() -> None:
 # -- LocalFrame: properties ------------------------------------------------------------
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     lat=origin_lats,
@@ -184,6 +186,7 @@ def test_to_ned_matches_an_independent_ecef_computation(
     assert math.dist(got, want) < 1e-3
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     lat=origin_lats,
@@ -203,6 +206,7 @@ def test_geodetic_to_ned_to_geodetic_round_trip_below_1mm(
     assert _geodetic_error_m(point[0], point, back) < 1e-3
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     lat=origin_lats,
@@ -221,6 +225,7 @@ def test_ned_to_geodetic_to_ned_round_trip_below_1mm(
     assert math.dist(ned, back) < 1e-3
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(lat=origin_lats, lon=lons, range_m=horizontal_ranges, bearing=bearings_deg)
 def test_horizontal_distance_matches_the_geodesic(
@@ -274,6 +279,7 @@ def test_wrap_pi_leaves_an_angle_in_range_unchanged(a: float) -> None:
     assert wrap_pi(a) == a
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(a=st.floats(allow_nan=False, allow_infinity=False))
 @example(a=-1e-17)

@@ -35,6 +35,8 @@ from test_integration_pymavlink import (
     upload_by_hand,
 )
 
+pytestmark = pytest.mark.slow
+
 SPEEDUP = "10"
 
 

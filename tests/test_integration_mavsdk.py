@@ -52,6 +52,8 @@ from sitl_process import (
     wait_until_armable,
 )
 
+pytestmark = pytest.mark.slow
+
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
 SPEEDUP = "10"
 WAIT_S = 20.0

@@ -39,6 +39,8 @@ from sitl_process import (
 
 from autopilot.modes import ModeNumber
 
+pytestmark = pytest.mark.slow
+
 MISSION_FILE = Path(__file__).parent / "data" / "sitl_short.waypoints"
 SPEEDUP = "10"
 MODE_HOLD, MODE_AUTO, MODE_GUIDED = 4, 10, 15

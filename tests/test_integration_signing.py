@@ -43,6 +43,8 @@ from bench import signing_trials as st
 from bench.signing_trials import KEY, LINK_TYPES, UNTRUSTED, TrialRun
 from mavlink_bridge.signing import key_fingerprint, key_from_text, load_stored
 
+pytestmark = pytest.mark.slow
+
 PASSPHRASE = "rover-signing-test"
 SPEEDUP = "5"
 WAIT_S = 20.0

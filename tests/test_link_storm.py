@@ -24,6 +24,8 @@ from pathlib import Path
 import pytest
 from sitl_process import connect, free_port, read_param, recv, running_sitl, sitl_command
 
+pytestmark = pytest.mark.slow
+
 #: The bound on SIGTERM to exit here (the bench's target is 1 s, on a quiet machine).
 EXIT_BOUND_S = 5.0
 CLOSE_WAIT = "08"  # the state's number in /proc/net/tcp

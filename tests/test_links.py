@@ -242,6 +242,7 @@ def test_parse_url_refuses_with_a_clear_message(text: str, problem: str) -> None
     assert "udpin://" in message
 
 
+@pytest.mark.slow
 @given(st.text(max_size=40))
 def test_parse_url_of_any_text_is_a_url_or_a_value_error(text: str) -> None:
     try:

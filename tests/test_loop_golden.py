@@ -28,6 +28,8 @@ from sitl.runner import LOG_COLUMNS, LockstepRun
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled
 
+pytestmark = pytest.mark.slow
+
 GOLDEN = Path(__file__).parent / "data" / "loop_golden.json"
 #: Scenario name and whether it belongs to the fast subset.
 SCENARIOS = (

@@ -157,6 +157,7 @@ def counters(relay: Child, direction: str) -> dict[str, int]:
     return {name: int(value) for name, value in zip(found[::2], found[1::2], strict=True)}
 
 
+@pytest.mark.slow
 def test_relay_process_relays_both_ways_and_prints_its_counters() -> None:
     with udp_socket() as vehicle, udp_socket() as gcs:
         with running_relay(gcs.getsockname()[1], "--delay-ms", "1-3") as (relay, port):
@@ -178,6 +179,7 @@ def test_relay_process_relays_both_ways_and_prints_its_counters() -> None:
     assert (down["received"], down["delivered"]) == (2, 2)
 
 
+@pytest.mark.slow
 def test_relay_process_drops_at_the_rate_set() -> None:
     with udp_socket() as vehicle, udp_socket() as gcs:
         gcs.settimeout(0.5)
@@ -199,6 +201,7 @@ def test_relay_process_drops_at_the_rate_set() -> None:
 # Transfers through the relay: must complete every time
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("client", "rows"), [("pymavlink", 3), ("mission_client", 2)])
 def test_transfers_survive_20_percent_loss(client: lossy_link.ClientName, rows: int) -> None:
     link = lossy_link.Link(loss=0.2, dup=0.01, reorder=0.02, delay_ms="1-10", seed=11)
@@ -213,6 +216,7 @@ def test_transfers_survive_20_percent_loss(client: lossy_link.ClientName, rows: 
     assert sum(" 2/2 " in line and line.endswith("yes") for line in lines) == rows, lines
 
 
+@pytest.mark.slow
 def test_mavsdk_parameter_download_survives_20_percent_loss() -> None:
     pytest.importorskip("mavsdk")
     link = lossy_link.Link(loss=0.2, seed=12)

@@ -345,6 +345,7 @@ def test_renumbered_jump_moves_only_jumps() -> None:
     assert renumbered_jump(wp(), 1) == wp()
 
 
+@pytest.mark.slow
 @given(
     lat=st.floats(-90.0, 90.0),
     lon=st.floats(-180.0, 180.0),
@@ -359,6 +360,7 @@ def test_any_waypoint_on_the_earth_is_valid(
     Mission.from_items([HOME, wp(lat=lat, lon=lon, param1=hold, param2=radius)])
 
 
+@pytest.mark.slow
 @given(
     command=st.integers(0, 65535),
     frame=st.integers(0, 20),

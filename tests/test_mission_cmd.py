@@ -334,6 +334,7 @@ def test_port_in_use_is_a_clear_error(capsys: pytest.CaptureFixture[str], silent
 # Over real UDP
 
 
+@pytest.mark.slow
 def test_upload_then_download_over_udp(
     capsys: pytest.CaptureFixture[str], route: Path, tmp_path: Path
 ) -> None:
@@ -361,6 +362,7 @@ def test_upload_then_download_over_udp(
     assert waypoints.read_text() == route.read_text()
 
 
+@pytest.mark.slow
 def test_upload_listening_with_udpin_for_a_vehicle_that_sends_first(
     capsys: pytest.CaptureFixture[str], route: Path
 ) -> None:
@@ -377,6 +379,7 @@ def test_upload_listening_with_udpin_for_a_vehicle_that_sends_first(
     assert capsys.readouterr().out == "Uploaded 12 items to system 1 (mission)\n"
 
 
+@pytest.mark.slow
 def test_fence_upload_and_download_over_udp(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -401,6 +404,7 @@ def test_fence_upload_and_download_over_udp(
     )
 
 
+@pytest.mark.slow
 def test_refused_upload_over_udp_exits_1(capsys: pytest.CaptureFixture[str], route: Path) -> None:
     async def scenario(vehicle: UdpVehicle, url: str) -> int:
         # Another ground station is in the middle of an upload: we are denied.
@@ -415,6 +419,7 @@ def test_refused_upload_over_udp_exits_1(capsys: pytest.CaptureFixture[str], rou
     assert err == "rover mission upload: error: system 1: vehicle refused the upload: DENIED\n"
 
 
+@pytest.mark.slow
 def test_waiting_for_another_system_times_out(
     capsys: pytest.CaptureFixture[str], route: Path
 ) -> None:
@@ -426,6 +431,7 @@ def test_waiting_for_another_system_times_out(
     assert "no heartbeat from vehicle system 7" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_monitor_prints_blocks_when_not_a_tty(capsys: pytest.CaptureFixture[str]) -> None:
     async def scenario(vehicle: UdpVehicle, url: str) -> int:
         return await command("monitor", url, "--duration", "1.6")

@@ -477,12 +477,14 @@ def test_wpl_round_trips_nan_position_of_non_positional_items() -> None:
     assert_same_mission(parse_wpl(format_wpl(mission), "x.txt"), mission)
 
 
+@pytest.mark.slow
 @settings(deadline=None, max_examples=300)
 @given(missions())
 def test_plan_round_trip(mission: Mission) -> None:
     assert_same_mission(parse_plan(format_plan(mission), "gen.plan"), mission)
 
 
+@pytest.mark.slow
 @settings(deadline=None, max_examples=300)
 @given(wpl_missions())
 def test_wpl_round_trip(mission: Mission) -> None:
@@ -492,6 +494,7 @@ def test_wpl_round_trip(mission: Mission) -> None:
     assert format_wpl(parse_wpl(text, "gen.waypoints")) == text
 
 
+@pytest.mark.slow
 @settings(deadline=None, max_examples=100)
 @given(missions())
 def test_plan_and_wpl_agree(mission: Mission) -> None:

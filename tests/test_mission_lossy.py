@@ -262,6 +262,7 @@ def test_a_clean_link_uploads_and_downloads_without_a_repeat(seed: int) -> None:
     assert link.vehicle.stats.re_requests == 0
 
 
+@pytest.mark.slow
 def test_transfers_through_the_bench_link_complete_with_exact_copies() -> None:
     # Seeded, so it passes or fails every time. Over 1000 seeds of 500 items, the
     # vehicle's repeats as they were before probing and the pacing of downloads failed

@@ -839,6 +839,7 @@ def test_current_is_set_as_ardupilot_sets_it() -> None:
     assert currents() == [1, 1]
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     frame=st.sampled_from([0, 3, 5, 6, 10, 11, 2]),
@@ -1186,6 +1187,7 @@ _TYPED = (
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(_sequences)
 def test_arbitrary_sequences_never_raise_and_commit_only_whole_uploads(

@@ -348,6 +348,7 @@ def test_simple_sticks_are_in_the_frame_of_the_heading_at_arming() -> None:
 # -- LOITER, CIRCLE, SMART_RTL in closed loop ---------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", list(MODELS))
 def test_loiter_holds_within_loit_radius_of_where_it_was_entered(frame: str) -> None:
     loop = Loop(MODELS[frame])
@@ -371,6 +372,7 @@ def test_loiter_holds_within_loit_radius_of_where_it_was_entered(frame: str) -> 
     assert v.mode == ModeNumber.LOITER
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", list(MODELS))
 def test_circle_goes_round_the_point_where_it_was_entered(frame: str) -> None:
     # As ArduPilot's SITL does it: out to the edge straight ahead, then clockwise round.
@@ -409,6 +411,7 @@ def test_circle_counter_clockwise() -> None:
     assert loop.board.truth().e_m < -1.0  # went left (west) first
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", list(MODELS))
 def test_smart_rtl_retraces_the_path_home(frame: str) -> None:
     loop = Loop(MODELS[frame])

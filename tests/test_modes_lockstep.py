@@ -96,6 +96,7 @@ def test_auto_without_a_mission_is_refused_as_ardupilot_refuses_it(sitl: Lockste
     assert texts(frames) == [(WARNING, "No such mode 13")]
 
 
+@pytest.mark.slow
 def test_the_end_of_a_mission_is_stopped_in_auto(sitl: LockstepSitl) -> None:
     qgc = sitl.connect("qgc")
     ready(sitl, qgc)

@@ -488,6 +488,7 @@ def test_guided_drives_to_the_target_and_stops(frame: str) -> None:
     assert v.mode == ModeNumber.GUIDED
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", list(MODELS))
 def test_rtl_drives_home_and_stops(frame: str) -> None:
     loop = Loop(MODELS[frame])
@@ -625,6 +626,7 @@ def test_manual_without_sticks_is_stopped(frame: str) -> None:
 # -- the bundled scenarios, closed loop -------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name", ["default", "park_ackermann", "square_ideal", "route_1km", "route_1km_ackermann"]
 )

@@ -324,6 +324,7 @@ def test_each_integer_type_refuses_what_it_cannot_hold() -> None:
     assert store.set("T_REAL", 0.123) == 0.123  # reals are not rounded
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     name=st.sampled_from([spec.name for spec in (*ALL_SPECS, *WIDE)]),

@@ -236,6 +236,7 @@ def any_sample(draw: st.DrawFn) -> SensorSample:
     )
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(samples=st.lists(any_sample(), max_size=25))
 def test_arbitrary_samples_never_make_the_pose_nan(samples: list[SensorSample]) -> None:

@@ -496,6 +496,7 @@ def test_mavlink1_frames_are_ignored() -> None:
     assert (status.errors_comm, status.errors_count1, status.errors_count2) == (0, 0, 0)
 
 
+@pytest.mark.slow
 @settings(max_examples=50, deadline=None)
 @given(st.lists(st.binary(max_size=300), max_size=8))
 def test_arbitrary_bytes_never_crash_the_board(chunks: list[bytes]) -> None:
@@ -554,6 +555,7 @@ def test_a_long_advance_is_cut_into_board_steps() -> None:
 # -- budget and determinism ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["consumer", "ideal"])
 def test_byte_rate_is_within_the_budget(profile: str) -> None:
     c = Companion(replace(scenario(), profile=PROFILES[profile]))
@@ -568,6 +570,7 @@ def test_byte_rate_is_within_the_budget(profile: str) -> None:
     assert rate > 0.45 * LINK_BYTES_PER_S  # the whole page's set, not a silent board
 
 
+@pytest.mark.slow
 def test_two_boards_of_one_scenario_send_identical_bytes() -> None:
     outputs = []
     for seed in (None, None, 7):

@@ -48,6 +48,7 @@ def car() -> Recording:
     return load_recording(CAR, CAR_MAP)
 
 
+@pytest.mark.slow
 def test_a_ros2_bag_reads_as_the_ros1_bag_it_was_converted_from(
     husky: Recording, tmp_path: Path
 ) -> None:
@@ -235,6 +236,7 @@ def test_the_car_units_and_axes_become_si_and_frd(car: Recording) -> None:
     assert float(np.mean(at_rest)) == pytest.approx(-9.8, abs=0.15)
 
 
+@pytest.mark.slow
 def test_the_car_gps_rows_are_collapsed_and_a_frozen_fix_repeats_at_5_hz(car: Recording) -> None:
     rows = csv_rows()
     cells = [(r["Lat_GNSS"], r["Long_GNSS"], r["Height_GNSS"]) for r in rows]

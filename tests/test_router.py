@@ -277,6 +277,7 @@ _messages = st.one_of(
 )
 
 
+@pytest.mark.slow
 @given(st.lists(st.tuples(_channels, _sources, _messages), max_size=40))
 def test_routing_invariants(traffic: list[tuple[str, tuple[int, int], Message]]) -> None:
     router = Router(1, 1, always_forward=["u"])

@@ -588,6 +588,7 @@ def test_mission_with_only_home(tmp_path: Path) -> None:
 # Errors: parameters
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("params", "fragments"),
     [

@@ -335,6 +335,7 @@ def test_cli_summary(capsys: pytest.CaptureFixture[str]) -> None:
     assert "2000" in out
 
 
+@pytest.mark.slow
 def test_cli_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_png = tmp_path / "seed.png"
     assert _main([*REPORT_ARGS, "--segments", "2", "--plot", str(out_png)]) == 0

@@ -142,6 +142,7 @@ def transcription(
 # ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("vary_dt", [False, True], ids=["dt=0.02", "varying-dt"])
 @pytest.mark.parametrize("seed", [1, 2])
 def test_matches_filterpy_kalman_filter(seed: int, vary_dt: bool) -> None:
@@ -256,6 +257,7 @@ def test_wrap_equals_the_plain_filter_on_the_unwrapped_heading() -> None:
     assert abs(plain.angle_deg) > 3000.0
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.floats(min_value=-1e9, max_value=1e9))
 def test_wrap_set_angle_lands_in_range_and_keeps_the_heading(angle_deg: float) -> None:
@@ -343,6 +345,7 @@ steps_strategy = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(steps_strategy, st.booleans())
 def test_arbitrary_floats_never_make_the_state_non_finite(steps: list[Step], wrap: bool) -> None:

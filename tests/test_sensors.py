@@ -563,6 +563,7 @@ def test_profile_validation(kwargs: dict[str, object]) -> None:
 # The field profile's other errors
 
 
+@pytest.mark.slow
 def test_field_gps_is_worse_than_consumer() -> None:
     def rms(profile: SensorProfile) -> float:
         errors = stationary_gps_errors(profile, seed=1, fixes=2000)
@@ -574,6 +575,7 @@ def test_field_gps_is_worse_than_consumer() -> None:
     assert FIELD.gps_rate_hz == 5.0 and 0.1 <= FIELD.gps_latency_s <= 0.2
 
 
+@pytest.mark.slow
 def test_field_accelerometer_has_a_mounting_offset_and_the_gyro_a_large_bias() -> None:
     biases = []
     for seed in range(40):
@@ -613,6 +615,7 @@ def test_a_gps_without_velocity_says_so_and_reports_zero() -> None:
     assert all(fix.velocity_valid for _, fix in with_velocity)
 
 
+@pytest.mark.slow
 def test_a_2_5_hz_gps_fixes_every_0_4_s_for_a_long_run() -> None:
     profile = replace(CONSUMER, gps_rate_hz=2.5, gps_latency_s=0.15, gps_velocity=False)
     pairs = of_type(collect(suite(profile, seed=2), north_at_10, 600.0), GpsSample)

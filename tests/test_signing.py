@@ -149,6 +149,7 @@ def test_signed_frames_are_byte_identical_to_pymavlinks() -> None:
         theirs.seq += 1  # pymavlink steps the sequence in send(), not in pack()
 
 
+@pytest.mark.slow
 @settings(max_examples=100, deadline=None)
 @given(
     key=st.binary(min_size=32, max_size=32).filter(any),
@@ -544,6 +545,7 @@ def test_the_stored_key_keeps_its_timestamp_across_a_close(tmp_path: Path) -> No
     assert stored is not None and stored.timestamp == signing.timestamp
 
 
+@pytest.mark.slow
 def test_the_stored_key_s_timestamp_is_stored_again_every_30_s_of_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -970,6 +972,7 @@ def test_rover_signing_refuses_a_missing_or_unusable_state_directory(
     assert code == 2 and err.count("\n") == 1 and "cannot use state directory" in err
 
 
+@pytest.mark.slow
 def test_rover_signing_refuses_while_a_vehicle_holds_the_state_directory(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

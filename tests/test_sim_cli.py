@@ -140,6 +140,7 @@ def square(tmp_path_factory: pytest.TempPathFactory) -> SimResult:
     return SimResult(code, out, "", "")
 
 
+@pytest.mark.slow
 def test_square_ideal_succeeds(square: SimResult) -> None:
     assert square.code == 0
     written = {p.name for p in square.out.iterdir()}
@@ -221,6 +222,7 @@ def test_square_ideal_report_png(square: SimResult) -> None:
 # Invocations
 
 
+@pytest.mark.slow
 def test_obstacles_and_no_sonar_ring_is_one_warning_line(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -235,6 +237,7 @@ def test_obstacles_and_no_sonar_ring_is_one_warning_line(
     )
 
 
+@pytest.mark.slow
 def test_stdout_has_the_metrics_and_where_the_report_is(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -247,6 +250,7 @@ def test_stdout_has_the_metrics_and_where_the_report_is(
     assert not (tmp_path / "report.png").exists()
 
 
+@pytest.mark.slow
 def test_scenario_given_as_a_path(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     path = copy_scenario(tmp_path, "square_ideal")
     by_path = sim(capsys, tmp_path / "by_path", str(path))
@@ -261,6 +265,7 @@ def test_scenario_given_as_a_path(capsys: pytest.CaptureFixture[str], tmp_path: 
     assert a == b
 
 
+@pytest.mark.slow
 def test_default_output_directory(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -270,6 +275,7 @@ def test_default_output_directory(
     assert (tmp_path / "sim-out" / "square_ideal" / "metrics.json").is_file()
 
 
+@pytest.mark.slow
 def test_lockstep_runs_are_repeatable(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # The default scenario: consumer sensors, so the seed matters.
     first = sim(capsys, tmp_path / "a", "default", "--no-plot")
@@ -284,6 +290,7 @@ def test_lockstep_runs_are_repeatable(capsys: pytest.CaptureFixture[str], tmp_pa
     assert m1["gps_pos_rmse_m"] != other_seed.metrics["gps_pos_rmse_m"]
 
 
+@pytest.mark.slow
 def test_seed_option_equals_the_seed_in_the_file(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -309,6 +316,7 @@ def test_hitting_the_time_limit_is_exit_code_1(
     assert len(result.track) == round(5.0 / CONTROL_DT_S) + 1
 
 
+@pytest.mark.slow
 def test_a_collision_is_exit_code_1(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # A tree in the middle of the square's first leg (home to 50 m north).
     path = copy_scenario(
@@ -398,6 +406,7 @@ def test_output_directory_that_cannot_be_made_is_exit_code_2(
 # The 1 km route, in full
 
 
+@pytest.mark.slow
 def test_route_1km_completes(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     result = sim(capsys, tmp_path, "route_1km", "--no-plot")
     assert result.code == 0

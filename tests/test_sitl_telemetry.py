@@ -69,6 +69,7 @@ def test_a_board_that_never_ran_or_whose_clock_is_elsewhere_gives_no_truth(
     assert truth(60.0) is None  # its clock elsewhere (rover sitl --board-link)
 
 
+@pytest.mark.slow
 def test_nav_controller_output_is_the_estimates_distance_from_the_leg(sitl: LockstepSitl) -> None:
     qgc = sitl.connect("qgc")
     ready(sitl, qgc)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from bench.soak import LAP_SPREAD_TARGET, soak
+
+pytestmark = pytest.mark.slow
 
 
 def test_a_mission_looping_for_ever_keeps_its_order_and_its_pace() -> None:

@@ -30,6 +30,8 @@ from sitl.mavlink_sitl import LockstepSitl
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled
 
+pytestmark = pytest.mark.slow
+
 GOLDEN = Path(__file__).parent / "data" / "golden"
 SCENARIOS = ("square_ideal", "clutter_square")
 DURATION_S = 60.0

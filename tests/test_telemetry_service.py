@@ -1315,6 +1315,7 @@ def snapshots(draw: st.DrawFn) -> TelemetrySnapshot:
     )
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(snapshots())
 def test_whatever_the_snapshot_holds_every_message_encodes(snapshot: TelemetrySnapshot) -> None:

@@ -307,6 +307,7 @@ def test_ackermann_backs_up_when_allowed_and_that_is_quicker() -> None:
     assert settle(backing) < settle(forward_only)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("allow_reverse", [True, False])
 def test_ackermann_comes_to_rest_near_any_close_goal(allow_reverse: bool) -> None:
     # A grid around the vehicle: wherever the goal, it ends at rest on it (no orbit).

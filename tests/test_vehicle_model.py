@@ -61,6 +61,7 @@ def _is_normal(x: float) -> bool:
 # -- differential drive --------------------------------------------------------------
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=differential_drives(), v=commands, w=commands)
 def test_differential_saturate_respects_every_limit(
@@ -74,6 +75,7 @@ def test_differential_saturate_respects_every_limit(
     assert _within(right, model.wheel_speed_max_mps)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=differential_drives(), v=commands, w=commands)
 def test_differential_saturate_scales_both_by_one_factor(
@@ -92,6 +94,7 @@ def test_differential_saturate_scales_both_by_one_factor(
         assert ws / vs == pytest.approx(w / v, rel=ROUNDING)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=differential_drives(), v=commands, w=commands)
 def test_differential_saturate_is_a_projection(
@@ -132,6 +135,7 @@ def test_differential_wheel_speeds_turn_clockwise_for_positive_rate() -> None:
     assert model.kind is FrameKind.DIFFERENTIAL
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=differential_drives(), v=commands, w=commands, now=st.floats(0.0, 1e6))
 def test_differential_mix_is_normalised_and_inverts(
@@ -163,6 +167,7 @@ def test_differential_mix_of_a_feasible_command() -> None:
 # -- Ackermann --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=ackermanns(), v=commands, w=commands)
 def test_ackermann_saturate_respects_every_limit(model: Ackermann, v: float, w: float) -> None:
@@ -175,6 +180,7 @@ def test_ackermann_saturate_respects_every_limit(model: Ackermann, v: float, w: 
     assert abs(model.steering_angle(vs, ws)) <= model.steer_max_rad * (1.0 + ROUNDING)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=ackermanns(), v=commands, w=commands)
 def test_ackermann_saturate_never_reverses_or_turns_the_other_way(
@@ -189,6 +195,7 @@ def test_ackermann_saturate_never_reverses_or_turns_the_other_way(
     assert abs(vs) <= abs(v)  # speed is only ever reduced
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=ackermanns(), v=commands, w=commands)
 def test_ackermann_saturate_is_a_projection(model: Ackermann, v: float, w: float) -> None:
@@ -219,6 +226,7 @@ def test_ackermann_limits_bind_as_documented() -> None:
     assert model.kind is FrameKind.ACKERMANN
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(model=ackermanns(), v=commands, w=commands, now=st.floats(0.0, 1e6))
 def test_ackermann_mix_is_normalised_and_inverts(

@@ -7,11 +7,14 @@ from __future__ import annotations
 import math
 import struct
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.messages import ThrottleSteeringCommand, WheelCommand
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
+
+pytestmark = pytest.mark.slow
 
 SPECIAL = [0.0, -0.0, 1.0, -1.0, math.inf, -math.inf, math.nan, 1e-300, -1e-300, 3.0, -3.0]
 numbers = st.one_of(st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True))

@@ -157,6 +157,7 @@ def fly_mission(sitl: LockstepSitl, qgc: Peer) -> list[int]:
     raise AssertionError("mission never completed")
 
 
+@pytest.mark.slow
 def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
     qgc = sitl.connect("qgc")
     ready(sitl, qgc)
@@ -166,6 +167,7 @@ def test_arm_start_and_fly_the_mission_to_the_end(sitl: LockstepSitl) -> None:
     assert sitl.vehicle.mode == ModeNumber.AUTO  # MIS_DONE_BEHAVE 0: stopped in AUTO
 
 
+@pytest.mark.slow
 def test_a_reached_item_is_told_before_the_mission_current_that_follows_it(
     sitl: LockstepSitl,
 ) -> None:
@@ -211,6 +213,7 @@ def test_a_reached_item_is_told_before_the_mission_current_that_follows_it(
     assert progress[-1] == len(plan)
 
 
+@pytest.mark.slow
 def test_over_the_board_protocol_the_mission_flies_as_with_the_board_in_process(
     tmp_path: Path,
 ) -> None:
@@ -674,6 +677,7 @@ def _addressed_to_vehicle(message: Message) -> Message:
     return aimed
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(

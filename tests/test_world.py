@@ -330,6 +330,7 @@ coords = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False)
 sizes = st.floats(min_value=0.1, max_value=3.0, allow_nan=False)
 
 
+@pytest.mark.slow
 @settings(max_examples=300)
 @given(
     length=sizes,
@@ -420,6 +421,7 @@ def test_ground_rising_to_the_left_rolls_the_right_side_down() -> None:
     assert roll_west == pytest.approx(-math.atan(0.1))
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(
     grade=st.floats(-60.0, 60.0),

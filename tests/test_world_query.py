@@ -16,6 +16,8 @@ import pytest
 
 from sitl.world import SET_ASIDE_M, Circle, Footprint, Polygon, World
 
+pytestmark = pytest.mark.slow
+
 
 def random_world(rng: np.random.Generator, size_m: float, count: int) -> World:
     circles = [

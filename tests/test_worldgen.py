@@ -118,6 +118,7 @@ def test_invariants_keep_every_waypoint_reachable(path: list[Point], seed: int) 
         assert shape_distance(s1, s2) >= 1.5 - 1e-9, (s1, s2)
 
 
+@pytest.mark.slow
 def test_some_obstacles_block_the_straight_legs() -> None:
     config = WorldGenConfig(count=20, on_path_fraction=0.3)
     for seed in range(5):
@@ -142,6 +143,7 @@ def test_off_path_obstacles_stay_within_the_spread() -> None:
         assert nearest <= 6.0
 
 
+@pytest.mark.slow
 def test_a_world_too_dense_for_the_invariants_comes_out_sparser_not_wrong() -> None:
     config = WorldGenConfig(count=2000, min_gap_m=2.0, radius_min_m=1.0, radius_max_m=1.0)
     world = generate_world([(0.0, 0.0), (20.0, 0.0)], 0, config)
