@@ -11,11 +11,15 @@ test's name (the same ones every run, on every machine), no example database, no
 deadline (the machine may be loaded). ``HYPOTHESIS_PROFILE=dev`` or
 ``--hypothesis-profile dev`` draws new examples each run and keeps the failing ones
 in the local database, to look for what the fixed examples miss.
+
+Tests that take seconds are marked ``slow`` (``python -m pytest -m "not slow"`` is
+the quick loop), in their module, or for a few modules in :data:`SLOW_TESTS` here.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -74,3 +78,52 @@ def sitl(tmp_path: Path) -> LockstepSitl:
     from sitl.scenarios import bundled
 
     return LockstepSitl(load_scenario(bundled()["square_ideal"]), tmp_path / "state")
+
+
+#: Test functions marked ``slow`` from here, by module: each takes seconds.
+SLOW_TESTS: dict[str, frozenset[str]] = {
+    "test_ekf.py": frozenset(
+        {
+            "test_arbitrary_samples_never_make_the_pose_non_finite",
+            "test_position_well_below_raw_gps_without_drift",
+            "test_gps_delay_compensation_reduces_the_error_when_moving",
+        }
+    ),
+    "test_replay_cmd.py": frozenset(
+        {
+            "test_each_kind_of_recording_replays_into_metrics_track_and_report",
+            "test_bad_input_is_one_line_and_exit_code_2",
+            "test_the_report_draws_glitches_resets_and_outages",
+            "test_the_declination_is_the_models_on_the_logs_date_or_the_vehicles_without_one",
+            "test_a_reference_file_is_what_the_estimate_is_measured_against",
+        }
+    ),
+    "test_campaign_spec.py": frozenset(
+        {
+            "test_a_run_in_process_gives_the_row_of_rover_sim",
+            "test_a_changed_seed_changes_every_run",
+            "test_adding_points_or_runs_changes_no_other_run",
+            "test_expansion_is_deterministic_and_ids_hash_the_spec",
+        }
+    ),
+}
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: Sequence[pytest.Item]) -> None:
+    """Mark :data:`SLOW_TESTS` before ``-m`` selects; a name no longer in its module is
+    an error, so that a renamed test does not leave the quick loop slow unnoticed."""
+    checked: set[str] = set()
+    for item in items:
+        names = SLOW_TESTS.get(item.path.name)
+        if names is None or not isinstance(item, pytest.Function):
+            continue
+        if item.path.name not in checked:
+            checked.add(item.path.name)
+            gone = sorted(name for name in names if not hasattr(item.module, name))
+            if gone:
+                raise pytest.UsageError(
+                    f"tests/conftest.py SLOW_TESTS: {item.path.name} has no {gone[0]}"
+                )
+        if item.originalname in names:
+            item.add_marker(pytest.mark.slow)

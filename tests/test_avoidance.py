@@ -587,6 +587,7 @@ def test_the_mount_lookup_used_for_placement() -> None:
     assert a.points(0.0) == [(1.0, 0.0)]
 
 
+@pytest.mark.slow
 def test_closed_loop_escapes_a_cul_de_sac_by_following_its_boundary() -> None:
     # A U of posts open towards the start: back wall 8 m north, sides 4-8 m, 5 m apart.
     posts = [(8.0, 0.5 * k - 2.5, 0.25) for k in range(11)]

@@ -42,6 +42,7 @@ def wire(message: Message) -> Message:
     return wire_frame(message, 1, 158).message
 
 
+@pytest.mark.slow
 @given(gx=gyro, gy=gyro, gz=gyro, ax=accel, ay=accel, az=accel, mx=mag, my=mag, mz=mag)
 def test_imu_round_trips_within_one_lsb(
     gx: float,

@@ -417,6 +417,7 @@ def test_encode_is_pymavlinks_pack_and_parse_its_decode(
     )
 
 
+@pytest.mark.slow
 def test_all_zero_payloads_keep_one_byte_as_pymavlink_does() -> None:
     for record in RECORDS:
         message = _zero_record(record)

@@ -23,6 +23,8 @@ import pytest
 
 from rover.cli import build_parser
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 #: What a command that runs no vehicle must not import.
 HEAVY = ("numpy", "scipy", "matplotlib", "filterpy", "pyproj", "pymavlink.dialects")

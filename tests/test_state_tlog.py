@@ -266,6 +266,7 @@ def test_a_torn_last_record_of_any_length_is_ignored_and_measured(tmp_path: Path
     assert scan_tlog(path).torn_tail_bytes == 0 and len(read_tlog(path)) == 2
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("mavlogdump.py") is None, reason="pymavlink tools not on PATH")
 def test_mavlogdump_reads_the_tlog(tmp_path: Path) -> None:
     codec = Codec(1, 1)

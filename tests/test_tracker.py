@@ -189,6 +189,7 @@ def test_reference_ramps_within_the_acceleration_limit(frame: str) -> None:
     assert refs[-1] == pytest.approx((leg.dest_n_m, leg.dest_e_m), abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("heading_error_deg", [30.0, -30.0])
 @pytest.mark.parametrize("offset_m", [2.0, -2.0])
 @pytest.mark.parametrize("frame", FRAMES)
