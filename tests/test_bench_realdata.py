@@ -11,6 +11,8 @@ from autopilot.messages import ImuSample
 from bench import realdata
 from sitl.recordings import Recording
 
+pytestmark = pytest.mark.slow
+
 EXCERPTS = Path(__file__).resolve().parent / "data" / "real"
 
 

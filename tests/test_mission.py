@@ -7,6 +7,7 @@ from dataclasses import replace
 from typing import Any
 
 import pytest
+from conftest import HOME_DEG
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -23,7 +24,7 @@ from autopilot.mission import (
     validate_item,
 )
 
-LAT, LON = 40.95585, -76.8845
+LAT, LON = HOME_DEG
 HOME = home_item(LAT, LON, 140.0)
 
 
@@ -344,6 +345,7 @@ def test_renumbered_jump_moves_only_jumps() -> None:
     assert renumbered_jump(wp(), 1) == wp()
 
 
+@pytest.mark.slow
 @given(
     lat=st.floats(-90.0, 90.0),
     lon=st.floats(-180.0, 180.0),
@@ -358,6 +360,7 @@ def test_any_waypoint_on_the_earth_is_valid(
     Mission.from_items([HOME, wp(lat=lat, lon=lon, param1=hold, param2=radius)])
 
 
+@pytest.mark.slow
 @given(
     command=st.integers(0, 65535),
     frame=st.integers(0, 20),

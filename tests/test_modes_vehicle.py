@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import ORIGIN
 from samples import gps_fix, vehicle_compass
 
 from autopilot.executor import DriveTo, HoldAt
-from autopilot.geodesy import GeoPoint, LocalFrame
+from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsFixType,
     GpsSample,
@@ -28,7 +29,6 @@ from sitl.scenario import load_scenario
 from sitl.sensors import PROFILES
 from sitl.world import World
 
-ORIGIN = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=0.0)
 FRAME = LocalFrame(ORIGIN)
 HOME = home_item(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
 SCENARIOS = Path(__file__).resolve().parents[1] / "sitl" / "scenarios"
@@ -488,6 +488,7 @@ def test_guided_drives_to_the_target_and_stops(frame: str) -> None:
     assert v.mode == ModeNumber.GUIDED
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frame", list(MODELS))
 def test_rtl_drives_home_and_stops(frame: str) -> None:
     loop = Loop(MODELS[frame])
@@ -625,6 +626,7 @@ def test_manual_without_sticks_is_stopped(frame: str) -> None:
 # -- the bundled scenarios, closed loop -------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "name", ["default", "park_ackermann", "square_ideal", "route_1km", "route_1km_ackermann"]
 )

@@ -28,7 +28,7 @@ from autopilot.parameters import (
     default_store,
 )
 
-PROPERTY = settings(derandomize=True, database=None, deadline=None, max_examples=300)
+PROPERTY = settings(max_examples=300)
 
 ALL_SPECS = [spec for table in ALL_TABLES for spec in table]
 INT_LIMITS = {
@@ -324,6 +324,7 @@ def test_each_integer_type_refuses_what_it_cannot_hold() -> None:
     assert store.set("T_REAL", 0.123) == 0.123  # reals are not rounded
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(
     name=st.sampled_from([spec.name for spec in (*ALL_SPECS, *WIDE)]),

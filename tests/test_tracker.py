@@ -189,6 +189,7 @@ def test_reference_ramps_within_the_acceleration_limit(frame: str) -> None:
     assert refs[-1] == pytest.approx((leg.dest_n_m, leg.dest_e_m), abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("heading_error_deg", [30.0, -30.0])
 @pytest.mark.parametrize("offset_m", [2.0, -2.0])
 @pytest.mark.parametrize("frame", FRAMES)
@@ -307,6 +308,7 @@ def test_ackermann_backs_up_when_allowed_and_that_is_quicker() -> None:
     assert settle(backing) < settle(forward_only)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("allow_reverse", [True, False])
 def test_ackermann_comes_to_rest_near_any_close_goal(allow_reverse: bool) -> None:
     # A grid around the vehicle: wherever the goal, it ends at rest on it (no orbit).
