@@ -231,6 +231,7 @@ def tuned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     return out, capture.getvalue()
 
 
+@pytest.mark.slow
 def test_a_tune_on_a_local_cluster_prints_and_writes_its_best_trial(
     tuned: tuple[Path, str],
 ) -> None:
@@ -276,6 +277,7 @@ def test_the_same_tune_elsewhere_gives_the_same_trials(
     assert (other / PARM).read_text() == (out / PARM).read_text()
 
 
+@pytest.mark.slow
 def test_a_tune_resumes_running_only_its_missing_runs(
     tuned: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -306,6 +308,7 @@ def test_a_tune_resumes_running_only_its_missing_runs(
     assert (copy / PARM).read_text() == (out / PARM).read_text()
 
 
+@pytest.mark.slow
 def test_a_tune_goes_on_with_more_trials_in_its_directory(
     tuned: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -325,6 +328,7 @@ def test_a_tune_goes_on_with_more_trials_in_its_directory(
     assert len(after) == 1 + 8 and after[:7] == before
 
 
+@pytest.mark.slow
 def test_a_tune_refuses_another_tunes_directory(
     tuned: tuple[Path, str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -341,6 +345,7 @@ def test_a_tune_refuses_another_tunes_directory(
     assert "use another --out" in err and "--force" not in err
 
 
+@pytest.mark.slow
 def test_mavproxy_loads_the_parm_file_into_rover_sitl(
     tuned: tuple[Path, str], tmp_path: Path
 ) -> None:

@@ -24,6 +24,8 @@ from sitl_process import free_port, running_sitl
 from rover import web_cmd
 from rover.cli import main
 
+pytestmark = pytest.mark.slow  # real rover sitl processes
+
 RECEIVE_S = 10.0
 YEAR_2020_US = 1_577_836_800_000_000
 
