@@ -1,6 +1,6 @@
 """Obstacle avoidance over generated worlds: the vehicle beside two baselines.
 
-Run: ``python -m bench.avoidance [--worlds N] [--scenario NAME]``. For each
+Run: ``python -m bench.avoidance [--worlds N] [--scenario NAME] [--workers N]``. For each
 frame (differential and Ackermann) the scenario's mission (default: the 50 m
 square) is driven through N worlds from :mod:`sitl.worldgen` (seeds 0…N-1)
 with the consumer sensor profile, three times per world:
@@ -32,6 +32,12 @@ sensor-noise seed (the world's), so the worlds do not all meet the same GPS
 error at the same moment, and the obstacle-free reference run of each frame
 uses seed 0. Targets:
 completed ≥ 98 %, 0 collisions, median extra path ≤ 20 %.
+
+The drives are the runs of the campaign ``bench/campaigns/avoidance.toml``
+(:func:`campaign_run` is its runner): by default on a Dask LocalCluster of
+``--workers`` 2 (``--workers 0``: a plain loop here), the same table either way;
+``rover campaign bench/campaigns/avoidance.toml --out DIR`` runs it with results,
+resume and summary.
 """
 
 from __future__ import annotations
@@ -39,10 +45,13 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import itertools
+import json
 import math
 import statistics
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -398,6 +407,64 @@ def frames() -> dict[str, VehicleModel]:
     return {"differential": DifferentialDrive(), "ackermann": Ackermann()}
 
 
+def world_scenario(
+    empty: Scenario, free: Outcome, seed: int, obstacles_per_100m: float = OBSTACLES_PER_100M
+) -> Scenario:
+    """``empty`` in generated world ``seed`` (also its sensor-noise seed), with a time
+    limit of twice the obstacle-free run's time plus 30 s."""
+    path = mission_path_ne(empty.mission, empty.home)
+    length = float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
+    config = WorldGenConfig(count=max(1, round(obstacles_per_100m * length / 100.0)))
+    world = generate_world_for_mission(empty.mission, empty.home, seed, config)
+    return replace(empty, world=world, time_limit_s=2.0 * free.duration_s + 30.0, seed=seed)
+
+
+def extra_path_pct(outcome: Outcome, free: Outcome) -> float:
+    return 100.0 * (outcome.path_length_m / free.path_length_m - 1.0)
+
+
+#: The obstacle-free runs a worker has driven, by what they depend on.
+_FREE: dict[str, Outcome] = {}
+
+
+def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
+    """A campaign runner (``[campaign] runner = "bench.avoidance:campaign_run"``).
+
+    One cell of the bench's table: the campaign's scenario (its frame, sensors,
+    parameters) emptied of obstacles, in generated world ``replicate`` (the bench's
+    worlds 0…N-1 are a campaign's ``runs = N``), driven by ``runner.controller``
+    (``vehicle``, the default, ``stop-and-wait`` or ``bendy-ruler``) with
+    ``runner.obstacles_per_100m`` (default :data:`OBSTACLES_PER_100M`). The metrics
+    are the bench's: completed, collisions, path length, extra path against the
+    obstacle-free run (seed 0, driven once per worker and scenario), time.
+    """
+    values = {**spec["set"], **spec["point"], **spec["draws"]}
+    controller = values.get("runner.controller", "vehicle")
+    if controller not in CONTROLLERS:
+        raise ValueError(
+            f"runner.controller: {controller!r} is not one of {', '.join(CONTROLLERS)}"
+        )
+    density = values.get("runner.obstacles_per_100m", OBSTACLES_PER_100M)
+    if isinstance(density, bool) or not isinstance(density, int | float) or not density > 0:
+        raise ValueError(f"runner.obstacles_per_100m: must be a positive number, got {density!r}")
+    empty = replace(scenario, world=World(), seed=0)
+    own = {k: v for k, v in values.items() if not k.startswith("runner.")}
+    key = json.dumps([spec["scenario_sha256"], own], sort_keys=True)
+    free = _FREE.get(key)
+    if free is None:
+        free = _FREE[key] = drive(empty, "vehicle")
+    outcome = drive(world_scenario(empty, free, int(spec["replicate"]), float(density)), controller)
+    ok = outcome.completed and outcome.collisions == 0
+    return {
+        "completed": outcome.completed,
+        "collisions": outcome.collisions,
+        "path_length_m": outcome.path_length_m,
+        "free_path_length_m": free.path_length_m,
+        "extra_path_pct": extra_path_pct(outcome, free) if ok else math.nan,
+        "duration_s": outcome.duration_s,
+    }
+
+
 def run(
     worlds: int,
     scenario_name: str = DEFAULT_SCENARIO,
@@ -406,23 +473,18 @@ def run(
 ) -> list[Row]:
     base = load_scenario(bundled()[scenario_name])
     base = replace(base, profile=PROFILES["consumer"], world=World())
-    path = mission_path_ne(base.mission, base.home)
-    length = float(sum(math.dist(a, b) for a, b in itertools.pairwise(path)))
-    config = WorldGenConfig(count=max(1, round(obstacles_per_100m * length / 100.0)))
     rows: list[Row] = []
     for frame, model in frames().items():
         empty = replace(base, model=model)
         free = drive(empty, "vehicle")
-        limit = 2.0 * free.duration_s + 30.0
         results: dict[str, list[Outcome]] = {c: [] for c in controllers}
         for seed in range(worlds):
-            world = generate_world_for_mission(base.mission, base.home, seed, config)
-            scenario = replace(empty, world=world, time_limit_s=limit, seed=seed)
+            scenario = world_scenario(empty, free, seed, obstacles_per_100m)
             for controller in controllers:
                 results[controller].append(drive(scenario, controller))
         for controller, outcomes in results.items():
             done = [o for o in outcomes if o.completed and o.collisions == 0]
-            extra = [100.0 * (o.path_length_m / free.path_length_m - 1.0) for o in done]
+            extra = [extra_path_pct(o, free) for o in done]
             rows.append(
                 Row(
                     frame=frame,
@@ -431,6 +493,57 @@ def run(
                     completed_pct=100.0 * sum(o.completed for o in outcomes) / len(outcomes),
                     collisions=sum(o.collisions for o in outcomes),
                     worlds_hit=sum(o.collisions > 0 for o in outcomes),
+                    median_extra_pct=statistics.median(extra) if extra else math.nan,
+                )
+            )
+    return rows
+
+
+#: ``--workers``'s default: on 2 cores, 4 worlds ran 1.8 times as fast on a LocalCluster
+#: of 2 workers as in a plain loop (the cluster's start is a few seconds of minutes).
+DEFAULT_WORKERS = 2
+#: The campaign of this bench (``rover campaign bench/campaigns/avoidance.toml``).
+CAMPAIGN = Path(__file__).resolve().parent / "campaigns" / "avoidance.toml"
+
+
+def run_on_cluster(
+    worlds: int,
+    workers: int,
+    scenario_name: str = DEFAULT_SCENARIO,
+    controllers: Sequence[str] = CONTROLLERS,
+) -> list[Row]:
+    """:func:`run`'s table from :data:`CAMPAIGN` on a LocalCluster of ``workers``: the
+    same drives (:func:`campaign_run`), each a run of the campaign."""
+    from campaign.local import load_with, run_rows
+
+    campaign = load_with(
+        CAMPAIGN,
+        {"runs": worlds, "scenarios": [scenario_name]},
+        {"runner.controller": list(controllers)},
+    )
+    (results,) = run_rows([campaign], workers)
+    failed = [r for r in results if r["status"] != "ok"]
+    if failed:
+        raise RuntimeError(f"{len(failed)} run(s) failed, the first: {failed[0]['error']}")
+    rows: list[Row] = []
+    for frame in frames():
+        for controller in controllers:
+            cell = [
+                r
+                for r in results
+                if r["vehicle.frame"] == frame and r["runner.controller"] == controller
+            ]
+            extra = [
+                float(r["extra_path_pct"]) for r in cell if not math.isnan(r["extra_path_pct"])
+            ]
+            rows.append(
+                Row(
+                    frame=frame,
+                    controller=controller,
+                    runs=len(cell),
+                    completed_pct=100.0 * sum(bool(r["completed"]) for r in cell) / len(cell),
+                    collisions=sum(int(r["collisions"]) for r in cell),
+                    worlds_hit=sum(int(r["collisions"]) > 0 for r in cell),
                     median_extra_pct=statistics.median(extra) if extra else math.nan,
                 )
             )
@@ -468,16 +581,30 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--worlds", type=int, default=100, help="generated worlds per frame")
     parser.add_argument("--scenario", default=DEFAULT_SCENARIO, help="bundled scenario name")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=DEFAULT_WORKERS,
+        help="run the drives as the campaign bench/campaigns/avoidance.toml on a Dask "
+        f"LocalCluster of N workers (default {DEFAULT_WORKERS}; 0: a plain loop in this "
+        "process)",
+    )
     args = parser.parse_args(argv)
     if args.worlds < 1:
         parser.error("--worlds must be at least 1")
+    if args.workers < 0:
+        parser.error("--workers must be 0 (a plain loop) or more")
     base = load_scenario(bundled()[args.scenario])
     print(f"vehicle avoidance: {vehicle_avoidance(replace(base, profile=PROFILES['consumer']))}")
     print(
         f"{args.worlds} generated worlds per frame around the mission of {args.scenario!r}, "
         f"consumer sensors; baselines sense the true world within {SENSE_RANGE_M:g} m"
     )
-    for line in report(run(args.worlds, args.scenario)):
+    if args.workers:
+        rows = run_on_cluster(args.worlds, args.workers, args.scenario)
+    else:
+        rows = run(args.worlds, args.scenario)
+    for line in report(rows):
         print(line)
 
 

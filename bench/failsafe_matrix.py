@@ -1,7 +1,7 @@
 """The failsafe matrix: each fault injected into a 2 m/s rover in the lockstep SITL.
 
-Run: ``python -m bench.failsafe_matrix [--frame differential|ackermann]``. It prints one
-table: fault, board (in-process, or over the board protocol), action taken (the mode
+Run: ``python -m bench.failsafe_matrix [--frame differential|ackermann] [--workers N]``. It prints
+one table: fault, board (in-process, or over the board protocol), action taken (the mode
 the vehicle went to, or what the board did, and the STATUSTEXT the ground station got),
 time from the fault to the action (s), distance driven after the action until stopped
 (m), and whether that is within the 1 m target; for both frames.
@@ -41,21 +41,29 @@ setpoints (:class:`~sitl.board.LinkFaults`). The action's time is the control cy
 which the ground station's STATUSTEXT (or the mode change, or the board's watchdog
 trip) first appears; its place is the true position at that moment. "Stopped" is the
 true speed below :data:`STOPPED_MPS` for :data:`STOPPED_FOR_S`.
+
+The trials are the runs of the campaign ``bench/campaigns/failsafe_matrix.toml``
+(:func:`campaign_run` is its runner). The table comes from a plain loop here by
+default: the 22 trials take seconds, less than a LocalCluster takes to start
+(``--workers N`` runs them on one, the same table); ``rover campaign
+bench/campaigns/failsafe_matrix.toml --out DIR`` runs the campaign with its results.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
+from typing import Any
 
 from autopilot.avoidance import BLIND_SPEED_MPS
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.vehicle import ArmingRefusedError, Vehicle
+from autopilot.vehicle_model import Ackermann
 from mavlink_bridge.messages import Heartbeat, Statustext
 from sitl.board import SimulatedBoard
 from sitl.byte_board import ByteBoard, FaultyWire
@@ -381,6 +389,36 @@ def run_trial(fault: Fault, frame: str = "differential", protocol: bool = False)
         trial.sitl.close()
 
 
+def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
+    """A campaign runner (``[campaign] runner = "bench.failsafe_matrix:campaign_run"``).
+
+    One trial of the matrix: the fault ``runner.fault`` (a :class:`Fault` by name,
+    ``gps_loss``, ``board_watchdog`` ...) on the campaign scenario's frame, in process
+    or, with ``runner.protocol = true``, over the board protocol. The trial builds its
+    own scenario (the 400 m leg, consumer sensors, its seed): of the campaign's
+    scenario only the frame counts. The metrics are the table's columns.
+    """
+    values = {**spec["set"], **spec["point"], **spec["draws"]}
+    name = values.get("runner.fault")
+    names = ", ".join(f.name.lower() for f in Fault)
+    if not isinstance(name, str) or name.upper() not in Fault.__members__:
+        raise ValueError(f"runner.fault: {name!r} is not one of {names}")
+    protocol = values.get("runner.protocol", False)
+    if not isinstance(protocol, bool):
+        raise ValueError(f"runner.protocol: must be true or false, got {protocol!r}")
+    frame = "ackermann" if isinstance(scenario.model, Ackermann) else "differential"
+    result = run_trial(Fault[name.upper()], frame, protocol)
+    return {
+        "action": result.action,
+        "text": result.text,
+        "time_to_act_s": result.time_to_act_s,
+        "speed_at_action_mps": result.speed_at_action_mps,
+        "distance_after_m": result.distance_after_m,
+        "stopped": result.stopped,
+        "within_target": result.within_target,
+    }
+
+
 def run_matrix(frames: Sequence[str] = FRAMES) -> list[TrialResult]:
     results: list[TrialResult] = []
     for frame in frames:
@@ -388,6 +426,54 @@ def run_matrix(frames: Sequence[str] = FRAMES) -> list[TrialResult]:
             results.append(run_trial(fault, frame))
             if fault in LINK_FAULTS:
                 results.append(run_trial(fault, frame, protocol=True))
+    return results
+
+
+#: The campaign of this bench (``rover campaign bench/campaigns/failsafe_matrix.toml``).
+CAMPAIGN = Path(__file__).resolve().parent / "campaigns" / "failsafe_matrix.toml"
+
+
+def _result(row: Mapping[str, Any]) -> TrialResult:
+    if row["status"] != "ok":
+        raise RuntimeError(f"run {row['run_id'][:12]} {row['status']}: {row['error']}")
+    return TrialResult(
+        fault=Fault[str(row["runner.fault"]).upper()],
+        frame=str(row["vehicle.frame"]),
+        protocol=bool(row["runner.protocol"]),
+        action=str(row["action"]),
+        text=str(row["text"]),
+        time_to_act_s=float(row["time_to_act_s"]),
+        speed_at_action_mps=float(row["speed_at_action_mps"]),
+        distance_after_m=float(row["distance_after_m"]),
+        stopped=bool(row["stopped"]),
+    )
+
+
+def run_matrix_on_cluster(workers: int, frames: Sequence[str] = FRAMES) -> list[TrialResult]:
+    """:func:`run_matrix`'s table from :data:`CAMPAIGN` on a LocalCluster of ``workers``:
+    the campaign (every fault in process) and the same with the link faults over the
+    board protocol, in :func:`run_matrix`'s order."""
+    from campaign.local import load_with, run_rows
+
+    frame_sweep = {"vehicle.frame": list(frames)}
+    links = [fault.name.lower() for fault in LINK_FAULTS]
+    campaigns = [
+        load_with(CAMPAIGN, sweep=frame_sweep),
+        load_with(
+            CAMPAIGN, sweep={**frame_sweep, "runner.fault": links, "runner.protocol": [True]}
+        ),
+    ]
+    by_key = {
+        (r.frame, r.fault, r.protocol): r
+        for rows in run_rows(campaigns, workers)
+        for r in map(_result, rows)
+    }
+    results: list[TrialResult] = []
+    for frame in frames:
+        for fault in Fault:
+            results.append(by_key[(frame, fault, False)])
+            if fault in LINK_FAULTS:
+                results.append(by_key[(frame, fault, True)])
     return results
 
 
@@ -410,8 +496,19 @@ def format_table(results: Sequence[TrialResult]) -> str:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--frame", choices=FRAMES, action="append")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=0,
+        help="run the trials as the campaign bench/campaigns/failsafe_matrix.toml on a Dask "
+        "LocalCluster of N workers (default 0: a plain loop in this process)",
+    )
     args = parser.parse_args(argv)
-    print(format_table(run_matrix(args.frame or FRAMES)))
+    if args.workers < 0:
+        parser.error("--workers must be 0 (a plain loop) or more")
+    frames = args.frame or FRAMES
+    results = run_matrix_on_cluster(args.workers, frames) if args.workers else run_matrix(frames)
+    print(format_table(results))
 
 
 if __name__ == "__main__":

@@ -147,6 +147,7 @@ def task_of(run: Run, campaign: Campaign, *, keep_track: bool) -> dict[str, Any]
         "wall_limit_s": run.spec["wall_limit_s"],
         "spec": run.spec,
         "keep_track": keep_track,
+        "runner": campaign.runner,
         "hook": None
         if hook is None
         else {

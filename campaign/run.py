@@ -8,7 +8,11 @@ mission file's text, the hook, the wall limit) and returns the run's row: the
 specification's columns, every ``metrics.json`` key, ``status``, ``error``,
 ``run_wall_s`` and ``worker``. It never raises for what a run does: an exception is
 a ``failed`` row with its one-line error, a run past its wall limit a ``timeout``
-row. The scenario is parsed from the data the task carries (the mission is written
+row. A campaign with a ``runner`` (``"module:function"``, imported once per worker)
+has that function make each run's metrics instead of the lockstep run: it is called
+with the run's scenario (the hook applied) and its full specification (whose
+``runner.*`` values are the runner's own) and returns a dict of metrics. The
+scenario is parsed from the data the task carries (the mission is written
 to a temporary directory), so a worker needs the project installed but none of the
 client's files.
 
@@ -39,6 +43,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from campaign.spec import resolve_runner
 from sitl.report import compute_metrics, track_csv
 from sitl.runner import LockstepRun
 from sitl.scenario import Scenario, parse_scenario
@@ -134,6 +139,17 @@ def _hook(hook: Mapping[str, str]) -> Callable[..., Any]:
     return found
 
 
+_RUNNERS: dict[str, Callable[..., Any]] = {}
+
+
+def _runner(name: str) -> Callable[..., Any]:
+    """The runner's function, imported once per worker."""
+    found = _RUNNERS.get(name)
+    if found is None:
+        found = _RUNNERS[name] = resolve_runner(name)
+    return found
+
+
 def _scenario(task: Mapping[str, Any]) -> Scenario:
     data = copy.deepcopy(dict(task["data"]))
     with tempfile.TemporaryDirectory(prefix="rover-campaign-") as tmp:
@@ -152,6 +168,11 @@ def simulate(task: Mapping[str, Any]) -> tuple[dict[str, Any], str | None]:
             if not isinstance(changed, Scenario):
                 raise TypeError(f"the hook returned {type(changed).__name__}, not a Scenario")
             scenario = changed
+    if task.get("runner") is not None:
+        metrics = _runner(task["runner"])(scenario, task["spec"])
+        if not isinstance(metrics, Mapping) or not all(isinstance(k, str) for k in metrics):
+            raise TypeError(f"the runner returned {type(metrics).__name__}, not a dict of metrics")
+        return dict(metrics), None
     sim = LockstepRun(scenario)
     start = time.perf_counter()
     log = sim.run()

@@ -84,8 +84,11 @@ FRAME_ONLY: dict[str, frozenset[str]] = {
     "ackermann": frozenset({"wheelbase_m", "steer_max_deg", "steer_rate_max_degps"}),
 }
 _CAMPAIGN_KEYS = frozenset(
-    {"name", "description", "scenarios", "runs", "seed", "wall_limit_s", "hook"}
+    {"name", "description", "scenarios", "runs", "seed", "wall_limit_s", "hook", "runner"}
 )
+#: The prefix of a runner's own keys (``runner.baseline``): set and swept like any
+#: other, part of the run's specification, never written into the scenario.
+RUNNER_PREFIX = "runner."
 _TOP_KEYS = frozenset({"campaign", "set", "sweep"})
 
 
@@ -149,6 +152,9 @@ class Campaign:
     set_values: Mapping[str, Scalar]
     axes: tuple[Axis, ...]
     hook: Hook | None
+    #: ``[campaign] runner = "module:function"``: what runs each run instead of the
+    #: lockstep ``rover sim`` run (None: that run).
+    runner: str | None
     #: SHA-256 of the campaign's content (its parsed file, its scenarios, its hook).
     sha256: str
 
@@ -260,16 +266,17 @@ def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:
         raise fail("[campaign] scenarios", "names a scenario twice")
     scenarios = tuple(_base_scenario(ref, path.parent, fail) for ref in refs)
     hook = _hook(head["hook"], path.parent, fail) if "hook" in head else None
+    runner = _runner(head["runner"], fail) if "runner" in head else None
 
     set_values: dict[str, Scalar] = {}
     for key, value in data.get("set", {}).items():
-        _check_key(key, fail, "[set]")
+        _check_key(key, fail, "[set]", runner)
         if not _is_scalar(value):
             raise fail(f"[set] {key}", f"must be a number, a string or a boolean, got {value!r}")
         set_values[key] = _check_value(key, value, fail, f"[set] {key}")
     axes: list[Axis] = []
     for key, value in data.get("sweep", {}).items():
-        _check_key(key, fail, "[sweep]")
+        _check_key(key, fail, "[sweep]", runner)
         if key in set_values:
             raise fail(f"[sweep] {key}", "is also in [set]")
         axes.append(_axis(key, value, fail))
@@ -296,6 +303,7 @@ def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:
         set_values=set_values,
         axes=tuple(axes),
         hook=hook,
+        runner=runner,
         sha256=sha256_text(canonical_json(content)),
     )
     _check_points(campaign, fail)
@@ -371,6 +379,40 @@ def _hook(value: object, base_dir: Path, fail: Any) -> Hook:
     return Hook(file=file, function=function, source=source, sha256=sha256_text(source))
 
 
+def resolve_runner(value: str) -> Any:
+    """The function ``"module:function"`` names; LookupError (one line) if there is none."""
+    import importlib
+
+    module_name, _, function_name = value.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise LookupError(f"no module {module_name!r} ({exc})") from None
+    except Exception as exc:  # the module exists but its import fails
+        raise LookupError(f"module {module_name!r} fails to import: {exc}") from None
+    if not hasattr(module, function_name):
+        raise LookupError(f"module {module_name!r} has no function {function_name!r}")
+    function = getattr(module, function_name)
+    if not callable(function):
+        raise LookupError(f"{value} is a {type(function).__name__}, not a function")
+    return function
+
+
+def _runner(value: object, fail: Any) -> str:
+    if not isinstance(value, str) or value.count(":") != 1:
+        raise fail("[campaign] runner", f'must be "MODULE:FUNCTION", got {value!r}')
+    module_name, function_name = value.split(":")
+    if not all(part.isidentifier() for part in module_name.split(".")):
+        raise fail("[campaign] runner", f"{module_name!r} is not a Python module name")
+    if not function_name.isidentifier():
+        raise fail("[campaign] runner", f"{function_name!r} is not a Python function name")
+    try:
+        resolve_runner(value)
+    except LookupError as exc:
+        raise fail("[campaign] runner", str(exc)) from None
+    return value
+
+
 # ---------------------------------------------------------------------------------------
 # Keys and values
 
@@ -408,8 +450,16 @@ def key_kind(key: str) -> Literal["param", "field", "sonar", "sonar_key"] | None
     return None
 
 
-def _check_key(key: str, fail: Any, table: str) -> None:
+def _check_key(key: str, fail: Any, table: str, runner: str | None) -> None:
     if key == "sonar":
+        return
+    if key.startswith(RUNNER_PREFIX):
+        if runner is None:
+            raise fail(
+                f"{table} {key}", 'runner.* keys need a [campaign] runner = "module:function"'
+            )
+        if not key[len(RUNNER_PREFIX) :].isidentifier():
+            raise fail(f"{table} {key}", "a runner key is runner.NAME, NAME a Python identifier")
         return
     if key_kind(key) is not None:
         return
@@ -580,7 +630,7 @@ def _spec(
     seed: int,
     data: Mapping[str, Any],
 ) -> dict[str, Any]:
-    return {
+    spec: dict[str, Any] = {
         "scenario": base.ref,
         "scenario_sha256": base.sha256,
         "set": dict(campaign.set_values),
@@ -593,6 +643,10 @@ def _spec(
         if campaign.hook is None
         else f"{campaign.hook.file}:{campaign.hook.function}@{campaign.hook.sha256}",
     }
+    if campaign.runner is not None:
+        # Only then: the lockstep campaigns' run ids stay what they were.
+        spec["runner"] = campaign.runner
+    return spec
 
 
 def iter_runs(campaign: Campaign) -> Iterator[Run]:
@@ -628,6 +682,8 @@ def scenario_data(
     """The base scenario's TOML data with ``overrides`` applied and ``[run] seed`` set."""
     data: dict[str, Any] = copy.deepcopy(dict(base))
     for key, value in overrides.items():
+        if key.startswith(RUNNER_PREFIX):
+            continue  # the runner's own: in the specification, not the scenario
         if key == "sonar":
             if value:
                 data.setdefault("sonar", {})

@@ -12,8 +12,8 @@ the columns the figures need are read, and each worst run's specification alone.
 Each worst run gets a scenario file of its own, ``DIR/repro/RUN_ID.toml`` (the base
 scenario's data with the run's values and seed, and a copy of its mission file
 beside it), and the ``rover sim`` command that runs it alone and reproduces its
-metrics. A hook, if the campaign has one, is not applied by ``rover sim``: the line
-says so.
+metrics. A hook, if the campaign has one, is not applied by ``rover sim``, nor is a
+runner called: the line says so.
 """
 
 from __future__ import annotations
@@ -328,6 +328,11 @@ def _worst_html(out: Path, campaign: Campaign, table: pa.Table) -> str:
         xtrack = row.get("xtrack_max_m")
         repro = write_repro(out, campaign, spec, run_id)
         note = " (without the campaign's hook)" if spec.get("hook") else ""
+        if spec.get("runner"):
+            note = (
+                f" (the scenario alone: its run was made by the runner {spec['runner']}, "
+                "which rover sim does not call)"
+            )
         lines.append(
             f"<tr><td class='l'><code>{run_id[:12]}</code><br>{html.escape(spec['scenario'])} "
             f"#{spec['replicate']}</td><td class='l'>{html.escape(str(row['status']))}{error}</td>"
