@@ -475,7 +475,7 @@ def run(
     base = replace(base, profile=PROFILES["consumer"], world=World())
     rows: list[Row] = []
     for frame, model in frames().items():
-        empty = replace(base, model=model)
+        empty = replace(base, model=model, seed=0)
         free = drive(empty, "vehicle")
         results: dict[str, list[Outcome]] = {c: [] for c in controllers}
         for seed in range(worlds):

@@ -217,6 +217,22 @@ TUNE_TABLES = {
     "unknown key": '[tune]\ntrials = 4\nminimize = "xtrack_rms_m"\ntrails = 2\n',
 }
 
+#: A good campaign but for its ``[campaign] runner`` (each of :data:`RUNNERS`).
+RUNNER_CAMPAIGN = """[campaign]
+scenarios = ["square_ideal"]
+{runner}
+[sweep]
+"runner.fault" = ["gps_loss"]
+"""
+RUNNERS = {
+    "no module": 'runner = "no_such_module_zz:campaign_run"\n',
+    "no function": 'runner = "math:no_such_function"\n',
+    "not callable": 'runner = "math:pi"\n',
+    "no colon": 'runner = "bench.failsafe_matrix"\n',
+    "not a string": "runner = 3\n",
+    "runner.* without runner": "",
+}
+
 
 def make_cases(root: Path) -> list[Case]:
     """Every command with every kind of bad input, its files made under ``root``."""
@@ -417,6 +433,10 @@ def make_cases(root: Path) -> list[Case]:
     add("campaign compare one side", "campaign", "compare", out)
     add("campaign compare three", "campaign", "compare", out, out, out)
     add("campaign compare --out", "campaign", "compare", out, out, "--out", out)
+    for name, line in RUNNERS.items():
+        runner = root / f"runner-{name.replace(' ', '-').replace('*', 'x')}.toml"
+        runner.write_text(RUNNER_CAMPAIGN.format(runner=line), encoding="utf-8")
+        add(f"campaign runner={name}", "campaign", str(runner), "--out", out)
     add("tune --bogus", "tune", "x.toml", "--out", out, "--bogus")
     add("tune --workers=0", "tune", "x.toml", "--out", out, "--workers", "0")
     add("tune no --out", "tune", "x.toml")

@@ -387,7 +387,9 @@ def resolve_runner(value: str) -> Any:
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise LookupError(f"no module {module_name!r} ({exc})") from None
+        if isinstance(exc, ModuleNotFoundError) and exc.name == module_name:
+            raise LookupError(f"no module {module_name!r}") from None
+        raise LookupError(f"module {module_name!r} fails to import: {exc}") from None
     except Exception as exc:  # the module exists but its import fails
         raise LookupError(f"module {module_name!r} fails to import: {exc}") from None
     if not hasattr(module, function_name):
