@@ -427,6 +427,20 @@ def extra_path_pct(outcome: Outcome, free: Outcome) -> float:
 _FREE: dict[str, Outcome] = {}
 
 
+def check_runner_value(key: str, value: object) -> None:
+    """A ``runner.*`` value :func:`campaign_run` takes, or ValueError (one line)."""
+    if key == "runner.controller":
+        if value not in CONTROLLERS:
+            raise ValueError(f"{value!r} is not one of {', '.join(CONTROLLERS)}")
+    elif key == "runner.obstacles_per_100m":
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+            raise ValueError(f"must be a positive number, got {value!r}")
+    else:
+        raise ValueError(
+            "the avoidance bench's keys are runner.controller and runner.obstacles_per_100m"
+        )
+
+
 def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
     """A campaign runner (``[campaign] runner = "bench.avoidance:campaign_run"``).
 
@@ -440,13 +454,12 @@ def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
     """
     values = {**spec["set"], **spec["point"], **spec["draws"]}
     controller = values.get("runner.controller", "vehicle")
-    if controller not in CONTROLLERS:
-        raise ValueError(
-            f"runner.controller: {controller!r} is not one of {', '.join(CONTROLLERS)}"
-        )
     density = values.get("runner.obstacles_per_100m", OBSTACLES_PER_100M)
-    if isinstance(density, bool) or not isinstance(density, int | float) or not density > 0:
-        raise ValueError(f"runner.obstacles_per_100m: must be a positive number, got {density!r}")
+    for key, value in (("runner.controller", controller), ("runner.obstacles_per_100m", density)):
+        try:
+            check_runner_value(key, value)
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc}") from None
     empty = replace(scenario, world=World(), seed=0)
     own = {k: v for k, v in values.items() if not k.startswith("runner.")}
     key = json.dumps([spec["scenario_sha256"], own], sort_keys=True)

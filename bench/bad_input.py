@@ -231,6 +231,8 @@ RUNNERS = {
     "no colon": 'runner = "bench.failsafe_matrix"\n',
     "not a string": "runner = 3\n",
     "runner.* without runner": "",
+    "bad runner.protocol": 'runner = "bench.failsafe_matrix:campaign_run"\n'
+    '[set]\n"runner.protocol" = "yes"\n',
 }
 
 

@@ -389,6 +389,19 @@ def run_trial(fault: Fault, frame: str = "differential", protocol: bool = False)
         trial.sitl.close()
 
 
+def check_runner_value(key: str, value: object) -> None:
+    """A ``runner.*`` value :func:`campaign_run` takes, or ValueError (one line)."""
+    if key == "runner.fault":
+        names = ", ".join(f.name.lower() for f in Fault)
+        if not isinstance(value, str) or value.upper() not in Fault.__members__:
+            raise ValueError(f"{value!r} is not one of {names}")
+    elif key == "runner.protocol":
+        if not isinstance(value, bool):
+            raise ValueError(f"must be true or false, got {value!r}")
+    else:
+        raise ValueError("the failsafe matrix's keys are runner.fault and runner.protocol")
+
+
 def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
     """A campaign runner (``[campaign] runner = "bench.failsafe_matrix:campaign_run"``).
 
@@ -400,14 +413,14 @@ def campaign_run(scenario: Scenario, spec: Mapping[str, Any]) -> dict[str, Any]:
     """
     values = {**spec["set"], **spec["point"], **spec["draws"]}
     name = values.get("runner.fault")
-    names = ", ".join(f.name.lower() for f in Fault)
-    if not isinstance(name, str) or name.upper() not in Fault.__members__:
-        raise ValueError(f"runner.fault: {name!r} is not one of {names}")
     protocol = values.get("runner.protocol", False)
-    if not isinstance(protocol, bool):
-        raise ValueError(f"runner.protocol: must be true or false, got {protocol!r}")
+    for key, value in (("runner.fault", name), ("runner.protocol", protocol)):
+        try:
+            check_runner_value(key, value)
+        except ValueError as exc:
+            raise ValueError(f"{key}: {exc}") from None
     frame = "ackermann" if isinstance(scenario.model, Ackermann) else "differential"
-    result = run_trial(Fault[name.upper()], frame, protocol)
+    result = run_trial(Fault[str(name).upper()], frame, protocol)
     return {
         "action": result.action,
         "text": result.text,

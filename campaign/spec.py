@@ -306,8 +306,37 @@ def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:
         runner=runner,
         sha256=sha256_text(canonical_json(content)),
     )
+    if runner is not None:
+        _check_runner_values(runner, set_values, axes, fail)
     _check_points(campaign, fail)
     return campaign
+
+
+#: A runner's module may define this function, ``(key, value) -> None``, raising
+#: ValueError for a value of one of its ``runner.*`` keys that it refuses.
+RUNNER_CHECK = "check_runner_value"
+
+
+def _check_runner_values(
+    runner: str, set_values: Mapping[str, Scalar], axes: Sequence[Axis], fail: Any
+) -> None:
+    import importlib
+
+    check = getattr(importlib.import_module(runner.partition(":")[0]), RUNNER_CHECK, None)
+    if not callable(check):
+        return
+    given: list[tuple[str, str, Scalar]] = [
+        ("[set]", k, v) for k, v in set_values.items() if k.startswith(RUNNER_PREFIX)
+    ]
+    for axis in axes:
+        if axis.key.startswith(RUNNER_PREFIX):
+            ends = axis.values if axis.kind != "random" else (axis.low, axis.high)
+            given.extend(("[sweep]", axis.key, v) for v in ends)
+    for table, key, value in given:
+        try:
+            check(key, value)
+        except ValueError as exc:
+            raise fail(f"{table} {key}", str(exc)) from None
 
 
 def _int(value: object, low: int, high: int) -> int | None:

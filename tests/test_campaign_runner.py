@@ -58,9 +58,7 @@ def test_runner_keys_enter_the_hash_and_stay_out_of_the_scenario(tmp_path: Path)
     assert all("runner" not in r.data for r in runs)  # not a scenario table
     assert runs[0].data["params"]["WP_SPEED"] == 2.0
     # The runner itself is in the hash: the same sweep run by another runner is another run.
-    other = parse_campaign(
-        _campaign("bench.avoidance:campaign_run", data["sweep"]), tmp_path / "c.toml"
-    )
+    other = parse_campaign(_campaign("math:floor", data["sweep"]), tmp_path / "c.toml")
     assert next(iter_runs(other)).run_id != runs[0].run_id
 
 
@@ -81,6 +79,17 @@ def test_a_campaign_without_runner_keeps_its_run_ids(tmp_path: Path) -> None:
         ("math:1x", {}, "is not a Python function name"),
         (None, {"runner.fault": ["gps_loss"]}, "runner.* keys need a [campaign] runner"),
         ("math:floor", {"runner.a-b": [1]}, "NAME a Python identifier"),
+        (
+            "bench.failsafe_matrix:campaign_run",
+            {"runner.fault": ["gps_loss", "gps_lost"]},
+            "[sweep] runner.fault: 'gps_lost' is not one of gcs_loss, board_link",
+        ),
+        (
+            "bench.avoidance:campaign_run",
+            {"runner.obstacles_per_100m": {"random": [-1.0, 5.0]}},
+            "[sweep] runner.obstacles_per_100m: must be a positive number, got -1.0",
+        ),
+        ("bench.avoidance:campaign_run", {"runner.speed": [1]}, "keys are runner.controller"),
     ],
 )
 def test_a_bad_runner_is_one_line(
