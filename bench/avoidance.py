@@ -512,8 +512,8 @@ def run(
     return rows
 
 
-#: ``--workers``'s default: on 2 cores, 4 worlds ran 1.8 times as fast on a LocalCluster
-#: of 2 workers as in a plain loop (the cluster's start is a few seconds of minutes).
+#: ``--workers``'s default: on 2 cores, 4 worlds ran 1.6 to 1.8 times as fast on a
+#: LocalCluster of 2 workers as in a plain loop (its start is seconds of minutes).
 DEFAULT_WORKERS = 2
 #: The campaign of this bench (``rover campaign bench/campaigns/avoidance.toml``).
 CAMPAIGN = Path(__file__).resolve().parent / "campaigns" / "avoidance.toml"
