@@ -213,17 +213,22 @@ class Run:
 # Loading
 
 
-def load_campaign(path: Path) -> Campaign:
-    """Read and check a campaign file; :class:`CampaignError` (one line) on any problem."""
+def read_toml(path: Path) -> dict[str, Any]:
+    """A campaign or tune file's TOML table; :class:`CampaignError` (one line) when it
+    cannot be read or is not TOML."""
     try:
         text = read_text(path, "campaign")
     except FileLoadError as exc:
         raise CampaignError(str(exc)) from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CampaignError(f"{path}: not valid TOML: {exc}") from None
-    return parse_campaign(data, path)
+
+
+def load_campaign(path: Path) -> Campaign:
+    """Read and check a campaign file; :class:`CampaignError` (one line) on any problem."""
+    return parse_campaign(read_toml(path), path)
 
 
 def parse_campaign(data: Mapping[str, Any], path: Path) -> Campaign:

@@ -42,13 +42,11 @@ import csv
 import dataclasses
 import io
 import math
-import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from autopilot.files import FileLoadError, read_text
 from autopilot.storage import atomic_write_text
 from campaign.spec import (
     Axis,
@@ -60,6 +58,7 @@ from campaign.spec import (
     iter_runs,
     key_kind,
     parse_campaign,
+    read_toml,
     sha256_text,
 )
 
@@ -162,15 +161,7 @@ class Trial:
 
 def load_tune(path: Path) -> Tune:
     """Read and check a tune file; :class:`CampaignError` (one line) on any problem."""
-    try:
-        text = read_text(path, "campaign")
-    except FileLoadError as exc:
-        raise CampaignError(str(exc)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML: {exc}") from None
-    return parse_tune(data, path)
+    return parse_tune(read_toml(path), path)
 
 
 def parse_tune(data: Mapping[str, Any], path: Path) -> Tune:
