@@ -51,23 +51,13 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
             "a LocalCluster of --workers processes, or --scheduler ADDRESS. Run it again "
             "after a crash or Ctrl-C to run only what is missing. "
             "'rover campaign compare A B' compares two results directories' key metrics "
-            "(95 %% intervals of B - A, and a verdict per metric)."
+            "(95 % intervals of B - A, and a verdict per metric)."
         ),
     )
     p.add_argument("file", metavar="FILE", help="campaign file (.toml), or: compare A B")
     p.add_argument("others", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, help="results directory (required to run)")
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a Dask scheduler's address (tcp://host:8786) or scheduler file; "
-        "default: a LocalCluster on this machine",
-    )
-    p.add_argument(
-        "--workers",
-        type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
-        help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
-    )
+    add_cluster_arguments(p)
     p.add_argument("--keep-tracks", action="store_true", help="write DIR/tracks/RUN_ID.csv")
     p.add_argument(
         "--force",
@@ -75,13 +65,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="run a changed campaign in a DIR of the old one (shared runs are kept)",
     )
     p.add_argument("--no-summary", action="store_true", help="skip summary.html and summary.png")
-    p.add_argument(
-        "--every",
-        type=count_type("--every", 10**9),  # type: ignore[arg-type]
-        default=50,
-        metavar="N",
-        help="without a terminal, a progress line every N runs (default 50)",
-    )
     p.add_argument(
         "--flush-every",
         type=count_type("--flush-every", 10**6),  # type: ignore[arg-type]
@@ -92,6 +75,37 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=run)
 
 
+def add_cluster_arguments(p: argparse.ArgumentParser) -> None:
+    """The cluster and progress options, shared with ``rover tune``."""
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="a Dask scheduler's address (tcp://host:8786) or scheduler file; "
+        "default: a LocalCluster on this machine",
+    )
+    p.add_argument(
+        "--workers",
+        type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
+        metavar="N",
+        help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
+    )
+    p.add_argument(
+        "--every",
+        type=count_type("--every", 10**9),  # type: ignore[arg-type]
+        default=50,
+        metavar="N",
+        help="without a terminal, a progress line every N runs (default 50)",
+    )
+
+
+def check_cluster_arguments(args: argparse.Namespace) -> None:
+    """``--workers`` only for the LocalCluster; its default filled in."""
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers sizes the LocalCluster: the --scheduler's cluster has its own")
+    if args.workers is None:
+        args.workers = DEFAULT_WORKERS
+
+
 def run(args: argparse.Namespace) -> int:
     if args.file == "compare":
         return compare(args)
@@ -99,10 +113,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"one campaign FILE at a time, got also {' '.join(args.others)}")
     if args.out is None:
         raise UsageError("--out DIR is required")
-    if args.workers is not None and args.scheduler is not None:
-        raise UsageError("--workers sizes the LocalCluster: the --scheduler's cluster has its own")
-    if args.workers is None:
-        args.workers = DEFAULT_WORKERS
+    check_cluster_arguments(args)
     args.file = Path(args.file)
     options.check_input(args.file, "campaign")
     options.check_output_dir(args.out, "--out")
@@ -222,7 +233,7 @@ def compare_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="rover campaign compare",
         description=(
-            "Compare two campaigns' results directories: the 95 %% interval of B - A on "
+            "Compare two campaigns' results directories: the 95 % interval of B - A on "
             "each key metric (paired by scenario, point and seed when they share runs) "
             "and a verdict per metric (better / worse / no evidence)."
         ),

@@ -65,6 +65,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     try:
         parser = build_parser()
+        given = list(sys.argv[1:] if argv is None else argv)
+        if given[:2] == ["campaign", "compare"] and {"-h", "--help"} & set(given[2:]):
+            from rover.campaign_cmd import compare_parser
+
+            compare_parser().parse_args(["--help"])  # its own help: exits
         args = parser.parse_args(argv)
         func: Callable[[argparse.Namespace], int] = args.func
         try:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rover import options
-from rover.campaign_cmd import DEFAULT_WORKERS, MAX_WORKERS, count_type
+from rover.campaign_cmd import add_cluster_arguments, check_cluster_arguments
 from rover.errors import UsageError
 
 if TYPE_CHECKING:
@@ -40,33 +40,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("file", type=Path, metavar="FILE", help="tune file (.toml)")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results directory")
-    p.add_argument(
-        "--scheduler",
-        metavar="ADDRESS",
-        help="a Dask scheduler's address (tcp://host:8786) or scheduler file; "
-        "default: a LocalCluster on this machine",
-    )
-    p.add_argument(
-        "--workers",
-        type=count_type("--workers", MAX_WORKERS),  # type: ignore[arg-type]
-        metavar="N",
-        help=f"LocalCluster worker processes (default {DEFAULT_WORKERS}; not with --scheduler)",
-    )
-    p.add_argument(
-        "--every",
-        type=count_type("--every", 10**9),  # type: ignore[arg-type]
-        default=50,
-        metavar="N",
-        help="without a terminal, a progress line every N runs (default 50)",
-    )
+    add_cluster_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.workers is not None and args.scheduler is not None:
-        raise UsageError("--workers sizes the LocalCluster: the --scheduler's cluster has its own")
-    if args.workers is None:
-        args.workers = DEFAULT_WORKERS
+    check_cluster_arguments(args)
     options.check_input(args.file, "campaign")
     options.check_output_dir(args.out, "--out")
     from campaign.spec import CampaignError

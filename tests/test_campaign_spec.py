@@ -416,3 +416,14 @@ def test_the_store_writes_whole_parts_and_assembles_them_in_order(
     with pytest.raises(StoreError, match="holds the results of another campaign"):
         again.close()
         Store(out).open(sha256="b" * 64, force=False, **opened)  # type: ignore[arg-type]
+
+
+def test_compare_help_is_its_own(capsys: pytest.CaptureFixture[str]) -> None:
+    from rover.cli import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["campaign", "compare", "--help"])
+    assert exit_.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: rover campaign compare [-h] A B")
+    assert "95 % interval" in out and "--workers" not in out
