@@ -9,8 +9,10 @@ commands) get golden message sequences with time jumped to their deadlines.
 from __future__ import annotations
 
 import asyncio
+import gzip
 import json
 import math
+import re
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -38,8 +40,11 @@ from webstation.plan import (
     plan_from_editor,
 )
 from webstation.server import (
+    IMMUTABLE,
     MAX_SOCKETS,
     MAX_WS_MESSAGE_BYTES,
+    MIN_PUSH_S,
+    REVALIDATE,
     TOKEN_COOKIE,
     WebStation,
     host_allowed,
@@ -278,6 +283,109 @@ def test_socket_sends_state_and_is_bounded() -> None:
             await ws.close()
 
     _serve(check)
+
+
+def test_page_files_are_cached_by_content_and_gzipped() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        async with session.get(base + "/") as r:
+            assert r.status == 200 and r.headers["Cache-Control"] == REVALIDATE
+            assert r.headers["Content-Encoding"] == "gzip"
+            page, page_etag = await r.text(), r.headers["ETag"]
+        async with session.get(base + "/", headers={"If-None-Match": page_etag}) as r:
+            assert r.status == 304 and await r.read() == b""
+        # The station's config is in the page: no request for it before the map.
+        config = json.loads(
+            page.split('<script id="config" type="application/json">')[1].split("</script>")[0]
+        )
+        assert config["tiles_url"] is None and config["modes"]
+        refs = re.findall(r'"(/static/[^"?]+)\?v=([0-9a-f]+)"', page)
+        assert {ref for ref, _ in refs} >= {"/static/app.js", "/static/vendor/leaflet/leaflet.js"}
+        for ref, version in refs:
+            async with session.get(f"{base}{ref}?v={version}") as r:
+                assert r.status == 200 and r.headers["Cache-Control"] == IMMUTABLE
+                assert r.headers["ETag"] == f'"{version}"'
+            async with session.get(base + ref, headers={"If-None-Match": f'"{version}"'}) as r:
+                assert r.status == 304 and r.headers["Cache-Control"] == REVALIDATE
+        async with session.get(base + "/static/app.js?v=stale") as r:
+            assert r.headers["Cache-Control"] == REVALIDATE  # not this content: asked again
+        async with session.get(
+            base + "/static/vendor/leaflet/leaflet.js", headers={"Accept-Encoding": "identity"}
+        ) as r:
+            assert "Content-Encoding" not in r.headers
+            assert r.headers["Content-Type"].endswith("javascript; charset=utf-8")
+            plain = await r.read()
+        async with session.get(
+            base + "/static/vendor/leaflet/leaflet.js", auto_decompress=False
+        ) as r:
+            assert r.headers["Content-Encoding"] == "gzip"
+            packed = await r.read()
+        assert len(packed) < len(plain) / 2 and gzip.decompress(packed) == plain
+        for missing in ("/static/nope.js", "/static/../server.py", "/static/%2e%2e/server.py"):
+            async with session.get(base + missing) as r:
+                assert r.status == 404, missing
+
+    _serve(check)
+
+
+class _Timers:
+    """``call_later`` on simulated time: what was scheduled, run when time reaches it."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+        self.due: list[tuple[float, Callable[[], None]]] = []
+
+    def call_later(self, delay: float, callback: Callable[[], None]) -> _Timers:
+        self.due.append((self.now + delay, callback))
+        return self
+
+    def cancel(self) -> None:
+        self.due.clear()
+
+    def advance(self, to: float) -> None:
+        self.now = to
+        for when, callback in [d for d in self.due if d[0] <= to]:
+            self.due.remove((when, callback))
+            callback()
+
+
+def test_a_position_within_min_push_goes_out_as_soon_as_that_passes() -> None:
+    timers = _Timers()
+    gcs = GroundStation(parse_url("udpout:127.0.0.1:9"), clock=lambda: timers.now)
+    station = WebStation(gcs, port=0, tiles_url=None, call_later=timers.call_later)
+    pushes: list[float] = []
+
+    def push(now: float) -> None:  # what the pages would be sent, when
+        pushes.append(now)
+        station._pushed_s = now
+
+    station.push = push  # type: ignore[method-assign]
+    position = frame(
+        GlobalPositionInt(
+            time_boot_ms=0, lat=0, lon=0, alt=0, relative_alt=0, vx=0, vy=0, vz=0, hdg=0
+        )
+    )
+    station._on_frame(position)
+    assert pushes == []  # no page open: nothing to push
+    station._sockets.add(object())  # type: ignore[arg-type]
+    station._on_frame(position)
+    assert pushes == [100.0]  # the first: at once
+    timers.advance(100.02)
+    station._on_frame(position)
+    station._on_frame(position)  # a second within the window: still one push due
+    assert pushes == [100.0] and len(timers.due) == 1
+    assert timers.due[0][0] == pytest.approx(100.0 + MIN_PUSH_S)
+    timers.advance(100.0 + MIN_PUSH_S - 1e-6)
+    assert pushes == [100.0]
+    timers.advance(100.0 + MIN_PUSH_S)
+    assert pushes == [100.0, 100.0 + MIN_PUSH_S]  # as soon as MIN_PUSH_S had passed
+    timers.advance(100.2)
+    station._on_frame(position)
+    assert pushes[-1] == 100.2 and not timers.due  # long after: at once again
+    timers.advance(100.21)
+    station._on_frame(position)
+    station._sockets.clear()  # the page closed before it was due: nothing sent
+    timers.advance(100.3)
+    assert pushes[-1] == 100.2
 
 
 def test_mission_files_through_the_api() -> None:

@@ -45,18 +45,23 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gzip
+import hashlib
 import hmac
 import ipaddress
 import json
 import logging
 import math
+import mimetypes
+import re
 import secrets
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from aiohttp import WSMsgType, web
 
@@ -203,6 +208,84 @@ def _spec_json(spec: ParamSpec) -> dict[str, Any]:
     }
 
 
+# -- the page's files ----------------------------------------------------------------
+
+#: How long a browser keeps a file whose address names its content (``?v=`` its hash).
+IMMUTABLE = "public, max-age=31536000, immutable"
+#: The page itself and files asked for without their hash: kept, but asked again each
+#: time (a 304 when unchanged).
+REVALIDATE = "no-cache"
+_GZIP_TYPES = ("text/", "application/javascript", "application/json", "image/svg+xml")
+_STATIC_REF = re.compile(r'(/static/[A-Za-z0-9_./-]+)(")')
+
+
+@dataclass(frozen=True, slots=True)
+class Asset:
+    """One file of the page, read once: its bytes, gzipped bytes (None: not worth it),
+    type and ETag (its content's hash)."""
+
+    body: bytes
+    gzipped: bytes | None
+    content_type: str
+    etag: str
+
+    @classmethod
+    def of(cls, body: bytes, content_type: str) -> Asset:
+        digest = hashlib.sha256(body).hexdigest()[:16]
+        gzipped = None
+        if content_type.startswith(_GZIP_TYPES) and len(body) > 512:
+            packed = gzip.compress(body, compresslevel=9, mtime=0)
+            gzipped = packed if len(packed) < len(body) else None
+        return cls(body, gzipped, content_type, f'"{digest}"')
+
+    @property
+    def version(self) -> str:
+        return self.etag.strip('"')
+
+
+def load_assets(static_dir: Path) -> dict[str, Asset]:
+    """Every file under ``static_dir`` by its path there (``vendor/leaflet/leaflet.js``)."""
+    assets: dict[str, Asset] = {}
+    for path in sorted(static_dir.rglob("*")):
+        if path.is_file() and not path.is_symlink():
+            kind = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+            if kind.startswith("text/") or kind.endswith("javascript"):
+                kind += "; charset=utf-8"
+            assets[path.relative_to(static_dir).as_posix()] = Asset.of(path.read_bytes(), kind)
+    return assets
+
+
+def versioned_page(html: str, assets: dict[str, Asset], config: dict[str, Any]) -> str:
+    """The page with each ``/static/...`` it names given its file's hash (``?v=``), so
+    that those can be kept for good, and the station's config inlined as JSON data (the
+    page starts without asking for it)."""
+
+    def version(match: re.Match[str]) -> str:
+        asset = assets.get(match.group(1).removeprefix("/static/"))
+        if asset is None:
+            return match.group(0)
+        return f"{match.group(1)}?v={asset.version}{match.group(2)}"
+
+    html = _STATIC_REF.sub(version, html)
+    data = json.dumps(config, separators=(",", ":")).replace("<", "\\u003c")
+    block = f'<script id="config" type="application/json">{data}</script>\n'
+    return html.replace("</head>", block + "</head>", 1)
+
+
+def asset_response(request: web.Request, asset: Asset, cache_control: str) -> web.Response:
+    """``asset`` for ``request``: a 304 when the browser's copy is this one, gzipped
+    when it takes gzip."""
+    headers = {"ETag": asset.etag, "Cache-Control": cache_control, "Vary": "Accept-Encoding"}
+    if asset.etag in request.headers.get("If-None-Match", ""):
+        return web.Response(status=304, headers=headers)
+    body = asset.body
+    if asset.gzipped is not None and "gzip" in request.headers.get("Accept-Encoding", ""):
+        body = asset.gzipped
+        headers["Content-Encoding"] = "gzip"
+    headers["Content-Type"] = asset.content_type
+    return web.Response(body=body, headers=headers)
+
+
 # -- the pages' sockets ---------------------------------------------------------------
 
 
@@ -215,6 +298,14 @@ class _Socket:
         self.pending = asyncio.Event()
         self.skipped = 0
         self.sent = 0
+
+
+class _Cancellable(Protocol):
+    def cancel(self) -> None: ...
+
+
+#: ``loop.call_later``'s shape: what the station schedules a deferred push with.
+CallLater = Callable[[float, Callable[[], None]], _Cancellable]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -238,8 +329,12 @@ class WebStation:
         tiles_url: str | None = DEFAULT_TILES,
         static_dir: Path | None = None,
         owns_gcs: bool = False,
+        call_later: CallLater | None = None,
     ) -> None:
+        """``call_later`` (default: the running loop's) schedules a position's deferred
+        push; a test gives its own, on simulated time with ``gcs``'s clock."""
         self.gcs = gcs
+        self._call_later = call_later
         self._owns_gcs = owns_gcs
         self._latest = ""  # the state as last encoded, for every page
         self._log_sizes: dict[int, int] = {}  # the last list's LOG_ENTRY sizes, by id
@@ -253,12 +348,17 @@ class WebStation:
             raise ValueError("a web token must be 8-256 characters")
         self.token = token
         self.tiles_url = tiles_url
-        self._static = static_dir or Path(str(resources.files("webstation") / "static"))
+        static = static_dir or Path(str(resources.files("webstation") / "static"))
+        self._assets = load_assets(static)
+        page = versioned_page(
+            self._assets["index.html"].body.decode(), self._assets, self._config_json()
+        )
+        self._page = Asset.of(page.encode(), "text/html; charset=utf-8")
         self._sockets: set[_Socket] = set()
         self._runner: web.AppRunner | None = None
         self._broadcast_task: asyncio.Task[None] | None = None
         self._has_pages = asyncio.Event()
-        self._deferred: asyncio.TimerHandle | None = None  # a position's push, soon
+        self._deferred: _Cancellable | None = None  # a position's push, soon
         self._meta = _param_meta()
         self.app = self._make_app()
 
@@ -337,7 +437,7 @@ class WebStation:
         app.router.add_post("/api/params/read", self._params_read)
         app.router.add_post("/api/logs/list", self._logs_list)
         app.router.add_post("/api/logs/download", self._logs_download)
-        app.router.add_static("/static/", self._static, follow_symlinks=False)
+        app.router.add_get("/static/{path:.+}", self._asset)
         return app
 
     @web.middleware
@@ -394,19 +494,27 @@ class WebStation:
         )
 
     async def _index(self, request: web.Request) -> web.StreamResponse:
-        return web.FileResponse(self._static / "index.html")
+        return asset_response(request, self._page, REVALIDATE)
+
+    async def _asset(self, request: web.Request) -> web.StreamResponse:
+        asset = self._assets.get(request.match_info["path"])
+        if asset is None:
+            raise web.HTTPNotFound()
+        kept = request.query.get("v") == asset.version
+        return asset_response(request, asset, IMMUTABLE if kept else REVALIDATE)
+
+    def _config_json(self) -> dict[str, Any]:
+        return {
+            "modes": [[number, name] for number, name in MODE_CHOICES],
+            "tiles_url": self.tiles_url,
+            "tiles_attribution": _TILES_ATTRIBUTION,
+            "link": str(self.gcs.url),
+            "state_period_s": STATE_PERIOD_S,
+            "system_id": self.gcs.system_id,
+        }
 
     async def _config(self, request: web.Request) -> web.Response:
-        return web.json_response(
-            {
-                "modes": [[number, name] for number, name in MODE_CHOICES],
-                "tiles_url": self.tiles_url,
-                "tiles_attribution": _TILES_ATTRIBUTION,
-                "link": str(self.gcs.url),
-                "state_period_s": STATE_PERIOD_S,
-                "system_id": self.gcs.system_id,
-            }
-        )
+        return web.json_response(self._config_json())
 
     # -- the WebSocket ----------------------------------------------------------------
 
@@ -478,7 +586,8 @@ class WebStation:
             if wait_s <= 0:
                 self.push(now)
             elif self._deferred is None:
-                self._deferred = asyncio.get_running_loop().call_later(wait_s, self._push_deferred)
+                call_later = self._call_later or asyncio.get_running_loop().call_later
+                self._deferred = call_later(wait_s, self._push_deferred)
 
     def _push_deferred(self) -> None:
         self._deferred = None

@@ -157,7 +157,9 @@
   function updateGridLabel() {
     const offline = tilesOnline === false ? " (map tiles unreachable)" : "";
     $("grid-label").textContent = `grid ${gridSpacingM(map.getZoom())} m${offline}`;
-    document.body.dataset.tiles = tilesOnline === null ? "unknown" : tilesOnline ? "online" : "offline";
+    // "none": the station serves no tiles (--web-tiles none), the grid is the map.
+    const none = !(rover.config && rover.config.tiles_url);
+    document.body.dataset.tiles = none ? "none" : tilesOnline === null ? "unknown" : tilesOnline ? "online" : "offline";
   }
 
   // Online tiles over the grid while they load; at the first failure the layer goes
@@ -914,9 +916,9 @@
 
   async function start() {
     connect();
+    // The station's config comes inlined in the page (no request before the map).
     try {
-      const response = await fetch("/api/config", { credentials: "same-origin" });
-      rover.config = await response.json();
+      rover.config = JSON.parse($("config").textContent);
       mark("config");
     } catch (error) {
       rover.config = { modes: [], tiles_url: null };
