@@ -362,6 +362,17 @@ def make_cases(root: Path) -> list[Case]:
         add(f"{command} --no-web --web-token", *base, "--no-web", "--web-token=0123456789")
         add(f"{command} --web with --no-web", *base, "--no-web", "--web=127.0.0.1:0")
     add("web --web-token=short", *web, "--web-token=short", "--duration", "0.5")
+    bad_tiles = (
+        "", "off", "ftp://tiles.example/{z}/{x}/{y}.png", "https:///{z}/{x}/{y}",
+        "https://tiles.example/{z}/{x}.png", "https://tiles.example;img-src */{z}/{x}/{y}",
+        "https://tiles.example/{z}/{x}/{y} x", "https://tiles.example/{z}/{x}/{y}'",
+    )  # fmt: skip
+    for value in bad_tiles:
+        add(f"sitl --web-tiles={value}", *sitl_web, f"--web-tiles={value}")
+        add(f"run --web-tiles={value}", *run_web, f"--web-tiles={value}")
+        add(f"web --web-tiles={value}", *web, f"--web-tiles={value}", "--duration", "0.5")
+    for command, base in (("sitl", sitl_web), ("run", run_web)):
+        add(f"{command} --no-web --web-tiles", *base, "--no-web", "--web-tiles=none")
 
     # -- parameter files (`--param-file`, ArduPilot's .parm) ---------------------------
     for name, text in (

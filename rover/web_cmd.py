@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 from typing import TYPE_CHECKING
 
@@ -81,12 +82,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help=f"our MAVLink system id (default {GCS_SYSTEM}, as QGroundControl)",
     )
     p.add_argument("--sysid", type=int, metavar="N", help="the vehicle to serve (default: first)")
-    p.add_argument(
-        "--tiles",
-        metavar="URL",
-        help="map tile URL template ({z}/{x}/{y}), or 'none' for the metric grid only "
-        "(default: OpenStreetMap's, when the browser can reach it)",
-    )
+    _add_tiles_argument(p, "--web-tiles", "--tiles")
     p.add_argument(
         "--duration", type=float, metavar="S", help="stop after S seconds (default: run on)"
     )
@@ -102,6 +98,43 @@ def parse_listen(text: str, option: str = "--listen") -> tuple[str, int]:
     if not 0 <= port <= 65535:
         raise UsageError(f"{option} port must be 0-65535, not {port}")
     return host.strip("[]"), port
+
+
+_TILE_HOST = re.compile(r"(\{s\}\.)?[A-Za-z0-9.-]+(:[0-9]{1,5})?")
+_TILE_PATH = re.compile(r"[A-Za-z0-9._~/{}@=&%+,-]*")
+
+
+def _add_tiles_argument(p: argparse.ArgumentParser, *names: str) -> None:
+    p.add_argument(
+        *names,
+        dest="web_tiles",
+        metavar="URL|none",
+        help="the map's tiles: an http(s) URL template with {z}, {x} and {y} ({s}. before "
+        "the host for subdomains a-c), or 'none' for the plain metric grid only, no tile "
+        "asked for (default: OpenStreetMap's, when the browser can reach it)",
+    )
+
+
+def parse_tiles(text: str | None) -> str | None:
+    """``--web-tiles`` as the station's tile URL (None: the grid only); UsageError if it
+    is not an http(s) template with {z}, {x} and {y} (it goes into the page's policy)."""
+    from webstation.server import DEFAULT_TILES
+
+    if text is None:
+        return DEFAULT_TILES
+    if text == _OFFLINE:
+        return None
+    scheme, sep, rest = text.partition("://")
+    host, _, path = rest.partition("/")
+    if scheme not in ("http", "https") or not sep or not _TILE_HOST.fullmatch(host):
+        raise UsageError(
+            f"--web-tiles must be an http(s)://HOST/... template or none, not {text!r}"
+        )
+    missing = [part for part in ("{z}", "{x}", "{y}") if part not in path]
+    if missing or not _TILE_PATH.fullmatch(path):
+        what = f"lacks {', '.join(missing)}" if missing else "has characters a URL path cannot"
+        raise UsageError(f"--web-tiles {text!r} {what}")
+    return text
 
 
 def _check_token(token: str | None) -> None:
@@ -128,15 +161,19 @@ def add_web_arguments(p: argparse.ArgumentParser) -> None:
         help="the token browsers must present when --web is off loopback (default: a new "
         "random one, printed at start)",
     )
+    _add_tiles_argument(p, "--web-tiles")
 
 
 def check_web_arguments(args: argparse.Namespace) -> None:
     """What argparse cannot check of the web options, before anything is opened."""
     if args.no_web and args.web_token is not None:
         raise UsageError("--web-token has no page to guard with --no-web")
+    if args.no_web and args.web_tiles is not None:
+        raise UsageError("--web-tiles has no page to draw with --no-web")
     if args.web is not None:
         parse_listen(args.web, "--web")
     _check_token(args.web_token)
+    parse_tiles(args.web_tiles)
 
 
 async def start_embedded(
@@ -176,7 +213,14 @@ async def start_embedded(
     except BaseException:
         sock.close()
         raise
-    station = WebStation(gcs, host=host, port=port, token=args.web_token, owns_gcs=True)
+    station = WebStation(
+        gcs,
+        host=host,
+        port=port,
+        token=args.web_token,
+        tiles_url=parse_tiles(args.web_tiles),
+        owns_gcs=True,
+    )
     try:
         await station.start(sock)
     except BaseException:
@@ -231,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
                 signing=signing,
                 source=source,
                 sysid=sysid,
-                tiles=args.tiles,
+                tiles_url=parse_tiles(args.web_tiles),
                 duration_s=duration_s,
             )
         )
@@ -248,15 +292,14 @@ async def _serve(
     signing: Signing | None,
     source: int,
     sysid: int | None,
-    tiles: str | None,
+    tiles_url: str | None,
     duration_s: float | None,
 ) -> int:
     import asyncio
 
     from webstation.gcs import GroundStation
-    from webstation.server import DEFAULT_TILES, WebStation
+    from webstation.server import WebStation
 
-    tiles_url = DEFAULT_TILES if tiles is None else (None if tiles == _OFFLINE else tiles)
     gcs = GroundStation(url, system_id=source, sysid=sysid, signing=signing)
     try:
         await gcs.start()

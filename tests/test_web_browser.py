@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import subprocess
 import sys
 import urllib.error
@@ -75,7 +76,7 @@ def vehicle_port(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
 def web_url(vehicle_port: int) -> Iterator[str]:
     port = free_port(kind=1)
     with running_web(
-        f"tcp:127.0.0.1:{vehicle_port}", "--listen", f"127.0.0.1:{port}", "--tiles", "none"
+        f"tcp:127.0.0.1:{vehicle_port}", "--listen", f"127.0.0.1:{port}", "--web-tiles", "none"
     ):
         yield f"http://127.0.0.1:{port}/"
 
@@ -232,6 +233,34 @@ def test_mission_by_taps_phone(open_page: Any, shots: Path) -> None:
     reset_vehicle(page)
 
 
+def test_station_embedded_in_rover_sitl(
+    browser: Any, shots: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """The station ``rover sitl`` serves itself (``--web`` on a free port, the grid only):
+    the page sees the vehicle, flies a tapped mission to its end, asks for no tile and
+    logs no console error."""
+    state = tmp_path_factory.mktemp("web-embedded")
+    gcs = f"tcpin:127.0.0.1:{free_port(kind=1)}"  # a link it must have; nobody on it
+    args = ("--gcs", gcs, "--web", "127.0.0.1:0", "--web-tiles", "none", "--speedup", "20")
+    with running_sitl(state, *args) as sitl:
+        found = [re.search(r"^\s*web:\s+(http://\S+)", line) for line in sitl.lines]
+        urls = [m.group(1) for m in found if m]
+        assert len(urls) == 1, sitl.lines
+        page = Page(browser, urls[0], LAPTOP)
+        try:
+            page.wait("() => !!window.rover.vehicleMarker")
+            assert page.page.evaluate("() => document.body.dataset.tiles") == "none"
+            fly_mission(page, shots, "embedded")
+            reset_vehicle(page)
+            asked = page.page.evaluate(
+                "() => performance.getEntriesByType('resource').map((e) => e.name)"
+            )
+            assert asked and all(url.startswith(urls[0]) for url in asked), asked  # no tiles
+            assert not page.errors, page.errors
+        finally:
+            page.close()
+
+
 MSG = "document.querySelector('.param[data-name=WP_SPEED] .msg').textContent"
 
 
@@ -347,7 +376,7 @@ def test_wrong_token_refused_and_server_lost(browser: Any, vehicle_port: int) ->
     port = free_port(kind=1)
     token = "correct-horse-battery"
     args = [f"tcp:127.0.0.1:{vehicle_port}", "--listen", f"0.0.0.0:{port}", "--web-token", token]
-    args += ["--tiles", "none"]
+    args += ["--web-tiles", "none"]
     base = f"http://127.0.0.1:{port}/"
     context = browser.new_context()
     try:
@@ -386,7 +415,7 @@ def test_ardupilot_sitl(browser: Any, shots: Path) -> None:
     port = free_port(kind=1)
     with (
         ardupilot(10, 81) as peer,
-        running_web(peer.url, "--listen", f"127.0.0.1:{port}", "--tiles", "none"),
+        running_web(peer.url, "--listen", f"127.0.0.1:{port}", "--web-tiles", "none"),
     ):
         page = Page(browser, f"http://127.0.0.1:{port}/", LAPTOP)
         try:
