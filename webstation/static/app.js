@@ -868,21 +868,35 @@
   // -- the socket ---------------------------------------------------------------------
 
   let retryMs = 500;
-  // The socket opens as the page starts, beside the config's fetch and the map's set-up:
-  // what comes before the page is drawn waits, the latest state only.
+  // The socket opens in the page's head (early.js), beside the libraries' loading and the
+  // map's set-up: what comes before the page is drawn waits, the latest state only.
   let drawn = false;
-  let early = null;
+  let earlyState = null;
   function connect() {
-    const scheme = location.protocol === "https:" ? "wss" : "ws";
-    const ws = new WebSocket(`${scheme}://${location.host}/ws`);
-    ws.onopen = () => {
+    // The first time, the socket early.js opened in the page's head, if it has not failed.
+    const early = window.roverEarlySocket;
+    window.roverEarlySocket = null;
+    let ws;
+    if (early && early.ws.readyState <= WebSocket.OPEN) ws = early.ws;
+    else {
+      const scheme = location.protocol === "https:" ? "wss" : "ws";
+      ws = new WebSocket(`${scheme}://${location.host}/ws`);
+    }
+    const opened = () => {
       rover.wsOpen = true;
+      if (early && early.openedMs !== null && !("socket" in rover.marks)) rover.marks.socket = early.openedMs;
       mark("socket");
       retryMs = 500;
       document.body.dataset.server = "open";
       $("server-banner").classList.add("hidden");
     };
-    ws.onmessage = (event) => {
+    ws.onopen = opened;
+    ws.onmessage = onMessage;
+    if (ws === (early && early.ws)) {
+      if (ws.readyState === WebSocket.OPEN) opened();
+      if (early.latest) onMessage(early.latest);
+    }
+    function onMessage(event) {
       let message;
       try {
         message = JSON.parse(event.data);
@@ -891,8 +905,8 @@
       }
       if (message.type !== "state") return;
       if (drawn) applyState(message);
-      else early = message;
-    };
+      else earlyState = message;
+    }
     ws.onclose = () => {
       rover.wsOpen = false;
       document.body.dataset.server = "lost";
@@ -972,8 +986,8 @@
     $("logs-refresh").addEventListener("click", listLogs);
     document.body.dataset.page = "loaded";
     drawn = true;
-    if (early) applyState(early);
-    early = null;
+    if (earlyState) applyState(earlyState);
+    earlyState = null;
   }
 
   document.addEventListener("DOMContentLoaded", start);
