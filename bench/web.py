@@ -103,9 +103,11 @@ class Vehicle:
 
 
 @contextlib.contextmanager
-def vehicles(tmp: Path, specs: Sequence[tuple[str, bool]]) -> Iterator[list[Vehicle]]:
+def vehicles(
+    tmp: Path, specs: Sequence[tuple[str, bool]], root: Path | None = None
+) -> Iterator[list[Vehicle]]:
     """``rover sitl`` at 1x for each (label, web on) spec, all started before any is used
-    (each runs until stopped)."""
+    (each runs until stopped); from the checkout at ``root`` when given."""
     with contextlib.ExitStack() as stack:
         found: list[Vehicle] = []
         for i, (label, web) in enumerate(specs):
@@ -114,6 +116,7 @@ def vehicles(tmp: Path, specs: Sequence[tuple[str, bool]]) -> Iterator[list[Vehi
             port = free_port(socket.SOCK_STREAM)
             web_args = ["--web", f"127.0.0.1:{port}"] if web else ["--no-web"]
             command = [
+                *(("env", f"PYTHONPATH={root}") if root is not None else ()),
                 *(sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-tlog"),
                 *("--no-board-log", "--state-dir", str(state), "--loop-stats", str(stats)),
                 *("--gcs", f"tcpin:127.0.0.1:{free_port(socket.SOCK_STREAM)}"),
@@ -173,30 +176,33 @@ def _loop_ratio(label: str, web: dict[str, float], off: dict[str, float]) -> str
     )
 
 
-def _open(browser: Any, url: str) -> tuple[Any, float]:
-    """A new page at ``url`` (its own context), once it is ready with the vehicle shown;
-    seconds it took."""
-    page = browser.new_page(viewport=LAPTOP)
+def _open(browser: Any, url: str, marks: list[dict[str, float]] | None = None) -> tuple[Any, float]:
+    """A new page at ``url`` (in its own context when ``browser`` is the browser; in the
+    context's, with its cache, when it is a context), once it is ready with the vehicle
+    shown; seconds it took. Its marks go to ``marks`` (default: the run's)."""
+    page = (
+        browser.new_page(viewport=LAPTOP) if hasattr(browser, "new_context") else browser.new_page()
+    )
     began = time.monotonic()
     page.goto(url)
     page.wait_for_function(_READY, timeout=READY_S * 1000)
     took = time.monotonic() - began
-    marks = page.evaluate(
+    marks_now = page.evaluate(
         "() => ({html: performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd,"
         " ...window.rover.marks})"
     )
-    _marks.append(marks)
+    (_marks if marks is None else marks).append(marks_now)
     return page, took
 
 
-def _marks_line() -> str:
-    """The median of each mark over every page opened so far."""
+def _marks_line(marks: Sequence[dict[str, float]] | None = None, label: str = "") -> str:
+    """The median of each mark over ``marks`` (default: every page opened so far)."""
     parts = []
     for name in MARKS:
-        values = [m[name] for m in _marks if name in m]
+        values = [m[name] for m in (_marks if marks is None else marks) if name in m]
         if values:
             parts.append(f"{name} {statistics.median(values):.0f}")
-    return "  median marks, ms since navigation: " + ", ".join(parts)
+    return f"  {label}median marks, ms since navigation: " + ", ".join(parts)
 
 
 def cost_and_freshness(browser: Any, seconds: float) -> tuple[list[str], list[float]]:
@@ -250,6 +256,45 @@ def usable_after(browser: Any, opens: int) -> list[float]:
     return times
 
 
+def usable_against(browser: Any, opens: int, roots: dict[str, Path | None]) -> list[str]:
+    """Section 3 for each checkout in ``roots`` (label: its root, None: this one), side
+    by side in one run: each open a cold page (a new browser context, nothing cached)
+    then a warm one (the same context reopened: what the browser kept), each on a
+    station gone idle first, the checkouts taking turns."""
+    with contextlib.ExitStack() as stack:
+        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-web-")))
+        found = {}
+        for label, root in roots.items():
+            (tmp / label).mkdir()
+            found[label] = stack.enter_context(vehicles(tmp / label, [(label, True)], root))[0]
+        times: dict[tuple[str, str], list[float]] = {}
+        marks: dict[tuple[str, str], list[dict[str, float]]] = {}
+        for _ in range(opens):
+            for label, vehicle in found.items():
+                assert vehicle.url is not None
+                context = browser.new_context(viewport=LAPTOP)
+                try:
+                    for kind in ("cold", "warm"):
+                        time.sleep(COLD_S)
+                        page, took = _open(
+                            context, vehicle.url, marks.setdefault((label, kind), [])
+                        )
+                        times.setdefault((label, kind), []).append(1000 * took)
+                        page.close()
+                finally:
+                    context.close()
+    lines = [f"3b. usable after opening, checkouts side by side ({_load()})"]
+    for (label, kind), values in times.items():
+        lines.append(f"  {label:>10} {kind}: {_spread(values)}")
+        lines.append("  " + _marks_line(marks[(label, kind)], f"{label} {kind} "))
+    labels = list(roots)
+    if len(labels) == 2:
+        for kind in ("cold", "warm"):
+            a, b = (statistics.median(times[(label, kind)]) for label in labels)
+            lines.append(f"  {kind}: {labels[1]} / {labels[0]} x{b / a:.2f} (median)")
+    return lines
+
+
 def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
     """Section 4: ``count`` pages on one vehicle beside one without the web."""
     specs = [("web off (--no-web)", False), (f"web on, {count} pages", True)]
@@ -296,7 +341,7 @@ def ardupilot_lag(browser: Any, seconds: float) -> str:
         running_child(
             [
                 *(sys.executable, "-m", "rover", "web", peer.url),
-                *("--listen", f"127.0.0.1:{port}", "--tiles", "none"),
+                *("--listen", f"127.0.0.1:{port}", "--web-tiles", "none"),
             ]
         ),
     ):
@@ -315,6 +360,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--ardupilot", action="store_true", help="also the lag on ArduPilot")
     parser.add_argument(
         "--sections", default="1234", help="which of sections 1-4 to run (default 1234)"
+    )
+    parser.add_argument(
+        "--against",
+        type=Path,
+        metavar="DIR",
+        help="also section 3 cold and warm, this checkout against the one at DIR, side by side",
     )
     args = parser.parse_args(argv)
     if not args.seconds >= 2 or args.pages < 1 or args.opens < 0:
@@ -337,6 +388,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     flush=True,
                 )
                 print(_marks_line(), flush=True)
+            if args.against is not None:
+                roots = {"against": args.against.resolve(), "this": None}
+                print("\n".join(usable_against(browser, args.opens, roots)), flush=True)
             if "4" in args.sections:
                 print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
             if args.ardupilot:

@@ -145,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _child(
             [
                 *(python, "-m", "rover", "web", f"tcp:127.0.0.1:{vehicle_port}"),
-                *("--listen", f"127.0.0.1:{web_port}", "--tiles", "none"),
+                *("--listen", f"127.0.0.1:{web_port}", "--web-tiles", "none"),
             ]
         ),
         sync_playwright() as p,

@@ -37,6 +37,12 @@ Security (what a hostile browser, page or network peer can do):
 - Responses carry a Content-Security-Policy (scripts and sockets from this server only;
   images also from the tile server) and ``X-Frame-Options: DENY``.
 
+The page's files (``static/``) are read, hashed and gzipped once, at construction, and
+served from memory (:func:`load_assets`, :func:`asset_response`): the page names each
+with its hash (``?v=``, :func:`versioned_page`, which also inlines the config), so those
+are kept for good (``IMMUTABLE``); the page, and a file asked for without its current
+hash, are revalidated by ETag (``REVALIDATE``). The API's answers are ``no-store``.
+
 The pure pieces (:func:`is_loopback`, :func:`origin_allowed`, :func:`host_allowed`,
 :func:`token_matches`, :func:`state_message`) are what the unit tests check.
 """
@@ -91,19 +97,27 @@ from webstation.vehicle_view import MODE_CHOICES
 
 __all__ = [
     "DEFAULT_LISTEN",
+    "IMMUTABLE",
     "MAX_BODY_BYTES",
     "MAX_SOCKETS",
     "MAX_WS_MESSAGE_BYTES",
+    "MIN_PUSH_S",
+    "REVALIDATE",
     "STATE_PERIOD_S",
     "TOKEN_COOKIE",
+    "Asset",
+    "CallLater",
     "WebStation",
+    "asset_response",
     "host_allowed",
     "is_loopback",
     "listening_socket",
+    "load_assets",
     "origin_allowed",
     "serve",
     "state_message",
     "token_matches",
+    "versioned_page",
 ]
 
 _log = logging.getLogger(__name__)
