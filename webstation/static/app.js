@@ -14,7 +14,8 @@
   const rover = {
     config: null,
     state: null,
-    stateCount: 0,
+    stateCount: 0, // states drawn
+    received: 0, // states received (several may be drawn as one, the latest)
     rows: [],
     currentSeq: null,
     lastUpload: null,
@@ -871,7 +872,14 @@
   // The socket opens in the page's head (early.js), beside the libraries' loading and the
   // map's set-up: what comes before the page is drawn waits, the latest state only.
   let drawn = false;
-  let earlyState = null;
+  let pending = null; // the state to draw at the next frame
+  let frameAsked = false;
+  function drawPending() {
+    frameAsked = false;
+    const message = pending;
+    pending = null;
+    if (message) applyState(message);
+  }
   function connect() {
     // The first time, the socket early.js opened in the page's head, if it has not failed.
     const early = window.roverEarlySocket;
@@ -904,8 +912,18 @@
         return;
       }
       if (message.type !== "state") return;
-      if (drawn) applyState(message);
-      else earlyState = message;
+      rover.received += 1;
+      // The latest state, with every log line since the last draw, is drawn at the
+      // next animation frame: at most once a frame, and not at all while the page is
+      // hidden (a background tab), which draws the latest when it is shown again.
+      if (pending) {
+        message.texts = pending.texts.concat(message.texts).slice(-300);
+      }
+      pending = message;
+      if (drawn && !frameAsked) {
+        frameAsked = true;
+        requestAnimationFrame(drawPending);
+      }
     }
     ws.onclose = () => {
       rover.wsOpen = false;
@@ -986,8 +1004,7 @@
     $("logs-refresh").addEventListener("click", listLogs);
     document.body.dataset.page = "loaded";
     drawn = true;
-    if (earlyState) applyState(earlyState);
-    earlyState = null;
+    drawPending(); // what came before the page was drawn, at once
   }
 
   document.addEventListener("DOMContentLoaded", start);
