@@ -307,25 +307,28 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
         # Each its own browser context: tabs of one context are background pages, which
         # Chromium throttles (and they would measure the browser, not the station).
         pages = [_open(browser, web.url)[0] for _ in range(count)]
-        counts0 = [p.evaluate("() => window.rover.stateCount") for p in pages]
+        both = "() => [window.rover.stateCount, window.rover.received || window.rover.stateCount]"
+        counts0 = [p.evaluate(both) for p in pages]
         began = time.monotonic()
         for v in (off, web):
             v.start_window()
         pages[0].wait_for_timeout(seconds * 1000)
         for v in (off, web):
             v.end_window()
-        counts = [p.evaluate("() => window.rover.stateCount") for p in pages]
+        counts = [p.evaluate(both) for p in pages]
         elapsed = time.monotonic() - began
         for p in pages:
             p.close()
         rows = [(v, v.stop()) for v in (off, web)]
-    rates = [(b - a) / elapsed for a, b in zip(counts0, counts, strict=True)]
+    rates = [(b[0] - a[0]) / elapsed for a, b in zip(counts0, counts, strict=True)]
+    came = [(b[1] - a[1]) / elapsed for a, b in zip(counts0, counts, strict=True)]
     return [
         f"4. {count} pages open at once on one vehicle, beside one without the web, "
         f"{seconds:g} s window ({_load()})",
         *_loop_table(rows),
         f"  states a second on each page: min {min(rates):.1f}, median "
-        f"{statistics.median(rates):.1f}, max {max(rates):.1f} (target: every one >= 10)",
+        f"{statistics.median(rates):.1f}, max {max(rates):.1f} drawn (target: every one >= 10); "
+        f"received min {min(came):.1f}, median {statistics.median(came):.1f}",
         f"  the station with {count} pages: {100 * (web.cpu_share - off.cpu_share):+6.2f} % "
         "of a core",
         _loop_ratio(f"{count} pages", rows[1][1], rows[0][1]),
