@@ -14,7 +14,8 @@
   const rover = {
     config: null,
     state: null,
-    stateCount: 0,
+    stateCount: 0, // states drawn
+    received: 0, // states received (several may be drawn as one, the latest)
     rows: [],
     currentSeq: null,
     lastUpload: null,
@@ -157,7 +158,9 @@
   function updateGridLabel() {
     const offline = tilesOnline === false ? " (map tiles unreachable)" : "";
     $("grid-label").textContent = `grid ${gridSpacingM(map.getZoom())} m${offline}`;
-    document.body.dataset.tiles = tilesOnline === null ? "unknown" : tilesOnline ? "online" : "offline";
+    // "none": the station serves no tiles (--web-tiles none), the grid is the map.
+    const none = !(rover.config && rover.config.tiles_url);
+    document.body.dataset.tiles = none ? "none" : tilesOnline === null ? "unknown" : tilesOnline ? "online" : "offline";
   }
 
   // Online tiles over the grid while they load; at the first failure the layer goes
@@ -866,21 +869,42 @@
   // -- the socket ---------------------------------------------------------------------
 
   let retryMs = 500;
-  // The socket opens as the page starts, beside the config's fetch and the map's set-up:
-  // what comes before the page is drawn waits, the latest state only.
+  // The socket opens in the page's head (early.js), beside the libraries' loading and the
+  // map's set-up: what comes before the page is drawn waits, the latest state only.
   let drawn = false;
-  let early = null;
+  let pending = null; // the state to draw at the next frame
+  let frameAsked = false;
+  function drawPending() {
+    frameAsked = false;
+    const message = pending;
+    pending = null;
+    if (message) applyState(message);
+  }
   function connect() {
-    const scheme = location.protocol === "https:" ? "wss" : "ws";
-    const ws = new WebSocket(`${scheme}://${location.host}/ws`);
-    ws.onopen = () => {
+    // The first time, the socket early.js opened in the page's head, if it has not failed.
+    const early = window.roverEarlySocket;
+    window.roverEarlySocket = null;
+    let ws;
+    if (early && early.ws.readyState <= WebSocket.OPEN) ws = early.ws;
+    else {
+      const scheme = location.protocol === "https:" ? "wss" : "ws";
+      ws = new WebSocket(`${scheme}://${location.host}/ws`);
+    }
+    const opened = () => {
       rover.wsOpen = true;
+      if (early && early.openedMs !== null && !("socket" in rover.marks)) rover.marks.socket = early.openedMs;
       mark("socket");
       retryMs = 500;
       document.body.dataset.server = "open";
       $("server-banner").classList.add("hidden");
     };
-    ws.onmessage = (event) => {
+    ws.onopen = opened;
+    ws.onmessage = onMessage;
+    if (ws === (early && early.ws)) {
+      if (ws.readyState === WebSocket.OPEN) opened();
+      if (early.latest) onMessage(early.latest);
+    }
+    function onMessage(event) {
       let message;
       try {
         message = JSON.parse(event.data);
@@ -888,9 +912,19 @@
         return;
       }
       if (message.type !== "state") return;
-      if (drawn) applyState(message);
-      else early = message;
-    };
+      rover.received += 1;
+      // The latest state, with every log line since the last draw, is drawn at the
+      // next animation frame: at most once a frame, and not at all while the page is
+      // hidden (a background tab), which draws the latest when it is shown again.
+      if (pending) {
+        message.texts = pending.texts.concat(message.texts).slice(-300);
+      }
+      pending = message;
+      if (drawn && !frameAsked) {
+        frameAsked = true;
+        requestAnimationFrame(drawPending);
+      }
+    }
     ws.onclose = () => {
       rover.wsOpen = false;
       document.body.dataset.server = "lost";
@@ -914,9 +948,9 @@
 
   async function start() {
     connect();
+    // The station's config comes inlined in the page (no request before the map).
     try {
-      const response = await fetch("/api/config", { credentials: "same-origin" });
-      rover.config = await response.json();
+      rover.config = JSON.parse($("config").textContent);
       mark("config");
     } catch (error) {
       rover.config = { modes: [], tiles_url: null };
@@ -970,8 +1004,7 @@
     $("logs-refresh").addEventListener("click", listLogs);
     document.body.dataset.page = "loaded";
     drawn = true;
-    if (early) applyState(early);
-    early = null;
+    drawPending(); // what came before the page was drawn, at once
   }
 
   document.addEventListener("DOMContentLoaded", start);
