@@ -680,6 +680,8 @@ def session_commands(s: Station) -> None:
 # -- streams -----------------------------------------------------------------------------
 
 STREAM_WINDOW_S = 6.0
+#: Simulated seconds waited after connecting before the default rates are measured.
+STREAM_SETTLE_S = 10.0
 
 
 def rates(s: Station, step: str, types: list[str] | None = None) -> None:
@@ -701,7 +703,11 @@ def rates(s: Station, step: str, types: list[str] | None = None) -> None:
 
 def session_streams(s: Station) -> None:
     """Stream rates by default, after REQUEST_DATA_STREAM, after SET_MESSAGE_INTERVAL."""
-    s.wait(2.0)
+    # Past the peer's first seconds: a peer started beside another, sped up, may still
+    # be catching up on the time its start took, and a burst of its streams would read
+    # as a faster rate on the station's clock (simulated time from the wall between the
+    # peer's time stamps).
+    s.wait(STREAM_SETTLE_S)
     rates(s, "default")
     s.send(s.conn.mav.request_data_stream_encode(1, 1, 0, 4, 1))  # all streams at 4 Hz
     s.wait(2.0)
