@@ -44,12 +44,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_command
+from bench.conformance.peers import ardupilot, ardupilot_binary, ardupilot_udp
 from bench.mavlink_common import free_port, median, pymavlink_gcs, running_child
 
 ARDUPILOT_INSTANCE = 61
@@ -356,29 +355,6 @@ def ardupilot_workdir(root: Path, name: str, data: bytes) -> Path:
     return work
 
 
-@contextlib.contextmanager
-def ardupilot_udp(work: Path, port: int) -> Iterator[None]:
-    """ArduPilot's SITL with its SERIAL0 sending to 127.0.0.1:``port`` over UDP (as
-    ``bench.mission_transfer`` runs it: the client listens, as it does for ``rover sitl``)."""
-    binary = ardupilot_binary()
-    assert binary is not None
-    command = ardupilot_command(
-        binary, ARDUPILOT_INSTANCE, 1, extra=("--serial0", f"udpclient:127.0.0.1:{port}")
-    )
-    process = subprocess.Popen(
-        command, cwd=work, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        yield
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
 def ratio_line(label: str, ours: Download, theirs: Download) -> str:
     parts = []
     if ours.kb_per_s and theirs.kb_per_s:
@@ -432,7 +408,7 @@ def run(size_mb: float, repeat: int, udp_mavproxy: bool) -> list[str]:
                         measured_at = load()
                 else:
                     udp_port = free_port()
-                    with ardupilot_udp(work, udp_port):
+                    with ardupilot_udp(work, ARDUPILOT_INSTANCE, udp_port):
                         if kind == "udp":
                             got = mavproxy_download(
                                 f"udpin:127.0.0.1:{udp_port}",

@@ -4,7 +4,7 @@ reference responder.
 Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients pymavlink,mavsdk]
 [--no-ardupilot]``.
 
-ArduPilot Rover's SITL binary (``ARDUPILOT_BINARY``, when present; ``--no-ardupilot``
+ArduPilot Rover's SITL binary (where ``bench.conformance.peers`` finds it; ``--no-ardupilot``
 leaves it out) is timed with the same pymavlink client on the same transport (its
 SERIAL0 sends UDP to the client's port, as ``rover sitl`` does), at real time (instance
 ``ARDUPILOT_INSTANCE``), next to ``rover sitl``: the first table gives both
@@ -28,9 +28,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
-import os
 import re
-import subprocess
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -38,6 +36,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from bench.conformance.peers import ardupilot_binary, ardupilot_path, ardupilot_udp
 from bench.mavlink_common import (
     GCS_COMPONENT,
     GCS_SYSTEM,
@@ -56,8 +55,6 @@ from bench.mavlink_common import (
 TARGET_RATIO = 1.5
 #: How many times faster than ArduPilot the vehicle should move a mission.
 ARDUPILOT_SPEEDUP_TARGET = 50.0
-ARDUPILOT_DIR = Path(__file__).resolve().parents[2] / "shared" / "peers" / "ardupilot"
-ARDUPILOT_BINARY = ARDUPILOT_DIR / "ardurover"
 ARDUPILOT_INSTANCE = 12  # TCP port 5760 + 10 x instance
 ARDUPILOT_BOOT_S = 60.0  # until it takes an upload (NO_SPACE while its storage starts)
 DEFAULT_HOME = (40.95585, -76.8845)  # the default scenario's
@@ -395,42 +392,6 @@ class Timing:
 
 
 @contextlib.contextmanager
-def running_ardupilot(workdir: Path, port: int) -> Iterator[None]:
-    """ArduPilot Rover's SITL in ``workdir`` at real time, its SERIAL0 sending UDP to
-    127.0.0.1:``port`` (as ``rover sitl --gcs udpout:`` does here)."""
-    command = [
-        str(ARDUPILOT_BINARY),
-        "-w",
-        "--model",
-        "rover-skid",
-        "--speedup",
-        "1",
-        "--slave",
-        "0",
-        "--defaults",
-        f"{ARDUPILOT_DIR / 'rover.parm'},{ARDUPILOT_DIR / 'rover-skid.parm'}",
-        "--sim-address=127.0.0.1",
-        f"-I{ARDUPILOT_INSTANCE}",
-        "--home",
-        f"{DEFAULT_HOME[0]},{DEFAULT_HOME[1]},140,0",
-        "--serial0",
-        f"udpclient:127.0.0.1:{port}",
-    ]
-    process = subprocess.Popen(
-        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        yield
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-@contextlib.contextmanager
 def running_target(target: TargetName, port: int, workdir: Path) -> Iterator[Child]:
     if target == "vehicle":
         command = sitl_command(workdir / "state", "--gcs", f"udpout:127.0.0.1:{port}")
@@ -486,7 +447,7 @@ def measure_ardupilot(timing: Timing, repeat: int) -> Timing:
     """ArduPilot's SITL, with the same pymavlink client on the same UDP transport."""
     port = free_port()
     client = PymavlinkClient(f"udpin:127.0.0.1:{port}")  # listening before it starts
-    with tempfile.TemporaryDirectory() as tmp, running_ardupilot(Path(tmp), port):
+    with tempfile.TemporaryDirectory() as tmp, ardupilot_udp(Path(tmp), ARDUPILOT_INSTANCE, port):
         try:
             started = time.perf_counter()
             client.connect()
@@ -508,7 +469,7 @@ def measure_ardupilot(timing: Timing, repeat: int) -> Timing:
 
 
 def ardupilot_present() -> bool:
-    return ARDUPILOT_BINARY.is_file() and os.access(ARDUPILOT_BINARY, os.X_OK)
+    return ardupilot_binary() is not None
 
 
 def run(
@@ -594,7 +555,7 @@ def main() -> None:
         clients.append("pymavlink" if name == "pymavlink" else "mavsdk")
     ardupilot = not args.no_ardupilot
     if ardupilot and not ardupilot_present():
-        print(f"ArduPilot SITL not found at {ARDUPILOT_BINARY}: measuring without it")
+        print(f"ArduPilot SITL not found at {ardupilot_path()}: measuring without it")
         ardupilot = False
     timings = run(args.items, args.repeat, clients, ardupilot=ardupilot)
     if ardupilot:

@@ -197,6 +197,26 @@ def ardupilot(
 
 
 @contextlib.contextmanager
+def ardupilot_udp(workdir: Path, instance: int, port: int, speedup: float = 1) -> Iterator[None]:
+    """ArduPilot Rover SITL in ``workdir`` with its SERIAL0 sending UDP to
+    127.0.0.1:``port`` (the client listens, as it does for ``rover sitl --gcs udpout:``);
+    nothing to wait for, so it yields at once."""
+    binary = ardupilot_binary()
+    if binary is None:
+        raise RuntimeError(f"no ArduPilot Rover SITL binary at {ardupilot_path()}")
+    command = ardupilot_command(
+        binary, instance, speedup, extra=("--serial0", f"udpclient:127.0.0.1:{port}")
+    )
+    process = subprocess.Popen(
+        command, cwd=workdir, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True
+    )
+    try:
+        yield
+    finally:
+        _stop(process, signal.SIGTERM)
+
+
+@contextlib.contextmanager
 def rover(speedup: float) -> Iterator[Peer]:
     """``rover sitl --scenario square_ideal`` with a scratch state directory, on TCP only."""
     port = free_tcp_port()
