@@ -1,34 +1,9 @@
 """The companion's end of the board link: the shell's board, over the board protocol.
 
-Theory of operation
--------------------
-:class:`BoardLink` is the :class:`~mavlink_bridge.shell.Board` the shell drives when the
-board is at the other end of a byte stream (the real board on a serial port, the
-simulated board in another process, the compiled firmware under an emulator). It is
-sans-IO: the runner hands it the bytes that arrived (:meth:`BoardLink.receive`, with
-the time they arrived) and gives it a ``send`` callable for the bytes it writes.
-
-Inbound, every frame from the board's component becomes a typed sample stamped with
-its arrival time (``firmware/PROTOCOL.md``: the board's own clock only orders its
-messages), queued until the next control cycle takes them (:meth:`samples`). The queue
-is bounded: if cycles stop taking samples, the oldest go first, counted. Frames from
-other components, and messages that cannot be samples, are counted and dropped. The
-board's HEARTBEAT tells its frame and state, its SYS_STATUS its sensors' health and
-its error counters, its STATUSTEXTs go on to the ground stations
-(:meth:`take_texts`).
-
-Outbound, every setpoint the shell applies goes out as SET_ACTUATOR_CONTROL_TARGET at
-once (the board's watchdog needs the stream, armed or not), with the companion's
-HEARTBEAT once a second. A setpoint of the wrong kind for the board's announced frame
-is still sent (the board refuses it and says so), but is announced here once, since it
-means the vehicle and the board disagree about the frame.
-
-The board's stream is logged by a :class:`BoardLog` (``logs/board-NNNN.tlog``): every
-frame that arrives on the link, as it arrived (:attr:`BoardLink.frame_tap`, which the
-shell sets), or, for a board in the same process whose typed samples never become
-MAVLink, those samples encoded as the frames the board protocol would have carried
-them in (:meth:`BoardLog.write_samples`). Either way the log holds what a real board
-would have sent, each frame stamped with the time the vehicle took it.
+:class:`BoardLink` is the :class:`~mavlink_bridge.shell.Board` for a board at the other
+end of a byte stream (sans-IO: :meth:`BoardLink.receive` in, a ``send`` callable out);
+:class:`BoardLog` writes the board's stream to ``logs/board-NNNN.tlog``. See
+docs/architecture.md (the board link).
 """
 
 from __future__ import annotations

@@ -1,60 +1,9 @@
 """MAVLink FTP (FILE_TRANSFER_PROTOCOL), read-only, sans-IO, as ArduPilot serves it.
 
-Theory of operation
--------------------
-What is served (paths as ArduPilot's SITL names them):
-
-- ``@PARAM/param.pck``: every parameter in ArduPilot's packed format (below), the file
-  QGroundControl and MAVProxy fetch for a fast parameter download; ``?withdefaults=1``
-  adds the default of each parameter whose value differs from it (QGroundControl asks
-  so), ``?start=N&count=C`` a slice, as ``AP_Filesystem_Param.cpp``;
-- ``logs/``: the state directory's logs (``mavlink_bridge.log_service.LogDirectory``),
-  listed and read as files;
-- the root (``/``, ``.`` or empty) lists ``logs``. ``@PARAM`` itself cannot be listed
-  (ArduPilot answers FileNotFound too).
-
-The protocol (https://mavlink.io/en/services/ftp.html) follows ArduPilot's single
-session (``GCS_FTP.cpp`` of the 4.7 binary, checked against it): OpenFileRO opens the one
-file of the session named in the request and answers its size (for ``param.pck`` its
-size when read 239 bytes at a time, where ArduPilot announces an estimate, 12 bytes a
-parameter, that a file with defaults can exceed); ReadFile and BurstReadFile read it
-(239 bytes a reply at most; a burst sends up to 2000 replies, consecutive sequence
-numbers, the last short one flagged ``burst_complete``, then a NAK EOF at the end of
-the file); TerminateSession and ResetSessions close it; CalcFileCRC32 answers
-ArduPilot's CRC-32 (zlib's polynomial, initial value 0, no final inversion). A request
-repeated with the sequence number of the last one is answered with the last reply
-again, unprocessed (ArduPilot's "re-request"). The NAK codes are ArduPilot's:
-
-- a request size above 239, or a path whose length is not the request size:
-  InvalidDataSize (3);
-- ReadFile / BurstReadFile with no file open, or a path that is not served:
-  FileNotFound (10); reading at or past the end: EOF (6);
-- a second OpenFileRO on the session: Fail (1), unless the file was idle for 3 s (then
-  it is closed and the new one opened, as ArduPilot: a client that vanished mid-download
-  must not lock FTP out); an open or a read naming another
-  session while a file is open and used in the last 3 s: InvalidSession (4) (after 3 s
-  idle the old session is closed and the new one takes over);
-- ``param.pck`` read with another size than its first read: FailErrno (2) errno EINVAL
-  (22): its padding depends on that size (below);
-- every write (CreateFile, WriteFile, RemoveFile, CreateDirectory, RemoveDirectory,
-  OpenFileWO, Rename): FailErrno errno EROFS (30), or FileNotFound for what does not
-  exist; TruncateFile and unknown opcodes: Fail (1), as ArduPilot. ACK and NAK
-  are never answered.
-
-Replies go to the requester (target system and component), on its link. A burst is
-paced like a log download (``log_service.Pacer``: 1.5 MB/s of the vehicle's time, in
-batches), and requests that arrive during a burst wait for its end, in order, as they
-do in ArduPilot's FTP thread (at most 32; more are dropped, as ArduPilot drops them).
-
-The packed format (``AP_Filesystem_Param.cpp``): a header of three little-endian
-uint16, magic 0x671b (0x671c with defaults), the number of parameters in the file and
-the total; then per parameter one byte ``type | flags << 4`` (type 1 INT8, 2 INT16,
-3 INT32, 4 FLOAT; flag 1: a default follows the value), one byte
-``common | (len - 1) << 4`` (the bytes of the name shared with the previous one, and
-how many follow), the rest of the name, the value (and the default), little-endian.
-Zero bytes before an entry are padding: a value must not cross a read boundary (a
-multiple of the first read's size), so an entry whose last value would straddle one is
-moved past it.
+:class:`FtpService` serves ``@PARAM/param.pck`` (:func:`pack_params`, :func:`unpack_params`)
+and the logs of :class:`~mavlink_bridge.log_service.LogDirectory`, in ArduPilot's single
+session. The paths and NAK codes are in docs/mavlink.md (logs and MAVLink FTP); the
+packed format and the pacing are in docs/architecture.md (the FTP service).
 """
 
 from __future__ import annotations

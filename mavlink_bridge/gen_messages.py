@@ -1,20 +1,9 @@
 """Generator of ``mavlink_bridge/messages.py``: typed records for the messages the vehicle uses.
 
-A tool, not part of the running vehicle: it reads pymavlink's MAVLink 2 ardupilotmega
-dialect (the message classes' ``fieldnames``, ``fieldtypes``, ``array_lengths``, units,
-enums, docstrings and constructor defaults) and prints Python source that ruff format
-leaves unchanged::
-
-    python -m mavlink_bridge.gen_messages > mavlink_bridge/messages.py
-
-A test regenerates the text and compares it with the committed file, so a pymavlink
-upgrade that changes one of these messages shows up as a failing test, not as a silent
-wire change. Like the codec, this tool may import pymavlink; nothing else may.
-
-Two traps in pymavlink's class attributes: ``fieldtypes`` is in ``fieldnames`` order (the
-XML order), but ``array_lengths`` is in ``ordered_fieldnames`` order (the wire order,
-sorted by type size); and the extension fields are marked nowhere except by having a
-default in the constructor's signature.
+A tool, not part of the running vehicle: it reads pymavlink's ardupilotmega dialect and
+prints the module (``python -m mavlink_bridge.gen_messages > mavlink_bridge/messages.py``);
+a test compares its output with the committed file. See docs/architecture.md (the message
+generator).
 """
 
 from __future__ import annotations

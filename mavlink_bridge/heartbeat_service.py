@@ -1,33 +1,9 @@
 """HEARTBEAT out (who we are, what mode, armed or not) and ground-station heartbeats in.
 
-Theory of operation
--------------------
-Outgoing. The runner hands in a :class:`VehicleIdentityState` every control cycle with
-:meth:`HeartbeatService.update`. The service broadcasts a HEARTBEAT (``Outgoing.to``
-None) at 1 Hz and, as soon as ``messages_to_send`` is next called, after any change
-of what a heartbeat would say (a mode change, arming or disarming, failsafe or
-initialising coming or going): QGroundControl confirms a mode change by watching
-heartbeats for about 1.3 s and arming for 1.5 s, so waiting for the next periodic one
-would make it report a failed command. An immediate heartbeat replaces the periodic
-one that was due: the next follows one period after it, so a change never causes a
-burst. A runner that falls behind gets one heartbeat, not a catch-up burst.
-
-The fields follow ArduPilot Rover (``Rover/GCS_Mavlink.cpp`` ``base_mode()``,
-``vehicle_system_status()``, ``Rover/mode.h``) so that every ground station treats us
-as an ArduPilot Rover: see :func:`base_mode` and :func:`system_status`. While
-initialising, the announced mode is ArduRover's INITIALISING (16), as ArduPilot does
-(it is a mode there), whatever ``state.mode`` says.
-
-Incoming. Every HEARTBEAT whose ``type`` is MAV_TYPE_GCS (6) is recorded per (system
-id, link) with the time it arrived; the FS_GCS_ENABLE failsafe asks :meth:`gcs_lost`
-about MAV_GCS_SYSID, replies can be routed with :meth:`gcs_links`. Heartbeats of any
-other type (other vehicles, cameras, companion computers, our own echoed back by a
-router) are ignored: they are not an operator, and counting them would keep the GCS
-failsafe from ever firing while a second vehicle shares the link. System id 0 is the
-broadcast address, never a sender, so such a frame is ignored as invalid.
-
-The service owns no vehicle state: it never arms, switches mode or triggers a failsafe
-itself. It reads no clock; time comes in as ``now`` (monotonic seconds).
+:class:`HeartbeatService` broadcasts a HEARTBEAT at 1 Hz and at once after a change of
+what it says (:func:`base_mode`, :func:`system_status` follow ArduPilot Rover), and
+records ground stations' heartbeats for the GCS failsafe (:meth:`HeartbeatService.gcs_lost`).
+It owns no vehicle state and reads no clock. See docs/architecture.md (the heartbeat service).
 """
 
 from __future__ import annotations

@@ -1,70 +1,9 @@
 """Log download over MAVLink (LOG_REQUEST_LIST ... LOG_REQUEST_END), sans-IO, as ArduPilot.
 
-Theory of operation
--------------------
-The state directory's logs (``logs/run-NNNN.tlog``, ``logs/board-NNNN.tlog``) are what
-the vehicle serves, through a :class:`LogFiles` port (:class:`LogDirectory` on the
-disk; the service itself never touches a file). They are listed as ArduPilot lists its
-dataflash logs: ids 1..N, oldest first, one id per file, a run's telemetry log before
-its board log (so ``run-0007`` and ``board-0007`` are neighbours), ``time_utc`` the
-file's modification time, ``size`` its size when listed. The logs of the run in
-progress are listed with what they hold on disk at that moment; a download takes the
-size when it starts (as ArduPilot does) and ends there, so a growing log downloads as
-the whole records it had.
-
-What it answers, following ``AP_Logger_MAVLinkLogTransfer.cpp``:
-
-- LOG_REQUEST_LIST(start, end): one LOG_ENTRY per id from max(start, 1) to min(end, N),
-  each with ``num_logs`` N and ``last_log_num`` that last id; with no logs, a single
-  LOG_ENTRY id 0, num_logs 0. While another link downloads: a STATUSTEXT "Log download
-  in progress" and nothing else.
-- LOG_REQUEST_DATA(id, ofs, count): LOG_DATA chunks of 90 bytes from ``ofs``, at most
-  ``count`` bytes, streamed until the log's end or ``count``; the last chunk is short
-  (``count`` < 90, zero-filled), and a request at or past the end gets one LOG_DATA with
-  count 0 (MAVProxy's end of file). An unknown id ends the transfer silently. A request
-  of the same link for the log being sent waits its turn (up to 64): MAVProxy asks for
-  up to 20 gaps at once, and ArduPilot, which drops them while it sends, serves one per
-  round of 0.7 s. A request for another log replaces the transfer; one from another
-  link gets "Log download in progress".
-- LOG_REQUEST_END: ends the transfer.
-- LOG_ERASE: erases every log except the run in progress (which the vehicle is
-  writing; ArduPilot erases all and starts a new one). See :class:`LogDirectory` for
-  how an erase is made atomic.
-- While armed, nothing of this is answered but one STATUSTEXT "Disarm for log download"
-  (ArduPilot's), and a transfer in progress pauses until disarmed.
-
-Pace: chunks are due in batches of ``batch_s`` (5 ms) worth, with :meth:`next_deadline`
-set to the next batch, and a wake later than that sends what fell due meanwhile, up to
-two batches, in one read of the port; so the control loop pays a bounded amount per wake,
-the link's send buffer is never flooded, and the pace is the one set despite late wakes.
-A request that starts a transfer of what was not sent yet gets a window at once, in the
-reply to the request (``WINDOW_CHUNKS``, 128 chunks at the ceiling's pace, in proportion
-below it; a request for what was sent, lost, gets one batch): MAVSDK
-asks for 128 chunks at a time and waits for them (QGroundControl for 512), and the
-runner's next wake after a request may be the next cycle, 20 ms later, so with a first
-batch alone the rest of each of MAVSDK's requests waited for it. It is no more than the
-two batches of a late wake at the ceiling.
-
-The rate (of the vehicle's time) follows the client: a link's download of a
-log starts at ``rate_bytes_per_s`` (on a stream link, TCP or serial, what the link's
-buffer cannot take comes back as a re-request) or at 500 kB/s on a datagram link
-(``udpin:``, ``udpout:``), doubles with each request for what follows the last one (a
-client asking chunk by chunk, as MAVSDK and QGroundControl do, keeps up), up to
-``rate_bytes_per_s`` (1.5 MB/s: what ArduPilot's SITL allows, 40 chunks per 400 Hz GCS
-update), and halves, down to 50 kB/s, when a request asks again for what was sent (it
-was lost: on a datagram link nothing else says the client cannot keep up). It halves
-once per loss: not again within half a second, nor for what was sent before the last
-halving (MAVProxy, which asks for a whole log at once, learns of its losses only when
-the stream ends and asks for them 20 gaps at a time every 0.7 s; halving at each of its
-rounds once took a download down to 50 kB/s for the rest).
-
-Going back: a full round of such gap requests (20, less than ``ROUND_S`` apart) whose
-gaps lie closer together than the pace sends in 0.7 s says the client lost much of the
-stream, and that its next rounds would take longer than sending it all again: after
-those gaps, everything from the last of them to the highest offset sent goes again, at
-the pace now halved (a client that writes each chunk at its offset, as MAVProxy does,
-takes the copies of what it has). What is asked for again of that goes back the same
-way, at half that pace. A client that loses little, or sparse gaps, gets only its gaps.
+:class:`LogService` serves the state directory's logs through a :class:`LogFiles` port
+(:class:`LogDirectory` on the disk) at the pace a :class:`Pacer` sets. What it answers is
+in docs/mavlink.md (logs and MAVLink FTP); the pace, the window and the resend after a
+full round of gaps are in docs/architecture.md (the log service).
 """
 
 from __future__ import annotations

@@ -1,30 +1,8 @@
 """What ``rover monitor`` shows: one vehicle's telemetry folded into lines of text, sans-IO.
 
-Theory of operation
--------------------
-:class:`MonitorState` watches one vehicle: the system chosen by ``sysid``, or else the
-first system whose component 1 sends a HEARTBEAT that names a vehicle (pymavlink's
-``probably_vehicle_heartbeat``: not a ground station, gimbal, ADS-B receiver or
-onboard controller, and an autopilot other than INVALID). Only that system's
-component 1 is listened to; frames from anyone else are counted (``ignored``).
-
-Each message it knows replaces what the view shows for it: HEARTBEAT (link, mode,
-armed), GLOBAL_POSITION_INT, GPS_RAW_INT, EKF_STATUS_REPORT, SYS_STATUS and
-BATTERY_STATUS (battery), MISSION_CURRENT and NAV_CONTROLLER_OUTPUT (waypoint),
-VFR_HUD (speed), DISTANCE_SENSOR (one reading kept per orientation) and STATUSTEXT
-(the last few, chunks joined). A message with a value no vehicle can mean (NaN, a
-latitude past 90°, an orientation the ring does not have) is dropped and counted
-(``dropped``); the view keeps what it had. MAVLink's "unknown" markers (UINT16_MAX
-volts, -1 %, 255 satellites) show as unknown, not as numbers.
-
-:meth:`MonitorState.render` turns the state into lines for a terminal; anything never
-received shows "—". The link is OK until ``LINK_LOST_S`` (3 s, MAVSDK's timeout) pass
-without a heartbeat, then "LINK LOST — no heartbeat for 4.2 s", and OK again with the
-next one. Mode numbers are ArduRover's (docs/mavlink.md, Identity); one the table does
-not know is shown as its number. Text from the vehicle is reduced to printable ASCII
-so that it cannot move the cursor of the terminal it is shown on.
-
-The module reads no clock (time is ``now``, monotonic seconds) and does no I/O.
+:class:`MonitorState` follows one vehicle's messages and :meth:`MonitorState.render` turns
+them into lines for a terminal. It reads no clock (time is ``now``) and does no I/O.
+Which vehicle it follows and what it shows are in docs/architecture.md (the monitor).
 """
 
 from __future__ import annotations

@@ -1,30 +1,8 @@
-"""Parameter files: the store's values as one JSON object ``{name: value}``.
+"""Parameter files: the store's values as one JSON object ``{name: value}``, and ``.parm`` files.
 
-Theory of operation
--------------------
-:func:`save_params` writes every parameter, sorted by name, one per line, so the file
-is complete (it does not depend on the defaults of the firmware that reads it) and
-diffs well; integer parameters are written as JSON integers. The write is atomic
-(:func:`autopilot.storage.atomic_write_text`): after a crash the file holds the old
-values or the new ones.
-
-:func:`load_params` applies each entry through the store's checks, one by one. An entry
-the store does not know (a firmware update may retire a name) or refuses (out of
-range, not a number) is skipped with a warning and the others still load; nothing
-there raises. A missing file loads nothing. A file that cannot be read (read through
-:mod:`autopilot.files`: a device, a FIFO or one above its size limit is refused without
-reading it), is not UTF-8 or is not a JSON object raises ``ValueError`` naming the
-file, and the store is left untouched: the caller decides whether to run on defaults.
-
-:func:`read_parm` reads ArduPilot's ``.parm`` format (what ``rover tune``, MAVProxy's
-``param save`` and Mission Planner write, and what ArduPilot's SITL takes with
-``--defaults``): one ``NAME VALUE`` per line, the two separated by spaces, a tab or a
-comma, ``#`` starting a comment. :func:`read_parm_files` checks such files' values
-against a store; ``rover sitl --param-file`` and ``rover run --param-file`` set them
-over the stored values at start and store them, as a ground station's ``param load``
-does. A name the store does not know (a dump of another firmware's parameters) is
-skipped with a warning; a malformed line, a value the store refuses, or an unreadable
-file raises :class:`ParmFileError` naming the file and line.
+:func:`save_params` and :func:`load_params` keep ``params.json``; :func:`read_parm` and
+:func:`read_parm_files` read ArduPilot's ``.parm`` format for ``--param-file``. What each
+accepts and refuses is in docs/architecture.md (parameter files).
 """
 
 from __future__ import annotations

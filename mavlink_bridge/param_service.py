@@ -1,50 +1,9 @@
 """The MAVLink parameter protocol over a :class:`ParameterStore`, sans-IO.
 
-Theory of operation
--------------------
-This service owns the wire side of parameters and nothing else: the store owns the
-values and checks every set; the runner owns links, clocks and files. It answers:
-
-- PARAM_REQUEST_LIST: every parameter once, in index order, on the link that asked.
-  Each link has its own stream, paced at most ``burst`` PARAM_VALUEs per
-  ``interval_s``: the first burst is due at once, the next ``interval_s`` after a burst
-  went out (``next_deadline`` says when; ``messages_to_send(now)`` emits what is due,
-  so ``on_timer`` has nothing to do). A new LIST on a link restarts that link's stream
-  from index 0 (QGroundControl repeats LIST every 5 s until the first reply).
-- PARAM_REQUEST_READ by name (index -1) or by index: one PARAM_VALUE, with the real
-  index, on the link that asked.
-- PARAM_SET: the store gets the value (stored first, see below), and a PARAM_VALUE
-  with whatever the store holds afterwards goes to every link (``Outgoing.to`` None),
-  changed, unchanged or refused, as ArduPilot does: without the echo QGroundControl
-  reports "Parameter write failed" and MAVProxy retries. The incoming ``param_type``
-  is ignored; each parameter has one type.
-
-Invariants: ``param_count`` is always N, the number of parameters, fixed at
-construction, and indices are 0...N-1 (ground stations never finish loading if the
-count changes or an index is missing). Encoding is ArduPilot's C-cast: ``param_value``
-is the float32 nearest the stored number (integers exact up to 2**24), ``param_type``
-the parameter's own MAV_PARAM_TYPE. Names match exactly (ArduPilot's are upper case);
-trailing NULs are stripped.
-
-A PARAM_SET value arrives as a float32, so a REAL32 value typed as 0.1 arrives as
-0.100000001490116... and would fail a range whose bound is 0.1. The service therefore
-passes the store the shortest decimal that has the same float32 (0.1): what the user
-typed, whose float32 is exactly what was sent. A fraction for an integer type is refused
-by the store ("FS_ACTION: 0.5 is not an integer"), the echo carrying the old value.
-
-Unknown names and indices get no PARAM_VALUE (the protocol says nothing is sent), but
-a STATUSTEXT warning on the link that asked, as does a refused value (the store's
-reason, in STATUSTEXT chunks when longer than 50 characters). Frames addressed to another system or
-component are ignored and counted apart from refusals (:class:`ParamStats`).
-
-A change is stored before it is acknowledged: with :attr:`ParamService.persist` set
-(the vehicle's storage port), a set that changes a value puts it in the store, stores
-the store, and only then queues the echo. When storing fails
-(:class:`~autopilot.storage.StorageError`) the old value goes back into the store, a
-STATUSTEXT error says so ("WP_RADIUS not stored: Read-only file system") and the
-echo carries the old value: what the ground station is told is what a restart loads.
-:meth:`ParamService.take_changed` says a value changed (the vehicle applies it). It
-must never import pymavlink or do I/O itself.
+:class:`ParamService` answers PARAM_REQUEST_LIST (paced per link), PARAM_REQUEST_READ and
+PARAM_SET (stored before it is echoed, to every link); the store owns the values and
+checks every set. Its invariants, the float32 rounding of a set and the storage order
+are in docs/architecture.md (the parameter service).
 """
 
 from __future__ import annotations

@@ -1,44 +1,9 @@
-"""MAVLink routing between channels, as ArduPilot's ``GCS_MAVLink/MAVLink_routing.cpp``.
+"""MAVLink routing between channels, as ArduPilot's ``MAVLink_routing.cpp``.
 
-Theory of operation
--------------------
-The vehicle sits between several channels (ground stations on UDP, TCP and radio, a
-companion component on another link). For every decoded frame the runner asks
-:meth:`Router.route`, which answers whether the services should see the frame
-(``for_us``) and on which other channels to resend ``frame.raw`` unchanged.
-
-Learning. Every frame teaches a route: its (src_system, src_component) is reachable on
-the channel it came in on. Routes are kept least recently heard first and capped at
-``max_routes``; the oldest is forgotten first. :meth:`forget` drops a channel's routes
-when the channel goes away.
-
-Addressing. A message with a ``target_system`` field (read from the record, and
-``target_component`` when it has one) is addressed; one without, or with target system
-0, is a broadcast. Then:
-
-- broadcast: for us, and forwarded to every other channel on which anything was heard
-  or which is marked always-forward (a udpout to a ground station not yet heard from),
-  except channels where the sender itself was also heard (a ground station connected
-  twice must not hear itself; ArduPilot's heartbeat rule). With target system 0 and a
-  target component other than 0 and ours, it is forwarded but not for us.
-- our system and our component: for us only; nothing to forward.
-- our system and component 0 (or no component field): for us, and also for the other
-  components of our system, so forwarded to the channels where they were heard.
-- another system S (or our system with another component C): forwarded to the
-  channels where (S, C) was heard (any component of S when C is 0 or absent). If C of
-  another system was never heard but S was, to the channels of S (ArduPilot's rule
-  2c: another system's components may sit behind its own router, unheard by us); our
-  own components are heard directly, so there is no such fallback for our system.
-  With no route at all the frame is dropped and counted ``unroutable``.
-
-Never back to the channel a frame came in on. Dropped and counted: our own frames
-looped back (our system *and* component as source: other components of our system
-share our system id and are routed like anyone else), frames from system 0 (the
-broadcast address is not a sender), and target ids outside 0...255. A frame that should
-be forwarded but has no ``raw`` bytes is not forwarded (``no_raw``).
-
-The router is pure: no I/O, no clock; it never changes a frame. Only frames the codec
-decodes reach it, so messages outside ``mavlink_bridge.messages`` are not forwarded.
+:meth:`Router.route` tells, for each decoded frame, whether the services should see it
+and on which other channels to resend it unchanged; routes are learnt from every frame
+and :meth:`Router.forget` drops a channel's. Pure: no I/O, no clock. The rules are in
+docs/architecture.md (the router).
 """
 
 from __future__ import annotations

@@ -1,44 +1,10 @@
 """The shell around the vehicle node: bytes in and out per link, the board, the logs.
 
-Theory of operation
--------------------
-Both runners, the real-time one (asyncio, sockets) and the lockstep one (simulated
-time, in-memory links), drive one :class:`Shell`, so they cannot behave differently.
-The shell owns what is per link and what touches files, and nothing that touches a
-socket or a clock:
-
-- a :class:`~mavlink_bridge.codec.Codec` per link (the parse buffer and the outgoing
-  sequence number belong to a link), and the :class:`~mavlink_bridge.router.Router`
-  that forwards frames between links (a second ground station sees the first one's
-  heartbeats, a companion component behind us can be reached);
-- the control cycle: the board's samples go to the node, the node's setpoint to the
-  board;
-- every frame in and out to the ``.tlog``; the state directory is the node's storage
-  port (:meth:`VehicleNode.use_storage`): parameters and plans are stored by the
-  services themselves, before a change is acknowledged (atomic writes, see
-  ``mavlink_bridge.state_dir``), so nothing is left to save after a frame;
-- the board's stream to the board log (:class:`~mavlink_bridge.board_link.BoardLog`),
-  on the same clock as the ``.tlog``: a board on a link
-  (:class:`~mavlink_bridge.board_link.BoardLink`) has every frame logged as it
-  arrives; an in-process board has the samples of each cycle encoded as the board
-  protocol's frames before the node takes them. A log the file system refuses is
-  announced and closed; the vehicle carries on without it;
-- MAVLink 2 signing (``mavlink_bridge.signing``), when a key is set: every link here
-  is a ground station's (the board has its own protocol and link, and is never
-  signed), so every frame that arrives on any of them must verify, or it is dropped
-  before the router, the log and the node see it. Each refusal is counted, and
-  announced once per link and kind ("Signing: unsigned message refused on link ...",
-  a STATUSTEXT to every link); every frame we send is signed, with one link id per
-  link. SETUP_SIGNING is handled here too (see :meth:`Shell.handle_setup_signing`),
-  as it changes what the shell does to every frame: only on a trusted link (the
-  runner says which, :meth:`Shell.set_trusted_links`), stored before it is used.
-
-The runner calls :meth:`Shell.data_in` with whatever bytes a link delivered,
-:meth:`Shell.cycle` at the control rate, and :meth:`Shell.timer` at
-:meth:`Shell.next_deadline`; each of them sends what the node has to say through the
-``send`` callable the runner gave (which must never block). ``now`` is the vehicle's
-monotonic time in seconds; ``unix_time_us`` turns it into the wall-clock stamp that
-tlog records carry.
+Both runners drive one :class:`Shell` (:meth:`Shell.data_in`, :meth:`Shell.cycle`,
+:meth:`Shell.timer` at :meth:`Shell.next_deadline`): it owns a codec per link, the
+router, the control cycle between the :class:`Board` and the node, the logs, the storage
+port and signing, and nothing that touches a socket or a clock. See docs/architecture.md
+(the shell).
 """
 
 from __future__ import annotations

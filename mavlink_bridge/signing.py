@@ -1,48 +1,10 @@
 """MAVLink 2 message signing: the key, our timestamps, and the check of incoming frames.
 
-Theory of operation
--------------------
-This module owns the signing state of one vehicle (https://mavlink.io/en/guide/
-message_signing.html) and nothing that touches a socket or a clock. A signed frame
-carries, after its checksum, 13 bytes: the sender's link id (1 byte), a timestamp
-(6 bytes, little endian, in 10 microsecond units since 2015-01-01 00:00 GMT) and the
-first 6 bytes of SHA-256(secret key + the frame from its start marker through the
-checksum + link id + timestamp). The start marker's frame has incompatibility flag
-0x01 set, and the checksum covers that flag.
-
-Our timestamps. One counter for every link (as ArduPilot and the MAVLink C library
-keep one per vehicle): each signed frame takes the current value and the counter
-steps by one. It never goes back: the shell feeds it the wall clock with
-:meth:`Signing.observe_clock` (a clock behind the counter is ignored), a correctly
-signed incoming frame with a later timestamp moves it forward (the spec's rule, so
-that our next frames are never older than what a peer has already seen), and a
-SETUP_SIGNING's initial timestamp can only move it forward. The stored timestamp is
-the floor at start, for a companion computer that boots without a clock.
-
-Incoming frames (:meth:`Signing.verify`), in the MAVLink C library's order
-(``mavlink_signature_check``): an unsigned frame (MAVLink 1, or MAVLink 2 without
-the flag) is refused; then the signature, which must match; then the timestamp, per
-stream, a stream being (source system, source component, link id): a known stream's
-timestamp must be strictly greater than the last one accepted on it (a replayed or
-reordered frame is refused), and a new stream is accepted only if its timestamp is
-not more than one minute (6,000,000 units) older than ours. The signature is checked
-first so that a forged frame can neither create a stream nor move a stream's
-timestamp (pymavlink records the stream before checking, which lets a forger lock a
-stream out). Streams are kept up to :data:`MAX_STREAMS`; beyond that the stream heard
-least recently is forgotten (the C library refuses new streams instead, which would
-lock out a ground station that reconnects under new link ids until a reboot; only a
-key holder can create streams, so forgetting one gives a stranger nothing).
-
-Keys. 32 bytes; all zeros means "signing off" (ArduPilot's rule for SETUP_SIGNING).
-:func:`key_from_text` reads 64 hex digits as the key itself and anything else as a
-passphrase hashed with SHA-256, exactly as MAVProxy's ``signing setup`` and ``signing
-key`` do, so one passphrase works on both ends (:func:`key_from_passphrase` always
-hashes). :func:`load_stored` and :func:`save_stored` keep the key and the timestamp in
-``signing.json`` in the state directory, written atomically and readable by its owner
-only. Loading is strict: the file is read through :mod:`autopilot.files` (a regular
-file, bounded), and anything but what :func:`save_stored` writes is a one-line
-:class:`SigningError` naming the file and the fault, never a guess (a wrong key would
-lock every station out). :func:`key_fingerprint` names a key without showing it.
+:class:`Signing` holds one vehicle's key, timestamp counter and streams and checks each
+incoming frame (:meth:`Signing.verify`); :func:`key_from_text`, :func:`key_fingerprint`,
+:func:`load_stored` and :func:`save_stored` read, name and keep the key in
+``signing.json``. What signing does on the wire is in docs/mavlink.md (signing and the
+allowlist); how it is built is in docs/architecture.md (signing).
 """
 
 from __future__ import annotations

@@ -1,52 +1,10 @@
 """The vehicle's state directory: parameters, the three plans and the telemetry logs.
 
-Theory of operation
--------------------
-Everything a vehicle must remember across a restart lives in one directory::
-
-    params.json        every parameter value (mavlink_bridge.param_file)
-    mission.waypoints  the mission, fence and rally plans, as QGC WPL 110 text
-    fence.waypoints
-    rally.waypoints
-    lock               held (flock) by the process that uses the directory; its PID
-    logs/              per run NNNN: run-NNNN.tlog, every frame to and from the ground
-                       stations, and board-NNNN.tlog, the board's stream
-                       (mavlink_bridge.tlog, mavlink_bridge.board_link.BoardLog)
-
-Every write is atomic (temporary file, fsync, rename; ``autopilot.storage``), so a
-crash or a power cut at any instant leaves the old or the new version of a file,
-never a torn one; what it may leave is the temporary file of the write it cut short,
-which :meth:`StateDir.remove_stale_temporaries` deletes when the vehicle starts.
-Reading is forgiving where it can be and loud where it must be: a missing file is the
-empty default, but a file that exists and cannot be parsed is an error that names it
-(starting with an empty mission when the stored one is unreadable would silently lose
-it). The default directory follows the XDG base directory
-convention: ``$XDG_STATE_HOME/rover`` or ``~/.local/state/rover``.
-
-One process at a time (:class:`StateDir` takes the lock): two vehicles on one
-directory would each overwrite what the other acknowledged. The lock is an exclusive
-``flock`` on ``lock``, held from the opening to :meth:`StateDir.close` (or the
-process's end: the kernel releases it on any death, ``kill -9`` included, so a stale
-lock cannot exist; the PID written in the file is only there to name the holder). A
-second process gets ``StateError("state directory DIR in use by PID N")``. Within one
-process the lock is shared: opening the directory again (a reboot's rebuild, a test
-that restarts a simulated vehicle) takes a reference to the same lock. What only
-reads (a bench looking at the files, a ``show`` command) opens with ``lock=False``;
-such a StateDir refuses to store anything.
-
-Storing is the vehicle's :class:`~autopilot.storage.StoragePort`: :meth:`StateDir.store_params`
-and :meth:`StateDir.store_plan` return once the file is durable, or raise
-:class:`~autopilot.storage.StorageError`. For tests and the storage-fault bench, where
-permissions cannot make writes fail (root ignores them), the environment variable
-``ROVER_STORAGE_FAULT_FILE`` may name a file: while it exists every store fails as
-the disk would (a test-only hook; nothing else reads it).
-
-The two logs of one run share its number (:meth:`StateDir.next_log_number`: one more
-than the highest of either kind), so ``run-0007.tlog`` and ``board-0007.tlog`` are the
-same run even when one of them was turned off in earlier runs. Those numbered from
-:attr:`StateDir.first_own_log_number` on were made by the process holding the lock;
-ground stations download the others and may erase them
-(``mavlink_bridge.log_service``).
+:class:`StateDir` owns the directory's files and its lock, and is the vehicle's
+:class:`~autopilot.storage.StoragePort` (:meth:`StateDir.store_params`,
+:meth:`StateDir.store_plan`); :func:`default_state_dir` is the XDG default. The layout,
+the lock and the log numbering are in docs/architecture.md (the state directory) and docs/mavlink.md
+(state and logs).
 """
 
 from __future__ import annotations

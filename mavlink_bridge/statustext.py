@@ -1,27 +1,8 @@
 """STATUSTEXT out: a line of text for the pilot, in one message or in MAVLink 2 chunks.
 
-Theory of operation
--------------------
-STATUSTEXT carries at most 50 characters. MAVLink 2 added ``id`` and ``chunk_seq``
-so that a longer text can travel as several messages: every chunk of one text shares
-a non-zero ``id``, ``chunk_seq`` counts 0, 1, 2, ... and a receiver (MAVProxy,
-QGroundControl) joins them, recognising the last chunk as the one shorter than 50
-characters (a NUL in the field ends it). ``id`` 0 means "the only chunk, show it
-now". So:
-
-- a text of up to 50 characters is one message with ``id`` 0, ``chunk_seq`` 0;
-- a longer one is cut into 50-character chunks that share ``chunk_id`` (1...65535,
-  which the caller increments per text: :class:`StatusTextSender` does);
-- a text whose length is an exact multiple of 50 ends with a full chunk and nothing
-  after it: no empty terminating chunk is sent. A receiver then cannot tell that
-  the last chunk was the last and shows the text when its reassembly times out
-  (MAVProxy does), which is why texts are best kept off exact multiples of 50.
-
-Text is made safe for the wire first: every character outside printable ASCII
-(space to ``~``: control characters, NUL, tab, newline, anything non-ASCII) becomes
-``?``, and the whole is cut at :data:`MAX_TEXT_CHARS` (200, four chunks: a message
-for a pilot, not a log; receivers that keep a few pending texts per sender are not
-flooded). Everything here is pure; nothing is sent.
+:func:`statustext_messages` cuts a text into 50-character chunks, :class:`StatusTextSender`
+numbers the texts, :func:`ascii_safe` makes a text safe for the wire. Pure; nothing is
+sent. The chunking rules are in docs/architecture.md (STATUSTEXT).
 """
 
 from __future__ import annotations

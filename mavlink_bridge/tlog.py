@@ -1,22 +1,8 @@
 """Telemetry logs: every MAVLink frame in and out, in the ``.tlog`` format.
 
-Theory of operation
--------------------
-A ``.tlog`` is the raw byte stream of MAVLink frames, each preceded by the time it was
-seen as an 8-byte big-endian count of microseconds since the Unix epoch. That is what
-QGroundControl and MAVProxy write and what pymavlink's ``mavlogdump.py``, MAVExplorer
-and QGroundControl's replay read.
-
-:class:`TlogWriter` keeps the records in memory and hands them to the operating system
-in whole records only: once the oldest record kept is ``flush_interval_us`` (0.25 s)
-older than the newest, when more than ``buffer_limit_bytes`` are kept, and on
-:meth:`flush` and :meth:`close`. Logging costs the control loop a few system calls a
-second, and the writer needs no clock of its own (the records' stamps are its clock). A
-process killed at any instant (``kill -9``) therefore leaves a file of whole records
-that ends at most about a quarter of a second before the kill; only a power cut, which
-may lose what the kernel had not written yet, can leave a torn last record, which
-:func:`read_tlog` ignores. (A buffered file object would write in 8 KiB blocks,
-cutting a record in two at every block, and keep up to 8 KiB of records however old.)
+:class:`TlogWriter` writes whole records, batched a quarter of a second at a time;
+:func:`read_tlog` and :func:`scan_tlog` read them back, ignoring a torn last record. The
+format and the batching are in docs/architecture.md (telemetry logs).
 """
 
 from __future__ import annotations
