@@ -1,32 +1,9 @@
 """The geofence: inclusion and exclusion polygons and circles, from a fence plan.
 
-Theory of operation
--------------------
-A fence plan is a list of mission items (MAVLink's mission type 1) using the
-fence commands of common.xml, as ArduPilot's ``AC_PolyFence_loader`` reads
-them:
-
-- NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001) and _EXCLUSION (5002): one vertex
-  each, param1 = the number of vertices of its polygon. Consecutive vertices of
-  one kind form polygons of that many vertices, one after the other; a polygon
-  whose items do not all state its vertex count, that ends early, or that has
-  fewer than three vertices is refused.
-- NAV_FENCE_CIRCLE_INCLUSION (5003) and _EXCLUSION (5004): param1 = radius (m).
-- NAV_FENCE_RETURN_POINT (5000): where a breached plane would return to; kept
-  here only to be reported (a rover's breach action goes home). At most one.
-
-Every item needs a global frame and a position on the Earth. A refusal is a
-:class:`~autopilot.mission.MissionError` naming the item and the field at
-fault, so the mission protocol can answer with the right result code.
-
-The fence holds the zones in the vehicle's local NED frame. A point is inside
-the fence (:meth:`Fence.breach` returns ``None``) when it is inside every
-inclusion zone and outside every exclusion zone, as in ArduPilot. The margin
-moves every boundary inwards, towards the allowed area: within ``margin_m`` of
-leaving an inclusion zone or of entering an exclusion zone counts as a breach,
-so the vehicle is stopped before it crosses the fence itself. Polygons may be
-concave (and even self-intersecting: the even-odd rule decides inside). The
-module is pure geometry: no clock, no vehicle state.
+:class:`Fence` reads a fence plan's items (refusing a bad one with a
+:class:`~autopilot.mission.MissionError` naming the item and field), holds its zones in
+the local NED frame, and answers :meth:`Fence.breach`. Pure geometry: no clock, no
+vehicle state. The items, the margin and the inside rule are in docs/architecture.md (the geofence).
 """
 
 from __future__ import annotations

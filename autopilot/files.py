@@ -1,21 +1,9 @@
 """The one way the project reads a file a user names: regular files of a bounded size.
 
-Theory of operation
--------------------
-Every file the project reads (missions, plans, scenarios, fences, parameter files,
-the signing key, firmware images, recordings and logs to replay, campaign files) goes
-through :func:`read_bytes` or :func:`read_text`; one too large to hold whole (a CSV
-recording) is streamed from :func:`open_text`; a file a library opens itself (a ROS
-bag) goes through :func:`check_file` first. Each kind of file has its limit in
-:data:`LIMITS`, so that ``/dev/zero``, a FIFO, a directory or a 20 GB file named by
-mistake is refused at once with one line instead of filling the memory or blocking
-the process.
-
-Invariants: a file is opened without blocking (``O_NONBLOCK``: a FIFO with no writer
-would otherwise hang the open), checked to be a regular file on the open descriptor
-(no race between a ``stat`` and the ``open``), and never read beyond its limit plus one
-byte, even if it grows while it is read. Every refusal is a :class:`FileLoadError`
-whose text is ``"<path>: <reason>"``, fit to be printed as the one line a user sees.
+:func:`read_bytes`, :func:`read_text` and :func:`open_text` (streamed) read a file of one
+of the kinds in :data:`LIMITS`, and :func:`check_file` checks one a library opens; each
+refusal is a one-line :class:`FileLoadError`. See docs/architecture.md (reading a file a
+user names).
 """
 
 from __future__ import annotations

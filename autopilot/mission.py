@@ -1,19 +1,9 @@
 """Mission items and the mission list.
 
-Theory of operation
--------------------
-A mission is an immutable tuple of :class:`MissionItem`, numbered by their
-position. As in ArduPilot, item 0 is the home slot: whatever is stored there
-only describes home and is never executed. Items carry MAVLink's own numbers
-for commands and frames so that the wire services, the file importers and the
-executor speak one vocabulary; the scaled integers of the wire (degE7, mm) do
-not live here: for the global frames ``x``/``y`` are latitude and longitude in
-degrees and ``z`` is altitude in metres.
-
-This module owns validation (:func:`validate_item`): anything stored in a
-:class:`Mission` has finite numbers, a supported frame and coordinates that
-are on the Earth. Commands the executor does not know are kept (so that a
-download returns what was uploaded) and skipped at run time.
+:class:`MissionItem` and :class:`Mission` (item 0 the home slot) speak MAVLink's own
+command and frame numbers (:class:`MavCmd`, :class:`MavFrame`); :func:`validate_item`
+is the one validation every stored item passes, raising :class:`MissionError`. See
+docs/architecture.md (mission items).
 """
 
 from __future__ import annotations

@@ -1,27 +1,9 @@
 """Mission files: QGroundControl ``.plan`` (JSON) and ``QGC WPL 110`` text.
 
-Theory of operation
--------------------
-This module owns the translation between mission files and :class:`Mission`;
-it owns no state. The parsers are pure functions of the text (plus a
-``source`` name used only in messages) and either return a complete,
-validated :class:`Mission` or raise :class:`MissionFileError`: nothing is
-ever half loaded. Every item goes through :meth:`Mission.from_items`, so a
-file can never smuggle in an item the uplink would refuse.
-
-Numbering follows the mission, not the file: item 0 is home and the first
-entry of a plan's ``mission.items`` is item 1, which is also how
-QGroundControl numbers its list. A plan's DO_JUMP names its target by
-``doJumpId``; it is translated to the target's item index on reading, and on
-writing ``doJumpId`` is the index, so the two agree. WPL lines carry the index
-themselves (``seq``) and must count 0, 1, 2, ... ; errors name the 1-based line.
-
-A ``.plan`` describes home only by ``plannedHomePosition``: writing one keeps
-the latitude, longitude and altitude of item 0 and reading gives
-:func:`home_item` back. JSON has no NaN, so NaN is written as null; a null in
-the latitude, longitude or altitude of an item that has no position reads as
-0, as QGroundControl's editor shows it. Geofence and rally points in a plan
-are not missions and are ignored.
+:func:`read_mission_file`, :func:`parse_plan` and :func:`parse_wpl` return a complete,
+validated :class:`~autopilot.mission.Mission` or raise :class:`MissionFileError`;
+:func:`write_mission_file`, :func:`format_plan` and :func:`format_wpl` write one. The
+numbering, ``doJumpId`` and home are in docs/architecture.md (mission files).
 """
 
 from __future__ import annotations

@@ -1,27 +1,10 @@
 """Parameters: one declarative table per component, and a store that checks every set.
 
-Theory of operation
--------------------
-A :class:`ParamSpec` states a parameter once: name (ArduPilot's where the
-meaning matches, at most 16 characters), type, default, units, range and
-description. Components declare a tuple of specs; :class:`ParameterStore`
-holds the values of a fixed list of specs (the list never changes after start,
-as ground stations require) and refuses a value that is not a number, out of
-range, or not representable in the parameter's type. A value with a fraction for
-an integer type is refused ("FS_ACTION: 0.5 is not an integer"): ArduPilot's C cast
-truncates it (its SITL stores 0.5 as 0 and 1.7 as 1, without a word), a change
-the user did not ask for; ground stations send integer types exactly.
-
-A *fixed* parameter describes the vehicle rather than configuring it (its frame,
-how its battery is measured, a check it always runs): its range is its default,
-and a set of any other value is refused with the spec's stated reason. Sets of the
-value it already holds succeed, so a ground station that writes back what it read
-sees no error.
-
-Ground stations built for ArduPilot read more than this vehicle uses: QGroundControl's
-Rover setup pages report "missing parameters" and break without them. Those live in
-:data:`GCS_COMPAT_PARAMS` with ArduPilot Rover 4.5's names, types, defaults and
-units, and a description that says plainly whether they do anything here.
+A :class:`ParamSpec` states a parameter once; :class:`ParameterStore` holds the values of
+a fixed list of specs and refuses, with :class:`ParameterError`, a value it cannot take.
+:data:`GCS_COMPAT_PARAMS` are the ArduPilot Rover parameters ground stations expect.
+What a set may be refused for, and fixed parameters, are in docs/architecture.md
+(parameters and the store); the list is docs/parameters.md.
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """Pose from the sensors: a complementary filter over GPS, gyro, compass and odometry.
 
-Theory of operation
--------------------
-This is the seed report's fallback ("at least a complementary filter"), the
-pose source until a full EKF is selected. Between GPS fixes the pose is dead
-reckoned: yaw integrates the gyro, position integrates the wheel odometry's
-travelled distance along the mid-step yaw. Each compass sample pulls yaw
-towards the magnetic heading by a fixed fraction, and each GPS fix pulls the
-position towards the fix by a fixed fraction: low-pass for the absolute
-sensors, high-pass for the relative ones.
-
-Optionally (``SEED_HDG_KF``) the heading comes from the seed report's
-angle/bias Kalman filter instead (:mod:`autopilot.seed_kalman`).
-
-The origin of the local frame is fixed by the caller (home). Samples with
-non-finite values, or GPS without a 3D fix, are counted and ignored.
+:class:`ComplementaryPose` (configured by :class:`ComplementaryConfig`) dead-reckons
+between fixes and pulls yaw and position towards the compass and GPS by fixed fractions;
+the seed report's fallback pose source. See docs/architecture.md (the complementary filter) and
+docs/estimation.md.
 """
 
 from __future__ import annotations

@@ -1,56 +1,9 @@
 """Seed mode: the course report's segmented Ackermann simulation, reproduced exactly.
 
-Theory of operation
--------------------
-The project grows from a course report whose MATLAB simulation (Listing 1,
-``Ack_Steer``, and Listing 2, ``Robot_Path_Ack``) is the seed of the
-autopilot. This module is a faithful, step-for-step reproduction of those two
-listings, kept as a selectable mode so that the report's figures can always be
-regenerated and later controllers can be compared against the original. It is
-deliberately *not* improved: its quirks are the specification.
-
-Frames and state are the report's: a planar frame with coordinates ``x``,
-``y`` (metres) and the heading ``θ`` (radians) measured from the ``x`` axis,
-counter-clockwise positive. The controller steers the look-ahead point
-
-    x_h = x + h cos θ,   y_h = y + h sin θ                        (4a, 4b)
-
-to a target ``(x_r, y_r)`` by feedback linearisation: with
-``R = [[cos θ, -h sin θ], [sin θ, h cos θ]]`` (invertible only for h ≠ 0)
-and ``K = diag(0.5, 0.5)`` the commands are ``[v, ω] = -R⁻¹ K e``, where
-``e = (x_h - x_r, y_h - y_r)``. The unicycle model (2a-2c) is integrated with
-forward Euler at ``dt``.
-
-``Robot_Path_Ack`` splits the straight line from start to goal into ``NP``
-linearly spaced points (``segments`` here) and runs ``Ack_Steer`` from each
-point to the next; each run stops as soon as ``max|e| < 0.001`` or after
-``length(0:dt:horizon) + 1`` steps. All runs write into one trajectory: a run
-starts on the row where the previous one stopped, so that row is shared, and
-the state one step past the stopping row (already computed by the listing) is
-discarded by ``P = P(1:end-1, :)``. Consequences kept here on purpose:
-
-* ``steps`` is the final MATLAB (1-based) loop index ``j``; the trajectory
-  ``P`` has exactly ``steps`` rows and the look-ahead track ``Ph`` too.
-* A segment that never meets the stopping test ends with ``j = j1 + 2001``
-  (the loop runs ``j1:j1+length(t)``, i.e. 2002 times for the default horizon).
-* Only the heading of the start is used; the intermediate and final headings
-  of the linspace are overwritten by the actual state or never read, so the
-  goal's θ has no effect.
-* The time vector is ``dt*(1:j)``: row 1 is stamped ``dt``, not 0.
-* Each segment converges the *look-ahead* point, so the robot centre ends
-  about ``h`` away from the goal.
-
-Floating-point order follows MATLAB where it is observable: ``linspace`` uses
-MATLAB's formula ``d1 + (k*(d2-d1))/n1`` with the exact end point, the
-commands are evaluated as ``((-inv(R)) * K) * e`` with :func:`numpy.linalg.inv`,
-and ``max(abs(e))`` ignores NaN as MATLAB's ``max`` does. Nothing is clipped:
-the discrete loop can limit-cycle (with h = 0.05, ω ≈ K|e|/h is tens of rad/s)
-and, for extreme inputs, overflow; Inf and NaN then propagate exactly as they
-would in MATLAB (numpy's floating-point warnings are silenced inside
-:func:`run_seed`) and the result reports ``converged = False``.
-
-The module is pure: no I/O, no clock, numpy only. Internally arrays are
-0-based (MATLAB row ``m`` is numpy row ``m - 1``).
+:func:`run_seed` reproduces the report's MATLAB listings ``Ack_Steer`` and
+``Robot_Path_Ack`` step for step and returns a :class:`SeedResult`; its quirks are the
+specification and are kept on purpose. Pure: no I/O, no clock, numpy only. The model,
+the segmentation and every kept quirk are in docs/architecture.md (seed mode).
 """
 
 from __future__ import annotations

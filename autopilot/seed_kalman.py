@@ -1,51 +1,10 @@
 """The seed report's angle/bias Kalman filter (section V.B), as a pure class.
 
-Theory of operation
--------------------
-This is the two-state filter of the TKJ Electronics ``Kalman`` class by
-K. Lauszus, which the report transcribes for the Arduino: a gyro rate is
-integrated into an angle, and an absolute angle measurement (accelerometer
-tilt, compass heading) corrects the angle and estimates the gyro's bias.
-Units are the original's: angle in degrees, rate in degrees per second,
-dt in seconds.
-
-State and model::
-
-    x = [angle, bias]ᵀ                  deg, deg/s
-    angle_k = angle_{k-1} + dt·(rate − bias),   bias_k = bias_{k-1}
-
-    F = [[1, −dt],      B = [[dt],      u = rate (the raw gyro rate, deg/s)
-         [0,   1]]           [ 0]]
-    Q = diag(Q_angle·dt, Q_bias·dt)     deg², (deg/s)²
-    H = [1, 0]                          the measurement is the angle, deg
-    R = R_measure                       deg²
-
-Each ``update`` is one predict (x = Fx + Bu, P = FPFᵀ + Q) and one correct
-(y = z − Hx, S = HPHᵀ + R, K = PHᵀ/S, x = x + Ky, P = (I − KH)P). The scalar
-lines below are exactly those matrix products written out for this F and H,
-so the filter *is* the standard linear Kalman filter; the tests check it
-against ``filterpy.kalman.KalmanFilter`` step by step.
-
-The covariance correction P = (I − KH)P reads every element of the *prior*
-P: P₁₀ ← P₁₀ − K₁·P₀₀ and P₁₁ ← P₁₁ − K₁·P₀₁ need the prior P₀₀ and P₀₁.
-The report's transcription updates P₀₀ and P₀₁ in place first, so its P₁₀
-and P₁₁ lines use the already-corrected values; that is not the Kalman
-covariance update, and its P drifts away from the true covariance (and stops
-being symmetric). The same slip is in an early header-only TKJ ``Kalman.h``;
-TKJ's current ``Kalman.cpp`` keeps the prior P₀₀ and P₀₁ in temporaries
-(``P00_temp``, ``P01_temp``). This module follows that design, so it agrees
-with a textbook KF. Like TKJ, P starts at zero and the angle and bias at 0
-(``set_angle`` sets the start angle).
-
-Invariants: the state never becomes NaN or infinite. An ``update`` with a
-non-finite angle, rate or dt, or with dt ≤ 0, or one whose result would
-overflow, changes nothing, counts one in ``rejected`` and returns the current
-angle. With ``wrap=True`` (for a compass heading) the innovation is wrapped
-into [-180, 180) and the angle kept in [-180, 180), so a heading crossing
-±180° is a small step, not a 360° swing.
-
-This module only filters: no I/O, no clock; plain floats because it runs in
-the simulator's inner loop at 50 Hz.
+:class:`AngleBiasKalman` (configured by :class:`AngleBiasConfig`) integrates a gyro rate
+into an angle and corrects it with an absolute angle, estimating the gyro's bias; it is
+the textbook linear Kalman filter (the tests check it against filterpy's). Plain floats,
+no I/O, no clock. The model, the covariance update and the invariants are in
+docs/estimation.md (the seed's angle/bias filter).
 """
 
 from __future__ import annotations

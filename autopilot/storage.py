@@ -1,34 +1,10 @@
 """Durable replacement of small files (missions, parameters, other stored state).
 
-Theory of operation
--------------------
-A rover can lose power at any moment, so a stored file must always hold
-either its old content or its new content, never a mix or nothing.
-:func:`atomic_write_text` writes the new content to a temporary file in the
-same directory (``os.replace`` is atomic only within one file system), makes
-it durable with ``fsync``, renames it over the target, then ``fsync``\\ s the
-directory so that the rename itself survives a power cut.
-
-Invariants: the target is never opened for writing; on any exception the
-temporary file is removed and the target is exactly as it was; the bytes
-written are the UTF-8 encoding of the text with no newline translation.
-
-Only a process killed while writing (``kill -9``, a power cut) leaves its
-temporary file behind; :func:`stale_temporaries` names such leftovers of a
-target so that the owner of a directory can remove them when it starts, before
-anything writes there again.
-
-The storage port
-----------------
-What a vehicle must remember is stored *before* it is acknowledged: a ground station
-told "accepted" must find the change after a restart, and a change the disk refused
-must not be in use either (the vehicle would run what a restart cannot load).
-:class:`StoragePort` is the seam for that: the sans-IO services call it at the moment
-a change is accepted, before they change memory and before the reply is queued, and
-it raises :class:`StorageError` when the change could not be made durable. The state
-directory (``mavlink_bridge.state_dir.StateDir``) implements it; a vehicle without
-one (the lockstep simulator without a state path, unit tests) has no port and
-remembers nothing.
+:func:`atomic_write_text` and :func:`atomic_write_bytes` replace a file so that it holds
+its old or its new content whatever happens; :func:`stale_temporaries` names what a
+killed write left. :class:`StoragePort` is the seam through which the services store a
+change before they acknowledge it, raising :class:`StorageError`. See docs/architecture.md
+(durable files and the storage port).
 """
 
 from __future__ import annotations
