@@ -1,53 +1,10 @@
 """The compiled board firmware in the loop: the real AVR binary under simavr as the board.
 
-Theory of operation
--------------------
-:class:`FirmwareBoard` is the simulator's board with the firmware itself inside. It
-wraps a :class:`~sitl.board.SimulatedBoard`, which keeps the physics, the world and
-its collisions, the sensors with their noise, the sonars' geometry and the battery,
-and a child process, ``firmware/build/sim/rover-harness`` (``firmware/sim/harness.c``),
-that runs the firmware's ``.elf`` on simavr's ATmega2560 at 16 MHz, in lockstep: the
-child does nothing between requests and runs the AVR exactly as long as it is told,
-so a run is repeatable and any speed of the host is fine. Outwards it offers the bytes
-of the board's UART0, the companion link of ``firmware/PROTOCOL.md``: what the
-companion writes goes in, what the firmware sends comes out.
-
-Each :meth:`FirmwareBoard.advance` is one request to the child:
-
-- the world's inputs for the interval, from the samples the wrapped board has due now
-  (``board.samples()``): the last :class:`~autopilot.messages.ImuSample` as the raw
-  registers of the MPU-6050 (accel ±4 g at 8192 LSB/g, gyro ±500 °/s at 65.5 LSB/(°/s),
-  25 °C) and of the HMC5883L (1090 LSB/gauss, ±2048, -4096 on overflow), both mounted
-  flat, X forward, so that their axes are forward, left, up (the body's y and z
-  negated); each GPS fix as NMEA RMC then GGA (checksummed; RMC first, as u-blox
-  receivers send them) for UART1 at 38400 baud; the wheels' distances as encoder ticks
-  at ``ticks_per_m`` (500 per metre, the consumer profile's quantisation, which the
-  firmware counts on the rising edge of A), which the child turns into quadrature
-  edges; the battery's voltage through the 5.7 divider on A0; and each sonar's
-  distance to the nearest echo now (:func:`sitl.sonar.nearest_echo` for the wrapped
-  board's ring; no ring, no sonars fitted), answered on its echo pin when the firmware
-  triggers it;
-- the bytes written since the last step, for UART0 at 115200 baud;
-- the interval itself, in whole microseconds of AVR time (kept on the board's clock
-  without drift).
-
-The reply carries the bytes the firmware sent, which :meth:`read` hands on, and the
-motor outputs read from the timer registers (simavr 1.6's PWM pins are unreliable),
-which become the setpoint applied to the wrapped board at every step, as the page maps
-them: differential, Timer 4's duty (OCR4A/OCR4B over its top) signed by the H-bridge's
-direction pins (IN1/IN2 on pins 22/23 for the left side, IN3/IN4 on 24/25 for the
-right; IN1 high and IN2 low is forward); Ackermann, Timer 1's pulses (OCR1A steering,
-OCR1B ESC) in microseconds, 1500 ± 500 for ∓1 … ±1. No pulse (timer stopped or
-output disconnected) is neutral. The wrapped board's own watchdog never fires (it is
-fed every step): stopping on a stale command is the firmware's job.
-
-A child that exits, sends what is not a reply, or does not answer within
-``reply_timeout_s`` raises :class:`FirmwareBoardError` (with the end of its stderr);
-nothing here blocks without a bound. :func:`check_firmware` refuses, with one line,
-a file that is not an AVR ELF (a ``.hex``, a text file, an x86 binary) before any
-child starts. Fault injection for the bad-input paths: set
-:attr:`FirmwareBoard.imu_answers` or :attr:`FirmwareBoard.compass_answers` to False and
-that chip stops acknowledging its address.
+:class:`FirmwareBoard` wraps a :class:`~sitl.board.SimulatedBoard` and a child process
+that runs the firmware's ``.elf`` on simavr in lockstep, offering the bytes of the
+board's UART0; :func:`check_firmware` refuses a file that is not an AVR ELF, and a child
+that fails raises :class:`FirmwareBoardError`. The sensor registers, the motor outputs
+and the request cycle are in docs/architecture.md (the compiled firmware in the loop).
 """
 
 from __future__ import annotations

@@ -1,85 +1,11 @@
 """The simulated board on the wire: ``firmware/PROTOCOL.md`` spoken in MAVLink 2 bytes.
 
-Theory of operation
--------------------
-:class:`ProtocolBoard` is the board as the companion sees a real one: bytes from the
-companion go in (:meth:`~ProtocolBoard.write`, the board's UART0 in), the world moves on
-(:meth:`~ProtocolBoard.advance`) and the board's bytes come out
-(:meth:`~ProtocolBoard.read`). Behind the bytes is a :class:`~sitl.board.SimulatedBoard`
-(physics, world, sensors, sonars, battery); every conversion between its typed samples
-and the page's messages is :mod:`mavlink_bridge.board_protocol`'s, none is written here.
-
-In. Frames are parsed by a :class:`~mavlink_bridge.codec.Codec` of the board's identity
-(system 1, component 158). A SET_ACTUATOR_CONTROL_TARGET addressed to the board (target
-system 1 or 0, component 158 or 0; others are ignored) is turned into a setpoint by
-:func:`~mavlink_bridge.board_protocol.setpoint_of` and applied at once, at the board's
-current time. A refused one (another frame's group, a NaN or infinite control) changes
-nothing, is counted (SYS_STATUS ``errors_count2``) and announced once per kind until a
-good one comes. A HEARTBEAT is taken and ignored; a frame of any other message is
-counted (``errors_count1``), a corrupt or cut-short one is counted by the codec
-(``errors_comm``), a MAVLink 1 frame is ignored.
-
-Watchdog. Only good commands reach ``SimulatedBoard.apply``, so the simulated board's
-own watchdog (0.5 s) is the board's: heartbeats, garbage and refused commands never
-feed it. When it stops the motors the board says ``Board: watchdog stop`` once (and
-SYS_STATUS ``errors_count3`` counts it); the next good command brings
-``Board: commands resumed``. The world moves in steps of at most :data:`STEP_S` (the
-board's 50 Hz sensor schedule); a step that the watchdog's deadline falls inside is cut
-there, so the motors stop within a millisecond of 0.5 s after the last good command,
-not a whole step late.
-
-Out, on the board's clock (the simulated time, from power-on at 0): HEARTBEAT at 1 Hz
-(``custom_mode`` the frame; STANDBY before the first command and while the watchdog
-holds the motors, ACTIVE while obeying, CRITICAL while a sensor is failed), one
-SCALED_IMU per IMU sample, one GPS_RAW_INT per fix, one DISTANCE_SENSOR per sonar
-reading (mounts from the sonar configuration's ring), ATTITUDE at 10 Hz, WHEEL_DISTANCE
-at 20 Hz (the latest cumulative wheel sample), SERVO_OUTPUT_RAW at 10 Hz (what is
-applied; neutral when stopped), SYS_STATUS and BATTERY_STATUS at 1 Hz (the latest
-battery measurement), and STATUSTEXT ``Board: ...`` at power-on and on events. Power-on
-is the constructor: it sends the first heartbeat, the start-up text and the samples of
-time 0. Periodic messages are due on a fixed grid from power-on.
-
-ATTITUDE comes from the seed's angle/bias Kalman filter
-(:class:`~autopilot.seed_kalman.AngleBiasKalman`, degrees, the heading wrapped) run on
-every IMU sample *as sent* (SCALED_IMU decoded back by ``imu_sample``): the gyro's z
-rate predicts, the compass heading ``atan2(-mag_y, mag_x)`` corrects, as the firmware
-does. So a companion can recompute the board's ATTITUDE from the SCALED_IMU stream.
-
-GPS health. No fix for :data:`GPS_TIMEOUT_S` (a scenario's outage, which
-``gps_outages`` replays as ``rover sim`` does) clears the GPS bit of SYS_STATUS's
-health, makes the heartbeat CRITICAL, says ``Board: GPS lost`` and sends a GPS_RAW_INT
-with ``fix_type`` 1 once a second (a receiver without a fix still talks); the next
-fix says ``Board: GPS recovered``. The simulated IMU, compass and sonars do not fail,
-so their health bits stay set; ``errors_count4`` is :attr:`ProtocolBoard.loop_overruns`,
-which a real-time shell may count.
-
-Deterministic: nothing random beyond the SimulatedBoard's seeded generator, no clock;
-two boards of the same scenario driven alike send identical bytes.
-
-Byte rate (board to companion) of the bundled ``default`` scenario (default ring of
-seven sonars, consumer sensors: GPS at 5 Hz), measured over 60 s, 5 s standing then
-driving (``tests/test_protocol_board.py`` checks the total stays under 60 % of the
-11 520 B/s of 115 200 baud):
-
-==================  =======  =====  ======
-message             rate     bytes  B/s
-==================  =======  =====  ======
-WHEEL_DISTANCE      20 Hz    149    2983
-SCALED_IMU          50 Hz    34     1701
-DISTANCE_SENSOR     38.9/s   26     1012
-ATTITUDE            10 Hz    40     401
-SERVO_OUTPUT_RAW    10 Hz    22     220
-GPS_RAW_INT         5 Hz     42     210
-BATTERY_STATUS      1 Hz     48     49
-SYS_STATUS          1 Hz     43     44
-HEARTBEAT           1 Hz     21     21
-total                               6640
-==================  =======  =====  ======
-
-That is 57.6 % of the link; a 10 Hz receiver (the ``ideal`` profile) makes it 6829 B/s,
-59.3 %. WHEEL_DISTANCE alone is 45 % of the stream: its ``count`` byte comes last on
-the wire, after sixteen doubles, so MAVLink 2's truncation cannot cut the fourteen
-unused ones.
+:class:`ProtocolBoard` is the board as the companion sees a real one: bytes in
+(:meth:`~ProtocolBoard.write`), the world moved on (:meth:`~ProtocolBoard.advance`),
+bytes out (:meth:`~ProtocolBoard.read`), with a :class:`~sitl.board.SimulatedBoard`
+behind them and every conversion :mod:`mavlink_bridge.board_protocol`'s. What it takes,
+sends and counts, its watchdog and its byte rate are in docs/architecture.md (the simulated
+board on the wire).
 """
 
 from __future__ import annotations

@@ -1,50 +1,10 @@
 """The simulated sonar ring: HC-SR04-like ultrasonic rangers behind the board boundary.
 
-Theory of operation
--------------------
-Each sonar of a :class:`SonarConfig`'s ring (``autopilot.sonar_ring``: position on the
-body, axis clockwise from forward, cone, range) reports the *nearest* obstacle point
-inside its cone, not the hit of one ray: for a circle, the point towards its centre
-when that direction is inside the cone, else the first hit of one of the cone's two
-edge rays; for a polygon edge, the foot of the perpendicular when it is inside the
-cone, else the nearer of the edge's end points and edge-ray crossings that are. No
-ray marching: a firing costs a few multiplications per obstacle within range, and
-obstacles whose bounding circle is out of range cost one distance test (none for
-those more than ``SET_ASIDE_M`` out of range: they are set aside until the vehicle
-has moved that far).
-
-Grazing incidence. A surface reflects the pulse back only when the angle between the
-sensor's axis and the surface normal at the nearest point is at most ``grazing_rad``
-(65° by default); beyond it that surface returns no echo. Only faces turned towards
-the sensor reflect (a polygon's back faces never answer, whatever its winding).
-
-Readings. The true distance plus white noise (``noise_m``, one sigma, from the seeded
-generator handed in), held at ``min_m`` or above; nothing within ``max_m`` (or a noisy
-value beyond it) is "no echo": ``RangeSample(echo=False, distance_m=max_m)``. The
-telemetry encodes that as max + 1 cm.
-
-Firing schedule. Sensors fire in slots of ``slot_s`` (at least 60 ms, so that the
-previous pulse has died out: 60 ms is ~10 m of travel). Sensors whose axes are at
-least ``group_separation_rad`` apart (90° by default) fire together in one slot, as
-real rings fire opposite sensors together; the groups are formed greedily in the
-ring's order (:meth:`SonarConfig.schedule`). The default ring of seven (-60°, -30°, 0°,
-30°, 60°, -90°, 90°) needs three slots: {-60°, 30°}, {-30°, 60°}, {0°, -90°, 90°}, so
-each sensor reads every 180 ms (5.6 Hz). A separation beyond 180° (say 360°) fires one
-sensor per slot (a ring of 7 then reads every 420 ms). Slot ``k`` of cycle ``c`` is due at
-``c * cycle + k * slot_s``; a reading is stamped with the board time at which it is
-taken (the first board step at or after its slot; a long step takes every due slot).
-
-Crosstalk (optional, off by default). With it on, a sensor also hears the pulses of
-the sensors firing in its slot: the echo of another sensor's nearest point, when that
-point lies inside this sensor's wider receiving cone (:data:`RECEIVE_CONE_RAD`), gives
-a reading of half the path out and back, if shorter than its own. Staggering at 90°
-keeps it away; fire neighbours together to see it.
-
-Faults (for the bad-input path): from ``from_s`` on, one sensor is stuck at 0
-(``distance_m`` 0, echo), stuck at max (no echo), silent (no samples) or NaN.
-
-The model never reads a clock or draws from an unseeded generator; ``SonarConfig`` and
-:func:`parse_sonar_table` (a scenario's ``[sonar]`` table) are pure data.
+:class:`SimulatedSonars` fires the ring of a :class:`SonarConfig` on its schedule and
+reports the nearest echo in each cone (:func:`nearest_echo`), with noise, crosstalk and
+faults; :func:`parse_sonar_table` reads a scenario's ``[sonar]`` table. Seeded, no
+clock. The geometry, the schedule and the faults are in docs/architecture.md (the simulated
+sonar ring) and the table in docs/scenarios.md.
 """
 
 from __future__ import annotations

@@ -1,23 +1,8 @@
 """The world: circle and polygon obstacles in the local NED frame, collision checks, the ground.
 
-Theory of operation
--------------------
-Obstacles are fixed shapes in metres from home. The vehicle is a rectangle
-(its footprint) at a pose. ``clearance`` is the smallest distance between the
-footprint and any obstacle, zero or negative on contact (a circle's
-penetration depth; 0 for any polygon overlap). Each obstacle keeps a bounding
-circle so that distant ones cost one distance test per step; a pose that moves on
-asks a :class:`ClearanceQuery`, which sets the obstacles sure to stay beyond the
-horizon aside until the footprint has moved far enough, with the same answers.
-
-The ground is a :class:`Terrain`: a height field h(n, e) above home (metres up,
-h(0, 0) = 0) made of a plane of constant grade plus smooth hills, a sum of a few
-plane sine waves whose directions, phases and wavelengths come from a seeded
-generator of its own. Its gradient is analytic, so the attitude of a vehicle
-standing on it (:meth:`Terrain.attitude`) is exact: pitch from the grade along
-the heading, roll from the grade across it. The default terrain is flat, and a
-flat terrain is never evaluated (:attr:`Terrain.flat`), so worlds without one
-behave exactly as before it existed.
+:class:`World` holds the obstacles and answers the footprint's clearance
+(:class:`ClearanceQuery` for a moving pose); :class:`Terrain` is the ground's height
+field and the attitude of a vehicle standing on it. See docs/architecture.md (the world).
 """
 
 from __future__ import annotations

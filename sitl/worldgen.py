@@ -1,29 +1,9 @@
 """Seeded cluttered worlds for a mission: circles and convex polygons around its legs.
 
-Theory of operation
--------------------
-:func:`generate_world` scatters ``count`` obstacles of mixed size along the
-mission's path (home, then every waypoint, in NED metres). A fraction of them
-is centred on the straight line of a leg, so the mission cannot be driven
-straight; the others stand within ``spread_m`` either side of the legs.
-Polygons are convex (a rotated rectangle or a random convex 3–6-gon inside
-the obstacle's bounding circle).
-
-Two invariants keep every waypoint reachable by a vehicle narrower than
-``min_gap_m``, whatever the seed:
-
-- no obstacle comes within ``keep_clear_m`` of home or of a waypoint;
-- the bounding circles of any two obstacles are at least ``min_gap_m`` apart.
-
-Since the obstacles are convex and stay ``min_gap_m`` apart, the free space
-around them is one connected region with passages at least ``min_gap_m``
-wide: a vehicle that fits through that can reach every waypoint. Obstacles
-are placed by rejection sampling with a bounded number of draws, so a world
-asked to be denser than the invariants allow comes out with fewer obstacles
-(never a violated invariant, never a hang).
-
-Everything comes from one ``numpy.random.Generator`` seeded with ``seed``:
-the same seed, path and config give the same world. No I/O, no clock.
+:func:`generate_world` (and :func:`generate_world_for_mission`) scatters obstacles along
+a mission's path so that every waypoint stays reachable, whatever the seed
+(:class:`WorldGenConfig`). No I/O, no clock. The invariants are in docs/architecture.md
+(generated worlds) and the options in docs/scenarios.md.
 """
 
 from __future__ import annotations
