@@ -1,24 +1,10 @@
 """``rover board``: a scenario's simulated board as its own process, on one board link.
 
 The board of SCENARIO (a .toml file or a bundled name, as ``rover sim``) speaks the
-board protocol (``firmware/PROTOCOL.md``) on ``--link``: a link URL (``serial:DEV:BAUD``,
-a pty's slave path too, ``udpin:``, ``udpout:``, ``tcpin:``, ``tcp:``) or ``stdio``
-(the protocol on stdin and stdout, for a pipe to a parent process). Status lines go to
-stderr, never to stdout. Ctrl-C, SIGTERM and, with ``stdio``, the end of stdin end it
-cleanly (exit status 0).
+board protocol on ``--link``: a link URL or ``stdio``. Status lines go to stderr.
 
-Theory of operation
--------------------
-The shell around :class:`~sitl.protocol_board.ProtocolBoard` is small: bytes that arrive
-are written into the board at once (a command takes effect at the board's current
-time), and a fixed grid of ticks, one every ``STEP_S / speedup`` wall seconds on the
-event loop's monotonic clock, moves the board on by ``STEP_S`` (20 ms, its 50 Hz
-schedule) and sends whatever it produced. A tick that starts more than 10 ms late is
-counted as a main loop overrun (SYS_STATUS ``errors_count4``), as the firmware counts
-its own; after falling more than ``MAX_BEHIND_TICKS`` behind, the grid is re-based
-instead of running a burst of catch-up ticks. ``--duration`` stops after that many
-simulated seconds. A link that is not up yet (a udpin link before its first datagram,
-a serial device being reopened) loses what the board sends meanwhile, as a wire would.
+:func:`run` is the small shell around :class:`~sitl.protocol_board.ProtocolBoard`: the
+links, the tick grid and overruns are in docs/architecture.md (``rover board``).
 """
 
 from __future__ import annotations

@@ -1,25 +1,10 @@
 """``rover mission upload|download|show``: move a mission file to or from a vehicle over
 MAVLink, or print one.
 
-Everything the user can get wrong (the URL, the file, its extension, the options) is
-checked before any link is opened and reported as a usage error (exit 2). Then the
-command waits for the vehicle's heartbeat (``--timeout``), runs one sans-IO transfer
-(:mod:`mavlink_bridge.mission_client`) in the shared shell (:mod:`rover.client_shell`)
-and prints one line: what was moved, or why it failed (exit 1).
-
-A ``.plan`` holds a mission; its geofence and rally sections are not read or written
-(``autopilot.mission_files``), so ``--type fence`` and ``--type rally`` take WPL files
-(``.waypoints``, ``.txt``), as MAVProxy keeps them.
-
-An upload of a file with no items (a WPL header alone) would clear the vehicle's plan,
-so it is refused unless ``--clear`` says that is what is meant; ``--clear`` with a file
-that has items is refused too (one of the two is a mistake).
-
-``show`` needs no vehicle: it prints a file's items as a table, and for a ``.plan`` its
-geofence and rally points too, as the items QGroundControl would send for them (the
-``NAV_FENCE_*`` and ``NAV_RALLY_POINT`` commands). Nothing of the link or the MAVLink
-dialect is imported until a transfer runs, so ``show`` and every usage error answer at
-once.
+:func:`run_upload`, :func:`run_download` and :func:`run_show`; every usage error is
+found before a link opens (exit 2), a failed transfer is one line (exit 1). The command
+is in docs/mavlink.md (scripting); how it checks and runs is in docs/architecture.md
+(``rover mission``).
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """The checks of command-line arguments: numbers from one table, paths before the run.
 
-Theory of operation
--------------------
-Every numeric option of every command has its range in :data:`OPTIONS` (the option's
-name to a :class:`Range`), and its parser is :func:`number`, an argparse ``type=``
-made from that entry; so ``--speedup nan``, ``--duration 1e308``, ``--seed -1`` or
-``--sysid 99999999999999999999`` is argparse's usage line and one error line naming
-the option, the value and the range (exit code 2), before the command starts and
-before anything downstream (``round``, ``range``, a socket's port) could raise an
-OverflowError or a ValueError.
-
-Paths are checked before the command runs too: :func:`check_output_file` (its
-directory exists and is writable, the path is not a directory) and
-:func:`check_output_dir` (made if missing, writable); files to read go through
-:mod:`autopilot.files` (``check_input``). Each raises :class:`~rover.errors.UsageError`,
-the one line the CLI prints.
+:data:`OPTIONS` holds every numeric option's :class:`Range` and :func:`number` is its
+argparse ``type=``; :func:`check_output_file`, :func:`check_output_dir` and
+:func:`check_input` check paths before a command runs. Each fault is one
+:class:`~rover.errors.UsageError` line. See docs/architecture.md (command-line checks).
 """
 
 from __future__ import annotations

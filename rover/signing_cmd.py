@@ -1,30 +1,8 @@
 """``rover signing show|set|reset``: the MAVLink signing key of a state directory, locally.
 
-Theory of operation
--------------------
-The vehicle keeps its signing key in ``signing.json`` in its state directory
-(:mod:`mavlink_bridge.signing`); a ground station sets it with SETUP_SIGNING over a
-trusted link. This command is the other way, on the computer that runs the vehicle,
-with no link at all: it is how a vehicle whose key is lost (every station locked out)
-is recovered without editing files, and how a key is provisioned before the first run.
-
-- ``show``: whether signing is on, the key's fingerprint (never the key itself unless
-  ``--reveal``) and the stored timestamp. It only reads.
-- ``set KEY`` (64 hex digits), ``set --passphrase TEXT`` (SHA-256 of the passphrase,
-  as MAVProxy's ``signing setup``/``signing key`` make it, so the same passphrase works
-  in MAVProxy) or ``set --generate`` (a random passphrase, printed once with the key
-  it makes: nothing else ever shows it).
-- ``reset``: signing off (the key removed; the vehicle then takes unsigned frames).
-
-``set`` and ``reset`` write ``signing.json`` atomically (``save_stored``), keep the
-stored timestamp as the floor (it never goes back, so frames signed before stay
-refused as old) and overwrite a file that cannot be read: that is the recovery case.
-They take the state directory's lock first, so they refuse while a vehicle runs on
-it (it holds its key in memory and would store it again at exit). ``--signing-key``
-of ``rover sitl``/``rover run`` still wins over what is stored, for that run.
-
-Bad input (a key that is not 64 hex digits, an empty or non-ASCII passphrase, a
-directory that cannot be used) is one line and exit code 2.
+The way to provision or recover a vehicle's key on its own computer, with no link:
+:func:`run_show`, :func:`run_set` and :func:`run_reset`. The commands and their rules
+are in docs/mavlink.md (signing and the allowlist).
 """
 
 from __future__ import annotations
