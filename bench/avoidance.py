@@ -1,43 +1,11 @@
 """Obstacle avoidance over generated worlds: the vehicle beside two baselines.
 
 Run: ``python -m bench.avoidance [--worlds N] [--scenario NAME] [--workers N]``. For each
-frame (differential and Ackermann) the scenario's mission (default: the 50 m
-square) is driven through N worlds from :mod:`sitl.worldgen` (seeds 0…N-1)
-with the consumer sensor profile, three times per world:
-
-- **vehicle**: the Vehicle's own avoidance (``autopilot/avoidance.py``) on the
-  scenario's sonar ring (the default ring when the scenario has none);
-- **stop-and-wait**: ArduPilot's simple "stop" avoidance: the vehicle's own
-  commands, except that it stops while an obstacle is within ``STOP_M`` of
-  its front along its heading, and waits;
-- **bendy-ruler**: a BendyRuler-style probe: while the bearing to the leg's
-  destination is blocked within ``LOOKAHEAD_M``, probe bearings in 5° steps
-  either side of it (keeping to the side chosen last) and steer for the
-  nearest clear one, slowing with the clearance ahead; boxed in, turn in place
-  (differential) or back out (Ackermann).
-
-Both baselines live here, as wrappers around the Vehicle's output; they sense
-the obstacles by exact ray probes of the true world from the true pose within
-``SENSE_RANGE_M`` (a perfect range sensor, so they are, if anything,
-favoured over a sonar ring), and steer on the vehicle's estimate for where the
-destination is. Each world is also driven once empty per frame: the
-"obstacle-free run" that ``extra path`` is measured against.
-
-A run counts as completed when the mission completed and the true final
-position is within the acceptance radius (WP_RADIUS) plus ``GPS_ALLOWANCE_M``
-of the last waypoint: a vehicle pushing against a wall can see its odometry
-arrive where it never went, but an honest arrival is off by the estimate's
-own error too (the consumer GPS's is about 1 m RMS). Every world has its own
-sensor-noise seed (the world's), so the worlds do not all meet the same GPS
-error at the same moment, and the obstacle-free reference run of each frame
-uses seed 0. Targets:
-completed ≥ 98 %, 0 collisions, median extra path ≤ 20 %.
-
-The drives are the runs of the campaign ``bench/campaigns/avoidance.toml``
-(:func:`campaign_run` is its runner): by default on a Dask LocalCluster of
-``--workers`` 2 (``--workers 0``: a plain loop here), the same table either way;
-``rover campaign bench/campaigns/avoidance.toml --out DIR`` runs it with results,
-resume and summary.
+frame, the scenario's mission through N generated worlds, driven by the vehicle's own
+avoidance, a stop-and-wait and a BendyRuler-style baseline; printed: missions completed
+(target ≥ 98 %), collisions (0) and median extra path over the obstacle-free run
+(≤ 20 %). The baselines, what counts as completed and the campaign behind the drives
+are in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,27 +1,10 @@
 """The bad-input corpus: every ``rover`` command with each kind of careless input.
 
-Theory of operation
--------------------
-:func:`make_cases` builds, in a scratch directory, the inputs a careless or hostile
-user hands the CLI (a missing file, a directory, ``/dev/zero``, a FIFO with no
-writer, an empty file, binary garbage, a sparse 5 GiB file, a file of the wrong kind,
-non-UTF-8 text; NaN, infinity, ``1e308``, ``-1`` and huge integers in every numeric
-option and in scenario fields; output paths that cannot be written; unknown options;
-a stdout closed by the reader) and returns one :class:`Case` per command and input.
-Every case must end with exit code 2 and one line on stderr that starts with
-``rover`` (argparse's own errors: its usage lines, then one error line), no traceback
-and no hang; the closed-pipe cases must end quietly (no output on stderr at all).
-
-The same list serves twice: ``tests/test_cli_corpus.py`` runs the cases in-process
-(cheap) and a few as real processes, and :func:`run_corpus` runs all of them as real
-processes (``python -m rover ...``), a timeout each, two at a time; a case still
-running at its timeout is a hang (killed). Commands that would drive a vehicle
-(``sitl``, ``run``, ``board``, ``monitor``) are given arguments that make them end
-on their own should a check be missing (``--duration``, a short ``--fix-timeout``),
-so a missing check shows as a wrong exit code rather than as a stuck run.
-
-``python -m bench.bad_input`` prints the figures beside their targets (0 tracebacks,
-0 hangs, 0 cases of more than one line).
+:func:`make_cases` builds one :class:`Case` per command and input; each must end with
+exit code 2 and one line on stderr, no traceback, no hang. ``tests/test_cli_corpus.py``
+runs them in-process, :func:`run_corpus` as real processes. ``python -m bench.bad_input``
+prints the figures beside their targets (0 tracebacks, 0 hangs, 0 cases of more than one
+line). The inputs are listed in docs/benches.md.
 """
 
 from __future__ import annotations

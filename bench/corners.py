@@ -1,25 +1,10 @@
 """Corners: how far the true path leaves the planned legs, per route, frame and sensors.
 
-Run: ``python -m bench.corners`` (``--quick``: ideal sensors only). Each mission
-runs headless through the whole stack (executor, tracker, mixer, board, physics)
-at 2 m/s. The corner figure is the worst, over the run, of the true centre's
-distance from the leg it is on or the legs before and after it, so a waypoint
-switched early (within WP_RADIUS) is not counted as error; it includes every
-corner. "Straight RMS" is the cross-track RMS more than ``SETTLE_M`` past a
-leg's start and ``END_M`` before its end. Time is the mission's (arming to
-complete), beside its planned length over the speed.
-
-Targets (issue 15), with ideal sensors: differential ≤ 0.5 m, Ackermann ≤ 0.8 m,
-time ≤ 1.2 × length / speed, straight RMS ≤ 1 cm; consumer sensors are
-reported beside them without a target.
-
-Where ArduPilot's SITL binary is (``bench.conformance.peers.ardupilot_binary``; ``--no-ardupilot``
-skips it), it drives route_1km in the same run, on each frame
-(``rover-skid``, ``rover``) with its own defaults files and WP_SPEED = 2 m/s,
-WP_RADIUS = 2 m as here, at 100× over MAVLink: its true position (SIMSTATE) and
-current item (MISSION_CURRENT) give the same metric, its simulated clock the
-time from arming to "Mission Complete". The issue quotes skid 0.66 m in 1,006 s
-(it stops and pivots above WP_PIVOT_ANGLE) and Ackermann 1.05 m in 508 s.
+Run: ``python -m bench.corners`` (``--quick``: ideal sensors only; ``--no-ardupilot``).
+Printed per route, frame and sensors: the corner figure, straight RMS and the mission's
+time beside its planned length over the speed; targets with ideal sensors: differential
+≤ 0.5 m, Ackermann ≤ 0.8 m, time ≤ 1.2 × length / speed, straight RMS ≤ 1 cm; ArduPilot's
+SITL on route_1km where it is installed. The metric is in docs/corners.md and docs/benches.md.
 """
 
 from __future__ import annotations

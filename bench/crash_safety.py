@@ -2,45 +2,10 @@
 
 Run: ``python -m bench.crash_safety [--trials 102] [--seed 1] [--scenarios plans,params,driving]``
 (the long run; ``tests/test_crash_safety.py`` runs a few trials of each scenario).
-
-Theory of operation
--------------------
-Each scenario has its own state directory, used by every one of its trials in turn. A
-*calibration* run on the fresh directory uploads every version of the mission, fence
-and rally plans once, cleanly, and keeps what the vehicle then stored in its files (the
-project's own readers parse them): that is what each version must look like on disk.
-
-A trial is one ``rover sitl`` process (real time, ``--gcs udpout`` to a pymavlink ground
-station here). It first *checks* the previous trial: it downloads the mission, fence and
-rally plans and reads the parameters back from the restarted vehicle. Then it *drives*
-its scenario while a timer sends SIGKILL at a seeded random instant:
-
-- ``plans``: uploads of the mission, the fence and the rally plan in turn, each the next
-  of three versions (different sizes and contents), for as long as the vehicle lives;
-- ``params``: a burst of PARAM_SETs, one at a time, each waiting for its echo;
-- ``driving``: GUIDED, arm, AUTO: the stored mission driven until the kill.
-
-After the kill (the process is gone, nothing of it runs) the files are read and the
-``.tlog`` of the killed run is read with :func:`mavlink_bridge.tlog.scan_tlog` and with
-pymavlink's ``mavlogdump.py``; the next trial's check is the restart. For each store the
-ground station keeps the versions it went through: the one stored when the trial began,
-then one per write it started. The store must hold exactly one of them: *new*, the last
-write's, or *old*, an earlier one (the one stored at the start when the trial did not
-write that store); anything else, an unreadable file, a vehicle that serves something
-other than its file or that does not start again, counts as *torn*. A store found older
-than the last version the vehicle acknowledged is also counted as ``ack lost``: the
-vehicle stores a change before it acknowledges it (the services call the state
-directory's storage port first), so the target is 0; a vehicle that acknowledged, then
-wrote, would lose what a kill in between caught, without tearing anything.
-
-:func:`run` is what ``bench.reliability``'s hostile section calls (102 trials there).
-
-The tlog is *readable* when both readers read it to its end, tolerating only a torn last
-record, and every record is a frame pymavlink's parser accepts with a valid checksum;
-*torn tail* counts the tlogs that did end in a torn record, *lag* is the time from the
-last record to the kill. *temp files* is the most temporary files of cut-short writes
-found in the state directory after a kill (they are left by a kill during a save and
-stay until something removes them). Nothing here asserts a time.
+Printed per scenario: trials, writes, each store's old/new/torn, ``ack lost``, tlogs
+readable and with a torn tail, the largest lag from the last record to the kill,
+restarts ok, and the most temp files left. :func:`run` is what ``bench.reliability``
+calls. How a trial runs and what each count means is in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -4,49 +4,8 @@ Run: ``python -m bench.failsafe_matrix [--frame differential|ackermann] [--worke
 one table: fault, board (in-process, or over the board protocol), action taken (the mode
 the vehicle went to, or what the board did, and the STATUSTEXT the ground station got),
 time from the fault to the action (s), distance driven after the action until stopped
-(m), and whether that is within the 1 m target; for both frames.
-
-Every trial is a :class:`~sitl.mavlink_sitl.LockstepSitl` on simulated time, with an
-in-memory ground station (system 255) sending heartbeats at 1 Hz, the rover armed in
-AUTO on a 400 m straight leg north at 2 m/s (WP_SPEED) on consumer sensors, and the
-fault injected at :data:`FAULT_AT_S`, when the rover has long been at speed:
-
-- **GCS heartbeat loss** (FS_GCS_ENABLE 1): the ground station's last heartbeat is
-  the one at the fault; FS_ACTION 2 (HOLD) after FS_GCS_TIMEOUT.
-- **board link loss**: the companion hears nothing more from the board (the board
-  still hears it); HOLD after FS_BOARD_TIMEOUT.
-- **board watchdog**: the board hears nothing more from the companion; the board stops
-  the motors by itself after its 0.5 s watchdog.
-- **GPS loss**: the receiver stops; dead reckoning, then HOLD after FS_DR_TIMEOUT.
-- **estimator unhealthy**: a GPS glitch that does not end, a receiver that reports a
-  position walking off sideways at 1.5 m/s with a matching velocity, as a spoofed or
-  multipath-locked one does; the EKF failsafe (FS_EKF_ACTION 1: HOLD) once two of its
-  test ratios stay at FS_EKF_THRESH for a second.
-- **failed sonar** (the default ring, its forward sonar silent from the fault): the
-  sonar is announced unhealthy and the rover slows to the blind-sector speed
-  (:data:`~autopilot.avoidance.BLIND_SPEED_MPS`), which is the action; the distance is
-  the one driven until slowed to it.
-- **fence breach** (FENCE_ENABLE 1, FENCE_ACTION 2: HOLD, a 40 m inclusion circle
-  about home): the fault is the rover's estimate crossing FENCE_MARGIN inside the
-  circle (what the vehicle can know; the consumer GPS's error is about 1 m).
-- **low battery** (BATT_LOW_MAH 1000, BATT_FS_LOW_ACT 2: HOLD): the pack loses charge
-  at once down to just under 1000 mAh left.
-- **GUIDED stream stops**: in GUIDED, a 2 m/s velocity setpoint refreshed every
-  0.1 s, the last one at the fault; the guided watchdog stops after GUID_TIMEOUT.
-
-With ``protocol`` the companion reaches the simulated board over the board protocol
-(``LockstepSitl(device=…)``), and the link faults cut the bytes of one direction of the
-wire (:class:`~sitl.byte_board.FaultyWire`); in process they cut the board's samples or its
-setpoints (:class:`~sitl.board.LinkFaults`). The action's time is the control cycle in
-which the ground station's STATUSTEXT (or the mode change, or the board's watchdog
-trip) first appears; its place is the true position at that moment. "Stopped" is the
-true speed below :data:`STOPPED_MPS` for :data:`STOPPED_FOR_S`.
-
-The trials are the runs of the campaign ``bench/campaigns/failsafe_matrix.toml``
-(:func:`campaign_run` is its runner). The table comes from a plain loop here by
-default: the 22 trials take seconds, less than a LocalCluster takes to start
-(``--workers N`` runs them on one, the same table); ``rover campaign
-bench/campaigns/failsafe_matrix.toml --out DIR`` runs the campaign with its results.
+(m), and whether that is within the 1 m target; for both frames. The faults and how each
+is injected and timed are in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,21 +1,10 @@
 """A hostile flood on UDP while a ground station works: loop rate, ACK latency, memory.
 
-Run: ``python -m bench.flood [--seconds 20] [--rate 10000]``.
-
-Two real-time runs of ``rover sitl`` (its 50 Hz loop timed by ``--loop-stats``), both
-serving one ``udpin`` link on which a legitimate pymavlink ground station (system
-255) heartbeats and sends a COMMAND_LONG (REQUEST_MESSAGE for SYSTEM_TIME) every
-100 ms, waiting for each ACK. In the second run a hostile client (another process,
-system 66, same port) floods the link with ``--rate`` datagrams a second: parameter
-reads, mission list requests, stream requests, message requests, heartbeats, frames
-of unknown messages and plain garbage, never reading what comes back.
-
-Printed side by side: the loop's rate against 50 Hz (target: at least 99 % of it under
-the flood), p99 lateness, the legitimate station's ACK latency (p50, p99, max; target:
-every command acknowledged within 100 ms) and the commands left unanswered, the
-vehicle's resident memory at the start and the end and its peak (target: bounded, no
-growth that keeps up with the flood), and the flood actually sent. The flooder and the
-vehicle share the machine's cores. Nothing gates CI on these figures.
+Run: ``python -m bench.flood [--seconds 20] [--rate 10000]``. Printed side by side
+without and with the flood: the loop's rate against 50 Hz (≥ 99 % under the flood), p99
+lateness, the station's ACK latency p50/p99/max (every ACK within 100 ms) and commands
+unanswered, the vehicle's memory at start, end and peak, and the flood sent. The two
+runs are described in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,31 +1,10 @@
 """Fuzzing every way in: the ground-station and board links, mission files, scenarios, parameters.
 
 Run: ``python -m bench.fuzz [--inputs 1000000] [--seed N] [--target NAME ...]``
-(the long run; ``tests/test_fuzz.py`` runs a short one in CI).
-
-Each target takes one input at a time and may only answer it the documented way:
-
-- ``gcs``: bytes into the whole vehicle's ground-station link
-  (:meth:`~mavlink_bridge.shell.Shell.data_in` of a lockstep SITL, which is stepped on
-  every few inputs so that the control loop and every timer run between them). Any
-  exception is a defect; bad frames must show in the codec's counters.
-- ``board``: bytes into the companion's board link, over the board protocol, with the
-  vehicle flying on what arrives (a lockstep SITL with the protocol board).
-- ``mission``: text into the QGC ``.plan`` and WPL importers; only
-  :class:`~autopilot.mission_files.MissionFileError` may come out.
-- ``scenario``: text into the scenario loader (TOML, then the schema); only
-  ``TOMLDecodeError`` and :class:`~sitl.scenario.ScenarioError`.
-- ``params``: a value into every parameter's setter; only
-  :class:`~autopilot.parameters.ParameterError`, and a value that is stored must be in
-  the parameter's range.
-
-Inputs are mutated from a seed corpus of valid ones: bit flips, inserted, deleted and
-repeated bytes, cuts, splices of two inputs, random bytes, and (for MAVLink) frames
-whose payload is randomised and whose checksum is then made right again, so that
-arbitrary field values reach the handlers and not only the checksum test. Each
-input's time is measured (a hang would show as the slowest), and the process's
-resident memory is sampled before and after. Printed per target: inputs, defects,
-what was refused or counted, the slowest input, inputs per second, memory.
+(the long run; ``tests/test_fuzz.py`` runs a short one in CI). Targets ``gcs``,
+``board``, ``mission``, ``scenario``, ``params``; printed per target: inputs, defects,
+what was refused or counted, the slowest input, inputs per second, memory. What each
+target may answer and how inputs are mutated is in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,32 +1,11 @@
 """Log download and FTP parameter download on loopback, with real clients, beside ArduPilot.
 
 Run: ``python -m bench.log_download [--size-mb 10] [--repeat 5] [--skip-udp-mavproxy]``.
-
-A scratch state directory gets a log of an earlier run (``logs/run-0001.tlog``, random
-bytes, ``--size-mb``); a fresh ``rover sitl`` (real time, its own telemetry log on, as by
-default) serves it for each client:
-
-- MAVProxy ``log download 1`` over TCP (``--master=tcp:...``), and over UDP (the
-  vehicle's udpout, MAVProxy's udpin): the kB/s, the retries MAVProxy counts;
-- MAVSDK's log_files plugin (``download_log_file``) over UDP: bytes over seconds;
-- the control loop meanwhile: the lowest rate over any one-second window and the 99th
-  percentile of cycle lateness (``--loop-stats``), so a download that starves the 50 Hz
-  loop shows.
-
-Each line also gives the client's CPU time per byte (``kB per client CPU-s``: MAVProxy's
-process, MAVSDK's library in this process): what the client would take with a core of
-its own, its ceiling on this machine, whatever the load at that moment. Where
-ArduPilot's Rover SITL is installed the same three downloads of the same log run
-against it (instance 61; UDP through ``--serial1 udpclient``), and a ratio line per
-client compares the two: kB/s, and the client's CPU per byte.
-
-Then the FTP parameter download with QGroundControl's request pattern (OpenFileRO of
-``@PARAM/param.pck?withdefaults=1``, BurstReadFile until the EOF NAK, gaps with
-ReadFile, ResetSessions; ``FTPManager.cc``), median of ``--repeat`` over pymavlink on
-TCP, against ``rover sitl`` and, where it is installed, ArduPilot's Rover SITL side by
-side. Every line ends with the one-minute load average when it was measured: the
-figures are noisy on a shared machine, the ratios within one run less so. Figures are
-printed, never checked against a time.
+Printed per client (MAVProxy over TCP and UDP, MAVSDK's log_files): kB/s, retries, kB per
+client CPU-s, the loop's lowest 1 s rate and p99 lateness; ArduPilot's SITL and a ratio
+line where it is installed; then the FTP parameter download (median of ``--repeat``)
+beside ArduPilot's. Every line ends with the load average. How each figure is measured
+is in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,24 +1,10 @@
 """Control-loop rate and lateness of ``rover sitl`` at real time: 3 busy ground stations vs none.
 
-Run: ``python -m bench.loop_jitter [--seconds 20] [--gcs 3]``.
-
-Two runs of ``rover sitl`` (speed-up 1, the scenario's 50 Hz control loop), each for
-``--seconds`` of vehicle time (``--duration``), its loop timing read back from
-``--loop-stats``:
-
-- baseline: no ground station connected (one TCP server link nobody connects to, so
-  the vehicle streams nothing);
-- loaded: ``--gcs`` pymavlink ground stations on their own links (UDP ``udpout``
-  links and one TCP server, as QGroundControl, MAVProxy and a script would connect),
-  each sending a heartbeat at 1 Hz, asking for every stream at 10 Hz with
-  REQUEST_DATA_STREAM (ALL) and with SET_MESSAGE_INTERVAL at 100 000 µs for the main
-  messages, and reading everything, in one select loop of this process.
-
-Printed side by side: cycles, the measured rate against the 50 Hz target (within 1 %),
-lateness p50/p99/max (p99 target < 5 ms), overruns, and the vehicle's CPU share; then
-the messages each ground station actually received per second, measured from one
-second after its streams were requested to the end of the run. The ground stations
-share the machine's cores with the vehicle, as they would on a laptop.
+Run: ``python -m bench.loop_jitter [--seconds 20] [--gcs 3]``. Printed side by side for
+a run with no ground station and one with ``--gcs`` busy ones: cycles, the rate against
+50 Hz (within 1 %), lateness p50/p99/max (p99 < 5 ms), overruns, the vehicle's CPU
+share; then the messages each ground station received per second. The two runs are
+described in docs/benches.md.
 """
 
 from __future__ import annotations

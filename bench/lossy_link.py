@@ -2,37 +2,9 @@
 
 Run: ``python -m bench.lossy_link [--trials 20] [--items 500] [--loss 0.2]
 [--delay-ms 1-10] [--step-timeout-s 0.06] [--clients pymavlink,mission_client,mavsdk]``.
-
-For each client a fresh ``rover sitl`` is started with two links: one through the
-relay of ``tests/lossy_relay.py`` (``--loss`` each way, plus ``--dup``, ``--reorder``
-and ``--delay-ms``, seeded) to the client under test, and one direct, lossless, to a
-checker. Each trial uploads a mission of ``--items`` items (a different one every
-trial, so a failed upload cannot pass for the old copy), has the checker download the
-vehicle's copy and compare it item by item with what was sent, then downloads it
-through the relay and compares again; then a full parameter download through the relay
-is compared name by name, value and type, with the checker's.
-
-Clients: ``pymavlink``, a plain script on a pymavlink connection that retries as
-QGroundControl does (a timeout, then the last message again: COUNT or the last item on
-upload, the request on download) after ``--step-timeout-s`` (QGroundControl waits
-1.5 s; loopback needs far less), up to ``MAX_TRIES`` sends per step; for parameters
-``param_fetch_all`` then requests of missing indices by index, ten at a time after each
-silence, as MAVProxy does. ``mission_client``: this project's sans-IO mission client
-(what ``rover mission`` runs) with its own retry budgets and ``--step-timeout-s``.
-``mavsdk``: MAVSDK-Python's ``mission_raw`` upload/download and
-``param.get_all_params()``, whose retries are its own (not visible: ``-``). Its mission
-transfer allows five sends per item with a 0.5 s timeout, neither settable from Python,
-and never repeats the last item or the COUNT exchange: against a vehicle that only
-answers (ArduPilot's behaviour, and this one's before), a 500-item download at 20 % loss
-each way completes about (1 - 0.36**5)**500 = 5 % of the time and an upload never. The
-vehicle's share of the retrying (``mavlink_bridge.mission_service``) is what this
-client's rows measure.
-
-The table gives per client and transfer the trials completed, the median and worst time
-of the completed ones, the client's retries in all trials, and whether the copy was
-exact after every completed transfer (upload: the vehicle's copy, read over the direct
-link; download: what came through the relay, against that copy); then the relay's
-counters (what was really lost). Nothing here asserts a time.
+Printed per client and transfer: trials completed, median and worst time of the
+completed ones, the client's retries, whether every copy was exact; then the relay's
+counters. The set-up and the clients' retry rules are in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,32 +1,11 @@
 """Shared pieces of the MAVLink benchmarks: the vehicle, a reference responder, pymavlink peers.
 
-Theory of operation
--------------------
-A benchmark here compares the vehicle (``rover sitl``, a child process) with the
-*reference responder* defined below, measured side by side in one run by the same
-client code, so that only the vehicle side differs. Both are child processes started
-by :func:`running_child`, which waits for their ``ready`` line and stops them with
-SIGINT; both send to the client with ``udpout`` (the client listens), so the transport
-is the same too.
-
-The reference responder is the simplest correct vehicle side of the mission and
-parameter protocols, written straight on pymavlink's ``MAVLink`` object over one plain
-UDP socket (nothing of this project's code, so the comparison also covers our codec).
-It answers every datagram at once, in one thread, with nothing else to do:
-
-- HEARTBEAT at 1 Hz (ArduPilot Rover identity: type 10, autopilot 3, HOLD);
-- MISSION_COUNT, then MISSION_REQUEST_INT for each item in order, then MISSION_ACK;
-  an item out of order is re-requested; MISSION_REQUEST_LIST gets MISSION_COUNT and
-  every MISSION_REQUEST(_INT) its MISSION_ITEM_INT; MISSION_CLEAR_ALL gets an ACK;
-- COMMAND_LONG/COMMAND_INT: REQUEST_MESSAGE(AUTOPILOT_VERSION) and
-  REQUEST_AUTOPILOT_CAPABILITIES get ACK 0 and AUTOPILOT_VERSION (MAVLINK2, MISSION_INT,
-  COMMAND_INT, C-cast parameters: what MAVSDK needs before any mission transfer);
-  SET_MESSAGE_INTERVAL is acknowledged; anything else gets 3 UNSUPPORTED;
-- PARAM_REQUEST_LIST: ``--params N`` REAL32 parameters, all at once, unpaced;
-  PARAM_REQUEST_READ by name or index: that one.
-
-Run it alone with ``python -m bench.mavlink_common --udpout 127.0.0.1:14550``.
-Benchmarks must never assert an absolute time: these helpers only measure.
+:func:`running_child` starts ``rover sitl`` or the reference responder
+(:class:`ReferenceVehicle`, the simplest correct vehicle side of the mission and
+parameter protocols, on pymavlink alone) as a child process, both sending to the client
+with ``udpout``. Run the responder alone with
+``python -m bench.mavlink_common --udpout 127.0.0.1:14550``. What it answers is in
+docs/benches.md. These helpers only measure.
 """
 
 from __future__ import annotations

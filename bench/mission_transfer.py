@@ -2,25 +2,10 @@
 reference responder.
 
 Run: ``python -m bench.mission_transfer [--items 500] [--repeat 3] [--clients pymavlink,mavsdk]
-[--no-ardupilot]``.
-
-ArduPilot Rover's SITL binary (where ``bench.conformance.peers`` finds it; ``--no-ardupilot``
-leaves it out) is timed with the same pymavlink client on the same transport (its
-SERIAL0 sends UDP to the client's port, as ``rover sitl`` does), at real time (instance
-``ARDUPILOT_INSTANCE``), next to ``rover sitl``: the first table gives both
-and the ratio ArduPilot / rover sitl per direction (how many times faster the vehicle
-is). ArduPilot asks for one item per 50 Hz loop, so 500 items take it about 10 s.
-
-For each client (pymavlink driving the protocol by hand, one request in flight as the
-protocol has it; MAVSDK's ``mission_raw``) and each target (``rover sitl`` at real
-time, and the reference responder of ``bench.mavlink_common``), a fresh target process
-sends to a fresh UDP port the client listens on; the client connects, then uploads and
-downloads the same ``--items`` mission ``--repeat`` times. An upload is timed from
-MISSION_COUNT to the final MISSION_ACK, a download from MISSION_REQUEST_LIST to the last
-item (MAVSDK: the blocking call). Every download is checked against what was uploaded
-(item 0, the home slot, excepted: the vehicle reports its own home there). The table
-gives the median of the repeats, per item, and the ratio vehicle / reference per client
-and direction (target ≤ 1.5).
+[--no-ardupilot]``. Printed: ArduPilot's SITL beside ``rover sitl`` with pymavlink and
+the ratio ArduPilot / rover sitl per direction; then per client and target the median of
+the repeats, per item, and the ratio vehicle / reference (target ≤ 1.5). What is timed
+is in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,34 +1,11 @@
 """What the rover survives, at a glance: failsafes, a lossy link, crashes, a flood, in one table.
 
-Run: ``python -m bench.reliability [--quick]``. Each row comes from its own benchmark,
-run here with the arguments below (``--quick`` for a run of a few minutes), and says
-what was done, the figure measured, the target and whether it was met:
-
-- the failsafe matrix (``bench.failsafe_matrix``): every fault on both frames, the
-  worst distance driven after the action against 1 m;
-- the lossy link (``bench.lossy_link``): mission uploads and downloads and the full
-  parameter download through 20 % loss each way, trials completed and copies exact;
-- crash trials (``bench.crash_safety``): kill -9 at random instants, stores torn,
-  acknowledged changes lost, logs readable, restarts;
-- the flood (``bench.flood``): the loop's rate and the legitimate station's ACKs under
-  a hostile 10,000 datagrams/s.
-
-The *hostile* section (``--section hostile`` runs it alone) gathers what a hostile or
-careless user does:
-
-- a storm of TCP connections (``bench.storm``), held then churned against a ``tcpin``
-  link: the loop's lowest 1 s rate, the heartbeat gaps and PARAM_REQUEST_READ round
-  trips on the other link, SIGTERM to exit;
-- the bad-input corpus (``bench.bad_input``): every command with every kind of bad
-  input, as real processes: tracebacks, hangs, answers that are not one line;
-- storage failing at random moments of uploads and parameter sets
-  (``bench.storage_faults``): acknowledged changes lost after a restart;
-- kill -9 at random moments of uploads, parameter saves and driving (the crash rows
-  above, with at least 100 trials in the full run);
-- signing under attack (``bench.signing_trials``): replayed, wrong-key, stale and
-  unsolicited-setup frames on every link type.
-
-Each benchmark prints its own full table too; this one gathers their verdicts.
+Run: ``python -m bench.reliability [--quick] [--section faults|hostile]``. One row per
+benchmark (what was done, the figure, the target, met or not): the *faults* section has
+the failsafe matrix, the lossy link, the crash trials and the flood; the *hostile*
+section the storm, the bad-input corpus, the storage faults, the crash trials (at least
+100 in the full run) and the signing trials. Each benchmark prints its own full table
+too; this one gathers their verdicts.
 """
 
 from __future__ import annotations

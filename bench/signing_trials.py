@@ -1,42 +1,12 @@
 """Signing under attack: replayed, wrong-key and old frames, and SETUP_SIGNING from anywhere.
 
 Run: ``python -m bench.signing_trials [--frames N]``. A real ``rover sitl`` with one
-ground-station link of each kind (``udpin``, ``udpout``, ``tcpin`` and a serial port,
-a pty), and on each link a station written straight on pymavlink's ``MAVLink`` object
-(its signing is the reference) over the link's own socket or the pty's master side.
-
-Theory of operation
--------------------
-Every trial frame asks for something that has an answer, PARAM_REQUEST_READ by index,
-and the vehicle answers that link only, so a frame was accepted exactly when its
-index's PARAM_VALUE comes back. Each hostile frame is followed by a frame of the
-rightful station (the right key, a fresh timestamp, another index): its answers show
-that the right key keeps working through the attack, and, as the vehicle answers one
-link in order, once the last of them is in, every answer a hostile frame could have
-had is in too. The trials, ``--frames`` hostile frames each (default 10):
-
-Phase 1, signing off (the case of issue 19), on each network link: an unsigned
-SETUP_SIGNING of a random key, then an unsigned request: answered means signing is
-still off, i.e. the setup was refused ("untrusted setup"). Then on the serial link,
-trusted by default, one SETUP_SIGNING of the key: a request signed with it must be
-answered and an unsigned one refused ("trusted setup").
-
-Phase 2, the vehicle restarted (it starts from the key the trusted setup stored; if
-that failed, from ``--signing-key``), on every link:
-
-- ``replay``: a signed frame that was answered, sent again verbatim;
-- ``wrong key``: frames signed with another key, from the rightful station's system,
-  component and link id, with a timestamp an hour ahead (a forger trying to push the
-  stream's timestamp past the rightful station's);
-- ``old timestamp``: frames signed with the right key on a new stream (another link
-  id) two minutes in the past: beyond the one minute a new stream may lag;
-- ``signed setup`` (network links): SETUP_SIGNING of another key signed with the right
-  one, on an untrusted link; the next rightful request answered shows the key kept.
-
-The vehicle's own counters (``--loop-stats``: replayed, bad signature, old timestamp,
-SETUP_SIGNING applied) and its STATUSTEXTs are gathered too, for the tests to check
-against the answers. Nothing here asserts; :func:`run_signing_trials` returns the rows
-for ``bench.reliability``'s hostile section.
+ground-station link of each kind (``udpin``, ``udpout``, ``tcpin``, a serial pty);
+printed per link and trial (untrusted setup, trusted setup, replay, wrong key, old
+timestamp, signed setup): frames sent, refused, rightful ones answered, the verdict;
+then the vehicle's counters and the trials that met the target.
+:func:`run_signing_trials` returns the rows for ``bench.reliability``. The trials are
+described in docs/benches.md.
 """
 
 from __future__ import annotations

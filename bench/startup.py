@@ -1,18 +1,9 @@
 """How long the commands that run no vehicle take to answer, and their memory.
 
-Run: ``python -m bench.startup [--runs 5]``.
-
-Each command runs as a child process, ``--runs`` times: its wall time (fork to exit,
-the median is printed) and its peak resident memory (``ru_maxrss`` of that child alone,
-from :func:`os.wait4` in a small launcher, see :data:`LAUNCHER`; the highest of the
-runs is printed), beside the targets of
-issue 15: at most 0.3 s and 60 MB. The commands: ``rover --help``, every ``rover CMD
---help`` (subcommands too), ``rover mission show`` on a bundled waypoints file and
-``rover signing show`` on an empty state directory. ``rover`` is the console script
-next to this interpreter (not a pyenv shim, whose shell adds its own start), or
-``python -m rover`` where there is none. The first row is the bare interpreter
-(``python -c pass``): the floor under every command on this machine and at this load,
-to read the others against when the machine is busy.
+Run: ``python -m bench.startup [--runs 5]``. Printed per command (``rover --help``, every
+``rover CMD --help``, ``rover mission show``, ``rover signing show``), after the bare
+interpreter's row: the median wall time and the highest peak memory of the runs, beside
+the targets (0.3 s, 60 MB). How they are measured is in docs/benches.md.
 """
 
 from __future__ import annotations

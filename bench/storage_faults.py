@@ -1,37 +1,11 @@
 """Storage faults: the disk refuses writes at random moments; no acknowledged change is lost.
 
 Run: ``python -m bench.storage_faults [--trials 100] [--seed 1] [--restart-every 10]``
-(``tests/test_storage_faults.py`` runs a short one). :func:`run_storage_faults` is what
-``bench.reliability``'s hostile section calls.
-
-Theory of operation
--------------------
-One state directory, one ``rover sitl`` at a time (real time, ``--gcs udpout`` to a
-pymavlink ground station here). Each trial is one change a ground station makes, drawn
-with the seed: an upload of the mission, the fence or the rally plan (the next of three
-versions, see ``bench.crash_safety.plan_version``) or a PARAM_SET (a name and a value
-that differs from the one held). Storage is made to fail at a random moment of it:
-before it starts, after item k of an upload is sent (k drawn from every item; after the
-last one the fault races the vehicle's final store, and either answer is right), or
-after its answer (the fault then touches nothing); it is made to work again before the
-next trial. The fault is real where it can be: as a non-root user the state directory
-is made read-only (``chmod 0o500``: every atomic write fails to create its temporary
-file). Root writes through any permission, so there the directory is made immutable
-(``chattr +i``, where the file system has the attribute: the same refusal); only where
-neither works is the test-only hook of ``mavlink_bridge.state_dir`` used
-(``ROVER_STORAGE_FAULT_FILE`` names a file; while it exists every store fails as the
-disk would).
-
-The ground station keeps what the vehicle acknowledged: an upload's MISSION_ACK 0, a
-PARAM_SET whose echo carries the new value. A refusal (ACK 1, an echo with the old
-value) must leave the vehicle as it was: the plan is downloaded again (or the echo
-read) and compared with the last acknowledged one (*memory differs* otherwise). A
-change acknowledged while the fault was certainly in effect (injected before it
-started) is counted as *acked while failing*. Every ``restart_every`` trials the vehicle
-is killed (``kill -9``: nothing may depend on a clean exit) and started again on the
-same directory; every plan is downloaded and every parameter read, and each store that
-differs from its last acknowledged version counts as an *acknowledged change lost*.
-Nothing here asserts a time.
+(``tests/test_storage_faults.py`` runs a short one). Printed: trials, faults injected,
+refusals seen, then against their targets acknowledged changes lost, memory differs on
+refusal, acknowledged while failing (0 each) and restarts ok.
+:func:`run_storage_faults` is what ``bench.reliability`` calls. How the faults are made
+is in docs/benches.md.
 """
 
 from __future__ import annotations
