@@ -1,12 +1,9 @@
 """Typed records that cross the core's boundary: sensor samples in, actuator setpoints out.
 
-Every record is small, frozen and timestamped; units and frames are in the
-field names. Body axes are forward-right-down, the local frame is NED, yaw is
-from north, clockwise. Times are monotonic seconds on the vehicle's clock.
-
-The records made every control cycle (samples and setpoints) take their fields
-through :func:`autopilot.records.fast_init`: the same objects for a third of the
-cost.
+Every record is small, frozen and timestamped; units and frames are in the field
+names (body axes forward-right-down, the local frame NED, yaw from north, clockwise,
+times monotonic seconds on the vehicle's clock). See docs/architecture.md (sensor samples and
+setpoints).
 """
 
 from __future__ import annotations

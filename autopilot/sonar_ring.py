@@ -1,12 +1,9 @@
 """Where the sonars sit and look: the ring's geometry, shared by the simulator and the autopilot.
 
-A :class:`SonarMount` is one ultrasonic sensor on the body: its position (forward and
-right of the vehicle's reference point, metres), the direction of its axis (clockwise
-from forward, radians), its cone and its range. The board reports only distances
-(``RangeSample``), so the companion must know the same geometry to place an echo in
-the local frame; both sides take it from one :class:`SonarRing`. ``orientation`` is the
-MAVLink ``MAV_SENSOR_ORIENTATION`` of DISTANCE_SENSOR: 0-7 are 0°, 45° ... 315°
-clockwise from forward, as ArduPilot and QGroundControl read it.
+A :class:`SonarMount` is one ultrasonic sensor on the body (position, axis, cone,
+range); a :class:`SonarRing` is the geometry both the board's simulator and the
+companion take, since the board reports only distances. See docs/architecture.md (the sonar
+ring's geometry).
 """
 
 from __future__ import annotations

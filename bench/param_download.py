@@ -1,16 +1,10 @@
 """Full parameter download time on loopback: this vehicle, and the reference responder beside it.
 
 Run: ``python -m bench.param_download [--repeat 5] [--clients pymavlink,mavsdk]``.
-
-pymavlink: PARAM_REQUEST_LIST, then PARAM_VALUEs are collected by index until all
-``param_count`` have arrived; indices still missing after a ``GAP_S`` silence are asked
-for one by one with PARAM_REQUEST_READ (as QGroundControl does), and counted. MAVSDK:
-the param plugin's blocking ``get_all_params``. Each client talks to a fresh
-``rover sitl`` (real time) and then to the reference responder of
-``bench.mavlink_common`` serving as many parameters as the vehicle has, unpaced. The
-table gives the median of the repeats against the target (< 0.3 s) and, for
-information, the ratio vehicle / reference (the vehicle paces its list; the reference
-sends it in one burst).
+Printed per client and target (``rover sitl``, the reference responder): parameters,
+median and best time, time per parameter, against the target (< 0.3 s), indices asked
+for again; then the ratio vehicle / reference. How each client downloads is in
+docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,14 +1,9 @@
 """Real-time factor and peak memory of ``rover sim`` on the 1 km consumer-profile route.
 
-Run: ``python -m bench.sim_speed [--repeat N] [--scenario NAME ...]``. By default
-``route_1km`` and ``route_1km_sonar`` (the same route with the sonar ring, so the
-sonar model and the avoidance run every cycle), interleaved. Each repeat is a fresh
-``rover sim`` process, so its peak RSS is the whole command's (interpreter,
-numpy, pyproj, matplotlib and the run), and its real-time factor is the one
-the command itself reports (simulation loop only). Printed beside the targets
-(≥ 300×, < 250 MB) and ArduPilot Rover's SITL speed in its own CI (30×). The
-peak RSS is the largest child process so far (``RUSAGE_CHILDREN``), so a later
-scenario's figure is at least an earlier one's.
+Run: ``python -m bench.sim_speed [--repeat N] [--scenario NAME ...]``. Printed per
+scenario (``route_1km`` and ``route_1km_sonar`` by default): the real-time factor and
+peak memory beside the targets (≥ 300×, < 250 MB) and ArduPilot Rover's SITL speed in
+its own CI (30×). How they are measured is in docs/benches.md.
 """
 
 from __future__ import annotations

@@ -1,16 +1,10 @@
 """Soak: a simulated hour of a looping mission through the whole MAVLink vehicle.
 
-Run: ``python -m bench.soak [--minutes N] [--scenario NAME]``. The lockstep SITL
-(``sitl.mavlink_sitl.LockstepSitl``: vehicle node, services, simulated board, consumer
-sensors) flies the scenario's mission with a DO_JUMP back to its first waypoint that
-repeats for ever, with a ground station heartbeating and asking for every stream at
-10 Hz. Every simulated minute it records the process's resident memory, the wall time
-that minute took, and the laps flown. It prints, side by side, the first and the last
-ten minutes: memory (target: flat, under 1 MB per simulated hour after the first ten
-minutes), the wall time per simulated minute (target: the last ten within 10 % of the
-first ten), and the mission state (every lap reaches every waypoint in order, laps
-take the same time within 5 %, the mission is still running in AUTO at the end).
-Nothing gates CI on an absolute time; ``tests/test_soak.py`` runs a short version.
+Run: ``python -m bench.soak [--minutes N] [--scenario NAME]``. Printed side by side,
+the first and the last ten simulated minutes: memory (flat, under 1 MB per simulated
+hour after the first ten minutes), wall time per simulated minute (the last ten within
+10 % of the first ten) and the mission state (every lap reaches every waypoint in
+order, laps within 5 %, still in AUTO at the end). The set-up is in docs/benches.md.
 """
 
 from __future__ import annotations

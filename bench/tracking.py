@@ -1,17 +1,9 @@
 """Tracking accuracy with ideal sensors at 2 m/s: look-ahead law vs a pure-pursuit baseline.
 
-Run: ``python -m bench.tracking``. Both trackers drive the same 50 m square
-(``square_ideal``) on the same simulated vehicle, for each frame, through the
-whole stack (executor, mixer, board, physics), steering once on the
-complementary filter (exact with ideal sensors, so the law is seen alone) and
-once on the EKF (the default). "Straight-leg" cross-track is
-taken where the vehicle is more than ``SETTLE_M`` past a leg's start and more
-than ``END_M`` before its end, i.e. with the corner transients left out; the
-whole-run RMS is printed too. Target: straight-leg RMS ≤ 0.02 m for both frames.
-
-The baseline is textbook pure pursuit: a goal point on the leg ``L_d`` ahead of
-the vehicle's projection, curvature κ = 2 sin α / L_d, with the same speed
-profile as the look-ahead tracker so that only the steering law differs.
+Run: ``python -m bench.tracking``. For each frame, on the complementary filter and on
+the EKF, both trackers drive ``square_ideal``; printed: the straight-leg cross-track
+RMS (target ≤ 0.02 m for both frames) and maximum, and the whole-run RMS. The
+baseline and the straight-leg window are in docs/benches.md.
 """
 
 from __future__ import annotations
