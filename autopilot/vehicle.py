@@ -1049,11 +1049,14 @@ class Vehicle:
 
         The link is alive as of ``now`` when given, else of the newest sample's time.
         """
-        latest: float | None = None
+        # The newest finite time: -inf while there is none (NaN and ±inf never count).
+        latest = -math.inf
         ranges: list[RangeSample] | None = None
         handle = self.estimator.handle
-        isfinite = math.isfinite
+        inf = math.inf
+        any_sample = False
         for sample in samples:
+            any_sample = True
             if isinstance(sample, RangeSample):
                 if ranges is None:
                     ranges = [sample]
@@ -1061,15 +1064,17 @@ class Vehicle:
                     ranges.append(sample)
             else:
                 handle(sample)
-            t = sample.time_s if now is None else now
-            if isfinite(t) and (latest is None or t > latest):
+            t = sample.time_s
+            if latest < t < inf:
                 latest = t
-        if latest is not None:
+        if now is not None:
+            latest = now if any_sample and -inf < now < inf else -inf
+        if latest > -inf:
             last = self._last_sample_s
             if last is None or latest > last:
                 self._last_sample_s = latest
         if self._first_sample_s is None:
-            self._first_sample_s = latest
+            self._first_sample_s = latest if latest > -inf else None
         avoidance = self.avoidance
         if avoidance is not None and ranges:
             # Placed with the pose the estimator has now, after this batch's other samples.
@@ -1112,16 +1117,31 @@ class Vehicle:
         self._last_step_s = now
         if self._now_s < now < math.inf:  # _note_time(now)
             self._now_s = now
-        self._board_checks(now)
+        last_sample = self._last_sample_s
+        if self._board_lost or (
+            last_sample is not None and now - last_sample > self._fs_board_timeout_s
+        ):  # else: the link is and was alive, nothing to do (_board_checks' test)
+            self._board_checks(now)
         valid = self._estimator_checks(now)
-        self._ekf_checks(now)
+        due = self._ekf_due_s
+        if due is None or not now < due - 1e-9 or not self.armed or self._fs_ekf_action == 0:
+            self._ekf_checks(now)  # else: not due yet (_ekf_checks' test)
         if self._gcs_heard_s or self._gcs_failsafe:  # no heartbeat ever heard: nothing to do
             self._gcs_checks(now)
-        self._fence_checks(now, valid)
-        self._battery_checks(now)
+        if self._fence_enable or self._fence_breach is not None:  # else: nothing to judge
+            self._fence_checks(now, valid)
+        checked = self._battery_checked_s
+        if not (
+            self.armed
+            and self._battery is not None
+            and checked is not None
+            and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S
+        ):  # else: judged less than a period ago, nothing to do (_battery_checks' test)
+            self._battery_checks(now)
         if self._guided_stream_s is not None:
             self._guided_watchdog(now)
-        if self.avoidance is not None:
+        avoidance = self.avoidance
+        if avoidance is not None and avoidance.health_due(now):
             self._sonar_checks(now)
         if self._initial_mode_pending:
             self._initial_mode_checks(now)
@@ -1132,8 +1152,16 @@ class Vehicle:
             return self._output(now, 0.0, 0.0, None)
         # The estimate does not change within a cycle: one pose for all of it.
         pose = self.estimator.pose
-        if valid and self._srtl_path is not None:
-            self._srtl_record(now, pose)
+        path = self._srtl_path
+        if valid and path is not None:
+            # Within SRTL_ACCURACY of the last point: nothing to record (_srtl_record's
+            # first test, made here because it is the answer nearly every cycle).
+            if not path:
+                self._srtl_record(now, pose)
+            else:
+                last_n, last_e = path[-1]
+                if not math.hypot(pose.n_m - last_n, pose.e_m - last_e) < self._srtl_accuracy_m:
+                    self._srtl_record(now, pose)
         if self._restart_mission and self._mode.number == ModeNumber.AUTO:
             self._start_mission(now)
         command: ModeCommand = self._mode.update(self, now)

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from autopilot.mission import MavCmd, Mission
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.parameters import ParameterStore, default_store
+from autopilot.tracker import Leg
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from sitl.board import SimulatedBoard
 from sitl.scenario import FIELDS, Scenario
@@ -220,6 +221,12 @@ class LockstepRun:
             vehicle.step,
         )
         truth = board.kinematics  # read in place: a snapshot per cycle costs time
+        # The leg's offsets are Leg.offsets' arithmetic with its per-leg part kept (a leg
+        # lasts hundreds of cycles): the same values, without two hypot calls a cycle.
+        kept_leg: Leg | None = None
+        leg_on = leg_oe = leg_ux = leg_uy = 0.0
+        leg_length = math.nan
+        leg_degenerate = True
         for k in range(steps + 1):
             now = k * dt
             if outages is not None:
@@ -254,8 +261,20 @@ class LockstepRun:
             if leg is None:
                 xtrack = along = length = math.nan
             else:
-                xtrack, along = leg.offsets(truth.n_m, truth.e_m)
-                length = leg.length_m
+                if leg is not kept_leg:
+                    kept_leg = leg
+                    leg_on, leg_oe = leg.origin_n_m, leg.origin_e_m
+                    dn, de = leg.dest_n_m - leg_on, leg.dest_e_m - leg_oe
+                    leg_length = math.hypot(dn, de)
+                    leg_degenerate = leg_length <= 1e-9
+                    if not leg_degenerate:
+                        leg_ux, leg_uy = dn / leg_length, de / leg_length
+                length = leg_length
+                if leg_degenerate:
+                    xtrack = along = 0.0
+                else:
+                    rn, re = truth.n_m - leg_on, truth.e_m - leg_oe
+                    xtrack, along = leg_ux * re - leg_uy * rn, leg_ux * rn + leg_uy * re
             if rows == table.shape[0]:
                 grown = np.empty((2 * rows, len(LOG_COLUMNS)))
                 grown[:rows] = table  # the new half stays untouched (no memory yet)
