@@ -11,6 +11,7 @@ empty world) are ``null``, never a made-up number.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -29,6 +30,21 @@ def _rms(values: NDArray[np.float64]) -> float | None:
     if finite.size == 0:
         return None
     return float(np.sqrt(np.mean(finite * finite)))
+
+
+def _median(values: NDArray[np.float64]) -> float:
+    """``np.median`` of a non-empty 1-D array, to the bit (the middle value, or the mean of
+    the two middle ones; NaN if any is NaN), without the masked-array module that
+    ``np.median`` imports on its first call (a tenth of the report's time)."""
+    if np.isnan(values).any():
+        return math.nan
+    ordered = np.sort(values)
+    half = ordered.size // 2
+    # np.mean of the middle values, as np.median takes it: a sum that starts from 0.0
+    # (so a lone -0.0 comes out +0.0), divided by the count.
+    if ordered.size % 2:
+        return 0.0 + float(ordered[half])
+    return (0.0 + float(ordered[half - 1]) + float(ordered[half])) / 2.0
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -72,7 +88,7 @@ def compute_metrics(
     min_clearance = float(np.min(clearance)) if clearance.size else math.inf
     auto = log["mode"] == float(ModeNumber.AUTO)
     stopped = armed & auto & (np.abs(log["true_speed_mps"]) < 0.05)
-    dt = float(np.median(np.diff(log["time_s"]))) if log["time_s"].size > 1 else 0.0
+    dt = _median(np.diff(log["time_s"])) if log["time_s"].size > 1 else 0.0
     heading_rms = _rms(heading_err)
     pose_rmse = _rms(pose_err)
     return {
@@ -104,8 +120,37 @@ def write_metrics(path: Path, metrics: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
-#: Rows formatted per call of :func:`track_csv` (bounds the Python floats alive at once).
+#: Rows formatted per call of :func:`track_csv` at most (bounds the Python floats alive at
+#: once).
 _CSV_BLOCK_ROWS = 4096
+#: Steady columns are chosen while the runs they cut the table into average this many
+#: rows or more (a run costs one template of its own).
+_CSV_RUN_ROWS = 64
+
+
+def _format_field(value: float) -> str:
+    return format(value, ".6g") if math.isfinite(value) else ""
+
+
+def _steady_columns(table: NDArray[np.float64]) -> tuple[list[int], NDArray[np.intp]]:
+    """The columns whose values change in few rows (a mode, a leg's length, a clearance),
+    fewest changes first while the runs they make average ``_CSV_RUN_ROWS`` rows, and the
+    first row of every run (0 included) over which none of them changes."""
+    rows = table.shape[0]
+    # Bit for bit: -0.0 and 0.0 print differently, and NaN is one value here.
+    bits = table.view(np.int64)
+    changed = bits[1:] != bits[:-1]
+    counts = changed.sum(axis=0)
+    steady: list[int] = []
+    cuts = np.zeros(max(rows - 1, 0), dtype=bool)
+    for column in np.argsort(counts, kind="stable").tolist():
+        merged = cuts | changed[:, column]
+        if (int(np.count_nonzero(merged)) + 1) * _CSV_RUN_ROWS > rows:
+            break
+        steady.append(column)
+        cuts = merged
+    starts = np.concatenate(([0], np.flatnonzero(cuts) + 1)) if rows else np.zeros(0, np.intp)
+    return steady, starts
 
 
 def track_csv(log: RunLog) -> str:
@@ -116,18 +161,28 @@ def track_csv(log: RunLog) -> str:
     table = np.column_stack([log[c] for c in LOG_COLUMNS])
     yaw_cols = [i for i, c in enumerate(LOG_COLUMNS) if c.endswith("yaw_rad")]
     table[:, yaw_cols] = np.degrees(table[:, yaw_cols])
+    rows = table.shape[0]
     # printf's %.6g is what format(v, ".6g") prints (the same conversion in CPython); a
-    # whole block of rows at once is one call. Only a non-finite value prints letters
+    # whole run of rows at once is one call. Only a non-finite value prints letters
     # that spell "nan" or "inf" (finite ones: digits, ".", "-", "e", "+"), so dropping
-    # those words leaves its field empty.
-    row = ",".join(["%.6g"] * len(LOG_COLUMNS)) + "\n"
+    # those words leaves its field empty. A steady column's text is written once per
+    # run of rows into the run's template (a number's text holds no "%").
+    steady, starts = _steady_columns(table)
+    varying = [i for i in range(len(LOG_COLUMNS)) if i not in steady]
+    moving = table[:, varying]
     parts = [",".join(header) + "\n"]
-    for first in range(0, table.shape[0], _CSV_BLOCK_ROWS):
-        block = table[first : first + _CSV_BLOCK_ROWS]
-        text = (row * block.shape[0]) % tuple(block.ravel().tolist())
-        if not np.isfinite(block).all():
-            text = text.replace("nan", "").replace("-inf", "").replace("inf", "")
-        parts.append(text)
+    bounds = np.append(starts, rows).tolist()
+    for run_start, run_end in itertools.pairwise(bounds):
+        fields = ["%.6g"] * len(LOG_COLUMNS)
+        for i in steady:
+            fields[i] = _format_field(float(table[run_start, i]))
+        row = ",".join(fields) + "\n"
+        for first in range(run_start, run_end, _CSV_BLOCK_ROWS):
+            block = moving[first : min(first + _CSV_BLOCK_ROWS, run_end)]
+            text = (row * block.shape[0]) % tuple(block.ravel().tolist())
+            if not np.isfinite(block).all():
+                text = text.replace("nan", "").replace("-inf", "").replace("inf", "")
+            parts.append(text)
     return "".join(parts)
 
 

@@ -83,3 +83,22 @@ def test_extra_path_with_no_reference_is_null() -> None:
     only_home = replace(log, planned_ne_m=np.zeros((1, 2)))
     assert planned_length_m(only_home) == 0.0
     assert compute_metrics(only_home, wall_s=None)["extra_path_pct"] is None
+
+
+def test_the_cycle_median_is_numpys_to_the_bit() -> None:
+    """time_stopped_s takes the cycle from the median step: np.median's value for even
+    and odd counts, ties, signed zeros, infinities and NaN (which it passes on)."""
+    from sitl.report import _median
+
+    rng = np.random.default_rng(15)
+    cases = [np.array(v) for v in ([-0.0], [0.0, -0.0], [-0.0, -0.0, -0.0], [math.inf, 1.0])]
+    cases += [np.array([1.0, math.nan, 2.0]), np.array([-math.inf, math.inf, 0.5])]
+    for size in range(1, 40):
+        for _ in range(20):
+            values = rng.normal(size=size) * 10.0 ** float(rng.integers(-8, 8))
+            if rng.random() < 0.5:
+                values = np.round(values, 1)  # ties
+            cases.append(values)
+    with np.errstate(invalid="ignore"):
+        for values in cases:
+            assert _median(values).hex() == float(np.median(values)).hex(), values

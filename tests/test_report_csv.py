@@ -166,3 +166,27 @@ def test_arbitrary_bits_are_doubles() -> None:
         "negative zero": sum(1 for v in values if v == 0.0 and math.copysign(1.0, v) < 0),
     }
     assert all(count > 0 for count in kinds.values()), kinds
+
+
+@OVERFLOW
+def test_steady_columns_print_as_the_row_formatter_printed_them() -> None:
+    """Columns that hold a value for runs of rows (a mode, a leg's length) are written once
+    per run into its template: runs of probes, -0.0 next to 0.0, NaN next to NaN, runs
+    shorter and longer than a block, and columns that change every row beside them."""
+    rng = np.random.default_rng(16)
+    table = probe_table(rng, rows=50_000)
+    rows = table.shape[0]
+    probes = np.array(PROBES)
+    for column in range(0, len(LOG_COLUMNS), 2):
+        cuts = np.sort(rng.choice(np.arange(1, rows), size=int(rng.integers(1, 40)), replace=False))
+        values = rng.choice(probes, size=cuts.size + 1)
+        table[:, column] = np.repeat(values, np.diff(np.concatenate(([0], cuts, [rows]))))
+    table[: rows // 2, 1] = -0.0
+    table[rows // 2 :, 1] = 0.0
+    log = log_of(table)
+    assert track_csv(log) == reference_csv(log)
+    # The steady columns were taken as steady (or this test would test the blocks only).
+    from sitl.report import _steady_columns
+
+    steady, starts = _steady_columns(table)
+    assert 1 in steady and len(steady) >= 5 and 1 < len(starts) <= rows // 64
