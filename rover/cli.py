@@ -8,51 +8,41 @@ arguments and returning the process exit code.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 from collections.abc import Callable, Sequence
 
 from autopilot.files import FileLoadError
-from rover import (
-    board_cmd,
-    campaign_cmd,
-    firmware_cmd,
-    mission_cmd,
-    monitor_cmd,
-    replay_cmd,
-    run_cmd,
-    seed_cmd,
-    signing_cmd,
-    sim_cmd,
-    sitl_cmd,
-    tune_cmd,
-    web_cmd,
-)
 from rover.errors import UsageError
 
-Register = Callable[["argparse._SubParsersAction[argparse.ArgumentParser]"], None]
-COMMANDS: tuple[Register, ...] = (
-    sitl_cmd.register,
-    run_cmd.register,
-    sim_cmd.register,
-    campaign_cmd.register,
-    tune_cmd.register,
-    replay_cmd.register,
-    board_cmd.register,
-    firmware_cmd.register,
-    seed_cmd.register,
-    mission_cmd.register,
-    monitor_cmd.register,
-    signing_cmd.register,
-    web_cmd.register,
+#: The commands in the order ``rover --help`` lists them; ``rover NAME`` is the module
+#: ``rover.NAME_cmd``, whose ``register(subparsers)`` adds its parser.
+COMMANDS = (
+    "sitl",
+    "run",
+    "sim",
+    "campaign",
+    "tune",
+    "replay",
+    "board",
+    "firmware",
+    "seed",
+    "mission",
+    "monitor",
+    "signing",
+    "web",
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line, or with ``only`` the parser of that one command alone,
+    so that ``rover sim`` does not import the modules of the twelve others."""
     parser = argparse.ArgumentParser(prog="rover", description=__doc__.splitlines()[0])
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for register in COMMANDS:
-        register(subparsers)
+    for name in COMMANDS:
+        if only is None or name == only:
+            importlib.import_module(f"rover.{name}_cmd").register(subparsers)
     return parser
 
 
@@ -64,8 +54,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     interpreter's own flush at exit cannot fail again, and the exit code is 1.
     """
     try:
-        parser = build_parser()
         given = list(sys.argv[1:] if argv is None else argv)
+        # A known command builds its own parser alone; anything else (no command, an
+        # unknown one, an option first) the whole line, for its listing and its errors.
+        parser = build_parser(given[0] if given and given[0] in COMMANDS else None)
         if given[:2] == ["campaign", "compare"] and {"-h", "--help"} & set(given[2:]):
             from rover.campaign_cmd import compare_parser
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from rover.cli import build_parser
+from rover.cli import COMMANDS, build_parser
 
 pytestmark = pytest.mark.slow
 
@@ -47,14 +47,16 @@ print("\\nPROBE " + json.dumps({
 """
 
 
-def probe(argv: list[str], *, setup: str = "") -> tuple[object, list[str], str]:
-    """Exit code, heavy packages loaded and stdout of ``rover ARGV`` in a new interpreter
-    (``setup`` runs before the command: the probe's own check)."""
+def probe(
+    argv: list[str], *, setup: str = "", watch: tuple[str, ...] = HEAVY
+) -> tuple[object, list[str], str]:
+    """Exit code, which of the ``watch`` modules were loaded and stdout of ``rover ARGV``
+    in a new interpreter (``setup`` runs before the command: the probe's own check)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     env["COLUMNS"] = "100"
     done = subprocess.run(
-        [sys.executable, "-c", setup + PROBE, json.dumps(HEAVY), json.dumps(argv)],
+        [sys.executable, "-c", setup + PROBE, json.dumps(watch), json.dumps(argv)],
         cwd=ROOT,
         env=env,
         capture_output=True,
@@ -131,3 +133,15 @@ def test_the_constants_kept_for_the_help_agree_with_their_owners() -> None:
     assert sitl_cmd.DEFAULT_MAX_CLIENTS == links.DEFAULT_MAX_CLIENTS
     assert state_dir.PLAN_NAMES == mission_client.PLAN_NAMES
     assert client_shell.GCS_SYSTEM == options.GCS_SYSTEM == 255
+
+
+@pytest.mark.parametrize(
+    "argv", [["mission", "show", str(WAYPOINTS)], ["sim", "nowhere.toml"]], ids=" ".join
+)
+def test_a_command_imports_the_module_of_no_other_command(argv: list[str]) -> None:
+    others = tuple(f"rover.{name}_cmd" for name in COMMANDS if name != argv[0])
+    code, loaded, _ = probe(argv, watch=others)
+    assert code in (0, 2)
+    assert loaded == []
+    _, loaded, _ = probe(["--help"], watch=others)
+    assert loaded == sorted(others)  # the whole line still lists (and imports) them all
