@@ -21,15 +21,18 @@ What runs, in order:
   module at every start);
 - ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``, disarmed, one ground
   station on its default streams): the speed-up held at 100 and at 300 (against 80 % of
-  headless ``rover sim route_1km``), its CPU at 1×;
+  headless ``rover sim route_1km``), its CPU at 1× with its wake-ups per second and CPU
+  per wake-up, and right after it what that share is made of: the same at 1× with no
+  ground station (the loop without telemetry) and an asyncio process that only wakes at
+  50 Hz (the wake-ups themselves);
 - the corners (``bench.corners.run_corners``: route × frame × ideal and consumer
   sensors; ``--quick``: ideal only).
 
 Where ArduPilot's SITL is present (:func:`bench.conformance.peers.ardupilot_binary`),
 in the same run, each just before ours, on SITL instances 70–79: its speed-up held
 when asked 100 and when asked 1000 (its top) while it drives route_1km in AUTO, from
-SYSTEM_TIME's ``time_boot_ms`` over wall time; its CPU at 1× (``/proc/PID/stat``) with
-one ground station draining its default streams over TCP; its corners on route_1km
+SYSTEM_TIME's ``time_boot_ms`` over wall time; its CPU and wake-ups at 1× (``/proc``)
+with one ground station draining its default streams over TCP; its corners on route_1km
 (``bench.corners.run_ardupilot``). Without it, its column reads "—"; a measurement
 that failed reads "failed" and says why under the table.
 """
@@ -52,7 +55,7 @@ from bench.bare_loop import BareResult, run_bare
 from bench.conformance import peers
 from bench.corners import CornerRow
 from bench.startup import StartupRow
-from bench.storm import SpeedupResult
+from bench.storm import CpuSample, SpeedupResult
 
 REPO = Path(__file__).resolve().parent.parent
 LOOP_SCENARIO = "route_1km_sonar"
@@ -295,6 +298,7 @@ class ArduPilotResult:
     cpu_1x_pct: float
     corners: Mapping[str, CornerRow | None]
     errors: tuple[str, ...]
+    cpu_1x_wakes_per_s: float = math.nan
 
 
 def _sim_over_wall(conn: Any, window_s: float) -> float:
@@ -331,9 +335,10 @@ def ardupilot_speedup(asked: float, window_s: float) -> float:
             conn.close()
 
 
-def ardupilot_cpu_1x(cpu_s: float) -> float:
-    """ArduPilot's share of one core (%) at 1×, one TCP ground station draining it."""
-    from bench.storm import DrainingGcs, cpu_share_pct
+def ardupilot_cpu_1x(cpu_s: float) -> CpuSample:
+    """ArduPilot's share of one core (%) and wake-ups at 1×, one TCP ground station
+    draining it."""
+    from bench.storm import DrainingGcs, cpu_sample
 
     with (
         peers.ardupilot(1.0, peers.free_instance(AP_INSTANCES)) as peer,
@@ -341,7 +346,7 @@ def ardupilot_cpu_1x(cpu_s: float) -> float:
     ):
         assert peer.pid is not None
         time.sleep(AP_CPU_WARMUP_S)
-        share = cpu_share_pct(peer.pid, cpu_s)
+        share = cpu_sample(peer.pid, cpu_s)
         if gcs.received == 0:
             raise RuntimeError("ArduPilot sent the ground station nothing")
     return share
@@ -381,8 +386,19 @@ def measure_ardupilot_speed(settings: Settings) -> ArduPilotResult:
         f"asked {AP_TOP_ASKED:g}×",
         lambda: ardupilot_speedup(AP_TOP_ASKED, settings.speedup_wall_s),
     )
-    cpu = _attempt(errors, "CPU at 1×", lambda: ardupilot_cpu_1x(settings.cpu_s))
-    return ArduPilotResult(held_100=held, top=top, cpu_1x_pct=cpu, corners={}, errors=tuple(errors))
+    try:
+        cpu = ardupilot_cpu_1x(settings.cpu_s)
+    except Exception as exc:  # a bench reports the part that failed and goes on
+        errors.append(f"ArduPilot CPU at 1×: {type(exc).__name__}: {exc}")
+        cpu = CpuSample(pct=math.nan, wakes_per_s=math.nan)
+    return ArduPilotResult(
+        held_100=held,
+        top=top,
+        cpu_1x_pct=cpu.pct,
+        cpu_1x_wakes_per_s=cpu.wakes_per_s,
+        corners={},
+        errors=tuple(errors),
+    )
 
 
 def with_ardupilot_corners(result: ArduPilotResult) -> ArduPilotResult:
@@ -457,6 +473,7 @@ def command_figures(command: CommandResult) -> list[Figure]:
 
 def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[Figure]:
     from bench.storm import (
+        FLOOR_RATE_HZ,
         TARGET_CPU_1X_PCT,
         TARGET_SHARE_OF_HEADLESS_300,
         TARGET_SPEEDUP_100,
@@ -478,6 +495,18 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
                measured=result.headless_rtf, unit="×", digits=0),
         Figure(name="rover sitl at 1×: CPU, % of a core", measured=result.cpu_1x_pct, unit="%",
                target=TARGET_CPU_1X_PCT, ardupilot=None if ap is None else ap.cpu_1x_pct),
+        Figure(name="rover sitl at 1×: wake-ups per second", measured=result.cpu_1x_wakes_per_s,
+               unit="/s", digits=1,
+               ardupilot=None if ap is None else ap.cpu_1x_wakes_per_s),
+        Figure(name="rover sitl at 1×: CPU per wake-up", unit="µs", digits=0,
+               measured=CpuSample(pct=result.cpu_1x_pct,
+                                  wakes_per_s=result.cpu_1x_wakes_per_s).us_per_wake,
+               ardupilot=None if ap is None else CpuSample(
+                   pct=ap.cpu_1x_pct, wakes_per_s=ap.cpu_1x_wakes_per_s).us_per_wake),
+        Figure(name="rover sitl at 1×, no ground station: CPU, % of a core",
+               measured=result.cpu_1x_no_gcs_pct, unit="%"),
+        Figure(name=f"asyncio loop only waking {FLOOR_RATE_HZ:g}×/s: CPU, % of a core",
+               measured=result.cpu_floor_pct, unit="%"),
     ]  # fmt: skip
     return figures
 

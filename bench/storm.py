@@ -22,8 +22,11 @@ station (``--gcs udpout`` to a socket of ours that drains every datagram, so the
 streams the default rates to it, as to a ground station that asks for nothing more) at
 each speed-up asked, for ``wall_s`` of wall time (``--duration``), the achieved speed-up
 read from ``--loop-stats`` (cycles per wall second over the nominal rate); then at 1x
-for ``cpu_s`` seconds, with the same ground station, its CPU share from ``/proc`` from
-one second after the start (so the start-up is not counted); then SIGTERM to exit at
+for ``cpu_s`` seconds, with the same ground station, its CPU share and wake-ups from
+``/proc`` from one second after the start (so the start-up is not counted), and what
+that share is made of, measured right after it: the same at 1x with no ground station
+(the loop without telemetry) and an asyncio process that only wakes at 50 Hz (the
+floor: the wake-ups themselves); then SIGTERM to exit at
 ``--speedup 1000``, where the loop is always catching up; beside them the real-time
 factor of headless ``rover sim route_1km`` (``bench.sim_speed``), the ceiling of a
 loop that does nothing but simulate.
@@ -45,6 +48,7 @@ import signal
 import socket
 import statistics
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -115,6 +119,14 @@ class SpeedupResult:
     """The share of one core ``rover sitl`` takes at 1x, after its start-up."""
     sigterm_1000x_s: float
     """SIGTERM to exit of ``rover sitl --speedup 1000`` (always catching up)."""
+    cpu_1x_wakes_per_s: float = float("nan")
+    """Wake-ups per second of that ``rover sitl`` at 1x (its voluntary context switches)."""
+    cpu_1x_no_gcs_pct: float = float("nan")
+    """The same ``rover sitl`` with no ground station (a link nobody talks to): the loop
+    alone, without telemetry."""
+    cpu_floor_pct: float = float("nan")
+    """An asyncio process whose one timer wakes it ``FLOOR_RATE_HZ`` times a second to do
+    nothing: the cost of the wake-ups themselves on this machine."""
 
 
 @dataclass(slots=True)
@@ -294,10 +306,72 @@ def cpu_seconds(pid: int) -> float:
 
 def cpu_share_pct(pid: int, window_s: float) -> float:
     """The share of one core (%) process ``pid`` takes over the next ``window_s`` seconds."""
-    before, started = cpu_seconds(pid), time.monotonic()
+    return cpu_sample(pid, window_s).pct
+
+
+def wakeups(pid: int) -> int:
+    """Voluntary context switches of a process, every thread's (each one a wake-up after
+    a sleep: a timer, a socket), from /proc (Linux); 0 where unknown."""
+    total = 0
+    with contextlib.suppress(OSError):
+        for task in Path(f"/proc/{pid}/task").iterdir():
+            with contextlib.suppress(FileNotFoundError):  # a thread that just ended
+                for line in (task / "status").read_text().splitlines():
+                    if line.startswith("voluntary_ctxt_switches:"):
+                        total += int(line.split()[1])
+    return total
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class CpuSample:
+    """A process over a window of wall time: its share of one core and its wake-ups."""
+
+    pct: float
+    wakes_per_s: float
+
+    @property
+    def us_per_wake(self) -> float:
+        """CPU microseconds per wake-up (NaN without wake-ups)."""
+        return 1e4 * self.pct / self.wakes_per_s if self.wakes_per_s > 0 else float("nan")
+
+
+def cpu_sample(pid: int, window_s: float) -> CpuSample:
+    """Process ``pid``'s share of one core (%) and wake-ups per second over the next
+    ``window_s`` seconds."""
+    before, woken, started = cpu_seconds(pid), wakeups(pid), time.monotonic()
     time.sleep(window_s)
     used, elapsed = cpu_seconds(pid) - before, time.monotonic() - started
-    return 100.0 * used / elapsed
+    return CpuSample(pct=100.0 * used / elapsed, wakes_per_s=(wakeups(pid) - woken) / elapsed)
+
+
+FLOOR_RATE_HZ = 50.0
+"""The wake-ups per second of the floor process: the vehicle's 50 Hz cycle."""
+
+
+def idle_loop(rate_hz: float = FLOOR_RATE_HZ) -> None:
+    """The floor: an asyncio event loop whose one timer wakes it ``rate_hz`` times a second
+    on an absolute grid, as the runner's does, and does nothing else; prints ``ready``
+    and runs until SIGINT or SIGTERM."""
+    import asyncio
+
+    async def run() -> None:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(signum, stop.set)
+        start, period_s = loop.time(), 1.0 / rate_hz
+        k = 0
+
+        def tick() -> None:
+            nonlocal k
+            k += 1
+            loop.call_at(start + k * period_s, tick)
+
+        loop.call_at(start, tick)
+        print("ready", flush=True)
+        await stop.wait()
+
+    asyncio.run(run())
 
 
 class DrainingGcs:
@@ -380,16 +454,26 @@ def _speedup_once(speedup: float, wall_s: float, scenario: str) -> SpeedupRow:
     )
 
 
-def _cpu_at_1x(cpu_s: float, scenario: str) -> float:
+def _cpu_at_1x(cpu_s: float, scenario: str, *, gcs_link: bool = True) -> CpuSample:
+    """``rover sitl`` at 1x with the draining ground station (``gcs_link`` False: a udpin
+    link that nobody talks to, so nothing is streamed)."""
     with tempfile.TemporaryDirectory() as tmp, DrainingGcs.udp() as gcs:
+        link = f"udpout:127.0.0.1:{gcs.port}" if gcs_link else "udpin:127.0.0.1:0"
         command = sitl_command(
-            Path(tmp) / "state", "--scenario", scenario, "--gcs", f"udpout:127.0.0.1:{gcs.port}",
-            "--no-board-log",
+            Path(tmp) / "state", "--scenario", scenario, "--gcs", link, "--no-board-log",
         )  # fmt: skip
         with running_child(command) as child:
             pid = child.process.pid
             time.sleep(1.0)  # past the first cycles' warm-up
-            return cpu_share_pct(pid, cpu_s)
+            return cpu_sample(pid, cpu_s)
+
+
+def _cpu_floor(cpu_s: float) -> float:
+    """The share of one core of :func:`idle_loop` in a child process."""
+    command = [sys.executable, "-c", "from bench.storm import idle_loop; idle_loop()"]
+    with running_child(command) as child:
+        time.sleep(1.0)
+        return cpu_share_pct(child.process.pid, cpu_s)
 
 
 def _sigterm_at_1000x(scenario: str) -> float:
@@ -420,12 +504,20 @@ def run_speedup(
 ) -> SpeedupResult:
     """The speed-up held at each of ``speedups``, the CPU at 1x, SIGTERM at 1000x and
     headless ``rover sim`` (see the module doc); about
-    ``len(speedups) * (wall_s + 4) + cpu_s + 20`` s."""
+    ``len(speedups) * (wall_s + 4) + 3 * cpu_s + 30`` s."""
     rows = tuple(_speedup_once(speedup, wall_s, scenario) for speedup in speedups)
+    headless_rtf = _headless_rtf(scenario)
+    # The figure, then what it is made of, back to back at the same load: the loop without
+    # telemetry, and the wake-ups alone.
+    at_1x = _cpu_at_1x(cpu_s, scenario)
+    no_gcs = _cpu_at_1x(cpu_s, scenario, gcs_link=False)
     return SpeedupResult(
         rows=rows,
-        headless_rtf=_headless_rtf(scenario),
-        cpu_1x_pct=_cpu_at_1x(cpu_s, scenario),
+        headless_rtf=headless_rtf,
+        cpu_1x_pct=at_1x.pct,
+        cpu_1x_wakes_per_s=at_1x.wakes_per_s,
+        cpu_1x_no_gcs_pct=no_gcs.pct,
+        cpu_floor_pct=_cpu_floor(cpu_s),
         sigterm_1000x_s=_sigterm_at_1000x(scenario),
     )
 
@@ -466,9 +558,15 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
             f"{row.overruns} re-bases, {row.gcs_datagrams} datagrams to the GCS   ({target})"
         )
     lines.append(f"rover sim (headless)    {result.headless_rtf:.1f}x real time")
+    per_wake = CpuSample(pct=result.cpu_1x_pct, wakes_per_s=result.cpu_1x_wakes_per_s)
     lines.append(
         f"CPU at 1x               {result.cpu_1x_pct:.2f} % of a core   "
-        f"(target <= {TARGET_CPU_1X_PCT:g} %)"
+        f"(target <= {TARGET_CPU_1X_PCT:g} %; {result.cpu_1x_wakes_per_s:.1f} wake-ups/s, "
+        f"{per_wake.us_per_wake:.0f} µs each)"
+    )
+    lines.append(
+        f"  no ground station     {result.cpu_1x_no_gcs_pct:.2f} % of a core; an idle asyncio "
+        f"loop waking {FLOOR_RATE_HZ:g}/s {result.cpu_floor_pct:.2f} %"
     )
     lines.append(
         f"SIGTERM to exit, 1000x  {result.sigterm_1000x_s:.3f} s   "

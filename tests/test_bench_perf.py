@@ -5,6 +5,7 @@ fast: no time is asserted)."""
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -121,6 +122,9 @@ SPEEDUP = SpeedupResult(
     headless_rtf=200.0,
     cpu_1x_pct=1.5,
     sigterm_1000x_s=0.1,
+    cpu_1x_wakes_per_s=50.0,
+    cpu_1x_no_gcs_pct=1.4,
+    cpu_floor_pct=0.5,
 )
 
 
@@ -132,11 +136,16 @@ def test_figures_take_their_targets_and_ardupilots_from_the_results() -> None:
         cpu_1x_pct=3.3,
         corners={"differential": _corner("differential", "ArduPilot", 0.66, None)},
         errors=(),
+        cpu_1x_wakes_per_s=1100.0,
     )
     sitl = perf.speedup_figures(speed, ap)
-    assert [f.verdict for f in sitl] == ["ok", "MISSED", "", "ok"]  # 150 < 0.8 × 200
+    # 150 < 0.8 × 200; what the CPU figure is made of has no target of its own.
+    assert [f.verdict for f in sitl] == ["ok", "MISSED", "", "ok", "", "", "", ""]
     assert sitl[1].target == pytest.approx(160.0)
-    assert [f.ardupilot for f in sitl] == [99.0, 130.0, None, 3.3]
+    assert [f.ardupilot for f in sitl[:6]] == [99.0, 130.0, None, 3.3, 1100.0, pytest.approx(30.0)]
+    # 1.5 % of a core over 50 wake-ups a second: 300 µs a wake-up.
+    assert [f.measured for f in sitl[4:]] == [50.0, pytest.approx(300.0), 1.4, 0.5]
+    assert sitl[6].ardupilot is None and sitl[7].ardupilot is None
     assert all(f.ardupilot is None for f in perf.speedup_figures(speed, None))
 
     rows = [
@@ -269,7 +278,9 @@ def test_ardupilots_figures_go_beside_ours_and_its_failures_are_said(
     assert row("ideal: worst from legs").endswith("0.660 m  ok")
     assert row("--speedup 100: achieved").endswith("99.0×  ok")
     assert row("--speedup 300: achieved").endswith("failed  MISSED")
-    assert row("at 1×: CPU").endswith("3.30 %  ok")
+    assert row("rover sitl at 1×: CPU, %").endswith("3.30 %  ok")
+    # ArduPilot's CPU measured without its wake-ups: its CPU per wake-up is not known.
+    assert row("at 1×: CPU per wake-up").split()[-3:] == ["300", "µs", "failed"]
     assert "note: ArduPilot x: y" in out
     assert "note: ArduPilot corners, ackermann: never armed" in out
     assert perf.main(["--quick", "--skip-ardupilot"]) == 0
@@ -312,7 +323,8 @@ def test_the_loop_and_the_bare_loop_measured_side_by_side() -> None:
 @pytest.mark.skipif(peers.ardupilot_binary() is None, reason="no ArduPilot SITL binary")
 def test_ardupilot_speedup_and_cpu_are_measured() -> None:
     assert 1.0 < perf.ardupilot_speedup(100.0, 2.0) < 150.0
-    assert 0.0 < perf.ardupilot_cpu_1x(2.0) < 100.0
+    cpu = perf.ardupilot_cpu_1x(2.0)
+    assert 0.0 < cpu.pct < 100.0 and cpu.wakes_per_s > 0.0
 
 
 def test_the_draining_ground_station_counts_what_reached_it_on_udp_and_tcp() -> None:
@@ -342,6 +354,45 @@ def test_cpu_seconds_counts_this_process_work() -> None:
     total = sum(i * i for i in range(2_000_000))  # some work of this process's own
     assert total > 0
     assert cpu_seconds(os.getpid()) > before
+
+
+def test_wakeups_count_every_thread_blocking_on_a_read() -> None:
+    import os
+    import threading
+
+    from bench.storm import wakeups
+
+    rounds = 200
+    ping_r, ping_w = os.pipe()
+    pong_r, pong_w = os.pipe()
+
+    def echo() -> None:
+        for _ in range(rounds):
+            os.write(pong_w, os.read(ping_r, 1))
+
+    before = wakeups(os.getpid())
+    echoer = threading.Thread(target=echo)
+    echoer.start()
+    for _ in range(rounds):  # a ball in play: one of the two threads waits for it
+        os.write(ping_w, b"x")
+        assert os.read(pong_r, 1) == b"x"
+    echoer.join()
+    for fd in (ping_r, ping_w, pong_r, pong_w):
+        os.close(fd)
+    assert wakeups(os.getpid()) - before >= rounds // 2
+    assert wakeups(2**22 + 1) == 0  # no such process (above the kernel's pid limit)
+
+
+def test_the_floor_process_wakes_at_the_cycle_rate() -> None:
+    from bench.mavlink_common import running_child
+    from bench.storm import FLOOR_RATE_HZ, cpu_sample
+
+    command = [sys.executable, "-c", "from bench.storm import idle_loop; idle_loop()"]
+    with running_child(command) as child:
+        sample = cpu_sample(child.process.pid, 1.0)
+    assert 0.7 * FLOOR_RATE_HZ < sample.wakes_per_s < 1.5 * FLOOR_RATE_HZ
+    assert 0.0 < sample.pct < 50.0
+    assert sample.us_per_wake == pytest.approx(1e4 * sample.pct / sample.wakes_per_s)
 
 
 def test_the_command_runs_with_a_bytecode_cache_of_its_own(tmp_path: Path) -> None:
