@@ -148,8 +148,11 @@ class LoopStats:
         if slot < MAX_LATENESS_SAMPLES:
             self.lateness_s[slot] = late_s
 
-    def note_cycle(self, started_s: float) -> None:
-        """Count a cycle that started at ``started_s`` (wall)."""
+    def note_cycle(self, started_s: float, late_s: float | None = None) -> None:
+        """Count a cycle that started at ``started_s`` (wall), ``late_s`` after its grid
+        time (noted as :meth:`note_lateness` does: one call per cycle, not two)."""
+        if late_s is not None:
+            self.note_lateness(late_s)
         if self.cycles == 0:
             self.first_cycle_s = started_s
             self._window_start_s = started_s
@@ -455,9 +458,12 @@ class RealtimeRunner:
                 stats.overruns += 1
                 self._grid0 = self._t0 = wall - k * dt_wall
                 late = 0.0
-            stats.note_lateness(late)
-            stats.note_cycle(wall)
-            self._serve_due_deadline(now_sim)
+            stats.note_cycle(wall, late)
+            # A shell deadline that fell due while catching up (the one known since the
+            # last cycle's re-arm: no call to ask it again).
+            deadline = self._deadline if self._deadline_known else self._shell_deadline()
+            if deadline is not None and deadline < now_sim:
+                self._serve_due_deadline(now_sim)
             hub.begin_cycle()
             shell.cycle(now_sim)
             self._deadline_known = False
@@ -537,16 +543,15 @@ class RealtimeRunner:
             )
 
     def _serve_due_deadline(self, now: float) -> None:
-        """Serve a shell deadline that fell due while the loop was catching up.
+        """Serve a shell deadline that fell due (before ``now``) while the loop was
+        catching up.
 
         One due at the cycle's own time is the cycle's (its flush sends what is due, as
         the lockstep runner does): served here first, telemetry due then would go out
         with the previous cycle's state, in a flush of its own.
         """
-        deadline = self._shell_deadline()
-        if deadline is not None and deadline < now:
-            self.shell.timer(now)
-            self._deadline_known = False
+        self.shell.timer(now)
+        self._deadline_known = False
 
     async def _watch(self, stop: asyncio.Event) -> None:
         """End :meth:`run` as soon as ``stop`` is set (the cycle callback may be asleep)."""

@@ -7,6 +7,7 @@ UDP link; they check the loop's bookkeeping, not the machine's speed.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import re
 import socket
 
@@ -178,6 +179,27 @@ def test_loop_stats_keep_a_bounded_sample_of_lateness_with_the_exact_extremes() 
     assert stats.percentile_ms(100) == (total - 1) / total * 1000.0
     # A uniform sample: the median of the sample is the median of all, within sampling.
     assert abs(stats.percentile_ms(50) - 500.0) < 10.0
+
+
+def test_a_cycle_noted_with_its_lateness_counts_both_as_the_two_notes_would() -> None:
+    one, two = LoopStats(), LoopStats()
+    for k, late in enumerate((0.003, 0.0, 0.010, 0.001)):
+        one.note_cycle(k * 0.02, late)
+        two.note_lateness(late)
+        two.note_cycle(k * 0.02)
+
+    def state(stats: LoopStats) -> dict[str, object]:
+        return {
+            f.name: getattr(stats, f.name)
+            for f in dataclasses.fields(stats)
+            if f.name != "_sampler"
+        }
+
+    assert state(one) == state(two)
+    assert (one.cycles, one.min_lateness_s, one.max_lateness_s) == (4, 0.0, 0.010)
+    assert one.lateness_s == [0.003, 0.0, 0.010, 0.001]
+    LoopStats().note_cycle(0.0)  # without a lateness: only counted
+    assert one.rate_hz() == pytest.approx(50.0)
 
 
 class FailingShell(Shell):
