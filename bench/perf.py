@@ -1,6 +1,6 @@
 """Issue 15's performance figures in one table, each beside its target and ArduPilot's.
 
-Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; 6½ to 7½ minutes on a
+Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; 7 to 8 minutes on a
 2-core machine that others load too (``--quick``: about 4; ``--skip-ardupilot``
 saves about 1½).
 It always exits 0: benchmarks never gate on absolute time.
