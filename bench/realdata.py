@@ -18,6 +18,11 @@ default parameters, as ``rover replay`` does, and prints:
 - beside each replay, the time two test ratios were over ``FS_EKF_THRESH``
   (``ekf_check_over_s``): a second of it would put the vehicle in EKF failsafe.
 
+``--only car`` or ``--only husky`` replays one vehicle's recordings (the Husky's
+alone take seconds, not a minute); ``--param NAME=VALUE`` (repeatable) sets a
+vehicle parameter for every replay, as ``rover replay --param`` does, so that an
+idea can be measured against the defaults in two runs.
+
 Beside the car's figures, what the recording itself allows, measured from it in
 the same run (no filter can do better than these, so a target below them
 cannot be met by fixing the filter):
@@ -48,9 +53,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.messages import ImuSample
-from sitl.recordings import Recording
+from rover.errors import UsageError
+from rover.replay_cmd import parse_params
+from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
-from sitl.replay import ReplayOptions, replay
+from sitl.replay import ReplayOptions, parameter_store, replay
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 CAR_MAP = "wid-car"
@@ -142,7 +149,12 @@ def _ok(good: bool) -> str:
     return "ok" if good else "MISSED"
 
 
-def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float, float]]) -> bool:
+def car(
+    recordings: dict[str, Recording],
+    seeds: range,
+    costs: list[tuple[float, float]],
+    params: dict[str, float],
+) -> bool:
     print("\n## Car (WID), RTK-class GNSS as input and as reference")
     print(
         f"{'drive':<22}{'ekf_ref_rmse_m':>16}{'max_m':>8}{'glitches':>10}{'resets':>8}"
@@ -151,7 +163,7 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     )
     passed = True
     for name, rec in recordings.items():
-        result = replay(rec, ReplayOptions())
+        result = replay(rec, ReplayOptions(params=params))
         m = result.metrics
         costs.append((float(m["us_per_imu_sample"]), float(m["us_per_gps_fix"])))  # type: ignore[arg-type]
         good = float(m["ekf_ref_rmse_m"]) <= 0.3  # type: ignore[arg-type]
@@ -179,7 +191,7 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     )
     for name, rec in recordings.items():
         for seed in seeds:
-            result = replay(rec, ReplayOptions(gps_error="consumer", seed=seed))
+            result = replay(rec, ReplayOptions(params=params, gps_error="consumer", seed=seed))
             m = result.metrics
             gps, ekf = float(m["gps_ref_rmse_m"]), float(m["ekf_ref_rmse_m"])  # type: ignore[arg-type]
             good = ekf <= 0.7 * gps
@@ -202,7 +214,7 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     for name, rec in recordings.items():
         duration = rec.samples[-1].time_s
         outages = ((0.35 * duration, 10.0), (0.70 * duration, 10.0))
-        m = replay(rec, ReplayOptions(outages=outages)).metrics
+        m = replay(rec, ReplayOptions(params=params, outages=outages)).metrics
         for o in m["outages"]:  # type: ignore[attr-defined]
             ends.append(o["end_error_m"])
             drs.append(o["dead_reckoning_end_error_m"])
@@ -225,11 +237,11 @@ def car(recordings: dict[str, Recording], seeds: range, costs: list[tuple[float,
     return passed
 
 
-def husky(rec: Recording, costs: list[tuple[float, float]]) -> bool:
+def husky(rec: Recording, costs: list[tuple[float, float]], params: dict[str, float]) -> bool:
     print(
         "\n## Husky (robot_localization), GPS 2.5 Hz without velocity, IMU orientation as compass"
     )
-    m = replay(rec, ReplayOptions()).metrics
+    m = replay(rec, ReplayOptions(params=params)).metrics
     costs.append((float(m["us_per_imu_sample"]), float(m["us_per_gps_fix"])))  # type: ignore[arg-type]
     heading = m["heading_course_median_deg"]
     rmse = float(m["ekf_ref_rmse_m"])  # type: ignore[arg-type]
@@ -251,7 +263,7 @@ def husky(rec: Recording, costs: list[tuple[float, float]]) -> bool:
         print(f"{label:<28}{_f(value):>10}  target {target:<6} {_ok(bool(good))}")
     duration = rec.samples[-1].time_s
     outages = tuple((f * duration, 30.0) for f in (0.15, 0.35, 0.55, 0.75))
-    m = replay(rec, ReplayOptions(outages=outages)).metrics
+    m = replay(rec, ReplayOptions(params=params, outages=outages)).metrics
     print(
         f"{'start_s':>8}{'driven_m':>9}{'end_err_m':>10}{'sigma_m':>8}{'dr_err_m':>9}{'fused':>7}"
     )
@@ -270,7 +282,7 @@ def husky(rec: Recording, costs: list[tuple[float, float]]) -> bool:
     drs: list[float] = []
     for shift in OUTAGE_SHIFTS_S:
         shifted = tuple((max(0.0, start + shift), length) for start, length in outages)
-        for o in replay(rec, ReplayOptions(outages=shifted)).metrics["outages"]:  # type: ignore[attr-defined]
+        for o in replay(rec, ReplayOptions(params=params, outages=shifted)).metrics["outages"]:  # type: ignore[attr-defined]
             wins.append(o["end_error_m"] <= o["dead_reckoning_end_error_m"])
             ends.append(o["end_error_m"])
             drs.append(o["dead_reckoning_end_error_m"])
@@ -288,19 +300,39 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA, help="the real recordings")
     parser.add_argument("--seeds", type=int, default=5, help="consumer-error seeds per drive")
+    parser.add_argument(
+        "--only",
+        choices=("car", "husky"),
+        help="replay only the car's drives or only the Husky's bag (the cost is theirs alone)",
+    )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a vehicle parameter for every replay (repeatable), as rover replay does",
+    )
     args = parser.parse_args(argv)
     data: Path = args.data
+    try:
+        params = parse_params(args.param)
+        parameter_store(params)
+    except (UsageError, RecordingError) as exc:
+        print(f"bench.realdata: {exc}", file=sys.stderr)
+        return 2
     if not data.is_dir():
         print(f"no real recordings at {data}", file=sys.stderr)
         return 2
-    cars = {p.stem: load_recording(p, CAR_MAP) for p in sorted(data.glob("wid_car_*.csv"))}
-    bags = sorted(data.glob("husky*.bag"))
+    only: str | None = args.only
+    car_files = sorted(data.glob("wid_car_*.csv")) if only != "husky" else []
+    cars = {p.stem: load_recording(p, CAR_MAP) for p in car_files}
+    bags = sorted(data.glob("husky*.bag")) if only != "car" else []
     costs: list[tuple[float, float]] = []
     passed = True
     if cars:
-        passed &= car(cars, range(1, args.seeds + 1), costs)
+        passed &= car(cars, range(1, args.seeds + 1), costs, params)
     for bag in bags:
-        passed &= husky(load_recording(bag, HUSKY_MAP), costs)
+        passed &= husky(load_recording(bag, HUSKY_MAP), costs, params)
     if costs:
         imu = statistics.mean(c[0] for c in costs)
         gps = statistics.mean(c[1] for c in costs)

@@ -107,3 +107,34 @@ def test_the_floor_ratio_is_the_share_of_an_added_error_no_filter_can_remove() -
     both = ref + np.column_stack([np.zeros_like(t), white + np.array([0.6, 0.8])])
     # 1 m of slow error beside √2·0.7 m of white: 1/√(1 + 0.98), about 0.71.
     assert 0.66 < realdata.drift_floor_ratio(both, ref) < 0.76
+
+
+def test_the_real_data_bench_replays_one_vehicle_with_a_parameter(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``--only husky`` replays the Husky alone; ``--param`` reaches every replay (a
+    heading source that fuses no compass changes the Husky's figures)."""
+
+    def heading_line(*extra: str) -> str:
+        assert realdata.main(["--data", str(EXCERPTS), "--only", "husky", *extra]) == 0
+        out = capsys.readouterr().out
+        assert "## Husky" in out and "## Car" not in out
+        return next(line for line in out.splitlines() if line.startswith("heading_course"))
+
+    assert heading_line() != heading_line("--param", "EK3_SRC1_YAW=2")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--param", "NOPE=1"], "unknown parameter NOPE"),
+        (["--param", "EK3_GBIAS_P_NSE"], "expected NAME=VALUE"),
+        (["--param", "EK3_GBIAS_P_NSE=1"], "EK3_GBIAS_P_NSE"),
+    ],
+)
+def test_the_real_data_bench_refuses_a_bad_parameter(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert realdata.main(["--data", str(EXCERPTS), *argv]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
