@@ -78,6 +78,10 @@ MAV_DISTANCE_SENSOR_ULTRASOUND = 1
 UNKNOWN_COVARIANCE = 255
 UINT16_UNKNOWN = 0xFFFF
 SATELLITES_UNKNOWN = 255
+#: GPS_RAW_INT's ``h_acc`` (mm): 0 when the receiver reports no accuracy, as ArduPilot
+#: sends it; the largest value is treated the same.
+H_ACC_UNKNOWN = 0
+UINT32_MAX = 0xFFFF_FFFF
 #: HDOP taken when the board does not know it (eph UINT16_MAX).
 HDOP_UNKNOWN = 99.99
 
@@ -157,7 +161,8 @@ def imu_sample(msg: ScaledImu, time_s: float) -> ImuSample:
 
 def gps_message(sample: GpsSample, time_usec: int) -> GpsRawInt:
     """GPS_RAW_INT: degE7, mm MSL, HDOP x 100, ground speed cm/s and course cdeg
-    (both unknown for a receiver that reports no velocity)."""
+    (both unknown for a receiver that reports no velocity), and the receiver's
+    horizontal accuracy in mm (``h_acc``, 0 when it reports none)."""
     speed = math.hypot(sample.vel_n_mps, sample.vel_e_mps)
     cog = (
         UINT16_UNKNOWN
@@ -188,11 +193,17 @@ def gps_message(sample: GpsSample, time_usec: int) -> GpsRawInt:
         ),
         cog=cog,
         satellites_visible=clamp_int(sample.satellites, 0, 254, SATELLITES_UNKNOWN),
+        h_acc=(
+            clamp_int(sample.h_acc_m * 1000.0, 1, UINT32_MAX - 1, H_ACC_UNKNOWN)
+            if sample.h_acc_m > 0.0
+            else H_ACC_UNKNOWN
+        ),
     )
 
 
 def gps_sample(msg: GpsRawInt, time_s: float) -> GpsSample:
-    """The fix; an unknown speed or course gives no velocity, an unknown HDOP 99.99."""
+    """The fix; an unknown speed or course gives no velocity, an unknown HDOP 99.99,
+    an unknown horizontal accuracy (``h_acc`` 0 or the largest value) ``h_acc_m`` 0."""
     fix = msg.fix_type if msg.fix_type <= GpsFixType.FIX_3D else GpsFixType.FIX_3D
     vel_n = vel_e = 0.0
     velocity_valid = msg.vel != UINT16_UNKNOWN and msg.cog != UINT16_UNKNOWN
@@ -210,6 +221,7 @@ def gps_sample(msg: GpsRawInt, time_s: float) -> GpsSample:
         hdop=HDOP_UNKNOWN if msg.eph == UINT16_UNKNOWN else msg.eph * 0.01,
         satellites=0 if msg.satellites_visible == SATELLITES_UNKNOWN else msg.satellites_visible,
         velocity_valid=velocity_valid,
+        h_acc_m=msg.h_acc * 1e-3 if H_ACC_UNKNOWN < msg.h_acc < UINT32_MAX else 0.0,
     )
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -104,8 +105,11 @@ def test_imu_saturates_and_nan_reads_zero() -> None:
     vn=st.floats(-50.0, 50.0),
     ve=st.floats(-50.0, 50.0),
     hdop=st.floats(0.5, 50.0),
+    h_acc=st.one_of(st.just(0.0), st.floats(0.001, 1000.0)),
 )
-def test_gps_round_trips(lat: float, lon: float, vn: float, ve: float, hdop: float) -> None:
+def test_gps_round_trips(
+    lat: float, lon: float, vn: float, ve: float, hdop: float, h_acc: float
+) -> None:
     fix = GpsSample(
         time_s=0.0,
         fix_type=GpsFixType.FIX_3D,
@@ -116,6 +120,7 @@ def test_gps_round_trips(lat: float, lon: float, vn: float, ve: float, hdop: flo
         vel_e_mps=ve,
         hdop=hdop,
         satellites=9,
+        h_acc_m=h_acc,
     )
     msg = wire(bp.gps_message(fix, 5_000_000))
     assert isinstance(msg, GpsRawInt)
@@ -127,6 +132,9 @@ def test_gps_round_trips(lat: float, lon: float, vn: float, ve: float, hdop: flo
     assert math.hypot(back.vel_n_mps - vn, back.vel_e_mps - ve) <= 0.006 + speed * 1e-4
     assert back.hdop == pytest.approx(hdop, abs=0.005)
     assert back.fix_type == GpsFixType.FIX_3D and back.satellites == 9
+    # The receiver's accuracy to the millimetre; none reported stays none.
+    assert back.h_acc_m == pytest.approx(h_acc, abs=5e-4)
+    assert (back.h_acc_m > 0.0) == (h_acc > 0.0)
 
 
 def test_gps_unknowns() -> None:
@@ -146,6 +154,9 @@ def test_gps_unknowns() -> None:
     assert back.fix_type == GpsFixType.FIX_3D  # RTK and better are a 3D fix to us
     assert (back.vel_n_mps, back.vel_e_mps) == (0.0, 0.0)
     assert back.hdop == bp.HDOP_UNKNOWN and back.satellites == 0
+    assert back.h_acc_m == 0.0  # h_acc 0: no accuracy reported
+    assert bp.gps_sample(dataclasses.replace(msg, h_acc=bp.UINT32_MAX), 0.0).h_acc_m == 0.0
+    assert bp.gps_sample(dataclasses.replace(msg, h_acc=1250), 0.0).h_acc_m == 1.25
 
 
 def test_wheels_need_two() -> None:
