@@ -26,7 +26,10 @@ kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
   deviation curve, which the filter learns while GPS shows where the vehicle
   goes. A compass that is stuck, or whose heading disagrees with the moving
   vehicle's track for ``COMPASS_REJECT_S``, is no longer fused (announced).
-- The wheel speed v·(1 + s) over the epoch.
+- The wheel speed v·(1 + s) over the epoch; and when neither wheel has turned
+  at all over it, the gyro's mean over the epoch as a measurement of its bias
+  b (a vehicle standing still does not turn), with the readings' own scatter
+  as its noise.
 
 Heading from GPS (``EK3_SRC1_YAW = 2``, or after the compass is rejected) is
 aligned only once the course has been consistent over several fixes of
@@ -93,6 +96,10 @@ STUCK_COMPASS_TURN_RAD = math.radians(10.0)
 #: A compass whose heading fails its gate this long while moving is rejected; one
 #: that passes again this long while moving is taken back.
 COMPASS_REJECT_S = 10.0
+#: Standing still (neither wheel turned over an epoch of at least this many IMU
+#: samples), the gyro's mean is its bias, known no better than this (rad/s).
+STILL_MIN_SAMPLES = 3
+STILL_RATE_FLOOR_RADPS = 2e-4
 #: The compass against the GPS course: one check per ``COURSE_CHECK_S`` on a
 #: straight; rejected when ``COMPASS_COURSE_BAD`` of the last
 #: ``COMPASS_COURSE_CHECKS`` are off by more than ``COMPASS_COURSE_RAD`` (its
@@ -248,6 +255,10 @@ class Ekf:
         self._compass_bad_since_s: float | None = None
         self._compass_good_since_s: float | None = None
         self._next_epoch_s = 0.0
+        # The raw gyro readings since the last epoch: their sum, sum of squares, count.
+        self._gyro_sum = 0.0
+        self._gyro_sq = 0.0
+        self._gyro_n = 0
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
         self._offset_n = 0.0
@@ -471,6 +482,9 @@ class Ekf:
         head[N], head[E], head[YAW], head[V] = new_n, new_e, new_yaw, new_v
         self._x_behind = True
         self._gyro_heading += w * dt
+        self._gyro_sum += gyro
+        self._gyro_sq += gyro * gyro
+        self._gyro_n += 1
         self._travel_m += abs(v) * dt
         self._pose = None
         self._cov_dt += dt
@@ -609,7 +623,19 @@ class Ekf:
             ]
             rows.append(("yaw", entries, wrap_pi(mag_yaw - predicted), cfg.yaw_noise_rad**2))
             compass_row = True
+        still = self._wheels_still()
         wheel = self._wheel_speed()
+        count = self._gyro_n
+        if still and count >= STILL_MIN_SAMPLES:
+            # Wheels that have not turned at all: the vehicle is not turning either, so
+            # the gyro's mean over the epoch is its bias, as precise as the readings'
+            # own scatter says (and no more than STILL_RATE_FLOOR_RADPS).
+            mean = self._gyro_sum / count
+            scatter = max(0.0, self._gyro_sq / count - mean * mean) / (count - 1)
+            variance = max(scatter, STILL_RATE_FLOOR_RADPS**2)
+            rows.append(("still", [(BIAS, 1.0)], mean - self._state_head()[BIAS], variance))
+        self._gyro_sum = self._gyro_sq = 0.0
+        self._gyro_n = 0
         if wheel is not None:
             rows.append(
                 (
@@ -644,6 +670,7 @@ class Ekf:
             ("yaw", cfg.yaw_gate),
             ("course", cfg.yaw_gate),
             ("wheel", cfg.vel_gate),
+            ("still", cfg.yaw_gate),
         )
         keep: list[int] = []
         ratios: dict[str, float] = {}
@@ -867,6 +894,13 @@ class Ekf:
         if self._wheel_ref is None or s.time_s < self._wheel_ref.time_s:
             self._wheel_ref = s
         self._wheel_last = s
+
+    def _wheels_still(self) -> bool:
+        """Neither wheel has moved since the last epoch (over a usable interval)."""
+        ref, last = self._wheel_ref, self._wheel_last
+        if ref is None or last is None or not 0.0 < last.time_s - ref.time_s <= 1.0:
+            return False
+        return last.left_m == ref.left_m and last.right_m == ref.right_m
 
     def _wheel_speed(self) -> float | None:
         """Mean wheel speed since the last epoch (None without a usable interval)."""

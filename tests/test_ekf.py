@@ -977,3 +977,42 @@ def test_arbitrary_samples_never_make_the_pose_non_finite(samples: list[SensorSa
             assert pose_finite(ekf), s
             assert bool(np.all(np.isfinite(ekf.x))), s
             ekf.health(now)
+
+
+# -- gyro bias at a standstill -----------------------------------------------------------
+
+
+def standing(
+    bias_radps: float, seconds: float, *, left_mps: float = 0.0, right_mps: float = 0.0
+) -> list[SensorSample]:
+    """A rover at the origin heading 0.5 rad, its gyro reading ``bias_radps`` plus
+    seeded noise (IMU and wheels at 50 Hz, GPS at 5 Hz); with wheel speeds it turns
+    on the spot, its wheels rolling but the gyro still reading only its bias."""
+    rng = np.random.default_rng(7)
+    out: list[SensorSample] = []
+    for k in range(int(seconds / DT_S)):
+        t = k * DT_S
+        out.append(imu(t, yaw_rad=0.5, gyro_radps=bias_radps + float(rng.normal(0.0, 0.002))))
+        out.append(WheelSample(time_s=t, left_m=left_mps * t, right_m=right_mps * t))
+        if k % 10 == 0:
+            out.append(gps(t))
+    return out
+
+
+def test_a_standstill_measures_the_gyro_bias() -> None:
+    """Wheels that do not turn mean a vehicle that does not turn: the gyro's mean is
+    its bias, learned in seconds (the compass alone takes far longer)."""
+    ekf = Ekf(FRAME)
+    feed(ekf, standing(0.01, 10.0))
+    bias = float(ekf.x[4])
+    print(f"bias after 10 s at rest: {bias:.5f} rad/s (true 0.01)")
+    assert bias == pytest.approx(0.01, abs=1e-3)
+    assert ekf.glitches == 0 and ekf.resets == 0
+
+
+def test_rolling_wheels_are_not_a_standstill() -> None:
+    """Wheels turning (here on the spot, left back and right forward) are no standstill:
+    the gyro's reading is not taken for its bias."""
+    ekf = Ekf(FRAME)
+    feed(ekf, standing(0.01, 10.0, left_mps=-0.3, right_mps=0.3))
+    assert abs(float(ekf.x[4]) - 0.01) > 2e-3
