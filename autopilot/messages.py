@@ -37,8 +37,8 @@ class GpsSample:
     reports no velocity (many NMEA set-ups, GPS_RAW_INT with an unknown speed or
     course) gives ``velocity_valid`` False and zero velocity fields.
     ``h_acc_m`` is the receiver's own estimate of its horizontal accuracy (one
-    sigma per axis, m: u-blox hAcc, a NavSatFix covariance); 0 when it reports
-    none, as many NMEA set-ups and the simulator's receivers.
+    sigma per axis, m: u-blox hAcc, GPS_RAW_INT's h_acc, a NavSatFix covariance);
+    0 when it reports none, as many NMEA set-ups.
     """
 
     time_s: float

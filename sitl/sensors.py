@@ -78,6 +78,10 @@ class SensorProfile:
     gps_velocity : bool
         Whether the receiver reports a velocity; False: ``velocity_valid`` False and
         zero velocity fields (an NMEA GGA-only set-up, a 2.5 Hz SBAS puck).
+    gps_reports_accuracy : bool
+        Whether the receiver reports its horizontal accuracy (``h_acc_m``, as u-blox's
+        hAcc): honestly, the one-sigma of its white noise and drift together; False:
+        0, none reported (NMEA).
     accel_bias_mps2 : tuple of 3 float
         A constant body-frame accelerometer offset (a sensor mounted a degree off level
         reads g·sin(1°) ≈ 0.17 m/s² forward).
@@ -115,6 +119,7 @@ class SensorProfile:
     #: White noise of a sonar reading (m), unless the sonar configuration sets its own.
     sonar_noise_m: float = 0.0
     gps_velocity: bool = True
+    gps_reports_accuracy: bool = False
     accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_hard_iron_ga: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_soft_iron: tuple[float, ...] = IDENTITY_3X3
@@ -152,6 +157,7 @@ _CONSUMER = SensorProfile(
     mag_offset_ga=0.004,
     wheel_ticks_per_m=500.0,
     sonar_noise_m=0.01,
+    gps_reports_accuracy=True,
 )
 
 # The consumer kit with errors as large as real recordings show: GPS fixes about 1.4 m
@@ -221,6 +227,7 @@ class SensorSuite:
         angle = float(rng.uniform(0.0, 2.0 * math.pi))
         self._mag_offset = (p.mag_offset_ga * math.cos(angle), p.mag_offset_ga * math.sin(angle))
         self._drift_n = float(rng.normal(0.0, p.gps_drift_m)) if p.gps_drift_m else 0.0
+        self._h_acc_m = math.hypot(p.gps_noise_m, p.gps_drift_m) if p.gps_reports_accuracy else 0.0
         self._drift_e = float(rng.normal(0.0, p.gps_drift_m)) if p.gps_drift_m else 0.0
         if p.mag_declination_from_location:
             o = frame.origin
@@ -366,6 +373,7 @@ class SensorSuite:
             hdop=0.8 if p.gps_noise_m else 0.5,
             satellites=12,
             velocity_valid=p.gps_velocity,
+            h_acc_m=self._h_acc_m,
         )
 
     def _imu(self, truth: Truth) -> ImuSample:

@@ -697,3 +697,32 @@ def test_a_gps_frozen_before_its_first_fix_freezes_on_that_fix() -> None:
     sensors.set_gps_frozen(True)
     fixes = [f for _, f in of_type(collect(sensors, north_at_10, 2.0), GpsSample)]
     assert len(fixes) == 21 and len({(f.lat_deg, f.lon_deg) for f in fixes}) == 1
+
+
+def first_fixes(profile: SensorProfile, count: int = 5) -> list[GpsSample]:
+    """The first ``count`` fixes of a vehicle parked at home."""
+    sensors = suite(profile, 3)
+    out: list[GpsSample] = []
+    k = 0
+    while len(out) < count:
+        out.extend(s for s in sensors.samples(still(0.1 * k)) if isinstance(s, GpsSample))
+        k += 1
+    return out
+
+
+@pytest.mark.parametrize("name", ["consumer", "consumer_white", "field"])
+def test_a_gps_that_reports_its_accuracy_reports_it_honestly(name: str) -> None:
+    """The consumer kit's receiver reports its horizontal accuracy (per axis) as its
+    noise and drift together: over many fixes and seeds the errors' spread per axis
+    is that figure."""
+    profile = PROFILES[name]
+    (accuracy,) = {fix.h_acc_m for fix in first_fixes(profile)}
+    assert accuracy == pytest.approx(math.hypot(profile.gps_noise_m, profile.gps_drift_m))
+    errors = np.concatenate([stationary_gps_errors(profile, seed, 200) for seed in range(20)])
+    per_axis = math.sqrt(float(np.mean(errors * errors)))
+    print(f"{name}: reports {accuracy:.2f} m, errors {per_axis:.2f} m per axis")
+    assert per_axis == pytest.approx(accuracy, rel=0.15)
+
+
+def test_an_ideal_gps_reports_no_accuracy() -> None:
+    assert [fix.h_acc_m for fix in first_fixes(IDEAL)] == [0.0] * 5
