@@ -26,6 +26,10 @@ kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
   deviation curve, which the filter learns while GPS shows where the vehicle
   goes. A compass that is stuck, or whose heading disagrees with the moving
   vehicle's track for ``COMPASS_REJECT_S``, is no longer fused (announced).
+  Its error beyond the curve, learned from its misses against the GPS course
+  on straights, is the least the heading's variance is kept at while it is
+  fused: an error that lasts many readings is not averaged away by fusing
+  each of them.
 - The wheel speed v·(1 + s) over the epoch; and when neither wheel has turned
   at all over it, the gyro's mean over the epoch as a measurement of its bias
   b (a vehicle standing still does not turn), with the readings' own scatter
@@ -108,8 +112,16 @@ COURSE_CHECK_S = 1.0
 #: The least noise a GPS course is fused with as a heading.
 COURSE_NOISE_MIN_RAD = math.radians(2.0)
 COMPASS_COURSE_CHECKS = 10
+#: The compass's error beyond its learned deviation, learned from its misses against
+#: the GPS course over the last ``COMPASS_MISS_CHECKS`` checks (at least
+#: ``COMPASS_MISS_MIN``): the heading variance is kept at least that while the compass
+#: is fused, since a slowly changing error is not averaged away by fusing it often.
+COMPASS_MISS_CHECKS = 30
+COMPASS_MISS_MIN = 5
 COMPASS_COURSE_BAD = 7
 COMPASS_COURSE_RAD = math.radians(15.0)
+#: The most error the compass is learned to have: half the miss that counts against it.
+COMPASS_ERROR_MAX_RAD = 0.5 * COMPASS_COURSE_RAD
 #: Moving, for the compass check and the course alignment (m/s).
 MOVING_MPS = 1.0
 #: A repeated GPS position is frozen once the vehicle has moved this far since it.
@@ -303,6 +315,10 @@ class Ekf:
         self._course_row: tuple[float, float] | None = None
         #: How far the compass was off the course at the last checks (rad).
         self._compass_checks: deque[float] = deque(maxlen=COMPASS_COURSE_CHECKS)
+        # (miss², the course's own variance) of the recent checks, and the heading
+        # variance they leave the compass (rad²; 0 until learned).
+        self._compass_misses: deque[tuple[float, float]] = deque(maxlen=COMPASS_MISS_CHECKS)
+        self._compass_floor_var = 0.0
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
         d0, d1, d2, d3, d4 = DEV_SIGMA_RAD
@@ -709,6 +725,11 @@ class Ekf:
             self._apply(y, H, R, smooth)
         elif keep:
             self._apply(y[keep], H[keep], np.diag(R.diagonal()[keep]), smooth)
+        if compass_row and self.compass_in_use and self.P[YAW, YAW] < self._compass_floor_var:
+            # A compass error that lasts many readings is not averaged away by fusing
+            # each of them: the heading stays as uncertain as the compass has shown
+            # itself to be (a larger diagonal keeps P positive semi-definite).
+            self.P[YAW, YAW] = self._compass_floor_var
         self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
             self.pos_test_ratio = max(ratios["pos"], ratios.get("pos_seq", 0.0))
@@ -794,6 +815,8 @@ class Ekf:
                 self._compass_bad_since_s = now
             elif not self._gate_rejected and now - self._compass_bad_since_s >= COMPASS_REJECT_S:
                 self._gate_rejected = True
+                self._compass_misses.clear()
+                self._compass_floor_var = 0.0
                 self._say("EKF: compass heading rejected for 10 s, not used", warning=True)
                 self._course_fixes.clear()
                 self._course_velocities.clear()
@@ -1063,7 +1086,9 @@ class Ekf:
         self._next_course_s = s.time_s + COURSE_CHECK_S
         yaw, noise, speed = found
         if self.config.use_compass and self._last_mag is not None and not self.compass_stuck:
-            self._judge_compass_course(s.time_s, yaw)
+            miss = self._judge_compass_course(s.time_s, yaw)
+            # The course's own noise (the fused figure is doubled: see _course).
+            self._learn_compass_error(miss, 0.5 * noise)
         if self.yaw_valid:
             # A heading measurement in this fix's epoch: it keeps the compass's learned
             # deviation honest.
@@ -1084,9 +1109,10 @@ class Ekf:
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
 
-    def _judge_compass_course(self, now: float, course: float) -> None:
+    def _judge_compass_course(self, now: float, course: float) -> float:
         """Reject a compass whose heading, deviation and all, keeps disagreeing with the
-        GPS course on straights; take it back once it keeps agreeing."""
+        GPS course on straights; take it back once it keeps agreeing. Returns how far
+        it is off the course (rad)."""
         x = self.x
         mag_yaw = self._mag_yaw()
         assert mag_yaw is not None
@@ -1097,10 +1123,13 @@ class Ekf:
         checks = self._compass_checks
         checks.append(miss)
         if len(checks) < checks.maxlen:  # type: ignore[operator]
-            return
+            return miss
         bad = sum(1 for m in checks if m > COMPASS_COURSE_RAD)
         if not self._course_rejected and bad >= COMPASS_COURSE_BAD:
             self._course_rejected = True
+            # Its misses were a faulty compass's, not the error of one in use.
+            self._compass_misses.clear()
+            self._compass_floor_var = 0.0
             self._say(
                 f"EKF: compass {math.degrees(sorted(checks)[len(checks) // 2]):.0f} deg off the "
                 "GPS course, not used",
@@ -1109,6 +1138,20 @@ class Ekf:
         elif self._course_rejected and bad == 0:
             self._course_rejected = False
             self._say("EKF: compass agrees with GPS course again, in use")
+        return miss
+
+    def _learn_compass_error(self, miss: float, course_noise: float) -> None:
+        """Learn the compass's error beyond its deviation curve from its misses against
+        the GPS course: their mean square less the course's own variance, at most
+        ``COMPASS_ERROR_MAX_RAD``: a compass further off is a fault for the course
+        check to judge, and a wider heading would let its readings through the gate."""
+        misses = self._compass_misses
+        misses.append((miss * miss, course_noise * course_noise))
+        if len(misses) < COMPASS_MISS_MIN:
+            return
+        n = len(misses)
+        learned = sum(m for m, _ in misses) / n - sum(q for _, q in misses) / n
+        self._compass_floor_var = min(COMPASS_ERROR_MAX_RAD**2, max(0.0, learned))
 
     def _gps_accepted(self, now: float) -> None:
         if self._glitch_since_s is not None:

@@ -1016,3 +1016,54 @@ def test_rolling_wheels_are_not_a_standstill() -> None:
     ekf = Ekf(FRAME)
     feed(ekf, standing(0.01, 10.0, left_mps=-0.3, right_mps=0.3))
     assert abs(float(ekf.x[4]) - 0.01) > 2e-3
+
+
+# -- a compass whose error changes with time -----------------------------------------------
+
+
+def wandering_compass_drive(seconds: float, amplitude_rad: float) -> list[SensorSample]:
+    """North at 2 m/s on a straight (GPS at 5 Hz without velocity, exact; wheels and
+    gyro exact), the compass off by ``amplitude_rad``·sin(2πt / 40 s): an error that
+    lasts many readings and that no deviation curve of the heading follows."""
+    out: list[SensorSample] = []
+    for k in range(int(seconds / DT_S)):
+        t = k * DT_S
+        error = amplitude_rad * math.sin(2.0 * math.pi * t / 40.0)
+        out.append(imu(t, yaw_rad=error))
+        out.append(WheelSample(time_s=t, left_m=2.0 * t, right_m=2.0 * t))
+        if k % 10 == 0:
+            lat, lon, alt = FRAME.to_geodetic(2.0 * t, 0.0, 0.0)
+            out.append(
+                GpsSample(
+                    time_s=t,
+                    fix_type=GpsFixType.FIX_3D,
+                    lat_deg=lat,
+                    lon_deg=lon,
+                    alt_m=alt,
+                    vel_n_mps=0.0,
+                    vel_e_mps=0.0,
+                    hdop=0.8,
+                    satellites=12,
+                    velocity_valid=False,
+                )
+            )
+    return out
+
+
+def test_a_slowly_wandering_compass_keeps_the_heading_uncertain() -> None:
+    """Fusing a slowly changing compass error at every epoch as if each reading's were
+    new would make the heading far surer than the compass is; its misses against the
+    GPS course on straights show how far off it runs, and the heading's variance stays
+    at least that, so that a dead-reckoning sigma after it is honest."""
+    ekf = Ekf(FRAME)
+    feed(ekf, wandering_compass_drive(120.0, math.radians(12.0)))
+    sigma_deg = math.degrees(math.sqrt(float(ekf.P[2, 2])))
+    print(f"heading sigma {sigma_deg:.2f} deg against a compass wandering ±12 deg")
+    assert sigma_deg > 4.0
+
+
+def test_a_steady_compass_leaves_the_heading_sure() -> None:
+    """A compass whose error does not wander is not held uncertain."""
+    ekf = Ekf(FRAME)
+    feed(ekf, wandering_compass_drive(120.0, 0.0))
+    assert math.degrees(math.sqrt(float(ekf.P[2, 2]))) < 2.0
