@@ -26,7 +26,14 @@ kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
   deviation curve, which the filter learns while GPS shows where the vehicle
   goes. A compass that is stuck, or whose heading disagrees with the moving
   vehicle's track for ``COMPASS_REJECT_S``, is no longer fused (announced).
-- The wheel speed v·(1 + s) over the epoch.
+  Its error beyond the curve, learned from its misses against the GPS course
+  on straights, is the least the heading's variance is kept at while it is
+  fused: an error that lasts many readings is not averaged away by fusing
+  each of them.
+- The wheel speed v·(1 + s) over the epoch; and when neither wheel has turned
+  at all over it, the gyro's mean over the epoch as a measurement of its bias
+  b (a vehicle standing still does not turn), with the readings' own scatter
+  as its noise.
 
 Heading from GPS (``EK3_SRC1_YAW = 2``, or after the compass is rejected) is
 aligned only once the course has been consistent over several fixes of
@@ -93,6 +100,10 @@ STUCK_COMPASS_TURN_RAD = math.radians(10.0)
 #: A compass whose heading fails its gate this long while moving is rejected; one
 #: that passes again this long while moving is taken back.
 COMPASS_REJECT_S = 10.0
+#: Standing still (neither wheel turned over an epoch of at least this many IMU
+#: samples), the gyro's mean is its bias, known no better than this (rad/s).
+STILL_MIN_SAMPLES = 3
+STILL_RATE_FLOOR_RADPS = 2e-4
 #: The compass against the GPS course: one check per ``COURSE_CHECK_S`` on a
 #: straight; rejected when ``COMPASS_COURSE_BAD`` of the last
 #: ``COMPASS_COURSE_CHECKS`` are off by more than ``COMPASS_COURSE_RAD`` (its
@@ -101,8 +112,16 @@ COURSE_CHECK_S = 1.0
 #: The least noise a GPS course is fused with as a heading.
 COURSE_NOISE_MIN_RAD = math.radians(2.0)
 COMPASS_COURSE_CHECKS = 10
+#: The compass's error beyond its learned deviation, learned from its misses against
+#: the GPS course over the last ``COMPASS_MISS_CHECKS`` checks (at least
+#: ``COMPASS_MISS_MIN``): the heading variance is kept at least that while the compass
+#: is fused, since a slowly changing error is not averaged away by fusing it often.
+COMPASS_MISS_CHECKS = 30
+COMPASS_MISS_MIN = 5
 COMPASS_COURSE_BAD = 7
 COMPASS_COURSE_RAD = math.radians(15.0)
+#: The most error the compass is learned to have: half the miss that counts against it.
+COMPASS_ERROR_MAX_RAD = 0.5 * COMPASS_COURSE_RAD
 #: Moving, for the compass check and the course alignment (m/s).
 MOVING_MPS = 1.0
 #: A repeated GPS position is frozen once the vehicle has moved this far since it.
@@ -248,6 +267,10 @@ class Ekf:
         self._compass_bad_since_s: float | None = None
         self._compass_good_since_s: float | None = None
         self._next_epoch_s = 0.0
+        # The raw gyro readings since the last epoch: their sum, sum of squares, count.
+        self._gyro_sum = 0.0
+        self._gyro_sq = 0.0
+        self._gyro_n = 0
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
         self._offset_n = 0.0
@@ -292,6 +315,10 @@ class Ekf:
         self._course_row: tuple[float, float] | None = None
         #: How far the compass was off the course at the last checks (rad).
         self._compass_checks: deque[float] = deque(maxlen=COMPASS_COURSE_CHECKS)
+        # (miss², the course's own variance) of the recent checks, and the heading
+        # variance they leave the compass (rad²; 0 until learned).
+        self._compass_misses: deque[tuple[float, float]] = deque(maxlen=COMPASS_MISS_CHECKS)
+        self._compass_floor_var = 0.0
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
         d0, d1, d2, d3, d4 = DEV_SIGMA_RAD
@@ -471,6 +498,9 @@ class Ekf:
         head[N], head[E], head[YAW], head[V] = new_n, new_e, new_yaw, new_v
         self._x_behind = True
         self._gyro_heading += w * dt
+        self._gyro_sum += gyro
+        self._gyro_sq += gyro * gyro
+        self._gyro_n += 1
         self._travel_m += abs(v) * dt
         self._pose = None
         self._cov_dt += dt
@@ -609,7 +639,19 @@ class Ekf:
             ]
             rows.append(("yaw", entries, wrap_pi(mag_yaw - predicted), cfg.yaw_noise_rad**2))
             compass_row = True
+        still = self._wheels_still()
         wheel = self._wheel_speed()
+        count = self._gyro_n
+        if still and count >= STILL_MIN_SAMPLES:
+            # Wheels that have not turned at all: the vehicle is not turning either, so
+            # the gyro's mean over the epoch is its bias, as precise as the readings'
+            # own scatter says (and no more than STILL_RATE_FLOOR_RADPS).
+            mean = self._gyro_sum / count
+            scatter = max(0.0, self._gyro_sq / count - mean * mean) / (count - 1)
+            variance = max(scatter, STILL_RATE_FLOOR_RADPS**2)
+            rows.append(("still", [(BIAS, 1.0)], mean - self._state_head()[BIAS], variance))
+        self._gyro_sum = self._gyro_sq = 0.0
+        self._gyro_n = 0
         if wheel is not None:
             rows.append(
                 (
@@ -644,6 +686,7 @@ class Ekf:
             ("yaw", cfg.yaw_gate),
             ("course", cfg.yaw_gate),
             ("wheel", cfg.vel_gate),
+            ("still", cfg.yaw_gate),
         )
         keep: list[int] = []
         ratios: dict[str, float] = {}
@@ -682,6 +725,11 @@ class Ekf:
             self._apply(y, H, R, smooth)
         elif keep:
             self._apply(y[keep], H[keep], np.diag(R.diagonal()[keep]), smooth)
+        if compass_row and self.compass_in_use and self.P[YAW, YAW] < self._compass_floor_var:
+            # A compass error that lasts many readings is not averaged away by fusing
+            # each of them: the heading stays as uncertain as the compass has shown
+            # itself to be (a larger diagonal keeps P positive semi-definite).
+            self.P[YAW, YAW] = self._compass_floor_var
         self._check_speed(now, ratios, gps[0] if gps is not None else None, wheel)
         if "pos" in ratios:
             self.pos_test_ratio = max(ratios["pos"], ratios.get("pos_seq", 0.0))
@@ -767,6 +815,8 @@ class Ekf:
                 self._compass_bad_since_s = now
             elif not self._gate_rejected and now - self._compass_bad_since_s >= COMPASS_REJECT_S:
                 self._gate_rejected = True
+                self._compass_misses.clear()
+                self._compass_floor_var = 0.0
                 self._say("EKF: compass heading rejected for 10 s, not used", warning=True)
                 self._course_fixes.clear()
                 self._course_velocities.clear()
@@ -867,6 +917,13 @@ class Ekf:
         if self._wheel_ref is None or s.time_s < self._wheel_ref.time_s:
             self._wheel_ref = s
         self._wheel_last = s
+
+    def _wheels_still(self) -> bool:
+        """Neither wheel has moved since the last epoch (over a usable interval)."""
+        ref, last = self._wheel_ref, self._wheel_last
+        if ref is None or last is None or not 0.0 < last.time_s - ref.time_s <= 1.0:
+            return False
+        return last.left_m == ref.left_m and last.right_m == ref.right_m
 
     def _wheel_speed(self) -> float | None:
         """Mean wheel speed since the last epoch (None without a usable interval)."""
@@ -1029,7 +1086,9 @@ class Ekf:
         self._next_course_s = s.time_s + COURSE_CHECK_S
         yaw, noise, speed = found
         if self.config.use_compass and self._last_mag is not None and not self.compass_stuck:
-            self._judge_compass_course(s.time_s, yaw)
+            miss = self._judge_compass_course(s.time_s, yaw)
+            # The course's own noise (the fused figure is doubled: see _course).
+            self._learn_compass_error(miss, 0.5 * noise)
         if self.yaw_valid:
             # A heading measurement in this fix's epoch: it keeps the compass's learned
             # deviation honest.
@@ -1050,9 +1109,10 @@ class Ekf:
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
 
-    def _judge_compass_course(self, now: float, course: float) -> None:
+    def _judge_compass_course(self, now: float, course: float) -> float:
         """Reject a compass whose heading, deviation and all, keeps disagreeing with the
-        GPS course on straights; take it back once it keeps agreeing."""
+        GPS course on straights; take it back once it keeps agreeing. Returns how far
+        it is off the course (rad)."""
         x = self.x
         mag_yaw = self._mag_yaw()
         assert mag_yaw is not None
@@ -1063,10 +1123,13 @@ class Ekf:
         checks = self._compass_checks
         checks.append(miss)
         if len(checks) < checks.maxlen:  # type: ignore[operator]
-            return
+            return miss
         bad = sum(1 for m in checks if m > COMPASS_COURSE_RAD)
         if not self._course_rejected and bad >= COMPASS_COURSE_BAD:
             self._course_rejected = True
+            # Its misses were a faulty compass's, not the error of one in use.
+            self._compass_misses.clear()
+            self._compass_floor_var = 0.0
             self._say(
                 f"EKF: compass {math.degrees(sorted(checks)[len(checks) // 2]):.0f} deg off the "
                 "GPS course, not used",
@@ -1075,6 +1138,20 @@ class Ekf:
         elif self._course_rejected and bad == 0:
             self._course_rejected = False
             self._say("EKF: compass agrees with GPS course again, in use")
+        return miss
+
+    def _learn_compass_error(self, miss: float, course_noise: float) -> None:
+        """Learn the compass's error beyond its deviation curve from its misses against
+        the GPS course: their mean square less the course's own variance, at most
+        ``COMPASS_ERROR_MAX_RAD``: a compass further off is a fault for the course
+        check to judge, and a wider heading would let its readings through the gate."""
+        misses = self._compass_misses
+        misses.append((miss * miss, course_noise * course_noise))
+        if len(misses) < COMPASS_MISS_MIN:
+            return
+        n = len(misses)
+        learned = sum(m for m, _ in misses) / n - sum(q for _, q in misses) / n
+        self._compass_floor_var = min(COMPASS_ERROR_MAX_RAD**2, max(0.0, learned))
 
     def _gps_accepted(self, now: float) -> None:
         if self._glitch_since_s is not None:
