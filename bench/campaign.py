@@ -5,7 +5,8 @@ Run: ``python -m bench.campaign [--quick] [--seed N]``. Prints, in one run:
 - **throughput**: a 200-run campaign of a short scenario (``square_ideal`` cut at
   15 simulated seconds, two swept speeds, a drawn cruise speed) on a LocalCluster of
   2 workers against the same runs called one after the other in this process
-  (:func:`campaign.run.run_task`, the function a worker calls). Both sides are warm
+  (:func:`campaign.run.run_task`, the function a worker calls for each run of a
+  batch); beside it, how many Dask tasks the campaign's batches made. Both sides are warm
   (one run first in this process and in each worker). Target ≥ 1.8× on a 2-core
   machine. The campaign's overhead is the worker time not spent in runs
   (``2 × wall - Σ run_wall_s``: scheduling, results, parts, progress, the last run's
@@ -195,7 +196,8 @@ def throughput(where: Path, runs: int, seed: int) -> None:
     )
     print(
         f"  campaign, 2 workers:   {campaign_s:7.2f} s ({campaign_s / runs * 1e3:.1f} ms/run, "
-        f"Σ run {run_sum:.2f} s; {counts.ok} ok; it got {campaign_cpu / campaign_s:.2f} cores; "
+        f"Σ run {run_sum:.2f} s; {counts.ok} ok in {counts.tasks} tasks; "
+        f"it got {campaign_cpu / campaign_s:.2f} cores; "
         f"LocalCluster start {startup_s:.1f} s, not counted)"
     )
     mark = "ok" if speedup >= TARGET_SPEEDUP else "BELOW"

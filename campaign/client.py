@@ -6,22 +6,45 @@ The cluster is Dask distributed's own: a ``LocalCluster`` of worker processes (o
 thread each) on loopback by default, or any scheduler by address (``--scheduler``:
 ``dask scheduler``/``dask worker``, dask-jobqueue on SLURM or PBS, a Kubernetes
 deployment), whose workers have the project installed. Nothing here schedules,
-queues or pools: :func:`run_campaign` submits :func:`campaign.run.run_task` per run
-with ``Client.submit`` and collects with ``distributed.as_completed``.
+queues or pools: :func:`run_campaign` submits :func:`campaign.run.run_batch` per
+batch of runs with ``Client.submit`` and collects with ``distributed.as_completed``.
+
+A task is a batch of consecutive runs, sized from the runs' expected duration: the
+first tasks are one run each; then a batch holds about ``BATCH_S`` seconds of runs
+(the mean ``run_wall_s`` of the rows so far; at most ``MAX_BATCH`` runs), and fewer
+towards the end of the campaign (at most the runs left over ``TAIL_TASKS`` tasks per
+thread), so that no worker is left with a long batch while the others are idle.
+Dask's cost is per task (the client's submission and result, the scheduler's
+transitions, the worker's messages): a campaign of 10,000 tiny runs is a few hundred
+tasks, not 10,000. A batch's key is a hash of its run ids. Batching changes no row:
+each run is the same call with its own wall limit, and the table is ordered by index.
 
 Client memory stays bounded for any campaign size: the runs come from a generator,
-at most ``window`` futures are in flight (twice the cluster's threads, at least 8;
+at most ``window`` batches are in flight (twice the cluster's threads, at least 8;
 re-read as the cluster grows or shrinks), every result goes to the store as soon as
 it arrives and the store writes it out in parts. What grows with the campaign is the
 set of recorded run ids used to skip them on a resume (about 100 bytes a run).
 
-A future that errs (``KilledWorker``: the run took its worker down, over its memory
-limit or stuck past its deadline in C code, ``allowed-failures`` times) becomes a
-``failed`` row here, with the run's columns kept for it, and the campaign goes on.
+A future that errs (``KilledWorker``: a run took its worker down, over its memory
+limit or stuck past its deadline in C code, ``allowed-failures`` times) is sent
+again one run a task if it was a batch, so that only the run at fault is lost; a
+single run's error becomes a ``failed`` row here, with the run's columns kept for
+it, and the campaign goes on.
+
+The LocalCluster is built with :data:`LOCAL_CONFIG`, which turns off or slows down
+what a campaign does not need (docs/campaigns.md lists the same settings for the
+workers of a ``--scheduler``): the workers' statistical profiler, the active memory
+manager (no result stays on the cluster), and the event-loop ticks, system monitors
+and memory monitors of every process, which woke each worker's event loop 60 times
+a second and took the GIL from the run in between. Work stealing stays: a task
+queued on a worker behind a run stuck in C code is taken by an idle worker, instead
+of dying with the stuck one's worker and being counted against ``allowed-failures``.
 """
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import math
 import shutil
 import signal
@@ -34,23 +57,62 @@ from pathlib import Path
 from typing import IO, Any
 
 from autopilot.storage import atomic_write_text
-from campaign.run import TRACK_KEY, one_line, run_task
+from campaign.run import TRACK_KEY, one_line, run_batch
 from campaign.spec import Campaign, Run
 from campaign.store import Store
 
 MIN_WINDOW = 8
 #: How often the window is re-read from the cluster's size (completions).
 WINDOW_REFRESH = 50
+#: A batch holds about this many seconds of runs (by the mean run so far).
+BATCH_S = 1.0
+#: The most runs in a batch.
+MAX_BATCH = 100
+#: Towards the end, a batch holds at most the runs left over this many tasks a thread.
+TAIL_TASKS = 3
 #: A LocalCluster gives a task up after it has killed this many workers (Dask's
 #: default is 3): a run stuck in C code then costs two workers' restarts, not four.
 LOCAL_ALLOWED_FAILURES = 1
-#: The LocalCluster's Dask configuration. Besides the above, no statistical profiler
-#: in the workers: it samples the run's thread every 10 ms, and a lockstep run spent a
-#: quarter more CPU with it (bench.campaign measured the workers' CPU per run).
-LOCAL_CONFIG = {
+#: The LocalCluster's Dask configuration (module docstring; docs/campaigns.md).
+#: bench.campaign measured each: with Dask's defaults the workers spent a quarter
+#: more CPU a run than a plain loop, the nannies and the scheduler a tenth more.
+LOCAL_CONFIG: dict[str, Any] = {
     "distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+    # A statistical profiler samples the run's thread every 10 ms.
     "distributed.worker.profile.enabled": False,
+    # Results are released as soon as they are read: nothing to replicate or drop.
+    "distributed.scheduler.active-memory-manager.start": False,
+    # An event loop's health check (Dask: every 20 ms), in every process.
+    "distributed.admin.tick.interval": "1s",
+    # CPU, memory, network and disk counters for the dashboard (Dask: every 0.5 s).
+    "distributed.admin.system-monitor.interval": "2s",
+    # The worker's and the nanny's memory checks (Dask: every 0.1 s): still 4 a
+    # second, well within the time a run takes to grow past the worker's limit.
+    "distributed.worker.memory.monitor-interval": "250ms",
+    # The LocalCluster's repr for notebooks, refreshed from the scheduler (Dask: 0.5 s).
+    "distributed.deploy.cluster-repr-interval": "10s",
 }
+
+
+def batch_size(mean_run_s: float | None, left: int | None, threads: int) -> int:
+    """How many runs the next task holds: one until a run's duration is known, then
+    about ``BATCH_S`` seconds of runs, at most ``left`` (runs not yet submitted) over
+    ``TAIL_TASKS`` tasks a thread."""
+    if mean_run_s is None:
+        return 1
+    size = min(MAX_BATCH, int(BATCH_S / max(mean_run_s, 1e-6)))
+    if left is not None:
+        size = min(size, left // (TAIL_TASKS * max(threads, 1)))
+    return max(1, size)
+
+
+def batch_key(run_ids: list[str]) -> str:
+    """A batch's Dask key: its run's id, or a hash of its runs' ids (a resumed campaign
+    may batch other runs behind the same first one)."""
+    if len(run_ids) == 1:
+        return f"rover-campaign-{run_ids[0]}"
+    digest = hashlib.sha256("\n".join(run_ids).encode("ascii")).hexdigest()[:32]
+    return f"rover-campaign-batch-{digest}"
 
 
 @dataclass(slots=True)
@@ -58,6 +120,8 @@ class Counts:
     ok: int = 0
     failed: int = 0
     timeout: int = 0
+    #: Dask tasks submitted (batches, and the runs of a lost batch sent again).
+    tasks: int = 0
 
     def add(self, status: str) -> None:
         if status == "ok":
@@ -201,8 +265,11 @@ def dashboard(client: Any) -> str:
     return str(client.dashboard_link)
 
 
-def _window(client: Any) -> int:
-    threads = sum(client.nthreads().values())
+def _threads(client: Any) -> int:
+    return int(sum(client.nthreads().values()))
+
+
+def _window(threads: int) -> int:
     return max(MIN_WINDOW, 2 * threads)
 
 
@@ -226,31 +293,35 @@ def run_campaign(
     *,
     tracks_dir: Path | None = None,
     window: int | None = None,
+    batch: int | None = None,
     on_row: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> Counts:
     """Run ``todo`` on the cluster, every row into ``store`` (and to ``on_row``, once
     stored); KeyboardInterrupt passes through after the buffered rows are written and
-    the futures cancelled."""
+    the futures cancelled. ``window``: batches in flight (default: from the cluster's
+    threads); ``batch``: runs a task (default: from the runs' duration, module doc)."""
     from distributed import as_completed
 
-    pending: dict[str, tuple[Any, dict[str, Any]]] = {}  # key -> (future, the run's columns)
-    queue = as_completed(with_results=False)
-    limit = window or _window(client)
+    # key -> (future, the batch's tasks)
+    pending: dict[str, tuple[Any, list[dict[str, Any]]]] = {}
+    queue = as_completed(with_results=True, raise_errors=False)
+    threads = _threads(client)
+    limit = window or _window(threads)
+    left = max(0, progress.total - progress.already)  # the runs of ``todo``, as counted
+    timed_s, timed = 0.0, 0
     taken = 0
+    keep_track = tracks_dir is not None
     progress.start()
 
-    def take(future: Any) -> None:
-        nonlocal taken, limit
-        _, columns = pending.pop(future.key)
-        if future.status == "finished":
-            row = future.result()
-        else:
-            try:
-                exc = future.exception()
-            except Exception as err:  # a cancelled future raises instead
-                exc = err
-            row = failed_row(columns, exc)
-        future.release()
+    def submit(tasks: list[dict[str, Any]]) -> None:
+        key = batch_key([task["columns"]["run_id"] for task in tasks])
+        future = client.submit(run_batch, tasks, key=key, pure=False, retries=0)
+        pending[key] = (future, tasks)
+        queue.add(future)
+        progress.counts.tasks += 1
+
+    def record(row: dict[str, Any]) -> None:
+        nonlocal taken, limit, threads, timed_s, timed
         track = row.pop(TRACK_KEY, None)
         if track is not None and tracks_dir is not None:
             tracks_dir.mkdir(exist_ok=True)
@@ -259,21 +330,45 @@ def run_campaign(
         if on_row is not None:
             on_row(row)
         progress.update(str(row["status"]))
+        if row.get("run_wall_s") is not None:
+            timed_s += float(row["run_wall_s"])
+            timed += 1
         taken += 1
         if window is None and taken % WINDOW_REFRESH == 0:
-            limit = _window(client)
+            threads = _threads(client)
+            limit = _window(threads)
 
+    def take(future: Any, result: Any) -> None:
+        _, tasks = pending.pop(future.key)
+        status = future.status
+        future.release()
+        if status == "finished":
+            for row in result:
+                record(row)
+        elif len(tasks) > 1:  # a run of the batch ended its worker: one run a task now
+            for task in tasks:
+                submit([task])
+        else:
+            exc = result[1] if isinstance(result, tuple) else result
+            record(failed_row(tasks[0]["columns"], exc if isinstance(exc, BaseException) else None))
+
+    runs = iter(todo)
     try:
-        for run in todo:
+        while True:
             while queue.count() >= limit:
-                take(next(queue))
-            key = f"rover-campaign-{run.run_id}"
-            task = task_of(run, campaign, keep_track=tracks_dir is not None)
-            future = client.submit(run_task, task, key=key, pure=False, retries=0)
-            pending[key] = (future, task["columns"])
-            queue.add(future)
-        for future in queue:
-            take(future)
+                take(*next(queue))
+            mean = timed_s / timed if timed else None
+            size = batch or batch_size(mean, left, threads)
+            tasks = [
+                task_of(run, campaign, keep_track=keep_track)
+                for run in itertools.islice(runs, size)
+            ]
+            if not tasks:
+                break
+            left = max(0, left - len(tasks))
+            submit(tasks)
+        while queue.count():
+            take(*next(queue))
     except BaseException:
         store.flush()
         futures = [future for future, _ in pending.values()]

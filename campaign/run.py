@@ -25,6 +25,12 @@ nanny does to a worker over its memory limit. Dask restarts the worker and runs 
 task again elsewhere; a task that kills ``distributed.scheduler.allowed-failures``
 workers is given up (``KilledWorker``), which the client records as ``failed``.
 
+:func:`run_batch` runs a batch of such tasks one after the other and returns their
+rows in order: the client sends several short runs as one Dask task, so that the
+scheduler, the client and the workers' event loops handle one task per batch, not
+per run. Each run keeps its own wall limit; a batch never raises for what a run does
+either, and a batch whose worker died is sent again by the client one run a task.
+
 The heavy imports are at the top, so that a worker loads them when it unpickles its
 first task, before any run's clock starts.
 """
@@ -39,7 +45,7 @@ import threading
 import time
 import traceback
 import types
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -239,3 +245,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     if track is not None:
         row[TRACK_KEY] = track
     return row
+
+
+def run_batch(tasks: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The rows of ``tasks``, run one after the other, in order."""
+    return [run_task(task) for task in tasks]

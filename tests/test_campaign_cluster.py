@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import html
+import io
 import json
 import os
 import re
@@ -24,12 +25,15 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pyarrow.parquet as pq
 import pytest
 
 from rover.cli import main
+
+if TYPE_CHECKING:
+    from campaign.client import Counts
 
 pytestmark = pytest.mark.slow
 
@@ -316,3 +320,83 @@ def test_a_run_stuck_in_c_code_and_one_out_of_memory_are_rows(
     assert rows[1]["status"] == "failed"
     assert rows[1]["error"].startswith("MemoryError")
     assert [rows[i]["status"] for i in (2, 3)] == ["ok", "ok"]
+
+
+def _run_direct(
+    scheduler: str | None, file: Path, out: Path, batch: int | None
+) -> tuple[Counts, list[dict[str, Any]]]:
+    """``file`` run into ``out`` by :func:`campaign.client.run_campaign` itself (its
+    counts, the table), ``batch`` runs a task."""
+    from campaign import client as dc
+    from campaign.spec import iter_runs, load_campaign
+    from campaign.store import Store
+
+    campaign = load_campaign(file)
+    store = Store(out)
+    store.open(
+        name=campaign.name,
+        file=file,
+        file_text=file.read_text(encoding="utf-8"),
+        sha256=campaign.sha256,
+        total_runs=campaign.total_runs,
+        force=False,
+    )
+    progress = dc.Progress(
+        total=campaign.total_runs, already=0, stream=io.StringIO(), tty=False, every=1000
+    )
+    try:
+        client, cluster = dc.connect(scheduler, 2)
+        try:
+            counts = dc.run_campaign(
+                client, campaign, iter_runs(campaign), store, progress, batch=batch
+            )
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        store.assemble(campaign.total_runs, campaign.columns)
+    finally:
+        store.close()
+    return counts, table(out)
+
+
+def test_a_campaign_in_batches_gives_the_same_table(
+    reference: list[dict[str, Any]], scheduler: str, tmp_path: Path
+) -> None:
+    counts, rows = _run_direct(scheduler, SMALL, tmp_path / "out", batch=5)
+    assert (counts.ok, counts.tasks) == (12, 3)  # 5 + 5 + 2 runs
+    assert stable(rows) == stable(reference)
+
+
+def test_short_runs_are_batched_from_their_duration(scheduler: str, tmp_path: Path) -> None:
+    """60 runs of half a simulated second: a few single runs, then batches."""
+    file = tmp_path / "tiny.toml"
+    file.write_text(
+        SMALL.read_text(encoding="utf-8")
+        .replace("runs = 6", "runs = 30")
+        .replace('"run.time_limit_s" = 4.0', '"run.time_limit_s" = 0.5'),
+        encoding="utf-8",
+    )
+    counts, rows = _run_direct(scheduler, file, tmp_path / "out", batch=None)
+    assert counts.ok == len(rows) == len({r["run_id"] for r in rows}) == 60
+    assert [r["index"] for r in rows] == list(range(60))
+    assert counts.tasks < 40
+
+
+def test_a_failing_and_a_hanging_run_in_one_batch_are_rows(scheduler: str, tmp_path: Path) -> None:
+    counts, rows = _run_direct(scheduler, FAULTS, tmp_path / "out", batch=4)
+    assert counts.tasks == 1
+    assert [r["status"] for r in rows] == ["failed", "timeout", "ok", "ok"]
+    assert rows[0]["error"].startswith("RuntimeError: the hook refuses replicate 0 (")
+    assert rows[1]["error"] == "no result within the wall limit of 6 s"
+
+
+@pytest.mark.slow
+def test_a_batch_whose_run_ends_its_worker_is_sent_again_run_by_run(tmp_path: Path) -> None:
+    """The stuck run of a batch of 4 takes its worker down (twice): the batch is lost,
+    its runs are sent again one a task, and only the stuck one is given up."""
+    counts, rows = _run_direct(None, STUCK, tmp_path / "out", batch=4)
+    assert counts.tasks == 5
+    assert [r["status"] for r in rows] == ["failed", "failed", "ok", "ok"]
+    assert rows[0]["error"].startswith("the run ended its worker every time it ran")
+    assert rows[1]["error"].startswith("MemoryError")
