@@ -73,9 +73,10 @@ TAIL_TASKS = 3
 #: A LocalCluster gives a task up after it has killed this many workers (Dask's
 #: default is 3): a run stuck in C code then costs two workers' restarts, not four.
 LOCAL_ALLOWED_FAILURES = 1
-#: The LocalCluster's Dask configuration (module docstring; docs/campaigns.md).
-#: bench.campaign measured each: with Dask's defaults the workers spent a quarter
-#: more CPU a run than a plain loop, the nannies and the scheduler a tenth more.
+#: The LocalCluster's Dask configuration (module docstring; docs/campaigns.md). With
+#: Dask's defaults (the profiler off) and a task a run, a worker spent 14-19 ms of CPU
+#: a run (of ~90) outside the run, and the client's process (scheduler, nannies,
+#: client) 17-23 ms; with these and batches, 4-6 and 6-8 ms (2 cores, loaded).
 LOCAL_CONFIG: dict[str, Any] = {
     "distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
     # A statistical profiler samples the run's thread every 10 ms.
