@@ -7,7 +7,9 @@ needs a worker restarted: half the processes to start on a busy machine) and the
 ``--scheduler``; the same campaign on the default LocalCluster (``--workers 2``) must
 give the same table, as must a campaign whose client was killed with SIGKILL half-way
 and then resumed. A run that raises and a run that never returns (the hook of
-``campaign_faults.toml``) are rows, not the end of the campaign.
+``campaign_faults.toml``) are rows, not the end of the campaign, alone or in one
+batch of runs (one Dask task); a batch whose run takes its worker down is sent again
+one run a task, and only that run is lost.
 """
 
 from __future__ import annotations
