@@ -50,7 +50,7 @@ The model never reads a clock or draws from an unseeded generator; ``SonarConfig
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
@@ -60,21 +60,25 @@ import numpy as np
 from autopilot.messages import RangeSample
 from autopilot.sonar_ring import (
     DEFAULT_MAX_M,
-    HC_SR04_CONE_RAD,
-    HC_SR04_MIN_M,
     SonarMount,
     SonarRing,
-    default_ring,
+)
+from autopilot.sonar_table import (
+    RING_KEYS,
+    SIMULATOR_KEYS,
+    check_keys,
+    default_mounted_ring,
+    parse_ring_table,
+    table_entry,
+    table_number,
 )
 from autopilot.vehicle_model import VehicleModel
 from sitl.noise import NormalStream
 from sitl.physics import Truth
-from sitl.world import ROUNDING_MARGIN_M, SET_ASIDE_M, Footprint, World
+from sitl.world import ROUNDING_MARGIN_M, SET_ASIDE_M, World
 
 #: Successive firings of one slot must be at least this far apart (the echo dies out).
 MIN_SLOT_S = 0.060
-#: The HC-SR04's rated maximum; a configured practical maximum may not exceed it.
-SENSOR_MAX_M = 4.0
 DEFAULT_GRAZING_RAD = math.radians(65.0)
 DEFAULT_SEPARATION_RAD = math.radians(90.0)
 #: A receiver hears over a wider cone than its transmitter's beam (crosstalk only).
@@ -504,84 +508,29 @@ def _faulty(kind: FaultKind, mount: SonarMount, now: float) -> RangeSample | Non
 
 
 # ---------------------------------------------------------------------------------------
-# The scenario's [sonar] table.
+# The scenario's [sonar] table: the ring (autopilot.sonar_table) and how it behaves.
 
-_KEYS = frozenset(
-    {
-        "count",
-        "layout",
-        "mounts",
-        "max_m",
-        "cone_deg",
-        "noise_m",
-        "crosstalk",
-        "slot_ms",
-        "group_separation_deg",
-        "grazing_deg",
-        "faults",
-    }
-)
-_MOUNT_KEYS = frozenset({"id", "forward_m", "right_m", "yaw_deg", "cone_deg", "max_m"})
+_KEYS = RING_KEYS | SIMULATOR_KEYS
 _FAULT_KEYS = frozenset({"id", "kind", "from_s"})
-_LAYOUTS = ("front", "ring")
 
 
 def parse_sonar_table(table: Mapping[str, Any], model: VehicleModel, where: str) -> SonarConfig:
     """A :class:`SonarConfig` from a scenario's ``[sonar]`` table.
 
     ``where`` prefixes every error (e.g. ``"park.toml: [sonar]"``); a ``ValueError``
-    names the offending key. Without ``count`` or ``mounts`` the ring is
-    :func:`~autopilot.sonar_ring.default_ring` of the vehicle's footprint.
+    names the offending key. The ring is :func:`~autopilot.sonar_table.parse_ring_table`'s.
     """
-    for key in table:
-        if key not in _KEYS:
-            raise ValueError(f"{where} {key}: unknown key (known: {', '.join(sorted(_KEYS))})")
-    max_m = _number(
-        table,
-        "max_m",
-        f"{where} max_m",
-        DEFAULT_MAX_M,
-        lambda v: HC_SR04_MIN_M < v <= SENSOR_MAX_M,
-        f"in ({HC_SR04_MIN_M}, {SENSOR_MAX_M}]",
-    )
-    cone_deg = _number(
-        table,
-        "cone_deg",
-        f"{where} cone_deg",
-        math.degrees(HC_SR04_CONE_RAD),
-        lambda v: 0.0 < v < 180.0,
-        "in (0, 180)",
-    )
-    footprint = Footprint.of(model)
-    if "mounts" in table:
-        if "count" in table or "layout" in table:
-            raise ValueError(f"{where} mounts: give either mounts or count/layout, not both")
-        ring = _mounts(table["mounts"], where, max_m, cone_deg)
-    elif "count" in table or "layout" in table:
-        count = table.get("count", 7)
-        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= 64:
-            raise ValueError(f"{where} count: must be an integer 1...64, got {count!r}")
-        layout = table.get("layout", "front")
-        if layout not in _LAYOUTS:
-            raise ValueError(
-                f"{where} layout: must be one of {', '.join(_LAYOUTS)}, got {layout!r}"
-            )
-        ring = layout_ring(footprint, count, layout, max_m, math.radians(cone_deg))
-    else:
-        ring = _shifted(default_ring(footprint.length_m, footprint.width_m, max_m), footprint)
-        if "cone_deg" in table:
-            ring = SonarRing(
-                mounts=tuple(_with(m, cone_rad=math.radians(cone_deg)) for m in ring.mounts)
-            )
+    check_keys(table, where, _KEYS)
+    ring = parse_ring_table(table, model, where)
     noise_m: float | None = None
     if "noise_m" in table:
-        noise_m = _number(
+        noise_m = table_number(
             table, "noise_m", f"{where} noise_m", 0.0, lambda v: 0.0 <= v <= 1.0, "in [0, 1]"
         )
     crosstalk = table.get("crosstalk", False)
     if not isinstance(crosstalk, bool):
         raise ValueError(f"{where} crosstalk: must be true or false, got {crosstalk!r}")
-    slot_ms = _number(
+    slot_ms = table_number(
         table,
         "slot_ms",
         f"{where} slot_ms",
@@ -589,7 +538,7 @@ def parse_sonar_table(table: Mapping[str, Any], model: VehicleModel, where: str)
         lambda v: 60.0 <= v <= 1000.0,
         "in [60, 1000]",
     )
-    separation = _number(
+    separation = table_number(
         table,
         "group_separation_deg",
         f"{where} group_separation_deg",
@@ -597,7 +546,7 @@ def parse_sonar_table(table: Mapping[str, Any], model: VehicleModel, where: str)
         lambda v: 0.0 <= v <= 360.0,
         "in [0, 360]",
     )
-    grazing = _number(
+    grazing = table_number(
         table, "grazing_deg", f"{where} grazing_deg", 65.0, lambda v: 0.0 < v <= 90.0, "in (0, 90]"
     )
     faults = _faults(table.get("faults", []), where, {m.sensor_id for m in ring.mounts})
@@ -615,157 +564,9 @@ def parse_sonar_table(table: Mapping[str, Any], model: VehicleModel, where: str)
         raise ValueError(f"{where}: {exc}") from None
 
 
-def layout_ring(
-    footprint: Footprint, count: int, layout: str, max_m: float, cone_rad: float
-) -> SonarRing:
-    """``count`` sonars on the footprint's edge, looking outwards from its centre.
-
-    ``front``: spread evenly from -90° to 90° (one sonar: straight ahead); ``ring``:
-    every 360°/count from straight ahead. Ids 0... in order of bearing.
-    """
-    if layout == "front":
-        yaws = [0.0] if count == 1 else [-90.0 + 180.0 * i / (count - 1) for i in range(count)]
-    else:
-        yaws = [math.remainder(360.0 * i / count, 360.0) for i in range(count)]
-    hl, hw = 0.5 * footprint.length_m, 0.5 * footprint.width_m
-    mounts = []
-    for i, yaw_deg in enumerate(yaws):
-        a = math.radians(yaw_deg)
-        c, s = math.cos(a), math.sin(a)
-        # Where the bearing from the centre leaves the rectangle.
-        t = min(
-            hl / abs(c) if abs(c) > 1e-12 else math.inf, hw / abs(s) if abs(s) > 1e-12 else math.inf
-        )
-        mounts.append(
-            SonarMount(
-                sensor_id=i,
-                forward_m=footprint.forward_offset_m + t * c,
-                right_m=t * s,
-                yaw_rad=a,
-                cone_rad=cone_rad,
-                max_m=max_m,
-            )
-        )
-    return SonarRing(mounts=tuple(mounts))
-
-
 def default_sonar(model: VehicleModel, max_m: float = DEFAULT_MAX_M) -> SonarConfig:
     """The default ring of the vehicle's footprint with the default behaviour."""
-    footprint = Footprint.of(model)
-    return SonarConfig(
-        ring=_shifted(default_ring(footprint.length_m, footprint.width_m, max_m), footprint)
-    )
-
-
-def _shifted(ring: SonarRing, footprint: Footprint) -> SonarRing:
-    """``default_ring`` places sonars about the body's centre; mounts are about the
-    reference point (the rear axle of an Ackermann frame)."""
-    if footprint.forward_offset_m == 0.0:
-        return ring
-    return SonarRing(
-        mounts=tuple(
-            _with(m, forward_m=m.forward_m + footprint.forward_offset_m) for m in ring.mounts
-        )
-    )
-
-
-def _with(m: SonarMount, **changes: float) -> SonarMount:
-    values: dict[str, Any] = {
-        "sensor_id": m.sensor_id,
-        "forward_m": m.forward_m,
-        "right_m": m.right_m,
-        "yaw_rad": m.yaw_rad,
-        "cone_rad": m.cone_rad,
-        "min_m": m.min_m,
-        "max_m": m.max_m,
-    }
-    values.update(changes)
-    return SonarMount(**values)
-
-
-def _number(
-    table: Mapping[str, Any],
-    key: str,
-    label: str,
-    default: float,
-    check: Callable[[float], bool],
-    rule: str,
-) -> float:
-    if key not in table:
-        return default
-    value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{label}: must be a number, got {value!r}")
-    if not math.isfinite(value) or not check(float(value)):
-        raise ValueError(f"{label}: must be {rule}, got {value!r}")
-    return float(value)
-
-
-def _entry(
-    raw: object, where: str, keys: frozenset[str], required: frozenset[str]
-) -> Mapping[str, Any]:
-    if not isinstance(raw, Mapping):
-        raise ValueError(f"{where}: must be a table, got {raw!r}")
-    for key in raw:
-        if key not in keys:
-            raise ValueError(f"{where}.{key}: unknown key (known: {', '.join(sorted(keys))})")
-    for key in sorted(required):
-        if key not in raw:
-            raise ValueError(f"{where}.{key}: is required")
-    return raw
-
-
-def _mounts(raw: object, where: str, max_m: float, cone_deg: float) -> SonarRing:
-    if not isinstance(raw, list) or not raw:
-        raise ValueError(f"{where} mounts: must be a non-empty list of tables")
-    mounts = []
-    for i, item in enumerate(raw):
-        place = f"{where} mounts[{i}]"
-        entry = _entry(item, place, _MOUNT_KEYS, frozenset({"forward_m", "right_m", "yaw_deg"}))
-        sid = entry.get("id", i)
-        if isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255:
-            raise ValueError(f"{place}.id: must be an integer 0...255, got {sid!r}")
-        finite = (lambda v: True, "a finite number")
-        fwd = _number(entry, "forward_m", f"{place}.forward_m", 0.0, *finite)
-        right = _number(entry, "right_m", f"{place}.right_m", 0.0, *finite)
-        yaw = _number(
-            entry,
-            "yaw_deg",
-            f"{place}.yaw_deg",
-            0.0,
-            lambda v: -360.0 <= v <= 360.0,
-            "in [-360, 360]",
-        )
-        cone = _number(
-            entry,
-            "cone_deg",
-            f"{place}.cone_deg",
-            cone_deg,
-            lambda v: 0.0 < v < 180.0,
-            "in (0, 180)",
-        )
-        mount_max = _number(
-            entry,
-            "max_m",
-            f"{place}.max_m",
-            max_m,
-            lambda v: HC_SR04_MIN_M < v <= SENSOR_MAX_M,
-            f"in ({HC_SR04_MIN_M}, {SENSOR_MAX_M}]",
-        )
-        mounts.append(
-            SonarMount(
-                sensor_id=sid,
-                forward_m=fwd,
-                right_m=right,
-                yaw_rad=math.radians(yaw),
-                cone_rad=math.radians(cone),
-                max_m=mount_max,
-            )
-        )
-    try:
-        return SonarRing(mounts=tuple(mounts))
-    except ValueError as exc:
-        raise ValueError(f"{where} mounts: {exc}") from None
+    return SonarConfig(ring=default_mounted_ring(model, max_m))
 
 
 def _faults(raw: object, where: str, ids: set[int]) -> tuple[SonarFault, ...]:
@@ -776,7 +577,7 @@ def _faults(raw: object, where: str, ids: set[int]) -> tuple[SonarFault, ...]:
     seen: set[int] = set()
     for i, item in enumerate(raw):
         place = f"{where} faults[{i}]"
-        entry = _entry(item, place, _FAULT_KEYS, frozenset({"id", "kind"}))
+        entry = table_entry(item, place, _FAULT_KEYS, frozenset({"id", "kind"}))
         sid = entry["id"]
         if isinstance(sid, bool) or not isinstance(sid, int) or sid not in ids:
             raise ValueError(f"{place}.id: must be the id of a sonar of the ring, got {sid!r}")
@@ -786,7 +587,7 @@ def _faults(raw: object, where: str, ids: set[int]) -> tuple[SonarFault, ...]:
         kind = entry["kind"]
         if kind not in {k.value for k in FaultKind}:
             raise ValueError(f"{place}.kind: must be one of {kinds}, got {kind!r}")
-        from_s = _number(
+        from_s = table_number(
             entry, "from_s", f"{place}.from_s", 0.0, lambda v: v >= 0.0, "non-negative"
         )
         faults.append(SonarFault(sensor_id=sid, kind=FaultKind(kind), from_s=from_s))
