@@ -39,6 +39,7 @@ __all__ = [
 FileKind = Literal[
     "mission",
     "scenario",
+    "vehicle",
     "parameters",
     "signing",
     "firmware",
@@ -57,6 +58,7 @@ _MiB = 1024 * 1024
 LIMITS: dict[FileKind, int] = {
     "mission": 32 * _MiB,
     "scenario": 4 * _MiB,
+    "vehicle": 4 * _MiB,
     "parameters": 4 * _MiB,
     "signing": 64 * 1024,
     "firmware": 64 * _MiB,

@@ -39,10 +39,17 @@ from typing import TYPE_CHECKING, Any
 
 from autopilot.files import FileLoadError, read_text
 from autopilot.geodesy import GeoPoint
-from autopilot.mission import Mission, MissionError
-from autopilot.mission_files import read_mission_file
-from autopilot.parameters import ParameterError, default_store
-from autopilot.vehicle_model import Ackermann, DifferentialDrive, FrameKind, VehicleModel
+from autopilot.mission import Mission
+from autopilot.vehicle_description import (
+    RUN_FIELDS,
+    TOP_LEVEL_STRINGS,
+    VEHICLE_FIELDS,
+    VEHICLE_KEYS,
+    Bound,
+    TableReader,
+    positive,
+)
+from autopilot.vehicle_model import VehicleModel
 from sitl.battery import BatteryConfig
 from sitl.physics import PhysicsConfig
 from sitl.sensors import PROFILES, SensorProfile
@@ -84,50 +91,6 @@ class Scenario:
     gps_freezes: tuple[tuple[float, float], ...] = ()
 
 
-@dataclass(frozen=True, slots=True)
-class Bound:
-    """The allowed values of one numeric field: ``low``..``high`` in ``unit``.
-
-    ``low_open``/``high_open`` exclude that end (a positive length is ``(0, high]``);
-    ``integer`` fields must be TOML integers.
-    """
-
-    low: float
-    high: float
-    unit: str = ""
-    low_open: bool = False
-    high_open: bool = False
-    integer: bool = False
-
-    def text(self) -> str:
-        """The rule as the error message says it."""
-        unit = f" {self.unit}" if self.unit else ""
-        low, high = _plain(self.low), _plain(self.high)
-        if self.integer:
-            if self.low == 0:
-                return f"a non-negative integer in [0, {high}]"
-            return f"an integer in [{low}, {high}]"
-        if self.low == 0.0 and self.low_open and not self.high_open:
-            return f"positive, at most {high}{unit}"
-        left = "(" if self.low_open else "["
-        right = ")" if self.high_open else "]"
-        return f"in {left}{low}, {high}{right}{unit}"
-
-    def admits(self, value: float) -> bool:
-        above = value > self.low if self.low_open else value >= self.low
-        below = value < self.high if self.high_open else value <= self.high
-        return above and below
-
-
-def _plain(value: float) -> str:
-    """A bound as people write it: 86400, not 86400.0 or 8.64e+04."""
-    return str(int(value)) if float(value).is_integer() else f"{value:g}"
-
-
-def _positive(high: float, unit: str) -> Bound:
-    return Bound(0.0, high, unit, low_open=True)
-
-
 _DAY_S = 86_400.0
 #: The longest run (simulated seconds), and the most control cycles a run logs (its
 #: log holds a row of some 700 bytes per cycle: 6 h at 50 Hz is about 750 MB).
@@ -141,36 +104,23 @@ FIELDS: dict[str, Bound] = {
     "home.lat": Bound(-90.0, 90.0, "deg"),
     "home.lon": Bound(-180.0, 180.0, "deg"),
     "home.alt": Bound(-1_000.0, 10_000.0, "m"),
-    "vehicle.heading_deg": Bound(-360.0, 360.0, "deg"),
-    "vehicle.track_width_m": _positive(10.0, "m"),
-    "vehicle.wheel_speed_max_mps": _positive(50.0, "m/s"),
-    "vehicle.speed_max_mps": _positive(50.0, "m/s"),
-    "vehicle.turn_rate_max_degps": _positive(3_600.0, "deg/s"),
-    "vehicle.wheelbase_m": _positive(20.0, "m"),
-    "vehicle.steer_max_deg": Bound(0.0, 80.0, "deg", low_open=True, high_open=True),
-    "vehicle.steer_rate_max_degps": _positive(3_600.0, "deg/s"),
-    "vehicle.length_m": _positive(20.0, "m"),
-    "vehicle.width_m": _positive(10.0, "m"),
-    "vehicle.actuator_tau_s": _positive(10.0, "s"),
-    "vehicle.slip_mean": Bound(0.0, 1.0, high_open=True),
-    "vehicle.slip_std": Bound(0.0, 1.0, high_open=True),
+    **VEHICLE_FIELDS,
     "sensors.declination_deg": Bound(-180.0, 180.0, "deg"),
     "sensors.gps_rate_hz": Bound(0.1, 50.0, "Hz"),
     "sensors.gps_outages.start_s": Bound(0.0, _DAY_S, "s"),
-    "sensors.gps_outages.duration_s": _positive(_DAY_S, "s"),
+    "sensors.gps_outages.duration_s": positive(_DAY_S, "s"),
     "sensors.gps_freezes.start_s": Bound(0.0, _DAY_S, "s"),
-    "sensors.gps_freezes.duration_s": _positive(_DAY_S, "s"),
+    "sensors.gps_freezes.duration_s": positive(_DAY_S, "s"),
     "run.seed": Bound(0, 2**32 - 1, integer=True),
-    "run.time_limit_s": _positive(MAX_RUN_S, "s"),
-    "run.speed_mps": _positive(50.0, "m/s"),
-    "run.control_rate_hz": Bound(5.0, 1_000.0, "Hz"),
+    "run.time_limit_s": positive(MAX_RUN_S, "s"),
+    **RUN_FIELDS,
     "battery.cells": Bound(1, 14, integer=True),
-    "battery.capacity_mah": _positive(1_000_000.0, "mAh"),
+    "battery.capacity_mah": positive(1_000_000.0, "mAh"),
     "battery.start_remaining_pct": Bound(0.0, 100.0, "%"),
-    "battery.drain_scale": _positive(1_000.0, ""),
+    "battery.drain_scale": positive(1_000.0, ""),
     "world.obstacles.n": Bound(-_WORLD_M, _WORLD_M, "m"),
     "world.obstacles.e": Bound(-_WORLD_M, _WORLD_M, "m"),
-    "world.obstacles.radius": _positive(10_000.0, "m"),
+    "world.obstacles.radius": positive(10_000.0, "m"),
     "world.polygons.points": Bound(-_WORLD_M, _WORLD_M, "m"),
     "world.slope.grade_pct": Bound(-100.0, 100.0, "%"),
     "world.slope.uphill_deg": Bound(-360.0, 360.0, "deg"),
@@ -182,8 +132,8 @@ FIELDS: dict[str, Bound] = {
     "world.generate.count": Bound(0, 10_000, integer=True),
     "world.generate.on_path_fraction": Bound(0.0, 1.0),
     "world.generate.polygon_fraction": Bound(0.0, 1.0),
-    "world.generate.radius_min_m": _positive(1_000.0, "m"),
-    "world.generate.radius_max_m": _positive(1_000.0, "m"),
+    "world.generate.radius_min_m": positive(1_000.0, "m"),
+    "world.generate.radius_max_m": positive(1_000.0, "m"),
     "world.generate.keep_clear_m": Bound(0.0, 1_000.0, "m"),
     "world.generate.spread_m": Bound(0.0, 10_000.0, "m"),
     "world.generate.min_gap_m": Bound(0.0, 1_000.0, "m"),
@@ -192,24 +142,7 @@ FIELDS: dict[str, Bound] = {
 
 _SCHEMA: dict[str, frozenset[str]] = {
     "home": frozenset({"lat", "lon", "alt"}),
-    "vehicle": frozenset(
-        {
-            "frame",
-            "heading_deg",
-            "track_width_m",
-            "wheel_speed_max_mps",
-            "speed_max_mps",
-            "turn_rate_max_degps",
-            "wheelbase_m",
-            "steer_max_deg",
-            "steer_rate_max_degps",
-            "length_m",
-            "width_m",
-            "actuator_tau_s",
-            "slip_mean",
-            "slip_std",
-        }
-    ),
+    "vehicle": VEHICLE_KEYS,
     "mission": frozenset({"file"}),
     "world": frozenset({"obstacles", "polygons", "generate", "slope", "hills"}),
     "sensors": frozenset(
@@ -220,89 +153,6 @@ _SCHEMA: dict[str, frozenset[str]] = {
     "sonar": frozenset(),  # checked by sitl.sonar.parse_sonar_table
     "battery": frozenset({"cells", "capacity_mah", "start_remaining_pct", "drain_scale"}),
 }
-_TOP_LEVEL_STRINGS = frozenset({"name", "description"})
-_DIFF_ONLY = frozenset({"wheel_speed_max_mps"})
-_ACK_ONLY = frozenset({"wheelbase_m", "steer_max_deg", "steer_rate_max_degps"})
-
-
-class _Reader:
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, message: str) -> ScenarioError:
-        return ScenarioError(f"{self.source}: {where}: {message}")
-
-    def number(
-        self,
-        table: Mapping[str, Any],
-        field: str,
-        *,
-        default: float | None = None,
-        place: str | None = None,
-    ) -> float:
-        """``table[key]`` of ``field`` (``"section.key"``) checked against :data:`FIELDS`.
-
-        Errors name ``place`` (default ``[section] key``), the value and the range.
-        """
-        bound = FIELDS[field]
-        section, _, key = field.partition(".")
-        key = key.rpartition(".")[2]
-        where = place or f"[{section}] {key}"
-        if key not in table:
-            if default is None:
-                raise self.fail(where, "is required")
-            return default
-        return self.value(table[key], bound, where)
-
-    def integer(
-        self, table: Mapping[str, Any], field: str, default: int, place: str | None = None
-    ) -> int:
-        """An integer field of :data:`FIELDS`, ``default`` when absent."""
-        section, _, key = field.partition(".")
-        key = key.rpartition(".")[2]
-        value = self.value(table.get(key, default), FIELDS[field], place or f"[{section}] {key}")
-        return int(value)
-
-    def value(self, value: object, bound: Bound, where: str) -> float:
-        """One number checked against ``bound`` (an int stays an int)."""
-        if bound.integer:
-            if isinstance(value, bool) or not isinstance(value, int) or not bound.admits(value):
-                raise self.fail(where, f"must be {bound.text()}, got {value!r}")
-            return value
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.fail(where, f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise self.fail(where, f"must be a finite number {bound.text()}, got {value!r}")
-        if not bound.admits(float(value)):
-            raise self.fail(where, f"must be {bound.text()}, got {value!r}")
-        return float(value)
-
-    def entry(self, value: object, where: str, keys: frozenset[str]) -> dict[str, Any]:
-        """One inline table of a list, with exactly ``keys``."""
-        allowed = ", ".join(sorted(keys))
-        if not isinstance(value, dict):
-            raise self.fail(where, f"must be a table with the keys {allowed}")
-        unknown = sorted(set(value) - keys)
-        if unknown:
-            raise self.fail(where, f"unknown key {unknown[0]!r} (allowed: {allowed})")
-        missing = sorted(keys - set(value))
-        if missing:
-            raise self.fail(f"{where}.{missing[0]}", "is required")
-        return value
-
-    def table(self, data: Mapping[str, Any], key: str, required: bool) -> dict[str, Any]:
-        if key not in data:
-            if required:
-                raise self.fail(f"[{key}]", "table is required")
-            return {}
-        value = data[key]
-        if not isinstance(value, dict):
-            raise self.fail(f"[{key}]", "must be a table")
-        unknown = sorted(set(value) - _SCHEMA[key]) if _SCHEMA[key] else []
-        if unknown:
-            allowed = ", ".join(sorted(_SCHEMA[key]))
-            raise self.fail(f"[{key}]", f"unknown key {unknown[0]!r} (allowed: {allowed})")
-        return value
 
 
 def load_scenario(path: Path) -> Scenario:
@@ -322,11 +172,11 @@ def load_scenario(path: Path) -> Scenario:
 def parse_scenario(
     data: Mapping[str, Any], source: str, base_dir: Path, path: Path | None = None
 ) -> Scenario:
-    r = _Reader(source)
-    unknown = sorted(set(data) - set(_SCHEMA) - _TOP_LEVEL_STRINGS)
+    r = TableReader(source, ScenarioError, FIELDS, _SCHEMA)
+    unknown = sorted(set(data) - set(_SCHEMA) - TOP_LEVEL_STRINGS)
     if unknown:
         raise r.fail(f"[{unknown[0]}]", "unknown table or key")
-    for key in _TOP_LEVEL_STRINGS & set(data):
+    for key in TOP_LEVEL_STRINGS & set(data):
         if not isinstance(data[key], str):
             raise r.fail(key, "must be a string")
 
@@ -337,7 +187,7 @@ def parse_scenario(
     home = GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=alt)
 
     vehicle_t = r.table(data, "vehicle", required=True)
-    model = _vehicle_model(r, vehicle_t)
+    model = r.vehicle_model(vehicle_t)
     physics = PhysicsConfig(
         actuator_tau_s=r.number(vehicle_t, "vehicle.actuator_tau_s", default=0.1),
         slip_mean=r.number(vehicle_t, "vehicle.slip_mean", default=0.0),
@@ -346,16 +196,7 @@ def parse_scenario(
     heading = math.radians(r.number(vehicle_t, "vehicle.heading_deg", default=0.0))
 
     mission_t = r.table(data, "mission", required=True)
-    file_value = mission_t.get("file")
-    if not isinstance(file_value, str) or not file_value:
-        raise r.fail("[mission] file", "must name a .plan or .waypoints file")
-    mission_path = (base_dir / file_value).resolve()
-    try:
-        mission = read_mission_file(mission_path)
-    except MissionError as exc:
-        raise r.fail("[mission] file", str(exc)) from None
-    if not mission.has_nav_items():
-        raise r.fail("[mission] file", f"{file_value} has no navigation items")
+    mission, mission_path = r.mission(mission_t, base_dir)
 
     world_t = r.table(data, "world", required=False)
     world = _world(r, world_t)
@@ -385,13 +226,7 @@ def parse_scenario(
     run_t = r.table(data, "run", required=False)
     seed = r.integer(run_t, "run.seed", 0)
     time_limit = r.number(run_t, "run.time_limit_s", default=600.0)
-    speed = r.number(run_t, "run.speed_mps") if "speed_mps" in run_t else None
-    if speed is not None:
-        # The runner sets WP_SPEED from it: refuse here what that parameter would refuse.
-        try:
-            default_store().coerce("WP_SPEED", speed)
-        except ParameterError as exc:
-            raise r.fail("[run] speed_mps", str(exc)) from None
+    speed = r.speed(run_t)
     rate = r.number(run_t, "run.control_rate_hz", default=50.0)
     cycles = math.ceil(time_limit * rate)
     if cycles > MAX_RUN_CYCLES:
@@ -401,7 +236,7 @@ def parse_scenario(
             f"more than the {MAX_RUN_CYCLES} a run may log: shorten it or lower the rate",
         )
 
-    params = _params(r, r.table(data, "params", required=False))
+    params = r.params(r.table(data, "params", required=False))
     sonar = None
     if "sonar" in data:
         sonar_t = r.table(data, "sonar", required=False)
@@ -447,7 +282,7 @@ def blind_to_obstacles(scenario: Scenario) -> str | None:
     )
 
 
-def _battery(r: _Reader, t: Mapping[str, Any]) -> BatteryConfig:
+def _battery(r: TableReader, t: Mapping[str, Any]) -> BatteryConfig:
     default = BatteryConfig()
     return BatteryConfig(
         cells=r.integer(t, "battery.cells", default.cells),
@@ -459,43 +294,7 @@ def _battery(r: _Reader, t: Mapping[str, Any]) -> BatteryConfig:
     )
 
 
-def _vehicle_model(r: _Reader, t: Mapping[str, Any]) -> VehicleModel:
-    frame = t.get("frame")
-    kinds = [k.value for k in FrameKind]
-    if frame not in kinds:
-        raise r.fail("[vehicle] frame", f"must be one of {', '.join(kinds)}, got {frame!r}")
-    wrong = _ACK_ONLY if frame == FrameKind.DIFFERENTIAL else _DIFF_ONLY
-    misplaced = sorted(wrong & set(t))
-    if misplaced:
-        raise r.fail(f"[vehicle] {misplaced[0]}", f"does not apply to the {frame} frame")
-    kwargs: dict[str, float] = {}
-    for key in (
-        "track_width_m",
-        "speed_max_mps",
-        "length_m",
-        "width_m",
-        "wheel_speed_max_mps",
-        "wheelbase_m",
-    ):
-        if key in t:
-            kwargs[key] = r.number(t, f"vehicle.{key}")
-    for key, field in (
-        ("turn_rate_max_degps", "turn_rate_max_radps"),
-        ("steer_rate_max_degps", "steer_rate_max_radps"),
-    ):
-        if key in t:
-            kwargs[field] = math.radians(r.number(t, f"vehicle.{key}"))
-    if "steer_max_deg" in t:
-        kwargs["steer_max_rad"] = math.radians(r.number(t, "vehicle.steer_max_deg"))
-    try:
-        if frame == FrameKind.DIFFERENTIAL:
-            return DifferentialDrive(**kwargs)
-        return Ackermann(**kwargs)
-    except ValueError as exc:
-        raise r.fail("[vehicle]", str(exc)) from None
-
-
-def _gps_outages(r: _Reader, raw: object, key: str) -> tuple[tuple[float, float], ...]:
+def _gps_outages(r: TableReader, raw: object, key: str) -> tuple[tuple[float, float], ...]:
     """``[sensors] gps_outages`` or ``gps_freezes``: sorted (start, duration) windows."""
     if not isinstance(raw, list):
         raise r.fail(f"[sensors] {key}", "must be a list of {start_s, duration_s} tables")
@@ -509,7 +308,9 @@ def _gps_outages(r: _Reader, raw: object, key: str) -> tuple[tuple[float, float]
     return tuple(sorted(outages))
 
 
-def _profile_overrides(r: _Reader, t: Mapping[str, Any], profile: SensorProfile) -> SensorProfile:
+def _profile_overrides(
+    r: TableReader, t: Mapping[str, Any], profile: SensorProfile
+) -> SensorProfile:
     """The named profile with what ``[sensors]`` changes of it (the profile itself if nothing)."""
     changes: dict[str, Any] = {}
     if "declination_deg" in t:
@@ -540,7 +341,7 @@ _SLOPE_KEYS = frozenset({"grade_pct", "uphill_deg"})
 _HILLS_KEYS = frozenset({"amplitude_m", "wavelength_m", "count", "seed"})
 
 
-def _terrain(r: _Reader, t: Mapping[str, Any]) -> Terrain:
+def _terrain(r: TableReader, t: Mapping[str, Any]) -> Terrain:
     """``[world] slope = {grade_pct, uphill_deg}`` and ``hills = {amplitude_m, ...}``."""
     kwargs: dict[str, Any] = {}
     for key, keys in (("slope", _SLOPE_KEYS), ("hills", _HILLS_KEYS)):
@@ -574,7 +375,7 @@ def _terrain(r: _Reader, t: Mapping[str, Any]) -> Terrain:
         raise r.fail("[world]", str(exc)) from None
 
 
-def _world(r: _Reader, t: Mapping[str, Any]) -> World:
+def _world(r: TableReader, t: Mapping[str, Any]) -> World:
     circles: list[Circle] = []
     polygons: list[Polygon] = []
     obstacles = t.get("obstacles", [])
@@ -628,7 +429,7 @@ DEFAULT_GENERATED_COUNT = 20
 _GENERATE_KEYS = frozenset({"seed", "count", *_GENERATE_FLOATS})
 
 
-def _generate(r: _Reader, raw: object) -> tuple[int, WorldGenConfig]:
+def _generate(r: TableReader, raw: object) -> tuple[int, WorldGenConfig]:
     """``[world] generate = {seed = …, count = …, …}``: the generator's seed and config."""
     where = "[world] generate"
     allowed = ", ".join(sorted(_GENERATE_KEYS))
@@ -653,14 +454,3 @@ def _generate(r: _Reader, raw: object) -> tuple[int, WorldGenConfig]:
     except ValueError as exc:
         raise r.fail(where, str(exc)) from None
     return ints["seed"], config
-
-
-def _params(r: _Reader, t: Mapping[str, Any]) -> dict[str, float]:
-    store = default_store()
-    checked: dict[str, float] = {}
-    for name, value in t.items():
-        try:
-            checked[name] = store.coerce(name, value)
-        except ParameterError as exc:
-            raise r.fail(f"[params] {name}", str(exc)) from None
-    return checked

@@ -129,10 +129,10 @@ WP_RADIUS = { random = [0.5, 0.5] }
 
 
 def test_a_swept_frame_drops_the_other_frames_keys(tmp_path: Path) -> None:
-    from sitl import scenario as loader
+    from autopilot import vehicle_description as loader
 
-    assert spec.FRAME_ONLY["differential"] == loader._DIFF_ONLY
-    assert spec.FRAME_ONLY["ackermann"] == loader._ACK_ONLY
+    assert spec.FRAME_ONLY["differential"] == loader.DIFF_ONLY
+    assert spec.FRAME_ONLY["ackermann"] == loader.ACK_ONLY
     data = {"vehicle": {"frame": "ackermann", "wheelbase_m": 0.3, "length_m": 0.5}}
     out = spec.scenario_data(data, {"vehicle.frame": "differential"}, 5)
     assert out["vehicle"] == {"frame": "differential", "length_m": 0.5}
