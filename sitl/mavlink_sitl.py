@@ -3,10 +3,10 @@
 Theory of operation
 -------------------
 :func:`build_node` makes what ``rover sitl`` serves, from a scenario and a state
-directory: the vehicle with its parameters (the scenario's, then the user's stored
-ones on top, so a PARAM_SET survives a restart), its stored plans (or, when no mission
-was ever stored, the scenario's, so a demo has something to fly), and the simulated
-board in the scenario's world.
+directory: the node ``rover run`` would build (:func:`mavlink_bridge.startup.build_node`)
+from the scenario's vehicle (:func:`vehicle_of`: its ``[vehicle]``, ``[sonar]``,
+``[params]``, ``[run]`` and mission), at the scenario's home, and the simulated board in
+the scenario's world.
 
 :class:`LockstepSitl` runs that node through the same :class:`~mavlink_bridge.shell.
 Shell` as the real-time runner, but on simulated time and with in-memory links: a test
@@ -26,120 +26,48 @@ Truth. The node is given the simulated board's truth (:func:`board_truth`), for
 SIMSTATE and SIM_STATE, as ArduPilot's SITL sends them, while that board is the one
 moving the vehicle; a board elsewhere (``rover sitl --board-link``) keeps its truth to
 itself, and a real vehicle (``rover run``) has none.
-
-Identity. AUTOPILOT_VERSION and the banner name the ArduPilot Rover version whose
-behaviour the vehicle follows (:data:`ROVER_VERSION`, 4.7.0-dev) and, as ArduPilot puts
-its git hash there, the commit this code is from (:func:`source_hash`: read from the
-checkout's ``.git`` without running git; ``unknown`` when the code is not in one).
 """
 
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
 from autopilot.geodesy import LocalFrame
-from autopilot.mission import Mission
-from autopilot.parameters import startup_system_id
-from autopilot.storage import StorageError
 from autopilot.vehicle import Vehicle
+from autopilot.vehicle_description import VehicleDescription
+from mavlink_bridge import startup
 from mavlink_bridge.board_link import BoardLink, BoardLog
 from mavlink_bridge.board_protocol import frame_of
 from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.messages import Message
 from mavlink_bridge.shell import Board, RebuildNode, Shell
+from mavlink_bridge.startup import UNKNOWN_HASH as UNKNOWN_HASH
+from mavlink_bridge.startup import source_hash as source_hash
 from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_service import (
-    CAPABILITIES,
-    Identity,
-    SimTruth,
-    custom_version,
-    flight_sw_version,
-)
+from mavlink_bridge.telemetry_service import Identity, SimTruth
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard
 from sitl.byte_board import ByteBoard, LocalBoard
 from sitl.protocol_board import ProtocolBoard
-from sitl.runner import build_board, scenario_params
+from sitl.runner import build_board, scenario_overrides
 from sitl.scenario import Scenario
 from sitl.sensors import GRAVITY_MPS2
 
 M = TypeVar("M", bound=Message)
 
-#: The ArduPilot Rover whose behaviour the vehicle follows: 4.7.0, release type DEV (0),
-#: as the 4.7.0-dev it is checked against announces itself (QGroundControl picks its
-#: Rover 4.7 metadata and shows no "not latest stable" warning).
-ROVER_VERSION = (4, 7, 0)
-ROVER_VERSION_TEXT = "V4.7.0-dev"
-#: flight_custom_version when the code is not in a git checkout.
-UNKNOWN_HASH = "unknown"
 #: The truth is of the node's instant only if the board's clock is this close to it.
 TRUTH_SKEW_S = 0.5
 
 
-def source_hash(start: Path | None = None) -> str:
-    """The first 8 hex digits of the commit the code is from, or :data:`UNKNOWN_HASH`.
-
-    Reads ``.git/HEAD`` (and the branch's ref, loose or packed) of the checkout holding
-    this file: two small reads, no git process, so the start stays quick.
-    """
-    here = (start or Path(__file__)).resolve()
-    for folder in here.parents:
-        dot_git = folder / ".git"
-        if dot_git.exists():
-            break
-    else:
-        return UNKNOWN_HASH
-    try:
-        if dot_git.is_file():  # a worktree: "gitdir: PATH"
-            dot_git = (folder / dot_git.read_text().split(":", 1)[1].strip()).resolve()
-        head = (dot_git / "HEAD").read_text().strip()
-        if head.startswith("ref:"):
-            ref = head.split(":", 1)[1].strip()
-            common = dot_git
-            commondir = dot_git / "commondir"
-            if commondir.exists():
-                common = (dot_git / commondir.read_text().strip()).resolve()
-            loose = common / ref
-            if loose.exists():
-                head = loose.read_text().strip()
-            else:
-                head = _packed_ref(common / "packed-refs", ref)
-    except (OSError, IndexError, UnicodeDecodeError):
-        return UNKNOWN_HASH
-    digits = head[:8].lower()
-    if len(digits) != 8 or any(c not in "0123456789abcdef" for c in digits):
-        return UNKNOWN_HASH
-    return digits
-
-
-def _packed_ref(packed: Path, ref: str) -> str:
-    for line in packed.read_text().splitlines():
-        parts = line.split()
-        if len(parts) == 2 and parts[1] == ref:
-            return parts[0]
-    return ""
-
-
 def identity_for(system_id: int, state: StateDir | None) -> Identity:
-    """The vehicle's AUTOPILOT_VERSION; ``uid`` stable per state directory and system id."""
-    where = str(state.path.resolve()) if state is not None else "memory"
-    git_hash = source_hash()
-    return Identity(
-        capabilities=CAPABILITIES,
-        flight_sw_version=flight_sw_version(*ROVER_VERSION),
-        flight_custom_version=custom_version(git_hash),
-        board_version=0,
-        vendor_id=0,
-        product_id=0,
-        uid=(zlib.crc32(where.encode()) << 8) | system_id,
-        banner=f"ArduRover {ROVER_VERSION_TEXT} ({git_hash})",
-    )
+    """:func:`mavlink_bridge.startup.identity_for` with this module's :func:`source_hash`
+    (looked up at each call, so that a test may fix the hash the identity reports)."""
+    return startup.identity_for(system_id, state, source_hash())
 
 
 def board_truth(board: SimulatedBoard, frame: LocalFrame) -> Callable[[float], SimTruth | None]:
@@ -192,42 +120,18 @@ class Startup:
     notes: list[str] = field(default_factory=list)
 
 
-def build_vehicle_with_state(
-    scenario: Scenario,
-    state: StateDir | None,
-    notes: list[str],
-    loaded: Mapping[str, float] | None = None,
-) -> tuple[Vehicle, dict[int, Mission]]:
-    """The scenario's vehicle with the stored parameters and plans.
-
-    The stored parameters go over the scenario's values, and ``loaded`` (the values of
-    ``--param-file`` files, checked: :func:`mavlink_bridge.param_file.read_parm_files`)
-    over both and are stored, as a ground station's ``param load`` would; all before
-    the vehicle is built, so that those read only at start (the estimator's,
-    MAV_SYSID) take effect, as after a reboot.
-    """
-    params = scenario_params(scenario)
-    plans: dict[int, Mission] = {0: scenario.mission}
-    if state is not None:
-        for warning in state.load_params(params):
-            notes.append(f"params.json: {warning}")
-        stored = state.load_plans()
-        if state.plan_file(0).exists():
-            plans = stored
-        else:
-            plans = {**stored, 0: scenario.mission}
-            if len(scenario.mission):
-                count = len(scenario.mission)
-                notes.append(f"no stored mission: loaded the scenario's ({count} items)")
-    if loaded:
-        params.update(loaded)
-        if state is not None:
-            try:
-                state.store_params(params)
-            except StorageError as exc:
-                notes.append(f"--param-file: values in use, not stored: {exc}")
-    ring = scenario.sonar.ring if scenario.sonar is not None else None
-    return Vehicle(scenario.model, scenario.home, params, sonar_ring=ring), plans
+def vehicle_of(scenario: Scenario) -> VehicleDescription:
+    """The scenario's vehicle, its parameters as the scenario sets them."""
+    return VehicleDescription(
+        name=scenario.name,
+        path=scenario.path,
+        model=scenario.model,
+        sonar_ring=scenario.sonar.ring if scenario.sonar is not None else None,
+        params=scenario_overrides(scenario),
+        control_rate_hz=scenario.control_rate_hz,
+        mission=scenario.mission,
+        kind="scenario",
+    )
 
 
 def build_node(
@@ -238,23 +142,22 @@ def build_node(
     now: float = 0.0,
     loaded: Mapping[str, float] | None = None,
 ) -> Startup:
-    """The node ``rover sitl`` serves; ``system_id`` overrides MAV_SYSID, ``loaded``
-    as for :func:`build_vehicle_with_state`."""
-    notes: list[str] = []
-    if state is not None:
-        # Before anything is read or written: what a write cut short by a crash left.
-        removed = state.remove_stale_temporaries()
-        if removed:
-            notes.append(f"removed {len(removed)} temporary file(s) of writes a crash cut short")
-    vehicle, plans = build_vehicle_with_state(scenario, state, notes, loaded)
-    sysid = startup_system_id(vehicle.params, system_id)
-    node = VehicleNode(
-        vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
+    """The node ``rover sitl`` serves, with its simulated board; ``system_id`` and
+    ``loaded`` as for :func:`mavlink_bridge.startup.build_node`."""
+    made = startup.build_node(
+        vehicle_of(scenario),
+        scenario.home,
+        state,
+        system_id=system_id,
+        now=now,
+        loaded=loaded,
+        identity=identity_for,
     )
+    vehicle = made.node.vehicle
     board = build_board(scenario, vehicle)
     board.sensors.record_errors = False  # served for hours: no per-fix metrics kept
-    node.truth = board_truth(board, vehicle.frame)
-    return Startup(node=node, board=board, notes=notes)
+    made.node.truth = board_truth(board, vehicle.frame)
+    return Startup(node=made.node, board=board, notes=made.notes)
 
 
 def rebuilder(
@@ -263,20 +166,11 @@ def rebuilder(
     system_id: int | None = None,
     loaded: Mapping[str, float] | None = None,
 ) -> RebuildNode:
-    """What a reboot does: a new vehicle from the stored state, in the same world.
-
-    Like a power cycle of the real board's companion: parameters read only at start
-    (MAV_SYSID, the estimator's) take effect; the simulated world goes on.
-    """
-
-    def rebuild(now: float) -> VehicleNode:
-        vehicle, plans = build_vehicle_with_state(scenario, state, [], loaded)
-        sysid = startup_system_id(vehicle.params, system_id)
-        return VehicleNode(
-            vehicle, now, identity=identity_for(sysid, state), plans=plans, system_id=sysid
-        )
-
-    return rebuild
+    """What a reboot does: a new vehicle from the stored state, in the same world (the
+    simulated world goes on)."""
+    return startup.rebuilder(
+        vehicle_of(scenario), scenario.home, state, system_id, loaded, identity_for
+    )
 
 
 def protocol_device(board: SimulatedBoard) -> ByteBoard:

@@ -91,14 +91,20 @@ class RunLog:
         return self.columns[name]
 
 
+def scenario_overrides(scenario: Scenario) -> dict[str, float]:
+    """What the scenario sets over the parameters' defaults."""
+    # A user configures the receiver's known latency; by default the profile's.
+    values = {"GPS1_DELAY_MS": float(round(scenario.profile.gps_latency_s * 1000.0))}
+    values.update(scenario.params)
+    if scenario.speed_mps is not None:
+        values["WP_SPEED"] = scenario.speed_mps
+    return values
+
+
 def scenario_params(scenario: Scenario) -> ParameterStore:
     """The defaults with what the scenario sets on top."""
     params = default_store()
-    # A user configures the receiver's known latency; by default the profile's.
-    params.set("GPS1_DELAY_MS", round(scenario.profile.gps_latency_s * 1000.0))
-    params.update(scenario.params)
-    if scenario.speed_mps is not None:
-        params.set("WP_SPEED", scenario.speed_mps)
+    params.update(scenario_overrides(scenario))
     return params
 
 
