@@ -169,6 +169,26 @@ def _toml_number(text: str) -> str:
     return {"abc": '"abc"'}.get(text, text)
 
 
+#: A vehicle file (``{vehicle}``: more ``[vehicle]`` keys), and what each bad one adds.
+VEHICLE_TEXT = """name = "corpus-vehicle"
+[vehicle]
+frame = "differential"
+{vehicle}"""
+GOOD_BOARD = '[board]\nlink = "udpin:127.0.0.1:0"\n'
+VEHICLE_FILES = {
+    "board-link-bad-url": '[board]\nlink = "nonsense:/x"\n',
+    "board-link-not-a-string": "[board]\nlink = 5\n",
+    "board-unknown-key": '[board]\nport = "serial:/dev/null:57600"\n',
+    "unknown-table": GOOD_BOARD + "[wheels]\ncount = 4\n",
+    "sonar-unknown-key": GOOD_BOARD + "[sonar]\nnosie_m = 0.1\n",
+    "sonar-count-0": GOOD_BOARD + "[sonar]\ncount = 0\n",
+    "params-unknown": GOOD_BOARD + "[params]\nNO_SUCH_PARAM = 1\n",
+    "params-out-of-range": GOOD_BOARD + "[params]\nWP_RADIUS = 1e9\n",
+    "run-rate-too-low": GOOD_BOARD + "[run]\ncontrol_rate_hz = 1\n",
+    "mission-missing-file": GOOD_BOARD + '[mission]\nfile = "no-such.plan"\n',
+}
+
+
 def _scenario_with(root: Path, name: str, *, mission: str, extra: str = "") -> str:
     path = root / f"{name}.toml"
     path.write_text(SCENARIO_TEXT.format(mission=mission) + extra, encoding="utf-8")
@@ -367,6 +387,25 @@ def make_cases(root: Path) -> list[Case]:
     add("sitl [run] time_limit_s=1e308", *_replace(sitl, scenario, _scenario_with(
         root, "sitl-limit", mission=str(plan), extra="[run]\ntime_limit_s = 1e308\n"
     )), "--duration", "0.5")  # fmt: skip
+
+    # -- vehicle files (`rover run --vehicle`) and the board's link they may name ----
+    no_io = tuple(a for a in run if a not in ("--io", "udpin:127.0.0.1:0"))
+    vehicles = {
+        name: VEHICLE_TEXT.format(vehicle="") + extra for name, extra in VEHICLE_FILES.items()
+    }
+    for value in BAD_NUMBERS:
+        number = f"speed_max_mps = {_toml_number(value)}\n"
+        vehicles[f"speed_max_mps={value}"] = VEHICLE_TEXT.format(vehicle=number) + GOOD_BOARD
+    for name, text in vehicles.items():
+        vehicle = root / f"vehicle-{name}.toml"
+        vehicle.write_text(text, encoding="utf-8")
+        add(
+            f"run --vehicle {name}",
+            *_replace(no_io, scenario, str(vehicle)),
+            "--fix-timeout",
+            "0.5",
+        )
+    add("run without --io or [board] link", *no_io, "--fix-timeout", "0.5")
 
     # -- the web station's address and token (`rover sitl`, `rover run`, `rover web`) --
     sitl_web = (*(a for a in sitl if a != "--no-web"), "--duration", "0.5")

@@ -1,26 +1,26 @@
-"""``rover run --io URL``: the autopilot on the real board, served to ground stations.
+"""``rover run``: the autopilot on the real board, served to ground stations.
 
 The board is at the other end of ``--io`` (``serial:/dev/ttyACM0:115200`` for an
-Arduino Mega on USB; any link URL, so a ``rover board`` started by hand works too) and
-speaks the board protocol of ``firmware/PROTOCOL.md``. The vehicle (frame, size, sonar
-ring, the parameters' defaults) is described by a scenario file's ``[vehicle]`` and
-``[sonar]`` tables (``--vehicle``, default the bundled ``default``); its world is not
-used. It starts once the board has said which frame it drives (its heartbeat; a frame
-other than the vehicle's is an error) and sent a usable GPS fix: the local frame's
-origin, and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives
-it. The ground stations' links,
-the state directory, the logs and MAVLink signing (``--signing-key``) are those of
-``rover sitl``; the board link is never signed. The board log
-(``logs/board-NNNN.tlog``, ``--no-board-log`` turns it off) holds every frame that
-came from the board once the vehicle started, stamped with its arrival; what came
+Arduino Mega on USB; any link URL, so a ``rover board`` started by hand works too; by
+default the vehicle file's ``[board] link``) and speaks the board protocol of
+``firmware/PROTOCOL.md``. The vehicle (frame, size, limits, sonar ring, the parameters'
+defaults) is a vehicle file (``--vehicle``, default the bundled ``default``; a scenario
+file is one, its world not read: ``docs/vehicles.md``), read without the simulator. It
+starts once the board has said which frame it drives (its heartbeat; a frame other
+than the vehicle's is an error) and sent a usable GPS fix: the local frame's origin,
+and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives it. The
+ground stations' links, the state directory, the logs and MAVLink signing
+(``--signing-key``) are those of ``rover sitl``; the board link is never signed. The
+board log (``logs/board-NNNN.tlog``, ``--no-board-log`` turns it off) holds every frame
+that came from the board once the vehicle started, stamped with its arrival; what came
 while waiting for the first fix is not in it.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from autopilot.geodesy import GeoPoint
@@ -30,6 +30,7 @@ from rover.errors import UsageError
 # The board's protocol, the links and the vehicle are imported once the arguments are
 # checked: `rover run --help` and a usage error pay for argparse alone.
 if TYPE_CHECKING:
+    from autopilot.vehicle_description import VehicleDescription
     from mavlink_bridge.board_protocol import BoardFrame
     from mavlink_bridge.links import LinkUrl
 
@@ -45,15 +46,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument(
         "--io",
-        required=True,
         metavar="URL",
-        help="the board's link: serial:/dev/ttyACM0:115200, or udpin:/udpout:/tcp: URLs",
+        help="the board's link: serial:/dev/ttyACM0:115200, or udpin:/udpout:/tcp: URLs "
+        "(default: the vehicle file's [board] link)",
     )
     p.add_argument(
         "--vehicle",
         default="default",
-        metavar="SCENARIO",
-        help="scenario file or bundled name whose [vehicle] and [sonar] describe the rover",
+        metavar="FILE",
+        help="vehicle file, or scenario file or bundled scenario name, describing the rover",
     )
     p.add_argument(
         "--home",
@@ -83,6 +84,29 @@ def parse_home(text: str) -> GeoPoint:
     if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
         raise UsageError(f"--home {text}: latitude must be in [-90, 90], longitude in [-180, 180]")
     return GeoPoint(lat_deg=lat, lon_deg=lon, alt_m=values[2] if len(values) == 3 else 0.0)
+
+
+def resolve_vehicle(name_or_path: str) -> VehicleDescription:
+    """The vehicle file ``name_or_path``, or the bundled scenario of that name (a
+    :class:`UsageError` naming what is wrong)."""
+    from autopilot.vehicle_description import VehicleFileError, load_vehicle
+
+    path = Path(name_or_path)
+    if not path.exists():
+        # The bundled scenarios' index: a directory listing, none of the simulator.
+        from sitl.scenarios import bundled
+
+        known = bundled()
+        if name_or_path not in known:
+            choices = ", ".join(known)
+            raise UsageError(
+                f"no vehicle file {name_or_path!r} and no bundled scenario ({choices})"
+            )
+        path = known[name_or_path]
+    try:
+        return load_vehicle(path)
+    except VehicleFileError as exc:
+        raise UsageError(str(exc)) from None
 
 
 async def wait_for_board(url: LinkUrl, timeout_s: float) -> tuple[BoardFrame, GeoPoint]:
@@ -126,19 +150,23 @@ def run(args: argparse.Namespace) -> int:
     from mavlink_bridge.board_link import BoardLink
     from mavlink_bridge.board_protocol import frame_of
     from mavlink_bridge.links import parse_url
+    from mavlink_bridge.startup import build_node, description_params, rebuilder
     from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
-    from rover.sim_cmd import resolve_scenario
 
     sitl_cmd.check_service_arguments(args)
     if not args.fix_timeout > 0:
         raise UsageError(f"--fix-timeout must be positive, not {args.fix_timeout}")
+    vehicle = resolve_vehicle(args.vehicle)
+    io_text = args.io if args.io is not None else vehicle.board_link
+    if io_text is None:
+        raise UsageError(f"--io URL is required: {args.vehicle} has no [board] link")
     try:
-        io = parse_url(args.io)
+        io = parse_url(io_text)
     except ValueError as exc:
-        raise UsageError(f"--io: {exc}") from None
+        where = "--io" if args.io is not None else f"{vehicle.path}: [board] link"
+        raise UsageError(f"{where}: {exc}") from None
     urls = sitl_cmd.links_of(args)
-    scenario = resolve_scenario(args.vehicle)
-    loaded = sitl_cmd.param_files_of(args, scenario)
+    loaded = sitl_cmd.param_files_of(args, description_params(vehicle))
     # Every argument checked before the wait for the board, which may be long.
     home_arg = parse_home(args.home) if args.home is not None else None
     try:
@@ -152,10 +180,10 @@ def run(args: argparse.Namespace) -> int:
     except (OSError, TimeoutError) as exc:
         print(f"rover run: error: {exc}", file=sys.stderr)
         return 1
-    if frame is not frame_of(scenario.model):
+    if frame is not frame_of(vehicle.model):
         print(
             f"rover run: error: the board drives a {frame.name.lower()} frame, but "
-            f"--vehicle {args.vehicle} describes a {scenario.model.kind} one",
+            f"--vehicle {args.vehicle} describes a {vehicle.model.kind} one",
             file=sys.stderr,
         )
         return 1
@@ -164,13 +192,11 @@ def run(args: argparse.Namespace) -> int:
         f"  board: {frame.name.lower()} frame, GPS fix {fix.lat_deg:.7f} {fix.lon_deg:.7f}",
         flush=True,
     )
-    scenario = dataclasses.replace(scenario, home=home)
     from mavlink_bridge.runner import RealtimeRunner  # the vehicle: once the board is there
     from mavlink_bridge.shell import Shell
-    from sitl.mavlink_sitl import build_node, rebuilder
 
     try:
-        startup = build_node(scenario, state, system_id=args.sysid, loaded=loaded)
+        startup = build_node(vehicle, home, state, system_id=args.sysid, loaded=loaded)
     except (StateError, ParameterError) as exc:
         raise UsageError(str(exc)) from None
     tlog, board_log = sitl_cmd.open_logs(args, state)
@@ -182,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
         tlog=tlog,
         board_log=board_log,
         log=lambda text: print(text, file=sys.stderr, flush=True),
-        rebuild=rebuilder(scenario, state, args.sysid, loaded),
+        rebuild=rebuilder(vehicle, home, state, args.sysid, loaded),
         signing=signing,
         signing_stored=stored,
         accept_setup_signing=True,
@@ -190,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
     runner = RealtimeRunner(
         shell,
         urls,
-        control_rate_hz=scenario.control_rate_hz,
+        control_rate_hz=vehicle.control_rate_hz,
         speedup=1.0,
         board=(io, link),
         max_clients=args.max_clients,

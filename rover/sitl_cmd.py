@@ -39,6 +39,7 @@ from rover.errors import UsageError
 # The links, the board's protocol, signing and the vehicle are imported by the functions
 # that use them: `rover sitl --help` and a usage error pay for argparse alone.
 if TYPE_CHECKING:
+    from autopilot.parameters import ParameterStore
     from autopilot.sonar_ring import SonarRing
     from mavlink_bridge.board_link import BoardLink, BoardLog
     from mavlink_bridge.links import LinkUrl
@@ -49,7 +50,6 @@ if TYPE_CHECKING:
     from mavlink_bridge.tlog import TlogWriter
     from sitl.board import SimulatedBoard
     from sitl.byte_board import ByteBoard
-    from sitl.scenario import Scenario
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 BOARD_LINKS = ("pty", "pipe", "udp")
@@ -168,15 +168,15 @@ def add_service_arguments(p: argparse.ArgumentParser) -> None:
     web_cmd.add_web_arguments(p)
 
 
-def param_files_of(args: argparse.Namespace, scenario: Scenario) -> dict[str, float]:
-    """The values of the ``--param-file`` files, checked; a line per name skipped."""
+def param_files_of(args: argparse.Namespace, params: ParameterStore) -> dict[str, float]:
+    """The values of the ``--param-file`` files, checked against ``params``; a line per
+    name skipped."""
     if not args.param_file:
         return {}
     from mavlink_bridge.param_file import ParmFileError, read_parm_files
-    from sitl.runner import scenario_params
 
     try:
-        values, warnings = read_parm_files(args.param_file, scenario_params(scenario))
+        values, warnings = read_parm_files(args.param_file, params)
     except ParmFileError as exc:
         raise UsageError(f"--param-file: {exc}") from None
     for warning in warnings:
@@ -266,7 +266,9 @@ def run(args: argparse.Namespace) -> int:
     if args.firmware is not None:
         _check_firmware(args.firmware)
     warn_if_blind(scenario, "sitl")
-    loaded = param_files_of(args, scenario)
+    from sitl.runner import scenario_params
+
+    loaded = param_files_of(args, scenario_params(scenario))
     # Every argument is checked: now the vehicle (the estimator's imports take a second).
     from autopilot.parameters import ParameterError
     from mavlink_bridge.board_link import BoardLink
