@@ -39,6 +39,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from autopilot.mavlink_enums import MavSeverity, MavState
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -75,8 +76,8 @@ MAX_QUEUED_TEXTS = 32
 HEARTBEAT_PERIOD_S = 1.0
 #: MAV_SEVERITY runs 0 (EMERGENCY) to 7 (DEBUG); a text of another severity is invalid.
 MAX_SEVERITY = 7
-MAV_SEVERITY_ERROR = 3
-MAV_STATE_ACTIVE = 4
+MAV_SEVERITY_ERROR = MavSeverity.ERROR
+MAV_STATE_ACTIVE = MavState.ACTIVE
 
 
 @dataclass(slots=True)

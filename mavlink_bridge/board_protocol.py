@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
+from autopilot.mavlink_enums import MavAutopilot, MavDistanceSensor, MavType
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -53,8 +54,8 @@ BOARD_COMPONENT_ID = 158  # MAV_COMP_ID_PERIPHERAL
 COMPANION_COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
 
 #: HEARTBEAT of the board: type and autopilot.
-MAV_TYPE_ONBOARD_CONTROLLER = 18
-MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_ONBOARD_CONTROLLER = MavType.ONBOARD_CONTROLLER
+MAV_AUTOPILOT_INVALID = MavAutopilot.INVALID
 
 #: What the board sends, and how often (Hz); sonar readings go out as they are taken.
 HEARTBEAT_RATE_HZ = 1.0
@@ -74,7 +75,7 @@ SENSOR_GPS = 0x20
 SENSOR_PROXIMITY = 0x1000000
 SENSOR_MOTOR_OUTPUTS = 0x8000
 
-MAV_DISTANCE_SENSOR_ULTRASOUND = 1
+MAV_DISTANCE_SENSOR_ULTRASOUND = MavDistanceSensor.ULTRASOUND
 UNKNOWN_COVARIANCE = 255
 UINT16_UNKNOWN = 0xFFFF
 SATELLITES_UNKNOWN = 255

@@ -120,6 +120,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import ClassVar, Protocol
 
+from autopilot.mavlink_enums import MavModeFlag, MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     CommandAck,
@@ -162,8 +163,8 @@ FORCE_DISARM_MAGIC = 21196.0
 MSG_ID_AUTOPILOT_VERSION = 148
 MSG_ID_HOME_POSITION = 242
 
-_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-_MAV_SEVERITY_INFO = 6
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = MavModeFlag.CUSTOM_MODE_ENABLED
+_MAV_SEVERITY_INFO = MavSeverity.INFO
 _MAX_SEVERITY = 7
 _DEG_E7 = 1e7
 _MAX_MSG_ID = 0xFFFFFF  # MAVLink 2 message ids are 24 bits

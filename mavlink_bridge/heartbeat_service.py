@@ -35,25 +35,26 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavAutopilot, MavModeFlag, MavState, MavType
 from autopilot.modes import AUTOPILOT_MODES, MANUAL_INPUT_MODES, ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import Heartbeat, Message
 from mavlink_bridge.service import Outgoing
 
-MAV_TYPE_GROUND_ROVER = 10
-MAV_TYPE_GCS = 6
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+MAV_TYPE_GROUND_ROVER = MavType.GROUND_ROVER
+MAV_TYPE_GCS = MavType.GCS
+MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
 MAVLINK_VERSION = 3
 
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-MAV_MODE_FLAG_GUIDED_ENABLED = 8
-MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = MavModeFlag.CUSTOM_MODE_ENABLED
+MAV_MODE_FLAG_GUIDED_ENABLED = MavModeFlag.GUIDED_ENABLED
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = MavModeFlag.MANUAL_INPUT_ENABLED
+MAV_MODE_FLAG_SAFETY_ARMED = MavModeFlag.SAFETY_ARMED
 
-MAV_STATE_CALIBRATING = 2
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
+MAV_STATE_CALIBRATING = MavState.CALIBRATING
+MAV_STATE_STANDBY = MavState.STANDBY
+MAV_STATE_ACTIVE = MavState.ACTIVE
+MAV_STATE_CRITICAL = MavState.CRITICAL
 
 ROVER_MODE_INITIALISING = 16
 """ArduRover's custom_mode while initialising (``Rover/mode.h`` ``INITIALISING``)."""

@@ -79,6 +79,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Protocol
 
+from autopilot.mavlink_enums import MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     LogData,
@@ -111,8 +112,8 @@ SLOW_DOWN_INTERVAL_S = 0.5
 DEFAULT_BATCH_S = 0.005
 #: Batches a late wake may send at once (see :class:`Pacer`).
 PACER_CARRY = 2
-_MAV_SEVERITY_INFO = 6
-_MAV_SEVERITY_ERROR = 3
+_MAV_SEVERITY_INFO = MavSeverity.INFO
+_MAV_SEVERITY_ERROR = MavSeverity.ERROR
 _LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
 _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"

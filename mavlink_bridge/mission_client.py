@@ -69,6 +69,7 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavSeverity
 from autopilot.mission import Mission, MissionError, MissionItem
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
@@ -132,7 +133,7 @@ _RESULT_NAMES = {
 }
 _GCS_SYSTEM = 255
 _GCS_COMPONENT = 190
-_MAV_SEVERITY_WARNING = 4
+_MAV_SEVERITY_WARNING = MavSeverity.WARNING
 
 #: How long a refusal waits for the STATUSTEXT that says why (and how old one may be).
 STATUSTEXT_GRACE_S = 0.25

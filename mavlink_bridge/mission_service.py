@@ -115,6 +115,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavSeverity
 from autopilot.mission import (
     GLOBAL_FRAMES,
     MavCmd,
@@ -201,8 +202,8 @@ _CURRENT_CHANGE_ALT = 3
 _DEG_E7 = 1e7
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
-_MAV_SEVERITY_ERROR = 3
-_MAV_SEVERITY_WARNING = 4
+_MAV_SEVERITY_ERROR = MavSeverity.ERROR
+_MAV_SEVERITY_WARNING = MavSeverity.WARNING
 
 
 class MissionResult(IntEnum):

@@ -33,6 +33,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from autopilot.mavlink_enums import MavAutopilot, MavType
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
@@ -93,15 +94,15 @@ SONAR_LABELS = (
     "Front-left",
 )
 
-_MAV_TYPE_GCS = 6
-_MAV_TYPE_ONBOARD_CONTROLLER = 18
-_MAV_TYPE_GIMBAL = 26
-_MAV_TYPE_ADSB = 27
+_MAV_TYPE_GCS = MavType.GCS
+_MAV_TYPE_ONBOARD_CONTROLLER = MavType.ONBOARD_CONTROLLER
+_MAV_TYPE_GIMBAL = MavType.GIMBAL
+_MAV_TYPE_ADSB = MavType.ADSB
 _NOT_VEHICLES = frozenset(
     {_MAV_TYPE_GCS, _MAV_TYPE_ONBOARD_CONTROLLER, _MAV_TYPE_GIMBAL, _MAV_TYPE_ADSB}
 )
-_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-_MAV_AUTOPILOT_INVALID = 8
+_MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
+_MAV_AUTOPILOT_INVALID = MavAutopilot.INVALID
 _AUTOPILOT_COMPONENT = 1
 _MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 _MODE_FLAG_SAFETY_ARMED = 128

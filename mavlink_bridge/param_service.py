@@ -55,6 +55,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavSeverity
 from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, ParamType
 from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
@@ -78,8 +79,8 @@ MAV_PARAM_TYPE: dict[ParamType, int] = {
     ParamType.REAL32: 9,
 }
 
-_MAV_SEVERITY_ERROR = 3
-_MAV_SEVERITY_WARNING = 4
+_MAV_SEVERITY_ERROR = MavSeverity.ERROR
+_MAV_SEVERITY_WARNING = MavSeverity.WARNING
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
 

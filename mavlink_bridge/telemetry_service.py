@@ -107,6 +107,15 @@ from typing import ClassVar
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
+from autopilot.mavlink_enums import (
+    MavBatteryFunction,
+    MavBatteryType,
+    MavDistanceSensor,
+    MavFrame,
+    MavLandedState,
+    MavResult,
+    MavSeverity,
+)
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -185,10 +194,10 @@ __all__ = [
 ]
 
 # MAV_RESULT
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
+MAV_RESULT_ACCEPTED = MavResult.ACCEPTED
+MAV_RESULT_DENIED = MavResult.DENIED
+MAV_RESULT_UNSUPPORTED = MavResult.UNSUPPORTED
+MAV_RESULT_FAILED = MavResult.FAILED
 
 # MAV_PROTOCOL_CAPABILITY
 CAP_MISSION_FLOAT = 1
@@ -245,13 +254,13 @@ EKF_POS_VERT_ABS = 32
 EKF_UNINITIALIZED = 1024
 EKF_GPS_GLITCHING = 32768
 
-MAV_BATTERY_FUNCTION_ALL = 1
-MAV_BATTERY_TYPE_LIPO = 1
-MAV_LANDED_STATE_UNDEFINED = 0
+MAV_BATTERY_FUNCTION_ALL = MavBatteryFunction.ALL
+MAV_BATTERY_TYPE_LIPO = MavBatteryType.LIPO
+MAV_LANDED_STATE_UNDEFINED = MavLandedState.UNDEFINED
 MISSION_STATE_UNKNOWN = 0
 MISSION_STATE_COMPLETE = 5
-MAV_DISTANCE_SENSOR_ULTRASOUND = 1
-MAV_FRAME_BODY_FRD = 12
+MAV_DISTANCE_SENSOR_ULTRASOUND = MavDistanceSensor.ULTRASOUND
+MAV_FRAME_BODY_FRD = MavFrame.BODY_FRD
 OBSTACLE_BINS = 72
 OBSTACLE_INCREMENT_DEG = 5
 
@@ -352,7 +361,7 @@ _UINT32_MAX = 0xFFFF_FFFF
 _UINT64_MAX = 0xFFFF_FFFF_FFFF_FFFF
 _INT64_MAX = 0x7FFF_FFFF_FFFF_FFFF
 _TIMESYNC_ID = Timesync.MSG_ID
-MAV_SEVERITY_INFO = 6
+MAV_SEVERITY_INFO = MavSeverity.INFO
 
 
 # ---------------------------------------------------------------------------------------

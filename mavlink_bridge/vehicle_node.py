@@ -74,6 +74,7 @@ from collections.abc import Callable
 from autopilot.estimator import PoseEstimator
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
+from autopilot.mavlink_enums import MavResult
 from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import Mission, MissionError, check_speeds
 from autopilot.modes import ManualInput, ModeNumber, ModeRefusedError
@@ -116,10 +117,10 @@ from mavlink_bridge.telemetry_service import (
 )
 from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
 
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
+MAV_RESULT_ACCEPTED = MavResult.ACCEPTED
+MAV_RESULT_DENIED = MavResult.DENIED
+MAV_RESULT_UNSUPPORTED = MavResult.UNSUPPORTED
+MAV_RESULT_FAILED = MavResult.FAILED
 
 MSG_ID_MISSION_CURRENT = 42
 #: MAV_OPTIONS bit 0: accept changes only from MAV_GCS_SYSID.
