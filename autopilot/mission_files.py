@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from autopilot.files import FileLoadError, read_bytes
+from autopilot.mavlink_enums import MavAutopilot, MavType
 from autopilot.mission import (
     GLOBAL_FRAMES,
     MavCmd,
@@ -70,8 +71,8 @@ _PLAN_VERSION = 1
 _PLAN_MISSION_VERSION = 2
 _PLAN_FENCE_VERSION = 2
 _PLAN_RALLY_VERSION = 2
-_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-_MAV_TYPE_GROUND_ROVER = 10
+_MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
+_MAV_TYPE_GROUND_ROVER = MavType.GROUND_ROVER
 # Only used by QGroundControl for its time estimates: Rover's WP_SPEED default.
 _PLAN_CRUISE_SPEED = 2.0
 _PLAN_HOVER_SPEED = 5.0

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from autopilot.mavlink_enums import MavCmd
 from bench.mavlink_common import (
     free_port,
     pymavlink_gcs,
@@ -59,7 +60,7 @@ TARGET_RATE_SHARE = 0.99
 TARGET_ACK_S = 0.100
 COMMAND_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 1.0
-MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
 MSG_SYSTEM_TIME = 2
 BURST = 50
 

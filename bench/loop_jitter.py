@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from autopilot.mavlink_enums import MavCmd, MavDataStream
 from bench.mavlink_common import (
     VEHICLE_COMPONENT,
     free_port,
@@ -70,8 +71,8 @@ MAIN_MESSAGES: dict[int, str] = {
     242: "HOME_POSITION",
     245: "EXTENDED_SYS_STATE",
 }
-_MAV_DATA_STREAM_ALL = 0
-_MAV_CMD_SET_MESSAGE_INTERVAL = 511
+_MAV_DATA_STREAM_ALL = MavDataStream.ALL
+_MAV_CMD_SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
 
 
 @dataclass(slots=True, kw_only=True)

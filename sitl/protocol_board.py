@@ -88,6 +88,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import replace
 
+from autopilot.mavlink_enums import MavSeverity, MavState
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -147,12 +148,12 @@ GPS_TIMEOUT_S = 2.0
 #: While the GPS is unhealthy, a GPS_RAW_INT without a fix goes out this often.
 NO_FIX_PERIOD_S = 1.0
 
-MAV_STATE_STANDBY = 3
-MAV_STATE_ACTIVE = 4
-MAV_STATE_CRITICAL = 5
+MAV_STATE_STANDBY = MavState.STANDBY
+MAV_STATE_ACTIVE = MavState.ACTIVE
+MAV_STATE_CRITICAL = MavState.CRITICAL
 MAVLINK_VERSION = 3
-MAV_SEVERITY_WARNING = 4
-MAV_SEVERITY_INFO = 6
+MAV_SEVERITY_WARNING = MavSeverity.WARNING
+MAV_SEVERITY_INFO = MavSeverity.INFO
 
 #: A step is never cut closer than this to either of its ends.
 _MIN_STEP_S = 1e-3

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from autopilot.mavlink_enums import MavState
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
@@ -56,8 +57,8 @@ _DEG_E7 = 1e7
 _AUTOPILOT_COMPONENT = 1
 _ARMED = 128
 _CUSTOM_MODE = 1
-_MAV_STATE_CRITICAL = 5
-_MAV_STATE_EMERGENCY = 6
+_MAV_STATE_CRITICAL = MavState.CRITICAL
+_MAV_STATE_EMERGENCY = MavState.EMERGENCY
 _FIX_NAMES = ("no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP")
 _SEVERITY_NAMES = ("EMERG", "ALERT", "CRIT", "ERROR", "WARN", "NOTICE", "INFO", "DEBUG")
 _MISSION_STATES = {
