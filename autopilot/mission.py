@@ -23,43 +23,45 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
+from autopilot import mavlink_enums as mav
+
 
 class MavCmd(IntEnum):
-    """The MAV_CMD numbers this autopilot knows (values of MAVLink common.xml)."""
+    """The MAV_CMD numbers this autopilot knows (of :class:`autopilot.mavlink_enums.MavCmd`)."""
 
-    NAV_WAYPOINT = 16
-    NAV_LOITER_UNLIM = 17
-    NAV_LOITER_TURNS = 18
-    NAV_LOITER_TIME = 19
-    NAV_RETURN_TO_LAUNCH = 20
-    NAV_DELAY = 93
-    CONDITION_DELAY = 112
-    CONDITION_DISTANCE = 114
-    CONDITION_YAW = 115
-    DO_SET_MODE = 176
-    DO_JUMP = 177
-    DO_CHANGE_SPEED = 178
-    DO_SET_HOME = 179
-    DO_SET_RELAY = 181
-    DO_SET_SERVO = 183
-    NAV_FENCE_RETURN_POINT = 5000
-    NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
-    NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
-    NAV_FENCE_CIRCLE_INCLUSION = 5003
-    NAV_FENCE_CIRCLE_EXCLUSION = 5004
-    NAV_RALLY_POINT = 5100
+    NAV_WAYPOINT = mav.MavCmd.NAV_WAYPOINT
+    NAV_LOITER_UNLIM = mav.MavCmd.NAV_LOITER_UNLIM
+    NAV_LOITER_TURNS = mav.MavCmd.NAV_LOITER_TURNS
+    NAV_LOITER_TIME = mav.MavCmd.NAV_LOITER_TIME
+    NAV_RETURN_TO_LAUNCH = mav.MavCmd.NAV_RETURN_TO_LAUNCH
+    NAV_DELAY = mav.MavCmd.NAV_DELAY
+    CONDITION_DELAY = mav.MavCmd.CONDITION_DELAY
+    CONDITION_DISTANCE = mav.MavCmd.CONDITION_DISTANCE
+    CONDITION_YAW = mav.MavCmd.CONDITION_YAW
+    DO_SET_MODE = mav.MavCmd.DO_SET_MODE
+    DO_JUMP = mav.MavCmd.DO_JUMP
+    DO_CHANGE_SPEED = mav.MavCmd.DO_CHANGE_SPEED
+    DO_SET_HOME = mav.MavCmd.DO_SET_HOME
+    DO_SET_RELAY = mav.MavCmd.DO_SET_RELAY
+    DO_SET_SERVO = mav.MavCmd.DO_SET_SERVO
+    NAV_FENCE_RETURN_POINT = mav.MavCmd.NAV_FENCE_RETURN_POINT
+    NAV_FENCE_POLYGON_VERTEX_INCLUSION = mav.MavCmd.NAV_FENCE_POLYGON_VERTEX_INCLUSION
+    NAV_FENCE_POLYGON_VERTEX_EXCLUSION = mav.MavCmd.NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+    NAV_FENCE_CIRCLE_INCLUSION = mav.MavCmd.NAV_FENCE_CIRCLE_INCLUSION
+    NAV_FENCE_CIRCLE_EXCLUSION = mav.MavCmd.NAV_FENCE_CIRCLE_EXCLUSION
+    NAV_RALLY_POINT = mav.MavCmd.NAV_RALLY_POINT
 
 
 class MavFrame(IntEnum):
-    """MAV_FRAME numbers accepted for mission items."""
+    """MAV_FRAME numbers accepted for mission items (of the generated ``MavFrame``)."""
 
-    GLOBAL = 0
-    MISSION = 2
-    GLOBAL_RELATIVE_ALT = 3
-    GLOBAL_INT = 5
-    GLOBAL_RELATIVE_ALT_INT = 6
-    GLOBAL_TERRAIN_ALT = 10
-    GLOBAL_TERRAIN_ALT_INT = 11
+    GLOBAL = mav.MavFrame.GLOBAL
+    MISSION = mav.MavFrame.MISSION
+    GLOBAL_RELATIVE_ALT = mav.MavFrame.GLOBAL_RELATIVE_ALT
+    GLOBAL_INT = mav.MavFrame.GLOBAL_INT
+    GLOBAL_RELATIVE_ALT_INT = mav.MavFrame.GLOBAL_RELATIVE_ALT_INT
+    GLOBAL_TERRAIN_ALT = mav.MavFrame.GLOBAL_TERRAIN_ALT
+    GLOBAL_TERRAIN_ALT_INT = mav.MavFrame.GLOBAL_TERRAIN_ALT_INT
 
 
 GLOBAL_FRAMES = frozenset(
