@@ -120,7 +120,14 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import ClassVar, Protocol
 
-from autopilot.mavlink_enums import MavModeFlag, MavSeverity
+from autopilot.mavlink_enums import (
+    MavCmd,
+    MavFrame,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    PositionTargetTypemask,
+)
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     CommandAck,
@@ -178,52 +185,49 @@ _INTERVAL_OFF_US = -1.0
 _NO_ACTION = -1
 
 # MAV_FRAME numbers.
-_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-_AMSL_FRAMES = frozenset({0, 5})
-_FRAME_LOCAL_NED = 1
-_FRAME_LOCAL_OFFSET_NED = 7
-_BODY_FRAMES = frozenset({8, 9, 12})  # BODY_NED, BODY_OFFSET_NED, BODY_FRD
+_GLOBAL_FRAMES = frozenset(
+    {
+        MavFrame.GLOBAL,
+        MavFrame.GLOBAL_RELATIVE_ALT,
+        MavFrame.GLOBAL_INT,
+        MavFrame.GLOBAL_RELATIVE_ALT_INT,
+        MavFrame.GLOBAL_TERRAIN_ALT,
+        MavFrame.GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+_AMSL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT})
+_FRAME_LOCAL_NED = MavFrame.LOCAL_NED
+_FRAME_LOCAL_OFFSET_NED = MavFrame.LOCAL_OFFSET_NED
+_BODY_FRAMES = frozenset({MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED, MavFrame.BODY_FRD})
 
 # POSITION_TARGET_TYPEMASK bits.
-_IGNORE_X = 1
-_IGNORE_Y = 2
-_IGNORE_VX = 8
-_IGNORE_VY = 16
-_IGNORE_YAW = 1024
-_IGNORE_YAW_RATE = 2048
-
-
-class MavResult(IntEnum):
-    """MAV_RESULT values (MAVLink common.xml, as the installed pymavlink defines them)."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
-    COMMAND_LONG_ONLY = 7
-    COMMAND_INT_ONLY = 8
+_IGNORE_X = PositionTargetTypemask.X_IGNORE
+_IGNORE_Y = PositionTargetTypemask.Y_IGNORE
+_IGNORE_VX = PositionTargetTypemask.VX_IGNORE
+_IGNORE_VY = PositionTargetTypemask.VY_IGNORE
+_IGNORE_YAW = PositionTargetTypemask.YAW_IGNORE
+_IGNORE_YAW_RATE = PositionTargetTypemask.YAW_RATE_IGNORE
 
 
 class MavCommand(IntEnum):
-    """The MAV_CMD numbers this service handles; every other one is UNSUPPORTED."""
+    """The MAV_CMD numbers this service handles (of the generated ``MavCmd``); every other
+    one is UNSUPPORTED."""
 
-    NAV_RETURN_TO_LAUNCH = 20
-    DO_SET_MODE = 176
-    DO_CHANGE_SPEED = 178
-    DO_SET_HOME = 179
-    DO_REPOSITION = 192
-    DO_SET_MISSION_CURRENT = 224
-    PREFLIGHT_STORAGE = 245
-    PREFLIGHT_REBOOT_SHUTDOWN = 246
-    MISSION_START = 300
-    COMPONENT_ARM_DISARM = 400
-    GET_HOME_POSITION = 410
-    GET_MESSAGE_INTERVAL = 510
-    SET_MESSAGE_INTERVAL = 511
-    REQUEST_MESSAGE = 512
-    REQUEST_AUTOPILOT_CAPABILITIES = 520
+    NAV_RETURN_TO_LAUNCH = MavCmd.NAV_RETURN_TO_LAUNCH
+    DO_SET_MODE = MavCmd.DO_SET_MODE
+    DO_CHANGE_SPEED = MavCmd.DO_CHANGE_SPEED
+    DO_SET_HOME = MavCmd.DO_SET_HOME
+    DO_REPOSITION = MavCmd.DO_REPOSITION
+    DO_SET_MISSION_CURRENT = MavCmd.DO_SET_MISSION_CURRENT
+    PREFLIGHT_STORAGE = MavCmd.PREFLIGHT_STORAGE
+    PREFLIGHT_REBOOT_SHUTDOWN = MavCmd.PREFLIGHT_REBOOT_SHUTDOWN
+    MISSION_START = MavCmd.MISSION_START
+    COMPONENT_ARM_DISARM = MavCmd.COMPONENT_ARM_DISARM
+    GET_HOME_POSITION = MavCmd.GET_HOME_POSITION
+    GET_MESSAGE_INTERVAL = MavCmd.GET_MESSAGE_INTERVAL
+    SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
+    REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+    REQUEST_AUTOPILOT_CAPABILITIES = MavCmd.REQUEST_AUTOPILOT_CAPABILITIES
 
 
 # Idempotent requests: a repeat runs again (see the module doc).
