@@ -140,6 +140,7 @@ from mavlink_bridge.messages import (
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
 )
+from mavlink_bridge.peer import Peer
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
 
@@ -437,15 +438,6 @@ class CommandStats:
     not_allowed: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class _Peer:
-    """Who sent a command: the ACK goes on ``link``, addressed to ``system``/``component``."""
-
-    link: str
-    system: int
-    component: int
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _Location:
     """A command's position: degrees, and an altitude only if it is AMSL and a number."""
@@ -595,12 +587,12 @@ class CommandService:
         if isinstance(message, CommandLong):
             if self._for_us(message.target_system, message.target_component):
                 self.handle_command_long(
-                    message, _Peer(link, frame.src_system, frame.src_component), now
+                    message, Peer(link, frame.src_system, frame.src_component), now
                 )
         elif isinstance(message, CommandInt):
             if self._for_us(message.target_system, message.target_component):
                 self.handle_command_int(
-                    message, _Peer(link, frame.src_system, frame.src_component), now
+                    message, Peer(link, frame.src_system, frame.src_component), now
                 )
         elif isinstance(message, SetMode):
             if message.target_system != self._system_id:
@@ -637,7 +629,7 @@ class CommandService:
 
     # -- handlers -------------------------------------------------------------------
 
-    def handle_command_long(self, message: CommandLong, peer: _Peer, now: float) -> None:
+    def handle_command_long(self, message: CommandLong, peer: Peer, now: float) -> None:
         params = (
             message.param1,
             message.param2,
@@ -684,7 +676,7 @@ class CommandService:
             command=message.command, params=params, result=result, seen_s=now
         )
 
-    def handle_command_int(self, message: CommandInt, peer: _Peer, now: float) -> None:
+    def handle_command_int(self, message: CommandInt, peer: Peer, now: float) -> None:
         location = None
         if message.frame in _GLOBAL_FRAMES:
             amsl = message.frame in _AMSL_FRAMES and math.isfinite(message.z)
@@ -728,7 +720,7 @@ class CommandService:
 
     # -- commands -------------------------------------------------------------------
 
-    def _execute(self, call: _Call, peer: _Peer, now: float) -> int:
+    def _execute(self, call: _Call, peer: Peer, now: float) -> int:
         """Run one command and queue its text and ACK; return the result sent."""
         if call.command not in OPEN_COMMANDS and not self._allowed(peer.system):
             self._not_allowed += 1
@@ -747,7 +739,7 @@ class CommandService:
         self._ack(peer, call.command, result)
         return result
 
-    def _dispatch(self, call: _Call, peer: _Peer, now: float) -> Outcome:
+    def _dispatch(self, call: _Call, peer: Peer, now: float) -> Outcome:
         command = call.command
         target = self._target
         if command == MavCommand.COMPONENT_ARM_DISARM:
@@ -835,7 +827,7 @@ class CommandService:
         alt = location.alt_amsl_m if location is not None else None
         return self._target.set_home(lat, lon, alt, now)
 
-    def _get_message_interval(self, message_id: int, peer: _Peer) -> Outcome:
+    def _get_message_interval(self, message_id: int, peer: Peer) -> Outcome:
         """MESSAGE_INTERVAL before the ACK, as ArduPilot sends them (see the table)."""
         assert self._intervals is not None
         interval_us = self._intervals(message_id, peer.link)
@@ -848,7 +840,7 @@ class CommandService:
             return Outcome(result=MavResult.FAILED)
         return Outcome(result=MavResult.ACCEPTED)
 
-    def _request(self, message_id: int, peer: _Peer, now: float) -> Outcome:
+    def _request(self, message_id: int, peer: Peer, now: float) -> Outcome:
         result = self._target.request_message(message_id, peer.link, now)
         return self._message_result(message_id, result)
 
@@ -889,7 +881,7 @@ class CommandService:
         for key in stale:
             del self._executed[key]
 
-    def _ack(self, peer: _Peer, command: int, result: int) -> None:
+    def _ack(self, peer: Peer, command: int, result: int) -> None:
         self._acks[result] = self._acks.get(result, 0) + 1
         ack = CommandAck(
             command=command,

@@ -140,6 +140,7 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
+from mavlink_bridge.peer import Peer
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
 
@@ -261,15 +262,6 @@ class MissionStats:
     storage_failed: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class _Peer:
-    """Who sent a frame: replies go on ``link``, addressed to ``system``/``component``."""
-
-    link: str
-    system: int
-    component: int
-
-
 class _RoundTrip:
     """A link's smoothed request-to-answer time (RFC 6298's gain), and the repeat interval."""
 
@@ -298,7 +290,7 @@ class _Upload:
     is measured on a repeat); ``repeats`` counts repeats since progress, ``silent``
     since the uploader last sent any item."""
 
-    peer: _Peer
+    peer: Peer
     mission_type: int
     count: int
     items: list[MissionItem]
@@ -588,7 +580,7 @@ class MissionService:
         self._upload: _Upload | None = None
         self._warned_item: set[int] = set()  # plan types whose upload had ITEM_WARNING
         self._warned_request: set[int] = set()  # plan types REQUEST_WARNING was sent for
-        self._followed: dict[tuple[_Peer, int], _Download] = {}
+        self._followed: dict[tuple[Peer, int], _Download] = {}
         self._round_trips: dict[str, _RoundTrip] = {}
         self._committed: list[int] = []
         self._guided: list[MissionItem] = []
@@ -664,7 +656,7 @@ class MissionService:
         ):
             self._not_for_us += 1
             return
-        peer = _Peer(link, frame.src_system, frame.src_component)
+        peer = Peer(link, frame.src_system, frame.src_component)
         self._dispatch(message, peer, now)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
@@ -687,7 +679,7 @@ class MissionService:
 
     # -- handlers -------------------------------------------------------------------
 
-    def _dispatch(self, message: _Addressed, peer: _Peer, now: float) -> None:
+    def _dispatch(self, message: _Addressed, peer: Peer, now: float) -> None:
         if isinstance(message, MissionCount):
             self.handle_mission_count(message, peer, now)
         elif isinstance(message, MissionItemIntMsg | MissionItemMsg):
@@ -706,7 +698,7 @@ class MissionService:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, message.mission_type)
 
-    def handle_mission_count(self, message: MissionCount, peer: _Peer, now: float) -> None:
+    def handle_mission_count(self, message: MissionCount, peer: Peer, now: float) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
             self._unsupported += 1
@@ -745,7 +737,7 @@ class MissionService:
         self._request(upload, 0)
 
     def handle_mission_item(
-        self, message: MissionItemIntMsg | MissionItemMsg, peer: _Peer, now: float
+        self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer, now: float
     ) -> None:
         if message.current == _CURRENT_GUIDED:
             self._guided_goto(message, peer)
@@ -811,7 +803,7 @@ class MissionService:
             self._commit(upload.mission_type, mission, upload.peer)
 
     def handle_mission_request(
-        self, message: MissionRequestInt | MissionRequest, peer: _Peer, now: float
+        self, message: MissionRequestInt | MissionRequest, peer: Peer, now: float
     ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
@@ -854,7 +846,7 @@ class MissionService:
             download.due_s = now + self._round_trip(peer.link).interval()
 
     def handle_mission_request_list(
-        self, message: MissionRequestList, peer: _Peer, now: float
+        self, message: MissionRequestList, peer: Peer, now: float
     ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
@@ -878,7 +870,7 @@ class MissionService:
             count=count, due_s=now + self._round_trip(peer.link).interval()
         )
 
-    def handle_mission_ack(self, message: MissionAck, peer: _Peer) -> None:
+    def handle_mission_ack(self, message: MissionAck, peer: Peer) -> None:
         """A download's final ACK ends following it; an error from the uploader cancels."""
         self._followed.pop((peer, message.mission_type), None)
         upload = self._upload
@@ -891,7 +883,7 @@ class MissionService:
             self._cancelled += 1
             self._upload = None
 
-    def handle_mission_clear_all(self, message: MissionClearAll, peer: _Peer) -> None:
+    def handle_mission_clear_all(self, message: MissionClearAll, peer: Peer) -> None:
         mission_type = message.mission_type
         if mission_type == _MISSION_TYPE_ALL:
             cleared: tuple[int, ...] = PLAN_TYPES
@@ -920,7 +912,7 @@ class MissionService:
 
     # -- helpers --------------------------------------------------------------------
 
-    def _guided_goto(self, message: MissionItemIntMsg | MissionItemMsg, peer: _Peer) -> None:
+    def _guided_goto(self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer) -> None:
         try:
             item = item_from_wire(message)
             if item.frame not in GLOBAL_FRAMES:
@@ -991,7 +983,7 @@ class MissionService:
         upload = self._upload
         return upload is not None and upload.mission_type == mission_type
 
-    def _send_item(self, peer: _Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
+    def _send_item(self, peer: Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
         if mission_type == 0 and seq == 0 and self._home is not None:
             item = self._home()
         else:
@@ -1022,7 +1014,7 @@ class MissionService:
             return
         self._outbox.append(Outgoing(message=reply, to=peer.link))
 
-    def _send_count(self, peer: _Peer, mission_type: int, count: int) -> None:
+    def _send_count(self, peer: Peer, mission_type: int, count: int) -> None:
         reply = MissionCount(
             target_system=peer.system,
             target_component=peer.component,
@@ -1031,7 +1023,7 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=reply, to=peer.link))
 
-    def _repeat_download(self, key: tuple[_Peer, int], download: _Download, now: float) -> None:
+    def _repeat_download(self, key: tuple[Peer, int], download: _Download, now: float) -> None:
         """A followed download gone quiet: send again what the client can be missing.
 
         With no request yet that is the COUNT; then every item from the highest one asked
@@ -1064,7 +1056,7 @@ class MissionService:
         self._warn(f"{_PLAN_NAMES[upload.mission_type]} {error}", upload.peer)
 
     def _stored(
-        self, mission_type: int, plan: Mission, peer: _Peer, ack_type: int | None = None
+        self, mission_type: int, plan: Mission, peer: Peer, ack_type: int | None = None
     ) -> bool:
         """Make ``plan`` durable before it replaces the one in use; on a storage failure
         refuse with ACK 1 (ERROR, ``ack_type`` echoed) and a text, and say False."""
@@ -1080,7 +1072,7 @@ class MissionService:
             return False
         return True
 
-    def _commit(self, mission_type: int, mission: Mission, peer: _Peer) -> None:
+    def _commit(self, mission_type: int, mission: Mission, peer: Peer) -> None:
         self._uploads += 1
         self._store(mission_type, mission)
         self._ack(peer, MissionResult.ACCEPTED, mission_type)
@@ -1092,7 +1084,7 @@ class MissionService:
         if mission_type not in self._committed:
             self._committed.append(mission_type)
 
-    def _ack(self, peer: _Peer, result: int, mission_type: int) -> None:
+    def _ack(self, peer: Peer, result: int, mission_type: int) -> None:
         ack = MissionAck(
             target_system=peer.system,
             target_component=peer.component,
@@ -1101,6 +1093,6 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=ack, to=peer.link))
 
-    def _warn(self, text: str, peer: _Peer, severity: int = _MAV_SEVERITY_WARNING) -> None:
+    def _warn(self, text: str, peer: Peer, severity: int = _MAV_SEVERITY_WARNING) -> None:
         for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=peer.link))
