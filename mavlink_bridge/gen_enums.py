@@ -36,6 +36,13 @@ ENUM_NAMES: tuple[str, ...] = (
     "MAV_BATTERY_TYPE",
     "MAV_LANDED_STATE",
     "POSITION_TARGET_TYPEMASK",
+    "ATTITUDE_TARGET_TYPEMASK",
+    "MAV_PROTOCOL_CAPABILITY",
+    "MAV_SYS_STATUS_SENSOR",
+    "EKF_STATUS_FLAGS",
+    "MISSION_STATE",
+    "MAV_FTP_ERR",
+    "ROVER_MODE",
 )
 
 COMMAND = "python -m mavlink_bridge.gen_enums > autopilot/mavlink_enums.py"
