@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
-from autopilot.mavlink_enums import MavAutopilot, MavDistanceSensor, MavType
+from autopilot.mavlink_enums import MavAutopilot, MavDistanceSensor, MavSysStatusSensor, MavType
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -71,9 +71,9 @@ WATCHDOG_S = 0.5
 SENSOR_GYRO = 0x1
 SENSOR_ACCEL = 0x2
 SENSOR_MAG = 0x4
-SENSOR_GPS = 0x20
+SENSOR_GPS = int(MavSysStatusSensor.SENSOR_GPS)
 SENSOR_PROXIMITY = 0x1000000
-SENSOR_MOTOR_OUTPUTS = 0x8000
+SENSOR_MOTOR_OUTPUTS = int(MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS)
 
 MAV_DISTANCE_SENSOR_ULTRASOUND = MavDistanceSensor.ULTRASOUND
 UNKNOWN_COVARIANCE = 255

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from autopilot.mavlink_enums import MavResult, MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import CommandAck, CommandInt, CommandLong, Statustext
 from mavlink_bridge.service import Outgoing, addressed_to_us
@@ -52,9 +53,9 @@ RESULT_NAMES = {
     5: "IN_PROGRESS",
     6: "CANCELLED",
 }
-_ACCEPTED = 0
-_IN_PROGRESS = 5
-_SEVERITY_WARNING = 4
+_ACCEPTED = MavResult.ACCEPTED
+_IN_PROGRESS = MavResult.IN_PROGRESS
+_SEVERITY_WARNING = MavSeverity.WARNING
 
 
 def _printable(text: str) -> str:

@@ -66,6 +66,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
+from autopilot.mavlink_enums import MavFtpErr
 from autopilot.parameters import ParameterStore, ParamType
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.log_service import (
@@ -85,7 +86,7 @@ HEADER = struct.Struct("<HBBBBBBI")
 DATA_BYTES = PAYLOAD_BYTES - HEADER.size  # 239
 
 # Opcodes
-OP_NONE = 0
+OP_NONE = MavFtpErr.NONE
 OP_TERMINATE_SESSION = 1
 OP_RESET_SESSIONS = 2
 OP_LIST_DIRECTORY = 3
@@ -105,12 +106,12 @@ OP_ACK = 128
 OP_NAK = 129
 
 # NAK codes
-ERR_FAIL = 1
+ERR_FAIL = MavFtpErr.FAIL
 ERR_FAIL_ERRNO = 2
 ERR_INVALID_DATA_SIZE = 3
 ERR_INVALID_SESSION = 4
 ERR_NO_SESSIONS_AVAILABLE = 5
-ERR_EOF = 6
+ERR_EOF = MavFtpErr.EOF
 ERR_UNKNOWN_COMMAND = 7
 ERR_FILE_EXISTS = 8
 ERR_FILE_PROTECTED = 9

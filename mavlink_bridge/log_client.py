@@ -25,6 +25,7 @@ touches a socket. This belongs in ``mavlink_bridge/`` beside ``mission_client.py
 
 from __future__ import annotations
 
+from autopilot.mavlink_enums import MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     LogData,
@@ -47,7 +48,7 @@ CHUNK = 90
 MAX_LOG_BYTES = 64 * 1024 * 1024
 _ALL = 0xFFFF
 _TO_END = 0xFFFFFFFF
-_SEVERITY_WARNING = 4
+_SEVERITY_WARNING = MavSeverity.WARNING
 
 
 def _printable(text: str) -> str:

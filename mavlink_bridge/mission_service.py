@@ -115,7 +115,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import ClassVar
 
-from autopilot.mavlink_enums import MavSeverity
+from autopilot.mavlink_enums import MavMissionResult, MavMissionType, MavSeverity
 from autopilot.mission import (
     GLOBAL_FRAMES,
     MavCmd,
@@ -185,14 +185,14 @@ MAX_FOLLOWED = 8
 MAX_ITEMS = 5000
 #: MAV_MISSION_TYPE values stored: mission, fence, rally.
 PLAN_TYPES = (0, 1, 2)
-_MISSION_TYPE_ALL = 255
+_MISSION_TYPE_ALL = MavMissionType.ALL
 _PLAN_NAMES = {0: "Mission", 1: "Fence", 2: "Rally"}
 
 #: ArduPilot's warnings for the legacy float forms, once per upload and per download.
 ITEM_WARNING = "got MISSION_ITEM; GCS should send MISSION_ITEM_INT"
 REQUEST_WARNING = "got MISSION_REQUEST; use MISSION_REQUEST_INT!"
 _FENCE_COMMANDS = frozenset(range(5000, 5005))  # MAV_CMD_NAV_FENCE_*
-_RALLY_COMMAND = 5100  # MAV_CMD_NAV_RALLY_POINT
+_RALLY_COMMAND = MavCmd.NAV_RALLY_POINT
 _RALLY_ALT_MAX_M = 32767.0  # ArduPilot keeps a rally altitude in an int16 of metres
 #: The frame ArduPilot sends an item back in: its location's altitude reference, in the
 #: float-frame numbering (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT).
@@ -210,22 +210,22 @@ _MAV_SEVERITY_WARNING = MavSeverity.WARNING
 class MissionResult(IntEnum):
     """MAV_MISSION_RESULT values (MAVLink common.xml)."""
 
-    ACCEPTED = 0
-    ERROR = 1
-    UNSUPPORTED_FRAME = 2
-    UNSUPPORTED = 3
-    NO_SPACE = 4
-    INVALID = 5
-    INVALID_PARAM1 = 6
-    INVALID_PARAM2 = 7
-    INVALID_PARAM3 = 8
-    INVALID_PARAM4 = 9
-    INVALID_PARAM5_X = 10
-    INVALID_PARAM6_Y = 11
-    INVALID_PARAM7 = 12
-    INVALID_SEQUENCE = 13
-    DENIED = 14
-    OPERATION_CANCELLED = 15
+    ACCEPTED = MavMissionResult.ACCEPTED
+    ERROR = MavMissionResult.ERROR
+    UNSUPPORTED_FRAME = MavMissionResult.UNSUPPORTED_FRAME
+    UNSUPPORTED = MavMissionResult.UNSUPPORTED
+    NO_SPACE = MavMissionResult.NO_SPACE
+    INVALID = MavMissionResult.INVALID
+    INVALID_PARAM1 = MavMissionResult.INVALID_PARAM1
+    INVALID_PARAM2 = MavMissionResult.INVALID_PARAM2
+    INVALID_PARAM3 = MavMissionResult.INVALID_PARAM3
+    INVALID_PARAM4 = MavMissionResult.INVALID_PARAM4
+    INVALID_PARAM5_X = MavMissionResult.INVALID_PARAM5_X
+    INVALID_PARAM6_Y = MavMissionResult.INVALID_PARAM6_Y
+    INVALID_PARAM7 = MavMissionResult.INVALID_PARAM7
+    INVALID_SEQUENCE = MavMissionResult.INVALID_SEQUENCE
+    DENIED = MavMissionResult.DENIED
+    OPERATION_CANCELLED = MavMissionResult.OPERATION_CANCELLED
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

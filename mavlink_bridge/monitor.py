@@ -33,7 +33,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from autopilot.mavlink_enums import MavAutopilot, MavType
+from autopilot.mavlink_enums import EkfStatusFlags, MavAutopilot, MavModeFlag, MavType
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
@@ -104,8 +104,8 @@ _NOT_VEHICLES = frozenset(
 _MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
 _MAV_AUTOPILOT_INVALID = MavAutopilot.INVALID
 _AUTOPILOT_COMPONENT = 1
-_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-_MODE_FLAG_SAFETY_ARMED = 128
+_MODE_FLAG_CUSTOM_MODE_ENABLED = int(MavModeFlag.CUSTOM_MODE_ENABLED)
+_MODE_FLAG_SAFETY_ARMED = int(MavModeFlag.SAFETY_ARMED)
 
 _TYPE_NAMES = {
     0: "generic",
@@ -144,8 +144,8 @@ _EKF_NEEDED = (
     (2, "no horizontal velocity"),
     (16, "no horizontal position"),
 )
-_EKF_UNINITIALIZED = 1024
-_EKF_GPS_GLITCHING = 32768
+_EKF_UNINITIALIZED = int(EkfStatusFlags.UNINITIALIZED)
+_EKF_GPS_GLITCHING = int(EkfStatusFlags.GPS_GLITCHING)
 # Test ratios: MAVProxy's console shows orange from 0.5 and red from 1.
 _VARIANCE_WARN = 0.5
 _VARIANCE_BAD = 1.0

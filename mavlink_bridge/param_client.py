@@ -39,6 +39,7 @@ import struct
 from dataclasses import dataclass
 from typing import Literal
 
+from autopilot.mavlink_enums import MavParamType, MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     ParamRequestList,
@@ -79,8 +80,8 @@ PARAM_TYPE_NAMES = {
     6: "INT32",
     9: "REAL32",
 }
-_REAL32 = 9
-_SEVERITY_WARNING = 4
+_REAL32 = MavParamType.REAL32
+_SEVERITY_WARNING = MavSeverity.WARNING
 #: How old a STATUSTEXT may be to explain a refused set.
 REASON_S = 0.5
 
