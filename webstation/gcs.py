@@ -48,6 +48,7 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
+from autopilot.mavlink_enums import MavCmd, MavDataStream
 from autopilot.mission import Mission
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_client import CommandClient, CommandOp
@@ -93,10 +94,10 @@ MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
     (147, 1.0),  # BATTERY_STATUS
     (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
-_REQUEST_MESSAGE = 512
-_SET_MESSAGE_INTERVAL = 511
+_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+_SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
 _HOME_POSITION = 242
-_ALL_STREAMS = 0
+_ALL_STREAMS = MavDataStream.ALL
 _AUTOPILOT = 1
 _MAX_WAKE_S = 1.0
 

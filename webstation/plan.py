@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from autopilot.mavlink_enums import MavMissionType
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionError, MissionItem, home_item
 
 __all__ = [
@@ -239,7 +240,7 @@ def _json_safe(row: dict[str, Any]) -> dict[str, Any]:
 
 # -- fence and rally plans ------------------------------------------------------------
 
-_FENCE = 1
+_FENCE = MavMissionType.FENCE
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

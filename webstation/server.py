@@ -71,6 +71,7 @@ from typing import Any, Protocol
 
 from aiohttp import WSMsgType, web
 
+from autopilot.mavlink_enums import MavCmd, MavFrame, RoverMode
 from autopilot.mission_files import (
     MissionFileError,
     format_plan,
@@ -134,16 +135,16 @@ DEFAULT_TILES = "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
 _TILES_ATTRIBUTION = "&copy; OpenStreetMap contributors"
 
 # MAVLink commands the page's actions send.
-_ARM_DISARM = 400
-_DO_SET_MODE = 176
-_MISSION_START = 300
-_DO_REPOSITION = 192
+_ARM_DISARM = MavCmd.COMPONENT_ARM_DISARM
+_DO_SET_MODE = MavCmd.DO_SET_MODE
+_MISSION_START = MavCmd.MISSION_START
+_DO_REPOSITION = MavCmd.DO_REPOSITION
 _CUSTOM_MODE_ENABLED = 1.0
 _FORCE = 21196.0
-_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+_FRAME_GLOBAL_RELATIVE_ALT_INT = MavFrame.GLOBAL_RELATIVE_ALT_INT
 _REPOSITION_CHANGE_MODE = 1.0
-_HOLD = 4
-_RTL = 11
+_HOLD = RoverMode.HOLD
+_RTL = RoverMode.RTL
 
 
 # -- the pure pieces ------------------------------------------------------------------
