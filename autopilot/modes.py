@@ -50,6 +50,7 @@ from typing import Protocol
 
 from autopilot.angles import wrap_pi
 from autopilot.executor import DriveTo, HoldAt, MissionExecutor, NavDirective
+from autopilot.mavlink_enums import RoverMode
 from autopilot.parameters import ParameterStore
 from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
@@ -70,17 +71,17 @@ CIRCLE_MIN_RADIUS_M = 1.0
 class ModeNumber(IntEnum):
     """ArduRover ``custom_mode`` numbers."""
 
-    MANUAL = 0
-    ACRO = 1
-    STEERING = 3
-    HOLD = 4
-    LOITER = 5
-    SIMPLE = 7
-    CIRCLE = 9
-    AUTO = 10
-    RTL = 11
-    SMART_RTL = 12
-    GUIDED = 15
+    MANUAL = RoverMode.MANUAL
+    ACRO = RoverMode.ACRO
+    STEERING = RoverMode.STEERING
+    HOLD = RoverMode.HOLD
+    LOITER = RoverMode.LOITER
+    SIMPLE = RoverMode.SIMPLE
+    CIRCLE = RoverMode.CIRCLE
+    AUTO = RoverMode.AUTO
+    RTL = RoverMode.RTL
+    SMART_RTL = RoverMode.SMART_RTL
+    GUIDED = RoverMode.GUIDED
 
 
 #: Modes that read the pilot's sticks (ArduPilot's ``has_manual_input``).

@@ -95,6 +95,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from enum import IntEnum
 
+from autopilot import mavlink_enums as mav
 from autopilot.avoidance import (
     Avoidance,
     AvoidanceConfig,
@@ -167,24 +168,24 @@ AVOIDING_MODES = frozenset(
 class Severity(IntEnum):
     """MAV_SEVERITY values."""
 
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
+    EMERGENCY = mav.MavSeverity.EMERGENCY
+    ALERT = mav.MavSeverity.ALERT
+    CRITICAL = mav.MavSeverity.CRITICAL
+    ERROR = mav.MavSeverity.ERROR
+    WARNING = mav.MavSeverity.WARNING
+    NOTICE = mav.MavSeverity.NOTICE
+    INFO = mav.MavSeverity.INFO
+    DEBUG = mav.MavSeverity.DEBUG
 
 
 class MissionState(IntEnum):
     """MAVLink's MISSION_STATE, as MISSION_CURRENT reports it."""
 
-    NO_MISSION = 1
-    NOT_STARTED = 2
-    ACTIVE = 3
-    PAUSED = 4
-    COMPLETE = 5
+    NO_MISSION = mav.MissionState.NO_MISSION
+    NOT_STARTED = mav.MissionState.NOT_STARTED
+    ACTIVE = mav.MissionState.ACTIVE
+    PAUSED = mav.MissionState.PAUSED
+    COMPLETE = mav.MissionState.COMPLETE
 
 
 class FailsafeAction(IntEnum):
