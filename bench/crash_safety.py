@@ -65,6 +65,7 @@ from typing import Any, Literal
 import numpy as np
 
 from autopilot.files import FileLoadError
+from autopilot.mavlink_enums import MavCmd, MavFrame, MavSysStatusSensor
 from autopilot.mission import Mission
 from autopilot.mission_files import MissionFileError, read_mission_file
 from bench.mavlink_common import (
@@ -100,11 +101,11 @@ PARAM_NAMES = ("WP_RADIUS", "CRUISE_SPEED", "TRK_LOOKAHEAD", "TRK_GAIN", "TRK_AC
 # Multiples of 1/8 within every one of those ranges: exact in float32, so compared exactly.
 PARAM_VALUES = tuple(0.5 + k / 8 for k in range(24))
 MAX_TLOG_RECORD_BYTES = 8 + 280
-_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-_FENCE_CIRCLE_INCLUSION = 5003
-_RALLY_POINT = 5100
+_FRAME_GLOBAL_RELATIVE_ALT_INT = MavFrame.GLOBAL_RELATIVE_ALT_INT
+_FENCE_CIRCLE_INCLUSION = MavCmd.NAV_FENCE_CIRCLE_INCLUSION
+_RALLY_POINT = MavCmd.NAV_RALLY_POINT
 _MODE_GUIDED, _MODE_AUTO = 15, 10
-_PREARM_CHECK = 268435456
+_PREARM_CHECK = int(MavSysStatusSensor.PREARM_CHECK)
 
 
 class VehicleGoneError(RuntimeError):

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from autopilot.mavlink_enums import MavCmd, MavFrame
 from bench.mavlink_common import (
     GCS_COMPONENT,
     GCS_SYSTEM,
@@ -69,13 +70,13 @@ TargetName = Literal["vehicle", "reference", "ardupilot"]
 CLIENTS: tuple[ClientName, ...] = ("pymavlink", "mavsdk")
 TARGETS: tuple[TargetName, ...] = ("vehicle", "reference")
 
-_FRAME_GLOBAL = 0
-_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
-_NAV_WAYPOINT = 16
+_FRAME_GLOBAL = MavFrame.GLOBAL
+_FRAME_GLOBAL_RELATIVE_ALT_INT = MavFrame.GLOBAL_RELATIVE_ALT_INT
+_NAV_WAYPOINT = MavCmd.NAV_WAYPOINT
 _FRAME_BACK = {5: 0, 6: 3, 11: 10}
-_FRAME_MISSION = 2
+_FRAME_MISSION = MavFrame.MISSION
 _FENCE_COMMANDS = frozenset(range(5000, 5005))
-_RALLY_POINT = 5100
+_RALLY_POINT = MavCmd.NAV_RALLY_POINT
 
 
 class TransferError(RuntimeError):

@@ -20,6 +20,7 @@ import statistics
 import time
 from dataclasses import dataclass, field, replace
 
+from autopilot.mavlink_enums import MavSysStatusSensor
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
 from bench.mavlink_common import rss_mb
@@ -35,7 +36,7 @@ from sitl.scenario import Scenario, load_scenario
 from sitl.scenarios import bundled
 from sitl.sensors import PROFILES
 
-PREARM_CHECK = 0x10000000
+PREARM_CHECK = int(MavSysStatusSensor.PREARM_CHECK)
 GCS_HEARTBEAT = Heartbeat(
     type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3
 )

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
+from autopilot.mavlink_enums import EkfStatusFlags, MavSysStatusSensor
 from bench.conformance import normalise as n
 from bench.conformance.client import SessionError, Station, field_is, mavlink
 
@@ -26,8 +27,8 @@ DEG_PER_M_LON = 1.0 / (111_320.0 * math.cos(math.radians(HOME_LAT)))
 #: Every ArduRover mode number ArduPilot and the vehicle list (INITIALISING included).
 MODE_NUMBERS = (0, 1, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 15, 16)
 MANUAL, HOLD, AUTO, GUIDED = 0, 4, 10, 15
-PREARM_CHECK = 268435456
-EKF_POS_HORIZ_ABS = 16
+PREARM_CHECK = int(MavSysStatusSensor.PREARM_CHECK)
+EKF_POS_HORIZ_ABS = int(EkfStatusFlags.POS_HORIZ_ABS)
 FORCE = 21196
 #: SET_POSITION_TARGET type_mask: position only (velocity, acceleration, yaw and yaw
 #: rate ignored), velocity only, yaw only.
