@@ -593,6 +593,29 @@ class MissionState(IntEnum):
     COMPLETE = 5
 
 
+class MavFtpOpcode(IntEnum):
+    """MAV_FTP_OPCODE."""
+
+    NONE = 0
+    TERMINATESESSION = 1
+    RESETSESSION = 2
+    LISTDIRECTORY = 3
+    OPENFILERO = 4
+    READFILE = 5
+    CREATEFILE = 6
+    WRITEFILE = 7
+    REMOVEFILE = 8
+    CREATEDIRECTORY = 9
+    REMOVEDIRECTORY = 10
+    OPENFILEWO = 11
+    TRUNCATEFILE = 12
+    RENAME = 13
+    CALCFILECRC = 14
+    BURSTREADFILE = 15
+    ACK = 128
+    NAK = 129
+
+
 class MavFtpErr(IntEnum):
     """MAV_FTP_ERR."""
 

@@ -41,6 +41,7 @@ ENUM_NAMES: tuple[str, ...] = (
     "MAV_SYS_STATUS_SENSOR",
     "EKF_STATUS_FLAGS",
     "MISSION_STATE",
+    "MAV_FTP_OPCODE",
     "MAV_FTP_ERR",
     "ROVER_MODE",
 )
