@@ -121,6 +121,7 @@ from enum import IntEnum
 from typing import ClassVar, Protocol
 
 from autopilot.mavlink_enums import (
+    AttitudeTargetTypemask,
     MavCmd,
     MavFrame,
     MavModeFlag,
@@ -990,8 +991,8 @@ def _local_target(message: SetPositionTargetLocalNed) -> PositionTarget | None:
     )
 
 
-_ATT_IGNORE_YAW_RATE = 4
-_ATT_IGNORE_THRUST = 64
+_ATT_IGNORE_YAW_RATE = AttitudeTargetTypemask.BODY_YAW_RATE_IGNORE
+_ATT_IGNORE_THRUST = AttitudeTargetTypemask.THROTTLE_IGNORE
 
 
 def _attitude_target(message: SetAttitudeTarget) -> PositionTarget | None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from autopilot.mavlink_enums import MavState
+from autopilot.mavlink_enums import MavModeFlag, MavState
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     Attitude,
@@ -55,8 +55,8 @@ MODE_CHOICES: tuple[tuple[int, str], ...] = (
 )
 _DEG_E7 = 1e7
 _AUTOPILOT_COMPONENT = 1
-_ARMED = 128
-_CUSTOM_MODE = 1
+_ARMED = MavModeFlag.SAFETY_ARMED
+_CUSTOM_MODE = MavModeFlag.CUSTOM_MODE_ENABLED
 _MAV_STATE_CRITICAL = MavState.CRITICAL
 _MAV_STATE_EMERGENCY = MavState.EMERGENCY
 _FIX_NAMES = ("no GPS", "no fix", "2D", "3D", "DGPS", "RTK float", "RTK fixed", "static", "PPP")
