@@ -53,6 +53,7 @@ from mavlink_bridge.messages import (
     ParamRequestList,
     ParamRequestRead,
     RequestDataStream,
+    SystemTime,
 )
 
 TARGET_RATE_HZ = 50.0
@@ -61,7 +62,7 @@ TARGET_ACK_S = 0.100
 COMMAND_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 1.0
 MAV_CMD_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
-MSG_SYSTEM_TIME = 2
+MSG_SYSTEM_TIME = SystemTime.MSG_ID
 BURST = 50
 
 

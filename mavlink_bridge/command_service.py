@@ -131,9 +131,11 @@ from autopilot.mavlink_enums import (
 )
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
+    AutopilotVersion,
     CommandAck,
     CommandInt,
     CommandLong,
+    HomePosition,
     Message,
     MessageInterval,
     SetAttitudeTarget,
@@ -169,8 +171,8 @@ FORCE_ARM_MAGIC_QGC = 2989.0
 #: ARM_DISARM param2 that disarms even while moving (QGC's Emergency Stop, MAVSDK).
 FORCE_DISARM_MAGIC = 21196.0
 
-MSG_ID_AUTOPILOT_VERSION = 148
-MSG_ID_HOME_POSITION = 242
+MSG_ID_AUTOPILOT_VERSION = AutopilotVersion.MSG_ID
+MSG_ID_HOME_POSITION = HomePosition.MSG_ID
 
 _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = MavModeFlag.CUSTOM_MODE_ENABLED
 _MAV_SEVERITY_INFO = MavSeverity.INFO

@@ -97,6 +97,7 @@ from mavlink_bridge.messages import (
     Message,
     MissionClearAll,
     MissionCount,
+    MissionCurrent,
     MissionItem,
     MissionItemInt,
     MissionItemReached,
@@ -122,7 +123,7 @@ MAV_RESULT_DENIED = MavResult.DENIED
 MAV_RESULT_UNSUPPORTED = MavResult.UNSUPPORTED
 MAV_RESULT_FAILED = MavResult.FAILED
 
-MSG_ID_MISSION_CURRENT = 42
+MSG_ID_MISSION_CURRENT = MissionCurrent.MSG_ID
 #: MAV_OPTIONS bit 0: accept changes only from MAV_GCS_SYSID.
 MAV_OPTIONS_GCS_ONLY = 1
 

@@ -54,7 +54,7 @@ from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_client import CommandClient, CommandOp
 from mavlink_bridge.links import LinkUrl
 from mavlink_bridge.log_client import LogFetcher, LogLister
-from mavlink_bridge.messages import CommandLong, RequestDataStream
+from mavlink_bridge.messages import CommandLong, HomePosition, RequestDataStream
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
 from mavlink_bridge.param_client import ParamClient, ParamOp
 from mavlink_bridge.service import Outgoing
@@ -96,7 +96,7 @@ MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
 )
 _REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
 _SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
-_HOME_POSITION = 242
+_HOME_POSITION = HomePosition.MSG_ID
 _ALL_STREAMS = MavDataStream.ALL
 _AUTOPILOT = 1
 _MAX_WAKE_S = 1.0
