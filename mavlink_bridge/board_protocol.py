@@ -23,7 +23,13 @@ from __future__ import annotations
 import math
 from enum import IntEnum
 
-from autopilot.mavlink_enums import MavAutopilot, MavDistanceSensor, MavSysStatusSensor, MavType
+from autopilot.mavlink_enums import (
+    MavAutopilot,
+    MavComponent,
+    MavDistanceSensor,
+    MavSysStatusSensor,
+    MavType,
+)
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -50,8 +56,8 @@ from mavlink_bridge.messages import (
 
 #: The board's identity on its link, and the companion's.
 BOARD_SYSTEM_ID = 1
-BOARD_COMPONENT_ID = 158  # MAV_COMP_ID_PERIPHERAL
-COMPANION_COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
+BOARD_COMPONENT_ID = MavComponent.PERIPHERAL
+COMPANION_COMPONENT_ID = MavComponent.AUTOPILOT1
 
 #: HEARTBEAT of the board: type and autopilot.
 MAV_TYPE_ONBOARD_CONTROLLER = MavType.ONBOARD_CONTROLLER
@@ -68,9 +74,9 @@ SERVO_RATE_HZ = 10.0
 WATCHDOG_S = 0.5
 
 #: SYS_STATUS sensor bits the board reports.
-SENSOR_GYRO = 0x1
-SENSOR_ACCEL = 0x2
-SENSOR_MAG = 0x4
+SENSOR_GYRO = int(MavSysStatusSensor.SENSOR_3D_GYRO)
+SENSOR_ACCEL = int(MavSysStatusSensor.SENSOR_3D_ACCEL)
+SENSOR_MAG = int(MavSysStatusSensor.SENSOR_3D_MAG)
 SENSOR_GPS = int(MavSysStatusSensor.SENSOR_GPS)
 SENSOR_PROXIMITY = 0x1000000
 SENSOR_MOTOR_OUTPUTS = int(MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS)

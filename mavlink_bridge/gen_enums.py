@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as _mav
 ENUM_NAMES: tuple[str, ...] = (
     "MAV_AUTOPILOT",
     "MAV_TYPE",
+    "MAV_COMPONENT",
     "MAV_MODE_FLAG",
     "MAV_STATE",
     "MAV_SEVERITY",

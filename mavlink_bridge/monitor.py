@@ -33,7 +33,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from autopilot.mavlink_enums import EkfStatusFlags, MavAutopilot, MavModeFlag, MavType
+from autopilot.mavlink_enums import EkfStatusFlags, MavAutopilot, MavComponent, MavModeFlag, MavType
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
@@ -103,7 +103,7 @@ _NOT_VEHICLES = frozenset(
 )
 _MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
 _MAV_AUTOPILOT_INVALID = MavAutopilot.INVALID
-_AUTOPILOT_COMPONENT = 1
+_AUTOPILOT_COMPONENT = MavComponent.AUTOPILOT1
 _MODE_FLAG_CUSTOM_MODE_ENABLED = int(MavModeFlag.CUSTOM_MODE_ENABLED)
 _MODE_FLAG_SAFETY_ARMED = int(MavModeFlag.SAFETY_ARMED)
 

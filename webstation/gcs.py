@@ -48,7 +48,7 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
-from autopilot.mavlink_enums import MavCmd, MavDataStream
+from autopilot.mavlink_enums import MavCmd, MavComponent, MavDataStream
 from autopilot.mission import Mission
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_client import CommandClient, CommandOp
@@ -98,7 +98,7 @@ _REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
 _SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
 _HOME_POSITION = HomePosition.MSG_ID
 _ALL_STREAMS = MavDataStream.ALL
-_AUTOPILOT = 1
+_AUTOPILOT = MavComponent.AUTOPILOT1
 _MAX_WAKE_S = 1.0
 
 
