@@ -76,7 +76,6 @@ MAX_QUEUED_TEXTS = 32
 HEARTBEAT_PERIOD_S = 1.0
 #: MAV_SEVERITY runs 0 (EMERGENCY) to 7 (DEBUG); a text of another severity is invalid.
 MAX_SEVERITY = 7
-MAV_SEVERITY_ERROR = MavSeverity.ERROR
 MAV_STATE_ACTIVE = MavState.ACTIVE
 
 
@@ -276,7 +275,7 @@ class BoardLink:
             self._frame_warned = True
             self._texts.append(
                 (
-                    MAV_SEVERITY_ERROR,
+                    MavSeverity.ERROR,
                     f"Board drives a {frame.name.lower()} frame, "
                     f"the vehicle is {mine.name.lower()}: check FRAME_CLASS",
                 )

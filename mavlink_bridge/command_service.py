@@ -175,7 +175,6 @@ MSG_ID_AUTOPILOT_VERSION = AutopilotVersion.MSG_ID
 MSG_ID_HOME_POSITION = HomePosition.MSG_ID
 
 _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = MavModeFlag.CUSTOM_MODE_ENABLED
-_MAV_SEVERITY_INFO = MavSeverity.INFO
 _MAX_SEVERITY = 7
 _DEG_E7 = 1e7
 _MAX_MSG_ID = 0xFFFFFF  # MAVLink 2 message ids are 24 bits
@@ -269,7 +268,7 @@ class Outcome:
 
     result: int
     text: str | None = None
-    severity: int = _MAV_SEVERITY_INFO
+    severity: int = MavSeverity.INFO
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

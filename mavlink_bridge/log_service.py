@@ -112,8 +112,6 @@ SLOW_DOWN_INTERVAL_S = 0.5
 DEFAULT_BATCH_S = 0.005
 #: Batches a late wake may send at once (see :class:`Pacer`).
 PACER_CARRY = 2
-_MAV_SEVERITY_INFO = MavSeverity.INFO
-_MAV_SEVERITY_ERROR = MavSeverity.ERROR
 _LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
 _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
@@ -302,7 +300,7 @@ class LogService:
         if self._armed():
             if not self._warned_armed:
                 self._warned_armed = True
-                self._say(_MAV_SEVERITY_ERROR, "Disarm for log download", link)
+                self._say(MavSeverity.ERROR, "Disarm for log download", link)
             return
         self._warned_armed = False
         if isinstance(message, LogRequestList):
@@ -351,7 +349,7 @@ class LogService:
 
     def handle_log_request_list(self, message: LogRequestList, link: str, now: float) -> None:
         if self._sending is not None or self._listing is not None:
-            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            self._say(MavSeverity.INFO, "Log download in progress", link)
             return
         listing = self._logs()
         self.lists += 1
@@ -376,7 +374,7 @@ class LogService:
     def handle_log_request_data(self, message: LogRequestData, link: str, now: float) -> None:
         current = self._sending
         if self._busy_elsewhere(link):
-            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            self._say(MavSeverity.INFO, "Log download in progress", link)
             return
         self._adapt(message, link, now)
         self._request_data(message, link, now, current)
@@ -486,7 +484,7 @@ class LogService:
         try:
             self.erased += self.files.erase()
         except OSError as exc:
-            self._say(_MAV_SEVERITY_ERROR, f"Log erase failed: {exc.strerror or exc}", link)
+            self._say(MavSeverity.ERROR, f"Log erase failed: {exc.strerror or exc}", link)
 
     # -- sending ------------------------------------------------------------------------
 

@@ -203,8 +203,6 @@ _CURRENT_CHANGE_ALT = 3
 _DEG_E7 = 1e7
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
-_MAV_SEVERITY_ERROR = MavSeverity.ERROR
-_MAV_SEVERITY_WARNING = MavSeverity.WARNING
 
 
 class MissionResult(IntEnum):
@@ -1068,7 +1066,7 @@ class MissionService:
             self._storage_failed += 1
             self._ack(peer, MissionResult.ERROR, mission_type if ack_type is None else ack_type)
             name = _PLAN_NAMES[mission_type]
-            self._warn(f"{name} not stored: {error}", peer, _MAV_SEVERITY_ERROR)
+            self._warn(f"{name} not stored: {error}", peer, MavSeverity.ERROR)
             return False
         return True
 
@@ -1093,6 +1091,6 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=ack, to=peer.link))
 
-    def _warn(self, text: str, peer: Peer, severity: int = _MAV_SEVERITY_WARNING) -> None:
+    def _warn(self, text: str, peer: Peer, severity: int = MavSeverity.WARNING) -> None:
         for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=peer.link))

@@ -79,8 +79,6 @@ MAV_PARAM_TYPE: dict[ParamType, int] = {
     ParamType.REAL32: 9,
 }
 
-_MAV_SEVERITY_ERROR = MavSeverity.ERROR
-_MAV_SEVERITY_WARNING = MavSeverity.WARNING
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
 
@@ -312,7 +310,7 @@ class ParamService:
         except StorageError as error:
             self._store.set(name, before)
             self._storage_failed += 1
-            self._warn(f"{name} not stored: {error}", link, _MAV_SEVERITY_ERROR)
+            self._warn(f"{name} not stored: {error}", link, MavSeverity.ERROR)
             return
         self._changed = True
 
@@ -334,6 +332,6 @@ class ParamService:
             param_index=index,
         )
 
-    def _warn(self, text: str, link: str, severity: int = _MAV_SEVERITY_WARNING) -> None:
+    def _warn(self, text: str, link: str, severity: int = MavSeverity.WARNING) -> None:
         for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=link))

@@ -152,8 +152,6 @@ MAV_STATE_STANDBY = MavState.STANDBY
 MAV_STATE_ACTIVE = MavState.ACTIVE
 MAV_STATE_CRITICAL = MavState.CRITICAL
 MAVLINK_VERSION = 3
-MAV_SEVERITY_WARNING = MavSeverity.WARNING
-MAV_SEVERITY_INFO = MavSeverity.INFO
 
 #: A step is never cut closer than this to either of its ends.
 _MIN_STEP_S = 1e-3
@@ -241,7 +239,7 @@ class ProtocolBoard:
         # Power-on: who we are first, then what, then the samples of time 0.
         self._heartbeat.due(board.time_s)
         self._send_heartbeat()
-        self._announce(MAV_SEVERITY_INFO, f"Board: simulated, {self._frame_name} frame")
+        self._announce(MavSeverity.INFO, f"Board: simulated, {self._frame_name} frame")
         self._produce()
 
     # -- the byte interface ---------------------------------------------------------------
@@ -309,12 +307,12 @@ class ProtocolBoard:
                     text = f"Board: refused group {msg.group_mlx} (frame {self._frame_name})"
                 else:
                     text = "Board: refused command: NaN or infinite control"
-                self._announce(MAV_SEVERITY_WARNING, text)
+                self._announce(MavSeverity.WARNING, text)
             return
         self._refusals_announced.clear()
         if self._stopped_by_watchdog:
             self._stopped_by_watchdog = False
-            self._announce(MAV_SEVERITY_INFO, "Board: commands resumed")
+            self._announce(MavSeverity.INFO, "Board: commands resumed")
         self.board.apply(setpoint)
         self._applied = setpoint
         self._last_good_s = now
@@ -340,7 +338,7 @@ class ProtocolBoard:
             self._applied = None
             self._obeying = False
             self._stopped_by_watchdog = True
-            self._announce(MAV_SEVERITY_WARNING, "Board: watchdog stop")
+            self._announce(MavSeverity.WARNING, "Board: watchdog stop")
         self._produce()
 
     def _produce(self) -> None:
@@ -450,7 +448,7 @@ class ProtocolBoard:
         self._last_fix_s = fix.time_s
         if not self._gps_healthy:
             self._gps_healthy = True
-            self._announce(MAV_SEVERITY_INFO, "Board: GPS recovered")
+            self._announce(MavSeverity.INFO, "Board: GPS recovered")
         self._send(gps_message(fix, _usec(fix.time_s)))
 
     def _send_range(self, reading: RangeSample) -> None:
@@ -465,7 +463,7 @@ class ProtocolBoard:
                 return
             self._gps_healthy = False
             self._no_fix.next_s = now
-            self._announce(MAV_SEVERITY_WARNING, "Board: GPS lost")
+            self._announce(MavSeverity.WARNING, "Board: GPS lost")
         if self._no_fix.due(now):
             no_fix = GpsSample(
                 time_s=now,
