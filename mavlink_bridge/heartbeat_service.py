@@ -35,7 +35,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from autopilot.mavlink_enums import MavAutopilot, MavModeFlag, MavState, MavType
+from autopilot.mavlink_enums import MavAutopilot, MavModeFlag, MavState, MavType, RoverMode
 from autopilot.modes import AUTOPILOT_MODES, MANUAL_INPUT_MODES, ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import Heartbeat, Message
@@ -56,7 +56,7 @@ MAV_STATE_STANDBY = MavState.STANDBY
 MAV_STATE_ACTIVE = MavState.ACTIVE
 MAV_STATE_CRITICAL = MavState.CRITICAL
 
-ROVER_MODE_INITIALISING = 16
+ROVER_MODE_INITIALISING = RoverMode.INITIALIZING
 """ArduRover's custom_mode while initialising (``Rover/mode.h`` ``INITIALISING``)."""
 
 HEARTBEAT_PERIOD_S = 1.0
