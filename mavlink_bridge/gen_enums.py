@@ -10,7 +10,8 @@ Each enum becomes an ``IntEnum`` (an ``IntFlag`` for a bitmask) named in CamelCa
 (``MAV_SEVERITY`` → ``MavSeverity``), its entries without the enum's prefix
 (``MavSeverity.WARNING``). The generated module imports nothing, so the pure core
 (``autopilot/``) and the command line use the vocabulary without pymavlink's import
-cost. A test regenerates the text and compares it with the committed file.
+cost. A test regenerates the text and compares it with the committed file. Like the
+codec and the message generator, this tool may import pymavlink; nothing else may.
 """
 
 from __future__ import annotations

@@ -803,8 +803,12 @@ def _imports_pymavlink(path: Path) -> bool:
 
 
 @pytest.mark.slow
-def test_only_the_codec_and_its_generator_import_pymavlink() -> None:
-    allowed = {ROOT / "mavlink_bridge" / "codec.py", ROOT / "mavlink_bridge" / "gen_messages.py"}
+def test_only_the_codec_and_its_generators_import_pymavlink() -> None:
+    allowed = {
+        ROOT / "mavlink_bridge" / "codec.py",
+        ROOT / "mavlink_bridge" / "gen_messages.py",
+        ROOT / "mavlink_bridge" / "gen_enums.py",
+    }
     assert all(_imports_pymavlink(path) for path in allowed)  # the scan does see imports
     offenders = [
         str(path.relative_to(ROOT))
