@@ -75,7 +75,7 @@ MAX_QUEUED_SAMPLES = 512
 MAX_QUEUED_TEXTS = 32
 HEARTBEAT_PERIOD_S = 1.0
 #: MAV_SEVERITY runs 0 (EMERGENCY) to 7 (DEBUG); a text of another severity is invalid.
-MAX_SEVERITY = 7
+MAX_SEVERITY = int(max(MavSeverity))
 MAV_STATE_ACTIVE = MavState.ACTIVE
 
 

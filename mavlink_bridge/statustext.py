@@ -26,6 +26,7 @@ flooded). Everything here is pure; nothing is sent.
 
 from __future__ import annotations
 
+from autopilot.mavlink_enums import MavSeverity
 from mavlink_bridge.messages import Statustext
 
 __all__ = [
@@ -41,7 +42,7 @@ CHUNK_CHARS = 50
 MAX_TEXT_CHARS = 200
 """Longest text sent; the rest is cut off. Four chunks."""
 MAX_CHUNK_ID = 0xFFFF  # id is a uint16; 0 is reserved for "not chunked"
-MAX_SEVERITY = 7  # MAV_SEVERITY: 0 EMERGENCY ... 7 DEBUG
+MAX_SEVERITY = int(max(MavSeverity))  # MAV_SEVERITY: 0 EMERGENCY ... 7 DEBUG
 
 
 def ascii_safe(text: str) -> str:
