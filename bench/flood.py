@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from autopilot.mavlink_enums import MavCmd
 from bench.mavlink_common import (
     free_port,
     pymavlink_gcs,
@@ -41,6 +42,7 @@ from mavlink_bridge.messages import (
     ParamRequestList,
     ParamRequestRead,
     RequestDataStream,
+    SystemTime,
 )
 
 TARGET_RATE_HZ = 50.0
@@ -48,8 +50,8 @@ TARGET_RATE_SHARE = 0.99
 TARGET_ACK_S = 0.100
 COMMAND_PERIOD_S = 0.1
 ACK_TIMEOUT_S = 1.0
-MAV_CMD_REQUEST_MESSAGE = 512
-MSG_SYSTEM_TIME = 2
+MAV_CMD_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+MSG_SYSTEM_TIME = SystemTime.MSG_ID
 BURST = 50
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
+from autopilot.mavlink_enums import MavSeverity, MavState
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -49,9 +50,8 @@ MAX_QUEUED_SAMPLES = 512
 MAX_QUEUED_TEXTS = 32
 HEARTBEAT_PERIOD_S = 1.0
 #: MAV_SEVERITY runs 0 (EMERGENCY) to 7 (DEBUG); a text of another severity is invalid.
-MAX_SEVERITY = 7
-MAV_SEVERITY_ERROR = 3
-MAV_STATE_ACTIVE = 4
+MAX_SEVERITY = int(max(MavSeverity))
+MAV_STATE_ACTIVE = MavState.ACTIVE
 
 
 @dataclass(slots=True)
@@ -250,7 +250,7 @@ class BoardLink:
             self._frame_warned = True
             self._texts.append(
                 (
-                    MAV_SEVERITY_ERROR,
+                    MavSeverity.ERROR,
                     f"Board drives a {frame.name.lower()} frame, "
                     f"the vehicle is {mine.name.lower()}: check FRAME_CLASS",
                 )

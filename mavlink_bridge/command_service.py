@@ -15,11 +15,22 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import ClassVar, Protocol
 
+from autopilot.mavlink_enums import (
+    AttitudeTargetTypemask,
+    MavCmd,
+    MavFrame,
+    MavModeFlag,
+    MavResult,
+    MavSeverity,
+    PositionTargetTypemask,
+)
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
+    AutopilotVersion,
     CommandAck,
     CommandInt,
     CommandLong,
+    HomePosition,
     Message,
     MessageInterval,
     SetAttitudeTarget,
@@ -27,6 +38,7 @@ from mavlink_bridge.messages import (
     SetPositionTargetGlobalInt,
     SetPositionTargetLocalNed,
 )
+from mavlink_bridge.peer import Peer
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
 
@@ -54,12 +66,11 @@ FORCE_ARM_MAGIC_QGC = 2989.0
 #: ARM_DISARM param2 that disarms even while moving (QGC's Emergency Stop, MAVSDK).
 FORCE_DISARM_MAGIC = 21196.0
 
-MSG_ID_AUTOPILOT_VERSION = 148
-MSG_ID_HOME_POSITION = 242
+MSG_ID_AUTOPILOT_VERSION = AutopilotVersion.MSG_ID
+MSG_ID_HOME_POSITION = HomePosition.MSG_ID
 
-_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-_MAV_SEVERITY_INFO = 6
-_MAX_SEVERITY = 7
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = MavModeFlag.CUSTOM_MODE_ENABLED
+_MAX_SEVERITY = int(max(MavSeverity))
 _DEG_E7 = 1e7
 _MAX_MSG_ID = 0xFFFFFF  # MAVLink 2 message ids are 24 bits
 _INT32_MAX = 0x7FFF_FFFF
@@ -72,52 +83,49 @@ _INTERVAL_OFF_US = -1.0
 _NO_ACTION = -1
 
 # MAV_FRAME numbers.
-_GLOBAL_FRAMES = frozenset({0, 3, 5, 6, 10, 11})
-_AMSL_FRAMES = frozenset({0, 5})
-_FRAME_LOCAL_NED = 1
-_FRAME_LOCAL_OFFSET_NED = 7
-_BODY_FRAMES = frozenset({8, 9, 12})  # BODY_NED, BODY_OFFSET_NED, BODY_FRD
+_GLOBAL_FRAMES = frozenset(
+    {
+        MavFrame.GLOBAL,
+        MavFrame.GLOBAL_RELATIVE_ALT,
+        MavFrame.GLOBAL_INT,
+        MavFrame.GLOBAL_RELATIVE_ALT_INT,
+        MavFrame.GLOBAL_TERRAIN_ALT,
+        MavFrame.GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+_AMSL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT})
+_FRAME_LOCAL_NED = MavFrame.LOCAL_NED
+_FRAME_LOCAL_OFFSET_NED = MavFrame.LOCAL_OFFSET_NED
+_BODY_FRAMES = frozenset({MavFrame.BODY_NED, MavFrame.BODY_OFFSET_NED, MavFrame.BODY_FRD})
 
 # POSITION_TARGET_TYPEMASK bits.
-_IGNORE_X = 1
-_IGNORE_Y = 2
-_IGNORE_VX = 8
-_IGNORE_VY = 16
-_IGNORE_YAW = 1024
-_IGNORE_YAW_RATE = 2048
-
-
-class MavResult(IntEnum):
-    """MAV_RESULT values (MAVLink common.xml, as the installed pymavlink defines them)."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
-    IN_PROGRESS = 5
-    COMMAND_LONG_ONLY = 7
-    COMMAND_INT_ONLY = 8
+_IGNORE_X = PositionTargetTypemask.X_IGNORE
+_IGNORE_Y = PositionTargetTypemask.Y_IGNORE
+_IGNORE_VX = PositionTargetTypemask.VX_IGNORE
+_IGNORE_VY = PositionTargetTypemask.VY_IGNORE
+_IGNORE_YAW = PositionTargetTypemask.YAW_IGNORE
+_IGNORE_YAW_RATE = PositionTargetTypemask.YAW_RATE_IGNORE
 
 
 class MavCommand(IntEnum):
-    """The MAV_CMD numbers this service handles; every other one is UNSUPPORTED."""
+    """The MAV_CMD numbers this service handles (of the generated ``MavCmd``); every other
+    one is UNSUPPORTED."""
 
-    NAV_RETURN_TO_LAUNCH = 20
-    DO_SET_MODE = 176
-    DO_CHANGE_SPEED = 178
-    DO_SET_HOME = 179
-    DO_REPOSITION = 192
-    DO_SET_MISSION_CURRENT = 224
-    PREFLIGHT_STORAGE = 245
-    PREFLIGHT_REBOOT_SHUTDOWN = 246
-    MISSION_START = 300
-    COMPONENT_ARM_DISARM = 400
-    GET_HOME_POSITION = 410
-    GET_MESSAGE_INTERVAL = 510
-    SET_MESSAGE_INTERVAL = 511
-    REQUEST_MESSAGE = 512
-    REQUEST_AUTOPILOT_CAPABILITIES = 520
+    NAV_RETURN_TO_LAUNCH = MavCmd.NAV_RETURN_TO_LAUNCH
+    DO_SET_MODE = MavCmd.DO_SET_MODE
+    DO_CHANGE_SPEED = MavCmd.DO_CHANGE_SPEED
+    DO_SET_HOME = MavCmd.DO_SET_HOME
+    DO_REPOSITION = MavCmd.DO_REPOSITION
+    DO_SET_MISSION_CURRENT = MavCmd.DO_SET_MISSION_CURRENT
+    PREFLIGHT_STORAGE = MavCmd.PREFLIGHT_STORAGE
+    PREFLIGHT_REBOOT_SHUTDOWN = MavCmd.PREFLIGHT_REBOOT_SHUTDOWN
+    MISSION_START = MavCmd.MISSION_START
+    COMPONENT_ARM_DISARM = MavCmd.COMPONENT_ARM_DISARM
+    GET_HOME_POSITION = MavCmd.GET_HOME_POSITION
+    GET_MESSAGE_INTERVAL = MavCmd.GET_MESSAGE_INTERVAL
+    SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
+    REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+    REQUEST_AUTOPILOT_CAPABILITIES = MavCmd.REQUEST_AUTOPILOT_CAPABILITIES
 
 
 # Idempotent requests: a repeat runs again (see the module doc).
@@ -155,7 +163,7 @@ class Outcome:
 
     result: int
     text: str | None = None
-    severity: int = _MAV_SEVERITY_INFO
+    severity: int = MavSeverity.INFO
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -327,15 +335,6 @@ class CommandStats:
     not_allowed: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class _Peer:
-    """Who sent a command: the ACK goes on ``link``, addressed to ``system``/``component``."""
-
-    link: str
-    system: int
-    component: int
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class _Location:
     """A command's position: degrees, and an altitude only if it is AMSL and a number."""
@@ -485,12 +484,12 @@ class CommandService:
         if isinstance(message, CommandLong):
             if self._for_us(message.target_system, message.target_component):
                 self.handle_command_long(
-                    message, _Peer(link, frame.src_system, frame.src_component), now
+                    message, Peer(link, frame.src_system, frame.src_component), now
                 )
         elif isinstance(message, CommandInt):
             if self._for_us(message.target_system, message.target_component):
                 self.handle_command_int(
-                    message, _Peer(link, frame.src_system, frame.src_component), now
+                    message, Peer(link, frame.src_system, frame.src_component), now
                 )
         elif isinstance(message, SetMode):
             if message.target_system != self._system_id:
@@ -527,7 +526,7 @@ class CommandService:
 
     # -- handlers -------------------------------------------------------------------
 
-    def handle_command_long(self, message: CommandLong, peer: _Peer, now: float) -> None:
+    def handle_command_long(self, message: CommandLong, peer: Peer, now: float) -> None:
         params = (
             message.param1,
             message.param2,
@@ -574,7 +573,7 @@ class CommandService:
             command=message.command, params=params, result=result, seen_s=now
         )
 
-    def handle_command_int(self, message: CommandInt, peer: _Peer, now: float) -> None:
+    def handle_command_int(self, message: CommandInt, peer: Peer, now: float) -> None:
         location = None
         if message.frame in _GLOBAL_FRAMES:
             amsl = message.frame in _AMSL_FRAMES and math.isfinite(message.z)
@@ -618,7 +617,7 @@ class CommandService:
 
     # -- commands -------------------------------------------------------------------
 
-    def _execute(self, call: _Call, peer: _Peer, now: float) -> int:
+    def _execute(self, call: _Call, peer: Peer, now: float) -> int:
         """Run one command and queue its text and ACK; return the result sent."""
         if call.command not in OPEN_COMMANDS and not self._allowed(peer.system):
             self._not_allowed += 1
@@ -637,7 +636,7 @@ class CommandService:
         self._ack(peer, call.command, result)
         return result
 
-    def _dispatch(self, call: _Call, peer: _Peer, now: float) -> Outcome:
+    def _dispatch(self, call: _Call, peer: Peer, now: float) -> Outcome:
         command = call.command
         target = self._target
         if command == MavCommand.COMPONENT_ARM_DISARM:
@@ -725,7 +724,7 @@ class CommandService:
         alt = location.alt_amsl_m if location is not None else None
         return self._target.set_home(lat, lon, alt, now)
 
-    def _get_message_interval(self, message_id: int, peer: _Peer) -> Outcome:
+    def _get_message_interval(self, message_id: int, peer: Peer) -> Outcome:
         """MESSAGE_INTERVAL before the ACK, as ArduPilot sends them (see the table)."""
         assert self._intervals is not None
         interval_us = self._intervals(message_id, peer.link)
@@ -738,7 +737,7 @@ class CommandService:
             return Outcome(result=MavResult.FAILED)
         return Outcome(result=MavResult.ACCEPTED)
 
-    def _request(self, message_id: int, peer: _Peer, now: float) -> Outcome:
+    def _request(self, message_id: int, peer: Peer, now: float) -> Outcome:
         result = self._target.request_message(message_id, peer.link, now)
         return self._message_result(message_id, result)
 
@@ -779,7 +778,7 @@ class CommandService:
         for key in stale:
             del self._executed[key]
 
-    def _ack(self, peer: _Peer, command: int, result: int) -> None:
+    def _ack(self, peer: Peer, command: int, result: int) -> None:
         self._acks[result] = self._acks.get(result, 0) + 1
         ack = CommandAck(
             command=command,
@@ -888,8 +887,8 @@ def _local_target(message: SetPositionTargetLocalNed) -> PositionTarget | None:
     )
 
 
-_ATT_IGNORE_YAW_RATE = 4
-_ATT_IGNORE_THRUST = 64
+_ATT_IGNORE_YAW_RATE = AttitudeTargetTypemask.BODY_YAW_RATE_IGNORE
+_ATT_IGNORE_THRUST = AttitudeTargetTypemask.THROTTLE_IGNORE
 
 
 def _attitude_target(message: SetAttitudeTarget) -> PositionTarget | None:

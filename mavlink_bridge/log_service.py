@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Protocol
 
+from autopilot.mavlink_enums import MavSeverity
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     LogData,
@@ -50,8 +51,6 @@ SLOW_DOWN_INTERVAL_S = 0.5
 DEFAULT_BATCH_S = 0.005
 #: Batches a late wake may send at once (see :class:`Pacer`).
 PACER_CARRY = 2
-_MAV_SEVERITY_INFO = 6
-_MAV_SEVERITY_ERROR = 3
 _LOG_NAME = re.compile(r"(run|board)-(\d+)\.tlog")
 _KIND_ORDER = {"run": 0, "board": 1}
 _ERASE_JOURNAL = ".erase"
@@ -240,7 +239,7 @@ class LogService:
         if self._armed():
             if not self._warned_armed:
                 self._warned_armed = True
-                self._say(_MAV_SEVERITY_ERROR, "Disarm for log download", link)
+                self._say(MavSeverity.ERROR, "Disarm for log download", link)
             return
         self._warned_armed = False
         if isinstance(message, LogRequestList):
@@ -289,7 +288,7 @@ class LogService:
 
     def handle_log_request_list(self, message: LogRequestList, link: str, now: float) -> None:
         if self._sending is not None or self._listing is not None:
-            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            self._say(MavSeverity.INFO, "Log download in progress", link)
             return
         listing = self._logs()
         self.lists += 1
@@ -314,7 +313,7 @@ class LogService:
     def handle_log_request_data(self, message: LogRequestData, link: str, now: float) -> None:
         current = self._sending
         if self._busy_elsewhere(link):
-            self._say(_MAV_SEVERITY_INFO, "Log download in progress", link)
+            self._say(MavSeverity.INFO, "Log download in progress", link)
             return
         self._adapt(message, link, now)
         self._request_data(message, link, now, current)
@@ -424,7 +423,7 @@ class LogService:
         try:
             self.erased += self.files.erase()
         except OSError as exc:
-            self._say(_MAV_SEVERITY_ERROR, f"Log erase failed: {exc.strerror or exc}", link)
+            self._say(MavSeverity.ERROR, f"Log erase failed: {exc.strerror or exc}", link)
 
     # -- sending ------------------------------------------------------------------------
 

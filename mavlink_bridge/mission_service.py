@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavMissionResult, MavMissionType, MavSeverity
 from autopilot.mission import (
     GLOBAL_FRAMES,
     MavCmd,
@@ -39,6 +40,7 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.messages import MissionItem as MissionItemMsg
 from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
+from mavlink_bridge.peer import Peer
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
 
@@ -83,14 +85,14 @@ MAX_FOLLOWED = 8
 MAX_ITEMS = 5000
 #: MAV_MISSION_TYPE values stored: mission, fence, rally.
 PLAN_TYPES = (0, 1, 2)
-_MISSION_TYPE_ALL = 255
+_MISSION_TYPE_ALL = MavMissionType.ALL
 _PLAN_NAMES = {0: "Mission", 1: "Fence", 2: "Rally"}
 
 #: ArduPilot's warnings for the legacy float forms, once per upload and per download.
 ITEM_WARNING = "got MISSION_ITEM; GCS should send MISSION_ITEM_INT"
 REQUEST_WARNING = "got MISSION_REQUEST; use MISSION_REQUEST_INT!"
 _FENCE_COMMANDS = frozenset(range(5000, 5005))  # MAV_CMD_NAV_FENCE_*
-_RALLY_COMMAND = 5100  # MAV_CMD_NAV_RALLY_POINT
+_RALLY_COMMAND = MavCmd.NAV_RALLY_POINT
 _RALLY_ALT_MAX_M = 32767.0  # ArduPilot keeps a rally altitude in an int16 of metres
 #: The frame ArduPilot sends an item back in: its location's altitude reference, in the
 #: float-frame numbering (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT).
@@ -101,29 +103,27 @@ _CURRENT_CHANGE_ALT = 3
 _DEG_E7 = 1e7
 _INT32_MIN = -(2**31)
 _INT32_MAX = 2**31 - 1
-_MAV_SEVERITY_ERROR = 3
-_MAV_SEVERITY_WARNING = 4
 
 
 class MissionResult(IntEnum):
     """MAV_MISSION_RESULT values (MAVLink common.xml)."""
 
-    ACCEPTED = 0
-    ERROR = 1
-    UNSUPPORTED_FRAME = 2
-    UNSUPPORTED = 3
-    NO_SPACE = 4
-    INVALID = 5
-    INVALID_PARAM1 = 6
-    INVALID_PARAM2 = 7
-    INVALID_PARAM3 = 8
-    INVALID_PARAM4 = 9
-    INVALID_PARAM5_X = 10
-    INVALID_PARAM6_Y = 11
-    INVALID_PARAM7 = 12
-    INVALID_SEQUENCE = 13
-    DENIED = 14
-    OPERATION_CANCELLED = 15
+    ACCEPTED = MavMissionResult.ACCEPTED
+    ERROR = MavMissionResult.ERROR
+    UNSUPPORTED_FRAME = MavMissionResult.UNSUPPORTED_FRAME
+    UNSUPPORTED = MavMissionResult.UNSUPPORTED
+    NO_SPACE = MavMissionResult.NO_SPACE
+    INVALID = MavMissionResult.INVALID
+    INVALID_PARAM1 = MavMissionResult.INVALID_PARAM1
+    INVALID_PARAM2 = MavMissionResult.INVALID_PARAM2
+    INVALID_PARAM3 = MavMissionResult.INVALID_PARAM3
+    INVALID_PARAM4 = MavMissionResult.INVALID_PARAM4
+    INVALID_PARAM5_X = MavMissionResult.INVALID_PARAM5_X
+    INVALID_PARAM6_Y = MavMissionResult.INVALID_PARAM6_Y
+    INVALID_PARAM7 = MavMissionResult.INVALID_PARAM7
+    INVALID_SEQUENCE = MavMissionResult.INVALID_SEQUENCE
+    DENIED = MavMissionResult.DENIED
+    OPERATION_CANCELLED = MavMissionResult.OPERATION_CANCELLED
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -160,15 +160,6 @@ class MissionStats:
     storage_failed: int = 0
 
 
-@dataclass(frozen=True, slots=True)
-class _Peer:
-    """Who sent a frame: replies go on ``link``, addressed to ``system``/``component``."""
-
-    link: str
-    system: int
-    component: int
-
-
 class _RoundTrip:
     """A link's smoothed request-to-answer time (RFC 6298's gain), and the repeat interval."""
 
@@ -197,7 +188,7 @@ class _Upload:
     is measured on a repeat); ``repeats`` counts repeats since progress, ``silent``
     since the uploader last sent any item."""
 
-    peer: _Peer
+    peer: Peer
     mission_type: int
     count: int
     items: list[MissionItem]
@@ -487,7 +478,7 @@ class MissionService:
         self._upload: _Upload | None = None
         self._warned_item: set[int] = set()  # plan types whose upload had ITEM_WARNING
         self._warned_request: set[int] = set()  # plan types REQUEST_WARNING was sent for
-        self._followed: dict[tuple[_Peer, int], _Download] = {}
+        self._followed: dict[tuple[Peer, int], _Download] = {}
         self._round_trips: dict[str, _RoundTrip] = {}
         self._committed: list[int] = []
         self._guided: list[MissionItem] = []
@@ -563,7 +554,7 @@ class MissionService:
         ):
             self._not_for_us += 1
             return
-        peer = _Peer(link, frame.src_system, frame.src_component)
+        peer = Peer(link, frame.src_system, frame.src_component)
         self._dispatch(message, peer, now)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
@@ -586,7 +577,7 @@ class MissionService:
 
     # -- handlers -------------------------------------------------------------------
 
-    def _dispatch(self, message: _Addressed, peer: _Peer, now: float) -> None:
+    def _dispatch(self, message: _Addressed, peer: Peer, now: float) -> None:
         if isinstance(message, MissionCount):
             self.handle_mission_count(message, peer, now)
         elif isinstance(message, MissionItemIntMsg | MissionItemMsg):
@@ -605,7 +596,7 @@ class MissionService:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, message.mission_type)
 
-    def handle_mission_count(self, message: MissionCount, peer: _Peer, now: float) -> None:
+    def handle_mission_count(self, message: MissionCount, peer: Peer, now: float) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
             self._unsupported += 1
@@ -644,7 +635,7 @@ class MissionService:
         self._request(upload, 0)
 
     def handle_mission_item(
-        self, message: MissionItemIntMsg | MissionItemMsg, peer: _Peer, now: float
+        self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer, now: float
     ) -> None:
         if message.current == _CURRENT_GUIDED:
             self._guided_goto(message, peer)
@@ -710,7 +701,7 @@ class MissionService:
             self._commit(upload.mission_type, mission, upload.peer)
 
     def handle_mission_request(
-        self, message: MissionRequestInt | MissionRequest, peer: _Peer, now: float
+        self, message: MissionRequestInt | MissionRequest, peer: Peer, now: float
     ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
@@ -753,7 +744,7 @@ class MissionService:
             download.due_s = now + self._round_trip(peer.link).interval()
 
     def handle_mission_request_list(
-        self, message: MissionRequestList, peer: _Peer, now: float
+        self, message: MissionRequestList, peer: Peer, now: float
     ) -> None:
         mission_type = message.mission_type
         if mission_type not in PLAN_TYPES:
@@ -777,7 +768,7 @@ class MissionService:
             count=count, due_s=now + self._round_trip(peer.link).interval()
         )
 
-    def handle_mission_ack(self, message: MissionAck, peer: _Peer) -> None:
+    def handle_mission_ack(self, message: MissionAck, peer: Peer) -> None:
         """A download's final ACK ends following it; an error from the uploader cancels."""
         self._followed.pop((peer, message.mission_type), None)
         upload = self._upload
@@ -790,7 +781,7 @@ class MissionService:
             self._cancelled += 1
             self._upload = None
 
-    def handle_mission_clear_all(self, message: MissionClearAll, peer: _Peer) -> None:
+    def handle_mission_clear_all(self, message: MissionClearAll, peer: Peer) -> None:
         mission_type = message.mission_type
         if mission_type == _MISSION_TYPE_ALL:
             cleared: tuple[int, ...] = PLAN_TYPES
@@ -819,7 +810,7 @@ class MissionService:
 
     # -- helpers --------------------------------------------------------------------
 
-    def _guided_goto(self, message: MissionItemIntMsg | MissionItemMsg, peer: _Peer) -> None:
+    def _guided_goto(self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer) -> None:
         try:
             item = item_from_wire(message)
             if item.frame not in GLOBAL_FRAMES:
@@ -890,7 +881,7 @@ class MissionService:
         upload = self._upload
         return upload is not None and upload.mission_type == mission_type
 
-    def _send_item(self, peer: _Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
+    def _send_item(self, peer: Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
         if mission_type == 0 and seq == 0 and self._home is not None:
             item = self._home()
         else:
@@ -921,7 +912,7 @@ class MissionService:
             return
         self._outbox.append(Outgoing(message=reply, to=peer.link))
 
-    def _send_count(self, peer: _Peer, mission_type: int, count: int) -> None:
+    def _send_count(self, peer: Peer, mission_type: int, count: int) -> None:
         reply = MissionCount(
             target_system=peer.system,
             target_component=peer.component,
@@ -930,7 +921,7 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=reply, to=peer.link))
 
-    def _repeat_download(self, key: tuple[_Peer, int], download: _Download, now: float) -> None:
+    def _repeat_download(self, key: tuple[Peer, int], download: _Download, now: float) -> None:
         """A followed download gone quiet: send again what the client can be missing.
 
         With no request yet that is the COUNT; then every item from the highest one asked
@@ -963,7 +954,7 @@ class MissionService:
         self._warn(f"{_PLAN_NAMES[upload.mission_type]} {error}", upload.peer)
 
     def _stored(
-        self, mission_type: int, plan: Mission, peer: _Peer, ack_type: int | None = None
+        self, mission_type: int, plan: Mission, peer: Peer, ack_type: int | None = None
     ) -> bool:
         """Make ``plan`` durable before it replaces the one in use; on a storage failure
         refuse with ACK 1 (ERROR, ``ack_type`` echoed) and a text, and say False."""
@@ -975,11 +966,11 @@ class MissionService:
             self._storage_failed += 1
             self._ack(peer, MissionResult.ERROR, mission_type if ack_type is None else ack_type)
             name = _PLAN_NAMES[mission_type]
-            self._warn(f"{name} not stored: {error}", peer, _MAV_SEVERITY_ERROR)
+            self._warn(f"{name} not stored: {error}", peer, MavSeverity.ERROR)
             return False
         return True
 
-    def _commit(self, mission_type: int, mission: Mission, peer: _Peer) -> None:
+    def _commit(self, mission_type: int, mission: Mission, peer: Peer) -> None:
         self._uploads += 1
         self._store(mission_type, mission)
         self._ack(peer, MissionResult.ACCEPTED, mission_type)
@@ -991,7 +982,7 @@ class MissionService:
         if mission_type not in self._committed:
             self._committed.append(mission_type)
 
-    def _ack(self, peer: _Peer, result: int, mission_type: int) -> None:
+    def _ack(self, peer: Peer, result: int, mission_type: int) -> None:
         ack = MissionAck(
             target_system=peer.system,
             target_component=peer.component,
@@ -1000,6 +991,6 @@ class MissionService:
         )
         self._outbox.append(Outgoing(message=ack, to=peer.link))
 
-    def _warn(self, text: str, peer: _Peer, severity: int = _MAV_SEVERITY_WARNING) -> None:
+    def _warn(self, text: str, peer: Peer, severity: int = MavSeverity.WARNING) -> None:
         for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=peer.link))

@@ -11,6 +11,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+from autopilot.mavlink_enums import EkfStatusFlags, MavAutopilot, MavComponent, MavModeFlag, MavType
 from autopilot.modes import ModeNumber
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
@@ -71,18 +72,18 @@ SONAR_LABELS = (
     "Front-left",
 )
 
-_MAV_TYPE_GCS = 6
-_MAV_TYPE_ONBOARD_CONTROLLER = 18
-_MAV_TYPE_GIMBAL = 26
-_MAV_TYPE_ADSB = 27
+_MAV_TYPE_GCS = MavType.GCS
+_MAV_TYPE_ONBOARD_CONTROLLER = MavType.ONBOARD_CONTROLLER
+_MAV_TYPE_GIMBAL = MavType.GIMBAL
+_MAV_TYPE_ADSB = MavType.ADSB
 _NOT_VEHICLES = frozenset(
     {_MAV_TYPE_GCS, _MAV_TYPE_ONBOARD_CONTROLLER, _MAV_TYPE_GIMBAL, _MAV_TYPE_ADSB}
 )
-_MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-_MAV_AUTOPILOT_INVALID = 8
-_AUTOPILOT_COMPONENT = 1
-_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
-_MODE_FLAG_SAFETY_ARMED = 128
+_MAV_AUTOPILOT_ARDUPILOTMEGA = MavAutopilot.ARDUPILOTMEGA
+_MAV_AUTOPILOT_INVALID = MavAutopilot.INVALID
+_AUTOPILOT_COMPONENT = MavComponent.AUTOPILOT1
+_MODE_FLAG_CUSTOM_MODE_ENABLED = int(MavModeFlag.CUSTOM_MODE_ENABLED)
+_MODE_FLAG_SAFETY_ARMED = int(MavModeFlag.SAFETY_ARMED)
 
 _TYPE_NAMES = {
     0: "generic",
@@ -121,8 +122,8 @@ _EKF_NEEDED = (
     (2, "no horizontal velocity"),
     (16, "no horizontal position"),
 )
-_EKF_UNINITIALIZED = 1024
-_EKF_GPS_GLITCHING = 32768
+_EKF_UNINITIALIZED = int(EkfStatusFlags.UNINITIALIZED)
+_EKF_GPS_GLITCHING = int(EkfStatusFlags.GPS_GLITCHING)
 # Test ratios: MAVProxy's console shows orange from 0.5 and red from 1.
 _VARIANCE_WARN = 0.5
 _VARIANCE_BAD = 1.0

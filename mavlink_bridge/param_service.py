@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
+from autopilot.mavlink_enums import MavSeverity
 from autopilot.parameters import ParameterError, ParameterStore, ParamSpec, ParamType
 from autopilot.storage import StorageError
 from mavlink_bridge.codec import Frame
@@ -37,8 +38,6 @@ MAV_PARAM_TYPE: dict[ParamType, int] = {
     ParamType.REAL32: 9,
 }
 
-_MAV_SEVERITY_ERROR = 3
-_MAV_SEVERITY_WARNING = 4
 _MAX_PARAMS = 0xFFFF  # param_count is a uint16
 
 
@@ -270,7 +269,7 @@ class ParamService:
         except StorageError as error:
             self._store.set(name, before)
             self._storage_failed += 1
-            self._warn(f"{name} not stored: {error}", link, _MAV_SEVERITY_ERROR)
+            self._warn(f"{name} not stored: {error}", link, MavSeverity.ERROR)
             return
         self._changed = True
 
@@ -292,6 +291,6 @@ class ParamService:
             param_index=index,
         )
 
-    def _warn(self, text: str, link: str, severity: int = _MAV_SEVERITY_WARNING) -> None:
+    def _warn(self, text: str, link: str, severity: int = MavSeverity.WARNING) -> None:
         for message in self._texts.messages(severity, text):
             self._outbox.append(Outgoing(message=message, to=link))

@@ -48,12 +48,13 @@ import time
 from collections.abc import AsyncIterator, Callable
 from typing import Any, Protocol, TypeVar
 
+from autopilot.mavlink_enums import MavCmd, MavComponent, MavDataStream
 from autopilot.mission import Mission
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.command_client import CommandClient, CommandOp
 from mavlink_bridge.links import LinkUrl
 from mavlink_bridge.log_client import LogFetcher, LogLister
-from mavlink_bridge.messages import CommandLong, RequestDataStream
+from mavlink_bridge.messages import CommandLong, HomePosition, RequestDataStream
 from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
 from mavlink_bridge.param_client import ParamClient, ParamOp
 from mavlink_bridge.service import Outgoing
@@ -93,11 +94,11 @@ MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
     (147, 1.0),  # BATTERY_STATUS
     (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
-_REQUEST_MESSAGE = 512
-_SET_MESSAGE_INTERVAL = 511
-_HOME_POSITION = 242
-_ALL_STREAMS = 0
-_AUTOPILOT = 1
+_REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
+_SET_MESSAGE_INTERVAL = MavCmd.SET_MESSAGE_INTERVAL
+_HOME_POSITION = HomePosition.MSG_ID
+_ALL_STREAMS = MavDataStream.ALL
+_AUTOPILOT = MavComponent.AUTOPILOT1
 _MAX_WAKE_S = 1.0
 
 
