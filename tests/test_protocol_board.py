@@ -327,7 +327,7 @@ def test_battery_in_sys_status_and_battery_status() -> None:
     assert battery.voltages[1:] == (0xFFFF,) * 9
     assert status.current_battery == battery.current_battery > 100  # driving: amps
     assert 0 < status.battery_remaining == battery.battery_remaining <= 100
-    present = 0x1 | 0x2 | 0x4 | 0x20 | 0x8000 | 0x1000000
+    present = 0x1 | 0x2 | 0x4 | 0x20 | 0x8000 | 0x4000000
     assert status.onboard_control_sensors_present == present
     assert status.onboard_control_sensors_enabled == present
     assert status.onboard_control_sensors_health == present

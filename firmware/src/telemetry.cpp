@@ -27,7 +27,7 @@ static const uint32_t SENSOR_ACCEL = 0x2;
 static const uint32_t SENSOR_MAG = 0x4;
 static const uint32_t SENSOR_GPS = 0x20;
 static const uint32_t SENSOR_MOTORS = 0x8000;
-static const uint32_t SENSOR_PROXIMITY = 0x1000000;
+static const uint32_t SENSOR_PROXIMITY = 0x4000000;
 
 struct Schedule {
   uint32_t next_ms;
