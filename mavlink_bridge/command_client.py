@@ -16,17 +16,18 @@ MAV_RESULT number, None on timeout) and ``error`` (None when ACCEPTED, else one 
 the result's name and, when the vehicle says why in a STATUSTEXT of warning or worse
 just before or after, that text).
 
-This belongs in ``mavlink_bridge/`` beside ``mission_client.py``; it lives here until
-that package is free to take it. Nothing here reads a clock or touches a socket.
+The retry loop, the target filter and the vehicle's last warning are
+:class:`~mavlink_bridge.retry_client.RetryClient`'s, shared with the parameter and
+mission clients. Nothing here reads a clock or touches a socket.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import replace
 
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import CommandAck, CommandInt, CommandLong, Statustext
-from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.messages import CommandAck, CommandInt, CommandLong, Message, Statustext
+from mavlink_bridge.retry_client import RetryClient
 
 __all__ = [
     "IN_PROGRESS_S",
@@ -54,11 +55,6 @@ RESULT_NAMES = {
 }
 _ACCEPTED = 0
 _IN_PROGRESS = 5
-_SEVERITY_WARNING = 4
-
-
-def _printable(text: str) -> str:
-    return "".join(c if " " <= c <= "~" else "?" for c in text).strip()
 
 
 class CommandOp:
@@ -81,19 +77,18 @@ class CommandOp:
         self.error = error
 
 
-class CommandClient:
+class CommandClient(RetryClient[CommandOp]):
     """Commands to one vehicle component and their ACKs (see the module doc)."""
+
+    HANDLES = (CommandAck, Statustext)
 
     def __init__(
         self, target_system: int, target_component: int, *, system_id: int, component_id: int
     ) -> None:
-        self.target_system = target_system
-        self.target_component = target_component
-        self._system_id = system_id
-        self._component_id = component_id
+        super().__init__(
+            target_system, target_component, system_id=system_id, component_id=component_id
+        )
         self._ops: dict[int, CommandOp] = {}
-        self._outbox: list[Outgoing] = []
-        self._text: tuple[str, float] | None = None
 
     def long(self, command: int, now: float, *params: float) -> CommandOp:
         """COMMAND_LONG ``command`` with up to seven params (the rest 0)."""
@@ -153,24 +148,14 @@ class CommandClient:
         self._send(op, now)
         return op
 
-    # -- the Service shape ------------------------------------------------------------
+    # -- replies ----------------------------------------------------------------------
 
-    def receive(self, frame: Frame, link: str, now: float) -> None:
-        message = frame.message
-        if frame.src_system != self.target_system or (
-            self.target_component != 0 and frame.src_component != self.target_component
-        ):
-            return
-        if isinstance(message, Statustext):
-            self.handle_statustext(message, now)
-        elif isinstance(message, CommandAck):
+    def _handle(self, message: Message, link: str, now: float) -> None:
+        if isinstance(message, CommandAck):
             self.handle_command_ack(message, now)
 
-    def handle_statustext(self, message: Statustext, now: float) -> None:
-        if message.severity > _SEVERITY_WARNING:
-            return
-        text = _printable(message.text)
-        self._text = (text, now)
+    def _on_warning(self, text: str, now: float) -> None:
+        """A refusal waiting for its reason takes this one."""
         for op in list(self._ops.values()):
             if op._refused_s is not None and now - op._refused_s <= REASON_S:
                 result, name = op._refusal
@@ -182,9 +167,7 @@ class CommandClient:
         if op is None or op._refused_s is not None:
             return
         # ArduPilot fills the ACK's target fields; older vehicles leave them 0.
-        if not addressed_to_us(
-            message.target_system, message.target_component, self._system_id, self._component_id
-        ):
+        if not self._addressed_to_us(message.target_system, message.target_component):
             return
         if message.result == _IN_PROGRESS:
             op.due_s = now + IN_PROGRESS_S
@@ -194,34 +177,36 @@ class CommandClient:
             self._end(op)
             return
         name = RESULT_NAMES.get(message.result, f"result {message.result}")
-        seen = self._text
-        if seen is not None and now - seen[1] <= REASON_S:
-            op.finish(message.result, f"{name} ({seen[0]})")
+        reason = self._reason(now, REASON_S)
+        if reason is not None:
+            op.finish(message.result, f"{name} ({reason})")
             self._end(op)
         else:  # wait a moment for the vehicle's reason
             op._refused_s = now
             op._refusal = (message.result, name)
             op.due_s = now + REASON_S
 
-    def messages_to_send(self, now: float) -> list[Outgoing]:
-        out, self._outbox = self._outbox, []
-        return out
+    # -- the retries ------------------------------------------------------------------
 
-    def next_deadline(self) -> float | None:
-        return min((op.due_s for op in self._ops.values()), default=None)
+    def _requests(self) -> Iterable[CommandOp]:
+        return self._ops.values()
 
-    def on_timer(self, now: float) -> None:
-        for op in list(self._ops.values()):
-            if now < op.due_s:
-                continue
-            if op._refused_s is not None:
-                op.finish(*op._refusal)
-                self._end(op)
-            elif op.tries >= MAX_TRIES:
-                op.finish(None, f"no answer after {op.tries} tries")
-                self._end(op)
-            else:
-                self._send(op, now)
+    def _on_due(self, request: CommandOp, now: float) -> None:
+        if request._refused_s is not None:  # no reason came: the refusal as it was
+            request.finish(*request._refusal)
+            self._end(request)
+        else:
+            super()._on_due(request, now)
+
+    def _max_sends(self, request: CommandOp) -> int:
+        return MAX_TRIES
+
+    def _resend(self, request: CommandOp, now: float) -> None:
+        self._send(request, now)
+
+    def _expire(self, request: CommandOp, now: float) -> None:
+        request.finish(None, f"no answer after {request.tries} tries")
+        self._end(request)
 
     def fail_all(self, error: str) -> None:
         for op in list(self._ops.values()):
@@ -241,4 +226,4 @@ class CommandClient:
             message = replace(message, confirmation=min(op.tries, 255))
         op.tries += 1
         op.due_s = now + TIMEOUT_S
-        self._outbox.append(Outgoing(message=message))
+        self._queue(message)

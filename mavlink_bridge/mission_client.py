@@ -88,7 +88,8 @@ from mavlink_bridge.mission_service import (
     item_from_wire,
     item_to_wire,
 )
-from mavlink_bridge.service import Outgoing, addressed_to_us
+from mavlink_bridge.retry_client import RetryClient
+from mavlink_bridge.service import Outgoing
 
 __all__ = [
     "MAX_TRIES",
@@ -168,10 +169,6 @@ class Progress:
     total: int | None
 
 
-def _printable(text: str) -> str:
-    return "".join(c if " " <= c <= "~" else "?" for c in text).strip()
-
-
 def _check_ids(
     target_system: int, target_component: int, system_id: int, component_id: int
 ) -> None:
@@ -190,8 +187,9 @@ def _check_timing(timeout_s: float, max_tries: int, max_tries_answered: int) -> 
         raise ValueError(f"max_tries_answered must be at least 1, not {max_tries_answered!r}")
 
 
-class _Transfer:
-    """What both directions share: the peer filter, the outbox, the retry clock, the end."""
+class _Transfer(RetryClient["_Transfer"]):
+    """What both directions share: the plan type, the replies' checks, the two budgets,
+    the end. The transfer is its own one request (:class:`RetryClient` retries it)."""
 
     #: The messages :meth:`receive` acts on.
     HANDLES: ClassVar[tuple[type[Message], ...]] = (*_REPLIES, Statustext)
@@ -214,24 +212,21 @@ class _Transfer:
         _check_timing(timeout_s, max_tries, max_tries_answered)
         if mission_type not in PLAN_NAMES:
             raise ValueError(f"unknown plan type {mission_type!r}")
+        super().__init__(
+            target_system, target_component, system_id=system_id, component_id=component_id
+        )
         self.mission_type = mission_type
-        self.target_system = target_system
-        self.target_component = target_component
-        self._system_id = system_id
-        self._component_id = component_id
         self._timeout_s = timeout_s
         self._max_tries = max_tries
         self._max_tries_answered = max_tries_answered
         self._answered = False  # the vehicle has answered in this transfer
-        self._outbox: list[Outgoing] = []
         self._link = link
         self._last: Message | None = None
-        self._tries = 0
-        self._due_s: float | None = now + timeout_s
+        self.tries = 0  # sends of the last message
+        self.due_s: float | None = now + timeout_s  # when it is sent again (None: never)
         self._done = False
         self._error: str | None = None
         self._refused: str | None = None  # a refusal waiting for its STATUSTEXT
-        self._statustext: tuple[str, float] | None = None
         self._ignored = 0
 
     # -- what the shell reads ---------------------------------------------------------
@@ -250,71 +245,60 @@ class _Transfer:
         """Frames ignored: other senders, other addressees, other plan types, bad replies."""
         return self._ignored
 
-    # -- the Service protocol ---------------------------------------------------------
+    # -- replies (the Service shape is RetryClient's) ----------------------------------
 
-    def receive(self, frame: Frame, link: str, now: float) -> None:
-        if self._done:
-            return
-        message = frame.message
-        if isinstance(message, Statustext):
-            if self._from_target(frame):
-                self.handle_statustext(message, now)
-            return
-        if not isinstance(message, _REPLIES):
-            return  # telemetry and heartbeats: not part of the transfer
-        if not self._from_target(frame):
+    def _foreign(self, message: Message) -> None:
+        if not self._done and not isinstance(message, Statustext):
             self._ignored += 1
+
+    def _handle(self, message: Message, link: str, now: float) -> None:
+        if self._done or not isinstance(message, _REPLIES):
             return
         if (
-            not addressed_to_us(
-                message.target_system,
-                message.target_component,
-                self._system_id,
-                self._component_id,
-            )
+            not self._addressed_to_us(message.target_system, message.target_component)
             or message.mission_type != self.mission_type
             or self._refused is not None
         ):
             self._ignored += 1
             return
         self._link = link
-        if self._handle(message, now):
+        if self._reply(message, now):
             self._answered = True
         else:
             self._ignored += 1
 
-    def messages_to_send(self, now: float) -> list[Outgoing]:
-        out, self._outbox = self._outbox, []
-        return out
+    def _on_warning(self, text: str, now: float) -> None:
+        if not self._done and self._refused is not None:
+            self._finish(f"{self._refused} ({text})")
 
-    def next_deadline(self) -> float | None:
-        return None if self._done else self._due_s
+    # -- the retries ------------------------------------------------------------------
 
-    def on_timer(self, now: float) -> None:
-        due = self._due_s
-        if self._done or due is None or now < due:
-            return
+    def _requests(self) -> tuple[_Transfer, ...]:
+        return () if self._done else (self,)
+
+    def _on_due(self, request: _Transfer, now: float) -> None:
         if self._refused is not None:
             self._finish(self._refused)  # no STATUSTEXT came to explain it
-        elif self._tries >= self._tries_limit or self._last is None:
-            self._give_up(now)
         else:
-            self._tries += 1
-            self._due_s = now + self._timeout_s
-            self._outbox.append(Outgoing(message=self._last, to=self._link))
+            super()._on_due(request, now)
 
-    def handle_statustext(self, message: Statustext, now: float) -> None:
-        if message.severity > _MAV_SEVERITY_WARNING:
+    def _max_sends(self, request: _Transfer) -> int:
+        return self._tries_limit
+
+    def _resend(self, request: _Transfer, now: float) -> None:
+        if self._last is None:
+            self._give_up(now)
             return
-        text = _printable(message.text)
-        if self._refused is not None:
-            self._finish(f"{self._refused} ({text})")
-        else:
-            self._statustext = (text, now)
+        self.tries += 1
+        self.due_s = now + self._timeout_s
+        self._queue(self._last, self._link)
+
+    def _expire(self, request: _Transfer, now: float) -> None:
+        self._give_up(now)
 
     # -- for the two directions -------------------------------------------------------
 
-    def _handle(self, message: _Reply, now: float) -> bool:
+    def _reply(self, message: _Reply, now: float) -> bool:
         """Handle a reply of the transfer; False if it was not one that fits (ignored)."""
         raise NotImplementedError
 
@@ -325,17 +309,12 @@ class _Transfer:
     def _tries_limit(self) -> int:
         return self._max_tries_answered if self._answered else self._max_tries
 
-    def _from_target(self, frame: Frame) -> bool:
-        return frame.src_system == self.target_system and (
-            self.target_component == 0 or frame.src_component == self.target_component
-        )
-
     def _send(self, message: Message, now: float) -> None:
         """Send ``message`` in answer to progress: the one to repeat on timeout, tries anew."""
         self._last = message
-        self._tries = 1
-        self._due_s = now + self._timeout_s
-        self._outbox.append(Outgoing(message=message, to=self._link))
+        self.tries = 1
+        self.due_s = now + self._timeout_s
+        self._queue(message, self._link)
 
     def _ack(self, result: int) -> None:
         ack = MissionAck(
@@ -344,12 +323,12 @@ class _Transfer:
             type=result,
             mission_type=self.mission_type,
         )
-        self._outbox.append(Outgoing(message=ack, to=self._link))
+        self._queue(ack, self._link)
 
     def _finish(self, error: str | None) -> None:
         self._done = True
         self._error = error
-        self._due_s = None
+        self.due_s = None
 
     def _refuse(self, what: str, code: int, now: float) -> None:
         """Fail with ``code``'s name and the vehicle's reason (a STATUSTEXT) if it gives one.
@@ -358,12 +337,12 @@ class _Transfer:
         up to ``STATUSTEXT_GRACE_S`` before counts, else one is waited for that long.
         """
         error = f"{what}: {result_name(code)}"
-        seen = self._statustext
-        if seen is not None and now - seen[1] <= STATUSTEXT_GRACE_S:
-            self._finish(f"{error} ({seen[0]})")
+        reason = self._reason(now, STATUSTEXT_GRACE_S)
+        if reason is not None:
+            self._finish(f"{error} ({reason})")
             return
         self._refused = error
-        self._due_s = now + STATUSTEXT_GRACE_S
+        self.due_s = now + STATUSTEXT_GRACE_S
 
 
 class MissionUploader(_Transfer):
@@ -467,7 +446,7 @@ class MissionUploader(_Transfer):
         else:
             self._finish("final ACK lost, and the vehicle does not hold the plan sent")
 
-    def _handle(self, message: _Reply, now: float) -> bool:
+    def _reply(self, message: _Reply, now: float) -> bool:
         if isinstance(message, MissionRequestInt | MissionRequest):
             return self.handle_mission_request(message, now)
         if isinstance(message, MissionAck):
@@ -493,7 +472,7 @@ class MissionUploader(_Transfer):
         return True
 
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
-        last_sent_again = self._highest_sent + 1 == len(self._mission) and self._tries > 1
+        last_sent_again = self._highest_sent + 1 == len(self._mission) and self.tries > 1
         if message.type == MissionResult.ERROR and last_sent_again:
             # The answer to the last item sent again: the upload ended, its ACK was lost.
             self._verify = MissionDownloader(
@@ -508,7 +487,7 @@ class MissionUploader(_Transfer):
                 max_tries_answered=self._max_tries_answered,
                 link=self._link,
             )
-            self._due_s = None
+            self.due_s = None
             return True
         if message.type != MissionResult.ACCEPTED:
             self._refuse("vehicle refused the upload", message.type, now)
@@ -609,7 +588,7 @@ class MissionDownloader(_Transfer):
     def progress(self) -> Progress:
         return Progress(items=len(self._items), total=self._count)
 
-    def _handle(self, message: _Reply, now: float) -> bool:
+    def _reply(self, message: _Reply, now: float) -> bool:
         if isinstance(message, MissionCount):
             return self.handle_mission_count(message, now)
         if isinstance(message, MissionItemIntMsg | MissionItemMsg):

@@ -28,26 +28,28 @@ each an :class:`ParamOp` that ends ``done`` with ``error`` None or one line sayi
 Values are C-cast (ArduPilot's encoding, docs/mavlink.md "What ground stations rely on"):
 the float on the wire is the number itself, whatever the type.
 
-This belongs in ``mavlink_bridge/`` beside ``mission_client.py``; it lives here until
-that package is free to take it.
+The retry loop, the target filter and the vehicle's last warning are
+:class:`~mavlink_bridge.retry_client.RetryClient`'s, shared with the command and
+mission clients.
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal
 
-from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
+    Message,
     ParamRequestList,
     ParamRequestRead,
     ParamSet,
     ParamValue,
     Statustext,
 )
-from mavlink_bridge.service import Outgoing
+from mavlink_bridge.retry_client import RetryClient
 
 __all__ = [
     "GAP_S",
@@ -80,13 +82,8 @@ PARAM_TYPE_NAMES = {
     9: "REAL32",
 }
 _REAL32 = 9
-_SEVERITY_WARNING = 4
 #: How old a STATUSTEXT may be to explain a refused set.
 REASON_S = 0.5
-
-
-def _printable(text: str) -> str:
-    return "".join(c if " " <= c <= "~" else "?" for c in text).strip()
 
 
 OpKind = Literal["fetch", "read", "set"]
@@ -127,24 +124,23 @@ class ParamOp:
         self.value = value
 
 
-class ParamClient:
+class ParamClient(RetryClient[ParamOp]):
     """The parameters of one vehicle component, and the requests about them."""
+
+    HANDLES = (ParamValue, Statustext)
 
     def __init__(
         self, target_system: int, target_component: int, *, system_id: int, component_id: int
     ) -> None:
         if not 1 <= target_system <= 255 or not 0 <= target_component <= 255:
             raise ValueError(f"bad target {target_system}/{target_component}")
-        self.target_system = target_system
-        self.target_component = target_component
-        self._system_id = system_id
-        self._component_id = component_id
+        super().__init__(
+            target_system, target_component, system_id=system_id, component_id=component_id
+        )
         self.params: dict[str, Param] = {}
         self._by_index: dict[int, str] = {}
         self.count: int | None = None
         self._ops: list[ParamOp] = []
-        self._outbox: list[Outgoing] = []
-        self._warning: tuple[str, float] | None = None  # the vehicle's last warning
 
     # -- requests ---------------------------------------------------------------------
 
@@ -181,21 +177,11 @@ class ParamClient:
             return []
         return [i for i in range(count) if i not in self._by_index]
 
-    # -- the Service shape ------------------------------------------------------------
+    # -- replies ----------------------------------------------------------------------
 
-    def receive(self, frame: Frame, link: str, now: float) -> None:
-        message = frame.message
-        if not isinstance(message, ParamValue | Statustext):
-            return
-        if frame.src_system != self.target_system or (
-            self.target_component != 0 and frame.src_component != self.target_component
-        ):
-            return
-        if isinstance(message, Statustext):
-            if message.severity <= _SEVERITY_WARNING:
-                self._warning = (message.text, now)
-            return
-        self.handle_param_value(message, now)
+    def _handle(self, message: Message, link: str, now: float) -> None:
+        if isinstance(message, ParamValue):
+            self.handle_param_value(message, now)
 
     def handle_param_value(self, message: ParamValue, now: float) -> None:
         name = message.param_id
@@ -232,37 +218,37 @@ class ParamClient:
         one (a STATUSTEXT naming the parameter just before the echo, as this vehicle and
         ArduPilot send it)."""
         error = f"{name}: the vehicle kept {kept:g}"
-        warning = self._warning
-        if warning is not None and now - warning[1] <= REASON_S and name in warning[0]:
-            error += f" ({_printable(warning[0])})"
+        reason = self._reason(now, REASON_S)
+        if reason is not None and name in reason:
+            error += f" ({reason})"
         return error
 
-    def messages_to_send(self, now: float) -> list[Outgoing]:
-        out, self._outbox = self._outbox, []
-        return out
+    # -- the retries ------------------------------------------------------------------
 
-    def next_deadline(self) -> float | None:
-        dues = [op.due_s for op in self._ops if not op.done]
-        return min(dues) if dues else None
+    def _requests(self) -> Iterable[ParamOp]:
+        return self._ops
 
-    def on_timer(self, now: float) -> None:
-        for op in self._ops:
-            if op.done or now < op.due_s:
-                continue
-            if op.tries >= MAX_TRIES:
-                op.finish(self._timeout_text(op))
-            elif op.kind == "fetch":
-                missing = self.missing
-                if self.count is None:
-                    self._send_list(op, now)
-                elif missing:
-                    self._send_missing(op, missing, now)
-                else:
-                    op.finish(None)
-            elif op.kind == "read":
-                self._send_read(op, now)
+    def _max_sends(self, request: ParamOp) -> int:
+        return MAX_TRIES
+
+    def _resend(self, request: ParamOp, now: float) -> None:
+        if request.kind == "fetch":
+            missing = self.missing
+            if self.count is None:
+                self._send_list(request, now)
+            elif missing:
+                self._send_missing(request, missing, now)
             else:
-                self._send_set(op, now)
+                request.finish(None)
+        elif request.kind == "read":
+            self._send_read(request, now)
+        else:
+            self._send_set(request, now)
+
+    def _expire(self, request: ParamOp, now: float) -> None:
+        request.finish(self._timeout_text(request))
+
+    def _prune(self) -> None:
         self._ops = [op for op in self._ops if not op.done]
 
     def fail_all(self, error: str) -> None:
@@ -286,7 +272,7 @@ class ParamClient:
         request = ParamRequestList(
             target_system=self.target_system, target_component=self.target_component
         )
-        self._outbox.append(Outgoing(message=request))
+        self._queue(request)
 
     def _send_missing(self, op: ParamOp, missing: list[int], now: float) -> None:
         op.tries += 1
@@ -298,7 +284,7 @@ class ParamClient:
                 param_id="",
                 param_index=index,
             )
-            self._outbox.append(Outgoing(message=request))
+            self._queue(request)
 
     def _send_read(self, op: ParamOp, now: float) -> None:
         op.tries += 1
@@ -309,7 +295,7 @@ class ParamClient:
             param_id=op.name,
             param_index=-1,
         )
-        self._outbox.append(Outgoing(message=request))
+        self._queue(request)
 
     def _send_set(self, op: ParamOp, now: float) -> None:
         op.tries += 1
@@ -322,7 +308,7 @@ class ParamClient:
             param_value=op.sent_value,
             param_type=known.type if known is not None else _REAL32,
         )
-        self._outbox.append(Outgoing(message=request))
+        self._queue(request)
 
 
 def _check_name(name: str) -> str:

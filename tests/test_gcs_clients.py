@@ -13,6 +13,7 @@ from typing import Any
 import pytest
 
 from mavlink_bridge.codec import Frame
+from mavlink_bridge.command_client import MAX_TRIES as COMMAND_TRIES
 from mavlink_bridge.command_client import CommandClient
 from mavlink_bridge.log_client import LogFetcher, LogLister
 from mavlink_bridge.messages import (
@@ -30,7 +31,9 @@ from mavlink_bridge.messages import (
     ParamValue,
     Statustext,
 )
+from mavlink_bridge.mission_client import MissionDownloader
 from mavlink_bridge.param_client import GAP_S, ParamClient
+from mavlink_bridge.param_client import MAX_TRIES as PARAM_TRIES
 
 
 def frame(message: Message, system: int = 1, component: int = 1) -> Frame:
@@ -165,3 +168,51 @@ def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
     grown.receive(chunk(90), "l", 0.2)
     assert grown.done and grown.data == payload[:150]
     assert _sent(fetcher, deadline + 0.01) == [LogRequestEnd(target_system=1, target_component=1)]
+
+
+# -- the retry shape the clients share (mavlink_bridge.retry_client) ------------------
+
+
+def _command(now: float) -> tuple[Any, Any]:
+    client = CommandClient(1, 1, system_id=255, component_id=190)
+    return client, client.long(400, now, 1.0)
+
+
+def _param_read(now: float) -> tuple[Any, Any]:
+    client = ParamClient(1, 1, system_id=255, component_id=190)
+    return client, client.read("CRUISE_SPEED", now)
+
+
+def _mission_list(now: float) -> tuple[Any, Any]:
+    transfer = MissionDownloader(0, 1, 1, now, max_tries=4)
+    return transfer, transfer
+
+
+@pytest.mark.parametrize(
+    ("start", "sends", "error"),
+    [
+        (_command, COMMAND_TRIES, f"no answer after {COMMAND_TRIES} tries"),
+        (_param_read, PARAM_TRIES, f"CRUISE_SPEED: no reply after {PARAM_TRIES} tries"),
+        (_mission_list, 4, "no reply to MISSION_REQUEST_LIST after 4 tries"),
+    ],
+)
+def test_each_client_sends_again_at_its_deadline_until_its_sends_run_out(
+    start: Any, sends: int, error: str
+) -> None:
+    machine, op = start(10.0)
+    sent = _sent(machine, 10.0)
+    now = 10.0
+    for _ in range(sends - 1):  # each deadline: the same request again, nothing before it
+        deadline = machine.next_deadline()
+        assert deadline > now
+        machine.on_timer(deadline - 1e-6)
+        assert _sent(machine, deadline) == [] and not op.done
+        now = deadline
+        # a reply from another system, or an unrelated message, changes nothing
+        machine.receive(dataclasses.replace(_value("CRUISE_SPEED", 2.0, 0), src_system=2), "l", now)
+        machine.receive(frame(CommandAck(command=400, result=0), system=2), "l", now)
+        machine.on_timer(now)
+        again = _sent(machine, now)
+        assert [type(m) for m in again] == [type(m) for m in sent]
+    machine.on_timer(machine.next_deadline())
+    assert op.done and op.error == error and machine.next_deadline() is None
