@@ -12,7 +12,10 @@ autopilot 8) on every channel at 1 Hz and at once to a new one, so that a vehicl
 listening with udpin learns where we are and counts us as its operator.
 
 :class:`ClientShell` is the only part of those commands that touches sockets or the
-clock: a :class:`GcsLink` and a loop that drives one machine.
+clock: a :class:`GcsLink` (``shell.link``, with its counters: ``frames_in``,
+``frames_out``, ``send_failures``, ``refused_unsigned``) and a loop that drives one
+machine. The web station's :class:`~webstation.gcs.GroundStation` has its own
+(``gcs.link``).
 
 It drives one sans-IO *machine* at a time, anything with the
 :class:`~mavlink_bridge.service.Service` shape (the mission transfers, the monitor's
@@ -250,7 +253,8 @@ class ClientShell:
         source_component: int = GCS_COMPONENT,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._link = GcsLink(
+        #: The link, and its counters (frames in and out, failed sends).
+        self.link = GcsLink(
             url,
             self._on_frames,
             source_system=source_system,
@@ -263,7 +267,7 @@ class ClientShell:
 
     async def __aenter__(self) -> ClientShell:
         """Open the link; OSError (naming the URL) if it cannot be opened."""
-        await self._link.open()
+        await self.link.open()
         return self
 
     async def __aexit__(
@@ -272,27 +276,16 @@ class ClientShell:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        await self._link.close()
+        await self.link.close()
 
     @property
     def source_system(self) -> int:
-        return self._link.source_system
+        """Ours (the link's): what the machines put in their frames as the sender."""
+        return self.link.source_system
 
     @property
     def source_component(self) -> int:
-        return self._link.source_component
-
-    @property
-    def frames_in(self) -> int:
-        return self._link.frames_in
-
-    @property
-    def frames_out(self) -> int:
-        return self._link.frames_out
-
-    @property
-    def send_failures(self) -> int:
-        return self._link.send_failures
+        return self.link.source_component
 
     def now(self) -> float:
         return self._clock()
@@ -307,7 +300,7 @@ class ClientShell:
         self, machine: Machine, *, until: Callable[[], bool], timeout_s: float | None = None
     ) -> bool:
         """Drive ``machine`` until ``until()`` (True) or ``timeout_s`` have passed (False)."""
-        if not self._link.is_open:
+        if not self.link.is_open:
             raise RuntimeError("the shell is not open (use it with async with)")
         self._machine = machine
         end_s = None if timeout_s is None else self._clock() + timeout_s
@@ -319,7 +312,7 @@ class ClientShell:
                     return True
                 if end_s is not None and now >= end_s:
                     return False
-                wake = [self._link.heartbeat_due_s, machine.next_deadline(), end_s]
+                wake = [self.link.heartbeat_due_s, machine.next_deadline(), end_s]
                 delay_s = min(w for w in wake if w is not None) - self._clock()
                 self._wakeup.clear()
                 if delay_s > 0:
@@ -333,12 +326,12 @@ class ClientShell:
     # -- inside -----------------------------------------------------------------------
 
     def _step(self, machine: Machine, now: float) -> None:
-        self._link.heartbeat(now)
+        self.link.heartbeat(now)
         deadline = machine.next_deadline()
         if deadline is not None and now >= deadline:
             machine.on_timer(now)
         for outgoing in machine.messages_to_send(now):
-            self._link.send(outgoing)
+            self.link.send(outgoing)
 
     def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machine = self._machine

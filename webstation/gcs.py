@@ -7,7 +7,7 @@ Theory of operation
 theirs (:class:`rover.client_shell.GcsLink`): one link URL, system ``system_id`` /
 component ``component_id`` (255/190 by default, QGroundControl's), every frame signed
 and unsigned or badly signed ones refused when given a signing key, and a GCS
-HEARTBEAT at 1 Hz on every channel.
+HEARTBEAT at 1 Hz on every channel. That link is ``gcs.link``, with its counters.
 
 What it knows and does is in sans-IO machines it drives, all fed every frame:
 
@@ -135,7 +135,8 @@ class GroundStation:
         signing: Signing | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._link = GcsLink(
+        #: The link, and its counters (frames in and out, refused unsigned, failed sends).
+        self.link = GcsLink(
             url,
             self._on_frames,
             source_system=system_id,
@@ -173,7 +174,7 @@ class GroundStation:
 
     async def start(self) -> None:
         """Open the link (OSError naming the URL if it cannot) and start the loop task."""
-        await self._link.open()
+        await self.link.open()
         self._task = asyncio.get_running_loop().create_task(self._run(), name="webstation-gcs")
 
     async def close(self) -> None:
@@ -182,7 +183,7 @@ class GroundStation:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-        await self._link.close()
+        await self.link.close()
         for _, future in self._waiters:
             if not future.done():
                 future.set_exception(ConnectionError("the ground station closed"))
@@ -190,18 +191,6 @@ class GroundStation:
 
     def now(self) -> float:
         return self._clock()
-
-    @property
-    def frames_in(self) -> int:
-        return self._link.frames_in
-
-    @property
-    def frames_out(self) -> int:
-        return self._link.frames_out
-
-    @property
-    def refused_unsigned(self) -> int:
-        return self._link.refused_unsigned
 
     def watch(self, watching: bool) -> None:
         """One more watcher (``True``: a page opened) or one fewer: the telemetry streams
@@ -358,7 +347,7 @@ class GroundStation:
                 self._step(now)
             except Exception:  # a machine's fault must not end the station
                 _log.exception("ground station step failed")
-            wake = [self._link.heartbeat_due_s, now + _MAX_WAKE_S]
+            wake = [self.link.heartbeat_due_s, now + _MAX_WAKE_S]
             if self.commands is not None:  # the vehicle heard: its streams' times
                 for due in (self._streams_due_s, self._idle_due_s):
                     if due is not None:
@@ -376,7 +365,7 @@ class GroundStation:
                 await asyncio.sleep(0)
 
     def _step(self, now: float) -> None:
-        self._link.heartbeat(now)
+        self.link.heartbeat(now)
         sysid = self.view.sysid
         if sysid is not None and self.commands is None:
             self._found(sysid, now)
@@ -452,7 +441,7 @@ class GroundStation:
     # -- bytes ------------------------------------------------------------------------
 
     def _send(self, outgoing: Outgoing) -> None:
-        self._link.send(outgoing)
+        self.link.send(outgoing)
 
     def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machines = self._machines()
