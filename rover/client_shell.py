@@ -316,8 +316,11 @@ class ClientShell:
                 delay_s = min(w for w in wake if w is not None) - self._clock()
                 self._wakeup.clear()
                 if delay_s > 0:
+                    # asyncio.timeout, not wait_for: 3.11's wait_for loses a cancel that comes
+                    # with the wake-up (and close() then waits for ever).
                     with contextlib.suppress(TimeoutError):
-                        await asyncio.wait_for(self._wakeup.wait(), delay_s)
+                        async with asyncio.timeout(delay_s):
+                            await self._wakeup.wait()
                 else:
                     await asyncio.sleep(0)  # let the links deliver what is waiting
         finally:
