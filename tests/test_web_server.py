@@ -13,6 +13,7 @@ import gzip
 import json
 import math
 import re
+import socket
 from collections.abc import Awaitable, Callable
 from typing import Any
 
@@ -20,7 +21,7 @@ import aiohttp
 import pytest
 
 from autopilot.mission import MavCmd, MavFrame
-from mavlink_bridge.codec import Frame
+from mavlink_bridge.codec import Codec, Frame
 from mavlink_bridge.links import parse_url
 from mavlink_bridge.messages import (
     CommandLong,
@@ -30,6 +31,7 @@ from mavlink_bridge.messages import (
     Message,
     RequestDataStream,
     Statustext,
+    SysStatus,
 )
 from webstation.gcs import IDLE_AFTER_S, MESSAGE_RATES_HZ, STREAM_PERIOD_S, GroundStation
 from webstation.plan import (
@@ -47,6 +49,7 @@ from webstation.server import (
     REVALIDATE,
     TOKEN_COOKIE,
     WebStation,
+    _Socket,
     host_allowed,
     is_loopback,
     origin_allowed,
@@ -118,7 +121,7 @@ def test_state_message_is_json() -> None:
     view.receive(frame(Statustext(severity=2, text="PreArm: no GPS", id=0, chunk_seq=0)), 10.0)
     state = view.snapshot(10.5)
     encoded = json.dumps(state, allow_nan=False)  # no NaN ever reaches the page
-    message = json.loads(state_message(encoded, view.texts_after(0), 10.5))
+    message = json.loads(state_message(encoded.encode(), view.texts_after(0), 10.5))
     assert message["type"] == "state"
     s = message["state"]
     assert s["mode"] == "AUTO" and s["armed"] is True and s["connected"] is True
@@ -562,3 +565,177 @@ def test_a_page_that_opens_makes_the_station_watch_and_closing_it_stops() -> Non
         assert station.gcs.watchers == 0 and station.sockets == 0
 
     _serve(check)
+
+
+# -- what a push costs: one encoding, one message for every page, no needless work ----
+
+
+def test_every_page_that_has_the_log_is_sent_the_same_bytes_and_a_new_line_once() -> None:
+    async def check(session: aiohttp.ClientSession, base: str, station: WebStation) -> None:
+        view = station.gcs.view
+        view.receive(frame(VEHICLE_HB), station.gcs.now())
+        origin = {"Origin": base}
+        async with (
+            session.ws_connect(base + "/ws", headers=origin) as one,
+            session.ws_connect(base + "/ws", headers=origin) as two,
+        ):
+            for ws in (one, two):
+                assert json.loads((await ws.receive(timeout=2)).data)["texts"] == []
+            view.receive(frame(Statustext(severity=4, text="Low battery", id=0, chunk_seq=0)), 0)
+            station.push(station.gcs.now())
+            got: dict[float, list[str]] = {}
+            texts: list[list[dict[str, Any]]] = [[], []]
+            while not any(
+                len(sent) == 2 and not json.loads(sent[0])["texts"] for sent in got.values()
+            ):
+                for i, ws in enumerate((one, two)):
+                    data = (await ws.receive(timeout=2)).data
+                    message = json.loads(data)
+                    texts[i] += message["texts"]
+                    got.setdefault(message["server_s"], []).append(data)
+        assert [[t["text"] for t in page] for page in texts] == [["Low battery"]] * 2  # once each
+        both = [
+            sent for sent in got.values() if len(sent) == 2 and not json.loads(sent[0])["texts"]
+        ]
+        assert both[0][0] == both[0][1]  # the same push: the same bytes for both pages
+
+    _serve(check)
+
+
+def test_the_log_line_number_is_kept_so_a_page_with_every_line_costs_no_copy() -> None:
+    view = VehicleView()
+    view.receive(frame(VEHICLE_HB), 0.0)
+    assert view.text_id == 0 and view.texts_after(0) == []
+    view.receive(frame(Statustext(severity=6, text="one", id=0, chunk_seq=0)), 0.0)
+    view.receive(frame(Statustext(severity=6, text="two", id=0, chunk_seq=0)), 0.0)
+    assert view.text_id == 2
+    assert [t["text"] for t in view.texts_after(0)] == ["one", "two"]
+    assert [t["text"] for t in view.texts_after(1)] == ["two"] and view.texts_after(2) == []
+    view.receive(frame(Statustext(severity=6, text="x", id=0, chunk_seq=0), system=9), 0.0)
+    assert view.text_id == 2  # another system's line is not ours
+
+
+def _sys_status(millivolts: int) -> SysStatus:
+    return SysStatus(
+        onboard_control_sensors_present=0,
+        onboard_control_sensors_enabled=0,
+        onboard_control_sensors_health=0,
+        load=0,
+        voltage_battery=millivolts,
+        current_battery=-1,
+        battery_remaining=80,
+        drop_rate_comm=0,
+        errors_comm=0,
+        errors_count1=0,
+        errors_count2=0,
+        errors_count3=0,
+        errors_count4=0,
+    )
+
+
+def test_the_monitor_lines_are_worded_again_only_after_a_message_that_changes_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    view = VehicleView()
+    renders: list[float] = []
+    render = view.monitor.render
+
+    def counted(now: float) -> list[str]:
+        renders.append(now)
+        return render(now)
+
+    monkeypatch.setattr(view.monitor, "render", counted)
+    view.receive(frame(VEHICLE_HB), 0.0)
+    view.receive(frame(_sys_status(12_600)), 0.0)
+    assert view.snapshot(0.1)["battery_text"] == "12.60 V, 80 %"
+    for i in range(5):  # positions and sonars: the lines stay as they were
+        view.receive(frame(_position(vx=300, vy=-400)), 0.2 + i / 10)
+        view.receive(frame(_sonar(0, 150)), 0.2 + i / 10)
+        view.snapshot(0.2 + i / 10)
+    assert renders == [0.1]
+    view.receive(frame(_sys_status(11_100)), 1.0)
+    state = view.snapshot(1.0)
+    assert state["battery_text"] == "11.10 V, 80 %" and renders == [0.1, 1.0]
+    assert state["speed_mps"] == 5.0  # the ground speed from the position's velocity
+
+
+def _position(vx: int = 0, vy: int = 0) -> GlobalPositionInt:
+    return GlobalPositionInt(
+        time_boot_ms=1000,
+        lat=409558500,
+        lon=-768845000,
+        alt=0,
+        relative_alt=0,
+        vx=vx,
+        vy=vy,
+        vz=0,
+        hdg=0,
+    )
+
+
+def _sonar(orientation: int, cm: int) -> DistanceSensor:
+    return DistanceSensor(
+        time_boot_ms=0,
+        min_distance=20,
+        max_distance=400,
+        current_distance=cm,
+        type=1,
+        id=orientation,
+        orientation=orientation,
+        covariance=0,
+    )
+
+
+def test_the_fallback_push_comes_a_period_after_the_last_and_positions_move_it_on() -> None:
+    timers = _Timers()
+    gcs = GroundStation(parse_url("udpout:127.0.0.1:9"), clock=lambda: timers.now)
+    station = WebStation(gcs, port=0, tiles_url=None, call_later=timers.call_later)
+    pushes: list[float] = []
+    encode = station._encode
+
+    def counted(now: float) -> None:
+        pushes.append(now)
+        encode(now)
+
+    station._encode = counted  # type: ignore[method-assign]
+    station._sockets.add(_Socket(None))  # type: ignore[arg-type]
+    position = frame(_position())
+    station._on_frame(position)
+    assert pushes == [100.0] and [d[0] for d in timers.due] == [pytest.approx(100.1)]
+    timers.advance(100.08)
+    station._on_frame(position)  # a position: pushed, and the fallback moved on
+    assert pushes == [100.0, 100.08] and [d[0] for d in timers.due] == [pytest.approx(100.18)]
+    timers.advance(100.179)
+    assert len(pushes) == 2  # no wake-up while positions come
+    timers.advance(100.18)  # none came: the fallback pushes, and is due a period on
+    assert pushes[-1] == 100.18 and [d[0] for d in timers.due] == [pytest.approx(100.28)]
+    station._sockets.clear()
+    timers.advance(100.28)
+    assert len(pushes) == 3 and timers.due == []  # no page: nothing pushed, nothing due
+
+
+def test_the_ground_stations_link_and_its_counters_are_its_own_link() -> None:
+    async def main() -> None:
+        vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        vehicle.bind(("127.0.0.1", 0))
+        vehicle.setblocking(False)
+        gcs = GroundStation(parse_url(f"udpout:127.0.0.1:{vehicle.getsockname()[1]}"))
+        await gcs.start()
+        try:
+            loop = asyncio.get_running_loop()
+            _, peer = await asyncio.wait_for(loop.sock_recvfrom(vehicle, 512), 5)  # heartbeat
+            assert gcs.link.frames_out >= 1 and gcs.link.frames_in == 0
+            vehicle.sendto(Codec(1, 1).encode(VEHICLE_HB), peer)
+            for _ in range(200):
+                if gcs.link.frames_in:
+                    break
+                await asyncio.sleep(0)
+            assert gcs.link.frames_in == 1 and gcs.view.sysid == 1
+            assert gcs.link.refused_unsigned == 0 and gcs.link.send_failures == 0
+        finally:
+            # Closed at once, though the vehicle's frame has just woken its loop (a cancel
+            # that came with the wake-up once left close() waiting for ever).
+            await asyncio.wait_for(gcs.close(), 5)
+            vehicle.close()
+
+    asyncio.run(main())

@@ -34,7 +34,8 @@ port on ArduPilot), so a ground station on another link keeps its own.
 
 The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
 request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
-earliest deadline of the machines and the heartbeat, or when data arrives. It does
+earliest deadline of the machines and the heartbeat, or when data arrives while a
+request waits (or before the vehicle is found): telemetry alone does not wake it. It does
 little per wake-up and never blocks, so the vehicle's control loop (when this runs in
 its process) keeps its rate. Time is ``time.monotonic()``, read here only.
 """
@@ -79,18 +80,20 @@ STREAM_PERIOD_S = 10.0
 IDLE_AFTER_S = 5.0
 #: How long a mission transfer waits for the one running before it is refused.
 TRANSFER_WAIT_S = 15.0
-#: The messages the page shows (MAVLink ids) and the rates it asks for them at. The
-#: heading is GLOBAL_POSITION_INT's (ATTITUDE would double the position's traffic).
+#: The messages the page shows (MAVLink ids) and the rates it asks for them at, no
+#: more: each costs the vehicle its building and sending and the station its decoding.
+#: The heading and the ground speed are GLOBAL_POSITION_INT's (ATTITUDE and VFR_HUD
+#: would double the position's traffic), the battery SYS_STATUS's (BATTERY_STATUS says
+#: the same of the first battery); DISTANCE_SENSOR comes once per sonar of the ring
+#: (each a message), so the radar is redrawn twice a second.
 MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
-    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map
+    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map, its heading and speed
     (1, 2.0),  # SYS_STATUS: sensors' health, battery
     (24, 2.0),  # GPS_RAW_INT: fix, satellites
     (42, 2.0),  # MISSION_CURRENT
     (62, 2.0),  # NAV_CONTROLLER_OUTPUT: cross-track, distance to the waypoint
     (193, 2.0),  # EKF_STATUS_REPORT: the estimator's flags
-    (74, 4.0),  # VFR_HUD: speed
-    (132, 4.0),  # DISTANCE_SENSOR: the radar
-    (147, 1.0),  # BATTERY_STATUS
+    (132, 2.0),  # DISTANCE_SENSOR: the radar
     (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
 _REQUEST_MESSAGE = 512
@@ -454,7 +457,8 @@ class GroundStation:
                 machine.receive(frame, channel, now)
             for listener in self.listeners:
                 listener(frame)
-        self._wakeup.set()
+        if self._waiters or self.commands is None:
+            self._wakeup.set()  # a request may be answered, or the vehicle found
 
     def _on_up(self, channel: str) -> None:
         if self.commands is not None:  # a new link starts at the vehicle's own rates

@@ -4,13 +4,14 @@ Theory of operation
 -------------------
 :class:`WebStation` serves the page (``static/``, plain files shipped with the package),
 a WebSocket that pushes the vehicle's state to every open page at each new position
-(at most every ``MIN_PUSH_S``) and at least ten times a second (nothing, and no wake-up,
-while no page is open; each page's socket makes the ground station :meth:`watch
-<webstation.gcs.GroundStation.watch>`, so that telemetry is asked for), and a
-small JSON API for the actions (commands, mission transfers and files, parameters). It
-runs in the event loop of whoever starts it, beside the MAVLink links: ``station =
-await serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own),
-``await station.close()`` at the end.
+(at most every ``MIN_PUSH_S``) and at least ten times a second (a timer
+``STATE_PERIOD_S`` after each push, moved on by the next, so it wakes nothing while
+positions come; nothing, and no wake-up, while no page is open; each page's socket
+makes the ground station :meth:`watch <webstation.gcs.GroundStation.watch>`, so that
+telemetry is asked for), and a small JSON API for the actions (commands, mission
+transfers and files, parameters). It runs in the event loop of whoever starts it,
+beside the MAVLink links: ``station = await serve(url)`` (or :meth:`WebStation.start`
+with a ground station of one's own), ``await station.close()`` at the end.
 
 Everything the page does goes through the :class:`~webstation.gcs.GroundStation` as
 MAVLink, as any ground station's would; the server has no other way into the vehicle.
@@ -32,7 +33,8 @@ Security (what a hostile browser, page or network peer can do):
   page ``MAX_WS_MESSAGE_BYTES`` (it sends none that matter), at most ``MAX_SOCKETS``
   sockets (beyond: 503), and each socket has one slot for the latest state: a page that
   reads slowly skips states rather than queueing them, and one that stops reading for
-  ``SEND_TIMEOUT_S`` is closed. A broadcast encodes the state once for every page. So
+  ``SEND_TIMEOUT_S`` is closed. A push encodes the state once (with ``orjson``), into
+  one message that every page sent every log line already gets as it is. So
   no page can make the loop, and the vehicle's control loop sharing it, wait.
 - Responses carry a Content-Security-Policy (scripts and sockets from this server only;
   images also from the tile server) and ``X-Frame-Options: DENY``.
@@ -69,6 +71,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Protocol
 
+import orjson
 from aiohttp import WSMsgType, web
 
 from autopilot.mission_files import (
@@ -195,15 +198,14 @@ def _json_number(value: Any) -> Any:
 
 
 def state_message(
-    state_json: str, texts: list[dict[str, Any]], now_s: float, unix_ms: float = 0.0
-) -> str:
-    """One WebSocket message: the shared state (already encoded), this page's new log
-    lines, the server's monotonic clock and its wall clock when sent (``unix_ms``: the
-    page measures how long the message took against it, on one machine)."""
-    return (
-        f'{{"type":"state","server_s":{now_s:.3f},"unix_ms":{unix_ms:.1f},'
-        f'"texts":{json.dumps(texts)},"state":{state_json}}}'
-    )
+    state_json: bytes, texts: list[dict[str, Any]], now_s: float, unix_ms: float = 0.0
+) -> bytes:
+    """One WebSocket message (UTF-8 JSON): the state (already encoded), the page's new
+    log lines, the server's monotonic clock and its wall clock when the state was taken
+    (``unix_ms``: the page measures how long the message took against it, on one
+    machine)."""
+    head = f'{{"type":"state","server_s":{now_s:.3f},"unix_ms":{unix_ms:.1f},"texts":'
+    return b"".join((head.encode(), orjson.dumps(texts), b',"state":', state_json, b"}"))
 
 
 def _param_meta() -> dict[str, ParamSpec]:
@@ -350,7 +352,10 @@ class WebStation:
         self.gcs = gcs
         self._call_later = call_later
         self._owns_gcs = owns_gcs
-        self._latest = ""  # the state as last encoded, for every page
+        self._latest = b""  # the state as last encoded, for every page
+        self._message = b""  # ... and as a message, for every page that has every log line
+        self._message_s = 0.0  # the monotonic time of both
+        self._message_unix_ms = 0.0  # ... and the wall clock's
         self._log_sizes: dict[int, int] = {}  # the last list's LOG_ENTRY sizes, by id
         self._pushed_s = -math.inf
         self.host = host
@@ -370,16 +375,15 @@ class WebStation:
         self._page = Asset.of(page.encode(), "text/html; charset=utf-8")
         self._sockets: set[_Socket] = set()
         self._runner: web.AppRunner | None = None
-        self._broadcast_task: asyncio.Task[None] | None = None
-        self._has_pages = asyncio.Event()
         self._deferred: _Cancellable | None = None  # a position's push, soon
+        self._fallback: _Cancellable | None = None  # the push if no position comes first
         self._meta = _param_meta()
         self.app = self._make_app()
 
     # -- lifetime ---------------------------------------------------------------------
 
     async def start(self, sock: socket.socket | None = None) -> None:
-        """Listen (OSError if the address is taken) and start the 10 Hz broadcast; on
+        """Listen (OSError if the address is taken); on
         ``sock`` when given (a listening socket bound by the caller, see
         :func:`listening_socket`), else on the station's host and port."""
         runner = web.AppRunner(self.app, access_log=None, handle_signals=False)
@@ -397,21 +401,15 @@ class WebStation:
         self._runner = runner
         if self.port == 0:
             self.port = int(runner.addresses[0][1])
-        loop = asyncio.get_running_loop()
-        self._broadcast_task = loop.create_task(self._broadcast(), name="webstation-broadcast")
         self.gcs.listeners.append(self._on_frame)
 
     async def close(self) -> None:
-        if self._deferred is not None:
-            self._deferred.cancel()
-            self._deferred = None
-        task, self._broadcast_task = self._broadcast_task, None
+        for timer in (self._deferred, self._fallback):
+            if timer is not None:
+                timer.cancel()
+        self._deferred = self._fallback = None
         if self._on_frame in self.gcs.listeners:
             self.gcs.listeners.remove(self._on_frame)
-        if task is not None:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
         for sock in list(self._sockets):
             with contextlib.suppress(Exception):
                 await sock.ws.close()
@@ -542,10 +540,12 @@ class WebStation:
         sock = _Socket(ws)
         self._sockets.add(sock)
         self.gcs.watch(True)
-        self._has_pages.set()
         sender = asyncio.get_running_loop().create_task(self._send_loop(sock))
-        self._encode(self.gcs.now())  # fresh: with no page open, nothing was encoded
-        sock.pending.set()  # the first state at once, not at the next broadcast
+        now = self.gcs.now()
+        self._encode(now)  # fresh: with no page open, nothing was encoded
+        sock.pending.set()  # the first state at once, not at the next push
+        if self._fallback is None:
+            self._arm_fallback()
         try:
             async for message in ws:
                 if message.type == WSMsgType.ERROR:
@@ -553,8 +553,9 @@ class WebStation:
         finally:
             self._sockets.discard(sock)
             self.gcs.watch(False)
-            if not self._sockets:
-                self._has_pages.clear()
+            if not self._sockets and self._fallback is not None:
+                self._fallback.cancel()
+                self._fallback = None
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await sender
@@ -565,19 +566,25 @@ class WebStation:
             while not sock.ws.closed:
                 await sock.pending.wait()
                 sock.pending.clear()
+                data = self._message
                 texts = self.gcs.view.texts_after(sock.last_text_id)
-                if texts:
+                if texts:  # lines this page has not had: a message of its own
                     sock.last_text_id = texts[-1]["id"]
-                now = self.gcs.now()
-                text = state_message(self._latest, texts, now, time.time() * 1000)
-                await asyncio.wait_for(sock.ws.send_str(text), SEND_TIMEOUT_S)
+                    data = state_message(
+                        self._latest, texts, self._message_s, self._message_unix_ms
+                    )
+                await asyncio.wait_for(sock.ws.send_frame(data, WSMsgType.TEXT), SEND_TIMEOUT_S)
                 sock.sent += 1
         except (TimeoutError, ConnectionError, RuntimeError):
             with contextlib.suppress(Exception):
                 await sock.ws.close()
 
     def _encode(self, now: float) -> None:
-        self._latest = json.dumps(self.gcs.view.snapshot(now), separators=(",", ":"))
+        """The state at ``now`` encoded once, and as the message every page that has
+        had every log line is sent (the same bytes for each)."""
+        self._latest = orjson.dumps(self.gcs.view.snapshot(now))
+        self._message_s, self._message_unix_ms = now, time.time() * 1000
+        self._message = state_message(self._latest, [], now, self._message_unix_ms)
 
     def push(self, now: float) -> None:
         """Encode the state once and hand it to every page (a page still sending the
@@ -588,6 +595,20 @@ class WebStation:
             if sock.pending.is_set():
                 sock.skipped += 1
             sock.pending.set()
+        self._arm_fallback()
+
+    def _arm_fallback(self) -> None:
+        """The next push ``STATE_PERIOD_S`` from now unless a position's comes first
+        (each push moves it on: no wake-up while positions keep coming)."""
+        if self._fallback is not None:
+            self._fallback.cancel()
+        call_later = self._call_later or asyncio.get_running_loop().call_later
+        self._fallback = call_later(STATE_PERIOD_S, self._push_fallback)
+
+    def _push_fallback(self) -> None:
+        self._fallback = None
+        if self._sockets:
+            self.push(self.gcs.now())
 
     def _on_frame(self, frame: Frame) -> None:
         """A new position goes out at once, or, within ``MIN_PUSH_S`` of the last push
@@ -607,19 +628,6 @@ class WebStation:
         self._deferred = None
         if self._sockets:
             self.push(self.gcs.now())
-
-    async def _broadcast(self) -> None:
-        """At least every ``STATE_PERIOD_S`` while a page is open, positions or not (link
-        age, banners); asleep while none is."""
-        while True:
-            await self._has_pages.wait()
-            now = self.gcs.now()
-            due = self._pushed_s + STATE_PERIOD_S
-            if now >= due:
-                self.push(now)
-                await asyncio.sleep(STATE_PERIOD_S)
-            else:
-                await asyncio.sleep(due - now)
 
     # -- actions ----------------------------------------------------------------------
 

@@ -9,7 +9,8 @@ latest heartbeat, position, speed, GPS fix, estimator report, mission progress a
 cross-track error, and the STATUSTEXT log with its lines numbered (so that each page is
 sent only the lines it has not had). Beside it the view keeps only what the monitor
 does not: when the position came (its age), the heading from ATTITUDE when the vehicle
-sends it, home, the last waypoint reached, the sonar ring with when each sonar was
+sends it, home, the ground speed from the position's velocity (VFR_HUD's when no position came),
+the last waypoint reached, the sonar ring with when each sonar was
 heard (one DISTANCE_SENSOR per orientation 0…7, 45° apart clockwise from forward, as
 ArduPilot and QGroundControl read them), and the latest SYSTEM_TIME (for measuring the
 page's lag).
@@ -32,7 +33,9 @@ from mavlink_bridge.messages import (
     Heartbeat,
     HomePosition,
     MissionItemReached,
+    Statustext,
     SystemTime,
+    VfrHud,
 )
 from mavlink_bridge.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState, TextLine
 
@@ -72,6 +75,10 @@ _LABEL_WIDTH = 11
 _SONAR_SECTORS = 8
 #: A sonar not heard for this long is left off the radar (ArduPilot drops it at 0.5 s).
 SONAR_STALE_S = 1.5
+#: The messages that change none of the monitor's lines the page shows (vehicle, GPS,
+#: estimator, battery, waypoint): those lines are worded again only after another came.
+_LINES_UNCHANGED = (GlobalPositionInt, DistanceSensor, SystemTime, Attitude, VfrHud)
+_PAGE_LINES = ("vehicle", "gps", "estimator", "battery", "waypoint")
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -90,6 +97,8 @@ class VehicleView:
         self._system_time: SystemTime | None = None
         self._system_time_s: float | None = None
         self._sonar: dict[int, tuple[DistanceSensor, float]] = {}
+        self._lines: dict[str, str] | None = None  # None: to be worded again
+        self.text_id = 0  # the number of the latest log line (0: none yet)
         self.frames = 0
 
     @property
@@ -123,6 +132,8 @@ class VehicleView:
             return
         self.frames += 1
         message = frame.message
+        if not isinstance(message, _LINES_UNCHANGED):
+            self._lines = None
         if isinstance(message, GlobalPositionInt):
             if self.monitor.position is message:  # taken: it is a position
                 self._position_s = now
@@ -138,11 +149,16 @@ class VehicleView:
             self._system_time_s = now
         elif isinstance(message, DistanceSensor) and 0 <= message.orientation < _SONAR_SECTORS:
             self._sonar[message.orientation] = (message, now)  # the ring: 0°, 45° … 315°
+        elif isinstance(message, Statustext):
+            texts = self.monitor.texts
+            self.text_id = texts[-1].number if texts else 0
 
     # -- out --------------------------------------------------------------------------
 
     def texts_after(self, text_id: int) -> list[dict[str, Any]]:
         """The log lines numbered above ``text_id``, oldest first."""
+        if text_id >= self.text_id:
+            return []
         return [
             {
                 "id": t.number,
@@ -154,17 +170,26 @@ class VehicleView:
             if t.number > text_id
         ]
 
+    def _monitor_lines(self, now: float) -> dict[str, str]:
+        """The monitor's lines the page shows, by label; worded again only when a
+        message that can change them came (none of them depends on ``now``)."""
+        lines = self._lines
+        if lines is None:
+            lines = {}
+            for line in self.monitor.render(now):
+                label, text = line[:_LABEL_WIDTH].strip().lower(), line[_LABEL_WIDTH:].strip()
+                if label in _PAGE_LINES and text:
+                    lines[label] = text
+            self._lines = lines
+        return lines
+
     def snapshot(self, now: float) -> dict[str, Any]:
         """The page's state at ``now`` (see the module doc)."""
         monitor = self.monitor
         hb = monitor.heartbeat
         heard_s = monitor.heartbeat_s
         age_s = None if heard_s is None else max(0.0, now - heard_s)
-        lines = {}
-        for line in self.monitor.render(now):
-            label, text = line[:_LABEL_WIDTH].strip(), line[_LABEL_WIDTH:].strip()
-            if label and text:
-                lines[label.lower()] = text
+        lines = self._monitor_lines(now)
         state: dict[str, Any] = {
             "sysid": self.monitor.sysid,
             "connected": self.connected(now),
@@ -203,9 +228,10 @@ class VehicleView:
         home = self.home()
         if home is not None:
             state["home"] = {"lat": home[0], "lon": home[1], "alt_m": home[2]}
-        hud = monitor.hud
-        if hud is not None:
-            state["speed_mps"] = _finite_or_none(round(hud.groundspeed, 2))
+        if p is not None:  # the ground speed, from the position's velocity (10 Hz)
+            state["speed_mps"] = round(math.hypot(p.vx, p.vy) / 100, 2)
+        elif monitor.hud is not None:
+            state["speed_mps"] = _finite_or_none(round(monitor.hud.groundspeed, 2))
         gps = monitor.gps
         if gps is not None:
             state["gps"] = {
