@@ -1,19 +1,23 @@
 """The web ground station of ``rover sitl``, measured on real processes and real pages.
 
-Run: ``python -m bench.web [--seconds 20] [--pages 20] [--opens 3] [--sections 1234]
-[--ardupilot]``.
+Run: ``python -m bench.web [--cost-seconds 60] [--seconds 20] [--pages 20] [--opens 3]
+[--sections 1234] [--against DIR] [--ardupilot]``.
 
 Every figure comes from ``rover sitl`` at real time (1x, the scenario's 50 Hz loop)
 serving its own web station (``--web``), and from pages of headless Chromium (Debian's
 ``/usr/bin/chromium`` driven by Playwright) that measure themselves:
 
-1. **What the station costs.** Three vehicles at once, for ``--seconds`` each: the web
+1. **What the station costs.** Three vehicles at once, for ``--cost-seconds`` (a minute by
+   default: the CPU counters tick at 10 ms and the machine's other work comes and goes,
+   and over a minute the share moves by about 0.2 % of a core from run to run): the web
    off (``--no-web``), on with no page open, and on with one page open. For each: its
    CPU over the window (``/proc``, % of one core) and its control loop's figures from
    ``--loop-stats``, bench.loop_jitter's (rate against 50 Hz, lateness p50/p99/max,
    overruns, the lowest rate over one second). The station's cost is the difference
    from the vehicle without it, measured side by side (targets: next to nothing with
-   no page, at most 3 % of a core with one).
+   no page, at most 3 % of a core with one). With ``--against DIR`` two more vehicles
+   from the checkout at DIR run in the same window, without the web and with one page,
+   and that station's cost is printed beside this one's, with their ratio.
 2. **Freshness**, in that one page: how far the position it shows lags the vehicle,
    against the vehicle's SYSTEM_TIME (``window.rover.lagMs``: the vehicle's wall-clock
    time at the position's ``time_boot_ms`` against the browser's clock, on one
@@ -60,6 +64,9 @@ LOOP_HZ = 50.0
 #: The station's streams stop this long after its last page closes (webstation.gcs's
 #: IDLE_AFTER_S), plus a margin: a page opened after it finds them stopped.
 COLD_S = 6.5
+#: Section 1's window: the CPU counters tick at 10 ms, and the machine's other work comes
+#: and goes; over a minute the station's share moves by about 0.2 % of a core.
+COST_S = 60.0
 _READY = "() => document.body.dataset.ready === 'yes' && !!window.rover.vehicleMarker"
 
 
@@ -115,9 +122,15 @@ def vehicles(
             stats = tmp / f"loop-{i}.json"
             port = free_port(socket.SOCK_STREAM)
             web_args = ["--web", f"127.0.0.1:{port}"] if web else ["--no-web"]
+            # -P: the checkout at root, not the one in the working directory.
+            python = (
+                (sys.executable,)
+                if root is None
+                else ("env", f"PYTHONPATH={root}", sys.executable, "-P")
+            )
             command = [
-                *(("env", f"PYTHONPATH={root}") if root is not None else ()),
-                *(sys.executable, "-m", "rover", "sitl", "--no-default-links", "--no-tlog"),
+                *python,
+                *("-m", "rover", "sitl", "--no-default-links", "--no-tlog"),
                 *("--no-board-log", "--state-dir", str(state), "--loop-stats", str(stats)),
                 *("--gcs", f"tcpin:127.0.0.1:{free_port(socket.SOCK_STREAM)}"),
                 *web_args,
@@ -205,34 +218,66 @@ def _marks_line(marks: Sequence[dict[str, float]] | None = None, label: str = ""
     return f"  {label}median marks, ms since navigation: " + ", ".join(parts)
 
 
-def cost_and_freshness(browser: Any, seconds: float) -> tuple[list[str], list[float]]:
-    """Sections 1 and 2; and the usable-after of the one page (a cold station)."""
+def cost_and_freshness(
+    browser: Any, seconds: float, against: Path | None = None
+) -> tuple[list[str], list[float]]:
+    """Sections 1 and 2; and the usable-after of the one page (a cold station). With
+    ``against`` (another checkout's root), that checkout's vehicle without the web and
+    with one page run in the same window, and both stations' costs are printed."""
     specs = [("web off (--no-web)", False), ("web on, no page", True), ("web on, 1 page", True)]
-    with (
-        tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
-        vehicles(Path(tmp), specs) as (off, idle, one),
-    ):
-        assert one.url is not None
+    other = [("against: web off", False), ("against: web on, 1 page", True)]
+    with contextlib.ExitStack() as stack:
+        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="bench-web-")))
+        (tmp / "this").mkdir()
+        off, idle, one = stack.enter_context(vehicles(tmp / "this", specs))
+        theirs: list[Vehicle] = []
+        if against is not None:
+            (tmp / "against").mkdir()
+            theirs = stack.enter_context(vehicles(tmp / "against", other, against))
+        everyone = [off, idle, one, *theirs]
         time.sleep(SETTLE_S)  # the stations have heard their vehicles, and stopped streams
+        assert one.url is not None
         page, usable_s = _open(browser, one.url)
-        for v in (off, idle, one):
+        pages = [page]
+        if theirs:
+            assert theirs[1].url is not None
+            pages.append(_open(browser, theirs[1].url)[0])
+        drawn = "() => window.rover.stateCount"
+        counts0 = [p.evaluate(drawn) for p in pages]
+        for v in everyone:
             v.start_window()
         page.wait_for_timeout(seconds * 1000)
-        for v in (off, idle, one):
+        for v in everyone:
             v.end_window()
+        rates = [(p.evaluate(drawn) - c) / seconds for p, c in zip(pages, counts0, strict=True)]
         lags: list[float] = page.evaluate("() => window.rover.lagMs")
         ages: list[float] = page.evaluate("() => window.rover.ageMs")
-        page.close()
-        rows = [(v, v.stop()) for v in (off, idle, one)]
+        for p in pages:
+            p.close()
+        rows = [(v, v.stop()) for v in everyone]
     base = off.cpu_share
     lines = [
-        f"1. the station's cost: three rover sitl at 1x at once, {seconds:g} s window ({_load()})",
+        f"1. the station's cost: {len(everyone)} rover sitl at 1x at once, {seconds:g} s "
+        f"window ({_load()})",
         *_loop_table(rows),
         f"  the station, no page:  {100 * (idle.cpu_share - base):+6.2f} % of a core "
         f"(vehicle x{idle.cpu_share / base:.3f}; target: next to nothing)",
         f"  the station, 1 page:   {100 * (one.cpu_share - base):+6.2f} % of a core "
         f"(vehicle x{one.cpu_share / base:.3f}; target: at most 3 %)",
+    ]
+    if theirs:
+        their_off, their_one = theirs
+        cost, their_cost = one.cpu_share - base, their_one.cpu_share - their_off.cpu_share
+        lines += [
+            f"  against, 1 page:       {100 * their_cost:+6.2f} % of a core "
+            f"(vehicle x{their_one.cpu_share / their_off.cpu_share:.3f})",
+            f"  1 page, this / against: x{cost / their_cost:.2f} "
+            f"({100 * (cost - their_cost):+.2f} % of a core)",
+        ]
+    lines += [
         _loop_ratio("1 page", rows[2][1], rows[0][1]),
+        f"  states drawn a second by the page: {rates[0]:.1f}"
+        + (f" (against's page: {rates[1]:.1f})" if theirs else ""),
         "2. freshness of the one page",
         f"  position lag vs SYSTEM_TIME: {_spread(lags[-100:])} (target 150 ms)",
         f"  position age since the station got it: {_spread(ages[-100:])}",
@@ -357,7 +402,15 @@ def ardupilot_lag(browser: Any, seconds: float) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.web", description=__doc__)
-    parser.add_argument("--seconds", type=float, default=20.0, help="each window (default 20)")
+    parser.add_argument(
+        "--seconds", type=float, default=20.0, help="section 4's window (default 20)"
+    )
+    parser.add_argument(
+        "--cost-seconds",
+        type=float,
+        default=COST_S,
+        help=f"section 1's window, the cost (default {COST_S:g})",
+    )
     parser.add_argument("--pages", type=int, default=20, help="pages at once (default 20)")
     parser.add_argument("--opens", type=int, default=3, help="cold page opens (default 3)")
     parser.add_argument("--ardupilot", action="store_true", help="also the lag on ArduPilot")
@@ -368,11 +421,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--against",
         type=Path,
         metavar="DIR",
-        help="also section 3 cold and warm, this checkout against the one at DIR, side by side",
+        help="also section 3 cold and warm, and section 1's cost, this checkout against the "
+        "one at DIR, side by side in one run",
     )
     args = parser.parse_args(argv)
-    if not args.seconds >= 2 or args.pages < 1 or args.opens < 0:
-        parser.error("--seconds must be at least 2, --pages at least 1, --opens at least 0")
+    if not (args.seconds >= 2 and args.cost_seconds >= 2) or args.pages < 1 or args.opens < 0:
+        parser.error(
+            "--seconds and --cost-seconds must be at least 2, --pages at least 1, "
+            "--opens at least 0"
+        )
+    against = None if args.against is None else args.against.resolve()
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -380,7 +438,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             usable: list[float] = []
             if "1" in args.sections or "2" in args.sections:
-                lines, usable = cost_and_freshness(browser, args.seconds)
+                lines, usable = cost_and_freshness(browser, args.cost_seconds, against)
                 print("\n".join(lines), flush=True)
             if "3" in args.sections:
                 usable += usable_after(browser, args.opens)
@@ -391,8 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     flush=True,
                 )
                 print(_marks_line(), flush=True)
-            if args.against is not None:
-                roots = {"against": args.against.resolve(), "this": None}
+            if against is not None and "3" in args.sections:
+                roots = {"against": against, "this": None}
                 print("\n".join(usable_against(browser, args.opens, roots)), flush=True)
             if "4" in args.sections:
                 print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
