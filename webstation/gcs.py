@@ -7,7 +7,7 @@ Theory of operation
 theirs (:class:`rover.client_shell.GcsLink`): one link URL, system ``system_id`` /
 component ``component_id`` (255/190 by default, QGroundControl's), every frame signed
 and unsigned or badly signed ones refused when given a signing key, and a GCS
-HEARTBEAT at 1 Hz on every channel.
+HEARTBEAT at 1 Hz on every channel. That link is ``gcs.link``, with its counters.
 
 What it knows and does is in sans-IO machines it drives, all fed every frame:
 
@@ -34,7 +34,8 @@ port on ArduPilot), so a ground station on another link keeps its own.
 
 The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
 request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
-earliest deadline of the machines and the heartbeat, or when data arrives. It does
+earliest deadline of the machines and the heartbeat, or when data arrives while a
+request waits (or before the vehicle is found): telemetry alone does not wake it. It does
 little per wake-up and never blocks, so the vehicle's control loop (when this runs in
 its process) keeps its rate. Time is ``time.monotonic()``, read here only.
 """
@@ -80,18 +81,20 @@ STREAM_PERIOD_S = 10.0
 IDLE_AFTER_S = 5.0
 #: How long a mission transfer waits for the one running before it is refused.
 TRANSFER_WAIT_S = 15.0
-#: The messages the page shows (MAVLink ids) and the rates it asks for them at. The
-#: heading is GLOBAL_POSITION_INT's (ATTITUDE would double the position's traffic).
+#: The messages the page shows (MAVLink ids) and the rates it asks for them at, no
+#: more: each costs the vehicle its building and sending and the station its decoding.
+#: The heading and the ground speed are GLOBAL_POSITION_INT's (ATTITUDE and VFR_HUD
+#: would double the position's traffic), the battery SYS_STATUS's (BATTERY_STATUS says
+#: the same of the first battery); DISTANCE_SENSOR comes once per sonar of the ring
+#: (each a message), so the radar is redrawn twice a second.
 MESSAGE_RATES_HZ: tuple[tuple[int, float], ...] = (
-    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map
+    (33, 10.0),  # GLOBAL_POSITION_INT: the rover on the map, its heading and speed
     (1, 2.0),  # SYS_STATUS: sensors' health, battery
     (24, 2.0),  # GPS_RAW_INT: fix, satellites
     (42, 2.0),  # MISSION_CURRENT
     (62, 2.0),  # NAV_CONTROLLER_OUTPUT: cross-track, distance to the waypoint
     (193, 2.0),  # EKF_STATUS_REPORT: the estimator's flags
-    (74, 4.0),  # VFR_HUD: speed
-    (132, 4.0),  # DISTANCE_SENSOR: the radar
-    (147, 1.0),  # BATTERY_STATUS
+    (132, 2.0),  # DISTANCE_SENSOR: the radar
     (2, 1.0),  # SYSTEM_TIME: the page's lag is measured against it
 )
 _REQUEST_MESSAGE = MavCmd.REQUEST_MESSAGE
@@ -136,7 +139,8 @@ class GroundStation:
         signing: Signing | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._link = GcsLink(
+        #: The link, and its counters (frames in and out, refused unsigned, failed sends).
+        self.link = GcsLink(
             url,
             self._on_frames,
             source_system=system_id,
@@ -174,7 +178,7 @@ class GroundStation:
 
     async def start(self) -> None:
         """Open the link (OSError naming the URL if it cannot) and start the loop task."""
-        await self._link.open()
+        await self.link.open()
         self._task = asyncio.get_running_loop().create_task(self._run(), name="webstation-gcs")
 
     async def close(self) -> None:
@@ -183,7 +187,7 @@ class GroundStation:
             task.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await task
-        await self._link.close()
+        await self.link.close()
         for _, future in self._waiters:
             if not future.done():
                 future.set_exception(ConnectionError("the ground station closed"))
@@ -191,18 +195,6 @@ class GroundStation:
 
     def now(self) -> float:
         return self._clock()
-
-    @property
-    def frames_in(self) -> int:
-        return self._link.frames_in
-
-    @property
-    def frames_out(self) -> int:
-        return self._link.frames_out
-
-    @property
-    def refused_unsigned(self) -> int:
-        return self._link.refused_unsigned
 
     def watch(self, watching: bool) -> None:
         """One more watcher (``True``: a page opened) or one fewer: the telemetry streams
@@ -359,7 +351,7 @@ class GroundStation:
                 self._step(now)
             except Exception:  # a machine's fault must not end the station
                 _log.exception("ground station step failed")
-            wake = [self._link.heartbeat_due_s, now + _MAX_WAKE_S]
+            wake = [self.link.heartbeat_due_s, now + _MAX_WAKE_S]
             if self.commands is not None:  # the vehicle heard: its streams' times
                 for due in (self._streams_due_s, self._idle_due_s):
                     if due is not None:
@@ -371,13 +363,16 @@ class GroundStation:
             delay_s = min(wake) - self._clock()
             self._wakeup.clear()
             if delay_s > 0:
+                # asyncio.timeout, not wait_for: 3.11's wait_for loses a cancel that comes
+                # with the wake-up (and close() then waits for ever).
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._wakeup.wait(), delay_s)
+                    async with asyncio.timeout(delay_s):
+                        await self._wakeup.wait()
             else:
                 await asyncio.sleep(0)
 
     def _step(self, now: float) -> None:
-        self._link.heartbeat(now)
+        self.link.heartbeat(now)
         sysid = self.view.sysid
         if sysid is not None and self.commands is None:
             self._found(sysid, now)
@@ -453,7 +448,7 @@ class GroundStation:
     # -- bytes ------------------------------------------------------------------------
 
     def _send(self, outgoing: Outgoing) -> None:
-        self._link.send(outgoing)
+        self.link.send(outgoing)
 
     def _on_frames(self, channel: str, frames: list[Frame], now: float) -> None:
         machines = self._machines()
@@ -463,7 +458,8 @@ class GroundStation:
                 machine.receive(frame, channel, now)
             for listener in self.listeners:
                 listener(frame)
-        self._wakeup.set()
+        if self._waiters or self.commands is None:
+            self._wakeup.set()  # a request may be answered, or the vehicle found
 
     def _on_up(self, channel: str) -> None:
         if self.commands is not None:  # a new link starts at the vehicle's own rates
