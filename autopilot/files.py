@@ -11,8 +11,9 @@ from __future__ import annotations
 import io
 import os
 import stat
+import tomllib
 from pathlib import Path
-from typing import Literal, TextIO
+from typing import Any, Literal, TextIO
 
 __all__ = [
     "LIMITS",
@@ -152,6 +153,18 @@ def read_text(path: Path | str, kind: FileKind, *, limit_bytes: int | None = Non
         raise FileLoadError(
             path, f"not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line})"
         ) from None
+
+
+def read_toml(
+    path: Path | str, kind: FileKind, *, limit_bytes: int | None = None
+) -> dict[str, Any]:
+    """The TOML table in ``path``; :class:`FileLoadError` when it cannot be read as text
+    or is not TOML (``"<path>: not valid TOML: <why>"``)."""
+    text = read_text(path, kind, limit_bytes=limit_bytes)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise FileLoadError(path, f"not valid TOML: {exc}") from None
 
 
 def open_text(path: Path | str, kind: FileKind, *, limit_bytes: int | None = None) -> TextIO:

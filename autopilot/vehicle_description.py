@@ -11,13 +11,12 @@ scenario loader (``sitl.scenario``) reads the shared tables with this module's r
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from autopilot.files import FileLoadError, read_text
+from autopilot.files import FileLoadError, read_toml
 from autopilot.mission import Mission, MissionError
 from autopilot.mission_files import read_mission_file
 from autopilot.parameters import ParameterError, default_store
@@ -312,13 +311,9 @@ def load_vehicle(path: Path) -> VehicleDescription:
     """Read and check a vehicle (or scenario) file; raise :class:`VehicleFileError`."""
     source = str(path)
     try:
-        text = read_text(path, "vehicle")
+        data = read_toml(path, "vehicle")
     except FileLoadError as exc:
         raise VehicleFileError(str(exc)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise VehicleFileError(f"{source}: not valid TOML: {exc}") from None
     return parse_vehicle(data, source, path.parent, path)
 
 

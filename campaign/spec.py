@@ -38,13 +38,13 @@ import hashlib
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
 from autopilot.files import FileLoadError, read_text
+from autopilot.files import read_toml as read_toml_file
 
 #: Scalars a sweep or set may hold.
 Scalar = bool | int | float | str
@@ -217,13 +217,9 @@ def read_toml(path: Path) -> dict[str, Any]:
     """A campaign or tune file's TOML table; :class:`CampaignError` (one line) when it
     cannot be read or is not TOML."""
     try:
-        text = read_text(path, "campaign")
+        return read_toml_file(path, "campaign")
     except FileLoadError as exc:
         raise CampaignError(str(exc)) from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML: {exc}") from None
 
 
 def load_campaign(path: Path) -> Campaign:
@@ -371,13 +367,9 @@ def _base_scenario(ref: str, base_dir: Path, fail: Any) -> BaseScenario:
             )
         path = known[ref]
     try:
-        text = read_text(path, "scenario")
+        data = read_toml_file(path, "scenario")
     except FileLoadError as exc:
         raise fail("[campaign] scenarios", str(exc)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise fail("[campaign] scenarios", f"{path}: not valid TOML: {exc}") from None
     mission = data.get("mission", {})
     file = mission.get("file") if isinstance(mission, dict) else None
     if not isinstance(file, str) or not file:

@@ -24,6 +24,7 @@ from autopilot.mavlink_enums import (
     MavSeverity,
     PositionTargetTypemask,
 )
+from autopilot.mission import GLOBAL_FRAMES
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.messages import (
     AutopilotVersion,
@@ -83,16 +84,6 @@ _INTERVAL_OFF_US = -1.0
 _NO_ACTION = -1
 
 # MAV_FRAME numbers.
-_GLOBAL_FRAMES = frozenset(
-    {
-        MavFrame.GLOBAL,
-        MavFrame.GLOBAL_RELATIVE_ALT,
-        MavFrame.GLOBAL_INT,
-        MavFrame.GLOBAL_RELATIVE_ALT_INT,
-        MavFrame.GLOBAL_TERRAIN_ALT,
-        MavFrame.GLOBAL_TERRAIN_ALT_INT,
-    }
-)
 _AMSL_FRAMES = frozenset({MavFrame.GLOBAL, MavFrame.GLOBAL_INT})
 _FRAME_LOCAL_NED = MavFrame.LOCAL_NED
 _FRAME_LOCAL_OFFSET_NED = MavFrame.LOCAL_OFFSET_NED
@@ -575,7 +566,7 @@ class CommandService:
 
     def handle_command_int(self, message: CommandInt, peer: Peer, now: float) -> None:
         location = None
-        if message.frame in _GLOBAL_FRAMES:
+        if message.frame in GLOBAL_FRAMES:
             amsl = message.frame in _AMSL_FRAMES and math.isfinite(message.z)
             location = _Location(
                 lat_deg=message.x / _DEG_E7,
@@ -817,7 +808,7 @@ def _yaw_fields(mask: int, yaw: float, yaw_rate: float) -> tuple[float | None, f
 
 
 def _global_target(message: SetPositionTargetGlobalInt) -> PositionTarget | None:
-    if message.coordinate_frame not in _GLOBAL_FRAMES:
+    if message.coordinate_frame not in GLOBAL_FRAMES:
         return None
     mask = message.type_mask
     use_position = _used(mask, _IGNORE_X, _IGNORE_Y)

@@ -31,13 +31,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from autopilot.files import FileLoadError, read_text
+from autopilot.files import FileLoadError, read_toml
 from autopilot.geodesy import GeoPoint
 from autopilot.mission import Mission
 from autopilot.vehicle_description import (
@@ -159,13 +158,9 @@ def load_scenario(path: Path) -> Scenario:
     """Read and check a scenario file; raise :class:`ScenarioError` on any problem."""
     source = str(path)
     try:
-        text = read_text(path, "scenario")
+        data = read_toml(path, "scenario")
     except FileLoadError as exc:
         raise ScenarioError(str(exc)) from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
     return parse_scenario(data, source, path.parent, path)
 
 

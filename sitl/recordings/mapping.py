@@ -10,7 +10,6 @@ Everything is checked here, so that a reader never meets a malformed mapping.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from autopilot.files import FileLoadError, read_text
+from autopilot.files import FileLoadError, read_toml
 from sitl.recordings import RecordingError
 
 MAPS_DIR = Path(__file__).with_name("maps")
@@ -99,11 +98,9 @@ def load_mapping(name_or_path: str) -> Mapping:
         names = ", ".join(known)
         raise RecordingError(f"no mapping file {name_or_path!r} and no bundled mapping ({names})")
     try:
-        data = tomllib.loads(read_text(path, "mapping", limit_bytes=MAX_MAPPING_BYTES))
+        data = read_toml(path, "mapping", limit_bytes=MAX_MAPPING_BYTES)
     except FileLoadError as exc:
         raise RecordingError(f"mapping {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RecordingError(f"{path}: not valid TOML: {exc}") from None
     return parse_mapping(data, name=name_or_path)
 
 
