@@ -55,8 +55,10 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from operator import itemgetter
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -70,10 +72,12 @@ from autopilot.magnetic import declination_rad
 from autopilot.messages import (
     GpsSample,
     ImuSample,
+    RangeSample,
     SensorSample,
     WheelSample,
-    is_finite,
+    imu_is_finite,
     usable_fix,
+    wheel_is_finite,
 )
 from autopilot.parameters import ParameterStore
 from autopilot.tracker import Pose2D
@@ -319,6 +323,13 @@ class Ekf:
         # variance they leave the compass (rad²; 0 until learned).
         self._compass_misses: deque[tuple[float, float]] = deque(maxlen=COMPASS_MISS_CHECKS)
         self._compass_floor_var = 0.0
+        #: Each kind of sample's handler, by the sample's class (one look-up per sample).
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            ImuSample: self.handle_imu,
+            WheelSample: self.handle_wheels,
+            GpsSample: self.handle_gps,
+            RangeSample: self._ignore,
+        }
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
         d0, d1, d2, d3, d4 = DEV_SIGMA_RAD
@@ -428,7 +439,10 @@ class Ekf:
         self.initialized = self.yaw_valid = self.position_valid = True
 
     def handle(self, sample: SensorSample) -> None:
-        if isinstance(sample, ImuSample):
+        handler = self._handlers.get(type(sample))
+        if handler is not None:
+            handler(sample)
+        elif isinstance(sample, ImuSample):  # a subclass of one of the kinds
             self.handle_imu(sample)
         elif isinstance(sample, WheelSample):
             self.handle_wheels(sample)
@@ -436,11 +450,14 @@ class Ekf:
             self.handle_gps(sample)
         # Range samples are for obstacle avoidance, not for the pose.
 
+    def _ignore(self, sample: SensorSample) -> None:
+        """A sample that says nothing of the pose (a range reading)."""
+
     # -- prediction -------------------------------------------------------------
 
     def handle_imu(self, s: ImuSample) -> None:
         # Every field, used or not: a sample with a broken field is not trusted at all.
-        if not is_finite(s):
+        if not imu_is_finite(s):
             self.rejected += 1
             return
         accel = s.accel_x_mps2
@@ -591,28 +608,38 @@ class Ekf:
         self._predict_covariance()
         cfg = self.config
         _, _, yaw0, v0, _, scale0, _ = self._state_head()
-        rows: list[tuple[str, list[tuple[int, float]], float, float]] = []
+        # The measurement rows in order: H's entries (row, column, value), each row's
+        # innovation and noise variance, and the rows of each kind of measurement.
+        entries: list[tuple[int, int, float]] = []
+        innovations: list[float] = []
+        variances: list[float] = []
+        kinds: dict[str, list[int]] = {}
         past: _Past | None = None
         if gps is not None:
             fix, gps_n, gps_e = gps
             past = self._state_at(fix.time_s - cfg.gps_delay_s)
             _, past_n, past_e, past_yaw, past_v = past
             pos_var = self._gps_var_m2()
-            rows.append(("pos", [(N, 1.0)], gps_n - past_n, pos_var))
-            rows.append(("pos", [(E, 1.0)], gps_e - past_e, pos_var))
+            # The position's rows come first (see _learn_gps_noise below).
+            entries += ((0, N, 1.0), (1, E, 1.0))
+            innovations += (gps_n - past_n, gps_e - past_e)
+            variances += (pos_var, pos_var)
+            kinds["pos"] = [0, 1]
             if fix.velocity_valid:
                 c, sn = math.cos(past_yaw), math.sin(past_yaw)
                 vel_var = cfg.gps_vel_noise_mps**2
-                rows.append(
-                    ("vel", [(YAW, -past_v * sn), (V, c)], fix.vel_n_mps - past_v * c, vel_var)
-                )
-                rows.append(
-                    ("vel", [(YAW, past_v * c), (V, sn)], fix.vel_e_mps - past_v * sn, vel_var)
-                )
+                entries += ((2, YAW, -past_v * sn), (2, V, c), (3, YAW, past_v * c), (3, V, sn))
+                innovations += (fix.vel_n_mps - past_v * c, fix.vel_e_mps - past_v * sn)
+                variances += (vel_var, vel_var)
+                kinds["vel"] = [2, 3]
         course = self._course_row
         if gps is not None and course is not None:
             self._course_row = None
-            rows.append(("course", [(YAW, 1.0)], wrap_pi(course[0] - yaw0), course[1] ** 2))
+            i = len(innovations)
+            entries.append((i, YAW, 1.0))
+            innovations.append(wrap_pi(course[0] - yaw0))
+            variances.append(course[1] ** 2)
+            kinds["course"] = [i]
         mag_yaw = self._mag_yaw()
         compass_row = False
         if (
@@ -629,15 +656,18 @@ class Ekf:
             c2, s2 = cy * cy - sy * sy, 2.0 * sy * cy
             predicted = yaw0 + d0 + d1 * cy + d2 * sy + d3 * c2 + d4 * s2
             slope = 1.0 - d1 * sy + d2 * cy - 2.0 * d3 * s2 + 2.0 * d4 * c2
-            entries = [
-                (YAW, slope),
-                (DEV0, 1.0),
-                (DEV1, cy),
-                (DEV2, sy),
-                (DEV3, c2),
-                (DEV4, s2),
-            ]
-            rows.append(("yaw", entries, wrap_pi(mag_yaw - predicted), cfg.yaw_noise_rad**2))
+            i = len(innovations)
+            entries += (
+                (i, YAW, slope),
+                (i, DEV0, 1.0),
+                (i, DEV1, cy),
+                (i, DEV2, sy),
+                (i, DEV3, c2),
+                (i, DEV4, s2),
+            )
+            innovations.append(wrap_pi(mag_yaw - predicted))
+            variances.append(cfg.yaw_noise_rad**2)
+            kinds["yaw"] = [i]
             compass_row = True
         still = self._wheels_still()
         wheel = self._wheel_speed()
@@ -648,36 +678,28 @@ class Ekf:
             # own scatter says (and no more than STILL_RATE_FLOOR_RADPS).
             mean = self._gyro_sum / count
             scatter = max(0.0, self._gyro_sq / count - mean * mean) / (count - 1)
-            variance = max(scatter, STILL_RATE_FLOOR_RADPS**2)
-            rows.append(("still", [(BIAS, 1.0)], mean - self._state_head()[BIAS], variance))
+            i = len(innovations)
+            entries.append((i, BIAS, 1.0))
+            innovations.append(mean - self._state_head()[BIAS])
+            variances.append(max(scatter, STILL_RATE_FLOOR_RADPS**2))
+            kinds["still"] = [i]
         self._gyro_sum = self._gyro_sq = 0.0
         self._gyro_n = 0
         if wheel is not None:
-            rows.append(
-                (
-                    "wheel",
-                    [(V, 1.0 + scale0), (SCALE, v0)],
-                    wheel - v0 * (1.0 + scale0),
-                    cfg.wheel_speed_noise_mps**2,
-                )
-            )
-        if not rows:
+            i = len(innovations)
+            entries += ((i, V, 1.0 + scale0), (i, SCALE, v0))
+            innovations.append(wheel - v0 * (1.0 + scale0))
+            variances.append(cfg.wheel_speed_noise_mps**2)
+            kinds["wheel"] = [i]
+        m = len(innovations)
+        if not m:
             return
-        m = len(rows)
         H = np.zeros((m, STATES))
-        y = np.empty(m)
+        for i, j, value in entries:
+            H[i, j] = value
+        y = np.array(innovations)
         R = np.zeros((m, m))
-        #: The rows of each kind of measurement.
-        kinds: dict[str, list[int]] = {}
-        for i, (kind, entries, innovation, variance) in enumerate(rows):
-            for j, value in entries:
-                H[i, j] = value
-            y[i] = innovation
-            R[i, i] = variance
-            if kind in kinds:
-                kinds[kind].append(i)
-            else:
-                kinds[kind] = [i]
+        R.flat[:: m + 1] = variances
         # diag(H P Hᵀ) (ndarray.sum's reduction) + diag(R): the innovation variances.
         hph = np.add.reduce((H @ self.P) * H, axis=1).tolist()
         gates = (
@@ -691,29 +713,37 @@ class Ekf:
         keep: list[int] = []
         ratios: dict[str, float] = {}
         y_list = y.tolist()
-        s_list = [hph[i] + rows[i][3] for i in range(m)]
-        pos_rows = kinds.get("pos", [])
+        s_list = [h + r for h, r in zip(hph, variances, strict=True)]
         gate_s = list(s_list)
-        # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
-        # learned: an RTK receiver's occasional decimetre jumps are not glitches.
-        widen = max(0.0, cfg.gps_pos_noise_m**2 - self._gps_var_m2())
-        for i in pos_rows:
-            gate_s[i] += widen
+        if gps is not None:
+            # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
+            # learned: an RTK receiver's occasional decimetre jumps are not glitches.
+            widen = max(0.0, cfg.gps_pos_noise_m**2 - self._gps_var_m2())
+            gate_s[0] += widen
+            gate_s[1] += widen
+        compass_rejected = self.compass_rejected
         for kind, gate in gates:
             idx = kinds.get(kind)
             if idx is None:
                 continue
             # Products, not powers, and no division by zero: a huge innovation or a
             # degenerate covariance gives inf or NaN (refused below), never an error.
-            spread = gate * gate * sum(map(gate_s.__getitem__, idx))
-            squares = sum([y_list[i] * y_list[i] for i in idx])
+            # A kind has one row or two (the sums as sum() would add them from 0).
+            if len(idx) == 2:
+                a, b = idx
+                spread = gate * gate * (gate_s[a] + gate_s[b])
+                squares = y_list[a] * y_list[a] + y_list[b] * y_list[b]
+            else:
+                (a,) = idx
+                spread = gate * gate * gate_s[a]
+                squares = y_list[a] * y_list[a]
             ratio = squares / spread if spread != 0.0 else math.inf
             if not math.isfinite(ratio):
                 self.rejected += 1
                 continue
             ratios[kind] = ratio
-            if ratio < 1.0 and not (kind == "yaw" and self.compass_rejected):
-                keep.extend(idx)
+            if ratio < 1.0 and not (kind == "yaw" and compass_rejected):
+                keep += idx
         if gps is not None:
             ratios.update(self._sequence_ratios(kinds, y_list, gate_s, ratios))
         # The fixes that settle dead reckoning or a reset (for a few EK3_TAU_OUTPUT
@@ -741,9 +771,7 @@ class Ekf:
                 self._judge_compass(now, ratios["yaw"])
         if gps is not None and past is not None:
             if ratios.get("pos", 1.0) < 1.0:
-                self._learn_gps_noise(
-                    [y_list[i] for i in pos_rows], [s_list[i] for i in pos_rows], pos_var
-                )
+                self._learn_gps_noise(y_list[:2], s_list[:2], pos_var)
                 self._gps_accepted(gps[0].time_s)
             else:
                 self._gps_rejected(gps[0].time_s, gps[1] - past[1], gps[2] - past[2])
@@ -911,7 +939,7 @@ class Ekf:
         return wrap_pi(math.atan2(-mag_y, mag_x) + self.config.declination_rad)
 
     def handle_wheels(self, s: WheelSample) -> None:
-        if not is_finite(s):
+        if not wheel_is_finite(s):
             self.rejected += 1
             return
         if self._wheel_ref is None or s.time_s < self._wheel_ref.time_s:

@@ -9,8 +9,10 @@ setpoints).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 from autopilot.records import fast_init
 
@@ -113,46 +115,80 @@ class BatterySample:
     remaining_pct: float | None
 
 
+def imu_is_finite(sample: ImuSample) -> bool:
+    """Every number in the IMU sample is finite (a sum is NaN or infinite if any term is).
+
+    NaN propagates and opposite infinities give NaN; terms so huge that their sum
+    overflows are refused too, which is safe (no sensor reports them). The same
+    holds for each kind's check below.
+    """
+    return math.isfinite(
+        sample.time_s
+        + sample.gyro_x_radps
+        + sample.gyro_y_radps
+        + sample.gyro_z_radps
+        + sample.accel_x_mps2
+        + sample.accel_y_mps2
+        + sample.accel_z_mps2
+        + sample.mag_x_ga
+        + sample.mag_y_ga
+        + sample.mag_z_ga
+    )
+
+
+def wheel_is_finite(sample: WheelSample) -> bool:
+    """Every number in the wheel sample is finite."""
+    return math.isfinite(sample.time_s + sample.left_m + sample.right_m)
+
+
+def range_is_finite(sample: RangeSample) -> bool:
+    """Every number in the range sample is finite."""
+    return math.isfinite(sample.time_s + sample.distance_m)
+
+
+def gps_is_finite(sample: GpsSample) -> bool:
+    """Every number in the GPS sample is finite."""
+    return math.isfinite(
+        sample.time_s
+        + sample.lat_deg
+        + sample.lon_deg
+        + sample.alt_m
+        + sample.vel_n_mps
+        + sample.vel_e_mps
+        + sample.hdop
+        + sample.h_acc_m
+    )
+
+
+#: Each kind's check, by the sample's class (the estimators call theirs directly).
+_FINITE: dict[type, Callable[[Any], bool]] = {
+    ImuSample: imu_is_finite,
+    WheelSample: wheel_is_finite,
+    RangeSample: range_is_finite,
+    GpsSample: gps_is_finite,
+}
+
+
 def is_finite(sample: SensorSample) -> bool:
-    """Every number in the sample is finite (a sum is NaN or infinite if any term is)."""
+    """Every number in the sample is finite (the check of its kind)."""
+    check = _FINITE.get(type(sample))
+    if check is not None:
+        return check(sample)
+    # A subclass of one of the kinds.
     if isinstance(sample, ImuSample):
-        total = (
-            sample.time_s
-            + sample.gyro_x_radps
-            + sample.gyro_y_radps
-            + sample.gyro_z_radps
-            + sample.accel_x_mps2
-            + sample.accel_y_mps2
-            + sample.accel_z_mps2
-            + sample.mag_x_ga
-            + sample.mag_y_ga
-            + sample.mag_z_ga
-        )
-    elif isinstance(sample, WheelSample):
-        total = sample.time_s + sample.left_m + sample.right_m
-    elif isinstance(sample, RangeSample):
-        total = sample.time_s + sample.distance_m
-    else:
-        total = (
-            sample.time_s
-            + sample.lat_deg
-            + sample.lon_deg
-            + sample.alt_m
-            + sample.vel_n_mps
-            + sample.vel_e_mps
-            + sample.hdop
-            + sample.h_acc_m
-        )
-    # NaN propagates and opposite infinities give NaN; terms so huge that their sum
-    # overflows are refused too, which is safe (no sensor reports them).
-    return math.isfinite(total)
+        return imu_is_finite(sample)
+    if isinstance(sample, WheelSample):
+        return wheel_is_finite(sample)
+    if isinstance(sample, RangeSample):
+        return range_is_finite(sample)
+    return gps_is_finite(sample)
 
 
 def usable_fix(fix: GpsSample) -> bool:
     """A 3D fix with finite numbers and a position on the Earth."""
     return (
         fix.fix_type >= GpsFixType.FIX_3D
-        and is_finite(fix)
+        and gps_is_finite(fix)
         and -90.0 <= fix.lat_deg <= 90.0
         and -180.0 <= fix.lon_deg <= 180.0
     )
