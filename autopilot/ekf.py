@@ -57,7 +57,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from operator import itemgetter
+from operator import add, itemgetter
 from typing import Any
 
 import numpy as np
@@ -384,10 +384,16 @@ class Ekf:
     def pose(self) -> Pose2D:
         """The output pose: the state plus the decaying correction offset."""
         pose = self._pose
-        if pose is None:
-            n, e, yaw, v = self._state_head()[:4]
-            pose = Pose2D(n_m=n + self._offset_n, e_m=e + self._offset_e, yaw_rad=yaw, speed_mps=v)
-            self._pose = pose
+        if pose is None:  # built once per change of the state (every IMU sample, each update)
+            head = self._head
+            if head is None:
+                head = self._state_head()
+            pose = self._pose = Pose2D(
+                n_m=head[N] + self._offset_n,
+                e_m=head[E] + self._offset_e,
+                yaw_rad=head[YAW],
+                speed_mps=head[V],
+            )
         return pose
 
     def gps_age_s(self, now: float) -> float:
@@ -701,7 +707,8 @@ class Ekf:
         R = np.zeros((m, m))
         R.flat[:: m + 1] = variances
         # diag(H P Hᵀ) (ndarray.sum's reduction) + diag(R): the innovation variances.
-        hph = np.add.reduce((H @ self.P) * H, axis=1).tolist()
+        # (ndarray.dot is BLAS's product as @ is, with less of numpy's overhead.)
+        hph = np.add.reduce(H.dot(self.P) * H, axis=1).tolist()
         gates = (
             ("pos", cfg.pos_gate),
             ("vel", cfg.vel_gate),
@@ -713,7 +720,7 @@ class Ekf:
         keep: list[int] = []
         ratios: dict[str, float] = {}
         y_list = y.tolist()
-        s_list = [h + r for h, r in zip(hph, variances, strict=True)]
+        s_list = list(map(add, hph, variances))
         gate_s = list(s_list)
         if gps is not None:
             # The gate stays as wide as EK3_POSNE_M_NSE makes it, whatever noise was
@@ -891,7 +898,7 @@ class Ekf:
         """One filterpy (Joseph form) update with residual y. With ``smooth`` the
         position correction goes to the output offset, so the output moves smoothly."""
         x = self._synced_x()
-        z = y + H @ x
+        z = y + H.dot(x)
         try:
             new_x, new_P = kf_update(x, self.P, z, R, H)
         except np.linalg.LinAlgError:

@@ -31,6 +31,7 @@ from autopilot.messages import (
     GpsFixType,
     GpsSample,
     ImuSample,
+    RangeSample,
     SensorSample,
     WheelCommand,
     WheelSample,
@@ -1067,3 +1068,69 @@ def test_a_steady_compass_leaves_the_heading_sure() -> None:
     ekf = Ekf(FRAME)
     feed(ekf, wandering_compass_drive(120.0, 0.0))
     assert math.degrees(math.sqrt(float(ekf.P[2, 2]))) < 2.0
+
+
+# -- dispatch and the output pose ----------------------------------------------------------
+
+
+def _drive_samples(kinds: dict[type[Any], type[Any]]) -> list[SensorSample]:
+    """Ten seconds straight north at 1 m/s, each sample of the class ``kinds`` maps its
+    own to (a subclass, say), with a range reading among them."""
+    out: list[SensorSample] = []
+    for k in range(501):
+        t = 0.02 * k
+        out.append(imu(t, yaw_rad=0.0, gyro_radps=0.001))
+        out.append(WheelSample(time_s=t, left_m=1.0 * t, right_m=1.0 * t))
+        out.append(RangeSample(time_s=t, sensor_id=0, distance_m=4.0, echo=True))
+        if k % 5 == 0:
+            out.append(gps(t, n_m=1.0 * t, vel_n_mps=1.0))
+    return [
+        kinds[type(s)](**{f.name: getattr(s, f.name) for f in dataclasses.fields(s)})
+        if type(s) in kinds
+        else s
+        for s in out
+    ]
+
+
+def test_a_subclass_of_a_sample_kind_is_handled_as_its_kind() -> None:
+    class LoggedImu(ImuSample):
+        __slots__ = ()
+
+    class LoggedWheels(WheelSample):
+        __slots__ = ()
+
+    class LoggedFix(GpsSample):
+        __slots__ = ()
+
+    plain, logged = Ekf(FRAME), Ekf(FRAME)
+    feed(plain, _drive_samples({}))
+    feed(
+        logged,
+        _drive_samples({ImuSample: LoggedImu, WheelSample: LoggedWheels, GpsSample: LoggedFix}),
+    )
+    assert plain.initialized and plain.updates > 40
+    assert logged.updates == plain.updates
+    assert logged.pose == plain.pose
+    assert np.array_equal(logged.x, plain.x) and np.array_equal(logged.P, plain.P)
+
+
+def test_range_readings_leave_the_estimate_alone() -> None:
+    with_ranges, without = Ekf(FRAME), Ekf(FRAME)
+    samples = _drive_samples({})
+    feed(with_ranges, samples)
+    feed(without, [s for s in samples if not isinstance(s, RangeSample)])
+    assert with_ranges.pose == without.pose and with_ranges.rejected == without.rejected == 0
+    assert np.array_equal(with_ranges.P, without.P)
+
+
+def test_the_pose_is_built_once_per_change_of_the_state() -> None:
+    ekf = Ekf(FRAME)
+    samples = _drive_samples({})
+    feed(ekf, samples[:-40])
+    pose = ekf.pose
+    assert ekf.pose is pose  # nothing moved: the same pose
+    ekf.handle(imu(samples[-40].time_s + 0.02))
+    moved = ekf.pose
+    assert moved is not pose and moved.n_m > pose.n_m
+    ekf.reset_pose(5.0, -3.0, 0.5)
+    assert (ekf.pose.n_m, ekf.pose.e_m, ekf.pose.yaw_rad) == (5.0, -3.0, 0.5)
