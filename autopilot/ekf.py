@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from operator import add, itemgetter
 from typing import Any
@@ -72,7 +72,6 @@ from autopilot.magnetic import declination_rad
 from autopilot.messages import (
     GpsSample,
     ImuSample,
-    RangeSample,
     SensorSample,
     WheelSample,
     imu_is_finite,
@@ -323,12 +322,12 @@ class Ekf:
         # variance they leave the compass (rad²; 0 until learned).
         self._compass_misses: deque[tuple[float, float]] = deque(maxlen=COMPASS_MISS_CHECKS)
         self._compass_floor_var = 0.0
-        #: Each kind of sample's handler, by the sample's class (one look-up per sample).
-        self._handlers: dict[type, Callable[[Any], None]] = {
+        #: The handler of each kind of sample the pose uses, by the sample's class: what
+        #: :meth:`handle` looks a sample up in, and a caller routing samples may too.
+        self.handlers: Mapping[type, Callable[[Any], None]] = {
             ImuSample: self.handle_imu,
             WheelSample: self.handle_wheels,
             GpsSample: self.handle_gps,
-            RangeSample: self._ignore,
         }
 
     def _initial_cov(self, pos_sigma_m: float) -> Matrix:
@@ -445,7 +444,7 @@ class Ekf:
         self.initialized = self.yaw_valid = self.position_valid = True
 
     def handle(self, sample: SensorSample) -> None:
-        handler = self._handlers.get(type(sample))
+        handler = self.handlers.get(type(sample))
         if handler is not None:
             handler(sample)
         elif isinstance(sample, ImuSample):  # a subclass of one of the kinds
@@ -455,9 +454,6 @@ class Ekf:
         elif isinstance(sample, GpsSample):
             self.handle_gps(sample)
         # Range samples are for obstacle avoidance, not for the pose.
-
-    def _ignore(self, sample: SensorSample) -> None:
-        """A sample that says nothing of the pose (a range reading)."""
 
     # -- prediction -------------------------------------------------------------
 

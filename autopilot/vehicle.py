@@ -91,9 +91,10 @@ caller. Nothing here reads a clock: ``now`` comes in with every call.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import Any
 
 from autopilot.avoidance import (
     Avoidance,
@@ -154,6 +155,8 @@ MANUAL_TIMEOUT_S = 3.0
 #: The EKF failsafe's count runs at this period (s) and fires at EKF_CHECK_COUNT.
 EKF_CHECK_PERIOD_S = 0.1
 EKF_CHECK_COUNT = 10
+#: The routes of an estimator that offers no handlers by sample class (see handle_samples).
+_NO_ROUTES: Mapping[type, Callable[[Any], None]] = {}
 #: Modes whose speed DO_CHANGE_SPEED changes (ArduPilot's set_desired_speed).
 SPEED_MODES = frozenset(
     {ModeNumber.AUTO, ModeNumber.RTL, ModeNumber.SMART_RTL, ModeNumber.CIRCLE, ModeNumber.GUIDED}
@@ -1052,12 +1055,19 @@ class Vehicle:
         # The newest finite time: -inf while there is none (NaN and ±inf never count).
         latest = -math.inf
         ranges: list[RangeSample] | None = None
-        handle = self.estimator.handle
+        estimator = self.estimator
+        handle = estimator.handle
+        # An estimator that offers its handlers by sample class is handed each sample
+        # straight (one look-up), not through its own handle.
+        routes: Mapping[type, Callable[[Any], None]] = getattr(estimator, "handlers", _NO_ROUTES)
         inf = math.inf
         any_sample = False
         for sample in samples:
             any_sample = True
-            if isinstance(sample, RangeSample):
+            route = routes.get(type(sample))
+            if route is not None:
+                route(sample)
+            elif isinstance(sample, RangeSample):
                 if ranges is None:
                     ranges = [sample]
                 else:

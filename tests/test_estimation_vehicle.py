@@ -353,3 +353,39 @@ def test_the_complementary_filter_drives_the_default_mission() -> None:
     assert isinstance(run.vehicle.estimator, ComplementaryPose)
     log = run.run()
     assert log.completed and log.collisions == 0
+
+
+def test_samples_of_a_subclass_reach_the_estimator_as_their_kind() -> None:
+    """The vehicle hands each sample straight to the EKF's handler for its class; one of
+    a subclass goes through the estimator's own ``handle`` and is fused the same."""
+
+    class LoggedImu(ImuSample):
+        __slots__ = ()
+
+    class LoggedFix(GpsSample):
+        __slots__ = ()
+
+    def logged(s: SensorSample) -> SensorSample:
+        fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+        if type(s) is ImuSample:
+            return LoggedImu(**fields)
+        if type(s) is GpsSample:
+            return LoggedFix(**fields)
+        return s
+
+    loop = ClosedLoop()
+    other = LockstepRun(SCENARIO).vehicle
+    for _ in range(200):
+        samples = loop.board.samples()
+        loop.vehicle.handle_samples(samples)
+        other.handle_samples([logged(s) for s in samples])
+        out = loop.vehicle.step(loop.now)
+        other.step(loop.now)
+        loop.board.apply(out.setpoint)
+        loop.board.advance(loop.dt)
+        loop.cycle += 1
+    est, logged_est = loop.ekf, other.estimator
+    assert isinstance(logged_est, Ekf)
+    assert est.initialized and est.updates > 10
+    assert (logged_est.updates, logged_est.rejected) == (est.updates, est.rejected)
+    assert logged_est.pose == est.pose
