@@ -34,9 +34,10 @@ it, and the campaign goes on.
 The LocalCluster is built with :data:`LOCAL_CONFIG`, which turns off or slows down
 what a campaign does not need (docs/campaigns.md lists the same settings for the
 workers of a ``--scheduler``): the workers' statistical profiler, the active memory
-manager (no result stays on the cluster), and the event-loop ticks, system monitors
-and memory monitors of every process, which woke each worker's event loop 60 times
-a second and took the GIL from the run in between. Work stealing stays: a task
+manager (no result stays on the cluster), glibc's memory trimming in the workers,
+and the event-loop ticks, system monitors and memory monitors of every process,
+which woke each worker's event loop 60 times a second and took the GIL from the run
+in between. Work stealing stays: a task
 queued on a worker behind a run stuck in C code is taken by an idle worker, instead
 of dying with the stuck one's worker and being counted against ``allowed-failures``.
 """
@@ -92,6 +93,14 @@ LOCAL_CONFIG: dict[str, Any] = {
     "distributed.worker.memory.monitor-interval": "250ms",
     # The LocalCluster's repr for notebooks, refreshed from the scheduler (Dask: 0.5 s).
     "distributed.deploy.cluster-repr-interval": "10s",
+    # Dask's worker environment without its MALLOC_TRIM_THRESHOLD_ of 64 KiB: glibc
+    # then hands freed memory back to the system so often that a run's short-lived
+    # arrays cost a worker about 6 % more CPU than the same run in a plain process.
+    "distributed.nanny.pre-spawn-environ": {
+        "OMP_NUM_THREADS": 1,
+        "MKL_NUM_THREADS": 1,
+        "OPENBLAS_NUM_THREADS": 1,
+    },
 }
 
 

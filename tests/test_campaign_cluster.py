@@ -402,3 +402,22 @@ def test_a_batch_whose_run_ends_its_worker_is_sent_again_run_by_run(tmp_path: Pa
     assert [r["status"] for r in rows] == ["failed", "failed", "ok", "ok"]
     assert rows[0]["error"].startswith("the run ended its worker every time it ran")
     assert rows[1]["error"].startswith("MemoryError")
+
+
+def _worker_environ(names: tuple[str, ...]) -> dict[str, str | None]:
+    return {name: os.environ.get(name) for name in names}
+
+
+@pytest.mark.slow
+def test_the_local_clusters_workers_run_without_dasks_malloc_trimming() -> None:
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_=65536 in its workers (about 6 % more
+    CPU a run); the LocalCluster's workers run without it, and with one BLAS thread."""
+    from campaign import client as dc
+
+    client, cluster = dc.connect(None, 1)
+    try:
+        seen = client.run(_worker_environ, ("MALLOC_TRIM_THRESHOLD_", "OMP_NUM_THREADS"))
+    finally:
+        client.close()
+        cluster.close()
+    assert list(seen.values()) == [{"MALLOC_TRIM_THRESHOLD_": None, "OMP_NUM_THREADS": "1"}]
