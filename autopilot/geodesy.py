@@ -15,6 +15,7 @@ that knows that, and hands out NED.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -42,6 +43,26 @@ class GeoPoint:
             raise ValueError(f"longitude {self.lon_deg} out of range [-180, 180]")
 
 
+@functools.lru_cache(maxsize=64)
+def _transformer(lat_deg: float, lon_deg: float, alt_m: float) -> Transformer:
+    """The geodetic → topocentric pipeline at an origin, kept for the process.
+
+    Kept, not built per frame, for a reason beyond its cost: a pyproj Transformer owns a
+    ``threading.local``, and on CPython 3.11 one freed by the cycle collector while
+    another thread is in ``sys._current_frames()`` (Dask's worker profiler calls it
+    every 10 ms) deadlocks the process; a frame is often freed with the vehicle's
+    cycles, its transformer never now.
+    """
+    from pyproj import Transformer
+
+    pipeline = (
+        "+proj=pipeline +step +proj=cart +ellps=WGS84 "
+        f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat_deg!r} "
+        f"+lon_0={lon_deg!r} +h_0={alt_m!r}"
+    )
+    return Transformer.from_pipeline(pipeline)
+
+
 @dataclass(frozen=True, slots=True)
 class LocalFrame:
     """A NED frame anchored at ``origin``.
@@ -56,15 +77,8 @@ class LocalFrame:
     _transformer: Transformer = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        from pyproj import Transformer
-
         o = self.origin
-        pipeline = (
-            "+proj=pipeline +step +proj=cart +ellps=WGS84 "
-            f"+step +proj=topocentric +ellps=WGS84 +lat_0={o.lat_deg!r} "
-            f"+lon_0={o.lon_deg!r} +h_0={o.alt_m!r}"
-        )
-        object.__setattr__(self, "_transformer", Transformer.from_pipeline(pipeline))
+        object.__setattr__(self, "_transformer", _transformer(o.lat_deg, o.lon_deg, o.alt_m))
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """North, east, down in metres of a geodetic point."""

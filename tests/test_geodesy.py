@@ -313,3 +313,28 @@ def test_wrap_pi_edges(a: float, want: float) -> None:
 def test_wrap_2pi_edges(a: float, want: float) -> None:
     assert wrap_2pi(a) == pytest.approx(want, abs=1e-12)
     assert 0.0 <= wrap_2pi(a) < TWO_PI
+
+
+def test_frames_at_one_origin_share_a_transformer_that_outlives_them() -> None:
+    """A frame in a reference cycle is freed by the cycle collector; its transformer
+    (which owns a ``threading.local``) is the process's, not freed with it (see
+    ``autopilot.geodesy._transformer``)."""
+    import gc
+    import weakref
+
+    origin = GeoPoint(lat_deg=40.95585, lon_deg=-76.8845, alt_m=140.0)
+
+    class Holder:
+        frame: LocalFrame
+
+    holder = Holder()
+    holder.frame = LocalFrame(origin)
+    holder.me = holder  # type: ignore[attr-defined]
+    transformer = weakref.ref(holder.frame._transformer)
+    gone = weakref.ref(holder)
+    del holder
+    gc.collect()
+    assert gone() is None
+    assert transformer() is LocalFrame(origin)._transformer
+    other = GeoPoint(lat_deg=41.0, lon_deg=-76.8845, alt_m=140.0)
+    assert LocalFrame(other)._transformer is not transformer()
