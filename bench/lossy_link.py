@@ -159,7 +159,7 @@ class RetryingPymavlink:
         started = time.perf_counter()
         send_count()
         last_sent: int | None = None  # None: the COUNT
-        last_resent = False
+        highest = -1  # the highest item asked for: a stale repeated request may come late
         tries = 1
         while True:
             msg = self._recv(
@@ -168,26 +168,26 @@ class RetryingPymavlink:
             if msg is None:
                 tries = self._retry(tries, f"upload after {last_sent}")
                 send_count() if last_sent is None else send_item(last_sent)
-                last_resent = last_sent == len(items) - 1
                 continue
             if msg.get_type() == "MISSION_ACK":
-                if msg.type != 0 and last_resent:
-                    # The last item's ACK was lost, and its repeat came after the upload
-                    # had ended, which the vehicle (as ArduPilot) answers with an error:
-                    # only the plan read back says whether the upload was taken.
+                if msg.type != 0 and highest == len(items) - 1:
+                    # The last item's ACK was lost, and a repeated item came after the
+                    # upload had ended, which the vehicle (as ArduPilot) answers with an
+                    # error: only the plan read back says whether the upload was taken.
                     _, got = self.download()
                     if _same(list(items), got):
                         return time.perf_counter() - started
                 if msg.type != 0:
                     raise TransferError(f"upload refused with MISSION_ACK {msg.type}")
-                if last_sent != len(items) - 1:
-                    raise TransferError(f"MISSION_ACK 0 after item {last_sent}")
+                if highest != len(items) - 1:
+                    raise TransferError(f"MISSION_ACK 0 with item {highest} the last asked for")
                 return time.perf_counter() - started
             if not 0 <= msg.seq < len(items):
                 raise TransferError(f"vehicle asked for item {msg.seq} of {len(items)}")
             if msg.seq != last_sent:
                 tries = 1  # progress: a new item asked for
             last_sent = msg.seq
+            highest = max(highest, msg.seq)
             send_item(msg.seq)
 
     def download(self) -> tuple[float, list[WireItem]]:

@@ -122,8 +122,11 @@ class Station:
         if self.recording:
             buf = message.get_msgbuf()
             version = 2 if buf and buf[0] == 0xFD else 1
+            # Stamped with the vehicle's own time (its last time stamp), not the estimate
+            # run on from the wall: a station that was not scheduled for a moment reads a
+            # backlog at once, and wall time would put it ahead by the stall x speedup.
             self.transcript.append(
-                {"t": round(self.now(), 3), "dir": "in", **_fields(message), "v": version}
+                {"t": round(self._sim_s, 3), "dir": "in", **_fields(message), "v": version}
             )
         return message
 
