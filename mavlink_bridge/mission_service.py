@@ -2,9 +2,11 @@
 
 :class:`MissionService` holds one validated :class:`~autopilot.mission.Mission` per plan
 type (mission, fence, rally) and replaces one only by a complete, validated list, stored
-first; :func:`item_from_wire`, :func:`item_to_wire` and :func:`as_ardupilot_sends` are
-the wire conversion. What it answers is in docs/mavlink.md; how uploads and downloads are
-driven and retried on a lossy link is in docs/architecture.md (the mission service).
+first; each replacement, "go to" item and MISSION_SET_CURRENT is emitted as an event
+(:mod:`mavlink_bridge.vehicle_events`). :func:`item_from_wire`, :func:`item_to_wire` and
+:func:`as_ardupilot_sends` are the wire conversion. What it answers is in
+docs/mavlink.md; how uploads and downloads are driven and retried on a lossy link is in
+docs/architecture.md (the mission service).
 """
 
 from __future__ import annotations
@@ -43,6 +45,13 @@ from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
 from mavlink_bridge.peer import Peer
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
+from mavlink_bridge.vehicle_events import (
+    EventLog,
+    EventSink,
+    GuidedTarget,
+    PlanCommitted,
+    SetCurrent,
+)
 
 __all__ = [
     "DOWNLOAD_ROUNDS",
@@ -83,10 +92,13 @@ DOWNLOAD_ROUNDS = 12
 MAX_FOLLOWED = 8
 #: The longest list stored per plan type; a longer upload gets ACK 4 NO_SPACE at once.
 MAX_ITEMS = 5000
+_MISSION = MavMissionType.MISSION
+_FENCE = MavMissionType.FENCE
+_RALLY = MavMissionType.RALLY
 #: MAV_MISSION_TYPE values stored: mission, fence, rally.
-PLAN_TYPES = (0, 1, 2)
+PLAN_TYPES = (_MISSION, _FENCE, _RALLY)
 _MISSION_TYPE_ALL = MavMissionType.ALL
-_PLAN_NAMES = {0: "Mission", 1: "Fence", 2: "Rally"}
+_PLAN_NAMES: dict[int, str] = {_MISSION: "Mission", _FENCE: "Fence", _RALLY: "Rally"}
 
 #: ArduPilot's warnings for the legacy float forms, once per upload and per download.
 ITEM_WARNING = "got MISSION_ITEM; GCS should send MISSION_ITEM_INT"
@@ -331,27 +343,27 @@ def as_ardupilot_sends(item: MissionItem, mission_type: int) -> MissionItem:
 
 def _as_sent(item: MissionItem, mission_type: int) -> tuple[int, bool, float]:
     """The frame, autocontinue and z :func:`as_ardupilot_sends` gives ``item``."""
-    if mission_type == 1:
+    if mission_type == _FENCE:
         return MavFrame.GLOBAL, False, 0.0
     frame = _FRAME_SENT.get(item.frame, item.frame)
     if item.frame == MavFrame.MISSION and item.x == 0.0 and item.y == 0.0:
         frame = MavFrame.GLOBAL
-    return frame, mission_type == 0, item.z
+    return frame, mission_type == _MISSION, item.z
 
 
 def _check_plan_item(mission_type: int, item: MissionItem, seq: int) -> None:
     """ArduPilot's checks of one fence or rally item as it comes: its command
     (UNSUPPORTED otherwise), a global frame (UNSUPPORTED_FRAME), a rally altitude it can
     store (INVALID_PARAM7)."""
-    if mission_type == 0:
+    if mission_type == _MISSION:
         return
-    allowed = _FENCE_COMMANDS if mission_type == 1 else frozenset({_RALLY_COMMAND})
+    allowed = _FENCE_COMMANDS if mission_type == _FENCE else frozenset({_RALLY_COMMAND})
     name = _PLAN_NAMES[mission_type].lower()
     if item.command not in allowed:
         raise MissionError(f"command {item.command} is not a {name} item", seq, "command")
     if item.frame not in GLOBAL_FRAMES:
         raise MissionError(f"{name} item needs a global frame, not {item.frame}", seq, "frame")
-    if mission_type == 2 and not abs(item.z) <= _RALLY_ALT_MAX_M:
+    if mission_type == _RALLY and not abs(item.z) <= _RALLY_ALT_MAX_M:
         raise MissionError(f"altitude {item.z:g} out of range", seq, "z")
 
 
@@ -378,9 +390,9 @@ def _result_for(error: MissionError, mission_type: int = 0) -> int:
     field = error.field
     if field == "frame":
         return MissionResult.UNSUPPORTED_FRAME
-    if mission_type in (1, 2) and field == "command":
+    if mission_type in (_FENCE, _RALLY) and field == "command":
         return MissionResult.UNSUPPORTED
-    if mission_type == 1:
+    if mission_type == _FENCE:
         return MissionResult.ERROR
     if field in _BY_FIELD:
         return _BY_FIELD[field]
@@ -439,7 +451,10 @@ class MissionService:
     list of a plan type beyond what every list must satisfy (the vehicle's fence
     geometry, say) and raise :class:`MissionError` to refuse it. The runner sets
     ``current_seq`` (an int, or a callable such as ``lambda: executor.current_seq``)
-    to the active mission item.
+    to the active mission item. ``emit`` receives, as they happen, a :class:`PlanCommitted`
+    for every plan replaced (once stored), a :class:`GuidedTarget` for every "go to"
+    item taken and a :class:`SetCurrent` for every MISSION_SET_CURRENT (default:
+    :attr:`kept`, read by the ``take_*`` methods).
     """
 
     #: The messages :meth:`receive` acts on (a runner may pass only these).
@@ -455,6 +470,7 @@ class MissionService:
         validators: dict[int, Callable[[Mission], None]] | None = None,
         texts: StatusTextSender | None = None,
         max_items: int = MAX_ITEMS,
+        emit: EventSink | None = None,
     ) -> None:
         if not 1 <= system_id <= 255 or not 0 <= component_id <= 255:
             raise ValueError(f"bad ids {system_id}/{component_id}")
@@ -480,9 +496,9 @@ class MissionService:
         self._warned_request: set[int] = set()  # plan types REQUEST_WARNING was sent for
         self._followed: dict[tuple[Peer, int], _Download] = {}
         self._round_trips: dict[str, _RoundTrip] = {}
-        self._committed: list[int] = []
-        self._guided: list[MissionItem] = []
-        self._set_current: list[int] = []
+        #: The events emitted while no other sink was given.
+        self.kept = EventLog()
+        self.emit: EventSink = emit or self.kept
         self._uploads = 0
         self._rejected = 0
         self._cancelled = 0
@@ -505,20 +521,19 @@ class MissionService:
             raise ValueError(f"unknown plan type {mission_type}")
         return self._missions[mission_type]
 
-    def take_committed(self) -> list[int]:
-        """Plan types replaced (and stored) since the last call, each once: use them."""
-        committed, self._committed = self._committed, []
-        return committed
+    # Readers of the events :attr:`kept` (none are kept when another sink was given).
+
+    def take_committed(self) -> list[MavMissionType]:
+        """Plan types replaced (and stored) since the last call, each once."""
+        return list(dict.fromkeys(event.mission_type for event in self.kept.take(PlanCommitted)))
 
     def take_guided_targets(self) -> list[MissionItem]:
         """ "Go to location" items (MISSION_ITEM current=2) since the last call, in order."""
-        targets, self._guided = self._guided, []
-        return targets
+        return [event.item for event in self.kept.take(GuidedTarget)]
 
     def take_set_current(self) -> list[int]:
         """Seqs asked for by MISSION_SET_CURRENT since the last call; the vehicle decides."""
-        seqs, self._set_current = self._set_current, []
-        return seqs
+        return [event.seq for event in self.kept.take(SetCurrent)]
 
     @property
     def uploading(self) -> bool:
@@ -589,9 +604,9 @@ class MissionService:
         elif isinstance(message, MissionAck):
             self.handle_mission_ack(message, peer)
         elif isinstance(message, MissionClearAll):
-            self.handle_mission_clear_all(message, peer)
+            self.handle_mission_clear_all(message, peer, now)
         elif isinstance(message, MissionSetCurrent):
-            self._set_current.append(message.seq)
+            self.emit(SetCurrent(seq=message.seq), now)
         else:
             self._unsupported += 1
             self._ack(peer, MissionResult.UNSUPPORTED, message.mission_type)
@@ -620,7 +635,7 @@ class MissionService:
         if message.count == 0:
             self._upload = None
             if self._stored(mission_type, Mission(), peer):
-                self._commit(mission_type, Mission(), peer)
+                self._commit(mission_type, Mission(), peer, now)
             return
         upload = _Upload(
             peer=peer,
@@ -638,7 +653,7 @@ class MissionService:
         self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer, now: float
     ) -> None:
         if message.current == _CURRENT_GUIDED:
-            self._guided_goto(message, peer)
+            self._guided_goto(message, peer, now)
             return
         upload = self._upload
         if upload is None or message.mission_type != upload.mission_type:
@@ -698,7 +713,7 @@ class MissionService:
             self._reject(upload, error)
             return
         if self._stored(upload.mission_type, mission, upload.peer):
-            self._commit(upload.mission_type, mission, upload.peer)
+            self._commit(upload.mission_type, mission, upload.peer, now)
 
     def handle_mission_request(
         self, message: MissionRequestInt | MissionRequest, peer: Peer, now: float
@@ -781,7 +796,7 @@ class MissionService:
             self._cancelled += 1
             self._upload = None
 
-    def handle_mission_clear_all(self, message: MissionClearAll, peer: Peer) -> None:
+    def handle_mission_clear_all(self, message: MissionClearAll, peer: Peer, now: float) -> None:
         mission_type = message.mission_type
         if mission_type == _MISSION_TYPE_ALL:
             cleared: tuple[int, ...] = PLAN_TYPES
@@ -804,13 +819,15 @@ class MissionService:
             # cleared so far cleared (stored so) and the rest as they were.
             if not self._stored(t, Mission(), peer, mission_type):
                 return
-            self._store(t, Mission())
+            self._store(t, Mission(), now)
         self._clears += 1
         self._ack(peer, MissionResult.ACCEPTED, mission_type)
 
     # -- helpers --------------------------------------------------------------------
 
-    def _guided_goto(self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer) -> None:
+    def _guided_goto(
+        self, message: MissionItemIntMsg | MissionItemMsg, peer: Peer, now: float
+    ) -> None:
         try:
             item = item_from_wire(message)
             if item.frame not in GLOBAL_FRAMES:
@@ -823,12 +840,12 @@ class MissionService:
             self._warn(f"Go to refused: {error.detail}", peer)
             return
         self._guided_count += 1
-        self._guided.append(item)
         self._ack(peer, MissionResult.ACCEPTED, message.mission_type)
+        self.emit(GuidedTarget(item=item), now)
 
     def _download_count(self, mission_type: int) -> int:
         count = len(self._missions[mission_type])
-        if mission_type == 0 and self._home is not None:
+        if mission_type == _MISSION and self._home is not None:
             return max(count, 1)  # ArduPilot: the mission always has its home slot
         return count
 
@@ -882,7 +899,7 @@ class MissionService:
         return upload is not None and upload.mission_type == mission_type
 
     def _send_item(self, peer: Peer, mission_type: int, seq: int, *, legacy: bool) -> None:
-        if mission_type == 0 and seq == 0 and self._home is not None:
+        if mission_type == _MISSION and seq == 0 and self._home is not None:
             item = self._home()
         else:
             item = self._missions[mission_type].items[seq]
@@ -895,7 +912,7 @@ class MissionService:
             frame=frame,
             command=item.command,
             # ArduPilot compares the item's command number with the active item's seq.
-            current=int(mission_type == 0 and item.command == self._current_seq()),
+            current=int(mission_type == _MISSION and item.command == self._current_seq()),
             autocontinue=int(autocontinue),
             param1=item.param1,
             param2=item.param2,
@@ -970,17 +987,17 @@ class MissionService:
             return False
         return True
 
-    def _commit(self, mission_type: int, mission: Mission, peer: Peer) -> None:
+    def _commit(self, mission_type: int, mission: Mission, peer: Peer, now: float) -> None:
         self._uploads += 1
-        self._store(mission_type, mission)
+        self._store(mission_type, mission, now)
         self._ack(peer, MissionResult.ACCEPTED, mission_type)
 
-    def _store(self, mission_type: int, mission: Mission) -> None:
+    def _store(self, mission_type: int, mission: Mission, now: float) -> None:
+        """Put a stored plan in use, and tell the vehicle."""
         self._missions[mission_type] = mission
         for key in [key for key in self._followed if key[1] == mission_type]:
             del self._followed[key]  # the list it was reading is gone
-        if mission_type not in self._committed:
-            self._committed.append(mission_type)
+        self.emit(PlanCommitted(mission_type=MavMissionType(mission_type), plan=mission), now)
 
     def _ack(self, peer: Peer, result: int, mission_type: int) -> None:
         ack = MissionAck(

@@ -2,8 +2,10 @@
 
 :class:`ParamService` answers PARAM_REQUEST_LIST (paced per link), PARAM_REQUEST_READ and
 PARAM_SET (stored before it is echoed, to every link); the store owns the values and
-checks every set. Its invariants, the float32 rounding of a set and the storage order
-are in docs/architecture.md (the parameter service).
+checks every set, and a set that changes a value is emitted as a
+:class:`~mavlink_bridge.vehicle_events.ParamsChanged` event. Its invariants, the float32
+rounding of a set and the storage order are in docs/architecture.md (the parameter
+service).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from mavlink_bridge.messages import (
 )
 from mavlink_bridge.service import Outgoing, addressed_to_us
 from mavlink_bridge.statustext import StatusTextSender
+from mavlink_bridge.vehicle_events import EventLog, EventSink, ParamsChanged
 
 __all__ = ["MAV_PARAM_TYPE", "ParamService", "ParamStats"]
 
@@ -100,6 +103,8 @@ class ParamService:
 
     ``burst`` PARAM_VALUEs at most per ``interval_s`` seconds on each link while a list
     is being sent. The store's list of parameters must not change afterwards.
+    ``emit`` receives a :class:`ParamsChanged` for every set that changed a value, once
+    it is stored (default: :attr:`kept`, read by :meth:`take_changed`).
     """
 
     #: The messages :meth:`receive` acts on (a runner may pass only these).
@@ -118,6 +123,7 @@ class ParamService:
         burst: int = 10,
         interval_s: float = 0.01,
         texts: StatusTextSender | None = None,
+        emit: EventSink | None = None,
     ) -> None:
         specs = store.specs
         if not specs:
@@ -144,7 +150,9 @@ class ParamService:
         self._texts = texts or StatusTextSender()
         self._outbox: list[Outgoing] = []
         self._streams: dict[str, _Stream] = {}
-        self._changed = False
+        #: The events emitted while no other sink was given.
+        self.kept = EventLog()
+        self.emit: EventSink = emit or self.kept
         #: Makes the store durable (the vehicle's storage port), or raises StorageError;
         #: None: nothing is stored (a vehicle without a state directory).
         self.persist: Callable[[ParameterStore], None] | None = None
@@ -173,9 +181,9 @@ class ParamService:
         )
 
     def take_changed(self) -> bool:
-        """True if a PARAM_SET changed (and stored) a value since the last call."""
-        changed, self._changed = self._changed, False
-        return changed
+        """True if a PARAM_SET changed (and stored) a value since the last call (of the
+        events :attr:`kept`: none when another sink was given)."""
+        return bool(self.kept.take(ParamsChanged))
 
     # -- the Service protocol -------------------------------------------------------
 
@@ -190,7 +198,7 @@ class ParamService:
         elif isinstance(message, ParamSet) and self._for_us(
             message.target_system, message.target_component
         ):
-            self.handle_param_set(message, link)
+            self.handle_param_set(message, link, now)
 
     def messages_to_send(self, now: float) -> list[Outgoing]:
         out, self._outbox = self._outbox, []
@@ -238,7 +246,7 @@ class ParamService:
         self._reads += 1
         self._outbox.append(Outgoing(message=self._param_value(index), to=link))
 
-    def handle_param_set(self, message: ParamSet, link: str) -> None:
+    def handle_param_set(self, message: ParamSet, link: str, now: float) -> None:
         name = message.param_id.split("\x00", 1)[0]
         index = self._index.get(name)
         if index is None:
@@ -246,6 +254,7 @@ class ParamService:
             self._warn(f"Unknown parameter {name}", link)
             return
         before = self._store[name]
+        changed = False
         try:
             stored = self._store.coerce(name, _typed_value(message.param_value))
         except ParameterError as error:
@@ -253,25 +262,26 @@ class ParamService:
             self._warn(str(error), link)
         else:
             self._sets += 1
-            if stored != before:
-                self._commit(name, stored, before, link)
+            changed = stored != before and self._commit(name, stored, before, link)
         self._outbox.append(Outgoing(message=self._param_value(index), to=None))
+        if changed:
+            self.emit(ParamsChanged(names=(name,)), now)
 
-    def _commit(self, name: str, value: float, before: float, link: str) -> None:
+    def _commit(self, name: str, value: float, before: float, link: str) -> bool:
         """Store ``value`` (checked) and make it durable; on a storage failure put
-        ``before`` back, so that the echo and memory say what a restart would load."""
+        ``before`` back, so that the echo and memory say what a restart would load, and
+        say False."""
         self._store.set(name, value)
         if self.persist is None:
-            self._changed = True
-            return
+            return True
         try:
             self.persist(self._store)
         except StorageError as error:
             self._store.set(name, before)
             self._storage_failed += 1
             self._warn(f"{name} not stored: {error}", link, MavSeverity.ERROR)
-            return
-        self._changed = True
+            return False
+        return True
 
     # -- helpers --------------------------------------------------------------------
 

@@ -11,10 +11,15 @@ here:
 
 - commands reach the vehicle through :class:`VehicleCommands`, the command service's
   :class:`~mavlink_bridge.command_service.CommandTarget` over the vehicle (geodetic
-  positions become NED metres here, refusals become MAV_RESULT codes and texts);
-- a committed mission becomes the vehicle's mission, a committed fence its fence
+  positions become NED metres here, refusals become MAV_RESULT codes and texts): a
+  command's ACK carries the vehicle's answer, so the call is synchronous;
+- what the parameter and mission services accept comes as events
+  (:mod:`mavlink_bridge.vehicle_events`) to :meth:`VehicleNode.apply`, the one place
+  they change the vehicle, as they happen: a stored parameter change is applied at
+  once, a committed mission becomes the vehicle's mission, a committed fence its fence
   (checked before the final ACK through the mission service's validator, so a fence
-  the vehicle cannot use is refused on the wire, not accepted and then ignored);
+  the vehicle cannot use is refused on the wire, not accepted and then ignored), a
+  "go to" item and MISSION_SET_CURRENT go where the matching commands go;
 - every cycle the vehicle's state becomes the heartbeat's identity state and the
   telemetry snapshot (built only in the cycles a message needs it, and before a frame
   can change the vehicle, so it always says what the cycle left; the
@@ -37,11 +42,15 @@ here:
   drops every packet of such a sender, reads included
   (except RADIO_STATUS); this vehicle lets other stations watch.
 
-Replies leave in a fixed order: command ACKs first (a REQUEST_MESSAGE's ACK must come
-before the message), then the mission and parameter protocols, telemetry, heartbeat,
-and the node's own texts. The heartbeat's identity state is refreshed before every
-batch, so a mode change or an arming made by a command is announced in the same
-batch as its ACK (QGroundControl watches for it for about 1.3 s).
+Replies leave in a fixed order (the services' order in the node): the node's own
+texts and MISSION_ITEM_REACHEDs, then command ACKs, the mission and parameter protocols,
+logs, FTP, telemetry and the heartbeat. The order is inherent, not incidental: a
+command is answered after the vehicle has acted, so what it asked for or caused is
+queued by then in a service drained after the command service (REQUEST_MESSAGE's
+message and DO_SET_MISSION_CURRENT's MISSION_CURRENT in telemetry, a mode change's
+HEARTBEAT), and must leave after the ACK. The heartbeat's identity state is refreshed
+before every batch, so a mode change or an arming made by a command is announced in
+the same batch as its ACK (QGroundControl watches for it for about 1.3 s).
 
 The protocol services (commands, missions, parameters, logs, FTP) have something to
 send only after a frame, a timer, a link or storage change or a change of arming, or
@@ -70,11 +79,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import assert_never
 
 from autopilot.estimator import PoseEstimator
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint
-from autopilot.mavlink_enums import MavResult
+from autopilot.mavlink_enums import MavMissionType, MavResult
 from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import Mission, MissionError, check_speeds
 from autopilot.modes import ManualInput, ModeNumber, ModeRefusedError
@@ -117,6 +127,13 @@ from mavlink_bridge.telemetry_service import (
     TelemetrySnapshot,
 )
 from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
+from mavlink_bridge.vehicle_events import (
+    GuidedTarget,
+    ParamsChanged,
+    PlanCommitted,
+    SetCurrent,
+    VehicleEvent,
+)
 
 MAV_RESULT_ACCEPTED = MavResult.ACCEPTED
 MAV_RESULT_DENIED = MavResult.DENIED
@@ -167,15 +184,19 @@ class VehicleNode:
         self._texts = StatusTextSender()
         self.heartbeat = HeartbeatService(self._identity_state(), now)
         self.params_service = ParamService(
-            vehicle.params, system_id, self.component_id, texts=self._texts
+            vehicle.params, system_id, self.component_id, texts=self._texts, emit=self.apply
         )
         self.missions = MissionService(
             system_id,
             self.component_id,
             missions=stored,
             home=lambda: vehicle.home_item,
-            validators={0: self._check_mission, 1: self._check_fence},
+            validators={
+                MavMissionType.MISSION: self._check_mission,
+                MavMissionType.FENCE: self._check_fence,
+            },
             texts=self._texts,
+            emit=self.apply,
         )
         self.missions.current_seq = lambda: vehicle.mission_current_seq
         self.telemetry = TelemetryService(
@@ -208,6 +229,8 @@ class VehicleNode:
         self._storage: StoragePort | None = None
         self._reboot = False
         self._announced: tuple[ModeNumber, bool, bool, bool] | None = None
+        # The order replies leave in, and it matters (see the module doc): the command
+        # service before every service a command's effect is queued in.
         self._service_tuple = (
             self.commands,
             self.missions,
@@ -231,11 +254,13 @@ class VehicleNode:
                 self._routes[kind] = (*self._routes.get(kind, ()), service)
         # FTP is the FTP service's alone (the parameter service would NAK it).
         self._routes[FileTransferProtocol] = (self.ftp,)
-        if stored.get(0):
-            vehicle.set_mission(stored[0])
-        if stored.get(1):
+        mission = stored.get(MavMissionType.MISSION)
+        if mission:
+            vehicle.set_mission(mission)
+        fence = stored.get(MavMissionType.FENCE)
+        if fence:
             try:
-                vehicle.set_fence(stored[1])
+                vehicle.set_fence(fence)
             except MissionError as exc:
                 self.announce_error(f"Stored fence not used: {exc}")
 
@@ -345,8 +370,6 @@ class VehicleNode:
             self.vehicle.note_gcs_heartbeat(frame.src_system, now)
         for service in services:
             service.receive(frame, link, now)
-        if services[0] is self.params_service or services[0] is self.missions:
-            self._apply_protocol_results(now)
 
     def handle_manual_control(self, frame: Frame, message: ManualControl, now: float) -> None:
         """The sticks, as ArduPilot Rover reads MANUAL_CONTROL: ``y`` steering, ``z``
@@ -455,24 +478,31 @@ class VehicleNode:
         # The estimator is as the cycle left it (see capture), so its health is too.
         return self._snapshots.snapshot(self.vehicle, output, self._cycle_home, self._cycle_now_s)
 
-    def _apply_protocol_results(self, now: float) -> None:
+    # -- what the services tell the vehicle ---------------------------------------------
+
+    def apply(self, event: VehicleEvent, now: float) -> None:
+        """Make the vehicle take ``event`` (the services' sink: called as it happens)."""
         vehicle = self.vehicle
-        if self.params_service.take_changed():
-            vehicle.apply_params(now)
-        for mission_type in self.missions.take_committed():
-            plan = self.missions.current(mission_type)
-            if mission_type == 0:
+        match event:
+            case ParamsChanged():
+                vehicle.apply_params(now)
+            case PlanCommitted(mission_type=MavMissionType.MISSION, plan=plan):
                 vehicle.set_mission(plan)
-            elif mission_type == 1:
+            case PlanCommitted(mission_type=MavMissionType.FENCE, plan=plan):
                 vehicle.set_fence(plan)  # checked by _check_fence before the ACK
-        for item in self.missions.take_guided_targets():
-            outcome = self._target.reposition(item.x, item.y, None, now)
-            if outcome.text:
-                self._say(Severity(outcome.severity), outcome.text)
-        for seq in self.missions.take_set_current():
-            outcome = self._target.set_mission_current(seq, now)
-            if outcome.text:
-                self._say(Severity(outcome.severity), outcome.text)
+            case PlanCommitted():
+                pass  # rally points are stored and served; the vehicle has no use for them
+            case GuidedTarget():
+                self._tell(self._target.reposition(event.lat_deg, event.lon_deg, None, now))
+            case SetCurrent(seq=seq):
+                self._tell(self._target.set_mission_current(seq, now))
+            case _:
+                assert_never(event)
+
+    def _tell(self, outcome: Outcome) -> None:
+        """The text of an outcome no ACK carries (a "go to" item's, MISSION_SET_CURRENT's)."""
+        if outcome.text:
+            self._say(Severity(outcome.severity), outcome.text)
 
     # -- helpers ----------------------------------------------------------------------
 
@@ -651,7 +681,9 @@ class VehicleCommands:
         except StorageError as error:
             node.params.update(before)  # what a restart would load
             return _storage_failed("Parameters", error)
-        self._vehicle.apply_params(now)
+        after = node.params.as_dict()
+        changed = tuple(name for name, value in after.items() if before.get(name) != value)
+        node.apply(ParamsChanged(names=changed), now)
         return Outcome(
             result=MAV_RESULT_ACCEPTED, text="All parameters reset", severity=Severity.INFO
         )
