@@ -256,6 +256,29 @@ def test_events_are_applied_in_the_order_they_happened() -> None:
     assert node.vehicle.mission_current_seq == 5
 
 
+def test_a_go_to_item_is_the_vehicles_guided_target_at_once() -> None:
+    node = node_at()
+    goto = item_to_wire(
+        MissionItem(
+            command=MavCmd.NAV_WAYPOINT,
+            frame=MavFrame.GLOBAL_RELATIVE_ALT,
+            x=ORIGIN.lat_deg + 9e-5,
+            y=ORIGIN.lon_deg,
+        ),
+        seq=0,
+        mission_type=0,
+        current=False,
+        target_system=1,
+        target_component=1,
+    )
+    replies = deliver(node, [replace(goto, current=2)], 1.0)
+    assert accepted(replies, 0)
+    assert node.vehicle.mode == ModeNumber.GUIDED
+    target = node.vehicle.guided_target_ne_m
+    assert target is not None
+    assert target[0] == pytest.approx(10.0, abs=0.1) and target[1] == pytest.approx(0.0, abs=0.01)
+
+
 def test_one_clear_of_every_plan_clears_the_vehicles_mission_and_fence() -> None:
     node = node_at()
     deliver(node, [*upload_frames(square_fence(), 1), *upload_frames(waypoints(2), 0)], 1.0)
