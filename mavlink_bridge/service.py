@@ -16,7 +16,9 @@ Each service declares the message types it handles (``HANDLES``), so that a
 runner can hand a frame only to the services that want it. Timeouts and losses
 are tested by not delivering a frame and jumping ``now`` to the next deadline.
 Services filter frames addressed to someone else themselves, with
-:func:`addressed_to_us`.
+:func:`addressed_to_us`. A service that changes the vehicle without waiting for
+an answer (parameters, missions) emits what it accepted as an event of
+:mod:`mavlink_bridge.vehicle_events` through its ``emit`` sink, at once.
 """
 
 from __future__ import annotations
