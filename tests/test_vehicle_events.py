@@ -33,7 +33,7 @@ from mavlink_bridge.messages import (
     MissionSetCurrent,
     ParamSet,
 )
-from mavlink_bridge.mission_service import MissionService, item_to_wire
+from mavlink_bridge.mission_service import MissionService, item_from_wire, item_to_wire
 from mavlink_bridge.param_service import ParamService
 from mavlink_bridge.startup import identity_for
 from mavlink_bridge.vehicle_events import (
@@ -42,6 +42,7 @@ from mavlink_bridge.vehicle_events import (
     ParamsChanged,
     PlanCommitted,
     SetCurrent,
+    VehicleEvent,
 )
 from mavlink_bridge.vehicle_node import VehicleNode
 
@@ -152,8 +153,8 @@ def test_a_committed_plan_is_emitted_with_its_type_as_the_enum_and_its_plan() ->
 
 
 def test_go_to_and_set_current_are_emitted_in_the_order_they_came() -> None:
-    log = EventLog()
-    service = MissionService(emit=log)
+    heard: list[tuple[VehicleEvent, float]] = []
+    service = MissionService(emit=lambda event, now: heard.append((event, now)))
     goto = item_to_wire(
         MissionItem(command=MavCmd.NAV_WAYPOINT, frame=MavFrame.GLOBAL, x=40.9, y=-76.9),
         seq=0,
@@ -168,11 +169,16 @@ def test_go_to_and_set_current_are_emitted_in_the_order_they_came() -> None:
         goto,
         MissionSetCurrent(target_system=1, target_component=1, seq=1),
     ]
-    for message in sent:
-        service.receive(frame(message), LINK, 1.0)
-    assert [e.seq for e in log.take(SetCurrent)] == [3, 1]
-    (target,) = log.take(GuidedTarget)
-    assert (target.lat_deg, target.lon_deg) == (40.9, -76.9)
+    for now, message in enumerate(sent):
+        service.receive(frame(message), LINK, float(now))
+    item = item_from_wire(goto)
+    assert heard == [
+        (SetCurrent(seq=3), 0.0),
+        (GuidedTarget(item=item), 1.0),
+        (SetCurrent(seq=1), 2.0),
+    ]
+    assert (item.x, item.y) == (40.9, -76.9)
+    assert service.take_set_current() == [] and service.take_guided_targets() == []
 
 
 def test_a_parameter_change_is_emitted_once_stored_and_a_set_to_the_same_value_is_not() -> None:
