@@ -52,6 +52,7 @@ from enum import StrEnum
 
 from autopilot.fence import Fence
 from autopilot.messages import RangeSample
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
 from autopilot.records import fast_init
 from autopilot.sonar_ring import SonarMount, SonarRing
 from autopilot.tracker import Pose2D
@@ -125,6 +126,73 @@ class AvoidState(StrEnum):
 _CLEAR = AvoidState.CLEAR
 
 
+#: Obstacle avoidance (AVOID_* and OA_* as ArduPilot Rover where the meanings match).
+#: It acts only on a vehicle built with a sonar ring: without one, nothing changes.
+AVOID_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="AVOID_ENABLE",
+        type=ParamType.INT8,
+        default=3,
+        units="",
+        min=0,
+        max=3,
+        description=(
+            "What avoidance steers around (bitmask): 1 fence exclusion zones, 2 the sonars' "
+            "echoes. Needs OA_TYPE 1 and a sonar ring."
+        ),
+        values=((0, "nothing"), (1, "fence"), (2, "sonars"), (3, "fence and sonars")),
+    ),
+    real_param(
+        "AVOID_MARGIN",
+        0.3,
+        "m",
+        0.0,
+        2.0,
+        "Clearance kept from obstacles beyond the body's half-width and bumper.",
+    ),
+    real_param("AVOID_BACKUP_SPD", 0.5, "m/s", 0.1, 2.0, "Speed of backing out when boxed in."),
+    ParamSpec(
+        name="OA_TYPE",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "Path around obstacles: off (the tracker's command goes to the mixer unchanged), "
+            "or a VFH+ choice of heading with speed scaled by clearance."
+        ),
+        values=((0, "disabled"), (1, "VFH+")),
+    ),
+    real_param(
+        "OA_LOOKAHEAD",
+        1.5,
+        "m",
+        0.5,
+        10.0,
+        "A direction with an obstacle nearer than this is blocked; full speed beyond it.",
+    ),
+    ParamSpec(
+        name="OA_DB_EXPIRE",
+        type=ParamType.INT8,
+        default=3,
+        units="s",
+        min=1,
+        max=127,
+        description="How long an echo is remembered (unless a later reading sees through it).",
+    ),
+    ParamSpec(
+        name="OA_DB_SIZE",
+        type=ParamType.INT16,
+        default=100,
+        units="",
+        min=10,
+        max=1000,
+        description="Most obstacle points remembered; the oldest are dropped first.",
+    ),
+)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class AvoidanceConfig:
     """Tuning (normally from the parameter table: AVOID_*, OA_*).
@@ -157,6 +225,21 @@ class AvoidanceConfig:
     use_fence: bool = True
     use_sonar: bool = True
     fence_margin_m: float = 0.0
+
+    @classmethod
+    def from_params(cls, store: ParameterStore) -> AvoidanceConfig:
+        """AVOID_* and OA_* from ``store``; the fence's margin while FENCE_ENABLE is set."""
+        enable = int(store["AVOID_ENABLE"])
+        return cls(
+            margin_m=store["AVOID_MARGIN"],
+            lookahead_m=store["OA_LOOKAHEAD"],
+            expire_s=store["OA_DB_EXPIRE"],
+            memory_size=int(store["OA_DB_SIZE"]),
+            backup_speed_mps=store["AVOID_BACKUP_SPD"],
+            use_fence=bool(enable & 1),
+            use_sonar=bool(enable & 2),
+            fence_margin_m=store["FENCE_MARGIN"] if store["FENCE_ENABLE"] else 0.0,
+        )
 
 
 @fast_init

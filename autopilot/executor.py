@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 from autopilot.geodesy import LocalFrame
 from autopilot.mission import MavCmd, Mission, MissionItem
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType
 from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 
@@ -97,6 +98,96 @@ class ExecutorEvent:
     warning: bool = False
 
 
+#: Waypoint navigation: how close is reached, how fast, and pivot turns.
+NAV_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="WP_RADIUS",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="m",
+        min=0.1,
+        max=100.0,
+        description="Distance from a waypoint at which it counts as reached.",
+    ),
+    ParamSpec(
+        name="WP_SPEED",
+        type=ParamType.REAL32,
+        default=0.0,
+        units="m/s",
+        min=0.0,
+        max=20.0,
+        description="Speed in AUTO, RTL and GUIDED; 0 uses CRUISE_SPEED.",
+    ),
+    ParamSpec(
+        name="CRUISE_SPEED",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="m/s",
+        min=0.1,
+        max=20.0,
+        description="Target speed when WP_SPEED is 0.",
+    ),
+    ParamSpec(
+        name="MIS_RESTART",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "Where AUTO starts a mission it has run before: at the item it was on when it "
+            "left AUTO, or from the first item. A completed or new mission always starts "
+            "from the first item; an item chosen with MISSION_SET_CURRENT is always used."
+        ),
+        values=((0, "resume"), (1, "restart")),
+    ),
+    ParamSpec(
+        name="WP_PIVOT_ANGLE",
+        type=ParamType.INT16,
+        default=0,
+        units="deg",
+        min=0,
+        max=360,
+        description=(
+            "Differential frame: pivot when the difference between the vehicle's heading and "
+            "its target heading is more than this many degrees; 0 disables pivot turns, which "
+            "need more than 5. As in ArduPilot it stops on a waypoint whose turn exceeds it, "
+            "turns in place and then drives on. Off by default (ArduPilot's default is 60): "
+            "the tracker turns through every corner within TRK_CORNER_ERR of the legs "
+            "without stopping, and stopping at 60 took 1.2-1.3 times as long on routes of "
+            "right angles and hairpins (python -m bench.corners)."
+        ),
+    ),
+    ParamSpec(
+        name="WP_PIVOT_RATE",
+        type=ParamType.INT16,
+        default=60,
+        units="deg/s",
+        min=0,
+        max=360,
+        description="Turn rate during pivot turns (0: the frame's own limit).",
+    ),
+    ParamSpec(
+        name="WP_PIVOT_DELAY",
+        type=ParamType.REAL32,
+        default=0.0,
+        units="s",
+        min=0.0,
+        max=60.0,
+        description=(
+            "Vehicle waits this many seconds after completing a pivot turn before proceeding."
+        ),
+    ),
+)
+
+
+def waypoint_speed_mps(store: ParameterStore) -> float:
+    """The speed of AUTO, RTL and GUIDED unless something sets another: WP_SPEED, or
+    CRUISE_SPEED while WP_SPEED is 0."""
+    wp_speed = store["WP_SPEED"]
+    return wp_speed if wp_speed > 0.0 else store["CRUISE_SPEED"]
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ExecutorConfig:
     """Defaults the mission items may override (WP_RADIUS and WP_SPEED in the parameters)."""
@@ -108,6 +199,17 @@ class ExecutorConfig:
     #: Uploads refuse such an item (``autopilot.mission.check_speeds``); this is for a
     #: mission that reached the vehicle another way (a scenario's file).
     speed_max_mps: float = math.inf
+
+    @classmethod
+    def from_params(cls, store: ParameterStore, *, speed_max_mps: float) -> ExecutorConfig:
+        """WP_RADIUS, the waypoint speed and TRK_LOOKAHEAD from ``store``; the frame's top
+        speed ``speed_max_mps``."""
+        return cls(
+            accept_radius_m=store["WP_RADIUS"],
+            speed_mps=waypoint_speed_mps(store),
+            lookahead_m=store["TRK_LOOKAHEAD"],
+            speed_max_mps=speed_max_mps,
+        )
 
 
 @dataclass(slots=True)

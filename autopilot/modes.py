@@ -51,7 +51,14 @@ from typing import Protocol
 from autopilot.angles import wrap_pi
 from autopilot.executor import DriveTo, HoldAt, MissionExecutor, NavDirective
 from autopilot.mavlink_enums import RoverMode
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import (
+    ParameterStore,
+    ParamSpec,
+    ParamType,
+    enum_param,
+    int_param,
+    real_param,
+)
 from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 from autopilot.vehicle_model import Ackermann, VehicleModel
@@ -96,6 +103,149 @@ AUTOPILOT_MODES = frozenset(
         ModeNumber.SMART_RTL,
         ModeNumber.GUIDED,
     }
+)
+
+#: Every mode ArduPilot Rover has, with the names its ground stations show (MODE1..6).
+ROVER_MODE_NAMES: tuple[tuple[float, str], ...] = (
+    (0, "Manual"),
+    (1, "Acro"),
+    (3, "Steering"),
+    (4, "Hold"),
+    (5, "Loiter"),
+    (6, "Follow"),
+    (7, "Simple"),
+    (8, "Dock"),
+    (9, "Circle"),
+    (10, "Auto"),
+    (11, "RTL"),
+    (12, "SmartRTL"),
+    (15, "Guided"),
+)
+
+#: The modes this vehicle has (ArduPilot Rover's numbers; no FOLLOW 6 or DOCK 8).
+_OWN_MODES = tuple((v, name) for v, name in ROVER_MODE_NAMES if v in frozenset(ModeNumber))
+
+#: The modes' parameters, with ArduPilot Rover's names, types, units, ranges and defaults.
+MODE_PARAMS: tuple[ParamSpec, ...] = (
+    enum_param(
+        "INITIAL_MODE",
+        ParamType.INT8,
+        0,
+        "The mode the vehicle starts in once its estimator is ready (INITIALISING until "
+        "then). One that needs a position or a mission it does not have yet is refused, "
+        "and the vehicle starts in MANUAL.",
+        _OWN_MODES,
+    ),
+    enum_param(
+        "MIS_DONE_BEHAVE",
+        ParamType.INT8,
+        0,
+        "What the vehicle does at the end of a mission: stop and stay in AUTO, hold its "
+        "position within LOIT_RADIUS in AUTO, or switch to ACRO or MANUAL (if that fails: "
+        "stop in AUTO).",
+        (
+            (0, "Hold in Auto Mode"),
+            (1, "Loiter in Auto Mode"),
+            (2, "Acro Mode"),
+            (3, "Manual Mode"),
+        ),
+    ),
+    real_param(
+        "LOIT_RADIUS",
+        2.0,
+        "m",
+        0.0,
+        20.0,
+        "LOITER (and the end of a mission with MIS_DONE_BEHAVE 1): the vehicle drifts "
+        "within this distance of the point it holds and drives back when beyond it.",
+    ),
+    real_param(
+        "LOIT_SPEED_GAIN",
+        0.5,
+        "",
+        0.0,
+        5.0,
+        "LOITER: speed back towards the point per metre beyond LOIT_RADIUS (1/s), up to "
+        "the waypoint speed.",
+    ),
+    real_param(
+        "CIRC_RADIUS",
+        20.0,
+        "m",
+        0.0,
+        100.0,
+        "CIRCLE: radius of the circle round the point where the mode is entered (the "
+        "vehicle first drives out this far straight ahead); an Ackermann frame's circle is "
+        "at least its turning circle.",
+    ),
+    real_param(
+        "CIRC_SPEED",
+        0.0,
+        "m/s",
+        0.0,
+        10.0,
+        "CIRCLE: speed around the circle; 0 uses the waypoint speed.",
+    ),
+    enum_param(
+        "CIRC_DIR",
+        ParamType.INT8,
+        0,
+        "CIRCLE: direction around the circle.",
+        ((0, "Clockwise"), (1, "Counter-Clockwise")),
+    ),
+    enum_param(
+        "SIMPLE_TYPE",
+        ParamType.INT8,
+        0,
+        "SIMPLE: the frame of the sticks: the heading the vehicle had when it was armed "
+        "(throttle forward drives that way), or north.",
+        ((0, "InitialHeading"), (1, "CardinalDirections")),
+    ),
+    real_param(
+        "SRTL_ACCURACY",
+        2.0,
+        "m",
+        0.0,
+        10.0,
+        "SMART_RTL: the least distance between the points recorded of the path driven "
+        "while armed; a point this close to an older one cuts the loop between them.",
+    ),
+    int_param(
+        "SRTL_POINTS",
+        ParamType.INT16,
+        300,
+        "",
+        0,
+        500,
+        "SMART_RTL: the most points of the path kept; 0 disables SMART_RTL. A full path "
+        "stops the recording (SMART_RTL is then unavailable until the next arming).",
+    ),
+    real_param(
+        "ACRO_TURN_RATE",
+        180.0,
+        "deg/s",
+        0.0,
+        360.0,
+        "ACRO (and a differential frame pivoting in STEERING): turn rate at full steering "
+        "stick, within the frame's own limit.",
+    ),
+    real_param(
+        "ATC_TURN_MAX_G",
+        0.6,
+        "gravities",
+        0.1,
+        10.0,
+        "STEERING: lateral acceleration at full steering stick (the turn rate is it "
+        "divided by the speed), within the frame's own limits.",
+    ),
+    real_param(
+        "RTL_SPEED",
+        0.0,
+        "m/s",
+        0.0,
+        100.0,
+        "Speed in RTL and SMART_RTL; 0 uses the waypoint speed (WP_SPEED, or CRUISE_SPEED).",
+    ),
 )
 
 

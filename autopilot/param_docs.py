@@ -6,7 +6,8 @@ prints it; a test checks that the committed file matches.
 
 from __future__ import annotations
 
-from autopilot.parameters import SECTIONS, ParamSpec
+from autopilot.param_tables import SECTIONS
+from autopilot.parameters import ParamSpec
 
 
 def _value(v: float) -> str:

@@ -22,6 +22,7 @@ from autopilot.messages import (
     is_finite,
     usable_fix,
 )
+from autopilot.parameters import ParameterStore
 from autopilot.seed_kalman import AngleBiasConfig, AngleBiasKalman
 from autopilot.tracker import Pose2D
 
@@ -40,6 +41,13 @@ class ComplementaryConfig:
     heading_filter: AngleBiasConfig | None = None
     #: Magnetic declination added to the compass heading (rad, east positive).
     declination_rad: float = 0.0
+
+    @classmethod
+    def from_params(cls, store: ParameterStore, *, declination_rad: float) -> ComplementaryConfig:
+        """SEED_HDG_KF (and the seed filter's SEED_*) from ``store``; the declination the
+        estimator's parameters give (:func:`autopilot.ekf.declination_of`)."""
+        seed = AngleBiasConfig.from_params(store) if store["SEED_HDG_KF"] else None
+        return cls(heading_filter=seed, declination_rad=declination_rad)
 
 
 class ComplementaryPose:

@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from autopilot.parameters import ParameterStore
 
 _isfinite = math.isfinite
 
@@ -51,6 +55,15 @@ class AngleBiasConfig:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         if not (math.isfinite(self.r_measure) and self.r_measure > 0.0):
             raise ValueError(f"r_measure must be finite and > 0, got {self.r_measure!r}")
+
+    @classmethod
+    def from_params(cls, store: ParameterStore) -> AngleBiasConfig:
+        """SEED_Q_ANGLE, SEED_Q_BIAS and SEED_R_MEASURE from ``store``."""
+        return cls(
+            q_angle=store["SEED_Q_ANGLE"],
+            q_bias=store["SEED_Q_BIAS"],
+            r_measure=store["SEED_R_MEASURE"],
+        )
 
 
 class AngleBiasKalman:

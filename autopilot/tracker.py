@@ -90,6 +90,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType
 from autopilot.records import fast_init
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 
@@ -144,6 +145,69 @@ class Leg:
         ux, uy = dn / length, de / length
         rn, re = n_m - on, e_m - oe
         return ux * re - uy * rn, ux * rn + uy * re
+
+
+#: The look-ahead tracker's tuning (the pivot turns are WP_PIVOT_* in NAV_PARAMS).
+TRACKER_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="TRK_LOOKAHEAD",
+        type=ParamType.REAL32,
+        default=0.3,
+        units="m",
+        min=0.01,
+        max=5.0,
+        description="h: distance of the controlled look-ahead point ahead of the vehicle.",
+    ),
+    ParamSpec(
+        name="TRK_GAIN",
+        type=ParamType.REAL32,
+        default=2.0,
+        units="1/s",
+        min=0.05,
+        max=20.0,
+        description="K: convergence rate of the look-ahead point onto the reference.",
+    ),
+    ParamSpec(
+        name="TRK_ACCEL",
+        type=ParamType.REAL32,
+        default=1.0,
+        units="m/s/s",
+        min=0.05,
+        max=10.0,
+        description="Acceleration and braking limit of the moving reference.",
+    ),
+    ParamSpec(
+        name="TRK_TURN_SPEED",
+        type=ParamType.REAL32,
+        default=0.5,
+        units="m/s",
+        min=0.05,
+        max=5.0,
+        description="Ackermann: least speed kept while turning at full lock.",
+    ),
+    ParamSpec(
+        name="TRK_REVERSE",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=1,
+        description="Ackermann: 1 allows backing up to reach a point inside the turning circle.",
+    ),
+    ParamSpec(
+        name="TRK_CORNER_ERR",
+        type=ParamType.REAL32,
+        default=0.1,
+        units="m",
+        min=0.01,
+        max=5.0,
+        description=(
+            "How far the path through a pass-through corner may leave the legs: the turn "
+            "starts early enough for it, at the speed the frame can turn that tightly. A "
+            "frame that cannot (an Ackermann hairpin) keeps as close as its radius allows."
+        ),
+    ),
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -202,6 +266,21 @@ class TrackerConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value}")
+
+    @classmethod
+    def from_params(cls, store: ParameterStore) -> TrackerConfig:
+        """TRK_* and the pivot turns' WP_PIVOT_* from ``store``."""
+        return cls(
+            lookahead_m=store["TRK_LOOKAHEAD"],
+            gain_per_s=store["TRK_GAIN"],
+            accel_max_mps2=store["TRK_ACCEL"],
+            turn_speed_mps=store["TRK_TURN_SPEED"],
+            allow_reverse=bool(store["TRK_REVERSE"]),
+            corner_error_m=store["TRK_CORNER_ERR"],
+            pivot_angle_rad=math.radians(store["WP_PIVOT_ANGLE"]),
+            pivot_rate_radps=math.radians(store["WP_PIVOT_RATE"]),
+            pivot_delay_s=store["WP_PIVOT_DELAY"],
+        )
 
 
 @fast_init

@@ -104,9 +104,16 @@ from autopilot.avoidance import (
     AvoidState,
     SonarHealth,
 )
-from autopilot.ekf import Ekf, declination_of, ekf_config
+from autopilot.ekf import Ekf, EkfConfig, declination_of
 from autopilot.estimator import PoseEstimator
-from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
+from autopilot.executor import (
+    DriveTo,
+    ExecutorConfig,
+    ExecutorEvent,
+    HoldAt,
+    MissionExecutor,
+    waypoint_speed_mps,
+)
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import (
@@ -131,7 +138,6 @@ from autopilot.modes import (
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
 from autopilot.records import fast_init
-from autopilot.seed_kalman import AngleBiasConfig
 from autopilot.sonar_ring import SonarRing
 from autopilot.tracker import (
     Leg,
@@ -576,32 +582,10 @@ class Vehicle:
         return build_estimator(self.params, self.frame)
 
     def tracker_config(self) -> TrackerConfig:
-        p = self.params
-        return TrackerConfig(
-            lookahead_m=p["TRK_LOOKAHEAD"],
-            gain_per_s=p["TRK_GAIN"],
-            accel_max_mps2=p["TRK_ACCEL"],
-            turn_speed_mps=p["TRK_TURN_SPEED"],
-            allow_reverse=bool(p["TRK_REVERSE"]),
-            corner_error_m=p["TRK_CORNER_ERR"],
-            pivot_angle_rad=math.radians(p["WP_PIVOT_ANGLE"]),
-            pivot_rate_radps=math.radians(p["WP_PIVOT_RATE"]),
-            pivot_delay_s=p["WP_PIVOT_DELAY"],
-        )
+        return TrackerConfig.from_params(self.params)
 
     def avoidance_config(self) -> AvoidanceConfig:
-        p = self.params
-        enable = int(p["AVOID_ENABLE"])
-        return AvoidanceConfig(
-            margin_m=p["AVOID_MARGIN"],
-            lookahead_m=p["OA_LOOKAHEAD"],
-            expire_s=p["OA_DB_EXPIRE"],
-            memory_size=int(p["OA_DB_SIZE"]),
-            backup_speed_mps=p["AVOID_BACKUP_SPD"],
-            use_fence=bool(enable & 1),
-            use_sonar=bool(enable & 2),
-            fence_margin_m=p["FENCE_MARGIN"] if p["FENCE_ENABLE"] else 0.0,
-        )
+        return AvoidanceConfig.from_params(self.params)
 
     @property
     def sonar_health(self) -> dict[int, SonarHealth]:
@@ -609,12 +593,7 @@ class Vehicle:
         return {} if self.avoidance is None else self.avoidance.health
 
     def executor_config(self) -> ExecutorConfig:
-        return ExecutorConfig(
-            accept_radius_m=self.params["WP_RADIUS"],
-            speed_mps=self._default_speed(),
-            lookahead_m=self.params["TRK_LOOKAHEAD"],
-            speed_max_mps=self.model.speed_max_mps,
-        )
+        return ExecutorConfig.from_params(self.params, speed_max_mps=self.model.speed_max_mps)
 
     @property
     def now_s(self) -> float:
@@ -684,8 +663,7 @@ class Vehicle:
             self._read_params()
 
     def _default_speed(self) -> float:
-        wp_speed = self.params["WP_SPEED"]
-        return wp_speed if wp_speed > 0.0 else self.params["CRUISE_SPEED"]
+        return waypoint_speed_mps(self.params)
 
     def take_status_texts(self) -> list[StatusText]:
         texts, self._texts = self._texts, []
@@ -1724,14 +1702,8 @@ def build_estimator(
     exactly the vehicle's estimator. ``year`` (decimal) dates the world magnetic
     model's declination; unknown on the vehicle, a log's start time in a replay.
     """
-    p = params
-    if p["AHRS_EKF_TYPE"] == 0:
-        seed = AngleBiasConfig(
-            q_angle=p["SEED_Q_ANGLE"], q_bias=p["SEED_Q_BIAS"], r_measure=p["SEED_R_MEASURE"]
-        )
-        config = ComplementaryConfig(
-            heading_filter=seed if p["SEED_HDG_KF"] else None,
-            declination_rad=declination_of(p, frame, year),
-        )
+    if params["AHRS_EKF_TYPE"] == 0:
+        declination = declination_of(params, frame, year)
+        config = ComplementaryConfig.from_params(params, declination_rad=declination)
         return ComplementaryPose(frame, config)
-    return Ekf(frame, ekf_config(p, frame, year))
+    return Ekf(frame, EkfConfig.from_params(params, frame, year))

@@ -21,10 +21,11 @@ from pathlib import Path
 
 from autopilot.geodesy import GeoPoint
 from autopilot.mission import Mission
-from autopilot.parameters import ParameterStore, default_store, startup_system_id
+from autopilot.parameters import ParameterStore, default_store
 from autopilot.storage import StorageError
 from autopilot.vehicle import Vehicle
 from autopilot.vehicle_description import VehicleDescription
+from autopilot.vehicle_params import startup_system_id
 from mavlink_bridge.shell import RebuildNode
 from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.telemetry_service import (

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from autopilot.ekf import ABIAS, DEV0, Ekf, EkfConfig, ekf_config
+from autopilot.ekf import ABIAS, DEV0, Ekf, EkfConfig
 from autopilot.estimator import EstimatorEvent, EstimatorHealth
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.magnetic import declination_rad
@@ -357,18 +357,22 @@ def test_ekf_config_takes_the_world_magnetic_models_declination_or_compass_dec()
     params.set("COMPASS_DEC", 0.3)
     expected = declination_rad(ORIGIN.lat_deg, ORIGIN.lon_deg, year)
     assert abs(math.degrees(expected)) > 5.0  # Pennsylvania: about 11° west
-    assert ekf_config(params, FRAME, year).declination_rad == pytest.approx(expected, abs=1e-12)
+    assert EkfConfig.from_params(params, FRAME, year).declination_rad == pytest.approx(
+        expected, abs=1e-12
+    )
     seattle = LocalFrame(GeoPoint(lat_deg=47.6, lon_deg=-122.3, alt_m=50.0))
-    assert ekf_config(params, seattle, year).declination_rad == pytest.approx(
+    assert EkfConfig.from_params(params, seattle, year).declination_rad == pytest.approx(
         declination_rad(47.6, -122.3, year), abs=1e-12
     )
-    assert ekf_config(params, seattle, year).declination_rad - expected > math.radians(20.0)
+    assert EkfConfig.from_params(params, seattle, year).declination_rad - expected > math.radians(
+        20.0
+    )
     estimator = build_estimator(params, FRAME, year)
     assert isinstance(estimator, Ekf)
     assert estimator.config.declination_rad == pytest.approx(expected, abs=1e-12)
     params.set("COMPASS_AUTODEC", 0)
-    assert ekf_config(params, FRAME, year).declination_rad == pytest.approx(0.3)
-    assert ekf_config(params, seattle, year).declination_rad == pytest.approx(0.3)
+    assert EkfConfig.from_params(params, FRAME, year).declination_rad == pytest.approx(0.3)
+    assert EkfConfig.from_params(params, seattle, year).declination_rad == pytest.approx(0.3)
 
 
 # -- 3. the learned compass deviation -------------------------------------------------------

@@ -16,15 +16,10 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.parameters import (
-    GCS_COMPAT_PARAMS,
-    ParameterError,
-    ParamType,
-    default_store,
-    frame_values,
-    startup_system_id,
-)
+from autopilot.gcs_compat import GCS_COMPAT_PARAMS
+from autopilot.parameters import ParameterError, ParamType, default_store
 from autopilot.vehicle_model import FrameKind
+from autopilot.vehicle_params import frame_values, startup_system_id
 from mavlink_bridge.messages import Heartbeat, ParamRequestList, ParamSet, ParamValue, Statustext
 from mavlink_bridge.param_service import MAV_PARAM_TYPE
 from sitl.mavlink_sitl import LockstepSitl, Peer

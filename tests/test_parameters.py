@@ -9,24 +9,24 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.avoidance import AVOID_PARAMS
+from autopilot.ekf import ESTIMATOR_PARAMS
+from autopilot.executor import NAV_PARAMS
+from autopilot.gcs_compat import GCS_COMPAT_PARAMS
+from autopilot.modes import MODE_PARAMS
+from autopilot.param_tables import ALL_TABLES
 from autopilot.parameters import (
-    ALL_TABLES,
-    AVOID_PARAMS,
     BATTERY_PARAMS,
-    ESTIMATOR_PARAMS,
     FAILSAFE_PARAMS,
     FENCE_PARAMS,
-    GCS_COMPAT_PARAMS,
-    MODE_PARAMS,
-    NAV_PARAMS,
-    TRACKER_PARAMS,
-    VEHICLE_PARAMS,
     ParameterError,
     ParameterStore,
     ParamSpec,
     ParamType,
     default_store,
 )
+from autopilot.tracker import TRACKER_PARAMS
+from autopilot.vehicle_params import VEHICLE_PARAMS
 
 PROPERTY = settings(max_examples=300)
 

@@ -82,7 +82,8 @@ from autopilot.mission_files import (
     parse_plan,
     parse_wpl,
 )
-from autopilot.parameters import ALL_TABLES, ParamSpec
+from autopilot.param_tables import ALL_TABLES
+from autopilot.parameters import ParamSpec
 from mavlink_bridge.codec import Frame
 from mavlink_bridge.links import LinkUrl
 from mavlink_bridge.messages import GlobalPositionInt

@@ -1,0 +1,52 @@
+"""Every parameter table of the vehicle, in the order ground stations see them.
+
+Each table lives beside the code that reads it; this registry only orders them. The
+order is the PARAM_VALUE index of every parameter and the order of docs/parameters.md:
+a table added goes at the end of its section or in a new section, never between two
+existing parameters. ``failsafe_tables`` is the module that holds the tables of the
+failsafes, the fence and the battery.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from autopilot import parameters as failsafe_tables
+from autopilot.avoidance import AVOID_PARAMS
+from autopilot.ekf import ESTIMATOR_PARAMS
+from autopilot.executor import NAV_PARAMS
+from autopilot.gcs_compat import GCS_COMPAT_PARAMS
+from autopilot.modes import MODE_PARAMS
+from autopilot.parameters import ParameterStore, ParamSpec
+from autopilot.tracker import TRACKER_PARAMS
+from autopilot.vehicle_params import VEHICLE_PARAMS
+
+#: Every table with the title of its section in the parameter reference.
+SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
+    ("Navigation", NAV_PARAMS),
+    ("Modes", MODE_PARAMS),
+    ("Tracker", TRACKER_PARAMS),
+    ("Estimation", ESTIMATOR_PARAMS),
+    ("Failsafes", failsafe_tables.FAILSAFE_PARAMS),
+    ("Fence", failsafe_tables.FENCE_PARAMS),
+    ("Avoidance", AVOID_PARAMS),
+    ("Vehicle", VEHICLE_PARAMS),
+    ("Battery", failsafe_tables.BATTERY_PARAMS),
+    ("Ground station compatibility", GCS_COMPAT_PARAMS),
+)
+ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)
+
+#: Names ArduPilot Rover used before 4.7 and the ones that replaced them, for files saved
+#: with the old names (the meaning and the values are the same). An old name is never
+#: declared again.
+RENAMED: Mapping[str, str] = {
+    "SYSID_THISMAV": "MAV_SYSID",
+    "SYSID_MYGCS": "MAV_GCS_SYSID",
+    "SYSID_ENFORCE": "MAV_OPTIONS",
+    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6
+}
+
+
+def default_store() -> ParameterStore:
+    """Every parameter of the vehicle, at its default."""
+    return ParameterStore(ALL_TABLES)
