@@ -64,11 +64,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
 from autopilot.filterpy_kf import predict as kf_predict
 from autopilot.filterpy_kf import update as kf_update
 from autopilot.geodesy import LocalFrame
-from autopilot.magnetic import declination_rad
 from autopilot.messages import (
     GpsSample,
     ImuSample,
@@ -78,7 +77,7 @@ from autopilot.messages import (
     usable_fix,
     wheel_is_finite,
 )
-from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
+from autopilot.parameters import ParameterStore
 from autopilot.tracker import Pose2D
 
 N, E, YAW, V, BIAS, SCALE, ABIAS, DEV0, DEV1, DEV2, DEV3, DEV4 = range(12)
@@ -158,145 +157,6 @@ Matrix = NDArray[np.float64]
 _FIRST, _SECOND, _THIRD = itemgetter(0), itemgetter(1), itemgetter(2)
 
 
-#: The pose estimators' parameters (the EKF's EK3_*, the complementary filter's SEED_*)
-#: and the dead-reckoning limit.
-ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec(
-        name="AHRS_EKF_TYPE",
-        type=ParamType.INT8,
-        default=3,
-        units="",
-        min=0,
-        max=3,
-        description="Pose estimator the vehicle steers on.",
-        values=((0, "complementary filter"), (3, "EKF")),
-    ),
-    real_param("EK3_POSNE_M_NSE", 0.7, "m", 0.1, 10.0, "GPS horizontal position noise (1 sigma)."),
-    real_param(
-        "EK3_VELNE_M_NSE", 0.3, "m/s", 0.05, 5.0, "GPS horizontal velocity noise (1 sigma)."
-    ),
-    real_param(
-        "EK3_YAW_M_NSE",
-        0.1,
-        "rad",
-        0.05,
-        1.0,
-        "Compass heading noise (1 sigma) after the deviation the EKF learns.",
-    ),
-    real_param("EK3_WENC_VERR", 0.1, "m/s", 0.01, 1.0, "Wheel encoder speed noise (1 sigma)."),
-    real_param("EK3_GYRO_P_NSE", 0.015, "rad/s", 0.0001, 0.1, "Gyro noise in the prediction."),
-    real_param("EK3_ACC_P_NSE", 0.5, "m/s/s", 0.01, 5.0, "Forward acceleration process noise."),
-    real_param("EK3_GBIAS_P_NSE", 0.0005, "rad/s/s", 0.0, 0.01, "Gyro bias random walk."),
-    real_param(
-        "EK3_ABIAS_P_NSE",
-        0.05,
-        "m/s/s/s",
-        0.00001,
-        0.2,
-        "Random walk of the forward accelerometer's bias, which also takes up gravity "
-        "on a slope (g times the sine of the pitch).",
-    ),
-    ParamSpec(
-        name="EK3_POS_I_GATE",
-        type=ParamType.INT16,
-        default=500,
-        units="",
-        min=100,
-        max=1000,
-        description="GPS position innovation gate in hundredths of a standard deviation.",
-    ),
-    ParamSpec(
-        name="EK3_VEL_I_GATE",
-        type=ParamType.INT16,
-        default=500,
-        units="",
-        min=100,
-        max=1000,
-        description="Velocity (GPS, wheel) innovation gate in hundredths of a standard deviation.",
-    ),
-    ParamSpec(
-        name="EK3_YAW_I_GATE",
-        type=ParamType.INT16,
-        default=300,
-        units="",
-        min=100,
-        max=1000,
-        description="Compass heading innovation gate in hundredths of a standard deviation.",
-    ),
-    ParamSpec(
-        name="EK3_TAU_OUTPUT",
-        type=ParamType.INT16,
-        default=100,
-        units="cs",
-        min=0,
-        max=500,
-        description=(
-            "Time constant with which a position reset, or the first fix after dead "
-            "reckoning, reaches the output (0: at once)."
-        ),
-    ),
-    ParamSpec(
-        name="EK3_SRC1_YAW",
-        type=ParamType.INT8,
-        default=1,
-        units="",
-        min=1,
-        max=2,
-        description="Heading source: compass, or GPS course (aligned once moving).",
-        values=((1, "compass"), (2, "GPS course")),
-    ),
-    ParamSpec(
-        name="GPS1_DELAY_MS",
-        type=ParamType.INT16,
-        default=100,
-        units="ms",
-        min=0,
-        max=500,
-        description="How old a GPS solution is when it arrives.",
-    ),
-    real_param(
-        "COMPASS_DEC",
-        0.0,
-        "rad",
-        -3.142,
-        3.142,
-        "Magnetic declination, added to the compass heading when COMPASS_AUTODEC is 0.",
-    ),
-    ParamSpec(
-        name="COMPASS_AUTODEC",
-        type=ParamType.INT8,
-        default=1,
-        units="",
-        min=0,
-        max=1,
-        description="Declination from the world magnetic model at the EKF's origin (else "
-        "COMPASS_DEC).",
-        values=((0, "Disabled"), (1, "Enabled")),
-    ),
-    real_param(
-        "FS_DR_TIMEOUT",
-        15.0,
-        "s",
-        1.0,
-        300.0,
-        "Dead reckoning without GPS for this long stops the vehicle (HOLD).",
-    ),
-    ParamSpec(
-        name="SEED_HDG_KF",
-        type=ParamType.INT8,
-        default=0,
-        units="",
-        min=0,
-        max=1,
-        description="With AHRS_EKF_TYPE 0: heading from the seed's angle/bias Kalman filter.",
-        values=((0, "compass blend"), (1, "angle/bias Kalman filter")),
-    ),
-    real_param("SEED_Q_ANGLE", 0.001, "deg*deg/s", 0.0, 10.0, "Seed filter: angle process noise."),
-    real_param("SEED_Q_BIAS", 0.0001, "deg*deg/s^3", 0.0, 10.0, "Seed filter: bias process noise."),
-    real_param("SEED_R_MEASURE", 0.11, "deg*deg", 1e-6, 1000.0, "Seed filter: compass noise."),
-)
-
-
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EkfConfig:
     """Noise figures and gates (one sigma; filled from the EK3_ parameters).
@@ -368,8 +228,8 @@ class EkfConfig:
     def from_params(
         cls, store: ParameterStore, frame: LocalFrame, year: float | None = None
     ) -> EkfConfig:
-        """EK3_* and GPS1_DELAY_MS from ``store``, the declination as :func:`declination_of`
-        gives it."""
+        """EK3_* and GPS1_DELAY_MS from ``store``, the declination as
+        :func:`~autopilot.estimator.declination_of` gives it."""
         return cls(
             gps_pos_noise_m=store["EK3_POSNE_M_NSE"],
             gps_vel_noise_mps=store["EK3_VELNE_M_NSE"],
@@ -1408,11 +1268,3 @@ class Ekf:
 
     def _say(self, text: str, *, warning: bool = False) -> None:
         self._events.append(EstimatorEvent(time_s=self._now_s, text=text, warning=warning))
-
-
-def declination_of(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> float:
-    """``COMPASS_DEC``, or with ``COMPASS_AUTODEC`` the world magnetic model's at the
-    frame's origin on ``year`` (decimal; the model's current epoch when unknown)."""
-    if params["COMPASS_AUTODEC"]:
-        return declination_rad(frame.origin.lat_deg, frame.origin.lon_deg, year)
-    return params["COMPASS_DEC"]

@@ -9,11 +9,9 @@ failsafes, the fence and the battery.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 from autopilot import parameters as failsafe_tables
 from autopilot.avoidance import AVOID_PARAMS
-from autopilot.ekf import ESTIMATOR_PARAMS
+from autopilot.estimator import ESTIMATOR_PARAMS
 from autopilot.executor import NAV_PARAMS
 from autopilot.gcs_compat import GCS_COMPAT_PARAMS
 from autopilot.modes import MODE_PARAMS
@@ -35,16 +33,6 @@ SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Ground station compatibility", GCS_COMPAT_PARAMS),
 )
 ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)
-
-#: Names ArduPilot Rover used before 4.7 and the ones that replaced them, for files saved
-#: with the old names (the meaning and the values are the same). An old name is never
-#: declared again.
-RENAMED: Mapping[str, str] = {
-    "SYSID_THISMAV": "MAV_SYSID",
-    "SYSID_MYGCS": "MAV_GCS_SYSID",
-    "SYSID_ENFORCE": "MAV_OPTIONS",
-    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6
-}
 
 
 def default_store() -> ParameterStore:

@@ -464,6 +464,17 @@ BATTERY_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 
+#: Names ArduPilot Rover used before 4.7 and the ones that replaced them, for files saved
+#: with the old names (the meaning and the values are the same). An old name is never
+#: declared again.
+RENAMED: Mapping[str, str] = {
+    "SYSID_THISMAV": "MAV_SYSID",
+    "SYSID_MYGCS": "MAV_GCS_SYSID",
+    "SYSID_ENFORCE": "MAV_OPTIONS",
+    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6
+}
+
+
 def default_store() -> ParameterStore:
     """Every parameter of the vehicle at its default (as :mod:`autopilot.param_tables`)."""
     # Imported here: the modules that own the tables import this one.

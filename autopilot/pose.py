@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsSample,
@@ -43,11 +43,13 @@ class ComplementaryConfig:
     declination_rad: float = 0.0
 
     @classmethod
-    def from_params(cls, store: ParameterStore, *, declination_rad: float) -> ComplementaryConfig:
-        """SEED_HDG_KF (and the seed filter's SEED_*) from ``store``; the declination the
-        estimator's parameters give (:func:`autopilot.ekf.declination_of`)."""
+    def from_params(
+        cls, store: ParameterStore, frame: LocalFrame, year: float | None = None
+    ) -> ComplementaryConfig:
+        """SEED_HDG_KF (and the seed filter's SEED_*) from ``store``, the declination as
+        :func:`~autopilot.estimator.declination_of` gives it."""
         seed = AngleBiasConfig.from_params(store) if store["SEED_HDG_KF"] else None
-        return cls(heading_filter=seed, declination_rad=declination_rad)
+        return cls(heading_filter=seed, declination_rad=declination_of(store, frame, year))
 
 
 class ComplementaryPose:

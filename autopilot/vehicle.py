@@ -104,7 +104,7 @@ from autopilot.avoidance import (
     AvoidState,
     SonarHealth,
 )
-from autopilot.ekf import Ekf, EkfConfig, declination_of
+from autopilot.ekf import Ekf, EkfConfig
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import (
     DriveTo,
@@ -1703,7 +1703,5 @@ def build_estimator(
     model's declination; unknown on the vehicle, a log's start time in a replay.
     """
     if params["AHRS_EKF_TYPE"] == 0:
-        declination = declination_of(params, frame, year)
-        config = ComplementaryConfig.from_params(params, declination_rad=declination)
-        return ComplementaryPose(frame, config)
+        return ComplementaryPose(frame, ComplementaryConfig.from_params(params, frame, year))
     return Ekf(frame, EkfConfig.from_params(params, frame, year))

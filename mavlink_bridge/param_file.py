@@ -12,8 +12,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from autopilot.files import FileLoadError, read_text
-from autopilot.param_tables import RENAMED
-from autopilot.parameters import ParameterError, ParameterStore, ParamType
+from autopilot.parameters import RENAMED, ParameterError, ParameterStore, ParamType
 from autopilot.storage import atomic_write_text
 
 __all__ = [

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
-from autopilot.ekf import declination_of
+from autopilot.estimator import declination_of
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.magnetic import OLDEST_MODEL_YEAR, decimal_year
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample

@@ -25,8 +25,7 @@ from typing import Any
 
 import pytest
 
-from autopilot.param_tables import RENAMED
-from autopilot.parameters import ParamSpec, default_store
+from autopilot.parameters import RENAMED, ParamSpec, default_store
 
 FIXTURE = Path(__file__).parent / "data" / "ardupilot_rover_defaults.json"
 

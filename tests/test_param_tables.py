@@ -20,7 +20,8 @@ from pathlib import Path
 
 import pytest
 
-from autopilot.param_tables import ALL_TABLES, RENAMED, SECTIONS
+from autopilot.param_tables import ALL_TABLES, SECTIONS
+from autopilot.parameters import RENAMED
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The vehicle and the tools that ship with it: a read here makes a parameter used.

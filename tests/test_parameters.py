@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.avoidance import AVOID_PARAMS
-from autopilot.ekf import ESTIMATOR_PARAMS
+from autopilot.estimator import ESTIMATOR_PARAMS
 from autopilot.executor import NAV_PARAMS
 from autopilot.gcs_compat import GCS_COMPAT_PARAMS
 from autopilot.modes import MODE_PARAMS
