@@ -30,7 +30,7 @@ def markdown() -> str:
     lines = [
         "# Parameters",
         "",
-        "Generated from the tables in `autopilot/parameters.py` by",
+        "Generated from the tables `autopilot/param_tables.py` assembles, by",
         "`python -m autopilot.param_docs`; do not edit by hand. Names follow",
         "ArduPilot Rover's where the meaning is the same. A value out of range, or",
         "not one of a parameter's listed values, is refused and the old value kept.",
