@@ -5,7 +5,8 @@ A static scan of the source (``ast``) finds the names a parameter store is read 
 local name bound to such constants first (``param = "A" if x else "B"``;
 ``store[param]``). Sets, checks and updates with a constant name are uses too: a name
 used any of these ways must be declared. A declared parameter nobody reads must be one
-that exists for ground stations only, listed below with the reason it exists.
+that exists for ground stations only, listed below with the reason it exists. And
+every parameter a configuration's ``from_params`` reads changes what it builds.
 """
 
 from __future__ import annotations
@@ -13,15 +14,25 @@ from __future__ import annotations
 import ast
 import functools
 import importlib
+import inspect
 import re
-from collections.abc import Iterable, Iterator
+import textwrap
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from autopilot.avoidance import AvoidanceConfig
+from autopilot.ekf import EkfConfig
+from autopilot.executor import ExecutorConfig
+from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.param_tables import ALL_TABLES, SECTIONS
-from autopilot.parameters import RENAMED
+from autopilot.parameters import RENAMED, ParameterStore, ParamSpec, ParamType, default_store
+from autopilot.pose import ComplementaryConfig
+from autopilot.seed_kalman import AngleBiasConfig
+from autopilot.tracker import TrackerConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 #: The vehicle and the tools that ship with it: a read here makes a parameter used.
@@ -333,3 +344,43 @@ def test_an_unread_spec_or_an_undeclared_name_is_reported(product_uses: list[Use
     assert unread(extra, product_uses) - GROUND_STATION_ONLY.keys() == {"NEW_UNREAD"}
     stray = product_uses + list(scan('x = vehicle.params["TRK_GIAN"]', "typo.py"))
     assert undeclared(DECLARED, stray) == {"TRK_GIAN": ["typo.py:1"]}
+
+
+FRAME = LocalFrame(GeoPoint(lat_deg=40.9, lon_deg=-76.9, alt_m=140.0))
+#: Each configuration and its one builder from a store.
+FROM_PARAMS: dict[type[Any], Callable[[ParameterStore], Any]] = {
+    TrackerConfig: TrackerConfig.from_params,
+    AvoidanceConfig: AvoidanceConfig.from_params,
+    ExecutorConfig: lambda store: ExecutorConfig.from_params(store, speed_max_mps=5.0),
+    EkfConfig: lambda store: EkfConfig.from_params(store, FRAME, 2026.5),
+    ComplementaryConfig: lambda store: ComplementaryConfig.from_params(store, FRAME, 2026.5),
+    AngleBiasConfig: AngleBiasConfig.from_params,
+}
+#: Settings under which a parameter read only under a condition counts.
+ENABLED = {"FENCE_ENABLE": 1.0, "COMPASS_AUTODEC": 0.0, "SEED_HDG_KF": 1.0}
+
+
+def _another_value(spec: ParamSpec) -> float:
+    """A valid value of ``spec`` other than its default."""
+    if spec.values:
+        return next(v for v, _ in spec.values if v != spec.default)
+    if spec.type != ParamType.REAL32:
+        return spec.default + 1 if spec.default + 1 <= spec.max else spec.default - 1
+    return (spec.default + spec.max) / 2.0
+
+
+@pytest.mark.parametrize("config", FROM_PARAMS, ids=lambda config: config.__name__)
+def test_every_parameter_a_from_params_reads_changes_what_it_builds(config: type[Any]) -> None:
+    source = textwrap.dedent(inspect.getsource(config.from_params))
+    names = sorted({use.name for use in scan(source, config.__name__) if use.read})
+    assert names, f"{config.__name__}.from_params reads no parameter"
+    build = FROM_PARAMS[config]
+    for name in names:
+        changed = False
+        for settings in ({}, ENABLED):
+            store = default_store()
+            store.update(settings)
+            before = build(store)
+            store.set(name, _another_value(store.spec(name)))
+            changed = changed or build(store) != before
+        assert changed, f"{config.__name__}.from_params reads {name}, builds the same without"
