@@ -96,8 +96,10 @@ GROUND_STATION_ONLY: dict[str, str] = {
     "FRAME_TYPE": f"QGroundControl's Frame page; {_FIXED}: not omni (the model sets the frame)",
 }
 
-#: Tables declared beside the store itself: their reader (the vehicle) declares none.
+#: Tables declared beside the store itself, which reads none: their reader (the vehicle)
+#: declares no table. Anywhere else, their module must read them.
 WITH_THE_STORE = frozenset({"FAILSAFE_PARAMS", "FENCE_PARAMS", "BATTERY_PARAMS"})
+STORE_MODULE = "autopilot/parameters.py"
 
 
 @dataclass(frozen=True, slots=True)
@@ -279,7 +281,8 @@ def test_each_table_is_declared_beside_a_module_that_reads_it(product_uses: list
     assert sorted(owners) == sorted(range(len(SECTIONS)))
     for index, (title, table) in enumerate(SECTIONS):
         path, variable = owners[index]
-        if variable == "GCS_COMPAT_PARAMS" or variable in WITH_THE_STORE:
+        held_by_the_store = path == STORE_MODULE and variable in WITH_THE_STORE
+        if variable == "GCS_COMPAT_PARAMS" or held_by_the_store:
             continue
         names = {spec.name for spec in table}
         here = {use.name for use in product_uses if use.read and use.where.startswith(path + ":")}
@@ -289,14 +292,15 @@ def test_each_table_is_declared_beside_a_module_that_reads_it(product_uses: list
 def _table_owners() -> dict[int, tuple[str, str]]:
     """For each section's index, the module that assigns its table and the variable."""
     owners: dict[int, tuple[str, str]] = {}
-    for path in sorted((ROOT / "autopilot").glob("*.py")):
+    for path in sorted((ROOT / "autopilot").rglob("*.py")):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         module = None
         for node in tree.body:
             target = node.target if isinstance(node, ast.AnnAssign) else None
             if not (isinstance(target, ast.Name) and target.id.endswith("_PARAMS")):
                 continue
-            module = module or importlib.import_module(f"autopilot.{path.stem}")
+            dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            module = module or importlib.import_module(dotted)
             table = getattr(module, target.id)
             for index, (_, section_table) in enumerate(SECTIONS):
                 if section_table is table:
