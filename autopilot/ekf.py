@@ -64,11 +64,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
 from autopilot.filterpy_kf import predict as kf_predict
 from autopilot.filterpy_kf import update as kf_update
 from autopilot.geodesy import LocalFrame
-from autopilot.magnetic import declination_rad
 from autopilot.messages import (
     GpsSample,
     ImuSample,
@@ -224,6 +223,30 @@ class EkfConfig:
         for name in ("gps_pos_noise_m", "gps_vel_noise_mps", "yaw_noise_rad", "pos_gate"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be positive")
+
+    @classmethod
+    def from_params(
+        cls, store: ParameterStore, frame: LocalFrame, year: float | None = None
+    ) -> EkfConfig:
+        """EK3_* and GPS1_DELAY_MS from ``store``, the declination as
+        :func:`~autopilot.estimator.declination_of` gives it."""
+        return cls(
+            gps_pos_noise_m=store["EK3_POSNE_M_NSE"],
+            gps_vel_noise_mps=store["EK3_VELNE_M_NSE"],
+            yaw_noise_rad=store["EK3_YAW_M_NSE"],
+            wheel_speed_noise_mps=store["EK3_WENC_VERR"],
+            gyro_noise_radps=store["EK3_GYRO_P_NSE"],
+            accel_noise_mps2=store["EK3_ACC_P_NSE"],
+            gyro_bias_walk_radps2=store["EK3_GBIAS_P_NSE"],
+            accel_bias_walk_mps3=store["EK3_ABIAS_P_NSE"],
+            pos_gate=store["EK3_POS_I_GATE"] / 100.0,
+            vel_gate=store["EK3_VEL_I_GATE"] / 100.0,
+            yaw_gate=store["EK3_YAW_I_GATE"] / 100.0,
+            gps_delay_s=store["GPS1_DELAY_MS"] / 1000.0,
+            tau_output_s=store["EK3_TAU_OUTPUT"] / 100.0,
+            use_compass=store["EK3_SRC1_YAW"] == 1,
+            declination_rad=declination_of(store, frame, year),
+        )
 
 
 #: A past state: time (s), n (m), e (m), yaw (rad), speed (m/s).
@@ -1245,34 +1268,3 @@ class Ekf:
 
     def _say(self, text: str, *, warning: bool = False) -> None:
         self._events.append(EstimatorEvent(time_s=self._now_s, text=text, warning=warning))
-
-
-def declination_of(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> float:
-    """``COMPASS_DEC``, or with ``COMPASS_AUTODEC`` the world magnetic model's at the
-    frame's origin on ``year`` (decimal; the model's current epoch when unknown)."""
-    if params["COMPASS_AUTODEC"]:
-        return declination_rad(frame.origin.lat_deg, frame.origin.lon_deg, year)
-    return params["COMPASS_DEC"]
-
-
-def ekf_config(params: ParameterStore, frame: LocalFrame, year: float | None = None) -> EkfConfig:
-    """The EKF's configuration from the vehicle's parameters (declination as
-    :func:`declination_of` gives it)."""
-    p = params
-    return EkfConfig(
-        gps_pos_noise_m=p["EK3_POSNE_M_NSE"],
-        gps_vel_noise_mps=p["EK3_VELNE_M_NSE"],
-        yaw_noise_rad=p["EK3_YAW_M_NSE"],
-        wheel_speed_noise_mps=p["EK3_WENC_VERR"],
-        gyro_noise_radps=p["EK3_GYRO_P_NSE"],
-        accel_noise_mps2=p["EK3_ACC_P_NSE"],
-        gyro_bias_walk_radps2=p["EK3_GBIAS_P_NSE"],
-        accel_bias_walk_mps3=p["EK3_ABIAS_P_NSE"],
-        pos_gate=p["EK3_POS_I_GATE"] / 100.0,
-        vel_gate=p["EK3_VEL_I_GATE"] / 100.0,
-        yaw_gate=p["EK3_YAW_I_GATE"] / 100.0,
-        gps_delay_s=p["GPS1_DELAY_MS"] / 1000.0,
-        tau_output_s=p["EK3_TAU_OUTPUT"] / 100.0,
-        use_compass=p["EK3_SRC1_YAW"] == 1,
-        declination_rad=declination_of(p, frame, year),
-    )

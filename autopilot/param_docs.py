@@ -6,7 +6,8 @@ prints it; a test checks that the committed file matches.
 
 from __future__ import annotations
 
-from autopilot.parameters import SECTIONS, ParamSpec
+from autopilot.param_tables import SECTIONS
+from autopilot.parameters import ParamSpec
 
 
 def _value(v: float) -> str:
@@ -29,7 +30,7 @@ def markdown() -> str:
     lines = [
         "# Parameters",
         "",
-        "Generated from the tables in `autopilot/parameters.py` by",
+        "Generated from the tables `autopilot/param_tables.py` assembles, by",
         "`python -m autopilot.param_docs`; do not edit by hand. Names follow",
         "ArduPilot Rover's where the meaning is the same. A value out of range, or",
         "not one of a parameter's listed values, is refused and the old value kept.",

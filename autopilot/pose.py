@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsSample,
@@ -22,6 +22,7 @@ from autopilot.messages import (
     is_finite,
     usable_fix,
 )
+from autopilot.parameters import ParameterStore
 from autopilot.seed_kalman import AngleBiasConfig, AngleBiasKalman
 from autopilot.tracker import Pose2D
 
@@ -40,6 +41,15 @@ class ComplementaryConfig:
     heading_filter: AngleBiasConfig | None = None
     #: Magnetic declination added to the compass heading (rad, east positive).
     declination_rad: float = 0.0
+
+    @classmethod
+    def from_params(
+        cls, store: ParameterStore, frame: LocalFrame, year: float | None = None
+    ) -> ComplementaryConfig:
+        """SEED_HDG_KF (and the seed filter's SEED_*) from ``store``, the declination as
+        :func:`~autopilot.estimator.declination_of` gives it."""
+        seed = AngleBiasConfig.from_params(store) if store["SEED_HDG_KF"] else None
+        return cls(heading_filter=seed, declination_rad=declination_of(store, frame, year))
 
 
 class ComplementaryPose:
