@@ -34,41 +34,10 @@ Boot. The vehicle starts in MANUAL, as ArduPilot Rover, and enters INITIAL_MODE
 as soon as it can (a mode that needs a position once there is one), unless a
 mode was chosen meanwhile.
 
-Failsafes, checked at every :meth:`step`. Each acts once per event, announced
-by one CRITICAL STATUSTEXT naming what it did, and its end by an INFO one (the
-dead-reckoning failsafe's end is the estimator's own "fused again"); none
-restores the mode it changed, and only the battery's Terminate disarms:
-
-- GCS (FS_GCS_ENABLE): while armed, once a heartbeat from MAV_GCS_SYSID has been
-  heard (:meth:`note_gcs_heartbeat`) and none for longer than FS_GCS_TIMEOUT:
-  FS_ACTION (RTL falls back to HOLD without a position, the SmartRTL actions to
-  RTL or HOLD without a SMART_RTL path; value 2 of FS_GCS_ENABLE leaves AUTO
-  running). It lasts until a heartbeat comes back.
-- Board link: no sensor sample for longer than FS_BOARD_TIMEOUT: HOLD if armed
-  (only reported if not). Arming needs a live board.
-- Dead reckoning: no GPS for longer than FS_DR_TIMEOUT in a mode that needs a
-  position: HOLD.
-- EKF (FS_EKF_ACTION, ArduPilot Rover's ekf_check): while armed, at 10 Hz, a count
-  goes up while two of the estimator's position, velocity and heading test ratios are
-  at FS_EKF_THRESH or above, and down while not; at 10 (a second) the failsafe starts
-  (HOLD in a mode that needs a position, or only announced), at 0 it ends.
-- Fence (FENCE_ENABLE): the breach is tracked armed or not, as ArduPilot does;
-  one that starts while armed takes FENCE_ACTION, and arming is refused while
-  the vehicle is outside. A breach ends FENCE_CLEAR_M inside the boundary, so
-  a vehicle stopped on it does not breach again at every wobble of the estimate.
-- Guided watchdog: a streamed guided target or velocity not refreshed within
-  GUID_TIMEOUT stops the vehicle (a WARNING; not a failsafe).
-- Battery (ArduPilot's AP_BattMonitor, with Rover's actions), from the board's
-  measurements (:meth:`handle_battery`), judged only while armed: *critical* is the
-  voltage below BATT_CRT_VOLT for longer than BATT_LOW_TIMER or less than
-  BATT_CRT_MAH left of BATT_CAPACITY; *low* the same with BATT_LOW_VOLT and
-  BATT_LOW_MAH. A level is announced once, as it is reached, and lasts until
-  reboot (a pack does not recharge itself); its action (BATT_FS_LOW_ACT,
-  BATT_FS_CRT_ACT: None, RTL, Hold, SmartRTL or RTL, SmartRTL or Hold, Terminate as
-  disarm) is taken only if it ranks at least as high as the one
-  already taken, in ArduPilot Rover's order Terminate, Hold, RTL, SmartRTL-or-Hold,
-  SmartRTL, None. Arming is refused after a battery failsafe, below BATT_ARM_VOLT or
-  BATT_ARM_MAH, while a level's condition holds, and when critical is set above low.
+Failsafes (:mod:`autopilot.failsafes`, described in docs/architecture.md) are checked
+at every :meth:`step`, in the order of :class:`~autopilot.failsafes.Failsafes`; the
+actions they answer are taken in :meth:`Vehicle._take`. The pre-arm checks are
+:mod:`autopilot.arming`'s.
 
 A board that goes silent leaves the estimate standing still; from POSE_STALE_S
 without a sample until samples come back (or the board-link failsafe holds), the
@@ -97,6 +66,8 @@ from enum import IntEnum
 from typing import Any
 
 from autopilot import mavlink_enums as mav
+from autopilot.arming import ArmingRefusedError as ArmingRefusedError
+from autopilot.arming import prearm_failure
 from autopilot.avoidance import (
     Avoidance,
     AvoidanceConfig,
@@ -107,12 +78,19 @@ from autopilot.avoidance import (
 from autopilot.ekf import Ekf, declination_of, ekf_config
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
+from autopilot.failsafes import Action, BatteryLevel, Do, FailsafeAction, Failsafes
+from autopilot.failsafes.battery import BatteryInputs
+from autopilot.failsafes.board_link import BoardLinkInputs
+from autopilot.failsafes.dead_reckoning import DeadReckoningInputs
+from autopilot.failsafes.ekf_check import EkfCheckInputs
+from autopilot.failsafes.fence import FenceInputs
+from autopilot.failsafes.ground_station import GroundStationInputs
+from autopilot.failsafes.guided import GuidedWatchdogInputs
 from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
-    GpsFixType,
     RangeSample,
     SensorSample,
     ThrottleSteeringCommand,
@@ -145,17 +123,12 @@ from autopilot.vehicle_model import Ackermann, VehicleModel
 
 #: Home may be moved at most this far from the EKF origin (ArduPilot's 50 km).
 HOME_MAX_DISTANCE_M = 50_000.0
-#: A fence breach clears only this far (m) inside the FENCE_MARGIN boundary.
-FENCE_CLEAR_M = 1.0
 #: No sample for this long (s): the pose is stale, and the last command made on a pose
 #: with a sample at most FRESH_POSE_S old holds (the board sends 50 samples a second).
 POSE_STALE_S = 0.05
 FRESH_POSE_S = 0.025
 #: Sticks older than this (s) are centred (ArduPilot's RC_OVERRIDE_TIME default).
 MANUAL_TIMEOUT_S = 3.0
-#: The EKF failsafe's count runs at this period (s) and fires at EKF_CHECK_COUNT.
-EKF_CHECK_PERIOD_S = 0.1
-EKF_CHECK_COUNT = 10
 #: The routes of an estimator that offers no handlers by sample class (see handle_samples).
 _NO_ROUTES: Mapping[type, Callable[[Any], None]] = {}
 #: Modes whose speed DO_CHANGE_SPEED changes (ArduPilot's set_desired_speed).
@@ -191,49 +164,6 @@ class MissionState(IntEnum):
     COMPLETE = mav.MissionState.COMPLETE
 
 
-class FailsafeAction(IntEnum):
-    """FS_ACTION and FENCE_ACTION values (ArduPilot Rover's; SmartRTL falls back)."""
-
-    NONE = 0
-    RTL = 1
-    HOLD = 2
-    SMARTRTL_OR_RTL = 3
-    SMARTRTL_OR_HOLD = 4
-
-
-class BatteryAction(IntEnum):
-    """BATT_FS_LOW_ACT and BATT_FS_CRT_ACT values (ArduPilot Rover's FailsafeAction)."""
-
-    NONE = 0
-    RTL = 1
-    HOLD = 2
-    SMARTRTL = 3
-    SMARTRTL_HOLD = 4
-    TERMINATE = 5
-
-
-#: ArduPilot Rover's battery failsafe priorities, highest first: an action is taken
-#: only if it ranks at least as high as the last one taken.
-#: How often the battery failsafe judges the levels (AP_BattMonitor: 10 Hz).
-BATTERY_CHECK_PERIOD_S = 0.1
-BATTERY_ACTION_PRIORITY = (
-    BatteryAction.TERMINATE,
-    BatteryAction.HOLD,
-    BatteryAction.RTL,
-    BatteryAction.SMARTRTL_HOLD,
-    BatteryAction.SMARTRTL,
-    BatteryAction.NONE,
-)
-
-
-class BatteryLevel(IntEnum):
-    """How far the battery failsafe has gone (AP_BattMonitor's Failsafe, in order)."""
-
-    NONE = 0
-    LOW = 1
-    CRITICAL = 2
-
-
 class MissionDone(IntEnum):
     """MIS_DONE_BEHAVE values (ArduPilot Rover's)."""
 
@@ -243,24 +173,12 @@ class MissionDone(IntEnum):
     MANUAL = 3
 
 
-class GcsFailsafe(IntEnum):
-    """FS_GCS_ENABLE values."""
-
-    DISABLED = 0
-    ENABLED = 1
-    CONTINUE_AUTO = 2
-
-
 @fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class StatusText:
     time_s: float
     severity: Severity
     text: str
-
-
-class ArmingRefusedError(Exception):
-    """Arming was refused; the message is the ``PreArm: …`` text for the pilot."""
 
 
 class CommandRefusedError(ValueError):
@@ -297,6 +215,8 @@ class Vehicle:
     ) -> None:
         self.model = model
         self.params = params or default_store()
+        #: The failsafes, each with its state (configured again by _read_params).
+        self.failsafes = Failsafes.from_params(self.params)
         self._read_params()
         self.frame = LocalFrame(home)
         self.estimator: PoseEstimator = self.make_estimator()
@@ -345,40 +265,17 @@ class Vehicle:
         self._guided_yaw: GuidedYaw | None = None
         self._guided_target: tuple[float, float] | None = None
         self._guided_velocity: tuple[float, float] | None = None
-        self._guided_stream_s: float | None = None
-        # Failsafes.
-        self._failsafe_dr = False
+        # The board's samples.
         self._last_sample_s: float | None = None
         #: The last output made on a pose with a sample at most FRESH_POSE_S old.
         self._fresh_output: VehicleOutput | None = None
         self._first_sample_s: float | None = None
-        self._board_lost = False
-        self._gcs_heard_s: dict[int, float] = {}
-        self._gcs_failsafe = False
-        self._ekf_count = 0
-        self._ekf_due_s: float | None = None
-        self._ekf_failsafe = False
-        #: GCS heartbeats refused (a system id outside 1-255, or a time that is not finite).
-        self.ignored_gcs_heartbeats = 0
-        # Battery.
-        self._battery: BatterySample | None = None
-        self._battery_level = BatteryLevel.NONE
-        self._battery_priority: int | None = None
-        self._low_volt_since_s: float | None = None
-        self._battery_checked_s: float | None = None
-        self._crit_volt_since_s: float | None = None
-        #: Battery measurements refused (a number that is not finite, or negative).
-        self.ignored_battery_samples = 0
         # SMART_RTL's path (oldest first) while armed; None: not recording (full, or off).
         self._srtl_path: list[tuple[float, float]] | None = None
         self._srtl_full = False
         # SIMPLE's frame: the heading at arming.
         self._simple_heading_rad = 0.0
         self._mission_done_due = False
-        # Fence.
-        self._fence: Fence | None = None
-        self._fence_breach: str | None = None
-        self._fence_announced = False
         if mission is not None:
             self.set_mission(mission)
         self._initial_mode_checks(0.0)
@@ -394,8 +291,9 @@ class Vehicle:
         est = self.estimator
         if not (est.position_valid and est.yaw_valid):
             return False
-        # Dead reckoning is trusted only for so long (FS_DR_TIMEOUT).
-        return est.gps_age_s(self._now_s) <= self.params["FS_DR_TIMEOUT"]
+        # Dead reckoning is trusted only for so long (FS_DR_TIMEOUT, as the store has it now).
+        self._sync_params()
+        return self.failsafes.dead_reckoning.trusts(est.gps_age_s(self._now_s))
 
     @property
     def executor(self) -> MissionExecutor | None:
@@ -538,23 +436,26 @@ class Vehicle:
 
     @property
     def fence(self) -> Fence | None:
-        return self._fence
+        return self.failsafes.fence.fence
 
     @property
     def fence_breach(self) -> str | None:
         """Why the vehicle is outside the fence (FENCE_ENABLE on), or ``None``."""
-        return self._fence_breach if self.params["FENCE_ENABLE"] else None
+        self._sync_params()
+        fence = self.failsafes.fence
+        return fence.breach if fence.config.enable else None
 
     @property
     def active_failsafes(self) -> tuple[str, ...]:
         """The failsafes active now, among "board", "gcs", "position", "ekf", "fence", "battery"."""
+        fs = self.failsafes
         active = (
-            ("board", self._board_lost),
-            ("gcs", self._gcs_failsafe),
-            ("position", self._failsafe_dr),
-            ("ekf", self._ekf_failsafe),
+            ("board", fs.board.active),
+            ("gcs", fs.gcs.active),
+            ("position", fs.dead_reckoning.active),
+            ("ekf", fs.ekf.active),
             ("fence", self.fence_breach is not None),
-            ("battery", self._battery_level != BatteryLevel.NONE),
+            ("battery", fs.battery.active),
         )
         return tuple(name for name, on in active if on)
 
@@ -562,13 +463,14 @@ class Vehicle:
     def failsafe_active(self) -> bool:
         """Any failsafe active now (the heartbeat's system_status 5)."""
         # active_failsafes without its tuples: the node asks this after every frame.
+        fs = self.failsafes
         return (
-            self._board_lost
-            or self._gcs_failsafe
-            or self._failsafe_dr
-            or self._ekf_failsafe
+            fs.board.active
+            or fs.gcs.active
+            or fs.dead_reckoning.active
+            or fs.ekf.active
             or self.fence_breach is not None
-            or self._battery_level != BatteryLevel.NONE
+            or fs.battery.active
         )
 
     def make_estimator(self) -> PoseEstimator:
@@ -663,16 +565,7 @@ class Vehicle:
         p = self.params
         self._params_read = p
         self._params_version = p.version
-        self._fs_board_timeout_s = p["FS_BOARD_TIMEOUT"]
-        self._fs_dr_timeout_s = p["FS_DR_TIMEOUT"]
-        self._fs_ekf_action = int(p["FS_EKF_ACTION"])
-        self._fs_ekf_thresh = p["FS_EKF_THRESH"]
-        self._fs_gcs_enable = int(p["FS_GCS_ENABLE"])
-        self._fs_gcs_timeout_s = p["FS_GCS_TIMEOUT"]
-        self._gcs_sysid = int(p["MAV_GCS_SYSID"])
-        self._fence_enable = p["FENCE_ENABLE"]
-        self._fence_margin_m = p["FENCE_MARGIN"]
-        self._guid_timeout_s = p["GUID_TIMEOUT"]
+        self.failsafes.configure(p)
         self._srtl_accuracy_m = max(p["SRTL_ACCURACY"], 1e-3)
         self._srtl_points = p["SRTL_POINTS"]
         self._oa_type = p["OA_TYPE"]
@@ -872,7 +765,7 @@ class Vehicle:
             self._guided_yaw = None
             self._guided_target = None
             self._guided_velocity = None
-            self._guided_stream_s = None
+            self.failsafes.guided.note_setpoint(now, streamed=False)
         if number == ModeNumber.AUTO:
             self._start_mission(now)
 
@@ -923,33 +816,20 @@ class Vehicle:
 
     def prearm_failure(self) -> str | None:
         """The first failing arming check, or ``None`` when all pass."""
-        if self.storage_fault is not None:
-            return f"Storage failed: {self.storage_fault}"
-        last_sample = self._last_sample_s
-        if last_sample is None:
-            return "Board not connected"
-        if self._now_s - last_sample > self.params["FS_BOARD_TIMEOUT"]:
-            return "Board link lost"
-        if not self._mode.allows_arming:
-            return "Mode not armable"  # ArduPilot's words (RTL, SMART_RTL)
-        gps = self.estimator.last_gps
-        if gps is None or gps.fix_type < GpsFixType.FIX_3D:
-            return "GPS: no 3D fix"
-        # The estimator's own reason first: it says what is missing.
-        problem = self.estimator.health(self._now_s).problem()
-        if problem is not None:
-            return problem
-        if not self.position_valid:
-            return "Position estimate not ready"
-        if self._mode.number == ModeNumber.AUTO and not self._mission.has_nav_items():
-            return "Mission has no navigation items"
-        fence = self._fence
-        if self.params["FENCE_ENABLE"] and fence is not None:
-            pose = self.pose
-            reason = fence.breach(pose.n_m, pose.e_m, self.params["FENCE_MARGIN"])
-            if reason is not None:
-                return f"Fence breached: {reason}"
-        return self._battery_prearm_failure()
+        self._sync_params()
+        fs = self.failsafes
+        return prearm_failure(
+            self._now_s,
+            storage_fault=self.storage_fault,
+            last_sample_s=self._last_sample_s,
+            board=fs.board,
+            mode=self._mode,
+            estimator=self.estimator,
+            position_valid=self.position_valid,
+            mission=self._mission,
+            fence=fs.fence,
+            battery=fs.battery,
+        )
 
     # -- GUIDED -----------------------------------------------------------------------
 
@@ -968,7 +848,7 @@ class Vehicle:
         self._guided_target = (float(n_m), float(e_m))
         self._guided_velocity = None
         self._guided_yaw = None
-        self._guided_stream_s = now if streamed else None
+        self.failsafes.guided.note_setpoint(now, streamed=streamed)
 
     def set_guided_velocity(self, vn_mps: float, ve_mps: float, now: float) -> None:
         """Drive along (vn, ve), at most at the top speed; only in GUIDED, always streamed."""
@@ -982,7 +862,7 @@ class Vehicle:
         self._guided_velocity = (float(vn_mps) * scale, float(ve_mps) * scale)
         self._guided_target = None
         self._guided_yaw = None
-        self._guided_stream_s = now
+        self.failsafes.guided.note_setpoint(now, streamed=True)
 
     def set_guided_yaw(
         self,
@@ -1015,7 +895,7 @@ class Vehicle:
         )
         self._guided_target = None
         self._guided_velocity = None
-        self._guided_stream_s = now
+        self.failsafes.guided.note_setpoint(now, streamed=True)
 
     def _check_guided(self) -> None:
         if self._mode.number != ModeNumber.GUIDED:
@@ -1029,22 +909,20 @@ class Vehicle:
     def set_fence(self, plan: Mission) -> Fence:
         """Use the fence a plan describes (an empty plan: none); raises MissionError."""
         fence = Fence.from_mission(plan, self.frame)
-        self._fence = fence if plan.items else None
+        watched = fence if plan.items else None
+        self.failsafes.fence.set_fence(watched)
         if self.avoidance is not None:
-            self.avoidance.fence = self._fence
-        self._fence_breach = None
-        self._fence_announced = False
+            self.avoidance.fence = watched
         return fence
 
     def note_gcs_heartbeat(self, sysid: int, now: float) -> None:
         """A ground station's heartbeat (the GCS failsafe watches MAV_GCS_SYSID's)."""
-        if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
-            self.ignored_gcs_heartbeats += 1
-            return
-        if not math.isfinite(now):
-            self.ignored_gcs_heartbeats += 1
-            return
-        self._gcs_heard_s[sysid] = max(now, self._gcs_heard_s.get(sysid, now))
+        self.failsafes.gcs.note_heartbeat(sysid, now)
+
+    @property
+    def ignored_gcs_heartbeats(self) -> int:
+        """GCS heartbeats refused (a system id outside 1-255, or a time that is not finite)."""
+        return self.failsafes.gcs.ignored
 
     # -- the control cycle -------------------------------------------------------
 
@@ -1095,23 +973,22 @@ class Vehicle:
 
     def handle_battery(self, sample: BatterySample) -> None:
         """The board's battery measurement (the battery failsafe judges the latest)."""
-        numbers = (sample.time_s, sample.voltage_v, sample.current_a, sample.consumed_mah)
-        if not all(isinstance(x, int | float) and math.isfinite(x) for x in numbers) or (
-            sample.voltage_v < 0.0 or sample.consumed_mah < 0.0
-        ):
-            self.ignored_battery_samples += 1
-            return
-        self._battery = sample
+        self.failsafes.battery.handle(sample)
+
+    @property
+    def ignored_battery_samples(self) -> int:
+        """Battery measurements refused (a number that is not finite, or negative)."""
+        return self.failsafes.battery.ignored
 
     @property
     def battery(self) -> BatterySample | None:
         """The latest battery measurement accepted (None before the first)."""
-        return self._battery
+        return self.failsafes.battery.sample
 
     @property
     def battery_level(self) -> BatteryLevel:
         """The battery failsafe level reached since start-up."""
-        return self._battery_level
+        return self.failsafes.battery.level
 
     def step(self, now: float) -> VehicleOutput:
         # Every cycle: the parameters are kept attributes (read again when the store
@@ -1128,29 +1005,49 @@ class Vehicle:
         self._last_step_s = now
         if self._now_s < now < math.inf:  # _note_time(now)
             self._now_s = now
+        # The failsafes, in Failsafes' order; each is skipped while it has nothing to do.
+        fs = self.failsafes
+        action: Action | None
+        board = fs.board
         last_sample = self._last_sample_s
-        if self._board_lost or (
-            last_sample is not None and now - last_sample > self._fs_board_timeout_s
-        ):  # else: the link is and was alive, nothing to do (_board_checks' test)
-            self._board_checks(now)
+        if board.active or (last_sample is not None and board.silent(now, last_sample)):
+            action = board.check(now, BoardLinkInputs(last_sample_s=last_sample, armed=self.armed))
+            if action is not None:
+                self._take(now, action)
         valid = self._estimator_checks(now)
-        due = self._ekf_due_s
-        if due is None or not now < due - 1e-9 or not self.armed or self._fs_ekf_action == 0:
-            self._ekf_checks(now)  # else: not due yet (_ekf_checks' test)
-        if self._gcs_heard_s or self._gcs_failsafe:  # no heartbeat ever heard: nothing to do
-            self._gcs_checks(now)
-        if self._fence_enable or self._fence_breach is not None:  # else: nothing to judge
-            self._fence_checks(now, valid)
-        checked = self._battery_checked_s
-        if not (
-            self.armed
-            and self._battery is not None
-            and checked is not None
-            and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S
-        ):  # else: judged less than a period ago, nothing to do (_battery_checks' test)
-            self._battery_checks(now)
-        if self._guided_stream_s is not None:
-            self._guided_watchdog(now)
+        ekf = fs.ekf
+        if ekf.due(now, self.armed):
+            inputs = EkfCheckInputs(
+                armed=self.armed,
+                requires_position=self._mode.requires_position,
+                test_ratios=self.estimator.test_ratios(),
+            )
+            action = ekf.check(now, inputs)
+            if action is not None:
+                self._take(now, action)
+        gcs = fs.gcs
+        if gcs.heard_s or gcs.active:  # no heartbeat ever heard: nothing to do
+            in_auto = self._mode.number == ModeNumber.AUTO
+            action = gcs.check(now, GroundStationInputs(armed=self.armed, in_auto=in_auto))
+            if action is not None:
+                self._take(now, action)
+        fence = fs.fence
+        if fence.config.enable or fence.breach is not None:  # else: nothing to judge
+            pose_now = self.estimator.pose if valid else None
+            action = fence.check(now, FenceInputs(armed=self.armed, pose=pose_now))
+            if action is not None:
+                self._take(now, action)
+        battery = fs.battery
+        if battery.due(now, self.armed):
+            action = battery.check(now, BatteryInputs(armed=self.armed))
+            if action is not None:
+                self._take(now, action)
+        guided = fs.guided
+        if guided.stream_s is not None:
+            in_guided = self._mode.number == ModeNumber.GUIDED
+            action = guided.check(now, GuidedWatchdogInputs(in_guided=in_guided))
+            if action is not None:
+                self._take(now, action)
         avoidance = self.avoidance
         if avoidance is not None and avoidance.health_due(now):
             self._sonar_checks(now)
@@ -1354,206 +1251,27 @@ class Vehicle:
         self.set_mode(ModeNumber.HOLD, now)
         return ModeNumber.HOLD.name
 
-    def _board_checks(self, now: float) -> None:
-        """No sensor sample for FS_BOARD_TIMEOUT: say so, and HOLD when armed."""
-        last = self._last_sample_s
-        if last is None:
-            return  # never connected: the arming check says so
-        lost = now - last > self._fs_board_timeout_s
-        if lost and not self._board_lost:
-            self._board_lost = True
-            if self.armed:
-                self.set_mode(ModeNumber.HOLD, now)
-                self._say(now, Severity.CRITICAL, "Failsafe: board link lost, HOLD")
-            else:
-                self._say(now, Severity.CRITICAL, "Failsafe: board link lost")
-        elif not lost and self._board_lost:
-            self._board_lost = False
-            self._say(now, Severity.INFO, "Failsafe cleared: board link restored")
-
-    def _gcs_checks(self, now: float) -> None:
-        """ArduPilot Rover's GCS failsafe (see the module docstring)."""
-        enabled = self._fs_gcs_enable
-        last = self._gcs_heard_s.get(self._gcs_sysid) if self._gcs_heard_s else None
-        lost = (
-            last is not None
-            and enabled != GcsFailsafe.DISABLED
-            and now - last > self._fs_gcs_timeout_s
-        )
-        if self._gcs_failsafe:
-            if not lost:
-                self._gcs_failsafe = False
-                self._say(now, Severity.INFO, "Failsafe cleared: GCS heartbeat restored")
-            return
-        if not (lost and self.armed):
-            return
-        self._gcs_failsafe = True
-        if enabled == GcsFailsafe.CONTINUE_AUTO and self._mode.number == ModeNumber.AUTO:
-            self._say(now, Severity.CRITICAL, "Failsafe: GCS heartbeat lost, continuing AUTO")
-            return
-        action = self._failsafe_action(int(self.params["FS_ACTION"]), now)
-        text = "Failsafe: GCS heartbeat lost"
-        self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
-
-    def _fence_checks(self, now: float, position_valid: bool) -> None:
-        """A new breach while armed: FENCE_ACTION; the breach is kept while disarmed too."""
-        fence = self._fence
-        if not self._fence_enable or fence is None:
-            self._fence_breach = None
-            self._fence_announced = False
-            return
-        if not position_valid:
-            return  # where we are is unknown: the last verdict stands
-        pose = self.pose
-        margin = self._fence_margin_m
-        reason = fence.breach(pose.n_m, pose.e_m, margin)
-        # Hysteresis: a vehicle stopped on the line must not breach again at every
-        # wobble of the estimate. A breach clears only once well back inside.
-        if (
-            reason is None
-            and self._fence_breach is not None
-            and fence.breach(pose.n_m, pose.e_m, margin + FENCE_CLEAR_M) is not None
-        ):
-            return
-        if reason is None:
-            if self._fence_breach is not None and self._fence_announced:
-                self._say(now, Severity.INFO, "Fence breach cleared")
-            self._fence_breach = None
-            self._fence_announced = False
-            return
-        new = self._fence_breach is None
-        self._fence_breach = reason
-        if not (new and self.armed):
-            return
-        self._fence_announced = True
-        action = self._failsafe_action(int(self.params["FENCE_ACTION"]), now)
-        text = f"Fence breach: {reason}"
-        self._say(now, Severity.CRITICAL, text if action is None else f"{text}, {action}")
-
-    def _battery_conditions(self) -> tuple[bool, bool, bool, bool]:
-        """(low voltage, low capacity, critical voltage, critical capacity) as measured now."""
-        b = self._battery
-        if b is None:
-            return False, False, False, False
-        p = self.params
-        volts = b.voltage_v
-        left_mah = p["BATT_CAPACITY"] - b.consumed_mah
-
-        def below_v(limit: float) -> bool:
-            return volts > 0.0 and limit > 0.0 and volts < limit
-
-        def below_mah(limit: float) -> bool:
-            return limit > 0.0 and left_mah < limit
-
-        return (
-            below_v(p["BATT_LOW_VOLT"]),
-            below_mah(p["BATT_LOW_MAH"]),
-            below_v(p["BATT_CRT_VOLT"]),
-            below_mah(p["BATT_CRT_MAH"]),
-        )
-
-    def _battery_checks(self, now: float) -> None:
-        """AP_BattMonitor's failsafe levels with Rover's actions (see the module docstring)."""
-        if not self.armed or self._battery is None:
-            # ArduPilot judges (and times) the levels only while armed.
-            self._low_volt_since_s = self._crit_volt_since_s = None
-            return
-        checked = self._battery_checked_s
-        if checked is not None and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S:
-            return  # judged at 10 Hz, as AP_BattMonitor's failsafe is
-        self._battery_checked_s = now
-        low_v, low_c, crit_v, crit_c = self._battery_conditions()
-        timer_s = self.params["BATT_LOW_TIMER"]
-
-        def lasted(since: float | None, on: bool) -> tuple[float | None, bool]:
-            if not on:
-                return None, False
-            if since is None:
-                return now, False
-            return since, timer_s > 0.0 and now - since > timer_s
-
-        self._crit_volt_since_s, crit_v_long = lasted(self._crit_volt_since_s, crit_v)
-        self._low_volt_since_s, low_v_long = lasted(self._low_volt_since_s, low_v)
-        if crit_v_long or crit_c:
-            level = BatteryLevel.CRITICAL
-        elif low_v_long or low_c:
-            level = BatteryLevel.LOW
-        else:
-            return
-        if level <= self._battery_level:
-            return
-        self._battery_level = level
-        critical = level == BatteryLevel.CRITICAL
-        param = "BATT_FS_CRT_ACT" if critical else "BATT_FS_LOW_ACT"
-        action = BatteryAction(int(self.params[param]))
-        priority = BATTERY_ACTION_PRIORITY.index(action)
-        taken: str | None = None
-        if self._battery_priority is None or priority <= self._battery_priority:
-            self._battery_priority = priority
-            taken = self._battery_action(action, now)
-        b = self._battery
-        text = (
-            f"Battery 1 is {'critical' if critical else 'low'} {b.voltage_v:.2f}V "
-            f"used {b.consumed_mah:.0f} mAh"
-        )
-        self._say(now, Severity.CRITICAL, text if taken is None else f"{text}, {taken}")
-
-    def _battery_action(self, action: BatteryAction, now: float) -> str | None:
-        """Take a battery failsafe action; what it led to (None: nothing)."""
-        if action == BatteryAction.TERMINATE:
+    def _take(self, now: float, action: Action) -> None:
+        """Do what a failsafe's ``action`` says, then say its text with what it led to."""
+        do = action.do
+        outcome: str | None = None
+        if do is Do.HOLD:
+            self.set_mode(ModeNumber.HOLD, now)
+            outcome = ModeNumber.HOLD.name
+        elif do is Do.MODE:
+            outcome = self._failsafe_action(action.mode_action, now)
+        elif do is Do.DISARM:
             self.disarm(now)
-            return "disarmed"
-        mapped = {
-            BatteryAction.NONE: FailsafeAction.NONE,
-            BatteryAction.RTL: FailsafeAction.RTL,
-            BatteryAction.HOLD: FailsafeAction.HOLD,
-            BatteryAction.SMARTRTL: FailsafeAction.SMARTRTL_OR_RTL,
-            BatteryAction.SMARTRTL_HOLD: FailsafeAction.SMARTRTL_OR_HOLD,
-        }[action]
-        return self._failsafe_action(mapped, now)
-
-    def _battery_prearm_failure(self) -> str | None:
-        """AP_BattMonitor's arming checks, in its order."""
-        p = self.params
-        if self._battery_level != BatteryLevel.NONE:
-            return "Battery failsafe"
-        b = self._battery
-        if b is not None:
-            if p["BATT_ARM_VOLT"] > 0.0 and b.voltage_v < p["BATT_ARM_VOLT"]:
-                return "Battery 1 below minimum arming voltage"
-            left_mah = p["BATT_CAPACITY"] - b.consumed_mah
-            if p["BATT_ARM_MAH"] > 0 and left_mah < p["BATT_ARM_MAH"]:
-                return "Battery 1 below minimum arming capacity"
-            names = (
-                "low voltage failsafe",
-                "low capacity failsafe",
-                "critical voltage failsafe",
-                "critical capacity failsafe",
-            )
-            for name, on in zip(names, self._battery_conditions(), strict=True):
-                if on:
-                    return f"Battery 1 {name}"
-        if 0.0 < p["BATT_LOW_MAH"] < p["BATT_CRT_MAH"]:
-            return "Battery 1 capacity failsafe critical > low"
-        if 0.0 < p["BATT_LOW_VOLT"] < p["BATT_CRT_VOLT"]:
-            return "Battery 1 voltage failsafe critical > low"
-        return None
-
-    def _guided_watchdog(self, now: float) -> None:
-        """A streamed guided setpoint older than GUID_TIMEOUT: stop until the next one."""
-        since = self._guided_stream_s
-        if since is None or self._mode.number != ModeNumber.GUIDED:
-            return
-        if now - since <= self._guid_timeout_s:
-            return
-        self._guided_target = None
-        self._guided_velocity = None
-        self._guided_yaw = None
-        self._guided_stream_s = None
-        self._say(now, Severity.WARNING, "Guided setpoint timeout, stopping")
+            outcome = "disarmed"
+        elif do is Do.STOP:
+            self._guided_target = None
+            self._guided_velocity = None
+            self._guided_yaw = None
+        text = action.text if outcome is None else f"{action.text}, {outcome}"
+        self._say(now, Severity(action.severity), text)
 
     def _estimator_checks(self, now: float) -> bool:
-        """Announce the estimator's events; HOLD when the position can no longer be trusted.
+        """Announce the estimator's events and run the dead-reckoning failsafe.
 
         Returns :attr:`position_valid`, which holds for the rest of the cycle.
         """
@@ -1561,53 +1279,20 @@ class Vehicle:
         est.note_time(now)
         for event in est.take_events():
             self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
-        # position_valid, with FS_DR_TIMEOUT kept.
-        valid = (
-            est.position_valid
-            and est.yaw_valid
-            and est.gps_age_s(self._now_s) <= self._fs_dr_timeout_s
+        dr = self.failsafes.dead_reckoning
+        # position_valid, with the configuration kept.
+        valid = est.position_valid and est.yaw_valid and dr.trusts(est.gps_age_s(self._now_s))
+        if valid and not dr.active:
+            return True  # nothing for the failsafe to do
+        inputs = DeadReckoningInputs(
+            position_valid=valid,
+            requires_position=self._mode.requires_position,
+            gps_age_s=est.gps_age_s(now),
         )
-        if valid:
-            self._failsafe_dr = False
-            return True
-        if self._failsafe_dr or not self._mode.requires_position:
-            return False
-        self._failsafe_dr = True
-        since = est.gps_age_s(now)
-        self._say(now, Severity.CRITICAL, f"Failsafe: no GPS for {since:.0f} s, HOLD")
-        self.set_mode(ModeNumber.HOLD, now)
-        return False
-
-    def _ekf_checks(self, now: float) -> None:
-        """ArduPilot Rover's EKF failsafe (see the module docstring)."""
-        action = self._fs_ekf_action
-        if action == 0 or not self.armed:
-            self._ekf_count = 0
-            self._ekf_due_s = None
-            if self._ekf_failsafe:
-                self._ekf_failsafe = False
-                self._say(now, Severity.INFO, "EKF failsafe cleared")
-            return
-        due = self._ekf_due_s
-        if due is not None and now < due - 1e-9:
-            return
-        self._ekf_due_s = now + EKF_CHECK_PERIOD_S
-        threshold = self._fs_ekf_thresh
-        over = sum(1 for r in self.estimator.test_ratios() if r >= threshold)  # NaN: not
-        if over >= 2:
-            self._ekf_count = min(EKF_CHECK_COUNT, self._ekf_count + 1)
-        else:
-            self._ekf_count = max(0, self._ekf_count - 1)
-        if not self._ekf_failsafe and self._ekf_count >= EKF_CHECK_COUNT:
-            self._ekf_failsafe = True
-            if action == 1 and self._mode.requires_position:
-                self.set_mode(ModeNumber.HOLD, now)
-                self._say(now, Severity.CRITICAL, "EKF failsafe, HOLD")
-            else:
-                self._say(now, Severity.CRITICAL, "EKF failsafe")
-        elif self._ekf_failsafe and self._ekf_count == 0:
-            self._ekf_failsafe = False
-            self._say(now, Severity.INFO, "EKF failsafe cleared")
+        action = dr.check(now, inputs)
+        if action is not None:
+            self._take(now, action)
+        return valid
 
     def _initial_mode_checks(self, now: float) -> None:
         """Enter INITIAL_MODE once it can be (a mode that needs a position: once there is

@@ -1,0 +1,213 @@
+"""The battery failsafe: ArduPilot's AP_BattMonitor levels with Rover's actions."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+
+from autopilot.failsafes.action import Action, Do, FailsafeAction, announce
+from autopilot.messages import BatterySample
+from autopilot.parameters import ParameterStore
+
+#: How often the levels are judged (s; AP_BattMonitor: 10 Hz).
+BATTERY_CHECK_PERIOD_S = 0.1
+
+
+class BatteryAction(IntEnum):
+    """BATT_FS_LOW_ACT and BATT_FS_CRT_ACT values (ArduPilot Rover's FailsafeAction)."""
+
+    NONE = 0
+    RTL = 1
+    HOLD = 2
+    SMARTRTL = 3
+    SMARTRTL_HOLD = 4
+    TERMINATE = 5
+
+
+#: ArduPilot Rover's battery failsafe priorities, highest first: an action is taken
+#: only if it ranks at least as high as the last one taken.
+BATTERY_ACTION_PRIORITY = (
+    BatteryAction.TERMINATE,
+    BatteryAction.HOLD,
+    BatteryAction.RTL,
+    BatteryAction.SMARTRTL_HOLD,
+    BatteryAction.SMARTRTL,
+    BatteryAction.NONE,
+)
+
+#: The mode actions the battery's actions take (Terminate disarms instead).
+_MODE_ACTIONS = {
+    BatteryAction.NONE: FailsafeAction.NONE,
+    BatteryAction.RTL: FailsafeAction.RTL,
+    BatteryAction.HOLD: FailsafeAction.HOLD,
+    BatteryAction.SMARTRTL: FailsafeAction.SMARTRTL_OR_RTL,
+    BatteryAction.SMARTRTL_HOLD: FailsafeAction.SMARTRTL_OR_HOLD,
+}
+
+
+class BatteryLevel(IntEnum):
+    """How far the battery failsafe has gone (AP_BattMonitor's Failsafe, in order)."""
+
+    NONE = 0
+    LOW = 1
+    CRITICAL = 2
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatteryConfig:
+    """The BATT_* limits; a limit of 0 is off."""
+
+    capacity_mah: float
+    low_volt: float
+    low_mah: float
+    crt_volt: float
+    crt_mah: float
+    #: How long (s) the voltage must stay below a limit to count.
+    low_timer_s: float
+    #: BATT_FS_LOW_ACT and BATT_FS_CRT_ACT (:class:`BatteryAction` values).
+    low_action: int
+    crt_action: int
+    #: The arming limits (see :mod:`autopilot.arming`).
+    arm_volt: float
+    arm_mah: float
+
+    @classmethod
+    def from_params(cls, params: ParameterStore) -> BatteryConfig:
+        p = params
+        return cls(
+            capacity_mah=p["BATT_CAPACITY"],
+            low_volt=p["BATT_LOW_VOLT"],
+            low_mah=p["BATT_LOW_MAH"],
+            crt_volt=p["BATT_CRT_VOLT"],
+            crt_mah=p["BATT_CRT_MAH"],
+            low_timer_s=p["BATT_LOW_TIMER"],
+            low_action=int(p["BATT_FS_LOW_ACT"]),
+            crt_action=int(p["BATT_FS_CRT_ACT"]),
+            arm_volt=p["BATT_ARM_VOLT"],
+            arm_mah=p["BATT_ARM_MAH"],
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatteryInputs:
+    armed: bool
+
+
+class BatteryFailsafe:
+    """From the board's latest measurement, judged only while armed: *critical* is the
+    voltage below BATT_CRT_VOLT for longer than BATT_LOW_TIMER or less than BATT_CRT_MAH
+    left of BATT_CAPACITY; *low* the same with the LOW limits. A level is announced once
+    and lasts until reboot; its action is taken only if it ranks at least as high as the
+    one already taken (BATTERY_ACTION_PRIORITY)."""
+
+    name = "battery"
+
+    def __init__(self, config: BatteryConfig) -> None:
+        self.config = config
+        #: The latest measurement accepted (None before the first).
+        self.sample: BatterySample | None = None
+        self.level = BatteryLevel.NONE
+        #: The rank in BATTERY_ACTION_PRIORITY of the last action taken.
+        self.priority: int | None = None
+        #: Since when the voltage has been below the low and the critical limit.
+        self.low_volt_since_s: float | None = None
+        self.crit_volt_since_s: float | None = None
+        #: When the levels were last judged.
+        self.checked_s: float | None = None
+        #: Measurements refused (a number that is not finite, or negative).
+        self.ignored = 0
+
+    def configure(self, params: ParameterStore) -> None:
+        self.config = BatteryConfig.from_params(params)
+
+    @property
+    def active(self) -> bool:
+        return self.level != BatteryLevel.NONE
+
+    def handle(self, sample: BatterySample) -> None:
+        """Keep ``sample`` as the latest measurement; a bad one is counted and dropped."""
+        numbers = (sample.time_s, sample.voltage_v, sample.current_a, sample.consumed_mah)
+        if not all(isinstance(x, int | float) and math.isfinite(x) for x in numbers) or (
+            sample.voltage_v < 0.0 or sample.consumed_mah < 0.0
+        ):
+            self.ignored += 1
+            return
+        self.sample = sample
+
+    def conditions(self) -> tuple[bool, bool, bool, bool]:
+        """(low voltage, low capacity, critical voltage, critical capacity) as measured now."""
+        b = self.sample
+        if b is None:
+            return False, False, False, False
+        c = self.config
+        volts = b.voltage_v
+        left_mah = c.capacity_mah - b.consumed_mah
+
+        def below_v(limit: float) -> bool:
+            return volts > 0.0 and limit > 0.0 and volts < limit
+
+        def below_mah(limit: float) -> bool:
+            return limit > 0.0 and left_mah < limit
+
+        return (
+            below_v(c.low_volt),
+            below_mah(c.low_mah),
+            below_v(c.crt_volt),
+            below_mah(c.crt_mah),
+        )
+
+    def due(self, now: float, armed: bool) -> bool:
+        """Whether :meth:`check` has anything to do at ``now`` (judged at 10 Hz)."""
+        checked = self.checked_s
+        return not (
+            armed
+            and self.sample is not None
+            and checked is not None
+            and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S
+        )
+
+    def check(self, now: float, inputs: BatteryInputs) -> Action | None:
+        b = self.sample
+        if not inputs.armed or b is None:
+            # ArduPilot judges (and times) the levels only while armed.
+            self.low_volt_since_s = self.crit_volt_since_s = None
+            return None
+        checked = self.checked_s
+        if checked is not None and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S:
+            return None
+        self.checked_s = now
+        low_v, low_c, crit_v, crit_c = self.conditions()
+        timer_s = self.config.low_timer_s
+
+        def lasted(since: float | None, on: bool) -> tuple[float | None, bool]:
+            if not on:
+                return None, False
+            if since is None:
+                return now, False
+            return since, timer_s > 0.0 and now - since > timer_s
+
+        self.crit_volt_since_s, crit_v_long = lasted(self.crit_volt_since_s, crit_v)
+        self.low_volt_since_s, low_v_long = lasted(self.low_volt_since_s, low_v)
+        if crit_v_long or crit_c:
+            level = BatteryLevel.CRITICAL
+        elif low_v_long or low_c:
+            level = BatteryLevel.LOW
+        else:
+            return None
+        if level <= self.level:
+            return None
+        self.level = level
+        critical = level == BatteryLevel.CRITICAL
+        action = BatteryAction(self.config.crt_action if critical else self.config.low_action)
+        text = (
+            f"Battery 1 is {'critical' if critical else 'low'} {b.voltage_v:.2f}V "
+            f"used {b.consumed_mah:.0f} mAh"
+        )
+        priority = BATTERY_ACTION_PRIORITY.index(action)
+        if self.priority is not None and priority > self.priority:
+            return announce(text)  # a higher-ranked action was taken already
+        self.priority = priority
+        if action == BatteryAction.TERMINATE:
+            return Action(text=text, do=Do.DISARM)
+        return Action(text=text, do=Do.MODE, mode_action=_MODE_ACTIONS[action])

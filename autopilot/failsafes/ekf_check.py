@@ -1,0 +1,84 @@
+"""The EKF failsafe (FS_EKF_ACTION), as ArduPilot Rover's ekf_check."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+from autopilot.failsafes.action import Action, Do, announce, cleared
+from autopilot.parameters import ParameterStore
+
+#: The count runs at this period (s) and fires at EKF_CHECK_COUNT (a second).
+EKF_CHECK_PERIOD_S = 0.1
+EKF_CHECK_COUNT = 10
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EkfCheckConfig:
+    #: FS_EKF_ACTION: 0 off, 1 HOLD (in a mode that needs a position), 2 only announced.
+    action: int
+    #: A test ratio at or above this counts as bad.
+    threshold: float
+
+    @classmethod
+    def from_params(cls, params: ParameterStore) -> EkfCheckConfig:
+        return cls(action=int(params["FS_EKF_ACTION"]), threshold=params["FS_EKF_THRESH"])
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EkfCheckInputs:
+    armed: bool
+    requires_position: bool
+    #: The estimator's (position, velocity, heading) test ratios; NaN counts as good.
+    test_ratios: Iterable[float]
+
+
+class EkfCheck:
+    """While armed, at 10 Hz, a count goes up while two test ratios are at the threshold
+    or above and down while not; the failsafe starts at EKF_CHECK_COUNT, ends at 0."""
+
+    name = "ekf"
+
+    def __init__(self, config: EkfCheckConfig) -> None:
+        self.config = config
+        self.count = 0
+        #: When the count is next due (None: at once).
+        self.due_s: float | None = None
+        self.active = False
+
+    def configure(self, params: ParameterStore) -> None:
+        self.config = EkfCheckConfig.from_params(params)
+
+    def due(self, now: float, armed: bool) -> bool:
+        """Whether :meth:`check` has anything to do at ``now``."""
+        due = self.due_s
+        return due is None or not now < due - 1e-9 or not armed or self.config.action == 0
+
+    def check(self, now: float, inputs: EkfCheckInputs) -> Action | None:
+        action = self.config.action
+        if action == 0 or not inputs.armed:
+            self.count = 0
+            self.due_s = None
+            if self.active:
+                self.active = False
+                return cleared("EKF failsafe cleared")
+            return None
+        due = self.due_s
+        if due is not None and now < due - 1e-9:
+            return None
+        self.due_s = now + EKF_CHECK_PERIOD_S
+        threshold = self.config.threshold
+        over = sum(1 for r in inputs.test_ratios if r >= threshold)  # NaN: not
+        if over >= 2:
+            self.count = min(EKF_CHECK_COUNT, self.count + 1)
+        else:
+            self.count = max(0, self.count - 1)
+        if not self.active and self.count >= EKF_CHECK_COUNT:
+            self.active = True
+            if action == 1 and inputs.requires_position:
+                return Action(text="EKF failsafe", do=Do.HOLD)
+            return announce("EKF failsafe")
+        if self.active and self.count == 0:
+            self.active = False
+            return cleared("EKF failsafe cleared")
+        return None
