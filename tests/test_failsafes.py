@@ -1,11 +1,12 @@
 """Failsafes: GCS heartbeat loss, board link loss, the guided setpoint watchdog, dead
 reckoning, the EKF failsafe and the battery failsafe, with their status texts and arming
-checks. Simulated time only: a loss is a
-message not delivered while ``now`` moves on.
+checks, first on the vehicle, then each failsafe module alone. Simulated time only: a
+loss is a message not delivered while ``now`` moves on.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -13,12 +14,32 @@ import pytest
 from conftest import ORIGIN
 from samples import gps_fix, level_imu
 
+from autopilot.arming import battery_prearm_failure
 from autopilot.executor import DriveTo, HoldAt
+from autopilot.failsafes import Action, BatteryLevel, Do, FailsafeAction, Failsafes
+from autopilot.failsafes.battery import BatteryConfig, BatteryFailsafe, BatteryInputs
+from autopilot.failsafes.board_link import BoardLinkConfig, BoardLinkFailsafe, BoardLinkInputs
+from autopilot.failsafes.dead_reckoning import (
+    DeadReckoningConfig,
+    DeadReckoningFailsafe,
+    DeadReckoningInputs,
+)
+from autopilot.failsafes.ekf_check import EkfCheck, EkfCheckConfig, EkfCheckInputs
+from autopilot.failsafes.fence import FenceConfig, FenceFailsafe, FenceInputs
+from autopilot.failsafes.ground_station import (
+    GroundStationConfig,
+    GroundStationFailsafe,
+    GroundStationInputs,
+)
+from autopilot.failsafes.guided import GuidedWatchdog, GuidedWatchdogConfig, GuidedWatchdogInputs
+from autopilot.fence import Fence
 from autopilot.geodesy import LocalFrame
+from autopilot.mavlink_enums import MavSeverity
 from autopilot.messages import BatterySample, SensorSample
 from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber
-from autopilot.parameters import default_store
+from autopilot.parameters import ParameterStore, default_store
+from autopilot.tracker import Pose2D
 from autopilot.vehicle import (
     ArmingRefusedError,
     CommandRefusedError,
@@ -782,3 +803,348 @@ def test_a_ground_station_can_switch_from_every_mode_to_every_other(start: ModeN
         b.run_until(0.4)
         assert b.vehicle.mode == target, (start, target)
         assert b.vehicle.armed
+
+
+# -- one failsafe at a time ----------------------------------------------------------------
+# Each failsafe module alone: its check stepped on a simulated ``now``, with the inputs the
+# vehicle would give it, and the action and text it answers at the start and the end.
+
+CRITICAL = MavSeverity.CRITICAL
+INFO = MavSeverity.INFO
+
+
+def store(**values: float) -> ParameterStore:
+    params = default_store()
+    for name, value in values.items():
+        params.set(name, value)
+    return params
+
+
+def times(start: float, stop: float, dt: float = DT) -> list[float]:
+    """``start`` to ``stop`` (inclusive) in steps of ``dt``, each computed from its index."""
+    return [start + k * dt for k in range(round((stop - start) / dt) + 1)]
+
+
+def test_the_board_link_failsafe_holds_an_armed_rover_once_and_says_when_it_is_back() -> None:
+    board = BoardLinkFailsafe(BoardLinkConfig.from_params(store(FS_BOARD_TIMEOUT=1.0)))
+    armed = BoardLinkInputs(last_sample_s=5.0, armed=True)
+    assert board.check(5.0, BoardLinkInputs(last_sample_s=None, armed=True)) is None
+    assert board.check(6.0, armed) is None  # exactly the timeout: still alive
+    lost = board.check(6.01, armed)
+    assert lost == Action(text="Failsafe: board link lost", severity=CRITICAL, do=Do.HOLD)
+    assert board.active
+    assert [board.check(t, armed) for t in times(6.1, 9.0)] == [None] * 30
+    back = board.check(9.05, BoardLinkInputs(last_sample_s=9.0, armed=True))
+    assert back == Action(text="Failsafe cleared: board link restored", severity=INFO)
+    assert not board.active
+    assert board.check(9.1, BoardLinkInputs(last_sample_s=9.1, armed=True)) is None
+
+
+def test_the_board_link_failsafe_only_says_so_while_disarmed() -> None:
+    board = BoardLinkFailsafe(BoardLinkConfig.from_params(store(FS_BOARD_TIMEOUT=2.5)))
+    silent = BoardLinkInputs(last_sample_s=0.0, armed=False)
+    assert board.check(2.5, silent) is None
+    said = board.check(2.6, silent)
+    assert said == Action(text="Failsafe: board link lost", severity=CRITICAL, do=Do.ANNOUNCE)
+    assert board.silent(2.6, 0.0) and not board.silent(2.5, 0.0)
+
+
+def test_the_dead_reckoning_failsafe_holds_in_a_mode_that_needs_a_position() -> None:
+    dr = DeadReckoningFailsafe(DeadReckoningConfig.from_params(store(FS_DR_TIMEOUT=4.0)))
+    assert dr.trusts(4.0) and not dr.trusts(4.01)
+
+    def inputs(age: float, requires_position: bool = True) -> DeadReckoningInputs:
+        return DeadReckoningInputs(
+            position_valid=dr.trusts(age), requires_position=requires_position, gps_age_s=age
+        )
+
+    assert dr.check(10.0, inputs(3.9)) is None
+    assert dr.check(10.0, inputs(6.0, requires_position=False)) is None
+    assert not dr.active
+    held = dr.check(10.0, inputs(6.4))
+    assert held == Action(text="Failsafe: no GPS for 6 s", severity=CRITICAL, do=Do.HOLD)
+    assert dr.active
+    assert dr.check(11.0, inputs(7.4)) is None  # once per event
+    # Its end says nothing here (the estimator announces GPS fused again).
+    assert dr.check(12.0, inputs(0.1)) is None and not dr.active
+    again = dr.check(20.0, inputs(9.6))
+    assert again is not None and again.text == "Failsafe: no GPS for 10 s"
+
+
+def ekf_inputs(ratios: tuple[float, ...], *, armed: bool = True) -> EkfCheckInputs:
+    return EkfCheckInputs(armed=armed, requires_position=True, test_ratios=ratios)
+
+
+BAD = (0.9, 1.2, 0.1)
+GOOD = (0.1, 0.9, 0.1)  # one ratio over the threshold is not enough
+
+
+def test_the_ekf_check_counts_at_10_hz_fires_after_a_second_and_clears_at_zero() -> None:
+    ekf = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=1, FS_EKF_THRESH=0.8)))
+    actions = {}
+    for t in times(0.0, 2.0, 0.05):  # twice the check's rate: every other call is not due
+        due = ekf.due(t, armed=True)
+        action = ekf.check(t, ekf_inputs(BAD if t < 1.45 else GOOD))
+        assert due or action is None
+        if action is not None:
+            actions[round(t, 2)] = action
+    # Counts 1 to 10 at 0.0 … 0.9; down from 1.5, at 4 by 2.0 and 0 at 2.4.
+    assert actions == {0.9: Action(text="EKF failsafe", severity=CRITICAL, do=Do.HOLD)}
+    assert ekf.active and ekf.count == 4
+    assert [ekf.check(t, ekf_inputs(GOOD)) for t in (2.1, 2.2, 2.3)] == [None] * 3
+    assert ekf.count == 1
+    assert ekf.check(2.4, ekf_inputs(GOOD)) == Action(text="EKF failsafe cleared", severity=INFO)
+    assert not ekf.active
+
+
+def test_the_ekf_check_only_announces_with_action_2_or_without_a_position_mode() -> None:
+    for action, requires_position in ((2, True), (1, False)):
+        ekf = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=action)))
+        inputs = EkfCheckInputs(armed=True, requires_position=requires_position, test_ratios=BAD)
+        said = [ekf.check(t, inputs) for t in times(0.0, 0.9)]
+        assert said[:-1] == [None] * 9
+        assert said[-1] == Action(text="EKF failsafe", severity=CRITICAL, do=Do.ANNOUNCE)
+
+
+def test_the_ekf_check_ends_when_disarmed_and_never_runs_with_action_0() -> None:
+    ekf = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=1)))
+    for t in times(0.0, 0.9):
+        ekf.check(t, ekf_inputs(BAD))
+    assert ekf.active
+    cleared = ekf.check(0.95, ekf_inputs(BAD, armed=False))
+    assert cleared == Action(text="EKF failsafe cleared", severity=INFO)
+    assert ekf.count == 0 and ekf.due_s is None and ekf.due(0.96, armed=True)
+    off = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=0)))
+    nan = (math.nan, math.nan, math.nan)
+    assert [off.check(t, ekf_inputs(BAD)) for t in times(0.0, 3.0)] == [None] * 31
+    # NaN never counts as bad.
+    ekf = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=1)))
+    assert [ekf.check(t, ekf_inputs(nan)) for t in times(0.0, 3.0)] == [None] * 31
+
+
+def gcs_failsafe(**values: float) -> GroundStationFailsafe:
+    params = store(**{"FS_GCS_ENABLE": 1, "FS_GCS_TIMEOUT": 5.0, "FS_ACTION": 1, **values})
+    return GroundStationFailsafe(GroundStationConfig.from_params(params))
+
+
+def test_the_gcs_failsafe_takes_fs_action_once_the_heartbeat_is_lost_while_armed() -> None:
+    gcs = gcs_failsafe()
+    armed = GroundStationInputs(armed=True, in_auto=False)
+    assert gcs.check(100.0, armed) is None  # never heard: never lost
+    gcs.note_heartbeat(GCS, 1.0)
+    gcs.note_heartbeat(1, 50.0)  # another ground station does not count
+    assert gcs.check(6.0, armed) is None
+    lost = gcs.check(6.1, armed)
+    assert lost == Action(
+        text="Failsafe: GCS heartbeat lost", severity=CRITICAL, do=Do.MODE, mode_action=1
+    )
+    assert gcs.active and gcs.check(7.0, armed) is None
+    gcs.note_heartbeat(GCS, 7.5)
+    assert gcs.check(7.6, armed) == Action(
+        text="Failsafe cleared: GCS heartbeat restored", severity=INFO
+    )
+    assert not gcs.active
+
+
+def test_the_gcs_failsafe_waits_for_arming_and_leaves_auto_running_with_enable_2() -> None:
+    gcs = gcs_failsafe()
+    gcs.note_heartbeat(GCS, 0.0)
+    assert gcs.check(10.0, GroundStationInputs(armed=False, in_auto=False)) is None
+    assert not gcs.active
+    lost = gcs.check(10.1, GroundStationInputs(armed=True, in_auto=True))
+    assert lost is not None and lost.do == Do.MODE  # enable 1: AUTO is left too
+    keep = gcs_failsafe(FS_GCS_ENABLE=2)
+    keep.note_heartbeat(GCS, 0.0)
+    said = keep.check(10.0, GroundStationInputs(armed=True, in_auto=True))
+    assert said == Action(text="Failsafe: GCS heartbeat lost, continuing AUTO", severity=CRITICAL)
+    other = gcs_failsafe(FS_GCS_ENABLE=2)
+    other.note_heartbeat(GCS, 0.0)
+    lost = other.check(10.0, GroundStationInputs(armed=True, in_auto=False))
+    assert lost is not None and lost.do == Do.MODE
+    off = gcs_failsafe(FS_GCS_ENABLE=0)
+    off.note_heartbeat(GCS, 0.0)
+    assert off.check(100.0, GroundStationInputs(armed=True, in_auto=False)) is None
+
+
+def test_the_gcs_failsafe_counts_and_drops_bad_heartbeats() -> None:
+    gcs = gcs_failsafe()
+    for sysid, now in ((0, 1.0), (256, 1.0), (True, 1.0), (GCS, math.nan), (GCS, math.inf)):
+        gcs.note_heartbeat(sysid, now)
+    assert gcs.ignored == 5 and gcs.heard_s == {}
+    gcs.note_heartbeat(GCS, 3.0)
+    gcs.note_heartbeat(GCS, 2.0)  # an older one does not move it back
+    assert gcs.heard_s == {GCS: 3.0}
+
+
+def fence_failsafe(**values: float) -> FenceFailsafe:
+    params = store(**{"FENCE_ENABLE": 1, "FENCE_MARGIN": 2.0, **values})
+    fs = FenceFailsafe(FenceConfig.from_params(params))
+    lat, lon, _ = FRAME.to_geodetic(0.0, 0.0, 0.0)
+    circle = MissionItem(
+        command=MavCmd.NAV_FENCE_CIRCLE_INCLUSION, frame=3, param1=20.0, x=lat, y=lon
+    )
+    fs.set_fence(Fence.from_mission(Mission.from_items([circle]), FRAME))
+    return fs
+
+
+def at(n_m: float, *, armed: bool = True) -> FenceInputs:
+    return FenceInputs(armed=armed, pose=Pose2D(n_m=n_m, e_m=0.0, yaw_rad=0.0))
+
+
+def test_the_fence_failsafe_takes_fence_action_and_clears_a_metre_back_inside() -> None:
+    fence = fence_failsafe(FENCE_ACTION=2)
+    assert fence.check(0.0, at(17.9)) is None and fence.breach is None
+    breach = fence.check(0.1, at(18.1))
+    assert breach is not None and breach.do == Do.MODE and breach.mode_action == 2
+    assert breach.text.startswith("Fence breach: outside inclusion circle 1")
+    assert fence.active and fence.breach is not None
+    assert fence.check(0.2, at(25.0)) is None  # once per breach
+    assert fence.check(0.3, FenceInputs(armed=True, pose=None)) is None  # the verdict stands
+    assert fence.check(0.4, at(17.5)) is None and fence.active  # within FENCE_CLEAR_M
+    assert fence.check(0.5, at(16.9)) == Action(text="Fence breach cleared", severity=INFO)
+    assert not fence.active
+
+
+def test_the_fence_failsafe_tracks_a_breach_while_disarmed_without_a_word() -> None:
+    fence = fence_failsafe()
+    assert fence.check(0.0, at(19.0, armed=False)) is None
+    assert fence.breach is not None
+    # Armed while still outside: not a new breach, no action.
+    assert fence.check(0.1, at(19.0)) is None
+    assert fence.check(0.2, at(0.0)) is None and fence.breach is None  # never announced
+    off = fence_failsafe(FENCE_ENABLE=0)
+    assert off.check(0.0, at(30.0)) is None and off.breach is None
+    assert off.outside(Pose2D(n_m=30.0, e_m=0.0, yaw_rad=0.0)) is None
+    assert fence.outside(Pose2D(n_m=30.0, e_m=0.0, yaw_rad=0.0)) is not None
+
+
+def battery_failsafe(**values: float) -> BatteryFailsafe:
+    return BatteryFailsafe(BatteryConfig.from_params(store(BATT_CAPACITY=5000.0, **values)))
+
+
+def pack(t: float, volts: float, used_mah: float = 100.0) -> BatterySample:
+    return BatterySample(
+        time_s=t, voltage_v=volts, current_a=2.0, consumed_mah=used_mah, remaining_pct=None
+    )
+
+
+ARMED = BatteryInputs(armed=True)
+
+
+def test_the_battery_failsafe_needs_the_voltage_low_for_the_timer_and_judges_at_10_hz() -> None:
+    battery = battery_failsafe(BATT_LOW_VOLT=11.0, BATT_LOW_TIMER=2.0, BATT_FS_LOW_ACT=1)
+    battery.handle(pack(0.0, 10.5))
+    fired = {}
+    judged = []
+    for t in times(0.0, 4.0, 0.05):  # twice the judging rate
+        due = battery.due(t, armed=True)
+        action = battery.check(t, ARMED)
+        assert due or action is None
+        if battery.checked_s == t:
+            judged.append(t)
+        if action is not None:
+            fired[t] = action
+    gaps = [b - a for a, b in itertools.pairwise(judged)]
+    assert all(0.1 - 1e-9 < gap < 0.15 + 1e-9 for gap in gaps)
+    # The first judgement more than BATT_LOW_TIMER after the voltage was first seen low.
+    ((t, action),) = fired.items()
+    assert t == min(j for j in judged if j > 2.0)
+    assert action == Action(
+        text="Battery 1 is low 10.50V used 100 mAh",
+        severity=CRITICAL,
+        do=Do.MODE,
+        mode_action=FailsafeAction.RTL,
+    )
+    assert battery.level == BatteryLevel.LOW and battery.active
+
+
+def test_the_battery_failsafe_takes_capacity_at_once_and_terminate_disarms() -> None:
+    battery = battery_failsafe(
+        BATT_LOW_MAH=1000.0, BATT_CRT_MAH=500.0, BATT_FS_LOW_ACT=4, BATT_FS_CRT_ACT=5
+    )
+    battery.handle(pack(0.0, 12.0, used_mah=4100.0))
+    low = battery.check(0.0, ARMED)
+    assert low == Action(
+        text="Battery 1 is low 12.00V used 4100 mAh",
+        severity=CRITICAL,
+        do=Do.MODE,
+        mode_action=FailsafeAction.SMARTRTL_OR_HOLD,
+    )
+    assert battery.check(0.1, ARMED) is None  # the level is announced once
+    battery.handle(pack(0.2, 11.9, used_mah=4600.0))
+    critical = battery.check(0.2, ARMED)
+    assert critical == Action(
+        text="Battery 1 is critical 11.90V used 4600 mAh", severity=CRITICAL, do=Do.DISARM
+    )
+    assert battery.level == BatteryLevel.CRITICAL
+
+
+def test_a_lower_ranked_battery_action_is_only_announced() -> None:
+    # Low takes HOLD; critical's RTL ranks below HOLD: said, not taken.
+    battery = battery_failsafe(
+        BATT_LOW_MAH=1000.0, BATT_CRT_MAH=500.0, BATT_FS_LOW_ACT=2, BATT_FS_CRT_ACT=1
+    )
+    battery.handle(pack(0.0, 12.0, used_mah=4600.0 - 200.0))
+    low = battery.check(0.0, ARMED)
+    assert low is not None and low.mode_action == FailsafeAction.HOLD
+    battery.handle(pack(0.1, 12.0, used_mah=4600.0))
+    critical = battery.check(0.1, ARMED)
+    assert critical == Action(text="Battery 1 is critical 12.00V used 4600 mAh", severity=CRITICAL)
+
+
+def test_the_battery_failsafe_judges_only_while_armed_and_drops_bad_samples() -> None:
+    battery = battery_failsafe(BATT_LOW_VOLT=11.0, BATT_LOW_TIMER=1.0, BATT_FS_LOW_ACT=2)
+    battery.handle(pack(0.0, 10.0))
+    assert battery.check(0.0, ARMED) is None and battery.low_volt_since_s == 0.0
+    disarmed = BatteryInputs(armed=False)
+    assert [battery.check(t, disarmed) for t in times(0.1, 4.9)] == [None] * 49
+    assert battery.low_volt_since_s is None
+    # Armed again at 5: the timer starts again then, not when the voltage first fell.
+    said = {t: battery.check(t, ARMED) for t in times(5.0, 7.0)}
+    assert [round(t, 1) for t, a in said.items() if a is not None] == [6.1]
+    for bad in (pack(8.0, math.nan), pack(8.0, -1.0), pack(8.0, 12.0, used_mah=-5.0)):
+        battery.handle(bad)
+    assert battery.ignored == 3 and battery.sample == pack(0.0, 10.0)
+
+
+def test_the_guided_watchdog_stops_a_stale_streamed_setpoint_once() -> None:
+    guided = GuidedWatchdog(GuidedWatchdogConfig.from_params(store(GUID_TIMEOUT=1.5)))
+    in_guided = GuidedWatchdogInputs(in_guided=True)
+    guided.note_setpoint(10.0, streamed=True)
+    assert guided.check(11.5, in_guided) is None
+    assert guided.check(11.5, GuidedWatchdogInputs(in_guided=False)) is None
+    stop = guided.check(11.6, in_guided)
+    assert stop == Action(
+        text="Guided setpoint timeout, stopping", severity=MavSeverity.WARNING, do=Do.STOP
+    )
+    assert guided.stream_s is None and guided.check(20.0, in_guided) is None
+    guided.note_setpoint(20.0, streamed=False)  # a DO_REPOSITION target stands
+    assert guided.check(100.0, in_guided) is None
+
+
+def test_failsafes_take_parameter_changes_when_configured_again() -> None:
+    params = store(FS_BOARD_TIMEOUT=1.0, GUID_TIMEOUT=1.0)
+    failsafes = Failsafes.from_params(params)
+    failsafes.guided.note_setpoint(0.0, streamed=True)
+    params.set("FS_BOARD_TIMEOUT", 3.0)
+    params.set("GUID_TIMEOUT", 5.0)
+    assert failsafes.board.silent(2.0, 0.0)  # the config is kept until configured
+    failsafes.configure(params)
+    assert not failsafes.board.silent(2.0, 0.0)
+    assert failsafes.guided.check(4.0, GuidedWatchdogInputs(in_guided=True)) is None
+    assert failsafes.guided.stream_s == 0.0  # the state stays
+
+
+def test_the_battery_arming_checks_in_ap_battmonitor_order() -> None:
+    battery = battery_failsafe(BATT_ARM_VOLT=11.5, BATT_LOW_VOLT=11.0, BATT_CRT_VOLT=11.2)
+    assert battery_prearm_failure(battery) == "Battery 1 voltage failsafe critical > low"
+    battery.handle(pack(0.0, 11.4))
+    assert battery_prearm_failure(battery) == "Battery 1 below minimum arming voltage"
+    battery = battery_failsafe(BATT_LOW_VOLT=11.0)
+    battery.handle(pack(0.0, 10.9))
+    assert battery_prearm_failure(battery) == "Battery 1 low voltage failsafe"
+    battery = battery_failsafe(BATT_ARM_MAH=1000.0, BATT_LOW_MAH=500.0)
+    battery.handle(pack(0.0, 12.0, used_mah=4200.0))
+    assert battery_prearm_failure(battery) == "Battery 1 below minimum arming capacity"
+    battery.level = BatteryLevel.LOW
+    assert battery_prearm_failure(battery) == "Battery failsafe"
