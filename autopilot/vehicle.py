@@ -1,4 +1,4 @@
-"""The vehicle: modes, arming, failsafes, the mission, tracking and mixing in one pure step.
+"""The vehicle: modes, arming, the mission, home, GUIDED, tracking and mixing in one pure step.
 
 Theory of operation
 -------------------
@@ -34,10 +34,10 @@ Boot. The vehicle starts in MANUAL, as ArduPilot Rover, and enters INITIAL_MODE
 as soon as it can (a mode that needs a position once there is one), unless a
 mode was chosen meanwhile.
 
-Failsafes (:mod:`autopilot.failsafes`, described in docs/architecture.md) are checked
-at every :meth:`step`, in the order of :class:`~autopilot.failsafes.Failsafes`; the
-actions they answer are taken in :meth:`Vehicle._take`. The pre-arm checks are
-:mod:`autopilot.arming`'s.
+Failsafes (:mod:`autopilot.failsafes`; docs/architecture.md describes each) are
+checked at every :meth:`step`, in the order of :class:`~autopilot.failsafes.Failsafes`,
+and the vehicle takes the actions they answer. The pre-arm checks are in
+:mod:`autopilot.arming`.
 
 A board that goes silent leaves the estimate standing still; from POSE_STALE_S
 without a sample until samples come back (or the board-link failsafe holds), the
