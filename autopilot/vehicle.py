@@ -993,7 +993,7 @@ class Vehicle:
     def step(self, now: float) -> VehicleOutput:
         # Every cycle: the parameters are kept attributes (read again when the store
         # changes), the pose and its validity are read once, and the checks with nothing
-        # to do are skipped here rather than called.
+        # to do are skipped by their callers rather than called.
         params = self.params
         if params.version != self._params_version or params is not self._params_read:
             self._read_params()
@@ -1005,7 +1005,45 @@ class Vehicle:
         self._last_step_s = now
         if self._now_s < now < math.inf:  # _note_time(now)
             self._now_s = now
-        # The failsafes, in Failsafes' order; each is skipped while it has nothing to do.
+        valid = self._check_failsafes(now)
+        avoidance = self.avoidance
+        if avoidance is not None and avoidance.health_due(now):
+            self._sonar_checks(now)
+        if self._initial_mode_pending:
+            self._initial_mode_checks(now)
+        if not self.armed:
+            # Nothing moves, and nothing progresses: the leg restarts when armed.
+            self._directive = None
+            self.tracker.clear()
+            return self._output(now, 0.0, 0.0, None)
+        # The estimate does not change within a cycle: one pose for all of it.
+        pose = self.estimator.pose
+        path = self._srtl_path
+        if valid and path is not None:
+            # Within SRTL_ACCURACY of the last point: nothing to record (_srtl_record's
+            # first test, made here because it is the answer nearly every cycle).
+            if not path:
+                self._srtl_record(now, pose)
+            else:
+                last_n, last_e = path[-1]
+                if not math.hypot(pose.n_m - last_n, pose.e_m - last_e) < self._srtl_accuracy_m:
+                    self._srtl_record(now, pose)
+        if self._restart_mission and self._mode.number == ModeNumber.AUTO:
+            self._start_mission(now)
+        command: ModeCommand = self._mode.update(self, now)
+        if self._executor is not None:
+            self._drain_executor_events(now)
+        if self._mission_done_due:
+            self._mission_done_due = False
+            if self._mission_done(now):
+                command = self._mode.update(self, now)
+        if command.say is not None:
+            self._say(now, Severity.INFO, command.say)
+        return self._follow(now, command, pose, dt)
+
+    def _check_failsafes(self, now: float) -> bool:
+        """Check the failsafes in Failsafes' order and take their actions; each is skipped
+        while it has nothing to do. Returns :attr:`position_valid` for the cycle."""
         fs = self.failsafes
         action: Action | None
         board = fs.board
@@ -1048,39 +1086,12 @@ class Vehicle:
             action = guided.check(now, GuidedWatchdogInputs(in_guided=in_guided))
             if action is not None:
                 self._take(now, action)
-        avoidance = self.avoidance
-        if avoidance is not None and avoidance.health_due(now):
-            self._sonar_checks(now)
-        if self._initial_mode_pending:
-            self._initial_mode_checks(now)
-        if not self.armed:
-            # Nothing moves, and nothing progresses: the leg restarts when armed.
-            self._directive = None
-            self.tracker.clear()
-            return self._output(now, 0.0, 0.0, None)
-        # The estimate does not change within a cycle: one pose for all of it.
-        pose = self.estimator.pose
-        path = self._srtl_path
-        if valid and path is not None:
-            # Within SRTL_ACCURACY of the last point: nothing to record (_srtl_record's
-            # first test, made here because it is the answer nearly every cycle).
-            if not path:
-                self._srtl_record(now, pose)
-            else:
-                last_n, last_e = path[-1]
-                if not math.hypot(pose.n_m - last_n, pose.e_m - last_e) < self._srtl_accuracy_m:
-                    self._srtl_record(now, pose)
-        if self._restart_mission and self._mode.number == ModeNumber.AUTO:
-            self._start_mission(now)
-        command: ModeCommand = self._mode.update(self, now)
-        if self._executor is not None:
-            self._drain_executor_events(now)
-        if self._mission_done_due:
-            self._mission_done_due = False
-            if self._mission_done(now):
-                command = self._mode.update(self, now)
-        if command.say is not None:
-            self._say(now, Severity.INFO, command.say)
+        return valid
+
+    def _follow(self, now: float, command: ModeCommand, pose: Pose2D, dt: float) -> VehicleOutput:
+        """The armed cycle's output for the mode's ``command``: the sticks, a speed and turn
+        rate, or a leg for the tracker (and the avoidance), on ``pose``, ``dt`` after the
+        last cycle."""
         v, w = 0.0, 0.0
         nav: TrackerOutput | None = None
         directive = command.directive
