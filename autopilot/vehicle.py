@@ -79,7 +79,7 @@ from autopilot.ekf import Ekf, declination_of, ekf_config
 from autopilot.estimator import PoseEstimator
 from autopilot.executor import DriveTo, ExecutorConfig, ExecutorEvent, HoldAt, MissionExecutor
 from autopilot.failsafes import Action, BatteryLevel, Do, FailsafeAction, Failsafes
-from autopilot.failsafes.battery import BatteryInputs
+from autopilot.failsafes.battery import BATTERY_CHECK_PERIOD_S, BatteryInputs
 from autopilot.failsafes.board_link import BoardLinkInputs
 from autopilot.failsafes.dead_reckoning import DeadReckoningInputs
 from autopilot.failsafes.ekf_check import EkfCheckInputs
@@ -292,7 +292,9 @@ class Vehicle:
         if not (est.position_valid and est.yaw_valid):
             return False
         # Dead reckoning is trusted only for so long (FS_DR_TIMEOUT, as the store has it now).
-        self._sync_params()
+        p = self.params
+        if p.version != self._params_version or p is not self._params_read:
+            self._read_params()  # _sync_params()
         return self.failsafes.dead_reckoning.trusts(est.gps_age_s(self._now_s))
 
     @property
@@ -1044,17 +1046,22 @@ class Vehicle:
     def _check_failsafes(self, now: float) -> bool:
         """Check the failsafes in Failsafes' order and take their actions; each is skipped
         while it has nothing to do. Returns :attr:`position_valid` for the cycle."""
+        # Each test of "nothing to do" is the one its check would make first, made here
+        # because it is the answer nearly every cycle.
         fs = self.failsafes
         action: Action | None
         board = fs.board
         last_sample = self._last_sample_s
-        if board.active or (last_sample is not None and board.silent(now, last_sample)):
+        if board.active or (
+            last_sample is not None and now - last_sample > board.config.timeout_s
+        ):  # else: the link is and was alive
             action = board.check(now, BoardLinkInputs(last_sample_s=last_sample, armed=self.armed))
             if action is not None:
                 self._take(now, action)
         valid = self._estimator_checks(now)
         ekf = fs.ekf
-        if ekf.due(now, self.armed):
+        due = ekf.due_s
+        if due is None or not now < due - 1e-9 or not self.armed or ekf.config.action == 0:
             inputs = EkfCheckInputs(
                 armed=self.armed,
                 requires_position=self._mode.requires_position,
@@ -1076,7 +1083,13 @@ class Vehicle:
             if action is not None:
                 self._take(now, action)
         battery = fs.battery
-        if battery.due(now, self.armed):
+        checked = battery.checked_s
+        if not (
+            self.armed
+            and battery.sample is not None
+            and checked is not None
+            and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S
+        ):  # else: judged less than a period ago
             action = battery.check(now, BatteryInputs(armed=self.armed))
             if action is not None:
                 self._take(now, action)
@@ -1291,8 +1304,12 @@ class Vehicle:
         for event in est.take_events():
             self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
         dr = self.failsafes.dead_reckoning
-        # position_valid, with the configuration kept.
-        valid = est.position_valid and est.yaw_valid and dr.trusts(est.gps_age_s(self._now_s))
+        # position_valid, with the configuration kept (dr.trusts, inline).
+        valid = (
+            est.position_valid
+            and est.yaw_valid
+            and est.gps_age_s(self._now_s) <= dr.config.timeout_s
+        )
         if valid and not dr.active:
             return True  # nothing for the failsafe to do
         inputs = DeadReckoningInputs(

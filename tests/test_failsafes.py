@@ -883,9 +883,7 @@ def test_the_ekf_check_counts_at_10_hz_fires_after_a_second_and_clears_at_zero()
     ekf = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=1, FS_EKF_THRESH=0.8)))
     actions = {}
     for t in times(0.0, 2.0, 0.05):  # twice the check's rate: every other call is not due
-        due = ekf.due(t, armed=True)
         action = ekf.check(t, ekf_inputs(BAD if t < 1.45 else GOOD))
-        assert due or action is None
         if action is not None:
             actions[round(t, 2)] = action
     # Counts 1 to 10 at 0.0 … 0.9; down from 1.5, at 4 by 2.0 and 0 at 2.4.
@@ -913,7 +911,7 @@ def test_the_ekf_check_ends_when_disarmed_and_never_runs_with_action_0() -> None
     assert ekf.active
     cleared = ekf.check(0.95, ekf_inputs(BAD, armed=False))
     assert cleared == Action(text="EKF failsafe cleared", severity=INFO)
-    assert ekf.count == 0 and ekf.due_s is None and ekf.due(0.96, armed=True)
+    assert ekf.count == 0 and ekf.due_s is None
     off = EkfCheck(EkfCheckConfig.from_params(store(FS_EKF_ACTION=0)))
     nan = (math.nan, math.nan, math.nan)
     assert [off.check(t, ekf_inputs(BAD)) for t in times(0.0, 3.0)] == [None] * 31
@@ -1037,9 +1035,7 @@ def test_the_battery_failsafe_needs_the_voltage_low_for_the_timer_and_judges_at_
     fired = {}
     judged = []
     for t in times(0.0, 4.0, 0.05):  # twice the judging rate
-        due = battery.due(t, armed=True)
         action = battery.check(t, ARMED)
-        assert due or action is None
         if battery.checked_s == t:
             judged.append(t)
         if action is not None:

@@ -8,7 +8,7 @@ vehicle takes every action in one place. docs/architecture.md describes each.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Iterator
 
 from autopilot.failsafes.action import Action, Do, FailsafeAction
 from autopilot.failsafes.battery import BatteryAction, BatteryConfig, BatteryFailsafe, BatteryLevel
@@ -42,16 +42,53 @@ __all__ = [
 ]
 
 
-class Failsafes(NamedTuple):
+class Failsafes:
     """One vehicle's failsafes, in the order :meth:`Vehicle.step` checks them."""
 
-    board: BoardLinkFailsafe
-    dead_reckoning: DeadReckoningFailsafe
-    ekf: EkfCheck
-    gcs: GroundStationFailsafe
-    fence: FenceFailsafe
-    battery: BatteryFailsafe
-    guided: GuidedWatchdog
+    __slots__ = ("battery", "board", "dead_reckoning", "ekf", "fence", "gcs", "guided")
+
+    def __init__(
+        self,
+        *,
+        board: BoardLinkFailsafe,
+        dead_reckoning: DeadReckoningFailsafe,
+        ekf: EkfCheck,
+        gcs: GroundStationFailsafe,
+        fence: FenceFailsafe,
+        battery: BatteryFailsafe,
+        guided: GuidedWatchdog,
+    ) -> None:
+        self.board = board
+        self.dead_reckoning = dead_reckoning
+        self.ekf = ekf
+        self.gcs = gcs
+        self.fence = fence
+        self.battery = battery
+        self.guided = guided
+
+    def __iter__(
+        self,
+    ) -> Iterator[
+        BoardLinkFailsafe
+        | DeadReckoningFailsafe
+        | EkfCheck
+        | GroundStationFailsafe
+        | FenceFailsafe
+        | BatteryFailsafe
+        | GuidedWatchdog
+    ]:
+        """The failsafes in the order they are checked."""
+        return iter(
+            (
+                self.board,
+                self.dead_reckoning,
+                self.ekf,
+                self.gcs,
+                self.fence,
+                self.battery,
+                self.guided,
+            )
+        )
 
     @classmethod
     def from_params(cls, params: ParameterStore) -> Failsafes:

@@ -9,6 +9,7 @@ from enum import IntEnum
 from autopilot.failsafes.action import Action, Do, FailsafeAction, announce
 from autopilot.messages import BatterySample
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 #: How often the levels are judged (s; AP_BattMonitor: 10 Hz).
 BATTERY_CHECK_PERIOD_S = 0.1
@@ -89,6 +90,7 @@ class BatteryConfig:
         )
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BatteryInputs:
     armed: bool
@@ -100,8 +102,6 @@ class BatteryFailsafe:
     left of BATT_CAPACITY; *low* the same with the LOW limits. A level is announced once
     and lasts until reboot; its action is taken only if it ranks at least as high as the
     one already taken (BATTERY_ACTION_PRIORITY)."""
-
-    name = "battery"
 
     def __init__(self, config: BatteryConfig) -> None:
         self.config = config
@@ -155,16 +155,6 @@ class BatteryFailsafe:
             below_mah(c.low_mah),
             below_v(c.crt_volt),
             below_mah(c.crt_mah),
-        )
-
-    def due(self, now: float, armed: bool) -> bool:
-        """Whether :meth:`check` has anything to do at ``now`` (judged at 10 Hz)."""
-        checked = self.checked_s
-        return not (
-            armed
-            and self.sample is not None
-            and checked is not None
-            and 0.0 <= now - checked < BATTERY_CHECK_PERIOD_S
         )
 
     def check(self, now: float, inputs: BatteryInputs) -> Action | None:

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -18,6 +19,7 @@ class BoardLinkConfig:
         return cls(timeout_s=params["FS_BOARD_TIMEOUT"])
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BoardLinkInputs:
     #: When the last sensor sample came (None: the board was never heard).
@@ -27,8 +29,6 @@ class BoardLinkInputs:
 
 class BoardLinkFailsafe:
     """Lost when no sample has come for FS_BOARD_TIMEOUT; HOLD if armed, else only said."""
-
-    name = "board"
 
     def __init__(self, config: BoardLinkConfig) -> None:
         self.config = config

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -19,6 +20,7 @@ class DeadReckoningConfig:
         return cls(timeout_s=params["FS_DR_TIMEOUT"])
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class DeadReckoningInputs:
     #: The position is trusted now (see :meth:`DeadReckoningFailsafe.trusts`).
@@ -32,8 +34,6 @@ class DeadReckoningInputs:
 class DeadReckoningFailsafe:
     """HOLD once the position is no longer trusted in a mode that needs one. Its end is
     not announced here: the estimator says when it fuses GPS again."""
-
-    name = "position"
 
     def __init__(self, config: DeadReckoningConfig) -> None:
         self.config = config

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 #: The count runs at this period (s) and fires at EKF_CHECK_COUNT (a second).
 EKF_CHECK_PERIOD_S = 0.1
@@ -25,6 +26,7 @@ class EkfCheckConfig:
         return cls(action=int(params["FS_EKF_ACTION"]), threshold=params["FS_EKF_THRESH"])
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EkfCheckInputs:
     armed: bool
@@ -37,8 +39,6 @@ class EkfCheck:
     """While armed, at 10 Hz, a count goes up while two test ratios are at the threshold
     or above and down while not; the failsafe starts at EKF_CHECK_COUNT, ends at 0."""
 
-    name = "ekf"
-
     def __init__(self, config: EkfCheckConfig) -> None:
         self.config = config
         self.count = 0
@@ -48,11 +48,6 @@ class EkfCheck:
 
     def configure(self, params: ParameterStore) -> None:
         self.config = EkfCheckConfig.from_params(params)
-
-    def due(self, now: float, armed: bool) -> bool:
-        """Whether :meth:`check` has anything to do at ``now``."""
-        due = self.due_s
-        return due is None or not now < due - 1e-9 or not armed or self.config.action == 0
 
     def check(self, now: float, inputs: EkfCheckInputs) -> Action | None:
         action = self.config.action

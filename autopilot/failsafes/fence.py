@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from autopilot.failsafes.action import Action, Do, cleared
 from autopilot.fence import Fence
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
 
 #: A breach clears only this far (m) inside the FENCE_MARGIN boundary.
@@ -30,6 +31,7 @@ class FenceConfig:
         )
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FenceInputs:
     armed: bool
@@ -41,8 +43,6 @@ class FenceFailsafe:
     """The breach is tracked armed or not, as ArduPilot does; one that starts while armed
     takes FENCE_ACTION. It ends FENCE_CLEAR_M inside the boundary, so a vehicle stopped on
     it does not breach again at every wobble of the estimate."""
-
-    name = "fence"
 
     def __init__(self, config: FenceConfig) -> None:
         self.config = config

@@ -8,6 +8,7 @@ from enum import IntEnum
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 
 class GcsFailsafe(IntEnum):
@@ -39,6 +40,7 @@ class GroundStationConfig:
         )
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class GroundStationInputs:
     armed: bool
@@ -50,8 +52,6 @@ class GroundStationFailsafe:
     """While armed, once MAV_GCS_SYSID has been heard and then silent for longer than
     FS_GCS_TIMEOUT: FS_ACTION (with FS_GCS_ENABLE 2, AUTO continues). It lasts until a
     heartbeat comes back."""
-
-    name = "gcs"
 
     def __init__(self, config: GroundStationConfig) -> None:
         self.config = config

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from autopilot import mavlink_enums as mav
 from autopilot.failsafes.action import Action, Do
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_init
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -19,6 +20,7 @@ class GuidedWatchdogConfig:
         return cls(timeout_s=params["GUID_TIMEOUT"])
 
 
+@fast_init
 @dataclass(frozen=True, slots=True, kw_only=True)
 class GuidedWatchdogInputs:
     #: The vehicle is in GUIDED.
@@ -29,8 +31,6 @@ class GuidedWatchdog:
     """A streamed guided target, velocity or heading older than GUID_TIMEOUT stops the
     vehicle until the next one (a WARNING; not a failsafe: it never changes the mode)."""
 
-    name = "guided"
-
     def __init__(self, config: GuidedWatchdogConfig) -> None:
         self.config = config
         #: When the streamed setpoint was last refreshed (None: none is streamed).
@@ -38,10 +38,6 @@ class GuidedWatchdog:
 
     def configure(self, params: ParameterStore) -> None:
         self.config = GuidedWatchdogConfig.from_params(params)
-
-    @property
-    def active(self) -> bool:
-        return False  # never a failsafe
 
     def note_setpoint(self, now: float, *, streamed: bool) -> None:
         """A new guided setpoint at ``now``: watched when streamed, else it stands."""
