@@ -3,16 +3,21 @@
 Each table lives beside the code that reads it; this registry only orders them. The
 order is the PARAM_VALUE index of every parameter and the order of docs/parameters.md:
 a table added goes at the end of its section or in a new section, never between two
-existing parameters. ``failsafe_tables`` is the module that holds the tables of the
-failsafes, the fence and the battery.
+existing parameters. The failsafes' section is the tables of its failsafes, in the
+order the vehicle checks them.
 """
 
 from __future__ import annotations
 
-from autopilot import parameters as failsafe_tables
 from autopilot.avoidance import AVOID_PARAMS
 from autopilot.estimator import ESTIMATOR_PARAMS
 from autopilot.executor import NAV_PARAMS
+from autopilot.failsafes.battery import BATTERY_PARAMS
+from autopilot.failsafes.board_link import BOARD_LINK_PARAMS
+from autopilot.failsafes.ekf_check import EKF_CHECK_PARAMS
+from autopilot.failsafes.fence import FENCE_PARAMS
+from autopilot.failsafes.ground_station import GROUND_STATION_PARAMS
+from autopilot.failsafes.guided import GUIDED_PARAMS
 from autopilot.gcs_compat import GCS_COMPAT_PARAMS
 from autopilot.modes import MODE_PARAMS
 from autopilot.parameters import ParameterStore, ParamSpec
@@ -25,11 +30,11 @@ SECTIONS: tuple[tuple[str, tuple[ParamSpec, ...]], ...] = (
     ("Modes", MODE_PARAMS),
     ("Tracker", TRACKER_PARAMS),
     ("Estimation", ESTIMATOR_PARAMS),
-    ("Failsafes", failsafe_tables.FAILSAFE_PARAMS),
-    ("Fence", failsafe_tables.FENCE_PARAMS),
+    ("Failsafes", GROUND_STATION_PARAMS + BOARD_LINK_PARAMS + EKF_CHECK_PARAMS + GUIDED_PARAMS),
+    ("Fence", FENCE_PARAMS),
     ("Avoidance", AVOID_PARAMS),
     ("Vehicle", VEHICLE_PARAMS),
-    ("Battery", failsafe_tables.BATTERY_PARAMS),
+    ("Battery", BATTERY_PARAMS),
     ("Ground station compatibility", GCS_COMPAT_PARAMS),
 )
 ALL_TABLES: tuple[tuple[ParamSpec, ...], ...] = tuple(table for _, table in SECTIONS)

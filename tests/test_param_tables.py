@@ -28,7 +28,7 @@ from autopilot.avoidance import AvoidanceConfig
 from autopilot.ekf import EkfConfig
 from autopilot.executor import ExecutorConfig
 from autopilot.geodesy import GeoPoint, LocalFrame
-from autopilot.param_tables import ALL_TABLES, SECTIONS
+from autopilot.param_tables import ALL_TABLES
 from autopilot.parameters import RENAMED, ParameterStore, ParamSpec, ParamType, default_store
 from autopilot.pose import ComplementaryConfig
 from autopilot.seed_kalman import AngleBiasConfig
@@ -95,11 +95,6 @@ GROUND_STATION_ONLY: dict[str, str] = {
     "FRAME_CLASS": f"QGroundControl's Frame page; {_FIXED}: a rover",
     "FRAME_TYPE": f"QGroundControl's Frame page; {_FIXED}: not omni (the model sets the frame)",
 }
-
-#: Tables declared beside the store itself, which reads none: their reader (the vehicle)
-#: declares no table. Anywhere else, their module must read them.
-WITH_THE_STORE = frozenset({"FAILSAFE_PARAMS", "FENCE_PARAMS", "BATTERY_PARAMS"})
-STORE_MODULE = "autopilot/parameters.py"
 
 
 @dataclass(frozen=True, slots=True)
@@ -277,21 +272,22 @@ def test_no_parameter_is_read_through_an_expression_the_scan_does_not_know() -> 
 
 
 def test_each_table_is_declared_beside_a_module_that_reads_it(product_uses: list[Use]) -> None:
-    owners = _table_owners()
-    assert sorted(owners) == sorted(range(len(SECTIONS)))
-    for index, (title, table) in enumerate(SECTIONS):
-        path, variable = owners[index]
-        held_by_the_store = path == STORE_MODULE and variable in WITH_THE_STORE
-        if variable == "GCS_COMPAT_PARAMS" or held_by_the_store:
+    tables = _tables()
+    # Every parameter of the store is in exactly one table declared in a module.
+    in_store = [id(spec) for table in ALL_TABLES for spec in table]
+    in_modules = [id(spec) for table in tables.values() for spec in table]
+    assert sorted(in_store) == sorted(in_modules), "a parameter outside a module's table"
+    for (path, variable), table in tables.items():
+        if variable == "GCS_COMPAT_PARAMS":
             continue
         names = {spec.name for spec in table}
         here = {use.name for use in product_uses if use.read and use.where.startswith(path + ":")}
-        assert names & here, f"{title}: {variable} in {path} is read by nothing there"
+        assert names & here, f"{variable} in {path} is read by nothing there"
 
 
-def _table_owners() -> dict[int, tuple[str, str]]:
-    """For each section's index, the module that assigns its table and the variable."""
-    owners: dict[int, tuple[str, str]] = {}
+def _tables() -> dict[tuple[str, str], tuple[ParamSpec, ...]]:
+    """Every ``*_PARAMS`` table a module of ``autopilot`` declares, by (module, name)."""
+    tables: dict[tuple[str, str], tuple[ParamSpec, ...]] = {}
     for path in sorted((ROOT / "autopilot").rglob("*.py")):
         tree = ast.parse(path.read_text(encoding="utf-8"))
         module = None
@@ -301,12 +297,8 @@ def _table_owners() -> dict[int, tuple[str, str]]:
                 continue
             dotted = ".".join(path.relative_to(ROOT).with_suffix("").parts)
             module = module or importlib.import_module(dotted)
-            table = getattr(module, target.id)
-            for index, (_, section_table) in enumerate(SECTIONS):
-                if section_table is table:
-                    assert index not in owners, f"{target.id} assigned twice"
-                    owners[index] = (path.relative_to(ROOT).as_posix(), target.id)
-    return owners
+            tables[(path.relative_to(ROOT).as_posix(), target.id)] = getattr(module, target.id)
+    return tables
 
 
 def test_renamed_names_are_retired_and_point_at_declared_ones() -> None:

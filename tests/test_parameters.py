@@ -12,13 +12,16 @@ from hypothesis import strategies as st
 from autopilot.avoidance import AVOID_PARAMS
 from autopilot.estimator import ESTIMATOR_PARAMS
 from autopilot.executor import NAV_PARAMS
+from autopilot.failsafes.battery import BATTERY_PARAMS
+from autopilot.failsafes.board_link import BOARD_LINK_PARAMS
+from autopilot.failsafes.ekf_check import EKF_CHECK_PARAMS
+from autopilot.failsafes.fence import FENCE_PARAMS
+from autopilot.failsafes.ground_station import GROUND_STATION_PARAMS
+from autopilot.failsafes.guided import GUIDED_PARAMS
 from autopilot.gcs_compat import GCS_COMPAT_PARAMS
 from autopilot.modes import MODE_PARAMS
 from autopilot.param_tables import ALL_TABLES
 from autopilot.parameters import (
-    BATTERY_PARAMS,
-    FAILSAFE_PARAMS,
-    FENCE_PARAMS,
     ParameterError,
     ParameterStore,
     ParamSpec,
@@ -62,7 +65,7 @@ def test_tables_hold_the_expected_parameters() -> None:
         MODE_PARAMS,
         TRACKER_PARAMS,
         ESTIMATOR_PARAMS,
-        FAILSAFE_PARAMS,
+        GROUND_STATION_PARAMS + BOARD_LINK_PARAMS + EKF_CHECK_PARAMS + GUIDED_PARAMS,
         FENCE_PARAMS,
         AVOID_PARAMS,
         VEHICLE_PARAMS,

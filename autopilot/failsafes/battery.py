@@ -8,8 +8,134 @@ from enum import IntEnum
 
 from autopilot.failsafes.action import Action, Do, FailsafeAction, announce
 from autopilot.messages import BatterySample
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import (
+    ParameterStore,
+    ParamSpec,
+    ParamType,
+    enum_param,
+    fixed_param,
+    int_param,
+    real_param,
+)
 from autopilot.records import fast_init
+
+#: ArduPilot Rover's failsafe actions (FailsafeAction), as the battery failsafe takes them.
+_ROVER_FS_ACTIONS = (
+    (0, "None"),
+    (1, "RTL"),
+    (2, "Hold"),
+    (3, "SmartRTL"),
+    (4, "SmartRTL or Hold"),
+    (5, "Terminate"),
+)
+
+
+#: The main battery, as the board measures it.
+BATTERY_PARAMS: tuple[ParamSpec, ...] = (
+    fixed_param(
+        "BATT_MONITOR",
+        ParamType.INT8,
+        4,
+        "",
+        "How the main battery is monitored: the board measures pack voltage and current "
+        "and reports them (BATTERY_STATUS) with the charge remaining.",
+        "the board measures it",
+        "Analog Voltage and Current",
+    ),
+    int_param(
+        "BATT_CAPACITY",
+        ParamType.INT32,
+        5000,
+        "mAh",
+        0,
+        1_000_000,
+        "Capacity of the main pack when full (the simulated pack holds 5000 mAh). "
+        "The battery failsafe's capacity levels (BATT_LOW_MAH, BATT_CRT_MAH, "
+        "BATT_ARM_MAH) count from it, less the charge the board reports drawn.",
+    ),
+    real_param(
+        "BATT_ARM_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Arming is refused while the pack voltage is below this (0: no check).",
+    ),
+    int_param(
+        "BATT_ARM_MAH",
+        ParamType.INT32,
+        0,
+        "mAh",
+        0,
+        1_000_000,
+        "Arming is refused while less than this is left of BATT_CAPACITY (0: no check).",
+    ),
+    real_param(
+        "BATT_LOW_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Low battery: the pack voltage below this for BATT_LOW_TIMER while armed takes "
+        "BATT_FS_LOW_ACT (0: off).",
+    ),
+    real_param(
+        "BATT_CRT_VOLT",
+        0.0,
+        "V",
+        0.0,
+        100.0,
+        "Critical battery: the pack voltage below this for BATT_LOW_TIMER while armed "
+        "takes BATT_FS_CRT_ACT (0: off).",
+    ),
+    int_param(
+        "BATT_LOW_TIMER",
+        ParamType.INT8,
+        10,
+        "s",
+        0,
+        120,
+        "How long the voltage must stay below BATT_LOW_VOLT or BATT_CRT_VOLT to count, "
+        "so that sag under load is no failsafe (0: voltage never triggers one).",
+    ),
+    real_param(
+        "BATT_LOW_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        "Low battery: less than this left of BATT_CAPACITY while armed takes "
+        "BATT_FS_LOW_ACT at once (0: off).",
+    ),
+    real_param(
+        "BATT_CRT_MAH",
+        0.0,
+        "mAh",
+        0.0,
+        1_000_000.0,
+        "Critical battery: less than this left of BATT_CAPACITY while armed takes "
+        "BATT_FS_CRT_ACT at once (0: off).",
+    ),
+    enum_param(
+        "BATT_FS_LOW_ACT",
+        ParamType.INT8,
+        0,
+        "What a low battery does (announced whatever it is). A failsafe level, once "
+        "reached, lasts until reboot and refuses arming; an action is taken only if it "
+        "ranks at least as high as one already taken (Terminate, Hold, RTL, SmartRTL or "
+        "Hold, SmartRTL). SmartRTL falls back to RTL (3) or Hold (4) without a recorded "
+        "path; Terminate disarms.",
+        _ROVER_FS_ACTIONS,
+    ),
+    enum_param(
+        "BATT_FS_CRT_ACT",
+        ParamType.INT8,
+        0,
+        "What a critical battery does; as BATT_FS_LOW_ACT.",
+        _ROVER_FS_ACTIONS,
+    ),
+)
+
 
 #: How often the levels are judged (s; AP_BattMonitor: 10 Hz).
 BATTERY_CHECK_PERIOD_S = 0.1

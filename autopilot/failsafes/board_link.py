@@ -5,8 +5,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import ParameterStore, ParamSpec, real_param
 from autopilot.records import fast_init
+
+#: The board-link failsafe's parameter.
+BOARD_LINK_PARAMS: tuple[ParamSpec, ...] = (
+    real_param(
+        "FS_BOARD_TIMEOUT",
+        1.0,
+        "s",
+        0.1,
+        10.0,
+        "No sensor sample from the board for this long is a failsafe: HOLD while armed.",
+    ),
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

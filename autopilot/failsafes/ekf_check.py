@@ -6,8 +6,37 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
 from autopilot.records import fast_init
+
+#: The EKF check's parameters (ArduPilot Rover's ekf_check).
+EKF_CHECK_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="FS_EKF_ACTION",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=2,
+        description=(
+            "EKF failsafe: while armed, two of the estimator's position, velocity and "
+            "heading test ratios at FS_EKF_THRESH or above for a second (ArduPilot's "
+            "count, up at 10 Hz while over, down while not) is announced, and HOLD "
+            "in a mode that needs a position."
+        ),
+        values=((0, "disabled"), (1, "HOLD"), (2, "report only")),
+    ),
+    real_param(
+        "FS_EKF_THRESH",
+        0.8,
+        "",
+        0.1,
+        10.0,
+        "Test ratio at which the EKF failsafe counts a measurement kind as bad "
+        "(0.6 strict, 0.8 default, 1.0 relaxed).",
+    ),
+)
+
 
 #: The count runs at this period (s) and fires at EKF_CHECK_COUNT (a second).
 EKF_CHECK_PERIOD_S = 0.1

@@ -6,9 +6,50 @@ from dataclasses import dataclass
 
 from autopilot.failsafes.action import Action, Do, cleared
 from autopilot.fence import Fence
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
 from autopilot.records import fast_init
 from autopilot.tracker import Pose2D
+
+FENCE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="FENCE_ENABLE",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description="Check the uploaded fence: a breach while armed takes FENCE_ACTION.",
+        values=((0, "disabled"), (1, "enabled")),
+    ),
+    ParamSpec(
+        name="FENCE_ACTION",
+        type=ParamType.INT8,
+        default=1,
+        units="",
+        min=0,
+        max=4,
+        description=(
+            "What a fence breach does (arming is refused outside the fence whatever it is). "
+            "SmartRTL (3, 4) falls back to the next choice without a recorded path."
+        ),
+        values=(
+            (0, "report only"),
+            (1, "RTL or HOLD"),
+            (2, "HOLD"),
+            (3, "SmartRTL or RTL or HOLD"),
+            (4, "SmartRTL or HOLD"),
+        ),
+    ),
+    real_param(
+        "FENCE_MARGIN",
+        2.0,
+        "m",
+        0.0,
+        10.0,
+        "Coming this close to leaving an inclusion zone or entering an exclusion zone is a breach.",
+    ),
+)
+
 
 #: A breach clears only this far (m) inside the FENCE_MARGIN boundary.
 FENCE_CLEAR_M = 1.0

@@ -7,8 +7,67 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from autopilot.failsafes.action import Action, Do, announce, cleared
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
 from autopilot.records import fast_init
+
+#: The ground-station failsafe's parameters, with ArduPilot Rover's names and values.
+GROUND_STATION_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        name="FS_ACTION",
+        type=ParamType.INT8,
+        default=2,
+        units="",
+        min=0,
+        max=4,
+        description=(
+            "What a GCS failsafe does. RTL falls back to HOLD without a position "
+            "estimate; SmartRTL (3, 4) to the next choice without a recorded path."
+        ),
+        values=(
+            (0, "nothing"),
+            (1, "RTL"),
+            (2, "HOLD"),
+            (3, "SmartRTL or RTL"),
+            (4, "SmartRTL or HOLD"),
+        ),
+    ),
+    ParamSpec(
+        name="FS_GCS_ENABLE",
+        type=ParamType.INT8,
+        default=0,
+        units="",
+        min=0,
+        max=2,
+        description=(
+            "GCS failsafe: while armed, FS_ACTION once no heartbeat has come from "
+            "MAV_GCS_SYSID for FS_GCS_TIMEOUT (never before the first one)."
+        ),
+        values=((0, "disabled"), (1, "enabled"), (2, "enabled, but continue in AUTO")),
+    ),
+    real_param("FS_GCS_TIMEOUT", 5.0, "s", 2.0, 120.0, "Heartbeat silence that is a GCS failsafe."),
+    ParamSpec(
+        name="MAV_GCS_SYSID",
+        type=ParamType.INT16,
+        default=255,
+        units="",
+        min=1,
+        max=255,
+        description="System id of the ground station whose heartbeats the GCS failsafe watches.",
+    ),
+    ParamSpec(
+        name="MAV_OPTIONS",
+        type=ParamType.INT16,
+        default=0,
+        units="",
+        min=0,
+        max=1,
+        description=(
+            "Bitmask. Bit 0 (1): commands that arm, disarm, change mode or move the vehicle "
+            "(and guided setpoints) are accepted only from the ground station MAV_GCS_SYSID; "
+            "clear: from any."
+        ),
+    ),
+)
 
 
 class GcsFailsafe(IntEnum):

@@ -6,8 +6,20 @@ from dataclasses import dataclass
 
 from autopilot import mavlink_enums as mav
 from autopilot.failsafes.action import Action, Do
-from autopilot.parameters import ParameterStore
+from autopilot.parameters import ParameterStore, ParamSpec, real_param
 from autopilot.records import fast_init
+
+#: The GUIDED watchdog's parameter.
+GUIDED_PARAMS: tuple[ParamSpec, ...] = (
+    real_param(
+        "GUID_TIMEOUT",
+        1.0,
+        "s",
+        0.1,
+        10.0,
+        "A streamed GUIDED position or velocity not refreshed for this long stops the vehicle.",
+    ),
+)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
