@@ -1,4 +1,4 @@
-"""Helpers for filling MAVLink integer fields from measured values."""
+"""Helpers for filling MAVLink integer and float fields from measured values."""
 
 from __future__ import annotations
 
@@ -17,6 +17,17 @@ def clamp_int(value: float, lo: int, hi: int, unknown: int) -> int:
     if value >= hi:
         return hi
     return round(value)
+
+
+FLT_MAX = 3.4028234663852886e38
+"""float32's largest finite value."""
+
+
+def clamp_f32(value: float) -> float:
+    """A float field's value: NaN is 0, anything beyond float32 is float32's largest."""
+    if math.isnan(value):
+        return 0.0
+    return max(-FLT_MAX, min(FLT_MAX, value))
 
 
 UINT16_UNKNOWN = 0xFFFF

@@ -27,7 +27,7 @@ from autopilot.vehicle import Vehicle
 from autopilot.vehicle_description import VehicleDescription
 from mavlink_bridge.shell import RebuildNode
 from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_service import (
+from mavlink_bridge.telemetry_messages import (
     CAPABILITIES,
     Identity,
     custom_version,

@@ -1,50 +1,24 @@
-"""The vehicle's state as a telemetry snapshot: the one translation from core to telemetry.
+"""The vehicle's state as telemetry reports it: the snapshot records and their builder.
 
-:class:`SnapshotBuilder` reads the :class:`~autopilot.vehicle.Vehicle`, its last control
-output, and the board's samples as they pass, and fills a
-:class:`~mavlink_bridge.telemetry_service.TelemetrySnapshot` in SI units. Health follows
-what really arrives: the IMU (gyro, accelerometer, compass) and the GPS are present once
-they have reported, and healthy while they keep reporting (a sensor silent for
-``STALE_S`` is unhealthy); the AHRS is the estimator's own verdict; the geofence is
-healthy unless breached (present once a fence is loaded, enabled with FENCE_ENABLE);
-LOGGING is the state directory (present and enabled while the vehicle stores its state,
-unhealthy from a failed store until one succeeds, as ArduPilot reports a failing log);
-PREARM_CHECK is healthy exactly when the arming checks pass, so "Ready To Fly" in
-QGroundControl and ``is_armable`` in MAVSDK mean what arming would do.
-
-Sonars. Given the ring (``ring``), the builder keeps each sonar's latest reading
-(``RangeSample``; samples of sensors not in the ring are dropped and counted in
-``unknown_sonar_samples``) and hands the ring with its readings to telemetry
-(``TelemetrySnapshot.sonars``: DISTANCE_SENSOR, OBSTACLE_DISTANCE). PROXIMITY is present
-and enabled with a ring, and healthy while every sonar has reported within ``STALE_S``
-with a plausible value (finite, within the sensor's min...max) and, if the vehicle has
-a ``sonar_health`` verdict (its own stuck detection), that verdict is good: a bool, or a
-mapping of sensor id to a bool or to a record with a ``healthy`` attribute.
-
-Navigation (NAV_CONTROLLER_OUTPUT) as ArduPilot Rover reports it, from the estimate the
-other messages report (not the tracker's own figures, which belong to the pose it
-stepped on): ``xtrack_m`` the estimated position's distance from the current leg's line
-(origin to destination), positive to the *left* of the direction of travel, as
-ArduPilot's ``AR_WPNav::calc_crosstrack_error`` signs it; ``wp_dist_m`` the distance to
-the leg's destination and ``target_bearing_rad`` the bearing to it (its ``wp_bearing``);
-``nav_bearing_rad`` the heading the vehicle steers for (its ``nav_bearing``: here the
-bearing to the tracker's reference point).
-
-The rest: the board's latest IMU sample (RAW_IMU), this cycle's motor commands
-(SERVO_OUTPUT_RAW, RC_CHANNELS_SCALED), the pilot's manual input while it is at most
-``STALE_S`` old (RC_CHANNELS), and, in a simulator, its truth (``truth``: a callable
-handed in by the simulator side, asked with the snapshot's time; it returns None when
-it has no truth of that instant).
+:class:`TelemetrySnapshot` and its parts are small frozen records in SI units, made once
+per control cycle and read by the encoders (:mod:`mavlink_bridge.telemetry_messages`);
+:class:`SnapshotBuilder` is the one translation from the vehicle (its estimate, last
+control output and the board's samples) to them. What each field means and when a
+sensor counts as healthy: docs/architecture.md, Telemetry.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from autopilot.estimator import EstimatorHealth
 from autopilot.geodesy import GeoPoint
+from autopilot.mavlink_enums import EkfStatusFlags, MissionState
 from autopilot.messages import (
+    ActuatorSetpoint,
     BatterySample,
     GpsFixType,
     GpsSample,
@@ -52,21 +26,240 @@ from autopilot.messages import (
     RangeSample,
     SensorSample,
 )
-from autopilot.modes import AUTOPILOT_MODES, ModeNumber
-from autopilot.sonar_ring import SonarRing
-from autopilot.vehicle import Vehicle, VehicleOutput
-from mavlink_bridge.telemetry_service import (
-    SENSOR_ABSENT,
-    SENSOR_OK,
-    MissionProgress,
-    NavSnapshot,
-    SensorHealth,
-    SensorState,
-    SimTruth,
-    SonarReading,
-    TelemetrySnapshot,
-    ekf_snapshot,
-)
+from autopilot.modes import AUTOPILOT_MODES, ManualInput, ModeNumber
+from autopilot.sonar_ring import SonarMount, SonarRing
+from mavlink_bridge.fields import clamp_f32
+
+if TYPE_CHECKING:
+    from autopilot.vehicle import Vehicle, VehicleOutput
+
+__all__ = [
+    "SENSOR_ABSENT",
+    "SENSOR_OK",
+    "STALE_S",
+    "EkfSnapshot",
+    "MissionProgress",
+    "NavSnapshot",
+    "SensorHealth",
+    "SensorState",
+    "SimTruth",
+    "SnapshotBuilder",
+    "SonarReading",
+    "TelemetrySnapshot",
+    "ekf_snapshot",
+]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorState:
+    """One subsystem as SYS_STATUS reports it: fitted, in use, working."""
+
+    present: bool = False
+    enabled: bool = False
+    healthy: bool = False
+
+
+SENSOR_ABSENT = SensorState()
+SENSOR_OK = SensorState(present=True, enabled=True, healthy=True)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorHealth:
+    """The SYS_STATUS sensor bits (see ``telemetry_messages.sys_status_sensor_bits``).
+
+    ``ahrs`` is the estimator (``EstimatorHealth.healthy``); ``proximity`` the sonar
+    ring; ``geofence`` the fence, healthy whenever it is not breached, even when there
+    is none (as ArduPilot reports it: MAVProxy says "fence breach" when the bit is
+    clear); ``logging`` the state directory (present while one is in use, unhealthy
+    while a store has failed and none succeeded since); ``prearm_ok`` whether the
+    arming checks pass now (QGroundControl's "Ready To Fly", MAVSDK's ``is_armable``).
+    """
+
+    gyro: SensorState = SENSOR_ABSENT
+    accel: SensorState = SENSOR_ABSENT
+    mag: SensorState = SENSOR_ABSENT
+    gps: SensorState = SENSOR_ABSENT
+    ahrs: SensorState = SENSOR_ABSENT
+    battery: SensorState = SENSOR_ABSENT
+    proximity: SensorState = SENSOR_ABSENT
+    geofence: SensorState = SENSOR_ABSENT
+    logging: SensorState = SENSOR_ABSENT
+    prearm_ok: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SonarReading:
+    """One sonar of the ring and its latest reading (``time_s`` None: none yet).
+
+    ``echo`` False: nothing within range (``distance_m`` is then the maximum).
+    """
+
+    mount: SonarMount
+    time_s: float | None = None
+    distance_m: float = math.nan
+    echo: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class NavSnapshot:
+    """What the navigator is doing, in autonomous modes (NAV_CONTROLLER_OUTPUT).
+
+    Bearings clockwise from north: ``nav_bearing_rad`` the heading steered for,
+    ``target_bearing_rad`` the bearing to the waypoint; ``wp_dist_m`` the distance to it;
+    ``xtrack_m`` the distance from the current leg, positive to the left of it (ArduPilot's
+    sign); ``speed_error_mps`` target minus actual speed (ArduPilot Rover's aspd_error);
+    ``target`` where the vehicle is going (the leg's destination; POSITION_TARGET_GLOBAL_INT).
+    """
+
+    nav_bearing_rad: float
+    target_bearing_rad: float
+    wp_dist_m: float
+    xtrack_m: float
+    speed_error_mps: float
+    target: GeoPoint | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MissionProgress:
+    """MISSION_CURRENT: the active item, the item count (home excluded), MISSION_STATE.
+
+    ``mission_state``: 0 UNKNOWN, 1 NO_MISSION, 2 NOT_STARTED, 3 ACTIVE, 4 PAUSED,
+    5 COMPLETE (MAVSDK takes 5 as finished). ``mission_mode`` 1 while AUTO runs the
+    mission. ``mission_id`` is kept for when the dialect carries it (pymavlink 2.4.50's
+    MISSION_CURRENT has no such field yet).
+    """
+
+    seq: int = 0
+    total: int = 0
+    mission_state: int = MissionState.UNKNOWN
+    mission_mode: int = 0
+    mission_id: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EkfSnapshot:
+    """EKF_STATUS_REPORT: EKF_STATUS_FLAGS bits and innovation test ratios (>= 1: rejected)."""
+
+    flags: int = int(EkfStatusFlags.UNINITIALIZED)
+    velocity_ratio: float = 0.0
+    pos_horiz_ratio: float = 0.0
+    pos_vert_ratio: float = 0.0
+    compass_ratio: float = 0.0
+    terrain_ratio: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SimTruth:
+    """Where a simulated vehicle really is (SIMSTATE, SIM_STATE): never on a real one.
+
+    WGS84 position (altitude AMSL), Z-Y-X Euler angles of the body's forward-right-down
+    axes (rad; yaw clockwise from north), NED velocity (m/s), and what a perfect IMU
+    would read in the body frame: specific force (m/s², -g on z at rest) and rates (rad/s).
+    """
+
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    accel_x_mps2: float
+    accel_y_mps2: float
+    accel_z_mps2: float
+    gyro_x_radps: float
+    gyro_y_radps: float
+    gyro_z_radps: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TelemetrySnapshot:
+    """The vehicle as telemetry reports it this control cycle, in SI units.
+
+    The estimate: ``lat_deg``/``lon_deg``/``alt_amsl_m``/``relative_alt_m`` (NaN with no
+    position; ``position_valid`` says whether there is one), the local NED position
+    ``n_m``/``e_m``/``d_m`` and velocity ``vn_mps``/``ve_mps``/``vd_mps``, heading
+    ``yaw_rad`` clockwise from north and its rate. ``throttle_pct`` -100...100
+    (negative in reverse). ``gps`` the latest fix, ``home`` the home position (altitude
+    AMSL, as the mission's home item), ``battery`` the latest measurement, ``nav`` the
+    navigator (None outside autonomous modes), ``sonars`` the ring with each sonar's
+    latest reading (empty without a ring). ``armed`` is in none of these messages
+    (the HEARTBEAT carries it); it keeps the snapshot a whole picture of the vehicle.
+    ``imu`` the board's latest IMU sample, ``setpoint`` what the vehicle commands the
+    motors this cycle, ``manual`` the pilot's sticks while they are fresh (None: no
+    manual input), ``truth`` the simulator's truth (None on a real vehicle).
+    """
+
+    time_boot_s: float
+    lat_deg: float
+    lon_deg: float
+    alt_amsl_m: float
+    relative_alt_m: float
+    position_valid: bool
+    n_m: float
+    e_m: float
+    d_m: float
+    vn_mps: float
+    ve_mps: float
+    vd_mps: float
+    yaw_rad: float
+    yaw_rate_radps: float
+    ground_speed_mps: float
+    throttle_pct: float
+    gps: GpsSample | None = None
+    home: GeoPoint | None = None
+    battery: BatterySample | None = None
+    sensors: SensorHealth = SensorHealth()
+    nav: NavSnapshot | None = None
+    mission: MissionProgress = MissionProgress()
+    ekf: EkfSnapshot = EkfSnapshot()
+    armed: bool = False
+    sonars: tuple[SonarReading, ...] = ()
+    imu: ImuSample | None = None
+    setpoint: ActuatorSetpoint | None = None
+    manual: ManualInput | None = None
+    truth: SimTruth | None = None
+
+
+def ekf_snapshot(health: EstimatorHealth) -> EkfSnapshot:
+    """EKF_STATUS_REPORT's flags and ratios from the estimator's health.
+
+    Flags: ATTITUDE (1) with the heading, VELOCITY_HORIZ (2) with the velocity,
+    POS_HORIZ_REL (8) and POS_HORIZ_ABS (16) with the positions, UNINITIALIZED (1024)
+    before the first pose, GPS_GLITCHING (32768) while GPS is rejected. A ground rover's
+    vertical state is the ground's: VELOCITY_VERT (4) goes with the horizontal velocity
+    and POS_VERT_ABS (32) with the absolute position (its height comes from GPS).
+    Ratios: velocity, horizontal position and compass from the last innovation tests
+    (NaN, no test yet, becomes 0); the filter has no vertical or terrain states (0).
+    """
+    flags = 0
+    if health.attitude_ok:
+        flags |= int(EkfStatusFlags.ATTITUDE)
+    if health.velocity_ok:
+        flags |= int(EkfStatusFlags.VELOCITY_HORIZ) | int(EkfStatusFlags.VELOCITY_VERT)
+    if health.pos_rel_ok:
+        flags |= int(EkfStatusFlags.POS_HORIZ_REL)
+    if health.pos_abs_ok:
+        flags |= int(EkfStatusFlags.POS_HORIZ_ABS) | int(EkfStatusFlags.POS_VERT_ABS)
+    if not health.initialized:
+        flags |= int(EkfStatusFlags.UNINITIALIZED)
+    if health.gps_glitch:
+        flags |= int(EkfStatusFlags.GPS_GLITCHING)
+    return EkfSnapshot(
+        flags=flags,
+        velocity_ratio=clamp_f32(health.vel_test_ratio),
+        pos_horiz_ratio=clamp_f32(health.pos_test_ratio),
+        pos_vert_ratio=0.0,
+        compass_ratio=clamp_f32(health.yaw_test_ratio),
+        terrain_ratio=0.0,
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# The builder.
+
 
 #: A sensor that has not reported for this long is reported unhealthy.
 STALE_S = 1.0
@@ -133,7 +326,7 @@ class SnapshotBuilder:
         return tuple(out)
 
     def proximity(self, vehicle: object, now: float) -> SensorState:
-        """SYS_STATUS PROXIMITY (see the module doc)."""
+        """SYS_STATUS PROXIMITY: the ring present, every sonar fresh and plausible."""
         if self.ring is None:
             return SENSOR_ABSENT
         healthy = True

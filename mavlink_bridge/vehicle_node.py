@@ -110,13 +110,9 @@ from mavlink_bridge.param_service import ParamService
 from mavlink_bridge.service import Outgoing, Service
 from mavlink_bridge.state_dir import StateDir
 from mavlink_bridge.statustext import StatusTextSender
-from mavlink_bridge.telemetry_service import (
-    Identity,
-    SimTruth,
-    TelemetryService,
-    TelemetrySnapshot,
-)
-from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
+from mavlink_bridge.telemetry_messages import Identity
+from mavlink_bridge.telemetry_service import TelemetryService
+from mavlink_bridge.telemetry_snapshot import SimTruth, SnapshotBuilder, TelemetrySnapshot
 
 MAV_RESULT_ACCEPTED = MavResult.ACCEPTED
 MAV_RESULT_DENIED = MavResult.DENIED

@@ -48,7 +48,8 @@ from mavlink_bridge.shell import Board, RebuildNode, Shell
 from mavlink_bridge.startup import UNKNOWN_HASH as UNKNOWN_HASH
 from mavlink_bridge.startup import source_hash as source_hash
 from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_service import Identity, SimTruth
+from mavlink_bridge.telemetry_messages import Identity
+from mavlink_bridge.telemetry_snapshot import SimTruth
 from mavlink_bridge.tlog import TlogWriter
 from mavlink_bridge.vehicle_node import VehicleNode
 from sitl.board import SimulatedBoard

@@ -28,6 +28,7 @@ import pytest
 from conftest import SCENARIO_HOME
 
 from autopilot.geodesy import LocalFrame
+from autopilot.mavlink_enums import MavSysStatusSensor
 from autopilot.messages import (
     GpsFixType,
     GpsSample,
@@ -53,7 +54,6 @@ from mavlink_bridge.messages import (
     SysStatus,
     WheelDistance,
 )
-from mavlink_bridge.telemetry_service import SENSOR_PREARM_CHECK as PREARM_CHECK
 from sitl.board import SimulatedBoard
 from sitl.firmware_board import (
     DIVIDER,
@@ -780,7 +780,8 @@ def test_the_firmware_in_the_loop_flies_a_mission_around_an_obstacle(
             texts += [m.text for m in gcs.of_type(Statustext)]
             status = gcs.of_type(SysStatus)
             gcs.take()
-            if status and status[-1].onboard_control_sensors_health & PREARM_CHECK:
+            health = status[-1].onboard_control_sensors_health if status else 0
+            if health & MavSysStatusSensor.PREARM_CHECK:
                 ready_at = sitl.now
                 break
         assert ready_at is not None, f"never ready to arm: {texts}"

@@ -16,7 +16,8 @@ from test_telemetry_service import BASE, HOME, IDENTITY
 
 from autopilot.geodesy import GeoPoint
 from mavlink_bridge.messages import Attitude, AutopilotVersion, HomePosition, SysStatus
-from mavlink_bridge.telemetry_service import TelemetryService, TelemetrySnapshot
+from mavlink_bridge.telemetry_service import TelemetryService
+from mavlink_bridge.telemetry_snapshot import TelemetrySnapshot
 
 STEP_S = 0.02
 

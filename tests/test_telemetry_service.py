@@ -70,29 +70,29 @@ from mavlink_bridge.messages import (
     Vibration,
 )
 from mavlink_bridge.service import Outgoing, Service
-from mavlink_bridge.telemetry_service import (
+from mavlink_bridge.telemetry_messages import (
     CAPABILITIES,
-    DEFAULT_RATES_HZ,
-    SENSOR_ABSENT,
-    SENSOR_OK,
-    STREAM_GROUPS,
-    EkfSnapshot,
     Identity,
-    MissionProgress,
-    NavSnapshot,
-    SensorHealth,
-    SensorState,
-    SonarReading,
-    TelemetryService,
-    TelemetrySnapshot,
     custom_version,
     distance_sensors_for,
-    ekf_snapshot,
     flight_sw_version,
     obstacle_distance_for,
     sys_status_sensor_bits,
 )
-from mavlink_bridge.telemetry_snapshot import SnapshotBuilder
+from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ, STREAM_GROUPS, TelemetryService
+from mavlink_bridge.telemetry_snapshot import (
+    SENSOR_ABSENT,
+    SENSOR_OK,
+    EkfSnapshot,
+    MissionProgress,
+    NavSnapshot,
+    SensorHealth,
+    SensorState,
+    SnapshotBuilder,
+    SonarReading,
+    TelemetrySnapshot,
+    ekf_snapshot,
+)
 
 QGC = "udp:qgc"
 MAVSDK = "udp:mavsdk"
