@@ -27,7 +27,6 @@ from autopilot.mavlink_enums import (
     MavAutopilot,
     MavComponent,
     MavDistanceSensor,
-    MavSysStatusSensor,
     MavType,
 )
 from autopilot.messages import (
@@ -72,14 +71,6 @@ STATUS_RATE_HZ = 1.0
 SERVO_RATE_HZ = 10.0
 #: The board stops the motors this long after the last good command.
 WATCHDOG_S = 0.5
-
-#: SYS_STATUS sensor bits the board reports.
-SENSOR_GYRO = int(MavSysStatusSensor.SENSOR_3D_GYRO)
-SENSOR_ACCEL = int(MavSysStatusSensor.SENSOR_3D_ACCEL)
-SENSOR_MAG = int(MavSysStatusSensor.SENSOR_3D_MAG)
-SENSOR_GPS = int(MavSysStatusSensor.SENSOR_GPS)
-SENSOR_PROXIMITY = int(MavSysStatusSensor.SENSOR_PROXIMITY)
-SENSOR_MOTOR_OUTPUTS = int(MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS)
 
 MAV_DISTANCE_SENSOR_ULTRASOUND = MavDistanceSensor.ULTRASOUND
 UNKNOWN_COVARIANCE = 255

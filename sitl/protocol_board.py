@@ -14,7 +14,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import replace
 
-from autopilot.mavlink_enums import MavSeverity, MavState
+from autopilot.mavlink_enums import MavSeverity, MavState, MavSysStatusSensor
 from autopilot.messages import (
     ActuatorSetpoint,
     BatterySample,
@@ -33,12 +33,6 @@ from mavlink_bridge.board_protocol import (
     HEARTBEAT_RATE_HZ,
     MAV_AUTOPILOT_INVALID,
     MAV_TYPE_ONBOARD_CONTROLLER,
-    SENSOR_ACCEL,
-    SENSOR_GPS,
-    SENSOR_GYRO,
-    SENSOR_MAG,
-    SENSOR_MOTOR_OUTPUTS,
-    SENSOR_PROXIMITY,
     SERVO_RATE_HZ,
     STATUS_RATE_HZ,
     UINT16_UNKNOWN,
@@ -158,10 +152,15 @@ class ProtocolBoard:
         self._wheel = _Every(WHEEL_RATE_HZ)
         self._servo = _Every(SERVO_RATE_HZ)
         self._status = _Every(STATUS_RATE_HZ)
-        self._sensors_present = SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_GPS
-        self._sensors_present |= SENSOR_MOTOR_OUTPUTS
+        self._sensors_present = int(
+            MavSysStatusSensor.SENSOR_3D_GYRO
+            | MavSysStatusSensor.SENSOR_3D_ACCEL
+            | MavSysStatusSensor.SENSOR_3D_MAG
+            | MavSysStatusSensor.SENSOR_GPS
+            | MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS
+        )
         if board.sonars is not None:
-            self._sensors_present |= SENSOR_PROXIMITY
+            self._sensors_present |= int(MavSysStatusSensor.SENSOR_PROXIMITY)
         # Power-on: who we are first, then what, then the samples of time 0.
         self._heartbeat.due(board.time_s)
         self._send_heartbeat()
@@ -408,7 +407,7 @@ class ProtocolBoard:
 
     def _sys_status(self) -> SysStatus:
         present = self._sensors_present
-        health = present if self._gps_healthy else present & ~SENSOR_GPS
+        health = present if self._gps_healthy else present & ~int(MavSysStatusSensor.SENSOR_GPS)
         voltage_mv, current_ca, remaining = battery_fields(self._battery)
         return SysStatus(
             onboard_control_sensors_present=present,

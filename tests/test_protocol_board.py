@@ -19,6 +19,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from autopilot.mavlink_enums import MavSysStatusSensor
 from autopilot.messages import (
     ActuatorSetpoint,
     ImuSample,
@@ -199,7 +200,7 @@ def test_rates_on_the_ideal_profile() -> None:
     assert abs(counts["GPS_RAW_INT"] - 100) <= 1
     assert "DISTANCE_SENSOR" not in counts  # no ring fitted
     status = c.last(SysStatus)
-    assert not status.onboard_control_sensors_present & bp.SENSOR_PROXIMITY
+    assert not status.onboard_control_sensors_present & MavSysStatusSensor.SENSOR_PROXIMITY
 
 
 def test_heartbeat_fields_and_status() -> None:
@@ -517,8 +518,8 @@ def test_gps_outage_marks_gps_unhealthy_and_critical() -> None:
     c.run(2.0)
     assert c.last(Heartbeat).system_status == 5
     status = c.last(SysStatus)
-    assert not status.onboard_control_sensors_health & bp.SENSOR_GPS
-    assert status.onboard_control_sensors_present & bp.SENSOR_GPS
+    assert not status.onboard_control_sensors_health & MavSysStatusSensor.SENSOR_GPS
+    assert status.onboard_control_sensors_present & MavSysStatusSensor.SENSOR_GPS
     no_fix = c.of(GpsRawInt, since_s=4.85)
     assert len(no_fix) == 3 and all(m.fix_type == 1 for m in no_fix)  # 4.9, 5.9, 6.9 s
     assert all(m.vel == m.cog == 0xFFFF for m in no_fix)
@@ -526,7 +527,7 @@ def test_gps_outage_marks_gps_unhealthy_and_critical() -> None:
     assert c.texts()[-1] == "Board: GPS recovered"
     assert c.last(GpsRawInt).fix_type == 3
     c.run(1.0)
-    assert c.last(SysStatus).onboard_control_sensors_health & bp.SENSOR_GPS
+    assert c.last(SysStatus).onboard_control_sensors_health & MavSysStatusSensor.SENSOR_GPS
     assert c.last(Heartbeat).system_status == 3
 
 
