@@ -193,6 +193,26 @@ def custom_version(text: str) -> tuple[int, ...]:
     return tuple(raw.ljust(8, b"\x00"))
 
 
+#: The MAV_SYS_STATUS_SENSOR bits of SensorHealth's subsystems, in its order, as plain
+#: ints (converted once: an enum member costs about 0.1 µs a lookup on CPython 3.11,
+#: and every SYS_STATUS needs all of them).
+_SUBSYSTEM_BITS = tuple(
+    int(flag)
+    for flag in (
+        MavSysStatusSensor.SENSOR_3D_GYRO,
+        MavSysStatusSensor.SENSOR_3D_ACCEL,
+        MavSysStatusSensor.SENSOR_3D_MAG,
+        MavSysStatusSensor.SENSOR_GPS,
+        MavSysStatusSensor.AHRS,
+        MavSysStatusSensor.SENSOR_BATTERY,
+        MavSysStatusSensor.SENSOR_PROXIMITY,
+        MavSysStatusSensor.GEOFENCE,
+        MavSysStatusSensor.LOGGING,
+        MavSysStatusSensor.PREARM_CHECK,
+    )
+)
+
+
 def sys_status_sensor_bits(sensors: SensorHealth) -> tuple[int, int, int]:
     """SYS_STATUS ``onboard_control_sensors_`` (present, enabled, health).
 
@@ -200,26 +220,25 @@ def sys_status_sensor_bits(sensors: SensorHealth) -> tuple[int, int, int]:
     PREARM_CHECK is present and enabled always, healthy when ``prearm_ok``
     (QGroundControl shows "Ready To Fly" only with it in both enabled and health).
     """
+    gyro, accel, mag, gps, ahrs, battery, proximity, geofence, logging, prearm = _SUBSYSTEM_BITS
     present = enabled = health = 0
-    for state, flag in (
-        (sensors.gyro, MavSysStatusSensor.SENSOR_3D_GYRO),
-        (sensors.accel, MavSysStatusSensor.SENSOR_3D_ACCEL),
-        (sensors.mag, MavSysStatusSensor.SENSOR_3D_MAG),
-        (sensors.gps, MavSysStatusSensor.SENSOR_GPS),
-        (sensors.ahrs, MavSysStatusSensor.AHRS),
-        (sensors.battery, MavSysStatusSensor.SENSOR_BATTERY),
-        (sensors.proximity, MavSysStatusSensor.SENSOR_PROXIMITY),
-        (sensors.geofence, MavSysStatusSensor.GEOFENCE),
-        (sensors.logging, MavSysStatusSensor.LOGGING),
+    for state, bit in (
+        (sensors.gyro, gyro),
+        (sensors.accel, accel),
+        (sensors.mag, mag),
+        (sensors.gps, gps),
+        (sensors.ahrs, ahrs),
+        (sensors.battery, battery),
+        (sensors.proximity, proximity),
+        (sensors.geofence, geofence),
+        (sensors.logging, logging),
     ):
-        bit = int(flag)
         if state.present:
             present |= bit
         if state.enabled:
             enabled |= bit
         if state.healthy:
             health |= bit
-    prearm = int(MavSysStatusSensor.PREARM_CHECK)
     present |= prearm
     enabled |= prearm
     if sensors.prearm_ok:
@@ -560,6 +579,7 @@ def _reading_cm(r: SonarReading) -> int:
 def distance_sensors_for(s: TelemetrySnapshot) -> tuple[DistanceSensor, ...]:
     """One DISTANCE_SENSOR per sonar with a fresh reading (at most SONAR_STALE_S old, finite)."""
     out = []
+    ultrasound = MavDistanceSensor.ULTRASOUND  # looked up once, not once per sonar
     for r in _fresh(s):
         m = r.mount
         cone = clamp_f32(m.cone_rad)
@@ -569,7 +589,7 @@ def distance_sensors_for(s: TelemetrySnapshot) -> tuple[DistanceSensor, ...]:
                 min_distance=_cm(m.min_m),
                 max_distance=_cm(m.max_m),
                 current_distance=_reading_cm(r),
-                type=MavDistanceSensor.ULTRASOUND,
+                type=ultrasound,
                 id=m.sensor_id,
                 orientation=m.orientation,
                 covariance=255,

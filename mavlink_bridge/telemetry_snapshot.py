@@ -223,6 +223,21 @@ class TelemetrySnapshot:
     truth: SimTruth | None = None
 
 
+#: The EKF_STATUS_FLAGS ekf_snapshot sets, as plain ints (converted once: an enum member
+#: costs about 0.1 µs a lookup on CPython 3.11, and every snapshot needs them).
+_EKF_BITS = tuple(
+    int(flag)
+    for flag in (
+        EkfStatusFlags.ATTITUDE,
+        EkfStatusFlags.VELOCITY_HORIZ | EkfStatusFlags.VELOCITY_VERT,
+        EkfStatusFlags.POS_HORIZ_REL,
+        EkfStatusFlags.POS_HORIZ_ABS | EkfStatusFlags.POS_VERT_ABS,
+        EkfStatusFlags.UNINITIALIZED,
+        EkfStatusFlags.GPS_GLITCHING,
+    )
+)
+
+
 def ekf_snapshot(health: EstimatorHealth) -> EkfSnapshot:
     """EKF_STATUS_REPORT's flags and ratios from the estimator's health.
 
@@ -234,19 +249,20 @@ def ekf_snapshot(health: EstimatorHealth) -> EkfSnapshot:
     Ratios: velocity, horizontal position and compass from the last innovation tests
     (NaN, no test yet, becomes 0); the filter has no vertical or terrain states (0).
     """
+    attitude, velocity, pos_rel, pos_abs, uninitialized, gps_glitching = _EKF_BITS
     flags = 0
     if health.attitude_ok:
-        flags |= int(EkfStatusFlags.ATTITUDE)
+        flags |= attitude
     if health.velocity_ok:
-        flags |= int(EkfStatusFlags.VELOCITY_HORIZ) | int(EkfStatusFlags.VELOCITY_VERT)
+        flags |= velocity
     if health.pos_rel_ok:
-        flags |= int(EkfStatusFlags.POS_HORIZ_REL)
+        flags |= pos_rel
     if health.pos_abs_ok:
-        flags |= int(EkfStatusFlags.POS_HORIZ_ABS) | int(EkfStatusFlags.POS_VERT_ABS)
+        flags |= pos_abs
     if not health.initialized:
-        flags |= int(EkfStatusFlags.UNINITIALIZED)
+        flags |= uninitialized
     if health.gps_glitch:
-        flags |= int(EkfStatusFlags.GPS_GLITCHING)
+        flags |= gps_glitching
     return EkfSnapshot(
         flags=flags,
         velocity_ratio=clamp_f32(health.vel_test_ratio),
