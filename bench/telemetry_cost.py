@@ -1,14 +1,11 @@
 """The telemetry's cost per control cycle in a lockstep session, beside another checkout's.
 
 Run: ``python -m bench.telemetry_cost [--against DIR] [--repeat N] [--seconds S]``.
-Each session is a fresh process running :class:`sitl.mavlink_sitl.LockstepSitl` at 50 Hz
-for ``S`` simulated seconds; every call into the node's telemetry service is timed (an
-inner call, such as the snapshot built inside ``messages_to_send``, counts once). Two
-loads: ``default``, one ground station on the default streams on ``square_ideal``, and
-``busy``, two ground stations asking every stream group at 10 Hz and 4 Hz on
-``clutter_square`` (its sonar ring) while the mission is flown. With ``--against``, the
-same sessions run from that checkout too, interleaved with this one's, and the table
-gives the ratio of the two (the least of the repeats of each). It always exits 0.
+Fresh ``LockstepSitl`` sessions with every call into the node's telemetry service timed
+in the thread's CPU time, then the last snapshot built and every message encoded from
+it again and again; with ``--against``, the same from another checkout, interleaved,
+and the ratios. What the loads are and how it measures: docs/benches.md. It always
+exits 0.
 """
 
 from __future__ import annotations
@@ -26,6 +23,8 @@ from typing import Any
 HERE = Path(__file__).resolve()
 REPO = HERE.parent.parent
 LOADS = ("default", "busy")
+#: Snapshots built, and sets of messages encoded, after each session.
+REPEATS = 2000
 TIMED = (
     "update",
     "update_lazily",
@@ -46,11 +45,15 @@ class _Timer:
         self.ns = 0
         self.calls = 0
         self._depth = 0
+        #: The last snapshot builder handed to ``update_lazily``.
+        self.build: Callable[[], Any] = lambda: None
 
     def wrap(self, method: Callable[..., Any]) -> Callable[..., Any]:
-        clock = time.perf_counter_ns
+        clock = time.thread_time_ns
 
         def timed(*args: Any, **kwargs: Any) -> Any:
+            if method.__name__ == "update_lazily":
+                self.build = args[0]
             if self._depth:
                 return method(*args, **kwargs)
             self._depth = 1
@@ -114,7 +117,7 @@ def _session(load: str, seconds: float) -> dict[str, float]:
             310: [(0, command(300))],  # AUTO
         }
     cycles = round(seconds * 50)
-    start = time.perf_counter_ns()
+    start = time.thread_time_ns()
     for cycle in range(cycles):
         if cycle % 50 == 0:
             for peer in peers:
@@ -124,14 +127,38 @@ def _session(load: str, seconds: float) -> dict[str, float]:
         sitl.step(0.02)
         for peer in peers:
             peer.take()
-    total_ns = time.perf_counter_ns() - start
+    total_ns = time.thread_time_ns() - start
+    snapshot_us, encode_us = _build_costs(telemetry, timer.build, sitl.now)
     sitl.close()
     return {
         "cycles": cycles,
         "telemetry_us": timer.ns / 1e3 / cycles,
         "total_us": total_ns / 1e3 / cycles,
         "calls": timer.calls / cycles,
+        "snapshot_us": snapshot_us,
+        "encode_us": encode_us,
     }
+
+
+def _build_costs(telemetry: Any, build: Callable[[], Any], now: float) -> tuple[float, float]:
+    """The last cycle's snapshot built again and again, and every streamable message
+    encoded from it (through the service's own REQUEST_MESSAGE path): µs each time."""
+    from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ
+
+    clock = time.thread_time_ns
+    start = clock()
+    for _ in range(REPEATS):
+        snapshot = build()
+    snapshot_ns = clock() - start
+    service = type(telemetry)  # its own methods, not the timed ones
+    start = clock()
+    for _ in range(REPEATS):
+        service.update(telemetry, snapshot, now)  # a new snapshot: nothing built yet
+        for msg_id in DEFAULT_RATES_HZ:
+            service.request_message(telemetry, msg_id, "qgc")
+        service.messages_to_send(telemetry, now)
+    encode_ns = clock() - start
+    return snapshot_ns / 1e3 / REPEATS, encode_ns / 1e3 / REPEATS
 
 
 def _child(tree: Path, load: str, seconds: float) -> dict[str, float]:
@@ -176,26 +203,27 @@ def main(argv: list[str] | None = None) -> int:
             for name in order:
                 got = _child(trees[name], load, args.seconds)
                 key = (name, load)
-                if key not in best or got["telemetry_us"] < best[key]["telemetry_us"]:
-                    best[key] = got
+                # The least of the repeats, figure by figure.
+                best[key] = {k: min(v, best.get(key, got)[k]) for k, v in got.items()}
     print(f"load average at end:   {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(
-        f"{'load':8} {'checkout':8} {'telemetry us/cycle':>19} {'session us/cycle':>17}"
-        f" {'calls/cycle':>12}"
+    columns = (
+        ("telemetry_us", "telemetry us/cycle", 2),
+        ("total_us", "session us/cycle", 1),
+        ("snapshot_us", "snapshot us", 2),
+        ("encode_us", "encode all us", 2),
     )
+    print(f"{'load':8} {'checkout':8}" + "".join(f" {title:>18}" for _, title, _ in columns))
     for load in LOADS:
         for name in trees:
             r = best[(name, load)]
-            print(
-                f"{load:8} {name:8} {r['telemetry_us']:19.2f} {r['total_us']:17.1f}"
-                f" {r['calls']:12.2f}"
-            )
+            print(f"{load:8} {name:8}" + "".join(f" {r[k]:18.{d}f}" for k, _, d in columns))
         if "other" in trees:
             mine, theirs = best[("this", load)], best[("other", load)]
             print(
-                f"{load:8} {'ratio':8} {mine['telemetry_us'] / theirs['telemetry_us']:19.3f}"
-                f" {mine['total_us'] / theirs['total_us']:17.3f}"
+                f"{load:8} {'ratio':8}"
+                + "".join(f" {mine[k] / theirs[k]:18.3f}" for k, _, _ in columns)
             )
+    print(f"calls into telemetry per cycle: {best[('this', LOADS[-1])]['calls']:.2f} ({LOADS[-1]})")
     return 0
 
 
