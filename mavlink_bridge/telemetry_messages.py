@@ -578,9 +578,12 @@ def _reading_cm(r: SonarReading) -> int:
 
 def distance_sensors_for(s: TelemetrySnapshot) -> tuple[DistanceSensor, ...]:
     """One DISTANCE_SENSOR per sonar with a fresh reading (at most SONAR_STALE_S old, finite)."""
+    fresh = _fresh(s)
+    if not fresh:
+        return ()
     out = []
     ultrasound = MavDistanceSensor.ULTRASOUND  # looked up once, not once per sonar
-    for r in _fresh(s):
+    for r in fresh:
         m = r.mount
         cone = clamp_f32(m.cone_rad)
         out.append(
