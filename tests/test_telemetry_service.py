@@ -1,4 +1,6 @@
-"""Tests of mavlink_bridge.telemetry_service: rates per link, requests, fields, clamping.
+"""Tests of the telemetry: the scheduler's rates per link and requests
+(``telemetry_service``), the encoders' fields and clamping (``telemetry_messages``), the
+snapshot builder (``telemetry_snapshot``).
 
 Golden message sequences in simulated time: ``now`` steps at 50 Hz (the control rate)
 or jumps; nothing sleeps or reads a clock. Expected field values are written out by
