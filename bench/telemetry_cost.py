@@ -23,7 +23,7 @@ from typing import Any
 HERE = Path(__file__).resolve()
 REPO = HERE.parent.parent
 LOADS = ("default", "busy")
-#: Snapshots built, and sets of messages encoded, after each session.
+#: Snapshots built, and sets of messages requested, after each session.
 REPEATS = 2000
 TIMED = (
     "update",
@@ -128,7 +128,7 @@ def _session(load: str, seconds: float) -> dict[str, float]:
         for peer in peers:
             peer.take()
     total_ns = time.thread_time_ns() - start
-    snapshot_us, encode_us = _build_costs(telemetry, timer.build, sitl.now)
+    snapshot_us, request_us = _build_costs(telemetry, timer.build, sitl.now)
     sitl.close()
     return {
         "cycles": cycles,
@@ -136,13 +136,14 @@ def _session(load: str, seconds: float) -> dict[str, float]:
         "total_us": total_ns / 1e3 / cycles,
         "calls": timer.calls / cycles,
         "snapshot_us": snapshot_us,
-        "encode_us": encode_us,
+        "request_us": request_us,
     }
 
 
 def _build_costs(telemetry: Any, build: Callable[[], Any], now: float) -> tuple[float, float]:
     """The last cycle's snapshot built again and again, and every streamable message
-    encoded from it (through the service's own REQUEST_MESSAGE path): µs each time."""
+    requested (REQUEST_MESSAGE's path: encoded from a new snapshot, queued, sent): µs
+    each time."""
     from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ
 
     clock = time.thread_time_ns
@@ -157,8 +158,8 @@ def _build_costs(telemetry: Any, build: Callable[[], Any], now: float) -> tuple[
         for msg_id in DEFAULT_RATES_HZ:
             service.request_message(telemetry, msg_id, "qgc")
         service.messages_to_send(telemetry, now)
-    encode_ns = clock() - start
-    return snapshot_ns / 1e3 / REPEATS, encode_ns / 1e3 / REPEATS
+    request_ns = clock() - start
+    return snapshot_ns / 1e3 / REPEATS, request_ns / 1e3 / REPEATS
 
 
 def _child(tree: Path, load: str, seconds: float) -> dict[str, float]:
@@ -210,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
         ("telemetry_us", "telemetry us/cycle", 2),
         ("total_us", "session us/cycle", 1),
         ("snapshot_us", "snapshot us", 2),
-        ("encode_us", "encode all us", 2),
+        ("request_us", "request all us", 2),
     )
     print(f"{'load':8} {'checkout':8}" + "".join(f" {title:>18}" for _, title, _ in columns))
     for load in LOADS:
