@@ -2,7 +2,7 @@
 
 Run: ``python -m bench.telemetry_cost [--against DIR] [--repeat N] [--seconds S]``.
 Fresh ``LockstepSitl`` sessions with every call into the node's telemetry service timed
-in the thread's CPU time, then the last snapshot built and every message encoded from
+in the thread's CPU time, then the last snapshot built and every message requested from
 it again and again; with ``--against``, the same from another checkout, interleaved,
 and the ratios. What the loads are and how it measures: docs/benches.md. It always
 exits 0.
