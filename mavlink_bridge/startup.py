@@ -28,7 +28,7 @@ from autopilot.vehicle_description import VehicleDescription
 from autopilot.vehicle_params import startup_system_id
 from mavlink_bridge.shell import RebuildNode
 from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_service import (
+from mavlink_bridge.telemetry_messages import (
     CAPABILITIES,
     Identity,
     custom_version,
