@@ -311,6 +311,15 @@ class TelemetryService:
             self._pending = None
             self._snapshot = build()
 
+    def amend(self, change: Callable[[TelemetrySnapshot], TelemetrySnapshot]) -> None:
+        """This cycle's snapshot with ``change`` made to it: what a command changed that a
+        message sent now must say (the mission's current item after a set-current, as
+        ArduPilot's MISSION_CURRENT says the new one)."""
+        self.capture()
+        if self._snapshot is not None:
+            self._snapshot = change(self._snapshot)
+            self._built.clear()
+
     def _new_cycle(self, home: GeoPoint | None, now: float) -> None:
         self._now_s = now
         if self._built:

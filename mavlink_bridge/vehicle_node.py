@@ -79,6 +79,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from typing import assert_never
 
 from autopilot.estimator import PoseEstimator
@@ -651,6 +652,15 @@ class VehicleCommands:
             self._vehicle.set_mission_current(seq, now)
         except ValueError as exc:
             return _failed(f"Mission current not set: {exc}")
+        vehicle = self._vehicle
+        self._node.telemetry.amend(
+            lambda s: replace(
+                s,
+                mission=replace(
+                    s.mission, seq=vehicle.mission_current_seq, mission_state=vehicle.mission_state
+                ),
+            )
+        )
         self._node.telemetry.send_now(MSG_ID_MISSION_CURRENT)
         return Outcome(result=MAV_RESULT_ACCEPTED)
 

@@ -365,6 +365,8 @@ def test_the_mission_current_and_heartbeat_a_command_causes_leave_after_its_ack(
     order = [k for k in kinds(replies) if k in (CommandAck, MissionCurrent)]
     assert order == [CommandAck, MissionCurrent]
     assert node.vehicle.mission_current_seq == 2
+    # It names the item set, as ArduPilot's does, not the one of the cycle before.
+    assert [m.seq for m in replies if isinstance(m, MissionCurrent)] == [2]
     replies = deliver(node, [command(MavCommand.DO_SET_MODE, 1.0, float(ModeNumber.HOLD))], 0.3)
     ack_at = kinds(replies).index(CommandAck)
     beats = [(i, m) for i, m in enumerate(replies) if isinstance(m, Heartbeat)]
