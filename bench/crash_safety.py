@@ -45,8 +45,8 @@ from bench.mavlink_common import (
     wait_vehicle,
 )
 from bench.mission_transfer import DEFAULT_HOME, WireItem, make_items, wire_item
-from mavlink_bridge.state_dir import StateDir, StateError
-from mavlink_bridge.tlog import scan_tlog
+from mavlink_bridge.links.tlog import scan_tlog
+from mavlink_bridge.node.state_dir import StateDir, StateError
 
 ScenarioName = Literal["plans", "params", "driving"]
 SCENARIOS: tuple[ScenarioName, ...] = ("plans", "params", "driving")

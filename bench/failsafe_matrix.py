@@ -23,7 +23,7 @@ from autopilot.mission import MavCmd, Mission, MissionItem, home_item
 from autopilot.modes import ModeNumber, ModeRefusedError
 from autopilot.vehicle import ArmingRefusedError, Vehicle
 from autopilot.vehicle_model import Ackermann
-from mavlink_bridge.messages import Heartbeat, Statustext
+from mavlink_bridge.wire.messages import Heartbeat, Statustext
 from sitl.board import SimulatedBoard
 from sitl.byte_board import ByteBoard, FaultyWire
 from sitl.mavlink_sitl import LockstepSitl, protocol_device

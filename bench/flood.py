@@ -33,8 +33,8 @@ from bench.mavlink_common import (
     sitl_command,
     wait_vehicle,
 )
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     CommandLong,
     Heartbeat,
     Message,

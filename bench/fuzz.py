@@ -25,8 +25,8 @@ from pymavlink.generator.mavcrc import x25crc
 from autopilot.mission_files import MissionFileError, parse_plan, parse_wpl
 from autopilot.parameters import ParameterError
 from bench.mavlink_common import rss_mb
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     CommandInt,
     CommandLong,
     Heartbeat,

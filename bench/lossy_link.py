@@ -45,12 +45,12 @@ from bench.mission_transfer import (
     make_items,
     wire_item,
 )
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import Heartbeat
-from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
-from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
-from mavlink_bridge.mission_service import item_from_wire, item_to_wire
-from mavlink_bridge.service import Outgoing
+from mavlink_bridge.clients.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.services.mission_service import item_from_wire, item_to_wire
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import Heartbeat
+from mavlink_bridge.wire.messages import MissionItemInt as MissionItemIntMsg
 
 RELAY = Path(__file__).resolve().parents[1] / "tests" / "lossy_relay.py"
 STEP_TIMEOUT_S = 0.06
@@ -278,7 +278,7 @@ class MavsdkLossy(MavsdkClient):
 
 
 class ProjectClient:
-    """This project's sans-IO client (``mavlink_bridge.mission_client``) on a UDP socket.
+    """This project's sans-IO client (``mavlink_bridge.clients.mission_client``) on a UDP socket.
 
     The shell ``rover mission`` runs, reduced to a loop: datagrams in through the
     project's codec, what the transfer says out, its one timer re-armed; its own retry

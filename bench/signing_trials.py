@@ -32,7 +32,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink is imported anywhere
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bench.mavlink_common import free_port, running_child, sitl_command
-from mavlink_bridge.signing import (
+from mavlink_bridge.wire.signing import (
     NEW_STREAM_WINDOW,
     key_fingerprint,
     load_stored,

@@ -18,7 +18,7 @@ from autopilot.mavlink_enums import MavSysStatusSensor
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
 from bench.mavlink_common import rss_mb
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.messages import (
     CommandLong,
     Heartbeat,
     MissionItemReached,

@@ -37,7 +37,7 @@ from bench.crash_safety import (
 )
 from bench.mavlink_common import VEHICLE_COMPONENT, Child
 from bench.mission_transfer import WireItem
-from mavlink_bridge.state_dir import FAULT_FILE_ENV
+from mavlink_bridge.node.state_dir import FAULT_FILE_ENV
 
 Moment = Literal["before", "during", "after"]
 MAX_ITEM_RETRIES = 5

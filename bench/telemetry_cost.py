@@ -70,7 +70,7 @@ class _Timer:
 
 def _session(load: str, seconds: float) -> dict[str, float]:
     """One session in this process, from whichever checkout is on the import path."""
-    from mavlink_bridge.messages import CommandLong, Heartbeat, RequestDataStream
+    from mavlink_bridge.wire.messages import CommandLong, Heartbeat, RequestDataStream
     from sitl.mavlink_sitl import LockstepSitl
     from sitl.scenario import load_scenario
     from sitl.scenarios import bundled
@@ -144,7 +144,7 @@ def _build_costs(telemetry: Any, build: Callable[[], Any], now: float) -> tuple[
     """The last cycle's snapshot built again and again, and every streamable message
     requested (REQUEST_MESSAGE's path: encoded from a new snapshot, queued, sent): µs
     each time."""
-    from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ
+    from mavlink_bridge.services.telemetry_service import DEFAULT_RATES_HZ
 
     clock = time.thread_time_ns
     start = clock()
@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     trees = {"this": REPO}
     if args.against is not None:
         other = args.against.resolve()
-        if not (other / "mavlink_bridge" / "telemetry_service.py").is_file():
+        if not (other / "mavlink_bridge" / "services" / "telemetry_service.py").is_file():
             parser.error(f"--against {args.against}: not a checkout of this project")
         trees["other"] = other
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

@@ -25,7 +25,7 @@ from rover.errors import UsageError
 if TYPE_CHECKING:
     import asyncio
 
-    from mavlink_bridge.links import LinkHub, LinkUrl
+    from mavlink_bridge.links.links import LinkHub, LinkUrl
     from sitl.protocol_board import ProtocolBoard
 
 STDIO = "stdio"
@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration must be positive, not {args.duration}")
     # The link and the board's protocol are imported once the options are checked: a
     # command that only prints its help or an error needs neither (nor numpy).
-    from mavlink_bridge.board_protocol import frame_of
-    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.board.board_protocol import frame_of
+    from mavlink_bridge.links.links import parse_url
     from rover.sim_cmd import resolve_scenario
 
     url: LinkUrl | None = None
@@ -108,7 +108,7 @@ class _Port(Protocol):
 
 
 class _HubPort:
-    """A link URL through :class:`~mavlink_bridge.links.LinkHub`: every channel hears us."""
+    """A link URL through :class:`~mavlink_bridge.links.links.LinkHub`: every channel hears us."""
 
     def __init__(self, hub: LinkHub, name: str) -> None:
         self.hub = hub
@@ -119,7 +119,7 @@ class _HubPort:
         def on_channel(channel: str, up: bool) -> None:
             _log(f"rover board: {channel} {'up' if up else 'down'}")
 
-        from mavlink_bridge.links import LinkHub
+        from mavlink_bridge.links.links import LinkHub
 
         hub = LinkHub(lambda _, data: on_data(data), on_channel)
         try:

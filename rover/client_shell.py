@@ -4,9 +4,9 @@ Theory of operation
 -------------------
 :class:`GcsLink` is what every ground station of the project shares, these commands'
 and the web station's (:mod:`webstation.gcs`): it opens one link URL with
-:class:`~mavlink_bridge.links.LinkHub`, speaks as a ground station (system 255,
+:class:`~mavlink_bridge.links.links.LinkHub`, speaks as a ground station (system 255,
 component 190 like QGroundControl, unless told otherwise) through one
-:class:`~mavlink_bridge.codec.Codec` per channel (signing every frame and refusing
+:class:`~mavlink_bridge.wire.codec.Codec` per channel (signing every frame and refusing
 those not signed well when given a signing key), and sends a GCS HEARTBEAT (type 6,
 autopilot 8) on every channel at 1 Hz and at once to a new one, so that a vehicle
 listening with udpin learns where we are and counts us as its operator.
@@ -18,9 +18,9 @@ machine. The web station's :class:`~webstation.gcs.GroundStation` has its own
 (``gcs.link``).
 
 It drives one sans-IO *machine* at a time, anything with the
-:class:`~mavlink_bridge.service.Service` shape (the mission transfers, the monitor's
+:class:`~mavlink_bridge.services.service.Service` shape (the mission transfers, the monitor's
 view, :class:`VehicleWaiter`): bytes from a channel go through that channel's
-:class:`~mavlink_bridge.codec.Codec` (one per channel: a parse buffer and a sequence
+:class:`~mavlink_bridge.wire.codec.Codec` (one per channel: a parse buffer and a sequence
 number belong to a link), each frame to ``machine.receive``; after every wake-up the
 machine's ``on_timer`` runs if its deadline has come and what ``messages_to_send``
 returns is encoded and sent, on the channel it names or on every channel. The loop
@@ -39,12 +39,12 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Protocol
 
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.links import LinkHub, LinkUrl
-from mavlink_bridge.messages import Heartbeat, Message
-from mavlink_bridge.monitor import is_vehicle_heartbeat
-from mavlink_bridge.service import Outgoing
-from mavlink_bridge.signing import Signing, Verdict
+from mavlink_bridge.clients.monitor import is_vehicle_heartbeat
+from mavlink_bridge.links.links import LinkHub, LinkUrl
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import Heartbeat, Message
+from mavlink_bridge.wire.signing import Signing, Verdict
 from rover.options import GCS_SYSTEM
 
 __all__ = [

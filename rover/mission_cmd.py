@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mavlink_bridge.state_dir import PLAN_NAMES
+from mavlink_bridge.node.state_dir import PLAN_NAMES
 from rover.errors import UsageError
 from rover.options import GCS_SYSTEM, OPTIONS
 
@@ -25,7 +25,7 @@ from rover.options import GCS_SYSTEM, OPTIONS
 # them: the help and a bad URL need none of them.
 if TYPE_CHECKING:
     from autopilot.mission import Mission, MissionItem
-    from mavlink_bridge.links import LinkUrl
+    from mavlink_bridge.links.links import LinkUrl
     from rover.client_shell import ClientShell, VehicleId
 
 __all__ = [
@@ -137,7 +137,7 @@ def _common_options(p: argparse.ArgumentParser) -> None:
 
 
 def _connection(args: argparse.Namespace, url_text: str) -> Connection:
-    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.links.links import parse_url
 
     try:
         url = parse_url(url_text)
@@ -265,7 +265,7 @@ def _no_vehicle(connection: Connection) -> str:
 
 async def upload(job: UploadJob) -> int:
     """Upload ``job.mission``; print the outcome; the exit code."""
-    from mavlink_bridge.mission_client import MissionUploader
+    from mavlink_bridge.clients.mission_client import MissionUploader
     from rover.client_shell import ClientShell
 
     connection = job.connection
@@ -301,7 +301,7 @@ async def upload(job: UploadJob) -> int:
 async def download(job: DownloadJob) -> int:
     """Download into ``job.out`` (written atomically); print the outcome; the exit code."""
     from autopilot.mission_files import MissionFileError, write_mission_file
-    from mavlink_bridge.mission_client import MissionDownloader
+    from mavlink_bridge.clients.mission_client import MissionDownloader
     from rover.client_shell import ClientShell
 
     connection = job.connection

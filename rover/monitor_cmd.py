@@ -1,6 +1,6 @@
 """``rover monitor URL``: a live terminal view of one vehicle's telemetry.
 
-The view is :class:`mavlink_bridge.monitor.MonitorState`'s; this module only decides
+The view is :class:`mavlink_bridge.clients.monitor.MonitorState`'s; this module only decides
 when and how it is printed. On a terminal it is redrawn in place about four times a
 second (ANSI cursor home and clear); when stdout is not a terminal (a pipe, a log, a
 test) a block of lines followed by a blank line is printed every second, and once more
@@ -18,10 +18,10 @@ from rover.errors import UsageError
 from rover.options import GCS_SYSTEM, OPTIONS
 
 if TYPE_CHECKING:  # the link, the codec and the monitor: imported when the command runs
-    from mavlink_bridge.codec import Frame
-    from mavlink_bridge.links import LinkUrl
-    from mavlink_bridge.monitor import MonitorState
-    from mavlink_bridge.service import Outgoing
+    from mavlink_bridge.clients.monitor import MonitorState
+    from mavlink_bridge.links.links import LinkUrl
+    from mavlink_bridge.services.service import Outgoing
+    from mavlink_bridge.wire.codec import Frame
 
 __all__ = ["BLOCK_PERIOD_S", "CLEAR_SCREEN", "TTY_PERIOD_S", "MonitorView", "monitor", "register"]
 
@@ -92,7 +92,7 @@ class MonitorView:
 
 
 def _check(args: argparse.Namespace) -> tuple[LinkUrl, int | None, float | None, int]:
-    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.links.links import parse_url
 
     try:
         url = parse_url(args.url)
@@ -140,7 +140,7 @@ async def monitor(
 
     ``tty`` None asks ``out`` whether it is a terminal.
     """
-    from mavlink_bridge.monitor import MonitorState
+    from mavlink_bridge.clients.monitor import MonitorState
     from rover.client_shell import ClientShell
 
     stream = sys.stdout if out is None else out

@@ -31,8 +31,8 @@ from rover.errors import UsageError
 # checked: `rover run --help` and a usage error pay for argparse alone.
 if TYPE_CHECKING:
     from autopilot.vehicle_description import VehicleDescription
-    from mavlink_bridge.board_protocol import BoardFrame
-    from mavlink_bridge.links import LinkUrl
+    from mavlink_bridge.board.board_protocol import BoardFrame
+    from mavlink_bridge.links.links import LinkUrl
 
 #: How often the wait for the first fix looks at what the board sent.
 POLL_S = 0.1
@@ -115,8 +115,8 @@ async def wait_for_board(url: LinkUrl, timeout_s: float) -> tuple[BoardFrame, Ge
     import asyncio
 
     from autopilot.messages import GpsSample, usable_fix
-    from mavlink_bridge.board_link import BoardLink
-    from mavlink_bridge.links import LinkHub
+    from mavlink_bridge.board.board_link import BoardLink
+    from mavlink_bridge.links.links import LinkHub
 
     link = BoardLink()
     loop = asyncio.get_running_loop()
@@ -147,11 +147,11 @@ def run(args: argparse.Namespace) -> int:
     import asyncio
 
     from autopilot.parameters import ParameterError
-    from mavlink_bridge.board_link import BoardLink
-    from mavlink_bridge.board_protocol import frame_of
-    from mavlink_bridge.links import parse_url
-    from mavlink_bridge.startup import build_node, description_params, rebuilder
-    from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
+    from mavlink_bridge.board.board_link import BoardLink
+    from mavlink_bridge.board.board_protocol import frame_of
+    from mavlink_bridge.links.links import parse_url
+    from mavlink_bridge.node.startup import build_node, description_params, rebuilder
+    from mavlink_bridge.node.state_dir import StateDir, StateError, default_state_dir
 
     sitl_cmd.check_service_arguments(args)
     if not args.fix_timeout > 0:
@@ -192,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
         f"  board: {frame.name.lower()} frame, GPS fix {fix.lat_deg:.7f} {fix.lon_deg:.7f}",
         flush=True,
     )
-    from mavlink_bridge.runner import RealtimeRunner  # the vehicle: once the board is there
-    from mavlink_bridge.shell import Shell
+    from mavlink_bridge.node.runner import RealtimeRunner  # the vehicle: once the board is there
+    from mavlink_bridge.node.shell import Shell
 
     try:
         startup = build_node(vehicle, home, state, system_id=args.sysid, loaded=loaded)

@@ -13,7 +13,8 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from mavlink_bridge.signing import (
+from mavlink_bridge.node.state_dir import StateDir, StateError, default_state_dir
+from mavlink_bridge.wire.signing import (
     KEY_BYTES,
     SIGNING_FILE,
     SigningError,
@@ -26,7 +27,6 @@ from mavlink_bridge.signing import (
     timestamp_from_unix_us,
     unix_s_from_timestamp,
 )
-from mavlink_bridge.state_dir import StateDir, StateError, default_state_dir
 from rover.errors import UsageError
 
 __all__ = ["GENERATED_PASSPHRASE_BYTES", "key_of", "register"]

@@ -32,7 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mavlink_bridge.state_dir import default_state_dir
+from mavlink_bridge.node.state_dir import default_state_dir
 from rover import options, web_cmd
 from rover.errors import UsageError
 
@@ -41,20 +41,20 @@ from rover.errors import UsageError
 if TYPE_CHECKING:
     from autopilot.parameters import ParameterStore
     from autopilot.sonar_ring import SonarRing
-    from mavlink_bridge.board_link import BoardLink, BoardLog
-    from mavlink_bridge.links import LinkUrl
-    from mavlink_bridge.runner import BoardPipe, RealtimeRunner
-    from mavlink_bridge.shell import Board, Shell
-    from mavlink_bridge.signing import Signing
-    from mavlink_bridge.state_dir import StateDir
-    from mavlink_bridge.tlog import TlogWriter
+    from mavlink_bridge.board.board_link import BoardLink, BoardLog
+    from mavlink_bridge.links.links import LinkUrl
+    from mavlink_bridge.links.tlog import TlogWriter
+    from mavlink_bridge.node.runner import BoardPipe, RealtimeRunner
+    from mavlink_bridge.node.shell import Board, Shell
+    from mavlink_bridge.node.state_dir import StateDir
+    from mavlink_bridge.wire.signing import Signing
     from sitl.board import SimulatedBoard
     from sitl.byte_board import ByteBoard
 
 DEFAULT_LINKS = ("udpout:127.0.0.1:14550", "tcpin:0.0.0.0:5760")
 BOARD_LINKS = ("pty", "pipe", "udp")
 CHILD_STOP_TIMEOUT_S = 5.0
-#: :data:`mavlink_bridge.links.DEFAULT_MAX_CLIENTS`, for the help without importing the
+#: :data:`mavlink_bridge.links.links.DEFAULT_MAX_CLIENTS`, for the help without importing the
 #: links (asyncio, pyserial); tests/test_startup.py checks that the two agree.
 DEFAULT_MAX_CLIENTS = 8
 
@@ -173,7 +173,7 @@ def param_files_of(args: argparse.Namespace, params: ParameterStore) -> dict[str
     name skipped."""
     if not args.param_file:
         return {}
-    from mavlink_bridge.param_file import ParmFileError, read_parm_files
+    from mavlink_bridge.node.param_file import ParmFileError, read_parm_files
 
     try:
         values, warnings = read_parm_files(args.param_file, params)
@@ -197,7 +197,13 @@ def signing_of(args: argparse.Namespace, state: StateDir) -> tuple[Signing | Non
     ``--signing-key`` wins for this run (it is not stored); else the stored key. The
     stored timestamp is the floor of ours either way.
     """
-    from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text, load_stored
+    from mavlink_bridge.wire.signing import (
+        Signing,
+        SigningError,
+        is_off,
+        key_from_text,
+        load_stored,
+    )
 
     try:
         stored = load_stored(state.path)
@@ -218,7 +224,7 @@ def links_of(args: argparse.Namespace) -> list[LinkUrl]:
     texts = ([] if args.no_default_links else list(DEFAULT_LINKS)) + list(args.gcs)
     if not texts:
         raise UsageError("no links: give --gcs URL or drop --no-default-links")
-    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.links.links import parse_url
 
     urls: list[LinkUrl] = []
     for text in texts:
@@ -237,8 +243,8 @@ def open_logs(
     ``ring`` is the sonar ring of a board in this process (its readings are encoded as
     DISTANCE_SENSOR with each sonar's limits).
     """
-    from mavlink_bridge.board_link import BoardLog
-    from mavlink_bridge.tlog import TlogWriter
+    from mavlink_bridge.board.board_link import BoardLog
+    from mavlink_bridge.links.tlog import TlogWriter
 
     number = state.next_log_number()
     try:
@@ -271,10 +277,10 @@ def run(args: argparse.Namespace) -> int:
     loaded = param_files_of(args, scenario_params(scenario))
     # Every argument is checked: now the vehicle (the estimator's imports take a second).
     from autopilot.parameters import ParameterError
-    from mavlink_bridge.board_link import BoardLink
-    from mavlink_bridge.runner import RealtimeRunner
-    from mavlink_bridge.shell import Shell
-    from mavlink_bridge.state_dir import StateDir, StateError
+    from mavlink_bridge.board.board_link import BoardLink
+    from mavlink_bridge.node.runner import RealtimeRunner
+    from mavlink_bridge.node.shell import Shell
+    from mavlink_bridge.node.state_dir import StateDir, StateError
     from sitl.byte_board import LocalBoard
     from sitl.mavlink_sitl import build_node, rebuilder
 
@@ -370,7 +376,7 @@ class BoardChild:
     """
 
     def __init__(self, kind: str, scenario: str, speedup: float) -> None:
-        from mavlink_bridge.links import parse_url
+        from mavlink_bridge.links.links import parse_url
 
         self.kind = kind
         self._command = [
@@ -391,7 +397,7 @@ class BoardChild:
             finally:
                 os.close(master)
         elif kind == "pipe":
-            from mavlink_bridge.runner import BoardPipe
+            from mavlink_bridge.node.runner import BoardPipe
 
             self.process = subprocess.Popen(
                 [*self._command, "--link", "stdio"], stdin=subprocess.PIPE, stdout=subprocess.PIPE

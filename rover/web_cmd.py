@@ -29,8 +29,8 @@ from rover.errors import UsageError
 from rover.options import GCS_SYSTEM, OPTIONS
 
 if TYPE_CHECKING:  # the links and signing: imported when the command runs
-    from mavlink_bridge.links import LinkHub, LinkUrl
-    from mavlink_bridge.signing import Signing
+    from mavlink_bridge.links.links import LinkHub, LinkUrl
+    from mavlink_bridge.wire.signing import Signing
     from webstation.server import WebStation
 
 __all__ = [
@@ -185,8 +185,8 @@ async def start_embedded(
     with ``--web`` cannot be listened on."""
     if args.no_web:
         return None, []
-    from mavlink_bridge.links import parse_url
-    from mavlink_bridge.signing import Signing
+    from mavlink_bridge.links.links import parse_url
+    from mavlink_bridge.wire.signing import Signing
     from webstation.gcs import GroundStation
     from webstation.server import WebStation, listening_socket
 
@@ -234,7 +234,7 @@ async def start_embedded(
 
 
 def run(args: argparse.Namespace) -> int:
-    from mavlink_bridge.links import parse_url
+    from mavlink_bridge.links.links import parse_url
 
     try:
         url = parse_url(args.url)
@@ -256,7 +256,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration must be a positive number of seconds, not {duration_s}")
     signing: Signing | None = None
     if args.signing_key is not None:
-        from mavlink_bridge.signing import Signing, SigningError, is_off, key_from_text
+        from mavlink_bridge.wire.signing import Signing, SigningError, is_off, key_from_text
 
         try:
             key = key_from_text(args.signing_key)

@@ -6,7 +6,7 @@ The simulated board over the protocol (:class:`sitl.protocol_board.ProtocolBoard
 the compiled firmware under the emulator (:class:`sitl.firmware_board.FirmwareBoard`)
 are both a :class:`ByteBoard`: bytes in (the companion's, on the board's UART0), bytes
 out, and a world stepped by ``advance``. :class:`LocalBoard` joins one to a
-:class:`~mavlink_bridge.board_link.BoardLink` in the same process, so the shell drives
+:class:`~mavlink_bridge.board.board_link.BoardLink` in the same process, so the shell drives
 the link exactly as it drives a board on a serial port: the link's commands are
 written to the board at once, and what the board sent during a step reaches the link
 stamped with the board's clock at the end of the step (in this process both clocks
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from mavlink_bridge.board_link import BoardLink
+from mavlink_bridge.board.board_link import BoardLink
 from sitl.board import LinkFaults
 
 

@@ -3,12 +3,12 @@
 Theory of operation
 -------------------
 :func:`build_node` makes what ``rover sitl`` serves, from a scenario and a state
-directory: the node ``rover run`` would build (:func:`mavlink_bridge.startup.build_node`)
+directory: the node ``rover run`` would build (:func:`mavlink_bridge.node.startup.build_node`)
 from the scenario's vehicle (:func:`vehicle_of`: its ``[vehicle]``, ``[sonar]``,
 ``[params]``, ``[run]`` and mission), at the scenario's home, and the simulated board in
 the scenario's world.
 
-:class:`LockstepSitl` runs that node through the same :class:`~mavlink_bridge.shell.
+:class:`LockstepSitl` runs that node through the same :class:`~mavlink_bridge.node.shell.
 Shell` as the real-time runner, but on simulated time and with in-memory links: a test
 or a benchmark connects :class:`Peer` ground stations, sends them messages, steps the
 world by whole control cycles and reads the replies. Nothing waits for the wall clock,
@@ -16,10 +16,10 @@ so a whole mission runs in a fraction of its duration and exactly repeatably. Wi
 ``device`` (:func:`protocol_device`, or the compiled firmware under the emulator,
 :class:`~sitl.firmware_board.FirmwareBoard`) the node reaches the simulated board over
 the board protocol (``firmware/PROTOCOL.md``), through a
-:class:`~mavlink_bridge.board_link.BoardLink`, as ``rover sitl --board-link`` and
+:class:`~mavlink_bridge.board.board_link.BoardLink`, as ``rover sitl --board-link`` and
 ``--firmware`` do, still in lockstep. With ``board_log`` it writes the board's stream
 to ``logs/board-NNNN.tlog`` of its state directory, numbered and written as
-``rover sitl`` does (:class:`~mavlink_bridge.board_link.BoardLog`), stamped with the
+``rover sitl`` does (:class:`~mavlink_bridge.board.board_link.BoardLog`), stamped with the
 simulated time as microseconds since the epoch.
 
 Truth. The node is given the simulated board's truth (:func:`board_truth`), for
@@ -39,19 +39,19 @@ from typing import TypeVar
 from autopilot.geodesy import LocalFrame
 from autopilot.vehicle import Vehicle
 from autopilot.vehicle_description import VehicleDescription
-from mavlink_bridge import startup
-from mavlink_bridge.board_link import BoardLink, BoardLog
-from mavlink_bridge.board_protocol import frame_of
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import Message
-from mavlink_bridge.shell import Board, RebuildNode, Shell
-from mavlink_bridge.startup import UNKNOWN_HASH as UNKNOWN_HASH
-from mavlink_bridge.startup import source_hash as source_hash
-from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.telemetry_messages import Identity
-from mavlink_bridge.telemetry_snapshot import SimTruth
-from mavlink_bridge.tlog import TlogWriter
-from mavlink_bridge.vehicle_node import VehicleNode
+from mavlink_bridge.board.board_link import BoardLink, BoardLog
+from mavlink_bridge.board.board_protocol import frame_of
+from mavlink_bridge.links.tlog import TlogWriter
+from mavlink_bridge.node import startup
+from mavlink_bridge.node.shell import Board, RebuildNode, Shell
+from mavlink_bridge.node.startup import UNKNOWN_HASH as UNKNOWN_HASH
+from mavlink_bridge.node.startup import source_hash as source_hash
+from mavlink_bridge.node.state_dir import StateDir
+from mavlink_bridge.node.vehicle_node import VehicleNode
+from mavlink_bridge.services.telemetry_messages import Identity
+from mavlink_bridge.services.telemetry_snapshot import SimTruth
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import Message
 from sitl.board import SimulatedBoard
 from sitl.byte_board import ByteBoard, LocalBoard
 from sitl.protocol_board import ProtocolBoard
@@ -66,7 +66,7 @@ TRUTH_SKEW_S = 0.5
 
 
 def identity_for(system_id: int, state: StateDir | None) -> Identity:
-    """:func:`mavlink_bridge.startup.identity_for` with this module's :func:`source_hash`
+    """:func:`mavlink_bridge.node.startup.identity_for` with this module's :func:`source_hash`
     (looked up at each call, so that a test may fix the hash the identity reports)."""
     return startup.identity_for(system_id, state, source_hash())
 
@@ -144,7 +144,7 @@ def build_node(
     loaded: Mapping[str, float] | None = None,
 ) -> Startup:
     """The node ``rover sitl`` serves, with its simulated board; ``system_id`` and
-    ``loaded`` as for :func:`mavlink_bridge.startup.build_node`."""
+    ``loaded`` as for :func:`mavlink_bridge.node.startup.build_node`."""
     made = startup.build_node(
         vehicle_of(scenario),
         scenario.home,

@@ -3,7 +3,7 @@
 :class:`ProtocolBoard` is the board as the companion sees a real one: bytes in
 (:meth:`~ProtocolBoard.write`), the world moved on (:meth:`~ProtocolBoard.advance`),
 bytes out (:meth:`~ProtocolBoard.read`), with a :class:`~sitl.board.SimulatedBoard`
-behind them and every conversion :mod:`mavlink_bridge.board_protocol`'s. What it takes,
+behind them and every conversion :mod:`mavlink_bridge.board.board_protocol`'s. What it takes,
 sends and counts, its watchdog and its byte rate are in docs/architecture.md (the simulated
 board on the wire).
 """
@@ -25,7 +25,7 @@ from autopilot.messages import (
     WheelSample,
 )
 from autopilot.seed_kalman import AngleBiasKalman
-from mavlink_bridge.board_protocol import (
+from mavlink_bridge.board.board_protocol import (
     ATTITUDE_RATE_HZ,
     BOARD_COMPONENT_ID,
     BOARD_SYSTEM_ID,
@@ -49,16 +49,16 @@ from mavlink_bridge.board_protocol import (
     setpoint_of,
     wheel_message,
 )
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.fields import battery_fields
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.statustext import StatusTextSender
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.fields import battery_fields
+from mavlink_bridge.wire.messages import (
     Attitude,
     Heartbeat,
     Message,
     SetActuatorControlTarget,
     SysStatus,
 )
-from mavlink_bridge.statustext import StatusTextSender
 from sitl.board import SimulatedBoard
 
 #: The longest step the world moves in (the board's 50 Hz sensor schedule).

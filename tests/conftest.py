@@ -27,8 +27,8 @@ import pytest
 from hypothesis import settings
 
 from autopilot.geodesy import GeoPoint
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import Message
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import Message
 
 if TYPE_CHECKING:
     from sitl.mavlink_sitl import LockstepSitl

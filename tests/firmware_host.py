@@ -32,8 +32,8 @@ from typing import Any, TypeVar
 
 import pymavlink
 
-from mavlink_bridge import messages as msgs
-from mavlink_bridge.codec import Codec, Frame
+from mavlink_bridge.wire import messages as msgs
+from mavlink_bridge.wire.codec import Codec, Frame
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
 FRAMES = ("differential", "ackermann")

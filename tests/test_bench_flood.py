@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from bench.flood import FloodRun, hostile_frames, report
-from mavlink_bridge.codec import Codec
+from mavlink_bridge.wire.codec import Codec
 
 
 def test_the_flood_mixes_valid_requests_with_junk() -> None:

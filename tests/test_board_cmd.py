@@ -26,9 +26,9 @@ from typing import IO
 import pytest
 
 from autopilot.messages import WheelCommand
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import Heartbeat, ScaledImu, WheelDistance
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import Heartbeat, ScaledImu, WheelDistance
 from rover import board_cmd
 
 pytestmark = pytest.mark.slow

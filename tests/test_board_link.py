@@ -13,10 +13,10 @@ from autopilot.messages import (
     WheelCommand,
     WheelSample,
 )
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.board_link import MAX_QUEUED_SAMPLES, BoardLink
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.board.board_link import MAX_QUEUED_SAMPLES, BoardLink
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     BatteryStatus,
     DistanceSensor,
     GpsRawInt,

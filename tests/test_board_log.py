@@ -33,9 +33,12 @@ from autopilot.messages import (
     WheelSample,
 )
 from autopilot.sonar_ring import SonarRing
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.links.tlog import TlogWriter, read_tlog
+from mavlink_bridge.node.shell import Board
+from mavlink_bridge.node.state_dir import StateDir
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     BatteryStatus,
     GpsRawInt,
     Heartbeat,
@@ -44,9 +47,6 @@ from mavlink_bridge.messages import (
     Statustext,
     SysStatus,
 )
-from mavlink_bridge.shell import Board
-from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.tlog import TlogWriter, read_tlog
 from rover.cli import main
 from sitl.byte_board import ByteBoard
 from sitl.mavlink_sitl import LockstepSitl, protocol_device

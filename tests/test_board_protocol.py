@@ -21,8 +21,8 @@ from autopilot.messages import (
     WheelSample,
 )
 from autopilot.sonar_ring import SonarMount
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.messages import (
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.wire.messages import (
     BatteryStatus,
     DistanceSensor,
     GpsRawInt,

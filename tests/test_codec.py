@@ -1,4 +1,4 @@
-"""Tests of mavlink_bridge.codec and the generated mavlink_bridge.messages.
+"""Tests of mavlink_bridge.wire.codec and the generated mavlink_bridge.wire.messages.
 
 The round trips draw every field of every message across its whole wire range (ranges
 read from pymavlink's ``fieldtypes``, independently of the codec's own tables). What the
@@ -25,9 +25,9 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v10 import ardupilotmega as mav1
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mavlink_bridge import gen_messages
-from mavlink_bridge.codec import _LAYOUTS, Codec, Frame, Stats, _chars
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire import gen_messages
+from mavlink_bridge.wire.codec import _LAYOUTS, Codec, Frame, Stats, _chars
+from mavlink_bridge.wire.messages import (
     BY_ID,
     Attitude,
     BatteryStatus,
@@ -770,7 +770,7 @@ def test_char_fields_become_nul_free_str_from_str_or_bytes(raw: object, text: st
 
 
 def test_committed_messages_match_the_generator() -> None:
-    committed = (ROOT / "mavlink_bridge" / "messages.py").read_text()
+    committed = (ROOT / "mavlink_bridge" / "wire" / "messages.py").read_text()
     assert committed == gen_messages.render(), f"regenerate with: {gen_messages.COMMAND}"
 
 
@@ -805,9 +805,9 @@ def _imports_pymavlink(path: Path) -> bool:
 @pytest.mark.slow
 def test_only_the_codec_and_its_generators_import_pymavlink() -> None:
     allowed = {
-        ROOT / "mavlink_bridge" / "codec.py",
-        ROOT / "mavlink_bridge" / "gen_messages.py",
-        ROOT / "mavlink_bridge" / "gen_enums.py",
+        ROOT / "mavlink_bridge" / "wire" / "codec.py",
+        ROOT / "mavlink_bridge" / "wire" / "gen_messages.py",
+        ROOT / "mavlink_bridge" / "wire" / "gen_enums.py",
     }
     assert all(_imports_pymavlink(path) for path in allowed)  # the scan does see imports
     offenders = [

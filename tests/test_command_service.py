@@ -20,7 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mavlink_bridge.command_service import (
+from mavlink_bridge.services.command_service import (
     DUPLICATE_WINDOW_S,
     CommandService,
     MavCommand,
@@ -28,7 +28,8 @@ from mavlink_bridge.command_service import (
     Outcome,
     PositionTarget,
 )
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.service import Outgoing, Service
+from mavlink_bridge.wire.messages import (
     CommandAck,
     CommandInt,
     CommandLong,
@@ -40,7 +41,6 @@ from mavlink_bridge.messages import (
     SetPositionTargetLocalNed,
     Statustext,
 )
-from mavlink_bridge.service import Outgoing, Service
 
 NAN = math.nan
 CRITICAL = 2

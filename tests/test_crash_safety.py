@@ -29,8 +29,8 @@ from bench.crash_safety import (
     plan_version,
     same_plan,
 )
-from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.tlog import TlogWriter
+from mavlink_bridge.links.tlog import TlogWriter
+from mavlink_bridge.node.state_dir import StateDir
 
 TRIALS_PER_SCENARIO = 3
 
@@ -101,8 +101,8 @@ def test_a_stored_plan_or_parameter_file_cut_short_is_torn(tmp_path: Path) -> No
 @pytest.mark.slow
 @pytest.mark.skipif(shutil.which("mavlogdump.py") is None, reason="pymavlink tools not on PATH")
 def test_a_tlog_with_garbage_is_not_readable_and_one_cut_at_its_end_is(tmp_path: Path) -> None:
-    from mavlink_bridge.codec import Codec
-    from mavlink_bridge.messages import Statustext
+    from mavlink_bridge.wire.codec import Codec
+    from mavlink_bridge.wire.messages import Statustext
 
     codec = Codec(1, 1)
     path = tmp_path / "run.tlog"

@@ -62,8 +62,8 @@ from pymavlink.generator.mavcrc import x25crc
 
 from autopilot.messages import ThrottleSteeringCommand, WheelCommand
 from autopilot.seed_kalman import AngleBiasKalman
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge import messages as msgs
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.wire import messages as msgs
 
 SENSOR_GYRO, SENSOR_ACCEL, SENSOR_MAG, SENSOR_GPS = 0x1, 0x2, 0x4, 0x20
 SENSOR_MOTORS, SENSOR_PROXIMITY = 0x8000, 0x4000000
@@ -298,7 +298,7 @@ def test_sys_status_sensor_bits_when_all_is_well(board: HostBoard) -> None:
 
 @pytest.mark.parametrize("frame", ["differential", "ackermann"])
 def test_the_companions_conversions_read_the_board(libs: dict[str, Path], frame: str) -> None:
-    """mavlink_bridge.board_protocol (both ends of the page in Python) reads the board right."""
+    """mavlink_bridge.board.board_protocol (the page's both ends in Python) reads the board."""
     board = make_board(libs, frame)
     board_frame = bp.BoardFrame.DIFFERENTIAL if frame == "differential" else bp.BoardFrame.ACKERMANN
     setpoint: WheelCommand | ThrottleSteeringCommand = (

@@ -37,8 +37,8 @@ from autopilot.messages import (
     WheelCommand,
 )
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import (
     Attitude,
     CommandAck,
     CommandLong,

@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autopilot.parameters import default_store
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.ftp_service import (
+from mavlink_bridge.services.ftp_service import (
     DATA_BYTES,
     ERR_EOF,
     ERR_FAIL,
@@ -43,8 +42,9 @@ from mavlink_bridge.ftp_service import (
     pack_params,
     unpack_params,
 )
-from mavlink_bridge.log_service import LogFile
-from mavlink_bridge.messages import FileTransferProtocol
+from mavlink_bridge.services.log_service import LogFile
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import FileTransferProtocol
 
 LINK = "udpin:0.0.0.0:14550<127.0.0.1:5000"
 

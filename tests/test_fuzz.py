@@ -7,7 +7,7 @@ import random
 import pytest
 
 from bench.fuzz import TARGETS, _recrc, gcs_corpus, mutate, report, run
-from mavlink_bridge.codec import Codec
+from mavlink_bridge.wire.codec import Codec
 
 
 def test_a_frame_with_a_random_payload_gets_a_valid_checksum_again() -> None:

@@ -12,11 +12,14 @@ from typing import Any
 
 import pytest
 
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.command_client import MAX_TRIES as COMMAND_TRIES
-from mavlink_bridge.command_client import CommandClient
-from mavlink_bridge.log_client import LogFetcher, LogLister
-from mavlink_bridge.messages import (
+from mavlink_bridge.clients.command_client import MAX_TRIES as COMMAND_TRIES
+from mavlink_bridge.clients.command_client import CommandClient
+from mavlink_bridge.clients.log_client import LogFetcher, LogLister
+from mavlink_bridge.clients.mission_client import MissionDownloader
+from mavlink_bridge.clients.param_client import GAP_S, ParamClient
+from mavlink_bridge.clients.param_client import MAX_TRIES as PARAM_TRIES
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     CommandAck,
     CommandLong,
     LogData,
@@ -31,9 +34,6 @@ from mavlink_bridge.messages import (
     ParamValue,
     Statustext,
 )
-from mavlink_bridge.mission_client import MissionDownloader
-from mavlink_bridge.param_client import GAP_S, ParamClient
-from mavlink_bridge.param_client import MAX_TRIES as PARAM_TRIES
 
 
 def frame(message: Message, system: int = 1, component: int = 1) -> Frame:
@@ -170,7 +170,7 @@ def test_log_list_and_fetch_fill_a_lost_chunk() -> None:
     assert _sent(fetcher, deadline + 0.01) == [LogRequestEnd(target_system=1, target_component=1)]
 
 
-# -- the retry shape the clients share (mavlink_bridge.retry_client) ------------------
+# -- the retry shape the clients share (mavlink_bridge.clients.retry_client) ------------------
 
 
 def _command(now: float) -> tuple[Any, Any]:

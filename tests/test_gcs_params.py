@@ -20,8 +20,14 @@ from autopilot.gcs_compat import GCS_COMPAT_PARAMS
 from autopilot.parameters import ParameterError, ParamType, default_store
 from autopilot.vehicle_model import FrameKind
 from autopilot.vehicle_params import frame_values, startup_system_id
-from mavlink_bridge.messages import Heartbeat, ParamRequestList, ParamSet, ParamValue, Statustext
-from mavlink_bridge.param_service import MAV_PARAM_TYPE
+from mavlink_bridge.services.param_service import MAV_PARAM_TYPE
+from mavlink_bridge.wire.messages import (
+    Heartbeat,
+    ParamRequestList,
+    ParamSet,
+    ParamValue,
+    Statustext,
+)
 from sitl.mavlink_sitl import LockstepSitl, Peer
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled

@@ -12,13 +12,13 @@ import math
 
 from test_vehicle_node import command
 
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.telemetry_service import DEFAULT_RATES_HZ
+from mavlink_bridge.wire.messages import (
     Attitude,
     CommandAck,
     CommandInt,
     MessageInterval,
 )
-from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ
 from sitl.mavlink_sitl import LockstepSitl, Peer
 
 

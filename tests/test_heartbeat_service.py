@@ -1,4 +1,4 @@
-"""Tests of mavlink_bridge.heartbeat_service: our HEARTBEAT fields and cadence, GCS tracking.
+"""Tests of mavlink_bridge.services.heartbeat_service: HEARTBEAT fields and cadence, GCS tracking.
 
 Time only moves by jumping ``now`` (to ``next_deadline`` or past a timeout); nothing
 sleeps or reads a clock. The expected field values are written out by hand from
@@ -17,10 +17,10 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.modes import ModeNumber
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.heartbeat_service import HeartbeatService, VehicleIdentityState
-from mavlink_bridge.messages import Heartbeat, ManualControl
-from mavlink_bridge.service import Outgoing, Service
+from mavlink_bridge.services.heartbeat_service import HeartbeatService, VehicleIdentityState
+from mavlink_bridge.services.service import Outgoing, Service
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import Heartbeat, ManualControl
 
 QGC_HEARTBEAT = Heartbeat(
     type=6, autopilot=8, base_mode=0, custom_mode=0, system_status=4, mavlink_version=3

@@ -32,7 +32,7 @@ from sitl_process import (
 )
 
 from bench.conformance.peers import ardupilot, ardupilot_binary
-from mavlink_bridge.ftp_service import unpack_params
+from mavlink_bridge.services.ftp_service import unpack_params
 
 pytestmark = pytest.mark.slow
 

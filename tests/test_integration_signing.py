@@ -41,7 +41,7 @@ from sitl_process import (
 
 from bench import signing_trials as st
 from bench.signing_trials import KEY, LINK_TYPES, UNTRUSTED, TrialRun
-from mavlink_bridge.signing import key_fingerprint, key_from_text, load_stored
+from mavlink_bridge.wire.signing import key_fingerprint, key_from_text, load_stored
 
 pytestmark = pytest.mark.slow
 

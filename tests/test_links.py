@@ -1,4 +1,4 @@
-"""Tests of mavlink_bridge.links: URL parsing, and every link kind over real sockets and ptys.
+"""Tests of mavlink_bridge.links.links: URL parsing, and every link kind over real sockets and ptys.
 
 The links are exercised against real peers on 127.0.0.1 (ports from the kernel: links
 are opened on port 0 and asked for ``local_address``) and a real pty for serial. Nothing
@@ -24,7 +24,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.links import MAX_DATAGRAM_BYTES, LinkHub, LinkUrl, parse_url
+from mavlink_bridge.links.links import MAX_DATAGRAM_BYTES, LinkHub, LinkUrl, parse_url
 
 T = TypeVar("T")
 TIMEOUT_S = 5.0
@@ -476,7 +476,7 @@ def test_a_full_udpin_keeps_the_peers_it_hears_and_ignores_new_addresses(
         for peer in served + spoofers:
             peer.close()
 
-    with caplog.at_level("WARNING", logger="mavlink_bridge.links"):
+    with caplog.at_level("WARNING", logger="mavlink_bridge.links.links"):
         run(scenario())
 
 
@@ -827,7 +827,7 @@ def test_tcpin_refuses_connections_beyond_max_clients_at_once_and_logs_once(
         for _, w in [*held, (reader3, writer3)]:
             w.close()
 
-    with caplog.at_level("WARNING", logger="mavlink_bridge.links"):
+    with caplog.at_level("WARNING", logger="mavlink_bridge.links.links"):
         run(scenario())
 
 

@@ -7,15 +7,16 @@ from pathlib import Path
 
 import pytest
 
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.log_service import (
+from mavlink_bridge.services.log_service import (
     CHUNK_BYTES,
     WINDOW_CHUNKS,
     LogDirectory,
     LogFile,
     LogService,
 )
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     LogData,
     LogEntry,
     LogErase,
@@ -25,7 +26,6 @@ from mavlink_bridge.messages import (
     Message,
     Statustext,
 )
-from mavlink_bridge.service import Outgoing
 
 LINK = "tcpin:0.0.0.0:5760<127.0.0.1:5000"
 OTHER = "udpin:0.0.0.0:14550<127.0.0.1:6000"

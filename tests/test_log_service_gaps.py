@@ -17,10 +17,10 @@ from collections import deque
 import pytest
 from test_log_service import MemoryLogs, content
 
-from mavlink_bridge import log_service
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.log_service import CHUNK_BYTES, LogService
-from mavlink_bridge.messages import LogData, LogRequestData
+from mavlink_bridge.services import log_service
+from mavlink_bridge.services.log_service import CHUNK_BYTES, LogService
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import LogData, LogRequestData
 
 LINK = "udpout:127.0.0.1:14550"
 SOCKET_DATAGRAMS = 92

@@ -8,7 +8,7 @@ import re
 from pathlib import Path
 
 from autopilot import mavlink_enums
-from mavlink_bridge import gen_enums
+from mavlink_bridge.wire import gen_enums
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ROOT / "autopilot" / "mavlink_enums.py"

@@ -15,19 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from autopilot.mission import Mission, MissionError, MissionItem, home_item
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
-    Heartbeat,
-    Message,
-    MissionAck,
-    MissionCount,
-    MissionRequest,
-    MissionRequestInt,
-    MissionRequestList,
-    Statustext,
-)
-from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
-from mavlink_bridge.mission_client import (
+from mavlink_bridge.clients.mission_client import (
     MAX_TRIES,
     MAX_TRIES_ANSWERED,
     STATUSTEXT_GRACE_S,
@@ -37,13 +25,25 @@ from mavlink_bridge.mission_client import (
     Progress,
     result_name,
 )
-from mavlink_bridge.mission_service import (
+from mavlink_bridge.services.mission_service import (
     RETRY_MIN_S,
     MissionService,
     as_ardupilot_sends,
     item_to_wire,
 )
-from mavlink_bridge.service import Service
+from mavlink_bridge.services.service import Service
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
+    Heartbeat,
+    Message,
+    MissionAck,
+    MissionCount,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
+    Statustext,
+)
+from mavlink_bridge.wire.messages import MissionItemInt as MissionItemIntMsg
 
 GCS = "gcs"
 VEHICLE = "vehicle"

@@ -22,12 +22,18 @@ import pytest
 from autopilot.mission import Mission, MissionItem, home_item
 from autopilot.mission_files import read_mission_file, write_mission_file
 from autopilot.modes import ModeNumber
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.heartbeat_service import HeartbeatService, VehicleIdentityState
-from mavlink_bridge.links import parse_url
-from mavlink_bridge.messages import GlobalPositionInt, Message, MissionCount, Statustext, VfrHud
-from mavlink_bridge.mission_service import MissionService, as_ardupilot_sends
-from mavlink_bridge.service import Outgoing
+from mavlink_bridge.links.links import parse_url
+from mavlink_bridge.services.heartbeat_service import HeartbeatService, VehicleIdentityState
+from mavlink_bridge.services.mission_service import MissionService, as_ardupilot_sends
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
+    GlobalPositionInt,
+    Message,
+    MissionCount,
+    Statustext,
+    VfrHud,
+)
 from rover import monitor_cmd
 from rover.cli import main
 from rover.client_shell import GCS_HEARTBEAT

@@ -22,8 +22,9 @@ import pytest
 from lossy_relay import Impairment, Rates
 
 from autopilot.mission import MissionItem
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.mission_service import MissionService, item_from_wire, item_to_wire
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     Message,
     MissionAck,
     MissionCount,
@@ -32,7 +33,6 @@ from mavlink_bridge.messages import (
     MissionRequestInt,
     MissionRequestList,
 )
-from mavlink_bridge.mission_service import MissionService, item_from_wire, item_to_wire
 
 #: MAVSDK's mission transfer budget: sends per step, and the timeout of each.
 RETRIES = 5

@@ -20,23 +20,7 @@ from autopilot.fence import Fence
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.mission import Mission, MissionError, MissionItem, home_item
 from autopilot.storage import StorageError
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import (
-    Heartbeat,
-    Message,
-    MissionAck,
-    MissionClearAll,
-    MissionCount,
-    MissionRequest,
-    MissionRequestInt,
-    MissionRequestList,
-    MissionSetCurrent,
-    MissionWritePartialList,
-    Statustext,
-)
-from mavlink_bridge.messages import MissionItem as MissionItemMsg
-from mavlink_bridge.messages import MissionItemInt as MissionItemIntMsg
-from mavlink_bridge.mission_service import (
+from mavlink_bridge.services.mission_service import (
     DOWNLOAD_ROUNDS,
     ITEM_WARNING,
     MAX_FOLLOWED,
@@ -52,7 +36,23 @@ from mavlink_bridge.mission_service import (
     item_int_to_legacy,
     item_to_wire,
 )
-from mavlink_bridge.service import Outgoing, Service
+from mavlink_bridge.services.service import Outgoing, Service
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import (
+    Heartbeat,
+    Message,
+    MissionAck,
+    MissionClearAll,
+    MissionCount,
+    MissionRequest,
+    MissionRequestInt,
+    MissionRequestList,
+    MissionSetCurrent,
+    MissionWritePartialList,
+    Statustext,
+)
+from mavlink_bridge.wire.messages import MissionItem as MissionItemMsg
+from mavlink_bridge.wire.messages import MissionItemInt as MissionItemIntMsg
 
 WARNING = 4
 

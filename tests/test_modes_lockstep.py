@@ -18,8 +18,8 @@ from test_vehicle_node import GCS_HEARTBEAT, acks, command, messages, ready, sce
 
 from autopilot.angles import wrap_pi
 from autopilot.modes import ModeNumber
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     Attitude,
     Heartbeat,
     ManualControl,

@@ -14,7 +14,14 @@ from conftest import wire_frame
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from mavlink_bridge.messages import (
+from mavlink_bridge.clients.monitor import (
+    LINK_LOST_S,
+    ROVER_MODE_NAMES,
+    SONAR_LABELS,
+    STATUSTEXT_LINES,
+    MonitorState,
+)
+from mavlink_bridge.wire.messages import (
     BatteryStatus,
     DistanceSensor,
     EkfStatusReport,
@@ -27,13 +34,6 @@ from mavlink_bridge.messages import (
     Statustext,
     SysStatus,
     VfrHud,
-)
-from mavlink_bridge.monitor import (
-    LINK_LOST_S,
-    ROVER_MODE_NAMES,
-    SONAR_LABELS,
-    STATUSTEXT_LINES,
-    MonitorState,
 )
 
 

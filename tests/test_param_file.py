@@ -12,7 +12,7 @@ import pytest
 
 from autopilot.files import LIMITS
 from autopilot.parameters import ParameterStore, ParamType, default_store
-from mavlink_bridge.param_file import (
+from mavlink_bridge.node.param_file import (
     ParmFileError,
     format_params,
     load_params,

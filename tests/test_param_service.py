@@ -24,8 +24,11 @@ from autopilot.parameters import (
     default_store,
 )
 from autopilot.storage import StorageError
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.param_service import MAV_PARAM_TYPE, ParamService, ParamStats
+from mavlink_bridge.services.service import Outgoing, Service
+from mavlink_bridge.services.statustext import statustext_messages
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     Heartbeat,
     Message,
     ParamRequestList,
@@ -34,9 +37,6 @@ from mavlink_bridge.messages import (
     ParamValue,
     Statustext,
 )
-from mavlink_bridge.param_service import MAV_PARAM_TYPE, ParamService, ParamStats
-from mavlink_bridge.service import Outgoing, Service
-from mavlink_bridge.statustext import statustext_messages
 
 GCS = "udp:qgc"
 OTHER = "serial:telem"

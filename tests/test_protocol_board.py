@@ -1,6 +1,6 @@
 """Tests of the simulated board on the wire (:mod:`sitl.protocol_board`), in simulated time.
 
-The companion is the project's own :class:`~mavlink_bridge.codec.Codec` (system 1,
+The companion is the project's own :class:`~mavlink_bridge.wire.codec.Codec` (system 1,
 component 1) fed with what the board sends; time moves only by ``advance``. Expected
 rates, scalings and ids are written out from ``firmware/PROTOCOL.md`` by hand; where a
 sample must be compared with what the board measured, a twin SimulatedBoard of the
@@ -28,10 +28,10 @@ from autopilot.messages import (
     WheelCommand,
 )
 from autopilot.seed_kalman import AngleBiasKalman
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.board_protocol import frame_of
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.board.board_protocol import frame_of
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import (
     Attitude,
     BatteryStatus,
     DistanceSensor,

@@ -1,4 +1,4 @@
-"""Tests of mavlink_bridge.router: who hears what, as ArduPilot's MAVLink_routing.cpp.
+"""Tests of mavlink_bridge.links.router: who hears what, as ArduPilot's MAVLink_routing.cpp.
 
 The cast: we are 1/1; QGroundControl (255/190) on channel "a", MAVProxy (255/230) on
 "b", a companion component of our own system (1/191) on "c", and another vehicle (2/1)
@@ -14,8 +14,10 @@ from conftest import wire_frame
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.links.router import Router, RouterStats
+from mavlink_bridge.services.service import addressed_to_us
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     CommandAck,
     CommandLong,
     Heartbeat,
@@ -24,8 +26,6 @@ from mavlink_bridge.messages import (
     SetMode,
     Statustext,
 )
-from mavlink_bridge.router import Router, RouterStats
-from mavlink_bridge.service import addressed_to_us
 
 US = (1, 1)
 QGC = (255, 190)

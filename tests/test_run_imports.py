@@ -62,7 +62,11 @@ def test_rover_run_serving_a_board_imports_nothing_of_the_simulator(tmp_path: Pa
         board.stop()
     modules = imported(run.lines)
     # The probe saw the vehicle being built and served (so it could see a sitl import).
-    assert {"mavlink_bridge.startup", "mavlink_bridge.vehicle_node", "autopilot.ekf"} <= modules
-    assert {"mavlink_bridge.runner", "autopilot.vehicle_description"} <= modules
+    assert {
+        "mavlink_bridge.node.startup",
+        "mavlink_bridge.node.vehicle_node",
+        "autopilot.ekf",
+    } <= modules
+    assert {"mavlink_bridge.node.runner", "autopilot.vehicle_description"} <= modules
     simulator = sorted(m for m in modules if m.split(".")[0] == "sitl" and m not in INDEX)
     assert simulator == [], f"rover run imported the simulator's {simulator}"

@@ -13,10 +13,10 @@ import socket
 
 import pytest
 
-from mavlink_bridge import runner as runner_module
-from mavlink_bridge.links import parse_url
-from mavlink_bridge.runner import LoopStats, RealtimeRunner
-from mavlink_bridge.shell import Shell
+from mavlink_bridge.links.links import parse_url
+from mavlink_bridge.node import runner as runner_module
+from mavlink_bridge.node.runner import LoopStats, RealtimeRunner
+from mavlink_bridge.node.shell import Shell
 from sitl.mavlink_sitl import build_node
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled

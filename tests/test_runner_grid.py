@@ -9,9 +9,9 @@ from __future__ import annotations
 import asyncio
 import socket
 
-from mavlink_bridge.links import parse_url
-from mavlink_bridge.runner import RealtimeRunner
-from mavlink_bridge.shell import Shell
+from mavlink_bridge.links.links import parse_url
+from mavlink_bridge.node.runner import RealtimeRunner
+from mavlink_bridge.node.shell import Shell
 from sitl.mavlink_sitl import build_node
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled

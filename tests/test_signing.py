@@ -24,9 +24,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 from test_command_service import QGC, FakeTarget, ack, long, send
 from test_command_service import Peer as CommandPeer
 
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.command_service import OPEN_COMMANDS, CommandService, MavCommand, MavResult
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.command_service import (
+    OPEN_COMMANDS,
+    CommandService,
+    MavCommand,
+    MavResult,
+)
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     CommandAck,
     CommandLong,
     Heartbeat,
@@ -43,7 +48,7 @@ from mavlink_bridge.messages import (
     SetupSigning,
     Statustext,
 )
-from mavlink_bridge.signing import (
+from mavlink_bridge.wire.signing import (
     MAX_STREAMS,
     NEW_STREAM_WINDOW,
     SIGNING_EPOCH_UNIX_S,
@@ -512,7 +517,7 @@ def test_the_signing_file_round_trips_and_a_torn_one_is_an_error(tmp_path: Path)
 
 
 def test_the_command_line_key_wins_and_the_stored_one_is_the_default(tmp_path: Path) -> None:
-    from mavlink_bridge.state_dir import StateDir
+    from mavlink_bridge.node.state_dir import StateDir
 
     state = StateDir(tmp_path)
 
@@ -714,7 +719,7 @@ TCP_STRANGER = "tcpin:0.0.0.0:5760<10.0.0.9:50000"
 def test_an_untrusted_link_cannot_set_a_key_and_a_flood_is_announced_once(
     tmp_path: Path,
 ) -> None:
-    from mavlink_bridge.state_dir import StateDir
+    from mavlink_bridge.node.state_dir import StateDir
 
     sitl = taking_setup(lockstep(tmp_path), SERIAL)
     stranger = sitl.connect(UDP_STRANGER)
@@ -887,7 +892,7 @@ def rover(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str
 def test_rover_signing_sets_shows_and_resets_the_key(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from mavlink_bridge.signing import key_fingerprint
+    from mavlink_bridge.wire.signing import key_fingerprint
 
     state = ["--state-dir", str(tmp_path)]
     assert rover(capsys, "show", *state)[1].splitlines()[1] == "signing: off (no signing file)"
@@ -982,7 +987,7 @@ def test_rover_signing_refuses_while_a_vehicle_holds_the_state_directory(
 
     holder = subprocess.Popen(
         [sys.executable, "-c", "import sys; from pathlib import Path; "
-         "from mavlink_bridge.state_dir import StateDir; "
+         "from mavlink_bridge.node.state_dir import StateDir; "
          f"s = StateDir(Path({str(tmp_path)!r})); print('held', flush=True); sys.stdin.read()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from test_vehicle_node import GCS_HEARTBEAT, acks, command, messages, ready
 
-from mavlink_bridge.messages import (
+from mavlink_bridge.wire.messages import (
     Ahrs2,
     AutopilotVersion,
     GlobalPositionInt,

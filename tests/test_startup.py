@@ -127,7 +127,9 @@ def test_an_unknown_scenario_imports_no_numerics(tmp_path: Path) -> None:
 
 def test_the_constants_kept_for_the_help_agree_with_their_owners() -> None:
     """The help shows them without importing their modules; the values must not drift."""
-    from mavlink_bridge import links, mission_client, state_dir
+    from mavlink_bridge.clients import mission_client
+    from mavlink_bridge.links import links
+    from mavlink_bridge.node import state_dir
     from rover import client_shell, options, sitl_cmd
 
     assert sitl_cmd.DEFAULT_MAX_CLIENTS == links.DEFAULT_MAX_CLIENTS

@@ -13,10 +13,10 @@ import pytest
 from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.parameters import default_store
 from autopilot.storage import StorageError
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import Heartbeat, Statustext
-from mavlink_bridge.state_dir import StateDir, StateError
-from mavlink_bridge.tlog import FLUSH_INTERVAL_US, TlogWriter, read_tlog, scan_tlog
+from mavlink_bridge.links.tlog import FLUSH_INTERVAL_US, TlogWriter, read_tlog, scan_tlog
+from mavlink_bridge.node.state_dir import StateDir, StateError
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import Heartbeat, Statustext
 from sitl.battery import BatteryConfig, SimulatedBattery
 
 MISSION = Mission.from_items(
@@ -53,7 +53,7 @@ def test_plans_and_params_round_trip_through_the_state_directory(tmp_path: Path)
 def _holder(path: Path) -> subprocess.Popen[str]:
     """Another process holding ``path``'s lock (it says "locked" once it does)."""
     code = (
-        "import sys; from pathlib import Path; from mavlink_bridge.state_dir import StateDir; "
+        "import sys; from pathlib import Path; from mavlink_bridge.node.state_dir import StateDir; "
         "s = StateDir(Path(sys.argv[1])); print('locked', flush=True); sys.stdin.read()"
     )
     holder = subprocess.Popen(

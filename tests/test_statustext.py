@@ -1,4 +1,4 @@
-"""Tests of mavlink_bridge.statustext: ASCII safety, chunking, the id counter, the wire.
+"""Tests of mavlink_bridge.services.statustext: ASCII safety, chunking, the id counter, the wire.
 
 The expected chunks are written out by hand; the round trip goes through the codec's
 encoder and parser, and the reassembly follows MAVLink 2's rule (join the chunks of
@@ -11,15 +11,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import Statustext
-from mavlink_bridge.statustext import (
+from mavlink_bridge.services.statustext import (
     CHUNK_CHARS,
     MAX_TEXT_CHARS,
     StatusTextSender,
     ascii_safe,
     statustext_messages,
 )
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import Statustext
 
 WARNING = 4
 A50 = "a" * 50

@@ -25,7 +25,13 @@ from unittest.mock import patch
 
 import pytest
 
-from mavlink_bridge.messages import CommandAck, CommandLong, Heartbeat, Message, RequestDataStream
+from mavlink_bridge.wire.messages import (
+    CommandAck,
+    CommandLong,
+    Heartbeat,
+    Message,
+    RequestDataStream,
+)
 from sitl.mavlink_sitl import LockstepSitl
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled

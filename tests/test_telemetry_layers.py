@@ -13,9 +13,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("autopilot", "mavlink_bridge")
-SNAPSHOT = "mavlink_bridge.telemetry_snapshot"
-MESSAGES = "mavlink_bridge.telemetry_messages"
-SERVICE = "mavlink_bridge.telemetry_service"
+SNAPSHOT = "mavlink_bridge.services.telemetry_snapshot"
+MESSAGES = "mavlink_bridge.services.telemetry_messages"
+SERVICE = "mavlink_bridge.services.telemetry_service"
 
 
 def source_of(module: str) -> Path | None:

@@ -15,9 +15,9 @@ from collections.abc import Callable
 from test_telemetry_service import BASE, HOME, IDENTITY
 
 from autopilot.geodesy import GeoPoint
-from mavlink_bridge.messages import Attitude, AutopilotVersion, HomePosition, SysStatus
-from mavlink_bridge.telemetry_service import TelemetryService
-from mavlink_bridge.telemetry_snapshot import TelemetrySnapshot
+from mavlink_bridge.services.telemetry_service import TelemetryService
+from mavlink_bridge.services.telemetry_snapshot import TelemetrySnapshot
+from mavlink_bridge.wire.messages import Attitude, AutopilotVersion, HomePosition, SysStatus
 
 STEP_S = 0.02
 

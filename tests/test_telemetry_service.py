@@ -36,8 +36,36 @@ from autopilot.messages import (
 )
 from autopilot.modes import ManualInput
 from autopilot.sonar_ring import SonarMount, default_ring
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import (
+from mavlink_bridge.services.service import Outgoing, Service
+from mavlink_bridge.services.telemetry_messages import (
+    CAPABILITIES,
+    Identity,
+    custom_version,
+    distance_sensors_for,
+    flight_sw_version,
+    obstacle_distance_for,
+    sys_status_sensor_bits,
+)
+from mavlink_bridge.services.telemetry_service import (
+    DEFAULT_RATES_HZ,
+    STREAM_GROUPS,
+    TelemetryService,
+)
+from mavlink_bridge.services.telemetry_snapshot import (
+    SENSOR_ABSENT,
+    SENSOR_OK,
+    EkfSnapshot,
+    MissionProgress,
+    NavSnapshot,
+    SensorHealth,
+    SensorState,
+    SnapshotBuilder,
+    SonarReading,
+    TelemetrySnapshot,
+    ekf_snapshot,
+)
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import (
     Ahrs,
     Ahrs2,
     Attitude,
@@ -70,30 +98,6 @@ from mavlink_bridge.messages import (
     Timesync,
     VfrHud,
     Vibration,
-)
-from mavlink_bridge.service import Outgoing, Service
-from mavlink_bridge.telemetry_messages import (
-    CAPABILITIES,
-    Identity,
-    custom_version,
-    distance_sensors_for,
-    flight_sw_version,
-    obstacle_distance_for,
-    sys_status_sensor_bits,
-)
-from mavlink_bridge.telemetry_service import DEFAULT_RATES_HZ, STREAM_GROUPS, TelemetryService
-from mavlink_bridge.telemetry_snapshot import (
-    SENSOR_ABSENT,
-    SENSOR_OK,
-    EkfSnapshot,
-    MissionProgress,
-    NavSnapshot,
-    SensorHealth,
-    SensorState,
-    SnapshotBuilder,
-    SonarReading,
-    TelemetrySnapshot,
-    ekf_snapshot,
 )
 
 QGC = "udp:qgc"

@@ -1,5 +1,5 @@
 """Vehicle files (``autopilot.vehicle_description``) and the node built from one
-(``mavlink_bridge.startup``): what ``rover run`` reads and serves, without the simulator."""
+(``mavlink_bridge.node.startup``): what ``rover run`` reads and serves, without the simulator."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from conftest import ORIGIN
 
 from autopilot.vehicle_description import VehicleFileError, load_vehicle, parse_vehicle
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
-from mavlink_bridge.startup import build_node, description_params, rebuilder
-from mavlink_bridge.state_dir import StateDir
+from mavlink_bridge.node.startup import build_node, description_params, rebuilder
+from mavlink_bridge.node.state_dir import StateDir
 from sitl.mavlink_sitl import vehicle_of
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled

@@ -19,8 +19,20 @@ from autopilot.parameters import default_store
 from autopilot.tracker import LookAheadTracker
 from autopilot.vehicle import Vehicle
 from autopilot.vehicle_model import DifferentialDrive
-from mavlink_bridge.command_service import MavCommand
-from mavlink_bridge.messages import (
+from mavlink_bridge.node.startup import identity_for
+from mavlink_bridge.node.vehicle_node import VehicleNode
+from mavlink_bridge.services.command_service import MavCommand
+from mavlink_bridge.services.mission_service import MissionService, item_from_wire, item_to_wire
+from mavlink_bridge.services.param_service import ParamService
+from mavlink_bridge.services.vehicle_events import (
+    EventLog,
+    GuidedTarget,
+    ParamsChanged,
+    PlanCommitted,
+    SetCurrent,
+    VehicleEvent,
+)
+from mavlink_bridge.wire.messages import (
     AutopilotVersion,
     CommandAck,
     CommandLong,
@@ -33,18 +45,6 @@ from mavlink_bridge.messages import (
     MissionSetCurrent,
     ParamSet,
 )
-from mavlink_bridge.mission_service import MissionService, item_from_wire, item_to_wire
-from mavlink_bridge.param_service import ParamService
-from mavlink_bridge.startup import identity_for
-from mavlink_bridge.vehicle_events import (
-    EventLog,
-    GuidedTarget,
-    ParamsChanged,
-    PlanCommitted,
-    SetCurrent,
-    VehicleEvent,
-)
-from mavlink_bridge.vehicle_node import VehicleNode
 
 LINK = "gcs"
 FRAME = LocalFrame(ORIGIN)

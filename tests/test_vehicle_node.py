@@ -20,8 +20,11 @@ from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem
 from autopilot.modes import ModeNumber
 from autopilot.parameters import ParameterStore
 from autopilot.storage import StorageError
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.clients.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.links.tlog import read_tlog
+from mavlink_bridge.node.state_dir import StateDir
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     AutopilotVersion,
     CommandAck,
     CommandLong,
@@ -40,9 +43,6 @@ from mavlink_bridge.messages import (
     Statustext,
     SysStatus,
 )
-from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
-from mavlink_bridge.state_dir import StateDir
-from mavlink_bridge.tlog import read_tlog
 from sitl.mavlink_sitl import LockstepSitl, Peer, protocol_device
 from sitl.scenario import Scenario, load_scenario
 from sitl.scenarios import bundled
@@ -312,7 +312,7 @@ def test_uploads_and_parameters_survive_a_restart_and_a_bad_upload_changes_nothi
     # A bad upload: an unsupported frame, refused with ACK 2; the stored mission stays.
     qgc.send(MissionCount(target_system=1, target_component=1, count=2, mission_type=0))
     bad = replace(plan.items[1], frame=99)
-    from mavlink_bridge.mission_service import item_to_wire
+    from mavlink_bridge.services.mission_service import item_to_wire
 
     qgc.send(
         item_to_wire(

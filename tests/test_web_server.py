@@ -21,9 +21,9 @@ import aiohttp
 import pytest
 
 from autopilot.mission import MavCmd, MavFrame
-from mavlink_bridge.codec import Codec, Frame
-from mavlink_bridge.links import parse_url
-from mavlink_bridge.messages import (
+from mavlink_bridge.links.links import parse_url
+from mavlink_bridge.wire.codec import Codec, Frame
+from mavlink_bridge.wire.messages import (
     CommandLong,
     DistanceSensor,
     GlobalPositionInt,

@@ -12,10 +12,10 @@ HEARTBEAT at 1 Hz on every channel. That link is ``gcs.link``, with its counters
 What it knows and does is in sans-IO machines it drives, all fed every frame:
 
 - :class:`~webstation.vehicle_view.VehicleView` (built on ``rover monitor``'s
-  :class:`~mavlink_bridge.monitor.MonitorState`): the telemetry the page shows;
-- once a vehicle is heard, a :class:`~mavlink_bridge.param_client.ParamClient` and a
-  :class:`~mavlink_bridge.command_client.CommandClient` for it;
-- at most one mission transfer at a time, ``mavlink_bridge.mission_client``'s
+  :class:`~mavlink_bridge.clients.monitor.MonitorState`): the telemetry the page shows;
+- once a vehicle is heard, a :class:`~mavlink_bridge.clients.param_client.ParamClient` and a
+  :class:`~mavlink_bridge.clients.command_client.CommandClient` for it;
+- at most one mission transfer at a time, ``mavlink_bridge.clients.mission_client``'s
   :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
   turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
 
@@ -51,15 +51,15 @@ from typing import Any, Protocol, TypeVar
 
 from autopilot.mavlink_enums import MavCmd, MavComponent, MavDataStream
 from autopilot.mission import Mission
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.command_client import CommandClient, CommandOp
-from mavlink_bridge.links import LinkUrl
-from mavlink_bridge.log_client import LogFetcher, LogLister
-from mavlink_bridge.messages import CommandLong, HomePosition, RequestDataStream
-from mavlink_bridge.mission_client import MissionDownloader, MissionUploader
-from mavlink_bridge.param_client import ParamClient, ParamOp
-from mavlink_bridge.service import Outgoing
-from mavlink_bridge.signing import Signing
+from mavlink_bridge.clients.command_client import CommandClient, CommandOp
+from mavlink_bridge.clients.log_client import LogFetcher, LogLister
+from mavlink_bridge.clients.mission_client import MissionDownloader, MissionUploader
+from mavlink_bridge.clients.param_client import ParamClient, ParamOp
+from mavlink_bridge.links.links import LinkUrl
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import CommandLong, HomePosition, RequestDataStream
+from mavlink_bridge.wire.signing import Signing
 from rover.client_shell import GCS_COMPONENT, GCS_HEARTBEAT, GCS_SYSTEM, GcsLink
 from webstation.vehicle_view import VehicleView
 

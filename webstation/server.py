@@ -84,12 +84,12 @@ from autopilot.mission_files import (
 )
 from autopilot.param_tables import ALL_TABLES
 from autopilot.parameters import ParamSpec
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.links import LinkUrl
-from mavlink_bridge.messages import GlobalPositionInt
-from mavlink_bridge.mission_client import PLAN_NAMES
-from mavlink_bridge.param_client import PARAM_TYPE_NAMES
-from mavlink_bridge.signing import Signing
+from mavlink_bridge.clients.mission_client import PLAN_NAMES
+from mavlink_bridge.clients.param_client import PARAM_TYPE_NAMES
+from mavlink_bridge.links.links import LinkUrl
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import GlobalPositionInt
+from mavlink_bridge.wire.signing import Signing
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
 from webstation.plan import (
     EditorError,

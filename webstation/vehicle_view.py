@@ -3,7 +3,7 @@
 Theory of operation
 -------------------
 :class:`VehicleView` watches one vehicle exactly as ``rover monitor`` does: it holds a
-:class:`~mavlink_bridge.monitor.MonitorState`, which chooses the vehicle, drops values
+:class:`~mavlink_bridge.clients.monitor.MonitorState`, which chooses the vehicle, drops values
 no vehicle can mean, words the GPS, estimator, battery and link lines, and keeps the
 latest heartbeat, position, speed, GPS fix, estimator report, mission progress and
 cross-track error, and the STATUSTEXT log with its lines numbered (so that each page is
@@ -26,8 +26,9 @@ import math
 from typing import Any
 
 from autopilot.mavlink_enums import MavModeFlag, MavState
-from mavlink_bridge.codec import Frame
-from mavlink_bridge.messages import (
+from mavlink_bridge.clients.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState, TextLine
+from mavlink_bridge.wire.codec import Frame
+from mavlink_bridge.wire.messages import (
     Attitude,
     DistanceSensor,
     GlobalPositionInt,
@@ -38,7 +39,6 @@ from mavlink_bridge.messages import (
     SystemTime,
     VfrHud,
 )
-from mavlink_bridge.monitor import LINK_LOST_S, ROVER_MODE_NAMES, MonitorState, TextLine
 
 __all__ = ["LOG_LINES", "MODE_CHOICES", "VehicleView"]
 

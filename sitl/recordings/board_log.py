@@ -1,10 +1,10 @@
 """Board logs (``logs/board-NNNN.tlog``) read back into the samples the vehicle took.
 
 A board log is a ``.tlog`` of the board's stream (``firmware/PROTOCOL.md``), written
-by ``rover sitl`` and ``rover run`` (:class:`mavlink_bridge.board_link.BoardLog`):
+by ``rover sitl`` and ``rover run`` (:class:`mavlink_bridge.board.board_link.BoardLog`):
 each frame stamped with the time the vehicle took it. Reading it back runs the
-companion's own conversions: the project's codec (:mod:`mavlink_bridge.codec`) for the
-frames, and :mod:`mavlink_bridge.board_protocol`'s ``*_sample`` functions for the
+companion's own conversions: the project's codec (:mod:`mavlink_bridge.wire.codec`) for the
+frames, and :mod:`mavlink_bridge.board.board_protocol`'s ``*_sample`` functions for the
 messages, so that a replay sees exactly what the vehicle saw, rounded to the wire's
 resolution as the vehicle's samples were (a board in the vehicle's process was logged
 as the frames a real board would have sent).
@@ -25,10 +25,10 @@ from pathlib import Path
 
 from autopilot.files import FileLoadError
 from autopilot.messages import SensorSample
-from mavlink_bridge import board_protocol as bp
-from mavlink_bridge.codec import Codec
-from mavlink_bridge.messages import DistanceSensor, GpsRawInt, ScaledImu, WheelDistance
-from mavlink_bridge.tlog import scan_tlog
+from mavlink_bridge.board import board_protocol as bp
+from mavlink_bridge.links.tlog import scan_tlog
+from mavlink_bridge.wire.codec import Codec
+from mavlink_bridge.wire.messages import DistanceSensor, GpsRawInt, ScaledImu, WheelDistance
 from sitl.recordings import Recording, RecordingError
 
 __all__ = ["read_board_log"]

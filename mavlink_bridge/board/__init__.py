@@ -1,0 +1,1 @@
+"""The board link: the board protocol and the companion's end of it."""

@@ -1,0 +1,1 @@
+"""Links: UDP, TCP and serial channels of bytes, routing between them, telemetry logs."""

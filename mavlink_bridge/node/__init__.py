@@ -1,0 +1,1 @@
+"""The vehicle node behind the services, the shell around it, its runners and state."""

@@ -1,0 +1,569 @@
+"""The real-time runner: the shell on asyncio, real links, a fixed-rate control loop.
+
+Theory of operation
+-------------------
+This module and ``mavlink_bridge.links.links`` are the only code of the vehicle that touches
+the event loop, sockets and the clock. The runner opens the links, feeds whatever bytes
+arrive straight into the :class:`~mavlink_bridge.node.shell.Shell` (so a command is answered
+as soon as it arrives, not at the next cycle), runs the control cycle on a fixed grid
+of ``1 / control_rate_hz`` seconds, and wakes between cycles when a service has a
+deadline (parameter bursts, retries).
+
+The vehicle's clock is the event loop's monotonic clock since start, multiplied by
+``speedup``: at ``--speedup 10`` the simulated world, the vehicle and every protocol
+timer run ten times faster than the wall clock, and the ground stations see it so (a
+1 Hz heartbeat arrives ten times a second).
+
+The schedule. The grid is absolute (cycle ``k`` is due at ``start + k * dt / speedup``)
+and does not depend on how finely the event loop can sleep: the loop runs every cycle
+that is due, back to back, and sleeps only when it is ahead of the grid. An asyncio
+sleep lasts at least a millisecond (epoll's resolution), longer than a cycle at
+``--speedup 100``; a sleep that overshoots only makes the next few cycles due at once,
+so no simulated time is lost. Only when the loop is truly behind, by more than
+``MAX_BEHIND_S`` of wall time (the CPU cannot keep up, or the process was stopped), is
+the grid re-based to now (counted as an overrun): the vehicle's clock then runs slow
+for a moment instead of jumping. When that keeps happening the speed-up asked cannot be
+held, and the runner says so once, with the speed-up it does achieve.
+
+The control loop against I/O. The cycle is one task of the event loop among the
+links' callbacks, so its deadline is protected by bounding what may run between two
+of its turns, from both sides:
+
+- while catching up, the loop hands the event loop a turn (its callback re-queued with
+  ``call_soon``) at least every ``YIELD_EVERY_S`` of wall time: the links, the shell's
+  answers and the signal handlers (SIGTERM, Ctrl-C) always get a turn, at any speed-up;
+- the links keep every I/O callback short and their number bounded (see
+  ``mavlink_bridge.links.links``: a client bound per listening link, refusals without a
+  transport, bounded reads), and the hub has an I/O budget per cycle
+  (``IO_BUDGET_FRACTION`` of the cycle's wall period, :meth:`LinkHub.begin_cycle` at
+  every cycle): past it, streams are paused until the next cycle.
+
+So whatever the peers do, the cycle waits at most one bounded round of callbacks plus
+the budget. Every cycle records how late it started (:class:`LoopStats`), and the
+lowest rate over any one-second window of wall time; the benchmarks read them.
+
+Between cycles the loop sleeps until the next cycle or the shell's next deadline
+(parameter bursts, retries), whichever is first; at 1x it wakes little more than the
+50 Hz of the cycles. The loop is one timer callback (:meth:`RealtimeRunner._tick`)
+re-armed once per wake, not a task awaiting a future: one turn of the event loop per
+cycle, no task step, no future, no second poll. The shell's deadline is asked again
+only when something may have moved it (a cycle, a timer, a link's bytes), so once per
+cycle at 1x. A link starts at a cycle's time (the first one's, or the next
+one's), so its telemetry streams fall due at cycles and go out in the cycle's own
+flush; a deadline at a cycle's own time is left to that cycle, as the lockstep runner
+does. Only streams whose period is no multiple of the cycle (4 Hz: every other
+quarter second) need a wake of their own.
+
+A board at the other end of a byte stream (``board``: a link URL, such as the real
+board's serial port, or a child process's pipes, :class:`BoardPipe`) has a link of its
+own, apart from the ground stations': its bytes go to the
+:class:`~mavlink_bridge.board.board_link.BoardLink`, stamped with the vehicle's clock, and
+never through the router.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextvars
+import os
+import random
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from mavlink_bridge.board.board_link import BoardLink
+from mavlink_bridge.links.links import DEFAULT_MAX_CLIENTS, LinkHub, LinkUrl
+from mavlink_bridge.node.shell import Shell
+
+MAX_BEHIND_S = 0.2
+"""Wall time behind the grid beyond which it is re-based instead of caught up."""
+YIELD_EVERY_S = 0.002
+"""The longest run of catch-up cycles (wall time) without a turn for the event loop."""
+IO_BUDGET_FRACTION = 0.5
+"""The share of a cycle's wall period the links' ``on_data`` may take per cycle."""
+RATE_WINDOW_S = 1.0
+"""The wall-time window of :attr:`LoopStats.min_window_rate_hz`."""
+SPEEDUP_CHECK_S = 2.0
+"""How long a stretch of wall time the achieved speed-up is measured over."""
+SPEEDUP_SHORTFALL = 0.97
+"""Achieved over asked below which (with overruns) the speed-up counts as not held."""
+MAX_LATENESS_SAMPLES = 100_000
+"""Lateness samples :class:`LoopStats` keeps (a uniform sample of every cycle's)."""
+#: Bytes queued towards the board on a pipe beyond which commands are dropped (counted
+#: by the board link as send failures): the board reads far faster than this fills.
+MAX_PIPE_BUFFER_BYTES = 64 * 1024
+
+
+@dataclass(frozen=True, slots=True)
+class BoardPipe:
+    """A board on a pair of pipes (a child process's stdout and stdin)."""
+
+    read_fd: int
+    write_fd: int
+
+
+class _PipeReader(asyncio.Protocol):
+    def __init__(self, on_data: Callable[[bytes], None]) -> None:
+        self._on_data = on_data
+
+    def data_received(self, data: bytes) -> None:
+        self._on_data(data)
+
+
+@dataclass(slots=True)
+class LoopStats:
+    """How the control loop kept time (wall-clock seconds)."""
+
+    cycles: int = 0
+    overruns: int = 0
+    lateness_s: list[float] = field(default_factory=list)
+    """How late cycles started: every cycle's up to ``MAX_LATENESS_SAMPLES``, then a
+    uniform sample of all of them (reservoir sampling), so that a long run at a high
+    speed-up keeps its percentiles without growing without bound."""
+    min_lateness_s: float = float("inf")
+    max_lateness_s: float = 0.0
+    started_s: float = 0.0
+    stopped_s: float = 0.0
+    first_cycle_s: float = 0.0
+    last_cycle_s: float = 0.0
+    min_window_rate_hz: float | None = None
+    """The lowest rate over a window of at least ``RATE_WINDOW_S`` (None: no full window)."""
+    _window_start_s: float = 0.0
+    _window_cycles: int = 0
+    _lateness_seen: int = 0
+    _sampler: random.Random = field(default_factory=lambda: random.Random(0))
+
+    def note_lateness(self, late_s: float) -> None:
+        """Record how late a cycle started (exact minimum and maximum, sampled rest)."""
+        if late_s < self.min_lateness_s:
+            self.min_lateness_s = late_s
+        if late_s > self.max_lateness_s:
+            self.max_lateness_s = late_s
+        self._lateness_seen += 1
+        if len(self.lateness_s) < MAX_LATENESS_SAMPLES:
+            self.lateness_s.append(late_s)
+            return
+        slot = self._sampler.randrange(self._lateness_seen)
+        if slot < MAX_LATENESS_SAMPLES:
+            self.lateness_s[slot] = late_s
+
+    def note_cycle(self, started_s: float, late_s: float | None = None) -> None:
+        """Count a cycle that started at ``started_s`` (wall), ``late_s`` after its grid
+        time (noted as :meth:`note_lateness` does: one call per cycle, not two)."""
+        if late_s is not None:
+            self.note_lateness(late_s)
+        if self.cycles == 0:
+            self.first_cycle_s = started_s
+            self._window_start_s = started_s
+        self.last_cycle_s = started_s
+        span = started_s - self._window_start_s
+        if span >= RATE_WINDOW_S:
+            # Cycles since the window's first, over the time between their starts: the
+            # phase of the window against the grid does not bias it.
+            rate = self._window_cycles / span
+            if self.min_window_rate_hz is None or rate < self.min_window_rate_hz:
+                self.min_window_rate_hz = rate
+            self._window_start_s = started_s
+            self._window_cycles = 0
+        self._window_cycles += 1
+        self.cycles += 1
+
+    def rate_hz(self) -> float:
+        """Cycles per second between the first cycle's start and the last one's."""
+        span = self.last_cycle_s - self.first_cycle_s
+        return (self.cycles - 1) / span if self.cycles > 1 and span > 0 else 0.0
+
+    def percentile_ms(self, q: float) -> float:
+        if not self.lateness_s:
+            return 0.0
+        if q >= 100.0:
+            return self.max_lateness_s * 1000.0
+        ordered = sorted(self.lateness_s)
+        index = min(len(ordered) - 1, max(0, round(q / 100.0 * (len(ordered) - 1))))
+        return ordered[index] * 1000.0
+
+
+class RealtimeRunner:
+    def __init__(
+        self,
+        shell: Shell,
+        urls: Sequence[LinkUrl],
+        *,
+        control_rate_hz: float,
+        speedup: float = 1.0,
+        advance: Callable[[float], None] | None = None,
+        board: tuple[LinkUrl | BoardPipe, BoardLink] | None = None,
+        max_clients: int = DEFAULT_MAX_CLIENTS,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        if not control_rate_hz > 0:
+            raise ValueError(f"control rate must be positive, not {control_rate_hz}")
+        if not speedup > 0:
+            raise ValueError(f"speedup must be positive, not {speedup}")
+        if not 1 <= max_clients <= 65535:
+            raise ValueError(f"max_clients must be 1..65535, not {max_clients}")
+        self.shell = shell
+        self.urls = tuple(urls)
+        self.dt_s = 1.0 / control_rate_hz
+        self.speedup = speedup
+        self.max_clients = max_clients
+        self._advance = advance
+        self._log = log or _stderr
+        self._next_now = float("inf")
+        # The schedule (see run): the cycle due next, its grid, the one timer handle.
+        self._k = 0
+        self._grid0 = 0.0
+        self._dt_wall = self.dt_s / speedup
+        self._handle: asyncio.Handle | None = None
+        self._context = contextvars.copy_context()
+        self._for_deadline = False
+        self._stop = asyncio.Event()
+        self._duration_s: float | None = None
+        self._finished: asyncio.Future[None] | None = None
+        self._check_wall, self._check_k, self._check_overruns = 0.0, 0, 0
+        #: The shell's next deadline as last asked, while nothing can have moved it.
+        self._deadline: float | None = None
+        self._deadline_known = False
+        #: The speed-up achieved when it could not be held (None: it was held).
+        self.achieved_speedup: float | None = None
+        self.stats = LoopStats()
+        self.link_names: list[str] = []
+        self._t0 = 0.0
+        self._wall0_us = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self.hub: LinkHub | None = None
+        self._board = board
+        self.board_hub: LinkHub | None = None
+        self.board_link_name: str | None = None
+        self._board_channel: str | None = None
+        self._pipe_out: asyncio.WriteTransport | None = None
+        self._pipe_in: asyncio.BaseTransport | None = None
+        shell.attach(self.send, self.unix_time_us)
+        if board is not None:
+            board[1].attach(self._send_board)
+
+    def send(self, link: str, data: bytes) -> bool:
+        return self.hub.send(link, data) if self.hub is not None else False
+
+    def now(self) -> float:
+        """The vehicle's time: seconds since start, times the speed-up.
+
+        Never past the next cycle's time: while the loop catches up, what arrives is
+        stamped no later than the cycle that will handle it, so the vehicle's time never
+        runs backwards.
+        """
+        assert self._loop is not None
+        return min((self._loop.time() - self._t0) * self.speedup, self._next_now)
+
+    @property
+    def connections_refused(self) -> int:
+        """Connections the ground stations' links refused (their client bound)."""
+        return self.hub.refused if self.hub is not None else 0
+
+    def unix_time_us(self, now: float) -> int:
+        return self._wall0_us + round(now / self.speedup * 1e6)
+
+    async def open(self) -> list[str]:
+        """Open every link (``OSError`` with the URL if one cannot be opened)."""
+        loop = asyncio.get_running_loop()
+        self._loop = loop
+        self._t0 = loop.time()
+        self._wall0_us = round(time.time() * 1e6)
+        hub = LinkHub(
+            self._on_data,
+            self._on_channel,
+            max_clients=self.max_clients,
+            io_budget_s=IO_BUDGET_FRACTION * self.dt_s / self.speedup,
+        )
+        self.hub = hub
+        self.shell.set_trusted_links(hub.is_trusted)
+        try:
+            if self._board is not None:
+                await self._open_board(self._board[0])
+            for url in self.urls:
+                # The hub's OSError already says "cannot open URL: reason".
+                self.link_names.append(await hub.open(url))
+        except OSError:
+            await self._close_hubs()
+            raise
+        return self.link_names
+
+    async def _open_board(self, where: LinkUrl | BoardPipe) -> None:
+        """The board's link, apart from the ground stations' (its bytes go to the board
+        link, never to the router)."""
+        if isinstance(where, BoardPipe):
+            loop = asyncio.get_running_loop()
+            reader = os.fdopen(where.read_fd, "rb", buffering=0, closefd=False)
+            writer = os.fdopen(where.write_fd, "wb", buffering=0, closefd=False)
+            self._pipe_in, _ = await loop.connect_read_pipe(
+                lambda: _PipeReader(lambda data: self._on_board_data("pipe", data)), reader
+            )
+            self._pipe_out, _ = await loop.connect_write_pipe(asyncio.BaseProtocol, writer)
+            self.board_link_name = self._board_channel = "pipe"
+            return
+        self.board_hub = LinkHub(self._on_board_data, self._on_board_channel)
+        try:
+            self.board_link_name = await self.board_hub.open(where)
+        except OSError as exc:
+            raise OSError(f"the board link: {exc}") from exc
+
+    async def _close_hubs(self) -> None:
+        if self.hub is not None:
+            await self.hub.close()
+        if self.board_hub is not None:
+            await self.board_hub.close()
+        for transport in (self._pipe_in, self._pipe_out):
+            if transport is not None:
+                transport.close()
+
+    def _send_board(self, data: bytes) -> bool:
+        pipe = self._pipe_out
+        if pipe is not None:
+            if pipe.is_closing() or pipe.get_write_buffer_size() > MAX_PIPE_BUFFER_BYTES:
+                return False
+            pipe.write(data)
+            return True
+        hub, channel = self.board_hub, self._board_channel
+        if hub is None or channel is None:
+            return False
+        return hub.send(channel, data)
+
+    def _on_board_data(self, channel: str, data: bytes) -> None:
+        assert self._board is not None
+        self._board_channel = channel
+        self._deadline_known = False
+        self._board[1].receive(data, self.now())
+
+    def _on_board_channel(self, channel: str, up: bool) -> None:
+        if up:
+            self._board_channel = channel
+        elif channel == self._board_channel:
+            self._board_channel = None
+
+    def _on_data(self, channel: str, data: bytes) -> None:
+        self._deadline_known = False
+        self.shell.data_in(channel, data, self.now())
+
+    def _on_channel(self, channel: str, up: bool) -> None:
+        self._deadline_known = False
+        if up:
+            # At the next cycle's time (see run), the first one's while the links open
+            # before it: its streams fall due at cycles.
+            when = self._next_now
+            self.shell.link_up(channel, 0.0 if when == float("inf") else when)
+        else:
+            self.shell.link_down(channel)
+
+    async def run(self, stop: asyncio.Event | None = None, duration_s: float | None = None) -> None:
+        """Run until ``stop`` is set or ``duration_s`` of vehicle time have passed."""
+        if self.hub is None:
+            await self.open()
+        assert self._loop is not None and self.hub is not None
+        loop = self._loop
+        stop = stop or asyncio.Event()
+        shell = self.shell
+        hub = self.hub
+        # Links start on the cycle grid (here the first cycle's time), so their streams
+        # fall due at cycles: one due between two cycles would only send the last
+        # cycle's state a moment earlier, at the price of a wake of its own (at 1x,
+        # on the default streams, a dozen a second, half the process's CPU).
+        self._next_now = 0.0
+        for channel in hub.channels:
+            shell.link_up(channel, 0.0)
+        self._deadline_known = False
+        if self.board_hub is not None and self._board_channel is None:
+            # A serial port or a udpout link is up from the start; udpin waits for the board.
+            self._board_channel = next(iter(self.board_hub.channels), None)
+        self._stop = stop
+        self._duration_s = duration_s
+        self._dt_wall = self.dt_s / self.speedup
+        self._k = 0
+        self._start_grid(loop.time())
+        finished: asyncio.Future[None] = loop.create_future()
+        self._finished = finished
+        watcher = loop.create_task(self._watch(stop))
+        self._for_deadline = False
+        # One context for every re-arm: asyncio would copy the current one each time.
+        self._context = contextvars.copy_context()
+        self._handle = loop.call_soon(self._first_tick, context=self._context)
+        try:
+            await finished
+        finally:
+            watcher.cancel()
+            if self._handle is not None:
+                self._handle.cancel()
+                self._handle = None
+            self._next_now = float("inf")
+            self.stats.stopped_s = loop.time()
+            await self._close_hubs()
+            shell.close()
+
+    def _start_grid(self, grid0: float) -> None:
+        # The vehicle's clock starts with the first cycle, as the simulated board's does;
+        # its wall-clock stamp moves with it (SYSTEM_TIME, the logs).
+        self._wall0_us += round((grid0 - self._t0) * 1e6)
+        self._grid0 = self._t0 = grid0
+        self.stats.started_s = grid0
+        self._check_wall, self._check_k, self._check_overruns = grid0, 0, 0
+
+    def _first_tick(self) -> None:
+        """The first cycle starts the grid, at the event loop's first turn of the run."""
+        assert self._loop is not None
+        self._start_grid(self._loop.time())
+        self._tick()
+
+    def _tick(self) -> None:
+        """The one timer callback of the loop: a cycle is due, or a shell deadline before it.
+
+        It runs every cycle that is due, back to back (for at most ``YIELD_EVERY_S`` of
+        wall time, then it lets the event loop turn), and re-arms itself once: at the next
+        cycle, or at the shell's deadline if that comes first. One callback per cycle, no
+        task or future: the event loop wakes once per cycle and no more.
+        """
+        self._handle = None
+        finished = self._finished
+        if finished is None or finished.done():
+            return
+        try:
+            if self._stop.is_set():
+                finished.set_result(None)
+            elif self._for_deadline:
+                self._for_deadline = False
+                self._serve_deadline()
+            else:
+                self._run_due_cycles()
+        except Exception as exc:  # run() raises it, as it would a cycle's own
+            if not finished.done():
+                finished.set_exception(exc)
+
+    def _run_due_cycles(self) -> None:
+        loop = self._loop
+        assert loop is not None and self.hub is not None
+        shell, hub, stats, advance = self.shell, self.hub, self.stats, self._advance
+        dt_s, dt_wall, duration_s = self.dt_s, self._dt_wall, self._duration_s
+        wall = yielded = loop.time()
+        k = self._k
+        while True:
+            now_sim = k * dt_s
+            if duration_s is not None and now_sim > duration_s:
+                self._end()
+                return
+            self._next_now = now_sim
+            target = self._grid0 + k * dt_wall
+            late = wall - target
+            if late > MAX_BEHIND_S:
+                # Truly behind: skip the missed wall time (the vehicle's clock keeps
+                # counting cycles, so it runs slow for a moment, never jumps).
+                stats.overruns += 1
+                self._grid0 = self._t0 = wall - k * dt_wall
+                late = 0.0
+            stats.note_cycle(wall, late)
+            # A shell deadline that fell due while catching up (the one known since the
+            # last cycle's re-arm: no call to ask it again).
+            deadline = self._deadline if self._deadline_known else self._shell_deadline()
+            if deadline is not None and deadline < now_sim:
+                self._serve_due_deadline(now_sim)
+            hub.begin_cycle()
+            shell.cycle(now_sim)
+            self._deadline_known = False
+            if advance is not None:
+                advance(dt_s)
+            k += 1
+            self._k = k
+            if wall - self._check_wall >= SPEEDUP_CHECK_S:
+                overran = stats.overruns > self._check_overruns
+                self._check_speedup(wall - self._check_wall, k - self._check_k, overran)
+                self._check_wall, self._check_k, self._check_overruns = wall, k, stats.overruns
+            wall = loop.time()
+            if wall < self._grid0 + k * dt_wall:
+                break
+            if wall - yielded >= YIELD_EVERY_S:
+                # Catching up: give the links and the signal handlers their turn.
+                self._next_now = k * dt_s
+                self._handle = loop.call_soon(self._tick, context=self._context)
+                return
+        now_sim = k * dt_s
+        if duration_s is not None and now_sim > duration_s:
+            self._end()
+            return
+        self._next_now = now_sim
+        self._arm(stuck=False)
+
+    def _arm(self, *, stuck: bool) -> None:
+        """Sleep until the next cycle, or the shell's deadline if it comes first.
+
+        A deadline already past is served at once. One that does not move after its
+        timer (``stuck``) would spin: the loop waits for the cycle, which serves it.
+        """
+        loop = self._loop
+        assert loop is not None
+        target = self._grid0 + self._k * self._dt_wall
+        while True:
+            deadline = None if stuck else self._shell_deadline()
+            if deadline is None or self._t0 + deadline / self.speedup >= target:
+                self._handle = loop.call_at(target, self._tick, context=self._context)
+                return
+            wake = self._t0 + deadline / self.speedup
+            if wake > loop.time():
+                self._for_deadline = True
+                self._handle = loop.call_at(wake, self._tick, context=self._context)
+                return
+            stuck = self._timer()
+
+    def _serve_deadline(self) -> None:
+        """Woken for a shell deadline before the next cycle: serve it, sleep again."""
+        self._arm(stuck=self._timer())
+
+    def _timer(self) -> bool:
+        """Serve the shell's timer now; whether its deadline is still not in the future."""
+        now = self.now()
+        self.shell.timer(now)
+        after = self._shell_deadline(fresh=True)
+        return after is not None and after <= now
+
+    def _shell_deadline(self, *, fresh: bool = False) -> float | None:
+        """The shell's next deadline, asked again only if something may have moved it
+        (a cycle, a timer, a link's bytes or channel): once per cycle at 1x, not twice."""
+        if fresh or not self._deadline_known:
+            self._deadline = self.shell.next_deadline()
+            self._deadline_known = True
+        return self._deadline
+
+    def _check_speedup(self, wall_s: float, cycles: int, overran: bool) -> None:
+        """Say once that the speed-up asked is not held, with the one achieved."""
+        if self.achieved_speedup is not None or not overran:
+            return
+        achieved = cycles * self.dt_s / wall_s
+        if achieved < SPEEDUP_SHORTFALL * self.speedup:
+            self.achieved_speedup = achieved
+            self._log(
+                f"cannot hold {self.speedup:g}x real time: running at {achieved:.0f}x "
+                "(the CPU cannot keep up)"
+            )
+
+    def _serve_due_deadline(self, now: float) -> None:
+        """Serve a shell deadline that fell due (before ``now``) while the loop was
+        catching up.
+
+        One due at the cycle's own time is the cycle's (its flush sends what is due, as
+        the lockstep runner does): served here first, telemetry due then would go out
+        with the previous cycle's state, in a flush of its own.
+        """
+        self.shell.timer(now)
+        self._deadline_known = False
+
+    async def _watch(self, stop: asyncio.Event) -> None:
+        """End :meth:`run` as soon as ``stop`` is set (the cycle callback may be asleep)."""
+        await stop.wait()
+        self._end()
+
+    def _end(self) -> None:
+        """The run is over: :meth:`run` returns at the event loop's next turn."""
+        finished = self._finished
+        if finished is not None and not finished.done():
+            finished.set_result(None)
+
+
+def _stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)

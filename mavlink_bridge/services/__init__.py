@@ -1,0 +1,1 @@
+"""The vehicle's MAVLink services, sans-IO: each answers one protocol."""

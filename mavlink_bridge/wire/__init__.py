@@ -1,0 +1,1 @@
+"""The MAVLink wire: typed messages, the codec, signing, and their generators."""
