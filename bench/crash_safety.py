@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from autopilot.files import FileLoadError
-from autopilot.mavlink_enums import MavCmd, MavFrame, MavSysStatusSensor
+from autopilot.mavlink_enums import MavCmd, MavFrame, MavMissionType, MavSysStatusSensor
 from autopilot.mission import Mission
 from autopilot.mission_files import MissionFileError, read_mission_file
 from bench.mavlink_common import (
@@ -51,7 +51,11 @@ from mavlink_bridge.node.state_dir import StateDir, StateError
 ScenarioName = Literal["plans", "params", "driving"]
 SCENARIOS: tuple[ScenarioName, ...] = ("plans", "params", "driving")
 STORES = ("mission", "fence", "rally", "params")
-PLAN_TYPES = {"mission": 0, "fence": 1, "rally": 2}
+PLAN_TYPES = {
+    "mission": MavMissionType.MISSION,
+    "fence": MavMissionType.FENCE,
+    "rally": MavMissionType.RALLY,
+}
 VERSIONS = 3
 SITL_SCENARIO = "square_ideal"
 STEP_TIMEOUT_S = 1.5

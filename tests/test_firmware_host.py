@@ -60,13 +60,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.generator.mavcrc import x25crc
 
+from autopilot.mavlink_enums import MavSysStatusSensor
 from autopilot.messages import ThrottleSteeringCommand, WheelCommand
 from autopilot.seed_kalman import AngleBiasKalman
 from mavlink_bridge.board import board_protocol as bp
 from mavlink_bridge.wire import messages as msgs
 
-SENSOR_GYRO, SENSOR_ACCEL, SENSOR_MAG, SENSOR_GPS = 0x1, 0x2, 0x4, 0x20
-SENSOR_MOTORS, SENSOR_PROXIMITY = 0x8000, 0x4000000
+SENSOR_GYRO = MavSysStatusSensor.SENSOR_3D_GYRO
+SENSOR_ACCEL = MavSysStatusSensor.SENSOR_3D_ACCEL
+SENSOR_MAG = MavSysStatusSensor.SENSOR_3D_MAG
+SENSOR_GPS = MavSysStatusSensor.SENSOR_GPS
+SENSOR_MOTORS = MavSysStatusSensor.SENSOR_MOTOR_OUTPUTS
+SENSOR_PROXIMITY = MavSysStatusSensor.SENSOR_PROXIMITY
 ALL_SENSORS = (
     SENSOR_GYRO | SENSOR_ACCEL | SENSOR_MAG | SENSOR_GPS | SENSOR_MOTORS | SENSOR_PROXIMITY
 )
