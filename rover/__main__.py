@@ -1,3 +1,5 @@
+"""``python -m rover``: the same command line as ``rover``."""
+
 from rover.cli import main
 
 raise SystemExit(main())
