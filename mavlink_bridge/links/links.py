@@ -1,76 +1,13 @@
 """MAVLink links: UDP, TCP and serial ports turned into named channels of bytes.
 
-Theory of operation
--------------------
-This module and the asyncio runner are the only code of the vehicle that touches
-sockets and serial ports. It knows nothing of MAVLink: it moves bytes. A *link* is one
-opened URL (:func:`parse_url` reads pymavlink's syntax and MAVSDK's); a *channel* is
-one peer on a link, the unit the runner parses, routes and answers on:
+With the asyncio runner, the only code of the vehicle that touches sockets and serial
+ports; it knows nothing of MAVLink. :func:`parse_url` reads a link URL
+(``udpout:``, ``udpin:``, ``tcpin:``, ``tcp:``, ``serial:``, with ``?trusted`` and
+``?max_clients=N``); :class:`LinkHub` opens the links, delivers each peer's bytes as
+a named channel (``on_data``, ``on_channel``), sends without ever blocking, and bounds
+what the links cost each control cycle (:meth:`LinkHub.begin_cycle`).
 
-- ``udpout:H:P``: one channel named like the link, present from the start. ``send``
-  goes to H:P; datagrams arriving on the socket from anywhere are delivered on it
-  (QGroundControl replies to the source port). The socket is not connected, so an ICMP
-  port-unreachable (nobody listening yet) neither closes it nor stops the sending.
-- ``udpin:H:P`` (``udp:``): binds; one channel per remote address, named
-  ``udpin:0.0.0.0:14550<127.0.0.1:53211``, made when the peer's first datagram
-  arrives; replies go to that address. At most ``max_clients`` peers: when a new one
-  arrives, the least recently heard is forgotten (counted) if it has been silent for
-  ``idle_evict_s`` (a ground station that restarts comes from a new port), or else the
-  newcomer's datagram is ignored (counted as refused, logged once per burst), so that
-  datagrams from a stream of new addresses cannot push out the stations being served.
-- ``tcpin:H:P``: a server; one channel per connection (``tcpin:0.0.0.0:5760<...``),
-  removed on disconnect. At most ``max_clients`` connections: when full, a new one
-  takes the place of the client silent the longest if it has sent nothing for
-  ``idle_evict_s`` (``IDLE_EVICT_S`` by default: a ground station sends a heartbeat
-  every second, so such a client is a dead or hostile one, and idle connections cannot
-  lock the link out), or else is accepted
-  and closed at once with a reset (so it neither waits in the listen queue nor leaves
-  a TIME_WAIT behind); both are counted, and logged once per burst. A peer that
-  closes is reaped at once: its end of file closes our side and drops the channel (no
-  socket left in CLOSE-WAIT).
-- ``tcp:H:P``: a client; one channel, named like the link, while connected. A failed
-  or dropped connection is retried every ``retry_period_s`` until :meth:`close` (a
-  ground station may start later).
-- ``serial:DEV:BAUD``: pyserial, non-blocking, read through ``loop.add_reader`` (POSIX);
-  one channel named like the link. A read or write error or an end of file (the device
-  unplugged) removes the channel, and the device is reopened every ``retry_period_s``.
-
-A URL may end in options after ``?``, joined by ``&``: ``trusted`` (or ``trusted=no``)
-marks the link trusted (serial links are by default, network links not; the shell
-accepts SETUP_SIGNING only from a trusted link, :meth:`LinkHub.is_trusted`), and
-``max_clients=N`` sets a listening link's own bound in place of the hub's
-(``--max-clients``, default :data:`DEFAULT_MAX_CLIENTS`).
-
-What the links cost the control loop is bounded, whatever the peers do. The event loop
-runs every ready I/O callback of an iteration before the control cycle's turn, so each
-callback is kept short and their number per iteration bounded: a TCP server accepts at
-most ``ACCEPT_BATCH`` connections per wake (the rest wait for the next iteration, in the
-kernel's queue), refuses extras without making a transport or a channel, and never logs
-per connection; a stream reads at most ``_STREAM_READ_BYTES`` per wake; a UDP socket
-reads one datagram per wake (asyncio's); and the client bound caps the channels, so
-the sends of each cycle's telemetry too. On top of that the hub keeps a per-cycle I/O
-budget (:meth:`LinkHub.begin_cycle`, called by the runner every control cycle): the
-wall time spent in ``on_data`` since the cycle began is summed, and once it passes the
-budget every stream that delivers more is paused (``pause_reading``: the peer's bytes
-wait in the kernel, nothing is lost) until the next cycle resumes them. A TCP peer
-that floods therefore gets at most about the budget per cycle, never the cycle's time.
-
-``on_data(channel, data)`` is called from the event loop for every datagram or chunk,
-``on_channel(channel, up)`` when a channel appears (True, always before its first
-data) or disappears (False). An exception raised by either is logged and counted,
-never allowed to close a link.
-
-``send`` never blocks and never raises: each channel has a send buffer (the
-transport's, or our own for serial), and a send that would take it past
-``max_buffer_bytes`` is dropped and counted; so is a send on a channel that is gone or
-closing. A peer that stops reading therefore costs dropped frames, never a stalled
-vehicle. On a UDP channel the sends of one turn of the event loop are joined, whole and
-in order, into datagrams of up to ``MAX_DATAGRAM_BYTES``, sent at once when full and
-otherwise at the loop's next turn (a send is never split; a larger one goes alone).
-UDP sockets are non-blocking datagram endpoints; TCP servers set SO_REUSEADDR
-(a restart must not wait for TIME_WAIT). UDP servers do not: on Linux SO_REUSEADDR
-lets two processes bind the same UDP port and share its datagrams at random, and
-"port in use" is the error a user needs to see.
+See docs/architecture.md, the links.
 """
 
 from __future__ import annotations

@@ -1,78 +1,14 @@
 """The vehicle as ground stations see it: the autopilot behind the MAVLink services.
 
-Theory of operation
--------------------
 A :class:`VehicleNode` composes the pure :class:`~autopilot.vehicle.Vehicle` with the
-sans-IO services (heartbeat, parameters, mission protocol, commands, telemetry) and is
-itself sans-IO, with the same shape: frames in with :meth:`receive`, one control cycle
-per :meth:`control_step`, messages out with :meth:`messages_to_send`, one deadline.
-It is the only place that knows both sides, so every translation between them lives
-here:
+sans-IO services and is itself sans-IO: frames in with :meth:`VehicleNode.receive`, one
+control cycle per :meth:`VehicleNode.control_step`, messages out with
+:meth:`VehicleNode.messages_to_send`, one deadline. Every translation between the
+vehicle and the wire lives here: commands through :class:`VehicleCommands`, the
+services' events through :meth:`VehicleNode.apply`, the vehicle's state into the
+heartbeat and telemetry, the ground-station allowlist, the storage port.
 
-- commands reach the vehicle through :class:`VehicleCommands`, the command service's
-  :class:`~mavlink_bridge.services.command_service.CommandTarget` over the vehicle (geodetic
-  positions become NED metres here, refusals become MAV_RESULT codes and texts): a
-  command's ACK carries the vehicle's answer, so the call is synchronous;
-- what the parameter and mission services accept comes as events
-  (:mod:`mavlink_bridge.services.vehicle_events`) to :meth:`VehicleNode.apply`, the one place
-  they change the vehicle, as they happen: a stored parameter change is applied at
-  once, a committed mission becomes the vehicle's mission, a committed fence its fence
-  (checked before the final ACK through the mission service's validator, so a fence
-  the vehicle cannot use is refused on the wire, not accepted and then ignored), a
-  "go to" item and MISSION_SET_CURRENT go where the matching commands go;
-- every cycle the vehicle's state becomes the heartbeat's identity state and the
-  telemetry snapshot (built only in the cycles a message needs it, and before a frame
-  can change the vehicle, so it always says what the cycle left; the
-  estimator's whole health record only with it); its texts become STATUSTEXTs, its
-  reached items MISSION_ITEM_REACHED;
-- ground-station heartbeats feed the GCS failsafe;
-- the state directory given to :meth:`use_storage` is also where the log service
-  (``log_service``: LOG_REQUEST_LIST / DATA / ERASE / END) and MAVLink FTP
-  (``ftp_service``: ``@PARAM/param.pck`` and ``logs/``) find the logs; FTP goes to the
-  FTP service alone;
-- the ground-station allowlist (MAV_OPTIONS, MAV_GCS_SYSID; :meth:`gcs_allowed`):
-  with MAV_OPTIONS 1, a sender whose system id is neither MAV_GCS_SYSID nor ours (our
-  own components) may read but not change the vehicle. The command service answers its
-  commands that arm, disarm, change mode, move or reconfigure the vehicle DENIED and
-  drops its SET_MODE and position targets; here its writes that have no ACK of their
-  own are dropped and counted (``refused_not_gcs``): PARAM_SET, mission uploads and
-  clears (MISSION_COUNT, MISSION_ITEM(_INT), MISSION_WRITE_PARTIAL_LIST,
-  MISSION_CLEAR_ALL), MISSION_SET_CURRENT and MANUAL_CONTROL (the sticks). Telemetry,
-  parameter and mission downloads stay open. ArduPilot's ``GCS_MAVLINK::accept_packet``
-  drops every packet of such a sender, reads included
-  (except RADIO_STATUS); this vehicle lets other stations watch.
-
-Replies leave in a fixed order (the services' order in the node): the node's own
-texts and MISSION_ITEM_REACHEDs, then command ACKs, the mission and parameter protocols,
-logs, FTP, telemetry and the heartbeat. The order is inherent, not incidental: a
-command is answered after the vehicle has acted, so what it asked for or caused is
-queued by then in a service drained after the command service (REQUEST_MESSAGE's
-message and DO_SET_MISSION_CURRENT's MISSION_CURRENT in telemetry, a mode change's
-HEARTBEAT), and must leave after the ACK. The heartbeat's identity state is refreshed
-before every batch, so a mode change or an arming made by a command is announced in
-the same batch as its ACK (QGroundControl watches for it for about 1.3 s).
-
-The protocol services (commands, missions, parameters, logs, FTP) have something to
-send only after a frame, a timer, a link or storage change or a change of arming, or
-at a deadline of their own (a parameter burst, a retry, a paced download): in the
-cycles between, which at 1x are nearly all of them, only telemetry and the heartbeat
-are asked, and the protocols' earliest deadline is the one noted when they were last
-asked.
-
-Durability: a change is acknowledged only once it is stored. The shell gives the node
-the state directory as its storage port (:meth:`use_storage`,
-:class:`~autopilot.storage.StoragePort`); the parameter and mission services call it
-at the moment a change is accepted, before memory changes and before the reply is
-queued, and so does the command that changes parameters (PREFLIGHT_STORAGE's
-reset). When the disk refuses, the change is refused on the wire (PARAM_VALUE with the
-old value, MISSION_ACK 1, MAV_RESULT_FAILED) with a STATUSTEXT, and the vehicle reports
-the fault until a later store succeeds: a pre-arm failure ("PreArm: Storage failed:
-<reason>") and, in SYS_STATUS, the LOGGING sensor (present and enabled while a state
-directory is in use) unhealthy, with PREARM_CHECK unhealthy as any pre-arm failure
-makes it. ArduPilot reports a failing log backend the same way (LOGGING unhealthy,
-"PreArm: Logging failed"). So what is in use is always what a restart loads. Without a
-port (the lockstep simulator without a state path, unit tests) nothing is stored and
-every change is taken.
+See docs/architecture.md, the vehicle node.
 """
 
 from __future__ import annotations
