@@ -1,64 +1,14 @@
 """The real-time runner: the shell on asyncio, real links, a fixed-rate control loop.
 
-Theory of operation
--------------------
-This module and ``mavlink_bridge.links.links`` are the only code of the vehicle that touches
-the event loop, sockets and the clock. The runner opens the links, feeds whatever bytes
-arrive straight into the :class:`~mavlink_bridge.node.shell.Shell` (so a command is answered
-as soon as it arrives, not at the next cycle), runs the control cycle on a fixed grid
-of ``1 / control_rate_hz`` seconds, and wakes between cycles when a service has a
-deadline (parameter bursts, retries).
+With ``mavlink_bridge.links.links``, the only code of the vehicle that touches the
+event loop, sockets and the clock. :class:`RealtimeRunner` opens the links, feeds the
+bytes that arrive straight into the :class:`~mavlink_bridge.node.shell.Shell`, runs the
+control cycle on an absolute grid of ``1 / control_rate_hz`` seconds (the vehicle's
+clock scaled by ``speedup``) and wakes between cycles for the shell's deadlines;
+:class:`LoopStats` records how late each cycle started. A board on a byte stream
+(a link URL or :class:`BoardPipe`) has a link of its own, outside the router.
 
-The vehicle's clock is the event loop's monotonic clock since start, multiplied by
-``speedup``: at ``--speedup 10`` the simulated world, the vehicle and every protocol
-timer run ten times faster than the wall clock, and the ground stations see it so (a
-1 Hz heartbeat arrives ten times a second).
-
-The schedule. The grid is absolute (cycle ``k`` is due at ``start + k * dt / speedup``)
-and does not depend on how finely the event loop can sleep: the loop runs every cycle
-that is due, back to back, and sleeps only when it is ahead of the grid. An asyncio
-sleep lasts at least a millisecond (epoll's resolution), longer than a cycle at
-``--speedup 100``; a sleep that overshoots only makes the next few cycles due at once,
-so no simulated time is lost. Only when the loop is truly behind, by more than
-``MAX_BEHIND_S`` of wall time (the CPU cannot keep up, or the process was stopped), is
-the grid re-based to now (counted as an overrun): the vehicle's clock then runs slow
-for a moment instead of jumping. When that keeps happening the speed-up asked cannot be
-held, and the runner says so once, with the speed-up it does achieve.
-
-The control loop against I/O. The cycle is one task of the event loop among the
-links' callbacks, so its deadline is protected by bounding what may run between two
-of its turns, from both sides:
-
-- while catching up, the loop hands the event loop a turn (its callback re-queued with
-  ``call_soon``) at least every ``YIELD_EVERY_S`` of wall time: the links, the shell's
-  answers and the signal handlers (SIGTERM, Ctrl-C) always get a turn, at any speed-up;
-- the links keep every I/O callback short and their number bounded (see
-  ``mavlink_bridge.links.links``: a client bound per listening link, refusals without a
-  transport, bounded reads), and the hub has an I/O budget per cycle
-  (``IO_BUDGET_FRACTION`` of the cycle's wall period, :meth:`LinkHub.begin_cycle` at
-  every cycle): past it, streams are paused until the next cycle.
-
-So whatever the peers do, the cycle waits at most one bounded round of callbacks plus
-the budget. Every cycle records how late it started (:class:`LoopStats`), and the
-lowest rate over any one-second window of wall time; the benchmarks read them.
-
-Between cycles the loop sleeps until the next cycle or the shell's next deadline
-(parameter bursts, retries), whichever is first; at 1x it wakes little more than the
-50 Hz of the cycles. The loop is one timer callback (:meth:`RealtimeRunner._tick`)
-re-armed once per wake, not a task awaiting a future: one turn of the event loop per
-cycle, no task step, no future, no second poll. The shell's deadline is asked again
-only when something may have moved it (a cycle, a timer, a link's bytes), so once per
-cycle at 1x. A link starts at a cycle's time (the first one's, or the next
-one's), so its telemetry streams fall due at cycles and go out in the cycle's own
-flush; a deadline at a cycle's own time is left to that cycle, as the lockstep runner
-does. Only streams whose period is no multiple of the cycle (4 Hz: every other
-quarter second) need a wake of their own.
-
-A board at the other end of a byte stream (``board``: a link URL, such as the real
-board's serial port, or a child process's pipes, :class:`BoardPipe`) has a link of its
-own, apart from the ground stations': its bytes go to the
-:class:`~mavlink_bridge.board.board_link.BoardLink`, stamped with the vehicle's clock, and
-never through the router.
+See docs/architecture.md, the real-time runner.
 """
 
 from __future__ import annotations

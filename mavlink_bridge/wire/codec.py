@@ -1,51 +1,14 @@
 """The MAVLink codec: typed records (``mavlink_bridge.wire.messages``) to bytes and back.
 
-Theory of operation. This is the only module of the vehicle that imports pymavlink, and
-it reads pymavlink only at import: each generated record is matched against the
-dialect's class (a stale ``messages.py`` is refused) and its layout precomputed, once:
-the fields in wire order (sorted by type size, MAVLink 2 extensions after them in XML
-order), one ``struct.Struct`` for the full payload, the message id, CRC_EXTRA and full
-payload length. At run time no pymavlink object is made; only its CRC-16/MCRF4XX
-function is called (``x25crc``, which uses ``fastcrc`` when installed). Values come out
-of ``struct`` typed: char fields become NUL-free ``str`` (the bytes up to the first NUL,
-as ASCII, an undecodable byte replaced by U+FFFD), arrays become tuples. It is pure: no
-sockets, no clock, no randomness. The shell feeds it whatever bytes arrive and sends
-what it returns. Use one :class:`Codec` per link: the parse buffer and the outgoing
-sequence number belong to a link.
+The only module of the vehicle that imports pymavlink, and only at import, to lay out
+each generated record once. :class:`Codec` (one per link: the parse buffer and the
+sequence number belong to a link) encodes a record as MAVLink 2, byte for byte what
+pymavlink packs, signed when it has a :class:`Signer`, and refuses a record that does
+not fit the wire; :meth:`Codec.parse` frames a byte stream into :class:`Frame` records without
+letting a corrupt frame swallow the good ones behind it. It is pure: no sockets, no
+clock; signatures are verified by the shell, not here.
 
-Encoding always produces MAVLink 2 (0xFD), with this codec's system and component ids
-and its own sequence counter (mod 256, one step per encoded frame); unsigned, unless
-the codec was given a :class:`Signer` (``mavlink_bridge.wire.signing``): then the header's
-incompatibility flag 0x01 is set, the checksum covers it, and the signer's 13 bytes
-follow the checksum. Signing costs the unsigned path one ``is None`` test per frame. The
-bytes are exactly what pymavlink's ``pack`` makes of the same values (the tests check
-byte for byte): the payload packed in wire order, its trailing zero bytes cut (MAVLink 2
-payload truncation, one byte always kept), the header, and the checksum over header,
-payload and the message's CRC_EXTRA. A record that does not fit the wire (an integer
-outside its C type, a float beyond float32, a string longer than its field or not ASCII,
-an array of the wrong length) is refused with ``ValueError`` instead of being truncated,
-so whatever ``encode`` accepts comes back from ``parse`` equal, floats rounded to
-float32.
-
-Parsing frames the stream itself, checks each candidate frame's checksum and unpacks its
-payload zero-padded to the message's full length, as pymavlink's ``decode`` does (a
-truncated MAVLink 2 payload, a short MAVLink 1 one; bytes beyond the full length are
-ignored, also as pymavlink does). pymavlink's own stream parser, after a corrupt frame
-or a false start marker in noise, skips the whole length the bad header claimed and so
-swallows the good frames behind it (measured: the first frame after 100 B or 1 KB of
-random bytes is lost about half the time). Here a candidate that fails is given up only
-one byte past its start marker and the search resumes there, so a bad frame never costs
-a good one (barring a 1-in-65536 checksum collision). The price: a false start near the
-end of the input holds back the frames behind it until enough bytes arrive to refute it
-(at most 280).
-
-A frame whose message id the dialect does not define cannot be checked (the checksum
-covers a per-message CRC_EXTRA), so it is treated as corrupt, as the MAVLink C library
-does. Good frames of dialect messages outside the generated list are counted and
-dropped. MAVLink 1 frames are accepted (old clients still send them). Signatures are
-not verified here: ``Frame.signed`` only says that a signature block was present, and
-``Frame.raw`` is the whole frame, signature included, for
-:meth:`mavlink_bridge.wire.signing.Signing.verify` (the shell's job).
+See docs/architecture.md, the codec.
 """
 
 from __future__ import annotations
