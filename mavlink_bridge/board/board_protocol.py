@@ -1,21 +1,12 @@
 """The board protocol (``firmware/PROTOCOL.md``) as conversions between records and messages.
 
-Theory of operation
--------------------
-Both ends of the board link use this module, so that the page's units, scaling and
-mapping are written once: the board's side (the simulated board in ``sitl/``) turns
-its typed samples into the messages it sends (``*_message``) and the companion's
-commands back into setpoints (:func:`setpoint_of`); the companion's side
-(:mod:`mavlink_bridge.board.board_link`) turns the board's messages into samples
-(``*_sample``) and its setpoints into SET_ACTUATOR_CONTROL_TARGET
-(:func:`command_message`).
+Both ends of the board link use it, so that the page's units, scaling and mapping are
+written once: the board's side turns samples into messages (``*_message``) and commands
+into setpoints (:func:`setpoint_of`); the companion's side turns messages into samples
+(``*_sample``, None for what cannot be one) and setpoints into
+SET_ACTUATOR_CONTROL_TARGET (:func:`command_message`).
 
-Encoding rounds to the wire's resolution and clamps into the field's range (NaN gives
-the field's "unknown"); decoding never raises on what arrives over the wire: a
-message that cannot be a valid sample (a wheel message with fewer than two wheels, a
-command with NaN or of the wrong frame) gives ``None``, for the caller to count.
-Samples are stamped with the receiver's clock (``time_s``); the board's own times in
-the messages only order its messages.
+See docs/architecture.md, the board protocol.
 """
 
 from __future__ import annotations

@@ -1,24 +1,11 @@
 """The shape every MAVLink service has: sans-IO, message in, messages out, one deadline.
 
-Theory of operation
--------------------
-A service (parameters, missions, commands, heartbeat, telemetry) is a state
-machine that never touches a socket or a clock. The runner, which owns the
-links, calls:
+:class:`Service` is that shape (``HANDLES``, ``receive(frame, link, now)``,
+``messages_to_send(now)``, ``next_deadline()``, ``on_timer(now)``), :class:`Outgoing` a
+message to send on one link or every link, and :func:`addressed_to_us` the addressing
+test every service applies to the frames it handles.
 
-- ``receive(frame, link, now)`` for every decoded frame, with the name of the
-  link it arrived on (replies go back on that link);
-- ``messages_to_send(now)`` after every call, and sends what it returns;
-- ``next_deadline()`` to learn when the service next needs ``on_timer``
-  (``None``: not until something arrives), and ``on_timer(now)`` then.
-
-Each service declares the message types it handles (``HANDLES``), so that a
-runner can hand a frame only to the services that want it. Timeouts and losses
-are tested by not delivering a frame and jumping ``now`` to the next deadline.
-Services filter frames addressed to someone else themselves, with
-:func:`addressed_to_us`. A service that changes the vehicle without waiting for
-an answer (parameters, missions) emits what it accepted as an event of
-:mod:`mavlink_bridge.services.vehicle_events` through its ``emit`` sink, at once.
+See docs/architecture.md, the service shape.
 """
 
 from __future__ import annotations
