@@ -1,24 +1,12 @@
 """The ground-station side of the MAVLink command protocol, sans-IO.
 
-Theory of operation
--------------------
-:class:`CommandClient` sends COMMAND_LONG and COMMAND_INT to one vehicle component and
-matches each COMMAND_ACK from it to the command it answers (by command number, and
-addressed to us or to everyone). One command of each number is in flight at a time, as
-the protocol requires (an ACK names only the number): a second one of the same number
-fails at once with ``busy``. Without an ACK for ``TIMEOUT_S`` the command is sent again,
-a COMMAND_LONG with ``confirmation`` one higher (so that the vehicle can tell a
-retransmission), up to ``MAX_TRIES`` sends (QGroundControl's and MAVSDK's pattern). An
-IN_PROGRESS ACK (5) keeps the command alive for ``IN_PROGRESS_S`` more without a send.
+:class:`CommandClient` sends COMMAND_LONG and COMMAND_INT to one vehicle component,
+retries them and matches each COMMAND_ACK to its command; each command is a
+:class:`CommandOp` that ends ``done`` with the MAV_RESULT and one line of error. The
+retry loop, the target filter and the vehicle's last warning are
+:class:`~mavlink_bridge.clients.retry_client.RetryClient`'s.
 
-Each command is a :class:`CommandOp` that ends ``done`` with ``result`` (the
-MAV_RESULT number, None on timeout) and ``error`` (None when ACCEPTED, else one line:
-the result's name and, when the vehicle says why in a STATUSTEXT of warning or worse
-just before or after, that text).
-
-The retry loop, the target filter and the vehicle's last warning are
-:class:`~mavlink_bridge.clients.retry_client.RetryClient`'s, shared with the parameter and
-mission clients. Nothing here reads a clock or touches a socket.
+See docs/architecture.md, the ground-station clients (commands).
 """
 
 from __future__ import annotations

@@ -1,26 +1,11 @@
 """The ground-station side of MAVLink's log protocol (LOG_REQUEST_LIST … LOG_REQUEST_END), sans-IO.
 
-Theory of operation
--------------------
-Two transfers with the :class:`~mavlink_bridge.services.service.Service` shape, each talking to
-one vehicle component and ending ``done`` with ``error`` None or one line:
+:class:`LogLister` lists a vehicle's logs and :class:`LogFetcher` downloads one, asking
+again for the holes a lossy link leaves; each has the
+:class:`~mavlink_bridge.services.service.Service` shape and ends ``done`` with ``error``
+None or one line (the vehicle's STATUSTEXT when it refuses).
 
-- :class:`LogLister`: LOG_REQUEST_LIST (all ids), then LOG_ENTRY messages until every id
-  up to ``last_log_num`` has come (a vehicle with no logs sends one entry, id 0,
-  ``num_logs`` 0). Silence for ``TIMEOUT_S`` sends the request again, ``MAX_TRIES``
-  times in all. ``entries`` is the list, by id.
-- :class:`LogFetcher`: LOG_REQUEST_DATA for the whole log, then LOG_DATA chunks (90
-  bytes, at their ``ofs``) into a buffer of the log's listed ``size`` (the request asks
-  for that many bytes: a log still being written downloads as it was listed); a chunk
-  shorter than 90 bytes, or one of count 0, marks an earlier end. When the stream goes
-  quiet for ``GAP_S`` with holes left, the first hole is asked for again (as MAVProxy
-  and QGroundControl do),
-  ``MAX_TRIES`` times without progress before it fails; at the end LOG_REQUEST_END
-  lets the vehicle go back to its business. At most ``MAX_LOG_BYTES`` are accepted.
-
-A vehicle that refuses (ArduPilot's "Disarm for log download") says so in a
-STATUSTEXT: the transfer's error carries that text. Nothing here reads a clock or
-touches a socket. This belongs in ``mavlink_bridge/`` beside ``mission_client.py``.
+See docs/architecture.md, the ground-station clients (logs).
 """
 
 from __future__ import annotations

@@ -1,65 +1,13 @@
 """The ground-station side of the MAVLink mission protocol: upload and download, sans-IO.
 
-Theory of operation
--------------------
-Each transfer is one object with the :class:`~mavlink_bridge.services.service.Service` shape
-(``receive``, ``messages_to_send``, ``next_deadline``, ``on_timer``) that ends
-``done``, with ``result`` (the :class:`~autopilot.mission.Mission` moved) or ``error``
-(one line saying why). It talks to one vehicle component, ``target_system`` /
-``target_component``: frames from anyone else, frames addressed to another ground
-station, and replies for another plan type are ignored and counted (``ignored``), so a
-transfer can share a link with other vehicles and other ground stations. Wire items go
-through :func:`~mavlink_bridge.services.mission_service.item_to_wire` and
-:func:`~mavlink_bridge.services.mission_service.item_from_wire`, the vehicle's own conversion.
+:class:`MissionUploader` and :class:`MissionDownloader` are one transfer each, with the
+:class:`~mavlink_bridge.services.service.Service` shape, to one vehicle component; each
+ends ``done`` with ``result`` (the :class:`~autopilot.mission.Mission` moved) or
+``error`` (one line saying why). Items cross the wire through the vehicle's own
+conversion (:mod:`mavlink_bridge.services.mission_service`); the retries are
+:class:`~mavlink_bridge.clients.retry_client.RetryClient`'s.
 
-Upload (:class:`MissionUploader`), as QGroundControl's ``PlanManager`` does it: send
-MISSION_COUNT; answer every MISSION_REQUEST_INT (and legacy MISSION_REQUEST) for a seq
-below the count with that item as MISSION_ITEM_INT, repeats included (a repeat is the
-vehicle recovering a loss, its own retries bound it); finish on MISSION_ACK. ACCEPTED
-after the last item was asked for is success; ACCEPTED earlier ("did not request all
-items") and every error code are failures. Without a reply for ``timeout_s`` (1.5 s,
-QGroundControl's ack timeout) the last message is sent again: the COUNT before the
-first request, afterwards the last item sent (the vehicle drops a stale item and asks
-again). When the sends of one message run out (the budgets below) the upload fails and
-the vehicle is told with ACK 15 (OPERATION_CANCELLED), so it does not wait on its own
-timeout.
-
-A lost final ACK: ArduPilot sends it once, and answers the last item sent again with
-MAV_MISSION_ERROR (no upload is running any more), so that ERROR says only that the
-upload ended, not how. The uploader then reads the plan back (a
-:class:`MissionDownloader` inside it) and succeeds if the vehicle holds what was sent,
-as the vehicle sends it back (:func:`~mavlink_bridge.services.mission_service.as_ardupilot_sends`:
-frames 5/6/11 as 0/3/10, item 0 of a mission its home); otherwise it fails saying so.
-
-Download (:class:`MissionDownloader`): MISSION_REQUEST_LIST, then one
-MISSION_REQUEST_INT at a time, strictly in order (seq 0 first: for a mission that is
-home, ArduPilot's convention, so the result's item 0 is home); an item with another
-seq is a stale duplicate and ignored. Every request is repeated after ``timeout_s``
-without its answer, within the same budgets (below). The complete list goes through
-:meth:`Mission.from_items`; then the final MISSION_ACK goes out (ACCEPTED, or the code
-of the fault when the list cannot be stored) and the transfer is done. A MISSION_ACK
-with an error from the vehicle ends it as failed, with one exception for MAV_MISSION_ERROR,
-which is also what a vehicle answers to an upload's item that came after the upload
-ended (a copy of the last item the uploader sent twice, still on its way when the
-upload's ACCEPTED started this download). Neither ArduPilot nor ours answers
-MISSION_REQUEST_LIST with it (a busy vehicle says DENIED), so before the MISSION_COUNT
-it is ignored; after it, the request it may answer is sent once more at once, and only a
-second ERROR for the same item refuses the download.
-
-Two budgets. Until the vehicle has answered once in this transfer the link is unproven,
-and ``max_tries`` (5, QGroundControl's) sends of the first message fail it soon. Once
-it has answered, silence is far more likely a burst of loss than a vanished vehicle, and
-each message gets ``max_tries_answered`` (15) sends: with 20 % loss each way one
-exchange fails with probability 0.36, so five sends lose one item in 165 and a 500-item
-transfer almost never completes, while fifteen lose one in 4.5 million.
-
-A refusal is named by its MAV_MISSION_RESULT and, when the vehicle says why in a
-STATUSTEXT (warning or worse) just before or after its ACK (within
-``STATUSTEXT_GRACE_S``: ours sends it right after), by that text too; the transfer is
-``done`` once the text came or the grace ran out.
-
-Nothing here reads a clock or touches a socket: time is ``now``; the shell sends what
-``messages_to_send`` returns on the link the vehicle was last heard on.
+See docs/architecture.md, the ground-station clients (missions).
 """
 
 from __future__ import annotations

@@ -1,36 +1,12 @@
 """The ground-station side of the MAVLink parameter protocol, sans-IO.
 
-Theory of operation
--------------------
-:class:`ParamClient` talks to one vehicle component (``target_system`` /
-``target_component``) and keeps the table of its parameters as the vehicle reports
-them: name to value, MAV_PARAM_TYPE and index. It has the
-:class:`~mavlink_bridge.services.service.Service` shape (``receive``, ``messages_to_send``,
-``next_deadline``, ``on_timer``) and reads no clock: time is ``now``.
+:class:`ParamClient` keeps the table of one vehicle component's parameters as the
+vehicle reports them (name to value, type and index) and runs requests on it, each a
+:class:`ParamOp`: ``fetch`` (the whole list), ``read`` (one by name) and ``set`` (whose
+echo is the outcome). The retry loop, the target filter and the vehicle's last warning
+are :class:`~mavlink_bridge.clients.retry_client.RetryClient`'s.
 
-Every PARAM_VALUE from the target updates the table, whoever asked for it (another
-station's set is echoed to every link: the table follows it). Three kinds of request,
-each an :class:`ParamOp` that ends ``done`` with ``error`` None or one line saying why:
-
-- ``fetch``: PARAM_REQUEST_LIST, then the PARAM_VALUEs are collected by index; once
-  ``GAP_S`` passes with no new one and indices are missing, up to ``READ_BATCH`` of them
-  are asked for by index with PARAM_REQUEST_READ (as QGroundControl does). The list
-  is sent again (at most ``MAX_TRIES`` times) while nothing at all arrives; the fetch
-  fails after ``MAX_TRIES`` gaps without progress.
-- ``read``: PARAM_REQUEST_READ by name, repeated every ``TIMEOUT_S`` until a
-  PARAM_VALUE of that name arrives (``MAX_TRIES`` sends).
-- ``set``: PARAM_SET with the type the table knows, repeated until the echo (a
-  PARAM_VALUE of that name) arrives. The echo is the outcome: a vehicle that refuses
-  a value echoes the old one, so the op says ``refused`` when the echoed value is not
-  the one sent (within float32 rounding), with the vehicle's reason when a STATUSTEXT
-  naming the parameter came just before the echo.
-
-Values are C-cast (ArduPilot's encoding, docs/mavlink.md "What ground stations rely on"):
-the float on the wire is the number itself, whatever the type.
-
-The retry loop, the target filter and the vehicle's last warning are
-:class:`~mavlink_bridge.clients.retry_client.RetryClient`'s, shared with the command and
-mission clients.
+See docs/architecture.md, the ground-station clients (parameters).
 """
 
 from __future__ import annotations

@@ -1,27 +1,11 @@
 """What the ground-station clients of one vehicle component share, sans-IO.
 
-Theory of operation
--------------------
-The mission transfers (:mod:`mavlink_bridge.clients.mission_client`), the commands
-(:mod:`mavlink_bridge.clients.command_client`) and the parameters
-(:mod:`mavlink_bridge.clients.param_client`) each talk to one vehicle component
-(``target_system`` / ``target_component``, component 0: any of that system's) and keep
-requests in flight to it, retried one way: a request is sent and given a deadline
-(``due_s``); when the deadline comes with no answer it is sent again, and once it has
-been sent as often as it may be, it gives up with one line saying why. A vehicle's
-refusal is explained by its STATUSTEXT of warning or worse when one comes just before or
-after it.
+:class:`RetryClient` is the :class:`~mavlink_bridge.services.service.Service` shape the
+command, parameter and mission clients build on: the target filter, the outbox, one
+deadline per request in flight, the resends until a request's sends run out, and the
+vehicle's last warning STATUSTEXT as the reason of a refusal.
 
-:class:`RetryClient` is that shape, with the :class:`~mavlink_bridge.services.service.Service`
-methods (``receive``, ``messages_to_send``, ``next_deadline``, ``on_timer``): it drops
-frames from anyone but the target (:meth:`~RetryClient._foreign` hears of those), keeps
-the target's last warning (:meth:`~RetryClient._reason`), queues what is to be sent, and
-runs each request whose deadline has come through :meth:`~RetryClient._on_due`. A
-client says what its requests are (``_requests``: anything with ``done``, ``tries`` and
-``due_s``), how many sends each may have (``_max_sends``), how to send one again
-(``_resend``) and how to give up (``_expire``), and handles the replies (``_handle``).
-
-Nothing here reads a clock or touches a socket: time is ``now``.
+See docs/architecture.md, the ground-station clients (the shared retry loop).
 """
 
 from __future__ import annotations
