@@ -67,7 +67,7 @@ class CommandOp:
 
 
 class CommandClient(RetryClient[CommandOp]):
-    """Commands to one vehicle component and their ACKs (see the module doc)."""
+    """Commands to one vehicle component and their ACKs (docs/architecture.md, the clients)."""
 
     HANDLES = (CommandAck, Statustext)
 

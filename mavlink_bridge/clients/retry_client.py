@@ -50,7 +50,7 @@ _R = TypeVar("_R", bound=Request)
 
 
 class RetryClient(Generic[_R]):
-    """Requests to one vehicle component and their retries (see the module doc)."""
+    """Requests to one vehicle component and their retries (docs/architecture.md, the clients)."""
 
     #: The messages :meth:`receive` passes on (STATUSTEXT is kept for reasons if named).
     HANDLES: ClassVar[tuple[type[Message], ...]] = ()

@@ -1135,7 +1135,7 @@ _LINKS: dict[LinkKind, type[_Link]] = {
 
 
 class LinkHub:
-    """Opens links and turns them into named channels of bytes (see the module doc).
+    """Opens links and turns them into named channels of bytes (docs/architecture.md, the links).
 
     Make it and call every method from inside the running event loop. ``retry_period_s``
     paces the reconnection of TCP clients and serial ports; ``max_clients`` bounds the

@@ -149,7 +149,7 @@ class VehicleNode:
             allowed=self.gcs_allowed,
             intervals=self.telemetry.message_interval,
         )
-        #: Writes dropped from senders outside the allowlist (see the module doc).
+        #: Writes dropped from senders outside the allowlist (docs/architecture.md).
         self.refused_not_gcs = 0
         self._outbox: list[Outgoing] = []
         self._snapshots = SnapshotBuilder(ring=vehicle.sonar_ring)
@@ -162,7 +162,7 @@ class VehicleNode:
         self._storage: StoragePort | None = None
         self._reboot = False
         self._announced: tuple[ModeNumber, bool, bool, bool] | None = None
-        # The order replies leave in, and it matters (see the module doc): the command
+        # The order replies leave in, and it matters (docs/architecture.md, the bridge): the command
         # service before every service a command's effect is queued in.
         self._service_tuple = (
             self.commands,
