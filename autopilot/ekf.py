@@ -1,54 +1,10 @@
 """Extended Kalman filter for a ground rover: GPS, gyro, accelerometer, compass, wheels.
 
-Theory of operation
--------------------
-State x = [n, e, ψ, v, b, s, a_b, d₀ … d₄]: position north and east (m), yaw
-from north clockwise (rad), forward speed (m/s), gyro bias (rad/s), the wheel
-odometry's scale error, the forward accelerometer's bias (m/s²: its mounting
-offset and gravity on a slope, g·sin(pitch), which a real accelerometer feels
-and which is not acceleration), and the compass's deviation curve
-ψ_compass = ψ + d₀ + d₁·cos ψ + d₂·sin ψ + d₃·cos 2ψ + d₄·sin 2ψ (rad: a
-misaligned mount, and the heading-dependent errors of hard and soft iron, the
-curve a ship's compass is calibrated with). P is
-the covariance. The predicted state is::
-
-    ψ' = ψ + (ω − b)·dt,  n', e' along ψ at mid-step,  v' = v + (a − a_b)·dt
-
-at every IMU sample; the covariance every ``COV_INTERVAL_S`` over the
-accumulated time. Measurements are fused in epochs (each GPS fix, or every
-``EPOCH_S`` without one), stacked into one filterpy Joseph-form update, each
-kind gated on its own with ArduPilot's test ratio innovation² / (gate² · S):
-
-- GPS position, taken against the state of ``GPS1_DELAY_MS`` ago (a short
-  history); GPS velocity when the receiver reports one.
-- The compass heading, declination applied (``COMPASS_DEC``, or the world
-  magnetic model at the origin with ``COMPASS_AUTODEC``), through the
-  deviation curve, which the filter learns while GPS shows where the vehicle
-  goes. A compass that is stuck, or whose heading disagrees with the moving
-  vehicle's track for ``COMPASS_REJECT_S``, is no longer fused (announced).
-  Its error beyond the curve, learned from its misses against the GPS course
-  on straights, is the least the heading's variance is kept at while it is
-  fused: an error that lasts many readings is not averaged away by fusing
-  each of them.
-- The wheel speed v·(1 + s) over the epoch; and when neither wheel has turned
-  at all over it, the gyro's mean over the epoch as a measurement of its bias
-  b (a vehicle standing still does not turn), with the readings' own scatter
-  as its noise.
-
-Heading from GPS (``EK3_SRC1_YAW = 2``, or after the compass is rejected) is
-aligned only once the course has been consistent over several fixes of
-straight driving, never from one fix. A GPS that repeats the same position
-while the vehicle has moved on is frozen: not fused, announced, counted. A
-GPS jump is a glitch (rejected, announced); one rejected for longer than
-``GLITCH_RESET_S`` is real and the position is reset to it. A GPS walking
-off steadily passes each gate; the mean of its recent innovations does not,
-and shows in the test ratios the EKF failsafe watches.
-
-The output pose is the state plus an offset that takes up the step of a reset
-or of the first fix after dead reckoning and decays with ``EK3_TAU_OUTPUT``;
-the corrections of steady driving reach the output at once, so it does not lag.
-Bad samples (non-finite, no 3D fix, a clock far ahead) never reach the state;
-a step whose result is not finite is undone. The filter never returns NaN.
+:class:`Ekf` (configured by :class:`EkfConfig`) predicts at every IMU sample and fuses
+GPS position and velocity, the compass through its learned deviation curve, the wheel
+speed and, at a standstill, the gyro bias in epochs, each gated with ArduPilot's test
+ratio; it rejects glitched, frozen and walking GPS and a stuck or wrong compass. The
+estimator selected by AHRS_EKF_TYPE 3. See docs/estimation.md (the EKF).
 """
 
 from __future__ import annotations

@@ -1,25 +1,8 @@
 """filterpy's ``predict`` and ``update``, imported without ``scipy.stats``.
 
-Theory of operation
--------------------
-``import filterpy.kalman`` imports ``filterpy.stats``, which imports
-``scipy.stats`` (about 0.6 s, most of filterpy's import time), and filterpy
-2's ``__init__`` also imports ``filterpy.discrete_bayes`` and with it
-``scipy.ndimage``: for likelihoods and histogram filters the EKF never calls.
-So while ``filterpy.kalman`` imports, each of those two is a stand-in whose
-functions, taken by name (filterpy's Kalman modules take ``logpdf`` from
-``filterpy.stats``), call the real module's. ``scipy.linalg`` (most of what is
-left of the import's time, through scipy's array-API layer) is a stand-in too,
-for good: filterpy's Kalman modules take its functions by name or call them
-through the module, ``predict`` and ``update`` call none of them, and a call
-imports the real module then. The name ``scipy.linalg`` is freed afterwards, so
-an ``import scipy.linalg`` anywhere else gets the real module. Then the real modules take their
-place, as lazy modules (:class:`importlib.util.LazyLoader`: executed on first
-use). Every filterpy module then works as usual, likelihoods included.
-
-If filterpy is imported already, or its files are not laid out as this
-expects, or anything above fails, this is the plain ``from filterpy.kalman
-import predict, update``. Nothing of filterpy is copied here.
+``import filterpy.kalman`` would pull in ``scipy.stats`` and ``scipy.ndimage`` for
+likelihoods and histogram filters the EKF never calls; here those modules load lazily,
+and anything unexpected falls back to the plain import. See docs/estimation.md (the EKF).
 """
 
 from __future__ import annotations
