@@ -1,47 +1,9 @@
 """Obstacle avoidance between the tracker's command and the mixer: memory, VFH+, back-out.
 
-Theory of operation
--------------------
-:class:`Avoidance` owns three things and nothing else (it never chooses a leg and
-never skips a mission item: the tracker keeps its leg, and resumes it once clear).
-
-- **Obstacle memory** in the local NED frame. Each echo becomes one point: the
-  sonar's mount (forward, right, yaw) is turned into NED with the pose the vehicle
-  has when the reading is handled, and the distance is laid along the sonar's
-  axis. Points live on a 20 cm grid (a new echo in a cell replaces the old one),
-  expire after OA_DB_EXPIRE seconds, and are cleared when a later echo of a cone
-  that contains them near its axis comes from farther ("see-through"); "no echo"
-  clears only the sensor's own earlier echoes, since a surface another sonar saw may
-  be at grazing incidence to this one. So an obstacle that leaves a cone while the
-  vehicle turns is not forgotten.
-  Fence exclusion zones are sampled into the same picture as points on their
-  boundary, each cycle, enlarged by the fence margin.
-- **A VFH+ choice of heading.** A polar histogram of 72 bins around the vehicle:
-  for each bin, the distance along that direction at which the vehicle's centre
-  line meets an obstacle enlarged by the half-width plus AVOID_MARGIN. A bin is
-  blocked below OA_LOOKAHEAD and freed again only 0.3 m beyond it (hysteresis);
-  for Ackermann, the headings past an obstacle that overlaps a minimum-radius
-  turning circle are masked, as VFH+ does. While the direction of travel and the
-  direction the tracker aims at are free, the tracker's command passes unchanged
-  (only slowed by the clearance ahead). Otherwise the vehicle steers to the free
-  bin that best balances "closest to the goal" (a point on the leg ahead of the
-  tracker's reference), "closest to the current heading" and "the side chosen
-  last time".
-- **Speed and back-out.** Forward speed scales with the clearance of the body's
-  corridor ahead (0 at AVOID_MARGIN from the bumper, full at OA_LOOKAHEAD). When
-  nothing forward is possible (no free bin, or the way ahead is shut and the
-  frame cannot pivot clear), the vehicle backs straight out at AVOID_BACKUP_SPD
-  for :data:`BACKUP_DISTANCE_M`, then chooses again; with the way back shut too it
-  holds.
-
-Sonar health. Every sensor of the ring is watched: a NaN or infinite reading,
-none for more than :data:`SILENT_S` (once the ring or the board has spoken), the
-same echo distance repeated for :data:`STUCK_S` while the vehicle moved or turned
-(stuck at 0, or anywhere), or "no echo" again and again for :data:`STUCK_S` where
-other sonars see something (stuck at max: in the open, "no echo" is no fault), make
-it unhealthy. An unhealthy sensor's readings are not used, and driving into the
-sector it covered is limited to :data:`BLIND_SPEED_MPS`. Changes are queued for the
-vehicle to announce. Nothing here reads a clock; times come in as arguments.
+:class:`Avoidance` keeps the sonar echoes and the fence's exclusion zones as points in
+the local frame, picks a free heading with VFH+, scales the speed by the clearance,
+backs out when boxed in, and watches each sonar's health. It never chooses a leg or
+skips a mission item. See docs/architecture.md (obstacle avoidance).
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """What every pose estimator offers the vehicle: the pose, its health, and its events.
 
-Theory of operation
--------------------
-The vehicle steers on one estimator, chosen by ``AHRS_EKF_TYPE`` as in
-ArduPilot: 3 is the EKF (:mod:`autopilot.ekf`, the default), 0 the
-complementary filter (:mod:`autopilot.pose`, ArduPilot's DCM slot). Both take
-the same sensor samples and answer the same questions, so modes, arming
-checks, failsafes and telemetry never need to know which one runs.
-
-:class:`EstimatorHealth` carries what EKF_STATUS_REPORT, ESTIMATOR_STATUS and
-the SYS_STATUS AHRS bit report: solution flags, normalised innovation test
-ratios (≥ 1 means the last measurement of that kind was rejected), variances
-and the time since the last GPS fix was fused.
-
-Both estimators' parameters (``ESTIMATOR_PARAMS``) are declared here, with the
-declination both add to the compass heading (:func:`declination_of`).
+:class:`EstimatorHealth` is what EKF_STATUS_REPORT, ESTIMATOR_STATUS and the SYS_STATUS
+AHRS bit report, whichever estimator ``AHRS_EKF_TYPE`` chose; ``ESTIMATOR_PARAMS`` are
+both estimators' parameters and :func:`declination_of` the declination they add to the
+compass. See docs/architecture.md (what every estimator offers) and docs/estimation.md.
 """
 
 from __future__ import annotations

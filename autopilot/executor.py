@@ -1,29 +1,9 @@
 """Mission executor: runs a :class:`~autopilot.mission.Mission` item by item.
 
-Theory of operation
--------------------
-This follows ArduPilot's ``AP_Mission`` and ``ModeAuto``: the executor keeps
-two cursors. The *nav* cursor is the navigation command being flown (a
-waypoint, a loiter, RTL, a delay); each has a *start* (it becomes the active
-target) and a *verify* (is it done?). When a nav item completes, the search
-for the next one follows DO_JUMPs, each with its own repeat counter (-1
-repeats forever), and the DO and CONDITION items it passes on the way become
-the *do* list of the leg to that next nav item, as in ArduPilot: they run
-while the vehicle drives that leg, DO items at once, a CONDITION item
-blocking the ones after it until it is satisfied. Items the do list still
-holds when its nav item completes are dropped, as ArduPilot stops the do
-command in progress when it moves to the next nav command.
-
-Texts are ArduPilot's, said when it says them: "Mission: N WP" (the item's
-``AP_Mission`` type name) as each item starts, "Reached waypoint #N" (with
-". Loiter for S seconds" when it waits there), "speed: 1.5 m/s", "Delaying 1
-sec", "Finished active loiter", "Reached destination" at the end of an RTL
-item and "Mission Complete" at the end.
-
-Item 0 is home and is never executed. An item the executor does not know is
-skipped with a warning, never a crash. The executor knows nothing of modes,
-the tracker or the vehicle's frame: it reads the pose and returns a
-:class:`NavDirective` (a leg to drive, or a point to hold) plus events.
+:class:`MissionExecutor` keeps ArduPilot's nav cursor and do list (``AP_Mission``,
+``ModeAuto``), follows DO_JUMPs, says ArduPilot's texts, and returns a
+:class:`NavDirective` plus events; it knows nothing of modes, the tracker or the frame.
+See docs/architecture.md (the mission executor).
 """
 
 from __future__ import annotations

@@ -1,44 +1,9 @@
 """Vehicle modes: an Enum of ArduRover's numbers plus one object per mode.
 
-Theory of operation
--------------------
-The mode numbers are ArduPilot Rover's (MANUAL 0, ACRO 1, STEERING 3, HOLD 4,
-LOITER 5, SIMPLE 7, CIRCLE 9, AUTO 10, RTL 11, SMART_RTL 12, GUIDED 15) so that
-ground stations name and switch them as they do for an ArduPilot Rover. Each
-mode object has ``enter`` (may refuse with a reason), ``exit`` and ``update``
-and states its capabilities as properties: ``requires_position`` (no entry
-without a valid position estimate) and ``allows_arming``. The transition rule
-is data: any mode may be entered from any other when its ``enter`` accepts; a
-refusal leaves the old mode in force.
-
-What a user sees of each, as ArduPilot Rover:
-
-- MANUAL: the sticks are throttle and steering.
-- ACRO: throttle is speed, steering a turn rate (ACRO_TURN_RATE at full stick).
-- STEERING: throttle is speed, steering a lateral acceleration (ATC_TURN_MAX_G at
-  full stick); a differential frame with no throttle pivots at the ACRO rate.
-- HOLD: stopped.
-- LOITER: holds the point where it was entered (where it would stop, braking at
-  TRK_ACCEL), drifting within LOIT_RADIUS and driving back (forwards or
-  backwards, whichever faces it) beyond it, at LOIT_SPEED_GAIN per metre outside,
-  up to the waypoint speed, slower while the heading is off (half at 90°).
-- SIMPLE: the sticks are a direction and a speed in the frame of the heading at
-  arming (SIMPLE_TYPE 0) or of north (1).
-- CIRCLE: circles the point where it was entered, CIRC_RADIUS out (it first
-  drives out to the edge straight ahead), at CIRC_SPEED (0: the waypoint speed),
-  clockwise unless CIRC_DIR is 1.
-- AUTO: the mission. RTL: straight home, then stopped there. SMART_RTL: back
-  home along the path recorded while armed (refused when there is none).
-- GUIDED: a target position, a velocity, or a heading (or turn rate) at a speed;
-  a differential frame pivots to a heading at zero speed, an Ackermann one only
-  turns its wheels (it cannot turn in place).
-
-Paths (AUTO, RTL, SMART_RTL, GUIDED targets, CIRCLE's polygon of short chords)
-are followed by the vehicle's look-ahead tracker; headings (LOITER, SIMPLE, a
-GUIDED heading) by :func:`steer_to_heading`.
-
-Modes never read a clock or talk to the outside: ``update`` gets ``now`` and
-the vehicle's :class:`ModeContext` and returns a :class:`ModeCommand`.
+:class:`ModeNumber` holds ArduPilot Rover's numbers; each mode object has ``enter``
+(which may refuse), ``exit``, ``update(now, ctx) -> ModeCommand`` and its capabilities
+(``requires_position``, ``allows_arming``); :func:`steer_to_heading` steers the heading
+modes. See docs/architecture.md (the modes) and docs/mavlink.md (modes).
 """
 
 from __future__ import annotations

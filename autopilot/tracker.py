@@ -1,87 +1,10 @@
 """Leg tracking with the feedback-linearization (look-ahead point) law.
 
-Theory of operation
--------------------
-The vehicle's pose is p = (n, e) with yaw ψ (from north, clockwise). The
-look-ahead point p_h = p + h·[cos ψ, sin ψ] obeys ṗ_h = R(ψ)·[v, ω] with
-R = [[cos ψ, −h sin ψ], [sin ψ, h cos ψ]], invertible for h ≠ 0. With the
-error e = p_h − p_ref the command
-
-    [v, ω] = R⁻¹ (ṗ_ref − K e)
-
-makes ė = −K e: the look-ahead point converges exponentially onto the
-reference, and the vehicle centre, h behind it, follows with heading dynamics
-ψ̇ = −(V/h)·sin(ψ − ψ_leg) that are stable when driving forward.
-
-Unlike the seed report, which steps p_ref through NP fixed targets (kept
-exactly in :mod:`autopilot.seed`), the reference here moves continuously
-along a planned path of the vehicle *centre*, q(σ) with heading ψ_q(σ) and
-curvature κ(σ), and p_ref is that path shifted h ahead along its heading:
-
-    p_ref = q + h·t(ψ_q),   ṗ_ref = σ̇·(t + h·κ·n),
-
-with t and n the path's unit tangent and right-hand normal. If the centre
-is on q with heading ψ_q then p_h = p_ref exactly, so a path the frame can
-drive is followed with no error at all, corners included; ṗ_ref is fed
-forward, so a straight leg is followed with no steady-state error. On a
-line this is the plain leg reference (the look-ahead point's target moves
-along the leg, h ahead of the centre's). The reference waits for the
-vehicle when the error grows (it never runs away while the vehicle turns),
-ramps its speed within an acceleration limit, and brakes, looking ahead
-along the path, for each corner's speed and to a stop at the end.
-
-Corners. A pass-through waypoint turns the heading by θ. The centre's path
-leaves the first leg T before the corner and joins the next one T after it,
-along a shape symmetric about the corner's bisector (:func:`plan_corner`):
-
-- a plain arc of radius R, which deviates R·(1 − cos θ/2) from the legs at
-  its middle, R·(1/cos θ/2 − 1) from the corner, with T = R·tan θ/2. R is the
-  largest that keeps within ``corner_error_m`` (TRK_CORNER_ERR), so the
-  corner is as fast as that allows; the speed on it is what the frame's turn
-  rate and wheel speeds allow on that radius, with margin for the law.
-- where even the frame's tightest arc deviates more (an Ackermann frame, at
-  right angles and sharper), a "bulb": first an arc away from the turn,
-  then the turn plus twice that angle, then back, with straights between
-  at least as long as the distance driven while the steering swings from
-  one lock to the other. Swinging out first widens the turn where the legs
-  are apart, so a 170° hairpin on a 0.87 m minimum radius stays about 0.7 m
-  from the legs where the plain arc leaves them by 0.8 m; the angle and
-  straights are searched on a small grid, once per leg.
-
-Every shape must pass within 75 % of the waypoint's acceptance radius
-(WP_RADIUS), or the executor would never switch to the next leg, and leave
-the leg no earlier than half its length. When the executor switches (within
-WP_RADIUS, usually before the turn begins) the rest of the corner's path is
-carried into the new leg, so the reference neither jumps nor restarts. The
-alternative, a reference that switches to the next leg at some distance
-from the corner, was this tracker before: the look-ahead point is pulled
-across to the next leg with the turn left to the law and the frame's
-limits, and the centre left the legs by 0.82 m (differential) and 0.79 m
-(Ackermann) on ``route_1km`` and 1.35 m on an Ackermann hairpin; the
-planned path keeps the centre itself on a curve the frame can drive (0.10,
-0.28 and 0.70 m on the same runs, ``python -m bench.corners``). An Ackermann
-frame takes the feed-forward 0.1 s ahead along the path (its steering
-servo's lag), so the wheels are on lock as an arc begins.
-
-Pivot turns (differential frame, as ArduPilot's ``WP_PIVOT_*`` when a user
-sets WP_PIVOT_ANGLE above 5°): a corner turning more than that angle is a
-stop on the waypoint (the centre on it); when the next leg starts the
-vehicle turns in place towards its destination at up to WP_PIVOT_RATE,
-and once within 5° of it waits WP_PIVOT_DELAY before driving on. A leg that
-starts from rest or anew with the heading off the destination by more than
-the angle pivots first too. Off by default: the corner path keeps within
-TRK_CORNER_ERR without stopping.
-
-The law's command is then shaped for a real frame: no reversing in normal
-tracking (a differential drive pivots in place instead); the frame's
-``saturate`` keeps the direction of travel. An Ackermann frame that cannot
-turn as tightly as asked keeps a minimum turning speed, and when the target
-lies inside one of its two minimum-radius turning circles (where steering at
-full lock would orbit it forever) it drives straight, backwards if that is
-shorter and allowed, until the target is reachable, then resumes.
-
-The tracker holds only the leg and its planned path; it never reads a
-clock: ``update`` takes the pose and the time step.
+:class:`LookAheadTracker` (configured by :class:`TrackerConfig`) drives the point h
+ahead of the vehicle onto a reference that moves along a planned path of the centre,
+corners included (:func:`plan_corner`), and shapes the command for the frame; it
+returns a :class:`TrackerOutput` per :meth:`~LookAheadTracker.update`. See
+docs/architecture.md (the tracker) and docs/corners.md.
 """
 
 from __future__ import annotations

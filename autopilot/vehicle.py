@@ -1,60 +1,11 @@
 """The vehicle: modes, arming, the mission, home, GUIDED, tracking and mixing in one pure step.
 
-Theory of operation
--------------------
-:class:`Vehicle` owns the state a ground station sees (mode, armed, home, the
-mission and where it stands, the fence, the failsafes) and runs one control
-cycle per :meth:`step`: the sensor samples that arrived since the last cycle
-update the pose; the failsafes are checked; the active mode turns the pose
-(and the mission, or a guided target or velocity, or the sticks) into a
-:class:`~autopilot.modes.ModeCommand`; a nav directive becomes a leg for the
-tracker, whose speed and yaw-rate command the frame's mixer turns into the
-actuator setpoint for the board. Disarmed, the setpoint is always "stopped".
-
-Commands. Changing mode or arming goes through :meth:`set_mode` and
-:meth:`arm`, which refuse with :class:`~autopilot.modes.ModeRefusedError` or
-:class:`ArmingRefusedError` (``PreArm: …``, as ArduPilot words it). The other
-commands a ground station sends (home, speed, the current mission item,
-mission start, guided targets) refuse with :class:`CommandRefusedError`. The
-message of each is the reason for the pilot, and a refusal leaves the state
-unchanged.
-
-Mission. AUTO starts the mission at the item chosen with
-:meth:`set_mission_current` if there is one; otherwise a mission AUTO has run
-before resumes at the item it was on (MIS_RESTART 0, ArduPilot's default) or
-restarts (MIS_RESTART 1); a completed or new mission starts from item 1.
-At the end, MIS_DONE_BEHAVE: 0 stopped in AUTO, 1 loitering in AUTO, 2 ACRO,
-3 MANUAL (stopped in AUTO if that fails). Stopped in AUTO after the end, a new
-mission or MISSION_SET_CURRENT waits for AUTO to be entered again, as ArduPilot.
-:attr:`mission_state` is MAVLink's MISSION_STATE, :meth:`take_reached` the
-items reached since the last call (each once, for MISSION_ITEM_REACHED).
-SMART_RTL's path is recorded while armed (:attr:`smart_rtl_path`).
-
-Boot. The vehicle starts in MANUAL, as ArduPilot Rover, and enters INITIAL_MODE
-as soon as it can (a mode that needs a position once there is one), unless a
-mode was chosen meanwhile.
-
-Failsafes (:mod:`autopilot.failsafes`; docs/architecture.md describes each) are
-checked at every :meth:`step`, in the order of :class:`~autopilot.failsafes.Failsafes`,
-and the vehicle takes the actions they answer. The pre-arm checks are in
-:mod:`autopilot.arming`.
-
-A board that goes silent leaves the estimate standing still; from POSE_STALE_S
-without a sample until samples come back (or the board-link failsafe holds), the
-tracker is not run on that pose (it would speed up to catch its reference) and the
-last command made on a fresh pose holds.
-
-Avoidance. A vehicle built with a :class:`~autopilot.sonar_ring.SonarRing` feeds
-its range samples to an :class:`~autopilot.avoidance.Avoidance` (placed with the
-pose the estimator has when they arrive) and, in AUTO, GUIDED and RTL with OA_TYPE
-1, passes the tracker's command through it before the mixer. The avoidance aims
-at a point on the leg ahead of the tracker's reference; the tracker keeps its leg,
-so the mission continues once clear and no item is skipped. The sonars' health is
-:attr:`sonar_health`, each change announced (WARNING when a sonar fails, INFO when
-it recovers). Without a ring nothing of this runs: the command is the tracker's.
-
-Messages for the pilot are queued as :class:`StatusText` and taken by the
-caller. Nothing here reads a clock: ``now`` comes in with every call.
+:class:`Vehicle` owns what a ground station sees (mode, armed, home, the mission, the
+fence, the failsafes) and runs one control cycle per :meth:`Vehicle.step`: samples to
+the estimator, failsafes, the active mode, the tracker, avoidance and the mixer.
+Commands refuse with :class:`ArmingRefusedError` or :class:`CommandRefusedError`;
+:func:`build_estimator` builds the estimator the parameters choose. See
+docs/architecture.md (the vehicle).
 """
 
 from __future__ import annotations

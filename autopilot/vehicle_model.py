@@ -1,21 +1,8 @@
 """Vehicle models: the geometry and limits of a differential-drive or Ackermann frame.
 
-Theory of operation
--------------------
-Both frames are commanded by a body speed ``v`` (m/s, forward positive) and a
-yaw rate ``ω`` (rad/s, clockwise positive). Each model owns three things:
-
-- ``saturate(v, ω)``: the command brought within the frame's limits. For a
-  differential drive both are scaled by one factor, so the commanded path
-  curvature ω/v (the direction of travel) is kept exactly; for Ackermann the
-  curvature itself is limited by the minimum turning radius, and speed is then
-  scaled, never reversed.
-- ``mix(v, ω, now)``: the normalised actuator setpoint the board applies
-  (left/right wheels, or throttle/steering).
-- the footprint (length × width) for collision and clearance checks.
-
-The models are pure data plus arithmetic; the simulator uses the same
-geometry for its physics.
+Each model takes a body speed and a yaw rate (clockwise positive) and owns
+``saturate(v, ω)`` (within the frame's limits), ``mix(v, ω, now)`` (the board's
+normalised setpoint) and the footprint. See docs/architecture.md (the frames).
 """
 
 from __future__ import annotations
