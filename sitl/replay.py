@@ -1,24 +1,8 @@
 """Replay a recording through the vehicle's estimator, and measure it.
 
-Theory of operation
--------------------
-:func:`replay` builds the estimator exactly as the vehicle does
-(:func:`autopilot.vehicle.build_estimator`, from the same parameters), with its
-local frame at the recording's first fix, and feeds it the recording's samples
-in order, as the vehicle's loop would. The GPS input can be changed first:
-fixes withheld over outages, and a seeded consumer-grade error added (the
-simulator's consumer GPS model: white noise and a slow Gauss–Markov drift).
-The reference is the recording's own GPS before any change (``self``), or a
-file of reference positions.
-
-The output pose is recorded at every IMU sample. Each reference position is
-compared with the output of ``GPS1_DELAY_MS`` before it arrived (the moment
-that position describes), and with the GPS input of the same fix. An outage's
-end error is the output's at the first fix the estimator gets back, before it
-is fused (the reference interpolated to it), beside a plain dead reckoning
-from the outage's start
-(the estimate's heading, speed and gyro bias then; the gyro after; the wheel
-speed when there are wheels, else the speed held).
+:func:`replay` builds the estimator as the vehicle does, optionally withholds or spoils
+the GPS (:class:`ReplayOptions`), and measures the output against a reference, outages
+and dead reckoning included (:class:`ReplayResult`). See docs/replay.md.
 """
 
 from __future__ import annotations

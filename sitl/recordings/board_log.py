@@ -1,22 +1,8 @@
 """Board logs (``logs/board-NNNN.tlog``) read back into the samples the vehicle took.
 
-A board log is a ``.tlog`` of the board's stream (``firmware/PROTOCOL.md``), written
-by ``rover sitl`` and ``rover run`` (:class:`mavlink_bridge.board.board_link.BoardLog`):
-each frame stamped with the time the vehicle took it. Reading it back runs the
-companion's own conversions: the project's codec (:mod:`mavlink_bridge.wire.codec`) for the
-frames, and :mod:`mavlink_bridge.board.board_protocol`'s ``*_sample`` functions for the
-messages, so that a replay sees exactly what the vehicle saw, rounded to the wire's
-resolution as the vehicle's samples were (a board in the vehicle's process was logged
-as the frames a real board would have sent).
-
-Only frames from the board's component (158, of any system, as the companion accepts
-them) count. SCALED_IMU, GPS_RAW_INT, WHEEL_DISTANCE and DISTANCE_SENSOR become
-samples, in the order of the file; everything else (HEARTBEAT, SYS_STATUS,
-BATTERY_STATUS, SERVO_OUTPUT_RAW, ATTITUDE, STATUSTEXT) is not a sensor sample and is
-skipped, as is a wheel message of fewer than two wheels (the companion drops it
-too). ``time_s`` counts from the board's first frame, ``start_unix_s`` is that frame's
-stamp. A torn last record (a power cut while writing) is ignored; anything else wrong
-is a :class:`~sitl.recordings.RecordingError` of one line.
+:func:`read_board_log` decodes the board's frames with the companion's own codec and
+board-protocol conversions, so a replay sees exactly what the vehicle saw. See
+docs/replay.md (board logs).
 """
 
 from __future__ import annotations
