@@ -1,30 +1,9 @@
 """The simulated board: what the real board does, driven by the simulated world.
 
-Theory of operation
--------------------
-The board latches the companion's actuator setpoints, stops the motors by
-itself when none has arrived for ``watchdog_s`` (0.5 s, whatever the
-companion does), moves the vehicle through the physics, and reports sensor
-samples. The world's obstacles are solid: a step that would bring the
-footprint into contact is undone and counted as a collision (one per contact,
-not one per step in contact). A vehicle that keeps pushing against an obstacle
-creeps up to it again after every undone step; that is still the same contact,
-which ends only once the vehicle is ``CONTACT_RELEASE_M`` further from the
-obstacles than where it was stopped. The board never sees the autopilot's state.
-
-Sonars (``sonar``, a :class:`~sitl.sonar.SonarConfig`; None: none fitted) read the
-same world through :class:`~sitl.sonar.SimulatedSonars`, with noise drawn from a child
-of the board's generator (``rng.spawn``), so that fitting a ring leaves every other
-sensor's random stream as it was. Their readings come after the other samples of the
-same step, stamped with the step's time.
-
-Faults of the wire to the companion (:class:`LinkFaults`, :attr:`SimulatedBoard.link`),
-for the failsafe trials: with ``reports_lost`` the companion hears nothing from the board
-(no samples, no battery; the sensors still run, so the random streams stay as they were);
-with ``commands_lost`` the board hears nothing from the companion (setpoints are dropped
-before they reach the board, so its watchdog stops the motors). :class:`FaultyWire` cuts
-the same two directions of a board spoken to in bytes (``sitl.byte_board.ByteBoard``).
-The battery is :class:`~sitl.battery.SimulatedBattery` with the configuration given.
+:class:`SimulatedBoard` latches setpoints (with its own watchdog), moves the vehicle
+through the physics among solid obstacles, counts collisions and reports the sensors',
+sonars' and battery's samples; :class:`LinkFaults` and :class:`FaultyWire` cut the wire
+to the companion for the failsafe trials. See docs/architecture.md (the simulated board).
 """
 
 from __future__ import annotations

@@ -1,31 +1,10 @@
 """The MAVLink SITL: a scenario's simulated rover behind the vehicle node.
 
-Theory of operation
--------------------
-:func:`build_node` makes what ``rover sitl`` serves, from a scenario and a state
-directory: the node ``rover run`` would build (:func:`mavlink_bridge.node.startup.build_node`)
-from the scenario's vehicle (:func:`vehicle_of`: its ``[vehicle]``, ``[sonar]``,
-``[params]``, ``[run]`` and mission), at the scenario's home, and the simulated board in
-the scenario's world.
-
-:class:`LockstepSitl` runs that node through the same :class:`~mavlink_bridge.node.shell.
-Shell` as the real-time runner, but on simulated time and with in-memory links: a test
-or a benchmark connects :class:`Peer` ground stations, sends them messages, steps the
-world by whole control cycles and reads the replies. Nothing waits for the wall clock,
-so a whole mission runs in a fraction of its duration and exactly repeatably. With a
-``device`` (:func:`protocol_device`, or the compiled firmware under the emulator,
-:class:`~sitl.firmware_board.FirmwareBoard`) the node reaches the simulated board over
-the board protocol (``firmware/PROTOCOL.md``), through a
-:class:`~mavlink_bridge.board.board_link.BoardLink`, as ``rover sitl --board-link`` and
-``--firmware`` do, still in lockstep. With ``board_log`` it writes the board's stream
-to ``logs/board-NNNN.tlog`` of its state directory, numbered and written as
-``rover sitl`` does (:class:`~mavlink_bridge.board.board_link.BoardLog`), stamped with the
-simulated time as microseconds since the epoch.
-
-Truth. The node is given the simulated board's truth (:func:`board_truth`), for
-SIMSTATE and SIM_STATE, as ArduPilot's SITL sends them, while that board is the one
-moving the vehicle; a board elsewhere (``rover sitl --board-link``) keeps its truth to
-itself, and a real vehicle (``rover run``) has none.
+:func:`build_node` makes what ``rover sitl`` serves: the node ``rover run`` would build
+from the scenario's vehicle (:func:`vehicle_of`), and the simulated board in the
+scenario's world, with its truth (:func:`board_truth`). :class:`LockstepSitl` runs that
+node on simulated time with in-memory links and :class:`Peer` ground stations, for tests
+and benchmarks. See docs/architecture.md (the MAVLink SITL).
 """
 
 from __future__ import annotations

@@ -1,26 +1,8 @@
 """Ground-truth kinematics of the two frames, with actuator lag and wheel slip.
 
-Theory of operation
--------------------
-The truth state is the pose of the vehicle's reference point (the axle
-midpoint of a differential drive, the rear-axle midpoint of an Ackermann
-frame) plus the actuator states: the wheels' ground speeds, or the drive speed
-and the front-wheel angle. Setpoints are normalised ([-1, 1]) exactly as the
-board receives them. Each actuator follows its setpoint with a first-order lag
-(time constant ``actuator_tau_s``); the steering servo is also rate limited.
-Slip makes a wheel roll further than the ground moves (the encoders count the
-wheel, not the ground), with a mean fraction and a seeded random part.
-
-``step`` integrates with the heading at mid-step, which is exact for constant
-speed and turn rate to second order. Everything here is plain floats: this is
-the simulator's inner loop.
-
-The ground is ``PhysicsConfig.terrain`` (:class:`~sitl.world.Terrain`). Horizontal
-motion is the same on any terrain (speeds are ground speeds over the map, a wheel
-rolls the horizontal distance); on a terrain that is not flat the vehicle stands on
-the ground after every step: its down position is minus the ground's height and its
-pitch and roll are the ground's slope along and across its heading, their rates the
-change over the step. On flat ground these stay exactly zero and are never computed.
+:class:`Kinematics` (configured by :class:`PhysicsConfig`) steps the
+:class:`TruthState` from the normalised setpoints, the vehicle standing on the
+terrain. See docs/architecture.md (the physics).
 """
 
 from __future__ import annotations

@@ -1,24 +1,9 @@
 """The lockstep runner: autopilot and simulated board stepped together on simulated time.
 
-Theory of operation
--------------------
-One control cycle per step of ``1 / control_rate_hz`` simulated seconds: the
-board reports the samples due, the vehicle takes them and computes its
-setpoint, the board applies it and the physics advance. Nothing waits for the
-wall clock, so a run goes as fast as the CPU allows and is exactly repeatable
-for a given scenario and seed. A scripted operator arms the vehicle and
-switches to AUTO once the arming checks pass, as a pilot would; the run ends
-a second after the mission completes (the vehicle has stopped) or at the
-scenario's time limit.
-
-GPS outages listed in the scenario switch the simulated receiver off and on, and
-its GPS freezes freeze it on its last fix and release it, each at the first cycle
-at or after the window's edge. The board's battery measurements go to the vehicle
-too (its battery failsafe).
-Every cycle is logged as one row of a table of floats allocated for the whole run
-(its step count; pages never written cost no memory), packed straight from the
-cycle's values, and the rows used are kept at the end: :class:`RunLog` hands out
-its columns as arrays for the metrics, the CSV and the plots after the loop.
+:class:`LockstepRun` runs a scenario's mission cycle by cycle, with a scripted operator,
+the scenario's GPS outages and freezes, and logs every cycle into a :class:`RunLog`;
+:func:`build_vehicle` and :func:`build_board` make its two halves. See
+docs/architecture.md (the lockstep runner).
 """
 
 from __future__ import annotations

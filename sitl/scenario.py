@@ -1,30 +1,10 @@
 """Scenario files: where, what vehicle, which mission, which world, which sensors.
 
-Theory of operation
--------------------
-A scenario is a TOML file (schema in ``docs/scenarios.md``). Loading checks
-every key against the schema: a key the schema does not know, a value of the
-wrong type or out of range, or a mission file that does not load is a
-:class:`ScenarioError` naming the file, the table and the key. The result is a
-frozen :class:`Scenario` with everything resolved (the mission parsed, the
-vehicle model built, paths made absolute), so a run never fails half-way on
-bad input.
-
-Every number a scenario may hold has its range in one table, :data:`FIELDS`
-(``"section.key"`` to a :class:`Bound`: least and greatest value, unit, whether
-it is an integer), read by the one reader of numbers; so NaN, infinity,
-``1e308``, a negative count or a huge integer is one line naming the field, the
-value and the range, and nothing downstream (the runner's step count, the world
-generator's loops) sees a number it cannot use. The bounds are generous for any
-real rover and run (a day of simulated time, a 100 km world), tight enough that
-every product and loop count they feed stays finite and affordable. Vehicle
-parameters (``[params]``, ``[run] speed_mps``) are checked by the parameter
-tables' own ranges instead. Files are read through :mod:`autopilot.files`
-(regular files of a bounded size only).
-
-A scenario can be valid and still not what its author meant: obstacles in a world
-whose rover has no sonar ring are invisible to it, and it drives into any on its path.
-:func:`blind_to_obstacles` says so in one line, for the commands to print.
+:func:`load_scenario` checks a TOML scenario against the schema (every number's range in
+:data:`FIELDS`) and gives a frozen, fully resolved :class:`Scenario`, or a
+:class:`ScenarioError` naming the file, table and key; :func:`blind_to_obstacles` warns
+of obstacles the rover cannot see. See docs/scenarios.md (schema) and
+docs/architecture.md (scenario files).
 """
 
 from __future__ import annotations

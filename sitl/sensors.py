@@ -1,46 +1,10 @@
 """Sensor models behind the board boundary: GPS, IMU (gyro, accelerometer, compass), encoders.
 
-Theory of operation
--------------------
-Each model turns the truth state into the sample the board would report, with
-the errors of a :class:`SensorProfile`: ``ideal`` is the truth itself (GPS at
-10 Hz with no latency); ``consumer`` is a cheap rover's kit: GPS at 5 Hz with
-white noise of about 1 m plus a slow first-order Gauss–Markov drift and
-about 100 ms latency; a gyro with white noise and a constant-plus-random-walk
-bias; a compass with white noise and a hard-iron offset; encoders that count
-whole ticks (wheel slip comes from the physics); its sonars read with about 1 cm
-of white noise (the ring itself is ``sitl.sonar``). ``field`` is that kit with the
-errors real recordings show (docs/replay.md): more GPS noise and drift and
-latency, an accelerometer mounting offset, a gyro bias of about 0.5 °/s, and a
-compass with the declination of its location and hard and soft iron. All
-randomness comes from the seeded generator handed in; nothing here reads a clock.
-
-Body axes are forward-right-down. On sloping ground (the truth's pitch and roll,
-from :class:`~sitl.world.Terrain`) the accelerometer reads the specific force
-rotated into the tilted body, to first order in the slope: accel_x = a_fwd + g·sin θ,
-accel_y = v·ψ̇ − g·sin φ·cos θ, accel_z = −g·cos φ·cos θ; the gyro reads the body rates
-that the Euler rates make; the compass reads the earth's field rotated likewise (it
-is not tilt compensated: that is the autopilot's job). The field's horizontal part
-points ``D`` east of true north (the declination), so a perfect level compass's
-heading is ψ − D; the profile then distorts the body-frame field by a soft-iron
-matrix and adds a hard-iron vector, which makes the heading error depend on the
-heading, as a real compass's does. Declination comes from the profile, or from
-the World Magnetic Model at the frame's origin (``pygeomag``), which then also
-gives the field's strength. On level ground with no declination and no iron a
-sample is computed exactly as before any of this existed.
-
-GPS altitude follows the truth's down position (the terrain). A profile may make a
-receiver that reports no velocity (``velocity_valid`` False, zero velocity fields).
-
-Faults, switched at any time by a test or a scenario: a GPS outage
-(:meth:`SensorSuite.set_gps_enabled`), a GPS that walks off
-(:meth:`SensorSuite.set_gps_walk`): from the next fix on, the position it reports moves
-away from the truth at a set velocity, and the velocity it reports carries that
-velocity too, as a spoofed or multipath-locked receiver's does; and a frozen GPS
-(:meth:`SensorSuite.set_gps_frozen`), which keeps repeating its last solution (3D fix,
-same position and velocity) on schedule while the vehicle drives on. The walk and the
-freeze draw nothing more from the generator (a frozen receiver still computes and
-then drops its real solution), so switching one changes no other sensor's noise.
+:class:`SensorSuite` turns the truth state into the samples the board would report, with
+the errors of a :class:`SensorProfile` (``ideal``, ``consumer``, ``field``), tilted on
+sloping ground, and the GPS faults a test or scenario switches (outage, walk, freeze).
+Randomness comes from the seeded generator handed in. See docs/architecture.md (the
+simulated sensors) and docs/scenarios.md (sensor profiles).
 """
 
 from __future__ import annotations
