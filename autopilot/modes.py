@@ -3,7 +3,8 @@
 :class:`ModeNumber` holds ArduPilot Rover's numbers; each mode object has ``enter``
 (which may refuse), ``exit``, ``update(now, ctx) -> ModeCommand`` and its capabilities
 (``requires_position``, ``allows_arming``); :func:`steer_to_heading` steers the heading
-modes. See docs/architecture.md (the modes) and docs/mavlink.md (modes).
+modes. A refusal leaves the old mode in force; modes never read a clock. See
+docs/architecture.md (the modes) and docs/mavlink.md (modes).
 """
 
 from __future__ import annotations

@@ -3,8 +3,9 @@
 :class:`LookAheadTracker` (configured by :class:`TrackerConfig`) drives the point h
 ahead of the vehicle onto a reference that moves along a planned path of the centre,
 corners included (:func:`plan_corner`), and shapes the command for the frame; it
-returns a :class:`TrackerOutput` per :meth:`~LookAheadTracker.update`. See
-docs/architecture.md (the tracker) and docs/corners.md.
+returns a :class:`TrackerOutput` per :meth:`~LookAheadTracker.update`. It holds only the
+leg and its path and never reads a clock. See docs/architecture.md (the tracker) and
+docs/corners.md.
 """
 
 from __future__ import annotations

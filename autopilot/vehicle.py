@@ -3,9 +3,10 @@
 :class:`Vehicle` owns what a ground station sees (mode, armed, home, the mission, the
 fence, the failsafes) and runs one control cycle per :meth:`Vehicle.step`: samples to
 the estimator, failsafes, the active mode, the tracker, avoidance and the mixer.
-Commands refuse with :class:`ArmingRefusedError` or :class:`CommandRefusedError`;
-:func:`build_estimator` builds the estimator the parameters choose. See
-docs/architecture.md (the vehicle).
+A refused command (:class:`~autopilot.modes.ModeRefusedError`,
+:class:`ArmingRefusedError`, :class:`CommandRefusedError`) leaves the state unchanged;
+:func:`build_estimator` builds the estimator the parameters choose. Nothing here reads a
+clock. See docs/architecture.md (the vehicle).
 """
 
 from __future__ import annotations
