@@ -1,43 +1,13 @@
 """The web server's MAVLink side: one ground station on one link, in the server's loop.
 
-Theory of operation
--------------------
-:class:`GroundStation` is a MAVLink ground station like ``rover monitor`` or
-``rover mission``, never a way into the vehicle's internals, on the same link side as
-theirs (:class:`rover.client_shell.GcsLink`): one link URL, system ``system_id`` /
-component ``component_id`` (255/190 by default, QGroundControl's), every frame signed
-and unsigned or badly signed ones refused when given a signing key, and a GCS
-HEARTBEAT at 1 Hz on every channel. That link is ``gcs.link``, with its counters.
+:class:`GroundStation` is a MAVLink ground station like ``rover monitor`` on the same
+link side (:class:`rover.client_shell.GcsLink`), never a way into the vehicle's
+internals. It drives sans-IO machines (a :class:`~webstation.vehicle_view.VehicleView`,
+parameter, command, log and mission clients), asks for telemetry only while a page
+watches (:meth:`watch`), and offers async methods (:meth:`command`, :meth:`upload`,
+:meth:`param_set` …) that start a request and await its end.
 
-What it knows and does is in sans-IO machines it drives, all fed every frame:
-
-- :class:`~webstation.vehicle_view.VehicleView` (built on ``rover monitor``'s
-  :class:`~mavlink_bridge.clients.monitor.MonitorState`): the telemetry the page shows;
-- once a vehicle is heard, a :class:`~mavlink_bridge.clients.param_client.ParamClient` and a
-  :class:`~mavlink_bridge.clients.command_client.CommandClient` for it;
-- at most one mission transfer at a time, ``mavlink_bridge.clients.mission_client``'s
-  :class:`MissionUploader` or :class:`MissionDownloader` (a second one waits for its
-  turn, and is refused with :class:`BusyError` after ``TRANSFER_WAIT_S``).
-
-Telemetry is asked for only while someone watches (:meth:`watch`, the web server's
-open pages). Then, at once and every ``STREAM_PERIOD_S`` after, it stops the vehicle's
-stream groups on its link (REQUEST_DATA_STREAM ALL, stop: the defaults hold messages
-the page never shows) and asks for each message the page shows at the rate it needs
-(:data:`MESSAGE_RATES_HZ`, with SET_MESSAGE_INTERVAL: the position at 10 Hz, the
-status at 1-4 Hz), and for HOME_POSITION with REQUEST_MESSAGE (ArduPilot sends it only
-on a change); both vehicles apply whichever request came last. While nobody watches
-(from when the vehicle is first heard, and again ``IDLE_AFTER_S`` after the last
-watcher left) it stops every group, which stops those messages too, so that a
-station with no page open costs the vehicle and itself next to nothing: the heartbeat
-and what no group holds. The vehicle's rates are per link on this rover (per serial
-port on ArduPilot), so a ground station on another link keeps its own.
-
-The async methods (:meth:`command`, :meth:`upload`, :meth:`param_set` …) start a
-request in a machine and await its end; the loop (:meth:`_run`, one task) wakes at the
-earliest deadline of the machines and the heartbeat, or when data arrives while a
-request waits (or before the vehicle is found): telemetry alone does not wake it. It does
-little per wake-up and never blocks, so the vehicle's control loop (when this runs in
-its process) keeps its rate. Time is ``time.monotonic()``, read here only.
+See docs/web.md, "How it works".
 """
 
 from __future__ import annotations

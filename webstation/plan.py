@@ -1,25 +1,10 @@
 """The page's mission editor list to and from a :class:`~autopilot.mission.Mission`.
 
-Theory of operation
--------------------
-The editor shows what a rover user plans, one row per stop: a *waypoint* (position,
-hold time, acceptance radius, and optionally the speed to drive the leg to it), an
-*rtl* item, a *jump* (DO_JUMP to another row, with a repeat count), and any other
-item as *raw* (its command, frame, params and position kept as they came, so that a
-mission downloaded and uploaded again is unchanged).
+:func:`mission_from_editor` turns the editor's rows (waypoints with an optional speed,
+rtl, jump, raw items) into a mission with home at item 0; :func:`editor_from_mission`
+does the reverse and returns home apart. Pure: no I/O.
 
-ArduPilot has no per-waypoint speed: a speed is a DO_CHANGE_SPEED item (param1 1
-ground speed, param2 m/s, param3 -1 throttle unchanged) in front of the waypoint, in
-force from there on. So a waypoint with a speed becomes two mission items, and on the
-way back a DO_CHANGE_SPEED directly in front of a waypoint is folded into it. DO_JUMP
-names a mission item index; its target is translated between the row numbers the page
-shows (1 = the first row) and item indices (0 = home), both ways.
-
-Item 0 is home: :func:`mission_from_editor` puts the vehicle's home there (a vehicle
-fills its home slot itself, but the file formats and :class:`Mission` need one), and
-:func:`editor_from_mission` returns it apart. Everything goes through
-:meth:`Mission.from_items`, so a row the vehicle would refuse is refused here first with
-the row named. The module is pure: no I/O.
+See docs/web.md, "How it works" (``plan.py``).
 """
 
 from __future__ import annotations

@@ -1,52 +1,15 @@
 """The web ground station's HTTP side: an aiohttp app over one :class:`GroundStation`.
 
-Theory of operation
--------------------
-:class:`WebStation` serves the page (``static/``, plain files shipped with the package),
-a WebSocket that pushes the vehicle's state to every open page at each new position
-(at most every ``MIN_PUSH_S``) and at least ten times a second (a timer
-``STATE_PERIOD_S`` after each push, moved on by the next, so it wakes nothing while
-positions come; nothing, and no wake-up, while no page is open; each page's socket
-makes the ground station :meth:`watch <webstation.gcs.GroundStation.watch>`, so that
-telemetry is asked for), and a small JSON API for the actions (commands, mission
-transfers and files, parameters). It runs in the event loop of whoever starts it,
-beside the MAVLink links: ``station = await serve(url)`` (or :meth:`WebStation.start`
-with a ground station of one's own), ``await station.close()`` at the end.
-
-Everything the page does goes through the :class:`~webstation.gcs.GroundStation` as
-MAVLink, as any ground station's would; the server has no other way into the vehicle.
-
-Security (what a hostile browser, page or network peer can do):
-
-- Listening on a loopback address, no login; on any other, a *token* (printed at
-  start, or given) is required for every request and every socket: as a cookie
-  (``HttpOnly``, ``SameSite=Strict``) that ``/?token=...`` sets before redirecting to
-  ``/`` (so the token leaves the address bar), or as ``Authorization: Bearer``. It is
-  compared in constant time.
-- Every request that acts (any method but GET and HEAD) and every WebSocket must carry
-  an ``Origin`` equal to the server's own (``http://`` + the Host it was asked by), so
-  another site open in the same browser cannot drive the vehicle (CSRF, cross-site
-  WebSocket hijacking). On loopback the Host itself must name the loopback address
-  (``127.0.0.1``, ``localhost``, ``[::1]`` with the port), so a DNS-rebinding site
-  cannot make itself same-origin.
-- Bounds: request bodies ``MAX_BODY_BYTES`` (a mission file), WebSocket messages from the
-  page ``MAX_WS_MESSAGE_BYTES`` (it sends none that matter), at most ``MAX_SOCKETS``
-  sockets (beyond: 503), and each socket has one slot for the latest state: a page that
-  reads slowly skips states rather than queueing them, and one that stops reading for
-  ``SEND_TIMEOUT_S`` is closed. A push encodes the state once (with ``orjson``), into
-  one message that every page sent every log line already gets as it is. So
-  no page can make the loop, and the vehicle's control loop sharing it, wait.
-- Responses carry a Content-Security-Policy (scripts and sockets from this server only;
-  images also from the tile server) and ``X-Frame-Options: DENY``.
-
-The page's files (``static/``) are read, hashed and gzipped once, at construction, and
-served from memory (:func:`load_assets`, :func:`asset_response`): the page names each
-with its hash (``?v=``, :func:`versioned_page`, which also inlines the config), so those
-are kept for good (``IMMUTABLE``); the page, and a file asked for without its current
-hash, are revalidated by ETag (``REVALIDATE``). The API's answers are ``no-store``.
-
-The pure pieces (:func:`is_loopback`, :func:`origin_allowed`, :func:`host_allowed`,
+:class:`WebStation` serves the page (``static/``, from memory, cached by hash), a
+WebSocket that pushes the vehicle's state to every open page, and a small JSON API for
+the actions, all in the event loop of whoever starts it: ``station = await
+serve(url)`` (or :meth:`WebStation.start` with a ground station of one's own), ``await
+station.close()`` at the end. Off loopback a token is required; every acting request
+and socket must come from the server's own origin. The pure checks
+(:func:`is_loopback`, :func:`origin_allowed`, :func:`host_allowed`,
 :func:`token_matches`, :func:`state_message`) are what the unit tests check.
+
+See docs/web.md, "How it works" and "Security".
 """
 
 from __future__ import annotations

@@ -1,23 +1,11 @@
 """What the web page shows of one vehicle: its telemetry folded into a JSON-ready dict.
 
-Theory of operation
--------------------
-:class:`VehicleView` watches one vehicle exactly as ``rover monitor`` does: it holds a
-:class:`~mavlink_bridge.clients.monitor.MonitorState`, which chooses the vehicle, drops values
-no vehicle can mean, words the GPS, estimator, battery and link lines, and keeps the
-latest heartbeat, position, speed, GPS fix, estimator report, mission progress and
-cross-track error, and the STATUSTEXT log with its lines numbered (so that each page is
-sent only the lines it has not had). Beside it the view keeps only what the monitor
-does not: when the position came (its age), the heading from ATTITUDE when the vehicle
-sends it, home, the ground speed from the position's velocity (VFR_HUD's when no position came),
-the last waypoint reached, the sonar ring with when each sonar was
-heard (one DISTANCE_SENSOR per orientation 0…7, 45° apart clockwise from forward, as
-ArduPilot and QGroundControl read them), and the latest SYSTEM_TIME (for measuring the
-page's lag).
+:class:`VehicleView` watches one vehicle as ``rover monitor`` does (through a
+:class:`~mavlink_bridge.clients.monitor.MonitorState`) and keeps beside it what the page
+adds; :meth:`VehicleView.snapshot` is the dict the WebSocket sends. No clock, no I/O:
+time is ``now``, monotonic seconds.
 
-:meth:`VehicleView.snapshot` is the dict the WebSocket sends ten times a second;
-everything in it is a JSON number, string, bool or None (never NaN). The module reads no
-clock and does no I/O: time is ``now``, monotonic seconds.
+See docs/web.md, "How it works" (``vehicle_view.py``).
 """
 
 from __future__ import annotations
