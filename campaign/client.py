@@ -1,45 +1,12 @@
 """The campaign's client: a Dask cluster, a bounded window of runs in flight, progress.
 
-Theory of operation
--------------------
-The cluster is Dask distributed's own: a ``LocalCluster`` of worker processes (one
-thread each) on loopback by default, or any scheduler by address (``--scheduler``:
-``dask scheduler``/``dask worker``, dask-jobqueue on SLURM or PBS, a Kubernetes
-deployment), whose workers have the project installed. Nothing here schedules,
-queues or pools: :func:`run_campaign` submits :func:`campaign.run.run_batch` per
-batch of runs with ``Client.submit`` and collects with ``distributed.as_completed``.
+:func:`run_campaign` submits :func:`campaign.run.run_batch` per batch of runs to a
+Dask ``LocalCluster`` (built with :data:`LOCAL_CONFIG`) or any scheduler by address,
+sizes the batches from the runs' duration, keeps at most a window of batches in
+flight, sends every result to the store as it arrives, and turns a lost task into
+``failed`` rows.
 
-A task is a batch of consecutive runs, sized from the runs' expected duration: the
-first tasks are one run each; then a batch holds about ``BATCH_S`` seconds of runs
-(the mean ``run_wall_s`` of the rows so far; at most ``MAX_BATCH`` runs), and fewer
-towards the end of the campaign (at most the runs left over ``TAIL_TASKS`` tasks per
-thread), so that no worker is left with a long batch while the others are idle.
-Dask's cost is per task (the client's submission and result, the scheduler's
-transitions, the worker's messages): a campaign of 10,000 tiny runs is a few hundred
-tasks, not 10,000. A batch's key is a hash of its run ids. Batching changes no row:
-each run is the same call with its own wall limit, and the table is ordered by index.
-
-Client memory stays bounded for any campaign size: the runs come from a generator,
-at most ``window`` batches are in flight (twice the cluster's threads, at least 8;
-re-read as the cluster grows or shrinks), every result goes to the store as soon as
-it arrives and the store writes it out in parts. What grows with the campaign is the
-set of recorded run ids used to skip them on a resume (about 100 bytes a run).
-
-A future that errs (``KilledWorker``: a run took its worker down, over its memory
-limit or stuck past its deadline in C code, ``allowed-failures`` times) is sent
-again one run a task if it was a batch, so that only the run at fault is lost; a
-single run's error becomes a ``failed`` row here, with the run's columns kept for
-it, and the campaign goes on.
-
-The LocalCluster is built with :data:`LOCAL_CONFIG`, which turns off or slows down
-what a campaign does not need (docs/campaigns.md lists the same settings for the
-workers of a ``--scheduler``): the workers' statistical profiler, the active memory
-manager (no result stays on the cluster), glibc's memory trimming in the workers,
-and the event-loop ticks, system monitors and memory monitors of every process,
-which woke each worker's event loop 60 times a second and took the GIL from the run
-in between. Work stealing stays: a task
-queued on a worker behind a run stuck in C code is taken by an idle worker, instead
-of dying with the stuck one's worker and being counted against ``allowed-failures``.
+See docs/campaigns.md, "Clusters" (batches of runs, Dask settings) and "Failures".
 """
 
 from __future__ import annotations

@@ -1,20 +1,9 @@
 """``rover campaign compare A B``: two campaigns' key metrics side by side, with verdicts.
 
-Theory of operation
--------------------
-Each side is a results directory (or its ``runs.parquet``). The key metrics are the
-summary's (:data:`campaign.summary.KEY_METRICS`) and the share of runs that failed
-or timed out. Completion counts every run (a failed or timed-out run did not
-complete its mission); the other metrics count the ``ok`` runs.
+Paired when the runs match one to one, unpaired (Welch, Newcombe) otherwise; the
+verdict is ``better``, ``worse`` or ``no evidence`` from the 95 % interval of B - A.
 
-When B's runs match A's one to one on scenario, replicate, seed and the values of
-the sweep keys both campaigns share (two campaigns with the same seed and runs
-differing by a set value, a release, a file), the comparison is *paired*: each
-metric's interval is that of the mean per-pair difference, far narrower than
-comparing two means when the worlds and the noise vary more than the change does.
-Otherwise the means are compared unpaired (Welch; Newcombe for rates). The verdict
-per metric is ``better`` or ``worse`` when the 95 % interval of B - A excludes zero,
-in the metric's good direction, else ``no evidence``.
+See docs/campaigns.md, "Comparing two campaigns".
 """
 
 from __future__ import annotations

@@ -1,38 +1,11 @@
 """One campaign run inside a Dask worker: the lockstep ``rover sim`` code, in-process.
 
-Theory of operation
--------------------
-:func:`run_task` takes a task (what :func:`campaign.client.task_of` makes of a
-:class:`~campaign.spec.Run`: the scenario's TOML data with the run's overrides, the
-mission file's text, the hook, the wall limit) and returns the run's row: the
-specification's columns, every ``metrics.json`` key, ``status``, ``error``,
-``run_wall_s`` and ``worker``. It never raises for what a run does: an exception is
-a ``failed`` row with its one-line error, a run past its wall limit a ``timeout``
-row. A campaign with a ``runner`` (``"module:function"``, imported once per worker)
-has that function make each run's metrics instead of the lockstep run: it is called
-with the run's scenario (the hook applied) and its full specification (whose
-``runner.*`` values are the runner's own) and returns a dict of metrics. The
-scenario is parsed from the data the task carries (the mission is written
-to a temporary directory), so a worker needs the project installed but none of the
-client's files.
+:func:`run_task` turns one run's task into its row (or calls the campaign's
+``runner``), never raising for what a run does: a failed run is a ``failed`` row, one
+past its wall limit (a watchdog thread, :class:`RunTimeout`) a ``timeout`` row.
+:func:`run_batch` runs a batch of tasks in order.
 
-The wall limit is a watchdog thread per run. At the deadline it raises
-:class:`RunTimeout` in the run's thread (``PyThreadState_SetAsyncExc``), which
-interrupts any Python code at its next bytecode: the lockstep loop, the estimator,
-a hook that spins. A thread stuck in C code for longer than a grace period after
-that cannot be interrupted: the watchdog then ends the worker process, as Dask's
-nanny does to a worker over its memory limit. Dask restarts the worker and runs the
-task again elsewhere; a task that kills ``distributed.scheduler.allowed-failures``
-workers is given up (``KilledWorker``), which the client records as ``failed``.
-
-:func:`run_batch` runs a batch of such tasks one after the other and returns their
-rows in order: the client sends several short runs as one Dask task, so that the
-scheduler, the client and the workers' event loops handle one task per batch, not
-per run. Each run keeps its own wall limit; a batch never raises for what a run does
-either, and a batch whose worker died is sent again by the client one run a task.
-
-The heavy imports are at the top, so that a worker loads them when it unpickles its
-first task, before any run's clock starts.
+See docs/campaigns.md, "In the worker" and "Failures".
 """
 
 from __future__ import annotations

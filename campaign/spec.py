@@ -1,34 +1,11 @@
 """Campaign files: parsing, checking, and the deterministic expansion into runs.
 
-Theory of operation
--------------------
-A campaign file (TOML, ``docs/campaigns.md``) names base scenarios, values set on
-every run (``[set]``) and a sweep (``[sweep]``). A sweep key is a vehicle parameter
-(an upper-case name of the parameter tables, ``WP_SPEED``) or a scenario field
-(``"section.key"``: ``vehicle.frame``, ``sensors.profile``, ``run.speed_mps``,
-``world.generate.count``, ``sonar.count`` ...). Its value is a list, a grid
-(``{min, max, count}``) or a seeded draw per run (``{random = [low, high]}``,
-``{choice = [...]}``). Lists and grids span the *points* (their Cartesian product,
-for each base scenario); each point runs ``runs`` times; draws are made per run.
+A campaign file names base scenarios, ``[set]`` values and a ``[sweep]``; everything
+is checked before anything runs (one :class:`CampaignError`), and the expansion is a
+generator of :class:`Run`, each with its full specification, ``run_id`` and seed, the
+same on any machine.
 
-Everything is checked before anything runs: an unknown key or parameter, a value
-out of the parameter's or the field's range, a bad grid, a missing scenario file,
-and every point's scenario is parsed by :func:`sitl.scenario.parse_scenario` itself
-(with the draws at both ends of their ranges), so that a combination the scenario
-loader refuses is refused here, naming the campaign file, as one
-:class:`CampaignError`.
-
-A run's full specification (:attr:`Run.spec`) is a small JSON-able dict: the base
-scenario as written and the hash of its content (scenario data and mission text),
-the values set, swept and drawn, its replicate index, its simulation seed, its wall
-limit and the hook (name and source hash). Its ``run_id`` is the SHA-256 of the
-canonical JSON of that dict, so the same campaign gives the same ids, seeds and
-table on any machine. Seeds come from :class:`numpy.random.SeedSequence` with the
-campaign seed as entropy and spawn keys that hold the replicate index only: run
-``i`` of every point shares its seed (a paired design: the points differ by what is
-swept, not by the noise), and adding scenarios, points or runs never changes
-another run's seed, draws or id. The expansion is a generator: nothing here holds
-a list of all runs.
+See docs/campaigns.md, "The campaign file" and "Runs, seeds and run ids".
 """
 
 from __future__ import annotations

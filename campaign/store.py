@@ -1,25 +1,10 @@
 """A campaign's results directory: parquet parts written atomically, resume, assembly.
 
-Theory of operation
--------------------
-``DIR/campaign.json`` (the manifest) names the campaign and the hash of its content;
-``DIR/campaign.toml`` is a copy of the file. Rows arrive one at a time and are
-buffered; every ``flush_every`` rows (or ``flush_s`` seconds) the buffer becomes one
-part file, ``DIR/parts/part-NNNNNN-TOKEN.parquet``, written under a temporary name,
-fsynced and renamed into place (``os.replace``), then the directory fsynced. So at
-any instant, a crash, ``kill -9`` or power loss included, every part is whole and
-every recorded row is in exactly one part; a row lost with the buffer is a run not
-recorded, which a resume runs again. Nothing else records progress: the set of
-run ids in the parts *is* what is done.
+Rows are buffered and written as whole part files (``DIR/parts/``); the run ids in the
+parts are what is done, which a resume skips. One process at a time works in a
+directory (``DIR/.lock``); ``DIR/runs.parquet`` is assembled from the parts at the end.
 
-One process at a time works in a directory (``DIR/.lock``, an ``flock`` released by
-the kernel when the process dies). A directory holding another campaign's manifest is
-refused unless forced; forced, the parts are rewritten to keep only the rows whose
-run id the new campaign also has (with their new index), each atomically.
-
-``DIR/runs.parquet`` is assembled from the parts, ordered by the run's index, a slice
-of indices at a time (memory bounded by the slice, whatever the campaign's size),
-into a temporary file renamed into place: the same campaign gives the same file.
+See docs/campaigns.md, "How rows are written" and "Resume".
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
 """A campaign's summary: ``DIR/summary.html`` (self-contained) and ``DIR/summary.png``.
 
-Theory of operation
--------------------
-Read from ``runs.parquet`` after the campaign (never during it): the completion
-rate, collisions, cross-track, estimator error, extra path and mission time, overall
-and per value of each swept or drawn key (a mean with its 95 % interval per value of
-a list, grid or choice; a scatter against a drawn number), and the worst runs.
-Extra path and mission time count the runs that completed their mission only. Only
-the columns the figures need are read, and each worst run's specification alone.
+Read from ``runs.parquet`` after the campaign: the key metrics (:data:`KEY_METRICS`)
+overall and per value of each swept or drawn key, and the worst runs, each with a
+scenario file of its own in ``DIR/repro/`` and the ``rover sim`` command that
+reproduces it.
 
-Each worst run gets a scenario file of its own, ``DIR/repro/RUN_ID.toml`` (the base
-scenario's data with the run's values and seed, and a copy of its mission file
-beside it), and the ``rover sim`` command that runs it alone and reproduces its
-metrics. A hook, if the campaign has one, is not applied by ``rover sim``, nor is a
-runner called: the line says so.
+See docs/campaigns.md, "Summary".
 """
 
 from __future__ import annotations

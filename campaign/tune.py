@@ -1,39 +1,12 @@
 """``rover tune``: Optuna searches a campaign's swept parameters for the best objective.
 
-Theory of operation
--------------------
-A tune file is a campaign file (:mod:`campaign.spec`) with a ``[tune]`` table. Its
-``[sweep]`` is the search space: a list or ``{choice = [...]}`` is a categorical choice,
-a grid ``{min, max, count}`` an ordered choice of its values, ``{random = [low, high]}``
-a continuous (or integer) range. Every *trial* is the campaign's ``runs`` replicates of
-each base scenario with the trial's values set (``[set]`` plus them, no sweep), so its
-runs are exactly the runs, ids and seeds of a campaign with those values in ``[set]``:
-the replicates share their seeds across trials (a paired design again), and two trials
-that choose the same values share their runs.
+A tune file is a campaign file (:mod:`campaign.spec`) with a ``[tune]`` table; its
+``[sweep]`` is the search space. Optuna's ask-and-tell interface, in the client, asks
+batches of trials whose runs go to the cluster through
+:func:`campaign.client.run_campaign`; the results are ``DIR/trials.csv`` and the best
+trial's parameters in ``DIR/tuned.parm``.
 
-Optuna's ask-and-tell interface drives the search (Optuna documents it for batch
-optimization with a distributed evaluator): the client asks ``batch`` trials, fans out
-all of their runs on the Dask cluster through :func:`campaign.client.run_campaign`
-(the same window, store and failure handling as ``rover campaign``), reduces each
-trial's rows to its objective and constraints, and tells them in trial order. Optuna
-runs in the client only; the workers need nothing more than for a campaign. The
-sampler is seeded with ``[campaign] seed`` and sees the batches in the same order on
-any cluster, so the same tune file gives the same trials and the same best values.
-
-The objective is the mean of one metric over a trial's runs (``minimize`` or
-``maximize``); ``[tune.require]`` bounds the means of others (``completed = { min =
-0.99 }``: at least 99 % completion; ``collisions = { max = 0 }``: none). A trial with a
-failed or timed-out run, or outside a bound, is infeasible: its constraint values
-(positive where violated) go to the sampler (``Trial.set_constraint``) and it cannot
-be best. The best trial is the feasible one with the best objective (the lowest trial
-number on a tie).
-
-Resume is the campaign's: the runs are rows of ``DIR/parts``; a tune started again
-replays the same trials, runs only the runs not recorded, and reads the others' rows
-back. ``DIR/trials.csv`` lists the trials, ``DIR/tuned.parm`` the best trial's vehicle
-parameters in ArduPilot's ``NAME VALUE`` format (MAVProxy's ``param load``, Mission
-Planner, ArduPilot SITL's ``--defaults``); scenario fields in the search space are
-printed and written there as comments (they are no parameters).
+See docs/campaigns.md, "Tuning: rover tune".
 """
 
 from __future__ import annotations
