@@ -1,32 +1,12 @@
 """The small asyncio shell of the ground-station commands (``rover mission``, ``rover monitor``).
 
-Theory of operation
--------------------
-:class:`GcsLink` is what every ground station of the project shares, these commands'
-and the web station's (:mod:`webstation.gcs`): it opens one link URL with
-:class:`~mavlink_bridge.links.links.LinkHub`, speaks as a ground station (system 255,
-component 190 like QGroundControl, unless told otherwise) through one
-:class:`~mavlink_bridge.wire.codec.Codec` per channel (signing every frame and refusing
-those not signed well when given a signing key), and sends a GCS HEARTBEAT (type 6,
-autopilot 8) on every channel at 1 Hz and at once to a new one, so that a vehicle
-listening with udpin learns where we are and counts us as its operator.
+:class:`GcsLink` is the link side every ground station of the project shares (these
+commands' and :mod:`webstation.gcs`'s): one link URL, one codec per channel, signing
+when given a key, a GCS HEARTBEAT at 1 Hz. :class:`ClientShell` is a :class:`GcsLink`
+and a loop that drives one sans-IO machine at a time; it is the only part of those
+commands that touches sockets or the clock.
 
-:class:`ClientShell` is the only part of those commands that touches sockets or the
-clock: a :class:`GcsLink` (``shell.link``, with its counters: ``frames_in``,
-``frames_out``, ``send_failures``, ``refused_unsigned``) and a loop that drives one
-machine. The web station's :class:`~webstation.gcs.GroundStation` has its own
-(``gcs.link``).
-
-It drives one sans-IO *machine* at a time, anything with the
-:class:`~mavlink_bridge.services.service.Service` shape (the mission transfers, the monitor's
-view, :class:`VehicleWaiter`): bytes from a channel go through that channel's
-:class:`~mavlink_bridge.wire.codec.Codec` (one per channel: a parse buffer and a sequence
-number belong to a link), each frame to ``machine.receive``; after every wake-up the
-machine's ``on_timer`` runs if its deadline has come and what ``messages_to_send``
-returns is encoded and sent, on the channel it names or on every channel. The loop
-sleeps until the earliest of the machine's deadline, the next heartbeat and the run's
-own time limit, or until data arrives. Time is ``time.monotonic()``, read here only.
-Frames that arrive while no machine runs are dropped.
+See docs/architecture.md, "The ground stations' shell".
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
 """``rover run``: the autopilot on the real board, served to ground stations.
 
-The board is at the other end of ``--io`` (``serial:/dev/ttyACM0:115200`` for an
-Arduino Mega on USB; any link URL, so a ``rover board`` started by hand works too; by
-default the vehicle file's ``[board] link``) and speaks the board protocol of
-``firmware/PROTOCOL.md``. The vehicle (frame, size, limits, sonar ring, the parameters'
-defaults) is a vehicle file (``--vehicle``, default the bundled ``default``; a scenario
-file is one, its world not read: ``docs/vehicles.md``), read without the simulator. It
-starts once the board has said which frame it drives (its heartbeat; a frame other
-than the vehicle's is an error) and sent a usable GPS fix: the local frame's origin,
-and home, is that fix, as ArduPilot's EKF origin is, unless ``--home`` gives it. The
-ground stations' links, the state directory, the logs and MAVLink signing
-(``--signing-key``) are those of ``rover sitl``; the board link is never signed. The
-board log (``logs/board-NNNN.tlog``, ``--no-board-log`` turns it off) holds every frame
-that came from the board once the vehicle started, stamped with its arrival; what came
-while waiting for the first fix is not in it.
+The board is at the other end of ``--io`` and speaks the board protocol
+(``firmware/PROTOCOL.md``); the vehicle is a vehicle file (``--vehicle``), read without
+the simulator. It starts once the board has named its frame and sent a usable GPS fix;
+links, state directory, logs and signing are those of ``rover sitl``.
+
+See docs/vehicles.md, "What the vehicle starts with".
 """
 
 from __future__ import annotations

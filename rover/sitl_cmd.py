@@ -1,21 +1,13 @@
 """``rover sitl``: the simulated rover in real time, served to ground stations over MAVLink.
 
-By default it sends to UDP 127.0.0.1:14550 (QGroundControl, MAVProxy and MAVSDK listen
-there and connect by themselves) and serves TCP on port 5760 (ArduPilot SITL's port);
-``--gcs URL`` adds links, ``--no-default-links`` leaves only those. Parameters, plans
-and the logs of every run live in the state directory: ``logs/run-NNNN.tlog``, every
-frame to and from the ground stations (``--no-tlog`` turns it off), and
-``logs/board-NNNN.tlog``, the board's stream (``--no-board-log``), the two switched
-separately as ArduPilot's telemetry log and its onboard log are. Ctrl-C stops it
-cleanly.
+By default it sends to UDP 127.0.0.1:14550 and serves TCP on port 5760 (``--gcs URL``
+adds links), keeps parameters, plans and logs in the state directory, runs the
+simulated board in-process (or as a ``rover board`` child with ``--board-link``, or
+the compiled firmware under simavr with ``--firmware``), and serves the web station.
+Ctrl-C stops it cleanly.
 
-The simulated board runs in this process unless ``--board-link pty|pipe|udp`` runs it
-as a ``rover board`` child speaking the board protocol (``firmware/PROTOCOL.md``), or
-``--firmware ELF`` makes the compiled firmware under simavr the board.
-
-``--signing-key KEY`` turns MAVLink 2 signing on (64 hex digits, or a passphrase used
-as MAVProxy's ``signing setup``/``signing key`` use it); without it the key stored in
-the state directory by a ground station's SETUP_SIGNING, if any, is used.
+See docs/mavlink.md ("Connecting", "Signing and the allowlist", "State and logs") and
+the README's "Commands".
 """
 
 from __future__ import annotations

@@ -1,19 +1,11 @@
 """``rover web URL``: a web ground station for the vehicle at URL, served to browsers.
 
-The server (:mod:`webstation`) is a MAVLink ground station like ``rover monitor``: it
-talks to the vehicle over the link URL only, as system ``--source-system``. This module
-checks the arguments, starts it, prints the page's address (with the token when the
-address is not loopback) and ``ready``, and runs until Ctrl-C or ``--duration``.
-aiohttp and the links are imported only when the command runs, so ``rover --help``
-stays light.
+:func:`run` checks the arguments, starts :mod:`webstation` on the link URL, prints the
+page's address and ``ready``, and runs until Ctrl-C or ``--duration``.
+:func:`add_web_arguments` and :func:`start_embedded` give ``rover sitl`` and ``rover
+run`` the same station, on a UDP link of their own.
 
-``rover sitl`` and ``rover run`` serve the same station by default
-(:func:`add_web_arguments`, :func:`start_embedded`): in their event loop, as a ground
-station on a link of its own (UDP on a free loopback port, one peer), so it reaches
-the vehicle as any other station does. ``--web ADDR:PORT`` moves it and
-``--no-web`` leaves it out. A default address that is taken costs a line and the
-vehicle runs on without its page; an address asked for with ``--web`` that is taken
-is an error, as a MAVLink link's is.
+See docs/web.md.
 """
 
 from __future__ import annotations
