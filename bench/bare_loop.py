@@ -1,28 +1,11 @@
 """The bare reference loop: a scenario's board and physics with a filterpy EKF and a
 look-ahead controller, nothing else; what ``rover sim``'s loop is held against.
 
-Run: ``python -m bench.bare_loop [SCENARIO]`` (default ``route_1km_sonar``).
+Run: ``python -m bench.bare_loop [SCENARIO]`` (default ``route_1km_sonar``). Prints
+its cycles, wall time, µs per cycle, real-time factor, waypoints reached and
+collisions.
 
-What one cycle (``1 / control_rate_hz`` simulated seconds) does, and all it does:
-
-- the board of :func:`sitl.runner.build_board` (the physics, sensor profile and sonar
-  ring models of ``rover sim`` on the same scenario and seed) reports its samples and
-  its battery measurement; the sonar, wheel and battery readings are taken and dropped;
-- per IMU sample, one :func:`filterpy.kalman.predict` of a unicycle state
-  x = (north m, east m, yaw rad, speed m/s), driven by the gyro's z rate and the
-  accelerometer's x axis, with its Jacobian F;
-- per GPS fix (3D; 5 Hz on the consumer profile), its position converted to NED by the
-  scenario's ``LocalFrame``, one :func:`filterpy.kalman.update` of position (and
-  velocity when the receiver gives one), linearised about x;
-- a look-ahead (pure pursuit) controller on the filter's estimate along the legs of
-  the mission's waypoints at ``WP_SPEED``, switching at ``WP_RADIUS``; the frame's
-  ``mix`` turns its speed and yaw rate into the setpoint the board applies; then the
-  physics advance.
-
-Nothing else runs: no modes, arming, failsafes, avoidance, fence, scenario faults, log
-or trace. The estimate starts at home, its yaw at the first compass sample's heading
-(uncorrected for declination and iron); the run ends when the last waypoint is reached
-or at the scenario's time limit.
+See docs/benches.md, "python -m bench.bare_loop".
 """
 
 from __future__ import annotations

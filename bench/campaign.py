@@ -1,35 +1,11 @@
 """Campaigns on Dask: throughput against a plain loop, memory at 10,000 runs, kill -9.
 
-Run: ``python -m bench.campaign [--quick] [--seed N]``. Prints, in one run:
+Run: ``python -m bench.campaign [--quick] [--seed N]``. Prints, in one run, the
+campaign's speed-up and overhead against the same runs in a plain loop, the client's
+and scheduler's peak memory at 1,000 and 10,000 runs, and the duplicated and lost rows
+after kill -9 and resume, with the machine's load.
 
-- **throughput**: a 200-run campaign of a short scenario (``square_ideal`` cut at
-  15 simulated seconds, two swept speeds, a drawn cruise speed) on a LocalCluster of
-  2 workers against the same runs called one after the other in this process
-  (:func:`campaign.run.run_task`, the function a worker calls for each run of a
-  batch); beside it, how many Dask tasks the campaign's batches made. Both sides are warm
-  (one run first in this process and in each worker). Target ≥ 1.8× on a 2-core
-  machine. The campaign's overhead is the worker time not spent in runs
-  (``2 × wall - Σ run_wall_s``: scheduling, results, parts, progress, the last run's
-  tail) against the runs' own time (``Σ run_wall_s``); target ≤ 3 %. Beside them,
-  the cores each side got (CPU over wall seconds) and the CPU seconds of the loop,
-  of the workers and of this process (the client and the LocalCluster's scheduler):
-  on a machine others load, a session's processes share one share of the cores
-  (``sched_autogroup``), so the speed-up is bounded by what the session gets.
-- **memory**: a 10,000-run campaign of a tiny scenario (half a simulated second) by
-  ``rover campaign --scheduler`` in a child process, on a ``dask scheduler`` and two
-  ``dask worker`` processes of its own: the client's peak RSS (``wait4``) and the
-  scheduler's (``VmHWM``), each < 500 MB, and rows written = runs. A 1,000-run campaign
-  first, on the same cluster, shows how the peaks grow with the size.
-- **kill -9**: a campaign run by a client killed with SIGKILL at 5 random moments
-  (seeded: 5 distinct numbers of results parts written, drawn over the whole
-  campaign, each plus a random fraction of a second), resumed each time, then
-  resumed to the end: duplicated and lost rows
-  (0 each) and whether the final table equals an uninterrupted run's (every column
-  but wall times and workers).
-
-``--quick``: 40 runs, 1,000 runs (no size comparison), a 60-run kill campaign. The
-machine's load (``os.getloadavg``) is printed beside the figures: on a shared machine,
-read the ratios, not the absolute times. Nothing here gates on time.
+See docs/benches.md, "python -m bench.campaign".
 """
 
 from __future__ import annotations

@@ -1,22 +1,10 @@
 """Estimation figures: the EKF against raw GPS and the complementary filter, side by side.
 
-Run: ``python -m bench.estimation``. Every bundled consumer-profile scenario
-is driven twice per estimator: with the ``consumer`` profile and with its
-white-noise variant ``consumer_white`` (no GPS drift); the scenarios on the
-real-grade ``field`` sensors once each. Printed, per run:
+Run: ``python -m bench.estimation``. Prints, per bundled scenario and sensor profile,
+the position and heading RMSE of each estimator beside raw GPS, the straight-leg
+cross-track error, 10 s GPS outages, and the estimators' cost per control cycle.
 
-- position RMSE of the pose the vehicle steered on, of raw GPS, and their
-  ratio (targets: ≤ 0.5 on the white-noise variant; ≤ 1 with the drift, a
-  slow GPS bias being unobservable without another absolute reference);
-- heading RMSE (target ≤ 2°);
-- the straight-leg cross-track RMS of the true position and the estimate's
-  lateral error on the same samples, and their ratio (target ≤ 1.2: the
-  tracker should add almost nothing to the estimate's error).
-
-Then a 10 s GPS outage at 2 m/s on a straight leg and across a corner, with
-the position error as it starts (what the GPS drift left) and when GPS comes
-back (target ≤ 1.5 m), and the estimators' cost per control cycle (target for
-the EKF < 60 µs).
+See docs/benches.md, "python -m bench.estimation".
 """
 
 from __future__ import annotations

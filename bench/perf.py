@@ -1,40 +1,12 @@
 """Issue 15's performance figures in one table, each beside its target and ArduPilot's.
 
 Run: ``python -m bench.perf [--quick] [--skip-ardupilot]``; 7 to 8 minutes on a
-2-core machine that others load too (``--quick``: about 4; ``--skip-ardupilot``
-saves about 1½).
+2-core machine (``--quick``: about 4). Prints the start-up of the commands, the loop
+against the bare reference loop, the whole ``rover sim`` command, ``rover sitl``'s
+speed-up and CPU, and the corners, with ArduPilot's SITL beside them where present.
 It always exits 0: benchmarks never gate on absolute time.
 
-What runs, in order:
-
-- the commands that run no vehicle (``bench.startup``): the worst median wall time and
-  the highest peak RSS of any of them;
-- the loop: ``LockstepRun(route_1km_sonar).run()`` in this process, interleaved with the
-  bare reference loop (``bench.bare_loop``) on the same scenario, the minimum of 4
-  repeats each (``--quick``: 2); their µs per cycle, real-time factors, and the ratio
-  of the first to the second;
-- the whole command: ``rover sim route_1km_sonar --no-plot`` as a child, its wall time
-  less the loop's (``wall_s`` of its ``metrics.json``: the least of the runs) and its
-  peak RSS (the highest), with compiled bytecode cached as a user's copy has it (in a
-  directory of the bench's, filled by one run before them that is not counted; an
-  environment with ``PYTHONDONTWRITEBYTECODE`` set would otherwise compile every
-  module at every start);
-- ``rover sitl`` (``bench.storm.run_speedup`` on ``route_1km``, disarmed, one ground
-  station on its default streams): the speed-up held at 100 and at 300 (against 80 % of
-  headless ``rover sim route_1km``), its CPU at 1× with its wake-ups per second and CPU
-  per wake-up, and right after it what that share is made of: the same at 1× with no
-  ground station (the loop without telemetry) and an asyncio process that only wakes at
-  50 Hz (the wake-ups themselves);
-- the corners (``bench.corners.run_corners``: route × frame × ideal and consumer
-  sensors; ``--quick``: ideal only).
-
-Where ArduPilot's SITL is present (:func:`bench.conformance.peers.ardupilot_binary`),
-in the same run, each just before ours, on SITL instances 70–79: its speed-up held
-when asked 100 and when asked 1000 (its top) while it drives route_1km in AUTO, from
-SYSTEM_TIME's ``time_boot_ms`` over wall time; its CPU and wake-ups at 1× (``/proc``)
-with one ground station draining its default streams over TCP; its corners on route_1km
-(``bench.corners.run_ardupilot``). Without it, its column reads "—"; a measurement
-that failed reads "failed" and says why under the table.
+See docs/benches.md, "python -m bench.perf".
 """
 
 from __future__ import annotations

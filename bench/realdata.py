@@ -1,44 +1,11 @@
 """The estimator on real recordings: every target of the real-data table in one run.
 
-Replays each recording of the shared real data (``../shared/data/real/`` beside
-the project, or ``--data DIR``) through the vehicle's estimator with its
-default parameters, as ``rover replay`` does, and prints:
+Run: ``python -m bench.realdata [--data DIR] [--only car|husky] [--param NAME=VALUE]``.
+Replays the shared real recordings (the WID car, robot_localization's Husky bag)
+through the vehicle's estimator as ``rover replay`` does, and prints each figure beside
+its target, the recording's own floors, and the cost per IMU sample and GPS fix.
 
-- car (WID trials, RTK-class GNSS): the GNSS itself as input (EKF against it,
-  target ≤ 0.3 m RMSE); consumer-grade error added, seeds 1–5 (EKF ≤ 0.7 × the
-  GPS input's error); 10 s outages at 35 % and 70 % of each drive (median end
-  error ≤ 3 m and ≤ 0.5 × plain dead reckoning, fused on return ≥ 90 %);
-- Husky (robot_localization's bag): glitches and resets without outages
-  (target 0), heading against the GPS course (±3°), EKF against raw GPS
-  (≤ 1.5 m RMSE), four 30 s outages each no worse than dead reckoning from
-  wheels and gyro, and the same outages started 3 and 6 s earlier and later
-  (how many of those end no worse, for information: four single outages
-  against a reference of metre-level noise are partly where they fell);
-- the cost per IMU sample (≤ 30 µs) and per GPS fix (≤ 300 µs);
-- beside each replay, the time two test ratios were over ``FS_EKF_THRESH``
-  (``ekf_check_over_s``): a second of it would put the vehicle in EKF failsafe.
-
-``--only car`` or ``--only husky`` replays one vehicle's recordings (the Husky's
-alone take seconds, not a minute); ``--param NAME=VALUE`` (repeatable) sets a
-vehicle parameter for every replay, as ``rover replay --param`` does, so that an
-idea can be measured against the defaults in two runs.
-
-Beside the car's figures, what the recording itself allows, measured from it in
-the same run (no filter can do better than these, so a target below them
-cannot be met by fixing the filter):
-
-- the reference's floor: its RMS about a smooth track (a quadratic fitted over
-  ±1 s around each fix), the fix-to-fix noise of the GNSS itself, and the
-  acceleration its fixes imply (99th percentile) beside the horizontal
-  specific force the IMU felt (0.2 s means less the drive's median: mounting
-  and slope): a reference whose fixes imply accelerations many times what the
-  IMU felt is not where the car was;
-- for the consumer error, the floor ratio: the slow part of the added error (its
-  centred ±10 s mean), which no estimator can tell from the truth, against the
-  whole.
-
-Sources: WID, the Wheel-Inertial Dataset (Nemec et al., figshare
-doi:10.6084/m9.figshare.27129999); robot_localization's test bag (BSD).
+See docs/benches.md, "python -m bench.realdata".
 """
 
 from __future__ import annotations

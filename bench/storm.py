@@ -1,39 +1,11 @@
 """The vehicle under a TCP connection storm, and the speed-up the real-time loop holds.
 
 Run: ``python -m bench.storm [--connections 1000] [--seconds 20] [--skip-speedup]``.
+Prints the loop's lowest rate, the heartbeat gaps, the parameter round trips and the
+time from SIGTERM to exit under the storm (:func:`run_storm`), then the speed-up held,
+the CPU at 1x and what it is made of (:func:`run_speedup`), beside their targets.
 
-Theory of operation
--------------------
-The storm (:func:`run_storm`): one ``rover sitl`` at 1x (the ``default`` scenario, its
-50 Hz loop) with two links, a UDP one to a pymavlink ground station in this process and
-a TCP server (``--max-clients``, default 8). A probe thread on the UDP link records the
-arrival of every vehicle HEARTBEAT and asks for one parameter (PARAM_REQUEST_READ of
-``WP_RADIUS``) every ``PROBE_PERIOD_S``, timing each answer (none within
-``PROBE_TIMEOUT_S``: lost). After a quiet second, this process opens ``connections``
-TCP connections to the server and holds them for half of ``seconds``; for the other
-half it churns: every connection in turn is closed and opened again, as fast as
-``CHURN_PER_S`` allows. While the churn still runs the vehicle gets SIGTERM, and the
-time until it has exited is measured. The loop's rate is the runner's own lowest rate
-over one-second windows of wall time, read from ``--loop-stats`` with the count of
-refused connections.
-
-The speed-up (:func:`run_speedup`): ``rover sitl --scenario route_1km`` with one ground
-station (``--gcs udpout`` to a socket of ours that drains every datagram, so the vehicle
-streams the default rates to it, as to a ground station that asks for nothing more) at
-each speed-up asked, for ``wall_s`` of wall time (``--duration``), the achieved speed-up
-read from ``--loop-stats`` (cycles per wall second over the nominal rate); then at 1x
-for ``cpu_s`` seconds, with the same ground station, its CPU share and wake-ups from
-``/proc`` from one second after the start (so the start-up is not counted), and what
-that share is made of, measured right after it: the same at 1x with no ground station
-(the loop without telemetry) and an asyncio process that only wakes at 50 Hz (the
-floor: the wake-ups themselves); then SIGTERM to exit at
-``--speedup 1000``, where the loop is always catching up; beside them the real-time
-factor of headless ``rover sim route_1km`` (``bench.sim_speed``), the ceiling of a
-loop that does nothing but simulate.
-
-Targets (issue 19, issue 15): loop ≥ 49.5 Hz during the storm, heartbeat gaps ≤ 1.1 s,
-parameter round trip ≤ 50 ms, SIGTERM to exit ≤ 1 s; speed-up ≥ 95x at 100x, ≥ 80 % of
-headless at 300x, ≤ 2 % of a core at 1x. Printed beside the figures, never asserted.
+See docs/benches.md, "python -m bench.storm".
 """
 
 from __future__ import annotations

@@ -3,36 +3,11 @@
 Run: ``python -m bench.web [--cost-seconds 60] [--seconds 20] [--pages 20] [--opens 3]
 [--sections 1234] [--against DIR] [--ardupilot]``.
 
-Every figure comes from ``rover sitl`` at real time (1x, the scenario's 50 Hz loop)
-serving its own web station (``--web``), and from pages of headless Chromium (Debian's
-``/usr/bin/chromium`` driven by Playwright) that measure themselves:
+Prints what the station costs the vehicle (CPU and control loop, web off, no page, one
+page), how far the page lags the vehicle, how soon a new page is usable, and many pages
+at once, with the machine's load; it gates nothing.
 
-1. **What the station costs.** Three vehicles at once, for ``--cost-seconds`` (a minute by
-   default: the CPU counters tick at 10 ms and the machine's other work comes and goes,
-   and over a minute the share moves by about 0.2 % of a core from run to run): the web
-   off (``--no-web``), on with no page open, and on with one page open. For each: its
-   CPU over the window (``/proc``, % of one core) and its control loop's figures from
-   ``--loop-stats``, bench.loop_jitter's (rate against 50 Hz, lateness p50/p99/max,
-   overruns, the lowest rate over one second). The station's cost is the difference
-   from the vehicle without it, measured side by side (targets: next to nothing with
-   no page, at most 3 % of a core with one). With ``--against DIR`` two more vehicles
-   from the checkout at DIR run in the same window, without the web and with one page,
-   and that station's cost is printed beside this one's, with their ratio.
-2. **Freshness**, in that one page: how far the position it shows lags the vehicle,
-   against the vehicle's SYSTEM_TIME (``window.rover.lagMs``: the vehicle's wall-clock
-   time at the position's ``time_boot_ms`` against the browser's clock, on one
-   machine; target 150 ms), and how old it is since it reached the station.
-3. **Usable after opening**: ``--opens`` times a new page on a vehicle whose station
-   has had no page for longer than it keeps the streams (so it must ask for them
-   first), from ``goto`` to the page ready with the vehicle on the map (target 1 s).
-4. **Many pages**: two vehicles at once, the web off and the web with ``--pages``
-   Chromium pages open; the states each page took per second (every one at 10 Hz or
-   more) and the two loops side by side (the vehicle's loop unaffected).
-
-``--ardupilot`` adds the lag against ArduPilot Rover's own SITL (instance 82) through
-``rover web``. A benchmark, not a test: it prints figures and the machine's load, and
-gates nothing. The machine's other work shows in every figure alike, so read the
-columns against each other.
+See docs/benches.md, "python -m bench.web", and docs/web.md.
 """
 
 from __future__ import annotations

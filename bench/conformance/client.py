@@ -1,19 +1,10 @@
 """A recording pymavlink station: every message in and out, stamped with simulated time.
 
-Theory of operation
--------------------
-A :class:`Station` is one ground station (system 255, component 190, as QGroundControl)
-on one TCP connection to a peer. It sends a GCS heartbeat every simulated second while it
-waits, and records each message it sends or receives in :attr:`Station.transcript` with
-the peer's simulated time. That clock is the latest ``time_boot_ms`` (or
-``time_boot_us``/``time_unix_usec``-free boot time) the vehicle sent, advanced by the
-wall clock times the speed-up between two such messages, so waits and rates are in the
-vehicle's own seconds whether or not it holds the speed-up asked for.
+A :class:`Station` is one ground station on one TCP connection to a peer; a session
+asks with :meth:`Station.request` and records what it saw with :meth:`Station.observe`;
+every message in and out is in :attr:`Station.transcript`.
 
-A session asks with :meth:`Station.request` (drop what is pending, send, then wait for
-the first reply that matches) and records what it saw with :meth:`Station.observe`:
-*observations* are the normalised transcript, one ``step → text`` per thing a ground
-station or a script would notice.
+See docs/benches.md, "The conformance stations".
 """
 
 from __future__ import annotations
