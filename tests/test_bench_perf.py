@@ -366,9 +366,12 @@ def test_wakeups_count_every_thread_blocking_on_a_read() -> None:
     ping_r, ping_w = os.pipe()
     pong_r, pong_w = os.pipe()
 
+    counted = threading.Event()
+
     def echo() -> None:
         for _ in range(rounds):
             os.write(pong_w, os.read(ping_r, 1))
+        counted.wait()  # alive until counted: an ended thread's switches leave /proc
 
     before = wakeups(os.getpid())
     echoer = threading.Thread(target=echo)
@@ -376,10 +379,12 @@ def test_wakeups_count_every_thread_blocking_on_a_read() -> None:
     for _ in range(rounds):  # a ball in play: one of the two threads waits for it
         os.write(ping_w, b"x")
         assert os.read(pong_r, 1) == b"x"
+    after = wakeups(os.getpid())
+    counted.set()
     echoer.join()
     for fd in (ping_r, ping_w, pong_r, pong_w):
         os.close(fd)
-    assert wakeups(os.getpid()) - before >= rounds // 2
+    assert after - before >= rounds // 2
     assert wakeups(2**22 + 1) == 0  # no such process (above the kernel's pid limit)
 
 
