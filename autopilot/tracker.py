@@ -737,8 +737,18 @@ class LookAheadTracker:
         index = self._index
         sigma = self._sigma_m
         piece = pieces[index]
-        qn, qe, qyaw = piece.at(sigma - piece.start_m)
+        # piece.at(sigma - piece.start_m) written out, its heading's cosine and sine kept
+        # for the tangent: the same values, two fewer calls of each.
+        along_piece = sigma - piece.start_m
+        curvature = piece.curvature_per_m
+        qyaw = piece.yaw_rad + curvature * along_piece
         tn, te = math.cos(qyaw), math.sin(qyaw)
+        if abs(curvature) < 1e-12:
+            qn = piece.n_m + along_piece * tn
+            qe = piece.e_m + along_piece * te
+        else:
+            qn = piece.n_m + (te - math.sin(piece.yaw_rad)) / curvature
+            qe = piece.e_m + (math.cos(piece.yaw_rad) - tn) / curvature
 
         # Reference point (the centre's path shifted h ahead) and its error.
         ref_n = qn + h * tn
