@@ -392,18 +392,31 @@ class MissionExecutor:
         return cmd == _NAV_RTL
 
     def _arrived(self, nav: _NavState, pose: Pose2D) -> bool:
-        radius = self._accept_radius(nav.item)
+        # Every cycle: _accept_radius written out, and the two distance tests skipped
+        # where neither can pass (see below); the answer is the same.
+        item = nav.item
+        if item.command == _NAV_WAYPOINT and item.param2 > 0.0:
+            radius = float(item.param2)
+        else:
+            radius = self.config.accept_radius_m
         tn, te = nav.target_n_m, nav.target_e_m
         pn, pe = pose.n_m, pose.e_m
-        if math.hypot(tn - pn, te - pe) <= radius:
-            return True
-        # The look-ahead point settles exactly on a stop point even when the centre,
-        # h behind it, stays outside a small acceptance radius.
         h = self.config.lookahead_m
-        hn = pn + h * math.cos(pose.yaw_rad)
-        he = pe + h * math.sin(pose.yaw_rad)
-        if math.hypot(tn - hn, te - he) <= radius:
-            return True
+        # Farther than radius + |h| from the destination along either axis, neither the
+        # centre nor the look-ahead point (h from it) is within the radius. The margin is
+        # far above the rounding of the look-ahead point's distance (about 1e-16 of the
+        # coordinates); a NaN anywhere fails every comparison and takes the full tests.
+        dn, de = tn - pn, te - pe
+        far = radius + abs(h) + 1e-3 + 1e-12 * (abs(tn) + abs(te))
+        if not (dn > far or dn < -far or de > far or de < -far):
+            if math.hypot(dn, de) <= radius:
+                return True
+            # The look-ahead point settles exactly on a stop point even when the centre,
+            # h behind it, stays outside a small acceptance radius.
+            hn = pn + h * math.cos(pose.yaw_rad)
+            he = pe + h * math.sin(pose.yaw_rad)
+            if math.hypot(tn - hn, te - he) <= radius:
+                return True
         # Passed the finish line through the destination, square to the leg.
         on, oe = nav.origin_n_m, nav.origin_e_m
         dn, de = tn - on, te - oe
