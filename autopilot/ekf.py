@@ -58,7 +58,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from operator import add, itemgetter
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,7 +155,7 @@ DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
-_FIRST, _SECOND, _THIRD = itemgetter(0), itemgetter(1), itemgetter(2)
+_FIRST, _SECOND, _FOURTH = itemgetter(0), itemgetter(1), itemgetter(3)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -230,6 +230,8 @@ class EkfConfig:
 _Past = tuple[float, float, float, float, float]
 #: A fix for the course alignment: time (s), n, e (m), gyro heading (rad, unwrapped).
 _CourseFix = tuple[float, float, float, float]
+#: The recent innovations of one kind (north, east) and their spreads, as three deques.
+_Window = tuple[deque[float], ...]
 
 
 class Ekf:
@@ -312,8 +314,10 @@ class Ekf:
         self._gyro_heading = 0.0
         self._course_fixes: deque[_CourseFix] = deque()
         self._course_velocities: deque[tuple[float, float] | None] = deque()
-        self._pos_window: deque[tuple[float, float, float]] = deque(maxlen=SEQUENCE_FIXES)
-        self._vel_window: deque[tuple[float, float, float]] = deque(maxlen=SEQUENCE_FIXES)
+        # The last SEQUENCE_FIXES innovations (north, east) and spreads ΣS of the fixes
+        # that passed, one deque of floats each: summed at every fix.
+        self._pos_window: _Window = tuple(deque(maxlen=SEQUENCE_FIXES) for _ in range(3))
+        self._vel_window: _Window = tuple(deque(maxlen=SEQUENCE_FIXES) for _ in range(3))
         self._next_course_s = -math.inf
         self._course_row: tuple[float, float] | None = None
         #: How far the compass was off the course at the last checks (rad).
@@ -794,21 +798,30 @@ class Ekf:
         is already rejected and reported). Reported in the position and velocity
         test ratios (what the EKF failsafe watches); fusion is not changed by it.
         """
+        # Every fix: each window is three deques of floats, summed as they stand (the same
+        # sums, in the same order, as of the tuples' fields).
         out: dict[str, float] = {}
-        for kind, window in (("pos", self._pos_window), ("vel", self._vel_window)):
-            idx = kinds.get(kind, [])
-            if len(idx) != 2 or not ratios.get(kind, 1.0) < 1.0:
+        cfg = self.config
+        for kind, key, window, gate in (
+            ("pos", "pos_seq", self._pos_window, cfg.pos_gate),
+            ("vel", "vel_seq", self._vel_window, cfg.vel_gate),
+        ):
+            idx = kinds.get(kind)
+            if idx is None or len(idx) != 2 or not ratios.get(kind, 1.0) < 1.0:
                 continue
-            window.append((y[idx[0]], y[idx[1]], spreads[idx[0]] + spreads[idx[1]]))
-            if len(window) < SEQUENCE_FIXES:
+            a, b = idx
+            first, second, spreads_w = window
+            first.append(y[a])
+            second.append(y[b])
+            spreads_w.append(spreads[a] + spreads[b])
+            n = len(first)
+            if n < SEQUENCE_FIXES:
                 continue
-            n = len(window)
-            mean_0 = sum(map(_FIRST, window)) / n
-            mean_1 = sum(map(_SECOND, window)) / n
-            spread = sum(map(_THIRD, window)) / (n * n)
-            gate = self.config.pos_gate if kind == "pos" else self.config.vel_gate
+            mean_0 = sum(first) / n
+            mean_1 = sum(second) / n
+            spread = sum(spreads_w) / (n * n)
             if spread > 0.0:
-                out[f"{kind}_seq"] = (mean_0 * mean_0 + mean_1 * mean_1) / (gate * gate * spread)
+                out[key] = (mean_0 * mean_0 + mean_1 * mean_1) / (gate * gate * spread)
         return out
 
     def _learn_gps_noise(
@@ -1087,9 +1100,10 @@ class Ekf:
         needed = max(ALIGN_DISTANCE_M, ALIGN_NOISE_LENGTHS * math.sqrt(gps_var))
         if t1 - t0 < ALIGN_SPAN_S or distance < needed:
             return None
-        if all(v is not None for v in velocities):
-            vn = [v[0] for v in velocities if v is not None]
-            ve = [v[1] for v in velocities if v is not None]
+        if None not in velocities:  # (a C loop: this runs at every COURSE_CHECK_S)
+            known = cast("deque[tuple[float, float]]", velocities)
+            vn: list[float] = list(map(_FIRST, known))
+            ve: list[float] = list(map(_SECOND, known))
             first = math.atan2(sum(ve[:half]), sum(vn[:half]))
             second = math.atan2(sum(ve[half:]), sum(vn[half:]))
             course = math.atan2(sum(ve), sum(vn))
@@ -1106,7 +1120,7 @@ class Ekf:
         # The fixes are fused as positions too: the course counts at half its weight.
         noise = max(COURSE_NOISE_MIN_RAD, 2.0 * noise)
         # The chord (or the mean velocity) points along the mean heading over the fixes.
-        g_mean = sum(f[3] for f in fixes) / len(fixes)
+        g_mean = sum(map(_FOURTH, fixes)) / len(fixes)
         return wrap_pi(course + (g_now - g_mean)), noise, speed
 
     def _use_course(self, s: GpsSample, n: float, e: float) -> None:
@@ -1210,8 +1224,8 @@ class Ekf:
             self.P[i, :] = self.P[:, i] = 0.0
             self.P[i, i] = max(self.config.gps_pos_noise_m, self._accuracy_m) ** 2
         self._history.clear()
-        self._pos_window.clear()
-        self._vel_window.clear()
+        for window in (*self._pos_window, *self._vel_window):
+            window.clear()
         self._pose = None
         self._glitch_since_s = None
         self.pos_test_ratio = 0.0
