@@ -545,7 +545,15 @@ class Avoidance:
 
     def note_progress(self, now: float, progress: tuple[float, float, float]) -> None:
         """While :attr:`idle`: what :meth:`update` would have done with nothing in view."""
-        self._watch_progress(now, progress)
+        if self._state is _CLEAR and self._follow == 0 and self._detour_s is None:
+            # Every idle cycle, after no detour on this leg: of _watch_progress only the
+            # progress record can change (written out here, the same test and update).
+            along = progress[0]
+            if self._progress_s is None or along > self._best_along_m + PROGRESS_M:
+                self._best_along_m = max(self._best_along_m, along)
+                self._progress_s = now
+        else:
+            self._watch_progress(now, progress)
         if not self._none_blocked:
             if any(self._blocked):
                 self._blocked = [False] * BINS

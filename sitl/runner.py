@@ -203,6 +203,7 @@ class LockstepRun:
         dt = 1.0 / scenario.control_rate_hz
         steps = math.ceil(scenario.time_limit_s / dt)
         table = np.empty((min(steps + 1, _MAX_ALLOCATED_ROWS), len(LOG_COLUMNS)))
+        capacity = table.shape[0]
         buffer = table.data.cast("B")
         pack, row_bytes = _ROW.pack_into, _ROW.size
         rows = 0
@@ -262,6 +263,7 @@ class LockstepRun:
                 texts.append(f"{text.time_s:9.2f} {text.text}")
             estimator = vehicle.estimator
             pose = estimator.pose
+            true_n, true_e = truth.n_m, truth.e_m
             nav = out.nav
             leg = vehicle.tracker.leg if nav is not None else None
             if leg is None:
@@ -279,18 +281,19 @@ class LockstepRun:
                 if leg_degenerate:
                     xtrack = along = 0.0
                 else:
-                    rn, re = truth.n_m - leg_on, truth.e_m - leg_oe
+                    rn, re = true_n - leg_on, true_e - leg_oe
                     xtrack, along = leg_ux * re - leg_uy * rn, leg_ux * rn + leg_uy * re
-            if rows == table.shape[0]:
+            if rows == capacity:
                 grown = np.empty((2 * rows, len(LOG_COLUMNS)))
                 grown[:rows] = table  # the new half stays untouched (no memory yet)
                 table, buffer = grown, grown.data.cast("B")
+                capacity = grown.shape[0]
             pack(
                 buffer,
                 rows * row_bytes,
                 now,
-                truth.n_m,
-                truth.e_m,
+                true_n,
+                true_e,
                 truth.yaw_rad,
                 truth.speed_mps,
                 truth.yaw_rate_radps,
