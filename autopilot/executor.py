@@ -182,13 +182,25 @@ class MissionExecutor:
 
     def update(self, now: float, pose: Pose2D) -> NavDirective:
         """Verify the active item, run due DO items and return what to drive."""
+        # Every cycle of a leg: _verify is asked only when it may answer yes (an item not
+        # a delay and not reached yet is done only once arrived), and the leg's directive
+        # is handed out as directive() would (kept, at the same speed).
         nav = self._nav
         if nav is not None:
             if self._do_index < len(self._dos) or self._condition is not None:
                 self._run_do_items(now, pose)
-            if self._verify(nav, now, pose):
+            if (
+                nav.arrived_at_s is not None
+                or nav.item.command == _NAV_DELAY
+                or self._arrived(nav, pose)
+            ) and self._verify(nav, now, pose):
                 self._complete(nav)
                 self._advance_from(nav.seq + 1, now, pose, nav.target_n_m, nav.target_e_m)
+            nav = self._nav
+            if nav is not None and nav.arrived_at_s is None and nav.item.command != _NAV_DELAY:
+                drive = nav.drive
+                if drive is not None and drive.speed_mps == self.speed_mps:
+                    return drive
         return self.directive(pose)
 
     def directive(self, pose: Pose2D) -> NavDirective:
