@@ -511,25 +511,26 @@ class Ekf:
         c, sn = math.cos(heading), math.sin(heading)
         new_n = n + v * c * dt
         new_e = e + v * sn * dt
-        new_yaw = yaw + w * dt
+        turn = w * dt  # the same product twice: once for the state, once for the gyro's sum
+        new_yaw = yaw + turn
         if not -math.pi <= new_yaw < math.pi:
             new_yaw = wrap_pi(new_yaw)
         new_v = v + (accel - abias) * dt
         if not math.isfinite(new_n + new_e + new_yaw + new_v):
             self.rejected += 1
             return
-        head[N], head[E], head[YAW], head[V] = new_n, new_e, new_yaw, new_v
+        head[N : V + 1] = new_n, new_e, new_yaw, new_v  # (the state's first four, in order)
         self._x_behind = True
-        self._gyro_heading += w * dt
+        self._gyro_heading += turn
         self._gyro_sum += gyro
         self._gyro_sq += gyro * gyro
         self._gyro_n += 1
         self._travel_m += abs(v) * dt
         self._pose = None
-        self._cov_dt += dt
+        cov_dt = self._cov_dt = self._cov_dt + dt
         if saturated:
             self._cov_saturated = True
-        if self._cov_dt >= COV_INTERVAL_S:
+        if cov_dt >= COV_INTERVAL_S:
             self._predict_covariance()
         if self._offset_n or self._offset_e:
             tau = self.config.tau_output_s
