@@ -791,9 +791,10 @@ class LookAheadTracker:
         if self._preview_s > 0.0:
             fpiece, (_, _, fyaw) = self._at(sigma + ref_speed * self._preview_s)
             ftn, fte = math.cos(fyaw), math.sin(fyaw)
+            swing = h * fpiece.curvature_per_m
         else:
-            fpiece, ftn, fte = piece, tn, te
-        swing = h * fpiece.curvature_per_m
+            ftn, fte = tn, te
+            swing = h * curvature
         vn_ref = ref_speed * (ftn - swing * fte)
         ve_ref = ref_speed * (fte + swing * ftn)
 
