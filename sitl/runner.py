@@ -264,6 +264,9 @@ class LockstepRun:
             estimator = vehicle.estimator
             pose = estimator.pose
             true_n, true_e = truth.n_m, truth.e_m
+            # Unpacked here: a call with the row's values spelled out takes no tuple of
+            # them all, as one with *test_ratios() does.
+            pos_ratio, vel_ratio, yaw_ratio = estimator.test_ratios()
             nav = out.nav
             leg = vehicle.tracker.leg if nav is not None else None
             if leg is None:
@@ -309,7 +312,9 @@ class LockstepRun:
                 out.mode,
                 1.0 if out.armed else 0.0,
                 board.last_clearance_m,
-                *estimator.test_ratios(),
+                pos_ratio,
+                vel_ratio,
+                yaw_ratio,
             )
             rows += 1
             if vehicle.mission_complete and done_at is None:
