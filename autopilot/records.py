@@ -8,6 +8,12 @@ its slot's descriptor instead: the same object, made faster. The record stays
 frozen (its ``__setattr__`` still refuses), and equality, hashing, ``repr`` and
 ``dataclasses.replace`` are the dataclass's own.
 
+:func:`fast_maker` goes further for the few records the control loop makes every
+cycle: a function taking every field by keyword that stores each one plainly into an
+instance of a class with the same slots and then gives it the record's class, about
+four times faster than the descriptor stores. The object is the one ``cls(...)``
+makes: its class, fields, equality, hash, pickling and frozenness are the record's.
+
 Only for records without ``__post_init__`` or default factories (refused, so that
 nothing a dataclass would run is skipped).
 """
@@ -15,6 +21,7 @@ nothing a dataclass would run is skipped).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -22,24 +29,11 @@ T = TypeVar("T")
 
 def fast_init(cls: type[T]) -> type[T]:
     """Give the frozen, slotted, keyword-only dataclass ``cls`` a faster ``__init__``."""
-    params = getattr(cls, "__dataclass_params__", None)
-    if params is None or not params.frozen or "__slots__" not in cls.__dict__:
-        raise TypeError(f"{cls.__name__} is not a frozen dataclass with slots")
-    if hasattr(cls, "__post_init__"):
-        raise TypeError(f"{cls.__name__} has a __post_init__: its own __init__ must run it")
-    fields = dataclasses.fields(cls)  # type: ignore[arg-type]
-    if len(fields) != len(cls.__dataclass_fields__):  # type: ignore[attr-defined]
-        raise TypeError(f"{cls.__name__} has init-only or class variables")
+    fields = _record_fields(cls)
     namespace: dict[str, Any] = {}
     args: list[str] = []
     body: list[str] = []
     for f in fields:
-        if not f.init:
-            raise TypeError(f"{cls.__name__}.{f.name} is not an __init__ field")
-        if f.default_factory is not dataclasses.MISSING:
-            raise TypeError(f"{cls.__name__}.{f.name} has a default factory")
-        if not f.kw_only:
-            raise TypeError(f"{cls.__name__}.{f.name} is not keyword-only")
         if f.default is dataclasses.MISSING:
             args.append(f.name)
         else:
@@ -57,3 +51,54 @@ def fast_init(cls: type[T]) -> type[T]:
     init.__annotations__ = dict(cls.__init__.__annotations__)
     setattr(cls, "__init__", init)  # noqa: B010 - mypy refuses assigning to a method
     return cls
+
+
+def fast_maker(cls: type[T]) -> Callable[..., T]:
+    """A function that makes a ``cls`` (as :func:`fast_init` takes) from all its fields.
+
+    For the records a loop makes every cycle, about four times faster than even a
+    :func:`fast_init` ``__init__``: each field is a plain store into an instance of a
+    class with the same slots, which is then given ``cls`` as its class (CPython allows
+    that between classes of the same layout). The same object ``cls(...)`` makes, frozen
+    from then on. Every field must be given by keyword, defaults included.
+    """
+    fields = _record_fields(cls)
+    if cls.__bases__ != (object,):
+        raise TypeError(f"{cls.__name__} must derive from object alone")
+    names = [f.name for f in fields]
+    twin = type(f"{cls.__name__}Fill", (), {"__slots__": cls.__dict__["__slots__"]})
+    namespace: dict[str, Any] = {"_new": object.__new__, "_twin": twin, "_cls": cls}
+    signature = f"*, {', '.join(names)}" if names else ""
+    stores = "".join(f"    record.{name} = {name}\n" for name in names)
+    source = (
+        f"def make({signature}):\n"
+        "    record = _new(_twin)\n"
+        f"{stores}"
+        "    record.__class__ = _cls\n"
+        "    return record\n"
+    )
+    exec(source, namespace)
+    make: Callable[..., T] = namespace["make"]
+    make.__name__ = make.__qualname__ = f"make_{cls.__name__}"
+    make.__module__ = cls.__module__
+    return make
+
+
+def _record_fields(cls: type[Any]) -> tuple[dataclasses.Field[Any], ...]:
+    """The fields of a frozen, slotted, keyword-only dataclass with nothing else to run."""
+    params = getattr(cls, "__dataclass_params__", None)
+    if params is None or not params.frozen or "__slots__" not in cls.__dict__:
+        raise TypeError(f"{cls.__name__} is not a frozen dataclass with slots")
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__} has a __post_init__: its own __init__ must run it")
+    fields = dataclasses.fields(cls)
+    if len(fields) != len(cls.__dataclass_fields__):
+        raise TypeError(f"{cls.__name__} has init-only or class variables")
+    for f in fields:
+        if not f.init:
+            raise TypeError(f"{cls.__name__}.{f.name} is not an __init__ field")
+        if f.default_factory is not dataclasses.MISSING:
+            raise TypeError(f"{cls.__name__}.{f.name} has a default factory")
+        if not f.kw_only:
+            raise TypeError(f"{cls.__name__}.{f.name} is not keyword-only")
+    return fields
