@@ -79,6 +79,7 @@ from autopilot.messages import (
     wheel_is_finite,
 )
 from autopilot.parameters import ParameterStore
+from autopilot.records import fast_maker
 from autopilot.tracker import Pose2D
 
 N, E, YAW, V, BIAS, SCALE, ABIAS, DEV0, DEV1, DEV2, DEV3, DEV4 = range(12)
@@ -232,6 +233,8 @@ _Past = tuple[float, float, float, float, float]
 _CourseFix = tuple[float, float, float, float]
 #: The recent innovations of one kind (north, east) and their spreads, as three deques.
 _Window = tuple[deque[float], ...]
+#: Pose2D from every field, made the faster way: the output pose is new every IMU sample.
+_make_pose = fast_maker(Pose2D)
 
 
 class Ekf:
@@ -391,7 +394,7 @@ class Ekf:
             head = self._head
             if head is None:
                 head = self._state_head()
-            pose = self._pose = Pose2D(
+            pose = self._pose = _make_pose(
                 n_m=head[N] + self._offset_n,
                 e_m=head[E] + self._offset_e,
                 yaw_rad=head[YAW],

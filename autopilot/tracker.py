@@ -90,7 +90,7 @@ import math
 from dataclasses import dataclass
 from typing import Protocol
 
-from autopilot.records import fast_init
+from autopilot.records import fast_init, fast_maker
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 
 
@@ -224,6 +224,10 @@ class TrackerOutput:
     target_bearing_rad: float
     leg_bearing_rad: float
     maneuvering: bool
+
+
+#: TrackerOutput from every field, made the faster way: update makes one every cycle.
+_make_output = fast_maker(TrackerOutput)
 
 
 class Tracker(Protocol):
@@ -828,7 +832,7 @@ class LookAheadTracker:
         self._index = index
         self._sigma_m = sigma
 
-        return TrackerOutput(
+        return _make_output(
             speed_mps=v,
             yaw_rate_radps=w,
             xtrack_m=xtrack,
