@@ -288,10 +288,11 @@ class Avoidance:
         Without a pose (no position estimate) the reading only counts for the health.
         """
         sensor_id = sample.sensor_id
+        # _watch has an entry for exactly the ring's sensors (made from its mounts, and the
+        # ring is frozen): a known sensor has a mount, looked up only once it is needed.
         watch = self._watch.get(sensor_id)
-        mount = self.ring.mount(sensor_id)
         t = sample.time_s
-        if watch is None or mount is None or not math.isfinite(t):
+        if watch is None or not math.isfinite(t):
             self.rejected += 1
             return
         if self._first_range_s is None:
@@ -310,10 +311,12 @@ class Avoidance:
             watch.contra_count = 0
         else:
             watch.value = None
-        if pose is None or not watch.health.ok or not self.config.use_sonar:
-            return
         if not sample.echo and not self._points:
             return  # nothing to see through, and nothing to remember
+        if pose is None or not watch.health.ok or not self.config.use_sonar:
+            return
+        mount = self.ring.mount(sensor_id)
+        assert mount is not None  # (see above)
         c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
         sn = pose.n_m + mount.forward_m * c - mount.right_m * s
         se = pose.e_m + mount.forward_m * s + mount.right_m * c
