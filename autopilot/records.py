@@ -10,9 +10,10 @@ frozen (its ``__setattr__`` still refuses), and equality, hashing, ``repr`` and
 
 :func:`fast_maker` goes further for the few records the control loop makes every
 cycle: a function taking every field by keyword that stores each one plainly into an
-instance of a class with the same slots and then gives it the record's class, about
-four times faster than the descriptor stores. The object is the one ``cls(...)``
-makes: its class, fields, equality, hash, pickling and frozenness are the record's.
+instance of a class with the same slots and then gives it the record's class: a
+record of ten fields in less than half the time, one of four a little faster
+(``python -m bench.record_cost``). The object is the one ``cls(...)`` makes: its
+class, fields, equality, hash, pickling and frozenness are the record's.
 
 Only for records without ``__post_init__`` or default factories (refused, so that
 nothing a dataclass would run is skipped).
@@ -56,11 +57,12 @@ def fast_init(cls: type[T]) -> type[T]:
 def fast_maker(cls: type[T]) -> Callable[..., T]:
     """A function that makes a ``cls`` (as :func:`fast_init` takes) from all its fields.
 
-    For the records a loop makes every cycle, about four times faster than even a
-    :func:`fast_init` ``__init__``: each field is a plain store into an instance of a
-    class with the same slots, which is then given ``cls`` as its class (CPython allows
-    that between classes of the same layout). The same object ``cls(...)`` makes, frozen
-    from then on. Every field must be given by keyword, defaults included.
+    For the records a loop makes every cycle, faster than even a :func:`fast_init`
+    ``__init__`` (the more so the more fields): each field is a plain store into an
+    instance of a class with the same slots, which is then given ``cls`` as its class
+    (CPython allows that between classes of the same layout). The same object
+    ``cls(...)`` makes, frozen from then on. Every field must be given by keyword,
+    defaults included.
     """
     fields = _record_fields(cls)
     if cls.__bases__ != (object,):
