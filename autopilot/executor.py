@@ -264,13 +264,25 @@ class MissionExecutor:
 
     def update(self, now: float, pose: Pose2D) -> NavDirective:
         """Verify the active item, run due DO items and return what to drive."""
+        # Every cycle of a leg: _verify is asked only when it may answer yes (an item not
+        # a delay and not reached yet is done only once arrived), and the leg's directive
+        # is handed out as directive() would (kept, at the same speed).
         nav = self._nav
         if nav is not None:
             if self._do_index < len(self._dos) or self._condition is not None:
                 self._run_do_items(now, pose)
-            if self._verify(nav, now, pose):
+            if (
+                nav.arrived_at_s is not None
+                or nav.item.command == _NAV_DELAY
+                or self._arrived(nav, pose)
+            ) and self._verify(nav, now, pose):
                 self._complete(nav)
                 self._advance_from(nav.seq + 1, now, pose, nav.target_n_m, nav.target_e_m)
+            nav = self._nav
+            if nav is not None and nav.arrived_at_s is None and nav.item.command != _NAV_DELAY:
+                drive = nav.drive
+                if drive is not None and drive.speed_mps == self.speed_mps:
+                    return drive
         return self.directive(pose)
 
     def directive(self, pose: Pose2D) -> NavDirective:
@@ -474,18 +486,31 @@ class MissionExecutor:
         return cmd == _NAV_RTL
 
     def _arrived(self, nav: _NavState, pose: Pose2D) -> bool:
-        radius = self._accept_radius(nav.item)
+        # Every cycle: _accept_radius written out, and the two distance tests skipped
+        # where neither can pass (see below); the answer is the same.
+        item = nav.item
+        if item.command == _NAV_WAYPOINT and item.param2 > 0.0:
+            radius = float(item.param2)
+        else:
+            radius = self.config.accept_radius_m
         tn, te = nav.target_n_m, nav.target_e_m
         pn, pe = pose.n_m, pose.e_m
-        if math.hypot(tn - pn, te - pe) <= radius:
-            return True
-        # The look-ahead point settles exactly on a stop point even when the centre,
-        # h behind it, stays outside a small acceptance radius.
         h = self.config.lookahead_m
-        hn = pn + h * math.cos(pose.yaw_rad)
-        he = pe + h * math.sin(pose.yaw_rad)
-        if math.hypot(tn - hn, te - he) <= radius:
-            return True
+        # Farther than radius + |h| from the destination along either axis, neither the
+        # centre nor the look-ahead point (h from it) is within the radius. The margin is
+        # far above the rounding of the look-ahead point's distance (about 1e-16 of the
+        # coordinates); a NaN anywhere fails every comparison and takes the full tests.
+        dn, de = tn - pn, te - pe
+        far = radius + abs(h) + 1e-3 + 1e-12 * (abs(tn) + abs(te))
+        if not (dn > far or dn < -far or de > far or de < -far):
+            if math.hypot(dn, de) <= radius:
+                return True
+            # The look-ahead point settles exactly on a stop point even when the centre,
+            # h behind it, stays outside a small acceptance radius.
+            hn = pn + h * math.cos(pose.yaw_rad)
+            he = pe + h * math.sin(pose.yaw_rad)
+            if math.hypot(tn - hn, te - he) <= radius:
+                return True
         # Passed the finish line through the destination, square to the leg.
         on, oe = nav.origin_n_m, nav.origin_e_m
         dn, de = tn - on, te - oe

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from autopilot.parameters import ParameterStore, ParamSpec, ParamType
-from autopilot.records import fast_init
+from autopilot.records import fast_init, fast_maker
 from autopilot.vehicle_model import Ackermann, DifferentialDrive, VehicleModel
 
 
@@ -227,6 +227,10 @@ class TrackerOutput:
     target_bearing_rad: float
     leg_bearing_rad: float
     maneuvering: bool
+
+
+#: TrackerOutput from every field, made the faster way: update makes one every cycle.
+_make_output = fast_maker(TrackerOutput)
 
 
 class Tracker(Protocol):
@@ -740,8 +744,18 @@ class LookAheadTracker:
         index = self._index
         sigma = self._sigma_m
         piece = pieces[index]
-        qn, qe, qyaw = piece.at(sigma - piece.start_m)
+        # piece.at(sigma - piece.start_m) written out, its heading's cosine and sine kept
+        # for the tangent: the same values, two fewer calls of each.
+        along_piece = sigma - piece.start_m
+        curvature = piece.curvature_per_m
+        qyaw = piece.yaw_rad + curvature * along_piece
         tn, te = math.cos(qyaw), math.sin(qyaw)
+        if abs(curvature) < 1e-12:
+            qn = piece.n_m + along_piece * tn
+            qe = piece.e_m + along_piece * te
+        else:
+            qn = piece.n_m + (te - math.sin(piece.yaw_rad)) / curvature
+            qe = piece.e_m + (math.cos(piece.yaw_rad) - tn) / curvature
 
         # Reference point (the centre's path shifted h ahead) and its error.
         ref_n = qn + h * tn
@@ -784,9 +798,10 @@ class LookAheadTracker:
         if self._preview_s > 0.0:
             fpiece, (_, _, fyaw) = self._at(sigma + ref_speed * self._preview_s)
             ftn, fte = math.cos(fyaw), math.sin(fyaw)
+            swing = h * fpiece.curvature_per_m
         else:
-            fpiece, ftn, fte = piece, tn, te
-        swing = h * fpiece.curvature_per_m
+            ftn, fte = tn, te
+            swing = h * curvature
         vn_ref = ref_speed * (ftn - swing * fte)
         ve_ref = ref_speed * (fte + swing * ftn)
 
@@ -820,7 +835,7 @@ class LookAheadTracker:
         self._index = index
         self._sigma_m = sigma
 
-        return TrackerOutput(
+        return _make_output(
             speed_mps=v,
             yaw_rate_radps=w,
             xtrack_m=xtrack,
