@@ -1,22 +1,10 @@
-"""A faster ``__init__`` for the frozen records made every control cycle.
+"""Faster construction for the frozen records made every control cycle.
 
-A ``@dataclass(frozen=True, slots=True)`` stores each field through
-``object.__setattr__`` (its own ``__setattr__`` refuses), which costs about three
-times a plain store. :func:`fast_init` replaces the generated ``__init__`` by one
-with the same keyword-only signature and defaults that stores each field through
-its slot's descriptor instead: the same object, made faster. The record stays
-frozen (its ``__setattr__`` still refuses), and equality, hashing, ``repr`` and
-``dataclasses.replace`` are the dataclass's own.
-
-:func:`fast_maker` goes further for the few records the control loop makes every
-cycle: a function taking every field by keyword that stores each one plainly into an
-instance of a class with the same slots and then gives it the record's class: a
-record of ten fields in less than half the time, one of four a little faster
-(``python -m bench.record_cost``). The object is the one ``cls(...)`` makes: its
-class, fields, equality, hash, pickling and frozenness are the record's.
-
-Only for records without ``__post_init__`` or default factories (refused, so that
-nothing a dataclass would run is skipped).
+:func:`fast_init` gives a ``@dataclass(frozen=True, slots=True)`` an ``__init__`` that
+stores each field through its slot's descriptor (the same object, about a third of
+the cost); :func:`fast_maker` makes a function that builds the record in less than
+half that (``python -m bench.record_cost``). Records with ``__post_init__`` or default
+factories are refused. See docs/architecture.md, the records.
 """
 
 from __future__ import annotations
