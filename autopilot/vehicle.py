@@ -28,7 +28,7 @@ from autopilot.avoidance import (
     SonarHealth,
 )
 from autopilot.ekf import Ekf, EkfConfig
-from autopilot.estimator import PoseEstimator
+from autopilot.estimator import EstimatorEvent, PoseEstimator
 from autopilot.executor import (
     DriveTo,
     ExecutorConfig,
@@ -67,7 +67,7 @@ from autopilot.modes import (
 )
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
-from autopilot.records import fast_init
+from autopilot.records import fast_init, fast_maker
 from autopilot.sonar_ring import SonarRing
 from autopilot.tracker import (
     Leg,
@@ -157,6 +157,10 @@ class VehicleOutput:
     armed: bool
     #: What the obstacle avoidance made of the tracker's command (``None``: not applied).
     avoid: AvoidanceOutput | None = None
+
+
+#: VehicleOutput from every field, made the faster way: step makes one every cycle.
+_make_output = fast_maker(VehicleOutput)
 
 
 class Vehicle:
@@ -898,8 +902,15 @@ class Vehicle:
             self._first_sample_s = latest if latest > -inf else None
         avoidance = self.avoidance
         if avoidance is not None and ranges:
-            # Placed with the pose the estimator has now, after this batch's other samples.
-            pose = self.pose if self.position_valid else None
+            # Placed with the pose the estimator has now, after this batch's other samples;
+            # position_valid written out (about one cycle in three has a range).
+            pose: Pose2D | None = None
+            if estimator.position_valid and estimator.yaw_valid:
+                p = self.params
+                if p.version != self._params_version or p is not self._params_read:
+                    self._read_params()  # _sync_params()
+                if self.failsafes.dead_reckoning.trusts(estimator.gps_age_s(self._now_s)):
+                    pose = estimator.pose
             for r in ranges:
                 avoidance.handle_range(r, pose)
 
@@ -963,8 +974,11 @@ class Vehicle:
         if self._restart_mission and self._mode.number == ModeNumber.AUTO:
             self._start_mission(now)
         command: ModeCommand = self._mode.update(self, now)
-        if self._executor is not None:
-            self._drain_executor_events(now)
+        executor = self._executor
+        if executor is not None:
+            events = executor.take_events()  # _drain_executor_events, its usual empty case
+            if events:
+                self._executor_events(now, events)
         if self._mission_done_due:
             self._mission_done_due = False
             if self._mission_done(now):
@@ -988,7 +1002,21 @@ class Vehicle:
             action = board.check(now, BoardLinkInputs(last_sample_s=last_sample, armed=self.armed))
             if action is not None:
                 self._take(now, action)
-        valid = self._estimator_checks(now)
+        # The estimator's events and the dead-reckoning failsafe.
+        est = self.estimator
+        est.note_time(now)
+        events = est.take_events()
+        if events:
+            self._estimator_events(now, events)
+        dr = fs.dead_reckoning
+        # position_valid, with the configuration kept (dr.trusts, inline).
+        valid = (
+            est.position_valid
+            and est.yaw_valid
+            and est.gps_age_s(self._now_s) <= dr.config.timeout_s
+        )
+        if not valid or dr.active:  # else: nothing for the failsafe to do
+            self._dead_reckoning_check(now, valid)
         ekf = fs.ekf
         due = ekf.due_s
         if due is None or not now < due - 1e-9 or not self.armed or ekf.config.action == 0:
@@ -1070,7 +1098,15 @@ class Vehicle:
             # The executor hands out the same directive for a whole leg: `is` first.
             new_leg = (directive is not current and directive != current) or tracker.leg is None
             prev = self._fresh_output
-            if not new_leg and prev is not None and prev.nav is not None and self._pose_stale(now):
+            last_sample = self._last_sample_s
+            # No sample for POSE_STALE_S (asked first: the answer nearly every cycle is no).
+            if (
+                last_sample is not None
+                and now - last_sample > POSE_STALE_S
+                and not new_leg
+                and prev is not None
+                and prev.nav is not None
+            ):
                 # No sample for a while: the pose stands still, and the tracker run on it
                 # would speed up to catch its reference (to the top speed within a second).
                 # The last command made on a fresh pose holds until samples come back or
@@ -1098,16 +1134,23 @@ class Vehicle:
             if dt > 0.0:
                 nav = tracker.update(pose, dt)
                 v, w = nav.speed_mps, nav.yaw_rate_radps
-                if self.avoidance is not None and self._mode_avoids and self._oa_type == 1:
-                    avoid = self._avoid(now, nav, v, w, pose)
-                    if avoid is not None:
-                        leg = tracker.leg
-                        if avoid.state != AvoidState.CLEAR and leg is not None:
-                            # Off the leg on a detour: the reference (which would wait for
-                            # the vehicle where it left) rejoins abreast of it, so the leg
-                            # resumes from there once clear.
-                            tracker.set_leg(leg, pose)
-                        return self._output(now, avoid.speed_mps, avoid.yaw_rate_radps, nav, avoid)
+                avoidance = self.avoidance
+                if avoidance is not None and self._mode_avoids and self._oa_type == 1:
+                    if tracker.leg is not None and avoidance.idle:
+                        # _avoid's answer on open ground (nearly every cycle), made here.
+                        avoidance.note_progress(now, (nav.along_m, nav.xtrack_m, nav.wp_dist_m))
+                    else:
+                        avoid = self._avoid(now, nav, v, w, pose)
+                        if avoid is not None:
+                            leg = tracker.leg
+                            if avoid.state != AvoidState.CLEAR and leg is not None:
+                                # Off the leg on a detour: the reference (which would wait
+                                # for the vehicle where it left) rejoins abreast of it, so
+                                # the leg resumes from there once clear.
+                                tracker.set_leg(leg, pose)
+                            return self._output(
+                                now, avoid.speed_mps, avoid.yaw_rate_radps, nav, avoid
+                            )
         else:
             self._directive = directive
             self.tracker.clear()
@@ -1163,7 +1206,7 @@ class Vehicle:
         *,
         setpoint: ActuatorSetpoint | None = None,
     ) -> VehicleOutput:
-        out = VehicleOutput(
+        out = _make_output(
             time_s=now,
             setpoint=self.model.mix(v, w, now) if setpoint is None else setpoint,
             speed_cmd_mps=v,
@@ -1177,11 +1220,6 @@ class Vehicle:
         if last is not None and now - last <= FRESH_POSE_S:
             self._fresh_output = out
         return out
-
-    def _pose_stale(self, now: float) -> bool:
-        """No sample has come for POSE_STALE_S (the pose is no longer being updated)."""
-        last = self._last_sample_s
-        return last is not None and now - last > POSE_STALE_S
 
     # -- failsafes -----------------------------------------------------------------------
 
@@ -1224,33 +1262,21 @@ class Vehicle:
         text = action.text if outcome is None else f"{action.text}, {outcome}"
         self._say(now, Severity(action.severity), text)
 
-    def _estimator_checks(self, now: float) -> bool:
-        """Announce the estimator's events and run the dead-reckoning failsafe.
-
-        Returns :attr:`position_valid`, which holds for the rest of the cycle.
-        """
-        est = self.estimator
-        est.note_time(now)
-        for event in est.take_events():
+    def _estimator_events(self, now: float, events: list[EstimatorEvent]) -> None:
+        """Announce the estimator's ``events``."""
+        for event in events:
             self._say(now, Severity.WARNING if event.warning else Severity.INFO, event.text)
-        dr = self.failsafes.dead_reckoning
-        # position_valid, with the configuration kept (dr.trusts, inline).
-        valid = (
-            est.position_valid
-            and est.yaw_valid
-            and est.gps_age_s(self._now_s) <= dr.config.timeout_s
-        )
-        if valid and not dr.active:
-            return True  # nothing for the failsafe to do
+
+    def _dead_reckoning_check(self, now: float, valid: bool) -> None:
+        """Run the dead-reckoning failsafe on this cycle's :attr:`position_valid`."""
         inputs = DeadReckoningInputs(
             position_valid=valid,
             requires_position=self._mode.requires_position,
-            gps_age_s=est.gps_age_s(now),
+            gps_age_s=self.estimator.gps_age_s(now),
         )
-        action = dr.check(now, inputs)
+        action = self.failsafes.dead_reckoning.check(now, inputs)
         if action is not None:
             self._take(now, action)
-        return valid
 
     def _initial_mode_checks(self, now: float) -> None:
         """Enter INITIAL_MODE once it can be (a mode that needs a position: once there is
@@ -1328,9 +1354,12 @@ class Vehicle:
         return v, steering * model.turn_rate_max_radps
 
     def _drain_executor_events(self, now: float) -> None:
-        if self._executor is None:
-            return
-        for event in self._executor.take_events():
+        if self._executor is not None:
+            self._executor_events(now, self._executor.take_events())
+
+    def _executor_events(self, now: float, events: list[ExecutorEvent]) -> None:
+        """Take up the executor's ``events``, in order."""
+        for event in events:
             if event.kind == ExecutorEvent.STARTED:
                 self._last_nav_seq = event.seq
                 self._say(now, Severity.INFO, event.text)
