@@ -269,18 +269,14 @@ class BatteryFailsafe:
         c = self.config
         volts = b.voltage_v
         left_mah = c.capacity_mah - b.consumed_mah
-
-        def below_v(limit: float) -> bool:
-            return volts > 0.0 and limit > 0.0 and volts < limit
-
-        def below_mah(limit: float) -> bool:
-            return limit > 0.0 and left_mah < limit
-
+        # Each limit counts only when set (> 0), and a voltage only when measured (> 0).
+        measured = volts > 0.0
+        low_volt, crt_volt, low_mah, crt_mah = c.low_volt, c.crt_volt, c.low_mah, c.crt_mah
         return (
-            below_v(c.low_volt),
-            below_mah(c.low_mah),
-            below_v(c.crt_volt),
-            below_mah(c.crt_mah),
+            measured and low_volt > 0.0 and volts < low_volt,
+            low_mah > 0.0 and left_mah < low_mah,
+            measured and crt_volt > 0.0 and volts < crt_volt,
+            crt_mah > 0.0 and left_mah < crt_mah,
         )
 
     def check(self, now: float, inputs: BatteryInputs) -> Action | None:
@@ -295,16 +291,23 @@ class BatteryFailsafe:
         self.checked_s = now
         low_v, low_c, crit_v, crit_c = self.conditions()
         timer_s = self.config.low_timer_s
-
-        def lasted(since: float | None, on: bool) -> tuple[float | None, bool]:
-            if not on:
-                return None, False
-            if since is None:
-                return now, False
-            return since, timer_s > 0.0 and now - since > timer_s
-
-        self.crit_volt_since_s, crit_v_long = lasted(self.crit_volt_since_s, crit_v)
-        self.low_volt_since_s, low_v_long = lasted(self.low_volt_since_s, low_v)
+        # How long each voltage has been below its limit: since now when it just fell
+        # below, nothing when it is not; "long" once that lasted beyond the timer (> 0).
+        crit_v_long = low_v_long = False
+        since = self.crit_volt_since_s
+        if not crit_v:
+            self.crit_volt_since_s = None
+        elif since is None:
+            self.crit_volt_since_s = now
+        else:
+            crit_v_long = timer_s > 0.0 and now - since > timer_s
+        since = self.low_volt_since_s
+        if not low_v:
+            self.low_volt_since_s = None
+        elif since is None:
+            self.low_volt_since_s = now
+        else:
+            low_v_long = timer_s > 0.0 and now - since > timer_s
         if crit_v_long or crit_c:
             level = BatteryLevel.CRITICAL
         elif low_v_long or low_c:

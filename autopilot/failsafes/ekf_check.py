@@ -92,7 +92,10 @@ class EkfCheck:
             return None
         self.due_s = now + EKF_CHECK_PERIOD_S
         threshold = self.config.threshold
-        over = sum(1 for r in inputs.test_ratios if r >= threshold)  # NaN: not
+        over = 0
+        for r in inputs.test_ratios:
+            if r >= threshold:  # NaN: not
+                over += 1
         if over >= 2:
             self.count = min(EKF_CHECK_COUNT, self.count + 1)
         else:
