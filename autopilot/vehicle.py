@@ -871,7 +871,6 @@ class Vehicle:
         latest = -math.inf
         ranges: list[RangeSample] | None = None
         estimator = self.estimator
-        handle = estimator.handle
         # An estimator that offers its handlers by sample class is handed each sample
         # straight (one look-up), not through its own handle.
         routes: Mapping[type, Callable[[Any], None]] = getattr(estimator, "handlers", _NO_ROUTES)
@@ -888,7 +887,7 @@ class Vehicle:
                 else:
                     ranges.append(sample)
             else:
-                handle(sample)
+                estimator.handle(sample)
             t = sample.time_s
             if latest < t < inf:
                 latest = t
@@ -1154,7 +1153,21 @@ class Vehicle:
         else:
             self._directive = directive
             self.tracker.clear()
-        return self._output(now, v, w, nav)
+        # _output(now, v, w, nav) written out: the end of nearly every cycle.
+        out = _make_output(
+            time_s=now,
+            setpoint=self.model.mix(v, w, now),
+            speed_cmd_mps=v,
+            yaw_rate_cmd_radps=w,
+            nav=nav,
+            mode=self._mode.number,
+            armed=self.armed,
+            avoid=None,
+        )
+        last = self._last_sample_s
+        if last is not None and now - last <= FRESH_POSE_S:
+            self._fresh_output = out
+        return out
 
     def _avoid(
         self, now: float, nav: TrackerOutput, v: float, w: float, pose: Pose2D
