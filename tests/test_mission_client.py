@@ -343,6 +343,21 @@ def test_a_lost_final_ack_is_settled_by_reading_the_plan_back() -> None:
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
 
 
+def test_an_error_after_the_last_item_asked_twice_reads_the_plan_back() -> None:
+    # A link that duplicates the vehicle's request for the last item has it sent twice;
+    # the ACCEPTED for the first copy lost, the ERROR that answers the second is not a
+    # refusal: the plan is read back.
+    client = upload(mission_of(1))
+    client.messages_to_send(0.0)
+    request = MissionRequestInt(target_system=255, target_component=190, seq=0, mission_type=0)
+    vehicle_says(client, request)
+    vehicle_says(client, request)
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    assert client.error is None and not client.done
+    asked = [o.message for o in client.messages_to_send(0.0)]
+    assert [type(m) for m in asked] == [MissionItemIntMsg, MissionItemIntMsg, MissionRequestList]
+
+
 def test_a_download_takes_an_error_before_the_count_for_a_stale_upload_answer() -> None:
     # Repeats of an upload's last item were on their way when the upload ended (its
     # ACCEPTED, or the first ERROR starting a read-back): the ERRORs that answer them

@@ -332,6 +332,7 @@ class MissionUploader(_Transfer):
         )
         self._mission = mission
         self._highest_sent = -1
+        self._last_item_sends = 0  # a request repeated by the link is answered each time
         self._result: Mission | None = None
         self._verify: MissionDownloader | None = None  # reading back after a lost ACK
         count = MissionCount(
@@ -409,6 +410,8 @@ class MissionUploader(_Transfer):
         if not 0 <= seq < len(self._mission):
             return False
         self._highest_sent = max(self._highest_sent, seq)
+        if seq == len(self._mission) - 1:
+            self._last_item_sends += 1
         item = item_to_wire(
             self._mission.items[seq],
             seq=seq,
@@ -421,9 +424,12 @@ class MissionUploader(_Transfer):
         return True
 
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
-        last_sent_again = self._highest_sent + 1 == len(self._mission) and self.tries > 1
+        last_sent_again = self._highest_sent + 1 == len(self._mission) and (
+            self.tries > 1 or self._last_item_sends > 1
+        )
         if message.type == MissionResult.ERROR and last_sent_again:
-            # The answer to the last item sent again: the upload ended, its ACK was lost.
+            # The answer to the last item sent again (by our timer, or for a request the
+            # link repeated): the upload ended, its ACK was lost.
             self._verify = MissionDownloader(
                 self.mission_type,
                 self.target_system,
