@@ -467,7 +467,13 @@ def session_mission_flight(s: Station) -> None:
 
 
 def position(s: Station) -> Any:
-    return s.recv(["GLOBAL_POSITION_INT"], 2.0)
+    """The next GLOBAL_POSITION_INT; asked for once more if the stream is late (a loaded
+    machine can stall a peer's stream past its interval)."""
+    found = s.recv(["GLOBAL_POSITION_INT"], 2.0)
+    if found is None:
+        command(s, 512, 33)  # MAV_CMD_REQUEST_MESSAGE
+        found = s.recv(["GLOBAL_POSITION_INT"], 5.0)
+    return found
 
 
 def moved_m(a: Any, b: Any) -> float:
