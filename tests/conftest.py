@@ -19,7 +19,6 @@ the quick loop), in their module, or for a few modules in :data:`SLOW_TESTS` her
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -110,7 +109,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
 
 
 @pytest.hookimpl(tryfirst=True)
-def pytest_collection_modifyitems(config: pytest.Config, items: Sequence[pytest.Item]) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Mark :data:`SLOW_TESTS` before ``-m`` selects; a name no longer in its module is
     an error, so that a renamed test does not leave the quick loop slow unnoticed."""
     checked: set[str] = set()
@@ -127,3 +126,16 @@ def pytest_collection_modifyitems(config: pytest.Config, items: Sequence[pytest.
                 )
         if item.originalname in names:
             item.add_marker(pytest.mark.slow)
+    if hasattr(config, "workerinput"):
+        _slow_modules_first(items)
+
+
+def _slow_modules_first(items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (``-n 2 --dist loadfile``, as CI runs): the modules with the most
+    ``slow`` tests first, so that no long module starts last while the other worker has
+    nothing left to do. Each worker collects, and sorts, the same way."""
+    slow: dict[Path, int] = {}
+    for item in items:
+        slow[item.path] = slow.get(item.path, 0) + (item.get_closest_marker("slow") is not None)
+    first_seen = {path: i for i, path in enumerate(dict.fromkeys(item.path for item in items))}
+    items.sort(key=lambda item: (-slow[item.path], first_seen[item.path]))

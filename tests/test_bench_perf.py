@@ -289,8 +289,14 @@ def test_ardupilots_figures_go_beside_ours_and_its_failures_are_said(
 
 @pytest.mark.slow
 def test_the_quick_bench_runs_end_to_end_without_ardupilot(
-    capsys: pytest.CaptureFixture[str],
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # --quick with its windows shortened further: every part runs, just not for long.
+    shortest = perf.Settings(
+        repeats=1, command_runs=1, startup_runs=1, speedup_wall_s=1.5, cpu_s=1.5,
+        quick_corners=True,
+    )  # fmt: skip
+    monkeypatch.setattr(perf.Settings, "of", classmethod(lambda cls, quick: shortest))
     assert perf.main(["--quick", "--skip-ardupilot"]) == 0
     out = capsys.readouterr().out
     assert "not measured" not in out
