@@ -149,6 +149,7 @@ def _table(path: Path) -> list[dict[str, Any]]:
     return [{k: v for k, v in row.items() if k not in UNSTABLE} for row in rows]
 
 
+@pytest.mark.slow
 def test_a_runner_campaign_runs_and_resumes_on_a_local_cluster(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -187,12 +188,14 @@ def test_a_runner_campaign_runs_and_resumes_on_a_local_cluster(
     assert (out / "summary.html").is_file()
 
 
+@pytest.mark.slow
 def test_the_failsafe_matrix_table_is_the_same_on_a_cluster() -> None:
     assert failsafe_matrix.run_matrix_on_cluster(2, ["differential"]) == (
         failsafe_matrix.run_matrix(["differential"])
     )
 
 
+@pytest.mark.slow
 def test_the_avoidance_table_is_the_same_on_a_cluster() -> None:
     controllers = ("vehicle", "bendy-ruler")
     on_cluster = avoidance.run_on_cluster(1, 2, "square_ideal", controllers)

@@ -93,6 +93,7 @@ def test_a_client_that_keeps_up_loses_nothing() -> None:
     assert took == pytest.approx(size / log_service.INITIAL_DATAGRAM_RATE_BYTES_PER_S, rel=0.1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("read_rate", [150_000.0, 250_000.0, 400_000.0])
 def test_going_back_after_a_dense_round_beats_gap_rounds(
     read_rate: float, monkeypatch: pytest.MonkeyPatch
