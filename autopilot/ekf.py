@@ -337,7 +337,10 @@ class Ekf:
 
     @property
     def x(self) -> Vector:
-        """The state vector (see the module docstring), shape (12,)."""
+        """The state vector [n, e, yaw, v, gyro bias, wheel scale, accel bias, d0..d4], shape (12,).
+
+        The units and the compass deviation d0..d4: docs/estimation.md, the EKF.
+        """
         x = self._synced_x()
         self._head = None  # whoever has the array may write to it
         return x
@@ -591,7 +594,7 @@ class Ekf:
     # -- measurement updates -----------------------------------------------------
 
     def _fuse_epoch(self, now: float, gps: tuple[GpsSample, float, float] | None) -> None:
-        """Fuse every fresh measurement in one gated update (see the module docstring)."""
+        """Fuse every fresh measurement in one gated update (docs/estimation.md, the EKF)."""
         # While fixes come, they start the epochs; the timer only covers their absence.
         self._next_epoch_s = now + (1.5 * EPOCH_S if gps is not None else EPOCH_S)
         self._predict_covariance()

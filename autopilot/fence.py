@@ -72,7 +72,7 @@ class FenceCircle:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class Fence:
-    """The zones of a fence plan in the local frame (see the module docstring)."""
+    """The zones of a fence plan in the local frame (docs/architecture.md, the geofence)."""
 
     inclusion_polygons: tuple[FencePolygon, ...] = ()
     exclusion_polygons: tuple[FencePolygon, ...] = ()

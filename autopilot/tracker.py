@@ -290,7 +290,7 @@ class _Piece:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CornerShape:
-    """How the centre's path turns through a corner (see the module docstring).
+    """How the centre's path turns through a corner (docs/corners.md, what the tracker does).
 
     Symmetric about the corner's bisector: an arc of ``outward_rad`` away from the
     turn, a straight of ``straight_m``, an arc of the turn plus twice ``outward_rad``,
@@ -928,7 +928,7 @@ class LookAheadTracker:
         err: float,
         ref_speed: float,
     ) -> tuple[float, float, bool]:
-        """Frame-specific shaping of the law's raw command (see the module docstring)."""
+        """Frame-specific shaping of the law's raw command (docs/architecture.md, the tracker)."""
         if not self._ackermann:
             return max(v, 0.0), w, False
         # Every cycle for an Ackermann frame: the frame's limits are kept attributes, and

@@ -706,7 +706,10 @@ class Vehicle:
             self._start_mission(now)
 
     def _start_mission(self, now: float) -> None:
-        """Start or resume the mission on entering AUTO (see the module docstring)."""
+        """Start or resume the mission on entering AUTO.
+
+        Where it starts: docs/architecture.md, the vehicle (Mission).
+        """
         self._restart_mission = False
         ex = self._executor
         if ex is None:

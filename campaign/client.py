@@ -41,7 +41,7 @@ TAIL_TASKS = 3
 #: A LocalCluster gives a task up after it has killed this many workers (Dask's
 #: default is 3): a run stuck in C code then costs two workers' restarts, not four.
 LOCAL_ALLOWED_FAILURES = 1
-#: The LocalCluster's Dask configuration (module docstring; docs/campaigns.md). With
+#: The LocalCluster's Dask configuration (docs/campaigns.md, Dask settings). With
 #: Dask's defaults (the profiler off) and a task a run, a worker spent 14-19 ms of CPU
 #: a run (of ~90) outside the run, and the client's process (scheduler, nannies,
 #: client) 17-23 ms; with these and batches, 4-6 and 6-8 ms (2 cores, loaded).

@@ -138,7 +138,7 @@ class SimulatedBoard:
         return self._clearance_query(k.n_m, k.e_m, k.yaw_rad)
 
     def samples(self) -> list[SensorSample]:
-        """The samples due now (sonar readings last, see the module doc)."""
+        """The samples due now, the sonars' after the others'; none while reports are lost."""
         out = self.sensors.samples(self.kinematics)
         if self.sonars is not None:
             out.extend(self.sonars.samples(self.kinematics))

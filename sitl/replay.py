@@ -37,7 +37,7 @@ COURSE_STRAIGHT_RAD = math.radians(3.0)
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ReplayOptions:
-    """What to change before the replay (see the module docstring)."""
+    """What to change before the replay (docs/replay.md, options)."""
 
     params: dict[str, float] = field(default_factory=dict)
     outages: tuple[tuple[float, float], ...] = ()

@@ -64,7 +64,7 @@ class SonarFault:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SonarConfig:
-    """The ring and how it behaves (see the module doc).
+    """The ring and how it behaves (docs/architecture.md, the simulated sonar ring).
 
     ``noise_m`` None takes the sensor profile's ``sonar_noise_m``.
     """

@@ -161,7 +161,10 @@ def _finite(*values: float) -> bool:
 
 
 class MonitorState:
-    """The live view of one vehicle: ``sysid``, or the first one heard (see the module doc)."""
+    """The live view of one vehicle: ``sysid``, or the first one heard.
+
+    Which vehicle and what is shown: docs/architecture.md, the monitor.
+    """
 
     def __init__(self, sysid: int | None = None, *, text_lines: int = STATUSTEXT_LINES) -> None:
         """``text_lines``: the STATUSTEXT lines kept (the render shows the last

@@ -51,7 +51,8 @@ def _target(message: Message, field: str) -> int | None:
 
 
 class Router:
-    """Learns where each (system, component) is and forwards frames (see the module doc).
+    """Learns where each (system, component) is and forwards frames (docs/architecture.md,
+    the router).
 
     ``system_id``/``component_id`` are ours. ``always_forward``: channels that get every
     broadcast even before anything was heard on them.

@@ -27,7 +27,8 @@ PLAN_NAMES: dict[int, str] = {0: "mission", 1: "fence", 2: "rally"}
 #: The logs of a run, ``logs/KIND-NNNN.tlog``: the telemetry log and the board's.
 LOG_KINDS = ("run", "board")
 LOCK_FILE = "lock"
-#: The test-only hook (see the module doc): while the file it names exists, stores fail.
+#: A test-only hook (permissions cannot make root's writes fail): while the file it names
+#: exists, every store fails as the disk would (docs/architecture.md, the state directory).
 FAULT_FILE_ENV = "ROVER_STORAGE_FAULT_FILE"
 
 #: The locks this process holds, by directory (device, inode): [fd, references].

@@ -119,7 +119,8 @@ class MavCommand(IntEnum):
     REQUEST_AUTOPILOT_CAPABILITIES = MavCmd.REQUEST_AUTOPILOT_CAPABILITIES
 
 
-# Idempotent requests: a repeat runs again (see the module doc).
+# Idempotent requests: a repeat runs again, not just re-ACKed, since its sender has often
+# lost the requested message too (docs/architecture.md, the command service).
 _REPEATABLE = frozenset(
     {
         MavCommand.REQUEST_MESSAGE,

@@ -279,7 +279,11 @@ class _Burst:
 
 
 class FtpService:
-    """Serves the parameters and the logs over MAVLink FTP (see the module doc)."""
+    """Serves the parameters and the logs over MAVLink FTP.
+
+    Paths and NAKs: docs/mavlink.md, logs and MAVLink FTP; the packed format and the pacing:
+    docs/architecture.md, the FTP service.
+    """
 
     HANDLES: ClassVar[tuple[type[Message], ...]] = (FileTransferProtocol,)
 

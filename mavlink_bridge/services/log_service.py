@@ -145,7 +145,7 @@ class Pacer:
 
 @dataclass(slots=True)
 class _Flow:
-    """The pace of one link's downloads of one log (see the module doc)."""
+    """The pace of one link's downloads of one log (docs/architecture.md, the log service)."""
 
     link: str
     log_id: int
@@ -350,8 +350,9 @@ class LogService:
             offset=offset,
             remaining=remaining,
         )
-        # The first window goes in the reply itself (see the module doc: a client that
-        # asks chunk by chunk waits for each, and the runner's next wake may be the cycle),
+        # The first window goes in the reply itself (docs/architecture.md, the log service:
+        # a client that asks chunk by chunk waits for each, and the runner's next wake may
+        # be the cycle),
         # unless this asks again for what was sent: a client that lost it gets no burst
         # (MAVProxy's 20 gaps, a window each, would overflow its socket again).
         window = 0.0
@@ -525,7 +526,9 @@ class LogService:
 
 
 class LogDirectory:
-    """The logs of a state directory's ``logs/`` on the disk (see the module doc).
+    """The logs of a state directory's ``logs/`` on the disk.
+
+    Their names and numbering: docs/architecture.md, the state directory.
 
     ``first_own_number``: the run number from which on the logs belong to this process's
     run (written now, never erased); None: every log there is erasable.

@@ -32,7 +32,7 @@ def ascii_safe(text: str) -> str:
 
 
 def statustext_messages(severity: int, text: str, chunk_id: int) -> list[Statustext]:
-    """The STATUSTEXT messages that carry ``text`` (see the module doc).
+    """The STATUSTEXT messages that carry ``text`` (docs/architecture.md, STATUSTEXT).
 
     ``severity`` is a MAV_SEVERITY (0 EMERGENCY ... 7 DEBUG); ``chunk_id`` (1...65535)
     is used only if the text needs more than one message. Raises ``ValueError`` for a
