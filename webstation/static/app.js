@@ -699,11 +699,36 @@
 
   // -- live state ---------------------------------------------------------------------
 
-  function pill(id, text, kind) {
-    const p = $(id);
-    p.textContent = text;
-    p.className = "pill" + (kind ? " " + kind : "");
+  // Each state is drawn by changing only what differs from the last one drawn: a text,
+  // a class or a data- attribute is written when its value changed (what each shows is
+  // kept here, so nothing is read back from the DOM), the markers move when they moved,
+  // the trail is trimmed in steps, and the Status tab is drawn only while it is shown
+  // (the latest state, when it is opened). A written node costs style, layout and paint
+  // for the frame; one left alone costs nothing.
+  const shown = new Map(); // element id -> the text it shows
+  function setText(id, text) {
+    if (shown.get(id) === text) return;
+    shown.set(id, text);
+    $(id).textContent = text;
   }
+  const classes = new Map(); // element id -> its className
+  function setClass(id, name) {
+    if (classes.get(id) === name) return;
+    classes.set(id, name);
+    $(id).className = name;
+  }
+  function setData(key, value) {
+    if (document.body.dataset[key] !== value) document.body.dataset[key] = value;
+  }
+
+  function pill(id, text, kind) {
+    setText(id, text);
+    setClass(id, "pill" + (kind ? " " + kind : ""));
+  }
+
+  const TRAIL_STEP = 100; // a full trail loses its oldest points this many at a time
+  let drawnHeading = null;
+  let drawnSonar = null;
 
   function applyState(message) {
     const s = message.state;
@@ -715,55 +740,53 @@
     pill("link-pill", connected ? `Link OK ${fmt(age, 1, "s")}` : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
     pill("mode-pill", s.mode || "—", "");
     pill("armed-pill", s.armed === undefined ? "—" : s.armed ? "ARMED" : "Disarmed", s.armed ? "warn" : "");
-    $("arm-btn").textContent = s.armed ? "Disarm" : "Arm";
-    $("arm-btn").classList.toggle("danger", !!s.armed);
+    setText("arm-btn", s.armed ? "Disarm" : "Arm");
+    setClass("arm-btn", s.armed ? "btn danger" : "btn");
     const sel = $("mode-select");
-    if (s.mode_number !== undefined && document.activeElement !== sel) sel.value = String(s.mode_number);
-    const linkBanner = $("link-banner");
-    if (s.sysid && !connected) {
-      linkBanner.textContent = `Vehicle link lost: no heartbeat for ${fmt(age, 1, "s")}`;
-      linkBanner.classList.remove("hidden");
-    } else linkBanner.classList.add("hidden");
-    $("failsafe-banner").classList.toggle("hidden", !s.failsafe);
-    $("st-vehicle").textContent = s.vehicle || "—";
-    $("st-link").textContent = connected ? `OK, last heartbeat ${fmt(age, 1, "s")} ago` : "—";
-    $("st-mode").textContent = s.mode || "—";
-    $("st-armed").textContent = s.armed === undefined ? "—" : s.armed ? "ARMED" : "disarmed";
-    $("st-gps").textContent = s.gps_text || "—";
-    $("st-ekf").textContent = s.estimator_text || "—";
-    $("st-battery").textContent = s.battery_text || "—";
-    $("st-speed").textContent = s.speed_mps === undefined ? "—" : fmt(s.speed_mps, 2, "m/s");
-    $("st-xtrack").textContent = s.nav ? fmt(s.nav.xtrack_m, 2, "m") : "—";
-    $("st-wp").textContent = s.waypoint_text || "—";
+    if (s.mode_number !== undefined && document.activeElement !== sel && sel.value !== String(s.mode_number)) {
+      sel.value = String(s.mode_number);
+    }
+    const lost = !!(s.sysid && !connected);
+    if (lost) setText("link-banner", `Vehicle link lost: no heartbeat for ${fmt(age, 1, "s")}`);
+    setClass("link-banner", lost ? "banner" : "banner hidden");
+    setClass("failsafe-banner", s.failsafe ? "banner" : "banner hidden");
+    if (activeTab === "status") drawStatus(s);
     const mission = s.mission;
-    $("st-mission").textContent = mission ? `${mission.state}${mission.total ? ` (${mission.seq} / ${mission.total})` : ""}` : "—";
-    document.body.dataset.missionState = mission ? mission.state : "";
-    document.body.dataset.missionSeq = mission ? String(mission.seq) : "";
-    document.body.dataset.mode = s.mode || "";
-    document.body.dataset.armed = s.armed ? "yes" : "no";
+    setData("missionState", mission ? mission.state : "");
+    setData("missionSeq", mission ? String(mission.seq) : "");
+    setData("mode", s.mode || "");
+    setData("armed", s.armed ? "yes" : "no");
     const seq = mission && mission.state === "active" ? seqToRow(mission.seq) : null;
     if (seq !== rover.currentSeq) {
       rover.currentSeq = seq;
       if (activeTab === "plan") renderPlan();
       else drawPlanOnMap();
     }
-    if (activeTab === "status") drawRadar(s.sonar);
     const pos = s.position;
     if (pos) {
-      $("st-pos").textContent = `${pos.lat.toFixed(7)}, ${pos.lon.toFixed(7)}`;
       const ll = [pos.lat, pos.lon];
       if (!vehicleMarker) {
         vehicleMarker = L.marker(ll, { icon: vehicleIcon(), interactive: false, zIndexOffset: 1000 }).addTo(map);
         rover.vehicleMarker = vehicleMarker;
         mark("vehicle");
-      } else vehicleMarker.setLatLng(ll);
-      const svg = vehicleMarker.getElement() && vehicleMarker.getElement().querySelector("svg");
-      if (svg && pos.heading_deg !== null) svg.style.transform = `rotate(${pos.heading_deg}deg)`;
+      } else {
+        const at = vehicleMarker.getLatLng();
+        if (at.lat !== pos.lat || at.lng !== pos.lon) vehicleMarker.setLatLng(ll);
+      }
+      // A tenth of a degree is the finest turn the marker shows.
+      const heading = pos.heading_deg === null ? null : Math.round(pos.heading_deg * 10) / 10;
+      if (heading !== null && heading !== drawnHeading) {
+        const svg = vehicleMarker.getElement() && vehicleMarker.getElement().querySelector("svg");
+        if (svg) {
+          svg.style.transform = `rotate(${heading}deg)`;
+          drawnHeading = heading;
+        }
+      }
       const points = trail.getLatLngs();
       const last = points[points.length - 1];
       if (!last || last.lat !== pos.lat || last.lng !== pos.lon) {
-        trail.addLatLng(ll);
-        if (points.length > TRAIL_POINTS) trail.setLatLngs(points.slice(-TRAIL_POINTS));
+        if (points.length >= TRAIL_POINTS) trail.setLatLngs(points.slice(TRAIL_STEP).concat([ll]));
+        else trail.addLatLng(ll);
       }
       if (!centred) {
         centred = true;
@@ -791,18 +814,49 @@
           interactive: false,
         }).addTo(map);
         drawPlanOnMap();
-      } else homeMarker.setLatLng(hl);
+      } else {
+        const at = homeMarker.getLatLng();
+        if (at.lat !== s.home.lat || at.lng !== s.home.lon) homeMarker.setLatLng(hl);
+      }
     }
-    for (const line of message.texts) {
-      const item = el("li", { class: `sev-${line.severity}`, text: `[${line.level}] ${line.text}` });
-      $("log-list").prepend(item);
-      if (line.severity <= 3) toast(line.text, true);
+    if (message.texts.length) {
+      const list = $("log-list");
+      for (const line of message.texts) {
+        const item = el("li", { class: `sev-${line.severity}`, text: `[${line.level}] ${line.text}` });
+        list.prepend(item);
+        if (line.severity <= 3) toast(line.text, true);
+      }
+      while (list.childElementCount > 300) list.lastChild.remove();
     }
-    while ($("log-list").childElementCount > 300) $("log-list").lastChild.remove();
     if (document.body.dataset.ready !== "yes" && connected) {
       document.body.dataset.ready = "yes";
       mark("ready");
       autoDownload();
+    }
+  }
+
+  // The Status tab's list and radar, from state ``s``.
+  function drawStatus(s) {
+    const connected = s.connected;
+    setText("st-vehicle", s.vehicle || "—");
+    setText("st-link", connected ? `OK, last heartbeat ${fmt(s.heartbeat_age_s, 1, "s")} ago` : "—");
+    setText("st-mode", s.mode || "—");
+    setText("st-armed", s.armed === undefined ? "—" : s.armed ? "ARMED" : "disarmed");
+    setText("st-gps", s.gps_text || "—");
+    setText("st-ekf", s.estimator_text || "—");
+    setText("st-battery", s.battery_text || "—");
+    setText("st-speed", s.speed_mps === undefined ? "—" : fmt(s.speed_mps, 2, "m/s"));
+    setText("st-xtrack", s.nav ? fmt(s.nav.xtrack_m, 2, "m") : "—");
+    setText("st-wp", s.waypoint_text || "—");
+    const mission = s.mission;
+    setText("st-mission", mission ? `${mission.state}${mission.total ? ` (${mission.seq} / ${mission.total})` : ""}` : "—");
+    const pos = s.position;
+    if (pos) setText("st-pos", `${pos.lat.toFixed(7)}, ${pos.lon.toFixed(7)}`);
+    // The radar is drawn again only when an echo, a range or the set of sonars changed.
+    const sonar = s.sonar && s.sonar.length ? JSON.stringify(s.sonar) : "";
+    if (sonar !== drawnSonar) {
+      drawnSonar = sonar;
+      drawRadar(s.sonar);
     }
   }
 
@@ -944,6 +998,7 @@
     if (name === "params" && rover.params.size === 0) fetchParams();
     if (name === "logs" && !document.body.dataset.logs) listLogs();
     if (name === "plan") renderPlan();
+    if (name === "status" && rover.state) drawStatus(rover.state);
   }
 
   async function start() {
