@@ -1,11 +1,12 @@
 """The web ground station of ``rover sitl``, measured on real processes and real pages.
 
-Run: ``python -m bench.web [--cost-seconds 60] [--seconds 20] [--pages 20] [--opens 3]
-[--sections 1234] [--against DIR] [--ardupilot]``.
+Run: ``python -m bench.web [--cost-seconds 60] [--rounds 5] [--round-seconds 10]
+[--seconds 20] [--pages 20] [--opens 3] [--sections 1234] [--against DIR] [--ardupilot]``.
 
 Prints what the station costs the vehicle (CPU and control loop, web off, no page, one
-page), how far the page lags the vehicle, how soon a new page is usable, and many pages
-at once, with the machine's load; it gates nothing.
+page; the loop with one page again over short rounds beside a second vehicle without the
+web), how far the page lags the vehicle, how soon a new page is usable, and many pages at
+once with what they cost the browser, with the machine's load; it gates nothing.
 
 See docs/benches.md, "python -m bench.web", and docs/web.md.
 """
@@ -32,6 +33,9 @@ from bench.mavlink_common import Child, free_port, running_child, stop_child
 __all__ = ["main"]
 
 CHROMIUM = "/usr/bin/chromium"
+#: What a Chromium process's command line starts with (the launcher script execs the
+#: binary beside its libraries).
+CHROMIUM_FILES = (b"/usr/lib/chromium/", CHROMIUM.encode())
 SETTLE_S = 3.0
 READY_S = 60.0
 LAPTOP = {"width": 1280, "height": 800}
@@ -52,6 +56,34 @@ def _load() -> str:
 def _cpu_s(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def _browser_cpu_s() -> float:
+    """CPU seconds of every Chromium process this bench started (its browser, GPU,
+    network and renderer processes: the descendants of this process run from Debian's
+    Chromium files)."""
+    children: dict[int, list[int]] = {}
+    cpu: dict[int, float] = {}
+    chromium: set[int] = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            command = (entry / "cmdline").read_bytes()
+        except OSError:  # gone meanwhile
+            continue
+        pid = int(entry.name)
+        children.setdefault(int(fields[1]), []).append(pid)
+        cpu[pid] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        if command.startswith(CHROMIUM_FILES):
+            chromium.add(pid)
+    total, stack = 0.0, [os.getpid()]
+    while stack:
+        for pid in children.get(stack.pop(), []):
+            total += cpu[pid] if pid in chromium else 0.0
+            stack.append(pid)
+    return total
 
 
 @dataclass(slots=True)
@@ -260,6 +292,71 @@ def cost_and_freshness(
     return lines, [usable_s]
 
 
+#: Section 1b's rounds: three fresh vehicles each, the web off twice and one page.
+ROUNDS = 5
+ROUND_S = 10.0
+
+
+def _ratios(label: str, values: Sequence[float]) -> str:
+    ordered = sorted(values)
+    return f"{label} x{statistics.median(ordered):.2f} (x{ordered[0]:.2f} to x{ordered[-1]:.2f})"
+
+
+def loop_rounds(browser: Any, rounds: int, seconds: float) -> list[str]:
+    """Section 1b: whether one page moves the vehicle's loop. ``rounds`` times, three
+    fresh ``rover sitl`` side by side for ``seconds`` with a page open on one: the web
+    off, the web off again (the control: what two identical vehicles differ by) and the
+    web with the page. Each round's p99 lateness is taken against the first's; the
+    median over the rounds, with its spread, says more than one long window, whose p99
+    is the machine's other work as much as the vehicle's."""
+    control, paged = "web off again", "web on, 1 page"
+    specs = [("web off", False), (control, False), (paged, True)]
+    p99: dict[str, list[float]] = {control: [], paged: []}
+    p50: dict[str, list[float]] = {control: [], paged: []}
+    overruns = {label: 0.0 for label, _ in specs}
+    for n in range(rounds):
+        with (
+            tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
+            # Started in turn one way then the other: no vehicle always first.
+            vehicles(Path(tmp), specs if n % 2 == 0 else specs[::-1]) as found,
+        ):
+            by = {v.label: v for v in found}
+            time.sleep(SETTLE_S)
+            url = by[paged].url
+            assert url is not None
+            page, _ = _open(browser, url, [])
+            page.wait_for_timeout(seconds * 1000)
+            page.close()
+            stats = {v.label: v.stop() for v in found}
+        for label in (control, paged):
+            for key, into in (("lateness_p99_ms", p99), ("lateness_p50_ms", p50)):
+                into[label].append(stats[label][key] / stats["web off"][key])
+        for label, _ in specs:
+            overruns[label] += stats[label]["overruns"]
+    low, high = min(p99[control]), max(p99[control])
+    inside = low <= statistics.median(p99[paged]) <= high
+    return [
+        f"1b. the loop with one page: {rounds} rounds of {seconds:g} s, three fresh rover "
+        f"sitl each (web off, {control}, {paged}) ({_load()})",
+        "  p99 lateness / web off's, median over the rounds (spread): "
+        + _ratios("1 page", p99[paged])
+        + "; "
+        + _ratios(control, p99[control]),
+        "  each round's p99 ratio, 1 page: "
+        + ", ".join(f"x{r:.2f}" for r in p99[paged])
+        + f"; {control}: "
+        + ", ".join(f"x{r:.2f}" for r in p99[control]),
+        "  p50 lateness / web off's: "
+        + _ratios("1 page", p50[paged])
+        + "; "
+        + _ratios(control, p50[control]),
+        "  overruns over the rounds: " + ", ".join(f"{k} {v:.0f}" for k, v in overruns.items()),
+        "  the page's median p99 ratio is "
+        + ("within" if inside else "OUTSIDE")
+        + f" the spread between two vehicles without the web (x{low:.2f} to x{high:.2f})",
+    ]
+
+
 def usable_after(browser: Any, opens: int) -> list[float]:
     """Section 3: pages opened one after another on a station gone idle each time."""
     times: list[float] = []
@@ -315,12 +412,16 @@ def usable_against(browser: Any, opens: int, roots: dict[str, Path | None]) -> l
     return lines
 
 
-def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
-    """Section 4: ``count`` pages on one vehicle beside one without the web."""
+def many_pages(
+    browser: Any, count: int, seconds: float, root: Path | None = None, label: str = ""
+) -> tuple[list[str], float, float]:
+    """Section 4: ``count`` pages on one vehicle beside one without the web (both from
+    the checkout at ``root`` when given); its lines, the median of the states each page
+    drew a second, and the browser's CPU milliseconds per state drawn."""
     specs = [("web off (--no-web)", False), (f"web on, {count} pages", True)]
     with (
         tempfile.TemporaryDirectory(prefix="bench-web-") as tmp,
-        vehicles(Path(tmp), specs) as (off, web),
+        vehicles(Path(tmp), specs, root) as (off, web),
     ):
         assert web.url is not None
         time.sleep(SETTLE_S)
@@ -329,30 +430,34 @@ def many_pages(browser: Any, count: int, seconds: float) -> list[str]:
         pages = [_open(browser, web.url)[0] for _ in range(count)]
         both = "() => [window.rover.stateCount, window.rover.received || window.rover.stateCount]"
         counts0 = [p.evaluate(both) for p in pages]
-        began = time.monotonic()
+        began, browser0 = time.monotonic(), _browser_cpu_s()
         for v in (off, web):
             v.start_window()
         pages[0].wait_for_timeout(seconds * 1000)
         for v in (off, web):
             v.end_window()
         counts = [p.evaluate(both) for p in pages]
-        elapsed = time.monotonic() - began
+        elapsed, browser_s = time.monotonic() - began, _browser_cpu_s() - browser0
         for p in pages:
             p.close()
         rows = [(v, v.stop()) for v in (off, web)]
     rates = [(b[0] - a[0]) / elapsed for a, b in zip(counts0, counts, strict=True)]
     came = [(b[1] - a[1]) / elapsed for a, b in zip(counts0, counts, strict=True)]
-    return [
-        f"4. {count} pages open at once on one vehicle, beside one without the web, "
+    per_state_ms = 1000 * browser_s / max(1.0, sum(rates) * elapsed)
+    lines = [
+        f"4. {label}{count} pages open at once on one vehicle, beside one without the web, "
         f"{seconds:g} s window ({_load()})",
         *_loop_table(rows),
         f"  states a second on each page: min {min(rates):.1f}, median "
         f"{statistics.median(rates):.1f}, max {max(rates):.1f} drawn (target: every one >= 10); "
         f"received min {min(came):.1f}, median {statistics.median(came):.1f}",
+        f"  the browser (all its processes): {100 * browser_s / elapsed:.0f} % of a core, "
+        f"{per_state_ms:.1f} ms of CPU per state drawn",
         f"  the station with {count} pages: {100 * (web.cpu_share - off.cpu_share):+6.2f} % "
         "of a core",
         _loop_ratio(f"{count} pages", rows[1][1], rows[0][1]),
     ]
+    return lines, statistics.median(rates), per_state_ms
 
 
 def ardupilot_lag(browser: Any, seconds: float) -> str:
@@ -386,6 +491,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         default=COST_S,
         help=f"section 1's window, the cost (default {COST_S:g})",
     )
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=ROUNDS,
+        help=f"section 1b's rounds, the loop with one page (default {ROUNDS}; 0: none)",
+    )
+    parser.add_argument(
+        "--round-seconds",
+        type=float,
+        default=ROUND_S,
+        help=f"each round's window (default {ROUND_S:g})",
+    )
     parser.add_argument("--pages", type=int, default=20, help="pages at once (default 20)")
     parser.add_argument("--opens", type=int, default=3, help="cold page opens (default 3)")
     parser.add_argument("--ardupilot", action="store_true", help="also the lag on ArduPilot")
@@ -400,10 +517,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "one at DIR, side by side in one run",
     )
     args = parser.parse_args(argv)
-    if not (args.seconds >= 2 and args.cost_seconds >= 2) or args.pages < 1 or args.opens < 0:
+    windows = (args.seconds, args.cost_seconds, args.round_seconds)
+    if min(windows) < 2 or args.pages < 1 or args.opens < 0 or args.rounds < 0:
         parser.error(
-            "--seconds and --cost-seconds must be at least 2, --pages at least 1, "
-            "--opens at least 0"
+            "--seconds, --cost-seconds and --round-seconds must be at least 2, --pages at "
+            "least 1, --opens and --rounds at least 0"
         )
     against = None if args.against is None else args.against.resolve()
     from playwright.sync_api import sync_playwright
@@ -414,6 +532,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             usable: list[float] = []
             if "1" in args.sections or "2" in args.sections:
                 lines, usable = cost_and_freshness(browser, args.cost_seconds, against)
+                print("\n".join(lines), flush=True)
+            if "1" in args.sections and args.rounds:
+                lines = loop_rounds(browser, args.rounds, args.round_seconds)
                 print("\n".join(lines), flush=True)
             if "3" in args.sections:
                 usable += usable_after(browser, args.opens)
@@ -428,7 +549,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                 roots = {"against": against, "this": None}
                 print("\n".join(usable_against(browser, args.opens, roots)), flush=True)
             if "4" in args.sections:
-                print("\n".join(many_pages(browser, args.pages, args.seconds)), flush=True)
+                lines, drawn, cost = many_pages(browser, args.pages, args.seconds)
+                print("\n".join(lines), flush=True)
+                if against is not None:
+                    lines, their_drawn, their_cost = many_pages(
+                        browser, args.pages, args.seconds, against, "against: "
+                    )
+                    print("\n".join(lines), flush=True)
+                    print(
+                        f"4b. {args.pages} pages, this / against (one window after the "
+                        f"other): states drawn a second x{drawn / their_drawn:.2f} (median "
+                        f"page), browser CPU per state drawn x{cost / their_cost:.2f}",
+                        flush=True,
+                    )
             if args.ardupilot:
                 print(ardupilot_lag(browser, args.seconds), flush=True)
         finally:
