@@ -207,6 +207,8 @@ def fly_mission(page: Page, shots: Path, name: str) -> None:
         MISSION_MS,
     )
     p.locator(".tab[data-tab=status]").click()
+    # Hidden while the Plan tab was shown, the Status tab shows the latest state at once.
+    assert p.locator("#st-mission").inner_text().startswith("complete")
     p.screenshot(path=str(shots / f"{name}-status.png"))
     p.locator(".tab[data-tab=log]").click()
     assert "Mission Complete" in p.locator("#log-list").inner_text()
