@@ -333,8 +333,15 @@ def loop_rounds(browser: Any, rounds: int, seconds: float) -> list[str]:
                 into[label].append(stats[label][key] / stats["web off"][key])
         for label, _ in specs:
             overruns[label] += stats[label]["overruns"]
-    low, high = min(p99[control]), max(p99[control])
-    inside = low <= statistics.median(p99[paged]) <= high
+
+    def verdict(name: str, ratios: dict[str, list[float]]) -> str:
+        low, high = min(ratios[control]), max(ratios[control])
+        inside = low <= statistics.median(ratios[paged]) <= high
+        return (
+            f"  the page's median {name} ratio is {'within' if inside else 'OUTSIDE'} the "
+            f"spread between two vehicles without the web (x{low:.2f} to x{high:.2f})"
+        )
+
     return [
         f"1b. the loop with one page: {rounds} rounds of {seconds:g} s, three fresh rover "
         f"sitl each (web off, {control}, {paged}) ({_load()})",
@@ -351,9 +358,8 @@ def loop_rounds(browser: Any, rounds: int, seconds: float) -> list[str]:
         + "; "
         + _ratios(control, p50[control]),
         "  overruns over the rounds: " + ", ".join(f"{k} {v:.0f}" for k, v in overruns.items()),
-        "  the page's median p99 ratio is "
-        + ("within" if inside else "OUTSIDE")
-        + f" the spread between two vehicles without the web (x{low:.2f} to x{high:.2f})",
+        verdict("p99", p99),
+        verdict("p50", p50),
     ]
 
 
