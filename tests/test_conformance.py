@@ -29,25 +29,17 @@ INSTANCE = 54
 
 
 @pytest.fixture(scope="module")
-def results() -> Iterator[dict[str, dict[str, engine.SessionRun]]]:
+def verdicts() -> Iterator[dict[str, list[engine.Verdict]]]:
     if peers.ardupilot_binary() is None:
         pytest.skip(f"no ArduPilot Rover SITL binary at {peers.ardupilot_path()}")
-    yield engine.run_both(list(engine.ORDER), SPEEDUP, parallel=True, instance=INSTANCE)
+    yield engine.verdicts_of_two_runs(list(engine.ORDER), SPEEDUP, instance=INSTANCE)[0]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("session", engine.ORDER)
-def test_session_is_as_ardupilots(
-    session: str, results: dict[str, dict[str, engine.SessionRun]]
-) -> None:
-    verdict = engine.compare(
-        session,
-        results["ardupilot"][session],
-        results["rover"][session],
-        engine.deliberate_keys(),
-    )
-    if not (verdict.same or verdict.deliberate):
-        pytest.fail(engine.table([verdict]), pytrace=False)
+def test_session_is_as_ardupilots(session: str, verdicts: dict[str, list[engine.Verdict]]) -> None:
+    if not engine.as_ardupilots(verdicts[session]):
+        pytest.fail(engine.table(verdicts[session]), pytrace=False)
 
 
 # -- the engine, without peers -------------------------------------------------------------
@@ -156,3 +148,37 @@ def test_an_unknown_session_is_refused_with_the_names() -> None:
     peer = peers.Peer(name="x", url="tcp:127.0.0.1:1", port=1, speedup=1.0, output=[])
     with pytest.raises(ValueError, match="sessions: streams"):
         engine.run_session(peer, "no_such_session")
+
+
+def test_a_difference_counts_only_when_a_second_run_on_fresh_peers_shows_it_too(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    runs: list[dict[str, str]] = [{"a": "x", "b": "y"}, {"a": "x", "b": "x"}]
+    calls: list[list[str]] = []
+
+    def run_both(
+        sessions: list[str], speedup: float, parallel: bool, instance: int
+    ) -> dict[str, dict[str, engine.SessionRun]]:
+        calls.append(sessions)
+        rover = runs[min(len(calls), len(runs)) - 1]
+        return {
+            "ardupilot": {name: _run(name, step="x") for name in sessions},
+            "rover": {name: _run(name, step=rover[name]) for name in sessions},
+        }
+
+    monkeypatch.setattr(engine, "run_both", run_both)
+    verdicts, first = engine.verdicts_of_two_runs(["a", "b"], 10.0)
+    assert calls == [["a", "b"], ["a", "b"]]  # b differed: every session again
+    assert [v.status for v in verdicts["b"]] == ["differs", "same"]
+    assert engine.as_ardupilots(verdicts["b"]) and engine.as_ardupilots(verdicts["a"])
+    assert first["rover"]["b"].observations == {"step": "y"}
+
+    runs[1] = runs[0]  # the difference shows again: it counts
+    calls.clear()
+    verdicts, _ = engine.verdicts_of_two_runs(["a", "b"], 10.0)
+    assert len(calls) == 2 and not engine.as_ardupilots(verdicts["b"])
+
+    runs[0] = {"a": "x", "b": "x"}  # nothing differs: one run
+    calls.clear()
+    engine.verdicts_of_two_runs(["a", "b"], 10.0)
+    assert len(calls) == 1

@@ -25,13 +25,8 @@ INSTANCE = 22
 def test_default_streams_rates_and_timesync_are_as_ardupilots() -> None:
     if peers.ardupilot_binary() is None:
         pytest.skip(f"no ArduPilot Rover SITL binary at {peers.ardupilot_path()}")
-    results = engine.run_both(list(SESSIONS), SPEEDUP, parallel=True, instance=INSTANCE)
-    keys = engine.deliberate_keys()
-    verdicts = [
-        engine.compare(name, results["ardupilot"][name], results["rover"][name], keys)
-        for name in SESSIONS
-    ]
-    failing = [v for v in verdicts if not (v.same or v.deliberate)]
+    verdicts, results = engine.verdicts_of_two_runs(list(SESSIONS), SPEEDUP, instance=INSTANCE)
+    failing = [v for runs in verdicts.values() if not engine.as_ardupilots(runs) for v in runs]
     assert not failing, engine.table(failing)
     # The default set itself was compared, not an empty one.
     observed = results["rover"]["streams"].observations

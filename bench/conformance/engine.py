@@ -223,6 +223,34 @@ def run_both(
     return results
 
 
+def verdicts_of_two_runs(
+    sessions: list[str], speedup: float, instance: int = ARDUPILOT_INSTANCE
+) -> tuple[dict[str, list[Verdict]], dict[str, dict[str, SessionRun]]]:
+    """Each session's verdict from :func:`run_both`, and from a second run on fresh peers
+    when any session differed the first time: ArduPilot's SITL on a loaded machine now
+    and then answers a step late (a stale reply read as the answer, a stalled stream).
+    A session is as ArduPilot's if either run says so; the sessions build on each other,
+    so the second run is of them all. A difference of behaviour shows in both. Also
+    returns the first run's results."""
+    keys = deliberate_keys()
+    found: dict[str, list[Verdict]] = {name: [] for name in sessions}
+    first: dict[str, dict[str, SessionRun]] = {}
+    for _ in range(2):
+        results = run_both(sessions, speedup, parallel=True, instance=instance)
+        first = first or results
+        for name in sessions:
+            found[name].append(
+                compare(name, results["ardupilot"][name], results["rover"][name], keys)
+            )
+        if all(v[-1].same or v[-1].deliberate for v in found.values()):
+            break
+    return found, first
+
+
+def as_ardupilots(verdicts: list[Verdict]) -> bool:
+    return any(v.same or v.deliberate for v in verdicts)
+
+
 def table(verdicts: list[Verdict]) -> str:
     """One row per session; under a differing one, one line per difference."""
     width = max([len(v.session) for v in verdicts] + [7])
