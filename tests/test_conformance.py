@@ -4,8 +4,9 @@ Where ArduPilot Rover's SITL binary is present, the module runs every session of
 ``bench.conformance`` once against it and once against ``rover sitl`` (both at once, at
 10x), then asserts per session that the two showed a ground station the same thing, or
 differ only in steps docs/mavlink.md's "Deliberate differences from ArduPilot" table
-lists. A failing session prints each difference: the step, what ArduPilot showed and
-what the vehicle showed. Without the binary the module is skipped with the reason.
+lists; a session that differs is judged again on a second run of them all
+(``engine.verdicts_of_two_runs``). A failing session prints each difference: the step,
+what ArduPilot showed and what the vehicle showed. Without the binary the module is skipped with the reason.
 
 The engine's own logic (normalisation, the deliberate-differences table, comparison)
 is tested without any peer.
