@@ -6,7 +6,8 @@ Where ArduPilot Rover's SITL binary is present, the module runs every session of
 differ only in steps docs/mavlink.md's "Deliberate differences from ArduPilot" table
 lists; a session that differs is judged again on a second run of them all
 (``engine.verdicts_of_two_runs``). A failing session prints each difference: the step,
-what ArduPilot showed and what the vehicle showed. Without the binary the module is skipped with the reason.
+what ArduPilot showed and what the vehicle showed. Without the binary the module is
+skipped with the reason.
 
 The engine's own logic (normalisation, the deliberate-differences table, comparison)
 is tested without any peer.
