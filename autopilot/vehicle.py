@@ -1156,21 +1156,7 @@ class Vehicle:
         else:
             self._directive = directive
             self.tracker.clear()
-        # _output(now, v, w, nav) written out: the end of nearly every cycle.
-        out = _make_output(
-            time_s=now,
-            setpoint=self.model.mix(v, w, now),
-            speed_cmd_mps=v,
-            yaw_rate_cmd_radps=w,
-            nav=nav,
-            mode=self._mode.number,
-            armed=self.armed,
-            avoid=None,
-        )
-        last = self._last_sample_s
-        if last is not None and now - last <= FRESH_POSE_S:
-            self._fresh_output = out
-        return out
+        return self._output(now, v, w, nav)
 
     def _avoid(
         self, now: float, nav: TrackerOutput, v: float, w: float, pose: Pose2D

@@ -291,23 +291,8 @@ class BatteryFailsafe:
         self.checked_s = now
         low_v, low_c, crit_v, crit_c = self.conditions()
         timer_s = self.config.low_timer_s
-        # How long each voltage has been below its limit: since now when it just fell
-        # below, nothing when it is not; "long" once that lasted beyond the timer (> 0).
-        crit_v_long = low_v_long = False
-        since = self.crit_volt_since_s
-        if not crit_v:
-            self.crit_volt_since_s = None
-        elif since is None:
-            self.crit_volt_since_s = now
-        else:
-            crit_v_long = timer_s > 0.0 and now - since > timer_s
-        since = self.low_volt_since_s
-        if not low_v:
-            self.low_volt_since_s = None
-        elif since is None:
-            self.low_volt_since_s = now
-        else:
-            low_v_long = timer_s > 0.0 and now - since > timer_s
+        self.crit_volt_since_s, crit_v_long = _below(self.crit_volt_since_s, crit_v, now, timer_s)
+        self.low_volt_since_s, low_v_long = _below(self.low_volt_since_s, low_v, now, timer_s)
         if crit_v_long or crit_c:
             level = BatteryLevel.CRITICAL
         elif low_v_long or low_c:
@@ -330,3 +315,15 @@ class BatteryFailsafe:
         if action == BatteryAction.TERMINATE:
             return Action(text=text, do=Do.DISARM)
         return Action(text=text, do=Do.MODE, mode_action=_MODE_ACTIONS[action])
+
+
+def _below(
+    since_s: float | None, below: bool, now: float, timer_s: float
+) -> tuple[float | None, bool]:
+    """How long a voltage has been below its limit: (since when, or None when it is not;
+    whether that lasted beyond the timer, when the timer is set: > 0)."""
+    if not below:
+        return None, False
+    if since_s is None:
+        return now, False
+    return since_s, timer_s > 0.0 and now - since_s > timer_s
