@@ -455,7 +455,8 @@ def many_pages(
         f"{seconds:g} s window ({_load()})",
         *_loop_table(rows),
         f"  states a second on each page: min {min(rates):.1f}, median "
-        f"{statistics.median(rates):.1f}, max {max(rates):.1f} drawn (target: every one >= 10); "
+        f"{statistics.median(rates):.1f}, max {max(rates):.1f} drawn (target: every one at "
+        "the position's 10 Hz, >= 9.5); "
         f"received min {min(came):.1f}, median {statistics.median(came):.1f}",
         f"  the browser (all its processes): {100 * browser_s / elapsed:.0f} % of a core, "
         f"{per_state_ms:.1f} ms of CPU per state drawn",

@@ -686,7 +686,7 @@ def _sonar(orientation: int, cm: int) -> DistanceSensor:
     )
 
 
-def test_the_fallback_push_comes_a_period_after_the_last_and_positions_move_it_on() -> None:
+def test_the_fallback_push_comes_after_the_last_unless_a_position_does() -> None:
     timers = _Timers()
     gcs = GroundStation(parse_url("udpout:127.0.0.1:9"), clock=lambda: timers.now)
     station = WebStation(gcs, port=0, tiles_url=None, call_later=timers.call_later)
@@ -701,16 +701,18 @@ def test_the_fallback_push_comes_a_period_after_the_last_and_positions_move_it_o
     station._sockets.add(_Socket(None))  # type: ignore[arg-type]
     position = frame(_position())
     station._on_frame(position)
-    assert pushes == [100.0] and [d[0] for d in timers.due] == [pytest.approx(100.1)]
-    timers.advance(100.08)
-    station._on_frame(position)  # a position: pushed, and the fallback moved on
-    assert pushes == [100.0, 100.08] and [d[0] for d in timers.due] == [pytest.approx(100.18)]
-    timers.advance(100.179)
+    assert pushes == [100.0] and [d[0] for d in timers.due] == [pytest.approx(100.12)]
+    # The next position a period on, a cycle late: it, not the fallback, is pushed, at
+    # once, and moves the fallback on.
+    timers.advance(100.102)
+    station._on_frame(position)
+    assert pushes == [100.0, 100.102] and [d[0] for d in timers.due] == [pytest.approx(100.222)]
+    timers.advance(100.221)
     assert len(pushes) == 2  # no wake-up while positions come
-    timers.advance(100.18)  # none came: the fallback pushes, and is due a period on
-    assert pushes[-1] == 100.18 and [d[0] for d in timers.due] == [pytest.approx(100.28)]
+    timers.advance(100.223)  # none came: the fallback pushes, and is due again
+    assert pushes[-1] == 100.223 and [d[0] for d in timers.due] == [pytest.approx(100.343)]
     station._sockets.clear()
-    timers.advance(100.28)
+    timers.advance(100.344)
     assert len(pushes) == 3 and timers.due == []  # no page: nothing pushed, nothing due
 
 

@@ -65,6 +65,7 @@ from webstation.vehicle_view import MODE_CHOICES
 
 __all__ = [
     "DEFAULT_LISTEN",
+    "FALLBACK_S",
     "IMMUTABLE",
     "MAX_BODY_BYTES",
     "MAX_SOCKETS",
@@ -92,6 +93,12 @@ _log = logging.getLogger(__name__)
 
 DEFAULT_LISTEN = ("127.0.0.1", 8080)
 STATE_PERIOD_S = 0.1
+#: The push when no position came: a little more than the position's period
+#: (``STATE_PERIOD_S``: GLOBAL_POSITION_INT at 10 Hz), so that the position due then, a
+#: cycle's jitter late, is the one pushed. A timer of the period itself raced it: it
+#: sent a state without the position and put the position off by ``MIN_PUSH_S``, to a
+#: moment unrelated to the vehicle's loop (4 pushes in 10).
+FALLBACK_S = 0.12
 MIN_PUSH_S = 0.05
 MAX_BODY_BYTES = 1024 * 1024
 MAX_WS_MESSAGE_BYTES = 4096
@@ -563,12 +570,12 @@ class WebStation:
         self._arm_fallback()
 
     def _arm_fallback(self) -> None:
-        """The next push ``STATE_PERIOD_S`` from now unless a position's comes first
+        """The next push ``FALLBACK_S`` from now unless a position's comes first
         (each push moves it on: no wake-up while positions keep coming)."""
         if self._fallback is not None:
             self._fallback.cancel()
         call_later = self._call_later or asyncio.get_running_loop().call_later
-        self._fallback = call_later(STATE_PERIOD_S, self._push_fallback)
+        self._fallback = call_later(FALLBACK_S, self._push_fallback)
 
     def _push_fallback(self) -> None:
         self._fallback = None
