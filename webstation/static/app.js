@@ -118,6 +118,9 @@
     return 10 * exp;
   }
 
+  // Each tile is drawn once on a canvas and shown as an image of it: a canvas on the
+  // page is a layer of its own that the browser hands to its compositor again at every
+  // frame (twenty of them on a laptop's map, at every state drawn), an image is not.
   const MetricGrid = L.GridLayer.extend({
     createTile: function (coords) {
       const tile = document.createElement("canvas");
@@ -150,7 +153,11 @@
         const x = map.project([nw.lat, i * dLon], z).x - nwPoint.x;
         line(Math.abs(i), x, 0, x, size.y);
       }
-      return tile;
+      const img = document.createElement("img");
+      img.className = "grid-tile";
+      img.alt = "";
+      img.src = tile.toDataURL();
+      return img;
     },
   });
 
