@@ -98,6 +98,15 @@
     return `${Number(value).toFixed(digits)}${unit ? " " + unit : ""}`;
   }
 
+  // The heartbeat's age as the page says it: none while heartbeats come on time (a
+  // vehicle's come at 1 Hz), whole seconds once one is late. A text that changed at
+  // every state made the browser redraw the screen from the bar to the Status tab,
+  // the map between them, at every state.
+  const HEARTBEAT_LATE_S = 2;
+  function lateBy(age) {
+    return age !== null && age !== undefined && age >= HEARTBEAT_LATE_S ? `${Math.floor(age)} s` : "";
+  }
+
   // -- the map ------------------------------------------------------------------------
 
   let map, vehicleMarker, trail, homeMarker, missionLine, gotoMarker, gridLayer;
@@ -744,7 +753,8 @@
     mark("state");
     const connected = s.connected;
     const age = s.heartbeat_age_s;
-    pill("link-pill", connected ? `Link OK ${fmt(age, 1, "s")}` : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
+    const late = lateBy(age);
+    pill("link-pill", connected ? (late ? `Link OK, ${late}` : "Link OK") : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
     pill("mode-pill", s.mode || "—", "");
     pill("armed-pill", s.armed === undefined ? "—" : s.armed ? "ARMED" : "Disarmed", s.armed ? "warn" : "");
     setText("arm-btn", s.armed ? "Disarm" : "Arm");
@@ -754,7 +764,7 @@
       sel.value = String(s.mode_number);
     }
     const lost = !!(s.sysid && !connected);
-    if (lost) setText("link-banner", `Vehicle link lost: no heartbeat for ${fmt(age, 1, "s")}`);
+    if (lost) setText("link-banner", `Vehicle link lost: no heartbeat for ${Math.floor(age)} s`);
     setClass("link-banner", lost ? "banner" : "banner hidden");
     setClass("failsafe-banner", s.failsafe ? "banner" : "banner hidden");
     if (activeTab === "status") drawStatus(s);
@@ -846,7 +856,8 @@
   function drawStatus(s) {
     const connected = s.connected;
     setText("st-vehicle", s.vehicle || "—");
-    setText("st-link", connected ? `OK, last heartbeat ${fmt(s.heartbeat_age_s, 1, "s")} ago` : "—");
+    const late = lateBy(s.heartbeat_age_s);
+    setText("st-link", connected ? (late ? `OK, last heartbeat ${late} ago` : "OK, heartbeats on time") : "—");
     setText("st-mode", s.mode || "—");
     setText("st-armed", s.armed === undefined ? "—" : s.armed ? "ARMED" : "disarmed");
     setText("st-gps", s.gps_text || "—");
