@@ -98,13 +98,12 @@
     return `${Number(value).toFixed(digits)}${unit ? " " + unit : ""}`;
   }
 
-  // The heartbeat's age as the page says it: none while heartbeats come on time (a
-  // vehicle's come at 1 Hz), whole seconds once one is late. A text that changed at
-  // every state made the browser redraw the screen from the bar to the Status tab,
-  // the map between them, at every state.
-  const HEARTBEAT_LATE_S = 2;
-  function lateBy(age) {
-    return age !== null && age !== undefined && age >= HEARTBEAT_LATE_S ? `${Math.floor(age)} s` : "";
+  // The heartbeat's age as the page says it: in whole seconds, "<1 s" while they come
+  // on time (a vehicle's come at 1 Hz). Tenths changed at every state, and made the
+  // browser redraw the screen from the bar to the Status tab, the map between them.
+  function heartbeatAge(age) {
+    if (age === null || age === undefined) return "—";
+    return age < 1 ? "<1 s" : `${Math.floor(age)} s`;
   }
 
   // -- the map ------------------------------------------------------------------------
@@ -753,8 +752,7 @@
     mark("state");
     const connected = s.connected;
     const age = s.heartbeat_age_s;
-    const late = lateBy(age);
-    pill("link-pill", connected ? (late ? `Link OK, ${late}` : "Link OK") : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
+    pill("link-pill", connected ? `Link OK ${heartbeatAge(age)}` : s.sysid ? "Link lost" : "No vehicle", connected ? "ok" : "bad");
     pill("mode-pill", s.mode || "—", "");
     pill("armed-pill", s.armed === undefined ? "—" : s.armed ? "ARMED" : "Disarmed", s.armed ? "warn" : "");
     setText("arm-btn", s.armed ? "Disarm" : "Arm");
@@ -764,7 +762,7 @@
       sel.value = String(s.mode_number);
     }
     const lost = !!(s.sysid && !connected);
-    if (lost) setText("link-banner", `Vehicle link lost: no heartbeat for ${Math.floor(age)} s`);
+    if (lost) setText("link-banner", `Vehicle link lost: no heartbeat for ${heartbeatAge(age)}`);
     setClass("link-banner", lost ? "banner" : "banner hidden");
     setClass("failsafe-banner", s.failsafe ? "banner" : "banner hidden");
     if (activeTab === "status") drawStatus(s);
@@ -856,8 +854,7 @@
   function drawStatus(s) {
     const connected = s.connected;
     setText("st-vehicle", s.vehicle || "—");
-    const late = lateBy(s.heartbeat_age_s);
-    setText("st-link", connected ? (late ? `OK, last heartbeat ${late} ago` : "OK, heartbeats on time") : "—");
+    setText("st-link", connected ? `OK, last heartbeat ${heartbeatAge(s.heartbeat_age_s)} ago` : "—");
     setText("st-mode", s.mode || "—");
     setText("st-armed", s.armed === undefined ? "—" : s.armed ? "ARMED" : "disarmed");
     setText("st-gps", s.gps_text || "—");
