@@ -1,7 +1,8 @@
 """The web ground station of ``rover sitl``, measured on real processes and real pages.
 
 Run: ``python -m bench.web [--cost-seconds 60] [--rounds 5] [--round-seconds 10]
-[--seconds 20] [--pages 20] [--opens 3] [--sections 1234] [--against DIR] [--ardupilot]``.
+[--seconds 20] [--pages 20] [--opens 3] [--sections 1234] [--against DIR] [--ardupilot]
+[--browser-cpu N]``.
 
 Prints what the station costs the vehicle (CPU and control loop, web off, no page, one
 page; the loop with one page again over short rounds beside a second vehicle without the
@@ -517,6 +518,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--sections", default="1234", help="which of sections 1-4 to run (default 1234)"
     )
     parser.add_argument(
+        "--browser-cpu",
+        type=int,
+        metavar="N",
+        help="run Chromium on CPU N and the vehicles on the others (a page is drawn on "
+        "another device than the vehicle's computer: the browser's load is then not the "
+        "station's)",
+    )
+    parser.add_argument(
         "--against",
         type=Path,
         metavar="DIR",
@@ -530,11 +539,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             "--seconds, --cost-seconds and --round-seconds must be at least 2, --pages at "
             "least 1, --opens and --rounds at least 0"
         )
+    cpus = os.sched_getaffinity(0)
+    if args.browser_cpu is not None and (args.browser_cpu not in cpus or len(cpus) < 2):
+        parser.error(f"--browser-cpu must be one of the CPUs {sorted(cpus)}, and one must remain")
     against = None if args.against is None else args.against.resolve()
     from playwright.sync_api import sync_playwright
 
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+    with tempfile.TemporaryDirectory(prefix="bench-web-") as tmp, sync_playwright() as p:
+        executable = CHROMIUM
+        if args.browser_cpu is not None:
+            # The vehicles this process starts inherit the other CPUs; Chromium, through
+            # taskset, CPU N, and every process it starts inherits that.
+            os.sched_setaffinity(0, cpus - {args.browser_cpu})
+            executable = str(Path(tmp) / "chromium")
+            Path(executable).write_text(
+                f'#!/bin/sh\nexec taskset -c {args.browser_cpu} {CHROMIUM} "$@"\n'
+            )
+            Path(executable).chmod(0o755)
+        browser = p.chromium.launch(executable_path=executable, args=["--no-sandbox"])
         try:
             usable: list[float] = []
             if "1" in args.sections or "2" in args.sections:
