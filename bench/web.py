@@ -19,6 +19,7 @@ import contextlib
 import json
 import os
 import re
+import shutil
 import socket
 import statistics
 import sys
@@ -54,9 +55,17 @@ def _load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def _cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+def _stat(pid: int | str) -> list[str]:
+    """``/proc/PID/stat``'s fields after the command's name (the parent's pid first)."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
+def _stat_cpu_s(fields: list[str]) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def _cpu_s(pid: int) -> float:
+    return _stat_cpu_s(_stat(pid))
 
 
 def _browser_cpu_s() -> float:
@@ -70,13 +79,13 @@ def _browser_cpu_s() -> float:
         if not entry.name.isdigit():
             continue
         try:
-            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            fields = _stat(entry.name)
             command = (entry / "cmdline").read_bytes()
         except OSError:  # gone meanwhile
             continue
         pid = int(entry.name)
         children.setdefault(int(fields[1]), []).append(pid)
-        cpu[pid] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        cpu[pid] = _stat_cpu_s(fields)
         if command.startswith(CHROMIUM_FILES):
             chromium.add(pid)
     total, stack = 0.0, [os.getpid()]
@@ -542,6 +551,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     cpus = os.sched_getaffinity(0)
     if args.browser_cpu is not None and (args.browser_cpu not in cpus or len(cpus) < 2):
         parser.error(f"--browser-cpu must be one of the CPUs {sorted(cpus)}, and one must remain")
+    if args.browser_cpu is not None and shutil.which("taskset") is None:
+        parser.error("--browser-cpu needs taskset (Debian's util-linux)")
     against = None if args.against is None else args.against.resolve()
     from playwright.sync_api import sync_playwright
 
