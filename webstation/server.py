@@ -98,7 +98,7 @@ STATE_PERIOD_S = 0.1
 #: cycle's jitter late, is the one pushed. A timer of the period itself raced it: it
 #: sent a state without the position and put the position off by ``MIN_PUSH_S``, to a
 #: moment unrelated to the vehicle's loop (4 pushes in 10).
-FALLBACK_S = 0.12
+FALLBACK_S = 1.2 * STATE_PERIOD_S
 MIN_PUSH_S = 0.05
 MAX_BODY_BYTES = 1024 * 1024
 MAX_WS_MESSAGE_BYTES = 4096
