@@ -1,5 +1,5 @@
 """``python -m rover``: the same command line as ``rover``."""
 
-from rover.cli import main
+from rover.cli import run
 
-raise SystemExit(main())
+run()

@@ -8,10 +8,12 @@ arguments and returning the process exit code.
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import os
 import sys
 from collections.abc import Callable, Sequence
+from typing import NoReturn
 
 from autopilot.files import FileLoadError
 from rover.errors import UsageError
@@ -80,6 +82,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         _stdout_to_devnull()
         return 1
+
+
+def run() -> NoReturn:
+    """The process: :func:`main`, then exit with its code.
+
+    Before the interpreter's finalization, every object is moved out of the cycle
+    collector's reach (``gc.freeze``): finalization would otherwise run full collections
+    over all of them (70–120 ms after ``rover sim``, with the run's log in memory), to
+    free memory the process hands back at exit anyway. A command has closed what it
+    wrote by then, and reference counting still frees everything not in a cycle.
+    """
+    code = main()
+    gc.freeze()
+    sys.exit(code)
 
 
 def _stdout_to_devnull() -> None:

@@ -429,3 +429,23 @@ def test_status_texts_are_written(square: SimResult) -> None:
     assert sum(t.startswith("Reached waypoint") for t in texts) == 4
     times = [float(line.split(maxsplit=1)[0]) for line in lines]
     assert times == sorted(times)
+
+
+def test_the_process_exits_with_the_commands_code_and_nothing_left_to_collect(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``rover`` and ``python -m rover`` end through :func:`rover.cli.run`: the exit code
+    is the command's, and the cycle collector has nothing left to walk at finalization."""
+    import gc
+
+    from rover import cli
+
+    monkeypatch.setattr(cli, "main", lambda: 3)
+    try:
+        with pytest.raises(SystemExit) as exit_info:
+            cli.run()
+        assert exit_info.value.code == 3
+        # What the collector would walk at finalization: only what the exit made.
+        assert len(gc.get_objects()) < gc.get_freeze_count() / 100
+    finally:
+        gc.unfreeze()
