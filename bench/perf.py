@@ -452,6 +452,7 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
     )
 
     achieved = {row.asked: row.achieved for row in result.rows}
+    cycle = result.cycle_us
     ceiling = TARGET_SHARE_OF_HEADLESS_300 * result.headless_rtf
     share = f"{100 * TARGET_SHARE_OF_HEADLESS_300:.0f} % of headless"
     figures = [
@@ -479,6 +480,11 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
                measured=result.cpu_1x_no_gcs_pct, unit="%"),
         Figure(name=f"asyncio loop only waking {FLOOR_RATE_HZ:g}×/s: CPU, % of a core",
                measured=result.cpu_floor_pct, unit="%"),
+        Figure(name="rover sitl route_1km: a cycle's CPU, back to back", unit="µs", digits=0,
+               measured=math.nan if cycle is None else cycle.back_to_back_us),
+        Figure(name=f"rover sitl route_1km: a cycle's CPU, after {1000 / FLOOR_RATE_HZ:g} ms "
+                    "asleep (as at 1×)", unit="µs", digits=0,
+               measured=math.nan if cycle is None else cycle.after_sleep_us),
     ]  # fmt: skip
     return figures
 

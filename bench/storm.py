@@ -99,6 +99,8 @@ class SpeedupResult:
     cpu_floor_pct: float = float("nan")
     """An asyncio process whose one timer wakes it ``FLOOR_RATE_HZ`` times a second to do
     nothing: the cost of the wake-ups themselves on this machine."""
+    cycle_us: CycleCost | None = None
+    """One vehicle cycle's CPU, back to back and after sleeping as at 1x."""
 
 
 @dataclass(slots=True)
@@ -320,6 +322,49 @@ FLOOR_RATE_HZ = 50.0
 """The wake-ups per second of the floor process: the vehicle's 50 Hz cycle."""
 
 
+@dataclass(frozen=True, slots=True)
+class CycleCost:
+    """The median CPU (µs) of one 50 Hz cycle of ``rover sitl``'s vehicle and board (no
+    ground station), run back to back and run after ``1 / FLOOR_RATE_HZ`` s asleep: the
+    same code, with the caches it found warm or, as at 1x, cold."""
+
+    back_to_back_us: float
+    after_sleep_us: float
+
+
+def cycle_cost(scenario: str = "route_1km", cycles: int = 150) -> None:
+    """Prints a :class:`CycleCost` as JSON: the cycles of a :class:`LockstepSitl` on
+    ``scenario``, timed by this thread's CPU clock."""
+    from sitl.mavlink_sitl import LockstepSitl
+    from sitl.scenario import load_scenario
+    from sitl.scenarios import bundled
+
+    sitl = LockstepSitl(load_scenario(bundled()[scenario]))
+    dt_s = sitl.dt_s
+    sitl.step(1.0)  # past the first cycles' one-off work
+
+    def median_us(asleep_s: float) -> float:
+        spent = []
+        for _ in range(cycles):
+            if asleep_s:
+                time.sleep(asleep_s)
+            started = time.thread_time_ns()
+            sitl.step(dt_s)
+            spent.append((time.thread_time_ns() - started) / 1000)
+        return statistics.median(spent)
+
+    hot = median_us(0.0)
+    cold = median_us(1.0 / FLOOR_RATE_HZ)
+    sitl.close()
+    print(json.dumps({"back_to_back_us": hot, "after_sleep_us": cold}))
+
+
+def _cycle_cost() -> CycleCost:
+    command = [sys.executable, "-c", "from bench.storm import cycle_cost; cycle_cost()"]
+    out = subprocess.run(command, capture_output=True, text=True, check=True, timeout=120)
+    return CycleCost(**json.loads(out.stdout.splitlines()[-1]))
+
+
 def idle_loop(rate_hz: float = FLOOR_RATE_HZ) -> None:
     """The floor: an asyncio event loop whose one timer wakes it ``rate_hz`` times a second
     on an absolute grid, as the runner's does, and does nothing else; prints ``ready``
@@ -490,6 +535,7 @@ def run_speedup(
         cpu_1x_wakes_per_s=at_1x.wakes_per_s,
         cpu_1x_no_gcs_pct=no_gcs.pct,
         cpu_floor_pct=_cpu_floor(cpu_s),
+        cycle_us=_cycle_cost(),
         sigterm_1000x_s=_sigterm_at_1000x(scenario),
     )
 
@@ -540,6 +586,11 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
         f"  no ground station     {result.cpu_1x_no_gcs_pct:.2f} % of a core; an idle asyncio "
         f"loop waking {FLOOR_RATE_HZ:g}/s {result.cpu_floor_pct:.2f} %"
     )
+    if result.cycle_us is not None:
+        lines.append(
+            f"  one cycle's CPU       {result.cycle_us.back_to_back_us:.0f} µs back to back, "
+            f"{result.cycle_us.after_sleep_us:.0f} µs after {1000 / FLOOR_RATE_HZ:g} ms asleep"
+        )
     lines.append(
         f"SIGTERM to exit, 1000x  {result.sigterm_1000x_s:.3f} s   "
         f"(target <= {TARGET_SIGTERM_S:g} s)"

@@ -19,7 +19,7 @@ from bench.conformance import peers
 from bench.corners import CornerRow
 from bench.perf import ArduPilotResult, CommandResult, Figure, LoopResult, format_table
 from bench.startup import StartupRow
-from bench.storm import SpeedupResult, SpeedupRow
+from bench.storm import CycleCost, SpeedupResult, SpeedupRow
 from sitl.scenario import Scenario, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
@@ -125,6 +125,7 @@ SPEEDUP = SpeedupResult(
     cpu_1x_wakes_per_s=50.0,
     cpu_1x_no_gcs_pct=1.4,
     cpu_floor_pct=0.5,
+    cycle_us=CycleCost(back_to_back_us=60.0, after_sleep_us=350.0),
 )
 
 
@@ -140,11 +141,11 @@ def test_figures_take_their_targets_and_ardupilots_from_the_results() -> None:
     )
     sitl = perf.speedup_figures(speed, ap)
     # 150 < 0.8 × 200; what the CPU figure is made of has no target of its own.
-    assert [f.verdict for f in sitl] == ["ok", "MISSED", "", "ok", "", "", "", ""]
+    assert [f.verdict for f in sitl] == ["ok", "MISSED", "", "ok", "", "", "", "", "", ""]
     assert sitl[1].target == pytest.approx(160.0)
     assert [f.ardupilot for f in sitl[:6]] == [99.0, 130.0, None, 3.3, 1100.0, pytest.approx(30.0)]
     # 1.5 % of a core over 50 wake-ups a second: 300 µs a wake-up.
-    assert [f.measured for f in sitl[4:]] == [50.0, pytest.approx(300.0), 1.4, 0.5]
+    assert [f.measured for f in sitl[4:]] == [50.0, pytest.approx(300.0), 1.4, 0.5, 60.0, 350.0]
     assert sitl[6].ardupilot is None and sitl[7].ardupilot is None
     assert all(f.ardupilot is None for f in perf.speedup_figures(speed, None))
 
@@ -307,6 +308,7 @@ def test_the_quick_bench_runs_end_to_end_without_ardupilot(
         "wall beyond its loop",
         "--speedup 100: achieved",
         "at 1×: CPU",
+        "a cycle's CPU, after 20 ms asleep",
         "corners hairpins ackermann ideal: worst from legs",
     ):
         assert name in table
