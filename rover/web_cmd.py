@@ -110,7 +110,7 @@ def _add_tiles_argument(p: argparse.ArgumentParser, *names: str) -> None:
 def parse_tiles(text: str | None) -> str | None:
     """``--web-tiles`` as the station's tile URL (None: the grid only); UsageError if it
     is not an http(s) template with {z}, {x} and {y} (it goes into the page's policy)."""
-    from webstation.server import DEFAULT_TILES
+    from webstation import DEFAULT_TILES
 
     if text is None:
         return DEFAULT_TILES

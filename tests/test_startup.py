@@ -147,3 +147,12 @@ def test_a_command_imports_the_module_of_no_other_command(argv: list[str]) -> No
     assert loaded == []
     _, loaded, _ = probe(["--help"], watch=others)
     assert loaded == sorted(others)  # the whole line still lists (and imports) them all
+
+
+def test_sitl_without_the_web_station_does_not_import_it(tmp_path: Path) -> None:
+    """``--no-web``: the command line is checked (and here refused, on its scenario)
+    without the web station's server and aiohttp, most of a second of a start."""
+    argv = ["sitl", "--no-web", "--scenario", str(tmp_path / "nowhere.toml")]
+    code, loaded, _ = probe(argv, watch=("aiohttp", "webstation.server"))
+    assert code == 2
+    assert loaded == []

@@ -53,6 +53,7 @@ from mavlink_bridge.links.links import LinkUrl
 from mavlink_bridge.wire.codec import Frame
 from mavlink_bridge.wire.messages import GlobalPositionInt
 from mavlink_bridge.wire.signing import Signing
+from webstation import DEFAULT_TILES
 from webstation.gcs import BusyError, GroundStation, NoVehicleError
 from webstation.plan import (
     EditorError,
@@ -105,7 +106,6 @@ MAX_WS_MESSAGE_BYTES = 4096
 MAX_SOCKETS = 32
 SEND_TIMEOUT_S = 5.0
 TOKEN_COOKIE = "rover_web_token"
-DEFAULT_TILES = "https://tile.openstreetmap.org/{z}/{x}/{y}.png"
 _TILES_ATTRIBUTION = "&copy; OpenStreetMap contributors"
 
 # MAVLink commands the page's actions send.
