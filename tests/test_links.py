@@ -587,6 +587,7 @@ def test_a_peer_that_never_reads_makes_send_refuse_instead_of_block() -> None:
         assert stats.sends == accepted
         assert stats.sends_dropped == 1 and stats.bytes_dropped == len(chunk)
         assert limit - len(chunk) < stats.buffered_bytes <= limit
+        assert hub.room(channel) == limit - stats.buffered_bytes < len(chunk)
         assert not hub.send(channel, chunk)
         assert hub.stats()[channel].sends_dropped == 2
 
@@ -598,9 +599,12 @@ def test_a_peer_that_never_reads_makes_send_refuse_instead_of_block() -> None:
             received += len(data)
         assert received == accepted * len(chunk)
         assert hub.stats()[channel].buffered_bytes == 0
+        assert hub.room(channel) == limit
+        assert hub.room("no such channel") == 0
         assert hub.send(channel, b"ok")
         assert await bounded(loop.sock_recv(client, 16)) == b"ok"
         await hub.close()
+        assert hub.room(channel) == 0
         client.close()
 
     run(scenario())

@@ -9,6 +9,8 @@ import pytest
 
 from mavlink_bridge.services.log_service import (
     CHUNK_BYTES,
+    LOG_DATA_WIRE_BYTES,
+    ROOM_KEPT_BYTES,
     WINDOW_CHUNKS,
     LogDirectory,
     LogFile,
@@ -193,6 +195,40 @@ def test_pace_is_bounded_per_wake_and_near_the_rate() -> None:
     assert most <= batch  # then never more than a batch in one wake
     rate = size / now
     assert 0.9 * service._pacer.rate < rate < 1.1 * service._pacer.rate
+
+
+def test_a_link_without_room_gets_no_more_than_it_can_take_and_loses_nothing() -> None:
+    """A reader slower than the pace (MAVProxy over TCP, a radio): what is sent never goes
+    past the link's room, less what is kept for telemetry; with none, nothing is sent, and
+    the download goes on from where it stopped once the reader has caught up."""
+    size = 200 * CHUNK_BYTES
+    service = make({"run-0001.tlog": content(size)})
+    room = {LINK: ROOM_KEPT_BYTES + 10 * LOG_DATA_WIRE_BYTES + LOG_DATA_WIRE_BYTES // 2}
+    service.room = lambda link: room[link]
+    service.receive(
+        frame(LogRequestData(target_system=1, target_component=1, id=1, ofs=0, count=size)),
+        LINK,
+        0.0,
+    )
+    chunks: list[LogData] = []
+    now = 0.0
+    for wake in range(200):
+        if wake == 3:
+            room[LINK] = ROOM_KEPT_BYTES  # the reader stopped: the link is full
+        elif wake == 6:
+            room[LINK] = 1 << 20  # and caught up
+        out = [m for m in messages(service.messages_to_send(now), LogData)]
+        # 10 while there is room for 10 and a half (the window of the reply too), none
+        # while there is none.
+        assert len(out) == {0: 10, 1: 10, 2: 10, 3: 0, 4: 0, 5: 0}.get(wake, len(out))
+        chunks += [m for m in out if isinstance(m, LogData)]
+        deadline = service.next_deadline()
+        if deadline is None:
+            break
+        now = deadline
+    assert service.next_deadline() is None
+    assert [c.ofs for c in chunks] == [i * CHUNK_BYTES for i in range(200)]
+    assert b"".join(bytes(c.data[: c.count]) for c in chunks) == content(size)
 
 
 def test_late_wakes_keep_the_pace_with_at_most_two_batches_a_wake() -> None:

@@ -640,6 +640,20 @@ def test_a_commanded_reboot_starts_a_new_vehicle_from_the_stored_state(
     assert sitl.vehicle.mission == old_vehicle.mission
 
 
+def test_a_rebooted_node_keeps_the_links_room_for_its_log_downloads(sitl: LockstepSitl) -> None:
+    def room(link: str) -> int:
+        return 4096
+
+    sitl.shell.attach(lambda link, data: True, lambda now: 0, room=room)
+    assert sitl.node.log_service.room is room
+    old_node = sitl.node
+    qgc = sitl.connect("qgc")
+    qgc.send(command(246, 1.0))
+    sitl.step(1.5)
+    assert sitl.node is not old_node
+    assert sitl.node.log_service.room is room
+
+
 def test_a_reboot_is_refused_while_armed(sitl: LockstepSitl) -> None:
     qgc = sitl.connect("qgc")
     ready(sitl, qgc)

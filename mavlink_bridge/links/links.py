@@ -1213,6 +1213,14 @@ class LinkHub:
             return False
         return found.send(data, self._max_buffer_bytes)
 
+    def room(self, channel: str) -> int:
+        """The bytes :meth:`send` would still take on ``channel`` now (0 if it is gone or
+        closing): what a sender that must not lose data (a log download) may queue."""
+        found = self._channels.get(channel)
+        if found is None or found.closing():
+            return 0
+        return max(0, self._max_buffer_bytes - found.buffered_bytes())
+
     @property
     def channels(self) -> tuple[str, ...]:
         """The channels that can send now, oldest first."""

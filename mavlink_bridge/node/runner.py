@@ -189,12 +189,15 @@ class RealtimeRunner:
         self._board_channel: str | None = None
         self._pipe_out: asyncio.WriteTransport | None = None
         self._pipe_in: asyncio.BaseTransport | None = None
-        shell.attach(self.send, self.unix_time_us)
+        shell.attach(self.send, self.unix_time_us, room=self.room)
         if board is not None:
             board[1].attach(self._send_board)
 
     def send(self, link: str, data: bytes) -> bool:
         return self.hub.send(link, data) if self.hub is not None else False
+
+    def room(self, link: str) -> int:
+        return self.hub.room(link) if self.hub is not None else 0
 
     def now(self) -> float:
         """The vehicle's time: seconds since start, times the speed-up.

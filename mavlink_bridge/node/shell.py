@@ -123,12 +123,18 @@ class Shell:
         self._link_trusted: Callable[[str], bool] = lambda link: False
 
     def attach(
-        self, send: Callable[[str, bytes], bool], unix_time_us: Callable[[float], int]
+        self,
+        send: Callable[[str, bytes], bool],
+        unix_time_us: Callable[[float], int],
+        *,
+        room: Callable[[str], int] | None = None,
     ) -> None:
-        """Give the shell its way out and its wall clock (the runner does, once it exists)."""
+        """Give the shell its way out and its wall clock (the runner does, once it exists),
+        and ``room``: the bytes a link would still take (a log download sends no more)."""
         self._send = send
         self._unix_time_us = unix_time_us
         self.node.telemetry.unix_time_us = self._board_time_us  # SYSTEM_TIME
+        self.node.log_service.room = room
 
     def set_trusted_links(self, trusted: Callable[[str], bool]) -> None:
         """Say which links (by channel name) are trusted (the runner does, from its URLs)."""
@@ -386,6 +392,7 @@ class Shell:
         node.use_storage(self._state)
         node.truth = self.node.truth  # the same simulated world goes on
         node.telemetry.unix_time_us = self.node.telemetry.unix_time_us  # and its clock
+        node.log_service.room = self.node.log_service.room  # and its links
         links = tuple(self._codecs)
         if node.system_id != self._system_id:
             # MAV_SYSID changed: new ids on every link, and a router that knows them.

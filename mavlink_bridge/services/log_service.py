@@ -62,6 +62,11 @@ GAP_ROUND = 20
 ROUND_S = 0.25
 #: MAVProxy's round: the silence after which it asks for the gaps.
 ROUND_PACE_S = 0.7
+#: The most one LOG_DATA takes on a link: a signed MAVLink 2 frame of its 97-byte payload.
+LOG_DATA_WIRE_BYTES = 122
+#: What a download leaves of a link's room (see ``LogService.room``) for everything else
+#: the vehicle sends on it meanwhile: telemetry, replies, texts.
+ROOM_KEPT_BYTES = 32 * 1024
 #: LOG_DATA a new request gets at once, at the ceiling's pace (in proportion below it):
 #: MAVSDK's whole chunk (128 of them), a quarter of QGroundControl's.
 WINDOW_CHUNKS = 128
@@ -221,6 +226,11 @@ class LogService:
         self.read_errors = 0
         #: Rounds of gap requests answered by sending again what followed (see _go_back).
         self.go_backs = 0
+        #: The bytes a link would still take now (None: no limit but the pace). A download
+        #: sends no more than that, less ``ROOM_KEPT_BYTES``, as ArduPilot sends LOG_DATA
+        #: only while the link has space: on a stream (TCP, serial) whose reader is slower
+        #: than the pace, nothing is lost, so nothing is asked for again.
+        self.room: Callable[[str], int] | None = None
 
     @property
     def in_progress(self) -> bool:
@@ -469,6 +479,9 @@ class LogService:
 
     def _send_data(self, now: float) -> None:
         budget = self._pacer.take(now, CHUNK_BYTES)
+        if self.room is not None and self._sending is not None:
+            space = self.room(self._sending.link) - ROOM_KEPT_BYTES
+            budget = min(budget, max(0, space) // LOG_DATA_WIRE_BYTES)
         while budget > 0 and self._sending is not None:
             transfer = self._sending
             want = min(transfer.remaining, budget * CHUNK_BYTES)
