@@ -452,7 +452,7 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
     )
 
     achieved = {row.asked: row.achieved for row in result.rows}
-    cycle = result.cycle_us
+    cycle = result.cycle
     ceiling = TARGET_SHARE_OF_HEADLESS_300 * result.headless_rtf
     share = f"{100 * TARGET_SHARE_OF_HEADLESS_300:.0f} % of headless"
     figures = [

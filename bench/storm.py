@@ -99,7 +99,7 @@ class SpeedupResult:
     cpu_floor_pct: float = float("nan")
     """An asyncio process whose one timer wakes it ``FLOOR_RATE_HZ`` times a second to do
     nothing: the cost of the wake-ups themselves on this machine."""
-    cycle_us: CycleCost | None = None
+    cycle: CycleCost | None = None
     """One vehicle cycle's CPU, back to back and after sleeping as at 1x."""
 
 
@@ -535,7 +535,7 @@ def run_speedup(
         cpu_1x_wakes_per_s=at_1x.wakes_per_s,
         cpu_1x_no_gcs_pct=no_gcs.pct,
         cpu_floor_pct=_cpu_floor(cpu_s),
-        cycle_us=_cycle_cost(),
+        cycle=_cycle_cost(),
         sigterm_1000x_s=_sigterm_at_1000x(scenario),
     )
 
@@ -586,10 +586,10 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
         f"  no ground station     {result.cpu_1x_no_gcs_pct:.2f} % of a core; an idle asyncio "
         f"loop waking {FLOOR_RATE_HZ:g}/s {result.cpu_floor_pct:.2f} %"
     )
-    if result.cycle_us is not None:
+    if result.cycle is not None:
         lines.append(
-            f"  one cycle's CPU       {result.cycle_us.back_to_back_us:.0f} µs back to back, "
-            f"{result.cycle_us.after_sleep_us:.0f} µs after {1000 / FLOOR_RATE_HZ:g} ms asleep"
+            f"  one cycle's CPU       {result.cycle.back_to_back_us:.0f} µs back to back, "
+            f"{result.cycle.after_sleep_us:.0f} µs after {1000 / FLOOR_RATE_HZ:g} ms asleep"
         )
     lines.append(
         f"SIGTERM to exit, 1000x  {result.sigterm_1000x_s:.3f} s   "

@@ -125,7 +125,7 @@ SPEEDUP = SpeedupResult(
     cpu_1x_wakes_per_s=50.0,
     cpu_1x_no_gcs_pct=1.4,
     cpu_floor_pct=0.5,
-    cycle_us=CycleCost(back_to_back_us=60.0, after_sleep_us=350.0),
+    cycle=CycleCost(back_to_back_us=60.0, after_sleep_us=350.0),
 )
 
 
