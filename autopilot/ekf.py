@@ -20,7 +20,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
+from autopilot.estimator import (
+    EstimatorEvent,
+    EstimatorHealth,
+    GpsPeriod,
+    declination_of,
+)
 from autopilot.filterpy_kf import predict as kf_predict
 from autopilot.filterpy_kf import update as kf_update
 from autopilot.geodesy import LocalFrame
@@ -44,8 +49,6 @@ COV_INTERVAL_S = 0.1
 #: Longest gap between fusion epochs when no GPS fix arrives to start one.
 EPOCH_S = 0.2
 GLITCH_RESET_S = 3.0
-#: How long a GPS fix may be late before it no longer counts as "recent".
-GPS_RECENT_S = 1.0
 #: Gyro readings beyond this are saturated (a MEMS gyro's ±2000 °/s range).
 GYRO_RANGE_RADPS = math.radians(2000.0)
 #: Forward acceleration beyond this (a MEMS accelerometer's ±16 g) is not a reading.
@@ -240,6 +243,7 @@ class Ekf:
         self.position_valid = False
         self.rejected = 0
         self.last_gps: GpsSample | None = None
+        self._gps_period = GpsPeriod()
         self._events: list[EstimatorEvent] = []
         self._history: deque[_Past] = deque()
         self._last_imu_s: float | None = None
@@ -406,12 +410,13 @@ class Ekf:
 
     def health(self, now: float) -> EstimatorHealth:
         since_gps = self.gps_age_s(now)
+        recent = self._gps_period.recent_s
         return EstimatorHealth(
             initialized=self.initialized,
             attitude_ok=self.yaw_valid and self.yaw_test_ratio < 1.0,
-            velocity_ok=self.initialized and since_gps < 5.0 * GPS_RECENT_S,
+            velocity_ok=self.initialized and since_gps < 5.0 * recent,
             pos_rel_ok=self.initialized,
-            pos_abs_ok=self.initialized and since_gps <= GPS_RECENT_S,
+            pos_abs_ok=self.initialized and since_gps <= recent,
             gps_glitch=self._glitch_since_s is not None,
             compass_ok=self.compass_in_use,
             pos_test_ratio=self.pos_test_ratio,
@@ -741,7 +746,7 @@ class Ekf:
             ratios.update(self._sequence_ratios(kinds, y_list, gate_s, ratios))
         # The fixes that settle dead reckoning or a reset (for a few EK3_TAU_OUTPUT
         # after them) move the output smoothly; those of steady driving at once.
-        if gps is not None and now - self._last_gps_fused_s > GPS_RECENT_S:
+        if gps is not None and now - self._last_gps_fused_s > self._gps_period.recent_s:
             self._smooth_until_s = now + 3.0 * cfg.tau_output_s
         smooth = gps is not None and now < self._smooth_until_s
         if len(keep) == m:
@@ -836,7 +841,10 @@ class Ekf:
 
     def _judge_compass(self, now: float, ratio: float) -> None:
         """Reject a compass that disagrees with the moving vehicle's track for long."""
-        moving = abs(self._state_head()[V]) > MOVING_MPS and self.gps_age_s(now) <= GPS_RECENT_S
+        moving = (
+            abs(self._state_head()[V]) > MOVING_MPS
+            and self.gps_age_s(now) <= self._gps_period.recent_s
+        )
         if not moving:
             return
         if ratio >= 1.0:
@@ -975,6 +983,7 @@ class Ekf:
                 self._fuse_epoch(s.time_s, None)
             return
         self.last_gps = s
+        self._gps_period.observe(s.time_s)
         self._track_accuracy(s)
         n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
         if not self.initialized:
@@ -1238,7 +1247,7 @@ class Ekf:
         if (
             self.initialized
             and not self._gps_lost_announced
-            and now - self._last_gps_fused_s >= GPS_RECENT_S
+            and now - self._last_gps_fused_s >= self._gps_period.recent_s
         ):
             self._gps_lost_announced = True
             self._say("EKF: GPS lost, dead reckoning", warning=True)

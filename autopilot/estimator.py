@@ -229,6 +229,43 @@ class EstimatorHealth:
         return None
 
 
+#: A GPS position counts as recent for at least this long (s): within it the position
+#: is absolute, beyond it the estimate dead-reckons.
+GPS_RECENT_S = 1.0
+#: A gap between fixes longer than this is a loss, not the receiver's period (s).
+GPS_PERIOD_MAX_S = 1.5
+
+
+class GpsPeriod:
+    """The receiver's fix period, learned from the gaps between its fixes, and how long
+    a fix stays recent: ``GPS_RECENT_S``, or two periods of a receiver slower than
+    2 Hz (a 1 Hz module's fix is recent for 2 s, not "lost" before each next one).
+
+    Gaps longer than ``GPS_PERIOD_MAX_S`` are losses and are not learned; until a
+    gap has been learned, a fix stays recent for ``GPS_PERIOD_MAX_S``.
+    """
+
+    __slots__ = ("_last_s", "period_s", "recent_s")
+
+    def __init__(self) -> None:
+        self._last_s: float | None = None
+        #: The mean gap between fixes (s); 0 until two fixes have come.
+        self.period_s = 0.0
+        self.recent_s = GPS_PERIOD_MAX_S
+
+    def observe(self, time_s: float) -> None:
+        """A fix at ``time_s`` (the receiver's own stamps, in order)."""
+        last, self._last_s = self._last_s, time_s
+        if last is None:
+            return
+        gap = time_s - last
+        if not 0.0 < gap <= GPS_PERIOD_MAX_S:
+            return
+        period = self.period_s
+        self.period_s = period = gap if period == 0.0 else period + 0.2 * (gap - period)
+        self.recent_s = max(GPS_RECENT_S, 2.0 * period)
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class EstimatorEvent:
     """Something the pilot is told (a STATUSTEXT): a glitch, a reset, a loss."""

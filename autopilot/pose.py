@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import EstimatorEvent, EstimatorHealth, declination_of
+from autopilot.estimator import EstimatorEvent, EstimatorHealth, GpsPeriod, declination_of
 from autopilot.geodesy import LocalFrame
 from autopilot.messages import (
     GpsSample,
@@ -72,6 +72,7 @@ class ComplementaryPose:
         self._heading_kf = None if hf is None else AngleBiasKalman(hf, wrap=True)
         self.name = "complementary" if hf is None else "seed"
         self._yaw_at_last_wheels_rad = 0.0
+        self._gps_period = GpsPeriod()
 
     @property
     def pose(self) -> Pose2D:
@@ -86,7 +87,7 @@ class ComplementaryPose:
             attitude_ok=self.yaw_valid,
             velocity_ok=valid,
             pos_rel_ok=valid,
-            pos_abs_ok=valid and since_gps < 1.0,
+            pos_abs_ok=valid and since_gps < self._gps_period.recent_s,
             compass_ok=self.yaw_valid,
             time_since_gps_s=since_gps,
         )
@@ -173,6 +174,7 @@ class ComplementaryPose:
             self.rejected += 1
             return
         self.last_gps = s
+        self._gps_period.observe(s.time_s)
         n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
         if not self.position_valid:
             self.n_m, self.e_m = n, e

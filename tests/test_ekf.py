@@ -24,8 +24,14 @@ from numpy.typing import NDArray
 from samples import gps_fix, level_imu
 
 from autopilot.angles import wrap_pi
-from autopilot.ekf import GLITCH_RESET_S, GPS_RECENT_S, GYRO_RANGE_RADPS, Ekf, EkfConfig
-from autopilot.estimator import EstimatorEvent, EstimatorHealth
+from autopilot.ekf import GLITCH_RESET_S, GYRO_RANGE_RADPS, Ekf, EkfConfig
+from autopilot.estimator import (
+    GPS_PERIOD_MAX_S,
+    GPS_RECENT_S,
+    EstimatorEvent,
+    EstimatorHealth,
+    GpsPeriod,
+)
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import (
     GpsFixType,
@@ -639,6 +645,60 @@ def test_dead_reckoning_through_a_10_s_outage(path: str) -> None:
     lost = trace.texts("GPS lost")
     assert len(lost) == 1 and lost[0].warning
     assert last_fix + GPS_RECENT_S <= lost[0].time_s <= last_fix + GPS_RECENT_S + DT_S + 1e-9
+
+
+def test_the_receivers_period_sets_how_long_a_fix_is_recent() -> None:
+    period = GpsPeriod()
+    assert period.recent_s == GPS_PERIOD_MAX_S  # one fix: its period is not known yet
+    for k in range(10):
+        period.observe(0.2 * k)  # 5 Hz
+    assert period.period_s == pytest.approx(0.2)
+    assert period.recent_s == GPS_RECENT_S
+    period.observe(1.8 + 10.0)  # a 10 s loss is not the receiver's period
+    assert period.period_s == pytest.approx(0.2)
+    slow = GpsPeriod()
+    for k in range(10):
+        slow.observe(1.0 * k)  # 1 Hz
+    assert slow.recent_s == pytest.approx(2.0)
+
+
+ONE_HZ = dataclasses.replace(CONSUMER, gps_rate_hz=1.0)
+
+
+def jittered() -> Transform:
+    """Every other fix stamped 40 ms earlier: a real receiver's period is not exact."""
+    count = 0
+
+    def shift(s: SensorSample) -> SensorSample:
+        nonlocal count
+        if not isinstance(s, GpsSample):
+            return s
+        count += 1
+        return dataclasses.replace(s, time_s=s.time_s - 0.04 * (count % 2))
+
+    return shift
+
+
+def test_a_1_hz_receiver_is_not_lost_between_its_fixes() -> None:
+    """A 1 Hz module's fixes are a second apart: each gap is its period, not a loss, so
+    the pilot is not told "GPS lost" and "fused again" once a second, and the position
+    stays absolute (armable, the AHRS health bit steady) all along."""
+    trace = run(drive(ONE_HZ, 3, 60.0, steady("gentle_turn")), transform=jittered())
+    assert not trace.texts("GPS lost") and not trace.texts("fused again")
+    settled = trace.health[trace.at(3.0) :]
+    assert all(h.pos_abs_ok and h.healthy for h in settled)
+    assert float(np.max(trace.pos_err()[trace.at(10.0) :])) < 3.0
+
+
+def test_a_1_hz_receiver_that_stops_is_lost_after_two_of_its_periods() -> None:
+    trace = run(drive(ONE_HZ, 3, 50.0, steady("straight"), gps_off=OUTAGE))
+    start = OUTAGE[0]
+    last_fix = max(f.time_s for f in trace.fixes if f.time_s < start)
+    lost = trace.texts("GPS lost")
+    assert len(lost) == 1
+    assert last_fix + 2.0 - 0.1 <= lost[0].time_s <= last_fix + 2.0 + DT_S + 0.1
+    assert not trace.health[trace.at(last_fix + 2.2)].pos_abs_ok
+    assert len(trace.texts("fused again")) == 1
 
 
 @pytest.mark.parametrize("path", ["straight", "gentle_turn"])

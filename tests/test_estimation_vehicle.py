@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 from samples import gps_fix, level_imu
 
-from autopilot.ekf import GPS_RECENT_S, Ekf
+from autopilot.ekf import Ekf
+from autopilot.estimator import GPS_RECENT_S
 from autopilot.geodesy import GeoPoint
 from autopilot.messages import GpsSample, ImuSample, SensorSample
 from autopilot.modes import ModeNumber, ModeRefusedError

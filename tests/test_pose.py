@@ -126,6 +126,18 @@ def test_valid_after_both_in_either_order() -> None:
         assert f.pose.yaw_rad == pytest.approx(-2.0)
 
 
+def test_a_1_hz_receivers_position_stays_absolute_between_its_fixes() -> None:
+    """Fixes 0.96–1.04 s apart (a 1 Hz module): each gap is its period, not a loss."""
+    f = ComplementaryPose(FRAME)
+    f.handle(imu(0.0))
+    stamps = [k - 0.04 * (k % 2) for k in range(12)]
+    for t in stamps:
+        f.handle(gps(t, 0.5 * t))
+    # Just before each next fix: 1.04 s after the last one.
+    assert f.health(stamps[-1] + 1.04).pos_abs_ok
+    assert not f.health(stamps[-1] + 2.1).pos_abs_ok
+
+
 def test_later_fixes_are_blended_by_the_gps_gain() -> None:
     f = ComplementaryPose(FRAME, ComplementaryConfig(gps_gain=0.25))
     f.handle(gps(0.0, 0.0, 0.0))
