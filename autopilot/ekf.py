@@ -86,8 +86,11 @@ COMPASS_COURSE_RAD = math.radians(15.0)
 COMPASS_ERROR_MAX_RAD = 0.5 * COMPASS_COURSE_RAD
 #: Moving, for the compass check and the course alignment (m/s).
 MOVING_MPS = 1.0
-#: A repeated GPS position is frozen once the vehicle has moved this far since it.
+#: A repeated GPS position is frozen once the vehicle has moved this far since it,
+#: counting only the speed beyond ``STALE_SPEED_SIGMAS`` of its own uncertainty (a car
+#: without wheel odometry, standing, is not "driving" on the noise of its speed).
 STALE_TRAVEL_M = 1.0
+STALE_SPEED_SIGMAS = 2.0
 #: Course alignment: fixes over at least this long and this far (and ten GPS noise
 #: sigmas), with the gyro turning less than ``ALIGN_TURN_RAD`` and both halves'
 #: courses agreeing within ``ALIGN_AGREE_RAD``.
@@ -287,6 +290,9 @@ class Ekf:
         # Frozen-GPS detection: the last position reported and the travel since.
         self._fix_latlon: tuple[float, float] | None = None
         self._travel_m = 0.0
+        #: STALE_SPEED_SIGMAS of the speed's standard deviation (m/s), as of the last
+        #: covariance step or update.
+        self._speed_doubt = 0.0
         self._gps_stale = False
         # The GPS position noise, learned from the innovations (see _learn_gps_noise).
         self._pos_var_m2 = self.config.gps_pos_noise_m**2
@@ -515,7 +521,9 @@ class Ekf:
         self._gyro_sum += gyro
         self._gyro_sq += gyro * gyro
         self._gyro_n += 1
-        self._travel_m += abs(v) * dt
+        sure = abs(v) - self._speed_doubt
+        if sure > 0.0:
+            self._travel_m += sure * dt
         self._pose = None
         cov_dt = self._cov_dt = self._cov_dt + dt
         if saturated:
@@ -566,8 +574,13 @@ class Ekf:
         # The state was predicted sample by sample: of filterpy's result only P is used
         # (F x, which is not, from _x as it stands).
         _, self.P = kf_predict(self._x, self.P, F, Q)
+        self._note_speed_doubt()
         self._cov_dt = 0.0
         self._cov_saturated = False
+
+    def _note_speed_doubt(self) -> None:
+        var = float(self.P[V, V])
+        self._speed_doubt = STALE_SPEED_SIGMAS * math.sqrt(var) if var > 0.0 else 0.0
 
     def _process_noise(self, dt: float, saturated: bool) -> Matrix:
         """Q for a step of ``dt`` (cached: the control rate gives dt a few values).
@@ -918,6 +931,7 @@ class Ekf:
             self._offset_n -= values[N] - n
             self._offset_e -= values[E] - e
         self._x, self.P = new_x, new_P
+        self._note_speed_doubt()
         self._head = values[: ABIAS + 1]
         self._x_behind = False
         self._pose = None

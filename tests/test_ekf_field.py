@@ -633,6 +633,41 @@ def test_a_frozen_gps_is_announced_and_dead_reckoned_through() -> None:
     assert float(apart[-1]) < 0.1
 
 
+ONE_HZ = dataclasses.replace(CONSUMER, gps_rate_hz=1.0)
+
+
+@pytest.mark.parametrize("seed", [72, 73, 74])
+def test_a_receiver_holding_a_standing_cars_position_is_not_called_frozen(seed: int) -> None:
+    """A car without wheel odometry drives 10 s, then stands while its 1 Hz receiver
+    holds one position (a receiver's static hold). The speed left from the
+    accelerometer alone is noise within its own uncertainty, not travel: the old filter
+    counted it as a metre driven, called the receiver frozen and dead-reckoned."""
+    sc = Scenario(
+        profile=ONE_HZ,
+        seed=seed,
+        duration_s=60.0,
+        segments=((0.0, 2.0, 2.0), (10.0, 0.0, 0.0)),
+        gps_frozen=(15.0, 60.0),
+    )
+    trace = run(simulate(sc), transform=no_wheels)
+    assert trace.texts("GPS frozen") == [] and trace.texts("GPS lost") == []
+    assert all(h.pos_abs_ok for h in trace.health[trace.at(15.0) :])
+
+
+def test_a_frozen_receiver_of_a_car_without_wheels_is_still_caught() -> None:
+    """The control: the same car driving on at 2 m/s while the receiver repeats itself."""
+    sc = Scenario(
+        profile=ONE_HZ,
+        seed=72,
+        duration_s=40.0,
+        segments=((0.0, 2.0, 2.0),),
+        gps_frozen=FROZEN,
+    )
+    trace = run(simulate(sc), transform=no_wheels)
+    frozen = trace.texts("GPS frozen")
+    assert len(frozen) == 1 and FROZEN[0] < frozen[0].time_s < FROZEN[0] + 2.0
+
+
 # -- 9. a GPS without velocity, at 2.5 Hz -----------------------------------------------------
 
 POSITION_ONLY = dataclasses.replace(CONSUMER, gps_velocity=False, gps_rate_hz=2.5)
