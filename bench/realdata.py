@@ -151,6 +151,20 @@ def car(
         "acceleration its fixes imply, beside the imu's (m/s²); ref_over_5: fixes implying "
         "more than 5 m/s²"
     )
+    print("\n## Car, the RTK-class GNSS thinned to a 1 Hz receiver's fixes (information)")
+    print(
+        f"{'drive':<22}{'ekf_ref_rmse_m':>16}{'max_m':>8}{'glitches':>10}{'resets':>8}"
+        f"{'frozen':>8}{'gps_lost':>10}"
+    )
+    for name, rec in recordings.items():
+        result = replay(rec, ReplayOptions(params=params, gps_rate_hz=1.0))
+        m = result.metrics
+        lost = sum("GPS lost" in text for _, text in result.events)
+        print(
+            f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
+            f"{m['glitches']!s:>10}{m['resets']!s:>8}{m['gps_stale_events']!s:>8}{lost:>10}"
+        )
+    print("ekf_ref_rmse_m against every 5 Hz fix: the second of dead reckoning between fixes")
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
     print(
         f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"

@@ -62,6 +62,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     p.add_argument("--seed", type=integer("--seed"), help="seed of the added GPS error (default 0)")
     p.add_argument(
+        "--gps-rate",
+        metavar="HZ",
+        help="keep only the fixes a receiver this slow would report (e.g. 1 for a 1 Hz module)",
+    )
+    p.add_argument(
         "--reference",
         default="self",
         metavar="self|FILE.csv",
@@ -111,6 +116,19 @@ def parse_outages(items: list[str]) -> tuple[tuple[float, float], ...]:
     return tuple(outages)
 
 
+def parse_rate(text: str | None) -> float | None:
+    """``--gps-rate HZ``: a positive, finite number of fixes a second (None if not given)."""
+    if text is None:
+        return None
+    try:
+        rate = float(text)
+    except ValueError:
+        raise UsageError(f"--gps-rate {text!r}: not a number of Hz") from None
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise UsageError(f"--gps-rate {text!r}: must be a positive number of Hz")
+    return rate
+
+
 def summary(name: str, metrics: dict[str, Any]) -> str:
     """The one line the command prints."""
 
@@ -145,6 +163,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError("--seed seeds the added GPS error: give --gps-error too")
         if args.seed < 0:
             raise UsageError("--seed must be a non-negative integer")
+    gps_rate = parse_rate(args.gps_rate)
     reference = None if args.reference == "self" else Path(args.reference)
     try:  # unknown names and bad values before the long part
         parameter_store(params)
@@ -161,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         gps_error=args.gps_error,
         seed=args.seed or 0,
         reference=reference,
+        gps_rate_hz=gps_rate,
     )
     try:
         result = replay(load_recording(log, args.map), options)
@@ -176,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
         "gps_error": args.gps_error,
         "seed": options.seed if args.gps_error is not None else None,
         "reference": "self" if reference is None else str(reference),
+        "gps_rate_hz": gps_rate,
     }
     written = [out / "metrics.json", out / "track.csv"]
     try:

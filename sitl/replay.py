@@ -43,6 +43,8 @@ class ReplayOptions:
     outages: tuple[tuple[float, float], ...] = ()
     gps_error: str | None = None
     seed: int = 0
+    #: Keep only the fixes of a receiver this slow (Hz); None keeps every fix.
+    gps_rate_hz: float | None = None
     reference: Path | None = None  # None: the recording's own GPS
 
 
@@ -74,6 +76,10 @@ class ReplayResult:
     outages: tuple[tuple[float, float], ...]
     #: GPS1_DELAY_MS in seconds: each reference position is compared with the output then.
     delay_s: float
+
+
+#: Of a slower receiver's period, how long after a kept report the next one may come.
+KEEP_SHARE = 0.9
 
 
 def parameter_store(overrides: dict[str, float]) -> ParameterStore:
@@ -246,9 +252,16 @@ def _fixed(s: GpsSample) -> bool:
 def _gps_input(
     samples: tuple[SensorSample, ...], options: ReplayOptions, frame: LocalFrame
 ) -> list[SensorSample]:
-    """The samples with fixes withheld over the outages and the chosen error added."""
+    """The samples thinned to the chosen GPS rate, with fixes withheld over the outages
+    and the chosen error added."""
     outages = options.outages
     out: list[SensorSample] = []
+    rate = options.gps_rate_hz
+    if rate is not None and not (math.isfinite(rate) and rate > 0.0):
+        raise RecordingError(f"--gps-rate must be a positive number of Hz, got {rate}")
+    # A report due within a tenth of the period is kept: the recording's own stamps jitter.
+    spacing_s = KEEP_SHARE / rate if rate is not None else 0.0
+    kept_s = -math.inf
     error = None
     if options.gps_error is not None:
         if options.gps_error not in PROFILES or options.gps_error == "ideal":
@@ -257,6 +270,9 @@ def _gps_input(
         error = _GpsError(options.gps_error, options.seed)
     for s in samples:
         if isinstance(s, GpsSample):
+            if s.time_s < kept_s + spacing_s:
+                continue  # the slower receiver reports nothing now
+            kept_s = s.time_s
             if any(start <= s.time_s < start + duration for start, duration in outages):
                 continue
             if error is not None and _fixed(s):

@@ -23,6 +23,7 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
     out = capsys.readouterr().out
     for heading in (
         "## Car (WID), RTK-class GNSS as input",
+        "## Car, the RTK-class GNSS thinned to a 1 Hz receiver's fixes",
         "## Car, consumer GPS error added",
         "## Car, 10 s GPS outages",
         "## Husky",
@@ -30,6 +31,10 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
     ):
         assert heading in out
     assert "wid_car_trial00_3000" in out
+    # The 1 Hz receiver: every row with no glitch, reset, frozen call or "GPS lost".
+    slow = out.split("1 Hz receiver's fixes")[1].split("\n## ")[0].splitlines()
+    rows = [line.split() for line in slow if line.startswith("wid_car")]
+    assert rows and all(row[3:] == ["0", "0", "0", "0"] for row in rows), slow
     assert "heading_course_median_deg" in out and "ekf_check_over_s" in out
     # What the recording itself allows, beside the targets.
     assert "ref_floor_m" in out and "imu_accel_p99" in out and "floor_ratio" in out

@@ -27,6 +27,7 @@ from autopilot.messages import GpsSample, ImuSample
 from rover.cli import main
 from sitl.mavlink_sitl import LockstepSitl
 from sitl.recordings.load import load_recording
+from sitl.replay import ReplayOptions, replay
 from sitl.replay_report import TRACK_COLUMNS, event_kind
 
 DATA = Path(__file__).parent / "data" / "real"
@@ -139,6 +140,7 @@ def test_each_kind_of_recording_replays_into_metrics_track_and_report(
         "gps_error": None,
         "seed": None,
         "reference": "self",
+        "gps_rate_hz": None,
     }
     recording = load_recording(log, mapping)
     imu = [s for s in recording.samples if isinstance(s, ImuSample)]
@@ -201,6 +203,30 @@ def test_a_gps_outage_is_withheld_and_measured(
     t, sigma = track[:, 0], track[:, 5]
     assert sigma[np.searchsorted(t, 19.9)] > 2.0 * sigma[np.searchsorted(t, 14.9)]
     assert sigma[-1] < sigma[np.searchsorted(t, 19.9)]
+
+
+def test_a_slower_receiver_keeps_one_fix_a_period_and_is_not_lost_between_them(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """--gps-rate 1: the car's 5 Hz fixes thinned to a 1 Hz module's, and the EKF
+    (which learns the receiver's period) neither announces "GPS lost" before each
+    fix nor takes its position for dead reckoning."""
+    recording = load_recording(CAR, CAR_MAP)
+    every = replay(recording, ReplayOptions())
+    slow = replay(recording, ReplayOptions(gps_rate_hz=1.0))
+    gaps = np.diff(slow.gps_input[:, 0])
+    assert np.median(np.diff(every.gps_input[:, 0])) == pytest.approx(0.2, abs=0.02)
+    assert gaps.min() >= 0.9 - 1e-9 and np.median(gaps) == pytest.approx(1.0, abs=0.02)
+    assert not [text for _, text in slow.events if "GPS lost" in text]
+    # A second of dead reckoning at most.
+    assert float(slow.metrics["ekf_ref_rmse_m"]) < 1.0  # type: ignore[arg-type]
+    assert len(slow.reference) == len(every.reference)  # measured against every fix
+    result = replay_cli(
+        capsys, CAR, tmp_path / "out", "--map", CAR_MAP, "--gps-rate", "1", "--no-plot"
+    )
+    assert result.code == 0, result.stderr
+    assert result.metrics["options"]["gps_rate_hz"] == 1.0
+    assert result.metrics["ekf_ref_rmse_m"] == slow.metrics["ekf_ref_rmse_m"]
 
 
 def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -416,6 +442,9 @@ BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "a --gps-outage before 0": (car("--gps-outage=-1:5"), "the start must be 0 s or later"),
     "a --gps-outage of no time": (car("--gps-outage", "5:0"), "the duration must be positive"),
     "a --gps-outage after the log": (car("--gps-outage", "500:5"), "starts outside the log"),
+    "a --gps-rate of words": (car("--gps-rate", "fast"), "not a number of Hz"),
+    "a --gps-rate of 0": (car("--gps-rate", "0"), "must be a positive number of Hz"),
+    "a --gps-rate of nan": (car("--gps-rate", "nan"), "must be a positive number of Hz"),
     "an unknown --gps-error": (car("--gps-error", "cheap"), "--gps-error must be one of"),
     "a --seed without --gps-error": (car("--seed", "1"), "give --gps-error too"),
     "a reference without positions": (bad_reference, "reference needs columns time_s"),
