@@ -1247,12 +1247,21 @@ class Ekf:
         self._say(f"EKF: position reset to GPS ({math.hypot(dn, de):.3g} m)", warning=True)
 
     def _state_at(self, t: float) -> _Past:
-        """The predicted state at time ``t`` (the newest one not after it)."""
+        """The predicted state at time ``t``: linearly between the two IMU samples about
+        it (a 25 Hz IMU's sample can be 20 ms from a fix's time, 0.1 m at 5 m/s)."""
         # From the newest: the history's times only grow, and t is a GPS delay ago.
         limit = t + 1e-9
+        newer: _Past | None = None
         for past in reversed(self._history):
             if past[0] <= limit:
-                return past
+                if newer is None or past[0] >= t - 1e-9:
+                    return past
+                t0, n0, e0, yaw0, v0 = past
+                t1, n1, e1, yaw1, v1 = newer
+                f = (t - t0) / (t1 - t0)
+                yaw = wrap_pi(yaw0 + f * wrap_pi(yaw1 - yaw0))
+                return (t, n0 + f * (n1 - n0), e0 + f * (e1 - e0), yaw, v0 + f * (v1 - v0))
+            newer = past
         n, e, yaw, v = self._state_head()[:4]
         return (t, n, e, yaw, v)
 

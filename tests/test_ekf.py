@@ -525,6 +525,28 @@ def test_gps_delay_compensation_reduces_the_error_when_moving() -> None:
 # -- GPS glitches and resets ----------------------------------------------------------------
 
 
+IMU_25_HZ = dataclasses.replace(
+    PROFILES["ideal"], imu_rate_hz=25.0, gps_latency_s=0.1, mag_declination_from_location=False
+)
+
+
+@pytest.mark.parametrize("path", ["straight", "gentle_turn"])
+def test_a_fix_is_compared_with_the_state_at_its_own_time_between_imu_samples(path: str) -> None:
+    """A 25 Hz IMU and fixes 0.1 s old at 10 Hz: the time a fix was taken falls between
+    two IMU samples, 0.02 s from each. The state there is taken between them; the
+    sample before it, 0.04 m behind at 2 m/s, kept the pose 2 cm off (rms 1.9 cm)."""
+    ticks = drive(IMU_25_HZ, 1, 30.0, steady(path))
+    trace = run(ticks)
+    with_imu = [
+        i
+        for i, tick in enumerate(ticks)
+        if tick.truth.time_s >= 10.0 and any(isinstance(s, ImuSample) for s in tick.samples)
+    ]
+    errors = trace.pos_err()[with_imu]
+    print(f"{path}: at the IMU's samples rms {rms(errors) * 1000:.1f} mm")
+    assert rms(errors) < 0.005 and float(np.max(errors)) < 0.01
+
+
 def test_a_single_100_m_jump_is_rejected_then_cleared() -> None:
     ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
     trace = run(ticks, transform=offset_gps(20.0, 20.1, 100.0))
