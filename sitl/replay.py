@@ -141,6 +141,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     gps_count = 0
     k = 0
     nonfinite = 0
+    initialised = False
     returns: dict[int, bool] = {}  # outage index → first fix after it was fused
     pending = list(range(len(options.outages)))
     for s in samples:
@@ -165,6 +166,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             imu_s += time.perf_counter() - t0
             pose = estimator.pose
             health = estimator.health(s.time_s)
+            initialised = initialised or health.initialized
             t[k] = s.time_s
             n[k], e[k], yaw[k], speed[k] = pose.n_m, pose.e_m, pose.yaw_rad, pose.speed_mps
             sigma[k] = math.sqrt(max(0.0, health.pos_var_m2))
@@ -177,6 +179,8 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             estimator.handle(s)
         for event in estimator.take_events():
             events.append((event.time_s, event.text))
+    if not initialised:
+        raise RecordingError(_never_initialised(recording, params))
     track = Track(
         t=t,
         n=n,
@@ -214,6 +218,24 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         events=events,
         outages=options.outages,
         delay_s=delay_s,
+    )
+
+
+def _never_initialised(recording: Recording, params: ParameterStore) -> str:
+    """Why an estimator that never had a position and a heading had none, in a line."""
+    compass = any(
+        isinstance(s, ImuSample) and (s.mag_x_ga != 0.0 or s.mag_y_ga != 0.0)
+        for s in recording.samples
+    )
+    if params["AHRS_EKF_TYPE"] == 3 and params["EK3_SRC1_YAW"] == 1 and not compass:
+        return (
+            f"{recording.source}: the estimator never initialised: the recording has no "
+            "compass reading and EK3_SRC1_YAW is 1 (compass); --param EK3_SRC1_YAW=2 "
+            "takes the heading from the GPS course"
+        )
+    return (
+        f"{recording.source}: the estimator never initialised (no heading came: a compass "
+        "reading, or with EK3_SRC1_YAW=2 a straight drive above 1 m/s)"
     )
 
 

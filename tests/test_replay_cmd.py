@@ -229,6 +229,19 @@ def test_a_slower_receiver_keeps_one_fix_a_period_and_is_not_lost_between_them(
     assert result.metrics["ekf_ref_rmse_m"] == slow.metrics["ekf_ref_rmse_m"]
 
 
+def test_without_a_compass_the_heading_comes_from_the_gps_course(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """The control of "no compass for a compass heading" below: EK3_SRC1_YAW 2."""
+    args = no_compass(tmp_path)
+    result = replay_cli(
+        capsys, Path(args[0]), tmp_path / "out", *args[1:], "--param", "EK3_SRC1_YAW=2"
+    )
+    assert result.code == 0, result.stderr
+    # Aligned once the car drives straight (158 m off were it never to be).
+    assert result.metrics["ekf_ref_rmse_m"] < 3.0
+
+
 def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     args = ["--map", CAR_MAP, "--gps-error", "consumer", "--no-plot"]
     first = replay_cli(capsys, CAR, tmp_path / "a", *args, "--seed", "1")
@@ -366,6 +379,19 @@ def unknown_column(tmp: Path) -> list[str]:
     return [str(CAR), "--map", str(path)]
 
 
+def no_compass(tmp: Path) -> list[str]:
+    """The car's excerpt read without its magnetometer, the EKF's heading from it."""
+    path = mapping_file(
+        tmp,
+        'format = "csv"\nrow_period_s = 0.01\n'
+        '[gps]\nlat = "Lat_GNSS"\nlon = "Long_GNSS"\nalt = "Height_GNSS"\n'
+        "rate_hz = 5.0\nrepeats = true\n"
+        '[imu]\ngyro = ["Gyro_X", "Gyro_Y", "Gyro_Z"]\ngyro_unit = "deg/s"\n'
+        'accel = ["Acc_X", "Acc_Y", "Acc_Z"]\naccel_unit = "g"\naxes = ["+x", "-y", "-z"]\n',
+    )
+    return [str(CAR), "--map", str(path)]
+
+
 def malformed_mapping(tmp: Path) -> list[str]:
     path = mapping_file(tmp, 'format = "rosbag"\nvehicle = "husky"\n')
     return [str(HUSKY), "--map", str(path)]
@@ -423,6 +449,7 @@ BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "a malformed mapping": (malformed_mapping, "unknown key 'vehicle'"),
     "an unknown mapping": (car("--map", "nothing"), "no mapping file 'nothing'"),
     "a truncated bag": (truncated_bag, "not a readable ROS bag"),
+    "no compass for a compass heading": (no_compass, "--param EK3_SRC1_YAW=2 takes the heading"),
     "no GPS at all": (no_gps, "no GPS fix in the recording"),
     "another vehicle's log": (another_vehicle, "not a board log"),
     "a board log without IMU": (gps_only_board_log, "no IMU samples"),
