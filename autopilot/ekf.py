@@ -298,6 +298,10 @@ class Ekf:
         self._pos_var_m2 = self.config.gps_pos_noise_m**2
         self._inn2_mean = self._pos_var_m2
         self._hph_mean = 0.0
+        # ... and from the change of the innovation from one fix to the next, which an
+        # error of the state's that lasts longer than a fix leaves out.
+        self._step_mean = self._pos_var_m2
+        self._last_innovation: tuple[float, float] | None = None
         self._noise_fixes = 0
         # The receiver's reported accuracy (m), as an envelope (see _track_accuracy).
         self._accuracy_m = 0.0
@@ -839,18 +843,31 @@ class Ekf:
         receiver demonstrably better than that (RTK) is followed closely instead of
         being smoothed into a metre of lag, and a worse one never widens the gate.
         ``r_now`` is the noise the fix was fused with.
+
+        A state that is off for longer than a fix (a GPS velocity a little late on
+        its positions, a model's bias) makes every innovation large, and R learned
+        from them grows: the positions then weigh less and the state goes further
+        off. Half the mean square of the innovation's change from one fix to the
+        next leaves such an error out (white noise: 2R); R is the lesser of the two.
         """
-        inn2 = 0.5 * (innovations[0] ** 2 + innovations[1] ** 2)
+        y_n, y_e = innovations
+        inn2 = 0.5 * (y_n * y_n + y_e * y_e)
         hph = 0.5 * (spreads[0] + spreads[1]) - r_now
         a = 1.0 / GPS_NOISE_FIXES
         self._inn2_mean += a * (inn2 - self._inn2_mean)
         self._hph_mean += a * (hph - self._hph_mean)
+        last = self._last_innovation
+        self._last_innovation = (y_n, y_e)
+        if last is not None:
+            d_n, d_e = y_n - last[0], y_e - last[1]
+            self._step_mean += a * (0.25 * (d_n * d_n + d_e * d_e) - self._step_mean)
         self._noise_fixes += 1
         if self._noise_fixes < GPS_NOISE_FIXES:
             return
         ceiling = self.config.gps_pos_noise_m**2
         floor = min(GPS_NOISE_FLOOR_M**2, ceiling)
-        self._pos_var_m2 = min(ceiling, max(floor, self._inn2_mean - self._hph_mean))
+        learned = min(self._inn2_mean - self._hph_mean, self._step_mean)
+        self._pos_var_m2 = min(ceiling, max(floor, learned))
 
     def _judge_compass(self, now: float, ratio: float) -> None:
         """Reject a compass that disagrees with the moving vehicle's track for long."""
@@ -1217,6 +1234,7 @@ class Ekf:
         self._last_gps_fused_s = now
 
     def _gps_rejected(self, now: float, dn: float, de: float) -> None:
+        self._last_innovation = None  # the next fused fix's change is not from this one
         if self._glitch_since_s is None:
             self._glitch_since_s = now
             self.glitches += 1
@@ -1273,6 +1291,7 @@ class Ekf:
             and now - self._last_gps_fused_s >= self._gps_period.recent_s
         ):
             self._gps_lost_announced = True
+            self._last_innovation = None
             self._say("EKF: GPS lost, dead reckoning", warning=True)
 
     def _say(self, text: str, *, warning: bool = False) -> None:

@@ -547,6 +547,49 @@ def test_a_fix_is_compared_with_the_state_at_its_own_time_between_imu_samples(pa
     assert rms(errors) < 0.005 and float(np.max(errors)) < 0.01
 
 
+RTK_WITH_VELOCITY = dataclasses.replace(
+    CONSUMER, gps_noise_m=0.02, gps_drift_m=0.0, gps_vel_noise_mps=0.02
+)
+SPEEDS: Segments = (
+    (0.0, 1.0, 1.0),
+    (10.0, 2.0, 1.6),
+    (20.0, 0.6, 1.0),
+    (30.0, 2.0, 2.0),
+    (40.0, 1.0, 1.4),
+    (50.0, 2.0, 1.8),
+)
+
+
+def inconsistent_velocity(late_fixes: int, scale: float) -> Transform:
+    """Each fix's velocity that of ``late_fixes`` fixes before, times ``scale``."""
+    seen: list[tuple[float, float]] = []
+
+    def change(s: SensorSample) -> SensorSample:
+        if not isinstance(s, GpsSample):
+            return s
+        seen.append((s.vel_n_mps, s.vel_e_mps))
+        vel_n, vel_e = seen[max(0, len(seen) - 1 - late_fixes)]
+        return dataclasses.replace(s, vel_n_mps=scale * vel_n, vel_e_mps=scale * vel_e)
+
+    return change
+
+
+@pytest.mark.parametrize(("late_fixes", "scale", "worst_rms_m"), [(5, 1.0, 0.4), (0, 1.5, 0.5)])
+def test_a_gps_velocity_at_odds_with_its_positions_does_not_teach_a_larger_noise(
+    late_fixes: int, scale: float, worst_rms_m: float
+) -> None:
+    """Centimetre positions with a velocity a second late (or 1.5 times too fast): every
+    innovation is the state's error, not the receiver's noise. Learned from the
+    innovations alone, the position noise grew (to 0.19 m and 0.62 m), the positions
+    weighed less and the estimate followed the velocity off (0.45 m and 0.83 m rms)."""
+    ticks = drive(RTK_WITH_VELOCITY, 2, 60.0, SPEEDS)
+    trace = run(ticks, transform=inconsistent_velocity(late_fixes, scale))
+    error = rms(trace.pos_err()[trace.at(10.0) :])
+    print(f"late {late_fixes}, x{scale}: rms {error:.3f} m, noise {trace.ekf._pos_var_m2:.4f} m²")
+    assert trace.ekf._pos_var_m2 <= 0.01
+    assert error < worst_rms_m
+
+
 def test_a_single_100_m_jump_is_rejected_then_cleared() -> None:
     ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
     trace = run(ticks, transform=offset_gps(20.0, 20.1, 100.0))

@@ -306,6 +306,36 @@ def test_a_negative_accuracy_cell_is_refused_with_its_line(tmp_path: Path) -> No
         read_csv(path, parse_mapping(csv_mapping(gps=gps_table), name="m"))
 
 
+def with_velocity_columns(tmp: Path, cell: Callable[[int], str]) -> Path:
+    """The car excerpt with ``VelN`` and ``VelE`` columns: ``cell(k)`` is data row k's
+    two cells, separated by a comma."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    out = [rows[0] + ",VelN,VelE"] + [f"{line},{cell(k)}" for k, line in enumerate(rows[1:])]
+    path = tmp / "vel.csv"
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    return path
+
+
+def test_csv_velocity_columns_are_each_fixs_gps_velocity(tmp_path: Path, car: Recording) -> None:
+    # Rows before 10 s have no velocity (empty cells), after it 1.5 m/s north, 0.5 west.
+    path = with_velocity_columns(tmp_path, lambda k: "," if k < 1000 else "1.5,-0.5")
+    gps_table = {**csv_mapping()["gps"], "vel_n": "VelN", "vel_e": "VelE", "repeats": True}
+    recording = read_csv(path, parse_mapping(csv_mapping(gps=gps_table), name="m"))
+    gps = of_type(recording, GpsSample)
+    assert [g.time_s for g in gps] == [g.time_s for g in of_type(car, GpsSample)]
+    before = [g for g in gps if g.time_s < 10.0]
+    after = [g for g in gps if g.time_s >= 10.0]
+    assert before and after
+    assert all(not g.velocity_valid and (g.vel_n_mps, g.vel_e_mps) == (0.0, 0.0) for g in before)
+    assert all(g.velocity_valid and (g.vel_n_mps, g.vel_e_mps) == (1.5, -0.5) for g in after)
+
+
+def test_a_velocity_column_needs_its_pair() -> None:
+    gps_table = {**csv_mapping()["gps"], "vel_n": "VelN"}
+    with pytest.raises(RecordingError, match="vel_n and vel_e come together"):
+        parse_mapping(csv_mapping(gps=gps_table), name="m")
+
+
 # -- mapping files -----------------------------------------------------------------------
 
 

@@ -57,7 +57,8 @@ class Mapping:
         CSV: time between rows when no time column is named.
     columns : dict of str to str or list of str
         CSV: column names by role (``time``, ``lat``, ``lon``, ``alt``, ``h_acc``,
-        ``gyro``, ``accel``, ``mag``, ``wheel_left``, ``wheel_right``).
+        ``vel_n``, ``vel_e``, ``gyro``, ``accel``, ``mag``, ``wheel_left``,
+        ``wheel_right``).
     time_scale : float
         CSV: seconds per unit of the time column.
     gyro_scale, accel_scale : float
@@ -170,13 +171,22 @@ def parse_mapping(data: dict[str, Any], *, name: str) -> Mapping:
         heading = imu.get("heading", "magnetometer" if "magnetic_field" in topics else "none")
     else:
         gps = _table(data, "gps", where)
-        _only(gps, {"lat", "lon", "alt", "h_acc", "rate_hz", "repeats"}, f"{where} [gps]")
+        _only(
+            gps,
+            {"lat", "lon", "alt", "h_acc", "vel_n", "vel_e", "rate_hz", "repeats"},
+            f"{where} [gps]",
+        )
         for role in ("lat", "lon", "alt"):
             if role not in gps:
                 raise RecordingError(f"{where} [gps]: no {role} column")
             columns[role] = _text(gps[role], f"{where} [gps] {role}")
         if "h_acc" in gps:
             columns["h_acc"] = _text(gps["h_acc"], f"{where} [gps] h_acc")
+        if ("vel_n" in gps) != ("vel_e" in gps):
+            raise RecordingError(f"{where} [gps]: vel_n and vel_e come together (m/s)")
+        for role in ("vel_n", "vel_e"):
+            if role in gps:
+                columns[role] = _text(gps[role], f"{where} [gps] {role}")
         if "rate_hz" in gps:
             gps_rate = _positive(gps["rate_hz"], f"{where} [gps] rate_hz")
         repeats = bool(gps.get("repeats", False))

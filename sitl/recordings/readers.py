@@ -313,6 +313,11 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
         raise RecordingError(
             f"{path}, line {lines[bad]}: the h_acc column must be a non-negative number of metres"
         )
+    # The receiver's velocity (north, east; m/s), when the log has it: an empty cell
+    # is a fix without one.
+    velocity = "vel_n" in index
+    vel_n = column("vel_n") if velocity else np.full(len(table), math.nan)
+    vel_e = column("vel_e") if velocity else np.full(len(table), math.nan)
     wheels = "wheel_left" in index
     left = column("wheel_left") if wheels else None
     right = column("wheel_right") if wheels else None
@@ -324,6 +329,7 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     g_list, a_list, m_list = gyro.tolist(), accel.tolist(), mag.tolist()
     lat_l, lon_l, alt_l = lat.tolist(), lon.tolist(), alt.tolist()
     h_acc_l = h_acc.tolist()
+    vn_l, ve_l = vel_n.tolist(), vel_e.tolist()
     for k, t in enumerate(t_list):
         g, a, m = g_list[k], a_list[k], m_list[k]
         samples.append(
@@ -344,6 +350,7 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
             samples.append(WheelSample(time_s=t, left_m=float(left[k]), right_m=float(right[k])))
         fix = (lat_l[k], lon_l[k], alt_l[k])
         valid = math.isfinite(fix[0] + fix[1]) and (fix[0], fix[1]) != (0.0, 0.0)
+        has_velocity = valid and math.isfinite(vn_l[k] + ve_l[k])
         if mapping.gps_repeats and period is not None:
             changed = fix != last_fix
             if not changed and t - last_fix_s < 1.5 * period - 1e-9:
@@ -360,11 +367,11 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
                 lat_deg=fix[0] if valid else 0.0,
                 lon_deg=fix[1] if valid else 0.0,
                 alt_m=fix[2] if math.isfinite(fix[2]) else 0.0,
-                vel_n_mps=0.0,
-                vel_e_mps=0.0,
+                vel_n_mps=vn_l[k] if has_velocity else 0.0,
+                vel_e_mps=ve_l[k] if has_velocity else 0.0,
                 hdop=1.0 if valid else 99.99,
                 satellites=0,
-                velocity_valid=False,
+                velocity_valid=has_velocity,
                 h_acc_m=h_acc_l[k] if valid else 0.0,
             )
         )
