@@ -263,7 +263,11 @@ def husky(rec: Recording, costs: list[tuple[float, float]], params: dict[str, fl
     drs: list[float] = []
     for shift in OUTAGE_SHIFTS_S:
         shifted = tuple((max(0.0, start + shift), length) for start, length in outages)
-        for o in replay(rec, ReplayOptions(params=params, outages=shifted)).metrics["outages"]:  # type: ignore[attr-defined]
+        try:
+            metrics = replay(rec, ReplayOptions(params=params, outages=shifted)).metrics
+        except RecordingError:  # a short log: the shifted outages withhold every fix
+            continue
+        for o in metrics["outages"]:  # type: ignore[attr-defined]
             wins.append(o["end_error_m"] <= o["dead_reckoning_end_error_m"])
             ends.append(o["end_error_m"])
             drs.append(o["dead_reckoning_end_error_m"])

@@ -118,6 +118,8 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         else _own_reference(fixes, frame)
     )
     samples = _gps_input(recording.samples, options, frame)
+    if not any(isinstance(s, GpsSample) and _fixed(s) for s in samples):
+        raise RecordingError(f"{recording.source}: the GPS outages withhold every fix")
     end_s = recording.samples[-1].time_s
     for start, duration in options.outages:
         if not (0.0 <= start < end_s):

@@ -469,6 +469,7 @@ BAD: dict[str, tuple[Callable[[Path], list[str]], str]] = {
     "a --gps-outage before 0": (car("--gps-outage=-1:5"), "the start must be 0 s or later"),
     "a --gps-outage of no time": (car("--gps-outage", "5:0"), "the duration must be positive"),
     "a --gps-outage after the log": (car("--gps-outage", "500:5"), "starts outside the log"),
+    "a --gps-outage of the whole log": (car("--gps-outage", "0:100"), "withhold every fix"),
     "a --gps-rate of words": (car("--gps-rate", "fast"), "not a number of Hz"),
     "a --gps-rate of 0": (car("--gps-rate", "0"), "must be a positive number of Hz"),
     "a --gps-rate of nan": (car("--gps-rate", "nan"), "must be a positive number of Hz"),
