@@ -55,6 +55,10 @@ GYRO_RANGE_RADPS = math.radians(2000.0)
 ACCEL_RANGE_MPS2 = 16.0 * 9.80665
 #: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
+#: The longest IMU step predicted as it stands; a silent IMU of up to
+#: ``IMU_GAP_MAX_S`` is bridged (see :meth:`Ekf._bridge`), a longer one is not.
+IMU_STEP_MAX_S = 0.5
+IMU_GAP_MAX_S = 5.0
 #: Speed measurements rejected for this long mean the speed state is wrong: reset it.
 SPEED_RESET_S = 1.0
 HISTORY_S = 1.0
@@ -250,6 +254,7 @@ class Ekf:
         self._events: list[EstimatorEvent] = []
         self._history: deque[_Past] = deque()
         self._last_imu_s: float | None = None
+        self._last_gyro = 0.0  # the last gyro reading used (rad/s)
         self._now_s = 0.0
         #: The last compass reading (x, y: gauss); its heading is worked out when used.
         self._last_mag: tuple[float, float] | None = None
@@ -278,6 +283,8 @@ class Ekf:
         self.vel_test_ratio = 0.0
         self.yaw_test_ratio = 0.0
         self.gyro_saturated = 0
+        #: Silences of the IMU carried over by :meth:`_bridge`.
+        self.imu_gaps = 0
         self.accel_saturated = 0
         self.updates = 0
         #: GPS glitches announced, position resets, frozen-GPS episodes.
@@ -480,6 +487,7 @@ class Ekf:
             gyro = math.copysign(GYRO_RANGE_RADPS, gyro)
         last = self._last_imu_s
         t = self._last_imu_s = s.time_s
+        self._last_gyro = gyro
         if t > self._now_s:
             self._now_s = t
         if s.mag_x_ga != 0.0 or s.mag_y_ga != 0.0:
@@ -491,11 +499,33 @@ class Ekf:
                 n, e, _ = self.frame.to_ned(fix.lat_deg, fix.lon_deg, fix.alt_m)
                 self._initialise(fix, n, e)
             return
-        if last is not None and 0.0 < t - last <= 0.5:
-            self._predict(t - last, gyro, accel, saturated)
+        if last is not None:
+            gap = t - last
+            if 0.0 < gap <= IMU_STEP_MAX_S:
+                self._predict(gap, gyro, accel, saturated)
+            elif IMU_STEP_MAX_S < gap <= IMU_GAP_MAX_S:
+                self._bridge(last, t, gyro)
         # Without GPS, compass and wheels are still fused at the epoch rate.
         if t + 1e-9 >= self._next_epoch_s:
             self._fuse_epoch(t, None)
+
+    def _bridge(self, start_s: float, end_s: float, gyro: float) -> None:
+        """Carry the state over a silent IMU (a logger's or a serial link's drop-out) from
+        ``start_s`` to ``end_s``: at the speed it had, turning at ``gyro``, in steps of at
+        most ``COV_INTERVAL_S``, each kept in the history at its own time, the covariance
+        growing with the time."""
+        gap = end_s - start_s
+        steps = math.ceil(gap / COV_INTERVAL_S)
+        step = gap / steps
+        head = self._head if self._head is not None else self._state_head()
+        hold = head[ABIAS]  # the forward acceleration that keeps the speed
+        now = self._now_s
+        for i in range(1, steps + 1):
+            self._now_s = start_s + i * step
+            self._predict(step, gyro, hold, False)
+        self._now_s = max(now, end_s)
+        self._last_imu_s = end_s
+        self.imu_gaps += 1
 
     def _predict(self, dt: float, gyro: float, accel: float, saturated: bool) -> None:
         """State prediction for one IMU step; the covariance follows every COV_INTERVAL_S.
@@ -1020,6 +1050,15 @@ class Ekf:
         if not self.initialized:
             self._initialise(s, n, e)
             return
+        last = self._last_imu_s
+        if (
+            last is not None
+            and s.time_s - self.config.gps_delay_s - last > COV_INTERVAL_S
+            and s.time_s - last <= IMU_GAP_MAX_S
+        ):
+            # The IMU has gone silent before the fix was taken: the state is carried to
+            # the fix before it is fused, not fused as it was when the IMU stopped.
+            self._bridge(last, s.time_s, self._last_gyro)
         self._use_course(s, n, e)
         self._fuse_epoch(s.time_s, (s, n, e))
 

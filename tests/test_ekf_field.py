@@ -668,6 +668,46 @@ def test_a_frozen_receiver_of_a_car_without_wheels_is_still_caught() -> None:
     assert len(frozen) == 1 and FROZEN[0] < frozen[0].time_s < FROZEN[0] + 2.0
 
 
+def compose(*transforms: Transform) -> Transform:
+    def each(sample: SensorSample) -> SensorSample | None:
+        out: SensorSample | None = sample
+        for transform in transforms:
+            if out is None:
+                return None
+            out = transform(out)
+        return out
+
+    return each
+
+
+def imu_silent(start_s: float, end_s: float) -> Transform:
+    """The IMU's samples dropped over [start, end): a logger's or a serial link's gap."""
+
+    def drop(sample: SensorSample) -> SensorSample | None:
+        silent = isinstance(sample, ImuSample) and start_s <= sample.time_s < end_s
+        return None if silent else sample
+
+    return drop
+
+
+@pytest.mark.parametrize("silent_s", [1.0, 2.0, 4.0])
+def test_a_silent_imu_is_bridged_at_the_speed_and_turn_it_had(silent_s: float) -> None:
+    """A car without wheel odometry at 2–3 m/s on a gentle turn, the GPS still coming,
+    loses its IMU for up to 4 s. The state was held where the IMU stopped (no step
+    over 0.5 s was predicted) and each fix in the silence fused against it: 2.7, 4.7
+    and 10 m off after 1, 2 and 4 s (on the WID car, 2 s ended in a glitch and a
+    reset to GPS)."""
+    sc = Scenario(
+        profile=CONSUMER, seed=75, duration_s=50.0, segments=((0.0, 2.5, 2.5), (10.0, 3.0, 2.9))
+    )
+    trace = run(simulate(sc), transform=compose(no_wheels, imu_silent(30.0, 30.0 + silent_s)))
+    assert trace.texts("glitch") == [] and trace.texts("reset") == []
+    assert trace.ekf.imu_gaps >= 1
+    after = trace.pos_err()[trace.at(30.0 + silent_s) :]
+    print(f"{silent_s:.0f} s of IMU silence: at most {after.max():.2f} m off after it")
+    assert float(np.max(after)) < 2.0
+
+
 # -- 9. a GPS without velocity, at 2.5 Hz -----------------------------------------------------
 
 POSITION_ONLY = dataclasses.replace(CONSUMER, gps_velocity=False, gps_rate_hz=2.5)
