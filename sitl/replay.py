@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -117,6 +118,9 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         if options.reference is not None
         else _own_reference(fixes, frame)
     )
+    flipped = _gyro_against_course(fixes, recording.samples, frame)
+    if flipped is not None:
+        raise RecordingError(f"{recording.source}: {flipped}")
     samples = _gps_input(recording.samples, options, frame)
     if not any(isinstance(s, GpsSample) and _fixed(s) for s in samples):
         raise RecordingError(f"{recording.source}: the GPS outages withhold every fix")
@@ -221,6 +225,65 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         outages=options.outages,
         delay_s=delay_s,
     )
+
+
+#: The gyro against the GPS course: course readings this far apart (s), each from the
+#: fixes ``COURSE_SPAN_S`` about it, driven at least ``COURSE_MIN_M`` over that span;
+#: the turns of at least ``TURN_MIN_RAD`` between two of them count. Of at least
+#: ``TURNING_MIN_RAD`` of such turning, the gyro turning against the course in
+#: ``AGAINST_SHARE`` of it or more: its z axis is the wrong way round.
+TURN_CHECK_S = 4.0
+COURSE_SPAN_S = 2.0
+COURSE_MIN_M = 8.0
+TURN_MIN_RAD = math.radians(15.0)
+TURNING_MIN_RAD = math.radians(90.0)
+AGAINST_SHARE = 0.8
+
+
+def _gyro_against_course(
+    fixes: list[GpsSample], samples: tuple[SensorSample, ...], frame: LocalFrame
+) -> str | None:
+    """Why the mapping's IMU axes look wrong, or None: the gyro's yaw rate (body
+    forward-right-down, right turns positive) turning against the GPS course (from
+    north, clockwise) in nearly every turn of the drive is an axis the wrong way."""
+    imu = [s for s in samples if isinstance(s, ImuSample)]
+    if len(fixes) < 3 or len(imu) < 2:
+        return None
+    imu_t = np.array([s.time_s for s in imu])
+    # The gyro's heading, integrated (trapezoid) sample by sample.
+    rate = np.array([s.gyro_z_radps for s in imu])
+    turned = np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(imu_t))))
+    ne = np.array([frame.to_ned(f.lat_deg, f.lon_deg, f.alt_m)[:2] for f in fixes])
+    fix_t = np.array([f.time_s for f in fixes])
+    courses: list[tuple[float, float]] = []
+    t = float(fix_t[0]) + COURSE_SPAN_S
+    while t < fix_t[-1] - COURSE_SPAN_S:
+        a = int(np.searchsorted(fix_t, t - COURSE_SPAN_S))
+        b = int(np.searchsorted(fix_t, t + COURSE_SPAN_S)) - 1
+        if b > a:
+            dn, de = ne[b] - ne[a]
+            if math.hypot(dn, de) >= COURSE_MIN_M:
+                courses.append((t, math.atan2(de, dn)))
+        t += TURN_CHECK_S
+    turning = against = 0.0
+    for (t0, c0), (t1, c1) in itertools.pairwise(courses):
+        if t1 - t0 > TURN_CHECK_S + 1e-6:
+            continue
+        course_turn = wrap_pi(c1 - c0)
+        if abs(course_turn) < TURN_MIN_RAD:
+            continue
+        gyro_turn = float(np.interp(t1, imu_t, turned) - np.interp(t0, imu_t, turned))
+        turning += abs(course_turn)
+        if (gyro_turn > 0.0) != (course_turn > 0.0):
+            against += abs(course_turn)
+    if turning >= TURNING_MIN_RAD and against >= AGAINST_SHARE * turning:
+        return (
+            f"the gyro turns against the GPS course ({math.degrees(against):.0f}° of "
+            f"{math.degrees(turning):.0f}° of turns): the IMU's axes look the wrong way "
+            "round (z down, right turns positive); check the mapping's [imu] axes or "
+            "mount_rpy_deg"
+        )
+    return None
 
 
 def _never_initialised(recording: Recording, params: ParameterStore) -> str:

@@ -20,12 +20,14 @@ from typing import Any
 
 import numpy as np
 import pytest
+from samples import gps_fix, level_imu
 from test_board_log import BEAT, FIX, IMU, board_frames, drive, scenario, write_tlog
 
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import GpsSample, ImuSample
 from rover.cli import main
 from sitl.mavlink_sitl import LockstepSitl
+from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
 from sitl.replay import ReplayOptions, replay
 from sitl.replay_report import TRACK_COLUMNS, event_kind
@@ -240,6 +242,35 @@ def test_without_a_compass_the_heading_comes_from_the_gps_course(
     assert result.code == 0, result.stderr
     # Aligned once the car drives straight (158 m off were it never to be).
     assert result.metrics["ekf_ref_rmse_m"] < 3.0
+
+
+def circling(gyro_sign: float) -> Recording:
+    """40 s around a 30 m circle at 3 m/s, clockwise seen from above (the course
+    turning right), the IMU's yaw rate times ``gyro_sign``: 1 the right way round."""
+    frame = LocalFrame(GeoPoint(lat_deg=40.0, lon_deg=-76.0, alt_m=100.0))
+    radius, speed = 30.0, 3.0
+    rate = speed / radius
+    samples: list[Any] = []
+    for k in range(4000):
+        t = 0.01 * k
+        heading = rate * t  # clockwise from north
+        samples.append(level_imu(t, heading, gyro_sign * rate))
+        if k % 20 == 0:  # 5 Hz
+            # The centre to the vehicle's right: east of the start, heading north.
+            n = radius * math.sin(heading)
+            e = radius * (1.0 - math.cos(heading))
+            vel_n, vel_e = speed * math.cos(heading), speed * math.sin(heading)
+            samples.append(gps_fix(frame, t, n, e, vel_n_mps=vel_n, vel_e_mps=vel_e))
+    return Recording(source="circle.csv", kind="csv", samples=tuple(samples))
+
+
+def test_a_gyro_turning_against_the_gps_course_is_a_wrong_mapping() -> None:
+    """An IMU axis the wrong way round in a mapping (the commonest mistake with one)
+    gave no warning: RTK fixes at 5 Hz kept the estimate near, and a GPS outage would
+    have turned it the wrong way."""
+    assert replay(circling(1.0), ReplayOptions()).metrics["ekf_ref_rmse_m"] < 1.0  # type: ignore[operator]
+    with pytest.raises(RecordingError, match="the gyro turns against the GPS course"):
+        replay(circling(-1.0), ReplayOptions())
 
 
 def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
