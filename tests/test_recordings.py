@@ -28,6 +28,7 @@ from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
 from sitl.recordings.mapping import bundled_maps, load_mapping, parse_mapping
 from sitl.recordings.readers import read_csv, read_rosbag
+from sitl.replay import ReplayOptions, replay
 
 DATA = Path(__file__).parent / "data" / "real"
 HUSKY = DATA / "husky_40s.bag"
@@ -334,6 +335,35 @@ def test_a_velocity_column_needs_its_pair() -> None:
     gps_table = {**csv_mapping()["gps"], "vel_n": "VelN"}
     with pytest.raises(RecordingError, match="vel_n and vel_e come together"):
         parse_mapping(csv_mapping(gps=gps_table), name="m")
+
+
+def test_a_magnetometer_slower_than_the_imu_leaves_the_rows_between_its_readings_usable(
+    tmp_path: Path, car: Recording
+) -> None:
+    """A log that writes the magnetometer at a tenth of the IMU's rate leaves its cells
+    empty in between: those rows have no compass reading, and their gyro and
+    accelerometer are as good as any (they were NaN compass readings, and the EKF
+    refused nine IMU samples in ten: 0.20 m off the car's RTK fixes, not 0.05)."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    header = rows[0].split(",")
+    mag = [header.index(c) for c in ("Magn_X", "Magn_Y", "Magn_Z")]
+    out = [rows[0]]
+    for k, line in enumerate(rows[1:]):
+        cells = line.split(",")
+        if k % 10:
+            for i in mag:
+                cells[i] = ""
+        out.append(",".join(cells))
+    path = tmp_path / "sparse_mag.csv"
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    sparse = load_recording(path, CAR_MAP)
+    imu = of_type(sparse, ImuSample)
+    assert len(imu) == len(of_type(car, ImuSample))
+    assert all(math.isfinite(s.mag_x_ga + s.mag_y_ga + s.mag_z_ga) for s in imu)
+    assert sum((s.mag_x_ga, s.mag_y_ga) != (0.0, 0.0) for s in imu) == len(imu) // 10
+    full = replay(car, ReplayOptions()).metrics["ekf_ref_rmse_m"]
+    thinned = replay(sparse, ReplayOptions()).metrics["ekf_ref_rmse_m"]
+    assert thinned < 1.5 * full + 0.02, (thinned, full)  # type: ignore[operator]
 
 
 # -- mapping files -----------------------------------------------------------------------

@@ -303,6 +303,10 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
         peak = float(np.nanmax(np.abs(mag))) if np.isfinite(mag).any() else 0.0
         if peak > 0.0:
             mag = mag * (_FIELD_GA / peak)  # raw counts: only the direction matters
+        # A row without a reading (a magnetometer slower than the IMU leaves its cells
+        # empty) has no compass reading: zero, as a board without one sends, so that
+        # the row's gyro and accelerometer are still used.
+        mag[~np.all(np.isfinite(mag), axis=1)] = 0.0
     else:
         mag = np.zeros_like(gyro)
     lat, lon, alt = column("lat"), column("lon"), column("alt")
