@@ -283,8 +283,10 @@ class Ekf:
         self.vel_test_ratio = 0.0
         self.yaw_test_ratio = 0.0
         self.gyro_saturated = 0
-        #: Silences of the IMU carried over by :meth:`_bridge`.
+        #: Silences of the IMU carried over by :meth:`_bridge`, and where the last
+        #: bridge ended (a silence can be bridged in parts, up to each fix in it).
         self.imu_gaps = 0
+        self._bridged_to_s = math.nan
         self.accel_saturated = 0
         self.updates = 0
         #: GPS glitches announced, position resets, frozen-GPS episodes.
@@ -525,7 +527,9 @@ class Ekf:
             self._predict(step, gyro, hold, False)
         self._now_s = max(now, end_s)
         self._last_imu_s = end_s
-        self.imu_gaps += 1
+        if start_s != self._bridged_to_s:  # not the same silence carried on
+            self.imu_gaps += 1
+        self._bridged_to_s = end_s
 
     def _predict(self, dt: float, gyro: float, accel: float, saturated: bool) -> None:
         """State prediction for one IMU step; the covariance follows every COV_INTERVAL_S.

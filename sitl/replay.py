@@ -298,10 +298,12 @@ def _never_initialised(recording: Recording, params: ParameterStore) -> str:
             "compass reading and EK3_SRC1_YAW is 1 (compass); --param EK3_SRC1_YAW=2 "
             "takes the heading from the GPS course"
         )
-    return (
-        f"{recording.source}: the estimator never initialised (no heading came: a compass "
-        "reading, or with EK3_SRC1_YAW=2 a straight drive above 1 m/s)"
-    )
+    if params["AHRS_EKF_TYPE"] == 3:
+        return (
+            f"{recording.source}: the estimator never initialised (no heading came: a "
+            "compass reading, or with EK3_SRC1_YAW=2 a straight drive above 1 m/s)"
+        )
+    return f"{recording.source}: the estimator never initialised (no compass reading came)"
 
 
 def _ekf_check_over_s(track: Track, threshold: float) -> float:
@@ -481,7 +483,7 @@ def _metrics(
         metrics["gps_ref_rmse_m"] = math.nan
     metrics["heading_course_median_deg"] = _heading_against_course(track, reference, delay_s)
     metrics["outages"] = _outages(track, reference, gps_input, delay_s, options, samples, returns)
-    for name in ("glitches", "resets", "gps_stale_events"):
+    for name in ("glitches", "resets", "gps_stale_events", "imu_gaps"):
         metrics[name] = int(getattr(estimator, name, 0))
     metrics["events"] = len(events)
     return metrics

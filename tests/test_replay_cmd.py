@@ -48,6 +48,7 @@ METRIC_KEYS = {
     "glitches",
     "resets",
     "gps_stale_events",
+    "imu_gaps",
     "nonfinite",
     "us_per_imu_sample",
     "us_per_gps_fix",
@@ -271,6 +272,26 @@ def test_a_gyro_turning_against_the_gps_course_is_a_wrong_mapping() -> None:
     assert replay(circling(1.0), ReplayOptions()).metrics["ekf_ref_rmse_m"] < 1.0  # type: ignore[operator]
     with pytest.raises(RecordingError, match="the gyro turns against the GPS course"):
         replay(circling(-1.0), ReplayOptions())
+
+
+def test_a_silent_imu_in_a_log_is_bridged_and_counted(tmp_path: Path) -> None:
+    """The car excerpt with its IMU cells empty for 1 s at 15 s (the GNSS kept): one
+    bridge in ``imu_gaps``, no glitch, and the estimate stays near the RTK fixes."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    header = rows[0].split(",")
+    imu = [i for i, name in enumerate(header) if name.startswith(("Acc_", "Gyro_", "Magn_"))]
+    out = [rows[0]]
+    for k, line in enumerate(rows[1:]):
+        cells = line.split(",")
+        if 1500 <= k < 1600:
+            for i in imu:
+                cells[i] = ""
+        out.append(",".join(cells))
+    path = tmp_path / "silent_imu.csv"
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    metrics = replay(load_recording(path, CAR_MAP), ReplayOptions()).metrics
+    assert metrics["imu_gaps"] == 1 and metrics["glitches"] == 0
+    assert float(metrics["ekf_ref_rmse_m"]) < 0.3  # type: ignore[arg-type]
 
 
 def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
