@@ -92,7 +92,8 @@ def test_the_grid_holds_a_speedup_whose_period_is_shorter_than_a_sleep() -> None
     assert stats.cycles == 201
     assert stats.overruns == 0  # no simulated time thrown away
     assert min(stats.lateness_s) >= 0.0  # never early
-    assert stats.last_cycle_s - stats.first_cycle_s >= 4.0 / 200.0
+    # (the first cycle is stamped a moment after the grid's start, the last one on time)
+    assert stats.last_cycle_s - stats.first_cycle_s >= 0.99 * 4.0 / 200.0
     assert runner.achieved_speedup is None
 
 
@@ -251,3 +252,147 @@ def test_the_shells_deadline_is_asked_about_once_per_cycle() -> None:
     asyncio.run(asyncio.wait_for(runner.run(duration_s=2.0), timeout=30.0))
     assert runner.stats.cycles == 101
     assert shell.asked <= runner.stats.cycles + 10, shell.asked
+
+
+class TickCountingRunner(RealtimeRunner):
+    """A runner that counts the wakes its timer armed (not the turns it hands the event
+    loop while catching up)."""
+
+    ticks = 0
+
+    def _tick(self) -> None:
+        if isinstance(self._handle, asyncio.TimerHandle):
+            self.ticks += 1
+        super()._tick()
+
+
+def test_a_simulated_world_runs_its_cycles_a_few_to_a_wake() -> None:
+    # The world waits for its cycles, so they need not each wake the process (most of a
+    # cycle's CPU at 1x is the wake); a real board's cycles are each woken for. At 2x a
+    # cycle is 10 ms of wall time: eight of them to a wake of LOCKSTEP_WAKE_S.
+    def ticks(lockstep: bool) -> TickCountingRunner:
+        shell, board = make_shell()
+        runner = TickCountingRunner(
+            shell,
+            [parse_url("udpin:127.0.0.1:0")],
+            control_rate_hz=50.0,
+            speedup=2.0,
+            advance=board.advance if lockstep else None,  # type: ignore[attr-defined]
+        )
+        asyncio.run(asyncio.wait_for(runner.run(duration_s=1.0), timeout=30.0))
+        assert runner.stats.cycles == 51
+        return runner
+
+    batched, woken = ticks(lockstep=True), ticks(lockstep=False)
+    per_wake = round(runner_module.LOCKSTEP_WAKE_S / 0.01)
+    assert batched.ticks <= 51 / per_wake + 3, batched.ticks
+    assert woken.ticks >= 45, woken.ticks
+    # Lateness is counted from the wake the loop planned, not from each cycle's grid
+    # point (which the batch passes by design: up to 70 ms).
+    assert batched.stats.percentile_ms(50) < 20.0
+
+
+class HalfCycleShell(Shell):
+    """A shell with a deadline halfway between every two cycles (a pacer's)."""
+
+    served: list[float]
+    _due = 0.01
+
+    def next_deadline(self) -> float | None:
+        own = super().next_deadline()
+        return self._due if own is None else min(own, self._due)
+
+    def timer(self, now: float) -> None:
+        if now >= self._due:
+            self.served.append(now)
+            self._due = (round((now - 0.01) / 0.02) + 1) * 0.02 + 0.01
+        super().timer(now)
+
+
+def test_a_deadline_between_cycles_is_still_woken_for_among_batched_cycles() -> None:
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    shell = HalfCycleShell(startup.node, startup.board)
+    shell.served = []
+    runner = RealtimeRunner(
+        shell,
+        [parse_url("udpin:127.0.0.1:0")],
+        control_rate_hz=50.0,
+        speedup=1.0,
+        advance=startup.board.advance,
+    )
+    asyncio.run(asyncio.wait_for(runner.run(duration_s=1.0), timeout=30.0))
+    # Served at its own time, not held over to the next cycle's (a multiple of 20 ms).
+    between = [t for t in shell.served if abs(t / 0.02 - round(t / 0.02)) > 0.1]
+    assert len(shell.served) >= 45, shell.served
+    assert len(between) >= 0.8 * len(shell.served), shell.served
+
+
+class ParamTimingShell(Shell):
+    """A shell that records when bytes arrived and when its timer was served."""
+
+    arrived: list[float]
+    timers: list[float]
+
+    def data_in(self, link: str, data: bytes, now: float) -> None:
+        self.arrived.append(now)
+        super().data_in(link, data, now)
+
+    def timer(self, now: float) -> None:
+        self.timers.append(now)
+        super().timer(now)
+
+
+def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # A parameter download sends a burst at once and the next 10 ms later: bytes that
+    # arrive while due cycles wait for their batch run those cycles first and are stamped
+    # when they came, and their burst 10 ms on is woken for, not left to the batch. Ten
+    # cycles to a wake, so that the requests come while a batch is armed.
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    monkeypatch.setattr(runner_module, "LOCKSTEP_WAKE_S", 0.2)
+
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    shell = ParamTimingShell(startup.node, startup.board)
+    shell.arrived, shell.timers = [], []
+    encoder = mavlink2.MAVLink(None, 255, 190)
+    request = mavlink2.MAVLink_param_request_list_message(1, 1).pack(encoder)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.setblocking(False)
+    runner = RealtimeRunner(
+        shell,
+        [parse_url(f"udpout:127.0.0.1:{gcs.getsockname()[1]}")],
+        control_rate_hz=50.0,
+        advance=startup.board.advance,
+    )
+
+    def ask() -> None:
+        vehicle = None
+        try:
+            while True:
+                _, vehicle = gcs.recvfrom(65536)
+        except BlockingIOError:
+            pass
+        assert vehicle is not None  # its heartbeat came
+        gcs.sendto(request, vehicle)
+
+    async def scenario() -> None:
+        loop = asyncio.get_running_loop()
+        for at in (0.31, 0.53, 0.77, 0.99, 1.21, 1.45):
+            loop.call_later(at, ask)
+        await runner.run(duration_s=1.7)
+
+    try:
+        asyncio.run(asyncio.wait_for(scenario(), timeout=30.0))
+    finally:
+        gcs.close()
+    assert len(shell.arrived) == 6
+    # Stamped when they came, not at the time of a cycle that waited for its batch (as
+    # any bytes are that come between a cycle's time and its timer's turn: rarely).
+    stamped = [t for t in shell.arrived if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
+    assert len(stamped) >= 4, shell.arrived
+    for came in shell.arrived:
+        burst = min(t for t in shell.timers if t > came)
+        assert burst - came == pytest.approx(0.01, abs=0.004), (came, shell.timers)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextvars
+import math
 import os
 import random
 import sys
@@ -30,6 +31,9 @@ MAX_BEHIND_S = 0.2
 """Wall time behind the grid beyond which it is re-based instead of caught up."""
 YIELD_EVERY_S = 0.002
 """The longest run of catch-up cycles (wall time) without a turn for the event loop."""
+LOCKSTEP_WAKE_S = 0.08
+"""The wall time a runner that steps its own simulated world (``advance``) may let its
+cycles fall due before it wakes to run them together (at 1x: four 50 Hz cycles a wake)."""
 IO_BUDGET_FRACTION = 0.5
 """The share of a cycle's wall period the links' ``on_data`` may take per cycle."""
 RATE_WINDOW_S = 1.0
@@ -165,6 +169,17 @@ class RealtimeRunner:
         self._k = 0
         self._grid0 = 0.0
         self._dt_wall = self.dt_s / speedup
+        #: Cycles run per wake when nothing else is due: the simulated world waits for
+        #: its cycles, so they need not each wake the process (a wake is most of the
+        #: cost of a cycle at 1x). A real board's cycles are each woken for on time.
+        self._batch = (
+            max(1, int(LOCKSTEP_WAKE_S / self._dt_wall + 1e-9)) if advance is not None else 1
+        )
+        #: The wall time the timer was last armed for: cycles run from then are late
+        #: by what passed since, not by the batch's design.
+        self._wake_s = 0.0
+        #: Whether the timer is armed for a batch past the next cycle (see _on_data).
+        self._batched = False
         self._handle: asyncio.Handle | None = None
         self._context = contextvars.copy_context()
         self._for_deadline = False
@@ -295,8 +310,34 @@ class RealtimeRunner:
             self._board_channel = None
 
     def _on_data(self, channel: str, data: bytes) -> None:
+        if self._batched:
+            self._run_due_batch()
         self._deadline_known = False
         self.shell.data_in(channel, data, self.now())
+        if self._batched:
+            self._rearm_if_sooner()
+
+    def _run_due_batch(self) -> None:
+        """Bytes arrived while cycles already due wait for their batch: the cycles run
+        first, so that the bytes meet the world and the clock they would have met had
+        each cycle been woken for (the process is awake for them anyway)."""
+        loop, handle = self._loop, self._handle
+        assert loop is not None
+        now = loop.time()
+        if handle is not None and now >= self._grid0 + self._k * self._dt_wall:
+            handle.cancel()
+            self._wake_s = now
+            self._tick()
+
+    def _rearm_if_sooner(self) -> None:
+        """Bytes may have brought a deadline (a parameter burst, a retry) before the
+        batch of cycles the loop sleeps for: it wakes for that, not for the batch."""
+        deadline = self._shell_deadline()
+        handle = self._handle
+        if deadline is None or handle is None or self._t0 + deadline / self.speedup >= self._wake_s:
+            return
+        handle.cancel()
+        self._arm(stuck=False)
 
     def _on_channel(self, channel: str, up: bool) -> None:
         self._deadline_known = False
@@ -371,10 +412,12 @@ class RealtimeRunner:
 
         It runs every cycle that is due, back to back (for at most ``YIELD_EVERY_S`` of
         wall time, then it lets the event loop turn), and re-arms itself once: at the next
-        cycle, or at the shell's deadline if that comes first. One callback per cycle, no
-        task or future: the event loop wakes once per cycle and no more.
+        cycle (or the last of a batch of them, see :meth:`_batch_wake`), or at the shell's
+        deadline if that comes first. One callback per wake, no task or future: the event
+        loop wakes once per cycle (or batch) and no more.
         """
         self._handle = None
+        self._batched = False
         finished = self._finished
         if finished is None or finished.done():
             return
@@ -404,7 +447,7 @@ class RealtimeRunner:
                 return
             self._next_now = now_sim
             target = self._grid0 + k * dt_wall
-            late = wall - target
+            late = wall - max(target, self._wake_s)
             if late > MAX_BEHIND_S:
                 # Truly behind: skip the missed wall time (the vehicle's clock keeps
                 # counting cycles, so it runs slow for a moment, never jumps).
@@ -455,14 +498,30 @@ class RealtimeRunner:
         while True:
             deadline = None if stuck else self._shell_deadline()
             if deadline is None or self._t0 + deadline / self.speedup >= target:
-                self._handle = loop.call_at(target, self._tick, context=self._context)
+                wake = self._batch_wake(target, deadline)
+                self._wake_s = wake
+                self._batched = wake > target
+                self._handle = loop.call_at(wake, self._tick, context=self._context)
                 return
             wake = self._t0 + deadline / self.speedup
             if wake > loop.time():
+                self._batched = False
                 self._for_deadline = True
                 self._handle = loop.call_at(wake, self._tick, context=self._context)
                 return
             stuck = self._timer()
+
+    def _batch_wake(self, target: float, deadline: float | None) -> float:
+        """When to wake for the cycles from the one due at ``target``: up to ``_batch``
+        of them together. A shell deadline at a cycle's own time is that cycle's; one
+        between two cycles ends the batch at the cycle before it, so that it is still
+        woken for on time (a pacer's next batch, a 4 Hz stream)."""
+        last = self._batch - 1
+        if last and deadline is not None:
+            ahead = (self._t0 + deadline / self.speedup - target) / self._dt_wall
+            if abs(ahead - round(ahead)) > 1e-6:
+                last = min(last, math.floor(ahead))
+        return target + last * self._dt_wall
 
     def _serve_deadline(self) -> None:
         """Woken for a shell deadline before the next cycle: serve it, sleep again."""
