@@ -482,8 +482,8 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
                measured=result.cpu_floor_pct, unit="%"),
         Figure(name="rover sitl route_1km: a cycle's CPU, back to back", unit="µs", digits=0,
                measured=math.nan if cycle is None else cycle.back_to_back_us),
-        Figure(name=f"rover sitl route_1km: a cycle's CPU, after {1000 / FLOOR_RATE_HZ:g} ms "
-                    "asleep (as at 1×)", unit="µs", digits=0,
+        Figure(name=f"rover sitl route_1km: a cycle's CPU, in a batch after "
+                    f"{1000 / FLOOR_RATE_HZ:g} ms asleep (as at 1×)", unit="µs", digits=0,
                measured=math.nan if cycle is None else cycle.after_sleep_us),
     ]  # fmt: skip
     return figures

@@ -37,6 +37,7 @@ from bench.mavlink_common import (
     sitl_command,
     wait_vehicle,
 )
+from mavlink_bridge.node.runner import LOCKSTEP_WAKE_S
 
 PROBE_PERIOD_S = 0.25
 PROBE_TIMEOUT_S = 1.0
@@ -318,15 +319,17 @@ def cpu_sample(pid: int, window_s: float) -> CpuSample:
     return CpuSample(pct=100.0 * used / elapsed, wakes_per_s=(wakeups(pid) - woken) / elapsed)
 
 
-FLOOR_RATE_HZ = 50.0
-"""The wake-ups per second of the floor process: the vehicle's 50 Hz cycle."""
+FLOOR_RATE_HZ = 1.0 / LOCKSTEP_WAKE_S
+"""The wake-ups per second of the floor process: ``rover sitl``'s at 1x, a batch of its
+50 Hz cycles every ``LOCKSTEP_WAKE_S``."""
 
 
 @dataclass(frozen=True, slots=True)
 class CycleCost:
     """The median CPU (µs) of one 50 Hz cycle of ``rover sitl``'s vehicle and board (no
-    ground station), run back to back and run after ``1 / FLOOR_RATE_HZ`` s asleep: the
-    same code, with the caches it found warm or, as at 1x, cold."""
+    ground station), run back to back and run in a batch of ``LOCKSTEP_WAKE_S`` of cycles
+    after as long asleep, as at 1x: the same code, with the caches it found warm or
+    cold."""
 
     back_to_back_us: float
     after_sleep_us: float
@@ -343,18 +346,18 @@ def cycle_cost(scenario: str = "route_1km", cycles: int = 150) -> None:
     dt_s = sitl.dt_s
     sitl.step(1.0)  # past the first cycles' one-off work
 
-    def median_us(asleep_s: float) -> float:
+    def median_us(asleep_s: float, batch: int) -> float:
         spent = []
-        for _ in range(cycles):
+        for _ in range(cycles // batch):
             if asleep_s:
                 time.sleep(asleep_s)
             started = time.thread_time_ns()
-            sitl.step(dt_s)
-            spent.append((time.thread_time_ns() - started) / 1000)
+            sitl.step(batch * dt_s)
+            spent.append((time.thread_time_ns() - started) / 1000 / batch)
         return statistics.median(spent)
 
-    hot = median_us(0.0)
-    cold = median_us(1.0 / FLOOR_RATE_HZ)
+    hot = median_us(0.0, 1)
+    cold = median_us(LOCKSTEP_WAKE_S, max(1, round(LOCKSTEP_WAKE_S / dt_s)))
     sitl.close()
     print(json.dumps({"back_to_back_us": hot, "after_sleep_us": cold}))
 
@@ -589,7 +592,8 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
     if result.cycle is not None:
         lines.append(
             f"  one cycle's CPU       {result.cycle.back_to_back_us:.0f} µs back to back, "
-            f"{result.cycle.after_sleep_us:.0f} µs after {1000 / FLOOR_RATE_HZ:g} ms asleep"
+            f"{result.cycle.after_sleep_us:.0f} µs in a batch after {1000 / FLOOR_RATE_HZ:g} ms "
+            "asleep"
         )
     lines.append(
         f"SIGTERM to exit, 1000x  {result.sigterm_1000x_s:.3f} s   "

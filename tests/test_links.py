@@ -967,6 +967,52 @@ def test_a_stream_past_the_cycles_io_budget_waits_for_the_next_cycle() -> None:
     run(scenario())
 
 
+class StepClock:
+    """A ``time`` stand-in for the links module whose ``perf_counter`` moves when told."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        return self.now
+
+
+def test_cycles_run_inside_on_data_are_not_charged_to_the_io_budget(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The runner runs the cycles that are due before bytes it is handed (a batch of
+    # them); it begins the cycle budget again after them, so only the bytes' own
+    # handling counts. Without that a batch would pause a TCP ground station until the
+    # next batch, and its request would wait behind a retry the vehicle sends meanwhile.
+    from mavlink_bridge.links import links as links_module
+
+    clock = StepClock()
+    monkeypatch.setattr(links_module, "time", clock)
+
+    async def scenario(cycles_inside: bool) -> int:
+        rec = Recorder()
+        hub: LinkHub
+
+        def on_data(channel: str, data: bytes) -> None:
+            clock.now += 1.0  # the cycles' time
+            if cycles_inside:
+                hub.begin_cycle()
+            clock.now += 1e-6  # the bytes' own
+            rec.on_data(channel, data)
+
+        hub = LinkHub(on_data, rec.on_channel, io_budget_s=0.01)
+        tcp = await hub.open(parse_url("tcpin:127.0.0.1:0"))
+        _, writer = await bounded(asyncio.open_connection(*hub.local_address(tcp)))
+        writer.write(b"a")
+        await rec.until(lambda: any(d == b"a" for d in rec.data.values()))
+        writer.close()
+        await hub.close()
+        return hub.io_pauses
+
+    assert run(scenario(cycles_inside=True)) == 0
+    assert run(scenario(cycles_inside=False)) == 1  # the control: an on_data that long
+
+
 def test_is_trusted_follows_the_links_url() -> None:
     async def scenario() -> None:
         rec = Recorder()

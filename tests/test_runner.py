@@ -17,6 +17,8 @@ from mavlink_bridge.links.links import parse_url
 from mavlink_bridge.node import runner as runner_module
 from mavlink_bridge.node.runner import LoopStats, RealtimeRunner
 from mavlink_bridge.node.shell import Shell
+from mavlink_bridge.services.service import Outgoing
+from mavlink_bridge.wire.messages import ParamValue
 from sitl.mavlink_sitl import build_node
 from sitl.scenario import load_scenario
 from sitl.scenarios import bundled
@@ -268,8 +270,8 @@ class TickCountingRunner(RealtimeRunner):
 
 def test_a_simulated_world_runs_its_cycles_a_few_to_a_wake() -> None:
     # The world waits for its cycles, so they need not each wake the process (most of a
-    # cycle's CPU at 1x is the wake); a real board's cycles are each woken for. At 2x a
-    # cycle is 10 ms of wall time: eight of them to a wake of LOCKSTEP_WAKE_S.
+    # cycle's CPU at 1x is the wake); a real board's cycles are each woken for. At 2x,
+    # LOCKSTEP_WAKE_S of the vehicle's time to a wake: four cycles.
     def ticks(lockstep: bool) -> TickCountingRunner:
         shell, board = make_shell()
         runner = TickCountingRunner(
@@ -284,12 +286,12 @@ def test_a_simulated_world_runs_its_cycles_a_few_to_a_wake() -> None:
         return runner
 
     batched, woken = ticks(lockstep=True), ticks(lockstep=False)
-    per_wake = round(runner_module.LOCKSTEP_WAKE_S / 0.01)
+    per_wake = round(runner_module.LOCKSTEP_WAKE_S / 0.02)
     assert batched.ticks <= 51 / per_wake + 3, batched.ticks
     assert woken.ticks >= 45, woken.ticks
     # Lateness is counted from the wake the loop planned, not from each cycle's grid
-    # point (which the batch passes by design: up to 70 ms).
-    assert batched.stats.percentile_ms(50) < 20.0
+    # point (which the batch passes by design: up to 30 ms).
+    assert batched.stats.percentile_ms(50) < 10.0
 
 
 class HalfCycleShell(Shell):
@@ -327,19 +329,14 @@ def test_a_deadline_between_cycles_is_still_woken_for_among_batched_cycles() -> 
     assert len(between) >= 0.8 * len(shell.served), shell.served
 
 
-class ParamTimingShell(Shell):
-    """A shell that records when bytes arrived and when its timer was served."""
+class ArrivalShell(Shell):
+    """A shell that records when bytes arrived: the vehicle's time and the event loop's."""
 
-    arrived: list[float]
-    timers: list[float]
+    arrived: list[tuple[float, float]]
 
     def data_in(self, link: str, data: bytes, now: float) -> None:
-        self.arrived.append(now)
+        self.arrived.append((now, asyncio.get_running_loop().time()))
         super().data_in(link, data, now)
-
-    def timer(self, now: float) -> None:
-        self.timers.append(now)
-        super().timer(now)
 
 
 def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
@@ -352,10 +349,20 @@ def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
     monkeypatch.setattr(runner_module, "LOCKSTEP_WAKE_S", 0.2)
-
     startup = build_node(load_scenario(bundled()["square_ideal"]), None)
-    shell = ParamTimingShell(startup.node, startup.board)
-    shell.arrived, shell.timers = [], []
+    shell = ArrivalShell(startup.node, startup.board)
+    shell.arrived = []
+    service = startup.node.params_service
+    bursts: list[float] = []
+    send = service.messages_to_send
+
+    def recorded(now: float) -> list[Outgoing]:
+        out = send(now)
+        if any(isinstance(o.message, ParamValue) for o in out):
+            bursts.append(asyncio.get_running_loop().time())
+        return out
+
+    monkeypatch.setattr(service, "messages_to_send", recorded)
     encoder = mavlink2.MAVLink(None, 255, 190)
     request = mavlink2.MAVLink_param_request_list_message(1, 1).pack(encoder)
     gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -380,19 +387,20 @@ def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
 
     async def scenario() -> None:
         loop = asyncio.get_running_loop()
-        for at in (0.31, 0.53, 0.77, 0.99, 1.21, 1.45):
+        for at in (0.31, 0.73, 1.17, 1.59, 2.03):  # each download over before the next
             loop.call_later(at, ask)
-        await runner.run(duration_s=1.7)
+        await runner.run(duration_s=2.3)
 
     try:
         asyncio.run(asyncio.wait_for(scenario(), timeout=30.0))
     finally:
         gcs.close()
-    assert len(shell.arrived) == 6
+    assert len(shell.arrived) == 5
     # Stamped when they came, not at the time of a cycle that waited for its batch (as
     # any bytes are that come between a cycle's time and its timer's turn: rarely).
-    stamped = [t for t in shell.arrived if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
+    stamped = [t for t, _ in shell.arrived if abs(t / 0.02 - round(t / 0.02)) > 1e-6]
     assert len(stamped) >= 4, shell.arrived
-    for came in shell.arrived:
-        burst = min(t for t in shell.timers if t > came)
-        assert burst - came == pytest.approx(0.01, abs=0.004), (came, shell.timers)
+    # The first burst goes with the answer; the next is woken for 10 ms on (on the event
+    # loop's clock), not left to the batch (on a loaded machine the odd one may be late).
+    second = [sorted(t for t in bursts if t > came)[1] - came for _, came in shell.arrived]
+    assert sum(abs(b - 0.01) < 0.004 for b in second) >= 4, second

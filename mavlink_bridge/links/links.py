@@ -1174,6 +1174,8 @@ class LinkHub:
         self.idle_evict_s = idle_evict_s
         self.io_budget_s = io_budget_s
         self._spent_s = 0.0
+        #: When the cycle whose budget ``_spent_s`` counts began (see _deliver).
+        self._cycle_began = 0.0
         self._paused: dict[str, _StreamChannel] = {}
         self._pauses = 0
         self._links: dict[str, _Link] = {}
@@ -1267,8 +1269,13 @@ class LinkHub:
         return self._pauses
 
     def begin_cycle(self) -> None:
-        """A control cycle starts: the I/O budget is full again and paused streams resume."""
+        """A control cycle starts: the I/O budget is full again and paused streams resume.
+
+        Also called when cycles ran inside an ``on_data`` (the runner's batch, run before
+        the bytes it is handed): that time was the cycles', not the links'.
+        """
         self._spent_s = 0.0
+        self._cycle_began = time.perf_counter()
         if self._paused:
             paused, self._paused = self._paused, {}
             for channel in paused.values():
@@ -1333,7 +1340,7 @@ class LinkHub:
         budget = self.io_budget_s
         if budget is None:
             return
-        self._spent_s += time.perf_counter() - started
+        self._spent_s += time.perf_counter() - max(started, self._cycle_began)
         if (
             self._spent_s > budget
             and isinstance(channel, _StreamChannel)

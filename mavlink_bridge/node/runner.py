@@ -32,8 +32,9 @@ MAX_BEHIND_S = 0.2
 YIELD_EVERY_S = 0.002
 """The longest run of catch-up cycles (wall time) without a turn for the event loop."""
 LOCKSTEP_WAKE_S = 0.08
-"""The wall time a runner that steps its own simulated world (``advance``) may let its
-cycles fall due before it wakes to run them together (at 1x: four 50 Hz cycles a wake)."""
+"""How long (in wall time and in the vehicle's) a runner that steps its own simulated
+world (``advance``) may let its cycles fall due before it wakes to run them together:
+four 50 Hz cycles a wake at 1x and faster."""
 IO_BUDGET_FRACTION = 0.5
 """The share of a cycle's wall period the links' ``on_data`` may take per cycle."""
 RATE_WINDOW_S = 1.0
@@ -172,9 +173,8 @@ class RealtimeRunner:
         #: Cycles run per wake when nothing else is due: the simulated world waits for
         #: its cycles, so they need not each wake the process (a wake is most of the
         #: cost of a cycle at 1x). A real board's cycles are each woken for on time.
-        self._batch = (
-            max(1, int(LOCKSTEP_WAKE_S / self._dt_wall + 1e-9)) if advance is not None else 1
-        )
+        longest = max(self.dt_s, self._dt_wall)
+        self._batch = max(1, int(LOCKSTEP_WAKE_S / longest + 1e-9)) if advance is not None else 1
         #: The wall time the timer was last armed for: cycles run from then are late
         #: by what passed since, not by the batch's design.
         self._wake_s = 0.0
@@ -328,6 +328,8 @@ class RealtimeRunner:
             handle.cancel()
             self._wake_s = now
             self._tick()
+            if self.hub is not None:
+                self.hub.begin_cycle()  # the cycles' time is not the links' I/O
 
     def _rearm_if_sooner(self) -> None:
         """Bytes may have brought a deadline (a parameter burst, a retry) before the
@@ -472,10 +474,13 @@ class RealtimeRunner:
                 self._check_speedup(wall - self._check_wall, k - self._check_k, overran)
                 self._check_wall, self._check_k, self._check_overruns = wall, k, stats.overruns
             wall = loop.time()
-            if wall < self._grid0 + k * dt_wall:
+            due = self._grid0 + k * dt_wall
+            if wall < due:
                 break
-            if wall - yielded >= YIELD_EVERY_S:
-                # Catching up: give the links and the signal handlers their turn.
+            if wall - yielded >= YIELD_EVERY_S and due > self._wake_s:
+                # Catching up: give the links and the signal handlers their turn. Not
+                # within a batch the loop woke for: bytes that came meanwhile would be
+                # stamped with the clock of a cycle still to run, behind their time.
                 self._next_now = k * dt_s
                 self._handle = loop.call_soon(self._tick, context=self._context)
                 return
