@@ -308,7 +308,7 @@ def test_the_quick_bench_runs_end_to_end_without_ardupilot(
         "wall beyond its loop",
         "--speedup 100: achieved",
         "at 1×: CPU",
-        "a cycle's CPU, after 20 ms asleep",
+        "a cycle's CPU, in a batch after 80 ms asleep",
         "corners hairpins ackermann ideal: worst from legs",
     ):
         assert name in table
