@@ -447,21 +447,22 @@ def speedup_figures(result: SpeedupResult, ap: ArduPilotResult | None) -> list[F
     from bench.storm import (
         FLOOR_RATE_HZ,
         TARGET_CPU_1X_PCT,
-        TARGET_SHARE_OF_HEADLESS_300,
+        TARGET_SHARE_OF_HEADLESS_TOP,
         TARGET_SPEEDUP_100,
+        TOP_ASKED,
     )
 
     achieved = {row.asked: row.achieved for row in result.rows}
     cycle = result.cycle
-    ceiling = TARGET_SHARE_OF_HEADLESS_300 * result.headless_rtf
-    share = f"{100 * TARGET_SHARE_OF_HEADLESS_300:.0f} % of headless"
+    ceiling = TARGET_SHARE_OF_HEADLESS_TOP * result.headless_rtf
+    share = f"{100 * TARGET_SHARE_OF_HEADLESS_TOP:.0f} % of headless"
     figures = [
         Figure(name="rover sitl route_1km --speedup 100: achieved",
                measured=achieved.get(100.0, math.nan), unit="×", target=TARGET_SPEEDUP_100,
                at_most=False, ardupilot=None if ap is None else ap.held_100, digits=1),
-        Figure(name=f"rover sitl --speedup 300: achieved (≥ {share}; AP asked "
+        Figure(name=f"rover sitl --speedup {TOP_ASKED:g} (its top): achieved (≥ {share}; AP asked "
                     f"{AP_TOP_ASKED:g})",
-               measured=achieved.get(300.0, math.nan), unit="×",
+               measured=achieved.get(TOP_ASKED, math.nan), unit="×",
                target=ceiling if math.isfinite(ceiling) else math.nan, at_most=False,
                ardupilot=None if ap is None else ap.top, digits=1),
         Figure(name="rover sim route_1km (headless): real-time factor",
@@ -576,7 +577,7 @@ def collect(settings: Settings, ardupilot: bool) -> Run:
     print("… rover sitl: speed-ups and CPU at 1×", flush=True)
 
     def speedup() -> list[Figure]:
-        result = run_speedup((100.0, 300.0), wall_s=settings.speedup_wall_s, cpu_s=settings.cpu_s)
+        result = run_speedup(wall_s=settings.speedup_wall_s, cpu_s=settings.cpu_s)
         return speedup_figures(result, ap)
 
     run.part("rover sitl", speedup)

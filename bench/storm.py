@@ -49,7 +49,10 @@ TARGET_HEARTBEAT_GAP_S = 1.1
 TARGET_PARAM_RTT_MS = 50.0
 TARGET_SIGTERM_S = 1.0
 TARGET_SPEEDUP_100 = 95.0
-TARGET_SHARE_OF_HEADLESS_300 = 0.8
+TOP_ASKED = 1000.0
+"""The speed-up asked for the ceiling: more than any machine here allows (``rover sitl``'s
+largest), so what is achieved is what the CPU holds, not what was asked."""
+TARGET_SHARE_OF_HEADLESS_TOP = 0.8
 TARGET_CPU_1X_PCT = 2.0
 
 
@@ -517,7 +520,7 @@ def _headless_rtf(scenario: str) -> float:
 
 
 def run_speedup(
-    speedups: tuple[float, ...] = (100.0, 300.0),
+    speedups: tuple[float, ...] = (100.0, TOP_ASKED),
     wall_s: float = 6.0,
     cpu_s: float = 10.0,
     scenario: str = "route_1km",
@@ -572,7 +575,7 @@ def speedup_lines(result: SpeedupResult) -> list[str]:
             share = row.achieved / result.headless_rtf if result.headless_rtf > 0 else float("nan")
             target = (
                 f"{100 * share:.0f} % of headless; target >= "
-                f"{100 * TARGET_SHARE_OF_HEADLESS_300:.0f} %"
+                f"{100 * TARGET_SHARE_OF_HEADLESS_TOP:.0f} %"
             )
         lines.append(
             f"--speedup {row.asked:<6g}       {row.achieved:.1f}x achieved, "

@@ -117,7 +117,7 @@ def _by_name(figures: list[Figure]) -> dict[str, Figure]:
 SPEEDUP = SpeedupResult(
     rows=(
         SpeedupRow(asked=100.0, achieved=97.0, overruns=0, gcs_datagrams=10),
-        SpeedupRow(asked=300.0, achieved=150.0, overruns=3, gcs_datagrams=10),
+        SpeedupRow(asked=1000.0, achieved=150.0, overruns=3, gcs_datagrams=10),
     ),
     headless_rtf=200.0,
     cpu_1x_pct=1.5,
@@ -278,7 +278,7 @@ def test_ardupilots_figures_go_beside_ours_and_its_failures_are_said(
 
     assert row("ideal: worst from legs").endswith("0.660 m  ok")
     assert row("--speedup 100: achieved").endswith("99.0×  ok")
-    assert row("--speedup 300: achieved").endswith("failed  MISSED")
+    assert row("--speedup 1000 (its top): achieved").endswith("failed  MISSED")
     assert row("rover sitl at 1×: CPU, %").endswith("3.30 %  ok")
     # ArduPilot's CPU measured without its wake-ups: its CPU per wake-up is not known.
     assert row("at 1×: CPU per wake-up").split()[-3:] == ["300", "µs", "failed"]
