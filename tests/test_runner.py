@@ -404,3 +404,35 @@ def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
     # loop's clock), not left to the batch (on a loaded machine the odd one may be late).
     second = [sorted(t for t in bursts if t > came)[1] - came for _, came in shell.arrived]
     assert sum(abs(b - 0.01) < 0.004 for b in second) >= 4, second
+
+
+class OddDeadlineShell(Shell):
+    """A shell with a deadline between two cycles every 0.37 s: batches of every size."""
+
+    _due = 0.13
+
+    def next_deadline(self) -> float | None:
+        own = super().next_deadline()
+        return self._due if own is None else min(own, self._due)
+
+    def timer(self, now: float) -> None:
+        while now >= self._due:
+            self._due += 0.37
+        super().timer(now)
+
+
+def test_the_loops_rate_does_not_count_the_wait_a_batch_plans() -> None:
+    # A one-second window from a cycle woken on its own to one that waited 60 ms for its
+    # batch counted three cycles too few: 47 Hz for a loop that kept its 50.
+    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
+    shell = OddDeadlineShell(startup.node, startup.board)
+    runner = RealtimeRunner(
+        shell,
+        [parse_url("udpin:127.0.0.1:0")],
+        control_rate_hz=50.0,
+        advance=startup.board.advance,
+    )
+    asyncio.run(asyncio.wait_for(runner.run(duration_s=4.0), timeout=30.0))
+    stats = runner.stats
+    assert stats.cycles == 201
+    assert stats.min_window_rate_hz is not None and stats.min_window_rate_hz > 49.0, stats

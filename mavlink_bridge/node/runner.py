@@ -68,7 +68,14 @@ class _PipeReader(asyncio.Protocol):
 
 @dataclass(slots=True)
 class LoopStats:
-    """How the control loop kept time (wall-clock seconds)."""
+    """How the control loop kept time (wall-clock seconds).
+
+    A cycle that waited for its batch's wake (see ``LOCKSTEP_WAKE_S``) is noted as
+    starting when it would have had it been woken for on its own (its start less the
+    wait the batch planned for it), so neither its lateness nor the loop's rates count
+    the batching, only what kept the loop from it; and the lateness of a wake's later
+    cycles is not sampled (they waited for the ones before them).
+    """
 
     cycles: int = 0
     overruns: int = 0
@@ -440,7 +447,7 @@ class RealtimeRunner:
         assert loop is not None and self.hub is not None
         shell, hub, stats, advance = self.shell, self.hub, self.stats, self._advance
         dt_s, dt_wall, duration_s = self.dt_s, self._dt_wall, self._duration_s
-        wall = yielded = loop.time()
+        wall = yielded = woke = loop.time()
         k = self._k
         while True:
             now_sim = k * dt_s
@@ -449,14 +456,21 @@ class RealtimeRunner:
                 return
             self._next_now = now_sim
             target = self._grid0 + k * dt_wall
-            late = wall - max(target, self._wake_s)
+            # A batch's cycles wait for its wake by design: neither their lateness nor
+            # the loop's rate counts that (the rate as if each had been woken for), and
+            # one after the wake's first waited for those before it, not for the loop.
+            planned = max(0.0, self._wake_s - target)
+            late = wall - target - planned
             if late > MAX_BEHIND_S:
                 # Truly behind: skip the missed wall time (the vehicle's clock keeps
                 # counting cycles, so it runs slow for a moment, never jumps).
                 stats.overruns += 1
                 self._grid0 = self._t0 = wall - k * dt_wall
-                late = 0.0
-            stats.note_cycle(wall, late)
+                late = planned = 0.0
+            if wall == woke or target > self._wake_s:
+                stats.note_cycle(wall - planned, late)
+            else:
+                stats.note_cycle(wall - planned)
             # A shell deadline that fell due while catching up (the one known since the
             # last cycle's re-arm: no call to ask it again).
             deadline = self._deadline if self._deadline_known else self._shell_deadline()
