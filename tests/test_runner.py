@@ -294,11 +294,13 @@ def test_a_simulated_world_runs_its_cycles_a_few_to_a_wake() -> None:
     assert batched.stats.percentile_ms(50) < 10.0
 
 
-class HalfCycleShell(Shell):
-    """A shell with a deadline halfway between every two cycles (a pacer's)."""
+class PeriodicDeadlineShell(Shell):
+    """A shell with a deadline of its own between cycles, every ``period`` s from
+    ``first`` (a pacer's), recording when each was served."""
 
     served: list[float]
-    _due = 0.01
+    period: float
+    _due: float
 
     def next_deadline(self) -> float | None:
         own = super().next_deadline()
@@ -307,22 +309,30 @@ class HalfCycleShell(Shell):
     def timer(self, now: float) -> None:
         if now >= self._due:
             self.served.append(now)
-            self._due = (round((now - 0.01) / 0.02) + 1) * 0.02 + 0.01
+            while now >= self._due:
+                self._due += self.period
         super().timer(now)
 
 
-def test_a_deadline_between_cycles_is_still_woken_for_among_batched_cycles() -> None:
+def periodic_deadline_run(
+    first: float, period: float, duration_s: float
+) -> tuple[PeriodicDeadlineShell, RealtimeRunner]:
+    """A run at 1x of a simulated world whose shell has that deadline."""
     startup = build_node(load_scenario(bundled()["square_ideal"]), None)
-    shell = HalfCycleShell(startup.node, startup.board)
-    shell.served = []
+    shell = PeriodicDeadlineShell(startup.node, startup.board)
+    shell.served, shell.period, shell._due = [], period, first
     runner = RealtimeRunner(
         shell,
         [parse_url("udpin:127.0.0.1:0")],
         control_rate_hz=50.0,
-        speedup=1.0,
         advance=startup.board.advance,
     )
-    asyncio.run(asyncio.wait_for(runner.run(duration_s=1.0), timeout=30.0))
+    asyncio.run(asyncio.wait_for(runner.run(duration_s=duration_s), timeout=30.0))
+    return shell, runner
+
+
+def test_a_deadline_between_cycles_is_still_woken_for_among_batched_cycles() -> None:
+    shell, _ = periodic_deadline_run(first=0.01, period=0.02, duration_s=1.0)
     # Served at its own time, not held over to the next cycle's (a multiple of 20 ms).
     between = [t for t in shell.served if abs(t / 0.02 - round(t / 0.02)) > 0.1]
     assert len(shell.served) >= 45, shell.served
@@ -406,33 +416,11 @@ def test_a_request_among_batched_cycles_is_answered_on_its_own_time(
     assert sum(abs(b - 0.01) < 0.004 for b in second) >= 4, second
 
 
-class OddDeadlineShell(Shell):
-    """A shell with a deadline between two cycles every 0.37 s: batches of every size."""
-
-    _due = 0.13
-
-    def next_deadline(self) -> float | None:
-        own = super().next_deadline()
-        return self._due if own is None else min(own, self._due)
-
-    def timer(self, now: float) -> None:
-        while now >= self._due:
-            self._due += 0.37
-        super().timer(now)
-
-
 def test_the_loops_rate_does_not_count_the_wait_a_batch_plans() -> None:
     # A one-second window from a cycle woken on its own to one that waited 60 ms for its
-    # batch counted three cycles too few: 47 Hz for a loop that kept its 50.
-    startup = build_node(load_scenario(bundled()["square_ideal"]), None)
-    shell = OddDeadlineShell(startup.node, startup.board)
-    runner = RealtimeRunner(
-        shell,
-        [parse_url("udpin:127.0.0.1:0")],
-        control_rate_hz=50.0,
-        advance=startup.board.advance,
-    )
-    asyncio.run(asyncio.wait_for(runner.run(duration_s=4.0), timeout=30.0))
+    # batch counted three cycles too few: 47 Hz for a loop that kept its 50. A deadline
+    # between two cycles every 0.37 s makes batches of every size.
+    _, runner = periodic_deadline_run(first=0.13, period=0.37, duration_s=4.0)
     stats = runner.stats
     assert stats.cycles == 201
     assert stats.min_window_rate_hz is not None and stats.min_window_rate_hz > 49.0, stats
