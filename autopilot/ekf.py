@@ -519,8 +519,7 @@ class Ekf:
         gap = end_s - start_s
         steps = math.ceil(gap / COV_INTERVAL_S)
         step = gap / steps
-        head = self._head if self._head is not None else self._state_head()
-        hold = head[ABIAS]  # the forward acceleration that keeps the speed
+        hold = self._state_head()[ABIAS]  # the forward acceleration that keeps the speed
         now = self._now_s
         for i in range(1, steps + 1):
             self._now_s = start_s + i * step

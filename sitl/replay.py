@@ -113,12 +113,9 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         year = None
     estimator = build_estimator(params, frame, year)
     delay_s = params["GPS1_DELAY_MS"] / 1000.0
-    reference = (
-        _reference_file(options.reference, frame)
-        if options.reference is not None
-        else _own_reference(fixes, frame)
-    )
-    flipped = _gyro_against_course(fixes, recording.samples, frame)
+    own = _own_reference(fixes, frame)
+    reference = _reference_file(options.reference, frame) if options.reference is not None else own
+    flipped = _gyro_against_course(own, recording.samples)
     if flipped is not None:
         raise RecordingError(f"{recording.source}: {flipped}")
     samples = _gps_input(recording.samples, options, frame)
@@ -241,11 +238,12 @@ AGAINST_SHARE = 0.8
 
 
 def _gyro_against_course(
-    fixes: list[GpsSample], samples: tuple[SensorSample, ...], frame: LocalFrame
+    fixes: NDArray[np.float64], samples: tuple[SensorSample, ...]
 ) -> str | None:
     """Why the mapping's IMU axes look wrong, or None: the gyro's yaw rate (body
     forward-right-down, right turns positive) turning against the GPS course (from
-    north, clockwise) in nearly every turn of the drive is an axis the wrong way."""
+    north, clockwise) in nearly every turn of the drive is an axis the wrong way.
+    ``fixes``: the log's own fixes (rows t, n, e: :func:`_own_reference`)."""
     imu = [s for s in samples if isinstance(s, ImuSample)]
     if len(fixes) < 3 or len(imu) < 2:
         return None
@@ -253,8 +251,7 @@ def _gyro_against_course(
     # The gyro's heading, integrated (trapezoid) sample by sample.
     rate = np.array([s.gyro_z_radps for s in imu])
     turned = np.concatenate(([0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(imu_t))))
-    ne = np.array([frame.to_ned(f.lat_deg, f.lon_deg, f.alt_m)[:2] for f in fixes])
-    fix_t = np.array([f.time_s for f in fixes])
+    fix_t, ne = fixes[:, 0], fixes[:, 1:3]
     courses: list[tuple[float, float]] = []
     t = float(fix_t[0]) + COURSE_SPAN_S
     while t < fix_t[-1] - COURSE_SPAN_S:
