@@ -1,7 +1,9 @@
 """The real-time runner: a fixed grid of control cycles on asyncio, deadlines between them.
 
 These run on the event loop's clock for a fraction of a second (sped up), with a real
-UDP link; they check the loop's bookkeeping, not the machine's speed.
+UDP link; they check the loop's bookkeeping, not the machine's speed. Whether a deadline
+was woken for on time is a matter of that clock, so the one test of it reads the event
+loop's ``time()`` (the vehicle's own time stops at the next cycle's while it waits).
 """
 
 from __future__ import annotations
