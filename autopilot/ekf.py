@@ -144,7 +144,13 @@ class EkfConfig:
     deviation_walk_radps : float
         Random walk of the compass deviation (iron moves, loads change).
     pos_walk_mps : float
-        Position random walk (unmodelled sideways slip).
+        Position random walk in every direction (none by default: the speed's and
+        the heading's noise move the position along and across, and the slip walk
+        across).
+    slip_walk_s : float
+        Sideways random walk of the position per m/s of speed ((m/√s) per m/s): the
+        sideways motion (slip, crab, a GNSS track that wanders across the road) of a
+        vehicle whose state moves only along its heading. None at a standstill.
     pos_gate, vel_gate, yaw_gate : float
         Innovation gates in standard deviations.
     gps_delay_s : float
@@ -167,7 +173,8 @@ class EkfConfig:
     accel_bias_walk_mps3: float = 0.05
     scale_walk_per_s: float = 0.0005
     deviation_walk_radps: float = 0.003
-    pos_walk_mps: float = 0.05
+    pos_walk_mps: float = 0.0
+    slip_walk_s: float = 0.04
     pos_gate: float = 5.0
     vel_gate: float = 5.0
     yaw_gate: float = 3.0
@@ -610,7 +617,18 @@ class Ekf:
         Q = self._process_noise(round(dt, 6), self._cov_saturated)
         # The state was predicted sample by sample: of filterpy's result only P is used
         # (F x, which is not, from _x as it stands).
-        _, self.P = kf_predict(self._x, self.P, F, Q)
+        _, P = kf_predict(self._x, self.P, F, Q)
+        slip = self.config.slip_walk_s * v
+        if slip:
+            # Across the heading only, growing with the speed: slip, crab and a track
+            # that wanders sideways move the position across, never along.
+            q = slip * slip * dt
+            across = q * c * sn
+            P[N, N] += q * sn * sn
+            P[E, E] += q * c * c
+            P[N, E] -= across
+            P[E, N] -= across
+        self.P = P
         self._note_speed_doubt()
         self._cov_dt = 0.0
         self._cov_saturated = False

@@ -1195,6 +1195,72 @@ def test_a_steady_compass_leaves_the_heading_sure() -> None:
     assert math.degrees(math.sqrt(float(ekf.P[2, 2]))) < 2.0
 
 
+def wandering_track_drive(seconds: float, amplitude_m: float) -> list[SensorSample]:
+    """North at 5 m/s on a straight (IMU exact, no wheels, GPS at 5 Hz without velocity,
+    as the WID car's), the fixes moving sideways by ``amplitude_m``·sin(2πt / 4 s) while
+    gyro and compass say the vehicle holds its heading: the track of trial 05's GNSS."""
+    out: list[SensorSample] = []
+    for k in range(int(seconds / DT_S)):
+        t = k * DT_S
+        out.append(imu(t))
+        if k % 10 == 0:
+            side = amplitude_m * math.sin(2.0 * math.pi * t / 4.0)
+            lat, lon, alt = FRAME.to_geodetic(5.0 * t, side, 0.0)
+            out.append(
+                GpsSample(
+                    time_s=t,
+                    fix_type=GpsFixType.FIX_3D,
+                    lat_deg=lat,
+                    lon_deg=lon,
+                    alt_m=alt,
+                    vel_n_mps=0.0,
+                    vel_e_mps=0.0,
+                    hdop=0.8,
+                    satellites=12,
+                    velocity_valid=False,
+                )
+            )
+    return out
+
+
+def rmse_against_fixes(config: EkfConfig, samples: Sequence[SensorSample]) -> float:
+    """The output against each fix after 30 s, as it stands once the fix is fused."""
+    ekf = Ekf(FRAME, config)
+    errors = []
+    for s in samples:
+        ekf.handle(s)
+        if isinstance(s, GpsSample) and s.time_s >= 30.0:
+            n, e, _ = FRAME.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
+            errors.append(math.hypot(ekf.pose.n_m - n, ekf.pose.e_m - e))
+    return rms(np.array(errors))
+
+
+def test_a_track_that_wanders_sideways_is_followed_across_not_through_the_heading() -> None:
+    """A state that moves only along its heading can follow a sideways move only by
+    turning, which gyro and compass forbid: it lagged the wandering track by 0.1-0.17 m
+    (the old isotropic 0.05 m/√s walk, and none). The slip walk across the heading
+    follows it within a few centimetres."""
+    samples = wandering_track_drive(120.0, 0.3)
+    exact = EkfConfig(gps_delay_s=0.0)  # the fixes here are of their own instant
+    slipping = rmse_against_fixes(exact, samples)
+    before = dataclasses.replace(exact, slip_walk_s=0.0, pos_walk_mps=0.05)
+    old = rmse_against_fixes(before, samples)
+    print(f"against the fixes: {slipping:.3f} m with the slip walk, {old:.3f} m without")
+    assert slipping < 0.05
+    assert old > 2.0 * slipping
+
+
+def test_a_standing_vehicle_gets_no_slip_walk() -> None:
+    """Slip needs speed: standing, the position's covariance is as without the walk."""
+    samples: list[SensorSample] = [imu(k * DT_S) for k in range(int(10.0 / DT_S))]
+    samples.insert(1, gps(DT_S))
+    still, no_slip = Ekf(FRAME), Ekf(FRAME, EkfConfig(slip_walk_s=0.0))
+    feed(still, samples)
+    feed(no_slip, samples)
+    assert still.initialized
+    assert np.array_equal(still.P[:2, :2], no_slip.P[:2, :2])
+
+
 # -- dispatch and the output pose ----------------------------------------------------------
 
 

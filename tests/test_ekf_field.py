@@ -513,7 +513,7 @@ def test_dead_reckoning_errors_lie_within_three_sigma() -> None:
 # -- 6. no output lag -------------------------------------------------------------------------
 
 NO_DRIFT = dataclasses.replace(CONSUMER, gps_drift_m=0.0)
-LAG_OUTAGE = (50.0, 60.0)
+LAG_OUTAGE = (45.0, 60.0)
 
 
 @cache
