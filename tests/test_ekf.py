@@ -1205,21 +1205,7 @@ def wandering_track_drive(seconds: float, amplitude_m: float) -> list[SensorSamp
         out.append(imu(t))
         if k % 10 == 0:
             side = amplitude_m * math.sin(2.0 * math.pi * t / 4.0)
-            lat, lon, alt = FRAME.to_geodetic(5.0 * t, side, 0.0)
-            out.append(
-                GpsSample(
-                    time_s=t,
-                    fix_type=GpsFixType.FIX_3D,
-                    lat_deg=lat,
-                    lon_deg=lon,
-                    alt_m=alt,
-                    vel_n_mps=0.0,
-                    vel_e_mps=0.0,
-                    hdop=0.8,
-                    satellites=12,
-                    velocity_valid=False,
-                )
-            )
+            out.append(dataclasses.replace(gps(t, 5.0 * t, side), velocity_valid=False))
     return out
 
 
