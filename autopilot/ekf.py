@@ -549,8 +549,11 @@ class Ekf:
         w = gyro - bias
         heading = yaw + 0.5 * w * dt
         c, sn = math.cos(heading), math.sin(heading)
-        new_n = n + v * c * dt
-        new_e = e + v * sn * dt
+        if self.yaw_valid:
+            new_n = n + v * c * dt
+            new_e = e + v * sn * dt
+        else:  # no heading yet: no direction to carry the position in
+            new_n, new_e = n, e
         turn = w * dt  # the same product twice: once for the state, once for the gyro's sum
         new_yaw = yaw + turn
         if not -math.pi <= new_yaw < math.pi:
@@ -602,8 +605,11 @@ class Ekf:
         if dt <= 0.0:
             return
         _, _, yaw, v = self._state_head()[:4]
-        c, sn = math.cos(yaw), math.sin(yaw)
         F = self._F
+        if self.yaw_valid:
+            c, sn = math.cos(yaw), math.sin(yaw)
+        else:  # the position is not carried by the speed (_predict): F's rows say so
+            c = sn = 0.0
         F[N, YAW] = -v * sn * dt
         F[N, V] = c * dt
         F[N, BIAS] = 0.5 * v * sn * dt * dt
@@ -628,6 +634,13 @@ class Ekf:
             P[E, E] += q * c * c
             P[N, E] -= across
             P[E, N] -= across
+        if not self.yaw_valid:
+            # Not carried along a heading that is not known, the position may have gone
+            # as far as the speed (and its doubt) reaches, in any direction: the fixes
+            # place it until the GPS course gives the heading.
+            reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
+            P[N, N] += reach * reach
+            P[E, E] += reach * reach
         self.P = P
         self._note_speed_doubt()
         self._cov_dt = 0.0

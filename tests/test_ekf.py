@@ -416,6 +416,27 @@ def test_gps_course_alignment_on_a_simulated_drive() -> None:
     assert len(trace.texts("aligned from GPS course")) == 1
 
 
+@pytest.mark.parametrize(("seed", "heading_deg"), [(7, 150.0), (7, -150.0), (9, -150.0)])
+def test_before_the_heading_is_known_the_position_follows_the_fixes(
+    seed: int, heading_deg: float
+) -> None:
+    """No compass, driving off at 2 m/s far from the guess of north: the position was
+    carried along the guess until the GPS course gave the heading, and the filter's
+    position-heading covariance, linearised 150° from the truth, left the position 1.8
+    and 4.4 m RMS off for the 15 s after (13.8 m at worst). Held where the fixes put it
+    instead, it is within the GPS noise when the heading comes."""
+    ticks = drive(
+        NO_DRIFT, seed, 30.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=math.radians(heading_deg)
+    )
+    trace = run(ticks, EkfConfig(use_compass=False))
+    first = [h.attitude_ok for h in trace.health].index(True)
+    after = trace.pos_err()[first : trace.at(trace.time_s[first] + 15.0)]
+    print(f"after the alignment: {rms(after):.2f} m RMS, {float(np.max(after)):.2f} m at worst")
+    assert rms(after) < 0.5
+    assert float(np.max(after)) < 2.0
+    assert len(trace.texts("aligned from GPS course")) == 1
+
+
 # -- accuracy on simulated streams ------------------------------------------------------------
 
 
