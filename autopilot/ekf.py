@@ -144,9 +144,9 @@ class EkfConfig:
     deviation_walk_radps : float
         Random walk of the compass deviation (iron moves, loads change).
     pos_walk_mps : float
-        Position random walk in every direction (none by default: the speed's and
-        the heading's noise move the position along and across, and the slip walk
-        across).
+        Position random walk in every direction: the receiver's slow wander, which
+        a standing vehicle's estimate follows (moving, the slip walk adds to it
+        across the heading).
     slip_walk_s : float
         Sideways random walk of the position per m/s of speed ((m/√s) per m/s): the
         sideways motion (slip, crab, a GNSS track that wanders across the road) of a
@@ -173,7 +173,7 @@ class EkfConfig:
     accel_bias_walk_mps3: float = 0.05
     scale_walk_per_s: float = 0.0005
     deviation_walk_radps: float = 0.003
-    pos_walk_mps: float = 0.0
+    pos_walk_mps: float = 0.03
     slip_walk_s: float = 0.04
     pos_gate: float = 5.0
     vel_gate: float = 5.0

@@ -422,7 +422,7 @@ def test_before_the_heading_is_known_the_position_follows_the_fixes(
 ) -> None:
     """No compass, driving off at 2 m/s far from the guess of north: the position was
     carried along the guess until the GPS course gave the heading, and the filter's
-    position-heading covariance, linearised 150° from the truth, left the position 1.8
+    position-heading covariance, linearised 150° from the truth, left the position 1.7
     and 4.4 m RMS off for the 15 s after (13.8 m at worst). Held where the fixes put it
     instead, it is within the GPS noise when the heading comes."""
     ticks = drive(
@@ -1255,6 +1255,19 @@ def test_a_track_that_wanders_sideways_is_followed_across_not_through_the_headin
     print(f"against the fixes: {slipping:.3f} m with the slip walk, {old:.3f} m without")
     assert slipping < 0.05
     assert old > 2.0 * slipping
+
+
+def test_a_standing_vehicles_estimate_follows_its_receivers_slow_wander() -> None:
+    """Standing ten minutes on the consumer kit, whose fixes wander slowly: with no walk
+    of the position in every direction the estimate averaged them where they had been,
+    the fixes' mean innovation grew against its spread and the position test ratio
+    reached 0.75 (the ground station's EKF bar turns at 0.5 and 0.8). The walk of
+    0.03 m/√s keeps it under 0.55."""
+    trace = run(drive(CONSUMER, 3, 600.0, ((0.0, 0.0, 0.0),)))
+    ratios = [h.pos_test_ratio for h in trace.health[trace.at(SETTLE_S) :]]
+    print(f"position test ratio at most {max(ratios):.2f}")
+    assert max(ratios) < 0.55
+    assert trace.texts("glitch") == []
 
 
 def test_a_standing_vehicle_gets_no_slip_walk() -> None:
