@@ -24,7 +24,7 @@ from rover.errors import UsageError
 from rover.replay_cmd import parse_params
 from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
-from sitl.replay import ReplayOptions, parameter_store, replay
+from sitl.replay import ReplayOptions, ReplayResult, parameter_store, replay
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 CAR_MAP = "wid-car"
@@ -35,6 +35,10 @@ SMOOTH_HALF_S = 1.0
 IMU_MEAN_S = 0.2
 #: Half width of the centred mean that takes the slow part of an added GPS error.
 DRIFT_HALF_S = 10.0
+#: The heading from the GPS course alone: the compass unused (EK3_SRC1_YAW = 2).
+COURSE_HEADING = {"EK3_SRC1_YAW": 2.0}
+#: The start over which a compass-less replay is also measured on its own (s).
+START_S = 20.0
 #: The Husky's outages again, started this much earlier or later (s).
 OUTAGE_SHIFTS_S = (-6.0, -3.0, 3.0, 6.0)
 
@@ -108,6 +112,21 @@ def drift_floor_ratio(
     return math.sqrt(float(np.mean(np.sum(slow**2, axis=1))) / whole) if whole > 0.0 else math.nan
 
 
+def rmse_within(result: ReplayResult, start_s: float, end_s: float) -> float:
+    """The output's RMS distance from the reference positions stamped in [start_s,
+    end_s), each compared with the output GPS1_DELAY_MS before it, as the replay's
+    ``ekf_ref_rmse_m`` is over the whole log."""
+    ref, track = result.reference, result.track
+    ref = ref[(ref[:, 0] >= max(start_s, track.t[0])) & (ref[:, 0] < end_s)]
+    if not len(ref):
+        return math.nan
+    at = ref[:, 0] - result.delay_s
+    err = np.hypot(
+        np.interp(at, track.t, track.n) - ref[:, 1], np.interp(at, track.t, track.e) - ref[:, 2]
+    )
+    return float(np.sqrt(np.mean(err**2)))
+
+
 def _f(value: object, digits: int = 2) -> str:
     return f"{value:.{digits}f}" if isinstance(value, float) else str(value)
 
@@ -165,6 +184,7 @@ def car(
             f"{m['glitches']!s:>10}{m['resets']!s:>8}{m['gps_stale_events']!s:>8}{lost:>10}"
         )
     print("ekf_ref_rmse_m against every 5 Hz fix: the second of dead reckoning between fixes")
+    course(recordings, seeds, params)
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
     print(
         f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"
@@ -218,6 +238,36 @@ def car(
     return passed
 
 
+def course(recordings: dict[str, Recording], seeds: range, params: dict[str, float]) -> None:
+    """The car's drives with the compass unused: the heading from the GPS course alone."""
+    print("\n## Car, the heading from the GPS course alone (EK3_SRC1_YAW 2; information)")
+    print(
+        f"{'drive':<22}{'ekf_ref_rmse_m':>16}{'max_m':>8}{'glitches':>10}{'resets':>8}"
+        f"{'aligned_s':>11}{'first_20s_m':>13}  | consumer ratio mean, worst"
+    )
+    settings = {**params, **COURSE_HEADING}
+    for name, rec in recordings.items():
+        try:
+            result = replay(rec, ReplayOptions(params=settings))
+            ratios = []
+            for seed in seeds:
+                noisy = replay(rec, ReplayOptions(params=settings, gps_error="consumer", seed=seed))
+                gps, ekf = noisy.metrics["gps_ref_rmse_m"], noisy.metrics["ekf_ref_rmse_m"]
+                ratios.append(float(ekf) / float(gps))  # type: ignore[arg-type]
+        except RecordingError as exc:  # never aligned: no straight long enough
+            print(f"{name:<22} {exc}")
+            continue
+        m = result.metrics
+        aligned = next((t for t, text in result.events if "aligned from GPS course" in text), None)
+        consumer = f"{statistics.mean(ratios):.3f}, {max(ratios):.2f}" if ratios else "-"
+        print(
+            f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
+            f"{m['glitches']!s:>10}{m['resets']!s:>8}{_f(aligned, 1):>11}"
+            f"{rmse_within(result, 0.0, START_S):>13.3f}  | {consumer}"
+        )
+    print("aligned_s: when the GPS course first gave the heading; first_20s_m: the RMSE until 20 s")
+
+
 def husky(rec: Recording, costs: list[tuple[float, float]], params: dict[str, float]) -> bool:
     print(
         "\n## Husky (robot_localization), GPS 2.5 Hz without velocity, IMU orientation as compass"
@@ -255,6 +305,16 @@ def husky(rec: Recording, costs: list[tuple[float, float]], params: dict[str, fl
             f"{o['start_s']:>8.1f}{o['driven_m']:>9.1f}{o['end_error_m']:>10.2f}{o['sigma_m']:>8.2f}"
             f"{o['dead_reckoning_end_error_m']:>9.2f}{'yes' if o['fused_on_return'] else 'no':>7}"
             f"  {_ok(good)} (no worse than dead reckoning)"
+        )
+    try:
+        alone = replay(rec, ReplayOptions(params={**params, **COURSE_HEADING}))
+    except RecordingError as exc:
+        print(f"the heading from the GPS course alone (EK3_SRC1_YAW 2): {exc}")
+    else:
+        print(
+            "the heading from the GPS course alone (EK3_SRC1_YAW 2): ekf_ref_rmse_m "
+            f"{_f(alone.metrics['ekf_ref_rmse_m'])}, first 20 s "
+            f"{rmse_within(alone, 0.0, START_S):.2f} (information)"
         )
     # The same four outages started a few seconds earlier and later: how far the
     # verdict of four single outages is the filter's and how far where they fell.

@@ -10,6 +10,7 @@ import pytest
 from autopilot.messages import ImuSample
 from bench import realdata
 from sitl.recordings import Recording
+from sitl.replay import ReplayResult, Track
 
 pytestmark = pytest.mark.slow
 
@@ -24,6 +25,7 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
     for heading in (
         "## Car (WID), RTK-class GNSS as input",
         "## Car, the RTK-class GNSS thinned to a 1 Hz receiver's fixes",
+        "## Car, the heading from the GPS course alone",
         "## Car, consumer GPS error added",
         "## Car, 10 s GPS outages",
         "## Husky",
@@ -36,6 +38,7 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
     rows = [line.split() for line in slow if line.startswith("wid_car")]
     assert rows and all(row[3:] == ["0", "0", "0", "0"] for row in rows), slow
     assert "heading_course_median_deg" in out and "ekf_check_over_s" in out
+    assert "the heading from the GPS course alone (EK3_SRC1_YAW 2): ekf_ref_rmse_m" in out
     # What the recording itself allows, beside the targets.
     assert "ref_floor_m" in out and "imu_accel_p99" in out and "floor_ratio" in out
     assert out.rstrip().endswith(("all targets met", "some targets missed"))
@@ -143,3 +146,24 @@ def test_the_real_data_bench_refuses_a_bad_parameter(
     assert realdata.main(["--data", str(EXCERPTS), *argv]) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_the_rmse_within_a_window_compares_each_fix_with_the_output_before_it() -> None:
+    """The output 1 m east of the reference, and 3 m in [10, 20) s, compared at the fix
+    times less GPS1_DELAY_MS: the window sees only its own errors."""
+    t = np.arange(0.0, 30.0, 0.01)
+    n = 2.0 * t
+    east = np.where((t >= 10.0 - 0.1) & (t < 20.0 - 0.1), 3.0, 1.0)
+    track = Track(
+        t=t, n=n, e=east, yaw=t * 0, speed=t * 0 + 2.0, sigma=t * 0,
+        pos_ratio=t * 0, vel_ratio=t * 0, yaw_ratio=t * 0,
+    )  # fmt: skip
+    fixes = np.arange(0.2, 30.0, 0.2)
+    reference = _track(fixes, 2.0 * (fixes - 0.1), fixes * 0)
+    result = ReplayResult(
+        metrics={}, track=track, gps_input=reference, reference=reference, events=[],
+        outages=(), delay_s=0.1,
+    )  # fmt: skip
+    assert realdata.rmse_within(result, 10.0, 20.0) == pytest.approx(3.0, abs=1e-6)
+    assert realdata.rmse_within(result, 0.0, 9.8) == pytest.approx(1.0, abs=1e-6)
+    assert np.isnan(realdata.rmse_within(result, 40.0, 50.0))
