@@ -24,7 +24,7 @@ from rover.errors import UsageError
 from rover.replay_cmd import parse_params
 from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
-from sitl.replay import ReplayOptions, ReplayResult, parameter_store, replay
+from sitl.replay import ReplayOptions, ReplayResult, errors_against, parameter_store, replay
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "real"
 CAR_MAP = "wid-car"
@@ -120,11 +120,7 @@ def rmse_within(result: ReplayResult, start_s: float, end_s: float) -> float:
     ref = ref[(ref[:, 0] >= max(start_s, track.t[0])) & (ref[:, 0] < end_s)]
     if not len(ref):
         return math.nan
-    at = ref[:, 0] - result.delay_s
-    err = np.hypot(
-        np.interp(at, track.t, track.n) - ref[:, 1], np.interp(at, track.t, track.e) - ref[:, 2]
-    )
-    return float(np.sqrt(np.mean(err**2)))
+    return float(np.sqrt(np.mean(errors_against(track, ref, result.delay_s) ** 2)))
 
 
 def _f(value: object, digits: int = 2) -> str:
@@ -260,9 +256,10 @@ def course(recordings: dict[str, Recording], seeds: range, params: dict[str, flo
         m = result.metrics
         aligned = next((t for t, text in result.events if "aligned from GPS course" in text), None)
         consumer = f"{statistics.mean(ratios):.3f}, {max(ratios):.2f}" if ratios else "-"
+        when = "-" if aligned is None else f"{aligned:.1f}"
         print(
             f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
-            f"{m['glitches']!s:>10}{m['resets']!s:>8}{_f(aligned, 1):>11}"
+            f"{m['glitches']!s:>10}{m['resets']!s:>8}{when:>11}"
             f"{rmse_within(result, 0.0, START_S):>13.3f}  | {consumer}"
         )
     print("aligned_s: when the GPS course first gave the heading; first_20s_m: the RMSE until 20 s")

@@ -440,6 +440,18 @@ def _interp(
     return np.interp(at, track.t, values)
 
 
+def errors_against(
+    track: Track, reference: NDArray[np.float64], delay_s: float
+) -> NDArray[np.float64]:
+    """The output's distance from each reference position (rows t, n, e), compared with
+    the output ``delay_s`` (GPS1_DELAY_MS) before the position's time, as the vehicle
+    fuses a fix against its state then."""
+    at = reference[:, 0] - delay_s
+    en = _interp(track, track.n, at)
+    ee = _interp(track, track.e, at)
+    return np.hypot(en - reference[:, 1], ee - reference[:, 2])
+
+
 def _metrics(
     *,
     recording: Recording,
@@ -455,11 +467,7 @@ def _metrics(
 ) -> dict[str, object]:
     first_fix_s = float(gps_input[0, 0]) if len(gps_input) else 0.0
     ref = reference[(reference[:, 0] >= first_fix_s) & (reference[:, 0] <= track.t[-1])]
-    ref_t = ref[:, 0]
-    at = ref_t - delay_s
-    en = _interp(track, track.n, at)
-    ee = _interp(track, track.e, at)
-    err = np.hypot(en - ref[:, 1], ee - ref[:, 2])
+    err = errors_against(track, ref, delay_s)
     metrics: dict[str, object] = {
         "source": recording.source,
         "duration_s": float(recording.samples[-1].time_s - recording.samples[0].time_s),
