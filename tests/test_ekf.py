@@ -1261,8 +1261,8 @@ def test_a_standing_vehicles_estimate_follows_its_receivers_slow_wander() -> Non
     """Standing ten minutes on the consumer kit, whose fixes wander slowly: with no walk
     of the position in every direction the estimate averaged them where they had been,
     the fixes' mean innovation grew against its spread and the position test ratio
-    reached 0.75 (the ground station's EKF bar turns at 0.5 and 0.8). The walk of
-    0.03 m/√s keeps it under 0.55."""
+    reached 0.75 (`FS_EKF_THRESH` is 0.8). The walk of 0.03 m/√s keeps it under
+    0.55."""
     trace = run(drive(CONSUMER, 3, 600.0, ((0.0, 0.0, 0.0),)))
     ratios = [h.pos_test_ratio for h in trace.health[trace.at(SETTLE_S) :]]
     print(f"position test ratio at most {max(ratios):.2f}")
