@@ -624,8 +624,14 @@ class Ekf:
         # The state was predicted sample by sample: of filterpy's result only P is used
         # (F x, which is not, from _x as it stands).
         _, P = kf_predict(self._x, self.P, F, Q)
-        slip = self.config.slip_walk_s * v
-        if slip:
+        if not self.yaw_valid:
+            # Not carried along a heading that is not known, the position may have gone
+            # as far as the speed (and its doubt) reaches, in any direction: the fixes
+            # place it until the GPS course gives the heading.
+            reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
+            P[N, N] += reach * reach
+            P[E, E] += reach * reach
+        elif slip := self.config.slip_walk_s * v:
             # Across the heading only, growing with the speed: slip, crab and a track
             # that wanders sideways move the position across, never along.
             q = slip * slip * dt
@@ -634,13 +640,6 @@ class Ekf:
             P[E, E] += q * c * c
             P[N, E] -= across
             P[E, N] -= across
-        if not self.yaw_valid:
-            # Not carried along a heading that is not known, the position may have gone
-            # as far as the speed (and its doubt) reaches, in any direction: the fixes
-            # place it until the GPS course gives the heading.
-            reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
-            P[N, N] += reach * reach
-            P[E, E] += reach * reach
         self.P = P
         self._note_speed_doubt()
         self._cov_dt = 0.0

@@ -117,7 +117,7 @@ def rmse_within(result: ReplayResult, start_s: float, end_s: float) -> float:
     end_s), each compared with the output GPS1_DELAY_MS before it, as the replay's
     ``ekf_ref_rmse_m`` is over the whole log."""
     ref, track = result.reference, result.track
-    ref = ref[(ref[:, 0] >= max(start_s, track.t[0])) & (ref[:, 0] < end_s)]
+    ref = ref[(ref[:, 0] >= max(start_s, track.t[0])) & (ref[:, 0] < min(end_s, track.t[-1]))]
     if not len(ref):
         return math.nan
     return float(np.sqrt(np.mean(errors_against(track, ref, result.delay_s) ** 2)))
@@ -180,7 +180,7 @@ def car(
             f"{m['glitches']!s:>10}{m['resets']!s:>8}{m['gps_stale_events']!s:>8}{lost:>10}"
         )
     print("ekf_ref_rmse_m against every 5 Hz fix: the second of dead reckoning between fixes")
-    course(recordings, seeds, params)
+    course_heading(recordings, seeds, params)
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
     print(
         f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"
@@ -234,7 +234,9 @@ def car(
     return passed
 
 
-def course(recordings: dict[str, Recording], seeds: range, params: dict[str, float]) -> None:
+def course_heading(
+    recordings: dict[str, Recording], seeds: range, params: dict[str, float]
+) -> None:
     """The car's drives with the compass unused: the heading from the GPS course alone."""
     print("\n## Car, the heading from the GPS course alone (EK3_SRC1_YAW 2; information)")
     print(

@@ -434,12 +434,6 @@ def _reference_rows(
     return rows
 
 
-def _interp(
-    track: Track, values: NDArray[np.float64], at: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    return np.interp(at, track.t, values)
-
-
 def errors_against(
     track: Track, reference: NDArray[np.float64], delay_s: float
 ) -> NDArray[np.float64]:
@@ -447,8 +441,8 @@ def errors_against(
     the output ``delay_s`` (GPS1_DELAY_MS) before the position's time, as the vehicle
     fuses a fix against its state then."""
     at = reference[:, 0] - delay_s
-    en = _interp(track, track.n, at)
-    ee = _interp(track, track.e, at)
+    en = np.interp(at, track.t, track.n)
+    ee = np.interp(at, track.t, track.e)
     return np.hypot(en - reference[:, 1], ee - reference[:, 2])
 
 
