@@ -527,15 +527,24 @@ def run_speedup(
 ) -> SpeedupResult:
     """The speed-up held at each of ``speedups``, the CPU at 1x, SIGTERM at 1000x and
     headless ``rover sim`` (see the module doc); about
-    ``len(speedups) * (wall_s + 4) + 3 * cpu_s + 30`` s."""
-    rows = tuple(_speedup_once(speedup, wall_s, scenario) for speedup in speedups)
-    headless_rtf = _headless_rtf(scenario)
+    ``(len(speedups) + 1) * (wall_s + 4) + 3 * cpu_s + 35`` s."""
+    rows = [_speedup_once(speedup, wall_s, scenario) for speedup in speedups]
+    # The ceiling and the headless speed it is held against: each the better of two runs,
+    # taken in turn. On a shared machine either alone can fall in a busy few seconds (the
+    # pair's ratio came out 0.69, 1.07 and 0.91 within one minute).
+    headless = [_headless_rtf(scenario)]
+    top = max(range(len(rows)), key=lambda i: rows[i].asked)
+    again = _speedup_once(rows[top].asked, wall_s, scenario)
+    if again.achieved > rows[top].achieved:
+        rows[top] = again
+    headless.append(_headless_rtf(scenario))
+    headless_rtf = max(headless)
     # The figure, then what it is made of, back to back at the same load: the loop without
     # telemetry, and the wake-ups alone.
     at_1x = _cpu_at_1x(cpu_s, scenario)
     no_gcs = _cpu_at_1x(cpu_s, scenario, gcs_link=False)
     return SpeedupResult(
-        rows=rows,
+        rows=tuple(rows),
         headless_rtf=headless_rtf,
         cpu_1x_pct=at_1x.pct,
         cpu_1x_wakes_per_s=at_1x.wakes_per_s,
