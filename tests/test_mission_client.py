@@ -358,6 +358,38 @@ def test_an_error_after_the_last_item_asked_twice_reads_the_plan_back() -> None:
     assert [type(m) for m in asked] == [MissionItemIntMsg, MissionItemIntMsg, MissionRequestList]
 
 
+def test_an_error_after_a_late_copy_of_an_earlier_request_reads_the_plan_back() -> None:
+    # The link delays a copy of the request for item 0 past the one for the last item:
+    # item 0 goes again after the upload ended, the ACCEPTED for the last item lost, and
+    # the ERROR that answers the late item 0 is not a refusal: the plan is read back.
+    client = upload(mission_of(2))
+    client.messages_to_send(0.0)
+    first, last = (
+        MissionRequestInt(target_system=255, target_component=190, seq=seq, mission_type=0)
+        for seq in (0, 1)
+    )
+    vehicle_says(client, first)
+    vehicle_says(client, last)
+    vehicle_says(client, first)
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    assert client.error is None and not client.done
+    asked = [o.message for o in client.messages_to_send(0.0)]
+    assert [type(m) for m in asked] == [MissionItemIntMsg] * 3 + [MissionRequestList]
+
+
+def test_an_error_before_the_last_item_is_still_a_refusal() -> None:
+    # The control: an ERROR while items are still to send is the vehicle's refusal.
+    client = upload(mission_of(2))
+    client.messages_to_send(0.0)
+    request = MissionRequestInt(target_system=255, target_component=190, seq=0, mission_type=0)
+    vehicle_says(client, request)
+    vehicle_says(client, request)
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    assert [type(o.message) for o in client.messages_to_send(0.0)] == [MissionItemIntMsg] * 2
+    client.on_timer(STATUSTEXT_GRACE_S)
+    assert client.error == "vehicle refused the upload: ERROR"
+
+
 def test_a_download_takes_an_error_before_the_count_for_a_stale_upload_answer() -> None:
     # Repeats of an upload's last item were on their way when the upload ended (its
     # ACCEPTED, or the first ERROR starting a read-back): the ERRORs that answer them

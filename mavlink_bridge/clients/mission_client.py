@@ -333,6 +333,8 @@ class MissionUploader(_Transfer):
         self._mission = mission
         self._highest_sent = -1
         self._last_item_sends = 0  # a request repeated by the link is answered each time
+        #: Items sent for late copies of earlier requests after the last item had gone.
+        self._sent_after_last = 0
         self._result: Mission | None = None
         self._verify: MissionDownloader | None = None  # reading back after a lost ACK
         count = MissionCount(
@@ -412,6 +414,8 @@ class MissionUploader(_Transfer):
         self._highest_sent = max(self._highest_sent, seq)
         if seq == len(self._mission) - 1:
             self._last_item_sends += 1
+        elif self._last_item_sends:
+            self._sent_after_last += 1
         item = item_to_wire(
             self._mission.items[seq],
             seq=seq,
@@ -425,11 +429,12 @@ class MissionUploader(_Transfer):
 
     def handle_mission_ack(self, message: MissionAck, now: float) -> bool:
         last_sent_again = self._highest_sent + 1 == len(self._mission) and (
-            self.tries > 1 or self._last_item_sends > 1
+            self.tries > 1 or self._last_item_sends > 1 or self._sent_after_last > 0
         )
         if message.type == MissionResult.ERROR and last_sent_again:
-            # The answer to the last item sent again (by our timer, or for a request the
-            # link repeated): the upload ended, its ACK was lost.
+            # The answer to an item sent after the last one had gone (the last again, by
+            # our timer or for a request the link repeated; an earlier one, for a late
+            # copy of its request): the upload ended, its ACK was lost.
             self._verify = MissionDownloader(
                 self.mission_type,
                 self.target_system,
