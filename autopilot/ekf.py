@@ -107,8 +107,10 @@ ALIGN_AGREE_RAD = math.radians(6.0)
 ALIGN_MIN_FIXES = 4
 #: Fixes over which the mean GPS innovation is tested (a GPS walking off).
 SEQUENCE_FIXES = 15
-#: Fixes over which the GPS noise is learned, and the least noise it may reach (m).
+#: Fixes over which the GPS noise is learned, the fixes it is first used after, and the
+#: least noise it may reach (m).
 GPS_NOISE_FIXES = 50
+GPS_NOISE_MIN_FIXES = 10
 GPS_NOISE_FLOOR_M = 0.05
 #: A receiver's reported accuracy is held as ArduPilot's EKF3 holds it: an envelope
 #: that takes each larger report at once and decays with this time constant, at most
@@ -117,6 +119,9 @@ GPS_ACCURACY_TAU_S = 5.0
 GPS_ACCURACY_MAX_M = 100.0
 #: Prior uncertainty of the accelerometer bias (m/s²) and the compass deviation (rad).
 ABIAS_SIGMA_MPS2 = 0.3
+#: The speed's standard deviation at the first fix of a receiver that reports no
+#: velocity (m/s): nothing has measured it, and the vehicle may be driving already.
+UNKNOWN_SPEED_SIGMA_MPS = 3.0
 DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
 
 Vector = NDArray[np.float64]
@@ -260,6 +265,9 @@ class Ekf:
         self._gps_period = GpsPeriod()
         self._events: list[EstimatorEvent] = []
         self._history: deque[_Past] = deque()
+        # The corrections updates made to the state, each with its time: a state in the
+        # history from before one lacks it (see _state_at).
+        self._corrections: deque[_Past] = deque()
         self._last_imu_s: float | None = None
         self._last_gyro = 0.0  # the last gyro reading used (rad/s)
         self._now_s = 0.0
@@ -319,6 +327,7 @@ class Ekf:
         self._step_mean = self._pos_var_m2
         self._last_innovation: tuple[float, float] | None = None
         self._noise_fixes = 0
+        self._noise_steps = 0
         # The receiver's reported accuracy (m), as an envelope (see _track_accuracy).
         self._accuracy_m = 0.0
         self._accuracy_s: float | None = None
@@ -459,7 +468,7 @@ class Ekf:
             raise ValueError("pose must be finite")
         self.x[N], self.x[E], self.x[YAW], self.x[V] = n_m, e_m, wrap_pi(yaw_rad), 0.0
         self._offset_n = self._offset_e = 0.0
-        self._history.clear()
+        self._forget_history()
         self._pose = None
         self.initialized = self.yaw_valid = self.position_valid = True
 
@@ -901,10 +910,12 @@ class Ekf:
         """Adapt the GPS position noise to the receiver's (innovation-based).
 
         E[y²] = H P Hᵀ + R for a filter whose R is right, so R is estimated as the
-        mean squared innovation less the mean predicted spread, over about
-        ``GPS_NOISE_FIXES`` fixes. It only goes down from ``EK3_POSNE_M_NSE``: a
-        receiver demonstrably better than that (RTK) is followed closely instead of
-        being smoothed into a metre of lag, and a worse one never widens the gate.
+        mean squared innovation less the mean predicted spread: the mean of every
+        fix for the first ``GPS_NOISE_FIXES``, over about as many after them, and
+        used from the ``GPS_NOISE_MIN_FIXES``-th fix on. It only goes down from
+        ``EK3_POSNE_M_NSE``: a receiver demonstrably better than that (RTK) is
+        followed closely instead of being smoothed into a metre of lag, and a worse
+        one never widens the gate.
         ``r_now`` is the noise the fix was fused with.
 
         A state that is off for longer than a fix (a GPS velocity a little late on
@@ -916,16 +927,21 @@ class Ekf:
         y_n, y_e = innovations
         inn2 = 0.5 * (y_n * y_n + y_e * y_e)
         hph = 0.5 * (spreads[0] + spreads[1]) - r_now
-        a = 1.0 / GPS_NOISE_FIXES
+        # A running mean, then a moving one: the first fix's weight is not left to the
+        # starting value, which would hold an RTK receiver's noise near the parameter's
+        # for hundreds of fixes.
+        fixes = self._noise_fixes = self._noise_fixes + 1
+        a = 1.0 / min(fixes, GPS_NOISE_FIXES)
         self._inn2_mean += a * (inn2 - self._inn2_mean)
         self._hph_mean += a * (hph - self._hph_mean)
         last = self._last_innovation
         self._last_innovation = (y_n, y_e)
         if last is not None:
+            steps = self._noise_steps = self._noise_steps + 1
             d_n, d_e = y_n - last[0], y_e - last[1]
-            self._step_mean += a * (0.25 * (d_n * d_n + d_e * d_e) - self._step_mean)
-        self._noise_fixes += 1
-        if self._noise_fixes < GPS_NOISE_FIXES:
+            b = 1.0 / min(steps, GPS_NOISE_FIXES)
+            self._step_mean += b * (0.25 * (d_n * d_n + d_e * d_e) - self._step_mean)
+        if fixes < GPS_NOISE_MIN_FIXES or self._noise_steps < GPS_NOISE_MIN_FIXES - 1:
             return
         ceiling = self.config.gps_pos_noise_m**2
         floor = min(GPS_NOISE_FLOOR_M**2, ceiling)
@@ -1006,10 +1022,17 @@ class Ekf:
             self.rejected += 1
             return
         new_x[YAW] = values[YAW] = wrap_pi(values[YAW])
+        n0, e0, yaw0, v0 = self._state_head()[:4]
+        now = self._now_s
+        corrections = self._corrections
+        corrections.append(
+            (now, values[N] - n0, values[E] - e0, wrap_pi(values[YAW] - yaw0), values[V] - v0)
+        )
+        while corrections[0][0] < now - HISTORY_S:
+            corrections.popleft()
         if smooth:
-            n, e = self._state_head()[:2]
-            self._offset_n -= values[N] - n
-            self._offset_e -= values[E] - e
+            self._offset_n -= values[N] - n0
+            self._offset_e -= values[E] - e0
         self._x, self.P = new_x, new_P
         self._note_speed_doubt()
         self._head = values[: ABIAS + 1]
@@ -1155,6 +1178,9 @@ class Ekf:
         moving = self.yaw_valid and s.velocity_valid
         self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if moving else 0.0
         self.P = self._initial_cov(max(cfg.gps_pos_noise_m, self._accuracy_m))
+        if not s.velocity_valid:
+            # Standing or driving: the next fixes say which, the sooner the wider this is.
+            self.P[V, V] = UNKNOWN_SPEED_SIGMA_MPS**2
         if not self.yaw_valid:
             self.P[YAW, YAW] = math.pi**2
         self.initialized = True
@@ -1247,7 +1273,7 @@ class Ekf:
             self.P[i, :] = self.P[:, i] = 0.0
         self.P[YAW, YAW] = math.radians(3.0) ** 2
         self.P[V, V] = self.config.gps_vel_noise_mps**2
-        self._history.clear()
+        self._forget_history()
         self._pose = None
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
@@ -1322,7 +1348,7 @@ class Ekf:
         for i in (N, E):
             self.P[i, :] = self.P[:, i] = 0.0
             self.P[i, i] = max(self.config.gps_pos_noise_m, self._accuracy_m) ** 2
-        self._history.clear()
+        self._forget_history()
         for window in (*self._pos_window, *self._vel_window):
             window.clear()
         self._pose = None
@@ -1338,22 +1364,45 @@ class Ekf:
 
     def _state_at(self, t: float) -> _Past:
         """The predicted state at time ``t``: linearly between the two IMU samples about
-        it (a 25 Hz IMU's sample can be 20 ms from a fix's time, 0.1 m at 5 m/s)."""
+        it (a 25 Hz IMU's sample can be 20 ms from a fix's time, 0.1 m at 5 m/s), with
+        the corrections made since each of them.
+
+        A state kept from before an update lacks its correction: fused against it, a
+        fix a GPS delay longer than the fixes' period would correct the state again
+        for what the last fix already did, and from a delay of about two periods the
+        corrections grow instead of settling.
+        """
         # From the newest: the history's times only grow, and t is a GPS delay ago.
         limit = t + 1e-9
         newer: _Past | None = None
         for past in reversed(self._history):
             if past[0] <= limit:
                 if newer is None or past[0] >= t - 1e-9:
-                    return past
-                t0, n0, e0, yaw0, v0 = past
-                t1, n1, e1, yaw1, v1 = newer
+                    return self._corrected(past)
+                t0, n0, e0, yaw0, v0 = self._corrected(past)
+                t1, n1, e1, yaw1, v1 = self._corrected(newer)
                 f = (t - t0) / (t1 - t0)
                 yaw = wrap_pi(yaw0 + f * wrap_pi(yaw1 - yaw0))
                 return (t, n0 + f * (n1 - n0), e0 + f * (e1 - e0), yaw, v0 + f * (v1 - v0))
             newer = past
         n, e, yaw, v = self._state_head()[:4]
         return (t, n, e, yaw, v)
+
+    def _corrected(self, past: _Past) -> _Past:
+        """``past`` with every correction made at or after its time (the update that
+        follows a prediction comes after its state was kept)."""
+        t, n, e, yaw, v = past
+        corrected = False
+        for made, dn, de, dyaw, dv in reversed(self._corrections):
+            if made < t:
+                break
+            n, e, yaw, v = n + dn, e + de, yaw + dyaw, v + dv
+            corrected = True
+        return (t, n, e, wrap_pi(yaw), v) if corrected else past
+
+    def _forget_history(self) -> None:
+        self._history.clear()
+        self._corrections.clear()
 
     def note_time(self, now: float) -> None:
         """Let the filter know the time (announces a GPS loss once, as it starts)."""

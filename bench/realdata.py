@@ -11,6 +11,7 @@ See docs/benches.md, "python -m bench.realdata".
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import sys
@@ -41,6 +42,10 @@ COURSE_HEADING = {"EK3_SRC1_YAW": 2.0}
 START_S = 20.0
 #: The Husky's outages again, started this much earlier or later (s).
 OUTAGE_SHIFTS_S = (-6.0, -3.0, 3.0, 6.0)
+#: The car's drives again, each begun this far into it (a log that starts on the move).
+MOVING_STARTS = (0.25, 0.5, 0.75)
+#: How long after its start a log begun on the move is also measured on its own (s).
+MOVING_START_S = 10.0
 
 
 def reference_floor(reference: NDArray[np.float64], half_s: float = SMOOTH_HALF_S) -> float:
@@ -181,6 +186,7 @@ def car(
         )
     print("ekf_ref_rmse_m against every 5 Hz fix: the second of dead reckoning between fixes")
     course_heading(recordings, seeds, params)
+    moving_start(recordings, params)
     print("\n## Car, consumer GPS error added (seeds " + f"{seeds.start}–{seeds.stop - 1})")
     print(
         f"{'drive':<22}{'seed':>5}{'gps_ref_m':>11}{'ekf_ref_m':>11}{'ratio':>8}"
@@ -265,6 +271,49 @@ def course_heading(
             f"{rmse_within(result, 0.0, START_S):>13.3f}  | {consumer}"
         )
     print("aligned_s: when the GPS course first gave the heading; first_20s_m: the RMSE until 20 s")
+
+
+def started_at(rec: Recording, start_s: float) -> Recording:
+    """``rec`` from ``start_s`` on, its times from 0 again: a log begun on the move."""
+    samples = tuple(
+        dataclasses.replace(s, time_s=s.time_s - start_s)
+        for s in rec.samples
+        if s.time_s >= start_s
+    )
+    start_unix_s = None if rec.start_unix_s is None else rec.start_unix_s + start_s
+    return dataclasses.replace(rec, samples=samples, start_unix_s=start_unix_s)
+
+
+def moving_start(recordings: dict[str, Recording], params: dict[str, float]) -> None:
+    """The car's drives begun at a quarter, half and three quarters of the way."""
+    print("\n## Car, the log begun on the move, GNSS as input (information)")
+    print(
+        f"{'drive':<22}{'from':>6}{'speed_mps':>11}{'ekf_ref_rmse_m':>16}{'max_m':>8}"
+        f"{'glitches':>10}{'resets':>8}{'first_10s_m':>13}"
+    )
+    rmses: list[float] = []
+    for name, rec in recordings.items():
+        duration = rec.samples[-1].time_s
+        for share in MOVING_STARTS:
+            try:
+                result = replay(started_at(rec, share * duration), ReplayOptions(params=params))
+            except RecordingError as exc:
+                print(f"{name:<22}{share:>6.0%} {exc}")
+                continue
+            m = result.metrics
+            rmses.append(float(m["ekf_ref_rmse_m"]))  # type: ignore[arg-type]
+            ref = result.reference
+            speed = float(np.hypot(*(ref[1, 1:] - ref[0, 1:])) / (ref[1, 0] - ref[0, 0]))
+            print(
+                f"{name:<22}{share:>6.0%}{speed:>11.1f}{_f(m['ekf_ref_rmse_m'], 3):>16}"
+                f"{_f(m['ekf_ref_max_m']):>8}{m['glitches']!s:>10}{m['resets']!s:>8}"
+                f"{rmse_within(result, 0.0, MOVING_START_S):>13.3f}"
+            )
+    if rmses:
+        print(
+            f"median {statistics.median(rmses):.3f} m, worst {max(rmses):.3f} m; "
+            "speed_mps: between the first two fixes"
+        )
 
 
 def husky(rec: Recording, costs: list[tuple[float, float]], params: dict[str, float]) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ def test_the_real_data_bench_prints_every_table_on_the_excerpts(
         "## Car (WID), RTK-class GNSS as input",
         "## Car, the RTK-class GNSS thinned to a 1 Hz receiver's fixes",
         "## Car, the heading from the GPS course alone",
+        "## Car, the log begun on the move",
         "## Car, consumer GPS error added",
         "## Car, 10 s GPS outages",
         "## Husky",
@@ -49,6 +51,24 @@ def test_the_real_data_bench_says_so_when_there_is_no_data(
 ) -> None:
     assert realdata.main(["--data", str(tmp_path / "absent")]) == 2
     assert "no real recordings at" in capsys.readouterr().err
+
+
+def test_a_log_begun_later_keeps_the_samples_from_then_with_their_times_from_0() -> None:
+    samples = tuple(
+        ImuSample(
+            time_s=0.5 * k, gyro_x_radps=0.0, gyro_y_radps=0.0, gyro_z_radps=float(k),
+            accel_x_mps2=0.0, accel_y_mps2=0.0, accel_z_mps2=-9.8,
+            mag_x_ga=0.2, mag_y_ga=0.0, mag_z_ga=0.4,
+        )
+        for k in range(10)
+    )  # fmt: skip
+    rec = Recording(source="x", kind="csv", samples=samples, start_unix_s=1.0e9)
+    later = realdata.started_at(rec, 2.0)
+    assert [s.time_s for s in later.samples] == [0.0, 0.5, 1.0, 1.5, 2.0, 2.5]
+    assert later.samples == tuple(
+        dataclasses.replace(s, time_s=s.time_s - 2.0) for s in samples[4:]
+    )
+    assert later.start_unix_s == 1.0e9 + 2.0 and later.source == rec.source
 
 
 def _track(t: np.ndarray, n: np.ndarray, e: np.ndarray) -> np.ndarray:

@@ -611,6 +611,72 @@ def test_a_gps_velocity_at_odds_with_its_positions_does_not_teach_a_larger_noise
     assert error < worst_rms_m
 
 
+#: A car's RTK-class receiver that reports positions only (as the WID car's does), 5 Hz.
+RTK_POSITIONS = dataclasses.replace(
+    CONSUMER, gps_noise_m=0.02, gps_drift_m=0.0, gps_velocity=False, gps_reports_accuracy=False
+)
+
+
+def without_wheels(ticks: Sequence[Tick], after_s: float = 0.0) -> tuple[Tick, ...]:
+    """The drive's ticks from ``after_s`` on, with no wheel odometry (a car's IMU and
+    GNSS only)."""
+    return tuple(
+        dataclasses.replace(
+            t, samples=tuple(s for s in t.samples if not isinstance(s, WheelSample))
+        )
+        for t in ticks
+        if t.truth.time_s >= after_s
+    )
+
+
+def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
+    """The learned noise was a moving mean from EK3_POSNE_M_NSE: after 50 fixes the
+    parameter still weighed a third, and a centimetre receiver was smoothed as a 0.4 m
+    one for a minute. It is the mean of the fixes so far, used from the tenth."""
+    trace = run(drive(RTK_POSITIONS, 1, 5.0, steady("straight")))
+    print(f"after 5 s (25 fixes): {math.sqrt(trace.ekf._pos_var_m2):.3f} m")
+    assert trace.ekf._pos_var_m2 < 0.1**2
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_a_receiver_without_velocity_met_while_driving_gives_the_speed_at_once(path: str) -> None:
+    """Started on a car already doing 2 m/s whose receiver reports positions only, the
+    speed began at 0 ± 0.5 m/s, as if standing: 1–3 s after the start the estimate was
+    0.65 m behind, 0.27 m until 10 s. The first fix now leaves the speed open (±3 m/s)."""
+    ticks = without_wheels(drive(RTK_POSITIONS, 1, 25.0, steady(path)), after_s=10.0)
+    trace = run(ticks)
+    start = trace.time_s[0]
+    early = slice(trace.at(start + 1.0), trace.at(start + 3.0))
+    later = slice(trace.at(start + 3.0), trace.at(start + 10.0))
+    speed_err = trace.pose[early, 3] - trace.truth[early, 3]
+    print(
+        f"{path}: 1-3 s rms {rms(trace.pos_err()[early]):.3f} m, speed {rms(speed_err):.3f} "
+        f"m/s; 3-10 s {rms(trace.pos_err()[later]):.3f} m"
+    )
+    assert rms(speed_err) < 0.2
+    assert rms(trace.pos_err()[early]) < 0.2
+    assert rms(trace.pos_err()[later]) < 0.1
+
+
+@pytest.mark.parametrize("delay_s", [0.4, 0.5])
+def test_fixes_older_than_their_period_do_not_count_the_last_correction_again(
+    delay_s: float,
+) -> None:
+    """Fixes 0.4 or 0.5 s old at 5 Hz, positions only, no wheels: each was taken against
+    a state kept before the last two updates, so it corrected again what they had, and
+    the speed swung (0.61 and 0.71 m/s rms, the position 0.56 and 0.66 m off). Kept
+    states get the corrections made since: 0.04 and 0.15 m."""
+    late = dataclasses.replace(RTK_POSITIONS, gps_latency_s=delay_s)
+    ticks = without_wheels(drive(late, 1, 60.0, steady("straight")))
+    trace = run(ticks, EkfConfig(gps_delay_s=delay_s))
+    after = trace.at(SETTLE_S)
+    speed_err = trace.pose[after:, 3] - trace.truth[after:, 3]
+    print(f"{delay_s} s: rms {rms(trace.pos_err()[after:]):.3f} m, speed {rms(speed_err):.3f}")
+    assert not trace.texts("glitch") and not trace.texts("reset")
+    assert rms(trace.pos_err()[after:]) < 0.3
+    assert rms(speed_err) < 0.35
+
+
 def test_a_single_100_m_jump_is_rejected_then_cleared() -> None:
     ticks = drive(CONSUMER, 2, 30.0, steady("straight"))
     trace = run(ticks, transform=offset_gps(20.0, 20.1, 100.0))

@@ -324,8 +324,9 @@ def test_a_parameter_is_applied_to_the_replay(
     )
     assert default.code == loose.code == 0, loose.stderr
     assert loose.metrics["options"]["params"] == {"EK3_POSNE_M_NSE": 10.0}
-    # Told its RTK fixes are 10 m off, the filter follows them far more loosely.
-    assert loose.metrics["ekf_ref_rmse_m"] > 3.0 * default.metrics["ekf_ref_rmse_m"]
+    # Told its RTK fixes are 10 m off, the filter follows them loosely until it has
+    # learned better (from the tenth fix): 0.064 m from them against 0.038 m.
+    assert loose.metrics["ekf_ref_rmse_m"] > 1.3 * default.metrics["ekf_ref_rmse_m"]
 
 
 def test_a_reference_file_is_what_the_estimate_is_measured_against(
