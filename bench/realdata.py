@@ -303,7 +303,9 @@ def moving_start(recordings: dict[str, Recording], params: dict[str, float]) -> 
             m = result.metrics
             rmses.append(float(m["ekf_ref_rmse_m"]))  # type: ignore[arg-type]
             ref = result.reference
-            speed = float(np.hypot(*(ref[1, 1:] - ref[0, 1:])) / (ref[1, 0] - ref[0, 0]))
+            speed = math.nan
+            if len(ref) > 1 and ref[1, 0] > ref[0, 0]:
+                speed = float(np.hypot(*(ref[1, 1:] - ref[0, 1:])) / (ref[1, 0] - ref[0, 0]))
             print(
                 f"{name:<22}{share:>6.0%}{speed:>11.1f}{_f(m['ekf_ref_rmse_m'], 3):>16}"
                 f"{_f(m['ekf_ref_max_m']):>8}{m['glitches']!s:>10}{m['resets']!s:>8}"
