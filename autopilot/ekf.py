@@ -561,6 +561,9 @@ class Ekf:
         if self.yaw_valid:
             new_n = n + v * c * dt
             new_e = e + v * sn * dt
+        elif (moving := self._gps_velocity()) is not None:
+            # No heading yet, but a receiver's velocity needs none.
+            new_n, new_e = n + moving[0] * dt, e + moving[1] * dt
         else:  # no heading yet: no direction to carry the position in
             new_n, new_e = n, e
         turn = w * dt  # the same product twice: once for the state, once for the gyro's sum
@@ -636,8 +639,12 @@ class Ekf:
         if not self.yaw_valid:
             # Not carried along a heading that is not known, the position may have gone
             # as far as the speed (and its doubt) reaches, in any direction: the fixes
-            # place it until the GPS course gives the heading.
-            reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
+            # place it until the GPS course gives the heading. Carried at the receiver's
+            # velocity, it may have gone as far as that velocity's noise.
+            if self._gps_velocity() is not None:
+                reach = self.config.gps_vel_noise_mps * dt
+            else:
+                reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
             P[N, N] += reach * reach
             P[E, E] += reach * reach
         elif slip := self.config.slip_walk_s * v:
@@ -1133,6 +1140,17 @@ class Ekf:
         if last is not None:
             self._accuracy_m *= 1.0 - min(1.0, max(0.0, (s.time_s - last) / GPS_ACCURACY_TAU_S))
         self._accuracy_m = min(GPS_ACCURACY_MAX_M, max(self._accuracy_m, accuracy))
+
+    def _gps_velocity(self) -> tuple[float, float] | None:
+        """The last fix's velocity (north, east m/s) while it is recent, if it has one."""
+        fix = self.last_gps
+        if (
+            fix is None
+            or not fix.velocity_valid
+            or self._now_s - fix.time_s > self._gps_period.recent_s
+        ):
+            return None
+        return fix.vel_n_mps, fix.vel_e_mps
 
     def _gps_var_m2(self) -> float:
         """The GPS position noise a fix is fused with (m²): the learned noise, raised

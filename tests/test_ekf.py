@@ -424,7 +424,8 @@ def test_before_the_heading_is_known_the_position_follows_the_fixes(
     carried along the guess until the GPS course gave the heading, and the filter's
     position-heading covariance, linearised 150° from the truth, left the position 1.7
     and 4.4 m RMS off for the 15 s after (13.8 m at worst). Held where the fixes put it
-    instead, it is within the GPS noise when the heading comes."""
+    instead (and carried at the receiver's velocity, see below), it is within the GPS
+    noise when the heading comes."""
     ticks = drive(
         NO_DRIFT, seed, 30.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=math.radians(heading_deg)
     )
@@ -435,6 +436,27 @@ def test_before_the_heading_is_known_the_position_follows_the_fixes(
     assert rms(after) < 0.5
     assert float(np.max(after)) < 2.0
     assert len(trace.texts("aligned from GPS course")) == 1
+
+
+@pytest.mark.parametrize(("seed", "heading_deg"), [(1, 150.0), (2, -120.0), (3, 90.0)])
+def test_before_the_heading_is_known_a_receivers_velocity_carries_the_position(
+    seed: int, heading_deg: float
+) -> None:
+    """No compass, driving off at 2 m/s: until the GPS course gives the heading (4-5 s
+    of driving) the position held where the fixes put it lagged them, 1.1-1.4 m RMS
+    (2.4 m at worst). A receiver's velocity needs no heading: carried at it, the
+    position is 0.3-0.5 m off, and within 0.45 m when the heading comes."""
+    ticks = drive(
+        NO_DRIFT, seed, 30.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=math.radians(heading_deg)
+    )
+    trace = run(ticks, EkfConfig(use_compass=False))
+    first = [h.attitude_ok for h in trace.health].index(True)
+    before = trace.pos_err()[trace.at(3.0) : first]
+    after = trace.pos_err()[first : trace.at(trace.time_s[first] + 15.0)]
+    print(f"driving before the heading: {rms(before):.2f} m RMS; after: {float(np.max(after)):.2f}")
+    assert trace.time_s[first] > 5.0  # driven for 2 s at least before the heading came
+    assert rms(before) < 0.7
+    assert float(np.max(after)) < 0.6
 
 
 # -- accuracy on simulated streams ------------------------------------------------------------
