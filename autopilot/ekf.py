@@ -122,10 +122,16 @@ ABIAS_SIGMA_MPS2 = 0.3
 #: The speed's standard deviation at the first fix of a receiver that reports no
 #: velocity (m/s): nothing has measured it, and the vehicle may be driving already.
 UNKNOWN_SPEED_SIGMA_MPS = 3.0
+#: The acceleration (m/s², as white noise per √s) the fixes' own velocity filter allows
+#: before the heading is known: a ground vehicle's, which nothing measures in the north
+#: and east axes until the heading turns the accelerometer's into them.
+FIX_ACCEL_SIGMA_MPS2 = 1.0
 DEV_SIGMA_RAD = (0.15, 0.1, 0.1, 0.05, 0.05)
 
 Vector = NDArray[np.float64]
 Matrix = NDArray[np.float64]
+#: The fixes' velocity filter (n, e, vn, ve) measures the position.
+_FIX_H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 _FIRST, _SECOND, _FOURTH = itemgetter(0), itemgetter(1), itemgetter(3)
 
 
@@ -328,6 +334,11 @@ class Ekf:
         self._last_innovation: tuple[float, float] | None = None
         self._noise_fixes = 0
         self._noise_steps = 0
+        # Before the heading is known, a receiver without velocity: the fixes' own
+        # constant-velocity filter (n, e, vn, ve), its last fix's time (see _fix_velocity).
+        self._cv_x: Vector | None = None
+        self._cv_P: Matrix = np.zeros((4, 4))
+        self._cv_s = 0.0
         # The receiver's reported accuracy (m), as an envelope (see _track_accuracy).
         self._accuracy_m = 0.0
         self._accuracy_s: float | None = None
@@ -561,9 +572,9 @@ class Ekf:
         if self.yaw_valid:
             new_n = n + v * c * dt
             new_e = e + v * sn * dt
-        elif (moving := self._gps_velocity()) is not None:
-            # No heading yet, but a receiver's velocity needs none.
-            new_n, new_e = n + moving[0] * dt, e + moving[1] * dt
+        elif carry := self._carry(abs(v) + math.sqrt(max(float(self.P[V, V]), 0.0))):
+            # No heading yet, but the fixes' velocity needs none.
+            new_n, new_e = n + carry[0] * dt, e + carry[1] * dt
         else:  # no heading yet: no direction to carry the position in
             new_n, new_e = n, e
         turn = w * dt  # the same product twice: once for the state, once for the gyro's sum
@@ -639,12 +650,11 @@ class Ekf:
         if not self.yaw_valid:
             # Not carried along a heading that is not known, the position may have gone
             # as far as the speed (and its doubt) reaches, in any direction: the fixes
-            # place it until the GPS course gives the heading. Carried at the receiver's
-            # velocity, it may have gone as far as that velocity's noise.
-            if self._gps_velocity() is not None:
-                reach = self.config.gps_vel_noise_mps * dt
-            else:
-                reach = (abs(v) + math.sqrt(max(float(P[V, V]), 0.0))) * dt
+            # place it until the GPS course gives the heading. Carried at the fixes'
+            # velocity (see _carry), as far as that velocity's noise.
+            held = abs(v) + math.sqrt(max(float(P[V, V]), 0.0))
+            carry = self._carry(held)
+            reach = (carry[2] if carry else held) * dt
             P[N, N] += reach * reach
             P[E, E] += reach * reach
         elif slip := self.config.slip_walk_s * v:
@@ -1112,6 +1122,8 @@ class Ekf:
         n, e, _ = self.frame.to_ned(s.lat_deg, s.lon_deg, s.alt_m)
         if not self.initialized:
             self._initialise(s, n, e)
+            if self.initialized:
+                self._fix_velocity(s, n, e)
             return
         last = self._last_imu_s
         if (
@@ -1123,6 +1135,7 @@ class Ekf:
             # the fix before it is fused, not fused as it was when the IMU stopped.
             self._bridge(last, s.time_s, self._last_gyro)
         self._use_course(s, n, e)
+        self._fix_velocity(s, n, e)
         self._fuse_epoch(s.time_s, (s, n, e))
 
     def _track_accuracy(self, s: GpsSample) -> None:
@@ -1141,16 +1154,57 @@ class Ekf:
             self._accuracy_m *= 1.0 - min(1.0, max(0.0, (s.time_s - last) / GPS_ACCURACY_TAU_S))
         self._accuracy_m = min(GPS_ACCURACY_MAX_M, max(self._accuracy_m, accuracy))
 
-    def _gps_velocity(self) -> tuple[float, float] | None:
-        """The last fix's velocity (north, east m/s) while it is recent, if it has one."""
+    def _carry(self, held_mps: float) -> tuple[float, float, float] | None:
+        """Before the heading is known: the velocity (north, east m/s) the fixes give
+        while they are recent, and its noise (m/s), the receiver's own or else that of
+        the fixes' motion (see _fix_velocity); None where holding the position leaves
+        it less in doubt, its reach ``held_mps`` (a standing vehicle's wheels say so)."""
         fix = self.last_gps
-        if (
-            fix is None
-            or not fix.velocity_valid
-            or self._now_s - fix.time_s > self._gps_period.recent_s
-        ):
+        if fix is None or self._now_s - fix.time_s > self._gps_period.recent_s:
             return None
-        return fix.vel_n_mps, fix.vel_e_mps
+        if fix.velocity_valid:
+            carry = (fix.vel_n_mps, fix.vel_e_mps, self.config.gps_vel_noise_mps)
+        elif (x := self._cv_x) is not None:
+            P = self._cv_P
+            carry = (float(x[2]), float(x[3]), math.sqrt(0.5 * float(P[2, 2] + P[3, 3])))
+        else:
+            return None
+        return carry if carry[2] < held_mps else None
+
+    def _fix_velocity(self, s: GpsSample, n: float, e: float) -> None:
+        """Follow a receiver without velocity's fixes with a constant-velocity filter
+        while the heading is not known, for the velocity that carries the position."""
+        if self.yaw_valid or s.velocity_valid:
+            self._cv_x = None
+            return
+        r = self._gps_var_m2()
+        x = self._cv_x
+        if x is None:
+            self._cv_x = np.array([n, e, 0.0, 0.0])
+            self._cv_P = np.diag([r, r, UNKNOWN_SPEED_SIGMA_MPS**2, UNKNOWN_SPEED_SIGMA_MPS**2])
+            self._cv_s = s.time_s
+            return
+        dt = max(0.0, s.time_s - self._cv_s)
+        self._cv_s = s.time_s
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        q = FIX_ACCEL_SIGMA_MPS2**2
+        Q = np.zeros((4, 4))  # white acceleration, per axis [[dt³/3, dt²/2], [dt²/2, dt]]·q
+        Q[0, 0] = Q[1, 1] = q * dt**3 / 3.0
+        Q[0, 2] = Q[2, 0] = Q[1, 3] = Q[3, 1] = q * dt * dt / 2.0
+        Q[2, 2] = Q[3, 3] = q * dt
+        x, P = kf_predict(x, self._cv_P, F, Q)
+        z = np.array([n, e])
+        R = np.eye(2) * r
+        y = z - x[:2]
+        gate = self.config.pos_gate
+        try:
+            inside = float(y @ np.linalg.solve(P[:2, :2] + R, y)) < gate * gate
+        except np.linalg.LinAlgError:
+            inside = False
+        if inside:  # a jump the position's own gate would refuse gives no velocity
+            x, P = kf_update(x, P, z, R, _FIX_H)
+        self._cv_x, self._cv_P = x, P
 
     def _gps_var_m2(self) -> float:
         """The GPS position noise a fix is fused with (m²): the learned noise, raised
@@ -1419,8 +1473,11 @@ class Ekf:
         return (t, n, e, wrap_pi(yaw), v) if corrected else past
 
     def _forget_history(self) -> None:
+        """After a reset or an alignment: no kept state, correction or fixes' velocity
+        describes the state as it now is."""
         self._history.clear()
         self._corrections.clear()
+        self._cv_x = None
 
     def note_time(self, now: float) -> None:
         """Let the filter know the time (announces a GPS loss once, as it starts)."""

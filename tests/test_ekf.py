@@ -459,6 +459,59 @@ def test_before_the_heading_is_known_a_receivers_velocity_carries_the_position(
     assert float(np.max(after)) < 0.6
 
 
+POSITIONS_ONLY = dataclasses.replace(NO_DRIFT, gps_velocity=False)
+
+
+@pytest.mark.parametrize(("seed", "heading_deg"), [(1, 150.0), (2, -120.0), (3, 90.0)])
+def test_before_the_heading_is_known_the_fixes_own_velocity_carries_the_position(
+    seed: int, heading_deg: float
+) -> None:
+    """No compass and positions only, driving off at 2 m/s: held where the fixes put it,
+    the position lagged them, 1.2-1.3 m RMS until the GPS course gave the heading and
+    1.0-1.2 m at worst after it. A constant-velocity filter of the fixes carries it
+    instead (0.7-0.8 m; 0.4-0.65 m at worst after)."""
+    ticks = drive(
+        POSITIONS_ONLY,
+        seed,
+        40.0,
+        ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)),
+        yaw_rad=math.radians(heading_deg),
+    )
+    trace = run(ticks, EkfConfig(use_compass=False))
+    first = [h.attitude_ok for h in trace.health].index(True)
+    before = trace.pos_err()[trace.at(3.0) : first]
+    after = trace.pos_err()[first : trace.at(trace.time_s[first] + 15.0)]
+    print(f"driving before the heading: {rms(before):.2f} m RMS; after: {float(np.max(after)):.2f}")
+    assert trace.time_s[first] > 6.0  # driven for 3 s at least before the heading came
+    assert rms(before) < 0.95
+    assert float(np.max(after)) < 0.8
+
+
+def test_before_the_heading_is_known_a_standing_rovers_position_is_held() -> None:
+    """Standing 20 s, no compass, positions only: the fixes' own velocity is noise there
+    (it carried the position 0.35-0.53 m RMS off), and the wheels say the rover stands,
+    so the position is held and averages the fixes."""
+    ticks = drive(POSITIONS_ONLY, 1, 25.0, ((0.0, 0.0, 0.0), (20.0, 2.0, 2.0)))
+    trace = run(ticks, EkfConfig(use_compass=False))
+    standing = trace.pos_err()[trace.at(3.0) : trace.at(20.0)]
+    print(f"standing: {rms(standing):.2f} m RMS")
+    assert rms(standing) < 0.25
+
+
+def test_before_the_heading_is_known_a_jump_gives_the_fixes_velocity_nothing() -> None:
+    """A fix 50 m off before the heading is known, no wheels: taken into the fixes' own
+    velocity, it carried the position 8.6 m off; refused by the position's gate, the
+    position stays within 1.4 m."""
+    ticks = without_wheels(
+        drive(POSITIONS_ONLY, 2, 30.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=2.1)
+    )
+    trace = run(ticks, EkfConfig(use_compass=False), transform=offset_gps(5.0, 5.1, 50.0))
+    first = [h.attitude_ok for h in trace.health].index(True)
+    errors = trace.pos_err()[trace.at(5.0) : first]
+    print(f"from the jump to the heading: {float(np.max(errors)):.2f} m at worst")
+    assert trace.time_s[first] > 7.0 and float(np.max(errors)) < 2.0
+
+
 # -- accuracy on simulated streams ------------------------------------------------------------
 
 
