@@ -438,16 +438,29 @@ def test_before_the_heading_is_known_the_position_follows_the_fixes(
     assert len(trace.texts("aligned from GPS course")) == 1
 
 
+POSITIONS_ONLY = dataclasses.replace(NO_DRIFT, gps_velocity=False)
+
+
 @pytest.mark.parametrize(("seed", "heading_deg"), [(1, 150.0), (2, -120.0), (3, 90.0)])
-def test_before_the_heading_is_known_a_receivers_velocity_carries_the_position(
-    seed: int, heading_deg: float
+@pytest.mark.parametrize(
+    ("profile", "worst_before_m", "worst_after_m"),
+    [(NO_DRIFT, 0.7, 0.6), (POSITIONS_ONLY, 0.95, 0.8)],
+    ids=["velocity", "positions"],
+)
+def test_before_the_heading_is_known_the_fixes_velocity_carries_the_position(
+    seed: int,
+    heading_deg: float,
+    profile: SensorProfile,
+    worst_before_m: float,
+    worst_after_m: float,
 ) -> None:
-    """No compass, driving off at 2 m/s: until the GPS course gives the heading (4-5 s
-    of driving) the position held where the fixes put it lagged them, 1.1-1.4 m RMS
-    (2.4 m at worst). A receiver's velocity needs no heading: carried at it, the
-    position is 0.3-0.5 m off, and within 0.45 m when the heading comes."""
+    """No compass, driving off at 2 m/s: until the GPS course gave the heading (3-7 s of
+    driving) the position held where the fixes put it lagged them, 1.1-1.4 m RMS, and
+    1.0-1.2 m at worst after. The fixes' velocity needs no heading: the receiver's own
+    carries it 0.3-0.5 m off (0.45 m at worst after), that of a constant-velocity filter
+    of positions alone 0.7-0.8 m (0.65 m)."""
     ticks = drive(
-        NO_DRIFT, seed, 30.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=math.radians(heading_deg)
+        profile, seed, 40.0, ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)), yaw_rad=math.radians(heading_deg)
     )
     trace = run(ticks, EkfConfig(use_compass=False))
     first = [h.attitude_ok for h in trace.health].index(True)
@@ -455,36 +468,8 @@ def test_before_the_heading_is_known_a_receivers_velocity_carries_the_position(
     after = trace.pos_err()[first : trace.at(trace.time_s[first] + 15.0)]
     print(f"driving before the heading: {rms(before):.2f} m RMS; after: {float(np.max(after)):.2f}")
     assert trace.time_s[first] > 5.0  # driven for 2 s at least before the heading came
-    assert rms(before) < 0.7
-    assert float(np.max(after)) < 0.6
-
-
-POSITIONS_ONLY = dataclasses.replace(NO_DRIFT, gps_velocity=False)
-
-
-@pytest.mark.parametrize(("seed", "heading_deg"), [(1, 150.0), (2, -120.0), (3, 90.0)])
-def test_before_the_heading_is_known_the_fixes_own_velocity_carries_the_position(
-    seed: int, heading_deg: float
-) -> None:
-    """No compass and positions only, driving off at 2 m/s: held where the fixes put it,
-    the position lagged them, 1.2-1.3 m RMS until the GPS course gave the heading and
-    1.0-1.2 m at worst after it. A constant-velocity filter of the fixes carries it
-    instead (0.7-0.8 m; 0.4-0.65 m at worst after)."""
-    ticks = drive(
-        POSITIONS_ONLY,
-        seed,
-        40.0,
-        ((0.0, 0.0, 0.0), (3.0, 2.0, 2.0)),
-        yaw_rad=math.radians(heading_deg),
-    )
-    trace = run(ticks, EkfConfig(use_compass=False))
-    first = [h.attitude_ok for h in trace.health].index(True)
-    before = trace.pos_err()[trace.at(3.0) : first]
-    after = trace.pos_err()[first : trace.at(trace.time_s[first] + 15.0)]
-    print(f"driving before the heading: {rms(before):.2f} m RMS; after: {float(np.max(after)):.2f}")
-    assert trace.time_s[first] > 6.0  # driven for 3 s at least before the heading came
-    assert rms(before) < 0.95
-    assert float(np.max(after)) < 0.8
+    assert rms(before) < worst_before_m
+    assert float(np.max(after)) < worst_after_m
 
 
 def test_before_the_heading_is_known_a_standing_rovers_position_is_held() -> None:
