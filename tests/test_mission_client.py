@@ -343,16 +343,25 @@ def test_a_lost_final_ack_is_settled_by_reading_the_plan_back() -> None:
     assert vehicle.stats.uploads == 1  # the repeat was not stored twice
 
 
+def asked_then_error(items: int, seqs: tuple[int, ...]) -> MissionUploader:
+    """An upload of ``items`` items whose vehicle asked for ``seqs`` in turn, then
+    answered ERROR (MAV_MISSION_ERROR)."""
+    client = upload(mission_of(items))
+    client.messages_to_send(0.0)
+    for seq in seqs:
+        vehicle_says(
+            client,
+            MissionRequestInt(target_system=255, target_component=190, seq=seq, mission_type=0),
+        )
+    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    return client
+
+
 def test_an_error_after_the_last_item_asked_twice_reads_the_plan_back() -> None:
     # A link that duplicates the vehicle's request for the last item has it sent twice;
     # the ACCEPTED for the first copy lost, the ERROR that answers the second is not a
     # refusal: the plan is read back.
-    client = upload(mission_of(1))
-    client.messages_to_send(0.0)
-    request = MissionRequestInt(target_system=255, target_component=190, seq=0, mission_type=0)
-    vehicle_says(client, request)
-    vehicle_says(client, request)
-    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    client = asked_then_error(1, (0, 0))
     assert client.error is None and not client.done
     asked = [o.message for o in client.messages_to_send(0.0)]
     assert [type(m) for m in asked] == [MissionItemIntMsg, MissionItemIntMsg, MissionRequestList]
@@ -362,16 +371,7 @@ def test_an_error_after_a_late_copy_of_an_earlier_request_reads_the_plan_back() 
     # The link delays a copy of the request for item 0 past the one for the last item:
     # item 0 goes again after the upload ended, the ACCEPTED for the last item lost, and
     # the ERROR that answers the late item 0 is not a refusal: the plan is read back.
-    client = upload(mission_of(2))
-    client.messages_to_send(0.0)
-    first, last = (
-        MissionRequestInt(target_system=255, target_component=190, seq=seq, mission_type=0)
-        for seq in (0, 1)
-    )
-    vehicle_says(client, first)
-    vehicle_says(client, last)
-    vehicle_says(client, first)
-    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    client = asked_then_error(2, (0, 1, 0))
     assert client.error is None and not client.done
     asked = [o.message for o in client.messages_to_send(0.0)]
     assert [type(m) for m in asked] == [MissionItemIntMsg] * 3 + [MissionRequestList]
@@ -379,12 +379,7 @@ def test_an_error_after_a_late_copy_of_an_earlier_request_reads_the_plan_back() 
 
 def test_an_error_before_the_last_item_is_still_a_refusal() -> None:
     # The control: an ERROR while items are still to send is the vehicle's refusal.
-    client = upload(mission_of(2))
-    client.messages_to_send(0.0)
-    request = MissionRequestInt(target_system=255, target_component=190, seq=0, mission_type=0)
-    vehicle_says(client, request)
-    vehicle_says(client, request)
-    vehicle_says(client, MissionAck(target_system=255, target_component=190, type=1))
+    client = asked_then_error(2, (0, 0))
     assert [type(o.message) for o in client.messages_to_send(0.0)] == [MissionItemIntMsg] * 2
     client.on_timer(STATUSTEXT_GRACE_S)
     assert client.error == "vehicle refused the upload: ERROR"
