@@ -26,6 +26,7 @@ from autopilot.estimator import (
     GpsPeriod,
     declination_of,
 )
+from autopilot.filterpy_kf import Q_continuous_white_noise
 from autopilot.filterpy_kf import predict as kf_predict
 from autopilot.filterpy_kf import update as kf_update
 from autopilot.geodesy import LocalFrame
@@ -1188,11 +1189,10 @@ class Ekf:
         self._cv_s = s.time_s
         F = np.eye(4)
         F[0, 2] = F[1, 3] = dt
-        q = FIX_ACCEL_SIGMA_MPS2**2
-        Q = np.zeros((4, 4))  # white acceleration, per axis [[dt³/3, dt²/2], [dt²/2, dt]]·q
-        Q[0, 0] = Q[1, 1] = q * dt**3 / 3.0
-        Q[0, 2] = Q[2, 0] = Q[1, 3] = Q[3, 1] = q * dt * dt / 2.0
-        Q[2, 2] = Q[3, 3] = q * dt
+        # White acceleration, both axes: the state is ordered (n, e, vn, ve).
+        Q = Q_continuous_white_noise(
+            dim=2, dt=dt, spectral_density=FIX_ACCEL_SIGMA_MPS2**2, block_size=2, order_by_dim=False
+        )
         x, P = kf_predict(x, self._cv_P, F, Q)
         z = np.array([n, e])
         R = np.eye(2) * r

@@ -106,3 +106,8 @@ _kalman = import_kalman()
 #: filterpy's ``predict(x, P, F, Q)`` and Joseph-form ``update(x, P, z, R, H)``.
 predict: Callable[..., Any] = _kalman.predict
 update: Callable[..., Any] = _kalman.update
+#: filterpy's process noise of white noise integrated ``block_size - 1`` times
+#: (imported with filterpy.kalman, which imports filterpy.common).
+Q_continuous_white_noise: Callable[..., Any] = importlib.import_module(
+    "filterpy.common"
+).Q_continuous_white_noise
