@@ -14,7 +14,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from operator import add, itemgetter
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -106,6 +106,16 @@ ALIGN_NOISE_LENGTHS = 10.0
 ALIGN_TURN_RAD = math.radians(4.0)
 ALIGN_AGREE_RAD = math.radians(6.0)
 ALIGN_MIN_FIXES = 4
+#: The wheels say which way the vehicle travels while their last move is this recent (s).
+WHEEL_DIRECTION_S = 1.0
+#: Without wheels or a compass, the accelerometer says which way: the speed it integrates
+#: follows the GPS speed along a straight (forward) or mirrors it (reverse), fitted to
+#: ``DIRECTION_SIGMAS`` of its error and within a factor ``DIRECTION_SCALE`` (see
+#: Ekf._accel_felt). What it said holds until the vehicle stands (slower than
+#: ``STANDING_MPS``), where it may turn about.
+DIRECTION_SIGMAS = 3.0
+DIRECTION_SCALE = 1.4
+STANDING_MPS = 0.3
 #: Fixes over which the mean GPS innovation is tested (a GPS walking off).
 SEQUENCE_FIXES = 15
 #: Fixes over which the GPS noise is learned, the fixes it is first used after, and the
@@ -237,8 +247,11 @@ class EkfConfig:
 
 #: A past state: time (s), n (m), e (m), yaw (rad), speed (m/s).
 _Past = tuple[float, float, float, float, float]
-#: A fix for the course alignment: time (s), n, e (m), gyro heading (rad, unwrapped).
-_CourseFix = tuple[float, float, float, float]
+#: A fix for the course alignment: time (s), n, e (m), gyro heading (rad, unwrapped), the
+#: forward acceleration integrated once (m/s) and twice (m), from any start (see
+#: Ekf._accel_felt), and the way the vehicle travelled (+1 forward, -1 in reverse: see
+#: Ekf._direction).
+_CourseFix = tuple[float, float, float, float, float, float, float]
 #: The recent innovations of one kind (north, east) and their spreads, as three deques.
 _Window = tuple[deque[float], ...]
 #: Pose2D from every field, made the faster way: the output pose is new every IMU sample.
@@ -294,6 +307,20 @@ class Ekf:
         self._gyro_n = 0
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
+        # The way the wheels last moved (+1 forward, -1 in reverse, 0 never) and when.
+        self._wheel_direction = 0.0
+        self._wheel_moved_s = -math.inf
+        # The forward acceleration integrated once and twice, the two over the last
+        # HISTORY_S (time, once, twice) for the fixes' times, and the way it last said
+        # the vehicle travels (0: not since it last stood).
+        self._imu_speed = 0.0
+        self._imu_distance = 0.0
+        self._imu_history: deque[tuple[float, float, float]] = deque()
+        # The receiver's velocity and the speed state at the last fix (see _stop), and
+        # whether the course's fixes begin where the vehicle stood.
+        self._stop_from: tuple[tuple[float, float] | None, float] = (None, math.nan)
+        self._course_from_stop = False
+        self._accel_direction = 0.0
         self._offset_n = 0.0
         self._offset_e = 0.0
         self._decay_dt, self._decay = 0.0, 1.0  # the output offset's decay over a step
@@ -617,6 +644,14 @@ class Ekf:
         cutoff = now - HISTORY_S
         while history[0][0] < cutoff:
             history.popleft()
+        # The accelerometer's integrals, its bias left in (a slope in time over a
+        # straight, fitted there: see _accel_felt).
+        speed = self._imu_speed = self._imu_speed + accel * dt
+        distance = self._imu_distance = self._imu_distance + speed * dt
+        integrals = self._imu_history
+        integrals.append((now, speed, distance))
+        while integrals[0][0] < cutoff:
+            integrals.popleft()
 
     def _predict_covariance(self) -> None:
         """P = F P Fᵀ + Q over the time accumulated since the last covariance step.
@@ -1009,7 +1044,7 @@ class Ekf:
         if now - self._speed_rejected_since_s < SPEED_RESET_S:
             return
         if fix is not None and fix.velocity_valid:
-            speed = math.hypot(fix.vel_n_mps, fix.vel_e_mps)
+            speed = self._gps_speed(fix)
         elif wheel is not None:
             speed = wheel / (1.0 + float(self.x[SCALE]))
         else:
@@ -1089,7 +1124,44 @@ class Ekf:
             return
         if self._wheel_ref is None or s.time_s < self._wheel_ref.time_s:
             self._wheel_ref = s
+        last = self._wheel_last
+        if last is not None and s.time_s > last.time_s:
+            moved = (s.left_m - last.left_m) + (s.right_m - last.right_m)
+            if moved:  # turning on the spot, or standing, says nothing of the way
+                self._wheel_direction = 1.0 if moved > 0.0 else -1.0
+                self._wheel_moved_s = s.time_s
         self._wheel_last = s
+
+    def _direction(self, t: float, velocity: tuple[float, float] | None = None) -> float:
+        """The way the vehicle travels along its heading at ``t``: +1 forward, -1 in
+        reverse. A GPS course is the way it travels, its heading only when forward.
+
+        The wheels say so while they turn. Without them, with the heading known from a
+        compass in use: the side of it a GPS ``velocity`` (north, east) is on, else the
+        sign of the speed (which the positions and the accelerometer move). Without a
+        compass either, the heading may be the course's own: the accelerometer as it
+        last said since the vehicle stood (see _accel_felt), else forward, the way
+        vehicles mostly drive (a course driven in reverse is then taken for forward).
+        """
+        if wheels := self._wheels_way(t):
+            return wheels
+        if not (self.yaw_valid and self.compass_in_use):
+            return self._accel_direction or 1.0
+        if velocity is not None:
+            yaw = self._state_head()[YAW]
+            along = velocity[0] * math.cos(yaw) + velocity[1] * math.sin(yaw)
+        else:
+            along = self._state_head()[V]
+        return -1.0 if along < 0.0 else 1.0
+
+    def _wheels_way(self, t: float) -> float:
+        """The way the wheels last moved (+1, -1) while that is recent at ``t``, else 0."""
+        return self._wheel_direction if t - self._wheel_moved_s <= WHEEL_DIRECTION_S else 0.0
+
+    def _gps_speed(self, fix: GpsSample) -> float:
+        """The speed a fix's velocity gives, signed the way the vehicle travels."""
+        velocity = (fix.vel_n_mps, fix.vel_e_mps)
+        return self._direction(fix.time_s, velocity) * math.hypot(*velocity)
 
     def _wheels_still(self) -> bool:
         """Neither wheel has moved since the last epoch (over a usable interval)."""
@@ -1246,9 +1318,9 @@ class Ekf:
             yaw = 0.0
         self.x[:] = 0.0
         self.x[N], self.x[E], self.x[YAW] = n, e, wrap_pi(yaw)
-        # Moving already with a heading: start at the GPS speed (forward driving assumed).
+        # Moving already with a heading: start at the GPS speed, the way it travels.
         moving = self.yaw_valid and s.velocity_valid
-        self.x[V] = math.hypot(s.vel_n_mps, s.vel_e_mps) if moving else 0.0
+        self.x[V] = self._gps_speed(s) if moving else 0.0
         self.P = self._initial_cov(max(cfg.gps_pos_noise_m, self._accuracy_m))
         if not s.velocity_valid:
             # Standing or driving: the next fixes say which, the sooner the wider this is.
@@ -1264,31 +1336,52 @@ class Ekf:
         self._say("EKF: origin set, position aligned")
 
     def _course(self, s: GpsSample, n: float, e: float) -> tuple[float, float, float] | None:
-        """The GPS course (heading now, rad), its noise (rad) and the speed, once
-        consistent on a straight.
+        """The heading now that the GPS course gives (rad), its noise (rad) and the
+        speed (negative in reverse), once consistent on a straight.
 
         The fixes of the straight that ends now (at most ``ALIGN_WINDOW_S``, none
-        from before the gyro last turned more than ``ALIGN_TURN_RAD``) must span
-        ``ALIGN_SPAN_S`` and a distance long against the GPS noise, and the courses
-        of their two halves must agree. The course is the receiver's velocity when
-        it reports one, else the chord; either points along the mean heading over
-        the fixes, which the gyro brings to now. Every fix enters the window; the course is
-        evaluated at most once per ``COURSE_CHECK_S``.
+        from before the gyro last turned more than ``ALIGN_TURN_RAD`` or the vehicle
+        last changed the way it travels) must span ``ALIGN_SPAN_S`` and a distance
+        long against the GPS noise, and the courses of their two halves must agree.
+        The course is the receiver's velocity when it reports one, else the chord;
+        either points along the mean heading over the fixes (the other way in
+        reverse), which the gyro brings to now. Every fix enters the window; the
+        course is evaluated at most once per ``COURSE_CHECK_S``.
         """
         fixes = self._course_fixes
-        fixes.append((s.time_s, n, e, self._gyro_heading))
         velocities = self._course_velocities
-        velocities.append((s.vel_n_mps, s.vel_e_mps) if s.velocity_valid else None)
+        velocity = (s.vel_n_mps, s.vel_e_mps) if s.velocity_valid else None
+        stop = self._stop(s, velocity)
+        last: _CourseFix | None = None
+        last_velocity: tuple[float, float] | None = None
+        if stop:
+            # It may drive off either way, and a straight starts again: from the last
+            # fix when it turned about between them (the acceleration felt is in there).
+            self._accel_direction = 0.0
+            self._course_from_stop = True
+            if fixes and stop == "turned":
+                last, last_velocity = fixes[-1], velocities[-1]
+            fixes.clear()
+            velocities.clear()
+        direction = self._direction(s.time_s, velocity)
+        if last is not None:
+            fixes.append((*last[:6], direction))
+            velocities.append(last_velocity)
+        fixes.append((s.time_s, n, e, self._gyro_heading, *self._integrals_at(s), direction))
+        velocities.append(velocity)
         g_now = self._gyro_heading
         while fixes and (
-            fixes[0][0] < s.time_s - ALIGN_WINDOW_S or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
+            fixes[0][0] < s.time_s - ALIGN_WINDOW_S
+            or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
+            or fixes[0][6] != direction
         ):
             fixes.popleft()
             velocities.popleft()
+            self._course_from_stop = False
         if s.time_s < self._next_course_s or len(fixes) < ALIGN_MIN_FIXES:
             return None
-        t0, n0, e0, _ = fixes[0]
-        t1, n1, e1, _ = fixes[-1]
+        t0, n0, e0, *_ = fixes[0]
+        t1, n1, e1, *_ = fixes[-1]
         half = len(fixes) // 2
         mid = fixes[half]
         distance = math.hypot(n1 - n0, e1 - e0)
@@ -1313,11 +1406,112 @@ class Ekf:
             noise = math.sqrt(2.0 * gps_var) / distance
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
             return None
+        if self._course_from_stop and not self._wheels_way(s.time_s):
+            # Driven off from a standstill: the acceleration is in the window. (Over a
+            # straight of steady driving a changing slope could pass for one.)
+            felt = self._accel_felt(fixes, course, velocities)
+            if felt:
+                self._accel_direction = felt
+                direction = self._direction(s.time_s, velocity)
         # The fixes are fused as positions too: the course counts at half its weight.
         noise = max(COURSE_NOISE_MIN_RAD, 2.0 * noise)
-        # The chord (or the mean velocity) points along the mean heading over the fixes.
+        # The chord (or the mean velocity) points along the mean heading over the fixes,
+        # or straight against it in reverse.
         g_mean = sum(map(_FOURTH, fixes)) / len(fixes)
-        return wrap_pi(course + (g_now - g_mean)), noise, speed
+        if direction < 0.0:
+            course += math.pi
+        return wrap_pi(course + (g_now - g_mean)), noise, direction * speed
+
+    @staticmethod
+    def _accel_felt(
+        fixes: deque[_CourseFix],
+        course: float,
+        velocities: deque[tuple[float, float] | None],
+    ) -> float:
+        """The way the accelerometer says the vehicle travelled along a straight's
+        fixes: +1 forward, -1 in reverse, 0 when it cannot tell.
+
+        The speed along the straight is a + b·t + k·I(t), I the forward acceleration's
+        integral and k its sign: +1 forward, -1 in reverse (a the unknown start, b
+        the accelerometer's bias and a steady slope's pull). With the receiver's
+        velocities that is fitted to their speeds; else the distance driven,
+        c + a·t + b·t²/2 + k·D(t) with D the double integral, to the fixes' positions
+        along the course. The least-squares k counts where it is ``DIRECTION_SIGMAS``
+        of its own error from 0 and within a factor ``DIRECTION_SCALE`` of ±1: a slope
+        that changes under the vehicle can pass for a gentle acceleration, seldom for
+        one of the size the GPS saw. At a steady speed I is constant (D a line) and
+        nothing is told.
+        """
+        t0, n0, e0, *_ = fixes[0]
+        if None not in velocities:
+            known = cast("deque[tuple[float, float]]", velocities)
+            # Along the way it goes now: a speed through a standstill keeps its sign.
+            vn1, ve1 = known[-1]
+            now = math.hypot(vn1, ve1)
+            if now <= 0.0:
+                return 0.0
+            y = np.array([(vn * vn1 + ve * ve1) / now for vn, ve in known])
+            X = np.array([(1.0, t - t0, i) for t, _, _, _, i, _, _ in fixes])
+        else:
+            c, sn = math.cos(course), math.sin(course)
+            y = np.array([(n - n0) * c + (e - e0) * sn for _, n, e, *_ in fixes])
+            X = np.array([(1.0, t - t0, (t - t0) ** 2, d) for t, _, _, _, _, d, _ in fixes])
+        coef, residual, rank, _ = np.linalg.lstsq(X, y, rcond=None)
+        columns = X.shape[1]
+        if rank < columns or len(y) <= columns or not len(residual):
+            return 0.0
+        k = float(coef[-1])
+        var = float(residual[0]) / (len(y) - columns) * float(np.linalg.inv(X.T @ X)[-1, -1])
+        if not (
+            1.0 / DIRECTION_SCALE <= abs(k) <= DIRECTION_SCALE
+            and k * k >= DIRECTION_SIGMAS**2 * var
+        ):
+            return 0.0
+        return 1.0 if k > 0.0 else -1.0
+
+    def _integrals_at(self, s: GpsSample) -> tuple[float, float]:
+        """The accelerometer's integrals (once, twice) when fix ``s`` was taken, a GPS
+        delay before it came (the newest kept then, else the oldest)."""
+        taken = s.time_s - self.config.gps_delay_s + 1e-9
+        integrals = self._imu_history
+        for t, speed, distance in reversed(integrals):
+            if t <= taken:
+                return speed, distance
+        if integrals:
+            return integrals[0][1], integrals[0][2]
+        return self._imu_speed, self._imu_distance
+
+    def _stop(
+        self, s: GpsSample, velocity: tuple[float, float] | None
+    ) -> Literal["stands", "turned"] | None:
+        """Whether the vehicle stands at fix ``s`` ("stands"), went through a standstill
+        since the last fix ("turned": its velocity, the receiver's or the speed
+        state's, turned about), or neither (None).
+
+        How fast it moves: the receiver's ``velocity``, else the speed state once the
+        heading is known, else the fixes' own velocity (see _fix_velocity).
+        """
+        v = self._state_head()[V] if self.yaw_valid else math.nan
+        last_velocity, last_v = self._stop_from
+        self._stop_from = velocity, v
+        if velocity is not None:
+            if math.hypot(*velocity) < STANDING_MPS:
+                return "stands"
+            # Moving at both fixes, the other way now (not a standing receiver's noise).
+            if (
+                last_velocity is not None
+                and math.hypot(*last_velocity) >= STANDING_MPS
+                and velocity[0] * last_velocity[0] + velocity[1] * last_velocity[1] < 0.0
+            ):
+                return "turned"
+            return None
+        if self.yaw_valid:
+            if abs(v) < STANDING_MPS:
+                return "stands"
+            return "turned" if v * last_v < 0.0 else None
+        cv = self._cv_x
+        standing = cv is not None and math.hypot(float(cv[2]), float(cv[3])) < STANDING_MPS
+        return "stands" if standing else None
 
     def _use_course(self, s: GpsSample, n: float, e: float) -> None:
         """Check the compass against the course, and align from it where needed."""
@@ -1431,7 +1625,7 @@ class Ekf:
         self._smooth_until_s = now + 3.0 * self.config.tau_output_s
         fix = self.last_gps
         if fix is not None and fix.velocity_valid:
-            self._set_speed(math.hypot(fix.vel_n_mps, fix.vel_e_mps))
+            self._set_speed(self._gps_speed(fix))
         self._say(f"EKF: position reset to GPS ({math.hypot(dn, de):.3g} m)", warning=True)
 
     def _state_at(self, t: float) -> _Past:

@@ -329,6 +329,14 @@ def test_initialised_while_moving_the_speed_starts_at_the_gps_speed() -> None:
     assert ekf.pose.speed_mps == pytest.approx(2.0)
 
 
+def test_initialised_while_reversing_the_speed_starts_negative() -> None:
+    """Backing out with the compass reading north: the GPS velocity points south."""
+    ekf = Ekf(FRAME)
+    feed(ekf, [imu(0.0, yaw_rad=0.0), gps(0.1, 0.0, 0.0, vel_n_mps=-1.5)])
+    assert ekf.initialized
+    assert ekf.pose.speed_mps == pytest.approx(-1.5)
+
+
 def test_one_fix_never_aligns_the_heading_from_gps_course() -> None:
     """Leaving a parking place, the first fix's course is not the heading."""
     ekf = Ekf(FRAME, EkfConfig(use_compass=False))
@@ -414,6 +422,66 @@ def test_gps_course_alignment_on_a_simulated_drive() -> None:
     assert float(np.max(np.abs(err[:5]))) < 10.0  # the course, not the initial guess of 0
     assert rms(err[trace.at(10.0) - first :]) < 3.0
     assert len(trace.texts("aligned from GPS course")) == 1
+
+
+#: Forward, a long straight in reverse, forward again and in reverse again (wheel speeds,
+#: m/s): every straight long enough for the GPS course to be taken.
+THERE_AND_BACK: Segments = (
+    (0.0, 2.0, 2.0),
+    (25.0, -1.0, -1.0),
+    (50.0, 1.5, 1.5),
+    (62.0, -1.0, -1.0),
+    (80.0, 2.0, 2.0),
+)
+
+
+@pytest.mark.parametrize("compass", [True, False], ids=["compass", "course"])
+@pytest.mark.parametrize("wheels", [True, False], ids=["wheels", "no_wheels"])
+def test_driving_in_reverse_keeps_the_heading(compass: bool, wheels: bool) -> None:
+    """A GPS course driven in reverse points against the heading: the heading is not
+    turned about to it, the compass is not rejected for it, and the position holds.
+    Before, each straight in reverse turned the heading by 180°, rejected the
+    compass, and brought glitches and resets of up to 20 m."""
+    ticks = drive(CONSUMER, 1, 95.0, THERE_AND_BACK)
+    trace = run(ticks if wheels else without_wheels(ticks), EkfConfig(use_compass=compass))
+    settled_from = trace.at(SETTLE_S)
+    assert float(np.max(np.abs(np.degrees(trace.yaw_err()[settled_from:])))) < 5.0
+    assert float(np.max(trace.pos_err()[settled_from:])) < 2.0
+    reversing = trace.truth[:, 3] < -0.5
+    assert np.all(trace.pose[reversing, 3] < 0.0)  # the speed is negative throughout
+    assert not trace.texts("off the GPS course")
+    assert not trace.texts("glitch") and not trace.texts("reset")
+    assert len(trace.texts("aligned from GPS course")) == (0 if compass else 1)
+
+
+#: Standing, backing out of a parking place, standing, then off forward.
+BACK_OUT: Segments = ((0.0, 0.0, 0.0), (5.0, -1.0, -1.0), (20.0, 0.0, 0.0), (23.0, 2.0, 2.0))
+
+
+@pytest.mark.parametrize("wheels", [True, False], ids=["wheels", "accelerometer"])
+def test_a_course_driven_in_reverse_first_aligns_the_heading_the_right_way(wheels: bool) -> None:
+    """No compass, and the first straight is driven in reverse: the wheels, or without
+    them the accelerometer (its speed mirrors the GPS speed as the vehicle backs
+    off), say so, and the heading is aligned against the course, not along it."""
+    ticks = drive(CONSUMER, 1, 35.0, BACK_OUT)
+    trace = run(ticks if wheels else without_wheels(ticks), EkfConfig(use_compass=False))
+    aligned = trace.texts("aligned from GPS course")
+    assert aligned and aligned[0].time_s < 20.0  # while still in reverse
+    first = trace.at(aligned[0].time_s)
+    err = np.abs(np.degrees(trace.yaw_err()))
+    assert float(np.max(err[first:])) < 5.0
+    assert float(np.max(trace.pos_err()[first:])) < 2.0
+
+
+def test_the_accelerometer_says_nothing_of_the_way_at_a_steady_speed() -> None:
+    """A straight driven at one speed: its integral is a line the fit takes into the
+    bias term, so neither way is told (and the heading is assumed forward)."""
+    ticks = without_wheels(drive(CONSUMER, 2, 30.0, ((0.0, -1.0, -1.0),)), after_s=5.0)
+    trace = run(ticks, EkfConfig(use_compass=False))
+    assert trace.ekf._accel_direction == 0.0
+    assert trace.ekf.yaw_valid
+    # Taken for forward: the course's own direction, 180° off the truth.
+    assert abs(np.degrees(trace.yaw_err()[-1])) > 170.0
 
 
 @pytest.mark.parametrize(("seed", "heading_deg"), [(7, 150.0), (7, -150.0), (9, -150.0)])
