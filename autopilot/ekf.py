@@ -1531,8 +1531,9 @@ class Ekf:
         if self.config.use_compass and not self.compass_rejected and self.yaw_valid:
             return
         changed = abs(wrap_pi(yaw - float(self.x[YAW])))
-        if self.yaw_valid and changed < 3.0 * math.sqrt(float(self.P[YAW, YAW])):
-            return  # already consistent with the course: nothing to align
+        spread = math.sqrt(float(self.P[YAW, YAW]) + noise * noise)
+        if self.yaw_valid and changed < 3.0 * spread:
+            return  # consistent with the course, its noise and all: nothing to align
         self.x[YAW] = yaw
         self.x[V] = speed
         for i in (YAW, V):

@@ -424,6 +424,29 @@ def test_gps_course_alignment_on_a_simulated_drive() -> None:
     assert len(trace.texts("aligned from GPS course")) == 1
 
 
+def positions_only(sample: SensorSample) -> SensorSample:
+    """The sample, a GPS fix without its velocity (a receiver that reports none)."""
+    if isinstance(sample, GpsSample):
+        return dataclasses.replace(sample, velocity_valid=False)
+    return sample
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_course_within_its_own_noise_of_the_heading_does_not_align_it_again(seed: int) -> None:
+    """No compass, positions only: each straight's chord course is a few degrees noisy.
+    Once aligned, a course that agrees with the heading within both their doubts is a
+    measurement (fused as one), not a reason to set the heading to it again. Before,
+    with the heading's doubt alone, seeds 1 and 3 were aligned 9 and 10 times and
+    left 9.6° and 12.0° off at worst."""
+    segments = ((0.0, 2.0, 2.0), (30.0, 2.04, 1.96), (45.0, 2.0, 2.0), (75.0, 1.96, 2.04))
+    trace = run(
+        drive(CONSUMER, seed, 120.0, segments), EkfConfig(use_compass=False), positions_only
+    )
+    assert len(trace.texts("aligned from GPS course")) == 1
+    err = np.abs(np.degrees(trace.yaw_err()[trace.at(SETTLE_S) :]))
+    assert float(np.max(err)) < 5.0
+
+
 #: Forward, a long straight in reverse, forward again and in reverse again (wheel speeds,
 #: m/s): every straight long enough for the GPS course to be taken.
 THERE_AND_BACK: Segments = (
