@@ -491,7 +491,8 @@ def _metrics(
 def _heading_against_course(
     track: Track, reference: NDArray[np.float64], delay_s: float
 ) -> float | None:
-    """Median of estimated heading − GPS course on straights, last 80 % of the log.
+    """Median of estimated heading − GPS course on straights, last 80 % of the log (the
+    course turned about where the estimate drove in reverse throughout).
 
     The course is taken over a baseline of ``COURSE_BASELINE_M`` along the
     reference; only where the speed over it (chord over time) is above
@@ -530,6 +531,8 @@ def _heading_against_course(
         if float(yaws.max() - yaws.min()) > COURSE_STRAIGHT_RAD:
             continue
         course = math.atan2(e_ref[j] - e_ref[i], n_ref[j] - n_ref[i])
+        if float(np.max(track.speed[window])) < 0.0:
+            course += math.pi  # driven in reverse: the heading points against the course
         diffs.append(wrap_pi(float(np.mean(yaws)) - course))
     if not diffs:
         return None

@@ -23,13 +23,14 @@ import pytest
 from samples import gps_fix, level_imu
 from test_board_log import BEAT, FIX, IMU, board_frames, drive, scenario, write_tlog
 
+from autopilot.angles import wrap_pi
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.messages import GpsSample, ImuSample
 from rover.cli import main
 from sitl.mavlink_sitl import LockstepSitl
 from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
-from sitl.replay import ReplayOptions, replay
+from sitl.replay import ReplayOptions, Track, _heading_against_course, replay
 from sitl.replay_report import TRACK_COLUMNS, event_kind
 
 DATA = Path(__file__).parent / "data" / "real"
@@ -618,3 +619,29 @@ def test_an_added_gps_error_is_in_the_accuracy_a_receiver_reports() -> None:
             assert a.h_acc_m == pytest.approx(expected, rel=1e-12)
             assert (a.lat_deg, a.lon_deg) != (b.lat_deg, b.lon_deg)
         assert any(b.h_acc_m > 0.0 for b in before) == (path == HUSKY)
+
+
+@pytest.mark.parametrize(("speed_mps", "expected_deg"), [(3.0, 180.0), (-3.0, 0.0)])
+def test_heading_against_the_course_turns_the_course_about_in_reverse(
+    speed_mps: float, expected_deg: float
+) -> None:
+    """A straight driven north, the estimate heading south: 180° off when it says it
+    drives forward, right when it says it drives in reverse (as it does: a course in
+    reverse points against the heading)."""
+    t = np.arange(0.0, 60.0, 0.01)
+    reference = np.column_stack([t[::20], 3.0 * t[::20], np.zeros_like(t[::20])])
+    ones = np.ones_like(t)
+    track = Track(
+        t=t,
+        n=3.0 * t,
+        e=0.0 * t,
+        yaw=math.pi * ones,
+        speed=speed_mps * ones,
+        sigma=ones,
+        pos_ratio=0.0 * t,
+        vel_ratio=0.0 * t,
+        yaw_ratio=0.0 * t,
+    )
+    median = _heading_against_course(track, reference, 0.0)
+    assert median is not None
+    assert abs(wrap_pi(math.radians(median - expected_deg))) < 1e-6
