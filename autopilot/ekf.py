@@ -1442,7 +1442,8 @@ class Ekf:
         one of the size the GPS saw. At a steady speed I is constant (D a line) and
         nothing is told.
         """
-        t0, n0, e0, *_ = fixes[0]
+        # From the first fix: the integrals run from the start of the log.
+        t0, n0, e0, _, i0, d0, _ = fixes[0]
         if None not in velocities:
             known = cast("deque[tuple[float, float]]", velocities)
             # Along the way it goes now: a speed through a standstill keeps its sign.
@@ -1451,11 +1452,11 @@ class Ekf:
             if now <= 0.0:
                 return 0.0
             y = np.array([(vn * vn1 + ve * ve1) / now for vn, ve in known])
-            X = np.array([(1.0, t - t0, i) for t, _, _, _, i, _, _ in fixes])
+            X = np.array([(1.0, t - t0, i - i0) for t, _, _, _, i, _, _ in fixes])
         else:
             c, sn = math.cos(course), math.sin(course)
             y = np.array([(n - n0) * c + (e - e0) * sn for _, n, e, *_ in fixes])
-            X = np.array([(1.0, t - t0, (t - t0) ** 2, d) for t, _, _, _, _, d, _ in fixes])
+            X = np.array([(1.0, t - t0, (t - t0) ** 2, d - d0) for t, _, _, _, _, d, _ in fixes])
         coef, residual, rank, _ = np.linalg.lstsq(X, y, rcond=None)
         columns = X.shape[1]
         if rank < columns or len(y) <= columns or not len(residual):
