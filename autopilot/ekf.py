@@ -1348,36 +1348,10 @@ class Ekf:
         reverse), which the gyro brings to now. Every fix enters the window; the
         course is evaluated at most once per ``COURSE_CHECK_S``.
         """
-        fixes = self._course_fixes
-        velocities = self._course_velocities
         velocity = (s.vel_n_mps, s.vel_e_mps) if s.velocity_valid else None
-        stop = self._stop(s, velocity)
-        last: _CourseFix | None = None
-        last_velocity: tuple[float, float] | None = None
-        if stop:
-            # It may drive off either way, and a straight starts again: from the last
-            # fix when it turned about between them (the acceleration felt is in there).
-            self._accel_direction = 0.0
-            self._course_from_stop = True
-            if fixes and stop == "turned":
-                last, last_velocity = fixes[-1], velocities[-1]
-            fixes.clear()
-            velocities.clear()
-        direction = self._direction(s.time_s, velocity)
-        if last is not None:
-            fixes.append((*last[:6], direction))
-            velocities.append(last_velocity)
-        fixes.append((s.time_s, n, e, self._gyro_heading, *self._integrals_at(s), direction))
-        velocities.append(velocity)
+        direction = self._enter_course_fix(s, n, e, velocity)
+        fixes, velocities = self._course_fixes, self._course_velocities
         g_now = self._gyro_heading
-        while fixes and (
-            fixes[0][0] < s.time_s - ALIGN_WINDOW_S
-            or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
-            or fixes[0][6] != direction
-        ):
-            fixes.popleft()
-            velocities.popleft()
-            self._course_from_stop = False
         if s.time_s < self._next_course_s or len(fixes) < ALIGN_MIN_FIXES:
             return None
         t0, n0, e0, *_ = fixes[0]
@@ -1421,6 +1395,43 @@ class Ekf:
         if direction < 0.0:
             course += math.pi
         return wrap_pi(course + (g_now - g_mean)), noise, direction * speed
+
+    def _enter_course_fix(
+        self, s: GpsSample, n: float, e: float, velocity: tuple[float, float] | None
+    ) -> float:
+        """Add fix ``s`` (at ``n``, ``e``; the receiver's ``velocity``) to the course's
+        window and drop the fixes from before the straight that ends with it; the way
+        the vehicle travels (see _direction)."""
+        fixes = self._course_fixes
+        velocities = self._course_velocities
+        stop = self._stop(s, velocity)
+        last: _CourseFix | None = None
+        last_velocity: tuple[float, float] | None = None
+        if stop:
+            # It may drive off either way, and a straight starts again: from the last
+            # fix when it turned about between them (the acceleration felt is in there).
+            self._accel_direction = 0.0
+            self._course_from_stop = True
+            if fixes and stop == "turned":
+                last, last_velocity = fixes[-1], velocities[-1]
+            fixes.clear()
+            velocities.clear()
+        direction = self._direction(s.time_s, velocity)
+        if last is not None:
+            fixes.append((*last[:6], direction))
+            velocities.append(last_velocity)
+        fixes.append((s.time_s, n, e, self._gyro_heading, *self._integrals_at(s), direction))
+        velocities.append(velocity)
+        g_now = self._gyro_heading
+        while fixes and (
+            fixes[0][0] < s.time_s - ALIGN_WINDOW_S
+            or abs(fixes[0][3] - g_now) > ALIGN_TURN_RAD
+            or fixes[0][6] != direction
+        ):
+            fixes.popleft()
+            velocities.popleft()
+            self._course_from_stop = False
+        return direction
 
     @staticmethod
     def _accel_felt(
