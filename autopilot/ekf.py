@@ -108,6 +108,14 @@ ALIGN_AGREE_RAD = math.radians(6.0)
 ALIGN_MIN_FIXES = 4
 #: The wheels say which way the vehicle travels while their last move is this recent (s).
 WHEEL_DIRECTION_S = 1.0
+#: Wheels slip (spin on a stand, in mud) while their speed is off the receiver's by
+#: more than ``WHEEL_SLIP_MPS`` and ``WHEEL_SLIP_SHARE`` of it, on average over the last
+#: ``WHEEL_SLIP_EPOCHS``; not judged for ``WHEEL_SLIP_HOLD_S`` (no GPS velocity), they are
+#: used again.
+WHEEL_SLIP_MPS = 0.3
+WHEEL_SLIP_SHARE = 0.2
+WHEEL_SLIP_EPOCHS = 10
+WHEEL_SLIP_HOLD_S = 2.0
 #: Without wheels or a compass, the accelerometer says which way: the speed it integrates
 #: follows the GPS speed along a straight (forward) or mirrors it (reverse), fitted to
 #: ``DIRECTION_SIGMAS`` of its error and within a factor ``DIRECTION_SCALE`` (see
@@ -307,6 +315,11 @@ class Ekf:
         self._gyro_n = 0
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
+        # The wheels' speed less the GPS speed at the last epochs, whether they slip, and
+        # when they were last judged (see _wheels_slip).
+        self._slip_misses: deque[float] = deque(maxlen=WHEEL_SLIP_EPOCHS)
+        self._wheels_slipping = False
+        self._slip_checked_s = -math.inf
         # The way the wheels last moved (+1 forward, -1 in reverse, 0 never) and when.
         self._wheel_direction = 0.0
         self._wheel_moved_s = -math.inf
@@ -825,6 +838,13 @@ class Ekf:
         self._gyro_sum = self._gyro_sq = 0.0
         self._gyro_n = 0
         if wheel is not None:
+            if gps is not None and gps[0].velocity_valid and self.yaw_valid:
+                slipping = self._wheels_slip(now, wheel / (1.0 + scale0), gps[0], yaw0)
+            else:  # not judged now: as last judged, for a while
+                slipping = self._wheels_slipping and now - self._slip_checked_s <= WHEEL_SLIP_HOLD_S
+            if slipping:
+                wheel = None  # turning without carrying the vehicle: no speed measured
+        if wheel is not None:
             i = len(innovations)
             entries += ((i, V, 1.0 + scale0), (i, SCALE, v0))
             innovations.append(wheel - v0 * (1.0 + scale0))
@@ -1153,6 +1173,32 @@ class Ekf:
         else:
             along = self._state_head()[V]
         return -1.0 if along < 0.0 else 1.0
+
+    def _wheels_slip(self, now: float, wheel: float, fix: GpsSample, yaw: float) -> bool:
+        """Judge the wheels against the receiver's velocity: slipping while their speed
+        (the scale taken out) has been off the GPS speed along the heading by more than
+        ``WHEEL_SLIP_MPS`` and ``WHEEL_SLIP_SHARE`` of it, on average over the last
+        ``WHEEL_SLIP_EPOCHS`` (at least half of them). Each reading alone passes its
+        gate at a standstill with the wheels spinning at 1 m/s on a stand, and the
+        scale state took the difference in: 2.5 times the true speed, which a later
+        outage drove on. Announced as it starts and ends."""
+        along = fix.vel_n_mps * math.cos(yaw) + fix.vel_e_mps * math.sin(yaw)
+        misses = self._slip_misses
+        misses.append(wheel - along)
+        self._slip_checked_s = now
+        if len(misses) >= WHEEL_SLIP_EPOCHS // 2:
+            mean = sum(misses) / len(misses)
+            slipping = abs(mean) > max(WHEEL_SLIP_MPS, WHEEL_SLIP_SHARE * abs(along))
+            if slipping != self._wheels_slipping:
+                self._wheels_slipping = slipping
+                if slipping:
+                    self._say(
+                        f"EKF: wheels slipping ({mean:+.1f} m/s against GPS), not used",
+                        warning=True,
+                    )
+                else:
+                    self._say("EKF: wheels agree with GPS again, in use")
+        return self._wheels_slipping
 
     def _wheels_way(self, t: float) -> float:
         """The way the wheels last moved (+1, -1) while that is recent at ``t``, else 0."""

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from samples import gps_fix, level_imu
 
 from autopilot.angles import wrap_pi
-from autopilot.ekf import GLITCH_RESET_S, GYRO_RANGE_RADPS, Ekf, EkfConfig
+from autopilot.ekf import GLITCH_RESET_S, GYRO_RANGE_RADPS, SCALE, Ekf, EkfConfig
 from autopilot.estimator import (
     GPS_PERIOD_MAX_S,
     GPS_RECENT_S,
@@ -778,6 +778,63 @@ def without_wheels(ticks: Sequence[Tick], after_s: float = 0.0) -> tuple[Tick, .
         for t in ticks
         if t.truth.time_s >= after_s
     )
+
+
+def wheels_offset(
+    speed_mps: Callable[[float], float], scale: float = 1.0
+) -> Callable[[SensorSample], SensorSample]:
+    """The wheels read ``scale`` times their travel, plus ``speed_mps(t)`` of turning that
+    carries nothing (spinning on a stand)."""
+    state = {"extra": 0.0, "last": math.nan}
+
+    def transform(sample: SensorSample) -> SensorSample:
+        if not isinstance(sample, WheelSample):
+            return sample
+        t = sample.time_s
+        if math.isfinite(state["last"]):
+            state["extra"] += speed_mps(t) * (t - state["last"])
+        state["last"] = t
+        return dataclasses.replace(
+            sample,
+            left_m=scale * sample.left_m + state["extra"],
+            right_m=scale * sample.right_m + state["extra"],
+        )
+
+    return transform
+
+
+#: Standing 45 s (where wheels may spin on a stand, 10 to 40 s), then driving.
+STAND_THEN_DRIVE: Segments = (
+    (0.0, 0.0, 0.0),
+    (45.0, 2.0, 2.0),
+    (70.0, 2.04, 1.96),
+    (90.0, 2.0, 2.0),
+)
+
+
+def test_wheels_spinning_on_a_stand_teach_the_odometry_scale_nothing() -> None:
+    """Wheels turning at 1 m/s on a stand while the GPS stands: each reading passed its
+    gate, the speed went to 0.8 m/s, and the scale state took in the rest (2.5 times
+    the true speed), so a later 15 s outage drove on a third of the speed and ended
+    14.7 m off. Judged against the receiver's velocity, they slip, are not used, and
+    are used again once they agree."""
+    ticks = drive(CONSUMER, 2, 110.0, STAND_THEN_DRIVE, gps_off=(80.0, 95.0))
+    trace = run(ticks, transform=wheels_offset(lambda t: 1.0 if 10.0 <= t < 40.0 else 0.0))
+    assert abs(float(trace.ekf.x[SCALE])) < 0.05
+    assert float(np.max(trace.pos_err()[trace.at(10.0) : trace.at(45.0)])) < 1.5
+    assert float(trace.pos_err()[trace.at(95.0)]) < 2.0
+    slipping = trace.texts("wheels slipping")
+    assert len(slipping) == 1 and 10.0 < slipping[0].time_s < 12.0
+    assert len(trace.texts("wheels agree with GPS again")) == 1
+
+
+def test_a_wheel_scale_error_is_still_learned_not_taken_for_slip() -> None:
+    """Wheels reading 10 % long on a normal drive: below the slip threshold, the scale
+    state learns them."""
+    ticks = drive(CONSUMER, 2, 110.0, STAND_THEN_DRIVE)
+    trace = run(ticks, transform=wheels_offset(lambda t: 0.0, scale=1.1))
+    assert not trace.texts("wheels slipping")
+    assert float(trace.ekf.x[SCALE]) == pytest.approx(0.1, abs=0.03)
 
 
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
