@@ -841,7 +841,7 @@ class Ekf:
             if gps is not None and gps[0].velocity_valid and self.yaw_valid:
                 slipping = self._wheels_slip(now, wheel / (1.0 + scale0), gps[0], yaw0)
             else:  # not judged now: as last judged, for a while
-                slipping = self._wheels_slipping and now - self._slip_checked_s <= WHEEL_SLIP_HOLD_S
+                slipping = self._wheels_unjudged(now)
             if slipping:
                 wheel = None  # turning without carrying the vehicle: no speed measured
         if wheel is not None:
@@ -1184,6 +1184,8 @@ class Ekf:
         outage drove on. Announced as it starts and ends."""
         along = fix.vel_n_mps * math.cos(yaw) + fix.vel_e_mps * math.sin(yaw)
         misses = self._slip_misses
+        if now - self._slip_checked_s > WHEEL_SLIP_HOLD_S:
+            misses.clear()  # from before a gap in the GPS velocity: judged afresh
         misses.append(wheel - along)
         self._slip_checked_s = now
         if len(misses) >= WHEEL_SLIP_EPOCHS // 2:
@@ -1199,6 +1201,19 @@ class Ekf:
                 else:
                     self._say("EKF: wheels agree with GPS again, in use")
         return self._wheels_slipping
+
+    def _wheels_unjudged(self, now: float) -> bool:
+        """Whether wheels judged slipping are still left out at ``now``, when there is no
+        GPS velocity to judge them against: for ``WHEEL_SLIP_HOLD_S`` after the last
+        judgement, then used again (announced) and judged afresh when it comes back."""
+        if not self._wheels_slipping:
+            return False
+        if now - self._slip_checked_s <= WHEEL_SLIP_HOLD_S:
+            return True
+        self._wheels_slipping = False
+        self._slip_misses.clear()
+        self._say("EKF: wheels in use again, no GPS velocity to judge them by")
+        return False
 
     def _wheels_way(self, t: float) -> float:
         """The way the wheels last moved (+1, -1) while that is recent at ``t``, else 0."""
@@ -1499,7 +1514,7 @@ class Ekf:
         one of the size the GPS saw. At a steady speed I is constant (D a line) and
         nothing is told.
         """
-        # From the first fix: the integrals run from the start of the log.
+        # Relative to the first fix (the integrals run from the log's start).
         t0, n0, e0, _, i0, d0, _ = fixes[0]
         if None not in velocities:
             known = cast("deque[tuple[float, float]]", velocities)

@@ -828,6 +828,23 @@ def test_wheels_spinning_on_a_stand_teach_the_odometry_scale_nothing() -> None:
     assert len(trace.texts("wheels agree with GPS again")) == 1
 
 
+def test_slipping_wheels_are_used_again_without_a_gps_velocity_to_judge_them() -> None:
+    """Spinning on the stand, then the GPS gone: 2 s after the last judgement the wheels
+    are the only speed there is and are used again (announced); judged afresh once the
+    GPS is back, they slip again."""
+    ticks = drive(CONSUMER, 2, 60.0, STAND_THEN_DRIVE, gps_off=(25.0, 35.0))
+    trace = run(ticks, transform=wheels_offset(lambda t: 1.0 if 10.0 <= t < 40.0 else 0.0))
+    texts = [(e.time_s, e.text) for e in trace.events if "wheels" in e.text]
+    assert [text.split(" (")[0].split(",")[0] for _, text in texts] == [
+        "EKF: wheels slipping",
+        "EKF: wheels in use again",
+        "EKF: wheels slipping",
+        "EKF: wheels agree with GPS again",
+    ]
+    assert 25.0 < texts[1][0] < 28.5  # the hold after the last fix's judgement
+    assert 35.0 < texts[2][0] < 37.5  # judged afresh, not on the misses from before
+
+
 def test_a_wheel_scale_error_is_still_learned_not_taken_for_slip() -> None:
     """Wheels reading 10 % long on a normal drive: below the slip threshold, the scale
     state learns them."""
