@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from operator import add, itemgetter
 from typing import Any, Literal, cast
 
@@ -185,6 +185,9 @@ class EkfConfig:
         Innovation gates in standard deviations.
     gps_delay_s : float
         Age of a GPS solution when it arrives.
+    gps_antenna_m : tuple[float, float]
+        Where the GPS antenna sits in the body frame (forward, right; m): each fix and
+        its velocity are moved from there to the body origin.
     tau_output_s : float
         Time constant with which a reset's step reaches the output (0: at once).
     use_compass : bool
@@ -209,6 +212,7 @@ class EkfConfig:
     vel_gate: float = 5.0
     yaw_gate: float = 3.0
     gps_delay_s: float = 0.1
+    gps_antenna_m: tuple[float, float] = (0.0, 0.0)
     tau_output_s: float = 1.0
     use_compass: bool = True
     declination_rad: float = 0.0
@@ -217,6 +221,10 @@ class EkfConfig:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
             if isinstance(value, bool):
+                continue
+            if name == "gps_antenna_m":
+                if len(value) != 2 or not all(math.isfinite(v) for v in value):
+                    raise ValueError(f"gps_antenna_m must be two finite numbers, got {value!r}")
                 continue
             if name == "declination_rad":
                 if not (math.isfinite(value) and abs(value) <= math.pi):
@@ -232,7 +240,7 @@ class EkfConfig:
     def from_params(
         cls, store: ParameterStore, frame: LocalFrame, year: float | None = None
     ) -> EkfConfig:
-        """EK3_* and GPS1_DELAY_MS from ``store``, the declination as
+        """EK3_*, GPS1_DELAY_MS and GPS1_POS_X/Y from ``store``, the declination as
         :func:`~autopilot.estimator.declination_of` gives it."""
         return cls(
             gps_pos_noise_m=store["EK3_POSNE_M_NSE"],
@@ -247,6 +255,7 @@ class EkfConfig:
             vel_gate=store["EK3_VEL_I_GATE"] / 100.0,
             yaw_gate=store["EK3_YAW_I_GATE"] / 100.0,
             gps_delay_s=store["GPS1_DELAY_MS"] / 1000.0,
+            gps_antenna_m=(store["GPS1_POS_X"], store["GPS1_POS_Y"]),
             tau_output_s=store["EK3_TAU_OUTPUT"] / 100.0,
             use_compass=store["EK3_SRC1_YAW"] == 1,
             declination_rad=declination_of(store, frame, year),
@@ -298,6 +307,9 @@ class Ekf:
         self._corrections: deque[_Past] = deque()
         self._last_imu_s: float | None = None
         self._last_gyro = 0.0  # the last gyro reading used (rad/s)
+        antenna = self.config.gps_antenna_m
+        #: The GPS antenna's place in the body frame (GPS1_POS_X/Y), None at the origin.
+        self._antenna: tuple[float, float] | None = antenna if any(antenna) else None
         self._now_s = 0.0
         #: The last compass reading (x, y: gauss); its heading is worked out when used.
         self._last_mag: tuple[float, float] | None = None
@@ -1268,9 +1280,28 @@ class Ekf:
             # The IMU has gone silent before the fix was taken: the state is carried to
             # the fix before it is fused, not fused as it was when the IMU stopped.
             self._bridge(last, s.time_s, self._last_gyro)
+        if self._antenna is not None and self.yaw_valid:
+            _, _, _, yaw, _ = self._state_at(s.time_s - self.config.gps_delay_s)
+            s, n, e = self._at_origin(s, n, e, yaw, self._last_gyro - self._state_head()[BIAS])
         self._use_course(s, n, e)
         self._fix_velocity(s, n, e)
         self._fuse_epoch(s.time_s, (s, n, e))
+
+    def _at_origin(
+        self, s: GpsSample, n: float, e: float, yaw: float, rate: float
+    ) -> tuple[GpsSample, float, float]:
+        """The fix at ``n``, ``e`` moved from the antenna to the body origin, as ArduPilot's
+        EKF3 moves it: by the antenna's offset turned to the heading ``yaw``, and its
+        velocity by the offset's own while the vehicle turns at ``rate`` (ω × r)."""
+        assert self._antenna is not None
+        x, y = self._antenna
+        c, sn = math.cos(yaw), math.sin(yaw)
+        off_n, off_e = x * c - y * sn, x * sn + y * c
+        if s.velocity_valid:
+            s = replace(
+                s, vel_n_mps=s.vel_n_mps + rate * off_e, vel_e_mps=s.vel_e_mps - rate * off_n
+            )
+        return s, n - off_n, e - off_e
 
     def _track_accuracy(self, s: GpsSample) -> None:
         """Follow the receiver's reported horizontal accuracy, as ArduPilot's EKF3 does.
@@ -1377,6 +1408,8 @@ class Ekf:
             self.yaw_valid = True
         else:
             yaw = 0.0
+        if self._antenna is not None and self.yaw_valid:
+            s, n, e = self._at_origin(s, n, e, yaw, self._last_gyro)
         self.x[:] = 0.0
         self.x[N], self.x[E], self.x[YAW] = n, e, wrap_pi(yaw)
         # Moving already with a heading: start at the GPS speed, the way it travels.

@@ -114,6 +114,23 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         description="How old a GPS solution is when it arrives.",
     ),
     real_param(
+        "GPS1_POS_X",
+        0.0,
+        "m",
+        -5.0,
+        5.0,
+        "The GPS antenna's position ahead of the body origin (negative: behind it). "
+        "The EKF moves each fix and its velocity from the antenna to the origin.",
+    ),
+    real_param(
+        "GPS1_POS_Y",
+        0.0,
+        "m",
+        -5.0,
+        5.0,
+        "The GPS antenna's position right of the body origin (negative: left of it).",
+    ),
+    real_param(
         "COMPASS_DEC",
         0.0,
         "rad",

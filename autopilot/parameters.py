@@ -213,7 +213,9 @@ RENAMED: Mapping[str, str] = {
     "SYSID_THISMAV": "MAV_SYSID",
     "SYSID_MYGCS": "MAV_GCS_SYSID",
     "SYSID_ENFORCE": "MAV_OPTIONS",
-    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6
+    "GPS_DELAY_MS": "GPS1_DELAY_MS",  # renamed in 4.6, as the antenna's offset was
+    "GPS_POS1_X": "GPS1_POS_X",
+    "GPS_POS1_Y": "GPS1_POS_Y",
 }
 
 

@@ -14,6 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -184,6 +185,10 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             events.append((event.time_s, event.text))
     if not initialised:
         raise RecordingError(_never_initialised(recording, params))
+    antenna = (params["GPS1_POS_X"], params["GPS1_POS_Y"])
+    if any(antenna):
+        # The GPS and the reference measured the antenna: the track follows it too.
+        n, e = _moved(n, e, yaw, antenna)
     track = Track(
         t=t,
         n=n,
@@ -207,6 +212,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         returns=returns,
         estimator=estimator,
         events=events,
+        antenna=antenna,
     )
     metrics["nonfinite"] = nonfinite
     metrics["declination_deg"] = math.degrees(declination_of(params, frame, year))
@@ -458,6 +464,7 @@ def _metrics(
     returns: dict[int, bool],
     estimator: object,
     events: list[tuple[float, str]],
+    antenna: tuple[float, float],
 ) -> dict[str, object]:
     first_fix_s = float(gps_input[0, 0]) if len(gps_input) else 0.0
     ref = reference[(reference[:, 0] >= first_fix_s) & (reference[:, 0] <= track.t[-1])]
@@ -481,7 +488,9 @@ def _metrics(
     else:
         metrics["gps_ref_rmse_m"] = math.nan
     metrics["heading_course_median_deg"] = _heading_against_course(track, reference, delay_s)
-    metrics["outages"] = _outages(track, reference, gps_input, delay_s, options, samples, returns)
+    metrics["outages"] = _outages(
+        track, reference, gps_input, delay_s, options, samples, returns, antenna
+    )
     for name in ("glitches", "resets", "gps_stale_events", "imu_gaps"):
         metrics[name] = int(getattr(estimator, name, 0))
     metrics["events"] = len(events)
@@ -547,6 +556,7 @@ def _outages(
     options: ReplayOptions,
     samples: list[SensorSample],
     returns: dict[int, bool],
+    antenna: tuple[float, float],
 ) -> list[dict[str, object]]:
     imu = [s for s in samples if isinstance(s, ImuSample)]
     imu_t = np.array([s.time_s for s in imu])
@@ -571,7 +581,7 @@ def _outages(
         inside = reference[(reference[:, 0] >= start) & (reference[:, 0] <= t_ref)]
         driven = float(np.sum(np.hypot(np.diff(inside[:, 1]), np.diff(inside[:, 2]))))
         est_err = math.hypot(track.n[k1] - ref_n, track.e[k1] - ref_e)
-        dr = _dead_reckon(track, k0, k1, imu_t, gyro, wheels)
+        dr = _dead_reckon(track, k0, k1, imu_t, gyro, wheels, antenna)
         out.append(
             {
                 "start_s": start,
@@ -593,14 +603,12 @@ def _dead_reckon(
     imu_t: NDArray[np.float64],
     gyro: NDArray[np.float64],
     wheels: list[WheelSample],
+    antenna: tuple[float, float],
 ) -> tuple[float, float]:
-    """Plain dead reckoning from the output at ``k0`` to the time of ``k1``."""
-    n, e, yaw, v = (
-        float(track.n[k0]),
-        float(track.e[k0]),
-        float(track.yaw[k0]),
-        float(track.speed[k0]),
-    )
+    """Plain dead reckoning from the output at ``k0`` to the time of ``k1``: of the body
+    origin, from the antenna's place on the track and back to it at the end."""
+    yaw, v = float(track.yaw[k0]), float(track.speed[k0])
+    n, e = _moved(float(track.n[k0]), float(track.e[k0]), yaw, (-antenna[0], -antenna[1]))
     # The gyro bias: the estimate's heading change against the gyro's over the 20 s before.
     j0 = int(np.searchsorted(imu_t, imu_t[k0] - 20.0))
     span = imu_t[k0] - imu_t[j0]
@@ -627,4 +635,14 @@ def _dead_reckon(
         n += step * math.cos(heading)
         e += step * math.sin(heading)
         yaw += w * dt
-    return n, e
+    return _moved(n, e, yaw, antenna)
+
+
+F = TypeVar("F", float, NDArray[np.float64])
+
+
+def _moved(n: F, e: F, yaw: F, offset: tuple[float, float]) -> tuple[F, F]:
+    """``n``, ``e`` moved by a body-frame ``offset`` (forward, right; m) at heading ``yaw``."""
+    x, y = offset
+    c, s = np.cos(yaw), np.sin(yaw)
+    return n + x * c - y * s, e + x * s + y * c

@@ -86,6 +86,8 @@ FIELDS: dict[str, Bound] = {
     **VEHICLE_FIELDS,
     "sensors.declination_deg": Bound(-180.0, 180.0, "deg"),
     "sensors.gps_rate_hz": Bound(0.1, 50.0, "Hz"),
+    # The range of ArduPilot's GPS1_POS_X and GPS1_POS_Y.
+    "sensors.gps_antenna_m": Bound(-5.0, 5.0, "m"),
     "sensors.gps_outages.start_s": Bound(0.0, _DAY_S, "s"),
     "sensors.gps_outages.duration_s": positive(_DAY_S, "s"),
     "sensors.gps_freezes.start_s": Bound(0.0, _DAY_S, "s"),
@@ -125,7 +127,15 @@ _SCHEMA: dict[str, frozenset[str]] = {
     "mission": frozenset({"file"}),
     "world": frozenset({"obstacles", "polygons", "generate", "slope", "hills"}),
     "sensors": frozenset(
-        {"profile", "gps_outages", "gps_freezes", "declination_deg", "gps_rate_hz", "gps_velocity"}
+        {
+            "profile",
+            "gps_outages",
+            "gps_freezes",
+            "declination_deg",
+            "gps_rate_hz",
+            "gps_velocity",
+            "gps_antenna_m",
+        }
     ),
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
     "params": frozenset(),  # any parameter name; checked against the parameter tables
@@ -301,6 +311,13 @@ def _profile_overrides(
             changes["mag_declination_from_location"] = False
     if "gps_rate_hz" in t:
         changes["gps_rate_hz"] = r.number(t, "sensors.gps_rate_hz")
+    if "gps_antenna_m" in t:
+        where = "[sensors] gps_antenna_m"
+        place = t["gps_antenna_m"]
+        if not isinstance(place, list) or len(place) != 2:
+            raise r.fail(where, f"must be [forward, right] in metres, got {place!r}")
+        bound = r.fields["sensors.gps_antenna_m"]
+        changes["gps_antenna_m"] = tuple(r.value(v, bound, where) for v in place)
     if "gps_velocity" in t:
         if not isinstance(t["gps_velocity"], bool):
             raise r.fail(

@@ -46,6 +46,10 @@ class SensorProfile:
         Whether the receiver reports its horizontal accuracy (``h_acc_m``, as u-blox's
         hAcc): honestly, the one-sigma of its white noise and drift together; False:
         0, none reported (NMEA).
+    gps_antenna_m : tuple of 2 float
+        Where the GPS antenna sits in the body frame (forward, right; m), as ArduPilot's
+        SIM_GPS1_POS_X/Y: its fixes are the antenna's position, and its velocity the
+        antenna's, which swings as the vehicle turns.
     accel_bias_mps2 : tuple of 3 float
         A constant body-frame accelerometer offset (a sensor mounted a degree off level
         reads g·sin(1°) ≈ 0.17 m/s² forward).
@@ -84,6 +88,7 @@ class SensorProfile:
     sonar_noise_m: float = 0.0
     gps_velocity: bool = True
     gps_reports_accuracy: bool = False
+    gps_antenna_m: tuple[float, float] = (0.0, 0.0)
     accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_hard_iron_ga: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_soft_iron: tuple[float, ...] = IDENTITY_3X3
@@ -92,9 +97,9 @@ class SensorProfile:
     mag_model_year: float = DEFAULT_YEAR
 
     def __post_init__(self) -> None:
-        for name in ("accel_bias_mps2", "mag_hard_iron_ga", "mag_soft_iron"):
+        for name in ("gps_antenna_m", "accel_bias_mps2", "mag_hard_iron_ga", "mag_soft_iron"):
             value = getattr(self, name)
-            size = 9 if name == "mag_soft_iron" else 3
+            size = {"mag_soft_iron": 9, "gps_antenna_m": 2}.get(name, 3)
             if len(value) != size or not all(math.isfinite(v) for v in value):
                 raise ValueError(f"{name} must be {size} finite numbers, got {value!r}")
         for name in ("gps_rate_hz", "imu_rate_hz", "wheel_rate_hz"):
@@ -319,11 +324,15 @@ class SensorSuite:
         down = -self._alt_m + self.frame.origin.alt_m
         if truth.d_m:
             down += truth.d_m
-        lat, lon, alt = self.frame.to_geodetic(n, e, down)
+        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        x, y = p.gps_antenna_m
+        # The antenna's offset turned to the heading, and the offset's swing (ω × r).
+        off_n, off_e = x * c - y * s, x * s + y * c
+        swing_n, swing_e = -truth.yaw_rate_radps * off_e, truth.yaw_rate_radps * off_n
+        lat, lon, alt = self.frame.to_geodetic(n + off_n, e + off_e, down)
         if p.gps_velocity:
-            c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
-            vel_n = truth.speed_mps * c + walk_n + self._noise(p.gps_vel_noise_mps)
-            vel_e = truth.speed_mps * s + walk_e + self._noise(p.gps_vel_noise_mps)
+            vel_n = truth.speed_mps * c + swing_n + walk_n + self._noise(p.gps_vel_noise_mps)
+            vel_e = truth.speed_mps * s + swing_e + walk_e + self._noise(p.gps_vel_noise_mps)
         else:
             vel_n = vel_e = 0.0
         return GpsSample(

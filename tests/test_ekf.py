@@ -42,6 +42,7 @@ from autopilot.messages import (
     WheelCommand,
     WheelSample,
 )
+from autopilot.parameters import default_store
 from autopilot.vehicle_model import DifferentialDrive
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
 from sitl.sensors import PROFILES, SensorProfile, SensorSuite
@@ -692,6 +693,45 @@ def test_gps_delay_compensation_reduces_the_error_when_moving() -> None:
     assert rmse_with < rmse_without
     assert abs(lag_with) < 0.08
     assert lag_without < -0.12  # behind the truth
+
+
+#: A GPS antenna 1 m ahead of the body origin and 0.5 m right of it.
+ANTENNA_M = (1.0, 0.5)
+#: A straight, a pivot in place for 20 s (about 1.7 rad/s), and a straight.
+PIVOT: Segments = ((0.0, 2.0, 2.0), (20.0, 0.6, -0.6), (40.0, 2.0, 2.0))
+
+
+@pytest.mark.parametrize("segments", [steady("circle"), PIVOT], ids=["circle", "pivot"])
+def test_a_gps_antenna_off_the_origin_is_moved_to_it(segments: Segments) -> None:
+    """Told where the antenna is (GPS1_POS_X/Y), the EKF estimates a drive with it a
+    metre off the origin as well as one with it there. Untold, the estimate sits at the
+    antenna, and a pivot's swing of the antenna (ω × r, 1.9 m/s) passes for driving."""
+    at_origin = run(drive(NO_DRIFT, 1, 70.0, segments))
+    ticks = drive(dataclasses.replace(NO_DRIFT, gps_antenna_m=ANTENNA_M), 1, 70.0, segments)
+    told = run(ticks, EkfConfig(gps_antenna_m=ANTENNA_M))
+    untold = run(ticks)
+    k = at_origin.at(SETTLE_S)
+
+    def position_m(trace: Trace) -> float:
+        return rms(trace.pos_err()[k:])
+
+    def speed_mps(trace: Trace) -> float:
+        return float(np.max(np.abs(trace.pose[k:, 3] - trace.truth[k:, 3])))
+
+    assert position_m(told) <= position_m(at_origin) + 0.02
+    assert speed_mps(told) <= speed_mps(at_origin) + 0.1
+    assert not told.texts("reset")
+    assert position_m(untold) >= position_m(at_origin) + 0.7
+    if segments is PIVOT:
+        assert speed_mps(untold) > 1.0
+
+
+def test_the_antennas_place_is_read_from_gps1_pos_and_must_be_finite() -> None:
+    params = default_store()
+    params.update({"GPS1_POS_X": -0.4, "GPS1_POS_Y": 0.25})
+    assert EkfConfig.from_params(params, FRAME).gps_antenna_m == pytest.approx((-0.4, 0.25))
+    with pytest.raises(ValueError, match="gps_antenna_m"):
+        EkfConfig(gps_antenna_m=(math.nan, 0.0))
 
 
 # -- GPS glitches and resets ----------------------------------------------------------------

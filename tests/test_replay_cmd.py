@@ -14,7 +14,7 @@ import math
 import subprocess
 import sys
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -181,6 +181,44 @@ def test_a_board_log_of_a_simulated_drive_is_followed_closely(
     assert metrics["ekf_ref_rmse_m"] < 2.0  # consumer GPS, its own fixes as reference
     assert metrics["glitches"] == 0 and metrics["resets"] == 0
     assert not (result.out / "report.png").exists()
+
+
+def test_an_antenna_off_the_origin_is_measured_where_the_fixes_were(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """A drive with the GPS antenna a metre off the origin, replayed with GPS1_POS_X/Y
+    set: the estimator's output is the body origin's, so the track (and every error in
+    the metrics) is taken at the antenna, where the fixes and the reference were."""
+    default = scenario()
+    mounted = replace(default, profile=replace(default.profile, gps_antenna_m=(1.0, 0.5)))
+    sitl = LockstepSitl(mounted, tmp_path / "state", board_log=True)
+    drive(sitl, 20.0)
+    sitl.close()
+    assert sitl.board_log_path is not None
+    args = ("--no-plot", "--gps-outage", "12:3")
+    told = replay_cli(
+        capsys,
+        sitl.board_log_path,
+        tmp_path / "told",
+        *args,
+        "--param",
+        "GPS1_POS_X=1.0",
+        "--param",
+        "GPS1_POS_Y=0.5",
+    )
+    untold = replay_cli(capsys, sitl.board_log_path, tmp_path / "untold", *args)
+    assert told.code == 0 and untold.code == 0, told.stderr + untold.stderr
+    for key in ("ekf_ref_rmse_m", "ekf_ref_max_m"):
+        assert told.metrics[key] < untold.metrics[key] + 0.2, key
+    ((told_outage,), (untold_outage,)) = told.metrics["outages"], untold.metrics["outages"]
+    for key in ("end_error_m", "dead_reckoning_end_error_m"):
+        assert told_outage[key] < untold_outage[key] + 0.15, key
+    print(
+        f"told: {told.metrics['ekf_ref_rmse_m']:.3f} m, outage {told_outage['end_error_m']:.2f}"
+        f"/{told_outage['dead_reckoning_end_error_m']:.2f} m; untold: "
+        f"{untold.metrics['ekf_ref_rmse_m']:.3f} m, outage {untold_outage['end_error_m']:.2f}"
+        f"/{untold_outage['dead_reckoning_end_error_m']:.2f} m"
+    )
 
 
 # -- options -----------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from autopilot.mission import MavCmd, MavFrame, Mission, MissionItem, home_item
 from autopilot.mission_files import format_plan, format_wpl, read_mission_file
 from autopilot.vehicle_model import Ackermann, DifferentialDrive
 from sitl.physics import PhysicsConfig
-from sitl.runner import LockstepRun
+from sitl.runner import LockstepRun, scenario_overrides
 from sitl.scenario import FIELDS, Scenario, ScenarioError, blind_to_obstacles, load_scenario
 from sitl.scenarios import SCENARIO_DIR, bundled
 from sitl.sensors import PROFILES
@@ -212,7 +212,10 @@ ALLOWED = {
     ),
     "mission": "file",
     "world": "generate, hills, obstacles, polygons, slope",
-    "sensors": "declination_deg, gps_freezes, gps_outages, gps_rate_hz, gps_velocity, profile",
+    "sensors": (
+        "declination_deg, gps_antenna_m, gps_freezes, gps_outages, gps_rate_hz, gps_velocity, "
+        "profile"
+    ),
     "run": "control_rate_hz, seed, speed_mps, time_limit_s",
 }
 
@@ -869,6 +872,31 @@ def test_sensor_options_change_a_copy_of_the_profile(tmp_path: Path) -> None:
     assert fixed.profile.mag_declination_deg == 0.0
 
 
+def test_a_gps_antenna_off_the_origin_is_configured_where_it_is_mounted(tmp_path: Path) -> None:
+    """The antenna's place goes to the simulated receiver and, as a user would set it,
+    to GPS1_POS_X/Y; [params] still has the last word. The estimate then follows the
+    vehicle's origin, not the antenna a metre from it."""
+    extra = "[sensors]\ngps_antenna_m = [1.0, -0.5]\n[run]\nspeed_mps = 2.0\n"
+    s = load(tmp_path, scenario_text(extra=extra))
+    assert s.profile.gps_antenna_m == (1.0, -0.5)
+    assert scenario_overrides(s)["GPS1_POS_X"] == 1.0
+    assert scenario_overrides(s)["GPS1_POS_Y"] == -0.5
+    untold = load(tmp_path, scenario_text(extra=extra + "[params]\nGPS1_POS_X = 0.0\n"))
+    assert scenario_overrides(untold)["GPS1_POS_X"] == 0.0
+    assert "GPS1_POS_X" not in scenario_overrides(load(tmp_path, scenario_text()))
+
+    def error_m(scenario: Scenario) -> float:
+        log = LockstepRun(scenario).run()
+        assert log.completed
+        err = np.hypot(log["est_n_m"] - log["true_n_m"], log["est_e_m"] - log["true_e_m"])
+        return float(np.sqrt(np.mean(err[log["time_s"] > 5.0] ** 2)))
+
+    told_m, untold_m = error_m(s), error_m(untold)
+    print(f"position RMS: {told_m:.3f} m told where the antenna is, {untold_m:.3f} m untold")
+    assert told_m < 0.1
+    assert untold_m > 0.8  # the antenna's 1.0 m ahead, and part of its 0.5 m
+
+
 @pytest.mark.parametrize(
     ("entry", "fragments"),
     [
@@ -876,6 +904,10 @@ def test_sensor_options_change_a_copy_of_the_profile(tmp_path: Path) -> None:
         ("declination_deg = 'igrf'", ("[sensors] declination_deg", "must be a number")),
         ("gps_rate_hz = 0", ("[sensors] gps_rate_hz", "[0.1, 50]")),
         ("gps_velocity = 0", ("[sensors] gps_velocity", "true or false")),
+        ("gps_antenna_m = [1.0]", ("[sensors] gps_antenna_m", "[forward, right]")),
+        ("gps_antenna_m = 1.0", ("[sensors] gps_antenna_m", "[forward, right]")),
+        ("gps_antenna_m = [6.0, 0.0]", ("[sensors] gps_antenna_m", "[-5, 5]")),
+        ("gps_antenna_m = ['a', 0.0]", ("[sensors] gps_antenna_m", "must be a number")),
         ("gps_freezes = 3", ("[sensors] gps_freezes", "must be a list")),
         ("gps_freezes = [{ start_s = 1, duration_s = -2 }]", ("gps_freezes[0].duration_s",)),
         ("gps_freezes = [{ start_s = 1 }]", ("gps_freezes[0].duration_s", "required")),

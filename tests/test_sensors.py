@@ -130,6 +130,26 @@ def test_ideal_gps_is_the_truth() -> None:
         assert fix.vel_e_mps == pytest.approx(truth.speed_mps * math.sin(truth.yaw_rad), abs=1e-12)
 
 
+def test_a_gps_antenna_off_the_origin_reports_its_own_place_and_swing() -> None:
+    """An antenna 1 m ahead and 0.5 m right of the origin: the fixes are where it is,
+    turned with the heading, and its velocity adds the swing of the turn (ω × r)."""
+    sensors = suite(replace(IDEAL, gps_antenna_m=(1.0, 0.5)))
+    for t, fix in of_type(collect(sensors, circling, 20.0), GpsSample):
+        truth = circling(t)
+        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        off_n, off_e = 1.0 * c - 0.5 * s, 1.0 * s + 0.5 * c
+        n, e = gps_ned(fix)
+        assert (n, e) == pytest.approx((truth.n_m + off_n, truth.e_m + off_e), abs=1e-6)
+        w = truth.yaw_rate_radps
+        assert fix.vel_n_mps == pytest.approx(truth.speed_mps * c - w * off_e, abs=1e-12)
+        assert fix.vel_e_mps == pytest.approx(truth.speed_mps * s + w * off_n, abs=1e-12)
+    # Facing east, standing: ahead is east and right is south.
+    east = suite(replace(IDEAL, gps_antenna_m=(1.0, 0.5)))
+    fixes = [s for s in east.samples(replace(still(0.0), yaw_rad=math.pi / 2))]
+    fix = next(s for s in fixes if isinstance(s, GpsSample))
+    assert gps_ned(fix) == pytest.approx((-0.5, 1.0), abs=1e-6)
+
+
 def test_ideal_imu_is_the_truth() -> None:
     pairs = of_type(collect(suite(IDEAL), circling, 10.0), ImuSample)
     assert len(pairs) == 501  # 50 Hz
