@@ -100,9 +100,13 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         default=1,
         units="",
         min=1,
-        max=2,
-        description="Heading source: compass, or GPS course (aligned once moving).",
-        values=((1, "compass"), (2, "GPS course")),
+        max=8,
+        description=(
+            "Heading source: the compass, or the GPS course (aligned once moving). 8 is "
+            "ArduPilot's number for a heading from the motion (its GSF) with no compass; "
+            "the GPS reports no yaw of its own, so 2 is the GPS course too."
+        ),
+        values=((1, "compass"), (2, "GPS course"), (8, "GSF: the GPS course")),
     ),
     ParamSpec(
         name="GPS1_DELAY_MS",

@@ -304,7 +304,7 @@ def _never_initialised(recording: Recording, params: ParameterStore) -> str:
     if params["AHRS_EKF_TYPE"] == 3:
         return (
             f"{recording.source}: the estimator never initialised (no heading came: a "
-            "compass reading, or with EK3_SRC1_YAW=2 a straight drive above 1 m/s)"
+            "compass reading, or with EK3_SRC1_YAW 2 or 8 a straight drive above 1 m/s)"
         )
     return f"{recording.source}: the estimator never initialised (no compass reading came)"
 

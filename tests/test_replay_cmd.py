@@ -271,17 +271,20 @@ def test_a_slower_receiver_keeps_one_fix_a_period_and_is_not_lost_between_them(
     assert result.metrics["ekf_ref_rmse_m"] == slow.metrics["ekf_ref_rmse_m"]
 
 
+@pytest.mark.parametrize("source", ["2", "8"])
 def test_without_a_compass_the_heading_comes_from_the_gps_course(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, source: str
 ) -> None:
-    """The control of "no compass for a compass heading" below: EK3_SRC1_YAW 2."""
+    """The control of "no compass for a compass heading" below: EK3_SRC1_YAW 2, or 8
+    (ArduPilot's GSF, its heading from the motion for a vehicle without a compass)."""
     args = no_compass(tmp_path)
     result = replay_cli(
-        capsys, Path(args[0]), tmp_path / "out", *args[1:], "--param", "EK3_SRC1_YAW=2"
+        capsys, Path(args[0]), tmp_path / "out", *args[1:], "--param", f"EK3_SRC1_YAW={source}"
     )
     assert result.code == 0, result.stderr
     # Aligned once the car drives straight (158 m off were it never to be).
     assert result.metrics["ekf_ref_rmse_m"] < 3.0
+    assert result.metrics["heading_course_median_deg"] is not None
 
 
 def circling(gyro_sign: float) -> Recording:
