@@ -330,7 +330,13 @@ class Ekf:
         # The wheels' speed less the GPS speed at the last epochs, whether they slip, and
         # when they were last judged (see _wheels_slip).
         self._slip_misses: deque[float] = deque(maxlen=WHEEL_SLIP_EPOCHS)
+        self._slip_alongs: deque[float] = deque(maxlen=WHEEL_SLIP_EPOCHS)  # the GPS's
+        #: Why the wheels were last judged off the GPS: "slipping", "backwards" or "".
+        self._slip_kind = ""
         self._wheels_slipping = False
+        #: The accelerometer felt the vehicle drive off the other way the wheels did:
+        #: encoders that count backwards (see _course), left out until it agrees.
+        self._wheels_backwards = False
         self._slip_checked_s = -math.inf
         # The way the wheels last moved (+1 forward, -1 in reverse, 0 never) and when.
         self._wheel_direction = 0.0
@@ -854,7 +860,7 @@ class Ekf:
                 slipping = self._wheels_slip(now, wheel / (1.0 + scale0), gps[0], yaw0)
             else:  # not judged now: as last judged, for a while
                 slipping = self._wheels_unjudged(now)
-            if slipping:
+            if slipping or self._wheels_backwards:
                 wheel = None  # turning without carrying the vehicle: no speed measured
         if wheel is not None:
             i = len(innovations)
@@ -1168,14 +1174,17 @@ class Ekf:
         """The way the vehicle travels along its heading at ``t``: +1 forward, -1 in
         reverse. A GPS course is the way it travels, its heading only when forward.
 
-        The wheels say so while they turn. Without them, with the heading known from a
-        compass in use: the side of it a GPS ``velocity`` (north, east) is on, else the
+        The wheels say so while they turn, unless judged slipping or counting backwards
+        (see _wheels_slip, _judge_wheels_way). Without them, with the heading known from
+        a compass in use: the side of it a GPS ``velocity`` (north, east) is on, else the
         sign of the speed (which the positions and the accelerometer move). Without a
         compass either, the heading may be the course's own: the accelerometer as it
         last said since the vehicle stood (see _accel_felt), else forward, the way
         vehicles mostly drive (a course driven in reverse is then taken for forward).
         """
-        if wheels := self._wheels_way(t):
+        if not (self._wheels_slipping or self._wheels_backwards) and (
+            wheels := self._wheels_way(t)
+        ):
             return wheels
         if not (self.yaw_valid and self.compass_in_use):
             return self._accel_direction or 1.0
@@ -1193,19 +1202,39 @@ class Ekf:
         ``WHEEL_SLIP_EPOCHS`` (at least half of them). Each reading alone passes its
         gate at a standstill with the wheels spinning at 1 m/s on a stand, and the
         scale state took the difference in: 2.5 times the true speed, which a later
-        outage drove on. Announced as it starts and ends."""
+        outage drove on. Announced as it starts and ends, and as counting backwards
+        where their speed is the GPS's turned about (encoders wired the wrong way round,
+        which made every straight a reverse one). With both standing nothing is judged.
+        """
         along = fix.vel_n_mps * math.cos(yaw) + fix.vel_e_mps * math.sin(yaw)
-        misses = self._slip_misses
+        misses, alongs = self._slip_misses, self._slip_alongs
         if now - self._slip_checked_s > WHEEL_SLIP_HOLD_S:
             misses.clear()  # from before a gap in the GPS velocity: judged afresh
+            alongs.clear()
         misses.append(wheel - along)
+        alongs.append(along)
         self._slip_checked_s = now
         if len(misses) >= WHEEL_SLIP_EPOCHS // 2:
             mean = sum(misses) / len(misses)
+            gps = sum(alongs) / len(alongs)
+            wheels = mean + gps
+            if abs(gps) <= WHEEL_SLIP_MPS and abs(wheels) <= WHEEL_SLIP_MPS:
+                return self._wheels_slipping  # standing: nothing to judge them by
             slipping = abs(mean) > max(WHEEL_SLIP_MPS, WHEEL_SLIP_SHARE * abs(along))
-            if slipping != self._wheels_slipping:
-                self._wheels_slipping = slipping
-                if slipping:
+            self._wheels_slipping = slipping
+            # The GPS's speed turned about: encoders wired (or mounted) backwards.
+            turned = abs(wheels + gps) <= WHEEL_SLIP_SHARE * abs(gps)
+            backwards = abs(gps) > WHEEL_SLIP_MPS and turned
+            kind = ("backwards" if backwards else "slipping") if slipping else ""
+            if kind != self._slip_kind:
+                self._slip_kind = kind
+                if kind == "backwards":
+                    self._say(
+                        f"EKF: wheels count backwards ({wheels:+.1f} m/s where GPS says "
+                        f"{gps:+.1f}): check the encoders, not used",
+                        warning=True,
+                    )
+                elif kind:
                     self._say(
                         f"EKF: wheels slipping ({mean:+.1f} m/s against GPS), not used",
                         warning=True,
@@ -1223,7 +1252,9 @@ class Ekf:
         if now - self._slip_checked_s <= WHEEL_SLIP_HOLD_S:
             return True
         self._wheels_slipping = False
+        self._slip_kind = ""
         self._slip_misses.clear()
+        self._slip_alongs.clear()
         self._say("EKF: wheels in use again, no GPS velocity to judge them by")
         return False
 
@@ -1474,11 +1505,12 @@ class Ekf:
             noise = math.sqrt(2.0 * gps_var) / distance
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
             return None
-        if self._course_from_stop and not self._wheels_way(s.time_s):
+        if self._course_from_stop:
             # Driven off from a standstill: the acceleration is in the window. (Over a
             # straight of steady driving a changing slope could pass for one.)
             felt = self._accel_felt(fixes, course, velocities)
             if felt:
+                self._judge_wheels_way(felt, s.time_s)
                 self._accel_direction = felt
                 direction = self._direction(s.time_s, velocity)
         # The fixes are fused as positions too: the course counts at half its weight.
@@ -1489,6 +1521,25 @@ class Ekf:
         if direction < 0.0:
             course += math.pi
         return wrap_pi(course + (g_now - g_mean)), noise, direction * speed
+
+    def _judge_wheels_way(self, felt: float, t: float) -> None:
+        """Set the wheels' way at ``t`` against the way the accelerometer ``felt`` the
+        vehicle drive off: the other way, they count backwards (wired or mounted so),
+        and say nothing of the speed or the way until a drive-off where they agree.
+        Only the accelerometer can tell it without a compass: the GPS course driven
+        the wheels' way round is a heading turned about, with which they agree."""
+        wheels = self._wheels_way(t)
+        if not wheels or (wheels != felt) == self._wheels_backwards:
+            return
+        self._wheels_backwards = not self._wheels_backwards
+        if self._wheels_backwards:
+            self._say(
+                "EKF: wheels count backwards against the accelerometer: check the "
+                "encoders, not used",
+                warning=True,
+            )
+        else:
+            self._say("EKF: wheels agree with the accelerometer again, in use")
 
     def _enter_course_fix(
         self, s: GpsSample, n: float, e: float, velocity: tuple[float, float] | None

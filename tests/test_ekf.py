@@ -894,6 +894,38 @@ def test_a_wheel_scale_error_is_still_learned_not_taken_for_slip() -> None:
     assert float(trace.ekf.x[SCALE]) == pytest.approx(0.1, abs=0.03)
 
 
+def backwards_wheels(sample: SensorSample) -> SensorSample:
+    """Encoders wired the wrong way round: every wheel counts backwards."""
+    if isinstance(sample, WheelSample):
+        return dataclasses.replace(sample, left_m=-sample.left_m, right_m=-sample.right_m)
+    return sample
+
+
+@pytest.mark.parametrize(
+    ("segments", "compass"),
+    [(steady("straight"), True), (((0.0, 0.0, 0.0), (5.0, 2.0, 2.0)), False)],
+    ids=["compass", "accelerometer"],
+)
+def test_wheels_that_count_backwards_are_told_and_left_out(
+    segments: Segments, compass: bool
+) -> None:
+    """Encoders wired backwards said the vehicle reversed: the GPS course was then taken
+    turned about for the heading, 180° off, and a compass that disagreed was rejected.
+    With a compass the GPS velocity along its heading tells them; without one, the
+    accelerometer as the vehicle drives off. Announced, and left out."""
+    config = EkfConfig(use_compass=compass)
+    ticks = drive(CONSUMER, 1, 60.0, segments)
+    right = run(ticks, config)
+    wrong = run(ticks, config, backwards_wheels)
+    k = right.at(SETTLE_S)
+    heading_deg = float(np.degrees(np.max(np.abs(wrong.yaw_err()[k:]))))
+    assert heading_deg < float(np.degrees(np.max(np.abs(right.yaw_err()[k:])))) + 1.0
+    assert rms(wrong.pos_err()[k:]) < rms(right.pos_err()[k:]) + 0.1
+    told = wrong.texts("wheels count backwards")
+    assert told and told[0].time_s < 12.0 and "check the encoders" in told[0].text
+    assert not wrong.texts("compass") and not right.texts("wheels")
+
+
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
     """The learned noise was a moving mean from EK3_POSNE_M_NSE: after 50 fixes the
     parameter still weighed a third, and a centimetre receiver was smoothed as a 0.4 m
