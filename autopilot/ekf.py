@@ -54,6 +54,11 @@ GLITCH_RESET_S = 3.0
 GYRO_RANGE_RADPS = math.radians(2000.0)
 #: Forward acceleration beyond this (a MEMS accelerometer's ±16 g) is not a reading.
 ACCEL_RANGE_MPS2 = 16.0 * 9.80665
+#: The vertical specific force's running mean takes this share of each IMU sample
+#: (about a second at 50 Hz); above +UPSIDE_DOWN_MPS2 (body z is down: a level board
+#: reads -g) the board is upside down, and upright again below -UPSIDE_DOWN_MPS2.
+GRAVITY_MEAN_GAIN = 0.02
+UPSIDE_DOWN_MPS2 = 0.5 * 9.80665
 #: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
 #: The longest IMU step predicted as it stands; a silent IMU of up to
@@ -307,6 +312,9 @@ class Ekf:
         self._corrections: deque[_Past] = deque()
         self._last_imu_s: float | None = None
         self._last_gyro = 0.0  # the last gyro reading used (rad/s)
+        # The vertical specific force's running mean (m/s², from level) and what it says.
+        self._gravity_z = -9.80665
+        self._upside_down = False
         antenna = self.config.gps_antenna_m
         #: The GPS antenna's place in the body frame (GPS1_POS_X/Y), None at the origin.
         self._antenna: tuple[float, float] | None = antenna if any(antenna) else None
@@ -530,6 +538,7 @@ class Ekf:
             pos_var_m2=float(self.P[N, N] + self.P[E, E]),
             yaw_var_rad2=float(self.P[YAW, YAW]),
             time_since_gps_s=since_gps,
+            upright=not self._upside_down,
         )
 
     def reset_pose(self, n_m: float, e_m: float, yaw_rad: float) -> None:
@@ -561,6 +570,11 @@ class Ekf:
         if not imu_is_finite(s):
             self.rejected += 1
             return
+        gravity = self._gravity_z
+        gravity += (s.accel_z_mps2 - gravity) * GRAVITY_MEAN_GAIN
+        self._gravity_z = gravity
+        if (gravity > UPSIDE_DOWN_MPS2) if not self._upside_down else (gravity < -UPSIDE_DOWN_MPS2):
+            self._turned_over()
         accel = s.accel_x_mps2
         if abs(accel) > ACCEL_RANGE_MPS2:
             # Beyond any MEMS accelerometer's range: no information, only noise.
@@ -596,6 +610,19 @@ class Ekf:
         # Without GPS, compass and wheels are still fused at the epoch rate.
         if t + 1e-9 >= self._next_epoch_s:
             self._fuse_epoch(t, None)
+
+    def _turned_over(self) -> None:
+        """The IMU's gravity has changed sides: say so (the board must report forward,
+        right, down; mounted upside down its gyro turns every turn the other way)."""
+        self._upside_down = not self._upside_down
+        if self._upside_down:
+            self._say(
+                "EKF: IMU reads gravity upward: the board is upside down (it must "
+                "report forward, right, down)",
+                warning=True,
+            )
+        else:
+            self._say("EKF: IMU reads gravity downward again")
 
     def _bridge(self, start_s: float, end_s: float, gyro: float) -> None:
         """Carry the state over a silent IMU (a logger's or a serial link's drop-out) from

@@ -208,6 +208,9 @@ class EstimatorHealth:
         Horizontal position variance (sum of north and east), heading variance.
     time_since_gps_s : float
         Since the last GPS position was accepted (inf before the first one).
+    upright : bool
+        The IMU reads gravity downward, as a board reporting forward, right, down
+        does (False: it is mounted upside down, and every turn reads mirrored).
     """
 
     initialized: bool = False
@@ -223,6 +226,7 @@ class EstimatorHealth:
     pos_var_m2: float = 0.0
     yaw_var_rad2: float = 0.0
     time_since_gps_s: float = float("inf")
+    upright: bool = True
 
     @property
     def healthy(self) -> bool:
@@ -237,6 +241,8 @@ class EstimatorHealth:
 
     def problem(self) -> str | None:
         """Why the estimate is not healthy, in words for a ``PreArm:`` message."""
+        if not self.upright:
+            return "IMU upside down: gravity reads up"
         if not self.initialized:
             return "EKF not initialised"
         if not self.attitude_ok:

@@ -926,6 +926,37 @@ def test_wheels_that_count_backwards_are_told_and_left_out(
     assert not wrong.texts("compass") and not right.texts("wheels")
 
 
+def upside_down(sample: SensorSample) -> SensorSample:
+    """The board mounted upside down (rolled 180°): y and z read the other way."""
+    if not isinstance(sample, ImuSample):
+        return sample
+    return dataclasses.replace(
+        sample,
+        gyro_y_radps=-sample.gyro_y_radps,
+        gyro_z_radps=-sample.gyro_z_radps,
+        accel_y_mps2=-sample.accel_y_mps2,
+        accel_z_mps2=-sample.accel_z_mps2,
+        mag_y_ga=-sample.mag_y_ga,
+        mag_z_ga=-sample.mag_z_ga,
+    )
+
+
+def test_a_board_mounted_upside_down_is_told_and_refuses_arming() -> None:
+    """Upside down, the gyro turns every turn the other way: the heading went up to 180°
+    off with nothing said. The IMU reading gravity upward is announced within 2 s and
+    is the pre-arm failure; upright, nothing is said."""
+    ticks = drive(CONSUMER, 1, 20.0, steady("circle"))
+    upright = run(ticks)
+    assert not upright.texts("upside down") and upright.health[-1].problem() is None
+    mounted = run(ticks, transform=upside_down)
+    (told,) = mounted.texts("the board is upside down")
+    assert told.time_s < 2.0 and told.warning
+    assert all(h.problem() == "IMU upside down: gravity reads up" for h in mounted.health[100:])
+    # Turned back over, it says so (a rover righted after it rolled).
+    back = run(ticks, transform=lambda s: upside_down(s) if s.time_s < 5.0 else s)
+    assert back.texts("gravity downward again") and back.health[-1].upright
+
+
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
     """The learned noise was a moving mean from EK3_POSNE_M_NSE: after 50 fixes the
     parameter still weighed a third, and a centimetre receiver was smoothed as a 0.4 m
