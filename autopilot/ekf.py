@@ -312,8 +312,8 @@ class Ekf:
         self._corrections: deque[_Past] = deque()
         self._last_imu_s: float | None = None
         self._last_gyro = 0.0  # the last gyro reading used (rad/s)
-        # The vertical specific force's running mean (m/s², from level) and what it says.
-        self._gravity_z = -9.80665
+        # The vertical specific force's running mean (m/s²) and what it says.
+        self._gravity_z: float | None = None
         self._upside_down = False
         antenna = self.config.gps_antenna_m
         #: The GPS antenna's place in the body frame (GPS1_POS_X/Y), None at the origin.
@@ -571,7 +571,10 @@ class Ekf:
             self.rejected += 1
             return
         gravity = self._gravity_z
-        gravity += (s.accel_z_mps2 - gravity) * GRAVITY_MEAN_GAIN
+        if gravity is None:  # the first sample: a board at rest reads gravity alone
+            gravity = s.accel_z_mps2
+        else:
+            gravity += (s.accel_z_mps2 - gravity) * GRAVITY_MEAN_GAIN
         self._gravity_z = gravity
         if (gravity > UPSIDE_DOWN_MPS2) if not self._upside_down else (gravity < -UPSIDE_DOWN_MPS2):
             self._turned_over()

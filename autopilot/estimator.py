@@ -14,7 +14,8 @@ from typing import Protocol
 from autopilot.geodesy import LocalFrame
 from autopilot.magnetic import declination_rad
 from autopilot.messages import GpsSample, SensorSample
-from autopilot.parameters import ParameterStore, ParamSpec, ParamType, real_param
+from autopilot.orientation import ROTATIONS
+from autopilot.parameters import ParameterStore, ParamSpec, ParamType, enum_param, real_param
 from autopilot.tracker import Pose2D
 
 #: The pose estimators' parameters (the EKF's EK3_*, the complementary filter's SEED_*)
@@ -116,6 +117,14 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
         min=0,
         max=500,
         description="How old a GPS solution is when it arrives.",
+    ),
+    enum_param(
+        "AHRS_ORIENTATION",
+        ParamType.INT8,
+        0,
+        "How the board is mounted: its IMU's and compass's readings are turned by this "
+        "rotation (ArduPilot's, named in the order applied) into the body frame.",
+        tuple((number, label) for number, (label, *_) in ROTATIONS.items()),
     ),
     real_param(
         "GPS1_POS_X",

@@ -170,17 +170,7 @@ GCS_COMPAT_PARAMS: tuple[ParamSpec, ...] = (
         for axis, channel in (("ROLL", 1), ("PITCH", 2), ("THROTTLE", 3), ("YAW", 4))
     ),
     *(spec for n in range(1, 5) for spec in _rc_channel(n)),
-    # Sensors page.
-    fixed_param(
-        "AHRS_ORIENTATION",
-        ParamType.INT8,
-        0,
-        "",
-        "How the autopilot board is mounted. The board reports its samples in the "
-        "vehicle's body frame.",
-        "board is in body frame",
-        "None",
-    ),
+    # Sensors page (AHRS_ORIENTATION, which it also shows, is the estimator's).
     *_compass("", "1"),
     *_compass("2", "2"),
     *_compass("3", "3"),

@@ -12,7 +12,7 @@ clock. See docs/architecture.md (the vehicle).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
@@ -65,6 +65,7 @@ from autopilot.modes import (
     ModeRefusedError,
     make_modes,
 )
+from autopilot.orientation import board_rotation
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.pose import ComplementaryConfig, ComplementaryPose
 from autopilot.records import fast_init, fast_maker
@@ -182,6 +183,9 @@ class Vehicle:
         self._read_params()
         self.frame = LocalFrame(home)
         self.estimator: PoseEstimator = self.make_estimator()
+        #: How the board is mounted (AHRS_ORIENTATION, read at start as the estimator's
+        #: parameters are): its IMU samples are turned into the body frame.
+        self.board_rotation = board_rotation(self.params["AHRS_ORIENTATION"])
         self.tracker: Tracker = LookAheadTracker(model, self.tracker_config())
         self.sonar_ring = sonar_ring
         self.avoidance: Avoidance | None = (
@@ -865,11 +869,18 @@ class Vehicle:
 
     # -- the control cycle -------------------------------------------------------
 
-    def handle_samples(self, samples: Iterable[SensorSample], now: float | None = None) -> None:
+    def handle_samples(
+        self, samples: Sequence[SensorSample], now: float | None = None
+    ) -> Sequence[SensorSample]:
         """Feed the estimator; any sample also proves the board link alive.
 
         The link is alive as of ``now`` when given, else of the newest sample's time.
+        Returns the samples as taken: the IMU's turned into the body frame when the
+        board is mounted otherwise (AHRS_ORIENTATION), else ``samples`` themselves.
         """
+        rotation = self.board_rotation
+        if rotation is not None:
+            samples = rotation.samples(list(samples))
         # The newest finite time: -inf while there is none (NaN and ±inf never count).
         latest = -math.inf
         ranges: list[RangeSample] | None = None
@@ -915,6 +926,7 @@ class Vehicle:
                     pose = estimator.pose
             for r in ranges:
                 avoidance.handle_range(r, pose)
+        return samples
 
     def handle_battery(self, sample: BatterySample) -> None:
         """The board's battery measurement (the battery failsafe judges the latest)."""

@@ -24,6 +24,7 @@ from autopilot.estimator import declination_of
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.magnetic import OLDEST_MODEL_YEAR, decimal_year
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.orientation import board_rotation
 from autopilot.parameters import ParameterStore, default_store
 from autopilot.vehicle import build_estimator
 from sitl.noise import gauss_markov
@@ -116,10 +117,15 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     delay_s = params["GPS1_DELAY_MS"] / 1000.0
     own = _own_reference(fixes, frame)
     reference = _reference_file(options.reference, frame) if options.reference is not None else own
-    flipped = _gyro_against_course(own, recording.samples)
+    # The IMU's samples in the body frame, as the vehicle turns them (AHRS_ORIENTATION).
+    rotation = board_rotation(params["AHRS_ORIENTATION"])
+    taken = (
+        recording.samples if rotation is None else tuple(rotation.samples(list(recording.samples)))
+    )
+    flipped = _gyro_against_course(own, taken)
     if flipped is not None:
         raise RecordingError(f"{recording.source}: {flipped}")
-    samples = _gps_input(recording.samples, options, frame)
+    samples = _gps_input(taken, options, frame)
     if not any(isinstance(s, GpsSample) and _fixed(s) for s in samples):
         raise RecordingError(f"{recording.source}: the GPS outages withhold every fix")
     end_s = recording.samples[-1].time_s

@@ -81,10 +81,12 @@ def scenario_overrides(scenario: Scenario) -> dict[str, float]:
     """What the scenario sets over the parameters' defaults."""
     # A user configures the receiver's known latency; by default the profile's.
     values = {"GPS1_DELAY_MS": float(round(scenario.profile.gps_latency_s * 1000.0))}
-    # And where the antenna is mounted, when it is not at the origin.
-    antenna = scenario.profile.gps_antenna_m
-    if any(antenna):
-        values["GPS1_POS_X"], values["GPS1_POS_Y"] = antenna
+    # And where the antenna and the board are mounted, when not at the origin or level.
+    profile = scenario.profile
+    if any(profile.gps_antenna_m):
+        values["GPS1_POS_X"], values["GPS1_POS_Y"] = profile.gps_antenna_m
+    if profile.board_orientation:
+        values["AHRS_ORIENTATION"] = float(profile.board_orientation)
     values.update(scenario.params)
     if scenario.speed_mps is not None:
         values["WP_SPEED"] = scenario.speed_mps

@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from autopilot.files import FileLoadError, read_toml
 from autopilot.geodesy import GeoPoint
 from autopilot.mission import Mission
+from autopilot.orientation import ROTATIONS
 from autopilot.vehicle_description import (
     RUN_FIELDS,
     TOP_LEVEL_STRINGS,
@@ -135,6 +136,7 @@ _SCHEMA: dict[str, frozenset[str]] = {
             "gps_rate_hz",
             "gps_velocity",
             "gps_antenna_m",
+            "board_orientation",
         }
     ),
     "run": frozenset({"seed", "time_limit_s", "speed_mps", "control_rate_hz"}),
@@ -318,6 +320,15 @@ def _profile_overrides(
             raise r.fail(where, f"must be [forward, right] in metres, got {place!r}")
         bound = r.fields["sensors.gps_antenna_m"]
         changes["gps_antenna_m"] = tuple(r.value(v, bound, where) for v in place)
+    if "board_orientation" in t:
+        number = t["board_orientation"]
+        if isinstance(number, bool) or number not in ROTATIONS:
+            raise r.fail(
+                "[sensors] board_orientation",
+                f"must be an AHRS_ORIENTATION option ({', '.join(map(str, ROTATIONS))}), "
+                f"got {number!r}",
+            )
+        changes["board_orientation"] = int(number)
     if "gps_velocity" in t:
         if not isinstance(t["gps_velocity"], bool):
             raise r.fail(

@@ -18,6 +18,7 @@ import numpy as np
 from autopilot.geodesy import LocalFrame
 from autopilot.magnetic import DEFAULT_YEAR, field
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
+from autopilot.orientation import ROTATIONS, board_rotation
 from sitl.noise import NormalStream, gauss_markov
 from sitl.physics import Truth
 
@@ -46,6 +47,9 @@ class SensorProfile:
         Whether the receiver reports its horizontal accuracy (``h_acc_m``, as u-blox's
         hAcc): honestly, the one-sigma of its white noise and drift together; False:
         0, none reported (NMEA).
+    board_orientation : int
+        How the board is mounted, as an ``AHRS_ORIENTATION`` option (ArduPilot's
+        rotations): its IMU and compass report in the board's own axes.
     gps_antenna_m : tuple of 2 float
         Where the GPS antenna sits in the body frame (forward, right; m), as ArduPilot's
         SIM_GPS1_POS_X/Y: its fixes are the antenna's position, and its velocity the
@@ -89,6 +93,7 @@ class SensorProfile:
     gps_velocity: bool = True
     gps_reports_accuracy: bool = False
     gps_antenna_m: tuple[float, float] = (0.0, 0.0)
+    board_orientation: int = 0
     accel_bias_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_hard_iron_ga: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mag_soft_iron: tuple[float, ...] = IDENTITY_3X3
@@ -106,6 +111,11 @@ class SensorProfile:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be positive, got {value!r}")
+        if self.board_orientation not in ROTATIONS:
+            raise ValueError(
+                f"board_orientation must be one of {sorted(ROTATIONS)}, got "
+                f"{self.board_orientation!r}"
+            )
         if not math.isfinite(self.mag_declination_deg):
             raise ValueError(f"mag_declination_deg must be finite, got {self.mag_declination_deg}")
 
@@ -218,6 +228,9 @@ class SensorSuite:
             and not any(p.mag_hard_iron_ga)
             and not any(p.accel_bias_mps2)
         )
+        #: The board's mounting: the body's samples turned into its axes (None: level,
+        #: X forward).
+        self._board = board_rotation(p.board_orientation)
         self._next_gps_s = 0.0
         self._next_imu_s = 0.0
         self._next_wheel_s = 0.0
@@ -278,7 +291,9 @@ class SensorSuite:
         due = now + 1e-9
         if due >= self._next_imu_s:
             self._next_imu_s += self._imu_period_s
-            out.append(self._imu(truth))
+            imu = self._imu(truth)
+            board = self._board
+            out.append(imu if board is None else board.imu(imu, inverse=True))
         if due >= self._next_wheel_s:
             self._next_wheel_s += self._wheel_period_s
             out.append(self._wheels(truth))

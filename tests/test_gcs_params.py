@@ -239,6 +239,7 @@ def test_the_compatibility_table_holds_what_qgroundcontrol_reads_and_nothing_els
         "FS_ACTION",
         "COMPASS_DEC",
         "COMPASS_AUTODEC",
+        "AHRS_ORIENTATION",
         *BATTERY_FAILSAFE,
     }
 
@@ -252,8 +253,9 @@ def test_compatibility_parameters_are_declared_as_ardupilot_rover_declares_them(
 
 
 def test_every_compatibility_parameter_says_what_it_does_here() -> None:
-    # The battery failsafe and the declination are the vehicle's own (they act here).
-    acting = set(BATTERY_FAILSAFE) | {"COMPASS_DEC", "COMPASS_AUTODEC"}
+    # The battery failsafe, the declination and the board's mounting are the vehicle's
+    # own (they act here).
+    acting = set(BATTERY_FAILSAFE) | {"COMPASS_DEC", "COMPASS_AUTODEC", "AHRS_ORIENTATION"}
     assert {spec.name for spec in GCS_COMPAT_PARAMS} == set(ARDUPILOT_DECLARES) - acting
     for spec in GCS_COMPAT_PARAMS:
         # Either it takes no other value (and says why), or it has no effect (and says so).

@@ -74,7 +74,6 @@ GROUND_STATION_ONLY: dict[str, str] = {
         ),
         f"QGroundControl's Radio page; {_NO_RC}",
     ),
-    "AHRS_ORIENTATION": f"QGroundControl's Sensors page; {_FIXED}: samples come in body frame",
     **dict.fromkeys(
         (
             *(

@@ -213,11 +213,17 @@ def test_the_ground_station_tables_fix_what_the_vehicle_cannot_change() -> None:
         "BATT_MONITOR",
         "ARMING_CHECK",
         "FS_CRASH_CHECK",
-        "AHRS_ORIENTATION",
         "COMPASS_DEV_ID",
     } <= fixed
     # What the vehicle does use, or a ground station must be able to configure, is not fixed.
-    assert not fixed & {"MAV_SYSID", "BATT_CAPACITY", "MODE1", "MODE_CH", "RC1_MIN"}
+    assert not fixed & {
+        "MAV_SYSID",
+        "BATT_CAPACITY",
+        "MODE1",
+        "MODE_CH",
+        "RC1_MIN",
+        "AHRS_ORIENTATION",
+    }
     with pytest.raises(ParameterError, match="FRAME_CLASS is fixed: the vehicle is a rover"):
         store.set("FRAME_CLASS", 2)  # Boat
     with pytest.raises(ParameterError, match="FRAME_TYPE is fixed: set by the vehicle model"):

@@ -221,6 +221,37 @@ def test_an_antenna_off_the_origin_is_measured_where_the_fixes_were(
     )
 
 
+def test_a_board_log_of_a_board_mounted_otherwise_replays_with_its_orientation(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, board_log: Path
+) -> None:
+    """The board log holds the board's own axes: replayed with the vehicle's
+    AHRS_ORIENTATION they are turned as the vehicle turned them, and the replay is the
+    level board's (the same drive); without it, the heading is off and the EKF check
+    fails."""
+    default = scenario()
+    mounted = replace(default, profile=replace(default.profile, board_orientation=10))
+    sitl = LockstepSitl(mounted, tmp_path / "state", board_log=True)
+    drive(sitl, 20.0)
+    sitl.close()
+    assert sitl.board_log_path is not None
+    told = replay_cli(
+        capsys,
+        sitl.board_log_path,
+        tmp_path / "told",
+        "--no-plot",
+        "--param",
+        "AHRS_ORIENTATION=10",
+    )
+    untold = replay_cli(capsys, sitl.board_log_path, tmp_path / "untold", "--no-plot")
+    assert told.code == 0 and untold.code == 0, told.stderr + untold.stderr
+    level = replay_cli(capsys, board_log, tmp_path / "level", "--no-plot")
+    for key in ("heading_course_median_deg", "ekf_ref_rmse_m", "ekf_check_over_s"):
+        assert told.metrics[key] == pytest.approx(level.metrics[key], abs=1e-6), key
+    level_deg, untold_deg = (r.metrics["heading_course_median_deg"] for r in (level, untold))
+    assert abs(untold_deg - level_deg) > 10.0
+    assert untold.metrics["ekf_check_over_s"] > 0.0
+
+
 # -- options -----------------------------------------------------------------------------
 
 

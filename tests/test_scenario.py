@@ -213,8 +213,8 @@ ALLOWED = {
     "mission": "file",
     "world": "generate, hills, obstacles, polygons, slope",
     "sensors": (
-        "declination_deg, gps_antenna_m, gps_freezes, gps_outages, gps_rate_hz, gps_velocity, "
-        "profile"
+        "board_orientation, declination_deg, gps_antenna_m, gps_freezes, gps_outages, "
+        "gps_rate_hz, gps_velocity, profile"
     ),
     "run": "control_rate_hz, seed, speed_mps, time_limit_s",
 }
@@ -897,6 +897,28 @@ def test_a_gps_antenna_off_the_origin_is_configured_where_it_is_mounted(tmp_path
     assert untold_m > 0.8  # the antenna's 1.0 m ahead, and part of its 0.5 m
 
 
+def test_a_board_mounted_otherwise_is_configured_as_it_is_mounted(tmp_path: Path) -> None:
+    """Mounted upside down and turned 90° (AHRS_ORIENTATION 10), the simulated board
+    reports in its own axes, and the scenario sets AHRS_ORIENTATION to it: the run is
+    the level board's. Left at 0, the vehicle is told the board is upside down and
+    never arms."""
+    run = "[run]\nspeed_mps = 2.0\ntime_limit_s = 60.0\n"
+    mounted = "[sensors]\nboard_orientation = 10\n" + run
+    s = load(tmp_path, scenario_text(extra=mounted))
+    assert s.profile.board_orientation == 10
+    assert scenario_overrides(s)["AHRS_ORIENTATION"] == 10
+    assert "AHRS_ORIENTATION" not in scenario_overrides(load(tmp_path, scenario_text()))
+    level = LockstepRun(load(tmp_path, scenario_text(extra=run))).run()
+    turned = LockstepRun(s).run()
+    for column in ("est_n_m", "est_e_m", "est_yaw_rad"):
+        assert np.allclose(turned[column], level[column], atol=1e-6), column
+    untold = load(tmp_path, scenario_text(extra=mounted + "[params]\nAHRS_ORIENTATION = 0\n"))
+    log = LockstepRun(untold).run()
+    assert not log.completed
+    assert any("board is upside down" in text for text in log.status_texts)
+    assert any("PreArm: IMU upside down" in text for text in log.status_texts)
+
+
 @pytest.mark.parametrize(
     ("entry", "fragments"),
     [
@@ -904,6 +926,10 @@ def test_a_gps_antenna_off_the_origin_is_configured_where_it_is_mounted(tmp_path
         ("declination_deg = 'igrf'", ("[sensors] declination_deg", "must be a number")),
         ("gps_rate_hz = 0", ("[sensors] gps_rate_hz", "[0.1, 50]")),
         ("gps_velocity = 0", ("[sensors] gps_velocity", "true or false")),
+        ("board_orientation = 41", ("[sensors] board_orientation", "AHRS_ORIENTATION option")),
+        ("board_orientation = 100", ("[sensors] board_orientation", "AHRS_ORIENTATION option")),
+        ("board_orientation = '8'", ("[sensors] board_orientation", "got '8'")),
+        ("board_orientation = true", ("[sensors] board_orientation", "got True")),
         ("gps_antenna_m = [1.0]", ("[sensors] gps_antenna_m", "[forward, right]")),
         ("gps_antenna_m = 1.0", ("[sensors] gps_antenna_m", "[forward, right]")),
         ("gps_antenna_m = [6.0, 0.0]", ("[sensors] gps_antenna_m", "[-5, 5]")),

@@ -387,10 +387,10 @@ class VehicleNode:
         self, now: float, samples: list[SensorSample], battery: BatterySample | None
     ) -> VehicleOutput:
         vehicle = self.vehicle
-        vehicle.handle_samples(samples)
+        taken = vehicle.handle_samples(samples)  # the IMU's in the body frame
         if battery is not None:
             vehicle.handle_battery(battery)
-        self._snapshots.note_samples(samples, battery)
+        self._snapshots.note_samples(taken, battery)
         output = vehicle.step(now)
         self._initialising = not _initialized(vehicle.estimator, now)
         for seq in vehicle.take_reached():

@@ -10,7 +10,7 @@ sensor counts as healthy: docs/architecture.md, Telemetry.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -305,7 +305,7 @@ class SnapshotBuilder:
         self._yaw_rate_radps = 0.0
         self._battery: BatterySample | None = None
 
-    def note_samples(self, samples: list[SensorSample], battery: BatterySample | None) -> None:
+    def note_samples(self, samples: Sequence[SensorSample], battery: BatterySample | None) -> None:
         for sample in samples:
             if isinstance(sample, ImuSample):
                 self._imu_s = sample.time_s
