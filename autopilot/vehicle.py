@@ -469,8 +469,9 @@ class Vehicle:
 
         The tracker's settings (TRK_*) and the mission's (WP_RADIUS, the default speed
         from WP_SPEED/CRUISE_SPEED, unless a speed item or command set another) apply
-        from the next cycle. The estimator (AHRS_EKF_TYPE, EK3_*, GPS1_DELAY_MS, GPS1_POS_*) is
-        chosen when the vehicle is built and stays: a reboot applies those. Everything
+        from the next cycle. The estimator (AHRS_EKF_TYPE, EK3_*, GPS1_DELAY_MS, GPS1_POS_*)
+        and the board's mounting (AHRS_ORIENTATION) are taken when the vehicle is built
+        and stay: a reboot applies those. Everything
         else (failsafes, fence, FS_DR_TIMEOUT, MIS_RESTART) is read when used, or kept as
         an attribute that the next cycle reads again once the store's version has moved.
         """
