@@ -59,6 +59,15 @@ ACCEL_RANGE_MPS2 = 16.0 * 9.80665
 #: reads -g) the board is upside down, and upright again below -UPSIDE_DOWN_MPS2.
 GRAVITY_MEAN_GAIN = 0.02
 UPSIDE_DOWN_MPS2 = 0.5 * 9.80665
+#: The gyro judged against the GPS course over a turn between two straights: one of
+#: GYRO_TURN_MIN_RAD to GYRO_TURN_MAX_RAD (a U-turn reads the same either way round),
+#: within GYRO_TURN_SPAN_S, the gyro's turn within GYRO_TURN_SHARE of the course's or of
+#: its opposite; GYRO_AGAINST_TURNS opposite in a row and it turns the wrong way.
+GYRO_TURN_MIN_RAD = math.radians(45.0)
+GYRO_TURN_MAX_RAD = math.radians(135.0)
+GYRO_TURN_SPAN_S = 60.0
+GYRO_TURN_SHARE = 0.3
+GYRO_AGAINST_TURNS = 2
 #: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
 #: The longest IMU step predicted as it stands; a silent IMU of up to
@@ -315,6 +324,11 @@ class Ekf:
         # The vertical specific force's running mean (m/s²) and what it says.
         self._gravity_z: float | None = None
         self._upside_down = False
+        # The last straight's course heading, the gyro's heading then, and when (see
+        # _judge_gyro); the turns since in a row the gyro made against the course.
+        self._straight: tuple[float, float, float] | None = None
+        self._turns_against = 0
+        self._gyro_against = False
         antenna = self.config.gps_antenna_m
         #: The GPS antenna's place in the body frame (GPS1_POS_X/Y), None at the origin.
         self._antenna: tuple[float, float] | None = antenna if any(antenna) else None
@@ -539,6 +553,7 @@ class Ekf:
             yaw_var_rad2=float(self.P[YAW, YAW]),
             time_since_gps_s=since_gps,
             upright=not self._upside_down,
+            gyro_ok=not self._gyro_against,
         )
 
     def reset_pose(self, n_m: float, e_m: float, yaw_rad: float) -> None:
@@ -1707,6 +1722,7 @@ class Ekf:
             return
         self._next_course_s = s.time_s + COURSE_CHECK_S
         yaw, noise, speed = found
+        self._judge_gyro(s.time_s, yaw)
         if self.config.use_compass and self._last_mag is not None and not self.compass_stuck:
             miss = self._judge_compass_course(s.time_s, yaw)
             # The course's own noise (the fused figure is doubled: see _course).
@@ -1731,6 +1747,38 @@ class Ekf:
         self._pose = None
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
+
+    def _judge_gyro(self, now: float, heading: float) -> None:
+        """Judge the gyro's turn against the GPS course's between two straights, the
+        last one's ``heading`` (from the course) now: a gyro whose axis is the wrong way
+        round turns every turn the other way, and the heading follows it between the
+        straights. Announced, and a pre-arm failure, after GYRO_AGAINST_TURNS such turns
+        in a row; cleared by a turn the right way."""
+        gyro = self._gyro_heading
+        last, self._straight = self._straight, (heading, gyro, now)
+        if last is None or now - last[2] > GYRO_TURN_SPAN_S:
+            return
+        course = wrap_pi(heading - last[0])
+        size = abs(course)
+        if not GYRO_TURN_MIN_RAD <= size <= GYRO_TURN_MAX_RAD:
+            if size < GYRO_TURN_MIN_RAD:
+                self._straight = (last[0], last[1], now)  # the same straight, or near
+            return
+        turned = gyro - last[1]
+        if abs(wrap_pi(turned + course)) <= GYRO_TURN_SHARE * size:
+            self._turns_against += 1
+            if self._turns_against >= GYRO_AGAINST_TURNS and not self._gyro_against:
+                self._gyro_against = True
+                self._say(
+                    f"EKF: gyro turned {math.degrees(turned):+.0f} deg where the GPS course "
+                    f"turned {math.degrees(course):+.0f}: check the IMU's axes (z down)",
+                    warning=True,
+                )
+        elif abs(wrap_pi(turned - course)) <= GYRO_TURN_SHARE * size:
+            self._turns_against = 0
+            if self._gyro_against:
+                self._gyro_against = False
+                self._say("EKF: gyro turns with the GPS course again")
 
     def _judge_compass_course(self, now: float, course: float) -> float:
         """Reject a compass whose heading, deviation and all, keeps disagreeing with the

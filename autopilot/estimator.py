@@ -220,6 +220,8 @@ class EstimatorHealth:
     upright : bool
         The IMU reads gravity downward, as a board reporting forward, right, down
         does (False: it is mounted upside down, and every turn reads mirrored).
+    gyro_ok : bool
+        The gyro turns the way the GPS course does (False: its axis is reversed).
     """
 
     initialized: bool = False
@@ -236,6 +238,7 @@ class EstimatorHealth:
     yaw_var_rad2: float = 0.0
     time_since_gps_s: float = float("inf")
     upright: bool = True
+    gyro_ok: bool = True
 
     @property
     def healthy(self) -> bool:
@@ -252,6 +255,8 @@ class EstimatorHealth:
         """Why the estimate is not healthy, in words for a ``PreArm:`` message."""
         if not self.upright:
             return "IMU upside down: gravity reads up"
+        if not self.gyro_ok:
+            return "Gyro turns against the GPS course"
         if not self.initialized:
             return "EKF not initialised"
         if not self.attitude_ok:

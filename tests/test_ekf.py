@@ -957,6 +957,42 @@ def test_a_board_mounted_upside_down_is_told_and_refuses_arming() -> None:
     assert back.texts("gravity downward again") and back.health[-1].upright
 
 
+#: Straights of 15 s with three right-angle turns between them (right, left, right).
+_QUARTER_S = math.pi / 2 / 0.2  # at the "circle" path's 0.2 rad/s
+RIGHT_ANGLES: Segments = (
+    (0.0, 2.0, 2.0),
+    (15.0, 2.04, 1.96),
+    (15.0 + _QUARTER_S, 2.0, 2.0),
+    (30.0 + _QUARTER_S, 1.96, 2.04),
+    (30.0 + 2 * _QUARTER_S, 2.0, 2.0),
+    (45.0 + 2 * _QUARTER_S, 2.04, 1.96),
+    (45.0 + 3 * _QUARTER_S, 2.0, 2.0),
+)
+
+
+def gyro_reversed(sample: SensorSample) -> SensorSample:
+    """An IMU whose z axis is the wrong way round (the board upright)."""
+    if isinstance(sample, ImuSample):
+        return dataclasses.replace(sample, gyro_z_radps=-sample.gyro_z_radps)
+    return sample
+
+
+@pytest.mark.parametrize("compass", [True, False], ids=["compass", "course"])
+def test_a_gyro_turning_against_the_gps_course_is_told(compass: bool) -> None:
+    """A gyro axis the wrong way round turns every turn the other way: the heading went
+    180° off with nothing said. Judged over each right-angle turn between straights
+    against the GPS course, two against in a row are announced and refuse arming."""
+    config = EkfConfig(use_compass=compass)
+    ticks = drive(CONSUMER, 2, 95.0, RIGHT_ANGLES)
+    right = run(ticks, config)
+    assert not right.texts("gyro") and right.health[-1].problem() is None
+    wrong = run(ticks, config, gyro_reversed)
+    (told,) = wrong.texts("where the GPS course turned")
+    assert told.warning and "check the IMU's axes" in told.text
+    assert 45.0 < told.time_s < 55.0  # after the second turn
+    assert wrong.health[-1].problem() == "Gyro turns against the GPS course"
+
+
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
     """The learned noise was a moving mean from EK3_POSNE_M_NSE: after 50 fixes the
     parameter still weighed a third, and a centimetre receiver was smoothed as a 0.4 m
