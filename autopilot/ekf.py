@@ -9,6 +9,7 @@ estimator selected by AHRS_EKF_TYPE 3. See docs/estimation.md (the EKF).
 
 from __future__ import annotations
 
+import cmath
 import math
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -68,6 +69,23 @@ GYRO_TURN_MAX_RAD = math.radians(135.0)
 GYRO_TURN_SPAN_S = 60.0
 GYRO_TURN_SHARE = 0.3
 GYRO_AGAINST_TURNS = 2
+#: The board's mounting judged from the horizontal specific force against the body's
+#: acceleration (the speed's change, and the turn's centripetal v·ω) at each epoch:
+#: their covariance over about MOUNT_MEMORY_S, once the acceleration's variance summed
+#: over time reaches MOUNT_EXCITATION and the two agree to MOUNT_COHERENCE, gives the
+#: angle the accelerometer's axes are turned by, up to a half turn; beyond
+#: MOUNT_TURNED_RAD the board is mounted a quarter turn off (AHRS_ORIENTATION's steps
+#: are 45°), within MOUNT_LEVEL_RAD it is not.
+MOUNT_MEMORY_S = 60.0
+MOUNT_EXCITATION = 1.0
+MOUNT_COHERENCE = 0.6
+MOUNT_TURNED_RAD = math.radians(60.0)
+MOUNT_LEVEL_RAD = math.radians(30.0)
+#: A judgement needs this much time (s) in the sums: two or three epochs agree as well
+#: as any.
+MOUNT_MIN_S = 1.0
+#: Speeds beyond this (m/s) are no ground vehicle's: not judged by.
+MOUNT_SPEED_MAX_MPS = 100.0
 #: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
 #: The longest IMU step predicted as it stands; a silent IMU of up to
@@ -347,6 +365,22 @@ class Ekf:
         self._gyro_sum = 0.0
         self._gyro_sq = 0.0
         self._gyro_n = 0
+        # The forward and right specific force summed since the last epoch, and their
+        # count; the last epoch's (time, speed, mean force, centripetal acceleration);
+        # the time-weighted sums of the mounting's covariance (see _judge_mounting).
+        self._accel_sx = self._accel_sy = 0.0
+        self._accel_n = 0
+        self._mount_last: tuple[float, float, complex, float] | None = None
+        self._mount_fix: tuple[float, float, float] | None = None  # the last fix: t, n, e
+        self._mount_sums: tuple[float, complex, complex, complex, float, float] = (
+            0.0,
+            0j,
+            0j,
+            0j,
+            0.0,
+            0.0,
+        )
+        self._mount_turned = False
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
         # The wheels' speed less the GPS speed at the last epochs, whether they slip, and
@@ -528,8 +562,9 @@ class Ekf:
 
     @property
     def compass_rejected(self) -> bool:
-        """The compass disagrees with where GPS shows the vehicle going (not fused)."""
-        return self._gate_rejected or self._course_rejected
+        """The compass disagrees with where GPS shows the vehicle going, or is on a board
+        judged mounted turned (not fused)."""
+        return self._gate_rejected or self._course_rejected or self._mount_turned
 
     @property
     def compass_in_use(self) -> bool:
@@ -554,6 +589,7 @@ class Ekf:
             time_since_gps_s=since_gps,
             upright=not self._upside_down,
             gyro_ok=not self._gyro_against,
+            mounting_ok=not self._mount_turned,
         )
 
     def reset_pose(self, n_m: float, e_m: float, yaw_rad: float) -> None:
@@ -599,6 +635,13 @@ class Ekf:
             self.accel_saturated += 1
             self.rejected += 1
             accel = float(self.x[ABIAS])
+        else:
+            if abs(s.accel_y_mps2) <= ACCEL_RANGE_MPS2:
+                self._accel_sx += accel
+                self._accel_sy += s.accel_y_mps2
+                self._accel_n += 1
+            if self._mount_turned:  # its forward axis is not the body's: no speed from it
+                accel = float(self.x[ABIAS])
         gyro = s.gyro_z_radps
         saturated = abs(gyro) >= GYRO_RANGE_RADPS
         if saturated:
@@ -887,6 +930,7 @@ class Ekf:
         still = self._wheels_still()
         wheel = self._wheel_speed()
         count = self._gyro_n
+        self._judge_mounting(now, wheel, gps)
         if still and count >= STILL_MIN_SAMPLES:
             # Wheels that have not turned at all: the vehicle is not turning either, so
             # the gyro's mean over the epoch is its bias, as precise as the readings'
@@ -1550,7 +1594,7 @@ class Ekf:
             noise = math.sqrt(2.0 * gps_var) / distance
         if abs(wrap_pi(first - second)) > ALIGN_AGREE_RAD:
             return None
-        if self._course_from_stop:
+        if self._course_from_stop and not self._mount_turned:
             # Driven off from a standstill: the acceleration is in the window. (Over a
             # straight of steady driving a changing slope could pass for one.)
             felt = self._accel_felt(fixes, course, velocities)
@@ -1747,6 +1791,95 @@ class Ekf:
         self._pose = None
         self.yaw_valid = True
         self._say("EKF: heading aligned from GPS course")
+
+    def _judge_mounting(
+        self, now: float, wheel: float | None, gps: tuple[GpsSample, float, float] | None
+    ) -> None:
+        """Judge the board's mounting at an epoch, before its gyro sums are cleared.
+
+        A ground vehicle's horizontal specific force in its own axes is its speed's
+        change forward and the turn's centripetal v·ω to the right (a complex number
+        r = v̇ + i·v·ω); a board turned by ψ about its z axis reads f = r·e^(-iψ). The
+        epochs' covariance of f with r (their means over the memory taken out: a tilted
+        board's or a slope's gravity) gives ψ, and its coherence how well one explains
+        the other, and ψ is known up to a half turn only. The speed is the wheels',
+        else the receiver's velocity, else its fixes'. A board judged turned (a quarter
+        turn) is announced and refuses arming; its forward axis no longer drives the
+        speed, its compass is left out and the heading the compass gave is forgotten
+        (until the GPS course gives one). Cleared by a judgement within MOUNT_LEVEL_RAD.
+        """
+        n, count = self._accel_n, self._gyro_n
+        if not n or not count:
+            return
+        f = complex(self._accel_sx / n, self._accel_sy / n)
+        self._accel_sx = self._accel_sy = 0.0
+        self._accel_n = 0
+        if wheel is not None:
+            v = wheel
+        elif gps is not None and gps[0].velocity_valid:
+            v = math.hypot(gps[0].vel_n_mps, gps[0].vel_e_mps)
+        elif gps is not None and (last_fix := self._mount_fix) is not None:
+            # A receiver without velocity: the fixes' own (never the state's, which the
+            # accelerometer being judged drives).
+            t0, n0, e0 = last_fix
+            dt_fix = now - t0
+            v = math.hypot(gps[1] - n0, gps[2] - e0) / dt_fix if 0.0 < dt_fix <= 1.0 else math.nan
+        else:
+            v = math.nan
+        self._mount_fix = (now, gps[1], gps[2]) if gps is not None else None
+        if not abs(v) <= MOUNT_SPEED_MAX_MPS:  # none, or no vehicle's
+            self._mount_last = None
+            return
+        centripetal = v * self._gyro_sum / count
+        last, self._mount_last = self._mount_last, (now, v, f, centripetal)
+        if last is None or not 0.0 < now - last[0] <= 1.0:
+            return
+        # Between the two epochs: the speed's change over the interval, the mean of
+        # their forces and turns.
+        dt = now - last[0]
+        r = complex((v - last[1]) / dt, 0.5 * (centripetal + last[3]))
+        f = 0.5 * (f + last[2])
+        w, sf, sr, sfr, sff, srr = self._mount_sums
+        keep = math.exp(-dt / MOUNT_MEMORY_S)
+        w = keep * w + dt
+        sf = keep * sf + dt * f
+        sr = keep * sr + dt * r
+        sfr = keep * sfr + dt * f * r.conjugate()
+        sff = keep * sff + dt * (f.real * f.real + f.imag * f.imag)
+        srr = keep * srr + dt * (r.real * r.real + r.imag * r.imag)
+        self._mount_sums = (w, sf, sr, sfr, sff, srr)
+        cov = sfr - sf * sr.conjugate() / w
+        var_f = sff - (sf.real * sf.real + sf.imag * sf.imag) / w
+        var_r = srr - (sr.real * sr.real + sr.imag * sr.imag) / w
+        if w < MOUNT_MIN_S or var_r < MOUNT_EXCITATION or var_f <= 0.0:
+            return
+        if abs(cov) < MOUNT_COHERENCE * math.sqrt(var_f * var_r):
+            return
+        # f = r·e^(-iψ): the covariance's phase is -ψ, known only up to a half turn: a
+        # board turned about reads as wheels counting backwards, or as driving in
+        # reverse on a speed without its sign (those are judged against the GPS course).
+        turned = wrap_pi(-2.0 * cmath.phase(cov)) / 2.0
+        if not self._mount_turned and abs(turned) > MOUNT_TURNED_RAD:
+            from_compass = self.yaw_valid and self.compass_in_use
+            deg = math.degrees(turned)
+            self._mount_turned = True
+            self._say(
+                f"EKF: accelerometer reads the vehicle's acceleration turned {deg:+.0f} or "
+                f"{deg - math.copysign(180.0, deg):+.0f} deg: check AHRS_ORIENTATION and the "
+                "IMU's axes",
+                warning=True,
+            )
+            if from_compass:
+                # The compass on the same board was turned as much: its heading is
+                # none, and judged by it the wheels would seem to count backwards.
+                self.yaw_valid = False
+                self.P[YAW, :] = self.P[:, YAW] = 0.0
+                self.P[YAW, YAW] = math.pi**2
+                self._forget_history()
+                self._pose = None
+        elif self._mount_turned and abs(turned) < MOUNT_LEVEL_RAD:
+            self._mount_turned = False
+            self._say("EKF: accelerometer reads the vehicle's acceleration straight again")
 
     def _judge_gyro(self, now: float, heading: float) -> None:
         """Judge the gyro's turn against the GPS course's between two straights, the

@@ -222,6 +222,9 @@ class EstimatorHealth:
         does (False: it is mounted upside down, and every turn reads mirrored).
     gyro_ok : bool
         The gyro turns the way the GPS course does (False: its axis is reversed).
+    mounting_ok : bool
+        The accelerometer feels the vehicle's acceleration along its own axes (False:
+        the board is mounted turned about z from what AHRS_ORIENTATION says).
     """
 
     initialized: bool = False
@@ -239,6 +242,7 @@ class EstimatorHealth:
     time_since_gps_s: float = float("inf")
     upright: bool = True
     gyro_ok: bool = True
+    mounting_ok: bool = True
 
     @property
     def healthy(self) -> bool:
@@ -257,6 +261,8 @@ class EstimatorHealth:
             return "IMU upside down: gravity reads up"
         if not self.gyro_ok:
             return "Gyro turns against the GPS course"
+        if not self.mounting_ok:
+            return "Accelerometer turned: check AHRS_ORIENTATION"
         if not self.initialized:
             return "EKF not initialised"
         if not self.attitude_ok:

@@ -1288,6 +1288,7 @@ class Vehicle:
             position_valid=valid,
             requires_position=self._mode.requires_position,
             gps_age_s=self.estimator.gps_age_s(now),
+            heading_valid=self.estimator.yaw_valid,
         )
         action = self.failsafes.dead_reckoning.check(now, inputs)
         if action is not None:

@@ -993,6 +993,60 @@ def test_a_gyro_turning_against_the_gps_course_is_told(compass: bool) -> None:
     assert wrong.health[-1].problem() == "Gyro turns against the GPS course"
 
 
+def board_turned(deg: float) -> Transform:
+    """The board mounted turned by ``deg`` about z (its x axis that far to the right of
+    the body's) with nothing told: its accelerometer and compass read turned back."""
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+
+    def transform(sample: SensorSample) -> SensorSample:
+        if not isinstance(sample, ImuSample):
+            return sample
+        ax, ay, mx, my = sample.accel_x_mps2, sample.accel_y_mps2, sample.mag_x_ga, sample.mag_y_ga
+        return dataclasses.replace(
+            sample,
+            accel_x_mps2=c * ax + s * ay,
+            accel_y_mps2=-s * ax + c * ay,
+            mag_x_ga=c * mx + s * my,
+            mag_y_ga=-s * mx + c * my,
+        )
+
+    return transform
+
+
+@pytest.mark.parametrize("wheels", [True, False], ids=["wheels", "no_wheels"])
+@pytest.mark.parametrize("path", ["straight", "circle"])
+@pytest.mark.parametrize("deg", [90.0, -90.0])
+def test_a_board_mounted_turned_is_told_and_refuses_arming(
+    path: str, deg: float, wheels: bool
+) -> None:
+    """Turned about z with AHRS_ORIENTATION left at none, the forward accelerometer
+    felt the turns' centripetal acceleration as speed and the compass pointed the
+    heading off: on a rover, 178° off and 3 km away from a 1 km route. The specific
+    force against the speed's change (the wheels', else the receiver's) and the turns
+    gives the angle, up to a half turn, from the start's acceleration; it is announced,
+    refuses arming, and the compass and the forward axis are left out (the wheels and
+    GPS keep the position as good as level)."""
+    ticks = drive(CONSUMER, 2, 30.0, steady(path))
+    ticks = ticks if wheels else without_wheels(ticks)
+    level = run(ticks)
+    assert not level.texts("accelerometer reads") and level.health[-1].problem() is None
+    # Below the half-way to 90°, and a half turn (what wheels counting backwards, or
+    # reversing, would read as): not told.
+    for untold in (45.0, 180.0):
+        assert not run(ticks, transform=board_turned(untold)).texts("accelerometer reads")
+    turned = run(ticks, transform=board_turned(deg))
+    (told,) = turned.texts("accelerometer reads the vehicle's acceleration turned")
+    assert told.warning and told.time_s < 2.0
+    # Up to a half turn (as the wheels counting backwards would read): both said.
+    one, other = (float(a) for a in re.findall(r"turned ([+-]\d+) or ([+-]\d+) deg", told.text)[0])
+    assert abs(one - other) == 180.0
+    assert min(abs(wrap_pi(math.radians(a - deg))) for a in (one, other)) < math.radians(10.0)
+    assert turned.health[-1].problem() == "Accelerometer turned: check AHRS_ORIENTATION"
+    assert turned.ekf.compass_rejected
+    after = slice(turned.at(SETTLE_S), None)
+    assert rms(turned.pos_err()[after]) < 1.2 * rms(level.pos_err()[after]) + 0.1
+
+
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:
     """The learned noise was a moving mean from EK3_POSNE_M_NSE: after 50 fixes the
     parameter still weighed a third, and a centimetre receiver was smoothed as a 0.4 m

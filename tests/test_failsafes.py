@@ -869,6 +869,13 @@ def test_the_dead_reckoning_failsafe_holds_in_a_mode_that_needs_a_position() -> 
     assert dr.check(12.0, inputs(0.1)) is None and not dr.active
     again = dr.check(20.0, inputs(9.6))
     assert again is not None and again.text == "Failsafe: no GPS for 10 s"
+    # GPS in use but no heading (forgotten: see the EKF's mounting check): said so.
+    dr.check(21.0, inputs(0.1))
+    lost = DeadReckoningInputs(
+        position_valid=False, requires_position=True, gps_age_s=0.1, heading_valid=False
+    )
+    headless = dr.check(22.0, lost)
+    assert headless is not None and headless.text == "Failsafe: no heading"
 
 
 def ekf_inputs(ratios: tuple[float, ...], *, armed: bool = True) -> EkfCheckInputs:

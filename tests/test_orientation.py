@@ -18,9 +18,12 @@ from autopilot.orientation import ROTATIONS, BoardRotation, board_rotation
 from autopilot.parameters import default_store
 from mavlink_bridge.wire.messages import RawImu
 from sitl.mavlink_sitl import LockstepSitl
+from sitl.runner import LockstepRun
+from sitl.scenario import load_scenario
 
 Vector = tuple[float, float, float]
 PDEF = Path(__file__).resolve().parents[2] / "shared/peers/ardupilot/apm.pdef.json.gz"
+SCENARIOS = Path(__file__).resolve().parents[1] / "sitl" / "scenarios"
 
 
 def _yaw_90(x: float, y: float, z: float) -> Vector:
@@ -133,3 +136,23 @@ def test_the_ground_station_sees_the_imu_in_the_body_frame(tmp_path: Path) -> No
     imus = qgc.of_type(RawImu)
     sitl.close()
     assert imus and all(-1100 < m.zacc < -900 for m in imus)  # mG: -1 g, body z down
+
+
+@pytest.mark.parametrize("number", [2, 6])  # yaw 90, 270
+def test_a_board_mounted_turned_untold_stops_the_rover_at_the_start(number: int) -> None:
+    """Mounted turned with AHRS_ORIENTATION left at none, the rover drove its mission
+    with the heading off by the turn (a kilometre route ended 3 km away). The EKF tells
+    the turn from the first second's acceleration, forgets the compass's heading, and
+    the rover holds within metres of the start; told, it drives the mission as level."""
+    default = load_scenario(SCENARIOS / "default.toml")
+    mounted = replace(default, profile=replace(default.profile, board_orientation=number))
+    untold = replace(mounted, params={**mounted.params, "AHRS_ORIENTATION": 0})
+    log = LockstepRun(untold).run()
+    assert not log.completed
+    said = "\n".join(log.status_texts)
+    assert "check AHRS_ORIENTATION" in said and "Failsafe: no heading, HOLD" in said
+    home = np.array([log.columns["true_n_m"][0], log.columns["true_e_m"][0]])
+    where = np.column_stack([log.columns["true_n_m"], log.columns["true_e_m"]])
+    assert np.max(np.linalg.norm(where - home, axis=1)) < 10.0
+    told = LockstepRun(mounted).run()
+    assert told.completed and "AHRS_ORIENTATION" not in "\n".join(told.status_texts)

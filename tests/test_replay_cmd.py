@@ -226,8 +226,8 @@ def test_a_board_log_of_a_board_mounted_otherwise_replays_with_its_orientation(
 ) -> None:
     """The board log holds the board's own axes: replayed with the vehicle's
     AHRS_ORIENTATION they are turned as the vehicle turned them, and the replay is the
-    level board's (the same drive); without it, the heading is off and the EKF check
-    fails."""
+    level board's (the same drive); without it, the EKF tells the board upside down
+    and turned a quarter turn, and leaves its compass out."""
     default = scenario()
     mounted = replace(default, profile=replace(default.profile, board_orientation=10))
     sitl = LockstepSitl(mounted, tmp_path / "state", board_log=True)
@@ -247,9 +247,11 @@ def test_a_board_log_of_a_board_mounted_otherwise_replays_with_its_orientation(
     level = replay_cli(capsys, board_log, tmp_path / "level", "--no-plot")
     for key in ("heading_course_median_deg", "ekf_ref_rmse_m", "ekf_check_over_s"):
         assert told.metrics[key] == pytest.approx(level.metrics[key], abs=1e-6), key
-    level_deg, untold_deg = (r.metrics["heading_course_median_deg"] for r in (level, untold))
-    assert abs(untold_deg - level_deg) > 10.0
-    assert untold.metrics["ekf_check_over_s"] > 0.0
+    assert untold.metrics["events"] > level.metrics["events"]
+    result = replay(load_recording(sitl.board_log_path, None), ReplayOptions())
+    said = [text for _, text in result.events]
+    assert any("the board is upside down" in text for text in said)
+    assert any("check AHRS_ORIENTATION" in text for text in said)
 
 
 # -- options -----------------------------------------------------------------------------

@@ -1,5 +1,5 @@
-"""The dead-reckoning failsafe: no GPS for FS_DR_TIMEOUT in a mode that needs a position
-holds the rover."""
+"""The dead-reckoning failsafe: no GPS for FS_DR_TIMEOUT (or no heading) in a mode that
+needs a position holds the rover."""
 
 from __future__ import annotations
 
@@ -29,6 +29,8 @@ class DeadReckoningInputs:
     requires_position: bool
     #: Time since GPS was last used (s), for the text.
     gps_age_s: float
+    #: The estimator has a heading (a position without one is not trusted either).
+    heading_valid: bool = True
 
 
 class DeadReckoningFailsafe:
@@ -53,4 +55,8 @@ class DeadReckoningFailsafe:
         if self.active or not inputs.requires_position:
             return None
         self.active = True
-        return Action(text=f"Failsafe: no GPS for {inputs.gps_age_s:.0f} s", do=Do.HOLD)
+        if self.trusts(inputs.gps_age_s):
+            why = "no heading" if not inputs.heading_valid else "position lost"
+        else:
+            why = f"no GPS for {inputs.gps_age_s:.0f} s"
+        return Action(text=f"Failsafe: {why}", do=Do.HOLD)
