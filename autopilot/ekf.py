@@ -1320,7 +1320,8 @@ class Ekf:
                 if kind == "backwards":
                     self._say(
                         f"EKF: wheels count backwards ({wheels:+.1f} m/s where GPS says "
-                        f"{gps:+.1f}): check the encoders, not used",
+                        f"{gps:+.1f}): check the encoders, or a compass turned about "
+                        "(AHRS_ORIENTATION), not used",
                         warning=True,
                     )
                 elif kind:

@@ -923,7 +923,7 @@ def test_wheels_that_count_backwards_are_told_and_left_out(
     assert rms(wrong.pos_err()[k:]) < rms(right.pos_err()[k:]) + 0.1
     told = wrong.texts("wheels count backwards")
     assert told and told[0].time_s < 12.0 and "check the encoders" in told[0].text
-    assert not wrong.texts("compass") and not right.texts("wheels")
+    assert not wrong.texts("off the GPS course") and not right.texts("wheels")
 
 
 def upside_down(sample: SensorSample) -> SensorSample:
