@@ -208,5 +208,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"cannot write into {out}: {exc.strerror or exc}") from None
     print(summary(log.name, metrics))
+    for time_s, text in result.warnings:  # what a ground station would have shown
+        print(f"  {time_s:8.2f} s  {text}")
     print(f"report: {out.resolve()} ({', '.join(p.name for p in written)})")
     return 0

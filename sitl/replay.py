@@ -76,6 +76,8 @@ class ReplayResult:
     gps_input: NDArray[np.float64]  # rows: t, n, e
     reference: NDArray[np.float64]  # rows: t, n, e
     events: list[tuple[float, str]]
+    #: Those of the events the estimator gave as warnings (a vehicle's WARNING texts).
+    warnings: list[tuple[float, str]]
     outages: tuple[tuple[float, float], ...]
     #: GPS1_DELAY_MS in seconds: each reference position is compared with the output then.
     delay_s: float
@@ -147,6 +149,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     yaw_ratio = np.empty(imu_count)
     gps_rows: list[tuple[float, float, float]] = []
     events: list[tuple[float, str]] = []
+    warnings: list[tuple[float, str]] = []
     imu_s = gps_s = 0.0
     gps_count = 0
     k = 0
@@ -189,6 +192,8 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             estimator.handle(s)
         for event in estimator.take_events():
             events.append((event.time_s, event.text))
+            if event.warning:
+                warnings.append((event.time_s, event.text))
     if not initialised:
         raise RecordingError(_never_initialised(recording, params))
     antenna = (params["GPS1_POS_X"], params["GPS1_POS_Y"])
@@ -218,6 +223,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         returns=returns,
         estimator=estimator,
         events=events,
+        warnings=warnings,
         antenna=antenna,
     )
     metrics["nonfinite"] = nonfinite
@@ -231,6 +237,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         gps_input=gps_input,
         reference=reference,
         events=events,
+        warnings=warnings,
         outages=options.outages,
         delay_s=delay_s,
     )
@@ -470,6 +477,7 @@ def _metrics(
     returns: dict[int, bool],
     estimator: object,
     events: list[tuple[float, str]],
+    warnings: list[tuple[float, str]],
     antenna: tuple[float, float],
 ) -> dict[str, object]:
     first_fix_s = float(gps_input[0, 0]) if len(gps_input) else 0.0
@@ -500,6 +508,7 @@ def _metrics(
     for name in ("glitches", "resets", "gps_stale_events", "imu_gaps"):
         metrics[name] = int(getattr(estimator, name, 0))
     metrics["events"] = len(events)
+    metrics["warnings"] = [{"time_s": t, "text": text} for t, text in warnings]
     return metrics
 
 

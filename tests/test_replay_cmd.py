@@ -247,11 +247,14 @@ def test_a_board_log_of_a_board_mounted_otherwise_replays_with_its_orientation(
     level = replay_cli(capsys, board_log, tmp_path / "level", "--no-plot")
     for key in ("heading_course_median_deg", "ekf_ref_rmse_m", "ekf_check_over_s"):
         assert told.metrics[key] == pytest.approx(level.metrics[key], abs=1e-6), key
-    assert untold.metrics["events"] > level.metrics["events"]
-    result = replay(load_recording(sitl.board_log_path, None), ReplayOptions())
-    said = [text for _, text in result.events]
+    # What a ground station would have shown: printed under the summary, and kept.
+    said = [w["text"] for w in untold.metrics["warnings"]]
     assert any("the board is upside down" in text for text in said)
     assert any("check AHRS_ORIENTATION" in text for text in said)
+    printed = untold.stdout.splitlines()[1:-1]
+    assert len(printed) == len(said)
+    assert all(t in line for t, line in zip(said, printed, strict=True))
+    assert not level.metrics["warnings"] and len(level.stdout.splitlines()) == 2
 
 
 # -- options -----------------------------------------------------------------------------
