@@ -381,6 +381,9 @@ class Ekf:
             0.0,
         )
         self._mount_turned = False
+        # The compass's heading judged turned about against the wheels (see _wheels_slip):
+        # the board (or compass) a half turn off, which the mounting check cannot tell.
+        self._turned_about = False
         self._wheel_ref: WheelSample | None = None
         self._wheel_last: WheelSample | None = None
         # The wheels' speed less the GPS speed at the last epochs, whether they slip, and
@@ -1314,6 +1317,22 @@ class Ekf:
             # The GPS's speed turned about: encoders wired (or mounted) backwards.
             turned = abs(wheels + gps) <= WHEEL_SLIP_SHARE * abs(gps)
             backwards = abs(gps) > WHEEL_SLIP_MPS and turned
+            if backwards and wheels > 0.0 and self.compass_in_use:
+                # The wheels drive forward where GPS, along the compass's heading, goes
+                # backwards: that heading turned about (a board or compass mounted a
+                # half turn off) is likelier than wheels counting backwards in reverse.
+                self._turned_about = self._mount_turned = True
+                self._say(
+                    f"EKF: compass heading turned about ({wheels:+.1f} m/s forward on the "
+                    f"wheels where GPS says {gps:+.1f}): check AHRS_ORIENTATION, not used",
+                    warning=True,
+                )
+                self._forget_heading()
+                misses.clear()
+                alongs.clear()
+                self._wheels_slipping = False
+                self._slip_kind = ""
+                return False
             kind = ("backwards" if backwards else "slipping") if slipping else ""
             if kind != self._slip_kind:
                 self._slip_kind = kind
@@ -1871,16 +1890,20 @@ class Ekf:
                 warning=True,
             )
             if from_compass:
-                # The compass on the same board was turned as much: its heading is
-                # none, and judged by it the wheels would seem to count backwards.
-                self.yaw_valid = False
-                self.P[YAW, :] = self.P[:, YAW] = 0.0
-                self.P[YAW, YAW] = math.pi**2
-                self._forget_history()
-                self._pose = None
-        elif self._mount_turned and abs(turned) < MOUNT_LEVEL_RAD:
+                # The compass on the same board was turned as much: judged by its
+                # heading the wheels would seem to count backwards.
+                self._forget_heading()
+        elif self._mount_turned and abs(turned) < MOUNT_LEVEL_RAD and not self._turned_about:
             self._mount_turned = False
             self._say("EKF: accelerometer reads the vehicle's acceleration straight again")
+
+    def _forget_heading(self) -> None:
+        """No heading: the one the state has came from a compass judged turned."""
+        self.yaw_valid = False
+        self.P[YAW, :] = self.P[:, YAW] = 0.0
+        self.P[YAW, YAW] = math.pi**2
+        self._forget_history()
+        self._pose = None
 
     def _judge_gyro(self, now: float, heading: float) -> None:
         """Judge the gyro's turn against the GPS course's between two straights, the

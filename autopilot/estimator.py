@@ -223,8 +223,9 @@ class EstimatorHealth:
     gyro_ok : bool
         The gyro turns the way the GPS course does (False: its axis is reversed).
     mounting_ok : bool
-        The accelerometer feels the vehicle's acceleration along its own axes (False:
-        the board is mounted turned about z from what AHRS_ORIENTATION says).
+        The accelerometer feels the vehicle's acceleration along its own axes, and the
+        compass's heading is not turned about against the wheels (False: the board is
+        mounted turned about z from what AHRS_ORIENTATION says).
     """
 
     initialized: bool = False
@@ -262,7 +263,7 @@ class EstimatorHealth:
         if not self.gyro_ok:
             return "Gyro turns against the GPS course"
         if not self.mounting_ok:
-            return "Accelerometer turned: check AHRS_ORIENTATION"
+            return "Board turned: check AHRS_ORIENTATION"
         if not self.initialized:
             return "EKF not initialised"
         if not self.attitude_ok:

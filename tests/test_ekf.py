@@ -1041,10 +1041,32 @@ def test_a_board_mounted_turned_is_told_and_refuses_arming(
     one, other = (float(a) for a in re.findall(r"turned ([+-]\d+) or ([+-]\d+) deg", told.text)[0])
     assert abs(one - other) == 180.0
     assert min(abs(wrap_pi(math.radians(a - deg))) for a in (one, other)) < math.radians(10.0)
-    assert turned.health[-1].problem() == "Accelerometer turned: check AHRS_ORIENTATION"
+    assert turned.health[-1].problem() == "Board turned: check AHRS_ORIENTATION"
     assert turned.ekf.compass_rejected
     after = slice(turned.at(SETTLE_S), None)
     assert rms(turned.pos_err()[after]) < 1.2 * rms(level.pos_err()[after]) + 0.1
+
+
+@pytest.mark.parametrize("path", ["straight", "circle"])
+def test_a_board_mounted_a_half_turn_off_is_told_against_the_wheels(path: str) -> None:
+    """A half turn reads as wheels counting backwards: the wheels drive forward where GPS,
+    along the compass's heading, goes backwards. Rovers drive forward: it is told as the
+    heading turned about, the compass is left out and its heading forgotten (the wheels
+    kept, and on a straight the GPS course gives the heading the wheels' way), and it
+    refuses arming; the wheels counting backwards stay told as such."""
+    ticks = drive(CONSUMER, 2, 30.0, steady(path))
+    turned = run(ticks, transform=board_turned(180.0))
+    (told,) = turned.texts("compass heading turned about")
+    assert told.warning and told.time_s < 3.0 and "check AHRS_ORIENTATION" in told.text
+    assert not turned.texts("wheels count backwards")
+    assert turned.health[-1].problem() == "Board turned: check AHRS_ORIENTATION"
+    assert turned.ekf.compass_rejected
+    if path == "straight":  # the course gives the heading, the way the wheels drive
+        (aligned,) = turned.texts("heading aligned from GPS course")
+        assert float(np.max(np.abs(turned.yaw_err()[turned.at(aligned.time_s) :]))) < 0.1
+    wired = run(ticks, transform=backwards_wheels)
+    assert wired.texts("wheels count backwards")
+    assert not wired.texts("compass heading turned about")
 
 
 def test_an_rtk_receivers_noise_is_learned_from_its_first_fixes() -> None:

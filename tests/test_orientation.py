@@ -138,7 +138,7 @@ def test_the_ground_station_sees_the_imu_in_the_body_frame(tmp_path: Path) -> No
     assert imus and all(-1100 < m.zacc < -900 for m in imus)  # mG: -1 g, body z down
 
 
-@pytest.mark.parametrize("number", [2, 6])  # yaw 90, 270
+@pytest.mark.parametrize("number", [2, 4, 6])  # yaw 90, 180, 270
 def test_a_board_mounted_turned_untold_stops_the_rover_at_the_start(number: int) -> None:
     """Mounted turned with AHRS_ORIENTATION left at none, the rover drove its mission
     with the heading off by the turn (a kilometre route ended 3 km away). The EKF tells
