@@ -86,6 +86,8 @@ MOUNT_LEVEL_RAD = math.radians(30.0)
 MOUNT_MIN_S = 1.0
 #: Speeds beyond this (m/s) are no ground vehicle's: not judged by.
 MOUNT_SPEED_MAX_MPS = 100.0
+#: The mounting's time-weighted sums: weight, Σf, Σr, Σf·r̄, Σ|f|², Σ|r|².
+_MountSums = tuple[float, complex, complex, complex, float, float]
 #: A GPS fix stamped further ahead of the IMU's clock than this is a clock fault.
 MAX_FUTURE_S = 10.0
 #: The longest IMU step predicted as it stands; a silent IMU of up to
@@ -372,14 +374,7 @@ class Ekf:
         self._accel_n = 0
         self._mount_last: tuple[float, float, complex, float] | None = None
         self._mount_fix: tuple[float, float, float] | None = None  # the last fix: t, n, e
-        self._mount_sums: tuple[float, complex, complex, complex, float, float] = (
-            0.0,
-            0j,
-            0j,
-            0j,
-            0.0,
-            0.0,
-        )
+        self._mount_sums: _MountSums = (0.0, 0j, 0j, 0j, 0.0, 0.0)
         self._mount_turned = False
         # The compass's heading judged turned about against the wheels (see _wheels_slip):
         # the board (or compass) a half turn off, which the mounting check cannot tell.
