@@ -179,7 +179,7 @@ def car(
     for name, rec in recordings.items():
         result = replay(rec, ReplayOptions(params=params, gps_rate_hz=1.0))
         m = result.metrics
-        lost = sum("GPS lost" in text for _, text in result.events)
+        lost = sum("GPS lost" in e.text for e in result.events)
         print(
             f"{name:<22}{_f(m['ekf_ref_rmse_m'], 3):>16}{_f(m['ekf_ref_max_m']):>8}"
             f"{m['glitches']!s:>10}{m['resets']!s:>8}{m['gps_stale_events']!s:>8}{lost:>10}"
@@ -262,7 +262,9 @@ def course_heading(
             print(f"{name:<22} {exc}")
             continue
         m = result.metrics
-        aligned = next((t for t, text in result.events if "aligned from GPS course" in text), None)
+        aligned = next(
+            (e.time_s for e in result.events if "aligned from GPS course" in e.text), None
+        )
         consumer = f"{statistics.mean(ratios):.3f}, {max(ratios):.2f}" if ratios else "-"
         when = "-" if aligned is None else f"{aligned:.1f}"
         print(

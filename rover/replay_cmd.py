@@ -208,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"cannot write into {out}: {exc.strerror or exc}") from None
     print(summary(log.name, metrics))
-    for time_s, text in result.warnings:  # what a ground station would have shown
-        print(f"  {time_s:8.2f} s  {text}")
+    for event in result.warnings:  # what a ground station would have shown
+        print(f"  {event.time_s:8.2f} s  {event.text}")
     print(f"report: {out.resolve()} ({', '.join(p.name for p in written)})")
     return 0

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from autopilot.angles import wrap_pi
-from autopilot.estimator import declination_of
+from autopilot.estimator import EstimatorEvent, declination_of
 from autopilot.geodesy import GeoPoint, LocalFrame
 from autopilot.magnetic import OLDEST_MODEL_YEAR, decimal_year
 from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, WheelSample
@@ -75,12 +75,15 @@ class ReplayResult:
     track: Track
     gps_input: NDArray[np.float64]  # rows: t, n, e
     reference: NDArray[np.float64]  # rows: t, n, e
-    events: list[tuple[float, str]]
-    #: Those of the events the estimator gave as warnings (a vehicle's WARNING texts).
-    warnings: list[tuple[float, str]]
+    events: list[EstimatorEvent]
     outages: tuple[tuple[float, float], ...]
     #: GPS1_DELAY_MS in seconds: each reference position is compared with the output then.
     delay_s: float
+
+    @property
+    def warnings(self) -> list[EstimatorEvent]:
+        """The events the estimator gave as warnings (a vehicle's WARNING texts)."""
+        return [event for event in self.events if event.warning]
 
 
 #: Of a slower receiver's period, how long after a kept report the next one may come.
@@ -148,8 +151,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
     vel_ratio = np.empty(imu_count)
     yaw_ratio = np.empty(imu_count)
     gps_rows: list[tuple[float, float, float]] = []
-    events: list[tuple[float, str]] = []
-    warnings: list[tuple[float, str]] = []
+    events: list[EstimatorEvent] = []
     imu_s = gps_s = 0.0
     gps_count = 0
     k = 0
@@ -190,10 +192,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
             k += 1
         else:
             estimator.handle(s)
-        for event in estimator.take_events():
-            events.append((event.time_s, event.text))
-            if event.warning:
-                warnings.append((event.time_s, event.text))
+        events += estimator.take_events()
     if not initialised:
         raise RecordingError(_never_initialised(recording, params))
     antenna = (params["GPS1_POS_X"], params["GPS1_POS_Y"])
@@ -223,7 +222,6 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         returns=returns,
         estimator=estimator,
         events=events,
-        warnings=warnings,
         antenna=antenna,
     )
     metrics["nonfinite"] = nonfinite
@@ -237,7 +235,6 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         gps_input=gps_input,
         reference=reference,
         events=events,
-        warnings=warnings,
         outages=options.outages,
         delay_s=delay_s,
     )
@@ -476,8 +473,7 @@ def _metrics(
     samples: list[SensorSample],
     returns: dict[int, bool],
     estimator: object,
-    events: list[tuple[float, str]],
-    warnings: list[tuple[float, str]],
+    events: list[EstimatorEvent],
     antenna: tuple[float, float],
 ) -> dict[str, object]:
     first_fix_s = float(gps_input[0, 0]) if len(gps_input) else 0.0
@@ -508,7 +504,7 @@ def _metrics(
     for name in ("glitches", "resets", "gps_stale_events", "imu_gaps"):
         metrics[name] = int(getattr(estimator, name, 0))
     metrics["events"] = len(events)
-    metrics["warnings"] = [{"time_s": t, "text": text} for t, text in warnings]
+    metrics["warnings"] = [{"time_s": e.time_s, "text": e.text} for e in events if e.warning]
     return metrics
 
 

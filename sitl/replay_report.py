@@ -163,8 +163,8 @@ def write_report_png(path: Path, result: ReplayResult, title: str) -> None:
         label = "estimate in outage" if i == 0 else None
         ax_map.plot(track.e[inside], track.n[inside], color="tab:brown", lw=2.0, label=label)
     marked: set[str] = set()
-    for time_s, text in result.events:
-        kind = event_kind(text)
+    for event in result.events:
+        time_s, kind = event.time_s, event_kind(event.text)
         if kind is None or not len(track.t):
             continue
         name, colour = EVENT_KINDS[kind]
@@ -202,8 +202,8 @@ def write_report_png(path: Path, result: ReplayResult, title: str) -> None:
             label = "GPS outage" if i == 0 else None
             ax.axvspan(start, start + duration, color="tab:brown", alpha=0.15, label=label)
         marked = set()
-        for time_s, text in result.events:
-            kind = event_kind(text)
+        for event in result.events:
+            time_s, kind = event.time_s, event_kind(event.text)
             if kind is None:
                 continue
             name, colour = EVENT_KINDS[kind]

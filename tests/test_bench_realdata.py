@@ -181,7 +181,7 @@ def test_the_rmse_within_a_window_compares_each_fix_with_the_output_before_it() 
     fixes = np.arange(0.2, 30.0, 0.2)
     reference = _track(fixes, 2.0 * (fixes - 0.1), fixes * 0)
     result = ReplayResult(
-        metrics={}, track=track, gps_input=reference, reference=reference, events=[], warnings=[],
+        metrics={}, track=track, gps_input=reference, reference=reference, events=[],
         outages=(), delay_s=0.1,
     )  # fmt: skip
     assert realdata.rmse_within(result, 10.0, 20.0) == pytest.approx(3.0, abs=1e-6)

@@ -295,7 +295,7 @@ def test_a_slower_receiver_keeps_one_fix_a_period_and_is_not_lost_between_them(
     gaps = np.diff(slow.gps_input[:, 0])
     assert np.median(np.diff(every.gps_input[:, 0])) == pytest.approx(0.2, abs=0.02)
     assert gaps.min() >= 0.9 - 1e-9 and np.median(gaps) == pytest.approx(1.0, abs=0.02)
-    assert not [text for _, text in slow.events if "GPS lost" in text]
+    assert not [e for e in slow.events if "GPS lost" in e.text]
     # A second of dead reckoning at most.
     assert float(slow.metrics["ekf_ref_rmse_m"]) < 1.0  # type: ignore[arg-type]
     assert len(slow.reference) == len(every.reference)  # measured against every fix
