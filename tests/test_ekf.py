@@ -42,6 +42,7 @@ from autopilot.messages import (
     WheelCommand,
     WheelSample,
 )
+from autopilot.orientation import board_rotation
 from autopilot.parameters import default_store
 from autopilot.vehicle_model import DifferentialDrive
 from sitl.physics import Kinematics, PhysicsConfig, TruthState
@@ -926,19 +927,20 @@ def test_wheels_that_count_backwards_are_told_and_left_out(
     assert not wrong.texts("off the GPS course") and not right.texts("wheels")
 
 
-def upside_down(sample: SensorSample) -> SensorSample:
-    """The board mounted upside down (rolled 180°): y and z read the other way."""
-    if not isinstance(sample, ImuSample):
-        return sample
-    return dataclasses.replace(
-        sample,
-        gyro_y_radps=-sample.gyro_y_radps,
-        gyro_z_radps=-sample.gyro_z_radps,
-        accel_y_mps2=-sample.accel_y_mps2,
-        accel_z_mps2=-sample.accel_z_mps2,
-        mag_y_ga=-sample.mag_y_ga,
-        mag_z_ga=-sample.mag_z_ga,
-    )
+def mounted(option: int) -> Transform:
+    """The board mounted as AHRS_ORIENTATION ``option`` says with nothing told: its
+    samples read in its own axes (the body's turned back by the option's rotation)."""
+    rotation = board_rotation(option)
+    assert rotation is not None
+
+    def transform(sample: SensorSample) -> SensorSample:
+        return rotation.imu(sample, inverse=True) if isinstance(sample, ImuSample) else sample
+
+    return transform
+
+
+#: Rolled 180°: y and z read the other way.
+upside_down = mounted(8)
 
 
 def test_a_board_mounted_upside_down_is_told_and_refuses_arming() -> None:
@@ -993,24 +995,14 @@ def test_a_gyro_turning_against_the_gps_course_is_told(compass: bool) -> None:
     assert wrong.health[-1].problem() == "Gyro turns against the GPS course"
 
 
+#: The AHRS_ORIENTATION options turning the board about z by so many degrees.
+YAWED = {45.0: 1, 90.0: 2, 180.0: 4, -90.0: 6}
+
+
 def board_turned(deg: float) -> Transform:
     """The board mounted turned by ``deg`` about z (its x axis that far to the right of
     the body's) with nothing told: its accelerometer and compass read turned back."""
-    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
-
-    def transform(sample: SensorSample) -> SensorSample:
-        if not isinstance(sample, ImuSample):
-            return sample
-        ax, ay, mx, my = sample.accel_x_mps2, sample.accel_y_mps2, sample.mag_x_ga, sample.mag_y_ga
-        return dataclasses.replace(
-            sample,
-            accel_x_mps2=c * ax + s * ay,
-            accel_y_mps2=-s * ax + c * ay,
-            mag_x_ga=c * mx + s * my,
-            mag_y_ga=-s * mx + c * my,
-        )
-
-    return transform
+    return mounted(YAWED[deg])
 
 
 @pytest.mark.parametrize("wheels", [True, False], ids=["wheels", "no_wheels"])
