@@ -142,6 +142,7 @@ def summary(name: str, metrics: dict[str, Any]) -> str:
         f"ekf_ref_rmse_m {metres('ekf_ref_rmse_m')}, gps_ref_rmse_m {metres('gps_ref_rmse_m')}, "
         f"glitches {metrics['glitches']}, resets {metrics['resets']}, "
         f"stale events {metrics['gps_stale_events']}"
+        + (f", samples refused {refused}" if (refused := metrics.get("rejected_samples")) else "")
     )
 
 

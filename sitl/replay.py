@@ -225,6 +225,7 @@ def replay(recording: Recording, options: ReplayOptions) -> ReplayResult:
         antenna=antenna,
     )
     metrics["nonfinite"] = nonfinite
+    metrics["rejected_samples"] = estimator.rejected
     metrics["declination_deg"] = math.degrees(declination_of(params, frame, year))
     metrics["ekf_check_over_s"] = _ekf_check_over_s(track, params["FS_EKF_THRESH"])
     metrics["us_per_imu_sample"] = 1e6 * imu_s / max(1, imu_count)

@@ -13,6 +13,7 @@ import json
 import math
 import subprocess
 import sys
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -51,6 +52,7 @@ METRIC_KEYS = {
     "gps_stale_events",
     "imu_gaps",
     "nonfinite",
+    "rejected_samples",
     "us_per_imu_sample",
     "us_per_gps_fix",
 }
@@ -370,6 +372,36 @@ def test_a_silent_imu_in_a_log_is_bridged_and_counted(tmp_path: Path) -> None:
     metrics = replay(load_recording(path, CAR_MAP), ReplayOptions()).metrics
     assert metrics["imu_gaps"] == 1 and metrics["glitches"] == 0
     assert float(metrics["ekf_ref_rmse_m"]) < 0.3  # type: ignore[arg-type]
+
+
+def test_readings_that_are_not_finite_are_refused_and_counted(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """The car excerpt with every tenth row's forward acceleration "inf" or beyond a
+    float's range: the replay runs on (the estimator refuses those samples, as the
+    vehicle's does), counts them in ``rejected_samples`` and the summary, and numpy
+    warns of nothing."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    acc_x = rows[0].split(",").index("Acc_X")
+    out = [rows[0]]
+    broken = 0
+    for k, line in enumerate(rows[1:]):
+        cells = line.split(",")
+        if k % 10 == 5:
+            cells[acc_x] = "inf" if k % 20 == 5 else "1e308"
+            broken += 1
+        out.append(",".join(cells))
+    path = tmp_path / "broken_accel.csv"
+    path.write_text("\n".join(out) + "\n", encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        done = replay_cli(capsys, path, tmp_path / "out", "--map", CAR_MAP)
+    assert done.code == 0, done.stderr
+    assert done.metrics["rejected_samples"] == broken
+    assert f"samples refused {broken}" in done.stdout
+    assert float(done.metrics["ekf_ref_rmse_m"]) < 0.3
+    clean = replay_cli(capsys, CAR, tmp_path / "clean", "--map", CAR_MAP)
+    assert clean.metrics["rejected_samples"] == 0 and "refused" not in clean.stdout
 
 
 def test_an_added_gps_error_is_seeded(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

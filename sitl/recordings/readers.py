@@ -78,7 +78,10 @@ def read_rosbag(path: Path, mapping: Mapping) -> Recording:
                         f"{path}: topic {topic!r} is {got}, not {expect[role]} ({role})"
                     )
             connections = [present[t] for t in wanted]
-            samples, start_ns = _bag_samples(reader, connections, wanted, mapping)
+            # A field that is not finite makes a sample the estimator refuses, as a
+            # vehicle's would (counted, never a numpy warning).
+            with np.errstate(over="ignore", invalid="ignore"):
+                samples, start_ns = _bag_samples(reader, connections, wanted, mapping)
     except RecordingError:
         raise
     except Exception as exc:
@@ -296,10 +299,14 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     else:
         assert mapping.row_period_s is not None
         times = np.arange(len(table), dtype=np.float64) * mapping.row_period_s
-    gyro = columns3("gyro") @ mapping.imu_rotation.T * mapping.gyro_scale
-    accel = columns3("accel") @ mapping.imu_rotation.T * mapping.accel_scale
+    # A cell beyond float's range, or "inf", turns into a sample that is not finite,
+    # which the estimator refuses as the vehicle's would (counted, never a warning).
+    with np.errstate(over="ignore", invalid="ignore"):
+        gyro = columns3("gyro") @ mapping.imu_rotation.T * mapping.gyro_scale
+        accel = columns3("accel") @ mapping.imu_rotation.T * mapping.accel_scale
     if "mag" in index and mapping.heading == "magnetometer":
-        mag = columns3("mag") @ mapping.mag_rotation.T
+        with np.errstate(over="ignore", invalid="ignore"):
+            mag = columns3("mag") @ mapping.mag_rotation.T
         peak = float(np.nanmax(np.abs(mag))) if np.isfinite(mag).any() else 0.0
         if peak > 0.0:
             mag = mag * (_FIELD_GA / peak)  # raw counts: only the direction matters
