@@ -16,6 +16,7 @@ import csv
 import math
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, TypeVar
 
 import numpy as np
@@ -27,7 +28,7 @@ from autopilot.messages import GpsFixType, GpsSample, ImuSample, SensorSample, W
 from sitl.recordings import Recording, RecordingError
 from sitl.recordings.load import load_recording
 from sitl.recordings.mapping import bundled_maps, load_mapping, parse_mapping
-from sitl.recordings.readers import read_csv, read_rosbag
+from sitl.recordings.readers import _bag_samples, read_csv, read_rosbag
 from sitl.replay import ReplayOptions, replay
 
 DATA = Path(__file__).parent / "data" / "real"
@@ -364,6 +365,89 @@ def test_a_magnetometer_slower_than_the_imu_leaves_the_rows_between_its_readings
     full = replay(car, ReplayOptions()).metrics["ekf_ref_rmse_m"]
     thinned = replay(sparse, ReplayOptions()).metrics["ekf_ref_rmse_m"]
     assert thinned < 1.5 * full + 0.02, (thinned, full)  # type: ignore[operator]
+
+
+def test_a_magnetometer_cell_that_is_not_finite_loses_only_its_own_row(
+    tmp_path: Path, car: Recording
+) -> None:
+    """One Magn_X cell "inf" in the car excerpt: that row has no compass reading and
+    every other row reads the same heading as before (the raw counts are scaled by the
+    largest finite reading, not by an infinite one that zeroes them all)."""
+    rows = CAR.read_text(encoding="utf-8").splitlines()
+    mag_x = rows[0].split(",").index("Magn_X")
+    cells = rows[100].split(",")
+    cells[mag_x] = "inf"
+    rows[100] = ",".join(cells)
+    path = tmp_path / "inf_mag.csv"
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    broken, clean = of_type(load_recording(path, CAR_MAP), ImuSample), of_type(car, ImuSample)
+    assert len(broken) == len(clean)
+    heading = [
+        (round(math.atan2(-s.mag_y_ga, s.mag_x_ga), 9), (s.mag_x_ga, s.mag_y_ga) == (0.0, 0.0))
+        for s in broken
+    ]
+    assert heading[99] == (0.0, True)
+    assert heading[:99] + heading[100:] == [
+        (round(math.atan2(-s.mag_y_ga, s.mag_x_ga), 9), False) for s in clean[:99] + clean[100:]
+    ]
+
+
+class _FakeBag:
+    """Stands in for rosbags' reader in a unit test of _bag_samples: the messages as
+    they stand, each already deserialised."""
+
+    def __init__(self, messages: list[tuple[str, float, Any]]) -> None:
+        self.items = [
+            (SimpleNamespace(topic=topic, msgtype=""), int(t * 1e9), msg)
+            for topic, t, msg in messages
+        ]
+
+    def messages(self, connections: list[Any]) -> list[tuple[Any, int, Any]]:
+        return self.items
+
+    def deserialize(self, raw: Any, msgtype: str) -> Any:
+        return raw
+
+
+def _vec(x: float, y: float, z: float) -> SimpleNamespace:
+    return SimpleNamespace(x=x, y=y, z=z)
+
+
+@pytest.mark.parametrize("heading", ["orientation", "magnetometer"])
+def test_a_bag_compass_reading_that_is_not_finite_leaves_its_imu_samples_usable(
+    heading: str,
+) -> None:
+    """A NaN orientation (or magnetic field) in a bag: the IMU samples it would have
+    given a heading keep their gyro and accelerometer and read no compass, as the CSV
+    reader's empty cells do, and a good reading after it is read again."""
+    topics = {"gps": "/fix", "imu": "/imu"}
+    if heading == "magnetometer":
+        topics["magnetic_field"] = "/mag"
+    mapping = parse_mapping(rosbag_mapping(topics=topics, imu={"heading": heading}), name="unit")
+    nan, level = math.nan, SimpleNamespace(x=0.0, y=0.0, z=0.0, w=1.0)
+    broken = SimpleNamespace(x=nan, y=nan, z=nan, w=nan)
+
+    def imu(t: float, q: SimpleNamespace) -> tuple[str, float, Any]:
+        msg = SimpleNamespace(
+            angular_velocity=_vec(0.0, 0.0, 0.1),
+            linear_acceleration=_vec(0.0, 0.0, 9.8),
+            orientation=q,
+        )
+        return ("/imu", t, msg)
+
+    def mag(t: float, x: float) -> tuple[str, float, Any]:
+        return ("/mag", t, SimpleNamespace(magnetic_field=_vec(x, 0.0, -4e-5)))
+
+    if heading == "orientation":
+        messages = [imu(0.0, broken), imu(0.01, level)]
+    else:
+        messages = [mag(0.0, nan), imu(0.0, level), mag(0.005, 2e-5), imu(0.01, level)]
+    samples, _ = _bag_samples(_FakeBag(messages), [], {v: k for k, v in topics.items()}, mapping)
+    first, second = (s for s in samples if isinstance(s, ImuSample))
+    assert (first.mag_x_ga, first.mag_y_ga, first.mag_z_ga) == (0.0, 0.0, 0.0)
+    assert math.isfinite(first.gyro_z_radps) and first.gyro_z_radps != 0.0
+    assert abs(first.accel_z_mps2) == abs(second.accel_z_mps2) == pytest.approx(9.8)
+    assert math.hypot(second.mag_x_ga, second.mag_y_ga) > 0.1
 
 
 # -- mapping files -----------------------------------------------------------------------

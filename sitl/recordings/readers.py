@@ -45,6 +45,16 @@ def _compass(heading_rad: float) -> tuple[float, float, float]:
     return _FIELD_GA * math.cos(heading_rad), -_FIELD_GA * math.sin(heading_rad), 0.0
 
 
+#: What a board without a compass reading sends: the IMU sample's gyro and accelerometer
+#: are still used.
+_NO_READING = (0.0, 0.0, 0.0)
+
+
+def _reading(field: tuple[float, float, float]) -> tuple[float, float, float]:
+    """``field`` as a compass reading, or none if any of it is not finite."""
+    return field if all(map(math.isfinite, field)) else _NO_READING
+
+
 # -- ROS bags ---------------------------------------------------------------------------
 
 
@@ -112,7 +122,7 @@ def _bag_samples(
     left = right = 0.0
     last_odom_s: float | None = None
     last_twist = (0.0, 0.0)
-    mag: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mag: tuple[float, float, float] = _NO_READING
     for connection, stamp_ns, raw in reader.messages(connections=connections):
         if start_ns is None:
             start_ns = stamp_ns
@@ -130,7 +140,7 @@ def _bag_samples(
             if mapping.heading == "orientation":
                 q = msg.orientation
                 heading = _orientation_heading(q.x, q.y, q.z, q.w, base_from_imu)
-                mag = _compass(heading - mapping.yaw_offset_rad)
+                mag = _reading(_compass(heading - mapping.yaw_offset_rad))
             samples.append(
                 ImuSample(
                     time_s=t,
@@ -149,7 +159,7 @@ def _bag_samples(
             m = mag_rot @ np.array(
                 [msg.magnetic_field.x, msg.magnetic_field.y, msg.magnetic_field.z]
             )
-            mag = (float(m[0]) * 1e4, float(m[1]) * 1e4, float(m[2]) * 1e4)  # tesla → gauss
+            mag = _reading((float(m[0]) * 1e4, float(m[1]) * 1e4, float(m[2]) * 1e4))  # T → G
         elif role == "odometry":
             v, wz = float(msg.twist.twist.linear.x), float(msg.twist.twist.angular.z)
             if last_odom_s is not None:
@@ -307,13 +317,14 @@ def read_csv(path: Path, mapping: Mapping) -> Recording:
     if "mag" in index and mapping.heading == "magnetometer":
         with np.errstate(over="ignore", invalid="ignore"):
             mag = columns3("mag") @ mapping.mag_rotation.T
-        peak = float(np.nanmax(np.abs(mag))) if np.isfinite(mag).any() else 0.0
+        # A row without a reading (a magnetometer slower than the IMU leaves its cells
+        # empty, or one is not finite) has no compass reading: zero, as a board without
+        # one sends, so that the row's gyro and accelerometer are still used; and it
+        # does not scale the others.
+        mag[~np.all(np.isfinite(mag), axis=1)] = 0.0
+        peak = float(np.max(np.abs(mag))) if mag.size else 0.0
         if peak > 0.0:
             mag = mag * (_FIELD_GA / peak)  # raw counts: only the direction matters
-        # A row without a reading (a magnetometer slower than the IMU leaves its cells
-        # empty) has no compass reading: zero, as a board without one sends, so that
-        # the row's gyro and accelerometer are still used.
-        mag[~np.all(np.isfinite(mag), axis=1)] = 0.0
     else:
         mag = np.zeros_like(gyro)
     lat, lon, alt = column("lat"), column("lon"), column("alt")
