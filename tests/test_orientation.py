@@ -20,10 +20,10 @@ from mavlink_bridge.wire.messages import RawImu
 from sitl.mavlink_sitl import LockstepSitl
 from sitl.runner import LockstepRun
 from sitl.scenario import load_scenario
+from sitl.scenarios import bundled
 
 Vector = tuple[float, float, float]
 PDEF = Path(__file__).resolve().parents[2] / "shared/peers/ardupilot/apm.pdef.json.gz"
-SCENARIOS = Path(__file__).resolve().parents[1] / "sitl" / "scenarios"
 
 
 def _yaw_90(x: float, y: float, z: float) -> Vector:
@@ -144,7 +144,7 @@ def test_a_board_mounted_turned_untold_stops_the_rover_at_the_start(number: int)
     with the heading off by the turn (a kilometre route ended 3 km away). The EKF tells
     the turn from the first second's acceleration, forgets the compass's heading, and
     the rover holds within metres of the start; told, it drives the mission as level."""
-    default = load_scenario(SCENARIOS / "default.toml")
+    default = load_scenario(bundled()["default"])
     mounted = replace(default, profile=replace(default.profile, board_orientation=number))
     untold = replace(mounted, params={**mounted.params, "AHRS_ORIENTATION": 0})
     log = LockstepRun(untold).run()
